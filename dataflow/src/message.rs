@@ -1,0 +1,246 @@
+//! Messages: a small header and an encoded body, encoded once by the producer.
+//!
+//! The body is a [`Bytes`]: every in-process subscriber of a stream gets the same buffer (a
+//! reference count, not a copy), and the same bytes go to a network transport or a recorder.
+//! Consumers always decode from these bytes, so in-process tests exercise the real codecs.
+//!
+//! # Wire format
+//!
+//! Transports that carry messages between processes use [`Message::to_wire`] /
+//! [`Message::from_wire`]; all integers little-endian:
+//!
+//! ```text
+//! "PSI1" | header_len: u32 | stream_len: u16 | stream | seq: u64 | timestamp_ns: u64
+//!        | schema_len: u16 | schema | encoding_len: u8 | encoding | body (rest of the frame)
+//! ```
+//!
+//! `header_len` counts the bytes from `stream_len` to the end of `encoding`, so a reader can
+//! skip fields added later.
+
+use std::borrow::Cow;
+use std::fmt;
+use std::sync::Arc;
+use std::sync::OnceLock;
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+pub use bytes::Bytes;
+
+/// What a message carries besides its body.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Header {
+    /// The stream: `<node>/<output>` of the producer.
+    pub stream: Arc<str>,
+    /// Position in the stream, from 0, without gaps at the producer.
+    pub seq: u64,
+    /// Nanoseconds since the Unix epoch when the producer sent it.
+    pub timestamp_ns: u64,
+    /// Schema name of the body, e.g. `psi.msgs.ObjectTrack` or `foxglove.RawImage`.
+    pub schema: Arc<str>,
+    /// Body encoding, using MCAP's message-encoding names (`json`, `protobuf`, …).
+    pub encoding: Arc<str>,
+}
+
+/// A header plus an encoded body. Cloning is cheap (reference counts).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Message {
+    pub header: Header,
+    pub body: Bytes,
+}
+
+/// A schema definition, as MCAP records it (`encoding` is MCAP's schema encoding:
+/// `jsonschema`, `protobuf`, or empty for self-describing bodies).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SchemaDef {
+    pub name: &'static str,
+    pub encoding: &'static str,
+    pub data: Cow<'static, [u8]>,
+}
+
+/// Failure to decode a body (or a wire frame).
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    #[error("expected a `{expected}` message, got `{found}`")]
+    SchemaMismatch { expected: &'static str, found: String },
+    #[error("malformed `{schema}` body: {reason}")]
+    Malformed { schema: &'static str, reason: String },
+    #[error("malformed wire frame: {0}")]
+    Wire(&'static str),
+}
+
+/// A type that can travel on a stream.
+///
+/// The schema name is what graph validation compares between an output and the input it
+/// feeds, so it must name exactly one layout.
+pub trait Payload: Sized + Send + 'static {
+    /// Schema name, e.g. `psi.msgs.ObjectTrack`.
+    const SCHEMA: &'static str;
+    /// MCAP message encoding of the body (`json`, `protobuf`, or `x-psi-raw` for opaque bytes).
+    const ENCODING: &'static str;
+    /// The schema, for recorders and for clients in other languages.
+    fn schema() -> SchemaDef;
+    /// Append the encoded body to `out`.
+    fn encode(&self, out: &mut Vec<u8>);
+    /// Decode a body. Large payloads may keep slices of `body` instead of copying.
+    fn decode(body: &Bytes) -> Result<Self, DecodeError>;
+}
+
+/// Opaque bytes; the payload of benchmarks and of operators that pass data through.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RawBytes(pub Bytes);
+
+impl Payload for RawBytes {
+    const SCHEMA: &'static str = "psi.RawBytes";
+    const ENCODING: &'static str = "x-psi-raw";
+    fn schema() -> SchemaDef {
+        SchemaDef { name: Self::SCHEMA, encoding: "", data: Cow::Borrowed(b"") }
+    }
+    fn encode(&self, out: &mut Vec<u8>) {
+        out.extend_from_slice(&self.0);
+    }
+    fn decode(body: &Bytes) -> Result<Self, DecodeError> {
+        Ok(RawBytes(body.clone()))
+    }
+}
+
+impl Message {
+    /// Decode the body as `T`, checking the schema name first.
+    pub fn decode<T: Payload>(&self) -> Result<T, DecodeError> {
+        if &*self.header.schema != T::SCHEMA {
+            return Err(DecodeError::SchemaMismatch { expected: T::SCHEMA, found: self.header.schema.to_string() });
+        }
+        T::decode(&self.body)
+    }
+
+    /// Encode header and body into one frame (see the module docs for the layout).
+    pub fn to_wire(&self) -> Vec<u8> {
+        let h = &self.header;
+        let header_len = 2 + h.stream.len() + 8 + 8 + 2 + h.schema.len() + 1 + h.encoding.len();
+        let mut out = Vec::with_capacity(8 + header_len + self.body.len());
+        out.extend_from_slice(b"PSI1");
+        out.extend_from_slice(&(header_len as u32).to_le_bytes());
+        out.extend_from_slice(&(h.stream.len() as u16).to_le_bytes());
+        out.extend_from_slice(h.stream.as_bytes());
+        out.extend_from_slice(&h.seq.to_le_bytes());
+        out.extend_from_slice(&h.timestamp_ns.to_le_bytes());
+        out.extend_from_slice(&(h.schema.len() as u16).to_le_bytes());
+        out.extend_from_slice(h.schema.as_bytes());
+        out.push(h.encoding.len() as u8);
+        out.extend_from_slice(h.encoding.as_bytes());
+        out.extend_from_slice(&self.body);
+        out
+    }
+
+    /// Decode a frame made by [`Message::to_wire`]; the body is a slice of `frame`, not a copy.
+    pub fn from_wire(frame: Bytes) -> Result<Message, DecodeError> {
+        let mut r = Reader { buf: &frame, pos: 0 };
+        if r.take(4)? != b"PSI1" {
+            return Err(DecodeError::Wire("bad magic (not a psi message)"));
+        }
+        let header_len = u32::from_le_bytes(r.array()?) as usize;
+        let header_start = r.pos;
+        let stream_len = u16::from_le_bytes(r.array()?) as usize;
+        let stream = r.str(stream_len)?;
+        let seq = u64::from_le_bytes(r.array()?);
+        let timestamp_ns = u64::from_le_bytes(r.array()?);
+        let schema_len = u16::from_le_bytes(r.array()?) as usize;
+        let schema = r.str(schema_len)?;
+        let encoding_len = r.take(1)?[0] as usize;
+        let encoding = r.str(encoding_len)?;
+        if r.pos > header_start + header_len || header_start + header_len > frame.len() {
+            return Err(DecodeError::Wire("header length does not match its fields"));
+        }
+        let body = frame.slice(header_start + header_len..);
+        Ok(Message {
+            header: Header { stream: stream.into(), seq, timestamp_ns, schema: schema.into(), encoding: encoding.into() },
+            body,
+        })
+    }
+}
+
+struct Reader<'a> {
+    buf: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> Reader<'a> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], DecodeError> {
+        let end = self.pos.checked_add(n).filter(|&e| e <= self.buf.len()).ok_or(DecodeError::Wire("truncated"))?;
+        let s = &self.buf[self.pos..end];
+        self.pos = end;
+        Ok(s)
+    }
+    fn array<const N: usize>(&mut self) -> Result<[u8; N], DecodeError> {
+        let mut a = [0u8; N];
+        a.copy_from_slice(self.take(N)?);
+        Ok(a)
+    }
+    fn str(&mut self, n: usize) -> Result<&'a str, DecodeError> {
+        std::str::from_utf8(self.take(n)?).map_err(|_| DecodeError::Wire("header text is not UTF-8"))
+    }
+}
+
+impl fmt::Display for Header {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "message #{} of stream `{}`", self.seq, self.stream)
+    }
+}
+
+/// Wall-clock nanoseconds since the Unix epoch, from a monotonic clock anchored once per process
+/// (so timestamps never go backwards within a run).
+pub fn now_ns() -> u64 {
+    static ANCHOR: OnceLock<(Instant, u64)> = OnceLock::new();
+    let (t0, wall0) = ANCHOR.get_or_init(|| {
+        let wall = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
+        (Instant::now(), wall)
+    });
+    wall0 + t0.elapsed().as_nanos() as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn msg(body: &'static [u8]) -> Message {
+        Message {
+            header: Header {
+                stream: "demo/tracks".into(),
+                seq: 42,
+                timestamp_ns: 1_700_000_000_000_000_000,
+                schema: "psi.RawBytes".into(),
+                encoding: "x-psi-raw".into(),
+            },
+            body: Bytes::from_static(body),
+        }
+    }
+
+    #[test]
+    fn wire_round_trip() {
+        let m = msg(b"hello");
+        let back = Message::from_wire(Bytes::from(m.to_wire())).unwrap();
+        assert_eq!(back, m);
+        assert_eq!(back.decode::<RawBytes>().unwrap().0, Bytes::from_static(b"hello"));
+    }
+
+    #[test]
+    fn wire_rejects_garbage_and_truncation() {
+        assert!(Message::from_wire(Bytes::from_static(b"nope")).is_err());
+        let wire = msg(b"").to_wire();
+        for cut in 0..wire.len() {
+            assert!(Message::from_wire(Bytes::copy_from_slice(&wire[..cut])).is_err(), "cut at {cut}");
+        }
+    }
+
+    #[test]
+    fn decode_checks_schema() {
+        let mut m = msg(b"x");
+        m.header.schema = "psi.Other".into();
+        assert!(matches!(m.decode::<RawBytes>(), Err(DecodeError::SchemaMismatch { .. })));
+    }
+
+    #[test]
+    fn clock_is_monotonic() {
+        let a = now_ns();
+        let b = now_ns();
+        assert!(b >= a && a > 1_600_000_000_000_000_000);
+    }
+}

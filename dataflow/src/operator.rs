@@ -1,0 +1,236 @@
+//! What an operator is: its declared ports and config, and the two shapes it runs in.
+//!
+//! * A [`Source`] has no inputs; the runtime calls [`Source::run`] once and the source emits
+//!   until it is done (its outputs then end) or until [`Context::stopping`] says to stop.
+//! * An [`Operator`] receives messages one at a time ([`Operator::on_message`]), is told when an
+//!   input has ended (all of that input's upstreams finished) and, once every input has ended,
+//!   gets [`Operator::on_finish`] to emit what it kept back. A sink is an operator with no
+//!   outputs. Batch stages (train once every label is in) and streaming stages (track frame by
+//!   frame) are the same model.
+//!
+//! Each operator type describes itself statically through [`OperatorDef`], so a graph is
+//! validated — ports, message types, config — before anything is built.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+use bytes::Bytes;
+use serde::de::DeserializeOwned;
+
+use crate::message::{now_ns, Header, Message, Payload};
+use crate::transport::Publisher;
+
+/// Errors an operator returns; the runtime attaches the node and the message being handled.
+pub type BoxError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// A declared input or output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PortSpec {
+    pub name: &'static str,
+    /// The schema name carried; `None` on an input accepts any type.
+    pub schema: Option<&'static str>,
+    /// The body encoding (MCAP message-encoding name); empty on an any-type input.
+    pub encoding: &'static str,
+    pub doc: &'static str,
+}
+
+impl PortSpec {
+    /// A port carrying `T`.
+    pub fn of<T: Payload>(name: &'static str, doc: &'static str) -> PortSpec {
+        PortSpec { name, schema: Some(T::SCHEMA), encoding: T::ENCODING, doc }
+    }
+    /// An input accepting any message type.
+    pub fn any(name: &'static str, doc: &'static str) -> PortSpec {
+        PortSpec { name, schema: None, encoding: "", doc }
+    }
+}
+
+/// Which of the two shapes the operator has.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Shape {
+    Source,
+    Operator,
+}
+
+/// A built instance, ready to run on its own thread.
+pub enum Instance {
+    Source(Box<dyn Source>),
+    Operator(Box<dyn Operator>),
+}
+
+/// Facts the builder of an instance may use.
+#[derive(Clone, Debug)]
+pub struct BuildInfo {
+    pub node: String,
+    /// Index of this instance in its work pool (0 when `workers` is 1).
+    pub worker: usize,
+    pub workers: usize,
+}
+
+/// The static description of an operator type.
+pub trait OperatorDef: 'static {
+    /// The name graphs use, `stage.what` (e.g. `capture.synthetic`).
+    const NAME: &'static str;
+    /// One line for `psi operators` and `--help`.
+    const SUMMARY: &'static str;
+    const SHAPE: Shape;
+    /// The node's `config:` mapping; an absent `config` deserializes from an empty mapping,
+    /// so use `#[serde(default)]` for optional settings and `deny_unknown_fields` for strictness.
+    type Config: DeserializeOwned + Send + Sync + 'static;
+    fn inputs() -> Vec<PortSpec> {
+        Vec::new()
+    }
+    fn outputs() -> Vec<PortSpec> {
+        Vec::new()
+    }
+    /// Checks that need more than the config's type (ranges, files); located at `config:`.
+    fn check(_config: &Self::Config) -> Result<(), String> {
+        Ok(())
+    }
+    fn build(config: &Self::Config, info: &BuildInfo) -> Result<Instance, BoxError>;
+}
+
+/// A node with no inputs.
+pub trait Source: Send {
+    fn run(&mut self, ctx: &mut Context) -> Result<(), BoxError>;
+}
+
+/// A node with inputs (and maybe outputs).
+pub trait Operator: Send {
+    fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError>;
+    /// Every upstream of `input` has finished; nothing more will arrive on it.
+    fn on_input_end(&mut self, _input: &str, _ctx: &mut Context) -> Result<(), BoxError> {
+        Ok(())
+    }
+    /// Every input has ended; the last chance to emit.
+    fn on_finish(&mut self, _ctx: &mut Context) -> Result<(), BoxError> {
+        Ok(())
+    }
+}
+
+/// Progress of a node: items done out of a total (0 when unknown).
+#[derive(Debug, Default)]
+pub struct Progress {
+    pub done: AtomicU64,
+    pub total: AtomicU64,
+}
+
+/// One output of a node, as its instances see it.
+pub(crate) struct OutputPort {
+    pub name: &'static str,
+    pub schema: Arc<str>,
+    pub encoding: Arc<str>,
+    pub stream: Arc<str>,
+    pub publisher: Arc<dyn Publisher>,
+    /// Shared by the instances of a work pool so sequence numbers have no gaps or repeats.
+    pub seq: Arc<AtomicU64>,
+    pub bytes: Arc<AtomicU64>,
+}
+
+/// What an instance uses to emit and to learn about the run.
+pub struct Context {
+    pub(crate) node: Arc<str>,
+    pub(crate) worker: usize,
+    pub(crate) outputs: Vec<OutputPort>,
+    pub(crate) stop: Arc<AtomicBool>,
+    pub(crate) progress: Arc<Progress>,
+    pub(crate) sent: u64,
+    /// Time spent blocked in `send` (a full downstream queue), not counted as busy.
+    pub(crate) blocked_ns: u64,
+}
+
+/// Errors of [`Context::send`] and friends.
+#[derive(Debug, thiserror::Error)]
+pub enum SendError {
+    #[error("node `{node}` has no output `{port}`")]
+    UnknownOutput { node: String, port: String },
+    #[error("output `{port}` of node `{node}` carries `{declared}`, not `{given}`")]
+    WrongType { node: String, port: String, declared: String, given: &'static str },
+    #[error("the run is stopping")]
+    Stopped,
+    #[error("transport failed on `{stream}`: {reason}")]
+    Transport { stream: String, reason: String },
+}
+
+impl Context {
+    pub fn node(&self) -> &str {
+        &self.node
+    }
+
+    /// Index of this instance in its work pool.
+    pub fn worker(&self) -> usize {
+        self.worker
+    }
+
+    /// True once the run is being stopped (an error elsewhere, Ctrl-C): sources should return.
+    pub fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Report progress: `done` items out of `total` (0 = unknown).
+    pub fn progress(&self, done: u64, total: u64) {
+        self.progress.done.store(done, Ordering::Relaxed);
+        self.progress.total.store(total, Ordering::Relaxed);
+    }
+
+    /// Add to the items done (for work pools, where instances share one counter).
+    pub fn progress_add(&self, done: u64, total: u64) {
+        self.progress.done.fetch_add(done, Ordering::Relaxed);
+        if total > 0 {
+            self.progress.total.store(total, Ordering::Relaxed);
+        }
+    }
+
+    fn port(&self, port: &str) -> Result<usize, SendError> {
+        self.outputs
+            .iter()
+            .position(|o| o.name == port)
+            .ok_or_else(|| SendError::UnknownOutput { node: self.node.to_string(), port: port.to_string() })
+    }
+
+    /// Encode `value` once and send it on output `port`.
+    pub fn send<T: Payload>(&mut self, port: &str, value: &T) -> Result<(), SendError> {
+        let i = self.port(port)?;
+        if &*self.outputs[i].schema != T::SCHEMA {
+            let o = &self.outputs[i];
+            return Err(SendError::WrongType {
+                node: self.node.to_string(),
+                port: port.to_string(),
+                declared: o.schema.to_string(),
+                given: T::SCHEMA,
+            });
+        }
+        let mut body = Vec::new();
+        value.encode(&mut body);
+        self.send_index(i, Bytes::from(body))
+    }
+
+    /// Send an already-encoded body (of the output's declared type) on `port`, without copying.
+    pub fn send_encoded(&mut self, port: &str, body: Bytes) -> Result<(), SendError> {
+        let i = self.port(port)?;
+        self.send_index(i, body)
+    }
+
+    fn send_index(&mut self, i: usize, body: Bytes) -> Result<(), SendError> {
+        if self.stopping() {
+            return Err(SendError::Stopped);
+        }
+        let o = &self.outputs[i];
+        let msg = Message {
+            header: Header {
+                stream: o.stream.clone(),
+                seq: o.seq.fetch_add(1, Ordering::Relaxed),
+                timestamp_ns: now_ns(),
+                schema: o.schema.clone(),
+                encoding: o.encoding.clone(),
+            },
+            body,
+        };
+        o.bytes.fetch_add(msg.body.len() as u64, Ordering::Relaxed);
+        self.sent += 1;
+        let t = std::time::Instant::now();
+        let r = o.publisher.publish(&msg, &self.stop);
+        self.blocked_ns += t.elapsed().as_nanos() as u64;
+        r
+    }
+}

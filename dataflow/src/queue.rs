@@ -1,0 +1,184 @@
+//! Bounded input queues with the two overflow policies a graph can ask for.
+//!
+//! Each input of a node has one queue; every upstream edge feeding it holds a [`QueueSender`].
+//! The input has ended when every sender has been dropped (the channel disconnects), which is
+//! also how the instances of a work pool all learn it: each drains the shared queue, then sees
+//! the disconnect.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use crate::message::Message;
+use crate::operator::SendError;
+
+/// What a full queue does with a new message.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Overflow {
+    /// The producer waits: nothing is ever lost, and a slow consumer slows its producer.
+    #[default]
+    Block,
+    /// The oldest queued message is dropped and counted: for live sensors, where fresh beats
+    /// complete.
+    DropOldest,
+}
+
+impl std::fmt::Display for Overflow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Overflow::Block => "block",
+            Overflow::DropOldest => "drop-oldest",
+        })
+    }
+}
+
+/// How long a blocked producer waits between looks at the stop flag.
+const STOP_POLL: Duration = Duration::from_millis(20);
+
+/// One upstream edge's handle on an input queue.
+#[derive(Clone)]
+pub struct QueueSender {
+    tx: flume::Sender<Message>,
+    /// Kept for drop-oldest, to take the oldest message out of a full queue.
+    rx: Option<flume::Receiver<Message>>,
+    drops: Arc<AtomicU64>,
+}
+
+impl QueueSender {
+    /// Put `msg` in the queue, following the queue's overflow policy. Returns `Stopped` only if
+    /// a blocked send was interrupted by the stop flag. A consumer that is gone (it stopped) is
+    /// not an error of the producer: the message is discarded.
+    pub fn push(&self, msg: Message, stop: &AtomicBool) -> Result<(), SendError> {
+        match &self.rx {
+            None => {
+                let mut msg = msg;
+                loop {
+                    match self.tx.send_timeout(msg, STOP_POLL) {
+                        Ok(()) => return Ok(()),
+                        Err(flume::SendTimeoutError::Disconnected(_)) => return Ok(()),
+                        Err(flume::SendTimeoutError::Timeout(m)) => {
+                            if stop.load(Ordering::Relaxed) {
+                                return Err(SendError::Stopped);
+                            }
+                            msg = m;
+                        }
+                    }
+                }
+            }
+            Some(rx) => {
+                let mut msg = msg;
+                loop {
+                    match self.tx.try_send(msg) {
+                        Ok(()) => return Ok(()),
+                        Err(flume::TrySendError::Disconnected(_)) => return Ok(()),
+                        Err(flume::TrySendError::Full(m)) => {
+                            if rx.try_recv().is_ok() {
+                                self.drops.fetch_add(1, Ordering::Relaxed);
+                            }
+                            msg = m;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Messages this edge has dropped so far.
+    pub fn drops(&self) -> u64 {
+        self.drops.load(Ordering::Relaxed)
+    }
+}
+
+/// The queue of one input: make senders for its upstream edges, then hand the receiver to the
+/// node's instances.
+pub struct InputQueue {
+    tx: flume::Sender<Message>,
+    rx: flume::Receiver<Message>,
+    overflow: Overflow,
+}
+
+impl InputQueue {
+    pub fn new(capacity: usize, overflow: Overflow) -> InputQueue {
+        let (tx, rx) = flume::bounded(capacity.max(1));
+        InputQueue { tx, rx, overflow }
+    }
+
+    /// A sender for one upstream edge; `drops` counts what this edge loses to drop-oldest.
+    pub fn sender(&self, drops: Arc<AtomicU64>) -> QueueSender {
+        QueueSender {
+            tx: self.tx.clone(),
+            rx: (self.overflow == Overflow::DropOldest).then(|| self.rx.clone()),
+            drops,
+        }
+    }
+
+    /// The receiving end. The queue's own sender is dropped here, so the input ends exactly
+    /// when every edge's sender is gone.
+    pub fn into_receiver(self) -> flume::Receiver<Message> {
+        self.rx
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::message::{Bytes, Header};
+
+    fn msg(seq: u64) -> Message {
+        Message {
+            header: Header {
+                stream: "a/b".into(),
+                seq,
+                timestamp_ns: 0,
+                schema: "psi.RawBytes".into(),
+                encoding: "x-psi-raw".into(),
+            },
+            body: Bytes::new(),
+        }
+    }
+
+    #[test]
+    fn drop_oldest_keeps_the_newest_and_counts() {
+        let q = InputQueue::new(3, Overflow::DropOldest);
+        let drops = Arc::new(AtomicU64::new(0));
+        let s = q.sender(drops.clone());
+        let rx = q.into_receiver();
+        let stop = AtomicBool::new(false);
+        for i in 0..10 {
+            s.push(msg(i), &stop).unwrap();
+        }
+        drop(s);
+        let seqs: Vec<u64> = rx.iter().map(|m| m.header.seq).collect();
+        assert_eq!(seqs, vec![7, 8, 9]);
+        assert_eq!(drops.load(Ordering::Relaxed), 7);
+    }
+
+    #[test]
+    fn ends_when_every_sender_is_gone() {
+        let q = InputQueue::new(4, Overflow::Block);
+        let a = q.sender(Default::default());
+        let b = q.sender(Default::default());
+        let rx = q.into_receiver();
+        let stop = AtomicBool::new(false);
+        a.push(msg(0), &stop).unwrap();
+        drop(a);
+        assert!(rx.recv().is_ok());
+        assert!(rx.try_recv().is_err() && !rx.is_disconnected());
+        drop(b);
+        assert!(rx.is_disconnected());
+    }
+
+    #[test]
+    fn blocked_send_gives_up_on_stop() {
+        let q = InputQueue::new(1, Overflow::Block);
+        let s = q.sender(Default::default());
+        let _rx = q.into_receiver();
+        let stop = AtomicBool::new(false);
+        s.push(msg(0), &stop).unwrap();
+        stop.store(true, Ordering::Relaxed);
+        assert!(matches!(s.push(msg(1), &stop), Err(SendError::Stopped)));
+    }
+}

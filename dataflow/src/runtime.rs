@@ -1,0 +1,576 @@
+//! Running a graph: one thread per operator instance, streams over a [`Transport`].
+//!
+//! [`start`] builds every instance first (a bad config or a missing file fails before any
+//! thread runs), wires each local input to its upstreams, opens the local outputs, then starts
+//! the threads. The run ends when every node has finished — a source by returning, an operator
+//! after `on_finish` — or when one fails: then the stop flag is raised, blocked producers and
+//! waiting consumers notice it within milliseconds, every thread is joined, and
+//! [`Running::wait`] returns the error naming the node and the message it was handling, along
+//! with the statistics of everything that did happen.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crate::graph::Graph;
+use crate::message::Message;
+use crate::operator::{BoxError, BuildInfo, Context, Instance, Operator, OutputPort, Progress, SendError};
+use crate::queue::InputQueue;
+use crate::registry::Registry;
+use crate::report::{NodeReport, RunReport, StreamReport};
+use crate::transport::{Publisher, StreamKey, Transport, TransportError};
+
+/// How long an idle consumer waits between looks at the stop flag.
+const IDLE_POLL: Duration = Duration::from_millis(20);
+
+/// Options of one run.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Run only the nodes placed on this machine (`None`: every node).
+    pub machine: Option<String>,
+    /// How long an idle consumer spins before it sleeps on its queue. Spinning trades CPU for
+    /// wake-up latency (a sleeping thread takes tens of µs to wake on a VM).
+    pub spin: Duration,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions { machine: None, spin: Duration::from_micros(50) }
+    }
+}
+
+/// What stopped a node.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum During {
+    Build,
+    Source,
+    Message { input: String, stream: String, seq: u64 },
+    InputEnd { input: String },
+    Finish,
+}
+
+/// A node that failed or panicked.
+#[derive(Clone, Debug, thiserror::Error)]
+#[error("node `{node}`{worker} {verb} {during}: {cause}",
+    worker = if *workers > 1 { format!(" (worker {worker})") } else { String::new() },
+    verb = if *panicked { "panicked" } else { "failed" },
+    during = describe(during))]
+pub struct NodeError {
+    pub node: String,
+    pub operator: String,
+    pub worker: usize,
+    pub workers: usize,
+    pub during: During,
+    pub cause: String,
+    pub panicked: bool,
+}
+
+fn describe(d: &During) -> String {
+    match d {
+        During::Build => "while being built".into(),
+        During::Source => "while producing".into(),
+        During::Message { input, stream, seq } => format!("on message #{seq} of stream `{stream}` (input `{input}`)"),
+        During::InputEnd { input } => format!("at the end of input `{input}`"),
+        During::Finish => "while finishing".into(),
+    }
+}
+
+/// Why a run did not complete.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Node(#[from] NodeError),
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error("interrupted")]
+    Interrupted,
+    #[error("no node of graph `{graph}` is placed on machine `{machine}`")]
+    NothingToRun { graph: String, machine: String },
+}
+
+/// A failed run: the error, and the statistics of what ran until then.
+#[derive(Debug, thiserror::Error)]
+#[error("{error}")]
+pub struct RunFailure {
+    pub error: RunError,
+    pub report: RunReport,
+}
+
+struct Control {
+    stop: Arc<AtomicBool>,
+    interrupted: AtomicBool,
+    first_error: Mutex<Option<NodeError>>,
+}
+
+impl Control {
+    fn fail(&self, e: NodeError) {
+        let mut first = self.first_error.lock().unwrap_or_else(|p| p.into_inner());
+        if first.is_none() {
+            *first = Some(e);
+        }
+        self.stop.store(true, Ordering::SeqCst);
+    }
+}
+
+/// Stops a running graph from another thread (Ctrl-C).
+#[derive(Clone)]
+pub struct StopHandle(Arc<Control>);
+
+impl StopHandle {
+    pub fn stop(&self) {
+        self.0.interrupted.store(true, Ordering::SeqCst);
+        self.0.stop.store(true, Ordering::SeqCst);
+    }
+}
+
+/// A node's progress, as last reported.
+#[derive(Clone, Debug)]
+pub struct ProgressSnapshot {
+    pub node: String,
+    pub done: u64,
+    pub total: u64,
+    pub finished: bool,
+}
+
+struct NodeStats {
+    id: String,
+    operator: &'static str,
+    workers: usize,
+    progress: Arc<Progress>,
+    finished: Arc<AtomicBool>,
+    busy_ns: Arc<AtomicU64>,
+    received: Arc<Vec<AtomicU64>>,
+    sent: Arc<AtomicU64>,
+}
+
+struct StreamStats {
+    stream: String,
+    schema: &'static str,
+    seq: Arc<AtomicU64>,
+    bytes: Arc<AtomicU64>,
+    /// One counter per subscribing edge.
+    drops: Vec<Arc<AtomicU64>>,
+    subscribers: usize,
+}
+
+/// A graph being run.
+pub struct Running {
+    graph: String,
+    control: Arc<Control>,
+    threads: Vec<JoinHandle<()>>,
+    nodes: Vec<NodeStats>,
+    streams: Vec<StreamStats>,
+    started: Instant,
+}
+
+/// Build and start the nodes of `graph` (those on `options.machine`, or all).
+pub fn start(
+    graph: &Graph,
+    registry: &Registry,
+    transport: Arc<dyn Transport>,
+    options: &RunOptions,
+) -> Result<Running, RunError> {
+    let local: Vec<_> = graph
+        .nodes
+        .iter()
+        .filter(|n| options.machine.is_none() || n.machine.as_deref() == options.machine.as_deref())
+        .collect();
+    if local.is_empty() {
+        return Err(RunError::NothingToRun {
+            graph: graph.name.clone(),
+            machine: options.machine.clone().unwrap_or_default(),
+        });
+    }
+    let key = |node: &str, output: &str| StreamKey { graph: graph.name.clone(), node: node.into(), output: output.into() };
+
+    // Build every instance before anything runs.
+    let mut instances: Vec<Vec<Instance>> = Vec::new();
+    for n in &local {
+        let info = registry.get(n.operator).expect("validated graphs name registered operators");
+        let mut pool = Vec::new();
+        for w in 0..n.workers {
+            let built = catch_unwind(AssertUnwindSafe(|| {
+                info.build(&n.config, &BuildInfo { node: n.id.clone(), worker: w, workers: n.workers })
+            }));
+            let err = |cause: String, panicked: bool| NodeError {
+                node: n.id.clone(),
+                operator: n.operator.into(),
+                worker: w,
+                workers: n.workers,
+                during: During::Build,
+                cause,
+                panicked,
+            };
+            match built {
+                Ok(Ok(i)) => pool.push(i),
+                Ok(Err(e)) => return Err(err(e.to_string(), false).into()),
+                Err(p) => return Err(err(panic_text(&p), true).into()),
+            }
+        }
+        instances.push(pool);
+    }
+
+    // Inputs first (so transports can wire publishers to them), then outputs.
+    let mut streams: Vec<StreamStats> = Vec::new();
+    let mut receivers: Vec<Vec<(String, flume::Receiver<Message>)>> = Vec::new();
+    for n in &local {
+        let mut rx = Vec::new();
+        for input in &n.inputs {
+            let q = InputQueue::new(input.queue, input.overflow);
+            for r in &input.from {
+                let drops = Arc::new(AtomicU64::new(0));
+                transport.subscribe(&key(&r.node, &r.output), q.sender(drops.clone()))?;
+                stream_entry(&mut streams, graph, &r.node, &r.output).drops.push(drops);
+            }
+            rx.push((input.name.clone(), q.into_receiver()));
+        }
+        receivers.push(rx);
+    }
+    let mut outputs: Vec<Vec<OutputPort>> = Vec::new();
+    for n in &local {
+        let mut outs = Vec::new();
+        for o in &n.outputs {
+            let publisher = transport.publish(&key(&n.id, o.name))?;
+            let st = stream_entry(&mut streams, graph, &n.id, o.name);
+            st.subscribers = graph.consumers(&n.id, o.name).count();
+            st.schema = o.schema;
+            outs.push(OutputPort {
+                name: o.name,
+                schema: o.schema.into(),
+                encoding: o.encoding.into(),
+                stream: format!("{}/{}", n.id, o.name).into(),
+                publisher,
+                seq: st.seq.clone(),
+                bytes: st.bytes.clone(),
+            });
+        }
+        outputs.push(outs);
+    }
+
+    let control = Arc::new(Control {
+        stop: Arc::new(AtomicBool::new(false)),
+        interrupted: AtomicBool::new(false),
+        first_error: Mutex::new(None),
+    });
+    let mut threads = Vec::new();
+    let mut nodes = Vec::new();
+    for (((n, pool), rx), outs) in local.iter().zip(instances).zip(receivers).zip(outputs) {
+        let stats = NodeStats {
+            id: n.id.clone(),
+            operator: n.operator,
+            workers: n.workers,
+            progress: Arc::new(Progress::default()),
+            finished: Arc::new(AtomicBool::new(false)),
+            busy_ns: Arc::new(AtomicU64::new(0)),
+            received: Arc::new((0..n.workers).map(|_| AtomicU64::new(0)).collect()),
+            sent: Arc::new(AtomicU64::new(0)),
+        };
+        let remaining = Arc::new(AtomicUsize::new(n.workers));
+        let publishers: Arc<Vec<Arc<dyn Publisher>>> = Arc::new(outs.iter().map(|o| o.publisher.clone()).collect());
+        for (w, instance) in pool.into_iter().enumerate() {
+            let ctx = Context {
+                node: n.id.as_str().into(),
+                worker: w,
+                outputs: outs.iter().map(OutputPort::share).collect(),
+                stop: control.stop.clone(),
+                progress: stats.progress.clone(),
+                sent: 0,
+                blocked_ns: 0,
+            };
+            let worker = Worker {
+                operator: n.operator,
+                workers: n.workers,
+                inputs: rx.clone(),
+                control: control.clone(),
+                busy_ns: stats.busy_ns.clone(),
+                received: stats.received.clone(),
+                sent: stats.sent.clone(),
+                spin: options.spin,
+                end: EndGuard { remaining: remaining.clone(), publishers: publishers.clone(), finished: stats.finished.clone() },
+            };
+            let name = if n.workers > 1 { format!("{}#{w}", n.id) } else { n.id.clone() };
+            let handle = std::thread::Builder::new()
+                .name(name)
+                .spawn(move || worker.run(instance, ctx))
+                .map_err(|e| TransportError { transport: "runtime".into(), reason: format!("cannot start a thread: {e}") })?;
+            threads.push(handle);
+        }
+        nodes.push(stats);
+    }
+    Ok(Running { graph: graph.name.clone(), control, threads, nodes, streams, started: Instant::now() })
+}
+
+fn stream_entry<'a>(streams: &'a mut Vec<StreamStats>, _graph: &Graph, node: &str, output: &str) -> &'a mut StreamStats {
+    let name = format!("{node}/{output}");
+    if let Some(i) = streams.iter().position(|s| s.stream == name) {
+        return &mut streams[i];
+    }
+    streams.push(StreamStats {
+        stream: name,
+        schema: "",
+        seq: Arc::new(AtomicU64::new(0)),
+        bytes: Arc::new(AtomicU64::new(0)),
+        drops: Vec::new(),
+        subscribers: 0,
+    });
+    streams.last_mut().expect("just pushed")
+}
+
+impl OutputPort {
+    fn share(&self) -> OutputPort {
+        OutputPort {
+            name: self.name,
+            schema: self.schema.clone(),
+            encoding: self.encoding.clone(),
+            stream: self.stream.clone(),
+            publisher: self.publisher.clone(),
+            seq: self.seq.clone(),
+            bytes: self.bytes.clone(),
+        }
+    }
+}
+
+/// Ends a node's outputs when its last instance exits, however it exits.
+struct EndGuard {
+    remaining: Arc<AtomicUsize>,
+    publishers: Arc<Vec<Arc<dyn Publisher>>>,
+    finished: Arc<AtomicBool>,
+}
+
+impl Drop for EndGuard {
+    fn drop(&mut self) {
+        if self.remaining.fetch_sub(1, Ordering::AcqRel) == 1 {
+            for p in self.publishers.iter() {
+                p.finish();
+            }
+            self.finished.store(true, Ordering::Release);
+        }
+    }
+}
+
+struct Worker {
+    operator: &'static str,
+    workers: usize,
+    inputs: Vec<(String, flume::Receiver<Message>)>,
+    control: Arc<Control>,
+    busy_ns: Arc<AtomicU64>,
+    received: Arc<Vec<AtomicU64>>,
+    sent: Arc<AtomicU64>,
+    spin: Duration,
+    end: EndGuard,
+}
+
+enum Event {
+    Message(usize, Message),
+    Ended(usize),
+    Idle,
+}
+
+impl Worker {
+    fn run(self, instance: Instance, mut ctx: Context) {
+        let result = match instance {
+            Instance::Source(mut s) => self.timed(&mut ctx, During::Source, |ctx| s.run(ctx)),
+            Instance::Operator(op) => self.run_operator(op, &mut ctx),
+        };
+        self.sent.fetch_add(ctx.sent, Ordering::Relaxed);
+        if let Err(e) = result {
+            self.control.fail(e);
+        }
+        drop(self.end);
+    }
+
+    fn timed(
+        &self,
+        ctx: &mut Context,
+        during: During,
+        f: impl FnOnce(&mut Context) -> Result<(), BoxError>,
+    ) -> Result<(), NodeError> {
+        let t = Instant::now();
+        let blocked0 = ctx.blocked_ns;
+        let r = catch_unwind(AssertUnwindSafe(|| f(ctx)));
+        let busy = (t.elapsed().as_nanos() as u64).saturating_sub(ctx.blocked_ns - blocked0);
+        self.busy_ns.fetch_add(busy, Ordering::Relaxed);
+        let (cause, panicked) = match r {
+            Ok(Ok(())) => return Ok(()),
+            Ok(Err(e)) => {
+                // A send refused because the run is stopping is a consequence, not a cause.
+                if matches!(e.downcast_ref::<SendError>(), Some(SendError::Stopped)) {
+                    return Ok(());
+                }
+                (e.to_string(), false)
+            }
+            Err(p) => (panic_text(&p), true),
+        };
+        Err(NodeError {
+            node: ctx.node.to_string(),
+            operator: self.operator.into(),
+            worker: ctx.worker,
+            workers: self.workers,
+            during,
+            cause,
+            panicked,
+        })
+    }
+
+    fn run_operator(&self, mut op: Box<dyn Operator>, ctx: &mut Context) -> Result<(), NodeError> {
+        let mut open: Vec<usize> = (0..self.inputs.len()).collect();
+        let mut next = 0usize;
+        loop {
+            if self.control.stop.load(Ordering::Relaxed) {
+                return Ok(());
+            }
+            if open.is_empty() {
+                return self.timed(ctx, During::Finish, |ctx| op.on_finish(ctx));
+            }
+            match self.poll(&open, &mut next) {
+                Event::Message(i, msg) => {
+                    self.received[ctx.worker].fetch_add(1, Ordering::Relaxed);
+                    let (input, _) = &self.inputs[i];
+                    let during =
+                        || During::Message { input: input.clone(), stream: msg.header.stream.to_string(), seq: msg.header.seq };
+                    let r = self.timed(ctx, During::Source, |ctx| op.on_message(input, &msg, ctx));
+                    r.map_err(|mut e| {
+                        e.during = during();
+                        e
+                    })?;
+                }
+                Event::Ended(i) => {
+                    open.retain(|&j| j != i);
+                    let input = self.inputs[i].0.clone();
+                    self.timed(ctx, During::InputEnd { input: input.clone() }, |ctx| op.on_input_end(&input, ctx))?;
+                }
+                Event::Idle => {}
+            }
+        }
+    }
+
+    /// The next event on the open inputs: try each (round robin), spin briefly, then sleep on
+    /// them until something arrives or it is time to look at the stop flag.
+    fn poll(&self, open: &[usize], next: &mut usize) -> Event {
+        let spin_until = Instant::now() + self.spin;
+        let mut spins = 0u32;
+        loop {
+            for k in 0..open.len() {
+                let j = (*next + k) % open.len();
+                let i = open[j];
+                match self.inputs[i].1.try_recv() {
+                    Ok(m) => {
+                        *next = j + 1;
+                        return Event::Message(i, m);
+                    }
+                    Err(flume::TryRecvError::Disconnected) => return Event::Ended(i),
+                    Err(flume::TryRecvError::Empty) => {}
+                }
+            }
+            spins += 1;
+            if spins % 64 != 0 || Instant::now() < spin_until {
+                std::hint::spin_loop();
+                continue;
+            }
+            break;
+        }
+        if open.len() == 1 {
+            let i = open[0];
+            return match self.inputs[i].1.recv_timeout(IDLE_POLL) {
+                Ok(m) => Event::Message(i, m),
+                Err(flume::RecvTimeoutError::Disconnected) => Event::Ended(i),
+                Err(flume::RecvTimeoutError::Timeout) => Event::Idle,
+            };
+        }
+        let mut sel = flume::Selector::new();
+        for &i in open {
+            sel = sel.recv(&self.inputs[i].1, move |r| match r {
+                Ok(m) => Event::Message(i, m),
+                Err(_) => Event::Ended(i),
+            });
+        }
+        sel.wait_timeout(IDLE_POLL).unwrap_or(Event::Idle)
+    }
+}
+
+fn panic_text(p: &Box<dyn std::any::Any + Send>) -> String {
+    if let Some(s) = p.downcast_ref::<&str>() {
+        (*s).to_string()
+    } else if let Some(s) = p.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "panic with a non-text payload".into()
+    }
+}
+
+impl Running {
+    pub fn stop_handle(&self) -> StopHandle {
+        StopHandle(self.control.clone())
+    }
+
+    /// Progress of every local node.
+    pub fn progress(&self) -> Vec<ProgressSnapshot> {
+        self.nodes
+            .iter()
+            .map(|n| ProgressSnapshot {
+                node: n.id.clone(),
+                done: n.progress.done.load(Ordering::Relaxed),
+                total: n.progress.total.load(Ordering::Relaxed),
+                finished: n.finished.load(Ordering::Acquire),
+            })
+            .collect()
+    }
+
+    /// True once every local node has finished.
+    pub fn is_finished(&self) -> bool {
+        self.threads.iter().all(|t| t.is_finished())
+    }
+
+    /// Wait for the end of the run.
+    pub fn wait(self) -> Result<RunReport, RunFailure> {
+        for t in self.threads {
+            // Workers catch their operators' panics; a panic here is the runtime's own bug.
+            let _ = t.join();
+        }
+        let report = RunReport {
+            graph: self.graph,
+            elapsed: self.started.elapsed(),
+            streams: self
+                .streams
+                .iter()
+                .map(|s| StreamReport {
+                    stream: s.stream.clone(),
+                    schema: s.schema.to_string(),
+                    messages: s.seq.load(Ordering::Relaxed),
+                    bytes: s.bytes.load(Ordering::Relaxed),
+                    drops: s.drops.iter().map(|d| d.load(Ordering::Relaxed)).sum(),
+                    subscribers: s.subscribers,
+                })
+                .collect(),
+            nodes: self
+                .nodes
+                .iter()
+                .map(|n| NodeReport {
+                    node: n.id.clone(),
+                    operator: n.operator.to_string(),
+                    workers: n.workers,
+                    busy: Duration::from_nanos(n.busy_ns.load(Ordering::Relaxed)),
+                    received: n.received.iter().map(|r| r.load(Ordering::Relaxed)).sum(),
+                    received_per_worker: n.received.iter().map(|r| r.load(Ordering::Relaxed)).collect(),
+                    sent: n.sent.load(Ordering::Relaxed),
+                })
+                .collect(),
+        };
+        let first = self.control.first_error.lock().unwrap_or_else(|p| p.into_inner()).take();
+        match first {
+            Some(e) => Err(RunFailure { error: e.into(), report }),
+            None if self.control.interrupted.load(Ordering::SeqCst) => Err(RunFailure { error: RunError::Interrupted, report }),
+            None => Ok(report),
+        }
+    }
+}
+
+/// Start `graph` and wait for it: the simple way to run a graph in one process.
+pub fn run(graph: &Graph, registry: &Registry, transport: Arc<dyn Transport>) -> Result<RunReport, RunFailure> {
+    match start(graph, registry, transport, &RunOptions::default()) {
+        Ok(r) => r.wait(),
+        Err(error) => Err(RunFailure { error, report: RunReport::empty(&graph.name) }),
+    }
+}

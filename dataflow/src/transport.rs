@@ -1,0 +1,113 @@
+//! The transport interface, and the in-process transport.
+//!
+//! The runtime asks a transport for two things: deliver a stream into a local input queue
+//! ([`Transport::subscribe`], once per upstream edge), and carry a local output
+//! ([`Transport::publish`]). Operators never see the transport, so a graph runs unchanged over
+//! [`InProc`] (channels inside one process) or over a network transport: those encode each
+//! message with [`Message::to_wire`](crate::Message::to_wire) and push what they receive into
+//! the same [`QueueSender`]s, which apply the input's overflow policy.
+//!
+//! Order of calls: every local `subscribe` happens before any `publish`, so a transport can
+//! wire publishers to their subscribers when they are opened.
+
+use std::collections::HashMap;
+use std::fmt;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex, RwLock};
+
+use crate::message::Message;
+use crate::operator::SendError;
+use crate::queue::QueueSender;
+
+/// Names one output stream of a graph.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct StreamKey {
+    pub graph: String,
+    pub node: String,
+    pub output: String,
+}
+
+impl StreamKey {
+    /// The zenoh key expression of this stream: `<namespace>/<graph>/<node>/<output>`.
+    pub fn key_expr(&self, namespace: &str) -> String {
+        format!("{namespace}/{}/{}/{}", self.graph, self.node, self.output)
+    }
+}
+
+impl fmt::Display for StreamKey {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}/{}", self.node, self.output)
+    }
+}
+
+/// A transport failure while setting up.
+#[derive(Debug, thiserror::Error)]
+#[error("transport `{transport}`: {reason}")]
+pub struct TransportError {
+    pub transport: String,
+    pub reason: String,
+}
+
+/// Carries streams between nodes. See the module docs for the calling order.
+pub trait Transport: Send + Sync {
+    fn name(&self) -> &str;
+    /// Deliver every message of `stream` into `sink`; drop `sink` when the stream ends.
+    fn subscribe(&self, stream: &StreamKey, sink: QueueSender) -> Result<(), TransportError>;
+    /// Carry the local output `stream`.
+    fn publish(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError>;
+}
+
+/// The sending end of one stream, shared by the instances of a work pool.
+pub trait Publisher: Send + Sync {
+    /// Send `msg` to every subscriber. Blocks while a `block` subscriber's queue is full,
+    /// giving up with [`SendError::Stopped`] once `stop` is set.
+    fn publish(&self, msg: &Message, stop: &AtomicBool) -> Result<(), SendError>;
+    /// The stream has ended: subscribers see end-of-stream once they have drained it.
+    fn finish(&self);
+}
+
+/// Channels inside one process. A message's body is shared by all subscribers, never copied.
+#[derive(Default)]
+pub struct InProc {
+    subscriptions: Mutex<HashMap<StreamKey, Vec<QueueSender>>>,
+}
+
+impl InProc {
+    pub fn new() -> InProc {
+        InProc::default()
+    }
+}
+
+impl Transport for InProc {
+    fn name(&self) -> &str {
+        "inproc"
+    }
+
+    fn subscribe(&self, stream: &StreamKey, sink: QueueSender) -> Result<(), TransportError> {
+        self.subscriptions.lock().unwrap_or_else(|e| e.into_inner()).entry(stream.clone()).or_default().push(sink);
+        Ok(())
+    }
+
+    fn publish(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError> {
+        let sinks = self.subscriptions.lock().unwrap_or_else(|e| e.into_inner()).remove(stream).unwrap_or_default();
+        Ok(Arc::new(InProcPublisher { sinks: RwLock::new(sinks) }))
+    }
+}
+
+struct InProcPublisher {
+    sinks: RwLock<Vec<QueueSender>>,
+}
+
+impl Publisher for InProcPublisher {
+    fn publish(&self, msg: &Message, stop: &AtomicBool) -> Result<(), SendError> {
+        let sinks = self.sinks.read().unwrap_or_else(|e| e.into_inner());
+        for sink in sinks.iter() {
+            sink.push(msg.clone(), stop)?;
+        }
+        Ok(())
+    }
+
+    fn finish(&self) {
+        self.sinks.write().unwrap_or_else(|e| e.into_inner()).clear();
+    }
+}
