@@ -34,6 +34,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::fmt::Write as _;
 use std::path::Path;
+use std::sync::Arc;
 
 use serde::de::IgnoredAny;
 use serde::{Deserialize, Serialize};
@@ -232,7 +233,7 @@ impl Graph {
 
     /// Validate graph text; `file` names it in diagnostics.
     pub fn parse(source: &str, file: &str, registry: &Registry) -> Result<Graph, GraphErrors> {
-        let mut v = Validator { problems: Vec::new() };
+        let mut v = Validator { problems: Vec::new(), broken: Vec::new() };
         let graph = v.graph(source, registry);
         match graph {
             Some(g) if v.problems.is_empty() => Ok(g.with_file(file)),
@@ -366,6 +367,8 @@ fn valid_name(s: &str) -> bool {
 
 struct Validator {
     problems: Vec<Problem>,
+    /// Ids of nodes too broken to resolve.
+    broken: Vec<String>,
 }
 
 impl Validator {
@@ -374,24 +377,40 @@ impl Validator {
     }
 
     fn de_problem(&mut self, e: crate::yaml::DeError, fallback: Loc, label: &str) {
-        self.push(Problem::at(e.loc.unwrap_or(fallback), e.message, label));
+        let help = unknown_field_hint(&e.message);
+        let mut p = Problem::at(e.loc.unwrap_or(fallback), e.message, label);
+        if let Some(h) = help {
+            p = p.help(h);
+        }
+        self.push(p);
     }
 
     fn graph(&mut self, source: &str, registry: &Registry) -> Option<Graph> {
         let root = match Value::parse(source) {
             Ok(v) => v,
             Err(e) => {
-                let loc = e.location().map(|l| Loc {
-                    line: l.line() as u32,
-                    column: l.column() as u32,
-                    offset: l.span().byte_offset().unwrap_or(0) as usize,
-                });
                 let text = e.to_string();
-                let first = text.lines().next().unwrap_or("invalid YAML");
-                let message = match first.split_once(": ") {
-                    Some((pre, rest)) if pre.starts_with("line ") => rest.to_string(),
-                    _ => first.to_string(),
+                let first = text.lines().next().unwrap_or("invalid YAML").trim_start_matches("error: ");
+                // "line 7 column 7: while parsing …"
+                let (pos, message) = match first.split_once(": ") {
+                    Some((pre, rest)) if pre.starts_with("line ") => (Some(pre), rest.to_string()),
+                    _ => (None, first.to_string()),
                 };
+                let from_text = pos.and_then(|p| {
+                    let mut it = p.split_whitespace();
+                    let line: u32 = it.nth(1)?.parse().ok()?;
+                    let column: u32 = it.nth(1)?.parse().ok()?;
+                    Some(Loc { line, column, offset: offset_of(source, line, column) })
+                });
+                // The position in the message is the parser's; prefer it to `location()`,
+                // which for some syntax errors points at the start of the document.
+                let loc = from_text.or_else(|| {
+                    e.location().filter(|l| l.line() > 0).map(|l| Loc {
+                        line: l.line() as u32,
+                        column: l.column() as u32,
+                        offset: l.span().byte_offset().unwrap_or(0) as usize,
+                    })
+                });
                 self.push(Problem {
                     loc,
                     message: format!("YAML syntax error: {message}"),
@@ -486,14 +505,36 @@ impl Validator {
         let mut seen: HashMap<String, Loc> = HashMap::new();
         let mut out = Vec::new();
         for item in items {
-            if let Some(node) = self.node(item, registry, &mut seen) {
-                out.push(node);
+            // Ids are checked on the raw tree, so a node with other problems still counts for
+            // duplicates and as a wiring target (no spurious "unknown node" for it).
+            if let Some(id_value) = item.get("id") {
+                if let Some(id) = id_value.as_str() {
+                    if let Some(first) = seen.get(id) {
+                        self.push(
+                            Problem::at(id_value.loc, format!("duplicate node id `{id}`"), "defined again here")
+                                .help(format!("first defined at line {}, column {}; ids must be unique", first.line, first.column)),
+                        );
+                    } else {
+                        seen.insert(id.to_string(), id_value.loc);
+                    }
+                }
+            }
+            match self.node(item, registry) {
+                Some(node) => out.push(node),
+                None => {
+                    if let Some(id) = item.get("id").and_then(Value::as_str) {
+                        self.broken.push(id.to_string());
+                    }
+                }
             }
         }
         out
     }
 
-    fn node(&mut self, item: &Value, registry: &Registry, seen: &mut HashMap<String, Loc>) -> Option<NodeDef> {
+    /// The node as far as it can be resolved: `None` only when it cannot take part in the
+    /// wiring checks (unreadable fields, unknown operator). A node returned here may still
+    /// have problems; they are recorded, and the graph as a whole is then refused.
+    fn node(&mut self, item: &Value, registry: &Registry) -> Option<NodeDef> {
         let raw = match item.deserialize::<RawNode>() {
             Ok(r) => r,
             Err(e) => {
@@ -502,22 +543,11 @@ impl Validator {
             }
         };
         let id_loc = item.get("id").map(|v| v.loc).unwrap_or(item.loc);
-        let mut ok = true;
         if !valid_name(&raw.id) {
             self.push(
                 Problem::at(id_loc, format!("node id `{}` is not a valid name", raw.id), "invalid id")
                     .help("use letters, digits, `-` and `_`: ids become zenoh key segments and MCAP topics"),
             );
-            ok = false;
-        }
-        if let Some(first) = seen.get(&raw.id) {
-            self.push(
-                Problem::at(id_loc, format!("duplicate node id `{}`", raw.id), "defined again here")
-                    .help(format!("first defined at line {}, column {}; ids must be unique", first.line, first.column)),
-            );
-            ok = false;
-        } else {
-            seen.insert(raw.id.clone(), id_loc);
         }
         let op_loc = item.get("operator").map(|v| v.loc).unwrap_or(item.loc);
         let Some(info) = registry.get(&raw.operator) else {
@@ -539,13 +569,11 @@ impl Validator {
                         Problem::at(workers_loc, format!("`{}` is a source; a source cannot be a work pool", info.name), "workers on a source")
                             .help("work pools share their inputs' messages; a source has no inputs to share"),
                     );
-                    ok = false;
                 }
                 w as usize
             }
             Some(w) => {
                 self.push(Problem::at(workers_loc, format!("`workers: {w}` is out of range"), "expected 1 to 1024"));
-                ok = false;
                 1
             }
         };
@@ -555,19 +583,19 @@ impl Validator {
             Some(v) => v.clone(),
             None => Value::empty_map(id_loc),
         };
-        let config = match info.parse_config(&config_value) {
-            Ok(c) => Some(c),
+        let config: ParsedConfig = match info.parse_config(&config_value) {
+            Ok(c) => c,
             Err(ConfigError::Shape(e)) => {
                 let loc = e.loc.unwrap_or(config_value.loc);
                 self.push(
                     Problem::at(loc, format!("invalid config for `{}`: {}", info.name, e.message), "in this config")
                         .help(format!("`psi operators {}` shows its config", info.name)),
                 );
-                None
+                Arc::new(())
             }
             Err(ConfigError::Check(why)) => {
                 self.push(Problem::at(config_value.loc, format!("invalid config for `{}`: {why}", info.name), "in this config"));
-                None
+                Arc::new(())
             }
         };
 
@@ -585,7 +613,6 @@ impl Validator {
                                 Problem::at(loc, format!("`{}` has no output `{name}`", info.name), "no such output")
                                     .help(if names.is_empty() { "it has no outputs".to_string() } else { format!("its outputs: {}", names.join(", ")) }),
                             );
-                            ok = false;
                         }
                     }
                 }
@@ -594,39 +621,35 @@ impl Validator {
         };
 
         let inputs = self.inputs(item, info.name, &info.inputs, info.shape);
-        if let (true, Some(config), Some(inputs)) = (ok, config, inputs) {
-            Some(NodeDef {
-                id: raw.id,
-                operator: info.name,
-                shape: info.shape,
-                machine: raw.machine,
-                workers,
-                inputs,
-                outputs,
-                config_value,
-                config,
-                loc: id_loc,
-            })
-        } else {
-            None
-        }
+        Some(NodeDef {
+            id: raw.id,
+            operator: info.name,
+            shape: info.shape,
+            machine: raw.machine,
+            workers,
+            inputs,
+            outputs,
+            config_value,
+            config,
+            loc: id_loc,
+        })
     }
 
-    fn inputs(&mut self, item: &Value, operator: &str, declared: &[PortSpec], shape: Shape) -> Option<Vec<InputDef>> {
+    /// The node's inputs that could be read (problems with the others are recorded).
+    fn inputs(&mut self, item: &Value, operator: &str, declared: &[PortSpec], shape: Shape) -> Vec<InputDef> {
         let mut out = Vec::new();
-        let mut ok = true;
         let entries: &[(crate::yaml::Key, Value)] = match item.get("inputs") {
             None => &[],
             Some(Value { kind: Kind::Map(e), .. }) => e,
             Some(Value { kind: Kind::Null, .. }) => &[],
             Some(v) => {
                 self.push(Problem::at(v.loc, "`inputs` must map input names to streams", "expected a mapping"));
-                return None;
+                return out;
             }
         };
         if shape == Shape::Source && !entries.is_empty() {
             self.push(Problem::at(entries[0].0.loc, format!("`{operator}` is a source and takes no inputs"), "unexpected input"));
-            return None;
+            return out;
         }
         for (key, v) in entries {
             let Some(port) = declared.iter().find(|p| p.name == key.name) else {
@@ -637,7 +660,6 @@ impl Validator {
                     None => p.help(format!("its inputs: {}", names.join(", "))),
                 };
                 self.push(p);
-                ok = false;
                 continue;
             };
             let (from_value, queue, overflow) = match &v.kind {
@@ -649,7 +671,6 @@ impl Validator {
                             Some(q) => {
                                 let loc = v.get("queue").map(|x| x.loc).unwrap_or(v.loc);
                                 self.push(Problem::at(loc, format!("`queue: {q}` must be at least 1"), "queue too small"));
-                                ok = false;
                                 1
                             }
                         };
@@ -657,7 +678,6 @@ impl Validator {
                     }
                     Err(e) => {
                         self.de_problem(e, v.loc, "in this input");
-                        ok = false;
                         continue;
                     }
                 },
@@ -672,7 +692,6 @@ impl Validator {
                         Problem::at(loc, format!("input `{}` must name its upstream as `<node>/<output>`", key.name), "expected a stream")
                             .help("a string `node/output`, a list of them, or `{from: node/output, queue: N, overflow: block|drop-oldest}`"),
                     );
-                    ok = false;
                     continue;
                 }
             };
@@ -685,7 +704,6 @@ impl Validator {
                             Problem::at(r.loc, format!("`{}` is not a stream reference", display_scalar(r)), "expected `<node>/<output>`")
                                 .help("name the upstream node and its output, e.g. `demos/frames`"),
                         );
-                        ok = false;
                     }
                 }
             }
@@ -698,10 +716,9 @@ impl Validator {
                     Problem::at(loc, format!("input `{}` of `{operator}` is not wired", p.name), "missing input")
                         .help(format!("add `{}: <node>/<output>` under `inputs` ({})", p.name, p.doc)),
                 );
-                ok = false;
             }
         }
-        ok.then_some(out)
+        out
     }
 
     fn wiring(&mut self, nodes: &[NodeDef]) {
@@ -709,6 +726,9 @@ impl Validator {
         for n in nodes {
             for input in &n.inputs {
                 for r in &input.from {
+                    if self.broken.iter().any(|b| *b == r.node) {
+                        continue; // its own problems are reported already
+                    }
                     let Some(up) = by_id.get(r.node.as_str()) else {
                         let mut p = Problem::at(r.loc, format!("input `{}` of `{}` reads from unknown node `{}`", input.name, n.id, r.node), "no such node");
                         if let Some(c) = closest(&r.node, by_id.keys().copied()) {
@@ -782,6 +802,14 @@ impl Validator {
     }
 }
 
+/// "did you mean" for serde's "unknown field `x`, expected one of `a`, `b`" messages.
+fn unknown_field_hint(message: &str) -> Option<String> {
+    let rest = message.strip_prefix("unknown field `")?;
+    let (field, expected) = rest.split_once('`')?;
+    let names: Vec<&str> = expected.split('`').skip(1).step_by(2).collect();
+    closest(field, names.iter().copied()).map(|c| format!("did you mean `{c}`?"))
+}
+
 fn display_scalar(v: &Value) -> String {
     match &v.kind {
         Kind::Str(s) => s.clone(),
@@ -793,6 +821,18 @@ fn display_scalar(v: &Value) -> String {
         Kind::Seq(_) => "a list".into(),
         Kind::Map(_) => "a mapping".into(),
     }
+}
+
+/// Byte offset of a 1-based line and (character) column.
+fn offset_of(source: &str, line: u32, column: u32) -> usize {
+    let mut offset = 0;
+    for (i, l) in source.split_inclusive('\n').enumerate() {
+        if i + 1 == line as usize {
+            return offset + l.char_indices().nth(column.saturating_sub(1) as usize).map(|(b, _)| b).unwrap_or(0);
+        }
+        offset += l.len();
+    }
+    source.len()
 }
 
 /// Check a zenoh endpoint `<protocol>/<address>`; multicast addresses are refused.

@@ -44,7 +44,7 @@ pub mod yaml;
 pub use diag::{GraphErrors, Problem};
 pub use graph::{Graph, LoadError, NodeDef, TransportKind};
 pub use message::{now_ns, Bytes, DecodeError, Header, Message, Payload, RawBytes, SchemaDef};
-pub use operator::{BoxError, BuildInfo, Context, Instance, Operator, OperatorDef, PortSpec, SendError, Shape, Source};
+pub use operator::{BoxError, BuildInfo, Context, Instance, NoConfig, Operator, OperatorDef, PortSpec, SendError, Shape, Source};
 pub use queue::Overflow;
 pub use registry::Registry;
 pub use report::RunReport;

@@ -45,6 +45,11 @@ impl PortSpec {
     }
 }
 
+/// The config of an operator that takes none: only an empty (or absent) `config` is accepted.
+#[derive(Clone, Copy, Debug, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoConfig {}
+
 /// Which of the two shapes the operator has.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Shape {
@@ -133,6 +138,8 @@ pub struct Context {
     pub(crate) worker: usize,
     pub(crate) outputs: Vec<OutputPort>,
     pub(crate) stop: Arc<AtomicBool>,
+    /// Sources stop producing when the run stops; operators drain what was already produced.
+    pub(crate) is_source: bool,
     pub(crate) progress: Arc<Progress>,
     pub(crate) sent: u64,
     /// Time spent blocked in `send` (a full downstream queue), not counted as busy.
@@ -162,7 +169,10 @@ impl Context {
         self.worker
     }
 
-    /// True once the run is being stopped (an error elsewhere, Ctrl-C): sources should return.
+    /// True once the run is being stopped (an error elsewhere, Ctrl-C). Sources should return
+    /// (their sends fail from now on); operators keep receiving what was already produced
+    /// until their inputs end, so nothing produced is lost — a long computation may check
+    /// this to bail out early.
     pub fn stopping(&self) -> bool {
         self.stop.load(Ordering::Relaxed)
     }
@@ -212,7 +222,7 @@ impl Context {
     }
 
     fn send_index(&mut self, i: usize, body: Bytes) -> Result<(), SendError> {
-        if self.stopping() {
+        if self.is_source && self.stopping() {
             return Err(SendError::Stopped);
         }
         let o = &self.outputs[i];
@@ -229,7 +239,11 @@ impl Context {
         o.bytes.fetch_add(msg.body.len() as u64, Ordering::Relaxed);
         self.sent += 1;
         let t = std::time::Instant::now();
-        let r = o.publisher.publish(&msg, &self.stop);
+        // A blocked source gives up when the run stops; a blocked operator waits for its
+        // consumer to drain (it will, or its input ends when the consumer exits).
+        static NEVER: AtomicBool = AtomicBool::new(false);
+        let give_up = if self.is_source { &*self.stop } else { &NEVER };
+        let r = o.publisher.publish(&msg, give_up);
         self.blocked_ns += t.elapsed().as_nanos() as u64;
         r
     }

@@ -49,9 +49,9 @@ pub struct QueueSender {
 
 impl QueueSender {
     /// Put `msg` in the queue, following the queue's overflow policy. Returns `Stopped` only if
-    /// a blocked send was interrupted by the stop flag. A consumer that is gone (it stopped) is
+    /// a blocked send was interrupted by `give_up`. A consumer that is gone (it stopped) is
     /// not an error of the producer: the message is discarded.
-    pub fn push(&self, msg: Message, stop: &AtomicBool) -> Result<(), SendError> {
+    pub fn push(&self, msg: Message, give_up: &AtomicBool) -> Result<(), SendError> {
         match &self.rx {
             None => {
                 let mut msg = msg;
@@ -60,7 +60,7 @@ impl QueueSender {
                         Ok(()) => return Ok(()),
                         Err(flume::SendTimeoutError::Disconnected(_)) => return Ok(()),
                         Err(flume::SendTimeoutError::Timeout(m)) => {
-                            if stop.load(Ordering::Relaxed) {
+                            if give_up.load(Ordering::Relaxed) {
                                 return Err(SendError::Stopped);
                             }
                             msg = m;

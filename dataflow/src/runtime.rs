@@ -3,10 +3,11 @@
 //! [`start`] builds every instance first (a bad config or a missing file fails before any
 //! thread runs), wires each local input to its upstreams, opens the local outputs, then starts
 //! the threads. The run ends when every node has finished — a source by returning, an operator
-//! after `on_finish` — or when one fails: then the stop flag is raised, blocked producers and
-//! waiting consumers notice it within milliseconds, every thread is joined, and
-//! [`Running::wait`] returns the error naming the node and the message it was handling, along
-//! with the statistics of everything that did happen.
+//! after `on_finish`. When a node fails (or on Ctrl-C) the stop flag is raised: sources stop
+//! producing, the failed node's outputs end, and every other operator drains what was already
+//! produced and finishes normally, so nothing produced is lost (a sink still writes what it
+//! got). [`Running::wait`] then returns the error naming the node and the message it was
+//! handling, with the statistics of everything that did happen.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -275,6 +276,7 @@ pub fn start(
                 worker: w,
                 outputs: outs.iter().map(OutputPort::share).collect(),
                 stop: control.stop.clone(),
+                is_source: n.shape == crate::operator::Shape::Source,
                 progress: stats.progress.clone(),
                 sent: 0,
                 blocked_ns: 0,
@@ -418,9 +420,6 @@ impl Worker {
         let mut open: Vec<usize> = (0..self.inputs.len()).collect();
         let mut next = 0usize;
         loop {
-            if self.control.stop.load(Ordering::Relaxed) {
-                return Ok(());
-            }
             if open.is_empty() {
                 return self.timed(ctx, During::Finish, |ctx| op.on_finish(ctx));
             }

@@ -62,8 +62,12 @@ pub struct Key {
 
 impl Value {
     /// Parse a YAML document. Only syntax errors (and serde-saphyr's safety limits) fail here.
+    ///
+    /// Booleans follow YAML 1.2 (`true`/`false` only), so a node called `y` or `on` stays a
+    /// string instead of turning into `true` as YAML 1.1 would have it.
     pub fn parse(source: &str) -> Result<Value, serde_saphyr::Error> {
-        let spanned: serde_saphyr::Spanned<Kind> = serde_saphyr::from_str(source)?;
+        let spanned: serde_saphyr::Spanned<Kind> =
+            serde_saphyr::from_str_with_options(source, serde_saphyr::options! { strict_booleans: true })?;
         Ok(Value { loc: Loc::from_saphyr(&spanned.referenced), kind: spanned.value })
     }
 
@@ -507,6 +511,14 @@ mod tests {
         let e = v.get("x").unwrap().deserialize::<Cfg>().unwrap_err();
         assert!(e.message.contains("missing field `task`"));
         assert_eq!(e.loc.map(|l| l.line), Some(2));
+    }
+
+    #[test]
+    fn yaml_1_1_booleans_stay_strings() {
+        let v = Value::parse("a: y\nb: on\nc: true\n").unwrap();
+        assert_eq!(v.get("a").unwrap().kind, Kind::Str("y".into()));
+        assert_eq!(v.get("b").unwrap().kind, Kind::Str("on".into()));
+        assert_eq!(v.get("c").unwrap().kind, Kind::Bool(true));
     }
 
     #[test]

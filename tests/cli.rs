@@ -1,0 +1,183 @@
+//! End-to-end tests: the `psi` binary, driven as a user would.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn psi(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("NO_COLOR", "1")
+        .output()
+        .expect("psi runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// miette wraps long messages and draws boxes; compare on words only.
+fn flatten(s: &str) -> String {
+    s.replace(['│', '·'], " ").split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn check_reports_every_problem_of_every_bad_graph_with_its_location() {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(root().join("configs/bad"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "yaml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 9, "the bad-graph collection is there");
+    for file in files {
+        let rel = file.strip_prefix(root()).unwrap().display().to_string();
+        let source = std::fs::read_to_string(&file).unwrap();
+        let expected: Vec<(&str, &str)> = source
+            .lines()
+            .filter_map(|l| l.strip_prefix("# expect: "))
+            .map(|l| l.split_once(' ').unwrap())
+            .collect();
+        assert!(!expected.is_empty(), "{rel} declares what it expects");
+        let out = psi(&["check", &rel]);
+        assert_eq!(out.status.code(), Some(2), "{rel} is refused");
+        let stderr = text(&out.stderr);
+        let flat = flatten(&stderr);
+        for (loc, what) in &expected {
+            assert!(stderr.contains(&format!("{rel}:{loc}]")), "{rel}: no problem reported at {loc}\n{stderr}");
+            assert!(flat.contains(what), "{rel}: `{what}` not reported\n{stderr}");
+        }
+        let n = expected.len();
+        let summary = format!("{rel}: {n} problem{} found", if n == 1 { "" } else { "s" });
+        assert!(stderr.contains(&summary), "{rel}: expected exactly {n} problems\n{stderr}");
+    }
+}
+
+#[test]
+fn check_accepts_the_shipped_graphs() {
+    for entry in std::fs::read_dir(root().join("configs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "yaml") {
+            let rel = path.strip_prefix(root()).unwrap().display().to_string();
+            let out = psi(&["check", &rel]);
+            assert!(out.status.success(), "{rel}: {}", text(&out.stderr));
+            assert!(text(&out.stdout).contains("is valid"));
+        }
+    }
+    let out = psi(&["check", "configs/laptop.yaml", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["nodes"][1]["workers"], 2);
+    assert_eq!(v["nodes"][2]["inputs"][1]["queue"], 8);
+}
+
+#[test]
+fn check_names_a_missing_file() {
+    let out = psi(&["check", "configs/no-such-graph.yaml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("configs/no-such-graph.yaml"));
+}
+
+/// The laptop graph with its report written to `out` and the given seed.
+fn laptop_graph(dir: &Path, seed: u64, out: &str) -> PathBuf {
+    let g = std::fs::read_to_string(root().join("configs/laptop.yaml"))
+        .unwrap()
+        .replace("seed: 7", &format!("seed: {seed}"))
+        .replace("out/laptop-report.json", out);
+    let path = dir.join(format!("laptop-{seed}-{}.yaml", out.len()));
+    std::fs::write(&path, g).unwrap();
+    path
+}
+
+#[test]
+fn run_does_real_work_and_is_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = |seed: u64, name: &str| {
+        let out = dir.path().join(name);
+        let graph = laptop_graph(dir.path(), seed, out.to_str().unwrap());
+        let run = psi(&["run", graph.to_str().unwrap(), "--quiet"]);
+        assert!(run.status.success(), "{}", text(&run.stderr));
+        let stderr = text(&run.stderr);
+        assert!(stderr.contains("demos/tracks") && stderr.contains("smooth/tracks"), "stream table\n{stderr}");
+        std::fs::read_to_string(out).unwrap()
+    };
+    let a = report(7, "a.json");
+    let b = report(7, "b.json");
+    let c = report(8, "c.json");
+    assert_eq!(a, b, "same graph and seed, same result (the smoother is a pool of two)");
+    assert_ne!(a, c, "another seed, other demonstrations");
+    let v: serde_json::Value = serde_json::from_str(&a).unwrap();
+    assert_eq!(v["episodes"].as_array().unwrap().len(), 16);
+    assert_eq!(v["incomplete"], 0);
+    let (raw, smoothed) = (v["mean_observed_rmse_mm"].as_f64().unwrap(), v["mean_smoothed_rmse_mm"].as_f64().unwrap());
+    assert!(smoothed < raw / 2.0, "smoothing removes most of the error: {raw} → {smoothed}");
+}
+
+#[test]
+fn run_json_reports_streams_and_nodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r.json");
+    let graph = laptop_graph(dir.path(), 7, out.to_str().unwrap());
+    let run = psi(&["run", graph.to_str().unwrap(), "--json", "--quiet"]);
+    assert!(run.status.success());
+    let stdout = text(&run.stdout);
+    let json_start = stdout.find("{\n").unwrap();
+    let v: serde_json::Value = serde_json::from_str(&stdout[json_start..]).unwrap();
+    let streams = v["streams"].as_array().unwrap();
+    let tracks = streams.iter().find(|s| s["stream"] == "demos/tracks").unwrap();
+    assert_eq!(tracks["messages"], 16);
+    assert_eq!(tracks["drops"], 0);
+    let smooth = v["nodes"].as_array().unwrap().iter().find(|n| n["node"] == "smooth").unwrap();
+    assert_eq!(smooth["received_per_worker"].as_array().unwrap().iter().map(|c| c.as_u64().unwrap()).sum::<u64>(), 16);
+}
+
+#[test]
+fn a_failing_node_fails_the_run_and_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    // The report cannot be written: its folder is a file.
+    let blocker = dir.path().join("not-a-dir");
+    std::fs::write(&blocker, "").unwrap();
+    let graph = laptop_graph(dir.path(), 7, blocker.join("r.json").to_str().unwrap());
+    let run = psi(&["run", graph.to_str().unwrap(), "--quiet"]);
+    assert_eq!(run.status.code(), Some(1));
+    let stderr = text(&run.stderr);
+    assert!(stderr.contains("node `report` failed while finishing"), "{stderr}");
+    assert!(stderr.contains("demos/tracks"), "the statistics of what ran are still printed\n{stderr}");
+}
+
+#[test]
+fn graph_prints_dot_and_mermaid() {
+    let dot = text(&psi(&["graph", "configs/laptop.yaml"]).stdout);
+    assert!(dot.starts_with("digraph \"psi-laptop\""));
+    assert!(dot.contains("\"demos\" -> \"smooth\"") && dot.contains("\"smooth\" -> \"report\""), "{dot}");
+    let mermaid = text(&psi(&["graph", "configs/laptop.yaml", "--format", "mermaid"]).stdout);
+    assert!(mermaid.starts_with("flowchart LR") && mermaid.contains("demos -->|tracks → tracks| smooth"), "{mermaid}");
+}
+
+#[test]
+fn operators_lists_and_describes() {
+    let list = text(&psi(&["operators"]).stdout);
+    for name in ["demo.tracks", "demo.smooth", "demo.report", "bench.source", "bench.sink"] {
+        assert!(list.contains(name), "{name} listed");
+    }
+    let one = text(&psi(&["operators", "demo.report"]).stdout);
+    assert!(one.contains("input  observed") && one.contains("psi.msgs.PositionTrack"));
+    let bad = psi(&["operators", "demo.smoth"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(text(&bad.stderr).contains("did you mean `demo.smooth`"));
+}
+
+#[test]
+fn bench_dataflow_prints_a_row_per_size() {
+    let out = psi(&["bench", "dataflow", "--count", "2000", "--latency-count", "500", "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.iter().map(|r| r["size"].as_u64().unwrap()).collect::<Vec<_>>(), vec![64, 65536, 1228800]);
+    for r in rows {
+        assert!(r["msgs_per_s"].as_f64().unwrap() > 0.0 && r["p99_us"].as_f64().unwrap() >= r["p50_us"].as_f64().unwrap());
+    }
+}
