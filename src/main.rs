@@ -215,7 +215,16 @@ fn run(path: &std::path::Path, machine: Option<String>, json: bool, quiet: bool)
         }
     };
     let stop = running.stop_handle();
-    if let Err(e) = ctrlc::set_handler(move || stop.stop()) {
+    let presses = std::sync::atomic::AtomicU32::new(0);
+    // First Ctrl-C: stop cleanly (sources stop, queued work drains). Second: leave now.
+    if let Err(e) = ctrlc::set_handler(move || {
+        if presses.fetch_add(1, std::sync::atomic::Ordering::SeqCst) == 0 {
+            eprintln!("\nstopping (Ctrl-C again to quit at once)…");
+            stop.stop();
+        } else {
+            std::process::exit(130);
+        }
+    }) {
         tracing::warn!("Ctrl-C will not stop the run cleanly: {e}");
     }
     if !quiet {
