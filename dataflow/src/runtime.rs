@@ -373,7 +373,7 @@ enum Event {
 impl Worker {
     fn run(self, instance: Instance, mut ctx: Context) {
         let result = match instance {
-            Instance::Source(mut s) => self.timed(&mut ctx, During::Source, |ctx| s.run(ctx)),
+            Instance::Source(mut s) => self.timed(&mut ctx, || During::Source, |ctx| s.run(ctx)),
             Instance::Operator(op) => self.run_operator(op, &mut ctx),
         };
         self.sent.fetch_add(ctx.sent, Ordering::Relaxed);
@@ -383,10 +383,12 @@ impl Worker {
         drop(self.end);
     }
 
+    /// Run one callback: time it, catch its panic, and name what it was doing if it failed
+    /// (`during` is only evaluated then, keeping the per-message path allocation-free).
     fn timed(
         &self,
         ctx: &mut Context,
-        during: During,
+        during: impl FnOnce() -> During,
         f: impl FnOnce(&mut Context) -> Result<(), BoxError>,
     ) -> Result<(), NodeError> {
         let t = Instant::now();
@@ -410,7 +412,7 @@ impl Worker {
             operator: self.operator.into(),
             worker: ctx.worker,
             workers: self.workers,
-            during,
+            during: during(),
             cause,
             panicked,
         })
@@ -421,7 +423,7 @@ impl Worker {
         let mut next = 0usize;
         loop {
             if open.is_empty() {
-                return self.timed(ctx, During::Finish, |ctx| op.on_finish(ctx));
+                return self.timed(ctx, || During::Finish, |ctx| op.on_finish(ctx));
             }
             match self.poll(&open, &mut next) {
                 Event::Message(i, msg) => {
@@ -429,16 +431,12 @@ impl Worker {
                     let (input, _) = &self.inputs[i];
                     let during =
                         || During::Message { input: input.clone(), stream: msg.header.stream.to_string(), seq: msg.header.seq };
-                    let r = self.timed(ctx, During::Source, |ctx| op.on_message(input, &msg, ctx));
-                    r.map_err(|mut e| {
-                        e.during = during();
-                        e
-                    })?;
+                    self.timed(ctx, during, |ctx| op.on_message(input, &msg, ctx))?;
                 }
                 Event::Ended(i) => {
                     open.retain(|&j| j != i);
                     let input = self.inputs[i].0.clone();
-                    self.timed(ctx, During::InputEnd { input: input.clone() }, |ctx| op.on_input_end(&input, ctx))?;
+                    self.timed(ctx, || During::InputEnd { input: input.clone() }, |ctx| op.on_input_end(&input, ctx))?;
                 }
                 Event::Idle => {}
             }
