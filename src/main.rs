@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use psi_dataflow::{bench, Graph, InProc, LoadError, Registry, RunOptions};
+use psi_dataflow::{bench, Graph, InProc, LoadError, Registry, RunOptions, Transport, TransportKind, ZenohOverrides, ZenohTransport};
 
 /// Teach robots manipulation from human RGB-D videos: Perceive, Simulate, Imitate — as a
 /// dataflow graph of operators, in one process or over many machines.
@@ -42,9 +42,19 @@ enum Command {
     /// Run a graph; prints per-stream and per-node statistics at the end.
     Run {
         graph: PathBuf,
-        /// Run only the nodes placed on this machine (`machine:` in the graph).
+        /// Run only the nodes placed on this machine (`machine:` in the graph; nodes without
+        /// one are on `default`). Without it, the whole graph runs in this process.
         #[arg(long)]
         machine: Option<String>,
+        /// zenoh endpoint to listen on (repeatable), replacing the graph's `zenoh.listen`.
+        #[arg(long, value_name = "ENDPOINT")]
+        listen: Vec<String>,
+        /// zenoh endpoint to connect to (repeatable), replacing the graph's `zenoh.connect`.
+        #[arg(long, value_name = "ENDPOINT")]
+        connect: Vec<String>,
+        /// Seconds to wait for the graph's other machines (default: the graph's `peer_timeout_s`).
+        #[arg(long, value_name = "SECONDS")]
+        peer_timeout: Option<f64>,
         /// Print the run's statistics as JSON on standard output.
         #[arg(long)]
         json: bool,
@@ -102,7 +112,7 @@ fn registry() -> Registry {
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("PSI_LOG").unwrap_or_else(|_| "info".into()),
+            tracing_subscriber::EnvFilter::try_from_env("PSI_LOG").unwrap_or_else(|_| "info,zenoh=error,zenoh_transport=error".into()),
         )
         .with_writer(std::io::stderr)
         .with_target(false)
@@ -120,7 +130,15 @@ fn main() -> ExitCode {
             }
             Err(code) => code,
         },
-        Command::Run { graph, machine, json, quiet } => run(&graph, machine, json, quiet),
+        Command::Run { graph, machine, listen, connect, peer_timeout, json, quiet } => {
+            let overrides = ZenohOverrides {
+                listen,
+                connect,
+                mode: None,
+                peer_timeout: peer_timeout.filter(|s| *s > 0.0).map(Duration::from_secs_f64),
+            };
+            run(&graph, machine, overrides, json, quiet)
+        }
         Command::Operators { name } => operators(name.as_deref()),
         Command::Bench(BenchCommand::Dataflow { sizes, count, latency_count, interval_us, spin_us, json }) => {
             let plan = bench::BenchPlan {
@@ -200,14 +218,27 @@ fn check(path: &std::path::Path, json: bool) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-fn run(path: &std::path::Path, machine: Option<String>, json: bool, quiet: bool) -> ExitCode {
+fn run(path: &std::path::Path, machine: Option<String>, overrides: ZenohOverrides, json: bool, quiet: bool) -> ExitCode {
     let graph = match load(path) {
         Ok(g) => g,
         Err(code) => return code,
     };
     let registry = registry();
+    let transport: Arc<dyn Transport> = match graph.transport {
+        TransportKind::Inproc => Arc::new(InProc::new()),
+        TransportKind::Zenoh => match ZenohTransport::open(&graph, machine.as_deref(), &overrides) {
+            Ok(t) => Arc::new(t),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        },
+    };
+    if !quiet && graph.transport == TransportKind::Zenoh {
+        tracing::info!(machine = machine.as_deref().unwrap_or("(all nodes)"), "waiting for the graph's other machines");
+    }
     let options = RunOptions { machine, ..RunOptions::default() };
-    let running = match psi_dataflow::start(&graph, &registry, Arc::new(InProc::new()), &options) {
+    let running = match psi_dataflow::start(&graph, &registry, transport, &options) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");

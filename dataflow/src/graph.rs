@@ -87,6 +87,9 @@ pub struct ZenohSettings {
     /// Seconds to wait for the other machines of the graph before giving up.
     #[serde(default = "default_peer_timeout")]
     pub peer_timeout_s: f64,
+    /// Let peers learn each other's endpoints over their existing links (never multicast).
+    #[serde(default)]
+    pub gossip: bool,
 }
 
 fn default_namespace() -> String {
@@ -106,6 +109,7 @@ impl Default for ZenohSettings {
             connect: Vec::new(),
             config: None,
             peer_timeout_s: default_peer_timeout(),
+            gossip: false,
         }
     }
 }

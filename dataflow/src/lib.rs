@@ -9,6 +9,7 @@
 //! * [`registry`] — built-in operators by name;
 //! * [`message`] — the header + encoded body every stream carries, and its wire format;
 //! * [`transport`] — the interface a transport implements ([`Transport`]), and [`InProc`];
+//! * [`zenoh`] — the zenoh transport: one graph over many processes and machines;
 //! * [`runtime`] — running a graph: bounded queues (`block` / `drop-oldest`), end-of-stream,
 //!   work pools, failure propagation, statistics ([`RunReport`]);
 //! * [`bench`] — the throughput/latency benchmark behind `psi bench dataflow`.
@@ -40,6 +41,7 @@ pub mod report;
 pub mod runtime;
 pub mod transport;
 pub mod yaml;
+pub mod zenoh;
 
 pub use diag::{GraphErrors, Problem};
 pub use graph::{Graph, LoadError, NodeDef, TransportKind};
@@ -50,3 +52,4 @@ pub use registry::Registry;
 pub use report::RunReport;
 pub use runtime::{run, start, NodeError, RunError, RunFailure, RunOptions, Running, StopHandle};
 pub use transport::{InProc, Publisher, StreamKey, Transport};
+pub use crate::zenoh::{ZenohOverrides, ZenohTransport};

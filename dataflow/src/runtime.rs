@@ -154,6 +154,8 @@ struct StreamStats {
     /// One counter per subscribing edge.
     drops: Vec<Arc<AtomicU64>>,
     subscribers: usize,
+    /// Produced by a node of this process (the others are only read here).
+    local: bool,
 }
 
 /// A graph being run.
@@ -163,6 +165,7 @@ pub struct Running {
     threads: Vec<JoinHandle<()>>,
     nodes: Vec<NodeStats>,
     streams: Vec<StreamStats>,
+    transport: Arc<dyn Transport>,
     started: Instant,
 }
 
@@ -173,11 +176,7 @@ pub fn start(
     transport: Arc<dyn Transport>,
     options: &RunOptions,
 ) -> Result<Running, RunError> {
-    let local: Vec<_> = graph
-        .nodes
-        .iter()
-        .filter(|n| options.machine.is_none() || n.machine.as_deref() == options.machine.as_deref())
-        .collect();
+    let local: Vec<_> = graph.nodes.iter().filter(|n| placed_on(n, options.machine.as_deref())).collect();
     if local.is_empty() {
         return Err(RunError::NothingToRun {
             graph: graph.name.clone(),
@@ -236,6 +235,7 @@ pub fn start(
             let publisher = transport.publish(&key(&n.id, o.name))?;
             let st = stream_entry(&mut streams, graph, &n.id, o.name);
             st.subscribers = graph.consumers(&n.id, o.name).count();
+            st.local = true;
             st.schema = o.schema;
             outs.push(OutputPort {
                 name: o.name,
@@ -249,6 +249,8 @@ pub fn start(
         }
         outputs.push(outs);
     }
+
+    transport.start()?;
 
     let control = Arc::new(Control {
         stop: Arc::new(AtomicBool::new(false)),
@@ -301,7 +303,16 @@ pub fn start(
         }
         nodes.push(stats);
     }
-    Ok(Running { graph: graph.name.clone(), control, threads, nodes, streams, started: Instant::now() })
+    Ok(Running { graph: graph.name.clone(), control, threads, nodes, streams, transport, started: Instant::now() })
+}
+
+/// Whether `node` runs in a process started for `machine` (`None`: the whole graph runs
+/// here). Nodes without `machine:` are placed on the machine called `default`.
+pub fn placed_on(node: &crate::graph::NodeDef, machine: Option<&str>) -> bool {
+    match machine {
+        None => true,
+        Some(m) => node.machine.as_deref().unwrap_or("default") == m,
+    }
 }
 
 fn stream_entry<'a>(streams: &'a mut Vec<StreamStats>, _graph: &Graph, node: &str, output: &str) -> &'a mut StreamStats {
@@ -316,6 +327,7 @@ fn stream_entry<'a>(streams: &'a mut Vec<StreamStats>, _graph: &Graph, node: &st
         bytes: Arc::new(AtomicU64::new(0)),
         drops: Vec::new(),
         subscribers: 0,
+        local: false,
     });
     streams.last_mut().expect("just pushed")
 }
@@ -529,9 +541,12 @@ impl Running {
         let report = RunReport {
             graph: self.graph,
             elapsed: self.started.elapsed(),
+            // Streams produced elsewhere are counted by their producer's process; here they
+            // appear only if this process's inputs dropped some of their messages.
             streams: self
                 .streams
                 .iter()
+                .filter(|s| s.local || s.drops.iter().any(|d| d.load(Ordering::Relaxed) > 0))
                 .map(|s| StreamReport {
                     stream: s.stream.clone(),
                     schema: s.schema.to_string(),
@@ -556,8 +571,12 @@ impl Running {
                 .collect(),
         };
         let first = self.control.first_error.lock().unwrap_or_else(|p| p.into_inner()).take();
+        let transport_error = self.transport.take_error();
         match first {
             Some(e) => Err(RunFailure { error: e.into(), report }),
+            None if transport_error.is_some() => {
+                Err(RunFailure { error: RunError::Transport(transport_error.expect("checked")), report })
+            }
             None if self.control.interrupted.load(Ordering::SeqCst) => Err(RunFailure { error: RunError::Interrupted, report }),
             None => Ok(report),
         }

@@ -55,6 +55,15 @@ pub trait Transport: Send + Sync {
     fn subscribe(&self, stream: &StreamKey, sink: QueueSender) -> Result<(), TransportError>;
     /// Carry the local output `stream`.
     fn publish(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError>;
+    /// Called after every `subscribe` and `publish`, before any node runs: a network
+    /// transport announces itself and waits for the other processes of the graph here.
+    fn start(&self) -> Result<(), TransportError> {
+        Ok(())
+    }
+    /// A failure noticed while running (a peer vanished, a corrupt sample); checked at the end.
+    fn take_error(&self) -> Option<TransportError> {
+        None
+    }
 }
 
 /// The sending end of one stream, shared by the instances of a work pool.

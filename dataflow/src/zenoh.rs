@@ -1,0 +1,368 @@
+//! The zenoh transport: the same graph split over processes and machines.
+//!
+//! # Keys (any zenoh client can read or feed a stream)
+//!
+//! * `<namespace>/<graph>/<node>/<output>` — the stream. Each sample's **payload is the
+//!   message body** as its producer encoded it (JSON for PSI's own types, protobuf for the
+//!   Foxglove ones), its **attachment is the psi header** in the wire format of
+//!   [`Message::to_wire`] with an empty body. A `delete` on the key is **end-of-stream**.
+//! * `<namespace>/<graph>/_psi/ready/<consumer>/<input>/<producer>/<output>` — liveliness
+//!   token: a consumer in some process has subscribed to that stream.
+//! * `<namespace>/<graph>/_psi/alive/<node>` — liveliness token: a node's process is up.
+//!
+//! # How a split run meets
+//!
+//! Every process runs `psi run GRAPH --machine NAME`. Streams between two local nodes stay in
+//! process (shared bytes, no copy); every local output is also published on zenoh. After
+//! declaring its subscribers, readiness tokens and alive tokens, a process waits (up to the
+//! graph's `peer_timeout_s`) until every remote consumer of its outputs is subscribed and
+//! every remote producer of its inputs is alive, so nothing is lost to a late starter and the
+//! processes may start in any order; a machine that never appears is an error naming its
+//! missing nodes. A producer that vanishes (its alive token goes) before ending its stream
+//! fails the run on the consumer's side.
+//!
+//! # Network hygiene
+//!
+//! Multicast scouting is forced off whatever a config file says, and a process listens only on
+//! the endpoints it is given (zenoh's default peer listener would bind every interface).
+//! Peers meet through explicit `listen`/`connect` endpoints. Without gossip, zenoh peers only
+//! talk to peers they have a direct link to: either connect every pair, set `gossip: true`
+//! (gossip travels over the existing unicast links, never multicast), or run the other
+//! processes as `mode: client` of one peer or router.
+//!
+//! Delivery into `block` inputs uses zenoh's blocking congestion control: a full input queue
+//! holds zenoh's receive thread, which holds the link, which holds the producer.
+
+use std::collections::{BTreeSet, HashMap};
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use zenoh::qos::CongestionControl;
+use zenoh::sample::SampleKind;
+use zenoh::Wait;
+
+use crate::graph::{Graph, ZenohMode, ZenohSettings};
+use crate::message::{Bytes, Message};
+use crate::operator::SendError;
+use crate::queue::QueueSender;
+use crate::transport::{InProc, Publisher, StreamKey, Transport, TransportError};
+
+/// Endpoints and options that override the graph's `zenoh:` section (from the command line).
+/// When either endpoint list is non-empty, both replace the graph's lists.
+#[derive(Clone, Debug, Default)]
+pub struct ZenohOverrides {
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+    pub mode: Option<ZenohMode>,
+    pub peer_timeout: Option<Duration>,
+}
+
+/// The zenoh transport for the nodes of one machine of a graph.
+pub struct ZenohTransport {
+    session: zenoh::Session,
+    graph: Graph,
+    namespace: String,
+    local: BTreeSet<String>,
+    inproc: InProc,
+    peer_timeout: Duration,
+    tokens: Mutex<Vec<zenoh::liveliness::LivelinessToken>>,
+    subscribers: Mutex<Vec<zenoh::pubsub::Subscriber<()>>>,
+    /// Remote producers this process reads from: (node, output) → still open.
+    remote_inputs: Arc<Mutex<HashMap<String, usize>>>,
+    failure: Arc<Mutex<Option<TransportError>>>,
+    watchers: Mutex<Vec<zenoh::pubsub::Subscriber<()>>>,
+}
+
+fn err(reason: impl std::fmt::Display) -> TransportError {
+    TransportError { transport: "zenoh".into(), reason: reason.to_string() }
+}
+
+/// The zenoh config for a graph: the graph's `zenoh.config` file (TLS, authentication…) if
+/// any, then the graph's settings and the overrides, then the rules that always hold.
+pub fn session_config(settings: &ZenohSettings, overrides: &ZenohOverrides) -> Result<zenoh::Config, TransportError> {
+    let mut config = match &settings.config {
+        Some(path) => zenoh::Config::from_file(path).map_err(|e| err(format!("cannot load zenoh config `{path}`: {e}")))?,
+        None => zenoh::Config::default(),
+    };
+    let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+    let mode = overrides.mode.unwrap_or(settings.mode);
+    // Endpoints given on the command line replace the graph's, both lists at once (a process
+    // told only where to connect must not also try to listen where the graph's first machine
+    // listens).
+    let cli = !overrides.listen.is_empty() || !overrides.connect.is_empty();
+    let listen = if cli { &overrides.listen } else { &settings.listen };
+    let connect = if cli { &overrides.connect } else { &settings.connect };
+    for ep in listen.iter().chain(connect) {
+        crate::graph::check_endpoint(ep).map_err(|why| err(format!("endpoint `{ep}`: {why}")))?;
+    }
+    let mut set = |key: &str, value: String| {
+        config.insert_json5(key, &value).map_err(|e| err(format!("zenoh config `{key}` = {value}: {e}")))
+    };
+    set("mode", format!("\"{}\"", if mode == ZenohMode::Client { "client" } else { "peer" }))?;
+    // Listen only where told (never zenoh's default of every interface).
+    if settings.config.is_none() || !listen.is_empty() {
+        set("listen/endpoints", json(listen))?;
+    }
+    if settings.config.is_none() || !connect.is_empty() {
+        set("connect/endpoints", json(connect))?;
+    }
+    // Always: no multicast, whatever the file says.
+    set("scouting/multicast/enabled", "false".into())?;
+    set("scouting/gossip/enabled", settings.gossip.to_string())?;
+    // Do not wait at open for scouted peers; the transport waits for the graph's own nodes.
+    set("open/return_conditions/connect_scouted", "false".into())?;
+    Ok(config)
+}
+
+impl ZenohTransport {
+    /// Open a session for the nodes of `graph` placed on `machine` (`None`: every node).
+    pub fn open(graph: &Graph, machine: Option<&str>, overrides: &ZenohOverrides) -> Result<ZenohTransport, TransportError> {
+        let config = session_config(&graph.zenoh, overrides)?;
+        let session = zenoh::open(config).wait().map_err(|e| err(format!("cannot open a zenoh session: {e}")))?;
+        let local = graph.nodes.iter().filter(|n| crate::runtime::placed_on(n, machine)).map(|n| n.id.clone()).collect();
+        Ok(ZenohTransport {
+            session,
+            graph: graph.clone(),
+            namespace: graph.zenoh.namespace.clone(),
+            local,
+            inproc: InProc::new(),
+            peer_timeout: overrides.peer_timeout.unwrap_or(Duration::from_secs_f64(graph.zenoh.peer_timeout_s)),
+            tokens: Mutex::new(Vec::new()),
+            subscribers: Mutex::new(Vec::new()),
+            remote_inputs: Arc::new(Mutex::new(HashMap::new())),
+            failure: Arc::new(Mutex::new(None)),
+            watchers: Mutex::new(Vec::new()),
+        })
+    }
+
+    fn base(&self) -> String {
+        format!("{}/{}", self.namespace, self.graph.name)
+    }
+
+    fn token(&self, key: String) -> Result<(), TransportError> {
+        let t = self.session.liveliness().declare_token(key.clone()).wait().map_err(|e| err(format!("liveliness `{key}`: {e}")))?;
+        self.tokens.lock().unwrap_or_else(|p| p.into_inner()).push(t);
+        Ok(())
+    }
+
+    /// Keys of live liveliness tokens under `prefix/**`.
+    fn live(&self, prefix: &str) -> BTreeSet<String> {
+        let mut out = BTreeSet::new();
+        if let Ok(replies) = self.session.liveliness().get(format!("{prefix}/**")).timeout(Duration::from_millis(500)).wait() {
+            while let Ok(r) = replies.recv() {
+                if let Ok(s) = r.result() {
+                    out.insert(s.key_expr().as_str().to_string());
+                }
+            }
+        }
+        out
+    }
+
+    fn machine_of(&self, node: &str) -> String {
+        self.graph.node(node).and_then(|n| n.machine.clone()).unwrap_or_else(|| "default".into())
+    }
+
+    /// Watch the alive token of a remote producer: if it goes before its streams ended, the
+    /// run fails instead of waiting forever.
+    fn watch(&self, node: &str) -> Result<(), TransportError> {
+        let key = format!("{}/_psi/alive/{node}", self.base());
+        let open = self.remote_inputs.clone();
+        let failure = self.failure.clone();
+        let node = node.to_string();
+        let machine = self.machine_of(&node);
+        let sub = self
+            .session
+            .liveliness()
+            .declare_subscriber(key.clone())
+            .callback(move |s| {
+                if s.kind() == SampleKind::Delete {
+                    let still_open = open.lock().unwrap_or_else(|p| p.into_inner()).iter().any(|(k, n)| *n > 0 && k.starts_with(&format!("{node}/")));
+                    if still_open {
+                        let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
+                        f.get_or_insert_with(|| err(format!("node `{node}` on machine `{machine}` went away before ending its streams")));
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| err(format!("liveliness subscriber `{key}`: {e}")))?;
+        self.watchers.lock().unwrap_or_else(|p| p.into_inner()).push(sub);
+        Ok(())
+    }
+}
+
+impl Transport for ZenohTransport {
+    fn name(&self) -> &str {
+        "zenoh"
+    }
+
+    fn subscribe(&self, stream: &StreamKey, sink: QueueSender) -> Result<(), TransportError> {
+        if self.local.contains(&stream.node) {
+            return self.inproc.subscribe(stream, sink);
+        }
+        let key = stream.key_expr(&self.namespace);
+        let stream_name = stream.to_string();
+        *self.remote_inputs.lock().unwrap_or_else(|p| p.into_inner()).entry(stream_name.clone()).or_default() += 1;
+        let open = self.remote_inputs.clone();
+        let failure = self.failure.clone();
+        let mut sink = Some(sink);
+        let never = AtomicBool::new(false);
+        let sub = self
+            .session
+            .declare_subscriber(key.clone())
+            .callback_mut(move |sample| {
+                let Some(s) = sink.as_ref() else { return };
+                match sample.kind() {
+                    SampleKind::Delete => {
+                        // End of stream: dropping the sender ends the input once drained.
+                        sink = None;
+                        if let Some(n) = open.lock().unwrap_or_else(|p| p.into_inner()).get_mut(&stream_name) {
+                            *n = n.saturating_sub(1);
+                        }
+                    }
+                    SampleKind::Put => {
+                        let header = sample.attachment().map(|a| a.to_bytes().into_owned());
+                        let decoded = header
+                            .ok_or_else(|| "sample without a psi header attachment".to_string())
+                            .and_then(|h| Message::from_wire(Bytes::from(h)).map_err(|e| e.to_string()));
+                        match decoded {
+                            Ok(mut msg) => {
+                                msg.body = Bytes::from(sample.payload().to_bytes().into_owned());
+                                let _ = s.push(msg, &never);
+                            }
+                            Err(why) => {
+                                let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
+                                f.get_or_insert_with(|| err(format!("bad sample on `{}`: {why}", sample.key_expr())));
+                            }
+                        }
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| err(format!("cannot subscribe to `{key}`: {e}")))?;
+        self.subscribers.lock().unwrap_or_else(|p| p.into_inner()).push(sub);
+        Ok(())
+    }
+
+    fn publish(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError> {
+        let local = self.inproc.publish(stream)?;
+        let key = stream.key_expr(&self.namespace);
+        let publisher = self
+            .session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(|e| err(format!("cannot publish `{key}`: {e}")))?;
+        Ok(Arc::new(ZenohPublisher { local, remote: Mutex::new(Some(publisher)), key }))
+    }
+
+    fn start(&self) -> Result<(), TransportError> {
+        let base = self.base();
+        // Announce: subscriptions (for remote producers) and liveness of every local node.
+        for n in self.graph.nodes.iter().filter(|n| self.local.contains(&n.id)) {
+            for input in &n.inputs {
+                for r in input.from.iter().filter(|r| !self.local.contains(&r.node)) {
+                    self.token(format!("{base}/_psi/ready/{}/{}/{}/{}", n.id, input.name, r.node, r.output))?;
+                }
+            }
+            self.token(format!("{base}/_psi/alive/{}", n.id))?;
+        }
+        // What this process needs from the others.
+        let mut need_ready = BTreeSet::new();
+        let mut need_alive = BTreeSet::new();
+        for n in &self.graph.nodes {
+            for input in &n.inputs {
+                for r in &input.from {
+                    match (self.local.contains(&r.node), self.local.contains(&n.id)) {
+                        (true, false) => {
+                            need_ready.insert(format!("{base}/_psi/ready/{}/{}/{}/{}", n.id, input.name, r.node, r.output));
+                        }
+                        (false, true) => {
+                            need_alive.insert(format!("{base}/_psi/alive/{}", r.node));
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        for node in need_alive.iter().filter_map(|k| k.rsplit('/').next()) {
+            self.watch(node)?;
+        }
+        let deadline = Instant::now() + self.peer_timeout;
+        loop {
+            let ready = if need_ready.is_empty() { BTreeSet::new() } else { self.live(&format!("{base}/_psi/ready")) };
+            let alive = if need_alive.is_empty() { BTreeSet::new() } else { self.live(&format!("{base}/_psi/alive")) };
+            let missing_ready: Vec<&String> = need_ready.iter().filter(|k| !ready.contains(*k)).collect();
+            let missing_alive: Vec<&String> = need_alive.iter().filter(|k| !alive.contains(*k)).collect();
+            if missing_ready.is_empty() && missing_alive.is_empty() {
+                return Ok(());
+            }
+            if Instant::now() >= deadline {
+                let mut nodes: BTreeSet<String> = BTreeSet::new();
+                for k in missing_ready {
+                    let parts: Vec<&str> = k.rsplit('/').collect(); // output, producer, input, consumer, …
+                    if let Some(consumer) = parts.get(3) {
+                        nodes.insert(format!("`{consumer}` (machine `{}`)", self.machine_of(consumer)));
+                    }
+                }
+                for k in missing_alive {
+                    if let Some(node) = k.rsplit('/').next() {
+                        nodes.insert(format!("`{node}` (machine `{}`)", self.machine_of(node)));
+                    }
+                }
+                return Err(err(format!(
+                    "after {:.0} s, these nodes of graph `{}` have not appeared: {}; start `psi run … --machine NAME` for their machines, and check the zenoh endpoints",
+                    self.peer_timeout.as_secs_f64(),
+                    self.graph.name,
+                    nodes.into_iter().collect::<Vec<_>>().join(", ")
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    fn take_error(&self) -> Option<TransportError> {
+        self.failure.lock().unwrap_or_else(|p| p.into_inner()).take()
+    }
+}
+
+struct ZenohPublisher {
+    local: Arc<dyn Publisher>,
+    remote: Mutex<Option<zenoh::pubsub::Publisher<'static>>>,
+    key: String,
+}
+
+impl Publisher for ZenohPublisher {
+    fn publish(&self, msg: &Message, give_up: &AtomicBool) -> Result<(), SendError> {
+        self.local.publish(msg, give_up)?;
+        let header = Message { header: msg.header.clone(), body: Bytes::new() }.to_wire();
+        let remote = self.remote.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(p) = remote.as_ref() {
+            // The body goes as it is (zenoh takes `Bytes` without copying).
+            p.put(msg.body.clone())
+                .attachment(header)
+                .wait()
+                .map_err(|e| SendError::Transport { stream: self.key.clone(), reason: e.to_string() })?;
+        }
+        Ok(())
+    }
+
+    fn finish(&self) {
+        self.local.finish();
+        if let Some(p) = self.remote.lock().unwrap_or_else(|p| p.into_inner()).take() {
+            if let Err(e) = p.delete().wait() {
+                tracing::warn!("could not send end-of-stream on `{}`: {e}", self.key);
+            }
+        }
+    }
+}
+
+impl Drop for ZenohTransport {
+    fn drop(&mut self) {
+        // Let the last samples and end-of-stream markers leave before the session closes.
+        self.subscribers.lock().unwrap_or_else(|p| p.into_inner()).clear();
+        self.watchers.lock().unwrap_or_else(|p| p.into_inner()).clear();
+        self.tokens.lock().unwrap_or_else(|p| p.into_inner()).clear();
+        let _ = self.session.close().wait();
+    }
+}
