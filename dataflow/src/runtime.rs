@@ -21,7 +21,7 @@ use crate::operator::{BoxError, BuildInfo, Context, Instance, Operator, OutputPo
 use crate::queue::InputQueue;
 use crate::registry::Registry;
 use crate::report::{NodeReport, RunReport, StreamReport};
-use crate::transport::{Publisher, StreamKey, Transport, TransportError};
+use crate::transport::{InputKey, Publisher, StreamKey, Transport, TransportError};
 
 /// How long an idle consumer waits between looks at the stop flag.
 const IDLE_POLL: Duration = Duration::from_millis(20);
@@ -221,7 +221,8 @@ pub fn start(
             let q = InputQueue::new(input.queue, input.overflow);
             for r in &input.from {
                 let drops = Arc::new(AtomicU64::new(0));
-                transport.subscribe(&key(&r.node, &r.output), q.sender(drops.clone()))?;
+                let consumer = InputKey { node: n.id.clone(), input: input.name.clone() };
+                transport.subscribe(&key(&r.node, &r.output), &consumer, q.sender(drops.clone()))?;
                 stream_entry(&mut streams, graph, &r.node, &r.output).drops.push(drops);
             }
             rx.push((input.name.clone(), q.into_receiver()));
@@ -538,6 +539,7 @@ impl Running {
             // Workers catch their operators' panics; a panic here is the runtime's own bug.
             let _ = t.join();
         }
+        self.transport.finish();
         let report = RunReport {
             graph: self.graph,
             elapsed: self.started.elapsed(),

@@ -51,8 +51,9 @@ pub struct TransportError {
 /// Carries streams between nodes. See the module docs for the calling order.
 pub trait Transport: Send + Sync {
     fn name(&self) -> &str;
-    /// Deliver every message of `stream` into `sink`; drop `sink` when the stream ends.
-    fn subscribe(&self, stream: &StreamKey, sink: QueueSender) -> Result<(), TransportError>;
+    /// Deliver every message of `stream` into `sink` (the queue of input `consumer`); drop
+    /// `sink` when the stream ends.
+    fn subscribe(&self, stream: &StreamKey, consumer: &InputKey, sink: QueueSender) -> Result<(), TransportError>;
     /// Carry the local output `stream`.
     fn publish(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError>;
     /// Called after every `subscribe` and `publish`, before any node runs: a network
@@ -64,6 +65,16 @@ pub trait Transport: Send + Sync {
     fn take_error(&self) -> Option<TransportError> {
         None
     }
+    /// Called once every local node has finished: a network transport makes sure what it
+    /// sent has reached the other processes before this one exits.
+    fn finish(&self) {}
+}
+
+/// Names one input of a node: the consumer end of an edge.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct InputKey {
+    pub node: String,
+    pub input: String,
 }
 
 /// The sending end of one stream, shared by the instances of a work pool.
@@ -92,7 +103,7 @@ impl Transport for InProc {
         "inproc"
     }
 
-    fn subscribe(&self, stream: &StreamKey, sink: QueueSender) -> Result<(), TransportError> {
+    fn subscribe(&self, stream: &StreamKey, _consumer: &InputKey, sink: QueueSender) -> Result<(), TransportError> {
         self.subscriptions.lock().unwrap_or_else(|e| e.into_inner()).entry(stream.clone()).or_default().push(sink);
         Ok(())
     }

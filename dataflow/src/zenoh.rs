@@ -7,7 +7,8 @@
 //!   Foxglove ones), its **attachment is the psi header** in the wire format of
 //!   [`Message::to_wire`] with an empty body. A `delete` on the key is **end-of-stream**.
 //! * `<namespace>/<graph>/_psi/ready/<consumer>/<input>/<producer>/<output>` — liveliness
-//!   token: a consumer in some process has subscribed to that stream.
+//!   token: a consumer in some process has subscribed to that stream; withdrawn once it has
+//!   received the stream's end, which is what the producer's process waits for before exiting.
 //! * `<namespace>/<graph>/_psi/alive/<node>` — liveliness token: a node's process is up.
 //!
 //! # How a split run meets
@@ -33,7 +34,7 @@
 //! Delivery into `block` inputs uses zenoh's blocking congestion control: a full input queue
 //! holds zenoh's receive thread, which holds the link, which holds the producer.
 
-use std::collections::{BTreeSet, HashMap};
+use std::collections::BTreeSet;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -46,7 +47,10 @@ use crate::graph::{Graph, ZenohMode, ZenohSettings};
 use crate::message::{Bytes, Message};
 use crate::operator::SendError;
 use crate::queue::QueueSender;
-use crate::transport::{InProc, Publisher, StreamKey, Transport, TransportError};
+use crate::transport::{InProc, InputKey, Publisher, StreamKey, Transport, TransportError};
+
+/// One remote edge's sender, shared by its subscriber callback and the producer's watcher.
+type RemoteSink = Arc<Mutex<Option<QueueSender>>>;
 
 /// Endpoints and options that override the graph's `zenoh:` section (from the command line).
 /// When either endpoint list is non-empty, both replace the graph's lists.
@@ -67,9 +71,11 @@ pub struct ZenohTransport {
     inproc: InProc,
     peer_timeout: Duration,
     tokens: Mutex<Vec<zenoh::liveliness::LivelinessToken>>,
+    /// This process's ready tokens, one per remote edge, withdrawn at that edge's end-of-stream.
+    ready: Arc<Mutex<std::collections::HashMap<String, zenoh::liveliness::LivelinessToken>>>,
     subscribers: Mutex<Vec<zenoh::pubsub::Subscriber<()>>>,
-    /// Remote producers this process reads from: (node, output) → still open.
-    remote_inputs: Arc<Mutex<HashMap<String, usize>>>,
+    /// Inputs fed by remote producers: (producer node, the edge's sender until its stream ends).
+    remote_sinks: Arc<Mutex<Vec<(String, RemoteSink)>>>,
     failure: Arc<Mutex<Option<TransportError>>>,
     watchers: Mutex<Vec<zenoh::pubsub::Subscriber<()>>>,
 }
@@ -129,8 +135,9 @@ impl ZenohTransport {
             inproc: InProc::new(),
             peer_timeout: overrides.peer_timeout.unwrap_or(Duration::from_secs_f64(graph.zenoh.peer_timeout_s)),
             tokens: Mutex::new(Vec::new()),
+            ready: Arc::new(Mutex::new(std::collections::HashMap::new())),
             subscribers: Mutex::new(Vec::new()),
-            remote_inputs: Arc::new(Mutex::new(HashMap::new())),
+            remote_sinks: Arc::new(Mutex::new(Vec::new())),
             failure: Arc::new(Mutex::new(None)),
             watchers: Mutex::new(Vec::new()),
         })
@@ -138,6 +145,23 @@ impl ZenohTransport {
 
     fn base(&self) -> String {
         format!("{}/{}", self.namespace, self.graph.name)
+    }
+
+    fn ready_key(&self, consumer: &InputKey, producer: &str, output: &str) -> String {
+        format!("{}/_psi/ready/{}/{}/{producer}/{output}", self.base(), consumer.node, consumer.input)
+    }
+
+    /// Ready keys of the remote consumers of this process's outputs.
+    fn remote_consumers(&self, base: &str) -> BTreeSet<String> {
+        let mut out = BTreeSet::new();
+        for n in self.graph.nodes.iter().filter(|n| !self.local.contains(&n.id)) {
+            for input in &n.inputs {
+                for r in input.from.iter().filter(|r| self.local.contains(&r.node)) {
+                    out.insert(format!("{base}/_psi/ready/{}/{}/{}/{}", n.id, input.name, r.node, r.output));
+                }
+            }
+        }
+        out
     }
 
     fn token(&self, key: String) -> Result<(), TransportError> {
@@ -167,7 +191,7 @@ impl ZenohTransport {
     /// run fails instead of waiting forever.
     fn watch(&self, node: &str) -> Result<(), TransportError> {
         let key = format!("{}/_psi/alive/{node}", self.base());
-        let open = self.remote_inputs.clone();
+        let sinks = self.remote_sinks.clone();
         let failure = self.failure.clone();
         let node = node.to_string();
         let machine = self.machine_of(&node);
@@ -176,12 +200,18 @@ impl ZenohTransport {
             .liveliness()
             .declare_subscriber(key.clone())
             .callback(move |s| {
-                if s.kind() == SampleKind::Delete {
-                    let still_open = open.lock().unwrap_or_else(|p| p.into_inner()).iter().any(|(k, n)| *n > 0 && k.starts_with(&format!("{node}/")));
-                    if still_open {
-                        let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
-                        f.get_or_insert_with(|| err(format!("node `{node}` on machine `{machine}` went away before ending its streams")));
-                    }
+                if s.kind() != SampleKind::Delete {
+                    return;
+                }
+                let sinks = sinks.lock().unwrap_or_else(|p| p.into_inner());
+                let mut cut = false;
+                for (_, sink) in sinks.iter().filter(|(p, _)| *p == node) {
+                    // End the input so its consumer finishes with what it got, then fail.
+                    cut |= sink.lock().unwrap_or_else(|p| p.into_inner()).take().is_some();
+                }
+                if cut {
+                    let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
+                    f.get_or_insert_with(|| err(format!("node `{node}` on machine `{machine}` went away before ending its streams")));
                 }
             })
             .wait()
@@ -196,29 +226,29 @@ impl Transport for ZenohTransport {
         "zenoh"
     }
 
-    fn subscribe(&self, stream: &StreamKey, sink: QueueSender) -> Result<(), TransportError> {
+    fn subscribe(&self, stream: &StreamKey, consumer: &InputKey, sink: QueueSender) -> Result<(), TransportError> {
         if self.local.contains(&stream.node) {
-            return self.inproc.subscribe(stream, sink);
+            return self.inproc.subscribe(stream, consumer, sink);
         }
         let key = stream.key_expr(&self.namespace);
-        let stream_name = stream.to_string();
-        *self.remote_inputs.lock().unwrap_or_else(|p| p.into_inner()).entry(stream_name.clone()).or_default() += 1;
-        let open = self.remote_inputs.clone();
+        let ready_key = self.ready_key(consumer, &stream.node, &stream.output);
+        let ready = self.ready.clone();
+        let sink: RemoteSink = Arc::new(Mutex::new(Some(sink)));
+        self.remote_sinks.lock().unwrap_or_else(|p| p.into_inner()).push((stream.node.clone(), sink.clone()));
         let failure = self.failure.clone();
-        let mut sink = Some(sink);
         let never = AtomicBool::new(false);
         let sub = self
             .session
             .declare_subscriber(key.clone())
             .callback_mut(move |sample| {
-                let Some(s) = sink.as_ref() else { return };
+                let mut guard = sink.lock().unwrap_or_else(|p| p.into_inner());
+                let Some(s) = guard.as_ref() else { return };
                 match sample.kind() {
                     SampleKind::Delete => {
                         // End of stream: dropping the sender ends the input once drained.
-                        sink = None;
-                        if let Some(n) = open.lock().unwrap_or_else(|p| p.into_inner()).get_mut(&stream_name) {
-                            *n = n.saturating_sub(1);
-                        }
+                        *guard = None;
+                        // Tell the producer it may go: everything it sent has arrived.
+                        ready.lock().unwrap_or_else(|p| p.into_inner()).remove(&ready_key);
                     }
                     SampleKind::Put => {
                         let header = sample.attachment().map(|a| a.to_bytes().into_owned());
@@ -262,26 +292,20 @@ impl Transport for ZenohTransport {
         for n in self.graph.nodes.iter().filter(|n| self.local.contains(&n.id)) {
             for input in &n.inputs {
                 for r in input.from.iter().filter(|r| !self.local.contains(&r.node)) {
-                    self.token(format!("{base}/_psi/ready/{}/{}/{}/{}", n.id, input.name, r.node, r.output))?;
+                    let key = self.ready_key(&InputKey { node: n.id.clone(), input: input.name.clone() }, &r.node, &r.output);
+                    let t = self.session.liveliness().declare_token(key.clone()).wait().map_err(|e| err(format!("liveliness `{key}`: {e}")))?;
+                    self.ready.lock().unwrap_or_else(|p| p.into_inner()).insert(key, t);
                 }
             }
             self.token(format!("{base}/_psi/alive/{}", n.id))?;
         }
         // What this process needs from the others.
-        let mut need_ready = BTreeSet::new();
+        let need_ready = self.remote_consumers(&base);
         let mut need_alive = BTreeSet::new();
-        for n in &self.graph.nodes {
+        for n in self.graph.nodes.iter().filter(|n| self.local.contains(&n.id)) {
             for input in &n.inputs {
-                for r in &input.from {
-                    match (self.local.contains(&r.node), self.local.contains(&n.id)) {
-                        (true, false) => {
-                            need_ready.insert(format!("{base}/_psi/ready/{}/{}/{}/{}", n.id, input.name, r.node, r.output));
-                        }
-                        (false, true) => {
-                            need_alive.insert(format!("{base}/_psi/alive/{}", r.node));
-                        }
-                        _ => {}
-                    }
+                for r in input.from.iter().filter(|r| !self.local.contains(&r.node)) {
+                    need_alive.insert(format!("{base}/_psi/alive/{}", r.node));
                 }
             }
         }
@@ -324,6 +348,30 @@ impl Transport for ZenohTransport {
     fn take_error(&self) -> Option<TransportError> {
         self.failure.lock().unwrap_or_else(|p| p.into_inner()).take()
     }
+
+    /// Stay until every remote consumer of a local output has received its end-of-stream (it
+    /// then withdraws its ready token): zenoh may deliver this session's departure before the
+    /// last samples, so leaving early could cut a stream short.
+    fn finish(&self) {
+        let base = self.base();
+        let expected: BTreeSet<String> = self.remote_consumers(&base);
+        if expected.is_empty() {
+            return;
+        }
+        let deadline = Instant::now() + self.peer_timeout;
+        loop {
+            let live = self.live(&format!("{base}/_psi/ready"));
+            let waiting: Vec<&String> = expected.iter().filter(|k| live.contains(*k)).collect();
+            if waiting.is_empty() {
+                return;
+            }
+            if Instant::now() >= deadline {
+                tracing::warn!("leaving before {} remote consumer(s) confirmed the end of their streams", waiting.len());
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
 }
 
 struct ZenohPublisher {
@@ -363,6 +411,7 @@ impl Drop for ZenohTransport {
         self.subscribers.lock().unwrap_or_else(|p| p.into_inner()).clear();
         self.watchers.lock().unwrap_or_else(|p| p.into_inner()).clear();
         self.tokens.lock().unwrap_or_else(|p| p.into_inner()).clear();
+        self.ready.lock().unwrap_or_else(|p| p.into_inner()).clear();
         let _ = self.session.close().wait();
     }
 }

@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex, RwLock};
 
 use common::{collected, registry, seq_of};
 use psi_dataflow::queue::QueueSender;
-use psi_dataflow::transport::TransportError;
+use psi_dataflow::transport::{InputKey, TransportError};
 use psi_dataflow::{Bytes, Graph, InProc, Message, Publisher, SendError, StreamKey, Transport};
 
 /// Like a network transport: subscribers get a fresh decode of the wire frame, never the
@@ -29,7 +29,7 @@ impl Transport for WireTransport {
     fn name(&self) -> &str {
         "wire-test"
     }
-    fn subscribe(&self, stream: &StreamKey, sink: QueueSender) -> Result<(), TransportError> {
+    fn subscribe(&self, stream: &StreamKey, _consumer: &InputKey, sink: QueueSender) -> Result<(), TransportError> {
         self.subscriptions.lock().unwrap().entry(stream.clone()).or_default().push(sink);
         Ok(())
     }

@@ -1,0 +1,145 @@
+//! The zenoh transport end to end: `psi run --machine` processes on loopback, explicit
+//! endpoints, multicast scouting off. Every process is bounded in time and killed by its pid
+//! if it overstays.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+fn spawn(args: &[String]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(args)
+        .current_dir(root())
+        .env("NO_COLOR", "1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("psi starts")
+}
+
+/// Wait at most `limit`; a process still running then is killed (it is ours).
+fn finish(mut child: Child, limit: Duration) -> Output {
+    let t = Instant::now();
+    while t.elapsed() < limit {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    let out = child.wait_with_output().unwrap();
+    panic!("psi overstayed {limit:?}\nstderr:\n{}", String::from_utf8_lossy(&out.stderr));
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn lab_graph(dir: &Path, out: &Path) -> PathBuf {
+    let g = std::fs::read_to_string(root().join("configs/lab.yaml"))
+        .unwrap()
+        .replace("out/lab-report.json", out.to_str().unwrap())
+        .replace("peer_timeout_s: 30", "peer_timeout_s: 20");
+    let path = dir.join("lab.yaml");
+    std::fs::write(&path, g).unwrap();
+    path
+}
+
+fn s(v: &[&str]) -> Vec<String> {
+    v.iter().map(|x| x.to_string()).collect()
+}
+
+/// Run the three machines of configs/lab.yaml, started in `order`, and return the report.
+fn run_lab(order: &[&str]) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("report.json");
+    let graph = lab_graph(dir.path(), &out);
+    let g = graph.to_str().unwrap();
+    let (p, q) = (free_port(), free_port());
+    let (ep, eq) = (format!("tcp/127.0.0.1:{p}"), format!("tcp/127.0.0.1:{q}"));
+    let args = |m: &str| -> Vec<String> {
+        let mut a = s(&["run", g, "--quiet", "--machine", m]);
+        match m {
+            "capture-host" => a.extend(s(&["--listen", &ep])),
+            "sim-worker" => a.extend(s(&["--listen", &eq, "--connect", &ep])),
+            _ => a.extend(s(&["--connect", &ep, "--connect", &eq])),
+        }
+        a
+    };
+    let mut children = Vec::new();
+    for m in order {
+        children.push((m.to_string(), spawn(&args(m))));
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    for (m, c) in children {
+        let o = finish(c, Duration::from_secs(60));
+        assert!(o.status.success(), "{m} failed:\n{}", text(&o.stderr));
+    }
+    std::fs::read_to_string(out).unwrap()
+}
+
+fn in_process_report() -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("report.json");
+    let g = std::fs::read_to_string(root().join("configs/laptop.yaml")).unwrap().replace("out/laptop-report.json", out.to_str().unwrap());
+    let graph = dir.path().join("laptop.yaml");
+    std::fs::write(&graph, g).unwrap();
+    let o = finish(spawn(&s(&["run", graph.to_str().unwrap(), "--quiet"])), Duration::from_secs(60));
+    assert!(o.status.success());
+    std::fs::read_to_string(out).unwrap()
+}
+
+#[test]
+fn three_machines_in_any_order_give_the_in_process_result() {
+    let reference = in_process_report();
+    let consumers_first = run_lab(&["robot-pc", "sim-worker", "capture-host"]);
+    assert_eq!(consumers_first, reference, "distributed = in-process, byte for byte");
+    let producer_first = run_lab(&["capture-host", "sim-worker", "robot-pc"]);
+    assert_eq!(producer_first, reference, "a late consumer loses nothing");
+}
+
+#[test]
+fn a_machine_that_never_appears_is_named_after_the_timeout() {
+    let dir = tempfile::tempdir().unwrap();
+    let graph = lab_graph(dir.path(), &dir.path().join("r.json"));
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let t = Instant::now();
+    let o = finish(
+        spawn(&s(&["run", graph.to_str().unwrap(), "--machine", "robot-pc", "--connect", &ep, "--peer-timeout", "1.5"])),
+        Duration::from_secs(30),
+    );
+    assert_eq!(o.status.code(), Some(1));
+    let err = text(&o.stderr);
+    assert!(err.contains("`demos` (machine `capture-host`)") && err.contains("`smooth` (machine `sim-worker`)"), "{err}");
+    assert!(t.elapsed() < Duration::from_secs(20));
+}
+
+#[test]
+fn a_producer_that_dies_fails_its_consumer_with_what_it_got() {
+    let dir = tempfile::tempdir().unwrap();
+    let graph = dir.path().join("g.yaml");
+    std::fs::write(
+        &graph,
+        "name: dies\ntransport: zenoh\nzenoh: {namespace: psi/test-dies, peer_timeout_s: 20}\nnodes:\n  - {id: src, operator: bench.source, machine: a, config: {size: 64, count: 200000, interval_us: 100}}\n  - {id: sink, operator: bench.sink, machine: b, config: {slot: s}, inputs: {in: src/out}}\n",
+    )
+    .unwrap();
+    let g = graph.to_str().unwrap();
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let mut producer = spawn(&s(&["run", g, "--quiet", "--machine", "a", "--listen", &ep]));
+    let consumer = spawn(&s(&["run", g, "--quiet", "--machine", "b", "--connect", &ep]));
+    std::thread::sleep(Duration::from_millis(2500));
+    producer.kill().unwrap(); // SIGKILL: no end-of-stream is ever sent
+    let _ = producer.wait();
+    let o = finish(consumer, Duration::from_secs(30));
+    assert_eq!(o.status.code(), Some(1));
+    let err = text(&o.stderr);
+    assert!(err.contains("node `src` on machine `a` went away before ending its streams"), "{err}");
+}
