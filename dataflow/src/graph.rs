@@ -16,6 +16,8 @@
 //!   - id: smooth
 //!     operator: demo.smooth
 //!     workers: 2                    # a work pool: messages go to whichever worker is free
+//!     ordered: true                 # pool results in input order (default: completion order)
+//!     lease_s: 60                   # distributed pools: a job not done by then is re-issued
 //!     inputs:
 //!       tracks: demos/tracks        # short form: <node>/<output>
 //!   - id: report
@@ -150,6 +152,10 @@ pub struct NodeDef {
     pub shape: Shape,
     pub machine: Option<String>,
     pub workers: usize,
+    /// A work pool emits its results in the order of its input (not of completion).
+    pub ordered: bool,
+    /// How long a worker of a distributed pool may hold a job before it is handed to another.
+    pub lease: std::time::Duration,
     pub inputs: Vec<InputDef>,
     pub outputs: Vec<OutputDef>,
     /// The node's `config` as written (an empty mapping when absent).
@@ -214,6 +220,10 @@ struct RawNode {
     outputs: Option<Vec<String>>,
     #[serde(default)]
     workers: Option<i64>,
+    #[serde(default)]
+    ordered: bool,
+    #[serde(default)]
+    lease_s: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -582,6 +592,12 @@ impl Validator {
             }
         };
 
+        if let Some(l) = raw.lease_s {
+            if !(l > 0.0 && l.is_finite()) {
+                let loc = item.get("lease_s").map(|v| v.loc).unwrap_or(item.loc);
+                self.push(Problem::at(loc, format!("`lease_s: {l}` must be a positive number of seconds"), "not positive"));
+            }
+        }
         let config_value = match item.get("config") {
             Some(v @ Value { kind: Kind::Null, .. }) => Value::empty_map(v.loc),
             Some(v) => v.clone(),
@@ -631,6 +647,8 @@ impl Validator {
             shape: info.shape,
             machine: raw.machine,
             workers,
+            ordered: raw.ordered,
+            lease: std::time::Duration::from_secs_f64(raw.lease_s.filter(|l| *l > 0.0).unwrap_or(60.0)),
             inputs,
             outputs,
             config_value,

@@ -293,6 +293,7 @@ pub fn start(
                 received: stats.received.clone(),
                 sent: stats.sent.clone(),
                 spin: options.spin,
+                transport: transport.clone(),
                 end: EndGuard { remaining: remaining.clone(), publishers: publishers.clone(), finished: stats.finished.clone() },
             };
             let name = if n.workers > 1 { format!("{}#{w}", n.id) } else { n.id.clone() };
@@ -374,6 +375,7 @@ struct Worker {
     received: Arc<Vec<AtomicU64>>,
     sent: Arc<AtomicU64>,
     spin: Duration,
+    transport: Arc<dyn Transport>,
     end: EndGuard,
 }
 
@@ -444,7 +446,9 @@ impl Worker {
                     let (input, _) = &self.inputs[i];
                     let during =
                         || During::Message { input: input.clone(), stream: msg.header.stream.to_string(), seq: msg.header.seq };
+                    self.transport.message_begin(&ctx.node, input, &msg.header);
                     self.timed(ctx, during, |ctx| op.on_message(input, &msg, ctx))?;
+                    self.transport.message_done(&ctx.node, input, &msg.header);
                 }
                 Event::Ended(i) => {
                     open.retain(|&j| j != i);

@@ -68,6 +68,11 @@ pub trait Transport: Send + Sync {
     /// Called once every local node has finished: a network transport makes sure what it
     /// sent has reached the other processes before this one exits.
     fn finish(&self) {}
+    /// An instance of `node` is about to handle `header`'s message from `input` (on the thread
+    /// that will call `on_message`). Distributed work pools tie outputs to their job here.
+    fn message_begin(&self, _node: &str, _input: &str, _header: &crate::message::Header) {}
+    /// That message has been handled without error.
+    fn message_done(&self, _node: &str, _input: &str, _header: &crate::message::Header) {}
 }
 
 /// Names one input of a node: the consumer end of an edge.

@@ -43,14 +43,17 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
-use crate::graph::{Graph, ZenohMode, ZenohSettings};
+mod pool;
+
+use crate::graph::{Graph, NodeDef, ZenohMode, ZenohSettings};
+use pool::{Coordinator, CoordinatedPublisher, PoolKeys, ResultPublisher};
 use crate::message::{Bytes, Message};
 use crate::operator::SendError;
 use crate::queue::QueueSender;
 use crate::transport::{InProc, InputKey, Publisher, StreamKey, Transport, TransportError};
 
 /// One remote edge's sender, shared by its subscriber callback and the producer's watcher.
-type RemoteSink = Arc<Mutex<Option<QueueSender>>>;
+pub(crate) type RemoteSink = Arc<Mutex<Option<QueueSender>>>;
 
 /// Endpoints and options that override the graph's `zenoh:` section (from the command line).
 /// When either endpoint list is non-empty, both replace the graph's lists.
@@ -78,9 +81,13 @@ pub struct ZenohTransport {
     remote_sinks: Arc<Mutex<Vec<(String, RemoteSink)>>>,
     failure: Arc<Mutex<Option<TransportError>>>,
     watchers: Mutex<Vec<zenoh::pubsub::Subscriber<()>>>,
+    /// Pools coordinated here (their upstream producer is local).
+    coordinators: Mutex<Vec<Arc<Coordinator>>>,
+    /// Result publishers of the distributed pools that have workers here.
+    pool_results: Mutex<std::collections::HashMap<String, (Arc<zenoh::pubsub::Publisher<'static>>, Arc<AtomicBool>)>>,
 }
 
-fn err(reason: impl std::fmt::Display) -> TransportError {
+pub(crate) fn err(reason: impl std::fmt::Display) -> TransportError {
     TransportError { transport: "zenoh".into(), reason: reason.to_string() }
 }
 
@@ -140,11 +147,59 @@ impl ZenohTransport {
             remote_sinks: Arc::new(Mutex::new(Vec::new())),
             failure: Arc::new(Mutex::new(None)),
             watchers: Mutex::new(Vec::new()),
+            coordinators: Mutex::new(Vec::new()),
+            pool_results: Mutex::new(std::collections::HashMap::new()),
         })
     }
 
     fn base(&self) -> String {
         format!("{}/{}", self.namespace, self.graph.name)
+    }
+
+    /// A distributed work pool: `workers > 1`, one input with one upstream on another machine.
+    fn is_leased(&self, node: &NodeDef) -> bool {
+        node.workers > 1
+            && node.inputs.len() == 1
+            && node.inputs[0].from.len() == 1
+            && self.machine_of(&node.inputs[0].from[0].node) != self.machine_of(&node.id)
+    }
+
+    fn leased_local(&self, id: &str) -> bool {
+        self.local.contains(id) && self.graph.node(id).is_some_and(|n| self.is_leased(n))
+    }
+
+    /// The results publisher of local pool `pool` (one per pool, shared by its outputs, so
+    /// outputs and `done` reports stay in order).
+    fn results_publisher(&self, pool: &str) -> Result<(Arc<zenoh::pubsub::Publisher<'static>>, Arc<AtomicBool>), TransportError> {
+        let mut map = self.pool_results.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(p) = map.get(pool) {
+            return Ok(p.clone());
+        }
+        let key = format!("{}/{}", PoolKeys::new(&self.base(), pool).results, self.session.zid());
+        let p = self
+            .session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(|e| err(format!("cannot publish `{key}`: {e}")))?;
+        let entry = (Arc::new(p), Arc::new(AtomicBool::new(false)));
+        map.insert(pool.to_string(), entry.clone());
+        Ok(entry)
+    }
+
+    /// Ready keys of the consumers of the outputs of pools coordinated here.
+    fn coordinated_consumers(&self, base: &str) -> BTreeSet<String> {
+        let mut out = BTreeSet::new();
+        for pool in self.graph.nodes.iter().filter(|n| self.is_leased(n) && self.local.contains(&n.inputs[0].from[0].node)) {
+            for n in &self.graph.nodes {
+                for input in &n.inputs {
+                    for r in input.from.iter().filter(|r| r.node == pool.id) {
+                        out.insert(format!("{base}/_psi/ready/{}/{}/{}/{}", n.id, input.name, r.node, r.output));
+                    }
+                }
+            }
+        }
+        out
     }
 
     fn ready_key(&self, consumer: &InputKey, producer: &str, output: &str) -> String {
@@ -227,7 +282,9 @@ impl Transport for ZenohTransport {
     }
 
     fn subscribe(&self, stream: &StreamKey, consumer: &InputKey, sink: QueueSender) -> Result<(), TransportError> {
-        if self.local.contains(&stream.node) {
+        // Local producers feed local consumers in process; a distributed pool's outputs come
+        // from its coordinator, wherever its workers run.
+        if self.local.contains(&stream.node) && !self.leased_local(&stream.node) {
             return self.inproc.subscribe(stream, consumer, sink);
         }
         let key = stream.key_expr(&self.namespace);
@@ -235,6 +292,14 @@ impl Transport for ZenohTransport {
         let ready = self.ready.clone();
         let sink: RemoteSink = Arc::new(Mutex::new(Some(sink)));
         self.remote_sinks.lock().unwrap_or_else(|p| p.into_inner()).push((stream.node.clone(), sink.clone()));
+        if self.leased_local(&consumer.node) {
+            // A distributed pool pulls its jobs instead of subscribing to the stream.
+            let keys = PoolKeys::new(&self.base(), &consumer.node);
+            let on_end = Box::new(move || {
+                ready.lock().unwrap_or_else(|p| p.into_inner()).remove(&ready_key);
+            });
+            return pool::spawn_puller(self.session.clone(), keys, self.session.zid().to_string(), sink, on_end);
+        }
         let failure = self.failure.clone();
         let never = AtomicBool::new(false);
         let sub = self
@@ -275,6 +340,60 @@ impl Transport for ZenohTransport {
     }
 
     fn publish(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError> {
+        if self.leased_local(&stream.node) {
+            let (publisher, finished_sent) = self.results_publisher(&stream.node)?;
+            return Ok(Arc::new(ResultPublisher { publisher, finished_sent, key: stream.key_expr(&self.namespace) }));
+        }
+        let plain = self.plain_publisher(stream)?;
+        // Remote pools reading this stream lease its messages from a coordinator here.
+        let mut coordinators = Vec::new();
+        for pool in self.graph.nodes.iter().filter(|n| self.is_leased(n) && !self.local.contains(&n.id)) {
+            let r = &pool.inputs[0].from[0];
+            if r.node == stream.node && r.output == stream.output {
+                let outputs = pool.outputs.iter().map(|o| (o.name.to_string(), format!("{}/{}/{}/{}", self.namespace, self.graph.name, pool.id, o.name))).collect();
+                let max_outstanding = pool.inputs[0].queue.max(pool.workers) * 4;
+                let c = Coordinator::start(&self.session, PoolKeys::new(&self.base(), &pool.id), &pool.id, outputs, pool.ordered, pool.lease, max_outstanding, self.failure.clone())?;
+                self.coordinators.lock().unwrap_or_else(|p| p.into_inner()).push(c.clone());
+                coordinators.push(c);
+            }
+        }
+        if coordinators.is_empty() {
+            Ok(plain)
+        } else {
+            Ok(Arc::new(CoordinatedPublisher { inner: plain, coordinators }))
+        }
+    }
+
+    fn message_begin(&self, node: &str, _input: &str, header: &crate::message::Header) {
+        if self.leased_local(node) {
+            pool::set_current_job(header.seq);
+        }
+    }
+
+    fn message_done(&self, node: &str, _input: &str, header: &crate::message::Header) {
+        if self.leased_local(node) {
+            if let Ok((p, _)) = self.results_publisher(node) {
+                pool::send_done(&p, header.seq);
+            }
+            pool::set_current_job(u64::MAX);
+        }
+    }
+
+    fn start(&self) -> Result<(), TransportError> {
+        self.start_impl()
+    }
+
+    fn take_error(&self) -> Option<TransportError> {
+        self.failure.lock().unwrap_or_else(|p| p.into_inner()).take()
+    }
+
+    fn finish(&self) {
+        self.finish_impl()
+    }
+}
+
+impl ZenohTransport {
+    fn plain_publisher(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError> {
         let local = self.inproc.publish(stream)?;
         let key = stream.key_expr(&self.namespace);
         let publisher = self
@@ -286,7 +405,7 @@ impl Transport for ZenohTransport {
         Ok(Arc::new(ZenohPublisher { local, remote: Mutex::new(Some(publisher)), key }))
     }
 
-    fn start(&self) -> Result<(), TransportError> {
+    fn start_impl(&self) -> Result<(), TransportError> {
         let base = self.base();
         // Announce: subscriptions (for remote producers) and liveness of every local node.
         for n in self.graph.nodes.iter().filter(|n| self.local.contains(&n.id)) {
@@ -298,9 +417,13 @@ impl Transport for ZenohTransport {
                 }
             }
             self.token(format!("{base}/_psi/alive/{}", n.id))?;
+            if self.is_leased(n) {
+                self.token(format!("{}/{}", PoolKeys::new(&base, &n.id).workers, self.session.zid()))?;
+            }
         }
         // What this process needs from the others.
-        let need_ready = self.remote_consumers(&base);
+        let mut need_ready = self.remote_consumers(&base);
+        need_ready.extend(self.coordinated_consumers(&base));
         let mut need_alive = BTreeSet::new();
         for n in self.graph.nodes.iter().filter(|n| self.local.contains(&n.id)) {
             for input in &n.inputs {
@@ -345,16 +468,40 @@ impl Transport for ZenohTransport {
         }
     }
 
-    fn take_error(&self) -> Option<TransportError> {
-        self.failure.lock().unwrap_or_else(|p| p.into_inner()).take()
+    fn finish_impl(&self) {
+        // Worker processes: tell each pool's coordinator this process is done.
+        for (p, sent) in self.pool_results.lock().unwrap_or_else(|p| p.into_inner()).values() {
+            pool::send_finished(p, sent);
+        }
+        // Coordinator processes: stay until the pools have ended (their workers may still be
+        // at work), as long as some worker process is alive.
+        let coordinators: Vec<Arc<Coordinator>> = self.coordinators.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        for c in coordinators {
+            let mut last_alive = Instant::now();
+            while !c.is_ended() {
+                if c.has_workers() {
+                    last_alive = Instant::now();
+                } else if last_alive.elapsed() > self.peer_timeout {
+                    let mut f = self.failure.lock().unwrap_or_else(|p| p.into_inner());
+                    f.get_or_insert_with(|| err("a work pool has unfinished jobs and no worker process left"));
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            for (w, n) in c.job_counts() {
+                tracing::info!(worker_process = %w, jobs = n, "pool jobs");
+            }
+        }
+        self.finish_wait();
     }
 
     /// Stay until every remote consumer of a local output has received its end-of-stream (it
     /// then withdraws its ready token): zenoh may deliver this session's departure before the
     /// last samples, so leaving early could cut a stream short.
-    fn finish(&self) {
+    fn finish_wait(&self) {
         let base = self.base();
-        let expected: BTreeSet<String> = self.remote_consumers(&base);
+        let mut expected: BTreeSet<String> = self.remote_consumers(&base);
+        expected.extend(self.coordinated_consumers(&base));
         if expected.is_empty() {
             return;
         }
