@@ -143,3 +143,74 @@ fn a_producer_that_dies_fails_its_consumer_with_what_it_got() {
     let err = text(&o.stderr);
     assert!(err.contains("node `src` on machine `a` went away before ending its streams"), "{err}");
 }
+
+/// Start `machines` in order over a full mesh on loopback (each listens, and connects to every
+/// earlier one), with extra arguments per process.
+fn spawn_mesh(graph: &str, machines: &[&str]) -> Vec<Child> {
+    let ports: Vec<u16> = machines.iter().map(|_| free_port()).collect();
+    let mut children = Vec::new();
+    for (i, m) in machines.iter().enumerate() {
+        let mut a = s(&["run", graph, "--quiet", "--machine", m, "--listen", &format!("tcp/127.0.0.1:{}", ports[i])]);
+        for p in &ports[..i] {
+            a.extend(s(&["--connect", &format!("tcp/127.0.0.1:{p}")]));
+        }
+        children.push(spawn(&a));
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    children
+}
+
+#[test]
+fn a_pool_spread_over_two_worker_processes_gives_the_in_process_result() {
+    let reference = in_process_report();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("report.json");
+    let graph = lab_graph(dir.path(), &out);
+    let children = spawn_mesh(graph.to_str().unwrap(), &["capture-host", "sim-worker", "sim-worker", "robot-pc"]);
+    let mut coordinator_log = String::new();
+    for (i, c) in children.into_iter().enumerate() {
+        let o = finish(c, Duration::from_secs(60));
+        assert!(o.status.success(), "process {i}: {}", text(&o.stderr));
+        if i == 0 {
+            coordinator_log = text(&o.stderr);
+        }
+    }
+    assert_eq!(std::fs::read_to_string(out).unwrap(), reference);
+    // The coordinator reports the jobs of each worker process; together they are all 16.
+    let counts: u64 = coordinator_log
+        .lines()
+        .filter(|l| l.contains("pool jobs"))
+        .filter_map(|l| l.rsplit("jobs=").next().and_then(|n| n.trim().parse::<u64>().ok()))
+        .sum();
+    assert_eq!(counts, 16, "{coordinator_log}");
+}
+
+#[test]
+fn a_worker_process_that_dies_loses_no_job_and_duplicates_none() {
+    let dir = tempfile::tempdir().unwrap();
+    let result = dir.path().join("sink.json");
+    let graph = dir.path().join("pool.yaml");
+    std::fs::write(
+        &graph,
+        format!(
+            "name: poolkill\ntransport: zenoh\nzenoh: {{namespace: psi/test-pool, peer_timeout_s: 20}}\nnodes:\n  - {{id: src, operator: bench.source, machine: a, config: {{size: 64, count: 80, numbered: true}}}}\n  - {{id: work, operator: bench.work, machine: w, workers: 2, ordered: true, lease_s: 30, config: {{work_us: 100000}}, inputs: {{in: {{from: src/out, queue: 2}}}}}}\n  - {{id: sink, operator: bench.sink, machine: a, config: {{slot: s, out: {}}}, inputs: {{in: work/out}}}}\n",
+            result.display()
+        ),
+    )
+    .unwrap();
+    let mut children = spawn_mesh(graph.to_str().unwrap(), &["a", "w", "w"]);
+    std::thread::sleep(Duration::from_millis(1000));
+    let mut doomed = children.pop().unwrap();
+    doomed.kill().unwrap(); // SIGKILL mid-run: its leased jobs must be re-issued
+    let _ = doomed.wait();
+    let worker = children.pop().unwrap();
+    let coordinator = children.pop().unwrap();
+    let o = finish(coordinator, Duration::from_secs(60));
+    let log = text(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    assert!(finish(worker, Duration::from_secs(30)).status.success());
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(result).unwrap()).unwrap();
+    let numbers: Vec<u64> = v["numbers"].as_array().unwrap().iter().map(|n| n.as_u64().unwrap()).collect();
+    assert_eq!(numbers, (0..80).collect::<Vec<_>>(), "every job exactly once, in input order (`ordered: true`)");
+    assert!(log.contains("a worker process left; re-issuing its jobs"), "{log}");
+}

@@ -34,6 +34,10 @@ pub struct SourceConfig {
     /// Pause between sends in µs (0: back to back).
     #[serde(default)]
     pub interval_us: u64,
+    /// Write each message's sequence number into its first 8 bytes (then every body differs;
+    /// costs a copy per message).
+    #[serde(default)]
+    pub numbered: bool,
 }
 
 /// `bench.source`: `count` messages of `size` bytes.
@@ -52,6 +56,7 @@ impl OperatorDef for BenchSource {
             body: Bytes::from(vec![0xA5u8; c.size]),
             count: c.count,
             interval: Duration::from_micros(c.interval_us),
+            numbered: c.numbered,
         })))
     }
 }
@@ -60,6 +65,7 @@ struct SourceImpl {
     body: Bytes,
     count: u64,
     interval: Duration,
+    numbered: bool,
 }
 
 impl Source for SourceImpl {
@@ -72,7 +78,14 @@ impl Source for SourceImpl {
                     std::hint::spin_loop();
                 }
             }
-            ctx.send_encoded("out", self.body.clone())?;
+            if self.numbered {
+                let mut b = self.body.to_vec();
+                b.resize(b.len().max(8), 0);
+                b[..8].copy_from_slice(&i.to_le_bytes());
+                ctx.send_encoded("out", Bytes::from(b))?;
+            } else {
+                ctx.send_encoded("out", self.body.clone())?;
+            }
             if i % 1024 == 0 {
                 ctx.progress(i, self.count);
             }
@@ -90,6 +103,10 @@ pub struct SinkConfig {
     /// Expected message count (preallocates the samples).
     #[serde(default)]
     pub expect: usize,
+    /// Also write what arrived to this JSON file: the count and, for numbered bodies, the
+    /// sequence numbers in arrival order (to check exactly-once delivery from outside).
+    #[serde(default)]
+    pub out: Option<std::path::PathBuf>,
 }
 
 /// `bench.sink`: records per-message latency.
@@ -104,23 +121,71 @@ impl OperatorDef for BenchSink {
         vec![PortSpec::any("in", "any stream")]
     }
     fn build(c: &SinkConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
-        Ok(Instance::Operator(Box::new(SinkImpl { slot: c.slot.clone(), samples: Vec::with_capacity(c.expect) })))
+        Ok(Instance::Operator(Box::new(SinkImpl {
+            slot: c.slot.clone(),
+            samples: Vec::with_capacity(c.expect),
+            out: c.out.clone(),
+            numbers: Vec::new(),
+        })))
     }
 }
 
 struct SinkImpl {
     slot: String,
     samples: Vec<u64>,
+    out: Option<std::path::PathBuf>,
+    numbers: Vec<u64>,
 }
 
 impl Operator for SinkImpl {
     fn on_message(&mut self, _: &str, msg: &Message, _: &mut Context) -> Result<(), BoxError> {
         self.samples.push(now_ns().saturating_sub(msg.header.timestamp_ns));
+        if self.out.is_some() && msg.body.len() >= 8 {
+            self.numbers.push(u64::from_le_bytes(msg.body[..8].try_into().unwrap_or([0; 8])));
+        }
         Ok(())
     }
     fn on_finish(&mut self, _: &mut Context) -> Result<(), BoxError> {
+        if let Some(path) = &self.out {
+            let json = serde_json::json!({"count": self.samples.len(), "numbers": self.numbers});
+            std::fs::write(path, json.to_string()).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        }
         slots().lock().unwrap_or_else(|e| e.into_inner()).insert(self.slot.clone(), std::mem::take(&mut self.samples));
         Ok(())
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorkConfig {
+    /// Simulated cost of one job, µs (a sleep, so many workers fit on few cores).
+    pub work_us: u64,
+}
+
+/// `bench.work`: forwards each message after `work_us` — the job of a work-pool benchmark.
+pub struct BenchWork;
+
+impl OperatorDef for BenchWork {
+    const NAME: &'static str = "bench.work";
+    const SUMMARY: &'static str = "benchmark job: forwards each message after `work_us` µs";
+    const SHAPE: Shape = Shape::Operator;
+    type Config = WorkConfig;
+    fn inputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<RawBytes>("in", "opaque bytes")]
+    }
+    fn outputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<RawBytes>("out", "the same bytes")]
+    }
+    fn build(c: &WorkConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
+        struct Work(Duration);
+        impl Operator for Work {
+            fn on_message(&mut self, _: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
+                std::thread::sleep(self.0);
+                ctx.send_encoded("out", msg.body.clone())?;
+                Ok(())
+            }
+        }
+        Ok(Instance::Operator(Box::new(Work(Duration::from_micros(c.work_us)))))
     }
 }
 
@@ -131,7 +196,7 @@ pub fn take_samples(slot: &str) -> Vec<u64> {
 
 /// Register the benchmark operators.
 pub fn register(r: &mut Registry) {
-    r.register::<BenchSource>().register::<BenchSink>();
+    r.register::<BenchSource>().register::<BenchSink>().register::<BenchWork>();
 }
 
 /// One line of the benchmark table.
