@@ -1,0 +1,74 @@
+//! Interoperability with real clients: the Python `eclipse-zenoh` client takes part in a psi
+//! graph as one of its nodes and reads a stream.
+//!
+//! Needs Python with `eclipse-zenoh` (`.ci/run` installs it in a venv and sets `PSI_PYTHON`
+//! and `PSI_REQUIRE_INTEROP=1`, so in CI the test cannot be skipped).
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn python() -> Option<String> {
+    let py = std::env::var("PSI_PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = Command::new(&py).args(["-c", "import zenoh"]).output().map(|o| o.status.success()).unwrap_or(false);
+    if ok {
+        return Some(py);
+    }
+    assert!(
+        std::env::var_os("PSI_REQUIRE_INTEROP").is_none(),
+        "PSI_REQUIRE_INTEROP is set but `{py}` cannot import zenoh (pip install eclipse-zenoh==1.10.2)"
+    );
+    eprintln!("skipping: `{py}` has no `zenoh` module (pip install eclipse-zenoh==1.10.2, or run .ci/run)");
+    None
+}
+
+#[test]
+fn python_zenoh_client_reads_a_stream_as_a_graph_node() {
+    let Some(py) = python() else { return };
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let graph = dir.path().join("g.yaml");
+    std::fs::write(
+        &graph,
+        "name: interop\ntransport: zenoh\nzenoh: {namespace: psi/test-interop, peer_timeout_s: 20}\nnodes:\n  - {id: demos, operator: demo.tracks, machine: capture, config: {episodes: 6, frames: 40}}\n  - id: viewer\n    operator: demo.report\n    machine: python\n    inputs: {observed: demos/tracks, smoothed: demos/tracks}\n",
+    )
+    .unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let mut reader = Command::new(&py)
+        .arg(root.join("tests/interop/zenoh_reader.py"))
+        .args([&ep, "psi/test-interop", "interop", "demos", "tracks", "viewer", "observed", "smoothed", "6"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(reader.stdout.take().unwrap()).lines();
+    assert_eq!(lines.next().unwrap().unwrap(), "ready");
+    let psi = Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(["run", graph.to_str().unwrap(), "--quiet", "--machine", "capture", "--connect", &ep])
+        .output()
+        .unwrap();
+    assert!(psi.status.success(), "{}", String::from_utf8_lossy(&psi.stderr));
+    let t = Instant::now();
+    let summary = lines.next().unwrap().unwrap();
+    let status = loop {
+        if let Some(s) = reader.try_wait().unwrap() {
+            break s;
+        }
+        if t.elapsed() > Duration::from_secs(60) {
+            let _ = reader.kill();
+            panic!("the Python reader did not finish");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let v: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert!(status.success(), "{summary}");
+    let received = v["received"].as_array().unwrap();
+    assert_eq!(received.len(), 6);
+    for (i, r) in received.iter().enumerate() {
+        assert_eq!(r["stream"], "demos/tracks");
+        assert_eq!(r["episode"], i as u64);
+        assert_eq!(r["frames"], 40);
+    }
+}
