@@ -55,6 +55,10 @@ enum Command {
         /// Seconds to wait for the graph's other machines (default: the graph's `peer_timeout_s`).
         #[arg(long, value_name = "SECONDS")]
         peer_timeout: Option<f64>,
+        /// A zenoh config file (JSON5) for TLS / mutual TLS and user-password authentication,
+        /// replacing the graph's `zenoh.config`. Multicast scouting stays off regardless.
+        #[arg(long, value_name = "FILE")]
+        zenoh_config: Option<PathBuf>,
         /// Print the run's statistics as JSON on standard output.
         #[arg(long)]
         json: bool,
@@ -130,12 +134,13 @@ fn main() -> ExitCode {
             }
             Err(code) => code,
         },
-        Command::Run { graph, machine, listen, connect, peer_timeout, json, quiet } => {
+        Command::Run { graph, machine, listen, connect, peer_timeout, zenoh_config, json, quiet } => {
             let overrides = ZenohOverrides {
                 listen,
                 connect,
                 mode: None,
                 peer_timeout: peer_timeout.filter(|s| *s > 0.0).map(Duration::from_secs_f64),
+                config_file: zenoh_config,
             };
             run(&graph, machine, overrides, json, quiet)
         }

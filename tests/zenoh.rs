@@ -214,3 +214,23 @@ fn a_worker_process_that_dies_loses_no_job_and_duplicates_none() {
     assert_eq!(numbers, (0..80).collect::<Vec<_>>(), "every job exactly once, in input order (`ordered: true`)");
     assert!(log.contains("a worker process left; re-issuing its jobs"), "{log}");
 }
+
+#[test]
+fn two_runs_in_different_namespaces_never_mix() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |ns: &str| {
+        let g = dir.path().join(format!("{}.yaml", ns.replace('/', "-")));
+        std::fs::write(&g, format!("name: same-name\ntransport: zenoh\nzenoh: {{namespace: {ns}, peer_timeout_s: 20}}\nnodes:\n  - {{id: src, operator: bench.source, machine: a, config: {{size: 8, count: 100}}}}\n  - {{id: sink, operator: bench.sink, machine: b, config: {{slot: s}}, inputs: {{in: src/out}}}}\n")).unwrap();
+        g.to_str().unwrap().to_string()
+    };
+    let (one, two) = (write("psi/run-one"), write("psi/run-two"));
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    // Same network, same graph name and node names; only the namespace differs.
+    let producer = spawn(&s(&["run", &one, "--quiet", "--machine", "a", "--listen", &ep, "--peer-timeout", "3"]));
+    let consumer = spawn(&s(&["run", &two, "--quiet", "--machine", "b", "--connect", &ep, "--peer-timeout", "3"]));
+    let (p, c) = (finish(producer, Duration::from_secs(30)), finish(consumer, Duration::from_secs(30)));
+    assert_eq!(c.status.code(), Some(1));
+    assert!(text(&c.stderr).contains("`src` (machine `a`)"), "{}", text(&c.stderr));
+    assert_eq!(p.status.code(), Some(1));
+    assert!(text(&p.stderr).contains("`sink` (machine `b`)"), "{}", text(&p.stderr));
+}

@@ -63,6 +63,8 @@ pub struct ZenohOverrides {
     pub connect: Vec<String>,
     pub mode: Option<ZenohMode>,
     pub peer_timeout: Option<Duration>,
+    /// A zenoh config file (JSON5: TLS, authentication…) replacing the graph's `zenoh.config`.
+    pub config_file: Option<std::path::PathBuf>,
 }
 
 /// The zenoh transport for the nodes of one machine of a graph.
@@ -93,9 +95,17 @@ pub(crate) fn err(reason: impl std::fmt::Display) -> TransportError {
 
 /// The zenoh config for a graph: the graph's `zenoh.config` file (TLS, authentication…) if
 /// any, then the graph's settings and the overrides, then the rules that always hold.
-pub fn session_config(settings: &ZenohSettings, overrides: &ZenohOverrides) -> Result<zenoh::Config, TransportError> {
-    let mut config = match &settings.config {
-        Some(path) => zenoh::Config::from_file(path).map_err(|e| err(format!("cannot load zenoh config `{path}`: {e}")))?,
+///
+/// A relative `zenoh.config` path is relative to the graph file's folder (`graph_dir`).
+pub fn session_config(
+    settings: &ZenohSettings,
+    overrides: &ZenohOverrides,
+    graph_dir: &std::path::Path,
+) -> Result<zenoh::Config, TransportError> {
+    let file = overrides.config_file.clone().or_else(|| settings.config.as_ref().map(|p| graph_dir.join(p)));
+    let mut config = match &file {
+        Some(path) => zenoh::Config::from_file(path)
+            .map_err(|e| err(format!("cannot load zenoh config `{}`: {e}", path.display())))?,
         None => zenoh::Config::default(),
     };
     let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
@@ -109,15 +119,22 @@ pub fn session_config(settings: &ZenohSettings, overrides: &ZenohOverrides) -> R
     for ep in listen.iter().chain(connect) {
         crate::graph::check_endpoint(ep).map_err(|why| err(format!("endpoint `{ep}`: {why}")))?;
     }
+    // zenoh's default peer listener binds every interface: never keep it.
+    let listens_everywhere = config
+        .get_json("listen/endpoints")
+        .map(|v| v.contains("[::]") || v.contains("0.0.0.0"))
+        .unwrap_or(true);
     let mut set = |key: &str, value: String| {
         config.insert_json5(key, &value).map_err(|e| err(format!("zenoh config `{key}` = {value}: {e}")))
     };
     set("mode", format!("\"{}\"", if mode == ZenohMode::Client { "client" } else { "peer" }))?;
     // Listen only where told (never zenoh's default of every interface).
-    if settings.config.is_none() || !listen.is_empty() {
+    // A config file may bring its own endpoints; otherwise listen only where told (never
+    // zenoh's default of every interface).
+    if file.is_none() || !listen.is_empty() || listens_everywhere {
         set("listen/endpoints", json(listen))?;
     }
-    if settings.config.is_none() || !connect.is_empty() {
+    if file.is_none() || !connect.is_empty() {
         set("connect/endpoints", json(connect))?;
     }
     // Always: no multicast, whatever the file says.
@@ -131,7 +148,8 @@ pub fn session_config(settings: &ZenohSettings, overrides: &ZenohOverrides) -> R
 impl ZenohTransport {
     /// Open a session for the nodes of `graph` placed on `machine` (`None`: every node).
     pub fn open(graph: &Graph, machine: Option<&str>, overrides: &ZenohOverrides) -> Result<ZenohTransport, TransportError> {
-        let config = session_config(&graph.zenoh, overrides)?;
+        let dir = std::path::Path::new(&graph.file).parent().unwrap_or(std::path::Path::new("."));
+        let config = session_config(&graph.zenoh, overrides, dir)?;
         let session = zenoh::open(config).wait().map_err(|e| err(format!("cannot open a zenoh session: {e}")))?;
         let local = graph.nodes.iter().filter(|n| crate::runtime::placed_on(n, machine)).map(|n| n.id.clone()).collect();
         Ok(ZenohTransport {
