@@ -83,6 +83,9 @@ pub struct ZenohTransport {
     remote_sinks: Arc<Mutex<Vec<(String, RemoteSink)>>>,
     failure: Arc<Mutex<Option<TransportError>>>,
     watchers: Mutex<Vec<zenoh::pubsub::Subscriber<()>>>,
+    /// Remote producers whose alive token this process has seen (they may have left since,
+    /// after ending their streams).
+    seen_alive: Arc<Mutex<BTreeSet<String>>>,
     /// Pools coordinated here (their upstream producer is local).
     coordinators: Mutex<Vec<Arc<Coordinator>>>,
     /// Result publishers of the distributed pools that have workers here.
@@ -165,6 +168,7 @@ impl ZenohTransport {
             remote_sinks: Arc::new(Mutex::new(Vec::new())),
             failure: Arc::new(Mutex::new(None)),
             watchers: Mutex::new(Vec::new()),
+            seen_alive: Arc::new(Mutex::new(BTreeSet::new())),
             coordinators: Mutex::new(Vec::new()),
             pool_results: Mutex::new(std::collections::HashMap::new()),
         })
@@ -268,23 +272,35 @@ impl ZenohTransport {
         let failure = self.failure.clone();
         let node = node.to_string();
         let machine = self.machine_of(&node);
+        let seen = self.seen_alive.clone();
         let sub = self
             .session
             .liveliness()
             .declare_subscriber(key.clone())
+            .history(true)
             .callback(move |s| {
-                if s.kind() != SampleKind::Delete {
+                if s.kind() == SampleKind::Put {
+                    seen.lock().unwrap_or_else(|p| p.into_inner()).insert(node.clone());
                     return;
                 }
                 let sinks = sinks.lock().unwrap_or_else(|p| p.into_inner());
-                let mut cut = false;
-                for (_, sink) in sinks.iter().filter(|(p, _)| *p == node) {
-                    // End the input so its consumer finishes with what it got, then fail.
-                    cut |= sink.lock().unwrap_or_else(|p| p.into_inner()).take().is_some();
+                let open: Vec<&RemoteSink> = sinks
+                    .iter()
+                    .filter(|(p, s)| *p == node && s.lock().unwrap_or_else(|e| e.into_inner()).is_some())
+                    .map(|(_, s)| s)
+                    .collect();
+                if open.is_empty() {
+                    return; // it ended its streams first: a normal departure
                 }
-                if cut {
-                    let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
-                    f.get_or_insert_with(|| err(format!("node `{node}` on machine `{machine}` went away before ending its streams")));
+                // Record the failure before ending the inputs, so the run cannot finish in
+                // between and look successful.
+                failure
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .get_or_insert_with(|| err(format!("node `{node}` on machine `{machine}` went away before ending its streams")));
+                for sink in open {
+                    // End the input so its consumer finishes with what it got.
+                    sink.lock().unwrap_or_else(|p| p.into_inner()).take();
                 }
             })
             .wait()
@@ -456,7 +472,14 @@ impl ZenohTransport {
         let deadline = Instant::now() + self.peer_timeout;
         loop {
             let ready = if need_ready.is_empty() { BTreeSet::new() } else { self.live(&format!("{base}/_psi/ready")) };
-            let alive = if need_alive.is_empty() { BTreeSet::new() } else { self.live(&format!("{base}/_psi/alive")) };
+            // A producer counts once seen: it may already have sent everything and left.
+            let alive: BTreeSet<String> = self
+                .seen_alive
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .iter()
+                .map(|n| format!("{base}/_psi/alive/{n}"))
+                .collect();
             let missing_ready: Vec<&String> = need_ready.iter().filter(|k| !ready.contains(*k)).collect();
             let missing_alive: Vec<&String> = need_alive.iter().filter(|k| !alive.contains(*k)).collect();
             if missing_ready.is_empty() && missing_alive.is_empty() {
