@@ -57,8 +57,9 @@ fn s(v: &[&str]) -> Vec<String> {
     v.iter().map(|x| x.to_string()).collect()
 }
 
-/// Run the three machines of configs/lab.yaml, started in `order`, and return the report.
-fn run_lab(order: &[&str]) -> String {
+/// Run the three machines of configs/lab.yaml, started in `order` (`gap` apart), and return
+/// the report.
+fn run_lab(order: &[&str], gap: Duration) -> String {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report.json");
     let graph = lab_graph(dir.path(), &out);
@@ -77,7 +78,7 @@ fn run_lab(order: &[&str]) -> String {
     let mut children = Vec::new();
     for m in order {
         children.push((m.to_string(), spawn(&args(m))));
-        std::thread::sleep(Duration::from_millis(300));
+        std::thread::sleep(gap);
     }
     for (m, c) in children {
         let o = finish(c, Duration::from_secs(60));
@@ -100,9 +101,10 @@ fn in_process_report() -> String {
 #[test]
 fn three_machines_in_any_order_give_the_in_process_result() {
     let reference = in_process_report();
-    let consumers_first = run_lab(&["robot-pc", "sim-worker", "capture-host"]);
+    let consumers_first = run_lab(&["robot-pc", "sim-worker", "capture-host"], Duration::from_millis(300));
     assert_eq!(consumers_first, reference, "distributed = in-process, byte for byte");
-    let producer_first = run_lab(&["capture-host", "sim-worker", "robot-pc"]);
+    // Consumers started 5 s after their producer: the producer waits for them.
+    let producer_first = run_lab(&["capture-host", "sim-worker", "robot-pc"], Duration::from_secs(5));
     assert_eq!(producer_first, reference, "a late consumer loses nothing");
 }
 
@@ -233,4 +235,42 @@ fn two_runs_in_different_namespaces_never_mix() {
     assert!(text(&c.stderr).contains("`src` (machine `a`)"), "{}", text(&c.stderr));
     assert_eq!(p.status.code(), Some(1));
     assert!(text(&p.stderr).contains("`sink` (machine `b`)"), "{}", text(&p.stderr));
+}
+
+#[test]
+fn a_worker_process_that_joins_mid_run_takes_jobs() {
+    let dir = tempfile::tempdir().unwrap();
+    let result = dir.path().join("sink.json");
+    let graph = dir.path().join("join.yaml");
+    std::fs::write(
+        &graph,
+        format!(
+            "name: join\ntransport: zenoh\nzenoh: {{namespace: psi/test-join, peer_timeout_s: 20}}\nnodes:\n  - {{id: src, operator: bench.source, machine: a, config: {{size: 64, count: 60, numbered: true}}}}\n  - {{id: work, operator: bench.work, machine: w, workers: 2, config: {{work_us: 100000}}, inputs: {{in: {{from: src/out, queue: 2}}}}}}\n  - {{id: sink, operator: bench.sink, machine: a, config: {{slot: s, out: {}}}, inputs: {{in: work/out}}}}\n",
+            result.display()
+        ),
+    )
+    .unwrap();
+    let g = graph.to_str().unwrap();
+    let (pa, pw) = (free_port(), free_port());
+    let (ea, ew) = (format!("tcp/127.0.0.1:{pa}"), format!("tcp/127.0.0.1:{pw}"));
+    let coordinator = spawn(&s(&["run", g, "--quiet", "--machine", "a", "--listen", &ea]));
+    let first = spawn(&s(&["run", g, "--quiet", "--machine", "w", "--listen", &ew, "--connect", &ea]));
+    // 60 jobs of 100 ms on 2 workers take 3 s: the second process joins a second in.
+    std::thread::sleep(Duration::from_millis(1000));
+    let late = spawn(&s(&["run", g, "--quiet", "--machine", "w", "--connect", &ea, "--connect", &ew]));
+    let log = text(&finish(coordinator, Duration::from_secs(60)).stderr);
+    assert!(finish(first, Duration::from_secs(30)).status.success());
+    assert!(finish(late, Duration::from_secs(30)).status.success());
+    let counts: Vec<u64> = log
+        .lines()
+        .filter(|l| l.contains("pool jobs"))
+        .filter_map(|l| l.rsplit("jobs=").next().and_then(|n| n.trim().parse::<u64>().ok()))
+        .collect();
+    assert_eq!(counts.len(), 2, "two worker processes took part\n{log}");
+    assert!(counts.iter().all(|&c| c > 0), "the late one took jobs too: {counts:?}");
+    assert_eq!(counts.iter().sum::<u64>(), 60);
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(result).unwrap()).unwrap();
+    let mut numbers: Vec<u64> = v["numbers"].as_array().unwrap().iter().map(|n| n.as_u64().unwrap()).collect();
+    numbers.sort();
+    assert_eq!(numbers, (0..60).collect::<Vec<_>>());
 }

@@ -37,6 +37,7 @@
 use std::collections::BTreeSet;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use zenoh::qos::CongestionControl;
@@ -151,7 +152,7 @@ pub fn session_config(
 impl ZenohTransport {
     /// Open a session for the nodes of `graph` placed on `machine` (`None`: every node).
     pub fn open(graph: &Graph, machine: Option<&str>, overrides: &ZenohOverrides) -> Result<ZenohTransport, TransportError> {
-        let dir = std::path::Path::new(&graph.file).parent().unwrap_or(std::path::Path::new("."));
+        let dir = Path::new(&graph.file).parent().unwrap_or(Path::new("."));
         let config = session_config(&graph.zenoh, overrides, dir)?;
         let session = zenoh::open(config).wait().map_err(|e| err(format!("cannot open a zenoh session: {e}")))?;
         let local = graph.nodes.iter().filter(|n| crate::runtime::placed_on(n, machine)).map(|n| n.id.clone()).collect();
@@ -601,5 +602,42 @@ impl Drop for ZenohTransport {
         self.tokens.lock().unwrap_or_else(|p| p.into_inner()).clear();
         self.ready.lock().unwrap_or_else(|p| p.into_inner()).clear();
         let _ = self.session.close().wait();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn get(c: &zenoh::Config, key: &str) -> String {
+        c.get_json(key).unwrap_or_default()
+    }
+
+    #[test]
+    fn multicast_scouting_is_off_whatever_the_config_file_says() {
+        let dir = std::env::temp_dir().join(format!("psi-zcfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("z.json5");
+        std::fs::write(&file, r#"{ scouting: { multicast: { enabled: true }, gossip: { enabled: true } } }"#).unwrap();
+        let settings = ZenohSettings { config: Some("z.json5".into()), ..ZenohSettings::default() };
+        let c = session_config(&settings, &ZenohOverrides::default(), &dir).unwrap();
+        assert_eq!(get(&c, "scouting/multicast/enabled"), "false");
+        assert_eq!(get(&c, "scouting/gossip/enabled"), "false", "gossip only when the graph asks");
+        // No listener unless told: zenoh's default would bind every interface.
+        assert_eq!(get(&c, "listen/endpoints"), "[]");
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn endpoints_come_from_the_graph_or_replace_it_from_the_command_line() {
+        let settings = ZenohSettings { listen: vec!["tcp/127.0.0.1:7447".into()], ..ZenohSettings::default() };
+        let c = session_config(&settings, &ZenohOverrides::default(), Path::new(".")).unwrap();
+        assert_eq!(get(&c, "listen/endpoints"), r#"["tcp/127.0.0.1:7447"]"#);
+        let o = ZenohOverrides { connect: vec!["tcp/127.0.0.1:9000".into()], ..ZenohOverrides::default() };
+        let c = session_config(&settings, &o, Path::new(".")).unwrap();
+        assert_eq!(get(&c, "listen/endpoints"), "[]", "a connect-only process does not take the graph's listener");
+        assert_eq!(get(&c, "connect/endpoints"), r#"["tcp/127.0.0.1:9000"]"#);
+        let bad = ZenohOverrides { listen: vec!["udp/224.0.0.224:7446".into()], ..ZenohOverrides::default() };
+        assert!(session_config(&settings, &bad, Path::new(".")).is_err(), "multicast endpoints are refused");
     }
 }
