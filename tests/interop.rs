@@ -72,3 +72,42 @@ fn python_zenoh_client_reads_a_stream_as_a_graph_node() {
         assert_eq!(r["frames"], 40);
     }
 }
+
+#[test]
+fn python_zenoh_client_feeds_a_stream_into_a_running_graph() {
+    let Some(py) = python() else { return };
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("report.json");
+    let graph = dir.path().join("g.yaml");
+    std::fs::write(
+        &graph,
+        format!(
+            "name: feed\ntransport: zenoh\nzenoh: {{namespace: psi/test-feed, peer_timeout_s: 20}}\nnodes:\n  - {{id: feeder, operator: demo.tracks, machine: python}}\n  - {{id: smooth, operator: demo.smooth, machine: lab, inputs: {{tracks: feeder/tracks}}}}\n  - id: report\n    operator: demo.report\n    machine: lab\n    config: {{out: {}}}\n    inputs: {{observed: feeder/tracks, smoothed: smooth/tracks}}\n",
+            report.display()
+        ),
+    )
+    .unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let psi = Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(["run", graph.to_str().unwrap(), "--quiet", "--machine", "lab", "--listen", &ep])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let feeder = Command::new(&py)
+        .arg(root.join("tests/interop/zenoh_feeder.py"))
+        .args([&ep, "psi/test-feed", "feed", "feeder", "tracks", "report:observed,smooth:tracks", "5"])
+        .output()
+        .unwrap();
+    assert!(feeder.status.success(), "{}", String::from_utf8_lossy(&feeder.stderr));
+    let out = psi.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap();
+    let episodes = v["episodes"].as_array().unwrap();
+    assert_eq!(episodes.len(), 5, "{v}");
+    assert_eq!(v["incomplete"], 0);
+    assert!(episodes.iter().all(|e| e["frames"] == 30));
+}
