@@ -97,6 +97,38 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The zenoh transport between two processes beside raw zenoh in the same run, and a
+    /// distributed pool's job throughput with one and two worker processes (loopback only).
+    Transport {
+        /// Message sizes in bytes.
+        #[arg(long, value_delimiter = ',', default_values_t = [64usize, 65536, 1228800])]
+        sizes: Vec<usize>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// One side of the raw-zenoh baseline (used by `psi bench transport`).
+    #[command(hide = true)]
+    ZenohRaw {
+        #[arg(long, value_enum)]
+        role: RawRole,
+        /// The subscriber listens here; the publisher connects here.
+        #[arg(long)]
+        endpoint: String,
+        #[arg(long, default_value_t = 64)]
+        size: usize,
+        #[arg(long)]
+        count: u64,
+        #[arg(long, default_value_t = 0)]
+        interval_us: u64,
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum RawRole {
+    Pub,
+    Sub,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -145,6 +177,48 @@ fn main() -> ExitCode {
             run(&graph, machine, overrides, json, quiet)
         }
         Command::Operators { name } => operators(name.as_deref()),
+        Command::Bench(BenchCommand::Transport { sizes, json }) => {
+            let exe = match std::env::current_exe() {
+                Ok(e) => e,
+                Err(e) => {
+                    eprintln!("error: cannot find the psi executable: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
+            let plan = psi_dataflow::zenoh::bench::TransportPlan { sizes, ..Default::default() };
+            eprintln!("benchmarking on 127.0.0.1 (separate processes; this takes a minute)…");
+            match psi_dataflow::zenoh::bench::run(&exe, &plan) {
+                Ok((rows, pool)) if json => {
+                    println!("{}", serde_json::to_string_pretty(&serde_json::json!({"transport": rows, "pool": pool})).unwrap_or_default());
+                    ExitCode::SUCCESS
+                }
+                Ok((rows, pool)) => {
+                    println!("zenoh transport, two processes on loopback, beside raw zenoh (same run)");
+                    println!("throughput: back to back; p50: paced at 1 ms\n");
+                    print!("{}", psi_dataflow::zenoh::bench::tables(&rows, &pool));
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: benchmark failed: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Bench(BenchCommand::ZenohRaw { role, endpoint, size, count, interval_us, out }) => {
+            use psi_dataflow::zenoh::bench::{raw_publisher, raw_subscriber};
+            let r = match (role, out) {
+                (RawRole::Sub, Some(out)) => raw_subscriber(&endpoint, count, &out),
+                (RawRole::Sub, None) => Err("--out is required for the subscriber".into()),
+                (RawRole::Pub, _) => raw_publisher(&endpoint, size, count, interval_us),
+            };
+            match r {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Command::Bench(BenchCommand::Dataflow { sizes, count, latency_count, interval_us, spin_us, json }) => {
             let plan = bench::BenchPlan {
                 sizes,
@@ -242,7 +316,11 @@ fn run(path: &std::path::Path, machine: Option<String>, overrides: ZenohOverride
     if !quiet && graph.transport == TransportKind::Zenoh {
         tracing::info!(machine = machine.as_deref().unwrap_or("(all nodes)"), "waiting for the graph's other machines");
     }
-    let options = RunOptions { machine, ..RunOptions::default() };
+    let mut options = RunOptions { machine, ..RunOptions::default() };
+    // How long idle consumers spin before sleeping (µs); see `RunOptions::spin`.
+    if let Some(us) = std::env::var("PSI_SPIN_US").ok().and_then(|v| v.parse::<u64>().ok()) {
+        options.spin = Duration::from_micros(us);
+    }
     let running = match psi_dataflow::start(&graph, &registry, transport, &options) {
         Ok(r) => r,
         Err(e) => {

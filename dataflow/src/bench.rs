@@ -126,6 +126,8 @@ impl OperatorDef for BenchSink {
             samples: Vec::with_capacity(c.expect),
             out: c.out.clone(),
             numbers: Vec::new(),
+            first_sent_ns: 0,
+            last_received_ns: 0,
         })))
     }
 }
@@ -135,11 +137,18 @@ struct SinkImpl {
     samples: Vec<u64>,
     out: Option<std::path::PathBuf>,
     numbers: Vec<u64>,
+    first_sent_ns: u64,
+    last_received_ns: u64,
 }
 
 impl Operator for SinkImpl {
     fn on_message(&mut self, _: &str, msg: &Message, _: &mut Context) -> Result<(), BoxError> {
-        self.samples.push(now_ns().saturating_sub(msg.header.timestamp_ns));
+        let now = now_ns();
+        self.samples.push(now.saturating_sub(msg.header.timestamp_ns));
+        if self.first_sent_ns == 0 {
+            self.first_sent_ns = msg.header.timestamp_ns;
+        }
+        self.last_received_ns = now;
         if self.out.is_some() && msg.body.len() >= 8 {
             self.numbers.push(u64::from_le_bytes(msg.body[..8].try_into().unwrap_or([0; 8])));
         }
@@ -147,7 +156,16 @@ impl Operator for SinkImpl {
     }
     fn on_finish(&mut self, _: &mut Context) -> Result<(), BoxError> {
         if let Some(path) = &self.out {
-            let json = serde_json::json!({"count": self.samples.len(), "numbers": self.numbers});
+            let mut sorted = self.samples.clone();
+            sorted.sort_unstable();
+            let json = serde_json::json!({
+                "count": self.samples.len(),
+                "numbers": self.numbers,
+                "p50_us": percentile(&sorted, 0.5),
+                "p99_us": percentile(&sorted, 0.99),
+                "first_sent_ns": self.first_sent_ns,
+                "last_received_ns": self.last_received_ns,
+            });
             std::fs::write(path, json.to_string()).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
         }
         slots().lock().unwrap_or_else(|e| e.into_inner()).insert(self.slot.clone(), std::mem::take(&mut self.samples));
@@ -158,8 +176,11 @@ impl Operator for SinkImpl {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WorkConfig {
-    /// Simulated cost of one job, µs (a sleep, so many workers fit on few cores).
+    /// Simulated cost of one job, µs.
     pub work_us: u64,
+    /// Burn the CPU for that long instead of sleeping (a compute-bound job).
+    #[serde(default)]
+    pub spin: bool,
 }
 
 /// `bench.work`: forwards each message after `work_us` — the job of a work-pool benchmark.
@@ -177,15 +198,22 @@ impl OperatorDef for BenchWork {
         vec![PortSpec::of::<RawBytes>("out", "the same bytes")]
     }
     fn build(c: &WorkConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
-        struct Work(Duration);
+        struct Work(Duration, bool);
         impl Operator for Work {
             fn on_message(&mut self, _: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
-                std::thread::sleep(self.0);
+                if self.1 {
+                    let t = Instant::now();
+                    while t.elapsed() < self.0 {
+                        std::hint::spin_loop();
+                    }
+                } else {
+                    std::thread::sleep(self.0);
+                }
                 ctx.send_encoded("out", msg.body.clone())?;
                 Ok(())
             }
         }
-        Ok(Instance::Operator(Box::new(Work(Duration::from_micros(c.work_us)))))
+        Ok(Instance::Operator(Box::new(Work(Duration::from_micros(c.work_us), c.spin))))
     }
 }
 

@@ -17,6 +17,7 @@
 //!     operator: demo.smooth
 //!     workers: 2                    # a work pool: messages go to whichever worker is free
 //!     ordered: true                 # pool results in input order (default: completion order)
+//!     pool: true                    # a work pool even with workers: 1 (implied by workers > 1)
 //!     lease_s: 60                   # distributed pools: a job not done by then is re-issued
 //!     inputs:
 //!       tracks: demos/tracks        # short form: <node>/<output>
@@ -154,6 +155,9 @@ pub struct NodeDef {
     pub workers: usize,
     /// A work pool emits its results in the order of its input (not of completion).
     pub ordered: bool,
+    /// A work pool even with one worker per process (`workers > 1` implies it): over zenoh,
+    /// every process of its machine takes jobs from one shared, leased queue.
+    pub pool: bool,
     /// How long a worker of a distributed pool may hold a job before it is handed to another.
     pub lease: std::time::Duration,
     pub inputs: Vec<InputDef>,
@@ -222,6 +226,8 @@ struct RawNode {
     workers: Option<i64>,
     #[serde(default)]
     ordered: bool,
+    #[serde(default)]
+    pool: bool,
     #[serde(default)]
     lease_s: Option<f64>,
 }
@@ -598,6 +604,10 @@ impl Validator {
                 self.push(Problem::at(loc, format!("`lease_s: {l}` must be a positive number of seconds"), "not positive"));
             }
         }
+        if raw.pool && info.shape == Shape::Source {
+            let loc = item.get("pool").map(|v| v.loc).unwrap_or(item.loc);
+            self.push(Problem::at(loc, format!("`{}` is a source; a source cannot be a work pool", info.name), "pool on a source"));
+        }
         let config_value = match item.get("config") {
             Some(v @ Value { kind: Kind::Null, .. }) => Value::empty_map(v.loc),
             Some(v) => v.clone(),
@@ -648,6 +658,7 @@ impl Validator {
             machine: raw.machine,
             workers,
             ordered: raw.ordered,
+            pool: raw.pool || workers > 1,
             lease: std::time::Duration::from_secs_f64(raw.lease_s.filter(|l| *l > 0.0).unwrap_or(60.0)),
             inputs,
             outputs,

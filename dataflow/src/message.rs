@@ -157,6 +157,50 @@ impl Message {
     }
 }
 
+/// Decodes headers of one stream, reusing the previous header's shared strings when they are
+/// unchanged (they always are on one stream): no allocation per message for them.
+#[derive(Default)]
+pub struct HeaderDecoder {
+    last: Option<Header>,
+}
+
+impl HeaderDecoder {
+    /// Decode the header of a frame made by [`Message::to_wire`] (its body is ignored).
+    pub fn decode(&mut self, frame: &[u8]) -> Result<Header, DecodeError> {
+        let mut r = Reader { buf: frame, pos: 0 };
+        if r.take(4)? != b"PSI1" {
+            return Err(DecodeError::Wire("bad magic (not a psi message)"));
+        }
+        let header_len = u32::from_le_bytes(r.array()?) as usize;
+        let header_start = r.pos;
+        let stream_len = u16::from_le_bytes(r.array()?) as usize;
+        let stream = r.str(stream_len)?;
+        let seq = u64::from_le_bytes(r.array()?);
+        let timestamp_ns = u64::from_le_bytes(r.array()?);
+        let schema_len = u16::from_le_bytes(r.array()?) as usize;
+        let schema = r.str(schema_len)?;
+        let encoding_len = r.take(1)?[0] as usize;
+        let encoding = r.str(encoding_len)?;
+        if r.pos > header_start + header_len {
+            return Err(DecodeError::Wire("header length does not match its fields"));
+        }
+        let reuse = |old: Option<&Arc<str>>, new: &str| match old {
+            Some(o) if &**o == new => o.clone(),
+            _ => Arc::<str>::from(new),
+        };
+        let last = self.last.as_ref();
+        let header = Header {
+            stream: reuse(last.map(|h| &h.stream), stream),
+            seq,
+            timestamp_ns,
+            schema: reuse(last.map(|h| &h.schema), schema),
+            encoding: reuse(last.map(|h| &h.encoding), encoding),
+        };
+        self.last = Some(header.clone());
+        Ok(header)
+    }
+}
+
 struct Reader<'a> {
     buf: &'a [u8],
     pos: usize,
@@ -228,6 +272,20 @@ mod tests {
         for cut in 0..wire.len() {
             assert!(Message::from_wire(Bytes::copy_from_slice(&wire[..cut])).is_err(), "cut at {cut}");
         }
+    }
+
+    #[test]
+    fn header_decoder_reuses_strings_and_matches_from_wire() {
+        let mut d = HeaderDecoder::default();
+        let a = msg(b"x");
+        let mut b = msg(b"y");
+        b.header.seq = 43;
+        let ha = d.decode(&a.to_wire()).unwrap();
+        let hb = d.decode(&b.to_wire()).unwrap();
+        assert_eq!(ha, a.header);
+        assert_eq!(hb, b.header);
+        assert!(Arc::ptr_eq(&ha.stream, &hb.stream), "no new allocation for an unchanged stream name");
+        assert!(d.decode(b"PSI1\x01").is_err());
     }
 
     #[test]

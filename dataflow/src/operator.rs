@@ -238,13 +238,14 @@ impl Context {
         };
         o.bytes.fetch_add(msg.body.len() as u64, Ordering::Relaxed);
         self.sent += 1;
-        let t = std::time::Instant::now();
         // A blocked source gives up when the run stops; a blocked operator waits for its
         // consumer to drain (it will, or its input ends when the consumer exits).
         static NEVER: AtomicBool = AtomicBool::new(false);
         let give_up = if self.is_source { &*self.stop } else { &NEVER };
+        let sent_at = msg.header.timestamp_ns;
         let r = o.publisher.publish(&msg, give_up);
-        self.blocked_ns += t.elapsed().as_nanos() as u64;
+        // The header's timestamp doubles as the start of the wait: one clock read saved.
+        self.blocked_ns += now_ns().saturating_sub(sent_at);
         r
     }
 }

@@ -478,9 +478,13 @@ impl Worker {
                     Err(flume::TryRecvError::Empty) => {}
                 }
             }
-            spins += 1;
-            if spins % 64 != 0 || Instant::now() < spin_until {
+            // Pause between polls: polling a channel in a tight loop contends its lock with
+            // the producer pushing into it.
+            for _ in 0..64 {
                 std::hint::spin_loop();
+            }
+            spins += 1;
+            if spins % 16 != 0 || Instant::now() < spin_until {
                 continue;
             }
             break;

@@ -44,11 +44,12 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
+pub mod bench;
 mod pool;
 
 use crate::graph::{Graph, NodeDef, ZenohMode, ZenohSettings};
 use pool::{Coordinator, CoordinatedPublisher, PoolKeys, ResultPublisher};
-use crate::message::{Bytes, Message};
+use crate::message::{Bytes, HeaderDecoder, Message};
 use crate::operator::SendError;
 use crate::queue::QueueSender;
 use crate::transport::{InProc, InputKey, Publisher, StreamKey, Transport, TransportError};
@@ -84,6 +85,8 @@ pub struct ZenohTransport {
     remote_sinks: Arc<Mutex<Vec<(String, RemoteSink)>>>,
     failure: Arc<Mutex<Option<TransportError>>>,
     watchers: Mutex<Vec<zenoh::pubsub::Subscriber<()>>>,
+    /// Distributed pools with workers in this process.
+    leased_here: Vec<String>,
     /// Remote producers whose alive token this process has seen (they may have left since,
     /// after ending their streams).
     seen_alive: Arc<Mutex<BTreeSet<String>>>,
@@ -156,7 +159,7 @@ impl ZenohTransport {
         let config = session_config(&graph.zenoh, overrides, dir)?;
         let session = zenoh::open(config).wait().map_err(|e| err(format!("cannot open a zenoh session: {e}")))?;
         let local = graph.nodes.iter().filter(|n| crate::runtime::placed_on(n, machine)).map(|n| n.id.clone()).collect();
-        Ok(ZenohTransport {
+        let mut t = ZenohTransport {
             session,
             graph: graph.clone(),
             namespace: graph.zenoh.namespace.clone(),
@@ -169,26 +172,31 @@ impl ZenohTransport {
             remote_sinks: Arc::new(Mutex::new(Vec::new())),
             failure: Arc::new(Mutex::new(None)),
             watchers: Mutex::new(Vec::new()),
+            leased_here: Vec::new(),
             seen_alive: Arc::new(Mutex::new(BTreeSet::new())),
             coordinators: Mutex::new(Vec::new()),
             pool_results: Mutex::new(std::collections::HashMap::new()),
-        })
+        };
+        t.leased_here = graph.nodes.iter().filter(|n| t.local.contains(&n.id) && t.is_leased(n)).map(|n| n.id.clone()).collect();
+        Ok(t)
     }
 
     fn base(&self) -> String {
         format!("{}/{}", self.namespace, self.graph.name)
     }
 
-    /// A distributed work pool: `workers > 1`, one input with one upstream on another machine.
+    /// A distributed work pool: a pool node (`workers > 1` or `pool: true`) with one input
+    /// fed by one upstream on another machine.
     fn is_leased(&self, node: &NodeDef) -> bool {
-        node.workers > 1
+        node.pool
             && node.inputs.len() == 1
             && node.inputs[0].from.len() == 1
             && self.machine_of(&node.inputs[0].from[0].node) != self.machine_of(&node.id)
     }
 
+    /// A distributed pool with workers in this process (cached: asked for every message).
     fn leased_local(&self, id: &str) -> bool {
-        self.local.contains(id) && self.graph.node(id).is_some_and(|n| self.is_leased(n))
+        self.leased_here.iter().any(|n| n == id)
     }
 
     /// The results publisher of local pool `pool` (one per pool, shared by its outputs, so
@@ -337,6 +345,7 @@ impl Transport for ZenohTransport {
         }
         let failure = self.failure.clone();
         let never = AtomicBool::new(false);
+        let mut headers = HeaderDecoder::default();
         let sub = self
             .session
             .declare_subscriber(key.clone())
@@ -351,14 +360,15 @@ impl Transport for ZenohTransport {
                         ready.lock().unwrap_or_else(|p| p.into_inner()).remove(&ready_key);
                     }
                     SampleKind::Put => {
-                        let header = sample.attachment().map(|a| a.to_bytes().into_owned());
-                        let decoded = header
-                            .ok_or_else(|| "sample without a psi header attachment".to_string())
-                            .and_then(|h| Message::from_wire(Bytes::from(h)).map_err(|e| e.to_string()));
+                        let decoded = match sample.attachment() {
+                            Some(a) => headers.decode(&a.to_bytes()).map_err(|e| e.to_string()),
+                            None => Err("sample without a psi header attachment".to_string()),
+                        };
                         match decoded {
-                            Ok(mut msg) => {
-                                msg.body = Bytes::from(sample.payload().to_bytes().into_owned());
-                                let _ = s.push(msg, &never);
+                            Ok(header) => {
+                                // One copy out of zenoh's buffers into the shared body.
+                                let body = Bytes::copy_from_slice(&sample.payload().to_bytes());
+                                let _ = s.push(Message { header, body }, &never);
                             }
                             Err(why) => {
                                 let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
@@ -386,7 +396,9 @@ impl Transport for ZenohTransport {
             let r = &pool.inputs[0].from[0];
             if r.node == stream.node && r.output == stream.output {
                 let outputs = pool.outputs.iter().map(|o| (o.name.to_string(), format!("{}/{}/{}/{}", self.namespace, self.graph.name, pool.id, o.name))).collect();
-                let max_outstanding = pool.inputs[0].queue.max(pool.workers) * 4;
+                // Jobs held by the coordinator (queued or leased) before the upstream blocks:
+                // enough that no worker process ever waits for the upstream, bounded memory.
+                let max_outstanding = (pool.inputs[0].queue * pool.workers * 64).clamp(256, 4096);
                 let c = Coordinator::start(&self.session, PoolKeys::new(&self.base(), &pool.id), &pool.id, outputs, pool.ordered, pool.lease, max_outstanding, self.failure.clone())?;
                 self.coordinators.lock().unwrap_or_else(|p| p.into_inner()).push(c.clone());
                 coordinators.push(c);

@@ -1,7 +1,7 @@
 //! Work pools over zenoh: jobs are leased, not pushed.
 //!
-//! A node with `workers: N > 1` whose single input comes from another machine is a
-//! *distributed pool*: every process started with `--machine <its machine>` runs N workers
+//! A pool node (`workers: N > 1`, or `pool: true`) whose single input comes from another
+//! machine is a *distributed pool*: every process started with `--machine <its machine>` runs N workers
 //! for it, and processes may join or leave at any time.
 //!
 //! * The **coordinator** lives in the process of the pool's upstream producer. Each message of
@@ -456,7 +456,7 @@ pub(super) fn spawn_puller(
                     _ => {
                         // Nothing to do yet (or no coordinator answered): back off, bounded.
                         std::thread::sleep(idle);
-                        idle = (idle * 2).min(Duration::from_millis(50));
+                        idle = (idle * 2).min(Duration::from_millis(10));
                     }
                 }
             }

@@ -1,0 +1,344 @@
+//! `psi bench transport`: psi's zenoh transport between two processes, side by side with raw
+//! zenoh measured in the same run, and the job throughput of a distributed pool with one and
+//! two worker processes.
+//!
+//! Every case runs as separate processes of the `psi` executable on 127.0.0.1 with explicit
+//! endpoints (multicast scouting off). Throughput is messages / (last receive − first send);
+//! latency is receive time − send time on the same host clock, from a run paced so that
+//! queues stay empty.
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
+
+use super::err;
+use crate::message::{now_ns, Bytes};
+use crate::operator::BoxError;
+
+/// What a receiving side writes when it is done.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct Received {
+    pub count: u64,
+    pub p50_us: Option<f64>,
+    pub p99_us: Option<f64>,
+    pub first_sent_ns: u64,
+    pub last_received_ns: u64,
+}
+
+impl Received {
+    pub fn msgs_per_s(&self) -> f64 {
+        let span = self.last_received_ns.saturating_sub(self.first_sent_ns) as f64 / 1e9;
+        if span > 0.0 { self.count as f64 / span } else { f64::NAN }
+    }
+}
+
+fn raw_config(listen: Option<&str>, connect: Option<&str>) -> Result<zenoh::Config, BoxError> {
+    let mut c = zenoh::Config::default();
+    let list = |e: Option<&str>| serde_json::to_string(&e.into_iter().collect::<Vec<_>>()).unwrap_or_else(|_| "[]".into());
+    c.insert_json5("mode", "\"peer\"").map_err(|e| e.to_string())?;
+    c.insert_json5("listen/endpoints", &list(listen)).map_err(|e| e.to_string())?;
+    c.insert_json5("connect/endpoints", &list(connect)).map_err(|e| e.to_string())?;
+    c.insert_json5("scouting/multicast/enabled", "false").map_err(|e| e.to_string())?;
+    c.insert_json5("scouting/gossip/enabled", "false").map_err(|e| e.to_string())?;
+    c.insert_json5("open/return_conditions/connect_scouted", "false").map_err(|e| e.to_string())?;
+    Ok(c)
+}
+
+const RAW_KEY: &str = "psi-bench/raw/stream";
+const RAW_READY: &str = "psi-bench/raw/ready";
+
+/// The raw-zenoh subscriber: counts `count` samples, latency from the 8-byte send time in
+/// each sample's attachment, then writes [`Received`] to `out`.
+pub fn raw_subscriber(listen: &str, count: u64, out: &Path) -> Result<(), BoxError> {
+    let session = zenoh::open(raw_config(Some(listen), None)?).wait().map_err(|e| err(e))?;
+    let samples = Arc::new(Mutex::new(Vec::with_capacity(count as usize)));
+    let first = Arc::new(AtomicU64::new(0));
+    let last = Arc::new(AtomicU64::new(0));
+    let (s2, f2, l2) = (samples.clone(), first.clone(), last.clone());
+    let _sub = session
+        .declare_subscriber(RAW_KEY)
+        .callback(move |sample| {
+            let now = now_ns();
+            let sent = sample
+                .attachment()
+                .map(|a| a.to_bytes())
+                .and_then(|b| b.get(..8).map(|x| u64::from_le_bytes(x.try_into().unwrap_or([0; 8]))))
+                .unwrap_or(now);
+            let _ = f2.compare_exchange(0, sent, Ordering::SeqCst, Ordering::SeqCst);
+            l2.store(now, Ordering::SeqCst);
+            s2.lock().unwrap_or_else(|p| p.into_inner()).push(now.saturating_sub(sent));
+        })
+        .wait()
+        .map_err(|e| err(e))?;
+    let token = session.liveliness().declare_token(RAW_READY).wait().map_err(|e| err(e))?;
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while (samples.lock().unwrap_or_else(|p| p.into_inner()).len() as u64) < count && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    drop(token);
+    let mut lat = samples.lock().unwrap_or_else(|p| p.into_inner()).clone();
+    lat.sort_unstable();
+    let pct = |p: f64| (!lat.is_empty()).then(|| lat[((lat.len() - 1) as f64 * p).round() as usize] as f64 / 1000.0);
+    let r = Received {
+        count: lat.len() as u64,
+        p50_us: pct(0.5),
+        p99_us: pct(0.99),
+        first_sent_ns: first.load(Ordering::SeqCst),
+        last_received_ns: last.load(Ordering::SeqCst),
+    };
+    std::fs::write(out, serde_json::to_vec(&r)?)?;
+    let _ = session.close().wait();
+    Ok(())
+}
+
+/// The raw-zenoh publisher: waits for the subscriber, sends `count` samples of `size` bytes
+/// (one shared body, the send time as attachment; blocking congestion control, as psi), then
+/// waits for the subscriber to finish.
+pub fn raw_publisher(connect: &str, size: usize, count: u64, interval_us: u64) -> Result<(), BoxError> {
+    let session = zenoh::open(raw_config(None, Some(connect))?).wait().map_err(|e| err(e))?;
+    let publisher = session.declare_publisher(RAW_KEY).congestion_control(CongestionControl::Block).wait().map_err(|e| err(e))?;
+    let ready = |s: &zenoh::Session| {
+        s.liveliness()
+            .get(RAW_READY)
+            .timeout(Duration::from_millis(300))
+            .wait()
+            .map(|r| r.into_iter().any(|x| x.result().is_ok()))
+            .unwrap_or(false)
+    };
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !(ready(&session) && publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false)) {
+        if Instant::now() > deadline {
+            return Err("the raw subscriber never appeared".into());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let body = Bytes::from(vec![0xA5u8; size]);
+    let start = Instant::now();
+    for i in 0..count {
+        if interval_us > 0 {
+            let due = start + Duration::from_micros(interval_us * i);
+            while Instant::now() < due {
+                std::hint::spin_loop();
+            }
+        }
+        publisher.put(body.clone()).attachment(now_ns().to_le_bytes().to_vec()).wait().map_err(|e| err(e))?;
+    }
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while ready(&session) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = session.close().wait();
+    Ok(())
+}
+
+/// One line of the transport table.
+#[derive(Clone, Debug, Serialize)]
+pub struct TransportRow {
+    pub size: usize,
+    pub raw_msgs_per_s: f64,
+    pub psi_msgs_per_s: f64,
+    pub throughput_ratio: f64,
+    pub raw_p50_us: f64,
+    pub psi_p50_us: f64,
+    pub latency_ratio: f64,
+}
+
+/// Job throughput of a distributed pool by number of worker processes.
+#[derive(Clone, Debug, Serialize)]
+pub struct PoolRow {
+    pub worker_processes: usize,
+    pub jobs: u64,
+    pub jobs_per_s: f64,
+    pub speedup: f64,
+}
+
+/// What `psi bench transport` runs.
+#[derive(Clone, Debug)]
+pub struct TransportPlan {
+    pub sizes: Vec<usize>,
+    /// Messages per throughput run, by size (fewer for large frames).
+    pub throughput_count: fn(usize) -> u64,
+    pub latency_count: u64,
+    pub latency_interval_us: u64,
+    pub pool_jobs: u64,
+    pub pool_job_us: u64,
+}
+
+impl Default for TransportPlan {
+    fn default() -> Self {
+        TransportPlan {
+            sizes: vec![64, 64 * 1024, 1200 * 1024],
+            throughput_count: |size| match size {
+                s if s <= 1024 => 200_000,
+                s if s <= 128 * 1024 => 20_000,
+                _ => 1_000,
+            },
+            latency_count: 2_000,
+            latency_interval_us: 1_000,
+            pool_jobs: 60,
+            pool_job_us: 50_000,
+        }
+    }
+}
+
+fn free_endpoint() -> Result<String, BoxError> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    Ok(format!("tcp/127.0.0.1:{port}"))
+}
+
+fn spawn(exe: &Path, args: &[String]) -> Result<Child, BoxError> {
+    Ok(Command::new(exe).args(args).env("PSI_LOG", "error").stdout(Stdio::null()).stderr(Stdio::piped()).spawn()?)
+}
+
+/// Wait for `child` at most `limit` (then kill it: it is ours).
+fn wait(mut child: Child, limit: Duration, what: &str) -> Result<(), BoxError> {
+    let t = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait()? {
+            if status.success() {
+                return Ok(());
+            }
+            let out = child.wait_with_output()?;
+            return Err(format!("{what} failed: {}", String::from_utf8_lossy(&out.stderr)).into());
+        }
+        if t.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(format!("{what} took longer than {limit:?}").into());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn read(path: &Path) -> Result<Received, BoxError> {
+    Ok(serde_json::from_slice(&std::fs::read(path)?)?)
+}
+
+fn s(v: &[&str]) -> Vec<String> {
+    v.iter().map(|x| x.to_string()).collect()
+}
+
+const LIMIT: Duration = Duration::from_secs(300);
+
+fn raw_case(exe: &Path, dir: &Path, size: usize, count: u64, interval_us: u64) -> Result<Received, BoxError> {
+    let ep = free_endpoint()?;
+    let out = dir.join(format!("raw-{size}-{count}.json"));
+    let (size_s, count_s, int_s) = (size.to_string(), count.to_string(), interval_us.to_string());
+    let sub = spawn(exe, &s(&["bench", "zenoh-raw", "--role", "sub", "--endpoint", &ep, "--count", &count_s, "--out", out.to_str().unwrap_or("")]))?;
+    let publ = spawn(exe, &s(&["bench", "zenoh-raw", "--role", "pub", "--endpoint", &ep, "--size", &size_s, "--count", &count_s, "--interval-us", &int_s]))?;
+    wait(publ, LIMIT, "raw zenoh publisher")?;
+    wait(sub, LIMIT, "raw zenoh subscriber")?;
+    read(&out)
+}
+
+fn psi_case(exe: &Path, dir: &Path, size: usize, count: u64, interval_us: u64) -> Result<Received, BoxError> {
+    let ep = free_endpoint()?;
+    let out = dir.join(format!("psi-{size}-{count}.json"));
+    let graph = dir.join(format!("psi-{size}-{count}.yaml"));
+    std::fs::write(
+        &graph,
+        format!(
+            "name: bench-transport\ntransport: zenoh\nzenoh: {{namespace: psi-bench, peer_timeout_s: 30}}\nnodes:\n  - {{id: src, operator: bench.source, machine: a, config: {{size: {size}, count: {count}, interval_us: {interval_us}}}}}\n  - {{id: sink, operator: bench.sink, machine: b, config: {{slot: s, expect: {count}, out: {}}}, inputs: {{in: {{from: src/out, queue: 64}}}}}}\n",
+            out.display()
+        ),
+    )?;
+    let g = graph.to_str().unwrap_or("");
+    let sink = spawn(exe, &s(&["run", g, "--quiet", "--machine", "b", "--listen", &ep]))?;
+    let src = spawn(exe, &s(&["run", g, "--quiet", "--machine", "a", "--connect", &ep]))?;
+    wait(src, LIMIT, "psi producer")?;
+    wait(sink, LIMIT, "psi consumer")?;
+    read(&out)
+}
+
+fn pool_case(exe: &Path, dir: &Path, workers: usize, plan: &TransportPlan) -> Result<Received, BoxError> {
+    let out = dir.join(format!("pool-{workers}.json"));
+    let graph = dir.join(format!("pool-{workers}.yaml"));
+    std::fs::write(
+        &graph,
+        format!(
+            "name: bench-pool\ntransport: zenoh\nzenoh: {{namespace: psi-bench, peer_timeout_s: 30}}\nnodes:\n  - {{id: src, operator: bench.source, machine: a, config: {{size: 64, count: {}}}}}\n  - {{id: work, operator: bench.work, machine: w, pool: true, config: {{work_us: {}, spin: true}}, inputs: {{in: {{from: src/out, queue: 1}}}}}}\n  - {{id: sink, operator: bench.sink, machine: a, config: {{slot: s, out: {}}}, inputs: {{in: work/out}}}}\n",
+            plan.pool_jobs,
+            plan.pool_job_us,
+            out.display()
+        ),
+    )?;
+    let g = graph.to_str().unwrap_or("");
+    let eps: Vec<String> = (0..=workers).map(|_| free_endpoint()).collect::<Result<_, _>>()?;
+    let mut children = vec![spawn(exe, &s(&["run", g, "--quiet", "--machine", "a", "--listen", &eps[0]]))?];
+    for w in 1..=workers {
+        let mut args = s(&["run", g, "--quiet", "--machine", "w", "--listen", &eps[w]]);
+        for e in &eps[..w] {
+            args.extend(s(&["--connect", e]));
+        }
+        children.push(spawn(exe, &args)?);
+    }
+    for (i, c) in children.into_iter().enumerate() {
+        wait(c, LIMIT, if i == 0 { "pool coordinator" } else { "pool worker" })?;
+    }
+    read(&out)
+}
+
+/// Run the transport benchmark with the `psi` executable `exe`.
+pub fn run(exe: &Path, plan: &TransportPlan) -> Result<(Vec<TransportRow>, Vec<PoolRow>), BoxError> {
+    let dir = std::env::temp_dir().join(format!("psi-bench-transport-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let mut rows = Vec::new();
+    for &size in &plan.sizes {
+        let count = (plan.throughput_count)(size);
+        let raw = raw_case(exe, &dir, size, count, 0)?;
+        let psi = psi_case(exe, &dir, size, count, 0)?;
+        let raw_lat = raw_case(exe, &dir, size, plan.latency_count, plan.latency_interval_us)?;
+        let psi_lat = psi_case(exe, &dir, size, plan.latency_count, plan.latency_interval_us)?;
+        let (r, p) = (raw.msgs_per_s(), psi.msgs_per_s());
+        let (rl, pl) = (raw_lat.p50_us.unwrap_or(f64::NAN), psi_lat.p50_us.unwrap_or(f64::NAN));
+        rows.push(TransportRow {
+            size,
+            raw_msgs_per_s: r,
+            psi_msgs_per_s: p,
+            throughput_ratio: p / r,
+            raw_p50_us: rl,
+            psi_p50_us: pl,
+            latency_ratio: pl / rl,
+        });
+    }
+    let one = pool_case(exe, &dir, 1, plan)?;
+    let two = pool_case(exe, &dir, 2, plan)?;
+    let base = one.msgs_per_s();
+    let pool = vec![
+        PoolRow { worker_processes: 1, jobs: one.count, jobs_per_s: base, speedup: 1.0 },
+        PoolRow { worker_processes: 2, jobs: two.count, jobs_per_s: two.msgs_per_s(), speedup: two.msgs_per_s() / base },
+    ];
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok((rows, pool))
+}
+
+/// The tables `psi bench transport` prints.
+pub fn tables(rows: &[TransportRow], pool: &[PoolRow]) -> String {
+    let mut s = format!(
+        "{:>10}  {:>12}  {:>12}  {:>7}  {:>10}  {:>10}  {:>7}\n",
+        "size", "raw msg/s", "psi msg/s", "ratio", "raw p50 µs", "psi p50 µs", "ratio"
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{:>10}  {:>12.0}  {:>12.0}  {:>7.2}  {:>10.1}  {:>10.1}  {:>7.2}\n",
+            crate::report::human_bytes(r.size as u64),
+            r.raw_msgs_per_s,
+            r.psi_msgs_per_s,
+            r.throughput_ratio,
+            r.raw_p50_us,
+            r.psi_p50_us,
+            r.latency_ratio
+        ));
+    }
+    s.push_str(&format!("\n{:>16}  {:>6}  {:>8}  {:>8}\n", "worker processes", "jobs", "jobs/s", "speedup"));
+    for p in pool {
+        s.push_str(&format!("{:>16}  {:>6}  {:>8.1}  {:>7.2}×\n", p.worker_processes, p.jobs, p.jobs_per_s, p.speedup));
+    }
+    s
+}
