@@ -194,7 +194,7 @@ fn main() -> ExitCode {
                 }
                 Ok((rows, pool)) => {
                     println!("zenoh transport, two processes on loopback, beside raw zenoh (same run)");
-                    println!("throughput: back to back; p50: paced at 1 ms\n");
+                    println!("throughput: back to back; p50: paced (1 ms apart; 10 ms for frames over 128 KiB)\n");
                     print!("{}", psi_dataflow::zenoh::bench::tables(&rows, &pool));
                     ExitCode::SUCCESS
                 }

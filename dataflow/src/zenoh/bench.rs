@@ -165,7 +165,8 @@ pub struct TransportPlan {
     /// Messages per throughput run, by size (fewer for large frames).
     pub throughput_count: fn(usize) -> u64,
     pub latency_count: u64,
-    pub latency_interval_us: u64,
+    /// Pause between messages of the latency runs, by size: long enough that no queue forms.
+    pub latency_interval_us: fn(usize) -> u64,
     pub pool_jobs: u64,
     pub pool_job_us: u64,
 }
@@ -180,7 +181,7 @@ impl Default for TransportPlan {
                 _ => 1_000,
             },
             latency_count: 2_000,
-            latency_interval_us: 1_000,
+            latency_interval_us: |size| if size <= 128 * 1024 { 1_000 } else { 10_000 },
             pool_jobs: 60,
             pool_job_us: 50_000,
         }
@@ -293,8 +294,10 @@ pub fn run(exe: &Path, plan: &TransportPlan) -> Result<(Vec<TransportRow>, Vec<P
         let count = (plan.throughput_count)(size);
         let raw = raw_case(exe, &dir, size, count, 0)?;
         let psi = psi_case(exe, &dir, size, count, 0)?;
-        let raw_lat = raw_case(exe, &dir, size, plan.latency_count, plan.latency_interval_us)?;
-        let psi_lat = psi_case(exe, &dir, size, plan.latency_count, plan.latency_interval_us)?;
+        let (n, gap) = (plan.latency_count, (plan.latency_interval_us)(size));
+        let n = if gap >= 10_000 { n / 4 } else { n };
+        let raw_lat = raw_case(exe, &dir, size, n, gap)?;
+        let psi_lat = psi_case(exe, &dir, size, n, gap)?;
         let (r, p) = (raw.msgs_per_s(), psi.msgs_per_s());
         let (rl, pl) = (raw_lat.p50_us.unwrap_or(f64::NAN), psi_lat.p50_us.unwrap_or(f64::NAN));
         rows.push(TransportRow {

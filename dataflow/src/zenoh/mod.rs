@@ -54,6 +54,23 @@ use crate::operator::SendError;
 use crate::queue::QueueSender;
 use crate::transport::{InProc, InputKey, Publisher, StreamKey, Transport, TransportError};
 
+/// A received payload as the message body: zenoh's own buffer when it is one piece (no
+/// copy: the `Bytes` keeps the `ZBytes` alive), else gathered once.
+fn body_of(payload: &zenoh::bytes::ZBytes) -> Bytes {
+    struct Owner(zenoh::bytes::ZBytes);
+    impl AsRef<[u8]> for Owner {
+        fn as_ref(&self) -> &[u8] {
+            self.0.slices().next().unwrap_or(&[])
+        }
+    }
+    let mut slices = payload.slices();
+    match (slices.next(), slices.next()) {
+        (None, _) => Bytes::new(),
+        (Some(_), None) => Bytes::from_owner(Owner(payload.clone())),
+        _ => Bytes::from(payload.to_bytes().into_owned()),
+    }
+}
+
 /// One remote edge's sender, shared by its subscriber callback and the producer's watcher.
 pub(crate) type RemoteSink = Arc<Mutex<Option<QueueSender>>>;
 
@@ -366,8 +383,7 @@ impl Transport for ZenohTransport {
                         };
                         match decoded {
                             Ok(header) => {
-                                // One copy out of zenoh's buffers into the shared body.
-                                let body = Bytes::copy_from_slice(&sample.payload().to_bytes());
+                                let body = body_of(sample.payload());
                                 let _ = s.push(Message { header, body }, &never);
                             }
                             Err(why) => {
