@@ -651,6 +651,16 @@ impl Validator {
         };
 
         let inputs = self.inputs(item, info.name, &info.inputs, info.shape);
+        if raw.ordered {
+            let single = inputs.len() == 1 && inputs[0].from.len() == 1 && inputs[0].overflow == Overflow::Block;
+            if !single {
+                let loc = item.get("ordered").map(|v| v.loc).unwrap_or(item.loc);
+                self.push(
+                    Problem::at(loc, "`ordered` needs exactly one input, with one upstream and `overflow: block`", "cannot order")
+                        .help("results are ordered by their input's sequence numbers, which must come from one lossless stream"),
+                );
+            }
+        }
         Some(NodeDef {
             id: raw.id,
             operator: info.name,

@@ -144,6 +144,9 @@ pub struct Context {
     pub(crate) sent: u64,
     /// Time spent blocked in `send` (a full downstream queue), not counted as busy.
     pub(crate) blocked_ns: u64,
+    /// While set, sends are kept here (port, body) instead of published: an ordered work
+    /// pool releases a job's outputs only when every earlier job's have gone.
+    pub(crate) capture: Option<Vec<(usize, Bytes)>>,
 }
 
 /// Errors of [`Context::send`] and friends.
@@ -222,6 +225,15 @@ impl Context {
     }
 
     fn send_index(&mut self, i: usize, body: Bytes) -> Result<(), SendError> {
+        if let Some(kept) = &mut self.capture {
+            kept.push((i, body));
+            return Ok(());
+        }
+        self.publish_now(i, body)
+    }
+
+    /// Publish on output `i` now (numbering, timestamp, statistics).
+    pub(crate) fn publish_now(&mut self, i: usize, body: Bytes) -> Result<(), SendError> {
         if self.is_source && self.stopping() {
             return Err(SendError::Stopped);
         }

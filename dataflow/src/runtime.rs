@@ -272,6 +272,7 @@ pub fn start(
             sent: Arc::new(AtomicU64::new(0)),
         };
         let remaining = Arc::new(AtomicUsize::new(n.workers));
+        let reorder = (n.ordered && n.workers > 1).then(|| Arc::new(Reorder::default()));
         let publishers: Arc<Vec<Arc<dyn Publisher>>> = Arc::new(outs.iter().map(|o| o.publisher.clone()).collect());
         for (w, instance) in pool.into_iter().enumerate() {
             let ctx = Context {
@@ -283,6 +284,7 @@ pub fn start(
                 progress: stats.progress.clone(),
                 sent: 0,
                 blocked_ns: 0,
+                capture: None,
             };
             let worker = Worker {
                 operator: n.operator,
@@ -294,6 +296,7 @@ pub fn start(
                 sent: stats.sent.clone(),
                 spin: options.spin,
                 transport: transport.clone(),
+                reorder: reorder.clone(),
                 end: EndGuard { remaining: remaining.clone(), publishers: publishers.clone(), finished: stats.finished.clone() },
             };
             let name = if n.workers > 1 { format!("{}#{w}", n.id) } else { n.id.clone() };
@@ -376,7 +379,32 @@ struct Worker {
     sent: Arc<AtomicU64>,
     spin: Duration,
     transport: Arc<dyn Transport>,
+    /// Set for an ordered pool with several local workers.
+    reorder: Option<Arc<Reorder>>,
     end: EndGuard,
+}
+
+/// Releases an ordered pool's outputs in the order of its input: job `k`'s outputs go out
+/// only after those of jobs `0..k`. Job ids are the input's sequence numbers, gap-free since
+/// an ordered pool's single input is a `block` input with one upstream (validated).
+#[derive(Default)]
+struct Reorder {
+    state: Mutex<(u64, std::collections::BTreeMap<u64, Vec<(usize, crate::message::Bytes)>>)>,
+}
+
+impl Reorder {
+    fn complete(&self, job: u64, outputs: Vec<(usize, crate::message::Bytes)>, ctx: &mut Context) -> Result<(), SendError> {
+        let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        st.1.insert(job, outputs);
+        loop {
+            let next = st.0;
+            let Some(ready) = st.1.remove(&next) else { return Ok(()) };
+            for (i, body) in ready {
+                ctx.publish_now(i, body)?;
+            }
+            st.0 += 1;
+        }
+    }
 }
 
 enum Event {
@@ -447,7 +475,20 @@ impl Worker {
                     let during =
                         || During::Message { input: input.clone(), stream: msg.header.stream.to_string(), seq: msg.header.seq };
                     self.transport.message_begin(&ctx.node, input, &msg.header);
-                    self.timed(ctx, during, |ctx| op.on_message(input, &msg, ctx))?;
+                    if self.reorder.is_some() {
+                        ctx.capture = Some(Vec::new());
+                    }
+                    let r = self.timed(ctx, during, |ctx| op.on_message(input, &msg, ctx));
+                    if let Some(reorder) = &self.reorder {
+                        let kept = ctx.capture.take().unwrap_or_default();
+                        r?;
+                        let seq = msg.header.seq;
+                        self.timed(ctx, || During::Message { input: input.clone(), stream: msg.header.stream.to_string(), seq }, |ctx| {
+                            reorder.complete(seq, kept, ctx).map_err(Into::into)
+                        })?;
+                    } else {
+                        r?;
+                    }
                     self.transport.message_done(&ctx.node, input, &msg.header);
                 }
                 Event::Ended(i) => {

@@ -106,3 +106,9 @@ fn yaml_bombs_are_refused() {
     let ps = problems(bomb);
     assert!(!ps.is_empty());
 }
+
+#[test]
+fn ordered_needs_one_lossless_upstream() {
+    let ps = problems("name: g\nnodes:\n  - {id: a, operator: test.count, config: {count: 1}}\n  - {id: p, operator: test.pass, workers: 2, ordered: true, inputs: {in: {from: a/out, overflow: drop-oldest}}}\n");
+    assert!(has(&ps, 4, "`ordered` needs exactly one input"), "{ps:#?}");
+}

@@ -205,3 +205,20 @@ nodes:
     }
     assert_eq!(a.messages.len(), 10);
 }
+
+#[test]
+fn an_ordered_pool_emits_in_input_order() {
+    let yaml = |slot: &str, ordered: bool| {
+        format!(
+            "name: t\nnodes:\n  - {{id: src, operator: test.count, config: {{count: 120}}}}\n  - {{id: pool, operator: test.pass, workers: 3, ordered: {ordered}, config: {{jitter_us: 2000}}, inputs: {{in: src/out}}}}\n  - {{id: sink, operator: test.collect, config: {{slot: {slot}}}, inputs: {{in: pool/out}}}}\n"
+        )
+    };
+    run(&yaml("ordered", true)).unwrap();
+    let seqs: Vec<u64> = collected("ordered").messages.iter().map(|m| seq_of(&m.3)).collect();
+    assert_eq!(seqs, (0..120).collect::<Vec<_>>(), "results in input order");
+    // Without `ordered`, the same jitter reorders them (which is why the option exists).
+    run(&yaml("unordered", false)).unwrap();
+    let seqs: Vec<u64> = collected("unordered").messages.iter().map(|m| seq_of(&m.3)).collect();
+    assert_eq!(seqs.len(), 120);
+    assert_ne!(seqs, (0..120).collect::<Vec<_>>());
+}

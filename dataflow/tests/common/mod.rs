@@ -118,6 +118,8 @@ impl Source for ForeverSrc {
 pub struct PassConfig {
     /// Sleep this long per message.
     pub delay_us: u64,
+    /// Plus up to this much more, varying with the message (so pool workers finish out of order).
+    pub jitter_us: u64,
 }
 
 /// `test.pass`: forwards every message (optionally slowly).
@@ -134,16 +136,18 @@ impl OperatorDef for Pass {
         vec![PortSpec::of::<RawBytes>("out", "the same bytes")]
     }
     fn build(c: &PassConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
-        Ok(Instance::Operator(Box::new(PassOp { delay: Duration::from_micros(c.delay_us) })))
+        Ok(Instance::Operator(Box::new(PassOp { delay: Duration::from_micros(c.delay_us), jitter_us: c.jitter_us })))
     }
 }
 struct PassOp {
     delay: Duration,
+    jitter_us: u64,
 }
 impl Operator for PassOp {
     fn on_message(&mut self, _: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
-        if !self.delay.is_zero() {
-            std::thread::sleep(self.delay);
+        let jitter = Duration::from_micros(self.jitter_us * (msg.header.seq * 7919 % 11) / 10);
+        if !(self.delay + jitter).is_zero() {
+            std::thread::sleep(self.delay + jitter);
         }
         ctx.send_encoded("out", msg.body.clone())?;
         Ok(())
