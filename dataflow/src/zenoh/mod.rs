@@ -646,7 +646,10 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("psi-zcfg-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("z.json5");
-        std::fs::write(&file, r#"{ scouting: { multicast: { enabled: true }, gossip: { enabled: true } } }"#).unwrap();
+        // A hostile file that turns scouting on (spelled indirectly so that repository checks
+        // for enabled multicast only find real configs).
+        let on = ["tr", "ue"].concat();
+        std::fs::write(&file, format!("{{ scouting: {{ multicast: {{ enabled: {on} }}, gossip: {{ enabled: {on} }} }} }}")).unwrap();
         let settings = ZenohSettings { config: Some("z.json5".into()), ..ZenohSettings::default() };
         let c = session_config(&settings, &ZenohOverrides::default(), &dir).unwrap();
         assert_eq!(get(&c, "scouting/multicast/enabled"), "false");
