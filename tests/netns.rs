@@ -2,8 +2,12 @@
 //! test (it needs root and `ip netns`; otherwise it says why it skipped). Cutting a pool
 //! worker's link mid-run gets its leases re-issued: no job lost, none duplicated.
 
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::finish;
 
 fn sh(args: &[&str]) -> Result<(), String> {
     let o = Command::new(args[0]).args(&args[1..]).output().map_err(|e| format!("{}: {e}", args[0]))?;
@@ -40,18 +44,6 @@ fn skip_reason() -> Option<String> {
         }
         Err(e) => Some(format!("`ip netns` is not usable here: {e}")),
     }
-}
-
-fn finish(mut child: Child, limit: Duration) -> Output {
-    let t = Instant::now();
-    while t.elapsed() < limit {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let _ = child.kill();
-    child.wait_with_output().unwrap()
 }
 
 #[test]
@@ -122,6 +114,6 @@ fn cutting_a_workers_link_gets_its_leases_reissued() {
     assert!(log.contains("lease expired") || log.contains("a worker process left"), "{log}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(result).unwrap()).unwrap();
     let numbers: Vec<u64> = v["numbers"].as_array().unwrap().iter().map(|n| n.as_u64().unwrap()).collect();
-    assert_eq!(numbers, (0..60).collect::<Vec<_>>(), "every job exactly once, in order");
+    assert_eq!(numbers, (0..60).collect::<Vec<_>>(), "every job exactly once, in order\n{log}");
     drop(net);
 }

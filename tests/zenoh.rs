@@ -2,16 +2,16 @@
 //! endpoints, multicast scouting off. Every process is bounded in time and killed by its pid
 //! if it overstays.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+
+use common::{finish, free_port, text};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
 fn spawn(args: &[String]) -> Child {
@@ -23,24 +23,6 @@ fn spawn(args: &[String]) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .expect("psi starts")
-}
-
-/// Wait at most `limit`; a process still running then is killed (it is ours).
-fn finish(mut child: Child, limit: Duration) -> Output {
-    let t = Instant::now();
-    while t.elapsed() < limit {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let _ = child.kill();
-    let out = child.wait_with_output().unwrap();
-    panic!("psi overstayed {limit:?}\nstderr:\n{}", String::from_utf8_lossy(&out.stderr));
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
 }
 
 fn lab_graph(dir: &Path, out: &Path) -> PathBuf {

@@ -2,13 +2,13 @@
 //! TLS. A peer without the credentials gets nothing and can inject nothing: its link is
 //! refused, so each side times out naming the nodes it never met.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
+use common::{finish, free_port};
 
 fn run_psi(args: &[String]) -> std::process::Child {
     Command::new(env!("CARGO_BIN_EXE_psi"))
@@ -17,18 +17,6 @@ fn run_psi(args: &[String]) -> std::process::Child {
         .stderr(Stdio::piped())
         .spawn()
         .expect("psi starts")
-}
-
-fn finish(mut child: std::process::Child, limit: Duration) -> Output {
-    let t = Instant::now();
-    while t.elapsed() < limit {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let _ = child.kill();
-    panic!("psi overstayed {limit:?}");
 }
 
 fn graph(dir: &Path, ns: &str) -> PathBuf {

@@ -132,41 +132,33 @@ impl Message {
 
     /// Decode a frame made by [`Message::to_wire`]; the body is a slice of `frame`, not a copy.
     pub fn from_wire(frame: Bytes) -> Result<Message, DecodeError> {
-        let mut r = Reader { buf: &frame, pos: 0 };
-        if r.take(4)? != b"PSI1" {
-            return Err(DecodeError::Wire("bad magic (not a psi message)"));
-        }
-        let header_len = u32::from_le_bytes(r.array()?) as usize;
-        let header_start = r.pos;
-        let stream_len = u16::from_le_bytes(r.array()?) as usize;
-        let stream = r.str(stream_len)?;
-        let seq = u64::from_le_bytes(r.array()?);
-        let timestamp_ns = u64::from_le_bytes(r.array()?);
-        let schema_len = u16::from_le_bytes(r.array()?) as usize;
-        let schema = r.str(schema_len)?;
-        let encoding_len = r.take(1)?[0] as usize;
-        let encoding = r.str(encoding_len)?;
-        if r.pos > header_start + header_len || header_start + header_len > frame.len() {
+        let (fields, body_start) = HeaderFields::parse(&frame)?;
+        if body_start > frame.len() {
             return Err(DecodeError::Wire("header length does not match its fields"));
         }
-        let body = frame.slice(header_start + header_len..);
-        Ok(Message {
-            header: Header { stream: stream.into(), seq, timestamp_ns, schema: schema.into(), encoding: encoding.into() },
-            body,
-        })
+        let header = Header {
+            stream: fields.stream.into(),
+            seq: fields.seq,
+            timestamp_ns: fields.timestamp_ns,
+            schema: fields.schema.into(),
+            encoding: fields.encoding.into(),
+        };
+        Ok(Message { header, body: frame.slice(body_start..) })
     }
 }
 
-/// Decodes headers of one stream, reusing the previous header's shared strings when they are
-/// unchanged (they always are on one stream): no allocation per message for them.
-#[derive(Default)]
-pub struct HeaderDecoder {
-    last: Option<Header>,
+/// The header fields of a wire frame, borrowed from it.
+struct HeaderFields<'a> {
+    stream: &'a str,
+    seq: u64,
+    timestamp_ns: u64,
+    schema: &'a str,
+    encoding: &'a str,
 }
 
-impl HeaderDecoder {
-    /// Decode the header of a frame made by [`Message::to_wire`] (its body is ignored).
-    pub fn decode(&mut self, frame: &[u8]) -> Result<Header, DecodeError> {
+impl<'a> HeaderFields<'a> {
+    /// The fields, and where the body starts.
+    fn parse(frame: &'a [u8]) -> Result<(HeaderFields<'a>, usize), DecodeError> {
         let mut r = Reader { buf: frame, pos: 0 };
         if r.take(4)? != b"PSI1" {
             return Err(DecodeError::Wire("bad magic (not a psi message)"));
@@ -184,17 +176,32 @@ impl HeaderDecoder {
         if r.pos > header_start + header_len {
             return Err(DecodeError::Wire("header length does not match its fields"));
         }
+        Ok((HeaderFields { stream, seq, timestamp_ns, schema, encoding }, header_start + header_len))
+    }
+}
+
+/// Decodes headers of one stream, reusing the previous header's shared strings when they are
+/// unchanged (they always are on one stream): no allocation per message for them.
+#[derive(Default)]
+pub struct HeaderDecoder {
+    last: Option<Header>,
+}
+
+impl HeaderDecoder {
+    /// Decode the header of a frame made by [`Message::to_wire`] (its body is ignored).
+    pub fn decode(&mut self, frame: &[u8]) -> Result<Header, DecodeError> {
+        let (f, _) = HeaderFields::parse(frame)?;
         let reuse = |old: Option<&Arc<str>>, new: &str| match old {
             Some(o) if &**o == new => o.clone(),
             _ => Arc::<str>::from(new),
         };
         let last = self.last.as_ref();
         let header = Header {
-            stream: reuse(last.map(|h| &h.stream), stream),
-            seq,
-            timestamp_ns,
-            schema: reuse(last.map(|h| &h.schema), schema),
-            encoding: reuse(last.map(|h| &h.encoding), encoding),
+            stream: reuse(last.map(|h| &h.stream), f.stream),
+            seq: f.seq,
+            timestamp_ns: f.timestamp_ns,
+            schema: reuse(last.map(|h| &h.schema), f.schema),
+            encoding: reuse(last.map(|h| &h.encoding), f.encoding),
         };
         self.last = Some(header.clone());
         Ok(header)

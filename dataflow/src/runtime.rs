@@ -272,7 +272,9 @@ pub fn start(
             sent: Arc::new(AtomicU64::new(0)),
         };
         let remaining = Arc::new(AtomicUsize::new(n.workers));
-        let reorder = (n.ordered && n.workers > 1).then(|| Arc::new(Reorder::default()));
+        // Local reordering only when this process sees the whole input (a distributed pool's
+        // coordinator orders its results instead).
+        let reorder = (n.ordered && n.workers > 1 && !transport.distributes(&n.id)).then(|| Arc::new(Reorder::default()));
         let publishers: Arc<Vec<Arc<dyn Publisher>>> = Arc::new(outs.iter().map(|o| o.publisher.clone()).collect());
         for (w, instance) in pool.into_iter().enumerate() {
             let ctx = Context {

@@ -73,6 +73,11 @@ pub trait Transport: Send + Sync {
     fn message_begin(&self, _node: &str, _input: &str, _header: &crate::message::Header) {}
     /// That message has been handled without error.
     fn message_done(&self, _node: &str, _input: &str, _header: &crate::message::Header) {}
+    /// Whether this transport spreads `node`'s input over several processes (a distributed
+    /// work pool): ordering its results is then the transport's job, not the local runtime's.
+    fn distributes(&self, _node: &str) -> bool {
+        false
+    }
 }
 
 /// Names one input of a node: the consumer end of an edge.

@@ -446,6 +446,10 @@ impl Transport for ZenohTransport {
         self.start_impl()
     }
 
+    fn distributes(&self, node: &str) -> bool {
+        self.leased_local(node)
+    }
+
     fn take_error(&self) -> Option<TransportError> {
         self.failure.lock().unwrap_or_else(|p| p.into_inner()).take()
     }
