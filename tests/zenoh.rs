@@ -82,6 +82,7 @@ fn in_process_report() -> String {
 
 #[test]
 fn three_machines_in_any_order_give_the_in_process_result() {
+    let _turn = common::one_at_a_time();
     let reference = in_process_report();
     let consumers_first = run_lab(&["robot-pc", "sim-worker", "capture-host"], Duration::from_millis(300));
     assert_eq!(consumers_first, reference, "distributed = in-process, byte for byte");
@@ -92,6 +93,7 @@ fn three_machines_in_any_order_give_the_in_process_result() {
 
 #[test]
 fn a_machine_that_never_appears_is_named_after_the_timeout() {
+    let _turn = common::one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let graph = lab_graph(dir.path(), &dir.path().join("r.json"));
     let ep = format!("tcp/127.0.0.1:{}", free_port());
@@ -108,6 +110,7 @@ fn a_machine_that_never_appears_is_named_after_the_timeout() {
 
 #[test]
 fn a_producer_that_dies_fails_its_consumer_with_what_it_got() {
+    let _turn = common::one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let graph = dir.path().join("g.yaml");
     std::fs::write(
@@ -146,6 +149,7 @@ fn spawn_mesh(graph: &str, machines: &[&str]) -> Vec<Child> {
 
 #[test]
 fn a_pool_spread_over_two_worker_processes_gives_the_in_process_result() {
+    let _turn = common::one_at_a_time();
     let reference = in_process_report();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report.json");
@@ -171,6 +175,7 @@ fn a_pool_spread_over_two_worker_processes_gives_the_in_process_result() {
 
 #[test]
 fn a_worker_process_that_dies_loses_no_job_and_duplicates_none() {
+    let _turn = common::one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let result = dir.path().join("sink.json");
     let graph = dir.path().join("pool.yaml");
@@ -201,6 +206,7 @@ fn a_worker_process_that_dies_loses_no_job_and_duplicates_none() {
 
 #[test]
 fn two_runs_in_different_namespaces_never_mix() {
+    let _turn = common::one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let write = |ns: &str| {
         let g = dir.path().join(format!("{}.yaml", ns.replace('/', "-")));
@@ -221,6 +227,7 @@ fn two_runs_in_different_namespaces_never_mix() {
 
 #[test]
 fn a_worker_process_that_joins_mid_run_takes_jobs() {
+    let _turn = common::one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let result = dir.path().join("sink.json");
     let graph = dir.path().join("join.yaml");

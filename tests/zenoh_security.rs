@@ -55,6 +55,7 @@ fn text(o: &Output) -> String {
 
 #[test]
 fn user_password_authentication_admits_only_peers_with_credentials() {
+    let _turn = common::one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let dict = dir.path().join("credentials.txt");
     std::fs::write(&dict, "psi-a:alpha-secret\npsi-b:beta-secret\n").unwrap();
@@ -104,6 +105,7 @@ fn certificates(dir: &Path, ca: &str, names: &[&str]) {
 
 #[test]
 fn mutual_tls_admits_only_peers_with_a_certificate_from_the_ca() {
+    let _turn = common::one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     certificates(d, "lab-ca", &["server", "client"]);

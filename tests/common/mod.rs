@@ -26,3 +26,10 @@ pub fn finish(mut child: Child, limit: Duration) -> Output {
 pub fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
+
+/// Multi-process tests of one file take turns: on a 2-core machine, several runs of three or
+/// four processes at once would only measure the scheduler.
+pub fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    TURN.lock().unwrap_or_else(|p| p.into_inner())
+}
