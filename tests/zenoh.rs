@@ -263,3 +263,16 @@ fn a_worker_process_that_joins_mid_run_takes_jobs() {
     numbers.sort();
     assert_eq!(numbers, (0..60).collect::<Vec<_>>());
 }
+
+#[test]
+fn the_whole_lab_graph_in_one_process_runs_over_zenoh() {
+    let _turn = common::one_at_a_time();
+    let reference = in_process_report();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("report.json");
+    let graph = lab_graph(dir.path(), &out);
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let o = finish(spawn(&s(&["run", graph.to_str().unwrap(), "--quiet", "--listen", &ep])), Duration::from_secs(60));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert_eq!(std::fs::read_to_string(out).unwrap(), reference);
+}

@@ -204,11 +204,13 @@ impl ZenohTransport {
 
     /// A distributed work pool: a pool node (`workers > 1` or `pool: true`) with one input
     /// fed by one upstream on another machine.
+    /// (A process that runs both the pool and its upstream — the whole graph — pools in process.)
     fn is_leased(&self, node: &NodeDef) -> bool {
-        node.pool
-            && node.inputs.len() == 1
-            && node.inputs[0].from.len() == 1
-            && self.machine_of(&node.inputs[0].from[0].node) != self.machine_of(&node.id)
+        if !(node.pool && node.inputs.len() == 1 && node.inputs[0].from.len() == 1) {
+            return false;
+        }
+        let upstream = &node.inputs[0].from[0].node;
+        self.machine_of(upstream) != self.machine_of(&node.id) && !(self.local.contains(upstream) && self.local.contains(&node.id))
     }
 
     /// A distributed pool with workers in this process (cached: asked for every message).
