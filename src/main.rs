@@ -35,12 +35,14 @@ enum Command {
     },
     /// Print a graph as Graphviz DOT or Mermaid (`psi graph g.yaml | dot -Tsvg > g.svg`).
     Graph {
+        /// The graph YAML file.
         graph: PathBuf,
         #[arg(long, value_enum, default_value_t = GraphFormat::Dot)]
         format: GraphFormat,
     },
     /// Run a graph; prints per-stream and per-node statistics at the end.
     Run {
+        /// The graph YAML file.
         graph: PathBuf,
         /// Run only the nodes placed on this machine (`machine:` in the graph; nodes without
         /// one are on `default`). Without it, the whole graph runs in this process.
@@ -303,6 +305,15 @@ fn run(path: &std::path::Path, machine: Option<String>, overrides: ZenohOverride
         Err(code) => return code,
     };
     let registry = registry();
+    if let Some(m) = machine.as_deref() {
+        if !graph.nodes.iter().any(|n| psi_dataflow::runtime::placed_on(n, Some(m))) {
+            let mut machines: Vec<&str> = graph.nodes.iter().map(|n| n.machine.as_deref().unwrap_or("default")).collect();
+            machines.sort();
+            machines.dedup();
+            eprintln!("error: no node of graph `{}` is placed on machine `{m}`; its machines: {}", graph.name, machines.join(", "));
+            return ExitCode::from(2);
+        }
+    }
     let transport: Arc<dyn Transport> = match graph.transport {
         TransportKind::Inproc => Arc::new(InProc::new()),
         TransportKind::Zenoh => match ZenohTransport::open(&graph, machine.as_deref(), &overrides) {

@@ -181,3 +181,10 @@ fn bench_dataflow_prints_a_row_per_size() {
         assert!(r["msgs_per_s"].as_f64().unwrap() > 0.0 && r["p99_us"].as_f64().unwrap() >= r["p50_us"].as_f64().unwrap());
     }
 }
+
+#[test]
+fn run_names_the_machines_when_asked_for_one_that_has_no_nodes() {
+    let out = psi(&["run", "configs/lab.yaml", "--machine", "toaster"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("its machines: capture-host, robot-pc, sim-worker"), "{}", text(&out.stderr));
+}
