@@ -305,15 +305,14 @@ fn run(path: &std::path::Path, machine: Option<String>, overrides: ZenohOverride
         Err(code) => return code,
     };
     let registry = registry();
-    if let Some(m) = machine.as_deref() {
-        if !graph.nodes.iter().any(|n| psi_dataflow::runtime::placed_on(n, Some(m))) {
+    if let Some(m) = machine.as_deref()
+        && !graph.nodes.iter().any(|n| psi_dataflow::runtime::placed_on(n, Some(m))) {
             let mut machines: Vec<&str> = graph.nodes.iter().map(|n| n.machine.as_deref().unwrap_or("default")).collect();
             machines.sort();
             machines.dedup();
             eprintln!("error: no node of graph `{}` is placed on machine `{m}`; its machines: {}", graph.name, machines.join(", "));
             return ExitCode::from(2);
         }
-    }
     let transport: Arc<dyn Transport> = match graph.transport {
         TransportKind::Inproc => Arc::new(InProc::new()),
         TransportKind::Zenoh => match ZenohTransport::open(&graph, machine.as_deref(), &overrides) {

@@ -527,8 +527,8 @@ impl Validator {
         for item in items {
             // Ids are checked on the raw tree, so a node with other problems still counts for
             // duplicates and as a wiring target (no spurious "unknown node" for it).
-            if let Some(id_value) = item.get("id") {
-                if let Some(id) = id_value.as_str() {
+            if let Some(id_value) = item.get("id")
+                && let Some(id) = id_value.as_str() {
                     if let Some(first) = seen.get(id) {
                         self.push(
                             Problem::at(id_value.loc, format!("duplicate node id `{id}`"), "defined again here")
@@ -538,7 +538,6 @@ impl Validator {
                         seen.insert(id.to_string(), id_value.loc);
                     }
                 }
-            }
             match self.node(item, registry) {
                 Some(node) => out.push(node),
                 None => {
@@ -583,7 +582,7 @@ impl Validator {
         let workers_loc = item.get("workers").map(|v| v.loc).unwrap_or(item.loc);
         let workers = match raw.workers {
             None => 1,
-            Some(w) if w >= 1 && w <= 1024 => {
+            Some(w) if (1..=1024).contains(&w) => {
                 if w > 1 && info.shape == Shape::Source {
                     self.push(
                         Problem::at(workers_loc, format!("`{}` is a source; a source cannot be a work pool", info.name), "workers on a source")
@@ -598,12 +597,11 @@ impl Validator {
             }
         };
 
-        if let Some(l) = raw.lease_s {
-            if !(l > 0.0 && l.is_finite()) {
+        if let Some(l) = raw.lease_s
+            && !(l > 0.0 && l.is_finite()) {
                 let loc = item.get("lease_s").map(|v| v.loc).unwrap_or(item.loc);
                 self.push(Problem::at(loc, format!("`lease_s: {l}` must be a positive number of seconds"), "not positive"));
             }
-        }
         if raw.pool && info.shape == Shape::Source {
             let loc = item.get("pool").map(|v| v.loc).unwrap_or(item.loc);
             self.push(Problem::at(loc, format!("`{}` is a source; a source cannot be a work pool", info.name), "pool on a source"));
@@ -769,7 +767,7 @@ impl Validator {
         for n in nodes {
             for input in &n.inputs {
                 for r in &input.from {
-                    if self.broken.iter().any(|b| *b == r.node) {
+                    if self.broken.contains(&r.node) {
                         continue; // its own problems are reported already
                     }
                     let Some(up) = by_id.get(r.node.as_str()) else {
@@ -792,14 +790,13 @@ impl Validator {
                         );
                         continue;
                     };
-                    if let Some(expected) = input.schema {
-                        if expected != out.schema {
+                    if let Some(expected) = input.schema
+                        && expected != out.schema {
                             self.push(
                                 Problem::at(r.loc, format!("type mismatch: `{}/{}` carries `{}`, input `{}` of `{}` expects `{}`", up.id, out.name, out.schema, input.name, n.id, expected), "wrong message type")
                                     .help("wire an output of the expected type, or put a converting operator between them"),
                             );
                         }
-                    }
                 }
             }
         }
@@ -812,12 +809,11 @@ impl Validator {
         for (i, n) in nodes.iter().enumerate() {
             for input in &n.inputs {
                 for r in &input.from {
-                    if let Some(&u) = index.get(r.node.as_str()) {
-                        if u != i {
+                    if let Some(&u) = index.get(r.node.as_str())
+                        && u != i {
                             downstream[u].push(i);
                             indegree[i] += 1;
                         }
-                    }
                 }
             }
         }
@@ -890,11 +886,10 @@ pub fn check_endpoint(ep: &str) -> Result<(), String> {
                 return Err("missing host".into());
             }
             let host = host.trim_start_matches('[').trim_end_matches(']');
-            if let Ok(ip) = host.parse::<std::net::IpAddr>() {
-                if ip.is_multicast() {
+            if let Ok(ip) = host.parse::<std::net::IpAddr>()
+                && ip.is_multicast() {
                     return Err("multicast addresses are not allowed".into());
                 }
-            }
             Ok(())
         }
         "unixsock-stream" => {

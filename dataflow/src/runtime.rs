@@ -527,7 +527,7 @@ impl Worker {
                 std::hint::spin_loop();
             }
             spins += 1;
-            if spins % 16 != 0 || Instant::now() < spin_until {
+            if !spins.is_multiple_of(16) || Instant::now() < spin_until {
                 continue;
             }
             break;

@@ -56,7 +56,7 @@ const RAW_READY: &str = "psi-bench/raw/ready";
 /// The raw-zenoh subscriber: counts `count` samples, latency from the 8-byte send time in
 /// each sample's attachment, then writes [`Received`] to `out`.
 pub fn raw_subscriber(listen: &str, count: u64, out: &Path) -> Result<(), BoxError> {
-    let session = zenoh::open(raw_config(Some(listen), None)?).wait().map_err(|e| err(e))?;
+    let session = zenoh::open(raw_config(Some(listen), None)?).wait().map_err(err)?;
     let samples = Arc::new(Mutex::new(Vec::with_capacity(count as usize)));
     let first = Arc::new(AtomicU64::new(0));
     let last = Arc::new(AtomicU64::new(0));
@@ -75,8 +75,8 @@ pub fn raw_subscriber(listen: &str, count: u64, out: &Path) -> Result<(), BoxErr
             s2.lock().unwrap_or_else(|p| p.into_inner()).push(now.saturating_sub(sent));
         })
         .wait()
-        .map_err(|e| err(e))?;
-    let token = session.liveliness().declare_token(RAW_READY).wait().map_err(|e| err(e))?;
+        .map_err(err)?;
+    let token = session.liveliness().declare_token(RAW_READY).wait().map_err(err)?;
     let deadline = Instant::now() + Duration::from_secs(300);
     while (samples.lock().unwrap_or_else(|p| p.into_inner()).len() as u64) < count && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(5));
@@ -101,8 +101,8 @@ pub fn raw_subscriber(listen: &str, count: u64, out: &Path) -> Result<(), BoxErr
 /// (one shared body, the send time as attachment; blocking congestion control, as psi), then
 /// waits for the subscriber to finish.
 pub fn raw_publisher(connect: &str, size: usize, count: u64, interval_us: u64) -> Result<(), BoxError> {
-    let session = zenoh::open(raw_config(None, Some(connect))?).wait().map_err(|e| err(e))?;
-    let publisher = session.declare_publisher(RAW_KEY).congestion_control(CongestionControl::Block).wait().map_err(|e| err(e))?;
+    let session = zenoh::open(raw_config(None, Some(connect))?).wait().map_err(err)?;
+    let publisher = session.declare_publisher(RAW_KEY).congestion_control(CongestionControl::Block).wait().map_err(err)?;
     let ready = |s: &zenoh::Session| {
         s.liveliness()
             .get(RAW_READY)
@@ -127,7 +127,7 @@ pub fn raw_publisher(connect: &str, size: usize, count: u64, interval_us: u64) -
                 std::hint::spin_loop();
             }
         }
-        publisher.put(body.clone()).attachment(now_ns().to_le_bytes().to_vec()).wait().map_err(|e| err(e))?;
+        publisher.put(body.clone()).attachment(now_ns().to_le_bytes().to_vec()).wait().map_err(err)?;
     }
     let deadline = Instant::now() + Duration::from_secs(300);
     while ready(&session) && Instant::now() < deadline {

@@ -620,11 +620,10 @@ impl Publisher for ZenohPublisher {
 
     fn finish(&self) {
         self.local.finish();
-        if let Some(p) = self.remote.lock().unwrap_or_else(|p| p.into_inner()).take() {
-            if let Err(e) = p.delete().wait() {
+        if let Some(p) = self.remote.lock().unwrap_or_else(|p| p.into_inner()).take()
+            && let Err(e) = p.delete().wait() {
                 tracing::warn!("could not send end-of-stream on `{}`: {e}", self.key);
             }
-        }
     }
 }
 

@@ -249,13 +249,12 @@ impl Coordinator {
             st.pending.push_front(id);
         }
         while let Some(id) = st.pending.pop_front() {
-            if let Some(job) = st.jobs.get_mut(&id) {
-                if job.lease.is_none() {
+            if let Some(job) = st.jobs.get_mut(&id)
+                && job.lease.is_none() {
                     job.lease = Some((worker.to_string(), now + self.lease));
                     let header = Message { header: job.msg.header.clone(), body: Bytes::new() }.to_wire();
                     return (job.msg.body.clone(), header);
                 }
-            }
         }
         if st.upstream_ended && st.jobs.is_empty() {
             (Bytes::new(), REPLY_END.to_vec())
@@ -319,11 +318,10 @@ impl Coordinator {
             return;
         }
         // A worker process left or died: its leases go back to the queue at once.
-        if let Some(w) = st.workers.remove(worker) {
-            if !w.finished {
+        if let Some(w) = st.workers.remove(worker)
+            && !w.finished {
                 tracing::warn!(pool = %self.pool, %worker, "a worker process left; re-issuing its jobs");
             }
-        }
         let orphaned: Vec<u64> = st
             .jobs
             .iter()
@@ -500,9 +498,8 @@ pub(super) fn send_done(publisher: &zenoh::pubsub::Publisher<'static>, job: u64)
 }
 
 pub(super) fn send_finished(publisher: &zenoh::pubsub::Publisher<'static>, sent: &AtomicBool) {
-    if !sent.swap(true, Ordering::SeqCst) {
-        if let Err(e) = publisher.put(Vec::<u8>::new()).attachment(vec![KIND_FINISHED]).wait() {
+    if !sent.swap(true, Ordering::SeqCst)
+        && let Err(e) = publisher.put(Vec::<u8>::new()).attachment(vec![KIND_FINISHED]).wait() {
             tracing::warn!("cannot report the pool finished: {e}");
         }
-    }
 }

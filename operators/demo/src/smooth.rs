@@ -74,7 +74,7 @@ pub fn smooth_track(track: &PositionTrack, c: &SmoothConfig) -> Result<PositionT
     let q = c.accel_noise * c.accel_noise;
     // Start from the median of the first frames, so an outlier in frame 0 cannot anchor the track.
     let mut states: Vec<Kf> = axes.iter().map(|a| Kf::new(median(&a[..a.len().min(5)]), r)).collect();
-    let mut history: Vec<Vec<(Kf, Kf)>> = vec![Vec::with_capacity(n); 3]; // (predicted, filtered)
+    let mut history: Vec<Vec<(Kf, Kf)>> = (0..3).map(|_| Vec::with_capacity(n)).collect(); // (predicted, filtered)
     for k in 0..n {
         let dt = if k == 0 { 0.0 } else { track.stamps_s[k] - track.stamps_s[k - 1] };
         let predicted: Vec<Kf> = states.iter().map(|s| s.predict(dt, q)).collect();
