@@ -124,6 +124,9 @@ enum BenchCommand {
         interval_us: u64,
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Subscriber: take samples on this thread from a FIFO channel, not in the callback.
+        #[arg(long)]
+        channel: bool,
     },
 }
 
@@ -196,7 +199,8 @@ fn main() -> ExitCode {
                 }
                 Ok((rows, pool)) => {
                     println!("zenoh transport, two processes on loopback, beside raw zenoh (same run)");
-                    println!("throughput: back to back; p50: paced (1 ms apart; 10 ms for frames over 128 KiB)\n");
+                    println!("throughput: back to back (raw: counted in zenoh's callback; raw+thread: taken on an application");
+                    println!("thread from zenoh's FIFO channel); ratios are psi / raw; p50: paced (1 ms apart; 10 ms over 128 KiB)\n");
                     print!("{}", psi_dataflow::zenoh::bench::tables(&rows, &pool));
                     ExitCode::SUCCESS
                 }
@@ -206,10 +210,10 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Command::Bench(BenchCommand::ZenohRaw { role, endpoint, size, count, interval_us, out }) => {
+        Command::Bench(BenchCommand::ZenohRaw { role, endpoint, size, count, interval_us, out, channel }) => {
             use psi_dataflow::zenoh::bench::{raw_publisher, raw_subscriber};
             let r = match (role, out) {
-                (RawRole::Sub, Some(out)) => raw_subscriber(&endpoint, count, &out),
+                (RawRole::Sub, Some(out)) => raw_subscriber(&endpoint, count, &out, channel),
                 (RawRole::Sub, None) => Err("--out is required for the subscriber".into()),
                 (RawRole::Pub, _) => raw_publisher(&endpoint, size, count, interval_us),
             };

@@ -54,34 +54,50 @@ const RAW_KEY: &str = "psi-bench/raw/stream";
 const RAW_READY: &str = "psi-bench/raw/ready";
 
 /// The raw-zenoh subscriber: counts `count` samples, latency from the 8-byte send time in
-/// each sample's attachment, then writes [`Received`] to `out`.
-pub fn raw_subscriber(listen: &str, count: u64, out: &Path) -> Result<(), BoxError> {
+/// each sample's attachment, then writes [`Received`] to `out`. With `channel`, samples are
+/// taken on an application thread from zenoh's FIFO channel handler (how most applications
+/// consume, and what psi does by handing them to an operator thread); otherwise they are
+/// counted in zenoh's callback itself.
+pub fn raw_subscriber(listen: &str, count: u64, out: &Path, channel: bool) -> Result<(), BoxError> {
     let session = zenoh::open(raw_config(Some(listen), None)?).wait().map_err(err)?;
     let samples = Arc::new(Mutex::new(Vec::with_capacity(count as usize)));
     let first = Arc::new(AtomicU64::new(0));
     let last = Arc::new(AtomicU64::new(0));
     let (s2, f2, l2) = (samples.clone(), first.clone(), last.clone());
-    let _sub = session
-        .declare_subscriber(RAW_KEY)
-        .callback(move |sample| {
-            let now = now_ns();
-            let sent = sample
-                .attachment()
-                .map(|a| a.to_bytes())
-                .and_then(|b| b.get(..8).map(|x| u64::from_le_bytes(x.try_into().unwrap_or([0; 8]))))
-                .unwrap_or(now);
-            let _ = f2.compare_exchange(0, sent, Ordering::SeqCst, Ordering::SeqCst);
-            l2.store(now, Ordering::SeqCst);
-            s2.lock().unwrap_or_else(|p| p.into_inner()).push(now.saturating_sub(sent));
-        })
-        .wait()
-        .map_err(err)?;
-    let token = session.liveliness().declare_token(RAW_READY).wait().map_err(err)?;
+    let record = move |sample: &zenoh::sample::Sample| {
+        let now = now_ns();
+        let sent = sample
+            .attachment()
+            .map(|a| a.to_bytes())
+            .and_then(|b| b.get(..8).map(|x| u64::from_le_bytes(x.try_into().unwrap_or([0; 8]))))
+            .unwrap_or(now);
+        let _ = f2.compare_exchange(0, sent, Ordering::SeqCst, Ordering::SeqCst);
+        l2.store(now, Ordering::SeqCst);
+        s2.lock().unwrap_or_else(|p| p.into_inner()).push(now.saturating_sub(sent));
+    };
     let deadline = Instant::now() + Duration::from_secs(300);
-    while (samples.lock().unwrap_or_else(|p| p.into_inner()).len() as u64) < count && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(5));
+    let done = || (samples.lock().unwrap_or_else(|p| p.into_inner()).len() as u64) >= count || Instant::now() > deadline;
+    if channel {
+        let sub = session
+            .declare_subscriber(RAW_KEY)
+            .with(zenoh::handlers::FifoChannel::new(64))
+            .wait()
+            .map_err(err)?;
+        let token = session.liveliness().declare_token(RAW_READY).wait().map_err(err)?;
+        while !done() {
+            if let Ok(Some(sample)) = sub.recv_timeout(Duration::from_millis(20)) {
+                record(&sample);
+            }
+        }
+        drop(token);
+    } else {
+        let _sub = session.declare_subscriber(RAW_KEY).callback(move |s| record(&s)).wait().map_err(err)?;
+        let token = session.liveliness().declare_token(RAW_READY).wait().map_err(err)?;
+        while !done() {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        drop(token);
     }
-    drop(token);
     let mut lat = samples.lock().unwrap_or_else(|p| p.into_inner()).clone();
     lat.sort_unstable();
     let pct = |p: f64| (!lat.is_empty()).then(|| lat[((lat.len() - 1) as f64 * p).round() as usize] as f64 / 1000.0);
@@ -141,6 +157,8 @@ pub fn raw_publisher(connect: &str, size: usize, count: u64, interval_us: u64) -
 #[derive(Clone, Debug, Serialize)]
 pub struct TransportRow {
     pub size: usize,
+    /// Raw zenoh consumed on an application thread (FIFO channel handler).
+    pub raw_channel_msgs_per_s: f64,
     pub raw_msgs_per_s: f64,
     pub psi_msgs_per_s: f64,
     pub throughput_ratio: f64,
@@ -227,11 +245,15 @@ fn s(v: &[&str]) -> Vec<String> {
 
 const LIMIT: Duration = Duration::from_secs(300);
 
-fn raw_case(exe: &Path, dir: &Path, size: usize, count: u64, interval_us: u64) -> Result<Received, BoxError> {
+fn raw_case(exe: &Path, dir: &Path, size: usize, count: u64, interval_us: u64, channel: bool) -> Result<Received, BoxError> {
     let ep = free_endpoint()?;
-    let out = dir.join(format!("raw-{size}-{count}.json"));
+    let out = dir.join(format!("raw-{size}-{count}-{channel}.json"));
     let (size_s, count_s, int_s) = (size.to_string(), count.to_string(), interval_us.to_string());
-    let sub = spawn(exe, &s(&["bench", "zenoh-raw", "--role", "sub", "--endpoint", &ep, "--count", &count_s, "--out", out.to_str().unwrap_or("")]))?;
+    let mut sub_args = s(&["bench", "zenoh-raw", "--role", "sub", "--endpoint", &ep, "--count", &count_s, "--out", out.to_str().unwrap_or("")]);
+    if channel {
+        sub_args.push("--channel".into());
+    }
+    let sub = spawn(exe, &sub_args)?;
     let publ = spawn(exe, &s(&["bench", "zenoh-raw", "--role", "pub", "--endpoint", &ep, "--size", &size_s, "--count", &count_s, "--interval-us", &int_s]))?;
     wait(publ, LIMIT, "raw zenoh publisher")?;
     wait(sub, LIMIT, "raw zenoh subscriber")?;
@@ -292,16 +314,18 @@ pub fn run(exe: &Path, plan: &TransportPlan) -> Result<(Vec<TransportRow>, Vec<P
     let mut rows = Vec::new();
     for &size in &plan.sizes {
         let count = (plan.throughput_count)(size);
-        let raw = raw_case(exe, &dir, size, count, 0)?;
+        let raw = raw_case(exe, &dir, size, count, 0, false)?;
+        let raw_channel = raw_case(exe, &dir, size, count, 0, true)?;
         let psi = psi_case(exe, &dir, size, count, 0)?;
         let (n, gap) = (plan.latency_count, (plan.latency_interval_us)(size));
         let n = if gap >= 10_000 { n / 4 } else { n };
-        let raw_lat = raw_case(exe, &dir, size, n, gap)?;
+        let raw_lat = raw_case(exe, &dir, size, n, gap, false)?;
         let psi_lat = psi_case(exe, &dir, size, n, gap)?;
         let (r, p) = (raw.msgs_per_s(), psi.msgs_per_s());
         let (rl, pl) = (raw_lat.p50_us.unwrap_or(f64::NAN), psi_lat.p50_us.unwrap_or(f64::NAN));
         rows.push(TransportRow {
             size,
+            raw_channel_msgs_per_s: raw_channel.msgs_per_s(),
             raw_msgs_per_s: r,
             psi_msgs_per_s: p,
             throughput_ratio: p / r,
@@ -324,14 +348,15 @@ pub fn run(exe: &Path, plan: &TransportPlan) -> Result<(Vec<TransportRow>, Vec<P
 /// The tables `psi bench transport` prints.
 pub fn tables(rows: &[TransportRow], pool: &[PoolRow]) -> String {
     let mut s = format!(
-        "{:>10}  {:>12}  {:>12}  {:>7}  {:>10}  {:>10}  {:>7}\n",
-        "size", "raw msg/s", "psi msg/s", "ratio", "raw p50 µs", "psi p50 µs", "ratio"
+        "{:>10}  {:>12}  {:>14}  {:>12}  {:>7}  {:>10}  {:>10}  {:>7}\n",
+        "size", "raw msg/s", "raw+thread/s", "psi msg/s", "ratio", "raw p50 µs", "psi p50 µs", "ratio"
     );
     for r in rows {
         s.push_str(&format!(
-            "{:>10}  {:>12.0}  {:>12.0}  {:>7.2}  {:>10.1}  {:>10.1}  {:>7.2}\n",
+            "{:>10}  {:>12.0}  {:>14.0}  {:>12.0}  {:>7.2}  {:>10.1}  {:>10.1}  {:>7.2}\n",
             crate::report::human_bytes(r.size as u64),
             r.raw_msgs_per_s,
+            r.raw_channel_msgs_per_s,
             r.psi_msgs_per_s,
             r.throughput_ratio,
             r.raw_p50_us,
