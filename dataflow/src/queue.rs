@@ -54,11 +54,7 @@ impl QueueSender {
     pub fn push(&self, msg: Message, give_up: &AtomicBool) -> Result<(), SendError> {
         match &self.rx {
             None => {
-                // Fast path without a deadline (no clock read) while the queue has room.
-                let mut msg = match self.tx.try_send(msg) {
-                    Ok(()) | Err(flume::TrySendError::Disconnected(_)) => return Ok(()),
-                    Err(flume::TrySendError::Full(m)) => m,
-                };
+                let mut msg = msg;
                 loop {
                     match self.tx.send_timeout(msg, STOP_POLL) {
                         Ok(()) => return Ok(()),
