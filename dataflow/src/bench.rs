@@ -283,7 +283,8 @@ fn run_case(
     Ok((t.elapsed(), take_samples(&slot)))
 }
 
-fn percentile(sorted: &[u64], p: f64) -> f64 {
+/// The `p` quantile of sorted nanosecond samples, in µs (NaN when empty).
+pub(crate) fn percentile(sorted: &[u64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
     }

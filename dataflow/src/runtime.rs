@@ -223,7 +223,7 @@ pub fn start(
                 let drops = Arc::new(AtomicU64::new(0));
                 let consumer = InputKey { node: n.id.clone(), input: input.name.clone() };
                 transport.subscribe(&key(&r.node, &r.output), &consumer, q.sender(drops.clone()))?;
-                stream_entry(&mut streams, graph, &r.node, &r.output).drops.push(drops);
+                stream_entry(&mut streams, &r.node, &r.output).drops.push(drops);
             }
             rx.push((input.name.clone(), q.into_receiver()));
         }
@@ -234,7 +234,7 @@ pub fn start(
         let mut outs = Vec::new();
         for o in &n.outputs {
             let publisher = transport.publish(&key(&n.id, o.name))?;
-            let st = stream_entry(&mut streams, graph, &n.id, o.name);
+            let st = stream_entry(&mut streams, &n.id, o.name);
             st.subscribers = graph.consumers(&n.id, o.name).count();
             st.local = true;
             st.schema = o.schema;
@@ -322,7 +322,7 @@ pub fn placed_on(node: &crate::graph::NodeDef, machine: Option<&str>) -> bool {
     }
 }
 
-fn stream_entry<'a>(streams: &'a mut Vec<StreamStats>, _graph: &Graph, node: &str, output: &str) -> &'a mut StreamStats {
+fn stream_entry<'a>(streams: &'a mut Vec<StreamStats>, node: &str, output: &str) -> &'a mut StreamStats {
     let name = format!("{node}/{output}");
     if let Some(i) = streams.iter().position(|s| s.stream == name) {
         return &mut streams[i];

@@ -266,7 +266,7 @@ impl<'de> de::Deserializer<'de> for ValueDeserializer<'de> {
             Kind::Float(f) => visitor.visit_f64(*f),
             Kind::Str(s) => visitor.visit_borrowed_str(s),
             Kind::Seq(items) => {
-                let mut access = Seq { items: items.iter(), count: 0 };
+                let mut access = Seq { items: items.iter() };
                 let out = visitor.visit_seq(&mut access)?;
                 if access.items.len() > 0 {
                     return Err(de::Error::invalid_length(items.len(), &"fewer elements"));
@@ -350,17 +350,13 @@ impl<'de> de::Deserializer<'de> for ValueDeserializer<'de> {
 
 struct Seq<'a> {
     items: std::slice::Iter<'a, Value>,
-    count: usize,
 }
 
 impl<'de> SeqAccess<'de> for &mut Seq<'de> {
     type Error = DeError;
     fn next_element_seed<T: DeserializeSeed<'de>>(&mut self, seed: T) -> Result<Option<T::Value>, DeError> {
         match self.items.next() {
-            Some(v) => {
-                self.count += 1;
-                seed.deserialize(ValueDeserializer(v)).map(Some)
-            }
+            Some(v) => seed.deserialize(ValueDeserializer(v)).map(Some),
             None => Ok(None),
         }
     }
