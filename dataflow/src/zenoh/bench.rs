@@ -211,6 +211,20 @@ fn free_endpoint() -> Result<String, BoxError> {
     Ok(format!("tcp/127.0.0.1:{port}"))
 }
 
+/// Wait until something accepts TCP connections at `endpoint` (a process we started is up),
+/// so the next process's first connect succeeds instead of waiting for zenoh's retry.
+fn wait_listening(endpoint: &str, limit: Duration) -> Result<(), BoxError> {
+    let addr: std::net::SocketAddr = endpoint.trim_start_matches("tcp/").parse()?;
+    let t = Instant::now();
+    while std::net::TcpStream::connect_timeout(&addr, Duration::from_millis(100)).is_err() {
+        if t.elapsed() > limit {
+            return Err(format!("nothing listens on {endpoint} after {limit:?}").into());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Ok(())
+}
+
 fn spawn(exe: &Path, args: &[String]) -> Result<Child, BoxError> {
     Ok(Command::new(exe).args(args).env("PSI_LOG", "error").stdout(Stdio::null()).stderr(Stdio::piped()).spawn()?)
 }
@@ -299,6 +313,7 @@ fn pool_case(exe: &Path, dir: &Path, workers: usize, plan: &TransportPlan) -> Re
         for e in &eps[..w] {
             args.extend(s(&["--connect", e]));
         }
+        wait_listening(&eps[w - 1], LIMIT)?;
         children.push(spawn(exe, &args)?);
     }
     for (i, c) in children.into_iter().enumerate() {

@@ -161,6 +161,12 @@ pub fn session_config(
     if file.is_none() || !connect.is_empty() {
         set("connect/endpoints", json(connect))?;
     }
+    if file.is_none() {
+        // Processes start in any order: a peer started before the one it connects to retries
+        // after 100 ms (zenoh's default, 1 s then doubling, leaves a late worker idle for
+        // seconds), backing off to 2 s.
+        set("connect/retry", "{period_init_ms: 100, period_max_ms: 2000, period_increase_factor: 2}".into())?;
+    }
     // Always: no multicast, whatever the file says.
     set("scouting/multicast/enabled", "false".into())?;
     set("scouting/gossip/enabled", settings.gossip.to_string())?;
