@@ -147,6 +147,36 @@ impl Message {
     }
 }
 
+/// The wire encoding of one stream's headers, which differ only in sequence number and
+/// timestamp: encode once, then copy and patch those two fields per message (no string
+/// copies, no reference-count traffic on the hot path).
+pub struct HeaderTemplate {
+    of: Header,
+    wire: Vec<u8>,
+}
+
+impl HeaderTemplate {
+    pub fn new(header: &Header) -> HeaderTemplate {
+        let wire = Message { header: header.clone(), body: Bytes::new() }.to_wire();
+        HeaderTemplate { of: header.clone(), wire }
+    }
+
+    /// Whether `header` has this template's stream, schema and encoding.
+    pub fn fits(&self, header: &Header) -> bool {
+        let same = |a: &Arc<str>, b: &Arc<str>| Arc::ptr_eq(a, b) || a == b;
+        same(&self.of.stream, &header.stream) && same(&self.of.schema, &header.schema) && same(&self.of.encoding, &header.encoding)
+    }
+
+    /// The encoded header (as [`Message::to_wire`] would write it, without a body).
+    pub fn encode(&self, header: &Header) -> Vec<u8> {
+        let mut out = self.wire.clone();
+        let at = 10 + self.of.stream.len();
+        out[at..at + 8].copy_from_slice(&header.seq.to_le_bytes());
+        out[at + 8..at + 16].copy_from_slice(&header.timestamp_ns.to_le_bytes());
+        out
+    }
+}
+
 /// The header fields of a wire frame, borrowed from it.
 struct HeaderFields<'a> {
     stream: &'a str,
@@ -293,6 +323,19 @@ mod tests {
         assert_eq!(hb, b.header);
         assert!(Arc::ptr_eq(&ha.stream, &hb.stream), "no new allocation for an unchanged stream name");
         assert!(d.decode(b"PSI1\x01").is_err());
+    }
+
+    #[test]
+    fn header_template_encodes_like_to_wire() {
+        let a = msg(b"");
+        let t = HeaderTemplate::new(&a.header);
+        let mut b = msg(b"");
+        b.header.seq = u64::MAX - 3;
+        b.header.timestamp_ns = 12345;
+        assert!(t.fits(&b.header));
+        assert_eq!(t.encode(&b.header), b.to_wire());
+        b.header.schema = "psi.Other".into();
+        assert!(!t.fits(&b.header));
     }
 
     #[test]

@@ -131,6 +131,9 @@ struct InProcPublisher {
 impl Publisher for InProcPublisher {
     fn publish(&self, msg: &Message, stop: &AtomicBool) -> Result<(), SendError> {
         let sinks = self.sinks.read().unwrap_or_else(|e| e.into_inner());
+        if let [only] = sinks.as_slice() {
+            return only.push(msg.clone(), stop);
+        }
         for sink in sinks.iter() {
             sink.push(msg.clone(), stop)?;
         }

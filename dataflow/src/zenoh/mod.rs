@@ -49,7 +49,7 @@ mod pool;
 
 use crate::graph::{Graph, NodeDef, ZenohMode, ZenohSettings};
 use pool::{Coordinator, CoordinatedPublisher, PoolKeys, ResultPublisher};
-use crate::message::{Bytes, HeaderDecoder, Message};
+use crate::message::{Bytes, HeaderDecoder, HeaderTemplate, Message};
 use crate::operator::SendError;
 use crate::queue::QueueSender;
 use crate::transport::{InProc, InputKey, Publisher, StreamKey, Transport, TransportError};
@@ -477,7 +477,7 @@ impl ZenohTransport {
             .congestion_control(CongestionControl::Block)
             .wait()
             .map_err(|e| err(format!("cannot publish `{key}`: {e}")))?;
-        Ok(Arc::new(ZenohPublisher { local, remote: Mutex::new(Some(publisher)), key }))
+        Ok(Arc::new(ZenohPublisher { local, remote: Mutex::new((Some(publisher), None)), key }))
     }
 
     fn start_impl(&self) -> Result<(), TransportError> {
@@ -605,16 +605,21 @@ impl ZenohTransport {
 
 struct ZenohPublisher {
     local: Arc<dyn Publisher>,
-    remote: Mutex<Option<zenoh::pubsub::Publisher<'static>>>,
+    /// The zenoh publisher (gone once end-of-stream is sent) and the header encoding.
+    remote: Mutex<(Option<zenoh::pubsub::Publisher<'static>>, Option<HeaderTemplate>)>,
     key: String,
 }
 
 impl Publisher for ZenohPublisher {
     fn publish(&self, msg: &Message, give_up: &AtomicBool) -> Result<(), SendError> {
         self.local.publish(msg, give_up)?;
-        let header = Message { header: msg.header.clone(), body: Bytes::new() }.to_wire();
-        let remote = self.remote.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(p) = remote.as_ref() {
+        let mut remote = self.remote.lock().unwrap_or_else(|p| p.into_inner());
+        let (publisher, template) = &mut *remote;
+        if let Some(p) = publisher.as_ref() {
+            let header = match template {
+                Some(t) if t.fits(&msg.header) => t.encode(&msg.header),
+                _ => template.insert(HeaderTemplate::new(&msg.header)).encode(&msg.header),
+            };
             // The body goes as it is (zenoh takes `Bytes` without copying).
             p.put(msg.body.clone())
                 .attachment(header)
@@ -626,7 +631,7 @@ impl Publisher for ZenohPublisher {
 
     fn finish(&self) {
         self.local.finish();
-        if let Some(p) = self.remote.lock().unwrap_or_else(|p| p.into_inner()).take()
+        if let Some(p) = self.remote.lock().unwrap_or_else(|p| p.into_inner()).0.take()
             && let Err(e) = p.delete().wait() {
                 tracing::warn!("could not send end-of-stream on `{}`: {e}", self.key);
             }
