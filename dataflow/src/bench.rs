@@ -278,7 +278,7 @@ fn run_case(
     register(&mut registry);
     let graph = Graph::parse(&yaml, "bench.yaml", &registry).map_err(|e| e.to_string())?;
     let t = Instant::now();
-    let running = start(&graph, &registry, make_transport(), &RunOptions { machine: None, spin })?;
+    let running = start(&graph, &registry, make_transport(), &RunOptions { machine: None, spin, ..RunOptions::default() })?;
     running.wait()?;
     Ok((t.elapsed(), take_samples(&slot)))
 }

@@ -143,6 +143,13 @@ pub struct OutputDef {
     pub name: &'static str,
     pub schema: &'static str,
     pub encoding: &'static str,
+    pub schema_def: fn() -> crate::message::SchemaDef,
+}
+
+impl OutputDef {
+    fn of(p: &PortSpec) -> OutputDef {
+        OutputDef { name: p.name, schema: p.schema.unwrap_or(""), encoding: p.encoding, schema_def: p.schema_def }
+    }
 }
 
 /// A validated node.
@@ -628,12 +635,12 @@ impl Validator {
         };
 
         let outputs = match &raw.outputs {
-            None => info.outputs.iter().map(|p| OutputDef { name: p.name, schema: p.schema.unwrap_or(""), encoding: p.encoding }).collect(),
+            None => info.outputs.iter().map(OutputDef::of).collect(),
             Some(names) => {
                 let mut outs = Vec::new();
                 for (i, name) in names.iter().enumerate() {
                     match info.output(name) {
-                        Some(p) => outs.push(OutputDef { name: p.name, schema: p.schema.unwrap_or(""), encoding: p.encoding }),
+                        Some(p) => outs.push(OutputDef::of(p)),
                         None => {
                             let loc = item.get("outputs").and_then(|v| v.index(i)).map(|v| v.loc).unwrap_or(item.loc);
                             let names: Vec<&str> = info.outputs.iter().map(|p| p.name).collect();
@@ -909,6 +916,66 @@ impl Graph {
         self.file = file.to_string();
         self
     }
+
+    /// Add a node that a tool wires in (`psi run --record` adds a recorder), validated like
+    /// one written in the file: the operator exists, its config parses, each input is one of
+    /// the operator's, and each upstream `(node, output)` exists with a matching type.
+    pub fn add_node(&mut self, registry: &Registry, node: NewNode) -> Result<(), String> {
+        if self.node(&node.id).is_some() {
+            return Err(format!("a node `{}` already exists", node.id));
+        }
+        let info = registry.get(&node.operator).ok_or_else(|| format!("unknown operator `{}`", node.operator))?;
+        let config_value = Value::parse(&node.config_yaml).map_err(|e| format!("config of `{}`: {e}", node.id))?;
+        let config = info.parse_config(&config_value).map_err(|e| match e {
+            ConfigError::Shape(e) => format!("config of `{}`: {e}", node.id),
+            ConfigError::Check(e) => format!("config of `{}`: {e}", node.id),
+        })?;
+        let mut inputs = Vec::new();
+        for (name, from) in node.inputs {
+            let port = info.input(&name).ok_or_else(|| format!("operator `{}` has no input `{name}`", info.name))?;
+            let mut refs = Vec::new();
+            for (n, o) in from {
+                let out = self.node(&n).and_then(|u| u.output(&o)).ok_or_else(|| format!("no stream `{n}/{o}` in the graph"))?;
+                if let Some(want) = port.schema
+                    && want != out.schema
+                {
+                    return Err(format!("`{n}/{o}` carries `{}`, input `{name}` wants `{want}`", out.schema));
+                }
+                refs.push(StreamRef { node: n, output: o, loc: Loc::default() });
+            }
+            inputs.push(InputDef { name, from: refs, queue: node.queue.max(1), overflow: Overflow::Block, schema: port.schema, loc: Loc::default() });
+        }
+        self.nodes.push(NodeDef {
+            id: node.id,
+            operator: info.name,
+            shape: info.shape,
+            machine: node.machine,
+            workers: 1,
+            ordered: false,
+            pool: false,
+            lease: std::time::Duration::from_secs(60),
+            inputs,
+            outputs: info.outputs.iter().map(OutputDef::of).collect(),
+            config_value,
+            config,
+            loc: Loc::default(),
+        });
+        Ok(())
+    }
+}
+
+/// A node for [`Graph::add_node`].
+#[derive(Clone, Debug, Default)]
+pub struct NewNode {
+    pub id: String,
+    pub operator: String,
+    pub machine: Option<String>,
+    /// The node's `config` as YAML text (`{}` for none).
+    pub config_yaml: String,
+    /// Input name → upstream `(node, output)` streams.
+    pub inputs: Vec<(String, Vec<(String, String)>)>,
+    /// Queue capacity of every input.
+    pub queue: usize,
 }
 
 #[cfg(test)]

@@ -56,6 +56,13 @@ pub struct SchemaDef {
     pub data: Cow<'static, [u8]>,
 }
 
+impl SchemaDef {
+    /// No schema (opaque or self-describing bodies).
+    pub fn none() -> SchemaDef {
+        SchemaDef { name: "", encoding: "", data: Cow::Borrowed(b"") }
+    }
+}
+
 /// Failure to decode a body (or a wire frame).
 #[derive(Debug, thiserror::Error)]
 pub enum DecodeError {

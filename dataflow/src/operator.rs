@@ -17,31 +17,33 @@ use std::sync::Arc;
 use bytes::Bytes;
 use serde::de::DeserializeOwned;
 
-use crate::message::{now_ns, Header, Message, Payload};
+use crate::message::{now_ns, Header, Message, Payload, SchemaDef};
 use crate::transport::Publisher;
 
 /// Errors an operator returns; the runtime attaches the node and the message being handled.
 pub type BoxError = Box<dyn std::error::Error + Send + Sync + 'static>;
 
 /// A declared input or output.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug)]
 pub struct PortSpec {
     pub name: &'static str,
     /// The schema name carried; `None` on an input accepts any type.
     pub schema: Option<&'static str>,
     /// The body encoding (MCAP message-encoding name); empty on an any-type input.
     pub encoding: &'static str,
+    /// The schema's definition (what a recorder writes beside the messages).
+    pub schema_def: fn() -> SchemaDef,
     pub doc: &'static str,
 }
 
 impl PortSpec {
     /// A port carrying `T`.
     pub fn of<T: Payload>(name: &'static str, doc: &'static str) -> PortSpec {
-        PortSpec { name, schema: Some(T::SCHEMA), encoding: T::ENCODING, doc }
+        PortSpec { name, schema: Some(T::SCHEMA), encoding: T::ENCODING, schema_def: T::schema, doc }
     }
     /// An input accepting any message type.
     pub fn any(name: &'static str, doc: &'static str) -> PortSpec {
-        PortSpec { name, schema: None, encoding: "", doc }
+        PortSpec { name, schema: None, encoding: "", schema_def: SchemaDef::none, doc }
     }
 }
 
@@ -70,6 +72,31 @@ pub struct BuildInfo {
     /// Index of this instance in its work pool (0 when `workers` is 1).
     pub worker: usize,
     pub workers: usize,
+    /// The graph's name.
+    pub graph: String,
+    /// The streams each input reads, in the graph's order (a recorder needs their schemas).
+    pub inputs: Vec<(String, Vec<StreamInfo>)>,
+    /// The node's outputs with their schemas.
+    pub outputs: Vec<StreamInfo>,
+}
+
+/// A stream as the graph declares it.
+#[derive(Clone, Debug)]
+pub struct StreamInfo {
+    /// `<node>/<output>`, as in message headers.
+    pub stream: String,
+    /// The key expression it travels on over zenoh, `<namespace>/<graph>/<node>/<output>`.
+    pub key: String,
+    /// The body encoding (MCAP message-encoding name).
+    pub encoding: &'static str,
+    pub schema: SchemaDef,
+}
+
+impl BuildInfo {
+    /// Build facts for a single instance outside a graph (tests, tools).
+    pub fn solo(node: &str) -> BuildInfo {
+        BuildInfo { node: node.into(), worker: 0, workers: 1, graph: String::new(), inputs: Vec::new(), outputs: Vec::new() }
+    }
 }
 
 /// The static description of an operator type.

@@ -9,6 +9,7 @@
 //! got). [`Running::wait`] then returns the error naming the node and the message it was
 //! handling, with the statistics of everything that did happen.
 
+use std::collections::BTreeMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -17,7 +18,8 @@ use std::time::{Duration, Instant};
 
 use crate::graph::Graph;
 use crate::message::Message;
-use crate::operator::{BoxError, BuildInfo, Context, Instance, Operator, OutputPort, Progress, SendError};
+use crate::message::SchemaDef;
+use crate::operator::{BoxError, BuildInfo, Context, Instance, Operator, OutputPort, Progress, SendError, StreamInfo};
 use crate::queue::InputQueue;
 use crate::registry::Registry;
 use crate::report::{NodeReport, RunReport, StreamReport};
@@ -34,11 +36,45 @@ pub struct RunOptions {
     /// How long an idle consumer spins before it sleeps on its queue. Spinning trades CPU for
     /// wake-up latency (a sleeping thread takes tens of µs to wake on a VM).
     pub spin: Duration,
+    /// Nodes whose instances come from here instead of their operator (replay puts recorded
+    /// streams in place of the nodes that produced them). The node keeps its declared ports.
+    pub replace: BTreeMap<String, Replacement>,
+}
+
+/// Builds the instance that stands in for a node (see [`RunOptions::replace`]).
+#[derive(Clone)]
+pub struct Replacement(pub Arc<dyn Fn(&BuildInfo) -> Result<Instance, BoxError> + Send + Sync>);
+
+impl std::fmt::Debug for Replacement {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Replacement")
+    }
 }
 
 impl Default for RunOptions {
     fn default() -> Self {
-        RunOptions { machine: None, spin: Duration::from_micros(50) }
+        RunOptions { machine: None, spin: Duration::from_micros(50), replace: BTreeMap::new() }
+    }
+}
+
+/// What the builder of `node`'s instances is told about the graph around it.
+fn build_info(graph: &Graph, node: &crate::graph::NodeDef, worker: usize) -> BuildInfo {
+    let stream = |node: &str, output: &str| {
+        let def = graph.node(node).and_then(|n| n.output(output));
+        StreamInfo {
+            stream: format!("{node}/{output}"),
+            key: StreamKey { graph: graph.name.clone(), node: node.into(), output: output.into() }.key_expr(&graph.zenoh.namespace),
+            encoding: def.map(|o| o.encoding).unwrap_or(""),
+            schema: def.map(|o| (o.schema_def)()).unwrap_or_else(SchemaDef::none),
+        }
+    };
+    BuildInfo {
+        node: node.id.clone(),
+        worker,
+        workers: node.workers,
+        graph: graph.name.clone(),
+        inputs: node.inputs.iter().map(|i| (i.name.clone(), i.from.iter().map(|r| stream(&r.node, &r.output)).collect())).collect(),
+        outputs: node.outputs.iter().map(|o| stream(&node.id, o.name)).collect(),
     }
 }
 
@@ -188,11 +224,15 @@ pub fn start(
     // Build every instance before anything runs.
     let mut instances: Vec<Vec<Instance>> = Vec::new();
     for n in &local {
-        let info = registry.get(n.operator).expect("validated graphs name registered operators");
         let mut pool = Vec::new();
         for w in 0..n.workers {
             let built = catch_unwind(AssertUnwindSafe(|| {
-                info.build(&n.config, &BuildInfo { node: n.id.clone(), worker: w, workers: n.workers })
+                let facts = build_info(graph, n, w);
+                match (options.replace.get(&n.id), registry.get(n.operator)) {
+                    (Some(r), _) => (r.0)(&facts),
+                    (None, Some(info)) => info.build(&n.config, &facts),
+                    (None, None) => Err(format!("operator `{}` is not registered", n.operator).into()),
+                }
             }));
             let err = |cause: String, panicked: bool| NodeError {
                 node: n.id.clone(),

@@ -11,11 +11,12 @@
 //!   the Python `mcap` reader, by Foxglove, and by `jq`, with no code generation on the other
 //!   side. Their sizes are small (a few KiB), so JSON's cost does not matter.
 //! * Sensor data and geometry (images, camera calibration, poses, transforms, point clouds)
-//!   use the **Foxglove protobuf schemas**, so a recording opens in Foxglove with no plug-in;
-//!   they arrive with the capture and recording work.
+//!   use the **Foxglove protobuf schemas** ([`sensor`]), so a recording opens in Foxglove
+//!   with no plug-in.
 //!
 //! Define a JSON message with [`json_payload!`].
 
+pub mod sensor;
 pub mod track;
 
 pub use psi_dataflow::{Bytes, DecodeError, Payload, SchemaDef};

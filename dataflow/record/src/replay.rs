@@ -1,0 +1,250 @@
+//! Replay: recorded streams in place of the nodes that produced them.
+//!
+//! [`ReplayPlan::apply`] takes a graph and a recording and decides, stream by stream:
+//! a node is **replaced** when the recording (after `--topics`) has a channel for one of its
+//! outputs; every output of it that some node reads must then be in the recording, with the
+//! same schema. A replaced node becomes a source that emits its recorded messages, bodies byte
+//! for byte. Nodes whose outputs only fed replaced nodes are **dropped** (they would compute
+//! what the recording already holds). Everything else runs as usual on the recorded streams.
+//!
+//! Pacing: all replay sources share one clock, so streams keep their recorded interleaving in
+//! time at `--rate 1` (or 2×, 0.5×, …); `--rate max` sends as fast as downstream takes them.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
+use std::time::{Duration, Instant};
+
+use psi_dataflow::{BoxError, Context, Graph, Instance, Replacement, Shape, Source};
+
+use crate::read::Reader;
+use crate::topics::TopicFilter;
+use crate::RecordError;
+
+/// How fast to replay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Rate {
+    /// As fast as downstream consumes.
+    Max,
+    /// A multiple of the recorded rate (1 = as recorded).
+    Times(f64),
+}
+
+impl std::str::FromStr for Rate {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Rate, String> {
+        if s == "max" {
+            return Ok(Rate::Max);
+        }
+        match s.parse::<f64>() {
+            Ok(r) if r > 0.0 && r.is_finite() => Ok(Rate::Times(r)),
+            _ => Err(format!("`{s}` is not a rate (a positive factor such as 1 or 0.5, or `max`)")),
+        }
+    }
+}
+
+/// What to replay, and how.
+#[derive(Clone, Debug)]
+pub struct ReplayPlan {
+    pub path: PathBuf,
+    pub topics: TopicFilter,
+    pub rate: Rate,
+    /// Seconds from the recording's first message; messages before are skipped.
+    pub start_s: Option<f64>,
+    /// Seconds from the recording's first message; messages after are skipped.
+    pub end_s: Option<f64>,
+    /// Start over at the end (until stopped).
+    pub looped: bool,
+}
+
+/// What [`ReplayPlan::apply`] decided.
+pub struct Applied {
+    /// The graph to run: replaced nodes are sources now, dropped nodes are gone.
+    pub graph: Graph,
+    /// The stand-ins for the replaced nodes (for `RunOptions::replace`).
+    pub replace: BTreeMap<String, Replacement>,
+    pub replaced: Vec<String>,
+    pub dropped: Vec<String>,
+}
+
+/// A recorded channel selected for replay.
+#[derive(Clone, Debug)]
+struct Selected {
+    channel: u16,
+    output: String,
+}
+
+impl ReplayPlan {
+    /// Put the recording's streams in place of their producers in `graph`.
+    pub fn apply(&self, mut graph: Graph) -> Result<Applied, RecordError> {
+        // One pass for the channels and the time origin.
+        let mut reader = Reader::open(&self.path)?;
+        let mut first: Option<u64> = None;
+        while let Some(m) = reader.next_message()? {
+            first = Some(first.map_or(m.log_time, |t| t.min(m.log_time)));
+        }
+        if let Some(crate::read::Ending::CutShort { reason }) = reader.ending() {
+            tracing::warn!("{}: cut short ({reason}); replaying the {} complete chunks", self.path.display(), reader.chunks());
+        }
+        let origin = first.unwrap_or(0);
+        let mut by_node: BTreeMap<String, Vec<Selected>> = BTreeMap::new();
+        for c in reader.channels() {
+            let Some(stream) = c.stream.clone().or_else(|| stream_of_topic(&c.topic)) else { continue };
+            if !self.topics.matches(&c.topic, Some(&stream)) {
+                continue;
+            }
+            let Some((node, output)) = stream.split_once('/') else { continue };
+            let Some(def) = graph.node(node) else { continue };
+            let Some(out) = def.output(output) else {
+                return Err(RecordError::Replay(format!("the recording has `{stream}`, but node `{node}` of graph `{}` has no output `{output}`", graph.name)));
+            };
+            if out.schema != c.schema_name() {
+                return Err(RecordError::Replay(format!(
+                    "recorded `{stream}` carries `{}`, but the graph's `{node}/{output}` carries `{}`",
+                    c.schema_name(),
+                    out.schema
+                )));
+            }
+            by_node.entry(node.to_string()).or_default().push(Selected { channel: c.id, output: output.to_string() });
+        }
+        if by_node.is_empty() {
+            return Err(RecordError::Replay(format!(
+                "no recorded stream{} belongs to a node of graph `{}`",
+                if self.topics.is_all() { String::new() } else { format!(" matching {}", self.topics.patterns().join(", ")) },
+                graph.name
+            )));
+        }
+        // Every output of a replaced node that someone reads must be recorded.
+        for (node, sel) in &by_node {
+            let def = graph.node(node).expect("selected above");
+            for o in &def.outputs {
+                let read_by: Vec<String> = graph.consumers(node, o.name).map(|(n, i)| format!("{}.{}", n.id, i.name)).collect();
+                if !read_by.is_empty() && !sel.iter().any(|s| s.output == o.name) {
+                    return Err(RecordError::Replay(format!(
+                        "node `{node}` is replayed, but the recording has no `{node}/{}` (read by {}); record it or leave `{node}` out of --topics",
+                        o.name,
+                        read_by.join(", ")
+                    )));
+                }
+            }
+        }
+        // Drop nodes that now feed nothing that runs.
+        let replaced: BTreeSet<String> = by_node.keys().cloned().collect();
+        let mut dropped: BTreeSet<String> = BTreeSet::new();
+        loop {
+            let mut changed = false;
+            for n in &graph.nodes {
+                if replaced.contains(&n.id) || dropped.contains(&n.id) || n.outputs.is_empty() {
+                    continue;
+                }
+                let feeds_running = graph.nodes.iter().any(|m| {
+                    !dropped.contains(&m.id) && !replaced.contains(&m.id) && m.inputs.iter().any(|i| i.from.iter().any(|r| r.node == n.id))
+                });
+                // A node that feeds replaced nodes only is no longer needed.
+                let feeds_any = graph.nodes.iter().any(|m| m.inputs.iter().any(|i| i.from.iter().any(|r| r.node == n.id)));
+                if feeds_any && !feeds_running {
+                    dropped.insert(n.id.clone());
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        graph.nodes.retain(|n| !dropped.contains(&n.id));
+        let clock: Arc<OnceLock<Instant>> = Arc::new(OnceLock::new());
+        let mut replace = BTreeMap::new();
+        for n in graph.nodes.iter_mut().filter(|n| replaced.contains(&n.id)) {
+            n.inputs.clear();
+            n.shape = Shape::Source;
+            n.workers = 1;
+            n.pool = false;
+            n.operator = "replay.mcap";
+            let source = ReplaySource {
+                path: self.path.clone(),
+                channels: by_node[&n.id].iter().map(|s| (s.channel, s.output.clone())).collect(),
+                rate: self.rate,
+                origin,
+                start_ns: self.start_s.map(|s| origin + (s * 1e9) as u64),
+                end_ns: self.end_s.map(|s| origin + (s * 1e9) as u64),
+                looped: self.looped,
+                clock: clock.clone(),
+            };
+            let make = move |_: &psi_dataflow::BuildInfo| -> Result<Instance, BoxError> { Ok(Instance::Source(Box::new(source.clone()))) };
+            replace.insert(n.id.clone(), Replacement(Arc::new(make)));
+        }
+        Ok(Applied { graph, replace, replaced: replaced.into_iter().collect(), dropped: dropped.into_iter().collect() })
+    }
+}
+
+/// `<node>/<output>` from a key expression `<namespace…>/<graph>/<node>/<output>`.
+fn stream_of_topic(topic: &str) -> Option<String> {
+    let mut parts = topic.rsplitn(3, '/');
+    let output = parts.next()?;
+    let node = parts.next()?;
+    parts.next()?;
+    Some(format!("{node}/{output}"))
+}
+
+/// Emits one node's recorded messages on its outputs.
+#[derive(Clone)]
+struct ReplaySource {
+    path: PathBuf,
+    channels: BTreeMap<u16, String>,
+    rate: Rate,
+    origin: u64,
+    start_ns: Option<u64>,
+    end_ns: Option<u64>,
+    looped: bool,
+    /// When the replay started: shared by every replay source of the run.
+    clock: Arc<OnceLock<Instant>>,
+}
+
+impl ReplaySource {
+    /// Sleep until the recorded time `t` (ns since the window's start) comes up.
+    fn wait_until(&self, offset: Duration, ctx: &Context) {
+        let Rate::Times(r) = self.rate else { return };
+        let due = *self.clock.get_or_init(Instant::now) + offset.div_f64(r);
+        while !ctx.stopping() {
+            let now = Instant::now();
+            if now >= due {
+                return;
+            }
+            std::thread::sleep((due - now).min(Duration::from_millis(50)));
+        }
+    }
+
+    fn pass(&self, ctx: &mut Context, path: &Path, loop_offset: Duration) -> Result<Duration, BoxError> {
+        let mut reader = Reader::open(path)?;
+        let window_start = self.start_ns.unwrap_or(self.origin);
+        let mut last = Duration::ZERO;
+        while let Some(m) = reader.next_message()? {
+            if ctx.stopping() {
+                break;
+            }
+            let Some(output) = self.channels.get(&m.channel.id) else { continue };
+            if m.log_time < window_start || self.end_ns.is_some_and(|e| m.log_time > e) {
+                continue;
+            }
+            let t = Duration::from_nanos(m.log_time - window_start);
+            last = last.max(t);
+            self.wait_until(loop_offset + t, ctx);
+            ctx.send_encoded(output, m.data)?;
+        }
+        Ok(last)
+    }
+}
+
+impl Source for ReplaySource {
+    fn run(&mut self, ctx: &mut Context) -> Result<(), BoxError> {
+        let mut offset = Duration::ZERO;
+        loop {
+            let span = self.pass(ctx, &self.path.clone(), offset)?;
+            if !self.looped || ctx.stopping() {
+                return Ok(());
+            }
+            // The next pass starts one frame interval or so after this one ended.
+            offset += span + Duration::from_millis(1);
+        }
+    }
+}
