@@ -67,6 +67,50 @@ enum Command {
         /// No progress bars or log lines while running.
         #[arg(long, short)]
         quiet: bool,
+        #[command(flatten)]
+        record: RecordArgs,
+    },
+    /// Feed a recording back into a graph in place of the nodes that produced its streams (the
+    /// rest of the graph runs on them), at the recorded rate, a multiple of it, or `max`.
+    Replay {
+        /// The MCAP file (`psi run --record`, or a `record.mcap` node).
+        file: PathBuf,
+        /// The graph to run on the recorded streams (required: publishing a recording on zenoh
+        /// without a graph is not built yet).
+        #[arg(long)]
+        graph: PathBuf,
+        /// `1` = as recorded, `2` = twice as fast, `max` = as fast as the graph takes them.
+        #[arg(long, default_value = "1")]
+        rate: psi_record::Rate,
+        /// Replay only streams matching these globs (topic or `<node>/<output>`, `*` stops at `/`).
+        #[arg(long, value_name = "GLOB", num_args = 1..)]
+        topics: Vec<String>,
+        /// Skip messages before this many seconds from the recording's first message.
+        #[arg(long, value_name = "SECONDS")]
+        start: Option<f64>,
+        /// Skip messages after this many seconds from the recording's first message.
+        #[arg(long, value_name = "SECONDS")]
+        end: Option<f64>,
+        /// Start over at the end, until Ctrl-C.
+        #[arg(long = "loop")]
+        looped: bool,
+        /// Run only the nodes placed on this machine.
+        #[arg(long)]
+        machine: Option<String>,
+        #[arg(long)]
+        json: bool,
+        #[arg(long, short)]
+        quiet: bool,
+        #[command(flatten)]
+        record: RecordArgs,
+    },
+    /// Summarise a recording: channels, schemas, message counts, time range, rates, sizes.
+    /// A file whose writer was killed is read up to its last complete chunk and reported as
+    /// cut short (exit 0); a file that is not MCAP is an error (exit 2).
+    Inspect {
+        file: PathBuf,
+        #[arg(long)]
+        json: bool,
     },
     /// List the built-in operators, or describe one (ports, message types).
     Operators {
@@ -76,6 +120,23 @@ enum Command {
     /// Benchmarks that print tables.
     #[command(subcommand)]
     Bench(BenchCommand),
+}
+
+/// Recording options of `psi run` and `psi replay`.
+#[derive(clap::Args, Clone, Debug, Default)]
+struct RecordArgs {
+    /// Record the graph's streams to this MCAP file (one channel per stream, with schemas).
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
+    /// With --record: only streams matching these globs (topic or `<node>/<output>`).
+    #[arg(long = "record-topics", value_name = "GLOB", num_args = 1.., requires = "record")]
+    record_topics: Vec<String>,
+    /// With --record: chunk compression (none, lz4, zstd; default none, see `psi bench record`).
+    #[arg(long, value_name = "ALGO", requires = "record")]
+    compression: Option<psi_record::Compression>,
+    /// With --record: bytes per chunk (default 4 MiB).
+    #[arg(long, value_name = "BYTES", requires = "record")]
+    chunk_size: Option<u64>,
 }
 
 #[derive(Subcommand)]
@@ -105,6 +166,18 @@ enum BenchCommand {
         /// Message sizes in bytes.
         #[arg(long, value_delimiter = ',', default_values_t = [64usize, 65536, 1228800])]
         sizes: Vec<usize>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Recording throughput of 640×480 RGB-D frames (color + 16-bit depth, Foxglove RawImage)
+    /// per compression setting, beside a plain sequential write of the same bytes.
+    Record {
+        /// RGB-D frame pairs to record per setting.
+        #[arg(long, default_value_t = 90)]
+        frames: usize,
+        /// Where the files go (default: the system's temporary folder).
+        #[arg(long)]
+        dir: Option<PathBuf>,
         #[arg(long)]
         json: bool,
     },
@@ -146,6 +219,7 @@ enum GraphFormat {
 fn registry() -> Registry {
     let mut r = Registry::new();
     psi_demo::register(&mut r);
+    psi_record::register(&mut r);
     bench::register(&mut r);
     r
 }
@@ -171,7 +245,7 @@ fn main() -> ExitCode {
             }
             Err(code) => code,
         },
-        Command::Run { graph, machine, listen, connect, peer_timeout, zenoh_config, json, quiet } => {
+        Command::Run { graph, machine, listen, connect, peer_timeout, zenoh_config, json, quiet, record } => {
             let overrides = ZenohOverrides {
                 listen,
                 connect,
@@ -179,8 +253,16 @@ fn main() -> ExitCode {
                 peer_timeout: peer_timeout.filter(|s| *s > 0.0).map(Duration::from_secs_f64),
                 config_file: zenoh_config,
             };
-            run(&graph, machine, overrides, json, quiet)
+            match load(&graph) {
+                Ok(g) => run(g, RunOptions { machine, ..RunOptions::default() }, overrides, &record, json, quiet),
+                Err(code) => code,
+            }
         }
+        Command::Replay { file, graph, rate, topics, start, end, looped, machine, json, quiet, record } => {
+            replay(file, &graph, rate, topics, start, end, looped, machine, &record, json, quiet)
+        }
+        Command::Inspect { file, json } => inspect(&file, json),
+        Command::Bench(BenchCommand::Record { frames, dir, json }) => bench_record(frames, dir, json),
         Command::Operators { name } => operators(name.as_deref()),
         Command::Bench(BenchCommand::Transport { sizes, json }) => {
             let exe = match std::env::current_exe() {
@@ -303,12 +385,145 @@ fn check(path: &std::path::Path, json: bool) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-fn run(path: &std::path::Path, machine: Option<String>, overrides: ZenohOverrides, json: bool, quiet: bool) -> ExitCode {
-    let graph = match load(path) {
+/// Wire a `record.mcap` node into `graph` reading every stream that `args` selects.
+fn add_recorder(graph: &mut Graph, registry: &Registry, args: &RecordArgs, machine: Option<&str>) -> Result<(), String> {
+    let Some(path) = &args.record else { return Ok(()) };
+    let filter = psi_record::TopicFilter::new(&args.record_topics)?;
+    let mut from = Vec::new();
+    for n in &graph.nodes {
+        for o in &n.outputs {
+            let key = psi_dataflow::StreamKey { graph: graph.name.clone(), node: n.id.clone(), output: o.name.into() }.key_expr(&graph.zenoh.namespace);
+            if filter.matches(&key, Some(&format!("{}/{}", n.id, o.name))) {
+                from.push((n.id.clone(), o.name.to_string()));
+            }
+        }
+    }
+    if from.is_empty() {
+        return Err(format!("--record: no stream of graph `{}` matches {}", graph.name, args.record_topics.join(", ")));
+    }
+    let mut config = serde_json::json!({ "path": path });
+    if let Some(c) = args.compression {
+        config["compression"] = serde_json::json!(c);
+    }
+    if let Some(c) = args.chunk_size {
+        config["chunk_size"] = serde_json::json!(c);
+    }
+    let id = (0..).map(|i| if i == 0 { "record".to_string() } else { format!("record-{i}") }).find(|id| graph.node(id).is_none()).unwrap_or_default();
+    graph.add_node(
+        registry,
+        psi_dataflow::NewNode {
+            id,
+            operator: "record.mcap".into(),
+            machine: machine.map(str::to_string),
+            config_yaml: config.to_string(),
+            inputs: vec![("in".into(), from)],
+            queue: 64,
+        },
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn replay(
+    file: PathBuf,
+    graph: &std::path::Path,
+    rate: psi_record::Rate,
+    topics: Vec<String>,
+    start: Option<f64>,
+    end: Option<f64>,
+    looped: bool,
+    machine: Option<String>,
+    record: &RecordArgs,
+    json: bool,
+    quiet: bool,
+) -> ExitCode {
+    let g = match load(graph) {
         Ok(g) => g,
         Err(code) => return code,
     };
+    let topics = match psi_record::TopicFilter::new(&topics) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let plan = psi_record::ReplayPlan { path: file, topics, rate, start_s: start, end_s: end, looped };
+    let applied = match plan.apply(g) {
+        Ok(a) => a,
+        Err(e @ psi_record::RecordError::NotMcap { .. }) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    if !quiet {
+        tracing::info!(
+            replayed = applied.replaced.join(", "),
+            dropped = if applied.dropped.is_empty() { "none".to_string() } else { applied.dropped.join(", ") },
+            "replaying {}",
+            plan.path.display()
+        );
+    }
+    let options = RunOptions { machine, replace: applied.replace, ..RunOptions::default() };
+    run(applied.graph, options, ZenohOverrides::default(), record, json, quiet)
+}
+
+fn inspect(file: &std::path::Path, json: bool) -> ExitCode {
+    match psi_record::inspect(file) {
+        Ok(i) => {
+            if json {
+                println!("{}", serde_json::to_string_pretty(&i).unwrap_or_default());
+            } else {
+                print!("{}", i.table());
+            }
+            if i.cut_short {
+                eprintln!("warning: {} was cut short ({}); recovered {} messages in {} complete chunks", file.display(), i.cut_reason.as_deref().unwrap_or("?"), i.messages, i.chunks);
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn bench_record(frames: usize, dir: Option<PathBuf>, json: bool) -> ExitCode {
+    let dir = dir.unwrap_or_else(std::env::temp_dir).join(format!("psi-bench-record-{}", std::process::id()));
+    if let Err(e) = std::fs::create_dir_all(&dir) {
+        eprintln!("error: cannot create {}: {e}", dir.display());
+        return ExitCode::FAILURE;
+    }
+    let (messages, streams) = psi_msgs::sensor::synthetic_rgbd(frames, 640, 480);
+    eprintln!("recording {frames} RGB-D frame pairs (640×480) per setting in {}…", dir.display());
+    let r = psi_record::bench::run(&messages, &streams, 2, 30.0, &dir, 3);
+    let _ = std::fs::remove_dir_all(&dir);
+    match r {
+        Ok(b) if json => {
+            println!("{}", serde_json::to_string_pretty(&b).unwrap_or_default());
+            ExitCode::SUCCESS
+        }
+        Ok(b) => {
+            print!("{}", b.table());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: benchmark failed: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(mut graph: Graph, mut options: RunOptions, overrides: ZenohOverrides, record: &RecordArgs, json: bool, quiet: bool) -> ExitCode {
     let registry = registry();
+    let machine = options.machine.clone();
+    if let Err(e) = add_recorder(&mut graph, &registry, record, machine.as_deref()) {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
     if let Some(m) = machine.as_deref()
         && !graph.nodes.iter().any(|n| psi_dataflow::runtime::placed_on(n, Some(m))) {
             let mut machines: Vec<&str> = graph.nodes.iter().map(|n| n.machine.as_deref().unwrap_or("default")).collect();
@@ -330,7 +545,6 @@ fn run(path: &std::path::Path, machine: Option<String>, overrides: ZenohOverride
     if !quiet && graph.transport == TransportKind::Zenoh {
         tracing::info!(machine = machine.as_deref().unwrap_or("(all nodes)"), "waiting for the graph's other machines");
     }
-    let mut options = RunOptions { machine, ..RunOptions::default() };
     // How long idle consumers spin before sleeping (µs); see `RunOptions::spin`.
     if let Some(us) = std::env::var("PSI_SPIN_US").ok().and_then(|v| v.parse::<u64>().ok()) {
         options.spin = Duration::from_micros(us);

@@ -3,7 +3,7 @@
 //! * [`Recorder`] writes messages of known streams to an MCAP file: one channel per stream
 //!   (topic = the stream's zenoh key expression, `<namespace>/<graph>/<node>/<output>`), its
 //!   schema beside it, log and publish time from the message header, sequence numbers kept;
-//!   chunked (LZ4 by default), indexed, with a summary. [`RecordMcap`] is the same as a graph
+//!   chunked (uncompressed by default; lz4 or zstd on request), indexed, with a summary. [`RecordMcap`] is the same as a graph
 //!   operator (`record.mcap`), and what `psi run --record` adds to a graph.
 //! * [`Reader`] streams a recording back in file order. A file whose writer was killed still
 //!   yields every message of every complete chunk; [`Reader::ending`] says that it was cut

@@ -15,12 +15,14 @@ use crate::RecordError;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Compression {
-    /// No compression: the fastest, the largest files.
-    None,
-    /// LZ4: nearly free on a CPU, halves smooth images (see `psi bench record`).
+    /// No compression (the default): 30 fps of 640×480 RGB-D costs ~2 % of a core, at 0.97×
+    /// the speed of a plain file write (`psi bench record`).
     #[default]
+    None,
+    /// LZ4 (mcap's encoder): 1.8× smaller RGB-D files, ~18 % of a core at 30 fps here —
+    /// slower than zstd level 1 on these machines.
     Lz4,
-    /// Zstandard (level 1 here): smaller files, several times the CPU of LZ4.
+    /// Zstandard level 1: 2.4× smaller RGB-D files, ~14 % of a core at 30 fps.
     Zstd,
 }
 
@@ -47,7 +49,8 @@ impl std::fmt::Display for Compression {
 }
 
 /// How a recording is written. The defaults come from `psi bench record` on a 2-core VM
-/// (README "Recording"): LZ4, 4 MiB chunks, no CRCs.
+/// (README "Recording"): no compression, 4 MiB chunks, no CRCs — the only setting that keeps a
+/// 30 fps RGB-D stream under 10 % of a core; pick `zstd` for files 2.4× smaller.
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecordOptions {
@@ -64,7 +67,7 @@ pub struct RecordOptions {
 
 impl Default for RecordOptions {
     fn default() -> Self {
-        RecordOptions { compression: Compression::Lz4, chunk_size: 4 << 20, crcs: false, flush_s: 1.0 }
+        RecordOptions { compression: Compression::None, chunk_size: 4 << 20, crcs: false, flush_s: 1.0 }
     }
 }
 
