@@ -111,3 +111,60 @@ fn python_zenoh_client_feeds_a_stream_into_a_running_graph() {
     assert_eq!(v["incomplete"], 0);
     assert!(episodes.iter().all(|e| e["frames"] == 30));
 }
+
+/// Python with the `mcap` reader and its protobuf decoder, or a reason to skip.
+fn python_mcap() -> Option<String> {
+    let py = std::env::var("PSI_PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = Command::new(&py).args(["-c", "import mcap, mcap_protobuf"]).output().map(|o| o.status.success()).unwrap_or(false);
+    if ok {
+        return Some(py);
+    }
+    assert!(std::env::var_os("PSI_REQUIRE_INTEROP").is_none(), "PSI_REQUIRE_INTEROP is set but `{py}` cannot import mcap, mcap_protobuf");
+    eprintln!("skipping: `{py}` lacks `mcap` / `mcap-protobuf-support` (pip install -r tests/interop/requirements.txt)");
+    None
+}
+
+#[test]
+fn python_mcap_reader_decodes_every_channel_of_psi_recordings() {
+    let Some(py) = python_mcap() else { return };
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    // A pipeline run recorded by `psi run --record` (JSON + JSON Schema channels)…
+    let graph = dir.path().join("g.yaml");
+    let src = std::fs::read_to_string(root.join("configs/laptop.yaml")).unwrap();
+    std::fs::write(&graph, src.replace("out/laptop-report.json", dir.path().join("r.json").to_str().unwrap())).unwrap();
+    let tracks = dir.path().join("tracks.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_psi")).args(["run", graph.to_str().unwrap(), "-q", "--record", tracks.to_str().unwrap(), "--compression", "lz4"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // …and RGB-D frames as Foxglove RawImages (protobuf), zstd-compressed.
+    let rgbd = dir.path().join("rgbd.mcap");
+    let (msgs, streams) = psi_msgs::sensor::synthetic_rgbd(3, 64, 48);
+    let options = psi_record::RecordOptions { compression: psi_record::Compression::Zstd, ..Default::default() };
+    let mut r = psi_record::Recorder::create(&rgbd, "rgbd", &options).unwrap();
+    for s in &streams {
+        r.add_stream(s).unwrap();
+    }
+    for m in &msgs {
+        r.write(m).unwrap();
+    }
+    r.finish().unwrap();
+    for file in [&tracks, &rgbd] {
+        let py_out = Command::new(&py).arg(root.join("tests/interop/mcap_reader.py")).arg(file).output().unwrap();
+        assert!(py_out.status.success(), "python: {}", String::from_utf8_lossy(&py_out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&py_out.stdout).unwrap();
+        let inspect = Command::new(env!("CARGO_BIN_EXE_psi")).args(["inspect", file.to_str().unwrap(), "--json"]).output().unwrap();
+        let i: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
+        let channels = i["channels"].as_array().unwrap();
+        assert_eq!(v["topics"].as_object().unwrap().len(), channels.len());
+        for c in channels {
+            let t = &v["topics"][c["topic"].as_str().unwrap()];
+            assert_eq!(t["count"], c["messages"], "{}", c["topic"]);
+            assert_eq!(t["stated"], c["messages"], "the summary's statistics agree");
+            assert_eq!(t["schema"], c["schema"]);
+        }
+    }
+    let py_out = Command::new(&py).arg(root.join("tests/interop/mcap_reader.py")).arg(&rgbd).output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&py_out.stdout).unwrap();
+    assert_eq!(v["topics"]["psi/bench/camera/depth"]["image"], serde_json::json!([64, 48, "16UC1"]));
+    assert_eq!(v["topics"]["psi/bench/camera/color"]["image"], serde_json::json!([64, 48, "rgb8"]));
+}

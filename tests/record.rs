@@ -1,0 +1,175 @@
+//! Recording, replay and inspection through the `psi` binary, as a user runs them.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+use common::text;
+
+fn psi(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_psi")).args(args).output().unwrap()
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The laptop graph with its report written into `dir`.
+fn laptop_graph(dir: &Path) -> PathBuf {
+    let src = std::fs::read_to_string(root().join("configs/laptop.yaml")).unwrap();
+    let report = dir.join("report.json");
+    let g = dir.join("laptop.yaml");
+    // `print: false`: stdout carries only psi's JSON.
+    let src = src.replace("config: {out: out/laptop-report.json}", &format!("config: {{out: {}, print: false}}", report.display()));
+    assert!(src.contains("print: false"), "configs/laptop.yaml changed shape");
+    std::fs::write(&g, src).unwrap();
+    g
+}
+
+fn inspect_json(file: &Path) -> serde_json::Value {
+    let out = psi(&["inspect", file.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn record_then_inspect_counts_every_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = laptop_graph(dir.path());
+    let rec = dir.path().join("run.mcap");
+    let out = psi(&["run", g.to_str().unwrap(), "-q", "--json", "--record", rec.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let i = inspect_json(&rec);
+    assert_eq!(i["cut_short"], false);
+    let channels = i["channels"].as_array().unwrap();
+    assert_eq!(channels.len(), 2);
+    for c in channels {
+        let stream = c["stream"].as_str().unwrap();
+        assert_eq!(c["topic"], format!("psi/psi-laptop/{stream}"));
+        assert_eq!(c["schema"], "psi.msgs.PositionTrack");
+        assert_eq!(c["schema_encoding"], "jsonschema");
+        let sent = report["streams"].as_array().unwrap().iter().find(|s| s["stream"] == stream).unwrap();
+        assert_eq!(c["messages"], sent["messages"], "{stream}");
+        assert_eq!(c["bytes"], sent["bytes"], "{stream}");
+    }
+    // The human table says the same.
+    let table = psi(&["inspect", rec.to_str().unwrap()]);
+    assert!(text(&table.stdout).contains("psi/psi-laptop/smooth/tracks"), "{}", text(&table.stdout));
+}
+
+#[test]
+fn record_topics_selects_streams() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = laptop_graph(dir.path());
+    let rec = dir.path().join("demos.mcap");
+    let out = psi(&["run", g.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap(), "--record-topics", "demos/*", "--compression", "zstd"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let i = inspect_json(&rec);
+    let topics: Vec<&str> = i["channels"].as_array().unwrap().iter().map(|c| c["topic"].as_str().unwrap()).collect();
+    assert_eq!(topics, ["psi/psi-laptop/demos/tracks"]);
+    let out = psi(&["run", g.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap(), "--record-topics", "nothing/*"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("no stream of graph `psi-laptop` matches nothing/*"), "{}", text(&out.stderr));
+}
+
+#[test]
+fn replay_into_the_same_graph_reproduces_the_downstream_output_byte_for_byte() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = laptop_graph(dir.path());
+    let rec = dir.path().join("run.mcap");
+    let report = dir.path().join("report.json");
+    let out = psi(&["run", g.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let original = std::fs::read(&report).unwrap();
+    std::fs::remove_file(&report).unwrap();
+    // The source's stream replaces the source; smoothing and the report run again.
+    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--topics", "demos/*", "--rate", "max", "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let nodes = run["nodes"].as_array().unwrap();
+    let op = |id: &str| nodes.iter().find(|n| n["node"] == id).map(|n| n["operator"].as_str().unwrap().to_string());
+    assert_eq!(op("demos").as_deref(), Some("replay.mcap"));
+    assert_eq!(op("smooth").as_deref(), Some("demo.smooth"));
+    assert_eq!(std::fs::read(&report).unwrap(), original, "downstream output identical");
+    // At the recorded rate too (the tracks were produced in a few ms).
+    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--topics", "demos/*", "-q"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(std::fs::read(&report).unwrap(), original);
+}
+
+#[test]
+fn replay_refuses_a_recording_that_does_not_fit_the_graph() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = laptop_graph(dir.path());
+    let rec = dir.path().join("run.mcap");
+    assert!(psi(&["run", g.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap()]).status.success());
+    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--topics", "nothing/*"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(text(&out.stderr).contains("no recorded stream matching nothing/*"), "{}", text(&out.stderr));
+    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--rate", "fast"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("not a rate"), "{}", text(&out.stderr));
+}
+
+#[test]
+fn garbage_and_missing_files_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"this is not a recording").unwrap();
+    for args in [vec!["inspect", junk.to_str().unwrap()], vec!["replay", junk.to_str().unwrap(), "--graph", "configs/laptop.yaml"]] {
+        let out = Command::new(env!("CARGO_BIN_EXE_psi")).args(&args).current_dir(root()).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(text(&out.stderr).contains("is not an MCAP file"), "{}", text(&out.stderr));
+        assert!(!text(&out.stderr).contains("panicked"));
+    }
+    let out = psi(&["inspect", dir.path().join("nope.mcap").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("nope.mcap"), "{}", text(&out.stderr));
+}
+
+#[test]
+fn a_recorder_killed_mid_run_leaves_a_readable_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = dir.path().join("slow.yaml");
+    // 1 message every 2 ms for far longer than the test waits; chunks close every 0.2 s.
+    let rec = dir.path().join("killed.mcap");
+    std::fs::write(
+        &g,
+        format!(
+            "name: slow\nnodes:\n  - {{id: src, operator: bench.source, config: {{size: 256, count: 100000, interval_us: 2000, numbered: true}}}}\n  - {{id: rec, operator: record.mcap, config: {{path: {}, flush_s: 0.2}}, inputs: {{in: [src/out]}}}}\n",
+            rec.display()
+        ),
+    )
+    .unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_psi")).args(["run", g.to_str().unwrap(), "-q"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    child.kill().unwrap(); // SIGKILL: no destructor runs
+    child.wait().unwrap();
+    let out = psi(&["inspect", rec.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("was cut short"), "{}", text(&out.stderr));
+    let i: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(i["cut_short"], true);
+    let n = i["messages"].as_u64().unwrap();
+    assert!(n >= 100 && i["chunks"].as_u64().unwrap() >= 2, "recovered {n} messages: {i}");
+    // Replaying it feeds a graph every recovered message, numbered 0, 1, 2, … without gaps.
+    let out_json = dir.path().join("sink.json");
+    let g2 = dir.path().join("replay.yaml");
+    std::fs::write(
+        &g2,
+        format!(
+            "name: slow\nnodes:\n  - {{id: src, operator: bench.source, config: {{size: 256, count: 100000, interval_us: 2000, numbered: true}}}}\n  - {{id: sink, operator: bench.sink, config: {{slot: s, out: {}}}, inputs: {{in: src/out}}}}\n",
+            out_json.display()
+        ),
+    )
+    .unwrap();
+    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g2.to_str().unwrap(), "--rate", "max", "-q"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let sink: serde_json::Value = serde_json::from_slice(&std::fs::read(&out_json).unwrap()).unwrap();
+    assert_eq!(sink["count"].as_u64(), Some(n));
+    let numbers: Vec<u64> = sink["numbers"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    assert_eq!(numbers, (0..n).collect::<Vec<_>>());
+}
