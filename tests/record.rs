@@ -173,3 +173,20 @@ fn a_recorder_killed_mid_run_leaves_a_readable_file() {
     let numbers: Vec<u64> = sink["numbers"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
     assert_eq!(numbers, (0..n).collect::<Vec<_>>());
 }
+
+#[test]
+fn the_sample_recording_replays_into_the_laptop_graph() {
+    let dir = tempfile::tempdir().unwrap();
+    let g = laptop_graph(dir.path());
+    let sample = root().join("recordings/laptop-tracks.mcap");
+    let i = inspect_json(&sample);
+    assert_eq!(i["messages"], 16);
+    assert_eq!(i["cut_short"], false);
+    let out = psi(&["replay", sample.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--rate", "max", "-q"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let from_sample = std::fs::read(dir.path().join("report.json")).unwrap();
+    // The same as a live run of the graph (same seed): the sample holds the source's bytes.
+    let out = psi(&["run", g.to_str().unwrap(), "-q"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(std::fs::read(dir.path().join("report.json")).unwrap(), from_sample);
+}
