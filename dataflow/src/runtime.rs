@@ -41,9 +41,12 @@ pub struct RunOptions {
     pub replace: BTreeMap<String, Replacement>,
 }
 
+/// Builds an instance from the facts of its node.
+pub type BuildFn = dyn Fn(&BuildInfo) -> Result<Instance, BoxError> + Send + Sync;
+
 /// Builds the instance that stands in for a node (see [`RunOptions::replace`]).
 #[derive(Clone)]
-pub struct Replacement(pub Arc<dyn Fn(&BuildInfo) -> Result<Instance, BoxError> + Send + Sync>);
+pub struct Replacement(pub Arc<BuildFn>);
 
 impl std::fmt::Debug for Replacement {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {

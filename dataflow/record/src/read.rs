@@ -92,7 +92,7 @@ impl Reader {
         let file_bytes = file.metadata().map_err(io)?.len();
         let mut magic = [0u8; 8];
         let n = read_full(&mut file, &mut magic).map_err(io)?;
-        if n < 8 || &magic != mcap::MAGIC {
+        if n < 8 || magic != *mcap::MAGIC {
             return Err(RecordError::NotMcap { path: path.to_path_buf() });
         }
         let options = LinearReaderOptions::default().with_skip_start_magic(true).with_emit_chunks(true).with_record_length_limit(1 << 31);

@@ -72,41 +72,6 @@ pub fn timestamp(ns: u64) -> schemas::Timestamp {
     schemas::Timestamp::new_checked((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32).unwrap_or_default()
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn schemas_are_protobuf_descriptors() {
-        let s = RawImage::schema();
-        assert_eq!(s.encoding, "protobuf");
-        assert!(s.data.len() > 100, "a FileDescriptorSet, not empty");
-        assert!(!PointCloud::schema().data.is_empty());
-    }
-
-    #[test]
-    fn depth_image_round_trips_without_copying_pixels() {
-        let pixels: Vec<u8> = (0..640u32 * 2).map(|i| i as u8).collect();
-        let img = RawImage::from(schemas::RawImage {
-            timestamp: Some(timestamp(1_700_000_000_123_456_789)),
-            frame_id: "camera".into(),
-            width: 640,
-            height: 1,
-            encoding: "16UC1".into(),
-            step: 1280,
-            data: pixels.clone().into(),
-        });
-        let mut body = Vec::new();
-        img.encode(&mut body);
-        let body = Bytes::from(body);
-        let back = RawImage::decode(&body).unwrap();
-        assert_eq!(back, img);
-        let inside = body.as_ptr_range();
-        assert!(inside.contains(&back.0.data.as_ptr()), "pixels are a slice of the body");
-        assert!(RawImage::decode(&Bytes::from_static(b"\xff\xff\xff")).is_err());
-    }
-}
-
 /// `count` synthetic 640×480-like RGB-D frame pairs (`rgb8` color and `16UC1` depth in mm, as
 /// Foxglove RawImages on streams `camera/color` and `camera/depth`), for benchmarks and tests:
 /// a textured table plane with a box on it and sensor noise, so compressors see image-like
@@ -162,4 +127,39 @@ pub fn synthetic_rgbd(count: usize, width: u32, height: u32) -> (Vec<psi_dataflo
     }
     let info = |stream: &str| StreamInfo { stream: stream.into(), key: format!("psi/bench/{stream}"), encoding: RawImage::ENCODING, schema: RawImage::schema() };
     (messages, vec![info("camera/color"), info("camera/depth")])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schemas_are_protobuf_descriptors() {
+        let s = RawImage::schema();
+        assert_eq!(s.encoding, "protobuf");
+        assert!(s.data.len() > 100, "a FileDescriptorSet, not empty");
+        assert!(!PointCloud::schema().data.is_empty());
+    }
+
+    #[test]
+    fn depth_image_round_trips_without_copying_pixels() {
+        let pixels: Vec<u8> = (0..640u32 * 2).map(|i| i as u8).collect();
+        let img = RawImage::from(schemas::RawImage {
+            timestamp: Some(timestamp(1_700_000_000_123_456_789)),
+            frame_id: "camera".into(),
+            width: 640,
+            height: 1,
+            encoding: "16UC1".into(),
+            step: 1280,
+            data: pixels.clone().into(),
+        });
+        let mut body = Vec::new();
+        img.encode(&mut body);
+        let body = Bytes::from(body);
+        let back = RawImage::decode(&body).unwrap();
+        assert_eq!(back, img);
+        let inside = body.as_ptr_range();
+        assert!(inside.contains(&back.0.data.as_ptr()), "pixels are a slice of the body");
+        assert!(RawImage::decode(&Bytes::from_static(b"\xff\xff\xff")).is_err());
+    }
 }
