@@ -75,10 +75,24 @@ enum Command {
     Replay {
         /// The MCAP file (`psi run --record`, or a `record.mcap` node).
         file: PathBuf,
-        /// The graph to run on the recorded streams (required: publishing a recording on zenoh
-        /// without a graph is not built yet).
+        /// The graph to run on the recorded streams. Without one, the streams are published on
+        /// zenoh under their recorded keys, for the graph's own `psi run --machine …` processes
+        /// or any zenoh client (give endpoints with --listen / --connect).
         #[arg(long)]
-        graph: PathBuf,
+        graph: Option<PathBuf>,
+        /// zenoh endpoint to listen on (repeatable; with --graph, for a zenoh graph run with
+        /// --machine).
+        #[arg(long, value_name = "ENDPOINT")]
+        listen: Vec<String>,
+        /// zenoh endpoint to connect to (repeatable).
+        #[arg(long, value_name = "ENDPOINT")]
+        connect: Vec<String>,
+        /// A zenoh config file (TLS, authentication); multicast stays off.
+        #[arg(long, value_name = "FILE")]
+        zenoh_config: Option<PathBuf>,
+        /// Without --graph: seconds to wait for a subscriber on every replayed stream.
+        #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
+        wait: f64,
         /// `1` = as recorded, `2` = twice as fast, `max` = as fast as the graph takes them.
         #[arg(long, default_value = "1")]
         rate: psi_record::Rate,
@@ -258,8 +272,13 @@ fn main() -> ExitCode {
                 Err(code) => code,
             }
         }
-        Command::Replay { file, graph, rate, topics, start, end, looped, machine, json, quiet, record } => {
-            replay(file, &graph, rate, topics, start, end, looped, machine, &record, json, quiet)
+        Command::Replay { file, graph: Some(graph), rate, topics, start, end, looped, machine, listen, connect, zenoh_config, json, quiet, record, .. } => {
+            let overrides = ZenohOverrides { listen, connect, mode: None, peer_timeout: None, config_file: zenoh_config };
+            replay(file, &graph, rate, topics, start, end, looped, machine, overrides, &record, json, quiet)
+        }
+        Command::Replay { file, graph: None, rate, topics, start, end, looped, listen, connect, zenoh_config, wait, json, .. } => {
+            let overrides = ZenohOverrides { listen, connect, mode: None, peer_timeout: None, config_file: zenoh_config };
+            replay_to_zenoh(file, rate, topics, start, end, looped, overrides, wait, json)
         }
         Command::Inspect { file, json } => inspect(&file, json),
         Command::Bench(BenchCommand::Record { frames, dir, json }) => bench_record(frames, dir, json),
@@ -432,6 +451,7 @@ fn replay(
     end: Option<f64>,
     looped: bool,
     machine: Option<String>,
+    overrides: ZenohOverrides,
     record: &RecordArgs,
     json: bool,
     quiet: bool,
@@ -468,7 +488,56 @@ fn replay(
         );
     }
     let options = RunOptions { machine, replace: applied.replace, ..RunOptions::default() };
-    run(applied.graph, options, ZenohOverrides::default(), record, json, quiet)
+    run(applied.graph, options, overrides, record, json, quiet)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn replay_to_zenoh(
+    file: PathBuf,
+    rate: psi_record::Rate,
+    topics: Vec<String>,
+    start: Option<f64>,
+    end: Option<f64>,
+    looped: bool,
+    overrides: ZenohOverrides,
+    wait: f64,
+    json: bool,
+) -> ExitCode {
+    let topics = match psi_record::TopicFilter::new(&topics) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let plan = psi_record::ReplayPlan { path: file, topics, rate, start_s: start, end_s: end, looped };
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    if let Err(e) = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst)) {
+        tracing::warn!("Ctrl-C will not stop the replay cleanly: {e}");
+    }
+    tracing::info!("publishing {} on zenoh once every stream has a subscriber", plan.path.display());
+    let wait = Duration::from_secs_f64(if wait > 0.0 && wait.is_finite() { wait } else { 30.0 });
+    match plan.to_zenoh(&psi_dataflow::graph::ZenohSettings::default(), &overrides, wait, &stop) {
+        Ok(published) => {
+            if json {
+                println!("{}", serde_json::to_string_pretty(&published).unwrap_or_default());
+            } else {
+                for (key, n) in &published.streams {
+                    eprintln!("{n:>9} messages on {key}");
+                }
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e @ psi_record::RecordError::NotMcap { .. }) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }
 
 fn inspect(file: &std::path::Path, json: bool) -> ExitCode {

@@ -7,6 +7,10 @@
 //! for byte. Nodes whose outputs only fed replaced nodes are **dropped** (they would compute
 //! what the recording already holds). Everything else runs as usual on the recorded streams.
 //!
+//! Without a graph, [`ReplayPlan::to_zenoh`] publishes the recorded streams on zenoh under
+//! their recorded keys, as their producers did: any psi process (or zenoh client) of that
+//! graph consumes them.
+//!
 //! Pacing: all replay sources share one clock, so streams keep their recorded interleaving in
 //! time at `--rate 1` (or 2×, 0.5×, …); `--rate max` sends as fast as downstream takes them.
 
@@ -177,6 +181,98 @@ impl ReplayPlan {
     }
 }
 
+/// What a replay onto zenoh sent.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Published {
+    /// Key → messages sent on it.
+    pub streams: BTreeMap<String, u64>,
+}
+
+impl ReplayPlan {
+    /// Publish the selected streams on zenoh under their recorded keys (no graph): each
+    /// waits for a subscriber first (at most `wait`), and ends with end-of-stream.
+    pub fn to_zenoh(
+        &self,
+        settings: &psi_dataflow::graph::ZenohSettings,
+        overrides: &psi_dataflow::ZenohOverrides,
+        wait: Duration,
+        stop: &std::sync::atomic::AtomicBool,
+    ) -> Result<Published, RecordError> {
+        use psi_dataflow::zenoh::streams::{split_key, StreamPublisher};
+        use std::sync::atomic::Ordering;
+        let mut reader = Reader::open(&self.path)?;
+        let mut first: Option<u64> = None;
+        while let Some(m) = reader.next_message()? {
+            first = Some(first.map_or(m.log_time, |t| t.min(m.log_time)));
+        }
+        let origin = first.unwrap_or(0);
+        let transport = |e: psi_dataflow::transport::TransportError| RecordError::Replay(e.to_string());
+        let mut publisher = StreamPublisher::open(settings, overrides).map_err(transport)?;
+        let mut index: BTreeMap<u16, (usize, std::sync::Arc<str>, u64)> = BTreeMap::new();
+        for c in reader.channels() {
+            let stream = c.stream.clone().or_else(|| stream_of_topic(&c.topic));
+            if !self.topics.matches(&c.topic, stream.as_deref()) {
+                continue;
+            }
+            let Some((_, node, output)) = split_key(&c.topic) else {
+                return Err(RecordError::Replay(format!("recorded topic `{}` is not a psi stream key (<namespace>/<graph>/<node>/<output>)", c.topic)));
+            };
+            let i = publisher.declare(&c.topic).map_err(transport)?;
+            index.insert(c.id, (i, format!("{node}/{output}").into(), 0));
+        }
+        if index.is_empty() {
+            return Err(RecordError::Replay(if self.topics.is_all() {
+                "the recording has no streams".to_string()
+            } else {
+                format!("no recorded stream matches {}", self.topics.patterns().join(", "))
+            }));
+        }
+        if let Err(missing) = publisher.wait_for_subscribers(wait) {
+            return Err(RecordError::Replay(format!("nobody subscribed within {:.0} s to: {}", wait.as_secs_f64(), missing.join(", "))));
+        }
+        let clock = OnceLock::new();
+        let stopping = || stop.load(Ordering::Relaxed);
+        let window_start = self.start_s.map(|s| origin + (s * 1e9) as u64).unwrap_or(origin);
+        let end_ns = self.end_s.map(|s| origin + (s * 1e9) as u64);
+        let mut offset = Duration::ZERO;
+        loop {
+            let mut reader = Reader::open(&self.path)?;
+            let mut last = Duration::ZERO;
+            while let Some(m) = reader.next_message()? {
+                if stopping() {
+                    break;
+                }
+                let Some((i, stream, seq)) = index.get_mut(&m.channel.id) else { continue };
+                if m.log_time < window_start || end_ns.is_some_and(|e| m.log_time > e) {
+                    continue;
+                }
+                let t = Duration::from_nanos(m.log_time - window_start);
+                last = last.max(t);
+                pace(&clock, self.rate, offset + t, &stopping);
+                let msg = psi_dataflow::Message {
+                    header: psi_dataflow::Header {
+                        stream: stream.clone(),
+                        seq: *seq,
+                        timestamp_ns: m.log_time,
+                        schema: m.channel.schema_name().into(),
+                        encoding: m.channel.message_encoding.as_str().into(),
+                    },
+                    body: m.data,
+                };
+                publisher.put(*i, &msg).map_err(transport)?;
+                *seq += 1;
+            }
+            if !self.looped || stopping() {
+                break;
+            }
+            offset += last + Duration::from_millis(1);
+        }
+        publisher.finish(Duration::from_secs(10));
+        let streams = reader.channels().filter_map(|c| index.get(&c.id).map(|(_, _, n)| (c.topic.clone(), *n))).collect();
+        Ok(Published { streams })
+    }
+}
+
 /// `<node>/<output>` from a key expression `<namespace…>/<graph>/<node>/<output>`.
 fn stream_of_topic(topic: &str) -> Option<String> {
     let mut parts = topic.rsplitn(3, '/');
@@ -200,18 +296,23 @@ struct ReplaySource {
     clock: Arc<OnceLock<Instant>>,
 }
 
-impl ReplaySource {
-    /// Sleep until the recorded time `t` (ns since the window's start) comes up.
-    fn wait_until(&self, offset: Duration, ctx: &Context) {
-        let Rate::Times(r) = self.rate else { return };
-        let due = *self.clock.get_or_init(Instant::now) + offset.div_f64(r);
-        while !ctx.stopping() {
-            let now = Instant::now();
-            if now >= due {
-                return;
-            }
-            std::thread::sleep((due - now).min(Duration::from_millis(50)));
+/// Sleep until recorded time `offset` (since the replay window's start) comes up at `rate`,
+/// on a clock that starts at its first use; returns early when `stopping` says so.
+fn pace(clock: &OnceLock<Instant>, rate: Rate, offset: Duration, stopping: &dyn Fn() -> bool) {
+    let Rate::Times(r) = rate else { return };
+    let due = *clock.get_or_init(Instant::now) + offset.div_f64(r);
+    while !stopping() {
+        let now = Instant::now();
+        if now >= due {
+            return;
         }
+        std::thread::sleep((due - now).min(Duration::from_millis(50)));
+    }
+}
+
+impl ReplaySource {
+    fn wait_until(&self, offset: Duration, ctx: &Context) {
+        pace(&self.clock, self.rate, offset, &|| ctx.stopping());
     }
 
     fn pass(&self, ctx: &mut Context, path: &Path, loop_offset: Duration) -> Result<Duration, BoxError> {

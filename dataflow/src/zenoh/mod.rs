@@ -46,6 +46,7 @@ use zenoh::Wait;
 
 pub mod bench;
 mod pool;
+pub mod streams;
 
 use crate::graph::{Graph, NodeDef, ZenohMode, ZenohSettings};
 use pool::{Coordinator, CoordinatedPublisher, PoolKeys, ResultPublisher};
@@ -485,7 +486,9 @@ impl ZenohTransport {
         // Announce: subscriptions (for remote producers) and liveness of every local node.
         for n in self.graph.nodes.iter().filter(|n| self.local.contains(&n.id)) {
             for input in &n.inputs {
-                for r in input.from.iter().filter(|r| !self.local.contains(&r.node)) {
+                // Remote upstreams, and distributed pools placed here too: their results come
+                // from the coordinator in the upstream's process.
+                for r in input.from.iter().filter(|r| !self.local.contains(&r.node) || self.leased_local(&r.node)) {
                     let key = self.ready_key(&InputKey { node: n.id.clone(), input: input.name.clone() }, &r.node, &r.output);
                     let t = self.session.liveliness().declare_token(key.clone()).wait().map_err(|e| err(format!("liveliness `{key}`: {e}")))?;
                     self.ready.lock().unwrap_or_else(|p| p.into_inner()).insert(key, t);
