@@ -190,3 +190,85 @@ fn the_sample_recording_replays_into_the_laptop_graph() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert_eq!(std::fs::read(dir.path().join("report.json")).unwrap(), from_sample);
 }
+
+/// The laptop graph split over two machines on zenoh (`capture`: the source; `robot`: the
+/// rest, the smoother a distributed pool of `workers`), its report written into `dir`.
+fn split_laptop_graph(dir: &Path, workers: usize) -> PathBuf {
+    let report = dir.join("report.json");
+    let g = dir.join(format!("split-{workers}.yaml"));
+    std::fs::write(
+        &g,
+        format!(
+            "name: psi-laptop\ntransport: zenoh\nzenoh: {{namespace: psi, peer_timeout_s: 20}}\nnodes:\n  - {{id: demos, operator: demo.tracks, machine: capture, config: {{episodes: 16, frames: 150, noise_m: 0.004, outlier_rate: 0.03, seed: 7}}}}\n  - {{id: smooth, operator: demo.smooth, machine: robot, workers: {workers}, inputs: {{tracks: demos/tracks}}}}\n  - {{id: report, operator: demo.report, machine: robot, config: {{out: {}, print: false}}, inputs: {{observed: demos/tracks, smoothed: {{from: smooth/tracks, queue: 8}}}}}}\n",
+            report.display()
+        ),
+    )
+    .unwrap();
+    g
+}
+
+fn spawn_psi(args: &[&str]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_psi")).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+/// The report of the in-process laptop graph (same seed), for comparison.
+fn inproc_report(dir: &Path) -> Vec<u8> {
+    let d = dir.join("inproc");
+    std::fs::create_dir_all(&d).unwrap();
+    let g = laptop_graph(&d);
+    assert!(psi(&["run", g.to_str().unwrap(), "-q"]).status.success());
+    std::fs::read(d.join("report.json")).unwrap()
+}
+
+#[test]
+fn replay_without_a_graph_feeds_the_graphs_own_processes_over_zenoh() {
+    let _turn = common::one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let expected = inproc_report(dir.path());
+    let g = split_laptop_graph(dir.path(), 1);
+    let ep = format!("tcp/127.0.0.1:{}", common::free_port());
+    let robot = spawn_psi(&["run", g.to_str().unwrap(), "-q", "--machine", "robot", "--listen", &ep]);
+    let sample = root().join("recordings/laptop-tracks.mcap");
+    let replay = spawn_psi(&["replay", sample.to_str().unwrap(), "--connect", &ep, "--json"]);
+    let r = common::finish(replay, Duration::from_secs(60));
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let published: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(published["streams"]["psi/psi-laptop/demos/tracks"], 16);
+    let out = common::finish(robot, Duration::from_secs(60));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(std::fs::read(dir.path().join("report.json")).unwrap(), expected);
+}
+
+#[test]
+fn replay_without_a_graph_says_when_nobody_subscribes() {
+    let sample = root().join("recordings/laptop-tracks.mcap");
+    let ep = format!("tcp/127.0.0.1:{}", common::free_port());
+    let out = psi(&["replay", sample.to_str().unwrap(), "--listen", &ep, "--wait", "1"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(text(&out.stderr).contains("nobody subscribed within 1 s to: psi/psi-laptop/demos/tracks"), "{}", text(&out.stderr));
+}
+
+#[test]
+fn replay_on_one_machine_of_a_split_graph_feeds_its_distributed_pool() {
+    let _turn = common::one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let expected = inproc_report(dir.path());
+    let g = split_laptop_graph(dir.path(), 2);
+    let sample = root().join("recordings/laptop-tracks.mcap");
+    // Live first (a consumer on the pool's machine reads the pool's results), then replayed.
+    for live in [true, false] {
+        let _ = std::fs::remove_file(dir.path().join("report.json"));
+        let ep = format!("tcp/127.0.0.1:{}", common::free_port());
+        let robot = spawn_psi(&["run", g.to_str().unwrap(), "-q", "--machine", "robot", "--listen", &ep]);
+        let capture = if live {
+            spawn_psi(&["run", g.to_str().unwrap(), "-q", "--machine", "capture", "--connect", &ep])
+        } else {
+            spawn_psi(&["replay", sample.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--machine", "capture", "--connect", &ep, "-q"])
+        };
+        let c = common::finish(capture, Duration::from_secs(60));
+        assert!(c.status.success(), "live {live}: {}", text(&c.stderr));
+        let r = common::finish(robot, Duration::from_secs(60));
+        assert!(r.status.success(), "live {live}: {}", text(&r.stderr));
+        assert_eq!(std::fs::read(dir.path().join("report.json")).unwrap(), expected, "live {live}");
+    }
+}
