@@ -367,7 +367,18 @@ impl Transport for ZenohTransport {
             let on_end = Box::new(move || {
                 ready.lock().unwrap_or_else(|p| p.into_inner()).remove(&ready_key);
             });
-            return pool::spawn_puller(self.session.clone(), keys, self.session.zid().to_string(), sink, on_end);
+            // No coordinator: fail the run and end the inputs fed by the pool's results, so their
+            // consumers finish with what they got instead of waiting forever.
+            let (failure, sinks, pool_id) = (self.failure.clone(), self.remote_sinks.clone(), consumer.node.clone());
+            let on_fail = Box::new(move |why: String| {
+                failure.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert_with(|| err(why));
+                for (producer, s) in sinks.lock().unwrap_or_else(|p| p.into_inner()).iter() {
+                    if *producer == pool_id {
+                        s.lock().unwrap_or_else(|p| p.into_inner()).take();
+                    }
+                }
+            });
+            return pool::spawn_puller(self.session.clone(), keys, self.session.zid().to_string(), sink, on_end, self.peer_timeout, on_fail);
         }
         let failure = self.failure.clone();
         let never = AtomicBool::new(false);

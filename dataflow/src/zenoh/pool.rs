@@ -408,13 +408,26 @@ pub(super) fn spawn_puller(
     zid: String,
     sink: RemoteSink,
     on_end: Box<dyn FnOnce() + Send>,
+    patience: Duration,
+    on_fail: Box<dyn FnOnce(String) + Send>,
 ) -> Result<(), TransportError> {
+    let pool = keys.jobs.rsplit('/').next().unwrap_or("").to_string();
     std::thread::Builder::new()
-        .name(format!("psi-jobs:{}", keys.jobs.rsplit('/').next().unwrap_or("")))
+        .name(format!("psi-jobs:{pool}"))
         .spawn(move || {
             let never = AtomicBool::new(false);
             let mut idle = Duration::from_millis(1);
+            // When a coordinator last answered: a pool whose coordinator never appears (or is
+            // gone without ending the pool) fails after `patience` instead of asking forever.
+            let mut last_answer = std::time::Instant::now();
             loop {
+                if last_answer.elapsed() > patience {
+                    on_fail(format!(
+                        "work pool `{pool}`: no coordinator answered for {:.0} s (it runs in the process of the pool's upstream: is that machine started with the same graph?)",
+                        patience.as_secs_f64()
+                    ));
+                    break;
+                }
                 // The sink is taken away if the coordinator's process vanished.
                 if sink.lock().unwrap_or_else(|p| p.into_inner()).is_none() {
                     break;
@@ -429,6 +442,7 @@ pub(super) fn spawn_puller(
                 let mut got = None;
                 while let Ok(r) = replies.recv() {
                     if let Ok(s) = r.result() {
+                        last_answer = std::time::Instant::now();
                         let att = s.attachment().map(|a| a.to_bytes().into_owned()).unwrap_or_default();
                         got = Some((att, Bytes::from(s.payload().to_bytes().into_owned())));
                     }
