@@ -272,3 +272,18 @@ fn replay_on_one_machine_of_a_split_graph_feeds_its_distributed_pool() {
         assert_eq!(std::fs::read(dir.path().join("report.json")).unwrap(), expected, "live {live}");
     }
 }
+
+#[test]
+fn a_distributed_pool_fed_by_a_graph_less_replay_fails_clearly_instead_of_waiting() {
+    let _turn = common::one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let g = split_laptop_graph(dir.path(), 2);
+    let ep = format!("tcp/127.0.0.1:{}", common::free_port());
+    let robot = spawn_psi(&["run", g.to_str().unwrap(), "-q", "--machine", "robot", "--listen", &ep, "--peer-timeout", "3"]);
+    let sample = root().join("recordings/laptop-tracks.mcap");
+    let r = common::finish(spawn_psi(&["replay", sample.to_str().unwrap(), "--connect", &ep]), Duration::from_secs(60));
+    assert!(r.status.success(), "{}", text(&r.stderr));
+    let out = common::finish(robot, Duration::from_secs(60));
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("work pool `smooth`: no coordinator answered for 3 s"), "{}", text(&out.stderr));
+}
