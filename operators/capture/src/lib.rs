@@ -1,0 +1,12 @@
+//! `psi-capture`: where episodes come from. This first part is the RGB-D renderer the
+//! synthetic human demonstrations are drawn with: procedural meshes ([`mesh`]), a z-buffer
+//! rasterizer with D455-like intrinsics ([`render`]) and a D455-like depth noise model
+//! ([`noise`]).
+
+pub mod mesh;
+pub mod noise;
+pub mod render;
+
+pub use mesh::Mesh;
+pub use noise::DepthNoise;
+pub use render::{Frame, Intrinsics, Material, Object, Renderer};

@@ -1,0 +1,192 @@
+//! A z-buffer rasterizer for RGB-D frames: shaded, textured color, metric depth, and a label
+//! per pixel (which object is visible there: the visible masks).
+//!
+//! Perspective-correct (depth from interpolated 1/z, texture coordinates divided likewise),
+//! flat Lambert shading, back faces culled, triangles reaching closer than `near` dropped
+//! (scenes are meshes in front of a fixed camera; large surfaces are tiled).
+
+use nalgebra::{Isometry3, Point3, Vector3};
+
+use crate::mesh::Mesh;
+
+/// Pinhole intrinsics, in pixels (the image's top-left pixel's centre is (0.5, 0.5)).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Intrinsics {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+}
+
+impl Intrinsics {
+    /// Intel RealSense D455-like intrinsics (fx = fy ≈ 390 at 640×480), scaled to the size.
+    pub fn d455(width: u32, height: u32) -> Intrinsics {
+        let s = width as f32 / 640.0;
+        Intrinsics { width, height, fx: 390.0 * s, fy: 390.0 * s, cx: width as f32 / 2.0, cy: height as f32 / 2.0 }
+    }
+
+    /// The pixel a camera-frame point projects to (x right, y down, z forward).
+    pub fn project(&self, p: &Point3<f32>) -> (f32, f32) {
+        (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy)
+    }
+
+    /// The camera-frame point at depth `z` seen through pixel coordinates (u, v).
+    pub fn unproject(&self, u: f32, v: f32, z: f32) -> Point3<f32> {
+        Point3::new((u - self.cx) / self.fx * z, (v - self.cy) / self.fy * z, z)
+    }
+}
+
+/// How a surface looks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Material {
+    Solid([u8; 3]),
+    /// Squares of `cell_m` metres in the object's x/y, alternating `a` and `b` (a table
+    /// top's pattern gives images visual structure).
+    Checker { a: [u8; 3], b: [u8; 3], cell_m: f32 },
+}
+
+/// A mesh placed in the camera frame.
+#[derive(Clone, Copy, Debug)]
+pub struct Object<'a> {
+    pub mesh: &'a Mesh,
+    /// Object frame → camera frame.
+    pub pose: Isometry3<f32>,
+    pub material: Material,
+    /// Written to the label image where this object is visible (0 means nothing).
+    pub label: u16,
+}
+
+/// One rendered frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    /// Row-major RGB, 8 bits per channel.
+    pub color: Vec<u8>,
+    /// Metres along the optical axis; 0 where nothing was hit.
+    pub depth: Vec<f32>,
+    /// The label of the visible object per pixel (0: none).
+    pub label: Vec<u16>,
+}
+
+impl Frame {
+    pub fn new(width: u32, height: u32) -> Frame {
+        let n = (width * height) as usize;
+        Frame { width, height, color: vec![0; n * 3], depth: vec![0.0; n], label: vec![0; n] }
+    }
+}
+
+/// Renders objects seen by one camera.
+#[derive(Clone, Debug)]
+pub struct Renderer {
+    pub intrinsics: Intrinsics,
+    /// Direction the light travels, in the camera frame.
+    pub light: Vector3<f32>,
+    pub ambient: f32,
+    pub near: f32,
+    pub background: [u8; 3],
+}
+
+impl Renderer {
+    pub fn new(intrinsics: Intrinsics) -> Renderer {
+        Renderer { intrinsics, light: Vector3::new(0.3, 0.8, 0.6).normalize(), ambient: 0.35, near: 0.05, background: [24, 24, 28] }
+    }
+
+    /// Render into `frame` (its buffers are reused: no allocation per frame).
+    pub fn render_into(&self, objects: &[Object], frame: &mut Frame) {
+        let k = self.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        if frame.width != k.width || frame.height != k.height {
+            *frame = Frame::new(k.width, k.height);
+        }
+        for px in frame.color.chunks_exact_mut(3) {
+            px.copy_from_slice(&self.background);
+        }
+        frame.depth.fill(f32::INFINITY);
+        frame.label.fill(0);
+        for o in objects {
+            let cam: Vec<Point3<f32>> = o.mesh.vertices.iter().map(|v| o.pose * v).collect();
+            for t in &o.mesh.triangles {
+                let (i0, i1, i2) = (t[0] as usize, t[1] as usize, t[2] as usize);
+                let (p0, p1, p2) = (cam[i0], cam[i1], cam[i2]);
+                if p0.z < self.near || p1.z < self.near || p2.z < self.near {
+                    continue;
+                }
+                let n = (p1 - p0).cross(&(p2 - p0));
+                if n.dot(&p0.coords) >= 0.0 {
+                    continue; // facing away from the camera
+                }
+                let n = n.normalize();
+                let shade = self.ambient + (1.0 - self.ambient) * (-n.dot(&self.light)).max(0.0);
+                let (s0, s1, s2) = (k.project(&p0), k.project(&p1), k.project(&p2));
+                let area = edge(s0, s1, s2);
+                if area.abs() < 1e-9 {
+                    continue;
+                }
+                let min_x = (s0.0.min(s1.0).min(s2.0).floor().max(0.0)) as usize;
+                let max_x = (s0.0.max(s1.0).max(s2.0).ceil().min(w as f32)) as usize;
+                let min_y = (s0.1.min(s1.1).min(s2.1).floor().max(0.0)) as usize;
+                let max_y = (s0.1.max(s1.1).max(s2.1).ceil().min(h as f32)) as usize;
+                if min_x >= max_x || min_y >= max_y {
+                    continue;
+                }
+                let (iz0, iz1, iz2) = (1.0 / p0.z, 1.0 / p1.z, 1.0 / p2.z);
+                let inv_area = 1.0 / area;
+                // Object-space positions over z, for perspective-correct texture lookups.
+                let (o0, o1, o2) = (o.mesh.vertices[i0].coords * iz0, o.mesh.vertices[i1].coords * iz1, o.mesh.vertices[i2].coords * iz2);
+                for y in min_y..max_y {
+                    let py = y as f32 + 0.5;
+                    let row = y * w;
+                    for x in min_x..max_x {
+                        let p = (x as f32 + 0.5, py);
+                        let b0 = edge(s1, s2, p) * inv_area;
+                        let b1 = edge(s2, s0, p) * inv_area;
+                        let b2 = 1.0 - b0 - b1;
+                        if b0 < 0.0 || b1 < 0.0 || b2 < 0.0 {
+                            continue;
+                        }
+                        let iz = b0 * iz0 + b1 * iz1 + b2 * iz2;
+                        let z = 1.0 / iz;
+                        let i = row + x;
+                        if z >= frame.depth[i] {
+                            continue;
+                        }
+                        frame.depth[i] = z;
+                        frame.label[i] = o.label;
+                        let base = match o.material {
+                            Material::Solid(c) => c,
+                            Material::Checker { a, b, cell_m } => {
+                                let q = (o0 * b0 + o1 * b1 + o2 * b2) / iz;
+                                let cell = (q.x / cell_m).floor() as i64 + (q.y / cell_m).floor() as i64;
+                                if cell.rem_euclid(2) == 0 { a } else { b }
+                            }
+                        };
+                        let c = &mut frame.color[i * 3..i * 3 + 3];
+                        for (dst, src) in c.iter_mut().zip(base) {
+                            *dst = (src as f32 * shade).min(255.0) as u8;
+                        }
+                    }
+                }
+            }
+        }
+        for d in frame.depth.iter_mut() {
+            if !d.is_finite() {
+                *d = 0.0;
+            }
+        }
+    }
+
+    pub fn render(&self, objects: &[Object]) -> Frame {
+        let mut f = Frame::new(self.intrinsics.width, self.intrinsics.height);
+        self.render_into(objects, &mut f);
+        f
+    }
+}
+
+/// Twice the signed area of (a, b, p): which side of a→b the point p lies on.
+#[inline]
+fn edge(a: (f32, f32), b: (f32, f32), p: (f32, f32)) -> f32 {
+    (b.0 - a.0) * (p.1 - a.1) - (b.1 - a.1) * (p.0 - a.0)
+}
