@@ -195,6 +195,18 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// RGB-D rendering speed (render and depth noise separately, one core) on a table-top
+    /// scene like the synthetic demonstrations'.
+    Capture {
+        #[arg(long, default_value_t = 300)]
+        frames: usize,
+        #[arg(long, default_value_t = 640)]
+        width: u32,
+        #[arg(long, default_value_t = 480)]
+        height: u32,
+        #[arg(long)]
+        json: bool,
+    },
     /// One side of the raw-zenoh baseline (used by `psi bench transport`).
     #[command(hide = true)]
     ZenohRaw {
@@ -282,6 +294,18 @@ fn main() -> ExitCode {
         }
         Command::Inspect { file, json } => inspect(&file, json),
         Command::Bench(BenchCommand::Record { frames, dir, json }) => bench_record(frames, dir, json),
+        Command::Bench(BenchCommand::Capture { frames, width, height, json }) => {
+            let b = psi_capture::bench::run(width, height, frames.max(1));
+            if json {
+                println!("{}", serde_json::to_string_pretty(&b).unwrap_or_default());
+            } else {
+                println!("RGB-D rendering, {}×{}, {} triangles, {} frames, one core", b.width, b.height, b.triangles, b.frames);
+                println!("render      {:>8.0} frames/s", b.render_fps);
+                println!("depth noise {:>8.0} frames/s", b.noise_fps);
+                println!("both        {:>8.0} frames/s", b.total_fps);
+            }
+            ExitCode::SUCCESS
+        }
         Command::Operators { name } => operators(name.as_deref()),
         Command::Bench(BenchCommand::Transport { sizes, json }) => {
             let exe = match std::env::current_exe() {

@@ -3,6 +3,7 @@
 //! rasterizer with D455-like intrinsics ([`render`]) and a D455-like depth noise model
 //! ([`noise`]).
 
+pub mod bench;
 pub mod mesh;
 pub mod noise;
 pub mod render;

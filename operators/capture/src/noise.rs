@@ -8,8 +8,9 @@
 //!   probability `edge_flying`, as stereo matching does at silhouettes.
 //! * Random dropout of `dropout` of all pixels (specular or textureless patches).
 
+use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use rand::Rng as _;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
@@ -39,30 +40,37 @@ impl DepthNoise {
     /// Noisy depth in units of `quantum_m` (millimetres by default) from metric depth
     /// (0 = no return), deterministic for a seed.
     pub fn apply(&self, depth: &[f32], width: usize, seed: u64, out: &mut Vec<u16>) {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        // xoshiro256++: fast, and the same stream on every platform (SmallRng is not).
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         out.clear();
         out.resize(depth.len(), 0);
-        let height = depth.len() / width.max(1);
+        let w = width.max(1);
+        let height = depth.len() / w;
         let k = self.sigma_at_0_7m / (0.7 * 0.7);
+        let edges = self.edge_jump_m.is_finite();
+        let table = normal_table();
+        let dropout = self.dropout * 65536.0;
+        let inv_quantum = 1.0 / self.quantum_m;
         for y in 0..height {
-            for x in 0..width {
-                let i = y * width + x;
-                let z = depth[i];
+            let row = &depth[y * w..(y + 1) * w];
+            let up = if y > 0 { &depth[(y - 1) * w..y * w] } else { row };
+            let down = if y + 1 < height { &depth[(y + 1) * w..(y + 2) * w] } else { row };
+            let out_row = &mut out[y * w..(y + 1) * w];
+            for x in 0..w {
+                let z = row[x];
                 if z <= 0.0 {
                     continue;
                 }
                 let mut zn = z;
-                if self.edge_jump_m.is_finite() {
-                    // The farthest-differing 4-neighbour, if it is across an edge.
+                if edges {
+                    // The farthest-differing 4-neighbour (a missing return counts: an edge).
                     let mut other = z;
-                    for j in [i.wrapping_sub(1), i + 1, i.wrapping_sub(width), i + width] {
-                        if let Some(&d) = depth.get(j)
-                            && (d - z).abs() > (other - z).abs()
-                        {
+                    for d in [row[x.saturating_sub(1)], row[(x + 1).min(w - 1)], up[x], down[x]] {
+                        if (d - z).abs() > (other - z).abs() {
                             other = d;
                         }
                     }
-                    if (other - z).abs() > self.edge_jump_m || (other == 0.0 && z > 0.0 && other != z) {
+                    if (other - z).abs() > self.edge_jump_m || other == 0.0 {
                         let r: f32 = rng.random();
                         if r < self.edge_hole {
                             continue;
@@ -72,15 +80,29 @@ impl DepthNoise {
                         }
                     }
                 }
-                if self.dropout > 0.0 && rng.random::<f32>() < self.dropout {
+                // One 64-bit draw per pixel: 16 bits decide dropout, 16 pick the normal deviate.
+                let bits = rng.next_u64();
+                if ((bits & 0xffff) as f32) < dropout {
                     continue;
                 }
-                if k > 0.0 {
-                    let n: f32 = StandardNormal.sample(&mut rng);
-                    zn += n * k * zn * zn;
-                }
-                out[i] = (zn / self.quantum_m).round().clamp(0.0, u16::MAX as f32) as u16;
+                zn += table[((bits >> 16) & 0xffff) as usize] * k * zn * zn;
+                // Round half up by truncation (depths are positive; `as` saturates): no libm call.
+                out_row[x] = (zn * inv_quantum + 0.5) as u16;
             }
         }
     }
+}
+
+/// 65 536 standard normal deviates (drawn once from a fixed seed): indexing it with 16 random
+/// bits is a normal draw at a fraction of the cost of sampling one per pixel.
+fn normal_table() -> &'static [f32; 65536] {
+    static TABLE: std::sync::OnceLock<Box<[f32; 65536]>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(0x5eed_0f_d455);
+        let mut t = Box::new([0f32; 65536]);
+        for v in t.iter_mut() {
+            *v = StandardNormal.sample(&mut rng);
+        }
+        t
+    })
 }

@@ -104,7 +104,9 @@ impl Renderer {
         for px in frame.color.chunks_exact_mut(3) {
             px.copy_from_slice(&self.background);
         }
-        frame.depth.fill(f32::INFINITY);
+        // The z-buffer holds 1/z while drawing (0 = empty): the test needs no division, and
+        // 1/z is what interpolates linearly in screen space.
+        frame.depth.fill(0.0);
         frame.label.fill(0);
         for o in objects {
             let cam: Vec<Point3<f32>> = o.mesh.vertices.iter().map(|v| o.pose * v).collect();
@@ -136,44 +138,70 @@ impl Renderer {
                 let inv_area = 1.0 / area;
                 // Object-space positions over z, for perspective-correct texture lookups.
                 let (o0, o1, o2) = (o.mesh.vertices[i0].coords * iz0, o.mesh.vertices[i1].coords * iz1, o.mesh.vertices[i2].coords * iz2);
+                // Barycentrics are affine in x: step them instead of re-evaluating.
+                let (db0, db1) = ((s2.1 - s1.1) * -inv_area, (s0.1 - s2.1) * -inv_area);
+                // Shaded colours, once per triangle (flat shading).
+                let lit = |c: [u8; 3]| c.map(|v| (v as f32 * shade).min(255.0) as u8);
+                let (solid, checker) = match o.material {
+                    Material::Solid(c) => (Some(lit(c)), ([0; 3], [0; 3], 1.0)),
+                    Material::Checker { a, b, cell_m } => (None, (lit(a), lit(b), 1.0 / cell_m)),
+                };
                 for y in min_y..max_y {
                     let py = y as f32 + 0.5;
                     let row = y * w;
-                    for x in min_x..max_x {
-                        let p = (x as f32 + 0.5, py);
-                        let b0 = edge(s1, s2, p) * inv_area;
-                        let b1 = edge(s2, s0, p) * inv_area;
-                        let b2 = 1.0 - b0 - b1;
-                        if b0 < 0.0 || b1 < 0.0 || b2 < 0.0 {
+                    let p = (min_x as f32 + 0.5, py);
+                    let b0s = edge(s1, s2, p) * inv_area;
+                    let b1s = edge(s2, s0, p) * inv_area;
+                    // The span of this row inside all three edges (±1 pixel; the per-pixel
+                    // test below stays exact).
+                    let (mut lo, mut hi) = (0.0f32, (max_x - min_x) as f32);
+                    for (b, db) in [(b0s, db0), (b1s, db1), (1.0 - b0s - b1s, -db0 - db1)] {
+                        if db > 0.0 {
+                            lo = lo.max(-b / db);
+                        } else if db < 0.0 {
+                            hi = hi.min(b / -db);
+                        } else if b < 0.0 {
+                            hi = -1.0;
+                        }
+                    }
+                    if hi < lo {
+                        continue;
+                    }
+                    let x0 = min_x + (lo.floor().max(1.0) as usize - 1);
+                    let x1 = (min_x + hi.ceil() as usize + 1).min(max_x);
+                    let skip = (x0 - min_x) as f32;
+                    let mut b0 = b0s + db0 * skip;
+                    let mut b1 = b1s + db1 * skip;
+                    for x in x0..x1 {
+                        let (c0, c1) = (b0, b1);
+                        b0 += db0;
+                        b1 += db1;
+                        let c2 = 1.0 - c0 - c1;
+                        if c0 < 0.0 || c1 < 0.0 || c2 < 0.0 {
                             continue;
                         }
-                        let iz = b0 * iz0 + b1 * iz1 + b2 * iz2;
-                        let z = 1.0 / iz;
+                        let iz = c0 * iz0 + c1 * iz1 + c2 * iz2;
                         let i = row + x;
-                        if z >= frame.depth[i] {
+                        if iz <= frame.depth[i] {
                             continue;
                         }
-                        frame.depth[i] = z;
+                        frame.depth[i] = iz;
                         frame.label[i] = o.label;
-                        let base = match o.material {
-                            Material::Solid(c) => c,
-                            Material::Checker { a, b, cell_m } => {
-                                let q = (o0 * b0 + o1 * b1 + o2 * b2) / iz;
-                                let cell = (q.x / cell_m).floor() as i64 + (q.y / cell_m).floor() as i64;
-                                if cell.rem_euclid(2) == 0 { a } else { b }
-                            }
-                        };
-                        let c = &mut frame.color[i * 3..i * 3 + 3];
-                        for (dst, src) in c.iter_mut().zip(base) {
-                            *dst = (src as f32 * shade).min(255.0) as u8;
+                        if let Some(c) = solid {
+                            frame.color[i * 3..i * 3 + 3].copy_from_slice(&c);
+                            continue;
                         }
+                        let q = (o0 * c0 + o1 * c1 + o2 * c2) / iz;
+                        let (a, b, per_m) = checker;
+                        let cell = fast_floor(q.x * per_m) + fast_floor(q.y * per_m);
+                        frame.color[i * 3..i * 3 + 3].copy_from_slice(if cell & 1 == 0 { &a } else { &b });
                     }
                 }
             }
         }
         for d in frame.depth.iter_mut() {
-            if !d.is_finite() {
-                *d = 0.0;
+            if *d > 0.0 {
+                *d = 1.0 / *d;
             }
         }
     }
@@ -189,4 +217,11 @@ impl Renderer {
 #[inline]
 fn edge(a: (f32, f32), b: (f32, f32), p: (f32, f32)) -> f32 {
     (b.0 - a.0) * (p.1 - a.1) - (b.1 - a.1) * (p.0 - a.0)
+}
+
+/// `floor` without a libm call (x86-64 without SSE4.1 has no floor instruction).
+#[inline]
+fn fast_floor(v: f32) -> i64 {
+    let t = v as i64;
+    t - i64::from(v < t as f32)
 }

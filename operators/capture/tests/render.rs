@@ -156,3 +156,23 @@ fn silhouettes_get_holes_and_flying_pixels() {
     }
     assert!(holes > 20 && flying > 10, "holes {holes}, flying {flying}");
 }
+
+#[test]
+fn a_checker_texture_alternates_per_cell_in_the_objects_frame() {
+    let k = Intrinsics::d455(320, 240);
+    let r = Renderer::new(k);
+    let plane = Mesh::plane(2.0, 2.0, 8);
+    let facing = UnitQuaternion::from_euler_angles(std::f32::consts::PI, 0.0, 0.0);
+    let material = Material::Checker { a: [200, 200, 200], b: [40, 40, 40], cell_m: 0.1 };
+    let f = r.render(&[Object { mesh: &plane, pose: Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), facing), material, label: 1 }]);
+    let at = |x: f32, y: f32| {
+        let (u, v) = k.project(&Point3::new(x, y, 1.0));
+        let i = (v as usize * 320 + u as usize) * 3;
+        f.color[i]
+    };
+    // Cells of 10 cm: neighbours differ, diagonal neighbours match.
+    assert_ne!(at(0.05, 0.05), at(0.15, 0.05));
+    assert_ne!(at(0.05, 0.05), at(0.05, 0.15));
+    assert_eq!(at(0.05, 0.05), at(0.15, 0.15));
+    assert_eq!(at(-0.05, -0.05), at(0.05, 0.05));
+}

@@ -1,0 +1,71 @@
+//! `psi bench capture`: frames per second of the renderer and of the depth noise, separately,
+//! on a table-top scene like the demonstrations' (textured table, a bottle carried by a hand,
+//! distractors), one core.
+
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use serde::Serialize;
+
+use crate::{DepthNoise, Frame, Intrinsics, Material, Mesh, Object, Renderer};
+
+#[derive(Clone, Debug, Serialize)]
+pub struct CaptureBench {
+    pub width: u32,
+    pub height: u32,
+    pub frames: usize,
+    pub triangles: usize,
+    pub render_fps: f64,
+    pub noise_fps: f64,
+    pub total_fps: f64,
+}
+
+/// The camera's pose in the world (robot base) frame: at `eye`, looking at `target`, image
+/// y pointing down (world z up).
+pub fn look_at(eye: Point3<f32>, target: Point3<f32>) -> Isometry3<f32> {
+    let z = (target - eye).normalize();
+    let x = z.cross(&Vector3::z()).normalize();
+    let y = z.cross(&x);
+    let rot = nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]);
+    Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&rot))
+}
+
+pub fn run(width: u32, height: u32, frames: usize) -> CaptureBench {
+    let renderer = Renderer::new(Intrinsics::d455(width, height));
+    let world_to_cam = look_at(Point3::new(0.0, -0.6, 0.5), Point3::new(0.0, 0.1, 0.0)).inverse();
+    let table = Mesh::plane(1.4, 1.0, 10);
+    let bottle = Mesh::cylinder(0.035, 0.22, 48);
+    let hand = Mesh::cuboid(Vector3::new(0.045, 0.02, 0.09));
+    let forearm = Mesh::cylinder(0.035, 0.3, 24);
+    let distractors = [Mesh::cuboid(Vector3::new(0.05, 0.04, 0.06)), Mesh::cylinder(0.04, 0.1, 32), Mesh::cuboid(Vector3::new(0.03, 0.08, 0.02))];
+    let triangles = table.triangles.len() + bottle.triangles.len() + hand.triangles.len() + forearm.triangles.len() + distractors.iter().map(|d| d.triangles.len()).sum::<usize>();
+    let mut frame = Frame::new(width, height);
+    let mut depth = Vec::new();
+    let noise = DepthNoise::default();
+    let (mut render_s, mut noise_s) = (0.0, 0.0);
+    for f in 0..frames {
+        // A minimum-jerk carry from left to right, lifted 15 cm in the middle.
+        let s = f as f32 / frames.max(1) as f32;
+        let mj = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+        let at = Vector3::new(-0.25 + 0.5 * mj, 0.1, 0.15 * (std::f32::consts::PI * mj).sin());
+        let world = |t: Vector3<f32>, r: UnitQuaternion<f32>| world_to_cam * Isometry3::from_parts(Translation3::from(t), r);
+        let upright = UnitQuaternion::identity();
+        let mut objects = vec![
+            Object { mesh: &table, pose: world(Vector3::new(0.0, 0.2, 0.0), upright), material: Material::Checker { a: [182, 140, 92], b: [150, 110, 70], cell_m: 0.05 }, label: 1 },
+            Object { mesh: &bottle, pose: world(at, upright), material: Material::Solid([40, 120, 200]), label: 2 },
+            Object { mesh: &hand, pose: world(at + Vector3::new(0.0, 0.05, 0.11), upright), material: Material::Solid([224, 172, 140]), label: 3 },
+            Object { mesh: &forearm, pose: world(at + Vector3::new(0.0, 0.07, 0.2), UnitQuaternion::from_euler_angles(-1.2, 0.0, 0.0)), material: Material::Solid([214, 160, 128]), label: 3 },
+        ];
+        for (i, d) in distractors.iter().enumerate() {
+            objects.push(Object { mesh: d, pose: world(Vector3::new(-0.3 + 0.3 * i as f32, 0.35, 0.06), UnitQuaternion::from_euler_angles(0.0, 0.0, 0.4 * i as f32)), material: Material::Solid([90 + 50 * i as u8, 160, 90]), label: 4 + i as u16 });
+        }
+        let t = Instant::now();
+        renderer.render_into(&objects, &mut frame);
+        render_s += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        noise.apply(&frame.depth, width as usize, f as u64, &mut depth);
+        noise_s += t.elapsed().as_secs_f64();
+    }
+    let n = frames as f64;
+    CaptureBench { width, height, frames, triangles, render_fps: n / render_s, noise_fps: n / noise_s, total_fps: n / (render_s + noise_s) }
+}
