@@ -204,6 +204,9 @@ enum BenchCommand {
         width: u32,
         #[arg(long, default_value_t = 480)]
         height: u32,
+        /// Also write the middle frame (color | depth) as a PNG here.
+        #[arg(long, value_name = "FILE.png")]
+        preview: Option<PathBuf>,
         #[arg(long)]
         json: bool,
     },
@@ -294,8 +297,14 @@ fn main() -> ExitCode {
         }
         Command::Inspect { file, json } => inspect(&file, json),
         Command::Bench(BenchCommand::Record { frames, dir, json }) => bench_record(frames, dir, json),
-        Command::Bench(BenchCommand::Capture { frames, width, height, json }) => {
-            let b = psi_capture::bench::run(width, height, frames.max(1));
+        Command::Bench(BenchCommand::Capture { frames, width, height, preview, json }) => {
+            let b = match psi_capture::bench::run(width, height, frames.max(1), preview.as_deref()) {
+                Ok(b) => b,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
             if json {
                 println!("{}", serde_json::to_string_pretty(&b).unwrap_or_default());
             } else {

@@ -30,7 +30,8 @@ pub fn look_at(eye: Point3<f32>, target: Point3<f32>) -> Isometry3<f32> {
     Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&rot))
 }
 
-pub fn run(width: u32, height: u32, frames: usize) -> CaptureBench {
+/// Time `frames` frames; with `preview`, also write the middle frame there as a PNG.
+pub fn run(width: u32, height: u32, frames: usize, preview: Option<&std::path::Path>) -> Result<CaptureBench, String> {
     let renderer = Renderer::new(Intrinsics::d455(width, height));
     let world_to_cam = look_at(Point3::new(0.0, -0.6, 0.5), Point3::new(0.0, 0.1, 0.0)).inverse();
     let table = Mesh::plane(1.4, 1.0, 10);
@@ -65,7 +66,12 @@ pub fn run(width: u32, height: u32, frames: usize) -> CaptureBench {
         let t = Instant::now();
         noise.apply(&frame.depth, width as usize, f as u64, &mut depth);
         noise_s += t.elapsed().as_secs_f64();
+        if let Some(p) = preview
+            && f == frames / 2
+        {
+            crate::preview::save_rgbd(&frame, &depth, p)?;
+        }
     }
     let n = frames as f64;
-    CaptureBench { width, height, frames, triangles, render_fps: n / render_s, noise_fps: n / noise_s, total_fps: n / (render_s + noise_s) }
+    Ok(CaptureBench { width, height, frames, triangles, render_fps: n / render_s, noise_fps: n / noise_s, total_fps: n / (render_s + noise_s) })
 }

@@ -6,6 +6,7 @@
 pub mod bench;
 pub mod mesh;
 pub mod noise;
+pub mod preview;
 pub mod render;
 
 pub use mesh::Mesh;
