@@ -4,10 +4,13 @@
 //! ([`noise`]).
 
 pub mod bench;
+pub mod episode;
 pub mod mesh;
+pub mod motion;
 pub mod noise;
 pub mod preview;
 pub mod render;
+pub mod scene;
 
 pub use mesh::Mesh;
 pub use noise::DepthNoise;

@@ -1,0 +1,138 @@
+//! The table-top scenes of the paper's four tasks, sampled per episode.
+//!
+//! World frame = the robot base: x forward (towards the human across the table), y left, z up;
+//! the table top is z = 0. The camera is fixed on the robot's side, looking at the workspace.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::{RngExt, SeedableRng};
+use rand::rngs::Xoshiro256PlusPlus;
+use serde::{Deserialize, Serialize};
+
+use crate::mesh::Mesh;
+use crate::render::Material;
+
+/// The four tasks of the paper.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Task {
+    PickPlace,
+    Pour,
+    Stir,
+    Draw,
+}
+
+impl Task {
+    pub const ALL: [Task; 4] = [Task::PickPlace, Task::Pour, Task::Stir, Task::Draw];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Task::PickPlace => "pick-place",
+            Task::Pour => "pour",
+            Task::Stir => "stir",
+            Task::Draw => "draw",
+        }
+    }
+
+    /// The manipulated object's name.
+    pub fn object(self) -> &'static str {
+        match self {
+            Task::PickPlace => "bottle",
+            Task::Pour => "can",
+            Task::Stir => "ladle",
+            Task::Draw => "marker",
+        }
+    }
+}
+
+impl std::str::FromStr for Task {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Task, String> {
+        Task::ALL.into_iter().find(|t| t.name() == s).ok_or_else(|| format!("unknown task `{s}` (pick-place, pour, stir, draw)"))
+    }
+}
+
+/// A rigid body of the scene: its mesh parts (in its own frame) and where it is.
+#[derive(Clone, Debug)]
+pub struct Body {
+    pub name: String,
+    pub parts: Vec<(Mesh, Isometry3<f32>, Material)>,
+    pub pose: Isometry3<f32>,
+}
+
+/// One episode's scene.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub task: Task,
+    pub table: Body,
+    /// The manipulated object (its frame: origin at the base centre, z along its axis).
+    pub object: Body,
+    /// Its target: the goal location, the bowl, the pot or the whiteboard.
+    pub target: Body,
+    pub distractors: Vec<Body>,
+    /// The object's height (for grasping and lifting).
+    pub object_height: f32,
+}
+
+fn solid(rgb: [u8; 3]) -> Material {
+    Material::Solid(rgb)
+}
+
+fn at(x: f32, y: f32, z: f32, yaw: f32) -> Isometry3<f32> {
+    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
+}
+
+fn one(name: &str, mesh: Mesh, material: Material, pose: Isometry3<f32>) -> Body {
+    Body { name: name.into(), parts: vec![(mesh, Isometry3::identity(), material)], pose }
+}
+
+impl Scene {
+    /// Sample the scene of episode `seed` of `task`.
+    pub fn sample(task: Task, seed: u64) -> Scene {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5ce4e);
+        let mut u = |a: f32, b: f32| a + (b - a) * rng.random::<f32>();
+        let table = Body {
+            name: "table".into(),
+            parts: vec![(Mesh::plane(1.6, 1.4, 12), Isometry3::identity(), Material::Checker { a: [176, 134, 90], b: [150, 108, 70], cell_m: 0.06 })],
+            pose: at(0.55, 0.0, 0.0, 0.0),
+        };
+        let start = (u(0.40, 0.55), u(-0.20, 0.05));
+        let (object, height) = match task {
+            Task::PickPlace => (one("bottle", Mesh::cylinder(0.033, 0.22, 40), solid([40, 110, 190]), at(start.0, start.1, 0.0, 0.0)), 0.22),
+            Task::Pour => (one("can", Mesh::cylinder(0.033, 0.122, 40), solid([190, 40, 40]), at(start.0, start.1, 0.0, 0.0)), 0.122),
+            Task::Stir => {
+                let mut b = one("ladle", Mesh::cylinder(0.04, 0.03, 32), solid([200, 200, 210]), at(start.0, start.1, 0.0, u(-0.5, 0.5)));
+                b.parts.push((Mesh::cuboid(Vector3::new(0.008, 0.008, 0.13)), Isometry3::translation(0.0, 0.0, 0.15), solid([60, 60, 70])));
+                (b, 0.28)
+            }
+            Task::Draw => (one("marker", Mesh::cylinder(0.01, 0.13, 20), solid([30, 30, 30]), at(start.0, start.1, 0.0, 0.0)), 0.13),
+        };
+        let goal = (u(0.40, 0.60), u(0.12, 0.30));
+        let target = match task {
+            Task::PickPlace => one("goal", Mesh::cylinder(0.045, 0.002, 32), solid([230, 220, 60]), at(goal.0, goal.1, 0.0, 0.0)),
+            Task::Pour => one("bowl", Mesh::cylinder(0.08, 0.06, 40), solid([235, 235, 225]), at(goal.0, goal.1, 0.0, 0.0)),
+            Task::Stir => one("pot", Mesh::cylinder(0.12, 0.12, 48), solid([90, 90, 100]), at(goal.0, goal.1, 0.0, 0.0)),
+            Task::Draw => one("whiteboard", Mesh::cuboid(Vector3::new(0.01, 0.22, 0.16)), solid([245, 245, 245]), at(goal.0 + 0.1, goal.1 - 0.05, 0.16, 0.0)),
+        };
+        let n = 1 + (u(0.0, 4.0) as usize).min(3);
+        let mut distractors = Vec::new();
+        for i in 0..n {
+            let (x, y) = (u(0.25, 0.75), u(-0.45, 0.45));
+            let c = [u(40.0, 220.0) as u8, u(40.0, 220.0) as u8, u(40.0, 220.0) as u8];
+            let mesh = if u(0.0, 1.0) < 0.5 {
+                let half = Vector3::new(u(0.02, 0.06), u(0.02, 0.06), u(0.02, 0.07));
+                let z = half.z;
+                (Mesh::cuboid(half), z)
+            } else {
+                (Mesh::cylinder(u(0.02, 0.05), u(0.04, 0.15), 28), 0.0)
+            };
+            distractors.push(one(&format!("distractor-{i}"), mesh.0, solid(c), at(x, y, mesh.1, u(-3.0, 3.0))));
+        }
+        Scene { task, table, object, target, distractors, object_height: height }
+    }
+}
+
+/// The fixed camera's pose in the world (robot base) frame: on the robot's side, looking at
+/// the workspace (image y points down).
+pub fn camera_pose() -> Isometry3<f32> {
+    crate::bench::look_at(Point3::new(0.12, -0.38, 0.5), Point3::new(0.5, 0.05, 0.04))
+}
