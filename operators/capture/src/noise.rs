@@ -98,7 +98,7 @@ impl DepthNoise {
 fn normal_table() -> &'static [f32; 65536] {
     static TABLE: std::sync::OnceLock<Box<[f32; 65536]>> = std::sync::OnceLock::new();
     TABLE.get_or_init(|| {
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(0x5eed_0fd4_55);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(0x005e_ed0f_d455);
         let mut t = Box::new([0f32; 65536]);
         for v in t.iter_mut() {
             *v = StandardNormal.sample(&mut rng);
