@@ -287,3 +287,35 @@ fn a_distributed_pool_fed_by_a_graph_less_replay_fails_clearly_instead_of_waitin
     assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
     assert!(text(&out.stderr).contains("work pool `smooth`: no coordinator answered for 3 s"), "{}", text(&out.stderr));
 }
+
+#[test]
+fn replay_start_and_end_select_a_time_window() {
+    let dir = tempfile::tempdir().unwrap();
+    // 200 numbered messages 2 ms apart: 0.4 s of recording.
+    let g = dir.path().join("paced.yaml");
+    let out_json = dir.path().join("sink.json");
+    std::fs::write(
+        &g,
+        format!(
+            "name: paced\nnodes:\n  - {{id: src, operator: bench.source, config: {{size: 64, count: 200, interval_us: 2000, numbered: true}}}}\n  - {{id: sink, operator: bench.sink, config: {{slot: s, out: {}}}, inputs: {{in: src/out}}}}\n",
+            out_json.display()
+        ),
+    )
+    .unwrap();
+    let rec = dir.path().join("paced.mcap");
+    let out = psi(&["run", g.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap(), "--record-topics", "src/*"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--start", "0.1", "--end", "0.2", "--rate", "max", "-q"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let sink: serde_json::Value = serde_json::from_slice(&std::fs::read(&out_json).unwrap()).unwrap();
+    let numbers: Vec<u64> = sink["numbers"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    // About messages 50..100 (the source's pacing jitters by a message or two), contiguous.
+    assert!(numbers.len() >= 40 && numbers.len() <= 60, "{} messages: {numbers:?}", numbers.len());
+    assert!((40..=60).contains(&numbers[0]), "{numbers:?}");
+    assert!(numbers.windows(2).all(|w| w[1] == w[0] + 1), "contiguous: {numbers:?}");
+    // The same window at the recorded rate delivers the same messages.
+    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--start", "0.1", "--end", "0.2", "-q"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let paced: serde_json::Value = serde_json::from_slice(&std::fs::read(&out_json).unwrap()).unwrap();
+    assert_eq!(paced["numbers"], sink["numbers"]);
+}
