@@ -63,14 +63,12 @@ impl DepthNoise {
                 }
                 let mut zn = z;
                 if edges {
-                    // The farthest-differing 4-neighbour (a missing return counts: an edge).
-                    let mut other = z;
-                    for d in [row[x.saturating_sub(1)], row[(x + 1).min(w - 1)], up[x], down[x]] {
-                        if (d - z).abs() > (other - z).abs() {
-                            other = d;
-                        }
-                    }
-                    if (other - z).abs() > self.edge_jump_m || other == 0.0 {
+                    // The largest jump to a 4-neighbour (a missing return is a jump of z),
+                    // computed without branches; edges are rare.
+                    let n4 = [row[x.saturating_sub(1)], row[(x + 1).min(w - 1)], up[x], down[x]];
+                    let jump = n4.iter().fold(0.0f32, |m, d| m.max((d - z).abs()));
+                    if jump > self.edge_jump_m {
+                        let other = n4.into_iter().find(|d| (d - z).abs() == jump).unwrap_or(z);
                         let r: f32 = rng.random();
                         if r < self.edge_hole {
                             continue;

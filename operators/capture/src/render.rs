@@ -101,8 +101,10 @@ impl Renderer {
         if frame.width != k.width || frame.height != k.height {
             *frame = Frame::new(k.width, k.height);
         }
-        for px in frame.color.chunks_exact_mut(3) {
-            px.copy_from_slice(&self.background);
+        // Background: one row built once, then copied row by row (memcpy, not 3-byte stores).
+        let row_bg: Vec<u8> = self.background.iter().copied().cycle().take(w * 3).collect();
+        for row in frame.color.chunks_exact_mut(w * 3) {
+            row.copy_from_slice(&row_bg);
         }
         // The z-buffer holds 1/z while drawing (0 = empty): the test needs no division, and
         // 1/z is what interpolates linearly in screen space.
@@ -191,18 +193,23 @@ impl Renderer {
                             frame.color[i * 3..i * 3 + 3].copy_from_slice(&c);
                             continue;
                         }
-                        let q = (o0 * c0 + o1 * c1 + o2 * c2) / iz;
+                        // Texture coordinates in cells (x and y only), perspective-correct.
                         let (a, b, per_m) = checker;
-                        let cell = fast_floor(q.x * per_m) + fast_floor(q.y * per_m);
+                        let s = per_m / iz;
+                        let qx = (o0.x * c0 + o1.x * c1 + o2.x * c2) * s;
+                        let qy = (o0.y * c0 + o1.y * c1 + o2.y * c2) * s;
+                        // Offset by an even number of cells so truncation is floor (no compare);
+                        // exact within ±4096 cells of the object's origin.
+                        let cell = (qx + 4096.0) as i32 + (qy + 4096.0) as i32;
                         frame.color[i * 3..i * 3 + 3].copy_from_slice(if cell & 1 == 0 { &a } else { &b });
                     }
                 }
             }
         }
         for d in frame.depth.iter_mut() {
-            if *d > 0.0 {
-                *d = 1.0 / *d;
-            }
+            // Branch-free so it vectorises: 1/z where something was drawn, 0 elsewhere.
+            let inv = 1.0 / d.max(f32::MIN_POSITIVE);
+            *d = if *d > 0.0 { inv } else { 0.0 };
         }
     }
 
@@ -217,11 +224,4 @@ impl Renderer {
 #[inline]
 fn edge(a: (f32, f32), b: (f32, f32), p: (f32, f32)) -> f32 {
     (b.0 - a.0) * (p.1 - a.1) - (b.1 - a.1) * (p.0 - a.0)
-}
-
-/// `floor` without a libm call (x86-64 without SSE4.1 has no floor instruction).
-#[inline]
-fn fast_floor(v: f32) -> i64 {
-    let t = v as i64;
-    t - i64::from(v < t as f32)
 }
