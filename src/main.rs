@@ -312,13 +312,20 @@ fn main() -> ExitCode {
                 Err(code) => code,
             }
         }
-        Command::Replay { file, graph: Some(graph), rate, topics, start, end, looped, machine, listen, connect, zenoh_config, json, quiet, record, .. } => {
+        Command::Replay { file, graph, rate, topics, start, end, looped, machine, listen, connect, zenoh_config, wait, json, quiet, record } => {
+            let topics = match psi_record::TopicFilter::new(&topics) {
+                Ok(t) => t,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let plan = psi_record::ReplayPlan { path: file, topics, rate, start_s: start, end_s: end, looped };
             let overrides = ZenohOverrides { listen, connect, mode: None, peer_timeout: None, config_file: zenoh_config };
-            replay(file, &graph, rate, topics, start, end, looped, machine, overrides, &record, json, quiet)
-        }
-        Command::Replay { file, graph: None, rate, topics, start, end, looped, listen, connect, zenoh_config, wait, json, .. } => {
-            let overrides = ZenohOverrides { listen, connect, mode: None, peer_timeout: None, config_file: zenoh_config };
-            replay_to_zenoh(file, rate, topics, start, end, looped, overrides, wait, json)
+            match graph {
+                Some(graph) => replay(plan, &graph, machine, overrides, &record, json, quiet),
+                None => replay_to_zenoh(plan, overrides, wait, json),
+            }
         }
         Command::Inspect { file, json } => inspect(&file, json),
         Command::Demo(DemoCommand::Generate { task, episodes, seed, out, width, height }) => {
@@ -516,33 +523,11 @@ fn add_recorder(graph: &mut Graph, registry: &Registry, args: &RecordArgs, machi
     )
 }
 
-#[allow(clippy::too_many_arguments)]
-fn replay(
-    file: PathBuf,
-    graph: &std::path::Path,
-    rate: psi_record::Rate,
-    topics: Vec<String>,
-    start: Option<f64>,
-    end: Option<f64>,
-    looped: bool,
-    machine: Option<String>,
-    overrides: ZenohOverrides,
-    record: &RecordArgs,
-    json: bool,
-    quiet: bool,
-) -> ExitCode {
+fn replay(plan: psi_record::ReplayPlan, graph: &std::path::Path, machine: Option<String>, overrides: ZenohOverrides, record: &RecordArgs, json: bool, quiet: bool) -> ExitCode {
     let g = match load(graph) {
         Ok(g) => g,
         Err(code) => return code,
     };
-    let topics = match psi_record::TopicFilter::new(&topics) {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let plan = psi_record::ReplayPlan { path: file, topics, rate, start_s: start, end_s: end, looped };
     let applied = match plan.apply(g) {
         Ok(a) => a,
         Err(e @ psi_record::RecordError::NotMcap { .. }) => {
@@ -566,26 +551,7 @@ fn replay(
     run(applied.graph, options, overrides, record, json, quiet)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn replay_to_zenoh(
-    file: PathBuf,
-    rate: psi_record::Rate,
-    topics: Vec<String>,
-    start: Option<f64>,
-    end: Option<f64>,
-    looped: bool,
-    overrides: ZenohOverrides,
-    wait: f64,
-    json: bool,
-) -> ExitCode {
-    let topics = match psi_record::TopicFilter::new(&topics) {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let plan = psi_record::ReplayPlan { path: file, topics, rate, start_s: start, end_s: end, looped };
+fn replay_to_zenoh(plan: psi_record::ReplayPlan, overrides: ZenohOverrides, wait: f64, json: bool) -> ExitCode {
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let flag = stop.clone();
     if let Err(e) = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst)) {

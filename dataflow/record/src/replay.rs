@@ -79,9 +79,9 @@ struct Selected {
 }
 
 impl ReplayPlan {
-    /// Put the recording's streams in place of their producers in `graph`.
-    pub fn apply(&self, mut graph: Graph) -> Result<Applied, RecordError> {
-        // One pass for the channels and the time origin.
+    /// One pass over the recording: its channels (in the returned reader) and the time of
+    /// its first message, the origin of `--start`/`--end` and of pacing.
+    fn scan(&self) -> Result<(Reader, u64), RecordError> {
         let mut reader = Reader::open(&self.path)?;
         let mut first: Option<u64> = None;
         while let Some(m) = reader.next_message()? {
@@ -90,7 +90,12 @@ impl ReplayPlan {
         if let Some(crate::read::Ending::CutShort { reason }) = reader.ending() {
             tracing::warn!("{}: cut short ({reason}); replaying the {} complete chunks", self.path.display(), reader.chunks());
         }
-        let origin = first.unwrap_or(0);
+        Ok((reader, first.unwrap_or(0)))
+    }
+
+    /// Put the recording's streams in place of their producers in `graph`.
+    pub fn apply(&self, mut graph: Graph) -> Result<Applied, RecordError> {
+        let (reader, origin) = self.scan()?;
         let mut by_node: BTreeMap<String, Vec<Selected>> = BTreeMap::new();
         for c in reader.channels() {
             let Some(stream) = c.stream.clone().or_else(|| stream_of_topic(&c.topic)) else { continue };
@@ -200,12 +205,7 @@ impl ReplayPlan {
     ) -> Result<Published, RecordError> {
         use psi_dataflow::zenoh::streams::{split_key, StreamPublisher};
         use std::sync::atomic::Ordering;
-        let mut reader = Reader::open(&self.path)?;
-        let mut first: Option<u64> = None;
-        while let Some(m) = reader.next_message()? {
-            first = Some(first.map_or(m.log_time, |t| t.min(m.log_time)));
-        }
-        let origin = first.unwrap_or(0);
+        let (reader, origin) = self.scan()?;
         let transport = |e: psi_dataflow::transport::TransportError| RecordError::Replay(e.to_string());
         let mut publisher = StreamPublisher::open(settings, overrides).map_err(transport)?;
         let mut index: BTreeMap<u16, (usize, std::sync::Arc<str>, u64)> = BTreeMap::new();
