@@ -51,13 +51,13 @@ impl DepthNoise {
         let table = normal_table();
         let dropout = self.dropout * 65536.0;
         let inv_quantum = 1.0 / self.quantum_m;
+        let (edge_jump, hole, flying) = (self.edge_jump_m, self.edge_hole, self.edge_hole + self.edge_flying);
         for y in 0..height {
             let row = &depth[y * w..(y + 1) * w];
             let up = if y > 0 { &depth[(y - 1) * w..y * w] } else { row };
             let down = if y + 1 < height { &depth[(y + 1) * w..(y + 2) * w] } else { row };
             let out_row = &mut out[y * w..(y + 1) * w];
-            for x in 0..w {
-                let z = row[x];
+            for (x, (o, &z)) in out_row.iter_mut().zip(row).enumerate() {
                 if z <= 0.0 {
                     continue;
                 }
@@ -67,13 +67,13 @@ impl DepthNoise {
                     // computed without branches; edges are rare.
                     let n4 = [row[x.saturating_sub(1)], row[(x + 1).min(w - 1)], up[x], down[x]];
                     let jump = n4.iter().fold(0.0f32, |m, d| m.max((d - z).abs()));
-                    if jump > self.edge_jump_m {
+                    if jump > edge_jump {
                         let other = n4.into_iter().find(|d| (d - z).abs() == jump).unwrap_or(z);
                         let r: f32 = rng.random();
-                        if r < self.edge_hole {
+                        if r < hole {
                             continue;
                         }
-                        if r < self.edge_hole + self.edge_flying && other > 0.0 {
+                        if r < flying && other > 0.0 {
                             zn = 0.5 * (z + other);
                         }
                     }
@@ -85,7 +85,7 @@ impl DepthNoise {
                 }
                 zn += table[((bits >> 16) & 0xffff) as usize] * k * zn * zn;
                 // Round half up by truncation (depths are positive; `as` saturates): no libm call.
-                out_row[x] = (zn * inv_quantum + 0.5) as u16;
+                *o = (zn * inv_quantum + 0.5) as u16;
             }
         }
     }
