@@ -48,19 +48,11 @@ enum Command {
         /// one are on `default`). Without it, the whole graph runs in this process.
         #[arg(long)]
         machine: Option<String>,
-        /// zenoh endpoint to listen on (repeatable), replacing the graph's `zenoh.listen`.
-        #[arg(long, value_name = "ENDPOINT")]
-        listen: Vec<String>,
-        /// zenoh endpoint to connect to (repeatable), replacing the graph's `zenoh.connect`.
-        #[arg(long, value_name = "ENDPOINT")]
-        connect: Vec<String>,
+        #[command(flatten)]
+        zenoh: ZenohArgs,
         /// Seconds to wait for the graph's other machines (default: the graph's `peer_timeout_s`).
         #[arg(long, value_name = "SECONDS")]
         peer_timeout: Option<f64>,
-        /// A zenoh config file (JSON5) for TLS / mutual TLS and user-password authentication,
-        /// replacing the graph's `zenoh.config`. Multicast scouting stays off regardless.
-        #[arg(long, value_name = "FILE")]
-        zenoh_config: Option<PathBuf>,
         /// Print the run's statistics as JSON on standard output.
         #[arg(long)]
         json: bool,
@@ -80,16 +72,8 @@ enum Command {
         /// or any zenoh client (give endpoints with --listen / --connect).
         #[arg(long)]
         graph: Option<PathBuf>,
-        /// zenoh endpoint to listen on (repeatable; with --graph, for a zenoh graph run with
-        /// --machine).
-        #[arg(long, value_name = "ENDPOINT")]
-        listen: Vec<String>,
-        /// zenoh endpoint to connect to (repeatable).
-        #[arg(long, value_name = "ENDPOINT")]
-        connect: Vec<String>,
-        /// A zenoh config file (TLS, authentication); multicast stays off.
-        #[arg(long, value_name = "FILE")]
-        zenoh_config: Option<PathBuf>,
+        #[command(flatten)]
+        zenoh: ZenohArgs,
         /// Without --graph: seconds to wait for a subscriber on every replayed stream.
         #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
         wait: f64,
@@ -159,6 +143,33 @@ enum DemoCommand {
         #[arg(long, default_value_t = 480)]
         height: u32,
     },
+}
+
+/// zenoh options of `psi run` and `psi replay`.
+#[derive(clap::Args, Clone, Debug, Default)]
+struct ZenohArgs {
+    /// zenoh endpoint to listen on (repeatable), replacing the graph's `zenoh.listen`.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// zenoh endpoint to connect to (repeatable), replacing the graph's `zenoh.connect`.
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// A zenoh config file (JSON5) for TLS / mutual TLS and user-password authentication,
+    /// replacing the graph's `zenoh.config`. Multicast scouting stays off regardless.
+    #[arg(long, value_name = "FILE")]
+    zenoh_config: Option<PathBuf>,
+}
+
+impl ZenohArgs {
+    fn overrides(self, peer_timeout: Option<f64>) -> ZenohOverrides {
+        ZenohOverrides {
+            listen: self.listen,
+            connect: self.connect,
+            mode: None,
+            peer_timeout: peer_timeout.filter(|s| *s > 0.0).map(Duration::from_secs_f64),
+            config_file: self.zenoh_config,
+        }
+    }
 }
 
 /// Recording options of `psi run` and `psi replay`.
@@ -299,20 +310,14 @@ fn main() -> ExitCode {
             }
             Err(code) => code,
         },
-        Command::Run { graph, machine, listen, connect, peer_timeout, zenoh_config, json, quiet, record } => {
-            let overrides = ZenohOverrides {
-                listen,
-                connect,
-                mode: None,
-                peer_timeout: peer_timeout.filter(|s| *s > 0.0).map(Duration::from_secs_f64),
-                config_file: zenoh_config,
-            };
+        Command::Run { graph, machine, zenoh, peer_timeout, json, quiet, record } => {
+            let overrides = zenoh.overrides(peer_timeout);
             match load(&graph) {
                 Ok(g) => run(g, RunOptions { machine, ..RunOptions::default() }, overrides, &record, json, quiet),
                 Err(code) => code,
             }
         }
-        Command::Replay { file, graph, rate, topics, start, end, looped, machine, listen, connect, zenoh_config, wait, json, quiet, record } => {
+        Command::Replay { file, graph, rate, topics, start, end, looped, machine, zenoh, wait, json, quiet, record } => {
             let topics = match psi_record::TopicFilter::new(&topics) {
                 Ok(t) => t,
                 Err(e) => {
@@ -321,7 +326,7 @@ fn main() -> ExitCode {
                 }
             };
             let plan = psi_record::ReplayPlan { path: file, topics, rate, start_s: start, end_s: end, looped };
-            let overrides = ZenohOverrides { listen, connect, mode: None, peer_timeout: None, config_file: zenoh_config };
+            let overrides = zenoh.overrides(None);
             match graph {
                 Some(graph) => replay(plan, &graph, machine, overrides, &record, json, quiet),
                 None => replay_to_zenoh(plan, overrides, wait, json),

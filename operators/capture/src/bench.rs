@@ -7,6 +7,7 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
+use crate::render::look_at;
 use crate::{DepthNoise, Frame, Intrinsics, Material, Mesh, Object, Renderer};
 
 #[derive(Clone, Debug, Serialize)]
@@ -20,17 +21,6 @@ pub struct CaptureBench {
     pub total_fps: f64,
 }
 
-/// The camera's pose in the world (robot base) frame: at `eye`, looking at `target`, image
-/// y pointing down (world z up).
-pub fn look_at(eye: Point3<f32>, target: Point3<f32>) -> Isometry3<f32> {
-    let z = (target - eye).normalize();
-    let x = z.cross(&Vector3::z()).normalize();
-    let y = z.cross(&x);
-    let rot = nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]);
-    Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&rot))
-}
-
-/// Time `frames` frames; with `preview`, also write the middle frame there as a PNG.
 pub fn run(width: u32, height: u32, frames: usize, preview: Option<&std::path::Path>) -> Result<CaptureBench, String> {
     let renderer = Renderer::new(Intrinsics::d455(width, height));
     let world_to_cam = look_at(Point3::new(0.0, -0.6, 0.5), Point3::new(0.0, 0.1, 0.0)).inverse();

@@ -102,21 +102,24 @@ pub fn generate(task: Task, seed: u64, options: &EpisodeOptions, dir: &Path) -> 
     let mut mask = vec![0u8; (k.width * k.height) as usize];
     let (mut cameras, mut gts) = (serde_json::Map::new(), serde_json::Map::new());
     let cam_k = vec![k.fx as f64, 0.0, k.cx as f64, 0.0, k.fy as f64, k.cy as f64, 0.0, 0.0, 1.0];
+    // Every mesh part once, posed in its body; the body's pose, or `None` for the object and
+    // the hand, which move.
+    type Parts = [(Mesh, Isometry3<f32>, Material)];
+    let mut bodies: Vec<(Option<Isometry3<f32>>, &Parts, u16)> = vec![
+        (Some(scene.table.pose), &scene.table.parts, 1),
+        (None, &scene.object.parts, OBJECT_LABEL),
+        (None, &hand, 3),
+        (Some(scene.target.pose), &scene.target.parts, 4),
+    ];
+    for (i, d) in scene.distractors.iter().enumerate() {
+        bodies.push((Some(d.pose), &d.parts, 5 + i as u16));
+    }
+    let parts: Vec<(Option<Isometry3<f32>>, Object)> = bodies
+        .iter()
+        .flat_map(|(body, ps, label)| ps.iter().map(move |(mesh, pose, material)| (*body, Object { mesh, pose: *pose, material: *material, label: *label })))
+        .collect();
     for (f, pose) in poses.iter().enumerate() {
-        let mut objects = Vec::new();
-        let add = |body_pose: &Isometry3<f32>, parts: &[(Mesh, Isometry3<f32>, Material)], label: u16, objects: &mut Vec<(Mesh, Isometry3<f32>, Material, u16)>| {
-            for (m, local, mat) in parts {
-                objects.push((m.clone(), base_to_cam * body_pose * local, *mat, label));
-            }
-        };
-        add(&scene.table.pose, &scene.table.parts, 1, &mut objects);
-        add(pose, &scene.object.parts, OBJECT_LABEL, &mut objects);
-        add(pose, &hand, 3, &mut objects);
-        add(&scene.target.pose, &scene.target.parts, 4, &mut objects);
-        for (i, d) in scene.distractors.iter().enumerate() {
-            add(&d.pose, &d.parts, 5 + i as u16, &mut objects);
-        }
-        let view: Vec<Object> = objects.iter().map(|(m, p, mat, l)| Object { mesh: m, pose: *p, material: *mat, label: *l }).collect();
+        let view: Vec<Object> = parts.iter().map(|(body, o)| Object { pose: base_to_cam * body.unwrap_or(*pose) * o.pose, ..*o }).collect();
         renderer.render_into(&view, &mut frame);
         options.noise.apply(&frame.depth, k.width as usize, seed.wrapping_mul(100_003).wrapping_add(f as u64), &mut depth);
         for (m, l) in mask.iter_mut().zip(&frame.label) {

@@ -5,7 +5,7 @@
 //! flat Lambert shading, back faces culled, triangles reaching closer than `near` dropped
 //! (scenes are meshes in front of a fixed camera; large surfaces are tiled).
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use crate::mesh::Mesh;
 
@@ -38,6 +38,17 @@ impl Intrinsics {
     }
 }
 
+/// The camera's pose in the world (robot base) frame: at `eye`, looking at `target`, image
+/// y pointing down (world z up).
+pub fn look_at(eye: Point3<f32>, target: Point3<f32>) -> Isometry3<f32> {
+    let z = (target - eye).normalize();
+    let x = z.cross(&Vector3::z()).normalize();
+    let y = z.cross(&x);
+    let rot = nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]);
+    Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&rot))
+}
+
+/// Time `frames` frames; with `preview`, also write the middle frame there as a PNG.
 /// How a surface looks.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Material {

@@ -134,5 +134,5 @@ impl Scene {
 /// The fixed camera's pose in the world (robot base) frame: on the robot's side, looking at
 /// the workspace (image y points down).
 pub fn camera_pose() -> Isometry3<f32> {
-    crate::bench::look_at(Point3::new(0.12, -0.38, 0.5), Point3::new(0.5, 0.05, 0.04))
+    crate::render::look_at(Point3::new(0.12, -0.38, 0.5), Point3::new(0.5, 0.05, 0.04))
 }
