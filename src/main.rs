@@ -9,6 +9,8 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+mod demo;
+
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use psi_dataflow::{bench, Graph, InProc, LoadError, Registry, RunOptions, Transport, TransportKind, ZenohOverrides, ZenohTransport};
@@ -117,32 +119,10 @@ enum Command {
     },
     /// Synthetic human demonstrations.
     #[command(subcommand)]
-    Demo(DemoCommand),
+    Demo(demo::DemoCommand),
     /// Benchmarks that print tables.
     #[command(subcommand)]
     Bench(BenchCommand),
-}
-
-#[derive(Subcommand)]
-enum DemoCommand {
-    /// Render demonstrations of a task as BOP-style episode folders (rgb/, depth/,
-    /// mask_visib/, scene_camera.json, scene_gt.json, psi.json): `OUT/<task>-<seed>/`.
-    Generate {
-        /// pick-place, pour, stir or draw.
-        #[arg(long)]
-        task: psi_capture::scene::Task,
-        #[arg(long, default_value_t = 1)]
-        episodes: u64,
-        /// Seed of the first episode; episode i uses seed + i (same seed, same bytes).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long)]
-        out: PathBuf,
-        #[arg(long, default_value_t = 640)]
-        width: u32,
-        #[arg(long, default_value_t = 480)]
-        height: u32,
-    },
 }
 
 /// zenoh options of `psi run` and `psi replay`.
@@ -285,6 +265,7 @@ fn registry() -> Registry {
     let mut r = Registry::new();
     psi_demo::register(&mut r);
     psi_record::register(&mut r);
+    psi_capture::operator::register(&mut r);
     bench::register(&mut r);
     r
 }
@@ -333,23 +314,7 @@ fn main() -> ExitCode {
             }
         }
         Command::Inspect { file, json } => inspect(&file, json),
-        Command::Demo(DemoCommand::Generate { task, episodes, seed, out, width, height }) => {
-            let options = psi_capture::episode::EpisodeOptions { width, height, ..Default::default() };
-            let t = Instant::now();
-            for i in 0..episodes {
-                let s = seed + i;
-                let dir = out.join(format!("{}-{s:04}", task.name()));
-                match psi_capture::episode::generate(task, s, &options, &dir) {
-                    Ok(e) => eprintln!("{:>4}/{episodes} {}: {} frames, goal ({:.0}, {:.0}) px", i + 1, dir.display(), e.frames, e.goal_px[0], e.goal_px[1]),
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        return ExitCode::FAILURE;
-                    }
-                }
-            }
-            eprintln!("{episodes} episodes in {:.1} s", t.elapsed().as_secs_f64());
-            ExitCode::SUCCESS
-        }
+        Command::Demo(command) => demo::run(command),
         Command::Bench(BenchCommand::Record { frames, dir, json }) => bench_record(frames, dir, json),
         Command::Bench(BenchCommand::Capture { frames, width, height, preview, json }) => {
             let b = match psi_capture::bench::run(width, height, frames.max(1), preview.as_deref()) {

@@ -54,6 +54,30 @@ impl Mesh {
         m
     }
 
+    /// The mesh moved so that it stands on z = 0, its bounding box centred on the z axis (the
+    /// object frame every scene body uses).
+    pub fn standing(mut self) -> Mesh {
+        let (lo, hi) = self.bounds();
+        let shift = Vector3::new(-(lo.x + hi.x) / 2.0, -(lo.y + hi.y) / 2.0, -lo.z);
+        for v in &mut self.vertices {
+            *v += shift;
+        }
+        self
+    }
+
+    /// The axis-aligned bounding box (zero for an empty mesh).
+    pub fn bounds(&self) -> (Point3<f32>, Point3<f32>) {
+        let mut it = self.vertices.iter();
+        let Some(first) = it.next() else { return (Point3::origin(), Point3::origin()) };
+        it.fold((*first, *first), |(lo, hi), v| (lo.inf(v), hi.sup(v)))
+    }
+
+    /// Extent along z.
+    pub fn height(&self) -> f32 {
+        let (lo, hi) = self.bounds();
+        hi.z - lo.z
+    }
+
     /// A flat rectangle in the z = 0 plane facing +z, split into `cells`² tiles (so the part of
     /// a large table near or behind the camera can be dropped tile by tile).
     pub fn plane(size_x: f32, size_y: f32, cells: usize) -> Mesh {

@@ -28,10 +28,13 @@ fn interpolate(a: &Isometry3<f32>, b: &Isometry3<f32>, s: f32) -> Isometry3<f32>
     Isometry3::from_parts(Translation3::from(t), r)
 }
 
-/// The object's pose (world frame) in every frame of the demonstration of `scene`.
-pub fn trajectory(scene: &Scene, seed: u64) -> Vec<Isometry3<f32>> {
+/// The object's pose (world frame) in every frame of the demonstration of `scene`. With
+/// `fast`, the main transport segment (carry, move to the bowl, the pot or the board) takes
+/// a quarter of its usual time: a hasty human, whose motion blurs the camera's images.
+pub fn trajectory(scene: &Scene, seed: u64, fast: bool) -> Vec<Isometry3<f32>> {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x0d3);
     let mut u = |a: f32, b: f32| a + (b - a) * rng.random::<f32>();
+    let pace = if fast { 0.25 } else { 1.0 };
     let p0 = scene.object.pose;
     let target = scene.target.pose.translation.vector;
     let up = |p: &Isometry3<f32>, dz: f32| Isometry3::from_parts(Translation3::from(p.translation.vector + Vector3::new(0.0, 0.0, dz)), p.rotation);
@@ -43,7 +46,7 @@ pub fn trajectory(scene: &Scene, seed: u64) -> Vec<Isometry3<f32>> {
     match scene.task {
         Task::PickPlace => {
             let z = lift.translation.z;
-            keys.push(Key { pose: place(target.x, target.y, z, r0), duration_s: u(0.8, 1.8) });
+            keys.push(Key { pose: place(target.x, target.y, z, r0), duration_s: pace * u(0.8, 1.8) });
             keys.push(Key { pose: place(target.x, target.y, 0.0, r0), duration_s: u(0.5, 0.9) });
             keys.push(Key { pose: place(target.x, target.y, 0.0, r0), duration_s: u(0.2, 0.5) });
         }
@@ -53,7 +56,7 @@ pub fn trajectory(scene: &Scene, seed: u64) -> Vec<Isometry3<f32>> {
             let from = (p0.translation.vector - target).xy().normalize();
             let side = Vector3::new(from.x, from.y, 0.0) * 0.11;
             let above = place(target.x + side.x, target.y + side.y, 0.12, r0);
-            keys.push(Key { pose: above, duration_s: u(0.8, 1.6) });
+            keys.push(Key { pose: above, duration_s: pace * u(0.8, 1.6) });
             let axis = Vector3::z().cross(&(-side)).normalize();
             let tilt = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), u(90f32, 130.0).to_radians());
             keys.push(Key { pose: Isometry3::from_parts(above.translation, tilt * r0), duration_s: u(0.7, 1.2) });
@@ -62,7 +65,7 @@ pub fn trajectory(scene: &Scene, seed: u64) -> Vec<Isometry3<f32>> {
         }
         Task::Stir => {
             let over = place(target.x, target.y, 0.22, r0);
-            keys.push(Key { pose: over, duration_s: u(0.8, 1.4) });
+            keys.push(Key { pose: over, duration_s: pace * u(0.8, 1.4) });
             let dip = 0.05;
             let radius = u(0.035, 0.06);
             let turns = u(1.0, 2.0);
@@ -81,7 +84,7 @@ pub fn trajectory(scene: &Scene, seed: u64) -> Vec<Isometry3<f32>> {
             let point = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f32::consts::FRAC_PI_2) * r0;
             let len = 0.13;
             let (y0, z0) = (target.y + u(-0.12, -0.04), u(0.10, 0.18));
-            keys.push(Key { pose: place(board_x - len - 0.05, y0, z0, point), duration_s: u(0.8, 1.4) });
+            keys.push(Key { pose: place(board_x - len - 0.05, y0, z0, point), duration_s: pace * u(0.8, 1.4) });
             keys.push(Key { pose: place(board_x - len, y0, z0, point), duration_s: u(0.3, 0.5) });
             let (dy, dz) = (u(0.12, 0.2), u(-0.06, 0.06));
             keys.push(Key { pose: place(board_x - len, y0 + dy, z0 + dz, point), duration_s: u(0.8, 1.5) });
@@ -98,6 +101,11 @@ pub fn trajectory(scene: &Scene, seed: u64) -> Vec<Isometry3<f32>> {
             out.push(interpolate(&prev, &k.pose, min_jerk(i as f32 / n as f32)));
         }
         prev = k.pose;
+    }
+    // A hasty demonstration still lasts 3 s: the human holds still at the end.
+    let min = (3.0 * FPS) as usize;
+    if out.len() < min {
+        out.resize(min, prev);
     }
     out
 }

@@ -26,3 +26,73 @@ pub fn save_rgbd(frame: &Frame, depth_mm: &[u16], path: &Path) -> Result<(), Str
     }
     img.save(path).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
+
+/// The colour of depth `d` mm in a false-colour image spanning `lo..hi` (near = bright).
+fn depth_colour(d: u16, lo: f32, hi: f32) -> image::Rgb<u8> {
+    if d == 0 {
+        return image::Rgb([0, 0, 0]);
+    }
+    let t = (1.0 - (d as f32 - lo) / (hi - lo).max(1.0)).clamp(0.0, 1.0);
+    image::Rgb([(255.0 * t) as u8, (255.0 * t * t) as u8, (80.0 + 175.0 * (1.0 - t)) as u8])
+}
+
+/// A contact sheet of an episode: `count` frames spread over the demonstration, each as its
+/// color image with the ground-truth pose drawn on it (object axes: x red, y green, z blue,
+/// `axis_m` long, at the object frame's origin), the mask's outline in yellow and the goal
+/// point as a magenta cross, above its false-colour depth. Thumbnails are half size, four
+/// per row.
+pub fn contact_sheet(folder: &crate::EpisodeFolder, count: usize, axis_m: f64, out: &Path) -> Result<(), String> {
+    use imageproc::drawing::{draw_cross_mut, draw_line_segment_mut};
+    let info = &folder.info;
+    let c = info.camera;
+    let (tw, th) = ((c.width / 2).max(1), (c.height / 2).max(1));
+    let n = count.clamp(1, info.frames as usize);
+    let cols = n.min(4);
+    let rows = n.div_ceil(cols);
+    let mut sheet = image::RgbImage::from_pixel(tw * cols as u32, th * 2 * rows as u32, image::Rgb([255, 255, 255]));
+    let project = |p: [f64; 3]| -> Option<(f32, f32)> { (p[2] > 0.01).then(|| (((c.fx * p[0] / p[2] + c.cx) / 2.0) as f32, ((c.fy * p[1] / p[2] + c.cy) / 2.0) as f32)) };
+    for k in 0..n {
+        let f = if n == 1 { 0 } else { k * (info.frames as usize - 1) / (n - 1) };
+        let frame = folder.read_frame(f).map_err(|e| e.to_string())?;
+        let full = image::RgbImage::from_raw(c.width, c.height, frame.color).ok_or("color buffer of the wrong size")?;
+        let mut thumb = image::imageops::resize(&full, tw, th, image::imageops::FilterType::Triangle);
+        if let Some(mask) = &frame.mask {
+            // Outline: mask pixels with a 4-neighbour outside it.
+            let at = |x: i64, y: i64| x >= 0 && y >= 0 && x < c.width as i64 && y < c.height as i64 && mask[(y as u32 * c.width + x as u32) as usize] > 0;
+            for y in 0..c.height as i64 {
+                for x in 0..c.width as i64 {
+                    if at(x, y) && !(at(x - 1, y) && at(x + 1, y) && at(x, y - 1) && at(x, y + 1)) {
+                        thumb.put_pixel((x as u32 / 2).min(tw - 1), (y as u32 / 2).min(th - 1), image::Rgb([255, 230, 0]));
+                    }
+                }
+            }
+        }
+        if let Some(Some(pose)) = folder.ground_truth.as_ref().map(|g| g.object_to_camera[f]) {
+            let r = pose.rotation;
+            let t = pose.translation;
+            let origin = project(t);
+            for (axis, colour) in [(0, [230, 30, 30]), (1, [30, 200, 30]), (2, [40, 80, 255])] {
+                let tip = [t[0] + axis_m * r[axis], t[1] + axis_m * r[3 + axis], t[2] + axis_m * r[6 + axis]];
+                if let (Some(a), Some(b)) = (origin, project(tip)) {
+                    for d in [(0.0, 0.0), (0.5, 0.0), (0.0, 0.5)] {
+                        draw_line_segment_mut(&mut thumb, (a.0 + d.0, a.1 + d.1), (b.0 + d.0, b.1 + d.1), image::Rgb(colour));
+                    }
+                }
+            }
+        }
+        if let Some(g) = info.goal_point_px {
+            draw_cross_mut(&mut thumb, image::Rgb([255, 0, 255]), (g[0] / 2.0) as i32, (g[1] / 2.0) as i32);
+        }
+        let valid = frame.depth_mm.iter().copied().filter(|&d| d > 0);
+        let (lo, hi) = valid.fold((u16::MAX, 0), |(lo, hi), d| (lo.min(d), hi.max(d)));
+        let (x0, y0) = ((k % cols) as u32 * tw, (k / cols) as u32 * th * 2);
+        image::imageops::replace(&mut sheet, &thumb, x0 as i64, y0 as i64);
+        for y in 0..th {
+            for x in 0..tw {
+                let d = frame.depth_mm[((y * 2) * c.width + x * 2) as usize];
+                sheet.put_pixel(x0 + x, y0 + th + y, depth_colour(d, lo as f32, hi as f32));
+            }
+        }
+    }
+    sheet.save(out).map_err(|e| format!("cannot write {}: {e}", out.display()))
+}

@@ -129,6 +129,51 @@ impl Scene {
         }
         Scene { task, table, object, target, distractors, object_height: height }
     }
+
+    /// Replace the manipulated object by `mesh` (recentred so it stands on its base, centred
+    /// on its axis), keeping where it starts.
+    pub fn with_object_mesh(mut self, name: &str, mesh: Mesh) -> Scene {
+        let mesh = mesh.standing();
+        self.object_height = mesh.height();
+        let colour = match &self.object.parts[0].2 {
+            Material::Solid(c) => *c,
+            Material::Checker { a, .. } => *a,
+        };
+        self.object.name = name.into();
+        self.object.parts = vec![(mesh, Isometry3::identity(), solid(colour))];
+        self
+    }
+
+    /// A pick-and-place scene of the pretraining set (the paper's HOI4D clips): the object is
+    /// drawn from a family of shapes and sizes — cylinders, boxes, prisms, mugs — instead of
+    /// the bottle.
+    pub fn sample_pretraining(seed: u64) -> Scene {
+        let scene = Scene::sample(Task::PickPlace, seed);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x9e7a);
+        let mut u = |a: f32, b: f32| a + (b - a) * rng.random::<f32>();
+        let colour = [u(30.0, 230.0) as u8, u(30.0, 230.0) as u8, u(30.0, 230.0) as u8];
+        let (name, parts, height) = match (u(0.0, 4.0) as usize).min(3) {
+            0 => {
+                let (r, h) = (u(0.02, 0.05), u(0.06, 0.25));
+                ("cylinder", vec![(Mesh::cylinder(r, h, 32), Isometry3::identity(), solid(colour))], h)
+            }
+            1 => {
+                let half = Vector3::new(u(0.02, 0.05), u(0.02, 0.05), u(0.03, 0.11));
+                ("box", vec![(Mesh::cuboid(half), Isometry3::translation(0.0, 0.0, half.z), solid(colour))], 2.0 * half.z)
+            }
+            2 => {
+                let (r, h, n) = (u(0.025, 0.05), u(0.06, 0.2), 3 + (u(0.0, 4.0) as usize));
+                ("prism", vec![(Mesh::cylinder(r, h, n), Isometry3::identity(), solid(colour))], h)
+            }
+            _ => {
+                let (r, h) = (u(0.03, 0.045), u(0.07, 0.12));
+                let handle = (Mesh::cuboid(Vector3::new(0.012, 0.006, 0.3 * h)), Isometry3::translation(-(r + 0.012), 0.0, 0.5 * h), solid(colour));
+                ("mug", vec![(Mesh::cylinder(r, h, 32), Isometry3::identity(), solid(colour)), handle], h)
+            }
+        };
+        let object = Body { name: name.into(), parts, pose: scene.object.pose };
+        Scene { object, object_height: height, ..scene }
+    }
 }
 
 /// The fixed camera's pose in the world (robot base) frame: on the robot's side, looking at

@@ -3,7 +3,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use psi_capture::episode::{generate, EpisodeOptions};
+use psi_capture::episode::generate;
+use psi_capture::synth::EpisodeOptions;
 use psi_capture::scene::Task;
 
 fn small() -> EpisodeOptions {
@@ -65,7 +66,7 @@ fn every_task_writes_a_complete_bop_folder() {
 #[test]
 fn the_mask_covers_the_objects_depth_at_its_ground_truth_pose() {
     let d = tempfile::tempdir().unwrap();
-    let e = generate(Task::PickPlace, 4, &EpisodeOptions { noise: psi_capture::DepthNoise::off(), ..small() }, &d.path().join("e")).unwrap();
+    let e = generate(Task::PickPlace, 4, &EpisodeOptions { noise: psi_capture::DepthNoise::off(), hard_rate: 0.0, ..small() }, &d.path().join("e")).unwrap();
     let gt: serde_json::Value = serde_json::from_slice(&std::fs::read(e.dir.join("scene_gt.json")).unwrap()).unwrap();
     let mask = image::open(e.dir.join("mask_visib/000000_000000.png")).unwrap().to_luma8();
     let depth = image::open(e.dir.join("depth/000000.png")).unwrap().to_luma16();

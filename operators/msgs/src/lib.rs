@@ -16,10 +16,12 @@
 //!
 //! Define a JSON message with [`json_payload!`].
 
+pub mod episode;
 pub mod sensor;
 pub mod track;
 
 pub use psi_dataflow::{Bytes, DecodeError, Payload, SchemaDef};
+pub use episode::{CameraModel, EpisodeInfo, GroundTruth, Pose};
 pub use track::PositionTrack;
 
 #[doc(hidden)]

@@ -1,0 +1,272 @@
+//! The capture stage's sources, `capture.synthetic` and `capture.folder`.
+//!
+//! Both stream the same outputs, episode after episode:
+//!
+//! | output | type | per |
+//! |---|---|---|
+//! | `episode` | `psi.msgs.EpisodeInfo` (JSON) | episode, before its frames |
+//! | `color` | `foxglove.RawImage`, `rgb8` | frame |
+//! | `depth` | `foxglove.RawImage`, `16UC1`, millimetres | frame |
+//! | `mask` | `foxglove.RawImage`, `mono8`, 255 on the object | frame that has one |
+//! | `calibration` | `foxglove.CameraCalibration` | frame |
+//! | `ground_truth` | `psi.msgs.GroundTruth` (JSON) | episode that has one, after its frames |
+//!
+//! Images are stamped with their frame's time in the episode (`EpisodeInfo::frame_stamp_ns`),
+//! episodes back to back from `first_stamp_s`; [`crate::assemble::EpisodeAssembler`] groups
+//! them again on the consumer's side. Frames are camera-frame images with `frame_id`
+//! `camera`, so Foxglove shows them as they are.
+
+use std::path::PathBuf;
+
+use psi_dataflow::{BoxError, BuildInfo, Context, Instance, OperatorDef, PortSpec, Shape, Source};
+use psi_msgs::sensor::{schemas, CameraCalibration, RawImage};
+use psi_msgs::{EpisodeInfo, GroundTruth};
+use serde::Deserialize;
+
+use crate::folder::EpisodeFolder;
+use crate::scene::Task;
+use crate::synth::{EpisodeOptions, ObjectMesh, RgbdFrame, SyntheticEpisode};
+use crate::DepthNoise;
+
+fn outputs() -> Vec<PortSpec> {
+    vec![
+        PortSpec::of::<EpisodeInfo>("episode", "per episode, before its frames: task, camera, goal point, camera-to-base"),
+        PortSpec::of::<RawImage>("color", "rgb8 frames"),
+        PortSpec::of::<RawImage>("depth", "16UC1 depth frames, millimetres (0 = no return)"),
+        PortSpec::of::<RawImage>("mask", "mono8 masks of the manipulated object (255 on it)"),
+        PortSpec::of::<CameraCalibration>("calibration", "the camera's intrinsics, per frame"),
+        PortSpec::of::<GroundTruth>("ground_truth", "per episode, after its frames: the object's pose per frame (evaluation only)"),
+    ]
+}
+
+fn image(info: &EpisodeInfo, f: u32, encoding: &str, bytes_per_px: u32, data: Vec<u8>) -> RawImage {
+    RawImage::from(schemas::RawImage {
+        timestamp: Some(psi_msgs::sensor::timestamp(info.frame_stamp_ns(f))),
+        frame_id: "camera".into(),
+        width: info.camera.width,
+        height: info.camera.height,
+        encoding: encoding.into(),
+        step: info.camera.width * bytes_per_px,
+        data: data.into(),
+    })
+}
+
+/// The calibration message of `info`'s camera at frame `f` (no distortion).
+pub fn calibration(info: &EpisodeInfo, f: u32) -> CameraCalibration {
+    let c = info.camera;
+    CameraCalibration::from(schemas::CameraCalibration {
+        timestamp: Some(psi_msgs::sensor::timestamp(info.frame_stamp_ns(f))),
+        frame_id: "camera".into(),
+        width: c.width,
+        height: c.height,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: vec![c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
+        r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: vec![c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    })
+}
+
+/// Send frame `f` of the episode on `color`, `depth`, `mask` and `calibration`.
+fn send_frame(ctx: &mut Context, info: &EpisodeInfo, f: u32, frame: &RgbdFrame) -> Result<(), BoxError> {
+    ctx.send("color", &image(info, f, "rgb8", 3, frame.color.clone()))?;
+    let depth: Vec<u8> = frame.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect();
+    ctx.send("depth", &image(info, f, "16UC1", 2, depth))?;
+    if let Some(mask) = &frame.mask {
+        ctx.send("mask", &image(info, f, "mono8", 1, mask.clone()))?;
+    }
+    ctx.send("calibration", &calibration(info, f))?;
+    Ok(())
+}
+
+/// `capture.synthetic`'s config.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SyntheticConfig {
+    /// The tasks to demonstrate, in order.
+    pub tasks: Vec<Task>,
+    /// Episodes per task; episode `i` of a task has seed `seed + i` (as `psi demo generate`).
+    pub episodes: u32,
+    pub seed: u64,
+    pub width: u32,
+    pub height: u32,
+    /// Fraction of episodes made hard (fast motion or heavy occlusion).
+    pub hard_rate: f32,
+    /// Pretraining clips (pick-and-place of many object shapes) instead of `tasks`.
+    pub pretraining: bool,
+    /// A mesh file (OBJ, STL, PLY) that replaces the task's object.
+    pub object_mesh: Option<PathBuf>,
+    /// Multiplies the mesh's coordinates (0.001 for a file in millimetres).
+    pub mesh_scale: f32,
+    pub noise: DepthNoise,
+    /// The stamp of the first episode's first frame, seconds.
+    pub first_stamp_s: f64,
+}
+
+impl Default for SyntheticConfig {
+    fn default() -> Self {
+        SyntheticConfig {
+            tasks: vec![Task::PickPlace],
+            episodes: 2,
+            seed: 0,
+            width: 640,
+            height: 480,
+            hard_rate: 0.08,
+            pretraining: false,
+            object_mesh: None,
+            mesh_scale: 1.0,
+            noise: DepthNoise::default(),
+            first_stamp_s: 0.0,
+        }
+    }
+}
+
+/// `capture.synthetic`: synthetic human demonstrations, rendered as they stream.
+pub struct Synthetic;
+
+impl OperatorDef for Synthetic {
+    const NAME: &'static str = "capture.synthetic";
+    const SUMMARY: &'static str = "synthetic human demonstrations rendered to RGB-D (frames, episode metadata, ground truth)";
+    const SHAPE: Shape = Shape::Source;
+    type Config = SyntheticConfig;
+    fn outputs() -> Vec<PortSpec> {
+        outputs()
+    }
+    fn check(c: &SyntheticConfig) -> Result<(), String> {
+        if c.tasks.is_empty() && !c.pretraining {
+            return Err("`tasks` is empty".into());
+        }
+        if !(16..=4096).contains(&c.width) || !(16..=4096).contains(&c.height) {
+            return Err(format!("`width` and `height` must be within 16..=4096, not {}×{}", c.width, c.height));
+        }
+        if !(0.0..=1.0).contains(&c.hard_rate) {
+            return Err(format!("`hard_rate` must be within [0, 1], not {}", c.hard_rate));
+        }
+        if !(c.first_stamp_s >= 0.0) {
+            return Err("`first_stamp_s` must be ≥ 0".into());
+        }
+        if let Some(p) = &c.object_mesh {
+            crate::meshio::load(p, c.mesh_scale).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+    fn build(c: &SyntheticConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
+        let object_mesh = match &c.object_mesh {
+            Some(p) => Some(ObjectMesh { path: p.display().to_string(), mesh: crate::meshio::load(p, c.mesh_scale)? }),
+            None => None,
+        };
+        let options = EpisodeOptions { width: c.width, height: c.height, noise: c.noise.clone(), hard_rate: c.hard_rate, pretraining: c.pretraining, object_mesh, ..Default::default() };
+        Ok(Instance::Source(Box::new(SyntheticSource { config: c.clone(), options })))
+    }
+}
+
+struct SyntheticSource {
+    config: SyntheticConfig,
+    options: EpisodeOptions,
+}
+
+impl Source for SyntheticSource {
+    fn run(&mut self, ctx: &mut Context) -> Result<(), BoxError> {
+        let c = &self.config;
+        let tasks = if c.pretraining { vec![Task::PickPlace] } else { c.tasks.clone() };
+        let total = tasks.len() as u64 * c.episodes as u64;
+        let mut stamp = (c.first_stamp_s * 1e9) as u64;
+        let mut frame = RgbdFrame::default();
+        let mut index = 0u32;
+        for task in tasks {
+            for i in 0..c.episodes {
+                let mut e = SyntheticEpisode::new(task, c.seed + i as u64, &self.options);
+                let info = e.info(index, stamp);
+                ctx.send("episode", &info)?;
+                for f in 0..e.frames() {
+                    if ctx.stopping() {
+                        return Ok(());
+                    }
+                    e.render(f, &mut frame);
+                    send_frame(ctx, &info, f as u32, &frame)?;
+                }
+                ctx.send("ground_truth", &e.ground_truth(index))?;
+                stamp = info.end_stamp_ns();
+                index += 1;
+                ctx.progress(index as u64, total);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `capture.folder`'s config.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FolderConfig {
+    /// An episode folder, or a folder of episode folders (read in name order).
+    pub path: PathBuf,
+    /// Read at most this many episodes.
+    #[serde(default)]
+    pub limit: Option<u32>,
+    /// The stamp of the first episode's first frame, seconds.
+    #[serde(default)]
+    pub first_stamp_s: f64,
+}
+
+/// `capture.folder`: episodes from BOP-style folders on disk.
+pub struct Folder;
+
+impl OperatorDef for Folder {
+    const NAME: &'static str = "capture.folder";
+    const SUMMARY: &'static str = "episodes from BOP-style folders on disk (real recordings, datasets, `psi demo generate`)";
+    const SHAPE: Shape = Shape::Source;
+    type Config = FolderConfig;
+    fn outputs() -> Vec<PortSpec> {
+        outputs()
+    }
+    fn check(c: &FolderConfig) -> Result<(), String> {
+        if !c.path.exists() {
+            return Err(format!("`path`: `{}` does not exist", c.path.display()));
+        }
+        Ok(())
+    }
+    fn build(c: &FolderConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
+        // Validate every episode before the first frame goes out.
+        let mut dirs = EpisodeFolder::discover(&c.path)?;
+        if let Some(n) = c.limit {
+            dirs.truncate(n as usize);
+        }
+        let episodes = dirs.iter().map(|d| EpisodeFolder::open(d)).collect::<Result<Vec<_>, _>>()?;
+        Ok(Instance::Source(Box::new(FolderSource { episodes, first_stamp_ns: (c.first_stamp_s.max(0.0) * 1e9) as u64 })))
+    }
+}
+
+struct FolderSource {
+    episodes: Vec<EpisodeFolder>,
+    first_stamp_ns: u64,
+}
+
+impl Source for FolderSource {
+    fn run(&mut self, ctx: &mut Context) -> Result<(), BoxError> {
+        let mut stamp = self.first_stamp_ns;
+        let total = self.episodes.len() as u64;
+        for (index, folder) in self.episodes.iter().enumerate() {
+            let info = EpisodeInfo { episode: index as u32, first_stamp_ns: stamp, ..folder.info.clone() };
+            ctx.send("episode", &info)?;
+            for f in 0..info.frames {
+                if ctx.stopping() {
+                    return Ok(());
+                }
+                let frame = folder.read_frame(f as usize)?;
+                send_frame(ctx, &info, f, &frame)?;
+            }
+            if let Some(gt) = &folder.ground_truth {
+                ctx.send("ground_truth", &GroundTruth { episode: index as u32, ..gt.clone() })?;
+            }
+            stamp = info.end_stamp_ns();
+            ctx.progress(index as u64 + 1, total);
+        }
+        Ok(())
+    }
+}
+
+/// Register the capture operators.
+pub fn register(r: &mut psi_dataflow::Registry) {
+    r.register::<Synthetic>().register::<Folder>();
+}

@@ -1,0 +1,331 @@
+//! Synthetic human demonstrations, frame by frame in memory: the scene of an episode, the
+//! human's motion, the hand that holds the object, motion blur, and depth noise.
+//!
+//! [`SyntheticEpisode`] is what both the episode-folder writer (`psi demo generate`) and the
+//! streaming source (`capture.synthetic`) draw from, so a streamed episode and a written one
+//! are the same pixels.
+//!
+//! # Hard cases
+//! Tracking fails on real videos for a few reasons the generator reproduces, each at a rate:
+//! * symmetric objects (bottle, can): always, by construction — their rotation about the axis
+//!   is unobservable;
+//! * **fast motion** ([`HardCase::FastMotion`]): the transport segment takes a quarter of its
+//!   time; frames whose object moves more than `blur_px` pixels per frame are rendered as the
+//!   average of three instants of the exposure, and depth is missing wherever the object was
+//!   not at the same place through the exposure (a stereo matcher finds no match on a smear);
+//! * **heavy occlusion** ([`HardCase::Occlusion`]): the hand closes around the object on the
+//!   camera's side, leaving a sliver visible.
+//!
+//! `hard_rate` is the fraction of episodes made hard (half fast, half occluded). The paper
+//! discarded 3–6 of 50 trajectories per task because tracking failed; the default, 0.08, is
+//! 4 in 50.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use psi_msgs::{CameraModel, EpisodeInfo, GroundTruth, Pose};
+use rand::rngs::Xoshiro256PlusPlus;
+use rand::{RngExt, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::motion::{trajectory, FPS};
+use crate::scene::{camera_pose, Scene, Task};
+use crate::{DepthNoise, Frame, Intrinsics, Material, Mesh, Object, Renderer};
+
+/// One RGB-D frame as stored and streamed: 8-bit RGB, depth in millimetres (0 = no return),
+/// and the manipulated object's visible mask (255 on the object) where there is one.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RgbdFrame {
+    pub width: u32,
+    pub height: u32,
+    pub color: Vec<u8>,
+    pub depth_mm: Vec<u16>,
+    pub mask: Option<Vec<u8>>,
+}
+
+/// A way tracking is made to fail (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HardCase {
+    FastMotion,
+    Occlusion,
+}
+
+impl HardCase {
+    pub fn name(self) -> &'static str {
+        match self {
+            HardCase::FastMotion => "fast-motion",
+            HardCase::Occlusion => "occlusion",
+        }
+    }
+}
+
+/// A user's mesh that replaces the task's object.
+#[derive(Clone, Debug)]
+pub struct ObjectMesh {
+    /// Where it came from (recorded in the episode's metadata for model-based tracking).
+    pub path: String,
+    pub mesh: Mesh,
+}
+
+/// What to render.
+#[derive(Clone, Debug)]
+pub struct EpisodeOptions {
+    pub width: u32,
+    pub height: u32,
+    pub noise: DepthNoise,
+    /// Fraction of episodes made hard (half fast motion, half heavy occlusion).
+    pub hard_rate: f32,
+    /// Make every episode this hard case (tests, previews), whatever `hard_rate` says.
+    pub force_hard: Option<HardCase>,
+    /// Object motion (pixels per frame, at the object's centre) above which a frame blurs.
+    pub blur_px: f32,
+    /// Pretraining clips: pick-and-place of objects of many shapes and sizes.
+    pub pretraining: bool,
+    pub object_mesh: Option<ObjectMesh>,
+}
+
+impl Default for EpisodeOptions {
+    fn default() -> Self {
+        EpisodeOptions { width: 640, height: 480, noise: DepthNoise::default(), hard_rate: 0.08, force_hard: None, blur_px: 6.0, pretraining: false, object_mesh: None }
+    }
+}
+
+/// The name of a synthetic episode (and of its folder): `<task>-<seed>`, `pretrain-<seed>`.
+pub fn episode_name(task: Task, seed: u64, pretraining: bool) -> String {
+    if pretraining { format!("pretrain-{seed:06}") } else { format!("{}-{seed:06}", task.name()) }
+}
+
+/// The mask label of the manipulated object in rendered frames.
+const OBJECT: u16 = 2;
+const HAND: u16 = 3;
+
+/// One synthetic demonstration, ready to render frame by frame.
+pub struct SyntheticEpisode {
+    pub task: Task,
+    pub seed: u64,
+    pub scene: Scene,
+    /// The object's pose in the world (robot base) frame, per frame.
+    pub poses: Vec<Isometry3<f32>>,
+    pub hard: Option<HardCase>,
+    hand: Vec<(Mesh, Isometry3<f32>, Material)>,
+    intrinsics: Intrinsics,
+    camera_to_base: Isometry3<f32>,
+    noise: DepthNoise,
+    blur_px: f32,
+    mesh_path: Option<String>,
+    pretraining: bool,
+    renderer: Renderer,
+    scratch: [Frame; 3],
+}
+
+impl SyntheticEpisode {
+    pub fn new(task: Task, seed: u64, options: &EpisodeOptions) -> SyntheticEpisode {
+        let mut scene = if options.pretraining { Scene::sample_pretraining(seed) } else { Scene::sample(task, seed) };
+        let task = scene.task;
+        if let Some(m) = &options.object_mesh {
+            let name = std::path::Path::new(&m.path).file_stem().and_then(|s| s.to_str()).unwrap_or("mesh").to_string();
+            scene = scene.with_object_mesh(&name, m.mesh.clone());
+        }
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x4a2d);
+        let draw: f32 = rng.random();
+        let hard = options.force_hard.or(if draw < options.hard_rate {
+            Some(if draw < options.hard_rate / 2.0 { HardCase::FastMotion } else { HardCase::Occlusion })
+        } else {
+            None
+        });
+        let poses = trajectory(&scene, seed, hard == Some(HardCase::FastMotion));
+        let camera_to_base = camera_pose();
+        let hand = hand_parts(&scene, &camera_to_base, hard == Some(HardCase::Occlusion));
+        let intrinsics = Intrinsics::d455(options.width, options.height);
+        let frame = || Frame::new(intrinsics.width, intrinsics.height);
+        SyntheticEpisode {
+            task,
+            seed,
+            scene,
+            poses,
+            hard,
+            hand,
+            intrinsics,
+            camera_to_base,
+            noise: options.noise.clone(),
+            blur_px: options.blur_px,
+            mesh_path: options.object_mesh.as_ref().map(|m| m.path.clone()),
+            pretraining: options.pretraining,
+            renderer: Renderer::new(intrinsics),
+            scratch: [frame(), frame(), frame()],
+        }
+    }
+
+    pub fn frames(&self) -> usize {
+        self.poses.len()
+    }
+
+    pub fn name(&self) -> String {
+        episode_name(self.task, self.seed, self.pretraining)
+    }
+
+    pub fn intrinsics(&self) -> Intrinsics {
+        self.intrinsics
+    }
+
+    /// The object's centre (mid-height on its axis) at frame `f`, in the camera frame.
+    fn centre_in_camera(&self, pose: &Isometry3<f32>) -> Point3<f32> {
+        self.camera_to_base.inverse() * pose * Point3::new(0.0, 0.0, self.scene.object_height / 2.0)
+    }
+
+    /// The goal point in the image: the object's final centre for pick-and-place; the
+    /// target's centre (bowl, pot, board) for the other tasks.
+    pub fn goal_point_px(&self) -> [f32; 2] {
+        let p = match self.task {
+            Task::PickPlace => self.centre_in_camera(self.poses.last().unwrap_or(&self.scene.object.pose)),
+            _ => {
+                let t = &self.scene.target;
+                let (lo, hi) = t.parts[0].0.bounds();
+                self.camera_to_base.inverse() * t.pose * t.parts[0].1 * nalgebra::center(&lo, &hi)
+            }
+        };
+        let (u, v) = self.intrinsics.project(&p);
+        [u, v]
+    }
+
+    /// The episode's metadata, as streamed and as written to `psi.json`.
+    pub fn info(&self, episode: u32, first_stamp_ns: u64) -> EpisodeInfo {
+        let k = self.intrinsics;
+        let c2b = self.camera_to_base.to_homogeneous();
+        let goal = self.goal_point_px();
+        EpisodeInfo {
+            episode,
+            name: self.name(),
+            task: Some(self.task.name().into()),
+            object: Some(self.scene.object.name.clone()),
+            mesh: self.mesh_path.clone(),
+            fps: FPS as f64,
+            frames: self.frames() as u32,
+            first_stamp_ns,
+            camera: CameraModel { width: k.width, height: k.height, fx: k.fx as f64, fy: k.fy as f64, cx: k.cx as f64, cy: k.cy as f64 },
+            goal_point_px: Some([goal[0] as f64, goal[1] as f64]),
+            camera_to_base: Some(std::array::from_fn(|i| std::array::from_fn(|j| c2b[(i, j)] as f64))),
+            mask_frames: (0..self.frames() as u32).collect(),
+            hard_case: self.hard.map(|h| h.name().to_string()),
+        }
+    }
+
+    /// The object's pose in the camera frame, every frame.
+    pub fn ground_truth(&self, episode: u32) -> GroundTruth {
+        let b2c = self.camera_to_base.inverse();
+        let object_to_camera = self
+            .poses
+            .iter()
+            .map(|p| {
+                let m = b2c * p;
+                let r = m.rotation.to_rotation_matrix();
+                Some(Pose {
+                    rotation: std::array::from_fn(|k| r[(k / 3, k % 3)] as f64),
+                    translation: std::array::from_fn(|k| m.translation.vector[k] as f64),
+                })
+            })
+            .collect();
+        GroundTruth { episode, name: self.name(), object_to_camera }
+    }
+
+    /// The object's pose at (fractional) frame `t`.
+    fn pose_at(&self, t: f32) -> Isometry3<f32> {
+        let last = self.poses.len().saturating_sub(1);
+        let t = t.clamp(0.0, last as f32);
+        let (i, s) = (t.floor() as usize, t.fract());
+        let (a, b) = (self.poses[i], self.poses[(i + 1).min(last)]);
+        Isometry3::from_parts(Translation3::from(a.translation.vector.lerp(&b.translation.vector, s)), a.rotation.slerp(&b.rotation, s))
+    }
+
+    fn render_at(&mut self, t: f32, slot: usize) {
+        let b2c = self.camera_to_base.inverse();
+        let object = self.pose_at(t);
+        let s = &self.scene;
+        type Parts = [(Mesh, Isometry3<f32>, Material)];
+        fn add<'a>(view: &mut Vec<Object<'a>>, b2c: &Isometry3<f32>, body: Isometry3<f32>, parts: &'a Parts, label: u16) {
+            for (mesh, pose, material) in parts {
+                view.push(Object { mesh, pose: b2c * body * pose, material: *material, label });
+            }
+        }
+        let mut view: Vec<Object> = Vec::with_capacity(32);
+        add(&mut view, &b2c, s.table.pose, &s.table.parts, 1);
+        add(&mut view, &b2c, object, &s.object.parts, OBJECT);
+        add(&mut view, &b2c, object, &self.hand, HAND);
+        add(&mut view, &b2c, s.target.pose, &s.target.parts, 4);
+        for (i, d) in s.distractors.iter().enumerate() {
+            add(&mut view, &b2c, d.pose, &d.parts, 5 + i as u16);
+        }
+        self.renderer.render_into(&view, &mut self.scratch[slot]);
+    }
+
+    /// The object's image motion at frame `f`, pixels per frame (central difference).
+    fn image_speed(&self, f: usize) -> f32 {
+        let k = self.intrinsics;
+        let at = |i: usize| k.project(&self.centre_in_camera(&self.poses[i.min(self.poses.len() - 1)]));
+        let (a, b) = (at(f.saturating_sub(1)), at(f + 1));
+        let steps = ((f + 1).min(self.poses.len() - 1) - f.saturating_sub(1)).max(1) as f32;
+        ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt() / steps
+    }
+
+    /// Render frame `f` into `out` (its buffers are reused).
+    pub fn render(&mut self, f: usize, out: &mut RgbdFrame) {
+        let k = self.intrinsics;
+        let n = (k.width * k.height) as usize;
+        self.render_at(f as f32, 0);
+        // The blur threshold is set for 640-pixel-wide images; image motion scales with size.
+        let threshold = self.blur_px * k.width as f32 / 640.0;
+        let speed = self.image_speed(f);
+        if speed > threshold {
+            // Three instants of a ~2/3-frame exposure.
+            self.render_at(f as f32 - 0.33, 1);
+            self.render_at(f as f32 + 0.33, 2);
+            // Beyond the smear, the stereo matcher loses more of the object the faster it
+            // moves: each remaining object pixel is dropped with this probability.
+            let lost = ((speed / threshold - 1.0) / 2.0).clamp(0.0, 0.9);
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(self.seed ^ (f as u64).wrapping_mul(0x9e37_79b9));
+            let [mid, a, b] = &mut self.scratch;
+            for i in 0..n {
+                for c in 0..3 {
+                    let j = i * 3 + c;
+                    mid.color[j] = ((mid.color[j] as u16 + a.color[j] as u16 + b.color[j] as u16) / 3) as u8;
+                }
+                let on = [mid.label[i], a.label[i], b.label[i]].map(|l| l == OBJECT);
+                if on.iter().any(|&o| o) && (!on.iter().all(|&o| o) || rng.random::<f32>() < lost) {
+                    mid.depth[i] = 0.0;
+                }
+            }
+        }
+        let frame = &self.scratch[0];
+        out.width = k.width;
+        out.height = k.height;
+        out.color.clear();
+        out.color.extend_from_slice(&frame.color);
+        self.noise.apply(&frame.depth, k.width as usize, self.seed.wrapping_mul(100_003).wrapping_add(f as u64), &mut out.depth_mm);
+        let mask = out.mask.get_or_insert_with(Vec::new);
+        mask.clear();
+        mask.extend(frame.label.iter().map(|&l| if l == OBJECT { 255 } else { 0 }));
+    }
+}
+
+/// The human hand and forearm holding the object (object frame), on the human's side (+x,
+/// across the table). With `occlude`, fingers also wrap the object on the camera's side.
+fn hand_parts(scene: &Scene, camera_to_base: &Isometry3<f32>, occlude: bool) -> Vec<(Mesh, Isometry3<f32>, Material)> {
+    let skin = Material::Solid([222, 170, 138]);
+    let height = scene.object_height;
+    let (lo, hi) = scene.object.parts[0].0.bounds();
+    let radius = ((hi.x - lo.x).max(hi.y - lo.y) / 2.0).max(0.01);
+    let palm = Isometry3::translation(radius + 0.017, 0.0, 0.55 * height);
+    let forearm = palm * Isometry3::from_parts(Translation3::new(0.02, 0.0, 0.0), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.2));
+    let mut parts = vec![(Mesh::cuboid(Vector3::new(0.02, 0.045, 0.05)), palm, skin), (Mesh::cylinder(0.032, 0.32, 24), forearm, skin)];
+    if occlude {
+        // The direction to the camera, in the object's frame at the start, horizontal.
+        let to_cam = scene.object.pose.inverse() * Point3::from(camera_to_base.translation.vector);
+        let dir = Vector3::new(to_cam.x, to_cam.y, 0.0).try_normalize(1e-6).unwrap_or(Vector3::x());
+        let yaw = dir.y.atan2(dir.x);
+        let fingers = Isometry3::from_parts(
+            Translation3::from(dir * (radius + 0.012) + Vector3::new(0.0, 0.0, 0.5 * height)),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+        );
+        parts.push((Mesh::cuboid(Vector3::new(0.01, radius + 0.02, 0.4 * height)), fingers, skin));
+    }
+    parts
+}

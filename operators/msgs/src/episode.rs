@@ -1,0 +1,127 @@
+//! Episode-level messages: what a capture source says about each demonstration, beside its
+//! frames.
+//!
+//! A capture source streams, per episode, one [`EpisodeInfo`] and then the frames (color,
+//! depth, masks as Foxglove images, calibration). Frames are matched to their episode by
+//! timestamp: frame `f` of an episode is stamped [`EpisodeInfo::frame_stamp_ns`]`(f)`, and the
+//! episodes of one stream occupy consecutive, disjoint time ranges. That keeps the images
+//! plain Foxglove messages (any viewer shows them) while a consumer can still group them, in
+//! whatever order the streams arrive.
+//!
+//! Ground truth (synthetic episodes, annotated datasets) travels on its own stream as
+//! [`GroundTruth`], so it can never leak into the inputs of training.
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// Pinhole intrinsics of the camera, in pixels (BOP's `cam_K`: fx, fy, cx, cy).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct CameraModel {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+/// One demonstration: its task, camera and goal, as the capture stage knows them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct EpisodeInfo {
+    /// Position of the episode in its stream (0, 1, …).
+    pub episode: u32,
+    /// The episode's name (its folder's name, or `<task>-<seed>` for synthetic ones).
+    pub name: String,
+    /// `pick-place`, `pour`, `stir` or `draw`; `None` for a bare BOP folder.
+    pub task: Option<String>,
+    /// The manipulated object's name (`bottle`, …).
+    pub object: Option<String>,
+    /// A mesh file of the object, when one is known (model-based tracking uses it).
+    pub mesh: Option<String>,
+    pub fps: f64,
+    pub frames: u32,
+    /// The stamp of frame 0; frame `f` is stamped `first_stamp_ns + f / fps`.
+    pub first_stamp_ns: u64,
+    pub camera: CameraModel,
+    /// The goal point in the first image, pixels (the projected final object centre for
+    /// pick-and-place).
+    pub goal_point_px: Option<[f64; 2]>,
+    /// The camera's pose in the robot base frame, a 4×4 homogeneous matrix, row by row, metres.
+    pub camera_to_base: Option<[[f64; 4]; 4]>,
+    /// The frames that come with an object mask (all of them for synthetic episodes; a
+    /// recording may have only the first), so a consumer knows when an episode is complete.
+    pub mask_frames: Vec<u32>,
+    /// Which hard case the generator made of this episode (`fast-motion`, `occlusion`).
+    #[serde(default)]
+    pub hard_case: Option<String>,
+}
+
+crate::json_payload!(EpisodeInfo, "psi.msgs.EpisodeInfo");
+
+impl EpisodeInfo {
+    /// The stamp of frame `f`.
+    pub fn frame_stamp_ns(&self, f: u32) -> u64 {
+        self.first_stamp_ns + (f as f64 * 1e9 / self.fps).round() as u64
+    }
+
+    /// The frame of this episode stamped `ns`, if any (stamps within half a frame match).
+    pub fn frame_at(&self, ns: u64) -> Option<u32> {
+        if ns + (5e8 / self.fps) as u64 <= self.first_stamp_ns {
+            return None;
+        }
+        let f = ((ns as f64 - self.first_stamp_ns as f64) * self.fps / 1e9).round();
+        (f >= 0.0 && f < self.frames as f64).then_some(f as u32)
+    }
+
+    /// The stamp just after this episode's last frame: where the next episode may start.
+    pub fn end_stamp_ns(&self) -> u64 {
+        self.frame_stamp_ns(self.frames)
+    }
+}
+
+/// A rigid transform: rotation (row-major 3×3) and translation in metres.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Pose {
+    pub rotation: [f64; 9],
+    pub translation: [f64; 3],
+}
+
+/// The ground truth of one episode: the manipulated object's pose in the camera frame per
+/// frame (`None` where the source has none).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct GroundTruth {
+    pub episode: u32,
+    pub name: String,
+    pub object_to_camera: Vec<Option<Pose>>,
+}
+
+crate::json_payload!(GroundTruth, "psi.msgs.GroundTruth");
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_map_back_to_their_index_by_stamp() {
+        let info = EpisodeInfo {
+            episode: 0,
+            name: "e".into(),
+            task: None,
+            object: None,
+            mesh: None,
+            fps: 30.0,
+            frames: 90,
+            first_stamp_ns: 5_000_000_000,
+            camera: CameraModel { width: 640, height: 480, fx: 390.0, fy: 390.0, cx: 320.0, cy: 240.0 },
+            goal_point_px: None,
+            camera_to_base: None,
+            mask_frames: vec![0],
+            hard_case: None,
+        };
+        for f in [0, 1, 29, 89] {
+            assert_eq!(info.frame_at(info.frame_stamp_ns(f)), Some(f));
+        }
+        assert_eq!(info.frame_at(info.end_stamp_ns()), None);
+        assert_eq!(info.frame_at(4_000_000_000), None);
+    }
+}
