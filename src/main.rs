@@ -331,6 +331,7 @@ fn main() -> ExitCode {
                 println!("render      {:>8.0} frames/s", b.render_fps);
                 println!("depth noise {:>8.0} frames/s", b.noise_fps);
                 println!("both        {:>8.0} frames/s", b.total_fps);
+                println!("episodes    {:>8.0} frames/s  (one per task, {} frames: scenes, hand, blur, noise)", b.episode_fps, b.episode_frames);
             }
             ExitCode::SUCCESS
         }

@@ -19,6 +19,25 @@ pub struct CaptureBench {
     pub render_fps: f64,
     pub noise_fps: f64,
     pub total_fps: f64,
+    /// Whole synthetic episodes of the four tasks in memory (the scenes, hand, motion blur and
+    /// noise of `capture.synthetic`), frames per second.
+    pub episode_fps: f64,
+    pub episode_frames: usize,
+}
+
+/// Frames per second of [`SyntheticEpisode::render`] over one episode of each task.
+fn episodes(width: u32, height: u32) -> (f64, usize) {
+    let options = crate::synth::EpisodeOptions { width, height, hard_rate: 0.0, ..Default::default() };
+    let mut frame = crate::synth::RgbdFrame::default();
+    let (mut n, t) = (0, Instant::now());
+    for (i, task) in crate::scene::Task::ALL.into_iter().enumerate() {
+        let mut e = crate::synth::SyntheticEpisode::new(task, 100 + i as u64, &options);
+        for f in 0..e.frames() {
+            e.render(f, &mut frame);
+        }
+        n += e.frames();
+    }
+    (n as f64 / t.elapsed().as_secs_f64(), n)
 }
 
 pub fn run(width: u32, height: u32, frames: usize, preview: Option<&std::path::Path>) -> Result<CaptureBench, String> {
@@ -63,5 +82,6 @@ pub fn run(width: u32, height: u32, frames: usize, preview: Option<&std::path::P
         }
     }
     let n = frames as f64;
-    Ok(CaptureBench { width, height, frames, triangles, render_fps: n / render_s, noise_fps: n / noise_s, total_fps: n / (render_s + noise_s) })
+    let (episode_fps, episode_frames) = episodes(width, height);
+    Ok(CaptureBench { width, height, frames, triangles, render_fps: n / render_s, noise_fps: n / noise_s, total_fps: n / (render_s + noise_s), episode_fps, episode_frames })
 }

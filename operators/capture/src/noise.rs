@@ -11,7 +11,6 @@
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use rand::Rng as _;
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -52,6 +51,7 @@ impl DepthNoise {
         let dropout = self.dropout * 65536.0;
         let inv_quantum = 1.0 / self.quantum_m;
         let (edge_jump, hole, flying) = (self.edge_jump_m, self.edge_hole, self.edge_hole + self.edge_flying);
+        let (mut bits, mut spare_bits) = (0u64, 0u32);
         for y in 0..height {
             let row = &depth[y * w..(y + 1) * w];
             let up = if y > 0 { &depth[(y - 1) * w..y * w] } else { row };
@@ -78,12 +78,19 @@ impl DepthNoise {
                         }
                     }
                 }
-                // One 64-bit draw per pixel: 16 bits decide dropout, 16 pick the normal deviate.
-                let bits = rng.next_u64();
-                if ((bits & 0xffff) as f32) < dropout {
+                // One 64-bit draw per two pixels: per pixel, 16 bits decide dropout and 12
+                // pick the normal deviate.
+                if spare_bits < 32 {
+                    bits = rng.next_u64();
+                    spare_bits = 64;
+                }
+                let mine = bits as u32;
+                bits >>= 32;
+                spare_bits -= 32;
+                if ((mine & 0xffff) as f32) < dropout {
                     continue;
                 }
-                zn += table[((bits >> 16) & 0xffff) as usize] * k * zn * zn;
+                zn += table[((mine >> 16) & 0xfff) as usize] * k * zn * zn;
                 // Round half up by truncation (depths are positive; `as` saturates): no libm call.
                 *o = (zn * inv_quantum + 0.5) as u16;
             }
@@ -91,16 +98,47 @@ impl DepthNoise {
     }
 }
 
-/// 65 536 standard normal deviates (drawn once from a fixed seed): indexing it with 16 random
-/// bits is a normal draw at a fraction of the cost of sampling one per pixel.
-fn normal_table() -> &'static [f32; 65536] {
-    static TABLE: std::sync::OnceLock<Box<[f32; 65536]>> = std::sync::OnceLock::new();
+/// 4096 standard normal deviates at evenly spaced quantiles (the table fits in L1 cache):
+/// indexing it with 12 random bits is a normal draw at a fraction of the cost of sampling one
+/// per pixel, and finer than the 1 mm quantisation that follows at any depth in reach.
+fn normal_table() -> &'static [f32; 4096] {
+    static TABLE: std::sync::OnceLock<Box<[f32; 4096]>> = std::sync::OnceLock::new();
     TABLE.get_or_init(|| {
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(0x005e_ed0f_d455);
-        let mut t = Box::new([0f32; 65536]);
-        for v in t.iter_mut() {
-            *v = StandardNormal.sample(&mut rng);
+        let mut t = Box::new([0f32; 4096]);
+        for (i, v) in t.iter_mut().enumerate() {
+            *v = inverse_normal_cdf((i as f64 + 0.5) / 4096.0) as f32;
         }
         t
     })
+}
+
+/// The standard normal quantile function (Acklam's rational approximation, relative error
+/// below 1.2e-9).
+fn inverse_normal_cdf(p: f64) -> f64 {
+    const A: [f64; 6] = [-3.969683028665376e1, 2.209460984245205e2, -2.759285104469687e2, 1.383577518672690e2, -3.066479806614716e1, 2.506628277459239];
+    const B: [f64; 5] = [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
+    const C: [f64; 6] = [-7.784894002430293e-3, -3.223964580411365e-1, -2.400758277161838, -2.549732539343734, 4.374664141464968, 2.938163982698783];
+    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
+    let tail = |q: f64| (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0);
+    if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_normal_table_has_unit_variance_and_zero_mean() {
+        let t = super::normal_table();
+        let mean = t.iter().map(|&v| v as f64).sum::<f64>() / t.len() as f64;
+        let var = t.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / t.len() as f64;
+        assert!(mean.abs() < 1e-6, "{mean}");
+        assert!((var - 1.0).abs() < 0.01, "{var}");
+    }
 }
