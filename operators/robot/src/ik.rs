@@ -1,0 +1,220 @@
+//! The waypoint controller and inverse kinematics.
+//!
+//! One control step (20 Hz, as robosuite's operational-space controller) finds joint
+//! velocities that move the TCP toward a target pose:
+//!
+//! ```text
+//! minimise  ‖W (J Δq − v)‖² + λ ‖Δq‖² + μ ‖Δq − k (q_home − q)‖²
+//! subject to  max(q_lo − q, −q̇_max dt) ≤ Δq ≤ min(q_hi − q, q̇_max dt)
+//! ```
+//!
+//! where `v` is the pose error clipped to the per-step limits (5 cm, 0.5 rad), `W` weighs
+//! orientation against position, `λ` damps near singularities and `μ` pulls the redundant
+//! joints toward the home posture. The unconstrained minimiser is a 7×7 Cholesky solve (damped
+//! least squares, ~1 µs); only when it breaks a bound is the QP handed to clarabel (~60 µs),
+//! so a pair needs few QP solves. [`StepStats`] counts both.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+use nalgebra::{DMatrix, DVector, Isometry3};
+
+use crate::kinematics::pose_error;
+use crate::model::Robot;
+
+/// The controller's settings.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSettings {
+    /// Control period, s (20 Hz).
+    pub dt: f64,
+    /// Largest TCP translation asked of one step, m.
+    pub max_step_m: f64,
+    /// Largest TCP rotation asked of one step, rad.
+    pub max_step_rad: f64,
+    /// Weight of the orientation error (m per rad).
+    pub orientation_weight: f64,
+    /// Damping λ of the least-squares step.
+    pub damping: f64,
+    /// Weight μ of the pull toward the home posture.
+    pub posture_weight: f64,
+    /// Fraction of the posture error the pull asks for per step.
+    pub posture_gain: f64,
+}
+
+impl Default for ControllerSettings {
+    fn default() -> Self {
+        ControllerSettings { dt: 0.05, max_step_m: 0.05, max_step_rad: 0.5, orientation_weight: 0.5, damping: 1e-4, posture_weight: 1e-3, posture_gain: 0.1 }
+    }
+}
+
+/// How the controller's steps were solved.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct StepStats {
+    pub steps: u64,
+    /// Steps whose damped least-squares solution broke a bound and went to the QP.
+    pub qp_solves: u64,
+    /// QP solves that did not reach optimality (the clipped least-squares step was used).
+    pub qp_failures: u64,
+}
+
+/// Why a pose could not be reached.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Unreachable {
+    /// Remaining position error, m.
+    pub position_m: f64,
+    /// Remaining orientation error, rad.
+    pub rotation_rad: f64,
+    /// The closest configuration found.
+    pub q: Vec<f64>,
+}
+
+/// The joint step that moves `q` toward `target` (TCP pose, base frame) within the limits.
+pub fn step(robot: &Robot, q: &[f64], target: &Isometry3<f64>, s: &ControllerSettings, stats: &mut StepStats) -> DVector<f64> {
+    let n = robot.dof();
+    let (tcp, jac) = robot.tcp_jacobian(q);
+    let (mut dp, mut dr) = pose_error(&tcp, target);
+    if dp.norm() > s.max_step_m {
+        dp *= s.max_step_m / dp.norm();
+    }
+    if dr.norm() > s.max_step_rad {
+        dr *= s.max_step_rad / dr.norm();
+    }
+    let w = s.orientation_weight * s.orientation_weight;
+    let mut v = DVector::zeros(6);
+    v.fixed_rows_mut::<3>(0).copy_from(&dp);
+    v.fixed_rows_mut::<3>(3).copy_from(&(dr * w));
+    // JᵀW: scale the angular rows.
+    let mut jw = jac.clone();
+    for r in 3..6 {
+        jw.row_mut(r).scale_mut(w);
+    }
+    let mut h: DMatrix<f64> = jw.transpose() * &jac;
+    for i in 0..n {
+        h[(i, i)] += s.damping + s.posture_weight;
+    }
+    let mut g: DVector<f64> = jac.transpose() * &v;
+    let (mut lo, mut hi) = (DVector::zeros(n), DVector::zeros(n));
+    for (i, j) in robot.joints.iter().enumerate() {
+        let home = robot.home()[i];
+        g[i] += s.posture_weight * s.posture_gain * (home - q[i]);
+        let vmax = j.velocity * s.dt;
+        lo[i] = (j.lower - q[i]).max(-vmax);
+        hi[i] = (j.upper - q[i]).min(vmax);
+        if lo[i] > hi[i] {
+            // Outside the limits already: only moves back inside are allowed.
+            lo[i] = hi[i].min(lo[i]);
+            hi[i] = lo[i].max(hi[i]);
+        }
+    }
+    stats.steps += 1;
+    let clip = |dq: &DVector<f64>| DVector::from_iterator(n, (0..n).map(|i| dq[i].clamp(lo[i], hi[i])));
+    // Damped least squares for the task, the posture pull projected into its null space
+    // (N = I − J⁺J), so the pull never costs tracking accuracy.
+    let mut ht: DMatrix<f64> = jw.transpose() * &jac;
+    for i in 0..n {
+        ht[(i, i)] += s.damping;
+    }
+    let dls = match ht.cholesky() {
+        Some(c) => {
+            let task = c.solve(&(jac.transpose() * &v));
+            let pinv = c.solve(&jw.transpose());
+            let pull = DVector::from_iterator(n, (0..n).map(|i| s.posture_gain * (robot.home()[i] - q[i])));
+            let null = &pull - &pinv * (&jac * &pull);
+            task + null
+        }
+        None => DVector::zeros(n),
+    };
+    if (0..n).all(|i| dls[i] >= lo[i] - 1e-12 && dls[i] <= hi[i] + 1e-12) {
+        return dls;
+    }
+    stats.qp_solves += 1;
+    match solve_box_qp(&h, &g, &lo, &hi) {
+        Some(dq) => clip(&dq),
+        None => {
+            stats.qp_failures += 1;
+            clip(&dls)
+        }
+    }
+}
+
+/// minimise ½ xᵀHx − gᵀx subject to lo ≤ x ≤ hi, with clarabel.
+fn solve_box_qp(h: &DMatrix<f64>, g: &DVector<f64>, lo: &DVector<f64>, hi: &DVector<f64>) -> Option<DVector<f64>> {
+    let n = g.len();
+    // P: upper triangle, column by column.
+    let (mut colptr, mut rowval, mut nzval) = (vec![0usize], Vec::new(), Vec::new());
+    for c in 0..n {
+        for r in 0..=c {
+            rowval.push(r);
+            nzval.push(h[(r, c)]);
+        }
+        colptr.push(rowval.len());
+    }
+    let p = CscMatrix::new(n, n, colptr, rowval, nzval);
+    let q: Vec<f64> = g.iter().map(|v| -v).collect();
+    // A x + s = b, s ≥ 0: x ≤ hi (rows 0..n), −x ≤ −lo (rows n..2n).
+    let (mut colptr, mut rowval, mut nzval) = (vec![0usize], Vec::new(), Vec::new());
+    for c in 0..n {
+        rowval.extend([c, n + c]);
+        nzval.extend([1.0, -1.0]);
+        colptr.push(rowval.len());
+    }
+    let a = CscMatrix::new(2 * n, n, colptr, rowval, nzval);
+    let b: Vec<f64> = hi.iter().copied().chain(lo.iter().map(|v| -v)).collect();
+    let settings = DefaultSettingsBuilder::default().verbose(false).build().ok()?;
+    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &[NonnegativeConeT(2 * n)], settings).ok()?;
+    solver.solve();
+    matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved).then(|| DVector::from_vec(solver.solution.x.clone()))
+}
+
+/// Inverse kinematics: the configuration whose TCP is at `target`, found by running the
+/// controller from `seed` (the home posture if `None`), then from a few other seeds.
+pub fn solve(robot: &Robot, target: &Isometry3<f64>, seed: Option<&[f64]>, stats: &mut StepStats) -> Result<Vec<f64>, Unreachable> {
+    let s = ControllerSettings { dt: 0.2, ..Default::default() };
+    let mut seeds: Vec<Vec<f64>> = vec![seed.unwrap_or(robot.home()).to_vec()];
+    // Other seeds: the home posture with the first joint turned toward the target, and
+    // mirrored wrist postures.
+    let yaw = target.translation.y.atan2(target.translation.x);
+    let mut turned = robot.home().to_vec();
+    turned[0] = yaw.clamp(robot.joints[0].lower, robot.joints[0].upper);
+    seeds.push(turned.clone());
+    for k in [1.0, -1.0] {
+        let mut m = turned.clone();
+        for i in (robot.dof() / 2)..robot.dof() {
+            let j = &robot.joints[i];
+            m[i] = (m[i] + k * 0.8).clamp(j.lower, j.upper);
+        }
+        seeds.push(m);
+    }
+    let mut best: Option<Unreachable> = None;
+    for seed in seeds {
+        let mut q = seed;
+        // Stop when converged, or when 20 steps gained less than 0.1 mm (stuck at a limit or
+        // out of reach).
+        let error = |q: &[f64]| {
+            let (dp, dr) = pose_error(&robot.tcp_pose(q), target);
+            dp.norm() + 0.1 * dr.norm()
+        };
+        let mut checkpoint = error(&q);
+        for i in 1..=300 {
+            let dq = step(robot, &q, target, &s, stats);
+            for (qi, d) in q.iter_mut().zip(dq.iter()) {
+                *qi += d;
+            }
+            if i % 20 == 0 {
+                let e = error(&q);
+                if e < 1e-5 || checkpoint - e < 1e-4 && e > 1e-3 {
+                    break;
+                }
+                checkpoint = e;
+            }
+        }
+        let (dp, dr) = pose_error(&robot.tcp_pose(&q), target);
+        if dp.norm() < 1e-4 && dr.norm() < 1e-3 {
+            return Ok(q);
+        }
+        if best.as_ref().is_none_or(|b| dp.norm() + 0.1 * dr.norm() < b.position_m + 0.1 * b.rotation_rad) {
+            best = Some(Unreachable { position_m: dp.norm(), rotation_rad: dr.norm(), q });
+        }
+    }
+    Err(best.unwrap_or(Unreachable { position_m: f64::INFINITY, rotation_rad: f64::INFINITY, q: robot.home().to_vec() }))
+}

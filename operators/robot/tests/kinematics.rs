@@ -1,0 +1,78 @@
+//! Kinematics against independent references: MuJoCo's flange poses, finite differences.
+
+use nalgebra::{Isometry3, UnitQuaternion};
+use psi_robot::kinematics::pose_from;
+use psi_robot::Robot;
+
+fn reference() -> serde_json::Value {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/reference/fk_vectors.json");
+    serde_json::from_str(&std::fs::read_to_string(path).expect("the reference FK vectors")).unwrap()
+}
+
+const MENAGERIE: [(&str, &str); 4] = [("xarm7", "ufactory_xarm7"), ("panda", "franka_emika_panda"), ("gen3", "kinova_gen3"), ("ur5e", "universal_robots_ur5e")];
+
+#[test]
+fn forward_kinematics_reproduces_mujocos_flange_poses() {
+    let r = reference();
+    for (name, key) in MENAGERIE {
+        let robot = Robot::load(name).unwrap();
+        let vectors = r[key]["vectors"].as_array().unwrap();
+        assert!(!vectors.is_empty());
+        for v in vectors {
+            let q: Vec<f64> = v["q"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let p: Vec<f64> = v["flange"]["pos_base"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let w: Vec<f64> = v["flange"]["quat_base"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let want = pose_from([p[0], p[1], p[2]], [w[0], w[1], w[2], w[3]]);
+            let got = robot.flange_pose(&q);
+            let dp = (got.translation.vector - want.translation.vector).norm();
+            let dr = got.rotation.angle_to(&want.rotation);
+            // The reference rounds to 6 decimals.
+            assert!(dp < 1e-5 && dr < 1e-4, "{name} {}: {dp:.2e} m, {dr:.2e} rad\n got {got}\nwant {want}", v["label"]);
+        }
+    }
+}
+
+#[test]
+fn the_jacobian_matches_finite_differences() {
+    for name in psi_robot::ROBOTS {
+        let robot = Robot::load(name).unwrap();
+        let q: Vec<f64> = robot.home().iter().enumerate().map(|(i, v)| v + 0.1 * (i as f64 - 2.0)).collect();
+        let (tcp, jac) = robot.tcp_jacobian(&q);
+        let h = 1e-6;
+        for i in 0..robot.dof() {
+            let mut qh = q.clone();
+            qh[i] += h;
+            let t2: Isometry3<f64> = robot.tcp_pose(&qh);
+            let v = (t2.translation.vector - tcp.translation.vector) / h;
+            let w = (t2.rotation * tcp.rotation.inverse()).scaled_axis() / h;
+            let col = jac.column(i);
+            for k in 0..3 {
+                assert!((col[k] - v[k]).abs() < 1e-5, "{name} joint {i}: linear {k}: {} vs {}", col[k], v[k]);
+                assert!((col[3 + k] - w[k]).abs() < 1e-5, "{name} joint {i}: angular {k}: {} vs {}", col[3 + k], w[k]);
+            }
+        }
+    }
+}
+
+#[test]
+fn ik_reaches_reachable_poses_and_reports_unreachable_ones() {
+    for name in psi_robot::ROBOTS {
+        let robot = Robot::load(name).unwrap();
+        let mut stats = Default::default();
+        // Poses of configurations near home, so reachable by construction.
+        for k in 0..4 {
+            let q: Vec<f64> = robot.home().iter().enumerate().map(|(i, v)| v + 0.25 * ((i + k) as f64).sin()).collect();
+            let target = robot.tcp_pose(&q);
+            let got = psi_robot::ik::solve(&robot, &target, None, &mut stats).unwrap_or_else(|e| panic!("{name} pose {k}: {e:?}"));
+            let reached = robot.tcp_pose(&got);
+            assert!((reached.translation.vector - target.translation.vector).norm() < 1e-4, "{name} pose {k}");
+            for (j, v) in robot.joints.iter().zip(&got) {
+                assert!(*v >= j.lower - 1e-9 && *v <= j.upper + 1e-9, "{name}: {} at {v} outside its limits", j.name);
+            }
+        }
+        // 3 m away: out of every arm's reach.
+        let far = Isometry3::from_parts(nalgebra::Translation3::new(3.0, 0.0, 0.3), UnitQuaternion::identity());
+        let e = psi_robot::ik::solve(&robot, &far, None, &mut stats).unwrap_err();
+        assert!(e.position_m > 1.5, "{name}: {e:?}");
+    }
+}
