@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 mod demo;
+mod robot;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
@@ -120,6 +121,9 @@ enum Command {
     /// Synthetic human demonstrations.
     #[command(subcommand)]
     Demo(demo::DemoCommand),
+    /// Robot models: list them, forward and inverse kinematics.
+    #[command(subcommand)]
+    Robot(robot::RobotCommand),
     /// Benchmarks that print tables.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -315,6 +319,7 @@ fn main() -> ExitCode {
         }
         Command::Inspect { file, json } => inspect(&file, json),
         Command::Demo(command) => demo::run(command),
+        Command::Robot(command) => robot::run(command),
         Command::Bench(BenchCommand::Record { frames, dir, json }) => bench_record(frames, dir, json),
         Command::Bench(BenchCommand::Capture { frames, width, height, preview, json }) => {
             let b = match psi_capture::bench::run(width, height, frames.max(1), preview.as_deref()) {

@@ -185,6 +185,22 @@ pub fn solve(robot: &Robot, target: &Isometry3<f64>, seed: Option<&[f64]>, stats
         }
         seeds.push(m);
     }
+    // Then deterministic pseudo-random postures around home (within ±1.2 rad, inside the
+    // limits), for the targets the home-like seeds cannot reach.
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    for _ in 0..6 {
+        let q: Vec<f64> = robot
+            .joints
+            .iter()
+            .zip(robot.home())
+            .map(|(j, h)| {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let r = (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+                (h + 1.2 * r).clamp(j.lower, j.upper)
+            })
+            .collect();
+        seeds.push(q);
+    }
     let mut best: Option<Unreachable> = None;
     for seed in seeds {
         let mut q = seed;
@@ -206,6 +222,19 @@ pub fn solve(robot: &Robot, target: &Isometry3<f64>, seed: Option<&[f64]>, stats
                     break;
                 }
                 checkpoint = e;
+            }
+        }
+        // Polish: the posture pull off, so nothing but the pose counts.
+        let polish = ControllerSettings { posture_gain: 0.0, posture_weight: 0.0, ..s };
+        if error(&q) < 0.02 {
+            for _ in 0..60 {
+                let dq = step(robot, &q, target, &polish, stats);
+                for (qi, d) in q.iter_mut().zip(dq.iter()) {
+                    *qi += d;
+                }
+                if error(&q) < 1e-6 {
+                    break;
+                }
             }
         }
         let (dp, dr) = pose_error(&robot.tcp_pose(&q), target);

@@ -1,0 +1,216 @@
+//! Collision checking with parry: the arm's links, the held object, the table and obstacles.
+//!
+//! This is the one place nalgebra meets parry's glam types. Link primitives are checked as
+//! they are (cylinders as cylinders: a capsule's end caps would reach past a flange into the
+//! object being grasped); the table is the half-space below z = 0 of
+//! the base frame (the base stands on it). Pairs of links that touch at the home posture or
+//! are within two joints of each other on the chain (their primitives overlap around the joint
+//! between them, which the real links clear by design) are never tested against each other.
+
+use nalgebra::{Isometry3, Vector3};
+use parry3d::math::{Pose, Vector};
+use parry3d::shape::{Ball, Capsule, Cuboid, Cylinder, HalfSpace, SharedShape};
+use psi_robot::{Robot, Shape};
+
+fn to_pose(p: &Isometry3<f64>) -> Pose {
+    let t = p.translation.vector;
+    let q = p.rotation.into_inner();
+    Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        parry3d::math::Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32)
+            .normalize(),
+    )
+}
+
+/// A parry shape for a primitive, and its pose in the primitive's frame (parry's cylinders
+/// run along y, ours along z).
+pub fn parry_shape(s: &Shape) -> (SharedShape, Isometry3<f64>) {
+    match *s {
+        Shape::Cuboid(h) => (
+            SharedShape::new(Cuboid::new(Vector::new(h.x as f32, h.y as f32, h.z as f32))),
+            Isometry3::identity(),
+        ),
+        Shape::Cylinder {
+            radius,
+            half_length,
+        } => upright_cylinder(radius, half_length),
+        Shape::Capsule {
+            radius,
+            half_length,
+        } => (
+            SharedShape::new(Capsule::new_z(half_length as f32, radius as f32)),
+            Isometry3::identity(),
+        ),
+        Shape::Sphere(r) => (SharedShape::new(Ball::new(r as f32)), Isometry3::identity()),
+    }
+}
+
+/// An upright cylinder (an object of the scene) as a parry shape: parry's cylinders run
+/// along y, ours along z.
+pub fn upright_cylinder(radius: f64, half_height: f64) -> (SharedShape, Isometry3<f64>) {
+    (
+        SharedShape::new(Cylinder::new(half_height as f32, radius as f32)),
+        Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
+    )
+}
+
+/// Something the arm must not touch.
+#[derive(Clone)]
+pub struct Obstacle {
+    pub name: String,
+    pub pose: Isometry3<f64>,
+    pub shape: SharedShape,
+}
+
+/// What collided.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Contact {
+    /// The robot link, or `held object`.
+    pub link: String,
+    /// `table`, an obstacle's name, or another link.
+    pub with: String,
+}
+
+/// The collision model of one robot in one scene.
+pub struct CollisionWorld {
+    links: Vec<(usize, String, Vec<(Isometry3<f64>, SharedShape)>)>,
+    /// Link index pairs tested for self-collision.
+    self_pairs: Vec<(usize, usize)>,
+    /// Links that may touch the held object (and the object standing on the table).
+    touch: Vec<bool>,
+    /// Links on the base (not tested against the table they stand on).
+    on_base: Vec<bool>,
+    pub obstacles: Vec<Obstacle>,
+    /// How deep the held object may sink into the table (it starts and ends resting on it).
+    pub table_tolerance_m: f64,
+}
+
+fn intersects(p1: &Pose, s1: &SharedShape, p2: &Pose, s2: &SharedShape) -> bool {
+    parry3d::query::intersection_test(p1, s1.as_ref(), p2, s2.as_ref())
+        .map(|r| r.intersecting)
+        .unwrap_or(false)
+}
+
+impl CollisionWorld {
+    pub fn new(robot: &Robot, obstacles: Vec<Obstacle>) -> CollisionWorld {
+        let links: Vec<(usize, String, Vec<(Isometry3<f64>, SharedShape)>)> = robot
+            .links
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| !l.shapes.is_empty())
+            .map(|(i, l)| {
+                let shapes = l.shapes.iter().map(|(p, s)| {
+                    let (shape, local) = parry_shape(s);
+                    (p * local, shape)
+                });
+                (i, l.name.clone(), shapes.collect())
+            })
+            .collect();
+        let touch = links
+            .iter()
+            .map(|(_, n, _)| robot.config.touch_links.contains(n))
+            .collect();
+        let on_base = links
+            .iter()
+            .map(|(i, _, _)| robot.links[*i].joint.is_none_or(|j| j == 0))
+            .collect();
+        let mut world = CollisionWorld {
+            links,
+            self_pairs: Vec::new(),
+            touch,
+            on_base,
+            obstacles,
+            table_tolerance_m: 0.005,
+        };
+        // Self-collision pairs: not neighbours on the chain, not touching at home.
+        let poses = world.link_shape_poses(robot, robot.home());
+        let chain = |i: usize| robot.links[world.links[i].0].joint.map_or(-1, |j| j as i64);
+        for a in 0..world.links.len() {
+            for b in a + 1..world.links.len() {
+                if (chain(a) - chain(b)).abs() <= 2 {
+                    continue;
+                }
+                let touching = poses[a]
+                    .iter()
+                    .any(|(pa, sa)| poses[b].iter().any(|(pb, sb)| intersects(pa, sa, pb, sb)));
+                if !touching {
+                    world.self_pairs.push((a, b));
+                }
+            }
+        }
+        world
+    }
+
+    fn link_shape_poses(&self, robot: &Robot, q: &[f64]) -> Vec<Vec<(Pose, SharedShape)>> {
+        let k = robot.forward(q);
+        let all = robot.link_poses(&k);
+        self.links
+            .iter()
+            .map(|(i, _, shapes)| {
+                shapes
+                    .iter()
+                    .map(|(p, s)| (to_pose(&(all[*i] * p)), s.clone()))
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// The first contact at configuration `q`, holding `held` (its shape and pose in the base
+    /// frame), if any.
+    pub fn check(
+        &self,
+        robot: &Robot,
+        q: &[f64],
+        held: Option<(&SharedShape, &Isometry3<f64>)>,
+    ) -> Option<Contact> {
+        let poses = self.link_shape_poses(robot, q);
+        let table = SharedShape::new(HalfSpace::new(Vector::Z));
+        let ground = Pose::IDENTITY;
+        let contact = |link: &str, with: &str| {
+            Some(Contact {
+                link: link.into(),
+                with: with.into(),
+            })
+        };
+        for (li, shapes) in poses.iter().enumerate() {
+            let name = &self.links[li].1;
+            for (p, s) in shapes {
+                if !self.on_base[li] && intersects(p, s, &ground, &table) {
+                    return contact(name, "table");
+                }
+                for o in &self.obstacles {
+                    if intersects(p, s, &to_pose(&o.pose), &o.shape) {
+                        return contact(name, &o.name);
+                    }
+                }
+                if let Some((hs, hp)) = held
+                    && !self.touch[li]
+                    && intersects(p, s, &to_pose(hp), hs)
+                {
+                    return contact(name, "held object");
+                }
+            }
+        }
+        for &(a, b) in &self.self_pairs {
+            if poses[a]
+                .iter()
+                .any(|(pa, sa)| poses[b].iter().any(|(pb, sb)| intersects(pa, sa, pb, sb)))
+            {
+                return contact(&self.links[a].1, &self.links[b].1);
+            }
+        }
+        if let Some((hs, hp)) = held {
+            // The object may rest on the table, not sink into it.
+            let raised = Isometry3::translation(0.0, 0.0, self.table_tolerance_m) * hp;
+            if intersects(&to_pose(&raised), hs, &ground, &table) {
+                return contact("held object", "table");
+            }
+            for o in &self.obstacles {
+                if intersects(&to_pose(hp), hs, &to_pose(&o.pose), &o.shape) {
+                    return contact("held object", &o.name);
+                }
+            }
+        }
+        None
+    }
+}

@@ -1,0 +1,315 @@
+//! Executing one (trajectory, anchor grasp) pair on the kinematic arm, and its label.
+//!
+//! Approach: IK to the pre-grasp, then the controller moves straight in to the grasp.
+//! Grasp: the object is attached rigidly to the TCP (grasp transform G = object⁻¹ · TCP at
+//! frame 0). Follow: every 50 ms control tick the target is the demonstrated object pose at
+//! that time × G; the controller takes `substeps` steps toward it within the joint position
+//! and velocity limits. Each tick is checked for collisions (arm, held object, table,
+//! obstacles), subdivided so no link moves more than `max_check_m` between two checks.
+//! The first failure ends the pair; success needs the task criterion too.
+
+use nalgebra::{Isometry3, Point3};
+use parry3d::shape::SharedShape;
+use psi_robot::Robot;
+use psi_robot::ik::{self, ControllerSettings, StepStats};
+use psi_robot::kinematics::pose_error;
+use serde::Serialize;
+
+use crate::anchors::AnchorGrasp;
+use crate::collision::{CollisionWorld, Contact};
+use crate::criteria::TaskCriterion;
+
+/// Why a pair failed (the first failure).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "failure", rename_all = "kebab-case")]
+pub enum Failure {
+    /// The TCP could not follow its target (`phase`: pre-grasp, grasp, trajectory).
+    Unreachable {
+        phase: String,
+        at_s: f64,
+        position_m: f64,
+        rotation_rad: f64,
+    },
+    /// Tracking failed with a joint at its limit.
+    JointLimit { joint: String, at_s: f64 },
+    Collision {
+        link: String,
+        with: String,
+        phase: String,
+        at_s: f64,
+    },
+    /// The motion ran but the task's criterion is not met.
+    Criterion { reason: String },
+}
+
+/// The label of one pair.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PairLabel {
+    pub anchor: usize,
+    pub success: bool,
+    pub failure: Option<Failure>,
+    pub controller_steps: u64,
+    pub qp_solves: u64,
+}
+
+/// How pairs are run.
+#[derive(Clone, Debug)]
+pub struct PairSettings {
+    pub controller: ControllerSettings,
+    /// Controller steps per 50 ms tick.
+    pub substeps: usize,
+    /// Tracking tolerance: beyond it, the target is not reached.
+    pub tolerance_m: f64,
+    pub tolerance_rad: f64,
+    /// Largest link motion between two collision checks.
+    pub max_check_m: f64,
+}
+
+impl Default for PairSettings {
+    fn default() -> Self {
+        PairSettings {
+            controller: ControllerSettings {
+                dt: 0.025,
+                ..Default::default()
+            },
+            substeps: 2,
+            tolerance_m: 0.02,
+            tolerance_rad: 0.2,
+            max_check_m: 0.02,
+        }
+    }
+}
+
+/// The object being manipulated: its collision shape, posed in the object frame.
+#[derive(Clone)]
+pub struct HeldObject {
+    pub shape: SharedShape,
+    pub offset: Isometry3<f64>,
+}
+
+/// A demonstrated object trajectory in the robot base frame, sampled at `fps`.
+pub struct Trajectory<'a> {
+    pub poses: &'a [Isometry3<f64>],
+    pub fps: f64,
+}
+
+impl Trajectory<'_> {
+    pub fn duration_s(&self) -> f64 {
+        (self.poses.len().saturating_sub(1)) as f64 / self.fps
+    }
+
+    /// The pose at time `t`, interpolated between frames.
+    pub fn at(&self, t: f64) -> Isometry3<f64> {
+        let last = self.poses.len() - 1;
+        let x = (t * self.fps).clamp(0.0, last as f64);
+        let (i, s) = (x.floor() as usize, x.fract());
+        let (a, b) = (&self.poses[i], &self.poses[(i + 1).min(last)]);
+        a.lerp_slerp(b, s)
+    }
+}
+
+fn link_travel(robot: &Robot, a: &[f64], b: &[f64]) -> f64 {
+    let (pa, pb) = (
+        robot.link_poses(&robot.forward(a)),
+        robot.link_poses(&robot.forward(b)),
+    );
+    pa.iter()
+        .zip(&pb)
+        .map(|(x, y)| (x.translation.vector - y.translation.vector).norm())
+        .fold(0.0, f64::max)
+}
+
+/// Check the motion from `from` to `to` densely enough (at most `max_check_m` of link travel
+/// between checks).
+fn check_motion(
+    world: &CollisionWorld,
+    robot: &Robot,
+    from: &[f64],
+    to: &[f64],
+    held: Option<(&HeldObject, &Isometry3<f64>)>,
+    max_check_m: f64,
+) -> Option<Contact> {
+    let n = (link_travel(robot, from, to) / max_check_m).ceil().max(1.0) as usize;
+    for k in 1..=n {
+        let s = k as f64 / n as f64;
+        let q: Vec<f64> = from.iter().zip(to).map(|(a, b)| a + (b - a) * s).collect();
+        let held_pose = held.map(|(h, g_inv)| robot.tcp_pose(&q) * *g_inv * h.offset);
+        if let Some(c) = world.check(
+            robot,
+            &q,
+            held.zip(held_pose.as_ref())
+                .map(|((h, _), p)| (&h.shape, p)),
+        ) {
+            return Some(c);
+        }
+    }
+    None
+}
+
+/// Run one pair. `world` holds the scene (table, obstacles); the object standing at its first
+/// pose is an obstacle to every link but the fingers until it is grasped.
+pub fn execute(
+    robot: &Robot,
+    world: &CollisionWorld,
+    traj: &Trajectory,
+    object: &HeldObject,
+    anchor: &AnchorGrasp,
+    criterion: Option<&TaskCriterion>,
+    s: &PairSettings,
+) -> (PairLabel, Vec<Isometry3<f64>>) {
+    let mut stats = StepStats::default();
+    let label = |stats: &StepStats, failure: Option<Failure>| PairLabel {
+        anchor: anchor.index,
+        success: failure.is_none(),
+        failure,
+        controller_steps: stats.steps,
+        qp_solves: stats.qp_solves,
+    };
+    // Pre-grasp: IK from home.
+    let q = match ik::solve(robot, &anchor.pregrasp, None, &mut stats) {
+        Ok(q) => q,
+        Err(u) => {
+            return (
+                label(
+                    &stats,
+                    Some(Failure::Unreachable {
+                        phase: "pre-grasp".into(),
+                        at_s: 0.0,
+                        position_m: u.position_m,
+                        rotation_rad: u.rotation_rad,
+                    }),
+                ),
+                Vec::new(),
+            );
+        }
+    };
+    let start = traj.poses[0];
+    let standing = (object.shape.clone(), start * object.offset);
+    let mut q = q;
+    if let Some(c) = world.check(robot, &q, Some((&standing.0, &standing.1))) {
+        return (
+            label(
+                &stats,
+                Some(Failure::Collision {
+                    link: c.link,
+                    with: c.with,
+                    phase: "pre-grasp".into(),
+                    at_s: 0.0,
+                }),
+            ),
+            Vec::new(),
+        );
+    }
+    // Straight in to the grasp.
+    for _ in 0..40 {
+        let dq = ik::step(robot, &q, &anchor.grasp, &s.controller, &mut stats);
+        let next: Vec<f64> = q.iter().zip(dq.iter()).map(|(a, d)| a + d).collect();
+        if let Some(c) = check_motion(world, robot, &q, &next, None, s.max_check_m)
+            .or_else(|| world.check(robot, &next, Some((&standing.0, &standing.1))))
+        {
+            return (
+                label(
+                    &stats,
+                    Some(Failure::Collision {
+                        link: c.link,
+                        with: c.with,
+                        phase: "grasp".into(),
+                        at_s: 0.0,
+                    }),
+                ),
+                Vec::new(),
+            );
+        }
+        q = next;
+        let (dp, dr) = pose_error(&robot.tcp_pose(&q), &anchor.grasp);
+        if dp.norm() < 1e-3 && dr.norm() < 1e-2 {
+            break;
+        }
+    }
+    let (dp, dr) = pose_error(&robot.tcp_pose(&q), &anchor.grasp);
+    if dp.norm() > 5e-3 || dr.norm() > 0.05 {
+        return (
+            label(
+                &stats,
+                Some(Failure::Unreachable {
+                    phase: "grasp".into(),
+                    at_s: 0.0,
+                    position_m: dp.norm(),
+                    rotation_rad: dr.norm(),
+                }),
+            ),
+            Vec::new(),
+        );
+    }
+    // Attach: the TCP in the object frame, fixed from now on.
+    let tcp0 = robot.tcp_pose(&q);
+    let g = start.inverse() * tcp0;
+    let g_inv = g.inverse();
+    let mut executed = vec![tcp0 * g_inv];
+    let tick = 0.05;
+    let ticks = (traj.duration_s() / tick).ceil() as usize;
+    for k in 1..=ticks {
+        let t = (k as f64 * tick).min(traj.duration_s());
+        let target = traj.at(t) * g;
+        let before = q.clone();
+        for _ in 0..s.substeps {
+            let dq = ik::step(robot, &q, &target, &s.controller, &mut stats);
+            for (qi, d) in q.iter_mut().zip(dq.iter()) {
+                *qi += d;
+            }
+        }
+        if let Some(c) = check_motion(
+            world,
+            robot,
+            &before,
+            &q,
+            Some((object, &g_inv)),
+            s.max_check_m,
+        ) {
+            return (
+                label(
+                    &stats,
+                    Some(Failure::Collision {
+                        link: c.link,
+                        with: c.with,
+                        phase: "trajectory".into(),
+                        at_s: t,
+                    }),
+                ),
+                executed,
+            );
+        }
+        let tcp = robot.tcp_pose(&q);
+        executed.push(tcp * g_inv);
+        let (dp, dr) = pose_error(&tcp, &target);
+        if dp.norm() > s.tolerance_m || dr.norm() > s.tolerance_rad {
+            let at_limit = robot
+                .joints
+                .iter()
+                .zip(&q)
+                .find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3);
+            let failure = match at_limit {
+                Some((j, _)) => Failure::JointLimit {
+                    joint: j.name.clone(),
+                    at_s: t,
+                },
+                None => Failure::Unreachable {
+                    phase: "trajectory".into(),
+                    at_s: t,
+                    position_m: dp.norm(),
+                    rotation_rad: dr.norm(),
+                },
+            };
+            return (label(&stats, Some(failure)), executed);
+        }
+    }
+    let failure = criterion
+        .and_then(|c| c.check(&executed, traj.poses))
+        .map(|reason| Failure::Criterion { reason });
+    (label(&stats, failure), executed)
+}
+
+/// The object centre u of a trajectory whose first pose is the object frame (the origin).
+pub fn centre(traj: &Trajectory) -> Point3<f64> {
+    Point3::from(traj.poses[0].translation.vector)
+}

@@ -1,0 +1,137 @@
+//! Pairs on hand-made trajectories: where they succeed, and each way they fail.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use psi_robot::Robot;
+use psi_simulate::collision::{CollisionWorld, upright_cylinder};
+use psi_simulate::{
+    AnchorGrid, Failure, HeldObject, PairLabel, PairSettings, TaskCriterion, Trajectory, execute,
+};
+
+/// A bottle (r 3.3 cm, 22 cm tall) in an object frame centred on it.
+fn bottle() -> HeldObject {
+    let (shape, offset) = upright_cylinder(0.033, 0.11);
+    HeldObject { shape, offset }
+}
+
+fn at(x: f64, y: f64, z: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::identity())
+}
+
+/// A can (r 3.3 cm, 12.2 cm tall).
+fn can() -> HeldObject {
+    let (shape, offset) = upright_cylinder(0.033, 0.061);
+    HeldObject { shape, offset }
+}
+
+fn run(
+    robot: &Robot,
+    poses: &[Isometry3<f64>],
+    criterion: Option<&TaskCriterion>,
+) -> Vec<PairLabel> {
+    run_with(robot, poses, &bottle(), criterion)
+}
+
+fn run_with(
+    robot: &Robot,
+    poses: &[Isometry3<f64>],
+    object: &HeldObject,
+    criterion: Option<&TaskCriterion>,
+) -> Vec<PairLabel> {
+    let world = CollisionWorld::new(robot, Vec::new());
+    let traj = Trajectory { poses, fps: 30.0 };
+    let u = Point3::from(poses[0].translation.vector);
+    AnchorGrid::default()
+        .grasps(&u)
+        .iter()
+        .map(|a| {
+            execute(
+                robot,
+                &world,
+                &traj,
+                object,
+                a,
+                criterion,
+                &PairSettings::default(),
+            )
+            .0
+        })
+        .collect()
+}
+
+/// A min-jerk move of the object centre from `a` to `b` over `s` seconds.
+fn carry(a: Vector3<f64>, b: Vector3<f64>, s: f64) -> Vec<Isometry3<f64>> {
+    let n = (s * 30.0) as usize;
+    (0..=n)
+        .map(|i| {
+            let t = i as f64 / n as f64;
+            let m = t * t * t * (10.0 - 15.0 * t + 6.0 * t * t);
+            let p = a + (b - a) * m;
+            at(p.x, p.y, p.z)
+        })
+        .collect()
+}
+
+#[test]
+fn a_stationary_trajectory_at_a_reachable_spot_succeeds_for_most_anchors() {
+    let pick = TaskCriterion::shipped("pick-place").unwrap();
+    // A can: short enough that the Panda's short hand clears its top from 50° (the 22 cm
+    // bottle's top meets the Panda's wrist, as it would on the real arm).
+    for name in psi_robot::ROBOTS {
+        let robot = Robot::load(name).unwrap();
+        let poses = vec![at(0.40, 0.0, 0.061); 45];
+        let labels = run_with(&robot, &poses, &can(), Some(&pick));
+        let ok = labels.iter().filter(|l| l.success).count();
+        assert!(
+            ok >= 5,
+            "{name}: {ok} of 8 anchors succeed: {:#?}",
+            labels
+                .iter()
+                .filter(|l| !l.success)
+                .map(|l| &l.failure)
+                .collect::<Vec<_>>()
+        );
+    }
+    let robot = Robot::load("xarm7").unwrap();
+    let labels = run(&robot, &vec![at(0.45, 0.0, 0.11); 45], Some(&pick));
+    assert!(
+        labels.iter().filter(|l| l.success).count() >= 5,
+        "xarm7 with the bottle: {labels:#?}"
+    );
+}
+
+#[test]
+fn a_trajectory_that_leaves_the_workspace_fails_every_anchor() {
+    let robot = Robot::load("xarm7").unwrap();
+    let poses = carry(
+        Vector3::new(0.45, 0.0, 0.11),
+        Vector3::new(1.6, 0.0, 0.4),
+        2.0,
+    );
+    let labels = run(&robot, &poses, None);
+    assert!(labels.iter().all(|l| !l.success), "{labels:#?}");
+    // Some anchors grasp, then lose the target on the way out.
+    let lost = |l: &PairLabel| {
+        matches!(&l.failure, Some(Failure::JointLimit { .. }))
+            || matches!(&l.failure, Some(Failure::Unreachable { phase, .. }) if phase == "trajectory")
+    };
+    assert!(labels.iter().any(lost), "{labels:#?}");
+}
+
+#[test]
+fn a_trajectory_that_dips_through_the_table_fails_with_a_collision() {
+    let robot = Robot::load("xarm7").unwrap();
+    let mut poses = carry(
+        Vector3::new(0.45, 0.0, 0.11),
+        Vector3::new(0.45, 0.1, -0.05),
+        1.0,
+    );
+    poses.extend(carry(
+        Vector3::new(0.45, 0.1, -0.05),
+        Vector3::new(0.45, 0.2, 0.11),
+        1.0,
+    ));
+    let labels = run(&robot, &poses, None);
+    assert!(labels.iter().all(|l| !l.success), "{labels:#?}");
+    let table = labels.iter().filter(|l| matches!(&l.failure, Some(Failure::Collision { with, phase, .. }) if with == "table" && phase == "trajectory")).count();
+    assert!(table >= 3, "{labels:#?}");
+}

@@ -1,0 +1,181 @@
+//! `psi robot …`: the shipped robot models, forward and inverse kinematics.
+
+use std::process::ExitCode;
+
+use clap::Subcommand;
+use nalgebra::Isometry3;
+use psi_robot::Robot;
+use psi_robot::kinematics::pose_from;
+
+#[derive(Subcommand)]
+pub enum RobotCommand {
+    /// The robots psi ships (robots/<name>/robot.urdf + robot.yaml).
+    List {
+        #[arg(long)]
+        json: bool,
+    },
+    /// Flange and TCP pose in the base frame for a joint configuration.
+    Fk {
+        /// xarm7, panda, gen3, ur5e, or a folder with robot.urdf and robot.yaml.
+        robot: String,
+        /// Joint angles in radians, comma-separated (default: the home posture).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        joints: Option<Vec<f64>>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Joint angles that put the TCP at a pose (base frame); exit 1 if it is out of reach.
+    Ik {
+        robot: String,
+        /// x,y,z,qw,qx,qy,qz (metres; unit quaternion, normalised if it is not).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        pose: Vec<f64>,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn load(name: &str) -> Result<Robot, ExitCode> {
+    Robot::load(name).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })
+}
+
+fn pose_json(p: &Isometry3<f64>) -> serde_json::Value {
+    let q = p.rotation.into_inner();
+    // w ≥ 0, as the reference vectors write quaternions.
+    let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+    serde_json::json!({"position": [p.translation.x, p.translation.y, p.translation.z], "quaternion_wxyz": [s * q.w, s * q.i, s * q.j, s * q.k]})
+}
+
+fn pose_text(p: &Isometry3<f64>) -> String {
+    let q = p.rotation.into_inner();
+    let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+    format!(
+        "xyz [{:.6}, {:.6}, {:.6}]  quat wxyz [{:.6}, {:.6}, {:.6}, {:.6}]",
+        p.translation.x,
+        p.translation.y,
+        p.translation.z,
+        s * q.w,
+        s * q.i,
+        s * q.j,
+        s * q.k
+    )
+}
+
+pub fn run(command: RobotCommand) -> ExitCode {
+    match command {
+        RobotCommand::List { json } => {
+            let mut rows = Vec::new();
+            for name in psi_robot::ROBOTS {
+                let r = match load(name) {
+                    Ok(r) => r,
+                    Err(code) => return code,
+                };
+                rows.push(serde_json::json!({"name": name, "title": r.config.title, "dof": r.dof(), "base_link": r.base_link, "urdf": r.urdf.display().to_string(), "joints": r.joints.iter().map(|j| &j.name).collect::<Vec<_>>()}));
+                if !json {
+                    println!("{name:<6} {} DoF  {}", r.dof(), r.config.title);
+                }
+            }
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&rows).unwrap_or_default()
+                );
+            }
+            ExitCode::SUCCESS
+        }
+        RobotCommand::Fk {
+            robot,
+            joints,
+            json,
+        } => {
+            let r = match load(&robot) {
+                Ok(r) => r,
+                Err(code) => return code,
+            };
+            let q = joints.unwrap_or_else(|| r.home().to_vec());
+            if q.len() != r.dof() {
+                eprintln!(
+                    "error: {robot} has {} joints, --joints gives {}",
+                    r.dof(),
+                    q.len()
+                );
+                return ExitCode::from(2);
+            }
+            let outside: Vec<String> = r
+                .joints
+                .iter()
+                .zip(&q)
+                .filter(|(j, v)| **v < j.lower || **v > j.upper)
+                .map(|(j, v)| format!("{} = {v} outside [{}, {}]", j.name, j.lower, j.upper))
+                .collect();
+            let (flange, tcp) = (r.flange_pose(&q), r.tcp_pose(&q));
+            if json {
+                println!("{}", serde_json::to_string_pretty(&serde_json::json!({"robot": robot, "joints": q, "flange": pose_json(&flange), "tcp": pose_json(&tcp), "outside_limits": outside})).unwrap_or_default());
+            } else {
+                println!("flange  {}", pose_text(&flange));
+                println!("tcp     {}", pose_text(&tcp));
+                for o in &outside {
+                    println!("warning: {o}");
+                }
+            }
+            ExitCode::SUCCESS
+        }
+        RobotCommand::Ik { robot, pose, json } => {
+            let r = match load(&robot) {
+                Ok(r) => r,
+                Err(code) => return code,
+            };
+            let [x, y, z, qw, qx, qy, qz] = pose[..] else {
+                eprintln!(
+                    "error: --pose takes 7 numbers x,y,z,qw,qx,qy,qz; got {}",
+                    pose.len()
+                );
+                return ExitCode::from(2);
+            };
+            if [qw, qx, qy, qz].iter().all(|v| *v == 0.0) || pose.iter().any(|v| !v.is_finite()) {
+                eprintln!("error: --pose must be finite with a non-zero quaternion");
+                return ExitCode::from(2);
+            }
+            let target = pose_from([x, y, z], [qw, qx, qy, qz]);
+            let mut stats = Default::default();
+            let t = std::time::Instant::now();
+            let result = psi_robot::ik::solve(&r, &target, None, &mut stats);
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            match result {
+                Ok(q) => {
+                    if json {
+                        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"robot": robot, "reachable": true, "joints": q, "tcp": pose_json(&r.tcp_pose(&q)), "steps": stats.steps, "qp_solves": stats.qp_solves, "ms": ms})).unwrap_or_default());
+                    } else {
+                        println!(
+                            "joints  [{}]",
+                            q.iter()
+                                .map(|v| format!("{v:.6}"))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        );
+                        println!("tcp     {}", pose_text(&r.tcp_pose(&q)));
+                        println!(
+                            "({} controller steps, {} QP solves, {ms:.1} ms)",
+                            stats.steps, stats.qp_solves
+                        );
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(u) => {
+                    if json {
+                        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"robot": robot, "reachable": false, "closest_joints": u.q, "position_error_m": u.position_m, "rotation_error_rad": u.rotation_rad})).unwrap_or_default());
+                    } else {
+                        eprintln!(
+                            "unreachable: the closest configuration found misses by {:.4} m and {:.4} rad",
+                            u.position_m, u.rotation_rad
+                        );
+                    }
+                    ExitCode::FAILURE
+                }
+            }
+        }
+    }
+}
