@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 
 mod demo;
 mod robot;
+mod sim;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
@@ -124,6 +125,9 @@ enum Command {
     /// Robot models: list them, forward and inverse kinematics.
     #[command(subcommand)]
     Robot(robot::RobotCommand),
+    /// The Simulate step: pair execution and its benchmark.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
     /// Benchmarks that print tables.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -320,6 +324,7 @@ fn main() -> ExitCode {
         Command::Inspect { file, json } => inspect(&file, json),
         Command::Demo(command) => demo::run(command),
         Command::Robot(command) => robot::run(command),
+        Command::Sim(command) => sim::run(command),
         Command::Bench(BenchCommand::Record { frames, dir, json }) => bench_record(frames, dir, json),
         Command::Bench(BenchCommand::Capture { frames, width, height, preview, json }) => {
             let b = match psi_capture::bench::run(width, height, frames.max(1), preview.as_deref()) {

@@ -127,6 +127,16 @@ pub fn step(robot: &Robot, q: &[f64], target: &Isometry3<f64>, s: &ControllerSet
     if (0..n).all(|i| dls[i] >= lo[i] - 1e-12 && dls[i] <= hi[i] + 1e-12) {
         return dls;
     }
+    // Only velocity limits broken: the same direction, scaled down, is the step (the QP's
+    // optimum differs little and costs 50× more). A position limit binding goes to the QP.
+    let position_bound = (0..n).any(|i| {
+        let j = &robot.joints[i];
+        (dls[i] > hi[i] && hi[i] < j.velocity * s.dt - 1e-12) || (dls[i] < lo[i] && lo[i] > -j.velocity * s.dt + 1e-12)
+    });
+    if !position_bound {
+        let scale = (0..n).map(|i| if dls[i] > hi[i] { hi[i] / dls[i] } else if dls[i] < lo[i] { lo[i] / dls[i] } else { 1.0 }).fold(1.0, f64::min).max(0.0);
+        return dls * scale;
+    }
     stats.qp_solves += 1;
     match solve_box_qp(&h, &g, &lo, &hi) {
         Some(dq) => clip(&dq),
