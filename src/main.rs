@@ -274,6 +274,7 @@ fn registry() -> Registry {
     psi_demo::register(&mut r);
     psi_record::register(&mut r);
     psi_capture::operator::register(&mut r);
+    psi_simulate::operator::register(&mut r);
     bench::register(&mut r);
     r
 }

@@ -13,6 +13,30 @@ use psi_simulate::{execute, AnchorGrid, HeldObject, PairSettings, TaskCriterion,
 
 #[derive(Subcommand)]
 pub enum SimCommand {
+    /// Label one trajectory: run it with every anchor grasp on a robot, print each pair's
+    /// success or first failure, and whether the trajectory is kept.
+    Label {
+        /// xarm7, panda, gen3, ur5e, or a folder with robot.urdf and robot.yaml.
+        #[arg(long, default_value = "xarm7")]
+        robot: String,
+        /// An episode folder with ground truth (scene_gt.json) and a camera-to-base transform.
+        #[arg(long, conflicts_with = "trajectory")]
+        episode: Option<std::path::PathBuf>,
+        /// A TUM trajectory file (`t x y z qx qy qz qw`) of the object in the robot base frame.
+        #[arg(long, requires = "task")]
+        trajectory: Option<std::path::PathBuf>,
+        /// Move the TUM trajectory so that its first pose is at this object centre u (x,y,z).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        center: Option<Vec<f64>>,
+        /// The task whose criterion applies (with --trajectory; an episode says its own).
+        #[arg(long)]
+        task: Option<String>,
+        /// The object's collision cylinder, radius and height in metres (with --trajectory).
+        #[arg(long, value_delimiter = ',', default_value = "0.033,0.22")]
+        object_size: Vec<f64>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Time pair execution per robot on synthetic demonstrations of the four tasks (their
     /// ground-truth object trajectories), K = 8 anchors each, one core.
     Bench {
@@ -64,8 +88,102 @@ struct RobotBench {
     failures: std::collections::BTreeMap<String, usize>,
 }
 
+fn fail(code: u8, message: String) -> ExitCode {
+    eprintln!("error: {message}");
+    ExitCode::from(code)
+}
+
+/// A TUM file (`timestamp tx ty tz qx qy qz qw` per line, `#` comments) as poses and fps.
+fn read_tum(path: &std::path::Path) -> Result<(Vec<psi_msgs::Pose>, f64), String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read `{}`: {e}", path.display()))?;
+    let (mut stamps, mut poses) = (Vec::new(), Vec::new());
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let v: Vec<f64> = line.split_whitespace().map(str::parse).collect::<Result<_, _>>().map_err(|e| format!("{}:{}: {e}", path.display(), n + 1))?;
+        let [t, x, y, z, qx, qy, qz, qw] = v[..] else {
+            return Err(format!("{}:{}: expected 8 numbers (timestamp tx ty tz qx qy qz qw), found {}", path.display(), n + 1, v.len()));
+        };
+        let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz));
+        let r = q.to_rotation_matrix();
+        stamps.push(t);
+        poses.push(psi_msgs::Pose { rotation: std::array::from_fn(|k| r[(k / 3, k % 3)]), translation: [x, y, z] });
+    }
+    if poses.len() < 2 {
+        return Err(format!("`{}`: a trajectory needs at least 2 poses", path.display()));
+    }
+    let mut dt: Vec<f64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
+    dt.sort_by(f64::total_cmp);
+    let step = dt[dt.len() / 2];
+    if !(step > 0.0) {
+        return Err(format!("`{}`: timestamps must increase", path.display()));
+    }
+    Ok((poses, 1.0 / step))
+}
+
+fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<std::path::PathBuf>, center: Option<Vec<f64>>, task: Option<String>, size: Vec<f64>, json: bool) -> ExitCode {
+    let t = match (episode, trajectory) {
+        (Some(dir), _) => {
+            let folder = match psi_capture::EpisodeFolder::open(&dir) {
+                Ok(f) => f,
+                Err(e) => return fail(2, e.to_string()),
+            };
+            let Some(gt) = &folder.ground_truth else {
+                return fail(2, format!("`{}` has no scene_gt.json: label a tracked trajectory with --trajectory", dir.display()));
+            };
+            match psi_simulate::operator::ground_truth_trajectory(&folder.info, gt, None) {
+                Ok(t) => t,
+                Err(e) => return fail(2, format!("{}: {e}", dir.display())),
+            }
+        }
+        (None, Some(path)) => {
+            let (mut poses, fps) = match read_tum(&path) {
+                Ok(p) => p,
+                Err(e) => return fail(2, e),
+            };
+            if let Some(c) = center {
+                let [cx, cy, cz] = c[..] else { return fail(2, "--center takes x,y,z".into()) };
+                let d = [cx - poses[0].translation[0], cy - poses[0].translation[1], cz - poses[0].translation[2]];
+                for p in &mut poses {
+                    for k in 0..3 {
+                        p.translation[k] += d[k];
+                    }
+                }
+            }
+            let [radius, height] = size[..] else { return fail(2, "--object-size takes radius,height".into()) };
+            let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            psi_msgs::ObjectTrajectory { episode: 0, name, task, fps, poses, object_radius_m: radius, object_height_m: height, source: "file".into() }
+        }
+        (None, None) => return fail(2, "give --episode DIR or --trajectory FILE.tum".into()),
+    };
+    let labeler = match psi_simulate::operator::Labeler::new(&psi_simulate::operator::LabelConfig { robot: robot.clone(), ..Default::default() }) {
+        Ok(l) => l,
+        Err(e) => return fail(2, e.to_string()),
+    };
+    let started = Instant::now();
+    let labels = match labeler.label(&t) {
+        Ok(l) => l,
+        Err(e) => return fail(1, e.to_string()),
+    };
+    let ms = started.elapsed().as_secs_f64() * 1e3;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&labels).unwrap_or_default());
+    } else {
+        println!("{} on {} ({} poses at {} fps, task {}), {} anchors in {ms:.0} ms", t.name, robot, t.poses.len(), t.fps, t.task.as_deref().unwrap_or("none"), labels.labels.len());
+        for l in &labels.labels {
+            let what = if l.success { "success".to_string() } else { l.reason.clone().unwrap_or_default() };
+            println!("  anchor {} (azimuth {:>3.0}°, elevation {:>2.0}°): {what}", l.anchor, l.azimuth_deg, l.elevation_deg);
+        }
+        println!("{}", if labels.kept { "kept: some grasp performs it" } else { "discarded: no grasp performs it" });
+    }
+    ExitCode::SUCCESS
+}
+
 pub fn run(command: SimCommand) -> ExitCode {
     match command {
+        SimCommand::Label { robot, episode, trajectory, center, task, object_size, json } => label(robot, episode, trajectory, center, task, object_size, json),
         SimCommand::Bench { robots, episodes, json } => {
             let names: Vec<String> = robots.unwrap_or_else(|| psi_robot::ROBOTS.iter().map(|s| s.to_string()).collect());
             let demos: Vec<Demo> = Task::ALL.iter().flat_map(|&t| (0..episodes).map(move |s| synthetic_demo(t, s))).collect();

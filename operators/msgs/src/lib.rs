@@ -18,10 +18,12 @@
 
 pub mod episode;
 pub mod sensor;
+pub mod simulate;
 pub mod track;
 
 pub use psi_dataflow::{Bytes, DecodeError, Payload, SchemaDef};
 pub use episode::{CameraModel, EpisodeInfo, GroundTruth, Pose};
+pub use simulate::{ObjectTrajectory, PairLabel, PairLabels};
 pub use track::PositionTrack;
 
 #[doc(hidden)]

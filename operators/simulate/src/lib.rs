@@ -13,3 +13,4 @@ pub mod pair;
 pub use anchors::{AnchorGrasp, AnchorGrid};
 pub use criteria::TaskCriterion;
 pub use pair::{Failure, HeldObject, PairLabel, PairSettings, Trajectory, execute};
+pub mod operator;

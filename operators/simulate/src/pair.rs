@@ -313,3 +313,26 @@ pub fn execute(
 pub fn centre(traj: &Trajectory) -> Point3<f64> {
     Point3::from(traj.poses[0].translation.vector)
 }
+
+impl Failure {
+    /// `unreachable`, `joint-limit`, `collision` or `criterion`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Failure::Unreachable { .. } => "unreachable",
+            Failure::JointLimit { .. } => "joint-limit",
+            Failure::Collision { .. } => "collision",
+            Failure::Criterion { .. } => "criterion",
+        }
+    }
+}
+
+impl std::fmt::Display for Failure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Failure::Unreachable { phase, at_s, position_m, rotation_rad } => write!(f, "{phase} target not reached at {at_s:.2} s (off by {position_m:.3} m, {rotation_rad:.3} rad)"),
+            Failure::JointLimit { joint, at_s } => write!(f, "`{joint}` at its limit at {at_s:.2} s"),
+            Failure::Collision { link, with, phase, at_s } => write!(f, "{link} hits {with} during {phase} at {at_s:.2} s"),
+            Failure::Criterion { reason } => write!(f, "task criterion not met: {reason}"),
+        }
+    }
+}

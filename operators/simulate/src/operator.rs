@@ -1,0 +1,250 @@
+//! The Simulate step as dataflow operators.
+//!
+//! * `simulate.label` — one job = one trajectory × K anchor grasps: runs every pair on the
+//!   configured robot and emits the K labels and whether the trajectory is kept. Stateless
+//!   per message, so it runs as a work pool (`workers: N`, more on other machines).
+//! * `perceive.oracle` — stands in for Perceive where ground truth exists (synthetic
+//!   episodes): the ground-truth object poses, moved to the robot base frame and centred on
+//!   the object, as trajectories. It lets Simulate run before the tracker does, and measures
+//!   Simulate apart from tracking errors.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use psi_dataflow::{BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, Payload, PortSpec, Shape};
+use psi_msgs::{EpisodeInfo, GroundTruth, ObjectTrajectory, PairLabel, PairLabels, Pose};
+use psi_robot::Robot;
+use serde::Deserialize;
+
+use crate::collision::{upright_cylinder, CollisionWorld};
+use crate::{execute, AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
+
+fn to_iso(p: &Pose) -> Isometry3<f64> {
+    let r = Rotation3::from_matrix(&Matrix3::from_row_slice(&p.rotation));
+    Isometry3::from_parts(Translation3::new(p.translation[0], p.translation[1], p.translation[2]), UnitQuaternion::from_rotation_matrix(&r))
+}
+
+fn from_iso(p: &Isometry3<f64>) -> Pose {
+    let r = p.rotation.to_rotation_matrix();
+    Pose { rotation: std::array::from_fn(|k| r[(k / 3, k % 3)]), translation: std::array::from_fn(|k| p.translation.vector[k]) }
+}
+
+/// `simulate.label`'s config.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LabelConfig {
+    /// `xarm7`, `panda`, `gen3`, `ur5e`, or a folder with robot.urdf + robot.yaml.
+    pub robot: String,
+    pub anchors: AnchorGrid,
+    /// A folder of `<task>.yaml` criteria (default: the shipped `configs/tasks`).
+    pub criteria: Option<PathBuf>,
+}
+
+impl Default for LabelConfig {
+    fn default() -> Self {
+        LabelConfig { robot: "xarm7".into(), anchors: AnchorGrid::default(), criteria: None }
+    }
+}
+
+/// `simulate.label`: pair labels for each trajectory.
+pub struct Label;
+
+impl OperatorDef for Label {
+    const NAME: &'static str = "simulate.label";
+    const SUMMARY: &'static str = "runs each trajectory with K anchor grasps on a simulated arm; labels every pair, keeps or discards the trajectory";
+    const SHAPE: Shape = Shape::Operator;
+    type Config = LabelConfig;
+    fn inputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<ObjectTrajectory>("trajectories", "object trajectories in the robot base frame")]
+    }
+    fn outputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<PairLabels>("labels", "the K pair labels of each trajectory, and whether it is kept")]
+    }
+    fn check(c: &LabelConfig) -> Result<(), String> {
+        if c.anchors.is_empty() {
+            return Err("`anchors`: the grid has no grasps".into());
+        }
+        Robot::load(&c.robot).map(drop).map_err(|e| format!("`robot`: {e}"))
+    }
+    fn build(c: &LabelConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
+        Ok(Instance::Operator(Box::new(LabelOp(Labeler::new(c)?))))
+    }
+}
+
+/// Labels trajectories: the robot, its collision world, the anchor grid and the criteria.
+pub struct Labeler {
+    name: String,
+    pub robot: Robot,
+    world: CollisionWorld,
+    pub grid: AnchorGrid,
+    criteria: BTreeMap<String, TaskCriterion>,
+    settings: PairSettings,
+}
+
+impl Labeler {
+    pub fn new(c: &LabelConfig) -> Result<Labeler, BoxError> {
+        let robot = Robot::load(&c.robot)?;
+        let world = CollisionWorld::new(&robot, Vec::new());
+        let dir = c.criteria.clone().unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks"));
+        let mut criteria = BTreeMap::new();
+        for task in ["pick-place", "pour", "stir", "draw"] {
+            let path = dir.join(format!("{task}.yaml"));
+            if path.exists() {
+                criteria.insert(task.to_string(), TaskCriterion::load(&path)?);
+            }
+        }
+        Ok(Labeler { name: c.robot.clone(), robot, world, grid: c.anchors.clone(), criteria, settings: PairSettings::default() })
+    }
+
+    /// The K labels of `t`.
+    pub fn label(&self, t: &ObjectTrajectory) -> Result<PairLabels, BoxError> {
+        if t.poses.is_empty() || !(t.fps > 0.0) {
+            return Err(format!("trajectory `{}` has {} poses at {} fps", t.name, t.poses.len(), t.fps).into());
+        }
+        let poses: Vec<Isometry3<f64>> = t.poses.iter().map(to_iso).collect();
+        let traj = Trajectory { poses: &poses, fps: t.fps };
+        let (shape, offset) = upright_cylinder(t.object_radius_m.max(0.005), (t.object_height_m / 2.0).max(0.005));
+        let object = HeldObject { shape, offset };
+        let criterion = t.task.as_ref().and_then(|task| self.criteria.get(task));
+        let u = Point3::from(poses[0].translation.vector);
+        let labels: Vec<PairLabel> = self
+            .grid
+            .grasps(&u)
+            .iter()
+            .map(|a| {
+                let (l, _) = execute(&self.robot, &self.world, &traj, &object, a, criterion, &self.settings);
+                PairLabel {
+                    anchor: a.index as u32,
+                    azimuth_deg: a.azimuth_rad.to_degrees(),
+                    elevation_deg: a.elevation_rad.to_degrees(),
+                    success: l.success,
+                    failure: l.failure.as_ref().map(|f| f.kind().to_string()),
+                    reason: l.failure.as_ref().map(|f| f.to_string()),
+                }
+            })
+            .collect();
+        let kept = labels.iter().any(|l| l.success);
+        Ok(PairLabels { episode: t.episode, name: t.name.clone(), task: t.task.clone(), robot: self.name.clone(), labels, kept })
+    }
+}
+
+struct LabelOp(Labeler);
+
+impl Operator for LabelOp {
+    fn on_message(&mut self, _input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
+        let t = ObjectTrajectory::decode(&msg.body)?;
+        let labels = self.0.label(&t)?;
+        ctx.send("labels", &labels)?;
+        ctx.progress_add(1, 0);
+        Ok(())
+    }
+}
+
+/// The collision size of the shipped objects (radius, height), for the oracle.
+fn object_size(name: &str) -> (f64, f64) {
+    match name {
+        "bottle" => (0.033, 0.22),
+        "can" => (0.033, 0.122),
+        "ladle" => (0.04, 0.28),
+        "marker" => (0.01, 0.13),
+        _ => (0.03, 0.12),
+    }
+}
+
+/// `perceive.oracle`'s config.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OracleConfig {
+    /// The object's centre in its ground-truth frame (default: mid-height on z, where the
+    /// synthetic objects' frames sit at the base).
+    pub centre_offset_m: Option<[f64; 3]>,
+}
+
+/// `perceive.oracle`: ground-truth trajectories in the robot base frame.
+pub struct Oracle;
+
+impl OperatorDef for Oracle {
+    const NAME: &'static str = "perceive.oracle";
+    const SUMMARY: &'static str = "ground-truth object trajectories (robot base frame, centred on u) standing in for the tracker";
+    const SHAPE: Shape = Shape::Operator;
+    type Config = OracleConfig;
+    fn inputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<EpisodeInfo>("episode", "capture's episode metadata"), PortSpec::of::<GroundTruth>("ground_truth", "capture's ground truth")]
+    }
+    fn outputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<ObjectTrajectory>("trajectories", "the object's trajectory per episode, robot base frame")]
+    }
+    fn build(c: &OracleConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
+        Ok(Instance::Operator(Box::new(OracleOp { config: c.clone(), infos: BTreeMap::new(), truths: BTreeMap::new() })))
+    }
+}
+
+struct OracleOp {
+    config: OracleConfig,
+    infos: BTreeMap<u32, EpisodeInfo>,
+    truths: BTreeMap<u32, GroundTruth>,
+}
+
+impl OracleOp {
+    fn emit(&mut self, episode: u32, ctx: &mut Context) -> Result<(), BoxError> {
+        let (Some(info), Some(gt)) = (self.infos.get(&episode), self.truths.get(&episode)) else { return Ok(()) };
+        let t = ground_truth_trajectory(info, gt, self.config.centre_offset_m)?;
+        self.infos.remove(&episode);
+        self.truths.remove(&episode);
+        ctx.send("trajectories", &t)?;
+        Ok(())
+    }
+}
+
+/// An episode's ground truth as a trajectory in the robot base frame, centred on the object
+/// (`centre_offset_m` in the ground-truth object frame; default mid-height on z).
+pub fn ground_truth_trajectory(info: &EpisodeInfo, gt: &GroundTruth, centre_offset_m: Option<[f64; 3]>) -> Result<ObjectTrajectory, BoxError> {
+    {
+        let episode = info.episode;
+        let Some(c2b) = info.camera_to_base else {
+            return Err(format!("episode `{}` has no camera-to-base transform: its trajectory cannot be put in the robot's frame", info.name).into());
+        };
+        let m = Matrix4::from_fn(|i, j| c2b[i][j]);
+        let r = Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
+        let c2b = Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), UnitQuaternion::from_rotation_matrix(&r));
+        let (radius, height) = object_size(info.object.as_deref().unwrap_or(""));
+        let offset = centre_offset_m.unwrap_or([0.0, 0.0, height / 2.0]);
+        let centre = Isometry3::translation(offset[0], offset[1], offset[2]);
+        let mut last = None;
+        let mut poses = Vec::with_capacity(gt.object_to_camera.len());
+        for p in &gt.object_to_camera {
+            // A frame without ground truth keeps the previous pose.
+            if let Some(p) = p {
+                last = Some(c2b * to_iso(p) * centre);
+            }
+            if let Some(l) = &last {
+                poses.push(from_iso(l));
+            }
+        }
+        Ok(ObjectTrajectory { episode, name: info.name.clone(), task: info.task.clone(), fps: info.fps, poses, object_radius_m: radius, object_height_m: height, source: "ground-truth".into() })
+    }
+}
+
+impl Operator for OracleOp {
+    fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
+        let episode = if input == "episode" {
+            let i = EpisodeInfo::decode(&msg.body)?;
+            let e = i.episode;
+            self.infos.insert(e, i);
+            e
+        } else {
+            let g = GroundTruth::decode(&msg.body)?;
+            let e = g.episode;
+            self.truths.insert(e, g);
+            e
+        };
+        self.emit(episode, ctx)
+    }
+}
+
+/// Register the Simulate operators.
+pub fn register(r: &mut psi_dataflow::Registry) {
+    r.register::<Label>().register::<Oracle>();
+}
+
