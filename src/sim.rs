@@ -34,6 +34,10 @@ pub enum SimCommand {
         /// The object's collision cylinder, radius and height in metres (with --trajectory).
         #[arg(long, value_delimiter = ',', default_value = "0.033,0.22")]
         object_size: Vec<f64>,
+        /// Write every pair's motion to an MCAP file for Foxglove's 3D panel (link frames and
+        /// primitives, the object, the table; the anchors one after another in time).
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<std::path::PathBuf>,
         #[arg(long)]
         json: bool,
     },
@@ -123,7 +127,8 @@ fn read_tum(path: &std::path::Path) -> Result<(Vec<psi_msgs::Pose>, f64), String
     Ok((poses, 1.0 / step))
 }
 
-fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<std::path::PathBuf>, center: Option<Vec<f64>>, task: Option<String>, size: Vec<f64>, json: bool) -> ExitCode {
+#[allow(clippy::too_many_arguments)]
+fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<std::path::PathBuf>, center: Option<Vec<f64>>, task: Option<String>, size: Vec<f64>, record: Option<std::path::PathBuf>, json: bool) -> ExitCode {
     let t = match (episode, trajectory) {
         (Some(dir), _) => {
             let folder = match psi_capture::EpisodeFolder::open(&dir) {
@@ -163,11 +168,16 @@ fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<
         Err(e) => return fail(2, e.to_string()),
     };
     let started = Instant::now();
-    let labels = match labeler.label(&t) {
+    let (labels, rollouts) = match labeler.label_recorded(&t) {
         Ok(l) => l,
         Err(e) => return fail(1, e.to_string()),
     };
     let ms = started.elapsed().as_secs_f64() * 1e3;
+    if let Some(path) = &record
+        && let Err(e) = write_rollouts(path, &labeler, &t, &labels, &rollouts)
+    {
+        return fail(1, e);
+    }
     if json {
         println!("{}", serde_json::to_string_pretty(&labels).unwrap_or_default());
     } else {
@@ -181,9 +191,46 @@ fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<
     ExitCode::SUCCESS
 }
 
+/// The rollouts as an MCAP file: `sim/transforms`, `sim/scene`, `sim/labels`.
+fn write_rollouts(path: &std::path::Path, labeler: &psi_simulate::operator::Labeler, t: &psi_msgs::ObjectTrajectory, labels: &psi_msgs::PairLabels, rollouts: &[psi_simulate::pair::Rollout]) -> Result<(), String> {
+    use psi_dataflow::{Header, Message, Payload, StreamInfo};
+    use psi_msgs::sensor::{FrameTransforms, SceneUpdate};
+    let err = |e: psi_record::RecordError| e.to_string();
+    let mut rec = psi_record::Recorder::create(path, "psi-sim-label", &Default::default()).map_err(err)?;
+    let info = |stream: &str, encoding: &'static str, schema: psi_dataflow::SchemaDef| StreamInfo { stream: stream.into(), key: stream.into(), encoding, schema };
+    rec.add_stream(&info("sim/transforms", FrameTransforms::ENCODING, FrameTransforms::schema())).map_err(err)?;
+    rec.add_stream(&info("sim/scene", SceneUpdate::ENCODING, SceneUpdate::schema())).map_err(err)?;
+    rec.add_stream(&info("sim/labels", psi_msgs::PairLabels::ENCODING, psi_msgs::PairLabels::schema())).map_err(err)?;
+    let mut seq = 0u64;
+    let mut put = |rec: &mut psi_record::Recorder, stream: &str, schema: &'static str, encoding: &'static str, ns: u64, body: Vec<u8>| {
+        seq += 1;
+        rec.write(&Message { header: Header { stream: stream.into(), seq, timestamp_ns: ns, schema: schema.into(), encoding: encoding.into() }, body: body.into() })
+    };
+    let mut start_ns = 1_000_000_000u64;
+    let mut body = Vec::new();
+    labels.encode(&mut body);
+    put(&mut rec, "sim/labels", psi_msgs::PairLabels::SCHEMA, psi_msgs::PairLabels::ENCODING, start_ns, body).map_err(err)?;
+    for (k, (r, l)) in rollouts.iter().zip(&labels.labels).enumerate() {
+        if r.joints.is_empty() {
+            continue;
+        }
+        let mut body = Vec::new();
+        psi_simulate::rollout::scene(&labeler.robot, k, l.success, t.object_radius_m, t.object_height_m, start_ns).encode(&mut body);
+        put(&mut rec, "sim/scene", SceneUpdate::SCHEMA, SceneUpdate::ENCODING, start_ns, body).map_err(err)?;
+        for i in 0..r.joints.len() {
+            let ns = start_ns + (r.times[i] * 1e9) as u64;
+            let mut body = Vec::new();
+            psi_simulate::rollout::transforms(&labeler.robot, k, r, i, ns).encode(&mut body);
+            put(&mut rec, "sim/transforms", FrameTransforms::SCHEMA, FrameTransforms::ENCODING, ns, body).map_err(err)?;
+        }
+        start_ns += ((r.times.last().copied().unwrap_or(0.0) + 1.0) * 1e9) as u64;
+    }
+    rec.finish().map(drop).map_err(err)
+}
+
 pub fn run(command: SimCommand) -> ExitCode {
     match command {
-        SimCommand::Label { robot, episode, trajectory, center, task, object_size, json } => label(robot, episode, trajectory, center, task, object_size, json),
+        SimCommand::Label { robot, episode, trajectory, center, task, object_size, record, json } => label(robot, episode, trajectory, center, task, object_size, record, json),
         SimCommand::Bench { robots, episodes, json } => {
             let names: Vec<String> = robots.unwrap_or_else(|| psi_robot::ROBOTS.iter().map(|s| s.to_string()).collect());
             let demos: Vec<Demo> = Task::ALL.iter().flat_map(|&t| (0..episodes).map(move |s| synthetic_demo(t, s))).collect();

@@ -44,7 +44,12 @@ fn sim_label_runs_every_anchor_on_an_episode_and_on_a_tum_file() {
     let d = tempfile::tempdir().unwrap();
     let o = psi(&["demo", "generate", "--task", "pick-place", "--seed", "2", "--out", d.path().to_str().unwrap(), "--width", "160", "--height", "120"]);
     assert!(o.status.success(), "{}", text(&o.stderr));
-    let labels = json(&psi(&["sim", "label", "--episode", d.path().join("pick-place-000002").to_str().unwrap(), "--json"]));
+    let rec = d.path().join("rollouts.mcap");
+    let labels = json(&psi(&["sim", "label", "--episode", d.path().join("pick-place-000002").to_str().unwrap(), "--json", "--record", rec.to_str().unwrap()]));
+    // The recorded rollouts: link transforms over time, the scene's primitives, the labels.
+    let info = json(&psi(&["inspect", rec.to_str().unwrap(), "--json"]));
+    let count = |topic: &str| info["channels"].as_array().unwrap().iter().find(|c| c["topic"] == topic).map(|c| c["messages"].as_u64().unwrap()).unwrap_or(0);
+    assert!(count("sim/transforms") > 20 && count("sim/scene") >= 1 && count("sim/labels") == 1, "{info}");
     let l = labels["labels"].as_array().unwrap();
     assert_eq!(l.len(), 8);
     assert_eq!(labels["kept"], l.iter().any(|x| x["success"] == true));

@@ -14,3 +14,4 @@ pub use anchors::{AnchorGrasp, AnchorGrid};
 pub use criteria::TaskCriterion;
 pub use pair::{Failure, HeldObject, PairLabel, PairSettings, Trajectory, execute};
 pub mod operator;
+pub mod rollout;

@@ -18,7 +18,8 @@ use psi_robot::Robot;
 use serde::Deserialize;
 
 use crate::collision::{upright_cylinder, CollisionWorld};
-use crate::{execute, AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
+use crate::pair::{execute_recorded, Rollout};
+use crate::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
 
 fn to_iso(p: &Pose) -> Isometry3<f64> {
     let r = Rotation3::from_matrix(&Matrix3::from_row_slice(&p.rotation));
@@ -99,6 +100,11 @@ impl Labeler {
 
     /// The K labels of `t`.
     pub fn label(&self, t: &ObjectTrajectory) -> Result<PairLabels, BoxError> {
+        self.label_recorded(t).map(|(l, _)| l)
+    }
+
+    /// The K labels of `t` and each pair's rollout.
+    pub fn label_recorded(&self, t: &ObjectTrajectory) -> Result<(PairLabels, Vec<Rollout>), BoxError> {
         if t.poses.is_empty() || !(t.fps > 0.0) {
             return Err(format!("trajectory `{}` has {} poses at {} fps", t.name, t.poses.len(), t.fps).into());
         }
@@ -108,12 +114,14 @@ impl Labeler {
         let object = HeldObject { shape, offset };
         let criterion = t.task.as_ref().and_then(|task| self.criteria.get(task));
         let u = Point3::from(poses[0].translation.vector);
+        let mut rollouts = Vec::new();
         let labels: Vec<PairLabel> = self
             .grid
             .grasps(&u)
             .iter()
             .map(|a| {
-                let (l, _) = execute(&self.robot, &self.world, &traj, &object, a, criterion, &self.settings);
+                let (l, rollout) = execute_recorded(&self.robot, &self.world, &traj, &object, a, criterion, &self.settings);
+                rollouts.push(rollout);
                 PairLabel {
                     anchor: a.index as u32,
                     azimuth_deg: a.azimuth_rad.to_degrees(),
@@ -125,7 +133,7 @@ impl Labeler {
             })
             .collect();
         let kept = labels.iter().any(|l| l.success);
-        Ok(PairLabels { episode: t.episode, name: t.name.clone(), task: t.task.clone(), robot: self.name.clone(), labels, kept })
+        Ok((PairLabels { episode: t.episode, name: t.name.clone(), task: t.task.clone(), robot: self.name.clone(), labels, kept }, rollouts))
     }
 }
 

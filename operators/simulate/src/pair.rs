@@ -148,77 +148,60 @@ fn check_motion(
 
 /// Run one pair. `world` holds the scene (table, obstacles); the object standing at its first
 /// pose is an obstacle to every link but the fingers until it is grasped.
-pub fn execute(
-    robot: &Robot,
-    world: &CollisionWorld,
-    traj: &Trajectory,
-    object: &HeldObject,
-    anchor: &AnchorGrasp,
-    criterion: Option<&TaskCriterion>,
-    s: &PairSettings,
-) -> (PairLabel, Vec<Isometry3<f64>>) {
+pub fn execute(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &HeldObject, anchor: &AnchorGrasp, criterion: Option<&TaskCriterion>, s: &PairSettings) -> (PairLabel, Vec<Isometry3<f64>>) {
+    let (label, rollout) = execute_recorded(robot, world, traj, object, anchor, criterion, s);
+    (label, rollout.executed)
+}
+
+/// What a pair did, instant by instant: for a look at it (`psi sim label --record`).
+#[derive(Clone, Debug, Default)]
+pub struct Rollout {
+    /// Seconds from the start of the pair (approach and grasp included).
+    pub times: Vec<f64>,
+    pub joints: Vec<Vec<f64>>,
+    /// The object's pose at each instant (standing until grasped).
+    pub object: Vec<Isometry3<f64>>,
+    /// The executed object trajectory from the grasp on (what the criterion judged).
+    pub executed: Vec<Isometry3<f64>>,
+}
+
+/// [`execute`], keeping the whole motion.
+pub fn execute_recorded(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &HeldObject, anchor: &AnchorGrasp, criterion: Option<&TaskCriterion>, s: &PairSettings) -> (PairLabel, Rollout) {
     let mut stats = StepStats::default();
-    let label = |stats: &StepStats, failure: Option<Failure>| PairLabel {
-        anchor: anchor.index,
-        success: failure.is_none(),
-        failure,
-        controller_steps: stats.steps,
-        qp_solves: stats.qp_solves,
-    };
-    // Pre-grasp: IK from home.
-    let q = match ik::solve(robot, &anchor.pregrasp, None, &mut stats) {
-        Ok(q) => q,
-        Err(u) => {
-            return (
-                label(
-                    &stats,
-                    Some(Failure::Unreachable {
-                        phase: "pre-grasp".into(),
-                        at_s: 0.0,
-                        position_m: u.position_m,
-                        rotation_rad: u.rotation_rad,
-                    }),
-                ),
-                Vec::new(),
-            );
-        }
-    };
+    let mut rollout = Rollout::default();
+    let failure = run_pair(robot, world, traj, object, anchor, criterion, s, &mut stats, &mut rollout);
+    let label = PairLabel { anchor: anchor.index, success: failure.is_none(), failure, controller_steps: stats.steps, qp_solves: stats.qp_solves };
+    (label, rollout)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &HeldObject, anchor: &AnchorGrasp, criterion: Option<&TaskCriterion>, s: &PairSettings, stats: &mut StepStats, rollout: &mut Rollout) -> Option<Failure> {
     let start = traj.poses[0];
     let standing = (object.shape.clone(), start * object.offset);
-    let mut q = q;
+    let collided = |c: Contact, phase: &str, at_s: f64| Some(Failure::Collision { link: c.link, with: c.with, phase: phase.into(), at_s });
+    // Pre-grasp: IK from home.
+    let mut q = match ik::solve(robot, &anchor.pregrasp, None, stats) {
+        Ok(q) => q,
+        Err(u) => return Some(Failure::Unreachable { phase: "pre-grasp".into(), at_s: 0.0, position_m: u.position_m, rotation_rad: u.rotation_rad }),
+    };
+    let mut clock = 0.0;
+    let keep = |rollout: &mut Rollout, q: &[f64], obj: Isometry3<f64>, t: f64| {
+        rollout.times.push(t);
+        rollout.joints.push(q.to_vec());
+        rollout.object.push(obj);
+    };
+    keep(rollout, &q, start, clock);
     if let Some(c) = world.check(robot, &q, Some((&standing.0, &standing.1))) {
-        return (
-            label(
-                &stats,
-                Some(Failure::Collision {
-                    link: c.link,
-                    with: c.with,
-                    phase: "pre-grasp".into(),
-                    at_s: 0.0,
-                }),
-            ),
-            Vec::new(),
-        );
+        return collided(c, "pre-grasp", 0.0);
     }
     // Straight in to the grasp.
     for _ in 0..40 {
-        let dq = ik::step(robot, &q, &anchor.grasp, &s.controller, &mut stats);
+        let dq = ik::step(robot, &q, &anchor.grasp, &s.controller, stats);
         let next: Vec<f64> = q.iter().zip(dq.iter()).map(|(a, d)| a + d).collect();
-        if let Some(c) = check_motion(world, robot, &q, &next, None, s.max_check_m)
-            .or_else(|| world.check(robot, &next, Some((&standing.0, &standing.1))))
-        {
-            return (
-                label(
-                    &stats,
-                    Some(Failure::Collision {
-                        link: c.link,
-                        with: c.with,
-                        phase: "grasp".into(),
-                        at_s: 0.0,
-                    }),
-                ),
-                Vec::new(),
-            );
+        clock += s.controller.dt;
+        keep(rollout, &next, start, clock);
+        if let Some(c) = check_motion(world, robot, &q, &next, None, s.max_check_m).or_else(|| world.check(robot, &next, Some((&standing.0, &standing.1)))) {
+            return collided(c, "grasp", 0.0);
         }
         q = next;
         let (dp, dr) = pose_error(&robot.tcp_pose(&q), &anchor.grasp);
@@ -228,85 +211,42 @@ pub fn execute(
     }
     let (dp, dr) = pose_error(&robot.tcp_pose(&q), &anchor.grasp);
     if dp.norm() > 5e-3 || dr.norm() > 0.05 {
-        return (
-            label(
-                &stats,
-                Some(Failure::Unreachable {
-                    phase: "grasp".into(),
-                    at_s: 0.0,
-                    position_m: dp.norm(),
-                    rotation_rad: dr.norm(),
-                }),
-            ),
-            Vec::new(),
-        );
+        return Some(Failure::Unreachable { phase: "grasp".into(), at_s: 0.0, position_m: dp.norm(), rotation_rad: dr.norm() });
     }
     // Attach: the TCP in the object frame, fixed from now on.
     let tcp0 = robot.tcp_pose(&q);
     let g = start.inverse() * tcp0;
     let g_inv = g.inverse();
-    let mut executed = vec![tcp0 * g_inv];
+    rollout.executed.push(tcp0 * g_inv);
     let tick = 0.05;
+    let grasped_at = clock;
     let ticks = (traj.duration_s() / tick).ceil() as usize;
     for k in 1..=ticks {
         let t = (k as f64 * tick).min(traj.duration_s());
         let target = traj.at(t) * g;
         let before = q.clone();
         for _ in 0..s.substeps {
-            let dq = ik::step(robot, &q, &target, &s.controller, &mut stats);
+            let dq = ik::step(robot, &q, &target, &s.controller, stats);
             for (qi, d) in q.iter_mut().zip(dq.iter()) {
                 *qi += d;
             }
         }
-        if let Some(c) = check_motion(
-            world,
-            robot,
-            &before,
-            &q,
-            Some((object, &g_inv)),
-            s.max_check_m,
-        ) {
-            return (
-                label(
-                    &stats,
-                    Some(Failure::Collision {
-                        link: c.link,
-                        with: c.with,
-                        phase: "trajectory".into(),
-                        at_s: t,
-                    }),
-                ),
-                executed,
-            );
-        }
         let tcp = robot.tcp_pose(&q);
-        executed.push(tcp * g_inv);
+        keep(rollout, &q, tcp * g_inv, grasped_at + t);
+        if let Some(c) = check_motion(world, robot, &before, &q, Some((object, &g_inv)), s.max_check_m) {
+            return collided(c, "trajectory", t);
+        }
+        rollout.executed.push(tcp * g_inv);
         let (dp, dr) = pose_error(&tcp, &target);
         if dp.norm() > s.tolerance_m || dr.norm() > s.tolerance_rad {
-            let at_limit = robot
-                .joints
-                .iter()
-                .zip(&q)
-                .find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3);
-            let failure = match at_limit {
-                Some((j, _)) => Failure::JointLimit {
-                    joint: j.name.clone(),
-                    at_s: t,
-                },
-                None => Failure::Unreachable {
-                    phase: "trajectory".into(),
-                    at_s: t,
-                    position_m: dp.norm(),
-                    rotation_rad: dr.norm(),
-                },
-            };
-            return (label(&stats, Some(failure)), executed);
+            let at_limit = robot.joints.iter().zip(&q).find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3);
+            return Some(match at_limit {
+                Some((j, _)) => Failure::JointLimit { joint: j.name.clone(), at_s: t },
+                None => Failure::Unreachable { phase: "trajectory".into(), at_s: t, position_m: dp.norm(), rotation_rad: dr.norm() },
+            });
         }
     }
-    let failure = criterion
-        .and_then(|c| c.check(&executed, traj.poses))
-        .map(|reason| Failure::Criterion { reason });
-    (label(&stats, failure), executed)
+    criterion.and_then(|c| c.check(&rollout.executed, traj.poses)).map(|reason| Failure::Criterion { reason })
 }
 
 /// The object centre u of a trajectory whose first pose is the object frame (the origin).
