@@ -61,6 +61,8 @@ pub struct Demo {
     pub task: Task,
     pub poses: Vec<Isometry3<f64>>,
     pub object: HeldObject,
+    /// The target and distractors.
+    pub obstacles: Vec<psi_simulate::collision::Obstacle>,
 }
 
 pub fn synthetic_demo(task: Task, seed: u64) -> Demo {
@@ -72,7 +74,18 @@ pub fn synthetic_demo(task: Task, seed: u64) -> Demo {
     let (lo, hi) = e.scene.object.parts[0].0.bounds();
     let radius = ((hi.x - lo.x).max(hi.y - lo.y) / 2.0).max(0.005) as f64;
     let (shape, offset) = upright_cylinder(radius, h / 2.0);
-    Demo { task, poses, object: HeldObject { shape, offset } }
+    let obstacles = e
+        .obstacles()
+        .into_iter()
+        .map(|o| {
+            let r = nalgebra::Rotation3::from_matrix(&nalgebra::Matrix3::from_row_slice(&o.pose.rotation));
+            let pose = Isometry3::from_parts(nalgebra::Translation3::new(o.pose.translation[0], o.pose.translation[1], o.pose.translation[2]), nalgebra::UnitQuaternion::from_rotation_matrix(&r));
+            let h = o.half_extents_m;
+            let shape = parry3d::shape::SharedShape::new(parry3d::shape::Cuboid::new(parry3d::math::Vector::new(h[0] as f32, h[1] as f32, h[2] as f32)));
+            psi_simulate::collision::Obstacle { name: o.name, pose, shape, held_may_touch: o.target }
+        })
+        .collect();
+    Demo { task, poses, object: HeldObject { shape, offset }, obstacles }
 }
 
 #[derive(serde::Serialize)]
@@ -90,6 +103,8 @@ struct RobotBench {
     steps_per_pair: f64,
     /// Failed pairs by the first failure's kind.
     failures: std::collections::BTreeMap<String, usize>,
+    /// Kept trajectories per task.
+    kept_per_task: std::collections::BTreeMap<String, String>,
 }
 
 fn fail(code: u8, message: String) -> ExitCode {
@@ -159,7 +174,7 @@ fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<
             }
             let [radius, height] = size[..] else { return fail(2, "--object-size takes radius,height".into()) };
             let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            psi_msgs::ObjectTrajectory { episode: 0, name, task, fps, poses, object_radius_m: radius, object_height_m: height, source: "file".into() }
+            psi_msgs::ObjectTrajectory { episode: 0, name, task, fps, poses, object_radius_m: radius, object_height_m: height, source: "file".into(), obstacles: Vec::new() }
         }
         (None, None) => return fail(2, "give --episode DIR or --trajectory FILE.tum".into()),
     };
@@ -254,12 +269,14 @@ pub fn run(command: SimCommand) -> ExitCode {
                         return ExitCode::from(2);
                     }
                 };
-                let world = CollisionWorld::new(&robot, Vec::new());
+                let empty = CollisionWorld::new(&robot, Vec::new());
                 let (mut times, mut successes, mut kept, mut qp, mut steps) = (Vec::new(), 0, 0, 0u64, 0u64);
                 let mut failures = std::collections::BTreeMap::new();
+                let mut per_task: std::collections::BTreeMap<String, (usize, usize)> = std::collections::BTreeMap::new();
                 let total = Instant::now();
                 for d in &demos {
                     let traj = Trajectory { poses: &d.poses, fps: 30.0 };
+                    let world = empty.with_obstacles(d.obstacles.clone());
                     let criterion = criteria.iter().find(|(t, _)| *t == d.task).map(|(_, c)| c);
                     let mut any = false;
                     for a in grid.grasps(&Point3::from(d.poses[0].translation.vector)) {
@@ -281,6 +298,9 @@ pub fn run(command: SimCommand) -> ExitCode {
                         steps += label.controller_steps;
                     }
                     kept += any as usize;
+                    let e = per_task.entry(d.task.name().to_string()).or_default();
+                    e.0 += any as usize;
+                    e.1 += 1;
                 }
                 let wall = total.elapsed().as_secs_f64();
                 times.sort_by(f64::total_cmp);
@@ -298,6 +318,7 @@ pub fn run(command: SimCommand) -> ExitCode {
                     qp_solves_per_pair: qp as f64 / n as f64,
                     steps_per_pair: steps as f64 / n as f64,
                     failures,
+                    kept_per_task: per_task.into_iter().map(|(k, (a, b))| (k, format!("{a}/{b}"))).collect(),
                 });
             }
             if json {
@@ -312,6 +333,8 @@ pub fn run(command: SimCommand) -> ExitCode {
                     );
                     let f: Vec<String> = r.failures.iter().map(|(k, v)| format!("{k}: {v}")).collect();
                     println!("       failures: {}", f.join(", "));
+                    let k: Vec<String> = r.kept_per_task.iter().map(|(t, v)| format!("{t} {v}")).collect();
+                    println!("       kept per task: {}", k.join(", "));
                 }
             }
             ExitCode::SUCCESS

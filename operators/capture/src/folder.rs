@@ -128,7 +128,8 @@ impl EpisodeWriter {
             "camera_to_base": i.camera_to_base,
             "generator": concat!("psi-capture ", env!("CARGO_PKG_VERSION")),
         });
-        for (key, value) in [("mesh", i.mesh.as_ref().map(|m| json!(m))), ("hard_case", i.hard_case.as_ref().map(|h| json!(h))), ("seed", seed.map(|s| json!(s)))] {
+        let obstacles = truth.filter(|t| !t.obstacles.is_empty()).map(|t| json!(t.obstacles));
+        for (key, value) in [("mesh", i.mesh.as_ref().map(|m| json!(m))), ("hard_case", i.hard_case.as_ref().map(|h| json!(h))), ("seed", seed.map(|s| json!(s))), ("obstacles", obstacles)] {
             if let Some(v) = value {
                 meta[key] = v;
             }
@@ -179,6 +180,8 @@ struct PsiJson {
     camera_to_base: Option<Vec<Vec<f64>>>,
     hard_case: Option<String>,
     frames: Option<u64>,
+    /// The scene's other objects as boxes in the robot base frame (ground truth).
+    obstacles: Option<Vec<psi_msgs::SceneObstacle>>,
     /// Which entry of `scene_gt.json`'s per-frame lists, and which `mask_visib` instance, is
     /// the manipulated object (default 0).
     object_instance: Option<u32>,
@@ -342,7 +345,7 @@ impl EpisodeFolder {
                 poses.push(pose);
             }
             let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            Some(GroundTruth { episode: 0, name, object_to_camera: poses })
+            Some(GroundTruth { episode: 0, name, object_to_camera: poses, obstacles: psi.obstacles.clone().unwrap_or_default() })
         } else {
             None
         };

@@ -115,8 +115,25 @@ impl Scene {
         };
         let n = 1 + (u(0.0, 4.0) as usize).min(3);
         let mut distractors = Vec::new();
+        // Distractors stand clear of the object, its target and the way between them (real
+        // objects do not overlap, and the human's path goes around them): up to 50 draws each.
+        let (a, b) = (nalgebra::Vector2::new(start.0, start.1), nalgebra::Vector2::new(goal.0, goal.1));
+        let clear = |x: f32, y: f32| {
+            let p = nalgebra::Vector2::new(x, y);
+            let t = ((p - a).dot(&(b - a)) / (b - a).norm_squared().max(1e-9)).clamp(0.0, 1.0);
+            (p - (a + (b - a) * t)).norm() > 0.16 && (p - b).norm() > 0.2
+        };
         for i in 0..n {
-            let (x, y) = (u(0.25, 0.75), u(-0.45, 0.45));
+            let (mut x, mut y) = (u(0.25, 0.75), u(-0.45, 0.45));
+            for _ in 0..50 {
+                if clear(x, y) {
+                    break;
+                }
+                (x, y) = (u(0.25, 0.75), u(-0.45, 0.45));
+            }
+            if !clear(x, y) {
+                continue;
+            }
             let c = [u(40.0, 220.0) as u8, u(40.0, 220.0) as u8, u(40.0, 220.0) as u8];
             let mesh = if u(0.0, 1.0) < 0.5 {
                 let half = Vector3::new(u(0.02, 0.06), u(0.02, 0.06), u(0.02, 0.07));

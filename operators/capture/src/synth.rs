@@ -224,7 +224,34 @@ impl SyntheticEpisode {
                 })
             })
             .collect();
-        GroundTruth { episode, name: self.name(), object_to_camera }
+        GroundTruth { episode, name: self.name(), object_to_camera, obstacles: self.obstacles() }
+    }
+
+    /// The target and the distractors as boxes (their meshes' bounds) in the base frame.
+    pub fn obstacles(&self) -> Vec<psi_msgs::SceneObstacle> {
+        let s = &self.scene;
+        std::iter::once((&s.target, true))
+            .chain(s.distractors.iter().map(|d| (d, false)))
+            .map(|(body, target)| {
+                // Bounds of all parts, in the body frame.
+                let (mut lo, mut hi) = (Point3::new(f32::MAX, f32::MAX, f32::MAX), Point3::new(f32::MIN, f32::MIN, f32::MIN));
+                for (mesh, pose, _) in &body.parts {
+                    for v in &mesh.vertices {
+                        let p = pose * v;
+                        lo = lo.inf(&p);
+                        hi = hi.sup(&p);
+                    }
+                }
+                let centre = body.pose * nalgebra::center(&lo, &hi);
+                let r = body.pose.rotation.to_rotation_matrix();
+                psi_msgs::SceneObstacle {
+                    name: body.name.clone(),
+                    pose: Pose { rotation: std::array::from_fn(|k| r[(k / 3, k % 3)] as f64), translation: [centre.x as f64, centre.y as f64, centre.z as f64] },
+                    half_extents_m: std::array::from_fn(|k| ((hi[k] - lo[k]) / 2.0) as f64),
+                    target,
+                }
+            })
+            .collect()
     }
 
     /// The object's pose at (fractional) frame `t`.

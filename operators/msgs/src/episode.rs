@@ -86,13 +86,28 @@ pub struct Pose {
     pub translation: [f64; 3],
 }
 
+/// A static object of the scene, as a box, in the robot base frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SceneObstacle {
+    pub name: String,
+    /// The box's centre and orientation (robot base frame).
+    pub pose: Pose,
+    pub half_extents_m: [f64; 3],
+    /// The task's target (goal disc, bowl, pot, board): the held object may touch it (it is
+    /// put on, poured over, dipped into, drawn on); the arm may not.
+    #[serde(default)]
+    pub target: bool,
+}
+
 /// The ground truth of one episode: the manipulated object's pose in the camera frame per
-/// frame (`None` where the source has none).
+/// frame (`None` where the source has none), and the scene's other objects where known.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct GroundTruth {
     pub episode: u32,
     pub name: String,
     pub object_to_camera: Vec<Option<Pose>>,
+    #[serde(default)]
+    pub obstacles: Vec<SceneObstacle>,
 }
 
 crate::json_payload!(GroundTruth, "psi.msgs.GroundTruth");

@@ -22,7 +22,7 @@ pub mod simulate;
 pub mod track;
 
 pub use psi_dataflow::{Bytes, DecodeError, Payload, SchemaDef};
-pub use episode::{CameraModel, EpisodeInfo, GroundTruth, Pose};
+pub use episode::{CameraModel, EpisodeInfo, GroundTruth, Pose, SceneObstacle};
 pub use simulate::{ObjectTrajectory, PairLabel, PairLabels};
 pub use track::PositionTrack;
 

@@ -3,7 +3,7 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::Pose;
+use crate::{Pose, SceneObstacle};
 
 /// The manipulated object's trajectory through one demonstration, in the robot base frame.
 /// The object frame is centred on u: its origin at frame 0 is the object centre.
@@ -20,6 +20,9 @@ pub struct ObjectTrajectory {
     pub object_height_m: f64,
     /// What produced it (`ground-truth`, `icp`, `model`).
     pub source: String,
+    /// The scene's other objects (robot base frame), where known: obstacles for the arm.
+    #[serde(default)]
+    pub obstacles: Vec<SceneObstacle>,
 }
 
 crate::json_payload!(ObjectTrajectory, "psi.msgs.ObjectTrajectory");

@@ -60,6 +60,8 @@ pub struct Obstacle {
     pub name: String,
     pub pose: Isometry3<f64>,
     pub shape: SharedShape,
+    /// The task's target: the held object may touch it, the arm may not.
+    pub held_may_touch: bool,
 }
 
 /// What collided.
@@ -72,6 +74,7 @@ pub struct Contact {
 }
 
 /// The collision model of one robot in one scene.
+#[derive(Clone)]
 pub struct CollisionWorld {
     links: Vec<(usize, String, Vec<(Isometry3<f64>, SharedShape)>)>,
     /// Link index pairs tested for self-collision.
@@ -141,6 +144,11 @@ impl CollisionWorld {
         world
     }
 
+    /// The same robot in a scene with these obstacles (the self-collision pairs are kept).
+    pub fn with_obstacles(&self, obstacles: Vec<Obstacle>) -> CollisionWorld {
+        CollisionWorld { obstacles, ..self.clone() }
+    }
+
     fn link_shape_poses(&self, robot: &Robot, q: &[f64]) -> Vec<Vec<(Pose, SharedShape)>> {
         let k = robot.forward(q);
         let all = robot.link_poses(&k);
@@ -205,7 +213,7 @@ impl CollisionWorld {
             if intersects(&to_pose(&raised), hs, &ground, &table) {
                 return contact("held object", "table");
             }
-            for o in &self.obstacles {
+            for o in self.obstacles.iter().filter(|o| !o.held_may_touch) {
                 if intersects(&to_pose(hp), hs, &to_pose(&o.pose), &o.shape) {
                     return contact("held object", &o.name);
                 }

@@ -17,7 +17,8 @@ use psi_msgs::{EpisodeInfo, GroundTruth, ObjectTrajectory, PairLabel, PairLabels
 use psi_robot::Robot;
 use serde::Deserialize;
 
-use crate::collision::{upright_cylinder, CollisionWorld};
+use crate::collision::{upright_cylinder, CollisionWorld, Obstacle};
+use parry3d::shape::{Cuboid, SharedShape};
 use crate::pair::{execute_recorded, Rollout};
 use crate::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
 
@@ -114,13 +115,25 @@ impl Labeler {
         let object = HeldObject { shape, offset };
         let criterion = t.task.as_ref().and_then(|task| self.criteria.get(task));
         let u = Point3::from(poses[0].translation.vector);
+        let obstacles: Vec<Obstacle> = t
+            .obstacles
+            .iter()
+            .map(|o| Obstacle { name: o.name.clone(), pose: to_iso(&o.pose), shape: SharedShape::new(Cuboid::new(parry3d::math::Vector::new(o.half_extents_m[0] as f32, o.half_extents_m[1] as f32, o.half_extents_m[2] as f32))), held_may_touch: o.target })
+            .collect();
+        let scene_world;
+        let world = if obstacles.is_empty() {
+            &self.world
+        } else {
+            scene_world = self.world.with_obstacles(obstacles);
+            &scene_world
+        };
         let mut rollouts = Vec::new();
         let labels: Vec<PairLabel> = self
             .grid
             .grasps(&u)
             .iter()
             .map(|a| {
-                let (l, rollout) = execute_recorded(&self.robot, &self.world, &traj, &object, a, criterion, &self.settings);
+                let (l, rollout) = execute_recorded(&self.robot, world, &traj, &object, a, criterion, &self.settings);
                 rollouts.push(rollout);
                 PairLabel {
                     anchor: a.index as u32,
@@ -230,7 +243,7 @@ pub fn ground_truth_trajectory(info: &EpisodeInfo, gt: &GroundTruth, centre_offs
                 poses.push(from_iso(l));
             }
         }
-        Ok(ObjectTrajectory { episode, name: info.name.clone(), task: info.task.clone(), fps: info.fps, poses, object_radius_m: radius, object_height_m: height, source: "ground-truth".into() })
+        Ok(ObjectTrajectory { episode, name: info.name.clone(), task: info.task.clone(), fps: info.fps, poses, object_radius_m: radius, object_height_m: height, source: "ground-truth".into(), obstacles: gt.obstacles.clone() })
     }
 }
 
