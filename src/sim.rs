@@ -9,6 +9,7 @@ use psi_capture::scene::Task;
 use psi_capture::synth::{EpisodeOptions, SyntheticEpisode};
 use psi_robot::Robot;
 use psi_simulate::collision::{upright_cylinder, CollisionWorld};
+use psi_simulate::operator::Mode;
 use psi_simulate::{execute, AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
 
 #[derive(Subcommand)]
@@ -34,6 +35,9 @@ pub enum SimCommand {
         /// The object's collision cylinder, radius and height in metres (with --trajectory).
         #[arg(long, value_delimiter = ',', default_value = "0.033,0.22")]
         object_size: Vec<f64>,
+        /// `kinematic` (default) or `rapier` (a multibody with joint motors and gravity).
+        #[arg(long, default_value = "kinematic", value_parser = parse_mode)]
+        physics: Mode,
         /// Write every pair's motion to an MCAP file for Foxglove's 3D panel (link frames and
         /// primitives, the object, the table; the anchors one after another in time).
         #[arg(long, value_name = "FILE.mcap")]
@@ -50,6 +54,10 @@ pub enum SimCommand {
         /// Demonstrations per task.
         #[arg(long, default_value_t = 3)]
         episodes: u64,
+        /// Execution modes to time, comma-separated; the agreement of each with the first is
+        /// reported.
+        #[arg(long, value_delimiter = ',', default_value = "kinematic,rapier", value_parser = parse_mode)]
+        modes: Vec<Mode>,
         #[arg(long)]
         json: bool,
     },
@@ -59,6 +67,8 @@ pub enum SimCommand {
 /// frame, centred on the object (u at frame 0), and the object's collision shape.
 pub struct Demo {
     pub task: Task,
+    pub radius: f64,
+    pub height: f64,
     pub poses: Vec<Isometry3<f64>>,
     pub object: HeldObject,
     /// The target and distractors.
@@ -85,7 +95,7 @@ pub fn synthetic_demo(task: Task, seed: u64) -> Demo {
             psi_simulate::collision::Obstacle { name: o.name, pose, shape, held_may_touch: o.target }
         })
         .collect();
-    Demo { task, poses, object: HeldObject { shape, offset }, obstacles }
+    Demo { task, radius, height: h, poses, object: HeldObject { shape, offset }, obstacles }
 }
 
 #[derive(serde::Serialize)]
@@ -105,6 +115,16 @@ struct RobotBench {
     failures: std::collections::BTreeMap<String, usize>,
     /// Kept trajectories per task.
     kept_per_task: std::collections::BTreeMap<String, String>,
+    /// Fraction of pairs this mode labels as the first mode listed does (success or not).
+    agreement_with_first_mode: Option<f64>,
+}
+
+fn parse_mode(s: &str) -> Result<Mode, String> {
+    match s {
+        "kinematic" => Ok(Mode::Kinematic),
+        "rapier" => Ok(Mode::Rapier),
+        _ => Err(format!("unknown mode `{s}` (kinematic, rapier)")),
+    }
 }
 
 fn fail(code: u8, message: String) -> ExitCode {
@@ -143,7 +163,7 @@ fn read_tum(path: &std::path::Path) -> Result<(Vec<psi_msgs::Pose>, f64), String
 }
 
 #[allow(clippy::too_many_arguments)]
-fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<std::path::PathBuf>, center: Option<Vec<f64>>, task: Option<String>, size: Vec<f64>, record: Option<std::path::PathBuf>, json: bool) -> ExitCode {
+fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<std::path::PathBuf>, center: Option<Vec<f64>>, task: Option<String>, size: Vec<f64>, mode: Mode, record: Option<std::path::PathBuf>, json: bool) -> ExitCode {
     let t = match (episode, trajectory) {
         (Some(dir), _) => {
             let folder = match psi_capture::EpisodeFolder::open(&dir) {
@@ -178,7 +198,10 @@ fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<
         }
         (None, None) => return fail(2, "give --episode DIR or --trajectory FILE.tum".into()),
     };
-    let labeler = match psi_simulate::operator::Labeler::new(&psi_simulate::operator::LabelConfig { robot: robot.clone(), ..Default::default() }) {
+    if mode == Mode::Rapier && record.is_some() {
+        return fail(2, "--record shows kinematic rollouts; drop --physics rapier".into());
+    }
+    let labeler = match psi_simulate::operator::Labeler::new(&psi_simulate::operator::LabelConfig { robot: robot.clone(), mode, ..Default::default() }) {
         Ok(l) => l,
         Err(e) => return fail(2, e.to_string()),
     };
@@ -245,8 +268,9 @@ fn write_rollouts(path: &std::path::Path, labeler: &psi_simulate::operator::Labe
 
 pub fn run(command: SimCommand) -> ExitCode {
     match command {
-        SimCommand::Label { robot, episode, trajectory, center, task, object_size, record, json } => label(robot, episode, trajectory, center, task, object_size, record, json),
-        SimCommand::Bench { robots, episodes, json } => {
+        SimCommand::Label { robot, episode, trajectory, center, task, object_size, physics, record, json } => label(robot, episode, trajectory, center, task, object_size, physics, record, json),
+        SimCommand::Bench { robots, episodes, modes, json } => {
+            let modes_text: Vec<&str> = modes.iter().map(|m| if *m == Mode::Kinematic { "kinematic" } else { "rapier" }).collect();
             let names: Vec<String> = robots.unwrap_or_else(|| psi_robot::ROBOTS.iter().map(|s| s.to_string()).collect());
             let demos: Vec<Demo> = Task::ALL.iter().flat_map(|&t| (0..episodes).map(move |s| synthetic_demo(t, s))).collect();
             let mut criteria = Vec::new();
@@ -270,9 +294,12 @@ pub fn run(command: SimCommand) -> ExitCode {
                     }
                 };
                 let empty = CollisionWorld::new(&robot, Vec::new());
+                let mut outcomes: Vec<Vec<bool>> = Vec::new();
+                for &mode in &modes {
                 let (mut times, mut successes, mut kept, mut qp, mut steps) = (Vec::new(), 0, 0, 0u64, 0u64);
                 let mut failures = std::collections::BTreeMap::new();
                 let mut per_task: std::collections::BTreeMap<String, (usize, usize)> = std::collections::BTreeMap::new();
+                let mut outcome = Vec::new();
                 let total = Instant::now();
                 for d in &demos {
                     let traj = Trajectory { poses: &d.poses, fps: 30.0 };
@@ -281,9 +308,13 @@ pub fn run(command: SimCommand) -> ExitCode {
                     let mut any = false;
                     for a in grid.grasps(&Point3::from(d.poses[0].translation.vector)) {
                         let t = Instant::now();
-                        let (label, _) = execute(&robot, &world, &traj, &d.object, &a, criterion, &PairSettings::default());
+                        let (label, _) = match mode {
+                            Mode::Kinematic => execute(&robot, &world, &traj, &d.object, &a, criterion, &PairSettings::default()),
+                            Mode::Rapier => psi_simulate::physics::execute_physics(&robot, &world, &traj, d.radius, d.height, &d.object, &a, criterion, &PairSettings::default(), &Default::default()),
+                        };
                         times.push(t.elapsed().as_secs_f64() * 1e3);
                         successes += label.success as usize;
+                        outcome.push(label.success);
                         if let Some(f) = &label.failure {
                             let kind = match f {
                                 psi_simulate::Failure::Unreachable { phase, .. } => format!("unreachable ({phase})"),
@@ -305,9 +336,15 @@ pub fn run(command: SimCommand) -> ExitCode {
                 let wall = total.elapsed().as_secs_f64();
                 times.sort_by(f64::total_cmp);
                 let n = times.len().max(1);
+                // How often this mode labels a pair as the first mode did.
+                let agreement = outcomes.first().map(|first| first.iter().zip(&outcome).filter(|(a, b)| a == b).count() as f64 / n as f64);
+                outcomes.push(outcome);
                 rows.push(RobotBench {
                     robot: name.clone(),
-                    mode: "kinematic",
+                    mode: match mode {
+                        Mode::Kinematic => "kinematic",
+                        Mode::Rapier => "rapier",
+                    },
                     pairs: times.len(),
                     successes,
                     trajectories: demos.len(),
@@ -319,7 +356,9 @@ pub fn run(command: SimCommand) -> ExitCode {
                     steps_per_pair: steps as f64 / n as f64,
                     failures,
                     kept_per_task: per_task.into_iter().map(|(k, (a, b))| (k, format!("{a}/{b}"))).collect(),
+                    agreement_with_first_mode: agreement,
                 });
+                }
             }
             if json {
                 println!("{}", serde_json::to_string_pretty(&rows).unwrap_or_default());
@@ -335,6 +374,9 @@ pub fn run(command: SimCommand) -> ExitCode {
                     println!("       failures: {}", f.join(", "));
                     let k: Vec<String> = r.kept_per_task.iter().map(|(t, v)| format!("{t} {v}")).collect();
                     println!("       kept per task: {}", k.join(", "));
+                    if let Some(a) = r.agreement_with_first_mode {
+                        println!("       agrees with {} on {:.1} % of pairs", modes_text[0], 100.0 * a);
+                    }
                 }
             }
             ExitCode::SUCCESS

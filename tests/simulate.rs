@@ -67,6 +67,9 @@ fn sim_label_runs_every_anchor_on_an_episode_and_on_a_tum_file() {
     let near = write("near.tum", 0.4);
     let labels = json(&psi(&["sim", "label", "--trajectory", near.to_str().unwrap(), "--task", "pick-place", "--object-size", "0.033,0.122", "--json"]));
     assert_eq!(labels["kept"], true, "{labels}");
+    // The physics mode (rapier: motors, gravity) keeps it too.
+    let physics = json(&psi(&["sim", "label", "--trajectory", near.to_str().unwrap(), "--task", "pick-place", "--object-size", "0.033,0.122", "--physics", "rapier", "--json"]));
+    assert_eq!(physics["kept"], true, "{physics}");
     let far = write("far.tum", 1.5);
     let labels = json(&psi(&["sim", "label", "--trajectory", far.to_str().unwrap(), "--task", "pick-place", "--json"]));
     assert_eq!(labels["kept"], false, "{labels}");

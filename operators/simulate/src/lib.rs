@@ -9,6 +9,7 @@ pub mod anchors;
 pub mod collision;
 pub mod criteria;
 pub mod pair;
+pub mod physics;
 
 pub use anchors::{AnchorGrasp, AnchorGrid};
 pub use criteria::TaskCriterion;

@@ -32,12 +32,26 @@ fn from_iso(p: &Isometry3<f64>) -> Pose {
     Pose { rotation: std::array::from_fn(|k| r[(k / 3, k % 3)]), translation: std::array::from_fn(|k| p.translation.vector[k]) }
 }
 
+/// How a pair is executed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// The arm follows the controller exactly; collisions checked with parry (milliseconds).
+    #[default]
+    Kinematic,
+    /// The arm is a rapier multibody driven by joint motors, with gravity; contacts with the
+    /// table are failures (tens of milliseconds).
+    Rapier,
+}
+
 /// `simulate.label`'s config.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LabelConfig {
     /// `xarm7`, `panda`, `gen3`, `ur5e`, or a folder with robot.urdf + robot.yaml.
     pub robot: String,
+    /// `kinematic` (default) or `rapier`.
+    pub mode: Mode,
     pub anchors: AnchorGrid,
     /// A folder of `<task>.yaml` criteria (default: the shipped `configs/tasks`).
     pub criteria: Option<PathBuf>,
@@ -45,7 +59,7 @@ pub struct LabelConfig {
 
 impl Default for LabelConfig {
     fn default() -> Self {
-        LabelConfig { robot: "xarm7".into(), anchors: AnchorGrid::default(), criteria: None }
+        LabelConfig { robot: "xarm7".into(), mode: Mode::Kinematic, anchors: AnchorGrid::default(), criteria: None }
     }
 }
 
@@ -77,6 +91,7 @@ impl OperatorDef for Label {
 /// Labels trajectories: the robot, its collision world, the anchor grid and the criteria.
 pub struct Labeler {
     name: String,
+    mode: Mode,
     pub robot: Robot,
     world: CollisionWorld,
     pub grid: AnchorGrid,
@@ -96,7 +111,7 @@ impl Labeler {
                 criteria.insert(task.to_string(), TaskCriterion::load(&path)?);
             }
         }
-        Ok(Labeler { name: c.robot.clone(), robot, world, grid: c.anchors.clone(), criteria, settings: PairSettings::default() })
+        Ok(Labeler { name: c.robot.clone(), mode: c.mode, robot, world, grid: c.anchors.clone(), criteria, settings: PairSettings::default() })
     }
 
     /// The K labels of `t`.
@@ -133,7 +148,13 @@ impl Labeler {
             .grasps(&u)
             .iter()
             .map(|a| {
-                let (l, rollout) = execute_recorded(&self.robot, world, &traj, &object, a, criterion, &self.settings);
+                let (l, rollout) = match self.mode {
+                    Mode::Kinematic => execute_recorded(&self.robot, world, &traj, &object, a, criterion, &self.settings),
+                    Mode::Rapier => {
+                        let (l, _) = crate::physics::execute_physics(&self.robot, world, &traj, t.object_radius_m.max(0.005), t.object_height_m.max(0.01), &object, a, criterion, &self.settings, &crate::physics::PhysicsSettings::default());
+                        (l, Rollout::default())
+                    }
+                };
                 rollouts.push(rollout);
                 PairLabel {
                     anchor: a.index as u32,
