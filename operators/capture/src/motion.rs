@@ -79,16 +79,22 @@ pub fn trajectory(scene: &Scene, seed: u64, fast: bool) -> Vec<Isometry3<f32>> {
             keys.push(Key { pose: over, duration_s: u(0.5, 0.8) });
         }
         Task::Draw => {
-            // The marker turned to point at the board (+x), its tip touching it, then a stroke.
+            // The marker stands on its cap, writing end down (its frame's origin); turned so that
+            // end points at the board (+x), it touches the board, then draws a stroke.
             let board_x = target.x - 0.01;
-            let point = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f32::consts::FRAC_PI_2) * r0;
-            let len = 0.13;
+            let point = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -std::f32::consts::FRAC_PI_2) * r0;
             let (y0, z0) = (target.y + u(-0.12, -0.04), u(0.10, 0.18));
-            keys.push(Key { pose: place(board_x - len - 0.05, y0, z0, point), duration_s: pace * u(0.8, 1.4) });
-            keys.push(Key { pose: place(board_x - len, y0, z0, point), duration_s: u(0.3, 0.5) });
-            let (dy, dz) = (u(0.12, 0.2), u(-0.06, 0.06));
-            keys.push(Key { pose: place(board_x - len, y0 + dy, z0 + dz, point), duration_s: u(0.8, 1.5) });
-            keys.push(Key { pose: place(board_x - len - 0.06, y0 + dy, z0 + dz, point), duration_s: u(0.3, 0.6) });
+            // Turning the marker a quarter turn takes a human a second or two.
+            keys.push(Key { pose: place(board_x - 0.05, y0, z0, point), duration_s: pace * u(1.2, 2.0) });
+            keys.push(Key { pose: place(board_x, y0, z0, point), duration_s: u(0.3, 0.5) });
+            // A zigzag of three strokes in contact: ~27 cm of ink (the criterion asks for 20)
+            // within 11 cm of its middle (the criterion's board region has a 12 cm radius).
+            let (dy, dz) = (u(0.06, 0.072), u(0.05, 0.07));
+            for k in 1..=3 {
+                let z = if k % 2 == 1 { z0 + dz } else { z0 };
+                keys.push(Key { pose: place(board_x, y0 + k as f32 * dy, z, point), duration_s: u(0.45, 0.7) });
+            }
+            keys.push(Key { pose: place(board_x - 0.06, y0 + 3.0 * dy, z0 + dz, point), duration_s: u(0.3, 0.6) });
         }
     }
     let mut out = Vec::new();

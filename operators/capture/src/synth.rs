@@ -340,7 +340,14 @@ fn hand_parts(scene: &Scene, camera_to_base: &Isometry3<f32>, occlude: bool) -> 
     let height = scene.object_height;
     let (lo, hi) = scene.object.parts[0].0.bounds();
     let radius = ((hi.x - lo.x).max(hi.y - lo.y) / 2.0).max(0.01);
-    let palm = Isometry3::translation(radius + 0.017, 0.0, 0.55 * height);
+    // The palm on the human's side of an upright object (+x); on top of a lying one.
+    let up_in_object = scene.object.pose.inverse_transform_vector(&Vector3::z());
+    let palm = if up_in_object.z.abs() > 0.5 {
+        Isometry3::translation(radius + 0.017, 0.0, 0.55 * height)
+    } else {
+        let side = Vector3::new(up_in_object.x, up_in_object.y, 0.0).normalize() * (radius + 0.017);
+        Isometry3::translation(side.x, side.y, 0.55 * height)
+    };
     let forearm = palm * Isometry3::from_parts(Translation3::new(0.02, 0.0, 0.0), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.2));
     let mut parts = vec![(Mesh::cuboid(Vector3::new(0.02, 0.045, 0.05)), palm, skin), (Mesh::cylinder(0.032, 0.32, 24), forearm, skin)];
     if occlude {

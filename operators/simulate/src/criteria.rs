@@ -155,15 +155,21 @@ impl Region {
         Region::along(demo, -Vector3::z(), height, radius)
     }
 
-    /// The board: along the marker's mean axis during the demonstration (it points at the
-    /// board), spanning the `height` nearest the board.
+    /// The board: along the marker's mean axis while drawing (it points at the board),
+    /// spanning the `height` nearest the board.
     fn draw(demo: &[Isometry3<f64>], height: f64, radius: f64) -> Region {
-        let axis = demo
+        // The marker's axis while it draws: the demonstration's last 40 % (it picks the marker
+        // up in some other orientation first).
+        let axis = demo[demo.len() * 3 / 5..]
             .iter()
             .map(|p| p.rotation * Vector3::z())
             .sum::<Vector3<f64>>()
             .try_normalize(1e-9)
             .unwrap_or(Vector3::x());
+        // Toward the board: the way the demonstration went (the marker's axis may point either
+        // way along it, depending on which end writes).
+        let went = demo.last().map_or(Vector3::zeros(), |l| l.translation.vector - demo[0].translation.vector);
+        let axis = if went.dot(&axis) < 0.0 { -axis } else { axis };
         Region::along(demo, axis, height, radius)
     }
 
