@@ -86,6 +86,8 @@ pub struct CollisionWorld {
     pub obstacles: Vec<Obstacle>,
     /// How deep the held object may sink into the table (it starts and ends resting on it).
     pub table_tolerance_m: f64,
+    /// The table top's height in the robot base frame (0: the base stands on the table).
+    pub table_z_m: f64,
 }
 
 fn intersects(p1: &Pose, s1: &SharedShape, p2: &Pose, s2: &SharedShape) -> bool {
@@ -124,6 +126,7 @@ impl CollisionWorld {
             on_base,
             obstacles,
             table_tolerance_m: 0.005,
+            table_z_m: 0.0,
         };
         // Self-collision pairs: not neighbours on the chain, not touching at home.
         let poses = world.link_shape_poses(robot, robot.home());
@@ -173,7 +176,7 @@ impl CollisionWorld {
     ) -> Option<Contact> {
         let poses = self.link_shape_poses(robot, q);
         let table = SharedShape::new(HalfSpace::new(Vector::Z));
-        let ground = Pose::IDENTITY;
+        let ground = Pose::from_parts(Vector::new(0.0, 0.0, self.table_z_m as f32), parry3d::math::Rotation::IDENTITY);
         let contact = |link: &str, with: &str| {
             Some(Contact {
                 link: link.into(),

@@ -53,13 +53,16 @@ pub struct LabelConfig {
     /// `kinematic` (default) or `rapier`.
     pub mode: Mode,
     pub anchors: AnchorGrid,
+    /// Where the robot stands: the table top's height in the robot base frame (0 when the
+    /// base is mounted on the table; −0.1 for a base on a 10 cm plate).
+    pub table_z_m: f64,
     /// A folder of `<task>.yaml` criteria (default: the shipped `configs/tasks`).
     pub criteria: Option<PathBuf>,
 }
 
 impl Default for LabelConfig {
     fn default() -> Self {
-        LabelConfig { robot: "xarm7".into(), mode: Mode::Kinematic, anchors: AnchorGrid::default(), criteria: None }
+        LabelConfig { robot: "xarm7".into(), mode: Mode::Kinematic, anchors: AnchorGrid::default(), table_z_m: 0.0, criteria: None }
     }
 }
 
@@ -80,6 +83,9 @@ impl OperatorDef for Label {
     fn check(c: &LabelConfig) -> Result<(), String> {
         if c.anchors.is_empty() {
             return Err("`anchors`: the grid has no grasps".into());
+        }
+        if !(-1.0..=1.0).contains(&c.table_z_m) {
+            return Err(format!("`table_z_m` must be within [-1, 1] m, not {}", c.table_z_m));
         }
         Robot::load(&c.robot).map(drop).map_err(|e| format!("`robot`: {e}"))
     }
@@ -102,7 +108,8 @@ pub struct Labeler {
 impl Labeler {
     pub fn new(c: &LabelConfig) -> Result<Labeler, BoxError> {
         let robot = Robot::load(&c.robot)?;
-        let world = CollisionWorld::new(&robot, Vec::new());
+        let mut world = CollisionWorld::new(&robot, Vec::new());
+        world.table_z_m = c.table_z_m;
         let dir = c.criteria.clone().unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks"));
         let mut criteria = BTreeMap::new();
         for task in ["pick-place", "pour", "stir", "draw"] {
@@ -198,6 +205,10 @@ fn object_size(name: &str) -> (f64, f64) {
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OracleConfig {
+    /// The camera's pose in the robot base frame (4×4, rows), from the deployment's
+    /// calibration; replaces the episodes' own `camera_to_base` (needed for recordings that
+    /// have none).
+    pub camera_to_base: Option<[[f64; 4]; 4]>,
     /// The object's centre in its ground-truth frame (default: mid-height on z, where the
     /// synthetic objects' frames sit at the base).
     pub centre_offset_m: Option<[f64; 3]>,
@@ -231,7 +242,11 @@ struct OracleOp {
 impl OracleOp {
     fn emit(&mut self, episode: u32, ctx: &mut Context) -> Result<(), BoxError> {
         let (Some(info), Some(gt)) = (self.infos.get(&episode), self.truths.get(&episode)) else { return Ok(()) };
-        let t = ground_truth_trajectory(info, gt, self.config.centre_offset_m)?;
+        let mut info = info.clone();
+        if let Some(c2b) = self.config.camera_to_base {
+            info.camera_to_base = Some(c2b);
+        }
+        let t = ground_truth_trajectory(&info, gt, self.config.centre_offset_m)?;
         self.infos.remove(&episode);
         self.truths.remove(&episode);
         ctx.send("trajectories", &t)?;

@@ -135,3 +135,18 @@ fn a_trajectory_that_dips_through_the_table_fails_with_a_collision() {
     let table = labels.iter().filter(|l| matches!(&l.failure, Some(Failure::Collision { with, phase, .. }) if with == "table" && phase == "trajectory")).count();
     assert!(table >= 3, "{labels:#?}");
 }
+
+#[test]
+fn a_table_placed_higher_in_the_deployment_is_hit_where_the_default_one_is_not() {
+    let robot = Robot::load("xarm7").unwrap();
+    let poses = vec![at(0.40, 0.0, 0.061); 30];
+    let traj = Trajectory { poses: &poses, fps: 30.0 };
+    let u = Point3::from(poses[0].translation.vector);
+    let mut world = CollisionWorld::new(&robot, Vec::new());
+    let anchors = AnchorGrid::default().grasps(&u);
+    let ok = |world: &CollisionWorld| anchors.iter().filter(|a| execute(&robot, world, &traj, &can(), a, None, &PairSettings::default()).0.success).count();
+    assert!(ok(&world) >= 5);
+    // The robot's base 10 cm below the table top: the can (as placed) is now inside the table.
+    world.table_z_m = 0.1;
+    assert_eq!(ok(&world), 0);
+}
