@@ -5,7 +5,9 @@ use psi_robot::kinematics::pose_from;
 use psi_robot::Robot;
 
 fn reference() -> serde_json::Value {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/reference/fk_vectors.json");
+    // A copy of ../shared/reference/fk_vectors.json (flange poses computed independently with
+    // MuJoCo), kept in the repository so a clone anywhere can run this test.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../robots/fk_vectors.json");
     serde_json::from_str(&std::fs::read_to_string(path).expect("the reference FK vectors")).unwrap()
 }
 
