@@ -55,13 +55,14 @@ pub fn trajectory(scene: &Scene, seed: u64, fast: bool) -> Vec<Isometry3<f32>> {
             // 90–130° towards it about the horizontal axis across that direction.
             let from = (p0.translation.vector - target).xy().normalize();
             let side = Vector3::new(from.x, from.y, 0.0) * 0.11;
-            let above = place(target.x + side.x, target.y + side.y, 0.12, r0);
+            let above = place(target.x + side.x, target.y + side.y, u(0.14, 0.2), r0);
             keys.push(Key { pose: above, duration_s: pace * u(0.8, 1.6) });
             let axis = Vector3::z().cross(&(-side)).normalize();
             let tilt = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), u(90f32, 130.0).to_radians());
-            keys.push(Key { pose: Isometry3::from_parts(above.translation, tilt * r0), duration_s: u(0.7, 1.2) });
-            keys.push(Key { pose: Isometry3::from_parts(above.translation, tilt * r0), duration_s: u(0.4, 0.8) });
-            keys.push(Key { pose: above, duration_s: u(0.6, 1.0) });
+            // A careful pour: the tilt takes over a second (a robot wrist can follow it).
+            keys.push(Key { pose: Isometry3::from_parts(above.translation, tilt * r0), duration_s: u(1.1, 1.7) });
+            keys.push(Key { pose: Isometry3::from_parts(above.translation, tilt * r0), duration_s: u(0.3, 0.5) });
+            keys.push(Key { pose: above, duration_s: u(0.7, 1.0) });
         }
         Task::Stir => {
             let over = place(target.x, target.y, 0.22, r0);
