@@ -109,6 +109,8 @@ struct RobotBench {
     median_ms_per_pair: f64,
     p90_ms_per_pair: f64,
     pairs_per_s_per_core: f64,
+    /// Controller steps with a position limit binding (active set), and left to clarabel.
+    limit_steps_per_pair: f64,
     qp_solves_per_pair: f64,
     steps_per_pair: f64,
     /// Failed pairs by the first failure's kind.
@@ -296,7 +298,7 @@ pub fn run(command: SimCommand) -> ExitCode {
                 let empty = CollisionWorld::new(&robot, Vec::new());
                 let mut outcomes: Vec<Vec<bool>> = Vec::new();
                 for &mode in &modes {
-                let (mut times, mut successes, mut kept, mut qp, mut steps) = (Vec::new(), 0, 0, 0u64, 0u64);
+                let (mut times, mut successes, mut kept, mut qp, mut steps, mut active) = (Vec::new(), 0, 0, 0u64, 0u64, 0u64);
                 let mut failures = std::collections::BTreeMap::new();
                 let mut per_task: std::collections::BTreeMap<String, (usize, usize)> = std::collections::BTreeMap::new();
                 let mut outcome = Vec::new();
@@ -326,6 +328,7 @@ pub fn run(command: SimCommand) -> ExitCode {
                         }
                         any |= label.success;
                         qp += label.qp_solves;
+                        active += label.active_set_solves;
                         steps += label.controller_steps;
                     }
                     kept += any as usize;
@@ -352,6 +355,7 @@ pub fn run(command: SimCommand) -> ExitCode {
                     median_ms_per_pair: times.get(n / 2).copied().unwrap_or(0.0),
                     p90_ms_per_pair: times.get(n * 9 / 10).copied().unwrap_or(0.0),
                     pairs_per_s_per_core: times.len() as f64 / wall,
+                    limit_steps_per_pair: active as f64 / n as f64,
                     qp_solves_per_pair: qp as f64 / n as f64,
                     steps_per_pair: steps as f64 / n as f64,
                     failures,
@@ -364,11 +368,11 @@ pub fn run(command: SimCommand) -> ExitCode {
                 println!("{}", serde_json::to_string_pretty(&rows).unwrap_or_default());
             } else {
                 println!("Simulate: {} demonstrations ({} per task) × K = {}, one core", demos.len(), episodes, grid.len());
-                println!("{:<6} {:<9} {:>6} {:>9} {:>7} {:>10} {:>9} {:>10} {:>8} {:>7}", "robot", "mode", "pairs", "succeed", "kept", "median ms", "p90 ms", "pairs/s", "QP/pair", "steps");
+                println!("{:<6} {:<9} {:>6} {:>9} {:>7} {:>10} {:>9} {:>10} {:>10} {:>8} {:>7}", "robot", "mode", "pairs", "succeed", "kept", "median ms", "p90 ms", "pairs/s", "limit/pair", "QP/pair", "steps");
                 for r in &rows {
                     println!(
-                        "{:<6} {:<9} {:>6} {:>9} {:>7} {:>10.2} {:>9.2} {:>10.0} {:>8.1} {:>7.0}",
-                        r.robot, r.mode, r.pairs, r.successes, format!("{}/{}", r.kept, r.trajectories), r.median_ms_per_pair, r.p90_ms_per_pair, r.pairs_per_s_per_core, r.qp_solves_per_pair, r.steps_per_pair
+                        "{:<6} {:<9} {:>6} {:>9} {:>7} {:>10.2} {:>9.2} {:>10.0} {:>10.1} {:>8.1} {:>7.0}",
+                        r.robot, r.mode, r.pairs, r.successes, format!("{}/{}", r.kept, r.trajectories), r.median_ms_per_pair, r.p90_ms_per_pair, r.pairs_per_s_per_core, r.limit_steps_per_pair, r.qp_solves_per_pair, r.steps_per_pair
                     );
                     let f: Vec<String> = r.failures.iter().map(|(k, v)| format!("{k}: {v}")).collect();
                     println!("       failures: {}", f.join(", "));

@@ -51,7 +51,9 @@ impl Default for ControllerSettings {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct StepStats {
     pub steps: u64,
-    /// Steps whose damped least-squares solution broke a bound and went to the QP.
+    /// Steps with a position limit binding, solved by the active-set method.
+    pub active_set_solves: u64,
+    /// Steps the active set did not settle, solved by clarabel.
     pub qp_solves: u64,
     /// QP solves that did not reach optimality (the clipped least-squares step was used).
     pub qp_failures: u64,
@@ -137,6 +139,12 @@ pub fn step(robot: &Robot, q: &[f64], target: &Isometry3<f64>, s: &ControllerSet
         let scale = (0..n).map(|i| if dls[i] > hi[i] { hi[i] / dls[i] } else if dls[i] < lo[i] { lo[i] / dls[i] } else { 1.0 }).fold(1.0, f64::min).max(0.0);
         return dls * scale;
     }
+    // A position limit binds: the box QP by active set (clamp the worst violator to its
+    // bound, re-solve the rest; a few 7×7 solves), and clarabel only if that does not settle.
+    if let Some(dq) = active_set(&h, &g, &lo, &hi) {
+        stats.active_set_solves += 1;
+        return dq;
+    }
     stats.qp_solves += 1;
     match solve_box_qp(&h, &g, &lo, &hi) {
         Some(dq) => clip(&dq),
@@ -145,6 +153,42 @@ pub fn step(robot: &Robot, q: &[f64], target: &Isometry3<f64>, s: &ControllerSet
             clip(&dls)
         }
     }
+}
+
+/// minimise ½ xᵀHx − gᵀx subject to lo ≤ x ≤ hi by a primal active set: variables at a bound
+/// are fixed there and the rest solved from the reduced system; a variable that leaves its box
+/// is fixed at the bound it broke, one at a time; a fixed variable whose multiplier says it
+/// wants back inside is released. `None` if that does not settle in 2n rounds.
+fn active_set(h: &DMatrix<f64>, g: &DVector<f64>, lo: &DVector<f64>, hi: &DVector<f64>) -> Option<DVector<f64>> {
+    let n = g.len();
+    // fixed[i]: Some(bound value) when variable i is held at a bound.
+    let mut fixed: Vec<Option<f64>> = vec![None; n];
+    for _ in 0..2 * n {
+        let free: Vec<usize> = (0..n).filter(|&i| fixed[i].is_none()).collect();
+        let mut x = DVector::from_iterator(n, (0..n).map(|i| fixed[i].unwrap_or(0.0)));
+        if !free.is_empty() {
+            let hf = DMatrix::from_fn(free.len(), free.len(), |a, b| h[(free[a], free[b])]);
+            let rhs = DVector::from_iterator(free.len(), free.iter().map(|&i| g[i] - (0..n).filter_map(|j| fixed[j].map(|v| h[(i, j)] * v)).sum::<f64>()));
+            let sol = hf.cholesky()?.solve(&rhs);
+            for (k, &i) in free.iter().enumerate() {
+                x[i] = sol[k];
+            }
+        }
+        // The free variable furthest outside its box gets fixed at the bound it broke.
+        let worst = free.iter().map(|&i| (i, (lo[i] - x[i]).max(x[i] - hi[i]))).filter(|(_, v)| *v > 1e-12).max_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((i, _)) = worst {
+            fixed[i] = Some(x[i].clamp(lo[i], hi[i]));
+            continue;
+        }
+        // Optimality: the gradient g − Hx at a fixed variable must push it against its bound.
+        let grad = g - h * &x;
+        let release = (0..n).filter(|&i| fixed[i].is_some()).find(|&i| (x[i] >= hi[i] - 1e-12 && grad[i] < -1e-12) || (x[i] <= lo[i] + 1e-12 && grad[i] > 1e-12));
+        match release {
+            Some(i) => fixed[i] = None,
+            None => return Some(x),
+        }
+    }
+    None
 }
 
 /// minimise ½ xᵀHx − gᵀx subject to lo ≤ x ≤ hi, with clarabel.
@@ -256,4 +300,35 @@ pub fn solve(robot: &Robot, target: &Isometry3<f64>, seed: Option<&[f64]>, stats
         }
     }
     Err(best.unwrap_or(Unreachable { position_m: f64::INFINITY, rotation_rad: f64::INFINITY, q: robot.home().to_vec() }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_active_set_finds_clarabels_optimum_of_box_qps() {
+        let mut state = 7u64;
+        let mut r = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let mut bound = 0;
+        for _ in 0..200 {
+            let a = DMatrix::from_fn(6, 7, |_, _| r());
+            let mut h = a.transpose() * &a;
+            for i in 0..7 {
+                h[(i, i)] += 1e-3;
+            }
+            let g = DVector::from_fn(7, |_, _| r());
+            let lo = DVector::from_fn(7, |_, _| -0.05 - 0.2 * r().abs());
+            let hi = DVector::from_fn(7, |_, _| 0.05 + 0.2 * r().abs());
+            let (Some(x), Some(y)) = (active_set(&h, &g, &lo, &hi), solve_box_qp(&h, &g, &lo, &hi)) else { panic!("unsolved") };
+            let f = |x: &DVector<f64>| 0.5 * x.dot(&(&h * x)) - g.dot(x);
+            assert!(f(&x) <= f(&y) + 1e-6, "active set {} vs clarabel {}", f(&x), f(&y));
+            assert!((0..7).all(|i| x[i] >= lo[i] - 1e-12 && x[i] <= hi[i] + 1e-12));
+            bound += (0..7).filter(|&i| x[i] <= lo[i] + 1e-9 || x[i] >= hi[i] - 1e-9).count();
+        }
+        assert!(bound > 200, "the test QPs should have active bounds ({bound})");
+    }
 }

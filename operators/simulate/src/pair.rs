@@ -49,6 +49,9 @@ pub struct PairLabel {
     pub success: bool,
     pub failure: Option<Failure>,
     pub controller_steps: u64,
+    /// Controller steps where a position limit bound (solved by the active set)…
+    pub active_set_solves: u64,
+    /// …and those the active set left to clarabel.
     pub qp_solves: u64,
 }
 
@@ -170,7 +173,7 @@ pub fn execute_recorded(robot: &Robot, world: &CollisionWorld, traj: &Trajectory
     let mut stats = StepStats::default();
     let mut rollout = Rollout::default();
     let failure = run_pair(robot, world, traj, object, anchor, criterion, s, &mut stats, &mut rollout);
-    let label = PairLabel { anchor: anchor.index, success: failure.is_none(), failure, controller_steps: stats.steps, qp_solves: stats.qp_solves };
+    let label = PairLabel { anchor: anchor.index, success: failure.is_none(), failure, controller_steps: stats.steps, active_set_solves: stats.active_set_solves, qp_solves: stats.qp_solves };
     (label, rollout)
 }
 

@@ -237,14 +237,14 @@ pub fn execute_physics(robot: &Robot, world: &CollisionWorld, traj: &Trajectory,
     // Approach and grasp: the kinematic mode on the trajectory's first frame alone.
     let first = Trajectory { poses: &traj.poses[..1], fps: traj.fps };
     let (approach, rollout) = pair::execute_recorded(robot, world, &first, object, anchor, None, s);
-    let mut stats = StepStats { steps: approach.controller_steps, qp_solves: approach.qp_solves, qp_failures: 0 };
+    let mut stats = StepStats { steps: approach.controller_steps, active_set_solves: approach.active_set_solves, qp_solves: approach.qp_solves, ..Default::default() };
     let mut executed = Vec::new();
     let failure = match (&approach.failure, rollout.joints.last()) {
         (Some(f), _) => Some(f.clone()),
         (None, None) => Some(Failure::Unreachable { phase: "grasp".into(), at_s: 0.0, position_m: f64::INFINITY, rotation_rad: f64::INFINITY }),
         (None, Some(q)) => follow(robot, traj, object_radius_m, object_height_m, q, criterion, s, p, &mut stats, &mut executed),
     };
-    let label = PairLabel { anchor: anchor.index, success: failure.is_none(), failure, controller_steps: stats.steps, qp_solves: stats.qp_solves };
+    let label = PairLabel { anchor: anchor.index, success: failure.is_none(), failure, controller_steps: stats.steps, active_set_solves: stats.active_set_solves, qp_solves: stats.qp_solves };
     (label, executed)
 }
 
