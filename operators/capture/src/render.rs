@@ -185,15 +185,23 @@ impl Renderer {
                     let skip = (x0 - min_x) as f32;
                     let mut b0 = b0s + db0 * skip;
                     let mut b1 = b1s + db1 * skip;
+                    // 1/z and the texture numerators are affine in x too: stepped, not evaluated.
+                    let affine = |v0: f32, v1: f32, v2: f32| (v2 + b0 * (v0 - v2) + b1 * (v1 - v2), db0 * (v0 - v2) + db1 * (v1 - v2));
+                    let (mut iz, diz) = affine(iz0, iz1, iz2);
+                    let (mut nx, dnx) = affine(o0.x, o1.x, o2.x);
+                    let (mut ny, dny) = affine(o0.y, o1.y, o2.y);
                     for x in x0..x1 {
-                        let (c0, c1) = (b0, b1);
+                        let (c0, c1, z, tx, ty) = (b0, b1, iz, nx, ny);
                         b0 += db0;
                         b1 += db1;
+                        iz += diz;
+                        nx += dnx;
+                        ny += dny;
                         let c2 = 1.0 - c0 - c1;
                         if c0 < 0.0 || c1 < 0.0 || c2 < 0.0 {
                             continue;
                         }
-                        let iz = c0 * iz0 + c1 * iz1 + c2 * iz2;
+                        let iz = z;
                         let i = row + x;
                         if iz <= frame.depth[i] {
                             continue;
@@ -207,11 +215,14 @@ impl Renderer {
                         // Texture coordinates in cells (x and y only), perspective-correct.
                         let (a, b, per_m) = checker;
                         let s = per_m / iz;
-                        let qx = (o0.x * c0 + o1.x * c1 + o2.x * c2) * s;
-                        let qy = (o0.y * c0 + o1.y * c1 + o2.y * c2) * s;
-                        // Offset by an even number of cells so truncation is floor (no compare);
-                        // exact within ±4096 cells of the object's origin.
-                        let cell = (qx + 4096.0) as i32 + (qy + 4096.0) as i32;
+                        let (qx, qy) = (tx * s, ty * s);
+                        // The parity of floor(qx) + floor(qy) without float-to-int conversions:
+                        // adding 2²³ leaves round(v) in the mantissa's low bits, and rounding
+                        // v − ½ is flooring v (offset by an even number of cells so v > 0; exact
+                        // within ±4096 cells of the object's origin).
+                        // (Two additions: 2²³ + 4095.5 itself is not an f32.)
+                        let parity = |v: f32| ((v + 4095.5) + 8_388_608.0).to_bits();
+                        let cell = parity(qx) ^ parity(qy);
                         frame.color[i * 3..i * 3 + 3].copy_from_slice(if cell & 1 == 0 { &a } else { &b });
                     }
                 }

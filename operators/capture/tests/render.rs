@@ -175,4 +175,9 @@ fn a_checker_texture_alternates_per_cell_in_the_objects_frame() {
     assert_ne!(at(0.05, 0.05), at(0.05, 0.15));
     assert_eq!(at(0.05, 0.05), at(0.15, 0.15));
     assert_eq!(at(-0.05, -0.05), at(0.05, 0.05));
+    // The edges are at whole cells: 2 cm and 8 cm are in one cell, 12 cm in the next.
+    assert_eq!(at(0.02, 0.05), at(0.08, 0.05));
+    assert_ne!(at(0.08, 0.05), at(0.12, 0.05));
+    assert_eq!(at(0.05, -0.08), at(0.05, -0.02));
+    assert_ne!(at(0.05, -0.02), at(0.05, 0.02));
 }
