@@ -84,17 +84,7 @@ pub fn synthetic_demo(task: Task, seed: u64) -> Demo {
     let (lo, hi) = e.scene.object.parts[0].0.bounds();
     let radius = ((hi.x - lo.x).max(hi.y - lo.y) / 2.0).max(0.005) as f64;
     let (shape, offset) = upright_cylinder(radius, h / 2.0);
-    let obstacles = e
-        .obstacles()
-        .into_iter()
-        .map(|o| {
-            let r = nalgebra::Rotation3::from_matrix(&nalgebra::Matrix3::from_row_slice(&o.pose.rotation));
-            let pose = Isometry3::from_parts(nalgebra::Translation3::new(o.pose.translation[0], o.pose.translation[1], o.pose.translation[2]), nalgebra::UnitQuaternion::from_rotation_matrix(&r));
-            let h = o.half_extents_m;
-            let shape = parry3d::shape::SharedShape::new(parry3d::shape::Cuboid::new(parry3d::math::Vector::new(h[0] as f32, h[1] as f32, h[2] as f32)));
-            psi_simulate::collision::Obstacle { name: o.name, pose, shape, held_may_touch: o.target }
-        })
-        .collect();
+    let obstacles = e.obstacles().iter().map(psi_simulate::collision::Obstacle::from_scene).collect();
     Demo { task, radius, height: h, poses, object: HeldObject { shape, offset }, obstacles }
 }
 

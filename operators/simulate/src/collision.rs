@@ -64,6 +64,17 @@ pub struct Obstacle {
     pub held_may_touch: bool,
 }
 
+impl Obstacle {
+    /// A scene obstacle as capture's ground truth describes it (a box in the base frame).
+    pub fn from_scene(o: &psi_msgs::SceneObstacle) -> Obstacle {
+        let r = nalgebra::Rotation3::from_matrix(&nalgebra::Matrix3::from_row_slice(&o.pose.rotation));
+        let t = o.pose.translation;
+        let pose = Isometry3::from_parts(nalgebra::Translation3::new(t[0], t[1], t[2]), nalgebra::UnitQuaternion::from_rotation_matrix(&r));
+        let h = o.half_extents_m;
+        Obstacle { name: o.name.clone(), pose, shape: SharedShape::new(Cuboid::new(Vector::new(h[0] as f32, h[1] as f32, h[2] as f32))), held_may_touch: o.target }
+    }
+}
+
 /// What collided.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Contact {
@@ -88,6 +99,8 @@ pub struct CollisionWorld {
     pub table_tolerance_m: f64,
     /// The table top's height in the robot base frame (0: the base stands on the table).
     pub table_z_m: f64,
+    /// The half-space below the table top (built once: `check` runs per tick).
+    table: SharedShape,
 }
 
 fn intersects(p1: &Pose, s1: &SharedShape, p2: &Pose, s2: &SharedShape) -> bool {
@@ -127,6 +140,7 @@ impl CollisionWorld {
             obstacles,
             table_tolerance_m: 0.005,
             table_z_m: 0.0,
+            table: SharedShape::new(HalfSpace::new(Vector::Z)),
         };
         // Self-collision pairs: not neighbours on the chain, not touching at home.
         let poses = world.link_shape_poses(robot, robot.home());
@@ -175,7 +189,7 @@ impl CollisionWorld {
         held: Option<(&SharedShape, &Isometry3<f64>)>,
     ) -> Option<Contact> {
         let poses = self.link_shape_poses(robot, q);
-        let table = SharedShape::new(HalfSpace::new(Vector::Z));
+        let table = &self.table;
         let ground = Pose::from_parts(Vector::new(0.0, 0.0, self.table_z_m as f32), parry3d::math::Rotation::IDENTITY);
         let contact = |link: &str, with: &str| {
             Some(Contact {
@@ -186,7 +200,7 @@ impl CollisionWorld {
         for (li, shapes) in poses.iter().enumerate() {
             let name = &self.links[li].1;
             for (p, s) in shapes {
-                if !self.on_base[li] && intersects(p, s, &ground, &table) {
+                if !self.on_base[li] && intersects(p, s, &ground, table) {
                     return contact(name, "table");
                 }
                 for o in &self.obstacles {
@@ -213,7 +227,7 @@ impl CollisionWorld {
         if let Some((hs, hp)) = held {
             // The object may rest on the table, not sink into it.
             let raised = Isometry3::translation(0.0, 0.0, self.table_tolerance_m) * hp;
-            if intersects(&to_pose(&raised), hs, &ground, &table) {
+            if intersects(&to_pose(&raised), hs, &ground, table) {
                 return contact("held object", "table");
             }
             for o in self.obstacles.iter().filter(|o| !o.held_may_touch) {

@@ -18,7 +18,6 @@ use psi_robot::Robot;
 use serde::Deserialize;
 
 use crate::collision::{upright_cylinder, CollisionWorld, Obstacle};
-use parry3d::shape::{Cuboid, SharedShape};
 use crate::pair::{execute_recorded, Rollout};
 use crate::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
 
@@ -140,7 +139,7 @@ impl Labeler {
         let obstacles: Vec<Obstacle> = t
             .obstacles
             .iter()
-            .map(|o| Obstacle { name: o.name.clone(), pose: to_iso(&o.pose), shape: SharedShape::new(Cuboid::new(parry3d::math::Vector::new(o.half_extents_m[0] as f32, o.half_extents_m[1] as f32, o.half_extents_m[2] as f32))), held_may_touch: o.target })
+            .map(Obstacle::from_scene)
             .collect();
         let scene_world;
         let world = if obstacles.is_empty() {
