@@ -1,0 +1,149 @@
+//! Object point clouds from depth and masks, and the object centre u.
+//!
+//! Points are in the camera frame, metres, `[f32; 3]` (what the k-d trees index). A mask is
+//! one byte per pixel, non-zero on the object.
+
+use image::GrayImage;
+use imageproc::distance_transform::Norm;
+use nalgebra::Point3;
+use psi_msgs::CameraModel;
+
+/// A 3D point, camera frame, metres.
+pub type Point = [f32; 3];
+
+/// Pinhole intrinsics for unprojection.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+}
+
+impl From<&CameraModel> for Camera {
+    fn from(c: &CameraModel) -> Camera {
+        Camera { width: c.width, height: c.height, fx: c.fx as f32, fy: c.fy as f32, cx: c.cx as f32, cy: c.cy as f32 }
+    }
+}
+
+impl Camera {
+    /// The 3D point seen at pixel (u, v) at depth z (pixel centres at integer + 0.5).
+    pub fn unproject(&self, u: f32, v: f32, z: f32) -> Point {
+        [(u + 0.5 - self.cx) * z / self.fx, (v + 0.5 - self.cy) * z / self.fy, z]
+    }
+
+    /// The pixel coordinates (continuous) of a camera-frame point.
+    pub fn project(&self, p: &Point) -> (f32, f32) {
+        (self.fx * p[0] / p[2] + self.cx - 0.5, self.fy * p[1] / p[2] + self.cy - 0.5)
+    }
+}
+
+/// The mask shrunk by `radius` pixels with a square kernel (radius 1 = 3×3, 2 = 5×5): border
+/// pixels, where depth mixes object and background, are dropped.
+pub fn erode(mask: &[u8], width: u32, height: u32, radius: u8) -> Vec<u8> {
+    if radius == 0 {
+        return mask.iter().map(|&m| if m != 0 { 255 } else { 0 }).collect();
+    }
+    let img = GrayImage::from_fn(width, height, |x, y| image::Luma([if mask[(y * width + x) as usize] != 0 { 255 } else { 0 }]));
+    imageproc::morphology::erode(&img, Norm::LInf, radius).into_raw()
+}
+
+/// The masked pixels' 3D points (pixels without depth are skipped).
+pub fn masked_points(depth_mm: &[u16], mask: &[u8], camera: &Camera) -> Vec<Point> {
+    let w = camera.width as usize;
+    let mut out = Vec::new();
+    for (i, (&d, &m)) in depth_mm.iter().zip(mask).enumerate() {
+        if m != 0 && d != 0 {
+            out.push(camera.unproject((i % w) as f32, (i / w) as f32, d as f32 * 1e-3));
+        }
+    }
+    out
+}
+
+/// The object's points for tracking: the mask eroded by `erode_radius`, unprojected.
+pub fn object_points(depth_mm: &[u16], mask: &[u8], camera: &Camera, erode_radius: u8) -> Vec<Point> {
+    masked_points(depth_mm, &erode(mask, camera.width, camera.height, erode_radius), camera)
+}
+
+/// The `q`-quantile (0..1) of sorted values, linearly interpolated (numpy's default).
+pub fn quantile_sorted(sorted: &[f32], q: f64) -> f32 {
+    let pos = q * (sorted.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = (lo + 1).min(sorted.len() - 1);
+    let f = (pos - lo as f64) as f32;
+    sorted[lo] * (1.0 - f) + sorted[hi] * f
+}
+
+/// The object centre u (paper, appendix "3D object center calculation"): erode the mask 3×3,
+/// unproject, take the 5th–95th percentile box on each axis, return its centre. `None` when
+/// no masked pixel has depth.
+pub fn object_center(depth_mm: &[u16], mask: &[u8], camera: &Camera) -> Option<Point3<f32>> {
+    center_of(&object_points(depth_mm, mask, camera, 1))
+}
+
+/// The centre of the 5th–95th percentile box of points.
+pub fn center_of(points: &[Point]) -> Option<Point3<f32>> {
+    if points.is_empty() {
+        return None;
+    }
+    let mut c = [0.0f32; 3];
+    let mut axis = Vec::with_capacity(points.len());
+    for (k, ck) in c.iter_mut().enumerate() {
+        axis.clear();
+        axis.extend(points.iter().map(|p| p[k]));
+        axis.sort_by(f32::total_cmp);
+        *ck = 0.5 * (quantile_sorted(&axis, 0.05) + quantile_sorted(&axis, 0.95));
+    }
+    Some(Point3::from(c))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn camera() -> Camera {
+        Camera { width: 64, height: 48, fx: 40.0, fy: 40.0, cx: 32.0, cy: 24.0 }
+    }
+
+    #[test]
+    fn center_of_a_known_box_face() {
+        // A fronto-parallel face of a box, 0.8 m away, pixels 20..44 × 14..34.
+        let cam = camera();
+        let mut depth = vec![0u16; 64 * 48];
+        let mut mask = vec![0u8; 64 * 48];
+        for v in 14..34 {
+            for u in 20..44 {
+                depth[v * 64 + u] = 800;
+                mask[v * 64 + u] = 1;
+            }
+        }
+        let c = object_center(&depth, &mask, &cam).unwrap();
+        // Eroded 3×3 → pixels 21..43 × 15..33: its centre pixel is (32, 24) - 0.5 + 0.5.
+        let expect = cam.unproject(31.5, 23.5, 0.8);
+        for k in 0..3 {
+            assert!((c[k] - expect[k]).abs() < 1e-5, "{c:?} vs {expect:?}");
+        }
+        // Erosion dropped the border: a single-pixel-wide mask leaves nothing.
+        let line: Vec<u8> = (0..64 * 48).map(|i| (i / 64 == 10) as u8).collect();
+        assert!(object_center(&depth, &line, &cam).is_none());
+    }
+
+    #[test]
+    fn percentile_box_ignores_a_few_far_outliers() {
+        let mut pts: Vec<Point> = (0..100).map(|i| [(i % 10) as f32 * 0.01, (i / 10) as f32 * 0.01, 1.0]).collect();
+        pts.push([5.0, 5.0, 9.0]);
+        pts.push([-5.0, 5.0, 9.0]);
+        let c = center_of(&pts).unwrap();
+        assert!((c.x - 0.045).abs() < 2e-3 && (c.y - 0.045).abs() < 2e-3 && (c.z - 1.0).abs() < 1e-6, "{c:?}");
+    }
+
+    #[test]
+    fn project_inverts_unproject() {
+        let cam = camera();
+        let p = cam.unproject(10.0, 7.0, 1.3);
+        let (u, v) = cam.project(&p);
+        assert!((u - 10.0).abs() < 1e-4 && (v - 7.0).abs() < 1e-4);
+    }
+}
