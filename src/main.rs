@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 
 mod demo;
 mod robot;
+mod perceive;
 mod sim;
 
 use clap::{Parser, Subcommand, ValueEnum};
@@ -128,6 +129,10 @@ enum Command {
     /// The Simulate step: pair execution and its benchmark.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// The Perceive step: track the object through episodes, measure trackers against ground
+    /// truth, time registration.
+    #[command(subcommand)]
+    Perceive(perceive::PerceiveCommand),
     /// Benchmarks that print tables.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -326,6 +331,7 @@ fn main() -> ExitCode {
         Command::Demo(command) => demo::run(command),
         Command::Robot(command) => robot::run(command),
         Command::Sim(command) => sim::run(command),
+        Command::Perceive(command) => perceive::run(command),
         Command::Bench(BenchCommand::Record { frames, dir, json }) => bench_record(frames, dir, json),
         Command::Bench(BenchCommand::Capture { frames, width, height, preview, json }) => {
             let b = match psi_capture::bench::run(width, height, frames.max(1), preview.as_deref()) {

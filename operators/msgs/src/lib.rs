@@ -17,12 +17,14 @@
 //! Define a JSON message with [`json_payload!`].
 
 pub mod episode;
+pub mod perceive;
 pub mod sensor;
 pub mod simulate;
 pub mod track;
 
 pub use psi_dataflow::{Bytes, DecodeError, Payload, SchemaDef};
 pub use episode::{CameraModel, EpisodeInfo, GroundTruth, Pose, SceneObstacle};
+pub use perceive::{FrameStatus, ObjectTrack, TrackedFrame};
 pub use simulate::{ObjectTrajectory, PairLabel, PairLabels};
 pub use track::PositionTrack;
 

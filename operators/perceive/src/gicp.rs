@@ -10,12 +10,11 @@
 //! Neighbour search is kiddo's immutable k-d tree (f32 coordinates: depth is only good to
 //! ~1 mm, and f32 halves the tree's memory traffic); sums are accumulated in f64.
 
-use std::num::NonZero;
-
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, SymmetricEigen, Vector3, Vector6};
 
 use crate::cloud::Point;
+use crate::knn::Knn;
 
 /// Why a registration could not run.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -48,7 +47,7 @@ pub struct GicpSettings {
 
 impl Default for GicpSettings {
     fn default() -> GicpSettings {
-        GicpSettings { neighbours: 20, covariance_epsilon: 1e-3, max_iterations: 30, translation_eps: 1e-5, rotation_eps: 1e-5 }
+        GicpSettings { neighbours: 20, covariance_epsilon: 1e-3, max_iterations: 30, translation_eps: 3e-4, rotation_eps: 3e-4 }
     }
 }
 
@@ -57,6 +56,10 @@ pub struct GicpCloud {
     pub points: Vec<Point>,
     covariances: Vec<Matrix3<f64>>,
     tree: ImmutableKdTree<f32, 3>,
+    /// Each point's k nearest neighbours (k = `graph_k`), flattened: the k-NN graph that
+    /// correspondence updates walk (see [`GicpCloud::descend`]).
+    graph: Vec<u32>,
+    graph_k: usize,
 }
 
 impl GicpCloud {
@@ -66,27 +69,41 @@ impl GicpCloud {
             return Err(GicpError::TooFewPoints(points.len()));
         }
         let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points).map_err(|_| GicpError::TooFewPoints(points.len()))?;
-        let k = NonZero::new(settings.neighbours.clamp(3, points.len())).unwrap_or(NonZero::<usize>::MIN);
         let eps = settings.covariance_epsilon;
+        let k = settings.neighbours.clamp(3, points.len());
+        let mut knn = Knn::new(&tree, &points, k);
+        let mut graph = Vec::with_capacity(points.len() * k);
         let covariances = points
             .iter()
             .map(|p| {
-                let nn = tree.query(p).nearest_n::<SquaredEuclidean<f32>>(k).execute();
-                let mut mean = Vector3::zeros();
-                let mut outer = Matrix3::zeros();
-                for n in &nn {
-                    let q = &points[n.item as usize];
-                    let v = Vector3::new(q[0] as f64, q[1] as f64, q[2] as f64);
-                    mean += v;
-                    outer += v * v.transpose();
+                let nn = knn.query(p);
+                graph.extend(nn.iter().map(|n| n.1));
+                graph.extend(std::iter::repeat_n(nn[0].1, k - nn.len()));
+                // Moments about the query point (f32 is plenty at this scale: neighbours lie
+                // within millimetres of it).
+                let (mut s1, mut s2) = ([0.0f32; 3], [0.0f32; 6]);
+                for &(_, j) in nn {
+                    let q = &points[j as usize];
+                    let d = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
+                    for k in 0..3 {
+                        s1[k] += d[k];
+                    }
+                    s2[0] += d[0] * d[0];
+                    s2[1] += d[0] * d[1];
+                    s2[2] += d[0] * d[2];
+                    s2[3] += d[1] * d[1];
+                    s2[4] += d[1] * d[2];
+                    s2[5] += d[2] * d[2];
                 }
-                let n = nn.len() as f64;
-                mean /= n;
-                let cov = outer / n - mean * mean.transpose();
-                flattened(&cov, eps)
+                let n = nn.len() as f32;
+                let m = [s1[0] / n, s1[1] / n, s1[2] / n];
+                let c = [s2[0] / n - m[0] * m[0], s2[1] / n - m[0] * m[1], s2[2] / n - m[0] * m[2], s2[3] / n - m[1] * m[1], s2[4] / n - m[1] * m[2], s2[5] / n - m[2] * m[2]];
+                let normal = smallest_eigenvector(&c);
+                let nv = Vector3::new(normal[0] as f64, normal[1] as f64, normal[2] as f64);
+                Matrix3::identity() - (1.0 - eps) * nv * nv.transpose()
             })
             .collect();
-        Ok(GicpCloud { points, covariances, tree })
+        Ok(GicpCloud { points, covariances, tree, graph, graph_k: k })
     }
 
     /// A cloud whose surface normals are known (a mesh's): covariances are planes across
@@ -103,7 +120,15 @@ impl GicpCloud {
                 Matrix3::identity() - (1.0 - settings.covariance_epsilon) * n * n.transpose()
             })
             .collect();
-        Ok(GicpCloud { points, covariances, tree })
+        let k = settings.neighbours.clamp(3, points.len());
+        let mut knn = Knn::new(&tree, &points, k);
+        let mut graph = Vec::with_capacity(points.len() * k);
+        for p in &points {
+            let nn = knn.query(p);
+            graph.extend(nn.iter().map(|n| n.1));
+            graph.extend(std::iter::repeat_n(nn[0].1, k - nn.len()));
+        }
+        Ok(GicpCloud { points, covariances, tree, graph, graph_k: k })
     }
 
     pub fn len(&self) -> usize {
@@ -114,24 +139,74 @@ impl GicpCloud {
         self.points.is_empty()
     }
 
-    /// The nearest point to `q` and its squared distance.
+    /// The nearest point to `q` and its squared distance (exact, by the k-d tree).
     pub fn nearest(&self, q: &Point) -> (usize, f32) {
         let n = self.tree.query(q).nearest_one::<SquaredEuclidean<f32>>().execute();
         (n.item as usize, n.distance)
     }
-}
 
-/// A covariance with its eigenvalues replaced by (1, 1, ε): the local surface as a plane.
-fn flattened(cov: &Matrix3<f64>, eps: f64) -> Matrix3<f64> {
-    let e = SymmetricEigen::new(*cov);
-    let (mut imin, mut vmin) = (0, f64::INFINITY);
-    for i in 0..3 {
-        if e.eigenvalues[i] < vmin {
-            (imin, vmin) = (i, e.eigenvalues[i]);
+    /// The nearest point to `q`, walking the k-NN graph downhill from point `start`: between
+    /// two GICP iterations a source point moves by well under the point spacing, so its new
+    /// nearest neighbour is its old one or a neighbour of it, found in a step or two (≈ 5×
+    /// cheaper than a tree query). It is the exact nearest unless the walk stops in a local
+    /// minimum; a registration's first iteration and any iteration after a large step query
+    /// the tree instead.
+    pub fn descend(&self, q: &Point, start: usize) -> (usize, f32) {
+        let d2 = |j: usize| {
+            let p = &self.points[j];
+            (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)
+        };
+        let (mut j, mut best) = (start, d2(start));
+        loop {
+            let mut next = j;
+            for &nb in &self.graph[j * self.graph_k..(j + 1) * self.graph_k] {
+                let d = d2(nb as usize);
+                if d < best {
+                    (best, next) = (d, nb as usize);
+                }
+            }
+            if next == j {
+                return (j, best);
+            }
+            j = next;
         }
     }
-    let n = e.eigenvectors.column(imin).into_owned();
-    Matrix3::identity() - (1.0 - eps) * n * n.transpose()
+}
+
+/// The unit eigenvector of the smallest eigenvalue of a symmetric 3×3 matrix given as
+/// (xx, xy, xz, yy, yz, zz): the local surface normal. Eigenvalues in closed form
+/// (trigonometric solution of the characteristic cubic), the vector as the largest cross
+/// product of two rows of A − λI; ~20× faster than an iterative decomposition.
+pub fn smallest_eigenvector(c: &[f32; 6]) -> [f32; 3] {
+    let a = [c[0] as f64, c[1] as f64, c[2] as f64, c[3] as f64, c[4] as f64, c[5] as f64];
+    let (xx, xy, xz, yy, yz, zz) = (a[0], a[1], a[2], a[3], a[4], a[5]);
+    let p1 = xy * xy + xz * xz + yz * yz;
+    let q = (xx + yy + zz) / 3.0;
+    let p2 = (xx - q).powi(2) + (yy - q).powi(2) + (zz - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    if p < 1e-30 {
+        return [0.0, 0.0, 1.0]; // isotropic (or zero): any direction
+    }
+    // B = (A − qI) / p; det(B)/2 = cos(3φ).
+    let (bxx, byy, bzz, bxy, bxz, byz) = ((xx - q) / p, (yy - q) / p, (zz - q) / p, xy / p, xz / p, yz / p);
+    let det = bxx * (byy * bzz - byz * byz) - bxy * (bxy * bzz - byz * bxz) + bxz * (bxy * byz - byy * bxz);
+    let phi = (det / 2.0).clamp(-1.0, 1.0).acos() / 3.0;
+    // The smallest of the three roots q + 2p cos(φ + 2πk/3).
+    let lambda = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+    let r0 = Vector3::new(xx - lambda, xy, xz);
+    let r1 = Vector3::new(xy, yy - lambda, yz);
+    let r2 = Vector3::new(xz, yz, zz - lambda);
+    let (c01, c02, c12) = (r0.cross(&r1), r0.cross(&r2), r1.cross(&r2));
+    let (n01, n02, n12) = (c01.norm_squared(), c02.norm_squared(), c12.norm_squared());
+    let v = if n01 >= n02 && n01 >= n12 { c01 / n01.sqrt() } else if n02 >= n12 { c02 / n02.sqrt() } else { c12 / n12.sqrt() };
+    if !v.iter().all(|x| x.is_finite()) {
+        // Two equal smallest eigenvalues (a line of points): any normal to the line.
+        let e = SymmetricEigen::new(Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz));
+        let i = (0..3).min_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j])).unwrap_or(0);
+        let n = e.eigenvectors.column(i);
+        return [n[0] as f32, n[1] as f32, n[2] as f32];
+    }
+    [v.x as f32, v.y as f32, v.z as f32]
 }
 
 /// The outcome of a registration: `transform` maps source points onto the target.
@@ -154,9 +229,24 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
 
 /// One stage of GICP at one correspondence distance, from `init`.
 pub fn register(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, max_distance: f64, settings: &GicpSettings) -> Result<Registration, GicpError> {
+    register_stage(source, target, init, max_distance, settings, &mut Vec::new())
+}
+
+/// A step below these (metres, radians) lets the next iteration update correspondences by
+/// walking the target's k-NN graph instead of querying its tree.
+const WALK_TRANSLATION_M: f64 = 0.005;
+const WALK_ROTATION_RAD: f64 = 0.02;
+
+fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, max_distance: f64, settings: &GicpSettings, nearest: &mut Vec<u32>) -> Result<Registration, GicpError> {
     let d2 = (max_distance * max_distance) as f32;
     let mut t = *init;
     let mut iterations = 0;
+    // Each source point's nearest target point at the last iteration (empty: query all).
+    let mut walk = nearest.len() == source.len();
+    if !walk {
+        nearest.clear();
+        nearest.resize(source.len(), 0);
+    }
     loop {
         iterations += 1;
         let r = t.rotation.to_rotation_matrix().into_inner();
@@ -167,7 +257,9 @@ pub fn register(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, m
         let (mut inliers, mut sq) = (0usize, 0.0f64);
         for (i, p) in source.points.iter().enumerate() {
             let q = t * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            let (j, dist) = target.nearest(&[q.x as f32, q.y as f32, q.z as f32]);
+            let qf = [q.x as f32, q.y as f32, q.z as f32];
+            let (j, dist) = if walk { target.descend(&qf, nearest[i] as usize) } else { target.nearest(&qf) };
+            nearest[i] = j as u32;
             if dist > d2 {
                 continue;
             }
@@ -209,6 +301,7 @@ pub fn register(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, m
         let delta = -chol.solve(&g);
         let (w, v) = (Vector3::new(delta[0], delta[1], delta[2]), Vector3::new(delta[3], delta[4], delta[5]));
         t = Isometry3::new(v, w) * t;
+        walk = v.norm() < WALK_TRANSLATION_M && w.norm() < WALK_ROTATION_RAD;
         let done = w.norm() < settings.rotation_eps && v.norm() < settings.translation_eps;
         if done || iterations >= settings.max_iterations {
             return Ok(Registration {
@@ -228,11 +321,24 @@ pub fn register(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, m
 pub fn register_coarse_to_fine(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, distances: &[f64], settings: &GicpSettings) -> Result<Registration, GicpError> {
     let mut t = *init;
     let mut out = None::<Registration>;
-    for &d in distances {
-        let mut r = register(source, target, &t, d, settings)?;
+    let mut nearest = Vec::new();
+    for (i, &d) in distances.iter().enumerate() {
+        // Coarse stages only need to bring the clouds into the fine stage's basin: they stop
+        // at 10× the tolerances.
+        let loose;
+        let stage = if i + 1 < distances.len() {
+            loose = GicpSettings { translation_eps: settings.translation_eps * 10.0, rotation_eps: settings.rotation_eps * 10.0, ..settings.clone() };
+            &loose
+        } else {
+            settings
+        };
+        let mut r = register_stage(source, target, &t, d, stage, &mut nearest)?;
         t = r.transform;
         if let Some(prev) = &out {
             r.iterations += prev.iterations;
+        }
+        if std::env::var_os("PSI_GICP_TRACE").is_some() {
+            eprintln!("stage {d} m: {} iterations total", r.iterations);
         }
         out = Some(r);
     }
@@ -292,6 +398,29 @@ mod tests {
         assert!(centre_error < 1.5e-3, "centre error {centre_error} m");
         assert!(angle < 0.01, "rotation error {angle} rad");
         assert!(r.fitness > 0.9 && r.inlier_rmse < 0.01, "{r:?}");
+    }
+
+    #[test]
+    fn closed_form_normals_match_the_iterative_decomposition() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
+        for _ in 0..500 {
+            let v: [f32; 6] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            // A = MᵀM is symmetric positive semi-definite, like a covariance.
+            let m = Matrix3::new(v[0], v[1], v[2], v[3], v[4], v[5], 0.3 * v[0], 0.1, 0.02 * v[5]).cast::<f64>();
+            let a = m.transpose() * m;
+            let c = [a[(0, 0)], a[(0, 1)], a[(0, 2)], a[(1, 1)], a[(1, 2)], a[(2, 2)]].map(|x| x as f32);
+            let n = smallest_eigenvector(&c);
+            let e = SymmetricEigen::new(a);
+            let i = (0..3).min_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j])).unwrap();
+            let want = e.eigenvectors.column(i);
+            let dot = (n[0] as f64 * want[0] + n[1] as f64 * want[1] + n[2] as f64 * want[2]).abs();
+            let mut sorted = e.eigenvalues.as_slice().to_vec();
+            sorted.sort_by(f64::total_cmp);
+            // Where the two smallest eigenvalues are close, the eigenvector is ill-defined.
+            if sorted[1] - sorted[0] > 1e-3 * sorted[2] {
+                assert!(dot > 0.999, "{n:?} vs {want:?}: {sorted:?}");
+            }
+        }
     }
 
     #[test]

@@ -9,6 +9,14 @@
 //! its immutable tree suits clouds built once and queried thousands of times).
 //! Mask erosion is imageproc's (`erode(LInf, 1|2)` = the paper's 3×3 / 5×5 kernels).
 
+pub mod accuracy;
+pub mod bench;
 pub mod cloud;
+pub mod eval;
 pub mod gicp;
+pub mod knn;
+pub mod mask;
+pub mod model;
 pub mod outlier;
+pub mod posegraph;
+pub mod track;

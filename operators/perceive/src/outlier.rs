@@ -5,11 +5,10 @@
 //! the Bessel-corrected standard deviation s of those means. A point is kept when its mean
 //! distance is > 0 and < m + `std_ratio`·s.
 
-use std::num::NonZero;
-
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use kiddo::ImmutableKdTree;
 
 use crate::cloud::Point;
+use crate::knn::Knn;
 
 /// The indices of the points kept, in order.
 pub fn statistical_inliers(points: &[Point], neighbours: usize, std_ratio: f64) -> Vec<usize> {
@@ -19,12 +18,12 @@ pub fn statistical_inliers(points: &[Point], neighbours: usize, std_ratio: f64) 
     let Ok(tree) = ImmutableKdTree::<f32, 3>::new_from_slice(points) else {
         return (0..points.len()).collect();
     };
-    let k = NonZero::new(neighbours.min(points.len())).unwrap_or(NonZero::<usize>::MIN);
+    let mut knn = Knn::new(&tree, points, neighbours.min(points.len()));
     let means: Vec<f64> = points
         .iter()
         .map(|p| {
-            let nn = tree.query(p).nearest_n::<SquaredEuclidean<f32>>(k).execute();
-            nn.iter().map(|n| (n.distance as f64).sqrt()).sum::<f64>() / nn.len().max(1) as f64
+            let nn = knn.query(p);
+            nn.iter().map(|n| (n.0 as f64).sqrt()).sum::<f64>() / nn.len().max(1) as f64
         })
         .collect();
     let n = means.len() as f64;

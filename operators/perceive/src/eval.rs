@@ -1,0 +1,129 @@
+//! Accuracy of the trackers on synthetic episodes, against their ground truth.
+
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use psi_capture::scene::Task;
+use psi_capture::{EpisodeOptions, RgbdFrame, SyntheticEpisode};
+use psi_msgs::{FrameStatus, Pose};
+
+use crate::accuracy::{self, TrajectoryError};
+use crate::cloud::Camera;
+use crate::track::{self, FrameData, Track, TrackSettings};
+
+/// Which tracker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Model-free: GICP between frames and a pose graph.
+    Icp,
+    /// Model-based: the object's mesh registered to each frame.
+    Model,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Icp => "icp",
+            Method::Model => "model",
+        }
+    }
+}
+
+/// One episode's tracking, measured.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct EpisodeAccuracy {
+    pub task: String,
+    pub name: String,
+    pub hard_case: Option<String>,
+    pub method: String,
+    pub frames: usize,
+    pub skipped: usize,
+    pub rejected: usize,
+    pub median_center_mm: f64,
+    pub median_rotation_deg: f64,
+    pub ate_mm: f64,
+    pub rpe_translation_mm: f64,
+    pub rpe_rotation_deg: f64,
+    pub max_center_mm: f64,
+    pub gross: bool,
+    /// Seconds spent tracking (rendering excluded), and where they went.
+    pub track_s: f64,
+    pub preprocess_s: f64,
+    pub register_s: f64,
+    pub loop_edges_s: f64,
+    pub pose_graph_s: f64,
+    /// Median object points per frame.
+    pub points: f64,
+    pub loop_edges: usize,
+    pub pruned_edges: usize,
+}
+
+/// A pose message as an isometry.
+pub fn to_iso(p: &Pose) -> Isometry3<f64> {
+    let r = Matrix3::from_row_slice(&p.rotation);
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    Isometry3::from_parts(Translation3::new(p.translation[0], p.translation[1], p.translation[2]), q)
+}
+
+/// Render a synthetic episode in memory.
+pub fn render_episode(task: Task, seed: u64, options: &EpisodeOptions) -> (SyntheticEpisode, Vec<RgbdFrame>) {
+    let mut ep = SyntheticEpisode::new(task, seed, options);
+    let frames = (0..ep.frames())
+        .map(|f| {
+            let mut out = RgbdFrame { width: 0, height: 0, color: Vec::new(), depth_mm: Vec::new(), mask: None };
+            ep.render(f, &mut out);
+            out
+        })
+        .collect();
+    (ep, frames)
+}
+
+/// The symmetry axis of the synthetic objects that have one (object frame).
+pub fn symmetry_axis(object: &str) -> Option<Vector3<f64>> {
+    matches!(object, "bottle" | "can").then(Vector3::z)
+}
+
+/// Track a rendered episode with `method` and measure it against its ground truth.
+pub fn measure(ep: &SyntheticEpisode, frames: &[RgbdFrame], method: Method, settings: &TrackSettings) -> Result<(Track, EpisodeAccuracy), String> {
+    let k = ep.intrinsics();
+    let camera = Camera { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
+    let data: Vec<FrameData> = frames.iter().map(|f| FrameData { depth_mm: &f.depth_mm, mask: f.mask.as_deref() }).collect();
+    let started = Instant::now();
+    let tr = match method {
+        Method::Icp => track::track(&data, &camera, settings).map_err(|e| e.to_string())?,
+        Method::Model => {
+            let parts: Vec<_> = ep.scene.object.parts.iter().map(|(m, p, _)| (m.clone(), *p)).collect();
+            let model = crate::model::ObjectModel::from_parts(&parts, 2000).map_err(|e| e.to_string())?;
+            crate::model::track(&data, &camera, &model, settings).map_err(|e| e.to_string())?
+        }
+    };
+    let track_s = started.elapsed().as_secs_f64();
+    let gt: Vec<Isometry3<f64>> = ep.ground_truth(0).object_to_camera.iter().map(|p| p.as_ref().map(to_iso).unwrap_or_else(Isometry3::identity)).collect();
+    let err: TrajectoryError = accuracy::compare(&tr.motions, &gt, &tr.center, symmetry_axis(&ep.scene.object.name));
+    let acc = EpisodeAccuracy {
+        task: ep.task.name().into(),
+        name: ep.name(),
+        hard_case: ep.hard.map(|h| h.name().to_string()),
+        method: method.name().into(),
+        frames: tr.frames.len(),
+        skipped: tr.frames.iter().filter(|f| f.status == FrameStatus::Skipped).count(),
+        rejected: tr.frames.iter().filter(|f| f.status == FrameStatus::RejectedJump).count(),
+        median_center_mm: accuracy::median(&err.center_m) * 1e3,
+        median_rotation_deg: accuracy::median(&err.rotation_deg),
+        ate_mm: err.ate_m * 1e3,
+        rpe_translation_mm: err.rpe_translation_m * 1e3,
+        rpe_rotation_deg: err.rpe_rotation_deg,
+        max_center_mm: err.center_m.iter().cloned().fold(0.0, f64::max) * 1e3,
+        gross: err.gross,
+        track_s,
+        preprocess_s: tr.timings.preprocess_s,
+        register_s: tr.timings.register_s,
+        loop_edges_s: tr.timings.loop_edges_s,
+        pose_graph_s: tr.timings.pose_graph_s,
+        points: accuracy::median(&tr.frames.iter().map(|f| f.points as f64).collect::<Vec<_>>()),
+        loop_edges: tr.loop_edges,
+        pruned_edges: tr.pruned_edges,
+    };
+    Ok((tr, acc))
+}

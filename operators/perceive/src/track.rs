@@ -1,0 +1,270 @@
+//! Model-free tracking (`perceive.icp`, paper §3.2 and appendix "ICP implementation").
+//!
+//! Frame by frame: erode the mask 5×5, unproject, remove statistical outliers, skip the
+//! frame if fewer than 500 points remain; register the previous tracked frame's cloud to this
+//! one with GICP (8 cm, then 2 cm); a step that moves the centre more than 2 cm or turns more
+//! than 0.2 rad is an error and the previous step is repeated instead. Then a pose graph
+//! over the tracked frames, with registration edges between frames 32 and 64 apart, removes
+//! the drift the chain of steps accumulates.
+//!
+//! The result is the object's motion since frame 0 (camera frame) per frame: the pose of a
+//! frame that sits at u with the camera's orientation at frame 0.
+
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Matrix6, Point3};
+use psi_msgs::FrameStatus;
+
+use crate::cloud::{self, Camera, Point};
+use crate::gicp::{self, GicpCloud, GicpError, GicpSettings};
+use crate::mask;
+use crate::outlier;
+use crate::posegraph::{DenseLevenbergMarquardt, Edge, PoseGraph, PoseGraphSettings, PoseGraphSolver};
+
+/// The tracker's parameters; the defaults are the paper's.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackSettings {
+    /// Mask erosion for tracking, pixels (2 = 5×5).
+    pub erode_radius: u8,
+    pub outlier_neighbours: usize,
+    pub outlier_std_ratio: f64,
+    /// Frames with fewer object points are skipped.
+    pub min_points: usize,
+    /// GICP's correspondence distances, coarse to fine, metres.
+    pub distances_m: Vec<f64>,
+    /// A step moving the centre further (per frame elapsed) is rejected.
+    pub max_step_translation_m: f64,
+    /// A step turning further (per frame elapsed) is rejected.
+    pub max_step_rotation_rad: f64,
+    /// Start each registration from the previous step (constant velocity) rather than from
+    /// no motion.
+    pub constant_velocity: bool,
+    /// Registration edges between tracked frames this many frames apart (empty: no pose graph).
+    pub loop_offsets: Vec<usize>,
+    /// A registration edge starts at every `loop_stride`-th tracked frame.
+    pub loop_stride: usize,
+    /// A registration edge needs at least this inlier share.
+    pub loop_min_fitness: f64,
+    pub gicp: GicpSettings,
+    pub pose_graph: PoseGraphSettings,
+}
+
+impl Default for TrackSettings {
+    fn default() -> TrackSettings {
+        TrackSettings {
+            erode_radius: 2,
+            outlier_neighbours: 30,
+            outlier_std_ratio: 2.0,
+            min_points: 500,
+            distances_m: vec![0.08, 0.02],
+            max_step_translation_m: 0.02,
+            max_step_rotation_rad: 0.2,
+            constant_velocity: true,
+            loop_offsets: vec![32, 64],
+            loop_stride: 4,
+            loop_min_fitness: 0.3,
+            gicp: GicpSettings::default(),
+            pose_graph: PoseGraphSettings::default(),
+        }
+    }
+}
+
+/// One frame's depth and, where the source has one, its object mask.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameData<'a> {
+    pub depth_mm: &'a [u16],
+    pub mask: Option<&'a [u8]>,
+}
+
+/// Why an episode could not be tracked.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum TrackError {
+    #[error("the episode has no frames")]
+    NoFrames,
+    #[error("frame 0 has no object mask: give one (or a prompt pixel) to start tracking")]
+    NoFirstMask,
+    #[error("frame 0's mask covers no pixel with depth: the object centre is unknown")]
+    NoCenter,
+    #[error("frame {frame}: {width}×{height} expected, found {found} depth pixels")]
+    FrameSize { frame: usize, width: u32, height: u32, found: usize },
+}
+
+/// One frame's outcome.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameResult {
+    pub status: FrameStatus,
+    pub fitness: f64,
+    pub inlier_rmse_m: f64,
+    pub points: usize,
+}
+
+/// Where the time went, seconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TrackTimings {
+    pub preprocess_s: f64,
+    pub register_s: f64,
+    pub loop_edges_s: f64,
+    pub pose_graph_s: f64,
+}
+
+/// A tracked episode.
+#[derive(Clone, Debug)]
+pub struct Track {
+    /// u, camera frame, metres.
+    pub center: Point3<f64>,
+    /// The object's motion since frame 0, per frame (camera frame).
+    pub motions: Vec<Isometry3<f64>>,
+    pub frames: Vec<FrameResult>,
+    pub loop_edges: usize,
+    pub pruned_edges: usize,
+    pub timings: TrackTimings,
+}
+
+/// A frame's cloud for tracking: eroded mask, unprojected, outliers removed.
+pub fn preprocess(depth_mm: &[u16], mask: &[u8], camera: &Camera, s: &TrackSettings) -> Vec<Point> {
+    let pts = cloud::object_points(depth_mm, mask, camera, s.erode_radius);
+    outlier::remove_statistical_outliers(&pts, s.outlier_neighbours, s.outlier_std_ratio)
+}
+
+fn rotation_angle(t: &Isometry3<f64>) -> f64 {
+    t.rotation.angle()
+}
+
+/// Whether a step (over `gap` frames) is plausible for a hand: the centre moves at most
+/// `max_step_translation_m` and the object turns at most `max_step_rotation_rad` per frame.
+pub fn plausible_step(step: &Isometry3<f64>, center: &Point3<f64>, gap: usize, s: &TrackSettings) -> bool {
+    let moved = (step * center - center).norm();
+    moved <= s.max_step_translation_m * gap as f64 && rotation_angle(step) <= s.max_step_rotation_rad * gap as f64
+}
+
+fn repeat(step: &Isometry3<f64>, times: usize) -> Isometry3<f64> {
+    (0..times).fold(Isometry3::identity(), |acc, _| step * acc)
+}
+
+/// Track the object through `frames` (model-free).
+pub fn track(frames: &[FrameData], camera: &Camera, s: &TrackSettings) -> Result<Track, TrackError> {
+    let first = frames.first().ok_or(TrackError::NoFrames)?;
+    let n_px = (camera.width * camera.height) as usize;
+    for (f, fr) in frames.iter().enumerate() {
+        if fr.depth_mm.len() != n_px || fr.mask.is_some_and(|m| m.len() != n_px) {
+            return Err(TrackError::FrameSize { frame: f, width: camera.width, height: camera.height, found: fr.depth_mm.len() });
+        }
+    }
+    let mask0 = first.mask.ok_or(TrackError::NoFirstMask)?;
+    let u = cloud::object_center(first.depth_mm, mask0, camera).ok_or(TrackError::NoCenter)?;
+    let center = Point3::new(u.x as f64, u.y as f64, u.z as f64);
+    let mut timings = TrackTimings::default();
+
+    let mut motions = vec![Isometry3::identity(); frames.len()];
+    let mut results = Vec::with_capacity(frames.len());
+    // Tracked frames: (frame, cloud); odometry edges between consecutive ones.
+    let mut tracked: Vec<(usize, GicpCloud)> = Vec::new();
+    let mut odometry: Vec<(Isometry3<f64>, Matrix6<f64>)> = Vec::new();
+    let mut last_step = Isometry3::identity();
+    let mut mask_prev: Vec<u8> = mask0.to_vec();
+    for (f, fr) in frames.iter().enumerate() {
+        let t0 = Instant::now();
+        // The mask: the source's, or the previous one carried along by the predicted motion.
+        let predicted = match tracked.last() {
+            Some((lf, _)) => repeat(&last_step, f - lf) * motions[*lf],
+            None => Isometry3::identity(),
+        };
+        let mask_f: Vec<u8> = match fr.mask {
+            Some(m) => m.to_vec(),
+            None => {
+                let prev_motion = if f > 0 { motions[f - 1] } else { Isometry3::identity() };
+                let step = predicted * prev_motion.inverse();
+                mask::propagate(&mask_prev, frames[f.saturating_sub(1)].depth_mm, fr.depth_mm, &step, camera)
+            }
+        };
+        let pts = preprocess(fr.depth_mm, &mask_f, camera, s);
+        timings.preprocess_s += t0.elapsed().as_secs_f64();
+        let n_pts = pts.len();
+        let skipped = |motion| (motion, FrameResult { status: FrameStatus::Skipped, fitness: 0.0, inlier_rmse_m: 0.0, points: n_pts });
+        if n_pts < s.min_points.max(gicp::MIN_POINTS) {
+            let (m, r) = skipped(if f > 0 { motions[f - 1] } else { Isometry3::identity() });
+            motions[f] = m;
+            results.push(r);
+            mask_prev = mask_f;
+            continue;
+        }
+        let t1 = Instant::now();
+        let Ok(cloud_f) = GicpCloud::new(pts, &s.gicp) else {
+            let (m, r) = skipped(if f > 0 { motions[f - 1] } else { Isometry3::identity() });
+            motions[f] = m;
+            results.push(r);
+            continue;
+        };
+        let result = match tracked.last() {
+            None => FrameResult { status: FrameStatus::Tracked, fitness: 1.0, inlier_rmse_m: 0.0, points: n_pts },
+            Some((lf, prev)) => {
+                let gap = f - lf;
+                let init = if s.constant_velocity { repeat(&last_step, gap) } else { Isometry3::identity() };
+                let c_last = motions[*lf] * center;
+                let reg = gicp::register_coarse_to_fine(prev, &cloud_f, &init, &s.distances_m, &s.gicp);
+                let (step, info, status, fit, rmse) = match reg {
+                    Ok(r) if plausible_step(&r.transform, &c_last, gap, s) => (r.transform, r.information, FrameStatus::Tracked, r.fitness, r.inlier_rmse),
+                    Ok(r) => (repeat(&last_step, gap), Matrix6::identity(), FrameStatus::RejectedJump, r.fitness, r.inlier_rmse),
+                    Err(GicpError::NoCorrespondences(_) | GicpError::Degenerate(_) | GicpError::TooFewPoints(_)) => (repeat(&last_step, gap), Matrix6::identity(), FrameStatus::RejectedJump, 0.0, 0.0),
+                };
+                motions[f] = step * motions[*lf];
+                odometry.push((step, info));
+                if status == FrameStatus::Tracked {
+                    // The per-frame velocity for the next prediction.
+                    last_step = if gap == 1 { step } else { Isometry3::from_parts((step.translation.vector / gap as f64).into(), nalgebra::UnitQuaternion::identity().slerp(&step.rotation, 1.0 / gap as f64)) };
+                }
+                FrameResult { status, fitness: fit, inlier_rmse_m: rmse, points: n_pts }
+            }
+        };
+        timings.register_s += t1.elapsed().as_secs_f64();
+        results.push(result);
+        tracked.push((f, cloud_f));
+        mask_prev = mask_f;
+    }
+
+    // The pose graph over tracked frames.
+    let (mut loop_edges, mut pruned_edges) = (0, 0);
+    if !s.loop_offsets.is_empty() && tracked.len() > 2 {
+        let t2 = Instant::now();
+        let mut graph = PoseGraph { nodes: tracked.iter().map(|(f, _)| motions[*f]).collect(), edges: Vec::new() };
+        for (k, (step, info)) in odometry.iter().enumerate() {
+            graph.edges.push(Edge { from: k, to: k + 1, measurement: *step, information: *info, uncertain: false });
+        }
+        let stride = s.loop_stride.max(1);
+        for a in (0..tracked.len()).step_by(stride) {
+            let fa = tracked[a].0;
+            for &off in &s.loop_offsets {
+                // The first tracked frame at least `off` after a, if not much further.
+                let Some(b) = (a + 1..tracked.len()).find(|&b| tracked[b].0 >= fa + off) else { continue };
+                if tracked[b].0 > fa + off + off / 4 {
+                    continue;
+                }
+                let init = graph.nodes[b] * graph.nodes[a].inverse();
+                if let Ok(r) = gicp::register_coarse_to_fine(&tracked[a].1, &tracked[b].1, &init, &s.distances_m, &s.gicp)
+                    && r.fitness >= s.loop_min_fitness
+                {
+                    graph.edges.push(Edge { from: a, to: b, measurement: r.transform, information: r.information, uncertain: true });
+                    loop_edges += 1;
+                }
+            }
+        }
+        timings.loop_edges_s = t2.elapsed().as_secs_f64();
+        let t3 = Instant::now();
+        if loop_edges > 0 {
+            let summary = DenseLevenbergMarquardt.optimize(&mut graph, &s.pose_graph);
+            pruned_edges = summary.pruned_edges;
+            // Tracked frames take the optimised poses; skipped ones hold the last tracked pose.
+            let mut k = 0;
+            let mut held = Isometry3::identity();
+            for (f, m) in motions.iter_mut().enumerate() {
+                if k < tracked.len() && tracked[k].0 == f {
+                    held = graph.nodes[k];
+                    k += 1;
+                }
+                *m = held;
+            }
+        }
+        timings.pose_graph_s = t3.elapsed().as_secs_f64();
+    }
+    Ok(Track { center, motions, frames: results, loop_edges, pruned_edges, timings })
+}

@@ -1,0 +1,166 @@
+//! `psi perceive …`: the Perceive step from the command line.
+
+use std::process::ExitCode;
+
+use clap::Subcommand;
+use psi_capture::scene::Task;
+use psi_capture::synth::EpisodeOptions;
+use psi_perceive::eval::{self, EpisodeAccuracy, Method};
+use psi_perceive::track::TrackSettings;
+
+#[derive(Subcommand)]
+pub enum PerceiveCommand {
+    /// Accuracy of the trackers against ground truth on synthetic episodes: per task and
+    /// method, centre and rotation errors (median, ATE, RPE), frames skipped and rejected,
+    /// and how many trajectories are grossly wrong (the ones Simulate should discard).
+    Eval {
+        /// Tasks (default: all four).
+        #[arg(long, value_delimiter = ',')]
+        tasks: Option<Vec<String>>,
+        /// Episodes per task (seeds seed, seed+1, …).
+        #[arg(long, default_value_t = 5)]
+        episodes: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Trackers to compare.
+        #[arg(long, value_delimiter = ',', default_value = "icp,model", value_parser = parse_method)]
+        methods: Vec<Method>,
+        /// Hard-case rate of the generated episodes (fast motion, occlusion).
+        #[arg(long, default_value_t = 0.08)]
+        hard_rate: f32,
+        /// Print one JSON object per episode instead of the tables.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Time one GICP registration (coarse 8 cm → fine 2 cm, one thread) of a rendered object
+    /// seen twice with D455-like noise, at each cloud size, and its centre error.
+    Bench {
+        /// Points per cloud, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "5000,1000")]
+        points: Vec<usize>,
+        /// Pairs per size (the medians are reported).
+        #[arg(long, default_value_t = 20)]
+        pairs: usize,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+pub fn parse_method(s: &str) -> Result<Method, String> {
+    match s {
+        "icp" => Ok(Method::Icp),
+        "model" => Ok(Method::Model),
+        _ => Err(format!("unknown method `{s}` (icp or model)")),
+    }
+}
+
+fn parse_task(s: &str) -> Result<Task, String> {
+    Task::ALL.into_iter().find(|t| t.name() == s).ok_or_else(|| format!("unknown task `{s}` (pick-place, pour, stir, draw)"))
+}
+
+pub fn run(command: PerceiveCommand) -> ExitCode {
+    match command {
+        PerceiveCommand::Eval { tasks, episodes, seed, methods, hard_rate, json } => {
+            let tasks: Vec<Task> = match tasks.unwrap_or_else(|| Task::ALL.iter().map(|t| t.name().to_string()).collect()).iter().map(|t| parse_task(t)).collect() {
+                Ok(t) => t,
+                Err(e) => return fail(2, e),
+            };
+            evaluate(&tasks, episodes, seed, &methods, hard_rate, json)
+        }
+        PerceiveCommand::Bench { points, pairs, json } => bench(&points, pairs, json),
+    }
+}
+
+fn fail(code: u8, message: String) -> ExitCode {
+    eprintln!("error: {message}");
+    ExitCode::from(code)
+}
+
+fn evaluate(tasks: &[Task], episodes: u64, seed: u64, methods: &[Method], hard_rate: f32, json: bool) -> ExitCode {
+    let options = EpisodeOptions { hard_rate, ..Default::default() };
+    let settings = TrackSettings::default();
+    let mut rows: Vec<EpisodeAccuracy> = Vec::new();
+    let total = tasks.len() as u64 * episodes;
+    let bar = indicatif::ProgressBar::new(total).with_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+    bar.set_prefix("tracking");
+    if json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    for &task in tasks {
+        for e in 0..episodes {
+            let (ep, frames) = eval::render_episode(task, seed + e, &options);
+            for &m in methods {
+                match eval::measure(&ep, &frames, m, &settings) {
+                    Ok((_, acc)) => {
+                        if json {
+                            println!("{}", serde_json::to_string(&acc).unwrap_or_default());
+                        }
+                        rows.push(acc);
+                    }
+                    Err(err) => bar.println(format!("{}: {}: {err}", ep.name(), m.name())),
+                }
+            }
+            bar.set_message(ep.name());
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    if !json {
+        println!("{:<11} {:<6} {:>4} {:>9} {:>9} {:>8} {:>8} {:>9} {:>8} {:>6} {:>6} {:>6}", "task", "method", "n", "centre mm", "rot deg", "ATE mm", "RPE mm", "RPE deg", "skipped", "rej", "gross", "s/ep");
+        for &task in tasks {
+            for &m in methods {
+                let r: Vec<&EpisodeAccuracy> = rows.iter().filter(|r| r.task == task.name() && r.method == m.name()).collect();
+                if r.is_empty() {
+                    continue;
+                }
+                let med = |f: &dyn Fn(&EpisodeAccuracy) -> f64| psi_perceive::accuracy::median(&r.iter().map(|x| f(x)).collect::<Vec<_>>());
+                let frames: usize = r.iter().map(|x| x.frames).sum();
+                let pct = |n: usize| 100.0 * n as f64 / frames.max(1) as f64;
+                println!(
+                    "{:<11} {:<6} {:>4} {:>9.2} {:>9.2} {:>8.2} {:>8.2} {:>9.2} {:>7.1}% {:>5.1}% {:>6} {:>6.2}",
+                    task.name(),
+                    m.name(),
+                    r.len(),
+                    med(&|x| x.median_center_mm),
+                    med(&|x| x.median_rotation_deg),
+                    med(&|x| x.ate_mm),
+                    med(&|x| x.rpe_translation_mm),
+                    med(&|x| x.rpe_rotation_deg),
+                    pct(r.iter().map(|x| x.skipped).sum()),
+                    pct(r.iter().map(|x| x.rejected).sum()),
+                    r.iter().filter(|x| x.gross).count(),
+                    med(&|x| x.track_s),
+                );
+            }
+        }
+        let gross: Vec<String> = rows.iter().filter(|r| r.gross).map(|r| format!("{} ({}, {}{})", r.name, r.method, r.max_center_mm.round(), r.hard_case.as_ref().map(|h| format!(" mm, {h}")).unwrap_or(" mm".into()))).collect();
+        if !gross.is_empty() {
+            println!("grossly wrong: {}", gross.join(", "));
+        }
+        println!("centre, rot: per-episode medians over frames, then the median over episodes; rotation about a bottle's or can's axis is not counted.");
+    }
+    ExitCode::SUCCESS
+}
+
+fn bench(sizes: &[usize], pairs: usize, json: bool) -> ExitCode {
+    use psi_perceive::accuracy::median;
+    let settings = psi_perceive::gicp::GicpSettings::default();
+    if !json {
+        println!("{:>7} {:>6} {:>11} {:>11} {:>12} {:>12} {:>6} {:>10} {:>9}", "points", "pairs", "outlier ms", "prepare ms", "register ms", "total ms", "iters", "centre mm", "rot deg");
+    }
+    for &n in sizes {
+        let rows = psi_perceive::bench::run(n, pairs.max(1), &settings);
+        let m = |f: &dyn Fn(&psi_perceive::bench::PairTiming) -> f64| median(&rows.iter().map(f).collect::<Vec<_>>());
+        let (pts, out, prep, reg, it, ce, re) = (m(&|r| r.points as f64), m(&|r| r.outlier_ms), m(&|r| r.prepare_ms), m(&|r| r.register_ms), m(&|r| r.iterations as f64), m(&|r| r.center_error_mm), m(&|r| r.rotation_error_deg));
+        let total = m(&|r| r.prepare_ms + r.register_ms);
+        if json {
+            println!("{}", serde_json::json!({"points": pts, "pairs": rows.len(), "outlier_ms": out, "prepare_ms": prep, "register_ms": reg, "total_ms": total, "iterations": it, "center_error_mm": ce, "rotation_error_deg": re}));
+        } else {
+            println!("{pts:>7.0} {:>6} {out:>11.2} {prep:>11.2} {reg:>12.2} {total:>12.2} {it:>6.0} {ce:>10.3} {re:>9.3}", rows.len());
+        }
+    }
+    if !json {
+        println!("medians; prepare = k-d trees and covariances of both clouds; total = prepare + register (what a lone registration costs; a tracker prepares each frame once).");
+    }
+    ExitCode::SUCCESS
+}
