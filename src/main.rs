@@ -287,7 +287,7 @@ fn registry() -> Registry {
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("PSI_LOG").unwrap_or_else(|_| "info,zenoh=error,zenoh_transport=error".into()),
+            tracing_subscriber::EnvFilter::try_from_env("PSI_LOG").unwrap_or_else(|_| "info,zenoh=error,zenoh_transport=error,factrs=warn".into()),
         )
         .with_writer(std::io::stderr)
         .with_target(false)

@@ -3,7 +3,9 @@
 //! Both trajectories are compared in the tracker's convention: the motion since frame 0 of
 //! the material point at u. The ground truth's motion is G_t G_0⁻¹ (G: object → camera).
 //!
-//! - centre error: ‖P_t u − G_t G_0⁻¹ u‖ per frame; ATE = its RMS over frames;
+//! - centre error: ‖P_t u − G_t G_0⁻¹ u‖ per frame; ATE = its RMS over frames (for an object
+//!   symmetric about an axis through its frame's origin, u's foot on that axis stands in for
+//!   u: a turn about the axis moves u unobservably);
 //! - rotation error: the angle of (P_t⁻¹ G_t G_0⁻¹)'s rotation, or for objects symmetric about
 //!   their axis (bottle, can), the angle between the tracked and true axis directions, since
 //!   the turn about the axis is unobservable;
@@ -37,6 +39,14 @@ pub struct TrajectoryError {
 pub fn compare(p: &[Isometry3<f64>], g: &[Isometry3<f64>], u: &Point3<f64>, axis: Option<Vector3<f64>>) -> TrajectoryError {
     let n = p.len().min(g.len());
     let g0_inv = g[0].inverse();
+    // On a symmetric object only the axis is observable: measure at u's foot on the axis.
+    let u = &match axis {
+        Some(a) => {
+            let local = g0_inv * u;
+            g[0] * Point3::from(a * local.coords.dot(&a))
+        }
+        None => *u,
+    };
     let truth: Vec<Isometry3<f64>> = g.iter().take(n).map(|gt| gt * g0_inv).collect();
     let mut center_m = Vec::with_capacity(n);
     let mut rotation_deg = Vec::with_capacity(n);

@@ -43,11 +43,35 @@ impl Camera {
 /// The mask shrunk by `radius` pixels with a square kernel (radius 1 = 3×3, 2 = 5×5): border
 /// pixels, where depth mixes object and background, are dropped.
 pub fn erode(mask: &[u8], width: u32, height: u32, radius: u8) -> Vec<u8> {
+    let binary = |m: u8| if m != 0 { 255 } else { 0 };
     if radius == 0 {
-        return mask.iter().map(|&m| if m != 0 { 255 } else { 0 }).collect();
+        return mask.iter().map(|&m| binary(m)).collect();
     }
-    let img = GrayImage::from_fn(width, height, |x, y| image::Luma([if mask[(y * width + x) as usize] != 0 { 255 } else { 0 }]));
-    imageproc::morphology::erode(&img, Norm::LInf, radius).into_raw()
+    // Erode only the mask's bounding box (plus a margin): objects cover a few percent of
+    // the image.
+    let (w, h) = (width as usize, height as usize);
+    let (mut x0, mut y0, mut x1, mut y1) = (w, h, 0, 0);
+    for (i, &m) in mask.iter().enumerate() {
+        if m != 0 {
+            let (x, y) = (i % w, i / w);
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+        }
+    }
+    let mut out = vec![0u8; w * h];
+    if x1 < x0 {
+        return out;
+    }
+    let r = radius as usize + 1;
+    let (bx0, by0, bx1, by1) = (x0.saturating_sub(r), y0.saturating_sub(r), (x1 + r).min(w - 1), (y1 + r).min(h - 1));
+    let (bw, bh) = (bx1 - bx0 + 1, by1 - by0 + 1);
+    let img = GrayImage::from_fn(bw as u32, bh as u32, |x, y| image::Luma([binary(mask[(by0 + y as usize) * w + bx0 + x as usize])]));
+    let eroded = imageproc::morphology::erode(&img, Norm::LInf, radius);
+    // The margin keeps the crop's edges off the mask except where they are the image's
+    // own edges, which the crop's erosion then treats as the whole image's does.
+    for y in 0..bh {
+        out[(by0 + y) * w + bx0..(by0 + y) * w + bx0 + bw].copy_from_slice(&eroded.as_raw()[y * bw..(y + 1) * bw]);
+    }
+    out
 }
 
 /// The masked pixels' 3D points (pixels without depth are skipped).
@@ -128,6 +152,19 @@ mod tests {
         // Erosion dropped the border: a single-pixel-wide mask leaves nothing.
         let line: Vec<u8> = (0..64 * 48).map(|i| (i / 64 == 10) as u8).collect();
         assert!(object_center(&depth, &line, &cam).is_none());
+    }
+
+    #[test]
+    fn cropped_erosion_matches_whole_image_erosion() {
+        let (w, h) = (64u32, 48u32);
+        let mask: Vec<u8> = (0..w * h).map(|i| ((i % w) as i32 - 30).pow(2) + ((i / w) as i32 - 20).pow(2) < 150 || (i % w < 6 && i / w > 30)).map(|b| b as u8).collect();
+        for r in [1u8, 2] {
+            let img = GrayImage::from_fn(w, h, |x, y| image::Luma([if mask[(y * w + x) as usize] != 0 { 255 } else { 0 }]));
+            let want = imageproc::morphology::erode(&img, Norm::LInf, r).into_raw();
+            let got = erode(&mask, w, h, r);
+            let differ = got.iter().zip(&want).filter(|(a, b)| a != b).count();
+            assert!(differ == 0 && want.iter().any(|&p| p != 0), "radius {r}: {differ} pixels differ");
+        }
     }
 
     #[test]

@@ -43,11 +43,15 @@ pub struct GicpSettings {
     pub translation_eps: f64,
     /// … and rotates less than this (radians).
     pub rotation_eps: f64,
+    /// Directions of the normal equations weaker than this share of the strongest are left
+    /// as they start (unobservable or nearly: a symmetric object's spin, a cylinder's slide
+    /// along its axis when its ends are hidden).
+    pub null_space: f64,
 }
 
 impl Default for GicpSettings {
     fn default() -> GicpSettings {
-        GicpSettings { neighbours: 20, covariance_epsilon: 1e-3, max_iterations: 30, translation_eps: 3e-4, rotation_eps: 3e-4 }
+        GicpSettings { neighbours: 20, covariance_epsilon: 1e-3, max_iterations: 30, translation_eps: 3e-4, rotation_eps: 3e-4, null_space: 1e-6 }
     }
 }
 
@@ -235,6 +239,7 @@ pub fn register(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, m
 /// A step below these (metres, radians) lets the next iteration update correspondences by
 /// walking the target's k-NN graph instead of querying its tree.
 const WALK_TRANSLATION_M: f64 = 0.005;
+
 const WALK_ROTATION_RAD: f64 = 0.02;
 
 fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, max_distance: f64, settings: &GicpSettings, nearest: &mut Vec<u32>) -> Result<Registration, GicpError> {
@@ -297,11 +302,25 @@ fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>,
         info.fixed_view_mut::<3, 3>(0, 3).copy_from(&irt);
         info.fixed_view_mut::<3, 3>(3, 0).copy_from(&irt.transpose());
         info.fixed_view_mut::<3, 3>(3, 3).copy_from(&(Matrix3::identity() * inliers as f64));
-        let Some(chol) = h.cholesky() else { return Err(GicpError::Degenerate(inliers)) };
-        let delta = -chol.solve(&g);
+        // The step, solved on H's eigenvectors, leaving out the directions H does not
+        // constrain: a symmetric object (a bottle, a can) leaves its spin free, and solving
+        // along that null space would turn it at random (the step keeps the initial spin).
+        let eig = SymmetricEigen::new(h);
+        let top = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
+        if !(top > 0.0) {
+            return Err(GicpError::Degenerate(inliers));
+        }
+        let mut delta = Vector6::<f64>::zeros();
+        for i in 0..6 {
+            let l = eig.eigenvalues[i];
+            if l > settings.null_space * top {
+                let v = eig.eigenvectors.column(i);
+                delta -= v * (v.dot(&g) / l);
+            }
+        }
         let (w, v) = (Vector3::new(delta[0], delta[1], delta[2]), Vector3::new(delta[3], delta[4], delta[5]));
         t = Isometry3::new(v, w) * t;
-        walk = v.norm() < WALK_TRANSLATION_M && w.norm() < WALK_ROTATION_RAD;
+        walk = v.norm() < WALK_TRANSLATION_M && w.norm() < WALK_ROTATION_RAD && std::env::var_os("NOWALK").is_none();
         let done = w.norm() < settings.rotation_eps && v.norm() < settings.translation_eps;
         if done || iterations >= settings.max_iterations {
             return Ok(Registration {

@@ -41,8 +41,7 @@ impl<'a> Knn<'a> {
             .filter_map(|p| tree.query(p).nearest_n::<SquaredEuclidean<f32>>(k).execute().last().map(|n| n.distance))
             .collect();
         kth.sort_by(f32::total_cmp);
-        // The radius that holds k neighbours for the median point, grown so most points find
-        // k inside it (area grows with radius²: ×1.5 in area ≈ ×1.22 in radius).
+        // Start from the median point's k-th distance; each query then sets the next one's.
         let radius2 = kth.get(kth.len() / 2).copied().unwrap_or(0.0) * MARGIN;
         Knn { tree, k, radius2, scratch: Vec::new() }
     }

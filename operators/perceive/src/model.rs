@@ -2,7 +2,7 @@
 //! registration: the object's mesh, sampled to a point cloud with its surface normals, is
 //! registered to each frame's object points.
 //!
-//! Frame 0 has no previous pose: hypotheses (the model's axes along each camera axis × 6
+//! The first tracked frame has no previous pose: hypotheses (the model's axes along each camera axis × 6
 //! turns about it, centred at u) are each refined by coarse GICP and the best fitting one is
 //! kept. Later frames start from the previous pose moved by the previous step. Every frame is
 //! registered to the model itself, so nothing drifts and no pose graph is needed. The frame
@@ -11,17 +11,14 @@
 //! The observed points are the source and the model the target: every observed point has a
 //! true counterpart on the model, while most model points (the far side) have none.
 
-use std::time::Instant;
-
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use psi_capture::Mesh;
-use psi_msgs::FrameStatus;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 
-use crate::cloud::{self, Camera, Point};
+use crate::cloud::{Camera, Point};
 use crate::gicp::{self, GicpCloud, GicpError, GicpSettings};
-use crate::track::{self, FrameData, FrameResult, Track, TrackError, TrackSettings, TrackTimings};
+use crate::track::{self, FrameData, Track, TrackError, TrackSettings};
 
 /// An object's model: surface samples and normals in the object frame, ready to register to.
 pub struct ObjectModel {
@@ -30,6 +27,9 @@ pub struct ObjectModel {
     pub center: Point3<f64>,
     /// The bounding box's largest half extent, metres.
     pub radius: f64,
+    /// The axis (object frame, through `center`) the model is symmetric about, if any: a
+    /// bottle's or a can's. The turn about it cannot be seen, so the tracker holds it.
+    pub symmetry_axis: Option<Vector3<f64>>,
 }
 
 /// Why a model cannot be made.
@@ -70,6 +70,7 @@ impl ObjectModel {
             acc += t.1 / total;
             cumulative.push(acc);
         }
+        let sample = |rng: &mut Xoshiro256PlusPlus, points: usize| {
         let (mut pts, mut normals) = (Vec::with_capacity(points), Vec::with_capacity(points));
         for _ in 0..points {
             let x: f32 = rng.random();
@@ -84,6 +85,9 @@ impl ObjectModel {
             pts.push([p.x, p.y, p.z]);
             normals.push([n.x, n.y, n.z]);
         }
+        (pts, normals)
+        };
+        let (pts, normals) = sample(&mut rng, points);
         let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
         for p in &pts {
             for k in 0..3 {
@@ -94,8 +98,53 @@ impl ObjectModel {
         let center = Point3::new(0.5 * (lo[0] + hi[0]) as f64, 0.5 * (lo[1] + hi[1]) as f64, 0.5 * (lo[2] + hi[2]) as f64);
         let radius = (0..3).map(|k| 0.5 * (hi[k] - lo[k]) as f64).fold(0.0, f64::max);
         let cloud = GicpCloud::with_normals(pts, &normals, &GicpSettings::default())?;
-        Ok(ObjectModel { cloud, center, radius })
+        let (fresh, _) = sample(&mut rng, points);
+        let symmetry_axis = symmetry_axis(&cloud, &fresh, &center);
+        Ok(ObjectModel { cloud, center, radius, symmetry_axis })
     }
+}
+
+/// The axis of rotational symmetry of a sampled surface, if one of its principal axes is:
+/// the samples turned by 1/7, 2/7 and 3/7 of a turn about it lie as close to the surface as
+/// an independent sample of the same surface does (`fresh`).
+fn symmetry_axis(cloud: &GicpCloud, fresh: &[Point], center: &Point3<f64>) -> Option<Vector3<f64>> {
+    let mean_nn = |pts: &mut dyn Iterator<Item = Point3<f64>>| {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for p in pts {
+            sum += (cloud.nearest(&[p.x as f32, p.y as f32, p.z as f32]).1 as f64).sqrt();
+            n += 1;
+        }
+        sum / n.max(1) as f64
+    };
+    let as_point = |p: &Point| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+    let reference = mean_nn(&mut fresh.iter().map(as_point));
+    let mut cov = nalgebra::Matrix3::<f64>::zeros();
+    for p in &cloud.points {
+        let d = as_point(p) - center;
+        cov += d * d.transpose();
+    }
+    let e = cov.symmetric_eigen();
+    (0..3).map(|i| e.eigenvectors.column(i).into_owned()).find(|axis| {
+        (1..4).all(|k| {
+            let turn = Isometry3::rotation_wrt_point(UnitQuaternion::from_scaled_axis(axis * (k as f64 * std::f64::consts::TAU / 7.0)), *center);
+            mean_nn(&mut fresh.iter().map(|p| turn * as_point(p))) < 1.15 * reference
+        })
+    })
+}
+
+/// `pose` with the turn about the model's symmetry axis it made since `from` taken out: the
+/// model turned only as far as the visible surface says.
+pub fn hold_spin(pose: &Isometry3<f64>, from: &Isometry3<f64>, model: &ObjectModel) -> Isometry3<f64> {
+    let Some(axis) = model.symmetry_axis else { return *pose };
+    let a = from.rotation * axis;
+    let q = pose.rotation * from.rotation.inverse();
+    // Swing–twist: the twist is q's rotation about `a`.
+    let v = q.quaternion().imag();
+    let proj = a * v.dot(&a);
+    let twist = UnitQuaternion::new_normalize(nalgebra::Quaternion::from_parts(q.quaternion().w, proj));
+    let rotation = q * twist.inverse() * from.rotation;
+    let c = pose * model.center;
+    Isometry3::from_parts((c.coords - rotation * model.center.coords).into(), rotation)
 }
 
 /// The model's pose in the camera frame at frame 0, from the object's points and u: the best
@@ -125,95 +174,65 @@ pub fn initial_pose(observed: &GicpCloud, model: &ObjectModel, u: &Point3<f64>, 
     Some((r.transform.inverse(), r))
 }
 
-/// Track the object through `frames` with its model.
+/// Track the object through `frames` with its model: the model-free tracker's chain of
+/// frame-to-frame registrations, held to the model by registration edges from every
+/// `loop_stride`-th tracked frame to the model (robust, pruned when they disagree with the
+/// chain, as a slide along a cylinder whose ends are hidden would).
 pub fn track(frames: &[FrameData], camera: &Camera, model: &ObjectModel, s: &TrackSettings) -> Result<Track, TrackError> {
-    let first = frames.first().ok_or(TrackError::NoFrames)?;
-    let mask0 = first.mask.ok_or(TrackError::NoFirstMask)?;
-    let u = cloud::object_center(first.depth_mm, mask0, camera).ok_or(TrackError::NoCenter)?;
-    let center = Point3::new(u.x as f64, u.y as f64, u.z as f64);
-    let mut timings = TrackTimings::default();
-    // Model → camera per frame; motions relative to the first tracked pose.
-    let mut poses: Vec<Option<Isometry3<f64>>> = vec![None; frames.len()];
-    let mut results = Vec::with_capacity(frames.len());
-    let mut last: Option<(usize, Isometry3<f64>)> = None;
-    let mut last_step = Isometry3::identity();
-    let mut mask_prev = mask0.to_vec();
-    for (f, fr) in frames.iter().enumerate() {
-        let t0 = Instant::now();
-        let mask_f = match fr.mask {
-            Some(m) => m.to_vec(),
-            None => {
-                let step = if f > 0 { last_step } else { Isometry3::identity() };
-                crate::mask::propagate(&mask_prev, frames[f.saturating_sub(1)].depth_mm, fr.depth_mm, &step, camera)
-            }
-        };
-        let pts: Vec<Point> = track::preprocess(fr.depth_mm, &mask_f, camera, s);
-        timings.preprocess_s += t0.elapsed().as_secs_f64();
-        mask_prev = mask_f;
-        let n_pts = pts.len();
-        let skip = FrameResult { status: FrameStatus::Skipped, fitness: 0.0, inlier_rmse_m: 0.0, points: n_pts };
-        if n_pts < s.min_points.max(gicp::MIN_POINTS) {
-            results.push(skip);
-            continue;
-        }
-        let t1 = Instant::now();
-        let Ok(observed) = GicpCloud::new(pts, &s.gicp) else {
-            results.push(skip);
-            continue;
-        };
-        let result = match last {
-            None => match initial_pose(&observed, model, &center, s) {
-                Some((m2c, r)) => {
-                    poses[f] = Some(m2c);
-                    last = Some((f, m2c));
-                    FrameResult { status: FrameStatus::Tracked, fitness: r.fitness, inlier_rmse_m: r.inlier_rmse, points: n_pts }
-                }
-                None => skip,
-            },
-            Some((lf, prev)) => {
-                let gap = f - lf;
-                let mut step_pred = Isometry3::identity();
-                for _ in 0..gap {
-                    step_pred = last_step * step_pred;
-                }
-                let guess = if s.constant_velocity { step_pred * prev } else { prev };
-                let reg = gicp::register_coarse_to_fine(&observed, &model.cloud, &guess.inverse(), &s.distances_m, &s.gicp);
-                let c_last = prev * model.center;
-                let (pose, status, fit, rmse) = match reg {
-                    Ok(r) => {
-                        let m2c = r.transform.inverse();
-                        let step = m2c * prev.inverse();
-                        if track::plausible_step(&step, &c_last, gap, s) {
-                            if gap == 1 {
-                                last_step = step;
-                            }
-                            (m2c, FrameStatus::Tracked, r.fitness, r.inlier_rmse)
-                        } else {
-                            (step_pred * prev, FrameStatus::RejectedJump, r.fitness, r.inlier_rmse)
-                        }
-                    }
-                    Err(_) => (step_pred * prev, FrameStatus::RejectedJump, 0.0, 0.0),
-                };
-                poses[f] = Some(pose);
-                last = Some((f, pose));
-                FrameResult { status, fitness: fit, inlier_rmse_m: rmse, points: n_pts }
-            }
-        };
-        timings.register_s += t1.elapsed().as_secs_f64();
-        results.push(result);
+    track::track_with(frames, camera, s, Some(model))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::{render_episode, to_iso};
+    use psi_capture::scene::Task;
+    use psi_capture::EpisodeOptions;
+
+    #[test]
+    fn cylinders_are_found_symmetric_and_boxes_are_not() {
+        let bottle = ObjectModel::from_mesh(&Mesh::cylinder(0.033, 0.22, 40), 2000).unwrap();
+        let axis = bottle.symmetry_axis.expect("a cylinder is symmetric");
+        assert!(axis.z.abs() > 0.99, "{axis}");
+        let block = ObjectModel::from_mesh(&Mesh::cuboid(Vector3::new(0.03, 0.05, 0.08)), 2000).unwrap();
+        assert_eq!(block.symmetry_axis, None);
     }
-    // Motions since frame 0 (or the first tracked frame); untracked frames hold the last.
-    let reference = poses.iter().flatten().next().copied().unwrap_or_else(Isometry3::identity);
-    let reference_inv = reference.inverse();
-    let mut held = Isometry3::identity();
-    let motions = poses
-        .iter()
-        .map(|p| {
-            if let Some(p) = p {
-                held = p * reference_inv;
-            }
-            held
-        })
-        .collect();
-    Ok(Track { center, motions, frames: results, loop_edges: 0, pruned_edges: 0, timings })
+
+    #[test]
+    fn holding_the_spin_keeps_the_centre_and_drops_only_the_turn_about_the_axis() {
+        let bottle = ObjectModel::from_mesh(&Mesh::cylinder(0.033, 0.22, 40), 2000).unwrap();
+        let from = Isometry3::new(Vector3::new(0.1, -0.05, 0.7), Vector3::new(0.4, 0.1, -0.2));
+        let axis = from.rotation * bottle.symmetry_axis.unwrap();
+        let c0 = from * bottle.center;
+        let spin = Isometry3::rotation_wrt_point(UnitQuaternion::from_scaled_axis(axis * 0.6), c0);
+        let tilt = Isometry3::rotation_wrt_point(UnitQuaternion::from_scaled_axis(axis.cross(&Vector3::x()).normalize() * 0.05), c0);
+        let pose = Isometry3::translation(0.01, 0.0, 0.0) * tilt * spin * from;
+        let held = hold_spin(&pose, &from, &bottle);
+        let want = Isometry3::translation(0.01, 0.0, 0.0) * tilt * from;
+        assert!((held * bottle.center - want * bottle.center).norm() < 1e-9);
+        assert!((held.rotation.inverse() * want.rotation).angle() < 1e-6, "{held} vs {want}");
+    }
+
+    #[test]
+    fn the_first_pose_puts_the_model_where_the_object_is() {
+        let options = EpisodeOptions { width: 640, height: 480, hard_rate: 0.0, ..Default::default() };
+        let (ep, frames) = render_episode(Task::PickPlace, 3, &options);
+        let k = ep.intrinsics();
+        let cam = Camera { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
+        let s = TrackSettings::default();
+        let parts: Vec<_> = ep.scene.object.parts.iter().map(|(m, p, _)| (m.clone(), *p)).collect();
+        let model = ObjectModel::from_parts(&parts, 2000).unwrap();
+        let f0 = &frames[0];
+        let mask = f0.mask.as_ref().unwrap();
+        let pts = track::preprocess(&f0.depth_mm, mask, &cam, &s);
+        let observed = GicpCloud::new(pts, &s.gicp).unwrap();
+        let u = crate::cloud::object_center(&f0.depth_mm, mask, &cam).unwrap();
+        let (m2c, r) = initial_pose(&observed, &model, &Point3::new(u.x as f64, u.y as f64, u.z as f64), &s).unwrap();
+        let truth = to_iso(ep.ground_truth(0).object_to_camera[0].as_ref().unwrap());
+        let err = (m2c * model.center - truth * model.center).norm();
+        // The bottle is a plain cylinder: up and down look alike.
+        let axis = (m2c.rotation * Vector3::z()).angle(&(truth.rotation * Vector3::z()));
+        let axis = axis.min(std::f64::consts::PI - axis);
+        assert!(err < 0.004 && axis < 0.05, "centre off by {err} m, axis by {axis} rad ({r:?})");
+    }
 }

@@ -18,8 +18,9 @@ use psi_msgs::FrameStatus;
 use crate::cloud::{self, Camera, Point};
 use crate::gicp::{self, GicpCloud, GicpError, GicpSettings};
 use crate::mask;
+use crate::model::ObjectModel;
 use crate::outlier;
-use crate::posegraph::{DenseLevenbergMarquardt, Edge, PoseGraph, PoseGraphSettings, PoseGraphSolver};
+use crate::posegraph::{Edge, PoseGraph, PoseGraphSettings, PoseGraphSolver, SparseLevenbergMarquardt};
 
 /// The tracker's parameters; the defaults are the paper's.
 #[derive(Clone, Debug, PartialEq)]
@@ -61,7 +62,7 @@ impl Default for TrackSettings {
             max_step_rotation_rad: 0.2,
             constant_velocity: true,
             loop_offsets: vec![32, 64],
-            loop_stride: 4,
+            loop_stride: 8,
             loop_min_fitness: 0.3,
             gicp: GicpSettings::default(),
             pose_graph: PoseGraphSettings::default(),
@@ -143,6 +144,13 @@ fn repeat(step: &Isometry3<f64>, times: usize) -> Isometry3<f64> {
 
 /// Track the object through `frames` (model-free).
 pub fn track(frames: &[FrameData], camera: &Camera, s: &TrackSettings) -> Result<Track, TrackError> {
+    track_with(frames, camera, s, None)
+}
+
+/// Track the object through `frames`; with a model, the pose graph's extra edges are
+/// registrations of frames to the model (see [`crate::model`]) instead of to frames 32 and
+/// 64 frames later.
+pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, model: Option<&ObjectModel>) -> Result<Track, TrackError> {
     let first = frames.first().ok_or(TrackError::NoFrames)?;
     let n_px = (camera.width * camera.height) as usize;
     for (f, fr) in frames.iter().enumerate() {
@@ -231,7 +239,22 @@ pub fn track(frames: &[FrameData], camera: &Camera, s: &TrackSettings) -> Result
             graph.edges.push(Edge { from: k, to: k + 1, measurement: *step, information: *info, uncertain: false });
         }
         let stride = s.loop_stride.max(1);
-        for a in (0..tracked.len()).step_by(stride) {
+        let anchor = model.and_then(|m| crate::model::initial_pose(&tracked[0].1, m, &(motions[tracked[0].0] * center), s).map(|(m2c, _)| (m, m2c)));
+        if let Some((m, m2c0)) = anchor {
+            // Model edges: frame k's points registered to the model from the pose the chain
+            // predicts, as a measured motion from the first tracked frame.
+            for k in (1..tracked.len()).step_by(stride) {
+                let guess = graph.nodes[k] * graph.nodes[0].inverse() * m2c0;
+                let Ok(r) = gicp::register_coarse_to_fine(&tracked[k].1, &m.cloud, &guess.inverse(), &s.distances_m[s.distances_m.len() - 1..], &s.gicp) else { continue };
+                if r.fitness < s.loop_min_fitness {
+                    continue;
+                }
+                let m2c = crate::model::hold_spin(&r.transform.inverse(), &guess, m);
+                graph.edges.push(Edge { from: 0, to: k, measurement: m2c * m2c0.inverse(), information: r.information, uncertain: true });
+                loop_edges += 1;
+            }
+        }
+        for a in (0..tracked.len()).step_by(stride).filter(|_| anchor.is_none()) {
             let fa = tracked[a].0;
             for &off in &s.loop_offsets {
                 // The first tracked frame at least `off` after a, if not much further.
@@ -251,7 +274,7 @@ pub fn track(frames: &[FrameData], camera: &Camera, s: &TrackSettings) -> Result
         timings.loop_edges_s = t2.elapsed().as_secs_f64();
         let t3 = Instant::now();
         if loop_edges > 0 {
-            let summary = DenseLevenbergMarquardt.optimize(&mut graph, &s.pose_graph);
+            let summary = SparseLevenbergMarquardt.optimize(&mut graph, &s.pose_graph);
             pruned_edges = summary.pruned_edges;
             // Tracked frames take the optimised poses; skipped ones hold the last tracked pose.
             let mut k = 0;
