@@ -280,6 +280,7 @@ fn registry() -> Registry {
     psi_record::register(&mut r);
     psi_capture::operator::register(&mut r);
     psi_simulate::operator::register(&mut r);
+    psi_perceive::operator::register(&mut r);
     bench::register(&mut r);
     r
 }

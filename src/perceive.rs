@@ -10,6 +10,29 @@ use psi_perceive::track::TrackSettings;
 
 #[derive(Subcommand)]
 pub enum PerceiveCommand {
+    /// Track the object through one episode folder and write its trajectory (TUM: one line
+    /// per frame, `t tx ty tz qx qy qz qw`, an object frame at u with the reference frame's
+    /// orientation at frame 0; evo reads it).
+    Track {
+        /// A BOP-style episode folder (`psi demo generate` writes them).
+        episode: std::path::PathBuf,
+        /// `icp` (model-free) or `model` (the object's mesh: the episode's, --mesh, or the
+        /// built-in model of its object).
+        #[arg(long, default_value = "icp", value_parser = parse_method)]
+        method: Method,
+        /// The reference frame of the poses: `camera` or `base` (the robot's).
+        #[arg(long, default_value = "camera", value_parser = ["camera", "base"])]
+        frame: String,
+        /// Write the TUM trajectory here (`-` for standard output).
+        #[arg(long, value_name = "FILE.tum")]
+        out: Option<std::path::PathBuf>,
+        /// A mesh file for `--method model` (OBJ, STL, PLY).
+        #[arg(long)]
+        mesh: Option<std::path::PathBuf>,
+        /// Print the whole track (every frame's poses, status and fit) as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Accuracy of the trackers against ground truth on synthetic episodes: per task and
     /// method, centre and rotation errors (median, ATE, RPE), frames skipped and rejected,
     /// and how many trajectories are grossly wrong (the ones Simulate should discard).
@@ -68,6 +91,7 @@ pub fn run(command: PerceiveCommand) -> ExitCode {
             evaluate(&tasks, episodes, seed, &methods, hard_rate, json)
         }
         PerceiveCommand::Bench { points, pairs, json } => bench(&points, pairs, json),
+        PerceiveCommand::Track { episode, method, frame, out, mesh, json } => track(&episode, method, frame == "base", out, mesh, json),
     }
 }
 
@@ -161,6 +185,61 @@ fn bench(sizes: &[usize], pairs: usize, json: bool) -> ExitCode {
     }
     if !json {
         println!("medians; prepare = k-d trees and covariances of both clouds; total = prepare + register (what a lone registration costs; a tracker prepares each frame once).");
+    }
+    ExitCode::SUCCESS
+}
+
+fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::path::PathBuf>, mesh: Option<std::path::PathBuf>, json: bool) -> ExitCode {
+    let folder = match psi_capture::EpisodeFolder::open(dir) {
+        Ok(f) => f,
+        Err(e) => return fail(2, e.to_string()),
+    };
+    let n = folder.info.frames as usize;
+    let bar = indicatif::ProgressBar::new(n as u64).with_style(indicatif::ProgressStyle::with_template("reading {bar:30} {pos}/{len} frames").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+    let mut frames = Vec::with_capacity(n);
+    for f in 0..n {
+        match folder.read_frame(f) {
+            Ok(fr) => frames.push(fr),
+            Err(e) => return fail(2, e.to_string()),
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let episode = psi_capture::assemble::Episode { info: folder.info.clone(), frames };
+    let config = psi_perceive::operator::TrackConfig { mesh, ..Default::default() };
+    let started = std::time::Instant::now();
+    let (track, trajectory) = match psi_perceive::operator::track_episode(&episode, method, &config) {
+        Ok(t) => t,
+        Err(e) => return fail(1, format!("{}: {e}", dir.display())),
+    };
+    let seconds = started.elapsed().as_secs_f64();
+    if let Some(path) = &out {
+        let mut buf = Vec::new();
+        if let Err(e) = psi_perceive::output::write_tum(&track, base, &mut buf) {
+            return fail(2, e.to_string());
+        }
+        let written = if path.as_os_str() == "-" { std::io::Write::write_all(&mut std::io::stdout(), &buf) } else { std::fs::write(path, &buf) };
+        if let Err(e) = written {
+            return fail(2, format!("cannot write `{}`: {e}", path.display()));
+        }
+    }
+    if json {
+        println!("{}", serde_json::to_string(&track).unwrap_or_default());
+    } else if out.as_deref().is_none_or(|p| p.as_os_str() != "-") {
+        use psi_msgs::FrameStatus::*;
+        let c = track.center_camera_m;
+        println!("{}: {} frames tracked with {} in {seconds:.2} s: {} tracked, {} skipped (too few points), {} rejected jumps", track.name, track.frames.len(), track.method, track.count(Tracked), track.count(Skipped), track.count(RejectedJump));
+        println!("u = ({:.4}, {:.4}, {:.4}) m in the camera frame{}", c[0], c[1], c[2], track.center_base_m.map(|b| format!(", ({:.4}, {:.4}, {:.4}) m in the robot base frame", b[0], b[1], b[2])).unwrap_or_default());
+        println!("pose graph: {} registration edges, {} dropped as inconsistent", track.loop_edges, track.pruned_edges);
+        if let Some(t) = trajectory {
+            println!("object size {:.3} m radius × {:.3} m, {} obstacles seen in frame 0{}", t.object_radius_m, t.object_height_m, t.obstacles.len(), if t.obstacles.iter().any(|o| o.target) { " (one is the target)" } else { "" });
+        }
+        if !track.flags.is_empty() {
+            println!("warnings: {}", track.flags.join(", "));
+        }
+        if let Some(p) = &out {
+            println!("wrote {}", p.display());
+        }
     }
     ExitCode::SUCCESS
 }

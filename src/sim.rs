@@ -124,36 +124,6 @@ fn fail(code: u8, message: String) -> ExitCode {
     ExitCode::from(code)
 }
 
-/// A TUM file (`timestamp tx ty tz qx qy qz qw` per line, `#` comments) as poses and fps.
-fn read_tum(path: &std::path::Path) -> Result<(Vec<psi_msgs::Pose>, f64), String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read `{}`: {e}", path.display()))?;
-    let (mut stamps, mut poses) = (Vec::new(), Vec::new());
-    for (n, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let v: Vec<f64> = line.split_whitespace().map(str::parse).collect::<Result<_, _>>().map_err(|e| format!("{}:{}: {e}", path.display(), n + 1))?;
-        let [t, x, y, z, qx, qy, qz, qw] = v[..] else {
-            return Err(format!("{}:{}: expected 8 numbers (timestamp tx ty tz qx qy qz qw), found {}", path.display(), n + 1, v.len()));
-        };
-        let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz));
-        let r = q.to_rotation_matrix();
-        stamps.push(t);
-        poses.push(psi_msgs::Pose { rotation: std::array::from_fn(|k| r[(k / 3, k % 3)]), translation: [x, y, z] });
-    }
-    if poses.len() < 2 {
-        return Err(format!("`{}`: a trajectory needs at least 2 poses", path.display()));
-    }
-    let mut dt: Vec<f64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
-    dt.sort_by(f64::total_cmp);
-    let step = dt[dt.len() / 2];
-    if !(step > 0.0) {
-        return Err(format!("`{}`: timestamps must increase", path.display()));
-    }
-    Ok((poses, 1.0 / step))
-}
-
 #[allow(clippy::too_many_arguments)]
 fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<std::path::PathBuf>, center: Option<Vec<f64>>, task: Option<String>, size: Vec<f64>, mode: Mode, record: Option<std::path::PathBuf>, json: bool) -> ExitCode {
     let t = match (episode, trajectory) {
@@ -171,7 +141,7 @@ fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<
             }
         }
         (None, Some(path)) => {
-            let (mut poses, fps) = match read_tum(&path) {
+            let (mut poses, fps) = match psi_perceive::output::read_tum(&path) {
                 Ok(p) => p,
                 Err(e) => return fail(2, e),
             };

@@ -85,6 +85,24 @@ fn one(name: &str, mesh: Mesh, material: Material, pose: Isometry3<f32>) -> Body
     Body { name: name.into(), parts: vec![(mesh, Isometry3::identity(), material)], pose }
 }
 
+/// A built-in object's parts (meshes placed in its frame, z up from its base) and height:
+/// what the scenes use and what model-based tracking registers to.
+pub fn builtin_object(name: &str) -> Option<(Vec<(Mesh, Isometry3<f32>, Material)>, f32)> {
+    Some(match name {
+        "bottle" => (vec![(Mesh::cylinder(0.033, 0.22, 40), Isometry3::identity(), solid([40, 110, 190]))], 0.22),
+        "can" => (vec![(Mesh::cylinder(0.033, 0.122, 40), Isometry3::identity(), solid([190, 40, 40]))], 0.122),
+        "ladle" => (
+            vec![
+                (Mesh::cylinder(0.04, 0.03, 32), Isometry3::identity(), solid([200, 200, 210])),
+                (Mesh::cuboid(Vector3::new(0.008, 0.008, 0.13)), Isometry3::translation(0.0, 0.0, 0.15), solid([60, 60, 70])),
+            ],
+            0.28,
+        ),
+        "marker" => (vec![(Mesh::cylinder(0.01, 0.13, 20), Isometry3::identity(), solid([30, 30, 30]))], 0.13),
+        _ => return None,
+    })
+}
+
 impl Scene {
     /// Sample the scene of episode `seed` of `task`.
     pub fn sample(task: Task, seed: u64) -> Scene {
@@ -96,16 +114,10 @@ impl Scene {
             pose: at(0.55, 0.0, 0.0, 0.0),
         };
         let start = (u(0.40, 0.55), u(-0.20, 0.05));
-        let (object, height) = match task {
-            Task::PickPlace => (one("bottle", Mesh::cylinder(0.033, 0.22, 40), solid([40, 110, 190]), at(start.0, start.1, 0.0, 0.0)), 0.22),
-            Task::Pour => (one("can", Mesh::cylinder(0.033, 0.122, 40), solid([190, 40, 40]), at(start.0, start.1, 0.0, 0.0)), 0.122),
-            Task::Stir => {
-                let mut b = one("ladle", Mesh::cylinder(0.04, 0.03, 32), solid([200, 200, 210]), at(start.0, start.1, 0.0, u(-0.5, 0.5)));
-                b.parts.push((Mesh::cuboid(Vector3::new(0.008, 0.008, 0.13)), Isometry3::translation(0.0, 0.0, 0.15), solid([60, 60, 70])));
-                (b, 0.28)
-            }
-            Task::Draw => (one("marker", Mesh::cylinder(0.01, 0.13, 20), solid([30, 30, 30]), at(start.0, start.1, 0.0, 0.0)), 0.13),
-        };
+        let name = task.object();
+        let yaw = if task == Task::Stir { u(-0.5, 0.5) } else { 0.0 };
+        let (parts, height) = builtin_object(name).unwrap_or_default();
+        let object = Body { name: name.into(), parts, pose: at(start.0, start.1, 0.0, yaw) };
         let goal = (u(0.40, 0.60), u(0.12, 0.30));
         let target = match task {
             Task::PickPlace => one("goal", Mesh::cylinder(0.045, 0.002, 32), solid([230, 220, 60]), at(goal.0, goal.1, 0.0, 0.0)),

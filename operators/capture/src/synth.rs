@@ -342,14 +342,18 @@ fn hand_parts(scene: &Scene, camera_to_base: &Isometry3<f32>, occlude: bool) -> 
     let radius = ((hi.x - lo.x).max(hi.y - lo.y) / 2.0).max(0.01);
     // The palm on the human's side of an upright object (+x); on top of a lying one.
     let up_in_object = scene.object.pose.inverse_transform_vector(&Vector3::z());
+    // A thin object (a marker) is pinched near its top by a smaller grip, as a pen is: the
+    // hand must not hide all of it.
+    let thin = radius < 0.02;
+    let (grip_z, palm_half) = if thin { (0.8 * height, Vector3::new(0.015, 0.03, 0.2 * height)) } else { (0.55 * height, Vector3::new(0.02, 0.045, 0.05)) };
     let palm = if up_in_object.z.abs() > 0.5 {
-        Isometry3::translation(radius + 0.017, 0.0, 0.55 * height)
+        Isometry3::translation(radius + palm_half.x - 0.003, 0.0, grip_z)
     } else {
-        let side = Vector3::new(up_in_object.x, up_in_object.y, 0.0).normalize() * (radius + 0.017);
-        Isometry3::translation(side.x, side.y, 0.55 * height)
+        let side = Vector3::new(up_in_object.x, up_in_object.y, 0.0).normalize() * (radius + palm_half.x - 0.003);
+        Isometry3::translation(side.x, side.y, grip_z)
     };
     let forearm = palm * Isometry3::from_parts(Translation3::new(0.02, 0.0, 0.0), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.2));
-    let mut parts = vec![(Mesh::cuboid(Vector3::new(0.02, 0.045, 0.05)), palm, skin), (Mesh::cylinder(0.032, 0.32, 24), forearm, skin)];
+    let mut parts = vec![(Mesh::cuboid(palm_half), palm, skin), (Mesh::cylinder(0.032, 0.32, 24), forearm, skin)];
     if occlude {
         // The direction to the camera, in the object's frame at the start, horizontal.
         let to_cam = scene.object.pose.inverse() * Point3::from(camera_to_base.translation.vector);

@@ -17,6 +17,8 @@ pub mod gicp;
 pub mod knn;
 pub mod mask;
 pub mod model;
+pub mod operator;
 pub mod outlier;
+pub mod output;
 pub mod posegraph;
 pub mod track;

@@ -153,6 +153,12 @@ pub fn from_prompt(depth_mm: &[u16], camera: &Camera, pixel: (u32, u32), seed: u
     Ok(grow(depth_mm, camera, &[i], 0.01, |_, q| plane.height(q) > 0.015))
 }
 
+/// The region grown from `seeds` over depth-continuous pixels more than `min_height_m` above
+/// the plane (the object together with the hand holding it).
+pub fn grow_above(depth_mm: &[u16], camera: &Camera, seeds: &[usize], plane: &Plane, min_height_m: f32, continuity_m: f32) -> Vec<u8> {
+    grow(depth_mm, camera, seeds, continuity_m, |_, q| plane.height(q) > min_height_m)
+}
+
 /// The previous frame's mask carried into the next frame by `step` (the object's predicted
 /// motion between the two frames, camera frame).
 pub fn propagate(prev_mask: &[u8], prev_depth_mm: &[u16], depth_mm: &[u16], step: &Isometry3<f64>, camera: &Camera) -> Vec<u8> {
