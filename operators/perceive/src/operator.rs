@@ -7,8 +7,10 @@
 //! into episodes (whatever order they arrive in), track each, and emit its `tracks`
 //! (`psi.msgs.ObjectTrack`: every frame's pose, status and fit) and `trajectories`
 //! (`psi.msgs.ObjectTrajectory` in the robot base frame, with the object's size and the
-//! obstacles seen in the first frame: what `simulate.label` takes). One episode is one job,
-//! so either runs as a work pool.
+//! obstacles seen in the first frame: what `simulate.label` takes). A work pool hands each
+//! message to any free worker, which would split an episode's frames between trackers, so
+//! neither runs as one (the graph is refused at build time): run one tracker per capture
+//! source.
 
 use std::path::PathBuf;
 
@@ -151,6 +153,13 @@ fn outputs() -> Vec<PortSpec> {
     ]
 }
 
+fn single(b: &BuildInfo) -> Result<(), BoxError> {
+    if b.workers > 1 {
+        return Err(format!("`{}` cannot be a work pool (workers: {}): a pool hands each frame to any worker, splitting episodes between trackers; drop `workers`", b.node, b.workers).into());
+    }
+    Ok(())
+}
+
 /// `perceive.icp`.
 pub struct Icp;
 /// `perceive.model`.
@@ -167,8 +176,9 @@ impl OperatorDef for Icp {
     fn outputs() -> Vec<PortSpec> {
         outputs()
     }
-    fn build(c: &TrackConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
+    fn build(c: &TrackConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
         c.validate()?;
+        single(b)?;
         Ok(Instance::Operator(Box::new(TrackOp { method: Method::Icp, config: c.clone(), assembler: EpisodeAssembler::first_color_only() })))
     }
 }
@@ -184,8 +194,9 @@ impl OperatorDef for Model {
     fn outputs() -> Vec<PortSpec> {
         outputs()
     }
-    fn build(c: &TrackConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
+    fn build(c: &TrackConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
         c.validate()?;
+        single(b)?;
         Ok(Instance::Operator(Box::new(TrackOp { method: Method::Model, config: c.clone(), assembler: EpisodeAssembler::first_color_only() })))
     }
 }

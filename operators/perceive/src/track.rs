@@ -291,3 +291,71 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
     }
     Ok(Track { center, motions, frames: results, loop_edges, pruned_edges, timings })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+    use psi_capture::{DepthNoise, Frame, Intrinsics, Material, Mesh, Object, Renderer};
+
+    /// A box sliding 3 mm per frame along x at 0.7 m, rendered with D455-like noise; frame
+    /// `teleport` shows it 5 cm off its path, frame `hidden` keeps only a sliver of its mask.
+    fn frames(n: usize, teleport: usize, hidden: usize) -> (Vec<(Vec<u16>, Vec<u8>)>, Camera) {
+        let k = Intrinsics::d455(640, 480);
+        let renderer = Renderer::new(k);
+        let mesh = Mesh::cuboid(Vector3::new(0.06, 0.05, 0.07));
+        let tilt = UnitQuaternion::from_euler_angles(0.5, 0.6, 0.2);
+        let out = (0..n)
+            .map(|f| {
+                let x = 0.003 * f as f32 + if f == teleport { 0.05 } else { 0.0 };
+                let pose = Isometry3::from_parts(Vector3::new(x, 0.0, 0.7).into(), tilt);
+                let mut frame = Frame::new(640, 480);
+                renderer.render_into(&[Object { mesh: &mesh, pose, material: Material::Solid([200, 100, 50]), label: 1 }], &mut frame);
+                let mut depth = Vec::new();
+                DepthNoise::default().apply(&frame.depth, 640, f as u64 + 1, &mut depth);
+                let mut mask: Vec<u8> = frame.label.iter().map(|&l| if l == 1 { 255 } else { 0 }).collect();
+                if f == hidden {
+                    // Occluded: only a 10-pixel-high strip remains.
+                    let rows: Vec<usize> = (0..480).filter(|v| mask[v * 640..(v + 1) * 640].iter().any(|&m| m != 0)).collect();
+                    for v in rows.iter().skip(10) {
+                        mask[v * 640..(v + 1) * 640].fill(0);
+                    }
+                }
+                (depth, mask)
+            })
+            .collect();
+        (out, Camera { width: 640, height: 480, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy })
+    }
+
+    #[test]
+    fn sparse_frames_are_skipped_and_jumps_are_replaced_by_the_previous_step() {
+        let (data, cam) = frames(12, 7, 4);
+        let fd: Vec<FrameData> = data.iter().map(|(d, m)| FrameData { depth_mm: d, mask: Some(m) }).collect();
+        let s = TrackSettings { loop_offsets: Vec::new(), ..TrackSettings::default() };
+        let t = track(&fd, &cam, &s).unwrap();
+        let status: Vec<FrameStatus> = t.frames.iter().map(|f| f.status).collect();
+        assert_eq!(status[4], FrameStatus::Skipped, "{status:?}");
+        assert!(t.frames[4].points < 500);
+        assert_eq!(status[7], FrameStatus::RejectedJump, "{status:?}");
+        // Frame 8 registers against the teleported frame 7: also a jump, also replaced.
+        assert_eq!(status[8], FrameStatus::RejectedJump, "{status:?}");
+        for f in [1, 2, 3, 5, 6, 9, 10, 11] {
+            assert_eq!(status[f], FrameStatus::Tracked, "frame {f}: {status:?}");
+        }
+        // Skipped frame 4 holds frame 3's pose; the replaced steps keep the track on the path.
+        assert_eq!(t.motions[4], t.motions[3]);
+        let moved = (t.motions[11] * t.center - t.center).x;
+        assert!((moved - 0.033).abs() < 0.003, "moved {moved} m along x, 0.033 m true");
+    }
+
+    #[test]
+    fn frame_size_mismatches_and_a_missing_first_mask_are_errors() {
+        let cam = Camera { width: 4, height: 4, fx: 4.0, fy: 4.0, cx: 2.0, cy: 2.0 };
+        let depth = vec![700u16; 16];
+        let short = vec![700u16; 15];
+        let s = TrackSettings::default();
+        assert_eq!(track(&[FrameData { depth_mm: &depth, mask: None }], &cam, &s).err(), Some(TrackError::NoFirstMask));
+        assert!(matches!(track(&[FrameData { depth_mm: &short, mask: None }], &cam, &s), Err(TrackError::FrameSize { frame: 0, .. })));
+        assert_eq!(track(&[], &cam, &s).err(), Some(TrackError::NoFrames));
+    }
+}
