@@ -320,7 +320,7 @@ fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>,
         }
         let (w, v) = (Vector3::new(delta[0], delta[1], delta[2]), Vector3::new(delta[3], delta[4], delta[5]));
         t = Isometry3::new(v, w) * t;
-        walk = v.norm() < WALK_TRANSLATION_M && w.norm() < WALK_ROTATION_RAD && std::env::var_os("NOWALK").is_none();
+        walk = v.norm() < WALK_TRANSLATION_M && w.norm() < WALK_ROTATION_RAD;
         let done = w.norm() < settings.rotation_eps && v.norm() < settings.translation_eps;
         if done || iterations >= settings.max_iterations {
             return Ok(Registration {
@@ -355,9 +355,6 @@ pub fn register_coarse_to_fine(source: &GicpCloud, target: &GicpCloud, init: &Is
         t = r.transform;
         if let Some(prev) = &out {
             r.iterations += prev.iterations;
-        }
-        if std::env::var_os("PSI_GICP_TRACE").is_some() {
-            eprintln!("stage {d} m: {} iterations total", r.iterations);
         }
         out = Some(r);
     }

@@ -256,7 +256,7 @@ mod sparse {
 
     /// Optimise `nodes` under the active `edges`; `None` if factrs cannot (the caller keeps
     /// the nodes as they are).
-    pub fn solve(nodes: &mut [Isometry3<f64>], edges: &[&Edge], s: &PoseGraphSettings) -> Option<usize> {
+    pub fn solve(nodes: &mut [Isometry3<f64>], edges: &[&Edge], s: &PoseGraphSettings) -> Option<()> {
         let mut graph = Graph::new();
         let mut values = Values::new();
         for (k, x) in nodes.iter().enumerate() {
@@ -280,7 +280,7 @@ mod sparse {
         for (k, x) in nodes.iter_mut().enumerate() {
             *x = from_se3(result.get::<_, SE3>(X(k as u32))?).inverse();
         }
-        Some(s.max_iterations)
+        Some(())
     }
 }
 
