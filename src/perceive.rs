@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use clap::Subcommand;
 use psi_capture::scene::Task;
 use psi_capture::synth::EpisodeOptions;
-use psi_perceive::eval::{self, EpisodeAccuracy, Method};
+use psi_perceive::eval::{self, EpisodeAccuracy, MaskSource, Method};
 use psi_perceive::track::TrackSettings;
 
 #[derive(Subcommand)]
@@ -29,6 +29,13 @@ pub enum PerceiveCommand {
         /// A mesh file for `--method model` (OBJ, STL, PLY).
         #[arg(long)]
         mesh: Option<std::path::PathBuf>,
+        /// Make frame 0's mask from this pixel on the object (U,V: region growing above the
+        /// table plane), and carry it to later frames by the tracked motion.
+        #[arg(long, value_delimiter = ',', num_args = 2, value_names = ["U", "V"])]
+        prompt: Option<Vec<u32>>,
+        /// Use only frame 0's mask from the folder and carry it to later frames.
+        #[arg(long)]
+        propagate: bool,
         /// Print the whole track (every frame's poses, status and fit) as JSON.
         #[arg(long)]
         json: bool,
@@ -51,6 +58,10 @@ pub enum PerceiveCommand {
         /// Hard-case rate of the generated episodes (fast motion, occlusion).
         #[arg(long, default_value_t = 0.08)]
         hard_rate: f32,
+        /// Masks: `given` (every frame's), `first` (frame 0's, then carried by the tracked
+        /// motion), `prompt` (frame 0's grown from a pixel on the object, then carried).
+        #[arg(long, default_value = "given", value_parser = parse_masks)]
+        masks: MaskSource,
         /// Print one JSON object per episode instead of the tables.
         #[arg(long)]
         json: bool,
@@ -69,6 +80,15 @@ pub enum PerceiveCommand {
     },
 }
 
+fn parse_masks(s: &str) -> Result<MaskSource, String> {
+    match s {
+        "given" => Ok(MaskSource::Given),
+        "first" => Ok(MaskSource::First),
+        "prompt" => Ok(MaskSource::Prompt),
+        _ => Err(format!("unknown mask source `{s}` (given, first or prompt)")),
+    }
+}
+
 pub fn parse_method(s: &str) -> Result<Method, String> {
     match s {
         "icp" => Ok(Method::Icp),
@@ -83,15 +103,15 @@ fn parse_task(s: &str) -> Result<Task, String> {
 
 pub fn run(command: PerceiveCommand) -> ExitCode {
     match command {
-        PerceiveCommand::Eval { tasks, episodes, seed, methods, hard_rate, json } => {
+        PerceiveCommand::Eval { tasks, episodes, seed, methods, hard_rate, masks, json } => {
             let tasks: Vec<Task> = match tasks.unwrap_or_else(|| Task::ALL.iter().map(|t| t.name().to_string()).collect()).iter().map(|t| parse_task(t)).collect() {
                 Ok(t) => t,
                 Err(e) => return fail(2, e),
             };
-            evaluate(&tasks, episodes, seed, &methods, hard_rate, json)
+            evaluate(&tasks, episodes, seed, &methods, hard_rate, masks, json)
         }
         PerceiveCommand::Bench { points, pairs, json } => bench(&points, pairs, json),
-        PerceiveCommand::Track { episode, method, frame, out, mesh, json } => track(&episode, method, frame == "base", out, mesh, json),
+        PerceiveCommand::Track { episode, method, frame, out, mesh, prompt, propagate, json } => track(&episode, method, frame == "base", out, mesh, prompt, propagate, json),
     }
 }
 
@@ -100,7 +120,7 @@ fn fail(code: u8, message: String) -> ExitCode {
     ExitCode::from(code)
 }
 
-fn evaluate(tasks: &[Task], episodes: u64, seed: u64, methods: &[Method], hard_rate: f32, json: bool) -> ExitCode {
+fn evaluate(tasks: &[Task], episodes: u64, seed: u64, methods: &[Method], hard_rate: f32, masks: MaskSource, json: bool) -> ExitCode {
     let options = EpisodeOptions { hard_rate, ..Default::default() };
     let settings = TrackSettings::default();
     let mut rows: Vec<EpisodeAccuracy> = Vec::new();
@@ -114,7 +134,7 @@ fn evaluate(tasks: &[Task], episodes: u64, seed: u64, methods: &[Method], hard_r
         for e in 0..episodes {
             let (ep, frames) = eval::render_episode(task, seed + e, &options);
             for &m in methods {
-                match eval::measure(&ep, &frames, m, &settings) {
+                match eval::measure(&ep, &frames, m, masks, &settings) {
                     Ok((_, acc)) => {
                         if json {
                             println!("{}", serde_json::to_string(&acc).unwrap_or_default());
@@ -189,7 +209,8 @@ fn bench(sizes: &[usize], pairs: usize, json: bool) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::path::PathBuf>, mesh: Option<std::path::PathBuf>, json: bool) -> ExitCode {
+#[allow(clippy::too_many_arguments)]
+fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::path::PathBuf>, mesh: Option<std::path::PathBuf>, prompt: Option<Vec<u32>>, propagate: bool, json: bool) -> ExitCode {
     let folder = match psi_capture::EpisodeFolder::open(dir) {
         Ok(f) => f,
         Err(e) => return fail(2, e.to_string()),
@@ -205,6 +226,18 @@ fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::pat
         bar.inc(1);
     }
     bar.finish_and_clear();
+    if let Some(p) = &prompt {
+        let camera = psi_perceive::cloud::Camera::from(&folder.info.camera);
+        match psi_perceive::mask::from_prompt(&frames[0].depth_mm, &camera, (p[0], p[1]), 1) {
+            Ok(m) => frames[0].mask = Some(m),
+            Err(e) => return fail(2, format!("{}: frame 0: {e}", dir.display())),
+        }
+    }
+    if prompt.is_some() || propagate {
+        for f in frames.iter_mut().skip(1) {
+            f.mask = None;
+        }
+    }
     let episode = psi_capture::assemble::Episode { info: folder.info.clone(), frames };
     let config = psi_perceive::operator::TrackConfig { mesh, ..Default::default() };
     let started = std::time::Instant::now();

@@ -30,6 +30,42 @@ impl Method {
     }
 }
 
+/// Where the tracker's masks come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MaskSource {
+    /// Every frame's mask from the episode (a segmentation model's, or ground truth).
+    Given,
+    /// Frame 0's mask from the episode; later ones carried along by the tracked motion.
+    First,
+    /// Frame 0's mask grown from a prompt pixel (the given mask's centroid, as a user would
+    /// click on the object); later ones carried along.
+    Prompt,
+}
+
+impl MaskSource {
+    pub fn name(self) -> &'static str {
+        match self {
+            MaskSource::Given => "given",
+            MaskSource::First => "first",
+            MaskSource::Prompt => "prompt",
+        }
+    }
+}
+
+/// The centroid pixel of a mask.
+pub fn mask_centroid(mask: &[u8], width: u32) -> Option<(u32, u32)> {
+    let (mut su, mut sv, mut n) = (0u64, 0u64, 0u64);
+    for (i, &m) in mask.iter().enumerate() {
+        if m != 0 {
+            su += i as u64 % width as u64;
+            sv += i as u64 / width as u64;
+            n += 1;
+        }
+    }
+    (n > 0).then(|| ((su / n) as u32, (sv / n) as u32))
+}
+
 /// One episode's tracking, measured.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct EpisodeAccuracy {
@@ -37,6 +73,7 @@ pub struct EpisodeAccuracy {
     pub name: String,
     pub hard_case: Option<String>,
     pub method: String,
+    pub masks: String,
     pub frames: usize,
     pub skipped: usize,
     pub rejected: usize,
@@ -85,10 +122,29 @@ pub fn symmetry_axis(object: &str) -> Option<Vector3<f64>> {
 }
 
 /// Track a rendered episode with `method` and measure it against its ground truth.
-pub fn measure(ep: &SyntheticEpisode, frames: &[RgbdFrame], method: Method, settings: &TrackSettings) -> Result<(Track, EpisodeAccuracy), String> {
+pub fn measure(ep: &SyntheticEpisode, frames: &[RgbdFrame], method: Method, masks: MaskSource, settings: &TrackSettings) -> Result<(Track, EpisodeAccuracy), String> {
     let k = ep.intrinsics();
     let camera = Camera { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
-    let data: Vec<FrameData> = frames.iter().map(|f| FrameData { depth_mm: &f.depth_mm, mask: f.mask.as_deref() }).collect();
+    let first_mask: Option<Vec<u8>> = match masks {
+        MaskSource::Given | MaskSource::First => None,
+        MaskSource::Prompt => {
+            let given = frames[0].mask.as_deref().ok_or("frame 0 has no mask to place the prompt")?;
+            let pixel = mask_centroid(given, k.width).ok_or("frame 0's mask is empty")?;
+            Some(crate::mask::from_prompt(&frames[0].depth_mm, &camera, pixel, ep.seed).map_err(|e| e.to_string())?)
+        }
+    };
+    let data: Vec<FrameData> = frames
+        .iter()
+        .enumerate()
+        .map(|(f, fr)| FrameData {
+            depth_mm: &fr.depth_mm,
+            mask: match (masks, f) {
+                (MaskSource::Given, _) | (MaskSource::First, 0) => fr.mask.as_deref(),
+                (MaskSource::Prompt, 0) => first_mask.as_deref(),
+                _ => None,
+            },
+        })
+        .collect();
     let started = Instant::now();
     let tr = match method {
         Method::Icp => track::track(&data, &camera, settings).map_err(|e| e.to_string())?,
@@ -106,6 +162,7 @@ pub fn measure(ep: &SyntheticEpisode, frames: &[RgbdFrame], method: Method, sett
         name: ep.name(),
         hard_case: ep.hard.map(|h| h.name().to_string()),
         method: method.name().into(),
+        masks: masks.name().into(),
         frames: tr.frames.len(),
         skipped: tr.frames.iter().filter(|f| f.status == FrameStatus::Skipped).count(),
         rejected: tr.frames.iter().filter(|f| f.status == FrameStatus::RejectedJump).count(),

@@ -73,7 +73,6 @@ impl GicpCloud {
             return Err(GicpError::TooFewPoints(points.len()));
         }
         let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points).map_err(|_| GicpError::TooFewPoints(points.len()))?;
-        let eps = settings.covariance_epsilon;
         let k = settings.neighbours.clamp(3, points.len());
         let mut knn = Knn::new(&tree, &points, k);
         let mut graph = Vec::with_capacity(points.len() * k);
@@ -81,32 +80,77 @@ impl GicpCloud {
             .iter()
             .map(|p| {
                 let nn = knn.query(p);
+                let start = graph.len();
                 graph.extend(nn.iter().map(|n| n.1));
                 graph.extend(std::iter::repeat_n(nn[0].1, k - nn.len()));
-                // Moments about the query point (f32 is plenty at this scale: neighbours lie
-                // within millimetres of it).
-                let (mut s1, mut s2) = ([0.0f32; 3], [0.0f32; 6]);
-                for &(_, j) in nn {
-                    let q = &points[j as usize];
-                    let d = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
-                    for k in 0..3 {
-                        s1[k] += d[k];
-                    }
-                    s2[0] += d[0] * d[0];
-                    s2[1] += d[0] * d[1];
-                    s2[2] += d[0] * d[2];
-                    s2[3] += d[1] * d[1];
-                    s2[4] += d[1] * d[2];
-                    s2[5] += d[2] * d[2];
-                }
-                let n = nn.len() as f32;
-                let m = [s1[0] / n, s1[1] / n, s1[2] / n];
-                let c = [s2[0] / n - m[0] * m[0], s2[1] / n - m[0] * m[1], s2[2] / n - m[0] * m[2], s2[3] / n - m[1] * m[1], s2[4] / n - m[1] * m[2], s2[5] / n - m[2] * m[2]];
-                let normal = smallest_eigenvector(&c);
-                let nv = Vector3::new(normal[0] as f64, normal[1] as f64, normal[2] as f64);
-                Matrix3::identity() - (1.0 - eps) * nv * nv.transpose()
+                plane_covariance(&points, p, &graph[start..start + nn.len()], settings.covariance_epsilon)
             })
             .collect();
+        Ok(GicpCloud { points, covariances, tree, graph, graph_k: k })
+    }
+
+    /// Statistical outlier removal and GICP's preparation in one pass over one set of
+    /// neighbour lists: each raw point's `outlier_neighbours` nearest (sorted) decide whether
+    /// it is kept (Open3D's rule, as [`crate::outlier`]), and a kept point's first
+    /// `settings.neighbours` kept ones among them are exactly its nearest in the filtered
+    /// cloud (any kept point not in the list is farther than all of them); only a point with
+    /// too few kept in its list is queried again. The same result as filtering, then
+    /// [`GicpCloud::new`], without a second tree and second k-NN pass. Fewer than `min_points`
+    /// kept is [`GicpError::TooFewPoints`] (with the count kept).
+    pub fn new_filtered(raw: &[Point], outlier_neighbours: usize, std_ratio: f64, min_points: usize, settings: &GicpSettings) -> Result<GicpCloud, GicpError> {
+        if raw.len() < MIN_POINTS.max(min_points) {
+            return Err(GicpError::TooFewPoints(raw.len()));
+        }
+        let raw_tree = ImmutableKdTree::<f32, 3>::new_from_slice(raw).map_err(|_| GicpError::TooFewPoints(raw.len()))?;
+        let ks = outlier_neighbours.clamp(1, raw.len());
+        let mut knn = Knn::new(&raw_tree, raw, ks);
+        let mut lists: Vec<u32> = Vec::with_capacity(raw.len() * ks);
+        let mut lens = Vec::with_capacity(raw.len());
+        let means: Vec<f64> = raw
+            .iter()
+            .map(|p| {
+                let nn = knn.query(p);
+                let mut sorted: Vec<(f32, u32)> = nn.to_vec();
+                sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+                lists.extend(sorted.iter().map(|n| n.1));
+                lens.push(sorted.len());
+                sorted.iter().map(|n| (n.0 as f64).sqrt()).sum::<f64>() / sorted.len().max(1) as f64
+            })
+            .collect();
+        let keep = crate::outlier::keep_by_mean_distance(&means, std_ratio);
+        let mut index = vec![u32::MAX; raw.len()];
+        let mut points = Vec::with_capacity(raw.len());
+        for (i, p) in raw.iter().enumerate() {
+            if keep[i] {
+                index[i] = points.len() as u32;
+                points.push(*p);
+            }
+        }
+        if points.len() < MIN_POINTS.max(min_points) {
+            return Err(GicpError::TooFewPoints(points.len()));
+        }
+        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points).map_err(|_| GicpError::TooFewPoints(points.len()))?;
+        let k = settings.neighbours.clamp(3, points.len());
+        let mut fallback = Knn::new(&tree, &points, k);
+        let mut graph = Vec::with_capacity(points.len() * k);
+        let mut offset = 0;
+        let mut covariances = Vec::with_capacity(points.len());
+        for (i, &n) in lens.iter().enumerate() {
+            let list = &lists[offset..offset + n];
+            offset += n;
+            if !keep[i] {
+                continue;
+            }
+            let start = graph.len();
+            graph.extend(list.iter().map(|&j| index[j as usize]).filter(|&j| j != u32::MAX).take(k));
+            if graph.len() - start < k {
+                graph.truncate(start);
+                graph.extend(fallback.query(&raw[i]).iter().map(|n| n.1));
+            }
+            let found = graph.len() - start;
+            graph.extend(std::iter::repeat_n(graph[start], k - found));
+            covariances.push(plane_covariance(&points, &raw[i], &graph[start..start + found], settings.covariance_epsilon));
+        }
         Ok(GicpCloud { points, covariances, tree, graph, graph_k: k })
     }
 
@@ -175,6 +219,32 @@ impl GicpCloud {
             j = next;
         }
     }
+}
+
+/// A point's flattened covariance from its neighbours (indices into `points`): moments about
+/// the point itself (f32 is plenty at this scale: neighbours lie within millimetres of it),
+/// the normal in closed form, eigenvalues replaced by (1, 1, ε).
+fn plane_covariance(points: &[Point], p: &Point, neighbours: &[u32], eps: f64) -> Matrix3<f64> {
+    let (mut s1, mut s2) = ([0.0f32; 3], [0.0f32; 6]);
+    for &j in neighbours {
+        let q = &points[j as usize];
+        let d = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
+        for k in 0..3 {
+            s1[k] += d[k];
+        }
+        s2[0] += d[0] * d[0];
+        s2[1] += d[0] * d[1];
+        s2[2] += d[0] * d[2];
+        s2[3] += d[1] * d[1];
+        s2[4] += d[1] * d[2];
+        s2[5] += d[2] * d[2];
+    }
+    let n = neighbours.len().max(1) as f32;
+    let m = [s1[0] / n, s1[1] / n, s1[2] / n];
+    let c = [s2[0] / n - m[0] * m[0], s2[1] / n - m[0] * m[1], s2[2] / n - m[0] * m[2], s2[3] / n - m[1] * m[1], s2[4] / n - m[1] * m[2], s2[5] / n - m[2] * m[2]];
+    let normal = smallest_eigenvector(&c);
+    let nv = Vector3::new(normal[0] as f64, normal[1] as f64, normal[2] as f64);
+    Matrix3::identity() - (1.0 - eps) * nv * nv.transpose()
 }
 
 /// The unit eigenvector of the smallest eigenvalue of a symmetric 3×3 matrix given as
@@ -437,6 +507,21 @@ mod tests {
                 assert!(dot > 0.999, "{n:?} vs {want:?}: {sorted:?}");
             }
         }
+    }
+
+    #[test]
+    fn filtering_and_preparing_in_one_pass_equals_doing_them_in_turn() {
+        let s = GicpSettings::default();
+        let mut raw = noisy_object(5, 3000);
+        raw.extend([[0.3, 0.3, 0.9], [-0.2, 0.1, 0.5], [0.0, 0.25, 0.75]]);
+        let kept = crate::outlier::remove_statistical_outliers(&raw, 30, 2.0);
+        let two = GicpCloud::new(kept, &s).unwrap();
+        let one = GicpCloud::new_filtered(&raw, 30, 2.0, 500, &s).unwrap();
+        assert_eq!(one.points, two.points);
+        for (a, b) in one.covariances.iter().zip(&two.covariances) {
+            assert!((a - b).norm() < 1e-4, "{a} vs {b}");
+        }
+        assert_eq!(GicpCloud::new_filtered(&raw[..400], 30, 2.0, 500, &s).err(), Some(GicpError::TooFewPoints(400)));
     }
 
     #[test]

@@ -26,11 +26,18 @@ pub fn statistical_inliers(points: &[Point], neighbours: usize, std_ratio: f64) 
             nn.iter().map(|n| (n.0 as f64).sqrt()).sum::<f64>() / nn.len().max(1) as f64
         })
         .collect();
+    let keep = keep_by_mean_distance(&means, std_ratio);
+    (0..points.len()).filter(|&i| keep[i]).collect()
+}
+
+/// Open3D's rule over per-point mean neighbour distances: keep 0 < d < m + ratio·s (s
+/// Bessel-corrected).
+pub fn keep_by_mean_distance(means: &[f64], std_ratio: f64) -> Vec<bool> {
     let n = means.len() as f64;
     let mean = means.iter().sum::<f64>() / n;
-    let var = means.iter().map(|m| (m - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    let var = means.iter().map(|m| (m - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
     let threshold = mean + std_ratio * var.sqrt();
-    means.iter().enumerate().filter(|(_, m)| **m > 0.0 && **m < threshold).map(|(i, _)| i).collect()
+    means.iter().map(|m| *m > 0.0 && *m < threshold).collect()
 }
 
 /// The points kept by [`statistical_inliers`].

@@ -185,24 +185,22 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
                 mask::propagate(&mask_prev, frames[f.saturating_sub(1)].depth_mm, fr.depth_mm, &step, camera)
             }
         };
-        let pts = preprocess(fr.depth_mm, &mask_f, camera, s);
+        // Erode, unproject, remove outliers and prepare for GICP (one neighbour pass).
+        let raw = cloud::object_points(fr.depth_mm, &mask_f, camera, s.erode_radius);
+        let prepared = GicpCloud::new_filtered(&raw, s.outlier_neighbours, s.outlier_std_ratio, s.min_points, &s.gicp);
         timings.preprocess_s += t0.elapsed().as_secs_f64();
-        let n_pts = pts.len();
-        let skipped = |motion| (motion, FrameResult { status: FrameStatus::Skipped, fitness: 0.0, inlier_rmse_m: 0.0, points: n_pts });
-        if n_pts < s.min_points.max(gicp::MIN_POINTS) {
-            let (m, r) = skipped(if f > 0 { motions[f - 1] } else { Isometry3::identity() });
-            motions[f] = m;
-            results.push(r);
-            mask_prev = mask_f;
-            continue;
-        }
-        let t1 = Instant::now();
-        let Ok(cloud_f) = GicpCloud::new(pts, &s.gicp) else {
-            let (m, r) = skipped(if f > 0 { motions[f - 1] } else { Isometry3::identity() });
-            motions[f] = m;
-            results.push(r);
-            continue;
+        mask_prev = mask_f;
+        let cloud_f = match prepared {
+            Ok(c) => c,
+            Err(e) => {
+                let points = if let GicpError::TooFewPoints(n) = e { n } else { 0 };
+                motions[f] = if f > 0 { motions[f - 1] } else { Isometry3::identity() };
+                results.push(FrameResult { status: FrameStatus::Skipped, fitness: 0.0, inlier_rmse_m: 0.0, points });
+                continue;
+            }
         };
+        let n_pts = cloud_f.len();
+        let t1 = Instant::now();
         let result = match tracked.last() {
             None => FrameResult { status: FrameStatus::Tracked, fitness: 1.0, inlier_rmse_m: 0.0, points: n_pts },
             Some((lf, prev)) => {
@@ -227,7 +225,6 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
         timings.register_s += t1.elapsed().as_secs_f64();
         results.push(result);
         tracked.push((f, cloud_f));
-        mask_prev = mask_f;
     }
 
     // The pose graph over tracked frames.
@@ -239,13 +236,15 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
             graph.edges.push(Edge { from: k, to: k + 1, measurement: *step, information: *info, uncertain: false });
         }
         let stride = s.loop_stride.max(1);
+        let fine = &s.distances_m[s.distances_m.len() - 1..];
+        let refine = GicpSettings { max_iterations: s.gicp.max_iterations.min(10), ..s.gicp.clone() };
         let anchor = model.and_then(|m| crate::model::initial_pose(&tracked[0].1, m, &(motions[tracked[0].0] * center), s).map(|(m2c, _)| (m, m2c)));
         if let Some((m, m2c0)) = anchor {
             // Model edges: frame k's points registered to the model from the pose the chain
             // predicts, as a measured motion from the first tracked frame.
             for k in (1..tracked.len()).step_by(stride) {
                 let guess = graph.nodes[k] * graph.nodes[0].inverse() * m2c0;
-                let Ok(r) = gicp::register_coarse_to_fine(&tracked[k].1, &m.cloud, &guess.inverse(), &s.distances_m[s.distances_m.len() - 1..], &s.gicp) else { continue };
+                let Ok(r) = gicp::register_coarse_to_fine(&tracked[k].1, &m.cloud, &guess.inverse(), fine, &refine) else { continue };
                 if r.fitness < s.loop_min_fitness {
                     continue;
                 }
@@ -262,8 +261,10 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
                 if tracked[b].0 > fa + off + off / 4 {
                     continue;
                 }
+                // The chain already knows the motion to within millimetres: only the fine stage
+                // runs, and briefly.
                 let init = graph.nodes[b] * graph.nodes[a].inverse();
-                if let Ok(r) = gicp::register_coarse_to_fine(&tracked[a].1, &tracked[b].1, &init, &s.distances_m, &s.gicp)
+                if let Ok(r) = gicp::register_coarse_to_fine(&tracked[a].1, &tracked[b].1, &init, fine, &refine)
                     && r.fitness >= s.loop_min_fitness
                 {
                     graph.edges.push(Edge { from: a, to: b, measurement: r.transform, information: r.information, uncertain: true });
