@@ -53,6 +53,14 @@ fn track_writes_a_tum_trajectory_that_follows_the_ground_truth() {
     let labels: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(labels["labels"].as_array().unwrap().len(), 8);
 
+    // With only frame 0's mask, carried along by the tracked motion, the object is followed too.
+    let carried = d.path().join("carried.tum");
+    let o = psi(&["perceive", "track", ep.to_str().unwrap(), "--frame", "base", "--propagate", "--out", carried.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let c = tum_positions(&carried);
+    let gap = ((c[frames - 1][0] - last[0]).powi(2) + (c[frames - 1][1] - last[1]).powi(2) + (c[frames - 1][2] - last[2]).powi(2)).sqrt();
+    assert!(gap < 0.02, "propagated masks end {gap} m from the tracked end");
+
     // Errors name what is at fault.
     let o = psi(&["perceive", "track", d.path().join("nowhere").to_str().unwrap()]);
     assert!(!o.status.success() && text(&o.stderr).contains("nowhere"), "{}", text(&o.stderr));

@@ -5,8 +5,10 @@
 //!   over pixels above the plane whose depth is continuous with their neighbour's.
 //! - [`propagate`]: the previous mask's points moved by the predicted motion and projected
 //!   into the next frame (where the depth there agrees) seed a region grown by depth
-//!   connectivity, kept inside the projected footprint dilated by a few pixels (so it can
-//!   follow the object's new outline but not run along the hand or the table).
+//!   connectivity, kept inside the projected footprint dilated by two pixels and above the
+//!   table plane (so it can follow the object's new outline but not run onto the table).
+//!   Depth alone cannot part the object from the hand holding it; the paper uses a learned
+//!   video segmenter (Cutie) for that, and masks from the source are preferred.
 
 use std::collections::VecDeque;
 
@@ -161,7 +163,7 @@ pub fn grow_above(depth_mm: &[u16], camera: &Camera, seeds: &[usize], plane: &Pl
 
 /// The previous frame's mask carried into the next frame by `step` (the object's predicted
 /// motion between the two frames, camera frame).
-pub fn propagate(prev_mask: &[u8], prev_depth_mm: &[u16], depth_mm: &[u16], step: &Isometry3<f64>, camera: &Camera) -> Vec<u8> {
+pub fn propagate(prev_mask: &[u8], prev_depth_mm: &[u16], depth_mm: &[u16], step: &Isometry3<f64>, camera: &Camera, table: Option<&Plane>) -> Vec<u8> {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut footprint = vec![false; w * h];
     let mut seeds = Vec::new();
@@ -182,8 +184,10 @@ pub fn propagate(prev_mask: &[u8], prev_depth_mm: &[u16], depth_mm: &[u16], step
             seeds.push(j);
         }
     }
-    // The footprint dilated by 6 pixels bounds the growth.
-    let r = 6isize;
+    // The footprint dilated by 2 pixels bounds the growth (the object's outline may move
+    // that far from the prediction; more would let the region creep along the hand frame
+    // after frame).
+    let r = 2isize;
     let mut allowed = vec![false; w * h];
     for y in 0..h as isize {
         for x in 0..w as isize {
@@ -197,7 +201,7 @@ pub fn propagate(prev_mask: &[u8], prev_depth_mm: &[u16], depth_mm: &[u16], step
             }
         }
     }
-    grow(depth_mm, camera, &seeds, 0.008, |j, _| allowed[j])
+    grow(depth_mm, camera, &seeds, 0.008, |j, q| allowed[j] && table.is_none_or(|t| t.height(q) > 0.01))
 }
 
 #[cfg(test)]
@@ -236,7 +240,7 @@ mod tests {
         let (d1, m1, _) = scene(34..54);
         // The box moved 4 px right at 0.7 m: 4 / 60 × 0.7 m along x.
         let step = Isometry3::translation(4.0 / 60.0 * 0.7, 0.0, 0.0);
-        let m = propagate(&m0, &d0, &d1, &step, &cam);
+        let m = propagate(&m0, &d0, &d1, &step, &cam, None);
         assert_eq!(m, m1);
     }
 }

@@ -170,6 +170,8 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
     let mut odometry: Vec<(Isometry3<f64>, Matrix6<f64>)> = Vec::new();
     let mut last_step = Isometry3::identity();
     let mut mask_prev: Vec<u8> = mask0.to_vec();
+    // The table plane bounds propagated masks (only needed when some frame lacks a mask).
+    let table = if frames.iter().any(|f| f.mask.is_none()) { mask::table_plane(first.depth_mm, camera, 0.01, 7).ok() } else { None };
     for (f, fr) in frames.iter().enumerate() {
         let t0 = Instant::now();
         // The mask: the source's, or the previous one carried along by the predicted motion.
@@ -182,7 +184,7 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
             None => {
                 let prev_motion = if f > 0 { motions[f - 1] } else { Isometry3::identity() };
                 let step = predicted * prev_motion.inverse();
-                mask::propagate(&mask_prev, frames[f.saturating_sub(1)].depth_mm, fr.depth_mm, &step, camera)
+                mask::propagate(&mask_prev, frames[f.saturating_sub(1)].depth_mm, fr.depth_mm, &step, camera, table.as_ref())
             }
         };
         // Erode, unproject, remove outliers and prepare for GICP (one neighbour pass).
