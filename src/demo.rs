@@ -19,6 +19,10 @@ pub enum DemoCommand {
         task: Task,
         #[arg(long, default_value_t = 1)]
         episodes: u64,
+        /// Episodes rendered at once, one per thread (default: every core). Each episode's
+        /// bytes depend only on its seed, not on this.
+        #[arg(long)]
+        jobs: Option<usize>,
         /// Seed of the first episode; episode i uses seed + i (same seed, same bytes).
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -70,7 +74,7 @@ fn parse_hard(s: &str) -> Result<HardCase, String> {
 
 pub fn run(command: DemoCommand) -> ExitCode {
     match command {
-        DemoCommand::Generate { task, episodes, seed, out, width, height, hard_rate, hard, pretraining, object_mesh, mesh_scale } => {
+        DemoCommand::Generate { task, episodes, jobs, seed, out, width, height, hard_rate, hard, pretraining, object_mesh, mesh_scale } => {
             if !(0.0..=1.0).contains(&hard_rate) {
                 eprintln!("error: --hard-rate must be within [0, 1], not {hard_rate}");
                 return ExitCode::from(2);
@@ -90,32 +94,50 @@ pub fn run(command: DemoCommand) -> ExitCode {
                 None => None,
             };
             let options = EpisodeOptions { width, height, hard_rate, force_hard: hard, pretraining, object_mesh, ..Default::default() };
-            generate_all(task, episodes, seed, &out, &options)
+            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
+            generate_all(task, episodes, seed, &out, &options, jobs)
         }
         DemoCommand::Preview { episode, out, frames } => preview(&episode, &out, frames),
     }
 }
 
-fn generate_all(task: Task, episodes: u64, seed: u64, out: &Path, options: &EpisodeOptions) -> ExitCode {
+fn generate_all(task: Task, episodes: u64, seed: u64, out: &Path, options: &EpisodeOptions, jobs: usize) -> ExitCode {
+    use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
     let t = Instant::now();
-    let mut frames = 0;
-    for i in 0..episodes {
-        let s = seed + i;
-        let dir = out.join(episode_name(task, s, options.pretraining));
-        match generate(task, s, options, &dir) {
-            Ok(e) => {
-                frames += e.frames;
-                let hard = e.hard_case.map(|h| format!(", hard case: {h}")).unwrap_or_default();
-                eprintln!("{:>4}/{episodes} {}: {} frames, goal ({:.0}, {:.0}) px{hard}", i + 1, dir.display(), e.frames, e.goal_px[0], e.goal_px[1]);
-            }
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::FAILURE;
-            }
+    let (next, done, frames, failed) = (AtomicU64::new(0), AtomicU64::new(0), AtomicUsize::new(0), AtomicBool::new(false));
+    // Threads pull episodes one at a time until all are written or one fails.
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(episodes.max(1) as usize) {
+            scope.spawn(|| {
+                while !failed.load(Ordering::Relaxed) {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= episodes {
+                        break;
+                    }
+                    let s = seed + i;
+                    let dir = out.join(episode_name(task, s, options.pretraining));
+                    match generate(task, s, options, &dir) {
+                        Ok(e) => {
+                            frames.fetch_add(e.frames, Ordering::Relaxed);
+                            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                            let hard = e.hard_case.map(|h| format!(", hard case: {h}")).unwrap_or_default();
+                            eprintln!("{n:>4}/{episodes} {}: {} frames, goal ({:.0}, {:.0}) px{hard}", dir.display(), e.frames, e.goal_px[0], e.goal_px[1]);
+                        }
+                        Err(e) => {
+                            eprintln!("error: {e}");
+                            failed.store(true, Ordering::Relaxed);
+                        }
+                    }
+                }
+            });
         }
+    });
+    if failed.load(Ordering::Relaxed) {
+        return ExitCode::FAILURE;
     }
     let s = t.elapsed().as_secs_f64();
-    eprintln!("{episodes} episodes, {frames} frames in {s:.1} s ({:.0} frames/s)", frames as f64 / s.max(1e-9));
+    let frames = frames.load(Ordering::Relaxed);
+    eprintln!("{episodes} episodes, {frames} frames in {s:.1} s ({:.0} frames/s, {jobs} threads)", frames as f64 / s.max(1e-9));
     ExitCode::SUCCESS
 }
 
