@@ -1,13 +1,35 @@
-//! PSI's Perceive step: the manipulated object's 6-DoF trajectory through an RGB-D video.
+//! PSI's Perceive step: the manipulated object's 6-DoF trajectory through an RGB-D video
+//! (paper §3.2 and appendix "ICP implementation", "3D object center calculation").
 //!
-//! - [`cloud`]: masks → object points; the object centre u (paper, appendix "3D object
-//!   center calculation").
+//! The pieces, in the order a frame meets them:
+//! - [`cloud`]: masks → object points; the object centre u.
+//! - [`mask`]: masks from a prompt pixel (RANSAC table plane, region growing) and carried
+//!   from frame to frame by the tracked motion.
 //! - [`outlier`]: statistical outlier removal with Open3D's semantics.
-//! - [`gicp`]: Generalized ICP between two clouds, coarse to fine.
+//! - [`knn`], [`gicp`]: exact k-NN sets and Generalized ICP between two clouds, coarse to fine.
+//! - [`posegraph`]: SE(3) pose graphs solved by Levenberg–Marquardt (factrs, sparse; a dense
+//!   reference solver beside it).
+//! - [`track`]: the model-free tracker (skips, jump rejection, pose graph); [`model`]: the
+//!   model-based one (the object's mesh).
+//! - [`output`]: `ObjectTrack` / `ObjectTrajectory` messages, TUM files, obstacles seen in the
+//!   first frame; [`operator`]: `perceive.icp` and `perceive.model`.
+//! - [`accuracy`], [`eval`], [`bench`]: errors against ground truth, the accuracy report on
+//!   synthetic episodes, the registration benchmark.
 //!
-//! Neighbour search is kiddo (DESIGN §7: the fastest maintained k-d tree measured here, and
-//! its immutable tree suits clouds built once and queried thousands of times).
-//! Mask erosion is imageproc's (`erode(LInf, 1|2)` = the paper's 3×3 / 5×5 kernels).
+//! ```no_run
+//! use psi_perceive::{cloud::Camera, track::{track, FrameData, TrackSettings}};
+//! # let (depth, mask) = (vec![0u16; 640 * 480], vec![0u8; 640 * 480]);
+//! let camera = Camera { width: 640, height: 480, fx: 390.0, fy: 390.0, cx: 320.0, cy: 240.0 };
+//! let frames = [FrameData { depth_mm: &depth, mask: Some(&mask) }];
+//! let t = track(&frames, &camera, &TrackSettings::default()).unwrap();
+//! println!("u = {}, {} frames", t.center, t.motions.len());
+//! ```
+//!
+//! Crates: kiddo for neighbour search (DESIGN §7: the fastest maintained k-d tree measured
+//! here; its immutable tree suits clouds built once and queried thousands of times); factrs
+//! for the pose graph (measured here against tiny-solver and a dense LM: same optimum, 33 ms
+//! vs 130 ms vs 500 ms on a 150-node graph; tiny-solver has no information matrices);
+//! imageproc for mask erosion (`erode(LInf, 1|2)` = the paper's 3×3 / 5×5 kernels).
 
 pub mod accuracy;
 pub mod bench;
