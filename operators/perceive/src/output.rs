@@ -234,12 +234,13 @@ pub fn scene_obstacles(depth_mm: &[u16], object_mask: &[u8], camera: &Camera, c2
         .map(|(n, pixels)| {
             let pts: Vec<Point> = pixels.iter().map(|&i| camera.unproject((i % w) as f32, (i / w) as f32, depth_mm[i] as f32 * 1e-3)).collect();
             let base = to_base(&pts, c2b);
-            let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-            for p in &base {
-                for k in 0..3 {
-                    lo[k] = lo[k].min(p[k]);
-                    hi[k] = hi[k].max(p[k]);
-                }
+            // The 2nd–98th percentile box: depth noise and flying pixels at the edges would
+            // otherwise inflate it.
+            let (mut lo, mut hi) = ([0.0f32; 3], [0.0f32; 3]);
+            for k in 0..3 {
+                let mut v: Vec<f32> = base.iter().map(|p| p[k]).collect();
+                v.sort_by(f32::total_cmp);
+                (lo[k], hi[k]) = (crate::cloud::quantile_sorted(&v, 0.02), crate::cloud::quantile_sorted(&v, 0.98));
             }
             // Down to the table: the camera sees tops and fronts, and objects stand on it.
             let normal = nalgebra::Vector3::new(plane.normal.x as f64, plane.normal.y as f64, plane.normal.z as f64);
