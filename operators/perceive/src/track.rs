@@ -238,7 +238,7 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
             graph.edges.push(Edge { from: k, to: k + 1, measurement: *step, information: *info, uncertain: false });
         }
         let stride = s.loop_stride.max(1);
-        let fine = &s.distances_m[s.distances_m.len() - 1..];
+        let fine = s.distances_m.last().map(std::slice::from_ref).unwrap_or(&[0.02]);
         let refine = GicpSettings { max_iterations: s.gicp.max_iterations.min(10), ..s.gicp.clone() };
         let anchor = model.and_then(|m| crate::model::initial_pose(&tracked[0].1, m, &(motions[tracked[0].0] * center), s).map(|(m2c, _)| (m, m2c)));
         if let Some((m, m2c0)) = anchor {
