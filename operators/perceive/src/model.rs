@@ -176,7 +176,7 @@ pub fn initial_pose(observed: &GicpCloud, model: &ObjectModel, u: &Point3<f64>, 
 
 /// Track the object through `frames` with its model: the model-free tracker's chain of
 /// frame-to-frame registrations, held to the model by registration edges from every
-/// `loop_stride`-th tracked frame to the model (robust, pruned when they disagree with the
+/// `model_edge_stride`-th tracked frame (default: every one) to the model (robust, pruned when they disagree with the
 /// chain, as a slide along a cylinder whose ends are hidden would).
 pub fn track(frames: &[FrameData], camera: &Camera, model: &ObjectModel, s: &TrackSettings) -> Result<Track, TrackError> {
     track::track_with(frames, camera, s, Some(model))

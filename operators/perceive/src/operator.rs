@@ -45,6 +45,8 @@ pub struct TrackConfig {
     pub loop_offsets: Vec<usize>,
     /// Every n-th tracked frame starts registration edges.
     pub loop_stride: usize,
+    /// `perceive.model`: a model edge from every n-th tracked frame.
+    pub model_edge_stride: usize,
     /// `perceive.model`: the object's mesh (OBJ/STL/PLY) for every episode, instead of the
     /// one the episode names or the built-in model of its object.
     pub mesh: Option<PathBuf>,
@@ -66,6 +68,7 @@ impl Default for TrackConfig {
             max_step_rotation_rad: t.max_step_rotation_rad,
             loop_offsets: t.loop_offsets,
             loop_stride: t.loop_stride,
+            model_edge_stride: t.model_edge_stride,
             mesh: None,
             mesh_scale: 1.0,
             model_points: 2000,
@@ -83,6 +86,7 @@ impl TrackConfig {
             max_step_rotation_rad: self.max_step_rotation_rad,
             loop_offsets: self.loop_offsets.clone(),
             loop_stride: self.loop_stride,
+            model_edge_stride: self.model_edge_stride,
             ..TrackSettings::default()
         }
     }
