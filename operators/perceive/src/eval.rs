@@ -2,10 +2,10 @@
 
 use std::time::Instant;
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
 use psi_capture::scene::Task;
 use psi_capture::{EpisodeOptions, RgbdFrame, SyntheticEpisode};
-use psi_msgs::{FrameStatus, Pose};
+use psi_msgs::FrameStatus;
 
 use crate::accuracy::{self, TrajectoryError};
 use crate::cloud::Camera;
@@ -96,13 +96,6 @@ pub struct EpisodeAccuracy {
     pub pruned_edges: usize,
 }
 
-/// A pose message as an isometry.
-pub fn to_iso(p: &Pose) -> Isometry3<f64> {
-    let r = Matrix3::from_row_slice(&p.rotation);
-    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
-    Isometry3::from_parts(Translation3::new(p.translation[0], p.translation[1], p.translation[2]), q)
-}
-
 /// Render a synthetic episode in memory.
 pub fn render_episode(task: Task, seed: u64, options: &EpisodeOptions) -> (SyntheticEpisode, Vec<RgbdFrame>) {
     let mut ep = SyntheticEpisode::new(task, seed, options);
@@ -155,7 +148,7 @@ pub fn measure(ep: &SyntheticEpisode, frames: &[RgbdFrame], method: Method, mask
         }
     };
     let track_s = started.elapsed().as_secs_f64();
-    let gt: Vec<Isometry3<f64>> = ep.ground_truth(0).object_to_camera.iter().map(|p| p.as_ref().map(to_iso).unwrap_or_else(Isometry3::identity)).collect();
+    let gt: Vec<Isometry3<f64>> = ep.ground_truth(0).object_to_camera.iter().map(|p| p.as_ref().map(crate::output::iso).unwrap_or_else(Isometry3::identity)).collect();
     let err: TrajectoryError = accuracy::compare(&tr.motions, &gt, &tr.center, symmetry_axis(&ep.scene.object.name));
     let acc = EpisodeAccuracy {
         task: ep.task.name().into(),

@@ -185,7 +185,8 @@ pub fn track(frames: &[FrameData], camera: &Camera, model: &ObjectModel, s: &Tra
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::{render_episode, to_iso};
+    use crate::eval::render_episode;
+    use crate::output::iso as to_iso;
     use psi_capture::scene::Task;
     use psi_capture::EpisodeOptions;
 

@@ -157,11 +157,14 @@ fn outputs() -> Vec<PortSpec> {
     ]
 }
 
-fn single(b: &BuildInfo) -> Result<(), BoxError> {
+/// A tracker instance, after checking its config and that it is not a work pool (a pool
+/// hands each frame to any worker, splitting episodes between trackers).
+fn build(method: Method, c: &TrackConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
+    c.validate()?;
     if b.workers > 1 {
         return Err(format!("`{}` cannot be a work pool (workers: {}): a pool hands each frame to any worker, splitting episodes between trackers; drop `workers`", b.node, b.workers).into());
     }
-    Ok(())
+    Ok(Instance::Operator(Box::new(TrackOp { method, config: c.clone(), assembler: EpisodeAssembler::first_color_only() })))
 }
 
 /// `perceive.icp`.
@@ -181,9 +184,7 @@ impl OperatorDef for Icp {
         outputs()
     }
     fn build(c: &TrackConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
-        c.validate()?;
-        single(b)?;
-        Ok(Instance::Operator(Box::new(TrackOp { method: Method::Icp, config: c.clone(), assembler: EpisodeAssembler::first_color_only() })))
+        build(Method::Icp, c, b)
     }
 }
 
@@ -199,9 +200,7 @@ impl OperatorDef for Model {
         outputs()
     }
     fn build(c: &TrackConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
-        c.validate()?;
-        single(b)?;
-        Ok(Instance::Operator(Box::new(TrackOp { method: Method::Model, config: c.clone(), assembler: EpisodeAssembler::first_color_only() })))
+        build(Method::Model, c, b)
     }
 }
 

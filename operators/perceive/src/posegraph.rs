@@ -221,6 +221,20 @@ impl DenseLevenbergMarquardt {
 
 use std::ops::AddAssign;
 
+/// Switch off the uncertain edges the robust kernel has all but ignored (weight below
+/// `prune_weight`); returns how many.
+fn prune(graph: &PoseGraph, active: &mut [bool], s: &PoseGraphSettings) -> usize {
+    let w = DenseLevenbergMarquardt::weights(graph, active, s.robust_scale);
+    let mut pruned = 0;
+    for (i, e) in graph.edges.iter().enumerate() {
+        if e.uncertain && active[i] && w[i] < s.prune_weight {
+            active[i] = false;
+            pruned += 1;
+        }
+    }
+    pruned
+}
+
 /// The sparse solver: factrs's Levenberg–Marquardt over SE(3) variables.
 ///
 /// factrs's between factor on variables T measures z = T_i⁻¹ T_j; with T = X⁻¹ that is
@@ -306,14 +320,7 @@ impl PoseGraphSolver for SparseLevenbergMarquardt {
             }
         };
         run(graph, &active, &mut summary);
-        let w = DenseLevenbergMarquardt::weights(graph, &active, s.robust_scale);
-        let mut pruned = 0;
-        for (i, e) in graph.edges.iter().enumerate() {
-            if e.uncertain && w[i] < s.prune_weight {
-                active[i] = false;
-                pruned += 1;
-            }
-        }
+        let pruned = prune(graph, &mut active, s);
         if pruned > 0 {
             summary.pruned_edges = pruned;
             summary.final_cost = DenseLevenbergMarquardt::cost(graph, &graph.nodes, &active, s.robust_scale);
@@ -329,15 +336,7 @@ impl PoseGraphSolver for DenseLevenbergMarquardt {
         let initial_cost = Self::cost(graph, &graph.nodes, &active, s.robust_scale);
         let mut summary = PoseGraphSummary { iterations: 0, initial_cost, final_cost: initial_cost, pruned_edges: 0 };
         Self::solve(graph, &active, s, &mut summary);
-        // Drop the uncertain edges the robust kernel has all but switched off, then settle.
-        let w = Self::weights(graph, &active, s.robust_scale);
-        let mut pruned = 0;
-        for (i, e) in graph.edges.iter().enumerate() {
-            if e.uncertain && w[i] < s.prune_weight {
-                active[i] = false;
-                pruned += 1;
-            }
-        }
+        let pruned = prune(graph, &mut active, s);
         if pruned > 0 {
             summary.pruned_edges = pruned;
             Self::solve(graph, &active, s, &mut summary);
