@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 mod demo;
+mod imitate;
 mod robot;
 mod perceive;
 mod sim;
@@ -133,6 +134,13 @@ enum Command {
     /// truth, time registration.
     #[command(subcommand)]
     Perceive(perceive::PerceiveCommand),
+    /// The Imitate step: train the PSI policy on a dataset file (the paper's two-stage
+    /// schedules, progress, loss curve, resumable checkpoints), report held-out error, or
+    /// time training and inference (--bench).
+    Train(imitate::TrainArgs),
+    /// Run a trained policy on an episode folder's first frame, mask and goal point: the
+    /// 16-waypoint trajectory and the K anchor-grasp probabilities.
+    Predict(imitate::PredictArgs),
     /// Benchmarks that print tables.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -281,6 +289,7 @@ fn registry() -> Registry {
     psi_capture::operator::register(&mut r);
     psi_simulate::operator::register(&mut r);
     psi_perceive::operator::register(&mut r);
+    psi_imitate::operator::register(&mut r);
     bench::register(&mut r);
     r
 }
@@ -333,6 +342,8 @@ fn main() -> ExitCode {
         Command::Robot(command) => robot::run(command),
         Command::Sim(command) => sim::run(command),
         Command::Perceive(command) => perceive::run(command),
+        Command::Train(args) => imitate::train_command(args),
+        Command::Predict(args) => imitate::predict_command(args),
         Command::Bench(BenchCommand::Record { frames, dir, json }) => bench_record(frames, dir, json),
         Command::Bench(BenchCommand::Capture { frames, width, height, preview, json }) => {
             let b = match psi_capture::bench::run(width, height, frames.max(1), preview.as_deref()) {

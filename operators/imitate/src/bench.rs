@@ -1,0 +1,114 @@
+//! `psi train --bench`: where training time goes, and inference latency.
+//!
+//! Measures, on random inputs at the network's resolution:
+//! * a full-network step (forward + backward + AdamW) on a batch → `train_samples_per_s`;
+//! * the frozen stage: the encoder's features of `demos` samples once, then grasp-head epochs;
+//! * one observation through the whole network in inference mode → `inference_ms`;
+//!
+//! and from them the time of the paper's task schedule on `demos` demonstrations.
+
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::tensor::{Device, Distribution, Tensor};
+use serde::Serialize;
+
+use crate::net::{Policy, PolicyConfig, WAYPOINTS};
+use crate::train::{adamw, epoch_full, epoch_head, frozen_features, Loss, OptimConfig, Schedule, Tensors};
+
+#[derive(Clone, Debug, Serialize)]
+pub struct TrainBench {
+    pub width: usize,
+    pub height: usize,
+    pub batch: usize,
+    pub threads: usize,
+    /// Full network, forward + backward + step.
+    pub train_samples_per_s: f64,
+    pub train_step_ms: f64,
+    /// Encoder features of every sample, once (the frozen stage's cache).
+    pub frozen_features_ms: f64,
+    /// One grasp-head epoch on cached features.
+    pub head_epoch_ms: f64,
+    /// One observation, inference mode (median).
+    pub inference_ms: f64,
+    /// The task schedule (1000 + 500 epochs) on `batch` demonstrations, estimated from the above.
+    pub task_schedule_s: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn random(n: usize, cfg: &PolicyConfig, device: &Device) -> Tensors {
+    let (w, h) = (cfg.width, cfg.height);
+    Tensors {
+        len: n,
+        image: Tensor::random([n, 3, h, w], Distribution::Normal(0.0, 1.0), device),
+        mask: Tensor::random([n, 1, h, w], Distribution::Bernoulli(0.2), device),
+        goal: Tensor::random([n, 2], Distribution::Uniform(0.0, 1.0), device),
+        trajectory: Tensor::random([n, WAYPOINTS * 6], Distribution::Normal(0.0, 0.1), device),
+        grasp: Tensor::random([n, cfg.anchors], Distribution::Bernoulli(0.5), device),
+    }
+}
+
+/// Run the benchmark: `batch` samples per step (the paper's task sets: 35), `steps` timed steps.
+pub fn run(cfg: &PolicyConfig, batch: usize, steps: usize, device: &Device) -> TrainBench {
+    let ad = device.clone().autodiff();
+    let mut policy = Policy::seeded(cfg, 0, &ad);
+    let data = random(batch, cfg, &ad);
+    let all: Vec<Vec<usize>> = vec![(0..batch).collect()];
+    let mut optim = adamw(&OptimConfig::default()).init();
+    // One untimed step: allocations, lazy initialisation.
+    policy = epoch_full(policy, &mut optim, &data, &all, Loss::Trajectory, 1e-4).0;
+    let mut step = Vec::new();
+    for _ in 0..steps.max(1) {
+        let t = Instant::now();
+        policy = epoch_full(policy, &mut optim, &data, &all, Loss::Trajectory, 1e-4).0;
+        step.push(t.elapsed().as_secs_f64());
+    }
+    let step_s = median(step);
+
+    let t = Instant::now();
+    let features = Tensor::from_inner(frozen_features(&policy, &data, 64).detach());
+    let _ = features.clone().into_data();
+    let frozen_s = t.elapsed().as_secs_f64();
+    let mut head = policy.grasp.clone();
+    let mut hopt = adamw(&OptimConfig::default()).init();
+    let mut head_t = Vec::new();
+    for _ in 0..20 {
+        let t = Instant::now();
+        head = epoch_head(head, &mut hopt, &features, &data.grasp, &all, 1e-5).0;
+        head_t.push(t.elapsed().as_secs_f64());
+    }
+    let head_s = median(head_t);
+
+    let infer = policy.valid();
+    let one = random(1, cfg, device);
+    let _ = infer.forward(one.image.clone(), one.mask.clone(), one.goal.clone()).0.into_data();
+    let mut inf = Vec::new();
+    for _ in 0..10 {
+        let t = Instant::now();
+        let (tr, g) = infer.forward(one.image.clone(), one.mask.clone(), one.goal.clone());
+        let _ = (tr.into_data(), g.into_data());
+        inf.push(t.elapsed().as_secs_f64());
+    }
+    let task = Schedule::task();
+    let task_s = task.stages[0].epochs as f64 * step_s + frozen_s + task.stages[1].epochs as f64 * head_s;
+    TrainBench {
+        width: cfg.width,
+        height: cfg.height,
+        batch,
+        threads: rayon_threads(),
+        train_samples_per_s: batch as f64 / step_s,
+        train_step_ms: step_s * 1e3,
+        frozen_features_ms: frozen_s * 1e3,
+        head_epoch_ms: head_s * 1e3,
+        inference_ms: median(inf) * 1e3,
+        task_schedule_s: task_s,
+    }
+}
+
+fn rayon_threads() -> usize {
+    std::env::var("RAYON_NUM_THREADS").ok().and_then(|v| v.parse().ok()).unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+}

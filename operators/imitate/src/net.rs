@@ -1,0 +1,229 @@
+//! The PSI policy network (paper §3.4, appendix "Network architecture and optimizer").
+//!
+//! ```text
+//! RGB image  ─ ResNet18 ─ 512 ┐
+//! mask       ─ ResNet18 ─ 512 ┼─ concat ─ MLP 512, 512 ─┬─ trajectory head 128, 128 → 16 × 6
+//! goal (u,v) ─ Linear  ─  32 ┘                          └─ grasp head 64, 64 → K logits
+//! ```
+//!
+//! The network is split where training needs it split: [`Encoder`] (both ResNets, the goal
+//! embedding and the fuser) and the trajectory head are what the first stage trains; the grasp
+//! head alone is what the second, frozen stage trains. A frozen encoder makes its 512-d
+//! features constants, so the frozen stage computes them once and trains the head on them
+//! (exactly what running the frozen network every epoch would compute, at a fraction of the
+//! cost: see `train`).
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig, MaxPool2d, MaxPool2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig2d, Relu};
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+/// Waypoints per predicted trajectory (the paper's 16).
+pub const WAYPOINTS: usize = 16;
+
+/// The network's shape. Everything but the input resolution and K is the paper's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PolicyConfig {
+    /// Input image width and height, pixels (the first frame and the mask are resized to it).
+    pub width: usize,
+    pub height: usize,
+    /// Number of anchor grasps K.
+    pub anchors: usize,
+    /// Goal-point embedding size (32).
+    pub goal_dim: usize,
+    /// Fuser MLP width (two layers of 512).
+    pub fuser_dim: usize,
+    /// Trajectory decoder width (two layers of 128).
+    pub trajectory_dim: usize,
+    /// Grasp decoder width (two layers of 64).
+    pub grasp_dim: usize,
+    /// Channels of the ResNet's first stage (64 in ResNet18; the later stages double it).
+    pub base_channels: usize,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        PolicyConfig { width: 64, height: 48, anchors: 8, goal_dim: 32, fuser_dim: 512, trajectory_dim: 128, grasp_dim: 64, base_channels: 64 }
+    }
+}
+
+/// ResNet's basic block: two 3×3 convolutions with batch norm, and a shortcut (a strided 1×1
+/// convolution where the shape changes).
+#[derive(Module, Debug)]
+pub struct BasicBlock {
+    conv1: Conv2d,
+    bn1: BatchNorm,
+    conv2: Conv2d,
+    bn2: BatchNorm,
+    downsample: Option<(Conv2d, BatchNorm)>,
+    relu: Relu,
+}
+
+fn conv(cin: usize, cout: usize, k: usize, stride: usize, pad: usize, device: &Device) -> Conv2d {
+    Conv2dConfig::new([cin, cout], [k, k]).with_stride([stride, stride]).with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad)).with_bias(false).init(device)
+}
+
+impl BasicBlock {
+    fn new(cin: usize, cout: usize, stride: usize, device: &Device) -> BasicBlock {
+        let downsample = (stride != 1 || cin != cout).then(|| (conv(cin, cout, 1, stride, 0, device), BatchNormConfig::new(cout).init(device)));
+        BasicBlock {
+            conv1: conv(cin, cout, 3, stride, 1, device),
+            bn1: BatchNormConfig::new(cout).init(device),
+            conv2: conv(cout, cout, 3, 1, 1, device),
+            bn2: BatchNormConfig::new(cout).init(device),
+            downsample,
+            relu: Relu::new(),
+        }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let shortcut = match &self.downsample {
+            Some((c, bn)) => bn.forward(c.forward(x.clone())),
+            None => x.clone(),
+        };
+        let y = self.relu.forward(self.bn1.forward(self.conv1.forward(x)));
+        let y = self.bn2.forward(self.conv2.forward(y));
+        self.relu.forward(y + shortcut)
+    }
+}
+
+/// ResNet18: a 7×7 stride-2 stem, a 3×3 max-pool, four stages of two basic blocks
+/// (64, 128, 256, 512 channels), global average pooling.
+#[derive(Module, Debug)]
+pub struct ResNet18 {
+    stem: Conv2d,
+    stem_bn: BatchNorm,
+    pool: MaxPool2d,
+    blocks: Vec<BasicBlock>,
+    avg: AdaptiveAvgPool2d,
+    relu: Relu,
+}
+
+impl ResNet18 {
+    /// A ResNet18 over `channels`-channel images; features are `8 × base` wide (512).
+    pub fn new(channels: usize, base: usize, device: &Device) -> ResNet18 {
+        let mut blocks = Vec::new();
+        let mut cin = base;
+        for (stage, mult) in [1, 2, 4, 8].into_iter().enumerate() {
+            let cout = base * mult;
+            blocks.push(BasicBlock::new(cin, cout, if stage == 0 { 1 } else { 2 }, device));
+            blocks.push(BasicBlock::new(cout, cout, 1, device));
+            cin = cout;
+        }
+        ResNet18 {
+            stem: conv(channels, base, 7, 2, 3, device),
+            stem_bn: BatchNormConfig::new(base).init(device),
+            pool: MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init(),
+            blocks,
+            avg: AdaptiveAvgPool2dConfig::new([1, 1]).init(),
+            relu: Relu::new(),
+        }
+    }
+
+    /// `[B, C, H, W]` → `[B, 8 × base]`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        let mut x = self.pool.forward(self.relu.forward(self.stem_bn.forward(self.stem.forward(x))));
+        for b in &self.blocks {
+            x = b.forward(x);
+        }
+        self.avg.forward(x).flatten(1, 3)
+    }
+}
+
+/// Two linear layers with ReLU, then a linear output (a decoder head).
+#[derive(Module, Debug)]
+pub struct Head {
+    l1: Linear,
+    l2: Linear,
+    out: Linear,
+    relu: Relu,
+}
+
+impl Head {
+    fn new(input: usize, hidden: usize, output: usize, device: &Device) -> Head {
+        Head { l1: LinearConfig::new(input, hidden).init(device), l2: LinearConfig::new(hidden, hidden).init(device), out: LinearConfig::new(hidden, output).init(device), relu: Relu::new() }
+    }
+
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        let x = self.relu.forward(self.l1.forward(x));
+        let x = self.relu.forward(self.l2.forward(x));
+        self.out.forward(x)
+    }
+}
+
+/// Everything before the heads: image and mask features, the goal embedding, the fuser.
+#[derive(Module, Debug)]
+pub struct Encoder {
+    rgb: ResNet18,
+    mask: ResNet18,
+    goal: Linear,
+    fuse1: Linear,
+    fuse2: Linear,
+    relu: Relu,
+}
+
+impl Encoder {
+    /// `image [B,3,H,W]` (normalised), `mask [B,1,H,W]` (0/1), `goal [B,2]` (in [0,1]) →
+    /// `[B, fuser_dim]`.
+    pub fn forward(&self, image: Tensor<4>, mask: Tensor<4>, goal: Tensor<2>) -> Tensor<2> {
+        let f_rgb = self.rgb.forward(image);
+        let f_mask = self.mask.forward(mask);
+        let g = self.relu.forward(self.goal.forward(goal));
+        let x = Tensor::cat(vec![f_rgb, f_mask, g], 1);
+        let x = self.relu.forward(self.fuse1.forward(x));
+        self.relu.forward(self.fuse2.forward(x))
+    }
+}
+
+/// The PSI policy: (first frame, mask, goal point) → (16 waypoints × 6, K grasp logits).
+#[derive(Module, Debug)]
+pub struct Policy {
+    pub encoder: Encoder,
+    pub trajectory: Head,
+    pub grasp: Head,
+}
+
+impl Policy {
+    /// A freshly initialised network (burn's default initialisers), drawing from the backend's
+    /// shared generator: use [`Policy::seeded`], which holds the generator while it draws.
+    pub fn new(config: &PolicyConfig, device: &Device) -> Policy {
+        let feat = 8 * config.base_channels;
+        let encoder = Encoder {
+            rgb: ResNet18::new(3, config.base_channels, device),
+            mask: ResNet18::new(1, config.base_channels, device),
+            goal: LinearConfig::new(2, config.goal_dim).init(device),
+            fuse1: LinearConfig::new(2 * feat + config.goal_dim, config.fuser_dim).init(device),
+            fuse2: LinearConfig::new(config.fuser_dim, config.fuser_dim).init(device),
+            relu: Relu::new(),
+        };
+        Policy {
+            encoder,
+            trajectory: Head::new(config.fuser_dim, config.trajectory_dim, WAYPOINTS * 6, device),
+            grasp: Head::new(config.fuser_dim, config.grasp_dim, config.anchors, device),
+        }
+    }
+
+    /// `(trajectory [B, 16·6], grasp logits [B, K])`.
+    pub fn forward(&self, image: Tensor<4>, mask: Tensor<4>, goal: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let f = self.encoder.forward(image, mask, goal);
+        (self.trajectory.forward(f.clone()), self.grasp.forward(f))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outputs_have_the_papers_shapes() {
+        let device = Device::flex();
+        let cfg = PolicyConfig { width: 32, height: 24, base_channels: 8, ..PolicyConfig::default() };
+        let p = Policy::seeded(&cfg, 0, &device);
+        let (t, g) = p.forward(Tensor::zeros([3, 3, 24, 32], &device), Tensor::zeros([3, 1, 24, 32], &device), Tensor::zeros([3, 2], &device));
+        assert_eq!(t.dims(), [3, WAYPOINTS * 6]);
+        assert_eq!(g.dims(), [3, 8]);
+    }
+}

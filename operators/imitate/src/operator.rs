@@ -1,0 +1,460 @@
+//! The Imitate step as dataflow operators.
+//!
+//! * `imitate.dataset` — joins, per episode, capture's first frame and mask and goal point,
+//!   the trajectory (from Perceive, or the oracle) and Simulate's pair labels into a
+//!   [`TrainingSample`]; streams each as a one-sample dataset and writes the whole dataset
+//!   file at the end.
+//! * `imitate.train` — collects the samples, trains the policy (the paper's schedules),
+//!   writes the checkpoint folder, and announces it.
+//! * `imitate.policy` — loads a checkpoint; for each episode's first frame and mask, predicts
+//!   the 16-waypoint trajectory and the K grasp probabilities.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::PathBuf;
+
+use psi_dataflow::{BoxError, BuildInfo, Bytes, Context, DecodeError, Instance, Message, Operator, OperatorDef, Payload, PortSpec, SchemaDef, Shape};
+use psi_msgs::sensor::RawImage;
+use psi_msgs::{EpisodeInfo, ObjectTrajectory, PairLabels};
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::{resize_observation, waypoints, Dataset, TrainingSample};
+use crate::infer::Predictor;
+use crate::trainer::{train, Start, TrainConfig};
+
+/// Training samples on a stream: a dataset file's bytes (safetensors), usually one sample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Samples(pub Dataset);
+
+impl Payload for Samples {
+    const SCHEMA: &'static str = "psi.imitate.TrainingSamples";
+    const ENCODING: &'static str = "x-safetensors";
+    fn schema() -> SchemaDef {
+        SchemaDef { name: Self::SCHEMA, encoding: "", data: std::borrow::Cow::Borrowed(b"") }
+    }
+    fn encode(&self, out: &mut Vec<u8>) {
+        out.extend_from_slice(&self.0.to_bytes());
+    }
+    fn decode(body: &Bytes) -> Result<Self, DecodeError> {
+        Dataset::from_bytes(body).map(Samples).map_err(|reason| DecodeError::Malformed { schema: Self::SCHEMA, reason })
+    }
+}
+
+/// A trained policy, announced by `imitate.train`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct PolicyReady {
+    /// The checkpoint folder.
+    pub checkpoint: String,
+    pub samples: usize,
+    pub dataset_digest: String,
+    pub final_trajectory_loss: Option<f64>,
+    pub final_grasp_loss: Option<f64>,
+}
+
+psi_msgs::json_payload!(PolicyReady, "psi.imitate.PolicyReady");
+
+/// The policy's output for one observation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct PolicyPrediction {
+    pub episode: u32,
+    pub name: String,
+    pub task: Option<String>,
+    /// 16 × (rotation vector rad, translation m), relative to frame 0, base-frame axes.
+    pub waypoints: Vec<[f32; 6]>,
+    /// K grasp-success probabilities, one per anchor grasp.
+    pub grasp_probabilities: Vec<f32>,
+}
+
+psi_msgs::json_payload!(PolicyPrediction, "psi.imitate.PolicyPrediction");
+
+fn ns_of(img: &psi_msgs::sensor::schemas::RawImage) -> u64 {
+    img.timestamp.map(|t| t.sec() as u64 * 1_000_000_000 + t.nsec() as u64).unwrap_or(0)
+}
+
+/// Frame 0's color and mask of each episode, matched by stamp, whatever order the streams
+/// arrive in (later frames are dropped as soon as their episode is known).
+#[derive(Default)]
+struct FirstFrames {
+    infos: BTreeMap<u64, EpisodeInfo>,
+    color: HashMap<u64, (u32, u32, Vec<u8>)>,
+    mask: HashMap<u64, (u32, u32, Vec<u8>)>,
+}
+
+impl FirstFrames {
+    /// Returns the episodes whose first frame became complete.
+    fn push(&mut self, input: &str, msg: &Message) -> Result<Vec<(EpisodeInfo, (u32, u32, Vec<u8>), (u32, u32, Vec<u8>))>, BoxError> {
+        match input {
+            "episode" => {
+                let info = EpisodeInfo::decode(&msg.body)?;
+                let s = info.first_stamp_ns;
+                self.infos.insert(s, info);
+                // Frames that came before their episode: keep only frame 0.
+                let infos = &self.infos;
+                let keep = |ns: &u64| infos.range(..=*ns + 1_000_000).next_back().is_none_or(|(&s0, i)| ns.abs_diff(s0) < 1_000_000 || *ns >= i.end_stamp_ns());
+                self.color.retain(|ns, _| keep(ns));
+                self.mask.retain(|ns, _| keep(ns));
+                Ok(self.take(s).into_iter().collect())
+            }
+            "color" | "mask" => {
+                let img = RawImage::decode(&msg.body)?.0;
+                let ns = ns_of(&img);
+                let (want, channels) = if input == "color" { ("rgb8", 3) } else { ("mono8", 1) };
+                if img.encoding != want || img.data.len() != (img.width * img.height) as usize * channels {
+                    return Err(format!("`{input}`: a {}×{} {} image of {} bytes (expected {want})", img.width, img.height, img.encoding, img.data.len()).into());
+                }
+                let owner = self.infos.range(..=ns + 1_000_000).next_back().filter(|(_, i)| ns < i.end_stamp_ns()).map(|(&s, _)| s);
+                match owner {
+                    Some(s) if ns.abs_diff(s) >= 1_000_000 => return Ok(Vec::new()),
+                    _ => {}
+                }
+                let slot = if input == "color" { &mut self.color } else { &mut self.mask };
+                slot.insert(owner.unwrap_or(ns), (img.width, img.height, img.data.to_vec()));
+                Ok(owner.and_then(|s| self.take(s)).into_iter().collect())
+            }
+            _ => Ok(Vec::new()),
+        }
+    }
+
+    fn take(&mut self, s: u64) -> Option<(EpisodeInfo, (u32, u32, Vec<u8>), (u32, u32, Vec<u8>))> {
+        if !(self.color.contains_key(&s) && self.mask.contains_key(&s) && self.infos.contains_key(&s)) {
+            return None;
+        }
+        let info = self.infos.get(&s)?.clone();
+        Some((info, self.color.remove(&s)?, self.mask.remove(&s)?))
+    }
+}
+
+/// `imitate.dataset`'s config.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DatasetConfig {
+    /// Where to write the dataset file (safetensors); none: only stream the samples.
+    pub path: Option<PathBuf>,
+    /// The stored image size (training resizes to the network's input when it differs).
+    pub width: usize,
+    pub height: usize,
+    /// Anchor grasps per trajectory (K).
+    pub anchors: usize,
+}
+
+impl Default for DatasetConfig {
+    fn default() -> Self {
+        DatasetConfig { path: None, width: 128, height: 96, anchors: 8 }
+    }
+}
+
+/// One training sample from its pieces.
+pub fn training_sample(info: &EpisodeInfo, color: &(u32, u32, Vec<u8>), mask: &(u32, u32, Vec<u8>), trajectory: &ObjectTrajectory, labels: &PairLabels, width: usize, height: usize) -> Result<TrainingSample, String> {
+    let name = &info.name;
+    let goal = info.goal_point_px.ok_or_else(|| format!("episode `{name}` has no goal point"))?;
+    if (color.0, color.1) != (mask.0, mask.1) {
+        return Err(format!("episode `{name}`: color is {}×{}, mask {}×{}", color.0, color.1, mask.0, mask.1));
+    }
+    let (image, m) = resize_observation(&color.2, &mask.2, color.0, color.1, width, height).ok_or_else(|| format!("episode `{name}`: image size mismatch"))?;
+    let trajectory_w = waypoints(&trajectory.poses).ok_or_else(|| format!("episode `{name}`: an empty trajectory"))?;
+    let mut grasp = vec![0.0; labels.labels.len()];
+    for l in &labels.labels {
+        let k = l.anchor as usize;
+        if k >= grasp.len() {
+            return Err(format!("episode `{name}`: anchor {k} of {} labels", grasp.len()));
+        }
+        grasp[k] = l.success as u8 as f32;
+    }
+    Ok(TrainingSample {
+        episode: name.clone(),
+        task: info.task.clone().or_else(|| trajectory.task.clone()),
+        source: trajectory.source.clone(),
+        image,
+        mask: m,
+        goal: [(goal[0] / color.0 as f64) as f32, (goal[1] / color.1 as f64) as f32],
+        trajectory: trajectory_w,
+        grasp,
+        kept: labels.kept,
+    })
+}
+
+/// `imitate.dataset`.
+pub struct DatasetOp;
+
+impl OperatorDef for DatasetOp {
+    const NAME: &'static str = "imitate.dataset";
+    const SUMMARY: &'static str = "joins first frame, mask, goal, trajectory and pair labels into training samples; writes the dataset file";
+    const SHAPE: Shape = Shape::Operator;
+    type Config = DatasetConfig;
+    fn inputs() -> Vec<PortSpec> {
+        vec![
+            PortSpec::of::<EpisodeInfo>("episode", "capture's episode metadata (goal point)"),
+            PortSpec::of::<RawImage>("color", "capture's rgb8 frames (frame 0 is used)"),
+            PortSpec::of::<RawImage>("mask", "capture's object masks (frame 0 is used)"),
+            PortSpec::of::<ObjectTrajectory>("trajectories", "each episode's object trajectory (base frame)"),
+            PortSpec::of::<PairLabels>("labels", "Simulate's K pair labels per trajectory"),
+        ]
+    }
+    fn outputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<Samples>("samples", "one training sample per episode (a one-sample dataset, safetensors)")]
+    }
+    fn build(c: &DatasetConfig, _b: &BuildInfo) -> Result<Instance, BoxError> {
+        if c.width < 8 || c.height < 8 || c.anchors == 0 {
+            return Err(format!("image size {}×{} and K = {} (need at least 8×8 and K ≥ 1)", c.width, c.height, c.anchors).into());
+        }
+        Ok(Instance::Operator(Box::new(DatasetBuilder { config: c.clone(), frames: FirstFrames::default(), observations: HashMap::new(), trajectories: HashMap::new(), labels: HashMap::new(), dataset: Dataset::new(c.width, c.height, c.anchors, None) })))
+    }
+}
+
+type Observation = (EpisodeInfo, (u32, u32, Vec<u8>), (u32, u32, Vec<u8>));
+
+struct DatasetBuilder {
+    config: DatasetConfig,
+    frames: FirstFrames,
+    observations: HashMap<String, Observation>,
+    trajectories: HashMap<String, ObjectTrajectory>,
+    labels: HashMap<String, PairLabels>,
+    dataset: Dataset,
+}
+
+impl DatasetBuilder {
+    fn try_emit(&mut self, name: &str, ctx: &mut Context) -> Result<(), BoxError> {
+        if !(self.observations.contains_key(name) && self.trajectories.contains_key(name) && self.labels.contains_key(name)) {
+            return Ok(());
+        }
+        let (Some(obs), Some(traj), Some(labels)) = (self.observations.remove(name), self.trajectories.remove(name), self.labels.remove(name)) else { return Ok(()) };
+        let sample = match training_sample(&obs.0, &obs.1, &obs.2, &traj, &labels, self.config.width, self.config.height) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!("{e}: not a training sample");
+                return Ok(());
+            }
+        };
+        if self.dataset.robot.is_none() {
+            self.dataset.robot = Some(labels.robot.clone());
+        }
+        let mut one = Dataset::new(self.config.width, self.config.height, self.config.anchors, Some(labels.robot.clone()));
+        one.push(sample.clone())?;
+        self.dataset.push(sample)?;
+        ctx.send("samples", &Samples(one))?;
+        Ok(())
+    }
+}
+
+impl Operator for DatasetBuilder {
+    fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
+        let name = match input {
+            "trajectories" => {
+                let t = ObjectTrajectory::decode(&msg.body)?;
+                let n = t.name.clone();
+                self.trajectories.insert(n.clone(), t);
+                n
+            }
+            "labels" => {
+                let l = PairLabels::decode(&msg.body)?;
+                if l.labels.len() != self.config.anchors {
+                    return Err(format!("episode `{}` has {} pair labels, the dataset K = {}", l.name, l.labels.len(), self.config.anchors).into());
+                }
+                let n = l.name.clone();
+                self.labels.insert(n.clone(), l);
+                n
+            }
+            _ => {
+                let mut last = None;
+                for obs in self.frames.push(input, msg)? {
+                    let n = obs.0.name.clone();
+                    self.observations.insert(n.clone(), obs);
+                    last = Some(n);
+                }
+                match last {
+                    Some(n) => n,
+                    None => return Ok(()),
+                }
+            }
+        };
+        self.try_emit(&name, ctx)
+    }
+
+    fn on_finish(&mut self, _ctx: &mut Context) -> Result<(), BoxError> {
+        let mut unmatched: Vec<&String> = self.observations.keys().chain(self.trajectories.keys()).chain(self.labels.keys()).collect();
+        unmatched.sort();
+        unmatched.dedup();
+        if !unmatched.is_empty() {
+            let list: Vec<String> = unmatched.iter().map(|n| format!("`{n}`")).collect();
+            tracing::warn!("episodes without all of frame, trajectory and labels (not in the dataset): {}", list.join(", "));
+        }
+        self.dataset.samples.sort_by(|a, b| a.episode.cmp(&b.episode));
+        if let Some(path) = &self.config.path {
+            self.dataset.save(path)?;
+            tracing::info!(path = %path.display(), samples = self.dataset.samples.len(), kept = self.dataset.kept().samples.len(), "dataset written");
+        }
+        Ok(())
+    }
+}
+
+/// `imitate.train`'s config.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainOpConfig {
+    /// The checkpoint folder to write.
+    pub out: PathBuf,
+    /// `task` or `pretrain`.
+    pub schedule: String,
+    /// Scales every stage's epochs (1 = the paper's).
+    pub epochs_scale: f64,
+    /// Start from this checkpoint (a pretrained policy); none: from scratch.
+    pub init: Option<PathBuf>,
+    /// Train on every trajectory, not only those Simulate kept (the "no trajectory filtering"
+    /// ablation).
+    pub unfiltered: bool,
+    /// Network input size.
+    pub width: Option<usize>,
+    pub height: Option<usize>,
+    pub seed: u64,
+}
+
+impl Default for TrainOpConfig {
+    fn default() -> Self {
+        TrainOpConfig { out: PathBuf::from("out/policy"), schedule: "task".into(), epochs_scale: 1.0, init: None, unfiltered: false, width: None, height: None, seed: 0 }
+    }
+}
+
+impl TrainOpConfig {
+    pub fn train_config(&self, anchors: usize) -> Result<TrainConfig, String> {
+        let schedule = crate::train::Schedule::by_name(&self.schedule).ok_or_else(|| format!("unknown schedule `{}` (task, pretrain)", self.schedule))?;
+        if !(self.epochs_scale > 0.0) {
+            return Err(format!("epochs_scale must be > 0, found {}", self.epochs_scale));
+        }
+        let mut cfg = TrainConfig { schedule: schedule.scaled(self.epochs_scale), ..TrainConfig::default() };
+        cfg.policy.anchors = anchors;
+        cfg.policy.width = self.width.unwrap_or(cfg.policy.width);
+        cfg.policy.height = self.height.unwrap_or(cfg.policy.height);
+        cfg.optim.seed = self.seed;
+        Ok(cfg)
+    }
+}
+
+/// `imitate.train`.
+pub struct TrainOp;
+
+impl OperatorDef for TrainOp {
+    const NAME: &'static str = "imitate.train";
+    const SUMMARY: &'static str = "trains the PSI policy on the training samples (two-stage schedule), writes a checkpoint";
+    const SHAPE: Shape = Shape::Operator;
+    type Config = TrainOpConfig;
+    fn inputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<Samples>("samples", "training samples (imitate.dataset)")]
+    }
+    fn outputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<PolicyReady>("policy", "the written checkpoint, when training is done")]
+    }
+    fn build(c: &TrainOpConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
+        c.train_config(8)?;
+        if b.workers > 1 {
+            return Err(format!("`{}` cannot be a work pool: one trainer sees every sample", b.node).into());
+        }
+        Ok(Instance::Operator(Box::new(Trainer { config: c.clone(), dataset: None })))
+    }
+}
+
+struct Trainer {
+    config: TrainOpConfig,
+    dataset: Option<Dataset>,
+}
+
+impl Operator for Trainer {
+    fn on_message(&mut self, _input: &str, msg: &Message, _ctx: &mut Context) -> Result<(), BoxError> {
+        let Samples(part) = Samples::decode(&msg.body)?;
+        match &mut self.dataset {
+            None => self.dataset = Some(part),
+            Some(ds) => {
+                if (ds.width, ds.height, ds.anchors) != (part.width, part.height, part.anchors) {
+                    return Err(format!("samples of {}×{} K = {} after {}×{} K = {}", part.width, part.height, part.anchors, ds.width, ds.height, ds.anchors).into());
+                }
+                for s in part.samples {
+                    ds.push(s)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn on_finish(&mut self, ctx: &mut Context) -> Result<(), BoxError> {
+        let Some(mut ds) = self.dataset.take() else { return Err("no training samples arrived".into()) };
+        // Arrival order depends on scheduling; sorted, the run is the same every time.
+        ds.samples.sort_by(|a, b| a.episode.cmp(&b.episode));
+        let all = ds.samples.len();
+        let ds = if self.config.unfiltered { ds } else { ds.kept() };
+        if ds.samples.is_empty() {
+            return Err(format!("none of the {all} trajectories was kept by Simulate: nothing to train on").into());
+        }
+        let cfg = self.config.train_config(ds.anchors)?;
+        let start = match &self.config.init {
+            Some(p) => Start::From(p.clone()),
+            None => Start::Fresh,
+        };
+        let total: usize = cfg.schedule.stages.iter().map(|s| s.epochs).sum();
+        let mut done = 0;
+        tracing::info!(samples = ds.samples.len(), epochs = total, "training the policy");
+        let device = crate::device();
+        let trained = train(&cfg, &ds, start, Some(&self.config.out), &device, |p| {
+            done += 1;
+            if done % 100 == 0 || done == total {
+                tracing::info!(stage = p.stage, epoch = p.epoch, trajectory = ?p.loss.trajectory, grasp = ?p.loss.grasp, "epoch {done}/{total}");
+            }
+            std::ops::ControlFlow::Continue(())
+        })?;
+        let last_t = trained.info.history.iter().rev().find_map(|l| l.trajectory);
+        let last_g = trained.info.history.iter().rev().find_map(|l| l.grasp);
+        crate::plot::loss_curve(&trained.info.history, &self.config.out.join("loss.png"))?;
+        ctx.send("policy", &PolicyReady { checkpoint: self.config.out.display().to_string(), samples: ds.samples.len(), dataset_digest: trained.info.dataset_digest.clone(), final_trajectory_loss: last_t, final_grasp_loss: last_g })?;
+        Ok(())
+    }
+}
+
+/// `imitate.policy`'s config.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyConfig {
+    /// The checkpoint folder (or its `policy.safetensors`).
+    pub checkpoint: PathBuf,
+}
+
+/// `imitate.policy`.
+pub struct PolicyOp;
+
+impl OperatorDef for PolicyOp {
+    const NAME: &'static str = "imitate.policy";
+    const SUMMARY: &'static str = "the trained policy: first frame + mask + goal point → 16-waypoint trajectory + K grasp probabilities";
+    const SHAPE: Shape = Shape::Operator;
+    type Config = PolicyConfig;
+    fn inputs() -> Vec<PortSpec> {
+        vec![
+            PortSpec::of::<EpisodeInfo>("episode", "the observation's metadata (goal point)"),
+            PortSpec::of::<RawImage>("color", "rgb8 frames (each episode's frame 0 is used)"),
+            PortSpec::of::<RawImage>("mask", "object masks (frame 0)"),
+        ]
+    }
+    fn outputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<PolicyPrediction>("predictions", "the predicted trajectory and grasp probabilities per episode")]
+    }
+    fn build(c: &PolicyConfig, _b: &BuildInfo) -> Result<Instance, BoxError> {
+        let predictor = Predictor::load(&c.checkpoint)?;
+        Ok(Instance::Operator(Box::new(PolicyRunner { predictor, frames: FirstFrames::default() })))
+    }
+}
+
+struct PolicyRunner {
+    predictor: Predictor,
+    frames: FirstFrames,
+}
+
+impl Operator for PolicyRunner {
+    fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
+        for (info, color, mask) in self.frames.push(input, msg)? {
+            let goal = info.goal_point_px.ok_or_else(|| format!("episode `{}` has no goal point", info.name))?;
+            let p = self.predictor.predict(&color.2, &mask.2, color.0, color.1, [goal[0] as f32, goal[1] as f32])?;
+            ctx.send("predictions", &PolicyPrediction { episode: info.episode, name: info.name.clone(), task: info.task.clone(), waypoints: p.waypoints.to_vec(), grasp_probabilities: p.grasp_probabilities })?;
+        }
+        Ok(())
+    }
+}
+
+/// Register the Imitate operators.
+pub fn register(r: &mut psi_dataflow::Registry) {
+    r.register::<DatasetOp>().register::<TrainOp>().register::<PolicyOp>();
+}

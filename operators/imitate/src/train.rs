@@ -1,0 +1,323 @@
+//! Training: losses, the two-stage schedules, batching, progress.
+//!
+//! A [`Schedule`] is a list of [`Stage`]s. The paper's two (appendix):
+//! * **task** — 1000 epochs on L_traj, then 500 on L_grasp alone with everything but the grasp
+//!   head frozen, at 0.1× lr;
+//! * **pretrain** — 800 epochs on L_traj, then 200 on L_traj + 0.01 L_grasp.
+//!
+//! L_traj is the MSE over the 16 × 6 waypoint values, L_grasp the binary cross-entropy of the
+//! K grasp logits against the pair labels. AdamW, lr 1e-4, batch 64 (the whole set when it is
+//! smaller).
+//!
+//! Where the time goes, and what is cached: a stage that trains only the grasp head runs the
+//! frozen encoder once per sample (batch norm in inference mode, as frozen layers are) and
+//! trains the head on the cached 512-d features — the same losses and gradients as running
+//! the frozen network every epoch, at the cost of the head alone. A stage on L_traj alone
+//! skips the grasp head (it would get no gradient).
+
+use burn::module::Module;
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::{resize_observation, Dataset};
+use crate::net::{Head, Policy, PolicyConfig, WAYPOINTS};
+
+/// What a stage minimises.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Loss {
+    /// L_traj.
+    Trajectory,
+    /// L_grasp.
+    Grasp,
+    /// L_traj + w · L_grasp.
+    Both { grasp_weight: f64 },
+}
+
+/// One stage of a schedule.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stage {
+    pub epochs: usize,
+    pub loss: Loss,
+    /// Multiplies the base learning rate.
+    #[serde(default = "one")]
+    pub lr_scale: f64,
+    /// Train the grasp head only; everything else is frozen.
+    #[serde(default)]
+    pub grasp_head_only: bool,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// A named list of stages.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Schedule {
+    pub name: String,
+    pub stages: Vec<Stage>,
+}
+
+impl Schedule {
+    /// The paper's task-specific schedule.
+    pub fn task() -> Schedule {
+        Schedule {
+            name: "task".into(),
+            stages: vec![
+                Stage { epochs: 1000, loss: Loss::Trajectory, lr_scale: 1.0, grasp_head_only: false },
+                Stage { epochs: 500, loss: Loss::Grasp, lr_scale: 0.1, grasp_head_only: true },
+            ],
+        }
+    }
+
+    /// The paper's pretraining schedule.
+    pub fn pretrain() -> Schedule {
+        Schedule {
+            name: "pretrain".into(),
+            stages: vec![
+                Stage { epochs: 800, loss: Loss::Trajectory, lr_scale: 1.0, grasp_head_only: false },
+                Stage { epochs: 200, loss: Loss::Both { grasp_weight: 0.01 }, lr_scale: 1.0, grasp_head_only: false },
+            ],
+        }
+    }
+
+    /// The same stages with their epochs scaled (quick runs, tests), at least one each.
+    pub fn scaled(mut self, factor: f64) -> Schedule {
+        for s in &mut self.stages {
+            s.epochs = ((s.epochs as f64 * factor).round() as usize).max(1);
+        }
+        self
+    }
+
+    pub fn by_name(name: &str) -> Option<Schedule> {
+        match name {
+            "task" => Some(Schedule::task()),
+            "pretrain" => Some(Schedule::pretrain()),
+            _ => None,
+        }
+    }
+}
+
+/// Optimiser settings (the paper's unless changed).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimConfig {
+    pub lr: f64,
+    /// Samples per step; the whole set when it has fewer.
+    pub batch: usize,
+    /// AdamW's decoupled weight decay (PyTorch's default, the paper names none).
+    pub weight_decay: f32,
+    /// Seeds the initial weights and the batch order.
+    pub seed: u64,
+}
+
+impl Default for OptimConfig {
+    fn default() -> Self {
+        OptimConfig { lr: 1e-4, batch: 64, weight_decay: 0.01, seed: 0 }
+    }
+}
+
+/// ImageNet's channel statistics: the usual normalisation in front of a ResNet.
+const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+const STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// A dataset as tensors at the network's resolution, in the layouts the network takes.
+pub struct Tensors {
+    pub len: usize,
+    pub image: Tensor<4>,
+    pub mask: Tensor<4>,
+    pub goal: Tensor<2>,
+    pub trajectory: Tensor<2>,
+    pub grasp: Tensor<2>,
+}
+
+/// Image and mask bytes (`w × h`, RGB / 0-1) → network inputs `[1,3,h,w]`, `[1,1,h,w]`
+/// values (planar, normalised).
+pub fn observation_values(image: &[u8], mask: &[u8], w: usize, h: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut img = vec![0f32; 3 * w * h];
+    for c in 0..3 {
+        for p in 0..w * h {
+            img[c * w * h + p] = (image[p * 3 + c] as f32 / 255.0 - MEAN[c]) / STD[c];
+        }
+    }
+    (img, mask.iter().map(|&m| (m != 0) as u8 as f32).collect())
+}
+
+impl Tensors {
+    /// Build the tensors of `ds`, resizing its images to the network's input size if needed.
+    pub fn new(ds: &Dataset, cfg: &PolicyConfig, device: &Device) -> Tensors {
+        let (w, h) = (cfg.width, cfg.height);
+        let n = ds.samples.len();
+        let (mut img, mut mask) = (Vec::with_capacity(n * 3 * w * h), Vec::with_capacity(n * w * h));
+        for s in &ds.samples {
+            let resized;
+            let (rgb, m) = if (ds.width, ds.height) == (w, h) {
+                (&s.image, &s.mask)
+            } else {
+                // Sizes were checked when the sample entered the dataset.
+                resized = resize_observation(&s.image, &s.mask, ds.width as u32, ds.height as u32, w, h).expect("sample sizes match the dataset");
+                (&resized.0, &resized.1)
+            };
+            let (i, m) = observation_values(rgb, m, w, h);
+            img.extend(i);
+            mask.extend(m);
+        }
+        let goal: Vec<f32> = ds.samples.iter().flat_map(|s| s.goal).collect();
+        let traj: Vec<f32> = ds.samples.iter().flat_map(|s| s.trajectory.into_iter().flatten()).collect();
+        let grasp: Vec<f32> = ds.samples.iter().flat_map(|s| s.grasp.iter().copied()).collect();
+        Tensors {
+            len: n,
+            image: Tensor::from_data(TensorData::new(img, [n, 3, h, w]), device),
+            mask: Tensor::from_data(TensorData::new(mask, [n, 1, h, w]), device),
+            goal: Tensor::from_data(TensorData::new(goal, [n, 2]), device),
+            trajectory: Tensor::from_data(TensorData::new(traj, [n, WAYPOINTS * 6]), device),
+            grasp: Tensor::from_data(TensorData::new(grasp, [n, ds.anchors]), device),
+        }
+    }
+
+    fn select(&self, idx: &[usize]) -> Tensors {
+        if idx.len() == self.len && idx.iter().enumerate().all(|(i, &j)| i == j) {
+            return Tensors { len: self.len, image: self.image.clone(), mask: self.mask.clone(), goal: self.goal.clone(), trajectory: self.trajectory.clone(), grasp: self.grasp.clone() };
+        }
+        let device = self.image.device();
+        let ids = Tensor::<1, burn::tensor::Int>::from_data(TensorData::new(idx.iter().map(|&i| i as i64).collect::<Vec<_>>(), [idx.len()]), &device);
+        Tensors {
+            len: idx.len(),
+            image: self.image.clone().select(0, ids.clone()),
+            mask: self.mask.clone().select(0, ids.clone()),
+            goal: self.goal.clone().select(0, ids.clone()),
+            trajectory: self.trajectory.clone().select(0, ids.clone()),
+            grasp: self.grasp.clone().select(0, ids),
+        }
+    }
+}
+
+/// Mean squared error.
+pub fn mse(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
+    (pred - target).powi_scalar(2).mean()
+}
+
+/// Binary cross-entropy of logits, in the stable form max(x,0) − x·y + log(1 + e^−|x|).
+pub fn bce_logits(logits: Tensor<2>, labels: Tensor<2>) -> Tensor<1> {
+    let stable = logits.clone().clamp_min(0.0) - logits.clone() * labels + logits.abs().neg().exp().add_scalar(1.0).log();
+    stable.mean()
+}
+
+/// The losses of one epoch (the mean over its batches).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochLoss {
+    pub stage: usize,
+    pub epoch: usize,
+    pub trajectory: Option<f64>,
+    pub grasp: Option<f64>,
+}
+
+/// A small, seeded, portable generator for the batch order (splitmix64).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BatchOrder(u64);
+
+impl BatchOrder {
+    pub fn new(seed: u64) -> BatchOrder {
+        BatchOrder(seed ^ 0x5eed_0f_ba7c_4e5a)
+    }
+
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e3779b97f4a7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58476d1ce4e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d049bb133111eb);
+        z ^ (z >> 31)
+    }
+
+    /// The batches of one epoch: the whole set in order when it fits one batch, else a
+    /// shuffled partition.
+    pub fn epoch(&mut self, n: usize, batch: usize) -> Vec<Vec<usize>> {
+        let mut idx: Vec<usize> = (0..n).collect();
+        if n <= batch {
+            return vec![idx];
+        }
+        for i in (1..n).rev() {
+            let j = (self.next() % (i as u64 + 1)) as usize;
+            idx.swap(i, j);
+        }
+        idx.chunks(batch).map(<[usize]>::to_vec).collect()
+    }
+}
+
+fn scalar(t: Tensor<1>) -> f64 {
+    t.into_data().try_to_vec::<f32>().ok().and_then(|v| v.first().copied()).unwrap_or(f32::NAN) as f64
+}
+
+/// One full-network epoch (every stage but a grasp-head-only one).
+pub(crate) fn epoch_full(policy: Policy, optim: &mut ModuleOptimizer, data: &Tensors, batches: &[Vec<usize>], loss: Loss, lr: f64) -> (Policy, EpochLoss) {
+    let mut policy = policy;
+    let (mut lt, mut lg, mut count) = (0.0, 0.0, 0.0);
+    for b in batches {
+        let batch = data.select(b);
+        let f = policy.encoder.forward(batch.image, batch.mask, batch.goal);
+        let (total, t, g) = match loss {
+            Loss::Trajectory => {
+                let t = mse(policy.trajectory.forward(f), batch.trajectory);
+                (t.clone(), Some(t), None)
+            }
+            Loss::Grasp => {
+                let g = bce_logits(policy.grasp.forward(f), batch.grasp);
+                (g.clone(), None, Some(g))
+            }
+            Loss::Both { grasp_weight } => {
+                let t = mse(policy.trajectory.forward(f.clone()), batch.trajectory);
+                let g = bce_logits(policy.grasp.forward(f), batch.grasp);
+                (t.clone() + g.clone().mul_scalar(grasp_weight), Some(t), Some(g))
+            }
+        };
+        let grads = GradientsParams::from_grads(total.backward(), &policy);
+        policy = optim.step(lr, policy, grads);
+        let w = b.len() as f64;
+        lt += t.map(|t| scalar(t.inner()) * w).unwrap_or(0.0);
+        lg += g.map(|g| scalar(g.inner()) * w).unwrap_or(0.0);
+        count += w;
+    }
+    let has_t = !matches!(loss, Loss::Grasp);
+    let has_g = !matches!(loss, Loss::Trajectory);
+    (policy, EpochLoss { stage: 0, epoch: 0, trajectory: has_t.then_some(lt / count), grasp: has_g.then_some(lg / count) })
+}
+
+/// The frozen encoder's features of every sample, computed once (inference mode).
+pub(crate) fn frozen_features(policy: &Policy, data: &Tensors, chunk: usize) -> Tensor<2> {
+    let enc = policy.encoder.valid();
+    let inner = |t: Tensor<4>| t.inner();
+    let mut parts = Vec::new();
+    let mut start = 0;
+    while start < data.len {
+        let end = (start + chunk).min(data.len);
+        let r = start..end;
+        let f = enc.forward(inner(data.image.clone().slice(r.clone())), inner(data.mask.clone().slice(r.clone())), data.goal.clone().slice(r).inner());
+        parts.push(f);
+        start = end;
+    }
+    Tensor::cat(parts, 0)
+}
+
+/// One epoch of the grasp head on cached features.
+pub(crate) fn epoch_head(head: Head, optim: &mut ModuleOptimizer, features: &Tensor<2>, labels: &Tensor<2>, batches: &[Vec<usize>], lr: f64) -> (Head, f64) {
+    let mut head = head;
+    let (mut lg, mut count) = (0.0, 0.0);
+    let device = features.device();
+    for b in batches {
+        let ids = Tensor::<1, burn::tensor::Int>::from_data(TensorData::new(b.iter().map(|&i| i as i64).collect::<Vec<_>>(), [b.len()]), &device);
+        let (f, y) = if b.len() == features.dims()[0] { (features.clone(), labels.clone()) } else { (features.clone().select(0, ids.clone()), labels.clone().select(0, ids)) };
+        let g = bce_logits(head.forward(f), y);
+        let grads = GradientsParams::from_grads(g.backward(), &head);
+        head = optim.step(lr, head, grads);
+        lg += scalar(g.inner()) * b.len() as f64;
+        count += b.len() as f64;
+    }
+    (head, lg / count)
+}
+
+/// The AdamW of the paper's optimiser settings.
+pub fn adamw(cfg: &OptimConfig) -> AdamWConfig {
+    AdamWConfig::new().with_weight_decay(cfg.weight_decay)
+}
