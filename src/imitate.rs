@@ -46,9 +46,16 @@ pub struct TrainArgs {
     /// held-out trajectory error beside the mean training trajectory's.
     #[arg(long, default_value_t = 0)]
     holdout: usize,
+    /// Only the samples of this task (a dataset may hold several).
+    #[arg(long)]
+    task: Option<String>,
     /// Train on at most this many samples (after filtering and hold-out; data-scaling runs).
     #[arg(long)]
     demos: Option<usize>,
+    /// `flex` (CPU, default), or `cuda` / `wgpu` in a build with `--features psi-imitate/cuda`
+    /// (or `wgpu`), to train on a GPU box.
+    #[arg(long, default_value = "flex")]
+    backend: String,
     /// Time training and inference at the network's input size instead of training.
     #[arg(long)]
     bench: bool,
@@ -74,13 +81,20 @@ pub fn train_command(a: TrainArgs) -> ExitCode {
 }
 
 fn run_train(a: TrainArgs) -> Result<(), String> {
-    let op = TrainOpConfig { out: a.out.clone(), schedule: a.schedule.clone(), epochs_scale: a.epochs_scale, init: a.init.clone(), unfiltered: a.unfiltered, width: a.width, height: a.height, seed: a.seed };
+    let op = TrainOpConfig { out: a.out.clone(), schedule: a.schedule.clone(), epochs_scale: a.epochs_scale, init: a.init.clone(), unfiltered: a.unfiltered, width: a.width, height: a.height, seed: a.seed, backend: a.backend.clone() };
     if a.bench {
         let cfg = op.train_config(8)?.policy;
-        return bench(&cfg, a.batch, a.json);
+        return bench(&cfg, a.batch, &psi_imitate::device_named(&a.backend)?, a.json);
     }
     let path = a.dataset.as_deref().ok_or("--dataset is required")?;
-    let ds = Dataset::load(path).map_err(|e| e.to_string())?;
+    let mut ds = Dataset::load(path).map_err(|e| e.to_string())?;
+    if let Some(t) = &a.task {
+        let tasks = ds.tasks();
+        ds.samples.retain(|s| s.task.as_deref() == Some(t.as_str()));
+        if ds.samples.is_empty() {
+            return Err(format!("{}: no `{t}` samples (it has {tasks:?})", path.display()));
+        }
+    }
     let all = ds.samples.len();
     let n_test = a.holdout.min(all);
     let (train_part, test) = (ds.subset(&(0..all - n_test).collect::<Vec<_>>()), ds.subset(&(all - n_test..all).collect::<Vec<_>>()));
@@ -102,7 +116,7 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
         _ => Start::Fresh,
     };
     let out = a.resume.clone().unwrap_or(a.out.clone());
-    let device = psi_imitate::device();
+    let device = psi_imitate::device_named(&a.backend)?;
     let t0 = std::time::Instant::now();
     // Ctrl-C stops after the current epoch with a resumable checkpoint.
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -144,8 +158,8 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn bench(cfg: &PolicyConfig, batch: usize, json: bool) -> Result<(), String> {
-    let b = psi_imitate::bench::run(cfg, batch, 3, &psi_imitate::device());
+fn bench(cfg: &PolicyConfig, batch: usize, device: &psi_imitate::Device, json: bool) -> Result<(), String> {
+    let b = psi_imitate::bench::run(cfg, batch, 3, device);
     if json {
         println!("{}", serde_json::to_string(&b).map_err(|e| e.to_string())?);
         return Ok(());

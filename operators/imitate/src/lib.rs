@@ -10,7 +10,24 @@ pub mod plot;
 pub mod train;
 pub mod trainer;
 
-/// The device training and inference run on: burn's `flex` CPU backend (all cores).
+/// burn's device handle (which backend, which GPU).
+pub use burn::tensor::Device;
+
+/// The default device: burn's `flex` CPU backend (all cores).
 pub fn device() -> burn::tensor::Device {
     burn::tensor::Device::flex()
+}
+
+/// A device by name: `flex` (the CPU default), or `cuda` / `wgpu` on a GPU box, for a build
+/// with the crate's `cuda` / `wgpu` feature.
+pub fn device_named(name: &str) -> Result<burn::tensor::Device, String> {
+    match name {
+        "flex" | "cpu" => Ok(device()),
+        #[cfg(feature = "cuda")]
+        "cuda" => Ok(burn::tensor::Device::cuda(0)),
+        #[cfg(feature = "wgpu")]
+        "wgpu" => Ok(burn::tensor::Device::wgpu(Default::default())),
+        "cuda" | "wgpu" => Err(format!("this psi was built without the `{name}` backend: build with `--features psi-imitate/{name}`")),
+        other => Err(format!("unknown backend `{other}` (flex, cuda, wgpu)")),
+    }
 }

@@ -305,11 +305,13 @@ pub struct TrainOpConfig {
     pub width: Option<usize>,
     pub height: Option<usize>,
     pub seed: u64,
+    /// `flex` (CPU, the default), `cuda` or `wgpu` (builds with those features).
+    pub backend: String,
 }
 
 impl Default for TrainOpConfig {
     fn default() -> Self {
-        TrainOpConfig { out: PathBuf::from("out/policy"), schedule: "task".into(), epochs_scale: 1.0, init: None, unfiltered: false, width: None, height: None, seed: 0 }
+        TrainOpConfig { out: PathBuf::from("out/policy"), schedule: "task".into(), epochs_scale: 1.0, init: None, unfiltered: false, width: None, height: None, seed: 0, backend: "flex".into() }
     }
 }
 
@@ -344,6 +346,7 @@ impl OperatorDef for TrainOp {
     }
     fn build(c: &TrainOpConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
         c.train_config(8)?;
+        crate::device_named(&c.backend)?;
         if b.workers > 1 {
             return Err(format!("`{}` cannot be a work pool: one trainer sees every sample", b.node).into());
         }
@@ -390,7 +393,7 @@ impl Operator for Trainer {
         let total: usize = cfg.schedule.stages.iter().map(|s| s.epochs).sum();
         let mut done = 0;
         tracing::info!(samples = ds.samples.len(), epochs = total, "training the policy");
-        let device = crate::device();
+        let device = crate::device_named(&self.config.backend)?;
         let trained = train(&cfg, &ds, start, Some(&self.config.out), &device, |p| {
             done += 1;
             if done % 100 == 0 || done == total {
@@ -457,4 +460,67 @@ impl Operator for PolicyRunner {
 /// Register the Imitate operators.
 pub fn register(r: &mut psi_dataflow::Registry) {
     r.register::<DatasetOp>().register::<TrainOp>().register::<PolicyOp>();
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use psi_dataflow::Header;
+    use psi_msgs::sensor::{schemas, timestamp};
+    use psi_msgs::CameraModel;
+
+    use super::*;
+
+    fn msg<P: Payload>(p: &P) -> Message {
+        let mut body = Vec::new();
+        p.encode(&mut body);
+        Message { header: Header { stream: Arc::from("s"), seq: 0, timestamp_ns: 0, schema: Arc::from(P::SCHEMA), encoding: Arc::from(P::ENCODING) }, body: body.into() }
+    }
+
+    fn info(episode: u32, first_stamp_ns: u64) -> EpisodeInfo {
+        EpisodeInfo {
+            episode,
+            name: format!("e{episode}"),
+            task: Some("pour".into()),
+            object: None,
+            mesh: None,
+            fps: 10.0,
+            frames: 5,
+            first_stamp_ns,
+            camera: CameraModel { width: 2, height: 1, fx: 1.0, fy: 1.0, cx: 1.0, cy: 0.5 },
+            goal_point_px: Some([1.0, 0.0]),
+            camera_to_base: None,
+            mask_frames: vec![0],
+            hard_case: None,
+        }
+    }
+
+    fn image(ns: u64, encoding: &str, value: u8) -> Message {
+        let ch = if encoding == "rgb8" { 3 } else { 1 };
+        msg(&RawImage::from(schemas::RawImage { timestamp: Some(timestamp(ns)), width: 2, height: 1, encoding: encoding.into(), step: 2 * ch, data: vec![value; 2 * ch as usize].into(), ..Default::default() }))
+    }
+
+    #[test]
+    fn frame_zero_is_matched_whatever_arrives_first() {
+        let mut f = FirstFrames::default();
+        // Episode 1's frames 0 and 2 come before its info; episode 0's info before its frames.
+        assert!(f.push("color", &image(1_000_000_000, "rgb8", 7)).unwrap().is_empty());
+        assert!(f.push("color", &image(1_200_000_000, "rgb8", 9)).unwrap().is_empty());
+        assert!(f.push("episode", &msg(&info(0, 0))).unwrap().is_empty());
+        assert!(f.push("color", &image(100_000_000, "rgb8", 1)).unwrap().is_empty(), "frame 1 is not frame 0");
+        assert!(f.push("color", &image(0, "rgb8", 2)).unwrap().is_empty());
+        let done = f.push("mask", &image(0, "mono8", 1)).unwrap();
+        assert_eq!(done.len(), 1);
+        assert_eq!((done[0].0.name.as_str(), done[0].1 .2[0]), ("e0", 2));
+        assert!(f.push("mask", &image(1_000_000_000, "mono8", 1)).unwrap().is_empty());
+        let done = f.push("episode", &msg(&info(1, 1_000_000_000))).unwrap();
+        assert_eq!(done.len(), 1);
+        assert_eq!((done[0].0.name.as_str(), done[0].1 .2[0]), ("e1", 7));
+        // Nothing of either episode is left behind.
+        assert!(f.color.is_empty() && f.mask.is_empty());
+        // A wrong image is named.
+        let e = f.push("color", &image(0, "mono8", 1)).unwrap_err().to_string();
+        assert!(e.contains("`color`") && e.contains("expected rgb8"), "{e}");
+    }
 }
