@@ -60,6 +60,27 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
     let probs = v["grasp_probabilities"].as_array().unwrap();
     assert_eq!(probs.len(), 8);
     assert!(probs.iter().all(|p| (0.0..=1.0).contains(&p.as_f64().unwrap())));
+
+    // The same policy as an operator: one prediction per captured episode, recorded.
+    let rec = d.path().join("predict.mcap");
+    let graph = format!(
+        "name: predict\ntransport: inproc\nnodes:\n  - id: capture\n    operator: capture.synthetic\n    config: {{tasks: [pick-place], episodes: 2, seed: 40, width: 160, height: 120}}\n  - id: policy\n    operator: imitate.policy\n    config: {{checkpoint: {}}}\n    inputs: {{episode: capture/episode, color: capture/color, mask: capture/mask}}\n  - id: record\n    operator: record.mcap\n    config: {{path: {}}}\n    inputs: {{in: [policy/predictions]}}\n",
+        policy.display(),
+        rec.display()
+    );
+    let g = d.path().join("predict.yaml");
+    std::fs::write(&g, graph).unwrap();
+    let o = psi(&["run", g.to_str().unwrap(), "-q"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let mut r = psi_record::Reader::open(&rec).unwrap();
+    let mut names = Vec::new();
+    while let Some(m) = r.next_message().unwrap() {
+        let p: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        assert_eq!((p["waypoints"].as_array().unwrap().len(), p["grasp_probabilities"].as_array().unwrap().len()), (16, 8));
+        names.push(p["name"].as_str().unwrap().to_string());
+    }
+    names.sort();
+    assert_eq!(names, ["pick-place-000040", "pick-place-000041"]);
 }
 
 #[test]
