@@ -28,7 +28,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use psi_msgs::Pose;
 use safetensors::{Dtype, SafeTensors, View};
 use serde::{Deserialize, Serialize};
@@ -262,20 +262,10 @@ impl Dataset {
     }
 }
 
-fn to_iso(p: &Pose) -> Isometry3<f64> {
-    let r = Rotation3::from_matrix(&Matrix3::from_row_slice(&p.rotation));
-    Isometry3::from_parts(Translation3::new(p.translation[0], p.translation[1], p.translation[2]), UnitQuaternion::from_rotation_matrix(&r))
-}
-
-fn from_iso(p: &Isometry3<f64>) -> Pose {
-    let r = p.rotation.to_rotation_matrix();
-    Pose { rotation: std::array::from_fn(|k| r[(k / 3, k % 3)]), translation: std::array::from_fn(|k| p.translation.vector[k]) }
-}
-
 /// A demonstration's per-frame object poses (robot base frame) → the 16 waypoints (see the
 /// module doc for the convention). Rotation is interpolated by slerp, translation linearly.
 pub fn waypoints(poses: &[Pose]) -> Option<[[f32; 6]; WAYPOINTS]> {
-    let isos: Vec<Isometry3<f64>> = poses.iter().map(to_iso).collect();
+    let isos: Vec<Isometry3<f64>> = poses.iter().map(Pose::to_isometry).collect();
     let first = isos.first()?;
     let last = (isos.len() - 1) as f64;
     Some(std::array::from_fn(|i| {
@@ -294,13 +284,13 @@ pub fn waypoints(poses: &[Pose]) -> Option<[[f32; 6]; WAYPOINTS]> {
 /// Waypoints back to base-frame object poses, given the object's pose at frame 0 (`start`,
 /// whose translation is u): pose_i = (ΔR_i R_0, u + Δp_i).
 pub fn poses_from_waypoints(waypoints: &[[f32; 6]; WAYPOINTS], start: &Pose) -> Vec<Pose> {
-    let s = to_iso(start);
+    let s = start.to_isometry();
     waypoints
         .iter()
         .map(|w| {
             let dr = UnitQuaternion::from_scaled_axis(Vector3::new(w[0] as f64, w[1] as f64, w[2] as f64));
             let p = s.translation.vector + Vector3::new(w[3] as f64, w[4] as f64, w[5] as f64);
-            from_iso(&Isometry3::from_parts(Translation3::from(p), dr * s.rotation))
+            Pose::from_isometry(&Isometry3::from_parts(Translation3::from(p), dr * s.rotation))
         })
         .collect()
 }
@@ -323,7 +313,7 @@ mod tests {
     use super::*;
 
     fn pose(angle_z: f64, t: [f64; 3]) -> Pose {
-        from_iso(&Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_euler_angles(0.3, 0.0, angle_z)))
+        Pose::from_isometry(&Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_euler_angles(0.3, 0.0, angle_z)))
     }
 
     #[test]

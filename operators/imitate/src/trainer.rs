@@ -245,49 +245,34 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, 
         let lr = cfg.optim.lr * stage.lr_scale;
         let t0 = Instant::now();
         let mut optim_state = optim.take().unwrap_or_else(|| adamw(&cfg.optim).init());
-        if stage.grasp_head_only {
-            // The frozen part's outputs are constants: compute them once.
-            let features = frozen_features(&policy, &data, 64).detach();
-            let features = burn::tensor::Tensor::from_inner(features);
-            let labels = data.grasp.clone();
-            let mut head = policy.grasp.clone();
-            while info.epoch < stage.epochs {
-                let batches = info.batch_order.epoch(data.len, cfg.optim.batch);
-                let (h, g) = epoch_head(head, &mut optim_state, &features, &labels, &batches, lr);
-                head = h;
-                let loss = EpochLoss { stage: s, epoch: info.epoch, trajectory: None, grasp: Some(g) };
-                info.epoch += 1;
-                let flow = on_epoch(&Progress { stage: s, stages: stages.len(), epoch: info.epoch, epochs: stage.epochs, loss: &loss });
-                info.history.push(loss);
-                interrupted = flow.is_break();
-                let stop = interrupted && info.epoch < stage.epochs;
-                if stop || (cfg.checkpoint_every > 0 && info.epoch % cfg.checkpoint_every == 0 && info.epoch < stage.epochs) {
-                    policy.grasp = head.clone();
-                    save(&policy, &info, Some(&optim_state))?;
+        // A frozen encoder's outputs are constants: compute them once for the head-only stage.
+        let cached = stage.grasp_head_only.then(|| burn::tensor::Tensor::from_inner(frozen_features(&policy, &data, 64).detach()));
+        while info.epoch < stage.epochs {
+            let batches = info.batch_order.epoch(data.len, cfg.optim.batch);
+            let mut loss = match &cached {
+                Some(features) => {
+                    let (head, g) = epoch_head(policy.grasp.clone(), &mut optim_state, features, &data.grasp, &batches, lr);
+                    policy.grasp = head;
+                    EpochLoss { stage: 0, epoch: 0, trajectory: None, grasp: Some(g) }
                 }
-                if stop {
-                    return Ok(Trained { policy: policy.valid(), info, stage_seconds });
+                None => {
+                    let (p, loss) = epoch_full(policy, &mut optim_state, &data, &batches, stage.loss, lr);
+                    policy = p;
+                    loss
                 }
+            };
+            loss.stage = s;
+            loss.epoch = info.epoch;
+            info.epoch += 1;
+            let flow = on_epoch(&Progress { stage: s, stages: stages.len(), epoch: info.epoch, epochs: stage.epochs, loss: &loss });
+            info.history.push(loss);
+            interrupted = flow.is_break();
+            let stop = interrupted && info.epoch < stage.epochs;
+            if stop || (cfg.checkpoint_every > 0 && info.epoch % cfg.checkpoint_every == 0 && info.epoch < stage.epochs) {
+                save(&policy, &info, Some(&optim_state))?;
             }
-            policy.grasp = head;
-        } else {
-            while info.epoch < stage.epochs {
-                let batches = info.batch_order.epoch(data.len, cfg.optim.batch);
-                let (p, mut loss) = epoch_full(policy, &mut optim_state, &data, &batches, stage.loss, lr);
-                policy = p;
-                loss.stage = s;
-                loss.epoch = info.epoch;
-                info.epoch += 1;
-                let flow = on_epoch(&Progress { stage: s, stages: stages.len(), epoch: info.epoch, epochs: stage.epochs, loss: &loss });
-                info.history.push(loss);
-                interrupted = flow.is_break();
-                let stop = interrupted && info.epoch < stage.epochs;
-                if stop || (cfg.checkpoint_every > 0 && info.epoch % cfg.checkpoint_every == 0 && info.epoch < stage.epochs) {
-                    save(&policy, &info, Some(&optim_state))?;
-                }
-                if stop {
-                    return Ok(Trained { policy: policy.valid(), info, stage_seconds });
-                }
+            if stop {
+                return Ok(Trained { policy: policy.valid(), info, stage_seconds });
             }
         }
         stage_seconds[s] = t0.elapsed().as_secs_f64();

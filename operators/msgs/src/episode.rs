@@ -86,6 +86,21 @@ pub struct Pose {
     pub translation: [f64; 3],
 }
 
+impl Pose {
+    /// As a nalgebra isometry (the rotation re-orthonormalised through a quaternion).
+    pub fn to_isometry(&self) -> nalgebra::Isometry3<f64> {
+        use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+        let r = Rotation3::from_matrix(&Matrix3::from_row_slice(&self.rotation));
+        Isometry3::from_parts(Translation3::new(self.translation[0], self.translation[1], self.translation[2]), UnitQuaternion::from_rotation_matrix(&r))
+    }
+
+    /// From a nalgebra isometry.
+    pub fn from_isometry(p: &nalgebra::Isometry3<f64>) -> Pose {
+        let r = p.rotation.to_rotation_matrix();
+        Pose { rotation: std::array::from_fn(|k| r[(k / 3, k % 3)]), translation: std::array::from_fn(|k| p.translation.vector[k]) }
+    }
+}
+
 /// A static object of the scene, as a box, in the robot base frame.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct SceneObstacle {

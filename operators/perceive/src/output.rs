@@ -9,7 +9,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
 use psi_msgs::{EpisodeInfo, ObjectTrack, ObjectTrajectory, Pose, SceneObstacle, TrackedFrame};
 
 use crate::cloud::{Camera, Point};
@@ -18,14 +18,12 @@ use crate::track::Track;
 
 /// A pose message from an isometry.
 pub fn pose(p: &Isometry3<f64>) -> Pose {
-    let r = p.rotation.to_rotation_matrix();
-    Pose { rotation: std::array::from_fn(|k| r[(k / 3, k % 3)]), translation: std::array::from_fn(|k| p.translation.vector[k]) }
+    Pose::from_isometry(p)
 }
 
 /// An isometry from a pose message.
 pub fn iso(p: &Pose) -> Isometry3<f64> {
-    let r = Rotation3::from_matrix(&Matrix3::from_row_slice(&p.rotation));
-    Isometry3::from_parts(Translation3::new(p.translation[0], p.translation[1], p.translation[2]), UnitQuaternion::from_rotation_matrix(&r))
+    p.to_isometry()
 }
 
 /// The episode's camera-to-base transform, if it has one.

@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
 use psi_dataflow::{BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, Payload, PortSpec, Shape};
 use psi_msgs::{EpisodeInfo, GroundTruth, ObjectTrajectory, PairLabel, PairLabels, Pose};
 use psi_robot::Robot;
@@ -20,16 +20,6 @@ use serde::Deserialize;
 use crate::collision::{upright_cylinder, CollisionWorld, Obstacle};
 use crate::pair::{execute_recorded, Rollout};
 use crate::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
-
-fn to_iso(p: &Pose) -> Isometry3<f64> {
-    let r = Rotation3::from_matrix(&Matrix3::from_row_slice(&p.rotation));
-    Isometry3::from_parts(Translation3::new(p.translation[0], p.translation[1], p.translation[2]), UnitQuaternion::from_rotation_matrix(&r))
-}
-
-fn from_iso(p: &Isometry3<f64>) -> Pose {
-    let r = p.rotation.to_rotation_matrix();
-    Pose { rotation: std::array::from_fn(|k| r[(k / 3, k % 3)]), translation: std::array::from_fn(|k| p.translation.vector[k]) }
-}
 
 /// How a pair is executed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -130,7 +120,7 @@ impl Labeler {
         if t.poses.is_empty() || !(t.fps > 0.0) {
             return Err(format!("trajectory `{}` has {} poses at {} fps", t.name, t.poses.len(), t.fps).into());
         }
-        let poses: Vec<Isometry3<f64>> = t.poses.iter().map(to_iso).collect();
+        let poses: Vec<Isometry3<f64>> = t.poses.iter().map(Pose::to_isometry).collect();
         let traj = Trajectory { poses: &poses, fps: t.fps };
         let (shape, offset) = upright_cylinder(t.object_radius_m.max(0.005), (t.object_height_m / 2.0).max(0.005));
         let object = HeldObject { shape, offset };
@@ -272,10 +262,10 @@ pub fn ground_truth_trajectory(info: &EpisodeInfo, gt: &GroundTruth, centre_offs
         for p in &gt.object_to_camera {
             // A frame without ground truth keeps the previous pose.
             if let Some(p) = p {
-                last = Some(c2b * to_iso(p) * centre);
+                last = Some(c2b * p.to_isometry() * centre);
             }
             if let Some(l) = &last {
-                poses.push(from_iso(l));
+                poses.push(Pose::from_isometry(l));
             }
         }
         Ok(ObjectTrajectory { episode, name: info.name.clone(), task: info.task.clone(), fps: info.fps, poses, object_radius_m: radius, object_height_m: height, source: "ground-truth".into(), obstacles: gt.obstacles.clone() })
