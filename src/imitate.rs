@@ -40,6 +40,9 @@ pub struct TrainArgs {
     width: Option<usize>,
     #[arg(long)]
     height: Option<usize>,
+    /// The ResNet18s' base width (default 64, the standard ResNet18; 16 for quick runs).
+    #[arg(long)]
+    channels: Option<usize>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Hold out the last N samples (by episode name): train on the rest, then report the
@@ -81,7 +84,7 @@ pub fn train_command(a: TrainArgs) -> ExitCode {
 }
 
 fn run_train(a: TrainArgs) -> Result<(), String> {
-    let op = TrainOpConfig { out: a.out.clone(), schedule: a.schedule.clone(), epochs_scale: a.epochs_scale, init: a.init.clone(), unfiltered: a.unfiltered, width: a.width, height: a.height, seed: a.seed, backend: a.backend.clone() };
+    let op = TrainOpConfig { out: a.out.clone(), schedule: a.schedule.clone(), epochs_scale: a.epochs_scale, init: a.init.clone(), unfiltered: a.unfiltered, width: a.width, height: a.height, channels: a.channels, seed: a.seed, backend: a.backend.clone() };
     if a.bench {
         let cfg = op.train_config(8)?.policy;
         return bench(&cfg, a.batch, &psi_imitate::device_named(&a.backend)?, a.json);

@@ -28,7 +28,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Isometry3;
 use psi_msgs::Pose;
 use safetensors::{Dtype, SafeTensors, View};
 use serde::{Deserialize, Serialize};
@@ -284,15 +284,7 @@ pub fn waypoints(poses: &[Pose]) -> Option<[[f32; 6]; WAYPOINTS]> {
 /// Waypoints back to base-frame object poses, given the object's pose at frame 0 (`start`,
 /// whose translation is u): pose_i = (ΔR_i R_0, u + Δp_i).
 pub fn poses_from_waypoints(waypoints: &[[f32; 6]; WAYPOINTS], start: &Pose) -> Vec<Pose> {
-    let s = start.to_isometry();
-    waypoints
-        .iter()
-        .map(|w| {
-            let dr = UnitQuaternion::from_scaled_axis(Vector3::new(w[0] as f64, w[1] as f64, w[2] as f64));
-            let p = s.translation.vector + Vector3::new(w[3] as f64, w[4] as f64, w[5] as f64);
-            Pose::from_isometry(&Isometry3::from_parts(Translation3::from(p), dr * s.rotation))
-        })
-        .collect()
+    psi_msgs::policy::poses_from_waypoints(waypoints, &start.to_isometry()).iter().map(Pose::from_isometry).collect()
 }
 
 /// Resize an RGB image (bilinear) and a mask (nearest; any non-zero pixel is object) to

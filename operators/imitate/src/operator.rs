@@ -52,19 +52,8 @@ pub struct PolicyReady {
 
 psi_msgs::json_payload!(PolicyReady, "psi.imitate.PolicyReady");
 
-/// The policy's output for one observation.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-pub struct PolicyPrediction {
-    pub episode: u32,
-    pub name: String,
-    pub task: Option<String>,
-    /// 16 × (rotation vector rad, translation m), relative to frame 0, base-frame axes.
-    pub waypoints: Vec<[f32; 6]>,
-    /// K grasp-success probabilities, one per anchor grasp.
-    pub grasp_probabilities: Vec<f32>,
-}
-
-psi_msgs::json_payload!(PolicyPrediction, "psi.imitate.PolicyPrediction");
+/// The policy's output (a shared message type: Execute reads it).
+pub use psi_msgs::PolicyPrediction;
 
 fn ns_of(img: &psi_msgs::sensor::schemas::RawImage) -> u64 {
     img.timestamp.map(|t| t.sec() as u64 * 1_000_000_000 + t.nsec() as u64).unwrap_or(0)
@@ -304,6 +293,9 @@ pub struct TrainOpConfig {
     /// Network input size.
     pub width: Option<usize>,
     pub height: Option<usize>,
+    /// The ResNet18s' base width (64: the standard ResNet18; 16 trains ~10× faster, for
+    /// laptop-scale runs).
+    pub channels: Option<usize>,
     pub seed: u64,
     /// `flex` (CPU, the default), `cuda` or `wgpu` (builds with those features).
     pub backend: String,
@@ -311,7 +303,7 @@ pub struct TrainOpConfig {
 
 impl Default for TrainOpConfig {
     fn default() -> Self {
-        TrainOpConfig { out: PathBuf::from("out/policy"), schedule: "task".into(), epochs_scale: 1.0, init: None, unfiltered: false, width: None, height: None, seed: 0, backend: "flex".into() }
+        TrainOpConfig { out: PathBuf::from("out/policy"), schedule: "task".into(), epochs_scale: 1.0, init: None, unfiltered: false, width: None, height: None, channels: None, seed: 0, backend: "flex".into() }
     }
 }
 
@@ -325,6 +317,10 @@ impl TrainOpConfig {
         cfg.policy.anchors = anchors;
         cfg.policy.width = self.width.unwrap_or(cfg.policy.width);
         cfg.policy.height = self.height.unwrap_or(cfg.policy.height);
+        cfg.policy.base_channels = self.channels.unwrap_or(cfg.policy.base_channels);
+        if cfg.policy.base_channels == 0 {
+            return Err("channels must be > 0".into());
+        }
         cfg.optim.seed = self.seed;
         Ok(cfg)
     }

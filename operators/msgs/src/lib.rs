@@ -18,6 +18,7 @@
 
 pub mod episode;
 pub mod perceive;
+pub mod policy;
 pub mod sensor;
 pub mod simulate;
 pub mod track;
@@ -25,6 +26,7 @@ pub mod track;
 pub use psi_dataflow::{Bytes, DecodeError, Payload, SchemaDef};
 pub use episode::{CameraModel, EpisodeInfo, GroundTruth, Pose, SceneObstacle};
 pub use perceive::{FrameStatus, ObjectTrack, TrackedFrame};
+pub use policy::PolicyPrediction;
 pub use simulate::{ObjectTrajectory, PairLabel, PairLabels};
 pub use track::PositionTrack;
 

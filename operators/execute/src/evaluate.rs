@@ -1,0 +1,113 @@
+//! One evaluation trial (paper §4, simulation proxy evaluation): a held-out episode's
+//! observation → the policy's prediction → candidate grasps → the chosen grasp → the motion
+//! on the simulated arm → the task criterion against the held-out demonstration.
+
+use nalgebra::Point3;
+use psi_msgs::{ObjectTrajectory, PolicyPrediction, Pose};
+use psi_simulate::{AnchorGrid, TaskCriterion};
+use serde::Serialize;
+
+use crate::backend::{BackendError, Execution, RobotBackend};
+use crate::grasps::{for_object, AnchorGridGrasps, GraspCandidate, GraspGenerator, GraspScene};
+use crate::plan::MotionPlan;
+use crate::select::{choose, Chosen, Selection};
+
+/// What a trial sees of the held-out episode.
+pub struct Observation<'a> {
+    pub prediction: &'a PolicyPrediction,
+    /// The object centre u (from the first frame, as the tracker computed it).
+    pub centre: Point3<f64>,
+    /// The object's first-frame points and the camera position (base frame), for the
+    /// grasp generators.
+    pub cloud: &'a [Point3<f64>],
+    pub camera: Point3<f64>,
+    pub object: Option<&'a str>,
+}
+
+/// How trials run.
+#[derive(Clone, Debug)]
+pub struct TrialSettings {
+    pub selection: Selection,
+    pub grid: AnchorGrid,
+    /// The motion's duration: the 16 waypoints are spread over it.
+    pub duration_s: f64,
+    /// Seeds the naive baseline's choice (mixed with the episode number).
+    pub seed: u64,
+}
+
+impl Default for TrialSettings {
+    fn default() -> Self {
+        TrialSettings { selection: Selection::Policy, grid: AnchorGrid::default(), duration_s: 4.0, seed: 0 }
+    }
+}
+
+/// The outcome of one trial.
+#[derive(Clone, Debug, Serialize)]
+pub struct Trial {
+    pub name: String,
+    pub task: Option<String>,
+    pub selection: Selection,
+    pub generator: String,
+    pub candidates: usize,
+    pub chosen: Option<Chosen>,
+    pub success: bool,
+    /// `no-candidate`, an execution failure (`unreachable`, `joint-limit`, `collision`) or
+    /// `criterion`.
+    pub failure: Option<String>,
+    pub reason: Option<String>,
+}
+
+/// Everything a trial made, for reports and pictures.
+pub struct TrialRecord {
+    pub trial: Trial,
+    pub candidates: Vec<GraspCandidate>,
+    pub plan: Option<MotionPlan>,
+    pub execution: Option<Execution>,
+}
+
+/// The candidates for an observation: the object's built-in generator, or the anchor grid
+/// when that finds none (an antipodal sampler on a cloud too sparse for normals).
+pub fn candidates(obs: &Observation, grid: &AnchorGrid) -> (String, Vec<GraspCandidate>) {
+    let scene = GraspScene { centre: obs.centre, cloud: obs.cloud.to_vec(), camera: obs.camera };
+    let g = for_object(obs.object, grid);
+    let c = g.candidates(&scene);
+    if !c.is_empty() {
+        return (g.name().to_string(), c);
+    }
+    let fallback = AnchorGridGrasps { grid: grid.clone() };
+    (format!("{} → anchor-grid", g.name()), fallback.candidates(&scene))
+}
+
+/// Run one trial on `backend`, judged by `criterion` against `demo` (the held-out
+/// demonstration, base frame; it also gives the scene's obstacles and the object's size).
+pub fn run_trial(backend: &mut dyn RobotBackend, obs: &Observation, demo: &ObjectTrajectory, criterion: Option<&TaskCriterion>, s: &TrialSettings) -> Result<TrialRecord, BackendError> {
+    let p = obs.prediction;
+    let (generator, cands) = candidates(obs, &s.grid);
+    let anchors = s.grid.grasps(&obs.centre);
+    let seed = s.seed ^ (p.episode as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    let chosen = choose(&cands, &anchors, &p.grasp_probabilities, s.selection, seed);
+    let mut trial = Trial { name: p.name.clone(), task: p.task.clone(), selection: s.selection, generator, candidates: cands.len(), chosen: chosen.clone(), success: false, failure: None, reason: None };
+    let Some(c) = chosen else {
+        trial.failure = Some("no-candidate".into());
+        return Ok(TrialRecord { trial, candidates: cands, plan: None, execution: None });
+    };
+    let mut plan = MotionPlan::from_prediction(p, &obs.centre, s.duration_s, cands[c.candidate].clone());
+    plan.object_radius_m = demo.object_radius_m;
+    plan.object_height_m = demo.object_height_m;
+    plan.obstacles = demo.obstacles.clone();
+    let e = backend.execute(&plan)?;
+    if !e.completed {
+        trial.failure = e.failure.clone();
+        trial.reason = e.reason.clone();
+    } else {
+        let demo_poses: Vec<_> = demo.poses.iter().map(Pose::to_isometry).collect();
+        match criterion.map(|c| c.check(&e.executed_object, &demo_poses)) {
+            Some(Some(reason)) => {
+                trial.failure = Some("criterion".into());
+                trial.reason = Some(reason);
+            }
+            _ => trial.success = true,
+        }
+    }
+    Ok(TrialRecord { trial, candidates: cands, plan: Some(plan), execution: Some(e) })
+}
