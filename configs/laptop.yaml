@@ -1,19 +1,116 @@
-# The demo pipeline, in one process: synthetic noisy object tracks → smoothing (a work pool of
-# two) → a report of the tracking error before and after. `psi run configs/laptop.yaml`
+# The main job: the whole PSI pipeline in one process on synthetic demonstrations, ending in
+# the paper's tables (simulation proxy evaluation) in report/. `psi run configs/laptop.yaml`
+#
+# capture (4 tasks × 20 episodes, 320×240 RGB-D; 24 pretraining clips)
+#   → perceive.icp and perceive.model (6-DoF tracking), perceive.oracle (ground truth: the
+#     held-out demonstrations the task criteria compare with)
+#   → simulate.label (K = 8 anchor grasps per trajectory; xArm7 for both trackers, and Panda,
+#     Gen3, UR5e on the model-based trajectories)
+#   → imitate.dataset (training samples per tracker and robot)
+#   → execute.evaluate: pretrains on the clips, trains every row's policy on the 12 training
+#     episodes per task, runs it on the 8 held-out ones (candidate grasps → nearest-anchor
+#     selection → the predicted motion on the simulated arm → the task criterion).
+#
+# Laptop scale (the paper's in configs/paper.yaml): 12 training demos per task instead of
+# 35, 8 held out instead of 15 (the paper evaluates 20 real trials), 320×240 frames, the
+# policy at 32×24 input with ResNet18s of base width 16 instead of 64, the schedules at 0.2×
+# their epochs (200 + 100 task-specific, 160 + 40 pretraining).
 name: psi-laptop
 transport: inproc
 nodes:
-  - id: demos
-    operator: demo.tracks
-    config: {episodes: 16, frames: 150, noise_m: 0.004, outlier_rate: 0.03, seed: 7}
-  - id: smooth
-    operator: demo.smooth
-    workers: 2
+  - id: capture
+    operator: capture.synthetic
+    config: {tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0, width: 320, height: 240}
+  - id: clips
+    operator: capture.synthetic
+    config: {pretraining: true, episodes: 24, seed: 1000, width: 320, height: 240, first_stamp_s: 100000}
+  - id: oracle
+    operator: perceive.oracle
+    inputs: {episode: capture/episode, ground_truth: capture/ground_truth}
+  - id: icp
+    operator: perceive.icp
+    config: {min_points: 150}
+    inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
+  - id: model
+    operator: perceive.model
+    config: {min_points: 150}
+    inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
+  - id: clips-icp
+    operator: perceive.icp
+    config: {min_points: 150}
+    inputs: {episode: clips/episode, color: clips/color, depth: clips/depth, mask: clips/mask}
+  - id: label-icp
+    operator: simulate.label
+    config: {robot: xarm7}
+    inputs: {trajectories: icp/trajectories}
+  - id: label-model
+    operator: simulate.label
+    config: {robot: xarm7}
+    inputs: {trajectories: model/trajectories}
+  - id: label-panda
+    operator: simulate.label
+    config: {robot: panda}
+    inputs: {trajectories: model/trajectories}
+  - id: label-gen3
+    operator: simulate.label
+    config: {robot: gen3}
+    inputs: {trajectories: model/trajectories}
+  - id: label-ur5e
+    operator: simulate.label
+    config: {robot: ur5e}
+    inputs: {trajectories: model/trajectories}
+  - id: label-clips
+    operator: simulate.label
+    config: {robot: xarm7}
+    inputs: {trajectories: clips-icp/trajectories}
+  - id: data-icp
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: icp/trajectories, labels: label-icp/labels}
+  - id: data-model
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-model/labels}
+  - id: data-panda
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-panda/labels}
+  - id: data-gen3
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-gen3/labels}
+  - id: data-ur5e
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-ur5e/labels}
+  - id: data-clips
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: clips/episode, color: clips/color, mask: clips/mask, trajectories: clips-icp/trajectories, labels: label-clips/labels}
+  - id: evaluate
+    operator: execute.evaluate
+    config:
+      out: report
+      holdout: 8
+      robot: xarm7
+      training: {width: 32, height: 24, channels: 16, epochs_scale: 0.2, seed: 0}
+      ablation:
+        - {samples: data-model, tracker: model}
+        - {samples: data-icp, tracker: icp}
+      scaling: {samples: data-model, tracker: model, demos: [4, 8]}
+      embodiments:
+        - {robot: panda, samples: data-panda, tracker: model}
+        - {robot: gen3, samples: data-gen3, tracker: model}
+        - {robot: ur5e, samples: data-ur5e, tracker: model}
+      pretraining:
+        samples: data-clips
+        epochs_scale: 0.2
+        compare: {samples: data-model, tracker: model}
     inputs:
-      tracks: demos/tracks
-  - id: report
-    operator: demo.report
-    config: {out: out/laptop-report.json}
-    inputs:
-      observed: demos/tracks
-      smoothed: {from: smooth/tracks, queue: 8}
+      samples: [data-icp/samples, data-model/samples, data-panda/samples, data-gen3/samples, data-ur5e/samples, data-clips/samples]
+      trajectories: [icp/trajectories, model/trajectories]
+      demos: oracle/trajectories
+      episode: capture/episode
+      color: capture/color
+      mask: capture/mask
+      depth: capture/depth

@@ -290,6 +290,7 @@ fn registry() -> Registry {
     psi_simulate::operator::register(&mut r);
     psi_perceive::operator::register(&mut r);
     psi_imitate::operator::register(&mut r);
+    psi_execute::operator::register(&mut r);
     bench::register(&mut r);
     r
 }

@@ -68,7 +68,7 @@ fn check_accepts_the_shipped_graphs() {
             assert!(text(&out.stdout).contains("is valid"));
         }
     }
-    let out = psi(&["check", "configs/laptop.yaml", "--json"]);
+    let out = psi(&["check", "configs/tracks.yaml", "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["nodes"][1]["workers"], 2);
     assert_eq!(v["nodes"][2]["inputs"][1]["queue"], 8);
@@ -83,7 +83,7 @@ fn check_names_a_missing_file() {
 
 /// The laptop graph with its report written to `out` and the given seed.
 fn laptop_graph(dir: &Path, seed: u64, out: &str) -> PathBuf {
-    let g = std::fs::read_to_string(root().join("configs/laptop.yaml"))
+    let g = std::fs::read_to_string(root().join("configs/tracks.yaml"))
         .unwrap()
         .replace("seed: 7", &format!("seed: {seed}"))
         .replace("out/laptop-report.json", out);
@@ -150,10 +150,10 @@ fn a_failing_node_fails_the_run_and_is_named() {
 
 #[test]
 fn graph_prints_dot_and_mermaid() {
-    let dot = text(&psi(&["graph", "configs/laptop.yaml"]).stdout);
-    assert!(dot.starts_with("digraph \"psi-laptop\""));
+    let dot = text(&psi(&["graph", "configs/tracks.yaml"]).stdout);
+    assert!(dot.starts_with("digraph \"psi-tracks\""));
     assert!(dot.contains("\"demos\" -> \"smooth\"") && dot.contains("\"smooth\" -> \"report\""), "{dot}");
-    let mermaid = text(&psi(&["graph", "configs/laptop.yaml", "--format", "mermaid"]).stdout);
+    let mermaid = text(&psi(&["graph", "configs/tracks.yaml", "--format", "mermaid"]).stdout);
     assert!(mermaid.starts_with("flowchart LR") && mermaid.contains("demos -->|tracks → tracks| smooth"), "{mermaid}");
 }
 

@@ -131,7 +131,7 @@ fn python_mcap_reader_decodes_every_channel_of_psi_recordings() {
     let dir = tempfile::tempdir().unwrap();
     // A pipeline run recorded by `psi run --record` (JSON + JSON Schema channels)…
     let graph = dir.path().join("g.yaml");
-    let src = std::fs::read_to_string(root.join("configs/laptop.yaml")).unwrap();
+    let src = std::fs::read_to_string(root.join("configs/tracks.yaml")).unwrap();
     std::fs::write(&graph, src.replace("out/laptop-report.json", dir.path().join("r.json").to_str().unwrap())).unwrap();
     let tracks = dir.path().join("tracks.mcap");
     let out = Command::new(env!("CARGO_BIN_EXE_psi")).args(["run", graph.to_str().unwrap(), "-q", "--record", tracks.to_str().unwrap(), "--compression", "lz4"]).output().unwrap();

@@ -18,12 +18,12 @@ fn root() -> PathBuf {
 
 /// The laptop graph with its report written into `dir`.
 fn laptop_graph(dir: &Path) -> PathBuf {
-    let src = std::fs::read_to_string(root().join("configs/laptop.yaml")).unwrap();
+    let src = std::fs::read_to_string(root().join("configs/tracks.yaml")).unwrap();
     let report = dir.join("report.json");
     let g = dir.join("laptop.yaml");
     // `print: false`: stdout carries only psi's JSON.
     let src = src.replace("config: {out: out/laptop-report.json}", &format!("config: {{out: {}, print: false}}", report.display()));
-    assert!(src.contains("print: false"), "configs/laptop.yaml changed shape");
+    assert!(src.contains("print: false"), "configs/tracks.yaml changed shape");
     std::fs::write(&g, src).unwrap();
     g
 }
@@ -48,7 +48,7 @@ fn record_then_inspect_counts_every_stream() {
     assert_eq!(channels.len(), 2);
     for c in channels {
         let stream = c["stream"].as_str().unwrap();
-        assert_eq!(c["topic"], format!("psi/psi-laptop/{stream}"));
+        assert_eq!(c["topic"], format!("psi/psi-tracks/{stream}"));
         assert_eq!(c["schema"], "psi.msgs.PositionTrack");
         assert_eq!(c["schema_encoding"], "jsonschema");
         let sent = report["streams"].as_array().unwrap().iter().find(|s| s["stream"] == stream).unwrap();
@@ -57,7 +57,7 @@ fn record_then_inspect_counts_every_stream() {
     }
     // The human table says the same.
     let table = psi(&["inspect", rec.to_str().unwrap()]);
-    assert!(text(&table.stdout).contains("psi/psi-laptop/smooth/tracks"), "{}", text(&table.stdout));
+    assert!(text(&table.stdout).contains("psi/psi-tracks/smooth/tracks"), "{}", text(&table.stdout));
 }
 
 #[test]
@@ -69,10 +69,10 @@ fn record_topics_selects_streams() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let i = inspect_json(&rec);
     let topics: Vec<&str> = i["channels"].as_array().unwrap().iter().map(|c| c["topic"].as_str().unwrap()).collect();
-    assert_eq!(topics, ["psi/psi-laptop/demos/tracks"]);
+    assert_eq!(topics, ["psi/psi-tracks/demos/tracks"]);
     let out = psi(&["run", g.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap(), "--record-topics", "nothing/*"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("no stream of graph `psi-laptop` matches nothing/*"), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("no stream of graph `psi-tracks` matches nothing/*"), "{}", text(&out.stderr));
 }
 
 #[test]
@@ -119,7 +119,7 @@ fn garbage_and_missing_files_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let junk = dir.path().join("junk.mcap");
     std::fs::write(&junk, b"this is not a recording").unwrap();
-    for args in [vec!["inspect", junk.to_str().unwrap()], vec!["replay", junk.to_str().unwrap(), "--graph", "configs/laptop.yaml"]] {
+    for args in [vec!["inspect", junk.to_str().unwrap()], vec!["replay", junk.to_str().unwrap(), "--graph", "configs/tracks.yaml"]] {
         let out = Command::new(env!("CARGO_BIN_EXE_psi")).args(&args).current_dir(root()).output().unwrap();
         assert_eq!(out.status.code(), Some(2), "{args:?}");
         assert!(text(&out.stderr).contains("is not an MCAP file"), "{}", text(&out.stderr));
@@ -233,7 +233,7 @@ fn replay_without_a_graph_feeds_the_graphs_own_processes_over_zenoh() {
     let r = common::finish(replay, Duration::from_secs(60));
     assert!(r.status.success(), "{}", text(&r.stderr));
     let published: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
-    assert_eq!(published["streams"]["psi/psi-laptop/demos/tracks"], 16);
+    assert_eq!(published["streams"]["psi/psi-tracks/demos/tracks"], 16);
     let out = common::finish(robot, Duration::from_secs(60));
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert_eq!(std::fs::read(dir.path().join("report.json")).unwrap(), expected);
@@ -245,7 +245,7 @@ fn replay_without_a_graph_says_when_nobody_subscribes() {
     let ep = format!("tcp/127.0.0.1:{}", common::free_port());
     let out = psi(&["replay", sample.to_str().unwrap(), "--listen", &ep, "--wait", "1"]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(text(&out.stderr).contains("nobody subscribed within 1 s to: psi/psi-laptop/demos/tracks"), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("nobody subscribed within 1 s to: psi/psi-tracks/demos/tracks"), "{}", text(&out.stderr));
 }
 
 #[test]

@@ -72,7 +72,7 @@ fn run_lab(order: &[&str], gap: Duration) -> String {
 fn in_process_report() -> String {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report.json");
-    let g = std::fs::read_to_string(root().join("configs/laptop.yaml")).unwrap().replace("out/laptop-report.json", out.to_str().unwrap());
+    let g = std::fs::read_to_string(root().join("configs/tracks.yaml")).unwrap().replace("out/laptop-report.json", out.to_str().unwrap());
     let graph = dir.path().join("laptop.yaml");
     std::fs::write(&graph, g).unwrap();
     let o = finish(spawn(&s(&["run", graph.to_str().unwrap(), "--quiet"])), Duration::from_secs(60));

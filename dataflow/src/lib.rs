@@ -19,7 +19,7 @@
 //! use psi_dataflow::{Graph, InProc, Registry};
 //!
 //! let registry = Registry::new(); // register your operators here
-//! let graph = Graph::load("configs/laptop.yaml".as_ref(), &registry)?;
+//! let graph = Graph::load("configs/tracks.yaml".as_ref(), &registry)?;
 //! let report = psi_dataflow::run(&graph, &registry, Arc::new(InProc::new()))?;
 //! println!("{}", report.table());
 //! # Ok::<(), Box<dyn std::error::Error>>(())

@@ -86,6 +86,20 @@ pub trait RobotBackend: Send {
     fn status(&self) -> RobotStatus;
     /// Halt now.
     fn stop(&mut self);
+    /// Whether the arm can reach a grasp (its pre-grasp and grasp poses have IK solutions):
+    /// candidates it cannot reach are dropped before selection. Unknown: true.
+    fn reachable(&self, _grasp: &crate::grasps::GraspCandidate) -> bool {
+        true
+    }
+}
+
+/// IK reachability of a candidate's pre-grasp and grasp.
+pub fn ik_reachable(robot: &Robot, g: &crate::grasps::GraspCandidate) -> bool {
+    let mut stats = StepStats::default();
+    match ik::solve(robot, &g.pregrasp, None, &mut stats) {
+        Ok(q) => ik::solve(robot, &g.grasp, Some(&q), &mut stats).is_ok(),
+        Err(_) => false,
+    }
 }
 
 fn as_anchor(plan: &MotionPlan) -> AnchorGrasp {
@@ -154,6 +168,10 @@ impl RobotBackend for SimulatedRobot {
 
     fn stop(&mut self) {
         self.status = RobotStatus::Stopped;
+    }
+
+    fn reachable(&self, g: &crate::grasps::GraspCandidate) -> bool {
+        ik_reachable(&self.robot, g)
     }
 }
 
@@ -238,5 +256,73 @@ impl RobotBackend for DryRun {
 
     fn stop(&mut self) {
         self.status = RobotStatus::Stopped;
+    }
+
+    fn reachable(&self, g: &crate::grasps::GraspCandidate) -> bool {
+        ik_reachable(&self.robot, g)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{Point3, Vector3};
+    use psi_simulate::AnchorGrid;
+
+    use super::*;
+    use crate::grasps::GraspCandidate;
+
+    /// Lift an object at u by 10 cm over 2 s, with anchor grasp `k`.
+    fn lift(k: usize) -> MotionPlan {
+        let u = Point3::new(0.45, 0.0, 0.06);
+        let a = AnchorGrid::default().grasps(&u)[k];
+        let object = (0..=20).map(|i| Isometry3::translation(u.x, u.y, u.z + 0.005 * i as f64)).collect();
+        MotionPlan { name: format!("lift-{k}"), task: None, object, fps: 10.0, grasp: GraspCandidate { grasp: a.grasp, pregrasp: a.pregrasp, source: "test".into() }, object_radius_m: 0.03, object_height_m: 0.12, obstacles: Vec::new() }
+    }
+
+    #[test]
+    fn the_simulated_arm_lifts_an_object_and_reports_what_it_did() {
+        let mut arm = SimulatedRobot::new(Robot::load("xarm7").unwrap(), Mode::Kinematic, 0.0);
+        let runs: Vec<Execution> = (0..8).map(|k| arm.execute(&lift(k)).unwrap()).collect();
+        let done: Vec<&Execution> = runs.iter().filter(|e| e.completed).collect();
+        assert!(!done.is_empty(), "no anchor lifts: {:?}", runs.iter().map(|e| e.reason.clone()).collect::<Vec<_>>());
+        for e in &done {
+            let (first, last) = (e.executed_object.first().unwrap(), e.executed_object.last().unwrap());
+            let rise = last.translation.vector - first.translation.vector;
+            assert!((rise - Vector3::new(0.0, 0.0, 0.1)).norm() < 0.02, "the held object rose by {rise}");
+            assert!(!e.joints.is_empty() && e.failure.is_none());
+        }
+        // A failed run names its failure.
+        for e in runs.iter().filter(|e| !e.completed) {
+            assert!(e.failure.is_some() && e.reason.is_some());
+        }
+        assert_eq!(arm.status(), RobotStatus::Idle);
+        arm.stop();
+        assert_eq!(arm.status(), RobotStatus::Stopped);
+        assert!(matches!(arm.execute(&lift(0)), Err(BackendError::Stopped)));
+    }
+
+    #[test]
+    fn the_dry_run_logs_the_joint_and_cartesian_commands_it_would_send() {
+        let d = tempfile::tempdir().unwrap();
+        let log = d.path().join("commands.jsonl");
+        let robot = Robot::load("xarm7").unwrap();
+        let mut sim = SimulatedRobot::new(robot.clone(), Mode::Kinematic, 0.0);
+        let k = (0..8).find(|&k| sim.execute(&lift(k)).unwrap().completed).unwrap();
+        let mut dry = DryRun::new(robot.clone(), Some(log.clone()));
+        let e = dry.execute(&lift(k)).unwrap();
+        assert!(e.completed, "{:?}", e.reason);
+        // Pre-grasp, grasp, then one waypoint per 50 ms tick over 2 s; each as joints + pose.
+        let joints: Vec<&Vec<f64>> = dry.commands.iter().filter_map(|c| match c { Command::MoveJoints { joints, .. } => Some(joints), _ => None }).collect();
+        assert_eq!(joints.len(), 2 + 40);
+        assert!(dry.commands.iter().any(|c| matches!(c, Command::Gripper { close: true, .. })));
+        // The joint waypoints put the TCP on the plan's targets.
+        let target = lift(k).tcp_targets()[20];
+        let tcp = robot.tcp_pose(joints.last().unwrap());
+        assert!((tcp.translation.vector - target.translation.vector).norm() < 5e-3);
+        let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        assert_eq!(lines.len(), 1 + dry.commands.len());
+        assert_eq!(lines[0]["plan"], format!("lift-{k}"));
+        assert_eq!(lines[1]["command"], "move-cartesian");
+        assert_eq!(lines[2]["command"], "move-joints");
     }
 }

@@ -2,7 +2,7 @@
 //! observation → the policy's prediction → candidate grasps → the chosen grasp → the motion
 //! on the simulated arm → the task criterion against the held-out demonstration.
 
-use nalgebra::Point3;
+use nalgebra::{Isometry3, Point3};
 use psi_msgs::{ObjectTrajectory, PolicyPrediction, Pose};
 use psi_simulate::{AnchorGrid, TaskCriterion};
 use serde::Serialize;
@@ -17,6 +17,10 @@ pub struct Observation<'a> {
     pub prediction: &'a PolicyPrediction,
     /// The object centre u (from the first frame, as the tracker computed it).
     pub centre: Point3<f64>,
+    /// The object's size as the tracker saw it (its collision cylinder while standing and
+    /// held): the size the pair labels were computed with.
+    pub object_radius_m: f64,
+    pub object_height_m: f64,
     /// The object's first-frame points and the camera position (base frame), for the
     /// grasp generators.
     pub cloud: &'a [Point3<f64>],
@@ -78,11 +82,24 @@ pub fn candidates(obs: &Observation, grid: &AnchorGrid) -> (String, Vec<GraspCan
     (format!("{} → anchor-grid", g.name()), fallback.candidates(&scene))
 }
 
+/// The demonstration as the motion of the point `centre` (u) attached to the object, with the
+/// base's axes at frame 0: the frame the policy's trajectories live in, so the executed
+/// motion and the demonstration are compared point for point whatever reference point the
+/// ground truth uses.
+pub fn anchored_at(demo: &ObjectTrajectory, centre: &Point3<f64>) -> Vec<Isometry3<f64>> {
+    let poses: Vec<Isometry3<f64>> = demo.poses.iter().map(Pose::to_isometry).collect();
+    let Some(first) = poses.first() else { return poses };
+    let to_u = first.inverse() * Isometry3::translation(centre.x, centre.y, centre.z);
+    poses.iter().map(|p| p * to_u).collect()
+}
+
 /// Run one trial on `backend`, judged by `criterion` against `demo` (the held-out
 /// demonstration, base frame; it also gives the scene's obstacles and the object's size).
 pub fn run_trial(backend: &mut dyn RobotBackend, obs: &Observation, demo: &ObjectTrajectory, criterion: Option<&TaskCriterion>, s: &TrialSettings) -> Result<TrialRecord, BackendError> {
     let p = obs.prediction;
-    let (generator, cands) = candidates(obs, &s.grid);
+    let (generator, all) = candidates(obs, &s.grid);
+    // Stable grasps the arm cannot reach are no candidates at all.
+    let cands: Vec<GraspCandidate> = all.into_iter().filter(|c| backend.reachable(c)).collect();
     let anchors = s.grid.grasps(&obs.centre);
     let seed = s.seed ^ (p.episode as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
     let chosen = choose(&cands, &anchors, &p.grasp_probabilities, s.selection, seed);
@@ -92,15 +109,15 @@ pub fn run_trial(backend: &mut dyn RobotBackend, obs: &Observation, demo: &Objec
         return Ok(TrialRecord { trial, candidates: cands, plan: None, execution: None });
     };
     let mut plan = MotionPlan::from_prediction(p, &obs.centre, s.duration_s, cands[c.candidate].clone());
-    plan.object_radius_m = demo.object_radius_m;
-    plan.object_height_m = demo.object_height_m;
+    plan.object_radius_m = obs.object_radius_m;
+    plan.object_height_m = obs.object_height_m;
     plan.obstacles = demo.obstacles.clone();
     let e = backend.execute(&plan)?;
     if !e.completed {
         trial.failure = e.failure.clone();
         trial.reason = e.reason.clone();
     } else {
-        let demo_poses: Vec<_> = demo.poses.iter().map(Pose::to_isometry).collect();
+        let demo_poses = anchored_at(demo, &obs.centre);
         match criterion.map(|c| c.check(&e.executed_object, &demo_poses)) {
             Some(Some(reason)) => {
                 trial.failure = Some("criterion".into());

@@ -19,7 +19,7 @@
 //! # fn demo(prediction: &psi_msgs::PolicyPrediction, demo: &psi_msgs::ObjectTrajectory) -> Result<(), Box<dyn std::error::Error>> {
 //! let robot = psi_robot::Robot::load("xarm7")?;
 //! let mut arm = SimulatedRobot::new(robot, Default::default(), 0.0);
-//! let obs = Observation { prediction, centre: nalgebra::Point3::new(0.45, 0.0, 0.06), cloud: &[], camera: nalgebra::Point3::new(0.0, 0.0, 0.8), object: Some("bottle") };
+//! let obs = Observation { prediction, centre: nalgebra::Point3::new(0.45, 0.0, 0.06), object_radius_m: 0.033, object_height_m: 0.22, cloud: &[], camera: nalgebra::Point3::new(0.0, 0.0, 0.8), object: Some("bottle") };
 //! let criterion = psi_simulate::TaskCriterion::shipped("pick-place")?;
 //! let r = run_trial(&mut arm, &obs, demo, Some(&criterion), &TrialSettings::default())?;
 //! println!("{}: {}", r.trial.name, if r.trial.success { "success" } else { "failure" });
@@ -31,3 +31,6 @@ pub mod evaluate;
 pub mod grasps;
 pub mod plan;
 pub mod select;
+pub mod experiment;
+pub mod operator;
+pub mod report;

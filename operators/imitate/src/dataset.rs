@@ -302,6 +302,8 @@ pub fn resize_observation(rgb: &[u8], mask: &[u8], src_w: u32, src_h: u32, width
 
 #[cfg(test)]
 mod tests {
+    use nalgebra::{Translation3, UnitQuaternion};
+
     use super::*;
 
     fn pose(angle_z: f64, t: [f64; 3]) -> Pose {

@@ -59,18 +59,38 @@ fn ns_of(img: &psi_msgs::sensor::schemas::RawImage) -> u64 {
     img.timestamp.map(|t| t.sec() as u64 * 1_000_000_000 + t.nsec() as u64).unwrap_or(0)
 }
 
-/// Frame 0's color and mask of each episode, matched by stamp, whatever order the streams
-/// arrive in (later frames are dropped as soon as their episode is known).
+/// An image: width, height, bytes.
+pub type Image = (u32, u32, Vec<u8>);
+
+/// One episode's first frame.
+#[derive(Clone, Debug)]
+pub struct FirstFrame {
+    pub info: EpisodeInfo,
+    pub color: Image,
+    pub mask: Image,
+    /// `16UC1` millimetres, little endian; only when asked for ([`FirstFrames::with_depth`]).
+    pub depth: Option<Image>,
+}
+
+/// Frame 0's color and mask (and depth, if asked) of each episode, matched by stamp,
+/// whatever order the streams arrive in (later frames are dropped as soon as their episode is
+/// known). Inputs: `episode`, `color`, `mask`, `depth`.
 #[derive(Default)]
-struct FirstFrames {
+pub struct FirstFrames {
     infos: BTreeMap<u64, EpisodeInfo>,
-    color: HashMap<u64, (u32, u32, Vec<u8>)>,
-    mask: HashMap<u64, (u32, u32, Vec<u8>)>,
+    color: HashMap<u64, Image>,
+    mask: HashMap<u64, Image>,
+    depth: Option<HashMap<u64, Image>>,
 }
 
 impl FirstFrames {
+    /// Also collect (and wait for) each episode's first depth frame.
+    pub fn with_depth() -> FirstFrames {
+        FirstFrames { depth: Some(HashMap::new()), ..FirstFrames::default() }
+    }
+
     /// Returns the episodes whose first frame became complete.
-    fn push(&mut self, input: &str, msg: &Message) -> Result<Vec<(EpisodeInfo, (u32, u32, Vec<u8>), (u32, u32, Vec<u8>))>, BoxError> {
+    pub fn push(&mut self, input: &str, msg: &Message) -> Result<Vec<FirstFrame>, BoxError> {
         match input {
             "episode" => {
                 let info = EpisodeInfo::decode(&msg.body)?;
@@ -81,12 +101,22 @@ impl FirstFrames {
                 let keep = |ns: &u64| infos.range(..=*ns + 1_000_000).next_back().is_none_or(|(&s0, i)| ns.abs_diff(s0) < 1_000_000 || *ns >= i.end_stamp_ns());
                 self.color.retain(|ns, _| keep(ns));
                 self.mask.retain(|ns, _| keep(ns));
+                if let Some(d) = &mut self.depth {
+                    d.retain(|ns, _| keep(ns));
+                }
                 Ok(self.take(s).into_iter().collect())
             }
-            "color" | "mask" => {
+            "color" | "mask" | "depth" => {
+                if input == "depth" && self.depth.is_none() {
+                    return Ok(Vec::new());
+                }
                 let img = RawImage::decode(&msg.body)?.0;
                 let ns = ns_of(&img);
-                let (want, channels) = if input == "color" { ("rgb8", 3) } else { ("mono8", 1) };
+                let (want, channels) = match input {
+                    "color" => ("rgb8", 3),
+                    "mask" => ("mono8", 1),
+                    _ => ("16UC1", 2),
+                };
                 if img.encoding != want || img.data.len() != (img.width * img.height) as usize * channels {
                     return Err(format!("`{input}`: a {}×{} {} image of {} bytes (expected {want})", img.width, img.height, img.encoding, img.data.len()).into());
                 }
@@ -95,7 +125,11 @@ impl FirstFrames {
                     Some(s) if ns.abs_diff(s) >= 1_000_000 => return Ok(Vec::new()),
                     _ => {}
                 }
-                let slot = if input == "color" { &mut self.color } else { &mut self.mask };
+                let slot = match input {
+                    "color" => &mut self.color,
+                    "mask" => &mut self.mask,
+                    _ => self.depth.get_or_insert_with(HashMap::new),
+                };
                 slot.insert(owner.unwrap_or(ns), (img.width, img.height, img.data.to_vec()));
                 Ok(owner.and_then(|s| self.take(s)).into_iter().collect())
             }
@@ -103,12 +137,17 @@ impl FirstFrames {
         }
     }
 
-    fn take(&mut self, s: u64) -> Option<(EpisodeInfo, (u32, u32, Vec<u8>), (u32, u32, Vec<u8>))> {
-        if !(self.color.contains_key(&s) && self.mask.contains_key(&s) && self.infos.contains_key(&s)) {
+    fn take(&mut self, s: u64) -> Option<FirstFrame> {
+        let depth_ready = self.depth.as_ref().is_none_or(|d| d.contains_key(&s));
+        if !(self.color.contains_key(&s) && self.mask.contains_key(&s) && self.infos.contains_key(&s) && depth_ready) {
             return None;
         }
         let info = self.infos.get(&s)?.clone();
-        Some((info, self.color.remove(&s)?, self.mask.remove(&s)?))
+        let depth = match &mut self.depth {
+            Some(d) => Some(d.remove(&s)?),
+            None => None,
+        };
+        Some(FirstFrame { info, color: self.color.remove(&s)?, mask: self.mask.remove(&s)?, depth })
     }
 }
 
@@ -189,12 +228,10 @@ impl OperatorDef for DatasetOp {
     }
 }
 
-type Observation = (EpisodeInfo, (u32, u32, Vec<u8>), (u32, u32, Vec<u8>));
-
 struct DatasetBuilder {
     config: DatasetConfig,
     frames: FirstFrames,
-    observations: HashMap<String, Observation>,
+    observations: HashMap<String, FirstFrame>,
     trajectories: HashMap<String, ObjectTrajectory>,
     labels: HashMap<String, PairLabels>,
     dataset: Dataset,
@@ -206,7 +243,7 @@ impl DatasetBuilder {
             return Ok(());
         }
         let (Some(obs), Some(traj), Some(labels)) = (self.observations.remove(name), self.trajectories.remove(name), self.labels.remove(name)) else { return Ok(()) };
-        let sample = match training_sample(&obs.0, &obs.1, &obs.2, &traj, &labels, self.config.width, self.config.height) {
+        let sample = match training_sample(&obs.info, &obs.color, &obs.mask, &traj, &labels, self.config.width, self.config.height) {
             Ok(s) => s,
             Err(e) => {
                 tracing::warn!("{e}: not a training sample");
@@ -245,7 +282,7 @@ impl Operator for DatasetBuilder {
             _ => {
                 let mut last = None;
                 for obs in self.frames.push(input, msg)? {
-                    let n = obs.0.name.clone();
+                    let n = obs.info.name.clone();
                     self.observations.insert(n.clone(), obs);
                     last = Some(n);
                 }
@@ -444,7 +481,7 @@ struct PolicyRunner {
 
 impl Operator for PolicyRunner {
     fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
-        for (info, color, mask) in self.frames.push(input, msg)? {
+        for FirstFrame { info, color, mask, .. } in self.frames.push(input, msg)? {
             let goal = info.goal_point_px.ok_or_else(|| format!("episode `{}` has no goal point", info.name))?;
             let p = self.predictor.predict(&color.2, &mask.2, color.0, color.1, [goal[0] as f32, goal[1] as f32])?;
             ctx.send("predictions", &PolicyPrediction { episode: info.episode, name: info.name.clone(), task: info.task.clone(), waypoints: p.waypoints.to_vec(), grasp_probabilities: p.grasp_probabilities })?;
@@ -508,11 +545,11 @@ mod tests {
         assert!(f.push("color", &image(0, "rgb8", 2)).unwrap().is_empty());
         let done = f.push("mask", &image(0, "mono8", 1)).unwrap();
         assert_eq!(done.len(), 1);
-        assert_eq!((done[0].0.name.as_str(), done[0].1 .2[0]), ("e0", 2));
+        assert_eq!((done[0].info.name.as_str(), done[0].color.2[0]), ("e0", 2));
         assert!(f.push("mask", &image(1_000_000_000, "mono8", 1)).unwrap().is_empty());
         let done = f.push("episode", &msg(&info(1, 1_000_000_000))).unwrap();
         assert_eq!(done.len(), 1);
-        assert_eq!((done[0].0.name.as_str(), done[0].1 .2[0]), ("e1", 7));
+        assert_eq!((done[0].info.name.as_str(), done[0].color.2[0]), ("e1", 7));
         // Nothing of either episode is left behind.
         assert!(f.color.is_empty() && f.mask.is_empty());
         // A wrong image is named.

@@ -1,0 +1,105 @@
+# The paper's scale (PSI §4): 50 demonstrations per task at 640×480 (35 train, 15 held out, the
+# paper's validation split), 1580 pretraining clips (as HOI4D's), the policy at 64×48 with the
+# standard ResNet18s, the full schedules (1000 + 500 task-specific epochs, 800 + 200
+# pretraining), data scaling at 15 / 25 / 35 demonstrations. Same graph as
+# configs/laptop.yaml. On a 2-core machine this is days of training (41 policies, ~34 min each
+# at 64×48 by `psi train --bench`): the evaluation trains on the CPU backend. A lab splits the
+# graph with `machine:` (perception on the GPU box, labelling on many sim workers) and trains
+# single policies on a GPU with `psi train --backend cuda`.
+# `psi run configs/paper.yaml` → report-paper/
+name: psi-paper
+transport: inproc
+nodes:
+  - id: capture
+    operator: capture.synthetic
+    config: {tasks: [pick-place, pour, stir, draw], episodes: 50, seed: 0}
+  - id: clips
+    operator: capture.synthetic
+    config: {pretraining: true, episodes: 1580, seed: 1000, first_stamp_s: 100000}
+  - id: oracle
+    operator: perceive.oracle
+    inputs: {episode: capture/episode, ground_truth: capture/ground_truth}
+  - id: icp
+    operator: perceive.icp
+    inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
+  - id: model
+    operator: perceive.model
+    inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
+  - id: clips-icp
+    operator: perceive.icp
+    inputs: {episode: clips/episode, color: clips/color, depth: clips/depth, mask: clips/mask}
+  - id: label-icp
+    operator: simulate.label
+    config: {robot: xarm7}
+    inputs: {trajectories: icp/trajectories}
+  - id: label-model
+    operator: simulate.label
+    config: {robot: xarm7}
+    inputs: {trajectories: model/trajectories}
+  - id: label-panda
+    operator: simulate.label
+    config: {robot: panda}
+    inputs: {trajectories: model/trajectories}
+  - id: label-gen3
+    operator: simulate.label
+    config: {robot: gen3}
+    inputs: {trajectories: model/trajectories}
+  - id: label-ur5e
+    operator: simulate.label
+    config: {robot: ur5e}
+    inputs: {trajectories: model/trajectories}
+  - id: label-clips
+    operator: simulate.label
+    config: {robot: xarm7}
+    inputs: {trajectories: clips-icp/trajectories}
+  - id: data-icp
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: icp/trajectories, labels: label-icp/labels}
+  - id: data-model
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-model/labels}
+  - id: data-panda
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-panda/labels}
+  - id: data-gen3
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-gen3/labels}
+  - id: data-ur5e
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-ur5e/labels}
+  - id: data-clips
+    operator: imitate.dataset
+    config: {width: 64, height: 48}
+    inputs: {episode: clips/episode, color: clips/color, mask: clips/mask, trajectories: clips-icp/trajectories, labels: label-clips/labels}
+  - id: evaluate
+    operator: execute.evaluate
+    config:
+      out: report-paper
+      holdout: 15
+      robot: xarm7
+      training: {width: 64, height: 48, channels: 64, epochs_scale: 1.0, seed: 0}
+      ablation:
+        - {samples: data-model, tracker: model}
+        - {samples: data-icp, tracker: icp}
+      scaling: {samples: data-model, tracker: model, demos: [15, 25]}
+      embodiments:
+        - {robot: panda, samples: data-panda, tracker: model}
+        - {robot: gen3, samples: data-gen3, tracker: model}
+        - {robot: ur5e, samples: data-ur5e, tracker: model}
+      pretraining:
+        samples: data-clips
+        epochs_scale: 1.0
+        compare: {samples: data-model, tracker: model}
+    inputs:
+      samples: [data-icp/samples, data-model/samples, data-panda/samples, data-gen3/samples, data-ur5e/samples, data-clips/samples]
+      trajectories: [icp/trajectories, model/trajectories]
+      demos: oracle/trajectories
+      episode: capture/episode
+      color: capture/color
+      mask: capture/mask
+      depth: capture/depth

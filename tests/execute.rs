@@ -1,0 +1,115 @@
+//! The main job through the `psi` binary: a small `configs/laptop.yaml` end to end (demos →
+//! perception → simulation → training sets → training → evaluation → report/).
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use common::text;
+
+fn psi(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_psi")).args(args).output().unwrap()
+}
+
+/// configs/laptop.yaml at a tenth of its size, writing its report to `out`, with `seed` for
+/// the demonstrations (and the policies' initial weights).
+fn small_laptop(dir: &Path, out: &Path, seed: u64) -> std::path::PathBuf {
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml")).unwrap();
+    let small = src
+        .replace("tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0,", &format!("tasks: [pick-place, pour, stir, draw], episodes: 5, seed: {seed},"))
+        .replace("pretraining: true, episodes: 24,", "pretraining: true, episodes: 4,")
+        .replace("out: report", &format!("out: {}", out.display()))
+        .replace("holdout: 8", "holdout: 2")
+        .replace("demos: [4, 8]", "demos: [1, 2]")
+        .replace("channels: 16, epochs_scale: 0.2, seed: 0", &format!("channels: 8, epochs_scale: 0.02, seed: {seed}"))
+        .replace("epochs_scale: 0.2\n", "epochs_scale: 0.02\n");
+    for want in ["episodes: 5", "episodes: 4,", "holdout: 2", "demos: [1, 2]", "channels: 8", "epochs_scale: 0.02\n"] {
+        assert!(small.contains(want), "configs/laptop.yaml changed shape (no `{want}`): update this test");
+    }
+    let g = dir.join(format!("laptop-{seed}.yaml"));
+    std::fs::write(&g, small).unwrap();
+    g
+}
+
+fn results(out: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap()
+}
+
+/// The numbers that must repeat: every row's cells and every trial (not the timings).
+fn outcome(r: &serde_json::Value) -> (serde_json::Value, serde_json::Value) {
+    (r["rows"].clone(), r["trials"].clone())
+}
+
+#[test]
+fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_with_the_seed() {
+    let d = tempfile::tempdir().unwrap();
+    let (a, b, c) = (d.path().join("a"), d.path().join("b"), d.path().join("c"));
+    for (out, seed) in [(&a, 0), (&b, 0), (&c, 1)] {
+        let o = psi(&["run", small_laptop(d.path(), out, seed).to_str().unwrap(), "-q"]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+    }
+    let r = results(&a);
+    // Every table, with its rows, each with a cell per task of 2 held-out trials.
+    let tasks: Vec<&str> = r["tasks"].as_array().unwrap().iter().map(|t| t.as_str().unwrap()).collect();
+    assert_eq!(tasks, ["pick-place", "pour", "stir", "draw"]);
+    let rows = r["rows"].as_array().unwrap();
+    let count = |table: &str| rows.iter().filter(|x| x["table"] == table).count();
+    assert_eq!((count("ablation"), count("data scaling"), count("embodiments"), count("pretraining"), count("diagnostics")), (6, 2, 3, 2, 4));
+    for row in rows {
+        for t in &tasks {
+            let cell = &row["tasks"][t];
+            assert_eq!(cell["trials"], 2, "{row}");
+            assert!(cell["successes"].as_u64().unwrap() <= 2);
+        }
+    }
+    let trials = r["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), rows.len() * 4 * 2);
+    // Each row's successes are its trials' successes.
+    for row in rows {
+        for t in &tasks {
+            let ok = trials.iter().filter(|x| x["table"] == row["table"] && x["method"] == row["method"] && x["tracker"] == row["tracker"] && x["robot"] == row["robot"] && x["task"] == *t && x["success"] == true).count();
+            assert_eq!(row["tasks"][t]["successes"], ok as u64, "{row}");
+        }
+    }
+    // Computed, not constant: predictions differ between episodes and policies, and a failed
+    // trial says why.
+    let errors: Vec<f64> = trials.iter().map(|t| t["final_position_error_m"].as_f64().unwrap()).collect();
+    assert!(errors.iter().all(|e| e.is_finite()));
+    let mut distinct = errors.clone();
+    distinct.sort_by(f64::total_cmp);
+    distinct.dedup();
+    assert!(distinct.len() > trials.len() / 4, "{} distinct final errors of {}", distinct.len(), trials.len());
+    for t in trials.iter().filter(|t| t["success"] == false) {
+        assert!(t["failure"].is_string(), "{t}");
+    }
+    // The replayed demonstrations execute: the simulation is not what fails everything.
+    let replayed = trials.iter().filter(|t| t["method"] == "replayed demonstration" && t["success"] == true).count();
+    assert!(replayed > 0, "no replayed demonstration succeeds");
+    assert_eq!(r["policies"].as_array().unwrap().len(), 1 + rows.iter().filter(|x| x["table"] != "diagnostics").count() * 4 - 4 - 4 - 4);
+
+    // The same seed repeats every number; another seed changes them.
+    assert_eq!(outcome(&r), outcome(&results(&b)));
+    assert_ne!(outcome(&r).1, outcome(&results(&c)).1);
+
+    // The report: tables, loss curves, pictures, all linked files present.
+    let md = std::fs::read_to_string(a.join("report.md")).unwrap();
+    for h in ["## Ablation", "## Data scaling", "## Embodiments", "## Pretraining", "| full PSI | model | xarm7 |", "loss.png", "-grasp.png", "-trajectory.png"] {
+        assert!(md.contains(h), "report.md has no `{h}`");
+    }
+    for link in md.split("](").skip(1).filter_map(|s| s.split(')').next()) {
+        assert!(a.join(link).exists(), "report.md links to a missing {link}");
+    }
+}
+
+#[test]
+fn an_evaluation_without_held_out_episodes_is_refused_by_name() {
+    let d = tempfile::tempdir().unwrap();
+    let g = d.path().join("bad.yaml");
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml")).unwrap();
+    std::fs::write(&g, src.replace("holdout: 8", "holdout: 0")).unwrap();
+    let o = psi(&["check", g.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(e.contains("evaluate") && e.contains("holdout"), "{e}");
+}
