@@ -3,7 +3,7 @@
 #
 # capture (4 tasks × 20 episodes, 320×240 RGB-D; 24 pretraining clips)
 #   → perceive.icp and perceive.model (6-DoF tracking), perceive.oracle (ground truth: the
-#     held-out demonstrations the task criteria compare with)
+#     held-out demonstrations the task criteria compare with, and a reference training set)
 #   → simulate.label (K = 8 anchor grasps per trajectory; xArm7 for both trackers, and Panda,
 #     Gen3, UR5e on the model-based trajectories)
 #   → imitate.dataset (training samples per tracker and robot)
@@ -13,8 +13,8 @@
 #
 # Laptop scale (the paper's in configs/paper.yaml): 12 training demos per task instead of
 # 35, 8 held out instead of 15 (the paper evaluates 20 real trials), 320×240 frames, the
-# policy at 32×24 input with ResNet18s of base width 16 instead of 64, the schedules at 0.2×
-# their epochs (200 + 100 task-specific, 160 + 40 pretraining).
+# policy at 64×48 input with ResNet18s of base width 16 instead of 64, the task schedule at
+# 0.1× its epochs (100 + 50), the pretraining schedule at 0.2× (160 + 40).
 name: psi-laptop
 transport: inproc
 nodes:
@@ -59,33 +59,41 @@ nodes:
     operator: simulate.label
     config: {robot: ur5e}
     inputs: {trajectories: model/trajectories}
+  - id: label-oracle
+    operator: simulate.label
+    config: {robot: xarm7}
+    inputs: {trajectories: oracle/trajectories}
   - id: label-clips
     operator: simulate.label
     config: {robot: xarm7}
     inputs: {trajectories: clips-icp/trajectories}
   - id: data-icp
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report/datasets/icp.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: icp/trajectories, labels: label-icp/labels}
   - id: data-model
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report/datasets/model.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-model/labels}
   - id: data-panda
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report/datasets/panda.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-panda/labels}
   - id: data-gen3
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report/datasets/gen3.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-gen3/labels}
   - id: data-ur5e
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report/datasets/ur5e.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-ur5e/labels}
+  - id: data-oracle
+    operator: imitate.dataset
+    config: {width: 64, height: 48, path: report/datasets/oracle.safetensors}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: oracle/trajectories, labels: label-oracle/labels}
   - id: data-clips
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report/datasets/clips.safetensors}
     inputs: {episode: clips/episode, color: clips/color, mask: clips/mask, trajectories: clips-icp/trajectories, labels: label-clips/labels}
   - id: evaluate
     operator: execute.evaluate
@@ -93,10 +101,12 @@ nodes:
       out: report
       holdout: 8
       robot: xarm7
-      training: {width: 32, height: 24, channels: 16, epochs_scale: 0.2, seed: 0}
+      training: {width: 64, height: 48, channels: 16, epochs_scale: 0.1, seed: 0}
       ablation:
         - {samples: data-model, tracker: model}
         - {samples: data-icp, tracker: icp}
+      # Diagnostics: the same policy trained on ground-truth trajectories (perception's share).
+      reference: [{samples: data-oracle, tracker: oracle}]
       scaling: {samples: data-model, tracker: model, demos: [4, 8]}
       embodiments:
         - {robot: panda, samples: data-panda, tracker: model}
@@ -107,8 +117,8 @@ nodes:
         epochs_scale: 0.2
         compare: {samples: data-model, tracker: model}
     inputs:
-      samples: [data-icp/samples, data-model/samples, data-panda/samples, data-gen3/samples, data-ur5e/samples, data-clips/samples]
-      trajectories: [icp/trajectories, model/trajectories]
+      samples: [data-oracle/samples, data-icp/samples, data-model/samples, data-panda/samples, data-gen3/samples, data-ur5e/samples, data-clips/samples]
+      trajectories: [icp/trajectories, model/trajectories, oracle/trajectories]
       demos: oracle/trajectories
       episode: capture/episode
       color: capture/color

@@ -48,33 +48,41 @@ nodes:
     operator: simulate.label
     config: {robot: ur5e}
     inputs: {trajectories: model/trajectories}
+  - id: label-oracle
+    operator: simulate.label
+    config: {robot: xarm7}
+    inputs: {trajectories: oracle/trajectories}
   - id: label-clips
     operator: simulate.label
     config: {robot: xarm7}
     inputs: {trajectories: clips-icp/trajectories}
   - id: data-icp
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report-paper/datasets/icp.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: icp/trajectories, labels: label-icp/labels}
   - id: data-model
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report-paper/datasets/model.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-model/labels}
   - id: data-panda
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report-paper/datasets/panda.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-panda/labels}
   - id: data-gen3
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report-paper/datasets/gen3.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-gen3/labels}
   - id: data-ur5e
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report-paper/datasets/ur5e.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-ur5e/labels}
+  - id: data-oracle
+    operator: imitate.dataset
+    config: {width: 64, height: 48, path: report-paper/datasets/oracle.safetensors}
+    inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: oracle/trajectories, labels: label-oracle/labels}
   - id: data-clips
     operator: imitate.dataset
-    config: {width: 64, height: 48}
+    config: {width: 64, height: 48, path: report-paper/datasets/clips.safetensors}
     inputs: {episode: clips/episode, color: clips/color, mask: clips/mask, trajectories: clips-icp/trajectories, labels: label-clips/labels}
   - id: evaluate
     operator: execute.evaluate
@@ -86,6 +94,8 @@ nodes:
       ablation:
         - {samples: data-model, tracker: model}
         - {samples: data-icp, tracker: icp}
+      # Diagnostics: the same policy trained on ground-truth trajectories (perception's share).
+      reference: [{samples: data-oracle, tracker: oracle}]
       scaling: {samples: data-model, tracker: model, demos: [15, 25]}
       embodiments:
         - {robot: panda, samples: data-panda, tracker: model}
@@ -96,8 +106,8 @@ nodes:
         epochs_scale: 1.0
         compare: {samples: data-model, tracker: model}
     inputs:
-      samples: [data-icp/samples, data-model/samples, data-panda/samples, data-gen3/samples, data-ur5e/samples, data-clips/samples]
-      trajectories: [icp/trajectories, model/trajectories]
+      samples: [data-oracle/samples, data-icp/samples, data-model/samples, data-panda/samples, data-gen3/samples, data-ur5e/samples, data-clips/samples]
+      trajectories: [icp/trajectories, model/trajectories, oracle/trajectories]
       demos: oracle/trajectories
       episode: capture/episode
       color: capture/color

@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 mod demo;
+mod eval;
 mod imitate;
 mod robot;
 mod perceive;
@@ -141,6 +142,23 @@ enum Command {
     /// Run a trained policy on an episode folder's first frame, mask and goal point: the
     /// 16-waypoint trajectory and the K anchor-grasp probabilities.
     Predict(imitate::PredictArgs),
+    /// The paper's tables in simulation: run an evaluation graph (an `execute.evaluate` node;
+    /// default configs/laptop.yaml, the whole pipeline) and print its tables, or print the
+    /// tables of a report already written (`--report report`).
+    Eval {
+        /// The graph to run.
+        #[arg(default_value = "configs/laptop.yaml")]
+        graph: PathBuf,
+        /// Do not run anything: print the tables of this report folder (its results.json).
+        #[arg(long)]
+        report: Option<PathBuf>,
+        /// Print results.json instead of the tables.
+        #[arg(long)]
+        json: bool,
+        /// No progress bars or log lines while running.
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// Benchmarks that print tables.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -316,6 +334,10 @@ fn main() -> ExitCode {
             }
             Err(code) => code,
         },
+        Command::Eval { graph, report, json, quiet } => eval::eval(&graph, report.as_deref(), json, |g| match load(g) {
+            Ok(g) => run(g, RunOptions::default(), ZenohArgs::default().overrides(None), &RecordArgs::default(), false, quiet),
+            Err(code) => code,
+        }),
         Command::Run { graph, machine, zenoh, peer_timeout, json, quiet, record } => {
             let overrides = zenoh.overrides(peer_timeout);
             match load(&graph) {

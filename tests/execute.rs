@@ -20,9 +20,10 @@ fn small_laptop(dir: &Path, out: &Path, seed: u64) -> std::path::PathBuf {
         .replace("tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0,", &format!("tasks: [pick-place, pour, stir, draw], episodes: 5, seed: {seed},"))
         .replace("pretraining: true, episodes: 24,", "pretraining: true, episodes: 4,")
         .replace("out: report", &format!("out: {}", out.display()))
+        .replace("path: report/datasets/", &format!("path: {}/datasets/", out.display()))
         .replace("holdout: 8", "holdout: 2")
         .replace("demos: [4, 8]", "demos: [1, 2]")
-        .replace("channels: 16, epochs_scale: 0.2, seed: 0", &format!("channels: 8, epochs_scale: 0.02, seed: {seed}"))
+        .replace("width: 64, height: 48, channels: 16, epochs_scale: 0.1, seed: 0", &format!("width: 32, height: 24, channels: 8, epochs_scale: 0.02, seed: {seed}"))
         .replace("epochs_scale: 0.2\n", "epochs_scale: 0.02\n");
     for want in ["episodes: 5", "episodes: 4,", "holdout: 2", "demos: [1, 2]", "channels: 8", "epochs_scale: 0.02\n"] {
         assert!(small.contains(want), "configs/laptop.yaml changed shape (no `{want}`): update this test");
@@ -55,7 +56,7 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
     assert_eq!(tasks, ["pick-place", "pour", "stir", "draw"]);
     let rows = r["rows"].as_array().unwrap();
     let count = |table: &str| rows.iter().filter(|x| x["table"] == table).count();
-    assert_eq!((count("ablation"), count("data scaling"), count("embodiments"), count("pretraining"), count("diagnostics")), (6, 2, 3, 2, 4));
+    assert_eq!((count("ablation"), count("data scaling"), count("embodiments"), count("pretraining"), count("diagnostics")), (6, 2, 3, 2, 5));
     for row in rows {
         for t in &tasks {
             let cell = &row["tasks"][t];
@@ -74,19 +75,28 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
     }
     // Computed, not constant: predictions differ between episodes and policies, and a failed
     // trial says why.
-    let errors: Vec<f64> = trials.iter().map(|t| t["final_position_error_m"].as_f64().unwrap()).collect();
+    let with_policy: Vec<&serde_json::Value> = trials.iter().filter(|t| t["failure"] != "no-policy").collect();
+    assert!(with_policy.len() > trials.len() / 2);
+    let errors: Vec<f64> = with_policy.iter().map(|t| t["final_position_error_m"].as_f64().unwrap()).collect();
     assert!(errors.iter().all(|e| e.is_finite()));
     let mut distinct = errors.clone();
     distinct.sort_by(f64::total_cmp);
     distinct.dedup();
-    assert!(distinct.len() > trials.len() / 4, "{} distinct final errors of {}", distinct.len(), trials.len());
+    assert!(distinct.len() > with_policy.len() / 4, "{} distinct final errors of {}", distinct.len(), with_policy.len());
     for t in trials.iter().filter(|t| t["success"] == false) {
         assert!(t["failure"].is_string(), "{t}");
     }
     // The replayed demonstrations execute: the simulation is not what fails everything.
     let replayed = trials.iter().filter(|t| t["method"] == "replayed demonstration" && t["success"] == true).count();
     assert!(replayed > 0, "no replayed demonstration succeeds");
-    assert_eq!(r["policies"].as_array().unwrap().len(), 1 + rows.iter().filter(|x| x["table"] != "diagnostics").count() * 4 - 4 - 4 - 4);
+    // Every policy trained left its checkpoint and loss curve.
+    let policies = r["policies"].as_array().unwrap();
+    assert!(!policies.is_empty());
+    for p in policies {
+        let dir = Path::new(p["checkpoint"].as_str().unwrap());
+        assert!(dir.join("policy.safetensors").exists() && dir.join("loss.png").exists(), "{p}");
+    }
+    assert!(a.join("datasets/model.safetensors").exists());
 
     // The same seed repeats every number; another seed changes them.
     assert_eq!(outcome(&r), outcome(&results(&b)));

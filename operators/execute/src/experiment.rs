@@ -121,6 +121,10 @@ pub struct ExperimentConfig {
     pub embodiments: Vec<Embodiment>,
     #[serde(default)]
     pub pretraining: Option<Pretraining>,
+    /// Diagnostics: full PSI trained on these samples too (e.g. from ground-truth
+    /// trajectories, to tell perception's share of the failures from learning's).
+    #[serde(default)]
+    pub reference: Vec<Source>,
     /// A folder of `<task>.yaml` criteria (default: the shipped `configs/tasks`).
     #[serde(default)]
     pub criteria: Option<PathBuf>,
@@ -196,8 +200,9 @@ pub struct TrialRow {
     pub chosen_anchor: Option<usize>,
     pub candidates: usize,
     pub generator: String,
-    /// Held-out error of the predicted final position against the demonstration's, metres.
-    pub final_position_error_m: f64,
+    /// Held-out error of the predicted final position against the demonstration's, metres
+    /// (none without a policy).
+    pub final_position_error_m: Option<f64>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -385,7 +390,7 @@ impl Runner<'_> {
                 (Some(p), Some(d)) => (p.translation.vector - d.translation.vector).norm(),
                 _ => f64::NAN,
             };
-            self.trials.push(TrialRow { table: table.into(), method: method.into(), tracker: tracker.into(), robot: robot.into(), episode: name.clone(), task: task.into(), success: t.success, failure: t.failure.clone(), reason: t.reason.clone(), chosen_anchor: t.chosen.as_ref().map(|c| c.anchor), candidates: t.candidates, generator: t.generator.clone(), final_position_error_m: end_err });
+            self.trials.push(TrialRow { table: table.into(), method: method.into(), tracker: tracker.into(), robot: robot.into(), episode: name.clone(), task: task.into(), success: t.success, failure: t.failure.clone(), reason: t.reason.clone(), chosen_anchor: t.chosen.as_ref().map(|c| c.anchor), candidates: t.candidates, generator: t.generator.clone(), final_position_error_m: Some(end_err) });
             n += 1;
             ok += t.success as usize;
             if table == "ablation" && method == "full PSI" && !self.examples.iter().any(|k| k.prediction.task == prediction.task && k.record.trial.success == t.success) {
@@ -401,9 +406,17 @@ impl Runner<'_> {
         let tasks: Vec<String> = self.held_out.keys().cloned().collect();
         for task in tasks {
             let (ds, discarded) = self.training_set(&source.samples, &task, unfiltered, demos)?;
+            // Fewer kept demonstrations than asked for: the same policy as the full set's.
+            let (all, _) = self.training_set(&source.samples, &task, unfiltered, None)?;
+            let demos = demos.filter(|&d| d < all.samples.len());
             let key = format!("{}/{task}/{}{}{}", source.samples, if unfiltered { "unfiltered" } else { "filtered" }, demos.map(|d| format!("-{d}demos")).unwrap_or_default(), tag);
             let (successes, trials) = if ds.samples.is_empty() {
-                (0, self.held_out.get(&task).map_or(0, Vec::len))
+                // No policy without training data: every held-out trial of the row fails.
+                let names = self.held_out.get(&task).cloned().unwrap_or_default();
+                for name in &names {
+                    self.trials.push(TrialRow { table: table.into(), method: method.into(), tracker: source.tracker.clone(), robot: robot.into(), episode: name.clone(), task: task.clone(), success: false, failure: Some("no-policy".into()), reason: Some(format!("no training data: Simulate discarded all {discarded} training trajectories")), chosen_anchor: None, candidates: 0, generator: String::new(), final_position_error_m: None });
+                }
+                (0, names.len())
             } else {
                 self.train(&key, &ds, Schedule::task().scaled(self.cfg.training.epochs_scale), init.clone())?;
                 self.trials(table, method, &key, &source.tracker, robot, &task, selection)?
@@ -445,6 +458,9 @@ pub fn run(cfg: &ExperimentConfig, data: &Collected, progress: &mut dyn FnMut(&s
             }
             r.rows.push(row);
         }
+    }
+    for s in &cfg.reference {
+        r.row("diagnostics", &format!("full PSI, trained on `{}`", s.samples), s, &robot, false, None, Selection::Policy, init.clone(), "")?;
     }
     for s in &cfg.ablation {
         r.row("ablation", "no trajectory filtering", s, &robot, true, None, Selection::Policy, init.clone(), "")?;

@@ -248,16 +248,18 @@ pub fn write(outcome: &Outcome, frames: &std::collections::BTreeMap<String, Firs
         let verdict = if k.record.trial.success { "success" } else { "failure" };
         let task = k.prediction.task.clone().unwrap_or_default();
         let why = k.record.trial.reason.clone().map(|r| format!(" ({r})")).unwrap_or_default();
-        let g = format!("pictures/{name}-grasp.png");
+        let tag: String = k.row.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect::<String>().split('-').filter(|p| !p.is_empty()).collect::<Vec<_>>().join("-");
+        let stem = format!("{name}-{tag}");
+        let g = format!("pictures/{stem}-grasp.png");
         grasp_picture(k, f, &out.join(&g))?;
-        pictures.push((format!("{task}, {name}: chosen grasp ({verdict})"), g, format!("Grey: the {} candidates of the `{}` generator; {}: the chosen one (nearest anchor {}, predicted success {:.2}); yellow: u.", k.record.trial.candidates, k.record.trial.generator, if k.record.trial.success { "green" } else { "red" }, k.record.trial.chosen.as_ref().map_or(0, |c| c.anchor), k.record.trial.chosen.as_ref().map_or(0.0, |c| c.score))));
-        let t = format!("pictures/{name}-trajectory.png");
+        pictures.push((format!("{task}, {name}, {}: chosen grasp ({verdict})", k.row), g, format!("Grey: the {} candidates of the `{}` generator; {}: the chosen one (nearest anchor {}, predicted success {:.2}); yellow: u.", k.record.trial.candidates, k.record.trial.generator, if k.record.trial.success { "green" } else { "red" }, k.record.trial.chosen.as_ref().map_or(0, |c| c.anchor), k.record.trial.chosen.as_ref().map_or(0.0, |c| c.score))));
+        let t = format!("pictures/{stem}-trajectory.png");
         trajectory_plot(k, demo, &out.join(&t))?;
-        pictures.push((format!("{task}, {name}: predicted vs demonstrated trajectory"), t, format!("{verdict}{why}.")));
+        pictures.push((format!("{task}, {name}, {}: predicted vs demonstrated trajectory", k.row), t, format!("{verdict}{why}.")));
         if !k.record.trial.success {
-            let r = format!("pictures/{name}-rollout.png");
+            let r = format!("pictures/{stem}-rollout.png");
             rollout_picture(k, f, demo, robot.as_ref(), &out.join(&r))?;
-            pictures.push((format!("{task}, {name}: the failed rollout"), r, format!("Orange: the demonstration; blue: the prediction; green: what the held object did; white: the arm at five instants.{why}")));
+            pictures.push((format!("{task}, {name}, {}: the failed rollout", k.row), r, format!("Orange: the demonstration; blue: the prediction; green: what the held object did; white: the arm at five instants.{why}")));
         }
     }
     let md = markdown(&outcome.results, &pictures);

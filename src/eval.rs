@@ -1,0 +1,77 @@
+//! `psi eval`: run an evaluation graph, then print the paper's tables from its report.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use psi_execute::experiment::Results;
+
+/// The report folder of a graph's `execute.evaluate` node.
+fn report_of(graph: &Path) -> Result<PathBuf, String> {
+    let g = psi_dataflow::Graph::load(graph, &crate::registry()).map_err(|_| format!("{}: not a valid graph (`psi check {}` says why)", graph.display(), graph.display()))?;
+    let node = g.nodes.iter().find(|n| n.operator == "execute.evaluate").ok_or_else(|| format!("{}: no `execute.evaluate` node to report", graph.display()))?;
+    let out = node.config_value.get("out").and_then(|v| v.as_str()).ok_or_else(|| format!("{}: node `{}` has no `out`", graph.display(), node.id))?;
+    Ok(PathBuf::from(out))
+}
+
+fn load(report: &Path) -> Result<Results, String> {
+    let path = report.join("results.json");
+    let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    serde_json::from_slice(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Print the tables as text.
+fn print(r: &Results, report: &Path) {
+    let mut table = "";
+    for row in &r.rows {
+        if row.table != table {
+            table = &row.table;
+            println!("\n{table}");
+            print!("  {:<44} {:<8}", "method", "robot");
+            for t in &r.tasks {
+                print!(" {t:>10}");
+            }
+            println!();
+        }
+        print!("  {:<44} {:<8}", format!("{} ({})", row.method, row.tracker), row.robot);
+        for t in &r.tasks {
+            let c = row.tasks.get(t).map(|c| format!("{}/{}", c.successes, c.trials)).unwrap_or_else(|| "-".into());
+            print!(" {c:>10}");
+        }
+        println!();
+    }
+    println!("\n{} policies trained, {:.0} s; report: {}", r.policies.len(), r.seconds, report.join("report.md").display());
+}
+
+pub fn eval(graph: &Path, report: Option<&Path>, json: bool, run: impl FnOnce(&Path) -> ExitCode) -> ExitCode {
+    let dir = match report {
+        Some(r) => r.to_path_buf(),
+        None => {
+            let dir = match report_of(graph) {
+                Ok(d) => d,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let code = run(graph);
+            if code != ExitCode::SUCCESS {
+                return code;
+            }
+            dir
+        }
+    };
+    match load(&dir) {
+        Ok(r) if json => {
+            println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
+            ExitCode::SUCCESS
+        }
+        Ok(r) => {
+            print(&r, &dir);
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
