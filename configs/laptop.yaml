@@ -1,7 +1,7 @@
 # The main job: the whole PSI pipeline in one process on synthetic demonstrations, ending in
 # the paper's tables (simulation proxy evaluation) in report/. `psi run configs/laptop.yaml`
 #
-# capture (4 tasks × 20 episodes, 320×240 RGB-D; 24 pretraining clips)
+# capture (4 tasks × 20 episodes, 320×240 RGB-D; 150 pretraining clips)
 #   → perceive.icp and perceive.model (6-DoF tracking), perceive.oracle (ground truth: the
 #     held-out demonstrations the task criteria compare with, and a reference training set)
 #   → simulate.label (K = 8 anchor grasps per trajectory; xArm7 for both trackers, and Panda,
@@ -23,7 +23,7 @@ nodes:
     config: {tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0, width: 320, height: 240}
   - id: clips
     operator: capture.synthetic
-    config: {pretraining: true, episodes: 24, seed: 1000, width: 320, height: 240, first_stamp_s: 100000}
+    config: {pretraining: true, episodes: 150, seed: 1000, width: 320, height: 240, first_stamp_s: 100000}
   - id: oracle
     operator: perceive.oracle
     inputs: {episode: capture/episode, ground_truth: capture/ground_truth}

@@ -18,7 +18,7 @@ fn small_laptop(dir: &Path, out: &Path, seed: u64) -> std::path::PathBuf {
     let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml")).unwrap();
     let small = src
         .replace("tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0,", &format!("tasks: [pick-place, pour, stir, draw], episodes: 5, seed: {seed},"))
-        .replace("pretraining: true, episodes: 24,", "pretraining: true, episodes: 4,")
+        .replace("pretraining: true, episodes: 150,", "pretraining: true, episodes: 4,")
         .replace("out: report", &format!("out: {}", out.display()))
         .replace("path: report/datasets/", &format!("path: {}/datasets/", out.display()))
         .replace("holdout: 8", "holdout: 2")
