@@ -233,7 +233,7 @@ fn replay_without_a_graph_feeds_the_graphs_own_processes_over_zenoh() {
     let r = common::finish(replay, Duration::from_secs(60));
     assert!(r.status.success(), "{}", text(&r.stderr));
     let published: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
-    assert_eq!(published["streams"]["psi/psi-tracks/demos/tracks"], 16);
+    assert_eq!(published["streams"]["psi/psi-laptop/demos/tracks"], 16);
     let out = common::finish(robot, Duration::from_secs(60));
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert_eq!(std::fs::read(dir.path().join("report.json")).unwrap(), expected);
@@ -245,7 +245,7 @@ fn replay_without_a_graph_says_when_nobody_subscribes() {
     let ep = format!("tcp/127.0.0.1:{}", common::free_port());
     let out = psi(&["replay", sample.to_str().unwrap(), "--listen", &ep, "--wait", "1"]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(text(&out.stderr).contains("nobody subscribed within 1 s to: psi/psi-tracks/demos/tracks"), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("nobody subscribed within 1 s to: psi/psi-laptop/demos/tracks"), "{}", text(&out.stderr));
 }
 
 #[test]
