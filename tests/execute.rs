@@ -123,3 +123,55 @@ fn an_evaluation_without_held_out_episodes_is_refused_by_name() {
     let e = text(&o.stderr);
     assert!(e.contains("evaluate") && e.contains("holdout"), "{e}");
 }
+
+#[test]
+fn execute_robot_runs_each_predicted_episode_on_the_simulated_arm_and_the_dry_run() {
+    let d = tempfile::tempdir().unwrap();
+    // A policy to predict with: the imitate graph, tiny.
+    let policy = d.path().join("policy");
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/imitate.yaml")).unwrap();
+    let src = src
+        .replace("tasks: [pour], episodes: 12, seed: 0, width: 320, height: 240", "tasks: [pick-place], episodes: 3, seed: 0, width: 160, height: 120, hard_rate: 0")
+        .replace("config: {path: out/imitate/pour.safetensors}", "config: {}")
+        .replace("out: out/imitate/policy, schedule: task, epochs_scale: 0.1", &format!("out: {}, schedule: task, epochs_scale: 0.01, width: 32, height: 24, channels: 8", policy.display()));
+    assert!(src.contains("episodes: 3") && src.contains("channels: 8"), "configs/imitate.yaml changed: update this test");
+    let g = d.path().join("imitate.yaml");
+    std::fs::write(&g, src).unwrap();
+    let o = psi(&["run", g.to_str().unwrap(), "-q"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+
+    let (rec, log) = (d.path().join("exec.mcap"), d.path().join("commands.jsonl"));
+    let frames = "{episode: capture/episode, color: capture/color, mask: capture/mask, depth: capture/depth}";
+    let graph = format!(
+        "name: execute\ntransport: inproc\nnodes:\n  - id: capture\n    operator: capture.synthetic\n    config: {{tasks: [pick-place], episodes: 2, seed: 40, width: 160, height: 120}}\n  - id: track\n    operator: perceive.oracle\n    inputs: {{episode: capture/episode, ground_truth: capture/ground_truth}}\n  - id: policy\n    operator: imitate.policy\n    config: {{checkpoint: {}}}\n    inputs: {{episode: capture/episode, color: capture/color, mask: capture/mask}}\n  - id: arm\n    operator: execute.robot\n    config: {{robot: xarm7}}\n    inputs: {{predictions: policy/predictions, trajectories: track/trajectories, {f}}}\n  - id: dry\n    operator: execute.robot\n    config: {{robot: xarm7, backend: dry-run, log: {}}}\n    inputs: {{predictions: policy/predictions, trajectories: track/trajectories, {f}}}\n  - id: record\n    operator: record.mcap\n    config: {{path: {}}}\n    inputs: {{in: [arm/executions, dry/executions]}}\n",
+        policy.display(),
+        log.display(),
+        rec.display(),
+        f = &frames[1..frames.len() - 1],
+    );
+    let g = d.path().join("execute.yaml");
+    std::fs::write(&g, graph).unwrap();
+    let o = psi(&["run", g.to_str().unwrap(), "-q"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let mut r = psi_record::Reader::open(&rec).unwrap();
+    let mut seen = Vec::new();
+    while let Some(m) = r.next_message().unwrap() {
+        let e: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        // Bottles: the anchor grid's 8 candidates, those the arm reaches kept.
+        assert_eq!(e["generator"], "anchor-grid", "{e}");
+        assert!(e["candidates"].as_u64().unwrap() <= 8);
+        if e["completed"] == true {
+            assert!(e["failure"].is_null() && e["commands"].as_u64().unwrap() > 0, "{e}");
+        } else {
+            assert!(e["failure"].is_string(), "{e}");
+        }
+        let backend = if e["backend"] == "dry-run" { "dry-run" } else { "simulated" };
+        seen.push((backend.to_string(), e["name"].as_str().unwrap().to_string()));
+    }
+    seen.sort();
+    assert_eq!(seen, [("dry-run".into(), "pick-place-000040".into()), ("dry-run".into(), "pick-place-000041".into()), ("simulated".into(), "pick-place-000040".into()), ("simulated".into(), "pick-place-000041".into())] as [(String, String); 4]);
+    // The dry run's log: a plan line per episode, then its commands.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.iter().filter(|l| l.get("plan").is_some()).count(), 2);
+    assert!(lines.iter().any(|l| l["command"] == "move-joints"));
+}
