@@ -84,7 +84,8 @@ pub fn xy_plot(title: &str, panels: &[(String, String, String, Vec<Line>)], path
         chart.configure_mesh().x_desc(xd.as_str()).y_desc(yd.as_str()).label_style(("sans-serif", 12)).draw().map_err(|e| err(&e))?;
         for (label, (r, g, b), points) in lines {
             let c = RGBColor(*r, *g, *b);
-            chart.draw_series(LineSeries::new(points.iter().copied(), c.stroke_width(2))).map_err(|e| err(&e))?.label(label.as_str()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+            // Plotters does not clip: a non-finite point would be drawn anywhere.
+            chart.draw_series(LineSeries::new(points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()), c.stroke_width(2))).map_err(|e| err(&e))?.label(label.as_str()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
             if let Some(&p) = points.first() {
                 chart.draw_series(std::iter::once(Circle::new(p, 4, c.filled()))).map_err(|e| err(&e))?;
             }
