@@ -3,7 +3,7 @@
 //! pose × the grasp transform. Also the object's first-frame point cloud the grasp
 //! generators look at.
 
-use nalgebra::{Isometry3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3};
 use psi_msgs::{EpisodeInfo, PolicyPrediction, SceneObstacle};
 use serde::Serialize;
 
@@ -54,10 +54,7 @@ impl MotionPlan {
 
 /// The camera's pose in the base frame of an episode, if it has one.
 pub fn camera_to_base(info: &EpisodeInfo) -> Option<Isometry3<f64>> {
-    let c = info.camera_to_base?;
-    let m = Matrix4::from_fn(|i, j| c[i][j]);
-    let r = Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
-    Some(Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), UnitQuaternion::from_rotation_matrix(&r)))
+    info.camera_to_base_isometry()
 }
 
 /// The object's points (base frame) from a depth image in millimetres (`16UC1`, little

@@ -77,6 +77,15 @@ impl EpisodeInfo {
     pub fn end_stamp_ns(&self) -> u64 {
         self.frame_stamp_ns(self.frames)
     }
+
+    /// The camera's pose in the robot base frame, if the episode has one (the rotation
+    /// re-orthonormalised).
+    pub fn camera_to_base_isometry(&self) -> Option<nalgebra::Isometry3<f64>> {
+        let c = self.camera_to_base?;
+        let m = nalgebra::Matrix4::from_fn(|i, j| c[i][j]);
+        let r = nalgebra::Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
+        Some(nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), nalgebra::UnitQuaternion::from_rotation_matrix(&r)))
+    }
 }
 
 /// A rigid transform: rotation (row-major 3×3) and translation in metres.

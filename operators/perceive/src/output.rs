@@ -9,7 +9,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use nalgebra::{Isometry3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use psi_msgs::{EpisodeInfo, ObjectTrack, ObjectTrajectory, Pose, SceneObstacle, TrackedFrame};
 
 use crate::cloud::{Camera, Point};
@@ -28,10 +28,7 @@ pub fn iso(p: &Pose) -> Isometry3<f64> {
 
 /// The episode's camera-to-base transform, if it has one.
 pub fn camera_to_base(info: &EpisodeInfo) -> Option<Isometry3<f64>> {
-    let m = info.camera_to_base?;
-    let m = Matrix4::from_fn(|i, j| m[i][j]);
-    let r = Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
-    Some(Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), UnitQuaternion::from_rotation_matrix(&r)))
+    info.camera_to_base_isometry()
 }
 
 /// The track as a message, with base-frame poses where the camera-to-base transform is known.

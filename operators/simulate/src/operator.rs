@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use nalgebra::{Isometry3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3};
 use psi_dataflow::{BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, Payload, PortSpec, Shape};
 use psi_msgs::{EpisodeInfo, GroundTruth, ObjectTrajectory, PairLabel, PairLabels, Pose};
 use psi_robot::Robot;
@@ -248,12 +248,9 @@ impl OracleOp {
 pub fn ground_truth_trajectory(info: &EpisodeInfo, gt: &GroundTruth, centre_offset_m: Option<[f64; 3]>) -> Result<ObjectTrajectory, BoxError> {
     {
         let episode = info.episode;
-        let Some(c2b) = info.camera_to_base else {
+        let Some(c2b) = info.camera_to_base_isometry() else {
             return Err(format!("episode `{}` has no camera-to-base transform: its trajectory cannot be put in the robot's frame", info.name).into());
         };
-        let m = Matrix4::from_fn(|i, j| c2b[i][j]);
-        let r = Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
-        let c2b = Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), UnitQuaternion::from_rotation_matrix(&r));
         let (radius, height) = object_size(info.object.as_deref().unwrap_or(""));
         let offset = centre_offset_m.unwrap_or([0.0, 0.0, height / 2.0]);
         let centre = Isometry3::translation(offset[0], offset[1], offset[2]);
