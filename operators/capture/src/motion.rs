@@ -80,30 +80,39 @@ pub fn trajectory(scene: &Scene, seed: u64, fast: bool) -> Vec<Isometry3<f32>> {
             keys.push(Key { pose: over, duration_s: u(0.5, 0.8) });
         }
         Task::Draw => {
-            // The marker stands on its cap, writing end down (its frame's origin); turned so that
-            // end points at the board (+x), it touches the board, then draws a stroke.
-            let board_x = target.x - 0.01;
-            let point = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -std::f32::consts::FRAC_PI_2) * r0;
-            let (y0, z0) = (target.y + u(-0.12, -0.04), u(0.10, 0.18));
-            // Turning the marker a quarter turn takes a human a second or two.
-            keys.push(Key { pose: place(board_x - 0.05, y0, z0, point), duration_s: pace * u(1.2, 2.0) });
-            keys.push(Key { pose: place(board_x, y0, z0, point), duration_s: u(0.3, 0.5) });
+            // The whiteboard lies on the table (the paper's draw region is a flat cylinder, 5 cm
+            // high). The marker stands writing end down (its frame's origin); the human holds
+            // it tilted 5–15° towards themselves (+x), carries it over the board, touches the
+            // surface and draws, then lifts it off.
+            let board_top = scene.target.pose.translation.z * 2.0;
+            let lean = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), u(5f32, 15.0).to_radians()) * r0;
+            let (x0, y0) = (target.x + u(-0.05, -0.01), target.y + u(-0.12, -0.08));
+            keys.push(Key { pose: place(x0, y0, board_top + u(0.03, 0.05), lean), duration_s: pace * u(1.0, 1.6) });
+            keys.push(Key { pose: place(x0, y0, board_top, lean), duration_s: u(0.3, 0.5) });
             // A zigzag of three strokes in contact: ~27 cm of ink (the criterion asks for 20)
             // within 11 cm of its middle (the criterion's board region has a 12 cm radius).
-            let (dy, dz) = (u(0.06, 0.072), u(0.05, 0.07));
+            let (dy, dx) = (u(0.06, 0.072), u(0.05, 0.07));
             for k in 1..=3 {
-                let z = if k % 2 == 1 { z0 + dz } else { z0 };
-                keys.push(Key { pose: place(board_x, y0 + k as f32 * dy, z, point), duration_s: u(0.45, 0.7) });
+                let x = if k % 2 == 1 { x0 + dx } else { x0 };
+                keys.push(Key { pose: place(x, y0 + k as f32 * dy, board_top, lean), duration_s: u(0.45, 0.7) });
             }
-            keys.push(Key { pose: place(board_x - 0.06, y0 + 3.0 * dy, z0 + dz, point), duration_s: u(0.3, 0.6) });
+            keys.push(Key { pose: place(x0 + dx, y0 + 3.0 * dy, board_top + 0.06, lean), duration_s: u(0.3, 0.6) });
         }
     }
     let mut out = Vec::new();
     let mut prev = keys[0].pose;
     let hold = (keys[0].duration_s * FPS) as usize;
     out.extend(std::iter::repeat_n(prev, hold.max(1)));
+    // A human moving further takes longer: a minimum-jerk segment peaks at 1.875× its mean
+    // speed, and the object's centre stays under 0.55 m/s (1.8 cm per frame, inside the
+    // trackers' 2 cm) unless the demonstration is hasty.
+    let centre = nalgebra::Point3::new(0.0, 0.0, scene.object_height / 2.0);
     for k in &keys[1..] {
-        let n = ((k.duration_s * FPS).round() as usize).max(1);
+        let mut n = ((k.duration_s * FPS).round() as usize).max(1);
+        if !fast {
+            let d = (k.pose * centre - prev * centre).norm();
+            n = n.max((1.875 * d / (0.55 / FPS)).ceil() as usize);
+        }
         for i in 1..=n {
             out.push(interpolate(&prev, &k.pose, min_jerk(i as f32 / n as f32)));
         }
@@ -115,4 +124,51 @@ pub fn trajectory(scene: &Scene, seed: u64, fast: bool) -> Vec<Isometry3<f32>> {
         out.resize(min, prev);
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{Scene, Task};
+
+    #[test]
+    fn the_marker_starts_beside_the_board_then_draws_on_its_surface() {
+        for seed in 0..20 {
+            let scene = Scene::sample(Task::Draw, seed);
+            let board = scene.target.pose.translation.vector;
+            let top = 2.0 * board.z;
+            let on_board = |p: &Isometry3<f32>| (p.translation.x - board.x).abs() < 0.13 && (p.translation.y - board.y).abs() < 0.16;
+            let poses = trajectory(&scene, seed, false);
+            assert!(!on_board(&poses[0]), "seed {seed}: the marker starts on the board");
+            // The writing end (the marker's origin) never goes into the board, and draws more
+            // than the criterion's 20 cm on its surface.
+            let mut ink = 0.0;
+            for w in poses.windows(2) {
+                for p in w {
+                    assert!(!on_board(p) || p.translation.z > top - 1e-4, "seed {seed}: the marker goes into the board");
+                }
+                if w.iter().all(|p| on_board(p) && p.translation.z < top + 1e-3) {
+                    ink += (w[1].translation.vector - w[0].translation.vector).norm();
+                }
+            }
+            assert!(ink > 0.22 && ink < 0.4, "seed {seed}: {ink} m of ink");
+        }
+    }
+
+    #[test]
+    fn humans_move_the_object_at_most_2_cm_per_frame_unless_hasty() {
+        // The trackers reject faster steps (the paper's 2 cm); fast-motion hard cases exceed it.
+        for task in Task::ALL {
+            for seed in 0..10 {
+                let scene = Scene::sample(task, seed);
+                let top = |p: &Isometry3<f32>| p * nalgebra::Point3::new(0.0, 0.0, scene.object_height / 2.0);
+                let fastest = |fast| trajectory(&scene, seed, fast).windows(2).map(|w| (top(&w[1]) - top(&w[0])).norm()).fold(0.0f32, f32::max);
+                assert!(fastest(false) < 0.02, "{} {seed}: {} m per frame", task.name(), fastest(false));
+                assert!(fastest(true) >= fastest(false));
+                if task == Task::PickPlace {
+                    assert!(fastest(true) > 0.02, "a hasty carry outruns the trackers");
+                }
+            }
+        }
+    }
 }

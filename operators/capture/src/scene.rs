@@ -119,11 +119,14 @@ impl Scene {
         let (parts, height) = builtin_object(name).unwrap_or_default();
         let object = Body { name: name.into(), parts, pose: at(start.0, start.1, 0.0, yaw) };
         let goal = (u(0.40, 0.60), u(0.12, 0.30));
+        // The marker starts on the table beside the board (16 cm to its edge), not on it.
+        let goal = if task == Task::Draw { (goal.0, goal.1.max(start.1 + 0.2)) } else { goal };
         let target = match task {
             Task::PickPlace => one("goal", Mesh::cylinder(0.045, 0.002, 32), solid([230, 220, 60]), at(goal.0, goal.1, 0.0, 0.0)),
             Task::Pour => one("bowl", Mesh::cylinder(0.08, 0.06, 40), solid([235, 235, 225]), at(goal.0, goal.1, 0.0, 0.0)),
             Task::Stir => one("pot", Mesh::cylinder(0.12, 0.12, 48), solid([90, 90, 100]), at(goal.0, goal.1, 0.0, 0.0)),
-            Task::Draw => one("whiteboard", Mesh::cuboid(Vector3::new(0.01, 0.22, 0.16)), solid([245, 245, 245]), at(goal.0 + 0.1, goal.1 - 0.05, 0.16, 0.0)),
+            // Lying on the table, 26 × 32 cm, 1 cm thick (its pose is its centre).
+            Task::Draw => one("whiteboard", Mesh::cuboid(Vector3::new(0.13, 0.16, 0.005)), solid([245, 245, 245]), at(goal.0, goal.1, 0.005, 0.0)),
         };
         let n = 1 + (u(0.0, 4.0) as usize).min(3);
         let mut distractors = Vec::new();
@@ -133,7 +136,7 @@ impl Scene {
         let clear = |x: f32, y: f32| {
             let p = nalgebra::Vector2::new(x, y);
             let t = ((p - a).dot(&(b - a)) / (b - a).norm_squared().max(1e-9)).clamp(0.0, 1.0);
-            (p - (a + (b - a) * t)).norm() > 0.16 && (p - b).norm() > 0.2
+            (p - (a + (b - a) * t)).norm() > 0.16 && (p - b).norm() > if task == Task::Draw { 0.25 } else { 0.2 }
         };
         for i in 0..n {
             let (mut x, mut y) = (u(0.25, 0.75), u(-0.45, 0.45));
