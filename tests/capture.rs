@@ -104,6 +104,35 @@ fn capture_synthetic_streams_the_same_pixels_psi_demo_generate_writes() {
 }
 
 #[test]
+fn capture_synthetic_streams_the_same_episodes_in_order_on_any_number_of_threads() {
+    let d = tempfile::tempdir().unwrap();
+    let run = |threads: usize| {
+        let dir = d.path().join(format!("t{threads}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        let rec = stream_to_mcap(&dir, &format!("{{id: cam, operator: capture.synthetic, config: {{tasks: [pour, draw], episodes: 3, seed: 4, width: 96, height: 72, threads: {threads}}}}}"));
+        // In stream order, as the consumer sees them.
+        let mut reader = psi_record::Reader::open(&rec).unwrap();
+        let mut order = Vec::new();
+        while let Some(m) = reader.next_message().unwrap() {
+            if m.channel.schema_name() == "psi.msgs.EpisodeInfo" {
+                order.push(<psi_msgs::EpisodeInfo as psi_msgs::Payload>::decode(&m.data).unwrap().name);
+            }
+        }
+        (order, assemble(&rec))
+    };
+    let (order1, (one, truth1)) = run(1);
+    let (order3, (three, truth3)) = run(3);
+    assert_eq!(order1, ["pour-000004", "pour-000005", "pour-000006", "draw-000004", "draw-000005", "draw-000006"]);
+    assert_eq!(order3, order1);
+    assert_eq!(one.len(), 6);
+    for (a, b) in one.iter().zip(&three) {
+        assert_eq!(a.info, b.info);
+        assert_eq!(a.frames, b.frames, "{}", a.info.name);
+    }
+    assert_eq!(truth1.len(), truth3.len());
+}
+
+#[test]
 fn a_broken_episode_folder_fails_the_run_naming_the_file_before_any_frame_goes_out() {
     let d = tempfile::tempdir().unwrap();
     let demos = d.path().join("demos");

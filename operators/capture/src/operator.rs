@@ -101,6 +101,10 @@ pub struct SyntheticConfig {
     pub noise: DepthNoise,
     /// The stamp of the first episode's first frame, seconds.
     pub first_stamp_s: f64,
+    /// Episodes rendered at once, one per thread (0: one per core). They stream in order
+    /// whatever the count, with the same pixels; each thread holds at most one finished
+    /// episode waiting its turn (~280 MB at 640×480).
+    pub threads: usize,
 }
 
 impl Default for SyntheticConfig {
@@ -117,6 +121,7 @@ impl Default for SyntheticConfig {
             mesh_scale: 1.0,
             noise: DepthNoise::default(),
             first_stamp_s: 0.0,
+            threads: 0,
         }
     }
 }
@@ -169,29 +174,161 @@ impl Source for SyntheticSource {
     fn run(&mut self, ctx: &mut Context) -> Result<(), BoxError> {
         let c = &self.config;
         let tasks = if c.pretraining { vec![Task::PickPlace] } else { c.tasks.clone() };
-        let total = tasks.len() as u64 * c.episodes as u64;
+        let jobs: Vec<(Task, u64)> = tasks.iter().flat_map(|&t| (0..c.episodes as u64).map(move |i| (t, c.seed + i))).collect();
+        let threads = if c.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { c.threads };
         let mut stamp = (c.first_stamp_s * 1e9) as u64;
-        let mut frame = RgbdFrame::default();
-        let mut index = 0u32;
-        for task in tasks {
-            for i in 0..c.episodes {
-                let mut e = SyntheticEpisode::new(task, c.seed + i as u64, &self.options);
-                let info = e.info(index, stamp);
-                ctx.send("episode", &info)?;
-                for f in 0..e.frames() {
-                    if ctx.stopping() {
+        let mut emit = |ctx: &mut Context, index: usize, mut e: SyntheticEpisode, frames: Option<Vec<RgbdFrame>>| -> Result<bool, BoxError> {
+            let info = e.info(index as u32, stamp);
+            ctx.send("episode", &info)?;
+            let mut frame = RgbdFrame::default();
+            for f in 0..e.frames() {
+                if ctx.stopping() {
+                    return Ok(false);
+                }
+                let frame = match &frames {
+                    Some(all) => &all[f],
+                    None => {
+                        e.render(f, &mut frame);
+                        &frame
+                    }
+                };
+                send_frame(ctx, &info, f as u32, frame)?;
+            }
+            ctx.send("ground_truth", &e.ground_truth(index as u32))?;
+            stamp = info.end_stamp_ns();
+            ctx.progress(index as u64 + 1, jobs.len() as u64);
+            Ok(true)
+        };
+        if threads <= 1 || jobs.len() <= 1 {
+            // Frame by frame as they are sent: no episode is held in memory.
+            for (index, &(task, seed)) in jobs.iter().enumerate() {
+                if !emit(ctx, index, SyntheticEpisode::new(task, seed, &self.options), None)? {
+                    return Ok(());
+                }
+            }
+            return Ok(());
+        }
+        let ahead = Ahead::new(threads);
+        let options = &self.options;
+        std::thread::scope(|scope| {
+            for _ in 0..threads.min(jobs.len()) {
+                let live = ahead.worker();
+                scope.spawn(|| {
+                    let _live = live;
+                    while let Some(i) = ahead.next_job(jobs.len()) {
+                        let (task, seed) = jobs[i];
+                        let mut e = SyntheticEpisode::new(task, seed, options);
+                        let frames: Vec<RgbdFrame> = (0..e.frames())
+                            .map(|f| {
+                                let mut out = RgbdFrame::default();
+                                e.render(f, &mut out);
+                                out
+                            })
+                            .collect();
+                        ahead.finished(i, (e, frames));
+                    }
+                });
+            }
+            let result = (|| {
+                for index in 0..jobs.len() {
+                    let Some((e, frames)) = ahead.take(index, || ctx.stopping())? else { return Ok(()) };
+                    if !emit(ctx, index, e, Some(frames))? {
                         return Ok(());
                     }
-                    e.render(f, &mut frame);
-                    send_frame(ctx, &info, f as u32, &frame)?;
                 }
-                ctx.send("ground_truth", &e.ground_truth(index))?;
-                stamp = info.end_stamp_ns();
-                index += 1;
-                ctx.progress(index as u64, total);
+                Ok(())
+            })();
+            ahead.stop();
+            result
+        })
+    }
+}
+
+/// Episodes rendered ahead of the one streaming: threads take the next episode while fewer
+/// than `limit` wait, and the source takes them in order.
+struct Ahead {
+    limit: usize,
+    state: std::sync::Mutex<AheadState>,
+    changed: std::sync::Condvar,
+}
+
+#[derive(Default)]
+struct AheadState {
+    next: usize,
+    streamed: usize,
+    done: std::collections::BTreeMap<usize, (SyntheticEpisode, Vec<RgbdFrame>)>,
+    live: usize,
+    stop: bool,
+}
+
+/// Counts a rendering thread live until it ends (a panic included).
+struct Live<'a>(&'a Ahead);
+
+impl Drop for Live<'_> {
+    fn drop(&mut self) {
+        self.0.lock().live -= 1;
+        self.0.changed.notify_all();
+    }
+}
+
+impl Ahead {
+    fn new(limit: usize) -> Ahead {
+        Ahead { limit, state: Default::default(), changed: Default::default() }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, AheadState> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn worker(&self) -> Live<'_> {
+        self.lock().live += 1;
+        Live(self)
+    }
+
+    /// The next episode to render, once there is room for it; `None` when all are taken or
+    /// the source stopped.
+    fn next_job(&self, jobs: usize) -> Option<usize> {
+        let mut g = self.lock();
+        loop {
+            if g.stop || g.next >= jobs {
+                return None;
             }
+            if g.next < g.streamed + self.limit {
+                g.next += 1;
+                return Some(g.next - 1);
+            }
+            g = self.changed.wait(g).unwrap_or_else(|p| p.into_inner());
         }
-        Ok(())
+    }
+
+    fn finished(&self, index: usize, episode: (SyntheticEpisode, Vec<RgbdFrame>)) {
+        self.lock().done.insert(index, episode);
+        self.changed.notify_all();
+    }
+
+    /// Episode `index` once rendered; `None` if `stopping` says so; an error if every
+    /// thread has ended without it.
+    fn take(&self, index: usize, stopping: impl Fn() -> bool) -> Result<Option<(SyntheticEpisode, Vec<RgbdFrame>)>, BoxError> {
+        let mut g = self.lock();
+        loop {
+            if let Some(e) = g.done.remove(&index) {
+                g.streamed = index + 1;
+                self.changed.notify_all();
+                return Ok(Some(e));
+            }
+            if stopping() {
+                return Ok(None);
+            }
+            if g.live == 0 {
+                return Err(format!("episode {index} was never rendered: its rendering thread ended (panicked)").into());
+            }
+            g = self.changed.wait_timeout(g, std::time::Duration::from_millis(100)).unwrap_or_else(|p| p.into_inner()).0;
+        }
+    }
+
+    fn stop(&self) {
+        self.lock().stop = true;
+        self.changed.notify_all();
     }
 }
 
