@@ -155,22 +155,37 @@ impl Region {
         Region::along(demo, -Vector3::z(), height, radius)
     }
 
-    /// The board: along the marker's mean axis while drawing (it points at the board),
-    /// spanning the `height` nearest the board.
+    /// The board: its far end 2 cm beyond where the marker wrote, its axis the board's normal.
+    /// The marker writes with the end at its frame's origin, so its body (+z) stays on the
+    /// near side: the board lies along −z of the marker while it draws, whether it lies on the
+    /// table or stands up. Where the strokes span a plane, that plane's normal is the board's
+    /// (a marker is held tilted).
     fn draw(demo: &[Isometry3<f64>], height: f64, radius: f64) -> Region {
-        // The marker's axis while it draws: the demonstration's last 40 % (it picks the marker
-        // up in some other orientation first).
-        let axis = demo[demo.len() * 3 / 5..]
+        // While drawing: the demonstration's second half (it picks the marker up first).
+        let tail = &demo[demo.len() / 2..];
+        let axis = tail
             .iter()
             .map(|p| p.rotation * Vector3::z())
             .sum::<Vector3<f64>>()
             .try_normalize(1e-9)
-            .unwrap_or(Vector3::x());
-        // Toward the board: the way the demonstration went (the marker's axis may point either
-        // way along it, depending on which end writes).
-        let went = demo.last().map_or(Vector3::zeros(), |l| l.translation.vector - demo[0].translation.vector);
-        let axis = if went.dot(&axis) < 0.0 { -axis } else { axis };
-        Region::along(demo, axis, height, radius)
+            .unwrap_or(Vector3::z());
+        let into = -axis;
+        // In contact: the run of frames within 2.5 cm of the second half's deepest point
+        // towards the board, around that point (a marker standing on the table before it is
+        // picked up is as deep, but another run).
+        let depth = |p: &Isometry3<f64>| p.translation.vector.dot(&into);
+        let half = demo.len() / 2;
+        let deepest = (half..demo.len()).max_by(|&a, &b| depth(&demo[a]).total_cmp(&depth(&demo[b]))).unwrap_or(0);
+        let near = |i: &usize| depth(&demo[*i]) > depth(&demo[deepest]) - 0.025;
+        let first = (0..=deepest).rev().take_while(near).last().unwrap_or(deepest);
+        let last = (deepest..demo.len()).take_while(near).last().unwrap_or(deepest);
+        let contact = &demo[first..=last];
+        let into = match plane_normal(contact) {
+            Some(n) if n.dot(&into) < 0.0 => -n,
+            Some(n) => n,
+            None => into,
+        };
+        Region::along(contact, into, height, radius)
     }
 
     /// A region whose far end (along `into`) is 2 cm beyond the demonstration's extreme point.
@@ -209,6 +224,25 @@ impl Region {
             .sum();
         (path <= min).then(|| format!("moves {path:.3} m inside the target region (min {min})"))
     }
+}
+
+/// The normal of the plane `poses`' positions span: the direction they vary least in, when
+/// they clearly spread in two others (else `None`: a line or a blob has no plane).
+fn plane_normal(poses: &[Isometry3<f64>]) -> Option<Vector3<f64>> {
+    if poses.len() < 3 {
+        return None;
+    }
+    let mean = poses.iter().map(|p| p.translation.vector).sum::<Vector3<f64>>() / poses.len() as f64;
+    let cov = poses.iter().fold(nalgebra::Matrix3::zeros(), |c, p| {
+        let d = p.translation.vector - mean;
+        c + d * d.transpose()
+    }) / poses.len() as f64;
+    let eig = nalgebra::SymmetricEigen::new(cov);
+    let mut order = [0, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let (least, mid) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]]);
+    // Spread over more than 1 cm (std) in two directions, and 3× less in the third.
+    (mid > 1e-4 && mid > 9.0 * least.max(0.0)).then(|| eig.eigenvectors.column(order[0]).into_owned())
 }
 
 #[cfg(test)]
@@ -304,20 +338,38 @@ mod tests {
     }
 
     #[test]
-    fn drawing_needs_a_long_stroke_at_the_board() {
+    fn drawing_needs_a_long_stroke_on_a_board_lying_on_the_table() {
         let c = TaskCriterion::shipped("draw").unwrap();
-        // The marker points along +x at a board at x = 0.6.
-        let point = UnitQuaternion::from_euler_angles(0.0, std::f64::consts::FRAC_PI_2, 0.0);
+        // The marker stands tilted 10° (writing end down), carried over a board whose surface
+        // is at z = 0.01, then zigzags on it.
+        let lean = UnitQuaternion::from_euler_angles(0.0, 10f64.to_radians(), 0.0);
+        let p = |x: f64, y: f64, z: f64| Isometry3::from_parts(Translation3::new(x, y, z), lean);
+        let mut demo = line(p(0.45, -0.15, 0.0), p(0.45, -0.15, 0.15), 10);
+        demo.extend(line(p(0.45, -0.15, 0.15), p(0.5, 0.1, 0.01), 10));
+        demo.extend(line(p(0.5, 0.1, 0.01), p(0.56, 0.17, 0.01), 10));
+        demo.extend(line(p(0.56, 0.17, 0.01), p(0.5, 0.24, 0.01), 10));
+        demo.extend(line(p(0.5, 0.24, 0.01), p(0.56, 0.31, 0.01), 10));
+        assert_eq!(c.check(&demo, &demo), None);
+        // The same strokes 8 cm above the board draw nothing.
+        let hover: Vec<_> = demo.iter().map(|q| Translation3::new(0.0, 0.0, 0.08) * q).collect();
+        assert!(c.check(&hover, &demo).unwrap().contains("inside the target region"));
+        // A dab on the board is too short.
+        let mut dab = line(p(0.45, -0.15, 0.0), p(0.5, 0.1, 0.01), 10);
+        dab.extend(line(p(0.5, 0.1, 0.01), p(0.52, 0.12, 0.01), 30));
+        assert!(c.check(&dab, &demo).unwrap().contains("inside the target region"));
+    }
+
+    #[test]
+    fn drawing_on_an_upright_board_uses_the_marker_axis() {
+        let c = TaskCriterion::shipped("draw").unwrap();
+        // The marker's writing end points along +x at a board at x = 0.6 (its body along −x).
+        let point = UnitQuaternion::from_euler_angles(0.0, -std::f64::consts::FRAC_PI_2, 0.0);
         let p = |x: f64, y: f64, z: f64| Isometry3::from_parts(Translation3::new(x, y, z), point);
         let mut demo = line(p(0.4, -0.1, 0.15), p(0.59, -0.1, 0.15), 10);
         demo.extend(line(p(0.59, -0.1, 0.15), p(0.59, 0.15, 0.15), 30));
         assert_eq!(c.check(&demo, &demo), None);
         let mut dab = line(p(0.4, -0.1, 0.15), p(0.59, -0.1, 0.15), 10);
         dab.extend(line(p(0.59, -0.1, 0.15), p(0.59, -0.02, 0.15), 30));
-        assert!(
-            c.check(&dab, &demo)
-                .unwrap()
-                .contains("inside the target region")
-        );
+        assert!(c.check(&dab, &demo).unwrap().contains("inside the target region"));
     }
 }

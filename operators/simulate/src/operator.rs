@@ -173,6 +173,8 @@ impl Operator for LabelOp {
     fn on_message(&mut self, _input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
         let t = ObjectTrajectory::decode(&msg.body)?;
         let labels = self.0.label(&t)?;
+        let ok = labels.labels.iter().filter(|l| l.success).count();
+        tracing::debug!(target: "psi::simulate", "{} ({}, {}): {} with {ok} of {} grasps", labels.name, t.source, labels.robot, if labels.kept { "kept" } else { "discarded" }, labels.labels.len());
         ctx.send("labels", &labels)?;
         ctx.progress_add(1, 0);
         Ok(())
