@@ -8,6 +8,34 @@ use psi_capture::synth::EpisodeOptions;
 use psi_perceive::eval::{self, EpisodeAccuracy, MaskSource, Method};
 use psi_perceive::track::TrackSettings;
 
+/// The tracker's paper parameters that depend on the images (their defaults are the
+/// paper's, for 640×480 frames).
+#[derive(clap::Args, Clone, Copy, Debug)]
+pub struct TrackerArgs {
+    /// Mask erosion radius, pixels (2: the paper's 5×5).
+    #[arg(long, default_value_t = 2)]
+    erode_radius: u8,
+    /// Frames with fewer object points are skipped (the paper's 500).
+    #[arg(long, default_value_t = 500)]
+    min_points: usize,
+    /// A step moving the centre further per frame is rejected as a jump, metres.
+    #[arg(long, default_value_t = 0.02)]
+    max_step_m: f64,
+    /// A step turning further per frame is rejected as a jump, radians.
+    #[arg(long, default_value_t = 0.2)]
+    max_step_rad: f64,
+    /// GICP's motion prior per inlier (0: none; see `psi_perceive::gicp`).
+    #[arg(long, default_value_t = 0.5)]
+    motion_prior: f64,
+}
+
+impl TrackerArgs {
+    fn settings(&self) -> TrackSettings {
+        let d = TrackSettings::default();
+        TrackSettings { erode_radius: self.erode_radius, min_points: self.min_points, max_step_translation_m: self.max_step_m, max_step_rotation_rad: self.max_step_rad, gicp: psi_perceive::gicp::GicpSettings { motion_prior: self.motion_prior, ..d.gicp.clone() }, ..d }
+    }
+}
+
 #[derive(Subcommand)]
 pub enum PerceiveCommand {
     /// Track the object through one episode folder and write its trajectory (TUM: one line
@@ -36,6 +64,8 @@ pub enum PerceiveCommand {
         /// Use only frame 0's mask from the folder and carry it to later frames.
         #[arg(long)]
         propagate: bool,
+        #[command(flatten)]
+        tracker: TrackerArgs,
         /// Print the whole track (every frame's poses, status and fit) as JSON.
         #[arg(long)]
         json: bool,
@@ -62,6 +92,13 @@ pub enum PerceiveCommand {
         /// motion), `prompt` (frame 0's grown from a pixel on the object, then carried).
         #[arg(long, default_value = "given", value_parser = parse_masks)]
         masks: MaskSource,
+        /// Frame size of the generated episodes (the laptop job uses 320×240).
+        #[arg(long, default_value_t = 640)]
+        width: u32,
+        #[arg(long, default_value_t = 480)]
+        height: u32,
+        #[command(flatten)]
+        tracker: TrackerArgs,
         /// Print one JSON object per episode instead of the tables.
         #[arg(long)]
         json: bool,
@@ -103,15 +140,17 @@ fn parse_task(s: &str) -> Result<Task, String> {
 
 pub fn run(command: PerceiveCommand) -> ExitCode {
     match command {
-        PerceiveCommand::Eval { tasks, episodes, seed, methods, hard_rate, masks, json } => {
+        PerceiveCommand::Eval { tasks, episodes, seed, methods, hard_rate, masks, width, height, tracker, json } => {
             let tasks: Vec<Task> = match tasks.unwrap_or_else(|| Task::ALL.iter().map(|t| t.name().to_string()).collect()).iter().map(|t| parse_task(t)).collect() {
                 Ok(t) => t,
                 Err(e) => return fail(2, e),
             };
-            evaluate(&tasks, episodes, seed, &methods, hard_rate, masks, json)
+            let options = EpisodeOptions { hard_rate, width, height, ..Default::default() };
+            let settings = tracker.settings();
+            evaluate(&tasks, episodes, seed, &methods, &options, &settings, masks, json)
         }
         PerceiveCommand::Bench { points, pairs, json } => bench(&points, pairs, json),
-        PerceiveCommand::Track { episode, method, frame, out, mesh, prompt, propagate, json } => track(&episode, method, frame == "base", out, mesh, prompt, propagate, json),
+        PerceiveCommand::Track { episode, method, frame, out, mesh, prompt, propagate, tracker, json } => track(&episode, method, frame == "base", out, mesh, prompt, propagate, tracker, json),
     }
 }
 
@@ -120,9 +159,8 @@ fn fail(code: u8, message: String) -> ExitCode {
     ExitCode::from(code)
 }
 
-fn evaluate(tasks: &[Task], episodes: u64, seed: u64, methods: &[Method], hard_rate: f32, masks: MaskSource, json: bool) -> ExitCode {
-    let options = EpisodeOptions { hard_rate, ..Default::default() };
-    let settings = TrackSettings::default();
+#[allow(clippy::too_many_arguments)]
+fn evaluate(tasks: &[Task], episodes: u64, seed: u64, methods: &[Method], options: &EpisodeOptions, settings: &TrackSettings, masks: MaskSource, json: bool) -> ExitCode {
     let mut rows: Vec<EpisodeAccuracy> = Vec::new();
     let total = tasks.len() as u64 * episodes;
     let bar = indicatif::ProgressBar::new(total).with_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
@@ -132,9 +170,9 @@ fn evaluate(tasks: &[Task], episodes: u64, seed: u64, methods: &[Method], hard_r
     }
     for &task in tasks {
         for e in 0..episodes {
-            let (ep, frames) = eval::render_episode(task, seed + e, &options);
+            let (ep, frames) = eval::render_episode(task, seed + e, options);
             for &m in methods {
-                match eval::measure(&ep, &frames, m, masks, &settings) {
+                match eval::measure(&ep, &frames, m, masks, settings) {
                     Ok((_, acc)) => {
                         if json {
                             println!("{}", serde_json::to_string(&acc).unwrap_or_default());
@@ -210,7 +248,8 @@ fn bench(sizes: &[usize], pairs: usize, json: bool) -> ExitCode {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::path::PathBuf>, mesh: Option<std::path::PathBuf>, prompt: Option<Vec<u32>>, propagate: bool, json: bool) -> ExitCode {
+#[allow(clippy::too_many_arguments)]
+fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::path::PathBuf>, mesh: Option<std::path::PathBuf>, prompt: Option<Vec<u32>>, propagate: bool, tracker: TrackerArgs, json: bool) -> ExitCode {
     let folder = match psi_capture::EpisodeFolder::open(dir) {
         Ok(f) => f,
         Err(e) => return fail(2, e.to_string()),
@@ -239,7 +278,15 @@ fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::pat
         }
     }
     let episode = psi_capture::assemble::Episode { info: folder.info.clone(), frames };
-    let config = psi_perceive::operator::TrackConfig { mesh, ..Default::default() };
+    let config = psi_perceive::operator::TrackConfig {
+        mesh,
+        erode_radius: tracker.erode_radius,
+        min_points: tracker.min_points,
+        max_step_translation_m: tracker.max_step_m,
+        max_step_rotation_rad: tracker.max_step_rad,
+        motion_prior: tracker.motion_prior,
+        ..Default::default()
+    };
     let started = std::time::Instant::now();
     let (track, trajectory) = match psi_perceive::operator::track_episode(&episode, method, &config) {
         Ok(t) => t,

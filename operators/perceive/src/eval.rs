@@ -111,7 +111,7 @@ pub fn render_episode(task: Task, seed: u64, options: &EpisodeOptions) -> (Synth
 
 /// The symmetry axis of the synthetic objects that have one (object frame).
 pub fn symmetry_axis(object: &str) -> Option<Vector3<f64>> {
-    matches!(object, "bottle" | "can").then(Vector3::z)
+    matches!(object, "bottle" | "can" | "marker").then(Vector3::z)
 }
 
 /// Track a rendered episode with `method` and measure it against its ground truth.

@@ -7,6 +7,14 @@
 //! one Gauss–Newton step on SE(3) (left perturbation, rotation first); it stops when the
 //! step is below the translation and rotation tolerances or after `max_iterations`.
 //!
+//! A weak **motion prior** (`motion_prior`) adds seven virtual correspondences: a rigid body
+//! around the source's centroid, held where the initial guess moves it, unturned. It is
+//! ~1/1000 of the data's stiffness, so it decides only directions the data leave nearly
+//! free — without it a 2 cm marker's spin, constrained by nothing but its noisy normals,
+//! turned 0.2–0.7 rad per frame and every such step was rejected as a jump. Measured with
+//! `psi perceive eval --episodes 3 --min-points 100` (640×480): draw's median centre error
+//! 18.6 → 8.1 mm and rejected frames 33 % → 0 %, pick-place and pour unchanged or better.
+//!
 //! Neighbour search is kiddo's immutable k-d tree (f32 coordinates: depth is only good to
 //! ~1 mm, and f32 halves the tree's memory traffic); sums are accumulated in f64.
 
@@ -47,11 +55,17 @@ pub struct GicpSettings {
     /// as they start (unobservable or nearly: a symmetric object's spin, a cylinder's slide
     /// along its axis when its ends are hidden).
     pub null_space: f64,
+    /// Weight of the prior that holds the motion where it starts (the caller's prediction),
+    /// per inlier, against a plane-to-plane correspondence's normal stiffness of ~500: small
+    /// enough to leave every observed direction to the data, large enough that a direction
+    /// only noise constrains — a thin cylinder's spin, which a marker's 1 cm radius and its
+    /// noisy normals leave neither free nor observed — does not wander.
+    pub motion_prior: f64,
 }
 
 impl Default for GicpSettings {
     fn default() -> GicpSettings {
-        GicpSettings { neighbours: 20, covariance_epsilon: 1e-3, max_iterations: 30, translation_eps: 3e-4, rotation_eps: 3e-4, null_space: 1e-6 }
+        GicpSettings { neighbours: 20, covariance_epsilon: 1e-3, max_iterations: 30, translation_eps: 3e-4, rotation_eps: 3e-4, null_space: 1e-6, motion_prior: 0.5 }
     }
 }
 
@@ -303,7 +317,26 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
 
 /// One stage of GICP at one correspondence distance, from `init`.
 pub fn register(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, max_distance: f64, settings: &GicpSettings) -> Result<Registration, GicpError> {
-    register_stage(source, target, init, max_distance, settings, &mut Vec::new())
+    let prior = prior_body(source, init);
+    register_stage(source, target, init, max_distance, settings, &prior, &mut Vec::new())
+}
+
+/// The motion prior's rigid body in the source's frame: the source's centroid and six
+/// points one RMS radius from it along the axes.
+fn body_points(source: &GicpCloud) -> [Point3<f64>; 7] {
+    let n = source.points.len().max(1) as f64;
+    let c = source.points.iter().fold(Vector3::zeros(), |a, p| a + Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)) / n;
+    let r = (source.points.iter().map(|p| (Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - c).norm_squared()).sum::<f64>() / n).sqrt().max(1e-3);
+    let at = |d: Vector3<f64>| Point3::from(c + d);
+    [at(Vector3::zeros()), at(Vector3::x() * r), at(-Vector3::x() * r), at(Vector3::y() * r), at(-Vector3::y() * r), at(Vector3::z() * r), at(-Vector3::z() * r)]
+}
+
+/// Where the prior holds that body (the target's frame): moved as `init` moves its centroid,
+/// not turned. A turn the data do not show is not made up, and one they show overrules it.
+fn prior_body(source: &GicpCloud, init: &Isometry3<f64>) -> [Point3<f64>; 7] {
+    let rest = body_points(source);
+    let shift = init * rest[0] - rest[0];
+    rest.map(|p| p + shift)
 }
 
 /// A step below these (metres, radians) lets the next iteration update correspondences by
@@ -312,10 +345,11 @@ const WALK_TRANSLATION_M: f64 = 0.005;
 
 const WALK_ROTATION_RAD: f64 = 0.02;
 
-fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, max_distance: f64, settings: &GicpSettings, nearest: &mut Vec<u32>) -> Result<Registration, GicpError> {
+fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, max_distance: f64, settings: &GicpSettings, prior_points: &[Point3<f64>; 7], nearest: &mut Vec<u32>) -> Result<Registration, GicpError> {
     let d2 = (max_distance * max_distance) as f32;
     let mut t = *init;
     let mut iterations = 0;
+    let prior_rest = body_points(source);
     // Each source point's nearest target point at the last iteration (empty: query all).
     let mut walk = nearest.len() == source.len();
     if !walk {
@@ -358,6 +392,21 @@ fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>,
         }
         if inliers == 0 {
             return Err(GicpError::NoCorrespondences(max_distance));
+        }
+        if settings.motion_prior > 0.0 {
+            // The prior: seven points of a rigid body around the source's centroid (at the
+            // start), spread by its RMS radius, pulled back to where they started.
+            let lambda = settings.motion_prior * inliers as f64 / 7.0;
+            for (p, at) in prior_points.iter().zip(&prior_rest) {
+                let q = t * at;
+                let e = p - q;
+                let s = skew(&q.coords);
+                hrr += s.transpose() * s * lambda;
+                hrt -= s.transpose() * lambda;
+                htt += Matrix3::identity() * lambda;
+                gr += s.transpose() * e * lambda;
+                gt -= e * lambda;
+            }
         }
         let mut h = Matrix6::<f64>::zeros();
         h.fixed_view_mut::<3, 3>(0, 0).copy_from(&hrr);
@@ -411,6 +460,7 @@ pub fn register_coarse_to_fine(source: &GicpCloud, target: &GicpCloud, init: &Is
     let mut t = *init;
     let mut out = None::<Registration>;
     let mut nearest = Vec::new();
+    let prior = prior_body(source, init);
     for (i, &d) in distances.iter().enumerate() {
         // Coarse stages only need to bring the clouds into the fine stage's basin: they stop
         // at 10× the tolerances.
@@ -421,7 +471,7 @@ pub fn register_coarse_to_fine(source: &GicpCloud, target: &GicpCloud, init: &Is
         } else {
             settings
         };
-        let mut r = register_stage(source, target, &t, d, stage, &mut nearest)?;
+        let mut r = register_stage(source, target, &t, d, stage, &prior, &mut nearest)?;
         t = r.transform;
         if let Some(prev) = &out {
             r.iterations += prev.iterations;

@@ -54,6 +54,8 @@ pub struct TrackConfig {
     pub mesh_scale: f32,
     /// Surface samples of the model.
     pub model_points: usize,
+    /// GICP's motion prior per inlier (0: none; see [`crate::gicp`]).
+    pub motion_prior: f64,
 }
 
 impl Default for TrackConfig {
@@ -72,6 +74,7 @@ impl Default for TrackConfig {
             mesh: None,
             mesh_scale: 1.0,
             model_points: 2000,
+            motion_prior: t.gicp.motion_prior,
         }
     }
 }
@@ -87,6 +90,7 @@ impl TrackConfig {
             loop_offsets: self.loop_offsets.clone(),
             loop_stride: self.loop_stride,
             model_edge_stride: self.model_edge_stride,
+            gicp: crate::gicp::GicpSettings { motion_prior: self.motion_prior, ..Default::default() },
             ..TrackSettings::default()
         }
     }
@@ -97,6 +101,9 @@ impl TrackConfig {
         }
         if !(self.mesh_scale > 0.0) {
             return Err("`mesh_scale` must be positive".into());
+        }
+        if !(self.motion_prior >= 0.0 && self.motion_prior.is_finite()) {
+            return Err(format!("`motion_prior` must be a finite weight ≥ 0, not {}", self.motion_prior).into());
         }
         Ok(())
     }

@@ -214,6 +214,10 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
                 let init = if s.constant_velocity { repeat(&last_step, gap) } else { Isometry3::identity() };
                 let c_last = motions[*lf] * center;
                 let reg = gicp::register_coarse_to_fine(prev, &cloud_f, &init, &s.distances_m, &s.gicp);
+                match &reg {
+                    Ok(r) => tracing::trace!(target: "psi::perceive", "frame {f}: {n_pts} points, turned {:.3} rad, moved {:.4} m, fitness {:.2}, {} iterations", r.transform.rotation.angle(), (r.transform * c_last - c_last).norm(), r.fitness, r.iterations),
+                    Err(e) => tracing::trace!(target: "psi::perceive", "frame {f}: {e}"),
+                }
                 let (step, info, status, fit, rmse) = match reg {
                     Ok(r) if plausible_step(&r.transform, &c_last, gap, s) => (r.transform, r.information, FrameStatus::Tracked, r.fitness, r.inlier_rmse),
                     Ok(r) => (repeat(&last_step, gap), Matrix6::identity(), FrameStatus::RejectedJump, r.fitness, r.inlier_rmse),
