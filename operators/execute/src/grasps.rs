@@ -2,7 +2,8 @@
 //! generator, before the policy scores them by their nearest anchor ([`crate::select`]).
 //!
 //! The generator is an interface ([`GraspGenerator`]); the paper's heuristics are built in:
-//! * bottle and can: the anchor grid itself ([`AnchorGridGrasps`]);
+//! * bottle, can and marker: the anchor grid itself ([`AnchorGridGrasps`]; the paper's
+//!   heuristic for the first two, and the marker is an upright cylinder too);
 //! * ladle: the object point nearest the camera, grasped towards or away from the robot along
 //!   the base's y axis ([`NearestPointGrasps`]);
 //! * anything else: antipodal point pairs on the object's point cloud ([`AntipodalGrasps`]).
@@ -222,7 +223,9 @@ impl GraspGenerator for AntipodalGrasps {
 /// The built-in generator for an object (by its name in the episode metadata).
 pub fn for_object(object: Option<&str>, grid: &AnchorGrid) -> Box<dyn GraspGenerator> {
     match object {
-        Some("bottle") | Some("can") => Box::new(AnchorGridGrasps { grid: grid.clone() }),
+        // The marker stands like a thin bottle while it draws; the paper names no heuristic
+        // for it, and the grid is stable on any upright cylinder.
+        Some("bottle") | Some("can") | Some("marker") => Box::new(AnchorGridGrasps { grid: grid.clone() }),
         Some("ladle") => Box::new(NearestPointGrasps::default()),
         _ => Box::new(AntipodalGrasps::default()),
     }
@@ -298,7 +301,8 @@ mod tests {
         assert_eq!(for_object(Some("bottle"), &g).name(), "anchor-grid");
         assert_eq!(for_object(Some("can"), &g).name(), "anchor-grid");
         assert_eq!(for_object(Some("ladle"), &g).name(), "nearest-point");
-        assert_eq!(for_object(Some("marker"), &g).name(), "antipodal");
+        assert_eq!(for_object(Some("marker"), &g).name(), "anchor-grid");
+        assert_eq!(for_object(Some("mug"), &g).name(), "antipodal");
         assert_eq!(for_object(None, &g).name(), "antipodal");
     }
 }
