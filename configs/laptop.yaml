@@ -12,9 +12,12 @@
 #     selection → the predicted motion on the simulated arm → the task criterion).
 #
 # Laptop scale (the paper's in configs/paper.yaml): 12 training demos per task instead of
-# 35, 8 held out instead of 15 (the paper evaluates 20 real trials), 320×240 frames, the
-# policy at 64×48 input with ResNet18s of base width 16 instead of 64, the task schedule at
-# 0.1× its epochs (100 + 50), the pretraining schedule at 0.2× (160 + 40).
+# 35, 8 held out instead of 15 (the paper evaluates 20 real trials), 320×240 frames (so the
+# trackers erode no mask pixels and skip frames under 60 points: the paper's 5×5 erosion and
+# 500 points are for 640×480, where a pixel is half as wide, and would leave nothing of the
+# 2 cm marker), the policy at 64×48 input with ResNet18s of base width 16 instead of 64,
+# the task schedule at 0.1× its epochs (100 + 50), the pretraining schedule at 0.2×
+# (160 + 40).
 name: psi-laptop
 transport: inproc
 nodes:
@@ -29,15 +32,15 @@ nodes:
     inputs: {episode: capture/episode, ground_truth: capture/ground_truth}
   - id: icp
     operator: perceive.icp
-    config: {min_points: 150}
+    config: {min_points: 60, erode_radius: 0}
     inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
   - id: model
     operator: perceive.model
-    config: {min_points: 150}
+    config: {min_points: 60, erode_radius: 0}
     inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
   - id: clips-icp
     operator: perceive.icp
-    config: {min_points: 150}
+    config: {min_points: 60, erode_radius: 0}
     inputs: {episode: clips/episode, color: clips/color, depth: clips/depth, mask: clips/mask}
   - id: label-icp
     operator: simulate.label

@@ -6,6 +6,9 @@
 # at 64×48 by `psi train --bench`): the evaluation trains on the CPU backend. A lab splits the
 # graph with `machine:` (perception on the GPU box, labelling on many sim workers) and trains
 # single policies on a GPU with `psi train --backend cuda`.
+# The trackers skip frames under 150 points instead of the paper's 500: the 2 cm marker gives
+# 250–700 points at 640×480, and 500 would skip most of its frames (the paper saw the same:
+# "the small size of the marker gives too few 3D points for ICP to track well").
 # `psi run configs/paper.yaml` → report-paper/
 name: psi-paper
 transport: inproc
@@ -21,9 +24,11 @@ nodes:
     inputs: {episode: capture/episode, ground_truth: capture/ground_truth}
   - id: icp
     operator: perceive.icp
+    config: {min_points: 150}
     inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
   - id: model
     operator: perceive.model
+    config: {min_points: 150}
     inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
   - id: clips-icp
     operator: perceive.icp
