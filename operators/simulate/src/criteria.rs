@@ -162,7 +162,8 @@ impl Region {
     /// (a marker is held tilted).
     fn draw(demo: &[Isometry3<f64>], height: f64, radius: f64) -> Region {
         // While drawing: the demonstration's second half (it picks the marker up first).
-        let tail = &demo[demo.len() / 2..];
+        let half = demo.len() / 2;
+        let tail = &demo[half..];
         let axis = tail
             .iter()
             .map(|p| p.rotation * Vector3::z())
@@ -174,7 +175,6 @@ impl Region {
         // towards the board, around that point (a marker standing on the table before it is
         // picked up is as deep, but another run).
         let depth = |p: &Isometry3<f64>| p.translation.vector.dot(&into);
-        let half = demo.len() / 2;
         let deepest = (half..demo.len()).max_by(|&a, &b| depth(&demo[a]).total_cmp(&depth(&demo[b]))).unwrap_or(0);
         let near = |i: &usize| depth(&demo[*i]) > depth(&demo[deepest]) - 0.025;
         let first = (0..=deepest).rev().take_while(near).last().unwrap_or(deepest);
