@@ -27,5 +27,5 @@ pub mod synth;
 pub use folder::{EpisodeFolder, EpisodeWriter, FolderError};
 pub use mesh::Mesh;
 pub use noise::DepthNoise;
-pub use render::{Frame, Intrinsics, Material, Object, Renderer};
+pub use render::{Frame, Intrinsics, Layer, Material, Object, Rect, Renderer};
 pub use synth::{EpisodeOptions, HardCase, RgbdFrame, SyntheticEpisode};

@@ -38,9 +38,14 @@ impl DepthNoise {
 
     /// Noisy depth in units of `quantum_m` (millimetres by default) from metric depth
     /// (0 = no return), deterministic for a seed.
+    ///
+    /// Row by row in three passes, so that the common case runs without branches: 32 random
+    /// bits per pixel from one stream (16 decide dropout, 12 pick the normal deviate), the
+    /// noisy value of every pixel, then the edges (rare) from a second stream.
     pub fn apply(&self, depth: &[f32], width: usize, seed: u64, out: &mut Vec<u16>) {
         // xoshiro256++: fast, and the same stream on every platform (SmallRng is not).
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let mut edge_rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x6a09_e667_f3bc_c909);
         out.clear();
         out.resize(depth.len(), 0);
         let w = width.max(1);
@@ -48,51 +53,71 @@ impl DepthNoise {
         let k = self.sigma_at_0_7m / (0.7 * 0.7);
         let edges = self.edge_jump_m.is_finite();
         let table = normal_table();
-        let dropout = self.dropout * 65536.0;
+        let dropout = (self.dropout * 65536.0).clamp(0.0, 65536.0) as u32;
         let inv_quantum = 1.0 / self.quantum_m;
         let (edge_jump, hole, flying) = (self.edge_jump_m, self.edge_hole, self.edge_hole + self.edge_flying);
-        let (mut bits, mut spare_bits) = (0u64, 0u32);
+        // Round half up by truncation (depths are positive; `as` saturates): no libm call.
+        // Both conditions evaluated (`&`, not `&&`) and selected, not branched on: it vectorises.
+        let noisy = |z: f32, deviate: f32, bits: u32| {
+            let zn = z + deviate * k * z * z;
+            let q = (zn * inv_quantum + 0.5) as u16;
+            let kept = (z > 0.0) & ((bits & 0xffff) >= dropout);
+            if kept { q } else { 0 }
+        };
+        let mut bits = vec![0u32; w];
+        let mut deviate = vec![0f32; w];
+        let mut jump = vec![0f32; w];
         for y in 0..height {
             let row = &depth[y * w..(y + 1) * w];
+            let out_row = &mut out[y * w..(y + 1) * w];
+            for pair in bits.chunks_mut(2) {
+                let r = rng.next_u64();
+                pair[0] = r as u32;
+                if let Some(b) = pair.get_mut(1) {
+                    *b = (r >> 32) as u32;
+                }
+            }
+            // The table lookups alone, so that the arithmetic below vectorises.
+            for (d, &b) in deviate.iter_mut().zip(&bits) {
+                *d = table[((b >> 16) & 0xfff) as usize];
+            }
+            for (((o, &z), &b), &d) in out_row.iter_mut().zip(row).zip(&bits).zip(&deviate) {
+                *o = noisy(z, d, b);
+            }
+            if !edges {
+                continue;
+            }
+            // The largest jump to a 4-neighbour (a missing return is a jump of z); a pixel
+            // without a return has none.
             let up = if y > 0 { &depth[(y - 1) * w..y * w] } else { row };
             let down = if y + 1 < height { &depth[(y + 1) * w..(y + 2) * w] } else { row };
-            let out_row = &mut out[y * w..(y + 1) * w];
-            for (x, (o, &z)) in out_row.iter_mut().zip(row).enumerate() {
-                if z <= 0.0 {
+            if w > 2 {
+                let inner = 1..w - 1;
+                let neighbours = row[..w - 2].iter().zip(&row[2..]).zip(&up[inner.clone()]).zip(&down[inner.clone()]);
+                for ((j, &z), (((&l, &r), &u), &d)) in jump[inner.clone()].iter_mut().zip(&row[inner]).zip(neighbours) {
+                    let m = (l - z).abs().max((r - z).abs()).max((u - z).abs()).max((d - z).abs());
+                    *j = if z > 0.0 { m } else { 0.0 };
+                }
+            }
+            for x in [0, w - 1] {
+                let z = row[x];
+                let n4 = [row[x.saturating_sub(1)], row[(x + 1).min(w - 1)], up[x], down[x]];
+                jump[x] = if z > 0.0 { n4.iter().fold(0.0f32, |m, d| m.max((d - z).abs())) } else { 0.0 };
+            }
+            // Edges are rare: skip 16 pixels at a time where none is one.
+            for x in (0..w).step_by(16).filter(|&c| jump[c..(c + 16).min(w)].iter().fold(false, |e, &j| e | (j > edge_jump))).flat_map(|c| c..(c + 16).min(w)) {
+                if jump[x] <= edge_jump {
                     continue;
                 }
-                let mut zn = z;
-                if edges {
-                    // The largest jump to a 4-neighbour (a missing return is a jump of z),
-                    // computed without branches; edges are rare.
-                    let n4 = [row[x.saturating_sub(1)], row[(x + 1).min(w - 1)], up[x], down[x]];
-                    let jump = n4.iter().fold(0.0f32, |m, d| m.max((d - z).abs()));
-                    if jump > edge_jump {
-                        let other = n4.into_iter().find(|d| (d - z).abs() == jump).unwrap_or(z);
-                        let r: f32 = rng.random();
-                        if r < hole {
-                            continue;
-                        }
-                        if r < flying && other > 0.0 {
-                            zn = 0.5 * (z + other);
-                        }
-                    }
+                let z = row[x];
+                let n4 = [row[x.saturating_sub(1)], row[(x + 1).min(w - 1)], up[x], down[x]];
+                let other = n4.into_iter().find(|d| (d - z).abs() == jump[x]).unwrap_or(z);
+                let r: f32 = edge_rng.random();
+                if r < hole {
+                    out_row[x] = 0;
+                } else if r < flying && other > 0.0 {
+                    out_row[x] = noisy(0.5 * (z + other), deviate[x], bits[x]);
                 }
-                // One 64-bit draw per two pixels: per pixel, 16 bits decide dropout and 12
-                // pick the normal deviate.
-                if spare_bits < 32 {
-                    bits = rng.next_u64();
-                    spare_bits = 64;
-                }
-                let mine = bits as u32;
-                bits >>= 32;
-                spare_bits -= 32;
-                if ((mine & 0xffff) as f32) < dropout {
-                    continue;
-                }
-                zn += table[((mine >> 16) & 0xfff) as usize] * k * zn * zn;
-                // Round half up by truncation (depths are positive; `as` saturates): no libm call.
-                *o = (zn * inv_quantum + 0.5) as u16;
             }
         }
     }

@@ -48,7 +48,6 @@ pub fn look_at(eye: Point3<f32>, target: Point3<f32>) -> Isometry3<f32> {
     Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&rot))
 }
 
-/// Time `frames` frames; with `preview`, also write the middle frame there as a PNG.
 /// How a surface looks.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Material {
@@ -108,7 +107,7 @@ impl Renderer {
     /// Render into `frame` (its buffers are reused: no allocation per frame).
     pub fn render_into(&self, objects: &[Object], frame: &mut Frame) {
         let k = self.intrinsics;
-        let (w, h) = (k.width as usize, k.height as usize);
+        let w = k.width as usize;
         if frame.width != k.width || frame.height != k.height {
             *frame = Frame::new(k.width, k.height);
         }
@@ -121,8 +120,81 @@ impl Renderer {
         // 1/z is what interpolates linearly in screen space.
         frame.depth.fill(0.0);
         frame.label.fill(0);
-        for o in objects {
-            let cam: Vec<Point3<f32>> = o.mesh.vertices.iter().map(|v| o.pose * v).collect();
+        let cam = self.to_camera(objects);
+        self.rasterise(objects, &cam, frame);
+        for d in frame.depth.iter_mut() {
+            *d = metric(*d);
+        }
+    }
+
+    /// Draw the part of a scene that does not move, once, to draw what moves over it with
+    /// [`Renderer::render_over`]: the camera is fixed, so a demonstration's table, target
+    /// and distractors look the same in every frame, and they cover most of the image.
+    pub fn layer(&self, objects: &[Object]) -> Layer {
+        let mut frame = Frame::new(self.intrinsics.width, self.intrinsics.height);
+        self.render_into(objects, &mut frame);
+        let inverse = frame.depth.iter().map(|&z| if z > 0.0 { 1.0 / z } else { 0.0 }).collect();
+        Layer { frame, inverse }
+    }
+
+    /// Render `objects` over a static `layer` drawn by [`Renderer::layer`] (with these
+    /// intrinsics): the same pixels as rendering the layer's objects and these together,
+    /// except where two surfaces are exactly as far (there the layer wins). Returns the
+    /// rectangle `objects` may have drawn into; outside it, `frame` is the layer.
+    pub fn render_over(&self, layer: &Layer, objects: &[Object], frame: &mut Frame) -> Rect {
+        let k = self.intrinsics;
+        let w = k.width as usize;
+        assert_eq!((layer.frame.width, layer.frame.height), (k.width, k.height), "a layer drawn at another size");
+        if frame.width != k.width || frame.height != k.height {
+            *frame = Frame::new(k.width, k.height);
+        }
+        frame.color.copy_from_slice(&layer.frame.color);
+        frame.label.copy_from_slice(&layer.frame.label);
+        frame.depth.copy_from_slice(&layer.frame.depth);
+        let cam = self.to_camera(objects);
+        let rect = self.bounds(&cam);
+        // Inside the rectangle the z-buffer goes back to 1/z for drawing, then to metres.
+        for y in rect.y0..rect.y1 {
+            let span = y * w + rect.x0..y * w + rect.x1;
+            frame.depth[span.clone()].copy_from_slice(&layer.inverse[span]);
+        }
+        self.rasterise(objects, &cam, frame);
+        for y in rect.y0..rect.y1 {
+            for d in &mut frame.depth[y * w + rect.x0..y * w + rect.x1] {
+                *d = metric(*d);
+            }
+        }
+        rect
+    }
+
+    /// Each object's vertices in the camera frame.
+    fn to_camera(&self, objects: &[Object]) -> Vec<Vec<Point3<f32>>> {
+        objects.iter().map(|o| o.mesh.vertices.iter().map(|v| o.pose * v).collect()).collect()
+    }
+
+    /// The pixels that triangles with these vertices can cover: every drawn triangle lies in
+    /// front of `near` and inside its vertices' bounding box.
+    fn bounds(&self, cam: &[Vec<Point3<f32>>]) -> Rect {
+        let k = self.intrinsics;
+        let (w, h) = (k.width as f32, k.height as f32);
+        let (mut lo, mut hi) = ((f32::INFINITY, f32::INFINITY), (f32::NEG_INFINITY, f32::NEG_INFINITY));
+        for p in cam.iter().flatten().filter(|p| p.z >= self.near) {
+            let (u, v) = k.project(p);
+            lo = (lo.0.min(u), lo.1.min(v));
+            hi = (hi.0.max(u), hi.1.max(v));
+        }
+        if lo.0 > hi.0 {
+            return Rect { x0: 0, y0: 0, x1: 0, y1: 0 };
+        }
+        let clamp = |v: f32, max: f32| v.clamp(0.0, max) as usize;
+        Rect { x0: clamp(lo.0.floor(), w), y0: clamp(lo.1.floor(), h), x1: clamp(hi.0.ceil(), w), y1: clamp(hi.1.ceil(), h) }
+    }
+
+    /// Z-buffer `objects` (vertices `cam`) into `frame`, whose depth holds 1/z.
+    fn rasterise(&self, objects: &[Object], cam: &[Vec<Point3<f32>>], frame: &mut Frame) {
+        let k = self.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        for (o, cam) in objects.iter().zip(cam) {
             for t in &o.mesh.triangles {
                 let (i0, i1, i2) = (t[0] as usize, t[1] as usize, t[2] as usize);
                 let (p0, p1, p2) = (cam[i0], cam[i1], cam[i2]);
@@ -228,11 +300,6 @@ impl Renderer {
                 }
             }
         }
-        for d in frame.depth.iter_mut() {
-            // Branch-free so it vectorises: 1/z where something was drawn, 0 elsewhere.
-            let inv = 1.0 / d.max(f32::MIN_POSITIVE);
-            *d = if *d > 0.0 { inv } else { 0.0 };
-        }
     }
 
     pub fn render(&self, objects: &[Object]) -> Frame {
@@ -240,6 +307,43 @@ impl Renderer {
         self.render_into(objects, &mut f);
         f
     }
+}
+
+/// A pixel rectangle, columns `x0..x1` and rows `y0..y1` (empty when either range is).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Rect {
+    pub x0: usize,
+    pub y0: usize,
+    pub x1: usize,
+    pub y1: usize,
+}
+
+impl Rect {
+    /// The smallest rectangle holding both.
+    pub fn union(self, o: Rect) -> Rect {
+        if self.x0 >= self.x1 || self.y0 >= self.y1 {
+            return o;
+        }
+        if o.x0 >= o.x1 || o.y0 >= o.y1 {
+            return self;
+        }
+        Rect { x0: self.x0.min(o.x0), y0: self.y0.min(o.y0), x1: self.x1.max(o.x1), y1: self.y1.max(o.y1) }
+    }
+}
+
+/// The static part of a scene, drawn once ([`Renderer::layer`]).
+#[derive(Clone, Debug)]
+pub struct Layer {
+    frame: Frame,
+    /// 1/z per pixel (0 where nothing is), what drawing over the layer tests against.
+    inverse: Vec<f32>,
+}
+
+/// Metres from the z-buffer's 1/z, 0 where nothing was drawn; branch-free so it vectorises.
+#[inline]
+fn metric(iz: f32) -> f32 {
+    let inv = 1.0 / iz.max(f32::MIN_POSITIVE);
+    if iz > 0.0 { inv } else { 0.0 }
 }
 
 /// Twice the signed area of (a, b, p): which side of a→b the point p lies on.

@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::motion::{trajectory, FPS};
 use crate::scene::{camera_pose, Scene, Task};
-use crate::{DepthNoise, Frame, Intrinsics, Material, Mesh, Object, Renderer};
+use crate::{DepthNoise, Frame, Intrinsics, Layer, Material, Mesh, Object, Rect, Renderer};
 
 /// One RGB-D frame as stored and streamed: 8-bit RGB, depth in millimetres (0 = no return),
 /// and the manipulated object's visible mask (255 on the object) where there is one.
@@ -114,6 +114,8 @@ pub struct SyntheticEpisode {
     mesh_path: Option<String>,
     pretraining: bool,
     renderer: Renderer,
+    /// The table, target and distractors, drawn at the first frame (they do not move).
+    still: Option<Layer>,
     scratch: [Frame; 3],
 }
 
@@ -151,6 +153,7 @@ impl SyntheticEpisode {
             mesh_path: options.object_mesh.as_ref().map(|m| m.path.clone()),
             pretraining: options.pretraining,
             renderer: Renderer::new(intrinsics),
+            still: None,
             scratch: [frame(), frame(), frame()],
         }
     }
@@ -263,7 +266,9 @@ impl SyntheticEpisode {
         Isometry3::from_parts(Translation3::from(a.translation.vector.lerp(&b.translation.vector, s)), a.rotation.slerp(&b.rotation, s))
     }
 
-    fn render_at(&mut self, t: f32, slot: usize) {
+    /// Draw the object and the hand at (fractional) frame `t` over the still part of the
+    /// scene into scratch frame `slot`; returns the rectangle they may cover.
+    fn render_at(&mut self, t: f32, slot: usize) -> Rect {
         let b2c = self.camera_to_base.inverse();
         let object = self.pose_at(t);
         let s = &self.scene;
@@ -273,15 +278,19 @@ impl SyntheticEpisode {
                 view.push(Object { mesh, pose: b2c * body * pose, material: *material, label });
             }
         }
-        let mut view: Vec<Object> = Vec::with_capacity(32);
-        add(&mut view, &b2c, s.table.pose, &s.table.parts, 1);
+        let still = self.still.get_or_insert_with(|| {
+            let mut view: Vec<Object> = Vec::with_capacity(32);
+            add(&mut view, &b2c, s.table.pose, &s.table.parts, 1);
+            add(&mut view, &b2c, s.target.pose, &s.target.parts, 4);
+            for (i, d) in s.distractors.iter().enumerate() {
+                add(&mut view, &b2c, d.pose, &d.parts, 5 + i as u16);
+            }
+            self.renderer.layer(&view)
+        });
+        let mut view: Vec<Object> = Vec::with_capacity(8);
         add(&mut view, &b2c, object, &s.object.parts, OBJECT);
         add(&mut view, &b2c, object, &self.hand, HAND);
-        add(&mut view, &b2c, s.target.pose, &s.target.parts, 4);
-        for (i, d) in s.distractors.iter().enumerate() {
-            add(&mut view, &b2c, d.pose, &d.parts, 5 + i as u16);
-        }
-        self.renderer.render_into(&view, &mut self.scratch[slot]);
+        self.renderer.render_over(still, &view, &mut self.scratch[slot])
     }
 
     /// The object's image motion at frame `f`, pixels per frame (central difference).
@@ -296,21 +305,21 @@ impl SyntheticEpisode {
     /// Render frame `f` into `out` (its buffers are reused).
     pub fn render(&mut self, f: usize, out: &mut RgbdFrame) {
         let k = self.intrinsics;
-        let n = (k.width * k.height) as usize;
-        self.render_at(f as f32, 0);
+        let mut moved = self.render_at(f as f32, 0);
         // The blur threshold is set for 640-pixel-wide images; image motion scales with size.
         let threshold = self.blur_px * k.width as f32 / 640.0;
         let speed = self.image_speed(f);
         if speed > threshold {
             // Three instants of a ~2/3-frame exposure.
-            self.render_at(f as f32 - 0.33, 1);
-            self.render_at(f as f32 + 0.33, 2);
+            moved = moved.union(self.render_at(f as f32 - 0.33, 1)).union(self.render_at(f as f32 + 0.33, 2));
             // Beyond the smear, the stereo matcher loses more of the object the faster it
             // moves: each remaining object pixel is dropped with this probability.
             let lost = ((speed / threshold - 1.0) / 2.0).clamp(0.0, 0.9);
             let mut rng = Xoshiro256PlusPlus::seed_from_u64(self.seed ^ (f as u64).wrapping_mul(0x9e37_79b9));
             let [mid, a, b] = &mut self.scratch;
-            for i in 0..n {
+            // Outside what moved, the three instants are the same still scene.
+            let w = k.width as usize;
+            for i in (moved.y0..moved.y1).flat_map(|y| y * w + moved.x0..y * w + moved.x1) {
                 for c in 0..3 {
                     let j = i * 3 + c;
                     mid.color[j] = ((mid.color[j] as u16 + a.color[j] as u16 + b.color[j] as u16) / 3) as u8;

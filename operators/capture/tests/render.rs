@@ -181,3 +181,40 @@ fn a_checker_texture_alternates_per_cell_in_the_objects_frame() {
     assert_eq!(at(0.05, -0.08), at(0.05, -0.02));
     assert_ne!(at(0.05, -0.02), at(0.05, 0.02));
 }
+
+#[test]
+fn drawing_over_a_still_layer_gives_the_pixels_of_drawing_everything() {
+    let k = Intrinsics::d455(320, 240);
+    let r = Renderer::new(k);
+    let table = Mesh::plane(2.0, 2.0, 8);
+    let pot = Mesh::cylinder(0.1, 0.12, 32);
+    let bottle = Mesh::cylinder(0.035, 0.22, 32);
+    let hand = Mesh::cuboid(Vector3::new(0.04, 0.02, 0.08));
+    let world_to_cam = psi_capture::render::look_at(Point3::new(0.0, -0.6, 0.5), Point3::new(0.0, 0.1, 0.0)).inverse();
+    let at = |x: f32, y: f32, z: f32| world_to_cam * Isometry3::translation(x, y, z);
+    let still = [
+        Object { mesh: &table, pose: at(0.0, 0.2, 0.0), material: Material::Checker { a: [180, 140, 90], b: [150, 110, 70], cell_m: 0.06 }, label: 1 },
+        Object { mesh: &pot, pose: at(0.1, 0.15, 0.0), material: grey(), label: 4 },
+    ];
+    let layer = r.layer(&still);
+    let mut over = psi_capture::Frame::new(320, 240);
+    // The bottle behind the pot, then in the open, then in front of it: occlusion both ways.
+    for (x, y) in [(0.1f32, 0.35f32), (-0.2, 0.1), (0.1, -0.05)] {
+        let moving = [
+            Object { mesh: &bottle, pose: at(x, y, 0.02), material: Material::Solid([40, 110, 190]), label: 2 },
+            Object { mesh: &hand, pose: at(x + 0.05, y, 0.12) * UnitQuaternion::from_euler_angles(0.2, 0.5, 0.1), material: Material::Solid([222, 170, 138]), label: 3 },
+        ];
+        let rect = r.render_over(&layer, &moving, &mut over);
+        let all: Vec<Object> = still.iter().chain(&moving).copied().collect();
+        let whole = r.render(&all);
+        assert!(over.label.iter().any(|&l| l == 2) && over.label.iter().any(|&l| l == 4), "both in view");
+        assert_eq!(over, whole, "bottle at ({x}, {y})");
+        // Outside the returned rectangle nothing moving was drawn.
+        for (i, &l) in over.label.iter().enumerate() {
+            let (u, v) = (i % 320, i / 320);
+            if l == 2 || l == 3 {
+                assert!((rect.x0..rect.x1).contains(&u) && (rect.y0..rect.y1).contains(&v), "({u},{v}) outside {rect:?}");
+            }
+        }
+    }
+}
