@@ -4,6 +4,11 @@
 //! Perspective-correct (depth from interpolated 1/z, texture coordinates divided likewise),
 //! flat Lambert shading, back faces culled, triangles reaching closer than `near` dropped
 //! (scenes are meshes in front of a fixed camera; large surfaces are tiled).
+//!
+//! The camera does not move, so what does not move either is drawn once into a [`Layer`]
+//! ([`Renderer::layer`]) and each frame draws only what moves over it
+//! ([`Renderer::render_over`]): a demonstration's table, target and distractors cover most of
+//! the image, the object and the hand a tenth of it.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 

@@ -8,7 +8,8 @@
 //! step is below the translation and rotation tolerances or after `max_iterations`.
 //!
 //! A weak **motion prior** (`motion_prior`) adds seven virtual correspondences: a rigid body
-//! around the source's centroid, held where the initial guess moves it, unturned. It is
+//! around the source's centroid, held where the initial guess moves it (each finer stage:
+//! where the coarser one moved it), unturned. It is
 //! ~1/1000 of the data's stiffness, so it decides only directions the data leave nearly
 //! free — without it a 2 cm marker's spin, constrained by nothing but its noisy normals,
 //! turned 0.2–0.7 rad per frame and every such step was rejected as a jump. Measured with
@@ -460,7 +461,7 @@ pub fn register_coarse_to_fine(source: &GicpCloud, target: &GicpCloud, init: &Is
     let mut t = *init;
     let mut out = None::<Registration>;
     let mut nearest = Vec::new();
-    let prior = prior_body(source, init);
+    let mut prior = prior_body(source, init);
     for (i, &d) in distances.iter().enumerate() {
         // Coarse stages only need to bring the clouds into the fine stage's basin: they stop
         // at 10× the tolerances.
@@ -473,6 +474,10 @@ pub fn register_coarse_to_fine(source: &GicpCloud, target: &GicpCloud, init: &Is
         };
         let mut r = register_stage(source, target, &t, d, stage, &prior, &mut nearest)?;
         t = r.transform;
+        // A finer stage is held where the coarser one moved the centroid (still unturned):
+        // the prior's pull no longer biases the translation the data fix (a guess 1–2 cm off
+        // left 0.3 mm), and a turn still has to be shown by the data.
+        prior = prior_body(source, &t);
         if let Some(prev) = &out {
             r.iterations += prev.iterations;
         }
