@@ -380,9 +380,10 @@ fn main() -> ExitCode {
                 println!("{}", serde_json::to_string_pretty(&b).unwrap_or_default());
             } else {
                 println!("RGB-D rendering, {}×{}, {} triangles, {} frames, one core", b.width, b.height, b.triangles, b.frames);
-                println!("render      {:>8.0} frames/s", b.render_fps);
+                println!("render      {:>8.0} frames/s  (the whole scene each frame)", b.render_fps);
+                println!("render over {:>8.0} frames/s  (bottle and hand over a layer of the still scene)", b.render_over_fps);
                 println!("depth noise {:>8.0} frames/s", b.noise_fps);
-                println!("both        {:>8.0} frames/s", b.total_fps);
+                println!("both        {:>8.0} frames/s  (render over, noise)", b.total_fps);
                 println!("episodes    {:>8.0} frames/s  (one per task, {} frames: scenes, hand, blur, noise)", b.episode_fps, b.episode_frames);
             }
             ExitCode::SUCCESS

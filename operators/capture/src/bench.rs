@@ -1,6 +1,7 @@
 //! `psi bench capture`: frames per second of the renderer and of the depth noise, separately,
 //! on a table-top scene like the demonstrations' (textured table, a bottle carried by a hand,
-//! distractors), one core.
+//! distractors), one core: the whole scene every frame, and the moving objects over a layer of
+//! the still ones (what the demonstrations do).
 
 use std::time::Instant;
 
@@ -16,8 +17,13 @@ pub struct CaptureBench {
     pub height: u32,
     pub frames: usize,
     pub triangles: usize,
+    /// The whole scene drawn every frame.
     pub render_fps: f64,
+    /// The table, target and distractors drawn once into a layer, the bottle and the hand
+    /// over it each frame (how the demonstrations are rendered).
+    pub render_over_fps: f64,
     pub noise_fps: f64,
+    /// Rendering over the layer, and the noise.
     pub total_fps: f64,
     /// Whole synthetic episodes of the four tasks in memory (the scenes, hand, motion blur and
     /// noise of `capture.synthetic`), frames per second.
@@ -52,7 +58,8 @@ pub fn run(width: u32, height: u32, frames: usize, preview: Option<&std::path::P
     let mut frame = Frame::new(width, height);
     let mut depth = Vec::new();
     let noise = DepthNoise::default();
-    let (mut render_s, mut noise_s) = (0.0, 0.0);
+    let (mut render_s, mut over_s, mut noise_s) = (0.0, 0.0, 0.0);
+    let mut still = None;
     for f in 0..frames {
         // A minimum-jerk carry from left to right, lifted 15 cm in the middle.
         let s = f as f32 / frames.max(1) as f32;
@@ -72,6 +79,16 @@ pub fn run(width: u32, height: u32, frames: usize, preview: Option<&std::path::P
         let t = Instant::now();
         renderer.render_into(&objects, &mut frame);
         render_s += t.elapsed().as_secs_f64();
+        // The same frame again, the table and distractors (all but the bottle and the hand)
+        // from a layer drawn at the first frame.
+        let still = still.get_or_insert_with(|| {
+            let fixed: Vec<Object> = objects.iter().filter(|o| o.label == 1 || o.label >= 4).copied().collect();
+            renderer.layer(&fixed)
+        });
+        let moving: Vec<Object> = objects.iter().filter(|o| (2..4).contains(&o.label)).copied().collect();
+        let t = Instant::now();
+        renderer.render_over(still, &moving, &mut frame);
+        over_s += t.elapsed().as_secs_f64();
         let t = Instant::now();
         noise.apply(&frame.depth, width as usize, f as u64, &mut depth);
         noise_s += t.elapsed().as_secs_f64();
@@ -83,5 +100,5 @@ pub fn run(width: u32, height: u32, frames: usize, preview: Option<&std::path::P
     }
     let n = frames as f64;
     let (episode_fps, episode_frames) = episodes(width, height);
-    Ok(CaptureBench { width, height, frames, triangles, render_fps: n / render_s, noise_fps: n / noise_s, total_fps: n / (render_s + noise_s), episode_fps, episode_frames })
+    Ok(CaptureBench { width, height, frames, triangles, render_fps: n / render_s, render_over_fps: n / over_s, noise_fps: n / noise_s, total_fps: n / (over_s + noise_s), episode_fps, episode_frames })
 }
