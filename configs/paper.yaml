@@ -8,7 +8,11 @@
 # single policies on a GPU with `psi train --backend cuda`.
 # The trackers skip frames under 150 points instead of the paper's 500: the 2 cm marker gives
 # 250–700 points at 640×480, and 500 would skip most of its frames (the paper saw the same:
-# "the small size of the marker gives too few 3D points for ICP to track well").
+# "the small size of the marker gives too few 3D points for ICP to track well"). They erode no
+# mask pixels instead of 5×5: the synthetic masks are exact, and 5×5 erosion leaves slivers of
+# the 1.6 cm ladle handle and the 2 cm marker (`psi perceive eval --episodes 5 --min-points 150`
+# at 640×480: stir grossly wrong in 5 of 5 episodes with `--erode-radius 2`, 4 with 1, 0 with 0;
+# draw 4 of 5 with 2, 0 with 0). Masks from a segmenter on real video may need the erosion back.
 # `psi run configs/paper.yaml` → report-paper/
 name: psi-paper
 transport: inproc
@@ -24,14 +28,15 @@ nodes:
     inputs: {episode: capture/episode, ground_truth: capture/ground_truth}
   - id: icp
     operator: perceive.icp
-    config: {min_points: 150}
+    config: {min_points: 150, erode_radius: 0}
     inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
   - id: model
     operator: perceive.model
-    config: {min_points: 150}
+    config: {min_points: 150, erode_radius: 0}
     inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
   - id: clips-icp
     operator: perceive.icp
+    config: {min_points: 150, erode_radius: 0}
     inputs: {episode: clips/episode, color: clips/color, depth: clips/depth, mask: clips/mask}
   - id: label-icp
     operator: simulate.label
