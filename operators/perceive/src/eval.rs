@@ -143,7 +143,7 @@ pub fn measure(ep: &SyntheticEpisode, frames: &[RgbdFrame], method: Method, mask
         Method::Icp => track::track(&data, &camera, settings).map_err(|e| e.to_string())?,
         Method::Model => {
             let parts: Vec<_> = ep.scene.object.parts.iter().map(|(m, p, _)| (m.clone(), *p)).collect();
-            let model = crate::model::ObjectModel::from_parts(&parts, 2000).map_err(|e| e.to_string())?;
+            let model = crate::model::ObjectModel::from_parts(&parts, crate::model::ObjectModel::DEFAULT_POINTS).map_err(|e| e.to_string())?;
             crate::model::track(&data, &camera, &model, settings).map_err(|e| e.to_string())?
         }
     };

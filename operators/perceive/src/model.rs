@@ -42,6 +42,13 @@ pub enum ModelError {
 }
 
 impl ObjectModel {
+    /// Surface samples of a model unless configured (`model_points`). With 2,000 a can's
+    /// samples are ~4 mm apart and each one's plane, fitted to 20 neighbours, spans a curved
+    /// 2 cm patch: pour's median centre error was 1.22 mm (model-free: 0.45); with 4,000 it is
+    /// 0.31 mm, and 8,000 gains nothing more (`psi perceive eval --episodes 5 --min-points
+    /// 150 --erode-radius 0`, 640×480).
+    pub const DEFAULT_POINTS: usize = 4000;
+
     /// Sample `points` points over the mesh's surface, area-weighted (deterministic).
     pub fn from_mesh(mesh: &Mesh, points: usize) -> Result<ObjectModel, ModelError> {
         Self::from_parts(&[(mesh.clone(), Isometry3::identity())], points)

@@ -73,7 +73,7 @@ impl Default for TrackConfig {
             model_edge_stride: t.model_edge_stride,
             mesh: None,
             mesh_scale: 1.0,
-            model_points: 2000,
+            model_points: ObjectModel::DEFAULT_POINTS,
             motion_prior: t.gicp.motion_prior,
         }
     }
