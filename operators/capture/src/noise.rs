@@ -39,9 +39,10 @@ impl DepthNoise {
     /// Noisy depth in units of `quantum_m` (millimetres by default) from metric depth
     /// (0 = no return), deterministic for a seed.
     ///
-    /// Row by row in three passes, so that the common case runs without branches: 32 random
-    /// bits per pixel from one stream (16 decide dropout, 12 pick the normal deviate), the
-    /// noisy value of every pixel, then the edges (rare) from a second stream.
+    /// Row by row in passes, so that the common case runs without branches: 32 random bits
+    /// per pixel from one stream (16 decide dropout, 12 pick the normal deviate), their
+    /// normal deviates, the noisy value of every pixel, then the edges (rare, found 16 pixels
+    /// at a time) with draws from a second stream.
     pub fn apply(&self, depth: &[f32], width: usize, seed: u64, out: &mut Vec<u16>) {
         // xoshiro256++: fast, and the same stream on every platform (SmallRng is not).
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);

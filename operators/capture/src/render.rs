@@ -137,8 +137,12 @@ impl Renderer {
     /// and distractors look the same in every frame, and they cover most of the image.
     pub fn layer(&self, objects: &[Object]) -> Layer {
         let mut frame = Frame::new(self.intrinsics.width, self.intrinsics.height);
-        self.render_into(objects, &mut frame);
-        let inverse = frame.depth.iter().map(|&z| if z > 0.0 { 1.0 / z } else { 0.0 }).collect();
+        frame.color.chunks_exact_mut(3).for_each(|c| c.copy_from_slice(&self.background));
+        let cam = self.to_camera(objects);
+        self.rasterise(objects, &cam, &mut frame);
+        // The z-buffer's own 1/z is kept for drawing over; the frame holds metres.
+        let inverse = frame.depth.clone();
+        frame.depth.iter_mut().for_each(|d| *d = metric(*d));
         Layer { frame, inverse }
     }
 
@@ -324,12 +328,16 @@ pub struct Rect {
 }
 
 impl Rect {
+    pub fn is_empty(&self) -> bool {
+        self.x0 >= self.x1 || self.y0 >= self.y1
+    }
+
     /// The smallest rectangle holding both.
     pub fn union(self, o: Rect) -> Rect {
-        if self.x0 >= self.x1 || self.y0 >= self.y1 {
+        if self.is_empty() {
             return o;
         }
-        if o.x0 >= o.x1 || o.y0 >= o.y1 {
+        if o.is_empty() {
             return self;
         }
         Rect { x0: self.x0.min(o.x0), y0: self.y0.min(o.y0), x1: self.x1.max(o.x1), y1: self.y1.max(o.y1) }
