@@ -564,6 +564,9 @@ impl Worker {
                     Err(flume::TryRecvError::Empty) => {}
                 }
             }
+            if self.spin.is_zero() {
+                break;
+            }
             // Pause between polls: polling a channel in a tight loop contends its lock with
             // the producer pushing into it.
             for _ in 0..64 {
