@@ -108,9 +108,12 @@ pub struct ExperimentConfig {
     pub table_z_m: f64,
     #[serde(default)]
     pub anchors: AnchorGrid,
-    /// The executed motion's duration (the policy predicts shape, not timing).
-    #[serde(default = "four")]
-    pub duration_s: f64,
+    /// The executed motion's duration (the policy predicts shape, not timing). Unset: the
+    /// median length of the task's demonstrations outside the held-out split, so the arm
+    /// moves at the pace the humans showed and Simulate labelled at (a replayed
+    /// demonstration runs at its own length).
+    #[serde(default)]
+    pub duration_s: Option<f64>,
     #[serde(default)]
     pub training: Training,
     /// One block of three rows per tracker.
@@ -137,8 +140,20 @@ fn xarm7() -> String {
     "xarm7".into()
 }
 
-fn four() -> f64 {
-    4.0
+/// The median length of `task`'s demonstrations outside `held_out` (4 s when there are none).
+fn demonstrated_duration_s(demos: &BTreeMap<String, ObjectTrajectory>, task: &str, held_out: &[String]) -> f64 {
+    let mut d: Vec<f64> = demos
+        .iter()
+        .filter(|(name, t)| t.task.as_deref() == Some(task) && !held_out.contains(name))
+        .filter_map(|(_, t)| duration_of(t))
+        .collect();
+    d.sort_by(f64::total_cmp);
+    d.get(d.len() / 2).copied().unwrap_or(4.0)
+}
+
+/// A demonstration's length in seconds, if it has one.
+fn duration_of(t: &ObjectTrajectory) -> Option<f64> {
+    (t.fps > 0.0 && t.poses.len() > 1).then(|| (t.poses.len() - 1) as f64 / t.fps)
 }
 
 /// Everything the graph streamed in.
@@ -369,10 +384,15 @@ impl Runner<'_> {
             let r = Robot::load(robot).map_err(|e| format!("robot `{robot}`: {e}"))?;
             self.robots.insert(robot.into(), SimulatedRobot::new(r, self.cfg.mode, self.cfg.table_z_m));
         }
-        let settings = TrialSettings { selection, grid: self.cfg.anchors.clone(), duration_s: self.cfg.duration_s, seed: self.cfg.seed };
+        let task_pace = self.cfg.duration_s.unwrap_or_else(|| demonstrated_duration_s(&self.data.demos, task, &names));
         let (mut ok, mut n) = (0, 0);
         for name in &names {
             let (Some(frame), Some(demo)) = (self.data.frames.get(name), self.data.demos.get(name)) else { continue };
+            let duration_s = match (key, self.cfg.duration_s) {
+                (None, None) => duration_of(demo).unwrap_or(task_pace),
+                _ => task_pace,
+            };
+            let settings = TrialSettings { selection, grid: self.cfg.anchors.clone(), duration_s, seed: self.cfg.seed };
             let info = &frame.info;
             let demo_u = demo.poses.first().map(|p| Point3::from(p.translation)).unwrap_or_else(Point3::origin);
             let (centre, radius, height) = self.data.centres.get(&(tracker.to_string(), name.clone())).copied().unwrap_or((demo_u, demo.object_radius_m, demo.object_height_m));
@@ -487,4 +507,44 @@ pub fn run(cfg: &ExperimentConfig, data: &Collected, progress: &mut dyn FnMut(&s
 /// Where the report's files go.
 pub fn report_paths(out: &Path) -> (PathBuf, PathBuf) {
     (out.join("results.json"), out.join("report.md"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn demo(name: &str, task: &str, frames: usize, fps: f64) -> (String, ObjectTrajectory) {
+        let t = ObjectTrajectory {
+            episode: 0,
+            name: name.into(),
+            task: Some(task.into()),
+            fps,
+            poses: vec![psi_msgs::Pose::from_isometry(&nalgebra::Isometry3::identity()); frames],
+            object_radius_m: 0.03,
+            object_height_m: 0.1,
+            source: "ground-truth".into(),
+            obstacles: Vec::new(),
+        };
+        (name.into(), t)
+    }
+
+    #[test]
+    fn execution_takes_the_median_pace_of_the_training_demonstrations() {
+        let demos: BTreeMap<String, ObjectTrajectory> = [
+            demo("pour-0", "pour", 121, 30.0),
+            demo("pour-1", "pour", 181, 30.0),
+            demo("pour-2", "pour", 151, 30.0),
+            // Held out: its length must not count.
+            demo("pour-3", "pour", 601, 30.0),
+            demo("stir-0", "stir", 301, 30.0),
+        ]
+        .into_iter()
+        .collect();
+        let d = demonstrated_duration_s(&demos, "pour", &["pour-3".to_string()]);
+        assert!((d - 5.0).abs() < 1e-9, "{d}");
+        assert!((demonstrated_duration_s(&demos, "stir", &[]) - 10.0).abs() < 1e-9);
+        // No demonstrations of a task: the old fixed 4 s.
+        assert_eq!(demonstrated_duration_s(&demos, "draw", &[]), 4.0);
+        assert_eq!(duration_of(&demo("x", "pour", 1, 30.0).1), None);
+    }
 }
