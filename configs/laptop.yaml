@@ -16,8 +16,9 @@
 # trackers erode no mask pixels and skip frames under 60 points: the paper's 5×5 erosion and
 # 500 points are for 640×480, where a pixel is half as wide, and would leave nothing of the
 # 2 cm marker), the policy at 64×48 input with ResNet18s of base width 16 instead of 64,
-# the task schedule at 0.1× its epochs (100 + 50), the pretraining schedule at 0.2×
-# (160 + 40).
+# the task schedule at 0.1× its epochs (100 + 50) and so at 10× the paper's learning rate
+# (1e-3: a tenth of the steps at 1e-4 leaves the goal embedding where it started, and the
+# policy near the mean training trajectory), the pretraining schedule at 0.2× (160 + 40).
 name: psi-laptop
 transport: inproc
 nodes:
@@ -104,7 +105,7 @@ nodes:
       out: report
       holdout: 8
       robot: xarm7
-      training: {width: 64, height: 48, channels: 16, epochs_scale: 0.1, seed: 0}
+      training: {width: 64, height: 48, channels: 16, epochs_scale: 0.1, lr: 0.001, seed: 0}
       ablation:
         - {samples: data-model, tracker: model}
         - {samples: data-icp, tracker: icp}

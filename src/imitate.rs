@@ -43,6 +43,18 @@ pub struct TrainArgs {
     /// The ResNet18s' base width (default 64, the standard ResNet18; 16 for quick runs).
     #[arg(long)]
     channels: Option<usize>,
+    /// Embed the goal point alone, not also its offset from the first frame's object mask
+    /// centroid (the default gives the network where the goal is relative to the object).
+    #[arg(long)]
+    absolute_goal: bool,
+    /// Move each training image, its mask and goal point by up to this many pixels each way,
+    /// anew every epoch [default: 4; 0 = off].
+    #[arg(long)]
+    shift_px: Option<usize>,
+    /// AdamW's learning rate [default: 1e-4, the paper's]; quick runs (`--epochs-scale 0.1`)
+    /// learn the goal better at 1e-3.
+    #[arg(long)]
+    lr: Option<f64>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Hold out the last N samples (by episode name): train on the rest, then report the
@@ -84,7 +96,7 @@ pub fn train_command(a: TrainArgs) -> ExitCode {
 }
 
 fn run_train(a: TrainArgs) -> Result<(), String> {
-    let op = TrainOpConfig { out: a.out.clone(), schedule: a.schedule.clone(), epochs_scale: a.epochs_scale, init: a.init.clone(), unfiltered: a.unfiltered, width: a.width, height: a.height, channels: a.channels, seed: a.seed, backend: a.backend.clone() };
+    let op = TrainOpConfig { out: a.out.clone(), schedule: a.schedule.clone(), epochs_scale: a.epochs_scale, init: a.init.clone(), unfiltered: a.unfiltered, width: a.width, height: a.height, channels: a.channels, absolute_goal: a.absolute_goal, shift_px: a.shift_px, lr: a.lr, seed: a.seed, backend: a.backend.clone() };
     if a.bench {
         let cfg = op.train_config(8)?.policy;
         return bench(&cfg, a.batch, &psi_imitate::device_named(&a.backend)?, a.json);

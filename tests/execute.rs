@@ -23,7 +23,7 @@ fn small_laptop(dir: &Path, out: &Path, seed: u64) -> std::path::PathBuf {
         .replace("path: report/datasets/", &format!("path: {}/datasets/", out.display()))
         .replace("holdout: 8", "holdout: 2")
         .replace("demos: [4, 8]", "demos: [1, 2]")
-        .replace("width: 64, height: 48, channels: 16, epochs_scale: 0.1, seed: 0", &format!("width: 32, height: 24, channels: 8, epochs_scale: 0.02, seed: {seed}"))
+        .replace("width: 64, height: 48, channels: 16, epochs_scale: 0.1, lr: 0.001, seed: 0", &format!("width: 32, height: 24, channels: 8, epochs_scale: 0.02, lr: 0.001, seed: {seed}"))
         .replace("epochs_scale: 0.2\n", "epochs_scale: 0.02\n");
     for want in ["episodes: 5", "episodes: 4,", "holdout: 2", "demos: [1, 2]", "channels: 8", "epochs_scale: 0.02\n"] {
         assert!(small.contains(want), "configs/laptop.yaml changed shape (no `{want}`): update this test");

@@ -82,12 +82,15 @@ pub struct Training {
     pub channels: usize,
     /// Scales the task schedule's epochs (1000 + 500 at 1).
     pub epochs_scale: f64,
+    /// The task schedule's learning rate (unset: the paper's 1e-4). Pretraining keeps the
+    /// paper's.
+    pub lr: Option<f64>,
     pub seed: u64,
 }
 
 impl Default for Training {
     fn default() -> Self {
-        Training { width: 64, height: 48, channels: 64, epochs_scale: 1.0, seed: 0 }
+        Training { width: 64, height: 48, channels: 64, epochs_scale: 1.0, lr: None, seed: 0 }
     }
 }
 
@@ -311,6 +314,9 @@ impl Runner<'_> {
         c.policy.base_channels = t.channels;
         c.policy.anchors = anchors;
         c.optim.seed = t.seed;
+        if c.schedule.name == Schedule::task().name {
+            c.optim.lr = t.lr.unwrap_or(c.optim.lr);
+        }
         c
     }
 

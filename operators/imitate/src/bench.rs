@@ -44,6 +44,7 @@ fn random(n: usize, cfg: &PolicyConfig, device: &Device) -> Tensors {
     let (w, h) = (cfg.width, cfg.height);
     Tensors {
         len: n,
+        host: None,
         image: Tensor::random([n, 3, h, w], Distribution::Normal(0.0, 1.0), device),
         mask: Tensor::random([n, 1, h, w], Distribution::Bernoulli(0.2), device),
         goal: Tensor::random([n, 2], Distribution::Uniform(0.0, 1.0), device),
@@ -60,11 +61,11 @@ pub fn run(cfg: &PolicyConfig, batch: usize, steps: usize, device: &Device) -> T
     let all: Vec<Vec<usize>> = vec![(0..batch).collect()];
     let mut optim = adamw(&OptimConfig::default()).init();
     // One untimed step: allocations, lazy initialisation.
-    policy = epoch_full(policy, &mut optim, &data, &all, Loss::Trajectory, 1e-4).0;
+    policy = epoch_full(policy, &mut optim, vec![data.select(&all[0])], Loss::Trajectory, 1e-4).0;
     let mut step = Vec::new();
     for _ in 0..steps.max(1) {
         let t = Instant::now();
-        policy = epoch_full(policy, &mut optim, &data, &all, Loss::Trajectory, 1e-4).0;
+        policy = epoch_full(policy, &mut optim, vec![data.select(&all[0])], Loss::Trajectory, 1e-4).0;
         step.push(t.elapsed().as_secs_f64());
     }
     let step_s = median(step);

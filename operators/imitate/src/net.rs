@@ -6,6 +6,12 @@
 //! goal (u,v) ─ Linear  ─  32 ┘                          └─ grasp head 64, 64 → K logits
 //! ```
 //!
+//! The goal embedding sees the goal point and, by default, the goal relative to the mask's
+//! centroid (`goal_relative_to_mask`): the trajectory is expressed around the object, and
+//! globally pooled ResNet features keep almost nothing of where the object is in the image,
+//! so the absolute goal alone leaves the network to guess the displacement it must predict.
+//! The paper does not say how the goal point is encoded.
+//!
 //! The network is split where training needs it split: [`Encoder`] (both ResNets, the goal
 //! embedding and the fuser) and the trajectory head are what the first stage trains; the grasp
 //! head alone is what the second, frozen stage trains. A frozen encoder makes its 512-d
@@ -17,7 +23,7 @@ use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig, MaxPool2d, MaxPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig2d, Relu};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 /// Waypoints per predicted trajectory (the paper's 16).
@@ -42,11 +48,13 @@ pub struct PolicyConfig {
     pub grasp_dim: usize,
     /// Channels of the ResNet's first stage (64 in ResNet18; the later stages double it).
     pub base_channels: usize,
+    /// Embed the goal relative to the mask's centroid too (see the module docs).
+    pub goal_relative_to_mask: bool,
 }
 
 impl Default for PolicyConfig {
     fn default() -> Self {
-        PolicyConfig { width: 64, height: 48, anchors: 8, goal_dim: 32, fuser_dim: 512, trajectory_dim: 128, grasp_dim: 64, base_channels: 64 }
+        PolicyConfig { width: 64, height: 48, anchors: 8, goal_dim: 32, fuser_dim: 512, trajectory_dim: 128, grasp_dim: 64, base_channels: 64, goal_relative_to_mask: true }
     }
 }
 
@@ -160,6 +168,7 @@ pub struct Encoder {
     rgb: ResNet18,
     mask: ResNet18,
     goal: Linear,
+    goal_relative_to_mask: bool,
     fuse1: Linear,
     fuse2: Linear,
     relu: Relu,
@@ -169,6 +178,14 @@ impl Encoder {
     /// `image [B,3,H,W]` (normalised), `mask [B,1,H,W]` (0/1), `goal [B,2]` (in [0,1]) →
     /// `[B, fuser_dim]`.
     pub fn forward(&self, image: Tensor<4>, mask: Tensor<4>, goal: Tensor<2>) -> Tensor<2> {
+        // Centred, and the offset (a few tenths of the image at most) doubled: inputs of about
+        // unit range, so the embedding learns at the pace of the rest.
+        let goal = if self.goal_relative_to_mask {
+            let offset = (goal.clone() - mask_centroid(&mask)).mul_scalar(2.0);
+            Tensor::cat(vec![goal.sub_scalar(0.5), offset], 1)
+        } else {
+            goal
+        };
         let f_rgb = self.rgb.forward(image);
         let f_mask = self.mask.forward(mask);
         let g = self.relu.forward(self.goal.forward(goal));
@@ -176,6 +193,22 @@ impl Encoder {
         let x = self.relu.forward(self.fuse1.forward(x));
         self.relu.forward(self.fuse2.forward(x))
     }
+}
+
+/// The centroid of each mask of `[B,1,H,W]` in image-size units (pixel centres at
+/// `(i + 0.5) / size`, as the goal point), `[B, 2]`; an empty mask gives (0, 0).
+pub fn mask_centroid(mask: &Tensor<4>) -> Tensor<2> {
+    let [b, _, h, w] = mask.dims();
+    let device = mask.device();
+    let xs: Vec<f32> = (0..w).map(|x| (x as f32 + 0.5) / w as f32).collect();
+    let ys: Vec<f32> = (0..h).map(|y| (y as f32 + 0.5) / h as f32).collect();
+    let xs = Tensor::<4>::from_data(TensorData::new(xs, [1, 1, 1, w]), &device);
+    let ys = Tensor::<4>::from_data(TensorData::new(ys, [1, 1, h, 1]), &device);
+    let total = |t: Tensor<4>| t.sum_dim(3).sum_dim(2).reshape([b, 1]);
+    let area = total(mask.clone()).add_scalar(1e-6);
+    let cx = total(mask.clone() * xs) / area.clone();
+    let cy = total(mask.clone() * ys) / area;
+    Tensor::cat(vec![cx, cy], 1)
 }
 
 /// The PSI policy: (first frame, mask, goal point) → (16 waypoints × 6, K grasp logits).
@@ -194,7 +227,8 @@ impl Policy {
         let encoder = Encoder {
             rgb: ResNet18::new(3, config.base_channels, device),
             mask: ResNet18::new(1, config.base_channels, device),
-            goal: LinearConfig::new(2, config.goal_dim).init(device),
+            goal: LinearConfig::new(if config.goal_relative_to_mask { 4 } else { 2 }, config.goal_dim).init(device),
+            goal_relative_to_mask: config.goal_relative_to_mask,
             fuse1: LinearConfig::new(2 * feat + config.goal_dim, config.fuser_dim).init(device),
             fuse2: LinearConfig::new(config.fuser_dim, config.fuser_dim).init(device),
             relu: Relu::new(),
@@ -225,5 +259,20 @@ mod tests {
         let (t, g) = p.forward(Tensor::zeros([3, 3, 24, 32], &device), Tensor::zeros([3, 1, 24, 32], &device), Tensor::zeros([3, 2], &device));
         assert_eq!(t.dims(), [3, WAYPOINTS * 6]);
         assert_eq!(g.dims(), [3, 8]);
+    }
+
+    #[test]
+    fn mask_centroid_is_the_mean_pixel_centre() {
+        let device = Device::flex();
+        // 4 × 2 masks: the right column of the first row; the whole second image; nothing.
+        let mut m = vec![0f32; 3 * 2 * 4];
+        m[3] = 1.0;
+        m[8..16].iter_mut().for_each(|v| *v = 1.0);
+        let c = mask_centroid(&Tensor::from_data(TensorData::new(m, [3, 1, 2, 4]), &device));
+        let c: Vec<f32> = c.into_data().try_to_vec::<f32>().unwrap();
+        let want = [0.875, 0.25, 0.5, 0.5, 0.0, 0.0];
+        for (a, b) in c.iter().zip(want) {
+            assert!((a - b).abs() < 1e-5, "{c:?}");
+        }
     }
 }

@@ -333,6 +333,14 @@ pub struct TrainOpConfig {
     /// The ResNet18s' base width (64: the standard ResNet18; 16 trains ~10× faster, for
     /// laptop-scale runs).
     pub channels: Option<usize>,
+    /// Embed the goal point alone, not also its offset from the mask's centroid (the network
+    /// as the paper's text describes it; see `psi_imitate::net`).
+    pub absolute_goal: bool,
+    /// Random image shift in training, pixels each way (default 4; 0 = off).
+    pub shift_px: Option<usize>,
+    /// AdamW's learning rate (default the paper's 1e-4; a run with `epochs_scale` well
+    /// under 1 takes fewer steps and may want more).
+    pub lr: Option<f64>,
     pub seed: u64,
     /// `flex` (CPU, the default), `cuda` or `wgpu` (builds with those features).
     pub backend: String,
@@ -340,7 +348,7 @@ pub struct TrainOpConfig {
 
 impl Default for TrainOpConfig {
     fn default() -> Self {
-        TrainOpConfig { out: PathBuf::from("out/policy"), schedule: "task".into(), epochs_scale: 1.0, init: None, unfiltered: false, width: None, height: None, channels: None, seed: 0, backend: "flex".into() }
+        TrainOpConfig { out: PathBuf::from("out/policy"), schedule: "task".into(), epochs_scale: 1.0, init: None, unfiltered: false, width: None, height: None, channels: None, absolute_goal: false, shift_px: None, lr: None, seed: 0, backend: "flex".into() }
     }
 }
 
@@ -358,7 +366,15 @@ impl TrainOpConfig {
         if cfg.policy.base_channels == 0 {
             return Err("channels must be > 0".into());
         }
+        cfg.policy.goal_relative_to_mask = !self.absolute_goal;
+        cfg.shift_px = self.shift_px.unwrap_or(cfg.shift_px);
         cfg.optim.seed = self.seed;
+        if let Some(lr) = self.lr {
+            if !(lr > 0.0) {
+                return Err(format!("lr must be > 0, found {lr}"));
+            }
+            cfg.optim.lr = lr;
+        }
         Ok(cfg)
     }
 }

@@ -126,6 +126,8 @@ const STD: [f32; 3] = [0.229, 0.224, 0.225];
 /// A dataset as tensors at the network's resolution, in the layouts the network takes.
 pub struct Tensors {
     pub len: usize,
+    /// The image, mask and goal values on the host, for shifted copies ([`Tensors::shifted`]).
+    pub(crate) host: Option<Host>,
     pub image: Tensor<4>,
     pub mask: Tensor<4>,
     pub goal: Tensor<2>,
@@ -169,25 +171,76 @@ impl Tensors {
         let grasp: Vec<f32> = ds.samples.iter().flat_map(|s| s.grasp.iter().copied()).collect();
         Tensors {
             len: n,
-            image: Tensor::from_data(TensorData::new(img, [n, 3, h, w]), device),
-            mask: Tensor::from_data(TensorData::new(mask, [n, 1, h, w]), device),
-            goal: Tensor::from_data(TensorData::new(goal, [n, 2]), device),
+            image: Tensor::from_data(TensorData::new(img.clone(), [n, 3, h, w]), device),
+            mask: Tensor::from_data(TensorData::new(mask.clone(), [n, 1, h, w]), device),
+            goal: Tensor::from_data(TensorData::new(goal.clone(), [n, 2]), device),
+            host: Some(Host { image: img, mask, goal, width: w, height: h }),
             trajectory: Tensor::from_data(TensorData::new(traj, [n, WAYPOINTS * 6]), device),
             grasp: Tensor::from_data(TensorData::new(grasp, [n, ds.anchors]), device),
         }
     }
 
-    fn select(&self, idx: &[usize]) -> Tensors {
+    pub(crate) fn select(&self, idx: &[usize]) -> Tensors {
         if idx.len() == self.len && idx.iter().enumerate().all(|(i, &j)| i == j) {
-            return Tensors { len: self.len, image: self.image.clone(), mask: self.mask.clone(), goal: self.goal.clone(), trajectory: self.trajectory.clone(), grasp: self.grasp.clone() };
+            return Tensors { len: self.len, host: None, image: self.image.clone(), mask: self.mask.clone(), goal: self.goal.clone(), trajectory: self.trajectory.clone(), grasp: self.grasp.clone() };
         }
         let device = self.image.device();
         let ids = Tensor::<1, burn::tensor::Int>::from_data(TensorData::new(idx.iter().map(|&i| i as i64).collect::<Vec<_>>(), [idx.len()]), &device);
         Tensors {
             len: idx.len(),
+            host: None,
             image: self.image.clone().select(0, ids.clone()),
             mask: self.mask.clone().select(0, ids.clone()),
             goal: self.goal.clone().select(0, ids.clone()),
+            trajectory: self.trajectory.clone().select(0, ids.clone()),
+            grasp: self.grasp.clone().select(0, ids),
+        }
+    }
+}
+
+/// The host copy of a set's inputs.
+pub(crate) struct Host {
+    image: Vec<f32>,
+    mask: Vec<f32>,
+    goal: Vec<f32>,
+    width: usize,
+    height: usize,
+}
+
+impl Tensors {
+    /// The samples `idx`, each moved by its `(dx, dy)` pixels in `shifts`: image and mask
+    /// move together (edge pixels repeat into the uncovered border) and the goal point with
+    /// them, so the object, the goal and their offset stay consistent while their place in
+    /// the image changes. The trajectory (relative to the object) and the grasp labels stay.
+    pub fn shifted(&self, idx: &[usize], shifts: &[(i32, i32)]) -> Tensors {
+        let Some(host) = &self.host else { return self.select(idx) };
+        let (w, h) = (host.width, host.height);
+        let plane = w * h;
+        let n = idx.len();
+        let (mut img, mut mask, mut goal) = (vec![0f32; n * 3 * plane], vec![0f32; n * plane], vec![0f32; n * 2]);
+        for (k, (&i, &(dx, dy))) in idx.iter().zip(shifts).enumerate() {
+            for y in 0..h {
+                let sy = (y as i64 - dy as i64).clamp(0, h as i64 - 1) as usize;
+                for x in 0..w {
+                    let sx = (x as i64 - dx as i64).clamp(0, w as i64 - 1) as usize;
+                    let (to, from) = (y * w + x, sy * w + sx);
+                    for c in 0..3 {
+                        img[(k * 3 + c) * plane + to] = host.image[(i * 3 + c) * plane + from];
+                    }
+                    mask[k * plane + to] = host.mask[i * plane + from];
+                }
+            }
+            goal[2 * k] = host.goal[2 * i] + dx as f32 / w as f32;
+            goal[2 * k + 1] = host.goal[2 * i + 1] + dy as f32 / h as f32;
+        }
+        let device = self.image.device();
+        let ids = Tensor::<1, burn::tensor::Int>::from_data(TensorData::new(idx.iter().map(|&i| i as i64).collect::<Vec<_>>(), [n]), &device);
+        Tensors {
+            len: n,
+            host: None,
+            image: Tensor::from_data(TensorData::new(img, [n, 3, h, w]), &device),
+            mask: Tensor::from_data(TensorData::new(mask, [n, 1, h, w]), &device),
+            goal: Tensor::from_data(TensorData::new(goal, [n, 2]), &device),
             trajectory: self.trajectory.clone().select(0, ids.clone()),
             grasp: self.grasp.clone().select(0, ids),
         }
@@ -231,6 +284,13 @@ impl BatchOrder {
         z ^ (z >> 31)
     }
 
+    /// A random image shift of at most `max` pixels each way.
+    pub fn shift(&mut self, max: usize) -> (i32, i32) {
+        let span = 2 * max as u64 + 1;
+        let mut d = || (self.next() % span) as i32 - max as i32;
+        (d(), d())
+    }
+
     /// The batches of one epoch: the whole set in order when it fits one batch, else a
     /// shuffled partition.
     pub fn epoch(&mut self, n: usize, batch: usize) -> Vec<Vec<usize>> {
@@ -251,11 +311,11 @@ fn scalar(t: Tensor<1>) -> f64 {
 }
 
 /// One full-network epoch (every stage but a grasp-head-only one).
-pub(crate) fn epoch_full(policy: Policy, optim: &mut ModuleOptimizer, data: &Tensors, batches: &[Vec<usize>], loss: Loss, lr: f64) -> (Policy, EpochLoss) {
+pub(crate) fn epoch_full(policy: Policy, optim: &mut ModuleOptimizer, batches: Vec<Tensors>, loss: Loss, lr: f64) -> (Policy, EpochLoss) {
     let mut policy = policy;
     let (mut lt, mut lg, mut count) = (0.0, 0.0, 0.0);
-    for b in batches {
-        let batch = data.select(b);
+    for batch in batches {
+        let w = batch.len as f64;
         let f = policy.encoder.forward(batch.image, batch.mask, batch.goal);
         let (total, t, g) = match loss {
             Loss::Trajectory => {
@@ -274,7 +334,6 @@ pub(crate) fn epoch_full(policy: Policy, optim: &mut ModuleOptimizer, data: &Ten
         };
         let grads = GradientsParams::from_grads(total.backward(), &policy);
         policy = optim.step(lr, policy, grads);
-        let w = b.len() as f64;
         lt += t.map(|t| scalar(t.inner()) * w).unwrap_or(0.0);
         lg += g.map(|g| scalar(g.inner()) * w).unwrap_or(0.0);
         count += w;
@@ -320,4 +379,38 @@ pub(crate) fn epoch_head(head: Head, optim: &mut ModuleOptimizer, features: &Ten
 /// The AdamW of the paper's optimiser settings.
 pub fn adamw(cfg: &OptimConfig) -> AdamWConfig {
     AdamWConfig::new().with_weight_decay(cfg.weight_decay)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::{Dataset, TrainingSample};
+
+    #[test]
+    fn a_shift_moves_image_mask_and_goal_together() {
+        let (w, h) = (8usize, 6usize);
+        let mut ds = Dataset { width: w, height: h, anchors: 2, robot: Some("xarm7".into()), samples: Vec::new() };
+        // One red pixel at (2, 1), the object's mask on it, the goal 3 px to its right.
+        let mut image = vec![0u8; w * h * 3];
+        image[(w + 2) * 3] = 255;
+        let mut mask = vec![0u8; w * h];
+        mask[w + 2] = 1;
+        ds.push(TrainingSample { episode: "e".into(), task: None, source: "ground-truth".into(), image, mask, goal: [5.5 / w as f32, 1.5 / h as f32], trajectory: [[0.0, 0.0, 0.0, 0.1, 0.2, 0.3]; WAYPOINTS], grasp: vec![1.0, 0.0], kept: true }).unwrap();
+        let cfg = PolicyConfig { width: w, height: h, ..PolicyConfig::default() };
+        let data = Tensors::new(&ds, &cfg, &crate::device());
+        let moved = data.shifted(&[0], &[(2, 3)]);
+        let m: Vec<f32> = moved.mask.into_data().try_to_vec::<f32>().unwrap();
+        let lit: Vec<usize> = (0..w * h).filter(|&p| m[p] > 0.5).collect();
+        assert_eq!(lit, vec![4 * w + 4], "the mask pixel moved by (2, 3)");
+        let red: Vec<f32> = moved.image.into_data().try_to_vec::<f32>().unwrap();
+        let brightest = (0..w * h).max_by(|&a, &b| red[a].total_cmp(&red[b])).unwrap();
+        assert_eq!(brightest, 4 * w + 4, "the image moved with it");
+        let g: Vec<f32> = moved.goal.into_data().try_to_vec::<f32>().unwrap();
+        assert!((g[0] * w as f32 - 7.5).abs() < 1e-5 && (g[1] * h as f32 - 4.5).abs() < 1e-5, "goal {g:?}");
+        // The labels do not move.
+        let t: Vec<f32> = moved.trajectory.into_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(&t[..6], &[0.0, 0.0, 0.0, 0.1, 0.2, 0.3]);
+        // Border pixels repeat the edge: the top rows copy row 0 (black), nothing wraps around.
+        assert!(m[..3 * w].iter().all(|&v| v == 0.0));
+    }
 }

@@ -44,13 +44,21 @@ pub struct TrainConfig {
     pub schedule: Schedule,
     /// Write a checkpoint every this many epochs (0 = only at the end of each stage).
     pub checkpoint_every: usize,
+    /// Move each training sample's image, mask and goal by up to this many pixels each way,
+    /// drawn anew every epoch (0 = off; see [`Tensors::shifted`]). With a few dozen
+    /// demonstrations the network otherwise learns each image by heart instead of where the
+    /// goal lies relative to the object.
+    pub shift_px: usize,
 }
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        TrainConfig { policy: PolicyConfig::default(), optim: OptimConfig::default(), schedule: Schedule::task(), checkpoint_every: 0 }
+        TrainConfig { policy: PolicyConfig::default(), optim: OptimConfig::default(), schedule: Schedule::task(), checkpoint_every: 0, shift_px: SHIFT_PX }
     }
 }
+
+/// The default training shift, pixels at the default 64×48 input.
+pub const SHIFT_PX: usize = 4;
 
 /// What a checkpoint says about itself.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -256,7 +264,17 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, 
                     EpochLoss { stage: 0, epoch: 0, trajectory: None, grasp: Some(g) }
                 }
                 None => {
-                    let (p, loss) = epoch_full(policy, &mut optim_state, &data, &batches, stage.loss, lr);
+                    let inputs = batches
+                        .iter()
+                        .map(|b| match cfg.shift_px {
+                            0 => data.select(b),
+                            max => {
+                                let shifts: Vec<(i32, i32)> = b.iter().map(|_| info.batch_order.shift(max)).collect();
+                                data.shifted(b, &shifts)
+                            }
+                        })
+                        .collect();
+                    let (p, loss) = epoch_full(policy, &mut optim_state, inputs, stage.loss, lr);
                     policy = p;
                     loss
                 }
@@ -298,7 +316,7 @@ mod tests {
 
     /// A small network (the paper's layout, narrower) so the tests train in seconds.
     fn small() -> PolicyConfig {
-        PolicyConfig { width: 32, height: 24, anchors: 4, base_channels: 8, fuser_dim: 64, trajectory_dim: 32, grasp_dim: 16, goal_dim: 8 }
+        PolicyConfig { width: 32, height: 24, anchors: 4, base_channels: 8, fuser_dim: 64, trajectory_dim: 32, grasp_dim: 16, goal_dim: 8, goal_relative_to_mask: true }
     }
 
     /// Four distinguishable samples: a bright square at a different place in each, a
@@ -329,7 +347,7 @@ mod tests {
     }
 
     fn config(stages: Vec<Stage>, lr: f64) -> TrainConfig {
-        TrainConfig { policy: small(), optim: OptimConfig { lr, seed: 3, ..OptimConfig::default() }, schedule: Schedule { name: "test".into(), stages }, checkpoint_every: 0 }
+        TrainConfig { policy: small(), optim: OptimConfig { lr, seed: 3, ..OptimConfig::default() }, schedule: Schedule { name: "test".into(), stages }, checkpoint_every: 0, shift_px: 0 }
     }
 
     fn traj(epochs: usize) -> Stage {
@@ -425,7 +443,8 @@ mod tests {
     #[test]
     fn the_same_seed_gives_the_same_weights() {
         let ds = tiny_set(4);
-        let cfg = config(vec![traj(2), head(2)], 1e-3);
+        let mut cfg = config(vec![traj(2), head(2)], 1e-3);
+        cfg.shift_px = 2; // the shifts are drawn from the seed too
         let a = weights(&go(&cfg, &ds, Start::Fresh, None).policy);
         let b = weights(&go(&cfg, &ds, Start::Fresh, None).policy);
         assert!(a == b);
@@ -439,6 +458,7 @@ mod tests {
         let ds = tiny_set(4);
         let mut cfg = config(vec![traj(4), head(3)], 1e-3);
         cfg.optim.batch = 3; // two batches an epoch: the batch order's state matters too
+        cfg.shift_px = 2; // and so do the shifts drawn from it
         let whole = weights(&go(&cfg, &ds, Start::Fresh, None).policy);
         for stop_at in [2, 5] {
             let dir = tempfile::tempdir().unwrap();
