@@ -262,6 +262,43 @@ pub fn write(outcome: &Outcome, frames: &std::collections::BTreeMap<String, Firs
             pictures.push((format!("{task}, {name}, {}: the failed rollout", k.row), r, format!("Orange: the demonstration; blue: the prediction; green: what the held object did; white: the arm at five instants.{why}")));
         }
     }
+    remove_stale_pictures(&out.join("pictures"), &pictures);
     let md = markdown(&outcome.results, &pictures);
     std::fs::write(out.join("report.md"), md).map_err(|e| format!("{}: {e}", out.join("report.md").display()))
+}
+
+/// Delete the PNGs an earlier report left in `dir` that this one did not write (another
+/// run's examples would otherwise sit beside this run's as if they were its own).
+fn remove_stale_pictures(dir: &Path, written: &[(String, String, String)]) {
+    let keep: std::collections::BTreeSet<&str> = written.iter().filter_map(|(_, f, _)| f.strip_prefix("pictures/")).collect();
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(name) = name.to_str() else { continue };
+        if name.ends_with(".png") && !keep.contains(name) {
+            if let Err(err) = std::fs::remove_file(e.path()) {
+                tracing::warn!("cannot remove the stale picture {}: {err}", e.path().display());
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_earlier_reports_pictures_are_removed_and_this_ones_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        for f in ["pour-1-grasp.png", "old-run-grasp.png", "notes.txt"] {
+            std::fs::write(dir.path().join(f), b"x").unwrap();
+        }
+        let written = vec![("t".to_string(), "pictures/pour-1-grasp.png".to_string(), "c".to_string())];
+        remove_stale_pictures(dir.path(), &written);
+        let mut left: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        left.sort();
+        assert_eq!(left, ["notes.txt", "pour-1-grasp.png"]);
+        // A report folder without pictures yet is no error.
+        remove_stale_pictures(&dir.path().join("missing"), &written);
+    }
 }
