@@ -117,11 +117,14 @@ fn an_evaluation_without_held_out_episodes_is_refused_by_name() {
     let d = tempfile::tempdir().unwrap();
     let g = d.path().join("bad.yaml");
     let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml")).unwrap();
-    std::fs::write(&g, src.replace("holdout: 8", "holdout: 0")).unwrap();
-    let o = psi(&["check", g.to_str().unwrap()]);
-    assert!(!o.status.success());
-    let e = text(&o.stderr);
-    assert!(e.contains("evaluate") && e.contains("holdout"), "{e}");
+    // No held-out episodes, a learning rate of zero, a motion of no duration.
+    for (from, to, named) in [("holdout: 8", "holdout: 0", "holdout"), ("lr: 0.001", "lr: 0", "training.lr"), ("holdout: 8", "holdout: 8\n      duration_s: -1", "duration_s")] {
+        std::fs::write(&g, src.replace(from, to)).unwrap();
+        let o = psi(&["check", g.to_str().unwrap()]);
+        assert!(!o.status.success(), "{to}");
+        let e = text(&o.stderr);
+        assert!(e.contains("evaluate") && e.contains(named), "{to}: {e}");
+    }
 }
 
 #[test]

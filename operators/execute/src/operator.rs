@@ -232,6 +232,12 @@ impl OperatorDef for EvaluateOp {
         if !(c.training.epochs_scale > 0.0) || c.training.width < 8 || c.training.height < 8 || c.training.channels == 0 {
             return Err(format!("`training`: {}×{} input, {} channels, epochs × {} (need ≥ 8×8, > 0)", c.training.width, c.training.height, c.training.channels, c.training.epochs_scale));
         }
+        if let Some(lr) = c.training.lr.filter(|lr| !(*lr > 0.0)) {
+            return Err(format!("`training.lr` must be > 0, found {lr}"));
+        }
+        if let Some(d) = c.duration_s.filter(|d| !(*d > 0.0)) {
+            return Err(format!("`duration_s` must be > 0 (or left out: the demonstrations' median length), found {d}"));
+        }
         for r in std::iter::once(c.robot.as_str()).chain(c.embodiments.iter().map(|e| e.robot.as_str())) {
             Robot::load(r).map_err(|e| format!("robot `{r}`: {e}"))?;
         }
