@@ -18,7 +18,9 @@
 # 2 cm marker), the policy at 64×48 input with ResNet18s of base width 16 instead of 64,
 # the task schedule at 0.1× its epochs (100 + 50) and so at 10× the paper's learning rate
 # (1e-3: a tenth of the steps at 1e-4 leaves the goal embedding where it started, and the
-# policy near the mean training trajectory), the pretraining schedule at 0.2× (160 + 40).
+# policy near the mean training trajectory), the pretraining schedule at 0.2× (160 + 40), also
+# at 1e-3 (fine-tuned from it, the held-out error fell on all four tasks: pick-place 61.5 →
+# 48.9 mm against pretraining at 1e-4).
 name: psi-laptop
 transport: inproc
 nodes:
@@ -119,6 +121,7 @@ nodes:
       pretraining:
         samples: data-clips
         epochs_scale: 0.2
+        lr: 0.001
         compare: {samples: data-model, tracker: model}
     inputs:
       samples: [data-oracle/samples, data-icp/samples, data-model/samples, data-panda/samples, data-gen3/samples, data-ur5e/samples, data-clips/samples]

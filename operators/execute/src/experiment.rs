@@ -68,6 +68,9 @@ pub struct Pretraining {
     pub samples: String,
     /// Scales the pretraining schedule's epochs (800 + 200 at 1).
     pub epochs_scale: f64,
+    /// The pretraining schedule's learning rate (unset: the paper's 1e-4).
+    #[serde(default)]
+    pub lr: Option<f64>,
     /// The row that is trained twice, from scratch and from the pretrained checkpoint.
     pub compare: Source,
 }
@@ -82,8 +85,7 @@ pub struct Training {
     pub channels: usize,
     /// Scales the task schedule's epochs (1000 + 500 at 1).
     pub epochs_scale: f64,
-    /// The task schedule's learning rate (unset: the paper's 1e-4). Pretraining keeps the
-    /// paper's.
+    /// The task schedule's learning rate (unset: the paper's 1e-4; pretraining has its own).
     pub lr: Option<f64>,
     pub seed: u64,
 }
@@ -314,9 +316,8 @@ impl Runner<'_> {
         c.policy.base_channels = t.channels;
         c.policy.anchors = anchors;
         c.optim.seed = t.seed;
-        if c.schedule.name == Schedule::task().name {
-            c.optim.lr = t.lr.unwrap_or(c.optim.lr);
-        }
+        let lr = if c.schedule.name == Schedule::task().name { t.lr } else { self.cfg.pretraining.as_ref().and_then(|p| p.lr) };
+        c.optim.lr = lr.unwrap_or(c.optim.lr);
         c
     }
 

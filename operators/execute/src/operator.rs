@@ -235,6 +235,9 @@ impl OperatorDef for EvaluateOp {
         if let Some(lr) = c.training.lr.filter(|lr| !(*lr > 0.0)) {
             return Err(format!("`training.lr` must be > 0, found {lr}"));
         }
+        if let Some(lr) = c.pretraining.as_ref().and_then(|p| p.lr).filter(|lr| !(*lr > 0.0)) {
+            return Err(format!("`pretraining.lr` must be > 0, found {lr}"));
+        }
         if let Some(d) = c.duration_s.filter(|d| !(*d > 0.0)) {
             return Err(format!("`duration_s` must be > 0 (or left out: the demonstrations' median length), found {d}"));
         }

@@ -173,7 +173,7 @@ pub fn markdown(r: &Results, pictures: &[(String, String, String)]) -> String {
     let _ = writeln!(s, "# PSI evaluation report\n");
     let held: Vec<String> = r.held_out.iter().map(|(t, v)| format!("{t} {}", v.len())).collect();
     let t = &r.config.training;
-    let _ = writeln!(s, "Simulation proxy evaluation on held-out synthetic episodes ({}), robot `{}` unless the row says otherwise, `{:?}` execution. Policies: {}×{} input, ResNet18 base width {}, task schedule × {} ({} + {} epochs), seed {}. {} policies trained; {:.0} s in all.\n", held.join(", "), r.config.robot, r.config.mode, t.width, t.height, t.channels, t.epochs_scale, (1000.0 * t.epochs_scale).round(), (500.0 * t.epochs_scale).round(), t.seed, r.policies.len(), r.seconds);
+    let _ = writeln!(s, "Simulation proxy evaluation on held-out synthetic episodes ({}), robot `{}` unless the row says otherwise, `{:?}` execution. Policies: {}×{} input, ResNet18 base width {}, task schedule × {} ({} + {} epochs) at lr {}, seed {}. {} policies trained; {:.0} s in all.\n", held.join(", "), r.config.robot, r.config.mode, t.width, t.height, t.channels, t.epochs_scale, (1000.0 * t.epochs_scale).round(), (500.0 * t.epochs_scale).round(), t.lr.unwrap_or(1e-4), t.seed, r.policies.len(), r.seconds);
     let mut tables: Vec<&str> = Vec::new();
     for row in &r.rows {
         if !tables.contains(&row.table.as_str()) {
