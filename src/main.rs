@@ -314,6 +314,13 @@ fn registry() -> Registry {
 }
 
 fn main() -> ExitCode {
+    // A reader that goes away (`psi eval --report report | head`) ends the process the way
+    // it ends `cat`, instead of a panic on every later print.
+    #[cfg(unix)]
+    // SAFETY: called first thing, before any other thread exists; SIG_DFL is a valid action.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("PSI_LOG").unwrap_or_else(|_| "info,zenoh=error,zenoh_transport=error,factrs=warn".into()),

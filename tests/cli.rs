@@ -188,3 +188,26 @@ fn run_names_the_machines_when_asked_for_one_that_has_no_nodes() {
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("its machines: capture-host, robot-pc, sim-worker"), "{}", text(&out.stderr));
 }
+
+#[test]
+fn a_reader_that_goes_away_ends_psi_quietly_not_with_a_panic() {
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(["operators"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("psi runs");
+    // Close the reading end before psi prints (as `psi … | head -0` would).
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("psi ends");
+    let err = text(&out.stderr);
+    assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{err}");
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        // Killed by SIGPIPE (13), like any Unix tool, or done before the pipe closed.
+        assert!(out.status.signal() == Some(13) || out.status.success(), "{:?}", out.status);
+    }
+}
