@@ -184,8 +184,7 @@ impl Tensors {
         if idx.len() == self.len && idx.iter().enumerate().all(|(i, &j)| i == j) {
             return Tensors { len: self.len, host: None, image: self.image.clone(), mask: self.mask.clone(), goal: self.goal.clone(), trajectory: self.trajectory.clone(), grasp: self.grasp.clone() };
         }
-        let device = self.image.device();
-        let ids = Tensor::<1, burn::tensor::Int>::from_data(TensorData::new(idx.iter().map(|&i| i as i64).collect::<Vec<_>>(), [idx.len()]), &device);
+        let ids = ids(idx, &self.image.device());
         Tensors {
             len: idx.len(),
             host: None,
@@ -196,18 +195,7 @@ impl Tensors {
             grasp: self.grasp.clone().select(0, ids),
         }
     }
-}
 
-/// The host copy of a set's inputs.
-pub(crate) struct Host {
-    image: Vec<f32>,
-    mask: Vec<f32>,
-    goal: Vec<f32>,
-    width: usize,
-    height: usize,
-}
-
-impl Tensors {
     /// The samples `idx`, each moved by its `(dx, dy)` pixels in `shifts`: image and mask
     /// move together (edge pixels repeat into the uncovered border) and the goal point with
     /// them, so the object, the goal and their offset stay consistent while their place in
@@ -234,7 +222,7 @@ impl Tensors {
             goal[2 * k + 1] = host.goal[2 * i + 1] + dy as f32 / h as f32;
         }
         let device = self.image.device();
-        let ids = Tensor::<1, burn::tensor::Int>::from_data(TensorData::new(idx.iter().map(|&i| i as i64).collect::<Vec<_>>(), [n]), &device);
+        let ids = ids(idx, &device);
         Tensors {
             len: n,
             host: None,
@@ -245,6 +233,20 @@ impl Tensors {
             grasp: self.grasp.clone().select(0, ids),
         }
     }
+}
+
+/// The host copy of a set's inputs.
+pub(crate) struct Host {
+    image: Vec<f32>,
+    mask: Vec<f32>,
+    goal: Vec<f32>,
+    width: usize,
+    height: usize,
+}
+
+/// Sample indices as an index tensor.
+fn ids(idx: &[usize], device: &Device) -> Tensor<1, burn::tensor::Int> {
+    Tensor::from_data(TensorData::new(idx.iter().map(|&i| i as i64).collect::<Vec<_>>(), [idx.len()]), device)
 }
 
 /// Mean squared error.
