@@ -18,6 +18,10 @@ pub struct TrackerArgs {
     /// Frames with fewer object points are skipped (the paper's 500).
     #[arg(long, default_value_t = 500)]
     min_points: usize,
+    /// Frames with more object points are thinned to this many, evenly over the mask (0: all
+    /// kept, the paper's; the laptop job caps 640×480 frames at 1,500).
+    #[arg(long, default_value_t = 0)]
+    max_points: usize,
     /// A step moving the centre further per frame is rejected as a jump, metres.
     #[arg(long, default_value_t = 0.02)]
     max_step_m: f64,
@@ -32,7 +36,7 @@ pub struct TrackerArgs {
 impl TrackerArgs {
     fn settings(&self) -> TrackSettings {
         let d = TrackSettings::default();
-        TrackSettings { erode_radius: self.erode_radius, min_points: self.min_points, max_step_translation_m: self.max_step_m, max_step_rotation_rad: self.max_step_rad, gicp: psi_perceive::gicp::GicpSettings { motion_prior: self.motion_prior, ..d.gicp.clone() }, ..d }
+        TrackSettings { erode_radius: self.erode_radius, min_points: self.min_points, max_points: self.max_points, max_step_translation_m: self.max_step_m, max_step_rotation_rad: self.max_step_rad, gicp: psi_perceive::gicp::GicpSettings { motion_prior: self.motion_prior, ..d.gicp.clone() }, ..d }
     }
 }
 
@@ -282,6 +286,7 @@ fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::pat
         mesh,
         erode_radius: tracker.erode_radius,
         min_points: tracker.min_points,
+        max_points: tracker.max_points,
         max_step_translation_m: tracker.max_step_m,
         max_step_rotation_rad: tracker.max_step_rad,
         motion_prior: tracker.motion_prior,

@@ -91,6 +91,19 @@ pub fn object_points(depth_mm: &[u16], mask: &[u8], camera: &Camera, erode_radiu
     masked_points(depth_mm, &erode(mask, camera.width, camera.height, erode_radius), camera)
 }
 
+/// At most `max` of `points`, spread evenly over their order (for masked points, the pixel
+/// raster, so the kept ones cover the object evenly); `max` 0 keeps all. A large object at
+/// 640×480 gives ~5,000 points where ~1,500 fix its pose as well; a thin one keeps all of
+/// its few hundred.
+pub fn subsample(points: Vec<Point>, max: usize) -> Vec<Point> {
+    let n = points.len();
+    if max == 0 || n <= max {
+        return points;
+    }
+    // Point i is kept where ⌊i·max/n⌋ steps up: exactly `max` of them, evenly spaced.
+    points.into_iter().enumerate().filter(|(i, _)| (i * max) % n < max).map(|(_, p)| p).collect()
+}
+
 /// The `q`-quantile (0..1) of sorted values, linearly interpolated (numpy's default).
 pub fn quantile_sorted(sorted: &[f32], q: f64) -> f32 {
     let pos = q * (sorted.len() - 1) as f64;
@@ -129,6 +142,23 @@ mod tests {
 
     fn camera() -> Camera {
         Camera { width: 64, height: 48, fx: 40.0, fy: 40.0, cx: 32.0, cy: 24.0 }
+    }
+
+    #[test]
+    fn a_capped_cloud_keeps_exactly_the_cap_spread_evenly() {
+        let points: Vec<Point> = (0..5000).map(|i| [i as f32, 0.0, 0.0]).collect();
+        assert_eq!(subsample(points.clone(), 0).len(), 5000);
+        assert_eq!(subsample(points.clone(), 6000).len(), 5000);
+        for cap in [1500, 1234, 2500, 4999] {
+            let kept = subsample(points.clone(), cap);
+            assert_eq!(kept.len(), cap);
+            // Evenly: consecutive kept points are ⌊n/cap⌋ or ⌈n/cap⌉ apart.
+            let (lo, hi) = (5000 / cap, 5000_usize.div_ceil(cap));
+            for w in kept.windows(2) {
+                let gap = (w[1][0] - w[0][0]) as usize;
+                assert!(gap == lo || gap == hi, "cap {cap}: gap {gap}");
+            }
+        }
     }
 
     #[test]

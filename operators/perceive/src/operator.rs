@@ -34,6 +34,10 @@ pub struct TrackConfig {
     pub camera_to_base: Option<[[f64; 4]; 4]>,
     /// Frames with fewer object points are skipped.
     pub min_points: usize,
+    /// Frames with more object points are thinned to this many, evenly over the mask (0: all
+    /// kept). At 640×480 a bottle gives ~5,000 points and a 2 cm marker a few hundred: a cap
+    /// costs the large objects' tracking time, not the thin ones' points.
+    pub max_points: usize,
     /// Mask erosion before tracking, pixels (2 = 5×5).
     pub erode_radius: u8,
     /// GICP's correspondence distances, coarse to fine, metres.
@@ -64,6 +68,7 @@ impl Default for TrackConfig {
         TrackConfig {
             camera_to_base: None,
             min_points: t.min_points,
+            max_points: t.max_points,
             erode_radius: t.erode_radius,
             distances_m: t.distances_m,
             max_step_translation_m: t.max_step_translation_m,
@@ -83,6 +88,7 @@ impl TrackConfig {
     pub fn settings(&self) -> TrackSettings {
         TrackSettings {
             min_points: self.min_points,
+            max_points: self.max_points,
             erode_radius: self.erode_radius,
             distances_m: self.distances_m.clone(),
             max_step_translation_m: self.max_step_translation_m,
@@ -96,6 +102,9 @@ impl TrackConfig {
     }
 
     fn validate(&self) -> Result<(), BoxError> {
+        if self.max_points != 0 && self.max_points < self.min_points {
+            return Err(format!("`max_points` ({}) must be 0 (no cap) or at least `min_points` ({}): every frame would be thinned below the floor and skipped", self.max_points, self.min_points).into());
+        }
         if self.distances_m.is_empty() || self.distances_m.iter().any(|d| !(*d > 0.0)) {
             return Err("`distances_m` must list positive correspondence distances, coarse to fine".into());
         }

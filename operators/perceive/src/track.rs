@@ -31,6 +31,9 @@ pub struct TrackSettings {
     pub outlier_std_ratio: f64,
     /// Frames with fewer object points are skipped.
     pub min_points: usize,
+    /// Frames with more object points are thinned to this many, evenly over the mask
+    /// ([`cloud::subsample`]; 0: all kept, the paper's).
+    pub max_points: usize,
     /// GICP's correspondence distances, coarse to fine, metres.
     pub distances_m: Vec<f64>,
     /// A step moving the centre further (per frame elapsed) is rejected.
@@ -60,6 +63,7 @@ impl Default for TrackSettings {
             outlier_neighbours: 30,
             outlier_std_ratio: 2.0,
             min_points: 500,
+            max_points: 0,
             distances_m: vec![0.08, 0.02],
             max_step_translation_m: 0.02,
             max_step_rotation_rad: 0.2,
@@ -127,7 +131,7 @@ pub struct Track {
 
 /// A frame's cloud for tracking: eroded mask, unprojected, outliers removed.
 pub fn preprocess(depth_mm: &[u16], mask: &[u8], camera: &Camera, s: &TrackSettings) -> Vec<Point> {
-    let pts = cloud::object_points(depth_mm, mask, camera, s.erode_radius);
+    let pts = cloud::subsample(cloud::object_points(depth_mm, mask, camera, s.erode_radius), s.max_points);
     outlier::remove_statistical_outliers(&pts, s.outlier_neighbours, s.outlier_std_ratio)
 }
 
@@ -192,7 +196,7 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
             }
         };
         // Erode, unproject, remove outliers and prepare for GICP (one neighbour pass).
-        let raw = cloud::object_points(fr.depth_mm, &mask_f, camera, s.erode_radius);
+        let raw = cloud::subsample(cloud::object_points(fr.depth_mm, &mask_f, camera, s.erode_radius), s.max_points);
         let prepared = GicpCloud::new_filtered(&raw, s.outlier_neighbours, s.outlier_std_ratio, s.min_points, &s.gicp);
         timings.preprocess_s += t0.elapsed().as_secs_f64();
         mask_prev = mask_f;
