@@ -170,10 +170,15 @@ pub fn read_tum(path: &Path) -> Result<(Vec<Pose>, f64), String> {
     Ok((poses, 1.0 / step))
 }
 
+/// A cluster whose lowest points are this far above the table floats (see [`scene_obstacles`]).
+const FLOATING_M: f32 = 0.03;
+
 /// The scene's other objects seen in the first frame, as boxes in the base frame: points
 /// above the table plane (RANSAC) outside the object's mask (dilated, so the hand holding it
 /// goes with it), grouped into 2 cm voxel clusters. The cluster under the goal point is the
-/// task's target (the held object may touch it).
+/// task's target (the held object may touch it). A cluster that floats (its lowest points 3 cm
+/// or more above the table) is the demonstrator's hand and arm where they do not touch the
+/// object: gone when the robot acts, and not an obstacle.
 pub fn scene_obstacles(depth_mm: &[u16], object_mask: &[u8], camera: &Camera, c2b: &Isometry3<f64>, goal_px: Option<[f64; 2]>) -> Vec<SceneObstacle> {
     let Ok(plane) = crate::mask::table_plane(depth_mm, camera, 0.01, 7) else { return Vec::new() };
     let (w, h) = (camera.width as usize, camera.height as usize);
@@ -183,7 +188,10 @@ pub fn scene_obstacles(depth_mm: &[u16], object_mask: &[u8], camera: &Camera, c2
     let held = crate::mask::grow_above(depth_mm, camera, &seeds, &plane, 0.015, 0.02);
     let mut voxels: std::collections::HashMap<(i32, i32, i32), Vec<usize>> = std::collections::HashMap::new();
     let cell = 0.02f32;
-    for i in (0..w * h).filter(|i| i % 2 == 0 && (i / w) % 2 == 0) {
+    // A 160-wide grid of pixels whatever the resolution, so that a cluster's pixel count (and
+    // the noise that bridges clusters) means the same at 320×240 and 640×480.
+    let stride = (w / 160).max(1);
+    for i in (0..w * h).filter(|i| i % stride == 0 && (i / w) % stride == 0) {
         if depth_mm[i] == 0 || held[i] != 0 {
             continue;
         }
@@ -194,7 +202,9 @@ pub fn scene_obstacles(depth_mm: &[u16], object_mask: &[u8], camera: &Camera, c2
         voxels.entry(((p[0] / cell).floor() as i32, (p[1] / cell).floor() as i32, (p[2] / cell).floor() as i32)).or_default().push(i);
     }
     // Connected components of occupied voxels (26-neighbourhood).
-    let keys: Vec<(i32, i32, i32)> = voxels.keys().copied().collect();
+    // In a fixed order: a HashMap's would number the clusters differently from run to run.
+    let mut keys: Vec<(i32, i32, i32)> = voxels.keys().copied().collect();
+    keys.sort_unstable();
     let mut label: std::collections::HashMap<(i32, i32, i32), usize> = std::collections::HashMap::new();
     let mut clusters: Vec<Vec<usize>> = Vec::new();
     for k in keys {
@@ -222,11 +232,12 @@ pub fn scene_obstacles(depth_mm: &[u16], object_mask: &[u8], camera: &Camera, c2
         clusters.push(pixels);
     }
     let goal = goal_px.map(|g| (g[0] as f32, g[1] as f32));
+    let normal = nalgebra::Vector3::new(plane.normal.x as f64, plane.normal.y as f64, plane.normal.z as f64);
+    let table_z = (c2b * Point3::from(-(plane.d as f64) * normal)).z as f32;
     let mut out: Vec<(SceneObstacle, f32)> = clusters
         .iter()
         .filter(|c| c.len() >= 20)
-        .enumerate()
-        .map(|(n, pixels)| {
+        .filter_map(|pixels| {
             let pts: Vec<Point> = pixels.iter().map(|&i| camera.unproject((i % w) as f32, (i / w) as f32, depth_mm[i] as f32 * 1e-3)).collect();
             let base = to_base(&pts, c2b);
             // The 2nd–98th percentile box: depth noise and flying pixels at the edges would
@@ -237,16 +248,20 @@ pub fn scene_obstacles(depth_mm: &[u16], object_mask: &[u8], camera: &Camera, c2
                 v.sort_by(f32::total_cmp);
                 (lo[k], hi[k]) = (crate::cloud::quantile_sorted(&v, 0.02), crate::cloud::quantile_sorted(&v, 0.98));
             }
+            if lo[2] > table_z + FLOATING_M {
+                return None;
+            }
             // Down to the table: the camera sees tops and fronts, and objects stand on it.
-            let normal = nalgebra::Vector3::new(plane.normal.x as f64, plane.normal.y as f64, plane.normal.z as f64);
-            let table_z = (c2b * Point3::from(-(plane.d as f64) * normal)).z as f32;
             lo[2] = lo[2].min(table_z);
             let centre = [(lo[0] + hi[0]) as f64 / 2.0, (lo[1] + hi[1]) as f64 / 2.0, (lo[2] + hi[2]) as f64 / 2.0];
             let half = [((hi[0] - lo[0]) / 2.0) as f64, ((hi[1] - lo[1]) / 2.0) as f64, ((hi[2] - lo[2]) / 2.0) as f64];
             let dist = goal.map(|(gu, gv)| pixels.iter().map(|&i| ((i % w) as f32 - gu).powi(2) + ((i / w) as f32 - gv).powi(2)).fold(f32::INFINITY, f32::min)).unwrap_or(f32::INFINITY);
-            (SceneObstacle { name: format!("seen-{n}"), pose: pose(&Isometry3::translation(centre[0], centre[1], centre[2])), half_extents_m: half, target: false }, dist)
+            Some((SceneObstacle { name: String::new(), pose: pose(&Isometry3::translation(centre[0], centre[1], centre[2])), half_extents_m: half, target: false }, dist))
         })
         .collect();
+    for (n, (o, _)) in out.iter_mut().enumerate() {
+        o.name = format!("seen-{n}");
+    }
     // The target: the cluster the goal point falls on (within 10 px).
     if let Some((best, d)) = out.iter_mut().map(|(o, d)| (o, *d)).min_by(|a, b| a.1.total_cmp(&b.1))
         && d < 100.0
@@ -254,4 +269,46 @@ pub fn scene_obstacles(depth_mm: &[u16], object_mask: &[u8], camera: &Camera, c2
         best.target = true;
     }
     out.into_iter().map(|(o, _)| o).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use psi_capture::scene::Task;
+    use psi_capture::synth::{EpisodeOptions, SyntheticEpisode};
+
+    /// Every box seen in the first frame is one of the scene's objects, named in a fixed order,
+    /// and the one under the goal point is the target. In stir-000000 the demonstrator's
+    /// forearm hangs over the table near the ladle; extended down to the table it was a 28 cm
+    /// pillar in the robot's way.
+    #[test]
+    fn the_obstacles_seen_are_the_scenes_objects_not_the_demonstrators_arm() {
+        for (width, height) in [(640, 480), (320, 240)] {
+            let options = EpisodeOptions { width, height, hard_rate: 0.0, ..Default::default() };
+            let mut ep = SyntheticEpisode::new(Task::Stir, 0, &options);
+            let mut frame = psi_capture::synth::RgbdFrame { width: 0, height: 0, color: Vec::new(), depth_mm: Vec::new(), mask: None };
+            ep.render(0, &mut frame);
+            let info = ep.info(0, 0);
+            let k = ep.intrinsics();
+            let camera = Camera { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
+            let c2b = camera_to_base(&info).unwrap();
+            let seen = scene_obstacles(&frame.depth_mm, frame.mask.as_ref().unwrap(), &camera, &c2b, info.goal_point_px);
+            let truth = ep.obstacles();
+            assert!(!seen.is_empty(), "{width}×{height}: nothing seen");
+            for o in &seen {
+                let c = o.pose.translation;
+                let near = truth.iter().any(|t| (0..2).all(|k| (c[k] - t.pose.translation[k]).abs() < t.half_extents_m[k] + 0.03));
+                assert!(near, "{width}×{height}: {} at {c:?} (half {:?}) is none of the scene's objects {truth:?}", o.name, o.half_extents_m);
+                assert!(o.half_extents_m[2] < 0.1, "{width}×{height}: {} is {:.2} m tall", o.name, 2.0 * o.half_extents_m[2]);
+            }
+            let target: Vec<_> = seen.iter().filter(|o| o.target).collect();
+            let pot = truth.iter().find(|t| t.target).unwrap();
+            assert_eq!(target.len(), 1, "{width}×{height}: {seen:?}");
+            assert!((0..2).all(|k| (target[0].pose.translation[k] - pot.pose.translation[k]).abs() < 0.02), "{width}×{height}: target {:?}, pot {:?}", target[0].pose.translation, pot.pose.translation);
+            let names: Vec<String> = seen.iter().map(|o| o.name.clone()).collect();
+            assert_eq!(names, (0..seen.len()).map(|n| format!("seen-{n}")).collect::<Vec<_>>());
+            // The same frame gives the same boxes under the same names.
+            assert_eq!(seen, scene_obstacles(&frame.depth_mm, frame.mask.as_ref().unwrap(), &camera, &c2b, info.goal_point_px));
+        }
+    }
 }
