@@ -175,6 +175,11 @@ impl Operator for LabelOp {
         let labels = self.0.label(&t)?;
         let ok = labels.labels.iter().filter(|l| l.success).count();
         tracing::debug!(target: "psi::simulate", "{} ({}, {}): {} with {ok} of {} grasps", labels.name, t.source, labels.robot, if labels.kept { "kept" } else { "discarded" }, labels.labels.len());
+        if !labels.kept {
+            // Why no grasp performs it, pair by pair (`PSI_LOG=info,psi::simulate=debug`).
+            let why: Vec<String> = labels.labels.iter().map(|l| format!("anchor {}: {}", l.anchor, l.reason.as_deref().unwrap_or("?"))).collect();
+            tracing::debug!(target: "psi::simulate", "{} ({}): {}", labels.name, t.source, why.join("; "));
+        }
         ctx.send("labels", &labels)?;
         ctx.progress_add(1, 0);
         Ok(())
