@@ -149,10 +149,17 @@ struct Region {
 }
 
 impl Region {
-    /// The pot: vertical, its bottom 2 cm under the demonstration's lowest point, centred on
-    /// the demonstration's points in that lowest band.
+    /// The pot: vertical, its bottom 2 cm under the lowest point of the demonstration's
+    /// carried part, centred on its points in that lowest band. The carried part leaves out
+    /// where the object rested before it was picked up (within 5 cm of its start,
+    /// horizontally): a ladle standing beside the pot rests lower than it stirs, and the pot
+    /// placed by the rest would end below the stirring (by the tracked point's height above
+    /// the bowl, and more where tracking drifts along the handle).
     fn stir(demo: &[Isometry3<f64>], height: f64, radius: f64) -> Region {
-        Region::along(demo, -Vector3::z(), height, radius)
+        const REST_M: f64 = 0.05;
+        let start = demo.first().map(|p| p.translation.vector.xy());
+        let carried: Vec<Isometry3<f64>> = demo.iter().filter(|p| start.is_some_and(|s| (p.translation.vector.xy() - s).norm() > REST_M)).copied().collect();
+        Region::along(if carried.is_empty() { demo } else { &carried }, -Vector3::z(), height, radius)
     }
 
     /// The board: its far end 2 cm beyond where the marker wrote, its axis the board's normal.
@@ -335,6 +342,18 @@ mod tests {
                 .unwrap()
                 .contains("inside the target region")
         );
+        // A ladle tracked at its handle's middle rests beside the pot lower than it stirs: the
+        // pot is where it stirred, not 2 cm under where it stood.
+        let mut tall = line(at(0.4, -0.1, 0.0), at(0.5, 0.1, 0.2), 20);
+        tall.extend(circle(0.5, 0.1, 0.07, 0.05, 1.5));
+        assert_eq!(c.check(&tall, &tall), None);
+        // Stirring 2 cm higher than the demonstration (tracking drift along the handle) is
+        // still in the pot; 15 cm higher is not.
+        for (dz, ok) in [(0.02, true), (0.15, false)] {
+            let mut run = line(at(0.4, -0.1, 0.0), at(0.5, 0.1, 0.2), 20);
+            run.extend(circle(0.5, 0.1, 0.07 + dz, 0.05, 1.5));
+            assert_eq!(c.check(&run, &tall).is_none(), ok, "{dz} m higher: {:?}", c.check(&run, &tall));
+        }
     }
 
     #[test]
