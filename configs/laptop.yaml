@@ -1,7 +1,7 @@
 # The main job: the whole PSI pipeline in one process on synthetic demonstrations, ending in
 # the paper's tables (simulation proxy evaluation) in report/. `psi run configs/laptop.yaml`
 #
-# capture (4 tasks × 20 episodes, 320×240 RGB-D; 150 pretraining clips)
+# capture (4 tasks × 20 episodes, 640×480 RGB-D; 150 pretraining clips at 320×240)
 #   → perceive.icp and perceive.model (6-DoF tracking), perceive.oracle (ground truth: the
 #     held-out demonstrations the task criteria compare with, and a reference training set)
 #   → simulate.label (K = 8 anchor grasps per trajectory; xArm7 for both trackers, and Panda,
@@ -12,21 +12,26 @@
 #     selection → the predicted motion on the simulated arm → the task criterion).
 #
 # Laptop scale (the paper's in configs/paper.yaml): 12 training demos per task instead of
-# 35, 8 held out instead of 15 (the paper evaluates 20 real trials), 320×240 frames (so the
-# trackers erode no mask pixels and skip frames under 60 points: the paper's 5×5 erosion and
-# 500 points are for 640×480, where a pixel is half as wide, and would leave nothing of the
-# 2 cm marker), the policy at 64×48 input with ResNet18s of base width 16 instead of 64,
-# the task schedule at 0.1× its epochs (100 + 50) and so at 10× the paper's learning rate
-# (1e-3: a tenth of the steps at 1e-4 leaves the goal embedding where it started, and the
-# policy near the mean training trajectory), the pretraining schedule at 0.2× (160 + 40), also
-# at 1e-3 (fine-tuned from it, the held-out error fell on all four tasks: pick-place 61.5 →
-# 48.9 mm against pretraining at 1e-4).
+# 35, 8 held out instead of 15 (the paper evaluates 20 real trials). The task episodes are
+# 640×480 like the paper's D455 video: at 320×240 the 1.6 cm ladle handle is 4–5 px wide and
+# the 2 cm marker 8–10 px, and the trackers lost them in half the stir and draw episodes. The
+# trackers erode no mask pixels (synthetic masks are exact; the paper's 5×5 erosion leaves
+# slivers of the handle and the marker), skip frames under 150 points (the paper's 500 would
+# skip most of the marker's), and thin frames over 1,500 points evenly over the mask: a
+# bottle's ~5,000 cost three times the tracking time and fix its pose no better, while the
+# marker keeps all of its few hundred. The pretraining clips (pick-and-place of large objects)
+# stay at 320×240, 60 points. The policy at 64×48 input with ResNet18s of base width 16
+# instead of 64, the task schedule at 0.1× its epochs (100 + 50) and so at 10× the paper's
+# learning rate (1e-3: a tenth of the steps at 1e-4 leaves the goal embedding where it
+# started, and the policy near the mean training trajectory), the pretraining schedule at
+# 0.2× (160 + 40), also at 1e-3 (fine-tuned from it, the held-out error fell on all four
+# tasks: pick-place 61.5 → 48.9 mm against pretraining at 1e-4).
 name: psi-laptop
 transport: inproc
 nodes:
   - id: capture
     operator: capture.synthetic
-    config: {tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0, width: 320, height: 240}
+    config: {tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0, width: 640, height: 480}
   - id: clips
     operator: capture.synthetic
     config: {pretraining: true, episodes: 150, seed: 1000, width: 320, height: 240, first_stamp_s: 100000}
@@ -35,11 +40,11 @@ nodes:
     inputs: {episode: capture/episode, ground_truth: capture/ground_truth}
   - id: icp
     operator: perceive.icp
-    config: {min_points: 60, erode_radius: 0}
+    config: {min_points: 150, erode_radius: 0, max_points: 1500}
     inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
   - id: model
     operator: perceive.model
-    config: {min_points: 60, erode_radius: 0}
+    config: {min_points: 150, erode_radius: 0, max_points: 1500}
     inputs: {episode: capture/episode, color: capture/color, depth: capture/depth, mask: capture/mask}
   - id: clips-icp
     operator: perceive.icp

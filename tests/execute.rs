@@ -17,7 +17,9 @@ fn psi(args: &[&str]) -> Output {
 fn small_laptop(dir: &Path, out: &Path, seed: u64) -> std::path::PathBuf {
     let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml")).unwrap();
     let small = src
-        .replace("tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0,", &format!("tasks: [pick-place, pour, stir, draw], episodes: 5, seed: {seed},"))
+        // 320×240 frames: a quarter of the rendering and tracking, in a debug build.
+        .replace("tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0, width: 640, height: 480", &format!("tasks: [pick-place, pour, stir, draw], episodes: 5, seed: {seed}, width: 320, height: 240"))
+        .replace("{min_points: 150, erode_radius: 0, max_points: 1500}", "{min_points: 60, erode_radius: 0, max_points: 1500}")
         .replace("pretraining: true, episodes: 150,", "pretraining: true, episodes: 4,")
         .replace("out: report", &format!("out: {}", out.display()))
         .replace("path: report/datasets/", &format!("path: {}/datasets/", out.display()))
@@ -25,7 +27,7 @@ fn small_laptop(dir: &Path, out: &Path, seed: u64) -> std::path::PathBuf {
         .replace("demos: [4, 8]", "demos: [1, 2]")
         .replace("width: 64, height: 48, channels: 16, epochs_scale: 0.1, lr: 0.001, seed: 0", &format!("width: 32, height: 24, channels: 8, epochs_scale: 0.02, lr: 0.001, seed: {seed}"))
         .replace("epochs_scale: 0.2\n", "epochs_scale: 0.02\n");
-    for want in ["episodes: 5", "episodes: 4,", "holdout: 2", "demos: [1, 2]", "channels: 8", "epochs_scale: 0.02\n"] {
+    for want in ["episodes: 5, seed", "width: 320, height: 240}", "min_points: 60", "episodes: 4,", "holdout: 2", "demos: [1, 2]", "channels: 8", "epochs_scale: 0.02\n"] {
         assert!(small.contains(want), "configs/laptop.yaml changed shape (no `{want}`): update this test");
     }
     let g = dir.join(format!("laptop-{seed}.yaml"));
