@@ -129,9 +129,14 @@ pub struct Track {
     pub timings: TrackTimings,
 }
 
-/// A frame's cloud for tracking: eroded mask, unprojected, outliers removed.
+/// A frame's object points for tracking: eroded mask, unprojected, thinned to `max_points`.
+fn frame_points(depth_mm: &[u16], mask: &[u8], camera: &Camera, s: &TrackSettings) -> Vec<Point> {
+    cloud::subsample(cloud::object_points(depth_mm, mask, camera, s.erode_radius), s.max_points)
+}
+
+/// A frame's cloud for tracking: eroded mask, unprojected, thinned, outliers removed.
 pub fn preprocess(depth_mm: &[u16], mask: &[u8], camera: &Camera, s: &TrackSettings) -> Vec<Point> {
-    let pts = cloud::subsample(cloud::object_points(depth_mm, mask, camera, s.erode_radius), s.max_points);
+    let pts = frame_points(depth_mm, mask, camera, s);
     outlier::remove_statistical_outliers(&pts, s.outlier_neighbours, s.outlier_std_ratio)
 }
 
@@ -196,7 +201,7 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
             }
         };
         // Erode, unproject, remove outliers and prepare for GICP (one neighbour pass).
-        let raw = cloud::subsample(cloud::object_points(fr.depth_mm, &mask_f, camera, s.erode_radius), s.max_points);
+        let raw = frame_points(fr.depth_mm, &mask_f, camera, s);
         let prepared = GicpCloud::new_filtered(&raw, s.outlier_neighbours, s.outlier_std_ratio, s.min_points, &s.gicp);
         timings.preprocess_s += t0.elapsed().as_secs_f64();
         mask_prev = mask_f;
