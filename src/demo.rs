@@ -33,7 +33,8 @@ pub enum DemoCommand {
         #[arg(long, default_value_t = 480)]
         height: u32,
         /// Fraction of episodes made hard for tracking (fast motion with blur, or heavy
-        /// occlusion by the hand); the paper lost 3–6 of 50 demonstrations per task.
+        /// occlusion by the hand), one seed in every 1/rate; the paper lost 3–6 of 50
+        /// demonstrations per task (0.08: seeds 6, 18, 31, 43 of 0–49).
         #[arg(long, default_value_t = 0.08)]
         hard_rate: f32,
         /// Make every episode this hard case.

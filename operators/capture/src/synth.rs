@@ -16,9 +16,10 @@
 //! * **heavy occlusion** ([`HardCase::Occlusion`]): the hand closes around the object on the
 //!   camera's side, leaving a sliver visible.
 //!
-//! `hard_rate` is the fraction of episodes made hard (half fast, half occluded). The paper
-//! discarded 3–6 of 50 trajectories per task because tracking failed; the default, 0.08, is
-//! 4 in 50.
+//! `hard_rate` is the fraction of episodes made hard (half fast, half occluded), spread evenly
+//! over consecutive seeds ([`hard_case_of`]). The paper discarded 3–6 of 50 trajectories per
+//! task because tracking failed; the default, 0.08, is 4 in 50 (seeds 6, 18, 31, 43), and one
+//! of the laptop job's 12 training episodes per task (seed 6).
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use psi_msgs::{CameraModel, EpisodeInfo, GroundTruth, Pose};
@@ -72,7 +73,8 @@ pub struct EpisodeOptions {
     pub width: u32,
     pub height: u32,
     pub noise: DepthNoise,
-    /// Fraction of episodes made hard (half fast motion, half heavy occlusion).
+    /// Fraction of episodes made hard (half fast motion, half heavy occlusion), one seed in
+    /// every 1/rate ([`hard_case_of`]).
     pub hard_rate: f32,
     /// Make every episode this hard case (tests, previews), whatever `hard_rate` says.
     pub force_hard: Option<HardCase>,
@@ -87,6 +89,24 @@ impl Default for EpisodeOptions {
     fn default() -> Self {
         EpisodeOptions { width: 640, height: 480, noise: DepthNoise::default(), hard_rate: 0.08, force_hard: None, blur_px: 6.0, pretraining: false, object_mesh: None }
     }
+}
+
+/// The hard case episode `seed` is made at `rate`, if any: one seed in every 1/`rate`, spread
+/// evenly over consecutive seeds and alternating fast motion and occlusion, so that any run of
+/// n consecutive seeds holds n·`rate` hard episodes, give or take one.
+///
+/// Why not a coin per seed: at the laptop job's scale the coin decides the experiment. Seeds
+/// 0–19 drew no hard episode at all at 0.08 (1.6 expected), so nothing was lost to tracking and
+/// Simulate's filter had nothing to filter.
+pub fn hard_case_of(seed: u64, rate: f32) -> Option<HardCase> {
+    if rate.is_nan() || rate <= 0.0 {
+        return None;
+    }
+    let rate = f64::from(rate.min(1.0));
+    // How many hard episodes the seeds below `s` hold (the half centres the first one).
+    let before = |s: u64| (s as f64 * rate + 0.5).floor() as u64;
+    let n = before(seed + 1);
+    (n > before(seed)).then_some(if n % 2 == 1 { HardCase::Occlusion } else { HardCase::FastMotion })
 }
 
 /// The name of a synthetic episode (and of its folder): `<task>-<seed>`, `pretrain-<seed>`.
@@ -127,13 +147,7 @@ impl SyntheticEpisode {
             let name = std::path::Path::new(&m.path).file_stem().and_then(|s| s.to_str()).unwrap_or("mesh").to_string();
             scene = scene.with_object_mesh(&name, m.mesh.clone());
         }
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x4a2d);
-        let draw: f32 = rng.random();
-        let hard = options.force_hard.or(if draw < options.hard_rate {
-            Some(if draw < options.hard_rate / 2.0 { HardCase::FastMotion } else { HardCase::Occlusion })
-        } else {
-            None
-        });
+        let hard = options.force_hard.or(hard_case_of(seed, options.hard_rate));
         let poses = trajectory(&scene, seed, hard == Some(HardCase::FastMotion));
         let camera_to_base = camera_pose();
         let hand = hand_parts(&scene, &camera_to_base, hard == Some(HardCase::Occlusion));
@@ -375,4 +389,43 @@ fn hand_parts(scene: &Scene, camera_to_base: &Isometry3<f32>, occlude: bool) -> 
         parts.push((Mesh::cuboid(Vector3::new(0.01, radius + 0.02, 0.4 * height)), fingers, skin));
     }
     parts
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{hard_case_of, HardCase};
+
+    fn hard_in(seeds: std::ops::Range<u64>, rate: f32) -> Vec<u64> {
+        seeds.filter(|&s| hard_case_of(s, rate).is_some()).collect()
+    }
+
+    #[test]
+    fn every_run_of_seeds_holds_its_share_of_hard_episodes() {
+        for rate in [0.05f32, 0.08, 0.1, 0.25, 0.5] {
+            for start in 0..300u64 {
+                for n in [12u64, 20, 50] {
+                    let k = hard_in(start..start + n, rate).len() as f64;
+                    let expected = n as f64 * f64::from(rate);
+                    assert!((k - expected).abs() < 1.0 + 1e-9, "rate {rate}, seeds {start}..{}: {k} hard, expected {expected}", start + n);
+                }
+            }
+        }
+        // The laptop job: one hard training episode (seeds 0–11) and one held out (12–19).
+        assert_eq!(hard_in(0..20, 0.08), vec![6, 18]);
+        assert_eq!(hard_in(0..50, 0.08), vec![6, 18, 31, 43]);
+    }
+
+    #[test]
+    fn hard_episodes_alternate_between_the_two_cases() {
+        let cases: Vec<HardCase> = (0..100).filter_map(|s| hard_case_of(s, 0.1)).collect();
+        assert_eq!(cases.len(), 10);
+        assert!(cases.windows(2).all(|w| w[0] != w[1]), "{cases:?}");
+    }
+
+    #[test]
+    fn rate_zero_makes_none_hard_and_rate_one_makes_all() {
+        assert!(hard_in(0..1000, 0.0).is_empty());
+        assert!(hard_in(0..1000, f32::NAN).is_empty());
+        assert_eq!(hard_in(0..1000, 1.0).len(), 1000);
+    }
 }
