@@ -120,7 +120,11 @@ impl SimulatedRobot {
     pub fn new(robot: Robot, mode: Mode, table_z_m: f64) -> SimulatedRobot {
         let mut world = CollisionWorld::new(&robot, Vec::new());
         world.table_z_m = table_z_m;
-        SimulatedRobot { robot, world, mode, settings: PairSettings::default(), status: RobotStatus::Idle }
+        // A waypoint controller that falls behind a predicted motion finishes it late, up to
+        // half its duration again, rather than giving up: the policy predicts the motion's
+        // shape, not its timing (Simulate labels at the demonstration's own pace, catch-up 0).
+        let settings = PairSettings { catch_up: 0.5, ..PairSettings::default() };
+        SimulatedRobot { robot, world, mode, settings, status: RobotStatus::Idle }
     }
 
     pub fn robot(&self) -> &Robot {

@@ -66,6 +66,58 @@ pub struct PairSettings {
     pub tolerance_rad: f64,
     /// Largest link motion between two collision checks.
     pub max_check_m: f64,
+    /// Extra time, as a fraction of the trajectory's duration, the arm may take in all when it
+    /// falls behind: its target then waits for it instead of failing the pair. 0 (labelling)
+    /// holds the arm to the demonstration's pace; execution allows some, as a real waypoint
+    /// controller reaches each waypoint late rather than not at all.
+    pub catch_up: f64,
+}
+
+/// The trajectory's clock while the arm follows it, one control tick at a time: it advances
+/// while the TCP keeps within tolerance of its target, and holds the target while the TCP is
+/// behind, for at most `catch_up` × the duration in all.
+pub(crate) struct FollowClock {
+    tick_s: f64,
+    duration_s: f64,
+    ticks: usize,
+    k: usize,
+    budget_s: f64,
+    waited_s: f64,
+    /// Time since the follow started, holds included.
+    pub elapsed_s: f64,
+    hold: bool,
+}
+
+impl FollowClock {
+    pub fn new(duration_s: f64, tick_s: f64, catch_up: f64) -> FollowClock {
+        let ticks = (duration_s / tick_s).ceil() as usize;
+        FollowClock { tick_s, duration_s, ticks, k: 0, budget_s: catch_up.max(0.0) * duration_s, waited_s: 0.0, elapsed_s: 0.0, hold: false }
+    }
+
+    /// The time along the trajectory of the next tick's target; `None` after the last.
+    pub fn next(&mut self) -> Option<f64> {
+        if self.hold {
+            self.waited_s += self.tick_s;
+        } else if self.k == self.ticks {
+            return None;
+        } else {
+            self.k += 1;
+        }
+        self.elapsed_s += self.tick_s;
+        Some((self.k as f64 * self.tick_s).min(self.duration_s))
+    }
+
+    /// The TCP is off its target after this tick: whether the target may wait for it
+    /// (`false`: the catch-up time is spent and the pair fails).
+    pub fn behind(&mut self) -> bool {
+        self.hold = self.waited_s + self.tick_s <= self.budget_s + 1e-9;
+        self.hold
+    }
+
+    /// The TCP is on its target again: the clock moves on.
+    pub fn on_target(&mut self) {
+        self.hold = false;
+    }
 }
 
 impl Default for PairSettings {
@@ -79,6 +131,7 @@ impl Default for PairSettings {
             tolerance_m: 0.02,
             tolerance_rad: 0.2,
             max_check_m: 0.02,
+            catch_up: 0.0,
         }
     }
 }
@@ -223,9 +276,8 @@ fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &H
     rollout.executed.push(tcp0 * g_inv);
     let tick = 0.05;
     let grasped_at = clock;
-    let ticks = (traj.duration_s() / tick).ceil() as usize;
-    for k in 1..=ticks {
-        let t = (k as f64 * tick).min(traj.duration_s());
+    let mut follow = FollowClock::new(traj.duration_s(), tick, s.catch_up);
+    while let Some(t) = follow.next() {
         let target = traj.at(t) * g;
         let before = q.clone();
         for _ in 0..s.substeps {
@@ -235,13 +287,15 @@ fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &H
             }
         }
         let tcp = robot.tcp_pose(&q);
-        keep(rollout, &q, tcp * g_inv, grasped_at + t);
+        keep(rollout, &q, tcp * g_inv, grasped_at + follow.elapsed_s);
         if let Some(c) = check_motion(world, robot, &before, &q, Some((object, &g_inv)), s.max_check_m) {
             return collided(c, "trajectory", t);
         }
         rollout.executed.push(tcp * g_inv);
         let (dp, dr) = pose_error(&tcp, &target);
-        if dp.norm() > s.tolerance_m || dr.norm() > s.tolerance_rad {
+        if dp.norm() <= s.tolerance_m && dr.norm() <= s.tolerance_rad {
+            follow.on_target();
+        } else if !follow.behind() {
             let at_limit = robot.joints.iter().zip(&q).find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3);
             return Some(match at_limit {
                 Some((j, _)) => Failure::JointLimit { joint: j.name.clone(), at_s: t },

@@ -259,11 +259,10 @@ fn follow(robot: &Robot, traj: &Trajectory, radius: f64, height: f64, q: &[f64],
     let mut arm = PhysicsArm::new(robot, q, Some((radius, height, g_inv)), p);
     executed.push(arm.object_pose().unwrap_or(tcp0 * g_inv));
     let n = ((TICK / p.dt).round() as usize).max(1);
-    let ticks = (traj.duration_s() / TICK).ceil() as usize;
+    let mut follow = pair::FollowClock::new(traj.duration_s(), TICK, s.catch_up);
     let mut command = q.to_vec();
     let mut clock = 0.0;
-    for k in 1..=ticks {
-        let t = (k as f64 * TICK).min(traj.duration_s());
+    while let Some(t) = follow.next() {
         let target = traj.at(t) * g;
         let mut next = arm.measured();
         for _ in 0..s.substeps {
@@ -286,7 +285,9 @@ fn follow(robot: &Robot, traj: &Trajectory, radius: f64, height: f64, q: &[f64],
         let tcp = arm.tcp(robot);
         executed.push(arm.object_pose().unwrap_or(tcp * g_inv));
         let (dp, dr) = pose_error(&tcp, &target);
-        if dp.norm() > s.tolerance_m || dr.norm() > s.tolerance_rad {
+        if dp.norm() <= s.tolerance_m && dr.norm() <= s.tolerance_rad {
+            follow.on_target();
+        } else if !follow.behind() {
             let q = arm.measured();
             let at_limit = robot.joints.iter().zip(&q).find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3);
             return Some(match at_limit {

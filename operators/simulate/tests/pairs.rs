@@ -150,3 +150,36 @@ fn a_table_placed_higher_in_the_deployment_is_hit_where_the_default_one_is_not()
     world.table_z_m = 0.1;
     assert_eq!(ok(&world), 0);
 }
+
+#[test]
+fn an_arm_that_falls_behind_finishes_late_when_allowed_to_catch_up() {
+    // A 40 cm carry in 0.4 s: faster than the xArm7's joints can follow.
+    let robot = Robot::load("xarm7").unwrap();
+    let world = CollisionWorld::new(&robot, Vec::new());
+    let mut poses = carry(Vector3::new(0.40, -0.2, 0.15), Vector3::new(0.40, 0.2, 0.15), 0.4);
+    poses.extend(vec![*poses.last().unwrap(); 3]);
+    let traj = Trajectory { poses: &poses, fps: 30.0 };
+    let u = Point3::from(poses[0].translation.vector);
+    let grasps = AnchorGrid::default().grasps(&u);
+    let strict = PairSettings::default();
+    let patient = PairSettings { catch_up: 4.0, ..PairSettings::default() };
+    let mut behind = 0;
+    for a in &grasps {
+        let (at_pace, _) = execute(&robot, &world, &traj, &can(), a, None, &strict);
+        let (late, executed) = execute(&robot, &world, &traj, &can(), a, None, &patient);
+        if matches!(&at_pace.failure, Some(Failure::Unreachable { phase, .. }) if phase == "trajectory") {
+            behind += 1;
+            if late.success {
+                // It got there: the held object ends at the trajectory's end.
+                let end = executed.last().unwrap().translation.vector;
+                assert!((end - poses.last().unwrap().translation.vector).norm() < 0.02, "{end:?}");
+            }
+        }
+        // Waiting never turns a success into a failure.
+        assert!(!at_pace.success || late.success, "anchor {}: {late:?}", a.index);
+    }
+    assert!(behind >= 3, "the carry should be too fast at its own pace for most anchors");
+    let caught_up = grasps.iter().filter(|a| execute(&robot, &world, &traj, &can(), a, None, &patient).0.success).count();
+    let at_pace = grasps.iter().filter(|a| execute(&robot, &world, &traj, &can(), a, None, &strict).0.success).count();
+    assert!(caught_up > at_pace, "{caught_up} anchors succeed with catch-up, {at_pace} without");
+}
