@@ -27,7 +27,10 @@
 # learning rate (1e-3: a tenth of the steps at 1e-4 leaves the goal embedding where it
 # started, and the policy near the mean training trajectory), the pretraining schedule at
 # 0.2× (160 + 40), also at 1e-3 (fine-tuned from it, the held-out error fell on all four
-# tasks: pick-place 61.5 → 48.9 mm against pretraining at 1e-4).
+# tasks: pick-place 61.5 → 48.9 mm against pretraining at 1e-4). Not the paper's network: a
+# linear path from the goal features to the waypoints (`goal_skip`), fitted by least squares
+# before training, which the network corrects (held-out error from 12 demonstrations fell
+# 19–41 % on the four tasks; see the README's Imitate section).
 name: psi-laptop
 transport: inproc
 nodes:
@@ -114,7 +117,7 @@ nodes:
       out: report
       holdout: 8
       robot: xarm7
-      training: {width: 64, height: 48, channels: 16, epochs_scale: 0.1, lr: 0.001, seed: 0}
+      training: {width: 64, height: 48, channels: 16, epochs_scale: 0.1, lr: 0.001, seed: 0, goal_skip: true}
       ablation:
         - {samples: data-model, tracker: model}
         - {samples: data-icp, tracker: icp}

@@ -47,6 +47,10 @@ pub struct TrainArgs {
     /// centroid (the default gives the network where the goal is relative to the object).
     #[arg(long)]
     absolute_goal: bool,
+    /// Add a linear path from the goal features to the predicted waypoints (not the paper's;
+    /// helps from a dozen demonstrations, see the README's Imitate section).
+    #[arg(long)]
+    goal_skip: bool,
     /// Move each training image, its mask and goal point by up to this many pixels each way,
     /// anew every epoch [default: 4; 0 = off].
     #[arg(long)]
@@ -96,7 +100,7 @@ pub fn train_command(a: TrainArgs) -> ExitCode {
 }
 
 fn run_train(a: TrainArgs) -> Result<(), String> {
-    let op = TrainOpConfig { out: a.out.clone(), schedule: a.schedule.clone(), epochs_scale: a.epochs_scale, init: a.init.clone(), unfiltered: a.unfiltered, width: a.width, height: a.height, channels: a.channels, absolute_goal: a.absolute_goal, shift_px: a.shift_px, lr: a.lr, seed: a.seed, backend: a.backend.clone() };
+    let op = TrainOpConfig { out: a.out.clone(), schedule: a.schedule.clone(), epochs_scale: a.epochs_scale, init: a.init.clone(), unfiltered: a.unfiltered, width: a.width, height: a.height, channels: a.channels, absolute_goal: a.absolute_goal, goal_skip: a.goal_skip, shift_px: a.shift_px, lr: a.lr, seed: a.seed, backend: a.backend.clone() };
     if a.bench {
         let cfg = op.train_config(8)?.policy;
         return bench(&cfg, a.batch, &psi_imitate::device_named(&a.backend)?, a.json);

@@ -88,11 +88,14 @@ pub struct Training {
     /// The task schedule's learning rate (unset: the paper's 1e-4; pretraining has its own).
     pub lr: Option<f64>,
     pub seed: u64,
+    /// A linear path from the goal features to the waypoints, fitted by least squares before
+    /// training (`psi_imitate::net::PolicyConfig::goal_skip`; not the paper's network).
+    pub goal_skip: bool,
 }
 
 impl Default for Training {
     fn default() -> Self {
-        Training { width: 64, height: 48, channels: 64, epochs_scale: 1.0, lr: None, seed: 0 }
+        Training { width: 64, height: 48, channels: 64, epochs_scale: 1.0, lr: None, seed: 0, goal_skip: false }
     }
 }
 
@@ -314,6 +317,7 @@ impl Runner<'_> {
         c.policy.width = t.width;
         c.policy.height = t.height;
         c.policy.base_channels = t.channels;
+        c.policy.goal_skip = t.goal_skip;
         c.policy.anchors = anchors;
         c.optim.seed = t.seed;
         let lr = if c.schedule.name == Schedule::task().name { t.lr } else { self.cfg.pretraining.as_ref().and_then(|p| p.lr) };

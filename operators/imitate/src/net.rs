@@ -12,6 +12,10 @@
 //! so the absolute goal alone leaves the network to guess the displacement it must predict.
 //! The paper does not say how the goal point is encoded.
 //!
+//! With `goal_skip` (not the paper's), a linear map of the goal features is added to the
+//! trajectory head's output; training sets it to the least-squares line through the training
+//! waypoints before the first epoch (`train::fit_goal_skip`), and the network learns the rest.
+//!
 //! The network is split where training needs it split: [`Encoder`] (both ResNets, the goal
 //! embedding and the fuser) and the trajectory head are what the first stage trains; the grasp
 //! head alone is what the second, frozen stage trains. A frozen encoder makes its 512-d
@@ -22,14 +26,15 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig, MaxPool2d, MaxPool2dConfig};
-use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig2d, Relu};
+use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig, PaddingConfig2d, Relu};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 /// Waypoints per predicted trajectory (the paper's 16).
 pub const WAYPOINTS: usize = 16;
 
-/// The network's shape. Everything but the input resolution and K is the paper's.
+/// The network's shape. With `goal_skip` off (the default), everything but the input
+/// resolution and K is the paper's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PolicyConfig {
@@ -50,11 +55,17 @@ pub struct PolicyConfig {
     pub base_channels: usize,
     /// Embed the goal relative to the mask's centroid too (see the module docs).
     pub goal_relative_to_mask: bool,
+    /// Add a linear map of the goal features (the goal point and its offset from the mask
+    /// centroid) to the trajectory head's output, zero at initialisation. Not the paper's: with
+    /// a dozen demonstrations the network fits each training image and a least-squares line
+    /// from the goal predicts held-out waypoints twice as well, so the skip gives that line a
+    /// direct path and leaves the network the rest.
+    pub goal_skip: bool,
 }
 
 impl Default for PolicyConfig {
     fn default() -> Self {
-        PolicyConfig { width: 64, height: 48, anchors: 8, goal_dim: 32, fuser_dim: 512, trajectory_dim: 128, grasp_dim: 64, base_channels: 64, goal_relative_to_mask: true }
+        PolicyConfig { width: 64, height: 48, anchors: 8, goal_dim: 32, fuser_dim: 512, trajectory_dim: 128, grasp_dim: 64, base_channels: 64, goal_relative_to_mask: true, goal_skip: false }
     }
 }
 
@@ -178,20 +189,27 @@ impl Encoder {
     /// `image [B,3,H,W]` (normalised), `mask [B,1,H,W]` (0/1), `goal [B,2]` (in [0,1]) →
     /// `[B, fuser_dim]`.
     pub fn forward(&self, image: Tensor<4>, mask: Tensor<4>, goal: Tensor<2>) -> Tensor<2> {
-        // Centred, and the offset (a few tenths of the image at most) doubled: inputs of about
-        // unit range, so the embedding learns at the pace of the rest.
-        let goal = if self.goal_relative_to_mask {
-            let offset = (goal.clone() - mask_centroid(&mask)).mul_scalar(2.0);
-            Tensor::cat(vec![goal.sub_scalar(0.5), offset], 1)
-        } else {
-            goal
-        };
+        let goal = self.goal_features(&mask, goal);
         let f_rgb = self.rgb.forward(image);
         let f_mask = self.mask.forward(mask);
         let g = self.relu.forward(self.goal.forward(goal));
         let x = Tensor::cat(vec![f_rgb, f_mask, g], 1);
         let x = self.relu.forward(self.fuse1.forward(x));
         self.relu.forward(self.fuse2.forward(x))
+    }
+}
+
+impl Encoder {
+    /// What the goal embedding sees: `[B, 4]` (the goal centred, and its offset from the
+    /// mask's centroid doubled: inputs of about unit range, so the embedding learns at the
+    /// pace of the rest) or `[B, 2]` (the goal alone).
+    pub fn goal_features(&self, mask: &Tensor<4>, goal: Tensor<2>) -> Tensor<2> {
+        if self.goal_relative_to_mask {
+            let offset = (goal.clone() - mask_centroid(mask)).mul_scalar(2.0);
+            Tensor::cat(vec![goal.sub_scalar(0.5), offset], 1)
+        } else {
+            goal
+        }
     }
 }
 
@@ -217,6 +235,8 @@ pub struct Policy {
     pub encoder: Encoder,
     pub trajectory: Head,
     pub grasp: Head,
+    /// The linear goal skip (`PolicyConfig::goal_skip`).
+    pub goal_skip: Option<Linear>,
 }
 
 impl Policy {
@@ -233,17 +253,28 @@ impl Policy {
             fuse2: LinearConfig::new(config.fuser_dim, config.fuser_dim).init(device),
             relu: Relu::new(),
         };
+        let goal_inputs = if config.goal_relative_to_mask { 4 } else { 2 };
         Policy {
             encoder,
             trajectory: Head::new(config.fuser_dim, config.trajectory_dim, WAYPOINTS * 6, device),
             grasp: Head::new(config.fuser_dim, config.grasp_dim, config.anchors, device),
+            goal_skip: config.goal_skip.then(|| LinearConfig::new(goal_inputs, WAYPOINTS * 6).with_initializer(Initializer::Zeros).init(device)),
+        }
+    }
+
+    /// The trajectory `[B, 16·6]` from the encoder's features, plus the goal skip if any.
+    pub fn trajectory_of(&self, features: Tensor<2>, mask: &Tensor<4>, goal: Tensor<2>) -> Tensor<2> {
+        let t = self.trajectory.forward(features);
+        match &self.goal_skip {
+            Some(skip) => t + skip.forward(self.encoder.goal_features(mask, goal)),
+            None => t,
         }
     }
 
     /// `(trajectory [B, 16·6], grasp logits [B, K])`.
     pub fn forward(&self, image: Tensor<4>, mask: Tensor<4>, goal: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let f = self.encoder.forward(image, mask, goal);
-        (self.trajectory.forward(f.clone()), self.grasp.forward(f))
+        let f = self.encoder.forward(image, mask.clone(), goal.clone());
+        (self.trajectory_of(f.clone(), &mask, goal), self.grasp.forward(f))
     }
 }
 

@@ -336,6 +336,8 @@ pub struct TrainOpConfig {
     /// Embed the goal point alone, not also its offset from the mask's centroid (the network
     /// as the paper's text describes it; see `psi_imitate::net`).
     pub absolute_goal: bool,
+    /// A linear path from the goal features to the trajectory (`PolicyConfig::goal_skip`).
+    pub goal_skip: bool,
     /// Random image shift in training, pixels each way (default 4; 0 = off).
     pub shift_px: Option<usize>,
     /// AdamW's learning rate (default the paper's 1e-4; a run with `epochs_scale` well
@@ -348,7 +350,7 @@ pub struct TrainOpConfig {
 
 impl Default for TrainOpConfig {
     fn default() -> Self {
-        TrainOpConfig { out: PathBuf::from("out/policy"), schedule: "task".into(), epochs_scale: 1.0, init: None, unfiltered: false, width: None, height: None, channels: None, absolute_goal: false, shift_px: None, lr: None, seed: 0, backend: "flex".into() }
+        TrainOpConfig { out: PathBuf::from("out/policy"), schedule: "task".into(), epochs_scale: 1.0, init: None, unfiltered: false, width: None, height: None, channels: None, absolute_goal: false, goal_skip: false, shift_px: None, lr: None, seed: 0, backend: "flex".into() }
     }
 }
 
@@ -367,6 +369,7 @@ impl TrainOpConfig {
             return Err("channels must be > 0".into());
         }
         cfg.policy.goal_relative_to_mask = !self.absolute_goal;
+        cfg.policy.goal_skip = self.goal_skip;
         cfg.shift_px = self.shift_px.unwrap_or(cfg.shift_px);
         cfg.optim.seed = self.seed;
         if let Some(lr) = self.lr {

@@ -312,16 +312,49 @@ fn scalar(t: Tensor<1>) -> f64 {
     t.into_data().try_to_vec::<f32>().ok().and_then(|v| v.first().copied()).unwrap_or(f32::NAN) as f64
 }
 
+/// Set the policy's goal skip (if it has one) to the least-squares line from the goal
+/// features to the waypoints of `data` (ridge 1e-4 on the slopes), so that training starts
+/// from that line and the network learns what it misses. A zero-initialised skip moves about
+/// `lr` per Adam step, too little in a laptop schedule's hundred steps to reach slopes of
+/// tenths of a metre.
+pub(crate) fn fit_goal_skip(mut policy: Policy, data: &Tensors) -> Policy {
+    let Some(skip) = &policy.goal_skip else { return policy };
+    let x = policy.encoder.goal_features(&data.mask, data.goal.clone());
+    let [n, d] = x.dims();
+    let out = data.trajectory.dims()[1];
+    let (Ok(x), Ok(y)) = (x.into_data().try_to_vec::<f32>(), data.trajectory.clone().into_data().try_to_vec::<f32>()) else { return policy };
+    if n == 0 {
+        return policy;
+    }
+    // [x | 1] W = y: the normal equations with the bias column unregularised.
+    let xa = nalgebra::DMatrix::<f64>::from_fn(n, d + 1, |i, j| if j < d { f64::from(x[i * d + j]) } else { 1.0 });
+    let ya = nalgebra::DMatrix::<f64>::from_fn(n, out, |i, j| f64::from(y[i * out + j]));
+    let mut normal = xa.transpose() * &xa;
+    for j in 0..d {
+        normal[(j, j)] += 1e-4 * n as f64;
+    }
+    let Some(w) = normal.lu().solve(&(xa.transpose() * ya)) else { return policy };
+    let device = skip.weight.val().device();
+    let weight: Vec<f32> = (0..d).flat_map(|j| (0..out).map(move |k| (j, k))).map(|(j, k)| w[(j, k)] as f32).collect();
+    let bias: Vec<f32> = (0..out).map(|k| w[(d, k)] as f32).collect();
+    let mut fitted = skip.clone();
+    fitted.weight = burn::module::Param::from_tensor(Tensor::from_data(TensorData::new(weight, [d, out]), &device));
+    fitted.bias = Some(burn::module::Param::from_tensor(Tensor::from_data(TensorData::new(bias, [out]), &device)));
+    policy.goal_skip = Some(fitted);
+    policy
+}
+
 /// One full-network epoch (every stage but a grasp-head-only one).
 pub(crate) fn epoch_full(policy: Policy, optim: &mut ModuleOptimizer, batches: Vec<Tensors>, loss: Loss, lr: f64) -> (Policy, EpochLoss) {
     let mut policy = policy;
     let (mut lt, mut lg, mut count) = (0.0, 0.0, 0.0);
     for batch in batches {
         let w = batch.len as f64;
+        let (mask, goal) = (batch.mask.clone(), batch.goal.clone());
         let f = policy.encoder.forward(batch.image, batch.mask, batch.goal);
         let (total, t, g) = match loss {
             Loss::Trajectory => {
-                let t = mse(policy.trajectory.forward(f), batch.trajectory);
+                let t = mse(policy.trajectory_of(f, &mask, goal), batch.trajectory);
                 (t.clone(), Some(t), None)
             }
             Loss::Grasp => {
@@ -329,7 +362,7 @@ pub(crate) fn epoch_full(policy: Policy, optim: &mut ModuleOptimizer, batches: V
                 (g.clone(), None, Some(g))
             }
             Loss::Both { grasp_weight } => {
-                let t = mse(policy.trajectory.forward(f.clone()), batch.trajectory);
+                let t = mse(policy.trajectory_of(f.clone(), &mask, goal), batch.trajectory);
                 let g = bce_logits(policy.grasp.forward(f), batch.grasp);
                 (t.clone() + g.clone().mul_scalar(grasp_weight), Some(t), Some(g))
             }
@@ -414,5 +447,39 @@ mod tests {
         assert_eq!(&t[..6], &[0.0, 0.0, 0.0, 0.1, 0.2, 0.3]);
         // Border pixels repeat the edge: the top rows copy row 0 (black), nothing wraps around.
         assert!(m[..3 * w].iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn the_goal_skip_starts_at_the_least_squares_line_through_the_training_waypoints() {
+        let (w, h) = (8usize, 6usize);
+        let mut ds = Dataset { width: w, height: h, anchors: 2, robot: None, samples: Vec::new() };
+        // Six samples: the object at one of two pixels, the goal anywhere; each waypoint's
+        // translation is a line in the goal and the goal's offset from the object.
+        let line = |g: [f32; 2], c: [f32; 2], i: usize| -> [f32; 6] {
+            let (dx, dy) = (g[0] - c[0], g[1] - c[1]);
+            let s = (i + 1) as f32 / WAYPOINTS as f32;
+            [0.0, 0.0, 0.01 * s, s * (0.3 * dx + 0.02), s * (0.2 * dy - 0.1 * g[0]), 0.05 * s]
+        };
+        for k in 0..6usize {
+            let px = if k % 2 == 0 { (2, 1) } else { (5, 4) };
+            let mut mask = vec![0u8; w * h];
+            mask[px.1 * w + px.0] = 1;
+            let c = [(px.0 as f32 + 0.5) / w as f32, (px.1 as f32 + 0.5) / h as f32];
+            let g = [0.1 + 0.13 * k as f32, 0.9 - 0.11 * (k * k % 5) as f32];
+            let trajectory = std::array::from_fn(|i| line(g, c, i));
+            ds.push(TrainingSample { episode: format!("e{k}"), task: None, source: "ground-truth".into(), image: vec![0u8; w * h * 3], mask, goal: g, trajectory, grasp: vec![1.0, 0.0], kept: true }).unwrap();
+        }
+        let cfg = PolicyConfig { width: w, height: h, base_channels: 4, goal_skip: true, ..PolicyConfig::default() };
+        let device = crate::device();
+        let data = Tensors::new(&ds, &cfg, &device);
+        let policy = fit_goal_skip(Policy::seeded(&cfg, 0, &device), &data);
+        let skip = policy.goal_skip.as_ref().expect("a goal skip");
+        let predicted: Vec<f32> = skip.forward(policy.encoder.goal_features(&data.mask, data.goal.clone())).into_data().try_to_vec::<f32>().unwrap();
+        let want: Vec<f32> = data.trajectory.clone().into_data().try_to_vec::<f32>().unwrap();
+        let worst = predicted.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 2e-3, "the fitted line misses a waypoint by {worst}");
+        // Without the option there is no skip, and nothing is fitted.
+        let plain = PolicyConfig { goal_skip: false, ..cfg };
+        assert!(fit_goal_skip(Policy::seeded(&plain, 0, &device), &data).goal_skip.is_none());
     }
 }

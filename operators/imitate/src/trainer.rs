@@ -238,6 +238,9 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, 
     };
     let cfg = info.config.clone();
     let data = Tensors::new(ds, &cfg.policy, &ad);
+    if !matches!(start, Start::Resume(_)) {
+        policy = crate::train::fit_goal_skip(policy, &data);
+    }
     let stages = cfg.schedule.stages.clone();
     let mut stage_seconds = vec![0.0; stages.len()];
     let save = |policy: &Policy, info: &CheckpointInfo, optim: Option<&ModuleOptimizer>| -> Result<(), TrainError> {
@@ -316,7 +319,7 @@ mod tests {
 
     /// A small network (the paper's layout, narrower) so the tests train in seconds.
     fn small() -> PolicyConfig {
-        PolicyConfig { width: 32, height: 24, anchors: 4, base_channels: 8, fuser_dim: 64, trajectory_dim: 32, grasp_dim: 16, goal_dim: 8, goal_relative_to_mask: true }
+        PolicyConfig { width: 32, height: 24, anchors: 4, base_channels: 8, fuser_dim: 64, trajectory_dim: 32, grasp_dim: 16, goal_dim: 8, goal_relative_to_mask: true, goal_skip: false }
     }
 
     /// Four distinguishable samples: a bright square at a different place in each, a
