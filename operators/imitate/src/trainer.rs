@@ -238,7 +238,10 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, 
     };
     let cfg = info.config.clone();
     let data = Tensors::new(ds, &cfg.policy, &ad);
-    if !matches!(start, Start::Resume(_)) {
+    // A run that starts by training the trajectory starts from the goal's line through this
+    // data; a resumed run has it already, and a frozen grasp-only stage must not touch it.
+    let trains_trajectory = cfg.schedule.stages.first().is_some_and(|s| !s.grasp_head_only && !matches!(s.loss, crate::train::Loss::Grasp));
+    if trains_trajectory && !matches!(start, Start::Resume(_)) {
         policy = crate::train::fit_goal_skip(policy, &data);
     }
     let stages = cfg.schedule.stages.clone();
@@ -419,15 +422,22 @@ mod tests {
 
     #[test]
     fn the_frozen_stage_changes_only_the_grasp_head() {
+        for skip in [false, true] {
+            frozen_stage_changes_only_the_grasp_head(PolicyConfig { goal_skip: skip, ..small() });
+        }
+    }
+
+    fn frozen_stage_changes_only_the_grasp_head(policy: PolicyConfig) {
         let ds = tiny_set(4);
         let dir = tempfile::tempdir().unwrap();
-        let first = go(&config(vec![traj(3)], 1e-3), &ds, Start::Fresh, Some(dir.path()));
+        let cfg = |stages| TrainConfig { policy: policy.clone(), ..config(stages, 1e-3) };
+        let first = go(&cfg(vec![traj(3)]), &ds, Start::Fresh, Some(dir.path()));
         let before = weights(&first.policy);
         let loaded = weights(&load_policy(dir.path(), &crate::device()).unwrap().0);
         for (name, w) in &before {
             assert!(loaded[name] == *w, "{name} differs after save → load");
         }
-        let second = go(&config(vec![head(5)], 1e-3), &ds, Start::From(dir.path().to_path_buf()), None);
+        let second = go(&cfg(vec![head(5)]), &ds, Start::From(dir.path().to_path_buf()), None);
         let after = weights(&second.policy);
         assert_eq!(before.keys().collect::<Vec<_>>(), after.keys().collect::<Vec<_>>());
         let mut changed = 0;
@@ -441,6 +451,8 @@ mod tests {
         assert!(changed >= 6, "only {changed} grasp-head tensors changed");
         // Batch-norm running statistics are frozen too: they are among the unchanged tensors.
         assert!(before.keys().any(|k| k.contains("running_mean")));
+        // And so is the goal skip, where there is one (saved, loaded, left alone).
+        assert_eq!(before.keys().any(|k| k.starts_with("goal_skip")), policy.goal_skip);
     }
 
     #[test]
