@@ -163,10 +163,12 @@ fn an_arm_that_falls_behind_finishes_late_when_allowed_to_catch_up() {
     let grasps = AnchorGrid::default().grasps(&u);
     let strict = PairSettings::default();
     let patient = PairSettings { catch_up: 4.0, ..PairSettings::default() };
-    let mut behind = 0;
+    let (mut behind, mut at_pace_ok, mut late_ok) = (0, 0, 0);
     for a in &grasps {
         let (at_pace, _) = execute(&robot, &world, &traj, &can(), a, None, &strict);
         let (late, executed) = execute(&robot, &world, &traj, &can(), a, None, &patient);
+        at_pace_ok += at_pace.success as usize;
+        late_ok += late.success as usize;
         if matches!(&at_pace.failure, Some(Failure::Unreachable { phase, .. }) if phase == "trajectory") {
             behind += 1;
             if late.success {
@@ -179,7 +181,5 @@ fn an_arm_that_falls_behind_finishes_late_when_allowed_to_catch_up() {
         assert!(!at_pace.success || late.success, "anchor {}: {late:?}", a.index);
     }
     assert!(behind >= 3, "the carry should be too fast at its own pace for most anchors");
-    let caught_up = grasps.iter().filter(|a| execute(&robot, &world, &traj, &can(), a, None, &patient).0.success).count();
-    let at_pace = grasps.iter().filter(|a| execute(&robot, &world, &traj, &can(), a, None, &strict).0.success).count();
-    assert!(caught_up > at_pace, "{caught_up} anchors succeed with catch-up, {at_pace} without");
+    assert!(late_ok > at_pace_ok, "{late_ok} anchors succeed with catch-up, {at_pace_ok} without");
 }
