@@ -235,6 +235,10 @@ enum BenchCommand {
         /// Message sizes in bytes.
         #[arg(long, value_delimiter = ',', default_values_t = [64usize, 65536, 1228800])]
         sizes: Vec<usize>,
+        /// Runs of every case; the table gives medians (single runs on a shared VM move by
+        /// tens of percent).
+        #[arg(long, default_value_t = 1)]
+        repeat: usize,
         #[arg(long)]
         json: bool,
     },
@@ -396,7 +400,7 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Operators { name } => operators(name.as_deref()),
-        Command::Bench(BenchCommand::Transport { sizes, json }) => {
+        Command::Bench(BenchCommand::Transport { sizes, repeat, json }) => {
             let exe = match std::env::current_exe() {
                 Ok(e) => e,
                 Err(e) => {
@@ -404,17 +408,17 @@ fn main() -> ExitCode {
                     return ExitCode::FAILURE;
                 }
             };
-            let plan = psi_dataflow::zenoh::bench::TransportPlan { sizes, ..Default::default() };
-            eprintln!("benchmarking on 127.0.0.1 (separate processes; this takes a minute)…");
+            let plan = psi_dataflow::zenoh::bench::TransportPlan { sizes, repeat, ..Default::default() };
+            eprintln!("benchmarking on 127.0.0.1 (separate processes; about a minute per repeat)…");
             match psi_dataflow::zenoh::bench::run(&exe, &plan) {
                 Ok((rows, pool)) if json => {
                     println!("{}", serde_json::to_string_pretty(&serde_json::json!({"transport": rows, "pool": pool})).unwrap_or_default());
                     ExitCode::SUCCESS
                 }
                 Ok((rows, pool)) => {
-                    println!("zenoh transport, two processes on loopback, beside raw zenoh (same run)");
+                    println!("zenoh transport, two processes on loopback, beside raw zenoh (same run; medians of {repeat})", repeat = plan.repeat.max(1));
                     println!("throughput: back to back (raw: counted in zenoh's callback; raw+thread: taken on an application");
-                    println!("thread from zenoh's FIFO channel); ratios are psi / raw; p50: paced (1 ms apart; 10 ms over 128 KiB)\n");
+                    println!("thread from zenoh's FIFO channel); ratios are psi / raw; p50: paced (1 ms apart; 10 ms over 128 KiB),\nraw in zenoh's callback, +thread on an application thread\n");
                     print!("{}", psi_dataflow::zenoh::bench::tables(&rows, &pool));
                     ExitCode::SUCCESS
                 }
@@ -688,7 +692,7 @@ fn run(mut graph: Graph, mut options: RunOptions, overrides: ZenohOverrides, rec
     }
     // How long idle consumers spin before sleeping (µs); see `RunOptions::spin`.
     if let Some(us) = std::env::var("PSI_SPIN_US").ok().and_then(|v| v.parse::<u64>().ok()) {
-        options.spin = Duration::from_micros(us);
+        options.spin = Some(Duration::from_micros(us));
     }
     let running = match psi_dataflow::start(&graph, &registry, transport, &options) {
         Ok(r) => r,

@@ -23,22 +23,22 @@ fn python() -> Option<String> {
     None
 }
 
-#[test]
-fn python_zenoh_client_reads_a_stream_as_a_graph_node() {
-    let Some(py) = python() else { return };
+/// Runs `episodes` tracks of `frames` frames from a psi producer to the Python reader (as the
+/// graph's `viewer` node) and returns the reader's summary.
+fn read_from_python(py: &str, episodes: usize, frames: usize) -> serde_json::Value {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     let graph = dir.path().join("g.yaml");
     std::fs::write(
         &graph,
-        "name: interop\ntransport: zenoh\nzenoh: {namespace: psi/test-interop, peer_timeout_s: 20}\nnodes:\n  - {id: demos, operator: demo.tracks, machine: capture, config: {episodes: 6, frames: 40}}\n  - id: viewer\n    operator: demo.report\n    machine: python\n    inputs: {observed: demos/tracks, smoothed: demos/tracks}\n",
+        format!("name: interop\ntransport: zenoh\nzenoh: {{namespace: psi/test-interop, peer_timeout_s: 20}}\nnodes:\n  - {{id: demos, operator: demo.tracks, machine: capture, config: {{episodes: {episodes}, frames: {frames}}}}}\n  - id: viewer\n    operator: demo.report\n    machine: python\n    inputs: {{observed: demos/tracks, smoothed: demos/tracks}}\n"),
     )
     .unwrap();
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let ep = format!("tcp/127.0.0.1:{port}");
-    let mut reader = Command::new(&py)
+    let mut reader = Command::new(py)
         .arg(root.join("tests/interop/zenoh_reader.py"))
-        .args([&ep, "psi/test-interop", "interop", "demos", "tracks", "viewer", "observed", "smoothed", "6"])
+        .args([&ep, "psi/test-interop", "interop", "demos", "tracks", "viewer", "observed", "smoothed", &episodes.to_string()])
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -62,15 +62,33 @@ fn python_zenoh_client_reads_a_stream_as_a_graph_node() {
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    let v: serde_json::Value = serde_json::from_str(&summary).unwrap();
     assert!(status.success(), "{summary}");
+    let v: serde_json::Value = serde_json::from_str(&summary).unwrap();
     let received = v["received"].as_array().unwrap();
-    assert_eq!(received.len(), 6);
+    assert_eq!(received.len(), episodes);
     for (i, r) in received.iter().enumerate() {
         assert_eq!(r["stream"], "demos/tracks");
         assert_eq!(r["episode"], i as u64);
-        assert_eq!(r["frames"], 40);
+        assert_eq!(r["frames"], frames as u64);
     }
+    v
+}
+
+#[test]
+fn python_zenoh_client_reads_a_stream_as_a_graph_node() {
+    let Some(py) = python() else { return };
+    read_from_python(&py, 6, 40);
+}
+
+/// Small messages sent back to back travel several to a sample ("PSIB"); the documented
+/// format lets a plain client take them apart, in order.
+#[test]
+fn python_zenoh_client_reads_a_burst_that_travels_in_batches() {
+    let Some(py) = python() else { return };
+    let v = read_from_python(&py, 400, 2);
+    let batches: Vec<u64> = v["batches"].as_array().unwrap().iter().map(|b| b.as_u64().unwrap()).collect();
+    assert!(!batches.is_empty(), "400 back-to-back tracks went one per sample: {v}");
+    assert!(batches.iter().all(|&n| (2..=64).contains(&n)), "{batches:?}");
 }
 
 #[test]

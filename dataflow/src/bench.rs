@@ -258,7 +258,7 @@ impl Default for BenchPlan {
             throughput_count: 200_000,
             latency_count: 20_000,
             latency_interval_us: 50,
-            spin: RunOptions::default().spin,
+            spin: crate::transport::DEFAULT_SPIN,
         }
     }
 }
@@ -278,7 +278,7 @@ fn run_case(
     register(&mut registry);
     let graph = Graph::parse(&yaml, "bench.yaml", &registry).map_err(|e| e.to_string())?;
     let t = Instant::now();
-    let running = start(&graph, &registry, make_transport(), &RunOptions { machine: None, spin, ..RunOptions::default() })?;
+    let running = start(&graph, &registry, make_transport(), &RunOptions { machine: None, spin: Some(spin), ..RunOptions::default() })?;
     running.wait()?;
     Ok((t.elapsed(), take_samples(&slot)))
 }

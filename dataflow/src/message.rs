@@ -176,11 +176,23 @@ impl HeaderTemplate {
 
     /// The encoded header (as [`Message::to_wire`] would write it, without a body).
     pub fn encode(&self, header: &Header) -> Vec<u8> {
-        let mut out = self.wire.clone();
-        let at = 10 + self.of.stream.len();
+        let mut out = Vec::with_capacity(self.wire.len());
+        self.encode_into(header, &mut out);
+        out
+    }
+
+    /// [`HeaderTemplate::encode`], appended to `out` (no allocation of its own).
+    pub fn encode_into(&self, header: &Header, out: &mut Vec<u8>) {
+        let start = out.len();
+        out.extend_from_slice(&self.wire);
+        let at = start + 10 + self.of.stream.len();
         out[at..at + 8].copy_from_slice(&header.seq.to_le_bytes());
         out[at + 8..at + 16].copy_from_slice(&header.timestamp_ns.to_le_bytes());
-        out
+    }
+
+    /// The encoded header's length.
+    pub fn len(&self) -> usize {
+        self.wire.len()
     }
 }
 
@@ -222,12 +234,24 @@ impl<'a> HeaderFields<'a> {
 #[derive(Default)]
 pub struct HeaderDecoder {
     last: Option<Header>,
+    /// The previous header's encoding (the body left out).
+    last_wire: Vec<u8>,
 }
 
 impl HeaderDecoder {
     /// Decode the header of a frame made by [`Message::to_wire`] (its body is ignored).
     pub fn decode(&mut self, frame: &[u8]) -> Result<Header, DecodeError> {
-        let (f, _) = HeaderFields::parse(frame)?;
+        // Fast path: the same stream, schema and encoding as the previous header, byte for
+        // byte (always, on one stream) — only the sequence number and timestamp to read.
+        if let Some(last) = &self.last {
+            let n = self.last_wire.len();
+            let at = 10 + last.stream.len();
+            if frame.len() >= n && frame[..at] == self.last_wire[..at] && frame[at + 16..n] == self.last_wire[at + 16..] {
+                let field = |i: usize| u64::from_le_bytes(frame[i..i + 8].try_into().unwrap_or([0; 8]));
+                return Ok(Header { seq: field(at), timestamp_ns: field(at + 8), ..last.clone() });
+            }
+        }
+        let (f, body_start) = HeaderFields::parse(frame)?;
         let reuse = |old: Option<&Arc<str>>, new: &str| match old {
             Some(o) if &**o == new => o.clone(),
             _ => Arc::<str>::from(new),
@@ -241,6 +265,8 @@ impl HeaderDecoder {
             encoding: reuse(last.map(|h| &h.encoding), f.encoding),
         };
         self.last = Some(header.clone());
+        self.last_wire.clear();
+        self.last_wire.extend_from_slice(&frame[..body_start.min(frame.len())]);
         Ok(header)
     }
 }
@@ -329,6 +355,16 @@ mod tests {
         assert_eq!(ha, a.header);
         assert_eq!(hb, b.header);
         assert!(Arc::ptr_eq(&ha.stream, &hb.stream), "no new allocation for an unchanged stream name");
+        // After a header of the same stream, a changed timestamp or schema still decodes
+        // exactly (the fast path compares everything but seq and timestamp).
+        let mut c = msg(b"z");
+        c.header.timestamp_ns += 7;
+        c.header.seq = u64::MAX;
+        assert_eq!(d.decode(&c.to_wire()).unwrap(), c.header);
+        c.header.schema = "psi.Another".into();
+        assert_eq!(d.decode(&c.to_wire()).unwrap(), c.header);
+        c.header.schema = "psi.Anothes".into();
+        assert_eq!(d.decode(&c.to_wire()).unwrap(), c.header);
         assert!(d.decode(b"PSI1\x01").is_err());
     }
 

@@ -54,7 +54,11 @@ impl QueueSender {
     pub fn push(&self, msg: Message, give_up: &AtomicBool) -> Result<(), SendError> {
         match &self.rx {
             None => {
-                let mut msg = msg;
+                // Room in the queue (the common case) needs no deadline, so no clock read.
+                let mut msg = match self.tx.try_send(msg) {
+                    Ok(()) | Err(flume::TrySendError::Disconnected(_)) => return Ok(()),
+                    Err(flume::TrySendError::Full(m)) => m,
+                };
                 loop {
                     match self.tx.send_timeout(msg, STOP_POLL) {
                         Ok(()) => return Ok(()),

@@ -34,8 +34,9 @@ pub struct RunOptions {
     /// Run only the nodes placed on this machine (`None`: every node).
     pub machine: Option<String>,
     /// How long an idle consumer spins before it sleeps on its queue. Spinning trades CPU for
-    /// wake-up latency (a sleeping thread takes tens of µs to wake on a VM).
-    pub spin: Duration,
+    /// wake-up latency (a sleeping thread takes tens of µs to wake on a VM). `None`: the
+    /// transport's [`Transport::idle_spin`].
+    pub spin: Option<Duration>,
     /// Nodes whose instances come from here instead of their operator (replay puts recorded
     /// streams in place of the nodes that produced them). The node keeps its declared ports.
     pub replace: BTreeMap<String, Replacement>,
@@ -56,7 +57,7 @@ impl std::fmt::Debug for Replacement {
 
 impl Default for RunOptions {
     fn default() -> Self {
-        RunOptions { machine: None, spin: Duration::from_micros(50), replace: BTreeMap::new() }
+        RunOptions { machine: None, spin: None, replace: BTreeMap::new() }
     }
 }
 
@@ -335,11 +336,12 @@ pub fn start(
                 operator: n.operator,
                 workers: n.workers,
                 inputs: rx.clone(),
+                bulk: n.inputs.iter().map(|i| n.workers == 1 && i.overflow == crate::queue::Overflow::Block).collect(),
                 control: control.clone(),
                 busy_ns: stats.busy_ns.clone(),
                 received: stats.received.clone(),
                 sent: stats.sent.clone(),
-                spin: options.spin,
+                spin: options.spin.unwrap_or_else(|| transport.idle_spin()),
                 transport: transport.clone(),
                 reorder: reorder.clone(),
                 end: EndGuard { remaining: remaining.clone(), publishers: publishers.clone(), finished: stats.finished.clone() },
@@ -418,6 +420,11 @@ struct Worker {
     operator: &'static str,
     workers: usize,
     inputs: Vec<(String, flume::Receiver<Message>)>,
+    /// Inputs taken a queueful at a time (one lock for all that is queued, instead of one per
+    /// message): `block` inputs of a node with one instance. Not drop-oldest inputs (a taken
+    /// message can no longer be dropped for a newer one) nor a local pool's shared queue (one
+    /// worker would take its siblings' jobs).
+    bulk: Vec<bool>,
     control: Arc<Control>,
     busy_ns: Arc<AtomicU64>,
     received: Arc<Vec<AtomicU64>>,
@@ -509,11 +516,12 @@ impl Worker {
     fn run_operator(&self, mut op: Box<dyn Operator>, ctx: &mut Context) -> Result<(), NodeError> {
         let mut open: Vec<usize> = (0..self.inputs.len()).collect();
         let mut next = 0usize;
+        let mut taken: Vec<std::collections::VecDeque<Message>> = self.inputs.iter().map(|_| Default::default()).collect();
         loop {
             if open.is_empty() {
                 return self.timed(ctx, || During::Finish, |ctx| op.on_finish(ctx));
             }
-            match self.poll(&open, &mut next) {
+            match self.poll(&open, &mut next, &mut taken) {
                 Event::Message(i, msg) => {
                     self.received[ctx.worker].fetch_add(1, Ordering::Relaxed);
                     let (input, _) = &self.inputs[i];
@@ -548,13 +556,22 @@ impl Worker {
 
     /// The next event on the open inputs: try each (round robin), spin briefly, then sleep on
     /// them until something arrives or it is time to look at the stop flag.
-    fn poll(&self, open: &[usize], next: &mut usize) -> Event {
-        let spin_until = Instant::now() + self.spin;
+    fn poll(&self, open: &[usize], next: &mut usize, taken: &mut [std::collections::VecDeque<Message>]) -> Event {
+        // The deadline is read from the clock only once a pass finds nothing: a clock read per
+        // message shows at a million messages a second.
+        let mut spin_until: Option<Instant> = None;
         let mut spins = 0u32;
         loop {
             for k in 0..open.len() {
                 let j = (*next + k) % open.len();
                 let i = open[j];
+                if self.bulk[i] && taken[i].is_empty() {
+                    taken[i].extend(self.inputs[i].1.drain());
+                }
+                if let Some(m) = taken[i].pop_front() {
+                    *next = j + 1;
+                    return Event::Message(i, m);
+                }
                 match self.inputs[i].1.try_recv() {
                     Ok(m) => {
                         *next = j + 1;
@@ -567,13 +584,14 @@ impl Worker {
             if self.spin.is_zero() {
                 break;
             }
+            let until = *spin_until.get_or_insert_with(|| Instant::now() + self.spin);
             // Pause between polls: polling a channel in a tight loop contends its lock with
             // the producer pushing into it.
             for _ in 0..64 {
                 std::hint::spin_loop();
             }
             spins += 1;
-            if !spins.is_multiple_of(16) || Instant::now() < spin_until {
+            if !spins.is_multiple_of(16) || Instant::now() < until {
                 continue;
             }
             break;

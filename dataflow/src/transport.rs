@@ -14,6 +14,7 @@ use std::collections::HashMap;
 use std::fmt;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex, RwLock};
+use std::time::Duration;
 
 use crate::message::Message;
 use crate::operator::SendError;
@@ -78,7 +79,16 @@ pub trait Transport: Send + Sync {
     fn distributes(&self, _node: &str) -> bool {
         false
     }
+    /// How long an idle consumer spins before it sleeps on its queue, unless the run says
+    /// (see [`crate::RunOptions::spin`]).
+    fn idle_spin(&self) -> Duration {
+        DEFAULT_SPIN
+    }
 }
+
+/// An idle consumer's spin in process: a message that comes within it is taken in about a
+/// microsecond instead of a thread wake-up (tens of µs on a VM).
+pub const DEFAULT_SPIN: Duration = Duration::from_micros(50);
 
 /// Names one input of a node: the consumer end of an edge.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]

@@ -163,6 +163,8 @@ pub struct TransportRow {
     pub psi_msgs_per_s: f64,
     pub throughput_ratio: f64,
     pub raw_p50_us: f64,
+    /// Raw zenoh's p50 taken on an application thread (what a hand-off to a thread costs).
+    pub raw_channel_p50_us: f64,
     pub psi_p50_us: f64,
     pub latency_ratio: f64,
 }
@@ -187,6 +189,9 @@ pub struct TransportPlan {
     pub latency_interval_us: fn(usize) -> u64,
     pub pool_jobs: u64,
     pub pool_job_us: u64,
+    /// Runs of every transport case; the table gives their medians (this VM's neighbours move
+    /// single runs by tens of percent).
+    pub repeat: usize,
 }
 
 impl Default for TransportPlan {
@@ -202,6 +207,7 @@ impl Default for TransportPlan {
             latency_interval_us: |size| if size <= 128 * 1024 { 1_000 } else { 10_000 },
             pool_jobs: 60,
             pool_job_us: 50_000,
+            repeat: 1,
         }
     }
 }
@@ -329,24 +335,30 @@ pub fn run(exe: &Path, plan: &TransportPlan) -> Result<(Vec<TransportRow>, Vec<P
     let mut rows = Vec::new();
     for &size in &plan.sizes {
         let count = (plan.throughput_count)(size);
-        let raw = raw_case(exe, &dir, size, count, 0, false)?;
-        let raw_channel = raw_case(exe, &dir, size, count, 0, true)?;
-        let psi = psi_case(exe, &dir, size, count, 0)?;
         let (n, gap) = (plan.latency_count, (plan.latency_interval_us)(size));
         let n = if gap >= 10_000 { n / 4 } else { n };
-        let raw_lat = raw_case(exe, &dir, size, n, gap, false)?;
-        let psi_lat = psi_case(exe, &dir, size, n, gap)?;
-        let (r, p) = (raw.msgs_per_s(), psi.msgs_per_s());
-        let (rl, pl) = (raw_lat.p50_us.unwrap_or(f64::NAN), psi_lat.p50_us.unwrap_or(f64::NAN));
+        // Each repeat runs every case once, interleaved, so a noisy phase of the machine
+        // touches raw and psi alike.
+        let mut runs: [Vec<f64>; 6] = Default::default();
+        for _ in 0..plan.repeat.max(1) {
+            runs[0].push(raw_case(exe, &dir, size, count, 0, false)?.msgs_per_s());
+            runs[1].push(raw_case(exe, &dir, size, count, 0, true)?.msgs_per_s());
+            runs[2].push(psi_case(exe, &dir, size, count, 0)?.msgs_per_s());
+            runs[3].push(raw_case(exe, &dir, size, n, gap, false)?.p50_us.unwrap_or(f64::NAN));
+            runs[4].push(psi_case(exe, &dir, size, n, gap)?.p50_us.unwrap_or(f64::NAN));
+            runs[5].push(raw_case(exe, &dir, size, n, gap, true)?.p50_us.unwrap_or(f64::NAN));
+        }
+        let [raw, raw_channel, psi, raw_lat, psi_lat, raw_channel_lat] = runs.map(median);
         rows.push(TransportRow {
             size,
-            raw_channel_msgs_per_s: raw_channel.msgs_per_s(),
-            raw_msgs_per_s: r,
-            psi_msgs_per_s: p,
-            throughput_ratio: p / r,
-            raw_p50_us: rl,
-            psi_p50_us: pl,
-            latency_ratio: pl / rl,
+            raw_channel_msgs_per_s: raw_channel,
+            raw_msgs_per_s: raw,
+            psi_msgs_per_s: psi,
+            throughput_ratio: psi / raw,
+            raw_p50_us: raw_lat,
+            raw_channel_p50_us: raw_channel_lat,
+            psi_p50_us: psi_lat,
+            latency_ratio: psi_lat / raw_lat,
         });
     }
     let one = pool_case(exe, &dir, 1, plan)?;
@@ -360,21 +372,31 @@ pub fn run(exe: &Path, plan: &TransportPlan) -> Result<(Vec<TransportRow>, Vec<P
     Ok((rows, pool))
 }
 
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => (v[n / 2 - 1] + v[n / 2]) / 2.0,
+    }
+}
+
 /// The tables `psi bench transport` prints.
 pub fn tables(rows: &[TransportRow], pool: &[PoolRow]) -> String {
     let mut s = format!(
-        "{:>10}  {:>12}  {:>14}  {:>12}  {:>7}  {:>10}  {:>10}  {:>7}\n",
-        "size", "raw msg/s", "raw+thread/s", "psi msg/s", "ratio", "raw p50 µs", "psi p50 µs", "ratio"
+        "{:>10}  {:>12}  {:>14}  {:>12}  {:>7}  {:>10}  {:>12}  {:>10}  {:>7}\n",
+        "size", "raw msg/s", "raw+thread/s", "psi msg/s", "ratio", "raw p50 µs", "+thread p50", "psi p50 µs", "ratio"
     );
     for r in rows {
         s.push_str(&format!(
-            "{:>10}  {:>12.0}  {:>14.0}  {:>12.0}  {:>7.2}  {:>10.1}  {:>10.1}  {:>7.2}\n",
+            "{:>10}  {:>12.0}  {:>14.0}  {:>12.0}  {:>7.2}  {:>10.1}  {:>12.1}  {:>10.1}  {:>7.2}\n",
             crate::report::human_bytes(r.size as u64),
             r.raw_msgs_per_s,
             r.raw_channel_msgs_per_s,
             r.psi_msgs_per_s,
             r.throughput_ratio,
             r.raw_p50_us,
+            r.raw_channel_p50_us,
             r.psi_p50_us,
             r.latency_ratio
         ));

@@ -6,6 +6,8 @@
 //!   message body** as its producer encoded it (JSON for PSI's own types, protobuf for the
 //!   Foxglove ones), its **attachment is the psi header** in the wire format of
 //!   [`Message::to_wire`] with an empty body. A `delete` on the key is **end-of-stream**.
+//!   Small messages published back to back travel several to a sample, the attachment then
+//!   starting with `PSIB` (the format is in the `batch` module's docs).
 //! * `<namespace>/<graph>/_psi/ready/<consumer>/<input>/<producer>/<output>` — liveliness
 //!   token: a consumer in some process has subscribed to that stream; withdrawn once it has
 //!   received the stream's end, which is what the producer's process waits for before exiting.
@@ -44,13 +46,14 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
+mod batch;
 pub mod bench;
 mod pool;
 pub mod streams;
 
 use crate::graph::{Graph, NodeDef, ZenohMode, ZenohSettings};
 use pool::{Coordinator, CoordinatedPublisher, PoolKeys, ResultPublisher};
-use crate::message::{Bytes, HeaderDecoder, HeaderTemplate, Message};
+use crate::message::{Bytes, HeaderDecoder, Message};
 use crate::operator::SendError;
 use crate::queue::QueueSender;
 use crate::transport::{InProc, InputKey, Publisher, StreamKey, Transport, TransportError};
@@ -350,6 +353,12 @@ impl Transport for ZenohTransport {
         "zenoh"
     }
 
+    /// No spin: zenoh's receive and send threads need the cores a spinning consumer would
+    /// hold (measured on 2 cores: 64 B throughput 0.68 → 1.39 M msg/s, p50 139 → 110 µs).
+    fn idle_spin(&self) -> Duration {
+        Duration::ZERO
+    }
+
     fn subscribe(&self, stream: &StreamKey, consumer: &InputKey, sink: QueueSender) -> Result<(), TransportError> {
         // Local producers feed local consumers in process; a distributed pool's outputs come
         // from its coordinator, wherever its workers run.
@@ -397,19 +406,25 @@ impl Transport for ZenohTransport {
                         ready.lock().unwrap_or_else(|p| p.into_inner()).remove(&ready_key);
                     }
                     SampleKind::Put => {
-                        let decoded = match sample.attachment() {
-                            Some(a) => headers.decode(&a.to_bytes()).map_err(|e| e.to_string()),
+                        let attachment = sample.attachment().map(|a| a.to_bytes());
+                        let delivered: Result<(), String> = match attachment.as_deref() {
                             None => Err("sample without a psi header attachment".to_string()),
-                        };
-                        match decoded {
-                            Ok(header) => {
-                                let body = body_of(sample.payload());
+                            Some(a) if a.starts_with(batch::BATCH_MAGIC) => batch::decode(a, &body_of(sample.payload()), |h, body| {
+                                let header = headers.decode(h).map_err(|e| e.to_string())?;
                                 let _ = s.push(Message { header, body }, &never);
-                            }
-                            Err(why) => {
-                                let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
-                                f.get_or_insert_with(|| err(format!("bad sample on `{}`: {why}", sample.key_expr())));
-                            }
+                                Ok(())
+                            }),
+                            Some(a) => match headers.decode(a) {
+                                Ok(header) => {
+                                    let _ = s.push(Message { header, body: body_of(sample.payload()) }, &never);
+                                    Ok(())
+                                }
+                                Err(e) => Err(e.to_string()),
+                            },
+                        };
+                        if let Err(why) = delivered {
+                            let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
+                            f.get_or_insert_with(|| err(format!("bad sample on `{}`: {why}", sample.key_expr())));
                         }
                     }
                 }
@@ -489,7 +504,7 @@ impl ZenohTransport {
             .congestion_control(CongestionControl::Block)
             .wait()
             .map_err(|e| err(format!("cannot publish `{key}`: {e}")))?;
-        Ok(Arc::new(ZenohPublisher { local, remote: Mutex::new((Some(publisher), None)), key }))
+        Ok(Arc::new(ZenohPublisher { local, remote: batch::BatchingPublisher::new(publisher), key }))
     }
 
     fn start_impl(&self) -> Result<(), TransportError> {
@@ -619,36 +634,21 @@ impl ZenohTransport {
 
 struct ZenohPublisher {
     local: Arc<dyn Publisher>,
-    /// The zenoh publisher (gone once end-of-stream is sent) and the header encoding.
-    remote: Mutex<(Option<zenoh::pubsub::Publisher<'static>>, Option<HeaderTemplate>)>,
+    remote: batch::BatchingPublisher,
     key: String,
 }
 
 impl Publisher for ZenohPublisher {
     fn publish(&self, msg: &Message, give_up: &AtomicBool) -> Result<(), SendError> {
         self.local.publish(msg, give_up)?;
-        let mut remote = self.remote.lock().unwrap_or_else(|p| p.into_inner());
-        let (publisher, template) = &mut *remote;
-        if let Some(p) = publisher.as_ref() {
-            let header = match template {
-                Some(t) if t.fits(&msg.header) => t.encode(&msg.header),
-                _ => template.insert(HeaderTemplate::new(&msg.header)).encode(&msg.header),
-            };
-            // The body goes as it is (zenoh takes `Bytes` without copying).
-            p.put(msg.body.clone())
-                .attachment(header)
-                .wait()
-                .map_err(|e| SendError::Transport { stream: self.key.clone(), reason: e.to_string() })?;
-        }
-        Ok(())
+        self.remote.publish(msg).map_err(|reason| SendError::Transport { stream: self.key.clone(), reason })
     }
 
     fn finish(&self) {
         self.local.finish();
-        if let Some(p) = self.remote.lock().unwrap_or_else(|p| p.into_inner()).0.take()
-            && let Err(e) = p.delete().wait() {
-                tracing::warn!("could not send end-of-stream on `{}`: {e}", self.key);
-            }
+        if let Err(e) = self.remote.finish() {
+            tracing::warn!("could not send the end of `{}`: {e}", self.key);
+        }
     }
 }
 
