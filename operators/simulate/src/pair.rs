@@ -29,6 +29,12 @@ pub enum Failure {
         at_s: f64,
         position_m: f64,
         rotation_rad: f64,
+        /// Whether a full IK solve (from the arm's posture, then the usual seeds) reaches the
+        /// target pose the follower gave up on: `true` = the controller settled short of a
+        /// reachable pose, `false` = no posture of the arm reaches it. Only asked when the
+        /// motion may catch up (execution), not in labelling.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        pose_has_ik_solution: Option<bool>,
     },
     /// Tracking failed with a joint at its limit.
     JointLimit { joint: String, at_s: f64 },
@@ -238,7 +244,7 @@ fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &H
     // Pre-grasp: IK from home.
     let mut q = match ik::solve(robot, &anchor.pregrasp, None, stats) {
         Ok(q) => q,
-        Err(u) => return Some(Failure::Unreachable { phase: "pre-grasp".into(), at_s: 0.0, position_m: u.position_m, rotation_rad: u.rotation_rad }),
+        Err(u) => return Some(Failure::Unreachable { phase: "pre-grasp".into(), at_s: 0.0, position_m: u.position_m, rotation_rad: u.rotation_rad, pose_has_ik_solution: Some(false) }),
     };
     let mut clock = 0.0;
     let keep = |rollout: &mut Rollout, q: &[f64], obj: Isometry3<f64>, t: f64| {
@@ -267,7 +273,7 @@ fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &H
     }
     let (dp, dr) = pose_error(&robot.tcp_pose(&q), &anchor.grasp);
     if dp.norm() > 5e-3 || dr.norm() > 0.05 {
-        return Some(Failure::Unreachable { phase: "grasp".into(), at_s: 0.0, position_m: dp.norm(), rotation_rad: dr.norm() });
+        return Some(Failure::Unreachable { phase: "grasp".into(), at_s: 0.0, position_m: dp.norm(), rotation_rad: dr.norm(), pose_has_ik_solution: None });
     }
     // Attach: the TCP in the object frame, fixed from now on.
     let tcp0 = robot.tcp_pose(&q);
@@ -299,7 +305,14 @@ fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &H
             let at_limit = robot.joints.iter().zip(&q).find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3);
             return Some(match at_limit {
                 Some((j, _)) => Failure::JointLimit { joint: j.name.clone(), at_s: t },
-                None => Failure::Unreachable { phase: "trajectory".into(), at_s: t, position_m: dp.norm(), rotation_rad: dr.norm() },
+                None => Failure::Unreachable {
+                    phase: "trajectory".into(),
+                    at_s: t,
+                    position_m: dp.norm(),
+                    rotation_rad: dr.norm(),
+                    // Its own stats: the label reports the follower's steps only.
+                    pose_has_ik_solution: (s.catch_up > 0.0).then(|| ik::solve(robot, &target, Some(&q[..]), &mut StepStats::default()).is_ok()),
+                },
             });
         }
     }
@@ -326,7 +339,14 @@ impl Failure {
 impl std::fmt::Display for Failure {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Failure::Unreachable { phase, at_s, position_m, rotation_rad } => write!(f, "{phase} target not reached at {at_s:.2} s (off by {position_m:.3} m, {rotation_rad:.3} rad)"),
+            Failure::Unreachable { phase, at_s, position_m, rotation_rad, pose_has_ik_solution } => {
+                write!(f, "{phase} target not reached at {at_s:.2} s (off by {position_m:.3} m, {rotation_rad:.3} rad)")?;
+                match pose_has_ik_solution {
+                    Some(true) => write!(f, "; the pose has an IK solution: the controller settled short of it"),
+                    Some(false) => write!(f, "; no posture of the arm reaches the pose"),
+                    None => Ok(()),
+                }
+            }
             Failure::JointLimit { joint, at_s } => write!(f, "`{joint}` at its limit at {at_s:.2} s"),
             Failure::Collision { link, with, phase, at_s } => write!(f, "{link} hits {with} during {phase} at {at_s:.2} s"),
             Failure::Criterion { reason } => write!(f, "task criterion not met: {reason}"),

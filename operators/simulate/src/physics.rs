@@ -241,7 +241,7 @@ pub fn execute_physics(robot: &Robot, world: &CollisionWorld, traj: &Trajectory,
     let mut executed = Vec::new();
     let failure = match (&approach.failure, rollout.joints.last()) {
         (Some(f), _) => Some(f.clone()),
-        (None, None) => Some(Failure::Unreachable { phase: "grasp".into(), at_s: 0.0, position_m: f64::INFINITY, rotation_rad: f64::INFINITY }),
+        (None, None) => Some(Failure::Unreachable { phase: "grasp".into(), at_s: 0.0, position_m: f64::INFINITY, rotation_rad: f64::INFINITY, pose_has_ik_solution: None }),
         (None, Some(q)) => follow(robot, traj, object_radius_m, object_height_m, q, criterion, s, p, &mut stats, &mut executed),
     };
     let label = PairLabel { anchor: anchor.index, success: failure.is_none(), failure, controller_steps: stats.steps, active_set_solves: stats.active_set_solves, qp_solves: stats.qp_solves };
@@ -292,7 +292,13 @@ fn follow(robot: &Robot, traj: &Trajectory, radius: f64, height: f64, q: &[f64],
             let at_limit = robot.joints.iter().zip(&q).find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3);
             return Some(match at_limit {
                 Some((j, _)) => Failure::JointLimit { joint: j.name.clone(), at_s: t },
-                None => Failure::Unreachable { phase: "trajectory".into(), at_s: t, position_m: dp.norm(), rotation_rad: dr.norm() },
+                None => Failure::Unreachable {
+                    phase: "trajectory".into(),
+                    at_s: t,
+                    position_m: dp.norm(),
+                    rotation_rad: dr.norm(),
+                    pose_has_ik_solution: (s.catch_up > 0.0).then(|| ik::solve(robot, &target, Some(&q[..]), &mut StepStats::default()).is_ok()),
+                },
             });
         }
     }

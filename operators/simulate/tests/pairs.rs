@@ -183,3 +183,31 @@ fn an_arm_that_falls_behind_finishes_late_when_allowed_to_catch_up() {
     assert!(behind >= 3, "the carry should be too fast at its own pace for most anchors");
     assert!(late_ok > at_pace_ok, "{late_ok} anchors succeed with catch-up, {at_pace_ok} without");
 }
+
+#[test]
+fn a_target_out_of_the_arms_reach_is_told_from_one_the_controller_settled_short_of() {
+    // Carried out to 1.6 m: no posture of the xArm7 reaches the end.
+    let robot = Robot::load("xarm7").unwrap();
+    let world = CollisionWorld::new(&robot, Vec::new());
+    let poses = carry(Vector3::new(0.45, 0.0, 0.11), Vector3::new(1.6, 0.0, 0.4), 2.0);
+    let traj = Trajectory { poses: &poses, fps: 30.0 };
+    let u = Point3::from(poses[0].translation.vector);
+    let patient = PairSettings { catch_up: 0.5, ..PairSettings::default() };
+    let mut asked = 0;
+    for a in &AnchorGrid::default().grasps(&u) {
+        let (strict, _) = execute(&robot, &world, &traj, &can(), a, None, &PairSettings::default());
+        if let Some(Failure::Unreachable { phase, pose_has_ik_solution, .. }) = &strict.failure {
+            // Labelling (no catch-up) does not ask.
+            assert!(phase != "trajectory" || pose_has_ik_solution.is_none(), "{strict:?}");
+        }
+        let (late, _) = execute(&robot, &world, &traj, &can(), a, None, &patient);
+        if let Some(f @ Failure::Unreachable { phase, pose_has_ik_solution, .. }) = &late.failure
+            && phase == "trajectory"
+        {
+            assert_eq!(*pose_has_ik_solution, Some(false), "{f}");
+            assert!(f.to_string().contains("no posture of the arm reaches the pose"), "{f}");
+            asked += 1;
+        }
+    }
+    assert!(asked > 0, "some anchor should lose the target on the way out");
+}
