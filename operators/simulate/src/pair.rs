@@ -29,10 +29,11 @@ pub enum Failure {
         at_s: f64,
         position_m: f64,
         rotation_rad: f64,
-        /// Whether a full IK solve (from the arm's posture, then the usual seeds) reaches the
-        /// target pose the follower gave up on: `true` = the controller settled short of a
-        /// reachable pose, `false` = no posture of the arm reaches it. Only asked when the
-        /// motion may catch up (execution), not in labelling.
+        /// Whether a full IK solve (`ik::solve`: from the arm's posture, then nine more seeds)
+        /// reaches the target pose the follower gave up on: `true` = the controller settled
+        /// short of a reachable pose, `false` = no posture it finds reaches it (out of the
+        /// arm's workspace with this grasp, as far as IK can tell). Only asked when the motion
+        /// may catch up (execution), not in labelling.
         #[serde(skip_serializing_if = "Option::is_none")]
         pose_has_ik_solution: Option<bool>,
     },
@@ -343,7 +344,7 @@ impl std::fmt::Display for Failure {
                 write!(f, "{phase} target not reached at {at_s:.2} s (off by {position_m:.3} m, {rotation_rad:.3} rad)")?;
                 match pose_has_ik_solution {
                     Some(true) => write!(f, "; the pose has an IK solution: the controller settled short of it"),
-                    Some(false) => write!(f, "; no posture of the arm reaches the pose"),
+                    Some(false) => write!(f, "; IK finds no posture of the arm that reaches the pose (10 seeds)"),
                     None => Ok(()),
                 }
             }

@@ -205,7 +205,7 @@ fn a_target_out_of_the_arms_reach_is_told_from_one_the_controller_settled_short_
             && phase == "trajectory"
         {
             assert_eq!(*pose_has_ik_solution, Some(false), "{f}");
-            assert!(f.to_string().contains("no posture of the arm reaches the pose"), "{f}");
+            assert!(f.to_string().contains("IK finds no posture of the arm that reaches the pose"), "{f}");
             asked += 1;
         }
     }
