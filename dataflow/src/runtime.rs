@@ -336,7 +336,7 @@ pub fn start(
                 operator: n.operator,
                 workers: n.workers,
                 inputs: rx.clone(),
-                bulk: n.inputs.iter().map(|i| n.workers == 1 && i.overflow == crate::queue::Overflow::Block).collect(),
+                bulk: n.inputs.iter().map(|i| n.workers == 1 && !transport.distributes(&n.id) && i.overflow == crate::queue::Overflow::Block).collect(),
                 control: control.clone(),
                 busy_ns: stats.busy_ns.clone(),
                 received: stats.received.clone(),
@@ -422,8 +422,9 @@ struct Worker {
     inputs: Vec<(String, flume::Receiver<Message>)>,
     /// Inputs taken a queueful at a time (one lock for all that is queued, instead of one per
     /// message): `block` inputs of a node with one instance. Not drop-oldest inputs (a taken
-    /// message can no longer be dropped for a newer one) nor a local pool's shared queue (one
-    /// worker would take its siblings' jobs).
+    /// message can no longer be dropped for a newer one), a local pool's shared queue (one
+    /// worker would take its siblings' jobs) nor a distributed pool's (a process would hold
+    /// more leased jobs than its queue).
     bulk: Vec<bool>,
     control: Arc<Control>,
     busy_ns: Arc<AtomicU64>,
