@@ -303,21 +303,27 @@ fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &H
         if dp.norm() <= s.tolerance_m && dr.norm() <= s.tolerance_rad {
             follow.on_target();
         } else if !follow.behind() {
-            let at_limit = robot.joints.iter().zip(&q).find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3);
-            return Some(match at_limit {
-                Some((j, _)) => Failure::JointLimit { joint: j.name.clone(), at_s: t },
-                None => Failure::Unreachable {
-                    phase: "trajectory".into(),
-                    at_s: t,
-                    position_m: dp.norm(),
-                    rotation_rad: dr.norm(),
-                    // Its own stats: the label reports the follower's steps only.
-                    pose_has_ik_solution: (s.catch_up > 0.0).then(|| ik::solve(robot, &target, Some(&q[..]), &mut StepStats::default()).is_ok()),
-                },
-            });
+            return Some(target_lost(robot, &q, &target, t, (dp.norm(), dr.norm()), s));
         }
     }
     criterion.and_then(|c| c.check(&rollout.executed, traj.poses)).map(|reason| Failure::Criterion { reason })
+}
+
+/// Why a follower at posture `q`, `off` (m, rad) from `target`, lost it at `t` s for good: a
+/// joint at its limit, or the pose unreached — and, when the motion may catch up (execution),
+/// whether IK reaches that pose at all (kinematic and rapier followers alike).
+pub(crate) fn target_lost(robot: &Robot, q: &[f64], target: &Isometry3<f64>, t: f64, off: (f64, f64), s: &PairSettings) -> Failure {
+    if let Some((j, _)) = robot.joints.iter().zip(q).find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3) {
+        return Failure::JointLimit { joint: j.name.clone(), at_s: t };
+    }
+    Failure::Unreachable {
+        phase: "trajectory".into(),
+        at_s: t,
+        position_m: off.0,
+        rotation_rad: off.1,
+        // Its own stats: the label reports the follower's steps only.
+        pose_has_ik_solution: (s.catch_up > 0.0).then(|| ik::solve(robot, target, Some(q), &mut StepStats::default()).is_ok()),
+    }
 }
 
 /// The object centre u of a trajectory whose first pose is the object frame (the origin).

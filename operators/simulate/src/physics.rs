@@ -288,18 +288,7 @@ fn follow(robot: &Robot, traj: &Trajectory, radius: f64, height: f64, q: &[f64],
         if dp.norm() <= s.tolerance_m && dr.norm() <= s.tolerance_rad {
             follow.on_target();
         } else if !follow.behind() {
-            let q = arm.measured();
-            let at_limit = robot.joints.iter().zip(&q).find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3);
-            return Some(match at_limit {
-                Some((j, _)) => Failure::JointLimit { joint: j.name.clone(), at_s: t },
-                None => Failure::Unreachable {
-                    phase: "trajectory".into(),
-                    at_s: t,
-                    position_m: dp.norm(),
-                    rotation_rad: dr.norm(),
-                    pose_has_ik_solution: (s.catch_up > 0.0).then(|| ik::solve(robot, &target, Some(&q[..]), &mut StepStats::default()).is_ok()),
-                },
-            });
+            return Some(pair::target_lost(robot, &arm.measured(), &target, t, (dp.norm(), dr.norm()), s));
         }
     }
     criterion.and_then(|c| c.check(executed, traj.poses)).map(|reason| Failure::Criterion { reason })
