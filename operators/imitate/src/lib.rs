@@ -1,6 +1,7 @@
 //! PSI's Imitate step: training samples, the policy network, two-stage training,
 //! checkpoints, inference.
 pub mod bench;
+pub mod branches;
 pub mod dataset;
 pub mod eval;
 pub mod infer;

@@ -192,7 +192,23 @@ impl Encoder {
         let goal = self.goal_features(&mask, goal);
         let f_rgb = self.rgb.forward(image);
         let f_mask = self.mask.forward(mask);
-        let g = self.relu.forward(self.goal.forward(goal));
+        self.fuse(f_rgb, f_mask, goal)
+    }
+
+    /// The RGB image's ResNet18.
+    pub fn rgb(&self) -> &ResNet18 {
+        &self.rgb
+    }
+
+    /// The mask's ResNet18.
+    pub fn mask(&self) -> &ResNet18 {
+        &self.mask
+    }
+
+    /// Everything after the two ResNets: the goal embedding of `goal_features` (see
+    /// [`Encoder::goal_features`]), the concatenation, the fuser → `[B, fuser_dim]`.
+    pub fn fuse(&self, f_rgb: Tensor<2>, f_mask: Tensor<2>, goal_features: Tensor<2>) -> Tensor<2> {
+        let g = self.relu.forward(self.goal.forward(goal_features));
         let x = Tensor::cat(vec![f_rgb, f_mask, g], 1);
         let x = self.relu.forward(self.fuse1.forward(x));
         self.relu.forward(self.fuse2.forward(x))

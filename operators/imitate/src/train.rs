@@ -15,11 +15,12 @@
 //! the frozen network every epoch, at the cost of the head alone. A stage on L_traj alone
 //! skips the grasp head (it would get no gradient).
 
-use burn::module::Module;
+use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use crate::branches;
 use crate::dataset::{resize_observation, Dataset};
 use crate::net::{Head, Policy, PolicyConfig, WAYPOINTS};
 
@@ -350,24 +351,7 @@ pub(crate) fn epoch_full(policy: Policy, optim: &mut ModuleOptimizer, batches: V
     let (mut lt, mut lg, mut count) = (0.0, 0.0, 0.0);
     for batch in batches {
         let w = batch.len as f64;
-        let (mask, goal) = (batch.mask.clone(), batch.goal.clone());
-        let f = policy.encoder.forward(batch.image, batch.mask, batch.goal);
-        let (total, t, g) = match loss {
-            Loss::Trajectory => {
-                let t = mse(policy.trajectory_of(f, &mask, goal), batch.trajectory);
-                (t.clone(), Some(t), None)
-            }
-            Loss::Grasp => {
-                let g = bce_logits(policy.grasp.forward(f), batch.grasp);
-                (g.clone(), None, Some(g))
-            }
-            Loss::Both { grasp_weight } => {
-                let t = mse(policy.trajectory_of(f.clone(), &mask, goal), batch.trajectory);
-                let g = bce_logits(policy.grasp.forward(f), batch.grasp);
-                (t.clone() + g.clone().mul_scalar(grasp_weight), Some(t), Some(g))
-            }
-        };
-        let grads = GradientsParams::from_grads(total.backward(), &policy);
+        let (grads, t, g) = step_gradients(&policy, batch, loss);
         policy = optim.step(lr, policy, grads);
         lt += t.map(|t| scalar(t.inner()) * w).unwrap_or(0.0);
         lg += g.map(|g| scalar(g.inner()) * w).unwrap_or(0.0);
@@ -376,6 +360,69 @@ pub(crate) fn epoch_full(policy: Policy, optim: &mut ModuleOptimizer, batches: V
     let has_t = !matches!(loss, Loss::Grasp);
     let has_g = !matches!(loss, Loss::Trajectory);
     (policy, EpochLoss { stage: 0, epoch: 0, trajectory: has_t.then_some(lt / count), grasp: has_g.then_some(lg / count) })
+}
+
+/// The losses of one batch, their total, from the encoder's features `f`.
+fn losses(policy: &Policy, f: Tensor<2>, batch: &Tensors, loss: Loss) -> (Tensor<1>, Option<Tensor<1>>, Option<Tensor<1>>) {
+    match loss {
+        Loss::Trajectory => {
+            let t = mse(policy.trajectory_of(f, &batch.mask, batch.goal.clone()), batch.trajectory.clone());
+            (t.clone(), Some(t), None)
+        }
+        Loss::Grasp => {
+            let g = bce_logits(policy.grasp.forward(f), batch.grasp.clone());
+            (g.clone(), None, Some(g))
+        }
+        Loss::Both { grasp_weight } => {
+            let t = mse(policy.trajectory_of(f.clone(), &batch.mask, batch.goal.clone()), batch.trajectory.clone());
+            let g = bce_logits(policy.grasp.forward(f), batch.grasp.clone());
+            (t.clone() + g.clone().mul_scalar(grasp_weight), Some(t), Some(g))
+        }
+    }
+}
+
+/// Every parameter's gradient of one batch's loss (with L_traj and L_grasp), the two ResNets'
+/// forward and backward passes run side by side ([`branches`]). Their features enter the rest
+/// of the network as fresh leaves; the rest's backward gives the loss's gradient `g` with
+/// respect to each; each ResNet's backward is then that of ⟨features, g⟩, whose gradient with
+/// respect to the features is `g`: the chain rule split at the concatenation, the gradients
+/// of one backward through the whole network (`the_split_backward_gives_the_whole_networks_gradients`).
+pub(crate) fn step_gradients(policy: &Policy, batch: Tensors, loss: Loss) -> (GradientsParams, Option<Tensor<1>>, Option<Tensor<1>>) {
+    let enc = &policy.encoder;
+    let goal_features = enc.goal_features(&batch.mask, batch.goal.clone());
+    let (image, mask) = (batch.image.clone(), batch.mask.clone());
+    let (f_rgb, f_mask) = branches::join(|| enc.rgb().forward(image), || enc.mask().forward(mask));
+    let (leaf_rgb, leaf_mask) = (f_rgb.clone().detach().require_grad(), f_mask.clone().detach().require_grad());
+    let f = enc.fuse(leaf_rgb.clone(), leaf_mask.clone(), goal_features);
+    let (total, t, g) = losses(policy, f, &batch, loss);
+    let mut grads = total.backward();
+    let (g_rgb, g_mask) = (leaf_rgb.grad_remove(&mut grads), leaf_mask.grad_remove(&mut grads));
+    let mut params = GradientsParams::from_module(&mut grads, policy);
+    let backward = |f: Tensor<2>, g: Option<Tensor<2>>| g.map(|g| (f * Tensor::from_inner(g)).sum().backward());
+    let (ga, gm) = branches::join(|| backward(f_rgb, g_rgb), || backward(f_mask, g_mask));
+    for (grads, net) in [(ga, enc.rgb()), (gm, enc.mask())] {
+        if let Some(mut grads) = grads {
+            net.visit(&mut CollectGradients { grads: &mut grads, into: &mut params });
+        }
+    }
+    (params, t, g)
+}
+
+/// Moves a module's parameter gradients from a backward pass's `Gradients` into `into`.
+struct CollectGradients<'a> {
+    grads: &'a mut burn::tensor::Gradients,
+    into: &'a mut GradientsParams,
+}
+
+impl ModuleVisitor for CollectGradients<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if !param.is_require_grad() {
+            return;
+        }
+        if let Some(grad) = param.val().grad_remove(self.grads) {
+            self.into.register(param.id, grad);
+        }
+    }
 }
 
 /// The frozen encoder's features of every sample, computed once (inference mode).
@@ -481,5 +528,55 @@ mod tests {
         // Without the option there is no skip, and nothing is fitted.
         let plain = PolicyConfig { goal_skip: false, ..cfg };
         assert!(fit_goal_skip(Policy::seeded(&plain, 0, &device), &data).goal_skip.is_none());
+    }
+
+    /// Every parameter's gradient, flattened, in the module's visiting order.
+    fn flat(policy: &Policy, grads: &GradientsParams) -> Vec<(ParamIdOf, Vec<f32>)> {
+        struct Flat<'a>(&'a GradientsParams, Vec<(ParamIdOf, Vec<f32>)>);
+        impl ModuleVisitor for Flat<'_> {
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                let g = self.0.get::<D>(param.id).map(|g| g.into_data().try_to_vec::<f32>().unwrap());
+                self.1.push((param.id, g.unwrap_or_default()));
+            }
+        }
+        let mut v = Flat(grads, Vec::new());
+        policy.visit(&mut v);
+        v.1
+    }
+    type ParamIdOf = burn::module::ParamId;
+
+    #[test]
+    fn the_split_backward_gives_the_whole_networks_gradients() {
+        let cfg = PolicyConfig { width: 16, height: 12, base_channels: 4, goal_skip: true, ..PolicyConfig::default() };
+        let device = crate::device().autodiff();
+        let policy = Policy::seeded(&cfg, 3, &device);
+        let n = 5;
+        let data = Tensors {
+            len: n,
+            host: None,
+            image: Tensor::random([n, 3, 12, 16], burn::tensor::Distribution::Normal(0.0, 1.0), &device),
+            mask: Tensor::random([n, 1, 12, 16], burn::tensor::Distribution::Bernoulli(0.3), &device),
+            goal: Tensor::random([n, 2], burn::tensor::Distribution::Uniform(0.0, 1.0), &device),
+            trajectory: Tensor::random([n, WAYPOINTS * 6], burn::tensor::Distribution::Normal(0.0, 0.1), &device),
+            grasp: Tensor::random([n, 8], burn::tensor::Distribution::Bernoulli(0.5), &device),
+        };
+        let loss = Loss::Both { grasp_weight: 0.5 };
+        let (split, t, g) = step_gradients(&policy, data.select(&(0..n).collect::<Vec<_>>()), loss);
+        let f = policy.encoder.forward(data.image.clone(), data.mask.clone(), data.goal.clone());
+        let (total, t1, g1) = losses(&policy, f, &data, loss);
+        let whole = GradientsParams::from_grads(total.backward(), &policy);
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * (1.0 + b.abs());
+        assert!(close(scalar(t.unwrap().inner()), scalar(t1.unwrap().inner())) && close(scalar(g.unwrap().inner()), scalar(g1.unwrap().inner())));
+        let (a, b) = (flat(&policy, &split), flat(&policy, &whole));
+        assert_eq!(a.len(), b.len());
+        // Every trainable parameter has a gradient both ways, the same (to rounding).
+        let with_grad = b.iter().filter(|(_, v)| !v.is_empty()).count();
+        assert!(with_grad > 60, "only {with_grad} parameters have gradients");
+        for ((id, x), (_, y)) in a.iter().zip(&b) {
+            assert_eq!(x.len(), y.len(), "parameter {id}: a gradient one way and not the other");
+            let scale = y.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
+            let worst = x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0f32, f32::max);
+            assert!(worst <= 1e-4 * scale, "parameter {id}: gradients differ by {worst} (largest {scale})");
+        }
     }
 }
