@@ -1,5 +1,6 @@
 //! PSI's Imitate step: training samples, the policy network, two-stage training,
 //! checkpoints, inference.
+pub mod adamw;
 pub mod bench;
 pub mod branches;
 pub mod dataset;

@@ -16,7 +16,7 @@
 //! skips the grasp head (it would get no gradient).
 
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
@@ -458,9 +458,9 @@ pub(crate) fn epoch_head(head: Head, optim: &mut ModuleOptimizer, features: &Ten
     (head, lg / count)
 }
 
-/// The AdamW of the paper's optimiser settings.
-pub fn adamw(cfg: &OptimConfig) -> AdamWConfig {
-    AdamWConfig::new().with_weight_decay(cfg.weight_decay)
+/// The AdamW of the paper's optimiser settings (fused on the CPU backend: [`crate::adamw`]).
+pub fn adamw(cfg: &OptimConfig) -> crate::adamw::FusedAdamW {
+    crate::adamw::FusedAdamW::new(cfg.weight_decay)
 }
 
 #[cfg(test)]
