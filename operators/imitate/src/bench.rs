@@ -1,9 +1,10 @@
 //! `psi train --bench`: where training time goes, and inference latency.
 //!
 //! Measures, on random inputs at the network's resolution:
-//! * a full-network step (forward + backward + AdamW) on a batch → `train_samples_per_s`;
+//! * a full-network step (forward + backward + AdamW) on a batch, on every core (the two
+//!   ResNets side by side, `crate::branches`) → `train_samples_per_s`;
 //! * the frozen stage: the encoder's features of `demos` samples once, then grasp-head epochs;
-//! * one observation through the whole network in inference mode → `inference_ms`;
+//! * one observation through the whole network in inference mode, on one core → `inference_ms`;
 //!
 //! and from them the time of the paper's task schedule on `demos` demonstrations.
 
@@ -29,7 +30,7 @@ pub struct TrainBench {
     pub frozen_features_ms: f64,
     /// One grasp-head epoch on cached features.
     pub head_epoch_ms: f64,
-    /// One observation, inference mode (median).
+    /// One observation, inference mode, on one thread (median of 10).
     pub inference_ms: f64,
     /// The task schedule (1000 + 500 epochs) on `batch` demonstrations, estimated from the above.
     pub task_schedule_s: f64,
@@ -84,16 +85,24 @@ pub fn run(cfg: &PolicyConfig, batch: usize, steps: usize, device: &Device) -> T
     }
     let head_s = median(head_t);
 
+    // The goal is per observation on one core: the inference runs on a pool of one thread.
     let infer = policy.valid();
     let one = random(1, cfg, device);
-    let _ = infer.forward(one.image.clone(), one.mask.clone(), one.goal.clone()).0.into_data();
-    let mut inf = Vec::new();
-    for _ in 0..10 {
-        let t = Instant::now();
-        let (tr, g) = infer.forward(one.image.clone(), one.mask.clone(), one.goal.clone());
-        let _ = (tr.into_data(), g.into_data());
-        inf.push(t.elapsed().as_secs_f64());
-    }
+    let observe = || {
+        let _ = infer.forward(one.image.clone(), one.mask.clone(), one.goal.clone()).0.into_data();
+        let mut inf = Vec::new();
+        for _ in 0..10 {
+            let t = Instant::now();
+            let (tr, g) = infer.forward(one.image.clone(), one.mask.clone(), one.goal.clone());
+            let _ = (tr.into_data(), g.into_data());
+            inf.push(t.elapsed().as_secs_f64());
+        }
+        median(inf)
+    };
+    let inference_s = match rayon::ThreadPoolBuilder::new().num_threads(1).build() {
+        Ok(pool) => pool.install(observe),
+        Err(_) => observe(),
+    };
     let task = Schedule::task();
     let task_s = task.stages[0].epochs as f64 * step_s + frozen_s + task.stages[1].epochs as f64 * head_s;
     TrainBench {
@@ -105,7 +114,7 @@ pub fn run(cfg: &PolicyConfig, batch: usize, steps: usize, device: &Device) -> T
         train_step_ms: step_s * 1e3,
         frozen_features_ms: frozen_s * 1e3,
         head_epoch_ms: head_s * 1e3,
-        inference_ms: median(inf) * 1e3,
+        inference_ms: inference_s * 1e3,
         task_schedule_s: task_s,
     }
 }
