@@ -90,6 +90,8 @@ struct State {
     pending: Vec<u8>,
     count: usize,
     first_pending: Instant,
+    /// How long a batch waits for more before the flusher sends it ([`LINGER`]).
+    linger: Duration,
     /// The previous message's header timestamp (the time it was published).
     last_publish_ns: u64,
     /// A send of the flusher that failed, reported by the next publish.
@@ -143,12 +145,19 @@ pub(crate) struct BatchingPublisher {
 
 impl BatchingPublisher {
     pub(crate) fn new(publisher: zenoh::pubsub::Publisher<'static>) -> BatchingPublisher {
+        BatchingPublisher::with_linger(publisher, LINGER)
+    }
+
+    /// With another linger than [`LINGER`] (tests: a loaded machine can let 100 µs pass
+    /// between two publishes of one burst).
+    pub(crate) fn with_linger(publisher: zenoh::pubsub::Publisher<'static>, linger: Duration) -> BatchingPublisher {
         let state = State {
             publisher: Some(publisher),
             template: None,
             pending: Vec::new(),
             count: 0,
             first_pending: Instant::now(),
+            linger,
             last_publish_ns: 0,
             error: None,
             closed: false,
@@ -228,7 +237,7 @@ impl BatchingPublisher {
                     s.flusher_idle = false;
                     continue;
                 }
-                let due = s.first_pending + LINGER;
+                let due = s.first_pending + s.linger;
                 let now = Instant::now();
                 if now >= due {
                     if let Err(e) = s.flush() {
@@ -351,7 +360,9 @@ mod tests {
                 std::thread::sleep(Duration::from_millis(5));
             }
         };
-        let batching = BatchingPublisher::new(publisher);
+        // A linger long enough that no scheduling delay of a loaded machine splits the burst
+        // below (at 100 µs one did, in CI); the flusher still sends its tail after it.
+        let batching = BatchingPublisher::with_linger(publisher, Duration::from_millis(300));
         // Timestamps say when each was published: 1 µs apart is a burst, 10 ms apart is not.
         let msg = |seq: u64, t_us: u64, size: usize| Message {
             header: Header { stream: "src/out".into(), seq, timestamp_ns: 1_000_000_000 + t_us * 1000, schema: "psi.RawBytes".into(), encoding: "x-psi-raw".into() },
