@@ -144,14 +144,13 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
     // Without a terminal (a log file, CI) the bar is invisible: a line every 30 s instead.
     let log_lines = !(a.quiet || a.json) && !std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut last_line = std::time::Instant::now();
-    let mut done = 0u64;
     // The time left, from the full-network epochs: a grasp-head-only epoch costs next to nothing.
     let full_epochs: Vec<u64> = cfg.schedule.stages.iter().map(|s| if s.grasp_head_only { 0 } else { s.epochs as u64 }).collect();
     let full_total: u64 = full_epochs.iter().sum();
     let mut full_done = 0u64;
     let trained = train(&cfg, &train_set, start, Some(&out), &device, |p| {
         bar.inc(1);
-        done += 1;
+        let done = bar.position();
         full_done += u64::from(full_epochs.get(p.stage).is_some_and(|&e| e > 0));
         let fmt = |v: Option<f64>| v.map(|v| format!("{v:.5}")).unwrap_or_else(|| "-".into());
         let status = format!("stage {}/{} L_traj {} L_grasp {}", p.stage + 1, p.stages, fmt(p.loss.trajectory), fmt(p.loss.grasp));

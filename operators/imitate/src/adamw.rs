@@ -11,7 +11,7 @@
 //! operations.
 
 use burn::optim::{AdamWConfig, AdamWState, AdaptiveMomentumState, LearningRate, ModuleOptimizer, Optimizer};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{DType, Device, Tensor};
 use rayon::prelude::*;
 
 /// AdamW (decoupled weight decay), no AMSGrad, no clipping: what `AdamWConfig::new()
@@ -38,39 +38,40 @@ impl FusedAdamW {
     }
 }
 
-/// A tensor's values, writable (no copy when the tensor's buffer was its own).
-fn values<const D: usize>(t: Tensor<D>) -> Option<TensorData> {
-    let mut d = t.into_data();
-    d.as_mut_slice::<f32>().ok()?;
-    Some(d)
+/// f32 on the CPU backend (flex's own f32 is `Flex32`): what the fused pass reads.
+fn cpu_f32<const D: usize>(t: &Tensor<D>) -> bool {
+    t.device().inner() == Device::flex() && matches!(t.dtype(), DType::F32 | DType::Flex32)
+}
+
+/// Whether a step runs fused (else burn's operations).
+fn fuses<const D: usize>(tensor: &Tensor<D>, grad: &Tensor<D>, state: Option<&AdamWState<D>>) -> bool {
+    cpu_f32(tensor) && cpu_f32(grad) && state.is_none_or(|s| cpu_f32(&s.momentum.moment_1) && cpu_f32(&s.momentum.moment_2))
 }
 
 impl Optimizer for FusedAdamW {
     type State<const D: usize> = AdamWState<D>;
 
     fn step<const D: usize>(&self, lr: LearningRate, tensor: Tensor<D>, grad: Tensor<D>, state: Option<Self::State<D>>) -> (Tensor<D>, Option<Self::State<D>>) {
-        let device = tensor.device();
-        if device.clone().inner() != Device::flex() {
+        if !fuses(&tensor, &grad, state.as_ref()) {
             return self.fallback.step(lr, tensor, grad, state);
         }
+        let device = tensor.device();
         let shape = tensor.shape();
         let (time, m1, m2) = match state {
             Some(s) => (s.momentum.time + 1, s.momentum.moment_1, s.momentum.moment_2),
             // A zero first moment gives exactly burn's first step: 0·β + (1 − β)·g.
-            None => (1, Tensor::zeros(shape.clone(), &device), Tensor::zeros(shape.clone(), &device)),
+            None => (1, Tensor::zeros(shape.clone(), &device), Tensor::zeros(shape, &device)),
         };
-        let (Some(mut p), Some(g), Some(mut m1), Some(mut m2)) = (values(tensor), values(grad), values(m1), values(m2)) else {
-            unreachable!("f32 tensors on the flex backend");
-        };
+        // Buffers without a copy where the tensor's buffer was its own (flex's `into_data`).
+        let (mut p, g, mut m1, mut m2) = (tensor.into_data(), grad.into_data(), m1.into_data(), m2.into_data());
         let (b1, b2, eps) = (self.beta_1, self.beta_2, self.epsilon);
         let (f1, f2) = (1.0 - b1, 1.0 - b2);
         let (c1, c2) = (1f32 - b1.powi(time as i32), 1f32 - b2.powi(time as i32));
         // burn's scalars: `mul_scalar(1 − lr·wd)` and `mul_scalar(lr)`, in f64, then as f32.
         let keep = (1.0 - lr * f64::from(self.weight_decay)) as f32;
         let lr = lr as f32;
-        {
-            let (p, g) = (p.as_mut_slice::<f32>().unwrap_or_default(), g.as_slice::<f32>().unwrap_or_default());
-            let (m1, m2) = (m1.as_mut_slice::<f32>().unwrap_or_default(), m2.as_mut_slice::<f32>().unwrap_or_default());
+        // All four are f32 (`fuses`), so the views exist.
+        if let (Ok(p), Ok(g), Ok(m1), Ok(m2)) = (p.as_mut_slice::<f32>(), g.as_slice::<f32>(), m1.as_mut_slice::<f32>(), m2.as_mut_slice::<f32>()) {
             const CHUNK: usize = 1 << 14;
             p.par_chunks_mut(CHUNK).zip(g.par_chunks(CHUNK)).zip(m1.par_chunks_mut(CHUNK)).zip(m2.par_chunks_mut(CHUNK)).for_each(|(((p, g), m1), m2)| {
                 for i in 0..p.len() {
@@ -109,6 +110,8 @@ mod tests {
         let w = |l: &Linear| l.weight.val().into_data().try_to_vec::<f32>().unwrap();
         let initial = w(&start);
         let x = Tensor::<2>::random([4, 7], Distribution::Normal(0.0, 1.0), &device);
+        // The fused pass is what runs here (not the fallback, which is burn's AdamW itself).
+        assert!(fuses(&start.weight.val(), &start.weight.val(), None), "{:?}", start.weight.val().dtype());
         let mut ours = (start.clone(), FusedAdamW::new(0.01).init());
         let mut burns = (start, AdamWConfig::new().with_weight_decay(0.01).init());
         for step in 0..10 {
