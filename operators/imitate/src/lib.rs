@@ -3,6 +3,7 @@
 pub mod adamw;
 pub mod bench;
 pub mod branches;
+pub mod conv;
 pub mod dataset;
 pub mod eval;
 pub mod infer;

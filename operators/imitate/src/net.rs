@@ -23,6 +23,7 @@
 //! (exactly what running the frozen network every epoch would compute, at a fraction of the
 //! cost: see `train`).
 
+use crate::conv;
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig, MaxPool2d, MaxPool2dConfig};
@@ -99,12 +100,13 @@ impl BasicBlock {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        // `conv::forward`: the later stages' few output pixels as one product per batch.
         let shortcut = match &self.downsample {
-            Some((c, bn)) => bn.forward(c.forward(x.clone())),
+            Some((c, bn)) => bn.forward(conv::forward(c, x.clone())),
             None => x.clone(),
         };
-        let y = self.relu.forward(self.bn1.forward(self.conv1.forward(x)));
-        let y = self.bn2.forward(self.conv2.forward(y));
+        let y = self.relu.forward(self.bn1.forward(conv::forward(&self.conv1, x)));
+        let y = self.bn2.forward(conv::forward(&self.conv2, y));
         self.relu.forward(y + shortcut)
     }
 }

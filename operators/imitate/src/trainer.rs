@@ -380,11 +380,14 @@ mod tests {
     #[test]
     fn a_tiny_set_is_overfitted() {
         let ds = tiny_set(4);
-        let t = go(&config(vec![traj(150), head(400)], 1e-3), &ds, Start::Fresh, None);
+        // 250 epochs: at 150 the eval-mode predictions (BatchNorm's running statistics, which
+        // lag the batch statistics training fits) were 2.1–2.2 cm off on an AVX-512 machine,
+        // under 2 cm on an AVX2 one; at 250 they are 2–5 mm off here.
+        let t = go(&config(vec![traj(250), head(400)], 1e-3), &ds, Start::Fresh, None);
         let first = t.info.history[0].trajectory.unwrap();
-        let last_t = t.info.history[149].trajectory.unwrap();
+        let last_t = t.info.history[249].trajectory.unwrap();
         assert!(last_t < 2e-4 && last_t < first / 20.0, "L_traj {first} → {last_t}");
-        let g0 = t.info.history[150].grasp.unwrap();
+        let g0 = t.info.history[250].grasp.unwrap();
         let g1 = t.info.history.last().unwrap().grasp.unwrap();
         assert!(g1 < 0.1 && g1 < g0 / 4.0, "L_grasp {g0} → {g1}");
         // And the network says so on its own inputs.
