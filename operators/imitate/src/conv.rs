@@ -13,8 +13,8 @@
 //! weights' own `(C_in, k, k)` order, and multiplies it by the weights once: the forward
 //! pass, the input's gradient and the weights' gradient are each one tall matrix product,
 //! and autodiff differentiates the gathering (slices and a stack) exactly. On the policy
-//! (`psi train --bench`, interleaved with the same build without this, this 2-core VM):
-//! a training step 1260–1484 → 875–1015 ms, inference 48–60 → 23–34 ms. Where images have
+//! (`psi train --bench`, three pairs interleaved with the build before this, a 2-vCPU VM):
+//! a training step 1285–1525 → 983–1094 ms, inference 41–62 → 30–38 ms. Where images have
 //! many output pixels (the stem, the first two stages) flex's own path is faster and is
 //! kept (the batched path for up to 48 pixels: 1071–1104 ms; up to 192: 1169–1306 ms), as
 //! it is on the GPU backends, whose convolutions are their own kernels.
