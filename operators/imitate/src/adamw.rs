@@ -38,8 +38,9 @@ impl FusedAdamW {
     }
 }
 
-/// f32 on the CPU backend (flex's own f32 is `Flex32`): what the fused pass reads.
-fn cpu_f32<const D: usize>(t: &Tensor<D>) -> bool {
+/// f32 on the CPU backend (flex's own f32 is `Flex32`): what the fused pass reads (and
+/// `conv`'s batched product is for).
+pub(crate) fn cpu_f32<const D: usize>(t: &Tensor<D>) -> bool {
     t.device().inner() == Device::flex() && matches!(t.dtype(), DType::F32 | DType::Flex32)
 }
 

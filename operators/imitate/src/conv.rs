@@ -21,7 +21,7 @@
 
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
-use burn::tensor::{DType, Device, Tensor, s};
+use burn::tensor::{Tensor, s};
 
 /// Output pixels per image up to which the batched product is used (flex's per-image
 /// products are too narrow below this; see the module docs for the measurements).
@@ -37,8 +37,7 @@ fn batched_geometry(conv: &Conv2d, x: &Tensor<4>) -> Option<(usize, usize, usize
         PaddingConfig2d::Explicit(t, l, b, r) if t == l && l == b && b == r => t,
         _ => return None,
     };
-    let on_flex = x.device().inner() == Device::flex() && matches!(x.dtype(), DType::F32 | DType::Flex32);
-    if !on_flex || k != k2 || stride != stride2 || conv.dilation != [1, 1] || conv.groups != 1 || conv.bias.is_some() {
+    if !crate::adamw::cpu_f32(x) || k != k2 || stride != stride2 || conv.dilation != [1, 1] || conv.groups != 1 || conv.bias.is_some() {
         return None;
     }
     let [_, _, h, w] = x.dims();
@@ -77,7 +76,7 @@ fn batched(x: Tensor<4>, weight: Tensor<4>, k: usize, stride: usize, pad: usize)
     // `[C_out, C_in·k·k]` layout, so the weights are used as they are (no copy).
     let columns = if views.len() == 1 { views.remove(0) } else { Tensor::stack::<5>(views, 4).reshape([b, h_out, w_out, c * k * k]) };
     let weight = weight.reshape([c_out, c * k * k]).transpose();
-    columns.reshape([b * h_out * w_out, k * k * c]).matmul(weight).reshape([b, h_out, w_out, c_out]).permute([0, 3, 1, 2])
+    columns.reshape([b * h_out * w_out, c * k * k]).matmul(weight).reshape([b, h_out, w_out, c_out]).permute([0, 3, 1, 2])
 }
 
 #[cfg(test)]
