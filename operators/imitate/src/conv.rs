@@ -18,6 +18,13 @@
 //! many output pixels (the stem, the first two stages) flex's own path is faster and is
 //! kept (the batched path for up to 48 pixels: 1071–1104 ms; up to 192: 1169–1306 ms), as
 //! it is on the GPU backends, whose convolutions are their own kernels.
+//!
+//! The product is taken as `W · columnsᵀ`, the output transposed (`C_out × B·H_out·W_out`),
+//! not as `columns · Wᵀ`: in the second orientation gemm repacks the whole weight matrix on
+//! every call, gathering rows `C_in·k·k` floats apart (with the AVX-512 kernels, 64 rows at a
+//! time: 76 % of a one-observation inference under `perf`), where in the first it reads the
+//! weights where they lie and packs only the small columns matrix. Measured with the AVX-512
+//! kernels: inference 54–59 → 20–25 ms, a training step unchanged to slightly faster.
 
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
@@ -73,10 +80,11 @@ fn batched(x: Tensor<4>, weight: Tensor<4>, k: usize, stride: usize, pad: usize)
         }
     }
     // Columns ordered (input channel, kernel row, kernel column), as the weights' own
-    // `[C_out, C_in·k·k]` layout, so the weights are used as they are (no copy).
+    // `[C_out, C_in·k·k]` layout, so the weights are used as they are (no copy), on the left
+    // of the product (see the module docs).
     let columns = if views.len() == 1 { views.remove(0) } else { Tensor::stack::<5>(views, 4).reshape([b, h_out, w_out, c * k * k]) };
-    let weight = weight.reshape([c_out, c * k * k]).transpose();
-    columns.reshape([b * h_out * w_out, c * k * k]).matmul(weight).reshape([b, h_out, w_out, c_out]).permute([0, 3, 1, 2])
+    let columns = columns.reshape([b * h_out * w_out, c * k * k]).transpose();
+    weight.reshape([c_out, c * k * k]).matmul(columns).reshape([c_out, b, h_out, w_out]).permute([1, 0, 2, 3])
 }
 
 #[cfg(test)]
