@@ -317,6 +317,23 @@ fn registry() -> Registry {
     r
 }
 
+/// Keep the memory a training step frees for the next step instead of handing it back to
+/// the kernel. A step allocates and frees the same activations (up to ~16 MB each) every
+/// time; glibc's defaults return such blocks with `munmap`/trim, and the kernel then zeroes
+/// fresh pages on the next step's first touch (`clear_page` was 5–17 % of `psi train --bench`
+/// under `perf`). Blocks under 32 MB (glibc's maximum threshold) now come from the heap, and
+/// the heap is not trimmed: a step 5–9 % faster (README, "Imitate"), at the price of a
+/// process holding its peak memory until it exits.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets allocator parameters; called before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_TOP_PAD, 256 << 20);
+    }
+}
+
 fn main() -> ExitCode {
     // A reader that goes away (`psi eval --report report | head`) ends the process the way
     // it ends `cat`, instead of a panic on every later print.
@@ -325,6 +342,7 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("PSI_LOG").unwrap_or_else(|_| "info,zenoh=error,zenoh_transport=error,factrs=warn".into()),
