@@ -322,7 +322,7 @@ fn registry() -> Registry {
 /// time; glibc's defaults return such blocks with `munmap`/trim, and the kernel then zeroes
 /// fresh pages on the next step's first touch (`clear_page` was 5–17 % of `psi train --bench`
 /// under `perf`). Blocks under 32 MB (glibc's maximum threshold) now come from the heap, and
-/// the heap is not trimmed: a step 5–9 % faster (README, "Imitate"), at the price of a
+/// the heap is not trimmed: a step 7 % faster (8 paired runs; README, "Imitate"), at the price of a
 /// process holding its peak memory until it exits.
 fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
