@@ -82,8 +82,8 @@ fn batched(x: Tensor<4>, weight: Tensor<4>, k: usize, stride: usize, pad: usize)
     // Columns ordered (input channel, kernel row, kernel column), as the weights' own
     // `[C_out, C_in·k·k]` layout, so the weights are used as they are (no copy), on the left
     // of the product (see the module docs).
-    let columns = if views.len() == 1 { views.remove(0) } else { Tensor::stack::<5>(views, 4).reshape([b, h_out, w_out, c * k * k]) };
-    let columns = columns.reshape([b * h_out * w_out, c * k * k]).transpose();
+    let columns = if views.len() == 1 { views.remove(0).reshape([b * h_out * w_out, c]) } else { Tensor::stack::<5>(views, 4).reshape([b * h_out * w_out, c * k * k]) };
+    let columns = columns.transpose();
     weight.reshape([c_out, c * k * k]).matmul(columns).reshape([c_out, b, h_out, w_out]).permute([1, 0, 2, 3])
 }
 
