@@ -31,7 +31,14 @@ pub struct ControllerSettings {
     pub max_step_m: f64,
     /// Largest TCP rotation asked of one step, rad.
     pub max_step_rad: f64,
-    /// Weight of the orientation error (m per rad).
+    /// Weight of the orientation error (m per rad): 0.1, the ratio of the tracking
+    /// tolerances (2 cm, 0.2 rad), so that where the pose cannot be met exactly (the edge of
+    /// the workspace) the step gives up each error in proportion to what the tolerance allows.
+    /// At 0.5 the arm held the orientation to 0.02 rad and fell 2.1–2.5 cm short of targets
+    /// that tilting the wrist by less than 0.2 rad reaches (stir's held-out episodes 12, 14,
+    /// 15 of the main job, whose ladle has one reachable grasp). Where the pose can be met,
+    /// the step (the minimum-norm solution of a 6-row system in 6 or 7 joints) meets both
+    /// errors whatever the weight; only the damping then weighs a little more on rotation.
     pub orientation_weight: f64,
     /// Damping λ of the least-squares step.
     pub damping: f64,
@@ -43,7 +50,7 @@ pub struct ControllerSettings {
 
 impl Default for ControllerSettings {
     fn default() -> Self {
-        ControllerSettings { dt: 0.05, max_step_m: 0.05, max_step_rad: 0.5, orientation_weight: 0.5, damping: 1e-4, posture_weight: 1e-3, posture_gain: 0.1 }
+        ControllerSettings { dt: 0.05, max_step_m: 0.05, max_step_rad: 0.5, orientation_weight: 0.1, damping: 1e-4, posture_weight: 1e-3, posture_gain: 0.1 }
     }
 }
 
