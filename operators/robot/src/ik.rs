@@ -34,9 +34,10 @@ pub struct ControllerSettings {
     /// Weight of the orientation error (m per rad): 0.1, the ratio of the tracking
     /// tolerances (2 cm, 0.2 rad), so that where the pose cannot be met exactly (the edge of
     /// the workspace) the step gives up each error in proportion to what the tolerance allows.
-    /// At 0.5 the arm held the orientation to 0.02 rad and fell 2.1–2.5 cm short of targets
-    /// that tilting the wrist by less than 0.2 rad reaches (stir's held-out episodes 12, 14,
-    /// 15 of the main job, whose ladle has one reachable grasp). Where the pose can be met,
+    /// At 0.5 the arm held the orientation to 0.02 rad and fell 2.1–2.5 cm behind predicted
+    /// targets that tilting the wrist by less than 0.2 rad follows within both tolerances
+    /// (the main job's held-out stirs 12 and 14, whose ladle has one reachable grasp, and
+    /// with them full PSI's stir went 5 → 7 of 8 model-based). Where the pose can be met,
     /// the step (the minimum-norm solution of a 6-row system in 6 or 7 joints) meets both
     /// errors whatever the weight; only the damping then weighs a little more on rotation.
     pub orientation_weight: f64,

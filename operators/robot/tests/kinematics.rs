@@ -78,3 +78,47 @@ fn ik_reaches_reachable_poses_and_reports_unreachable_ones() {
         assert!(e.position_m > 1.5, "{name}: {e:?}");
     }
 }
+
+/// Past the edge of the workspace the controller trades the two errors by their tolerances
+/// (2 cm ↔ 0.2 rad): followed toward a target 3 cm beyond the farthest pose IK reaches along
+/// the home posture's horizontal direction, the arm ends inside both tolerances by tilting the
+/// wrist (here 0.6 cm, 0.08 rad), where weighting the orientation as 0.5 m/rad held it and
+/// stayed 2.4 cm off.
+#[test]
+fn past_the_workspace_edge_the_controller_keeps_both_errors_within_their_tolerances() {
+    use psi_robot::ik::{solve, step, ControllerSettings};
+    use psi_robot::kinematics::pose_error;
+    let follow = |robot: &Robot, q0: &[f64], target: &Isometry3<f64>, s: &ControllerSettings| {
+        let mut q = q0.to_vec();
+        let mut stats = Default::default();
+        for _ in 0..200 {
+            let dq = step(robot, &q, target, s, &mut stats);
+            for (qi, d) in q.iter_mut().zip(dq.iter()) {
+                *qi += d;
+            }
+        }
+        let (dp, dr) = pose_error(&robot.tcp_pose(&q), target);
+        (dp.norm(), dr.norm())
+    };
+    let robot = Robot::load("xarm7").unwrap();
+    let home = robot.tcp_pose(robot.home());
+    let dir = nalgebra::Vector3::new(home.translation.x, home.translation.y, 0.0).normalize();
+    let at = |d: f64| Isometry3::from_parts((home.translation.vector + d * dir).into(), home.rotation);
+    // The farthest pose along `dir` IK reaches exactly, in 5 mm steps.
+    let mut stats = Default::default();
+    let (mut edge, mut q_edge) = (0.0, robot.home().to_vec());
+    for k in 1..200 {
+        let d = 0.005 * k as f64;
+        match solve(&robot, &at(d), Some(&q_edge), &mut stats) {
+            Ok(q) => (edge, q_edge) = (d, q),
+            Err(_) => break,
+        }
+    }
+    assert!(edge > 0.05, "the home pose should have room to reach out ({edge} m)");
+    let target = at(edge + 0.03);
+    assert!(solve(&robot, &target, Some(&q_edge), &mut stats).is_err(), "3 cm past the edge should be out of reach");
+    let weighted = follow(&robot, &q_edge, &target, &ControllerSettings::default());
+    let old = follow(&robot, &q_edge, &target, &ControllerSettings { orientation_weight: 0.5, ..Default::default() });
+    assert!(weighted.0 <= 0.02 && weighted.1 <= 0.2, "by the tolerances: {weighted:?} (0.5 m/rad: {old:?})");
+    assert!(old.0 > 0.02, "at 0.5 m/rad the arm should stay out of the position tolerance: {old:?}");
+}
