@@ -4,6 +4,10 @@
 //! The input has ended when every sender has been dropped (the channel disconnects), which is
 //! also how the instances of a work pool all learn it: each drains the shared queue, then sees
 //! the disconnect.
+//!
+//! A network transport delivers with [`QueueSender::deliver`], which may run the message on
+//! the delivering thread instead (an [`InlineConsumer`]: a cheap node with nothing queued),
+//! saving the wake-up of the consumer's thread.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -35,6 +39,21 @@ impl std::fmt::Display for Overflow {
     }
 }
 
+/// A consumer that can handle a message on the thread that delivers it.
+///
+/// Waking a sleeping thread costs tens of µs on a VM (the idle vCPU halts and is woken
+/// through the hypervisor), more than a cheap operator needs for the message. The runtime
+/// implements this for nodes where running on a transport's receive thread is safe (see
+/// `runtime`); [`QueueSender::push`] tells it of every message queued, so it never runs one
+/// ahead of those still queued.
+pub trait InlineConsumer: Send + Sync {
+    /// Handle `msg` now on this thread if the consumer is idle, cheap and has nothing
+    /// queued; otherwise give it back (it is then queued).
+    fn try_run(&self, msg: Message) -> Result<(), Message>;
+    /// A message is about to be queued.
+    fn will_queue(&self);
+}
+
 /// How long a blocked producer waits between looks at the stop flag.
 const STOP_POLL: Duration = Duration::from_millis(20);
 
@@ -45,13 +64,30 @@ pub struct QueueSender {
     /// Kept for drop-oldest, to take the oldest message out of a full queue.
     rx: Option<flume::Receiver<Message>>,
     drops: Arc<AtomicU64>,
+    inline: Option<Arc<dyn InlineConsumer>>,
 }
 
 impl QueueSender {
+    /// Hand `msg` to the consumer: run on this thread if the consumer allows it
+    /// ([`InlineConsumer`]), else [`QueueSender::push`]. For transports whose receive thread
+    /// may run a cheap consumer (not the in-process one: its producer has its own work).
+    pub fn deliver(&self, msg: Message, give_up: &AtomicBool) -> Result<(), SendError> {
+        match &self.inline {
+            Some(c) => match c.try_run(msg) {
+                Ok(()) => Ok(()),
+                Err(msg) => self.push(msg, give_up),
+            },
+            None => self.push(msg, give_up),
+        }
+    }
+
     /// Put `msg` in the queue, following the queue's overflow policy. Returns `Stopped` only if
     /// a blocked send was interrupted by `give_up`. A consumer that is gone (it stopped) is
     /// not an error of the producer: the message is discarded.
     pub fn push(&self, msg: Message, give_up: &AtomicBool) -> Result<(), SendError> {
+        if let Some(c) = &self.inline {
+            c.will_queue();
+        }
         match &self.rx {
             None => {
                 // Room in the queue (the common case) needs no deadline, so no clock read.
@@ -102,12 +138,23 @@ pub struct InputQueue {
     tx: flume::Sender<Message>,
     rx: flume::Receiver<Message>,
     overflow: Overflow,
+    inline: Option<Arc<dyn InlineConsumer>>,
 }
 
 impl InputQueue {
     pub fn new(capacity: usize, overflow: Overflow) -> InputQueue {
         let (tx, rx) = flume::bounded(capacity.max(1));
-        InputQueue { tx, rx, overflow }
+        InputQueue { tx, rx, overflow, inline: None }
+    }
+
+    /// Senders made from now on offer their messages to `consumer` first
+    /// ([`QueueSender::deliver`]). Only for `block` queues: a dropped message would never be
+    /// handled, and the consumer would wait for it forever before running one inline.
+    pub fn with_inline(mut self, consumer: Arc<dyn InlineConsumer>) -> InputQueue {
+        if self.overflow == Overflow::Block {
+            self.inline = Some(consumer);
+        }
+        self
     }
 
     /// A sender for one upstream edge; `drops` counts what this edge loses to drop-oldest.
@@ -116,6 +163,7 @@ impl InputQueue {
             tx: self.tx.clone(),
             rx: (self.overflow == Overflow::DropOldest).then(|| self.rx.clone()),
             drops,
+            inline: self.inline.clone(),
         }
     }
 

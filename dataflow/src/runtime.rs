@@ -8,6 +8,24 @@
 //! produced and finishes normally, so nothing produced is lost (a sink still writes what it
 //! got). [`Running::wait`] then returns the error naming the node and the message it was
 //! handling, with the statistics of everything that did happen.
+//!
+//! # Running a node on the transport's receive thread
+//!
+//! A message from a network transport normally goes into the input's queue and wakes the
+//! node's thread; on a VM that wake-up is tens of µs (an idle vCPU halts, and is woken
+//! through the hypervisor), more than many operators spend on a message. So where the
+//! transport allows it ([`Transport::runs_consumers_inline`]) a node may run on the receive
+//! thread instead, when all of these hold:
+//! - it has one instance and one `block` input, and is no work pool (its messages then have
+//!   one order, and no sibling waits for them);
+//! - no output of it is consumed on another machine (the receive thread then never waits on
+//!   the network for it, and nothing it sends can wait on this receive thread);
+//! - its thread is idle and nothing is queued for it (so it never runs a message ahead of an
+//!   earlier one);
+//! - its last messages were cheap: after [`INLINE_WARMUP`] messages on its own thread, a mean
+//!   of at most [`INLINE_BUDGET`] each (a slow operator would hold up every stream of the link).
+//!
+//! The operator sees no difference: one message at a time, in order, the same `Context`.
 
 use std::collections::BTreeMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -20,13 +38,19 @@ use crate::graph::Graph;
 use crate::message::Message;
 use crate::message::SchemaDef;
 use crate::operator::{BoxError, BuildInfo, Context, Instance, Operator, OutputPort, Progress, SendError, StreamInfo};
-use crate::queue::InputQueue;
+use crate::queue::{InlineConsumer, InputQueue};
 use crate::registry::Registry;
 use crate::report::{NodeReport, RunReport, StreamReport};
 use crate::transport::{InputKey, Publisher, StreamKey, Transport, TransportError};
 
 /// How long an idle consumer waits between looks at the stop flag.
 const IDLE_POLL: Duration = Duration::from_millis(20);
+
+/// Messages a node handles on its own thread before it may run on a receive thread.
+pub const INLINE_WARMUP: u64 = 16;
+/// The most a node's recent messages may take, on average (wall time, blocked sends
+/// included), for it to run on a receive thread: about what waking its thread costs.
+pub const INLINE_BUDGET: Duration = Duration::from_micros(50);
 
 /// Options of one run.
 #[derive(Clone, Debug)]
@@ -259,10 +283,15 @@ pub fn start(
     // Inputs first (so transports can wire publishers to them), then outputs.
     let mut streams: Vec<StreamStats> = Vec::new();
     let mut receivers: Vec<Vec<(String, flume::Receiver<Message>)>> = Vec::new();
+    let mut inline_cells: Vec<Option<Arc<InlineCell>>> = Vec::new();
     for n in &local {
         let mut rx = Vec::new();
+        let cell = runs_inline(graph, n, transport.as_ref()).then(|| Arc::new(InlineCell::default()));
         for input in &n.inputs {
-            let q = InputQueue::new(input.queue, input.overflow);
+            let mut q = InputQueue::new(input.queue, input.overflow);
+            if let Some(c) = &cell {
+                q = q.with_inline(c.clone());
+            }
             for r in &input.from {
                 let drops = Arc::new(AtomicU64::new(0));
                 let consumer = InputKey { node: n.id.clone(), input: input.name.clone() };
@@ -272,6 +301,7 @@ pub fn start(
             rx.push((input.name.clone(), q.into_receiver()));
         }
         receivers.push(rx);
+        inline_cells.push(cell);
     }
     let mut outputs: Vec<Vec<OutputPort>> = Vec::new();
     for n in &local {
@@ -304,7 +334,7 @@ pub fn start(
     });
     let mut threads = Vec::new();
     let mut nodes = Vec::new();
-    for (((n, pool), rx), outs) in local.iter().zip(instances).zip(receivers).zip(outputs) {
+    for ((((n, pool), rx), outs), cell) in local.iter().zip(instances).zip(receivers).zip(outputs).zip(inline_cells) {
         let stats = NodeStats {
             id: n.id.clone(),
             operator: n.operator,
@@ -344,18 +374,36 @@ pub fn start(
                 spin: options.spin.unwrap_or_else(|| transport.idle_spin()),
                 transport: transport.clone(),
                 reorder: reorder.clone(),
-                end: EndGuard { remaining: remaining.clone(), publishers: publishers.clone(), finished: stats.finished.clone() },
+                inline: cell.clone(),
             };
+            let end = EndGuard { remaining: remaining.clone(), publishers: publishers.clone(), finished: stats.finished.clone() };
             let name = if n.workers > 1 { format!("{}#{w}", n.id) } else { n.id.clone() };
             let handle = std::thread::Builder::new()
                 .name(name)
-                .spawn(move || worker.run(instance, ctx))
+                .spawn(move || {
+                    // Ends the outputs after the worker is done, however it ends.
+                    let _end = end;
+                    Arc::new(worker).run(instance, ctx)
+                })
                 .map_err(|e| TransportError { transport: "runtime".into(), reason: format!("cannot start a thread: {e}") })?;
             threads.push(handle);
         }
         nodes.push(stats);
     }
     Ok(Running { graph: graph.name.clone(), control, threads, nodes, streams, transport, started: Instant::now() })
+}
+
+/// Whether `node` may run on the transport's receive thread (see the module docs).
+fn runs_inline(graph: &Graph, n: &crate::graph::NodeDef, transport: &dyn Transport) -> bool {
+    let machine = |m: &Option<String>| m.as_deref().unwrap_or("default").to_string();
+    let outputs_stay_here = n.outputs.iter().all(|o| graph.consumers(&n.id, o.name).all(|(c, _)| machine(&c.machine) == machine(&n.machine)));
+    transport.runs_consumers_inline()
+        && n.shape != crate::operator::Shape::Source
+        && n.workers == 1
+        && !n.pool
+        && !transport.distributes(&n.id)
+        && matches!(n.inputs.as_slice(), [i] if i.overflow == crate::queue::Overflow::Block)
+        && outputs_stay_here
 }
 
 /// Whether `node` runs in a process started for `machine` (`None`: the whole graph runs
@@ -434,7 +482,77 @@ struct Worker {
     transport: Arc<dyn Transport>,
     /// Set for an ordered pool with several local workers.
     reorder: Option<Arc<Reorder>>,
-    end: EndGuard,
+    /// Set where the node may run on the transport's receive thread.
+    inline: Option<Arc<InlineCell>>,
+}
+
+/// A node's operator, shared between its thread and the receive thread that may run it.
+struct InlineState {
+    op: Box<dyn Operator>,
+    ctx: Context,
+    worker: Arc<Worker>,
+}
+
+/// What lets a transport's receive thread run a node (see the module docs).
+#[derive(Default)]
+struct InlineCell {
+    /// Whoever holds this runs the operator; `None` before the node starts and after its
+    /// input ended.
+    state: Mutex<Option<InlineState>>,
+    /// Messages queued, and queued messages handled: equal when nothing waits in the queue
+    /// or in the node thread's hands.
+    queued: AtomicU64,
+    handled: AtomicU64,
+    /// Mean wall time per message (ns, moving average over about 8) and messages measured;
+    /// written under `state`'s lock. `u64::MAX` once the node failed.
+    cost_ns: AtomicU64,
+    measured: AtomicU64,
+    /// A failure on a receive thread, for the node's thread to report.
+    failed: Mutex<Option<NodeError>>,
+}
+
+impl InlineCell {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Option<InlineState>> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn cheap(&self) -> bool {
+        self.measured.load(Ordering::Relaxed) >= INLINE_WARMUP && self.cost_ns.load(Ordering::Relaxed) <= INLINE_BUDGET.as_nanos() as u64
+    }
+
+    /// Handle `msg` on this thread, holding the lock, and measure it.
+    fn handle(&self, st: &mut InlineState, i: usize, msg: Message) -> Result<(), NodeError> {
+        let t = Instant::now();
+        let r = st.worker.handle(&mut st.op, &mut st.ctx, i, msg);
+        let took = t.elapsed().as_nanos().min(u64::MAX as u128 / 2) as u64;
+        let n = self.measured.fetch_add(1, Ordering::Relaxed);
+        let mean = if n == 0 { took } else { let m = self.cost_ns.load(Ordering::Relaxed); m - m / 8 + took / 8 };
+        self.cost_ns.store(if r.is_err() { u64::MAX } else { mean }, Ordering::Relaxed);
+        r
+    }
+}
+
+impl InlineConsumer for InlineCell {
+    fn try_run(&self, msg: Message) -> Result<(), Message> {
+        if !self.cheap() {
+            return Err(msg);
+        }
+        let Ok(mut guard) = self.state.try_lock() else { return Err(msg) };
+        // Checked under the lock: the node's thread takes the lock before it handles what it
+        // took from the queue, so equal counts mean nothing is waiting anywhere.
+        if self.queued.load(Ordering::SeqCst) != self.handled.load(Ordering::SeqCst) {
+            return Err(msg);
+        }
+        let Some(st) = guard.as_mut() else { return Err(msg) };
+        if let Err(e) = self.handle(st, 0, msg) {
+            self.failed.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+        }
+        Ok(())
+    }
+
+    fn will_queue(&self) {
+        self.queued.fetch_add(1, Ordering::SeqCst);
+    }
 }
 
 /// Releases an ordered pool's outputs in the order of its input: job `k`'s outputs go out
@@ -467,16 +585,81 @@ enum Event {
 }
 
 impl Worker {
-    fn run(self, instance: Instance, mut ctx: Context) {
-        let result = match instance {
-            Instance::Source(mut s) => self.timed(&mut ctx, || During::Source, |ctx| s.run(ctx)),
-            Instance::Operator(op) => self.run_operator(op, &mut ctx),
+    fn run(self: Arc<Self>, instance: Instance, mut ctx: Context) {
+        let (result, ctx) = match (instance, self.inline.clone()) {
+            (Instance::Source(mut s), _) => (self.timed(&mut ctx, || During::Source, |ctx| s.run(ctx)), ctx),
+            (Instance::Operator(op), Some(cell)) => self.run_shared(&cell, op, ctx),
+            (Instance::Operator(op), None) => (self.run_operator(op, &mut ctx), ctx),
         };
         self.sent.fetch_add(ctx.sent, Ordering::Relaxed);
         if let Err(e) = result {
             self.control.fail(e);
         }
-        drop(self.end);
+    }
+
+    /// Handle one message of input `i`.
+    fn handle(&self, op: &mut Box<dyn Operator>, ctx: &mut Context, i: usize, msg: Message) -> Result<(), NodeError> {
+        self.received[ctx.worker].fetch_add(1, Ordering::Relaxed);
+        let (input, _) = &self.inputs[i];
+        let during = || During::Message { input: input.clone(), stream: msg.header.stream.to_string(), seq: msg.header.seq };
+        self.transport.message_begin(&ctx.node, input, &msg.header);
+        if self.reorder.is_some() {
+            ctx.capture = Some(Vec::new());
+        }
+        let r = self.timed(ctx, during, |ctx| op.on_message(input, &msg, ctx));
+        if let Some(reorder) = &self.reorder {
+            let kept = ctx.capture.take().unwrap_or_default();
+            r?;
+            let seq = msg.header.seq;
+            self.timed(ctx, || During::Message { input: input.clone(), stream: msg.header.stream.to_string(), seq }, |ctx| {
+                reorder.complete(seq, kept, ctx).map_err(Into::into)
+            })?;
+        } else {
+            r?;
+        }
+        self.transport.message_done(&ctx.node, input, &msg.header);
+        Ok(())
+    }
+
+    /// [`Worker::run_operator`] for a node whose one input a receive thread may also run
+    /// (see the module docs): the operator lives in `cell`, and whoever holds its lock runs it.
+    fn run_shared(self: &Arc<Self>, cell: &InlineCell, op: Box<dyn Operator>, ctx: Context) -> (Result<(), NodeError>, Context) {
+        *cell.lock() = Some(InlineState { op, ctx, worker: self.clone() });
+        let open = [0usize];
+        let (mut next, mut taken) = (0usize, vec![std::collections::VecDeque::new()]);
+        let result = loop {
+            if let Some(e) = cell.failed.lock().unwrap_or_else(|p| p.into_inner()).take() {
+                break Err(e);
+            }
+            match self.poll(&open, &mut next, &mut taken) {
+                Event::Message(i, msg) => {
+                    let mut guard = cell.lock();
+                    // Nothing more after a failure on a receive thread, as after one here.
+                    if let Some(e) = cell.failed.lock().unwrap_or_else(|p| p.into_inner()).take() {
+                        break Err(e);
+                    }
+                    let Some(st) = guard.as_mut() else { break Ok(()) };
+                    let r = cell.handle(st, i, msg);
+                    cell.handled.fetch_add(1, Ordering::SeqCst);
+                    drop(guard);
+                    if let Err(e) = r {
+                        break Err(e);
+                    }
+                }
+                // Every sender is gone, so no receive thread runs the node any more.
+                Event::Ended(_) => break Ok(()),
+                Event::Idle => {}
+            }
+        };
+        let Some(InlineState { mut op, mut ctx, .. }) = cell.lock().take() else {
+            unreachable!("the node's state is put back only here")
+        };
+        let result = result.and_then(|()| {
+            let input = self.inputs[0].0.clone();
+            self.timed(&mut ctx, || During::InputEnd { input: input.clone() }, |ctx| op.on_input_end(&input, ctx))?;
+            self.timed(&mut ctx, || During::Finish, |ctx| op.on_finish(ctx))
+        });
+        (result, ctx)
     }
 
     /// Run one callback: time it, catch its panic, and name what it was doing if it failed
@@ -523,28 +706,7 @@ impl Worker {
                 return self.timed(ctx, || During::Finish, |ctx| op.on_finish(ctx));
             }
             match self.poll(&open, &mut next, &mut taken) {
-                Event::Message(i, msg) => {
-                    self.received[ctx.worker].fetch_add(1, Ordering::Relaxed);
-                    let (input, _) = &self.inputs[i];
-                    let during =
-                        || During::Message { input: input.clone(), stream: msg.header.stream.to_string(), seq: msg.header.seq };
-                    self.transport.message_begin(&ctx.node, input, &msg.header);
-                    if self.reorder.is_some() {
-                        ctx.capture = Some(Vec::new());
-                    }
-                    let r = self.timed(ctx, during, |ctx| op.on_message(input, &msg, ctx));
-                    if let Some(reorder) = &self.reorder {
-                        let kept = ctx.capture.take().unwrap_or_default();
-                        r?;
-                        let seq = msg.header.seq;
-                        self.timed(ctx, || During::Message { input: input.clone(), stream: msg.header.stream.to_string(), seq }, |ctx| {
-                            reorder.complete(seq, kept, ctx).map_err(Into::into)
-                        })?;
-                    } else {
-                        r?;
-                    }
-                    self.transport.message_done(&ctx.node, input, &msg.header);
-                }
+                Event::Message(i, msg) => self.handle(&mut op, ctx, i, msg)?,
                 Event::Ended(i) => {
                     open.retain(|&j| j != i);
                     let input = self.inputs[i].0.clone();
@@ -706,5 +868,56 @@ pub fn run(graph: &Graph, registry: &Registry, transport: Arc<dyn Transport>) ->
     match start(graph, registry, transport, &RunOptions::default()) {
         Ok(r) => r.wait(),
         Err(error) => Err(RunFailure { error, report: RunReport::empty(&graph.name) }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A transport that lets its receive threads run consumers.
+    struct Receiving(crate::transport::InProc);
+    impl Transport for Receiving {
+        fn name(&self) -> &str {
+            "receiving"
+        }
+        fn subscribe(&self, s: &StreamKey, c: &InputKey, q: crate::queue::QueueSender) -> Result<(), TransportError> {
+            self.0.subscribe(s, c, q)
+        }
+        fn publish(&self, s: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError> {
+            self.0.publish(s)
+        }
+        fn runs_consumers_inline(&self) -> bool {
+            true
+        }
+    }
+
+    /// The nodes of `yaml` (run on machine `b`) that may run on a receive thread.
+    fn inline_nodes(yaml: &str, transport: &dyn Transport) -> Vec<String> {
+        let mut registry = Registry::new();
+        crate::bench::register(&mut registry);
+        let graph = Graph::parse(yaml, "t.yaml", &registry).unwrap_or_else(|e| panic!("{}", e.render()));
+        graph.nodes.iter().filter(|n| placed_on(n, Some("b")) && runs_inline(&graph, n, transport)).map(|n| n.id.clone()).collect()
+    }
+
+    #[test]
+    fn only_single_input_block_nodes_whose_outputs_stay_on_the_machine_may_run_on_a_receive_thread() {
+        let yaml = r#"
+name: t
+nodes:
+  - {id: src, operator: bench.source, machine: a, config: {count: 1, size: 8}}
+  - {id: sink, operator: bench.sink, machine: b, config: {slot: s}, inputs: {in: src/out}}
+  - {id: relay, operator: bench.work, machine: b, config: {work_us: 0}, inputs: {in: src/out}}
+  - {id: far, operator: bench.sink, machine: a, config: {slot: f}, inputs: {in: relay/out}}
+  - {id: local, operator: bench.work, machine: b, config: {work_us: 0}, inputs: {in: src/out}}
+  - {id: near, operator: bench.sink, machine: b, config: {slot: n}, inputs: {in: local/out}}
+  - {id: lossy, operator: bench.sink, machine: b, config: {slot: l}, inputs: {in: {from: src/out, overflow: drop-oldest}}}
+  - {id: pool, operator: bench.work, machine: b, workers: 2, config: {work_us: 0}, inputs: {in: src/out}}
+  - {id: gen, operator: bench.source, machine: b, config: {count: 1, size: 8}}
+"#;
+        // `relay` sends to another machine; `lossy` may drop; `pool` has two instances;
+        // `gen` is a source.
+        assert_eq!(inline_nodes(yaml, &Receiving(Default::default())), ["sink", "local", "near"]);
+        assert!(inline_nodes(yaml, &crate::transport::InProc::new()).is_empty(), "not in process");
     }
 }

@@ -79,6 +79,13 @@ pub trait Transport: Send + Sync {
     fn distributes(&self, _node: &str) -> bool {
         false
     }
+    /// Whether this transport delivers with [`QueueSender::deliver`] from its own receive
+    /// threads, so the runtime may let those run cheap consumers (see `runtime`'s docs). The
+    /// in-process transport does not: its deliveries run on the producer's thread, which has
+    /// its own work to do.
+    fn runs_consumers_inline(&self) -> bool {
+        false
+    }
     /// How long an idle consumer spins before it sleeps on its queue, unless the run says
     /// (see [`crate::RunOptions::spin`]).
     fn idle_spin(&self) -> Duration {

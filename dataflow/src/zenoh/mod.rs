@@ -359,6 +359,12 @@ impl Transport for ZenohTransport {
         Duration::ZERO
     }
 
+    /// Samples arrive on zenoh's receive threads, where a cheap consumer's message costs less
+    /// to handle than to hand to the consumer's thread (measured: `psi bench transport`).
+    fn runs_consumers_inline(&self) -> bool {
+        true
+    }
+
     fn subscribe(&self, stream: &StreamKey, consumer: &InputKey, sink: QueueSender) -> Result<(), TransportError> {
         // Local producers feed local consumers in process; a distributed pool's outputs come
         // from its coordinator, wherever its workers run.
@@ -411,12 +417,12 @@ impl Transport for ZenohTransport {
                             None => Err("sample without a psi header attachment".to_string()),
                             Some(a) if a.starts_with(batch::BATCH_MAGIC) => batch::decode(a, &body_of(sample.payload()), |h, body| {
                                 let header = headers.decode(h).map_err(|e| e.to_string())?;
-                                let _ = s.push(Message { header, body }, &never);
+                                let _ = s.deliver(Message { header, body }, &never);
                                 Ok(())
                             }),
                             Some(a) => match headers.decode(a) {
                                 Ok(header) => {
-                                    let _ = s.push(Message { header, body: body_of(sample.payload()) }, &never);
+                                    let _ = s.deliver(Message { header, body: body_of(sample.payload()) }, &never);
                                     Ok(())
                                 }
                                 Err(e) => Err(e.to_string()),

@@ -17,6 +17,8 @@ pub struct Collected {
     pub messages: Vec<(String, String, u64, Bytes)>,
     pub ended: Vec<String>,
     pub finished: bool,
+    /// The thread each message was handled on.
+    pub threads: Vec<String>,
 }
 
 fn slots() -> &'static Mutex<HashMap<String, Collected>> {
@@ -206,6 +208,7 @@ impl Operator for CollectOp {
         let c = s.get_mut(&self.slot).unwrap();
         assert!(!c.ended.iter().any(|e| e == input), "message on `{input}` after its end");
         c.messages.push((input.into(), msg.header.stream.to_string(), msg.header.seq, msg.body.clone()));
+        c.threads.push(std::thread::current().name().unwrap_or("").to_string());
         Ok(())
     }
     fn on_input_end(&mut self, input: &str, _: &mut Context) -> Result<(), BoxError> {
