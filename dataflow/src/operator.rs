@@ -128,6 +128,10 @@ pub trait Source: Send {
 }
 
 /// A node with inputs (and maybe outputs).
+///
+/// Its callbacks run one at a time, in order, but not always on the same thread: a cheap
+/// node fed over the network may handle a message on the transport's receive thread (see
+/// [`crate::runtime`]), so keep state in `self`, not in thread-locals.
 pub trait Operator: Send {
     fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError>;
     /// Every upstream of `input` has finished; nothing more will arrive on it.
