@@ -4,7 +4,7 @@
 //! `bench.source` sends `count` messages of `size` bytes, all sharing one pre-encoded body
 //! (the producer encodes once; what is measured is the cost of moving a message, not of
 //! making it). `bench.sink` records, for each message, now − the header's timestamp, and
-//! leaves the samples in a process-wide slot named by its config, where [`run_case`] reads them.
+//! leaves the samples in a process-wide slot named by its config, where the benchmark reads them.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};

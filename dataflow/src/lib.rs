@@ -12,7 +12,7 @@
 //! * [`zenoh`] — the zenoh transport: one graph over many processes and machines;
 //! * [`runtime`] — running a graph: bounded queues (`block` / `drop-oldest`), end-of-stream,
 //!   work pools, failure propagation, statistics ([`RunReport`]);
-//! * [`bench`] — the throughput/latency benchmark behind `psi bench dataflow`.
+//! * [`bench`](mod@bench) — the throughput/latency benchmark behind `psi bench dataflow`.
 //!
 //! ```no_run
 //! use std::sync::Arc;
