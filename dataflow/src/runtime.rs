@@ -652,7 +652,7 @@ impl Worker {
             }
         };
         let Some(InlineState { mut op, mut ctx, .. }) = cell.lock().take() else {
-            unreachable!("the node's state is put back only here")
+            unreachable!("only the node's own thread takes its state out of the cell")
         };
         let result = result.and_then(|()| {
             let input = self.inputs[0].0.clone();
