@@ -7,7 +7,7 @@ use std::time::Instant;
 use clap::Subcommand;
 use psi_capture::episode::generate;
 use psi_capture::scene::Task;
-use psi_capture::synth::{episode_name, EpisodeOptions, HardCase, ObjectMesh};
+use psi_capture::synth::{EpisodeOptions, HardCase, ObjectMesh, episode_name};
 
 #[derive(Subcommand)]
 pub enum DemoCommand {
@@ -75,7 +75,20 @@ fn parse_hard(s: &str) -> Result<HardCase, String> {
 
 pub fn run(command: DemoCommand) -> ExitCode {
     match command {
-        DemoCommand::Generate { task, episodes, jobs, seed, out, width, height, hard_rate, hard, pretraining, object_mesh, mesh_scale } => {
+        DemoCommand::Generate {
+            task,
+            episodes,
+            jobs,
+            seed,
+            out,
+            width,
+            height,
+            hard_rate,
+            hard,
+            pretraining,
+            object_mesh,
+            mesh_scale,
+        } => {
             if !(0.0..=1.0).contains(&hard_rate) {
                 eprintln!("error: --hard-rate must be within [0, 1], not {hard_rate}");
                 return ExitCode::from(2);
@@ -86,7 +99,10 @@ pub fn run(command: DemoCommand) -> ExitCode {
             }
             let object_mesh = match object_mesh {
                 Some(p) => match psi_capture::meshio::load(&p, mesh_scale) {
-                    Ok(mesh) => Some(ObjectMesh { path: p.display().to_string(), mesh }),
+                    Ok(mesh) => Some(ObjectMesh {
+                        path: p.display().to_string(),
+                        mesh,
+                    }),
                     Err(e) => {
                         eprintln!("error: {e}");
                         return ExitCode::from(2);
@@ -94,18 +110,48 @@ pub fn run(command: DemoCommand) -> ExitCode {
                 },
                 None => None,
             };
-            let options = EpisodeOptions { width, height, hard_rate, force_hard: hard, pretraining, object_mesh, ..Default::default() };
-            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
+            let options = EpisodeOptions {
+                width,
+                height,
+                hard_rate,
+                force_hard: hard,
+                pretraining,
+                object_mesh,
+                ..Default::default()
+            };
+            let jobs = jobs
+                .unwrap_or_else(|| {
+                    std::thread::available_parallelism()
+                        .map(|n| n.get())
+                        .unwrap_or(1)
+                })
+                .max(1);
             generate_all(task, episodes, seed, &out, &options, jobs)
         }
-        DemoCommand::Preview { episode, out, frames } => preview(&episode, &out, frames),
+        DemoCommand::Preview {
+            episode,
+            out,
+            frames,
+        } => preview(&episode, &out, frames),
     }
 }
 
-fn generate_all(task: Task, episodes: u64, seed: u64, out: &Path, options: &EpisodeOptions, jobs: usize) -> ExitCode {
+fn generate_all(
+    task: Task,
+    episodes: u64,
+    seed: u64,
+    out: &Path,
+    options: &EpisodeOptions,
+    jobs: usize,
+) -> ExitCode {
     use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
     let t = Instant::now();
-    let (next, done, frames, failed) = (AtomicU64::new(0), AtomicU64::new(0), AtomicUsize::new(0), AtomicBool::new(false));
+    let (next, done, frames, failed) = (
+        AtomicU64::new(0),
+        AtomicU64::new(0),
+        AtomicUsize::new(0),
+        AtomicBool::new(false),
+    );
     // Threads pull episodes one at a time until all are written or one fails.
     std::thread::scope(|scope| {
         for _ in 0..jobs.min(episodes.max(1) as usize) {
@@ -121,8 +167,17 @@ fn generate_all(task: Task, episodes: u64, seed: u64, out: &Path, options: &Epis
                         Ok(e) => {
                             frames.fetch_add(e.frames, Ordering::Relaxed);
                             let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-                            let hard = e.hard_case.map(|h| format!(", hard case: {h}")).unwrap_or_default();
-                            eprintln!("{n:>4}/{episodes} {}: {} frames, goal ({:.0}, {:.0}) px{hard}", dir.display(), e.frames, e.goal_px[0], e.goal_px[1]);
+                            let hard = e
+                                .hard_case
+                                .map(|h| format!(", hard case: {h}"))
+                                .unwrap_or_default();
+                            eprintln!(
+                                "{n:>4}/{episodes} {}: {} frames, goal ({:.0}, {:.0}) px{hard}",
+                                dir.display(),
+                                e.frames,
+                                e.goal_px[0],
+                                e.goal_px[1]
+                            );
                         }
                         Err(e) => {
                             eprintln!("error: {e}");
@@ -138,7 +193,10 @@ fn generate_all(task: Task, episodes: u64, seed: u64, out: &Path, options: &Epis
     }
     let s = t.elapsed().as_secs_f64();
     let frames = frames.load(Ordering::Relaxed);
-    eprintln!("{episodes} episodes, {frames} frames in {s:.1} s ({:.0} frames/s, {jobs} threads)", frames as f64 / s.max(1e-9));
+    eprintln!(
+        "{episodes} episodes, {frames} frames in {s:.1} s ({:.0} frames/s, {jobs} threads)",
+        frames as f64 / s.max(1e-9)
+    );
     ExitCode::SUCCESS
 }
 
@@ -154,7 +212,13 @@ fn preview(episode: &Path, out: &Path, frames: usize) -> ExitCode {
         Ok(()) => {
             let i = &folder.info;
             let task = i.task.as_deref().unwrap_or("unknown task");
-            eprintln!("{}: {task}, {} frames at {} fps → {}", episode.display(), i.frames, i.fps, out.display());
+            eprintln!(
+                "{}: {task}, {} frames at {} fps → {}",
+                episode.display(),
+                i.frames,
+                i.fps,
+                out.display()
+            );
             ExitCode::SUCCESS
         }
         Err(e) => {

@@ -7,9 +7,23 @@ use psi_execute::experiment::Results;
 
 /// The report folder of a graph's `execute.evaluate` node.
 fn report_of(graph: &Path) -> Result<PathBuf, String> {
-    let g = psi_dataflow::Graph::load(graph, &crate::registry()).map_err(|_| format!("{}: not a valid graph (`psi check {}` says why)", graph.display(), graph.display()))?;
-    let node = g.nodes.iter().find(|n| n.operator == "execute.evaluate").ok_or_else(|| format!("{}: no `execute.evaluate` node to report", graph.display()))?;
-    let out = node.config_value.get("out").and_then(|v| v.as_str()).ok_or_else(|| format!("{}: node `{}` has no `out`", graph.display(), node.id))?;
+    let g = psi_dataflow::Graph::load(graph, &crate::registry()).map_err(|_| {
+        format!(
+            "{}: not a valid graph (`psi check {}` says why)",
+            graph.display(),
+            graph.display()
+        )
+    })?;
+    let node = g
+        .nodes
+        .iter()
+        .find(|n| n.operator == "execute.evaluate")
+        .ok_or_else(|| format!("{}: no `execute.evaluate` node to report", graph.display()))?;
+    let out = node
+        .config_value
+        .get("out")
+        .and_then(|v| v.as_str())
+        .ok_or_else(|| format!("{}: node `{}` has no `out`", graph.display(), node.id))?;
     Ok(PathBuf::from(out))
 }
 
@@ -32,17 +46,35 @@ fn print(r: &Results, report: &Path) {
             }
             println!();
         }
-        print!("  {:<44} {:<8}", format!("{} ({})", row.method, row.tracker), row.robot);
+        print!(
+            "  {:<44} {:<8}",
+            format!("{} ({})", row.method, row.tracker),
+            row.robot
+        );
         for t in &r.tasks {
-            let c = row.tasks.get(t).map(|c| format!("{}/{}", c.successes, c.trials)).unwrap_or_else(|| "-".into());
+            let c = row
+                .tasks
+                .get(t)
+                .map(|c| format!("{}/{}", c.successes, c.trials))
+                .unwrap_or_else(|| "-".into());
             print!(" {c:>10}");
         }
         println!();
     }
-    println!("\n{} policies trained, {:.0} s; report: {}", r.policies.len(), r.seconds, report.join("report.md").display());
+    println!(
+        "\n{} policies trained, {:.0} s; report: {}",
+        r.policies.len(),
+        r.seconds,
+        report.join("report.md").display()
+    );
 }
 
-pub fn eval(graph: &Path, report: Option<&Path>, json: bool, run: impl FnOnce(&Path) -> ExitCode) -> ExitCode {
+pub fn eval(
+    graph: &Path,
+    report: Option<&Path>,
+    json: bool,
+    run: impl FnOnce(&Path) -> ExitCode,
+) -> ExitCode {
     let dir = match report {
         Some(r) => r.to_path_buf(),
         None => {

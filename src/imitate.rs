@@ -9,7 +9,7 @@ use psi_imitate::eval::held_out;
 use psi_imitate::infer::Predictor;
 use psi_imitate::net::PolicyConfig;
 use psi_imitate::operator::TrainOpConfig;
-use psi_imitate::trainer::{train, Start};
+use psi_imitate::trainer::{Start, train};
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
@@ -100,10 +100,30 @@ pub fn train_command(a: TrainArgs) -> ExitCode {
 }
 
 fn run_train(a: TrainArgs) -> Result<(), String> {
-    let op = TrainOpConfig { out: a.out.clone(), schedule: a.schedule.clone(), epochs_scale: a.epochs_scale, init: a.init.clone(), unfiltered: a.unfiltered, width: a.width, height: a.height, channels: a.channels, absolute_goal: a.absolute_goal, goal_skip: a.goal_skip, shift_px: a.shift_px, lr: a.lr, seed: a.seed, backend: a.backend.clone() };
+    let op = TrainOpConfig {
+        out: a.out.clone(),
+        schedule: a.schedule.clone(),
+        epochs_scale: a.epochs_scale,
+        init: a.init.clone(),
+        unfiltered: a.unfiltered,
+        width: a.width,
+        height: a.height,
+        channels: a.channels,
+        absolute_goal: a.absolute_goal,
+        goal_skip: a.goal_skip,
+        shift_px: a.shift_px,
+        lr: a.lr,
+        seed: a.seed,
+        backend: a.backend.clone(),
+    };
     if a.bench {
         let cfg = op.train_config(8)?.policy;
-        return bench(&cfg, a.batch, &psi_imitate::device_named(&a.backend)?, a.json);
+        return bench(
+            &cfg,
+            a.batch,
+            &psi_imitate::device_named(&a.backend)?,
+            a.json,
+        );
     }
     let path = a.dataset.as_deref().ok_or("--dataset is required")?;
     let mut ds = Dataset::load(path).map_err(|e| e.to_string())?;
@@ -111,24 +131,52 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
         let tasks = ds.tasks();
         ds.samples.retain(|s| s.task.as_deref() == Some(t.as_str()));
         if ds.samples.is_empty() {
-            return Err(format!("{}: no `{t}` samples (it has {tasks:?})", path.display()));
+            return Err(format!(
+                "{}: no `{t}` samples (it has {tasks:?})",
+                path.display()
+            ));
         }
     }
     let all = ds.samples.len();
     let n_test = a.holdout.min(all);
-    let (train_part, test) = (ds.subset(&(0..all - n_test).collect::<Vec<_>>()), ds.subset(&(all - n_test..all).collect::<Vec<_>>()));
-    let mut train_set = if a.unfiltered { train_part.clone() } else { train_part.kept() };
+    let (train_part, test) = (
+        ds.subset(&(0..all - n_test).collect::<Vec<_>>()),
+        ds.subset(&(all - n_test..all).collect::<Vec<_>>()),
+    );
+    let mut train_set = if a.unfiltered {
+        train_part.clone()
+    } else {
+        train_part.kept()
+    };
     if let Some(d) = a.demos {
         train_set.samples.truncate(d);
     }
     if train_set.samples.is_empty() {
-        return Err(format!("{}: no samples to train on ({all} in the file, {n_test} held out, {} kept by Simulate)", path.display(), train_part.kept().samples.len()));
+        return Err(format!(
+            "{}: no samples to train on ({all} in the file, {n_test} held out, {} kept by Simulate)",
+            path.display(),
+            train_part.kept().samples.len()
+        ));
     }
     let cfg = op.train_config(ds.anchors)?;
     let total: u64 = cfg.schedule.stages.iter().map(|s| s.epochs as u64).sum();
-    let bar = if a.quiet || a.json { ProgressBar::hidden() } else { ProgressBar::new(total) };
-    bar.set_style(ProgressStyle::with_template("{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} epochs {msg} (eta {eta})").unwrap_or_else(|_| ProgressStyle::default_bar()));
-    bar.set_prefix(format!("train ({} samples, {}×{})", train_set.samples.len(), cfg.policy.width, cfg.policy.height));
+    let bar = if a.quiet || a.json {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} epochs {msg} (eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_prefix(format!(
+        "train ({} samples, {}×{})",
+        train_set.samples.len(),
+        cfg.policy.width,
+        cfg.policy.height
+    ));
     let start = match (&a.resume, &a.init) {
         (Some(r), _) => Start::Resume(r.clone()),
         (None, Some(i)) => Start::From(i.clone()),
@@ -145,7 +193,18 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
     let log_lines = !(a.quiet || a.json) && !std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut last_line = std::time::Instant::now();
     // The time left, from the full-network epochs: a grasp-head-only epoch costs next to nothing.
-    let full_epochs: Vec<u64> = cfg.schedule.stages.iter().map(|s| if s.grasp_head_only { 0 } else { s.epochs as u64 }).collect();
+    let full_epochs: Vec<u64> = cfg
+        .schedule
+        .stages
+        .iter()
+        .map(|s| {
+            if s.grasp_head_only {
+                0
+            } else {
+                s.epochs as u64
+            }
+        })
+        .collect();
     let full_total: u64 = full_epochs.iter().sum();
     let mut full_done = 0u64;
     let trained = train(&cfg, &train_set, start, Some(&out), &device, |p| {
@@ -166,13 +225,25 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
     .map_err(|e| e.to_string())?;
     bar.finish_and_clear();
     if trained.info.stage < cfg.schedule.stages.len() {
-        return Err(format!("interrupted at stage {} epoch {}: continue with `psi train --dataset {} --resume {}`", trained.info.stage + 1, trained.info.epoch, path.display(), out.display()));
+        return Err(format!(
+            "interrupted at stage {} epoch {}: continue with `psi train --dataset {} --resume {}`",
+            trained.info.stage + 1,
+            trained.info.epoch,
+            path.display(),
+            out.display()
+        ));
     }
     let seconds = t0.elapsed().as_secs_f64();
     psi_imitate::plot::loss_curve(&trained.info.history, &out.join("loss.png"))?;
-    let last = |f: fn(&psi_imitate::train::EpochLoss) -> Option<f64>| trained.info.history.iter().rev().find_map(f);
+    let last = |f: fn(&psi_imitate::train::EpochLoss) -> Option<f64>| {
+        trained.info.history.iter().rev().find_map(f)
+    };
     let predictor = Predictor::new(trained.policy, trained.info.clone());
-    let report = if test.samples.is_empty() { None } else { Some(held_out(&predictor, &train_set, &test)?) };
+    let report = if test.samples.is_empty() {
+        None
+    } else {
+        Some(held_out(&predictor, &train_set, &test)?)
+    };
     if a.json {
         let v = serde_json::json!({
             "checkpoint": out, "samples": train_set.samples.len(), "seconds": seconds, "stage_seconds": trained.stage_seconds,
@@ -182,29 +253,86 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
         println!("{v}");
         return Ok(());
     }
-    println!("trained on {} samples of {} in {seconds:.1} s (stages: {}); checkpoint {}", train_set.samples.len(), path.display(), trained.stage_seconds.iter().map(|s| format!("{s:.1} s")).collect::<Vec<_>>().join(", "), out.display());
-    println!("final L_traj {:.6}, L_grasp {}; loss curve {}", last(|l| l.trajectory).unwrap_or(f64::NAN), last(|l| l.grasp).map(|v| format!("{v:.4}")).unwrap_or("-".into()), out.join("loss.png").display());
+    println!(
+        "trained on {} samples of {} in {seconds:.1} s (stages: {}); checkpoint {}",
+        train_set.samples.len(),
+        path.display(),
+        trained
+            .stage_seconds
+            .iter()
+            .map(|s| format!("{s:.1} s"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        out.display()
+    );
+    println!(
+        "final L_traj {:.6}, L_grasp {}; loss curve {}",
+        last(|l| l.trajectory).unwrap_or(f64::NAN),
+        last(|l| l.grasp)
+            .map(|v| format!("{v:.4}"))
+            .unwrap_or("-".into()),
+        out.join("loss.png").display()
+    );
     if let Some(r) = report {
-        println!("held out ({} samples)        translation    rotation    MSE", r.samples);
-        println!("  policy                      {:>8.1} mm  {:>7.2}°  {:.6}", r.policy.translation_m * 1e3, r.policy.rotation_deg, r.policy.mse);
-        println!("  mean training trajectory    {:>8.1} mm  {:>7.2}°  {:.6}", r.mean_trajectory.translation_m * 1e3, r.mean_trajectory.rotation_deg, r.mean_trajectory.mse);
-        println!("  grasp labels predicted right: {:.0}%", r.grasp_accuracy * 100.0);
+        println!(
+            "held out ({} samples)        translation    rotation    MSE",
+            r.samples
+        );
+        println!(
+            "  policy                      {:>8.1} mm  {:>7.2}°  {:.6}",
+            r.policy.translation_m * 1e3,
+            r.policy.rotation_deg,
+            r.policy.mse
+        );
+        println!(
+            "  mean training trajectory    {:>8.1} mm  {:>7.2}°  {:.6}",
+            r.mean_trajectory.translation_m * 1e3,
+            r.mean_trajectory.rotation_deg,
+            r.mean_trajectory.mse
+        );
+        println!(
+            "  grasp labels predicted right: {:.0}%",
+            r.grasp_accuracy * 100.0
+        );
     }
     Ok(())
 }
 
-fn bench(cfg: &PolicyConfig, batch: usize, device: &psi_imitate::Device, json: bool) -> Result<(), String> {
+fn bench(
+    cfg: &PolicyConfig,
+    batch: usize,
+    device: &psi_imitate::Device,
+    json: bool,
+) -> Result<(), String> {
     let b = psi_imitate::bench::run(cfg, batch, 3, device);
     if json {
         println!("{}", serde_json::to_string(&b).map_err(|e| e.to_string())?);
         return Ok(());
     }
-    println!("PSI policy, {}×{} input, batch {}, {} threads (flex CPU backend)", b.width, b.height, b.batch, b.threads);
-    println!("  train step (forward + backward + AdamW)  {:>9.1} ms   {:.1} samples/s", b.train_step_ms, b.train_samples_per_s);
-    println!("  frozen-stage feature cache               {:>9.1} ms   (once per stage)", b.frozen_features_ms);
-    println!("  grasp-head epoch on cached features      {:>9.2} ms", b.head_epoch_ms);
-    println!("  inference, one observation               {:>9.1} ms", b.inference_ms);
-    println!("  task schedule (1000 + 500 epochs, {} demos): {:.0} s estimated", b.batch, b.task_schedule_s);
+    println!(
+        "PSI policy, {}×{} input, batch {}, {} threads (flex CPU backend)",
+        b.width, b.height, b.batch, b.threads
+    );
+    println!(
+        "  train step (forward + backward + AdamW)  {:>9.1} ms   {:.1} samples/s",
+        b.train_step_ms, b.train_samples_per_s
+    );
+    println!(
+        "  frozen-stage feature cache               {:>9.1} ms   (once per stage)",
+        b.frozen_features_ms
+    );
+    println!(
+        "  grasp-head epoch on cached features      {:>9.2} ms",
+        b.head_epoch_ms
+    );
+    println!(
+        "  inference, one observation               {:>9.1} ms",
+        b.inference_ms
+    );
+    println!(
+        "  task schedule (1000 + 500 epochs, {} demos): {:.0} s estimated",
+        b.batch, b.task_schedule_s
+    );
     Ok(())
 }
 
@@ -232,29 +360,80 @@ pub fn predict_command(a: PredictArgs) -> ExitCode {
     }
 }
 
-fn predict(checkpoint: &Path, episode: &Path, goal: Option<&[f32]>, json: bool) -> Result<(), String> {
+fn predict(
+    checkpoint: &Path,
+    episode: &Path,
+    goal: Option<&[f32]>,
+    json: bool,
+) -> Result<(), String> {
     let predictor = Predictor::load(checkpoint).map_err(|e| e.to_string())?;
     let folder = psi_capture::EpisodeFolder::open(episode).map_err(|e| e.to_string())?;
     let frame = folder.read_frame(0).map_err(|e| e.to_string())?;
     let info = &folder.info;
-    let mask = frame.mask.as_deref().ok_or_else(|| format!("{}: frame 0 has no object mask", episode.display()))?;
+    let mask = frame
+        .mask
+        .as_deref()
+        .ok_or_else(|| format!("{}: frame 0 has no object mask", episode.display()))?;
     let goal = match goal {
         Some(g) => [g[0], g[1]],
-        None => info.goal_point_px.map(|g| [g[0] as f32, g[1] as f32]).ok_or_else(|| format!("{}: no goal point in psi.json; give --goal U,V", episode.display()))?,
+        None => info
+            .goal_point_px
+            .map(|g| [g[0] as f32, g[1] as f32])
+            .ok_or_else(|| {
+                format!(
+                    "{}: no goal point in psi.json; give --goal U,V",
+                    episode.display()
+                )
+            })?,
     };
     let t = std::time::Instant::now();
-    let p = predictor.predict(&frame.color, mask, info.camera.width, info.camera.height, goal)?;
+    let p = predictor.predict(
+        &frame.color,
+        mask,
+        info.camera.width,
+        info.camera.height,
+        goal,
+    )?;
     let ms = t.elapsed().as_secs_f64() * 1e3;
     if json {
-        println!("{}", serde_json::json!({"episode": info.name, "waypoints": p.waypoints, "grasp_probabilities": p.grasp_probabilities, "inference_ms": ms}));
+        println!(
+            "{}",
+            serde_json::json!({"episode": info.name, "waypoints": p.waypoints, "grasp_probabilities": p.grasp_probabilities, "inference_ms": ms})
+        );
         return Ok(());
     }
-    println!("{} ({}): predicted in {ms:.1} ms", info.name, info.task.as_deref().unwrap_or("-"));
+    println!(
+        "{} ({}): predicted in {ms:.1} ms",
+        info.name,
+        info.task.as_deref().unwrap_or("-")
+    );
     println!("  waypoint   rotation vector (rad)        translation (m, base axes, from u)");
     for (i, w) in p.waypoints.iter().enumerate() {
-        println!("  {:>2}        {:>7.3} {:>7.3} {:>7.3}      {:>7.3} {:>7.3} {:>7.3}", i + 1, w[0], w[1], w[2], w[3], w[4], w[5]);
+        println!(
+            "  {:>2}        {:>7.3} {:>7.3} {:>7.3}      {:>7.3} {:>7.3} {:>7.3}",
+            i + 1,
+            w[0],
+            w[1],
+            w[2],
+            w[3],
+            w[4],
+            w[5]
+        );
     }
-    let best = p.grasp_probabilities.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(k, _)| k).unwrap_or(0);
-    println!("  anchor grasp probabilities: {} (best: anchor {best})", p.grasp_probabilities.iter().map(|v| format!("{v:.2}")).collect::<Vec<_>>().join(" "));
+    let best = p
+        .grasp_probabilities
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map(|(k, _)| k)
+        .unwrap_or(0);
+    println!(
+        "  anchor grasp probabilities: {} (best: anchor {best})",
+        p.grasp_probabilities
+            .iter()
+            .map(|v| format!("{v:.2}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
     Ok(())
 }

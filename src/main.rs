@@ -12,13 +12,16 @@ use std::time::{Duration, Instant};
 mod demo;
 mod eval;
 mod imitate;
-mod robot;
 mod perceive;
+mod robot;
 mod sim;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use psi_dataflow::{bench, Graph, InProc, LoadError, Registry, RunOptions, Transport, TransportKind, ZenohOverrides, ZenohTransport};
+use psi_dataflow::{
+    Graph, InProc, LoadError, Registry, RunOptions, Transport, TransportKind, ZenohOverrides,
+    ZenohTransport, bench,
+};
 
 /// Teach robots manipulation from human RGB-D videos: Perceive, Simulate, Imitate — as a
 /// dataflow graph of operators, in one process or over many machines.
@@ -185,7 +188,9 @@ impl ZenohArgs {
             listen: self.listen,
             connect: self.connect,
             mode: None,
-            peer_timeout: peer_timeout.filter(|s| *s > 0.0).map(Duration::from_secs_f64),
+            peer_timeout: peer_timeout
+                .filter(|s| *s > 0.0)
+                .map(Duration::from_secs_f64),
             config_file: self.zenoh_config,
         }
     }
@@ -345,7 +350,8 @@ fn main() -> ExitCode {
     keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("PSI_LOG").unwrap_or_else(|_| "info,zenoh=error,zenoh_transport=error,factrs=warn".into()),
+            tracing_subscriber::EnvFilter::try_from_env("PSI_LOG")
+                .unwrap_or_else(|_| "info,zenoh=error,zenoh_transport=error,factrs=warn".into()),
         )
         .with_writer(std::io::stderr)
         .with_target(false)
@@ -355,26 +361,73 @@ fn main() -> ExitCode {
         Command::Check { graph, json } => check(&graph, json),
         Command::Graph { graph, format } => match load(&graph) {
             Ok(g) => {
-                print!("{}", match format {
-                    GraphFormat::Dot => g.to_dot(),
-                    GraphFormat::Mermaid => g.to_mermaid(),
-                });
+                print!(
+                    "{}",
+                    match format {
+                        GraphFormat::Dot => g.to_dot(),
+                        GraphFormat::Mermaid => g.to_mermaid(),
+                    }
+                );
                 ExitCode::SUCCESS
             }
             Err(code) => code,
         },
-        Command::Eval { graph, report, json, quiet } => eval::eval(&graph, report.as_deref(), json, |g| match load(g) {
-            Ok(g) => run(g, RunOptions::default(), ZenohArgs::default().overrides(None), &RecordArgs::default(), false, quiet),
+        Command::Eval {
+            graph,
+            report,
+            json,
+            quiet,
+        } => eval::eval(&graph, report.as_deref(), json, |g| match load(g) {
+            Ok(g) => run(
+                g,
+                RunOptions::default(),
+                ZenohArgs::default().overrides(None),
+                &RecordArgs::default(),
+                false,
+                quiet,
+            ),
             Err(code) => code,
         }),
-        Command::Run { graph, machine, zenoh, peer_timeout, json, quiet, record } => {
+        Command::Run {
+            graph,
+            machine,
+            zenoh,
+            peer_timeout,
+            json,
+            quiet,
+            record,
+        } => {
             let overrides = zenoh.overrides(peer_timeout);
             match load(&graph) {
-                Ok(g) => run(g, RunOptions { machine, ..RunOptions::default() }, overrides, &record, json, quiet),
+                Ok(g) => run(
+                    g,
+                    RunOptions {
+                        machine,
+                        ..RunOptions::default()
+                    },
+                    overrides,
+                    &record,
+                    json,
+                    quiet,
+                ),
                 Err(code) => code,
             }
         }
-        Command::Replay { file, graph, rate, topics, start, end, looped, machine, zenoh, wait, json, quiet, record } => {
+        Command::Replay {
+            file,
+            graph,
+            rate,
+            topics,
+            start,
+            end,
+            looped,
+            machine,
+            zenoh,
+            wait,
+            json,
+            quiet,
+            record,
+        } => {
             let topics = match psi_record::TopicFilter::new(&topics) {
                 Ok(t) => t,
                 Err(e) => {
@@ -382,7 +435,14 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            let plan = psi_record::ReplayPlan { path: file, topics, rate, start_s: start, end_s: end, looped };
+            let plan = psi_record::ReplayPlan {
+                path: file,
+                topics,
+                rate,
+                start_s: start,
+                end_s: end,
+                looped,
+            };
             let overrides = zenoh.overrides(None);
             match graph {
                 Some(graph) => replay(plan, &graph, machine, overrides, &record, json, quiet),
@@ -396,9 +456,18 @@ fn main() -> ExitCode {
         Command::Perceive(command) => perceive::run(command),
         Command::Train(args) => imitate::train_command(args),
         Command::Predict(args) => imitate::predict_command(args),
-        Command::Bench(BenchCommand::Record { frames, dir, json }) => bench_record(frames, dir, json),
-        Command::Bench(BenchCommand::Capture { frames, width, height, preview, json }) => {
-            let b = match psi_capture::bench::run(width, height, frames.max(1), preview.as_deref()) {
+        Command::Bench(BenchCommand::Record { frames, dir, json }) => {
+            bench_record(frames, dir, json)
+        }
+        Command::Bench(BenchCommand::Capture {
+            frames,
+            width,
+            height,
+            preview,
+            json,
+        }) => {
+            let b = match psi_capture::bench::run(width, height, frames.max(1), preview.as_deref())
+            {
                 Ok(b) => b,
                 Err(e) => {
                     eprintln!("error: {e}");
@@ -408,17 +477,36 @@ fn main() -> ExitCode {
             if json {
                 println!("{}", serde_json::to_string_pretty(&b).unwrap_or_default());
             } else {
-                println!("RGB-D rendering, {}×{}, {} triangles, {} frames, one core", b.width, b.height, b.triangles, b.frames);
-                println!("render      {:>8.0} frames/s  (the whole scene each frame)", b.render_fps);
-                println!("render over {:>8.0} frames/s  (bottle and hand over a layer of the still scene)", b.render_over_fps);
+                println!(
+                    "RGB-D rendering, {}×{}, {} triangles, {} frames, one core",
+                    b.width, b.height, b.triangles, b.frames
+                );
+                println!(
+                    "render      {:>8.0} frames/s  (the whole scene each frame)",
+                    b.render_fps
+                );
+                println!(
+                    "render over {:>8.0} frames/s  (bottle and hand over a layer of the still scene)",
+                    b.render_over_fps
+                );
                 println!("depth noise {:>8.0} frames/s", b.noise_fps);
-                println!("both        {:>8.0} frames/s  (render over, noise)", b.total_fps);
-                println!("episodes    {:>8.0} frames/s  (one per task, {} frames: scenes, hand, blur, noise)", b.episode_fps, b.episode_frames);
+                println!(
+                    "both        {:>8.0} frames/s  (render over, noise)",
+                    b.total_fps
+                );
+                println!(
+                    "episodes    {:>8.0} frames/s  (one per task, {} frames: scenes, hand, blur, noise)",
+                    b.episode_fps, b.episode_frames
+                );
             }
             ExitCode::SUCCESS
         }
         Command::Operators { name } => operators(name.as_deref()),
-        Command::Bench(BenchCommand::Transport { sizes, repeat, json }) => {
+        Command::Bench(BenchCommand::Transport {
+            sizes,
+            repeat,
+            json,
+        }) => {
             let exe = match std::env::current_exe() {
                 Ok(e) => e,
                 Err(e) => {
@@ -426,17 +514,34 @@ fn main() -> ExitCode {
                     return ExitCode::FAILURE;
                 }
             };
-            let plan = psi_dataflow::zenoh::bench::TransportPlan { sizes, repeat, ..Default::default() };
+            let plan = psi_dataflow::zenoh::bench::TransportPlan {
+                sizes,
+                repeat,
+                ..Default::default()
+            };
             eprintln!("benchmarking on 127.0.0.1 (separate processes; about a minute per repeat)…");
             match psi_dataflow::zenoh::bench::run(&exe, &plan) {
                 Ok((rows, pool)) if json => {
-                    println!("{}", serde_json::to_string_pretty(&serde_json::json!({"transport": rows, "pool": pool})).unwrap_or_default());
+                    println!(
+                        "{}",
+                        serde_json::to_string_pretty(
+                            &serde_json::json!({"transport": rows, "pool": pool})
+                        )
+                        .unwrap_or_default()
+                    );
                     ExitCode::SUCCESS
                 }
                 Ok((rows, pool)) => {
-                    println!("zenoh transport, two processes on loopback, beside raw zenoh (same run; medians of {repeat})", repeat = plan.repeat.max(1));
-                    println!("throughput: back to back (raw: counted in zenoh's callback; raw+thread: taken on an application");
-                    println!("thread from zenoh's FIFO channel); ratios are psi / raw; p50: paced (1 ms apart; 10 ms over 128 KiB),\nraw in zenoh's callback, +thread on an application thread\n");
+                    println!(
+                        "zenoh transport, two processes on loopback, beside raw zenoh (same run; medians of {repeat})",
+                        repeat = plan.repeat.max(1)
+                    );
+                    println!(
+                        "throughput: back to back (raw: counted in zenoh's callback; raw+thread: taken on an application"
+                    );
+                    println!(
+                        "thread from zenoh's FIFO channel); ratios are psi / raw; p50: paced (1 ms apart; 10 ms over 128 KiB),\nraw in zenoh's callback, +thread on an application thread\n"
+                    );
                     print!("{}", psi_dataflow::zenoh::bench::tables(&rows, &pool));
                     ExitCode::SUCCESS
                 }
@@ -446,7 +551,15 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Command::Bench(BenchCommand::ZenohRaw { role, endpoint, size, count, interval_us, out, channel }) => {
+        Command::Bench(BenchCommand::ZenohRaw {
+            role,
+            endpoint,
+            size,
+            count,
+            interval_us,
+            out,
+            channel,
+        }) => {
             use psi_dataflow::zenoh::bench::{raw_publisher, raw_subscriber};
             let r = match (role, out) {
                 (RawRole::Sub, Some(out)) => raw_subscriber(&endpoint, count, &out, channel),
@@ -461,7 +574,14 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Command::Bench(BenchCommand::Dataflow { sizes, count, latency_count, interval_us, spin_us, json }) => {
+        Command::Bench(BenchCommand::Dataflow {
+            sizes,
+            count,
+            latency_count,
+            interval_us,
+            spin_us,
+            json,
+        }) => {
             let plan = bench::BenchPlan {
                 sizes,
                 throughput_count: count,
@@ -471,12 +591,19 @@ fn main() -> ExitCode {
             };
             match bench::run(&plan) {
                 Ok(rows) if json => {
-                    println!("{}", serde_json::to_string_pretty(&rows).unwrap_or_default());
+                    println!(
+                        "{}",
+                        serde_json::to_string_pretty(&rows).unwrap_or_default()
+                    );
                     ExitCode::SUCCESS
                 }
                 Ok(rows) => {
-                    println!("dataflow benchmark: two operators, in-process transport, queue 64 (block)");
-                    println!("throughput: {count} messages back to back; latency: {latency_count} messages every {interval_us} µs\n");
+                    println!(
+                        "dataflow benchmark: two operators, in-process transport, queue 64 (block)"
+                    );
+                    println!(
+                        "throughput: {count} messages back to back; latency: {latency_count} messages every {interval_us} µs\n"
+                    );
                     print!("{}", bench::table(&rows));
                     ExitCode::SUCCESS
                 }
@@ -540,20 +667,36 @@ fn check(path: &std::path::Path, json: bool) -> ExitCode {
 }
 
 /// Wire a `record.mcap` node into `graph` reading every stream that `args` selects.
-fn add_recorder(graph: &mut Graph, registry: &Registry, args: &RecordArgs, machine: Option<&str>) -> Result<(), String> {
-    let Some(path) = &args.record else { return Ok(()) };
+fn add_recorder(
+    graph: &mut Graph,
+    registry: &Registry,
+    args: &RecordArgs,
+    machine: Option<&str>,
+) -> Result<(), String> {
+    let Some(path) = &args.record else {
+        return Ok(());
+    };
     let filter = psi_record::TopicFilter::new(&args.record_topics)?;
     let mut from = Vec::new();
     for n in &graph.nodes {
         for o in &n.outputs {
-            let key = psi_dataflow::StreamKey { graph: graph.name.clone(), node: n.id.clone(), output: o.name.into() }.key_expr(&graph.zenoh.namespace);
+            let key = psi_dataflow::StreamKey {
+                graph: graph.name.clone(),
+                node: n.id.clone(),
+                output: o.name.into(),
+            }
+            .key_expr(&graph.zenoh.namespace);
             if filter.matches(&key, Some(&format!("{}/{}", n.id, o.name))) {
                 from.push((n.id.clone(), o.name.to_string()));
             }
         }
     }
     if from.is_empty() {
-        return Err(format!("--record: no stream of graph `{}` matches {}", graph.name, args.record_topics.join(", ")));
+        return Err(format!(
+            "--record: no stream of graph `{}` matches {}",
+            graph.name,
+            args.record_topics.join(", ")
+        ));
     }
     let mut config = serde_json::json!({ "path": path });
     if let Some(c) = args.compression {
@@ -562,7 +705,16 @@ fn add_recorder(graph: &mut Graph, registry: &Registry, args: &RecordArgs, machi
     if let Some(c) = args.chunk_size {
         config["chunk_size"] = serde_json::json!(c);
     }
-    let id = (0..).map(|i| if i == 0 { "record".to_string() } else { format!("record-{i}") }).find(|id| graph.node(id).is_none()).unwrap_or_default();
+    let id = (0..)
+        .map(|i| {
+            if i == 0 {
+                "record".to_string()
+            } else {
+                format!("record-{i}")
+            }
+        })
+        .find(|id| graph.node(id).is_none())
+        .unwrap_or_default();
     graph.add_node(
         registry,
         psi_dataflow::NewNode {
@@ -576,7 +728,15 @@ fn add_recorder(graph: &mut Graph, registry: &Registry, args: &RecordArgs, machi
     )
 }
 
-fn replay(plan: psi_record::ReplayPlan, graph: &std::path::Path, machine: Option<String>, overrides: ZenohOverrides, record: &RecordArgs, json: bool, quiet: bool) -> ExitCode {
+fn replay(
+    plan: psi_record::ReplayPlan,
+    graph: &std::path::Path,
+    machine: Option<String>,
+    overrides: ZenohOverrides,
+    record: &RecordArgs,
+    json: bool,
+    quiet: bool,
+) -> ExitCode {
     let g = match load(graph) {
         Ok(g) => g,
         Err(code) => return code,
@@ -595,27 +755,57 @@ fn replay(plan: psi_record::ReplayPlan, graph: &std::path::Path, machine: Option
     if !quiet {
         tracing::info!(
             replayed = applied.replaced.join(", "),
-            dropped = if applied.dropped.is_empty() { "none".to_string() } else { applied.dropped.join(", ") },
+            dropped = if applied.dropped.is_empty() {
+                "none".to_string()
+            } else {
+                applied.dropped.join(", ")
+            },
             "replaying {}",
             plan.path.display()
         );
     }
-    let options = RunOptions { machine, replace: applied.replace, ..RunOptions::default() };
+    let options = RunOptions {
+        machine,
+        replace: applied.replace,
+        ..RunOptions::default()
+    };
     run(applied.graph, options, overrides, record, json, quiet)
 }
 
-fn replay_to_zenoh(plan: psi_record::ReplayPlan, overrides: ZenohOverrides, wait: f64, json: bool) -> ExitCode {
+fn replay_to_zenoh(
+    plan: psi_record::ReplayPlan,
+    overrides: ZenohOverrides,
+    wait: f64,
+    json: bool,
+) -> ExitCode {
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let flag = stop.clone();
-    if let Err(e) = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst)) {
+    if let Err(e) =
+        ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
+    {
         tracing::warn!("Ctrl-C will not stop the replay cleanly: {e}");
     }
-    tracing::info!("publishing {} on zenoh once every stream has a subscriber", plan.path.display());
-    let wait = Duration::from_secs_f64(if wait > 0.0 && wait.is_finite() { wait } else { 30.0 });
-    match plan.to_zenoh(&psi_dataflow::graph::ZenohSettings::default(), &overrides, wait, &stop) {
+    tracing::info!(
+        "publishing {} on zenoh once every stream has a subscriber",
+        plan.path.display()
+    );
+    let wait = Duration::from_secs_f64(if wait > 0.0 && wait.is_finite() {
+        wait
+    } else {
+        30.0
+    });
+    match plan.to_zenoh(
+        &psi_dataflow::graph::ZenohSettings::default(),
+        &overrides,
+        wait,
+        &stop,
+    ) {
         Ok(published) => {
             if json {
-                println!("{}", serde_json::to_string_pretty(&published).unwrap_or_default());
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&published).unwrap_or_default()
+                );
             } else {
                 for (key, n) in &published.streams {
                     eprintln!("{n:>9} messages on {key}");
@@ -643,7 +833,13 @@ fn inspect(file: &std::path::Path, json: bool) -> ExitCode {
                 print!("{}", i.table());
             }
             if i.cut_short {
-                eprintln!("warning: {} was cut short ({}); recovered {} messages in {} complete chunks", file.display(), i.cut_reason.as_deref().unwrap_or("?"), i.messages, i.chunks);
+                eprintln!(
+                    "warning: {} was cut short ({}); recovered {} messages in {} complete chunks",
+                    file.display(),
+                    i.cut_reason.as_deref().unwrap_or("?"),
+                    i.messages,
+                    i.chunks
+                );
             }
             ExitCode::SUCCESS
         }
@@ -655,13 +851,18 @@ fn inspect(file: &std::path::Path, json: bool) -> ExitCode {
 }
 
 fn bench_record(frames: usize, dir: Option<PathBuf>, json: bool) -> ExitCode {
-    let dir = dir.unwrap_or_else(std::env::temp_dir).join(format!("psi-bench-record-{}", std::process::id()));
+    let dir = dir
+        .unwrap_or_else(std::env::temp_dir)
+        .join(format!("psi-bench-record-{}", std::process::id()));
     if let Err(e) = std::fs::create_dir_all(&dir) {
         eprintln!("error: cannot create {}: {e}", dir.display());
         return ExitCode::FAILURE;
     }
     let (messages, streams) = psi_msgs::sensor::synthetic_rgbd(frames, 640, 480);
-    eprintln!("recording {frames} RGB-D frame pairs (640×480) per setting in {}…", dir.display());
+    eprintln!(
+        "recording {frames} RGB-D frame pairs (640×480) per setting in {}…",
+        dir.display()
+    );
     let r = psi_record::bench::run(&messages, &streams, 2, 30.0, &dir, 3);
     let _ = std::fs::remove_dir_all(&dir);
     match r {
@@ -680,7 +881,14 @@ fn bench_record(frames: usize, dir: Option<PathBuf>, json: bool) -> ExitCode {
     }
 }
 
-fn run(mut graph: Graph, mut options: RunOptions, overrides: ZenohOverrides, record: &RecordArgs, json: bool, quiet: bool) -> ExitCode {
+fn run(
+    mut graph: Graph,
+    mut options: RunOptions,
+    overrides: ZenohOverrides,
+    record: &RecordArgs,
+    json: bool,
+    quiet: bool,
+) -> ExitCode {
     let registry = registry();
     let machine = options.machine.clone();
     if let Err(e) = add_recorder(&mut graph, &registry, record, machine.as_deref()) {
@@ -688,28 +896,48 @@ fn run(mut graph: Graph, mut options: RunOptions, overrides: ZenohOverrides, rec
         return ExitCode::from(2);
     }
     if let Some(m) = machine.as_deref()
-        && !graph.nodes.iter().any(|n| psi_dataflow::runtime::placed_on(n, Some(m))) {
-            let mut machines: Vec<&str> = graph.nodes.iter().map(|n| n.machine.as_deref().unwrap_or("default")).collect();
-            machines.sort();
-            machines.dedup();
-            eprintln!("error: no node of graph `{}` is placed on machine `{m}`; its machines: {}", graph.name, machines.join(", "));
-            return ExitCode::from(2);
-        }
+        && !graph
+            .nodes
+            .iter()
+            .any(|n| psi_dataflow::runtime::placed_on(n, Some(m)))
+    {
+        let mut machines: Vec<&str> = graph
+            .nodes
+            .iter()
+            .map(|n| n.machine.as_deref().unwrap_or("default"))
+            .collect();
+        machines.sort();
+        machines.dedup();
+        eprintln!(
+            "error: no node of graph `{}` is placed on machine `{m}`; its machines: {}",
+            graph.name,
+            machines.join(", ")
+        );
+        return ExitCode::from(2);
+    }
     let transport: Arc<dyn Transport> = match graph.transport {
         TransportKind::Inproc => Arc::new(InProc::new()),
-        TransportKind::Zenoh => match ZenohTransport::open(&graph, machine.as_deref(), &overrides) {
-            Ok(t) => Arc::new(t),
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::FAILURE;
+        TransportKind::Zenoh => {
+            match ZenohTransport::open(&graph, machine.as_deref(), &overrides) {
+                Ok(t) => Arc::new(t),
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::FAILURE;
+                }
             }
-        },
+        }
     };
     if !quiet && graph.transport == TransportKind::Zenoh {
-        tracing::info!(machine = machine.as_deref().unwrap_or("(all nodes)"), "waiting for the graph's other machines");
+        tracing::info!(
+            machine = machine.as_deref().unwrap_or("(all nodes)"),
+            "waiting for the graph's other machines"
+        );
     }
     // How long idle consumers spin before sleeping (µs); see `RunOptions::spin`.
-    if let Some(us) = std::env::var("PSI_SPIN_US").ok().and_then(|v| v.parse::<u64>().ok()) {
+    if let Some(us) = std::env::var("PSI_SPIN_US")
+        .ok()
+        .and_then(|v| v.parse::<u64>().ok())
+    {
         options.spin = Some(Duration::from_micros(us));
     }
     let running = match psi_dataflow::start(&graph, &registry, transport, &options) {
@@ -738,7 +966,10 @@ fn run(mut graph: Graph, mut options: RunOptions, overrides: ZenohOverrides, rec
     match running.wait() {
         Ok(report) => {
             if json {
-                println!("{}", serde_json::to_string_pretty(&report).unwrap_or_default());
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&report).unwrap_or_default()
+                );
             } else {
                 eprint!("{}", report.table());
             }
@@ -788,7 +1019,10 @@ fn show_progress(running: &psi_dataflow::Running) {
             }
         } else if last_log.elapsed() > Duration::from_secs(5) {
             last_log = Instant::now();
-            for p in snapshot.iter().filter(|p| !p.finished && (p.done > 0 || p.total > 0)) {
+            for p in snapshot
+                .iter()
+                .filter(|p| !p.finished && (p.done > 0 || p.total > 0))
+            {
                 tracing::info!(node = %p.node, done = p.done, total = p.total, "progress");
             }
         }
@@ -811,17 +1045,29 @@ fn operators(name: Option<&str>) -> ExitCode {
             Some(op) => {
                 println!("{} ({:?}): {}", op.name, op.shape, op.summary);
                 for p in &op.inputs {
-                    println!("  input  {:<12} {:<28} {}", p.name, p.schema.unwrap_or("any"), p.doc);
+                    println!(
+                        "  input  {:<12} {:<28} {}",
+                        p.name,
+                        p.schema.unwrap_or("any"),
+                        p.doc
+                    );
                 }
                 for p in &op.outputs {
-                    println!("  output {:<12} {:<28} {}", p.name, p.schema.unwrap_or("any"), p.doc);
+                    println!(
+                        "  output {:<12} {:<28} {}",
+                        p.name,
+                        p.schema.unwrap_or("any"),
+                        p.doc
+                    );
                 }
                 ExitCode::SUCCESS
             }
             None => {
                 eprintln!(
                     "error: unknown operator `{name}`{}",
-                    r.closest(name).map(|c| format!("; did you mean `{c}`?")).unwrap_or_default()
+                    r.closest(name)
+                        .map(|c| format!("; did you mean `{c}`?"))
+                        .unwrap_or_default()
                 );
                 ExitCode::from(2)
             }

@@ -36,7 +36,18 @@ pub struct TrackerArgs {
 impl TrackerArgs {
     fn settings(&self) -> TrackSettings {
         let d = TrackSettings::default();
-        TrackSettings { erode_radius: self.erode_radius, min_points: self.min_points, max_points: self.max_points, max_step_translation_m: self.max_step_m, max_step_rotation_rad: self.max_step_rad, gicp: psi_perceive::gicp::GicpSettings { motion_prior: self.motion_prior, ..d.gicp.clone() }, ..d }
+        TrackSettings {
+            erode_radius: self.erode_radius,
+            min_points: self.min_points,
+            max_points: self.max_points,
+            max_step_translation_m: self.max_step_m,
+            max_step_rotation_rad: self.max_step_rad,
+            gicp: psi_perceive::gicp::GicpSettings {
+                motion_prior: self.motion_prior,
+                ..d.gicp.clone()
+            },
+            ..d
+        }
     }
 }
 
@@ -126,7 +137,9 @@ fn parse_masks(s: &str) -> Result<MaskSource, String> {
         "given" => Ok(MaskSource::Given),
         "first" => Ok(MaskSource::First),
         "prompt" => Ok(MaskSource::Prompt),
-        _ => Err(format!("unknown mask source `{s}` (given, first or prompt)")),
+        _ => Err(format!(
+            "unknown mask source `{s}` (given, first or prompt)"
+        )),
     }
 }
 
@@ -139,22 +152,72 @@ pub fn parse_method(s: &str) -> Result<Method, String> {
 }
 
 fn parse_task(s: &str) -> Result<Task, String> {
-    Task::ALL.into_iter().find(|t| t.name() == s).ok_or_else(|| format!("unknown task `{s}` (pick-place, pour, stir, draw)"))
+    Task::ALL
+        .into_iter()
+        .find(|t| t.name() == s)
+        .ok_or_else(|| format!("unknown task `{s}` (pick-place, pour, stir, draw)"))
 }
 
 pub fn run(command: PerceiveCommand) -> ExitCode {
     match command {
-        PerceiveCommand::Eval { tasks, episodes, seed, methods, hard_rate, masks, width, height, tracker, json } => {
-            let tasks: Vec<Task> = match tasks.unwrap_or_else(|| Task::ALL.iter().map(|t| t.name().to_string()).collect()).iter().map(|t| parse_task(t)).collect() {
+        PerceiveCommand::Eval {
+            tasks,
+            episodes,
+            seed,
+            methods,
+            hard_rate,
+            masks,
+            width,
+            height,
+            tracker,
+            json,
+        } => {
+            let tasks: Vec<Task> = match tasks
+                .unwrap_or_else(|| Task::ALL.iter().map(|t| t.name().to_string()).collect())
+                .iter()
+                .map(|t| parse_task(t))
+                .collect()
+            {
                 Ok(t) => t,
                 Err(e) => return fail(2, e),
             };
-            let options = EpisodeOptions { hard_rate, width, height, ..Default::default() };
+            let options = EpisodeOptions {
+                hard_rate,
+                width,
+                height,
+                ..Default::default()
+            };
             let settings = tracker.settings();
-            evaluate(&tasks, episodes, seed, &methods, &options, &settings, masks, json)
+            evaluate(
+                &tasks, episodes, seed, &methods, &options, &settings, masks, json,
+            )
         }
-        PerceiveCommand::Bench { points, pairs, json } => bench(&points, pairs, json),
-        PerceiveCommand::Track { episode, method, frame, out, mesh, prompt, propagate, tracker, json } => track(&episode, method, frame == "base", out, mesh, prompt, propagate, tracker, json),
+        PerceiveCommand::Bench {
+            points,
+            pairs,
+            json,
+        } => bench(&points, pairs, json),
+        PerceiveCommand::Track {
+            episode,
+            method,
+            frame,
+            out,
+            mesh,
+            prompt,
+            propagate,
+            tracker,
+            json,
+        } => track(
+            &episode,
+            method,
+            frame == "base",
+            out,
+            mesh,
+            prompt,
+            propagate,
+            tracker,
+            json,
+        ),
     }
 }
 
@@ -164,10 +227,22 @@ fn fail(code: u8, message: String) -> ExitCode {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn evaluate(tasks: &[Task], episodes: u64, seed: u64, methods: &[Method], options: &EpisodeOptions, settings: &TrackSettings, masks: MaskSource, json: bool) -> ExitCode {
+fn evaluate(
+    tasks: &[Task],
+    episodes: u64,
+    seed: u64,
+    methods: &[Method],
+    options: &EpisodeOptions,
+    settings: &TrackSettings,
+    masks: MaskSource,
+    json: bool,
+) -> ExitCode {
     let mut rows: Vec<EpisodeAccuracy> = Vec::new();
     let total = tasks.len() as u64 * episodes;
-    let bar = indicatif::ProgressBar::new(total).with_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+    let bar = indicatif::ProgressBar::new(total).with_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
     bar.set_prefix("tracking");
     if json {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
@@ -192,14 +267,33 @@ fn evaluate(tasks: &[Task], episodes: u64, seed: u64, methods: &[Method], option
     }
     bar.finish_and_clear();
     if !json {
-        println!("{:<11} {:<6} {:>4} {:>9} {:>9} {:>8} {:>8} {:>9} {:>8} {:>6} {:>6} {:>6}", "task", "method", "n", "centre mm", "rot deg", "ATE mm", "RPE mm", "RPE deg", "skipped", "rej", "gross", "s/ep");
+        println!(
+            "{:<11} {:<6} {:>4} {:>9} {:>9} {:>8} {:>8} {:>9} {:>8} {:>6} {:>6} {:>6}",
+            "task",
+            "method",
+            "n",
+            "centre mm",
+            "rot deg",
+            "ATE mm",
+            "RPE mm",
+            "RPE deg",
+            "skipped",
+            "rej",
+            "gross",
+            "s/ep"
+        );
         for &task in tasks {
             for &m in methods {
-                let r: Vec<&EpisodeAccuracy> = rows.iter().filter(|r| r.task == task.name() && r.method == m.name()).collect();
+                let r: Vec<&EpisodeAccuracy> = rows
+                    .iter()
+                    .filter(|r| r.task == task.name() && r.method == m.name())
+                    .collect();
                 if r.is_empty() {
                     continue;
                 }
-                let med = |f: &dyn Fn(&EpisodeAccuracy) -> f64| psi_perceive::accuracy::median(&r.iter().map(|x| f(x)).collect::<Vec<_>>());
+                let med = |f: &dyn Fn(&EpisodeAccuracy) -> f64| {
+                    psi_perceive::accuracy::median(&r.iter().map(|x| f(x)).collect::<Vec<_>>())
+                };
                 let frames: usize = r.iter().map(|x| x.frames).sum();
                 let pct = |n: usize| 100.0 * n as f64 / frames.max(1) as f64;
                 println!(
@@ -219,11 +313,28 @@ fn evaluate(tasks: &[Task], episodes: u64, seed: u64, methods: &[Method], option
                 );
             }
         }
-        let gross: Vec<String> = rows.iter().filter(|r| r.gross).map(|r| format!("{} ({}, {}{})", r.name, r.method, r.max_center_mm.round(), r.hard_case.as_ref().map(|h| format!(" mm, {h}")).unwrap_or(" mm".into()))).collect();
+        let gross: Vec<String> = rows
+            .iter()
+            .filter(|r| r.gross)
+            .map(|r| {
+                format!(
+                    "{} ({}, {}{})",
+                    r.name,
+                    r.method,
+                    r.max_center_mm.round(),
+                    r.hard_case
+                        .as_ref()
+                        .map(|h| format!(" mm, {h}"))
+                        .unwrap_or(" mm".into())
+                )
+            })
+            .collect();
         if !gross.is_empty() {
             println!("grossly wrong: {}", gross.join(", "));
         }
-        println!("centre, rot: per-episode medians over frames, then the median over episodes; rotation about a bottle's or can's axis is not counted.");
+        println!(
+            "centre, rot: per-episode medians over frames, then the median over episodes; rotation about a bottle's or can's axis is not counted."
+        );
     }
     ExitCode::SUCCESS
 }
@@ -232,34 +343,76 @@ fn bench(sizes: &[usize], pairs: usize, json: bool) -> ExitCode {
     use psi_perceive::accuracy::median;
     let settings = psi_perceive::gicp::GicpSettings::default();
     if !json {
-        println!("{:>7} {:>6} {:>11} {:>11} {:>12} {:>12} {:>6} {:>10} {:>9}", "points", "pairs", "outlier ms", "prepare ms", "register ms", "total ms", "iters", "centre mm", "rot deg");
+        println!(
+            "{:>7} {:>6} {:>11} {:>11} {:>12} {:>12} {:>6} {:>10} {:>9}",
+            "points",
+            "pairs",
+            "outlier ms",
+            "prepare ms",
+            "register ms",
+            "total ms",
+            "iters",
+            "centre mm",
+            "rot deg"
+        );
     }
     for &n in sizes {
         let rows = psi_perceive::bench::run(n, pairs.max(1), &settings);
-        let m = |f: &dyn Fn(&psi_perceive::bench::PairTiming) -> f64| median(&rows.iter().map(f).collect::<Vec<_>>());
-        let (pts, out, prep, reg, it, ce, re) = (m(&|r| r.points as f64), m(&|r| r.outlier_ms), m(&|r| r.prepare_ms), m(&|r| r.register_ms), m(&|r| r.iterations as f64), m(&|r| r.center_error_mm), m(&|r| r.rotation_error_deg));
+        let m = |f: &dyn Fn(&psi_perceive::bench::PairTiming) -> f64| {
+            median(&rows.iter().map(f).collect::<Vec<_>>())
+        };
+        let (pts, out, prep, reg, it, ce, re) = (
+            m(&|r| r.points as f64),
+            m(&|r| r.outlier_ms),
+            m(&|r| r.prepare_ms),
+            m(&|r| r.register_ms),
+            m(&|r| r.iterations as f64),
+            m(&|r| r.center_error_mm),
+            m(&|r| r.rotation_error_deg),
+        );
         let total = m(&|r| r.prepare_ms + r.register_ms);
         if json {
-            println!("{}", serde_json::json!({"points": pts, "pairs": rows.len(), "outlier_ms": out, "prepare_ms": prep, "register_ms": reg, "total_ms": total, "iterations": it, "center_error_mm": ce, "rotation_error_deg": re}));
+            println!(
+                "{}",
+                serde_json::json!({"points": pts, "pairs": rows.len(), "outlier_ms": out, "prepare_ms": prep, "register_ms": reg, "total_ms": total, "iterations": it, "center_error_mm": ce, "rotation_error_deg": re})
+            );
         } else {
-            println!("{pts:>7.0} {:>6} {out:>11.2} {prep:>11.2} {reg:>12.2} {total:>12.2} {it:>6.0} {ce:>10.3} {re:>9.3}", rows.len());
+            println!(
+                "{pts:>7.0} {:>6} {out:>11.2} {prep:>11.2} {reg:>12.2} {total:>12.2} {it:>6.0} {ce:>10.3} {re:>9.3}",
+                rows.len()
+            );
         }
     }
     if !json {
-        println!("medians; prepare = k-d trees and covariances of both clouds; total = prepare + register (what a lone registration costs; a tracker prepares each frame once).");
+        println!(
+            "medians; prepare = k-d trees and covariances of both clouds; total = prepare + register (what a lone registration costs; a tracker prepares each frame once)."
+        );
     }
     ExitCode::SUCCESS
 }
 
 #[allow(clippy::too_many_arguments)]
 #[allow(clippy::too_many_arguments)]
-fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::path::PathBuf>, mesh: Option<std::path::PathBuf>, prompt: Option<Vec<u32>>, propagate: bool, tracker: TrackerArgs, json: bool) -> ExitCode {
+fn track(
+    dir: &std::path::Path,
+    method: Method,
+    base: bool,
+    out: Option<std::path::PathBuf>,
+    mesh: Option<std::path::PathBuf>,
+    prompt: Option<Vec<u32>>,
+    propagate: bool,
+    tracker: TrackerArgs,
+    json: bool,
+) -> ExitCode {
     let folder = match psi_capture::EpisodeFolder::open(dir) {
         Ok(f) => f,
         Err(e) => return fail(2, e.to_string()),
     };
     let n = folder.info.frames as usize;
-    let bar = indicatif::ProgressBar::new(n as u64).with_style(indicatif::ProgressStyle::with_template("reading {bar:30} {pos}/{len} frames").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+    let bar = indicatif::ProgressBar::new(n as u64).with_style(
+        indicatif::ProgressStyle::with_template("reading {bar:30} {pos}/{len} frames")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
     let mut frames = Vec::with_capacity(n);
     for f in 0..n {
         match folder.read_frame(f) {
@@ -281,7 +434,10 @@ fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::pat
             f.mask = None;
         }
     }
-    let episode = psi_capture::assemble::Episode { info: folder.info.clone(), frames };
+    let episode = psi_capture::assemble::Episode {
+        info: folder.info.clone(),
+        frames,
+    };
     let config = psi_perceive::operator::TrackConfig {
         mesh,
         erode_radius: tracker.erode_radius,
@@ -293,7 +449,8 @@ fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::pat
         ..Default::default()
     };
     let started = std::time::Instant::now();
-    let (track, trajectory) = match psi_perceive::operator::track_episode(&episode, method, &config) {
+    let (track, trajectory) = match psi_perceive::operator::track_episode(&episode, method, &config)
+    {
         Ok(t) => t,
         Err(e) => return fail(1, format!("{}: {e}", dir.display())),
     };
@@ -303,7 +460,11 @@ fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::pat
         if let Err(e) = psi_perceive::output::write_tum(&track, base, &mut buf) {
             return fail(2, e.to_string());
         }
-        let written = if path.as_os_str() == "-" { std::io::Write::write_all(&mut std::io::stdout(), &buf) } else { std::fs::write(path, &buf) };
+        let written = if path.as_os_str() == "-" {
+            std::io::Write::write_all(&mut std::io::stdout(), &buf)
+        } else {
+            std::fs::write(path, &buf)
+        };
         if let Err(e) = written {
             return fail(2, format!("cannot write `{}`: {e}", path.display()));
         }
@@ -313,11 +474,44 @@ fn track(dir: &std::path::Path, method: Method, base: bool, out: Option<std::pat
     } else if out.as_deref().is_none_or(|p| p.as_os_str() != "-") {
         use psi_msgs::FrameStatus::*;
         let c = track.center_camera_m;
-        println!("{}: {} frames tracked with {} in {seconds:.2} s: {} tracked, {} skipped (too few points), {} rejected jumps", track.name, track.frames.len(), track.method, track.count(Tracked), track.count(Skipped), track.count(RejectedJump));
-        println!("u = ({:.4}, {:.4}, {:.4}) m in the camera frame{}", c[0], c[1], c[2], track.center_base_m.map(|b| format!(", ({:.4}, {:.4}, {:.4}) m in the robot base frame", b[0], b[1], b[2])).unwrap_or_default());
-        println!("pose graph: {} registration edges, {} dropped as inconsistent", track.loop_edges, track.pruned_edges);
+        println!(
+            "{}: {} frames tracked with {} in {seconds:.2} s: {} tracked, {} skipped (too few points), {} rejected jumps",
+            track.name,
+            track.frames.len(),
+            track.method,
+            track.count(Tracked),
+            track.count(Skipped),
+            track.count(RejectedJump)
+        );
+        println!(
+            "u = ({:.4}, {:.4}, {:.4}) m in the camera frame{}",
+            c[0],
+            c[1],
+            c[2],
+            track
+                .center_base_m
+                .map(|b| format!(
+                    ", ({:.4}, {:.4}, {:.4}) m in the robot base frame",
+                    b[0], b[1], b[2]
+                ))
+                .unwrap_or_default()
+        );
+        println!(
+            "pose graph: {} registration edges, {} dropped as inconsistent",
+            track.loop_edges, track.pruned_edges
+        );
         if let Some(t) = trajectory {
-            println!("object size {:.3} m radius × {:.3} m, {} obstacles seen in frame 0{}", t.object_radius_m, t.object_height_m, t.obstacles.len(), if t.obstacles.iter().any(|o| o.target) { " (one is the target)" } else { "" });
+            println!(
+                "object size {:.3} m radius × {:.3} m, {} obstacles seen in frame 0{}",
+                t.object_radius_m,
+                t.object_height_m,
+                t.obstacles.len(),
+                if t.obstacles.iter().any(|o| o.target) {
+                    " (one is the target)"
+                } else {
+                    ""
+                }
+            );
         }
         if !track.flags.is_empty() {
             println!("warnings: {}", track.flags.join(", "));

@@ -8,9 +8,9 @@ use nalgebra::{Isometry3, Point3};
 use psi_capture::scene::Task;
 use psi_capture::synth::{EpisodeOptions, SyntheticEpisode};
 use psi_robot::Robot;
-use psi_simulate::collision::{upright_cylinder, CollisionWorld};
+use psi_simulate::collision::{CollisionWorld, upright_cylinder};
 use psi_simulate::operator::Mode;
-use psi_simulate::{execute, AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
+use psi_simulate::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory, execute};
 
 #[derive(Subcommand)]
 pub enum SimCommand {
@@ -76,7 +76,16 @@ pub struct Demo {
 }
 
 pub fn synthetic_demo(task: Task, seed: u64) -> Demo {
-    let e = SyntheticEpisode::new(task, seed, &EpisodeOptions { width: 16, height: 16, hard_rate: 0.0, ..Default::default() });
+    let e = SyntheticEpisode::new(
+        task,
+        seed,
+        &EpisodeOptions {
+            width: 16,
+            height: 16,
+            hard_rate: 0.0,
+            ..Default::default()
+        },
+    );
     let h = e.scene.object_height as f64;
     // Synthetic objects have their frame at the base centre; u is mid-height on the axis.
     let centre = Isometry3::translation(0.0, 0.0, h / 2.0);
@@ -84,8 +93,19 @@ pub fn synthetic_demo(task: Task, seed: u64) -> Demo {
     let (lo, hi) = e.scene.object.parts[0].0.bounds();
     let radius = ((hi.x - lo.x).max(hi.y - lo.y) / 2.0).max(0.005) as f64;
     let (shape, offset) = upright_cylinder(radius, h / 2.0);
-    let obstacles = e.obstacles().iter().map(psi_simulate::collision::Obstacle::from_scene).collect();
-    Demo { task, radius, height: h, poses, object: HeldObject { shape, offset }, obstacles }
+    let obstacles = e
+        .obstacles()
+        .iter()
+        .map(psi_simulate::collision::Obstacle::from_scene)
+        .collect();
+    Demo {
+        task,
+        radius,
+        height: h,
+        poses,
+        object: HeldObject { shape, offset },
+        obstacles,
+    }
 }
 
 #[derive(serde::Serialize)]
@@ -125,7 +145,17 @@ fn fail(code: u8, message: String) -> ExitCode {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<std::path::PathBuf>, center: Option<Vec<f64>>, task: Option<String>, size: Vec<f64>, mode: Mode, record: Option<std::path::PathBuf>, json: bool) -> ExitCode {
+fn label(
+    robot: String,
+    episode: Option<std::path::PathBuf>,
+    trajectory: Option<std::path::PathBuf>,
+    center: Option<Vec<f64>>,
+    task: Option<String>,
+    size: Vec<f64>,
+    mode: Mode,
+    record: Option<std::path::PathBuf>,
+    json: bool,
+) -> ExitCode {
     let t = match (episode, trajectory) {
         (Some(dir), _) => {
             let folder = match psi_capture::EpisodeFolder::open(&dir) {
@@ -133,7 +163,13 @@ fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<
                 Err(e) => return fail(2, e.to_string()),
             };
             let Some(gt) = &folder.ground_truth else {
-                return fail(2, format!("`{}` has no scene_gt.json: label a tracked trajectory with --trajectory", dir.display()));
+                return fail(
+                    2,
+                    format!(
+                        "`{}` has no scene_gt.json: label a tracked trajectory with --trajectory",
+                        dir.display()
+                    ),
+                );
             };
             match psi_simulate::operator::ground_truth_trajectory(&folder.info, gt, None) {
                 Ok(t) => t,
@@ -146,24 +182,52 @@ fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<
                 Err(e) => return fail(2, e),
             };
             if let Some(c) = center {
-                let [cx, cy, cz] = c[..] else { return fail(2, "--center takes x,y,z".into()) };
-                let d = [cx - poses[0].translation[0], cy - poses[0].translation[1], cz - poses[0].translation[2]];
+                let [cx, cy, cz] = c[..] else {
+                    return fail(2, "--center takes x,y,z".into());
+                };
+                let d = [
+                    cx - poses[0].translation[0],
+                    cy - poses[0].translation[1],
+                    cz - poses[0].translation[2],
+                ];
                 for p in &mut poses {
                     for k in 0..3 {
                         p.translation[k] += d[k];
                     }
                 }
             }
-            let [radius, height] = size[..] else { return fail(2, "--object-size takes radius,height".into()) };
-            let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            psi_msgs::ObjectTrajectory { episode: 0, name, task, fps, poses, object_radius_m: radius, object_height_m: height, source: "file".into(), obstacles: Vec::new() }
+            let [radius, height] = size[..] else {
+                return fail(2, "--object-size takes radius,height".into());
+            };
+            let name = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            psi_msgs::ObjectTrajectory {
+                episode: 0,
+                name,
+                task,
+                fps,
+                poses,
+                object_radius_m: radius,
+                object_height_m: height,
+                source: "file".into(),
+                obstacles: Vec::new(),
+            }
         }
         (None, None) => return fail(2, "give --episode DIR or --trajectory FILE.tum".into()),
     };
     if mode == Mode::Rapier && record.is_some() {
-        return fail(2, "--record shows kinematic rollouts; drop --physics rapier".into());
+        return fail(
+            2,
+            "--record shows kinematic rollouts; drop --physics rapier".into(),
+        );
     }
-    let labeler = match psi_simulate::operator::Labeler::new(&psi_simulate::operator::LabelConfig { robot: robot.clone(), mode, ..Default::default() }) {
+    let labeler = match psi_simulate::operator::Labeler::new(&psi_simulate::operator::LabelConfig {
+        robot: robot.clone(),
+        mode,
+        ..Default::default()
+    }) {
         Ok(l) => l,
         Err(e) => return fail(2, e.to_string()),
     };
@@ -179,49 +243,147 @@ fn label(robot: String, episode: Option<std::path::PathBuf>, trajectory: Option<
         return fail(1, e);
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&labels).unwrap_or_default());
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&labels).unwrap_or_default()
+        );
     } else {
-        println!("{} on {} ({} poses at {} fps, task {}), {} anchors in {ms:.0} ms", t.name, robot, t.poses.len(), t.fps, t.task.as_deref().unwrap_or("none"), labels.labels.len());
+        println!(
+            "{} on {} ({} poses at {} fps, task {}), {} anchors in {ms:.0} ms",
+            t.name,
+            robot,
+            t.poses.len(),
+            t.fps,
+            t.task.as_deref().unwrap_or("none"),
+            labels.labels.len()
+        );
         for l in &labels.labels {
-            let what = if l.success { "success".to_string() } else { l.reason.clone().unwrap_or_default() };
-            println!("  anchor {} (azimuth {:>3.0}°, elevation {:>2.0}°): {what}", l.anchor, l.azimuth_deg, l.elevation_deg);
+            let what = if l.success {
+                "success".to_string()
+            } else {
+                l.reason.clone().unwrap_or_default()
+            };
+            println!(
+                "  anchor {} (azimuth {:>3.0}°, elevation {:>2.0}°): {what}",
+                l.anchor, l.azimuth_deg, l.elevation_deg
+            );
         }
-        println!("{}", if labels.kept { "kept: some grasp performs it" } else { "discarded: no grasp performs it" });
+        println!(
+            "{}",
+            if labels.kept {
+                "kept: some grasp performs it"
+            } else {
+                "discarded: no grasp performs it"
+            }
+        );
     }
     ExitCode::SUCCESS
 }
 
 /// The rollouts as an MCAP file: `sim/transforms`, `sim/scene`, `sim/labels`.
-fn write_rollouts(path: &std::path::Path, labeler: &psi_simulate::operator::Labeler, t: &psi_msgs::ObjectTrajectory, labels: &psi_msgs::PairLabels, rollouts: &[psi_simulate::pair::Rollout]) -> Result<(), String> {
+fn write_rollouts(
+    path: &std::path::Path,
+    labeler: &psi_simulate::operator::Labeler,
+    t: &psi_msgs::ObjectTrajectory,
+    labels: &psi_msgs::PairLabels,
+    rollouts: &[psi_simulate::pair::Rollout],
+) -> Result<(), String> {
     use psi_dataflow::{Header, Message, Payload, StreamInfo};
     use psi_msgs::sensor::{FrameTransforms, SceneUpdate};
     let err = |e: psi_record::RecordError| e.to_string();
-    let mut rec = psi_record::Recorder::create(path, "psi-sim-label", &Default::default()).map_err(err)?;
-    let info = |stream: &str, encoding: &'static str, schema: psi_dataflow::SchemaDef| StreamInfo { stream: stream.into(), key: stream.into(), encoding, schema };
-    rec.add_stream(&info("sim/transforms", FrameTransforms::ENCODING, FrameTransforms::schema())).map_err(err)?;
-    rec.add_stream(&info("sim/scene", SceneUpdate::ENCODING, SceneUpdate::schema())).map_err(err)?;
-    rec.add_stream(&info("sim/labels", psi_msgs::PairLabels::ENCODING, psi_msgs::PairLabels::schema())).map_err(err)?;
+    let mut rec =
+        psi_record::Recorder::create(path, "psi-sim-label", &Default::default()).map_err(err)?;
+    let info = |stream: &str, encoding: &'static str, schema: psi_dataflow::SchemaDef| StreamInfo {
+        stream: stream.into(),
+        key: stream.into(),
+        encoding,
+        schema,
+    };
+    rec.add_stream(&info(
+        "sim/transforms",
+        FrameTransforms::ENCODING,
+        FrameTransforms::schema(),
+    ))
+    .map_err(err)?;
+    rec.add_stream(&info(
+        "sim/scene",
+        SceneUpdate::ENCODING,
+        SceneUpdate::schema(),
+    ))
+    .map_err(err)?;
+    rec.add_stream(&info(
+        "sim/labels",
+        psi_msgs::PairLabels::ENCODING,
+        psi_msgs::PairLabels::schema(),
+    ))
+    .map_err(err)?;
     let mut seq = 0u64;
-    let mut put = |rec: &mut psi_record::Recorder, stream: &str, schema: &'static str, encoding: &'static str, ns: u64, body: Vec<u8>| {
+    let mut put = |rec: &mut psi_record::Recorder,
+                   stream: &str,
+                   schema: &'static str,
+                   encoding: &'static str,
+                   ns: u64,
+                   body: Vec<u8>| {
         seq += 1;
-        rec.write(&Message { header: Header { stream: stream.into(), seq, timestamp_ns: ns, schema: schema.into(), encoding: encoding.into() }, body: body.into() })
+        rec.write(&Message {
+            header: Header {
+                stream: stream.into(),
+                seq,
+                timestamp_ns: ns,
+                schema: schema.into(),
+                encoding: encoding.into(),
+            },
+            body: body.into(),
+        })
     };
     let mut start_ns = 1_000_000_000u64;
     let mut body = Vec::new();
     labels.encode(&mut body);
-    put(&mut rec, "sim/labels", psi_msgs::PairLabels::SCHEMA, psi_msgs::PairLabels::ENCODING, start_ns, body).map_err(err)?;
+    put(
+        &mut rec,
+        "sim/labels",
+        psi_msgs::PairLabels::SCHEMA,
+        psi_msgs::PairLabels::ENCODING,
+        start_ns,
+        body,
+    )
+    .map_err(err)?;
     for (k, (r, l)) in rollouts.iter().zip(&labels.labels).enumerate() {
         if r.joints.is_empty() {
             continue;
         }
         let mut body = Vec::new();
-        psi_simulate::rollout::scene(&labeler.robot, k, l.success, t.object_radius_m, t.object_height_m, start_ns).encode(&mut body);
-        put(&mut rec, "sim/scene", SceneUpdate::SCHEMA, SceneUpdate::ENCODING, start_ns, body).map_err(err)?;
+        psi_simulate::rollout::scene(
+            &labeler.robot,
+            k,
+            l.success,
+            t.object_radius_m,
+            t.object_height_m,
+            start_ns,
+        )
+        .encode(&mut body);
+        put(
+            &mut rec,
+            "sim/scene",
+            SceneUpdate::SCHEMA,
+            SceneUpdate::ENCODING,
+            start_ns,
+            body,
+        )
+        .map_err(err)?;
         for i in 0..r.joints.len() {
             let ns = start_ns + (r.times[i] * 1e9) as u64;
             let mut body = Vec::new();
             psi_simulate::rollout::transforms(&labeler.robot, k, r, i, ns).encode(&mut body);
-            put(&mut rec, "sim/transforms", FrameTransforms::SCHEMA, FrameTransforms::ENCODING, ns, body).map_err(err)?;
+            put(
+                &mut rec,
+                "sim/transforms",
+                FrameTransforms::SCHEMA,
+                FrameTransforms::ENCODING,
+                ns,
+                body,
+            )
+            .map_err(err)?;
         }
         start_ns += ((r.times.last().copied().unwrap_or(0.0) + 1.0) * 1e9) as u64;
     }
@@ -230,11 +392,49 @@ fn write_rollouts(path: &std::path::Path, labeler: &psi_simulate::operator::Labe
 
 pub fn run(command: SimCommand) -> ExitCode {
     match command {
-        SimCommand::Label { robot, episode, trajectory, center, task, object_size, physics, record, json } => label(robot, episode, trajectory, center, task, object_size, physics, record, json),
-        SimCommand::Bench { robots, episodes, modes, json } => {
-            let modes_text: Vec<&str> = modes.iter().map(|m| if *m == Mode::Kinematic { "kinematic" } else { "rapier" }).collect();
-            let names: Vec<String> = robots.unwrap_or_else(|| psi_robot::ROBOTS.iter().map(|s| s.to_string()).collect());
-            let demos: Vec<Demo> = Task::ALL.iter().flat_map(|&t| (0..episodes).map(move |s| synthetic_demo(t, s))).collect();
+        SimCommand::Label {
+            robot,
+            episode,
+            trajectory,
+            center,
+            task,
+            object_size,
+            physics,
+            record,
+            json,
+        } => label(
+            robot,
+            episode,
+            trajectory,
+            center,
+            task,
+            object_size,
+            physics,
+            record,
+            json,
+        ),
+        SimCommand::Bench {
+            robots,
+            episodes,
+            modes,
+            json,
+        } => {
+            let modes_text: Vec<&str> = modes
+                .iter()
+                .map(|m| {
+                    if *m == Mode::Kinematic {
+                        "kinematic"
+                    } else {
+                        "rapier"
+                    }
+                })
+                .collect();
+            let names: Vec<String> =
+                robots.unwrap_or_else(|| psi_robot::ROBOTS.iter().map(|s| s.to_string()).collect());
+            let demos: Vec<Demo> = Task::ALL
+                .iter()
+                .flat_map(|&t| (0..episodes).map(move |s| synthetic_demo(t, s)))
+                .collect();
             let mut criteria = Vec::new();
             for t in Task::ALL {
                 match TaskCriterion::shipped(t.name()) {
@@ -258,88 +458,166 @@ pub fn run(command: SimCommand) -> ExitCode {
                 let empty = CollisionWorld::new(&robot, Vec::new());
                 let mut outcomes: Vec<Vec<bool>> = Vec::new();
                 for &mode in &modes {
-                let (mut times, mut successes, mut kept, mut qp, mut steps, mut active) = (Vec::new(), 0, 0, 0u64, 0u64, 0u64);
-                let mut failures = std::collections::BTreeMap::new();
-                let mut per_task: std::collections::BTreeMap<String, (usize, usize)> = std::collections::BTreeMap::new();
-                let mut outcome = Vec::new();
-                let total = Instant::now();
-                for d in &demos {
-                    let traj = Trajectory { poses: &d.poses, fps: 30.0 };
-                    let world = empty.with_obstacles(d.obstacles.clone());
-                    let criterion = criteria.iter().find(|(t, _)| *t == d.task).map(|(_, c)| c);
-                    let mut any = false;
-                    for a in grid.grasps(&Point3::from(d.poses[0].translation.vector)) {
-                        let t = Instant::now();
-                        let (label, _) = match mode {
-                            Mode::Kinematic => execute(&robot, &world, &traj, &d.object, &a, criterion, &PairSettings::default()),
-                            Mode::Rapier => psi_simulate::physics::execute_physics(&robot, &world, &traj, d.radius, d.height, &d.object, &a, criterion, &PairSettings::default(), &Default::default()),
+                    let (mut times, mut successes, mut kept, mut qp, mut steps, mut active) =
+                        (Vec::new(), 0, 0, 0u64, 0u64, 0u64);
+                    let mut failures = std::collections::BTreeMap::new();
+                    let mut per_task: std::collections::BTreeMap<String, (usize, usize)> =
+                        std::collections::BTreeMap::new();
+                    let mut outcome = Vec::new();
+                    let total = Instant::now();
+                    for d in &demos {
+                        let traj = Trajectory {
+                            poses: &d.poses,
+                            fps: 30.0,
                         };
-                        times.push(t.elapsed().as_secs_f64() * 1e3);
-                        successes += label.success as usize;
-                        outcome.push(label.success);
-                        if let Some(f) = &label.failure {
-                            let kind = match f {
-                                psi_simulate::Failure::Unreachable { phase, .. } => format!("unreachable ({phase})"),
-                                psi_simulate::Failure::JointLimit { .. } => "joint limit".into(),
-                                psi_simulate::Failure::Collision { link, with, .. } => format!("collision {link}–{with}"),
-                                psi_simulate::Failure::Criterion { .. } => "criterion".into(),
+                        let world = empty.with_obstacles(d.obstacles.clone());
+                        let criterion = criteria.iter().find(|(t, _)| *t == d.task).map(|(_, c)| c);
+                        let mut any = false;
+                        for a in grid.grasps(&Point3::from(d.poses[0].translation.vector)) {
+                            let t = Instant::now();
+                            let (label, _) = match mode {
+                                Mode::Kinematic => execute(
+                                    &robot,
+                                    &world,
+                                    &traj,
+                                    &d.object,
+                                    &a,
+                                    criterion,
+                                    &PairSettings::default(),
+                                ),
+                                Mode::Rapier => psi_simulate::physics::execute_physics(
+                                    &robot,
+                                    &world,
+                                    &traj,
+                                    d.radius,
+                                    d.height,
+                                    &d.object,
+                                    &a,
+                                    criterion,
+                                    &PairSettings::default(),
+                                    &Default::default(),
+                                ),
                             };
-                            *failures.entry(kind).or_insert(0usize) += 1;
+                            times.push(t.elapsed().as_secs_f64() * 1e3);
+                            successes += label.success as usize;
+                            outcome.push(label.success);
+                            if let Some(f) = &label.failure {
+                                let kind = match f {
+                                    psi_simulate::Failure::Unreachable { phase, .. } => {
+                                        format!("unreachable ({phase})")
+                                    }
+                                    psi_simulate::Failure::JointLimit { .. } => {
+                                        "joint limit".into()
+                                    }
+                                    psi_simulate::Failure::Collision { link, with, .. } => {
+                                        format!("collision {link}–{with}")
+                                    }
+                                    psi_simulate::Failure::Criterion { .. } => "criterion".into(),
+                                };
+                                *failures.entry(kind).or_insert(0usize) += 1;
+                            }
+                            any |= label.success;
+                            qp += label.qp_solves;
+                            active += label.active_set_solves;
+                            steps += label.controller_steps;
                         }
-                        any |= label.success;
-                        qp += label.qp_solves;
-                        active += label.active_set_solves;
-                        steps += label.controller_steps;
+                        kept += any as usize;
+                        let e = per_task.entry(d.task.name().to_string()).or_default();
+                        e.0 += any as usize;
+                        e.1 += 1;
                     }
-                    kept += any as usize;
-                    let e = per_task.entry(d.task.name().to_string()).or_default();
-                    e.0 += any as usize;
-                    e.1 += 1;
-                }
-                let wall = total.elapsed().as_secs_f64();
-                times.sort_by(f64::total_cmp);
-                let n = times.len().max(1);
-                // How often this mode labels a pair as the first mode did.
-                let agreement = outcomes.first().map(|first| first.iter().zip(&outcome).filter(|(a, b)| a == b).count() as f64 / n as f64);
-                outcomes.push(outcome);
-                rows.push(RobotBench {
-                    robot: name.clone(),
-                    mode: match mode {
-                        Mode::Kinematic => "kinematic",
-                        Mode::Rapier => "rapier",
-                    },
-                    pairs: times.len(),
-                    successes,
-                    trajectories: demos.len(),
-                    kept,
-                    median_ms_per_pair: times.get(n / 2).copied().unwrap_or(0.0),
-                    p90_ms_per_pair: times.get(n * 9 / 10).copied().unwrap_or(0.0),
-                    pairs_per_s_per_core: times.len() as f64 / wall,
-                    limit_steps_per_pair: active as f64 / n as f64,
-                    qp_solves_per_pair: qp as f64 / n as f64,
-                    steps_per_pair: steps as f64 / n as f64,
-                    failures,
-                    kept_per_task: per_task.into_iter().map(|(k, (a, b))| (k, format!("{a}/{b}"))).collect(),
-                    agreement_with_first_mode: agreement,
-                });
+                    let wall = total.elapsed().as_secs_f64();
+                    times.sort_by(f64::total_cmp);
+                    let n = times.len().max(1);
+                    // How often this mode labels a pair as the first mode did.
+                    let agreement = outcomes.first().map(|first| {
+                        first.iter().zip(&outcome).filter(|(a, b)| a == b).count() as f64 / n as f64
+                    });
+                    outcomes.push(outcome);
+                    rows.push(RobotBench {
+                        robot: name.clone(),
+                        mode: match mode {
+                            Mode::Kinematic => "kinematic",
+                            Mode::Rapier => "rapier",
+                        },
+                        pairs: times.len(),
+                        successes,
+                        trajectories: demos.len(),
+                        kept,
+                        median_ms_per_pair: times.get(n / 2).copied().unwrap_or(0.0),
+                        p90_ms_per_pair: times.get(n * 9 / 10).copied().unwrap_or(0.0),
+                        pairs_per_s_per_core: times.len() as f64 / wall,
+                        limit_steps_per_pair: active as f64 / n as f64,
+                        qp_solves_per_pair: qp as f64 / n as f64,
+                        steps_per_pair: steps as f64 / n as f64,
+                        failures,
+                        kept_per_task: per_task
+                            .into_iter()
+                            .map(|(k, (a, b))| (k, format!("{a}/{b}")))
+                            .collect(),
+                        agreement_with_first_mode: agreement,
+                    });
                 }
             }
             if json {
-                println!("{}", serde_json::to_string_pretty(&rows).unwrap_or_default());
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&rows).unwrap_or_default()
+                );
             } else {
-                println!("Simulate: {} demonstrations ({} per task) × K = {}, one core", demos.len(), episodes, grid.len());
-                println!("{:<6} {:<9} {:>6} {:>9} {:>7} {:>10} {:>9} {:>10} {:>10} {:>8} {:>7}", "robot", "mode", "pairs", "succeed", "kept", "median ms", "p90 ms", "pairs/s", "limit/pair", "QP/pair", "steps");
+                println!(
+                    "Simulate: {} demonstrations ({} per task) × K = {}, one core",
+                    demos.len(),
+                    episodes,
+                    grid.len()
+                );
+                println!(
+                    "{:<6} {:<9} {:>6} {:>9} {:>7} {:>10} {:>9} {:>10} {:>10} {:>8} {:>7}",
+                    "robot",
+                    "mode",
+                    "pairs",
+                    "succeed",
+                    "kept",
+                    "median ms",
+                    "p90 ms",
+                    "pairs/s",
+                    "limit/pair",
+                    "QP/pair",
+                    "steps"
+                );
                 for r in &rows {
                     println!(
                         "{:<6} {:<9} {:>6} {:>9} {:>7} {:>10.2} {:>9.2} {:>10.0} {:>10.1} {:>8.1} {:>7.0}",
-                        r.robot, r.mode, r.pairs, r.successes, format!("{}/{}", r.kept, r.trajectories), r.median_ms_per_pair, r.p90_ms_per_pair, r.pairs_per_s_per_core, r.limit_steps_per_pair, r.qp_solves_per_pair, r.steps_per_pair
+                        r.robot,
+                        r.mode,
+                        r.pairs,
+                        r.successes,
+                        format!("{}/{}", r.kept, r.trajectories),
+                        r.median_ms_per_pair,
+                        r.p90_ms_per_pair,
+                        r.pairs_per_s_per_core,
+                        r.limit_steps_per_pair,
+                        r.qp_solves_per_pair,
+                        r.steps_per_pair
                     );
-                    let f: Vec<String> = r.failures.iter().map(|(k, v)| format!("{k}: {v}")).collect();
+                    let f: Vec<String> = r
+                        .failures
+                        .iter()
+                        .map(|(k, v)| format!("{k}: {v}"))
+                        .collect();
                     println!("       failures: {}", f.join(", "));
-                    let k: Vec<String> = r.kept_per_task.iter().map(|(t, v)| format!("{t} {v}")).collect();
+                    let k: Vec<String> = r
+                        .kept_per_task
+                        .iter()
+                        .map(|(t, v)| format!("{t} {v}"))
+                        .collect();
                     println!("       kept per task: {}", k.join(", "));
                     if let Some(a) = r.agreement_with_first_mode {
-                        println!("       agrees with {} on {:.1} % of pairs", modes_text[0], 100.0 * a);
+                        println!(
+                            "       agrees with {} on {:.1} % of pairs",
+                            modes_text[0],
+                            100.0 * a
+                        );
                     }
                 }
             }

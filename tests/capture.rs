@@ -7,16 +7,34 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use common::text;
-use psi_capture::assemble::{Episode, EpisodeAssembler};
 use psi_capture::EpisodeFolder;
+use psi_capture::assemble::{Episode, EpisodeAssembler};
 use psi_dataflow::{Header, Message};
 
 fn psi(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_psi")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn generate(out: &Path, task: &str, seed: u64, episodes: u64) {
-    let o = psi(&["demo", "generate", "--task", task, "--episodes", &episodes.to_string(), "--seed", &seed.to_string(), "--out", out.to_str().unwrap(), "--width", "160", "--height", "120"]);
+    let o = psi(&[
+        "demo",
+        "generate",
+        "--task",
+        task,
+        "--episodes",
+        &episodes.to_string(),
+        "--seed",
+        &seed.to_string(),
+        "--out",
+        out.to_str().unwrap(),
+        "--width",
+        "160",
+        "--height",
+        "120",
+    ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
 }
 
@@ -24,7 +42,16 @@ fn generate(out: &Path, task: &str, seed: u64, episodes: u64) {
 fn stream_to_mcap(dir: &Path, source: &str) -> PathBuf {
     let rec = dir.join("capture.mcap");
     let graph = dir.join("capture.yaml");
-    let outputs = ["episode", "color", "depth", "mask", "calibration", "ground_truth"].map(|o| format!("cam/{o}")).join(", ");
+    let outputs = [
+        "episode",
+        "color",
+        "depth",
+        "mask",
+        "calibration",
+        "ground_truth",
+    ]
+    .map(|o| format!("cam/{o}"))
+    .join(", ");
     std::fs::write(&graph, format!("name: capture-test\nnodes:\n  - {source}\n  - {{id: rec, operator: record.mcap, config: {{path: {}}}, inputs: {{in: [{outputs}]}}}}\n", rec.display())).unwrap();
     let o = psi(&["run", graph.to_str().unwrap(), "-q"]);
     assert!(o.status.success(), "{}", text(&o.stderr));
@@ -39,7 +66,13 @@ fn assemble(rec: &Path) -> (Vec<Episode>, Vec<psi_msgs::GroundTruth>) {
     while let Some(m) = reader.next_message().unwrap() {
         let c = &m.channel;
         let msg = Message {
-            header: Header { stream: c.stream.clone().unwrap_or_default().into(), seq: m.sequence as u64, timestamp_ns: m.log_time, schema: c.schema_name().into(), encoding: c.message_encoding.clone().into() },
+            header: Header {
+                stream: c.stream.clone().unwrap_or_default().into(),
+                seq: m.sequence as u64,
+                timestamp_ns: m.log_time,
+                schema: c.schema_name().into(),
+                encoding: c.message_encoding.clone().into(),
+            },
             body: m.data.clone(),
         };
         if c.schema_name() == "psi.msgs.GroundTruth" {
@@ -47,7 +80,11 @@ fn assemble(rec: &Path) -> (Vec<Episode>, Vec<psi_msgs::GroundTruth>) {
         }
         episodes.extend(assembler.push(&msg).unwrap());
     }
-    assert!(assembler.incomplete().is_empty(), "{:?}", assembler.incomplete());
+    assert!(
+        assembler.incomplete().is_empty(),
+        "{:?}",
+        assembler.incomplete()
+    );
     episodes.sort_by_key(|e| e.info.episode);
     (episodes, truth)
 }
@@ -57,7 +94,13 @@ fn capture_folder_streams_every_frame_of_every_episode_as_it_is_on_disk() {
     let d = tempfile::tempdir().unwrap();
     let demos = d.path().join("demos");
     generate(&demos, "pour", 3, 2);
-    let rec = stream_to_mcap(d.path(), &format!("{{id: cam, operator: capture.folder, config: {{path: {}}}}}", demos.display()));
+    let rec = stream_to_mcap(
+        d.path(),
+        &format!(
+            "{{id: cam, operator: capture.folder, config: {{path: {}}}}}",
+            demos.display()
+        ),
+    );
     let (episodes, truth) = assemble(&rec);
     assert_eq!(episodes.len(), 2);
     assert_eq!(truth.len(), 2);
@@ -76,7 +119,10 @@ fn capture_folder_streams_every_frame_of_every_episode_as_it_is_on_disk() {
         for (f, frame) in e.frames.iter().enumerate() {
             assert_eq!(frame, &folder.read_frame(f).unwrap(), "{name} frame {f}");
         }
-        assert_eq!(truth[i].object_to_camera, folder.ground_truth.as_ref().unwrap().object_to_camera);
+        assert_eq!(
+            truth[i].object_to_camera,
+            folder.ground_truth.as_ref().unwrap().object_to_camera
+        );
     }
 }
 
@@ -85,7 +131,10 @@ fn capture_synthetic_streams_the_same_pixels_psi_demo_generate_writes() {
     let d = tempfile::tempdir().unwrap();
     let demos = d.path().join("demos");
     generate(&demos, "stir", 8, 1);
-    let rec = stream_to_mcap(d.path(), "{id: cam, operator: capture.synthetic, config: {tasks: [stir], episodes: 1, seed: 8, width: 160, height: 120}}");
+    let rec = stream_to_mcap(
+        d.path(),
+        "{id: cam, operator: capture.synthetic, config: {tasks: [stir], episodes: 1, seed: 8, width: 160, height: 120}}",
+    );
     let (episodes, truth) = assemble(&rec);
     assert_eq!(episodes.len(), 1);
     let folder = EpisodeFolder::open(&demos.join("stir-000008")).unwrap();
@@ -99,7 +148,12 @@ fn capture_synthetic_streams_the_same_pixels_psi_demo_generate_writes() {
     let on_disk = folder.ground_truth.unwrap().object_to_camera;
     for (a, b) in truth[0].object_to_camera.iter().zip(&on_disk) {
         let (a, b) = (a.unwrap(), b.unwrap());
-        assert!(a.translation.iter().zip(&b.translation).all(|(x, y)| (x - y).abs() < 1e-9));
+        assert!(
+            a.translation
+                .iter()
+                .zip(&b.translation)
+                .all(|(x, y)| (x - y).abs() < 1e-9)
+        );
     }
 }
 
@@ -109,20 +163,39 @@ fn capture_synthetic_streams_the_same_episodes_in_order_on_any_number_of_threads
     let run = |threads: usize| {
         let dir = d.path().join(format!("t{threads}"));
         std::fs::create_dir_all(&dir).unwrap();
-        let rec = stream_to_mcap(&dir, &format!("{{id: cam, operator: capture.synthetic, config: {{tasks: [pour, draw], episodes: 3, seed: 4, width: 96, height: 72, threads: {threads}}}}}"));
+        let rec = stream_to_mcap(
+            &dir,
+            &format!(
+                "{{id: cam, operator: capture.synthetic, config: {{tasks: [pour, draw], episodes: 3, seed: 4, width: 96, height: 72, threads: {threads}}}}}"
+            ),
+        );
         // In stream order, as the consumer sees them.
         let mut reader = psi_record::Reader::open(&rec).unwrap();
         let mut order = Vec::new();
         while let Some(m) = reader.next_message().unwrap() {
             if m.channel.schema_name() == "psi.msgs.EpisodeInfo" {
-                order.push(<psi_msgs::EpisodeInfo as psi_msgs::Payload>::decode(&m.data).unwrap().name);
+                order.push(
+                    <psi_msgs::EpisodeInfo as psi_msgs::Payload>::decode(&m.data)
+                        .unwrap()
+                        .name,
+                );
             }
         }
         (order, assemble(&rec))
     };
     let (order1, (one, truth1)) = run(1);
     let (order3, (three, truth3)) = run(3);
-    assert_eq!(order1, ["pour-000004", "pour-000005", "pour-000006", "draw-000004", "draw-000005", "draw-000006"]);
+    assert_eq!(
+        order1,
+        [
+            "pour-000004",
+            "pour-000005",
+            "pour-000006",
+            "draw-000004",
+            "draw-000005",
+            "draw-000006"
+        ]
+    );
     assert_eq!(order3, order1);
     assert_eq!(one.len(), 6);
     for (a, b) in one.iter().zip(&three) {
@@ -143,12 +216,19 @@ fn a_broken_episode_folder_fails_the_run_naming_the_file_before_any_frame_goes_o
     let o = psi(&["run", graph.to_str().unwrap(), "-q"]);
     assert!(!o.status.success());
     let err = text(&o.stderr);
-    assert!(err.contains("draw-000002/depth/000010.png") && err.contains("cam"), "{err}");
+    assert!(
+        err.contains("draw-000002/depth/000010.png") && err.contains("cam"),
+        "{err}"
+    );
 
     std::fs::write(&graph, "name: nowhere\nnodes:\n  - {id: cam, operator: capture.folder, config: {path: /does/not/exist}}\n").unwrap();
     let o = psi(&["check", graph.to_str().unwrap()]);
     assert!(!o.status.success());
-    assert!(text(&o.stderr).contains("/does/not/exist"), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("/does/not/exist"),
+        "{}",
+        text(&o.stderr)
+    );
 }
 
 #[test]
@@ -157,7 +237,15 @@ fn demo_preview_draws_a_contact_sheet_and_generate_rejects_a_bad_mesh() {
     let demos = d.path().join("demos");
     generate(&demos, "pick-place", 2, 1);
     let sheet = d.path().join("sheet.png");
-    let o = psi(&["demo", "preview", demos.join("pick-place-000002").to_str().unwrap(), "--out", sheet.to_str().unwrap(), "--frames", "6"]);
+    let o = psi(&[
+        "demo",
+        "preview",
+        demos.join("pick-place-000002").to_str().unwrap(),
+        "--out",
+        sheet.to_str().unwrap(),
+        "--frames",
+        "6",
+    ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let img = image::open(&sheet).unwrap();
     // Four thumbnails (80×60) a row, color over depth: 2 rows of 4 → 320 × 240.
@@ -165,11 +253,30 @@ fn demo_preview_draws_a_contact_sheet_and_generate_rejects_a_bad_mesh() {
 
     let o = psi(&["demo", "preview", d.path().to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(text(&o.stderr).contains("scene_camera.json"), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("scene_camera.json"),
+        "{}",
+        text(&o.stderr)
+    );
 
     let mesh = d.path().join("broken.stl");
-    std::fs::write(&mesh, "solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n").unwrap();
-    let o = psi(&["demo", "generate", "--out", d.path().join("m").to_str().unwrap(), "--object-mesh", mesh.to_str().unwrap()]);
+    std::fs::write(
+        &mesh,
+        "solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n",
+    )
+    .unwrap();
+    let o = psi(&[
+        "demo",
+        "generate",
+        "--out",
+        d.path().join("m").to_str().unwrap(),
+        "--object-mesh",
+        mesh.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(text(&o.stderr).contains("broken.stl"), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("broken.stl"),
+        "{}",
+        text(&o.stderr)
+    );
 }

@@ -18,7 +18,10 @@ fn text(b: &[u8]) -> String {
 
 /// miette wraps long messages and draws boxes; compare on words only.
 fn flatten(s: &str) -> String {
-    s.replace(['│', '·'], " ").split_whitespace().collect::<Vec<_>>().join(" ")
+    s.replace(['│', '·'], " ")
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 fn root() -> PathBuf {
@@ -48,12 +51,21 @@ fn check_reports_every_problem_of_every_bad_graph_with_its_location() {
         let stderr = text(&out.stderr);
         let flat = flatten(&stderr);
         for (loc, what) in &expected {
-            assert!(stderr.contains(&format!("{rel}:{loc}]")), "{rel}: no problem reported at {loc}\n{stderr}");
-            assert!(flat.contains(what), "{rel}: `{what}` not reported\n{stderr}");
+            assert!(
+                stderr.contains(&format!("{rel}:{loc}]")),
+                "{rel}: no problem reported at {loc}\n{stderr}"
+            );
+            assert!(
+                flat.contains(what),
+                "{rel}: `{what}` not reported\n{stderr}"
+            );
         }
         let n = expected.len();
         let summary = format!("{rel}: {n} problem{} found", if n == 1 { "" } else { "s" });
-        assert!(stderr.contains(&summary), "{rel}: expected exactly {n} problems\n{stderr}");
+        assert!(
+            stderr.contains(&summary),
+            "{rel}: expected exactly {n} problems\n{stderr}"
+        );
     }
 }
 
@@ -101,19 +113,31 @@ fn run_does_real_work_and_is_deterministic() {
         let run = psi(&["run", graph.to_str().unwrap(), "--quiet"]);
         assert!(run.status.success(), "{}", text(&run.stderr));
         let stderr = text(&run.stderr);
-        assert!(stderr.contains("demos/tracks") && stderr.contains("smooth/tracks"), "stream table\n{stderr}");
+        assert!(
+            stderr.contains("demos/tracks") && stderr.contains("smooth/tracks"),
+            "stream table\n{stderr}"
+        );
         std::fs::read_to_string(out).unwrap()
     };
     let a = report(7, "a.json");
     let b = report(7, "b.json");
     let c = report(8, "c.json");
-    assert_eq!(a, b, "same graph and seed, same result (the smoother is a pool of two)");
+    assert_eq!(
+        a, b,
+        "same graph and seed, same result (the smoother is a pool of two)"
+    );
     assert_ne!(a, c, "another seed, other demonstrations");
     let v: serde_json::Value = serde_json::from_str(&a).unwrap();
     assert_eq!(v["episodes"].as_array().unwrap().len(), 16);
     assert_eq!(v["incomplete"], 0);
-    let (raw, smoothed) = (v["mean_observed_rmse_mm"].as_f64().unwrap(), v["mean_smoothed_rmse_mm"].as_f64().unwrap());
-    assert!(smoothed < raw / 2.0, "smoothing removes most of the error: {raw} → {smoothed}");
+    let (raw, smoothed) = (
+        v["mean_observed_rmse_mm"].as_f64().unwrap(),
+        v["mean_smoothed_rmse_mm"].as_f64().unwrap(),
+    );
+    assert!(
+        smoothed < raw / 2.0,
+        "smoothing removes most of the error: {raw} → {smoothed}"
+    );
 }
 
 #[test]
@@ -127,11 +151,27 @@ fn run_json_reports_streams_and_nodes() {
     let json_start = stdout.find("{\n").unwrap();
     let v: serde_json::Value = serde_json::from_str(&stdout[json_start..]).unwrap();
     let streams = v["streams"].as_array().unwrap();
-    let tracks = streams.iter().find(|s| s["stream"] == "demos/tracks").unwrap();
+    let tracks = streams
+        .iter()
+        .find(|s| s["stream"] == "demos/tracks")
+        .unwrap();
     assert_eq!(tracks["messages"], 16);
     assert_eq!(tracks["drops"], 0);
-    let smooth = v["nodes"].as_array().unwrap().iter().find(|n| n["node"] == "smooth").unwrap();
-    assert_eq!(smooth["received_per_worker"].as_array().unwrap().iter().map(|c| c.as_u64().unwrap()).sum::<u64>(), 16);
+    let smooth = v["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["node"] == "smooth")
+        .unwrap();
+    assert_eq!(
+        smooth["received_per_worker"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_u64().unwrap())
+            .sum::<u64>(),
+        16
+    );
 }
 
 #[test]
@@ -144,23 +184,42 @@ fn a_failing_node_fails_the_run_and_is_named() {
     let run = psi(&["run", graph.to_str().unwrap(), "--quiet"]);
     assert_eq!(run.status.code(), Some(1));
     let stderr = text(&run.stderr);
-    assert!(stderr.contains("node `report` failed while finishing"), "{stderr}");
-    assert!(stderr.contains("demos/tracks"), "the statistics of what ran are still printed\n{stderr}");
+    assert!(
+        stderr.contains("node `report` failed while finishing"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("demos/tracks"),
+        "the statistics of what ran are still printed\n{stderr}"
+    );
 }
 
 #[test]
 fn graph_prints_dot_and_mermaid() {
     let dot = text(&psi(&["graph", "configs/tracks.yaml"]).stdout);
     assert!(dot.starts_with("digraph \"psi-tracks\""));
-    assert!(dot.contains("\"demos\" -> \"smooth\"") && dot.contains("\"smooth\" -> \"report\""), "{dot}");
+    assert!(
+        dot.contains("\"demos\" -> \"smooth\"") && dot.contains("\"smooth\" -> \"report\""),
+        "{dot}"
+    );
     let mermaid = text(&psi(&["graph", "configs/tracks.yaml", "--format", "mermaid"]).stdout);
-    assert!(mermaid.starts_with("flowchart LR") && mermaid.contains("demos -->|tracks → tracks| smooth"), "{mermaid}");
+    assert!(
+        mermaid.starts_with("flowchart LR")
+            && mermaid.contains("demos -->|tracks → tracks| smooth"),
+        "{mermaid}"
+    );
 }
 
 #[test]
 fn operators_lists_and_describes() {
     let list = text(&psi(&["operators"]).stdout);
-    for name in ["demo.tracks", "demo.smooth", "demo.report", "bench.source", "bench.sink"] {
+    for name in [
+        "demo.tracks",
+        "demo.smooth",
+        "demo.report",
+        "bench.source",
+        "bench.sink",
+    ] {
         assert!(list.contains(name), "{name} listed");
     }
     let one = text(&psi(&["operators", "demo.report"]).stdout);
@@ -172,13 +231,29 @@ fn operators_lists_and_describes() {
 
 #[test]
 fn bench_dataflow_prints_a_row_per_size() {
-    let out = psi(&["bench", "dataflow", "--count", "2000", "--latency-count", "500", "--json"]);
+    let out = psi(&[
+        "bench",
+        "dataflow",
+        "--count",
+        "2000",
+        "--latency-count",
+        "500",
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let rows = rows.as_array().unwrap();
-    assert_eq!(rows.iter().map(|r| r["size"].as_u64().unwrap()).collect::<Vec<_>>(), vec![64, 65536, 1228800]);
+    assert_eq!(
+        rows.iter()
+            .map(|r| r["size"].as_u64().unwrap())
+            .collect::<Vec<_>>(),
+        vec![64, 65536, 1228800]
+    );
     for r in rows {
-        assert!(r["msgs_per_s"].as_f64().unwrap() > 0.0 && r["p99_us"].as_f64().unwrap() >= r["p50_us"].as_f64().unwrap());
+        assert!(
+            r["msgs_per_s"].as_f64().unwrap() > 0.0
+                && r["p99_us"].as_f64().unwrap() >= r["p50_us"].as_f64().unwrap()
+        );
     }
 }
 
@@ -186,7 +261,11 @@ fn bench_dataflow_prints_a_row_per_size() {
 fn run_names_the_machines_when_asked_for_one_that_has_no_nodes() {
     let out = psi(&["run", "configs/lab.yaml", "--machine", "toaster"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("its machines: capture-host, robot-pc, sim-worker"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("its machines: capture-host, robot-pc, sim-worker"),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 #[test]
@@ -203,11 +282,18 @@ fn a_reader_that_goes_away_ends_psi_quietly_not_with_a_panic() {
     drop(child.stdout.take());
     let out = child.wait_with_output().expect("psi ends");
     let err = text(&out.stderr);
-    assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{err}");
+    assert!(
+        !err.contains("panicked") && !err.contains("Broken pipe"),
+        "{err}"
+    );
     #[cfg(unix)]
     {
         use std::os::unix::process::ExitStatusExt;
         // Killed by SIGPIPE (13), like any Unix tool, or done before the pipe closed.
-        assert!(out.status.signal() == Some(13) || out.status.success(), "{:?}", out.status);
+        assert!(
+            out.status.signal() == Some(13) || out.status.success(),
+            "{:?}",
+            out.status
+        );
     }
 }

@@ -9,13 +9,17 @@ use std::process::{Command, Output};
 use common::text;
 
 fn psi(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_psi")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 /// configs/laptop.yaml at a tenth of its size, writing its report to `out`, with `seed` for
 /// the demonstrations (and the policies' initial weights).
 fn small_laptop(dir: &Path, out: &Path, seed: u64) -> std::path::PathBuf {
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml")).unwrap();
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml"))
+        .unwrap();
     let small = src
         // 320×240 frames: a quarter of the rendering and tracking, in a debug build.
         .replace("tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0, width: 640, height: 480", &format!("tasks: [pick-place, pour, stir, draw], episodes: 5, seed: {seed}, width: 320, height: 240"))
@@ -27,8 +31,20 @@ fn small_laptop(dir: &Path, out: &Path, seed: u64) -> std::path::PathBuf {
         .replace("demos: [4, 8]", "demos: [1, 2]")
         .replace("width: 64, height: 48, channels: 16, epochs_scale: 0.1, lr: 0.001, seed: 0", &format!("width: 32, height: 24, channels: 8, epochs_scale: 0.02, lr: 0.001, seed: {seed}"))
         .replace("epochs_scale: 0.2\n", "epochs_scale: 0.02\n");
-    for want in ["episodes: 5, seed", "width: 320, height: 240}", "min_points: 60", "episodes: 4,", "holdout: 2", "demos: [1, 2]", "channels: 8", "epochs_scale: 0.02\n"] {
-        assert!(small.contains(want), "configs/laptop.yaml changed shape (no `{want}`): update this test");
+    for want in [
+        "episodes: 5, seed",
+        "width: 320, height: 240}",
+        "min_points: 60",
+        "episodes: 4,",
+        "holdout: 2",
+        "demos: [1, 2]",
+        "channels: 8",
+        "epochs_scale: 0.02\n",
+    ] {
+        assert!(
+            small.contains(want),
+            "configs/laptop.yaml changed shape (no `{want}`): update this test"
+        );
     }
     let g = dir.join(format!("laptop-{seed}.yaml"));
     std::fs::write(&g, small).unwrap();
@@ -49,16 +65,34 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
     let d = tempfile::tempdir().unwrap();
     let (a, b, c) = (d.path().join("a"), d.path().join("b"), d.path().join("c"));
     for (out, seed) in [(&a, 0), (&b, 0), (&c, 1)] {
-        let o = psi(&["run", small_laptop(d.path(), out, seed).to_str().unwrap(), "-q"]);
+        let o = psi(&[
+            "run",
+            small_laptop(d.path(), out, seed).to_str().unwrap(),
+            "-q",
+        ]);
         assert!(o.status.success(), "{}", text(&o.stderr));
     }
     let r = results(&a);
     // Every table, with its rows, each with a cell per task of 2 held-out trials.
-    let tasks: Vec<&str> = r["tasks"].as_array().unwrap().iter().map(|t| t.as_str().unwrap()).collect();
+    let tasks: Vec<&str> = r["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_str().unwrap())
+        .collect();
     assert_eq!(tasks, ["pick-place", "pour", "stir", "draw"]);
     let rows = r["rows"].as_array().unwrap();
     let count = |table: &str| rows.iter().filter(|x| x["table"] == table).count();
-    assert_eq!((count("ablation"), count("data scaling"), count("embodiments"), count("pretraining"), count("diagnostics")), (6, 2, 3, 2, 5));
+    assert_eq!(
+        (
+            count("ablation"),
+            count("data scaling"),
+            count("embodiments"),
+            count("pretraining"),
+            count("diagnostics")
+        ),
+        (6, 2, 3, 2, 5)
+    );
     for row in rows {
         for t in &tasks {
             let cell = &row["tasks"][t];
@@ -71,32 +105,59 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
     // Each row's successes are its trials' successes.
     for row in rows {
         for t in &tasks {
-            let ok = trials.iter().filter(|x| x["table"] == row["table"] && x["method"] == row["method"] && x["tracker"] == row["tracker"] && x["robot"] == row["robot"] && x["task"] == *t && x["success"] == true).count();
+            let ok = trials
+                .iter()
+                .filter(|x| {
+                    x["table"] == row["table"]
+                        && x["method"] == row["method"]
+                        && x["tracker"] == row["tracker"]
+                        && x["robot"] == row["robot"]
+                        && x["task"] == *t
+                        && x["success"] == true
+                })
+                .count();
             assert_eq!(row["tasks"][t]["successes"], ok as u64, "{row}");
         }
     }
     // Computed, not constant: predictions differ between episodes and policies, and a failed
     // trial says why.
-    let with_policy: Vec<&serde_json::Value> = trials.iter().filter(|t| t["failure"] != "no-policy").collect();
+    let with_policy: Vec<&serde_json::Value> = trials
+        .iter()
+        .filter(|t| t["failure"] != "no-policy")
+        .collect();
     assert!(with_policy.len() > trials.len() / 2);
-    let errors: Vec<f64> = with_policy.iter().map(|t| t["final_position_error_m"].as_f64().unwrap()).collect();
+    let errors: Vec<f64> = with_policy
+        .iter()
+        .map(|t| t["final_position_error_m"].as_f64().unwrap())
+        .collect();
     assert!(errors.iter().all(|e| e.is_finite()));
     let mut distinct = errors.clone();
     distinct.sort_by(f64::total_cmp);
     distinct.dedup();
-    assert!(distinct.len() > with_policy.len() / 4, "{} distinct final errors of {}", distinct.len(), with_policy.len());
+    assert!(
+        distinct.len() > with_policy.len() / 4,
+        "{} distinct final errors of {}",
+        distinct.len(),
+        with_policy.len()
+    );
     for t in trials.iter().filter(|t| t["success"] == false) {
         assert!(t["failure"].is_string(), "{t}");
     }
     // The replayed demonstrations execute: the simulation is not what fails everything.
-    let replayed = trials.iter().filter(|t| t["method"] == "replayed demonstration" && t["success"] == true).count();
+    let replayed = trials
+        .iter()
+        .filter(|t| t["method"] == "replayed demonstration" && t["success"] == true)
+        .count();
     assert!(replayed > 0, "no replayed demonstration succeeds");
     // Every policy trained left its checkpoint and loss curve.
     let policies = r["policies"].as_array().unwrap();
     assert!(!policies.is_empty());
     for p in policies {
         let dir = Path::new(p["checkpoint"].as_str().unwrap());
-        assert!(dir.join("policy.safetensors").exists() && dir.join("loss.png").exists(), "{p}");
+        assert!(
+            dir.join("policy.safetensors").exists() && dir.join("loss.png").exists(),
+            "{p}"
+        );
     }
     assert!(a.join("datasets/model.safetensors").exists());
 
@@ -106,7 +167,16 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
 
     // The report: tables, loss curves, pictures, all linked files present.
     let md = std::fs::read_to_string(a.join("report.md")).unwrap();
-    for h in ["## Ablation", "## Data scaling", "## Embodiments", "## Pretraining", "| full PSI | model | xarm7 |", "loss.png", "-grasp.png", "-trajectory.png"] {
+    for h in [
+        "## Ablation",
+        "## Data scaling",
+        "## Embodiments",
+        "## Pretraining",
+        "| full PSI | model | xarm7 |",
+        "loss.png",
+        "-grasp.png",
+        "-trajectory.png",
+    ] {
         assert!(md.contains(h), "report.md has no `{h}`");
     }
     for link in md.split("](").skip(1).filter_map(|s| s.split(')').next()) {
@@ -118,9 +188,18 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
 fn an_evaluation_without_held_out_episodes_is_refused_by_name() {
     let d = tempfile::tempdir().unwrap();
     let g = d.path().join("bad.yaml");
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml")).unwrap();
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml"))
+        .unwrap();
     // No held-out episodes, a learning rate of zero, a motion of no duration.
-    for (from, to, named) in [("holdout: 8", "holdout: 0", "holdout"), ("lr: 0.001", "lr: 0", "training.lr"), ("holdout: 8", "holdout: 8\n      duration_s: -1", "duration_s")] {
+    for (from, to, named) in [
+        ("holdout: 8", "holdout: 0", "holdout"),
+        ("lr: 0.001", "lr: 0", "training.lr"),
+        (
+            "holdout: 8",
+            "holdout: 8\n      duration_s: -1",
+            "duration_s",
+        ),
+    ] {
         std::fs::write(&g, src.replace(from, to)).unwrap();
         let o = psi(&["check", g.to_str().unwrap()]);
         assert!(!o.status.success(), "{to}");
@@ -134,12 +213,25 @@ fn execute_robot_runs_each_predicted_episode_on_the_simulated_arm_and_the_dry_ru
     let d = tempfile::tempdir().unwrap();
     // A policy to predict with: the imitate graph, tiny.
     let policy = d.path().join("policy");
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/imitate.yaml")).unwrap();
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/imitate.yaml"))
+        .unwrap();
     let src = src
-        .replace("tasks: [pour], episodes: 12, seed: 0, width: 320, height: 240", "tasks: [pick-place], episodes: 3, seed: 0, width: 160, height: 120, hard_rate: 0")
+        .replace(
+            "tasks: [pour], episodes: 12, seed: 0, width: 320, height: 240",
+            "tasks: [pick-place], episodes: 3, seed: 0, width: 160, height: 120, hard_rate: 0",
+        )
         .replace("config: {path: out/imitate/pour.safetensors}", "config: {}")
-        .replace("out: out/imitate/policy, schedule: task, epochs_scale: 0.1", &format!("out: {}, schedule: task, epochs_scale: 0.01, width: 32, height: 24, channels: 8", policy.display()));
-    assert!(src.contains("episodes: 3") && src.contains("channels: 8"), "configs/imitate.yaml changed: update this test");
+        .replace(
+            "out: out/imitate/policy, schedule: task, epochs_scale: 0.1",
+            &format!(
+                "out: {}, schedule: task, epochs_scale: 0.01, width: 32, height: 24, channels: 8",
+                policy.display()
+            ),
+        );
+    assert!(
+        src.contains("episodes: 3") && src.contains("channels: 8"),
+        "configs/imitate.yaml changed: update this test"
+    );
     let g = d.path().join("imitate.yaml");
     std::fs::write(&g, src).unwrap();
     let o = psi(&["run", g.to_str().unwrap(), "-q"]);
@@ -166,17 +258,36 @@ fn execute_robot_runs_each_predicted_episode_on_the_simulated_arm_and_the_dry_ru
         assert_eq!(e["generator"], "anchor-grid", "{e}");
         assert!(e["candidates"].as_u64().unwrap() <= 8);
         if e["completed"] == true {
-            assert!(e["failure"].is_null() && e["commands"].as_u64().unwrap() > 0, "{e}");
+            assert!(
+                e["failure"].is_null() && e["commands"].as_u64().unwrap() > 0,
+                "{e}"
+            );
         } else {
             assert!(e["failure"].is_string(), "{e}");
         }
-        let backend = if e["backend"] == "dry-run" { "dry-run" } else { "simulated" };
+        let backend = if e["backend"] == "dry-run" {
+            "dry-run"
+        } else {
+            "simulated"
+        };
         seen.push((backend.to_string(), e["name"].as_str().unwrap().to_string()));
     }
     seen.sort();
-    assert_eq!(seen, [("dry-run".into(), "pick-place-000040".into()), ("dry-run".into(), "pick-place-000041".into()), ("simulated".into(), "pick-place-000040".into()), ("simulated".into(), "pick-place-000041".into())] as [(String, String); 4]);
+    assert_eq!(
+        seen,
+        [
+            ("dry-run".into(), "pick-place-000040".into()),
+            ("dry-run".into(), "pick-place-000041".into()),
+            ("simulated".into(), "pick-place-000040".into()),
+            ("simulated".into(), "pick-place-000041".into())
+        ] as [(String, String); 4]
+    );
     // The dry run's log: a plan line per episode, then its commands.
-    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(lines.iter().filter(|l| l.get("plan").is_some()).count(), 2);
     assert!(lines.iter().any(|l| l["command"] == "move-joints"));
 }

@@ -8,7 +8,10 @@ use std::process::{Command, Output};
 use common::text;
 
 fn psi(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_psi")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 #[test]
@@ -16,18 +19,39 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
     let d = tempfile::tempdir().unwrap();
     let data = d.path().join("pp.safetensors");
     let policy = d.path().join("policy");
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/imitate.yaml")).unwrap();
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/imitate.yaml"))
+        .unwrap();
     let src = src
-        .replace("tasks: [pour], episodes: 12, seed: 0, width: 320, height: 240", "tasks: [pick-place], episodes: 4, seed: 0, width: 160, height: 120, hard_rate: 0")
-        .replace("path: out/imitate/pour.safetensors", &format!("path: {}", data.display()))
-        .replace("out: out/imitate/policy, schedule: task, epochs_scale: 0.1", &format!("out: {}, schedule: task, epochs_scale: 0.01, width: 32, height: 24", policy.display()));
-    assert!(src.contains("episodes: 4") && src.contains("epochs_scale: 0.01"), "the config changed: update this test");
+        .replace(
+            "tasks: [pour], episodes: 12, seed: 0, width: 320, height: 240",
+            "tasks: [pick-place], episodes: 4, seed: 0, width: 160, height: 120, hard_rate: 0",
+        )
+        .replace(
+            "path: out/imitate/pour.safetensors",
+            &format!("path: {}", data.display()),
+        )
+        .replace(
+            "out: out/imitate/policy, schedule: task, epochs_scale: 0.1",
+            &format!(
+                "out: {}, schedule: task, epochs_scale: 0.01, width: 32, height: 24",
+                policy.display()
+            ),
+        );
+    assert!(
+        src.contains("episodes: 4") && src.contains("epochs_scale: 0.01"),
+        "the config changed: update this test"
+    );
     let g = d.path().join("imitate.yaml");
     std::fs::write(&g, src).unwrap();
     let o = psi(&["run", g.to_str().unwrap(), "-q"]);
     assert!(o.status.success(), "{}", text(&o.stderr));
-    assert!(policy.join("policy.safetensors").exists() && policy.join("loss.png").exists() && policy.join("checkpoint.json").exists());
-    let ckpt: serde_json::Value = serde_json::from_slice(&std::fs::read(policy.join("checkpoint.json")).unwrap()).unwrap();
+    assert!(
+        policy.join("policy.safetensors").exists()
+            && policy.join("loss.png").exists()
+            && policy.join("checkpoint.json").exists()
+    );
+    let ckpt: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(policy.join("checkpoint.json")).unwrap()).unwrap();
     // 10 epochs of L_traj, 5 of L_grasp: every epoch's loss is recorded.
     assert_eq!(ckpt["history"].as_array().unwrap().len(), 15);
     assert_eq!(ckpt["stage"], 2);
@@ -35,7 +59,23 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
     // The dataset file trains again without the pipeline, reports held-out error, and the
     // same seed gives the same run.
     let run_train = |out: &str| {
-        let o = psi(&["train", "--dataset", data.to_str().unwrap(), "--out", d.path().join(out).to_str().unwrap(), "--epochs-scale", "0.01", "--width", "32", "--height", "24", "--holdout", "1", "--unfiltered", "--json"]);
+        let o = psi(&[
+            "train",
+            "--dataset",
+            data.to_str().unwrap(),
+            "--out",
+            d.path().join(out).to_str().unwrap(),
+            "--epochs-scale",
+            "0.01",
+            "--width",
+            "32",
+            "--height",
+            "24",
+            "--holdout",
+            "1",
+            "--unfiltered",
+            "--json",
+        ]);
         assert!(o.status.success(), "{}", text(&o.stderr));
         serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
     };
@@ -44,22 +84,44 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
     assert_eq!(a["samples"], 3);
     let h = &a["held_out"];
     assert_eq!(h["samples"], 1);
-    let (p, m) = (h["policy"]["translation_m"].as_f64().unwrap(), h["mean_trajectory"]["translation_m"].as_f64().unwrap());
+    let (p, m) = (
+        h["policy"]["translation_m"].as_f64().unwrap(),
+        h["mean_trajectory"]["translation_m"].as_f64().unwrap(),
+    );
     assert!(p.is_finite() && p > 0.0 && m.is_finite() && m > 0.0, "{h}");
     assert_eq!(a["final_trajectory_loss"], b["final_trajectory_loss"]);
     assert_eq!(a["held_out"], b["held_out"]);
 
     // Prediction on an episode folder at the capture's full resolution.
     let eps = d.path().join("eps");
-    let o = psi(&["demo", "generate", "--task", "pick-place", "--seed", "40", "--out", eps.to_str().unwrap()]);
+    let o = psi(&[
+        "demo",
+        "generate",
+        "--task",
+        "pick-place",
+        "--seed",
+        "40",
+        "--out",
+        eps.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
-    let o = psi(&["predict", "--checkpoint", policy.to_str().unwrap(), eps.join("pick-place-000040").to_str().unwrap(), "--json"]);
+    let o = psi(&[
+        "predict",
+        "--checkpoint",
+        policy.to_str().unwrap(),
+        eps.join("pick-place-000040").to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["waypoints"].as_array().unwrap().len(), 16);
     let probs = v["grasp_probabilities"].as_array().unwrap();
     assert_eq!(probs.len(), 8);
-    assert!(probs.iter().all(|p| (0.0..=1.0).contains(&p.as_f64().unwrap())));
+    assert!(
+        probs
+            .iter()
+            .all(|p| (0.0..=1.0).contains(&p.as_f64().unwrap()))
+    );
 
     // The same policy as an operator: one prediction per captured episode, recorded.
     let rec = d.path().join("predict.mcap");
@@ -76,7 +138,13 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
     let mut names = Vec::new();
     while let Some(m) = r.next_message().unwrap() {
         let p: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-        assert_eq!((p["waypoints"].as_array().unwrap().len(), p["grasp_probabilities"].as_array().unwrap().len()), (16, 8));
+        assert_eq!(
+            (
+                p["waypoints"].as_array().unwrap().len(),
+                p["grasp_probabilities"].as_array().unwrap().len()
+            ),
+            (16, 8)
+        );
         names.push(p["name"].as_str().unwrap().to_string());
     }
     names.sort();
@@ -88,11 +156,30 @@ fn bad_inputs_name_the_file() {
     let d = tempfile::tempdir().unwrap();
     let missing = d.path().join("nothing.safetensors");
     let o = psi(&["train", "--dataset", missing.to_str().unwrap()]);
-    assert!(!o.status.success() && text(&o.stderr).contains("nothing.safetensors"), "{}", text(&o.stderr));
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("nothing.safetensors"),
+        "{}",
+        text(&o.stderr)
+    );
     let junk = d.path().join("junk.safetensors");
     std::fs::write(&junk, b"\x08\x00\x00\x00\x00\x00\x00\x00{}").unwrap();
     let o = psi(&["train", "--dataset", junk.to_str().unwrap()]);
-    assert!(!o.status.success() && text(&o.stderr).contains("junk.safetensors") && text(&o.stderr).contains("not a PSI dataset"), "{}", text(&o.stderr));
-    let o = psi(&["predict", "--checkpoint", junk.to_str().unwrap(), d.path().to_str().unwrap()]);
-    assert!(!o.status.success() && text(&o.stderr).contains("junk.safetensors"), "{}", text(&o.stderr));
+    assert!(
+        !o.status.success()
+            && text(&o.stderr).contains("junk.safetensors")
+            && text(&o.stderr).contains("not a PSI dataset"),
+        "{}",
+        text(&o.stderr)
+    );
+    let o = psi(&[
+        "predict",
+        "--checkpoint",
+        junk.to_str().unwrap(),
+        d.path().to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && text(&o.stderr).contains("junk.safetensors"),
+        "{}",
+        text(&o.stderr)
+    );
 }

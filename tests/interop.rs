@@ -11,7 +11,11 @@ use std::time::{Duration, Instant};
 
 fn python() -> Option<String> {
     let py = std::env::var("PSI_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Command::new(&py).args(["-c", "import zenoh"]).output().map(|o| o.status.success()).unwrap_or(false);
+    let ok = Command::new(&py)
+        .args(["-c", "import zenoh"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
     if ok {
         return Some(py);
     }
@@ -19,7 +23,9 @@ fn python() -> Option<String> {
         std::env::var_os("PSI_REQUIRE_INTEROP").is_none(),
         "PSI_REQUIRE_INTEROP is set but `{py}` cannot import zenoh (pip install eclipse-zenoh==1.10.2)"
     );
-    eprintln!("skipping: `{py}` has no `zenoh` module (pip install eclipse-zenoh==1.10.2, or run .ci/run)");
+    eprintln!(
+        "skipping: `{py}` has no `zenoh` module (pip install eclipse-zenoh==1.10.2, or run .ci/run)"
+    );
     None
 }
 
@@ -34,11 +40,25 @@ fn read_from_python(py: &str, episodes: usize, frames: usize) -> serde_json::Val
         format!("name: interop\ntransport: zenoh\nzenoh: {{namespace: psi/test-interop, peer_timeout_s: 20}}\nnodes:\n  - {{id: demos, operator: demo.tracks, machine: capture, config: {{episodes: {episodes}, frames: {frames}}}}}\n  - id: viewer\n    operator: demo.report\n    machine: python\n    inputs: {{observed: demos/tracks, smoothed: demos/tracks}}\n"),
     )
     .unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let ep = format!("tcp/127.0.0.1:{port}");
     let mut reader = Command::new(py)
         .arg(root.join("tests/interop/zenoh_reader.py"))
-        .args([&ep, "psi/test-interop", "interop", "demos", "tracks", "viewer", "observed", "smoothed", &episodes.to_string()])
+        .args([
+            &ep,
+            "psi/test-interop",
+            "interop",
+            "demos",
+            "tracks",
+            "viewer",
+            "observed",
+            "smoothed",
+            &episodes.to_string(),
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -46,10 +66,22 @@ fn read_from_python(py: &str, episodes: usize, frames: usize) -> serde_json::Val
     let mut lines = BufReader::new(reader.stdout.take().unwrap()).lines();
     assert_eq!(lines.next().unwrap().unwrap(), "ready");
     let psi = Command::new(env!("CARGO_BIN_EXE_psi"))
-        .args(["run", graph.to_str().unwrap(), "--quiet", "--machine", "capture", "--connect", &ep])
+        .args([
+            "run",
+            graph.to_str().unwrap(),
+            "--quiet",
+            "--machine",
+            "capture",
+            "--connect",
+            &ep,
+        ])
         .output()
         .unwrap();
-    assert!(psi.status.success(), "{}", String::from_utf8_lossy(&psi.stderr));
+    assert!(
+        psi.status.success(),
+        "{}",
+        String::from_utf8_lossy(&psi.stderr)
+    );
     let t = Instant::now();
     let summary = lines.next().unwrap().unwrap();
     let status = loop {
@@ -86,9 +118,20 @@ fn python_zenoh_client_reads_a_stream_as_a_graph_node() {
 fn python_zenoh_client_reads_a_burst_that_travels_in_batches() {
     let Some(py) = python() else { return };
     let v = read_from_python(&py, 400, 2);
-    let batches: Vec<u64> = v["batches"].as_array().unwrap().iter().map(|b| b.as_u64().unwrap()).collect();
-    assert!(!batches.is_empty(), "400 back-to-back tracks went one per sample: {v}");
-    assert!(batches.iter().all(|&n| (2..=64).contains(&n)), "{batches:?}");
+    let batches: Vec<u64> = v["batches"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b.as_u64().unwrap())
+        .collect();
+    assert!(
+        !batches.is_empty(),
+        "400 back-to-back tracks went one per sample: {v}"
+    );
+    assert!(
+        batches.iter().all(|&n| (2..=64).contains(&n)),
+        "{batches:?}"
+    );
 }
 
 #[test]
@@ -106,10 +149,22 @@ fn python_zenoh_client_feeds_a_stream_into_a_running_graph() {
         ),
     )
     .unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let ep = format!("tcp/127.0.0.1:{port}");
     let psi = Command::new(env!("CARGO_BIN_EXE_psi"))
-        .args(["run", graph.to_str().unwrap(), "--quiet", "--machine", "lab", "--listen", &ep])
+        .args([
+            "run",
+            graph.to_str().unwrap(),
+            "--quiet",
+            "--machine",
+            "lab",
+            "--listen",
+            &ep,
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -117,13 +172,30 @@ fn python_zenoh_client_feeds_a_stream_into_a_running_graph() {
     std::thread::sleep(Duration::from_millis(300));
     let feeder = Command::new(&py)
         .arg(root.join("tests/interop/zenoh_feeder.py"))
-        .args([&ep, "psi/test-feed", "feed", "feeder", "tracks", "report:observed,smooth:tracks", "5"])
+        .args([
+            &ep,
+            "psi/test-feed",
+            "feed",
+            "feeder",
+            "tracks",
+            "report:observed,smooth:tracks",
+            "5",
+        ])
         .output()
         .unwrap();
-    assert!(feeder.status.success(), "{}", String::from_utf8_lossy(&feeder.stderr));
+    assert!(
+        feeder.status.success(),
+        "{}",
+        String::from_utf8_lossy(&feeder.stderr)
+    );
     let out = psi.wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap();
     let episodes = v["episodes"].as_array().unwrap();
     assert_eq!(episodes.len(), 5, "{v}");
     assert_eq!(v["incomplete"], 0);
@@ -133,12 +205,21 @@ fn python_zenoh_client_feeds_a_stream_into_a_running_graph() {
 /// Python with the `mcap` reader and its protobuf decoder, or a reason to skip.
 fn python_mcap() -> Option<String> {
     let py = std::env::var("PSI_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Command::new(&py).args(["-c", "import mcap, mcap_protobuf"]).output().map(|o| o.status.success()).unwrap_or(false);
+    let ok = Command::new(&py)
+        .args(["-c", "import mcap, mcap_protobuf"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
     if ok {
         return Some(py);
     }
-    assert!(std::env::var_os("PSI_REQUIRE_INTEROP").is_none(), "PSI_REQUIRE_INTEROP is set but `{py}` cannot import mcap, mcap_protobuf");
-    eprintln!("skipping: `{py}` lacks `mcap` / `mcap-protobuf-support` (pip install -r tests/interop/requirements.txt)");
+    assert!(
+        std::env::var_os("PSI_REQUIRE_INTEROP").is_none(),
+        "PSI_REQUIRE_INTEROP is set but `{py}` cannot import mcap, mcap_protobuf"
+    );
+    eprintln!(
+        "skipping: `{py}` lacks `mcap` / `mcap-protobuf-support` (pip install -r tests/interop/requirements.txt)"
+    );
     None
 }
 
@@ -150,14 +231,39 @@ fn python_mcap_reader_decodes_every_channel_of_psi_recordings() {
     // A pipeline run recorded by `psi run --record` (JSON + JSON Schema channels)…
     let graph = dir.path().join("g.yaml");
     let src = std::fs::read_to_string(root.join("configs/tracks.yaml")).unwrap();
-    std::fs::write(&graph, src.replace("out/laptop-report.json", dir.path().join("r.json").to_str().unwrap())).unwrap();
+    std::fs::write(
+        &graph,
+        src.replace(
+            "out/laptop-report.json",
+            dir.path().join("r.json").to_str().unwrap(),
+        ),
+    )
+    .unwrap();
     let tracks = dir.path().join("tracks.mcap");
-    let out = Command::new(env!("CARGO_BIN_EXE_psi")).args(["run", graph.to_str().unwrap(), "-q", "--record", tracks.to_str().unwrap(), "--compression", "lz4"]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args([
+            "run",
+            graph.to_str().unwrap(),
+            "-q",
+            "--record",
+            tracks.to_str().unwrap(),
+            "--compression",
+            "lz4",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     // …and RGB-D frames as Foxglove RawImages (protobuf), zstd-compressed.
     let rgbd = dir.path().join("rgbd.mcap");
     let (msgs, streams) = psi_msgs::sensor::synthetic_rgbd(3, 64, 48);
-    let options = psi_record::RecordOptions { compression: psi_record::Compression::Zstd, ..Default::default() };
+    let options = psi_record::RecordOptions {
+        compression: psi_record::Compression::Zstd,
+        ..Default::default()
+    };
     let mut r = psi_record::Recorder::create(&rgbd, "rgbd", &options).unwrap();
     for s in &streams {
         r.add_stream(s).unwrap();
@@ -167,10 +273,21 @@ fn python_mcap_reader_decodes_every_channel_of_psi_recordings() {
     }
     r.finish().unwrap();
     for file in [&tracks, &rgbd] {
-        let py_out = Command::new(&py).arg(root.join("tests/interop/mcap_reader.py")).arg(file).output().unwrap();
-        assert!(py_out.status.success(), "python: {}", String::from_utf8_lossy(&py_out.stderr));
+        let py_out = Command::new(&py)
+            .arg(root.join("tests/interop/mcap_reader.py"))
+            .arg(file)
+            .output()
+            .unwrap();
+        assert!(
+            py_out.status.success(),
+            "python: {}",
+            String::from_utf8_lossy(&py_out.stderr)
+        );
         let v: serde_json::Value = serde_json::from_slice(&py_out.stdout).unwrap();
-        let inspect = Command::new(env!("CARGO_BIN_EXE_psi")).args(["inspect", file.to_str().unwrap(), "--json"]).output().unwrap();
+        let inspect = Command::new(env!("CARGO_BIN_EXE_psi"))
+            .args(["inspect", file.to_str().unwrap(), "--json"])
+            .output()
+            .unwrap();
         let i: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
         let channels = i["channels"].as_array().unwrap();
         assert_eq!(v["topics"].as_object().unwrap().len(), channels.len());
@@ -181,8 +298,18 @@ fn python_mcap_reader_decodes_every_channel_of_psi_recordings() {
             assert_eq!(t["schema"], c["schema"]);
         }
     }
-    let py_out = Command::new(&py).arg(root.join("tests/interop/mcap_reader.py")).arg(&rgbd).output().unwrap();
+    let py_out = Command::new(&py)
+        .arg(root.join("tests/interop/mcap_reader.py"))
+        .arg(&rgbd)
+        .output()
+        .unwrap();
     let v: serde_json::Value = serde_json::from_slice(&py_out.stdout).unwrap();
-    assert_eq!(v["topics"]["psi/bench/camera/depth"]["image"], serde_json::json!([64, 48, "16UC1"]));
-    assert_eq!(v["topics"]["psi/bench/camera/color"]["image"], serde_json::json!([64, 48, "rgb8"]));
+    assert_eq!(
+        v["topics"]["psi/bench/camera/depth"]["image"],
+        serde_json::json!([64, 48, "16UC1"])
+    );
+    assert_eq!(
+        v["topics"]["psi/bench/camera/color"]["image"],
+        serde_json::json!([64, 48, "rgb8"])
+    );
 }

@@ -10,11 +10,18 @@ use std::time::Duration;
 use common::finish;
 
 fn sh(args: &[&str]) -> Result<(), String> {
-    let o = Command::new(args[0]).args(&args[1..]).output().map_err(|e| format!("{}: {e}", args[0]))?;
+    let o = Command::new(args[0])
+        .args(&args[1..])
+        .output()
+        .map_err(|e| format!("{}: {e}", args[0]))?;
     if o.status.success() {
         Ok(())
     } else {
-        Err(format!("{}: {}", args.join(" "), String::from_utf8_lossy(&o.stderr).trim()))
+        Err(format!(
+            "{}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&o.stderr).trim()
+        ))
     }
 }
 
@@ -32,7 +39,11 @@ impl Drop for Net {
 }
 
 fn skip_reason() -> Option<String> {
-    let uid = Command::new("id").arg("-u").output().ok().map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    let uid = Command::new("id")
+        .arg("-u")
+        .output()
+        .ok()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
     if uid.as_deref() != Some("0") {
         return Some("not running as root".into());
     }
@@ -59,22 +70,55 @@ fn cutting_a_workers_link_gets_its_leases_reissued() {
     let hub = ns("hub");
     sh(&["ip", "netns", "add", &hub]).unwrap();
     net.names.push(hub.clone());
-    sh(&["ip", "netns", "exec", &hub, "ip", "link", "add", "br0", "type", "bridge"]).unwrap();
-    sh(&["ip", "netns", "exec", &hub, "ip", "link", "set", "br0", "up"]).unwrap();
+    sh(&[
+        "ip", "netns", "exec", &hub, "ip", "link", "add", "br0", "type", "bridge",
+    ])
+    .unwrap();
+    sh(&[
+        "ip", "netns", "exec", &hub, "ip", "link", "set", "br0", "up",
+    ])
+    .unwrap();
     let subnet = format!("10.{}.{}", 200 + id % 50, id % 250);
     for (i, h) in hosts.iter().enumerate() {
         let name = ns(h);
         sh(&["ip", "netns", "add", &name]).unwrap();
         net.names.push(name.clone());
         let (host_end, hub_end) = (format!("h{id}{h}"), format!("s{id}{h}"));
-        sh(&["ip", "link", "add", &host_end, "type", "veth", "peer", "name", &hub_end]).unwrap();
+        sh(&[
+            "ip", "link", "add", &host_end, "type", "veth", "peer", "name", &hub_end,
+        ])
+        .unwrap();
         sh(&["ip", "link", "set", &host_end, "netns", &name]).unwrap();
         sh(&["ip", "link", "set", &hub_end, "netns", &hub]).unwrap();
-        sh(&["ip", "netns", "exec", &hub, "ip", "link", "set", &hub_end, "master", "br0"]).unwrap();
-        sh(&["ip", "netns", "exec", &hub, "ip", "link", "set", &hub_end, "up"]).unwrap();
-        sh(&["ip", "netns", "exec", &name, "ip", "addr", "add", &format!("{subnet}.{}/24", i + 1), "dev", &host_end]).unwrap();
-        sh(&["ip", "netns", "exec", &name, "ip", "link", "set", &host_end, "up"]).unwrap();
-        sh(&["ip", "netns", "exec", &name, "ip", "link", "set", "lo", "up"]).unwrap();
+        sh(&[
+            "ip", "netns", "exec", &hub, "ip", "link", "set", &hub_end, "master", "br0",
+        ])
+        .unwrap();
+        sh(&[
+            "ip", "netns", "exec", &hub, "ip", "link", "set", &hub_end, "up",
+        ])
+        .unwrap();
+        sh(&[
+            "ip",
+            "netns",
+            "exec",
+            &name,
+            "ip",
+            "addr",
+            "add",
+            &format!("{subnet}.{}/24", i + 1),
+            "dev",
+            &host_end,
+        ])
+        .unwrap();
+        sh(&[
+            "ip", "netns", "exec", &name, "ip", "link", "set", &host_end, "up",
+        ])
+        .unwrap();
+        sh(&[
+            "ip", "netns", "exec", &name, "ip", "link", "set", "lo", "up",
+        ])
+        .unwrap();
     }
 
     let dir = tempfile::tempdir().unwrap();
@@ -92,18 +136,63 @@ fn cutting_a_workers_link_gets_its_leases_reissued() {
     let ep = |i: usize| format!("tcp/{subnet}.{i}:7447");
     let psi = |host: &str, args: &[String]| {
         let mut c = Command::new("ip");
-        c.args(["netns", "exec", &ns(host), env!("CARGO_BIN_EXE_psi")]).args(args).stdout(Stdio::piped()).stderr(Stdio::piped());
+        c.args(["netns", "exec", &ns(host), env!("CARGO_BIN_EXE_psi")])
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
         c.spawn().unwrap()
     };
     let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
-    let coordinator = psi("c", &s(&["run", g, "--quiet", "--machine", "a", "--listen", &ep(1)]));
+    let coordinator = psi(
+        "c",
+        &s(&["run", g, "--quiet", "--machine", "a", "--listen", &ep(1)]),
+    );
     std::thread::sleep(Duration::from_millis(300));
-    let w1 = psi("w1", &s(&["run", g, "--quiet", "--machine", "w", "--listen", &ep(2), "--connect", &ep(1)]));
+    let w1 = psi(
+        "w1",
+        &s(&[
+            "run",
+            g,
+            "--quiet",
+            "--machine",
+            "w",
+            "--listen",
+            &ep(2),
+            "--connect",
+            &ep(1),
+        ]),
+    );
     std::thread::sleep(Duration::from_millis(300));
-    let w2 = psi("w2", &s(&["run", g, "--quiet", "--machine", "w", "--listen", &ep(3), "--connect", &ep(1), "--connect", &ep(2)]));
+    let w2 = psi(
+        "w2",
+        &s(&[
+            "run",
+            g,
+            "--quiet",
+            "--machine",
+            "w",
+            "--listen",
+            &ep(3),
+            "--connect",
+            &ep(1),
+            "--connect",
+            &ep(2),
+        ]),
+    );
     std::thread::sleep(Duration::from_millis(1200));
     // Unplug worker 2's cable at the switch, mid-run.
-    sh(&["ip", "netns", "exec", &hub, "ip", "link", "set", &format!("s{id}w2"), "down"]).unwrap();
+    sh(&[
+        "ip",
+        "netns",
+        "exec",
+        &hub,
+        "ip",
+        "link",
+        "set",
+        &format!("s{id}w2"),
+        "down",
+    ])
+    .unwrap();
 
     let out = finish(coordinator, Duration::from_secs(90));
     let log = String::from_utf8_lossy(&out.stderr).into_owned();
@@ -111,9 +200,22 @@ fn cutting_a_workers_link_gets_its_leases_reissued() {
     assert!(finish(w1, Duration::from_secs(30)).status.success());
     let cut = finish(w2, Duration::from_secs(30)); // it lost its coordinator: it fails or is stopped
     assert!(!cut.status.success());
-    assert!(log.contains("lease expired") || log.contains("a worker process left"), "{log}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(result).unwrap()).unwrap();
-    let numbers: Vec<u64> = v["numbers"].as_array().unwrap().iter().map(|n| n.as_u64().unwrap()).collect();
-    assert_eq!(numbers, (0..60).collect::<Vec<_>>(), "every job exactly once, in order\n{log}");
+    assert!(
+        log.contains("lease expired") || log.contains("a worker process left"),
+        "{log}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(result).unwrap()).unwrap();
+    let numbers: Vec<u64> = v["numbers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_u64().unwrap())
+        .collect();
+    assert_eq!(
+        numbers,
+        (0..60).collect::<Vec<_>>(),
+        "every job exactly once, in order\n{log}"
+    );
     drop(net);
 }

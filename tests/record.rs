@@ -9,7 +9,10 @@ use std::time::Duration;
 use common::text;
 
 fn psi(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_psi")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn root() -> PathBuf {
@@ -22,8 +25,14 @@ fn laptop_graph(dir: &Path) -> PathBuf {
     let report = dir.join("report.json");
     let g = dir.join("laptop.yaml");
     // `print: false`: stdout carries only psi's JSON.
-    let src = src.replace("config: {out: out/laptop-report.json}", &format!("config: {{out: {}, print: false}}", report.display()));
-    assert!(src.contains("print: false"), "configs/tracks.yaml changed shape");
+    let src = src.replace(
+        "config: {out: out/laptop-report.json}",
+        &format!("config: {{out: {}, print: false}}", report.display()),
+    );
+    assert!(
+        src.contains("print: false"),
+        "configs/tracks.yaml changed shape"
+    );
     std::fs::write(&g, src).unwrap();
     g
 }
@@ -39,7 +48,14 @@ fn record_then_inspect_counts_every_stream() {
     let dir = tempfile::tempdir().unwrap();
     let g = laptop_graph(dir.path());
     let rec = dir.path().join("run.mcap");
-    let out = psi(&["run", g.to_str().unwrap(), "-q", "--json", "--record", rec.to_str().unwrap()]);
+    let out = psi(&[
+        "run",
+        g.to_str().unwrap(),
+        "-q",
+        "--json",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let i = inspect_json(&rec);
@@ -51,13 +67,22 @@ fn record_then_inspect_counts_every_stream() {
         assert_eq!(c["topic"], format!("psi/psi-tracks/{stream}"));
         assert_eq!(c["schema"], "psi.msgs.PositionTrack");
         assert_eq!(c["schema_encoding"], "jsonschema");
-        let sent = report["streams"].as_array().unwrap().iter().find(|s| s["stream"] == stream).unwrap();
+        let sent = report["streams"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["stream"] == stream)
+            .unwrap();
         assert_eq!(c["messages"], sent["messages"], "{stream}");
         assert_eq!(c["bytes"], sent["bytes"], "{stream}");
     }
     // The human table says the same.
     let table = psi(&["inspect", rec.to_str().unwrap()]);
-    assert!(text(&table.stdout).contains("psi/psi-tracks/smooth/tracks"), "{}", text(&table.stdout));
+    assert!(
+        text(&table.stdout).contains("psi/psi-tracks/smooth/tracks"),
+        "{}",
+        text(&table.stdout)
+    );
 }
 
 #[test]
@@ -65,14 +90,41 @@ fn record_topics_selects_streams() {
     let dir = tempfile::tempdir().unwrap();
     let g = laptop_graph(dir.path());
     let rec = dir.path().join("demos.mcap");
-    let out = psi(&["run", g.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap(), "--record-topics", "demos/*", "--compression", "zstd"]);
+    let out = psi(&[
+        "run",
+        g.to_str().unwrap(),
+        "-q",
+        "--record",
+        rec.to_str().unwrap(),
+        "--record-topics",
+        "demos/*",
+        "--compression",
+        "zstd",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let i = inspect_json(&rec);
-    let topics: Vec<&str> = i["channels"].as_array().unwrap().iter().map(|c| c["topic"].as_str().unwrap()).collect();
+    let topics: Vec<&str> = i["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["topic"].as_str().unwrap())
+        .collect();
     assert_eq!(topics, ["psi/psi-tracks/demos/tracks"]);
-    let out = psi(&["run", g.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap(), "--record-topics", "nothing/*"]);
+    let out = psi(&[
+        "run",
+        g.to_str().unwrap(),
+        "-q",
+        "--record",
+        rec.to_str().unwrap(),
+        "--record-topics",
+        "nothing/*",
+    ]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("no stream of graph `psi-tracks` matches nothing/*"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("no stream of graph `psi-tracks` matches nothing/*"),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 #[test]
@@ -81,21 +133,54 @@ fn replay_into_the_same_graph_reproduces_the_downstream_output_byte_for_byte() {
     let g = laptop_graph(dir.path());
     let rec = dir.path().join("run.mcap");
     let report = dir.path().join("report.json");
-    let out = psi(&["run", g.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap()]);
+    let out = psi(&[
+        "run",
+        g.to_str().unwrap(),
+        "-q",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let original = std::fs::read(&report).unwrap();
     std::fs::remove_file(&report).unwrap();
     // The source's stream replaces the source; smoothing and the report run again.
-    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--topics", "demos/*", "--rate", "max", "--json"]);
+    let out = psi(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--graph",
+        g.to_str().unwrap(),
+        "--topics",
+        "demos/*",
+        "--rate",
+        "max",
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let run: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let nodes = run["nodes"].as_array().unwrap();
-    let op = |id: &str| nodes.iter().find(|n| n["node"] == id).map(|n| n["operator"].as_str().unwrap().to_string());
+    let op = |id: &str| {
+        nodes
+            .iter()
+            .find(|n| n["node"] == id)
+            .map(|n| n["operator"].as_str().unwrap().to_string())
+    };
     assert_eq!(op("demos").as_deref(), Some("replay.mcap"));
     assert_eq!(op("smooth").as_deref(), Some("demo.smooth"));
-    assert_eq!(std::fs::read(&report).unwrap(), original, "downstream output identical");
+    assert_eq!(
+        std::fs::read(&report).unwrap(),
+        original,
+        "downstream output identical"
+    );
     // At the recorded rate too (the tracks were produced in a few ms).
-    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--topics", "demos/*", "-q"]);
+    let out = psi(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--graph",
+        g.to_str().unwrap(),
+        "--topics",
+        "demos/*",
+        "-q",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert_eq!(std::fs::read(&report).unwrap(), original);
 }
@@ -105,13 +190,45 @@ fn replay_refuses_a_recording_that_does_not_fit_the_graph() {
     let dir = tempfile::tempdir().unwrap();
     let g = laptop_graph(dir.path());
     let rec = dir.path().join("run.mcap");
-    assert!(psi(&["run", g.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap()]).status.success());
-    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--topics", "nothing/*"]);
+    assert!(
+        psi(&[
+            "run",
+            g.to_str().unwrap(),
+            "-q",
+            "--record",
+            rec.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    let out = psi(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--graph",
+        g.to_str().unwrap(),
+        "--topics",
+        "nothing/*",
+    ]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(text(&out.stderr).contains("no recorded stream matching nothing/*"), "{}", text(&out.stderr));
-    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--rate", "fast"]);
+    assert!(
+        text(&out.stderr).contains("no recorded stream matching nothing/*"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = psi(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--graph",
+        g.to_str().unwrap(),
+        "--rate",
+        "fast",
+    ]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("not a rate"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("not a rate"),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 #[test]
@@ -119,15 +236,35 @@ fn garbage_and_missing_files_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let junk = dir.path().join("junk.mcap");
     std::fs::write(&junk, b"this is not a recording").unwrap();
-    for args in [vec!["inspect", junk.to_str().unwrap()], vec!["replay", junk.to_str().unwrap(), "--graph", "configs/tracks.yaml"]] {
-        let out = Command::new(env!("CARGO_BIN_EXE_psi")).args(&args).current_dir(root()).output().unwrap();
+    for args in [
+        vec!["inspect", junk.to_str().unwrap()],
+        vec![
+            "replay",
+            junk.to_str().unwrap(),
+            "--graph",
+            "configs/tracks.yaml",
+        ],
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_psi"))
+            .args(&args)
+            .current_dir(root())
+            .output()
+            .unwrap();
         assert_eq!(out.status.code(), Some(2), "{args:?}");
-        assert!(text(&out.stderr).contains("is not an MCAP file"), "{}", text(&out.stderr));
+        assert!(
+            text(&out.stderr).contains("is not an MCAP file"),
+            "{}",
+            text(&out.stderr)
+        );
         assert!(!text(&out.stderr).contains("panicked"));
     }
     let out = psi(&["inspect", dir.path().join("nope.mcap").to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("nope.mcap"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("nope.mcap"),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 #[test]
@@ -144,17 +281,29 @@ fn a_recorder_killed_mid_run_leaves_a_readable_file() {
         ),
     )
     .unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_psi")).args(["run", g.to_str().unwrap(), "-q"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(["run", g.to_str().unwrap(), "-q"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
     std::thread::sleep(Duration::from_millis(1500));
     child.kill().unwrap(); // SIGKILL: no destructor runs
     child.wait().unwrap();
     let out = psi(&["inspect", rec.to_str().unwrap(), "--json"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    assert!(text(&out.stderr).contains("was cut short"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("was cut short"),
+        "{}",
+        text(&out.stderr)
+    );
     let i: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(i["cut_short"], true);
     let n = i["messages"].as_u64().unwrap();
-    assert!(n >= 100 && i["chunks"].as_u64().unwrap() >= 2, "recovered {n} messages: {i}");
+    assert!(
+        n >= 100 && i["chunks"].as_u64().unwrap() >= 2,
+        "recovered {n} messages: {i}"
+    );
     // Replaying it feeds a graph every recovered message, numbered 0, 1, 2, … without gaps.
     let out_json = dir.path().join("sink.json");
     let g2 = dir.path().join("replay.yaml");
@@ -166,11 +315,25 @@ fn a_recorder_killed_mid_run_leaves_a_readable_file() {
         ),
     )
     .unwrap();
-    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g2.to_str().unwrap(), "--rate", "max", "-q"]);
+    let out = psi(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--graph",
+        g2.to_str().unwrap(),
+        "--rate",
+        "max",
+        "-q",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let sink: serde_json::Value = serde_json::from_slice(&std::fs::read(&out_json).unwrap()).unwrap();
+    let sink: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&out_json).unwrap()).unwrap();
     assert_eq!(sink["count"].as_u64(), Some(n));
-    let numbers: Vec<u64> = sink["numbers"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    let numbers: Vec<u64> = sink["numbers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
     assert_eq!(numbers, (0..n).collect::<Vec<_>>());
 }
 
@@ -182,13 +345,24 @@ fn the_sample_recording_replays_into_the_laptop_graph() {
     let i = inspect_json(&sample);
     assert_eq!(i["messages"], 16);
     assert_eq!(i["cut_short"], false);
-    let out = psi(&["replay", sample.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--rate", "max", "-q"]);
+    let out = psi(&[
+        "replay",
+        sample.to_str().unwrap(),
+        "--graph",
+        g.to_str().unwrap(),
+        "--rate",
+        "max",
+        "-q",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let from_sample = std::fs::read(dir.path().join("report.json")).unwrap();
     // The same as a live run of the graph (same seed): the sample holds the source's bytes.
     let out = psi(&["run", g.to_str().unwrap(), "-q"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    assert_eq!(std::fs::read(dir.path().join("report.json")).unwrap(), from_sample);
+    assert_eq!(
+        std::fs::read(dir.path().join("report.json")).unwrap(),
+        from_sample
+    );
 }
 
 /// The laptop graph split over two machines on zenoh (`capture`: the source; `robot`: the
@@ -208,7 +382,12 @@ fn split_laptop_graph(dir: &Path, workers: usize) -> PathBuf {
 }
 
 fn spawn_psi(args: &[&str]) -> std::process::Child {
-    Command::new(env!("CARGO_BIN_EXE_psi")).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
 }
 
 /// The report of the in-process laptop graph (same seed), for comparison.
@@ -227,25 +406,53 @@ fn replay_without_a_graph_feeds_the_graphs_own_processes_over_zenoh() {
     let expected = inproc_report(dir.path());
     let g = split_laptop_graph(dir.path(), 1);
     let ep = format!("tcp/127.0.0.1:{}", common::free_port());
-    let robot = spawn_psi(&["run", g.to_str().unwrap(), "-q", "--machine", "robot", "--listen", &ep]);
+    let robot = spawn_psi(&[
+        "run",
+        g.to_str().unwrap(),
+        "-q",
+        "--machine",
+        "robot",
+        "--listen",
+        &ep,
+    ]);
     let sample = root().join("recordings/laptop-tracks.mcap");
-    let replay = spawn_psi(&["replay", sample.to_str().unwrap(), "--connect", &ep, "--json"]);
+    let replay = spawn_psi(&[
+        "replay",
+        sample.to_str().unwrap(),
+        "--connect",
+        &ep,
+        "--json",
+    ]);
     let r = common::finish(replay, Duration::from_secs(60));
     assert!(r.status.success(), "{}", text(&r.stderr));
     let published: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
     assert_eq!(published["streams"]["psi/psi-laptop/demos/tracks"], 16);
     let out = common::finish(robot, Duration::from_secs(60));
     assert!(out.status.success(), "{}", text(&out.stderr));
-    assert_eq!(std::fs::read(dir.path().join("report.json")).unwrap(), expected);
+    assert_eq!(
+        std::fs::read(dir.path().join("report.json")).unwrap(),
+        expected
+    );
 }
 
 #[test]
 fn replay_without_a_graph_says_when_nobody_subscribes() {
     let sample = root().join("recordings/laptop-tracks.mcap");
     let ep = format!("tcp/127.0.0.1:{}", common::free_port());
-    let out = psi(&["replay", sample.to_str().unwrap(), "--listen", &ep, "--wait", "1"]);
+    let out = psi(&[
+        "replay",
+        sample.to_str().unwrap(),
+        "--listen",
+        &ep,
+        "--wait",
+        "1",
+    ]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(text(&out.stderr).contains("nobody subscribed within 1 s to: psi/psi-laptop/demos/tracks"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("nobody subscribed within 1 s to: psi/psi-laptop/demos/tracks"),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 #[test]
@@ -259,17 +466,47 @@ fn replay_on_one_machine_of_a_split_graph_feeds_its_distributed_pool() {
     for live in [true, false] {
         let _ = std::fs::remove_file(dir.path().join("report.json"));
         let ep = format!("tcp/127.0.0.1:{}", common::free_port());
-        let robot = spawn_psi(&["run", g.to_str().unwrap(), "-q", "--machine", "robot", "--listen", &ep]);
+        let robot = spawn_psi(&[
+            "run",
+            g.to_str().unwrap(),
+            "-q",
+            "--machine",
+            "robot",
+            "--listen",
+            &ep,
+        ]);
         let capture = if live {
-            spawn_psi(&["run", g.to_str().unwrap(), "-q", "--machine", "capture", "--connect", &ep])
+            spawn_psi(&[
+                "run",
+                g.to_str().unwrap(),
+                "-q",
+                "--machine",
+                "capture",
+                "--connect",
+                &ep,
+            ])
         } else {
-            spawn_psi(&["replay", sample.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--machine", "capture", "--connect", &ep, "-q"])
+            spawn_psi(&[
+                "replay",
+                sample.to_str().unwrap(),
+                "--graph",
+                g.to_str().unwrap(),
+                "--machine",
+                "capture",
+                "--connect",
+                &ep,
+                "-q",
+            ])
         };
         let c = common::finish(capture, Duration::from_secs(60));
         assert!(c.status.success(), "live {live}: {}", text(&c.stderr));
         let r = common::finish(robot, Duration::from_secs(60));
         assert!(r.status.success(), "live {live}: {}", text(&r.stderr));
-        assert_eq!(std::fs::read(dir.path().join("report.json")).unwrap(), expected, "live {live}");
+        assert_eq!(
+            std::fs::read(dir.path().join("report.json")).unwrap(),
+            expected,
+            "live {live}"
+        );
     }
 }
 
@@ -279,13 +516,30 @@ fn a_distributed_pool_fed_by_a_graph_less_replay_fails_clearly_instead_of_waitin
     let dir = tempfile::tempdir().unwrap();
     let g = split_laptop_graph(dir.path(), 2);
     let ep = format!("tcp/127.0.0.1:{}", common::free_port());
-    let robot = spawn_psi(&["run", g.to_str().unwrap(), "-q", "--machine", "robot", "--listen", &ep, "--peer-timeout", "3"]);
+    let robot = spawn_psi(&[
+        "run",
+        g.to_str().unwrap(),
+        "-q",
+        "--machine",
+        "robot",
+        "--listen",
+        &ep,
+        "--peer-timeout",
+        "3",
+    ]);
     let sample = root().join("recordings/laptop-tracks.mcap");
-    let r = common::finish(spawn_psi(&["replay", sample.to_str().unwrap(), "--connect", &ep]), Duration::from_secs(60));
+    let r = common::finish(
+        spawn_psi(&["replay", sample.to_str().unwrap(), "--connect", &ep]),
+        Duration::from_secs(60),
+    );
     assert!(r.status.success(), "{}", text(&r.stderr));
     let out = common::finish(robot, Duration::from_secs(60));
     assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
-    assert!(text(&out.stderr).contains("work pool `smooth`: no coordinator answered for 3 s"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("work pool `smooth`: no coordinator answered for 3 s"),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 #[test]
@@ -303,19 +557,63 @@ fn replay_start_and_end_select_a_time_window() {
     )
     .unwrap();
     let rec = dir.path().join("paced.mcap");
-    let out = psi(&["run", g.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap(), "--record-topics", "src/*"]);
+    let out = psi(&[
+        "run",
+        g.to_str().unwrap(),
+        "-q",
+        "--record",
+        rec.to_str().unwrap(),
+        "--record-topics",
+        "src/*",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--start", "0.1", "--end", "0.2", "--rate", "max", "-q"]);
+    let out = psi(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--graph",
+        g.to_str().unwrap(),
+        "--start",
+        "0.1",
+        "--end",
+        "0.2",
+        "--rate",
+        "max",
+        "-q",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let sink: serde_json::Value = serde_json::from_slice(&std::fs::read(&out_json).unwrap()).unwrap();
-    let numbers: Vec<u64> = sink["numbers"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    let sink: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&out_json).unwrap()).unwrap();
+    let numbers: Vec<u64> = sink["numbers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
     // About messages 50..100 (the source's pacing jitters by a message or two), contiguous.
-    assert!(numbers.len() >= 40 && numbers.len() <= 60, "{} messages: {numbers:?}", numbers.len());
+    assert!(
+        numbers.len() >= 40 && numbers.len() <= 60,
+        "{} messages: {numbers:?}",
+        numbers.len()
+    );
     assert!((40..=60).contains(&numbers[0]), "{numbers:?}");
-    assert!(numbers.windows(2).all(|w| w[1] == w[0] + 1), "contiguous: {numbers:?}");
+    assert!(
+        numbers.windows(2).all(|w| w[1] == w[0] + 1),
+        "contiguous: {numbers:?}"
+    );
     // The same window at the recorded rate delivers the same messages.
-    let out = psi(&["replay", rec.to_str().unwrap(), "--graph", g.to_str().unwrap(), "--start", "0.1", "--end", "0.2", "-q"]);
+    let out = psi(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--graph",
+        g.to_str().unwrap(),
+        "--start",
+        "0.1",
+        "--end",
+        "0.2",
+        "-q",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let paced: serde_json::Value = serde_json::from_slice(&std::fs::read(&out_json).unwrap()).unwrap();
+    let paced: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&out_json).unwrap()).unwrap();
     assert_eq!(paced["numbers"], sink["numbers"]);
 }

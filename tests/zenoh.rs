@@ -72,10 +72,15 @@ fn run_lab(order: &[&str], gap: Duration) -> String {
 fn in_process_report() -> String {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report.json");
-    let g = std::fs::read_to_string(root().join("configs/tracks.yaml")).unwrap().replace("out/laptop-report.json", out.to_str().unwrap());
+    let g = std::fs::read_to_string(root().join("configs/tracks.yaml"))
+        .unwrap()
+        .replace("out/laptop-report.json", out.to_str().unwrap());
     let graph = dir.path().join("laptop.yaml");
     std::fs::write(&graph, g).unwrap();
-    let o = finish(spawn(&s(&["run", graph.to_str().unwrap(), "--quiet"])), Duration::from_secs(60));
+    let o = finish(
+        spawn(&s(&["run", graph.to_str().unwrap(), "--quiet"])),
+        Duration::from_secs(60),
+    );
     assert!(o.status.success());
     std::fs::read_to_string(out).unwrap()
 }
@@ -84,10 +89,19 @@ fn in_process_report() -> String {
 fn three_machines_in_any_order_give_the_in_process_result() {
     let _turn = common::one_at_a_time();
     let reference = in_process_report();
-    let consumers_first = run_lab(&["robot-pc", "sim-worker", "capture-host"], Duration::from_millis(300));
-    assert_eq!(consumers_first, reference, "distributed = in-process, byte for byte");
+    let consumers_first = run_lab(
+        &["robot-pc", "sim-worker", "capture-host"],
+        Duration::from_millis(300),
+    );
+    assert_eq!(
+        consumers_first, reference,
+        "distributed = in-process, byte for byte"
+    );
     // Consumers started 5 s after their producer: the producer waits for them.
-    let producer_first = run_lab(&["capture-host", "sim-worker", "robot-pc"], Duration::from_secs(5));
+    let producer_first = run_lab(
+        &["capture-host", "sim-worker", "robot-pc"],
+        Duration::from_secs(5),
+    );
     assert_eq!(producer_first, reference, "a late consumer loses nothing");
 }
 
@@ -99,12 +113,25 @@ fn a_machine_that_never_appears_is_named_after_the_timeout() {
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let t = Instant::now();
     let o = finish(
-        spawn(&s(&["run", graph.to_str().unwrap(), "--machine", "robot-pc", "--connect", &ep, "--peer-timeout", "1.5"])),
+        spawn(&s(&[
+            "run",
+            graph.to_str().unwrap(),
+            "--machine",
+            "robot-pc",
+            "--connect",
+            &ep,
+            "--peer-timeout",
+            "1.5",
+        ])),
         Duration::from_secs(30),
     );
     assert_eq!(o.status.code(), Some(1));
     let err = text(&o.stderr);
-    assert!(err.contains("`demos` (machine `capture-host`)") && err.contains("`smooth` (machine `sim-worker`)"), "{err}");
+    assert!(
+        err.contains("`demos` (machine `capture-host`)")
+            && err.contains("`smooth` (machine `sim-worker`)"),
+        "{err}"
+    );
     assert!(t.elapsed() < Duration::from_secs(20));
 }
 
@@ -120,15 +147,34 @@ fn a_producer_that_dies_fails_its_consumer_with_what_it_got() {
     .unwrap();
     let g = graph.to_str().unwrap();
     let ep = format!("tcp/127.0.0.1:{}", free_port());
-    let mut producer = spawn(&s(&["run", g, "--quiet", "--machine", "a", "--listen", &ep]));
-    let consumer = spawn(&s(&["run", g, "--quiet", "--machine", "b", "--connect", &ep]));
+    let mut producer = spawn(&s(&[
+        "run",
+        g,
+        "--quiet",
+        "--machine",
+        "a",
+        "--listen",
+        &ep,
+    ]));
+    let consumer = spawn(&s(&[
+        "run",
+        g,
+        "--quiet",
+        "--machine",
+        "b",
+        "--connect",
+        &ep,
+    ]));
     std::thread::sleep(Duration::from_millis(2500));
     producer.kill().unwrap(); // SIGKILL: no end-of-stream is ever sent
     let _ = producer.wait();
     let o = finish(consumer, Duration::from_secs(30));
     assert_eq!(o.status.code(), Some(1));
     let err = text(&o.stderr);
-    assert!(err.contains("node `src` on machine `a` went away before ending its streams"), "{err}");
+    assert!(
+        err.contains("node `src` on machine `a` went away before ending its streams"),
+        "{err}"
+    );
 }
 
 /// Start `machines` in order over a full mesh on loopback (each listens, and connects to every
@@ -137,7 +183,15 @@ fn spawn_mesh(graph: &str, machines: &[&str]) -> Vec<Child> {
     let ports: Vec<u16> = machines.iter().map(|_| free_port()).collect();
     let mut children = Vec::new();
     for (i, m) in machines.iter().enumerate() {
-        let mut a = s(&["run", graph, "--quiet", "--machine", m, "--listen", &format!("tcp/127.0.0.1:{}", ports[i])]);
+        let mut a = s(&[
+            "run",
+            graph,
+            "--quiet",
+            "--machine",
+            m,
+            "--listen",
+            &format!("tcp/127.0.0.1:{}", ports[i]),
+        ]);
         for p in &ports[..i] {
             a.extend(s(&["--connect", &format!("tcp/127.0.0.1:{p}")]));
         }
@@ -154,7 +208,10 @@ fn a_pool_spread_over_two_worker_processes_gives_the_in_process_result() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report.json");
     let graph = lab_graph(dir.path(), &out);
-    let children = spawn_mesh(graph.to_str().unwrap(), &["capture-host", "sim-worker", "sim-worker", "robot-pc"]);
+    let children = spawn_mesh(
+        graph.to_str().unwrap(),
+        &["capture-host", "sim-worker", "sim-worker", "robot-pc"],
+    );
     let mut coordinator_log = String::new();
     for (i, c) in children.into_iter().enumerate() {
         let o = finish(c, Duration::from_secs(60));
@@ -168,7 +225,11 @@ fn a_pool_spread_over_two_worker_processes_gives_the_in_process_result() {
     let counts: u64 = coordinator_log
         .lines()
         .filter(|l| l.contains("pool jobs"))
-        .filter_map(|l| l.rsplit("jobs=").next().and_then(|n| n.trim().parse::<u64>().ok()))
+        .filter_map(|l| {
+            l.rsplit("jobs=")
+                .next()
+                .and_then(|n| n.trim().parse::<u64>().ok())
+        })
         .sum();
     assert_eq!(counts, 16, "{coordinator_log}");
 }
@@ -198,10 +259,23 @@ fn a_worker_process_that_dies_loses_no_job_and_duplicates_none() {
     let log = text(&o.stderr);
     assert!(o.status.success(), "{log}");
     assert!(finish(worker, Duration::from_secs(30)).status.success());
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(result).unwrap()).unwrap();
-    let numbers: Vec<u64> = v["numbers"].as_array().unwrap().iter().map(|n| n.as_u64().unwrap()).collect();
-    assert_eq!(numbers, (0..80).collect::<Vec<_>>(), "every job exactly once, in input order (`ordered: true`)");
-    assert!(log.contains("a worker process left; re-issuing its jobs"), "{log}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(result).unwrap()).unwrap();
+    let numbers: Vec<u64> = v["numbers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_u64().unwrap())
+        .collect();
+    assert_eq!(
+        numbers,
+        (0..80).collect::<Vec<_>>(),
+        "every job exactly once, in input order (`ordered: true`)"
+    );
+    assert!(
+        log.contains("a worker process left; re-issuing its jobs"),
+        "{log}"
+    );
 }
 
 #[test]
@@ -216,13 +290,44 @@ fn two_runs_in_different_namespaces_never_mix() {
     let (one, two) = (write("psi/run-one"), write("psi/run-two"));
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     // Same network, same graph name and node names; only the namespace differs.
-    let producer = spawn(&s(&["run", &one, "--quiet", "--machine", "a", "--listen", &ep, "--peer-timeout", "3"]));
-    let consumer = spawn(&s(&["run", &two, "--quiet", "--machine", "b", "--connect", &ep, "--peer-timeout", "3"]));
-    let (p, c) = (finish(producer, Duration::from_secs(30)), finish(consumer, Duration::from_secs(30)));
+    let producer = spawn(&s(&[
+        "run",
+        &one,
+        "--quiet",
+        "--machine",
+        "a",
+        "--listen",
+        &ep,
+        "--peer-timeout",
+        "3",
+    ]));
+    let consumer = spawn(&s(&[
+        "run",
+        &two,
+        "--quiet",
+        "--machine",
+        "b",
+        "--connect",
+        &ep,
+        "--peer-timeout",
+        "3",
+    ]));
+    let (p, c) = (
+        finish(producer, Duration::from_secs(30)),
+        finish(consumer, Duration::from_secs(30)),
+    );
     assert_eq!(c.status.code(), Some(1));
-    assert!(text(&c.stderr).contains("`src` (machine `a`)"), "{}", text(&c.stderr));
+    assert!(
+        text(&c.stderr).contains("`src` (machine `a`)"),
+        "{}",
+        text(&c.stderr)
+    );
     assert_eq!(p.status.code(), Some(1));
-    assert!(text(&p.stderr).contains("`sink` (machine `b`)"), "{}", text(&p.stderr));
+    assert!(
+        text(&p.stderr).contains("`sink` (machine `b`)"),
+        "{}",
+        text(&p.stderr)
+    );
 }
 
 #[test]
@@ -242,24 +347,65 @@ fn a_worker_process_that_joins_mid_run_takes_jobs() {
     let g = graph.to_str().unwrap();
     let (pa, pw) = (free_port(), free_port());
     let (ea, ew) = (format!("tcp/127.0.0.1:{pa}"), format!("tcp/127.0.0.1:{pw}"));
-    let coordinator = spawn(&s(&["run", g, "--quiet", "--machine", "a", "--listen", &ea]));
-    let first = spawn(&s(&["run", g, "--quiet", "--machine", "w", "--listen", &ew, "--connect", &ea]));
+    let coordinator = spawn(&s(&[
+        "run",
+        g,
+        "--quiet",
+        "--machine",
+        "a",
+        "--listen",
+        &ea,
+    ]));
+    let first = spawn(&s(&[
+        "run",
+        g,
+        "--quiet",
+        "--machine",
+        "w",
+        "--listen",
+        &ew,
+        "--connect",
+        &ea,
+    ]));
     // 60 jobs of 100 ms on 2 workers take 3 s: the second process joins a second in.
     std::thread::sleep(Duration::from_millis(1000));
-    let late = spawn(&s(&["run", g, "--quiet", "--machine", "w", "--connect", &ea, "--connect", &ew]));
+    let late = spawn(&s(&[
+        "run",
+        g,
+        "--quiet",
+        "--machine",
+        "w",
+        "--connect",
+        &ea,
+        "--connect",
+        &ew,
+    ]));
     let log = text(&finish(coordinator, Duration::from_secs(60)).stderr);
     assert!(finish(first, Duration::from_secs(30)).status.success());
     assert!(finish(late, Duration::from_secs(30)).status.success());
     let counts: Vec<u64> = log
         .lines()
         .filter(|l| l.contains("pool jobs"))
-        .filter_map(|l| l.rsplit("jobs=").next().and_then(|n| n.trim().parse::<u64>().ok()))
+        .filter_map(|l| {
+            l.rsplit("jobs=")
+                .next()
+                .and_then(|n| n.trim().parse::<u64>().ok())
+        })
         .collect();
     assert_eq!(counts.len(), 2, "two worker processes took part\n{log}");
-    assert!(counts.iter().all(|&c| c > 0), "the late one took jobs too: {counts:?}");
+    assert!(
+        counts.iter().all(|&c| c > 0),
+        "the late one took jobs too: {counts:?}"
+    );
     assert_eq!(counts.iter().sum::<u64>(), 60);
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(result).unwrap()).unwrap();
-    let mut numbers: Vec<u64> = v["numbers"].as_array().unwrap().iter().map(|n| n.as_u64().unwrap()).collect();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(result).unwrap()).unwrap();
+    let mut numbers: Vec<u64> = v["numbers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_u64().unwrap())
+        .collect();
     numbers.sort();
     assert_eq!(numbers, (0..60).collect::<Vec<_>>());
 }
@@ -272,7 +418,16 @@ fn the_whole_lab_graph_in_one_process_runs_over_zenoh() {
     let out = dir.path().join("report.json");
     let graph = lab_graph(dir.path(), &out);
     let ep = format!("tcp/127.0.0.1:{}", free_port());
-    let o = finish(spawn(&s(&["run", graph.to_str().unwrap(), "--quiet", "--listen", &ep])), Duration::from_secs(60));
+    let o = finish(
+        spawn(&s(&[
+            "run",
+            graph.to_str().unwrap(),
+            "--quiet",
+            "--listen",
+            &ep,
+        ])),
+        Duration::from_secs(60),
+    );
     assert!(o.status.success(), "{}", text(&o.stderr));
     assert_eq!(std::fs::read_to_string(out).unwrap(), reference);
 }

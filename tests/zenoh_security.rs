@@ -30,23 +30,47 @@ fn graph(dir: &Path, ns: &str) -> PathBuf {
 }
 
 /// Run producer (a) and consumer (b) with their config files; returns both outputs.
-fn pair(dir: &Path, ns: &str, endpoint: &str, config_a: &Path, config_b: &Path, timeout_s: &str) -> (Output, Output) {
+fn pair(
+    dir: &Path,
+    ns: &str,
+    endpoint: &str,
+    config_a: &Path,
+    config_b: &Path,
+    timeout_s: &str,
+) -> (Output, Output) {
     let g = graph(dir, ns);
     let g = g.to_str().unwrap().to_string();
-    let a = run_psi(
-        &[
-            "run".into(), g.clone(), "--quiet".into(), "--machine".into(), "a".into(), "--listen".into(), endpoint.into(),
-            "--zenoh-config".into(), config_a.display().to_string(), "--peer-timeout".into(), timeout_s.into(),
-        ],
-    );
+    let a = run_psi(&[
+        "run".into(),
+        g.clone(),
+        "--quiet".into(),
+        "--machine".into(),
+        "a".into(),
+        "--listen".into(),
+        endpoint.into(),
+        "--zenoh-config".into(),
+        config_a.display().to_string(),
+        "--peer-timeout".into(),
+        timeout_s.into(),
+    ]);
     std::thread::sleep(Duration::from_millis(300));
-    let b = run_psi(
-        &[
-            "run".into(), g, "--quiet".into(), "--machine".into(), "b".into(), "--connect".into(), endpoint.into(),
-            "--zenoh-config".into(), config_b.display().to_string(), "--peer-timeout".into(), timeout_s.into(),
-        ],
-    );
-    (finish(a, Duration::from_secs(40)), finish(b, Duration::from_secs(40)))
+    let b = run_psi(&[
+        "run".into(),
+        g,
+        "--quiet".into(),
+        "--machine".into(),
+        "b".into(),
+        "--connect".into(),
+        endpoint.into(),
+        "--zenoh-config".into(),
+        config_b.display().to_string(),
+        "--peer-timeout".into(),
+        timeout_s.into(),
+    ]);
+    (
+        finish(a, Duration::from_secs(40)),
+        finish(b, Duration::from_secs(40)),
+    )
 }
 
 fn text(o: &Output) -> String {
@@ -74,8 +98,15 @@ fn user_password_authentication_admits_only_peers_with_credentials() {
 
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let (pa, pb) = pair(dir.path(), "psi/test-auth", &ep, &a, &good, "15");
-    assert!(pa.status.success() && pb.status.success(), "{}\n{}", text(&pa), text(&pb));
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap()).unwrap();
+    assert!(
+        pa.status.success() && pb.status.success(),
+        "{}\n{}",
+        text(&pa),
+        text(&pb)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+            .unwrap();
     assert_eq!(report["episodes"].as_array().unwrap().len(), 3);
 
     std::fs::remove_file(dir.path().join("report.json")).unwrap();
@@ -84,22 +115,91 @@ fn user_password_authentication_admits_only_peers_with_credentials() {
     assert_eq!(pb.status.code(), Some(1), "a wrong password is refused");
     assert!(text(&pb).contains("`demos` (machine `a`)"), "{}", text(&pb));
     assert_eq!(pa.status.code(), Some(1));
-    assert!(text(&pa).contains("`report` (machine `b`)"), "{}", text(&pa));
-    assert!(!dir.path().join("report.json").exists(), "nothing reached the unauthenticated peer");
+    assert!(
+        text(&pa).contains("`report` (machine `b`)"),
+        "{}",
+        text(&pa)
+    );
+    assert!(
+        !dir.path().join("report.json").exists(),
+        "nothing reached the unauthenticated peer"
+    );
 }
 
 fn openssl(dir: &Path, args: &[&str]) {
-    let o = Command::new("openssl").args(args).current_dir(dir).output().expect("openssl is installed");
-    assert!(o.status.success(), "openssl {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    let o = Command::new("openssl")
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("openssl is installed");
+    assert!(
+        o.status.success(),
+        "openssl {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 /// A CA, and a certificate signed by it for 127.0.0.1 under `name`.
 fn certificates(dir: &Path, ca: &str, names: &[&str]) {
-    openssl(dir, &["req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", &format!("{ca}.key"), "-out", &format!("{ca}.pem"), "-days", "2", "-subj", &format!("/CN={ca}")]);
-    std::fs::write(dir.join("ext.cnf"), "subjectAltName=IP:127.0.0.1,DNS:localhost\n").unwrap();
+    openssl(
+        dir,
+        &[
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-keyout",
+            &format!("{ca}.key"),
+            "-out",
+            &format!("{ca}.pem"),
+            "-days",
+            "2",
+            "-subj",
+            &format!("/CN={ca}"),
+        ],
+    );
+    std::fs::write(
+        dir.join("ext.cnf"),
+        "subjectAltName=IP:127.0.0.1,DNS:localhost\n",
+    )
+    .unwrap();
     for n in names {
-        openssl(dir, &["req", "-newkey", "rsa:2048", "-nodes", "-keyout", &format!("{n}.key"), "-out", &format!("{n}.csr"), "-subj", "/CN=localhost"]);
-        openssl(dir, &["x509", "-req", "-in", &format!("{n}.csr"), "-CA", &format!("{ca}.pem"), "-CAkey", &format!("{ca}.key"), "-CAcreateserial", "-out", &format!("{n}.pem"), "-days", "2", "-extfile", "ext.cnf"]);
+        openssl(
+            dir,
+            &[
+                "req",
+                "-newkey",
+                "rsa:2048",
+                "-nodes",
+                "-keyout",
+                &format!("{n}.key"),
+                "-out",
+                &format!("{n}.csr"),
+                "-subj",
+                "/CN=localhost",
+            ],
+        );
+        openssl(
+            dir,
+            &[
+                "x509",
+                "-req",
+                "-in",
+                &format!("{n}.csr"),
+                "-CA",
+                &format!("{ca}.pem"),
+                "-CAkey",
+                &format!("{ca}.key"),
+                "-CAcreateserial",
+                "-out",
+                &format!("{n}.pem"),
+                "-days",
+                "2",
+                "-extfile",
+                "ext.cnf",
+            ],
+        );
     }
 }
 
@@ -127,13 +227,23 @@ fn mutual_tls_admits_only_peers_with_a_certificate_from_the_ca() {
 
     let ep = format!("tls/127.0.0.1:{}", free_port());
     let (pa, pb) = pair(d, "psi/test-tls", &ep, &listen_conf, &good, "15");
-    assert!(pa.status.success() && pb.status.success(), "{}\n{}", text(&pa), text(&pb));
+    assert!(
+        pa.status.success() && pb.status.success(),
+        "{}\n{}",
+        text(&pa),
+        text(&pb)
+    );
     assert!(d.join("report.json").exists());
 
     std::fs::remove_file(d.join("report.json")).unwrap();
     let ep = format!("tls/127.0.0.1:{}", free_port());
     let (pa, pb) = pair(d, "psi/test-tls", &ep, &listen_conf, &rogue, "3");
-    assert_eq!(pb.status.code(), Some(1), "a certificate from another CA is refused: {}", text(&pb));
+    assert_eq!(
+        pb.status.code(),
+        Some(1),
+        "a certificate from another CA is refused: {}",
+        text(&pb)
+    );
     assert_eq!(pa.status.code(), Some(1));
     assert!(!d.join("report.json").exists());
 }

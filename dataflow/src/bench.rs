@@ -12,12 +12,14 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-use crate::message::{now_ns, Bytes, Message, RawBytes};
-use crate::operator::{BoxError, BuildInfo, Context, Instance, Operator, OperatorDef, PortSpec, Shape, Source};
-use crate::registry::Registry;
-use crate::runtime::{start, RunOptions};
-use crate::transport::{InProc, Transport};
 use crate::Graph;
+use crate::message::{Bytes, Message, RawBytes, now_ns};
+use crate::operator::{
+    BoxError, BuildInfo, Context, Instance, Operator, OperatorDef, PortSpec, Shape, Source,
+};
+use crate::registry::Registry;
+use crate::runtime::{RunOptions, start};
+use crate::transport::{InProc, Transport};
 
 fn slots() -> &'static Mutex<HashMap<String, Vec<u64>>> {
     static SLOTS: OnceLock<Mutex<HashMap<String, Vec<u64>>>> = OnceLock::new();
@@ -45,7 +47,8 @@ pub struct BenchSource;
 
 impl OperatorDef for BenchSource {
     const NAME: &'static str = "bench.source";
-    const SUMMARY: &'static str = "benchmark source: `count` messages of `size` bytes sharing one body";
+    const SUMMARY: &'static str =
+        "benchmark source: `count` messages of `size` bytes sharing one body";
     const SHAPE: Shape = Shape::Source;
     type Config = SourceConfig;
     fn outputs() -> Vec<PortSpec> {
@@ -114,7 +117,8 @@ pub struct BenchSink;
 
 impl OperatorDef for BenchSink {
     const NAME: &'static str = "bench.sink";
-    const SUMMARY: &'static str = "benchmark sink: records each message's latency since it was sent";
+    const SUMMARY: &'static str =
+        "benchmark sink: records each message's latency since it was sent";
     const SHAPE: Shape = Shape::Operator;
     type Config = SinkConfig;
     fn inputs() -> Vec<PortSpec> {
@@ -144,13 +148,16 @@ struct SinkImpl {
 impl Operator for SinkImpl {
     fn on_message(&mut self, _: &str, msg: &Message, _: &mut Context) -> Result<(), BoxError> {
         let now = now_ns();
-        self.samples.push(now.saturating_sub(msg.header.timestamp_ns));
+        self.samples
+            .push(now.saturating_sub(msg.header.timestamp_ns));
         if self.first_sent_ns == 0 {
             self.first_sent_ns = msg.header.timestamp_ns;
         }
         self.last_received_ns = now;
         if self.out.is_some() && msg.body.len() >= 8 {
-            self.numbers.push(u64::from_le_bytes(msg.body[..8].try_into().unwrap_or([0; 8])));
+            self.numbers.push(u64::from_le_bytes(
+                msg.body[..8].try_into().unwrap_or([0; 8]),
+            ));
         }
         Ok(())
     }
@@ -166,9 +173,13 @@ impl Operator for SinkImpl {
                 "first_sent_ns": self.first_sent_ns,
                 "last_received_ns": self.last_received_ns,
             });
-            std::fs::write(path, json.to_string()).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+            std::fs::write(path, json.to_string())
+                .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
         }
-        slots().lock().unwrap_or_else(|e| e.into_inner()).insert(self.slot.clone(), std::mem::take(&mut self.samples));
+        slots()
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(self.slot.clone(), std::mem::take(&mut self.samples));
         Ok(())
     }
 }
@@ -200,7 +211,12 @@ impl OperatorDef for BenchWork {
     fn build(c: &WorkConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
         struct Work(Duration, bool);
         impl Operator for Work {
-            fn on_message(&mut self, _: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
+            fn on_message(
+                &mut self,
+                _: &str,
+                msg: &Message,
+                ctx: &mut Context,
+            ) -> Result<(), BoxError> {
                 if self.1 {
                     let t = Instant::now();
                     while t.elapsed() < self.0 {
@@ -213,18 +229,27 @@ impl OperatorDef for BenchWork {
                 Ok(())
             }
         }
-        Ok(Instance::Operator(Box::new(Work(Duration::from_micros(c.work_us), c.spin))))
+        Ok(Instance::Operator(Box::new(Work(
+            Duration::from_micros(c.work_us),
+            c.spin,
+        ))))
     }
 }
 
 /// Latency samples (ns) a `bench.sink` left in `slot`.
 pub fn take_samples(slot: &str) -> Vec<u64> {
-    slots().lock().unwrap_or_else(|e| e.into_inner()).remove(slot).unwrap_or_default()
+    slots()
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .remove(slot)
+        .unwrap_or_default()
 }
 
 /// Register the benchmark operators.
 pub fn register(r: &mut Registry) {
-    r.register::<BenchSource>().register::<BenchSink>().register::<BenchWork>();
+    r.register::<BenchSource>()
+        .register::<BenchSink>()
+        .register::<BenchWork>();
 }
 
 /// One line of the benchmark table.
@@ -278,7 +303,16 @@ fn run_case(
     register(&mut registry);
     let graph = Graph::parse(&yaml, "bench.yaml", &registry).map_err(|e| e.to_string())?;
     let t = Instant::now();
-    let running = start(&graph, &registry, make_transport(), &RunOptions { machine: None, spin: Some(spin), ..RunOptions::default() })?;
+    let running = start(
+        &graph,
+        &registry,
+        make_transport(),
+        &RunOptions {
+            machine: None,
+            spin: Some(spin),
+            ..RunOptions::default()
+        },
+    )?;
     running.wait()?;
     Ok((t.elapsed(), take_samples(&slot)))
 }
@@ -298,11 +332,20 @@ pub fn run(plan: &BenchPlan) -> Result<Vec<BenchRow>, BoxError> {
 }
 
 /// Run the plan over any transport.
-pub fn run_with(plan: &BenchPlan, make_transport: &dyn Fn() -> Arc<dyn Transport>) -> Result<Vec<BenchRow>, BoxError> {
+pub fn run_with(
+    plan: &BenchPlan,
+    make_transport: &dyn Fn() -> Arc<dyn Transport>,
+) -> Result<Vec<BenchRow>, BoxError> {
     let mut rows = Vec::new();
     for &size in &plan.sizes {
         let (elapsed, _) = run_case(size, plan.throughput_count, 0, plan.spin, make_transport)?;
-        let (_, mut lat) = run_case(size, plan.latency_count, plan.latency_interval_us, plan.spin, make_transport)?;
+        let (_, mut lat) = run_case(
+            size,
+            plan.latency_count,
+            plan.latency_interval_us,
+            plan.spin,
+            make_transport,
+        )?;
         lat.sort_unstable();
         let secs = elapsed.as_secs_f64();
         rows.push(BenchRow {

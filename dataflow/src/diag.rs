@@ -19,7 +19,12 @@ pub struct Problem {
 
 impl Problem {
     pub fn at(loc: Loc, message: impl Into<String>, label: impl Into<String>) -> Problem {
-        Problem { loc: Some(loc), message: message.into(), label: label.into(), help: None }
+        Problem {
+            loc: Some(loc),
+            message: message.into(),
+            label: label.into(),
+            help: None,
+        }
     }
 
     pub fn help(mut self, help: impl Into<String>) -> Problem {
@@ -45,12 +50,16 @@ impl GraphErrors {
                 let mut d = MietteDiagnostic::new(p.message.clone());
                 if let Some(loc) = p.loc {
                     let len = token_len(&self.source, loc.offset);
-                    d = d.with_label(LabeledSpan::at(loc.offset..loc.offset + len, p.label.clone()));
+                    d = d.with_label(LabeledSpan::at(
+                        loc.offset..loc.offset + len,
+                        p.label.clone(),
+                    ));
                 }
                 if let Some(h) = &p.help {
                     d = d.with_help(h.clone());
                 }
-                Report::new(d).with_source_code(NamedSource::new(self.file.clone(), self.source.to_string()))
+                Report::new(d)
+                    .with_source_code(NamedSource::new(self.file.clone(), self.source.to_string()))
             })
             .collect()
     }
@@ -91,7 +100,9 @@ impl std::error::Error for GraphErrors {}
 
 /// Length of the token starting at `offset` (a key, a scalar), at least 1.
 fn token_len(source: &str, offset: usize) -> usize {
-    let Some(rest) = source.get(offset..) else { return 0 };
+    let Some(rest) = source.get(offset..) else {
+        return 0;
+    };
     let n = rest
         .char_indices()
         .find(|&(_, c)| c.is_whitespace() || matches!(c, ':' | ',' | ']' | '}' | '#'))

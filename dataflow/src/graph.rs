@@ -45,7 +45,7 @@ use serde::{Deserialize, Serialize};
 use crate::diag::{GraphErrors, Problem};
 use crate::operator::{PortSpec, Shape};
 use crate::queue::Overflow;
-use crate::registry::{closest, ConfigError, ParsedConfig, Registry};
+use crate::registry::{ConfigError, ParsedConfig, Registry, closest};
 use crate::yaml::{Kind, Loc, Value};
 
 /// Default capacity of an input queue, in messages.
@@ -148,7 +148,12 @@ pub struct OutputDef {
 
 impl OutputDef {
     fn of(p: &PortSpec) -> OutputDef {
-        OutputDef { name: p.name, schema: p.schema.unwrap_or(""), encoding: p.encoding, schema_def: p.schema_def }
+        OutputDef {
+            name: p.name,
+            schema: p.schema.unwrap_or(""),
+            encoding: p.encoding,
+            schema_def: p.schema_def,
+        }
     }
 }
 
@@ -196,7 +201,10 @@ pub struct Graph {
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
     #[error("cannot read graph file `{path}`: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{0}")]
     Invalid(GraphErrors),
 }
@@ -253,21 +261,30 @@ struct RawLongInput {
 impl Graph {
     /// Read and validate a graph file.
     pub fn load(path: &Path, registry: &Registry) -> Result<Graph, LoadError> {
-        let source = std::fs::read_to_string(path)
-            .map_err(|source| LoadError::Io { path: path.display().to_string(), source })?;
+        let source = std::fs::read_to_string(path).map_err(|source| LoadError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
         Graph::parse(&source, &path.display().to_string(), registry).map_err(LoadError::Invalid)
     }
 
     /// Validate graph text; `file` names it in diagnostics.
     pub fn parse(source: &str, file: &str, registry: &Registry) -> Result<Graph, GraphErrors> {
-        let mut v = Validator { problems: Vec::new(), broken: Vec::new() };
+        let mut v = Validator {
+            problems: Vec::new(),
+            broken: Vec::new(),
+        };
         let graph = v.graph(source, registry);
         match graph {
             Some(g) if v.problems.is_empty() => Ok(g.with_file(file)),
             _ => {
                 let mut problems = v.problems;
                 problems.sort_by_key(|p| p.loc.map(|l| (l.line, l.column)));
-                Err(GraphErrors { file: file.to_string(), source: source.into(), problems })
+                Err(GraphErrors {
+                    file: file.to_string(),
+                    source: source.into(),
+                    problems,
+                })
             }
         }
     }
@@ -277,7 +294,11 @@ impl Graph {
     }
 
     /// Nodes that read `node/output`, with the input name.
-    pub fn consumers<'a>(&'a self, node: &'a str, output: &'a str) -> impl Iterator<Item = (&'a NodeDef, &'a InputDef)> {
+    pub fn consumers<'a>(
+        &'a self,
+        node: &'a str,
+        output: &'a str,
+    ) -> impl Iterator<Item = (&'a NodeDef, &'a InputDef)> {
         self.nodes.iter().flat_map(move |n| {
             n.inputs
                 .iter()
@@ -289,7 +310,14 @@ impl Graph {
     /// The resolved graph as text: what `psi check` prints.
     pub fn describe(&self) -> String {
         let mut s = String::new();
-        let _ = writeln!(s, "graph `{}` ({}): {} nodes, transport {:?}", self.name, self.file, self.nodes.len(), self.transport);
+        let _ = writeln!(
+            s,
+            "graph `{}` ({}): {} nodes, transport {:?}",
+            self.name,
+            self.file,
+            self.nodes.len(),
+            self.transport
+        );
         if self.transport == TransportKind::Zenoh {
             let z = &self.zenoh;
             let _ = writeln!(
@@ -307,11 +335,22 @@ impl Graph {
                 "  {} = {}{}{}",
                 n.id,
                 n.operator,
-                n.machine.as_ref().map(|m| format!(" on {m}")).unwrap_or_default(),
-                if n.workers > 1 { format!(" ×{} workers", n.workers) } else { String::new() }
+                n.machine
+                    .as_ref()
+                    .map(|m| format!(" on {m}"))
+                    .unwrap_or_default(),
+                if n.workers > 1 {
+                    format!(" ×{} workers", n.workers)
+                } else {
+                    String::new()
+                }
             );
             for i in &n.inputs {
-                let from: Vec<String> = i.from.iter().map(|r| format!("{}/{}", r.node, r.output)).collect();
+                let from: Vec<String> = i
+                    .from
+                    .iter()
+                    .map(|r| format!("{}/{}", r.node, r.output))
+                    .collect();
                 let _ = writeln!(
                     s,
                     "    in  {} <- {} [{}, queue {}, {}]",
@@ -323,13 +362,20 @@ impl Graph {
                 );
             }
             for o in &n.outputs {
-                let readers: Vec<String> = self.consumers(&n.id, o.name).map(|(c, i)| format!("{}.{}", c.id, i.name)).collect();
+                let readers: Vec<String> = self
+                    .consumers(&n.id, o.name)
+                    .map(|(c, i)| format!("{}.{}", c.id, i.name))
+                    .collect();
                 let _ = writeln!(
                     s,
                     "    out {} [{}] -> {}",
                     o.name,
                     o.schema,
-                    if readers.is_empty() { "(unread)".to_string() } else { readers.join(", ") }
+                    if readers.is_empty() {
+                        "(unread)".to_string()
+                    } else {
+                        readers.join(", ")
+                    }
                 );
             }
         }
@@ -338,7 +384,10 @@ impl Graph {
 
     /// Graphviz DOT: nodes as boxes (grouped by machine), streams as labelled edges.
     pub fn to_dot(&self) -> String {
-        let mut s = format!("digraph \"{}\" {{\n  rankdir=LR;\n  node [shape=box, style=rounded];\n", self.name);
+        let mut s = format!(
+            "digraph \"{}\" {{\n  rankdir=LR;\n  node [shape=box, style=rounded];\n",
+            self.name
+        );
         let mut by_machine: BTreeMap<Option<&str>, Vec<&NodeDef>> = BTreeMap::new();
         for n in &self.nodes {
             by_machine.entry(n.machine.as_deref()).or_default().push(n);
@@ -349,8 +398,16 @@ impl Graph {
                 let _ = writeln!(s, "  subgraph cluster_{i} {{\n    label=\"{m}\";");
             }
             for n in nodes {
-                let workers = if n.workers > 1 { format!("\\n×{} workers", n.workers) } else { String::new() };
-                let _ = writeln!(s, "{indent}\"{}\" [label=\"{}\\n{}{}\"];", n.id, n.id, n.operator, workers);
+                let workers = if n.workers > 1 {
+                    format!("\\n×{} workers", n.workers)
+                } else {
+                    String::new()
+                };
+                let _ = writeln!(
+                    s,
+                    "{indent}\"{}\" [label=\"{}\\n{}{}\"];",
+                    n.id, n.id, n.operator, workers
+                );
             }
             if machine.is_some() {
                 s.push_str("  }\n");
@@ -359,8 +416,16 @@ impl Graph {
         for n in &self.nodes {
             for i in &n.inputs {
                 for r in &i.from {
-                    let style = if i.overflow == Overflow::DropOldest { ", style=dashed" } else { "" };
-                    let _ = writeln!(s, "  \"{}\" -> \"{}\" [label=\"{} → {}\"{style}];", r.node, n.id, r.output, i.name);
+                    let style = if i.overflow == Overflow::DropOldest {
+                        ", style=dashed"
+                    } else {
+                        ""
+                    };
+                    let _ = writeln!(
+                        s,
+                        "  \"{}\" -> \"{}\" [label=\"{} → {}\"{style}];",
+                        r.node, n.id, r.output, i.name
+                    );
                 }
             }
         }
@@ -373,13 +438,30 @@ impl Graph {
         let mut s = String::from("flowchart LR\n");
         let id = |n: &str| n.replace('-', "_");
         for n in &self.nodes {
-            let _ = writeln!(s, "  {}[\"{}<br/><small>{}</small>\"]", id(&n.id), n.id, n.operator);
+            let _ = writeln!(
+                s,
+                "  {}[\"{}<br/><small>{}</small>\"]",
+                id(&n.id),
+                n.id,
+                n.operator
+            );
         }
         for n in &self.nodes {
             for i in &n.inputs {
                 for r in &i.from {
-                    let arrow = if i.overflow == Overflow::DropOldest { "-.->" } else { "-->" };
-                    let _ = writeln!(s, "  {} {arrow}|{} → {}| {}", id(&r.node), r.output, i.name, id(&n.id));
+                    let arrow = if i.overflow == Overflow::DropOldest {
+                        "-.->"
+                    } else {
+                        "-->"
+                    };
+                    let _ = writeln!(
+                        s,
+                        "  {} {arrow}|{} → {}| {}",
+                        id(&r.node),
+                        r.output,
+                        i.name,
+                        id(&n.id)
+                    );
                 }
             }
         }
@@ -389,7 +471,9 @@ impl Graph {
 
 /// Ids and output names become zenoh key-expression segments and MCAP topics.
 fn valid_name(s: &str) -> bool {
-    !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
 }
 
 struct Validator {
@@ -417,7 +501,11 @@ impl Validator {
             Ok(v) => v,
             Err(e) => {
                 let text = e.to_string();
-                let first = text.lines().next().unwrap_or("invalid YAML").trim_start_matches("error: ");
+                let first = text
+                    .lines()
+                    .next()
+                    .unwrap_or("invalid YAML")
+                    .trim_start_matches("error: ");
                 // "line 7 column 7: while parsing …"
                 let (pos, message) = match first.split_once(": ") {
                     Some((pre, rest)) if pre.starts_with("line ") => (Some(pre), rest.to_string()),
@@ -427,7 +515,11 @@ impl Validator {
                     let mut it = p.split_whitespace();
                     let line: u32 = it.nth(1)?.parse().ok()?;
                     let column: u32 = it.nth(1)?.parse().ok()?;
-                    Some(Loc { line, column, offset: offset_of(source, line, column) })
+                    Some(Loc {
+                        line,
+                        column,
+                        offset: offset_of(source, line, column),
+                    })
                 });
                 // The position in the message is the parser's; prefer it to `location()`,
                 // which for some syntax errors points at the start of the document.
@@ -448,7 +540,11 @@ impl Validator {
             }
         };
         if !matches!(root.kind, Kind::Map(_)) {
-            self.push(Problem::at(root.loc, "a graph file is a mapping with `name` and `nodes`", "expected a mapping"));
+            self.push(Problem::at(
+                root.loc,
+                "a graph file is a mapping with `name` and `nodes`",
+                "expected a mapping",
+            ));
             return None;
         }
         let head = match root.deserialize::<RawHead>() {
@@ -462,8 +558,12 @@ impl Validator {
             if !valid_name(&h.name) {
                 let loc = root.get("name").map(|v| v.loc).unwrap_or(root.loc);
                 self.push(
-                    Problem::at(loc, format!("graph name `{}` is not a valid name", h.name), "invalid name")
-                        .help("use letters, digits, `-` and `_`: the name is part of every zenoh key"),
+                    Problem::at(
+                        loc,
+                        format!("graph name `{}` is not a valid name", h.name),
+                        "invalid name",
+                    )
+                    .help("use letters, digits, `-` and `_`: the name is part of every zenoh key"),
                 );
             }
             if let Some(z) = &h.zenoh {
@@ -492,30 +592,53 @@ impl Validator {
             || z.namespace.split('/').any(|seg| !valid_name(seg))
         {
             self.push(
-                Problem::at(ns_loc, format!("zenoh namespace `{}` is not a valid key prefix", z.namespace), "invalid namespace")
-                    .help("segments of letters, digits, `-`, `_`, separated by `/`; no wildcards"),
+                Problem::at(
+                    ns_loc,
+                    format!(
+                        "zenoh namespace `{}` is not a valid key prefix",
+                        z.namespace
+                    ),
+                    "invalid namespace",
+                )
+                .help("segments of letters, digits, `-`, `_`, separated by `/`; no wildcards"),
             );
         }
         for (field, list) in [("listen", &z.listen), ("connect", &z.connect)] {
             for (i, ep) in list.iter().enumerate() {
                 if let Err(why) = check_endpoint(ep) {
-                    let loc = at.get(field).and_then(|v| v.index(i)).map(|v| v.loc).unwrap_or(at.loc);
+                    let loc = at
+                        .get(field)
+                        .and_then(|v| v.index(i))
+                        .map(|v| v.loc)
+                        .unwrap_or(at.loc);
                     self.push(
-                        Problem::at(loc, format!("zenoh endpoint `{ep}`: {why}"), "invalid endpoint")
-                            .help("write `<protocol>/<host>:<port>`, e.g. `tcp/127.0.0.1:7447`"),
+                        Problem::at(
+                            loc,
+                            format!("zenoh endpoint `{ep}`: {why}"),
+                            "invalid endpoint",
+                        )
+                        .help("write `<protocol>/<host>:<port>`, e.g. `tcp/127.0.0.1:7447`"),
                     );
                 }
             }
         }
         if !(z.peer_timeout_s > 0.0) {
             let loc = at.get("peer_timeout_s").map(|v| v.loc).unwrap_or(at.loc);
-            self.push(Problem::at(loc, "`peer_timeout_s` must be positive", "not positive"));
+            self.push(Problem::at(
+                loc,
+                "`peer_timeout_s` must be positive",
+                "not positive",
+            ));
         }
     }
 
     fn nodes(&mut self, root: &Value, registry: &Registry) -> Vec<NodeDef> {
         let Some(list) = root.get("nodes") else {
-            self.push(Problem::at(root.loc, "the graph has no `nodes`", "missing `nodes`"));
+            self.push(Problem::at(
+                root.loc,
+                "the graph has no `nodes`",
+                "missing `nodes`",
+            ));
             return Vec::new();
         };
         let items = match &list.kind {
@@ -525,7 +648,11 @@ impl Validator {
                 return Vec::new();
             }
             _ => {
-                self.push(Problem::at(list.loc, "`nodes` must be a list of nodes", "expected a list"));
+                self.push(Problem::at(
+                    list.loc,
+                    "`nodes` must be a list of nodes",
+                    "expected a list",
+                ));
                 return Vec::new();
             }
         };
@@ -535,16 +662,24 @@ impl Validator {
             // Ids are checked on the raw tree, so a node with other problems still counts for
             // duplicates and as a wiring target (no spurious "unknown node" for it).
             if let Some(id_value) = item.get("id")
-                && let Some(id) = id_value.as_str() {
-                    if let Some(first) = seen.get(id) {
-                        self.push(
-                            Problem::at(id_value.loc, format!("duplicate node id `{id}`"), "defined again here")
-                                .help(format!("first defined at line {}, column {}; ids must be unique", first.line, first.column)),
-                        );
-                    } else {
-                        seen.insert(id.to_string(), id_value.loc);
-                    }
+                && let Some(id) = id_value.as_str()
+            {
+                if let Some(first) = seen.get(id) {
+                    self.push(
+                        Problem::at(
+                            id_value.loc,
+                            format!("duplicate node id `{id}`"),
+                            "defined again here",
+                        )
+                        .help(format!(
+                            "first defined at line {}, column {}; ids must be unique",
+                            first.line, first.column
+                        )),
+                    );
+                } else {
+                    seen.insert(id.to_string(), id_value.loc);
                 }
+            }
             match self.node(item, registry) {
                 Some(node) => out.push(node),
                 None => {
@@ -577,9 +712,15 @@ impl Validator {
         }
         let op_loc = item.get("operator").map(|v| v.loc).unwrap_or(item.loc);
         let Some(info) = registry.get(&raw.operator) else {
-            let mut p = Problem::at(op_loc, format!("unknown operator `{}`", raw.operator), "not a registered operator");
+            let mut p = Problem::at(
+                op_loc,
+                format!("unknown operator `{}`", raw.operator),
+                "not a registered operator",
+            );
             p = match registry.closest(&raw.operator) {
-                Some(c) => p.help(format!("did you mean `{c}`? (`psi operators` lists them all)")),
+                Some(c) => p.help(format!(
+                    "did you mean `{c}`? (`psi operators` lists them all)"
+                )),
                 None => p.help("`psi operators` lists the registered operators"),
             };
             self.push(p);
@@ -599,22 +740,42 @@ impl Validator {
                 w as usize
             }
             Some(w) => {
-                self.push(Problem::at(workers_loc, format!("`workers: {w}` is out of range"), "expected 1 to 1024"));
+                self.push(Problem::at(
+                    workers_loc,
+                    format!("`workers: {w}` is out of range"),
+                    "expected 1 to 1024",
+                ));
                 1
             }
         };
 
         if let Some(l) = raw.lease_s
-            && !(l > 0.0 && l.is_finite()) {
-                let loc = item.get("lease_s").map(|v| v.loc).unwrap_or(item.loc);
-                self.push(Problem::at(loc, format!("`lease_s: {l}` must be a positive number of seconds"), "not positive"));
-            }
+            && !(l > 0.0 && l.is_finite())
+        {
+            let loc = item.get("lease_s").map(|v| v.loc).unwrap_or(item.loc);
+            self.push(Problem::at(
+                loc,
+                format!("`lease_s: {l}` must be a positive number of seconds"),
+                "not positive",
+            ));
+        }
         if raw.pool && info.shape == Shape::Source {
             let loc = item.get("pool").map(|v| v.loc).unwrap_or(item.loc);
-            self.push(Problem::at(loc, format!("`{}` is a source; a source cannot be a work pool", info.name), "pool on a source"));
+            self.push(Problem::at(
+                loc,
+                format!(
+                    "`{}` is a source; a source cannot be a work pool",
+                    info.name
+                ),
+                "pool on a source",
+            ));
         }
         let config_value = match item.get("config") {
-            Some(v @ Value { kind: Kind::Null, .. }) => Value::empty_map(v.loc),
+            Some(
+                v @ Value {
+                    kind: Kind::Null, ..
+                },
+            ) => Value::empty_map(v.loc),
             Some(v) => v.clone(),
             None => Value::empty_map(id_loc),
         };
@@ -623,13 +784,21 @@ impl Validator {
             Err(ConfigError::Shape(e)) => {
                 let loc = e.loc.unwrap_or(config_value.loc);
                 self.push(
-                    Problem::at(loc, format!("invalid config for `{}`: {}", info.name, e.message), "in this config")
-                        .help(format!("`psi operators {}` shows its config", info.name)),
+                    Problem::at(
+                        loc,
+                        format!("invalid config for `{}`: {}", info.name, e.message),
+                        "in this config",
+                    )
+                    .help(format!("`psi operators {}` shows its config", info.name)),
                 );
                 Arc::new(())
             }
             Err(ConfigError::Check(why)) => {
-                self.push(Problem::at(config_value.loc, format!("invalid config for `{}`: {why}", info.name), "in this config"));
+                self.push(Problem::at(
+                    config_value.loc,
+                    format!("invalid config for `{}`: {why}", info.name),
+                    "in this config",
+                ));
                 Arc::new(())
             }
         };
@@ -642,11 +811,23 @@ impl Validator {
                     match info.output(name) {
                         Some(p) => outs.push(OutputDef::of(p)),
                         None => {
-                            let loc = item.get("outputs").and_then(|v| v.index(i)).map(|v| v.loc).unwrap_or(item.loc);
+                            let loc = item
+                                .get("outputs")
+                                .and_then(|v| v.index(i))
+                                .map(|v| v.loc)
+                                .unwrap_or(item.loc);
                             let names: Vec<&str> = info.outputs.iter().map(|p| p.name).collect();
                             self.push(
-                                Problem::at(loc, format!("`{}` has no output `{name}`", info.name), "no such output")
-                                    .help(if names.is_empty() { "it has no outputs".to_string() } else { format!("its outputs: {}", names.join(", ")) }),
+                                Problem::at(
+                                    loc,
+                                    format!("`{}` has no output `{name}`", info.name),
+                                    "no such output",
+                                )
+                                .help(if names.is_empty() {
+                                    "it has no outputs".to_string()
+                                } else {
+                                    format!("its outputs: {}", names.join(", "))
+                                }),
                             );
                         }
                     }
@@ -657,7 +838,9 @@ impl Validator {
 
         let inputs = self.inputs(item, info.name, &info.inputs, info.shape);
         if raw.ordered {
-            let single = inputs.len() == 1 && inputs[0].from.len() == 1 && inputs[0].overflow == Overflow::Block;
+            let single = inputs.len() == 1
+                && inputs[0].from.len() == 1
+                && inputs[0].overflow == Overflow::Block;
             if !single {
                 let loc = item.get("ordered").map(|v| v.loc).unwrap_or(item.loc);
                 self.push(
@@ -674,7 +857,9 @@ impl Validator {
             workers,
             ordered: raw.ordered,
             pool: raw.pool || workers > 1,
-            lease: std::time::Duration::from_secs_f64(raw.lease_s.filter(|l| *l > 0.0).unwrap_or(60.0)),
+            lease: std::time::Duration::from_secs_f64(
+                raw.lease_s.filter(|l| *l > 0.0).unwrap_or(60.0),
+            ),
             inputs,
             outputs,
             config_value,
@@ -684,25 +869,47 @@ impl Validator {
     }
 
     /// The node's inputs that could be read (problems with the others are recorded).
-    fn inputs(&mut self, item: &Value, operator: &str, declared: &[PortSpec], shape: Shape) -> Vec<InputDef> {
+    fn inputs(
+        &mut self,
+        item: &Value,
+        operator: &str,
+        declared: &[PortSpec],
+        shape: Shape,
+    ) -> Vec<InputDef> {
         let mut out = Vec::new();
         let entries: &[(crate::yaml::Key, Value)] = match item.get("inputs") {
             None => &[],
-            Some(Value { kind: Kind::Map(e), .. }) => e,
-            Some(Value { kind: Kind::Null, .. }) => &[],
+            Some(Value {
+                kind: Kind::Map(e), ..
+            }) => e,
+            Some(Value {
+                kind: Kind::Null, ..
+            }) => &[],
             Some(v) => {
-                self.push(Problem::at(v.loc, "`inputs` must map input names to streams", "expected a mapping"));
+                self.push(Problem::at(
+                    v.loc,
+                    "`inputs` must map input names to streams",
+                    "expected a mapping",
+                ));
                 return out;
             }
         };
         if shape == Shape::Source && !entries.is_empty() {
-            self.push(Problem::at(entries[0].0.loc, format!("`{operator}` is a source and takes no inputs"), "unexpected input"));
+            self.push(Problem::at(
+                entries[0].0.loc,
+                format!("`{operator}` is a source and takes no inputs"),
+                "unexpected input",
+            ));
             return out;
         }
         for (key, v) in entries {
             let Some(port) = declared.iter().find(|p| p.name == key.name) else {
                 let names: Vec<&str> = declared.iter().map(|p| p.name).collect();
-                let mut p = Problem::at(key.loc, format!("`{operator}` has no input `{}`", key.name), "no such input");
+                let mut p = Problem::at(
+                    key.loc,
+                    format!("`{operator}` has no input `{}`", key.name),
+                    "no such input",
+                );
                 p = match closest(&key.name, names.iter().copied()) {
                     Some(c) => p.help(format!("did you mean `{c}`?")),
                     None => p.help(format!("its inputs: {}", names.join(", "))),
@@ -718,7 +925,11 @@ impl Validator {
                             Some(q) if q >= 1 => q as usize,
                             Some(q) => {
                                 let loc = v.get("queue").map(|x| x.loc).unwrap_or(v.loc);
-                                self.push(Problem::at(loc, format!("`queue: {q}` must be at least 1"), "queue too small"));
+                                self.push(Problem::at(
+                                    loc,
+                                    format!("`queue: {q}` must be at least 1"),
+                                    "queue too small",
+                                ));
                                 1
                             }
                         };
@@ -745,24 +956,54 @@ impl Validator {
             };
             let mut from = Vec::new();
             for r in refs {
-                match r.as_str().and_then(|s| s.split_once('/')).filter(|(n, o)| valid_name(n) && valid_name(o)) {
-                    Some((node, output)) => from.push(StreamRef { node: node.into(), output: output.into(), loc: r.loc }),
+                match r
+                    .as_str()
+                    .and_then(|s| s.split_once('/'))
+                    .filter(|(n, o)| valid_name(n) && valid_name(o))
+                {
+                    Some((node, output)) => from.push(StreamRef {
+                        node: node.into(),
+                        output: output.into(),
+                        loc: r.loc,
+                    }),
                     None => {
                         self.push(
-                            Problem::at(r.loc, format!("`{}` is not a stream reference", display_scalar(r)), "expected `<node>/<output>`")
-                                .help("name the upstream node and its output, e.g. `demos/frames`"),
+                            Problem::at(
+                                r.loc,
+                                format!("`{}` is not a stream reference", display_scalar(r)),
+                                "expected `<node>/<output>`",
+                            )
+                            .help("name the upstream node and its output, e.g. `demos/frames`"),
                         );
                     }
                 }
             }
-            out.push(InputDef { name: key.name.clone(), from, queue, overflow, schema: port.schema, loc: key.loc });
+            out.push(InputDef {
+                name: key.name.clone(),
+                from,
+                queue,
+                overflow,
+                schema: port.schema,
+                loc: key.loc,
+            });
         }
         for p in declared {
             if !entries.iter().any(|(k, _)| k.name == p.name) {
-                let loc = item.entry("inputs").map(|(k, _)| k.loc).or(item.get("id").map(|v| v.loc)).unwrap_or(item.loc);
+                let loc = item
+                    .entry("inputs")
+                    .map(|(k, _)| k.loc)
+                    .or(item.get("id").map(|v| v.loc))
+                    .unwrap_or(item.loc);
                 self.push(
-                    Problem::at(loc, format!("input `{}` of `{operator}` is not wired", p.name), "missing input")
-                        .help(format!("add `{}: <node>/<output>` under `inputs` ({})", p.name, p.doc)),
+                    Problem::at(
+                        loc,
+                        format!("input `{}` of `{operator}` is not wired", p.name),
+                        "missing input",
+                    )
+                    .help(format!(
+                        "add `{}: <node>/<output>` under `inputs` ({})",
+                        p.name, p.doc
+                    )),
                 );
             }
         }
@@ -778,7 +1019,14 @@ impl Validator {
                         continue; // its own problems are reported already
                     }
                     let Some(up) = by_id.get(r.node.as_str()) else {
-                        let mut p = Problem::at(r.loc, format!("input `{}` of `{}` reads from unknown node `{}`", input.name, n.id, r.node), "no such node");
+                        let mut p = Problem::at(
+                            r.loc,
+                            format!(
+                                "input `{}` of `{}` reads from unknown node `{}`",
+                                input.name, n.id, r.node
+                            ),
+                            "no such node",
+                        );
                         if let Some(c) = closest(&r.node, by_id.keys().copied()) {
                             p = p.help(format!("did you mean `{c}`?"));
                         }
@@ -786,41 +1034,65 @@ impl Validator {
                         continue;
                     };
                     if r.node == n.id {
-                        self.push(Problem::at(r.loc, format!("node `{}` reads its own output", n.id), "self loop").help("cycles are not allowed: every stream must end"));
+                        self.push(
+                            Problem::at(
+                                r.loc,
+                                format!("node `{}` reads its own output", n.id),
+                                "self loop",
+                            )
+                            .help("cycles are not allowed: every stream must end"),
+                        );
                         continue;
                     }
                     let Some(out) = up.output(&r.output) else {
                         let names: Vec<&str> = up.outputs.iter().map(|o| o.name).collect();
                         self.push(
-                            Problem::at(r.loc, format!("node `{}` ({}) has no output `{}`", up.id, up.operator, r.output), "no such output")
-                                .help(if names.is_empty() { "it has no outputs".to_string() } else { format!("its outputs: {}", names.join(", ")) }),
+                            Problem::at(
+                                r.loc,
+                                format!(
+                                    "node `{}` ({}) has no output `{}`",
+                                    up.id, up.operator, r.output
+                                ),
+                                "no such output",
+                            )
+                            .help(if names.is_empty() {
+                                "it has no outputs".to_string()
+                            } else {
+                                format!("its outputs: {}", names.join(", "))
+                            }),
                         );
                         continue;
                     };
                     if let Some(expected) = input.schema
-                        && expected != out.schema {
-                            self.push(
+                        && expected != out.schema
+                    {
+                        self.push(
                                 Problem::at(r.loc, format!("type mismatch: `{}/{}` carries `{}`, input `{}` of `{}` expects `{}`", up.id, out.name, out.schema, input.name, n.id, expected), "wrong message type")
                                     .help("wire an output of the expected type, or put a converting operator between them"),
                             );
-                        }
+                    }
                 }
             }
         }
     }
 
     fn cycles(&mut self, nodes: &[NodeDef]) {
-        let index: HashMap<&str, usize> = nodes.iter().enumerate().map(|(i, n)| (n.id.as_str(), i)).collect();
+        let index: HashMap<&str, usize> = nodes
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (n.id.as_str(), i))
+            .collect();
         let mut indegree = vec![0usize; nodes.len()];
         let mut downstream: Vec<Vec<usize>> = vec![Vec::new(); nodes.len()];
         for (i, n) in nodes.iter().enumerate() {
             for input in &n.inputs {
                 for r in &input.from {
                     if let Some(&u) = index.get(r.node.as_str())
-                        && u != i {
-                            downstream[u].push(i);
-                            indegree[i] += 1;
-                        }
+                        && u != i
+                    {
+                        downstream[u].push(i);
+                        indegree[i] += 1;
+                    }
                 }
             }
         }
@@ -836,7 +1108,10 @@ impl Validator {
             }
         }
         if done < nodes.len() {
-            let in_cycle: Vec<&str> = (0..nodes.len()).filter(|&i| indegree[i] > 0).map(|i| nodes[i].id.as_str()).collect();
+            let in_cycle: Vec<&str> = (0..nodes.len())
+                .filter(|&i| indegree[i] > 0)
+                .map(|i| nodes[i].id.as_str())
+                .collect();
             let first = nodes.iter().find(|n| indegree[index[n.id.as_str()]] > 0);
             if let Some(first) = first {
                 self.push(
@@ -874,7 +1149,11 @@ fn offset_of(source: &str, line: u32, column: u32) -> usize {
     let mut offset = 0;
     for (i, l) in source.split_inclusive('\n').enumerate() {
         if i + 1 == line as usize {
-            return offset + l.char_indices().nth(column.saturating_sub(1) as usize).map(|(b, _)| b).unwrap_or(0);
+            return offset
+                + l.char_indices()
+                    .nth(column.saturating_sub(1) as usize)
+                    .map(|(b, _)| b)
+                    .unwrap_or(0);
         }
         offset += l.len();
     }
@@ -888,15 +1167,17 @@ pub fn check_endpoint(ep: &str) -> Result<(), String> {
     match proto {
         "tcp" | "udp" | "tls" | "quic" | "ws" => {
             let (host, port) = addr.rsplit_once(':').ok_or("missing `:<port>`")?;
-            port.parse::<u16>().map_err(|_| format!("`{port}` is not a port number"))?;
+            port.parse::<u16>()
+                .map_err(|_| format!("`{port}` is not a port number"))?;
             if host.is_empty() {
                 return Err("missing host".into());
             }
             let host = host.trim_start_matches('[').trim_end_matches(']');
             if let Ok(ip) = host.parse::<std::net::IpAddr>()
-                && ip.is_multicast() {
-                    return Err("multicast addresses are not allowed".into());
-                }
+                && ip.is_multicast()
+            {
+                return Err("multicast addresses are not allowed".into());
+            }
             Ok(())
         }
         "unixsock-stream" => {
@@ -906,7 +1187,9 @@ pub fn check_endpoint(ep: &str) -> Result<(), String> {
                 Ok(())
             }
         }
-        other => Err(format!("unknown protocol `{other}` (tcp, udp, tls, quic, ws, unixsock-stream)")),
+        other => Err(format!(
+            "unknown protocol `{other}` (tcp, udp, tls, quic, ws, unixsock-stream)"
+        )),
     }
 }
 
@@ -924,26 +1207,48 @@ impl Graph {
         if self.node(&node.id).is_some() {
             return Err(format!("a node `{}` already exists", node.id));
         }
-        let info = registry.get(&node.operator).ok_or_else(|| format!("unknown operator `{}`", node.operator))?;
-        let config_value = Value::parse(&node.config_yaml).map_err(|e| format!("config of `{}`: {e}", node.id))?;
+        let info = registry
+            .get(&node.operator)
+            .ok_or_else(|| format!("unknown operator `{}`", node.operator))?;
+        let config_value =
+            Value::parse(&node.config_yaml).map_err(|e| format!("config of `{}`: {e}", node.id))?;
         let config = info.parse_config(&config_value).map_err(|e| match e {
             ConfigError::Shape(e) => format!("config of `{}`: {e}", node.id),
             ConfigError::Check(e) => format!("config of `{}`: {e}", node.id),
         })?;
         let mut inputs = Vec::new();
         for (name, from) in node.inputs {
-            let port = info.input(&name).ok_or_else(|| format!("operator `{}` has no input `{name}`", info.name))?;
+            let port = info
+                .input(&name)
+                .ok_or_else(|| format!("operator `{}` has no input `{name}`", info.name))?;
             let mut refs = Vec::new();
             for (n, o) in from {
-                let out = self.node(&n).and_then(|u| u.output(&o)).ok_or_else(|| format!("no stream `{n}/{o}` in the graph"))?;
+                let out = self
+                    .node(&n)
+                    .and_then(|u| u.output(&o))
+                    .ok_or_else(|| format!("no stream `{n}/{o}` in the graph"))?;
                 if let Some(want) = port.schema
                     && want != out.schema
                 {
-                    return Err(format!("`{n}/{o}` carries `{}`, input `{name}` wants `{want}`", out.schema));
+                    return Err(format!(
+                        "`{n}/{o}` carries `{}`, input `{name}` wants `{want}`",
+                        out.schema
+                    ));
                 }
-                refs.push(StreamRef { node: n, output: o, loc: Loc::default() });
+                refs.push(StreamRef {
+                    node: n,
+                    output: o,
+                    loc: Loc::default(),
+                });
             }
-            inputs.push(InputDef { name, from: refs, queue: node.queue.max(1), overflow: Overflow::Block, schema: port.schema, loc: Loc::default() });
+            inputs.push(InputDef {
+                name,
+                from: refs,
+                queue: node.queue.max(1),
+                overflow: Overflow::Block,
+                schema: port.schema,
+                loc: Loc::default(),
+            });
         }
         self.nodes.push(NodeDef {
             id: node.id,

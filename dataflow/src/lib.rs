@@ -43,13 +43,18 @@ pub mod transport;
 pub mod yaml;
 pub mod zenoh;
 
+pub use crate::zenoh::{ZenohOverrides, ZenohTransport};
 pub use diag::{GraphErrors, Problem};
 pub use graph::{Graph, LoadError, NewNode, NodeDef, TransportKind};
-pub use message::{now_ns, Bytes, DecodeError, Header, Message, Payload, RawBytes, SchemaDef};
-pub use operator::{BoxError, BuildInfo, Context, Instance, NoConfig, Operator, OperatorDef, PortSpec, SendError, Shape, Source, StreamInfo};
+pub use message::{Bytes, DecodeError, Header, Message, Payload, RawBytes, SchemaDef, now_ns};
+pub use operator::{
+    BoxError, BuildInfo, Context, Instance, NoConfig, Operator, OperatorDef, PortSpec, SendError,
+    Shape, Source, StreamInfo,
+};
 pub use queue::Overflow;
 pub use registry::Registry;
 pub use report::RunReport;
-pub use runtime::{run, start, NodeError, Replacement, RunError, RunFailure, RunOptions, Running, StopHandle};
+pub use runtime::{
+    NodeError, Replacement, RunError, RunFailure, RunOptions, Running, StopHandle, run, start,
+};
 pub use transport::{InProc, Publisher, StreamKey, Transport};
-pub use crate::zenoh::{ZenohOverrides, ZenohTransport};

@@ -59,7 +59,11 @@ pub struct SchemaDef {
 impl SchemaDef {
     /// No schema (opaque or self-describing bodies).
     pub fn none() -> SchemaDef {
-        SchemaDef { name: "", encoding: "", data: Cow::Borrowed(b"") }
+        SchemaDef {
+            name: "",
+            encoding: "",
+            data: Cow::Borrowed(b""),
+        }
     }
 }
 
@@ -67,9 +71,15 @@ impl SchemaDef {
 #[derive(Debug, thiserror::Error)]
 pub enum DecodeError {
     #[error("expected a `{expected}` message, got `{found}`")]
-    SchemaMismatch { expected: &'static str, found: String },
+    SchemaMismatch {
+        expected: &'static str,
+        found: String,
+    },
     #[error("malformed `{schema}` body: {reason}")]
-    Malformed { schema: &'static str, reason: String },
+    Malformed {
+        schema: &'static str,
+        reason: String,
+    },
     #[error("malformed wire frame: {0}")]
     Wire(&'static str),
 }
@@ -99,7 +109,11 @@ impl Payload for RawBytes {
     const SCHEMA: &'static str = "psi.RawBytes";
     const ENCODING: &'static str = "x-psi-raw";
     fn schema() -> SchemaDef {
-        SchemaDef { name: Self::SCHEMA, encoding: "", data: Cow::Borrowed(b"") }
+        SchemaDef {
+            name: Self::SCHEMA,
+            encoding: "",
+            data: Cow::Borrowed(b""),
+        }
     }
     fn encode(&self, out: &mut Vec<u8>) {
         out.extend_from_slice(&self.0);
@@ -113,7 +127,10 @@ impl Message {
     /// Decode the body as `T`, checking the schema name first.
     pub fn decode<T: Payload>(&self) -> Result<T, DecodeError> {
         if &*self.header.schema != T::SCHEMA {
-            return Err(DecodeError::SchemaMismatch { expected: T::SCHEMA, found: self.header.schema.to_string() });
+            return Err(DecodeError::SchemaMismatch {
+                expected: T::SCHEMA,
+                found: self.header.schema.to_string(),
+            });
         }
         T::decode(&self.body)
     }
@@ -150,7 +167,10 @@ impl Message {
             schema: fields.schema.into(),
             encoding: fields.encoding.into(),
         };
-        Ok(Message { header, body: frame.slice(body_start..) })
+        Ok(Message {
+            header,
+            body: frame.slice(body_start..),
+        })
     }
 }
 
@@ -164,14 +184,23 @@ pub struct HeaderTemplate {
 
 impl HeaderTemplate {
     pub fn new(header: &Header) -> HeaderTemplate {
-        let wire = Message { header: header.clone(), body: Bytes::new() }.to_wire();
-        HeaderTemplate { of: header.clone(), wire }
+        let wire = Message {
+            header: header.clone(),
+            body: Bytes::new(),
+        }
+        .to_wire();
+        HeaderTemplate {
+            of: header.clone(),
+            wire,
+        }
     }
 
     /// Whether `header` has this template's stream, schema and encoding.
     pub fn fits(&self, header: &Header) -> bool {
         let same = |a: &Arc<str>, b: &Arc<str>| Arc::ptr_eq(a, b) || a == b;
-        same(&self.of.stream, &header.stream) && same(&self.of.schema, &header.schema) && same(&self.of.encoding, &header.encoding)
+        same(&self.of.stream, &header.stream)
+            && same(&self.of.schema, &header.schema)
+            && same(&self.of.encoding, &header.encoding)
     }
 
     /// The encoded header (as [`Message::to_wire`] would write it, without a body).
@@ -225,7 +254,16 @@ impl<'a> HeaderFields<'a> {
         if r.pos > header_start + header_len {
             return Err(DecodeError::Wire("header length does not match its fields"));
         }
-        Ok((HeaderFields { stream, seq, timestamp_ns, schema, encoding }, header_start + header_len))
+        Ok((
+            HeaderFields {
+                stream,
+                seq,
+                timestamp_ns,
+                schema,
+                encoding,
+            },
+            header_start + header_len,
+        ))
     }
 }
 
@@ -246,9 +284,17 @@ impl HeaderDecoder {
         if let Some(last) = &self.last {
             let n = self.last_wire.len();
             let at = 10 + last.stream.len();
-            if frame.len() >= n && frame[..at] == self.last_wire[..at] && frame[at + 16..n] == self.last_wire[at + 16..] {
-                let field = |i: usize| u64::from_le_bytes(frame[i..i + 8].try_into().unwrap_or([0; 8]));
-                return Ok(Header { seq: field(at), timestamp_ns: field(at + 8), ..last.clone() });
+            if frame.len() >= n
+                && frame[..at] == self.last_wire[..at]
+                && frame[at + 16..n] == self.last_wire[at + 16..]
+            {
+                let field =
+                    |i: usize| u64::from_le_bytes(frame[i..i + 8].try_into().unwrap_or([0; 8]));
+                return Ok(Header {
+                    seq: field(at),
+                    timestamp_ns: field(at + 8),
+                    ..last.clone()
+                });
             }
         }
         let (f, body_start) = HeaderFields::parse(frame)?;
@@ -266,7 +312,8 @@ impl HeaderDecoder {
         };
         self.last = Some(header.clone());
         self.last_wire.clear();
-        self.last_wire.extend_from_slice(&frame[..body_start.min(frame.len())]);
+        self.last_wire
+            .extend_from_slice(&frame[..body_start.min(frame.len())]);
         Ok(header)
     }
 }
@@ -278,7 +325,11 @@ struct Reader<'a> {
 
 impl<'a> Reader<'a> {
     fn take(&mut self, n: usize) -> Result<&'a [u8], DecodeError> {
-        let end = self.pos.checked_add(n).filter(|&e| e <= self.buf.len()).ok_or(DecodeError::Wire("truncated"))?;
+        let end = self
+            .pos
+            .checked_add(n)
+            .filter(|&e| e <= self.buf.len())
+            .ok_or(DecodeError::Wire("truncated"))?;
         let s = &self.buf[self.pos..end];
         self.pos = end;
         Ok(s)
@@ -289,7 +340,8 @@ impl<'a> Reader<'a> {
         Ok(a)
     }
     fn str(&mut self, n: usize) -> Result<&'a str, DecodeError> {
-        std::str::from_utf8(self.take(n)?).map_err(|_| DecodeError::Wire("header text is not UTF-8"))
+        std::str::from_utf8(self.take(n)?)
+            .map_err(|_| DecodeError::Wire("header text is not UTF-8"))
     }
 }
 
@@ -304,7 +356,10 @@ impl fmt::Display for Header {
 pub fn now_ns() -> u64 {
     static ANCHOR: OnceLock<(Instant, u64)> = OnceLock::new();
     let (t0, wall0) = ANCHOR.get_or_init(|| {
-        let wall = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
+        let wall = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0);
         (Instant::now(), wall)
     });
     wall0 + t0.elapsed().as_nanos() as u64
@@ -332,7 +387,10 @@ mod tests {
         let m = msg(b"hello");
         let back = Message::from_wire(Bytes::from(m.to_wire())).unwrap();
         assert_eq!(back, m);
-        assert_eq!(back.decode::<RawBytes>().unwrap().0, Bytes::from_static(b"hello"));
+        assert_eq!(
+            back.decode::<RawBytes>().unwrap().0,
+            Bytes::from_static(b"hello")
+        );
     }
 
     #[test]
@@ -340,7 +398,10 @@ mod tests {
         assert!(Message::from_wire(Bytes::from_static(b"nope")).is_err());
         let wire = msg(b"").to_wire();
         for cut in 0..wire.len() {
-            assert!(Message::from_wire(Bytes::copy_from_slice(&wire[..cut])).is_err(), "cut at {cut}");
+            assert!(
+                Message::from_wire(Bytes::copy_from_slice(&wire[..cut])).is_err(),
+                "cut at {cut}"
+            );
         }
     }
 
@@ -354,7 +415,10 @@ mod tests {
         let hb = d.decode(&b.to_wire()).unwrap();
         assert_eq!(ha, a.header);
         assert_eq!(hb, b.header);
-        assert!(Arc::ptr_eq(&ha.stream, &hb.stream), "no new allocation for an unchanged stream name");
+        assert!(
+            Arc::ptr_eq(&ha.stream, &hb.stream),
+            "no new allocation for an unchanged stream name"
+        );
         // After a header of the same stream, a changed timestamp or schema still decodes
         // exactly (the fast path compares everything but seq and timestamp).
         let mut c = msg(b"z");
@@ -385,7 +449,10 @@ mod tests {
     fn decode_checks_schema() {
         let mut m = msg(b"x");
         m.header.schema = "psi.Other".into();
-        assert!(matches!(m.decode::<RawBytes>(), Err(DecodeError::SchemaMismatch { .. })));
+        assert!(matches!(
+            m.decode::<RawBytes>(),
+            Err(DecodeError::SchemaMismatch { .. })
+        ));
     }
 
     #[test]

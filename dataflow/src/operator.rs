@@ -11,13 +11,13 @@
 //! Each operator type describes itself statically through [`OperatorDef`], so a graph is
 //! validated — ports, message types, config — before anything is built.
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use bytes::Bytes;
 use serde::de::DeserializeOwned;
 
-use crate::message::{now_ns, Header, Message, Payload, SchemaDef};
+use crate::message::{Header, Message, Payload, SchemaDef, now_ns};
 use crate::transport::Publisher;
 
 /// Errors an operator returns; the runtime attaches the node and the message being handled.
@@ -39,11 +39,23 @@ pub struct PortSpec {
 impl PortSpec {
     /// A port carrying `T`.
     pub fn of<T: Payload>(name: &'static str, doc: &'static str) -> PortSpec {
-        PortSpec { name, schema: Some(T::SCHEMA), encoding: T::ENCODING, schema_def: T::schema, doc }
+        PortSpec {
+            name,
+            schema: Some(T::SCHEMA),
+            encoding: T::ENCODING,
+            schema_def: T::schema,
+            doc,
+        }
     }
     /// An input accepting any message type.
     pub fn any(name: &'static str, doc: &'static str) -> PortSpec {
-        PortSpec { name, schema: None, encoding: "", schema_def: SchemaDef::none, doc }
+        PortSpec {
+            name,
+            schema: None,
+            encoding: "",
+            schema_def: SchemaDef::none,
+            doc,
+        }
     }
 }
 
@@ -95,7 +107,14 @@ pub struct StreamInfo {
 impl BuildInfo {
     /// Build facts for a single instance outside a graph (tests, tools).
     pub fn solo(node: &str) -> BuildInfo {
-        BuildInfo { node: node.into(), worker: 0, workers: 1, graph: String::new(), inputs: Vec::new(), outputs: Vec::new() }
+        BuildInfo {
+            node: node.into(),
+            worker: 0,
+            workers: 1,
+            graph: String::new(),
+            inputs: Vec::new(),
+            outputs: Vec::new(),
+        }
     }
 }
 
@@ -133,7 +152,8 @@ pub trait Source: Send {
 /// node fed over the network may handle a message on the transport's receive thread (see
 /// [`crate::runtime`]), so keep state in `self`, not in thread-locals.
 pub trait Operator: Send {
-    fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError>;
+    fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context)
+    -> Result<(), BoxError>;
     /// Every upstream of `input` has finished; nothing more will arrive on it.
     fn on_input_end(&mut self, _input: &str, _ctx: &mut Context) -> Result<(), BoxError> {
         Ok(())
@@ -186,7 +206,12 @@ pub enum SendError {
     #[error("node `{node}` has no output `{port}`")]
     UnknownOutput { node: String, port: String },
     #[error("output `{port}` of node `{node}` carries `{declared}`, not `{given}`")]
-    WrongType { node: String, port: String, declared: String, given: &'static str },
+    WrongType {
+        node: String,
+        port: String,
+        declared: String,
+        given: &'static str,
+    },
     #[error("the run is stopping")]
     Stopped,
     #[error("transport failed on `{stream}`: {reason}")]
@@ -229,7 +254,10 @@ impl Context {
         self.outputs
             .iter()
             .position(|o| o.name == port)
-            .ok_or_else(|| SendError::UnknownOutput { node: self.node.to_string(), port: port.to_string() })
+            .ok_or_else(|| SendError::UnknownOutput {
+                node: self.node.to_string(),
+                port: port.to_string(),
+            })
     }
 
     /// Encode `value` once and send it on output `port`.

@@ -9,8 +9,8 @@
 //! the delivering thread instead (an [`InlineConsumer`]: a cheap node with nothing queued),
 //! saving the wake-up of the consumer's thread.
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
@@ -144,7 +144,12 @@ pub struct InputQueue {
 impl InputQueue {
     pub fn new(capacity: usize, overflow: Overflow) -> InputQueue {
         let (tx, rx) = flume::bounded(capacity.max(1));
-        InputQueue { tx, rx, overflow, inline: None }
+        InputQueue {
+            tx,
+            rx,
+            overflow,
+            inline: None,
+        }
     }
 
     /// Senders made from now on offer their messages to `consumer` first

@@ -55,7 +55,11 @@ impl OperatorInfo {
 
 trait ErasedDef: Send + Sync {
     fn parse_config(&self, config: &Value) -> Result<ParsedConfig, ConfigError>;
-    fn build(&self, config: &(dyn Any + Send + Sync), info: &BuildInfo) -> Result<Instance, BoxError>;
+    fn build(
+        &self,
+        config: &(dyn Any + Send + Sync),
+        info: &BuildInfo,
+    ) -> Result<Instance, BoxError>;
 }
 
 struct Erased<T>(PhantomData<fn() -> T>);
@@ -67,7 +71,11 @@ impl<T: OperatorDef> ErasedDef for Erased<T> {
         Ok(Arc::new(parsed))
     }
 
-    fn build(&self, config: &(dyn Any + Send + Sync), info: &BuildInfo) -> Result<Instance, BoxError> {
+    fn build(
+        &self,
+        config: &(dyn Any + Send + Sync),
+        info: &BuildInfo,
+    ) -> Result<Instance, BoxError> {
         let config = config
             .downcast_ref::<T::Config>()
             .ok_or_else(|| format!("config of `{}` was parsed by another operator", T::NAME))?;
@@ -118,7 +126,10 @@ impl Registry {
 }
 
 /// The candidate most similar to `name`, if any is similar enough.
-pub(crate) fn closest<'a>(name: &str, candidates: impl Iterator<Item = &'a str>) -> Option<&'a str> {
+pub(crate) fn closest<'a>(
+    name: &str,
+    candidates: impl Iterator<Item = &'a str>,
+) -> Option<&'a str> {
     candidates
         .map(|c| (strsim::jaro_winkler(name, c), c))
         .filter(|(score, _)| *score > 0.8)

@@ -45,7 +45,12 @@ fn secs<S: serde::Serializer>(d: &Duration, s: S) -> Result<S::Ok, S::Error> {
 
 impl RunReport {
     pub fn empty(graph: &str) -> RunReport {
-        RunReport { graph: graph.into(), elapsed: Duration::ZERO, streams: Vec::new(), nodes: Vec::new() }
+        RunReport {
+            graph: graph.into(),
+            elapsed: Duration::ZERO,
+            streams: Vec::new(),
+            nodes: Vec::new(),
+        }
     }
 
     pub fn stream(&self, name: &str) -> Option<&StreamReport> {
@@ -58,16 +63,47 @@ impl RunReport {
 
     /// The two tables `psi run` prints at the end.
     pub fn table(&self) -> String {
-        let mut rows = vec![["stream".to_string(), "type".into(), "messages".into(), "bytes".into(), "drops".into()]];
+        let mut rows = vec![[
+            "stream".to_string(),
+            "type".into(),
+            "messages".into(),
+            "bytes".into(),
+            "drops".into(),
+        ]];
         for s in &self.streams {
-            rows.push([s.stream.clone(), s.schema.clone(), s.messages.to_string(), human_bytes(s.bytes), s.drops.to_string()]);
+            rows.push([
+                s.stream.clone(),
+                s.schema.clone(),
+                s.messages.to_string(),
+                human_bytes(s.bytes),
+                s.drops.to_string(),
+            ]);
         }
-        let mut out = format!("graph `{}` ran for {:.3} s\n\n", self.graph, self.elapsed.as_secs_f64());
+        let mut out = format!(
+            "graph `{}` ran for {:.3} s\n\n",
+            self.graph,
+            self.elapsed.as_secs_f64()
+        );
         out.push_str(&render(&rows, &[false, false, true, true, true]));
-        let mut rows = vec![["node".to_string(), "operator".into(), "workers".into(), "busy".into(), "in".into(), "out".into()]];
+        let mut rows = vec![[
+            "node".to_string(),
+            "operator".into(),
+            "workers".into(),
+            "busy".into(),
+            "in".into(),
+            "out".into(),
+        ]];
         for n in &self.nodes {
             let workers = if n.workers > 1 {
-                format!("{} ({})", n.workers, n.received_per_worker.iter().map(|c| c.to_string()).collect::<Vec<_>>().join("/"))
+                format!(
+                    "{} ({})",
+                    n.workers,
+                    n.received_per_worker
+                        .iter()
+                        .map(|c| c.to_string())
+                        .collect::<Vec<_>>()
+                        .join("/")
+                )
             } else {
                 "1".into()
             };
@@ -127,5 +163,9 @@ pub fn human_bytes(b: u64) -> String {
         v /= 1024.0;
         u += 1;
     }
-    if u == 0 { format!("{b} B") } else { format!("{v:.1} {}", UNITS[u]) }
+    if u == 0 {
+        format!("{b} B")
+    } else {
+        format!("{v:.1} {}", UNITS[u])
+    }
 }

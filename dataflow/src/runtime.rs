@@ -28,7 +28,7 @@
 //! The operator sees no difference: one message at a time, in order, the same `Context`.
 
 use std::collections::BTreeMap;
-use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -37,7 +37,9 @@ use std::time::{Duration, Instant};
 use crate::graph::Graph;
 use crate::message::Message;
 use crate::message::SchemaDef;
-use crate::operator::{BoxError, BuildInfo, Context, Instance, Operator, OutputPort, Progress, SendError, StreamInfo};
+use crate::operator::{
+    BoxError, BuildInfo, Context, Instance, Operator, OutputPort, Progress, SendError, StreamInfo,
+};
 use crate::queue::{InlineConsumer, InputQueue};
 use crate::registry::Registry;
 use crate::report::{NodeReport, RunReport, StreamReport};
@@ -81,7 +83,11 @@ impl std::fmt::Debug for Replacement {
 
 impl Default for RunOptions {
     fn default() -> Self {
-        RunOptions { machine: None, spin: None, replace: BTreeMap::new() }
+        RunOptions {
+            machine: None,
+            spin: None,
+            replace: BTreeMap::new(),
+        }
     }
 }
 
@@ -91,9 +97,16 @@ fn build_info(graph: &Graph, node: &crate::graph::NodeDef, worker: usize) -> Bui
         let def = graph.node(node).and_then(|n| n.output(output));
         StreamInfo {
             stream: format!("{node}/{output}"),
-            key: StreamKey { graph: graph.name.clone(), node: node.into(), output: output.into() }.key_expr(&graph.zenoh.namespace),
+            key: StreamKey {
+                graph: graph.name.clone(),
+                node: node.into(),
+                output: output.into(),
+            }
+            .key_expr(&graph.zenoh.namespace),
             encoding: def.map(|o| o.encoding).unwrap_or(""),
-            schema: def.map(|o| (o.schema_def)()).unwrap_or_else(SchemaDef::none),
+            schema: def
+                .map(|o| (o.schema_def)())
+                .unwrap_or_else(SchemaDef::none),
         }
     };
     BuildInfo {
@@ -101,8 +114,21 @@ fn build_info(graph: &Graph, node: &crate::graph::NodeDef, worker: usize) -> Bui
         worker,
         workers: node.workers,
         graph: graph.name.clone(),
-        inputs: node.inputs.iter().map(|i| (i.name.clone(), i.from.iter().map(|r| stream(&r.node, &r.output)).collect())).collect(),
-        outputs: node.outputs.iter().map(|o| stream(&node.id, o.name)).collect(),
+        inputs: node
+            .inputs
+            .iter()
+            .map(|i| {
+                (
+                    i.name.clone(),
+                    i.from.iter().map(|r| stream(&r.node, &r.output)).collect(),
+                )
+            })
+            .collect(),
+        outputs: node
+            .outputs
+            .iter()
+            .map(|o| stream(&node.id, o.name))
+            .collect(),
     }
 }
 
@@ -111,8 +137,14 @@ fn build_info(graph: &Graph, node: &crate::graph::NodeDef, worker: usize) -> Bui
 pub enum During {
     Build,
     Source,
-    Message { input: String, stream: String, seq: u64 },
-    InputEnd { input: String },
+    Message {
+        input: String,
+        stream: String,
+        seq: u64,
+    },
+    InputEnd {
+        input: String,
+    },
     Finish,
 }
 
@@ -136,7 +168,9 @@ fn describe(d: &During) -> String {
     match d {
         During::Build => "while being built".into(),
         During::Source => "while producing".into(),
-        During::Message { input, stream, seq } => format!("on message #{seq} of stream `{stream}` (input `{input}`)"),
+        During::Message { input, stream, seq } => {
+            format!("on message #{seq} of stream `{stream}` (input `{input}`)")
+        }
         During::InputEnd { input } => format!("at the end of input `{input}`"),
         During::Finish => "while finishing".into(),
     }
@@ -240,14 +274,22 @@ pub fn start(
     transport: Arc<dyn Transport>,
     options: &RunOptions,
 ) -> Result<Running, RunError> {
-    let local: Vec<_> = graph.nodes.iter().filter(|n| placed_on(n, options.machine.as_deref())).collect();
+    let local: Vec<_> = graph
+        .nodes
+        .iter()
+        .filter(|n| placed_on(n, options.machine.as_deref()))
+        .collect();
     if local.is_empty() {
         return Err(RunError::NothingToRun {
             graph: graph.name.clone(),
             machine: options.machine.clone().unwrap_or_default(),
         });
     }
-    let key = |node: &str, output: &str| StreamKey { graph: graph.name.clone(), node: node.into(), output: output.into() };
+    let key = |node: &str, output: &str| StreamKey {
+        graph: graph.name.clone(),
+        node: node.into(),
+        output: output.into(),
+    };
 
     // Build every instance before anything runs.
     let mut instances: Vec<Vec<Instance>> = Vec::new();
@@ -259,7 +301,9 @@ pub fn start(
                 match (options.replace.get(&n.id), registry.get(n.operator)) {
                     (Some(r), _) => (r.0)(&facts),
                     (None, Some(info)) => info.build(&n.config, &facts),
-                    (None, None) => Err(format!("operator `{}` is not registered", n.operator).into()),
+                    (None, None) => {
+                        Err(format!("operator `{}` is not registered", n.operator).into())
+                    }
                 }
             }));
             let err = |cause: String, panicked: bool| NodeError {
@@ -286,7 +330,8 @@ pub fn start(
     let mut inline_cells: Vec<Option<Arc<InlineCell>>> = Vec::new();
     for n in &local {
         let mut rx = Vec::new();
-        let cell = runs_inline(graph, n, transport.as_ref()).then(|| Arc::new(InlineCell::default()));
+        let cell =
+            runs_inline(graph, n, transport.as_ref()).then(|| Arc::new(InlineCell::default()));
         for input in &n.inputs {
             let mut q = InputQueue::new(input.queue, input.overflow);
             if let Some(c) = &cell {
@@ -294,9 +339,18 @@ pub fn start(
             }
             for r in &input.from {
                 let drops = Arc::new(AtomicU64::new(0));
-                let consumer = InputKey { node: n.id.clone(), input: input.name.clone() };
-                transport.subscribe(&key(&r.node, &r.output), &consumer, q.sender(drops.clone()))?;
-                stream_entry(&mut streams, &r.node, &r.output).drops.push(drops);
+                let consumer = InputKey {
+                    node: n.id.clone(),
+                    input: input.name.clone(),
+                };
+                transport.subscribe(
+                    &key(&r.node, &r.output),
+                    &consumer,
+                    q.sender(drops.clone()),
+                )?;
+                stream_entry(&mut streams, &r.node, &r.output)
+                    .drops
+                    .push(drops);
             }
             rx.push((input.name.clone(), q.into_receiver()));
         }
@@ -334,7 +388,13 @@ pub fn start(
     });
     let mut threads = Vec::new();
     let mut nodes = Vec::new();
-    for ((((n, pool), rx), outs), cell) in local.iter().zip(instances).zip(receivers).zip(outputs).zip(inline_cells) {
+    for ((((n, pool), rx), outs), cell) in local
+        .iter()
+        .zip(instances)
+        .zip(receivers)
+        .zip(outputs)
+        .zip(inline_cells)
+    {
         let stats = NodeStats {
             id: n.id.clone(),
             operator: n.operator,
@@ -348,8 +408,10 @@ pub fn start(
         let remaining = Arc::new(AtomicUsize::new(n.workers));
         // Local reordering only when this process sees the whole input (a distributed pool's
         // coordinator orders its results instead).
-        let reorder = (n.ordered && n.workers > 1 && !transport.distributes(&n.id)).then(|| Arc::new(Reorder::default()));
-        let publishers: Arc<Vec<Arc<dyn Publisher>>> = Arc::new(outs.iter().map(|o| o.publisher.clone()).collect());
+        let reorder = (n.ordered && n.workers > 1 && !transport.distributes(&n.id))
+            .then(|| Arc::new(Reorder::default()));
+        let publishers: Arc<Vec<Arc<dyn Publisher>>> =
+            Arc::new(outs.iter().map(|o| o.publisher.clone()).collect());
         for (w, instance) in pool.into_iter().enumerate() {
             let ctx = Context {
                 node: n.id.as_str().into(),
@@ -366,7 +428,15 @@ pub fn start(
                 operator: n.operator,
                 workers: n.workers,
                 inputs: rx.clone(),
-                bulk: n.inputs.iter().map(|i| n.workers == 1 && !transport.distributes(&n.id) && i.overflow == crate::queue::Overflow::Block).collect(),
+                bulk: n
+                    .inputs
+                    .iter()
+                    .map(|i| {
+                        n.workers == 1
+                            && !transport.distributes(&n.id)
+                            && i.overflow == crate::queue::Overflow::Block
+                    })
+                    .collect(),
                 control: control.clone(),
                 busy_ns: stats.busy_ns.clone(),
                 received: stats.received.clone(),
@@ -376,8 +446,16 @@ pub fn start(
                 reorder: reorder.clone(),
                 inline: cell.clone(),
             };
-            let end = EndGuard { remaining: remaining.clone(), publishers: publishers.clone(), finished: stats.finished.clone() };
-            let name = if n.workers > 1 { format!("{}#{w}", n.id) } else { n.id.clone() };
+            let end = EndGuard {
+                remaining: remaining.clone(),
+                publishers: publishers.clone(),
+                finished: stats.finished.clone(),
+            };
+            let name = if n.workers > 1 {
+                format!("{}#{w}", n.id)
+            } else {
+                n.id.clone()
+            };
             let handle = std::thread::Builder::new()
                 .name(name)
                 .spawn(move || {
@@ -385,18 +463,33 @@ pub fn start(
                     let _end = end;
                     Arc::new(worker).run(instance, ctx)
                 })
-                .map_err(|e| TransportError { transport: "runtime".into(), reason: format!("cannot start a thread: {e}") })?;
+                .map_err(|e| TransportError {
+                    transport: "runtime".into(),
+                    reason: format!("cannot start a thread: {e}"),
+                })?;
             threads.push(handle);
         }
         nodes.push(stats);
     }
-    Ok(Running { graph: graph.name.clone(), control, threads, nodes, streams, transport, started: Instant::now() })
+    Ok(Running {
+        graph: graph.name.clone(),
+        control,
+        threads,
+        nodes,
+        streams,
+        transport,
+        started: Instant::now(),
+    })
 }
 
 /// Whether `node` may run on the transport's receive thread (see the module docs).
 fn runs_inline(graph: &Graph, n: &crate::graph::NodeDef, transport: &dyn Transport) -> bool {
     let machine = |m: &Option<String>| m.as_deref().unwrap_or("default").to_string();
-    let outputs_stay_here = n.outputs.iter().all(|o| graph.consumers(&n.id, o.name).all(|(c, _)| machine(&c.machine) == machine(&n.machine)));
+    let outputs_stay_here = n.outputs.iter().all(|o| {
+        graph
+            .consumers(&n.id, o.name)
+            .all(|(c, _)| machine(&c.machine) == machine(&n.machine))
+    });
     transport.runs_consumers_inline()
         && n.shape != crate::operator::Shape::Source
         && n.workers == 1
@@ -415,7 +508,11 @@ pub fn placed_on(node: &crate::graph::NodeDef, machine: Option<&str>) -> bool {
     }
 }
 
-fn stream_entry<'a>(streams: &'a mut Vec<StreamStats>, node: &str, output: &str) -> &'a mut StreamStats {
+fn stream_entry<'a>(
+    streams: &'a mut Vec<StreamStats>,
+    node: &str,
+    output: &str,
+) -> &'a mut StreamStats {
     let name = format!("{node}/{output}");
     if let Some(i) = streams.iter().position(|s| s.stream == name) {
         return &mut streams[i];
@@ -517,7 +614,8 @@ impl InlineCell {
     }
 
     fn cheap(&self) -> bool {
-        self.measured.load(Ordering::Relaxed) >= INLINE_WARMUP && self.cost_ns.load(Ordering::Relaxed) <= INLINE_BUDGET.as_nanos() as u64
+        self.measured.load(Ordering::Relaxed) >= INLINE_WARMUP
+            && self.cost_ns.load(Ordering::Relaxed) <= INLINE_BUDGET.as_nanos() as u64
     }
 
     /// Handle `msg` on this thread, holding the lock, and measure it.
@@ -526,8 +624,14 @@ impl InlineCell {
         let r = st.worker.handle(&mut st.op, &mut st.ctx, i, msg);
         let took = t.elapsed().as_nanos().min(u64::MAX as u128 / 2) as u64;
         let n = self.measured.fetch_add(1, Ordering::Relaxed);
-        let mean = if n == 0 { took } else { let m = self.cost_ns.load(Ordering::Relaxed); m - m / 8 + took / 8 };
-        self.cost_ns.store(if r.is_err() { u64::MAX } else { mean }, Ordering::Relaxed);
+        let mean = if n == 0 {
+            took
+        } else {
+            let m = self.cost_ns.load(Ordering::Relaxed);
+            m - m / 8 + took / 8
+        };
+        self.cost_ns
+            .store(if r.is_err() { u64::MAX } else { mean }, Ordering::Relaxed);
         r
     }
 }
@@ -537,15 +641,22 @@ impl InlineConsumer for InlineCell {
         if !self.cheap() {
             return Err(msg);
         }
-        let Ok(mut guard) = self.state.try_lock() else { return Err(msg) };
+        let Ok(mut guard) = self.state.try_lock() else {
+            return Err(msg);
+        };
         // Checked under the lock: the node's thread takes the lock before it handles what it
         // took from the queue, so equal counts mean nothing is waiting anywhere.
         if self.queued.load(Ordering::SeqCst) != self.handled.load(Ordering::SeqCst) {
             return Err(msg);
         }
-        let Some(st) = guard.as_mut() else { return Err(msg) };
+        let Some(st) = guard.as_mut() else {
+            return Err(msg);
+        };
         if let Err(e) = self.handle(st, 0, msg) {
-            self.failed.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+            self.failed
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .get_or_insert(e);
         }
         Ok(())
     }
@@ -560,16 +671,26 @@ impl InlineConsumer for InlineCell {
 /// an ordered pool's single input is a `block` input with one upstream (validated).
 #[derive(Default)]
 struct Reorder {
-    state: Mutex<(u64, std::collections::BTreeMap<u64, Vec<(usize, crate::message::Bytes)>>)>,
+    state: Mutex<(
+        u64,
+        std::collections::BTreeMap<u64, Vec<(usize, crate::message::Bytes)>>,
+    )>,
 }
 
 impl Reorder {
-    fn complete(&self, job: u64, outputs: Vec<(usize, crate::message::Bytes)>, ctx: &mut Context) -> Result<(), SendError> {
+    fn complete(
+        &self,
+        job: u64,
+        outputs: Vec<(usize, crate::message::Bytes)>,
+        ctx: &mut Context,
+    ) -> Result<(), SendError> {
         let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
         st.1.insert(job, outputs);
         loop {
             let next = st.0;
-            let Some(ready) = st.1.remove(&next) else { return Ok(()) };
+            let Some(ready) = st.1.remove(&next) else {
+                return Ok(());
+            };
             for (i, body) in ready {
                 ctx.publish_now(i, body)?;
             }
@@ -587,7 +708,10 @@ enum Event {
 impl Worker {
     fn run(self: Arc<Self>, instance: Instance, mut ctx: Context) {
         let (result, ctx) = match (instance, self.inline.clone()) {
-            (Instance::Source(mut s), _) => (self.timed(&mut ctx, || During::Source, |ctx| s.run(ctx)), ctx),
+            (Instance::Source(mut s), _) => (
+                self.timed(&mut ctx, || During::Source, |ctx| s.run(ctx)),
+                ctx,
+            ),
             (Instance::Operator(op), Some(cell)) => self.run_shared(&cell, op, ctx),
             (Instance::Operator(op), None) => (self.run_operator(op, &mut ctx), ctx),
         };
@@ -598,10 +722,20 @@ impl Worker {
     }
 
     /// Handle one message of input `i`.
-    fn handle(&self, op: &mut Box<dyn Operator>, ctx: &mut Context, i: usize, msg: Message) -> Result<(), NodeError> {
+    fn handle(
+        &self,
+        op: &mut Box<dyn Operator>,
+        ctx: &mut Context,
+        i: usize,
+        msg: Message,
+    ) -> Result<(), NodeError> {
         self.received[ctx.worker].fetch_add(1, Ordering::Relaxed);
         let (input, _) = &self.inputs[i];
-        let during = || During::Message { input: input.clone(), stream: msg.header.stream.to_string(), seq: msg.header.seq };
+        let during = || During::Message {
+            input: input.clone(),
+            stream: msg.header.stream.to_string(),
+            seq: msg.header.seq,
+        };
         self.transport.message_begin(&ctx.node, input, &msg.header);
         if self.reorder.is_some() {
             ctx.capture = Some(Vec::new());
@@ -611,9 +745,15 @@ impl Worker {
             let kept = ctx.capture.take().unwrap_or_default();
             r?;
             let seq = msg.header.seq;
-            self.timed(ctx, || During::Message { input: input.clone(), stream: msg.header.stream.to_string(), seq }, |ctx| {
-                reorder.complete(seq, kept, ctx).map_err(Into::into)
-            })?;
+            self.timed(
+                ctx,
+                || During::Message {
+                    input: input.clone(),
+                    stream: msg.header.stream.to_string(),
+                    seq,
+                },
+                |ctx| reorder.complete(seq, kept, ctx).map_err(Into::into),
+            )?;
         } else {
             r?;
         }
@@ -623,8 +763,17 @@ impl Worker {
 
     /// [`Worker::run_operator`] for a node whose one input a receive thread may also run
     /// (see the module docs): the operator lives in `cell`, and whoever holds its lock runs it.
-    fn run_shared(self: &Arc<Self>, cell: &InlineCell, op: Box<dyn Operator>, ctx: Context) -> (Result<(), NodeError>, Context) {
-        *cell.lock() = Some(InlineState { op, ctx, worker: self.clone() });
+    fn run_shared(
+        self: &Arc<Self>,
+        cell: &InlineCell,
+        op: Box<dyn Operator>,
+        ctx: Context,
+    ) -> (Result<(), NodeError>, Context) {
+        *cell.lock() = Some(InlineState {
+            op,
+            ctx,
+            worker: self.clone(),
+        });
         let open = [0usize];
         let (mut next, mut taken) = (0usize, vec![std::collections::VecDeque::new()]);
         let result = loop {
@@ -638,7 +787,9 @@ impl Worker {
                     if let Some(e) = cell.failed.lock().unwrap_or_else(|p| p.into_inner()).take() {
                         break Err(e);
                     }
-                    let Some(st) = guard.as_mut() else { break Ok(()) };
+                    let Some(st) = guard.as_mut() else {
+                        break Ok(());
+                    };
                     let r = cell.handle(st, i, msg);
                     cell.handled.fetch_add(1, Ordering::SeqCst);
                     drop(guard);
@@ -651,12 +802,21 @@ impl Worker {
                 Event::Idle => {}
             }
         };
-        let Some(InlineState { mut op, mut ctx, .. }) = cell.lock().take() else {
+        let Some(InlineState {
+            mut op, mut ctx, ..
+        }) = cell.lock().take()
+        else {
             unreachable!("only the node's own thread takes its state out of the cell")
         };
         let result = result.and_then(|()| {
             let input = self.inputs[0].0.clone();
-            self.timed(&mut ctx, || During::InputEnd { input: input.clone() }, |ctx| op.on_input_end(&input, ctx))?;
+            self.timed(
+                &mut ctx,
+                || During::InputEnd {
+                    input: input.clone(),
+                },
+                |ctx| op.on_input_end(&input, ctx),
+            )?;
             self.timed(&mut ctx, || During::Finish, |ctx| op.on_finish(ctx))
         });
         (result, ctx)
@@ -700,7 +860,8 @@ impl Worker {
     fn run_operator(&self, mut op: Box<dyn Operator>, ctx: &mut Context) -> Result<(), NodeError> {
         let mut open: Vec<usize> = (0..self.inputs.len()).collect();
         let mut next = 0usize;
-        let mut taken: Vec<std::collections::VecDeque<Message>> = self.inputs.iter().map(|_| Default::default()).collect();
+        let mut taken: Vec<std::collections::VecDeque<Message>> =
+            self.inputs.iter().map(|_| Default::default()).collect();
         loop {
             if open.is_empty() {
                 return self.timed(ctx, || During::Finish, |ctx| op.on_finish(ctx));
@@ -710,7 +871,13 @@ impl Worker {
                 Event::Ended(i) => {
                     open.retain(|&j| j != i);
                     let input = self.inputs[i].0.clone();
-                    self.timed(ctx, || During::InputEnd { input: input.clone() }, |ctx| op.on_input_end(&input, ctx))?;
+                    self.timed(
+                        ctx,
+                        || During::InputEnd {
+                            input: input.clone(),
+                        },
+                        |ctx| op.on_input_end(&input, ctx),
+                    )?;
                 }
                 Event::Idle => {}
             }
@@ -719,7 +886,12 @@ impl Worker {
 
     /// The next event on the open inputs: try each (round robin), spin briefly, then sleep on
     /// them until something arrives or it is time to look at the stop flag.
-    fn poll(&self, open: &[usize], next: &mut usize, taken: &mut [std::collections::VecDeque<Message>]) -> Event {
+    fn poll(
+        &self,
+        open: &[usize],
+        next: &mut usize,
+        taken: &mut [std::collections::VecDeque<Message>],
+    ) -> Event {
         // The deadline is read from the clock only once a pass finds nothing: a clock read per
         // message shows at a million messages a second.
         let mut spin_until: Option<Instant> = None;
@@ -845,29 +1017,52 @@ impl Running {
                     workers: n.workers,
                     busy: Duration::from_nanos(n.busy_ns.load(Ordering::Relaxed)),
                     received: n.received.iter().map(|r| r.load(Ordering::Relaxed)).sum(),
-                    received_per_worker: n.received.iter().map(|r| r.load(Ordering::Relaxed)).collect(),
+                    received_per_worker: n
+                        .received
+                        .iter()
+                        .map(|r| r.load(Ordering::Relaxed))
+                        .collect(),
                     sent: n.sent.load(Ordering::Relaxed),
                 })
                 .collect(),
         };
-        let first = self.control.first_error.lock().unwrap_or_else(|p| p.into_inner()).take();
+        let first = self
+            .control
+            .first_error
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take();
         let transport_error = self.transport.take_error();
         match first {
-            Some(e) => Err(RunFailure { error: e.into(), report }),
-            None if transport_error.is_some() => {
-                Err(RunFailure { error: RunError::Transport(transport_error.expect("checked")), report })
-            }
-            None if self.control.interrupted.load(Ordering::SeqCst) => Err(RunFailure { error: RunError::Interrupted, report }),
+            Some(e) => Err(RunFailure {
+                error: e.into(),
+                report,
+            }),
+            None if transport_error.is_some() => Err(RunFailure {
+                error: RunError::Transport(transport_error.expect("checked")),
+                report,
+            }),
+            None if self.control.interrupted.load(Ordering::SeqCst) => Err(RunFailure {
+                error: RunError::Interrupted,
+                report,
+            }),
             None => Ok(report),
         }
     }
 }
 
 /// Start `graph` and wait for it: the simple way to run a graph in one process.
-pub fn run(graph: &Graph, registry: &Registry, transport: Arc<dyn Transport>) -> Result<RunReport, RunFailure> {
+pub fn run(
+    graph: &Graph,
+    registry: &Registry,
+    transport: Arc<dyn Transport>,
+) -> Result<RunReport, RunFailure> {
     match start(graph, registry, transport, &RunOptions::default()) {
         Ok(r) => r.wait(),
-        Err(error) => Err(RunFailure { error, report: RunReport::empty(&graph.name) }),
+        Err(error) => Err(RunFailure {
+            error,
+            report: RunReport::empty(&graph.name),
+        }),
     }
 }
 
@@ -881,7 +1076,12 @@ mod tests {
         fn name(&self) -> &str {
             "receiving"
         }
-        fn subscribe(&self, s: &StreamKey, c: &InputKey, q: crate::queue::QueueSender) -> Result<(), TransportError> {
+        fn subscribe(
+            &self,
+            s: &StreamKey,
+            c: &InputKey,
+            q: crate::queue::QueueSender,
+        ) -> Result<(), TransportError> {
             self.0.subscribe(s, c, q)
         }
         fn publish(&self, s: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError> {
@@ -896,12 +1096,19 @@ mod tests {
     fn inline_nodes(yaml: &str, transport: &dyn Transport) -> Vec<String> {
         let mut registry = Registry::new();
         crate::bench::register(&mut registry);
-        let graph = Graph::parse(yaml, "t.yaml", &registry).unwrap_or_else(|e| panic!("{}", e.render()));
-        graph.nodes.iter().filter(|n| placed_on(n, Some("b")) && runs_inline(&graph, n, transport)).map(|n| n.id.clone()).collect()
+        let graph =
+            Graph::parse(yaml, "t.yaml", &registry).unwrap_or_else(|e| panic!("{}", e.render()));
+        graph
+            .nodes
+            .iter()
+            .filter(|n| placed_on(n, Some("b")) && runs_inline(&graph, n, transport))
+            .map(|n| n.id.clone())
+            .collect()
     }
 
     #[test]
-    fn only_single_input_block_nodes_whose_outputs_stay_on_the_machine_may_run_on_a_receive_thread() {
+    fn only_single_input_block_nodes_whose_outputs_stay_on_the_machine_may_run_on_a_receive_thread()
+    {
         let yaml = r#"
 name: t
 nodes:
@@ -917,7 +1124,13 @@ nodes:
 "#;
         // `relay` sends to another machine; `lossy` may drop; `pool` has two instances;
         // `gen` is a source.
-        assert_eq!(inline_nodes(yaml, &Receiving(Default::default())), ["sink", "local", "near"]);
-        assert!(inline_nodes(yaml, &crate::transport::InProc::new()).is_empty(), "not in process");
+        assert_eq!(
+            inline_nodes(yaml, &Receiving(Default::default())),
+            ["sink", "local", "near"]
+        );
+        assert!(
+            inline_nodes(yaml, &crate::transport::InProc::new()).is_empty(),
+            "not in process"
+        );
     }
 }

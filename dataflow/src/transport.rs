@@ -54,7 +54,12 @@ pub trait Transport: Send + Sync {
     fn name(&self) -> &str;
     /// Deliver every message of `stream` into `sink` (the queue of input `consumer`); drop
     /// `sink` when the stream ends.
-    fn subscribe(&self, stream: &StreamKey, consumer: &InputKey, sink: QueueSender) -> Result<(), TransportError>;
+    fn subscribe(
+        &self,
+        stream: &StreamKey,
+        consumer: &InputKey,
+        sink: QueueSender,
+    ) -> Result<(), TransportError>;
     /// Carry the local output `stream`.
     fn publish(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError>;
     /// Called after every `subscribe` and `publish`, before any node runs: a network
@@ -130,14 +135,31 @@ impl Transport for InProc {
         "inproc"
     }
 
-    fn subscribe(&self, stream: &StreamKey, _consumer: &InputKey, sink: QueueSender) -> Result<(), TransportError> {
-        self.subscriptions.lock().unwrap_or_else(|e| e.into_inner()).entry(stream.clone()).or_default().push(sink);
+    fn subscribe(
+        &self,
+        stream: &StreamKey,
+        _consumer: &InputKey,
+        sink: QueueSender,
+    ) -> Result<(), TransportError> {
+        self.subscriptions
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .entry(stream.clone())
+            .or_default()
+            .push(sink);
         Ok(())
     }
 
     fn publish(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError> {
-        let sinks = self.subscriptions.lock().unwrap_or_else(|e| e.into_inner()).remove(stream).unwrap_or_default();
-        Ok(Arc::new(InProcPublisher { sinks: RwLock::new(sinks) }))
+        let sinks = self
+            .subscriptions
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .remove(stream)
+            .unwrap_or_default();
+        Ok(Arc::new(InProcPublisher {
+            sinks: RwLock::new(sinks),
+        }))
     }
 }
 
@@ -158,6 +180,9 @@ impl Publisher for InProcPublisher {
     }
 
     fn finish(&self) {
-        self.sinks.write().unwrap_or_else(|e| e.into_inner()).clear();
+        self.sinks
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .clear();
     }
 }

@@ -8,8 +8,8 @@
 
 use std::fmt;
 
-use serde::de::{self, DeserializeSeed, IntoDeserializer, MapAccess, SeqAccess, Visitor};
 use serde::Deserialize;
+use serde::de::{self, DeserializeSeed, IntoDeserializer, MapAccess, SeqAccess, Visitor};
 
 /// Where a value sits in its source file (1-based line and column, byte offset).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -66,14 +66,22 @@ impl Value {
     /// Booleans follow YAML 1.2 (`true`/`false` only), so a node called `y` or `on` stays a
     /// string instead of turning into `true` as YAML 1.1 would have it.
     pub fn parse(source: &str) -> Result<Value, serde_saphyr::Error> {
-        let spanned: serde_saphyr::Spanned<Kind> =
-            serde_saphyr::from_str_with_options(source, serde_saphyr::options! { strict_booleans: true })?;
-        Ok(Value { loc: Loc::from_saphyr(&spanned.referenced), kind: spanned.value })
+        let spanned: serde_saphyr::Spanned<Kind> = serde_saphyr::from_str_with_options(
+            source,
+            serde_saphyr::options! { strict_booleans: true },
+        )?;
+        Ok(Value {
+            loc: Loc::from_saphyr(&spanned.referenced),
+            kind: spanned.value,
+        })
     }
 
     /// An empty mapping located at `loc` (the default for an absent `config`).
     pub fn empty_map(loc: Loc) -> Value {
-        Value { loc, kind: Kind::Map(Vec::new()) }
+        Value {
+            loc,
+            kind: Kind::Map(Vec::new()),
+        }
     }
 
     /// The value of `key` when this is a mapping.
@@ -84,7 +92,10 @@ impl Value {
     /// The key and value of `key` when this is a mapping.
     pub fn entry(&self, key: &str) -> Option<(&Key, &Value)> {
         match &self.kind {
-            Kind::Map(entries) => entries.iter().find(|(k, _)| k.name == key).map(|(k, v)| (k, v)),
+            Kind::Map(entries) => entries
+                .iter()
+                .find(|(k, _)| k.name == key)
+                .map(|(k, v)| (k, v)),
             _ => None,
         }
     }
@@ -137,7 +148,10 @@ struct LocatedValue(Value);
 impl<'de> Deserialize<'de> for LocatedValue {
     fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<LocatedValue, D::Error> {
         let s = serde_saphyr::Spanned::<Kind>::deserialize(d)?;
-        Ok(LocatedValue(Value { loc: Loc::from_saphyr(&s.referenced), kind: s.value }))
+        Ok(LocatedValue(Value {
+            loc: Loc::from_saphyr(&s.referenced),
+            kind: s.value,
+        }))
     }
 }
 
@@ -189,7 +203,13 @@ impl<'de> Visitor<'de> for KindVisitor {
         let mut entries: Vec<(Key, Value)> = Vec::new();
         while let Some(key) = map.next_key::<serde_saphyr::Spanned<KeyName>>()? {
             let LocatedValue(value) = map.next_value()?;
-            entries.push((Key { name: key.value.0, loc: Loc::from_saphyr(&key.referenced) }, value));
+            entries.push((
+                Key {
+                    name: key.value.0,
+                    loc: Loc::from_saphyr(&key.referenced),
+                },
+                value,
+            ));
         }
         Ok(Kind::Map(entries))
     }
@@ -239,7 +259,10 @@ impl std::error::Error for DeError {}
 
 impl de::Error for DeError {
     fn custom<T: fmt::Display>(msg: T) -> Self {
-        DeError { message: msg.to_string(), loc: None }
+        DeError {
+            message: msg.to_string(),
+            loc: None,
+        }
     }
 }
 
@@ -266,14 +289,19 @@ impl<'de> de::Deserializer<'de> for ValueDeserializer<'de> {
             Kind::Float(f) => visitor.visit_f64(*f),
             Kind::Str(s) => visitor.visit_borrowed_str(s),
             Kind::Seq(items) => {
-                let mut access = Seq { items: items.iter() };
+                let mut access = Seq {
+                    items: items.iter(),
+                };
                 let out = visitor.visit_seq(&mut access)?;
                 if access.items.len() > 0 {
                     return Err(de::Error::invalid_length(items.len(), &"fewer elements"));
                 }
                 Ok(out)
             }
-            Kind::Map(entries) => visitor.visit_map(Map { entries: entries.iter(), value: None }),
+            Kind::Map(entries) => visitor.visit_map(Map {
+                entries: entries.iter(),
+                value: None,
+            }),
         };
         r.map_err(|e| e.at(v.loc))
     }
@@ -302,12 +330,23 @@ impl<'de> de::Deserializer<'de> for ValueDeserializer<'de> {
     ) -> Result<V::Value, DeError> {
         let v = self.0;
         let r = match &v.kind {
-            Kind::Str(name) => visitor.visit_enum(Enum { name: name.clone(), loc: v.loc, content: None }),
+            Kind::Str(name) => visitor.visit_enum(Enum {
+                name: name.clone(),
+                loc: v.loc,
+                content: None,
+            }),
             Kind::Map(entries) if entries.len() == 1 => {
                 let (key, content) = &entries[0];
-                visitor.visit_enum(Enum { name: key.name.clone(), loc: key.loc, content: Some(content) })
+                visitor.visit_enum(Enum {
+                    name: key.name.clone(),
+                    loc: key.loc,
+                    content: Some(content),
+                })
             }
-            _ => Err(de::Error::invalid_type(v.unexpected(), &"a variant name or a one-entry mapping")),
+            _ => Err(de::Error::invalid_type(
+                v.unexpected(),
+                &"a variant name or a one-entry mapping",
+            )),
         };
         r.map_err(|e| e.at(v.loc))
     }
@@ -324,7 +363,11 @@ impl<'de> de::Deserializer<'de> for ValueDeserializer<'de> {
         deserialize_i128 deserialize_u128
     }
 
-    fn deserialize_unit_struct<V: Visitor<'de>>(self, _: &'static str, v: V) -> Result<V::Value, DeError> {
+    fn deserialize_unit_struct<V: Visitor<'de>>(
+        self,
+        _: &'static str,
+        v: V,
+    ) -> Result<V::Value, DeError> {
         self.deserialize_any(v)
     }
     fn deserialize_tuple<V: Visitor<'de>>(self, _: usize, v: V) -> Result<V::Value, DeError> {
@@ -354,7 +397,10 @@ struct Seq<'a> {
 
 impl<'de> SeqAccess<'de> for &mut Seq<'de> {
     type Error = DeError;
-    fn next_element_seed<T: DeserializeSeed<'de>>(&mut self, seed: T) -> Result<Option<T::Value>, DeError> {
+    fn next_element_seed<T: DeserializeSeed<'de>>(
+        &mut self,
+        seed: T,
+    ) -> Result<Option<T::Value>, DeError> {
         match self.items.next() {
             Some(v) => seed.deserialize(ValueDeserializer(v)).map(Some),
             None => Ok(None),
@@ -372,7 +418,10 @@ struct Map<'a> {
 
 impl<'de> MapAccess<'de> for Map<'de> {
     type Error = DeError;
-    fn next_key_seed<K: DeserializeSeed<'de>>(&mut self, seed: K) -> Result<Option<K::Value>, DeError> {
+    fn next_key_seed<K: DeserializeSeed<'de>>(
+        &mut self,
+        seed: K,
+    ) -> Result<Option<K::Value>, DeError> {
         match self.entries.next() {
             Some((key, value)) => {
                 self.value = Some(value);
@@ -399,11 +448,20 @@ struct Enum<'a> {
 impl<'de> de::EnumAccess<'de> for Enum<'de> {
     type Error = DeError;
     type Variant = Variant<'de>;
-    fn variant_seed<V: DeserializeSeed<'de>>(self, seed: V) -> Result<(V::Value, Variant<'de>), DeError> {
+    fn variant_seed<V: DeserializeSeed<'de>>(
+        self,
+        seed: V,
+    ) -> Result<(V::Value, Variant<'de>), DeError> {
         let loc = self.loc;
         let d: de::value::StringDeserializer<DeError> = self.name.into_deserializer();
         let v = seed.deserialize(d).map_err(|e| e.at(loc))?;
-        Ok((v, Variant { content: self.content, loc }))
+        Ok((
+            v,
+            Variant {
+                content: self.content,
+                loc,
+            },
+        ))
     }
 }
 
@@ -416,7 +474,10 @@ impl<'de> de::VariantAccess<'de> for Variant<'de> {
     type Error = DeError;
     fn unit_variant(self) -> Result<(), DeError> {
         match self.content {
-            None | Some(Value { kind: Kind::Null, .. }) => Ok(()),
+            None
+            | Some(Value {
+                kind: Kind::Null, ..
+            }) => Ok(()),
             Some(v) => Err(<DeError as de::Error>::custom("this variant takes no value").at(v.loc)),
         }
     }
@@ -429,7 +490,9 @@ impl<'de> de::VariantAccess<'de> for Variant<'de> {
     fn tuple_variant<V: Visitor<'de>>(self, _len: usize, visitor: V) -> Result<V::Value, DeError> {
         match self.content {
             Some(v) => de::Deserializer::deserialize_seq(ValueDeserializer(v), visitor),
-            None => Err(<DeError as de::Error>::custom("this variant needs a sequence").at(self.loc)),
+            None => {
+                Err(<DeError as de::Error>::custom("this variant needs a sequence").at(self.loc))
+            }
         }
     }
     fn struct_variant<V: Visitor<'de>>(
@@ -439,7 +502,9 @@ impl<'de> de::VariantAccess<'de> for Variant<'de> {
     ) -> Result<V::Value, DeError> {
         match self.content {
             Some(v) => de::Deserializer::deserialize_map(ValueDeserializer(v), visitor),
-            None => Err(<DeError as de::Error>::custom("this variant needs a mapping").at(self.loc)),
+            None => {
+                Err(<DeError as de::Error>::custom("this variant needs a mapping").at(self.loc))
+            }
         }
     }
 }

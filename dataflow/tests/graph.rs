@@ -8,7 +8,17 @@ use psi_dataflow::{Graph, Overflow};
 fn problems(yaml: &str) -> Vec<(u32, u32, String)> {
     match Graph::parse(yaml, "g.yaml", &registry()) {
         Ok(_) => Vec::new(),
-        Err(e) => e.problems.iter().map(|p| (p.loc.map_or(0, |l| l.line), p.loc.map_or(0, |l| l.column), p.message.clone())).collect(),
+        Err(e) => e
+            .problems
+            .iter()
+            .map(|p| {
+                (
+                    p.loc.map_or(0, |l| l.line),
+                    p.loc.map_or(0, |l| l.column),
+                    p.message.clone(),
+                )
+            })
+            .collect(),
     }
 }
 
@@ -57,7 +67,10 @@ nodes:
 "#,
     );
     assert!(has(&ps, 3, "a source cannot be a work pool"), "{ps:#?}");
-    assert!(has(&ps, 4, "node id `bad/id` is not a valid name"), "{ps:#?}");
+    assert!(
+        has(&ps, 4, "node id `bad/id` is not a valid name"),
+        "{ps:#?}"
+    );
     assert!(has(&ps, 10, "unknown variant `sideways`"), "{ps:#?}");
     assert!(has(&ps, 13, "reads its own output"), "{ps:#?}");
     assert!(has(&ps, 17, "`src` is not a stream reference"), "{ps:#?}");
@@ -70,23 +83,48 @@ fn zenoh_settings_are_validated() {
         "name: g\ntransport: zenoh\nzenoh:\n  namespace: psi/*\n  listen: [tcp/127.0.0.1:7447, udp/224.0.0.224:7446]\n  connect: [tcp/localhost]\nnodes:\n  - {id: src, operator: test.count, config: {count: 1}}\n",
     );
     assert!(has(&ps, 4, "not a valid key prefix"), "{ps:#?}");
-    assert!(has(&ps, 5, "multicast addresses are not allowed"), "{ps:#?}");
+    assert!(
+        has(&ps, 5, "multicast addresses are not allowed"),
+        "{ps:#?}"
+    );
     assert!(has(&ps, 6, "missing `:<port>`"), "{ps:#?}");
     assert_eq!(ps.len(), 3);
 }
 
 #[test]
 fn header_and_empty_graphs() {
-    assert!(has(&problems("name: g\nnodez: []\n"), 2, "unknown field `nodez`"));
-    assert!(has(&problems("name: g\nnodes: []\n"), 2, "`nodes` is empty"));
-    assert!(has(&problems("nodes:\n  - {id: a, operator: test.count, config: {count: 1}}\n"), 1, "missing field `name`"));
-    assert!(has(&problems("- just a list\n"), 1, "a graph file is a mapping"));
-    assert!(has(&problems("name: g\ntransport: carrier-pigeon\nnodes: []\n"), 2, "unknown variant `carrier-pigeon`"));
+    assert!(has(
+        &problems("name: g\nnodez: []\n"),
+        2,
+        "unknown field `nodez`"
+    ));
+    assert!(has(
+        &problems("name: g\nnodes: []\n"),
+        2,
+        "`nodes` is empty"
+    ));
+    assert!(has(
+        &problems("nodes:\n  - {id: a, operator: test.count, config: {count: 1}}\n"),
+        1,
+        "missing field `name`"
+    ));
+    assert!(has(
+        &problems("- just a list\n"),
+        1,
+        "a graph file is a mapping"
+    ));
+    assert!(has(
+        &problems("name: g\ntransport: carrier-pigeon\nnodes: []\n"),
+        2,
+        "unknown variant `carrier-pigeon`"
+    ));
 }
 
 #[test]
 fn operator_config_is_checked_against_its_type() {
-    let ps = problems("name: g\nnodes:\n  - id: src\n    operator: test.count\n    config:\n      count: -3\n      sise: 2\n");
+    let ps = problems(
+        "name: g\nnodes:\n  - id: src\n    operator: test.count\n    config:\n      count: -3\n      sise: 2\n",
+    );
     assert!(has(&ps, 6, "invalid config for `test.count`"), "{ps:#?}");
     let ps = problems("name: g\nnodes:\n  - {id: src, operator: test.count}\n");
     assert!(has(&ps, 3, "missing field `count`"), "{ps:#?}");
@@ -96,8 +134,17 @@ fn operator_config_is_checked_against_its_type() {
 
 #[test]
 fn type_mismatch_names_both_types() {
-    let ps = problems("name: g\nnodes:\n  - {id: t, operator: test.text}\n  - {id: p, operator: test.pass, inputs: {in: t/out}}\n");
-    assert!(has(&ps, 4, "`t/out` carries `test.Text`, input `in` of `p` expects `psi.RawBytes`"), "{ps:#?}");
+    let ps = problems(
+        "name: g\nnodes:\n  - {id: t, operator: test.text}\n  - {id: p, operator: test.pass, inputs: {in: t/out}}\n",
+    );
+    assert!(
+        has(
+            &ps,
+            4,
+            "`t/out` carries `test.Text`, input `in` of `p` expects `psi.RawBytes`"
+        ),
+        "{ps:#?}"
+    );
 }
 
 #[test]
@@ -109,6 +156,8 @@ fn yaml_bombs_are_refused() {
 
 #[test]
 fn ordered_needs_one_lossless_upstream() {
-    let ps = problems("name: g\nnodes:\n  - {id: a, operator: test.count, config: {count: 1}}\n  - {id: p, operator: test.pass, workers: 2, ordered: true, inputs: {in: {from: a/out, overflow: drop-oldest}}}\n");
+    let ps = problems(
+        "name: g\nnodes:\n  - {id: a, operator: test.count, config: {count: 1}}\n  - {id: p, operator: test.pass, workers: 2, ordered: true, inputs: {in: {from: a/out, overflow: drop-oldest}}}\n",
+    );
     assert!(has(&ps, 4, "`ordered` needs exactly one input"), "{ps:#?}");
 }

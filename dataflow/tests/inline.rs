@@ -11,7 +11,9 @@ use common::{collected, registry, seq_of};
 use psi_dataflow::queue::QueueSender;
 use psi_dataflow::runtime::INLINE_WARMUP;
 use psi_dataflow::transport::InputKey;
-use psi_dataflow::{Bytes, Graph, Header, InProc, Message, Publisher, RunOptions, StreamKey, Transport};
+use psi_dataflow::{
+    Bytes, Graph, Header, InProc, Message, Publisher, RunOptions, StreamKey, Transport,
+};
 
 /// Delivers stream `feed/out` from the test's thread, as a network transport's receive
 /// thread would; everything else in process.
@@ -25,14 +27,22 @@ impl Transport for Receiving {
     fn name(&self) -> &str {
         "receiving"
     }
-    fn subscribe(&self, stream: &StreamKey, consumer: &InputKey, sink: QueueSender) -> Result<(), psi_dataflow::transport::TransportError> {
+    fn subscribe(
+        &self,
+        stream: &StreamKey,
+        consumer: &InputKey,
+        sink: QueueSender,
+    ) -> Result<(), psi_dataflow::transport::TransportError> {
         if stream.node == "feed" {
             self.feeds.lock().unwrap().push(sink);
             return Ok(());
         }
         self.inproc.subscribe(stream, consumer, sink)
     }
-    fn publish(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, psi_dataflow::transport::TransportError> {
+    fn publish(
+        &self,
+        stream: &StreamKey,
+    ) -> Result<Arc<dyn Publisher>, psi_dataflow::transport::TransportError> {
         self.inproc.publish(stream)
     }
     fn runs_consumers_inline(&self) -> bool {
@@ -41,17 +51,31 @@ impl Transport for Receiving {
 }
 
 fn message(seq: u64) -> Message {
-    let header = Header { stream: "feed/out".into(), seq, timestamp_ns: 0, schema: "psi.RawBytes".into(), encoding: "x-psi-raw".into() };
-    Message { header, body: Bytes::from(seq.to_le_bytes().to_vec()) }
+    let header = Header {
+        stream: "feed/out".into(),
+        seq,
+        timestamp_ns: 0,
+        schema: "psi.RawBytes".into(),
+        encoding: "x-psi-raw".into(),
+    };
+    Message {
+        header,
+        body: Bytes::from(seq.to_le_bytes().to_vec()),
+    }
 }
 
 /// Start `yaml` on machine `here`, deliver `count` messages of `feed/out` from a thread named
 /// `receive` (1 ms apart, so a cheap consumer is idle when each comes), then end the stream.
 fn run_fed(yaml: &str, count: u64) -> Result<psi_dataflow::RunReport, psi_dataflow::RunFailure> {
-    let graph = Graph::parse(yaml, "test.yaml", &registry()).unwrap_or_else(|e| panic!("{}", e.render()));
+    let graph =
+        Graph::parse(yaml, "test.yaml", &registry()).unwrap_or_else(|e| panic!("{}", e.render()));
     let transport = Arc::new(Receiving::default());
-    let options = RunOptions { machine: Some("here".into()), ..Default::default() };
-    let running = psi_dataflow::start(&graph, &registry(), transport.clone(), &options).unwrap_or_else(|e| panic!("{e}"));
+    let options = RunOptions {
+        machine: Some("here".into()),
+        ..Default::default()
+    };
+    let running = psi_dataflow::start(&graph, &registry(), transport.clone(), &options)
+        .unwrap_or_else(|e| panic!("{e}"));
     let feeds = std::mem::take(&mut *transport.feeds.lock().unwrap());
     std::thread::Builder::new()
         .name("receive".into())
@@ -86,15 +110,31 @@ nodes:
     for slot in ["inline-fast", "inline-slow"] {
         let c = collected(slot);
         let seqs: Vec<u64> = c.messages.iter().map(|m| seq_of(&m.3)).collect();
-        assert_eq!(seqs, (0..120).collect::<Vec<_>>(), "{slot}: every message, in order");
-        assert!(c.finished && c.ended == ["in"], "{slot}: the input ended and the node finished");
+        assert_eq!(
+            seqs,
+            (0..120).collect::<Vec<_>>(),
+            "{slot}: every message, in order"
+        );
+        assert!(
+            c.finished && c.ended == ["in"],
+            "{slot}: the input ended and the node finished"
+        );
     }
     let fast = collected("inline-fast").threads;
     let warmup = INLINE_WARMUP as usize;
-    assert!(fast[..warmup].iter().all(|t| t == "fast"), "the first {warmup} on the node's own thread: {fast:?}");
-    assert!(fast[warmup..].iter().any(|t| t == "receive"), "later ones on the receive thread: {fast:?}");
+    assert!(
+        fast[..warmup].iter().all(|t| t == "fast"),
+        "the first {warmup} on the node's own thread: {fast:?}"
+    );
+    assert!(
+        fast[warmup..].iter().any(|t| t == "receive"),
+        "later ones on the receive thread: {fast:?}"
+    );
     let slow = collected("inline-slow").threads;
-    assert!(slow.iter().all(|t| t == "slow"), "a node slower than the budget stays on its thread: {slow:?}");
+    assert!(
+        slow.iter().all(|t| t == "slow"),
+        "a node slower than the budget stays on its thread: {slow:?}"
+    );
     assert_eq!(report.node("fast").unwrap().received, 120);
 }
 
@@ -111,5 +151,8 @@ nodes:
     )
     .unwrap_err();
     let text = failure.error.to_string();
-    assert!(text.contains("node `brittle` failed on message #60 of stream `feed/out`"), "{text}");
+    assert!(
+        text.contains("node `brittle` failed on message #60 of stream `feed/out`"),
+        "{text}"
+    );
 }

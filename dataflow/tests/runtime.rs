@@ -32,7 +32,11 @@ nodes:
     .unwrap();
     let c = collected("block");
     let seqs: Vec<u64> = c.messages.iter().map(|m| seq_of(&m.3)).collect();
-    assert_eq!(seqs, (0..400).collect::<Vec<_>>(), "every message, in order");
+    assert_eq!(
+        seqs,
+        (0..400).collect::<Vec<_>>(),
+        "every message, in order"
+    );
     assert_eq!(report.stream("src/out").unwrap().messages, 400);
     assert_eq!(report.stream("src/out").unwrap().drops, 0);
     assert_eq!(report.node("slow").unwrap().received, 400);
@@ -53,8 +57,15 @@ nodes:
     .unwrap();
     let c = collected("drops");
     let drops = report.stream("src/out").unwrap().drops;
-    assert!(drops > 0, "a 300 µs consumer behind a 4-slot queue must drop");
-    assert_eq!(c.messages.len() as u64 + drops, 3000, "received + dropped = sent");
+    assert!(
+        drops > 0,
+        "a 300 µs consumer behind a 4-slot queue must drop"
+    );
+    assert_eq!(
+        c.messages.len() as u64 + drops,
+        3000,
+        "received + dropped = sent"
+    );
     // What arrives is in order, and the newest message always survives.
     let seqs: Vec<u64> = c.messages.iter().map(|m| m.2).collect();
     assert!(seqs.windows(2).all(|w| w[0] < w[1]));
@@ -84,7 +95,11 @@ nodes:
     assert_eq!((on_a, on_b), (200, 30));
     let mut ended = c.ended.clone();
     ended.sort();
-    assert_eq!(ended, vec!["a", "b"], "each input ends once, after all its upstreams");
+    assert_eq!(
+        ended,
+        vec!["a", "b"],
+        "each input ends once, after all its upstreams"
+    );
     assert!(c.finished);
     assert_eq!(report.stream("a/out").unwrap().subscribers, 2);
 }
@@ -100,16 +115,34 @@ nodes:
   - {id: sink, operator: test.collect, config: {slot: fail}, inputs: {in: breaker/out}}
 "#)
     .unwrap_err();
-    assert!(t.elapsed() < Duration::from_secs(30), "the other nodes shut down");
-    let RunError::Node(e) = &failure.error else { panic!("{:?}", failure.error) };
+    assert!(
+        t.elapsed() < Duration::from_secs(30),
+        "the other nodes shut down"
+    );
+    let RunError::Node(e) = &failure.error else {
+        panic!("{:?}", failure.error)
+    };
     assert_eq!(e.node, "breaker");
     assert!(!e.panicked);
-    assert_eq!(e.during, During::Message { input: "in".into(), stream: "src/out".into(), seq: 5 });
+    assert_eq!(
+        e.during,
+        During::Message {
+            input: "in".into(),
+            stream: "src/out".into(),
+            seq: 5
+        }
+    );
     let text = failure.error.to_string();
-    assert!(text.contains("`breaker`") && text.contains("#5") && text.contains("deliberate failure"), "{text}");
+    assert!(
+        text.contains("`breaker`") && text.contains("#5") && text.contains("deliberate failure"),
+        "{text}"
+    );
     // What was produced before the failure is kept and reported.
     assert_eq!(collected("fail").messages.len(), 5);
-    assert!(collected("fail").finished, "downstream drained and finished normally");
+    assert!(
+        collected("fail").finished,
+        "downstream drained and finished normally"
+    );
     assert!(failure.report.stream("src/out").unwrap().messages >= 6);
 }
 
@@ -122,8 +155,13 @@ nodes:
   - {id: boom, operator: test.fail, config: {at: 7, panic: true}, inputs: {in: src/out}}
 "#)
     .unwrap_err();
-    let RunError::Node(e) = &failure.error else { panic!("{:?}", failure.error) };
-    assert!(e.panicked && e.node == "boom" && e.cause.contains("deliberate panic at 7"), "{e}");
+    let RunError::Node(e) = &failure.error else {
+        panic!("{:?}", failure.error)
+    };
+    assert!(
+        e.panicked && e.node == "boom" && e.cause.contains("deliberate panic at 7"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -137,13 +175,24 @@ fn a_node_that_cannot_be_built_fails_before_anything_runs() {
     .err()
     .expect("build fails");
     let text = err.to_string();
-    assert!(text.contains("`model`") && text.contains("weights.safetensors"), "{text}");
+    assert!(
+        text.contains("`model`") && text.contains("weights.safetensors"),
+        "{text}"
+    );
 }
 
 #[test]
 fn stop_handle_interrupts_cleanly() {
-    let g = graph("name: t\nnodes:\n  - {id: src, operator: test.forever}\n  - {id: s, operator: test.collect, config: {slot: stop}, inputs: {in: src/out}}\n");
-    let running = psi_dataflow::start(&g, &registry(), Arc::new(InProc::new()), &RunOptions::default()).unwrap();
+    let g = graph(
+        "name: t\nnodes:\n  - {id: src, operator: test.forever}\n  - {id: s, operator: test.collect, config: {slot: stop}, inputs: {in: src/out}}\n",
+    );
+    let running = psi_dataflow::start(
+        &g,
+        &registry(),
+        Arc::new(InProc::new()),
+        &RunOptions::default(),
+    )
+    .unwrap();
     std::thread::sleep(Duration::from_millis(50));
     running.stop_handle().stop();
     let failure = running.wait().unwrap_err();
@@ -161,9 +210,17 @@ nodes:
   - {id: sink, operator: test.collect, config: {slot: pool}, inputs: {in: pool/out}}
 "#)
     .unwrap();
-    let mut seqs: Vec<u64> = collected("pool").messages.iter().map(|m| seq_of(&m.3)).collect();
+    let mut seqs: Vec<u64> = collected("pool")
+        .messages
+        .iter()
+        .map(|m| seq_of(&m.3))
+        .collect();
     seqs.sort();
-    assert_eq!(seqs, (0..300).collect::<Vec<_>>(), "each message handled exactly once");
+    assert_eq!(
+        seqs,
+        (0..300).collect::<Vec<_>>(),
+        "each message handled exactly once"
+    );
     let n = report.node("pool").unwrap();
     assert_eq!(n.received_per_worker.len(), 3);
     assert_eq!(n.received_per_worker.iter().sum::<u64>(), 300);
@@ -183,7 +240,13 @@ fn same_graph_and_seed_give_the_same_outputs() {
     run(&yaml("det1", 9)).unwrap();
     run(&yaml("det2", 9)).unwrap();
     run(&yaml("det3", 10)).unwrap();
-    let bodies = |s: &str| collected(s).messages.into_iter().map(|m| m.3).collect::<Vec<_>>();
+    let bodies = |s: &str| {
+        collected(s)
+            .messages
+            .into_iter()
+            .map(|m| m.3)
+            .collect::<Vec<_>>()
+    };
     assert_eq!(bodies("det1"), bodies("det2"));
     assert_ne!(bodies("det1"), bodies("det3"));
 }
@@ -214,11 +277,19 @@ fn an_ordered_pool_emits_in_input_order() {
         )
     };
     run(&yaml("ordered", true)).unwrap();
-    let seqs: Vec<u64> = collected("ordered").messages.iter().map(|m| seq_of(&m.3)).collect();
+    let seqs: Vec<u64> = collected("ordered")
+        .messages
+        .iter()
+        .map(|m| seq_of(&m.3))
+        .collect();
     assert_eq!(seqs, (0..120).collect::<Vec<_>>(), "results in input order");
     // Without `ordered`, the same jitter reorders them (which is why the option exists).
     run(&yaml("unordered", false)).unwrap();
-    let seqs: Vec<u64> = collected("unordered").messages.iter().map(|m| seq_of(&m.3)).collect();
+    let seqs: Vec<u64> = collected("unordered")
+        .messages
+        .iter()
+        .map(|m| seq_of(&m.3))
+        .collect();
     assert_eq!(seqs.len(), 120);
     assert_ne!(seqs, (0..120).collect::<Vec<_>>());
 }

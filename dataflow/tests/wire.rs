@@ -29,13 +29,31 @@ impl Transport for WireTransport {
     fn name(&self) -> &str {
         "wire-test"
     }
-    fn subscribe(&self, stream: &StreamKey, _consumer: &InputKey, sink: QueueSender) -> Result<(), TransportError> {
-        self.subscriptions.lock().unwrap().entry(stream.clone()).or_default().push(sink);
+    fn subscribe(
+        &self,
+        stream: &StreamKey,
+        _consumer: &InputKey,
+        sink: QueueSender,
+    ) -> Result<(), TransportError> {
+        self.subscriptions
+            .lock()
+            .unwrap()
+            .entry(stream.clone())
+            .or_default()
+            .push(sink);
         Ok(())
     }
     fn publish(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError> {
-        let sinks = self.subscriptions.lock().unwrap().remove(stream).unwrap_or_default();
-        Ok(Arc::new(WirePublisher { sinks: RwLock::new(sinks), frames: self.frames.clone() }))
+        let sinks = self
+            .subscriptions
+            .lock()
+            .unwrap()
+            .remove(stream)
+            .unwrap_or_default();
+        Ok(Arc::new(WirePublisher {
+            sinks: RwLock::new(sinks),
+            frames: self.frames.clone(),
+        }))
     }
 }
 
@@ -43,8 +61,12 @@ impl Publisher for WirePublisher {
     fn publish(&self, msg: &Message, give_up: &AtomicBool) -> Result<(), SendError> {
         let frame = msg.to_wire();
         for sink in self.sinks.read().unwrap().iter() {
-            let decoded = Message::from_wire(Bytes::copy_from_slice(&frame))
-                .map_err(|e| SendError::Transport { stream: msg.header.stream.to_string(), reason: e.to_string() })?;
+            let decoded = Message::from_wire(Bytes::copy_from_slice(&frame)).map_err(|e| {
+                SendError::Transport {
+                    stream: msg.header.stream.to_string(),
+                    reason: e.to_string(),
+                }
+            })?;
             self.frames.fetch_add(1, Ordering::Relaxed);
             sink.push(decoded, give_up)?;
         }
@@ -81,9 +103,17 @@ fn a_graph_runs_unchanged_over_a_wire_transport_with_the_same_results() {
     let in_proc = run("inproc", Arc::new(InProc::new()));
     assert_eq!(over_wire.len(), 600);
     // src→pass, src→join.b, pass→join.a: 300 deliveries each.
-    assert_eq!(wire.frames.load(Ordering::Relaxed), 900, "every delivery went through the codec");
+    assert_eq!(
+        wire.frames.load(Ordering::Relaxed),
+        900,
+        "every delivery went through the codec"
+    );
     // Same inputs, streams, sequence numbers and bytes.
     assert_eq!(over_wire, in_proc);
-    let seqs: Vec<u64> = over_wire.iter().filter(|m| m.0 == "a").map(|m| seq_of(&m.3)).collect();
+    let seqs: Vec<u64> = over_wire
+        .iter()
+        .filter(|m| m.0 == "a")
+        .map(|m| seq_of(&m.3))
+        .collect();
     assert_eq!(seqs, (0..300).collect::<Vec<_>>());
 }

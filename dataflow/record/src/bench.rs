@@ -8,8 +8,8 @@ use std::time::Instant;
 use psi_dataflow::{Message, StreamInfo};
 use serde::Serialize;
 
-use crate::write::{Compression, RecordOptions, Recorder};
 use crate::RecordError;
+use crate::write::{Compression, RecordOptions, Recorder};
 
 /// One setting's figures.
 #[derive(Clone, Debug, Serialize)]
@@ -40,12 +40,22 @@ pub struct RecordBench {
 
 /// Record `messages` (one "frame set" = `per_frame` consecutive messages) with each setting in
 /// `dir`, and write the same bodies plainly; best of `repeats` runs each.
-pub fn run(messages: &[Message], streams: &[StreamInfo], per_frame: usize, frames_per_s: f64, dir: &Path, repeats: usize) -> Result<RecordBench, RecordError> {
+pub fn run(
+    messages: &[Message],
+    streams: &[StreamInfo],
+    per_frame: usize,
+    frames_per_s: f64,
+    dir: &Path,
+    repeats: usize,
+) -> Result<RecordBench, RecordError> {
     let bytes: u64 = messages.iter().map(|m| m.body.len() as u64).sum();
     let frames = messages.len() / per_frame.max(1);
     let io = |p: &Path| {
         let p = p.to_path_buf();
-        move |e: std::io::Error| RecordError::Io { path: p.clone(), source: e }
+        move |e: std::io::Error| RecordError::Io {
+            path: p.clone(),
+            source: e,
+        }
     };
     let plain_path = dir.join("plain.bin");
     let mut plain_s = f64::INFINITY;
@@ -71,7 +81,11 @@ pub fn run(messages: &[Message], streams: &[StreamInfo], per_frame: usize, frame
         (Compression::Zstd, false),
         (Compression::Zstd, true),
     ] {
-        let options = RecordOptions { compression, crcs, ..RecordOptions::default() };
+        let options = RecordOptions {
+            compression,
+            crcs,
+            ..RecordOptions::default()
+        };
         let path = dir.join(format!("bench-{compression}-{crcs}.mcap"));
         let mut best = f64::INFINITY;
         for _ in 0..repeats.max(1) {
@@ -100,7 +114,13 @@ pub fn run(messages: &[Message], streams: &[StreamInfo], per_frame: usize, frame
             compression_ratio: bytes as f64 / file_bytes.max(1) as f64,
         });
     }
-    Ok(RecordBench { frames, bytes, frames_per_s, plain_mb_per_s: plain / 1e6, rows })
+    Ok(RecordBench {
+        frames,
+        bytes,
+        frames_per_s,
+        plain_mb_per_s: plain / 1e6,
+        rows,
+    })
 }
 
 impl RecordBench {
@@ -119,7 +139,11 @@ impl RecordBench {
             "ratio"
         );
         for r in &self.rows {
-            let mark = if r.compression == default.compression && r.crcs == default.crcs { " (default)" } else { "" };
+            let mark = if r.compression == default.compression && r.crcs == default.crcs {
+                " (default)"
+            } else {
+                ""
+            };
             s.push_str(&format!(
                 "{:<14} {:>9.0} {:>8.2}× {:>13.1}% {:>10.1} {:>6.2}×{mark}\n",
                 r.setting,

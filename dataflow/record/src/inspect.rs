@@ -6,8 +6,8 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::read::{Ending, Reader};
 use crate::RecordError;
+use crate::read::{Ending, Reader};
 
 /// One channel's figures.
 #[derive(Clone, Debug, Serialize)]
@@ -68,7 +68,11 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecordError> {
                 topic: c.topic.clone(),
                 stream: c.stream.clone(),
                 schema: c.schema_name().to_string(),
-                schema_encoding: c.schema.as_ref().map(|s| s.encoding.clone()).unwrap_or_default(),
+                schema_encoding: c
+                    .schema
+                    .as_ref()
+                    .map(|s| s.encoding.clone())
+                    .unwrap_or_default(),
                 message_encoding: c.message_encoding.clone(),
                 messages,
                 bytes,
@@ -105,15 +109,46 @@ impl Inspection {
     /// The table `psi inspect` prints.
     pub fn table(&self) -> String {
         let mut s = String::new();
-        let _ = writeln!(s, "{}: {} in {} messages, {} chunks, {:.3} s", self.path, human_bytes(self.file_bytes), self.messages, self.chunks, self.duration_s);
+        let _ = writeln!(
+            s,
+            "{}: {} in {} messages, {} chunks, {:.3} s",
+            self.path,
+            human_bytes(self.file_bytes),
+            self.messages,
+            self.chunks,
+            self.duration_s
+        );
         if let Some(why) = &self.cut_reason {
-            let _ = writeln!(s, "cut short: {why}; recovered {} messages in {} complete chunks", self.messages, self.chunks);
+            let _ = writeln!(
+                s,
+                "cut short: {why}; recovered {} messages in {} complete chunks",
+                self.messages, self.chunks
+            );
         }
-        let _ = writeln!(s, "{:<40} {:<28} {:>9} {:>10} {:>9}", "topic", "schema", "messages", "bytes", "rate Hz");
+        let _ = writeln!(
+            s,
+            "{:<40} {:<28} {:>9} {:>10} {:>9}",
+            "topic", "schema", "messages", "bytes", "rate Hz"
+        );
         for c in &self.channels {
-            let rate = c.rate_hz.map(|r| format!("{r:.1}")).unwrap_or_else(|| "-".into());
-            let schema = if c.schema.is_empty() { format!("({})", c.message_encoding) } else { format!("{} ({})", c.schema, c.message_encoding) };
-            let _ = writeln!(s, "{:<40} {:<28} {:>9} {:>10} {:>9}", c.topic, schema, c.messages, human_bytes(c.bytes), rate);
+            let rate = c
+                .rate_hz
+                .map(|r| format!("{r:.1}"))
+                .unwrap_or_else(|| "-".into());
+            let schema = if c.schema.is_empty() {
+                format!("({})", c.message_encoding)
+            } else {
+                format!("{} ({})", c.schema, c.message_encoding)
+            };
+            let _ = writeln!(
+                s,
+                "{:<40} {:<28} {:>9} {:>10} {:>9}",
+                c.topic,
+                schema,
+                c.messages,
+                human_bytes(c.bytes),
+                rate
+            );
         }
         s
     }

@@ -29,8 +29,8 @@ pub mod write;
 
 use std::path::{Path, PathBuf};
 
-pub use inspect::{inspect, Inspection};
-pub use operator::{register, RecordMcap};
+pub use inspect::{Inspection, inspect};
+pub use operator::{RecordMcap, register};
 pub use read::{Channel, Ending, Reader, RecordedMessage};
 pub use replay::{Rate, ReplayPlan};
 pub use topics::TopicFilter;
@@ -40,7 +40,10 @@ pub use write::{Compression, RecordOptions, Recorder};
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     #[error("`{path}`: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("`{path}` is not an MCAP file (no MCAP magic or header at its start)")]
     NotMcap { path: PathBuf },
     #[error("`{path}`: {reason}")]
@@ -55,6 +58,9 @@ pub enum RecordError {
 
 impl RecordError {
     pub(crate) fn mcap(path: &Path, e: mcap::McapError) -> RecordError {
-        RecordError::Mcap { path: path.to_path_buf(), reason: e.to_string() }
+        RecordError::Mcap {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        }
     }
 }

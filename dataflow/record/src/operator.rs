@@ -2,7 +2,10 @@
 
 use std::path::PathBuf;
 
-use psi_dataflow::{BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Registry, Shape};
+use psi_dataflow::{
+    BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Registry,
+    Shape,
+};
 use serde::Deserialize;
 
 use crate::write::{Compression, RecordOptions, Recorder};
@@ -40,18 +43,24 @@ pub struct RecordMcap;
 
 impl OperatorDef for RecordMcap {
     const NAME: &'static str = "record.mcap";
-    const SUMMARY: &'static str = "record the streams wired to `in` to an MCAP file (one channel per stream, with schemas)";
+    const SUMMARY: &'static str =
+        "record the streams wired to `in` to an MCAP file (one channel per stream, with schemas)";
     const SHAPE: Shape = Shape::Operator;
     type Config = RecordConfig;
     fn inputs() -> Vec<PortSpec> {
-        vec![PortSpec::any("in", "the streams to record (a list of upstreams)")]
+        vec![PortSpec::any(
+            "in",
+            "the streams to record (a list of upstreams)",
+        )]
     }
     fn check(c: &RecordConfig) -> Result<(), String> {
         c.options().check()
     }
     fn build(c: &RecordConfig, info: &BuildInfo) -> Result<Instance, BoxError> {
         if info.workers > 1 {
-            return Err("record.mcap writes one file: it cannot be a work pool (workers: 1)".into());
+            return Err(
+                "record.mcap writes one file: it cannot be a work pool (workers: 1)".into(),
+            );
         }
         let mut recorder = Recorder::create(&c.path, &info.graph, &c.options())?;
         for (_, streams) in &info.inputs {
@@ -59,7 +68,9 @@ impl OperatorDef for RecordMcap {
                 recorder.add_stream(s)?;
             }
         }
-        Ok(Instance::Operator(Box::new(Recording { recorder: Some(recorder) })))
+        Ok(Instance::Operator(Box::new(Recording {
+            recorder: Some(recorder),
+        })))
     }
 }
 
@@ -68,7 +79,12 @@ struct Recording {
 }
 
 impl Operator for Recording {
-    fn on_message(&mut self, _input: &str, msg: &Message, _ctx: &mut Context) -> Result<(), BoxError> {
+    fn on_message(
+        &mut self,
+        _input: &str,
+        msg: &Message,
+        _ctx: &mut Context,
+    ) -> Result<(), BoxError> {
         match self.recorder.as_mut() {
             Some(r) => Ok(r.write(msg)?),
             None => Err("recording already finished".into()),
@@ -79,7 +95,10 @@ impl Operator for Recording {
         if let Some(r) = self.recorder.take() {
             let path = r.path().display().to_string();
             let (n, bytes) = r.finish()?;
-            tracing::info!("recorded {n} messages ({}) to {path}", crate::inspect::human_bytes(bytes));
+            tracing::info!(
+                "recorded {n} messages ({}) to {path}",
+                crate::inspect::human_bytes(bytes)
+            );
         }
         Ok(())
     }

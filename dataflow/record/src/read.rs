@@ -15,8 +15,8 @@ use mcap::records::Record;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use psi_dataflow::Bytes;
 
-use crate::write::STREAM_KEY;
 use crate::RecordError;
+use crate::write::STREAM_KEY;
 
 /// A schema as recorded.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -43,7 +43,11 @@ pub struct Channel {
 impl Channel {
     /// The schema name (empty without a schema).
     pub fn schema_name(&self) -> &str {
-        self.schema.as_ref().map(|s| s.name.as_str()).or_else(|| self.metadata.get("psi.schema").map(String::as_str)).unwrap_or("")
+        self.schema
+            .as_ref()
+            .map(|s| s.name.as_str())
+            .or_else(|| self.metadata.get("psi.schema").map(String::as_str))
+            .unwrap_or("")
     }
 }
 
@@ -87,15 +91,23 @@ pub struct Reader {
 impl Reader {
     /// Open `path`; fails at once if it is not an MCAP file.
     pub fn open(path: &Path) -> Result<Reader, RecordError> {
-        let io = |e: std::io::Error| RecordError::Io { path: path.to_path_buf(), source: e };
+        let io = |e: std::io::Error| RecordError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        };
         let mut file = File::open(path).map_err(io)?;
         let file_bytes = file.metadata().map_err(io)?.len();
         let mut magic = [0u8; 8];
         let n = read_full(&mut file, &mut magic).map_err(io)?;
         if n < 8 || magic != *mcap::MAGIC {
-            return Err(RecordError::NotMcap { path: path.to_path_buf() });
+            return Err(RecordError::NotMcap {
+                path: path.to_path_buf(),
+            });
         }
-        let options = LinearReaderOptions::default().with_skip_start_magic(true).with_emit_chunks(true).with_record_length_limit(1 << 31);
+        let options = LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_emit_chunks(true)
+            .with_record_length_limit(1 << 31);
         Ok(Reader {
             path: path.to_path_buf(),
             file,
@@ -162,18 +174,31 @@ impl Reader {
             match event {
                 Err(e) => {
                     if !self.header_seen {
-                        return Err(RecordError::NotMcap { path: self.path.clone() });
+                        return Err(RecordError::NotMcap {
+                            path: self.path.clone(),
+                        });
                     }
-                    let why = if self.eof { "the file ends in the middle of a record".to_string() } else { format!("damaged from here on ({e})") };
+                    let why = if self.eof {
+                        "the file ends in the middle of a record".to_string()
+                    } else {
+                        format!("damaged from here on ({e})")
+                    };
                     self.cut(why);
                 }
                 Ok(LinearReadEvent::ReadRequest(need)) => {
                     if self.eof {
-                        self.cut(if self.data_end_seen { "the summary is cut short".into() } else { "the file ends in the middle of a record".into() });
+                        self.cut(if self.data_end_seen {
+                            "the summary is cut short".into()
+                        } else {
+                            "the file ends in the middle of a record".into()
+                        });
                         continue;
                     }
                     let buf = self.linear.insert(need.max(64 * 1024));
-                    let n = read_full(&mut self.file, buf).map_err(|e| RecordError::Io { path: self.path.clone(), source: e })?;
+                    let n = read_full(&mut self.file, buf).map_err(|e| RecordError::Io {
+                        path: self.path.clone(),
+                        source: e,
+                    })?;
                     self.linear.notify_read(n);
                     if n == 0 {
                         self.eof = true;
@@ -184,14 +209,18 @@ impl Reader {
                         Ok(r) => r.into_owned(),
                         Err(e) => {
                             if !self.header_seen {
-                                return Err(RecordError::NotMcap { path: self.path.clone() });
+                                return Err(RecordError::NotMcap {
+                                    path: self.path.clone(),
+                                });
                             }
                             self.cut(format!("damaged record ({e})"));
                             continue;
                         }
                     };
                     if !self.header_seen && !matches!(record, Record::Header(_)) {
-                        return Err(RecordError::NotMcap { path: self.path.clone() });
+                        return Err(RecordError::NotMcap {
+                            path: self.path.clone(),
+                        });
                     }
                     self.take(record);
                 }
@@ -237,7 +266,12 @@ impl Reader {
     fn data_record(&mut self, record: Record<'static>) -> Result<(), String> {
         match record {
             Record::Schema { header, data } => {
-                let s = Schema { id: header.id, name: header.name, encoding: header.encoding, data: data.into_owned() };
+                let s = Schema {
+                    id: header.id,
+                    name: header.name,
+                    encoding: header.encoding,
+                    data: data.into_owned(),
+                };
                 self.schemas.insert(s.id, Arc::new(s));
             }
             Record::Channel(c) => {
@@ -247,7 +281,9 @@ impl Reader {
                 let schema = if c.schema_id == 0 {
                     None
                 } else {
-                    Some(self.schemas.get(&c.schema_id).cloned().ok_or_else(|| format!("channel `{}` names unknown schema {}", c.topic, c.schema_id))?)
+                    Some(self.schemas.get(&c.schema_id).cloned().ok_or_else(|| {
+                        format!("channel `{}` names unknown schema {}", c.topic, c.schema_id)
+                    })?)
                 };
                 let ch = Channel {
                     id: c.id,
@@ -260,7 +296,13 @@ impl Reader {
                 self.channels.insert(ch.id, Arc::new(ch));
             }
             Record::Message { header, data } => {
-                let channel = self.channels.get(&header.channel_id).cloned().ok_or_else(|| format!("a message names unknown channel {}", header.channel_id))?;
+                let channel = self
+                    .channels
+                    .get(&header.channel_id)
+                    .cloned()
+                    .ok_or_else(|| {
+                        format!("a message names unknown channel {}", header.channel_id)
+                    })?;
                 self.pending.push_back(RecordedMessage {
                     channel,
                     sequence: header.sequence,

@@ -21,9 +21,9 @@ use std::time::{Duration, Instant};
 
 use psi_dataflow::{BoxError, Context, Graph, Instance, Replacement, Shape, Source};
 
+use crate::RecordError;
 use crate::read::Reader;
 use crate::topics::TopicFilter;
-use crate::RecordError;
 
 /// How fast to replay.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,7 +42,9 @@ impl std::str::FromStr for Rate {
         }
         match s.parse::<f64>() {
             Ok(r) if r > 0.0 && r.is_finite() => Ok(Rate::Times(r)),
-            _ => Err(format!("`{s}` is not a rate (a positive factor such as 1 or 0.5, or `max`)")),
+            _ => Err(format!(
+                "`{s}` is not a rate (a positive factor such as 1 or 0.5, or `max`)"
+            )),
         }
     }
 }
@@ -88,7 +90,11 @@ impl ReplayPlan {
             first = Some(first.map_or(m.log_time, |t| t.min(m.log_time)));
         }
         if let Some(crate::read::Ending::CutShort { reason }) = reader.ending() {
-            tracing::warn!("{}: cut short ({reason}); replaying the {} complete chunks", self.path.display(), reader.chunks());
+            tracing::warn!(
+                "{}: cut short ({reason}); replaying the {} complete chunks",
+                self.path.display(),
+                reader.chunks()
+            );
         }
         Ok((reader, first.unwrap_or(0)))
     }
@@ -98,14 +104,23 @@ impl ReplayPlan {
         let (reader, origin) = self.scan()?;
         let mut by_node: BTreeMap<String, Vec<Selected>> = BTreeMap::new();
         for c in reader.channels() {
-            let Some(stream) = c.stream.clone().or_else(|| stream_of_topic(&c.topic)) else { continue };
+            let Some(stream) = c.stream.clone().or_else(|| stream_of_topic(&c.topic)) else {
+                continue;
+            };
             if !self.topics.matches(&c.topic, Some(&stream)) {
                 continue;
             }
-            let Some((node, output)) = stream.split_once('/') else { continue };
-            let Some(def) = graph.node(node) else { continue };
+            let Some((node, output)) = stream.split_once('/') else {
+                continue;
+            };
+            let Some(def) = graph.node(node) else {
+                continue;
+            };
             let Some(out) = def.output(output) else {
-                return Err(RecordError::Replay(format!("the recording has `{stream}`, but node `{node}` of graph `{}` has no output `{output}`", graph.name)));
+                return Err(RecordError::Replay(format!(
+                    "the recording has `{stream}`, but node `{node}` of graph `{}` has no output `{output}`",
+                    graph.name
+                )));
             };
             if out.schema != c.schema_name() {
                 return Err(RecordError::Replay(format!(
@@ -114,12 +129,19 @@ impl ReplayPlan {
                     out.schema
                 )));
             }
-            by_node.entry(node.to_string()).or_default().push(Selected { channel: c.id, output: output.to_string() });
+            by_node.entry(node.to_string()).or_default().push(Selected {
+                channel: c.id,
+                output: output.to_string(),
+            });
         }
         if by_node.is_empty() {
             return Err(RecordError::Replay(format!(
                 "no recorded stream{} belongs to a node of graph `{}`",
-                if self.topics.is_all() { String::new() } else { format!(" matching {}", self.topics.patterns().join(", ")) },
+                if self.topics.is_all() {
+                    String::new()
+                } else {
+                    format!(" matching {}", self.topics.patterns().join(", "))
+                },
                 graph.name
             )));
         }
@@ -127,7 +149,10 @@ impl ReplayPlan {
         for (node, sel) in &by_node {
             let def = graph.node(node).expect("selected above");
             for o in &def.outputs {
-                let read_by: Vec<String> = graph.consumers(node, o.name).map(|(n, i)| format!("{}.{}", n.id, i.name)).collect();
+                let read_by: Vec<String> = graph
+                    .consumers(node, o.name)
+                    .map(|(n, i)| format!("{}.{}", n.id, i.name))
+                    .collect();
                 if !read_by.is_empty() && !sel.iter().any(|s| s.output == o.name) {
                     return Err(RecordError::Replay(format!(
                         "node `{node}` is replayed, but the recording has no `{node}/{}` (read by {}); record it or leave `{node}` out of --topics",
@@ -147,10 +172,18 @@ impl ReplayPlan {
                     continue;
                 }
                 let feeds_running = graph.nodes.iter().any(|m| {
-                    !dropped.contains(&m.id) && !replaced.contains(&m.id) && m.inputs.iter().any(|i| i.from.iter().any(|r| r.node == n.id))
+                    !dropped.contains(&m.id)
+                        && !replaced.contains(&m.id)
+                        && m.inputs
+                            .iter()
+                            .any(|i| i.from.iter().any(|r| r.node == n.id))
                 });
                 // A node that feeds replaced nodes only is no longer needed.
-                let feeds_any = graph.nodes.iter().any(|m| m.inputs.iter().any(|i| i.from.iter().any(|r| r.node == n.id)));
+                let feeds_any = graph.nodes.iter().any(|m| {
+                    m.inputs
+                        .iter()
+                        .any(|i| i.from.iter().any(|r| r.node == n.id))
+                });
                 if feeds_any && !feeds_running {
                     dropped.insert(n.id.clone());
                     changed = true;
@@ -171,7 +204,10 @@ impl ReplayPlan {
             n.operator = "replay.mcap";
             let source = ReplaySource {
                 path: self.path.clone(),
-                channels: by_node[&n.id].iter().map(|s| (s.channel, s.output.clone())).collect(),
+                channels: by_node[&n.id]
+                    .iter()
+                    .map(|s| (s.channel, s.output.clone()))
+                    .collect(),
                 rate: self.rate,
                 origin,
                 start_ns: self.start_s.map(|s| origin + (s * 1e9) as u64),
@@ -179,10 +215,17 @@ impl ReplayPlan {
                 looped: self.looped,
                 clock: clock.clone(),
             };
-            let make = move |_: &psi_dataflow::BuildInfo| -> Result<Instance, BoxError> { Ok(Instance::Source(Box::new(source.clone()))) };
+            let make = move |_: &psi_dataflow::BuildInfo| -> Result<Instance, BoxError> {
+                Ok(Instance::Source(Box::new(source.clone())))
+            };
             replace.insert(n.id.clone(), Replacement(Arc::new(make)));
         }
-        Ok(Applied { graph, replace, replaced: replaced.into_iter().collect(), dropped: dropped.into_iter().collect() })
+        Ok(Applied {
+            graph,
+            replace,
+            replaced: replaced.into_iter().collect(),
+            dropped: dropped.into_iter().collect(),
+        })
     }
 }
 
@@ -203,10 +246,11 @@ impl ReplayPlan {
         wait: Duration,
         stop: &std::sync::atomic::AtomicBool,
     ) -> Result<Published, RecordError> {
-        use psi_dataflow::zenoh::streams::{split_key, StreamPublisher};
+        use psi_dataflow::zenoh::streams::{StreamPublisher, split_key};
         use std::sync::atomic::Ordering;
         let (reader, origin) = self.scan()?;
-        let transport = |e: psi_dataflow::transport::TransportError| RecordError::Replay(e.to_string());
+        let transport =
+            |e: psi_dataflow::transport::TransportError| RecordError::Replay(e.to_string());
         let mut publisher = StreamPublisher::open(settings, overrides).map_err(transport)?;
         let mut index: BTreeMap<u16, (usize, std::sync::Arc<str>, u64)> = BTreeMap::new();
         for c in reader.channels() {
@@ -215,7 +259,10 @@ impl ReplayPlan {
                 continue;
             }
             let Some((_, node, output)) = split_key(&c.topic) else {
-                return Err(RecordError::Replay(format!("recorded topic `{}` is not a psi stream key (<namespace>/<graph>/<node>/<output>)", c.topic)));
+                return Err(RecordError::Replay(format!(
+                    "recorded topic `{}` is not a psi stream key (<namespace>/<graph>/<node>/<output>)",
+                    c.topic
+                )));
             };
             let i = publisher.declare(&c.topic).map_err(transport)?;
             index.insert(c.id, (i, format!("{node}/{output}").into(), 0));
@@ -224,15 +271,25 @@ impl ReplayPlan {
             return Err(RecordError::Replay(if self.topics.is_all() {
                 "the recording has no streams".to_string()
             } else {
-                format!("no recorded stream matches {}", self.topics.patterns().join(", "))
+                format!(
+                    "no recorded stream matches {}",
+                    self.topics.patterns().join(", ")
+                )
             }));
         }
         if let Err(missing) = publisher.wait_for_subscribers(wait) {
-            return Err(RecordError::Replay(format!("nobody subscribed within {:.0} s to: {}", wait.as_secs_f64(), missing.join(", "))));
+            return Err(RecordError::Replay(format!(
+                "nobody subscribed within {:.0} s to: {}",
+                wait.as_secs_f64(),
+                missing.join(", ")
+            )));
         }
         let clock = OnceLock::new();
         let stopping = || stop.load(Ordering::Relaxed);
-        let window_start = self.start_s.map(|s| origin + (s * 1e9) as u64).unwrap_or(origin);
+        let window_start = self
+            .start_s
+            .map(|s| origin + (s * 1e9) as u64)
+            .unwrap_or(origin);
         let end_ns = self.end_s.map(|s| origin + (s * 1e9) as u64);
         let mut offset = Duration::ZERO;
         loop {
@@ -242,7 +299,9 @@ impl ReplayPlan {
                 if stopping() {
                     break;
                 }
-                let Some((i, stream, seq)) = index.get_mut(&m.channel.id) else { continue };
+                let Some((i, stream, seq)) = index.get_mut(&m.channel.id) else {
+                    continue;
+                };
                 if m.log_time < window_start || end_ns.is_some_and(|e| m.log_time > e) {
                     continue;
                 }
@@ -268,7 +327,10 @@ impl ReplayPlan {
             offset += last + Duration::from_millis(1);
         }
         publisher.finish(Duration::from_secs(10));
-        let streams = reader.channels().filter_map(|c| index.get(&c.id).map(|(_, _, n)| (c.topic.clone(), *n))).collect();
+        let streams = reader
+            .channels()
+            .filter_map(|c| index.get(&c.id).map(|(_, _, n)| (c.topic.clone(), *n)))
+            .collect();
         Ok(Published { streams })
     }
 }
@@ -315,7 +377,12 @@ impl ReplaySource {
         pace(&self.clock, self.rate, offset, &|| ctx.stopping());
     }
 
-    fn pass(&self, ctx: &mut Context, path: &Path, loop_offset: Duration) -> Result<Duration, BoxError> {
+    fn pass(
+        &self,
+        ctx: &mut Context,
+        path: &Path,
+        loop_offset: Duration,
+    ) -> Result<Duration, BoxError> {
         let mut reader = Reader::open(path)?;
         let window_start = self.start_ns.unwrap_or(self.origin);
         let mut last = Duration::ZERO;
@@ -323,7 +390,9 @@ impl ReplaySource {
             if ctx.stopping() {
                 break;
             }
-            let Some(output) = self.channels.get(&m.channel.id) else { continue };
+            let Some(output) = self.channels.get(&m.channel.id) else {
+                continue;
+            };
             if m.log_time < window_start || self.end_ns.is_some_and(|e| m.log_time > e) {
                 continue;
             }

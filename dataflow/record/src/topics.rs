@@ -22,12 +22,18 @@ impl TopicFilter {
             b.add(glob);
         }
         let set = b.build().map_err(|e| format!("bad topic patterns: {e}"))?;
-        Ok(TopicFilter { patterns: patterns.to_vec(), set })
+        Ok(TopicFilter {
+            patterns: patterns.to_vec(),
+            set,
+        })
     }
 
     /// Everything.
     pub fn all() -> TopicFilter {
-        TopicFilter { patterns: Vec::new(), set: GlobSet::empty() }
+        TopicFilter {
+            patterns: Vec::new(),
+            set: GlobSet::empty(),
+        }
     }
 
     pub fn is_all(&self) -> bool {
@@ -36,14 +42,15 @@ impl TopicFilter {
 
     /// Whether a stream with this topic (and `<node>/<output>` name, if known) is selected.
     pub fn matches(&self, topic: &str, stream: Option<&str>) -> bool {
-        self.patterns.is_empty() || self.set.is_match(topic) || stream.is_some_and(|s| self.set.is_match(s))
+        self.patterns.is_empty()
+            || self.set.is_match(topic)
+            || stream.is_some_and(|s| self.set.is_match(s))
     }
 
     pub fn patterns(&self) -> &[String] {
         &self.patterns
     }
 }
-
 
 #[cfg(test)]
 mod tests {
@@ -58,7 +65,10 @@ mod tests {
         assert!(f.matches("psi/g/smooth/tracks", None));
         let f = TopicFilter::new(&["*/tracks".to_string()]).unwrap();
         assert!(f.matches("psi/g/smooth/tracks", Some("smooth/tracks")));
-        assert!(!f.matches("psi/g/smooth/tracks", None), "`*` does not cross `/`");
+        assert!(
+            !f.matches("psi/g/smooth/tracks", None),
+            "`*` does not cross `/`"
+        );
         assert!(TopicFilter::all().matches("anything", None));
         assert!(TopicFilter::new(&["[".to_string()]).is_err());
     }

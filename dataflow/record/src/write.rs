@@ -67,17 +67,28 @@ pub struct RecordOptions {
 
 impl Default for RecordOptions {
     fn default() -> Self {
-        RecordOptions { compression: Compression::None, chunk_size: 4 << 20, crcs: false, flush_s: 1.0 }
+        RecordOptions {
+            compression: Compression::None,
+            chunk_size: 4 << 20,
+            crcs: false,
+            flush_s: 1.0,
+        }
     }
 }
 
 impl RecordOptions {
     pub fn check(&self) -> Result<(), String> {
         if self.chunk_size < 1024 {
-            return Err(format!("chunk_size {} is too small (at least 1024 bytes)", self.chunk_size));
+            return Err(format!(
+                "chunk_size {} is too small (at least 1024 bytes)",
+                self.chunk_size
+            ));
         }
         if !(self.flush_s > 0.0 && self.flush_s.is_finite()) {
-            return Err(format!("flush_s must be a positive number of seconds, not {}", self.flush_s));
+            return Err(format!(
+                "flush_s must be a positive number of seconds, not {}",
+                self.flush_s
+            ));
         }
         Ok(())
     }
@@ -109,9 +120,18 @@ pub struct Recorder {
 
 impl Recorder {
     /// Create (or replace) `path`.
-    pub fn create(path: &Path, graph: &str, options: &RecordOptions) -> Result<Recorder, RecordError> {
-        options.check().map_err(|reason| RecordError::Options { reason })?;
-        let io = |e: std::io::Error| RecordError::Io { path: path.to_path_buf(), source: e };
+    pub fn create(
+        path: &Path,
+        graph: &str,
+        options: &RecordOptions,
+    ) -> Result<Recorder, RecordError> {
+        options
+            .check()
+            .map_err(|reason| RecordError::Options { reason })?;
+        let io = |e: std::io::Error| RecordError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        };
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
@@ -150,7 +170,9 @@ impl Recorder {
     }
 
     fn writer(&mut self) -> &mut mcap::Writer<BufWriter<File>> {
-        self.writer.as_mut().expect("a recorder is not used after finish")
+        self.writer
+            .as_mut()
+            .expect("a recorder is not used after finish")
     }
 
     /// Declare a stream (its channel and schema are written once, before its first message).
@@ -168,7 +190,10 @@ impl Recorder {
             match self.schemas.get(&k) {
                 Some(&id) => id,
                 None => {
-                    let id = self.writer().add_schema(schema.name, schema.encoding, &schema.data).map_err(|e| RecordError::mcap(&path, e))?;
+                    let id = self
+                        .writer()
+                        .add_schema(schema.name, schema.encoding, &schema.data)
+                        .map_err(|e| RecordError::mcap(&path, e))?;
                     self.schemas.insert(k, id);
                     id
                 }
@@ -178,7 +203,10 @@ impl Recorder {
         metadata.insert(STREAM_KEY.to_string(), info.stream.clone());
         metadata.insert(GRAPH_KEY.to_string(), self.graph.clone());
         metadata.insert("psi.schema".to_string(), schema.name.to_string());
-        let id = self.writer().add_channel(schema_id, &info.key, info.encoding, &metadata).map_err(|e| RecordError::mcap(&path, e))?;
+        let id = self
+            .writer()
+            .add_channel(schema_id, &info.key, info.encoding, &metadata)
+            .map_err(|e| RecordError::mcap(&path, e))?;
         self.channels.insert(info.stream.clone(), id);
         Ok(id)
     }
@@ -186,7 +214,9 @@ impl Recorder {
     /// Write one message of a declared stream.
     pub fn write(&mut self, msg: &Message) -> Result<(), RecordError> {
         let Some(&channel_id) = self.channels.get(&*msg.header.stream) else {
-            return Err(RecordError::UnknownStream { stream: msg.header.stream.to_string() });
+            return Err(RecordError::UnknownStream {
+                stream: msg.header.stream.to_string(),
+            });
         };
         let header = mcap::records::MessageHeader {
             channel_id,
@@ -195,11 +225,15 @@ impl Recorder {
             publish_time: msg.header.timestamp_ns,
         };
         let path = self.path.clone();
-        self.writer().write_to_known_channel(&header, &msg.body).map_err(|e| RecordError::mcap(&path, e))?;
+        self.writer()
+            .write_to_known_channel(&header, &msg.body)
+            .map_err(|e| RecordError::mcap(&path, e))?;
         self.messages += 1;
         self.bytes += msg.body.len() as u64;
         if self.last_flush.elapsed() >= self.flush_every {
-            self.writer().flush().map_err(|e| RecordError::mcap(&path, e))?;
+            self.writer()
+                .flush()
+                .map_err(|e| RecordError::mcap(&path, e))?;
             self.last_flush = Instant::now();
         }
         Ok(())
@@ -216,7 +250,10 @@ impl Recorder {
         if let Some(mut w) = self.writer.take() {
             w.finish().map_err(|e| RecordError::mcap(&path, e))?;
             let mut buf = w.into_inner();
-            std::io::Write::flush(&mut buf).map_err(|e| RecordError::Io { path: path.clone(), source: e })?;
+            std::io::Write::flush(&mut buf).map_err(|e| RecordError::Io {
+                path: path.clone(),
+                source: e,
+            })?;
         }
         Ok((self.messages, self.bytes))
     }

@@ -3,14 +3,18 @@
 use std::path::Path;
 
 use psi_dataflow::{Bytes, Header, Message, StreamInfo};
-use psi_record::{Compression, Ending, RecordOptions, Reader, Recorder};
+use psi_record::{Compression, Ending, Reader, RecordOptions, Recorder};
 
 fn stream(name: &str) -> StreamInfo {
     StreamInfo {
         stream: name.into(),
         key: format!("psi/test/{name}"),
         encoding: "json",
-        schema: psi_dataflow::SchemaDef { name: "psi.test.Thing", encoding: "jsonschema", data: b"{\"type\":\"object\"}".to_vec().into() },
+        schema: psi_dataflow::SchemaDef {
+            name: "psi.test.Thing",
+            encoding: "jsonschema",
+            data: b"{\"type\":\"object\"}".to_vec().into(),
+        },
     }
 }
 
@@ -21,7 +25,13 @@ fn messages(n: u64, body_len: usize) -> Vec<Message> {
             let mut body = format!("{{\"i\":{i}}}").into_bytes();
             body.resize(body_len.max(body.len()), b' ');
             Message {
-                header: Header { stream: s.into(), seq: i, timestamp_ns: 1_000_000_000 + i * 1_000, schema: "psi.test.Thing".into(), encoding: "json".into() },
+                header: Header {
+                    stream: s.into(),
+                    seq: i,
+                    timestamp_ns: 1_000_000_000 + i * 1_000,
+                    schema: "psi.test.Thing".into(),
+                    encoding: "json".into(),
+                },
                 body: Bytes::from(body),
             }
         })
@@ -42,7 +52,12 @@ fn read_all(path: &Path) -> (Vec<(String, u32, u64, Bytes)>, Reader) {
     let mut reader = Reader::open(path).unwrap();
     let mut out = Vec::new();
     while let Some(m) = reader.next_message().unwrap() {
-        out.push((m.channel.stream.clone().unwrap(), m.sequence, m.log_time, m.data));
+        out.push((
+            m.channel.stream.clone().unwrap(),
+            m.sequence,
+            m.log_time,
+            m.data,
+        ));
     }
     (out, reader)
 }
@@ -53,7 +68,16 @@ fn round_trip_keeps_streams_sequence_times_bodies_and_schemas() {
     let msgs = messages(500, 10);
     for compression in [Compression::None, Compression::Lz4, Compression::Zstd] {
         let path = dir.path().join(format!("{compression}.mcap"));
-        record(&path, &msgs, &RecordOptions { compression, chunk_size: 4096, crcs: compression == Compression::Zstd, ..Default::default() });
+        record(
+            &path,
+            &msgs,
+            &RecordOptions {
+                compression,
+                chunk_size: 4096,
+                crcs: compression == Compression::Zstd,
+                ..Default::default()
+            },
+        );
         let (got, reader) = read_all(&path);
         assert_eq!(reader.ending(), Some(&Ending::Complete));
         assert!(reader.chunks() > 1, "small chunks: several of them");
@@ -79,13 +103,28 @@ fn a_file_cut_anywhere_yields_every_message_of_every_complete_chunk() {
     let path = dir.path().join("full.mcap");
     // Messages larger than the chunk size: one message per chunk.
     let msgs = messages(40, 1500);
-    record(&path, &msgs, &RecordOptions { chunk_size: 1024, ..Default::default() });
+    record(
+        &path,
+        &msgs,
+        &RecordOptions {
+            chunk_size: 1024,
+            ..Default::default()
+        },
+    );
     let bytes = std::fs::read(&path).unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
-    let chunk_ends: Vec<u64> = summary.chunk_indexes.iter().map(|c| c.chunk_start_offset + c.chunk_length).collect();
+    let chunk_ends: Vec<u64> = summary
+        .chunk_indexes
+        .iter()
+        .map(|c| c.chunk_start_offset + c.chunk_length)
+        .collect();
     assert_eq!(chunk_ends.len(), msgs.len());
     let mut cuts: Vec<usize> = (0..bytes.len()).step_by(997).collect();
-    cuts.extend(chunk_ends.iter().flat_map(|&e| [e as usize - 1, e as usize, e as usize + 1]));
+    cuts.extend(
+        chunk_ends
+            .iter()
+            .flat_map(|&e| [e as usize - 1, e as usize, e as usize + 1]),
+    );
     for cut in cuts.into_iter().filter(|&c| c >= 8 && c < bytes.len()) {
         let part = dir.path().join("cut.mcap");
         std::fs::write(&part, &bytes[..cut]).unwrap();
@@ -93,9 +132,16 @@ fn a_file_cut_anywhere_yields_every_message_of_every_complete_chunk() {
         let complete = chunk_ends.iter().filter(|&&e| e as usize <= cut).count();
         assert_eq!(got.len(), complete, "cut at {cut} of {}", bytes.len());
         for (g, m) in got.iter().zip(&msgs) {
-            assert_eq!(g.3, m.body, "recovered messages are the original ones, in order");
+            assert_eq!(
+                g.3, m.body,
+                "recovered messages are the original ones, in order"
+            );
         }
-        assert!(matches!(reader.ending(), Some(Ending::CutShort { .. })), "cut at {cut}: {:?}", reader.ending());
+        assert!(
+            matches!(reader.ending(), Some(Ending::CutShort { .. })),
+            "cut at {cut}: {:?}",
+            reader.ending()
+        );
     }
 }
 
@@ -103,7 +149,12 @@ fn a_file_cut_anywhere_yields_every_message_of_every_complete_chunk() {
 fn garbage_is_an_error_or_a_cut_short_file_never_a_panic() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("g.mcap");
-    for junk in [&b""[..], b"hello world, not mcap", &[0u8; 100], &[0xffu8; 5000]] {
+    for junk in [
+        &b""[..],
+        b"hello world, not mcap",
+        &[0u8; 100],
+        &[0xffu8; 5000],
+    ] {
         std::fs::write(&p, junk).unwrap();
         let e = Reader::open(&p).err().expect("not MCAP");
         assert!(e.to_string().contains("not an MCAP file"), "{e}");
@@ -113,7 +164,9 @@ fn garbage_is_an_error_or_a_cut_short_file_never_a_panic() {
     for len in [0usize, 1, 9, 100, 4096] {
         let mut junk = mcap::MAGIC.to_vec();
         junk.extend((0..len).map(|_| {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (state >> 33) as u8
         }));
         std::fs::write(&p, &junk).unwrap();
@@ -126,7 +179,9 @@ fn garbage_is_an_error_or_a_cut_short_file_never_a_panic() {
         }
     }
     // A missing file names itself.
-    let e = Reader::open(&dir.path().join("missing.mcap")).err().unwrap();
+    let e = Reader::open(&dir.path().join("missing.mcap"))
+        .err()
+        .unwrap();
     assert!(e.to_string().contains("missing.mcap"), "{e}");
 }
 
@@ -147,7 +202,10 @@ fn rgbd_frames_record_as_foxglove_raw_images() {
     let mut n = 0;
     while let Some(m) = reader.next_message().unwrap() {
         let schema = m.channel.schema.clone().unwrap();
-        assert_eq!((schema.name.as_str(), schema.encoding.as_str()), ("foxglove.RawImage", "protobuf"));
+        assert_eq!(
+            (schema.name.as_str(), schema.encoding.as_str()),
+            ("foxglove.RawImage", "protobuf")
+        );
         let img = <psi_msgs::sensor::RawImage as psi_dataflow::Payload>::decode(&m.data).unwrap();
         assert_eq!((img.0.width, img.0.height), (64, 48));
         n += 1;
@@ -162,6 +220,15 @@ fn unknown_streams_and_bad_options_are_refused() {
     let mut r = Recorder::create(&path, "test", &RecordOptions::default()).unwrap();
     let e = r.write(&messages(1, 1)[0]).unwrap_err();
     assert!(e.to_string().contains("a/out"), "{e}");
-    let e = Recorder::create(&path, "test", &RecordOptions { chunk_size: 1, ..Default::default() }).err().unwrap();
+    let e = Recorder::create(
+        &path,
+        "test",
+        &RecordOptions {
+            chunk_size: 1,
+            ..Default::default()
+        },
+    )
+    .err()
+    .unwrap();
     assert!(e.to_string().contains("chunk_size"), "{e}");
 }

@@ -54,15 +54,25 @@ fn attachment(count: usize) -> Vec<u8> {
 
 /// Calls `each(header, body)` for the messages of a batch sample, in order; the bodies are
 /// slices of `payload` (no copy).
-pub(crate) fn decode(attachment: &[u8], payload: &Bytes, mut each: impl FnMut(&[u8], Bytes) -> Result<(), String>) -> Result<(), String> {
+pub(crate) fn decode(
+    attachment: &[u8],
+    payload: &Bytes,
+    mut each: impl FnMut(&[u8], Bytes) -> Result<(), String>,
+) -> Result<(), String> {
     let count = attachment
         .get(4..8)
         .filter(|_| attachment.starts_with(BATCH_MAGIC))
         .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]) as usize)
         .ok_or("bad batch attachment")?;
     let span = |at: usize| -> Result<(usize, usize), String> {
-        let len = payload.get(at..at + 4).map(|l| u32::from_le_bytes([l[0], l[1], l[2], l[3]]) as usize).ok_or("truncated batch")?;
-        let end = (at + 4).checked_add(len).filter(|&e| e <= payload.len()).ok_or("truncated batch")?;
+        let len = payload
+            .get(at..at + 4)
+            .map(|l| u32::from_le_bytes([l[0], l[1], l[2], l[3]]) as usize)
+            .ok_or("truncated batch")?;
+        let end = (at + 4)
+            .checked_add(len)
+            .filter(|&e| e <= payload.len())
+            .ok_or("truncated batch")?;
         Ok((at + 4, end))
     };
     let (mut at, mut n) = (0usize, 0usize);
@@ -102,9 +112,17 @@ struct State {
 }
 
 impl State {
-    fn put(&self, payload: impl Into<zenoh::bytes::ZBytes>, attachment: Vec<u8>) -> Result<(), String> {
+    fn put(
+        &self,
+        payload: impl Into<zenoh::bytes::ZBytes>,
+        attachment: Vec<u8>,
+    ) -> Result<(), String> {
         match self.publisher.as_ref() {
-            Some(p) => p.put(payload).attachment(attachment).wait().map_err(|e| e.to_string()),
+            Some(p) => p
+                .put(payload)
+                .attachment(attachment)
+                .wait()
+                .map_err(|e| e.to_string()),
             None => Ok(()),
         }
     }
@@ -125,7 +143,8 @@ impl State {
                 self.put(body, header)
             }
             n => {
-                let payload = std::mem::replace(&mut self.pending, Vec::with_capacity(MAX_BYTES + 1024));
+                let payload =
+                    std::mem::replace(&mut self.pending, Vec::with_capacity(MAX_BYTES + 1024));
                 self.count = 0;
                 self.put(payload, attachment(n))
             }
@@ -150,7 +169,10 @@ impl BatchingPublisher {
 
     /// With another linger than [`LINGER`] (tests: a loaded machine can let 100 µs pass
     /// between two publishes of one burst).
-    pub(crate) fn with_linger(publisher: zenoh::pubsub::Publisher<'static>, linger: Duration) -> BatchingPublisher {
+    pub(crate) fn with_linger(
+        publisher: zenoh::pubsub::Publisher<'static>,
+        linger: Duration,
+    ) -> BatchingPublisher {
         let state = State {
             publisher: Some(publisher),
             template: None,
@@ -164,7 +186,9 @@ impl BatchingPublisher {
             flusher_started: false,
             flusher_idle: false,
         };
-        BatchingPublisher { shared: Arc::new((Mutex::new(state), Condvar::new())) }
+        BatchingPublisher {
+            shared: Arc::new((Mutex::new(state), Condvar::new())),
+        }
     }
 
     /// Send `msg`, at once or in a batch (see the module docs). An error is zenoh's reason.
@@ -180,7 +204,9 @@ impl BatchingPublisher {
         if !s.template.as_ref().is_some_and(|t| t.fits(&msg.header)) {
             s.template = Some(HeaderTemplate::new(&msg.header));
         }
-        let Some(template) = s.template.as_ref() else { return Ok(()) };
+        let Some(template) = s.template.as_ref() else {
+            return Ok(());
+        };
         // The header's timestamp is the time of publishing (one clock read for both).
         let t = msg.header.timestamp_ns;
         let burst = t.wrapping_sub(s.last_publish_ns) < BURST_GAP.as_nanos() as u64;
@@ -191,7 +217,11 @@ impl BatchingPublisher {
             // The body goes as it is (zenoh takes `Bytes` without copying).
             return s.put(msg.body.clone(), header);
         }
-        append(&mut s.pending, |out| template.encode_into(&msg.header, out), &msg.body);
+        append(
+            &mut s.pending,
+            |out| template.encode_into(&msg.header, out),
+            &msg.body,
+        );
         s.count += 1;
         if s.count == 1 {
             s.first_pending = Instant::now();
@@ -228,30 +258,40 @@ impl BatchingPublisher {
 
     fn start_flusher(&self) {
         let shared = self.shared.clone();
-        let spawned = std::thread::Builder::new().name("psi-zenoh-batch".into()).spawn(move || {
-            let mut s = lock(&shared);
-            while !s.closed {
-                if s.pending.is_empty() {
-                    s.flusher_idle = true;
-                    s = shared.1.wait(s).unwrap_or_else(|p| p.into_inner());
-                    s.flusher_idle = false;
-                    continue;
-                }
-                let due = s.first_pending + s.linger;
-                let now = Instant::now();
-                if now >= due {
-                    if let Err(e) = s.flush() {
-                        s.error.get_or_insert(e);
+        let spawned = std::thread::Builder::new()
+            .name("psi-zenoh-batch".into())
+            .spawn(move || {
+                let mut s = lock(&shared);
+                while !s.closed {
+                    if s.pending.is_empty() {
+                        s.flusher_idle = true;
+                        s = shared.1.wait(s).unwrap_or_else(|p| p.into_inner());
+                        s.flusher_idle = false;
+                        continue;
                     }
-                } else {
-                    s = shared.1.wait_timeout(s, due - now).unwrap_or_else(|p| p.into_inner()).0;
+                    let due = s.first_pending + s.linger;
+                    let now = Instant::now();
+                    if now >= due {
+                        if let Err(e) = s.flush() {
+                            s.error.get_or_insert(e);
+                        }
+                    } else {
+                        s = shared
+                            .1
+                            .wait_timeout(s, due - now)
+                            .unwrap_or_else(|p| p.into_inner())
+                            .0;
+                    }
                 }
-            }
-        });
+            });
         if let Err(e) = spawned {
             // No flusher: send every message at once from now on.
-            tracing::warn!("cannot start a zenoh batch flusher ({e}); messages travel one per sample");
-            lock(&self.shared).error.get_or_insert(format!("cannot start a batch flusher: {e}"));
+            tracing::warn!(
+                "cannot start a zenoh batch flusher ({e}); messages travel one per sample"
+            );
+            lock(&self.shared)
+                .error
+                .get_or_insert(format!("cannot start a batch flusher: {e}"));
         }
     }
 }
@@ -286,7 +326,14 @@ mod tests {
 
     #[test]
     fn a_batch_decodes_to_its_messages_in_order_with_bodies_unchanged() {
-        let entries: Vec<(Vec<u8>, Bytes)> = (0..5u8).map(|i| (vec![b'P', b'S', b'I', b'1', i], Bytes::from(vec![i; i as usize * 3]))).collect();
+        let entries: Vec<(Vec<u8>, Bytes)> = (0..5u8)
+            .map(|i| {
+                (
+                    vec![b'P', b'S', b'I', b'1', i],
+                    Bytes::from(vec![i; i as usize * 3]),
+                )
+            })
+            .collect();
         let (payload, attachment) = batch(&entries);
         assert_eq!(decoded(&attachment, &payload).unwrap(), entries);
     }
@@ -297,9 +344,18 @@ mod tests {
         let (payload, att) = batch(&entries);
         let cut = payload.slice(..payload.len() - 2);
         assert_eq!(decoded(&att, &cut), Err("truncated batch".to_string()));
-        assert_eq!(decoded(&attachment(4), &payload), Err("a batch of 4 messages holds 3".to_string()));
-        assert_eq!(decoded(&attachment(2), &payload), Err("a batch of 2 messages holds 3".to_string()));
-        assert_eq!(decoded(b"PSI1xxxx", &payload), Err("bad batch attachment".to_string()));
+        assert_eq!(
+            decoded(&attachment(4), &payload),
+            Err("a batch of 4 messages holds 3".to_string())
+        );
+        assert_eq!(
+            decoded(&attachment(2), &payload),
+            Err("a batch of 2 messages holds 3".to_string())
+        );
+        assert_eq!(
+            decoded(b"PSI1xxxx", &payload),
+            Err("bad batch attachment".to_string())
+        );
     }
 
     /// What a subscriber saw: a plain message (seq, body length), a batch (its seqs), or the end.
@@ -311,15 +367,28 @@ mod tests {
     }
 
     #[test]
-    fn bursts_travel_batched_and_flushed_after_the_linger_while_paced_and_large_messages_go_alone() {
+    fn bursts_travel_batched_and_flushed_after_the_linger_while_paced_and_large_messages_go_alone()
+    {
         use crate::graph::ZenohSettings;
         use crate::message::{Header, HeaderDecoder};
-        use crate::zenoh::{session_config, ZenohOverrides};
-        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        use crate::zenoh::{ZenohOverrides, session_config};
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
         let ep = format!("tcp/127.0.0.1:{port}");
         let open = |listen: Vec<String>, connect: Vec<String>| {
-            let o = ZenohOverrides { listen, connect, ..Default::default() };
-            zenoh::open(session_config(&ZenohSettings::default(), &o, std::path::Path::new(".")).unwrap()).wait().unwrap()
+            let o = ZenohOverrides {
+                listen,
+                connect,
+                ..Default::default()
+            };
+            zenoh::open(
+                session_config(&ZenohSettings::default(), &o, std::path::Path::new(".")).unwrap(),
+            )
+            .wait()
+            .unwrap()
         };
         let sub_session = open(vec![ep.clone()], vec![]);
         let pub_session = open(vec![], vec![ep]);
@@ -329,7 +398,10 @@ mod tests {
         let _sub = sub_session
             .declare_subscriber("psi-test/batch/src/out")
             .callback_mut(move |sample| {
-                let att = sample.attachment().map(|a| a.to_bytes().into_owned()).unwrap_or_default();
+                let att = sample
+                    .attachment()
+                    .map(|a| a.to_bytes().into_owned())
+                    .unwrap_or_default();
                 let payload = Bytes::from(sample.payload().to_bytes().into_owned());
                 let item = match sample.kind() {
                     zenoh::sample::SampleKind::Delete => Seen::End,
@@ -348,7 +420,10 @@ mod tests {
             })
             .wait()
             .unwrap();
-        let publisher = pub_session.declare_publisher("psi-test/batch/src/out").wait().unwrap();
+        let publisher = pub_session
+            .declare_publisher("psi-test/batch/src/out")
+            .wait()
+            .unwrap();
         let deadline = Instant::now() + Duration::from_secs(10);
         while !publisher.matching_status().wait().unwrap().matching() {
             assert!(Instant::now() < deadline, "the subscriber never matched");
@@ -365,7 +440,13 @@ mod tests {
         let batching = BatchingPublisher::with_linger(publisher, Duration::from_millis(300));
         // Timestamps say when each was published: 1 µs apart is a burst, 10 ms apart is not.
         let msg = |seq: u64, t_us: u64, size: usize| Message {
-            header: Header { stream: "src/out".into(), seq, timestamp_ns: 1_000_000_000 + t_us * 1000, schema: "psi.RawBytes".into(), encoding: "x-psi-raw".into() },
+            header: Header {
+                stream: "src/out".into(),
+                seq,
+                timestamp_ns: 1_000_000_000 + t_us * 1000,
+                schema: "psi.RawBytes".into(),
+                encoding: "x-psi-raw".into(),
+            },
             body: Bytes::from(vec![seq as u8; size]),
         };
         for (seq, t) in [(0, 0), (1, 1), (2, 2)] {
@@ -381,7 +462,15 @@ mod tests {
         wait_for(7);
         assert_eq!(
             *seen.lock().unwrap(),
-            vec![Seen::One(0, 64), Seen::Batch(vec![1, 2]), Seen::One(3, 64), Seen::One(4, 64), Seen::One(5, 8192), Seen::One(6, 64), Seen::End]
+            vec![
+                Seen::One(0, 64),
+                Seen::Batch(vec![1, 2]),
+                Seen::One(3, 64),
+                Seen::One(4, 64),
+                Seen::One(5, 8192),
+                Seen::One(6, 64),
+                Seen::End
+            ]
         );
     }
 }

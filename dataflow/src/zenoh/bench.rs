@@ -14,11 +14,11 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
-use zenoh::qos::CongestionControl;
 use zenoh::Wait;
+use zenoh::qos::CongestionControl;
 
 use super::err;
-use crate::message::{now_ns, Bytes};
+use crate::message::{Bytes, now_ns};
 use crate::operator::BoxError;
 
 /// What a receiving side writes when it is done.
@@ -34,19 +34,31 @@ pub struct Received {
 impl Received {
     pub fn msgs_per_s(&self) -> f64 {
         let span = self.last_received_ns.saturating_sub(self.first_sent_ns) as f64 / 1e9;
-        if span > 0.0 { self.count as f64 / span } else { f64::NAN }
+        if span > 0.0 {
+            self.count as f64 / span
+        } else {
+            f64::NAN
+        }
     }
 }
 
 fn raw_config(listen: Option<&str>, connect: Option<&str>) -> Result<zenoh::Config, BoxError> {
     let mut c = zenoh::Config::default();
-    let list = |e: Option<&str>| serde_json::to_string(&e.into_iter().collect::<Vec<_>>()).unwrap_or_else(|_| "[]".into());
-    c.insert_json5("mode", "\"peer\"").map_err(|e| e.to_string())?;
-    c.insert_json5("listen/endpoints", &list(listen)).map_err(|e| e.to_string())?;
-    c.insert_json5("connect/endpoints", &list(connect)).map_err(|e| e.to_string())?;
-    c.insert_json5("scouting/multicast/enabled", "false").map_err(|e| e.to_string())?;
-    c.insert_json5("scouting/gossip/enabled", "false").map_err(|e| e.to_string())?;
-    c.insert_json5("open/return_conditions/connect_scouted", "false").map_err(|e| e.to_string())?;
+    let list = |e: Option<&str>| {
+        serde_json::to_string(&e.into_iter().collect::<Vec<_>>()).unwrap_or_else(|_| "[]".into())
+    };
+    c.insert_json5("mode", "\"peer\"")
+        .map_err(|e| e.to_string())?;
+    c.insert_json5("listen/endpoints", &list(listen))
+        .map_err(|e| e.to_string())?;
+    c.insert_json5("connect/endpoints", &list(connect))
+        .map_err(|e| e.to_string())?;
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .map_err(|e| e.to_string())?;
+    c.insert_json5("scouting/gossip/enabled", "false")
+        .map_err(|e| e.to_string())?;
+    c.insert_json5("open/return_conditions/connect_scouted", "false")
+        .map_err(|e| e.to_string())?;
     Ok(c)
 }
 
@@ -59,7 +71,9 @@ const RAW_READY: &str = "psi-bench/raw/ready";
 /// consume, and what psi does by handing them to an operator thread); otherwise they are
 /// counted in zenoh's callback itself.
 pub fn raw_subscriber(listen: &str, count: u64, out: &Path, channel: bool) -> Result<(), BoxError> {
-    let session = zenoh::open(raw_config(Some(listen), None)?).wait().map_err(err)?;
+    let session = zenoh::open(raw_config(Some(listen), None)?)
+        .wait()
+        .map_err(err)?;
     let samples = Arc::new(Mutex::new(Vec::with_capacity(count as usize)));
     let first = Arc::new(AtomicU64::new(0));
     let last = Arc::new(AtomicU64::new(0));
@@ -69,21 +83,33 @@ pub fn raw_subscriber(listen: &str, count: u64, out: &Path, channel: bool) -> Re
         let sent = sample
             .attachment()
             .map(|a| a.to_bytes())
-            .and_then(|b| b.get(..8).map(|x| u64::from_le_bytes(x.try_into().unwrap_or([0; 8]))))
+            .and_then(|b| {
+                b.get(..8)
+                    .map(|x| u64::from_le_bytes(x.try_into().unwrap_or([0; 8])))
+            })
             .unwrap_or(now);
         let _ = f2.compare_exchange(0, sent, Ordering::SeqCst, Ordering::SeqCst);
         l2.store(now, Ordering::SeqCst);
-        s2.lock().unwrap_or_else(|p| p.into_inner()).push(now.saturating_sub(sent));
+        s2.lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(now.saturating_sub(sent));
     };
     let deadline = Instant::now() + Duration::from_secs(300);
-    let done = || (samples.lock().unwrap_or_else(|p| p.into_inner()).len() as u64) >= count || Instant::now() > deadline;
+    let done = || {
+        (samples.lock().unwrap_or_else(|p| p.into_inner()).len() as u64) >= count
+            || Instant::now() > deadline
+    };
     if channel {
         let sub = session
             .declare_subscriber(RAW_KEY)
             .with(zenoh::handlers::FifoChannel::new(64))
             .wait()
             .map_err(err)?;
-        let token = session.liveliness().declare_token(RAW_READY).wait().map_err(err)?;
+        let token = session
+            .liveliness()
+            .declare_token(RAW_READY)
+            .wait()
+            .map_err(err)?;
         while !done() {
             if let Ok(Some(sample)) = sub.recv_timeout(Duration::from_millis(20)) {
                 record(&sample);
@@ -91,8 +117,16 @@ pub fn raw_subscriber(listen: &str, count: u64, out: &Path, channel: bool) -> Re
         }
         drop(token);
     } else {
-        let _sub = session.declare_subscriber(RAW_KEY).callback(move |s| record(&s)).wait().map_err(err)?;
-        let token = session.liveliness().declare_token(RAW_READY).wait().map_err(err)?;
+        let _sub = session
+            .declare_subscriber(RAW_KEY)
+            .callback(move |s| record(&s))
+            .wait()
+            .map_err(err)?;
+        let token = session
+            .liveliness()
+            .declare_token(RAW_READY)
+            .wait()
+            .map_err(err)?;
         while !done() {
             std::thread::sleep(Duration::from_millis(5));
         }
@@ -116,9 +150,20 @@ pub fn raw_subscriber(listen: &str, count: u64, out: &Path, channel: bool) -> Re
 /// The raw-zenoh publisher: waits for the subscriber, sends `count` samples of `size` bytes
 /// (one shared body, the send time as attachment; blocking congestion control, as psi), then
 /// waits for the subscriber to finish.
-pub fn raw_publisher(connect: &str, size: usize, count: u64, interval_us: u64) -> Result<(), BoxError> {
-    let session = zenoh::open(raw_config(None, Some(connect))?).wait().map_err(err)?;
-    let publisher = session.declare_publisher(RAW_KEY).congestion_control(CongestionControl::Block).wait().map_err(err)?;
+pub fn raw_publisher(
+    connect: &str,
+    size: usize,
+    count: u64,
+    interval_us: u64,
+) -> Result<(), BoxError> {
+    let session = zenoh::open(raw_config(None, Some(connect))?)
+        .wait()
+        .map_err(err)?;
+    let publisher = session
+        .declare_publisher(RAW_KEY)
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(err)?;
     let ready = |s: &zenoh::Session| {
         s.liveliness()
             .get(RAW_READY)
@@ -128,7 +173,13 @@ pub fn raw_publisher(connect: &str, size: usize, count: u64, interval_us: u64) -
             .unwrap_or(false)
     };
     let deadline = Instant::now() + Duration::from_secs(30);
-    while !(ready(&session) && publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false)) {
+    while !(ready(&session)
+        && publisher
+            .matching_status()
+            .wait()
+            .map(|m| m.matching())
+            .unwrap_or(false))
+    {
         if Instant::now() > deadline {
             return Err("the raw subscriber never appeared".into());
         }
@@ -143,7 +194,11 @@ pub fn raw_publisher(connect: &str, size: usize, count: u64, interval_us: u64) -
                 std::hint::spin_loop();
             }
         }
-        publisher.put(body.clone()).attachment(now_ns().to_le_bytes().to_vec()).wait().map_err(err)?;
+        publisher
+            .put(body.clone())
+            .attachment(now_ns().to_le_bytes().to_vec())
+            .wait()
+            .map_err(err)?;
     }
     let deadline = Instant::now() + Duration::from_secs(300);
     while ready(&session) && Instant::now() < deadline {
@@ -213,7 +268,9 @@ impl Default for TransportPlan {
 }
 
 fn free_endpoint() -> Result<String, BoxError> {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
     Ok(format!("tcp/127.0.0.1:{port}"))
 }
 
@@ -232,7 +289,12 @@ fn wait_listening(endpoint: &str, limit: Duration) -> Result<(), BoxError> {
 }
 
 fn spawn(exe: &Path, args: &[String]) -> Result<Child, BoxError> {
-    Ok(Command::new(exe).args(args).env("PSI_LOG", "error").stdout(Stdio::null()).stderr(Stdio::piped()).spawn()?)
+    Ok(Command::new(exe)
+        .args(args)
+        .env("PSI_LOG", "error")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()?)
 }
 
 /// Wait for `child` at most `limit` (then kill it: it is ours).
@@ -265,22 +327,62 @@ fn s(v: &[&str]) -> Vec<String> {
 
 const LIMIT: Duration = Duration::from_secs(300);
 
-fn raw_case(exe: &Path, dir: &Path, size: usize, count: u64, interval_us: u64, channel: bool) -> Result<Received, BoxError> {
+fn raw_case(
+    exe: &Path,
+    dir: &Path,
+    size: usize,
+    count: u64,
+    interval_us: u64,
+    channel: bool,
+) -> Result<Received, BoxError> {
     let ep = free_endpoint()?;
     let out = dir.join(format!("raw-{size}-{count}-{channel}.json"));
     let (size_s, count_s, int_s) = (size.to_string(), count.to_string(), interval_us.to_string());
-    let mut sub_args = s(&["bench", "zenoh-raw", "--role", "sub", "--endpoint", &ep, "--count", &count_s, "--out", out.to_str().unwrap_or("")]);
+    let mut sub_args = s(&[
+        "bench",
+        "zenoh-raw",
+        "--role",
+        "sub",
+        "--endpoint",
+        &ep,
+        "--count",
+        &count_s,
+        "--out",
+        out.to_str().unwrap_or(""),
+    ]);
     if channel {
         sub_args.push("--channel".into());
     }
     let sub = spawn(exe, &sub_args)?;
-    let publ = spawn(exe, &s(&["bench", "zenoh-raw", "--role", "pub", "--endpoint", &ep, "--size", &size_s, "--count", &count_s, "--interval-us", &int_s]))?;
+    let publ = spawn(
+        exe,
+        &s(&[
+            "bench",
+            "zenoh-raw",
+            "--role",
+            "pub",
+            "--endpoint",
+            &ep,
+            "--size",
+            &size_s,
+            "--count",
+            &count_s,
+            "--interval-us",
+            &int_s,
+        ]),
+    )?;
     wait(publ, LIMIT, "raw zenoh publisher")?;
     wait(sub, LIMIT, "raw zenoh subscriber")?;
     read(&out)
 }
 
-fn psi_case(exe: &Path, dir: &Path, size: usize, count: u64, interval_us: u64) -> Result<Received, BoxError> {
+fn psi_case(
+    exe: &Path,
+    dir: &Path,
+    size: usize,
+    count: u64,
+    interval_us: u64,
+) -> Result<Received, BoxError> {
     let ep = free_endpoint()?;
     let out = dir.join(format!("psi-{size}-{count}.json"));
     let graph = dir.join(format!("psi-{size}-{count}.yaml"));
@@ -292,14 +394,25 @@ fn psi_case(exe: &Path, dir: &Path, size: usize, count: u64, interval_us: u64) -
         ),
     )?;
     let g = graph.to_str().unwrap_or("");
-    let sink = spawn(exe, &s(&["run", g, "--quiet", "--machine", "b", "--listen", &ep]))?;
-    let src = spawn(exe, &s(&["run", g, "--quiet", "--machine", "a", "--connect", &ep]))?;
+    let sink = spawn(
+        exe,
+        &s(&["run", g, "--quiet", "--machine", "b", "--listen", &ep]),
+    )?;
+    let src = spawn(
+        exe,
+        &s(&["run", g, "--quiet", "--machine", "a", "--connect", &ep]),
+    )?;
     wait(src, LIMIT, "psi producer")?;
     wait(sink, LIMIT, "psi consumer")?;
     read(&out)
 }
 
-fn pool_case(exe: &Path, dir: &Path, workers: usize, plan: &TransportPlan) -> Result<Received, BoxError> {
+fn pool_case(
+    exe: &Path,
+    dir: &Path,
+    workers: usize,
+    plan: &TransportPlan,
+) -> Result<Received, BoxError> {
     let out = dir.join(format!("pool-{workers}.json"));
     let graph = dir.join(format!("pool-{workers}.yaml"));
     std::fs::write(
@@ -312,8 +425,13 @@ fn pool_case(exe: &Path, dir: &Path, workers: usize, plan: &TransportPlan) -> Re
         ),
     )?;
     let g = graph.to_str().unwrap_or("");
-    let eps: Vec<String> = (0..=workers).map(|_| free_endpoint()).collect::<Result<_, _>>()?;
-    let mut children = vec![spawn(exe, &s(&["run", g, "--quiet", "--machine", "a", "--listen", &eps[0]]))?];
+    let eps: Vec<String> = (0..=workers)
+        .map(|_| free_endpoint())
+        .collect::<Result<_, _>>()?;
+    let mut children = vec![spawn(
+        exe,
+        &s(&["run", g, "--quiet", "--machine", "a", "--listen", &eps[0]]),
+    )?];
     for w in 1..=workers {
         let mut args = s(&["run", g, "--quiet", "--machine", "w", "--listen", &eps[w]]);
         for e in &eps[..w] {
@@ -323,13 +441,24 @@ fn pool_case(exe: &Path, dir: &Path, workers: usize, plan: &TransportPlan) -> Re
         children.push(spawn(exe, &args)?);
     }
     for (i, c) in children.into_iter().enumerate() {
-        wait(c, LIMIT, if i == 0 { "pool coordinator" } else { "pool worker" })?;
+        wait(
+            c,
+            LIMIT,
+            if i == 0 {
+                "pool coordinator"
+            } else {
+                "pool worker"
+            },
+        )?;
     }
     read(&out)
 }
 
 /// Run the transport benchmark with the `psi` executable `exe`.
-pub fn run(exe: &Path, plan: &TransportPlan) -> Result<(Vec<TransportRow>, Vec<PoolRow>), BoxError> {
+pub fn run(
+    exe: &Path,
+    plan: &TransportPlan,
+) -> Result<(Vec<TransportRow>, Vec<PoolRow>), BoxError> {
     let dir = std::env::temp_dir().join(format!("psi-bench-transport-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let mut rows = Vec::new();
@@ -344,9 +473,21 @@ pub fn run(exe: &Path, plan: &TransportPlan) -> Result<(Vec<TransportRow>, Vec<P
             runs[0].push(raw_case(exe, &dir, size, count, 0, false)?.msgs_per_s());
             runs[1].push(raw_case(exe, &dir, size, count, 0, true)?.msgs_per_s());
             runs[2].push(psi_case(exe, &dir, size, count, 0)?.msgs_per_s());
-            runs[3].push(raw_case(exe, &dir, size, n, gap, false)?.p50_us.unwrap_or(f64::NAN));
-            runs[4].push(psi_case(exe, &dir, size, n, gap)?.p50_us.unwrap_or(f64::NAN));
-            runs[5].push(raw_case(exe, &dir, size, n, gap, true)?.p50_us.unwrap_or(f64::NAN));
+            runs[3].push(
+                raw_case(exe, &dir, size, n, gap, false)?
+                    .p50_us
+                    .unwrap_or(f64::NAN),
+            );
+            runs[4].push(
+                psi_case(exe, &dir, size, n, gap)?
+                    .p50_us
+                    .unwrap_or(f64::NAN),
+            );
+            runs[5].push(
+                raw_case(exe, &dir, size, n, gap, true)?
+                    .p50_us
+                    .unwrap_or(f64::NAN),
+            );
         }
         let [raw, raw_channel, psi, raw_lat, psi_lat, raw_channel_lat] = runs.map(median);
         rows.push(TransportRow {
@@ -365,8 +506,18 @@ pub fn run(exe: &Path, plan: &TransportPlan) -> Result<(Vec<TransportRow>, Vec<P
     let two = pool_case(exe, &dir, 2, plan)?;
     let base = one.msgs_per_s();
     let pool = vec![
-        PoolRow { worker_processes: 1, jobs: one.count, jobs_per_s: base, speedup: 1.0 },
-        PoolRow { worker_processes: 2, jobs: two.count, jobs_per_s: two.msgs_per_s(), speedup: two.msgs_per_s() / base },
+        PoolRow {
+            worker_processes: 1,
+            jobs: one.count,
+            jobs_per_s: base,
+            speedup: 1.0,
+        },
+        PoolRow {
+            worker_processes: 2,
+            jobs: two.count,
+            jobs_per_s: two.msgs_per_s(),
+            speedup: two.msgs_per_s() / base,
+        },
     ];
     let _ = std::fs::remove_dir_all(&dir);
     Ok((rows, pool))
@@ -385,7 +536,15 @@ fn median(mut v: Vec<f64>) -> f64 {
 pub fn tables(rows: &[TransportRow], pool: &[PoolRow]) -> String {
     let mut s = format!(
         "{:>10}  {:>12}  {:>14}  {:>12}  {:>7}  {:>10}  {:>12}  {:>10}  {:>7}\n",
-        "size", "raw msg/s", "raw+thread/s", "psi msg/s", "ratio", "raw p50 µs", "+thread p50", "psi p50 µs", "ratio"
+        "size",
+        "raw msg/s",
+        "raw+thread/s",
+        "psi msg/s",
+        "ratio",
+        "raw p50 µs",
+        "+thread p50",
+        "psi p50 µs",
+        "ratio"
     );
     for r in rows {
         s.push_str(&format!(
@@ -401,9 +560,15 @@ pub fn tables(rows: &[TransportRow], pool: &[PoolRow]) -> String {
             r.latency_ratio
         ));
     }
-    s.push_str(&format!("\n{:>16}  {:>6}  {:>8}  {:>8}\n", "worker processes", "jobs", "jobs/s", "speedup"));
+    s.push_str(&format!(
+        "\n{:>16}  {:>6}  {:>8}  {:>8}\n",
+        "worker processes", "jobs", "jobs/s", "speedup"
+    ));
     for p in pool {
-        s.push_str(&format!("{:>16}  {:>6}  {:>8.1}  {:>7.2}×\n", p.worker_processes, p.jobs, p.jobs_per_s, p.speedup));
+        s.push_str(&format!(
+            "{:>16}  {:>6}  {:>8.1}  {:>7.2}×\n",
+            p.worker_processes, p.jobs, p.jobs_per_s, p.speedup
+        ));
     }
     s
 }

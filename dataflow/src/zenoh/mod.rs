@@ -37,14 +37,14 @@
 //! holds zenoh's receive thread, which holds the link, which holds the producer.
 
 use std::collections::BTreeSet;
+use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
-use std::path::Path;
 use std::time::{Duration, Instant};
 
+use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
-use zenoh::Wait;
 
 mod batch;
 pub mod bench;
@@ -52,11 +52,11 @@ mod pool;
 pub mod streams;
 
 use crate::graph::{Graph, NodeDef, ZenohMode, ZenohSettings};
-use pool::{Coordinator, CoordinatedPublisher, PoolKeys, ResultPublisher};
 use crate::message::{Bytes, HeaderDecoder, Message};
 use crate::operator::SendError;
 use crate::queue::QueueSender;
 use crate::transport::{InProc, InputKey, Publisher, StreamKey, Transport, TransportError};
+use pool::{CoordinatedPublisher, Coordinator, PoolKeys, ResultPublisher};
 
 /// A received payload as the message body: zenoh's own buffer when it is one piece (no
 /// copy: the `Bytes` keeps the `ZBytes` alive), else gathered once.
@@ -114,11 +114,19 @@ pub struct ZenohTransport {
     /// Pools coordinated here (their upstream producer is local).
     coordinators: Mutex<Vec<Arc<Coordinator>>>,
     /// Result publishers of the distributed pools that have workers here.
-    pool_results: Mutex<std::collections::HashMap<String, (Arc<zenoh::pubsub::Publisher<'static>>, Arc<AtomicBool>)>>,
+    pool_results: Mutex<
+        std::collections::HashMap<
+            String,
+            (Arc<zenoh::pubsub::Publisher<'static>>, Arc<AtomicBool>),
+        >,
+    >,
 }
 
 pub(crate) fn err(reason: impl std::fmt::Display) -> TransportError {
-    TransportError { transport: "zenoh".into(), reason: reason.to_string() }
+    TransportError {
+        transport: "zenoh".into(),
+        reason: reason.to_string(),
+    }
 }
 
 /// The zenoh config for a graph: the graph's `zenoh.config` file (TLS, authentication…) if
@@ -130,10 +138,17 @@ pub fn session_config(
     overrides: &ZenohOverrides,
     graph_dir: &std::path::Path,
 ) -> Result<zenoh::Config, TransportError> {
-    let file = overrides.config_file.clone().or_else(|| settings.config.as_ref().map(|p| graph_dir.join(p)));
+    let file = overrides
+        .config_file
+        .clone()
+        .or_else(|| settings.config.as_ref().map(|p| graph_dir.join(p)));
     let mut config = match &file {
-        Some(path) => zenoh::Config::from_file(path)
-            .map_err(|e| err(format!("cannot load zenoh config `{}`: {e}", path.display())))?,
+        Some(path) => zenoh::Config::from_file(path).map_err(|e| {
+            err(format!(
+                "cannot load zenoh config `{}`: {e}",
+                path.display()
+            ))
+        })?,
         None => zenoh::Config::default(),
     };
     let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
@@ -142,8 +157,16 @@ pub fn session_config(
     // told only where to connect must not also try to listen where the graph's first machine
     // listens).
     let cli = !overrides.listen.is_empty() || !overrides.connect.is_empty();
-    let listen = if cli { &overrides.listen } else { &settings.listen };
-    let connect = if cli { &overrides.connect } else { &settings.connect };
+    let listen = if cli {
+        &overrides.listen
+    } else {
+        &settings.listen
+    };
+    let connect = if cli {
+        &overrides.connect
+    } else {
+        &settings.connect
+    };
     for ep in listen.iter().chain(connect) {
         crate::graph::check_endpoint(ep).map_err(|why| err(format!("endpoint `{ep}`: {why}")))?;
     }
@@ -153,9 +176,21 @@ pub fn session_config(
         .map(|v| v.contains("[::]") || v.contains("0.0.0.0"))
         .unwrap_or(true);
     let mut set = |key: &str, value: String| {
-        config.insert_json5(key, &value).map_err(|e| err(format!("zenoh config `{key}` = {value}: {e}")))
+        config
+            .insert_json5(key, &value)
+            .map_err(|e| err(format!("zenoh config `{key}` = {value}: {e}")))
     };
-    set("mode", format!("\"{}\"", if mode == ZenohMode::Client { "client" } else { "peer" }))?;
+    set(
+        "mode",
+        format!(
+            "\"{}\"",
+            if mode == ZenohMode::Client {
+                "client"
+            } else {
+                "peer"
+            }
+        ),
+    )?;
     // Listen only where told (never zenoh's default of every interface).
     // A config file may bring its own endpoints; otherwise listen only where told (never
     // zenoh's default of every interface).
@@ -169,7 +204,10 @@ pub fn session_config(
         // Processes start in any order: a peer started before the one it connects to retries
         // after 100 ms (zenoh's default, 1 s then doubling, leaves a late worker idle for
         // seconds), backing off to 2 s.
-        set("connect/retry", "{period_init_ms: 100, period_max_ms: 2000, period_increase_factor: 2}".into())?;
+        set(
+            "connect/retry",
+            "{period_init_ms: 100, period_max_ms: 2000, period_increase_factor: 2}".into(),
+        )?;
     }
     // Always: no multicast, whatever the file says.
     set("scouting/multicast/enabled", "false".into())?;
@@ -181,18 +219,31 @@ pub fn session_config(
 
 impl ZenohTransport {
     /// Open a session for the nodes of `graph` placed on `machine` (`None`: every node).
-    pub fn open(graph: &Graph, machine: Option<&str>, overrides: &ZenohOverrides) -> Result<ZenohTransport, TransportError> {
+    pub fn open(
+        graph: &Graph,
+        machine: Option<&str>,
+        overrides: &ZenohOverrides,
+    ) -> Result<ZenohTransport, TransportError> {
         let dir = Path::new(&graph.file).parent().unwrap_or(Path::new("."));
         let config = session_config(&graph.zenoh, overrides, dir)?;
-        let session = zenoh::open(config).wait().map_err(|e| err(format!("cannot open a zenoh session: {e}")))?;
-        let local = graph.nodes.iter().filter(|n| crate::runtime::placed_on(n, machine)).map(|n| n.id.clone()).collect();
+        let session = zenoh::open(config)
+            .wait()
+            .map_err(|e| err(format!("cannot open a zenoh session: {e}")))?;
+        let local = graph
+            .nodes
+            .iter()
+            .filter(|n| crate::runtime::placed_on(n, machine))
+            .map(|n| n.id.clone())
+            .collect();
         let mut t = ZenohTransport {
             session,
             graph: graph.clone(),
             namespace: graph.zenoh.namespace.clone(),
             local,
             inproc: InProc::new(),
-            peer_timeout: overrides.peer_timeout.unwrap_or(Duration::from_secs_f64(graph.zenoh.peer_timeout_s)),
+            peer_timeout: overrides
+                .peer_timeout
+                .unwrap_or(Duration::from_secs_f64(graph.zenoh.peer_timeout_s)),
             tokens: Mutex::new(Vec::new()),
             ready: Arc::new(Mutex::new(std::collections::HashMap::new())),
             subscribers: Mutex::new(Vec::new()),
@@ -204,7 +255,12 @@ impl ZenohTransport {
             coordinators: Mutex::new(Vec::new()),
             pool_results: Mutex::new(std::collections::HashMap::new()),
         };
-        t.leased_here = graph.nodes.iter().filter(|n| t.local.contains(&n.id) && t.is_leased(n)).map(|n| n.id.clone()).collect();
+        t.leased_here = graph
+            .nodes
+            .iter()
+            .filter(|n| t.local.contains(&n.id) && t.is_leased(n))
+            .map(|n| n.id.clone())
+            .collect();
         Ok(t)
     }
 
@@ -220,7 +276,8 @@ impl ZenohTransport {
             return false;
         }
         let upstream = &node.inputs[0].from[0].node;
-        self.machine_of(upstream) != self.machine_of(&node.id) && !(self.local.contains(upstream) && self.local.contains(&node.id))
+        self.machine_of(upstream) != self.machine_of(&node.id)
+            && !(self.local.contains(upstream) && self.local.contains(&node.id))
     }
 
     /// A distributed pool with workers in this process (cached: asked for every message).
@@ -230,12 +287,19 @@ impl ZenohTransport {
 
     /// The results publisher of local pool `pool` (one per pool, shared by its outputs, so
     /// outputs and `done` reports stay in order).
-    fn results_publisher(&self, pool: &str) -> Result<(Arc<zenoh::pubsub::Publisher<'static>>, Arc<AtomicBool>), TransportError> {
+    fn results_publisher(
+        &self,
+        pool: &str,
+    ) -> Result<(Arc<zenoh::pubsub::Publisher<'static>>, Arc<AtomicBool>), TransportError> {
         let mut map = self.pool_results.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(p) = map.get(pool) {
             return Ok(p.clone());
         }
-        let key = format!("{}/{}", PoolKeys::new(&self.base(), pool).results, self.session.zid());
+        let key = format!(
+            "{}/{}",
+            PoolKeys::new(&self.base(), pool).results,
+            self.session.zid()
+        );
         let p = self
             .session
             .declare_publisher(key.clone())
@@ -250,11 +314,19 @@ impl ZenohTransport {
     /// Ready keys of the consumers of the outputs of pools coordinated here.
     fn coordinated_consumers(&self, base: &str) -> BTreeSet<String> {
         let mut out = BTreeSet::new();
-        for pool in self.graph.nodes.iter().filter(|n| self.is_leased(n) && self.local.contains(&n.inputs[0].from[0].node)) {
+        for pool in self
+            .graph
+            .nodes
+            .iter()
+            .filter(|n| self.is_leased(n) && self.local.contains(&n.inputs[0].from[0].node))
+        {
             for n in &self.graph.nodes {
                 for input in &n.inputs {
                     for r in input.from.iter().filter(|r| r.node == pool.id) {
-                        out.insert(format!("{base}/_psi/ready/{}/{}/{}/{}", n.id, input.name, r.node, r.output));
+                        out.insert(format!(
+                            "{base}/_psi/ready/{}/{}/{}/{}",
+                            n.id, input.name, r.node, r.output
+                        ));
                     }
                 }
             }
@@ -263,16 +335,29 @@ impl ZenohTransport {
     }
 
     fn ready_key(&self, consumer: &InputKey, producer: &str, output: &str) -> String {
-        format!("{}/_psi/ready/{}/{}/{producer}/{output}", self.base(), consumer.node, consumer.input)
+        format!(
+            "{}/_psi/ready/{}/{}/{producer}/{output}",
+            self.base(),
+            consumer.node,
+            consumer.input
+        )
     }
 
     /// Ready keys of the remote consumers of this process's outputs.
     fn remote_consumers(&self, base: &str) -> BTreeSet<String> {
         let mut out = BTreeSet::new();
-        for n in self.graph.nodes.iter().filter(|n| !self.local.contains(&n.id)) {
+        for n in self
+            .graph
+            .nodes
+            .iter()
+            .filter(|n| !self.local.contains(&n.id))
+        {
             for input in &n.inputs {
                 for r in input.from.iter().filter(|r| self.local.contains(&r.node)) {
-                    out.insert(format!("{base}/_psi/ready/{}/{}/{}/{}", n.id, input.name, r.node, r.output));
+                    out.insert(format!(
+                        "{base}/_psi/ready/{}/{}/{}/{}",
+                        n.id, input.name, r.node, r.output
+                    ));
                 }
             }
         }
@@ -280,15 +365,29 @@ impl ZenohTransport {
     }
 
     fn token(&self, key: String) -> Result<(), TransportError> {
-        let t = self.session.liveliness().declare_token(key.clone()).wait().map_err(|e| err(format!("liveliness `{key}`: {e}")))?;
-        self.tokens.lock().unwrap_or_else(|p| p.into_inner()).push(t);
+        let t = self
+            .session
+            .liveliness()
+            .declare_token(key.clone())
+            .wait()
+            .map_err(|e| err(format!("liveliness `{key}`: {e}")))?;
+        self.tokens
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(t);
         Ok(())
     }
 
     /// Keys of live liveliness tokens under `prefix/**`.
     fn live(&self, prefix: &str) -> BTreeSet<String> {
         let mut out = BTreeSet::new();
-        if let Ok(replies) = self.session.liveliness().get(format!("{prefix}/**")).timeout(Duration::from_millis(500)).wait() {
+        if let Ok(replies) = self
+            .session
+            .liveliness()
+            .get(format!("{prefix}/**"))
+            .timeout(Duration::from_millis(500))
+            .wait()
+        {
             while let Ok(r) = replies.recv() {
                 if let Ok(s) = r.result() {
                     out.insert(s.key_expr().as_str().to_string());
@@ -299,7 +398,10 @@ impl ZenohTransport {
     }
 
     fn machine_of(&self, node: &str) -> String {
-        self.graph.node(node).and_then(|n| n.machine.clone()).unwrap_or_else(|| "default".into())
+        self.graph
+            .node(node)
+            .and_then(|n| n.machine.clone())
+            .unwrap_or_else(|| "default".into())
     }
 
     /// Watch the alive token of a remote producer: if it goes before its streams ended, the
@@ -343,7 +445,10 @@ impl ZenohTransport {
             })
             .wait()
             .map_err(|e| err(format!("liveliness subscriber `{key}`: {e}")))?;
-        self.watchers.lock().unwrap_or_else(|p| p.into_inner()).push(sub);
+        self.watchers
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(sub);
         Ok(())
     }
 }
@@ -365,7 +470,12 @@ impl Transport for ZenohTransport {
         true
     }
 
-    fn subscribe(&self, stream: &StreamKey, consumer: &InputKey, sink: QueueSender) -> Result<(), TransportError> {
+    fn subscribe(
+        &self,
+        stream: &StreamKey,
+        consumer: &InputKey,
+        sink: QueueSender,
+    ) -> Result<(), TransportError> {
         // Local producers feed local consumers in process; a distributed pool's outputs come
         // from its coordinator, wherever its workers run.
         if self.local.contains(&stream.node) && !self.leased_local(&stream.node) {
@@ -375,25 +485,46 @@ impl Transport for ZenohTransport {
         let ready_key = self.ready_key(consumer, &stream.node, &stream.output);
         let ready = self.ready.clone();
         let sink: RemoteSink = Arc::new(Mutex::new(Some(sink)));
-        self.remote_sinks.lock().unwrap_or_else(|p| p.into_inner()).push((stream.node.clone(), sink.clone()));
+        self.remote_sinks
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push((stream.node.clone(), sink.clone()));
         if self.leased_local(&consumer.node) {
             // A distributed pool pulls its jobs instead of subscribing to the stream.
             let keys = PoolKeys::new(&self.base(), &consumer.node);
             let on_end = Box::new(move || {
-                ready.lock().unwrap_or_else(|p| p.into_inner()).remove(&ready_key);
+                ready
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .remove(&ready_key);
             });
             // No coordinator: fail the run and end the inputs fed by the pool's results, so their
             // consumers finish with what they got instead of waiting forever.
-            let (failure, sinks, pool_id) = (self.failure.clone(), self.remote_sinks.clone(), consumer.node.clone());
+            let (failure, sinks, pool_id) = (
+                self.failure.clone(),
+                self.remote_sinks.clone(),
+                consumer.node.clone(),
+            );
             let on_fail = Box::new(move |why: String| {
-                failure.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert_with(|| err(why));
+                failure
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .get_or_insert_with(|| err(why));
                 for (producer, s) in sinks.lock().unwrap_or_else(|p| p.into_inner()).iter() {
                     if *producer == pool_id {
                         s.lock().unwrap_or_else(|p| p.into_inner()).take();
                     }
                 }
             });
-            return pool::spawn_puller(self.session.clone(), keys, self.session.zid().to_string(), sink, on_end, self.peer_timeout, on_fail);
+            return pool::spawn_puller(
+                self.session.clone(),
+                keys,
+                self.session.zid().to_string(),
+                sink,
+                on_end,
+                self.peer_timeout,
+                on_fail,
+            );
         }
         let failure = self.failure.clone();
         let never = AtomicBool::new(false);
@@ -409,20 +540,31 @@ impl Transport for ZenohTransport {
                         // End of stream: dropping the sender ends the input once drained.
                         *guard = None;
                         // Tell the producer it may go: everything it sent has arrived.
-                        ready.lock().unwrap_or_else(|p| p.into_inner()).remove(&ready_key);
+                        ready
+                            .lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .remove(&ready_key);
                     }
                     SampleKind::Put => {
                         let attachment = sample.attachment().map(|a| a.to_bytes());
                         let delivered: Result<(), String> = match attachment.as_deref() {
                             None => Err("sample without a psi header attachment".to_string()),
-                            Some(a) if a.starts_with(batch::BATCH_MAGIC) => batch::decode(a, &body_of(sample.payload()), |h, body| {
-                                let header = headers.decode(h).map_err(|e| e.to_string())?;
-                                let _ = s.deliver(Message { header, body }, &never);
-                                Ok(())
-                            }),
+                            Some(a) if a.starts_with(batch::BATCH_MAGIC) => {
+                                batch::decode(a, &body_of(sample.payload()), |h, body| {
+                                    let header = headers.decode(h).map_err(|e| e.to_string())?;
+                                    let _ = s.deliver(Message { header, body }, &never);
+                                    Ok(())
+                                })
+                            }
                             Some(a) => match headers.decode(a) {
                                 Ok(header) => {
-                                    let _ = s.deliver(Message { header, body: body_of(sample.payload()) }, &never);
+                                    let _ = s.deliver(
+                                        Message {
+                                            header,
+                                            body: body_of(sample.payload()),
+                                        },
+                                        &never,
+                                    );
                                     Ok(())
                                 }
                                 Err(e) => Err(e.to_string()),
@@ -430,41 +572,82 @@ impl Transport for ZenohTransport {
                         };
                         if let Err(why) = delivered {
                             let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
-                            f.get_or_insert_with(|| err(format!("bad sample on `{}`: {why}", sample.key_expr())));
+                            f.get_or_insert_with(|| {
+                                err(format!("bad sample on `{}`: {why}", sample.key_expr()))
+                            });
                         }
                     }
                 }
             })
             .wait()
             .map_err(|e| err(format!("cannot subscribe to `{key}`: {e}")))?;
-        self.subscribers.lock().unwrap_or_else(|p| p.into_inner()).push(sub);
+        self.subscribers
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(sub);
         Ok(())
     }
 
     fn publish(&self, stream: &StreamKey) -> Result<Arc<dyn Publisher>, TransportError> {
         if self.leased_local(&stream.node) {
             let (publisher, finished_sent) = self.results_publisher(&stream.node)?;
-            return Ok(Arc::new(ResultPublisher { publisher, finished_sent, key: stream.key_expr(&self.namespace) }));
+            return Ok(Arc::new(ResultPublisher {
+                publisher,
+                finished_sent,
+                key: stream.key_expr(&self.namespace),
+            }));
         }
         let plain = self.plain_publisher(stream)?;
         // Remote pools reading this stream lease its messages from a coordinator here.
         let mut coordinators = Vec::new();
-        for pool in self.graph.nodes.iter().filter(|n| self.is_leased(n) && !self.local.contains(&n.id)) {
+        for pool in self
+            .graph
+            .nodes
+            .iter()
+            .filter(|n| self.is_leased(n) && !self.local.contains(&n.id))
+        {
             let r = &pool.inputs[0].from[0];
             if r.node == stream.node && r.output == stream.output {
-                let outputs = pool.outputs.iter().map(|o| (o.name.to_string(), format!("{}/{}/{}/{}", self.namespace, self.graph.name, pool.id, o.name))).collect();
+                let outputs = pool
+                    .outputs
+                    .iter()
+                    .map(|o| {
+                        (
+                            o.name.to_string(),
+                            format!(
+                                "{}/{}/{}/{}",
+                                self.namespace, self.graph.name, pool.id, o.name
+                            ),
+                        )
+                    })
+                    .collect();
                 // Jobs held by the coordinator (queued or leased) before the upstream blocks:
                 // enough that no worker process ever waits for the upstream, bounded memory.
                 let max_outstanding = (pool.inputs[0].queue * pool.workers * 64).clamp(256, 4096);
-                let c = Coordinator::start(&self.session, PoolKeys::new(&self.base(), &pool.id), &pool.id, outputs, pool.ordered, pool.lease, max_outstanding, self.failure.clone())?;
-                self.coordinators.lock().unwrap_or_else(|p| p.into_inner()).push(c.clone());
+                let c = Coordinator::start(
+                    &self.session,
+                    PoolKeys::new(&self.base(), &pool.id),
+                    &pool.id,
+                    outputs,
+                    pool.ordered,
+                    pool.lease,
+                    max_outstanding,
+                    self.failure.clone(),
+                )?;
+                self.coordinators
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .push(c.clone());
                 coordinators.push(c);
             }
         }
         if coordinators.is_empty() {
             Ok(plain)
         } else {
-            Ok(Arc::new(CoordinatedPublisher { inner: plain, coordinators }))
+            Ok(Arc::new(CoordinatedPublisher {
+                inner: plain,
+                coordinators,
+            }))
         }
     }
 
@@ -492,7 +675,10 @@ impl Transport for ZenohTransport {
     }
 
     fn take_error(&self) -> Option<TransportError> {
-        self.failure.lock().unwrap_or_else(|p| p.into_inner()).take()
+        self.failure
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take()
     }
 
     fn finish(&self) {
@@ -510,32 +696,69 @@ impl ZenohTransport {
             .congestion_control(CongestionControl::Block)
             .wait()
             .map_err(|e| err(format!("cannot publish `{key}`: {e}")))?;
-        Ok(Arc::new(ZenohPublisher { local, remote: batch::BatchingPublisher::new(publisher), key }))
+        Ok(Arc::new(ZenohPublisher {
+            local,
+            remote: batch::BatchingPublisher::new(publisher),
+            key,
+        }))
     }
 
     fn start_impl(&self) -> Result<(), TransportError> {
         let base = self.base();
         // Announce: subscriptions (for remote producers) and liveness of every local node.
-        for n in self.graph.nodes.iter().filter(|n| self.local.contains(&n.id)) {
+        for n in self
+            .graph
+            .nodes
+            .iter()
+            .filter(|n| self.local.contains(&n.id))
+        {
             for input in &n.inputs {
                 // Remote upstreams, and distributed pools placed here too: their results come
                 // from the coordinator in the upstream's process.
-                for r in input.from.iter().filter(|r| !self.local.contains(&r.node) || self.leased_local(&r.node)) {
-                    let key = self.ready_key(&InputKey { node: n.id.clone(), input: input.name.clone() }, &r.node, &r.output);
-                    let t = self.session.liveliness().declare_token(key.clone()).wait().map_err(|e| err(format!("liveliness `{key}`: {e}")))?;
-                    self.ready.lock().unwrap_or_else(|p| p.into_inner()).insert(key, t);
+                for r in input
+                    .from
+                    .iter()
+                    .filter(|r| !self.local.contains(&r.node) || self.leased_local(&r.node))
+                {
+                    let key = self.ready_key(
+                        &InputKey {
+                            node: n.id.clone(),
+                            input: input.name.clone(),
+                        },
+                        &r.node,
+                        &r.output,
+                    );
+                    let t = self
+                        .session
+                        .liveliness()
+                        .declare_token(key.clone())
+                        .wait()
+                        .map_err(|e| err(format!("liveliness `{key}`: {e}")))?;
+                    self.ready
+                        .lock()
+                        .unwrap_or_else(|p| p.into_inner())
+                        .insert(key, t);
                 }
             }
             self.token(format!("{base}/_psi/alive/{}", n.id))?;
             if self.is_leased(n) {
-                self.token(format!("{}/{}", PoolKeys::new(&base, &n.id).workers, self.session.zid()))?;
+                self.token(format!(
+                    "{}/{}",
+                    PoolKeys::new(&base, &n.id).workers,
+                    self.session.zid()
+                ))?;
             }
         }
         // What this process needs from the others.
         let mut need_ready = self.remote_consumers(&base);
         need_ready.extend(self.coordinated_consumers(&base));
         let mut need_alive = BTreeSet::new();
-        for n in self.graph.nodes.iter().filter(|n| self.local.contains(&n.id)) {
+        for n in self
+            .graph
+            .nodes
+            .iter()
+            .filter(|n| self.local.contains(&n.id))
+        {
             for input in &n.inputs {
                 for r in input.from.iter().filter(|r| !self.local.contains(&r.node)) {
                     need_alive.insert(format!("{base}/_psi/alive/{}", r.node));
@@ -547,7 +770,11 @@ impl ZenohTransport {
         }
         let deadline = Instant::now() + self.peer_timeout;
         loop {
-            let ready = if need_ready.is_empty() { BTreeSet::new() } else { self.live(&format!("{base}/_psi/ready")) };
+            let ready = if need_ready.is_empty() {
+                BTreeSet::new()
+            } else {
+                self.live(&format!("{base}/_psi/ready"))
+            };
             // A producer counts once seen: it may already have sent everything and left.
             let alive: BTreeSet<String> = self
                 .seen_alive
@@ -556,8 +783,10 @@ impl ZenohTransport {
                 .iter()
                 .map(|n| format!("{base}/_psi/alive/{n}"))
                 .collect();
-            let missing_ready: Vec<&String> = need_ready.iter().filter(|k| !ready.contains(*k)).collect();
-            let missing_alive: Vec<&String> = need_alive.iter().filter(|k| !alive.contains(*k)).collect();
+            let missing_ready: Vec<&String> =
+                need_ready.iter().filter(|k| !ready.contains(*k)).collect();
+            let missing_alive: Vec<&String> =
+                need_alive.iter().filter(|k| !alive.contains(*k)).collect();
             if missing_ready.is_empty() && missing_alive.is_empty() {
                 return Ok(());
             }
@@ -566,7 +795,10 @@ impl ZenohTransport {
                 for k in missing_ready {
                     let parts: Vec<&str> = k.rsplit('/').collect(); // output, producer, input, consumer, …
                     if let Some(consumer) = parts.get(3) {
-                        nodes.insert(format!("`{consumer}` (machine `{}`)", self.machine_of(consumer)));
+                        nodes.insert(format!(
+                            "`{consumer}` (machine `{}`)",
+                            self.machine_of(consumer)
+                        ));
                     }
                 }
                 for k in missing_alive {
@@ -587,12 +819,21 @@ impl ZenohTransport {
 
     fn finish_impl(&self) {
         // Worker processes: tell each pool's coordinator this process is done.
-        for (p, sent) in self.pool_results.lock().unwrap_or_else(|p| p.into_inner()).values() {
+        for (p, sent) in self
+            .pool_results
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .values()
+        {
             pool::send_finished(p, sent);
         }
         // Coordinator processes: stay until the pools have ended (their workers may still be
         // at work), as long as some worker process is alive.
-        let coordinators: Vec<Arc<Coordinator>> = self.coordinators.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        let coordinators: Vec<Arc<Coordinator>> = self
+            .coordinators
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone();
         for c in coordinators {
             let mut last_alive = Instant::now();
             while !c.is_ended() {
@@ -600,7 +841,9 @@ impl ZenohTransport {
                     last_alive = Instant::now();
                 } else if last_alive.elapsed() > self.peer_timeout {
                     let mut f = self.failure.lock().unwrap_or_else(|p| p.into_inner());
-                    f.get_or_insert_with(|| err("a work pool has unfinished jobs and no worker process left"));
+                    f.get_or_insert_with(|| {
+                        err("a work pool has unfinished jobs and no worker process left")
+                    });
                     break;
                 }
                 std::thread::sleep(Duration::from_millis(20));
@@ -630,7 +873,10 @@ impl ZenohTransport {
                 return;
             }
             if Instant::now() >= deadline {
-                tracing::warn!("leaving before {} remote consumer(s) confirmed the end of their streams", waiting.len());
+                tracing::warn!(
+                    "leaving before {} remote consumer(s) confirmed the end of their streams",
+                    waiting.len()
+                );
                 return;
             }
             std::thread::sleep(Duration::from_millis(20));
@@ -647,7 +893,12 @@ struct ZenohPublisher {
 impl Publisher for ZenohPublisher {
     fn publish(&self, msg: &Message, give_up: &AtomicBool) -> Result<(), SendError> {
         self.local.publish(msg, give_up)?;
-        self.remote.publish(msg).map_err(|reason| SendError::Transport { stream: self.key.clone(), reason })
+        self.remote
+            .publish(msg)
+            .map_err(|reason| SendError::Transport {
+                stream: self.key.clone(),
+                reason,
+            })
     }
 
     fn finish(&self) {
@@ -661,9 +912,18 @@ impl Publisher for ZenohPublisher {
 impl Drop for ZenohTransport {
     fn drop(&mut self) {
         // Let the last samples and end-of-stream markers leave before the session closes.
-        self.subscribers.lock().unwrap_or_else(|p| p.into_inner()).clear();
-        self.watchers.lock().unwrap_or_else(|p| p.into_inner()).clear();
-        self.tokens.lock().unwrap_or_else(|p| p.into_inner()).clear();
+        self.subscribers
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clear();
+        self.watchers
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clear();
+        self.tokens
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clear();
         self.ready.lock().unwrap_or_else(|p| p.into_inner()).clear();
         let _ = self.session.close().wait();
     }
@@ -685,11 +945,24 @@ mod tests {
         // A hostile file that turns scouting on (spelled indirectly so that repository checks
         // for enabled multicast only find real configs).
         let on = ["tr", "ue"].concat();
-        std::fs::write(&file, format!("{{ scouting: {{ multicast: {{ enabled: {on} }}, gossip: {{ enabled: {on} }} }} }}")).unwrap();
-        let settings = ZenohSettings { config: Some("z.json5".into()), ..ZenohSettings::default() };
+        std::fs::write(
+            &file,
+            format!(
+                "{{ scouting: {{ multicast: {{ enabled: {on} }}, gossip: {{ enabled: {on} }} }} }}"
+            ),
+        )
+        .unwrap();
+        let settings = ZenohSettings {
+            config: Some("z.json5".into()),
+            ..ZenohSettings::default()
+        };
         let c = session_config(&settings, &ZenohOverrides::default(), &dir).unwrap();
         assert_eq!(get(&c, "scouting/multicast/enabled"), "false");
-        assert_eq!(get(&c, "scouting/gossip/enabled"), "false", "gossip only when the graph asks");
+        assert_eq!(
+            get(&c, "scouting/gossip/enabled"),
+            "false",
+            "gossip only when the graph asks"
+        );
         // No listener unless told: zenoh's default would bind every interface.
         assert_eq!(get(&c, "listen/endpoints"), "[]");
         let _ = std::fs::remove_dir_all(dir);
@@ -697,14 +970,30 @@ mod tests {
 
     #[test]
     fn endpoints_come_from_the_graph_or_replace_it_from_the_command_line() {
-        let settings = ZenohSettings { listen: vec!["tcp/127.0.0.1:7447".into()], ..ZenohSettings::default() };
+        let settings = ZenohSettings {
+            listen: vec!["tcp/127.0.0.1:7447".into()],
+            ..ZenohSettings::default()
+        };
         let c = session_config(&settings, &ZenohOverrides::default(), Path::new(".")).unwrap();
         assert_eq!(get(&c, "listen/endpoints"), r#"["tcp/127.0.0.1:7447"]"#);
-        let o = ZenohOverrides { connect: vec!["tcp/127.0.0.1:9000".into()], ..ZenohOverrides::default() };
+        let o = ZenohOverrides {
+            connect: vec!["tcp/127.0.0.1:9000".into()],
+            ..ZenohOverrides::default()
+        };
         let c = session_config(&settings, &o, Path::new(".")).unwrap();
-        assert_eq!(get(&c, "listen/endpoints"), "[]", "a connect-only process does not take the graph's listener");
+        assert_eq!(
+            get(&c, "listen/endpoints"),
+            "[]",
+            "a connect-only process does not take the graph's listener"
+        );
         assert_eq!(get(&c, "connect/endpoints"), r#"["tcp/127.0.0.1:9000"]"#);
-        let bad = ZenohOverrides { listen: vec!["udp/224.0.0.224:7446".into()], ..ZenohOverrides::default() };
-        assert!(session_config(&settings, &bad, Path::new(".")).is_err(), "multicast endpoints are refused");
+        let bad = ZenohOverrides {
+            listen: vec!["udp/224.0.0.224:7446".into()],
+            ..ZenohOverrides::default()
+        };
+        assert!(
+            session_config(&settings, &bad, Path::new(".")).is_err(),
+            "multicast endpoints are refused"
+        );
     }
 }

@@ -24,11 +24,11 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
+use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
-use zenoh::Wait;
 
-use super::{err, RemoteSink};
+use super::{RemoteSink, err};
 use crate::message::{Bytes, Header, Message};
 use crate::operator::SendError;
 use crate::transport::{Publisher, TransportError};
@@ -154,9 +154,16 @@ impl Coordinator {
         let q = session
             .declare_queryable(keys.jobs.clone())
             .callback(move |query| {
-                let worker = query.attachment().map(|a| String::from_utf8_lossy(&a.to_bytes()).into_owned()).unwrap_or_default();
+                let worker = query
+                    .attachment()
+                    .map(|a| String::from_utf8_lossy(&a.to_bytes()).into_owned())
+                    .unwrap_or_default();
                 let (payload, attachment) = me.lease_next(&worker);
-                if let Err(e) = query.reply(jobs_key.clone(), payload).attachment(attachment).wait() {
+                if let Err(e) = query
+                    .reply(jobs_key.clone(), payload)
+                    .attachment(attachment)
+                    .wait()
+                {
                     tracing::warn!("cannot answer a job request: {e}");
                 }
             })
@@ -170,9 +177,21 @@ impl Coordinator {
                 if sample.kind() != SampleKind::Put {
                     return;
                 }
-                let worker = sample.key_expr().as_str().rsplit('/').next().unwrap_or("").to_string();
-                let Some(att) = sample.attachment().map(|a| a.to_bytes().into_owned()) else { return };
-                me.on_result(&worker, &att, Bytes::from(sample.payload().to_bytes().into_owned()));
+                let worker = sample
+                    .key_expr()
+                    .as_str()
+                    .rsplit('/')
+                    .next()
+                    .unwrap_or("")
+                    .to_string();
+                let Some(att) = sample.attachment().map(|a| a.to_bytes().into_owned()) else {
+                    return;
+                };
+                me.on_result(
+                    &worker,
+                    &att,
+                    Bytes::from(sample.payload().to_bytes().into_owned()),
+                );
             })
             .wait()
             .map_err(|e| err(format!("cannot read results on `{}`: {e}", keys.results)))?;
@@ -183,7 +202,13 @@ impl Coordinator {
             .declare_subscriber(format!("{}/*", keys.workers))
             .history(true)
             .callback(move |s| {
-                let worker = s.key_expr().as_str().rsplit('/').next().unwrap_or("").to_string();
+                let worker = s
+                    .key_expr()
+                    .as_str()
+                    .rsplit('/')
+                    .next()
+                    .unwrap_or("")
+                    .to_string();
                 me.on_member(&worker, s.kind() == SampleKind::Put);
             })
             .wait()
@@ -204,10 +229,20 @@ impl Coordinator {
             if give_up.load(Ordering::Relaxed) {
                 return Err(SendError::Stopped);
             }
-            st = self.room.wait_timeout(st, Duration::from_millis(20)).unwrap_or_else(|p| p.into_inner()).0;
+            st = self
+                .room
+                .wait_timeout(st, Duration::from_millis(20))
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
         }
         let id = msg.header.seq;
-        st.jobs.insert(id, Job { msg: msg.clone(), lease: None });
+        st.jobs.insert(
+            id,
+            Job {
+                msg: msg.clone(),
+                lease: None,
+            },
+        );
         st.pending.push_back(id);
         Ok(())
     }
@@ -221,7 +256,12 @@ impl Coordinator {
 
     /// Whether any worker process is connected now.
     pub fn has_workers(&self) -> bool {
-        !self.state.lock().unwrap_or_else(|p| p.into_inner()).workers.is_empty()
+        !self
+            .state
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .workers
+            .is_empty()
     }
 
     pub fn is_ended(&self) -> bool {
@@ -230,7 +270,11 @@ impl Coordinator {
 
     /// Jobs done per worker process.
     pub fn job_counts(&self) -> BTreeMap<String, u64> {
-        self.state.lock().unwrap_or_else(|p| p.into_inner()).history.clone()
+        self.state
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .history
+            .clone()
     }
 
     fn lease_next(&self, worker: &str) -> (Bytes, Vec<u8>) {
@@ -239,8 +283,12 @@ impl Coordinator {
         st.history.entry(worker.to_string()).or_default();
         // Expired leases go back to the front of the queue.
         let now = Instant::now();
-        let expired: Vec<u64> =
-            st.jobs.iter().filter(|(_, j)| j.lease.as_ref().is_some_and(|(_, d)| *d < now)).map(|(id, _)| *id).collect();
+        let expired: Vec<u64> = st
+            .jobs
+            .iter()
+            .filter(|(_, j)| j.lease.as_ref().is_some_and(|(_, d)| *d < now))
+            .map(|(id, _)| *id)
+            .collect();
         for id in expired.into_iter().rev() {
             if let Some(j) = st.jobs.get_mut(&id) {
                 tracing::warn!(pool = %self.pool, job = id, "lease expired; handing the job to another worker");
@@ -250,11 +298,16 @@ impl Coordinator {
         }
         while let Some(id) = st.pending.pop_front() {
             if let Some(job) = st.jobs.get_mut(&id)
-                && job.lease.is_none() {
-                    job.lease = Some((worker.to_string(), now + self.lease));
-                    let header = Message { header: job.msg.header.clone(), body: Bytes::new() }.to_wire();
-                    return (job.msg.body.clone(), header);
+                && job.lease.is_none()
+            {
+                job.lease = Some((worker.to_string(), now + self.lease));
+                let header = Message {
+                    header: job.msg.header.clone(),
+                    body: Bytes::new(),
                 }
+                .to_wire();
+                return (job.msg.body.clone(), header);
+            }
         }
         if st.upstream_ended && st.jobs.is_empty() {
             (Bytes::new(), REPLY_END.to_vec())
@@ -264,7 +317,9 @@ impl Coordinator {
     }
 
     fn on_result(&self, worker: &str, att: &[u8], body: Bytes) {
-        let Some((&kind, rest)) = att.split_first() else { return };
+        let Some((&kind, rest)) = att.split_first() else {
+            return;
+        };
         let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
         match kind {
             KIND_OUTPUT if rest.len() >= 8 => {
@@ -272,17 +327,28 @@ impl Coordinator {
                 match Message::from_wire(Bytes::copy_from_slice(&rest[8..])) {
                     Ok(m) => {
                         let output = m.header.stream.rsplit('/').next().unwrap_or("").to_string();
-                        st.partial.entry((job, worker.to_string())).or_default().push((output, m.header, body));
+                        st.partial
+                            .entry((job, worker.to_string()))
+                            .or_default()
+                            .push((output, m.header, body));
                     }
                     Err(e) => {
                         let mut f = self.failure.lock().unwrap_or_else(|p| p.into_inner());
-                        f.get_or_insert_with(|| err(format!("pool `{}`: corrupt result from worker {worker}: {e}", self.pool)));
+                        f.get_or_insert_with(|| {
+                            err(format!(
+                                "pool `{}`: corrupt result from worker {worker}: {e}",
+                                self.pool
+                            ))
+                        });
                     }
                 }
             }
             KIND_DONE if rest.len() >= 8 => {
                 let job = u64::from_le_bytes(rest[..8].try_into().unwrap_or([0; 8]));
-                let outputs = st.partial.remove(&(job, worker.to_string())).unwrap_or_default();
+                let outputs = st
+                    .partial
+                    .remove(&(job, worker.to_string()))
+                    .unwrap_or_default();
                 if st.jobs.remove(&job).is_none() {
                     return; // already done by another worker: this duplicate is dropped
                 }
@@ -301,7 +367,10 @@ impl Coordinator {
                 self.check_end(&mut st);
             }
             KIND_FINISHED => {
-                let outputs = st.partial.remove(&(NO_JOB, worker.to_string())).unwrap_or_default();
+                let outputs = st
+                    .partial
+                    .remove(&(NO_JOB, worker.to_string()))
+                    .unwrap_or_default();
                 self.emit(outputs);
                 st.workers.entry(worker.to_string()).or_default().finished = true;
                 self.check_end(&mut st);
@@ -319,9 +388,10 @@ impl Coordinator {
         }
         // A worker process left or died: its leases go back to the queue at once.
         if let Some(w) = st.workers.remove(worker)
-            && !w.finished {
-                tracing::warn!(pool = %self.pool, %worker, "a worker process left; re-issuing its jobs");
-            }
+            && !w.finished
+        {
+            tracing::warn!(pool = %self.pool, %worker, "a worker process left; re-issuing its jobs");
+        }
         let orphaned: Vec<u64> = st
             .jobs
             .iter()
@@ -349,12 +419,27 @@ impl Coordinator {
 
     fn emit(&self, outputs: Vec<(String, Header, Bytes)>) {
         for (output, header, body) in outputs {
-            let Some((_, publisher, seq)) = self.outputs.iter().find(|(n, _, _)| *n == output) else { continue };
-            let header = Header { seq: seq.fetch_add(1, Ordering::Relaxed), ..header };
-            let att = Message { header, body: Bytes::new() }.to_wire();
+            let Some((_, publisher, seq)) = self.outputs.iter().find(|(n, _, _)| *n == output)
+            else {
+                continue;
+            };
+            let header = Header {
+                seq: seq.fetch_add(1, Ordering::Relaxed),
+                ..header
+            };
+            let att = Message {
+                header,
+                body: Bytes::new(),
+            }
+            .to_wire();
             if let Err(e) = publisher.put(body).attachment(att).wait() {
                 let mut f = self.failure.lock().unwrap_or_else(|p| p.into_inner());
-                f.get_or_insert_with(|| err(format!("pool `{}`: cannot publish `{output}`: {e}", self.pool)));
+                f.get_or_insert_with(|| {
+                    err(format!(
+                        "pool `{}`: cannot publish `{output}`: {e}",
+                        self.pool
+                    ))
+                });
             }
         }
     }
@@ -372,7 +457,11 @@ impl Coordinator {
                 tracing::warn!("pool `{}`: cannot end `{output}`: {e}", self.pool);
             }
         }
-        let counts: Vec<String> = st.history.iter().map(|(w, n)| format!("{}…: {n}", &w[..w.len().min(8)])).collect();
+        let counts: Vec<String> = st
+            .history
+            .iter()
+            .map(|(w, n)| format!("{}…: {n}", &w[..w.len().min(8)]))
+            .collect();
         tracing::info!(pool = %self.pool, "all jobs done; jobs per worker process: {}", counts.join(", "));
     }
 }
@@ -490,12 +579,21 @@ impl Publisher for ResultPublisher {
     fn publish(&self, msg: &Message, _give_up: &AtomicBool) -> Result<(), SendError> {
         let mut att = vec![KIND_OUTPUT];
         att.extend_from_slice(&current_job().to_le_bytes());
-        att.extend_from_slice(&Message { header: msg.header.clone(), body: Bytes::new() }.to_wire());
+        att.extend_from_slice(
+            &Message {
+                header: msg.header.clone(),
+                body: Bytes::new(),
+            }
+            .to_wire(),
+        );
         self.publisher
             .put(msg.body.clone())
             .attachment(att)
             .wait()
-            .map_err(|e| SendError::Transport { stream: self.key.clone(), reason: e.to_string() })
+            .map_err(|e| SendError::Transport {
+                stream: self.key.clone(),
+                reason: e.to_string(),
+            })
     }
 
     fn finish(&self) {
@@ -513,7 +611,11 @@ pub(super) fn send_done(publisher: &zenoh::pubsub::Publisher<'static>, job: u64)
 
 pub(super) fn send_finished(publisher: &zenoh::pubsub::Publisher<'static>, sent: &AtomicBool) {
     if !sent.swap(true, Ordering::SeqCst)
-        && let Err(e) = publisher.put(Vec::<u8>::new()).attachment(vec![KIND_FINISHED]).wait() {
-            tracing::warn!("cannot report the pool finished: {e}");
-        }
+        && let Err(e) = publisher
+            .put(Vec::<u8>::new())
+            .attachment(vec![KIND_FINISHED])
+            .wait()
+    {
+        tracing::warn!("cannot report the pool finished: {e}");
+    }
 }

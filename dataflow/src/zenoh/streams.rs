@@ -5,10 +5,10 @@
 
 use std::time::{Duration, Instant};
 
-use zenoh::qos::CongestionControl;
 use zenoh::Wait;
+use zenoh::qos::CongestionControl;
 
-use super::{err, session_config, ZenohOverrides};
+use super::{ZenohOverrides, err, session_config};
 use crate::graph::ZenohSettings;
 use crate::message::{HeaderTemplate, Message};
 use crate::transport::TransportError;
@@ -37,19 +37,37 @@ pub fn split_key(key: &str) -> Option<(&str, &str, &str)> {
 impl StreamPublisher {
     /// Open a session with the endpoints of `settings`, replaced by `overrides` (multicast
     /// scouting off, as for every psi session).
-    pub fn open(settings: &ZenohSettings, overrides: &ZenohOverrides) -> Result<StreamPublisher, TransportError> {
+    pub fn open(
+        settings: &ZenohSettings,
+        overrides: &ZenohOverrides,
+    ) -> Result<StreamPublisher, TransportError> {
         let config = session_config(settings, overrides, std::path::Path::new("."))?;
-        let session = zenoh::open(config).wait().map_err(|e| err(format!("cannot open a zenoh session: {e}")))?;
-        Ok(StreamPublisher { session, streams: Vec::new(), tokens: Vec::new() })
+        let session = zenoh::open(config)
+            .wait()
+            .map_err(|e| err(format!("cannot open a zenoh session: {e}")))?;
+        Ok(StreamPublisher {
+            session,
+            streams: Vec::new(),
+            tokens: Vec::new(),
+        })
     }
 
     /// Declare a stream on `key` (`<namespace…>/<graph>/<node>/<output>`) and announce its node
     /// alive; returns its index for [`StreamPublisher::put`].
     pub fn declare(&mut self, key: &str) -> Result<usize, TransportError> {
-        let (base, node, _) = split_key(key).ok_or_else(|| err(format!("`{key}` is not a stream key (<namespace>/<graph>/<node>/<output>)")))?;
+        let (base, node, _) = split_key(key).ok_or_else(|| {
+            err(format!(
+                "`{key}` is not a stream key (<namespace>/<graph>/<node>/<output>)"
+            ))
+        })?;
         let alive = format!("{base}/_psi/alive/{node}");
         if !self.tokens.iter().any(|(k, _)| *k == alive) {
-            let t = self.session.liveliness().declare_token(alive.clone()).wait().map_err(|e| err(format!("liveliness `{alive}`: {e}")))?;
+            let t = self
+                .session
+                .liveliness()
+                .declare_token(alive.clone())
+                .wait()
+                .map_err(|e| err(format!("liveliness `{alive}`: {e}")))?;
             self.tokens.push((alive, t));
         }
         let publisher = self
@@ -58,15 +76,27 @@ impl StreamPublisher {
             .congestion_control(CongestionControl::Block)
             .wait()
             .map_err(|e| err(format!("cannot publish `{key}`: {e}")))?;
-        self.streams.push(Stream { key: key.to_string(), publisher, template: None });
+        self.streams.push(Stream {
+            key: key.to_string(),
+            publisher,
+            template: None,
+        });
         Ok(self.streams.len() - 1)
     }
 
     /// Whether some psi consumer has declared itself ready for stream `key` (it declares that
     /// after all of its process's subscriptions exist).
     fn psi_ready(&self, key: &str) -> bool {
-        let Some((base, node, output)) = split_key(key) else { return false };
-        let Ok(replies) = self.session.liveliness().get(format!("{base}/_psi/ready/*/*/{node}/{output}")).timeout(Duration::from_millis(300)).wait() else {
+        let Some((base, node, output)) = split_key(key) else {
+            return false;
+        };
+        let Ok(replies) = self
+            .session
+            .liveliness()
+            .get(format!("{base}/_psi/ready/*/*/{node}/{output}"))
+            .timeout(Duration::from_millis(300))
+            .wait()
+        else {
             return false;
         };
         let mut any = false;
@@ -99,7 +129,13 @@ impl StreamPublisher {
             let missing: Vec<String> = self
                 .streams
                 .iter()
-                .filter(|s| !s.publisher.matching_status().wait().map(|m| m.matching()).unwrap_or(false))
+                .filter(|s| {
+                    !s.publisher
+                        .matching_status()
+                        .wait()
+                        .map(|m| m.matching())
+                        .unwrap_or(false)
+                })
                 .map(|s| s.key.clone())
                 .collect();
             if missing.is_empty() {
@@ -117,9 +153,16 @@ impl StreamPublisher {
         let s = &mut self.streams[i];
         let header = match &s.template {
             Some(t) if t.fits(&msg.header) => t.encode(&msg.header),
-            _ => s.template.insert(HeaderTemplate::new(&msg.header)).encode(&msg.header),
+            _ => s
+                .template
+                .insert(HeaderTemplate::new(&msg.header))
+                .encode(&msg.header),
         };
-        s.publisher.put(msg.body.clone()).attachment(header).wait().map_err(|e| err(format!("cannot publish on `{}`: {e}", s.key)))
+        s.publisher
+            .put(msg.body.clone())
+            .attachment(header)
+            .wait()
+            .map_err(|e| err(format!("cannot publish on `{}`: {e}", s.key)))
     }
 
     /// End every stream, then wait (at most `linger`) until the psi consumers of each have
@@ -134,7 +177,10 @@ impl StreamPublisher {
         let ready: Vec<String> = self
             .streams
             .iter()
-            .filter_map(|s| split_key(&s.key).map(|(base, node, output)| format!("{base}/_psi/ready/*/*/{node}/{output}")))
+            .filter_map(|s| {
+                split_key(&s.key)
+                    .map(|(base, node, output)| format!("{base}/_psi/ready/*/*/{node}/{output}"))
+            })
             .collect();
         while Instant::now() < deadline {
             let waiting = ready.iter().any(|k| {
@@ -168,8 +214,14 @@ mod tests {
 
     #[test]
     fn stream_keys_split_into_base_node_output() {
-        assert_eq!(split_key("psi/lab1/g/demos/tracks"), Some(("psi/lab1/g", "demos", "tracks")));
-        assert_eq!(split_key("psi/g/demos/tracks"), Some(("psi/g", "demos", "tracks")));
+        assert_eq!(
+            split_key("psi/lab1/g/demos/tracks"),
+            Some(("psi/lab1/g", "demos", "tracks"))
+        );
+        assert_eq!(
+            split_key("psi/g/demos/tracks"),
+            Some(("psi/g", "demos", "tracks"))
+        );
         assert_eq!(split_key("g/demos/tracks"), None);
     }
 }

@@ -6,8 +6,8 @@ use std::sync::{Mutex, OnceLock};
 use std::time::Duration;
 
 use psi_dataflow::{
-    BoxError, BuildInfo, Bytes, Context, Instance, Message, Operator, OperatorDef, PortSpec, RawBytes, Registry, Shape,
-    Source,
+    BoxError, BuildInfo, Bytes, Context, Instance, Message, Operator, OperatorDef, PortSpec,
+    RawBytes, Registry, Shape, Source,
 };
 use serde::Deserialize;
 
@@ -27,7 +27,12 @@ fn slots() -> &'static Mutex<HashMap<String, Collected>> {
 }
 
 pub fn collected(slot: &str) -> Collected {
-    slots().lock().unwrap().get(slot).cloned().unwrap_or_default()
+    slots()
+        .lock()
+        .unwrap()
+        .get(slot)
+        .cloned()
+        .unwrap_or_default()
 }
 
 pub fn registry() -> Registry {
@@ -64,7 +69,11 @@ impl OperatorDef for Count {
         vec![PortSpec::of::<RawBytes>("out", "numbered bytes")]
     }
     fn build(c: &CountConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
-        Ok(Instance::Source(Box::new(CountSrc { count: c.count, seed: c.seed, size: c.size })))
+        Ok(Instance::Source(Box::new(CountSrc {
+            count: c.count,
+            seed: c.seed,
+            size: c.size,
+        })))
     }
 }
 struct CountSrc {
@@ -78,7 +87,9 @@ impl Source for CountSrc {
         for i in 0..self.count {
             let mut body = i.to_le_bytes().to_vec();
             for _ in 0..self.size {
-                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 body.push((state >> 56) as u8);
             }
             ctx.send("out", &RawBytes(body.into()))?;
@@ -138,7 +149,10 @@ impl OperatorDef for Pass {
         vec![PortSpec::of::<RawBytes>("out", "the same bytes")]
     }
     fn build(c: &PassConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
-        Ok(Instance::Operator(Box::new(PassOp { delay: Duration::from_micros(c.delay_us), jitter_us: c.jitter_us })))
+        Ok(Instance::Operator(Box::new(PassOp {
+            delay: Duration::from_micros(c.delay_us),
+            jitter_us: c.jitter_us,
+        })))
     }
 }
 struct PassOp {
@@ -175,8 +189,14 @@ impl OperatorDef for Collect {
         vec![PortSpec::of::<RawBytes>("in", "bytes")]
     }
     fn build(c: &CollectConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
-        slots().lock().unwrap().insert(c.slot.clone(), Collected::default());
-        Ok(Instance::Operator(Box::new(CollectOp { slot: c.slot.clone(), delay: Duration::from_micros(c.delay_us) })))
+        slots()
+            .lock()
+            .unwrap()
+            .insert(c.slot.clone(), Collected::default());
+        Ok(Instance::Operator(Box::new(CollectOp {
+            slot: c.slot.clone(),
+            delay: Duration::from_micros(c.delay_us),
+        })))
     }
 }
 
@@ -188,7 +208,10 @@ impl OperatorDef for Collect2 {
     const SHAPE: Shape = Shape::Operator;
     type Config = CollectConfig;
     fn inputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<RawBytes>("a", "bytes"), PortSpec::of::<RawBytes>("b", "bytes")]
+        vec![
+            PortSpec::of::<RawBytes>("a", "bytes"),
+            PortSpec::of::<RawBytes>("b", "bytes"),
+        ]
     }
     fn build(c: &CollectConfig, i: &BuildInfo) -> Result<Instance, BoxError> {
         Collect::build(c, i)
@@ -206,17 +229,37 @@ impl Operator for CollectOp {
         }
         let mut s = slots().lock().unwrap();
         let c = s.get_mut(&self.slot).unwrap();
-        assert!(!c.ended.iter().any(|e| e == input), "message on `{input}` after its end");
-        c.messages.push((input.into(), msg.header.stream.to_string(), msg.header.seq, msg.body.clone()));
-        c.threads.push(std::thread::current().name().unwrap_or("").to_string());
+        assert!(
+            !c.ended.iter().any(|e| e == input),
+            "message on `{input}` after its end"
+        );
+        c.messages.push((
+            input.into(),
+            msg.header.stream.to_string(),
+            msg.header.seq,
+            msg.body.clone(),
+        ));
+        c.threads
+            .push(std::thread::current().name().unwrap_or("").to_string());
         Ok(())
     }
     fn on_input_end(&mut self, input: &str, _: &mut Context) -> Result<(), BoxError> {
-        slots().lock().unwrap().get_mut(&self.slot).unwrap().ended.push(input.into());
+        slots()
+            .lock()
+            .unwrap()
+            .get_mut(&self.slot)
+            .unwrap()
+            .ended
+            .push(input.into());
         Ok(())
     }
     fn on_finish(&mut self, _: &mut Context) -> Result<(), BoxError> {
-        slots().lock().unwrap().get_mut(&self.slot).unwrap().finished = true;
+        slots()
+            .lock()
+            .unwrap()
+            .get_mut(&self.slot)
+            .unwrap()
+            .finished = true;
         Ok(())
     }
 }
@@ -244,7 +287,10 @@ impl OperatorDef for Fail {
         vec![PortSpec::of::<RawBytes>("out", "bytes")]
     }
     fn build(c: &FailConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
-        Ok(Instance::Operator(Box::new(FailOp { at: c.at, panic: c.panic })))
+        Ok(Instance::Operator(Box::new(FailOp {
+            at: c.at,
+            panic: c.panic,
+        })))
     }
 }
 struct FailOp {
@@ -271,7 +317,11 @@ impl psi_dataflow::Payload for TextMsg {
     const SCHEMA: &'static str = "test.Text";
     const ENCODING: &'static str = "x-utf8";
     fn schema() -> psi_dataflow::SchemaDef {
-        psi_dataflow::SchemaDef { name: Self::SCHEMA, encoding: "", data: std::borrow::Cow::Borrowed(b"") }
+        psi_dataflow::SchemaDef {
+            name: Self::SCHEMA,
+            encoding: "",
+            data: std::borrow::Cow::Borrowed(b""),
+        }
     }
     fn encode(&self, out: &mut Vec<u8>) {
         out.extend_from_slice(self.0.as_bytes());

@@ -19,7 +19,12 @@ pub struct EpisodeSummary {
 }
 
 /// Render episode `seed` of `task` into `dir` (created).
-pub fn generate(task: Task, seed: u64, options: &EpisodeOptions, dir: &Path) -> Result<EpisodeSummary, FolderError> {
+pub fn generate(
+    task: Task,
+    seed: u64,
+    options: &EpisodeOptions,
+    dir: &Path,
+) -> Result<EpisodeSummary, FolderError> {
     let mut episode = SyntheticEpisode::new(task, seed, options);
     let info = episode.info(0, 0);
     let mut writer = EpisodeWriter::create(dir, &info)?;
@@ -29,5 +34,12 @@ pub fn generate(task: Task, seed: u64, options: &EpisodeOptions, dir: &Path) -> 
         writer.write_frame(&frame)?;
     }
     writer.finish(Some(&episode.ground_truth(0)), Some(seed))?;
-    Ok(EpisodeSummary { dir: dir.to_path_buf(), task: episode.task, seed, frames: episode.frames(), goal_px: episode.goal_point_px(), hard_case: info.hard_case })
+    Ok(EpisodeSummary {
+        dir: dir.to_path_buf(),
+        task: episode.task,
+        seed,
+        frames: episode.frames(),
+        goal_px: episode.goal_point_px(),
+        hard_case: info.hard_case,
+    })
 }

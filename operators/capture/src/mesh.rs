@@ -22,12 +22,42 @@ impl Mesh {
         let mut m = Mesh::default();
         let p = |x: f32, y: f32, z: f32| Point3::new(x * half.x, y * half.y, z * half.z);
         // +x, -x, +y, -y, +z, -z faces, counter-clockwise from outside.
-        m.push_quad(p(1., -1., -1.), p(1., 1., -1.), p(1., 1., 1.), p(1., -1., 1.));
-        m.push_quad(p(-1., 1., -1.), p(-1., -1., -1.), p(-1., -1., 1.), p(-1., 1., 1.));
-        m.push_quad(p(1., 1., -1.), p(-1., 1., -1.), p(-1., 1., 1.), p(1., 1., 1.));
-        m.push_quad(p(-1., -1., -1.), p(1., -1., -1.), p(1., -1., 1.), p(-1., -1., 1.));
-        m.push_quad(p(-1., -1., 1.), p(1., -1., 1.), p(1., 1., 1.), p(-1., 1., 1.));
-        m.push_quad(p(-1., 1., -1.), p(1., 1., -1.), p(1., -1., -1.), p(-1., -1., -1.));
+        m.push_quad(
+            p(1., -1., -1.),
+            p(1., 1., -1.),
+            p(1., 1., 1.),
+            p(1., -1., 1.),
+        );
+        m.push_quad(
+            p(-1., 1., -1.),
+            p(-1., -1., -1.),
+            p(-1., -1., 1.),
+            p(-1., 1., 1.),
+        );
+        m.push_quad(
+            p(1., 1., -1.),
+            p(-1., 1., -1.),
+            p(-1., 1., 1.),
+            p(1., 1., 1.),
+        );
+        m.push_quad(
+            p(-1., -1., -1.),
+            p(1., -1., -1.),
+            p(1., -1., 1.),
+            p(-1., -1., 1.),
+        );
+        m.push_quad(
+            p(-1., -1., 1.),
+            p(1., -1., 1.),
+            p(1., 1., 1.),
+            p(-1., 1., 1.),
+        );
+        m.push_quad(
+            p(-1., 1., -1.),
+            p(1., 1., -1.),
+            p(1., -1., -1.),
+            p(-1., -1., -1.),
+        );
         m
     }
 
@@ -40,14 +70,24 @@ impl Mesh {
             Point3::new(radius * a.cos(), radius * a.sin(), z)
         };
         for k in 0..n {
-            m.push_quad(ring(k, 0.0), ring(k + 1, 0.0), ring(k + 1, height), ring(k, height));
+            m.push_quad(
+                ring(k, 0.0),
+                ring(k + 1, 0.0),
+                ring(k + 1, height),
+                ring(k, height),
+            );
         }
         let (bottom, top) = (m.vertices.len() as u32, m.vertices.len() as u32 + 1);
         m.vertices.push(Point3::new(0.0, 0.0, 0.0));
         m.vertices.push(Point3::new(0.0, 0.0, height));
         for k in 0..n {
             let i = m.vertices.len() as u32;
-            m.vertices.extend([ring(k, 0.0), ring(k + 1, 0.0), ring(k, height), ring(k + 1, height)]);
+            m.vertices.extend([
+                ring(k, 0.0),
+                ring(k + 1, 0.0),
+                ring(k, height),
+                ring(k + 1, height),
+            ]);
             m.triangles.push([bottom, i + 1, i]);
             m.triangles.push([top, i + 2, i + 3]);
         }
@@ -68,7 +108,9 @@ impl Mesh {
     /// The axis-aligned bounding box (zero for an empty mesh).
     pub fn bounds(&self) -> (Point3<f32>, Point3<f32>) {
         let mut it = self.vertices.iter();
-        let Some(first) = it.next() else { return (Point3::origin(), Point3::origin()) };
+        let Some(first) = it.next() else {
+            return (Point3::origin(), Point3::origin());
+        };
         it.fold((*first, *first), |(lo, hi), v| (lo.inf(v), hi.sup(v)))
     }
 
@@ -89,7 +131,12 @@ impl Mesh {
                 let x1 = -size_x / 2.0 + size_x * (i + 1) as f32 / n as f32;
                 let y0 = -size_y / 2.0 + size_y * j as f32 / n as f32;
                 let y1 = -size_y / 2.0 + size_y * (j + 1) as f32 / n as f32;
-                m.push_quad(Point3::new(x0, y0, 0.0), Point3::new(x1, y0, 0.0), Point3::new(x1, y1, 0.0), Point3::new(x0, y1, 0.0));
+                m.push_quad(
+                    Point3::new(x0, y0, 0.0),
+                    Point3::new(x1, y0, 0.0),
+                    Point3::new(x1, y1, 0.0),
+                    Point3::new(x0, y1, 0.0),
+                );
             }
         }
         m

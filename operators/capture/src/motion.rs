@@ -37,18 +37,40 @@ pub fn trajectory(scene: &Scene, seed: u64, fast: bool) -> Vec<Isometry3<f32>> {
     let pace = if fast { 0.25 } else { 1.0 };
     let p0 = scene.object.pose;
     let target = scene.target.pose.translation.vector;
-    let up = |p: &Isometry3<f32>, dz: f32| Isometry3::from_parts(Translation3::from(p.translation.vector + Vector3::new(0.0, 0.0, dz)), p.rotation);
-    let place = |x: f32, y: f32, z: f32, r: UnitQuaternion<f32>| Isometry3::from_parts(Translation3::new(x, y, z), r);
+    let up = |p: &Isometry3<f32>, dz: f32| {
+        Isometry3::from_parts(
+            Translation3::from(p.translation.vector + Vector3::new(0.0, 0.0, dz)),
+            p.rotation,
+        )
+    };
+    let place = |x: f32, y: f32, z: f32, r: UnitQuaternion<f32>| {
+        Isometry3::from_parts(Translation3::new(x, y, z), r)
+    };
     let r0 = p0.rotation;
-    let mut keys = vec![Key { pose: p0, duration_s: u(0.2, 0.4) }];
+    let mut keys = vec![Key {
+        pose: p0,
+        duration_s: u(0.2, 0.4),
+    }];
     let lift = up(&p0, u(0.10, 0.18));
-    keys.push(Key { pose: lift, duration_s: u(0.5, 0.9) });
+    keys.push(Key {
+        pose: lift,
+        duration_s: u(0.5, 0.9),
+    });
     match scene.task {
         Task::PickPlace => {
             let z = lift.translation.z;
-            keys.push(Key { pose: place(target.x, target.y, z, r0), duration_s: pace * u(0.8, 1.8) });
-            keys.push(Key { pose: place(target.x, target.y, 0.0, r0), duration_s: u(0.5, 0.9) });
-            keys.push(Key { pose: place(target.x, target.y, 0.0, r0), duration_s: u(0.2, 0.5) });
+            keys.push(Key {
+                pose: place(target.x, target.y, z, r0),
+                duration_s: pace * u(0.8, 1.8),
+            });
+            keys.push(Key {
+                pose: place(target.x, target.y, 0.0, r0),
+                duration_s: u(0.5, 0.9),
+            });
+            keys.push(Key {
+                pose: place(target.x, target.y, 0.0, r0),
+                duration_s: u(0.2, 0.5),
+            });
         }
         Task::Pour => {
             // Beside the bowl (on the side the object comes from), above its rim, then tilt
@@ -56,28 +78,60 @@ pub fn trajectory(scene: &Scene, seed: u64, fast: bool) -> Vec<Isometry3<f32>> {
             let from = (p0.translation.vector - target).xy().normalize();
             let side = Vector3::new(from.x, from.y, 0.0) * 0.11;
             let above = place(target.x + side.x, target.y + side.y, u(0.14, 0.2), r0);
-            keys.push(Key { pose: above, duration_s: pace * u(0.8, 1.6) });
+            keys.push(Key {
+                pose: above,
+                duration_s: pace * u(0.8, 1.6),
+            });
             let axis = Vector3::z().cross(&(-side)).normalize();
-            let tilt = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), u(90f32, 130.0).to_radians());
+            let tilt = UnitQuaternion::from_axis_angle(
+                &nalgebra::Unit::new_normalize(axis),
+                u(90f32, 130.0).to_radians(),
+            );
             // A careful pour: the tilt takes over a second (a robot wrist can follow it).
-            keys.push(Key { pose: Isometry3::from_parts(above.translation, tilt * r0), duration_s: u(1.1, 1.7) });
-            keys.push(Key { pose: Isometry3::from_parts(above.translation, tilt * r0), duration_s: u(0.3, 0.5) });
-            keys.push(Key { pose: above, duration_s: u(0.7, 1.0) });
+            keys.push(Key {
+                pose: Isometry3::from_parts(above.translation, tilt * r0),
+                duration_s: u(1.1, 1.7),
+            });
+            keys.push(Key {
+                pose: Isometry3::from_parts(above.translation, tilt * r0),
+                duration_s: u(0.3, 0.5),
+            });
+            keys.push(Key {
+                pose: above,
+                duration_s: u(0.7, 1.0),
+            });
         }
         Task::Stir => {
             let over = place(target.x, target.y, 0.22, r0);
-            keys.push(Key { pose: over, duration_s: pace * u(0.8, 1.4) });
+            keys.push(Key {
+                pose: over,
+                duration_s: pace * u(0.8, 1.4),
+            });
             let dip = 0.05;
             let radius = u(0.035, 0.06);
             let turns = u(1.0, 2.0);
             let steps = (turns * 8.0).ceil() as usize;
             let per = u(0.9, 1.4) / 8.0;
-            keys.push(Key { pose: place(target.x + radius, target.y, dip, r0), duration_s: 0.6 });
+            keys.push(Key {
+                pose: place(target.x + radius, target.y, dip, r0),
+                duration_s: 0.6,
+            });
             for k in 1..=steps {
                 let a = k as f32 / 8.0 * std::f32::consts::TAU;
-                keys.push(Key { pose: place(target.x + radius * a.cos(), target.y + radius * a.sin(), dip, r0), duration_s: per });
+                keys.push(Key {
+                    pose: place(
+                        target.x + radius * a.cos(),
+                        target.y + radius * a.sin(),
+                        dip,
+                        r0,
+                    ),
+                    duration_s: per,
+                });
             }
-            keys.push(Key { pose: over, duration_s: u(0.5, 0.8) });
+            keys.push(Key {
+                pose: over,
+                duration_s: u(0.5, 0.8),
+            });
         }
         Task::Draw => {
             // The whiteboard lies on the table (the paper's draw region is a flat cylinder, 5 cm
@@ -85,18 +139,32 @@ pub fn trajectory(scene: &Scene, seed: u64, fast: bool) -> Vec<Isometry3<f32>> {
             // it tilted 5–15° towards themselves (+x), carries it over the board, touches the
             // surface and draws, then lifts it off.
             let board_top = scene.target.pose.translation.z * 2.0;
-            let lean = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), u(5f32, 15.0).to_radians()) * r0;
+            let lean =
+                UnitQuaternion::from_axis_angle(&Vector3::y_axis(), u(5f32, 15.0).to_radians())
+                    * r0;
             let (x0, y0) = (target.x + u(-0.05, -0.01), target.y + u(-0.12, -0.08));
-            keys.push(Key { pose: place(x0, y0, board_top + u(0.03, 0.05), lean), duration_s: pace * u(1.0, 1.6) });
-            keys.push(Key { pose: place(x0, y0, board_top, lean), duration_s: u(0.3, 0.5) });
+            keys.push(Key {
+                pose: place(x0, y0, board_top + u(0.03, 0.05), lean),
+                duration_s: pace * u(1.0, 1.6),
+            });
+            keys.push(Key {
+                pose: place(x0, y0, board_top, lean),
+                duration_s: u(0.3, 0.5),
+            });
             // A zigzag of three strokes in contact: ~27 cm of ink (the criterion asks for 20)
             // within 11 cm of its middle (the criterion's board region has a 12 cm radius).
             let (dy, dx) = (u(0.06, 0.072), u(0.05, 0.07));
             for k in 1..=3 {
                 let x = if k % 2 == 1 { x0 + dx } else { x0 };
-                keys.push(Key { pose: place(x, y0 + k as f32 * dy, board_top, lean), duration_s: u(0.45, 0.7) });
+                keys.push(Key {
+                    pose: place(x, y0 + k as f32 * dy, board_top, lean),
+                    duration_s: u(0.45, 0.7),
+                });
             }
-            keys.push(Key { pose: place(x0 + dx, y0 + 3.0 * dy, board_top + 0.06, lean), duration_s: u(0.3, 0.6) });
+            keys.push(Key {
+                pose: place(x0 + dx, y0 + 3.0 * dy, board_top + 0.06, lean),
+                duration_s: u(0.3, 0.6),
+            });
         }
     }
     let mut out = Vec::new();
@@ -137,17 +205,27 @@ mod tests {
             let scene = Scene::sample(Task::Draw, seed);
             let board = scene.target.pose.translation.vector;
             let top = 2.0 * board.z;
-            let on_board = |p: &Isometry3<f32>| (p.translation.x - board.x).abs() < 0.13 && (p.translation.y - board.y).abs() < 0.16;
+            let on_board = |p: &Isometry3<f32>| {
+                (p.translation.x - board.x).abs() < 0.13 && (p.translation.y - board.y).abs() < 0.16
+            };
             let poses = trajectory(&scene, seed, false);
-            assert!(!on_board(&poses[0]), "seed {seed}: the marker starts on the board");
+            assert!(
+                !on_board(&poses[0]),
+                "seed {seed}: the marker starts on the board"
+            );
             // The writing end (the marker's origin) never goes into the board, and draws more
             // than the criterion's 20 cm on its surface.
             let mut ink = 0.0;
             for w in poses.windows(2) {
                 for p in w {
-                    assert!(!on_board(p) || p.translation.z > top - 1e-4, "seed {seed}: the marker goes into the board");
+                    assert!(
+                        !on_board(p) || p.translation.z > top - 1e-4,
+                        "seed {seed}: the marker goes into the board"
+                    );
                 }
-                if w.iter().all(|p| on_board(p) && p.translation.z < top + 1e-3) {
+                if w.iter()
+                    .all(|p| on_board(p) && p.translation.z < top + 1e-3)
+                {
                     ink += (w[1].translation.vector - w[0].translation.vector).norm();
                 }
             }
@@ -161,9 +239,21 @@ mod tests {
         for task in Task::ALL {
             for seed in 0..10 {
                 let scene = Scene::sample(task, seed);
-                let top = |p: &Isometry3<f32>| p * nalgebra::Point3::new(0.0, 0.0, scene.object_height / 2.0);
-                let fastest = |fast| trajectory(&scene, seed, fast).windows(2).map(|w| (top(&w[1]) - top(&w[0])).norm()).fold(0.0f32, f32::max);
-                assert!(fastest(false) < 0.02, "{} {seed}: {} m per frame", task.name(), fastest(false));
+                let top = |p: &Isometry3<f32>| {
+                    p * nalgebra::Point3::new(0.0, 0.0, scene.object_height / 2.0)
+                };
+                let fastest = |fast| {
+                    trajectory(&scene, seed, fast)
+                        .windows(2)
+                        .map(|w| (top(&w[1]) - top(&w[0])).norm())
+                        .fold(0.0f32, f32::max)
+                };
+                assert!(
+                    fastest(false) < 0.02,
+                    "{} {seed}: {} m per frame",
+                    task.name(),
+                    fastest(false)
+                );
                 assert!(fastest(true) >= fastest(false));
                 if task == Task::PickPlace {
                     assert!(fastest(true) > 0.02, "a hasty carry outruns the trackers");

@@ -8,9 +8,9 @@
 //!   probability `edge_flying`, as stereo matching does at silhouettes.
 //! * Random dropout of `dropout` of all pixels (specular or textureless patches).
 
+use rand::Rng as _;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
-use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -26,14 +26,28 @@ pub struct DepthNoise {
 
 impl Default for DepthNoise {
     fn default() -> Self {
-        DepthNoise { sigma_at_0_7m: 0.002, quantum_m: 0.001, edge_jump_m: 0.03, edge_hole: 0.35, edge_flying: 0.25, dropout: 0.002 }
+        DepthNoise {
+            sigma_at_0_7m: 0.002,
+            quantum_m: 0.001,
+            edge_jump_m: 0.03,
+            edge_hole: 0.35,
+            edge_flying: 0.25,
+            dropout: 0.002,
+        }
     }
 }
 
 impl DepthNoise {
     /// No noise at all (quantisation only): for tests against analytic depth.
     pub fn off() -> DepthNoise {
-        DepthNoise { sigma_at_0_7m: 0.0, quantum_m: 0.001, edge_jump_m: f32::INFINITY, edge_hole: 0.0, edge_flying: 0.0, dropout: 0.0 }
+        DepthNoise {
+            sigma_at_0_7m: 0.0,
+            quantum_m: 0.001,
+            edge_jump_m: f32::INFINITY,
+            edge_hole: 0.0,
+            edge_flying: 0.0,
+            dropout: 0.0,
+        }
     }
 
     /// Noisy depth in units of `quantum_m` (millimetres by default) from metric depth
@@ -56,7 +70,11 @@ impl DepthNoise {
         let table = normal_table();
         let dropout = (self.dropout * 65536.0).clamp(0.0, 65536.0) as u32;
         let inv_quantum = 1.0 / self.quantum_m;
-        let (edge_jump, hole, flying) = (self.edge_jump_m, self.edge_hole, self.edge_hole + self.edge_flying);
+        let (edge_jump, hole, flying) = (
+            self.edge_jump_m,
+            self.edge_hole,
+            self.edge_hole + self.edge_flying,
+        );
         // Round half up by truncation (depths are positive; `as` saturates): no libm call.
         // Both conditions evaluated (`&`, not `&&`) and selected, not branched on: it vectorises.
         let noisy = |z: f32, deviate: f32, bits: u32| {
@@ -90,29 +108,74 @@ impl DepthNoise {
             }
             // The largest jump to a 4-neighbour (a missing return is a jump of z); a pixel
             // without a return has none.
-            let up = if y > 0 { &depth[(y - 1) * w..y * w] } else { row };
-            let down = if y + 1 < height { &depth[(y + 1) * w..(y + 2) * w] } else { row };
+            let up = if y > 0 {
+                &depth[(y - 1) * w..y * w]
+            } else {
+                row
+            };
+            let down = if y + 1 < height {
+                &depth[(y + 1) * w..(y + 2) * w]
+            } else {
+                row
+            };
             if w > 2 {
                 let inner = 1..w - 1;
-                let neighbours = row[..w - 2].iter().zip(&row[2..]).zip(&up[inner.clone()]).zip(&down[inner.clone()]);
-                for ((j, &z), (((&l, &r), &u), &d)) in jump[inner.clone()].iter_mut().zip(&row[inner]).zip(neighbours) {
-                    let m = (l - z).abs().max((r - z).abs()).max((u - z).abs()).max((d - z).abs());
+                let neighbours = row[..w - 2]
+                    .iter()
+                    .zip(&row[2..])
+                    .zip(&up[inner.clone()])
+                    .zip(&down[inner.clone()]);
+                for ((j, &z), (((&l, &r), &u), &d)) in jump[inner.clone()]
+                    .iter_mut()
+                    .zip(&row[inner])
+                    .zip(neighbours)
+                {
+                    let m = (l - z)
+                        .abs()
+                        .max((r - z).abs())
+                        .max((u - z).abs())
+                        .max((d - z).abs());
                     *j = if z > 0.0 { m } else { 0.0 };
                 }
             }
             for x in [0, w - 1] {
                 let z = row[x];
-                let n4 = [row[x.saturating_sub(1)], row[(x + 1).min(w - 1)], up[x], down[x]];
-                jump[x] = if z > 0.0 { n4.iter().fold(0.0f32, |m, d| m.max((d - z).abs())) } else { 0.0 };
+                let n4 = [
+                    row[x.saturating_sub(1)],
+                    row[(x + 1).min(w - 1)],
+                    up[x],
+                    down[x],
+                ];
+                jump[x] = if z > 0.0 {
+                    n4.iter().fold(0.0f32, |m, d| m.max((d - z).abs()))
+                } else {
+                    0.0
+                };
             }
             // Edges are rare: skip 16 pixels at a time where none is one.
-            for x in (0..w).step_by(16).filter(|&c| jump[c..(c + 16).min(w)].iter().fold(false, |e, &j| e | (j > edge_jump))).flat_map(|c| c..(c + 16).min(w)) {
+            for x in (0..w)
+                .step_by(16)
+                .filter(|&c| {
+                    jump[c..(c + 16).min(w)]
+                        .iter()
+                        .fold(false, |e, &j| e | (j > edge_jump))
+                })
+                .flat_map(|c| c..(c + 16).min(w))
+            {
                 if jump[x] <= edge_jump {
                     continue;
                 }
                 let z = row[x];
-                let n4 = [row[x.saturating_sub(1)], row[(x + 1).min(w - 1)], up[x], down[x]];
-                let other = n4.into_iter().find(|d| (d - z).abs() == jump[x]).unwrap_or(z);
+                let n4 = [
+                    row[x.saturating_sub(1)],
+                    row[(x + 1).min(w - 1)],
+                    up[x],
+                    down[x],
+                ];
+                let other = n4
+                    .into_iter()
+                    .find(|d| (d - z).abs() == jump[x])
+                    .unwrap_or(z);
                 let r: f32 = edge_rng.random();
                 if r < hole {
                     out_row[x] = 0;
@@ -141,11 +204,39 @@ fn normal_table() -> &'static [f32; 4096] {
 /// The standard normal quantile function (Acklam's rational approximation, relative error
 /// below 1.2e-9).
 fn inverse_normal_cdf(p: f64) -> f64 {
-    const A: [f64; 6] = [-3.969683028665376e1, 2.209460984245205e2, -2.759285104469687e2, 1.383577518672690e2, -3.066479806614716e1, 2.506628277459239];
-    const B: [f64; 5] = [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
-    const C: [f64; 6] = [-7.784894002430293e-3, -3.223964580411365e-1, -2.400758277161838, -2.549732539343734, 4.374664141464968, 2.938163982698783];
-    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
-    let tail = |q: f64| (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0);
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.383577518672690e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
     if p < 0.02425 {
         tail((-2.0 * p.ln()).sqrt())
     } else if p > 1.0 - 0.02425 {
@@ -153,7 +244,8 @@ fn inverse_normal_cdf(p: f64) -> f64 {
     } else {
         let q = p - 0.5;
         let r = q * q;
-        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
     }
 }
 

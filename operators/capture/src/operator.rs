@@ -19,23 +19,29 @@
 use std::path::PathBuf;
 
 use psi_dataflow::{BoxError, BuildInfo, Context, Instance, OperatorDef, PortSpec, Shape, Source};
-use psi_msgs::sensor::{schemas, CameraCalibration, RawImage};
+use psi_msgs::sensor::{CameraCalibration, RawImage, schemas};
 use psi_msgs::{EpisodeInfo, GroundTruth};
 use serde::Deserialize;
 
+use crate::DepthNoise;
 use crate::folder::EpisodeFolder;
 use crate::scene::Task;
 use crate::synth::{EpisodeOptions, ObjectMesh, RgbdFrame, SyntheticEpisode};
-use crate::DepthNoise;
 
 fn outputs() -> Vec<PortSpec> {
     vec![
-        PortSpec::of::<EpisodeInfo>("episode", "per episode, before its frames: task, camera, goal point, camera-to-base"),
+        PortSpec::of::<EpisodeInfo>(
+            "episode",
+            "per episode, before its frames: task, camera, goal point, camera-to-base",
+        ),
         PortSpec::of::<RawImage>("color", "rgb8 frames"),
         PortSpec::of::<RawImage>("depth", "16UC1 depth frames, millimetres (0 = no return)"),
         PortSpec::of::<RawImage>("mask", "mono8 masks of the manipulated object (255 on it)"),
         PortSpec::of::<CameraCalibration>("calibration", "the camera's intrinsics, per frame"),
-        PortSpec::of::<GroundTruth>("ground_truth", "per episode, after its frames: the object's pose per frame (evaluation only)"),
+        PortSpec::of::<GroundTruth>(
+            "ground_truth",
+            "per episode, after its frames: the object's pose per frame (evaluation only)",
+        ),
     ]
 }
 
@@ -63,14 +69,25 @@ pub fn calibration(info: &EpisodeInfo, f: u32) -> CameraCalibration {
         d: vec![0.0; 5],
         k: vec![c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
         r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: vec![c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        p: vec![
+            c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
     })
 }
 
 /// Send frame `f` of the episode on `color`, `depth`, `mask` and `calibration`.
-fn send_frame(ctx: &mut Context, info: &EpisodeInfo, f: u32, frame: &RgbdFrame) -> Result<(), BoxError> {
+fn send_frame(
+    ctx: &mut Context,
+    info: &EpisodeInfo,
+    f: u32,
+    frame: &RgbdFrame,
+) -> Result<(), BoxError> {
     ctx.send("color", &image(info, f, "rgb8", 3, frame.color.clone()))?;
-    let depth: Vec<u8> = frame.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect();
+    let depth: Vec<u8> = frame
+        .depth_mm
+        .iter()
+        .flat_map(|d| d.to_le_bytes())
+        .collect();
     ctx.send("depth", &image(info, f, "16UC1", 2, depth))?;
     if let Some(mask) = &frame.mask {
         ctx.send("mask", &image(info, f, "mono8", 1, mask.clone()))?;
@@ -131,7 +148,8 @@ pub struct Synthetic;
 
 impl OperatorDef for Synthetic {
     const NAME: &'static str = "capture.synthetic";
-    const SUMMARY: &'static str = "synthetic human demonstrations rendered to RGB-D (frames, episode metadata, ground truth)";
+    const SUMMARY: &'static str =
+        "synthetic human demonstrations rendered to RGB-D (frames, episode metadata, ground truth)";
     const SHAPE: Shape = Shape::Source;
     type Config = SyntheticConfig;
     fn outputs() -> Vec<PortSpec> {
@@ -142,10 +160,16 @@ impl OperatorDef for Synthetic {
             return Err("`tasks` is empty".into());
         }
         if !(16..=4096).contains(&c.width) || !(16..=4096).contains(&c.height) {
-            return Err(format!("`width` and `height` must be within 16..=4096, not {}×{}", c.width, c.height));
+            return Err(format!(
+                "`width` and `height` must be within 16..=4096, not {}×{}",
+                c.width, c.height
+            ));
         }
         if !(0.0..=1.0).contains(&c.hard_rate) {
-            return Err(format!("`hard_rate` must be within [0, 1], not {}", c.hard_rate));
+            return Err(format!(
+                "`hard_rate` must be within [0, 1], not {}",
+                c.hard_rate
+            ));
         }
         if !(c.first_stamp_s >= 0.0) {
             return Err("`first_stamp_s` must be ≥ 0".into());
@@ -157,11 +181,25 @@ impl OperatorDef for Synthetic {
     }
     fn build(c: &SyntheticConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
         let object_mesh = match &c.object_mesh {
-            Some(p) => Some(ObjectMesh { path: p.display().to_string(), mesh: crate::meshio::load(p, c.mesh_scale)? }),
+            Some(p) => Some(ObjectMesh {
+                path: p.display().to_string(),
+                mesh: crate::meshio::load(p, c.mesh_scale)?,
+            }),
             None => None,
         };
-        let options = EpisodeOptions { width: c.width, height: c.height, noise: c.noise.clone(), hard_rate: c.hard_rate, pretraining: c.pretraining, object_mesh, ..Default::default() };
-        Ok(Instance::Source(Box::new(SyntheticSource { config: c.clone(), options })))
+        let options = EpisodeOptions {
+            width: c.width,
+            height: c.height,
+            noise: c.noise.clone(),
+            hard_rate: c.hard_rate,
+            pretraining: c.pretraining,
+            object_mesh,
+            ..Default::default()
+        };
+        Ok(Instance::Source(Box::new(SyntheticSource {
+            config: c.clone(),
+            options,
+        })))
     }
 }
 
@@ -173,11 +211,28 @@ struct SyntheticSource {
 impl Source for SyntheticSource {
     fn run(&mut self, ctx: &mut Context) -> Result<(), BoxError> {
         let c = &self.config;
-        let tasks = if c.pretraining { vec![Task::PickPlace] } else { c.tasks.clone() };
-        let jobs: Vec<(Task, u64)> = tasks.iter().flat_map(|&t| (0..c.episodes as u64).map(move |i| (t, c.seed + i))).collect();
-        let threads = if c.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { c.threads };
+        let tasks = if c.pretraining {
+            vec![Task::PickPlace]
+        } else {
+            c.tasks.clone()
+        };
+        let jobs: Vec<(Task, u64)> = tasks
+            .iter()
+            .flat_map(|&t| (0..c.episodes as u64).map(move |i| (t, c.seed + i)))
+            .collect();
+        let threads = if c.threads == 0 {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        } else {
+            c.threads
+        };
         let mut stamp = (c.first_stamp_s * 1e9) as u64;
-        let mut emit = |ctx: &mut Context, index: usize, mut e: SyntheticEpisode, frames: Option<Vec<RgbdFrame>>| -> Result<bool, BoxError> {
+        let mut emit = |ctx: &mut Context,
+                        index: usize,
+                        mut e: SyntheticEpisode,
+                        frames: Option<Vec<RgbdFrame>>|
+         -> Result<bool, BoxError> {
             let info = e.info(index as u32, stamp);
             ctx.send("episode", &info)?;
             let mut frame = RgbdFrame::default();
@@ -202,7 +257,12 @@ impl Source for SyntheticSource {
         if threads <= 1 || jobs.len() <= 1 {
             // Frame by frame as they are sent: no episode is held in memory.
             for (index, &(task, seed)) in jobs.iter().enumerate() {
-                if !emit(ctx, index, SyntheticEpisode::new(task, seed, &self.options), None)? {
+                if !emit(
+                    ctx,
+                    index,
+                    SyntheticEpisode::new(task, seed, &self.options),
+                    None,
+                )? {
                     return Ok(());
                 }
             }
@@ -231,7 +291,9 @@ impl Source for SyntheticSource {
             }
             let result = (|| {
                 for index in 0..jobs.len() {
-                    let Some((e, frames)) = ahead.take(index, || ctx.stopping())? else { return Ok(()) };
+                    let Some((e, frames)) = ahead.take(index, || ctx.stopping())? else {
+                        return Ok(());
+                    };
                     if !emit(ctx, index, e, Some(frames))? {
                         return Ok(());
                     }
@@ -273,7 +335,11 @@ impl Drop for Live<'_> {
 
 impl Ahead {
     fn new(limit: usize) -> Ahead {
-        Ahead { limit, state: Default::default(), changed: Default::default() }
+        Ahead {
+            limit,
+            state: Default::default(),
+            changed: Default::default(),
+        }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, AheadState> {
@@ -308,7 +374,11 @@ impl Ahead {
 
     /// Episode `index` once rendered; `None` if `stopping` says so; an error if every
     /// thread has ended without it.
-    fn take(&self, index: usize, stopping: impl Fn() -> bool) -> Result<Option<(SyntheticEpisode, Vec<RgbdFrame>)>, BoxError> {
+    fn take(
+        &self,
+        index: usize,
+        stopping: impl Fn() -> bool,
+    ) -> Result<Option<(SyntheticEpisode, Vec<RgbdFrame>)>, BoxError> {
         let mut g = self.lock();
         loop {
             if let Some(e) = g.done.remove(&index) {
@@ -320,9 +390,16 @@ impl Ahead {
                 return Ok(None);
             }
             if g.live == 0 {
-                return Err(format!("episode {index} was never rendered: its rendering thread ended (panicked)").into());
+                return Err(format!(
+                    "episode {index} was never rendered: its rendering thread ended (panicked)"
+                )
+                .into());
             }
-            g = self.changed.wait_timeout(g, std::time::Duration::from_millis(100)).unwrap_or_else(|p| p.into_inner()).0;
+            g = self
+                .changed
+                .wait_timeout(g, std::time::Duration::from_millis(100))
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
         }
     }
 
@@ -351,7 +428,8 @@ pub struct Folder;
 
 impl OperatorDef for Folder {
     const NAME: &'static str = "capture.folder";
-    const SUMMARY: &'static str = "episodes from BOP-style folders on disk (real recordings, datasets, `psi demo generate`)";
+    const SUMMARY: &'static str =
+        "episodes from BOP-style folders on disk (real recordings, datasets, `psi demo generate`)";
     const SHAPE: Shape = Shape::Source;
     type Config = FolderConfig;
     fn outputs() -> Vec<PortSpec> {
@@ -369,8 +447,14 @@ impl OperatorDef for Folder {
         if let Some(n) = c.limit {
             dirs.truncate(n as usize);
         }
-        let episodes = dirs.iter().map(|d| EpisodeFolder::open(d)).collect::<Result<Vec<_>, _>>()?;
-        Ok(Instance::Source(Box::new(FolderSource { episodes, first_stamp_ns: (c.first_stamp_s.max(0.0) * 1e9) as u64 })))
+        let episodes = dirs
+            .iter()
+            .map(|d| EpisodeFolder::open(d))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Instance::Source(Box::new(FolderSource {
+            episodes,
+            first_stamp_ns: (c.first_stamp_s.max(0.0) * 1e9) as u64,
+        })))
     }
 }
 
@@ -384,7 +468,11 @@ impl Source for FolderSource {
         let mut stamp = self.first_stamp_ns;
         let total = self.episodes.len() as u64;
         for (index, folder) in self.episodes.iter().enumerate() {
-            let info = EpisodeInfo { episode: index as u32, first_stamp_ns: stamp, ..folder.info.clone() };
+            let info = EpisodeInfo {
+                episode: index as u32,
+                first_stamp_ns: stamp,
+                ..folder.info.clone()
+            };
             ctx.send("episode", &info)?;
             for f in 0..info.frames {
                 if ctx.stopping() {
@@ -394,7 +482,13 @@ impl Source for FolderSource {
                 send_frame(ctx, &info, f, &frame)?;
             }
             if let Some(gt) = &folder.ground_truth {
-                ctx.send("ground_truth", &GroundTruth { episode: index as u32, ..gt.clone() })?;
+                ctx.send(
+                    "ground_truth",
+                    &GroundTruth {
+                        episode: index as u32,
+                        ..gt.clone()
+                    },
+                )?;
             }
             stamp = info.end_stamp_ns();
             ctx.progress(index as u64 + 1, total);

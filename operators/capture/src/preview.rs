@@ -9,22 +9,38 @@ pub fn save_rgbd(frame: &Frame, depth_mm: &[u16], path: &Path) -> Result<(), Str
     let (w, h) = (frame.width, frame.height);
     let mut img = image::RgbImage::new(w * 2, h);
     let valid: Vec<u16> = depth_mm.iter().copied().filter(|&d| d > 0).collect();
-    let (lo, hi) = (valid.iter().copied().min().unwrap_or(0) as f32, valid.iter().copied().max().unwrap_or(1) as f32);
+    let (lo, hi) = (
+        valid.iter().copied().min().unwrap_or(0) as f32,
+        valid.iter().copied().max().unwrap_or(1) as f32,
+    );
     for y in 0..h {
         for x in 0..w {
             let i = (y * w + x) as usize;
-            img.put_pixel(x, y, image::Rgb([frame.color[i * 3], frame.color[i * 3 + 1], frame.color[i * 3 + 2]]));
+            img.put_pixel(
+                x,
+                y,
+                image::Rgb([
+                    frame.color[i * 3],
+                    frame.color[i * 3 + 1],
+                    frame.color[i * 3 + 2],
+                ]),
+            );
             let d = depth_mm.get(i).copied().unwrap_or(0);
             let px = if d == 0 {
                 [0, 0, 0]
             } else {
                 let t = 1.0 - (d as f32 - lo) / (hi - lo).max(1.0);
-                [(255.0 * t) as u8, (255.0 * t * t) as u8, (80.0 + 175.0 * (1.0 - t)) as u8]
+                [
+                    (255.0 * t) as u8,
+                    (255.0 * t * t) as u8,
+                    (80.0 + 175.0 * (1.0 - t)) as u8,
+                ]
             };
             img.put_pixel(w + x, y, image::Rgb(px));
         }
     }
-    img.save(path).map_err(|e| format!("cannot write {}: {e}", path.display()))
+    img.save(path)
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// The colour of depth `d` mm in a false-colour image spanning `lo..hi` (near = bright).
@@ -33,7 +49,11 @@ fn depth_colour(d: u16, lo: f32, hi: f32) -> image::Rgb<u8> {
         return image::Rgb([0, 0, 0]);
     }
     let t = (1.0 - (d as f32 - lo) / (hi - lo).max(1.0)).clamp(0.0, 1.0);
-    image::Rgb([(255.0 * t) as u8, (255.0 * t * t) as u8, (80.0 + 175.0 * (1.0 - t)) as u8])
+    image::Rgb([
+        (255.0 * t) as u8,
+        (255.0 * t * t) as u8,
+        (80.0 + 175.0 * (1.0 - t)) as u8,
+    ])
 }
 
 /// A contact sheet of an episode: `count` frames spread over the demonstration, each as its
@@ -41,7 +61,12 @@ fn depth_colour(d: u16, lo: f32, hi: f32) -> image::Rgb<u8> {
 /// `axis_m` long, at the object frame's origin), the mask's outline in yellow and the goal
 /// point as a magenta cross, above its false-colour depth. Thumbnails are half size, four
 /// per row.
-pub fn contact_sheet(folder: &crate::EpisodeFolder, count: usize, axis_m: f64, out: &Path) -> Result<(), String> {
+pub fn contact_sheet(
+    folder: &crate::EpisodeFolder,
+    count: usize,
+    axis_m: f64,
+    out: &Path,
+) -> Result<(), String> {
     use imageproc::drawing::{draw_cross_mut, draw_line_segment_mut};
     let info = &folder.info;
     let c = info.camera;
@@ -49,20 +74,47 @@ pub fn contact_sheet(folder: &crate::EpisodeFolder, count: usize, axis_m: f64, o
     let n = count.clamp(1, info.frames as usize);
     let cols = n.min(4);
     let rows = n.div_ceil(cols);
-    let mut sheet = image::RgbImage::from_pixel(tw * cols as u32, th * 2 * rows as u32, image::Rgb([255, 255, 255]));
-    let project = |p: [f64; 3]| -> Option<(f32, f32)> { (p[2] > 0.01).then(|| (((c.fx * p[0] / p[2] + c.cx) / 2.0) as f32, ((c.fy * p[1] / p[2] + c.cy) / 2.0) as f32)) };
+    let mut sheet = image::RgbImage::from_pixel(
+        tw * cols as u32,
+        th * 2 * rows as u32,
+        image::Rgb([255, 255, 255]),
+    );
+    let project = |p: [f64; 3]| -> Option<(f32, f32)> {
+        (p[2] > 0.01).then(|| {
+            (
+                ((c.fx * p[0] / p[2] + c.cx) / 2.0) as f32,
+                ((c.fy * p[1] / p[2] + c.cy) / 2.0) as f32,
+            )
+        })
+    };
     for k in 0..n {
-        let f = if n == 1 { 0 } else { k * (info.frames as usize - 1) / (n - 1) };
+        let f = if n == 1 {
+            0
+        } else {
+            k * (info.frames as usize - 1) / (n - 1)
+        };
         let frame = folder.read_frame(f).map_err(|e| e.to_string())?;
-        let full = image::RgbImage::from_raw(c.width, c.height, frame.color).ok_or("color buffer of the wrong size")?;
-        let mut thumb = image::imageops::resize(&full, tw, th, image::imageops::FilterType::Triangle);
+        let full = image::RgbImage::from_raw(c.width, c.height, frame.color)
+            .ok_or("color buffer of the wrong size")?;
+        let mut thumb =
+            image::imageops::resize(&full, tw, th, image::imageops::FilterType::Triangle);
         if let Some(mask) = &frame.mask {
             // Outline: mask pixels with a 4-neighbour outside it.
-            let at = |x: i64, y: i64| x >= 0 && y >= 0 && x < c.width as i64 && y < c.height as i64 && mask[(y as u32 * c.width + x as u32) as usize] > 0;
+            let at = |x: i64, y: i64| {
+                x >= 0
+                    && y >= 0
+                    && x < c.width as i64
+                    && y < c.height as i64
+                    && mask[(y as u32 * c.width + x as u32) as usize] > 0
+            };
             for y in 0..c.height as i64 {
                 for x in 0..c.width as i64 {
                     if at(x, y) && !(at(x - 1, y) && at(x + 1, y) && at(x, y - 1) && at(x, y + 1)) {
-                        thumb.put_pixel((x as u32 / 2).min(tw - 1), (y as u32 / 2).min(th - 1), image::Rgb([255, 230, 0]));
+                        thumb.put_pixel(
+                            (x as u32 / 2).min(tw - 1),
+                            (y as u32 / 2).min(th - 1),
+                            image::Rgb([255, 230, 0]),
+                        );
                     }
                 }
             }
@@ -72,16 +124,30 @@ pub fn contact_sheet(folder: &crate::EpisodeFolder, count: usize, axis_m: f64, o
             let t = pose.translation;
             let origin = project(t);
             for (axis, colour) in [(0, [230, 30, 30]), (1, [30, 200, 30]), (2, [40, 80, 255])] {
-                let tip = [t[0] + axis_m * r[axis], t[1] + axis_m * r[3 + axis], t[2] + axis_m * r[6 + axis]];
+                let tip = [
+                    t[0] + axis_m * r[axis],
+                    t[1] + axis_m * r[3 + axis],
+                    t[2] + axis_m * r[6 + axis],
+                ];
                 if let (Some(a), Some(b)) = (origin, project(tip)) {
                     for d in [(0.0, 0.0), (0.5, 0.0), (0.0, 0.5)] {
-                        draw_line_segment_mut(&mut thumb, (a.0 + d.0, a.1 + d.1), (b.0 + d.0, b.1 + d.1), image::Rgb(colour));
+                        draw_line_segment_mut(
+                            &mut thumb,
+                            (a.0 + d.0, a.1 + d.1),
+                            (b.0 + d.0, b.1 + d.1),
+                            image::Rgb(colour),
+                        );
                     }
                 }
             }
         }
         if let Some(g) = info.goal_point_px {
-            draw_cross_mut(&mut thumb, image::Rgb([255, 0, 255]), (g[0] / 2.0) as i32, (g[1] / 2.0) as i32);
+            draw_cross_mut(
+                &mut thumb,
+                image::Rgb([255, 0, 255]),
+                (g[0] / 2.0) as i32,
+                (g[1] / 2.0) as i32,
+            );
         }
         let valid = frame.depth_mm.iter().copied().filter(|&d| d > 0);
         let (lo, hi) = valid.fold((u16::MAX, 0), |(lo, hi), d| (lo.min(d), hi.max(d)));
@@ -94,5 +160,7 @@ pub fn contact_sheet(folder: &crate::EpisodeFolder, count: usize, axis_m: f64, o
             }
         }
     }
-    sheet.save(out).map_err(|e| format!("cannot write {}: {e}", out.display()))
+    sheet
+        .save(out)
+        .map_err(|e| format!("cannot write {}: {e}", out.display()))
 }

@@ -29,7 +29,14 @@ impl Intrinsics {
     /// Intel RealSense D455-like intrinsics (fx = fy ≈ 390 at 640×480), scaled to the size.
     pub fn d455(width: u32, height: u32) -> Intrinsics {
         let s = width as f32 / 640.0;
-        Intrinsics { width, height, fx: 390.0 * s, fy: 390.0 * s, cx: width as f32 / 2.0, cy: height as f32 / 2.0 }
+        Intrinsics {
+            width,
+            height,
+            fx: 390.0 * s,
+            fy: 390.0 * s,
+            cx: width as f32 / 2.0,
+            cy: height as f32 / 2.0,
+        }
     }
 
     /// The pixel a camera-frame point projects to (x right, y down, z forward).
@@ -50,7 +57,10 @@ pub fn look_at(eye: Point3<f32>, target: Point3<f32>) -> Isometry3<f32> {
     let x = z.cross(&Vector3::z()).normalize();
     let y = z.cross(&x);
     let rot = nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]);
-    Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&rot))
+    Isometry3::from_parts(
+        Translation3::from(eye.coords),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    )
 }
 
 /// How a surface looks.
@@ -59,7 +69,11 @@ pub enum Material {
     Solid([u8; 3]),
     /// Squares of `cell_m` metres in the object's x/y, alternating `a` and `b` (a table
     /// top's pattern gives images visual structure).
-    Checker { a: [u8; 3], b: [u8; 3], cell_m: f32 },
+    Checker {
+        a: [u8; 3],
+        b: [u8; 3],
+        cell_m: f32,
+    },
 }
 
 /// A mesh placed in the camera frame.
@@ -89,7 +103,13 @@ pub struct Frame {
 impl Frame {
     pub fn new(width: u32, height: u32) -> Frame {
         let n = (width * height) as usize;
-        Frame { width, height, color: vec![0; n * 3], depth: vec![0.0; n], label: vec![0; n] }
+        Frame {
+            width,
+            height,
+            color: vec![0; n * 3],
+            depth: vec![0.0; n],
+            label: vec![0; n],
+        }
     }
 }
 
@@ -106,7 +126,13 @@ pub struct Renderer {
 
 impl Renderer {
     pub fn new(intrinsics: Intrinsics) -> Renderer {
-        Renderer { intrinsics, light: Vector3::new(0.3, 0.8, 0.6).normalize(), ambient: 0.35, near: 0.05, background: [24, 24, 28] }
+        Renderer {
+            intrinsics,
+            light: Vector3::new(0.3, 0.8, 0.6).normalize(),
+            ambient: 0.35,
+            near: 0.05,
+            background: [24, 24, 28],
+        }
     }
 
     /// Render into `frame` (its buffers are reused: no allocation per frame).
@@ -117,7 +143,13 @@ impl Renderer {
             *frame = Frame::new(k.width, k.height);
         }
         // Background: one row built once, then copied row by row (memcpy, not 3-byte stores).
-        let row_bg: Vec<u8> = self.background.iter().copied().cycle().take(w * 3).collect();
+        let row_bg: Vec<u8> = self
+            .background
+            .iter()
+            .copied()
+            .cycle()
+            .take(w * 3)
+            .collect();
         for row in frame.color.chunks_exact_mut(w * 3) {
             row.copy_from_slice(&row_bg);
         }
@@ -137,7 +169,10 @@ impl Renderer {
     /// and distractors look the same in every frame, and they cover most of the image.
     pub fn layer(&self, objects: &[Object]) -> Layer {
         let mut frame = Frame::new(self.intrinsics.width, self.intrinsics.height);
-        frame.color.chunks_exact_mut(3).for_each(|c| c.copy_from_slice(&self.background));
+        frame
+            .color
+            .chunks_exact_mut(3)
+            .for_each(|c| c.copy_from_slice(&self.background));
         let cam = self.to_camera(objects);
         self.rasterise(objects, &cam, &mut frame);
         // The z-buffer's own 1/z is kept for drawing over; the frame holds metres.
@@ -153,7 +188,11 @@ impl Renderer {
     pub fn render_over(&self, layer: &Layer, objects: &[Object], frame: &mut Frame) -> Rect {
         let k = self.intrinsics;
         let w = k.width as usize;
-        assert_eq!((layer.frame.width, layer.frame.height), (k.width, k.height), "a layer drawn at another size");
+        assert_eq!(
+            (layer.frame.width, layer.frame.height),
+            (k.width, k.height),
+            "a layer drawn at another size"
+        );
         if frame.width != k.width || frame.height != k.height {
             *frame = Frame::new(k.width, k.height);
         }
@@ -178,7 +217,10 @@ impl Renderer {
 
     /// Each object's vertices in the camera frame.
     fn to_camera(&self, objects: &[Object]) -> Vec<Vec<Point3<f32>>> {
-        objects.iter().map(|o| o.mesh.vertices.iter().map(|v| o.pose * v).collect()).collect()
+        objects
+            .iter()
+            .map(|o| o.mesh.vertices.iter().map(|v| o.pose * v).collect())
+            .collect()
     }
 
     /// The pixels that triangles with these vertices can cover: every drawn triangle lies in
@@ -186,17 +228,30 @@ impl Renderer {
     fn bounds(&self, cam: &[Vec<Point3<f32>>]) -> Rect {
         let k = self.intrinsics;
         let (w, h) = (k.width as f32, k.height as f32);
-        let (mut lo, mut hi) = ((f32::INFINITY, f32::INFINITY), (f32::NEG_INFINITY, f32::NEG_INFINITY));
+        let (mut lo, mut hi) = (
+            (f32::INFINITY, f32::INFINITY),
+            (f32::NEG_INFINITY, f32::NEG_INFINITY),
+        );
         for p in cam.iter().flatten().filter(|p| p.z >= self.near) {
             let (u, v) = k.project(p);
             lo = (lo.0.min(u), lo.1.min(v));
             hi = (hi.0.max(u), hi.1.max(v));
         }
         if lo.0 > hi.0 {
-            return Rect { x0: 0, y0: 0, x1: 0, y1: 0 };
+            return Rect {
+                x0: 0,
+                y0: 0,
+                x1: 0,
+                y1: 0,
+            };
         }
         let clamp = |v: f32, max: f32| v.clamp(0.0, max) as usize;
-        Rect { x0: clamp(lo.0.floor(), w), y0: clamp(lo.1.floor(), h), x1: clamp(hi.0.ceil(), w), y1: clamp(hi.1.ceil(), h) }
+        Rect {
+            x0: clamp(lo.0.floor(), w),
+            y0: clamp(lo.1.floor(), h),
+            x1: clamp(hi.0.ceil(), w),
+            y1: clamp(hi.1.ceil(), h),
+        }
     }
 
     /// Z-buffer `objects` (vertices `cam`) into `frame`, whose depth holds 1/z.
@@ -231,7 +286,11 @@ impl Renderer {
                 let (iz0, iz1, iz2) = (1.0 / p0.z, 1.0 / p1.z, 1.0 / p2.z);
                 let inv_area = 1.0 / area;
                 // Object-space positions over z, for perspective-correct texture lookups.
-                let (o0, o1, o2) = (o.mesh.vertices[i0].coords * iz0, o.mesh.vertices[i1].coords * iz1, o.mesh.vertices[i2].coords * iz2);
+                let (o0, o1, o2) = (
+                    o.mesh.vertices[i0].coords * iz0,
+                    o.mesh.vertices[i1].coords * iz1,
+                    o.mesh.vertices[i2].coords * iz2,
+                );
                 // Barycentrics are affine in x: step them instead of re-evaluating.
                 let (db0, db1) = ((s2.1 - s1.1) * -inv_area, (s0.1 - s2.1) * -inv_area);
                 // Shaded colours, once per triangle (flat shading).
@@ -267,7 +326,12 @@ impl Renderer {
                     let mut b0 = b0s + db0 * skip;
                     let mut b1 = b1s + db1 * skip;
                     // 1/z and the texture numerators are affine in x too: stepped, not evaluated.
-                    let affine = |v0: f32, v1: f32, v2: f32| (v2 + b0 * (v0 - v2) + b1 * (v1 - v2), db0 * (v0 - v2) + db1 * (v1 - v2));
+                    let affine = |v0: f32, v1: f32, v2: f32| {
+                        (
+                            v2 + b0 * (v0 - v2) + b1 * (v1 - v2),
+                            db0 * (v0 - v2) + db1 * (v1 - v2),
+                        )
+                    };
                     let (mut iz, diz) = affine(iz0, iz1, iz2);
                     let (mut nx, dnx) = affine(o0.x, o1.x, o2.x);
                     let (mut ny, dny) = affine(o0.y, o1.y, o2.y);
@@ -304,7 +368,11 @@ impl Renderer {
                         // (Two additions: 2²³ + 4095.5 itself is not an f32.)
                         let parity = |v: f32| ((v + 4095.5) + 8_388_608.0).to_bits();
                         let cell = parity(qx) ^ parity(qy);
-                        frame.color[i * 3..i * 3 + 3].copy_from_slice(if cell & 1 == 0 { &a } else { &b });
+                        frame.color[i * 3..i * 3 + 3].copy_from_slice(if cell & 1 == 0 {
+                            &a
+                        } else {
+                            &b
+                        });
                     }
                 }
             }
@@ -340,7 +408,12 @@ impl Rect {
         if o.is_empty() {
             return self;
         }
-        Rect { x0: self.x0.min(o.x0), y0: self.y0.min(o.y0), x1: self.x1.max(o.x1), y1: self.y1.max(o.y1) }
+        Rect {
+            x0: self.x0.min(o.x0),
+            y0: self.y0.min(o.y0),
+            x1: self.x1.max(o.x1),
+            y1: self.y1.max(o.y1),
+        }
     }
 }
 

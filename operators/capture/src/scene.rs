@@ -4,8 +4,8 @@
 //! the table top is z = 0. The camera is fixed on the robot's side, looking at the workspace.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use rand::{RngExt, SeedableRng};
 use rand::rngs::Xoshiro256PlusPlus;
+use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use crate::mesh::Mesh;
@@ -47,7 +47,10 @@ impl Task {
 impl std::str::FromStr for Task {
     type Err = String;
     fn from_str(s: &str) -> Result<Task, String> {
-        Task::ALL.into_iter().find(|t| t.name() == s).ok_or_else(|| format!("unknown task `{s}` (pick-place, pour, stir, draw)"))
+        Task::ALL
+            .into_iter()
+            .find(|t| t.name() == s)
+            .ok_or_else(|| format!("unknown task `{s}` (pick-place, pour, stir, draw)"))
     }
 }
 
@@ -78,27 +81,63 @@ fn solid(rgb: [u8; 3]) -> Material {
 }
 
 fn at(x: f32, y: f32, z: f32, yaw: f32) -> Isometry3<f32> {
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+    )
 }
 
 fn one(name: &str, mesh: Mesh, material: Material, pose: Isometry3<f32>) -> Body {
-    Body { name: name.into(), parts: vec![(mesh, Isometry3::identity(), material)], pose }
+    Body {
+        name: name.into(),
+        parts: vec![(mesh, Isometry3::identity(), material)],
+        pose,
+    }
 }
 
 /// A built-in object's parts (meshes placed in its frame, z up from its base) and height:
 /// what the scenes use and what model-based tracking registers to.
 pub fn builtin_object(name: &str) -> Option<(Vec<(Mesh, Isometry3<f32>, Material)>, f32)> {
     Some(match name {
-        "bottle" => (vec![(Mesh::cylinder(0.033, 0.22, 40), Isometry3::identity(), solid([40, 110, 190]))], 0.22),
-        "can" => (vec![(Mesh::cylinder(0.033, 0.122, 40), Isometry3::identity(), solid([190, 40, 40]))], 0.122),
+        "bottle" => (
+            vec![(
+                Mesh::cylinder(0.033, 0.22, 40),
+                Isometry3::identity(),
+                solid([40, 110, 190]),
+            )],
+            0.22,
+        ),
+        "can" => (
+            vec![(
+                Mesh::cylinder(0.033, 0.122, 40),
+                Isometry3::identity(),
+                solid([190, 40, 40]),
+            )],
+            0.122,
+        ),
         "ladle" => (
             vec![
-                (Mesh::cylinder(0.04, 0.03, 32), Isometry3::identity(), solid([200, 200, 210])),
-                (Mesh::cuboid(Vector3::new(0.008, 0.008, 0.13)), Isometry3::translation(0.0, 0.0, 0.15), solid([60, 60, 70])),
+                (
+                    Mesh::cylinder(0.04, 0.03, 32),
+                    Isometry3::identity(),
+                    solid([200, 200, 210]),
+                ),
+                (
+                    Mesh::cuboid(Vector3::new(0.008, 0.008, 0.13)),
+                    Isometry3::translation(0.0, 0.0, 0.15),
+                    solid([60, 60, 70]),
+                ),
             ],
             0.28,
         ),
-        "marker" => (vec![(Mesh::cylinder(0.01, 0.13, 20), Isometry3::identity(), solid([30, 30, 30]))], 0.13),
+        "marker" => (
+            vec![(
+                Mesh::cylinder(0.01, 0.13, 20),
+                Isometry3::identity(),
+                solid([30, 30, 30]),
+            )],
+            0.13,
+        ),
         _ => return None,
     })
 }
@@ -110,33 +149,77 @@ impl Scene {
         let mut u = |a: f32, b: f32| a + (b - a) * rng.random::<f32>();
         let table = Body {
             name: "table".into(),
-            parts: vec![(Mesh::plane(1.6, 1.4, 12), Isometry3::identity(), Material::Checker { a: [176, 134, 90], b: [150, 108, 70], cell_m: 0.06 })],
+            parts: vec![(
+                Mesh::plane(1.6, 1.4, 12),
+                Isometry3::identity(),
+                Material::Checker {
+                    a: [176, 134, 90],
+                    b: [150, 108, 70],
+                    cell_m: 0.06,
+                },
+            )],
             pose: at(0.55, 0.0, 0.0, 0.0),
         };
         let start = (u(0.40, 0.55), u(-0.20, 0.05));
         let name = task.object();
-        let yaw = if task == Task::Stir { u(-0.5, 0.5) } else { 0.0 };
+        let yaw = if task == Task::Stir {
+            u(-0.5, 0.5)
+        } else {
+            0.0
+        };
         let (parts, height) = builtin_object(name).unwrap_or_default();
-        let object = Body { name: name.into(), parts, pose: at(start.0, start.1, 0.0, yaw) };
+        let object = Body {
+            name: name.into(),
+            parts,
+            pose: at(start.0, start.1, 0.0, yaw),
+        };
         let goal = (u(0.40, 0.60), u(0.12, 0.30));
         // The marker starts on the table beside the board (16 cm to its edge), not on it.
-        let goal = if task == Task::Draw { (goal.0, goal.1.max(start.1 + 0.2)) } else { goal };
+        let goal = if task == Task::Draw {
+            (goal.0, goal.1.max(start.1 + 0.2))
+        } else {
+            goal
+        };
         let target = match task {
-            Task::PickPlace => one("goal", Mesh::cylinder(0.045, 0.002, 32), solid([230, 220, 60]), at(goal.0, goal.1, 0.0, 0.0)),
-            Task::Pour => one("bowl", Mesh::cylinder(0.08, 0.06, 40), solid([235, 235, 225]), at(goal.0, goal.1, 0.0, 0.0)),
-            Task::Stir => one("pot", Mesh::cylinder(0.12, 0.12, 48), solid([90, 90, 100]), at(goal.0, goal.1, 0.0, 0.0)),
+            Task::PickPlace => one(
+                "goal",
+                Mesh::cylinder(0.045, 0.002, 32),
+                solid([230, 220, 60]),
+                at(goal.0, goal.1, 0.0, 0.0),
+            ),
+            Task::Pour => one(
+                "bowl",
+                Mesh::cylinder(0.08, 0.06, 40),
+                solid([235, 235, 225]),
+                at(goal.0, goal.1, 0.0, 0.0),
+            ),
+            Task::Stir => one(
+                "pot",
+                Mesh::cylinder(0.12, 0.12, 48),
+                solid([90, 90, 100]),
+                at(goal.0, goal.1, 0.0, 0.0),
+            ),
             // Lying on the table, 26 × 32 cm, 1 cm thick (its pose is its centre).
-            Task::Draw => one("whiteboard", Mesh::cuboid(Vector3::new(0.13, 0.16, 0.005)), solid([245, 245, 245]), at(goal.0, goal.1, 0.005, 0.0)),
+            Task::Draw => one(
+                "whiteboard",
+                Mesh::cuboid(Vector3::new(0.13, 0.16, 0.005)),
+                solid([245, 245, 245]),
+                at(goal.0, goal.1, 0.005, 0.0),
+            ),
         };
         let n = 1 + (u(0.0, 4.0) as usize).min(3);
         let mut distractors = Vec::new();
         // Distractors stand clear of the object, its target and the way between them (real
         // objects do not overlap, and the human's path goes around them): up to 50 draws each.
-        let (a, b) = (nalgebra::Vector2::new(start.0, start.1), nalgebra::Vector2::new(goal.0, goal.1));
+        let (a, b) = (
+            nalgebra::Vector2::new(start.0, start.1),
+            nalgebra::Vector2::new(goal.0, goal.1),
+        );
         let clear = |x: f32, y: f32| {
             let p = nalgebra::Vector2::new(x, y);
             let t = ((p - a).dot(&(b - a)) / (b - a).norm_squared().max(1e-9)).clamp(0.0, 1.0);
-            (p - (a + (b - a) * t)).norm() > 0.16 && (p - b).norm() > if task == Task::Draw { 0.25 } else { 0.2 }
+            (p - (a + (b - a) * t)).norm() > 0.16
+                && (p - b).norm() > if task == Task::Draw { 0.25 } else { 0.2 }
         };
         for i in 0..n {
             let (mut x, mut y) = (u(0.25, 0.75), u(-0.45, 0.45));
@@ -149,7 +232,11 @@ impl Scene {
             if !clear(x, y) {
                 continue;
             }
-            let c = [u(40.0, 220.0) as u8, u(40.0, 220.0) as u8, u(40.0, 220.0) as u8];
+            let c = [
+                u(40.0, 220.0) as u8,
+                u(40.0, 220.0) as u8,
+                u(40.0, 220.0) as u8,
+            ];
             let mesh = if u(0.0, 1.0) < 0.5 {
                 let half = Vector3::new(u(0.02, 0.06), u(0.02, 0.06), u(0.02, 0.07));
                 let z = half.z;
@@ -157,9 +244,21 @@ impl Scene {
             } else {
                 (Mesh::cylinder(u(0.02, 0.05), u(0.04, 0.15), 28), 0.0)
             };
-            distractors.push(one(&format!("distractor-{i}"), mesh.0, solid(c), at(x, y, mesh.1, u(-3.0, 3.0))));
+            distractors.push(one(
+                &format!("distractor-{i}"),
+                mesh.0,
+                solid(c),
+                at(x, y, mesh.1, u(-3.0, 3.0)),
+            ));
         }
-        Scene { task, table, object, target, distractors, object_height: height }
+        Scene {
+            task,
+            table,
+            object,
+            target,
+            distractors,
+            object_height: height,
+        }
     }
 
     /// Replace the manipulated object by `mesh` (recentred so it stands on its base, centred
@@ -183,28 +282,79 @@ impl Scene {
         let scene = Scene::sample(Task::PickPlace, seed);
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x9e7a);
         let mut u = |a: f32, b: f32| a + (b - a) * rng.random::<f32>();
-        let colour = [u(30.0, 230.0) as u8, u(30.0, 230.0) as u8, u(30.0, 230.0) as u8];
+        let colour = [
+            u(30.0, 230.0) as u8,
+            u(30.0, 230.0) as u8,
+            u(30.0, 230.0) as u8,
+        ];
         let (name, parts, height) = match (u(0.0, 4.0) as usize).min(3) {
             0 => {
                 let (r, h) = (u(0.02, 0.05), u(0.06, 0.25));
-                ("cylinder", vec![(Mesh::cylinder(r, h, 32), Isometry3::identity(), solid(colour))], h)
+                (
+                    "cylinder",
+                    vec![(
+                        Mesh::cylinder(r, h, 32),
+                        Isometry3::identity(),
+                        solid(colour),
+                    )],
+                    h,
+                )
             }
             1 => {
                 let half = Vector3::new(u(0.02, 0.05), u(0.02, 0.05), u(0.03, 0.11));
-                ("box", vec![(Mesh::cuboid(half), Isometry3::translation(0.0, 0.0, half.z), solid(colour))], 2.0 * half.z)
+                (
+                    "box",
+                    vec![(
+                        Mesh::cuboid(half),
+                        Isometry3::translation(0.0, 0.0, half.z),
+                        solid(colour),
+                    )],
+                    2.0 * half.z,
+                )
             }
             2 => {
                 let (r, h, n) = (u(0.025, 0.05), u(0.06, 0.2), 3 + (u(0.0, 4.0) as usize));
-                ("prism", vec![(Mesh::cylinder(r, h, n), Isometry3::identity(), solid(colour))], h)
+                (
+                    "prism",
+                    vec![(
+                        Mesh::cylinder(r, h, n),
+                        Isometry3::identity(),
+                        solid(colour),
+                    )],
+                    h,
+                )
             }
             _ => {
                 let (r, h) = (u(0.03, 0.045), u(0.07, 0.12));
-                let handle = (Mesh::cuboid(Vector3::new(0.012, 0.006, 0.3 * h)), Isometry3::translation(-(r + 0.012), 0.0, 0.5 * h), solid(colour));
-                ("mug", vec![(Mesh::cylinder(r, h, 32), Isometry3::identity(), solid(colour)), handle], h)
+                let handle = (
+                    Mesh::cuboid(Vector3::new(0.012, 0.006, 0.3 * h)),
+                    Isometry3::translation(-(r + 0.012), 0.0, 0.5 * h),
+                    solid(colour),
+                );
+                (
+                    "mug",
+                    vec![
+                        (
+                            Mesh::cylinder(r, h, 32),
+                            Isometry3::identity(),
+                            solid(colour),
+                        ),
+                        handle,
+                    ],
+                    h,
+                )
             }
         };
-        let object = Body { name: name.into(), parts, pose: scene.object.pose };
-        Scene { object, object_height: height, ..scene }
+        let object = Body {
+            name: name.into(),
+            parts,
+            pose: scene.object.pose,
+        };
+        Scene {
+            object,
+            object_height: height,
+            ..scene
+        }
     }
 }
 

@@ -27,8 +27,8 @@ use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::motion::{trajectory, FPS};
-use crate::scene::{camera_pose, Scene, Task};
+use crate::motion::{FPS, trajectory};
+use crate::scene::{Scene, Task, camera_pose};
 use crate::{DepthNoise, Frame, Intrinsics, Layer, Material, Mesh, Object, Rect, Renderer};
 
 /// One RGB-D frame as stored and streamed: 8-bit RGB, depth in millimetres (0 = no return),
@@ -87,7 +87,16 @@ pub struct EpisodeOptions {
 
 impl Default for EpisodeOptions {
     fn default() -> Self {
-        EpisodeOptions { width: 640, height: 480, noise: DepthNoise::default(), hard_rate: 0.08, force_hard: None, blur_px: 6.0, pretraining: false, object_mesh: None }
+        EpisodeOptions {
+            width: 640,
+            height: 480,
+            noise: DepthNoise::default(),
+            hard_rate: 0.08,
+            force_hard: None,
+            blur_px: 6.0,
+            pretraining: false,
+            object_mesh: None,
+        }
     }
 }
 
@@ -106,12 +115,20 @@ pub fn hard_case_of(seed: u64, rate: f32) -> Option<HardCase> {
     // How many hard episodes the seeds below `s` hold (the half centres the first one).
     let before = |s: u64| (s as f64 * rate + 0.5).floor() as u64;
     let n = before(seed + 1);
-    (n > before(seed)).then_some(if n % 2 == 1 { HardCase::Occlusion } else { HardCase::FastMotion })
+    (n > before(seed)).then_some(if n % 2 == 1 {
+        HardCase::Occlusion
+    } else {
+        HardCase::FastMotion
+    })
 }
 
 /// The name of a synthetic episode (and of its folder): `<task>-<seed>`, `pretrain-<seed>`.
 pub fn episode_name(task: Task, seed: u64, pretraining: bool) -> String {
-    if pretraining { format!("pretrain-{seed:06}") } else { format!("{}-{seed:06}", task.name()) }
+    if pretraining {
+        format!("pretrain-{seed:06}")
+    } else {
+        format!("{}-{seed:06}", task.name())
+    }
 }
 
 /// The mask label of the manipulated object in rendered frames.
@@ -141,10 +158,18 @@ pub struct SyntheticEpisode {
 
 impl SyntheticEpisode {
     pub fn new(task: Task, seed: u64, options: &EpisodeOptions) -> SyntheticEpisode {
-        let mut scene = if options.pretraining { Scene::sample_pretraining(seed) } else { Scene::sample(task, seed) };
+        let mut scene = if options.pretraining {
+            Scene::sample_pretraining(seed)
+        } else {
+            Scene::sample(task, seed)
+        };
         let task = scene.task;
         if let Some(m) = &options.object_mesh {
-            let name = std::path::Path::new(&m.path).file_stem().and_then(|s| s.to_str()).unwrap_or("mesh").to_string();
+            let name = std::path::Path::new(&m.path)
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("mesh")
+                .to_string();
             scene = scene.with_object_mesh(&name, m.mesh.clone());
         }
         let hard = options.force_hard.or(hard_case_of(seed, options.hard_rate));
@@ -193,7 +218,9 @@ impl SyntheticEpisode {
     /// target's centre (bowl, pot, board) for the other tasks.
     pub fn goal_point_px(&self) -> [f32; 2] {
         let p = match self.task {
-            Task::PickPlace => self.centre_in_camera(self.poses.last().unwrap_or(&self.scene.object.pose)),
+            Task::PickPlace => {
+                self.centre_in_camera(self.poses.last().unwrap_or(&self.scene.object.pose))
+            }
             _ => {
                 let t = &self.scene.target;
                 let (lo, hi) = t.parts[0].0.bounds();
@@ -218,9 +245,18 @@ impl SyntheticEpisode {
             fps: FPS as f64,
             frames: self.frames() as u32,
             first_stamp_ns,
-            camera: CameraModel { width: k.width, height: k.height, fx: k.fx as f64, fy: k.fy as f64, cx: k.cx as f64, cy: k.cy as f64 },
+            camera: CameraModel {
+                width: k.width,
+                height: k.height,
+                fx: k.fx as f64,
+                fy: k.fy as f64,
+                cx: k.cx as f64,
+                cy: k.cy as f64,
+            },
             goal_point_px: Some([goal[0] as f64, goal[1] as f64]),
-            camera_to_base: Some(std::array::from_fn(|i| std::array::from_fn(|j| c2b[(i, j)] as f64))),
+            camera_to_base: Some(std::array::from_fn(|i| {
+                std::array::from_fn(|j| c2b[(i, j)] as f64)
+            })),
             mask_frames: (0..self.frames() as u32).collect(),
             hard_case: self.hard.map(|h| h.name().to_string()),
         }
@@ -241,7 +277,12 @@ impl SyntheticEpisode {
                 })
             })
             .collect();
-        GroundTruth { episode, name: self.name(), object_to_camera, obstacles: self.obstacles() }
+        GroundTruth {
+            episode,
+            name: self.name(),
+            object_to_camera,
+            obstacles: self.obstacles(),
+        }
     }
 
     /// The target and the distractors as boxes (their meshes' bounds) in the base frame.
@@ -251,7 +292,10 @@ impl SyntheticEpisode {
             .chain(s.distractors.iter().map(|d| (d, false)))
             .map(|(body, target)| {
                 // Bounds of all parts, in the body frame.
-                let (mut lo, mut hi) = (Point3::new(f32::MAX, f32::MAX, f32::MAX), Point3::new(f32::MIN, f32::MIN, f32::MIN));
+                let (mut lo, mut hi) = (
+                    Point3::new(f32::MAX, f32::MAX, f32::MAX),
+                    Point3::new(f32::MIN, f32::MIN, f32::MIN),
+                );
                 for (mesh, pose, _) in &body.parts {
                     for v in &mesh.vertices {
                         let p = pose * v;
@@ -263,7 +307,10 @@ impl SyntheticEpisode {
                 let r = body.pose.rotation.to_rotation_matrix();
                 psi_msgs::SceneObstacle {
                     name: body.name.clone(),
-                    pose: Pose { rotation: std::array::from_fn(|k| r[(k / 3, k % 3)] as f64), translation: [centre.x as f64, centre.y as f64, centre.z as f64] },
+                    pose: Pose {
+                        rotation: std::array::from_fn(|k| r[(k / 3, k % 3)] as f64),
+                        translation: [centre.x as f64, centre.y as f64, centre.z as f64],
+                    },
                     half_extents_m: std::array::from_fn(|k| ((hi[k] - lo[k]) / 2.0) as f64),
                     target,
                 }
@@ -277,7 +324,10 @@ impl SyntheticEpisode {
         let t = t.clamp(0.0, last as f32);
         let (i, s) = (t.floor() as usize, t.fract());
         let (a, b) = (self.poses[i], self.poses[(i + 1).min(last)]);
-        Isometry3::from_parts(Translation3::from(a.translation.vector.lerp(&b.translation.vector, s)), a.rotation.slerp(&b.rotation, s))
+        Isometry3::from_parts(
+            Translation3::from(a.translation.vector.lerp(&b.translation.vector, s)),
+            a.rotation.slerp(&b.rotation, s),
+        )
     }
 
     /// Draw the object and the hand at (fractional) frame `t` over the still part of the
@@ -287,9 +337,20 @@ impl SyntheticEpisode {
         let object = self.pose_at(t);
         let s = &self.scene;
         type Parts = [(Mesh, Isometry3<f32>, Material)];
-        fn add<'a>(view: &mut Vec<Object<'a>>, b2c: &Isometry3<f32>, body: Isometry3<f32>, parts: &'a Parts, label: u16) {
+        fn add<'a>(
+            view: &mut Vec<Object<'a>>,
+            b2c: &Isometry3<f32>,
+            body: Isometry3<f32>,
+            parts: &'a Parts,
+            label: u16,
+        ) {
             for (mesh, pose, material) in parts {
-                view.push(Object { mesh, pose: b2c * body * pose, material: *material, label });
+                view.push(Object {
+                    mesh,
+                    pose: b2c * body * pose,
+                    material: *material,
+                    label,
+                });
             }
         }
         let still = self.still.get_or_insert_with(|| {
@@ -304,13 +365,15 @@ impl SyntheticEpisode {
         let mut view: Vec<Object> = Vec::with_capacity(8);
         add(&mut view, &b2c, object, &s.object.parts, OBJECT);
         add(&mut view, &b2c, object, &self.hand, HAND);
-        self.renderer.render_over(still, &view, &mut self.scratch[slot])
+        self.renderer
+            .render_over(still, &view, &mut self.scratch[slot])
     }
 
     /// The object's image motion at frame `f`, pixels per frame (central difference).
     fn image_speed(&self, f: usize) -> f32 {
         let k = self.intrinsics;
-        let at = |i: usize| k.project(&self.centre_in_camera(&self.poses[i.min(self.poses.len() - 1)]));
+        let at =
+            |i: usize| k.project(&self.centre_in_camera(&self.poses[i.min(self.poses.len() - 1)]));
         let (a, b) = (at(f.saturating_sub(1)), at(f + 1));
         let steps = ((f + 1).min(self.poses.len() - 1) - f.saturating_sub(1)).max(1) as f32;
         ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt() / steps
@@ -325,18 +388,22 @@ impl SyntheticEpisode {
         let speed = self.image_speed(f);
         if speed > threshold {
             // Three instants of a ~2/3-frame exposure.
-            moved = moved.union(self.render_at(f as f32 - 0.33, 1)).union(self.render_at(f as f32 + 0.33, 2));
+            moved = moved
+                .union(self.render_at(f as f32 - 0.33, 1))
+                .union(self.render_at(f as f32 + 0.33, 2));
             // Beyond the smear, the stereo matcher loses more of the object the faster it
             // moves: each remaining object pixel is dropped with this probability.
             let lost = ((speed / threshold - 1.0) / 2.0).clamp(0.0, 0.9);
-            let mut rng = Xoshiro256PlusPlus::seed_from_u64(self.seed ^ (f as u64).wrapping_mul(0x9e37_79b9));
+            let mut rng =
+                Xoshiro256PlusPlus::seed_from_u64(self.seed ^ (f as u64).wrapping_mul(0x9e37_79b9));
             let [mid, a, b] = &mut self.scratch;
             // Outside what moved, the three instants are the same still scene.
             let w = k.width as usize;
             for i in (moved.y0..moved.y1).flat_map(|y| y * w + moved.x0..y * w + moved.x1) {
                 for c in 0..3 {
                     let j = i * 3 + c;
-                    mid.color[j] = ((mid.color[j] as u16 + a.color[j] as u16 + b.color[j] as u16) / 3) as u8;
+                    mid.color[j] =
+                        ((mid.color[j] as u16 + a.color[j] as u16 + b.color[j] as u16) / 3) as u8;
                 }
                 let on = [mid.label[i], a.label[i], b.label[i]].map(|l| l == OBJECT);
                 if on.iter().any(|&o| o) && (!on.iter().all(|&o| o) || rng.random::<f32>() < lost) {
@@ -349,16 +416,30 @@ impl SyntheticEpisode {
         out.height = k.height;
         out.color.clear();
         out.color.extend_from_slice(&frame.color);
-        self.noise.apply(&frame.depth, k.width as usize, self.seed.wrapping_mul(100_003).wrapping_add(f as u64), &mut out.depth_mm);
+        self.noise.apply(
+            &frame.depth,
+            k.width as usize,
+            self.seed.wrapping_mul(100_003).wrapping_add(f as u64),
+            &mut out.depth_mm,
+        );
         let mask = out.mask.get_or_insert_with(Vec::new);
         mask.clear();
-        mask.extend(frame.label.iter().map(|&l| if l == OBJECT { 255 } else { 0 }));
+        mask.extend(
+            frame
+                .label
+                .iter()
+                .map(|&l| if l == OBJECT { 255 } else { 0 }),
+        );
     }
 }
 
 /// The human hand and forearm holding the object (object frame), on the human's side (+x,
 /// across the table). With `occlude`, fingers also wrap the object on the camera's side.
-fn hand_parts(scene: &Scene, camera_to_base: &Isometry3<f32>, occlude: bool) -> Vec<(Mesh, Isometry3<f32>, Material)> {
+fn hand_parts(
+    scene: &Scene,
+    camera_to_base: &Isometry3<f32>,
+    occlude: bool,
+) -> Vec<(Mesh, Isometry3<f32>, Material)> {
     let skin = Material::Solid([222, 170, 138]);
     let height = scene.object_height;
     let (lo, hi) = scene.object.parts[0].0.bounds();
@@ -368,32 +449,50 @@ fn hand_parts(scene: &Scene, camera_to_base: &Isometry3<f32>, occlude: bool) -> 
     // A thin object (a marker) is pinched near its top by a smaller grip, as a pen is: the
     // hand must not hide all of it.
     let thin = radius < 0.02;
-    let (grip_z, palm_half) = if thin { (0.8 * height, Vector3::new(0.015, 0.03, 0.2 * height)) } else { (0.55 * height, Vector3::new(0.02, 0.045, 0.05)) };
+    let (grip_z, palm_half) = if thin {
+        (0.8 * height, Vector3::new(0.015, 0.03, 0.2 * height))
+    } else {
+        (0.55 * height, Vector3::new(0.02, 0.045, 0.05))
+    };
     let palm = if up_in_object.z.abs() > 0.5 {
         Isometry3::translation(radius + palm_half.x - 0.003, 0.0, grip_z)
     } else {
-        let side = Vector3::new(up_in_object.x, up_in_object.y, 0.0).normalize() * (radius + palm_half.x - 0.003);
+        let side = Vector3::new(up_in_object.x, up_in_object.y, 0.0).normalize()
+            * (radius + palm_half.x - 0.003);
         Isometry3::translation(side.x, side.y, grip_z)
     };
-    let forearm = palm * Isometry3::from_parts(Translation3::new(0.02, 0.0, 0.0), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.2));
-    let mut parts = vec![(Mesh::cuboid(palm_half), palm, skin), (Mesh::cylinder(0.032, 0.32, 24), forearm, skin)];
+    let forearm = palm
+        * Isometry3::from_parts(
+            Translation3::new(0.02, 0.0, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.2),
+        );
+    let mut parts = vec![
+        (Mesh::cuboid(palm_half), palm, skin),
+        (Mesh::cylinder(0.032, 0.32, 24), forearm, skin),
+    ];
     if occlude {
         // The direction to the camera, in the object's frame at the start, horizontal.
         let to_cam = scene.object.pose.inverse() * Point3::from(camera_to_base.translation.vector);
-        let dir = Vector3::new(to_cam.x, to_cam.y, 0.0).try_normalize(1e-6).unwrap_or(Vector3::x());
+        let dir = Vector3::new(to_cam.x, to_cam.y, 0.0)
+            .try_normalize(1e-6)
+            .unwrap_or(Vector3::x());
         let yaw = dir.y.atan2(dir.x);
         let fingers = Isometry3::from_parts(
             Translation3::from(dir * (radius + 0.012) + Vector3::new(0.0, 0.0, 0.5 * height)),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
         );
-        parts.push((Mesh::cuboid(Vector3::new(0.01, radius + 0.02, 0.4 * height)), fingers, skin));
+        parts.push((
+            Mesh::cuboid(Vector3::new(0.01, radius + 0.02, 0.4 * height)),
+            fingers,
+            skin,
+        ));
     }
     parts
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{hard_case_of, HardCase};
+    use super::{HardCase, hard_case_of};
 
     fn hard_in(seeds: std::ops::Range<u64>, rate: f32) -> Vec<u64> {
         seeds.filter(|&s| hard_case_of(s, rate).is_some()).collect()
@@ -406,7 +505,11 @@ mod tests {
                 for n in [12u64, 20, 50] {
                     let k = hard_in(start..start + n, rate).len() as f64;
                     let expected = n as f64 * f64::from(rate);
-                    assert!((k - expected).abs() < 1.0 + 1e-9, "rate {rate}, seeds {start}..{}: {k} hard, expected {expected}", start + n);
+                    assert!(
+                        (k - expected).abs() < 1.0 + 1e-9,
+                        "rate {rate}, seeds {start}..{}: {k} hard, expected {expected}",
+                        start + n
+                    );
                 }
             }
         }

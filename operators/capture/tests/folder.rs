@@ -7,11 +7,20 @@ use psi_capture::scene::Task;
 use psi_capture::synth::{EpisodeOptions, HardCase, RgbdFrame, SyntheticEpisode};
 
 fn small() -> EpisodeOptions {
-    EpisodeOptions { width: 160, height: 120, ..Default::default() }
+    EpisodeOptions {
+        width: 160,
+        height: 120,
+        ..Default::default()
+    }
 }
 
 /// Render an episode in memory and write it; returns the frames.
-fn write(task: Task, seed: u64, options: &EpisodeOptions, dir: &Path) -> (SyntheticEpisode, Vec<RgbdFrame>) {
+fn write(
+    task: Task,
+    seed: u64,
+    options: &EpisodeOptions,
+    dir: &Path,
+) -> (SyntheticEpisode, Vec<RgbdFrame>) {
     let mut e = SyntheticEpisode::new(task, seed, options);
     let info = e.info(0, 0);
     let mut w = EpisodeWriter::create(dir, &info).unwrap();
@@ -48,7 +57,12 @@ fn a_written_folder_reads_back_as_identical_frames_and_metadata() {
         assert_eq!(a.rotation, b.rotation);
         for k in 0..3 {
             // Millimetres on disk, metres in memory.
-            assert!((a.translation[k] - b.translation[k]).abs() < 1e-9, "{:?} vs {:?}", a.translation, b.translation);
+            assert!(
+                (a.translation[k] - b.translation[k]).abs() < 1e-9,
+                "{:?} vs {:?}",
+                a.translation,
+                b.translation
+            );
         }
     }
 }
@@ -73,7 +87,12 @@ fn a_bare_bop_folder_is_an_episode_with_its_camera_pose_from_scene_camera() {
     let got = folder.info.camera_to_base.unwrap();
     for i in 0..4 {
         for j in 0..4 {
-            assert!((want[i][j] - got[i][j]).abs() < 1e-6, "camera_to_base[{i}][{j}]: {} vs {}", got[i][j], want[i][j]);
+            assert!(
+                (want[i][j] - got[i][j]).abs() < 1e-6,
+                "camera_to_base[{i}][{j}]: {} vs {}",
+                got[i][j],
+                want[i][j]
+            );
         }
     }
     assert!(folder.read_frame(0).unwrap().mask.is_some());
@@ -119,11 +138,18 @@ fn a_missing_or_malformed_file_is_named_with_the_field_at_fault() {
     let dir = fresh("no-depth");
     std::fs::remove_file(dir.join(format!("depth/{:06}.png", n - 1))).unwrap();
     let e = error_of(&dir);
-    assert!(e.contains(&format!("depth/{:06}.png", n - 1)) && e.contains("missing"), "{e}");
+    assert!(
+        e.contains(&format!("depth/{:06}.png", n - 1)) && e.contains("missing"),
+        "{e}"
+    );
 
     let dir = fresh("no-camera");
     std::fs::remove_file(dir.join("scene_camera.json")).unwrap();
-    assert!(error_of(&dir).contains("scene_camera.json"), "{}", error_of(&dir));
+    assert!(
+        error_of(&dir).contains("scene_camera.json"),
+        "{}",
+        error_of(&dir)
+    );
 
     let dir = fresh("bad-json");
     edit(&dir, "scene_camera.json", "\"cam_K\": [", "\"cam_K\": [,");
@@ -131,27 +157,52 @@ fn a_missing_or_malformed_file_is_named_with_the_field_at_fault() {
     assert!(e.contains("scene_camera.json:3:"), "file:line:column: {e}");
 
     let dir = fresh("short-k");
-    edit(&dir, "scene_camera.json", "\"cam_K\": [", "\"cam_K\": [1.0, ");
+    edit(
+        &dir,
+        "scene_camera.json",
+        "\"cam_K\": [",
+        "\"cam_K\": [1.0, ",
+    );
     let e = error_of(&dir);
-    assert!(e.contains("scene_camera.json") && e.contains("0.cam_K") && e.contains("expected 9 numbers, found 10"), "{e}");
+    assert!(
+        e.contains("scene_camera.json")
+            && e.contains("0.cam_K")
+            && e.contains("expected 9 numbers, found 10"),
+        "{e}"
+    );
 
     let dir = fresh("bad-task");
     edit(&dir, "psi.json", "\"draw\"", "\"juggle\"");
     let e = error_of(&dir);
-    assert!(e.contains("psi.json") && e.contains("`task`") && e.contains("juggle"), "{e}");
+    assert!(
+        e.contains("psi.json") && e.contains("`task`") && e.contains("juggle"),
+        "{e}"
+    );
 
     let dir = fresh("bad-transform");
     let p = dir.join("psi.json");
-    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
     v["camera_to_base"][0][0] = serde_json::json!(2.0);
     std::fs::write(&p, v.to_string()).unwrap();
     let e = error_of(&dir);
-    assert!(e.contains("psi.json") && e.contains("camera_to_base") && e.contains("not a rotation"), "{e}");
+    assert!(
+        e.contains("psi.json") && e.contains("camera_to_base") && e.contains("not a rotation"),
+        "{e}"
+    );
 
     let dir = fresh("bad-gt");
-    edit(&dir, "scene_gt.json", "\"cam_t_m2c\": [", "\"cam_t_m2c\": [\"x\", ");
+    edit(
+        &dir,
+        "scene_gt.json",
+        "\"cam_t_m2c\": [",
+        "\"cam_t_m2c\": [\"x\", ",
+    );
     let e = error_of(&dir);
-    assert!(e.starts_with(&format!("{}:", dir.join("scene_gt.json").display())), "{e}");
+    assert!(
+        e.starts_with(&format!("{}:", dir.join("scene_gt.json").display())),
+        "{e}"
+    );
 
     let dir = fresh("corrupt-png");
     std::fs::write(dir.join("rgb/000002.png"), b"\x89PNG\r\n\x1a\nnot really").unwrap();
@@ -162,24 +213,41 @@ fn a_missing_or_malformed_file_is_named_with_the_field_at_fault() {
     let rgb = image::open(dir.join("rgb/000001.png")).unwrap().to_luma8();
     rgb.save(dir.join("depth/000001.png")).unwrap();
     let e = error_of(&dir);
-    assert!(e.contains("depth/000001.png") && e.contains("16-bit"), "{e}");
+    assert!(
+        e.contains("depth/000001.png") && e.contains("16-bit"),
+        "{e}"
+    );
 
     let dir = fresh("frames");
-    edit(&dir, "psi.json", &format!("\"frames\": {n}"), "\"frames\": 7");
+    edit(
+        &dir,
+        "psi.json",
+        &format!("\"frames\": {n}"),
+        "\"frames\": 7",
+    );
     let e = error_of(&dir);
-    assert!(e.contains("`frames`") && e.contains(&format!("lists {n}")), "{e}");
+    assert!(
+        e.contains("`frames`") && e.contains(&format!("lists {n}")),
+        "{e}"
+    );
 }
 
 /// Object pixels of frame `f` with depth, and in the mask.
 fn object_depth(frame: &RgbdFrame) -> (usize, usize) {
     let mask = frame.mask.as_ref().unwrap();
     let on: Vec<usize> = (0..mask.len()).filter(|&i| mask[i] > 0).collect();
-    (on.iter().filter(|&&i| frame.depth_mm[i] > 0).count(), on.len())
+    (
+        on.iter().filter(|&&i| frame.depth_mm[i] > 0).count(),
+        on.len(),
+    )
 }
 
 #[test]
 fn fast_motion_blurs_and_empties_the_objects_depth_and_occlusion_hides_it() {
-    let opts = EpisodeOptions { hard_rate: 0.0, ..small() };
+    let opts = EpisodeOptions {
+        hard_rate: 0.0,
+        ..small()
+    };
     let frames = |options: &EpisodeOptions| {
         let mut e = SyntheticEpisode::new(Task::PickPlace, 5, options);
         (0..e.frames())
@@ -191,22 +259,62 @@ fn fast_motion_blurs_and_empties_the_objects_depth_and_occlusion_hides_it() {
             .collect::<Vec<_>>()
     };
     let calm = frames(&opts);
-    let fast = frames(&EpisodeOptions { force_hard: Some(HardCase::FastMotion), ..opts.clone() });
+    let fast = frames(&EpisodeOptions {
+        force_hard: Some(HardCase::FastMotion),
+        ..opts.clone()
+    });
     // On the calm episode nearly every object pixel has depth; the hasty one has frames where
     // most of the object's depth is gone.
-    let worst = |fs: &[RgbdFrame]| fs.iter().map(object_depth).filter(|(_, n)| *n > 20).map(|(d, n)| d as f64 / n as f64).fold(1.0, f64::min);
-    assert!(worst(&calm) > 0.7, "calm: worst frame keeps {:.2} of the object's depth", worst(&calm));
-    assert!(worst(&fast) < 0.5, "fast: worst frame keeps {:.2} of the object's depth", worst(&fast));
+    let worst = |fs: &[RgbdFrame]| {
+        fs.iter()
+            .map(object_depth)
+            .filter(|(_, n)| *n > 20)
+            .map(|(d, n)| d as f64 / n as f64)
+            .fold(1.0, f64::min)
+    };
+    assert!(
+        worst(&calm) > 0.7,
+        "calm: worst frame keeps {:.2} of the object's depth",
+        worst(&calm)
+    );
+    assert!(
+        worst(&fast) < 0.5,
+        "fast: worst frame keeps {:.2} of the object's depth",
+        worst(&fast)
+    );
     // Heavy occlusion: the visible object is a fraction of what it is unoccluded.
-    let occluded = frames(&EpisodeOptions { force_hard: Some(HardCase::Occlusion), ..opts.clone() });
+    let occluded = frames(&EpisodeOptions {
+        force_hard: Some(HardCase::Occlusion),
+        ..opts.clone()
+    });
     let visible = |fs: &[RgbdFrame]| fs.iter().map(|f| object_depth(f).1).sum::<usize>() as f64;
     let ratio = visible(&occluded) / visible(&calm);
-    assert!(ratio < 0.6, "occluded episode shows {ratio:.2} of the object");
+    assert!(
+        ratio < 0.6,
+        "occluded episode shows {ratio:.2} of the object"
+    );
 }
 
 #[test]
 fn hard_cases_come_at_the_configured_rate() {
-    let count = |rate: f32| (0..200).filter(|&s| SyntheticEpisode::new(Task::Pour, s, &EpisodeOptions { hard_rate: rate, width: 16, height: 16, ..Default::default() }).hard.is_some()).count();
+    let count = |rate: f32| {
+        (0..200)
+            .filter(|&s| {
+                SyntheticEpisode::new(
+                    Task::Pour,
+                    s,
+                    &EpisodeOptions {
+                        hard_rate: rate,
+                        width: 16,
+                        height: 16,
+                        ..Default::default()
+                    },
+                )
+                .hard
+                .is_some()
+            })
+            .count()
+    };
     assert_eq!(count(0.0), 0);
     let n = count(0.08);
     assert!((6..=28).contains(&n), "{n} of 200 at 8%");
@@ -215,8 +323,23 @@ fn hard_cases_come_at_the_configured_rate() {
 
 #[test]
 fn the_pretraining_set_varies_the_objects_shape() {
-    let names: std::collections::BTreeSet<String> =
-        (0..24).map(|s| SyntheticEpisode::new(Task::PickPlace, s, &EpisodeOptions { pretraining: true, width: 16, height: 16, ..Default::default() }).scene.object.name).collect();
+    let names: std::collections::BTreeSet<String> = (0..24)
+        .map(|s| {
+            SyntheticEpisode::new(
+                Task::PickPlace,
+                s,
+                &EpisodeOptions {
+                    pretraining: true,
+                    width: 16,
+                    height: 16,
+                    ..Default::default()
+                },
+            )
+            .scene
+            .object
+            .name
+        })
+        .collect();
     assert!(names.len() >= 3, "{names:?}");
     assert!(!names.contains("bottle"));
 }
@@ -230,19 +353,40 @@ fn a_users_mesh_replaces_the_object_and_is_what_the_mask_shows() {
     let path = d.path().join("cube.obj");
     std::fs::write(&path, obj).unwrap();
     let mesh = psi_capture::meshio::load(&path, 1.0).unwrap();
-    let options = EpisodeOptions { object_mesh: Some(psi_capture::synth::ObjectMesh { path: path.display().to_string(), mesh }), hard_rate: 0.0, ..small() };
+    let options = EpisodeOptions {
+        object_mesh: Some(psi_capture::synth::ObjectMesh {
+            path: path.display().to_string(),
+            mesh,
+        }),
+        hard_rate: 0.0,
+        ..small()
+    };
     let mut e = SyntheticEpisode::new(Task::PickPlace, 3, &options);
     assert_eq!(e.scene.object.name, "cube");
     assert!((e.scene.object_height - 0.1).abs() < 1e-6);
-    assert_eq!(e.info(0, 0).mesh.as_deref(), Some(path.display().to_string().as_str()));
+    assert_eq!(
+        e.info(0, 0).mesh.as_deref(),
+        Some(path.display().to_string().as_str())
+    );
     let mut frame = RgbdFrame::default();
     e.render(0, &mut frame);
     let bottle = {
-        let mut b = SyntheticEpisode::new(Task::PickPlace, 3, &EpisodeOptions { hard_rate: 0.0, ..small() });
+        let mut b = SyntheticEpisode::new(
+            Task::PickPlace,
+            3,
+            &EpisodeOptions {
+                hard_rate: 0.0,
+                ..small()
+            },
+        );
         let mut f = RgbdFrame::default();
         b.render(0, &mut f);
         f
     };
-    assert_ne!(object_depth(&frame).1, object_depth(&bottle).1, "the cube's mask differs from the bottle's");
+    assert_ne!(
+        object_depth(&frame).1,
+        object_depth(&bottle).1,
+        "the cube's mask differs from the bottle's"
+    );
     assert!(object_depth(&frame).1 > 20);
 }

@@ -17,10 +17,12 @@ mod smooth;
 mod tracks;
 
 pub use report::{Report, ReportConfig};
-pub use smooth::{smooth_track, Smooth, SmoothConfig};
-pub use tracks::{synthesize, Tracks, TracksConfig};
+pub use smooth::{Smooth, SmoothConfig, smooth_track};
+pub use tracks::{Tracks, TracksConfig, synthesize};
 
 /// Register the demo operators.
 pub fn register(r: &mut Registry) {
-    r.register::<Tracks>().register::<Smooth>().register::<Report>();
+    r.register::<Tracks>()
+        .register::<Smooth>()
+        .register::<Report>();
 }

@@ -1,7 +1,9 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use psi_dataflow::{BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Shape};
+use psi_dataflow::{
+    BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Shape,
+};
 use psi_msgs::PositionTrack;
 use serde::{Deserialize, Serialize};
 
@@ -19,7 +21,8 @@ pub struct Report;
 
 impl OperatorDef for Report {
     const NAME: &'static str = "demo.report";
-    const SUMMARY: &'static str = "per-episode error of observed and smoothed tracks against ground truth";
+    const SUMMARY: &'static str =
+        "per-episode error of observed and smoothed tracks against ground truth";
     const SHAPE: Shape = Shape::Operator;
     type Config = ReportConfig;
     fn inputs() -> Vec<PortSpec> {
@@ -29,7 +32,10 @@ impl OperatorDef for Report {
         ]
     }
     fn build(c: &ReportConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
-        Ok(Instance::Operator(Box::new(ReportSink { config: c.clone(), rows: BTreeMap::new() })))
+        Ok(Instance::Operator(Box::new(ReportSink {
+            config: c.clone(),
+            rows: BTreeMap::new(),
+        })))
     }
 }
 
@@ -59,8 +65,14 @@ struct ReportSink {
 impl Operator for ReportSink {
     fn on_message(&mut self, input: &str, msg: &Message, _: &mut Context) -> Result<(), BoxError> {
         let t: PositionTrack = msg.decode()?;
-        let rmse_mm = t.rmse().map(|r| r * 1000.0).ok_or_else(|| format!("track of episode {} has no ground truth", t.episode))?;
-        let row = self.rows.entry(t.episode).or_insert_with(|| EpisodeRow { episode: t.episode, ..Default::default() });
+        let rmse_mm = t
+            .rmse()
+            .map(|r| r * 1000.0)
+            .ok_or_else(|| format!("track of episode {} has no ground truth", t.episode))?;
+        let row = self.rows.entry(t.episode).or_insert_with(|| EpisodeRow {
+            episode: t.episode,
+            ..Default::default()
+        });
         row.frames = t.positions.len();
         match input {
             "observed" => row.observed_rmse_mm = Some(rmse_mm),
@@ -71,9 +83,16 @@ impl Operator for ReportSink {
 
     fn on_finish(&mut self, _: &mut Context) -> Result<(), BoxError> {
         let rows: Vec<EpisodeRow> = self.rows.values().cloned().collect();
-        let complete: Vec<&EpisodeRow> = rows.iter().filter(|r| r.observed_rmse_mm.is_some() && r.smoothed_rmse_mm.is_some()).collect();
+        let complete: Vec<&EpisodeRow> = rows
+            .iter()
+            .filter(|r| r.observed_rmse_mm.is_some() && r.smoothed_rmse_mm.is_some())
+            .collect();
         let mean = |f: fn(&EpisodeRow) -> Option<f64>| {
-            if complete.is_empty() { 0.0 } else { complete.iter().filter_map(|r| f(r)).sum::<f64>() / complete.len() as f64 }
+            if complete.is_empty() {
+                0.0
+            } else {
+                complete.iter().filter_map(|r| f(r)).sum::<f64>() / complete.len() as f64
+            }
         };
         let report = ReportFile {
             mean_observed_rmse_mm: round3(mean(|r| r.observed_rmse_mm)),
@@ -85,7 +104,13 @@ impl Operator for ReportSink {
             let mut s = String::from("episode  frames  observed RMSE mm  smoothed RMSE mm\n");
             for r in &report.episodes {
                 let f = |v: Option<f64>| v.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
-                s.push_str(&format!("{:>7}  {:>6}  {:>16}  {:>16}\n", r.episode, r.frames, f(r.observed_rmse_mm), f(r.smoothed_rmse_mm)));
+                s.push_str(&format!(
+                    "{:>7}  {:>6}  {:>16}  {:>16}\n",
+                    r.episode,
+                    r.frames,
+                    f(r.observed_rmse_mm),
+                    f(r.smoothed_rmse_mm)
+                ));
             }
             s.push_str(&format!(
                 "   mean          {:>16.2}  {:>16.2}\n",
@@ -95,10 +120,12 @@ impl Operator for ReportSink {
         }
         if let Some(path) = &self.config.out {
             if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+                std::fs::create_dir_all(dir)
+                    .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
             }
             let json = serde_json::to_string_pretty(&report)?;
-            std::fs::write(path, json + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+            std::fs::write(path, json + "\n")
+                .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
         }
         Ok(())
     }

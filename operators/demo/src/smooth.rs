@@ -1,4 +1,6 @@
-use psi_dataflow::{BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Shape};
+use psi_dataflow::{
+    BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Shape,
+};
 use psi_msgs::PositionTrack;
 use serde::Deserialize;
 
@@ -16,7 +18,11 @@ pub struct SmoothConfig {
 
 impl Default for SmoothConfig {
     fn default() -> Self {
-        SmoothConfig { accel_noise: 0.6, meas_noise_m: 0.004, gate_sigma: 2.5 }
+        SmoothConfig {
+            accel_noise: 0.6,
+            meas_noise_m: 0.004,
+            gate_sigma: 2.5,
+        }
     }
 }
 
@@ -25,7 +31,8 @@ pub struct Smooth;
 
 impl OperatorDef for Smooth {
     const NAME: &'static str = "demo.smooth";
-    const SUMMARY: &'static str = "constant-velocity Kalman/RTS smoother with outlier gating, per track";
+    const SUMMARY: &'static str =
+        "constant-velocity Kalman/RTS smoother with outlier gating, per track";
     const SHAPE: Shape = Shape::Operator;
     type Config = SmoothConfig;
     fn inputs() -> Vec<PortSpec> {
@@ -63,26 +70,47 @@ impl Operator for SmoothOp {
 pub fn smooth_track(track: &PositionTrack, c: &SmoothConfig) -> Result<PositionTrack, BoxError> {
     let n = track.positions.len();
     if n == 0 || track.stamps_s.len() != n {
-        return Err(format!("track of episode {} has {} positions and {} stamps", track.episode, n, track.stamps_s.len()).into());
+        return Err(format!(
+            "track of episode {} has {} positions and {} stamps",
+            track.episode,
+            n,
+            track.stamps_s.len()
+        )
+        .into());
     }
     let mut out = track.clone();
     out.method = "smoothed".into();
     // The gate uses all three axes at once: an outlier frame is dropped on every axis.
-    let axes: Vec<Vec<f64>> = (0..3).map(|i| track.positions.iter().map(|p| p[i]).collect()).collect();
+    let axes: Vec<Vec<f64>> = (0..3)
+        .map(|i| track.positions.iter().map(|p| p[i]).collect())
+        .collect();
     // Forward pass: predict, gate on the joint innovation, update.
     let r = c.meas_noise_m * c.meas_noise_m;
     let q = c.accel_noise * c.accel_noise;
     // Start from the median of the first frames, so an outlier in frame 0 cannot anchor the track.
-    let mut states: Vec<Kf> = axes.iter().map(|a| Kf::new(median(&a[..a.len().min(5)]), r)).collect();
+    let mut states: Vec<Kf> = axes
+        .iter()
+        .map(|a| Kf::new(median(&a[..a.len().min(5)]), r))
+        .collect();
     let mut history: Vec<Vec<(Kf, Kf)>> = (0..3).map(|_| Vec::with_capacity(n)).collect(); // (predicted, filtered)
     for k in 0..n {
-        let dt = if k == 0 { 0.0 } else { track.stamps_s[k] - track.stamps_s[k - 1] };
+        let dt = if k == 0 {
+            0.0
+        } else {
+            track.stamps_s[k] - track.stamps_s[k - 1]
+        };
         let predicted: Vec<Kf> = states.iter().map(|s| s.predict(dt, q)).collect();
-        let d2: f64 = (0..3).map(|i| predicted[i].innovation_sq(axes[i][k], r)).sum();
+        let d2: f64 = (0..3)
+            .map(|i| predicted[i].innovation_sq(axes[i][k], r))
+            .sum();
         // A χ² gate with 3 degrees of freedom, scaled like a per-axis σ gate.
         let ok = d2 <= 3.0 * c.gate_sigma * c.gate_sigma;
         for i in 0..3 {
-            let f = if ok { predicted[i].update(axes[i][k], r) } else { predicted[i] };
+            let f = if ok {
+                predicted[i].update(axes[i][k], r)
+            } else {
+                predicted[i]
+            };
             history[i].push((predicted[i], f));
             states[i] = f;
         }
@@ -111,7 +139,10 @@ struct Kf {
 
 impl Kf {
     fn new(z: f64, r: f64) -> Kf {
-        Kf { x: [z, 0.0], p: [[r, 0.0], [0.0, 1.0]] }
+        Kf {
+            x: [z, 0.0],
+            p: [[r, 0.0], [0.0, 1.0]],
+        }
     }
 
     fn predict(&self, dt: f64, q: f64) -> Kf {
@@ -121,7 +152,10 @@ impl Kf {
         let p00 = p[0][0] + dt * (p[1][0] + p[0][1]) + dt * dt * p[1][1] + q * dt.powi(3) / 3.0;
         let p01 = p[0][1] + dt * p[1][1] + q * dt * dt / 2.0;
         let p11 = p[1][1] + q * dt;
-        Kf { x: [x + dt * v, v], p: [[p00, p01], [p01, p11]] }
+        Kf {
+            x: [x + dt * v, v],
+            p: [[p00, p01], [p01, p11]],
+        }
     }
 
     fn innovation_sq(&self, z: f64, r: f64) -> f64 {
@@ -147,16 +181,34 @@ impl Kf {
     fn rts(f: Kf, pred: Kf, next: Kf, dt: f64) -> Kf {
         // C = P_f Fᵀ P_pred⁻¹
         let pf = f.p;
-        let pft = [[pf[0][0] + dt * pf[0][1], pf[0][1]], [pf[1][0] + dt * pf[1][1], pf[1][1]]];
+        let pft = [
+            [pf[0][0] + dt * pf[0][1], pf[0][1]],
+            [pf[1][0] + dt * pf[1][1], pf[1][1]],
+        ];
         let pp = pred.p;
         let det = pp[0][0] * pp[1][1] - pp[0][1] * pp[1][0];
-        let inv = [[pp[1][1] / det, -pp[0][1] / det], [-pp[1][0] / det, pp[0][0] / det]];
+        let inv = [
+            [pp[1][1] / det, -pp[0][1] / det],
+            [-pp[1][0] / det, pp[0][0] / det],
+        ];
         let c = mul(pft, inv);
         let dx = [next.x[0] - pred.x[0], next.x[1] - pred.x[1]];
-        let x = [f.x[0] + c[0][0] * dx[0] + c[0][1] * dx[1], f.x[1] + c[1][0] * dx[0] + c[1][1] * dx[1]];
-        let dp = [[next.p[0][0] - pp[0][0], next.p[0][1] - pp[0][1]], [next.p[1][0] - pp[1][0], next.p[1][1] - pp[1][1]]];
+        let x = [
+            f.x[0] + c[0][0] * dx[0] + c[0][1] * dx[1],
+            f.x[1] + c[1][0] * dx[0] + c[1][1] * dx[1],
+        ];
+        let dp = [
+            [next.p[0][0] - pp[0][0], next.p[0][1] - pp[0][1]],
+            [next.p[1][0] - pp[1][0], next.p[1][1] - pp[1][1]],
+        ];
         let cdp = mul(mul(c, dp), [[c[0][0], c[1][0]], [c[0][1], c[1][1]]]);
-        Kf { x, p: [[pf[0][0] + cdp[0][0], pf[0][1] + cdp[0][1]], [pf[1][0] + cdp[1][0], pf[1][1] + cdp[1][1]]] }
+        Kf {
+            x,
+            p: [
+                [pf[0][0] + cdp[0][0], pf[0][1] + cdp[0][1]],
+                [pf[1][0] + cdp[1][0], pf[1][1] + cdp[1][1]],
+            ],
+        }
     }
 }
 
@@ -168,15 +220,21 @@ fn median(v: &[f64]) -> f64 {
 
 fn mul(a: [[f64; 2]; 2], b: [[f64; 2]; 2]) -> [[f64; 2]; 2] {
     [
-        [a[0][0] * b[0][0] + a[0][1] * b[1][0], a[0][0] * b[0][1] + a[0][1] * b[1][1]],
-        [a[1][0] * b[0][0] + a[1][1] * b[1][0], a[1][0] * b[0][1] + a[1][1] * b[1][1]],
+        [
+            a[0][0] * b[0][0] + a[0][1] * b[1][0],
+            a[0][0] * b[0][1] + a[0][1] * b[1][1],
+        ],
+        [
+            a[1][0] * b[0][0] + a[1][1] * b[1][0],
+            a[1][0] * b[0][1] + a[1][1] * b[1][1],
+        ],
     ]
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tracks::{synthesize, TracksConfig};
+    use crate::tracks::{TracksConfig, synthesize};
 
     #[test]
     fn smoothing_beats_the_raw_observations() {

@@ -22,7 +22,14 @@ pub struct TracksConfig {
 
 impl Default for TracksConfig {
     fn default() -> Self {
-        TracksConfig { episodes: 8, frames: 120, fps: 30.0, noise_m: 0.004, outlier_rate: 0.03, seed: 7 }
+        TracksConfig {
+            episodes: 8,
+            frames: 120,
+            fps: 30.0,
+            noise_m: 0.004,
+            outlier_rate: 0.03,
+            seed: 7,
+        }
     }
 }
 
@@ -31,11 +38,15 @@ pub struct Tracks;
 
 impl OperatorDef for Tracks {
     const NAME: &'static str = "demo.tracks";
-    const SUMMARY: &'static str = "synthetic pick-and-place object tracks, noisy, with ground truth";
+    const SUMMARY: &'static str =
+        "synthetic pick-and-place object tracks, noisy, with ground truth";
     const SHAPE: Shape = Shape::Source;
     type Config = TracksConfig;
     fn outputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<PositionTrack>("tracks", "one observed track per episode")]
+        vec![PortSpec::of::<PositionTrack>(
+            "tracks",
+            "one observed track per episode",
+        )]
     }
     fn check(c: &TracksConfig) -> Result<(), String> {
         if c.frames < 2 {
@@ -50,7 +61,9 @@ impl OperatorDef for Tracks {
         Ok(())
     }
     fn build(c: &TracksConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
-        Ok(Instance::Source(Box::new(TracksSource { config: c.clone() })))
+        Ok(Instance::Source(Box::new(TracksSource {
+            config: c.clone(),
+        })))
     }
 }
 
@@ -79,9 +92,18 @@ fn min_jerk(t: f64) -> f64 {
 
 /// The observed track of episode `episode`: deterministic in (seed, episode).
 pub fn synthesize(c: &TracksConfig, episode: u32) -> PositionTrack {
-    let mut rng = ChaCha8Rng::seed_from_u64(c.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ episode as u64);
-    let start = [rng.random_range(-0.25..0.25), rng.random_range(0.35..0.55), 0.05];
-    let goal = [rng.random_range(-0.25..0.25), rng.random_range(0.35..0.55), 0.05];
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(c.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ episode as u64);
+    let start = [
+        rng.random_range(-0.25..0.25),
+        rng.random_range(0.35..0.55),
+        0.05,
+    ];
+    let goal = [
+        rng.random_range(-0.25..0.25),
+        rng.random_range(0.35..0.55),
+        0.05,
+    ];
     let lift = rng.random_range(0.10..0.25);
     let lifted = |p: [f64; 3]| [p[0], p[1], p[2] + lift];
     let noise = Normal::new(0.0, c.noise_m.max(0.0)).expect("finite std");

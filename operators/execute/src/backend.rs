@@ -20,10 +20,10 @@ use nalgebra::Isometry3;
 use psi_msgs::Pose;
 use psi_robot::Robot;
 use psi_robot::ik::{self, StepStats};
-use psi_simulate::collision::{upright_cylinder, CollisionWorld, Obstacle};
+use psi_simulate::collision::{CollisionWorld, Obstacle, upright_cylinder};
 use psi_simulate::operator::Mode;
 use psi_simulate::pair::execute_recorded;
-use psi_simulate::physics::{execute_physics, PhysicsSettings};
+use psi_simulate::physics::{PhysicsSettings, execute_physics};
 use psi_simulate::{AnchorGrasp, HeldObject, PairSettings, Trajectory};
 use serde::Serialize;
 
@@ -44,10 +44,19 @@ pub enum RobotStatus {
 #[serde(tag = "command", rename_all = "kebab-case")]
 pub enum Command {
     /// Reach these joint positions at `t_s` from the start of the plan.
-    MoveJoints { t_s: f64, joints: Vec<f64> },
+    MoveJoints {
+        t_s: f64,
+        joints: Vec<f64>,
+    },
     /// Reach this TCP pose (base frame) at `t_s`.
-    MoveCartesian { t_s: f64, pose: Pose },
-    Gripper { t_s: f64, close: bool },
+    MoveCartesian {
+        t_s: f64,
+        pose: Pose,
+    },
+    Gripper {
+        t_s: f64,
+        close: bool,
+    },
 }
 
 /// What executing a plan did.
@@ -73,7 +82,10 @@ pub enum BackendError {
     #[error("robot `{robot}`: {reason}")]
     Robot { robot: String, reason: String },
     #[error("command log `{path}`: {source}")]
-    Log { path: PathBuf, source: std::io::Error },
+    Log {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("the arm is stopped: call `stop` was made; start a new backend")]
     Stopped,
 }
@@ -103,7 +115,13 @@ pub fn ik_reachable(robot: &Robot, g: &crate::grasps::GraspCandidate) -> bool {
 }
 
 fn as_anchor(plan: &MotionPlan) -> AnchorGrasp {
-    AnchorGrasp { index: 0, azimuth_rad: 0.0, elevation_rad: 0.0, grasp: plan.grasp.grasp, pregrasp: plan.grasp.pregrasp }
+    AnchorGrasp {
+        index: 0,
+        azimuth_rad: 0.0,
+        elevation_rad: 0.0,
+        grasp: plan.grasp.grasp,
+        pregrasp: plan.grasp.pregrasp,
+    }
 }
 
 /// The simulated arm: the Simulate step's executor (kinematic controller with parry
@@ -123,8 +141,17 @@ impl SimulatedRobot {
         // A waypoint controller that falls behind a predicted motion finishes it late, up to
         // half its duration again, rather than giving up: the policy predicts the motion's
         // shape, not its timing (Simulate labels at the demonstration's own pace, catch-up 0).
-        let settings = PairSettings { catch_up: 0.5, ..PairSettings::default() };
-        SimulatedRobot { robot, world, mode, settings, status: RobotStatus::Idle }
+        let settings = PairSettings {
+            catch_up: 0.5,
+            ..PairSettings::default()
+        };
+        SimulatedRobot {
+            robot,
+            world,
+            mode,
+            settings,
+            status: RobotStatus::Idle,
+        }
     }
 
     pub fn robot(&self) -> &Robot {
@@ -142,28 +169,75 @@ impl RobotBackend for SimulatedRobot {
             return Err(BackendError::Stopped);
         }
         if plan.object.len() < 2 || !(plan.fps > 0.0) {
-            return Err(BackendError::Robot { robot: self.robot.name.clone(), reason: format!("plan `{}` has {} object poses at {} fps", plan.name, plan.object.len(), plan.fps) });
+            return Err(BackendError::Robot {
+                robot: self.robot.name.clone(),
+                reason: format!(
+                    "plan `{}` has {} object poses at {} fps",
+                    plan.name,
+                    plan.object.len(),
+                    plan.fps
+                ),
+            });
         }
-        self.status = RobotStatus::Moving { plan: plan.name.clone() };
-        let world = if plan.obstacles.is_empty() { self.world.clone() } else { self.world.with_obstacles(plan.obstacles.iter().map(Obstacle::from_scene).collect()) };
-        let traj = Trajectory { poses: &plan.object, fps: plan.fps };
-        let (shape, offset) = upright_cylinder(plan.object_radius_m.max(0.005), (plan.object_height_m / 2.0).max(0.005));
+        self.status = RobotStatus::Moving {
+            plan: plan.name.clone(),
+        };
+        let world = if plan.obstacles.is_empty() {
+            self.world.clone()
+        } else {
+            self.world
+                .with_obstacles(plan.obstacles.iter().map(Obstacle::from_scene).collect())
+        };
+        let traj = Trajectory {
+            poses: &plan.object,
+            fps: plan.fps,
+        };
+        let (shape, offset) = upright_cylinder(
+            plan.object_radius_m.max(0.005),
+            (plan.object_height_m / 2.0).max(0.005),
+        );
         let held = HeldObject { shape, offset };
         let anchor = as_anchor(plan);
         let (label, executed, joints) = match self.mode {
             Mode::Kinematic => {
-                let (l, r) = execute_recorded(&self.robot, &world, &traj, &held, &anchor, None, &self.settings);
+                let (l, r) = execute_recorded(
+                    &self.robot,
+                    &world,
+                    &traj,
+                    &held,
+                    &anchor,
+                    None,
+                    &self.settings,
+                );
                 let joints = r.times.iter().copied().zip(r.joints).collect();
                 (l, r.executed, joints)
             }
             Mode::Rapier => {
-                let (l, e) = execute_physics(&self.robot, &world, &traj, plan.object_radius_m.max(0.005), plan.object_height_m.max(0.01), &held, &anchor, None, &self.settings, &PhysicsSettings::default());
+                let (l, e) = execute_physics(
+                    &self.robot,
+                    &world,
+                    &traj,
+                    plan.object_radius_m.max(0.005),
+                    plan.object_height_m.max(0.01),
+                    &held,
+                    &anchor,
+                    None,
+                    &self.settings,
+                    &PhysicsSettings::default(),
+                );
                 (l, e, Vec::new())
             }
         };
         self.status = RobotStatus::Idle;
         let commands = joints.len();
-        Ok(Execution { completed: label.success, failure: label.failure.as_ref().map(|f| f.kind().to_string()), reason: label.failure.as_ref().map(|f| f.to_string()), executed_object: executed, joints, commands })
+        Ok(Execution {
+            completed: label.success,
+            failure: label.failure.as_ref().map(|f| f.kind().to_string()),
+            reason: label.failure.as_ref().map(|f| f.to_string()),
+            executed_object: executed,
+            joints,
+            commands,
+        })
     }
 
     fn status(&self) -> RobotStatus {
@@ -182,15 +256,34 @@ impl RobotBackend for SimulatedRobot {
 /// The joint commands of a plan, by IK (seeded by the previous waypoint): pre-grasp, grasp,
 /// close the gripper, then one waypoint per control tick (`tick_s`) along the TCP targets.
 /// Stops at the first unreachable pose, returning the commands so far and why.
-pub fn joint_commands(robot: &Robot, plan: &MotionPlan, tick_s: f64) -> (Vec<Command>, Option<String>) {
+pub fn joint_commands(
+    robot: &Robot,
+    plan: &MotionPlan,
+    tick_s: f64,
+) -> (Vec<Command>, Option<String>) {
     let mut stats = StepStats::default();
     let mut out = Vec::new();
     let mut seed: Option<Vec<f64>> = None;
     let mut t = 0.0;
-    let mut reach = |pose: &Isometry3<f64>, t: f64, out: &mut Vec<Command>, seed: &mut Option<Vec<f64>>| -> Result<(), String> {
-        let q = ik::solve(robot, pose, seed.as_deref(), &mut stats).map_err(|u| format!("unreachable at {t:.2} s ({:.3} m, {:.3} rad off)", u.position_m, u.rotation_rad))?;
-        out.push(Command::MoveCartesian { t_s: t, pose: Pose::from_isometry(pose) });
-        out.push(Command::MoveJoints { t_s: t, joints: q.clone() });
+    let mut reach = |pose: &Isometry3<f64>,
+                     t: f64,
+                     out: &mut Vec<Command>,
+                     seed: &mut Option<Vec<f64>>|
+     -> Result<(), String> {
+        let q = ik::solve(robot, pose, seed.as_deref(), &mut stats).map_err(|u| {
+            format!(
+                "unreachable at {t:.2} s ({:.3} m, {:.3} rad off)",
+                u.position_m, u.rotation_rad
+            )
+        })?;
+        out.push(Command::MoveCartesian {
+            t_s: t,
+            pose: Pose::from_isometry(pose),
+        });
+        out.push(Command::MoveJoints {
+            t_s: t,
+            joints: q.clone(),
+        });
         *seed = Some(q);
         Ok(())
     };
@@ -201,9 +294,15 @@ pub fn joint_commands(robot: &Robot, plan: &MotionPlan, tick_s: f64) -> (Vec<Com
     if let Err(e) = reach(&plan.grasp.grasp, t, &mut out, &mut seed) {
         return (out, Some(format!("grasp {e}")));
     }
-    out.push(Command::Gripper { t_s: t, close: true });
+    out.push(Command::Gripper {
+        t_s: t,
+        close: true,
+    });
     let g = plan.grasp_transform();
-    let traj = Trajectory { poses: &plan.object, fps: plan.fps };
+    let traj = Trajectory {
+        poses: &plan.object,
+        fps: plan.fps,
+    };
     let ticks = (traj.duration_s() / tick_s).ceil() as usize;
     for k in 1..=ticks {
         let s = (k as f64 * tick_s).min(traj.duration_s());
@@ -226,7 +325,13 @@ pub struct DryRun {
 
 impl DryRun {
     pub fn new(robot: Robot, log: Option<PathBuf>) -> DryRun {
-        DryRun { robot, log, commands: Vec::new(), status: RobotStatus::Idle, tick_s: 0.05 }
+        DryRun {
+            robot,
+            log,
+            commands: Vec::new(),
+            status: RobotStatus::Idle,
+            tick_s: 0.05,
+        }
     }
 }
 
@@ -241,8 +346,15 @@ impl RobotBackend for DryRun {
         }
         let (commands, failure) = joint_commands(&self.robot, plan, self.tick_s);
         if let Some(path) = &self.log {
-            let err = |source| BackendError::Log { path: path.clone(), source };
-            let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(err)?;
+            let err = |source| BackendError::Log {
+                path: path.clone(),
+                source,
+            };
+            let mut f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)
+                .map_err(err)?;
             let head = serde_json::json!({"plan": plan.name, "task": plan.task, "robot": self.robot.name, "grasp_source": plan.grasp.source, "failure": failure});
             writeln!(f, "{head}").map_err(err)?;
             for c in &commands {
@@ -251,7 +363,14 @@ impl RobotBackend for DryRun {
         }
         let n = commands.len();
         self.commands.extend(commands);
-        Ok(Execution { completed: failure.is_none(), failure: failure.as_ref().map(|_| "unreachable".to_string()), reason: failure, executed_object: Vec::new(), joints: Vec::new(), commands: n })
+        Ok(Execution {
+            completed: failure.is_none(),
+            failure: failure.as_ref().map(|_| "unreachable".to_string()),
+            reason: failure,
+            executed_object: Vec::new(),
+            joints: Vec::new(),
+            commands: n,
+        })
     }
 
     fn status(&self) -> RobotStatus {
@@ -279,8 +398,23 @@ mod tests {
     fn lift(k: usize) -> MotionPlan {
         let u = Point3::new(0.45, 0.0, 0.06);
         let a = AnchorGrid::default().grasps(&u)[k];
-        let object = (0..=20).map(|i| Isometry3::translation(u.x, u.y, u.z + 0.005 * i as f64)).collect();
-        MotionPlan { name: format!("lift-{k}"), task: None, object, fps: 10.0, grasp: GraspCandidate { grasp: a.grasp, pregrasp: a.pregrasp, source: "test".into() }, object_radius_m: 0.03, object_height_m: 0.12, obstacles: Vec::new() }
+        let object = (0..=20)
+            .map(|i| Isometry3::translation(u.x, u.y, u.z + 0.005 * i as f64))
+            .collect();
+        MotionPlan {
+            name: format!("lift-{k}"),
+            task: None,
+            object,
+            fps: 10.0,
+            grasp: GraspCandidate {
+                grasp: a.grasp,
+                pregrasp: a.pregrasp,
+                source: "test".into(),
+            },
+            object_radius_m: 0.03,
+            object_height_m: 0.12,
+            obstacles: Vec::new(),
+        }
     }
 
     #[test]
@@ -288,11 +422,21 @@ mod tests {
         let mut arm = SimulatedRobot::new(Robot::load("xarm7").unwrap(), Mode::Kinematic, 0.0);
         let runs: Vec<Execution> = (0..8).map(|k| arm.execute(&lift(k)).unwrap()).collect();
         let done: Vec<&Execution> = runs.iter().filter(|e| e.completed).collect();
-        assert!(!done.is_empty(), "no anchor lifts: {:?}", runs.iter().map(|e| e.reason.clone()).collect::<Vec<_>>());
+        assert!(
+            !done.is_empty(),
+            "no anchor lifts: {:?}",
+            runs.iter().map(|e| e.reason.clone()).collect::<Vec<_>>()
+        );
         for e in &done {
-            let (first, last) = (e.executed_object.first().unwrap(), e.executed_object.last().unwrap());
+            let (first, last) = (
+                e.executed_object.first().unwrap(),
+                e.executed_object.last().unwrap(),
+            );
             let rise = last.translation.vector - first.translation.vector;
-            assert!((rise - Vector3::new(0.0, 0.0, 0.1)).norm() < 0.02, "the held object rose by {rise}");
+            assert!(
+                (rise - Vector3::new(0.0, 0.0, 0.1)).norm() < 0.02,
+                "the held object rose by {rise}"
+            );
             assert!(!e.joints.is_empty() && e.failure.is_none());
         }
         // A failed run names its failure.
@@ -311,19 +455,36 @@ mod tests {
         let log = d.path().join("commands.jsonl");
         let robot = Robot::load("xarm7").unwrap();
         let mut sim = SimulatedRobot::new(robot.clone(), Mode::Kinematic, 0.0);
-        let k = (0..8).find(|&k| sim.execute(&lift(k)).unwrap().completed).unwrap();
+        let k = (0..8)
+            .find(|&k| sim.execute(&lift(k)).unwrap().completed)
+            .unwrap();
         let mut dry = DryRun::new(robot.clone(), Some(log.clone()));
         let e = dry.execute(&lift(k)).unwrap();
         assert!(e.completed, "{:?}", e.reason);
         // Pre-grasp, grasp, then one waypoint per 50 ms tick over 2 s; each as joints + pose.
-        let joints: Vec<&Vec<f64>> = dry.commands.iter().filter_map(|c| match c { Command::MoveJoints { joints, .. } => Some(joints), _ => None }).collect();
+        let joints: Vec<&Vec<f64>> = dry
+            .commands
+            .iter()
+            .filter_map(|c| match c {
+                Command::MoveJoints { joints, .. } => Some(joints),
+                _ => None,
+            })
+            .collect();
         assert_eq!(joints.len(), 2 + 40);
-        assert!(dry.commands.iter().any(|c| matches!(c, Command::Gripper { close: true, .. })));
+        assert!(
+            dry.commands
+                .iter()
+                .any(|c| matches!(c, Command::Gripper { close: true, .. }))
+        );
         // The joint waypoints put the TCP on the plan's targets.
         let target = lift(k).tcp_targets()[20];
         let tcp = robot.tcp_pose(joints.last().unwrap());
         assert!((tcp.translation.vector - target.translation.vector).norm() < 5e-3);
-        let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
         assert_eq!(lines.len(), 1 + dry.commands.len());
         assert_eq!(lines[0]["plan"], format!("lift-{k}"));
         assert_eq!(lines[1]["command"], "move-cartesian");

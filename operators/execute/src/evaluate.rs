@@ -8,9 +8,9 @@ use psi_simulate::{AnchorGrid, TaskCriterion};
 use serde::Serialize;
 
 use crate::backend::{BackendError, Execution, RobotBackend};
-use crate::grasps::{for_object, AnchorGridGrasps, GraspCandidate, GraspGenerator, GraspScene};
+use crate::grasps::{AnchorGridGrasps, GraspCandidate, GraspGenerator, GraspScene, for_object};
 use crate::plan::MotionPlan;
-use crate::select::{choose, Chosen, Selection};
+use crate::select::{Chosen, Selection, choose};
 
 /// What a trial sees of the held-out episode.
 pub struct Observation<'a> {
@@ -41,7 +41,12 @@ pub struct TrialSettings {
 
 impl Default for TrialSettings {
     fn default() -> Self {
-        TrialSettings { selection: Selection::Policy, grid: AnchorGrid::default(), duration_s: 4.0, seed: 0 }
+        TrialSettings {
+            selection: Selection::Policy,
+            grid: AnchorGrid::default(),
+            duration_s: 4.0,
+            seed: 0,
+        }
     }
 }
 
@@ -72,14 +77,21 @@ pub struct TrialRecord {
 /// The candidates for an observation: the object's built-in generator, or the anchor grid
 /// when that finds none (an antipodal sampler on a cloud too sparse for normals).
 pub fn candidates(obs: &Observation, grid: &AnchorGrid) -> (String, Vec<GraspCandidate>) {
-    let scene = GraspScene { centre: obs.centre, cloud: obs.cloud.to_vec(), camera: obs.camera };
+    let scene = GraspScene {
+        centre: obs.centre,
+        cloud: obs.cloud.to_vec(),
+        camera: obs.camera,
+    };
     let g = for_object(obs.object, grid);
     let c = g.candidates(&scene);
     if !c.is_empty() {
         return (g.name().to_string(), c);
     }
     let fallback = AnchorGridGrasps { grid: grid.clone() };
-    (format!("{} → anchor-grid", g.name()), fallback.candidates(&scene))
+    (
+        format!("{} → anchor-grid", g.name()),
+        fallback.candidates(&scene),
+    )
 }
 
 /// The demonstration as the motion of the point `centre` (u) attached to the object, with the
@@ -88,14 +100,22 @@ pub fn candidates(obs: &Observation, grid: &AnchorGrid) -> (String, Vec<GraspCan
 /// ground truth uses.
 pub fn anchored_at(demo: &ObjectTrajectory, centre: &Point3<f64>) -> Vec<Isometry3<f64>> {
     let poses: Vec<Isometry3<f64>> = demo.poses.iter().map(Pose::to_isometry).collect();
-    let Some(first) = poses.first() else { return poses };
+    let Some(first) = poses.first() else {
+        return poses;
+    };
     let to_u = first.inverse() * Isometry3::translation(centre.x, centre.y, centre.z);
     poses.iter().map(|p| p * to_u).collect()
 }
 
 /// Run one trial on `backend`, judged by `criterion` against `demo` (the held-out
 /// demonstration, base frame; it also gives the scene's obstacles and the object's size).
-pub fn run_trial(backend: &mut dyn RobotBackend, obs: &Observation, demo: &ObjectTrajectory, criterion: Option<&TaskCriterion>, s: &TrialSettings) -> Result<TrialRecord, BackendError> {
+pub fn run_trial(
+    backend: &mut dyn RobotBackend,
+    obs: &Observation,
+    demo: &ObjectTrajectory,
+    criterion: Option<&TaskCriterion>,
+    s: &TrialSettings,
+) -> Result<TrialRecord, BackendError> {
     let p = obs.prediction;
     let (generator, all) = candidates(obs, &s.grid);
     // Stable grasps the arm cannot reach are no candidates at all.
@@ -103,12 +123,28 @@ pub fn run_trial(backend: &mut dyn RobotBackend, obs: &Observation, demo: &Objec
     let anchors = s.grid.grasps(&obs.centre);
     let seed = s.seed ^ (p.episode as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
     let chosen = choose(&cands, &anchors, &p.grasp_probabilities, s.selection, seed);
-    let mut trial = Trial { name: p.name.clone(), task: p.task.clone(), selection: s.selection, generator, candidates: cands.len(), chosen: chosen.clone(), success: false, failure: None, reason: None };
+    let mut trial = Trial {
+        name: p.name.clone(),
+        task: p.task.clone(),
+        selection: s.selection,
+        generator,
+        candidates: cands.len(),
+        chosen: chosen.clone(),
+        success: false,
+        failure: None,
+        reason: None,
+    };
     let Some(c) = chosen else {
         trial.failure = Some("no-candidate".into());
-        return Ok(TrialRecord { trial, candidates: cands, plan: None, execution: None });
+        return Ok(TrialRecord {
+            trial,
+            candidates: cands,
+            plan: None,
+            execution: None,
+        });
     };
-    let mut plan = MotionPlan::from_prediction(p, &obs.centre, s.duration_s, cands[c.candidate].clone());
+    let mut plan =
+        MotionPlan::from_prediction(p, &obs.centre, s.duration_s, cands[c.candidate].clone());
     plan.object_radius_m = obs.object_radius_m;
     plan.object_height_m = obs.object_height_m;
     plan.obstacles = demo.obstacles.clone();
@@ -126,5 +162,10 @@ pub fn run_trial(backend: &mut dyn RobotBackend, obs: &Observation, demo: &Objec
             _ => trial.success = true,
         }
     }
-    Ok(TrialRecord { trial, candidates: cands, plan: Some(plan), execution: Some(e) })
+    Ok(TrialRecord {
+        trial,
+        candidates: cands,
+        plan: Some(plan),
+        execution: Some(e),
+    })
 }

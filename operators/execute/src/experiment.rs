@@ -20,8 +20,8 @@ use nalgebra::Point3;
 use psi_imitate::dataset::{Dataset, TrainingSample};
 use psi_imitate::infer::Predictor;
 use psi_imitate::operator::FirstFrame;
-use psi_imitate::trainer::{train, Start, TrainConfig};
 use psi_imitate::train::Schedule;
+use psi_imitate::trainer::{Start, TrainConfig, train};
 use psi_msgs::{ObjectTrajectory, PolicyPrediction};
 use psi_robot::Robot;
 use psi_simulate::operator::Mode;
@@ -29,7 +29,7 @@ use psi_simulate::{AnchorGrid, TaskCriterion};
 use serde::{Deserialize, Serialize};
 
 use crate::backend::SimulatedRobot;
-use crate::evaluate::{run_trial, Observation, TrialRecord, TrialSettings};
+use crate::evaluate::{Observation, TrialRecord, TrialSettings, run_trial};
 use crate::plan::{camera_to_base, object_cloud};
 use crate::select::Selection;
 
@@ -95,7 +95,15 @@ pub struct Training {
 
 impl Default for Training {
     fn default() -> Self {
-        Training { width: 64, height: 48, channels: 64, epochs_scale: 1.0, lr: None, seed: 0, goal_skip: false }
+        Training {
+            width: 64,
+            height: 48,
+            channels: 64,
+            epochs_scale: 1.0,
+            lr: None,
+            seed: 0,
+            goal_skip: false,
+        }
     }
 }
 
@@ -149,7 +157,11 @@ fn xarm7() -> String {
 }
 
 /// The median length of `task`'s demonstrations outside `held_out` (4 s when there are none).
-fn demonstrated_duration_s(demos: &BTreeMap<String, ObjectTrajectory>, task: &str, held_out: &[String]) -> f64 {
+fn demonstrated_duration_s(
+    demos: &BTreeMap<String, ObjectTrajectory>,
+    task: &str,
+    held_out: &[String],
+) -> f64 {
     let mut d: Vec<f64> = demos
         .iter()
         .filter(|(name, t)| t.task.as_deref() == Some(task) && !held_out.contains(name))
@@ -278,7 +290,10 @@ pub fn held_out_split(data: &Collected, n: usize) -> BTreeMap<String, Vec<String
     let mut by_task: BTreeMap<String, Vec<(u32, String)>> = BTreeMap::new();
     for (name, f) in &data.frames {
         if let (Some(task), true) = (&f.info.task, data.demos.contains_key(name)) {
-            by_task.entry(task.clone()).or_default().push((f.info.episode, name.clone()));
+            by_task
+                .entry(task.clone())
+                .or_default()
+                .push((f.info.episode, name.clone()));
         }
     }
     by_task
@@ -293,39 +308,80 @@ pub fn held_out_split(data: &Collected, n: usize) -> BTreeMap<String, Vec<String
 
 impl Runner<'_> {
     fn dataset(&self, node: &str) -> Result<&Dataset, String> {
-        self.data.samples.get(node).ok_or_else(|| format!("no samples arrived from dataset node `{node}` (the `samples` input has: {:?})", self.data.samples.keys().collect::<Vec<_>>()))
+        self.data.samples.get(node).ok_or_else(|| {
+            format!(
+                "no samples arrived from dataset node `{node}` (the `samples` input has: {:?})",
+                self.data.samples.keys().collect::<Vec<_>>()
+            )
+        })
     }
 
     /// The training set of `task` from `node`: held-out episodes removed, Simulate's filter
     /// applied unless `unfiltered`, at most `demos`.
-    fn training_set(&self, node: &str, task: &str, unfiltered: bool, demos: Option<usize>) -> Result<(Dataset, usize), String> {
+    fn training_set(
+        &self,
+        node: &str,
+        task: &str,
+        unfiltered: bool,
+        demos: Option<usize>,
+    ) -> Result<(Dataset, usize), String> {
         let ds = self.dataset(node)?;
         let held = self.held_out.get(task).cloned().unwrap_or_default();
-        let mut all: Vec<&TrainingSample> = ds.samples.iter().filter(|s| s.task.as_deref() == Some(task) && !held.contains(&s.episode)).collect();
+        let mut all: Vec<&TrainingSample> = ds
+            .samples
+            .iter()
+            .filter(|s| s.task.as_deref() == Some(task) && !held.contains(&s.episode))
+            .collect();
         all.sort_by(|a, b| a.episode.cmp(&b.episode));
         let discarded = all.iter().filter(|s| !s.kept).count();
-        let mut samples: Vec<TrainingSample> = all.into_iter().filter(|s| unfiltered || s.kept).cloned().collect();
+        let mut samples: Vec<TrainingSample> = all
+            .into_iter()
+            .filter(|s| unfiltered || s.kept)
+            .cloned()
+            .collect();
         if let Some(d) = demos {
             samples.truncate(d);
         }
-        Ok((Dataset { width: ds.width, height: ds.height, anchors: ds.anchors, robot: ds.robot.clone(), samples }, discarded))
+        Ok((
+            Dataset {
+                width: ds.width,
+                height: ds.height,
+                anchors: ds.anchors,
+                robot: ds.robot.clone(),
+                samples,
+            },
+            discarded,
+        ))
     }
 
     fn train_config(&self, schedule: Schedule, anchors: usize) -> TrainConfig {
         let t = &self.cfg.training;
-        let mut c = TrainConfig { schedule, ..TrainConfig::default() };
+        let mut c = TrainConfig {
+            schedule,
+            ..TrainConfig::default()
+        };
         c.policy.width = t.width;
         c.policy.height = t.height;
         c.policy.base_channels = t.channels;
         c.policy.goal_skip = t.goal_skip;
         c.policy.anchors = anchors;
         c.optim.seed = t.seed;
-        let lr = if c.schedule.name == Schedule::task().name { t.lr } else { self.cfg.pretraining.as_ref().and_then(|p| p.lr) };
+        let lr = if c.schedule.name == Schedule::task().name {
+            t.lr
+        } else {
+            self.cfg.pretraining.as_ref().and_then(|p| p.lr)
+        };
         c.optim.lr = lr.unwrap_or(c.optim.lr);
         c
     }
 
-    fn train(&mut self, key: &str, ds: &Dataset, schedule: Schedule, init: Option<PathBuf>) -> Result<(), String> {
+    fn train(
+        &mut self,
+        key: &str,
+        ds: &Dataset,
+        schedule: Schedule,
+        init: Option<PathBuf>,
+    ) -> Result<(), String> {
         if self.policies.contains_key(key) {
             return Ok(());
         }
@@ -337,11 +393,24 @@ impl Runner<'_> {
         let dir = self.cfg.out.join("policies").join(key.replace('/', "_"));
         let t0 = Instant::now();
         let start = init.map(Start::From).unwrap_or(Start::Fresh);
-        let trained = train(&cfg, ds, start, Some(&dir), &psi_imitate::device(), |_| std::ops::ControlFlow::Continue(())).map_err(|e| format!("policy `{key}`: {e}"))?;
-        let last = |f: fn(&psi_imitate::train::EpochLoss) -> Option<f64>| trained.info.history.iter().rev().find_map(f);
+        let trained = train(&cfg, ds, start, Some(&dir), &psi_imitate::device(), |_| {
+            std::ops::ControlFlow::Continue(())
+        })
+        .map_err(|e| format!("policy `{key}`: {e}"))?;
+        let last = |f: fn(&psi_imitate::train::EpochLoss) -> Option<f64>| {
+            trained.info.history.iter().rev().find_map(f)
+        };
         let _ = psi_imitate::plot::loss_curve(&trained.info.history, &dir.join("loss.png"));
-        self.runs.push(PolicyRun { key: key.into(), checkpoint: dir.display().to_string(), samples: ds.samples.len(), seconds: t0.elapsed().as_secs_f64(), final_trajectory_loss: last(|l| l.trajectory), final_grasp_loss: last(|l| l.grasp) });
-        self.policies.insert(key.into(), Predictor::new(trained.policy, trained.info));
+        self.runs.push(PolicyRun {
+            key: key.into(),
+            checkpoint: dir.display().to_string(),
+            samples: ds.samples.len(),
+            seconds: t0.elapsed().as_secs_f64(),
+            final_trajectory_loss: last(|l| l.trajectory),
+            final_grasp_loss: last(|l| l.grasp),
+        });
+        self.policies
+            .insert(key.into(), Predictor::new(trained.policy, trained.info));
         Ok(())
     }
 
@@ -360,87 +429,226 @@ impl Runner<'_> {
 
     /// Run a row's trials on every held-out episode of `task`.
     #[allow(clippy::too_many_arguments)]
-    fn trials(&mut self, table: &str, method: &str, key: &str, tracker: &str, robot: &str, task: &str, selection: Selection) -> Result<(usize, usize), String> {
+    fn trials(
+        &mut self,
+        table: &str,
+        method: &str,
+        key: &str,
+        tracker: &str,
+        robot: &str,
+        task: &str,
+        selection: Selection,
+    ) -> Result<(usize, usize), String> {
         self.trials_of(table, method, Some(key), tracker, robot, task, selection)
     }
 
     /// The prediction for a held-out episode: the policy `key`'s, or (`None`) the replayed
     /// demonstration with the tracker's pair labels as grasp scores (the upper bound of what
     /// a perfect policy could do).
-    fn predict(&self, key: Option<&str>, frame: &FirstFrame, demo: &ObjectTrajectory, centre: &Point3<f64>, labels_from: &str) -> Result<PolicyPrediction, String> {
+    fn predict(
+        &self,
+        key: Option<&str>,
+        frame: &FirstFrame,
+        demo: &ObjectTrajectory,
+        centre: &Point3<f64>,
+        labels_from: &str,
+    ) -> Result<PolicyPrediction, String> {
         let info = &frame.info;
         let name = &info.name;
         let (waypoints, grasp_probabilities) = match key {
             Some(key) => {
-                let goal = info.goal_point_px.ok_or_else(|| format!("episode `{name}` has no goal point"))?;
-                let predictor = self.policies.get(key).ok_or_else(|| format!("policy `{key}` was not trained"))?;
-                let p = predictor.predict(&frame.color.2, &frame.mask.2, frame.color.0, frame.color.1, [goal[0] as f32, goal[1] as f32])?;
+                let goal = info
+                    .goal_point_px
+                    .ok_or_else(|| format!("episode `{name}` has no goal point"))?;
+                let predictor = self
+                    .policies
+                    .get(key)
+                    .ok_or_else(|| format!("policy `{key}` was not trained"))?;
+                let p = predictor.predict(
+                    &frame.color.2,
+                    &frame.mask.2,
+                    frame.color.0,
+                    frame.color.1,
+                    [goal[0] as f32, goal[1] as f32],
+                )?;
                 (p.waypoints.to_vec(), p.grasp_probabilities)
             }
             None => {
-                let anchored: Vec<psi_msgs::Pose> = crate::evaluate::anchored_at(demo, centre).iter().map(psi_msgs::Pose::from_isometry).collect();
-                let w = psi_imitate::dataset::waypoints(&anchored).ok_or_else(|| format!("demonstration `{name}` is empty"))?;
-                let labels = self.dataset(labels_from)?.samples.iter().find(|s| &s.episode == name).map(|s| s.grasp.clone()).unwrap_or_default();
+                let anchored: Vec<psi_msgs::Pose> = crate::evaluate::anchored_at(demo, centre)
+                    .iter()
+                    .map(psi_msgs::Pose::from_isometry)
+                    .collect();
+                let w = psi_imitate::dataset::waypoints(&anchored)
+                    .ok_or_else(|| format!("demonstration `{name}` is empty"))?;
+                let labels = self
+                    .dataset(labels_from)?
+                    .samples
+                    .iter()
+                    .find(|s| &s.episode == name)
+                    .map(|s| s.grasp.clone())
+                    .unwrap_or_default();
                 (w.to_vec(), labels)
             }
         };
-        Ok(PolicyPrediction { episode: info.episode, name: name.clone(), task: info.task.clone(), waypoints, grasp_probabilities })
+        Ok(PolicyPrediction {
+            episode: info.episode,
+            name: name.clone(),
+            task: info.task.clone(),
+            waypoints,
+            grasp_probabilities,
+        })
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn trials_of(&mut self, table: &str, method: &str, key: Option<&str>, tracker: &str, robot: &str, task: &str, selection: Selection) -> Result<(usize, usize), String> {
+    fn trials_of(
+        &mut self,
+        table: &str,
+        method: &str,
+        key: Option<&str>,
+        tracker: &str,
+        robot: &str,
+        task: &str,
+        selection: Selection,
+    ) -> Result<(usize, usize), String> {
         let names = self.held_out.get(task).cloned().unwrap_or_default();
         let criterion = self.criterion(task)?;
         if !self.robots.contains_key(robot) {
             let r = Robot::load(robot).map_err(|e| format!("robot `{robot}`: {e}"))?;
-            self.robots.insert(robot.into(), SimulatedRobot::new(r, self.cfg.mode, self.cfg.table_z_m));
+            self.robots.insert(
+                robot.into(),
+                SimulatedRobot::new(r, self.cfg.mode, self.cfg.table_z_m),
+            );
         }
-        let task_pace = self.cfg.duration_s.unwrap_or_else(|| demonstrated_duration_s(&self.data.demos, task, &names));
+        let task_pace = self
+            .cfg
+            .duration_s
+            .unwrap_or_else(|| demonstrated_duration_s(&self.data.demos, task, &names));
         let (mut ok, mut n) = (0, 0);
         for name in &names {
-            let (Some(frame), Some(demo)) = (self.data.frames.get(name), self.data.demos.get(name)) else { continue };
+            let (Some(frame), Some(demo)) = (self.data.frames.get(name), self.data.demos.get(name))
+            else {
+                continue;
+            };
             let duration_s = match (key, self.cfg.duration_s) {
                 (None, None) => duration_of(demo).unwrap_or(task_pace),
                 _ => task_pace,
             };
-            let settings = TrialSettings { selection, grid: self.cfg.anchors.clone(), duration_s, seed: self.cfg.seed };
+            let settings = TrialSettings {
+                selection,
+                grid: self.cfg.anchors.clone(),
+                duration_s,
+                seed: self.cfg.seed,
+            };
             let info = &frame.info;
-            let demo_u = demo.poses.first().map(|p| Point3::from(p.translation)).unwrap_or_else(Point3::origin);
-            let (centre, radius, height) = self.data.centres.get(&(tracker.to_string(), name.clone())).copied().unwrap_or((demo_u, demo.object_radius_m, demo.object_height_m));
+            let demo_u = demo
+                .poses
+                .first()
+                .map(|p| Point3::from(p.translation))
+                .unwrap_or_else(Point3::origin);
+            let (centre, radius, height) = self
+                .data
+                .centres
+                .get(&(tracker.to_string(), name.clone()))
+                .copied()
+                .unwrap_or((demo_u, demo.object_radius_m, demo.object_height_m));
             let prediction = self.predict(key, frame, demo, &centre, &self.labels_from.clone())?;
             let cloud = match &frame.depth {
                 Some(d) => object_cloud(info, &d.2, &frame.mask.2, d.0, d.1)?,
                 None => Vec::new(),
             };
-            let camera = camera_to_base(info).map(|c| Point3::from(c.translation.vector)).unwrap_or_else(|| Point3::new(0.0, 0.0, 1.0));
-            let obs = Observation { prediction: &prediction, centre, object_radius_m: radius, object_height_m: height, cloud: &cloud, camera, object: info.object.as_deref() };
+            let camera = camera_to_base(info)
+                .map(|c| Point3::from(c.translation.vector))
+                .unwrap_or_else(|| Point3::new(0.0, 0.0, 1.0));
+            let obs = Observation {
+                prediction: &prediction,
+                centre,
+                object_radius_m: radius,
+                object_height_m: height,
+                cloud: &cloud,
+                camera,
+                object: info.object.as_deref(),
+            };
             let arm = self.robots.get_mut(robot).ok_or("robot")?;
-            let record = run_trial(arm, &obs, demo, Some(&criterion), &settings).map_err(|e| e.to_string())?;
+            let record = run_trial(arm, &obs, demo, Some(&criterion), &settings)
+                .map_err(|e| e.to_string())?;
             let t = &record.trial;
-            let end_err = match (prediction.object_poses(&nalgebra::Isometry3::translation(centre.x, centre.y, centre.z)).last(), crate::evaluate::anchored_at(demo, &centre).last()) {
+            let end_err = match (
+                prediction
+                    .object_poses(&nalgebra::Isometry3::translation(
+                        centre.x, centre.y, centre.z,
+                    ))
+                    .last(),
+                crate::evaluate::anchored_at(demo, &centre).last(),
+            ) {
                 (Some(p), Some(d)) => (p.translation.vector - d.translation.vector).norm(),
                 _ => f64::NAN,
             };
-            self.trials.push(TrialRow { table: table.into(), method: method.into(), tracker: tracker.into(), robot: robot.into(), episode: name.clone(), task: task.into(), success: t.success, failure: t.failure.clone(), reason: t.reason.clone(), chosen_anchor: t.chosen.as_ref().map(|c| c.anchor), candidates: t.candidates, generator: t.generator.clone(), final_position_error_m: Some(end_err) });
+            self.trials.push(TrialRow {
+                table: table.into(),
+                method: method.into(),
+                tracker: tracker.into(),
+                robot: robot.into(),
+                episode: name.clone(),
+                task: task.into(),
+                success: t.success,
+                failure: t.failure.clone(),
+                reason: t.reason.clone(),
+                chosen_anchor: t.chosen.as_ref().map(|c| c.anchor),
+                candidates: t.candidates,
+                generator: t.generator.clone(),
+                final_position_error_m: Some(end_err),
+            });
             n += 1;
             ok += t.success as usize;
-            if table == "ablation" && method == "full PSI" && !self.examples.iter().any(|k| k.prediction.task == prediction.task && k.record.trial.success == t.success) {
-                self.examples.push(Kept { row: format!("{method} ({tracker})"), record, prediction });
+            if table == "ablation"
+                && method == "full PSI"
+                && !self.examples.iter().any(|k| {
+                    k.prediction.task == prediction.task && k.record.trial.success == t.success
+                })
+            {
+                self.examples.push(Kept {
+                    row: format!("{method} ({tracker})"),
+                    record,
+                    prediction,
+                });
             }
         }
         Ok((ok, n))
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn row(&mut self, table: &str, method: &str, source: &Source, robot: &str, unfiltered: bool, demos: Option<usize>, selection: Selection, init: Option<PathBuf>, tag: &str) -> Result<(), String> {
-        let mut row = Row { table: table.into(), method: method.into(), tracker: source.tracker.clone(), robot: robot.into(), tasks: BTreeMap::new() };
+    fn row(
+        &mut self,
+        table: &str,
+        method: &str,
+        source: &Source,
+        robot: &str,
+        unfiltered: bool,
+        demos: Option<usize>,
+        selection: Selection,
+        init: Option<PathBuf>,
+        tag: &str,
+    ) -> Result<(), String> {
+        let mut row = Row {
+            table: table.into(),
+            method: method.into(),
+            tracker: source.tracker.clone(),
+            robot: robot.into(),
+            tasks: BTreeMap::new(),
+        };
         let tasks: Vec<String> = self.held_out.keys().cloned().collect();
         for task in tasks {
             let (ds, discarded) = self.training_set(&source.samples, &task, unfiltered, demos)?;
             // Fewer kept demonstrations than asked for: the same policy as the full set's.
             let (all, _) = self.training_set(&source.samples, &task, unfiltered, None)?;
             let demos = demos.filter(|&d| d < all.samples.len());
-            let key = format!("{}/{task}/{}{}{}", source.samples, if unfiltered { "unfiltered" } else { "filtered" }, demos.map(|d| format!("-{d}demos")).unwrap_or_default(), tag);
+            let key = format!(
+                "{}/{task}/{}{}{}",
+                source.samples,
+                if unfiltered { "unfiltered" } else { "filtered" },
+                demos.map(|d| format!("-{d}demos")).unwrap_or_default(),
+                tag
+            );
             let (successes, trials) = if ds.samples.is_empty() {
                 // No policy without training data: every held-out trial of the row fails.
                 let names = self.held_out.get(&task).cloned().unwrap_or_default();
@@ -449,11 +657,35 @@ impl Runner<'_> {
                 }
                 (0, names.len())
             } else {
-                self.train(&key, &ds, Schedule::task().scaled(self.cfg.training.epochs_scale), init.clone())?;
-                self.trials(table, method, &key, &source.tracker, robot, &task, selection)?
+                self.train(
+                    &key,
+                    &ds,
+                    Schedule::task().scaled(self.cfg.training.epochs_scale),
+                    init.clone(),
+                )?;
+                self.trials(
+                    table,
+                    method,
+                    &key,
+                    &source.tracker,
+                    robot,
+                    &task,
+                    selection,
+                )?
             };
-            (self.progress)(&format!("{table} · {method} ({}, {robot}) · {task}: {successes}/{trials}", source.tracker));
-            row.tasks.insert(task, Cell { successes, trials, discarded, training_demos: ds.samples.len() });
+            (self.progress)(&format!(
+                "{table} · {method} ({}, {robot}) · {task}: {successes}/{trials}",
+                source.tracker
+            ));
+            row.tasks.insert(
+                task,
+                Cell {
+                    successes,
+                    trials,
+                    discarded,
+                    training_demos: ds.samples.len(),
+                },
+            );
         }
         self.rows.push(row);
         Ok(())
@@ -461,17 +693,44 @@ impl Runner<'_> {
 }
 
 /// Run every configured experiment. `progress` gets one line per step.
-pub fn run(cfg: &ExperimentConfig, data: &Collected, progress: &mut dyn FnMut(&str)) -> Result<Outcome, String> {
+pub fn run(
+    cfg: &ExperimentConfig,
+    data: &Collected,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Outcome, String> {
     let t0 = Instant::now();
     let held_out = held_out_split(data, cfg.holdout);
     if held_out.values().all(Vec::is_empty) {
-        return Err(format!("no held-out episodes: {} first frames and {} ground-truth trajectories arrived (need both per episode, and `holdout` > 0)", data.frames.len(), data.demos.len()));
+        return Err(format!(
+            "no held-out episodes: {} first frames and {} ground-truth trajectories arrived (need both per episode, and `holdout` > 0)",
+            data.frames.len(),
+            data.demos.len()
+        ));
     }
-    let mut r = Runner { cfg, data, held_out: held_out.clone(), policies: BTreeMap::new(), runs: Vec::new(), robots: BTreeMap::new(), criteria: BTreeMap::new(), pretrained: None, rows: Vec::new(), trials: Vec::new(), examples: Vec::new(), labels_from: String::new(), progress };
+    let mut r = Runner {
+        cfg,
+        data,
+        held_out: held_out.clone(),
+        policies: BTreeMap::new(),
+        runs: Vec::new(),
+        robots: BTreeMap::new(),
+        criteria: BTreeMap::new(),
+        pretrained: None,
+        rows: Vec::new(),
+        trials: Vec::new(),
+        examples: Vec::new(),
+        labels_from: String::new(),
+        progress,
+    };
     // Pretraining first: every other row starts from it.
     if let Some(p) = &cfg.pretraining {
         let ds = r.dataset(&p.samples)?.kept();
-        r.train("pretrain", &ds, Schedule::pretrain().scaled(p.epochs_scale), None)?;
+        r.train(
+            "pretrain",
+            &ds,
+            Schedule::pretrain().scaled(p.epochs_scale),
+            None,
+        )?;
         r.pretrained = Some(cfg.out.join("policies").join("pretrain"));
     }
     let init = r.pretrained.clone();
@@ -480,39 +739,161 @@ pub fn run(cfg: &ExperimentConfig, data: &Collected, progress: &mut dyn FnMut(&s
     // would make), with the best-labelled and a random grasp: what execution allows.
     for s in &cfg.ablation {
         r.labels_from = s.samples.clone();
-        for (method, sel) in [("replayed demonstration", Selection::Policy), ("replayed demonstration, naive grasp", Selection::Random)] {
-            let mut row = Row { table: "diagnostics".into(), method: method.into(), tracker: s.tracker.clone(), robot: robot.clone(), tasks: BTreeMap::new() };
+        for (method, sel) in [
+            ("replayed demonstration", Selection::Policy),
+            ("replayed demonstration, naive grasp", Selection::Random),
+        ] {
+            let mut row = Row {
+                table: "diagnostics".into(),
+                method: method.into(),
+                tracker: s.tracker.clone(),
+                robot: robot.clone(),
+                tasks: BTreeMap::new(),
+            };
             for task in r.held_out.keys().cloned().collect::<Vec<_>>() {
-                let (successes, trials) = r.trials_of("diagnostics", method, None, &s.tracker, &robot, &task, sel)?;
-                (r.progress)(&format!("diagnostics · {method} ({}) · {task}: {successes}/{trials}", s.tracker));
-                row.tasks.insert(task, Cell { successes, trials, discarded: 0, training_demos: 0 });
+                let (successes, trials) =
+                    r.trials_of("diagnostics", method, None, &s.tracker, &robot, &task, sel)?;
+                (r.progress)(&format!(
+                    "diagnostics · {method} ({}) · {task}: {successes}/{trials}",
+                    s.tracker
+                ));
+                row.tasks.insert(
+                    task,
+                    Cell {
+                        successes,
+                        trials,
+                        discarded: 0,
+                        training_demos: 0,
+                    },
+                );
             }
             r.rows.push(row);
         }
     }
     for s in &cfg.reference {
-        r.row("diagnostics", &format!("full PSI, trained on `{}`", s.samples), s, &robot, false, None, Selection::Policy, init.clone(), "")?;
+        r.row(
+            "diagnostics",
+            &format!("full PSI, trained on `{}`", s.samples),
+            s,
+            &robot,
+            false,
+            None,
+            Selection::Policy,
+            init.clone(),
+            "",
+        )?;
     }
     for s in &cfg.ablation {
-        r.row("ablation", "no trajectory filtering", s, &robot, true, None, Selection::Policy, init.clone(), "")?;
-        r.row("ablation", "naive grasp", s, &robot, false, None, Selection::Random, init.clone(), "")?;
-        r.row("ablation", "full PSI", s, &robot, false, None, Selection::Policy, init.clone(), "")?;
+        r.row(
+            "ablation",
+            "no trajectory filtering",
+            s,
+            &robot,
+            true,
+            None,
+            Selection::Policy,
+            init.clone(),
+            "",
+        )?;
+        r.row(
+            "ablation",
+            "naive grasp",
+            s,
+            &robot,
+            false,
+            None,
+            Selection::Random,
+            init.clone(),
+            "",
+        )?;
+        r.row(
+            "ablation",
+            "full PSI",
+            s,
+            &robot,
+            false,
+            None,
+            Selection::Policy,
+            init.clone(),
+            "",
+        )?;
     }
     if let Some(sc) = &cfg.scaling {
         for &d in &sc.demos {
-            r.row("data scaling", &format!("{d} demos"), &sc.source, &robot, false, Some(d), Selection::Policy, init.clone(), "")?;
+            r.row(
+                "data scaling",
+                &format!("{d} demos"),
+                &sc.source,
+                &robot,
+                false,
+                Some(d),
+                Selection::Policy,
+                init.clone(),
+                "",
+            )?;
         }
     }
     for e in &cfg.embodiments {
-        r.row("embodiments", &e.robot, &e.source, &e.robot, false, None, Selection::Policy, init.clone(), "")?;
+        r.row(
+            "embodiments",
+            &e.robot,
+            &e.source,
+            &e.robot,
+            false,
+            None,
+            Selection::Policy,
+            init.clone(),
+            "",
+        )?;
     }
     if let Some(p) = &cfg.pretraining {
-        r.row("pretraining", "from scratch", &p.compare, &robot, false, None, Selection::Policy, None, "-scratch")?;
-        r.row("pretraining", "PSI pretraining", &p.compare, &robot, false, None, Selection::Policy, init.clone(), "")?;
+        r.row(
+            "pretraining",
+            "from scratch",
+            &p.compare,
+            &robot,
+            false,
+            None,
+            Selection::Policy,
+            None,
+            "-scratch",
+        )?;
+        r.row(
+            "pretraining",
+            "PSI pretraining",
+            &p.compare,
+            &robot,
+            false,
+            None,
+            Selection::Policy,
+            init.clone(),
+            "",
+        )?;
     }
-    let tasks = TASKS.iter().filter(|t| held_out.contains_key(**t)).map(|t| t.to_string()).chain(held_out.keys().filter(|t| !TASKS.contains(&t.as_str())).cloned()).collect();
-    let results = Results { config: cfg.clone(), tasks, held_out, rows: r.rows, trials: r.trials, policies: r.runs, seconds: t0.elapsed().as_secs_f64() };
-    Ok(Outcome { results, examples: r.examples })
+    let tasks = TASKS
+        .iter()
+        .filter(|t| held_out.contains_key(**t))
+        .map(|t| t.to_string())
+        .chain(
+            held_out
+                .keys()
+                .filter(|t| !TASKS.contains(&t.as_str()))
+                .cloned(),
+        )
+        .collect();
+    let results = Results {
+        config: cfg.clone(),
+        tasks,
+        held_out,
+        rows: r.rows,
+        trials: r.trials,
+        policies: r.runs,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    Ok(Outcome {
+        results,
+        examples: r.examples,
+    })
 }
 
 /// Where the report's files go.

@@ -48,11 +48,19 @@ pub trait GraspGenerator: Send {
 
 /// A TCP pose at `at` approaching along `approach`, fingers closing along the horizontal
 /// `closing` hint (or the horizontal perpendicular when the hint is degenerate).
-fn tcp_pose(at: &Point3<f64>, approach: &Vector3<f64>, closing: Option<Vector3<f64>>, pregrasp_m: f64) -> Option<(Isometry3<f64>, Isometry3<f64>)> {
+fn tcp_pose(
+    at: &Point3<f64>,
+    approach: &Vector3<f64>,
+    closing: Option<Vector3<f64>>,
+    pregrasp_m: f64,
+) -> Option<(Isometry3<f64>, Isometry3<f64>)> {
     let z = approach.try_normalize(1e-9)?;
     let x = match closing {
         Some(c) => (c - z * c.dot(&z)).try_normalize(1e-6)?,
-        None => Vector3::z().cross(&z).try_normalize(1e-9).unwrap_or(Vector3::y()),
+        None => Vector3::z()
+            .cross(&z)
+            .try_normalize(1e-9)
+            .unwrap_or(Vector3::y()),
     };
     let y = z.cross(&x);
     let r = UnitQuaternion::from_rotation_matrix(&Rotation3::from_basis_unchecked(&[x, y, z]));
@@ -72,7 +80,15 @@ impl GraspGenerator for AnchorGridGrasps {
         "anchor-grid"
     }
     fn candidates(&self, scene: &GraspScene) -> Vec<GraspCandidate> {
-        self.grid.grasps(&scene.centre).into_iter().map(|a| GraspCandidate { grasp: a.grasp, pregrasp: a.pregrasp, source: "anchor-grid".into() }).collect()
+        self.grid
+            .grasps(&scene.centre)
+            .into_iter()
+            .map(|a| GraspCandidate {
+                grasp: a.grasp,
+                pregrasp: a.pregrasp,
+                source: "anchor-grid".into(),
+            })
+            .collect()
     }
 }
 
@@ -94,13 +110,21 @@ impl GraspGenerator for NearestPointGrasps {
         "nearest-point"
     }
     fn candidates(&self, scene: &GraspScene) -> Vec<GraspCandidate> {
-        let Some(p) = scene.cloud.iter().min_by(|a, b| (*a - scene.camera).norm().total_cmp(&(*b - scene.camera).norm())) else {
+        let Some(p) = scene.cloud.iter().min_by(|a, b| {
+            (*a - scene.camera)
+                .norm()
+                .total_cmp(&(*b - scene.camera).norm())
+        }) else {
             return Vec::new();
         };
         [Vector3::y(), -Vector3::y()]
             .iter()
             .filter_map(|a| tcp_pose(p, a, None, self.pregrasp_m))
-            .map(|(grasp, pregrasp)| GraspCandidate { grasp, pregrasp, source: "nearest-point".into() })
+            .map(|(grasp, pregrasp)| GraspCandidate {
+                grasp,
+                pregrasp,
+                source: "nearest-point".into(),
+            })
             .collect()
     }
 }
@@ -127,7 +151,15 @@ pub struct AntipodalGrasps {
 
 impl Default for AntipodalGrasps {
     fn default() -> Self {
-        AntipodalGrasps { max_width_m: 0.08, min_width_m: 0.005, friction_cone_deg: 20.0, approaches: 8, max_candidates: 32, pregrasp_m: 0.10, neighbours: 12 }
+        AntipodalGrasps {
+            max_width_m: 0.08,
+            min_width_m: 0.005,
+            friction_cone_deg: 20.0,
+            approaches: 8,
+            max_candidates: 32,
+            pregrasp_m: 0.10,
+            neighbours: 12,
+        }
     }
 }
 
@@ -139,18 +171,28 @@ fn thin(cloud: &[Point3<f64>]) -> Vec<Point3<f64>> {
 
 /// Unit normals by PCA of each point's neighbours, pointing away from the centroid.
 pub fn normals(points: &[Point3<f64>], k: usize) -> Vec<Vector3<f64>> {
-    let centroid = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / points.len().max(1) as f64;
+    let centroid =
+        points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / points.len().max(1) as f64;
     points
         .iter()
         .map(|p| {
-            let mut d: Vec<(f64, usize)> = points.iter().enumerate().map(|(j, q)| ((q - p).norm_squared(), j)).collect();
+            let mut d: Vec<(f64, usize)> = points
+                .iter()
+                .enumerate()
+                .map(|(j, q)| ((q - p).norm_squared(), j))
+                .collect();
             let k = k.min(d.len());
             if k < 3 {
-                return (p.coords - centroid).try_normalize(1e-12).unwrap_or(Vector3::z());
+                return (p.coords - centroid)
+                    .try_normalize(1e-12)
+                    .unwrap_or(Vector3::z());
             }
             d.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
             let nb = &d[..k];
-            let mean = nb.iter().fold(Vector3::zeros(), |a, &(_, j)| a + points[j].coords) / k as f64;
+            let mean = nb
+                .iter()
+                .fold(Vector3::zeros(), |a, &(_, j)| a + points[j].coords)
+                / k as f64;
             let cov = nb.iter().fold(nalgebra::Matrix3::zeros(), |a, &(_, j)| {
                 let v = points[j].coords - mean;
                 a + v * v.transpose()
@@ -158,7 +200,11 @@ pub fn normals(points: &[Point3<f64>], k: usize) -> Vec<Vector3<f64>> {
             let eig = cov.symmetric_eigen();
             let i = eig.eigenvalues.imin();
             let n: Vector3<f64> = eig.eigenvectors.column(i).into_owned();
-            if n.dot(&(p.coords - centroid)) < 0.0 { -n } else { n }
+            if n.dot(&(p.coords - centroid)) < 0.0 {
+                -n
+            } else {
+                n
+            }
         })
         .collect()
 }
@@ -196,21 +242,37 @@ impl GraspGenerator for AntipodalGrasps {
             let centre = Point3::from((pts[i].coords + pts[j].coords) / 2.0);
             let closing = (pts[j] - pts[i]).normalize();
             // Approaches perpendicular to the closing axis, evenly around it.
-            let base = closing.cross(&Vector3::z()).try_normalize(1e-6).unwrap_or(closing.cross(&Vector3::x()).normalize());
+            let base = closing
+                .cross(&Vector3::z())
+                .try_normalize(1e-6)
+                .unwrap_or(closing.cross(&Vector3::x()).normalize());
             for s in 0..self.approaches {
                 let angle = s as f64 / self.approaches as f64 * std::f64::consts::TAU;
-                let approach = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(closing), angle) * base;
+                let approach =
+                    UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(closing), angle)
+                        * base;
                 // Not from below (the table), and not from the far side of the object as seen
                 // from the robot's base.
                 if approach.z > 0.2 {
                     continue;
                 }
-                let Some((grasp, pregrasp)) = tcp_pose(&centre, &approach, Some(closing), self.pregrasp_m) else { continue };
+                let Some((grasp, pregrasp)) =
+                    tcp_pose(&centre, &approach, Some(closing), self.pregrasp_m)
+                else {
+                    continue;
+                };
                 // One candidate per distinct pose (2 cm, 0.3 rad).
-                if out.iter().any(|c| (c.grasp.translation.vector - grasp.translation.vector).norm() < 0.02 && c.grasp.rotation.angle_to(&grasp.rotation) < 0.3) {
+                if out.iter().any(|c| {
+                    (c.grasp.translation.vector - grasp.translation.vector).norm() < 0.02
+                        && c.grasp.rotation.angle_to(&grasp.rotation) < 0.3
+                }) {
                     continue;
                 }
-                out.push(GraspCandidate { grasp, pregrasp, source: "antipodal".into() });
+                out.push(GraspCandidate {
+                    grasp,
+                    pregrasp,
+                    source: "antipodal".into(),
+                });
                 if out.len() >= self.max_candidates {
                     break 'pairs;
                 }
@@ -225,7 +287,9 @@ pub fn for_object(object: Option<&str>, grid: &AnchorGrid) -> Box<dyn GraspGener
     match object {
         // The marker stands like a thin bottle while it draws; the paper names no heuristic
         // for it, and the grid is stable on any upright cylinder.
-        Some("bottle") | Some("can") | Some("marker") => Box::new(AnchorGridGrasps { grid: grid.clone() }),
+        Some("bottle") | Some("can") | Some("marker") => {
+            Box::new(AnchorGridGrasps { grid: grid.clone() })
+        }
         Some("ladle") => Box::new(NearestPointGrasps::default()),
         _ => Box::new(AntipodalGrasps::default()),
     }
@@ -241,7 +305,11 @@ mod tests {
         for k in 0..12 {
             for a in 0..24 {
                 let t = a as f64 / 24.0 * std::f64::consts::TAU;
-                v.push(Point3::new(c.x + r * t.cos(), c.y + r * t.sin(), c.z + h * k as f64 / 11.0));
+                v.push(Point3::new(
+                    c.x + r * t.cos(),
+                    c.y + r * t.sin(),
+                    c.z + h * k as f64 / 11.0,
+                ));
             }
         }
         v
@@ -249,7 +317,11 @@ mod tests {
 
     #[test]
     fn anchor_grid_candidates_are_the_anchors() {
-        let scene = GraspScene { centre: Point3::new(0.4, 0.0, 0.1), cloud: vec![], camera: Point3::new(0.0, 0.0, 1.0) };
+        let scene = GraspScene {
+            centre: Point3::new(0.4, 0.0, 0.1),
+            cloud: vec![],
+            camera: Point3::new(0.0, 0.0, 1.0),
+        };
         let c = AnchorGridGrasps::default().candidates(&scene);
         let a = AnchorGrid::default().grasps(&scene.centre);
         assert_eq!(c.len(), 8);
@@ -263,7 +335,11 @@ mod tests {
         let mut cloud = cylinder(Point3::new(0.5, 0.0, 0.0), 0.03, 0.1);
         let top = Point3::new(0.45, 0.0, 0.25);
         cloud.push(top);
-        let scene = GraspScene { centre: Point3::new(0.5, 0.0, 0.05), cloud, camera: Point3::new(0.3, 0.0, 0.8) };
+        let scene = GraspScene {
+            centre: Point3::new(0.5, 0.0, 0.05),
+            cloud,
+            camera: Point3::new(0.3, 0.0, 0.8),
+        };
         let c = NearestPointGrasps::default().candidates(&scene);
         assert_eq!(c.len(), 2);
         for (g, dir) in c.iter().zip([1.0, -1.0]) {
@@ -278,7 +354,11 @@ mod tests {
     #[test]
     fn antipodal_pairs_close_across_a_cylinder_and_never_come_from_below() {
         let c0 = Point3::new(0.5, 0.1, 0.0);
-        let scene = GraspScene { centre: Point3::new(0.5, 0.1, 0.05), cloud: cylinder(c0, 0.02, 0.1), camera: Point3::new(0.0, 0.0, 1.0) };
+        let scene = GraspScene {
+            centre: Point3::new(0.5, 0.1, 0.05),
+            cloud: cylinder(c0, 0.02, 0.1),
+            camera: Point3::new(0.0, 0.0, 1.0),
+        };
         let c = AntipodalGrasps::default().candidates(&scene);
         assert!(c.len() >= 8, "{} candidates", c.len());
         for g in &c {
@@ -287,11 +367,22 @@ mod tests {
             assert!(closing.z.abs() < 0.35, "closes across the axis: {closing}");
             assert!(approach.z <= 0.2 + 1e-9);
             let p = g.grasp.translation.vector;
-            assert!(((p.x - c0.x).powi(2) + (p.y - c0.y).powi(2)).sqrt() < 0.01, "grasp centre on the axis: {p}");
+            assert!(
+                ((p.x - c0.x).powi(2) + (p.y - c0.y).powi(2)).sqrt() < 0.01,
+                "grasp centre on the axis: {p}"
+            );
         }
         // A flat sheet wider than the gripper has no antipodal pair.
-        let sheet: Vec<Point3<f64>> = (0..20).flat_map(|i| (0..20).map(move |j| Point3::new(0.3 + i as f64 * 0.01, j as f64 * 0.01, 0.0))).collect();
-        let s = GraspScene { centre: Point3::new(0.4, 0.1, 0.0), cloud: sheet, camera: Point3::new(0.0, 0.0, 1.0) };
+        let sheet: Vec<Point3<f64>> = (0..20)
+            .flat_map(|i| {
+                (0..20).map(move |j| Point3::new(0.3 + i as f64 * 0.01, j as f64 * 0.01, 0.0))
+            })
+            .collect();
+        let s = GraspScene {
+            centre: Point3::new(0.4, 0.1, 0.0),
+            cloud: sheet,
+            camera: Point3::new(0.0, 0.0, 1.0),
+        };
         assert!(AntipodalGrasps::default().candidates(&s).is_empty());
     }
 

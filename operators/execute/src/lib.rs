@@ -28,9 +28,9 @@
 
 pub mod backend;
 pub mod evaluate;
-pub mod grasps;
-pub mod plan;
-pub mod select;
 pub mod experiment;
+pub mod grasps;
 pub mod operator;
+pub mod plan;
 pub mod report;
+pub mod select;

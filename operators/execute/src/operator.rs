@@ -9,18 +9,21 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use nalgebra::Point3;
-use psi_dataflow::{BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, Payload, PortSpec, Shape};
+use psi_dataflow::{
+    BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, Payload, PortSpec,
+    Shape,
+};
 use psi_imitate::operator::{FirstFrame, FirstFrames, Samples};
 use psi_msgs::sensor::RawImage;
 use psi_msgs::{EpisodeInfo, ObjectTrajectory, PolicyPrediction};
 use psi_robot::Robot;
-use psi_simulate::operator::Mode;
 use psi_simulate::AnchorGrid;
+use psi_simulate::operator::Mode;
 use serde::{Deserialize, Serialize};
 
 use crate::backend::{DryRun, RobotBackend, SimulatedRobot};
-use crate::evaluate::{run_trial, Observation, TrialSettings};
-use crate::experiment::{run, Collected, ExperimentConfig};
+use crate::evaluate::{Observation, TrialSettings, run_trial};
+use crate::experiment::{Collected, ExperimentConfig, run};
 use crate::plan::{camera_to_base, object_cloud};
 use crate::select::Selection;
 
@@ -76,7 +79,17 @@ pub struct RobotConfig {
 
 impl Default for RobotConfig {
     fn default() -> Self {
-        RobotConfig { robot: "xarm7".into(), backend: BackendKind::Simulated, mode: Mode::Kinematic, table_z_m: 0.0, selection: Selection::Policy, anchors: AnchorGrid::default(), duration_s: 4.0, log: None, seed: 0 }
+        RobotConfig {
+            robot: "xarm7".into(),
+            backend: BackendKind::Simulated,
+            mode: Mode::Kinematic,
+            table_z_m: 0.0,
+            selection: Selection::Policy,
+            anchors: AnchorGrid::default(),
+            duration_s: 4.0,
+            log: None,
+            seed: 0,
+        }
     }
 }
 
@@ -90,22 +103,39 @@ impl OperatorDef for RobotOp {
     type Config = RobotConfig;
     fn inputs() -> Vec<PortSpec> {
         vec![
-            PortSpec::of::<PolicyPrediction>("predictions", "the policy's trajectory and grasp probabilities per episode"),
-            PortSpec::of::<ObjectTrajectory>("trajectories", "each episode's perceived trajectory: u (its first position), the object's size, known obstacles"),
+            PortSpec::of::<PolicyPrediction>(
+                "predictions",
+                "the policy's trajectory and grasp probabilities per episode",
+            ),
+            PortSpec::of::<ObjectTrajectory>(
+                "trajectories",
+                "each episode's perceived trajectory: u (its first position), the object's size, known obstacles",
+            ),
             PortSpec::of::<EpisodeInfo>("episode", "episode metadata (camera, camera-to-base)"),
             PortSpec::of::<RawImage>("color", "rgb8 frames (frame 0 is used)"),
             PortSpec::of::<RawImage>("mask", "object masks (frame 0)"),
-            PortSpec::of::<RawImage>("depth", "16UC1 depth (frame 0: the object's points for the grasp generator)"),
+            PortSpec::of::<RawImage>(
+                "depth",
+                "16UC1 depth (frame 0: the object's points for the grasp generator)",
+            ),
         ]
     }
     fn outputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<ExecutionReport>("executions", "what the arm did, per episode")]
+        vec![PortSpec::of::<ExecutionReport>(
+            "executions",
+            "what the arm did, per episode",
+        )]
     }
     fn check(c: &RobotConfig) -> Result<(), String> {
         if !(c.duration_s > 0.0) {
-            return Err(format!("`duration_s` must be positive, not {}", c.duration_s));
+            return Err(format!(
+                "`duration_s` must be positive, not {}",
+                c.duration_s
+            ));
         }
-        Robot::load(&c.robot).map(drop).map_err(|e| format!("`robot`: {e}"))
+        Robot::load(&c.robot)
+            .map(drop)
+            .map_err(|e| format!("`robot`: {e}"))
     }
     fn build(c: &RobotConfig, _b: &BuildInfo) -> Result<Instance, BoxError> {
         let robot = Robot::load(&c.robot)?;
@@ -113,7 +143,12 @@ impl OperatorDef for RobotOp {
             BackendKind::Simulated => Box::new(SimulatedRobot::new(robot, c.mode, c.table_z_m)),
             BackendKind::DryRun => Box::new(DryRun::new(robot, c.log.clone())),
         };
-        Ok(Instance::Operator(Box::new(RobotRunner { c: c.clone(), backend, frames: FirstFrames::with_depth(), pending: BTreeMap::new() })))
+        Ok(Instance::Operator(Box::new(RobotRunner {
+            c: c.clone(),
+            backend,
+            frames: FirstFrames::with_depth(),
+            pending: BTreeMap::new(),
+        })))
     }
 }
 
@@ -133,30 +168,85 @@ struct RobotRunner {
 
 impl RobotRunner {
     fn run(&mut self, name: &str, ctx: &mut Context) -> Result<(), BoxError> {
-        let ready = self.pending.get(name).is_some_and(|p| p.prediction.is_some() && p.trajectory.is_some() && p.frame.is_some());
+        let ready = self
+            .pending
+            .get(name)
+            .is_some_and(|p| p.prediction.is_some() && p.trajectory.is_some() && p.frame.is_some());
         if !ready {
             return Ok(());
         }
-        let Some(Pending { prediction: Some(pred), trajectory: Some(traj), frame: Some(frame) }) = self.pending.remove(name) else { return Ok(()) };
-        let centre = traj.poses.first().map(|p| Point3::from(p.translation)).ok_or_else(|| format!("trajectory `{name}` is empty"))?;
+        let Some(Pending {
+            prediction: Some(pred),
+            trajectory: Some(traj),
+            frame: Some(frame),
+        }) = self.pending.remove(name)
+        else {
+            return Ok(());
+        };
+        let centre = traj
+            .poses
+            .first()
+            .map(|p| Point3::from(p.translation))
+            .ok_or_else(|| format!("trajectory `{name}` is empty"))?;
         let cloud = match &frame.depth {
             Some(d) => object_cloud(&frame.info, &d.2, &frame.mask.2, d.0, d.1)?,
             None => Vec::new(),
         };
-        let camera = camera_to_base(&frame.info).map(|c| Point3::from(c.translation.vector)).unwrap_or_else(|| Point3::new(0.0, 0.0, 1.0));
-        let obs = Observation { prediction: &pred, centre, object_radius_m: traj.object_radius_m, object_height_m: traj.object_height_m, cloud: &cloud, camera, object: frame.info.object.as_deref() };
-        let settings = TrialSettings { selection: self.c.selection, grid: self.c.anchors.clone(), duration_s: self.c.duration_s, seed: self.c.seed };
+        let camera = camera_to_base(&frame.info)
+            .map(|c| Point3::from(c.translation.vector))
+            .unwrap_or_else(|| Point3::new(0.0, 0.0, 1.0));
+        let obs = Observation {
+            prediction: &pred,
+            centre,
+            object_radius_m: traj.object_radius_m,
+            object_height_m: traj.object_height_m,
+            cloud: &cloud,
+            camera,
+            object: frame.info.object.as_deref(),
+        };
+        let settings = TrialSettings {
+            selection: self.c.selection,
+            grid: self.c.anchors.clone(),
+            duration_s: self.c.duration_s,
+            seed: self.c.seed,
+        };
         // No criterion: on the robot PC nobody knows the outcome but the arm.
         let r = run_trial(self.backend.as_mut(), &obs, &traj, None, &settings)?;
         let (t, e) = (&r.trial, r.execution.as_ref());
-        let report = ExecutionReport { episode: pred.episode, name: name.into(), task: pred.task.clone(), backend: self.backend.name().into(), generator: t.generator.clone(), candidates: t.candidates, anchor: t.chosen.as_ref().map(|c| c.anchor), score: t.chosen.as_ref().map(|c| c.score), completed: e.is_some_and(|e| e.completed), failure: t.failure.clone(), reason: t.reason.clone(), commands: e.map_or(0, |e| e.commands), executed: e.map(|e| e.executed_object.iter().map(psi_msgs::Pose::from_isometry).collect()).unwrap_or_default() };
+        let report = ExecutionReport {
+            episode: pred.episode,
+            name: name.into(),
+            task: pred.task.clone(),
+            backend: self.backend.name().into(),
+            generator: t.generator.clone(),
+            candidates: t.candidates,
+            anchor: t.chosen.as_ref().map(|c| c.anchor),
+            score: t.chosen.as_ref().map(|c| c.score),
+            completed: e.is_some_and(|e| e.completed),
+            failure: t.failure.clone(),
+            reason: t.reason.clone(),
+            commands: e.map_or(0, |e| e.commands),
+            executed: e
+                .map(|e| {
+                    e.executed_object
+                        .iter()
+                        .map(psi_msgs::Pose::from_isometry)
+                        .collect()
+                })
+                .unwrap_or_default(),
+        };
         ctx.send("executions", &report)?;
         Ok(())
     }
 }
 
 impl Operator for RobotRunner {
-    fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
+    fn on_message(
+        &mut self,
+        input: &str,
+        msg: &Message,
+        ctx: &mut Context,
+    ) -> Result<(), BoxError> {
         if ctx.stopping() {
             self.backend.stop();
             return Ok(());
@@ -194,7 +284,10 @@ impl Operator for RobotRunner {
     fn on_finish(&mut self, _ctx: &mut Context) -> Result<(), BoxError> {
         let waiting: Vec<String> = self.pending.keys().map(|n| format!("`{n}`")).collect();
         if !waiting.is_empty() {
-            tracing::warn!("episodes without all of prediction, trajectory and first frame (not executed): {}", waiting.join(", "));
+            tracing::warn!(
+                "episodes without all of prediction, trajectory and first frame (not executed): {}",
+                waiting.join(", ")
+            );
         }
         Ok(())
     }
@@ -210,9 +303,18 @@ impl OperatorDef for EvaluateOp {
     type Config = ExperimentConfig;
     fn inputs() -> Vec<PortSpec> {
         vec![
-            PortSpec::of::<Samples>("samples", "training samples from one or more imitate.dataset nodes (the rows name them)"),
-            PortSpec::of::<ObjectTrajectory>("trajectories", "perceived trajectories from one or more trackers (u of the held-out episodes; the rows name them)"),
-            PortSpec::of::<ObjectTrajectory>("demos", "ground-truth trajectories (perceive.oracle): the held-out demonstrations the criteria compare with"),
+            PortSpec::of::<Samples>(
+                "samples",
+                "training samples from one or more imitate.dataset nodes (the rows name them)",
+            ),
+            PortSpec::of::<ObjectTrajectory>(
+                "trajectories",
+                "perceived trajectories from one or more trackers (u of the held-out episodes; the rows name them)",
+            ),
+            PortSpec::of::<ObjectTrajectory>(
+                "demos",
+                "ground-truth trajectories (perceive.oracle): the held-out demonstrations the criteria compare with",
+            ),
             PortSpec::of::<EpisodeInfo>("episode", "episode metadata"),
             PortSpec::of::<RawImage>("color", "rgb8 frames (frame 0)"),
             PortSpec::of::<RawImage>("mask", "object masks (frame 0)"),
@@ -226,28 +328,54 @@ impl OperatorDef for EvaluateOp {
         if c.holdout == 0 {
             return Err("`holdout` must be at least 1".into());
         }
-        if c.ablation.is_empty() && c.scaling.is_none() && c.embodiments.is_empty() && c.pretraining.is_none() {
-            return Err("no experiment: give `ablation`, `scaling`, `embodiments` or `pretraining`".into());
+        if c.ablation.is_empty()
+            && c.scaling.is_none()
+            && c.embodiments.is_empty()
+            && c.pretraining.is_none()
+        {
+            return Err(
+                "no experiment: give `ablation`, `scaling`, `embodiments` or `pretraining`".into(),
+            );
         }
-        if !(c.training.epochs_scale > 0.0) || c.training.width < 8 || c.training.height < 8 || c.training.channels == 0 {
-            return Err(format!("`training`: {}×{} input, {} channels, epochs × {} (need ≥ 8×8, > 0)", c.training.width, c.training.height, c.training.channels, c.training.epochs_scale));
+        if !(c.training.epochs_scale > 0.0)
+            || c.training.width < 8
+            || c.training.height < 8
+            || c.training.channels == 0
+        {
+            return Err(format!(
+                "`training`: {}×{} input, {} channels, epochs × {} (need ≥ 8×8, > 0)",
+                c.training.width, c.training.height, c.training.channels, c.training.epochs_scale
+            ));
         }
         if let Some(lr) = c.training.lr.filter(|lr| !(*lr > 0.0)) {
             return Err(format!("`training.lr` must be > 0, found {lr}"));
         }
-        if let Some(lr) = c.pretraining.as_ref().and_then(|p| p.lr).filter(|lr| !(*lr > 0.0)) {
+        if let Some(lr) = c
+            .pretraining
+            .as_ref()
+            .and_then(|p| p.lr)
+            .filter(|lr| !(*lr > 0.0))
+        {
             return Err(format!("`pretraining.lr` must be > 0, found {lr}"));
         }
         if let Some(d) = c.duration_s.filter(|d| !(*d > 0.0)) {
-            return Err(format!("`duration_s` must be > 0 (or left out: the demonstrations' median length), found {d}"));
+            return Err(format!(
+                "`duration_s` must be > 0 (or left out: the demonstrations' median length), found {d}"
+            ));
         }
-        for r in std::iter::once(c.robot.as_str()).chain(c.embodiments.iter().map(|e| e.robot.as_str())) {
+        for r in
+            std::iter::once(c.robot.as_str()).chain(c.embodiments.iter().map(|e| e.robot.as_str()))
+        {
             Robot::load(r).map_err(|e| format!("robot `{r}`: {e}"))?;
         }
         Ok(())
     }
     fn build(c: &ExperimentConfig, _b: &BuildInfo) -> Result<Instance, BoxError> {
-        Ok(Instance::Operator(Box::new(Evaluator { c: c.clone(), frames: FirstFrames::with_depth(), data: Collected::default() })))
+        Ok(Instance::Operator(Box::new(Evaluator {
+            c: c.clone(),
+            frames: FirstFrames::with_depth(),
+            data: Collected::default(),
+        })))
     }
 }
 
@@ -258,16 +386,33 @@ struct Evaluator {
 }
 
 fn node_of(msg: &Message) -> String {
-    msg.header.stream.split('/').next().unwrap_or_default().to_string()
+    msg.header
+        .stream
+        .split('/')
+        .next()
+        .unwrap_or_default()
+        .to_string()
 }
 
 impl Operator for Evaluator {
-    fn on_message(&mut self, input: &str, msg: &Message, _ctx: &mut Context) -> Result<(), BoxError> {
+    fn on_message(
+        &mut self,
+        input: &str,
+        msg: &Message,
+        _ctx: &mut Context,
+    ) -> Result<(), BoxError> {
         match input {
             "samples" => {
                 let Samples(one) = Samples::decode(&msg.body)?;
                 let node = node_of(msg);
-                let ds = self.data.samples.entry(node).or_insert_with(|| psi_imitate::dataset::Dataset::new(one.width, one.height, one.anchors, one.robot.clone()));
+                let ds = self.data.samples.entry(node).or_insert_with(|| {
+                    psi_imitate::dataset::Dataset::new(
+                        one.width,
+                        one.height,
+                        one.anchors,
+                        one.robot.clone(),
+                    )
+                });
                 for s in one.samples {
                     ds.push(s)?;
                 }
@@ -275,7 +420,14 @@ impl Operator for Evaluator {
             "trajectories" => {
                 let t = ObjectTrajectory::decode(&msg.body)?;
                 if let Some(p) = t.poses.first() {
-                    self.data.centres.insert((node_of(msg), t.name.clone()), (Point3::from(p.translation), t.object_radius_m, t.object_height_m));
+                    self.data.centres.insert(
+                        (node_of(msg), t.name.clone()),
+                        (
+                            Point3::from(p.translation),
+                            t.object_radius_m,
+                            t.object_height_m,
+                        ),
+                    );
                 }
             }
             "demos" => {
@@ -298,8 +450,24 @@ impl Operator for Evaluator {
         crate::report::write(&outcome, &self.data.frames, &self.data.demos, &self.c.out)?;
         let r = &outcome.results;
         for row in &r.rows {
-            let cells: Vec<String> = r.tasks.iter().map(|t| row.tasks.get(t).map(|c| format!("{t} {}/{}", c.successes, c.trials)).unwrap_or_default()).collect();
-            tracing::info!("{} · {} ({}, {}): {}", row.table, row.method, row.tracker, row.robot, cells.join(", "));
+            let cells: Vec<String> = r
+                .tasks
+                .iter()
+                .map(|t| {
+                    row.tasks
+                        .get(t)
+                        .map(|c| format!("{t} {}/{}", c.successes, c.trials))
+                        .unwrap_or_default()
+                })
+                .collect();
+            tracing::info!(
+                "{} · {} ({}, {}): {}",
+                row.table,
+                row.method,
+                row.tracker,
+                row.robot,
+                cells.join(", ")
+            );
         }
         tracing::info!(report = %self.c.out.join("report.md").display(), seconds = r.seconds, "evaluation written");
         Ok(())

@@ -29,11 +29,25 @@ impl MotionPlan {
     /// The plan of a prediction: the object starts at u with the base's axes (the
     /// convention of the trajectories the policy learnt from), and the 16 waypoints are
     /// spread evenly over `duration_s`.
-    pub fn from_prediction(p: &PolicyPrediction, centre: &Point3<f64>, duration_s: f64, grasp: GraspCandidate) -> MotionPlan {
+    pub fn from_prediction(
+        p: &PolicyPrediction,
+        centre: &Point3<f64>,
+        duration_s: f64,
+        grasp: GraspCandidate,
+    ) -> MotionPlan {
         let start = Isometry3::translation(centre.x, centre.y, centre.z);
         let object = p.object_poses(&start);
         let fps = p.waypoints.len().max(1) as f64 / duration_s.max(1e-3);
-        MotionPlan { name: p.name.clone(), task: p.task.clone(), object, fps, grasp, object_radius_m: 0.03, object_height_m: 0.12, obstacles: Vec::new() }
+        MotionPlan {
+            name: p.name.clone(),
+            task: p.task.clone(),
+            object,
+            fps,
+            grasp,
+            object_radius_m: 0.03,
+            object_height_m: 0.12,
+            obstacles: Vec::new(),
+        }
     }
 
     pub fn duration_s(&self) -> f64 {
@@ -59,16 +73,36 @@ pub fn camera_to_base(info: &EpisodeInfo) -> Option<Isometry3<f64>> {
 
 /// The object's points (base frame) from a depth image in millimetres (`16UC1`, little
 /// endian) and a mask of the same size; pixels without depth are skipped.
-pub fn object_cloud(info: &EpisodeInfo, depth_le: &[u8], mask: &[u8], width: u32, height: u32) -> Result<Vec<Point3<f64>>, String> {
+pub fn object_cloud(
+    info: &EpisodeInfo,
+    depth_le: &[u8],
+    mask: &[u8],
+    width: u32,
+    height: u32,
+) -> Result<Vec<Point3<f64>>, String> {
     let (w, h) = (width as usize, height as usize);
     if depth_le.len() != w * h * 2 || mask.len() != w * h {
-        return Err(format!("episode `{}`: a {w}×{h} depth of {} bytes and mask of {} bytes", info.name, depth_le.len(), mask.len()));
+        return Err(format!(
+            "episode `{}`: a {w}×{h} depth of {} bytes and mask of {} bytes",
+            info.name,
+            depth_le.len(),
+            mask.len()
+        ));
     }
-    let c2b = camera_to_base(info).ok_or_else(|| format!("episode `{}` has no camera-to-base transform", info.name))?;
+    let c2b = camera_to_base(info)
+        .ok_or_else(|| format!("episode `{}` has no camera-to-base transform", info.name))?;
     // The intrinsics are for the camera's own resolution; scale them to this image's.
     // Pixel centres sit at integer + 0.5 (perceive's convention).
-    let (sx, sy) = (w as f64 / info.camera.width.max(1) as f64, h as f64 / info.camera.height.max(1) as f64);
-    let (fx, fy, cx, cy) = (info.camera.fx * sx, info.camera.fy * sy, info.camera.cx * sx, info.camera.cy * sy);
+    let (sx, sy) = (
+        w as f64 / info.camera.width.max(1) as f64,
+        h as f64 / info.camera.height.max(1) as f64,
+    );
+    let (fx, fy, cx, cy) = (
+        info.camera.fx * sx,
+        info.camera.fy * sy,
+        info.camera.cx * sx,
+        info.camera.cy * sy,
+    );
     let mut out = Vec::new();
     for v in 0..h {
         for u in 0..w {
@@ -80,7 +114,11 @@ pub fn object_cloud(info: &EpisodeInfo, depth_le: &[u8], mask: &[u8], width: u32
             if z <= 0.0 {
                 continue;
             }
-            let p = Point3::new((u as f64 + 0.5 - cx) / fx * z, (v as f64 + 0.5 - cy) / fy * z, z);
+            let p = Point3::new(
+                (u as f64 + 0.5 - cx) / fx * z,
+                (v as f64 + 0.5 - cy) / fy * z,
+                z,
+            );
             out.push(c2b * p);
         }
     }
@@ -95,10 +133,27 @@ mod tests {
 
     #[test]
     fn tcp_targets_carry_the_grasp_along_the_object_motion() {
-        let pred = PolicyPrediction { episode: 0, name: "e".into(), task: None, waypoints: (1..=16).map(|i| [0.0, 0.0, 0.05 * i as f32, 0.01 * i as f32, 0.0, 0.02]).collect(), grasp_probabilities: vec![0.5; 8] };
+        let pred = PolicyPrediction {
+            episode: 0,
+            name: "e".into(),
+            task: None,
+            waypoints: (1..=16)
+                .map(|i| [0.0, 0.0, 0.05 * i as f32, 0.01 * i as f32, 0.0, 0.02])
+                .collect(),
+            grasp_probabilities: vec![0.5; 8],
+        };
         let u = Point3::new(0.5, 0.0, 0.1);
         let grasp = Isometry3::new(Vector3::new(0.45, 0.0, 0.12), Vector3::new(0.0, 1.2, 0.0));
-        let plan = MotionPlan::from_prediction(&pred, &u, 4.0, GraspCandidate { grasp, pregrasp: grasp, source: "t".into() });
+        let plan = MotionPlan::from_prediction(
+            &pred,
+            &u,
+            4.0,
+            GraspCandidate {
+                grasp,
+                pregrasp: grasp,
+                source: "t".into(),
+            },
+        );
         assert_eq!(plan.object.len(), 17);
         assert!((plan.duration_s() - 4.0).abs() < 1e-9);
         let t = plan.tcp_targets();

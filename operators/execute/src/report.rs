@@ -28,13 +28,27 @@ struct Projector {
 impl Projector {
     fn new(f: &FirstFrame) -> Option<Projector> {
         let c = &f.info.camera;
-        let (sx, sy) = (f.color.0 as f64 / c.width.max(1) as f64, f.color.1 as f64 / c.height.max(1) as f64);
-        Some(Projector { base_to_camera: camera_to_base(&f.info)?.inverse(), fx: c.fx * sx, fy: c.fy * sy, cx: c.cx * sx, cy: c.cy * sy })
+        let (sx, sy) = (
+            f.color.0 as f64 / c.width.max(1) as f64,
+            f.color.1 as f64 / c.height.max(1) as f64,
+        );
+        Some(Projector {
+            base_to_camera: camera_to_base(&f.info)?.inverse(),
+            fx: c.fx * sx,
+            fy: c.fy * sy,
+            cx: c.cx * sx,
+            cy: c.cy * sy,
+        })
     }
 
     fn pixel(&self, p: &Point3<f64>) -> Option<(f32, f32)> {
         let q = self.base_to_camera * p;
-        (q.z > 0.05).then(|| ((self.fx * q.x / q.z + self.cx - 0.5) as f32, (self.fy * q.y / q.z + self.cy - 0.5) as f32))
+        (q.z > 0.05).then(|| {
+            (
+                (self.fx * q.x / q.z + self.cx - 0.5) as f32,
+                (self.fy * q.y / q.z + self.cy - 0.5) as f32,
+            )
+        })
     }
 
     fn line(&self, img: &mut RgbImage, a: &Point3<f64>, b: &Point3<f64>, c: Rgb<u8>) {
@@ -63,9 +77,18 @@ impl Projector {
 fn draw_gripper(p: &Projector, img: &mut RgbImage, tcp: &Isometry3<f64>, c: Rgb<u8>, thick: bool) {
     let at = |x: f64, z: f64| tcp * Point3::new(x, 0.0, z);
     let w = 0.045;
-    let segs = [(at(-w, 0.02), at(-w, -0.04)), (at(w, 0.02), at(w, -0.04)), (at(-w, -0.04), at(w, -0.04)), (at(0.0, -0.04), at(0.0, -0.12))];
+    let segs = [
+        (at(-w, 0.02), at(-w, -0.04)),
+        (at(w, 0.02), at(w, -0.04)),
+        (at(-w, -0.04), at(w, -0.04)),
+        (at(0.0, -0.04), at(0.0, -0.12)),
+    ];
     for (a, b) in &segs {
-        if thick { p.thick(img, a, b, c) } else { p.line(img, a, b, c) }
+        if thick {
+            p.thick(img, a, b, c)
+        } else {
+            p.line(img, a, b, c)
+        }
     }
 }
 
@@ -76,14 +99,34 @@ fn image_of(f: &FirstFrame) -> Option<RgbImage> {
 /// The candidates (grey) and the chosen grasp (green, or red when the trial failed) on the
 /// first frame, with u.
 pub fn grasp_picture(k: &Kept, f: &FirstFrame, path: &Path) -> Result<(), String> {
-    let (Some(mut img), Some(p)) = (image_of(f), Projector::new(f)) else { return Err(format!("episode `{}`: no image or camera transform", f.info.name)) };
+    let (Some(mut img), Some(p)) = (image_of(f), Projector::new(f)) else {
+        return Err(format!(
+            "episode `{}`: no image or camera transform",
+            f.info.name
+        ));
+    };
     for c in &k.record.candidates {
         draw_gripper(&p, &mut img, &c.grasp, Rgb([170, 170, 170]), false);
     }
     if let (Some(chosen), Some(plan)) = (&k.record.trial.chosen, &k.record.plan) {
-        let colour = if k.record.trial.success { Rgb([20, 200, 40]) } else { Rgb([230, 30, 30]) };
-        draw_gripper(&p, &mut img, &k.record.candidates[chosen.candidate].grasp, colour, true);
-        p.dot(&mut img, &Point3::from(plan.object[0].translation.vector), 3, Rgb([255, 220, 0]));
+        let colour = if k.record.trial.success {
+            Rgb([20, 200, 40])
+        } else {
+            Rgb([230, 30, 30])
+        };
+        draw_gripper(
+            &p,
+            &mut img,
+            &k.record.candidates[chosen.candidate].grasp,
+            colour,
+            true,
+        );
+        p.dot(
+            &mut img,
+            &Point3::from(plan.object[0].translation.vector),
+            3,
+            Rgb([255, 220, 0]),
+        );
     }
     save(img, path)
 }
@@ -91,20 +134,39 @@ pub fn grasp_picture(k: &Kept, f: &FirstFrame, path: &Path) -> Result<(), String
 /// The predicted object path (blue), the demonstration (orange) and, where the arm ran, the
 /// executed path (green) over the first frame; plus the arm at five instants (white links)
 /// when the trial failed.
-pub fn rollout_picture(k: &Kept, f: &FirstFrame, demo: &ObjectTrajectory, robot: Option<&Robot>, path: &Path) -> Result<(), String> {
-    let (Some(mut img), Some(p)) = (image_of(f), Projector::new(f)) else { return Err(format!("episode `{}`: no image or camera transform", f.info.name)) };
+pub fn rollout_picture(
+    k: &Kept,
+    f: &FirstFrame,
+    demo: &ObjectTrajectory,
+    robot: Option<&Robot>,
+    path: &Path,
+) -> Result<(), String> {
+    let (Some(mut img), Some(p)) = (image_of(f), Projector::new(f)) else {
+        return Err(format!(
+            "episode `{}`: no image or camera transform",
+            f.info.name
+        ));
+    };
     let demo_pts: Vec<Point3<f64>> = demo_points(k, demo).into_iter().map(Point3::from).collect();
     for w in demo_pts.windows(2) {
         p.thick(&mut img, &w[0], &w[1], Rgb([255, 140, 0]));
     }
     if let Some(plan) = &k.record.plan {
-        let pred: Vec<Point3<f64>> = plan.object.iter().map(|q| Point3::from(q.translation.vector)).collect();
+        let pred: Vec<Point3<f64>> = plan
+            .object
+            .iter()
+            .map(|q| Point3::from(q.translation.vector))
+            .collect();
         for w in pred.windows(2) {
             p.thick(&mut img, &w[0], &w[1], Rgb([40, 90, 255]));
         }
     }
     if let Some(e) = &k.record.execution {
-        let exe: Vec<Point3<f64>> = e.executed_object.iter().map(|q| Point3::from(q.translation.vector)).collect();
+        let exe: Vec<Point3<f64>> = e
+            .executed_object
+            .iter()
+            .map(|q| Point3::from(q.translation.vector))
+            .collect();
         for w in exe.windows(2) {
             p.line(&mut img, &w[0], &w[1], Rgb([20, 220, 60]));
         }
@@ -130,8 +192,17 @@ pub fn rollout_picture(k: &Kept, f: &FirstFrame, demo: &ObjectTrajectory, robot:
 /// The demonstration's path of the point u (where the plan starts), as the criteria see it.
 fn demo_points(k: &Kept, demo: &ObjectTrajectory) -> Vec<Vector3<f64>> {
     match &k.record.plan {
-        Some(plan) => crate::evaluate::anchored_at(demo, &Point3::from(plan.object[0].translation.vector)).iter().map(|p| p.translation.vector).collect(),
-        None => demo.poses.iter().map(|q| Vector3::from(q.translation)).collect(),
+        Some(plan) => {
+            crate::evaluate::anchored_at(demo, &Point3::from(plan.object[0].translation.vector))
+                .iter()
+                .map(|p| p.translation.vector)
+                .collect()
+        }
+        None => demo
+            .poses
+            .iter()
+            .map(|q| Vector3::from(q.translation))
+            .collect(),
     }
 }
 
@@ -139,41 +210,136 @@ fn save(img: RgbImage, path: &Path) -> Result<(), String> {
     if let Some(d) = path.parent() {
         std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
     }
-    img.save(path).map_err(|e| format!("{}: {e}", path.display()))
+    img.save(path)
+        .map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// Predicted vs demonstrated (and executed) trajectories: a top view and the height over the
 /// motion.
 pub fn trajectory_plot(k: &Kept, demo: &ObjectTrajectory, path: &Path) -> Result<(), String> {
     let demo_pts = demo_points(k, demo);
-    let mut lines_xy = vec![("demonstration".to_string(), (255, 140, 0), demo_pts.iter().map(|v| (v.x, v.y)).collect())];
+    let mut lines_xy = vec![(
+        "demonstration".to_string(),
+        (255, 140, 0),
+        demo_pts.iter().map(|v| (v.x, v.y)).collect(),
+    )];
     let n = demo_pts.len().max(2) - 1;
-    let mut lines_z = vec![("demonstration".to_string(), (255, 140, 0), demo_pts.iter().enumerate().map(|(i, v)| (i as f64 / n as f64, v.z)).collect())];
+    let mut lines_z = vec![(
+        "demonstration".to_string(),
+        (255, 140, 0),
+        demo_pts
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (i as f64 / n as f64, v.z))
+            .collect(),
+    )];
     if let Some(plan) = &k.record.plan {
         let m = plan.object.len().max(2) - 1;
-        lines_xy.push(("predicted".into(), (40, 90, 255), plan.object.iter().map(|q| (q.translation.x, q.translation.y)).collect()));
-        lines_z.push(("predicted".into(), (40, 90, 255), plan.object.iter().enumerate().map(|(i, q)| (i as f64 / m as f64, q.translation.z)).collect()));
+        lines_xy.push((
+            "predicted".into(),
+            (40, 90, 255),
+            plan.object
+                .iter()
+                .map(|q| (q.translation.x, q.translation.y))
+                .collect(),
+        ));
+        lines_z.push((
+            "predicted".into(),
+            (40, 90, 255),
+            plan.object
+                .iter()
+                .enumerate()
+                .map(|(i, q)| (i as f64 / m as f64, q.translation.z))
+                .collect(),
+        ));
     }
-    if let Some(e) = k.record.execution.as_ref().filter(|e| e.executed_object.len() > 1) {
+    if let Some(e) = k
+        .record
+        .execution
+        .as_ref()
+        .filter(|e| e.executed_object.len() > 1)
+    {
         let m = e.executed_object.len() - 1;
-        lines_xy.push(("executed".into(), (20, 180, 60), e.executed_object.iter().map(|q| (q.translation.x, q.translation.y)).collect()));
-        lines_z.push(("executed".into(), (20, 180, 60), e.executed_object.iter().enumerate().map(|(i, q)| (i as f64 / m as f64, q.translation.z)).collect()));
+        lines_xy.push((
+            "executed".into(),
+            (20, 180, 60),
+            e.executed_object
+                .iter()
+                .map(|q| (q.translation.x, q.translation.y))
+                .collect(),
+        ));
+        lines_z.push((
+            "executed".into(),
+            (20, 180, 60),
+            e.executed_object
+                .iter()
+                .enumerate()
+                .map(|(i, q)| (i as f64 / m as f64, q.translation.z))
+                .collect(),
+        ));
     }
-    let title = format!("{} ({}): {}", k.prediction.name, k.row, if k.record.trial.success { "success" } else { "failure" });
-    psi_imitate::plot::xy_plot(&title, &[("top view (base frame)".into(), "x (m)".into(), "y (m)".into(), lines_xy), ("height".into(), "fraction of the motion".into(), "z (m)".into(), lines_z)], path)
+    let title = format!(
+        "{} ({}): {}",
+        k.prediction.name,
+        k.row,
+        if k.record.trial.success {
+            "success"
+        } else {
+            "failure"
+        }
+    );
+    psi_imitate::plot::xy_plot(
+        &title,
+        &[
+            (
+                "top view (base frame)".into(),
+                "x (m)".into(),
+                "y (m)".into(),
+                lines_xy,
+            ),
+            (
+                "height".into(),
+                "fraction of the motion".into(),
+                "z (m)".into(),
+                lines_z,
+            ),
+        ],
+        path,
+    )
 }
 
 fn cell(c: Option<&crate::experiment::Cell>) -> String {
-    c.map(|c| format!("{}/{}", c.successes, c.trials)).unwrap_or_else(|| "–".into())
+    c.map(|c| format!("{}/{}", c.successes, c.trials))
+        .unwrap_or_else(|| "–".into())
 }
 
 /// The Markdown report.
 pub fn markdown(r: &Results, pictures: &[(String, String, String)]) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# PSI evaluation report\n");
-    let held: Vec<String> = r.held_out.iter().map(|(t, v)| format!("{t} {}", v.len())).collect();
+    let held: Vec<String> = r
+        .held_out
+        .iter()
+        .map(|(t, v)| format!("{t} {}", v.len()))
+        .collect();
     let t = &r.config.training;
-    let _ = writeln!(s, "Simulation proxy evaluation on held-out synthetic episodes ({}), robot `{}` unless the row says otherwise, `{:?}` execution. Policies: {}×{} input, ResNet18 base width {}, task schedule × {} ({} + {} epochs) at lr {}, seed {}. {} policies trained; {:.0} s in all.\n", held.join(", "), r.config.robot, r.config.mode, t.width, t.height, t.channels, t.epochs_scale, (1000.0 * t.epochs_scale).round(), (500.0 * t.epochs_scale).round(), t.lr.unwrap_or(1e-4), t.seed, r.policies.len(), r.seconds);
+    let _ = writeln!(
+        s,
+        "Simulation proxy evaluation on held-out synthetic episodes ({}), robot `{}` unless the row says otherwise, `{:?}` execution. Policies: {}×{} input, ResNet18 base width {}, task schedule × {} ({} + {} epochs) at lr {}, seed {}. {} policies trained; {:.0} s in all.\n",
+        held.join(", "),
+        r.config.robot,
+        r.config.mode,
+        t.width,
+        t.height,
+        t.channels,
+        t.epochs_scale,
+        (1000.0 * t.epochs_scale).round(),
+        (500.0 * t.epochs_scale).round(),
+        t.lr.unwrap_or(1e-4),
+        t.seed,
+        r.policies.len(),
+        r.seconds
+    );
     let mut tables: Vec<&str> = Vec::new();
     for row in &r.rows {
         if !tables.contains(&row.table.as_str()) {
@@ -196,27 +362,73 @@ pub fn markdown(r: &Results, pictures: &[(String, String, String)]) -> String {
             for task in &r.tasks {
                 let _ = write!(s, " {} |", cell(row.tasks.get(task)));
             }
-            let disc: Vec<String> = r.tasks.iter().map(|t| row.tasks.get(t).map(|c| format!("{}/{}", c.discarded, c.training_demos + if row.method == "no trajectory filtering" { 0 } else { c.discarded })).unwrap_or_default()).collect();
+            let disc: Vec<String> = r
+                .tasks
+                .iter()
+                .map(|t| {
+                    row.tasks
+                        .get(t)
+                        .map(|c| {
+                            format!(
+                                "{}/{}",
+                                c.discarded,
+                                c.training_demos
+                                    + if row.method == "no trajectory filtering" {
+                                        0
+                                    } else {
+                                        c.discarded
+                                    }
+                            )
+                        })
+                        .unwrap_or_default()
+                })
+                .collect();
             let _ = writeln!(s, " {} |", disc.join(" · "));
         }
         let _ = writeln!(s);
     }
-    let _ = writeln!(s, "Cells: successes/trials on the held-out episodes. *discarded*: training trajectories Simulate discarded, of those available, per task in column order.\n");
+    let _ = writeln!(
+        s,
+        "Cells: successes/trials on the held-out episodes. *discarded*: training trajectories Simulate discarded, of those available, per task in column order.\n"
+    );
     let mut failures: std::collections::BTreeMap<String, usize> = Default::default();
     for t in r.trials.iter().filter(|t| !t.success) {
-        *failures.entry(t.failure.clone().unwrap_or_default()).or_default() += 1;
+        *failures
+            .entry(t.failure.clone().unwrap_or_default())
+            .or_default() += 1;
     }
     let _ = writeln!(s, "## Failures\n");
     for (k, v) in &failures {
         let _ = writeln!(s, "- {k}: {v} trials");
     }
-    let _ = writeln!(s, "\n## Policies and loss curves\n\n| Policy | samples | seconds | final L_traj | final L_grasp |\n|---|---|---|---|---|");
+    let _ = writeln!(
+        s,
+        "\n## Policies and loss curves\n\n| Policy | samples | seconds | final L_traj | final L_grasp |\n|---|---|---|---|---|"
+    );
     for p in &r.policies {
         let f = |v: Option<f64>| v.map(|v| format!("{v:.5}")).unwrap_or("–".into());
-        let _ = writeln!(s, "| [{}]({}/loss.png) | {} | {:.1} | {} | {} |", p.key, relative(&r.config.out, &p.checkpoint), p.samples, p.seconds, f(p.final_trajectory_loss), f(p.final_grasp_loss));
+        let _ = writeln!(
+            s,
+            "| [{}]({}/loss.png) | {} | {:.1} | {} | {} |",
+            p.key,
+            relative(&r.config.out, &p.checkpoint),
+            p.samples,
+            p.seconds,
+            f(p.final_trajectory_loss),
+            f(p.final_grasp_loss)
+        );
     }
-    if let Some(p) = r.policies.iter().find(|p| p.key.contains("/filtered") && !p.key.contains("demos")) {
-        let _ = writeln!(s, "\n![loss curve of {}]({}/loss.png)", p.key, relative(&r.config.out, &p.checkpoint));
+    if let Some(p) = r
+        .policies
+        .iter()
+        .find(|p| p.key.contains("/filtered") && !p.key.contains("demos"))
+    {
+        let _ = writeln!(
+            s,
+            "\n![loss curve of {}]({}/loss.png)",
+            p.key,
+            relative(&r.config.out, &p.checkpoint)
+        );
     }
     let _ = writeln!(s, "\n## Pictures\n");
     for (title, file, caption) in pictures {
@@ -226,36 +438,75 @@ pub fn markdown(r: &Results, pictures: &[(String, String, String)]) -> String {
 }
 
 fn relative(out: &Path, p: &str) -> String {
-    Path::new(p).strip_prefix(out).map(|r| r.display().to_string()).unwrap_or_else(|_| p.to_string())
+    Path::new(p)
+        .strip_prefix(out)
+        .map(|r| r.display().to_string())
+        .unwrap_or_else(|_| p.to_string())
 }
 
 fn capitalise(s: &str) -> String {
     let mut c = s.chars();
-    c.next().map(|f| f.to_uppercase().collect::<String>() + c.as_str()).unwrap_or_default()
+    c.next()
+        .map(|f| f.to_uppercase().collect::<String>() + c.as_str())
+        .unwrap_or_default()
 }
 
 /// Write `results.json`, the pictures and `report.md` into `out`.
-pub fn write(outcome: &Outcome, frames: &std::collections::BTreeMap<String, FirstFrame>, demos: &std::collections::BTreeMap<String, ObjectTrajectory>, out: &Path) -> Result<(), String> {
+pub fn write(
+    outcome: &Outcome,
+    frames: &std::collections::BTreeMap<String, FirstFrame>,
+    demos: &std::collections::BTreeMap<String, ObjectTrajectory>,
+    out: &Path,
+) -> Result<(), String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let json = serde_json::to_string_pretty(&outcome.results).map_err(|e| e.to_string())?;
     let tmp = out.join("results.json.tmp");
-    std::fs::write(&tmp, json).and_then(|_| std::fs::rename(&tmp, out.join("results.json"))).map_err(|e| format!("{}: {e}", out.join("results.json").display()))?;
+    std::fs::write(&tmp, json)
+        .and_then(|_| std::fs::rename(&tmp, out.join("results.json")))
+        .map_err(|e| format!("{}: {e}", out.join("results.json").display()))?;
     let robot = Robot::load(&outcome.results.config.robot).ok();
     let mut pictures = Vec::new();
     for k in &outcome.examples {
         let name = &k.prediction.name;
-        let (Some(f), Some(demo)) = (frames.get(name), demos.get(name)) else { continue };
-        let verdict = if k.record.trial.success { "success" } else { "failure" };
+        let (Some(f), Some(demo)) = (frames.get(name), demos.get(name)) else {
+            continue;
+        };
+        let verdict = if k.record.trial.success {
+            "success"
+        } else {
+            "failure"
+        };
         let task = k.prediction.task.clone().unwrap_or_default();
-        let why = k.record.trial.reason.clone().map(|r| format!(" ({r})")).unwrap_or_default();
-        let tag: String = k.row.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '-' }).collect::<String>().split('-').filter(|p| !p.is_empty()).collect::<Vec<_>>().join("-");
+        let why = k
+            .record
+            .trial
+            .reason
+            .clone()
+            .map(|r| format!(" ({r})"))
+            .unwrap_or_default();
+        let tag: String = k
+            .row
+            .chars()
+            .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+            .collect::<String>()
+            .split('-')
+            .filter(|p| !p.is_empty())
+            .collect::<Vec<_>>()
+            .join("-");
         let stem = format!("{name}-{tag}");
         let g = format!("pictures/{stem}-grasp.png");
         grasp_picture(k, f, &out.join(&g))?;
         pictures.push((format!("{task}, {name}, {}: chosen grasp ({verdict})", k.row), g, format!("Grey: the {} candidates of the `{}` generator; {}: the chosen one (nearest anchor {}, predicted success {:.2}); yellow: u.", k.record.trial.candidates, k.record.trial.generator, if k.record.trial.success { "green" } else { "red" }, k.record.trial.chosen.as_ref().map_or(0, |c| c.anchor), k.record.trial.chosen.as_ref().map_or(0.0, |c| c.score))));
         let t = format!("pictures/{stem}-trajectory.png");
         trajectory_plot(k, demo, &out.join(&t))?;
-        pictures.push((format!("{task}, {name}, {}: predicted vs demonstrated trajectory", k.row), t, format!("{verdict}{why}.")));
+        pictures.push((
+            format!(
+                "{task}, {name}, {}: predicted vs demonstrated trajectory",
+                k.row
+            ),
+            t,
+            format!("{verdict}{why}."),
+        ));
         if !k.record.trial.success {
             let r = format!("pictures/{stem}-rollout.png");
             rollout_picture(k, f, demo, robot.as_ref(), &out.join(&r))?;
@@ -264,20 +515,29 @@ pub fn write(outcome: &Outcome, frames: &std::collections::BTreeMap<String, Firs
     }
     remove_stale_pictures(&out.join("pictures"), &pictures);
     let md = markdown(&outcome.results, &pictures);
-    std::fs::write(out.join("report.md"), md).map_err(|e| format!("{}: {e}", out.join("report.md").display()))
+    std::fs::write(out.join("report.md"), md)
+        .map_err(|e| format!("{}: {e}", out.join("report.md").display()))
 }
 
 /// Delete the PNGs an earlier report left in `dir` that this one did not write (another
 /// run's examples would otherwise sit beside this run's as if they were its own).
 fn remove_stale_pictures(dir: &Path, written: &[(String, String, String)]) {
-    let keep: std::collections::BTreeSet<&str> = written.iter().filter_map(|(_, f, _)| f.strip_prefix("pictures/")).collect();
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let keep: std::collections::BTreeSet<&str> = written
+        .iter()
+        .filter_map(|(_, f, _)| f.strip_prefix("pictures/"))
+        .collect();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
     for e in entries.flatten() {
         let name = e.file_name();
         let Some(name) = name.to_str() else { continue };
         if name.ends_with(".png") && !keep.contains(name) {
             if let Err(err) = std::fs::remove_file(e.path()) {
-                tracing::warn!("cannot remove the stale picture {}: {err}", e.path().display());
+                tracing::warn!(
+                    "cannot remove the stale picture {}: {err}",
+                    e.path().display()
+                );
             }
         }
     }
@@ -293,9 +553,16 @@ mod tests {
         for f in ["pour-1-grasp.png", "old-run-grasp.png", "notes.txt"] {
             std::fs::write(dir.path().join(f), b"x").unwrap();
         }
-        let written = vec![("t".to_string(), "pictures/pour-1-grasp.png".to_string(), "c".to_string())];
+        let written = vec![(
+            "t".to_string(),
+            "pictures/pour-1-grasp.png".to_string(),
+            "c".to_string(),
+        )];
         remove_stale_pictures(dir.path(), &written);
-        let mut left: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        let mut left: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
         left.sort();
         assert_eq!(left, ["notes.txt", "pour-1-grasp.png"]);
         // A report folder without pictures yet is no error.

@@ -40,7 +40,12 @@ pub fn nearest_anchor(candidate: &GraspCandidate, anchors: &[AnchorGrasp]) -> Op
     anchors
         .iter()
         .enumerate()
-        .map(|(k, a)| (k, rotation_difference(&candidate.grasp.rotation, &a.grasp.rotation)))
+        .map(|(k, a)| {
+            (
+                k,
+                rotation_difference(&candidate.grasp.rotation, &a.grasp.rotation),
+            )
+        })
         .min_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)))
 }
 
@@ -54,17 +59,30 @@ fn splitmix(seed: u64) -> u64 {
 
 /// Choose among `candidates` given the K anchors and the policy's K probabilities; `seed`
 /// drives [`Selection::Random`]. `None` without candidates.
-pub fn choose(candidates: &[GraspCandidate], anchors: &[AnchorGrasp], probabilities: &[f32], how: Selection, seed: u64) -> Option<Chosen> {
+pub fn choose(
+    candidates: &[GraspCandidate],
+    anchors: &[AnchorGrasp],
+    probabilities: &[f32],
+    how: Selection,
+    seed: u64,
+) -> Option<Chosen> {
     let scored: Vec<Chosen> = candidates
         .iter()
         .enumerate()
         .filter_map(|(i, c)| {
             let (k, d) = nearest_anchor(c, anchors)?;
-            Some(Chosen { candidate: i, anchor: k, score: probabilities.get(k).copied().unwrap_or(0.0), rotation_difference_rad: d })
+            Some(Chosen {
+                candidate: i,
+                anchor: k,
+                score: probabilities.get(k).copied().unwrap_or(0.0),
+                rotation_difference_rad: d,
+            })
         })
         .collect();
     match how {
-        Selection::Policy => scored.into_iter().reduce(|best, c| if c.score > best.score { c } else { best }),
+        Selection::Policy => scored
+            .into_iter()
+            .reduce(|best, c| if c.score > best.score { c } else { best }),
         Selection::Random => {
             if scored.is_empty() {
                 return None;
@@ -86,14 +104,22 @@ mod tests {
         let r = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt) * a.grasp.rotation;
         let mut g = a.grasp;
         g.rotation = r;
-        GraspCandidate { grasp: g, pregrasp: a.pregrasp, source: "test".into() }
+        GraspCandidate {
+            grasp: g,
+            pregrasp: a.pregrasp,
+            source: "test".into(),
+        }
     }
 
     #[test]
     fn each_candidate_takes_its_nearest_anchors_score_and_the_best_wins() {
         let anchors = AnchorGrid::default().grasps(&Point3::new(0.4, 0.0, 0.1));
         // Candidates a little off anchors 1, 6 and 3.
-        let cands = vec![candidate_near(&anchors[1], 0.1), candidate_near(&anchors[6], -0.15), candidate_near(&anchors[3], 0.05)];
+        let cands = vec![
+            candidate_near(&anchors[1], 0.1),
+            candidate_near(&anchors[6], -0.15),
+            candidate_near(&anchors[3], 0.05),
+        ];
         for (c, k) in cands.iter().zip([1, 6, 3]) {
             let (n, d) = nearest_anchor(c, &anchors).unwrap();
             assert_eq!(n, k);
@@ -105,7 +131,12 @@ mod tests {
         let best = choose(&cands, &anchors, &p, Selection::Policy, 0).unwrap();
         assert_eq!((best.candidate, best.anchor, best.score), (1, 6, 0.9));
         p[3] = 0.95;
-        assert_eq!(choose(&cands, &anchors, &p, Selection::Policy, 0).unwrap().candidate, 2);
+        assert_eq!(
+            choose(&cands, &anchors, &p, Selection::Policy, 0)
+                .unwrap()
+                .candidate,
+            2
+        );
     }
 
     #[test]
@@ -113,8 +144,20 @@ mod tests {
         let anchors = AnchorGrid::default().grasps(&Point3::new(0.4, 0.0, 0.1));
         let cands: Vec<GraspCandidate> = anchors.iter().map(|a| candidate_near(a, 0.0)).collect();
         let p = vec![0.5f32; 8];
-        let picks: Vec<usize> = (0..64).map(|s| choose(&cands, &anchors, &p, Selection::Random, s).unwrap().candidate).collect();
-        let again: Vec<usize> = (0..64).map(|s| choose(&cands, &anchors, &p, Selection::Random, s).unwrap().candidate).collect();
+        let picks: Vec<usize> = (0..64)
+            .map(|s| {
+                choose(&cands, &anchors, &p, Selection::Random, s)
+                    .unwrap()
+                    .candidate
+            })
+            .collect();
+        let again: Vec<usize> = (0..64)
+            .map(|s| {
+                choose(&cands, &anchors, &p, Selection::Random, s)
+                    .unwrap()
+                    .candidate
+            })
+            .collect();
         assert_eq!(picks, again);
         for i in 0..8 {
             assert!(picks.contains(&i), "candidate {i} never picked");

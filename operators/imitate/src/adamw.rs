@@ -10,7 +10,9 @@
 //! backends (CUDA, wgpu), where reading a tensor means a copy from the GPU, it runs burn's
 //! operations.
 
-use burn::optim::{AdamWConfig, AdamWState, AdaptiveMomentumState, LearningRate, ModuleOptimizer, Optimizer};
+use burn::optim::{
+    AdamWConfig, AdamWState, AdaptiveMomentumState, LearningRate, ModuleOptimizer, Optimizer,
+};
 use burn::tensor::{DType, Device, Tensor};
 use rayon::prelude::*;
 
@@ -29,7 +31,13 @@ pub struct FusedAdamW {
 impl FusedAdamW {
     /// burn's defaults (β 0.9 / 0.999, ε 1e-5) with this weight decay.
     pub fn new(weight_decay: f32) -> FusedAdamW {
-        FusedAdamW { beta_1: 0.9, beta_2: 0.999, epsilon: 1e-5, weight_decay, fallback: AdamWConfig::new().with_weight_decay(weight_decay).build() }
+        FusedAdamW {
+            beta_1: 0.9,
+            beta_2: 0.999,
+            epsilon: 1e-5,
+            weight_decay,
+            fallback: AdamWConfig::new().with_weight_decay(weight_decay).build(),
+        }
     }
 
     /// A whole-module optimiser (what `AdamWConfig::init` returns for burn's).
@@ -45,26 +53,51 @@ pub(crate) fn cpu_f32<const D: usize>(t: &Tensor<D>) -> bool {
 }
 
 /// Whether a step runs fused (else burn's operations).
-fn fuses<const D: usize>(tensor: &Tensor<D>, grad: &Tensor<D>, state: Option<&AdamWState<D>>) -> bool {
-    cpu_f32(tensor) && cpu_f32(grad) && state.is_none_or(|s| cpu_f32(&s.momentum.moment_1) && cpu_f32(&s.momentum.moment_2))
+fn fuses<const D: usize>(
+    tensor: &Tensor<D>,
+    grad: &Tensor<D>,
+    state: Option<&AdamWState<D>>,
+) -> bool {
+    cpu_f32(tensor)
+        && cpu_f32(grad)
+        && state.is_none_or(|s| cpu_f32(&s.momentum.moment_1) && cpu_f32(&s.momentum.moment_2))
 }
 
 impl Optimizer for FusedAdamW {
     type State<const D: usize> = AdamWState<D>;
 
-    fn step<const D: usize>(&self, lr: LearningRate, tensor: Tensor<D>, grad: Tensor<D>, state: Option<Self::State<D>>) -> (Tensor<D>, Option<Self::State<D>>) {
+    fn step<const D: usize>(
+        &self,
+        lr: LearningRate,
+        tensor: Tensor<D>,
+        grad: Tensor<D>,
+        state: Option<Self::State<D>>,
+    ) -> (Tensor<D>, Option<Self::State<D>>) {
         if !fuses(&tensor, &grad, state.as_ref()) {
             return self.fallback.step(lr, tensor, grad, state);
         }
         let device = tensor.device();
         let shape = tensor.shape();
         let (time, m1, m2) = match state {
-            Some(s) => (s.momentum.time + 1, s.momentum.moment_1, s.momentum.moment_2),
+            Some(s) => (
+                s.momentum.time + 1,
+                s.momentum.moment_1,
+                s.momentum.moment_2,
+            ),
             // A zero first moment gives exactly burn's first step: 0·β + (1 − β)·g.
-            None => (1, Tensor::zeros(shape.clone(), &device), Tensor::zeros(shape, &device)),
+            None => (
+                1,
+                Tensor::zeros(shape.clone(), &device),
+                Tensor::zeros(shape, &device),
+            ),
         };
         // Buffers without a copy where the tensor's buffer was its own (flex's `into_data`).
-        let (mut p, g, mut m1, mut m2) = (tensor.into_data(), grad.into_data(), m1.into_data(), m2.into_data());
+        let (mut p, g, mut m1, mut m2) = (
+            tensor.into_data(),
+            grad.into_data(),
+            m1.into_data(),
+            m2.into_data(),
+        );
         let (b1, b2, eps) = (self.beta_1, self.beta_2, self.epsilon);
         let (f1, f2) = (1.0 - b1, 1.0 - b2);
         let (c1, c2) = (1f32 - b1.powi(time as i32), 1f32 - b2.powi(time as i32));
@@ -72,22 +105,36 @@ impl Optimizer for FusedAdamW {
         let keep = (1.0 - lr * f64::from(self.weight_decay)) as f32;
         let lr = lr as f32;
         // All four are f32 (`fuses`), so the views exist.
-        if let (Ok(p), Ok(g), Ok(m1), Ok(m2)) = (p.as_mut_slice::<f32>(), g.as_slice::<f32>(), m1.as_mut_slice::<f32>(), m2.as_mut_slice::<f32>()) {
+        if let (Ok(p), Ok(g), Ok(m1), Ok(m2)) = (
+            p.as_mut_slice::<f32>(),
+            g.as_slice::<f32>(),
+            m1.as_mut_slice::<f32>(),
+            m2.as_mut_slice::<f32>(),
+        ) {
             const CHUNK: usize = 1 << 14;
-            p.par_chunks_mut(CHUNK).zip(g.par_chunks(CHUNK)).zip(m1.par_chunks_mut(CHUNK)).zip(m2.par_chunks_mut(CHUNK)).for_each(|(((p, g), m1), m2)| {
-                for i in 0..p.len() {
-                    let gi = g[i];
-                    let a = m1[i] * b1 + gi * f1;
-                    let b = m2[i] * b2 + (gi * gi) * f2;
-                    m1[i] = a;
-                    m2[i] = b;
-                    let delta = (a / c1) / ((b / c2).sqrt() + eps);
-                    p[i] = p[i] * keep - delta * lr;
-                }
-            });
+            p.par_chunks_mut(CHUNK)
+                .zip(g.par_chunks(CHUNK))
+                .zip(m1.par_chunks_mut(CHUNK))
+                .zip(m2.par_chunks_mut(CHUNK))
+                .for_each(|(((p, g), m1), m2)| {
+                    for i in 0..p.len() {
+                        let gi = g[i];
+                        let a = m1[i] * b1 + gi * f1;
+                        let b = m2[i] * b2 + (gi * gi) * f2;
+                        m1[i] = a;
+                        m2[i] = b;
+                        let delta = (a / c1) / ((b / c2).sqrt() + eps);
+                        p[i] = p[i] * keep - delta * lr;
+                    }
+                });
         }
         let tensor = Tensor::from_data(p, &device);
-        let momentum = AdaptiveMomentumState { time, moment_1: Tensor::from_data(m1, &device), moment_2: Tensor::from_data(m2, &device), max_moment_2: None };
+        let momentum = AdaptiveMomentumState {
+            time,
+            moment_1: Tensor::from_data(m1, &device),
+            moment_2: Tensor::from_data(m2, &device),
+            max_moment_2: None,
+        };
         (tensor, Some(AdamWState { momentum }))
     }
 
@@ -112,18 +159,31 @@ mod tests {
         let initial = w(&start);
         let x = Tensor::<2>::random([4, 7], Distribution::Normal(0.0, 1.0), &device);
         // The fused pass is what runs here (not the fallback, which is burn's AdamW itself).
-        assert!(fuses(&start.weight.val(), &start.weight.val(), None), "{:?}", start.weight.val().dtype());
+        assert!(
+            fuses(&start.weight.val(), &start.weight.val(), None),
+            "{:?}",
+            start.weight.val().dtype()
+        );
         let mut ours = (start.clone(), FusedAdamW::new(0.01).init());
         let mut burns = (start, AdamWConfig::new().with_weight_decay(0.01).init());
         for step in 0..10 {
             let lr = 1e-3 * (1.0 + step as f64);
-            let g = GradientsParams::from_grads(ours.0.forward(x.clone()).powi_scalar(2).sum().backward(), &ours.0);
+            let g = GradientsParams::from_grads(
+                ours.0.forward(x.clone()).powi_scalar(2).sum().backward(),
+                &ours.0,
+            );
             ours.0 = ours.1.step(lr, ours.0.clone(), g);
-            let g = GradientsParams::from_grads(burns.0.forward(x.clone()).powi_scalar(2).sum().backward(), &burns.0);
+            let g = GradientsParams::from_grads(
+                burns.0.forward(x.clone()).powi_scalar(2).sum().backward(),
+                &burns.0,
+            );
             burns.0 = burns.1.step(lr, burns.0.clone(), g);
         }
         let (a, b) = (w(&ours.0), w(&burns.0));
-        assert!(a.iter().zip(&initial).all(|(p, q)| (p - q).abs() > 1e-4), "every weight moved");
+        assert!(
+            a.iter().zip(&initial).all(|(p, q)| (p - q).abs() > 1e-4),
+            "every weight moved"
+        );
         for (p, q) in a.iter().zip(&b) {
             assert!((p - q).abs() <= 1e-6 * (1.0 + q.abs()), "{p} vs {q}");
         }

@@ -15,7 +15,9 @@ use burn::tensor::{Device, Distribution, Tensor};
 use serde::Serialize;
 
 use crate::net::{Policy, PolicyConfig, WAYPOINTS};
-use crate::train::{adamw, epoch_full, epoch_head, frozen_features, Loss, OptimConfig, Schedule, Tensors};
+use crate::train::{
+    Loss, OptimConfig, Schedule, Tensors, adamw, epoch_full, epoch_head, frozen_features,
+};
 
 #[derive(Clone, Debug, Serialize)]
 pub struct TrainBench {
@@ -62,11 +64,25 @@ pub fn run(cfg: &PolicyConfig, batch: usize, steps: usize, device: &Device) -> T
     let all: Vec<Vec<usize>> = vec![(0..batch).collect()];
     let mut optim = adamw(&OptimConfig::default()).init();
     // One untimed step: allocations, lazy initialisation.
-    policy = epoch_full(policy, &mut optim, vec![data.select(&all[0])], Loss::Trajectory, 1e-4).0;
+    policy = epoch_full(
+        policy,
+        &mut optim,
+        vec![data.select(&all[0])],
+        Loss::Trajectory,
+        1e-4,
+    )
+    .0;
     let mut step = Vec::new();
     for _ in 0..steps.max(1) {
         let t = Instant::now();
-        policy = epoch_full(policy, &mut optim, vec![data.select(&all[0])], Loss::Trajectory, 1e-4).0;
+        policy = epoch_full(
+            policy,
+            &mut optim,
+            vec![data.select(&all[0])],
+            Loss::Trajectory,
+            1e-4,
+        )
+        .0;
         step.push(t.elapsed().as_secs_f64());
     }
     let step_s = median(step);
@@ -89,7 +105,10 @@ pub fn run(cfg: &PolicyConfig, batch: usize, steps: usize, device: &Device) -> T
     let infer = policy.valid();
     let one = random(1, cfg, device);
     let observe = || {
-        let _ = infer.forward(one.image.clone(), one.mask.clone(), one.goal.clone()).0.into_data();
+        let _ = infer
+            .forward(one.image.clone(), one.mask.clone(), one.goal.clone())
+            .0
+            .into_data();
         let mut inf = Vec::new();
         for _ in 0..10 {
             let t = Instant::now();
@@ -104,7 +123,8 @@ pub fn run(cfg: &PolicyConfig, batch: usize, steps: usize, device: &Device) -> T
         Err(_) => observe(),
     };
     let task = Schedule::task();
-    let task_s = task.stages[0].epochs as f64 * step_s + frozen_s + task.stages[1].epochs as f64 * head_s;
+    let task_s =
+        task.stages[0].epochs as f64 * step_s + frozen_s + task.stages[1].epochs as f64 * head_s;
     TrainBench {
         width: cfg.width,
         height: cfg.height,
@@ -120,5 +140,12 @@ pub fn run(cfg: &PolicyConfig, batch: usize, steps: usize, device: &Device) -> T
 }
 
 fn rayon_threads() -> usize {
-    std::env::var("RAYON_NUM_THREADS").ok().and_then(|v| v.parse().ok()).unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+    std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        })
 }

@@ -23,7 +23,13 @@ fn pools() -> Option<&'static [rayon::ThreadPool; 2]> {
             if n < 2 || std::env::var_os("PSI_SEQUENTIAL_BRANCHES").is_some() {
                 return None;
             }
-            let pool = |threads: usize, name: &'static str| rayon::ThreadPoolBuilder::new().num_threads(threads).thread_name(move |i| format!("psi-{name}-{i}")).build().ok();
+            let pool = |threads: usize, name: &'static str| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .thread_name(move |i| format!("psi-{name}-{i}"))
+                    .build()
+                    .ok()
+            };
             Some([pool(n / 2, "rgb")?, pool(n - n / 2, "mask")?])
         })
         .as_ref()
@@ -31,12 +37,20 @@ fn pools() -> Option<&'static [rayon::ThreadPool; 2]> {
 
 /// Runs `a` and `b` at the same time, each on its own pool (see the module docs); a panic in
 /// either is resumed on the caller.
-pub fn join<A: Send, B: Send>(a: impl FnOnce() -> A + Send, b: impl FnOnce() -> B + Send) -> (A, B) {
-    let Some([pa, pb]) = pools() else { return (a(), b()) };
+pub fn join<A: Send, B: Send>(
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    let Some([pa, pb]) = pools() else {
+        return (a(), b());
+    };
     std::thread::scope(|s| {
         let ha = s.spawn(|| pa.install(a));
         let rb = pb.install(b);
-        (ha.join().unwrap_or_else(|e| std::panic::resume_unwind(e)), rb)
+        (
+            ha.join().unwrap_or_else(|e| std::panic::resume_unwind(e)),
+            rb,
+        )
     })
 }
 

@@ -44,7 +44,13 @@ fn batched_geometry(conv: &Conv2d, x: &Tensor<4>) -> Option<(usize, usize, usize
         PaddingConfig2d::Explicit(t, l, b, r) if t == l && l == b && b == r => t,
         _ => return None,
     };
-    if !crate::adamw::cpu_f32(x) || k != k2 || stride != stride2 || conv.dilation != [1, 1] || conv.groups != 1 || conv.bias.is_some() {
+    if !crate::adamw::cpu_f32(x)
+        || k != k2
+        || stride != stride2
+        || conv.dilation != [1, 1]
+        || conv.groups != 1
+        || conv.bias.is_some()
+    {
         return None;
     }
     let [_, _, h, w] = x.dims();
@@ -68,23 +74,42 @@ pub fn forward(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 fn batched(x: Tensor<4>, weight: Tensor<4>, k: usize, stride: usize, pad: usize) -> Tensor<4> {
     let [b, c, h, w] = x.dims();
     let c_out = weight.dims()[0];
-    let (h_out, w_out) = ((h + 2 * pad - k) / stride + 1, (w + 2 * pad - k) / stride + 1);
+    let (h_out, w_out) = (
+        (h + 2 * pad - k) / stride + 1,
+        (w + 2 * pad - k) / stride + 1,
+    );
     // Channels last: each shifted view is then `C_in` contiguous values per pixel.
     let x = x.permute([0, 2, 3, 1]);
-    let x = if pad > 0 { Tensor::zeros([b, h + 2 * pad, w + 2 * pad, c], &x.device()).slice_assign(s![.., pad..pad + h, pad..pad + w, ..], x) } else { x };
+    let x = if pad > 0 {
+        Tensor::zeros([b, h + 2 * pad, w + 2 * pad, c], &x.device())
+            .slice_assign(s![.., pad..pad + h, pad..pad + w, ..], x)
+    } else {
+        x
+    };
     let (span_h, span_w) = (stride * (h_out - 1) + 1, stride * (w_out - 1) + 1);
     let mut views: Vec<Tensor<4>> = Vec::with_capacity(k * k);
     for i in 0..k {
         for j in 0..k {
-            views.push(x.clone().slice(s![.., i..i + span_h;stride, j..j + span_w;stride, ..]));
+            views.push(
+                x.clone()
+                    .slice(s![.., i..i + span_h;stride, j..j + span_w;stride, ..]),
+            );
         }
     }
     // Columns ordered (input channel, kernel row, kernel column), as the weights' own
     // `[C_out, C_in·k·k]` layout, so the weights are used as they are (no copy), on the left
     // of the product (see the module docs).
-    let columns = if views.len() == 1 { views.remove(0).reshape([b * h_out * w_out, c]) } else { Tensor::stack::<5>(views, 4).reshape([b * h_out * w_out, c * k * k]) };
+    let columns = if views.len() == 1 {
+        views.remove(0).reshape([b * h_out * w_out, c])
+    } else {
+        Tensor::stack::<5>(views, 4).reshape([b * h_out * w_out, c * k * k])
+    };
     let columns = columns.transpose();
-    weight.reshape([c_out, c * k * k]).matmul(columns).reshape([c_out, b, h_out, w_out]).permute([1, 0, 2, 3])
+    weight
+        .reshape([c_out, c * k * k])
+        .matmul(columns)
+        .reshape([c_out, b, h_out, w_out])
+        .permute([1, 0, 2, 3])
 }
 
 #[cfg(test)]
@@ -98,10 +123,23 @@ mod tests {
     #[test]
     fn the_batched_product_is_the_convolution() {
         let device = crate::device().autodiff();
-        for (cin, cout, k, stride, pad, h, w) in [(8, 6, 3, 1, 1, 2, 2), (5, 7, 3, 2, 1, 3, 4), (6, 4, 1, 2, 0, 3, 4), (4, 3, 3, 1, 1, 5, 6)] {
-            let conv = Conv2dConfig::new([cin, cout], [k, k]).with_stride([stride, stride]).with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad)).with_bias(false).init(&device);
-            let x = Tensor::<4>::random([3, cin, h, w], Distribution::Normal(0.0, 1.0), &device).require_grad();
-            assert!(batched_geometry(&conv, &x).is_some(), "{cin}→{cout} k{k} s{stride} {h}×{w} takes the batched path");
+        for (cin, cout, k, stride, pad, h, w) in [
+            (8, 6, 3, 1, 1, 2, 2),
+            (5, 7, 3, 2, 1, 3, 4),
+            (6, 4, 1, 2, 0, 3, 4),
+            (4, 3, 3, 1, 1, 5, 6),
+        ] {
+            let conv = Conv2dConfig::new([cin, cout], [k, k])
+                .with_stride([stride, stride])
+                .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+                .with_bias(false)
+                .init(&device);
+            let x = Tensor::<4>::random([3, cin, h, w], Distribution::Normal(0.0, 1.0), &device)
+                .require_grad();
+            assert!(
+                batched_geometry(&conv, &x).is_some(),
+                "{cin}→{cout} k{k} s{stride} {h}×{w} takes the batched path"
+            );
             let ours = forward(&conv, x.clone());
             let burns = conv.forward(x.clone());
             assert_eq!(ours.dims(), burns.dims());
@@ -111,11 +149,22 @@ mod tests {
             let close = |a: Tensor<4>, b: Tensor<4>, what: &str| {
                 let scale = b.clone().abs().max().into_scalar::<f32>().max(1e-3);
                 let diff = (a - b).abs().max().into_scalar::<f32>();
-                assert!(diff <= 1e-5 * scale.max(1.0), "{what}: {diff} (scale {scale}) for {cin}→{cout} k{k} s{stride} {h}×{w}");
+                assert!(
+                    diff <= 1e-5 * scale.max(1.0),
+                    "{what}: {diff} (scale {scale}) for {cin}→{cout} k{k} s{stride} {h}×{w}"
+                );
             };
             close(ours, burns, "output");
-            close(x.grad(&g_ours).unwrap(), x.grad(&g_burns).unwrap(), "input gradient");
-            close(conv.weight.val().grad(&g_ours).unwrap(), conv.weight.val().grad(&g_burns).unwrap(), "weight gradient");
+            close(
+                x.grad(&g_ours).unwrap(),
+                x.grad(&g_burns).unwrap(),
+                "input gradient",
+            );
+            close(
+                conv.weight.val().grad(&g_ours).unwrap(),
+                conv.weight.val().grad(&g_burns).unwrap(),
+                "weight gradient",
+            );
         }
     }
 
@@ -123,7 +172,10 @@ mod tests {
     #[test]
     fn many_output_pixels_keep_flexs_convolution() {
         let device = crate::device();
-        let conv = Conv2dConfig::new([3, 4], [3, 3]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).with_bias(false).init(&device);
+        let conv = Conv2dConfig::new([3, 4], [3, 3])
+            .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+            .with_bias(false)
+            .init(&device);
         let x = Tensor::<4>::zeros([1, 3, 12, 16], &device);
         assert!(batched_geometry(&conv, &x).is_none());
     }

@@ -39,7 +39,10 @@ use crate::net::WAYPOINTS;
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: not a PSI dataset: {reason}")]
     Format { path: PathBuf, reason: String },
     #[error("sample `{episode}`: {reason}")]
@@ -111,19 +114,44 @@ fn f32_bytes(v: impl IntoIterator<Item = f32>) -> Vec<u8> {
 
 impl Dataset {
     pub fn new(width: usize, height: usize, anchors: usize, robot: Option<String>) -> Dataset {
-        Dataset { width, height, anchors, robot, samples: Vec::new() }
+        Dataset {
+            width,
+            height,
+            anchors,
+            robot,
+            samples: Vec::new(),
+        }
     }
 
     /// Add a sample, checking its sizes against the dataset's.
     pub fn push(&mut self, s: TrainingSample) -> Result<(), DatasetError> {
-        let bad = |reason: String| DatasetError::Sample { episode: s.episode.clone(), reason };
-        if s.image.len() != self.width * self.height * 3 || s.mask.len() != self.width * self.height {
-            return Err(bad(format!("image/mask of {}/{} bytes for a {}×{} dataset", s.image.len(), s.mask.len(), self.width, self.height)));
+        let bad = |reason: String| DatasetError::Sample {
+            episode: s.episode.clone(),
+            reason,
+        };
+        if s.image.len() != self.width * self.height * 3 || s.mask.len() != self.width * self.height
+        {
+            return Err(bad(format!(
+                "image/mask of {}/{} bytes for a {}×{} dataset",
+                s.image.len(),
+                s.mask.len(),
+                self.width,
+                self.height
+            )));
         }
         if s.grasp.len() != self.anchors {
-            return Err(bad(format!("{} grasp labels for K = {}", s.grasp.len(), self.anchors)));
+            return Err(bad(format!(
+                "{} grasp labels for K = {}",
+                s.grasp.len(),
+                self.anchors
+            )));
         }
-        if s.trajectory.iter().flatten().chain(&s.goal).any(|v| !v.is_finite()) {
+        if s.trajectory
+            .iter()
+            .flatten()
+            .chain(&s.goal)
+            .any(|v| !v.is_finite())
+        {
             return Err(bad("a trajectory or goal value is not finite".into()));
         }
         self.samples.push(s);
@@ -132,7 +160,10 @@ impl Dataset {
 
     /// The samples Simulate kept (the training set of full PSI).
     pub fn kept(&self) -> Dataset {
-        Dataset { samples: self.samples.iter().filter(|s| s.kept).cloned().collect(), ..self.clone_empty() }
+        Dataset {
+            samples: self.samples.iter().filter(|s| s.kept).cloned().collect(),
+            ..self.clone_empty()
+        }
     }
 
     fn clone_empty(&self) -> Dataset {
@@ -141,7 +172,10 @@ impl Dataset {
 
     /// The samples at `indices`, in that order.
     pub fn subset(&self, indices: &[usize]) -> Dataset {
-        Dataset { samples: indices.iter().map(|&i| self.samples[i].clone()).collect(), ..self.clone_empty() }
+        Dataset {
+            samples: indices.iter().map(|&i| self.samples[i].clone()).collect(),
+            ..self.clone_empty()
+        }
     }
 
     fn info(&self) -> DatasetInfo {
@@ -161,10 +195,22 @@ impl Dataset {
     pub fn to_bytes(&self) -> Vec<u8> {
         let n = self.samples.len();
         let (w, h, k) = (self.width, self.height, self.anchors);
-        let image: Vec<u8> = self.samples.iter().flat_map(|s| s.image.iter().copied()).collect();
-        let mask: Vec<u8> = self.samples.iter().flat_map(|s| s.mask.iter().copied()).collect();
+        let image: Vec<u8> = self
+            .samples
+            .iter()
+            .flat_map(|s| s.image.iter().copied())
+            .collect();
+        let mask: Vec<u8> = self
+            .samples
+            .iter()
+            .flat_map(|s| s.mask.iter().copied())
+            .collect();
         let goal = f32_bytes(self.samples.iter().flat_map(|s| s.goal));
-        let traj = f32_bytes(self.samples.iter().flat_map(|s| s.trajectory.into_iter().flatten()));
+        let traj = f32_bytes(
+            self.samples
+                .iter()
+                .flat_map(|s| s.trajectory.into_iter().flatten()),
+        );
         let grasp = f32_bytes(self.samples.iter().flat_map(|s| s.grasp.iter().copied()));
         let kept: Vec<u8> = self.samples.iter().map(|s| s.kept as u8).collect();
         let tensors = [
@@ -175,14 +221,22 @@ impl Dataset {
             ("grasp", Raw(Dtype::F32, vec![n, k], &grasp)),
             ("kept", Raw(Dtype::U8, vec![n], &kept)),
         ];
-        let meta: std::collections::HashMap<String, String> = [("psi.dataset".to_string(), serde_json::to_string(&self.info()).unwrap_or_default())].into();
+        let meta: std::collections::HashMap<String, String> = [(
+            "psi.dataset".to_string(),
+            serde_json::to_string(&self.info()).unwrap_or_default(),
+        )]
+        .into();
         // Serializing in-memory tensors whose shapes match their buffers cannot fail.
-        safetensors::serialize(tensors.iter().map(|(n, r)| (*n, r)), Some(meta)).expect("safetensors serialization")
+        safetensors::serialize(tensors.iter().map(|(n, r)| (*n, r)), Some(meta))
+            .expect("safetensors serialization")
     }
 
     /// Write the dataset file (atomically: a partial file never replaces a good one).
     pub fn save(&self, path: &Path) -> Result<(), DatasetError> {
-        let io = |source| DatasetError::Io { path: path.to_path_buf(), source };
+        let io = |source| DatasetError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
@@ -192,16 +246,30 @@ impl Dataset {
     }
 
     pub fn load(path: &Path) -> Result<Dataset, DatasetError> {
-        let bytes = std::fs::read(path).map_err(|source| DatasetError::Io { path: path.to_path_buf(), source })?;
-        Dataset::from_bytes(&bytes).map_err(|reason| DatasetError::Format { path: path.to_path_buf(), reason })
+        let bytes = std::fs::read(path).map_err(|source| DatasetError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Dataset::from_bytes(&bytes).map_err(|reason| DatasetError::Format {
+            path: path.to_path_buf(),
+            reason,
+        })
     }
 
     pub fn from_bytes(bytes: &[u8]) -> Result<Dataset, String> {
         let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| e.to_string())?;
-        let info = header.metadata().as_ref().and_then(|m| m.get("psi.dataset")).ok_or("no `psi.dataset` metadata")?;
-        let info: DatasetInfo = serde_json::from_str(info).map_err(|e| format!("`psi.dataset` metadata: {e}"))?;
+        let info = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get("psi.dataset"))
+            .ok_or("no `psi.dataset` metadata")?;
+        let info: DatasetInfo =
+            serde_json::from_str(info).map_err(|e| format!("`psi.dataset` metadata: {e}"))?;
         if info.version != 1 {
-            return Err(format!("dataset version {} (this psi reads 1)", info.version));
+            return Err(format!(
+                "dataset version {} (this psi reads 1)",
+                info.version
+            ));
         }
         let st = SafeTensors::deserialize(bytes).map_err(|e| e.to_string())?;
         let n = info.episodes.len();
@@ -210,13 +278,23 @@ impl Dataset {
         }
         let (w, h, k) = (info.width, info.height, info.anchors);
         let get = |name: &str, dtype: Dtype, shape: Vec<usize>| -> Result<Vec<u8>, String> {
-            let t = st.tensor(name).map_err(|e| format!("tensor `{name}`: {e}"))?;
+            let t = st
+                .tensor(name)
+                .map_err(|e| format!("tensor `{name}`: {e}"))?;
             if t.dtype() != dtype || t.shape() != shape.as_slice() {
-                return Err(format!("tensor `{name}` is {:?} {:?}, expected {dtype:?} {shape:?}", t.dtype(), t.shape()));
+                return Err(format!(
+                    "tensor `{name}` is {:?} {:?}, expected {dtype:?} {shape:?}",
+                    t.dtype(),
+                    t.shape()
+                ));
             }
             Ok(t.data().to_vec())
         };
-        let floats = |b: Vec<u8>| -> Vec<f32> { b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect() };
+        let floats = |b: Vec<u8>| -> Vec<f32> {
+            b.chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        };
         let image = get("image", Dtype::U8, vec![n, h, w, 3])?;
         let mask = get("mask", Dtype::U8, vec![n, h, w])?;
         let goal = floats(get("goal", Dtype::F32, vec![n, 2])?);
@@ -256,7 +334,8 @@ impl Dataset {
     pub fn tasks(&self) -> BTreeMap<String, usize> {
         let mut m = BTreeMap::new();
         for s in &self.samples {
-            *m.entry(s.task.clone().unwrap_or_else(|| "-".into())).or_insert(0) += 1;
+            *m.entry(s.task.clone().unwrap_or_else(|| "-".into()))
+                .or_insert(0) += 1;
         }
         m
     }
@@ -274,29 +353,57 @@ pub fn waypoints(poses: &[Pose]) -> Option<[[f32; 6]; WAYPOINTS]> {
         let b = (a + 1).min(isos.len() - 1);
         let f = s - a as f64;
         let rot = isos[a].rotation.slerp(&isos[b].rotation, f);
-        let p = isos[a].translation.vector.lerp(&isos[b].translation.vector, f);
+        let p = isos[a]
+            .translation
+            .vector
+            .lerp(&isos[b].translation.vector, f);
         let dr = (rot * first.rotation.inverse()).scaled_axis();
         let dp = p - first.translation.vector;
-        [dr.x as f32, dr.y as f32, dr.z as f32, dp.x as f32, dp.y as f32, dp.z as f32]
+        [
+            dr.x as f32,
+            dr.y as f32,
+            dr.z as f32,
+            dp.x as f32,
+            dp.y as f32,
+            dp.z as f32,
+        ]
     }))
 }
 
 /// Waypoints back to base-frame object poses, given the object's pose at frame 0 (`start`,
 /// whose translation is u): pose_i = (ΔR_i R_0, u + Δp_i).
 pub fn poses_from_waypoints(waypoints: &[[f32; 6]; WAYPOINTS], start: &Pose) -> Vec<Pose> {
-    psi_msgs::policy::poses_from_waypoints(waypoints, &start.to_isometry()).iter().map(Pose::from_isometry).collect()
+    psi_msgs::policy::poses_from_waypoints(waypoints, &start.to_isometry())
+        .iter()
+        .map(Pose::from_isometry)
+        .collect()
 }
 
 /// Resize an RGB image (bilinear) and a mask (nearest; any non-zero pixel is object) to
 /// `width × height`.
-pub fn resize_observation(rgb: &[u8], mask: &[u8], src_w: u32, src_h: u32, width: usize, height: usize) -> Option<(Vec<u8>, Vec<u8>)> {
-    use image::imageops::{resize, FilterType};
+pub fn resize_observation(
+    rgb: &[u8],
+    mask: &[u8],
+    src_w: u32,
+    src_h: u32,
+    width: usize,
+    height: usize,
+) -> Option<(Vec<u8>, Vec<u8>)> {
+    use image::imageops::{FilterType, resize};
     let rgb = image::RgbImage::from_raw(src_w, src_h, rgb.to_vec())?;
-    let mask = image::GrayImage::from_raw(src_w, src_h, mask.iter().map(|&m| (m != 0) as u8 * 255).collect())?;
+    let mask = image::GrayImage::from_raw(
+        src_w,
+        src_h,
+        mask.iter().map(|&m| (m != 0) as u8 * 255).collect(),
+    )?;
     let rgb = resize(&rgb, width as u32, height as u32, FilterType::Triangle).into_raw();
     // Area-weighted, then thresholded at half: a thin object does not vanish as it would
     // under nearest-neighbour sampling at a large downscale.
-    let mask = resize(&mask, width as u32, height as u32, FilterType::Triangle).into_raw().into_iter().map(|m| (m >= 64) as u8).collect();
+    let mask = resize(&mask, width as u32, height as u32, FilterType::Triangle)
+        .into_raw()
+        .into_iter()
+        .map(|m| (m >= 64) as u8)
+        .collect();
     Some((rgb, mask))
 }
 
@@ -307,16 +414,25 @@ mod tests {
     use super::*;
 
     fn pose(angle_z: f64, t: [f64; 3]) -> Pose {
-        Pose::from_isometry(&Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_euler_angles(0.3, 0.0, angle_z)))
+        Pose::from_isometry(&Isometry3::from_parts(
+            Translation3::new(t[0], t[1], t[2]),
+            UnitQuaternion::from_euler_angles(0.3, 0.0, angle_z),
+        ))
     }
 
     #[test]
     fn waypoints_are_relative_to_frame_zero_and_invert() {
         // A turn about z and a straight move, sampled at 31 frames.
-        let poses: Vec<Pose> = (0..31).map(|f| pose(f as f64 * 0.05, [0.4 + f as f64 * 0.01, 0.1, 0.05])).collect();
+        let poses: Vec<Pose> = (0..31)
+            .map(|f| pose(f as f64 * 0.05, [0.4 + f as f64 * 0.01, 0.1, 0.05]))
+            .collect();
         let w = waypoints(&poses).unwrap();
         // The last waypoint is the last frame: 1.5 rad about the base z axis, 0.3 m along x.
-        assert!((w[15][2] - 1.5).abs() < 1e-5 && w[15][0].abs() < 1e-5, "{:?}", w[15]);
+        assert!(
+            (w[15][2] - 1.5).abs() < 1e-5 && w[15][0].abs() < 1e-5,
+            "{:?}",
+            w[15]
+        );
         assert!((w[15][3] - 0.3).abs() < 1e-6);
         // Waypoint 7 is at 8/16 of 30 frames = frame 15.
         assert!((w[7][3] - 0.15).abs() < 1e-6);
@@ -338,7 +454,9 @@ mod tests {
             image: (0..4 * 3 * 3).map(|v| (v * 7 + i) as u8).collect(),
             mask: (0..4 * 3).map(|v| (v % 2) as u8).collect(),
             goal: [0.25, 0.5 + i as f32 * 0.1],
-            trajectory: std::array::from_fn(|j| std::array::from_fn(|c| (j * 6 + c + i) as f32 * 0.01)),
+            trajectory: std::array::from_fn(|j| {
+                std::array::from_fn(|c| (j * 6 + c + i) as f32 * 0.01)
+            }),
             grasp: vec![1.0, 0.0, 1.0],
             kept: i % 2 == 0,
         }
@@ -358,10 +476,18 @@ mod tests {
         let p = dir.path().join("d.safetensors");
         std::fs::write(&p, b"not a dataset").unwrap();
         let e = Dataset::load(&p).unwrap_err().to_string();
-        assert!(e.contains("d.safetensors") && e.contains("not a PSI dataset"), "{e}");
+        assert!(
+            e.contains("d.safetensors") && e.contains("not a PSI dataset"),
+            "{e}"
+        );
         let mut wrong = sample(0);
         wrong.grasp.pop();
-        assert!(ds.push(wrong).unwrap_err().to_string().contains("2 grasp labels for K = 3"));
+        assert!(
+            ds.push(wrong)
+                .unwrap_err()
+                .to_string()
+                .contains("2 grasp labels for K = 3")
+        );
     }
 
     #[test]

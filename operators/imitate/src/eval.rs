@@ -34,15 +34,27 @@ fn rot(w: &[f32; 6]) -> UnitQuaternion<f64> {
 }
 
 /// Error of `pred` against `truth`, per waypoint averaged.
-pub fn waypoint_error(pred: &[[f32; 6]; WAYPOINTS], truth: &[[f32; 6]; WAYPOINTS]) -> WaypointError {
+pub fn waypoint_error(
+    pred: &[[f32; 6]; WAYPOINTS],
+    truth: &[[f32; 6]; WAYPOINTS],
+) -> WaypointError {
     let mut e = WaypointError::default();
     for (p, t) in pred.iter().zip(truth) {
-        e.translation_m += ((p[3] - t[3]).powi(2) + (p[4] - t[4]).powi(2) + (p[5] - t[5]).powi(2)).sqrt() as f64;
+        e.translation_m +=
+            ((p[3] - t[3]).powi(2) + (p[4] - t[4]).powi(2) + (p[5] - t[5]).powi(2)).sqrt() as f64;
         e.rotation_deg += rot(p).angle_to(&rot(t)).to_degrees();
-        e.mse += p.iter().zip(t).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>();
+        e.mse += p
+            .iter()
+            .zip(t)
+            .map(|(a, b)| ((a - b) as f64).powi(2))
+            .sum::<f64>();
     }
     let n = WAYPOINTS as f64;
-    WaypointError { translation_m: e.translation_m / n, rotation_deg: e.rotation_deg / n, mse: e.mse / (n * 6.0) }
+    WaypointError {
+        translation_m: e.translation_m / n,
+        rotation_deg: e.rotation_deg / n,
+        mse: e.mse / (n * 6.0),
+    }
 }
 
 fn mean(errors: &[WaypointError]) -> WaypointError {
@@ -57,7 +69,16 @@ fn mean(errors: &[WaypointError]) -> WaypointError {
 /// The mean of the training trajectories, value by value.
 pub fn mean_trajectory(train: &Dataset) -> [[f32; 6]; WAYPOINTS] {
     let n = train.samples.len().max(1) as f32;
-    std::array::from_fn(|i| std::array::from_fn(|k| train.samples.iter().map(|s| s.trajectory[i][k]).sum::<f32>() / n))
+    std::array::from_fn(|i| {
+        std::array::from_fn(|k| {
+            train
+                .samples
+                .iter()
+                .map(|s| s.trajectory[i][k])
+                .sum::<f32>()
+                / n
+        })
+    })
 }
 
 /// Evaluate `predictor` on `test`, beside the mean trajectory of `train`.
@@ -67,7 +88,13 @@ pub fn held_out(predictor: &Predictor, train: &Dataset, test: &Dataset) -> Resul
     let (mut right, mut pairs) = (0usize, 0usize);
     for s in &test.samples {
         let (w, h) = (test.width as u32, test.height as u32);
-        let p = predictor.predict(&s.image, &s.mask, w, h, [s.goal[0] * w as f32, s.goal[1] * h as f32])?;
+        let p = predictor.predict(
+            &s.image,
+            &s.mask,
+            w,
+            h,
+            [s.goal[0] * w as f32, s.goal[1] * h as f32],
+        )?;
         pe.push(waypoint_error(&p.waypoints, &s.trajectory));
         be.push(waypoint_error(&baseline, &s.trajectory));
         for (prob, label) in p.grasp_probabilities.iter().zip(&s.grasp) {
@@ -75,5 +102,10 @@ pub fn held_out(predictor: &Predictor, train: &Dataset, test: &Dataset) -> Resul
             pairs += 1;
         }
     }
-    Ok(HeldOut { samples: test.samples.len(), policy: mean(&pe), mean_trajectory: mean(&be), grasp_accuracy: right as f64 / pairs.max(1) as f64 })
+    Ok(HeldOut {
+        samples: test.samples.len(),
+        policy: mean(&pe),
+        mean_trajectory: mean(&be),
+        grasp_accuracy: right as f64 / pairs.max(1) as f64,
+    })
 }

@@ -8,7 +8,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use crate::dataset::resize_observation;
 use crate::net::{Policy, WAYPOINTS};
 use crate::train::observation_values;
-use crate::trainer::{load_policy, CheckpointInfo, TrainError};
+use crate::trainer::{CheckpointInfo, TrainError, load_policy};
 
 /// What the policy predicts for one observation.
 #[derive(Clone, Debug, PartialEq)]
@@ -31,27 +31,64 @@ impl Predictor {
     pub fn load(path: &Path) -> Result<Predictor, TrainError> {
         let device = crate::device();
         let (policy, info) = load_policy(path, &device)?;
-        Ok(Predictor { policy, info, device })
+        Ok(Predictor {
+            policy,
+            info,
+            device,
+        })
     }
 
     pub fn new(policy: Policy, info: CheckpointInfo) -> Predictor {
-        Predictor { policy, info, device: crate::device() }
+        Predictor {
+            policy,
+            info,
+            device: crate::device(),
+        }
     }
 
     /// `rgb` (`w × h × 3`), `mask` (`w × h`, non-zero = object), goal in pixels of that image.
-    pub fn predict(&self, rgb: &[u8], mask: &[u8], w: u32, h: u32, goal_px: [f32; 2]) -> Result<Prediction, String> {
+    pub fn predict(
+        &self,
+        rgb: &[u8],
+        mask: &[u8],
+        w: u32,
+        h: u32,
+        goal_px: [f32; 2],
+    ) -> Result<Prediction, String> {
         let c = &self.info.config.policy;
         if rgb.len() != (w * h * 3) as usize || mask.len() != (w * h) as usize {
-            return Err(format!("a {w}×{h} observation needs {} color and {} mask bytes, found {} and {}", w * h * 3, w * h, rgb.len(), mask.len()));
+            return Err(format!(
+                "a {w}×{h} observation needs {} color and {} mask bytes, found {} and {}",
+                w * h * 3,
+                w * h,
+                rgb.len(),
+                mask.len()
+            ));
         }
-        let (img, m) = resize_observation(rgb, mask, w, h, c.width, c.height).ok_or("image size mismatch")?;
+        let (img, m) =
+            resize_observation(rgb, mask, w, h, c.width, c.height).ok_or("image size mismatch")?;
         let (img, m) = observation_values(&img, &m, c.width, c.height);
-        let image = Tensor::from_data(TensorData::new(img, [1, 3, c.height, c.width]), &self.device);
+        let image = Tensor::from_data(
+            TensorData::new(img, [1, 3, c.height, c.width]),
+            &self.device,
+        );
         let mask = Tensor::from_data(TensorData::new(m, [1, 1, c.height, c.width]), &self.device);
-        let goal = Tensor::from_data(TensorData::new(vec![goal_px[0] / w as f32, goal_px[1] / h as f32], [1, 2]), &self.device);
+        let goal = Tensor::from_data(
+            TensorData::new(vec![goal_px[0] / w as f32, goal_px[1] / h as f32], [1, 2]),
+            &self.device,
+        );
         let (t, g) = self.policy.forward(image, mask, goal);
-        let t: Vec<f32> = t.into_data().try_to_vec::<f32>().map_err(|e| format!("{e:?}"))?;
-        let g: Vec<f32> = burn::tensor::activation::sigmoid(g).into_data().try_to_vec::<f32>().map_err(|e| format!("{e:?}"))?;
-        Ok(Prediction { waypoints: std::array::from_fn(|i| std::array::from_fn(|k| t[i * 6 + k])), grasp_probabilities: g })
+        let t: Vec<f32> = t
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| format!("{e:?}"))?;
+        let g: Vec<f32> = burn::tensor::activation::sigmoid(g)
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| format!("{e:?}"))?;
+        Ok(Prediction {
+            waypoints: std::array::from_fn(|i| std::array::from_fn(|k| t[i * 6 + k])),
+            grasp_probabilities: g,
+        })
     }
 }

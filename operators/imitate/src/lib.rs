@@ -30,7 +30,9 @@ pub fn device_named(name: &str) -> Result<burn::tensor::Device, String> {
         "cuda" => Ok(burn::tensor::Device::cuda(0)),
         #[cfg(feature = "wgpu")]
         "wgpu" => Ok(burn::tensor::Device::wgpu(Default::default())),
-        "cuda" | "wgpu" => Err(format!("this psi was built without the `{name}` backend: build with `--features psi-imitate/{name}`")),
+        "cuda" | "wgpu" => Err(format!(
+            "this psi was built without the `{name}` backend: build with `--features psi-imitate/{name}`"
+        )),
         other => Err(format!("unknown backend `{other}` (flex, cuda, wgpu)")),
     }
 }

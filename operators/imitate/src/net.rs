@@ -27,7 +27,9 @@ use crate::conv;
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig, MaxPool2d, MaxPool2dConfig};
-use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig, PaddingConfig2d, Relu};
+use burn::nn::{
+    BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig, PaddingConfig2d, Relu,
+};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
@@ -66,7 +68,18 @@ pub struct PolicyConfig {
 
 impl Default for PolicyConfig {
     fn default() -> Self {
-        PolicyConfig { width: 64, height: 48, anchors: 8, goal_dim: 32, fuser_dim: 512, trajectory_dim: 128, grasp_dim: 64, base_channels: 64, goal_relative_to_mask: true, goal_skip: false }
+        PolicyConfig {
+            width: 64,
+            height: 48,
+            anchors: 8,
+            goal_dim: 32,
+            fuser_dim: 512,
+            trajectory_dim: 128,
+            grasp_dim: 64,
+            base_channels: 64,
+            goal_relative_to_mask: true,
+            goal_skip: false,
+        }
     }
 }
 
@@ -83,12 +96,21 @@ pub struct BasicBlock {
 }
 
 fn conv(cin: usize, cout: usize, k: usize, stride: usize, pad: usize, device: &Device) -> Conv2d {
-    Conv2dConfig::new([cin, cout], [k, k]).with_stride([stride, stride]).with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad)).with_bias(false).init(device)
+    Conv2dConfig::new([cin, cout], [k, k])
+        .with_stride([stride, stride])
+        .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+        .with_bias(false)
+        .init(device)
 }
 
 impl BasicBlock {
     fn new(cin: usize, cout: usize, stride: usize, device: &Device) -> BasicBlock {
-        let downsample = (stride != 1 || cin != cout).then(|| (conv(cin, cout, 1, stride, 0, device), BatchNormConfig::new(cout).init(device)));
+        let downsample = (stride != 1 || cin != cout).then(|| {
+            (
+                conv(cin, cout, 1, stride, 0, device),
+                BatchNormConfig::new(cout).init(device),
+            )
+        });
         BasicBlock {
             conv1: conv(cin, cout, 3, stride, 1, device),
             bn1: BatchNormConfig::new(cout).init(device),
@@ -105,7 +127,9 @@ impl BasicBlock {
             Some((c, bn)) => bn.forward(conv::forward(c, x.clone())),
             None => x.clone(),
         };
-        let y = self.relu.forward(self.bn1.forward(conv::forward(&self.conv1, x)));
+        let y = self
+            .relu
+            .forward(self.bn1.forward(conv::forward(&self.conv1, x)));
         let y = self.bn2.forward(conv::forward(&self.conv2, y));
         self.relu.forward(y + shortcut)
     }
@@ -130,14 +154,22 @@ impl ResNet18 {
         let mut cin = base;
         for (stage, mult) in [1, 2, 4, 8].into_iter().enumerate() {
             let cout = base * mult;
-            blocks.push(BasicBlock::new(cin, cout, if stage == 0 { 1 } else { 2 }, device));
+            blocks.push(BasicBlock::new(
+                cin,
+                cout,
+                if stage == 0 { 1 } else { 2 },
+                device,
+            ));
             blocks.push(BasicBlock::new(cout, cout, 1, device));
             cin = cout;
         }
         ResNet18 {
             stem: conv(channels, base, 7, 2, 3, device),
             stem_bn: BatchNormConfig::new(base).init(device),
-            pool: MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init(),
+            pool: MaxPool2dConfig::new([3, 3])
+                .with_strides([2, 2])
+                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                .init(),
             blocks,
             avg: AdaptiveAvgPool2dConfig::new([1, 1]).init(),
             relu: Relu::new(),
@@ -146,7 +178,10 @@ impl ResNet18 {
 
     /// `[B, C, H, W]` → `[B, 8 × base]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
-        let mut x = self.pool.forward(self.relu.forward(self.stem_bn.forward(self.stem.forward(x))));
+        let mut x = self.pool.forward(
+            self.relu
+                .forward(self.stem_bn.forward(self.stem.forward(x))),
+        );
         for b in &self.blocks {
             x = b.forward(x);
         }
@@ -165,7 +200,12 @@ pub struct Head {
 
 impl Head {
     fn new(input: usize, hidden: usize, output: usize, device: &Device) -> Head {
-        Head { l1: LinearConfig::new(input, hidden).init(device), l2: LinearConfig::new(hidden, hidden).init(device), out: LinearConfig::new(hidden, output).init(device), relu: Relu::new() }
+        Head {
+            l1: LinearConfig::new(input, hidden).init(device),
+            l2: LinearConfig::new(hidden, hidden).init(device),
+            out: LinearConfig::new(hidden, output).init(device),
+            relu: Relu::new(),
+        }
     }
 
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
@@ -265,7 +305,11 @@ impl Policy {
         let encoder = Encoder {
             rgb: ResNet18::new(3, config.base_channels, device),
             mask: ResNet18::new(1, config.base_channels, device),
-            goal: LinearConfig::new(if config.goal_relative_to_mask { 4 } else { 2 }, config.goal_dim).init(device),
+            goal: LinearConfig::new(
+                if config.goal_relative_to_mask { 4 } else { 2 },
+                config.goal_dim,
+            )
+            .init(device),
             goal_relative_to_mask: config.goal_relative_to_mask,
             fuse1: LinearConfig::new(2 * feat + config.goal_dim, config.fuser_dim).init(device),
             fuse2: LinearConfig::new(config.fuser_dim, config.fuser_dim).init(device),
@@ -274,14 +318,28 @@ impl Policy {
         let goal_inputs = if config.goal_relative_to_mask { 4 } else { 2 };
         Policy {
             encoder,
-            trajectory: Head::new(config.fuser_dim, config.trajectory_dim, WAYPOINTS * 6, device),
+            trajectory: Head::new(
+                config.fuser_dim,
+                config.trajectory_dim,
+                WAYPOINTS * 6,
+                device,
+            ),
             grasp: Head::new(config.fuser_dim, config.grasp_dim, config.anchors, device),
-            goal_skip: config.goal_skip.then(|| LinearConfig::new(goal_inputs, WAYPOINTS * 6).with_initializer(Initializer::Zeros).init(device)),
+            goal_skip: config.goal_skip.then(|| {
+                LinearConfig::new(goal_inputs, WAYPOINTS * 6)
+                    .with_initializer(Initializer::Zeros)
+                    .init(device)
+            }),
         }
     }
 
     /// The trajectory `[B, 16·6]` from the encoder's features, plus the goal skip if any.
-    pub fn trajectory_of(&self, features: Tensor<2>, mask: &Tensor<4>, goal: Tensor<2>) -> Tensor<2> {
+    pub fn trajectory_of(
+        &self,
+        features: Tensor<2>,
+        mask: &Tensor<4>,
+        goal: Tensor<2>,
+    ) -> Tensor<2> {
         let t = self.trajectory.forward(features);
         match &self.goal_skip {
             Some(skip) => t + skip.forward(self.encoder.goal_features(mask, goal)),
@@ -290,9 +348,17 @@ impl Policy {
     }
 
     /// `(trajectory [B, 16·6], grasp logits [B, K])`.
-    pub fn forward(&self, image: Tensor<4>, mask: Tensor<4>, goal: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    pub fn forward(
+        &self,
+        image: Tensor<4>,
+        mask: Tensor<4>,
+        goal: Tensor<2>,
+    ) -> (Tensor<2>, Tensor<2>) {
         let f = self.encoder.forward(image, mask.clone(), goal.clone());
-        (self.trajectory_of(f.clone(), &mask, goal), self.grasp.forward(f))
+        (
+            self.trajectory_of(f.clone(), &mask, goal),
+            self.grasp.forward(f),
+        )
     }
 }
 
@@ -303,9 +369,18 @@ mod tests {
     #[test]
     fn outputs_have_the_papers_shapes() {
         let device = Device::flex();
-        let cfg = PolicyConfig { width: 32, height: 24, base_channels: 8, ..PolicyConfig::default() };
+        let cfg = PolicyConfig {
+            width: 32,
+            height: 24,
+            base_channels: 8,
+            ..PolicyConfig::default()
+        };
         let p = Policy::seeded(&cfg, 0, &device);
-        let (t, g) = p.forward(Tensor::zeros([3, 3, 24, 32], &device), Tensor::zeros([3, 1, 24, 32], &device), Tensor::zeros([3, 2], &device));
+        let (t, g) = p.forward(
+            Tensor::zeros([3, 3, 24, 32], &device),
+            Tensor::zeros([3, 1, 24, 32], &device),
+            Tensor::zeros([3, 2], &device),
+        );
         assert_eq!(t.dims(), [3, WAYPOINTS * 6]);
         assert_eq!(g.dims(), [3, 8]);
     }
@@ -317,7 +392,10 @@ mod tests {
         let mut m = vec![0f32; 3 * 2 * 4];
         m[3] = 1.0;
         m[8..16].iter_mut().for_each(|v| *v = 1.0);
-        let c = mask_centroid(&Tensor::from_data(TensorData::new(m, [3, 1, 2, 4]), &device));
+        let c = mask_centroid(&Tensor::from_data(
+            TensorData::new(m, [3, 1, 2, 4]),
+            &device,
+        ));
         let c: Vec<f32> = c.into_data().try_to_vec::<f32>().unwrap();
         let want = [0.875, 0.25, 0.5, 0.5, 0.0, 0.0];
         for (a, b) in c.iter().zip(want) {

@@ -12,14 +12,17 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 
-use psi_dataflow::{BoxError, BuildInfo, Bytes, Context, DecodeError, Instance, Message, Operator, OperatorDef, Payload, PortSpec, SchemaDef, Shape};
+use psi_dataflow::{
+    BoxError, BuildInfo, Bytes, Context, DecodeError, Instance, Message, Operator, OperatorDef,
+    Payload, PortSpec, SchemaDef, Shape,
+};
 use psi_msgs::sensor::RawImage;
 use psi_msgs::{EpisodeInfo, ObjectTrajectory, PairLabels};
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::{resize_observation, waypoints, Dataset, TrainingSample};
+use crate::dataset::{Dataset, TrainingSample, resize_observation, waypoints};
 use crate::infer::Predictor;
-use crate::trainer::{train, Start, TrainConfig};
+use crate::trainer::{Start, TrainConfig, train};
 
 /// Training samples on a stream: a dataset file's bytes (safetensors), usually one sample.
 #[derive(Clone, Debug, PartialEq)]
@@ -29,13 +32,22 @@ impl Payload for Samples {
     const SCHEMA: &'static str = "psi.imitate.TrainingSamples";
     const ENCODING: &'static str = "x-safetensors";
     fn schema() -> SchemaDef {
-        SchemaDef { name: Self::SCHEMA, encoding: "", data: std::borrow::Cow::Borrowed(b"") }
+        SchemaDef {
+            name: Self::SCHEMA,
+            encoding: "",
+            data: std::borrow::Cow::Borrowed(b""),
+        }
     }
     fn encode(&self, out: &mut Vec<u8>) {
         out.extend_from_slice(&self.0.to_bytes());
     }
     fn decode(body: &Bytes) -> Result<Self, DecodeError> {
-        Dataset::from_bytes(body).map(Samples).map_err(|reason| DecodeError::Malformed { schema: Self::SCHEMA, reason })
+        Dataset::from_bytes(body)
+            .map(Samples)
+            .map_err(|reason| DecodeError::Malformed {
+                schema: Self::SCHEMA,
+                reason,
+            })
     }
 }
 
@@ -56,7 +68,9 @@ psi_msgs::json_payload!(PolicyReady, "psi.imitate.PolicyReady");
 pub use psi_msgs::PolicyPrediction;
 
 fn ns_of(img: &psi_msgs::sensor::schemas::RawImage) -> u64 {
-    img.timestamp.map(|t| t.sec() as u64 * 1_000_000_000 + t.nsec() as u64).unwrap_or(0)
+    img.timestamp
+        .map(|t| t.sec() as u64 * 1_000_000_000 + t.nsec() as u64)
+        .unwrap_or(0)
 }
 
 /// An image: width, height, bytes.
@@ -86,7 +100,10 @@ pub struct FirstFrames {
 impl FirstFrames {
     /// Also collect (and wait for) each episode's first depth frame.
     pub fn with_depth() -> FirstFrames {
-        FirstFrames { depth: Some(HashMap::new()), ..FirstFrames::default() }
+        FirstFrames {
+            depth: Some(HashMap::new()),
+            ..FirstFrames::default()
+        }
     }
 
     /// Returns the episodes whose first frame became complete.
@@ -98,7 +115,14 @@ impl FirstFrames {
                 self.infos.insert(s, info);
                 // Frames that came before their episode: keep only frame 0.
                 let infos = &self.infos;
-                let keep = |ns: &u64| infos.range(..=*ns + 1_000_000).next_back().is_none_or(|(&s0, i)| ns.abs_diff(s0) < 1_000_000 || *ns >= i.end_stamp_ns());
+                let keep = |ns: &u64| {
+                    infos
+                        .range(..=*ns + 1_000_000)
+                        .next_back()
+                        .is_none_or(|(&s0, i)| {
+                            ns.abs_diff(s0) < 1_000_000 || *ns >= i.end_stamp_ns()
+                        })
+                };
                 self.color.retain(|ns, _| keep(ns));
                 self.mask.retain(|ns, _| keep(ns));
                 if let Some(d) = &mut self.depth {
@@ -117,10 +141,24 @@ impl FirstFrames {
                     "mask" => ("mono8", 1),
                     _ => ("16UC1", 2),
                 };
-                if img.encoding != want || img.data.len() != (img.width * img.height) as usize * channels {
-                    return Err(format!("`{input}`: a {}×{} {} image of {} bytes (expected {want})", img.width, img.height, img.encoding, img.data.len()).into());
+                if img.encoding != want
+                    || img.data.len() != (img.width * img.height) as usize * channels
+                {
+                    return Err(format!(
+                        "`{input}`: a {}×{} {} image of {} bytes (expected {want})",
+                        img.width,
+                        img.height,
+                        img.encoding,
+                        img.data.len()
+                    )
+                    .into());
                 }
-                let owner = self.infos.range(..=ns + 1_000_000).next_back().filter(|(_, i)| ns < i.end_stamp_ns()).map(|(&s, _)| s);
+                let owner = self
+                    .infos
+                    .range(..=ns + 1_000_000)
+                    .next_back()
+                    .filter(|(_, i)| ns < i.end_stamp_ns())
+                    .map(|(&s, _)| s);
                 match owner {
                     Some(s) if ns.abs_diff(s) >= 1_000_000 => return Ok(Vec::new()),
                     _ => {}
@@ -130,7 +168,10 @@ impl FirstFrames {
                     "mask" => &mut self.mask,
                     _ => self.depth.get_or_insert_with(HashMap::new),
                 };
-                slot.insert(owner.unwrap_or(ns), (img.width, img.height, img.data.to_vec()));
+                slot.insert(
+                    owner.unwrap_or(ns),
+                    (img.width, img.height, img.data.to_vec()),
+                );
                 Ok(owner.and_then(|s| self.take(s)).into_iter().collect())
             }
             _ => Ok(Vec::new()),
@@ -139,7 +180,11 @@ impl FirstFrames {
 
     fn take(&mut self, s: u64) -> Option<FirstFrame> {
         let depth_ready = self.depth.as_ref().is_none_or(|d| d.contains_key(&s));
-        if !(self.color.contains_key(&s) && self.mask.contains_key(&s) && self.infos.contains_key(&s) && depth_ready) {
+        if !(self.color.contains_key(&s)
+            && self.mask.contains_key(&s)
+            && self.infos.contains_key(&s)
+            && depth_ready)
+        {
             return None;
         }
         let info = self.infos.get(&s)?.clone();
@@ -147,7 +192,12 @@ impl FirstFrames {
             Some(d) => Some(d.remove(&s)?),
             None => None,
         };
-        Some(FirstFrame { info, color: self.color.remove(&s)?, mask: self.mask.remove(&s)?, depth })
+        Some(FirstFrame {
+            info,
+            color: self.color.remove(&s)?,
+            mask: self.mask.remove(&s)?,
+            depth,
+        })
     }
 }
 
@@ -166,24 +216,47 @@ pub struct DatasetConfig {
 
 impl Default for DatasetConfig {
     fn default() -> Self {
-        DatasetConfig { path: None, width: 128, height: 96, anchors: 8 }
+        DatasetConfig {
+            path: None,
+            width: 128,
+            height: 96,
+            anchors: 8,
+        }
     }
 }
 
 /// One training sample from its pieces.
-pub fn training_sample(info: &EpisodeInfo, color: &(u32, u32, Vec<u8>), mask: &(u32, u32, Vec<u8>), trajectory: &ObjectTrajectory, labels: &PairLabels, width: usize, height: usize) -> Result<TrainingSample, String> {
+pub fn training_sample(
+    info: &EpisodeInfo,
+    color: &(u32, u32, Vec<u8>),
+    mask: &(u32, u32, Vec<u8>),
+    trajectory: &ObjectTrajectory,
+    labels: &PairLabels,
+    width: usize,
+    height: usize,
+) -> Result<TrainingSample, String> {
     let name = &info.name;
-    let goal = info.goal_point_px.ok_or_else(|| format!("episode `{name}` has no goal point"))?;
+    let goal = info
+        .goal_point_px
+        .ok_or_else(|| format!("episode `{name}` has no goal point"))?;
     if (color.0, color.1) != (mask.0, mask.1) {
-        return Err(format!("episode `{name}`: color is {}×{}, mask {}×{}", color.0, color.1, mask.0, mask.1));
+        return Err(format!(
+            "episode `{name}`: color is {}×{}, mask {}×{}",
+            color.0, color.1, mask.0, mask.1
+        ));
     }
-    let (image, m) = resize_observation(&color.2, &mask.2, color.0, color.1, width, height).ok_or_else(|| format!("episode `{name}`: image size mismatch"))?;
-    let trajectory_w = waypoints(&trajectory.poses).ok_or_else(|| format!("episode `{name}`: an empty trajectory"))?;
+    let (image, m) = resize_observation(&color.2, &mask.2, color.0, color.1, width, height)
+        .ok_or_else(|| format!("episode `{name}`: image size mismatch"))?;
+    let trajectory_w = waypoints(&trajectory.poses)
+        .ok_or_else(|| format!("episode `{name}`: an empty trajectory"))?;
     let mut grasp = vec![0.0; labels.labels.len()];
     for l in &labels.labels {
         let k = l.anchor as usize;
         if k >= grasp.len() {
-            return Err(format!("episode `{name}`: anchor {k} of {} labels", grasp.len()));
+            return Err(format!(
+                "episode `{name}`: anchor {k} of {} labels",
+                grasp.len()
+            ));
         }
         grasp[k] = l.success as u8 as f32;
     }
@@ -193,7 +266,10 @@ pub fn training_sample(info: &EpisodeInfo, color: &(u32, u32, Vec<u8>), mask: &(
         source: trajectory.source.clone(),
         image,
         mask: m,
-        goal: [(goal[0] / color.0 as f64) as f32, (goal[1] / color.1 as f64) as f32],
+        goal: [
+            (goal[0] / color.0 as f64) as f32,
+            (goal[1] / color.1 as f64) as f32,
+        ],
         trajectory: trajectory_w,
         grasp,
         kept: labels.kept,
@@ -213,18 +289,35 @@ impl OperatorDef for DatasetOp {
             PortSpec::of::<EpisodeInfo>("episode", "capture's episode metadata (goal point)"),
             PortSpec::of::<RawImage>("color", "capture's rgb8 frames (frame 0 is used)"),
             PortSpec::of::<RawImage>("mask", "capture's object masks (frame 0 is used)"),
-            PortSpec::of::<ObjectTrajectory>("trajectories", "each episode's object trajectory (base frame)"),
+            PortSpec::of::<ObjectTrajectory>(
+                "trajectories",
+                "each episode's object trajectory (base frame)",
+            ),
             PortSpec::of::<PairLabels>("labels", "Simulate's K pair labels per trajectory"),
         ]
     }
     fn outputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<Samples>("samples", "one training sample per episode (a one-sample dataset, safetensors)")]
+        vec![PortSpec::of::<Samples>(
+            "samples",
+            "one training sample per episode (a one-sample dataset, safetensors)",
+        )]
     }
     fn build(c: &DatasetConfig, _b: &BuildInfo) -> Result<Instance, BoxError> {
         if c.width < 8 || c.height < 8 || c.anchors == 0 {
-            return Err(format!("image size {}×{} and K = {} (need at least 8×8 and K ≥ 1)", c.width, c.height, c.anchors).into());
+            return Err(format!(
+                "image size {}×{} and K = {} (need at least 8×8 and K ≥ 1)",
+                c.width, c.height, c.anchors
+            )
+            .into());
         }
-        Ok(Instance::Operator(Box::new(DatasetBuilder { config: c.clone(), frames: FirstFrames::default(), observations: HashMap::new(), trajectories: HashMap::new(), labels: HashMap::new(), dataset: Dataset::new(c.width, c.height, c.anchors, None) })))
+        Ok(Instance::Operator(Box::new(DatasetBuilder {
+            config: c.clone(),
+            frames: FirstFrames::default(),
+            observations: HashMap::new(),
+            trajectories: HashMap::new(),
+            labels: HashMap::new(),
+            dataset: Dataset::new(c.width, c.height, c.anchors, None),
+        })))
     }
 }
 
@@ -239,11 +332,28 @@ struct DatasetBuilder {
 
 impl DatasetBuilder {
     fn try_emit(&mut self, name: &str, ctx: &mut Context) -> Result<(), BoxError> {
-        if !(self.observations.contains_key(name) && self.trajectories.contains_key(name) && self.labels.contains_key(name)) {
+        if !(self.observations.contains_key(name)
+            && self.trajectories.contains_key(name)
+            && self.labels.contains_key(name))
+        {
             return Ok(());
         }
-        let (Some(obs), Some(traj), Some(labels)) = (self.observations.remove(name), self.trajectories.remove(name), self.labels.remove(name)) else { return Ok(()) };
-        let sample = match training_sample(&obs.info, &obs.color, &obs.mask, &traj, &labels, self.config.width, self.config.height) {
+        let (Some(obs), Some(traj), Some(labels)) = (
+            self.observations.remove(name),
+            self.trajectories.remove(name),
+            self.labels.remove(name),
+        ) else {
+            return Ok(());
+        };
+        let sample = match training_sample(
+            &obs.info,
+            &obs.color,
+            &obs.mask,
+            &traj,
+            &labels,
+            self.config.width,
+            self.config.height,
+        ) {
             Ok(s) => s,
             Err(e) => {
                 tracing::warn!("{e}: not a training sample");
@@ -253,7 +363,12 @@ impl DatasetBuilder {
         if self.dataset.robot.is_none() {
             self.dataset.robot = Some(labels.robot.clone());
         }
-        let mut one = Dataset::new(self.config.width, self.config.height, self.config.anchors, Some(labels.robot.clone()));
+        let mut one = Dataset::new(
+            self.config.width,
+            self.config.height,
+            self.config.anchors,
+            Some(labels.robot.clone()),
+        );
         one.push(sample.clone())?;
         self.dataset.push(sample)?;
         ctx.send("samples", &Samples(one))?;
@@ -262,7 +377,12 @@ impl DatasetBuilder {
 }
 
 impl Operator for DatasetBuilder {
-    fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
+    fn on_message(
+        &mut self,
+        input: &str,
+        msg: &Message,
+        ctx: &mut Context,
+    ) -> Result<(), BoxError> {
         let name = match input {
             "trajectories" => {
                 let t = ObjectTrajectory::decode(&msg.body)?;
@@ -273,7 +393,13 @@ impl Operator for DatasetBuilder {
             "labels" => {
                 let l = PairLabels::decode(&msg.body)?;
                 if l.labels.len() != self.config.anchors {
-                    return Err(format!("episode `{}` has {} pair labels, the dataset K = {}", l.name, l.labels.len(), self.config.anchors).into());
+                    return Err(format!(
+                        "episode `{}` has {} pair labels, the dataset K = {}",
+                        l.name,
+                        l.labels.len(),
+                        self.config.anchors
+                    )
+                    .into());
                 }
                 let n = l.name.clone();
                 self.labels.insert(n.clone(), l);
@@ -296,14 +422,24 @@ impl Operator for DatasetBuilder {
     }
 
     fn on_finish(&mut self, _ctx: &mut Context) -> Result<(), BoxError> {
-        let mut unmatched: Vec<&String> = self.observations.keys().chain(self.trajectories.keys()).chain(self.labels.keys()).collect();
+        let mut unmatched: Vec<&String> = self
+            .observations
+            .keys()
+            .chain(self.trajectories.keys())
+            .chain(self.labels.keys())
+            .collect();
         unmatched.sort();
         unmatched.dedup();
         if !unmatched.is_empty() {
             let list: Vec<String> = unmatched.iter().map(|n| format!("`{n}`")).collect();
-            tracing::warn!("episodes without all of frame, trajectory and labels (not in the dataset): {}", list.join(", "));
+            tracing::warn!(
+                "episodes without all of frame, trajectory and labels (not in the dataset): {}",
+                list.join(", ")
+            );
         }
-        self.dataset.samples.sort_by(|a, b| a.episode.cmp(&b.episode));
+        self.dataset
+            .samples
+            .sort_by(|a, b| a.episode.cmp(&b.episode));
         if let Some(path) = &self.config.path {
             self.dataset.save(path)?;
             tracing::info!(path = %path.display(), samples = self.dataset.samples.len(), kept = self.dataset.kept().samples.len(), "dataset written");
@@ -350,17 +486,39 @@ pub struct TrainOpConfig {
 
 impl Default for TrainOpConfig {
     fn default() -> Self {
-        TrainOpConfig { out: PathBuf::from("out/policy"), schedule: "task".into(), epochs_scale: 1.0, init: None, unfiltered: false, width: None, height: None, channels: None, absolute_goal: false, goal_skip: false, shift_px: None, lr: None, seed: 0, backend: "flex".into() }
+        TrainOpConfig {
+            out: PathBuf::from("out/policy"),
+            schedule: "task".into(),
+            epochs_scale: 1.0,
+            init: None,
+            unfiltered: false,
+            width: None,
+            height: None,
+            channels: None,
+            absolute_goal: false,
+            goal_skip: false,
+            shift_px: None,
+            lr: None,
+            seed: 0,
+            backend: "flex".into(),
+        }
     }
 }
 
 impl TrainOpConfig {
     pub fn train_config(&self, anchors: usize) -> Result<TrainConfig, String> {
-        let schedule = crate::train::Schedule::by_name(&self.schedule).ok_or_else(|| format!("unknown schedule `{}` (task, pretrain)", self.schedule))?;
+        let schedule = crate::train::Schedule::by_name(&self.schedule)
+            .ok_or_else(|| format!("unknown schedule `{}` (task, pretrain)", self.schedule))?;
         if !(self.epochs_scale > 0.0) {
-            return Err(format!("epochs_scale must be > 0, found {}", self.epochs_scale));
+            return Err(format!(
+                "epochs_scale must be > 0, found {}",
+                self.epochs_scale
+            ));
         }
-        let mut cfg = TrainConfig { schedule: schedule.scaled(self.epochs_scale), ..TrainConfig::default() };
+        let mut cfg = TrainConfig {
+            schedule: schedule.scaled(self.epochs_scale),
+            ..TrainConfig::default()
+        };
         cfg.policy.anchors = anchors;
         cfg.policy.width = self.width.unwrap_or(cfg.policy.width);
         cfg.policy.height = self.height.unwrap_or(cfg.policy.height);
@@ -387,22 +545,36 @@ pub struct TrainOp;
 
 impl OperatorDef for TrainOp {
     const NAME: &'static str = "imitate.train";
-    const SUMMARY: &'static str = "trains the PSI policy on the training samples (two-stage schedule), writes a checkpoint";
+    const SUMMARY: &'static str =
+        "trains the PSI policy on the training samples (two-stage schedule), writes a checkpoint";
     const SHAPE: Shape = Shape::Operator;
     type Config = TrainOpConfig;
     fn inputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<Samples>("samples", "training samples (imitate.dataset)")]
+        vec![PortSpec::of::<Samples>(
+            "samples",
+            "training samples (imitate.dataset)",
+        )]
     }
     fn outputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<PolicyReady>("policy", "the written checkpoint, when training is done")]
+        vec![PortSpec::of::<PolicyReady>(
+            "policy",
+            "the written checkpoint, when training is done",
+        )]
     }
     fn build(c: &TrainOpConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
         c.train_config(8)?;
         crate::device_named(&c.backend)?;
         if b.workers > 1 {
-            return Err(format!("`{}` cannot be a work pool: one trainer sees every sample", b.node).into());
+            return Err(format!(
+                "`{}` cannot be a work pool: one trainer sees every sample",
+                b.node
+            )
+            .into());
         }
-        Ok(Instance::Operator(Box::new(Trainer { config: c.clone(), dataset: None })))
+        Ok(Instance::Operator(Box::new(Trainer {
+            config: c.clone(),
+            dataset: None,
+        })))
     }
 }
 
@@ -412,13 +584,22 @@ struct Trainer {
 }
 
 impl Operator for Trainer {
-    fn on_message(&mut self, _input: &str, msg: &Message, _ctx: &mut Context) -> Result<(), BoxError> {
+    fn on_message(
+        &mut self,
+        _input: &str,
+        msg: &Message,
+        _ctx: &mut Context,
+    ) -> Result<(), BoxError> {
         let Samples(part) = Samples::decode(&msg.body)?;
         match &mut self.dataset {
             None => self.dataset = Some(part),
             Some(ds) => {
                 if (ds.width, ds.height, ds.anchors) != (part.width, part.height, part.anchors) {
-                    return Err(format!("samples of {}×{} K = {} after {}×{} K = {}", part.width, part.height, part.anchors, ds.width, ds.height, ds.anchors).into());
+                    return Err(format!(
+                        "samples of {}×{} K = {} after {}×{} K = {}",
+                        part.width, part.height, part.anchors, ds.width, ds.height, ds.anchors
+                    )
+                    .into());
                 }
                 for s in part.samples {
                     ds.push(s)?;
@@ -429,13 +610,22 @@ impl Operator for Trainer {
     }
 
     fn on_finish(&mut self, ctx: &mut Context) -> Result<(), BoxError> {
-        let Some(mut ds) = self.dataset.take() else { return Err("no training samples arrived".into()) };
+        let Some(mut ds) = self.dataset.take() else {
+            return Err("no training samples arrived".into());
+        };
         // Arrival order depends on scheduling; sorted, the run is the same every time.
         ds.samples.sort_by(|a, b| a.episode.cmp(&b.episode));
         let all = ds.samples.len();
-        let ds = if self.config.unfiltered { ds } else { ds.kept() };
+        let ds = if self.config.unfiltered {
+            ds
+        } else {
+            ds.kept()
+        };
         if ds.samples.is_empty() {
-            return Err(format!("none of the {all} trajectories was kept by Simulate: nothing to train on").into());
+            return Err(format!(
+                "none of the {all} trajectories was kept by Simulate: nothing to train on"
+            )
+            .into());
         }
         let cfg = self.config.train_config(ds.anchors)?;
         let start = match &self.config.init {
@@ -444,7 +634,11 @@ impl Operator for Trainer {
         };
         let total: usize = cfg.schedule.stages.iter().map(|s| s.epochs).sum();
         let mut done = 0;
-        tracing::info!(samples = ds.samples.len(), epochs = total, "training the policy");
+        tracing::info!(
+            samples = ds.samples.len(),
+            epochs = total,
+            "training the policy"
+        );
         let device = crate::device_named(&self.config.backend)?;
         let trained = train(&cfg, &ds, start, Some(&self.config.out), &device, |p| {
             done += 1;
@@ -456,7 +650,16 @@ impl Operator for Trainer {
         let last_t = trained.info.history.iter().rev().find_map(|l| l.trajectory);
         let last_g = trained.info.history.iter().rev().find_map(|l| l.grasp);
         crate::plot::loss_curve(&trained.info.history, &self.config.out.join("loss.png"))?;
-        ctx.send("policy", &PolicyReady { checkpoint: self.config.out.display().to_string(), samples: ds.samples.len(), dataset_digest: trained.info.dataset_digest.clone(), final_trajectory_loss: last_t, final_grasp_loss: last_g })?;
+        ctx.send(
+            "policy",
+            &PolicyReady {
+                checkpoint: self.config.out.display().to_string(),
+                samples: ds.samples.len(),
+                dataset_digest: trained.info.dataset_digest.clone(),
+                final_trajectory_loss: last_t,
+                final_grasp_loss: last_g,
+            },
+        )?;
         Ok(())
     }
 }
@@ -485,11 +688,17 @@ impl OperatorDef for PolicyOp {
         ]
     }
     fn outputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<PolicyPrediction>("predictions", "the predicted trajectory and grasp probabilities per episode")]
+        vec![PortSpec::of::<PolicyPrediction>(
+            "predictions",
+            "the predicted trajectory and grasp probabilities per episode",
+        )]
     }
     fn build(c: &PolicyConfig, _b: &BuildInfo) -> Result<Instance, BoxError> {
         let predictor = Predictor::load(&c.checkpoint)?;
-        Ok(Instance::Operator(Box::new(PolicyRunner { predictor, frames: FirstFrames::default() })))
+        Ok(Instance::Operator(Box::new(PolicyRunner {
+            predictor,
+            frames: FirstFrames::default(),
+        })))
     }
 }
 
@@ -499,11 +708,36 @@ struct PolicyRunner {
 }
 
 impl Operator for PolicyRunner {
-    fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
-        for FirstFrame { info, color, mask, .. } in self.frames.push(input, msg)? {
-            let goal = info.goal_point_px.ok_or_else(|| format!("episode `{}` has no goal point", info.name))?;
-            let p = self.predictor.predict(&color.2, &mask.2, color.0, color.1, [goal[0] as f32, goal[1] as f32])?;
-            ctx.send("predictions", &PolicyPrediction { episode: info.episode, name: info.name.clone(), task: info.task.clone(), waypoints: p.waypoints.to_vec(), grasp_probabilities: p.grasp_probabilities })?;
+    fn on_message(
+        &mut self,
+        input: &str,
+        msg: &Message,
+        ctx: &mut Context,
+    ) -> Result<(), BoxError> {
+        for FirstFrame {
+            info, color, mask, ..
+        } in self.frames.push(input, msg)?
+        {
+            let goal = info
+                .goal_point_px
+                .ok_or_else(|| format!("episode `{}` has no goal point", info.name))?;
+            let p = self.predictor.predict(
+                &color.2,
+                &mask.2,
+                color.0,
+                color.1,
+                [goal[0] as f32, goal[1] as f32],
+            )?;
+            ctx.send(
+                "predictions",
+                &PolicyPrediction {
+                    episode: info.episode,
+                    name: info.name.clone(),
+                    task: info.task.clone(),
+                    waypoints: p.waypoints.to_vec(),
+                    grasp_probabilities: p.grasp_probabilities,
+                },
+            )?;
         }
         Ok(())
     }
@@ -511,7 +745,9 @@ impl Operator for PolicyRunner {
 
 /// Register the Imitate operators.
 pub fn register(r: &mut psi_dataflow::Registry) {
-    r.register::<DatasetOp>().register::<TrainOp>().register::<PolicyOp>();
+    r.register::<DatasetOp>()
+        .register::<TrainOp>()
+        .register::<PolicyOp>();
 }
 
 #[cfg(test)]
@@ -519,15 +755,24 @@ mod tests {
     use std::sync::Arc;
 
     use psi_dataflow::Header;
-    use psi_msgs::sensor::{schemas, timestamp};
     use psi_msgs::CameraModel;
+    use psi_msgs::sensor::{schemas, timestamp};
 
     use super::*;
 
     fn msg<P: Payload>(p: &P) -> Message {
         let mut body = Vec::new();
         p.encode(&mut body);
-        Message { header: Header { stream: Arc::from("s"), seq: 0, timestamp_ns: 0, schema: Arc::from(P::SCHEMA), encoding: Arc::from(P::ENCODING) }, body: body.into() }
+        Message {
+            header: Header {
+                stream: Arc::from("s"),
+                seq: 0,
+                timestamp_ns: 0,
+                schema: Arc::from(P::SCHEMA),
+                encoding: Arc::from(P::ENCODING),
+            },
+            body: body.into(),
+        }
     }
 
     fn info(episode: u32, first_stamp_ns: u64) -> EpisodeInfo {
@@ -540,7 +785,14 @@ mod tests {
             fps: 10.0,
             frames: 5,
             first_stamp_ns,
-            camera: CameraModel { width: 2, height: 1, fx: 1.0, fy: 1.0, cx: 1.0, cy: 0.5 },
+            camera: CameraModel {
+                width: 2,
+                height: 1,
+                fx: 1.0,
+                fy: 1.0,
+                cx: 1.0,
+                cy: 0.5,
+            },
             goal_point_px: Some([1.0, 0.0]),
             camera_to_base: None,
             mask_frames: vec![0],
@@ -550,29 +802,57 @@ mod tests {
 
     fn image(ns: u64, encoding: &str, value: u8) -> Message {
         let ch = if encoding == "rgb8" { 3 } else { 1 };
-        msg(&RawImage::from(schemas::RawImage { timestamp: Some(timestamp(ns)), width: 2, height: 1, encoding: encoding.into(), step: 2 * ch, data: vec![value; 2 * ch as usize].into(), ..Default::default() }))
+        msg(&RawImage::from(schemas::RawImage {
+            timestamp: Some(timestamp(ns)),
+            width: 2,
+            height: 1,
+            encoding: encoding.into(),
+            step: 2 * ch,
+            data: vec![value; 2 * ch as usize].into(),
+            ..Default::default()
+        }))
     }
 
     #[test]
     fn frame_zero_is_matched_whatever_arrives_first() {
         let mut f = FirstFrames::default();
         // Episode 1's frames 0 and 2 come before its info; episode 0's info before its frames.
-        assert!(f.push("color", &image(1_000_000_000, "rgb8", 7)).unwrap().is_empty());
-        assert!(f.push("color", &image(1_200_000_000, "rgb8", 9)).unwrap().is_empty());
+        assert!(
+            f.push("color", &image(1_000_000_000, "rgb8", 7))
+                .unwrap()
+                .is_empty()
+        );
+        assert!(
+            f.push("color", &image(1_200_000_000, "rgb8", 9))
+                .unwrap()
+                .is_empty()
+        );
         assert!(f.push("episode", &msg(&info(0, 0))).unwrap().is_empty());
-        assert!(f.push("color", &image(100_000_000, "rgb8", 1)).unwrap().is_empty(), "frame 1 is not frame 0");
+        assert!(
+            f.push("color", &image(100_000_000, "rgb8", 1))
+                .unwrap()
+                .is_empty(),
+            "frame 1 is not frame 0"
+        );
         assert!(f.push("color", &image(0, "rgb8", 2)).unwrap().is_empty());
         let done = f.push("mask", &image(0, "mono8", 1)).unwrap();
         assert_eq!(done.len(), 1);
         assert_eq!((done[0].info.name.as_str(), done[0].color.2[0]), ("e0", 2));
-        assert!(f.push("mask", &image(1_000_000_000, "mono8", 1)).unwrap().is_empty());
+        assert!(
+            f.push("mask", &image(1_000_000_000, "mono8", 1))
+                .unwrap()
+                .is_empty()
+        );
         let done = f.push("episode", &msg(&info(1, 1_000_000_000))).unwrap();
         assert_eq!(done.len(), 1);
         assert_eq!((done[0].info.name.as_str(), done[0].color.2[0]), ("e1", 7));
         // Nothing of either episode is left behind.
         assert!(f.color.is_empty() && f.mask.is_empty());
         // A wrong image is named.
-        let e = f.push("color", &image(0, "mono8", 1)).unwrap_err().to_string();
+        let e = f
+            .push("color", &image(0, "mono8", 1))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("`color`") && e.contains("expected rgb8"), "{e}");
     }
 }

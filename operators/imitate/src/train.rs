@@ -24,7 +24,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use crate::branches;
-use crate::dataset::{resize_observation, Dataset};
+use crate::dataset::{Dataset, resize_observation};
 use crate::net::{Head, Policy, PolicyConfig, WAYPOINTS};
 
 /// What a stage minimises.
@@ -70,8 +70,18 @@ impl Schedule {
         Schedule {
             name: "task".into(),
             stages: vec![
-                Stage { epochs: 1000, loss: Loss::Trajectory, lr_scale: 1.0, grasp_head_only: false },
-                Stage { epochs: 500, loss: Loss::Grasp, lr_scale: 0.1, grasp_head_only: true },
+                Stage {
+                    epochs: 1000,
+                    loss: Loss::Trajectory,
+                    lr_scale: 1.0,
+                    grasp_head_only: false,
+                },
+                Stage {
+                    epochs: 500,
+                    loss: Loss::Grasp,
+                    lr_scale: 0.1,
+                    grasp_head_only: true,
+                },
             ],
         }
     }
@@ -81,8 +91,18 @@ impl Schedule {
         Schedule {
             name: "pretrain".into(),
             stages: vec![
-                Stage { epochs: 800, loss: Loss::Trajectory, lr_scale: 1.0, grasp_head_only: false },
-                Stage { epochs: 200, loss: Loss::Both { grasp_weight: 0.01 }, lr_scale: 1.0, grasp_head_only: false },
+                Stage {
+                    epochs: 800,
+                    loss: Loss::Trajectory,
+                    lr_scale: 1.0,
+                    grasp_head_only: false,
+                },
+                Stage {
+                    epochs: 200,
+                    loss: Loss::Both { grasp_weight: 0.01 },
+                    lr_scale: 1.0,
+                    grasp_head_only: false,
+                },
             ],
         }
     }
@@ -119,7 +139,12 @@ pub struct OptimConfig {
 
 impl Default for OptimConfig {
     fn default() -> Self {
-        OptimConfig { lr: 1e-4, batch: 64, weight_decay: 0.01, seed: 0 }
+        OptimConfig {
+            lr: 1e-4,
+            batch: 64,
+            weight_decay: 0.01,
+            seed: 0,
+        }
     }
 }
 
@@ -156,14 +181,19 @@ impl Tensors {
     pub fn new(ds: &Dataset, cfg: &PolicyConfig, device: &Device) -> Tensors {
         let (w, h) = (cfg.width, cfg.height);
         let n = ds.samples.len();
-        let (mut img, mut mask) = (Vec::with_capacity(n * 3 * w * h), Vec::with_capacity(n * w * h));
+        let (mut img, mut mask) = (
+            Vec::with_capacity(n * 3 * w * h),
+            Vec::with_capacity(n * w * h),
+        );
         for s in &ds.samples {
             let resized;
             let (rgb, m) = if (ds.width, ds.height) == (w, h) {
                 (&s.image, &s.mask)
             } else {
                 // Sizes were checked when the sample entered the dataset.
-                resized = resize_observation(&s.image, &s.mask, ds.width as u32, ds.height as u32, w, h).expect("sample sizes match the dataset");
+                resized =
+                    resize_observation(&s.image, &s.mask, ds.width as u32, ds.height as u32, w, h)
+                        .expect("sample sizes match the dataset");
                 (&resized.0, &resized.1)
             };
             let (i, m) = observation_values(rgb, m, w, h);
@@ -171,14 +201,28 @@ impl Tensors {
             mask.extend(m);
         }
         let goal: Vec<f32> = ds.samples.iter().flat_map(|s| s.goal).collect();
-        let traj: Vec<f32> = ds.samples.iter().flat_map(|s| s.trajectory.into_iter().flatten()).collect();
-        let grasp: Vec<f32> = ds.samples.iter().flat_map(|s| s.grasp.iter().copied()).collect();
+        let traj: Vec<f32> = ds
+            .samples
+            .iter()
+            .flat_map(|s| s.trajectory.into_iter().flatten())
+            .collect();
+        let grasp: Vec<f32> = ds
+            .samples
+            .iter()
+            .flat_map(|s| s.grasp.iter().copied())
+            .collect();
         Tensors {
             len: n,
             image: Tensor::from_data(TensorData::new(img.clone(), [n, 3, h, w]), device),
             mask: Tensor::from_data(TensorData::new(mask.clone(), [n, 1, h, w]), device),
             goal: Tensor::from_data(TensorData::new(goal.clone(), [n, 2]), device),
-            host: Some(Host { image: img, mask, goal, width: w, height: h }),
+            host: Some(Host {
+                image: img,
+                mask,
+                goal,
+                width: w,
+                height: h,
+            }),
             trajectory: Tensor::from_data(TensorData::new(traj, [n, WAYPOINTS * 6]), device),
             grasp: Tensor::from_data(TensorData::new(grasp, [n, ds.anchors]), device),
         }
@@ -186,7 +230,15 @@ impl Tensors {
 
     pub(crate) fn select(&self, idx: &[usize]) -> Tensors {
         if idx.len() == self.len && idx.iter().enumerate().all(|(i, &j)| i == j) {
-            return Tensors { len: self.len, host: None, image: self.image.clone(), mask: self.mask.clone(), goal: self.goal.clone(), trajectory: self.trajectory.clone(), grasp: self.grasp.clone() };
+            return Tensors {
+                len: self.len,
+                host: None,
+                image: self.image.clone(),
+                mask: self.mask.clone(),
+                goal: self.goal.clone(),
+                trajectory: self.trajectory.clone(),
+                grasp: self.grasp.clone(),
+            };
         }
         let ids = ids(idx, &self.image.device());
         Tensors {
@@ -205,11 +257,17 @@ impl Tensors {
     /// them, so the object, the goal and their offset stay consistent while their place in
     /// the image changes. The trajectory (relative to the object) and the grasp labels stay.
     pub fn shifted(&self, idx: &[usize], shifts: &[(i32, i32)]) -> Tensors {
-        let Some(host) = &self.host else { return self.select(idx) };
+        let Some(host) = &self.host else {
+            return self.select(idx);
+        };
         let (w, h) = (host.width, host.height);
         let plane = w * h;
         let n = idx.len();
-        let (mut img, mut mask, mut goal) = (vec![0f32; n * 3 * plane], vec![0f32; n * plane], vec![0f32; n * 2]);
+        let (mut img, mut mask, mut goal) = (
+            vec![0f32; n * 3 * plane],
+            vec![0f32; n * plane],
+            vec![0f32; n * 2],
+        );
         for (k, (&i, &(dx, dy))) in idx.iter().zip(shifts).enumerate() {
             for y in 0..h {
                 let sy = (y as i64 - dy as i64).clamp(0, h as i64 - 1) as usize;
@@ -250,7 +308,13 @@ pub(crate) struct Host {
 
 /// Sample indices as an index tensor.
 fn ids(idx: &[usize], device: &Device) -> Tensor<1, burn::tensor::Int> {
-    Tensor::from_data(TensorData::new(idx.iter().map(|&i| i as i64).collect::<Vec<_>>(), [idx.len()]), device)
+    Tensor::from_data(
+        TensorData::new(
+            idx.iter().map(|&i| i as i64).collect::<Vec<_>>(),
+            [idx.len()],
+        ),
+        device,
+    )
 }
 
 /// Mean squared error.
@@ -260,7 +324,8 @@ pub fn mse(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
 
 /// Binary cross-entropy of logits, in the stable form max(x,0) − x·y + log(1 + e^−|x|).
 pub fn bce_logits(logits: Tensor<2>, labels: Tensor<2>) -> Tensor<1> {
-    let stable = logits.clone().clamp_min(0.0) - logits.clone() * labels + logits.abs().neg().exp().add_scalar(1.0).log();
+    let stable = logits.clone().clamp_min(0.0) - logits.clone() * labels
+        + logits.abs().neg().exp().add_scalar(1.0).log();
     stable.mean()
 }
 
@@ -313,7 +378,11 @@ impl BatchOrder {
 }
 
 fn scalar(t: Tensor<1>) -> f64 {
-    t.into_data().try_to_vec::<f32>().ok().and_then(|v| v.first().copied()).unwrap_or(f32::NAN) as f64
+    t.into_data()
+        .try_to_vec::<f32>()
+        .ok()
+        .and_then(|v| v.first().copied())
+        .unwrap_or(f32::NAN) as f64
 }
 
 /// Set the policy's goal skip (if it has one) to the least-squares line from the goal
@@ -322,34 +391,60 @@ fn scalar(t: Tensor<1>) -> f64 {
 /// `lr` per Adam step, too little in a laptop schedule's hundred steps to reach slopes of
 /// tenths of a metre.
 pub(crate) fn fit_goal_skip(mut policy: Policy, data: &Tensors) -> Policy {
-    let Some(skip) = &policy.goal_skip else { return policy };
+    let Some(skip) = &policy.goal_skip else {
+        return policy;
+    };
     let x = policy.encoder.goal_features(&data.mask, data.goal.clone());
     let [n, d] = x.dims();
     let out = data.trajectory.dims()[1];
-    let (Ok(x), Ok(y)) = (x.into_data().try_to_vec::<f32>(), data.trajectory.clone().into_data().try_to_vec::<f32>()) else { return policy };
+    let (Ok(x), Ok(y)) = (
+        x.into_data().try_to_vec::<f32>(),
+        data.trajectory.clone().into_data().try_to_vec::<f32>(),
+    ) else {
+        return policy;
+    };
     if n == 0 {
         return policy;
     }
     // [x | 1] W = y: the normal equations with the bias column unregularised.
-    let xa = nalgebra::DMatrix::<f64>::from_fn(n, d + 1, |i, j| if j < d { f64::from(x[i * d + j]) } else { 1.0 });
+    let xa = nalgebra::DMatrix::<f64>::from_fn(n, d + 1, |i, j| {
+        if j < d { f64::from(x[i * d + j]) } else { 1.0 }
+    });
     let ya = nalgebra::DMatrix::<f64>::from_fn(n, out, |i, j| f64::from(y[i * out + j]));
     let mut normal = xa.transpose() * &xa;
     for j in 0..d {
         normal[(j, j)] += 1e-4 * n as f64;
     }
-    let Some(w) = normal.lu().solve(&(xa.transpose() * ya)) else { return policy };
+    let Some(w) = normal.lu().solve(&(xa.transpose() * ya)) else {
+        return policy;
+    };
     let device = skip.weight.val().device();
-    let weight: Vec<f32> = (0..d).flat_map(|j| (0..out).map(move |k| (j, k))).map(|(j, k)| w[(j, k)] as f32).collect();
+    let weight: Vec<f32> = (0..d)
+        .flat_map(|j| (0..out).map(move |k| (j, k)))
+        .map(|(j, k)| w[(j, k)] as f32)
+        .collect();
     let bias: Vec<f32> = (0..out).map(|k| w[(d, k)] as f32).collect();
     let mut fitted = skip.clone();
-    fitted.weight = burn::module::Param::from_tensor(Tensor::from_data(TensorData::new(weight, [d, out]), &device));
-    fitted.bias = Some(burn::module::Param::from_tensor(Tensor::from_data(TensorData::new(bias, [out]), &device)));
+    fitted.weight = burn::module::Param::from_tensor(Tensor::from_data(
+        TensorData::new(weight, [d, out]),
+        &device,
+    ));
+    fitted.bias = Some(burn::module::Param::from_tensor(Tensor::from_data(
+        TensorData::new(bias, [out]),
+        &device,
+    )));
     policy.goal_skip = Some(fitted);
     policy
 }
 
 /// One full-network epoch (every stage but a grasp-head-only one).
-pub(crate) fn epoch_full(policy: Policy, optim: &mut ModuleOptimizer, batches: Vec<Tensors>, loss: Loss, lr: f64) -> (Policy, EpochLoss) {
+pub(crate) fn epoch_full(
+    policy: Policy,
+    optim: &mut ModuleOptimizer,
+    batches: Vec<Tensors>,
+    loss: Loss,
+    lr: f64,
+) -> (Policy, EpochLoss) {
     let mut policy = policy;
     let (mut lt, mut lg, mut count) = (0.0, 0.0, 0.0);
     for batch in batches {
@@ -362,14 +457,30 @@ pub(crate) fn epoch_full(policy: Policy, optim: &mut ModuleOptimizer, batches: V
     }
     let has_t = !matches!(loss, Loss::Grasp);
     let has_g = !matches!(loss, Loss::Trajectory);
-    (policy, EpochLoss { stage: 0, epoch: 0, trajectory: has_t.then_some(lt / count), grasp: has_g.then_some(lg / count) })
+    (
+        policy,
+        EpochLoss {
+            stage: 0,
+            epoch: 0,
+            trajectory: has_t.then_some(lt / count),
+            grasp: has_g.then_some(lg / count),
+        },
+    )
 }
 
 /// The losses of one batch, their total, from the encoder's features `f`.
-fn losses(policy: &Policy, f: Tensor<2>, batch: &Tensors, loss: Loss) -> (Tensor<1>, Option<Tensor<1>>, Option<Tensor<1>>) {
+fn losses(
+    policy: &Policy,
+    f: Tensor<2>,
+    batch: &Tensors,
+    loss: Loss,
+) -> (Tensor<1>, Option<Tensor<1>>, Option<Tensor<1>>) {
     match loss {
         Loss::Trajectory => {
-            let t = mse(policy.trajectory_of(f, &batch.mask, batch.goal.clone()), batch.trajectory.clone());
+            let t = mse(
+                policy.trajectory_of(f, &batch.mask, batch.goal.clone()),
+                batch.trajectory.clone(),
+            );
             (t.clone(), Some(t), None)
         }
         Loss::Grasp => {
@@ -377,9 +488,16 @@ fn losses(policy: &Policy, f: Tensor<2>, batch: &Tensors, loss: Loss) -> (Tensor
             (g.clone(), None, Some(g))
         }
         Loss::Both { grasp_weight } => {
-            let t = mse(policy.trajectory_of(f.clone(), &batch.mask, batch.goal.clone()), batch.trajectory.clone());
+            let t = mse(
+                policy.trajectory_of(f.clone(), &batch.mask, batch.goal.clone()),
+                batch.trajectory.clone(),
+            );
             let g = bce_logits(policy.grasp.forward(f), batch.grasp.clone());
-            (t.clone() + g.clone().mul_scalar(grasp_weight), Some(t), Some(g))
+            (
+                t.clone() + g.clone().mul_scalar(grasp_weight),
+                Some(t),
+                Some(g),
+            )
         }
     }
 }
@@ -390,22 +508,37 @@ fn losses(policy: &Policy, f: Tensor<2>, batch: &Tensors, loss: Loss) -> (Tensor
 /// respect to each; each ResNet's backward is then that of ⟨features, g⟩, whose gradient with
 /// respect to the features is `g`: the chain rule split at the concatenation, the gradients
 /// of one backward through the whole network (`the_split_backward_gives_the_whole_networks_gradients`).
-pub(crate) fn step_gradients(policy: &Policy, batch: Tensors, loss: Loss) -> (GradientsParams, Option<Tensor<1>>, Option<Tensor<1>>) {
+pub(crate) fn step_gradients(
+    policy: &Policy,
+    batch: Tensors,
+    loss: Loss,
+) -> (GradientsParams, Option<Tensor<1>>, Option<Tensor<1>>) {
     let enc = &policy.encoder;
     let goal_features = enc.goal_features(&batch.mask, batch.goal.clone());
     let (image, mask) = (batch.image.clone(), batch.mask.clone());
     let (f_rgb, f_mask) = branches::join(|| enc.rgb().forward(image), || enc.mask().forward(mask));
-    let (leaf_rgb, leaf_mask) = (f_rgb.clone().detach().require_grad(), f_mask.clone().detach().require_grad());
+    let (leaf_rgb, leaf_mask) = (
+        f_rgb.clone().detach().require_grad(),
+        f_mask.clone().detach().require_grad(),
+    );
     let f = enc.fuse(leaf_rgb.clone(), leaf_mask.clone(), goal_features);
     let (total, t, g) = losses(policy, f, &batch, loss);
     let mut grads = total.backward();
-    let (g_rgb, g_mask) = (leaf_rgb.grad_remove(&mut grads), leaf_mask.grad_remove(&mut grads));
+    let (g_rgb, g_mask) = (
+        leaf_rgb.grad_remove(&mut grads),
+        leaf_mask.grad_remove(&mut grads),
+    );
     let mut params = GradientsParams::from_module(&mut grads, policy);
-    let backward = |f: Tensor<2>, g: Option<Tensor<2>>| g.map(|g| (f * Tensor::from_inner(g)).sum().backward());
+    let backward = |f: Tensor<2>, g: Option<Tensor<2>>| {
+        g.map(|g| (f * Tensor::from_inner(g)).sum().backward())
+    };
     let (ga, gm) = branches::join(|| backward(f_rgb, g_rgb), || backward(f_mask, g_mask));
     for (grads, net) in [(ga, enc.rgb()), (gm, enc.mask())] {
         if let Some(mut grads) = grads {
-            net.visit(&mut CollectGradients { grads: &mut grads, into: &mut params });
+            net.visit(&mut CollectGradients {
+                grads: &mut grads,
+                into: &mut params,
+            });
         }
     }
     (params, t, g)
@@ -437,7 +570,11 @@ pub(crate) fn frozen_features(policy: &Policy, data: &Tensors, chunk: usize) -> 
     while start < data.len {
         let end = (start + chunk).min(data.len);
         let r = start..end;
-        let f = enc.forward(inner(data.image.clone().slice(r.clone())), inner(data.mask.clone().slice(r.clone())), data.goal.clone().slice(r).inner());
+        let f = enc.forward(
+            inner(data.image.clone().slice(r.clone())),
+            inner(data.mask.clone().slice(r.clone())),
+            data.goal.clone().slice(r).inner(),
+        );
         parts.push(f);
         start = end;
     }
@@ -445,13 +582,30 @@ pub(crate) fn frozen_features(policy: &Policy, data: &Tensors, chunk: usize) -> 
 }
 
 /// One epoch of the grasp head on cached features.
-pub(crate) fn epoch_head(head: Head, optim: &mut ModuleOptimizer, features: &Tensor<2>, labels: &Tensor<2>, batches: &[Vec<usize>], lr: f64) -> (Head, f64) {
+pub(crate) fn epoch_head(
+    head: Head,
+    optim: &mut ModuleOptimizer,
+    features: &Tensor<2>,
+    labels: &Tensor<2>,
+    batches: &[Vec<usize>],
+    lr: f64,
+) -> (Head, f64) {
     let mut head = head;
     let (mut lg, mut count) = (0.0, 0.0);
     let device = features.device();
     for b in batches {
-        let ids = Tensor::<1, burn::tensor::Int>::from_data(TensorData::new(b.iter().map(|&i| i as i64).collect::<Vec<_>>(), [b.len()]), &device);
-        let (f, y) = if b.len() == features.dims()[0] { (features.clone(), labels.clone()) } else { (features.clone().select(0, ids.clone()), labels.clone().select(0, ids)) };
+        let ids = Tensor::<1, burn::tensor::Int>::from_data(
+            TensorData::new(b.iter().map(|&i| i as i64).collect::<Vec<_>>(), [b.len()]),
+            &device,
+        );
+        let (f, y) = if b.len() == features.dims()[0] {
+            (features.clone(), labels.clone())
+        } else {
+            (
+                features.clone().select(0, ids.clone()),
+                labels.clone().select(0, ids),
+            )
+        };
         let g = bce_logits(head.forward(f), y);
         let grads = GradientsParams::from_grads(g.backward(), &head);
         head = optim.step(lr, head, grads);
@@ -474,24 +628,50 @@ mod tests {
     #[test]
     fn a_shift_moves_image_mask_and_goal_together() {
         let (w, h) = (8usize, 6usize);
-        let mut ds = Dataset { width: w, height: h, anchors: 2, robot: Some("xarm7".into()), samples: Vec::new() };
+        let mut ds = Dataset {
+            width: w,
+            height: h,
+            anchors: 2,
+            robot: Some("xarm7".into()),
+            samples: Vec::new(),
+        };
         // One red pixel at (2, 1), the object's mask on it, the goal 3 px to its right.
         let mut image = vec![0u8; w * h * 3];
         image[(w + 2) * 3] = 255;
         let mut mask = vec![0u8; w * h];
         mask[w + 2] = 1;
-        ds.push(TrainingSample { episode: "e".into(), task: None, source: "ground-truth".into(), image, mask, goal: [5.5 / w as f32, 1.5 / h as f32], trajectory: [[0.0, 0.0, 0.0, 0.1, 0.2, 0.3]; WAYPOINTS], grasp: vec![1.0, 0.0], kept: true }).unwrap();
-        let cfg = PolicyConfig { width: w, height: h, ..PolicyConfig::default() };
+        ds.push(TrainingSample {
+            episode: "e".into(),
+            task: None,
+            source: "ground-truth".into(),
+            image,
+            mask,
+            goal: [5.5 / w as f32, 1.5 / h as f32],
+            trajectory: [[0.0, 0.0, 0.0, 0.1, 0.2, 0.3]; WAYPOINTS],
+            grasp: vec![1.0, 0.0],
+            kept: true,
+        })
+        .unwrap();
+        let cfg = PolicyConfig {
+            width: w,
+            height: h,
+            ..PolicyConfig::default()
+        };
         let data = Tensors::new(&ds, &cfg, &crate::device());
         let moved = data.shifted(&[0], &[(2, 3)]);
         let m: Vec<f32> = moved.mask.into_data().try_to_vec::<f32>().unwrap();
         let lit: Vec<usize> = (0..w * h).filter(|&p| m[p] > 0.5).collect();
         assert_eq!(lit, vec![4 * w + 4], "the mask pixel moved by (2, 3)");
         let red: Vec<f32> = moved.image.into_data().try_to_vec::<f32>().unwrap();
-        let brightest = (0..w * h).max_by(|&a, &b| red[a].total_cmp(&red[b])).unwrap();
+        let brightest = (0..w * h)
+            .max_by(|&a, &b| red[a].total_cmp(&red[b]))
+            .unwrap();
         assert_eq!(brightest, 4 * w + 4, "the image moved with it");
         let g: Vec<f32> = moved.goal.into_data().try_to_vec::<f32>().unwrap();
-        assert!((g[0] * w as f32 - 7.5).abs() < 1e-5 && (g[1] * h as f32 - 4.5).abs() < 1e-5, "goal {g:?}");
+        assert!(
+            (g[0] * w as f32 - 7.5).abs() < 1e-5 && (g[1] * h as f32 - 4.5).abs() < 1e-5,
+            "goal {g:?}"
+        );
         // The labels do not move.
         let t: Vec<f32> = moved.trajectory.into_data().try_to_vec::<f32>().unwrap();
         assert_eq!(&t[..6], &[0.0, 0.0, 0.0, 0.1, 0.2, 0.3]);
@@ -502,35 +682,88 @@ mod tests {
     #[test]
     fn the_goal_skip_starts_at_the_least_squares_line_through_the_training_waypoints() {
         let (w, h) = (8usize, 6usize);
-        let mut ds = Dataset { width: w, height: h, anchors: 2, robot: None, samples: Vec::new() };
+        let mut ds = Dataset {
+            width: w,
+            height: h,
+            anchors: 2,
+            robot: None,
+            samples: Vec::new(),
+        };
         // Six samples: the object at one of two pixels, the goal anywhere; each waypoint's
         // translation is a line in the goal and the goal's offset from the object.
         let line = |g: [f32; 2], c: [f32; 2], i: usize| -> [f32; 6] {
             let (dx, dy) = (g[0] - c[0], g[1] - c[1]);
             let s = (i + 1) as f32 / WAYPOINTS as f32;
-            [0.0, 0.0, 0.01 * s, s * (0.3 * dx + 0.02), s * (0.2 * dy - 0.1 * g[0]), 0.05 * s]
+            [
+                0.0,
+                0.0,
+                0.01 * s,
+                s * (0.3 * dx + 0.02),
+                s * (0.2 * dy - 0.1 * g[0]),
+                0.05 * s,
+            ]
         };
         for k in 0..6usize {
             let px = if k % 2 == 0 { (2, 1) } else { (5, 4) };
             let mut mask = vec![0u8; w * h];
             mask[px.1 * w + px.0] = 1;
-            let c = [(px.0 as f32 + 0.5) / w as f32, (px.1 as f32 + 0.5) / h as f32];
+            let c = [
+                (px.0 as f32 + 0.5) / w as f32,
+                (px.1 as f32 + 0.5) / h as f32,
+            ];
             let g = [0.1 + 0.13 * k as f32, 0.9 - 0.11 * (k * k % 5) as f32];
             let trajectory = std::array::from_fn(|i| line(g, c, i));
-            ds.push(TrainingSample { episode: format!("e{k}"), task: None, source: "ground-truth".into(), image: vec![0u8; w * h * 3], mask, goal: g, trajectory, grasp: vec![1.0, 0.0], kept: true }).unwrap();
+            ds.push(TrainingSample {
+                episode: format!("e{k}"),
+                task: None,
+                source: "ground-truth".into(),
+                image: vec![0u8; w * h * 3],
+                mask,
+                goal: g,
+                trajectory,
+                grasp: vec![1.0, 0.0],
+                kept: true,
+            })
+            .unwrap();
         }
-        let cfg = PolicyConfig { width: w, height: h, base_channels: 4, goal_skip: true, ..PolicyConfig::default() };
+        let cfg = PolicyConfig {
+            width: w,
+            height: h,
+            base_channels: 4,
+            goal_skip: true,
+            ..PolicyConfig::default()
+        };
         let device = crate::device();
         let data = Tensors::new(&ds, &cfg, &device);
         let policy = fit_goal_skip(Policy::seeded(&cfg, 0, &device), &data);
         let skip = policy.goal_skip.as_ref().expect("a goal skip");
-        let predicted: Vec<f32> = skip.forward(policy.encoder.goal_features(&data.mask, data.goal.clone())).into_data().try_to_vec::<f32>().unwrap();
-        let want: Vec<f32> = data.trajectory.clone().into_data().try_to_vec::<f32>().unwrap();
-        let worst = predicted.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let predicted: Vec<f32> = skip
+            .forward(policy.encoder.goal_features(&data.mask, data.goal.clone()))
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let want: Vec<f32> = data
+            .trajectory
+            .clone()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let worst = predicted
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
         assert!(worst < 2e-3, "the fitted line misses a waypoint by {worst}");
         // Without the option there is no skip, and nothing is fitted.
-        let plain = PolicyConfig { goal_skip: false, ..cfg };
-        assert!(fit_goal_skip(Policy::seeded(&plain, 0, &device), &data).goal_skip.is_none());
+        let plain = PolicyConfig {
+            goal_skip: false,
+            ..cfg
+        };
+        assert!(
+            fit_goal_skip(Policy::seeded(&plain, 0, &device), &data)
+                .goal_skip
+                .is_none()
+        );
     }
 
     /// Every parameter's gradient, flattened, in the module's visiting order.
@@ -538,7 +771,10 @@ mod tests {
         struct Flat<'a>(&'a GradientsParams, Vec<(ParamIdOf, Vec<f32>)>);
         impl ModuleVisitor for Flat<'_> {
             fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-                let g = self.0.get::<D>(param.id).map(|g| g.into_data().try_to_vec::<f32>().unwrap());
+                let g = self
+                    .0
+                    .get::<D>(param.id)
+                    .map(|g| g.into_data().try_to_vec::<f32>().unwrap());
                 self.1.push((param.id, g.unwrap_or_default()));
             }
         }
@@ -550,36 +786,74 @@ mod tests {
 
     #[test]
     fn the_split_backward_gives_the_whole_networks_gradients() {
-        let cfg = PolicyConfig { width: 16, height: 12, base_channels: 4, goal_skip: true, ..PolicyConfig::default() };
+        let cfg = PolicyConfig {
+            width: 16,
+            height: 12,
+            base_channels: 4,
+            goal_skip: true,
+            ..PolicyConfig::default()
+        };
         let device = crate::device().autodiff();
         let policy = Policy::seeded(&cfg, 3, &device);
         let n = 5;
         let data = Tensors {
             len: n,
             host: None,
-            image: Tensor::random([n, 3, 12, 16], burn::tensor::Distribution::Normal(0.0, 1.0), &device),
-            mask: Tensor::random([n, 1, 12, 16], burn::tensor::Distribution::Bernoulli(0.3), &device),
-            goal: Tensor::random([n, 2], burn::tensor::Distribution::Uniform(0.0, 1.0), &device),
-            trajectory: Tensor::random([n, WAYPOINTS * 6], burn::tensor::Distribution::Normal(0.0, 0.1), &device),
+            image: Tensor::random(
+                [n, 3, 12, 16],
+                burn::tensor::Distribution::Normal(0.0, 1.0),
+                &device,
+            ),
+            mask: Tensor::random(
+                [n, 1, 12, 16],
+                burn::tensor::Distribution::Bernoulli(0.3),
+                &device,
+            ),
+            goal: Tensor::random(
+                [n, 2],
+                burn::tensor::Distribution::Uniform(0.0, 1.0),
+                &device,
+            ),
+            trajectory: Tensor::random(
+                [n, WAYPOINTS * 6],
+                burn::tensor::Distribution::Normal(0.0, 0.1),
+                &device,
+            ),
             grasp: Tensor::random([n, 8], burn::tensor::Distribution::Bernoulli(0.5), &device),
         };
         let loss = Loss::Both { grasp_weight: 0.5 };
         let (split, t, g) = step_gradients(&policy, data.select(&(0..n).collect::<Vec<_>>()), loss);
-        let f = policy.encoder.forward(data.image.clone(), data.mask.clone(), data.goal.clone());
+        let f = policy
+            .encoder
+            .forward(data.image.clone(), data.mask.clone(), data.goal.clone());
         let (total, t1, g1) = losses(&policy, f, &data, loss);
         let whole = GradientsParams::from_grads(total.backward(), &policy);
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * (1.0 + b.abs());
-        assert!(close(scalar(t.unwrap().inner()), scalar(t1.unwrap().inner())) && close(scalar(g.unwrap().inner()), scalar(g1.unwrap().inner())));
+        assert!(
+            close(scalar(t.unwrap().inner()), scalar(t1.unwrap().inner()))
+                && close(scalar(g.unwrap().inner()), scalar(g1.unwrap().inner()))
+        );
         let (a, b) = (flat(&policy, &split), flat(&policy, &whole));
         assert_eq!(a.len(), b.len());
         // Every trainable parameter has a gradient both ways, the same (to rounding).
         let with_grad = b.iter().filter(|(_, v)| !v.is_empty()).count();
         assert!(with_grad > 60, "only {with_grad} parameters have gradients");
         for ((id, x), (_, y)) in a.iter().zip(&b) {
-            assert_eq!(x.len(), y.len(), "parameter {id}: a gradient one way and not the other");
+            assert_eq!(
+                x.len(),
+                y.len(),
+                "parameter {id}: a gradient one way and not the other"
+            );
             let scale = y.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
-            let worst = x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0f32, f32::max);
-            assert!(worst <= 1e-4 * scale, "parameter {id}: gradients differ by {worst} (largest {scale})");
+            let worst = x
+                .iter()
+                .zip(y)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0f32, f32::max);
+            assert!(
+                worst <= 1e-4 * scale,
+                "parameter {id}: gradients differ by {worst} (largest {scale})"
+            );
         }
     }
 }

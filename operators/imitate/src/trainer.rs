@@ -16,13 +16,16 @@ use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::ModuleOptimizer;
-use burn::tensor::Device;
 use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
+use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::Dataset;
 use crate::net::{Policy, PolicyConfig};
-use crate::train::{adamw, epoch_full, epoch_head, frozen_features, BatchOrder, EpochLoss, OptimConfig, Schedule, Tensors};
+use crate::train::{
+    BatchOrder, EpochLoss, OptimConfig, Schedule, Tensors, adamw, epoch_full, epoch_head,
+    frozen_features,
+};
 
 /// Why training could not run or a checkpoint could not be read or written.
 #[derive(Debug, thiserror::Error)]
@@ -32,7 +35,11 @@ pub enum TrainError {
     #[error("the dataset has no samples to train on{0}")]
     Empty(String),
     #[error("the dataset is {found} with K = {k}, the network takes K = {want}")]
-    Anchors { found: String, k: usize, want: usize },
+    Anchors {
+        found: String,
+        k: usize,
+        want: usize,
+    },
 }
 
 /// Everything that decides a run's result.
@@ -53,7 +60,13 @@ pub struct TrainConfig {
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        TrainConfig { policy: PolicyConfig::default(), optim: OptimConfig::default(), schedule: Schedule::task(), checkpoint_every: 0, shift_px: SHIFT_PX }
+        TrainConfig {
+            policy: PolicyConfig::default(),
+            optim: OptimConfig::default(),
+            schedule: Schedule::task(),
+            checkpoint_every: 0,
+            shift_px: SHIFT_PX,
+        }
     }
 }
 
@@ -114,28 +127,49 @@ impl Policy {
 struct Materialize;
 
 impl burn::module::ModuleVisitor for Materialize {
-    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<burn::tensor::Tensor<D>>) {
+    fn visit_float<const D: usize>(
+        &mut self,
+        param: &burn::module::Param<burn::tensor::Tensor<D>>,
+    ) {
         let _ = param.val();
     }
 }
 
 fn ckpt_err(path: &Path, reason: impl std::fmt::Display) -> TrainError {
-    TrainError::Checkpoint { path: path.to_path_buf(), reason: reason.to_string() }
+    TrainError::Checkpoint {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    }
 }
 
 /// Save `policy` (and, for resuming, the optimiser) as a checkpoint folder.
-pub fn save_checkpoint(dir: &Path, policy: &Policy, info: &CheckpointInfo, optim: Option<&ModuleOptimizer>) -> Result<(), TrainError> {
+pub fn save_checkpoint(
+    dir: &Path,
+    policy: &Policy,
+    info: &CheckpointInfo,
+    optim: Option<&ModuleOptimizer>,
+) -> Result<(), TrainError> {
     std::fs::create_dir_all(dir.join("resume")).map_err(|e| ckpt_err(dir, e))?;
     // burn's batch-norm running statistics reach the module's value lazily (one update
     // behind); `valid` brings them up to date, so what is saved is what was trained.
     let policy = &policy.valid();
-    let meta = serde_json::to_string(&CheckpointInfo { history: Vec::new(), ..info.clone() }).map_err(|e| ckpt_err(dir, e))?;
+    let meta = serde_json::to_string(&CheckpointInfo {
+        history: Vec::new(),
+        ..info.clone()
+    })
+    .map_err(|e| ckpt_err(dir, e))?;
     let weights = dir.join("policy.safetensors");
-    let mut store = SafetensorsStore::from_file(&weights).overwrite(true).metadata("psi.checkpoint", meta);
-    policy.save_into(&mut store).map_err(|e| ckpt_err(&weights, format!("{e:?}")))?;
+    let mut store = SafetensorsStore::from_file(&weights)
+        .overwrite(true)
+        .metadata("psi.checkpoint", meta);
+    policy
+        .save_into(&mut store)
+        .map_err(|e| ckpt_err(&weights, format!("{e:?}")))?;
     let state = dir.join("resume/policy.bpk");
     let mut store = BurnpackStore::from_file(&state).overwrite(true);
-    policy.save_into(&mut store).map_err(|e| ckpt_err(&state, format!("{e:?}")))?;
+    policy
+        .save_into(&mut store)
+        .map_err(|e| ckpt_err(&state, format!("{e:?}")))?;
     let opt = dir.join("resume/optimizer.bpk");
     match optim {
         Some(o) => o.save(&opt).map_err(|e| ckpt_err(&opt, format!("{e:?}")))?,
@@ -149,22 +183,44 @@ pub fn save_checkpoint(dir: &Path, policy: &Policy, info: &CheckpointInfo, optim
 
 /// The [`CheckpointInfo`] in a `policy.safetensors` (or a checkpoint folder).
 pub fn checkpoint_info(path: &Path) -> Result<CheckpointInfo, TrainError> {
-    let file = if path.is_dir() { path.join("policy.safetensors") } else { path.to_path_buf() };
+    let file = if path.is_dir() {
+        path.join("policy.safetensors")
+    } else {
+        path.to_path_buf()
+    };
     let bytes = std::fs::read(&file).map_err(|e| ckpt_err(&file, e))?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| ckpt_err(&file, format!("not a safetensors file: {e}")))?;
-    let meta = header.metadata().as_ref().and_then(|m| m.get("psi.checkpoint")).ok_or_else(|| ckpt_err(&file, "no `psi.checkpoint` metadata: not a PSI policy"))?;
-    serde_json::from_str(meta).map_err(|e| ckpt_err(&file, format!("`psi.checkpoint` metadata: {e}")))
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| ckpt_err(&file, format!("not a safetensors file: {e}")))?;
+    let meta = header
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("psi.checkpoint"))
+        .ok_or_else(|| ckpt_err(&file, "no `psi.checkpoint` metadata: not a PSI policy"))?;
+    serde_json::from_str(meta)
+        .map_err(|e| ckpt_err(&file, format!("`psi.checkpoint` metadata: {e}")))
 }
 
 /// Load a checkpoint's policy (for inference or as the start of training).
 pub fn load_policy(path: &Path, device: &Device) -> Result<(Policy, CheckpointInfo), TrainError> {
     let info = checkpoint_info(path)?;
-    let file = if path.is_dir() { path.join("policy.safetensors") } else { path.to_path_buf() };
+    let file = if path.is_dir() {
+        path.join("policy.safetensors")
+    } else {
+        path.to_path_buf()
+    };
     let mut policy = Policy::seeded(&info.config.policy, 0, device);
     let mut store = SafetensorsStore::from_file(&file);
-    let r = policy.load_from(&mut store).map_err(|e| ckpt_err(&file, format!("{e:?}")))?;
+    let r = policy
+        .load_from(&mut store)
+        .map_err(|e| ckpt_err(&file, format!("{e:?}")))?;
     if !r.missing.is_empty() || !r.errors.is_empty() {
-        return Err(ckpt_err(&file, format!("weights do not fit the network: missing {:?}, errors {:?}", r.missing, r.errors)));
+        return Err(ckpt_err(
+            &file,
+            format!(
+                "weights do not fit the network: missing {:?}, errors {:?}",
+                r.missing, r.errors
+            ),
+        ));
     }
     Ok((policy, info))
 }
@@ -174,7 +230,11 @@ fn check_data(ds: &Dataset, cfg: &TrainConfig) -> Result<(), TrainError> {
         return Err(TrainError::Empty(String::new()));
     }
     if ds.anchors != cfg.policy.anchors {
-        return Err(TrainError::Anchors { found: format!("{} samples", ds.samples.len()), k: ds.anchors, want: cfg.policy.anchors });
+        return Err(TrainError::Anchors {
+            found: format!("{} samples", ds.samples.len()),
+            k: ds.anchors,
+            want: cfg.policy.anchors,
+        });
     }
     Ok(())
 }
@@ -190,7 +250,14 @@ pub enum Start {
 }
 
 /// Train on `ds` (every sample it holds: filter it first), writing checkpoints to `out`.
-pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, device: &Device, mut on_epoch: impl FnMut(&Progress) -> ControlFlow<()>) -> Result<Trained, TrainError> {
+pub fn train(
+    cfg: &TrainConfig,
+    ds: &Dataset,
+    start: Start,
+    out: Option<&Path>,
+    device: &Device,
+    mut on_epoch: impl FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<Trained, TrainError> {
     check_data(ds, cfg)?;
     let ad = device.clone().autodiff();
     let digest = ds.digest();
@@ -201,7 +268,10 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, 
                 Start::From(p) => {
                     let (policy, from) = load_policy(p, &ad)?;
                     if from.config.policy != cfg.policy {
-                        return Err(ckpt_err(p, "its network config differs from this run's (resolution, K or widths)"));
+                        return Err(ckpt_err(
+                            p,
+                            "its network config differs from this run's (resolution, K or widths)",
+                        ));
                     }
                     init = Some(p.display().to_string());
                     policy
@@ -223,16 +293,34 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, 
         }
         Start::Resume(dir) => {
             let json = std::fs::read(dir.join("checkpoint.json")).map_err(|e| ckpt_err(dir, e))?;
-            let info: CheckpointInfo = serde_json::from_slice(&json).map_err(|e| ckpt_err(&dir.join("checkpoint.json"), e))?;
+            let info: CheckpointInfo = serde_json::from_slice(&json)
+                .map_err(|e| ckpt_err(&dir.join("checkpoint.json"), e))?;
             if info.dataset_digest != digest {
-                return Err(ckpt_err(dir, format!("it was trained on dataset {}, this one is {digest}", info.dataset_digest)));
+                return Err(ckpt_err(
+                    dir,
+                    format!(
+                        "it was trained on dataset {}, this one is {digest}",
+                        info.dataset_digest
+                    ),
+                ));
             }
             let mut policy = Policy::seeded(&info.config.policy, 0, &ad);
             let state = dir.join("resume/policy.bpk");
             let mut store = BurnpackStore::from_file(&state);
-            policy.load_from(&mut store).map_err(|e| ckpt_err(&state, format!("{e:?}")))?;
+            policy
+                .load_from(&mut store)
+                .map_err(|e| ckpt_err(&state, format!("{e:?}")))?;
             let opt = dir.join("resume/optimizer.bpk");
-            let optim = if opt.exists() { Some(adamw(&info.config.optim).init().load(&opt).map_err(|e| ckpt_err(&opt, format!("{e:?}")))?) } else { None };
+            let optim = if opt.exists() {
+                Some(
+                    adamw(&info.config.optim)
+                        .init()
+                        .load(&opt)
+                        .map_err(|e| ckpt_err(&opt, format!("{e:?}")))?,
+                )
+            } else {
+                None
+            };
             (policy, info, optim)
         }
     };
@@ -240,13 +328,20 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, 
     let data = Tensors::new(ds, &cfg.policy, &ad);
     // A run that starts by training the trajectory starts from the goal's line through this
     // data; a resumed run has it already, and a frozen grasp-only stage must not touch it.
-    let trains_trajectory = cfg.schedule.stages.first().is_some_and(|s| !s.grasp_head_only && !matches!(s.loss, crate::train::Loss::Grasp));
+    let trains_trajectory = cfg
+        .schedule
+        .stages
+        .first()
+        .is_some_and(|s| !s.grasp_head_only && !matches!(s.loss, crate::train::Loss::Grasp));
     if trains_trajectory && !matches!(start, Start::Resume(_)) {
         policy = crate::train::fit_goal_skip(policy, &data);
     }
     let stages = cfg.schedule.stages.clone();
     let mut stage_seconds = vec![0.0; stages.len()];
-    let save = |policy: &Policy, info: &CheckpointInfo, optim: Option<&ModuleOptimizer>| -> Result<(), TrainError> {
+    let save = |policy: &Policy,
+                info: &CheckpointInfo,
+                optim: Option<&ModuleOptimizer>|
+     -> Result<(), TrainError> {
         match out {
             Some(dir) => save_checkpoint(dir, policy, info, optim),
             None => Ok(()),
@@ -260,14 +355,28 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, 
         let t0 = Instant::now();
         let mut optim_state = optim.take().unwrap_or_else(|| adamw(&cfg.optim).init());
         // A frozen encoder's outputs are constants: compute them once for the head-only stage.
-        let cached = stage.grasp_head_only.then(|| burn::tensor::Tensor::from_inner(frozen_features(&policy, &data, 64).detach()));
+        let cached = stage.grasp_head_only.then(|| {
+            burn::tensor::Tensor::from_inner(frozen_features(&policy, &data, 64).detach())
+        });
         while info.epoch < stage.epochs {
             let batches = info.batch_order.epoch(data.len, cfg.optim.batch);
             let mut loss = match &cached {
                 Some(features) => {
-                    let (head, g) = epoch_head(policy.grasp.clone(), &mut optim_state, features, &data.grasp, &batches, lr);
+                    let (head, g) = epoch_head(
+                        policy.grasp.clone(),
+                        &mut optim_state,
+                        features,
+                        &data.grasp,
+                        &batches,
+                        lr,
+                    );
                     policy.grasp = head;
-                    EpochLoss { stage: 0, epoch: 0, trajectory: None, grasp: Some(g) }
+                    EpochLoss {
+                        stage: 0,
+                        epoch: 0,
+                        trajectory: None,
+                        grasp: Some(g),
+                    }
                 }
                 None => {
                     let inputs = batches
@@ -275,7 +384,8 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, 
                         .map(|b| match cfg.shift_px {
                             0 => data.select(b),
                             max => {
-                                let shifts: Vec<(i32, i32)> = b.iter().map(|_| info.batch_order.shift(max)).collect();
+                                let shifts: Vec<(i32, i32)> =
+                                    b.iter().map(|_| info.batch_order.shift(max)).collect();
                                 data.shifted(b, &shifts)
                             }
                         })
@@ -288,15 +398,29 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, 
             loss.stage = s;
             loss.epoch = info.epoch;
             info.epoch += 1;
-            let flow = on_epoch(&Progress { stage: s, stages: stages.len(), epoch: info.epoch, epochs: stage.epochs, loss: &loss });
+            let flow = on_epoch(&Progress {
+                stage: s,
+                stages: stages.len(),
+                epoch: info.epoch,
+                epochs: stage.epochs,
+                loss: &loss,
+            });
             info.history.push(loss);
             interrupted = flow.is_break();
             let stop = interrupted && info.epoch < stage.epochs;
-            if stop || (cfg.checkpoint_every > 0 && info.epoch % cfg.checkpoint_every == 0 && info.epoch < stage.epochs) {
+            if stop
+                || (cfg.checkpoint_every > 0
+                    && info.epoch % cfg.checkpoint_every == 0
+                    && info.epoch < stage.epochs)
+            {
                 save(&policy, &info, Some(&optim_state))?;
             }
             if stop {
-                return Ok(Trained { policy: policy.valid(), info, stage_seconds });
+                return Ok(Trained {
+                    policy: policy.valid(),
+                    info,
+                    stage_seconds,
+                });
             }
         }
         stage_seconds[s] = t0.elapsed().as_secs_f64();
@@ -305,10 +429,18 @@ pub fn train(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>, 
         // A new stage starts with a fresh optimiser (other parameters, other learning rate).
         save(&policy, &info, None)?;
         if interrupted {
-            return Ok(Trained { policy: policy.valid(), info, stage_seconds });
+            return Ok(Trained {
+                policy: policy.valid(),
+                info,
+                stage_seconds,
+            });
         }
     }
-    Ok(Trained { policy: policy.valid(), info, stage_seconds })
+    Ok(Trained {
+        policy: policy.valid(),
+        info,
+        stage_seconds,
+    })
 }
 
 #[cfg(test)]
@@ -322,7 +454,18 @@ mod tests {
 
     /// A small network (the paper's layout, narrower) so the tests train in seconds.
     fn small() -> PolicyConfig {
-        PolicyConfig { width: 32, height: 24, anchors: 4, base_channels: 8, fuser_dim: 64, trajectory_dim: 32, grasp_dim: 16, goal_dim: 8, goal_relative_to_mask: true, goal_skip: false }
+        PolicyConfig {
+            width: 32,
+            height: 24,
+            anchors: 4,
+            base_channels: 8,
+            fuser_dim: 64,
+            trajectory_dim: 32,
+            grasp_dim: 16,
+            goal_dim: 8,
+            goal_relative_to_mask: true,
+            goal_skip: false,
+        }
     }
 
     /// Four distinguishable samples: a bright square at a different place in each, a
@@ -337,12 +480,27 @@ mod tests {
                 episode: format!("e{i}"),
                 task: Some("pick-place".into()),
                 source: "ground-truth".into(),
-                image: (0..w * h).flat_map(|p| if inside(p) { [230, 40, 40] } else { [90, 110, 90] }).collect(),
+                image: (0..w * h)
+                    .flat_map(|p| {
+                        if inside(p) {
+                            [230, 40, 40]
+                        } else {
+                            [90, 110, 90]
+                        }
+                    })
+                    .collect(),
                 mask: (0..w * h).map(|p| inside(p) as u8).collect(),
                 goal: [0.2 + 0.15 * i as f32, 0.7],
                 trajectory: std::array::from_fn(|j| {
                     let s = (j + 1) as f32 / WAYPOINTS as f32;
-                    [0.0, 0.0, 0.3 * s * i as f32, 0.1 * s * (i as f32 - 1.5), 0.05 * s, 0.1 * s]
+                    [
+                        0.0,
+                        0.0,
+                        0.3 * s * i as f32,
+                        0.1 * s * (i as f32 - 1.5),
+                        0.05 * s,
+                        0.1 * s,
+                    ]
                 }),
                 grasp: (0..4).map(|k| ((k + i) % 2) as f32).collect(),
                 kept: true,
@@ -353,15 +511,38 @@ mod tests {
     }
 
     fn config(stages: Vec<Stage>, lr: f64) -> TrainConfig {
-        TrainConfig { policy: small(), optim: OptimConfig { lr, seed: 3, ..OptimConfig::default() }, schedule: Schedule { name: "test".into(), stages }, checkpoint_every: 0, shift_px: 0 }
+        TrainConfig {
+            policy: small(),
+            optim: OptimConfig {
+                lr,
+                seed: 3,
+                ..OptimConfig::default()
+            },
+            schedule: Schedule {
+                name: "test".into(),
+                stages,
+            },
+            checkpoint_every: 0,
+            shift_px: 0,
+        }
     }
 
     fn traj(epochs: usize) -> Stage {
-        Stage { epochs, loss: Loss::Trajectory, lr_scale: 1.0, grasp_head_only: false }
+        Stage {
+            epochs,
+            loss: Loss::Trajectory,
+            lr_scale: 1.0,
+            grasp_head_only: false,
+        }
     }
 
     fn head(epochs: usize) -> Stage {
-        Stage { epochs, loss: Loss::Grasp, lr_scale: 1.0, grasp_head_only: true }
+        Stage {
+            epochs,
+            loss: Loss::Grasp,
+            lr_scale: 1.0,
+            grasp_head_only: true,
+        }
     }
 
     /// Every tensor of the network by name, as bytes.
@@ -370,11 +551,17 @@ mod tests {
         policy.save_into(&mut store).unwrap();
         let bytes = store.get_bytes().unwrap();
         let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-        st.tensors().into_iter().map(|(n, t)| (n, t.data().to_vec())).collect()
+        st.tensors()
+            .into_iter()
+            .map(|(n, t)| (n, t.data().to_vec()))
+            .collect()
     }
 
     fn go(cfg: &TrainConfig, ds: &Dataset, start: Start, out: Option<&Path>) -> Trained {
-        train(cfg, ds, start, out, &crate::device(), |_| ControlFlow::Continue(())).unwrap()
+        train(cfg, ds, start, out, &crate::device(), |_| {
+            ControlFlow::Continue(())
+        })
+        .unwrap()
     }
 
     #[test]
@@ -383,10 +570,18 @@ mod tests {
         // 250 epochs: at 150 the eval-mode predictions (BatchNorm's running statistics, which
         // lag the batch statistics training fits) were 2.1–2.2 cm off on an AVX-512 machine,
         // under 2 cm on an AVX2 one; at 250 they are 2–5 mm off here.
-        let t = go(&config(vec![traj(250), head(400)], 1e-3), &ds, Start::Fresh, None);
+        let t = go(
+            &config(vec![traj(250), head(400)], 1e-3),
+            &ds,
+            Start::Fresh,
+            None,
+        );
         let first = t.info.history[0].trajectory.unwrap();
         let last_t = t.info.history[249].trajectory.unwrap();
-        assert!(last_t < 2e-4 && last_t < first / 20.0, "L_traj {first} → {last_t}");
+        assert!(
+            last_t < 2e-4 && last_t < first / 20.0,
+            "L_traj {first} → {last_t}"
+        );
         let g0 = t.info.history[250].grasp.unwrap();
         let g1 = t.info.history.last().unwrap().grasp.unwrap();
         assert!(g1 < 0.1 && g1 < g0 / 4.0, "L_grasp {g0} → {g1}");
@@ -398,7 +593,13 @@ mod tests {
             let e = crate::eval::waypoint_error(&out.waypoints, &s.trajectory);
             assert!(e.translation_m < 0.02, "{}: {e:?}", s.episode);
             for (prob, label) in out.grasp_probabilities.iter().zip(&s.grasp) {
-                assert!((prob - label).abs() < 0.3, "{}: {:?} vs {:?}", s.episode, out.grasp_probabilities, s.grasp);
+                assert!(
+                    (prob - label).abs() < 0.3,
+                    "{}: {:?} vs {:?}",
+                    s.episode,
+                    out.grasp_probabilities,
+                    s.grasp
+                );
             }
         }
     }
@@ -407,42 +608,74 @@ mod tests {
     fn save_then_load_predicts_the_same_and_records_its_origin() {
         let ds = tiny_set(4);
         let dir = tempfile::tempdir().unwrap();
-        let t = go(&config(vec![traj(3), head(2)], 1e-3), &ds, Start::Fresh, Some(dir.path()));
+        let t = go(
+            &config(vec![traj(3), head(2)], 1e-3),
+            &ds,
+            Start::Fresh,
+            Some(dir.path()),
+        );
         let s = &ds.samples[1];
-        let before = crate::infer::Predictor::new(t.policy, t.info.clone()).predict(&s.image, &s.mask, 32, 24, [10.0, 12.0]).unwrap();
+        let before = crate::infer::Predictor::new(t.policy, t.info.clone())
+            .predict(&s.image, &s.mask, 32, 24, [10.0, 12.0])
+            .unwrap();
         let loaded = crate::infer::Predictor::load(dir.path()).unwrap();
-        assert_eq!(loaded.predict(&s.image, &s.mask, 32, 24, [10.0, 12.0]).unwrap(), before);
+        assert_eq!(
+            loaded
+                .predict(&s.image, &s.mask, 32, 24, [10.0, 12.0])
+                .unwrap(),
+            before
+        );
         assert_eq!(loaded.info.dataset_digest, ds.digest());
         assert_eq!(loaded.info.dataset_samples, 4);
-        assert_eq!((loaded.info.stage, loaded.info.config.policy.clone()), (2, small()));
+        assert_eq!(
+            (loaded.info.stage, loaded.info.config.policy.clone()),
+            (2, small())
+        );
         assert!(dir.path().join("checkpoint.json").exists());
         // Not a checkpoint: the file is named.
         let bad = dir.path().join("bad.safetensors");
         std::fs::write(&bad, b"xx").unwrap();
-        let e = crate::infer::Predictor::load(&bad).err().unwrap().to_string();
+        let e = crate::infer::Predictor::load(&bad)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("bad.safetensors"), "{e}");
     }
 
     #[test]
     fn the_frozen_stage_changes_only_the_grasp_head() {
         for skip in [false, true] {
-            frozen_stage_changes_only_the_grasp_head(PolicyConfig { goal_skip: skip, ..small() });
+            frozen_stage_changes_only_the_grasp_head(PolicyConfig {
+                goal_skip: skip,
+                ..small()
+            });
         }
     }
 
     fn frozen_stage_changes_only_the_grasp_head(policy: PolicyConfig) {
         let ds = tiny_set(4);
         let dir = tempfile::tempdir().unwrap();
-        let cfg = |stages| TrainConfig { policy: policy.clone(), ..config(stages, 1e-3) };
+        let cfg = |stages| TrainConfig {
+            policy: policy.clone(),
+            ..config(stages, 1e-3)
+        };
         let first = go(&cfg(vec![traj(3)]), &ds, Start::Fresh, Some(dir.path()));
         let before = weights(&first.policy);
         let loaded = weights(&load_policy(dir.path(), &crate::device()).unwrap().0);
         for (name, w) in &before {
             assert!(loaded[name] == *w, "{name} differs after save → load");
         }
-        let second = go(&cfg(vec![head(5)]), &ds, Start::From(dir.path().to_path_buf()), None);
+        let second = go(
+            &cfg(vec![head(5)]),
+            &ds,
+            Start::From(dir.path().to_path_buf()),
+            None,
+        );
         let after = weights(&second.policy);
-        assert_eq!(before.keys().collect::<Vec<_>>(), after.keys().collect::<Vec<_>>());
+        assert_eq!(
+            before.keys().collect::<Vec<_>>(),
+            after.keys().collect::<Vec<_>>()
+        );
         let mut changed = 0;
         for (name, w) in &before {
             if name.starts_with("grasp.") {
@@ -455,7 +688,10 @@ mod tests {
         // Batch-norm running statistics are frozen too: they are among the unchanged tensors.
         assert!(before.keys().any(|k| k.contains("running_mean")));
         // And so is the goal skip, where there is one (saved, loaded, left alone).
-        assert_eq!(before.keys().any(|k| k.starts_with("goal_skip")), policy.goal_skip);
+        assert_eq!(
+            before.keys().any(|k| k.starts_with("goal_skip")),
+            policy.goal_skip
+        );
     }
 
     #[test]
@@ -481,17 +717,39 @@ mod tests {
         for stop_at in [2, 5] {
             let dir = tempfile::tempdir().unwrap();
             let mut n = 0;
-            let part = train(&cfg, &ds, Start::Fresh, Some(dir.path()), &crate::device(), |_| {
-                n += 1;
-                if n == stop_at { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
-            })
+            let part = train(
+                &cfg,
+                &ds,
+                Start::Fresh,
+                Some(dir.path()),
+                &crate::device(),
+                |_| {
+                    n += 1;
+                    if n == stop_at {
+                        ControlFlow::Break(())
+                    } else {
+                        ControlFlow::Continue(())
+                    }
+                },
+            )
             .unwrap();
             assert!(part.info.stage < 2, "stopped at epoch {stop_at}");
-            let resumed = go(&cfg, &ds, Start::Resume(dir.path().to_path_buf()), Some(dir.path()));
+            let resumed = go(
+                &cfg,
+                &ds,
+                Start::Resume(dir.path().to_path_buf()),
+                Some(dir.path()),
+            );
             assert_eq!(resumed.info.history.len(), 7);
             let got = weights(&resumed.policy);
             let differ: Vec<&String> = whole.keys().filter(|k| got[*k] != whole[*k]).collect();
-            assert!(differ.is_empty(), "resumed after epoch {stop_at}: {} of {} tensors differ, e.g. {:?}", differ.len(), whole.len(), &differ[..differ.len().min(5)]);
+            assert!(
+                differ.is_empty(),
+                "resumed after epoch {stop_at}: {} of {} tensors differ, e.g. {:?}",
+                differ.len(),
+                whole.len(),
+                &differ[..differ.len().min(5)]
+            );
         }
     }
 }

@@ -84,7 +84,10 @@ impl EpisodeInfo {
         let c = self.camera_to_base?;
         let m = nalgebra::Matrix4::from_fn(|i, j| c[i][j]);
         let r = nalgebra::Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
-        Some(nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), nalgebra::UnitQuaternion::from_rotation_matrix(&r)))
+        Some(nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+        ))
     }
 }
 
@@ -100,13 +103,23 @@ impl Pose {
     pub fn to_isometry(&self) -> nalgebra::Isometry3<f64> {
         use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
         let r = Rotation3::from_matrix(&Matrix3::from_row_slice(&self.rotation));
-        Isometry3::from_parts(Translation3::new(self.translation[0], self.translation[1], self.translation[2]), UnitQuaternion::from_rotation_matrix(&r))
+        Isometry3::from_parts(
+            Translation3::new(
+                self.translation[0],
+                self.translation[1],
+                self.translation[2],
+            ),
+            UnitQuaternion::from_rotation_matrix(&r),
+        )
     }
 
     /// From a nalgebra isometry.
     pub fn from_isometry(p: &nalgebra::Isometry3<f64>) -> Pose {
         let r = p.rotation.to_rotation_matrix();
-        Pose { rotation: std::array::from_fn(|k| r[(k / 3, k % 3)]), translation: std::array::from_fn(|k| p.translation.vector[k]) }
+        Pose {
+            rotation: std::array::from_fn(|k| r[(k / 3, k % 3)]),
+            translation: std::array::from_fn(|k| p.translation.vector[k]),
+        }
     }
 }
 
@@ -151,7 +164,14 @@ mod tests {
             fps: 30.0,
             frames: 90,
             first_stamp_ns: 5_000_000_000,
-            camera: CameraModel { width: 640, height: 480, fx: 390.0, fy: 390.0, cx: 320.0, cy: 240.0 },
+            camera: CameraModel {
+                width: 640,
+                height: 480,
+                fx: 390.0,
+                fy: 390.0,
+                cx: 320.0,
+                cy: 240.0,
+            },
             goal_point_px: None,
             camera_to_base: None,
             mask_frames: vec![0],

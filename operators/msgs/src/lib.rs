@@ -23,10 +23,10 @@ pub mod sensor;
 pub mod simulate;
 pub mod track;
 
-pub use psi_dataflow::{Bytes, DecodeError, Payload, SchemaDef};
 pub use episode::{CameraModel, EpisodeInfo, GroundTruth, Pose, SceneObstacle};
 pub use perceive::{FrameStatus, ObjectTrack, TrackedFrame};
 pub use policy::PolicyPrediction;
+pub use psi_dataflow::{Bytes, DecodeError, Payload, SchemaDef};
 pub use simulate::{ObjectTrajectory, PairLabel, PairLabels};
 pub use track::PositionTrack;
 
@@ -61,11 +61,16 @@ macro_rules! json_payload {
             }
             fn encode(&self, out: &mut Vec<u8>) {
                 // Serializing plain data structs to a Vec cannot fail.
-                $crate::__private::serde_json::to_writer(out, self).expect("JSON encoding of a message type");
+                $crate::__private::serde_json::to_writer(out, self)
+                    .expect("JSON encoding of a message type");
             }
             fn decode(body: &$crate::Bytes) -> Result<Self, $crate::DecodeError> {
-                $crate::__private::serde_json::from_slice(body)
-                    .map_err(|e| $crate::DecodeError::Malformed { schema: $name, reason: e.to_string() })
+                $crate::__private::serde_json::from_slice(body).map_err(|e| {
+                    $crate::DecodeError::Malformed {
+                        schema: $name,
+                        reason: e.to_string(),
+                    }
+                })
             }
         }
     };

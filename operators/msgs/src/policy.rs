@@ -28,7 +28,11 @@ pub fn poses_from_waypoints(waypoints: &[[f32; 6]], start: &Isometry3<f64>) -> V
     waypoints
         .iter()
         .map(|w| {
-            let dr = UnitQuaternion::from_scaled_axis(Vector3::new(w[0] as f64, w[1] as f64, w[2] as f64));
+            let dr = UnitQuaternion::from_scaled_axis(Vector3::new(
+                w[0] as f64,
+                w[1] as f64,
+                w[2] as f64,
+            ));
             let p = start.translation.vector + Vector3::new(w[3] as f64, w[4] as f64, w[5] as f64);
             Isometry3::from_parts(Translation3::from(p), dr * start.rotation)
         })
@@ -51,7 +55,13 @@ mod tests {
     #[test]
     fn waypoints_are_relative_to_the_start_with_base_axes() {
         let start = Isometry3::new(Vector3::new(0.5, 0.1, 0.1), Vector3::new(0.0, 0.0, 0.3));
-        let p = PolicyPrediction { episode: 0, name: "e".into(), task: None, waypoints: vec![[0.0, 0.2, 0.0, 0.1, 0.0, 0.05]], grasp_probabilities: vec![] };
+        let p = PolicyPrediction {
+            episode: 0,
+            name: "e".into(),
+            task: None,
+            waypoints: vec![[0.0, 0.2, 0.0, 0.1, 0.0, 0.05]],
+            grasp_probabilities: vec![],
+        };
         let poses = p.object_poses(&start);
         assert_eq!(poses.len(), 2);
         assert_eq!(poses[0], start);

@@ -69,14 +69,19 @@ foxglove_payload! {
 
 /// A timestamp from nanoseconds since the Unix epoch.
 pub fn timestamp(ns: u64) -> schemas::Timestamp {
-    schemas::Timestamp::new_checked((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32).unwrap_or_default()
+    schemas::Timestamp::new_checked((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+        .unwrap_or_default()
 }
 
 /// `count` synthetic 640×480-like RGB-D frame pairs (`rgb8` color and `16UC1` depth in mm, as
 /// Foxglove RawImages on streams `camera/color` and `camera/depth`), for benchmarks and tests:
 /// a textured table plane with a box on it and sensor noise, so compressors see image-like
 /// data rather than zeros or white noise.
-pub fn synthetic_rgbd(count: usize, width: u32, height: u32) -> (Vec<psi_dataflow::Message>, Vec<psi_dataflow::StreamInfo>) {
+pub fn synthetic_rgbd(
+    count: usize,
+    width: u32,
+    height: u32,
+) -> (Vec<psi_dataflow::Message>, Vec<psi_dataflow::StreamInfo>) {
     use psi_dataflow::{Header, Message, StreamInfo};
     let mut seed = 0x9e37_79b9_7f4a_7c15u64;
     let mut noise = move || {
@@ -85,7 +90,8 @@ pub fn synthetic_rgbd(count: usize, width: u32, height: u32) -> (Vec<psi_dataflo
         seed ^= seed << 17;
         seed
     };
-    let (color_stream, depth_stream): (std::sync::Arc<str>, std::sync::Arc<str>) = ("camera/color".into(), "camera/depth".into());
+    let (color_stream, depth_stream): (std::sync::Arc<str>, std::sync::Arc<str>) =
+        ("camera/color".into(), "camera/depth".into());
     let mut messages = Vec::with_capacity(count * 2);
     for f in 0..count {
         let t = 1_700_000_000_000_000_000u64 + f as u64 * 33_333_333;
@@ -94,11 +100,22 @@ pub fn synthetic_rgbd(count: usize, width: u32, height: u32) -> (Vec<psi_dataflo
         let mut depth = Vec::with_capacity((width * height * 2) as usize);
         for y in 0..height {
             for x in 0..width {
-                let on_box = (x + 640 - shift % 640) % 640 > 250 && (x + 640 - shift % 640) % 640 < 360 && y > 180 && y < 300;
+                let on_box = (x + 640 - shift % 640) % 640 > 250
+                    && (x + 640 - shift % 640) % 640 < 360
+                    && y > 180
+                    && y < 300;
                 let grain = ((x as f32 * 0.05 + (y as f32 * 0.31).sin() * 4.0).sin() * 18.0) as i32;
                 let n = (noise() % 7) as i32 - 3;
-                let (r, g, b) = if on_box { (40 + n, 90 + n, 200 + n) } else { (150 + grain + n, 105 + grain / 2 + n, 60 + n) };
-                rgb.extend_from_slice(&[r.clamp(0, 255) as u8, g.clamp(0, 255) as u8, b.clamp(0, 255) as u8]);
+                let (r, g, b) = if on_box {
+                    (40 + n, 90 + n, 200 + n)
+                } else {
+                    (150 + grain + n, 105 + grain / 2 + n, 60 + n)
+                };
+                rgb.extend_from_slice(&[
+                    r.clamp(0, 255) as u8,
+                    g.clamp(0, 255) as u8,
+                    b.clamp(0, 255) as u8,
+                ]);
                 // Table plane from 0.55 m (bottom rows) to 1.2 m (top), the box 6 cm closer;
                 // noise ~2 mm at 0.7 m growing with depth², quantised to 1 mm.
                 let z = 1200.0 - 650.0 * y as f32 / height as f32 - if on_box { 60.0 } else { 0.0 };
@@ -107,25 +124,44 @@ pub fn synthetic_rgbd(count: usize, width: u32, height: u32) -> (Vec<psi_dataflo
                 depth.extend_from_slice(&d.to_le_bytes());
             }
         }
-        let img = |data: Vec<u8>, encoding: &str, step: u32, frame_id: &str| RawImage::from(schemas::RawImage {
-            timestamp: Some(timestamp(t)),
-            frame_id: frame_id.into(),
-            width,
-            height,
-            encoding: encoding.into(),
-            step,
-            data: data.into(),
-        });
-        for (stream, image) in [(&color_stream, img(rgb, "rgb8", width * 3, "camera_color")), (&depth_stream, img(depth, "16UC1", width * 2, "camera_depth"))] {
+        let img = |data: Vec<u8>, encoding: &str, step: u32, frame_id: &str| {
+            RawImage::from(schemas::RawImage {
+                timestamp: Some(timestamp(t)),
+                frame_id: frame_id.into(),
+                width,
+                height,
+                encoding: encoding.into(),
+                step,
+                data: data.into(),
+            })
+        };
+        for (stream, image) in [
+            (&color_stream, img(rgb, "rgb8", width * 3, "camera_color")),
+            (
+                &depth_stream,
+                img(depth, "16UC1", width * 2, "camera_depth"),
+            ),
+        ] {
             let mut body = Vec::new();
             image.encode(&mut body);
             messages.push(Message {
-                header: Header { stream: stream.clone(), seq: f as u64, timestamp_ns: t, schema: RawImage::SCHEMA.into(), encoding: RawImage::ENCODING.into() },
+                header: Header {
+                    stream: stream.clone(),
+                    seq: f as u64,
+                    timestamp_ns: t,
+                    schema: RawImage::SCHEMA.into(),
+                    encoding: RawImage::ENCODING.into(),
+                },
                 body: body.into(),
             });
         }
     }
-    let info = |stream: &str| StreamInfo { stream: stream.into(), key: format!("psi/bench/{stream}"), encoding: RawImage::ENCODING, schema: RawImage::schema() };
+    let info = |stream: &str| StreamInfo {
+        stream: stream.into(),
+        key: format!("psi/bench/{stream}"),
+        encoding: RawImage::ENCODING,
+        schema: RawImage::schema(),
+    };
     (messages, vec![info("camera/color"), info("camera/depth")])
 }
 
@@ -159,7 +195,10 @@ mod tests {
         let back = RawImage::decode(&body).unwrap();
         assert_eq!(back, img);
         let inside = body.as_ptr_range();
-        assert!(inside.contains(&back.0.data.as_ptr()), "pixels are a slice of the body");
+        assert!(
+            inside.contains(&back.0.data.as_ptr()),
+            "pixels are a slice of the body"
+        );
         assert!(RawImage::decode(&Bytes::from_static(b"\xff\xff\xff")).is_err());
     }
 }

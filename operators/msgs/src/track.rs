@@ -52,7 +52,8 @@ mod tests {
         let mut buf = Vec::new();
         t.encode(&mut buf);
         assert_eq!(PositionTrack::decode(&Bytes::from(buf)).unwrap(), t);
-        let schema: serde_json::Value = serde_json::from_slice(&PositionTrack::schema().data).unwrap();
+        let schema: serde_json::Value =
+            serde_json::from_slice(&PositionTrack::schema().data).unwrap();
         assert!(schema["properties"]["positions"].is_object(), "{schema}");
         assert!((t.rmse().unwrap() - (0.0001f64 / 2.0).sqrt()).abs() < 1e-12);
     }

@@ -36,7 +36,12 @@ pub struct TrajectoryError {
 
 /// Compare tracked motions `p` (since frame 0) with ground-truth poses `g` (object →
 /// camera), about the centre `u`. `axis` is the symmetry axis in the object frame, if any.
-pub fn compare(p: &[Isometry3<f64>], g: &[Isometry3<f64>], u: &Point3<f64>, axis: Option<Vector3<f64>>) -> TrajectoryError {
+pub fn compare(
+    p: &[Isometry3<f64>],
+    g: &[Isometry3<f64>],
+    u: &Point3<f64>,
+    axis: Option<Vector3<f64>>,
+) -> TrajectoryError {
     let n = p.len().min(g.len());
     let g0_inv = g[0].inverse();
     // On a symmetric object only the axis is observable: measure at u's foot on the axis.
@@ -77,8 +82,17 @@ pub fn compare(p: &[Isometry3<f64>], g: &[Isometry3<f64>], u: &Point3<f64>, axis
             None => (dp.rotation.inverse() * dg.rotation).angle().to_degrees(),
         });
     }
-    let gross = center_m.iter().any(|&e| e > GROSS_CENTER_M) || rotation_deg.iter().any(|&e| e > GROSS_ROTATION_DEG);
-    TrajectoryError { frames: n, ate_m: rms(&center_m), rpe_translation_m: rms(&rpe_t), rpe_rotation_deg: rms(&rpe_r), center_m, rotation_deg, gross }
+    let gross = center_m.iter().any(|&e| e > GROSS_CENTER_M)
+        || rotation_deg.iter().any(|&e| e > GROSS_ROTATION_DEG);
+    TrajectoryError {
+        frames: n,
+        ate_m: rms(&center_m),
+        rpe_translation_m: rms(&rpe_t),
+        rpe_rotation_deg: rms(&rpe_r),
+        center_m,
+        rotation_deg,
+        gross,
+    }
 }
 
 /// The median of values (0 for none).
@@ -89,7 +103,11 @@ pub fn median(values: &[f64]) -> f64 {
     let mut v = values.to_vec();
     v.sort_by(f64::total_cmp);
     let m = v.len() / 2;
-    if v.len() % 2 == 0 { 0.5 * (v[m - 1] + v[m]) } else { v[m] }
+    if v.len() % 2 == 0 {
+        0.5 * (v[m - 1] + v[m])
+    } else {
+        v[m]
+    }
 }
 
 #[cfg(test)]
@@ -98,17 +116,35 @@ mod tests {
 
     #[test]
     fn a_perfect_track_has_no_error_and_an_offset_one_has_its_offset() {
-        let g: Vec<Isometry3<f64>> = (0..10).map(|i| Isometry3::new(Vector3::new(0.1, 0.02 * i as f64, 0.7), Vector3::new(0.0, 0.0, 0.05 * i as f64))).collect();
+        let g: Vec<Isometry3<f64>> = (0..10)
+            .map(|i| {
+                Isometry3::new(
+                    Vector3::new(0.1, 0.02 * i as f64, 0.7),
+                    Vector3::new(0.0, 0.0, 0.05 * i as f64),
+                )
+            })
+            .collect();
         let p: Vec<Isometry3<f64>> = g.iter().map(|gt| gt * g[0].inverse()).collect();
         let u = Point3::new(0.1, 0.0, 0.75);
         let e = compare(&p, &g, &u, None);
         assert!(e.ate_m < 1e-12 && e.rpe_rotation_deg < 1e-9 && !e.gross);
-        let shifted: Vec<Isometry3<f64>> = p.iter().map(|m| Isometry3::translation(0.0, 0.0, 0.06) * m).collect();
+        let shifted: Vec<Isometry3<f64>> = p
+            .iter()
+            .map(|m| Isometry3::translation(0.0, 0.0, 0.06) * m)
+            .collect();
         let e = compare(&shifted, &g, &u, None);
         assert!((e.ate_m - 0.06).abs() < 1e-9 && e.gross);
         // Turning about the symmetry axis costs nothing when the axis is given.
-        let spun: Vec<Isometry3<f64>> = g.iter().map(|gt| gt * Isometry3::rotation(Vector3::z() * 0.7) * g[0].inverse()).collect();
-        assert!(compare(&spun, &g, &u, Some(Vector3::z())).rotation_deg.iter().all(|&d| d < 1e-6));
+        let spun: Vec<Isometry3<f64>> = g
+            .iter()
+            .map(|gt| gt * Isometry3::rotation(Vector3::z() * 0.7) * g[0].inverse())
+            .collect();
+        assert!(
+            compare(&spun, &g, &u, Some(Vector3::z()))
+                .rotation_deg
+                .iter()
+                .all(|&d| d < 1e-6)
+        );
         assert!(compare(&spun, &g, &u, None).rotation_deg[5] > 30.0);
     }
 }

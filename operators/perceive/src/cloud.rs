@@ -24,19 +24,33 @@ pub struct Camera {
 
 impl From<&CameraModel> for Camera {
     fn from(c: &CameraModel) -> Camera {
-        Camera { width: c.width, height: c.height, fx: c.fx as f32, fy: c.fy as f32, cx: c.cx as f32, cy: c.cy as f32 }
+        Camera {
+            width: c.width,
+            height: c.height,
+            fx: c.fx as f32,
+            fy: c.fy as f32,
+            cx: c.cx as f32,
+            cy: c.cy as f32,
+        }
     }
 }
 
 impl Camera {
     /// The 3D point seen at pixel (u, v) at depth z (pixel centres at integer + 0.5).
     pub fn unproject(&self, u: f32, v: f32, z: f32) -> Point {
-        [(u + 0.5 - self.cx) * z / self.fx, (v + 0.5 - self.cy) * z / self.fy, z]
+        [
+            (u + 0.5 - self.cx) * z / self.fx,
+            (v + 0.5 - self.cy) * z / self.fy,
+            z,
+        ]
     }
 
     /// The pixel coordinates (continuous) of a camera-frame point.
     pub fn project(&self, p: &Point) -> (f32, f32) {
-        (self.fx * p[0] / p[2] + self.cx - 0.5, self.fy * p[1] / p[2] + self.cy - 0.5)
+        (
+            self.fx * p[0] / p[2] + self.cx - 0.5,
+            self.fy * p[1] / p[2] + self.cy - 0.5,
+        )
     }
 }
 
@@ -62,14 +76,22 @@ pub fn erode(mask: &[u8], width: u32, height: u32, radius: u8) -> Vec<u8> {
         return out;
     }
     let r = radius as usize + 1;
-    let (bx0, by0, bx1, by1) = (x0.saturating_sub(r), y0.saturating_sub(r), (x1 + r).min(w - 1), (y1 + r).min(h - 1));
+    let (bx0, by0, bx1, by1) = (
+        x0.saturating_sub(r),
+        y0.saturating_sub(r),
+        (x1 + r).min(w - 1),
+        (y1 + r).min(h - 1),
+    );
     let (bw, bh) = (bx1 - bx0 + 1, by1 - by0 + 1);
-    let img = GrayImage::from_fn(bw as u32, bh as u32, |x, y| image::Luma([binary(mask[(by0 + y as usize) * w + bx0 + x as usize])]));
+    let img = GrayImage::from_fn(bw as u32, bh as u32, |x, y| {
+        image::Luma([binary(mask[(by0 + y as usize) * w + bx0 + x as usize])])
+    });
     let eroded = imageproc::morphology::erode(&img, Norm::LInf, radius);
     // The margin keeps the crop's edges off the mask except where they are the image's
     // own edges, which the crop's erosion then treats as the whole image's does.
     for y in 0..bh {
-        out[(by0 + y) * w + bx0..(by0 + y) * w + bx0 + bw].copy_from_slice(&eroded.as_raw()[y * bw..(y + 1) * bw]);
+        out[(by0 + y) * w + bx0..(by0 + y) * w + bx0 + bw]
+            .copy_from_slice(&eroded.as_raw()[y * bw..(y + 1) * bw]);
     }
     out
 }
@@ -87,8 +109,17 @@ pub fn masked_points(depth_mm: &[u16], mask: &[u8], camera: &Camera) -> Vec<Poin
 }
 
 /// The object's points for tracking: the mask eroded by `erode_radius`, unprojected.
-pub fn object_points(depth_mm: &[u16], mask: &[u8], camera: &Camera, erode_radius: u8) -> Vec<Point> {
-    masked_points(depth_mm, &erode(mask, camera.width, camera.height, erode_radius), camera)
+pub fn object_points(
+    depth_mm: &[u16],
+    mask: &[u8],
+    camera: &Camera,
+    erode_radius: u8,
+) -> Vec<Point> {
+    masked_points(
+        depth_mm,
+        &erode(mask, camera.width, camera.height, erode_radius),
+        camera,
+    )
 }
 
 /// At most `max` of `points`, spread evenly over their order (for masked points, the pixel
@@ -101,7 +132,12 @@ pub fn subsample(points: Vec<Point>, max: usize) -> Vec<Point> {
         return points;
     }
     // Point i is kept where ⌊i·max/n⌋ steps up: exactly `max` of them, evenly spaced.
-    points.into_iter().enumerate().filter(|(i, _)| (i * max) % n < max).map(|(_, p)| p).collect()
+    points
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| (i * max) % n < max)
+        .map(|(_, p)| p)
+        .collect()
 }
 
 /// The `q`-quantile (0..1) of sorted values, linearly interpolated (numpy's default).
@@ -141,7 +177,14 @@ mod tests {
     use super::*;
 
     fn camera() -> Camera {
-        Camera { width: 64, height: 48, fx: 40.0, fy: 40.0, cx: 32.0, cy: 24.0 }
+        Camera {
+            width: 64,
+            height: 48,
+            fx: 40.0,
+            fy: 40.0,
+            cx: 32.0,
+            cy: 24.0,
+        }
     }
 
     #[test]
@@ -187,23 +230,43 @@ mod tests {
     #[test]
     fn cropped_erosion_matches_whole_image_erosion() {
         let (w, h) = (64u32, 48u32);
-        let mask: Vec<u8> = (0..w * h).map(|i| ((i % w) as i32 - 30).pow(2) + ((i / w) as i32 - 20).pow(2) < 150 || (i % w < 6 && i / w > 30)).map(|b| b as u8).collect();
+        let mask: Vec<u8> = (0..w * h)
+            .map(|i| {
+                ((i % w) as i32 - 30).pow(2) + ((i / w) as i32 - 20).pow(2) < 150
+                    || (i % w < 6 && i / w > 30)
+            })
+            .map(|b| b as u8)
+            .collect();
         for r in [1u8, 2] {
-            let img = GrayImage::from_fn(w, h, |x, y| image::Luma([if mask[(y * w + x) as usize] != 0 { 255 } else { 0 }]));
+            let img = GrayImage::from_fn(w, h, |x, y| {
+                image::Luma([if mask[(y * w + x) as usize] != 0 {
+                    255
+                } else {
+                    0
+                }])
+            });
             let want = imageproc::morphology::erode(&img, Norm::LInf, r).into_raw();
             let got = erode(&mask, w, h, r);
             let differ = got.iter().zip(&want).filter(|(a, b)| a != b).count();
-            assert!(differ == 0 && want.iter().any(|&p| p != 0), "radius {r}: {differ} pixels differ");
+            assert!(
+                differ == 0 && want.iter().any(|&p| p != 0),
+                "radius {r}: {differ} pixels differ"
+            );
         }
     }
 
     #[test]
     fn percentile_box_ignores_a_few_far_outliers() {
-        let mut pts: Vec<Point> = (0..100).map(|i| [(i % 10) as f32 * 0.01, (i / 10) as f32 * 0.01, 1.0]).collect();
+        let mut pts: Vec<Point> = (0..100)
+            .map(|i| [(i % 10) as f32 * 0.01, (i / 10) as f32 * 0.01, 1.0])
+            .collect();
         pts.push([5.0, 5.0, 9.0]);
         pts.push([-5.0, 5.0, 9.0]);
         let c = center_of(&pts).unwrap();
-        assert!((c.x - 0.045).abs() < 2e-3 && (c.y - 0.045).abs() < 2e-3 && (c.z - 1.0).abs() < 1e-6, "{c:?}");
+        assert!(
+            (c.x - 0.045).abs() < 2e-3 && (c.y - 0.045).abs() < 2e-3 && (c.z - 1.0).abs() < 1e-6,
+            "{c:?}"
+        );
     }
 
     #[test]

@@ -97,11 +97,21 @@ pub struct EpisodeAccuracy {
 }
 
 /// Render a synthetic episode in memory.
-pub fn render_episode(task: Task, seed: u64, options: &EpisodeOptions) -> (SyntheticEpisode, Vec<RgbdFrame>) {
+pub fn render_episode(
+    task: Task,
+    seed: u64,
+    options: &EpisodeOptions,
+) -> (SyntheticEpisode, Vec<RgbdFrame>) {
     let mut ep = SyntheticEpisode::new(task, seed, options);
     let frames = (0..ep.frames())
         .map(|f| {
-            let mut out = RgbdFrame { width: 0, height: 0, color: Vec::new(), depth_mm: Vec::new(), mask: None };
+            let mut out = RgbdFrame {
+                width: 0,
+                height: 0,
+                color: Vec::new(),
+                depth_mm: Vec::new(),
+                mask: None,
+            };
             ep.render(f, &mut out);
             out
         })
@@ -115,15 +125,34 @@ pub fn symmetry_axis(object: &str) -> Option<Vector3<f64>> {
 }
 
 /// Track a rendered episode with `method` and measure it against its ground truth.
-pub fn measure(ep: &SyntheticEpisode, frames: &[RgbdFrame], method: Method, masks: MaskSource, settings: &TrackSettings) -> Result<(Track, EpisodeAccuracy), String> {
+pub fn measure(
+    ep: &SyntheticEpisode,
+    frames: &[RgbdFrame],
+    method: Method,
+    masks: MaskSource,
+    settings: &TrackSettings,
+) -> Result<(Track, EpisodeAccuracy), String> {
     let k = ep.intrinsics();
-    let camera = Camera { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
+    let camera = Camera {
+        width: k.width,
+        height: k.height,
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+    };
     let first_mask: Option<Vec<u8>> = match masks {
         MaskSource::Given | MaskSource::First => None,
         MaskSource::Prompt => {
-            let given = frames[0].mask.as_deref().ok_or("frame 0 has no mask to place the prompt")?;
+            let given = frames[0]
+                .mask
+                .as_deref()
+                .ok_or("frame 0 has no mask to place the prompt")?;
             let pixel = mask_centroid(given, k.width).ok_or("frame 0's mask is empty")?;
-            Some(crate::mask::from_prompt(&frames[0].depth_mm, &camera, pixel, ep.seed).map_err(|e| e.to_string())?)
+            Some(
+                crate::mask::from_prompt(&frames[0].depth_mm, &camera, pixel, ep.seed)
+                    .map_err(|e| e.to_string())?,
+            )
         }
     };
     let data: Vec<FrameData> = frames
@@ -142,14 +171,38 @@ pub fn measure(ep: &SyntheticEpisode, frames: &[RgbdFrame], method: Method, mask
     let tr = match method {
         Method::Icp => track::track(&data, &camera, settings).map_err(|e| e.to_string())?,
         Method::Model => {
-            let parts: Vec<_> = ep.scene.object.parts.iter().map(|(m, p, _)| (m.clone(), *p)).collect();
-            let model = crate::model::ObjectModel::from_parts(&parts, crate::model::ObjectModel::DEFAULT_POINTS).map_err(|e| e.to_string())?;
+            let parts: Vec<_> = ep
+                .scene
+                .object
+                .parts
+                .iter()
+                .map(|(m, p, _)| (m.clone(), *p))
+                .collect();
+            let model = crate::model::ObjectModel::from_parts(
+                &parts,
+                crate::model::ObjectModel::DEFAULT_POINTS,
+            )
+            .map_err(|e| e.to_string())?;
             crate::model::track(&data, &camera, &model, settings).map_err(|e| e.to_string())?
         }
     };
     let track_s = started.elapsed().as_secs_f64();
-    let gt: Vec<Isometry3<f64>> = ep.ground_truth(0).object_to_camera.iter().map(|p| p.as_ref().map(crate::output::iso).unwrap_or_else(Isometry3::identity)).collect();
-    let err: TrajectoryError = accuracy::compare(&tr.motions, &gt, &tr.center, symmetry_axis(&ep.scene.object.name));
+    let gt: Vec<Isometry3<f64>> = ep
+        .ground_truth(0)
+        .object_to_camera
+        .iter()
+        .map(|p| {
+            p.as_ref()
+                .map(crate::output::iso)
+                .unwrap_or_else(Isometry3::identity)
+        })
+        .collect();
+    let err: TrajectoryError = accuracy::compare(
+        &tr.motions,
+        &gt,
+        &tr.center,
+        symmetry_axis(&ep.scene.object.name),
+    );
     let acc = EpisodeAccuracy {
         task: ep.task.name().into(),
         name: ep.name(),
@@ -157,8 +210,16 @@ pub fn measure(ep: &SyntheticEpisode, frames: &[RgbdFrame], method: Method, mask
         method: method.name().into(),
         masks: masks.name().into(),
         frames: tr.frames.len(),
-        skipped: tr.frames.iter().filter(|f| f.status == FrameStatus::Skipped).count(),
-        rejected: tr.frames.iter().filter(|f| f.status == FrameStatus::RejectedJump).count(),
+        skipped: tr
+            .frames
+            .iter()
+            .filter(|f| f.status == FrameStatus::Skipped)
+            .count(),
+        rejected: tr
+            .frames
+            .iter()
+            .filter(|f| f.status == FrameStatus::RejectedJump)
+            .count(),
         median_center_mm: accuracy::median(&err.center_m) * 1e3,
         median_rotation_deg: accuracy::median(&err.rotation_deg),
         ate_mm: err.ate_m * 1e3,
@@ -171,7 +232,12 @@ pub fn measure(ep: &SyntheticEpisode, frames: &[RgbdFrame], method: Method, mask
         register_s: tr.timings.register_s,
         loop_edges_s: tr.timings.loop_edges_s,
         pose_graph_s: tr.timings.pose_graph_s,
-        points: accuracy::median(&tr.frames.iter().map(|f| f.points as f64).collect::<Vec<_>>()),
+        points: accuracy::median(
+            &tr.frames
+                .iter()
+                .map(|f| f.points as f64)
+                .collect::<Vec<_>>(),
+        ),
         loop_edges: tr.loop_edges,
         pruned_edges: tr.pruned_edges,
     };

@@ -32,7 +32,9 @@ pub enum GicpError {
     TooFewPoints(usize),
     #[error("no correspondences within {0} m")]
     NoCorrespondences(f64),
-    #[error("the registration is degenerate ({0} correspondences constrain fewer than 6 degrees of freedom)")]
+    #[error(
+        "the registration is degenerate ({0} correspondences constrain fewer than 6 degrees of freedom)"
+    )]
     Degenerate(usize),
 }
 
@@ -66,7 +68,15 @@ pub struct GicpSettings {
 
 impl Default for GicpSettings {
     fn default() -> GicpSettings {
-        GicpSettings { neighbours: 20, covariance_epsilon: 1e-3, max_iterations: 30, translation_eps: 3e-4, rotation_eps: 3e-4, null_space: 1e-6, motion_prior: 0.5 }
+        GicpSettings {
+            neighbours: 20,
+            covariance_epsilon: 1e-3,
+            max_iterations: 30,
+            translation_eps: 3e-4,
+            rotation_eps: 3e-4,
+            null_space: 1e-6,
+            motion_prior: 0.5,
+        }
     }
 }
 
@@ -87,7 +97,8 @@ impl GicpCloud {
         if points.len() < MIN_POINTS {
             return Err(GicpError::TooFewPoints(points.len()));
         }
-        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points).map_err(|_| GicpError::TooFewPoints(points.len()))?;
+        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points)
+            .map_err(|_| GicpError::TooFewPoints(points.len()))?;
         let k = settings.neighbours.clamp(3, points.len());
         let mut knn = Knn::new(&tree, &points, k);
         let mut graph = Vec::with_capacity(points.len() * k);
@@ -98,10 +109,21 @@ impl GicpCloud {
                 let start = graph.len();
                 graph.extend(nn.iter().map(|n| n.1));
                 graph.extend(std::iter::repeat_n(nn[0].1, k - nn.len()));
-                plane_covariance(&points, p, &graph[start..start + nn.len()], settings.covariance_epsilon)
+                plane_covariance(
+                    &points,
+                    p,
+                    &graph[start..start + nn.len()],
+                    settings.covariance_epsilon,
+                )
             })
             .collect();
-        Ok(GicpCloud { points, covariances, tree, graph, graph_k: k })
+        Ok(GicpCloud {
+            points,
+            covariances,
+            tree,
+            graph,
+            graph_k: k,
+        })
     }
 
     /// Statistical outlier removal and GICP's preparation in one pass over one set of
@@ -112,11 +134,18 @@ impl GicpCloud {
     /// too few kept in its list is queried again. The same result as filtering, then
     /// [`GicpCloud::new`], without a second tree and second k-NN pass. Fewer than `min_points`
     /// kept is [`GicpError::TooFewPoints`] (with the count kept).
-    pub fn new_filtered(raw: &[Point], outlier_neighbours: usize, std_ratio: f64, min_points: usize, settings: &GicpSettings) -> Result<GicpCloud, GicpError> {
+    pub fn new_filtered(
+        raw: &[Point],
+        outlier_neighbours: usize,
+        std_ratio: f64,
+        min_points: usize,
+        settings: &GicpSettings,
+    ) -> Result<GicpCloud, GicpError> {
         if raw.len() < MIN_POINTS.max(min_points) {
             return Err(GicpError::TooFewPoints(raw.len()));
         }
-        let raw_tree = ImmutableKdTree::<f32, 3>::new_from_slice(raw).map_err(|_| GicpError::TooFewPoints(raw.len()))?;
+        let raw_tree = ImmutableKdTree::<f32, 3>::new_from_slice(raw)
+            .map_err(|_| GicpError::TooFewPoints(raw.len()))?;
         let ks = outlier_neighbours.clamp(1, raw.len());
         let mut knn = Knn::new(&raw_tree, raw, ks);
         let mut lists: Vec<u32> = Vec::with_capacity(raw.len() * ks);
@@ -144,7 +173,8 @@ impl GicpCloud {
         if points.len() < MIN_POINTS.max(min_points) {
             return Err(GicpError::TooFewPoints(points.len()));
         }
-        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points).map_err(|_| GicpError::TooFewPoints(points.len()))?;
+        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points)
+            .map_err(|_| GicpError::TooFewPoints(points.len()))?;
         let k = settings.neighbours.clamp(3, points.len());
         let mut fallback = Knn::new(&tree, &points, k);
         let mut graph = Vec::with_capacity(points.len() * k);
@@ -157,25 +187,46 @@ impl GicpCloud {
                 continue;
             }
             let start = graph.len();
-            graph.extend(list.iter().map(|&j| index[j as usize]).filter(|&j| j != u32::MAX).take(k));
+            graph.extend(
+                list.iter()
+                    .map(|&j| index[j as usize])
+                    .filter(|&j| j != u32::MAX)
+                    .take(k),
+            );
             if graph.len() - start < k {
                 graph.truncate(start);
                 graph.extend(fallback.query(&raw[i]).iter().map(|n| n.1));
             }
             let found = graph.len() - start;
             graph.extend(std::iter::repeat_n(graph[start], k - found));
-            covariances.push(plane_covariance(&points, &raw[i], &graph[start..start + found], settings.covariance_epsilon));
+            covariances.push(plane_covariance(
+                &points,
+                &raw[i],
+                &graph[start..start + found],
+                settings.covariance_epsilon,
+            ));
         }
-        Ok(GicpCloud { points, covariances, tree, graph, graph_k: k })
+        Ok(GicpCloud {
+            points,
+            covariances,
+            tree,
+            graph,
+            graph_k: k,
+        })
     }
 
     /// A cloud whose surface normals are known (a mesh's): covariances are planes across
     /// the normals, no neighbour search needed.
-    pub fn with_normals(points: Vec<Point>, normals: &[[f32; 3]], settings: &GicpSettings) -> Result<GicpCloud, GicpError> {
+    pub fn with_normals(
+        points: Vec<Point>,
+        normals: &[[f32; 3]],
+        settings: &GicpSettings,
+    ) -> Result<GicpCloud, GicpError> {
         if points.len() < MIN_POINTS {
             return Err(GicpError::TooFewPoints(points.len()));
         }
-        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points).map_err(|_| GicpError::TooFewPoints(points.len()))?;
+        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points)
+            .map_err(|_| GicpError::TooFewPoints(points.len()))?;
         let covariances = normals
             .iter()
             .map(|n| {
@@ -191,7 +242,13 @@ impl GicpCloud {
             graph.extend(nn.iter().map(|n| n.1));
             graph.extend(std::iter::repeat_n(nn[0].1, k - nn.len()));
         }
-        Ok(GicpCloud { points, covariances, tree, graph, graph_k: k })
+        Ok(GicpCloud {
+            points,
+            covariances,
+            tree,
+            graph,
+            graph_k: k,
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -204,7 +261,11 @@ impl GicpCloud {
 
     /// The nearest point to `q` and its squared distance (exact, by the k-d tree).
     pub fn nearest(&self, q: &Point) -> (usize, f32) {
-        let n = self.tree.query(q).nearest_one::<SquaredEuclidean<f32>>().execute();
+        let n = self
+            .tree
+            .query(q)
+            .nearest_one::<SquaredEuclidean<f32>>()
+            .execute();
         (n.item as usize, n.distance)
     }
 
@@ -256,7 +317,14 @@ fn plane_covariance(points: &[Point], p: &Point, neighbours: &[u32], eps: f64) -
     }
     let n = neighbours.len().max(1) as f32;
     let m = [s1[0] / n, s1[1] / n, s1[2] / n];
-    let c = [s2[0] / n - m[0] * m[0], s2[1] / n - m[0] * m[1], s2[2] / n - m[0] * m[2], s2[3] / n - m[1] * m[1], s2[4] / n - m[1] * m[2], s2[5] / n - m[2] * m[2]];
+    let c = [
+        s2[0] / n - m[0] * m[0],
+        s2[1] / n - m[0] * m[1],
+        s2[2] / n - m[0] * m[2],
+        s2[3] / n - m[1] * m[1],
+        s2[4] / n - m[1] * m[2],
+        s2[5] / n - m[2] * m[2],
+    ];
     let normal = smallest_eigenvector(&c);
     let nv = Vector3::new(normal[0] as f64, normal[1] as f64, normal[2] as f64);
     Matrix3::identity() - (1.0 - eps) * nv * nv.transpose()
@@ -267,7 +335,14 @@ fn plane_covariance(points: &[Point], p: &Point, neighbours: &[u32], eps: f64) -
 /// (trigonometric solution of the characteristic cubic), the vector as the largest cross
 /// product of two rows of A − λI; ~20× faster than an iterative decomposition.
 pub fn smallest_eigenvector(c: &[f32; 6]) -> [f32; 3] {
-    let a = [c[0] as f64, c[1] as f64, c[2] as f64, c[3] as f64, c[4] as f64, c[5] as f64];
+    let a = [
+        c[0] as f64,
+        c[1] as f64,
+        c[2] as f64,
+        c[3] as f64,
+        c[4] as f64,
+        c[5] as f64,
+    ];
     let (xx, xy, xz, yy, yz, zz) = (a[0], a[1], a[2], a[3], a[4], a[5]);
     let p1 = xy * xy + xz * xz + yz * yz;
     let q = (xx + yy + zz) / 3.0;
@@ -277,8 +352,16 @@ pub fn smallest_eigenvector(c: &[f32; 6]) -> [f32; 3] {
         return [0.0, 0.0, 1.0]; // isotropic (or zero): any direction
     }
     // B = (A − qI) / p; det(B)/2 = cos(3φ).
-    let (bxx, byy, bzz, bxy, bxz, byz) = ((xx - q) / p, (yy - q) / p, (zz - q) / p, xy / p, xz / p, yz / p);
-    let det = bxx * (byy * bzz - byz * byz) - bxy * (bxy * bzz - byz * bxz) + bxz * (bxy * byz - byy * bxz);
+    let (bxx, byy, bzz, bxy, bxz, byz) = (
+        (xx - q) / p,
+        (yy - q) / p,
+        (zz - q) / p,
+        xy / p,
+        xz / p,
+        yz / p,
+    );
+    let det = bxx * (byy * bzz - byz * byz) - bxy * (bxy * bzz - byz * bxz)
+        + bxz * (bxy * byz - byy * bxz);
     let phi = (det / 2.0).clamp(-1.0, 1.0).acos() / 3.0;
     // The smallest of the three roots q + 2p cos(φ + 2πk/3).
     let lambda = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
@@ -287,11 +370,19 @@ pub fn smallest_eigenvector(c: &[f32; 6]) -> [f32; 3] {
     let r2 = Vector3::new(xz, yz, zz - lambda);
     let (c01, c02, c12) = (r0.cross(&r1), r0.cross(&r2), r1.cross(&r2));
     let (n01, n02, n12) = (c01.norm_squared(), c02.norm_squared(), c12.norm_squared());
-    let v = if n01 >= n02 && n01 >= n12 { c01 / n01.sqrt() } else if n02 >= n12 { c02 / n02.sqrt() } else { c12 / n12.sqrt() };
+    let v = if n01 >= n02 && n01 >= n12 {
+        c01 / n01.sqrt()
+    } else if n02 >= n12 {
+        c02 / n02.sqrt()
+    } else {
+        c12 / n12.sqrt()
+    };
     if !v.iter().all(|x| x.is_finite()) {
         // Two equal smallest eigenvalues (a line of points): any normal to the line.
         let e = SymmetricEigen::new(Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz));
-        let i = (0..3).min_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j])).unwrap_or(0);
+        let i = (0..3)
+            .min_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j]))
+            .unwrap_or(0);
         let n = e.eigenvectors.column(i);
         return [n[0] as f32, n[1] as f32, n[2] as f32];
     }
@@ -317,19 +408,50 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
 }
 
 /// One stage of GICP at one correspondence distance, from `init`.
-pub fn register(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, max_distance: f64, settings: &GicpSettings) -> Result<Registration, GicpError> {
+pub fn register(
+    source: &GicpCloud,
+    target: &GicpCloud,
+    init: &Isometry3<f64>,
+    max_distance: f64,
+    settings: &GicpSettings,
+) -> Result<Registration, GicpError> {
     let prior = prior_body(source, init);
-    register_stage(source, target, init, max_distance, settings, &prior, &mut Vec::new())
+    register_stage(
+        source,
+        target,
+        init,
+        max_distance,
+        settings,
+        &prior,
+        &mut Vec::new(),
+    )
 }
 
 /// The motion prior's rigid body in the source's frame: the source's centroid and six
 /// points one RMS radius from it along the axes.
 fn body_points(source: &GicpCloud) -> [Point3<f64>; 7] {
     let n = source.points.len().max(1) as f64;
-    let c = source.points.iter().fold(Vector3::zeros(), |a, p| a + Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)) / n;
-    let r = (source.points.iter().map(|p| (Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - c).norm_squared()).sum::<f64>() / n).sqrt().max(1e-3);
+    let c = source.points.iter().fold(Vector3::zeros(), |a, p| {
+        a + Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+    }) / n;
+    let r = (source
+        .points
+        .iter()
+        .map(|p| (Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - c).norm_squared())
+        .sum::<f64>()
+        / n)
+        .sqrt()
+        .max(1e-3);
     let at = |d: Vector3<f64>| Point3::from(c + d);
-    [at(Vector3::zeros()), at(Vector3::x() * r), at(-Vector3::x() * r), at(Vector3::y() * r), at(-Vector3::y() * r), at(Vector3::z() * r), at(-Vector3::z() * r)]
+    [
+        at(Vector3::zeros()),
+        at(Vector3::x() * r),
+        at(-Vector3::x() * r),
+        at(Vector3::y() * r),
+        at(-Vector3::y() * r),
+        at(Vector3::z() * r),
+        at(-Vector3::z() * r),
+    ]
 }
 
 /// Where the prior holds that body (the target's frame): moved as `init` moves its centroid,
@@ -346,7 +468,15 @@ const WALK_TRANSLATION_M: f64 = 0.005;
 
 const WALK_ROTATION_RAD: f64 = 0.02;
 
-fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, max_distance: f64, settings: &GicpSettings, prior_points: &[Point3<f64>; 7], nearest: &mut Vec<u32>) -> Result<Registration, GicpError> {
+fn register_stage(
+    source: &GicpCloud,
+    target: &GicpCloud,
+    init: &Isometry3<f64>,
+    max_distance: f64,
+    settings: &GicpSettings,
+    prior_points: &[Point3<f64>; 7],
+    nearest: &mut Vec<u32>,
+) -> Result<Registration, GicpError> {
     let d2 = (max_distance * max_distance) as f32;
     let mut t = *init;
     let mut iterations = 0;
@@ -361,14 +491,22 @@ fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>,
         iterations += 1;
         let r = t.rotation.to_rotation_matrix().into_inner();
         // The normal equations in 3×3 blocks (rotation r, translation t).
-        let (mut hrr, mut hrt, mut htt) = (Matrix3::<f64>::zeros(), Matrix3::<f64>::zeros(), Matrix3::<f64>::zeros());
+        let (mut hrr, mut hrt, mut htt) = (
+            Matrix3::<f64>::zeros(),
+            Matrix3::<f64>::zeros(),
+            Matrix3::<f64>::zeros(),
+        );
         let (mut gr, mut gt) = (Vector3::<f64>::zeros(), Vector3::<f64>::zeros());
         let (mut irr, mut irt) = (Matrix3::<f64>::zeros(), Matrix3::<f64>::zeros());
         let (mut inliers, mut sq) = (0usize, 0.0f64);
         for (i, p) in source.points.iter().enumerate() {
             let q = t * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
             let qf = [q.x as f32, q.y as f32, q.z as f32];
-            let (j, dist) = if walk { target.descend(&qf, nearest[i] as usize) } else { target.nearest(&qf) };
+            let (j, dist) = if walk {
+                target.descend(&qf, nearest[i] as usize)
+            } else {
+                target.nearest(&qf)
+            };
             nearest[i] = j as u32;
             if dist > d2 {
                 continue;
@@ -420,8 +558,10 @@ fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>,
         let mut info = Matrix6::<f64>::zeros();
         info.fixed_view_mut::<3, 3>(0, 0).copy_from(&irr);
         info.fixed_view_mut::<3, 3>(0, 3).copy_from(&irt);
-        info.fixed_view_mut::<3, 3>(3, 0).copy_from(&irt.transpose());
-        info.fixed_view_mut::<3, 3>(3, 3).copy_from(&(Matrix3::identity() * inliers as f64));
+        info.fixed_view_mut::<3, 3>(3, 0)
+            .copy_from(&irt.transpose());
+        info.fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&(Matrix3::identity() * inliers as f64));
         // The step, solved on H's eigenvectors, leaving out the directions H does not
         // constrain: a symmetric object (a bottle, a can) leaves its spin free, and solving
         // along that null space would turn it at random (the step keeps the initial spin).
@@ -438,7 +578,10 @@ fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>,
                 delta -= v * (v.dot(&g) / l);
             }
         }
-        let (w, v) = (Vector3::new(delta[0], delta[1], delta[2]), Vector3::new(delta[3], delta[4], delta[5]));
+        let (w, v) = (
+            Vector3::new(delta[0], delta[1], delta[2]),
+            Vector3::new(delta[3], delta[4], delta[5]),
+        );
         t = Isometry3::new(v, w) * t;
         walk = v.norm() < WALK_TRANSLATION_M && w.norm() < WALK_ROTATION_RAD;
         let done = w.norm() < settings.rotation_eps && v.norm() < settings.translation_eps;
@@ -457,7 +600,13 @@ fn register_stage(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>,
 
 /// GICP run at each correspondence distance in turn (the paper: 8 cm, then 2 cm), each stage
 /// starting where the previous one ended. Iterations add up over the stages.
-pub fn register_coarse_to_fine(source: &GicpCloud, target: &GicpCloud, init: &Isometry3<f64>, distances: &[f64], settings: &GicpSettings) -> Result<Registration, GicpError> {
+pub fn register_coarse_to_fine(
+    source: &GicpCloud,
+    target: &GicpCloud,
+    init: &Isometry3<f64>,
+    distances: &[f64],
+    settings: &GicpSettings,
+) -> Result<Registration, GicpError> {
     let mut t = *init;
     let mut out = None::<Registration>;
     let mut nearest = Vec::new();
@@ -467,7 +616,11 @@ pub fn register_coarse_to_fine(source: &GicpCloud, target: &GicpCloud, init: &Is
         // at 10× the tolerances.
         let loose;
         let stage = if i + 1 < distances.len() {
-            loose = GicpSettings { translation_eps: settings.translation_eps * 10.0, rotation_eps: settings.rotation_eps * 10.0, ..settings.clone() };
+            loose = GicpSettings {
+                translation_eps: settings.translation_eps * 10.0,
+                rotation_eps: settings.rotation_eps * 10.0,
+                ..settings.clone()
+            };
             &loose
         } else {
             settings
@@ -506,10 +659,17 @@ mod tests {
                 2 => [a * 0.06, -0.10, b * 0.04],
                 _ => {
                     let th = a * 1.5;
-                    [-0.06 - 0.03 + 0.03 * th.cos(), b * 0.10, -0.03 * th.sin().abs() - 0.01]
+                    [
+                        -0.06 - 0.03 + 0.03 * th.cos(),
+                        b * 0.10,
+                        -0.03 * th.sin().abs() - 0.01,
+                    ]
                 }
             };
-            let noise: f32 = (rng.random::<f32>() + rng.random::<f32>() + rng.random::<f32>() - 1.5) * 0.002 * 2.0;
+            let noise: f32 = (rng.random::<f32>() + rng.random::<f32>() + rng.random::<f32>()
+                - 1.5)
+                * 0.002
+                * 2.0;
             pts.push([p[0], p[1], p[2] + 0.7 + noise]);
         }
         pts
@@ -518,10 +678,16 @@ mod tests {
     #[test]
     fn recovers_a_known_rigid_motion_of_a_noisy_cloud() {
         let settings = GicpSettings::default();
-        let truth = Isometry3::new(Vector3::new(0.012, -0.008, 0.006), Vector3::new(0.05, -0.08, 0.1));
+        let truth = Isometry3::new(
+            Vector3::new(0.012, -0.008, 0.006),
+            Vector3::new(0.05, -0.08, 0.1),
+        );
         let centre = Point3::new(0.0, 0.0, 0.7);
         // The motion about the object's centre: x ↦ R (x − c) + c + t.
-        let truth_c = Isometry3::from_parts((centre.coords - truth.rotation * centre.coords + truth.translation.vector).into(), truth.rotation);
+        let truth_c = Isometry3::from_parts(
+            (centre.coords - truth.rotation * centre.coords + truth.translation.vector).into(),
+            truth.rotation,
+        );
         // The target sees the object moved (fresh samples, fresh noise).
         let source = noisy_object(1, 3000);
         let moved: Vec<Point> = noisy_object(2, 3000)
@@ -533,7 +699,9 @@ mod tests {
             .collect();
         let src = GicpCloud::new(source, &settings).unwrap();
         let tgt = GicpCloud::new(moved, &settings).unwrap();
-        let r = register_coarse_to_fine(&src, &tgt, &Isometry3::identity(), &[0.08, 0.02], &settings).unwrap();
+        let r =
+            register_coarse_to_fine(&src, &tgt, &Isometry3::identity(), &[0.08, 0.02], &settings)
+                .unwrap();
         let centre_error = (r.transform * centre - truth_c * centre).norm();
         let angle = (r.transform.rotation.inverse() * truth_c.rotation).angle();
         assert!(centre_error < 1.5e-3, "centre error {centre_error} m");
@@ -547,12 +715,33 @@ mod tests {
         for _ in 0..500 {
             let v: [f32; 6] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
             // A = MᵀM is symmetric positive semi-definite, like a covariance.
-            let m = Matrix3::new(v[0], v[1], v[2], v[3], v[4], v[5], 0.3 * v[0], 0.1, 0.02 * v[5]).cast::<f64>();
+            let m = Matrix3::new(
+                v[0],
+                v[1],
+                v[2],
+                v[3],
+                v[4],
+                v[5],
+                0.3 * v[0],
+                0.1,
+                0.02 * v[5],
+            )
+            .cast::<f64>();
             let a = m.transpose() * m;
-            let c = [a[(0, 0)], a[(0, 1)], a[(0, 2)], a[(1, 1)], a[(1, 2)], a[(2, 2)]].map(|x| x as f32);
+            let c = [
+                a[(0, 0)],
+                a[(0, 1)],
+                a[(0, 2)],
+                a[(1, 1)],
+                a[(1, 2)],
+                a[(2, 2)],
+            ]
+            .map(|x| x as f32);
             let n = smallest_eigenvector(&c);
             let e = SymmetricEigen::new(a);
-            let i = (0..3).min_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j])).unwrap();
+            let i = (0..3)
+                .min_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j]))
+                .unwrap();
             let want = e.eigenvectors.column(i);
             let dot = (n[0] as f64 * want[0] + n[1] as f64 * want[1] + n[2] as f64 * want[2]).abs();
             let mut sorted = e.eigenvalues.as_slice().to_vec();
@@ -576,16 +765,28 @@ mod tests {
         for (a, b) in one.covariances.iter().zip(&two.covariances) {
             assert!((a - b).norm() < 1e-4, "{a} vs {b}");
         }
-        assert_eq!(GicpCloud::new_filtered(&raw[..400], 30, 2.0, 500, &s).err(), Some(GicpError::TooFewPoints(400)));
+        assert_eq!(
+            GicpCloud::new_filtered(&raw[..400], 30, 2.0, 500, &s).err(),
+            Some(GicpError::TooFewPoints(400))
+        );
     }
 
     #[test]
     fn too_few_points_and_no_overlap_are_errors() {
         let s = GicpSettings::default();
-        assert_eq!(GicpCloud::new(vec![[0.0; 3]; 3], &s).err(), Some(GicpError::TooFewPoints(3)));
+        assert_eq!(
+            GicpCloud::new(vec![[0.0; 3]; 3], &s).err(),
+            Some(GicpError::TooFewPoints(3))
+        );
         let a = GicpCloud::new(noisy_object(3, 200), &s).unwrap();
-        let far: Vec<Point> = noisy_object(4, 200).iter().map(|p| [p[0] + 1.0, p[1], p[2]]).collect();
+        let far: Vec<Point> = noisy_object(4, 200)
+            .iter()
+            .map(|p| [p[0] + 1.0, p[1], p[2]])
+            .collect();
         let b = GicpCloud::new(far, &s).unwrap();
-        assert_eq!(register(&a, &b, &Isometry3::identity(), 0.02, &s).err(), Some(GicpError::NoCorrespondences(0.02)));
+        assert_eq!(
+            register(&a, &b, &Isometry3::identity(), 0.02, &s).err(),
+            Some(GicpError::NoCorrespondences(0.02))
+        );
     }
 }

@@ -38,12 +38,23 @@ impl<'a> Knn<'a> {
         let mut kth: Vec<f32> = points
             .iter()
             .step_by(step)
-            .filter_map(|p| tree.query(p).nearest_n::<SquaredEuclidean<f32>>(k).execute().last().map(|n| n.distance))
+            .filter_map(|p| {
+                tree.query(p)
+                    .nearest_n::<SquaredEuclidean<f32>>(k)
+                    .execute()
+                    .last()
+                    .map(|n| n.distance)
+            })
             .collect();
         kth.sort_by(f32::total_cmp);
         // Start from the median point's k-th distance; each query then sets the next one's.
         let radius2 = kth.get(kth.len() / 2).copied().unwrap_or(0.0) * MARGIN;
-        Knn { tree, k, radius2, scratch: Vec::new() }
+        Knn {
+            tree,
+            k,
+            radius2,
+            scratch: Vec::new(),
+        }
     }
 
     /// The k nearest neighbours of `p` (itself included when it is in the tree), as
@@ -52,11 +63,18 @@ impl<'a> Knn<'a> {
         let k = self.k.get();
         self.scratch.clear();
         if self.radius2 > 0.0 {
-            let found = self.tree.query(p).within::<SquaredEuclidean<f32>>(self.radius2).unsorted().execute();
+            let found = self
+                .tree
+                .query(p)
+                .within::<SquaredEuclidean<f32>>(self.radius2)
+                .unsorted()
+                .execute();
             if found.len() >= k {
-                self.scratch.extend(found.iter().map(|n| (n.distance, n.item)));
+                self.scratch
+                    .extend(found.iter().map(|n| (n.distance, n.item)));
                 let kth = if self.scratch.len() > k {
-                    self.scratch.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
+                    self.scratch
+                        .select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
                     self.scratch.truncate(k);
                     self.scratch[k - 1].0
                 } else {
@@ -66,7 +84,14 @@ impl<'a> Knn<'a> {
                 return &self.scratch;
             }
         }
-        self.scratch.extend(self.tree.query(p).nearest_n::<SquaredEuclidean<f32>>(self.k).execute().iter().map(|n| (n.distance, n.item)));
+        self.scratch.extend(
+            self.tree
+                .query(p)
+                .nearest_n::<SquaredEuclidean<f32>>(self.k)
+                .execute()
+                .iter()
+                .map(|n| (n.distance, n.item)),
+        );
         if let Some(last) = self.scratch.last() {
             self.radius2 = last.0 * MARGIN;
         }
@@ -81,14 +106,22 @@ mod tests {
     #[test]
     fn the_radius_shortcut_finds_exactly_the_k_nearest() {
         // An uneven cloud: a dense patch and sparse strays.
-        let mut pts: Vec<Point> = (0..900).map(|i| [(i % 30) as f32 * 0.002, (i / 30) as f32 * 0.002, 0.0]).collect();
+        let mut pts: Vec<Point> = (0..900)
+            .map(|i| [(i % 30) as f32 * 0.002, (i / 30) as f32 * 0.002, 0.0])
+            .collect();
         pts.extend((0..40).map(|i| [0.2 + i as f32 * 0.03, 0.1, (i % 3) as f32 * 0.01]));
         let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&pts).unwrap();
         let mut knn = Knn::new(&tree, &pts, 20);
         for p in &pts {
             let mut got: Vec<f32> = knn.query(p).iter().map(|n| n.0).collect();
             got.sort_by(f32::total_cmp);
-            let want: Vec<f32> = tree.query(p).nearest_n::<SquaredEuclidean<f32>>(NonZero::new(20).unwrap()).execute().iter().map(|n| n.distance).collect();
+            let want: Vec<f32> = tree
+                .query(p)
+                .nearest_n::<SquaredEuclidean<f32>>(NonZero::new(20).unwrap())
+                .execute()
+                .iter()
+                .map(|n| n.distance)
+                .collect();
             assert_eq!(got, want);
         }
     }

@@ -53,9 +53,18 @@ fn point_at(depth_mm: &[u16], camera: &Camera, i: usize) -> Option<[f32; 3]> {
 
 /// The dominant plane of the depth image (the table) by RANSAC over a pixel grid, refined by
 /// least squares on its inliers; deterministic for a seed.
-pub fn table_plane(depth_mm: &[u16], camera: &Camera, inlier_m: f32, seed: u64) -> Result<Plane, MaskError> {
+pub fn table_plane(
+    depth_mm: &[u16],
+    camera: &Camera,
+    inlier_m: f32,
+    seed: u64,
+) -> Result<Plane, MaskError> {
     let (w, h) = (camera.width as usize, camera.height as usize);
-    let pts: Vec<[f32; 3]> = (0..h).step_by(4).flat_map(|v| (0..w).step_by(4).map(move |u| v * w + u)).filter_map(|i| point_at(depth_mm, camera, i)).collect();
+    let pts: Vec<[f32; 3]> = (0..h)
+        .step_by(4)
+        .flat_map(|v| (0..w).step_by(4).map(move |u| v * w + u))
+        .filter_map(|i| point_at(depth_mm, camera, i))
+        .collect();
     let min_inliers = 100.min(pts.len() / 4).max(3);
     if pts.len() < 3 {
         return Err(MaskError::NoPlane(min_inliers));
@@ -64,7 +73,11 @@ pub fn table_plane(depth_mm: &[u16], camera: &Camera, inlier_m: f32, seed: u64) 
     let v = |p: &[f32; 3]| Vector3::new(p[0], p[1], p[2]);
     let mut best: Option<(usize, Plane)> = None;
     for _ in 0..300 {
-        let (a, b, c) = (v(&pts[rng.random_range(0..pts.len())]), v(&pts[rng.random_range(0..pts.len())]), v(&pts[rng.random_range(0..pts.len())]));
+        let (a, b, c) = (
+            v(&pts[rng.random_range(0..pts.len())]),
+            v(&pts[rng.random_range(0..pts.len())]),
+            v(&pts[rng.random_range(0..pts.len())]),
+        );
         let n = (b - a).cross(&(c - a));
         if n.norm() < 1e-9 {
             continue;
@@ -73,32 +86,59 @@ pub fn table_plane(depth_mm: &[u16], camera: &Camera, inlier_m: f32, seed: u64) 
         if n.dot(&a) > 0.0 {
             n = -n; // towards the camera at the origin
         }
-        let plane = Plane { normal: n, d: -n.dot(&a) };
-        let count = pts.iter().filter(|p| plane.height(p).abs() < inlier_m).count();
+        let plane = Plane {
+            normal: n,
+            d: -n.dot(&a),
+        };
+        let count = pts
+            .iter()
+            .filter(|p| plane.height(p).abs() < inlier_m)
+            .count();
         if best.is_none_or(|(c, _)| count > c) {
             best = Some((count, plane));
         }
     }
-    let Some((count, plane)) = best else { return Err(MaskError::NoPlane(min_inliers)) };
+    let Some((count, plane)) = best else {
+        return Err(MaskError::NoPlane(min_inliers));
+    };
     if count < min_inliers {
         return Err(MaskError::NoPlane(min_inliers));
     }
     // Least squares on the inliers: the normal is the covariance's smallest eigenvector.
-    let inl: Vec<Vector3<f32>> = pts.iter().filter(|p| plane.height(p).abs() < inlier_m).map(v).collect();
+    let inl: Vec<Vector3<f32>> = pts
+        .iter()
+        .filter(|p| plane.height(p).abs() < inlier_m)
+        .map(v)
+        .collect();
     let mean = inl.iter().sum::<Vector3<f32>>() / inl.len() as f32;
-    let cov = inl.iter().fold(nalgebra::Matrix3::<f32>::zeros(), |acc, p| acc + (p - mean) * (p - mean).transpose());
+    let cov = inl
+        .iter()
+        .fold(nalgebra::Matrix3::<f32>::zeros(), |acc, p| {
+            acc + (p - mean) * (p - mean).transpose()
+        });
     let e = cov.symmetric_eigen();
-    let imin = (0..3).min_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b])).unwrap_or(2);
+    let imin = (0..3)
+        .min_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b]))
+        .unwrap_or(2);
     let mut n = e.eigenvectors.column(imin).into_owned().normalize();
     if n.dot(&plane.normal) < 0.0 {
         n = -n;
     }
-    Ok(Plane { normal: n, d: -n.dot(&mean) })
+    Ok(Plane {
+        normal: n,
+        d: -n.dot(&mean),
+    })
 }
 
 /// Grow a region from `seeds` over 4-neighbours whose depth differs by less than
 /// `continuity_m` and for which `allowed(pixel, point)` holds.
-fn grow(depth_mm: &[u16], camera: &Camera, seeds: &[usize], continuity_m: f32, allowed: impl Fn(usize, &[f32; 3]) -> bool) -> Vec<u8> {
+fn grow(
+    depth_mm: &[u16],
+    camera: &Camera,
+    seeds: &[usize],
+    continuity_m: f32,
+    allowed: impl Fn(usize, &[f32; 3]) -> bool,
+) -> Vec<u8> {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut mask = vec![0u8; w * h];
     let mut queue: VecDeque<usize> = VecDeque::new();
@@ -141,7 +181,12 @@ fn grow(depth_mm: &[u16], camera: &Camera, seeds: &[usize], continuity_m: f32, a
 
 /// The object under a prompt pixel: the connected region above the table plane (by more than
 /// 1.5 cm, depth continuous within 1 cm between neighbours).
-pub fn from_prompt(depth_mm: &[u16], camera: &Camera, pixel: (u32, u32), seed: u64) -> Result<Vec<u8>, MaskError> {
+pub fn from_prompt(
+    depth_mm: &[u16],
+    camera: &Camera,
+    pixel: (u32, u32),
+    seed: u64,
+) -> Result<Vec<u8>, MaskError> {
     let (u, v) = pixel;
     if u >= camera.width || v >= camera.height {
         return Err(MaskError::Outside(u, v, camera.width, camera.height));
@@ -152,18 +197,36 @@ pub fn from_prompt(depth_mm: &[u16], camera: &Camera, pixel: (u32, u32), seed: u
     if plane.height(&p) < 0.015 {
         return Err(MaskError::OnTable(u, v));
     }
-    Ok(grow(depth_mm, camera, &[i], 0.01, |_, q| plane.height(q) > 0.015))
+    Ok(grow(depth_mm, camera, &[i], 0.01, |_, q| {
+        plane.height(q) > 0.015
+    }))
 }
 
 /// The region grown from `seeds` over depth-continuous pixels more than `min_height_m` above
 /// the plane (the object together with the hand holding it).
-pub fn grow_above(depth_mm: &[u16], camera: &Camera, seeds: &[usize], plane: &Plane, min_height_m: f32, continuity_m: f32) -> Vec<u8> {
-    grow(depth_mm, camera, seeds, continuity_m, |_, q| plane.height(q) > min_height_m)
+pub fn grow_above(
+    depth_mm: &[u16],
+    camera: &Camera,
+    seeds: &[usize],
+    plane: &Plane,
+    min_height_m: f32,
+    continuity_m: f32,
+) -> Vec<u8> {
+    grow(depth_mm, camera, seeds, continuity_m, |_, q| {
+        plane.height(q) > min_height_m
+    })
 }
 
 /// The previous frame's mask carried into the next frame by `step` (the object's predicted
 /// motion between the two frames, camera frame).
-pub fn propagate(prev_mask: &[u8], prev_depth_mm: &[u16], depth_mm: &[u16], step: &Isometry3<f64>, camera: &Camera, table: Option<&Plane>) -> Vec<u8> {
+pub fn propagate(
+    prev_mask: &[u8],
+    prev_depth_mm: &[u16],
+    depth_mm: &[u16],
+    step: &Isometry3<f64>,
+    camera: &Camera,
+    table: Option<&Plane>,
+) -> Vec<u8> {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut footprint = vec![false; w * h];
     let mut seeds = Vec::new();
@@ -171,7 +234,9 @@ pub fn propagate(prev_mask: &[u8], prev_depth_mm: &[u16], depth_mm: &[u16], step
         if prev_mask[i] == 0 {
             continue;
         }
-        let Some(p) = point_at(prev_depth_mm, camera, i) else { continue };
+        let Some(p) = point_at(prev_depth_mm, camera, i) else {
+            continue;
+        };
         let q = step * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
         let (x, y) = camera.project(&[q.x as f32, q.y as f32, q.z as f32]);
         let (x, y) = (x.round() as isize, y.round() as isize);
@@ -201,7 +266,9 @@ pub fn propagate(prev_mask: &[u8], prev_depth_mm: &[u16], depth_mm: &[u16], step
             }
         }
     }
-    grow(depth_mm, camera, &seeds, 0.008, |j, q| allowed[j] && table.is_none_or(|t| t.height(q) > 0.01))
+    grow(depth_mm, camera, &seeds, 0.008, |j, q| {
+        allowed[j] && table.is_none_or(|t| t.height(q) > 0.01)
+    })
 }
 
 #[cfg(test)]
@@ -210,7 +277,14 @@ mod tests {
 
     /// A table plane (z rising with v: a tilted view) and a box standing on it.
     fn scene(box_u: std::ops::Range<usize>) -> (Vec<u16>, Vec<u8>, Camera) {
-        let cam = Camera { width: 80, height: 60, fx: 60.0, fy: 60.0, cx: 40.0, cy: 30.0 };
+        let cam = Camera {
+            width: 80,
+            height: 60,
+            fx: 60.0,
+            fy: 60.0,
+            cx: 40.0,
+            cy: 30.0,
+        };
         let mut depth = vec![0u16; 80 * 60];
         let mut truth = vec![0u8; 80 * 60];
         for v in 0..60 {
@@ -230,8 +304,14 @@ mod tests {
         let (depth, truth, cam) = scene(30..50);
         let m = from_prompt(&depth, &cam, (40, 25), 1).unwrap();
         assert_eq!(m, truth);
-        assert_eq!(from_prompt(&depth, &cam, (5, 55), 1), Err(MaskError::OnTable(5, 55)));
-        assert_eq!(from_prompt(&depth, &cam, (90, 5), 1), Err(MaskError::Outside(90, 5, 80, 60)));
+        assert_eq!(
+            from_prompt(&depth, &cam, (5, 55), 1),
+            Err(MaskError::OnTable(5, 55))
+        );
+        assert_eq!(
+            from_prompt(&depth, &cam, (90, 5), 1),
+            Err(MaskError::Outside(90, 5, 80, 60))
+        );
     }
 
     #[test]

@@ -15,7 +15,9 @@
 use std::path::PathBuf;
 
 use psi_capture::assemble::{Episode, EpisodeAssembler};
-use psi_dataflow::{BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Shape};
+use psi_dataflow::{
+    BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Shape,
+};
 use psi_msgs::sensor::RawImage;
 use psi_msgs::{EpisodeInfo, ObjectTrack, ObjectTrajectory};
 use serde::Deserialize;
@@ -96,7 +98,10 @@ impl TrackConfig {
             loop_offsets: self.loop_offsets.clone(),
             loop_stride: self.loop_stride,
             model_edge_stride: self.model_edge_stride,
-            gicp: crate::gicp::GicpSettings { motion_prior: self.motion_prior, ..Default::default() },
+            gicp: crate::gicp::GicpSettings {
+                motion_prior: self.motion_prior,
+                ..Default::default()
+            },
             ..TrackSettings::default()
         }
     }
@@ -106,13 +111,19 @@ impl TrackConfig {
             return Err(format!("`max_points` ({}) must be 0 (no cap) or at least `min_points` ({}): every frame would be thinned below the floor and skipped", self.max_points, self.min_points).into());
         }
         if self.distances_m.is_empty() || self.distances_m.iter().any(|d| !(*d > 0.0)) {
-            return Err("`distances_m` must list positive correspondence distances, coarse to fine".into());
+            return Err(
+                "`distances_m` must list positive correspondence distances, coarse to fine".into(),
+            );
         }
         if !(self.mesh_scale > 0.0) {
             return Err("`mesh_scale` must be positive".into());
         }
         if !(self.motion_prior >= 0.0 && self.motion_prior.is_finite()) {
-            return Err(format!("`motion_prior` must be a finite weight ≥ 0, not {}", self.motion_prior).into());
+            return Err(format!(
+                "`motion_prior` must be a finite weight ≥ 0, not {}",
+                self.motion_prior
+            )
+            .into());
         }
         Ok(())
     }
@@ -120,9 +131,16 @@ impl TrackConfig {
 
 /// The model of an episode's object: the config's mesh, the episode's, or the built-in one.
 pub fn episode_model(info: &EpisodeInfo, config: &TrackConfig) -> Result<ObjectModel, BoxError> {
-    let named = config.mesh.clone().or_else(|| info.mesh.as_ref().map(PathBuf::from));
+    let named = config
+        .mesh
+        .clone()
+        .or_else(|| info.mesh.as_ref().map(PathBuf::from));
     let parts = match named {
-        Some(path) => vec![(psi_capture::meshio::load(&path, config.mesh_scale).map_err(|e| format!("episode `{}`: {e}", info.name))?, nalgebra::Isometry3::identity())],
+        Some(path) => vec![(
+            psi_capture::meshio::load(&path, config.mesh_scale)
+                .map_err(|e| format!("episode `{}`: {e}", info.name))?,
+            nalgebra::Isometry3::identity(),
+        )],
         None => {
             let object = info.object.as_deref().unwrap_or("");
             let (parts, _) = psi_capture::scene::builtin_object(object).ok_or_else(|| format!("episode `{}` names no mesh and its object `{object}` has no built-in model: set the operator's `mesh`", info.name))?;
@@ -134,25 +152,47 @@ pub fn episode_model(info: &EpisodeInfo, config: &TrackConfig) -> Result<ObjectM
 
 /// Track one assembled episode: its track, and its base-frame trajectory where the
 /// camera-to-base transform is known.
-pub fn track_episode(ep: &Episode, method: Method, config: &TrackConfig) -> Result<(ObjectTrack, Option<ObjectTrajectory>), BoxError> {
+pub fn track_episode(
+    ep: &Episode,
+    method: Method,
+    config: &TrackConfig,
+) -> Result<(ObjectTrack, Option<ObjectTrajectory>), BoxError> {
     let mut info = ep.info.clone();
     if let Some(c2b) = config.camera_to_base {
         info.camera_to_base = Some(c2b);
     }
     let camera = Camera::from(&info.camera);
-    let frames: Vec<FrameData> = ep.frames.iter().map(|f| FrameData { depth_mm: &f.depth_mm, mask: f.mask.as_deref() }).collect();
+    let frames: Vec<FrameData> = ep
+        .frames
+        .iter()
+        .map(|f| FrameData {
+            depth_mm: &f.depth_mm,
+            mask: f.mask.as_deref(),
+        })
+        .collect();
     let settings = config.settings();
     let result = match method {
         Method::Icp => track::track(&frames, &camera, &settings),
-        Method::Model => track::track_with(&frames, &camera, &settings, Some(&episode_model(&info, config)?)),
+        Method::Model => track::track_with(
+            &frames,
+            &camera,
+            &settings,
+            Some(&episode_model(&info, config)?),
+        ),
     };
     let tr = result.map_err(|e| format!("episode `{}`: {e}", info.name))?;
     let msg = output::object_track(&tr, &info, method);
-    let Some(c2b) = output::camera_to_base(&info) else { return Ok((msg, None)) };
+    let Some(c2b) = output::camera_to_base(&info) else {
+        return Ok((msg, None));
+    };
     let first = &ep.frames[0];
     let mask = first.mask.as_deref().unwrap_or(&[]);
-    let size = output::object_size(&output::to_base(&cloud::object_points(&first.depth_mm, mask, &camera, 1), &c2b));
-    let obstacles = output::scene_obstacles(&first.depth_mm, mask, &camera, &c2b, info.goal_point_px);
+    let size = output::object_size(&output::to_base(
+        &cloud::object_points(&first.depth_mm, mask, &camera, 1),
+        &c2b,
+    ));
+    let obstacles =
+        output::scene_obstacles(&first.depth_mm, mask, &camera, &c2b, info.goal_point_px);
     let trajectory = output::object_trajectory(&msg, size, obstacles)?;
     Ok((msg, Some(trajectory)))
 }
@@ -168,8 +208,14 @@ fn inputs() -> Vec<PortSpec> {
 
 fn outputs() -> Vec<PortSpec> {
     vec![
-        PortSpec::of::<ObjectTrajectory>("trajectories", "the object's trajectory per episode, robot base frame, centred on u"),
-        PortSpec::of::<ObjectTrack>("tracks", "every frame's pose (camera and base frames), status and fit, per episode"),
+        PortSpec::of::<ObjectTrajectory>(
+            "trajectories",
+            "the object's trajectory per episode, robot base frame, centred on u",
+        ),
+        PortSpec::of::<ObjectTrack>(
+            "tracks",
+            "every frame's pose (camera and base frames), status and fit, per episode",
+        ),
     ]
 }
 
@@ -180,7 +226,11 @@ fn build(method: Method, c: &TrackConfig, b: &BuildInfo) -> Result<Instance, Box
     if b.workers > 1 {
         return Err(format!("`{}` cannot be a work pool (workers: {}): a pool hands each frame to any worker, splitting episodes between trackers; drop `workers`", b.node, b.workers).into());
     }
-    Ok(Instance::Operator(Box::new(TrackOp { method, config: c.clone(), assembler: EpisodeAssembler::first_color_only() })))
+    Ok(Instance::Operator(Box::new(TrackOp {
+        method,
+        config: c.clone(),
+        assembler: EpisodeAssembler::first_color_only(),
+    })))
 }
 
 /// `perceive.icp`.
@@ -190,7 +240,8 @@ pub struct Model;
 
 impl OperatorDef for Icp {
     const NAME: &'static str = "perceive.icp";
-    const SUMMARY: &'static str = "model-free object tracking: GICP between frames, pose-graph refinement";
+    const SUMMARY: &'static str =
+        "model-free object tracking: GICP between frames, pose-graph refinement";
     const SHAPE: Shape = Shape::Operator;
     type Config = TrackConfig;
     fn inputs() -> Vec<PortSpec> {
@@ -206,7 +257,8 @@ impl OperatorDef for Icp {
 
 impl OperatorDef for Model {
     const NAME: &'static str = "perceive.model";
-    const SUMMARY: &'static str = "model-based object tracking: the frame chain held to the object's mesh";
+    const SUMMARY: &'static str =
+        "model-based object tracking: the frame chain held to the object's mesh";
     const SHAPE: Shape = Shape::Operator;
     type Config = TrackConfig;
     fn inputs() -> Vec<PortSpec> {
@@ -227,13 +279,20 @@ struct TrackOp {
 }
 
 impl Operator for TrackOp {
-    fn on_message(&mut self, _input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
+    fn on_message(
+        &mut self,
+        _input: &str,
+        msg: &Message,
+        ctx: &mut Context,
+    ) -> Result<(), BoxError> {
         for ep in self.assembler.push(msg)? {
             let (track, trajectory) = track_episode(&ep, self.method, &self.config)?;
             ctx.send("tracks", &track)?;
             match trajectory {
                 Some(t) => ctx.send("trajectories", &t)?,
-                None => tracing::warn!(episode = %track.name, "no camera-to-base transform: no base-frame trajectory (set `camera_to_base`)"),
+                None => {
+                    tracing::warn!(episode = %track.name, "no camera-to-base transform: no base-frame trajectory (set `camera_to_base`)")
+                }
             }
         }
         Ok(())
@@ -244,8 +303,15 @@ impl Operator for TrackOp {
         if missing.is_empty() {
             return Ok(());
         }
-        let list: Vec<String> = missing.iter().map(|(name, got, want)| format!("`{name}` ({got} of {want} frames)")).collect();
-        Err(format!("the inputs ended with incomplete episodes: {}", list.join(", ")).into())
+        let list: Vec<String> = missing
+            .iter()
+            .map(|(name, got, want)| format!("`{name}` ({got} of {want} frames)"))
+            .collect();
+        Err(format!(
+            "the inputs ended with incomplete episodes: {}",
+            list.join(", ")
+        )
+        .into())
     }
 }
 
@@ -253,4 +319,3 @@ impl Operator for TrackOp {
 pub fn register(r: &mut psi_dataflow::Registry) {
     r.register::<Icp>().register::<Model>();
 }
-

@@ -41,8 +41,15 @@ pub fn keep_by_mean_distance(means: &[f64], std_ratio: f64) -> Vec<bool> {
 }
 
 /// The points kept by [`statistical_inliers`].
-pub fn remove_statistical_outliers(points: &[Point], neighbours: usize, std_ratio: f64) -> Vec<Point> {
-    statistical_inliers(points, neighbours, std_ratio).into_iter().map(|i| points[i]).collect()
+pub fn remove_statistical_outliers(
+    points: &[Point],
+    neighbours: usize,
+    std_ratio: f64,
+) -> Vec<Point> {
+    statistical_inliers(points, neighbours, std_ratio)
+        .into_iter()
+        .map(|i| points[i])
+        .collect()
 }
 
 #[cfg(test)]
@@ -52,12 +59,17 @@ mod tests {
     #[test]
     fn a_dense_grid_keeps_its_points_and_drops_far_strays() {
         // A 20×20 grid at 1 cm, plus three strays 10–30 cm away.
-        let mut pts: Vec<Point> = (0..400).map(|i| [(i % 20) as f32 * 0.01, (i / 20) as f32 * 0.01, 0.7]).collect();
+        let mut pts: Vec<Point> = (0..400)
+            .map(|i| [(i % 20) as f32 * 0.01, (i / 20) as f32 * 0.01, 0.7])
+            .collect();
         pts.push([0.1, 0.1, 0.9]);
         pts.push([0.5, 0.1, 0.7]);
         pts.push([-0.2, -0.2, 0.8]);
         let kept = statistical_inliers(&pts, 30, 2.0);
-        assert!(!kept.contains(&400) && !kept.contains(&401) && !kept.contains(&402), "strays kept");
+        assert!(
+            !kept.contains(&400) && !kept.contains(&401) && !kept.contains(&402),
+            "strays kept"
+        );
         // The grid's interior is all kept (corners have larger mean distances but stay
         // within two standard deviations).
         for i in 0..400 {
@@ -73,7 +85,10 @@ mod tests {
         // Five points on a line at 0, 1, 2, 3 and 10 (neighbours = 2: the point itself and its
         // nearest). Mean distances 0.5, 0.5, 0.5, 0.5, 3.5 → m = 1.1, s = √1.8 = 1.342;
         // threshold with ratio 1.0 = 2.44: the point at 10 goes; with ratio 3.0 (5.1) it stays.
-        let pts: Vec<Point> = [0.0, 1.0, 2.0, 3.0, 10.0].iter().map(|&x| [x, 0.0, 0.0]).collect();
+        let pts: Vec<Point> = [0.0, 1.0, 2.0, 3.0, 10.0]
+            .iter()
+            .map(|&x| [x, 0.0, 0.0])
+            .collect();
         let means = [0.5, 0.5, 0.5, 0.5, 3.5];
         let m = means.iter().sum::<f64>() / 5.0;
         let s = (means.iter().map(|x| (x - m).powi(2)).sum::<f64>() / 4.0).sqrt();

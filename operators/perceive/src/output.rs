@@ -57,11 +57,20 @@ pub fn object_track(track: &Track, info: &EpisodeInfo, method: Method) -> Object
         .collect::<Vec<_>>();
     let mut flags = Vec::new();
     let n = frames.len().max(1);
-    let tracked = frames.iter().filter(|f| f.status == psi_msgs::FrameStatus::Tracked).count();
+    let tracked = frames
+        .iter()
+        .filter(|f| f.status == psi_msgs::FrameStatus::Tracked)
+        .count();
     if tracked * 2 < n {
         flags.push("few-tracked-frames".to_string());
     }
-    if frames.iter().filter(|f| f.status == psi_msgs::FrameStatus::RejectedJump).count() * 10 > n {
+    if frames
+        .iter()
+        .filter(|f| f.status == psi_msgs::FrameStatus::RejectedJump)
+        .count()
+        * 10
+        > n
+    {
         flags.push("many-rejected-jumps".to_string());
     }
     if c2b.is_none() {
@@ -89,10 +98,24 @@ pub fn object_track(track: &Track, info: &EpisodeInfo, method: Method) -> Object
 }
 
 /// The Simulate step's input: the base-frame poses, the object's size and the scene.
-pub fn object_trajectory(track: &ObjectTrack, size: (f64, f64), obstacles: Vec<SceneObstacle>) -> Result<ObjectTrajectory, String> {
+pub fn object_trajectory(
+    track: &ObjectTrack,
+    size: (f64, f64),
+    obstacles: Vec<SceneObstacle>,
+) -> Result<ObjectTrajectory, String> {
     let poses: Option<Vec<Pose>> = track.frames.iter().map(|f| f.pose_base).collect();
     let poses = poses.ok_or_else(|| format!("episode `{}` has no camera-to-base transform: its trajectory cannot be put in the robot's frame", track.name))?;
-    Ok(ObjectTrajectory { episode: track.episode, name: track.name.clone(), task: track.task.clone(), fps: track.fps, poses, object_radius_m: size.0, object_height_m: size.1, source: track.method.clone(), obstacles })
+    Ok(ObjectTrajectory {
+        episode: track.episode,
+        name: track.name.clone(),
+        task: track.task.clone(),
+        fps: track.fps,
+        poses,
+        object_radius_m: size.0,
+        object_height_m: size.1,
+        source: track.method.clone(),
+        obstacles,
+    })
 }
 
 /// The object's collision cylinder (radius, height) from its frame-0 points in the base
@@ -104,7 +127,10 @@ pub fn object_size(points_base: &[Point]) -> (f64, f64) {
     let q = |k: usize| {
         let mut v: Vec<f32> = points_base.iter().map(|p| p[k]).collect();
         v.sort_by(f32::total_cmp);
-        (crate::cloud::quantile_sorted(&v, 0.05) as f64, crate::cloud::quantile_sorted(&v, 0.95) as f64)
+        (
+            crate::cloud::quantile_sorted(&v, 0.05) as f64,
+            crate::cloud::quantile_sorted(&v, 0.95) as f64,
+        )
     };
     let ((x0, x1), (y0, y1), (z0, z1)) = (q(0), q(1), q(2));
     let radius = (0.5 * (x1 - x0).max(y1 - y0)).clamp(0.005, 0.15);
@@ -125,17 +151,32 @@ pub fn to_base(points: &[Point], c2b: &Isometry3<f64>) -> Vec<Point> {
 
 /// Write a track as TUM lines, in the camera frame or (`base`) the robot base frame.
 pub fn write_tum(track: &ObjectTrack, base: bool, out: &mut dyn Write) -> std::io::Result<()> {
-    writeln!(out, "# {} ({}): object frame at u, {} orientation at frame 0; timestamp tx ty tz qx qy qz qw", track.name, track.method, if base { "robot base" } else { "camera" })?;
+    writeln!(
+        out,
+        "# {} ({}): object frame at u, {} orientation at frame 0; timestamp tx ty tz qx qy qz qw",
+        track.name,
+        track.method,
+        if base { "robot base" } else { "camera" }
+    )?;
     for f in &track.frames {
         let p = if base {
-            f.pose_base.ok_or_else(|| std::io::Error::other(format!("episode `{}` has no camera-to-base transform: use the camera frame", track.name)))?
+            f.pose_base.ok_or_else(|| {
+                std::io::Error::other(format!(
+                    "episode `{}` has no camera-to-base transform: use the camera frame",
+                    track.name
+                ))
+            })?
         } else {
             f.pose_camera
         };
         let i = iso(&p);
         let q = i.rotation;
         let t = i.translation.vector;
-        writeln!(out, "{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}", f.time_s, t.x, t.y, t.z, q.i, q.j, q.k, q.w)?;
+        writeln!(
+            out,
+            "{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}",
+            f.time_s, t.x, t.y, t.z, q.i, q.j, q.k, q.w
+        )?;
     }
     Ok(())
 }
@@ -143,23 +184,36 @@ pub fn write_tum(track: &ObjectTrack, base: bool, out: &mut dyn Write) -> std::i
 /// A TUM file (`timestamp tx ty tz qx qy qz qw` per line, `#` comments) as poses and fps;
 /// errors name the file and line.
 pub fn read_tum(path: &Path) -> Result<(Vec<Pose>, f64), String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read `{}`: {e}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read `{}`: {e}", path.display()))?;
     let (mut stamps, mut poses) = (Vec::new(), Vec::new());
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        let v: Vec<f64> = line.split_whitespace().map(str::parse).collect::<Result<_, _>>().map_err(|e| format!("{}:{}: {e}", path.display(), n + 1))?;
+        let v: Vec<f64> = line
+            .split_whitespace()
+            .map(str::parse)
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("{}:{}: {e}", path.display(), n + 1))?;
         let [t, x, y, z, qx, qy, qz, qw] = v[..] else {
-            return Err(format!("{}:{}: expected 8 numbers (timestamp tx ty tz qx qy qz qw), found {}", path.display(), n + 1, v.len()));
+            return Err(format!(
+                "{}:{}: expected 8 numbers (timestamp tx ty tz qx qy qz qw), found {}",
+                path.display(),
+                n + 1,
+                v.len()
+            ));
         };
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz));
         stamps.push(t);
         poses.push(pose(&Isometry3::from_parts(Translation3::new(x, y, z), q)));
     }
     if poses.len() < 2 {
-        return Err(format!("`{}`: a trajectory needs at least 2 poses", path.display()));
+        return Err(format!(
+            "`{}`: a trajectory needs at least 2 poses",
+            path.display()
+        ));
     }
     let mut dt: Vec<f64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
     dt.sort_by(f64::total_cmp);
@@ -179,14 +233,25 @@ const FLOATING_M: f32 = 0.03;
 /// task's target (the held object may touch it). A cluster that floats (its lowest points 3 cm
 /// or more above the table) is the demonstrator's hand and arm where they do not touch the
 /// object: gone when the robot acts, and not an obstacle.
-pub fn scene_obstacles(depth_mm: &[u16], object_mask: &[u8], camera: &Camera, c2b: &Isometry3<f64>, goal_px: Option<[f64; 2]>) -> Vec<SceneObstacle> {
-    let Ok(plane) = crate::mask::table_plane(depth_mm, camera, 0.01, 7) else { return Vec::new() };
+pub fn scene_obstacles(
+    depth_mm: &[u16],
+    object_mask: &[u8],
+    camera: &Camera,
+    c2b: &Isometry3<f64>,
+    goal_px: Option<[f64; 2]>,
+) -> Vec<SceneObstacle> {
+    let Ok(plane) = crate::mask::table_plane(depth_mm, camera, 0.01, 7) else {
+        return Vec::new();
+    };
     let (w, h) = (camera.width as usize, camera.height as usize);
     // The object and whatever touches it in the image (its hand and arm): grown from the
     // mask over depth-continuous pixels above the table.
-    let seeds: Vec<usize> = (0..w * h).filter(|&i| object_mask[i] != 0 && depth_mm[i] != 0).collect();
+    let seeds: Vec<usize> = (0..w * h)
+        .filter(|&i| object_mask[i] != 0 && depth_mm[i] != 0)
+        .collect();
     let held = crate::mask::grow_above(depth_mm, camera, &seeds, &plane, 0.015, 0.02);
-    let mut voxels: std::collections::HashMap<(i32, i32, i32), Vec<usize>> = std::collections::HashMap::new();
+    let mut voxels: std::collections::HashMap<(i32, i32, i32), Vec<usize>> =
+        std::collections::HashMap::new();
     let cell = 0.02f32;
     // A 160-wide grid of pixels whatever the resolution, so that a cluster's pixel count (and
     // the noise that bridges clusters) means the same at 320×240 and 640×480.
@@ -199,13 +264,21 @@ pub fn scene_obstacles(depth_mm: &[u16], object_mask: &[u8], camera: &Camera, c2
         if plane.height(&p) < 0.015 {
             continue;
         }
-        voxels.entry(((p[0] / cell).floor() as i32, (p[1] / cell).floor() as i32, (p[2] / cell).floor() as i32)).or_default().push(i);
+        voxels
+            .entry((
+                (p[0] / cell).floor() as i32,
+                (p[1] / cell).floor() as i32,
+                (p[2] / cell).floor() as i32,
+            ))
+            .or_default()
+            .push(i);
     }
     // Connected components of occupied voxels (26-neighbourhood).
     // In a fixed order: a HashMap's would number the clusters differently from run to run.
     let mut keys: Vec<(i32, i32, i32)> = voxels.keys().copied().collect();
     keys.sort_unstable();
-    let mut label: std::collections::HashMap<(i32, i32, i32), usize> = std::collections::HashMap::new();
+    let mut label: std::collections::HashMap<(i32, i32, i32), usize> =
+        std::collections::HashMap::new();
     let mut clusters: Vec<Vec<usize>> = Vec::new();
     for k in keys {
         if label.contains_key(&k) {
@@ -232,13 +305,22 @@ pub fn scene_obstacles(depth_mm: &[u16], object_mask: &[u8], camera: &Camera, c2
         clusters.push(pixels);
     }
     let goal = goal_px.map(|g| (g[0] as f32, g[1] as f32));
-    let normal = nalgebra::Vector3::new(plane.normal.x as f64, plane.normal.y as f64, plane.normal.z as f64);
+    let normal = nalgebra::Vector3::new(
+        plane.normal.x as f64,
+        plane.normal.y as f64,
+        plane.normal.z as f64,
+    );
     let table_z = (c2b * Point3::from(-(plane.d as f64) * normal)).z as f32;
     let mut out: Vec<(SceneObstacle, f32)> = clusters
         .iter()
         .filter(|c| c.len() >= 20)
         .filter_map(|pixels| {
-            let pts: Vec<Point> = pixels.iter().map(|&i| camera.unproject((i % w) as f32, (i / w) as f32, depth_mm[i] as f32 * 1e-3)).collect();
+            let pts: Vec<Point> = pixels
+                .iter()
+                .map(|&i| {
+                    camera.unproject((i % w) as f32, (i / w) as f32, depth_mm[i] as f32 * 1e-3)
+                })
+                .collect();
             let base = to_base(&pts, c2b);
             // The 2nd–98th percentile box: depth noise and flying pixels at the edges would
             // otherwise inflate it.
@@ -246,24 +328,53 @@ pub fn scene_obstacles(depth_mm: &[u16], object_mask: &[u8], camera: &Camera, c2
             for k in 0..3 {
                 let mut v: Vec<f32> = base.iter().map(|p| p[k]).collect();
                 v.sort_by(f32::total_cmp);
-                (lo[k], hi[k]) = (crate::cloud::quantile_sorted(&v, 0.02), crate::cloud::quantile_sorted(&v, 0.98));
+                (lo[k], hi[k]) = (
+                    crate::cloud::quantile_sorted(&v, 0.02),
+                    crate::cloud::quantile_sorted(&v, 0.98),
+                );
             }
             if lo[2] > table_z + FLOATING_M {
                 return None;
             }
             // Down to the table: the camera sees tops and fronts, and objects stand on it.
             lo[2] = lo[2].min(table_z);
-            let centre = [(lo[0] + hi[0]) as f64 / 2.0, (lo[1] + hi[1]) as f64 / 2.0, (lo[2] + hi[2]) as f64 / 2.0];
-            let half = [((hi[0] - lo[0]) / 2.0) as f64, ((hi[1] - lo[1]) / 2.0) as f64, ((hi[2] - lo[2]) / 2.0) as f64];
-            let dist = goal.map(|(gu, gv)| pixels.iter().map(|&i| ((i % w) as f32 - gu).powi(2) + ((i / w) as f32 - gv).powi(2)).fold(f32::INFINITY, f32::min)).unwrap_or(f32::INFINITY);
-            Some((SceneObstacle { name: String::new(), pose: pose(&Isometry3::translation(centre[0], centre[1], centre[2])), half_extents_m: half, target: false }, dist))
+            let centre = [
+                (lo[0] + hi[0]) as f64 / 2.0,
+                (lo[1] + hi[1]) as f64 / 2.0,
+                (lo[2] + hi[2]) as f64 / 2.0,
+            ];
+            let half = [
+                ((hi[0] - lo[0]) / 2.0) as f64,
+                ((hi[1] - lo[1]) / 2.0) as f64,
+                ((hi[2] - lo[2]) / 2.0) as f64,
+            ];
+            let dist = goal
+                .map(|(gu, gv)| {
+                    pixels
+                        .iter()
+                        .map(|&i| ((i % w) as f32 - gu).powi(2) + ((i / w) as f32 - gv).powi(2))
+                        .fold(f32::INFINITY, f32::min)
+                })
+                .unwrap_or(f32::INFINITY);
+            Some((
+                SceneObstacle {
+                    name: String::new(),
+                    pose: pose(&Isometry3::translation(centre[0], centre[1], centre[2])),
+                    half_extents_m: half,
+                    target: false,
+                },
+                dist,
+            ))
         })
         .collect();
     for (n, (o, _)) in out.iter_mut().enumerate() {
         o.name = format!("seen-{n}");
     }
     // The target: the cluster the goal point falls on (within 10 px).
-    if let Some((best, d)) = out.iter_mut().map(|(o, d)| (o, *d)).min_by(|a, b| a.1.total_cmp(&b.1))
+    if let Some((best, d)) = out
+        .iter_mut()
+        .map(|(o, d)| (o, *d))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
         && d < 100.0
     {
         best.target = true;
@@ -284,31 +395,88 @@ mod tests {
     #[test]
     fn the_obstacles_seen_are_the_scenes_objects_not_the_demonstrators_arm() {
         for (width, height) in [(640, 480), (320, 240)] {
-            let options = EpisodeOptions { width, height, hard_rate: 0.0, ..Default::default() };
+            let options = EpisodeOptions {
+                width,
+                height,
+                hard_rate: 0.0,
+                ..Default::default()
+            };
             let mut ep = SyntheticEpisode::new(Task::Stir, 0, &options);
-            let mut frame = psi_capture::synth::RgbdFrame { width: 0, height: 0, color: Vec::new(), depth_mm: Vec::new(), mask: None };
+            let mut frame = psi_capture::synth::RgbdFrame {
+                width: 0,
+                height: 0,
+                color: Vec::new(),
+                depth_mm: Vec::new(),
+                mask: None,
+            };
             ep.render(0, &mut frame);
             let info = ep.info(0, 0);
             let k = ep.intrinsics();
-            let camera = Camera { width: k.width, height: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
+            let camera = Camera {
+                width: k.width,
+                height: k.height,
+                fx: k.fx,
+                fy: k.fy,
+                cx: k.cx,
+                cy: k.cy,
+            };
             let c2b = camera_to_base(&info).unwrap();
-            let seen = scene_obstacles(&frame.depth_mm, frame.mask.as_ref().unwrap(), &camera, &c2b, info.goal_point_px);
+            let seen = scene_obstacles(
+                &frame.depth_mm,
+                frame.mask.as_ref().unwrap(),
+                &camera,
+                &c2b,
+                info.goal_point_px,
+            );
             let truth = ep.obstacles();
             assert!(!seen.is_empty(), "{width}×{height}: nothing seen");
             for o in &seen {
                 let c = o.pose.translation;
-                let near = truth.iter().any(|t| (0..2).all(|k| (c[k] - t.pose.translation[k]).abs() < t.half_extents_m[k] + 0.03));
-                assert!(near, "{width}×{height}: {} at {c:?} (half {:?}) is none of the scene's objects {truth:?}", o.name, o.half_extents_m);
-                assert!(o.half_extents_m[2] < 0.1, "{width}×{height}: {} is {:.2} m tall", o.name, 2.0 * o.half_extents_m[2]);
+                let near = truth.iter().any(|t| {
+                    (0..2)
+                        .all(|k| (c[k] - t.pose.translation[k]).abs() < t.half_extents_m[k] + 0.03)
+                });
+                assert!(
+                    near,
+                    "{width}×{height}: {} at {c:?} (half {:?}) is none of the scene's objects {truth:?}",
+                    o.name, o.half_extents_m
+                );
+                assert!(
+                    o.half_extents_m[2] < 0.1,
+                    "{width}×{height}: {} is {:.2} m tall",
+                    o.name,
+                    2.0 * o.half_extents_m[2]
+                );
             }
             let target: Vec<_> = seen.iter().filter(|o| o.target).collect();
             let pot = truth.iter().find(|t| t.target).unwrap();
             assert_eq!(target.len(), 1, "{width}×{height}: {seen:?}");
-            assert!((0..2).all(|k| (target[0].pose.translation[k] - pot.pose.translation[k]).abs() < 0.02), "{width}×{height}: target {:?}, pot {:?}", target[0].pose.translation, pot.pose.translation);
+            assert!(
+                (0..2).all(
+                    |k| (target[0].pose.translation[k] - pot.pose.translation[k]).abs() < 0.02
+                ),
+                "{width}×{height}: target {:?}, pot {:?}",
+                target[0].pose.translation,
+                pot.pose.translation
+            );
             let names: Vec<String> = seen.iter().map(|o| o.name.clone()).collect();
-            assert_eq!(names, (0..seen.len()).map(|n| format!("seen-{n}")).collect::<Vec<_>>());
+            assert_eq!(
+                names,
+                (0..seen.len())
+                    .map(|n| format!("seen-{n}"))
+                    .collect::<Vec<_>>()
+            );
             // The same frame gives the same boxes under the same names.
-            assert_eq!(seen, scene_obstacles(&frame.depth_mm, frame.mask.as_ref().unwrap(), &camera, &c2b, info.goal_point_px));
+            assert_eq!(
+                seen,
+                scene_obstacles(
+                    &frame.depth_mm,
+                    frame.mask.as_ref().unwrap(),
+                    &camera,
+                    &c2b,
+                    info.goal_point_px
+                )
+            );
         }
     }
 }

@@ -20,7 +20,9 @@
 //! [`DenseLevenbergMarquardt`] (plain nalgebra, kept as the reference the sparse one is
 //! tested against).
 
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    DMatrix, DVector, Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6,
+};
 
 /// One constraint between two nodes.
 #[derive(Clone, Debug)]
@@ -55,7 +57,12 @@ pub struct PoseGraphSettings {
 
 impl Default for PoseGraphSettings {
     fn default() -> PoseGraphSettings {
-        PoseGraphSettings { max_iterations: 60, robust_scale: 1.0, prune_weight: 0.25, relative_tolerance: 1e-9 }
+        PoseGraphSettings {
+            max_iterations: 60,
+            robust_scale: 1.0,
+            prune_weight: 0.25,
+            relative_tolerance: 1e-9,
+        }
     }
 }
 
@@ -85,7 +92,10 @@ pub fn log(t: &Isometry3<f64>) -> Vector6<f64> {
 
 /// The increment exp(δ) for δ = (ω, v).
 pub fn exp(d: &Vector6<f64>) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(d[3], d[4], d[5]), UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2])))
+    Isometry3::from_parts(
+        Translation3::new(d[3], d[4], d[5]),
+        UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2])),
+    )
 }
 
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
@@ -98,7 +108,8 @@ fn adjoint(t: &Isometry3<f64>) -> Matrix6<f64> {
     let mut a = Matrix6::zeros();
     a.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
     a.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
-    a.fixed_view_mut::<3, 3>(3, 0).copy_from(&(skew(&t.translation.vector) * r));
+    a.fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&(skew(&t.translation.vector) * r));
     a
 }
 
@@ -141,12 +152,21 @@ impl DenseLevenbergMarquardt {
             .map(|(e, _)| {
                 let (r, _) = residual(e, nodes);
                 let chi2 = (r.transpose() * e.information * r)[0];
-                if e.uncertain { scale * scale * (1.0 + chi2 / (scale * scale)).ln() } else { chi2 }
+                if e.uncertain {
+                    scale * scale * (1.0 + chi2 / (scale * scale)).ln()
+                } else {
+                    chi2
+                }
             })
             .sum()
     }
 
-    fn solve(graph: &mut PoseGraph, active: &[bool], s: &PoseGraphSettings, summary: &mut PoseGraphSummary) {
+    fn solve(
+        graph: &mut PoseGraph,
+        active: &[bool],
+        s: &PoseGraphSettings,
+        summary: &mut PoseGraphSummary,
+    ) {
         let n = graph.nodes.len();
         if n < 2 {
             return;
@@ -260,28 +280,51 @@ mod sparse {
     fn to_se3(p: &Isometry3<f64>) -> SE3 {
         let q = p.rotation.quaternion();
         let t = p.translation.vector;
-        SE3::from_rot_trans(SO3::from_xyzw(q.i, q.j, q.k, q.w), factrs::linalg::Vector3::new(t.x, t.y, t.z))
+        SE3::from_rot_trans(
+            SO3::from_xyzw(q.i, q.j, q.k, q.w),
+            factrs::linalg::Vector3::new(t.x, t.y, t.z),
+        )
     }
 
     fn from_se3(p: &SE3) -> Isometry3<f64> {
         let (r, t) = (p.rot(), p.xyz());
-        Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_quaternion(Quaternion::new(r.w(), r.x(), r.y(), r.z())))
+        Isometry3::from_parts(
+            Translation3::new(t[0], t[1], t[2]),
+            UnitQuaternion::from_quaternion(Quaternion::new(r.w(), r.x(), r.y(), r.z())),
+        )
     }
 
     /// Optimise `nodes` under the active `edges`; `None` if factrs cannot (the caller keeps
     /// the nodes as they are).
-    pub fn solve(nodes: &mut [Isometry3<f64>], edges: &[&Edge], s: &PoseGraphSettings) -> Option<()> {
+    pub fn solve(
+        nodes: &mut [Isometry3<f64>],
+        edges: &[&Edge],
+        s: &PoseGraphSettings,
+    ) -> Option<()> {
         let mut graph = Graph::new();
         let mut values = Values::new();
         for (k, x) in nodes.iter().enumerate() {
             values.insert(X(k as u32), to_se3(&x.inverse()));
         }
-        graph.add_factor(FactorBuilder::new1(PriorResidual::new(to_se3(&nodes[0].inverse())), X(0)).noise(GaussianNoise::<6>::from_scalar_sigma(1e-8)).build());
+        graph.add_factor(
+            FactorBuilder::new1(PriorResidual::new(to_se3(&nodes[0].inverse())), X(0))
+                .noise(GaussianNoise::<6>::from_scalar_sigma(1e-8))
+                .build(),
+        );
         for e in edges {
             let info = factrs::linalg::Matrix6::from_fn(|i, j| e.information[(i, j)]);
             let noise = GaussianNoise::<6>::from_matrix_inf(info.as_view())?;
-            let b = FactorBuilder::new2(BetweenResidual::new(to_se3(&e.measurement.inverse())), X(e.from as u32), X(e.to as u32)).noise(noise);
-            graph.add_factor(if e.uncertain { b.robust(Cauchy::new(s.robust_scale)).build() } else { b.build() });
+            let b = FactorBuilder::new2(
+                BetweenResidual::new(to_se3(&e.measurement.inverse())),
+                X(e.from as u32),
+                X(e.to as u32),
+            )
+            .noise(noise);
+            graph.add_factor(if e.uncertain {
+                b.robust(Cauchy::new(s.robust_scale)).build()
+            } else {
+                b.build()
+            });
         }
         let mut params = LevenParams::default();
         params.base.max_iterations = s.max_iterations;
@@ -301,13 +344,25 @@ mod sparse {
 impl PoseGraphSolver for SparseLevenbergMarquardt {
     fn optimize(&self, graph: &mut PoseGraph, s: &PoseGraphSettings) -> PoseGraphSummary {
         let mut active = vec![true; graph.edges.len()];
-        let initial_cost = DenseLevenbergMarquardt::cost(graph, &graph.nodes, &active, s.robust_scale);
-        let mut summary = PoseGraphSummary { iterations: 0, initial_cost, final_cost: initial_cost, pruned_edges: 0 };
+        let initial_cost =
+            DenseLevenbergMarquardt::cost(graph, &graph.nodes, &active, s.robust_scale);
+        let mut summary = PoseGraphSummary {
+            iterations: 0,
+            initial_cost,
+            final_cost: initial_cost,
+            pruned_edges: 0,
+        };
         if graph.nodes.len() < 2 {
             return summary;
         }
         let run = |graph: &mut PoseGraph, active: &[bool], summary: &mut PoseGraphSummary| {
-            let edges: Vec<&Edge> = graph.edges.iter().zip(active).filter(|(_, on)| **on).map(|(e, _)| e).collect();
+            let edges: Vec<&Edge> = graph
+                .edges
+                .iter()
+                .zip(active)
+                .filter(|(_, on)| **on)
+                .map(|(e, _)| e)
+                .collect();
             let mut nodes = graph.nodes.clone();
             if sparse::solve(&mut nodes, &edges, s).is_some() {
                 let c = DenseLevenbergMarquardt::cost(graph, &nodes, active, s.robust_scale);
@@ -323,7 +378,8 @@ impl PoseGraphSolver for SparseLevenbergMarquardt {
         let pruned = prune(graph, &mut active, s);
         if pruned > 0 {
             summary.pruned_edges = pruned;
-            summary.final_cost = DenseLevenbergMarquardt::cost(graph, &graph.nodes, &active, s.robust_scale);
+            summary.final_cost =
+                DenseLevenbergMarquardt::cost(graph, &graph.nodes, &active, s.robust_scale);
             run(graph, &active, &mut summary);
         }
         summary
@@ -334,7 +390,12 @@ impl PoseGraphSolver for DenseLevenbergMarquardt {
     fn optimize(&self, graph: &mut PoseGraph, s: &PoseGraphSettings) -> PoseGraphSummary {
         let mut active = vec![true; graph.edges.len()];
         let initial_cost = Self::cost(graph, &graph.nodes, &active, s.robust_scale);
-        let mut summary = PoseGraphSummary { iterations: 0, initial_cost, final_cost: initial_cost, pruned_edges: 0 };
+        let mut summary = PoseGraphSummary {
+            iterations: 0,
+            initial_cost,
+            final_cost: initial_cost,
+            pruned_edges: 0,
+        };
         Self::solve(graph, &active, s, &mut summary);
         let pruned = prune(graph, &mut active, s);
         if pruned > 0 {
@@ -351,13 +412,19 @@ mod tests {
 
     fn truth(i: usize) -> Isometry3<f64> {
         let s = i as f64 / 100.0;
-        Isometry3::new(Vector3::new(0.3 * s, 0.1 * (3.0 * s).sin(), 0.05 * s), Vector3::new(0.0, 0.0, 1.5 * s))
+        Isometry3::new(
+            Vector3::new(0.3 * s, 0.1 * (3.0 * s).sin(), 0.05 * s),
+            Vector3::new(0.0, 0.0, 1.5 * s),
+        )
     }
 
     #[test]
     fn registration_edges_remove_the_drift_of_biased_odometry() {
         let n = 101;
-        let bias = Isometry3::new(Vector3::new(0.0008, -0.0004, 0.0003), Vector3::new(0.002, 0.001, -0.002));
+        let bias = Isometry3::new(
+            Vector3::new(0.0008, -0.0004, 0.0003),
+            Vector3::new(0.002, 0.001, -0.002),
+        );
         let info = Matrix6::identity() * 1e4;
         let mut graph = PoseGraph::default();
         graph.nodes.push(Isometry3::identity());
@@ -365,41 +432,84 @@ mod tests {
             let z = bias * truth(i) * truth(i - 1).inverse();
             let prev = graph.nodes[i - 1];
             graph.nodes.push(z * prev);
-            graph.edges.push(Edge { from: i - 1, to: i, measurement: z, information: info, uncertain: false });
+            graph.edges.push(Edge {
+                from: i - 1,
+                to: i,
+                measurement: z,
+                information: info,
+                uncertain: false,
+            });
         }
         for i in 0..n {
             for off in [32, 64] {
                 if i + off < n {
                     let z = truth(i + off) * truth(i).inverse();
-                    graph.edges.push(Edge { from: i, to: i + off, measurement: z, information: info, uncertain: true });
+                    graph.edges.push(Edge {
+                        from: i,
+                        to: i + off,
+                        measurement: z,
+                        information: info,
+                        uncertain: true,
+                    });
                 }
             }
         }
         // One wrong registration edge: it must be pruned, not followed.
-        graph.edges.push(Edge { from: 10, to: 42, measurement: Isometry3::translation(0.2, 0.0, 0.0) * truth(42) * truth(10).inverse(), information: info, uncertain: true });
-        let drift = |nodes: &[Isometry3<f64>]| (0..n).map(|i| (nodes[i].translation.vector - truth(i).translation.vector).norm()).fold(0.0, f64::max);
+        graph.edges.push(Edge {
+            from: 10,
+            to: 42,
+            measurement: Isometry3::translation(0.2, 0.0, 0.0) * truth(42) * truth(10).inverse(),
+            information: info,
+            uncertain: true,
+        });
+        let drift = |nodes: &[Isometry3<f64>]| {
+            (0..n)
+                .map(|i| (nodes[i].translation.vector - truth(i).translation.vector).norm())
+                .fold(0.0, f64::max)
+        };
         let before = drift(&graph.nodes);
         assert!(before > 0.05, "the odometry should drift: {before}");
         let mut results = Vec::new();
-        for solver in [&DenseLevenbergMarquardt as &dyn PoseGraphSolver, &SparseLevenbergMarquardt] {
+        for solver in [
+            &DenseLevenbergMarquardt as &dyn PoseGraphSolver,
+            &SparseLevenbergMarquardt,
+        ] {
             let mut g = graph.clone();
             let summary = solver.optimize(&mut g, &PoseGraphSettings::default());
             let after = drift(&g.nodes);
-            assert!(after < 0.1 * before && after < 0.006, "drift {before} → {after} ({summary:?})");
-            assert!(summary.pruned_edges >= 1 && summary.final_cost < summary.initial_cost, "{summary:?}");
+            assert!(
+                after < 0.1 * before && after < 0.006,
+                "drift {before} → {after} ({summary:?})"
+            );
+            assert!(
+                summary.pruned_edges >= 1 && summary.final_cost < summary.initial_cost,
+                "{summary:?}"
+            );
             results.push(g.nodes);
         }
         // The two solvers agree on the optimum.
         for (a, b) in results[0].iter().zip(&results[1]) {
-            assert!((a.translation.vector - b.translation.vector).norm() < 5e-4, "{a} vs {b}");
+            assert!(
+                (a.translation.vector - b.translation.vector).norm() < 5e-4,
+                "{a} vs {b}"
+            );
         }
     }
 
     #[test]
     fn a_consistent_graph_stays_put() {
-        let mut graph = PoseGraph { nodes: (0..5).map(truth).collect(), edges: Vec::new() };
+        let mut graph = PoseGraph {
+            nodes: (0..5).map(truth).collect(),
+            edges: Vec::new(),
+        };
         for i in 1..5 {
-            graph.edges.push(Edge { from: i - 1, to: i, measurement: truth(i) * truth(i - 1).inverse(), information: Matrix6::identity(), uncertain: false });
+            graph.edges.push(Edge {
+                from: i - 1,
+                to: i,
+                measurement: truth(i) * truth(i - 1).inverse(),
+                information: Matrix6::identity(),
+                uncertain: false,
+            });
         }
         let before = graph.nodes.clone();
         DenseLevenbergMarquardt.optimize(&mut graph, &PoseGraphSettings::default());

@@ -20,7 +20,9 @@ use crate::gicp::{self, GicpCloud, GicpError, GicpSettings};
 use crate::mask;
 use crate::model::ObjectModel;
 use crate::outlier;
-use crate::posegraph::{Edge, PoseGraph, PoseGraphSettings, PoseGraphSolver, SparseLevenbergMarquardt};
+use crate::posegraph::{
+    Edge, PoseGraph, PoseGraphSettings, PoseGraphSolver, SparseLevenbergMarquardt,
+};
 
 /// The tracker's parameters; the defaults are the paper's.
 #[derive(Clone, Debug, PartialEq)]
@@ -95,7 +97,12 @@ pub enum TrackError {
     #[error("frame 0's mask covers no pixel with depth: the object centre is unknown")]
     NoCenter,
     #[error("frame {frame}: {width}×{height} expected, found {found} depth pixels")]
-    FrameSize { frame: usize, width: u32, height: u32, found: usize },
+    FrameSize {
+        frame: usize,
+        width: u32,
+        height: u32,
+        found: usize,
+    },
 }
 
 /// One frame's outcome.
@@ -131,7 +138,10 @@ pub struct Track {
 
 /// A frame's object points for tracking: eroded mask, unprojected, thinned to `max_points`.
 fn frame_points(depth_mm: &[u16], mask: &[u8], camera: &Camera, s: &TrackSettings) -> Vec<Point> {
-    cloud::subsample(cloud::object_points(depth_mm, mask, camera, s.erode_radius), s.max_points)
+    cloud::subsample(
+        cloud::object_points(depth_mm, mask, camera, s.erode_radius),
+        s.max_points,
+    )
 }
 
 /// A frame's cloud for tracking: eroded mask, unprojected, thinned, outliers removed.
@@ -146,9 +156,15 @@ fn rotation_angle(t: &Isometry3<f64>) -> f64 {
 
 /// Whether a step (over `gap` frames) is plausible for a hand: the centre moves at most
 /// `max_step_translation_m` and the object turns at most `max_step_rotation_rad` per frame.
-pub fn plausible_step(step: &Isometry3<f64>, center: &Point3<f64>, gap: usize, s: &TrackSettings) -> bool {
+pub fn plausible_step(
+    step: &Isometry3<f64>,
+    center: &Point3<f64>,
+    gap: usize,
+    s: &TrackSettings,
+) -> bool {
     let moved = (step * center - center).norm();
-    moved <= s.max_step_translation_m * gap as f64 && rotation_angle(step) <= s.max_step_rotation_rad * gap as f64
+    moved <= s.max_step_translation_m * gap as f64
+        && rotation_angle(step) <= s.max_step_rotation_rad * gap as f64
 }
 
 fn repeat(step: &Isometry3<f64>, times: usize) -> Isometry3<f64> {
@@ -156,19 +172,33 @@ fn repeat(step: &Isometry3<f64>, times: usize) -> Isometry3<f64> {
 }
 
 /// Track the object through `frames` (model-free).
-pub fn track(frames: &[FrameData], camera: &Camera, s: &TrackSettings) -> Result<Track, TrackError> {
+pub fn track(
+    frames: &[FrameData],
+    camera: &Camera,
+    s: &TrackSettings,
+) -> Result<Track, TrackError> {
     track_with(frames, camera, s, None)
 }
 
 /// Track the object through `frames`; with a model, the pose graph's extra edges are
 /// registrations of frames to the model (see [`crate::model`]) instead of to frames 32 and
 /// 64 frames later.
-pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, model: Option<&ObjectModel>) -> Result<Track, TrackError> {
+pub fn track_with(
+    frames: &[FrameData],
+    camera: &Camera,
+    s: &TrackSettings,
+    model: Option<&ObjectModel>,
+) -> Result<Track, TrackError> {
     let first = frames.first().ok_or(TrackError::NoFrames)?;
     let n_px = (camera.width * camera.height) as usize;
     for (f, fr) in frames.iter().enumerate() {
         if fr.depth_mm.len() != n_px || fr.mask.is_some_and(|m| m.len() != n_px) {
-            return Err(TrackError::FrameSize { frame: f, width: camera.width, height: camera.height, found: fr.depth_mm.len() });
+            return Err(TrackError::FrameSize {
+                frame: f,
+                width: camera.width,
+                height: camera.height,
+                found: fr.depth_mm.len(),
+            });
         }
     }
     let mask0 = first.mask.ok_or(TrackError::NoFirstMask)?;
@@ -184,7 +214,11 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
     let mut last_step = Isometry3::identity();
     let mut mask_prev: Vec<u8> = mask0.to_vec();
     // The table plane bounds propagated masks (only needed when some frame lacks a mask).
-    let table = if frames.iter().any(|f| f.mask.is_none()) { mask::table_plane(first.depth_mm, camera, 0.01, 7).ok() } else { None };
+    let table = if frames.iter().any(|f| f.mask.is_none()) {
+        mask::table_plane(first.depth_mm, camera, 0.01, 7).ok()
+    } else {
+        None
+    };
     for (f, fr) in frames.iter().enumerate() {
         let t0 = Instant::now();
         // The mask: the source's, or the previous one carried along by the predicted motion.
@@ -195,50 +229,127 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
         let mask_f: Vec<u8> = match fr.mask {
             Some(m) => m.to_vec(),
             None => {
-                let prev_motion = if f > 0 { motions[f - 1] } else { Isometry3::identity() };
+                let prev_motion = if f > 0 {
+                    motions[f - 1]
+                } else {
+                    Isometry3::identity()
+                };
                 let step = predicted * prev_motion.inverse();
-                mask::propagate(&mask_prev, frames[f.saturating_sub(1)].depth_mm, fr.depth_mm, &step, camera, table.as_ref())
+                mask::propagate(
+                    &mask_prev,
+                    frames[f.saturating_sub(1)].depth_mm,
+                    fr.depth_mm,
+                    &step,
+                    camera,
+                    table.as_ref(),
+                )
             }
         };
         // Erode, unproject, remove outliers and prepare for GICP (one neighbour pass).
         let raw = frame_points(fr.depth_mm, &mask_f, camera, s);
-        let prepared = GicpCloud::new_filtered(&raw, s.outlier_neighbours, s.outlier_std_ratio, s.min_points, &s.gicp);
+        let prepared = GicpCloud::new_filtered(
+            &raw,
+            s.outlier_neighbours,
+            s.outlier_std_ratio,
+            s.min_points,
+            &s.gicp,
+        );
         timings.preprocess_s += t0.elapsed().as_secs_f64();
         mask_prev = mask_f;
         let cloud_f = match prepared {
             Ok(c) => c,
             Err(e) => {
-                let points = if let GicpError::TooFewPoints(n) = e { n } else { 0 };
-                motions[f] = if f > 0 { motions[f - 1] } else { Isometry3::identity() };
-                results.push(FrameResult { status: FrameStatus::Skipped, fitness: 0.0, inlier_rmse_m: 0.0, points });
+                let points = if let GicpError::TooFewPoints(n) = e {
+                    n
+                } else {
+                    0
+                };
+                motions[f] = if f > 0 {
+                    motions[f - 1]
+                } else {
+                    Isometry3::identity()
+                };
+                results.push(FrameResult {
+                    status: FrameStatus::Skipped,
+                    fitness: 0.0,
+                    inlier_rmse_m: 0.0,
+                    points,
+                });
                 continue;
             }
         };
         let n_pts = cloud_f.len();
         let t1 = Instant::now();
         let result = match tracked.last() {
-            None => FrameResult { status: FrameStatus::Tracked, fitness: 1.0, inlier_rmse_m: 0.0, points: n_pts },
+            None => FrameResult {
+                status: FrameStatus::Tracked,
+                fitness: 1.0,
+                inlier_rmse_m: 0.0,
+                points: n_pts,
+            },
             Some((lf, prev)) => {
                 let gap = f - lf;
-                let init = if s.constant_velocity { repeat(&last_step, gap) } else { Isometry3::identity() };
+                let init = if s.constant_velocity {
+                    repeat(&last_step, gap)
+                } else {
+                    Isometry3::identity()
+                };
                 let c_last = motions[*lf] * center;
-                let reg = gicp::register_coarse_to_fine(prev, &cloud_f, &init, &s.distances_m, &s.gicp);
+                let reg =
+                    gicp::register_coarse_to_fine(prev, &cloud_f, &init, &s.distances_m, &s.gicp);
                 match &reg {
-                    Ok(r) => tracing::trace!(target: "psi::perceive", "frame {f}: {n_pts} points, turned {:.3} rad, moved {:.4} m, fitness {:.2}, {} iterations", r.transform.rotation.angle(), (r.transform * c_last - c_last).norm(), r.fitness, r.iterations),
+                    Ok(r) => {
+                        tracing::trace!(target: "psi::perceive", "frame {f}: {n_pts} points, turned {:.3} rad, moved {:.4} m, fitness {:.2}, {} iterations", r.transform.rotation.angle(), (r.transform * c_last - c_last).norm(), r.fitness, r.iterations)
+                    }
                     Err(e) => tracing::trace!(target: "psi::perceive", "frame {f}: {e}"),
                 }
                 let (step, info, status, fit, rmse) = match reg {
-                    Ok(r) if plausible_step(&r.transform, &c_last, gap, s) => (r.transform, r.information, FrameStatus::Tracked, r.fitness, r.inlier_rmse),
-                    Ok(r) => (repeat(&last_step, gap), Matrix6::identity(), FrameStatus::RejectedJump, r.fitness, r.inlier_rmse),
-                    Err(GicpError::NoCorrespondences(_) | GicpError::Degenerate(_) | GicpError::TooFewPoints(_)) => (repeat(&last_step, gap), Matrix6::identity(), FrameStatus::RejectedJump, 0.0, 0.0),
+                    Ok(r) if plausible_step(&r.transform, &c_last, gap, s) => (
+                        r.transform,
+                        r.information,
+                        FrameStatus::Tracked,
+                        r.fitness,
+                        r.inlier_rmse,
+                    ),
+                    Ok(r) => (
+                        repeat(&last_step, gap),
+                        Matrix6::identity(),
+                        FrameStatus::RejectedJump,
+                        r.fitness,
+                        r.inlier_rmse,
+                    ),
+                    Err(
+                        GicpError::NoCorrespondences(_)
+                        | GicpError::Degenerate(_)
+                        | GicpError::TooFewPoints(_),
+                    ) => (
+                        repeat(&last_step, gap),
+                        Matrix6::identity(),
+                        FrameStatus::RejectedJump,
+                        0.0,
+                        0.0,
+                    ),
                 };
                 motions[f] = step * motions[*lf];
                 odometry.push((step, info));
                 if status == FrameStatus::Tracked {
                     // The per-frame velocity for the next prediction.
-                    last_step = if gap == 1 { step } else { Isometry3::from_parts((step.translation.vector / gap as f64).into(), nalgebra::UnitQuaternion::identity().slerp(&step.rotation, 1.0 / gap as f64)) };
+                    last_step = if gap == 1 {
+                        step
+                    } else {
+                        Isometry3::from_parts(
+                            (step.translation.vector / gap as f64).into(),
+                            nalgebra::UnitQuaternion::identity()
+                                .slerp(&step.rotation, 1.0 / gap as f64),
+                        )
+                    };
                 }
-                FrameResult { status, fitness: fit, inlier_rmse_m: rmse, points: n_pts }
+                FrameResult {
+                    status,
+                    fitness: fit,
+                    inlier_rmse_m: rmse,
+                    points: n_pts,
+                }
             }
         };
         timings.register_s += t1.elapsed().as_secs_f64();
@@ -250,43 +361,92 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
     let (mut loop_edges, mut pruned_edges) = (0, 0);
     if !s.loop_offsets.is_empty() && tracked.len() > 2 {
         let t2 = Instant::now();
-        let mut graph = PoseGraph { nodes: tracked.iter().map(|(f, _)| motions[*f]).collect(), edges: Vec::new() };
+        let mut graph = PoseGraph {
+            nodes: tracked.iter().map(|(f, _)| motions[*f]).collect(),
+            edges: Vec::new(),
+        };
         for (k, (step, info)) in odometry.iter().enumerate() {
-            graph.edges.push(Edge { from: k, to: k + 1, measurement: *step, information: *info, uncertain: false });
+            graph.edges.push(Edge {
+                from: k,
+                to: k + 1,
+                measurement: *step,
+                information: *info,
+                uncertain: false,
+            });
         }
         let stride = s.loop_stride.max(1);
-        let fine = s.distances_m.last().map(std::slice::from_ref).unwrap_or(&[0.02]);
-        let refine = GicpSettings { max_iterations: s.gicp.max_iterations.min(10), ..s.gicp.clone() };
-        let anchor = model.and_then(|m| crate::model::initial_pose(&tracked[0].1, m, &(motions[tracked[0].0] * center), s).map(|(m2c, _)| (m, m2c)));
+        let fine = s
+            .distances_m
+            .last()
+            .map(std::slice::from_ref)
+            .unwrap_or(&[0.02]);
+        let refine = GicpSettings {
+            max_iterations: s.gicp.max_iterations.min(10),
+            ..s.gicp.clone()
+        };
+        let anchor = model.and_then(|m| {
+            crate::model::initial_pose(&tracked[0].1, m, &(motions[tracked[0].0] * center), s)
+                .map(|(m2c, _)| (m, m2c))
+        });
         if let Some((m, m2c0)) = anchor {
             // Model edges: frame k's points registered to the model from the pose the chain
             // predicts, as a measured motion from the first tracked frame.
             for k in (1..tracked.len()).step_by(s.model_edge_stride.max(1)) {
                 let guess = graph.nodes[k] * graph.nodes[0].inverse() * m2c0;
-                let Ok(r) = gicp::register_coarse_to_fine(&tracked[k].1, &m.cloud, &guess.inverse(), fine, &refine) else { continue };
+                let Ok(r) = gicp::register_coarse_to_fine(
+                    &tracked[k].1,
+                    &m.cloud,
+                    &guess.inverse(),
+                    fine,
+                    &refine,
+                ) else {
+                    continue;
+                };
                 if r.fitness < s.loop_min_fitness {
                     continue;
                 }
                 let m2c = crate::model::hold_spin(&r.transform.inverse(), &guess, m);
-                graph.edges.push(Edge { from: 0, to: k, measurement: m2c * m2c0.inverse(), information: r.information, uncertain: true });
+                graph.edges.push(Edge {
+                    from: 0,
+                    to: k,
+                    measurement: m2c * m2c0.inverse(),
+                    information: r.information,
+                    uncertain: true,
+                });
                 loop_edges += 1;
             }
         }
-        for a in (0..tracked.len()).step_by(stride).filter(|_| anchor.is_none()) {
+        for a in (0..tracked.len())
+            .step_by(stride)
+            .filter(|_| anchor.is_none())
+        {
             let fa = tracked[a].0;
             for &off in &s.loop_offsets {
                 // The first tracked frame at least `off` after a, if not much further.
-                let Some(b) = (a + 1..tracked.len()).find(|&b| tracked[b].0 >= fa + off) else { continue };
+                let Some(b) = (a + 1..tracked.len()).find(|&b| tracked[b].0 >= fa + off) else {
+                    continue;
+                };
                 if tracked[b].0 > fa + off + off / 4 {
                     continue;
                 }
                 // The chain already knows the motion to within millimetres: only the fine stage
                 // runs, and briefly.
                 let init = graph.nodes[b] * graph.nodes[a].inverse();
-                if let Ok(r) = gicp::register_coarse_to_fine(&tracked[a].1, &tracked[b].1, &init, fine, &refine)
-                    && r.fitness >= s.loop_min_fitness
+                if let Ok(r) = gicp::register_coarse_to_fine(
+                    &tracked[a].1,
+                    &tracked[b].1,
+                    &init,
+                    fine,
+                    &refine,
+                ) && r.fitness >= s.loop_min_fitness
                 {
-                    graph.edges.push(Edge { from: a, to: b, measurement: r.transform, information: r.information, uncertain: true });
+                    graph.edges.push(Edge {
+                        from: a,
+                        to: b,
+                        measurement: r.transform,
+                        information: r.information,
+                        uncertain: true,
+                    });
                     loop_edges += 1;
                 }
             }
@@ -309,7 +469,14 @@ pub fn track_with(frames: &[FrameData], camera: &Camera, s: &TrackSettings, mode
         }
         timings.pose_graph_s = t3.elapsed().as_secs_f64();
     }
-    Ok(Track { center, motions, frames: results, loop_edges, pruned_edges, timings })
+    Ok(Track {
+        center,
+        motions,
+        frames: results,
+        loop_edges,
+        pruned_edges,
+        timings,
+    })
 }
 
 #[cfg(test)]
@@ -330,13 +497,27 @@ mod tests {
                 let x = 0.003 * f as f32 + if f == teleport { 0.05 } else { 0.0 };
                 let pose = Isometry3::from_parts(Vector3::new(x, 0.0, 0.7).into(), tilt);
                 let mut frame = Frame::new(640, 480);
-                renderer.render_into(&[Object { mesh: &mesh, pose, material: Material::Solid([200, 100, 50]), label: 1 }], &mut frame);
+                renderer.render_into(
+                    &[Object {
+                        mesh: &mesh,
+                        pose,
+                        material: Material::Solid([200, 100, 50]),
+                        label: 1,
+                    }],
+                    &mut frame,
+                );
                 let mut depth = Vec::new();
                 DepthNoise::default().apply(&frame.depth, 640, f as u64 + 1, &mut depth);
-                let mut mask: Vec<u8> = frame.label.iter().map(|&l| if l == 1 { 255 } else { 0 }).collect();
+                let mut mask: Vec<u8> = frame
+                    .label
+                    .iter()
+                    .map(|&l| if l == 1 { 255 } else { 0 })
+                    .collect();
                 if f == hidden {
                     // Occluded: only a 10-pixel-high strip remains.
-                    let rows: Vec<usize> = (0..480).filter(|v| mask[v * 640..(v + 1) * 640].iter().any(|&m| m != 0)).collect();
+                    let rows: Vec<usize> = (0..480)
+                        .filter(|v| mask[v * 640..(v + 1) * 640].iter().any(|&m| m != 0))
+                        .collect();
                     for v in rows.iter().skip(10) {
                         mask[v * 640..(v + 1) * 640].fill(0);
                     }
@@ -344,14 +525,33 @@ mod tests {
                 (depth, mask)
             })
             .collect();
-        (out, Camera { width: 640, height: 480, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy })
+        (
+            out,
+            Camera {
+                width: 640,
+                height: 480,
+                fx: k.fx,
+                fy: k.fy,
+                cx: k.cx,
+                cy: k.cy,
+            },
+        )
     }
 
     #[test]
     fn sparse_frames_are_skipped_and_jumps_are_replaced_by_the_previous_step() {
         let (data, cam) = frames(12, 7, 4);
-        let fd: Vec<FrameData> = data.iter().map(|(d, m)| FrameData { depth_mm: d, mask: Some(m) }).collect();
-        let s = TrackSettings { loop_offsets: Vec::new(), ..TrackSettings::default() };
+        let fd: Vec<FrameData> = data
+            .iter()
+            .map(|(d, m)| FrameData {
+                depth_mm: d,
+                mask: Some(m),
+            })
+            .collect();
+        let s = TrackSettings {
+            loop_offsets: Vec::new(),
+            ..TrackSettings::default()
+        };
         let t = track(&fd, &cam, &s).unwrap();
         let status: Vec<FrameStatus> = t.frames.iter().map(|f| f.status).collect();
         assert_eq!(status[4], FrameStatus::Skipped, "{status:?}");
@@ -365,17 +565,48 @@ mod tests {
         // Skipped frame 4 holds frame 3's pose; the replaced steps keep the track on the path.
         assert_eq!(t.motions[4], t.motions[3]);
         let moved = (t.motions[11] * t.center - t.center).x;
-        assert!((moved - 0.033).abs() < 0.003, "moved {moved} m along x, 0.033 m true");
+        assert!(
+            (moved - 0.033).abs() < 0.003,
+            "moved {moved} m along x, 0.033 m true"
+        );
     }
 
     #[test]
     fn frame_size_mismatches_and_a_missing_first_mask_are_errors() {
-        let cam = Camera { width: 4, height: 4, fx: 4.0, fy: 4.0, cx: 2.0, cy: 2.0 };
+        let cam = Camera {
+            width: 4,
+            height: 4,
+            fx: 4.0,
+            fy: 4.0,
+            cx: 2.0,
+            cy: 2.0,
+        };
         let depth = vec![700u16; 16];
         let short = vec![700u16; 15];
         let s = TrackSettings::default();
-        assert_eq!(track(&[FrameData { depth_mm: &depth, mask: None }], &cam, &s).err(), Some(TrackError::NoFirstMask));
-        assert!(matches!(track(&[FrameData { depth_mm: &short, mask: None }], &cam, &s), Err(TrackError::FrameSize { frame: 0, .. })));
+        assert_eq!(
+            track(
+                &[FrameData {
+                    depth_mm: &depth,
+                    mask: None
+                }],
+                &cam,
+                &s
+            )
+            .err(),
+            Some(TrackError::NoFirstMask)
+        );
+        assert!(matches!(
+            track(
+                &[FrameData {
+                    depth_mm: &short,
+                    mask: None
+                }],
+                &cam,
+                &s
+            ),
+            Err(TrackError::FrameSize { frame: 0, .. })
+        ));
         assert_eq!(track(&[], &cam, &s).err(), Some(TrackError::NoFrames));
     }
 }

@@ -15,7 +15,9 @@
 //! so a pair needs few QP solves. [`StepStats`] counts both.
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+};
 use nalgebra::{DMatrix, DVector, Isometry3};
 
 use crate::kinematics::pose_error;
@@ -51,7 +53,15 @@ pub struct ControllerSettings {
 
 impl Default for ControllerSettings {
     fn default() -> Self {
-        ControllerSettings { dt: 0.05, max_step_m: 0.05, max_step_rad: 0.5, orientation_weight: 0.1, damping: 1e-4, posture_weight: 1e-3, posture_gain: 0.1 }
+        ControllerSettings {
+            dt: 0.05,
+            max_step_m: 0.05,
+            max_step_rad: 0.5,
+            orientation_weight: 0.1,
+            damping: 1e-4,
+            posture_weight: 1e-3,
+            posture_gain: 0.1,
+        }
     }
 }
 
@@ -79,7 +89,13 @@ pub struct Unreachable {
 }
 
 /// The joint step that moves `q` toward `target` (TCP pose, base frame) within the limits.
-pub fn step(robot: &Robot, q: &[f64], target: &Isometry3<f64>, s: &ControllerSettings, stats: &mut StepStats) -> DVector<f64> {
+pub fn step(
+    robot: &Robot,
+    q: &[f64],
+    target: &Isometry3<f64>,
+    s: &ControllerSettings,
+    stats: &mut StepStats,
+) -> DVector<f64> {
     let n = robot.dof();
     let (tcp, jac) = robot.tcp_jacobian(q);
     let (mut dp, mut dr) = pose_error(&tcp, target);
@@ -117,7 +133,8 @@ pub fn step(robot: &Robot, q: &[f64], target: &Isometry3<f64>, s: &ControllerSet
         }
     }
     stats.steps += 1;
-    let clip = |dq: &DVector<f64>| DVector::from_iterator(n, (0..n).map(|i| dq[i].clamp(lo[i], hi[i])));
+    let clip =
+        |dq: &DVector<f64>| DVector::from_iterator(n, (0..n).map(|i| dq[i].clamp(lo[i], hi[i])));
     // Damped least squares for the task, the posture pull projected into its null space
     // (N = I − J⁺J), so the pull never costs tracking accuracy.
     let mut ht: DMatrix<f64> = jw.transpose() * &jac;
@@ -128,7 +145,10 @@ pub fn step(robot: &Robot, q: &[f64], target: &Isometry3<f64>, s: &ControllerSet
         Some(c) => {
             let task = c.solve(&(jac.transpose() * &v));
             let pinv = c.solve(&jw.transpose());
-            let pull = DVector::from_iterator(n, (0..n).map(|i| s.posture_gain * (robot.home()[i] - q[i])));
+            let pull = DVector::from_iterator(
+                n,
+                (0..n).map(|i| s.posture_gain * (robot.home()[i] - q[i])),
+            );
             let null = &pull - &pinv * (&jac * &pull);
             task + null
         }
@@ -141,10 +161,22 @@ pub fn step(robot: &Robot, q: &[f64], target: &Isometry3<f64>, s: &ControllerSet
     // optimum differs little and costs 50× more). A position limit binding goes to the QP.
     let position_bound = (0..n).any(|i| {
         let j = &robot.joints[i];
-        (dls[i] > hi[i] && hi[i] < j.velocity * s.dt - 1e-12) || (dls[i] < lo[i] && lo[i] > -j.velocity * s.dt + 1e-12)
+        (dls[i] > hi[i] && hi[i] < j.velocity * s.dt - 1e-12)
+            || (dls[i] < lo[i] && lo[i] > -j.velocity * s.dt + 1e-12)
     });
     if !position_bound {
-        let scale = (0..n).map(|i| if dls[i] > hi[i] { hi[i] / dls[i] } else if dls[i] < lo[i] { lo[i] / dls[i] } else { 1.0 }).fold(1.0, f64::min).max(0.0);
+        let scale = (0..n)
+            .map(|i| {
+                if dls[i] > hi[i] {
+                    hi[i] / dls[i]
+                } else if dls[i] < lo[i] {
+                    lo[i] / dls[i]
+                } else {
+                    1.0
+                }
+            })
+            .fold(1.0, f64::min)
+            .max(0.0);
         return dls * scale;
     }
     // A position limit binds: the box QP by active set (clamp the worst violator to its
@@ -167,7 +199,12 @@ pub fn step(robot: &Robot, q: &[f64], target: &Isometry3<f64>, s: &ControllerSet
 /// are fixed there and the rest solved from the reduced system; a variable that leaves its box
 /// is fixed at the bound it broke, one at a time; a fixed variable whose multiplier says it
 /// wants back inside is released. `None` if that does not settle in 2n rounds.
-fn active_set(h: &DMatrix<f64>, g: &DVector<f64>, lo: &DVector<f64>, hi: &DVector<f64>) -> Option<DVector<f64>> {
+fn active_set(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    lo: &DVector<f64>,
+    hi: &DVector<f64>,
+) -> Option<DVector<f64>> {
     let n = g.len();
     // fixed[i]: Some(bound value) when variable i is held at a bound.
     let mut fixed: Vec<Option<f64>> = vec![None; n];
@@ -176,21 +213,35 @@ fn active_set(h: &DMatrix<f64>, g: &DVector<f64>, lo: &DVector<f64>, hi: &DVecto
         let mut x = DVector::from_iterator(n, (0..n).map(|i| fixed[i].unwrap_or(0.0)));
         if !free.is_empty() {
             let hf = DMatrix::from_fn(free.len(), free.len(), |a, b| h[(free[a], free[b])]);
-            let rhs = DVector::from_iterator(free.len(), free.iter().map(|&i| g[i] - (0..n).filter_map(|j| fixed[j].map(|v| h[(i, j)] * v)).sum::<f64>()));
+            let rhs = DVector::from_iterator(
+                free.len(),
+                free.iter().map(|&i| {
+                    g[i] - (0..n)
+                        .filter_map(|j| fixed[j].map(|v| h[(i, j)] * v))
+                        .sum::<f64>()
+                }),
+            );
             let sol = hf.cholesky()?.solve(&rhs);
             for (k, &i) in free.iter().enumerate() {
                 x[i] = sol[k];
             }
         }
         // The free variable furthest outside its box gets fixed at the bound it broke.
-        let worst = free.iter().map(|&i| (i, (lo[i] - x[i]).max(x[i] - hi[i]))).filter(|(_, v)| *v > 1e-12).max_by(|a, b| a.1.total_cmp(&b.1));
+        let worst = free
+            .iter()
+            .map(|&i| (i, (lo[i] - x[i]).max(x[i] - hi[i])))
+            .filter(|(_, v)| *v > 1e-12)
+            .max_by(|a, b| a.1.total_cmp(&b.1));
         if let Some((i, _)) = worst {
             fixed[i] = Some(x[i].clamp(lo[i], hi[i]));
             continue;
         }
         // Optimality: the gradient g − Hx at a fixed variable must push it against its bound.
         let grad = g - h * &x;
-        let release = (0..n).filter(|&i| fixed[i].is_some()).find(|&i| (x[i] >= hi[i] - 1e-12 && grad[i] < -1e-12) || (x[i] <= lo[i] + 1e-12 && grad[i] > 1e-12));
+        let release = (0..n).filter(|&i| fixed[i].is_some()).find(|&i| {
+            (x[i] >= hi[i] - 1e-12 && grad[i] < -1e-12)
+                || (x[i] <= lo[i] + 1e-12 && grad[i] > 1e-12)
+        });
         match release {
             Some(i) => fixed[i] = None,
             None => return Some(x),
@@ -200,7 +251,12 @@ fn active_set(h: &DMatrix<f64>, g: &DVector<f64>, lo: &DVector<f64>, hi: &DVecto
 }
 
 /// minimise ½ xᵀHx − gᵀx subject to lo ≤ x ≤ hi, with clarabel.
-fn solve_box_qp(h: &DMatrix<f64>, g: &DVector<f64>, lo: &DVector<f64>, hi: &DVector<f64>) -> Option<DVector<f64>> {
+fn solve_box_qp(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    lo: &DVector<f64>,
+    hi: &DVector<f64>,
+) -> Option<DVector<f64>> {
     let n = g.len();
     // P: upper triangle, column by column.
     let (mut colptr, mut rowval, mut nzval) = (vec![0usize], Vec::new(), Vec::new());
@@ -222,16 +278,32 @@ fn solve_box_qp(h: &DMatrix<f64>, g: &DVector<f64>, lo: &DVector<f64>, hi: &DVec
     }
     let a = CscMatrix::new(2 * n, n, colptr, rowval, nzval);
     let b: Vec<f64> = hi.iter().copied().chain(lo.iter().map(|v| -v)).collect();
-    let settings = DefaultSettingsBuilder::default().verbose(false).build().ok()?;
-    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &[NonnegativeConeT(2 * n)], settings).ok()?;
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .build()
+        .ok()?;
+    let mut solver =
+        DefaultSolver::new(&p, &q, &a, &b, &[NonnegativeConeT(2 * n)], settings).ok()?;
     solver.solve();
-    matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved).then(|| DVector::from_vec(solver.solution.x.clone()))
+    matches!(
+        solver.solution.status,
+        SolverStatus::Solved | SolverStatus::AlmostSolved
+    )
+    .then(|| DVector::from_vec(solver.solution.x.clone()))
 }
 
 /// Inverse kinematics: the configuration whose TCP is at `target`, found by running the
 /// controller from `seed` (the home posture if `None`), then from a few other seeds.
-pub fn solve(robot: &Robot, target: &Isometry3<f64>, seed: Option<&[f64]>, stats: &mut StepStats) -> Result<Vec<f64>, Unreachable> {
-    let s = ControllerSettings { dt: 0.2, ..Default::default() };
+pub fn solve(
+    robot: &Robot,
+    target: &Isometry3<f64>,
+    seed: Option<&[f64]>,
+    stats: &mut StepStats,
+) -> Result<Vec<f64>, Unreachable> {
+    let s = ControllerSettings {
+        dt: 0.2,
+        ..Default::default()
+    };
     let mut seeds: Vec<Vec<f64>> = vec![seed.unwrap_or(robot.home()).to_vec()];
     // Other seeds: the home posture with the first joint turned toward the target, and
     // mirrored wrist postures.
@@ -256,7 +328,9 @@ pub fn solve(robot: &Robot, target: &Isometry3<f64>, seed: Option<&[f64]>, stats
             .iter()
             .zip(robot.home())
             .map(|(j, h)| {
-                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 let r = (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
                 (h + 1.2 * r).clamp(j.lower, j.upper)
             })
@@ -287,7 +361,11 @@ pub fn solve(robot: &Robot, target: &Isometry3<f64>, seed: Option<&[f64]>, stats
             }
         }
         // Polish: the posture pull off, so nothing but the pose counts.
-        let polish = ControllerSettings { posture_gain: 0.0, posture_weight: 0.0, ..s };
+        let polish = ControllerSettings {
+            posture_gain: 0.0,
+            posture_weight: 0.0,
+            ..s
+        };
         if error(&q) < 0.02 {
             for _ in 0..60 {
                 let dq = step(robot, &q, target, &polish, stats);
@@ -303,11 +381,22 @@ pub fn solve(robot: &Robot, target: &Isometry3<f64>, seed: Option<&[f64]>, stats
         if dp.norm() < 1e-4 && dr.norm() < 1e-3 {
             return Ok(q);
         }
-        if best.as_ref().is_none_or(|b| dp.norm() + 0.1 * dr.norm() < b.position_m + 0.1 * b.rotation_rad) {
-            best = Some(Unreachable { position_m: dp.norm(), rotation_rad: dr.norm(), q });
+        if best
+            .as_ref()
+            .is_none_or(|b| dp.norm() + 0.1 * dr.norm() < b.position_m + 0.1 * b.rotation_rad)
+        {
+            best = Some(Unreachable {
+                position_m: dp.norm(),
+                rotation_rad: dr.norm(),
+                q,
+            });
         }
     }
-    Err(best.unwrap_or(Unreachable { position_m: f64::INFINITY, rotation_rad: f64::INFINITY, q: robot.home().to_vec() }))
+    Err(best.unwrap_or(Unreachable {
+        position_m: f64::INFINITY,
+        rotation_rad: f64::INFINITY,
+        q: robot.home().to_vec(),
+    }))
 }
 
 #[cfg(test)]
@@ -318,7 +407,9 @@ mod tests {
     fn the_active_set_finds_clarabels_optimum_of_box_qps() {
         let mut state = 7u64;
         let mut r = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
         };
         let mut bound = 0;
@@ -331,12 +422,25 @@ mod tests {
             let g = DVector::from_fn(7, |_, _| r());
             let lo = DVector::from_fn(7, |_, _| -0.05 - 0.2 * r().abs());
             let hi = DVector::from_fn(7, |_, _| 0.05 + 0.2 * r().abs());
-            let (Some(x), Some(y)) = (active_set(&h, &g, &lo, &hi), solve_box_qp(&h, &g, &lo, &hi)) else { panic!("unsolved") };
+            let (Some(x), Some(y)) = (active_set(&h, &g, &lo, &hi), solve_box_qp(&h, &g, &lo, &hi))
+            else {
+                panic!("unsolved")
+            };
             let f = |x: &DVector<f64>| 0.5 * x.dot(&(&h * x)) - g.dot(x);
-            assert!(f(&x) <= f(&y) + 1e-6, "active set {} vs clarabel {}", f(&x), f(&y));
+            assert!(
+                f(&x) <= f(&y) + 1e-6,
+                "active set {} vs clarabel {}",
+                f(&x),
+                f(&y)
+            );
             assert!((0..7).all(|i| x[i] >= lo[i] - 1e-12 && x[i] <= hi[i] + 1e-12));
-            bound += (0..7).filter(|&i| x[i] <= lo[i] + 1e-9 || x[i] >= hi[i] - 1e-9).count();
+            bound += (0..7)
+                .filter(|&i| x[i] <= lo[i] + 1e-9 || x[i] >= hi[i] - 1e-9)
+                .count();
         }
-        assert!(bound > 200, "the test QPs should have active bounds ({bound})");
+        assert!(
+            bound > 200,
+            "the test QPs should have active bounds ({bound})"
+        );
     }
 }

@@ -42,7 +42,18 @@ impl Robot {
 
     /// Each link's pose in the base frame.
     pub fn link_poses(&self, k: &Kinematics) -> Vec<Isometry3<f64>> {
-        self.links.iter().map(|l| self.frame_pose(k, &Frame { joint: l.joint, offset: l.offset })).collect()
+        self.links
+            .iter()
+            .map(|l| {
+                self.frame_pose(
+                    k,
+                    &Frame {
+                        joint: l.joint,
+                        offset: l.offset,
+                    },
+                )
+            })
+            .collect()
     }
 
     /// The geometric Jacobian at the point `p` (base frame) moving with the last joint: rows
@@ -78,5 +89,10 @@ pub fn pose_error(from: &Isometry3<f64>, to: &Isometry3<f64>) -> (Vector3<f64>, 
 
 /// A pose from position and a (w, x, y, z) quaternion.
 pub fn pose_from(p: [f64; 3], wxyz: [f64; 4]) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(wxyz[0], wxyz[1], wxyz[2], wxyz[3])))
+    Isometry3::from_parts(
+        Translation3::new(p[0], p[1], p[2]),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            wxyz[0], wxyz[1], wxyz[2], wxyz[3],
+        )),
+    )
 }

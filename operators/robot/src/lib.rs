@@ -22,4 +22,4 @@ pub mod ik;
 pub mod kinematics;
 pub mod model;
 
-pub use model::{Robot, RobotConfig, RobotError, Shape, ROBOTS};
+pub use model::{ROBOTS, Robot, RobotConfig, RobotError, Shape};

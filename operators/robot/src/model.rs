@@ -30,8 +30,14 @@ pub enum Shape {
     /// Half extents.
     Cuboid(Vector3<f64>),
     /// Along the local z axis, centred.
-    Cylinder { radius: f64, half_length: f64 },
-    Capsule { radius: f64, half_length: f64 },
+    Cylinder {
+        radius: f64,
+        half_length: f64,
+    },
+    Capsule {
+        radius: f64,
+        half_length: f64,
+    },
     Sphere(f64),
 }
 
@@ -101,14 +107,25 @@ pub struct Robot {
 fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
     let (r, pi, y) = (p.rpy[0], p.rpy[1], p.rpy[2]);
     // URDF: fixed axes X, Y, Z: R = Rz(yaw) Ry(pitch) Rx(roll) — nalgebra's from_euler_angles.
-    Isometry3::from_parts(Translation3::new(p.xyz[0], p.xyz[1], p.xyz[2]), UnitQuaternion::from_euler_angles(r, pi, y))
+    Isometry3::from_parts(
+        Translation3::new(p.xyz[0], p.xyz[1], p.xyz[2]),
+        UnitQuaternion::from_euler_angles(r, pi, y),
+    )
 }
 
 fn shape(g: &urdf_rs::Geometry) -> Option<Shape> {
     Some(match g {
-        urdf_rs::Geometry::Box { size } => Shape::Cuboid(Vector3::new(size[0], size[1], size[2]) / 2.0),
-        urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder { radius: *radius, half_length: length / 2.0 },
-        urdf_rs::Geometry::Capsule { radius, length } => Shape::Capsule { radius: *radius, half_length: length / 2.0 },
+        urdf_rs::Geometry::Box { size } => {
+            Shape::Cuboid(Vector3::new(size[0], size[1], size[2]) / 2.0)
+        }
+        urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder {
+            radius: *radius,
+            half_length: length / 2.0,
+        },
+        urdf_rs::Geometry::Capsule { radius, length } => Shape::Capsule {
+            radius: *radius,
+            half_length: length / 2.0,
+        },
         urdf_rs::Geometry::Sphere { radius } => Shape::Sphere(*radius),
         urdf_rs::Geometry::Mesh { .. } => return None,
     })
@@ -119,7 +136,9 @@ pub const ROBOTS: [&str; 4] = ["xarm7", "panda", "gen3", "ur5e"];
 
 /// The folder holding `robots/<name>/` (the repository's, unless `PSI_ROBOTS` says otherwise).
 pub fn robots_dir() -> PathBuf {
-    std::env::var_os("PSI_ROBOTS").map(PathBuf::from).unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots"))
+    std::env::var_os("PSI_ROBOTS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots"))
 }
 
 impl Robot {
@@ -132,21 +151,43 @@ impl Robot {
         } else if ROBOTS.contains(&name_or_dir) {
             robots_dir().join(name_or_dir)
         } else {
-            return Err(RobotError::Unknown { name: name_or_dir.into(), known: ROBOTS.join(", ") });
+            return Err(RobotError::Unknown {
+                name: name_or_dir.into(),
+                known: ROBOTS.join(", "),
+            });
         };
         let yaml_path = dir.join("robot.yaml");
-        let text = std::fs::read_to_string(&yaml_path).map_err(|e| RobotError::Read { path: yaml_path.clone(), reason: e.to_string() })?;
-        let config: RobotConfig = serde_saphyr::from_str(&text).map_err(|e| RobotError::Invalid { path: yaml_path.clone(), reason: e.to_string() })?;
+        let text = std::fs::read_to_string(&yaml_path).map_err(|e| RobotError::Read {
+            path: yaml_path.clone(),
+            reason: e.to_string(),
+        })?;
+        let config: RobotConfig =
+            serde_saphyr::from_str(&text).map_err(|e| RobotError::Invalid {
+                path: yaml_path.clone(),
+                reason: e.to_string(),
+            })?;
         let urdf = dir.join("robot.urdf");
-        let text = std::fs::read_to_string(&urdf).map_err(|e| RobotError::Read { path: urdf.clone(), reason: e.to_string() })?;
+        let text = std::fs::read_to_string(&urdf).map_err(|e| RobotError::Read {
+            path: urdf.clone(),
+            reason: e.to_string(),
+        })?;
         Robot::from_urdf_str(&text, &urdf, config)
     }
 
     /// Build from URDF text (`path` names it in errors).
-    pub fn from_urdf_str(text: &str, path: &Path, config: RobotConfig) -> Result<Robot, RobotError> {
-        let bad = |reason: String| RobotError::Invalid { path: path.to_path_buf(), reason };
-        let urdf = urdf_rs::read_from_string(text).map_err(|e| bad(format!("not a readable URDF: {e}")))?;
-        let links: BTreeMap<&str, &urdf_rs::Link> = urdf.links.iter().map(|l| (l.name.as_str(), l)).collect();
+    pub fn from_urdf_str(
+        text: &str,
+        path: &Path,
+        config: RobotConfig,
+    ) -> Result<Robot, RobotError> {
+        let bad = |reason: String| RobotError::Invalid {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let urdf = urdf_rs::read_from_string(text)
+            .map_err(|e| bad(format!("not a readable URDF: {e}")))?;
+        let links: BTreeMap<&str, &urdf_rs::Link> =
+            urdf.links.iter().map(|l| (l.name.as_str(), l)).collect();
         if links.len() != urdf.links.len() {
             return Err(bad("two links have the same name".into()));
         }
@@ -154,20 +195,36 @@ impl Robot {
         for j in &urdf.joints {
             for end in [&j.parent.link, &j.child.link] {
                 if !links.contains_key(end.as_str()) {
-                    return Err(bad(format!("joint `{}` refers to link `{end}`, which is not defined", j.name)));
+                    return Err(bad(format!(
+                        "joint `{}` refers to link `{end}`, which is not defined",
+                        j.name
+                    )));
                 }
             }
             if parent_of.insert(j.child.link.as_str(), j).is_some() {
-                return Err(bad(format!("link `{}` is the child of two joints", j.child.link)));
+                return Err(bad(format!(
+                    "link `{}` is the child of two joints",
+                    j.child.link
+                )));
             }
         }
-        let roots: Vec<&str> = links.keys().copied().filter(|l| !parent_of.contains_key(l)).collect();
+        let roots: Vec<&str> = links
+            .keys()
+            .copied()
+            .filter(|l| !parent_of.contains_key(l))
+            .collect();
         let [root] = roots.as_slice() else {
-            return Err(bad(format!("a robot has one root link, this one has {}: {}", roots.len(), roots.join(", "))));
+            return Err(bad(format!(
+                "a robot has one root link, this one has {}: {}",
+                roots.len(),
+                roots.join(", ")
+            )));
         };
         for frame in [&config.tcp, &config.flange] {
             if !links.contains_key(frame.as_str()) {
-                return Err(bad(format!("robot.yaml names link `{frame}`, which the URDF does not define")));
+                return Err(bad(format!(
+                    "robot.yaml names link `{frame}`, which the URDF does not define"
+                )));
             }
         }
         // The chain: from the TCP up to the root.
@@ -181,7 +238,10 @@ impl Robot {
             at = j.parent.link.as_str();
         }
         if at != *root {
-            return Err(bad(format!("no chain of joints from the root `{root}` to the TCP `{}`", config.tcp)));
+            return Err(bad(format!(
+                "no chain of joints from the root `{root}` to the TCP `{}`",
+                config.tcp
+            )));
         }
         chain.reverse();
         let on_chain: Vec<&str> = chain.iter().map(|j| j.name.as_str()).collect();
@@ -199,27 +259,59 @@ impl Robot {
                 }
                 urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
                     let axis = Vector3::new(j.axis.xyz[0], j.axis.xyz[1], j.axis.xyz[2]);
-                    let axis = Unit::try_new(axis, 1e-9).ok_or_else(|| bad(format!("joint `{}` has a zero axis", j.name)))?;
+                    let axis = Unit::try_new(axis, 1e-9)
+                        .ok_or_else(|| bad(format!("joint `{}` has a zero axis", j.name)))?;
                     let continuous = matches!(j.joint_type, urdf_rs::JointType::Continuous);
-                    let (lower, upper) = if continuous { (f64::NEG_INFINITY, f64::INFINITY) } else { (j.limit.lower, j.limit.upper) };
+                    let (lower, upper) = if continuous {
+                        (f64::NEG_INFINITY, f64::INFINITY)
+                    } else {
+                        (j.limit.lower, j.limit.upper)
+                    };
                     if !continuous && !(lower < upper) {
-                        return Err(bad(format!("joint `{}`: limit lower {lower} is not below upper {upper}", j.name)));
+                        return Err(bad(format!(
+                            "joint `{}`: limit lower {lower} is not below upper {upper}",
+                            j.name
+                        )));
                     }
                     if !(j.limit.velocity > 0.0) {
-                        return Err(bad(format!("joint `{}`: velocity limit must be positive, not {}", j.name, j.limit.velocity)));
+                        return Err(bad(format!(
+                            "joint `{}`: velocity limit must be positive, not {}",
+                            j.name, j.limit.velocity
+                        )));
                     }
-                    joints.push(Joint { name: j.name.clone(), origin, axis, lower, upper, velocity: j.limit.velocity });
-                    attach.insert(j.child.link.as_str(), (Some(joints.len() - 1), Isometry3::identity()));
+                    joints.push(Joint {
+                        name: j.name.clone(),
+                        origin,
+                        axis,
+                        lower,
+                        upper,
+                        velocity: j.limit.velocity,
+                    });
+                    attach.insert(
+                        j.child.link.as_str(),
+                        (Some(joints.len() - 1), Isometry3::identity()),
+                    );
                 }
-                ref other => return Err(bad(format!("joint `{}` is {other:?}: only revolute, continuous and fixed joints are supported", j.name))),
+                ref other => {
+                    return Err(bad(format!(
+                        "joint `{}` is {other:?}: only revolute, continuous and fixed joints are supported",
+                        j.name
+                    )));
+                }
             }
         }
         // Then everything hanging off the chain, which must be fixed.
-        let mut pending: Vec<&urdf_rs::Joint> = urdf.joints.iter().filter(|j| !on_chain.contains(&j.name.as_str())).collect();
+        let mut pending: Vec<&urdf_rs::Joint> = urdf
+            .joints
+            .iter()
+            .filter(|j| !on_chain.contains(&j.name.as_str()))
+            .collect();
         while !pending.is_empty() {
             let before = pending.len();
             pending.retain(|j| {
-                let Some(&(pj, offset)) = attach.get(j.parent.link.as_str()) else { return true };
+                let Some(&(pj, offset)) = attach.get(j.parent.link.as_str()) else {
+                    return true;
+                };
                 if matches!(j.joint_type, urdf_rs::JointType::Fixed) {
                     attach.insert(j.child.link.as_str(), (pj, offset * pose(&j.origin)));
                 }
@@ -229,26 +321,59 @@ impl Robot {
                 break;
             }
         }
-        if let Some(j) = urdf.joints.iter().find(|j| !on_chain.contains(&j.name.as_str()) && !matches!(j.joint_type, urdf_rs::JointType::Fixed)) {
-            return Err(bad(format!("joint `{}` moves but is not on the chain to the TCP `{}` (grippers are rigid here: make it fixed)", j.name, config.tcp)));
+        if let Some(j) = urdf.joints.iter().find(|j| {
+            !on_chain.contains(&j.name.as_str())
+                && !matches!(j.joint_type, urdf_rs::JointType::Fixed)
+        }) {
+            return Err(bad(format!(
+                "joint `{}` moves but is not on the chain to the TCP `{}` (grippers are rigid here: make it fixed)",
+                j.name, config.tcp
+            )));
         }
         let mut out_links = Vec::new();
         for l in &urdf.links {
-            let Some(&(joint, offset)) = attach.get(l.name.as_str()) else { continue };
-            let shapes = l.collision.iter().filter_map(|c| shape(&c.geometry).map(|s| (pose(&c.origin), s))).collect();
-            out_links.push(Link { name: l.name.clone(), joint, offset, shapes });
+            let Some(&(joint, offset)) = attach.get(l.name.as_str()) else {
+                continue;
+            };
+            let shapes = l
+                .collision
+                .iter()
+                .filter_map(|c| shape(&c.geometry).map(|s| (pose(&c.origin), s)))
+                .collect();
+            out_links.push(Link {
+                name: l.name.clone(),
+                joint,
+                offset,
+                shapes,
+            });
         }
         if config.home.len() != joints.len() {
-            return Err(RobotError::Invalid { path: path.with_file_name("robot.yaml"), reason: format!("`home` has {} values, the robot has {} joints", config.home.len(), joints.len()) });
+            return Err(RobotError::Invalid {
+                path: path.with_file_name("robot.yaml"),
+                reason: format!(
+                    "`home` has {} values, the robot has {} joints",
+                    config.home.len(),
+                    joints.len()
+                ),
+            });
         }
         for (j, q) in joints.iter().zip(&config.home) {
             if !(j.lower..=j.upper).contains(q) {
-                return Err(RobotError::Invalid { path: path.with_file_name("robot.yaml"), reason: format!("`home` puts `{}` at {q}, outside [{}, {}]", j.name, j.lower, j.upper) });
+                return Err(RobotError::Invalid {
+                    path: path.with_file_name("robot.yaml"),
+                    reason: format!(
+                        "`home` puts `{}` at {q}, outside [{}, {}]",
+                        j.name, j.lower, j.upper
+                    ),
+                });
             }
         }
         for l in &config.touch_links {
             if !attach.contains_key(l.as_str()) {
-                return Err(RobotError::Invalid { path: path.with_file_name("robot.yaml"), reason: format!("`touch_links` names `{l}`, which is not a link of the robot") });
+                return Err(RobotError::Invalid {
+                    path: path.with_file_name("robot.yaml"),
+                    reason: format!("`touch_links` names `{l}`, which is not a link of the robot"),
+                });
             }
         }
         let frame = |name: &str| {
@@ -281,7 +406,14 @@ mod tests {
     use super::*;
 
     fn config() -> RobotConfig {
-        RobotConfig { title: "t".into(), tcp: "tcp".into(), flange: "b".into(), home: vec![0.0], gripper_opening: 0.08, touch_links: vec![] }
+        RobotConfig {
+            title: "t".into(),
+            tcp: "tcp".into(),
+            flange: "b".into(),
+            home: vec![0.0],
+            gripper_opening: 0.08,
+            touch_links: vec![],
+        }
     }
 
     fn load(urdf: &str) -> Result<Robot, RobotError> {
@@ -302,17 +434,41 @@ mod tests {
     #[test]
     fn malformed_descriptions_are_errors_naming_the_file_and_element() {
         let cases = [
-            (GOOD.replace(r#"<child link="b"/>"#, r#"<child link="c"/>"#), "link `c`, which is not defined"),
-            (GOOD.replace(r#"<axis xyz="0 0 1"/>"#, r#"<axis xyz="0 0 0"/>"#), "joint `j` has a zero axis"),
-            (GOOD.replace(r#"lower="-1" upper="1""#, r#"lower="1" upper="-1""#), "joint `j`: limit lower 1 is not below upper -1"),
-            (GOOD.replace(r#"type="revolute""#, r#"type="prismatic""#), "joint `j` is Prismatic"),
-            (GOOD.replace(r#"<parent link="b"/><child link="tcp"/>"#, r#"<parent link="tcp"/><child link="tcp"/>"#), "the joints form a cycle"),
+            (
+                GOOD.replace(r#"<child link="b"/>"#, r#"<child link="c"/>"#),
+                "link `c`, which is not defined",
+            ),
+            (
+                GOOD.replace(r#"<axis xyz="0 0 1"/>"#, r#"<axis xyz="0 0 0"/>"#),
+                "joint `j` has a zero axis",
+            ),
+            (
+                GOOD.replace(r#"lower="-1" upper="1""#, r#"lower="1" upper="-1""#),
+                "joint `j`: limit lower 1 is not below upper -1",
+            ),
+            (
+                GOOD.replace(r#"type="revolute""#, r#"type="prismatic""#),
+                "joint `j` is Prismatic",
+            ),
+            (
+                GOOD.replace(
+                    r#"<parent link="b"/><child link="tcp"/>"#,
+                    r#"<parent link="tcp"/><child link="tcp"/>"#,
+                ),
+                "the joints form a cycle",
+            ),
             (GOOD.replace("<robot", "<robbot"), "not a readable URDF"),
-            (GOOD.replace(r#"<link name="tcp"/>"#, ""), "link `tcp`, which is not defined"),
+            (
+                GOOD.replace(r#"<link name="tcp"/>"#, ""),
+                "link `tcp`, which is not defined",
+            ),
         ];
         for (urdf, want) in cases {
             let e = load(&urdf).unwrap_err().to_string();
-            assert!(e.contains("/robots/x/robot.urdf") && e.contains(want), "{e}\n(wanted `{want}`)");
+            assert!(
+                e.contains("/robots/x/robot.urdf") && e.contains(want),
+                "{e}\n(wanted `{want}`)"
+            );
         }
         // The TCP on a branch the chain does not reach.
         let split = GOOD.replace(r#"<joint name="t" type="fixed"><parent link="b"/><child link="tcp"/><origin xyz="0 0 0.1"/></joint>"#, "");
@@ -320,8 +476,13 @@ mod tests {
         assert!(e.contains("one root link") || e.contains("no chain"), "{e}");
         let mut c = config();
         c.home = vec![0.0, 1.0];
-        let e = Robot::from_urdf_str(GOOD, Path::new("/robots/x/robot.urdf"), c).unwrap_err().to_string();
-        assert!(e.contains("robot.yaml") && e.contains("`home` has 2 values"), "{e}");
+        let e = Robot::from_urdf_str(GOOD, Path::new("/robots/x/robot.urdf"), c)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("robot.yaml") && e.contains("`home` has 2 values"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -331,9 +492,15 @@ mod tests {
             let q = r.home().to_vec();
             let (f, t) = (r.flange_pose(&q), r.tcp_pose(&q));
             let depth = (f.inverse() * t).translation.vector;
-            assert!(depth.z > 0.09 && depth.z < 0.25 && depth.xy().norm() < 1e-9, "{name}: TCP at {depth} in the flange");
+            assert!(
+                depth.z > 0.09 && depth.z < 0.25 && depth.xy().norm() < 1e-9,
+                "{name}: TCP at {depth} in the flange"
+            );
             for l in ["gripper", "left_finger", "right_finger"] {
-                assert!(r.links.iter().any(|k| k.name == l && !k.shapes.is_empty()), "{name}: {l}");
+                assert!(
+                    r.links.iter().any(|k| k.name == l && !k.shapes.is_empty()),
+                    "{name}: {l}"
+                );
             }
         }
     }

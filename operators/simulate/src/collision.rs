@@ -67,11 +67,24 @@ pub struct Obstacle {
 impl Obstacle {
     /// A scene obstacle as capture's ground truth describes it (a box in the base frame).
     pub fn from_scene(o: &psi_msgs::SceneObstacle) -> Obstacle {
-        let r = nalgebra::Rotation3::from_matrix(&nalgebra::Matrix3::from_row_slice(&o.pose.rotation));
+        let r =
+            nalgebra::Rotation3::from_matrix(&nalgebra::Matrix3::from_row_slice(&o.pose.rotation));
         let t = o.pose.translation;
-        let pose = Isometry3::from_parts(nalgebra::Translation3::new(t[0], t[1], t[2]), nalgebra::UnitQuaternion::from_rotation_matrix(&r));
+        let pose = Isometry3::from_parts(
+            nalgebra::Translation3::new(t[0], t[1], t[2]),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+        );
         let h = o.half_extents_m;
-        Obstacle { name: o.name.clone(), pose, shape: SharedShape::new(Cuboid::new(Vector::new(h[0] as f32, h[1] as f32, h[2] as f32))), held_may_touch: o.target }
+        Obstacle {
+            name: o.name.clone(),
+            pose,
+            shape: SharedShape::new(Cuboid::new(Vector::new(
+                h[0] as f32,
+                h[1] as f32,
+                h[2] as f32,
+            ))),
+            held_may_touch: o.target,
+        }
     }
 }
 
@@ -163,7 +176,10 @@ impl CollisionWorld {
 
     /// The same robot in a scene with these obstacles (the self-collision pairs are kept).
     pub fn with_obstacles(&self, obstacles: Vec<Obstacle>) -> CollisionWorld {
-        CollisionWorld { obstacles, ..self.clone() }
+        CollisionWorld {
+            obstacles,
+            ..self.clone()
+        }
     }
 
     fn link_shape_poses(&self, robot: &Robot, q: &[f64]) -> Vec<Vec<(Pose, SharedShape)>> {
@@ -190,7 +206,10 @@ impl CollisionWorld {
     ) -> Option<Contact> {
         let poses = self.link_shape_poses(robot, q);
         let table = &self.table;
-        let ground = Pose::from_parts(Vector::new(0.0, 0.0, self.table_z_m as f32), parry3d::math::Rotation::IDENTITY);
+        let ground = Pose::from_parts(
+            Vector::new(0.0, 0.0, self.table_z_m as f32),
+            parry3d::math::Rotation::IDENTITY,
+        );
         let contact = |link: &str, with: &str| {
             Some(Contact {
                 link: link.into(),

@@ -158,8 +158,17 @@ impl Region {
     fn stir(demo: &[Isometry3<f64>], height: f64, radius: f64) -> Region {
         const REST_M: f64 = 0.05;
         let start = demo.first().map(|p| p.translation.vector.xy());
-        let carried: Vec<Isometry3<f64>> = demo.iter().filter(|p| start.is_some_and(|s| (p.translation.vector.xy() - s).norm() > REST_M)).copied().collect();
-        Region::along(if carried.is_empty() { demo } else { &carried }, -Vector3::z(), height, radius)
+        let carried: Vec<Isometry3<f64>> = demo
+            .iter()
+            .filter(|p| start.is_some_and(|s| (p.translation.vector.xy() - s).norm() > REST_M))
+            .copied()
+            .collect();
+        Region::along(
+            if carried.is_empty() { demo } else { &carried },
+            -Vector3::z(),
+            height,
+            radius,
+        )
     }
 
     /// The board: its far end 2 cm beyond where the marker wrote, its axis the board's normal.
@@ -182,10 +191,19 @@ impl Region {
         // towards the board, around that point (a marker standing on the table before it is
         // picked up is as deep, but another run).
         let depth = |p: &Isometry3<f64>| p.translation.vector.dot(&into);
-        let deepest = (half..demo.len()).max_by(|&a, &b| depth(&demo[a]).total_cmp(&depth(&demo[b]))).unwrap_or(0);
+        let deepest = (half..demo.len())
+            .max_by(|&a, &b| depth(&demo[a]).total_cmp(&depth(&demo[b])))
+            .unwrap_or(0);
         let near = |i: &usize| depth(&demo[*i]) > depth(&demo[deepest]) - 0.025;
-        let first = (0..=deepest).rev().take_while(near).last().unwrap_or(deepest);
-        let last = (deepest..demo.len()).take_while(near).last().unwrap_or(deepest);
+        let first = (0..=deepest)
+            .rev()
+            .take_while(near)
+            .last()
+            .unwrap_or(deepest);
+        let last = (deepest..demo.len())
+            .take_while(near)
+            .last()
+            .unwrap_or(deepest);
         let contact = &demo[first..=last];
         let into = match plane_normal(contact) {
             Some(n) if n.dot(&into) < 0.0 => -n,
@@ -239,7 +257,11 @@ fn plane_normal(poses: &[Isometry3<f64>]) -> Option<Vector3<f64>> {
     if poses.len() < 3 {
         return None;
     }
-    let mean = poses.iter().map(|p| p.translation.vector).sum::<Vector3<f64>>() / poses.len() as f64;
+    let mean = poses
+        .iter()
+        .map(|p| p.translation.vector)
+        .sum::<Vector3<f64>>()
+        / poses.len() as f64;
     let cov = poses.iter().fold(nalgebra::Matrix3::zeros(), |c, p| {
         let d = p.translation.vector - mean;
         c + d * d.transpose()
@@ -249,7 +271,8 @@ fn plane_normal(poses: &[Isometry3<f64>]) -> Option<Vector3<f64>> {
     order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
     let (least, mid) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]]);
     // Spread over more than 1 cm (std) in two directions, and 3× less in the third.
-    (mid > 1e-4 && mid > 9.0 * least.max(0.0)).then(|| eig.eigenvectors.column(order[0]).into_owned())
+    (mid > 1e-4 && mid > 9.0 * least.max(0.0))
+        .then(|| eig.eigenvectors.column(order[0]).into_owned())
 }
 
 #[cfg(test)]
@@ -352,7 +375,12 @@ mod tests {
         for (dz, ok) in [(0.02, true), (0.15, false)] {
             let mut run = line(at(0.4, -0.1, 0.0), at(0.5, 0.1, 0.2), 20);
             run.extend(circle(0.5, 0.1, 0.07 + dz, 0.05, 1.5));
-            assert_eq!(c.check(&run, &tall).is_none(), ok, "{dz} m higher: {:?}", c.check(&run, &tall));
+            assert_eq!(
+                c.check(&run, &tall).is_none(),
+                ok,
+                "{dz} m higher: {:?}",
+                c.check(&run, &tall)
+            );
         }
     }
 
@@ -370,12 +398,23 @@ mod tests {
         demo.extend(line(p(0.5, 0.24, 0.01), p(0.56, 0.31, 0.01), 10));
         assert_eq!(c.check(&demo, &demo), None);
         // The same strokes 8 cm above the board draw nothing.
-        let hover: Vec<_> = demo.iter().map(|q| Translation3::new(0.0, 0.0, 0.08) * q).collect();
-        assert!(c.check(&hover, &demo).unwrap().contains("inside the target region"));
+        let hover: Vec<_> = demo
+            .iter()
+            .map(|q| Translation3::new(0.0, 0.0, 0.08) * q)
+            .collect();
+        assert!(
+            c.check(&hover, &demo)
+                .unwrap()
+                .contains("inside the target region")
+        );
         // A dab on the board is too short.
         let mut dab = line(p(0.45, -0.15, 0.0), p(0.5, 0.1, 0.01), 10);
         dab.extend(line(p(0.5, 0.1, 0.01), p(0.52, 0.12, 0.01), 30));
-        assert!(c.check(&dab, &demo).unwrap().contains("inside the target region"));
+        assert!(
+            c.check(&dab, &demo)
+                .unwrap()
+                .contains("inside the target region")
+        );
     }
 
     #[test]
@@ -389,6 +428,10 @@ mod tests {
         assert_eq!(c.check(&demo, &demo), None);
         let mut dab = line(p(0.4, -0.1, 0.15), p(0.59, -0.1, 0.15), 10);
         dab.extend(line(p(0.59, -0.1, 0.15), p(0.59, -0.02, 0.15), 30));
-        assert!(c.check(&dab, &demo).unwrap().contains("inside the target region"));
+        assert!(
+            c.check(&dab, &demo)
+                .unwrap()
+                .contains("inside the target region")
+        );
     }
 }

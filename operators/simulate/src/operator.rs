@@ -12,13 +12,16 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use nalgebra::{Isometry3, Point3};
-use psi_dataflow::{BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, Payload, PortSpec, Shape};
+use psi_dataflow::{
+    BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, Payload, PortSpec,
+    Shape,
+};
 use psi_msgs::{EpisodeInfo, GroundTruth, ObjectTrajectory, PairLabel, PairLabels, Pose};
 use psi_robot::Robot;
 use serde::Deserialize;
 
-use crate::collision::{upright_cylinder, CollisionWorld, Obstacle};
-use crate::pair::{execute_recorded, Rollout};
+use crate::collision::{CollisionWorld, Obstacle, upright_cylinder};
+use crate::pair::{Rollout, execute_recorded};
 use crate::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
 
 /// How a pair is executed.
@@ -51,7 +54,13 @@ pub struct LabelConfig {
 
 impl Default for LabelConfig {
     fn default() -> Self {
-        LabelConfig { robot: "xarm7".into(), mode: Mode::Kinematic, anchors: AnchorGrid::default(), table_z_m: 0.0, criteria: None }
+        LabelConfig {
+            robot: "xarm7".into(),
+            mode: Mode::Kinematic,
+            anchors: AnchorGrid::default(),
+            table_z_m: 0.0,
+            criteria: None,
+        }
     }
 }
 
@@ -64,19 +73,30 @@ impl OperatorDef for Label {
     const SHAPE: Shape = Shape::Operator;
     type Config = LabelConfig;
     fn inputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<ObjectTrajectory>("trajectories", "object trajectories in the robot base frame")]
+        vec![PortSpec::of::<ObjectTrajectory>(
+            "trajectories",
+            "object trajectories in the robot base frame",
+        )]
     }
     fn outputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<PairLabels>("labels", "the K pair labels of each trajectory, and whether it is kept")]
+        vec![PortSpec::of::<PairLabels>(
+            "labels",
+            "the K pair labels of each trajectory, and whether it is kept",
+        )]
     }
     fn check(c: &LabelConfig) -> Result<(), String> {
         if c.anchors.is_empty() {
             return Err("`anchors`: the grid has no grasps".into());
         }
         if !(-1.0..=1.0).contains(&c.table_z_m) {
-            return Err(format!("`table_z_m` must be within [-1, 1] m, not {}", c.table_z_m));
+            return Err(format!(
+                "`table_z_m` must be within [-1, 1] m, not {}",
+                c.table_z_m
+            ));
         }
-        Robot::load(&c.robot).map(drop).map_err(|e| format!("`robot`: {e}"))
+        Robot::load(&c.robot)
+            .map(drop)
+            .map_err(|e| format!("`robot`: {e}"))
     }
     fn build(c: &LabelConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
         Ok(Instance::Operator(Box::new(LabelOp(Labeler::new(c)?))))
@@ -99,7 +119,9 @@ impl Labeler {
         let robot = Robot::load(&c.robot)?;
         let mut world = CollisionWorld::new(&robot, Vec::new());
         world.table_z_m = c.table_z_m;
-        let dir = c.criteria.clone().unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks"));
+        let dir = c.criteria.clone().unwrap_or_else(|| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks")
+        });
         let mut criteria = BTreeMap::new();
         for task in ["pick-place", "pour", "stir", "draw"] {
             let path = dir.join(format!("{task}.yaml"));
@@ -107,7 +129,15 @@ impl Labeler {
                 criteria.insert(task.to_string(), TaskCriterion::load(&path)?);
             }
         }
-        Ok(Labeler { name: c.robot.clone(), mode: c.mode, robot, world, grid: c.anchors.clone(), criteria, settings: PairSettings::default() })
+        Ok(Labeler {
+            name: c.robot.clone(),
+            mode: c.mode,
+            robot,
+            world,
+            grid: c.anchors.clone(),
+            criteria,
+            settings: PairSettings::default(),
+        })
     }
 
     /// The K labels of `t`.
@@ -116,21 +146,32 @@ impl Labeler {
     }
 
     /// The K labels of `t` and each pair's rollout.
-    pub fn label_recorded(&self, t: &ObjectTrajectory) -> Result<(PairLabels, Vec<Rollout>), BoxError> {
+    pub fn label_recorded(
+        &self,
+        t: &ObjectTrajectory,
+    ) -> Result<(PairLabels, Vec<Rollout>), BoxError> {
         if t.poses.is_empty() || !(t.fps > 0.0) {
-            return Err(format!("trajectory `{}` has {} poses at {} fps", t.name, t.poses.len(), t.fps).into());
+            return Err(format!(
+                "trajectory `{}` has {} poses at {} fps",
+                t.name,
+                t.poses.len(),
+                t.fps
+            )
+            .into());
         }
         let poses: Vec<Isometry3<f64>> = t.poses.iter().map(Pose::to_isometry).collect();
-        let traj = Trajectory { poses: &poses, fps: t.fps };
-        let (shape, offset) = upright_cylinder(t.object_radius_m.max(0.005), (t.object_height_m / 2.0).max(0.005));
+        let traj = Trajectory {
+            poses: &poses,
+            fps: t.fps,
+        };
+        let (shape, offset) = upright_cylinder(
+            t.object_radius_m.max(0.005),
+            (t.object_height_m / 2.0).max(0.005),
+        );
         let object = HeldObject { shape, offset };
         let criterion = t.task.as_ref().and_then(|task| self.criteria.get(task));
         let u = Point3::from(poses[0].translation.vector);
-        let obstacles: Vec<Obstacle> = t
-            .obstacles
-            .iter()
-            .map(Obstacle::from_scene)
-            .collect();
+        let obstacles: Vec<Obstacle> = t.obstacles.iter().map(Obstacle::from_scene).collect();
         let scene_world;
         let world = if obstacles.is_empty() {
             &self.world
@@ -145,9 +186,28 @@ impl Labeler {
             .iter()
             .map(|a| {
                 let (l, rollout) = match self.mode {
-                    Mode::Kinematic => execute_recorded(&self.robot, world, &traj, &object, a, criterion, &self.settings),
+                    Mode::Kinematic => execute_recorded(
+                        &self.robot,
+                        world,
+                        &traj,
+                        &object,
+                        a,
+                        criterion,
+                        &self.settings,
+                    ),
                     Mode::Rapier => {
-                        let (l, _) = crate::physics::execute_physics(&self.robot, world, &traj, t.object_radius_m.max(0.005), t.object_height_m.max(0.01), &object, a, criterion, &self.settings, &crate::physics::PhysicsSettings::default());
+                        let (l, _) = crate::physics::execute_physics(
+                            &self.robot,
+                            world,
+                            &traj,
+                            t.object_radius_m.max(0.005),
+                            t.object_height_m.max(0.01),
+                            &object,
+                            a,
+                            criterion,
+                            &self.settings,
+                            &crate::physics::PhysicsSettings::default(),
+                        );
                         (l, Rollout::default())
                     }
                 };
@@ -163,21 +223,46 @@ impl Labeler {
             })
             .collect();
         let kept = labels.iter().any(|l| l.success);
-        Ok((PairLabels { episode: t.episode, name: t.name.clone(), task: t.task.clone(), robot: self.name.clone(), labels, kept }, rollouts))
+        Ok((
+            PairLabels {
+                episode: t.episode,
+                name: t.name.clone(),
+                task: t.task.clone(),
+                robot: self.name.clone(),
+                labels,
+                kept,
+            },
+            rollouts,
+        ))
     }
 }
 
 struct LabelOp(Labeler);
 
 impl Operator for LabelOp {
-    fn on_message(&mut self, _input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
+    fn on_message(
+        &mut self,
+        _input: &str,
+        msg: &Message,
+        ctx: &mut Context,
+    ) -> Result<(), BoxError> {
         let t = ObjectTrajectory::decode(&msg.body)?;
         let labels = self.0.label(&t)?;
         let ok = labels.labels.iter().filter(|l| l.success).count();
         tracing::debug!(target: "psi::simulate", "{} ({}, {}): {} with {ok} of {} grasps", labels.name, t.source, labels.robot, if labels.kept { "kept" } else { "discarded" }, labels.labels.len());
         if !labels.kept {
             // Why no grasp performs it, pair by pair (`PSI_LOG=info,psi::simulate=debug`).
-            let why: Vec<String> = labels.labels.iter().map(|l| format!("anchor {}: {}", l.anchor, l.reason.as_deref().unwrap_or("?"))).collect();
+            let why: Vec<String> = labels
+                .labels
+                .iter()
+                .map(|l| {
+                    format!(
+                        "anchor {}: {}",
+                        l.anchor,
+                        l.reason.as_deref().unwrap_or("?")
+                    )
+                })
+                .collect();
             tracing::debug!(target: "psi::simulate", "{} ({}): {}", labels.name, t.source, why.join("; "));
         }
         ctx.send("labels", &labels)?;
@@ -219,13 +304,23 @@ impl OperatorDef for Oracle {
     const SHAPE: Shape = Shape::Operator;
     type Config = OracleConfig;
     fn inputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<EpisodeInfo>("episode", "capture's episode metadata"), PortSpec::of::<GroundTruth>("ground_truth", "capture's ground truth")]
+        vec![
+            PortSpec::of::<EpisodeInfo>("episode", "capture's episode metadata"),
+            PortSpec::of::<GroundTruth>("ground_truth", "capture's ground truth"),
+        ]
     }
     fn outputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<ObjectTrajectory>("trajectories", "the object's trajectory per episode, robot base frame")]
+        vec![PortSpec::of::<ObjectTrajectory>(
+            "trajectories",
+            "the object's trajectory per episode, robot base frame",
+        )]
     }
     fn build(c: &OracleConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
-        Ok(Instance::Operator(Box::new(OracleOp { config: c.clone(), infos: BTreeMap::new(), truths: BTreeMap::new() })))
+        Ok(Instance::Operator(Box::new(OracleOp {
+            config: c.clone(),
+            infos: BTreeMap::new(),
+            truths: BTreeMap::new(),
+        })))
     }
 }
 
@@ -237,7 +332,9 @@ struct OracleOp {
 
 impl OracleOp {
     fn emit(&mut self, episode: u32, ctx: &mut Context) -> Result<(), BoxError> {
-        let (Some(info), Some(gt)) = (self.infos.get(&episode), self.truths.get(&episode)) else { return Ok(()) };
+        let (Some(info), Some(gt)) = (self.infos.get(&episode), self.truths.get(&episode)) else {
+            return Ok(());
+        };
         let mut info = info.clone();
         if let Some(c2b) = self.config.camera_to_base {
             info.camera_to_base = Some(c2b);
@@ -252,7 +349,11 @@ impl OracleOp {
 
 /// An episode's ground truth as a trajectory in the robot base frame, centred on the object
 /// (`centre_offset_m` in the ground-truth object frame; default mid-height on z).
-pub fn ground_truth_trajectory(info: &EpisodeInfo, gt: &GroundTruth, centre_offset_m: Option<[f64; 3]>) -> Result<ObjectTrajectory, BoxError> {
+pub fn ground_truth_trajectory(
+    info: &EpisodeInfo,
+    gt: &GroundTruth,
+    centre_offset_m: Option<[f64; 3]>,
+) -> Result<ObjectTrajectory, BoxError> {
     {
         let episode = info.episode;
         let Some(c2b) = info.camera_to_base_isometry() else {
@@ -272,12 +373,27 @@ pub fn ground_truth_trajectory(info: &EpisodeInfo, gt: &GroundTruth, centre_offs
                 poses.push(Pose::from_isometry(l));
             }
         }
-        Ok(ObjectTrajectory { episode, name: info.name.clone(), task: info.task.clone(), fps: info.fps, poses, object_radius_m: radius, object_height_m: height, source: "ground-truth".into(), obstacles: gt.obstacles.clone() })
+        Ok(ObjectTrajectory {
+            episode,
+            name: info.name.clone(),
+            task: info.task.clone(),
+            fps: info.fps,
+            poses,
+            object_radius_m: radius,
+            object_height_m: height,
+            source: "ground-truth".into(),
+            obstacles: gt.obstacles.clone(),
+        })
     }
 }
 
 impl Operator for OracleOp {
-    fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context) -> Result<(), BoxError> {
+    fn on_message(
+        &mut self,
+        input: &str,
+        msg: &Message,
+        ctx: &mut Context,
+    ) -> Result<(), BoxError> {
         let episode = if input == "episode" {
             let i = EpisodeInfo::decode(&msg.body)?;
             let e = i.episode;
@@ -297,4 +413,3 @@ impl Operator for OracleOp {
 pub fn register(r: &mut psi_dataflow::Registry) {
     r.register::<Label>().register::<Oracle>();
 }
-

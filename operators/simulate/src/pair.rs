@@ -98,7 +98,16 @@ pub(crate) struct FollowClock {
 impl FollowClock {
     pub fn new(duration_s: f64, tick_s: f64, catch_up: f64) -> FollowClock {
         let ticks = (duration_s / tick_s).ceil() as usize;
-        FollowClock { tick_s, duration_s, ticks, k: 0, budget_s: catch_up.max(0.0) * duration_s, waited_s: 0.0, elapsed_s: 0.0, hold: false }
+        FollowClock {
+            tick_s,
+            duration_s,
+            ticks,
+            k: 0,
+            budget_s: catch_up.max(0.0) * duration_s,
+            waited_s: 0.0,
+            elapsed_s: 0.0,
+            hold: false,
+        }
     }
 
     /// The time along the trajectory of the next tick's target; `None` after the last.
@@ -211,7 +220,15 @@ fn check_motion(
 
 /// Run one pair. `world` holds the scene (table, obstacles); the object standing at its first
 /// pose is an obstacle to every link but the fingers until it is grasped.
-pub fn execute(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &HeldObject, anchor: &AnchorGrasp, criterion: Option<&TaskCriterion>, s: &PairSettings) -> (PairLabel, Vec<Isometry3<f64>>) {
+pub fn execute(
+    robot: &Robot,
+    world: &CollisionWorld,
+    traj: &Trajectory,
+    object: &HeldObject,
+    anchor: &AnchorGrasp,
+    criterion: Option<&TaskCriterion>,
+    s: &PairSettings,
+) -> (PairLabel, Vec<Isometry3<f64>>) {
     let (label, rollout) = execute_recorded(robot, world, traj, object, anchor, criterion, s);
     (label, rollout.executed)
 }
@@ -229,23 +246,73 @@ pub struct Rollout {
 }
 
 /// [`execute`], keeping the whole motion.
-pub fn execute_recorded(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &HeldObject, anchor: &AnchorGrasp, criterion: Option<&TaskCriterion>, s: &PairSettings) -> (PairLabel, Rollout) {
+pub fn execute_recorded(
+    robot: &Robot,
+    world: &CollisionWorld,
+    traj: &Trajectory,
+    object: &HeldObject,
+    anchor: &AnchorGrasp,
+    criterion: Option<&TaskCriterion>,
+    s: &PairSettings,
+) -> (PairLabel, Rollout) {
     let mut stats = StepStats::default();
     let mut rollout = Rollout::default();
-    let failure = run_pair(robot, world, traj, object, anchor, criterion, s, &mut stats, &mut rollout);
-    let label = PairLabel { anchor: anchor.index, success: failure.is_none(), failure, controller_steps: stats.steps, active_set_solves: stats.active_set_solves, qp_solves: stats.qp_solves };
+    let failure = run_pair(
+        robot,
+        world,
+        traj,
+        object,
+        anchor,
+        criterion,
+        s,
+        &mut stats,
+        &mut rollout,
+    );
+    let label = PairLabel {
+        anchor: anchor.index,
+        success: failure.is_none(),
+        failure,
+        controller_steps: stats.steps,
+        active_set_solves: stats.active_set_solves,
+        qp_solves: stats.qp_solves,
+    };
     (label, rollout)
 }
 
 #[allow(clippy::too_many_arguments)]
-fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &HeldObject, anchor: &AnchorGrasp, criterion: Option<&TaskCriterion>, s: &PairSettings, stats: &mut StepStats, rollout: &mut Rollout) -> Option<Failure> {
+fn run_pair(
+    robot: &Robot,
+    world: &CollisionWorld,
+    traj: &Trajectory,
+    object: &HeldObject,
+    anchor: &AnchorGrasp,
+    criterion: Option<&TaskCriterion>,
+    s: &PairSettings,
+    stats: &mut StepStats,
+    rollout: &mut Rollout,
+) -> Option<Failure> {
     let start = traj.poses[0];
     let standing = (object.shape.clone(), start * object.offset);
-    let collided = |c: Contact, phase: &str, at_s: f64| Some(Failure::Collision { link: c.link, with: c.with, phase: phase.into(), at_s });
+    let collided = |c: Contact, phase: &str, at_s: f64| {
+        Some(Failure::Collision {
+            link: c.link,
+            with: c.with,
+            phase: phase.into(),
+            at_s,
+        })
+    };
     // Pre-grasp: IK from home.
     let mut q = match ik::solve(robot, &anchor.pregrasp, None, stats) {
         Ok(q) => q,
-        Err(u) => return Some(Failure::Unreachable { phase: "pre-grasp".into(), at_s: 0.0, position_m: u.position_m, rotation_rad: u.rotation_rad, pose_has_ik_solution: Some(false) }),
+        Err(u) => {
+            return Some(Failure::Unreachable {
+                phase: "pre-grasp".into(),
+                at_s: 0.0,
+                position_m: u.position_m,
+                rotation_rad: u.rotation_rad,
+                pose_has_ik_solution: Some(false),
+            });
+        }
     };
     let mut clock = 0.0;
     let keep = |rollout: &mut Rollout, q: &[f64], obj: Isometry3<f64>, t: f64| {
@@ -263,7 +330,9 @@ fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &H
         let next: Vec<f64> = q.iter().zip(dq.iter()).map(|(a, d)| a + d).collect();
         clock += s.controller.dt;
         keep(rollout, &next, start, clock);
-        if let Some(c) = check_motion(world, robot, &q, &next, None, s.max_check_m).or_else(|| world.check(robot, &next, Some((&standing.0, &standing.1)))) {
+        if let Some(c) = check_motion(world, robot, &q, &next, None, s.max_check_m)
+            .or_else(|| world.check(robot, &next, Some((&standing.0, &standing.1))))
+        {
             return collided(c, "grasp", 0.0);
         }
         q = next;
@@ -274,7 +343,13 @@ fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &H
     }
     let (dp, dr) = pose_error(&robot.tcp_pose(&q), &anchor.grasp);
     if dp.norm() > 5e-3 || dr.norm() > 0.05 {
-        return Some(Failure::Unreachable { phase: "grasp".into(), at_s: 0.0, position_m: dp.norm(), rotation_rad: dr.norm(), pose_has_ik_solution: None });
+        return Some(Failure::Unreachable {
+            phase: "grasp".into(),
+            at_s: 0.0,
+            position_m: dp.norm(),
+            rotation_rad: dr.norm(),
+            pose_has_ik_solution: None,
+        });
     }
     // Attach: the TCP in the object frame, fixed from now on.
     let tcp0 = robot.tcp_pose(&q);
@@ -295,7 +370,14 @@ fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &H
         }
         let tcp = robot.tcp_pose(&q);
         keep(rollout, &q, tcp * g_inv, grasped_at + follow.elapsed_s);
-        if let Some(c) = check_motion(world, robot, &before, &q, Some((object, &g_inv)), s.max_check_m) {
+        if let Some(c) = check_motion(
+            world,
+            robot,
+            &before,
+            &q,
+            Some((object, &g_inv)),
+            s.max_check_m,
+        ) {
             return collided(c, "trajectory", t);
         }
         rollout.executed.push(tcp * g_inv);
@@ -303,18 +385,42 @@ fn run_pair(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object: &H
         if dp.norm() <= s.tolerance_m && dr.norm() <= s.tolerance_rad {
             follow.on_target();
         } else if !follow.behind() {
-            return Some(target_lost(robot, &q, &target, t, (dp.norm(), dr.norm()), s));
+            return Some(target_lost(
+                robot,
+                &q,
+                &target,
+                t,
+                (dp.norm(), dr.norm()),
+                s,
+            ));
         }
     }
-    criterion.and_then(|c| c.check(&rollout.executed, traj.poses)).map(|reason| Failure::Criterion { reason })
+    criterion
+        .and_then(|c| c.check(&rollout.executed, traj.poses))
+        .map(|reason| Failure::Criterion { reason })
 }
 
 /// Why a follower at posture `q`, `off` (m, rad) from `target`, lost it at `t` s for good: a
 /// joint at its limit, or the pose unreached — and, when the motion may catch up (execution),
 /// whether IK reaches that pose at all (kinematic and rapier followers alike).
-pub(crate) fn target_lost(robot: &Robot, q: &[f64], target: &Isometry3<f64>, t: f64, off: (f64, f64), s: &PairSettings) -> Failure {
-    if let Some((j, _)) = robot.joints.iter().zip(q).find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3) {
-        return Failure::JointLimit { joint: j.name.clone(), at_s: t };
+pub(crate) fn target_lost(
+    robot: &Robot,
+    q: &[f64],
+    target: &Isometry3<f64>,
+    t: f64,
+    off: (f64, f64),
+    s: &PairSettings,
+) -> Failure {
+    if let Some((j, _)) = robot
+        .joints
+        .iter()
+        .zip(q)
+        .find(|(j, v)| **v <= j.lower + 1e-3 || **v >= j.upper - 1e-3)
+    {
+        return Failure::JointLimit {
+            joint: j.name.clone(),
+            at_s: t,
+        };
     }
     Failure::Unreachable {
         phase: "trajectory".into(),
@@ -322,7 +428,8 @@ pub(crate) fn target_lost(robot: &Robot, q: &[f64], target: &Isometry3<f64>, t: 
         position_m: off.0,
         rotation_rad: off.1,
         // Its own stats: the label reports the follower's steps only.
-        pose_has_ik_solution: (s.catch_up > 0.0).then(|| ik::solve(robot, target, Some(q), &mut StepStats::default()).is_ok()),
+        pose_has_ik_solution: (s.catch_up > 0.0)
+            .then(|| ik::solve(robot, target, Some(q), &mut StepStats::default()).is_ok()),
     }
 }
 
@@ -346,16 +453,38 @@ impl Failure {
 impl std::fmt::Display for Failure {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Failure::Unreachable { phase, at_s, position_m, rotation_rad, pose_has_ik_solution } => {
-                write!(f, "{phase} target not reached at {at_s:.2} s (off by {position_m:.3} m, {rotation_rad:.3} rad)")?;
+            Failure::Unreachable {
+                phase,
+                at_s,
+                position_m,
+                rotation_rad,
+                pose_has_ik_solution,
+            } => {
+                write!(
+                    f,
+                    "{phase} target not reached at {at_s:.2} s (off by {position_m:.3} m, {rotation_rad:.3} rad)"
+                )?;
                 match pose_has_ik_solution {
-                    Some(true) => write!(f, "; the pose has an IK solution: the controller settled short of it"),
-                    Some(false) => write!(f, "; IK finds no posture of the arm that reaches the pose (10 seeds)"),
+                    Some(true) => write!(
+                        f,
+                        "; the pose has an IK solution: the controller settled short of it"
+                    ),
+                    Some(false) => write!(
+                        f,
+                        "; IK finds no posture of the arm that reaches the pose (10 seeds)"
+                    ),
                     None => Ok(()),
                 }
             }
-            Failure::JointLimit { joint, at_s } => write!(f, "`{joint}` at its limit at {at_s:.2} s"),
-            Failure::Collision { link, with, phase, at_s } => write!(f, "{link} hits {with} during {phase} at {at_s:.2} s"),
+            Failure::JointLimit { joint, at_s } => {
+                write!(f, "`{joint}` at its limit at {at_s:.2} s")
+            }
+            Failure::Collision {
+                link,
+                with,
+                phase,
+                at_s,
+            } => write!(f, "{link} hits {with} during {phase} at {at_s:.2} s"),
             Failure::Criterion { reason } => write!(f, "task criterion not met: {reason}"),
         }
     }

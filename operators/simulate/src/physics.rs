@@ -22,8 +22,9 @@ use psi_robot::Robot;
 use psi_robot::ik::{self, StepStats};
 use psi_robot::kinematics::pose_error;
 use rapier3d::prelude::{
-    ColliderBuilder, ColliderHandle, FixedJointBuilder, GenericJointBuilder, Group, InteractionGroups, InteractionTestMode, JointAxesMask, JointAxis, MultibodyJointHandle, PhysicsWorld, Pose,
-    RigidBodyBuilder, RigidBodyHandle, Rotation, Vector,
+    ColliderBuilder, ColliderHandle, FixedJointBuilder, GenericJointBuilder, Group,
+    InteractionGroups, InteractionTestMode, JointAxesMask, JointAxis, MultibodyJointHandle,
+    PhysicsWorld, Pose, RigidBodyBuilder, RigidBodyHandle, Rotation, Vector,
 };
 
 use crate::anchors::AnchorGrasp;
@@ -48,7 +49,13 @@ pub struct PhysicsSettings {
 
 impl Default for PhysicsSettings {
     fn default() -> Self {
-        PhysicsSettings { dt: 1.0 / 240.0, stiffness: 1e5, damping: 630.0, gravity: true, contact_tolerance_m: 0.005 }
+        PhysicsSettings {
+            dt: 1.0 / 240.0,
+            stiffness: 1e5,
+            damping: 630.0,
+            gravity: true,
+            contact_tolerance_m: 0.005,
+        }
     }
 }
 
@@ -63,17 +70,27 @@ const ROBOT: Group = Group::GROUP_2;
 fn to_pose(p: &Isometry3<f64>) -> Pose {
     let t = p.translation.vector;
     let q = p.rotation.into_inner();
-    Pose::from_parts(Vector::new(t.x as f32, t.y as f32, t.z as f32), Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize())
+    Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+    )
 }
 
 fn from_pose(p: &Pose) -> Isometry3<f64> {
     let (t, r) = (p.translation, p.rotation);
-    Isometry3::from_parts(Translation3::new(t.x as f64, t.y as f64, t.z as f64), UnitQuaternion::new_normalize(Quaternion::new(r.w as f64, r.x as f64, r.y as f64, r.z as f64)))
+    Isometry3::from_parts(
+        Translation3::new(t.x as f64, t.y as f64, t.z as f64),
+        UnitQuaternion::new_normalize(Quaternion::new(
+            r.w as f64, r.x as f64, r.y as f64, r.z as f64,
+        )),
+    )
 }
 
 /// The rotation taking +x (rapier's revolute axis) to `axis`.
 fn x_to(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
-    UnitQuaternion::rotation_between(&Vector3::x(), axis).unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI))
+    UnitQuaternion::rotation_between(&Vector3::x(), axis).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+    })
 }
 
 /// The arm (and what it holds) as a rapier multibody on a table.
@@ -95,9 +112,18 @@ pub(crate) struct PhysicsArm {
 impl PhysicsArm {
     /// The arm at configuration `q`, holding (if `held`) an upright cylinder (radius, height)
     /// whose frame is at `offset` in the TCP's frame.
-    pub fn new(robot: &Robot, q: &[f64], held: Option<(f64, f64, Isometry3<f64>)>, p: &PhysicsSettings) -> PhysicsArm {
+    pub fn new(
+        robot: &Robot,
+        q: &[f64],
+        held: Option<(f64, f64, Isometry3<f64>)>,
+        p: &PhysicsSettings,
+    ) -> PhysicsArm {
         let mut world = PhysicsWorld::new();
-        world.gravity = if p.gravity { Vector::new(0.0, 0.0, -9.81) } else { Vector::ZERO };
+        world.gravity = if p.gravity {
+            Vector::new(0.0, 0.0, -9.81)
+        } else {
+            Vector::ZERO
+        };
         world.integration_parameters.dt = p.dt as f32;
         // Every step's contacts computed afresh: their depths decide collisions.
         world.integration_parameters.contact_recycling = false;
@@ -106,18 +132,44 @@ impl PhysicsArm {
         let inert = InteractionGroups::new(Group::GROUP_3, Group::NONE, InteractionTestMode::And);
         let table_groups = InteractionGroups::new(TABLE, ROBOT, InteractionTestMode::And);
         // The table: a big slab whose top face is z = 0.
-        let (_, table) = world.insert(RigidBodyBuilder::fixed(), ColliderBuilder::cuboid(3.0, 3.0, 0.5).position(Pose::from_translation(Vector::new(0.0, 0.0, -0.5))).collision_groups(table_groups).solver_groups(table_groups));
+        let (_, table) = world.insert(
+            RigidBodyBuilder::fixed(),
+            ColliderBuilder::cuboid(3.0, 3.0, 0.5)
+                .position(Pose::from_translation(Vector::new(0.0, 0.0, -0.5)))
+                .collision_groups(table_groups)
+                .solver_groups(table_groups),
+        );
         let base = world.insert_body(RigidBodyBuilder::fixed());
         let k = robot.forward(q);
-        let bodies: Vec<RigidBodyHandle> = k.joints.iter().map(|f| world.insert_body(RigidBodyBuilder::dynamic().pose(to_pose(f)).can_sleep(false))).collect();
+        let bodies: Vec<RigidBodyHandle> = k
+            .joints
+            .iter()
+            .map(|f| {
+                world.insert_body(
+                    RigidBodyBuilder::dynamic()
+                        .pose(to_pose(f))
+                        .can_sleep(false),
+                )
+            })
+            .collect();
         let body_of = |j: Option<usize>| j.map_or(base, |i| bodies[i]);
         let mut names = Vec::new();
         for l in &robot.links {
-            let groups = if l.joint.is_none_or(|j| j == 0) { inert } else { touch_table };
+            let groups = if l.joint.is_none_or(|j| j == 0) {
+                inert
+            } else {
+                touch_table
+            };
             for (pose, s) in &l.shapes {
                 let (shape, local) = parry_shape(s);
-                let c = ColliderBuilder::new(shape).position(to_pose(&(l.offset * pose * local))).density(DENSITY).collision_groups(groups).solver_groups(groups);
-                let h = world.colliders.insert_with_parent(c, body_of(l.joint), &mut world.bodies);
+                let c = ColliderBuilder::new(shape)
+                    .position(to_pose(&(l.offset * pose * local)))
+                    .density(DENSITY)
+                    .collision_groups(groups)
+                    .solver_groups(groups);
+                let h = world
+                    .colliders
+                    .insert_with_parent(c, body_of(l.joint), &mut world.bodies);
                 if groups == touch_table {
                     names.push((h, l.name.clone()));
                 }
@@ -129,36 +181,72 @@ impl PhysicsArm {
             let mut b = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
                 .local_frame1(to_pose(&(j.origin * a)))
                 .local_frame2(to_pose(&Isometry3::from_parts(Translation3::identity(), a)))
-                .set_motor(JointAxis::AngX, q[i] as f32, 0.0, p.stiffness as f32, p.damping as f32);
+                .set_motor(
+                    JointAxis::AngX,
+                    q[i] as f32,
+                    0.0,
+                    p.stiffness as f32,
+                    p.damping as f32,
+                );
             if j.lower.is_finite() && j.upper.is_finite() {
                 b = b.limits(JointAxis::AngX, [j.lower as f32, j.upper as f32]);
             }
             let parent = if i == 0 { base } else { bodies[i - 1] };
-            joints.push(world.insert_multibody_joint(parent, bodies[i], b.build()).expect("a serial chain is a valid multibody"));
+            joints.push(
+                world
+                    .insert_multibody_joint(parent, bodies[i], b.build())
+                    .expect("a serial chain is a valid multibody"),
+            );
         }
         let object = held.map(|(radius, height, offset)| {
             let tcp_body = body_of(robot.tcp.joint);
             let pose = world.bodies[tcp_body].position();
             let at = from_pose(pose) * robot.tcp.offset * offset;
-            let h = world.insert_body(RigidBodyBuilder::dynamic().pose(to_pose(&at)).can_sleep(false));
+            let h = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(to_pose(&at))
+                    .can_sleep(false),
+            );
             // Shortened at the bottom by the tolerance: the object may sink that deep.
             let tol = p.contact_tolerance_m.min(0.5 * height);
             let (shape, local) = upright_cylinder(radius, 0.5 * (height - tol));
-            let c = ColliderBuilder::new(shape).position(to_pose(&(Isometry3::translation(0.0, 0.0, 0.5 * tol) * local))).density(DENSITY).collision_groups(touch_table).solver_groups(touch_table);
+            let c = ColliderBuilder::new(shape)
+                .position(to_pose(
+                    &(Isometry3::translation(0.0, 0.0, 0.5 * tol) * local),
+                ))
+                .density(DENSITY)
+                .collision_groups(touch_table)
+                .solver_groups(touch_table);
             let ch = world.colliders.insert_with_parent(c, h, &mut world.bodies);
             names.push((ch, "held object".to_string()));
-            let fixed = FixedJointBuilder::new().local_frame1(to_pose(&(robot.tcp.offset * offset))).local_frame2(Pose::IDENTITY);
-            world.insert_multibody_joint(tcp_body, h, fixed.build()).expect("the object hangs off the chain");
+            let fixed = FixedJointBuilder::new()
+                .local_frame1(to_pose(&(robot.tcp.offset * offset)))
+                .local_frame2(Pose::IDENTITY);
+            world
+                .insert_multibody_joint(tcp_body, h, fixed.build())
+                .expect("the object hangs off the chain");
             h
         });
-        let mut arm = PhysicsArm { world, base, bodies, joints, object, table, names, stiffness: p.stiffness as f32, damping: p.damping as f32 };
+        let mut arm = PhysicsArm {
+            world,
+            base,
+            bodies,
+            joints,
+            object,
+            table,
+            names,
+            stiffness: p.stiffness as f32,
+            damping: p.damping as f32,
+        };
         arm.set_configuration(q);
         arm
     }
 
     /// Put the joints at `q` (generalized coordinates and the bodies' poses).
     fn set_configuration(&mut self, q: &[f64]) {
-        let Some((mb, _)) = self.world.multibody_joints.get_mut(self.joints[0]) else { return };
+        let Some((mb, _)) = self.world.multibody_joints.get_mut(self.joints[0]) else {
+            return;
+        };
         // The root (fixed) first, so the degrees of freedom are the joints'.
         mb.forward_kinematics(&self.world.bodies, true);
         let mut disp = vec![0.0f32; mb.ndofs()];
@@ -167,7 +255,11 @@ impl PhysicsArm {
             let l = mb.link(link).expect("link");
             disp[l.assembly_id()] = q[i] as f32 - l.joint().coords()[3];
         }
-        let (mb, _) = self.world.multibody_joints.get_mut(self.joints[0]).expect("joint");
+        let (mb, _) = self
+            .world
+            .multibody_joints
+            .get_mut(self.joints[0])
+            .expect("joint");
         mb.apply_displacements(&disp);
         mb.forward_kinematics(&self.world.bodies, true);
         mb.update_rigid_bodies(&mut self.world.bodies, true);
@@ -196,14 +288,21 @@ impl PhysicsArm {
 
     /// The held object's pose (its frame), from its body.
     pub fn object_pose(&self) -> Option<Isometry3<f64>> {
-        self.object.map(|h| from_pose(self.world.bodies[h].position()))
+        self.object
+            .map(|h| from_pose(self.world.bodies[h].position()))
     }
 
     /// Motor targets (rad) and feed-forward velocities (rad/s).
     pub fn set_targets(&mut self, q: &[f64], v: &[f64]) {
         for (i, &h) in self.joints.iter().enumerate() {
             let (mb, link) = self.world.multibody_joints.get_mut(h).expect("joint");
-            mb.link_mut(link).expect("link").joint.data.set_motor(JointAxis::AngX, q[i] as f32, v[i] as f32, self.stiffness, self.damping);
+            mb.link_mut(link).expect("link").joint.data.set_motor(
+                JointAxis::AngX,
+                q[i] as f32,
+                v[i] as f32,
+                self.stiffness,
+                self.damping,
+            );
         }
     }
 
@@ -216,11 +315,22 @@ impl PhysicsArm {
     /// A collider the table pushes on or that penetrates it.
     fn table_contact(&self) -> Option<String> {
         for pair in self.world.contact_pairs_with(self.table) {
-            let other = if pair.collider1 == self.table { pair.collider2 } else { pair.collider1 };
+            let other = if pair.collider1 == self.table {
+                pair.collider2
+            } else {
+                pair.collider1
+            };
             let pushed = pair.total_impulse_magnitude() > 0.0;
-            let deep = pair.find_deepest_contact().is_some_and(|(_, c)| c.dist < 0.0);
+            let deep = pair
+                .find_deepest_contact()
+                .is_some_and(|(_, c)| c.dist < 0.0);
             if pushed || deep {
-                return Some(self.names.iter().find(|(h, _)| *h == other).map_or_else(|| "robot".to_string(), |(_, n)| n.clone()));
+                return Some(
+                    self.names
+                        .iter()
+                        .find(|(h, _)| *h == other)
+                        .map_or_else(|| "robot".to_string(), |(_, n)| n.clone()),
+                );
             }
         }
         None
@@ -233,24 +343,78 @@ impl PhysicsArm {
 /// standing on the table). Returns the label and the executed object trajectory from the
 /// grasp on.
 #[allow(clippy::too_many_arguments)]
-pub fn execute_physics(robot: &Robot, world: &CollisionWorld, traj: &Trajectory, object_radius_m: f64, object_height_m: f64, object: &HeldObject, anchor: &AnchorGrasp, criterion: Option<&TaskCriterion>, s: &PairSettings, p: &PhysicsSettings) -> (PairLabel, Vec<Isometry3<f64>>) {
+pub fn execute_physics(
+    robot: &Robot,
+    world: &CollisionWorld,
+    traj: &Trajectory,
+    object_radius_m: f64,
+    object_height_m: f64,
+    object: &HeldObject,
+    anchor: &AnchorGrasp,
+    criterion: Option<&TaskCriterion>,
+    s: &PairSettings,
+    p: &PhysicsSettings,
+) -> (PairLabel, Vec<Isometry3<f64>>) {
     // Approach and grasp: the kinematic mode on the trajectory's first frame alone.
-    let first = Trajectory { poses: &traj.poses[..1], fps: traj.fps };
+    let first = Trajectory {
+        poses: &traj.poses[..1],
+        fps: traj.fps,
+    };
     let (approach, rollout) = pair::execute_recorded(robot, world, &first, object, anchor, None, s);
-    let mut stats = StepStats { steps: approach.controller_steps, active_set_solves: approach.active_set_solves, qp_solves: approach.qp_solves, ..Default::default() };
+    let mut stats = StepStats {
+        steps: approach.controller_steps,
+        active_set_solves: approach.active_set_solves,
+        qp_solves: approach.qp_solves,
+        ..Default::default()
+    };
     let mut executed = Vec::new();
     let failure = match (&approach.failure, rollout.joints.last()) {
         (Some(f), _) => Some(f.clone()),
-        (None, None) => Some(Failure::Unreachable { phase: "grasp".into(), at_s: 0.0, position_m: f64::INFINITY, rotation_rad: f64::INFINITY, pose_has_ik_solution: None }),
-        (None, Some(q)) => follow(robot, traj, object_radius_m, object_height_m, q, criterion, s, p, &mut stats, &mut executed),
+        (None, None) => Some(Failure::Unreachable {
+            phase: "grasp".into(),
+            at_s: 0.0,
+            position_m: f64::INFINITY,
+            rotation_rad: f64::INFINITY,
+            pose_has_ik_solution: None,
+        }),
+        (None, Some(q)) => follow(
+            robot,
+            traj,
+            object_radius_m,
+            object_height_m,
+            q,
+            criterion,
+            s,
+            p,
+            &mut stats,
+            &mut executed,
+        ),
     };
-    let label = PairLabel { anchor: anchor.index, success: failure.is_none(), failure, controller_steps: stats.steps, active_set_solves: stats.active_set_solves, qp_solves: stats.qp_solves };
+    let label = PairLabel {
+        anchor: anchor.index,
+        success: failure.is_none(),
+        failure,
+        controller_steps: stats.steps,
+        active_set_solves: stats.active_set_solves,
+        qp_solves: stats.qp_solves,
+    };
     (label, executed)
 }
 
 /// From the grasp at `q` on: the trajectory on the rapier arm.
 #[allow(clippy::too_many_arguments)]
-fn follow(robot: &Robot, traj: &Trajectory, radius: f64, height: f64, q: &[f64], criterion: Option<&TaskCriterion>, s: &PairSettings, p: &PhysicsSettings, stats: &mut StepStats, executed: &mut Vec<Isometry3<f64>>) -> Option<Failure> {
+fn follow(
+    robot: &Robot,
+    traj: &Trajectory,
+    radius: f64,
+    height: f64,
+    q: &[f64],
+    criterion: Option<&TaskCriterion>,
+    s: &PairSettings,
+    p: &PhysicsSettings,
+    stats: &mut StepStats,
+    executed: &mut Vec<Isometry3<f64>>,
+) -> Option<Failure> {
     let start = traj.poses[0];
     let tcp0 = robot.tcp_pose(q);
     // The TCP in the object frame, and the object in the TCP frame.
@@ -271,14 +435,27 @@ fn follow(robot: &Robot, traj: &Trajectory, radius: f64, height: f64, q: &[f64],
                 *qi += d;
             }
         }
-        let v: Vec<f64> = next.iter().zip(&command).map(|(b, a)| (b - a) / TICK).collect();
+        let v: Vec<f64> = next
+            .iter()
+            .zip(&command)
+            .map(|(b, a)| (b - a) / TICK)
+            .collect();
         for j in 1..=n {
             let f = j as f64 / n as f64;
-            let ramp: Vec<f64> = command.iter().zip(&next).map(|(a, b)| a + (b - a) * f).collect();
+            let ramp: Vec<f64> = command
+                .iter()
+                .zip(&next)
+                .map(|(a, b)| a + (b - a) * f)
+                .collect();
             arm.set_targets(&ramp, &v);
             clock += p.dt;
             if let Some(link) = arm.step() {
-                return Some(Failure::Collision { link, with: "table".into(), phase: "trajectory".into(), at_s: clock.min(t) });
+                return Some(Failure::Collision {
+                    link,
+                    with: "table".into(),
+                    phase: "trajectory".into(),
+                    at_s: clock.min(t),
+                });
             }
         }
         command = next;
@@ -288,10 +465,19 @@ fn follow(robot: &Robot, traj: &Trajectory, radius: f64, height: f64, q: &[f64],
         if dp.norm() <= s.tolerance_m && dr.norm() <= s.tolerance_rad {
             follow.on_target();
         } else if !follow.behind() {
-            return Some(pair::target_lost(robot, &arm.measured(), &target, t, (dp.norm(), dr.norm()), s));
+            return Some(pair::target_lost(
+                robot,
+                &arm.measured(),
+                &target,
+                t,
+                (dp.norm(), dr.norm()),
+                s,
+            ));
         }
     }
-    criterion.and_then(|c| c.check(executed, traj.poses)).map(|reason| Failure::Criterion { reason })
+    criterion
+        .and_then(|c| c.check(executed, traj.poses))
+        .map(|reason| Failure::Criterion { reason })
 }
 
 #[cfg(test)]
@@ -311,10 +497,18 @@ mod tests {
 
     #[test]
     fn the_motors_hold_a_configuration_where_forward_kinematics_puts_it() {
-        let p = PhysicsSettings { gravity: false, ..Default::default() };
+        let p = PhysicsSettings {
+            gravity: false,
+            ..Default::default()
+        };
         for name in ["xarm7", "ur5e"] {
             let robot = Robot::load(name).unwrap();
-            let q: Vec<f64> = robot.home().iter().enumerate().map(|(i, h)| h + 0.3 * ((i as f64) * 1.7).sin()).collect();
+            let q: Vec<f64> = robot
+                .home()
+                .iter()
+                .enumerate()
+                .map(|(i, h)| h + 0.3 * ((i as f64) * 1.7).sin())
+                .collect();
             let zero = vec![0.0; q.len()];
             // Built at q, and driven to q from home.
             for from in [q.clone(), robot.home().to_vec()] {
@@ -328,11 +522,21 @@ mod tests {
                     assert!((a - b).abs() < 1e-3, "{name}: measured {m:?}, held {q:?}");
                 }
                 let (dp, dr) = pose_error(&arm.tcp(&robot), &robot.tcp_pose(&q));
-                assert!(dp.norm() < 1e-3 && dr.norm() < 1e-3, "{name}: TCP off by {} m, {} rad", dp.norm(), dr.norm());
+                assert!(
+                    dp.norm() < 1e-3 && dr.norm() < 1e-3,
+                    "{name}: TCP off by {} m, {} rad",
+                    dp.norm(),
+                    dr.norm()
+                );
                 // Every joint's body where forward kinematics puts the joint frame.
                 for (i, f) in robot.forward(&q).joints.iter().enumerate() {
                     let (dp, dr) = pose_error(&arm.body_pose(Some(i)), f);
-                    assert!(dp.norm() < 1e-3 && dr.norm() < 1e-3, "{name}: joint {i} off by {} m, {} rad", dp.norm(), dr.norm());
+                    assert!(
+                        dp.norm() < 1e-3 && dr.norm() < 1e-3,
+                        "{name}: joint {i} off by {} m, {} rad",
+                        dp.norm(),
+                        dr.norm()
+                    );
                 }
             }
         }
@@ -343,7 +547,25 @@ mod tests {
         let world = CollisionWorld::new(&robot, Vec::new());
         let traj = Trajectory { poses, fps: 30.0 };
         let u = Point3::from(poses[0].translation.vector);
-        AnchorGrid::default().grasps(&u).iter().map(|a| execute_physics(&robot, &world, &traj, 0.033, 0.122, &can(), a, TaskCriterion::shipped("pick-place").ok().as_ref(), &PairSettings::default(), &PhysicsSettings::default()).0).collect()
+        AnchorGrid::default()
+            .grasps(&u)
+            .iter()
+            .map(|a| {
+                execute_physics(
+                    &robot,
+                    &world,
+                    &traj,
+                    0.033,
+                    0.122,
+                    &can(),
+                    a,
+                    TaskCriterion::shipped("pick-place").ok().as_ref(),
+                    &PairSettings::default(),
+                    &PhysicsSettings::default(),
+                )
+                .0
+            })
+            .collect()
     }
 
     #[test]
@@ -367,12 +589,19 @@ mod tests {
 
     #[test]
     fn a_trajectory_through_the_table_collides_with_it() {
-        let mut poses = carry(Vector3::new(0.40, 0.0, 0.061), Vector3::new(0.40, 0.1, -0.05), 1.0);
-        poses.extend(carry(Vector3::new(0.40, 0.1, -0.05), Vector3::new(0.40, 0.2, 0.061), 1.0));
+        let mut poses = carry(
+            Vector3::new(0.40, 0.0, 0.061),
+            Vector3::new(0.40, 0.1, -0.05),
+            1.0,
+        );
+        poses.extend(carry(
+            Vector3::new(0.40, 0.1, -0.05),
+            Vector3::new(0.40, 0.2, 0.061),
+            1.0,
+        ));
         let labels = labels(&poses);
         assert!(labels.iter().all(|l| !l.success), "{labels:#?}");
         let table = labels.iter().filter(|l| matches!(&l.failure, Some(Failure::Collision { with, phase, .. }) if with == "table" && phase == "trajectory")).count();
         assert!(table >= 3, "{labels:#?}");
     }
 }
-

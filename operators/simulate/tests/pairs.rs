@@ -140,11 +140,31 @@ fn a_trajectory_that_dips_through_the_table_fails_with_a_collision() {
 fn a_table_placed_higher_in_the_deployment_is_hit_where_the_default_one_is_not() {
     let robot = Robot::load("xarm7").unwrap();
     let poses = vec![at(0.40, 0.0, 0.061); 30];
-    let traj = Trajectory { poses: &poses, fps: 30.0 };
+    let traj = Trajectory {
+        poses: &poses,
+        fps: 30.0,
+    };
     let u = Point3::from(poses[0].translation.vector);
     let mut world = CollisionWorld::new(&robot, Vec::new());
     let anchors = AnchorGrid::default().grasps(&u);
-    let ok = |world: &CollisionWorld| anchors.iter().filter(|a| execute(&robot, world, &traj, &can(), a, None, &PairSettings::default()).0.success).count();
+    let ok = |world: &CollisionWorld| {
+        anchors
+            .iter()
+            .filter(|a| {
+                execute(
+                    &robot,
+                    world,
+                    &traj,
+                    &can(),
+                    a,
+                    None,
+                    &PairSettings::default(),
+                )
+                .0
+                .success
+            })
+            .count()
+    };
     assert!(ok(&world) >= 5);
     // The robot's base 10 cm below the table top: the can (as placed) is now inside the table.
     world.table_z_m = 0.1;
@@ -156,32 +176,56 @@ fn an_arm_that_falls_behind_finishes_late_when_allowed_to_catch_up() {
     // A 40 cm carry in 0.4 s: faster than the xArm7's joints can follow.
     let robot = Robot::load("xarm7").unwrap();
     let world = CollisionWorld::new(&robot, Vec::new());
-    let mut poses = carry(Vector3::new(0.40, -0.2, 0.15), Vector3::new(0.40, 0.2, 0.15), 0.4);
+    let mut poses = carry(
+        Vector3::new(0.40, -0.2, 0.15),
+        Vector3::new(0.40, 0.2, 0.15),
+        0.4,
+    );
     poses.extend(vec![*poses.last().unwrap(); 3]);
-    let traj = Trajectory { poses: &poses, fps: 30.0 };
+    let traj = Trajectory {
+        poses: &poses,
+        fps: 30.0,
+    };
     let u = Point3::from(poses[0].translation.vector);
     let grasps = AnchorGrid::default().grasps(&u);
     let strict = PairSettings::default();
-    let patient = PairSettings { catch_up: 4.0, ..PairSettings::default() };
+    let patient = PairSettings {
+        catch_up: 4.0,
+        ..PairSettings::default()
+    };
     let (mut behind, mut at_pace_ok, mut late_ok) = (0, 0, 0);
     for a in &grasps {
         let (at_pace, _) = execute(&robot, &world, &traj, &can(), a, None, &strict);
         let (late, executed) = execute(&robot, &world, &traj, &can(), a, None, &patient);
         at_pace_ok += at_pace.success as usize;
         late_ok += late.success as usize;
-        if matches!(&at_pace.failure, Some(Failure::Unreachable { phase, .. }) if phase == "trajectory") {
+        if matches!(&at_pace.failure, Some(Failure::Unreachable { phase, .. }) if phase == "trajectory")
+        {
             behind += 1;
             if late.success {
                 // It got there: the held object ends at the trajectory's end.
                 let end = executed.last().unwrap().translation.vector;
-                assert!((end - poses.last().unwrap().translation.vector).norm() < 0.02, "{end:?}");
+                assert!(
+                    (end - poses.last().unwrap().translation.vector).norm() < 0.02,
+                    "{end:?}"
+                );
             }
         }
         // Waiting never turns a success into a failure.
-        assert!(!at_pace.success || late.success, "anchor {}: {late:?}", a.index);
+        assert!(
+            !at_pace.success || late.success,
+            "anchor {}: {late:?}",
+            a.index
+        );
     }
-    assert!(behind >= 3, "the carry should be too fast at its own pace for most anchors");
-    assert!(late_ok > at_pace_ok, "{late_ok} anchors succeed with catch-up, {at_pace_ok} without");
+    assert!(
+        behind >= 3,
+        "the carry should be too fast at its own pace for most anchors"
+    );
+    assert!(
+        late_ok > at_pace_ok,
+        "{late_ok} anchors succeed with catch-up, {at_pace_ok} without"
+    );
 }
 
 #[test]
@@ -189,25 +233,64 @@ fn a_target_out_of_the_arms_reach_is_told_from_one_the_controller_settled_short_
     // Carried out to 1.6 m: no posture of the xArm7 reaches the end.
     let robot = Robot::load("xarm7").unwrap();
     let world = CollisionWorld::new(&robot, Vec::new());
-    let poses = carry(Vector3::new(0.45, 0.0, 0.11), Vector3::new(1.6, 0.0, 0.4), 2.0);
-    let traj = Trajectory { poses: &poses, fps: 30.0 };
+    let poses = carry(
+        Vector3::new(0.45, 0.0, 0.11),
+        Vector3::new(1.6, 0.0, 0.4),
+        2.0,
+    );
+    let traj = Trajectory {
+        poses: &poses,
+        fps: 30.0,
+    };
     let u = Point3::from(poses[0].translation.vector);
-    let patient = PairSettings { catch_up: 0.5, ..PairSettings::default() };
+    let patient = PairSettings {
+        catch_up: 0.5,
+        ..PairSettings::default()
+    };
     let mut asked = 0;
     for a in &AnchorGrid::default().grasps(&u) {
-        let (strict, _) = execute(&robot, &world, &traj, &can(), a, None, &PairSettings::default());
-        if let Some(Failure::Unreachable { phase, pose_has_ik_solution, .. }) = &strict.failure {
+        let (strict, _) = execute(
+            &robot,
+            &world,
+            &traj,
+            &can(),
+            a,
+            None,
+            &PairSettings::default(),
+        );
+        if let Some(Failure::Unreachable {
+            phase,
+            pose_has_ik_solution,
+            ..
+        }) = &strict.failure
+        {
             // Labelling (no catch-up) does not ask.
-            assert!(phase != "trajectory" || pose_has_ik_solution.is_none(), "{strict:?}");
+            assert!(
+                phase != "trajectory" || pose_has_ik_solution.is_none(),
+                "{strict:?}"
+            );
         }
         let (late, _) = execute(&robot, &world, &traj, &can(), a, None, &patient);
-        if let Some(f @ Failure::Unreachable { phase, pose_has_ik_solution, .. }) = &late.failure
+        if let Some(
+            f @ Failure::Unreachable {
+                phase,
+                pose_has_ik_solution,
+                ..
+            },
+        ) = &late.failure
             && phase == "trajectory"
         {
             assert_eq!(*pose_has_ik_solution, Some(false), "{f}");
-            assert!(f.to_string().contains("IK finds no posture of the arm that reaches the pose"), "{f}");
+            assert!(
+                f.to_string()
+                    .contains("IK finds no posture of the arm that reaches the pose"),
+                "{f}"
+            );
             asked += 1;
         }
     }
-    assert!(asked > 0, "some anchor should lose the target on the way out");
+    assert!(
+        asked > 0,
+        "some anchor should lose the target on the way out"
+    );
 }
