@@ -19,5 +19,5 @@ nodes:
     inputs: {trajectories: track/trajectories}
   - id: dataset
     operator: imitate.dataset
-    config: {width: 64, height: 48, path: out/imitate/tasks50.safetensors}
+    config: {width: 64, height: 48, path: ../out/imitate/tasks50.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: track/trajectories, labels: simulate/labels}

@@ -24,7 +24,7 @@ nodes:
       trajectories: track/trajectories
   - id: dataset
     operator: imitate.dataset
-    config: {path: out/imitate/pour.safetensors}
+    config: {path: ../out/imitate/pour.safetensors}
     inputs:
       episode: capture/episode
       color: capture/color
@@ -33,6 +33,6 @@ nodes:
       labels: simulate/labels
   - id: train
     operator: imitate.train
-    config: {out: out/imitate/policy, schedule: task, epochs_scale: 0.1}
+    config: {out: ../out/imitate/policy, schedule: task, epochs_scale: 0.1}
     inputs:
       samples: dataset/samples

@@ -24,7 +24,7 @@ nodes:
   - id: report
     operator: demo.report
     machine: robot-pc
-    config: {out: out/lab-report.json}
+    config: {out: ../out/lab-report.json}
     inputs:
       observed: demos/tracks
       smoothed: {from: smooth/tracks, queue: 8}

@@ -20,7 +20,7 @@ nodes:
   - id: report
     operator: demo.report
     machine: robot
-    config: {out: out/laptop-report.json}
+    config: {out: ../out/laptop-report.json}
     inputs:
       observed: demos/tracks
       smoothed: {from: smooth/tracks, queue: 8}

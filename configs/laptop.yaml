@@ -85,36 +85,36 @@ nodes:
     inputs: {trajectories: clips-icp/trajectories}
   - id: data-icp
     operator: imitate.dataset
-    config: {width: 64, height: 48, path: report/datasets/icp.safetensors}
+    config: {width: 64, height: 48, path: ../report/datasets/icp.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: icp/trajectories, labels: label-icp/labels}
   - id: data-model
     operator: imitate.dataset
-    config: {width: 64, height: 48, path: report/datasets/model.safetensors}
+    config: {width: 64, height: 48, path: ../report/datasets/model.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-model/labels}
   - id: data-panda
     operator: imitate.dataset
-    config: {width: 64, height: 48, path: report/datasets/panda.safetensors}
+    config: {width: 64, height: 48, path: ../report/datasets/panda.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-panda/labels}
   - id: data-gen3
     operator: imitate.dataset
-    config: {width: 64, height: 48, path: report/datasets/gen3.safetensors}
+    config: {width: 64, height: 48, path: ../report/datasets/gen3.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-gen3/labels}
   - id: data-ur5e
     operator: imitate.dataset
-    config: {width: 64, height: 48, path: report/datasets/ur5e.safetensors}
+    config: {width: 64, height: 48, path: ../report/datasets/ur5e.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: model/trajectories, labels: label-ur5e/labels}
   - id: data-oracle
     operator: imitate.dataset
-    config: {width: 64, height: 48, path: report/datasets/oracle.safetensors}
+    config: {width: 64, height: 48, path: ../report/datasets/oracle.safetensors}
     inputs: {episode: capture/episode, color: capture/color, mask: capture/mask, trajectories: oracle/trajectories, labels: label-oracle/labels}
   - id: data-clips
     operator: imitate.dataset
-    config: {width: 64, height: 48, path: report/datasets/clips.safetensors}
+    config: {width: 64, height: 48, path: ../report/datasets/clips.safetensors}
     inputs: {episode: clips/episode, color: clips/color, mask: clips/mask, trajectories: clips-icp/trajectories, labels: label-clips/labels}
   - id: evaluate
     operator: execute.evaluate
     config:
-      out: report
+      out: ../report
       holdout: 8
       robot: xarm7
       training: {width: 64, height: 48, channels: 16, epochs_scale: 0.1, lr: 0.001, seed: 0, goal_skip: true}

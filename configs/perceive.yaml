@@ -24,6 +24,6 @@ nodes:
       trajectories: track/trajectories
   - id: record
     operator: record.mcap
-    config: {path: out/perceive.mcap}
+    config: {path: ../out/perceive.mcap}
     inputs:
       in: [track/tracks, track/trajectories, simulate/labels]

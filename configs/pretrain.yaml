@@ -2,7 +2,7 @@
 # object shapes and sizes (capture's pretraining set) → ground-truth trajectories → pair labels
 # → training samples → the pretraining schedule (800 epochs on L_traj, then 200 on
 # L_traj + 0.01 L_grasp; scaled to a tenth here — `epochs_scale: 1` and `episodes: 1580` for
-# the paper's). Task-specific training then starts from it: `init: out/pretrain/policy` on an
+# the paper's). Task-specific training then starts from it: `init: ../out/pretrain/policy` on an
 # `imitate.train` node, or `psi train --init out/pretrain/policy`.
 name: psi-pretrain
 transport: inproc
@@ -23,7 +23,7 @@ nodes:
       trajectories: track/trajectories
   - id: dataset
     operator: imitate.dataset
-    config: {path: out/pretrain/clips.safetensors}
+    config: {path: ../out/pretrain/clips.safetensors}
     inputs:
       episode: capture/episode
       color: capture/color
@@ -32,6 +32,6 @@ nodes:
       labels: simulate/labels
   - id: train
     operator: imitate.train
-    config: {out: out/pretrain/policy, schedule: pretrain, epochs_scale: 0.1}
+    config: {out: ../out/pretrain/policy, schedule: pretrain, epochs_scale: 0.1}
     inputs:
       samples: dataset/samples

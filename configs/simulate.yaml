@@ -21,6 +21,6 @@ nodes:
       trajectories: track/trajectories
   - id: record
     operator: record.mcap
-    config: {path: out/simulate.mcap}
+    config: {path: ../out/simulate.mcap}
     inputs:
       in: [track/trajectories, simulate/labels]

@@ -13,7 +13,7 @@ nodes:
       tracks: demos/tracks
   - id: report
     operator: demo.report
-    config: {out: out/laptop-report.json}
+    config: {out: ../out/laptop-report.json}
     inputs:
       observed: demos/tracks
       smoothed: {from: smooth/tracks, queue: 8}

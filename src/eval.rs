@@ -6,8 +6,8 @@ use std::process::ExitCode;
 use psi_execute::experiment::Results;
 
 /// The report folder of a graph's `execute.evaluate` node.
-fn report_of(graph: &Path) -> Result<PathBuf, String> {
-    let g = psi_dataflow::Graph::load(graph, &crate::registry()).map_err(|_| {
+fn report_of(graph: &Path, set: &[psi_dataflow::Override]) -> Result<PathBuf, String> {
+    let g = psi_dataflow::Graph::load_with(graph, &crate::registry(), set).map_err(|_| {
         format!(
             "{}: not a valid graph (`psi check {}` says why)",
             graph.display(),
@@ -71,6 +71,7 @@ fn print(r: &Results, report: &Path) {
 
 pub fn eval(
     graph: &Path,
+    set: &[psi_dataflow::Override],
     report: Option<&Path>,
     json: bool,
     run: impl FnOnce(&Path) -> ExitCode,
@@ -78,7 +79,7 @@ pub fn eval(
     let dir = match report {
         Some(r) => r.to_path_buf(),
         None => {
-            let dir = match report_of(graph) {
+            let dir = match report_of(graph, set) {
                 Ok(d) => d,
                 Err(e) => {
                     eprintln!("error: {e}");

@@ -19,9 +19,9 @@ mod sim;
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use psi_dataflow::{
-    Graph, InProc, LoadError, Registry, RunOptions, Transport, TransportKind, ZenohOverrides,
-    ZenohTransport, bench,
+    Graph, InProc, LoadError, Override, Registry, RunOptions, Transport, TransportKind, bench,
 };
+use psi_zenoh::{ZenohOverrides, ZenohTransport};
 
 /// Teach robots manipulation from human RGB-D videos: Perceive, Simulate, Imitate — as a
 /// dataflow graph of operators, in one process or over many machines.
@@ -42,6 +42,8 @@ enum Command {
         /// Print the resolved graph as JSON.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        set: SetArgs,
     },
     /// Print a graph as Graphviz DOT or Mermaid (`psi graph g.yaml | dot -Tsvg > g.svg`).
     Graph {
@@ -49,11 +51,15 @@ enum Command {
         graph: PathBuf,
         #[arg(long, value_enum, default_value_t = GraphFormat::Dot)]
         format: GraphFormat,
+        #[command(flatten)]
+        set: SetArgs,
     },
     /// Run a graph; prints per-stream and per-node statistics at the end.
     Run {
         /// The graph YAML file.
         graph: PathBuf,
+        #[command(flatten)]
+        set: SetArgs,
         /// Run only the nodes placed on this machine (`machine:` in the graph; nodes without
         /// one are on `default`). Without it, the whole graph runs in this process.
         #[arg(long)]
@@ -82,6 +88,8 @@ enum Command {
         /// or any zenoh client (give endpoints with --listen / --connect).
         #[arg(long)]
         graph: Option<PathBuf>,
+        #[command(flatten)]
+        set: SetArgs,
         #[command(flatten)]
         zenoh: ZenohArgs,
         /// Without --graph: seconds to wait for a subscriber on every replayed stream.
@@ -128,7 +136,8 @@ enum Command {
     /// Synthetic human demonstrations.
     #[command(subcommand)]
     Demo(demo::DemoCommand),
-    /// Robot models: list them, forward and inverse kinematics.
+    /// Robot models: list them, forward and inverse kinematics. Quaternions on the command
+    /// line and in JSON are w, x, y, z (scalar first); TUM trajectory files keep TUM's order.
     #[command(subcommand)]
     Robot(robot::RobotCommand),
     /// The Simulate step: pair execution and its benchmark.
@@ -152,6 +161,8 @@ enum Command {
         /// The graph to run.
         #[arg(default_value = "configs/laptop.yaml")]
         graph: PathBuf,
+        #[command(flatten)]
+        set: SetArgs,
         /// Do not run anything: print the tables of this report folder (its results.json).
         #[arg(long)]
         report: Option<PathBuf>,
@@ -165,6 +176,19 @@ enum Command {
     /// Benchmarks that print tables.
     #[command(subcommand)]
     Bench(BenchCommand),
+}
+
+/// `--set`, for every command that reads a graph.
+#[derive(clap::Args, Clone, Debug, Default)]
+struct SetArgs {
+    /// Override one value of the graph, validated like the file: `NODE.config.KEY=VALUE`,
+    /// `NODE.workers=2`, `zenoh.listen=tcp/127.0.0.1:7447` (repeatable; the value is YAML).
+    #[arg(long = "set", value_name = "PATH=VALUE", value_parser = parse_override)]
+    set: Vec<Override>,
+}
+
+fn parse_override(text: &str) -> Result<Override, String> {
+    Override::parse(text).map_err(|e| e.reason)
 }
 
 /// zenoh options of `psi run` and `psi replay`.
@@ -354,12 +378,14 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| "info,zenoh=error,zenoh_transport=error,factrs=warn".into()),
         )
         .with_writer(std::io::stderr)
+        // Colours only on a terminal: a log sent to a file or a pipe stays plain text.
+        .with_ansi(std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none())
         .with_target(false)
         .init();
     let cli = Cli::parse();
     match cli.command {
-        Command::Check { graph, json } => check(&graph, json),
-        Command::Graph { graph, format } => match load(&graph) {
+        Command::Check { graph, json, set } => check(&graph, &set.set, json),
+        Command::Graph { graph, format, set } => match load(&graph, &set.set) {
             Ok(g) => {
                 print!(
                     "{}",
@@ -377,19 +403,23 @@ fn main() -> ExitCode {
             report,
             json,
             quiet,
-        } => eval::eval(&graph, report.as_deref(), json, |g| match load(g) {
-            Ok(g) => run(
-                g,
-                RunOptions::default(),
-                ZenohArgs::default().overrides(None),
-                &RecordArgs::default(),
-                false,
-                quiet,
-            ),
-            Err(code) => code,
+            set,
+        } => eval::eval(&graph, &set.set, report.as_deref(), json, |g| {
+            match load(g, &set.set) {
+                Ok(g) => run(
+                    g,
+                    RunOptions::default(),
+                    ZenohArgs::default().overrides(None),
+                    &RecordArgs::default(),
+                    false,
+                    quiet,
+                ),
+                Err(code) => code,
+            }
         }),
         Command::Run {
             graph,
+            set,
             machine,
             zenoh,
             peer_timeout,
@@ -398,7 +428,7 @@ fn main() -> ExitCode {
             record,
         } => {
             let overrides = zenoh.overrides(peer_timeout);
-            match load(&graph) {
+            match load(&graph, &set.set) {
                 Ok(g) => run(
                     g,
                     RunOptions {
@@ -416,6 +446,7 @@ fn main() -> ExitCode {
         Command::Replay {
             file,
             graph,
+            set,
             rate,
             topics,
             start,
@@ -445,7 +476,9 @@ fn main() -> ExitCode {
             };
             let overrides = zenoh.overrides(None);
             match graph {
-                Some(graph) => replay(plan, &graph, machine, overrides, &record, json, quiet),
+                Some(graph) => replay(
+                    plan, &graph, &set.set, machine, overrides, &record, json, quiet,
+                ),
                 None => replay_to_zenoh(plan, overrides, wait, json),
             }
         }
@@ -514,13 +547,13 @@ fn main() -> ExitCode {
                     return ExitCode::FAILURE;
                 }
             };
-            let plan = psi_dataflow::zenoh::bench::TransportPlan {
+            let plan = psi_zenoh::bench::TransportPlan {
                 sizes,
                 repeat,
                 ..Default::default()
             };
             eprintln!("benchmarking on 127.0.0.1 (separate processes; about a minute per repeat)…");
-            match psi_dataflow::zenoh::bench::run(&exe, &plan) {
+            match psi_zenoh::bench::run(&exe, &plan) {
                 Ok((rows, pool)) if json => {
                     println!(
                         "{}",
@@ -542,7 +575,7 @@ fn main() -> ExitCode {
                     println!(
                         "thread from zenoh's FIFO channel); ratios are psi / raw; p50: paced (1 ms apart; 10 ms over 128 KiB),\nraw in zenoh's callback, +thread on an application thread\n"
                     );
-                    print!("{}", psi_dataflow::zenoh::bench::tables(&rows, &pool));
+                    print!("{}", psi_zenoh::bench::tables(&rows, &pool));
                     ExitCode::SUCCESS
                 }
                 Err(e) => {
@@ -560,7 +593,7 @@ fn main() -> ExitCode {
             out,
             channel,
         }) => {
-            use psi_dataflow::zenoh::bench::{raw_publisher, raw_subscriber};
+            use psi_zenoh::bench::{raw_publisher, raw_subscriber};
             let r = match (role, out) {
                 (RawRole::Sub, Some(out)) => raw_subscriber(&endpoint, count, &out, channel),
                 (RawRole::Sub, None) => Err("--out is required for the subscriber".into()),
@@ -617,8 +650,8 @@ fn main() -> ExitCode {
 }
 
 /// Load and validate; on failure print the diagnostics and return the exit code.
-fn load(path: &std::path::Path) -> Result<Graph, ExitCode> {
-    match Graph::load(path, &registry()) {
+fn load(path: &std::path::Path, set: &[Override]) -> Result<Graph, ExitCode> {
+    match Graph::load_with(path, &registry(), set) {
         Ok(g) => Ok(g),
         Err(LoadError::Invalid(errors)) => {
             eprint!("{}", errors.render());
@@ -631,8 +664,8 @@ fn load(path: &std::path::Path) -> Result<Graph, ExitCode> {
     }
 }
 
-fn check(path: &std::path::Path, json: bool) -> ExitCode {
-    let g = match load(path) {
+fn check(path: &std::path::Path, set: &[Override], json: bool) -> ExitCode {
+    let g = match load(path, set) {
         Ok(g) => g,
         Err(code) => return code,
     };
@@ -731,13 +764,14 @@ fn add_recorder(
 fn replay(
     plan: psi_record::ReplayPlan,
     graph: &std::path::Path,
+    set: &[Override],
     machine: Option<String>,
     overrides: ZenohOverrides,
     record: &RecordArgs,
     json: bool,
     quiet: bool,
 ) -> ExitCode {
-    let g = match load(graph) {
+    let g = match load(graph, set) {
         Ok(g) => g,
         Err(code) => return code,
     };

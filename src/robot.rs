@@ -14,7 +14,8 @@ pub enum RobotCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Flange and TCP pose in the base frame for a joint configuration.
+    /// Flange and TCP pose in the base frame for a joint configuration. Quaternions are
+    /// printed w, x, y, z (`quaternion_wxyz` in --json), the order `ik --pose` reads.
     Fk {
         /// xarm7, panda, gen3, ur5e, or a folder with robot.urdf and robot.yaml.
         robot: String,
@@ -25,9 +26,11 @@ pub enum RobotCommand {
         json: bool,
     },
     /// Joint angles that put the TCP at a pose (base frame); exit 1 if it is out of reach.
+    /// The pose is what `fk` prints: position, then the quaternion w, x, y, z.
     Ik {
         robot: String,
-        /// x,y,z,qw,qx,qy,qz (metres; unit quaternion, normalised if it is not).
+        /// x,y,z,qw,qx,qy,qz: metres, then a unit quaternion scalar first (normalised if it
+        /// is not), as `fk --json` prints it. TUM files keep TUM's own `qx qy qz qw`.
         #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
         pose: Vec<f64>,
         #[arg(long)]

@@ -93,15 +93,24 @@ fn check_names_a_missing_file() {
     assert!(text(&out.stderr).contains("configs/no-such-graph.yaml"));
 }
 
-/// The laptop graph with its report written to `out` and the given seed.
-fn laptop_graph(dir: &Path, seed: u64, out: &str) -> PathBuf {
-    let g = std::fs::read_to_string(root().join("configs/tracks.yaml"))
-        .unwrap()
-        .replace("seed: 7", &format!("seed: {seed}"))
-        .replace("out/laptop-report.json", out);
-    let path = dir.join(format!("laptop-{seed}-{}.yaml", out.len()));
-    std::fs::write(&path, g).unwrap();
-    path
+/// `configs/tracks.yaml` with its report written to `out` and the given seed: the graph and
+/// its `--set` overrides, to follow `psi run`.
+fn tracks_graph(seed: u64, out: &Path) -> Vec<String> {
+    vec![
+        "configs/tracks.yaml".into(),
+        "--set".into(),
+        format!("demos.config.seed={seed}"),
+        "--set".into(),
+        format!("report.config.out={}", out.display()),
+    ]
+}
+
+/// `psi run` with `graph` (from [`tracks_graph`]) and `extra` arguments.
+fn run(graph: &[String], extra: &[&str]) -> Output {
+    let mut args = vec!["run"];
+    args.extend(graph.iter().map(String::as_str));
+    args.extend(extra);
+    psi(&args)
 }
 
 #[test]
@@ -109,8 +118,7 @@ fn run_does_real_work_and_is_deterministic() {
     let dir = tempfile::tempdir().unwrap();
     let report = |seed: u64, name: &str| {
         let out = dir.path().join(name);
-        let graph = laptop_graph(dir.path(), seed, out.to_str().unwrap());
-        let run = psi(&["run", graph.to_str().unwrap(), "--quiet"]);
+        let run = run(&tracks_graph(seed, &out), &["--quiet"]);
         assert!(run.status.success(), "{}", text(&run.stderr));
         let stderr = text(&run.stderr);
         assert!(
@@ -144,8 +152,7 @@ fn run_does_real_work_and_is_deterministic() {
 fn run_json_reports_streams_and_nodes() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("r.json");
-    let graph = laptop_graph(dir.path(), 7, out.to_str().unwrap());
-    let run = psi(&["run", graph.to_str().unwrap(), "--json", "--quiet"]);
+    let run = run(&tracks_graph(7, &out), &["--json", "--quiet"]);
     assert!(run.status.success());
     let stdout = text(&run.stdout);
     let json_start = stdout.find("{\n").unwrap();
@@ -180,8 +187,7 @@ fn a_failing_node_fails_the_run_and_is_named() {
     // The report cannot be written: its folder is a file.
     let blocker = dir.path().join("not-a-dir");
     std::fs::write(&blocker, "").unwrap();
-    let graph = laptop_graph(dir.path(), 7, blocker.join("r.json").to_str().unwrap());
-    let run = psi(&["run", graph.to_str().unwrap(), "--quiet"]);
+    let run = run(&tracks_graph(7, &blocker.join("r.json")), &["--quiet"]);
     assert_eq!(run.status.code(), Some(1));
     let stderr = text(&run.stderr);
     assert!(
@@ -296,4 +302,81 @@ fn a_reader_that_goes_away_ends_psi_quietly_not_with_a_panic() {
             out.status
         );
     }
+}
+
+#[test]
+fn set_overrides_a_value_and_a_bad_override_is_an_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r.json");
+    let o = run(
+        &tracks_graph(3, &out),
+        &[
+            "--quiet",
+            "--set",
+            "demos.config.episodes=2",
+            "--set",
+            "smooth.workers=1",
+        ],
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(
+        report["episodes"].as_array().map(Vec::len),
+        Some(2),
+        "{report}"
+    );
+
+    // A value of the wrong type, a node that does not exist, a key the operator lacks, a
+    // malformed override: exit 2, the override named.
+    for (set, says) in [
+        (
+            "demos.config.episodes=many",
+            "--set demos.config.episodes=many",
+        ),
+        ("demo.config.episodes=2", "did you mean `demos`"),
+        ("demos.config.episode=2", "--set demos.config.episode=2"),
+        ("demos.config.episodes", "path=value"),
+    ] {
+        let o = psi(&["check", "configs/tracks.yaml", "--set", set]);
+        assert_eq!(o.status.code(), Some(2), "{set}");
+        let e = flatten(&text(&o.stderr));
+        assert!(e.contains(says), "{set}: {e}");
+    }
+}
+
+#[test]
+fn relative_paths_in_a_graph_resolve_against_its_folder() {
+    // A graph in a folder of its own, run from elsewhere: its `out` lands beside it.
+    let dir = tempfile::tempdir().unwrap();
+    let graphs = dir.path().join("graphs");
+    std::fs::create_dir(&graphs).unwrap();
+    std::fs::write(
+        graphs.join("g.yaml"),
+        "name: g\nnodes:\n  - {id: demos, operator: demo.tracks, config: {episodes: 1, frames: 10}}\n  - {id: report, operator: demo.report, config: {out: ../reports/r.json, print: false}, inputs: {observed: demos/tracks, smoothed: demos/tracks}}\n",
+    )
+    .unwrap();
+    let o = psi(&["run", graphs.join("g.yaml").to_str().unwrap(), "-q"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(dir.path().join("reports/r.json").exists());
+    assert!(!root().join("../reports/r.json").exists());
+}
+
+#[test]
+fn logs_written_to_a_pipe_carry_no_colour_codes() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(["run", "configs/tracks.yaml", "--set"])
+        .arg(format!(
+            "report.config.out={}",
+            dir.path().join("r.json").display()
+        ))
+        .current_dir(root())
+        .env_remove("NO_COLOR")
+        .env("PSI_LOG", "info")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let e = text(&o.stderr);
+    assert!(!e.is_empty(), "the run logs something");
+    assert!(!e.contains('\x1b'), "escape codes in a piped log: {e:?}");
 }

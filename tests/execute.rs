@@ -15,40 +15,46 @@ fn psi(args: &[&str]) -> Output {
         .unwrap()
 }
 
-/// configs/laptop.yaml at a tenth of its size, writing its report to `out`, with `seed` for
-/// the demonstrations (and the policies' initial weights).
-fn small_laptop(dir: &Path, out: &Path, seed: u64) -> std::path::PathBuf {
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml"))
-        .unwrap();
-    let small = src
-        // 320×240 frames: a quarter of the rendering and tracking, in a debug build.
-        .replace("tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0, width: 640, height: 480", &format!("tasks: [pick-place, pour, stir, draw], episodes: 5, seed: {seed}, width: 320, height: 240"))
-        .replace("{min_points: 150, erode_radius: 0, max_points: 1500}", "{min_points: 60, erode_radius: 0, max_points: 1500}")
-        .replace("pretraining: true, episodes: 150,", "pretraining: true, episodes: 4,")
-        .replace("out: report", &format!("out: {}", out.display()))
-        .replace("path: report/datasets/", &format!("path: {}/datasets/", out.display()))
-        .replace("holdout: 8", "holdout: 2")
-        .replace("demos: [4, 8]", "demos: [1, 2]")
-        .replace("width: 64, height: 48, channels: 16, epochs_scale: 0.1, lr: 0.001, seed: 0", &format!("width: 32, height: 24, channels: 8, epochs_scale: 0.02, lr: 0.001, seed: {seed}"))
-        .replace("epochs_scale: 0.2\n", "epochs_scale: 0.02\n");
-    for want in [
-        "episodes: 5, seed",
-        "width: 320, height: 240}",
-        "min_points: 60",
-        "episodes: 4,",
-        "holdout: 2",
-        "demos: [1, 2]",
-        "channels: 8",
-        "epochs_scale: 0.02\n",
-    ] {
-        assert!(
-            small.contains(want),
-            "configs/laptop.yaml changed shape (no `{want}`): update this test"
-        );
+const LAPTOP: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml");
+
+/// `--set` overrides that make configs/laptop.yaml a tenth of its size, writing its report to
+/// `out`, with `seed` for the demonstrations (and the policies' initial weights).
+fn small_laptop(out: &Path, seed: u64) -> Vec<String> {
+    let out = out.display();
+    let mut set = vec![
+        // 320×240 frames: a quarter of the rendering and tracking.
+        "capture.config.episodes=5".to_string(),
+        format!("capture.config.seed={seed}"),
+        "capture.config.width=320".into(),
+        "capture.config.height=240".into(),
+        "icp.config.min_points=60".into(),
+        "model.config.min_points=60".into(),
+        "clips.config.episodes=4".into(),
+        format!("evaluate.config.out={out}"),
+        "evaluate.config.holdout=2".into(),
+        "evaluate.config.scaling.demos=[1, 2]".into(),
+        "evaluate.config.training.width=32".into(),
+        "evaluate.config.training.height=24".into(),
+        "evaluate.config.training.channels=8".into(),
+        "evaluate.config.training.epochs_scale=0.02".into(),
+        format!("evaluate.config.training.seed={seed}"),
+        "evaluate.config.pretraining.epochs_scale=0.02".into(),
+    ];
+    for data in ["icp", "model", "panda", "gen3", "ur5e", "oracle", "clips"] {
+        set.push(format!(
+            "data-{data}.config.path={out}/datasets/{data}.safetensors"
+        ));
     }
-    let g = dir.join(format!("laptop-{seed}.yaml"));
-    std::fs::write(&g, small).unwrap();
-    g
+    set.into_iter()
+        .flat_map(|s| ["--set".to_string(), s])
+        .collect()
+}
+
+/// `psi run configs/laptop.yaml -q` with these overrides.
+fn run_laptop(set: &[String]) -> Output {
+    let mut args = vec!["run", LAPTOP, "-q"];
+    args.extend(set.iter().map(String::as_str));
+    psi(&args)
 }
 
 fn results(out: &Path) -> serde_json::Value {
@@ -65,11 +71,7 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
     let d = tempfile::tempdir().unwrap();
     let (a, b, c) = (d.path().join("a"), d.path().join("b"), d.path().join("c"));
     for (out, seed) in [(&a, 0), (&b, 0), (&c, 1)] {
-        let o = psi(&[
-            "run",
-            small_laptop(d.path(), out, seed).to_str().unwrap(),
-            "-q",
-        ]);
+        let o = run_laptop(&small_laptop(out, seed));
         assert!(o.status.success(), "{}", text(&o.stderr));
     }
     let r = results(&a);
@@ -186,22 +188,14 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
 
 #[test]
 fn an_evaluation_without_held_out_episodes_is_refused_by_name() {
-    let d = tempfile::tempdir().unwrap();
-    let g = d.path().join("bad.yaml");
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml"))
-        .unwrap();
     // No held-out episodes, a learning rate of zero, a motion of no duration.
-    for (from, to, named) in [
-        ("holdout: 8", "holdout: 0", "holdout"),
-        ("lr: 0.001", "lr: 0", "training.lr"),
-        (
-            "holdout: 8",
-            "holdout: 8\n      duration_s: -1",
-            "duration_s",
-        ),
+    for (set, named) in [
+        ("evaluate.config.holdout=0", "holdout"),
+        ("evaluate.config.training.lr=0", "training.lr"),
+        ("evaluate.config.duration_s=-1", "duration_s"),
     ] {
-        std::fs::write(&g, src.replace(from, to)).unwrap();
-        let o = psi(&["check", g.to_str().unwrap()]);
+        let o = psi(&["check", LAPTOP, "--set", set]);
+        let to = set;
         assert!(!o.status.success(), "{to}");
         let e = text(&o.stderr);
         assert!(e.contains("evaluate") && e.contains(named), "{to}: {e}");
@@ -213,28 +207,25 @@ fn execute_robot_runs_each_predicted_episode_on_the_simulated_arm_and_the_dry_ru
     let d = tempfile::tempdir().unwrap();
     // A policy to predict with: the imitate graph, tiny.
     let policy = d.path().join("policy");
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/imitate.yaml"))
-        .unwrap();
-    let src = src
-        .replace(
-            "tasks: [pour], episodes: 12, seed: 0, width: 320, height: 240",
-            "tasks: [pick-place], episodes: 3, seed: 0, width: 160, height: 120, hard_rate: 0",
-        )
-        .replace("config: {path: out/imitate/pour.safetensors}", "config: {}")
-        .replace(
-            "out: out/imitate/policy, schedule: task, epochs_scale: 0.1",
-            &format!(
-                "out: {}, schedule: task, epochs_scale: 0.01, width: 32, height: 24, channels: 8",
-                policy.display()
-            ),
-        );
-    assert!(
-        src.contains("episodes: 3") && src.contains("channels: 8"),
-        "configs/imitate.yaml changed: update this test"
-    );
-    let g = d.path().join("imitate.yaml");
-    std::fs::write(&g, src).unwrap();
-    let o = psi(&["run", g.to_str().unwrap(), "-q"]);
+    let policy_set = format!("train.config.out={}", policy.display());
+    let imitate = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/imitate.yaml");
+    let mut args = vec!["run", imitate, "-q"];
+    for set in [
+        "capture.config.tasks=[pick-place]",
+        "capture.config.episodes=3",
+        "capture.config.width=160",
+        "capture.config.height=120",
+        "capture.config.hard_rate=0",
+        "dataset.config.path=null",
+        &policy_set,
+        "train.config.epochs_scale=0.01",
+        "train.config.width=32",
+        "train.config.height=24",
+        "train.config.channels=8",
+    ] {
+        args.extend(["--set", set]);
+    }
+    let o = psi(&args);
     assert!(o.status.success(), "{}", text(&o.stderr));
 
     let (rec, log) = (d.path().join("exec.mcap"), d.path().join("commands.jsonl"));

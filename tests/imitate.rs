@@ -19,31 +19,27 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
     let d = tempfile::tempdir().unwrap();
     let data = d.path().join("pp.safetensors");
     let policy = d.path().join("policy");
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/imitate.yaml"))
-        .unwrap();
-    let src = src
-        .replace(
-            "tasks: [pour], episodes: 12, seed: 0, width: 320, height: 240",
-            "tasks: [pick-place], episodes: 4, seed: 0, width: 160, height: 120, hard_rate: 0",
-        )
-        .replace(
-            "path: out/imitate/pour.safetensors",
-            &format!("path: {}", data.display()),
-        )
-        .replace(
-            "out: out/imitate/policy, schedule: task, epochs_scale: 0.1",
-            &format!(
-                "out: {}, schedule: task, epochs_scale: 0.01, width: 32, height: 24",
-                policy.display()
-            ),
-        );
-    assert!(
-        src.contains("episodes: 4") && src.contains("epochs_scale: 0.01"),
-        "the config changed: update this test"
+    let (data_set, policy_set) = (
+        format!("dataset.config.path={}", data.display()),
+        format!("train.config.out={}", policy.display()),
     );
-    let g = d.path().join("imitate.yaml");
-    std::fs::write(&g, src).unwrap();
-    let o = psi(&["run", g.to_str().unwrap(), "-q"]);
+    let imitate = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/imitate.yaml");
+    let mut args = vec!["run", imitate, "-q"];
+    for set in [
+        "capture.config.tasks=[pick-place]",
+        "capture.config.episodes=4",
+        "capture.config.width=160",
+        "capture.config.height=120",
+        "capture.config.hard_rate=0",
+        &data_set,
+        &policy_set,
+        "train.config.epochs_scale=0.01",
+        "train.config.width=32",
+        "train.config.height=24",
+    ] {
+        args.extend(["--set", set]);
+    }
+    let o = psi(&args);
     assert!(o.status.success(), "{}", text(&o.stderr));
     assert!(
         policy.join("policy.safetensors").exists()

@@ -234,7 +234,7 @@ fn python_mcap_reader_decodes_every_channel_of_psi_recordings() {
     std::fs::write(
         &graph,
         src.replace(
-            "out/laptop-report.json",
+            "../out/laptop-report.json",
             dir.path().join("r.json").to_str().unwrap(),
         ),
     )

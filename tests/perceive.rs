@@ -129,24 +129,19 @@ fn track_writes_a_tum_trajectory_that_follows_the_ground_truth() {
 #[test]
 fn the_perceive_graph_tracks_then_labels_every_episode() {
     let d = tempfile::tempdir().unwrap();
-    let src = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/configs/perceive.yaml"
-    ))
-    .unwrap();
     let rec = d.path().join("perceive.mcap");
-    let src = src
-        .replace(
-            "tasks: [pick-place, pour, stir, draw], episodes: 2",
-            "tasks: [pick-place, pour], episodes: 1",
-        )
-        .replace(
-            "path: out/perceive.mcap",
-            &format!("path: {}", rec.display()),
-        );
-    let g = d.path().join("perceive.yaml");
-    std::fs::write(&g, src).unwrap();
-    let o = psi(&["run", g.to_str().unwrap(), "-q"]);
+    let rec_set = format!("record.config.path={}", rec.display());
+    let o = psi(&[
+        "run",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/configs/perceive.yaml"),
+        "-q",
+        "--set",
+        "capture.config.tasks=[pick-place, pour]",
+        "--set",
+        "capture.config.episodes=1",
+        "--set",
+        &rec_set,
+    ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let mut r = psi_record::Reader::open(&rec).unwrap();
     let (mut tracks, mut trajectories, mut labels) = (Vec::new(), 0, 0);

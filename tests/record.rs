@@ -26,7 +26,7 @@ fn laptop_graph(dir: &Path) -> PathBuf {
     let g = dir.join("laptop.yaml");
     // `print: false`: stdout carries only psi's JSON.
     let src = src.replace(
-        "config: {out: out/laptop-report.json}",
+        "config: {out: ../out/laptop-report.json}",
         &format!("config: {{out: {}, print: false}}", report.display()),
     );
     assert!(

@@ -207,25 +207,23 @@ fn sim_label_runs_every_anchor_on_an_episode_and_on_a_tum_file() {
     );
 }
 
-fn graph(dir: &Path, workers: u32) -> std::path::PathBuf {
-    let src = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/configs/simulate.yaml"
-    ))
-    .unwrap();
-    let src = src
-        .replace("episodes: 3", "episodes: 1")
-        .replace("workers: 2", &format!("workers: {workers}"))
-        .replace(
-            "path: out/simulate.mcap",
-            &format!(
-                "path: {}",
-                dir.join(format!("sim-{workers}.mcap")).display()
-            ),
-        );
-    let g = dir.join(format!("sim-{workers}.yaml"));
-    std::fs::write(&g, src).unwrap();
-    g
+/// `psi run` arguments for configs/simulate.yaml with one episode a task, `workers` label
+/// workers, recording to `dir/sim-<workers>.mcap`.
+fn sim_args(dir: &Path, workers: u32) -> Vec<String> {
+    let rec = dir.join(format!("sim-{workers}.mcap"));
+    [
+        "run",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/configs/simulate.yaml"),
+        "-q",
+        "--set",
+        "capture.config.episodes=1",
+        "--set",
+        &format!("simulate.workers={workers}"),
+        "--set",
+        &format!("record.config.path={}", rec.display()),
+    ]
+    .map(String::from)
+    .to_vec()
 }
 
 fn labels_in(file: &Path) -> Vec<serde_json::Value> {
@@ -244,7 +242,8 @@ fn labels_in(file: &Path) -> Vec<serde_json::Value> {
 fn the_simulate_graph_labels_every_episode_the_same_with_one_worker_or_two() {
     let d = tempfile::tempdir().unwrap();
     for w in [1, 2] {
-        let o = psi(&["run", graph(d.path(), w).to_str().unwrap(), "-q"]);
+        let args = sim_args(d.path(), w);
+        let o = psi(&args.iter().map(String::as_str).collect::<Vec<_>>());
         assert!(o.status.success(), "{}", text(&o.stderr));
     }
     let (one, two) = (

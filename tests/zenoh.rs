@@ -28,7 +28,7 @@ fn spawn(args: &[String]) -> Child {
 fn lab_graph(dir: &Path, out: &Path) -> PathBuf {
     let g = std::fs::read_to_string(root().join("configs/lab.yaml"))
         .unwrap()
-        .replace("out/lab-report.json", out.to_str().unwrap())
+        .replace("../out/lab-report.json", out.to_str().unwrap())
         .replace("peer_timeout_s: 30", "peer_timeout_s: 20");
     let path = dir.join("lab.yaml");
     std::fs::write(&path, g).unwrap();
@@ -74,7 +74,7 @@ fn in_process_report() -> String {
     let out = dir.path().join("report.json");
     let g = std::fs::read_to_string(root().join("configs/tracks.yaml"))
         .unwrap()
-        .replace("out/laptop-report.json", out.to_str().unwrap());
+        .replace("../out/laptop-report.json", out.to_str().unwrap());
     let graph = dir.path().join("laptop.yaml");
     std::fs::write(&graph, g).unwrap();
     let o = finish(

@@ -318,7 +318,7 @@ fn run_case(
 }
 
 /// The `p` quantile of sorted nanosecond samples, in µs (NaN when empty).
-pub(crate) fn percentile(sorted: &[u64], p: f64) -> f64 {
+pub fn percentile(sorted: &[u64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
     }

@@ -39,6 +39,17 @@ pub struct GraphErrors {
     pub file: String,
     pub source: Arc<str>,
     pub problems: Vec<Problem>,
+    /// The `--set` overrides applied to the file (a problem located at line 0 is in one of
+    /// them, see [`crate::overrides`]).
+    pub overrides: Vec<String>,
+}
+
+impl GraphErrors {
+    /// The override a problem's value came from, if it did not come from the file.
+    fn override_of(&self, p: &Problem) -> Option<&str> {
+        let i = crate::overrides::override_index(p.loc?)?;
+        Some(self.overrides.get(i).map(String::as_str).unwrap_or("?"))
+    }
 }
 
 impl GraphErrors {
@@ -47,6 +58,13 @@ impl GraphErrors {
         self.problems
             .iter()
             .map(|p| {
+                if let Some(o) = self.override_of(p) {
+                    let mut d = MietteDiagnostic::new(format!("--set {o}: {}", p.message));
+                    if let Some(h) = &p.help {
+                        d = d.with_help(h.clone());
+                    }
+                    return Report::new(d);
+                }
                 let mut d = MietteDiagnostic::new(p.message.clone());
                 if let Some(loc) = p.loc {
                     let len = token_len(&self.source, loc.offset);
@@ -86,6 +104,10 @@ impl fmt::Display for GraphErrors {
         for (i, p) in self.problems.iter().enumerate() {
             if i > 0 {
                 writeln!(f)?;
+            }
+            if let Some(o) = self.override_of(p) {
+                write!(f, "{}: --set {o}: {}", self.file, p.message)?;
+                continue;
             }
             match p.loc {
                 Some(l) => write!(f, "{}:{}:{}: {}", self.file, l.line, l.column, p.message)?,

@@ -44,6 +44,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::diag::{GraphErrors, Problem};
 use crate::operator::{PortSpec, Shape};
+use crate::overrides::Override;
 use crate::queue::Overflow;
 use crate::registry::{ConfigError, ParsedConfig, Registry, closest};
 use crate::yaml::{Kind, Loc, Value};
@@ -268,13 +269,39 @@ impl Graph {
         Graph::parse(&source, &path.display().to_string(), registry).map_err(LoadError::Invalid)
     }
 
+    /// Read a graph file, apply `overrides` (`--set path=value`, see [`crate::overrides`]),
+    /// and validate the result.
+    pub fn load_with(
+        path: &Path,
+        registry: &Registry,
+        overrides: &[Override],
+    ) -> Result<Graph, LoadError> {
+        let source = std::fs::read_to_string(path).map_err(|source| LoadError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Graph::parse_with(&source, &path.display().to_string(), registry, overrides)
+            .map_err(LoadError::Invalid)
+    }
+
     /// Validate graph text; `file` names it in diagnostics.
     pub fn parse(source: &str, file: &str, registry: &Registry) -> Result<Graph, GraphErrors> {
+        Graph::parse_with(source, file, registry, &[])
+    }
+
+    /// [`Graph::parse`] with `overrides` applied before validation.
+    pub fn parse_with(
+        source: &str,
+        file: &str,
+        registry: &Registry,
+        overrides: &[Override],
+    ) -> Result<Graph, GraphErrors> {
         let mut v = Validator {
             problems: Vec::new(),
             broken: Vec::new(),
+            base: psi_operator::paths::base_of(Path::new(file)),
         };
-        let graph = v.graph(source, registry);
+        let graph = v.graph(source, registry, overrides);
         match graph {
             Some(g) if v.problems.is_empty() => Ok(g.with_file(file)),
             _ => {
@@ -284,6 +311,7 @@ impl Graph {
                     file: file.to_string(),
                     source: source.into(),
                     problems,
+                    overrides: overrides.iter().map(|o| o.text.clone()).collect(),
                 })
             }
         }
@@ -413,21 +441,29 @@ impl Graph {
                 s.push_str("  }\n");
             }
         }
+        // One edge per pair of nodes, labelled with every stream it carries: a node that
+        // reads five streams of one producer gets one arrow, not five.
+        let mut edges: BTreeMap<(&str, &str), (Vec<String>, bool)> = BTreeMap::new();
         for n in &self.nodes {
             for i in &n.inputs {
                 for r in &i.from {
-                    let style = if i.overflow == Overflow::DropOldest {
-                        ", style=dashed"
+                    let e = edges.entry((r.node.as_str(), n.id.as_str())).or_default();
+                    e.0.push(if r.output == i.name {
+                        r.output.clone()
                     } else {
-                        ""
-                    };
-                    let _ = writeln!(
-                        s,
-                        "  \"{}\" -> \"{}\" [label=\"{} → {}\"{style}];",
-                        r.node, n.id, r.output, i.name
-                    );
+                        format!("{} → {}", r.output, i.name)
+                    });
+                    e.1 |= i.overflow == Overflow::DropOldest;
                 }
             }
+        }
+        for ((from, to), (labels, dashed)) in edges {
+            let style = if dashed { ", style=dashed" } else { "" };
+            let _ = writeln!(
+                s,
+                "  \"{from}\" -> \"{to}\" [label=\"{}\"{style}];",
+                labels.join("\\n")
+            );
         }
         s.push_str("}\n");
         s
@@ -480,6 +516,8 @@ struct Validator {
     problems: Vec<Problem>,
     /// Ids of nodes too broken to resolve.
     broken: Vec<String>,
+    /// The folder relative paths in configs resolve against (the graph file's).
+    base: Option<std::path::PathBuf>,
 }
 
 impl Validator {
@@ -496,8 +534,13 @@ impl Validator {
         self.push(p);
     }
 
-    fn graph(&mut self, source: &str, registry: &Registry) -> Option<Graph> {
-        let root = match Value::parse(source) {
+    fn graph(
+        &mut self,
+        source: &str,
+        registry: &Registry,
+        overrides: &[Override],
+    ) -> Option<Graph> {
+        let mut root = match Value::parse(source) {
             Ok(v) => v,
             Err(e) => {
                 let text = e.to_string();
@@ -546,6 +589,9 @@ impl Validator {
                 "expected a mapping",
             ));
             return None;
+        }
+        for p in crate::overrides::apply(&mut root, overrides) {
+            self.push(p);
         }
         let head = match root.deserialize::<RawHead>() {
             Ok(h) => Some(h),
@@ -779,7 +825,10 @@ impl Validator {
             Some(v) => v.clone(),
             None => Value::empty_map(id_loc),
         };
-        let config: ParsedConfig = match info.parse_config(&config_value) {
+        let parsed = psi_operator::paths::with_base(self.base.as_deref(), || {
+            info.parse_config(&config_value)
+        });
+        let config: ParsedConfig = match parsed {
             Ok(c) => c,
             Err(ConfigError::Shape(e)) => {
                 let loc = e.loc.unwrap_or(config_value.loc);
@@ -1212,6 +1261,8 @@ impl Graph {
             .ok_or_else(|| format!("unknown operator `{}`", node.operator))?;
         let config_value =
             Value::parse(&node.config_yaml).map_err(|e| format!("config of `{}`: {e}", node.id))?;
+        // A node added in code (`psi run --record FILE`) names its paths from the current
+        // directory, as the command line does: no graph-folder base here.
         let config = info.parse_config(&config_value).map_err(|e| match e {
             ConfigError::Shape(e) => format!("config of `{}`: {e}", node.id),
             ConfigError::Check(e) => format!("config of `{}`: {e}", node.id),

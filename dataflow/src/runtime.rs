@@ -37,13 +37,14 @@ use std::time::{Duration, Instant};
 use crate::graph::Graph;
 use crate::message::Message;
 use crate::message::SchemaDef;
+use crate::operator::Publisher;
 use crate::operator::{
     BoxError, BuildInfo, Context, Instance, Operator, OutputPort, Progress, SendError, StreamInfo,
 };
 use crate::queue::{InlineConsumer, InputQueue};
 use crate::registry::Registry;
 use crate::report::{NodeReport, RunReport, StreamReport};
-use crate::transport::{InputKey, Publisher, StreamKey, Transport, TransportError};
+use crate::transport::{DistributedPool, InputKey, StreamKey, Transport, TransportError};
 
 /// How long an idle consumer waits between looks at the stop flag.
 const IDLE_POLL: Duration = Duration::from_millis(20);
@@ -187,6 +188,12 @@ pub enum RunError {
     Interrupted,
     #[error("no node of graph `{graph}` is placed on machine `{machine}`")]
     NothingToRun { graph: String, machine: String },
+    #[error("cannot start a thread for node `{node}`: {source}")]
+    Spawn {
+        node: String,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// A failed run: the error, and the statistics of what ran until then.
@@ -408,22 +415,20 @@ pub fn start(
         let remaining = Arc::new(AtomicUsize::new(n.workers));
         // Local reordering only when this process sees the whole input (a distributed pool's
         // coordinator orders its results instead).
-        let reorder = (n.ordered && n.workers > 1 && !transport.distributes(&n.id))
+        let distributed = transport.distributed_pool(&n.id);
+        let reorder = (n.ordered && n.workers > 1 && distributed.is_none())
             .then(|| Arc::new(Reorder::default()));
         let publishers: Arc<Vec<Arc<dyn Publisher>>> =
             Arc::new(outs.iter().map(|o| o.publisher.clone()).collect());
         for (w, instance) in pool.into_iter().enumerate() {
-            let ctx = Context {
-                node: n.id.as_str().into(),
-                worker: w,
-                outputs: outs.iter().map(OutputPort::share).collect(),
-                stop: control.stop.clone(),
-                is_source: n.shape == crate::operator::Shape::Source,
-                progress: stats.progress.clone(),
-                sent: 0,
-                blocked_ns: 0,
-                capture: None,
-            };
+            let ctx = Context::new(
+                n.id.as_str().into(),
+                w,
+                outs.clone(),
+                control.stop.clone(),
+                n.shape == crate::operator::Shape::Source,
+                stats.progress.clone(),
+            );
             let worker = Worker {
                 operator: n.operator,
                 workers: n.workers,
@@ -433,7 +438,7 @@ pub fn start(
                     .iter()
                     .map(|i| {
                         n.workers == 1
-                            && !transport.distributes(&n.id)
+                            && distributed.is_none()
                             && i.overflow == crate::queue::Overflow::Block
                     })
                     .collect(),
@@ -442,7 +447,7 @@ pub fn start(
                 received: stats.received.clone(),
                 sent: stats.sent.clone(),
                 spin: options.spin.unwrap_or_else(|| transport.idle_spin()),
-                transport: transport.clone(),
+                distributed: distributed.clone(),
                 reorder: reorder.clone(),
                 inline: cell.clone(),
             };
@@ -463,9 +468,9 @@ pub fn start(
                     let _end = end;
                     Arc::new(worker).run(instance, ctx)
                 })
-                .map_err(|e| TransportError {
-                    transport: "runtime".into(),
-                    reason: format!("cannot start a thread: {e}"),
+                .map_err(|source| RunError::Spawn {
+                    node: n.id.clone(),
+                    source,
                 })?;
             threads.push(handle);
         }
@@ -494,7 +499,7 @@ fn runs_inline(graph: &Graph, n: &crate::graph::NodeDef, transport: &dyn Transpo
         && n.shape != crate::operator::Shape::Source
         && n.workers == 1
         && !n.pool
-        && !transport.distributes(&n.id)
+        && transport.distributed_pool(&n.id).is_none()
         && matches!(n.inputs.as_slice(), [i] if i.overflow == crate::queue::Overflow::Block)
         && outputs_stay_here
 }
@@ -527,20 +532,6 @@ fn stream_entry<'a>(
         local: false,
     });
     streams.last_mut().expect("just pushed")
-}
-
-impl OutputPort {
-    fn share(&self) -> OutputPort {
-        OutputPort {
-            name: self.name,
-            schema: self.schema.clone(),
-            encoding: self.encoding.clone(),
-            stream: self.stream.clone(),
-            publisher: self.publisher.clone(),
-            seq: self.seq.clone(),
-            bytes: self.bytes.clone(),
-        }
-    }
 }
 
 /// Ends a node's outputs when its last instance exits, however it exits.
@@ -576,7 +567,8 @@ struct Worker {
     received: Arc<Vec<AtomicU64>>,
     sent: Arc<AtomicU64>,
     spin: Duration,
-    transport: Arc<dyn Transport>,
+    /// The distributed pool this node's input comes from (its jobs' bookkeeping).
+    distributed: Option<Arc<dyn DistributedPool>>,
     /// Set for an ordered pool with several local workers.
     reorder: Option<Arc<Reorder>>,
     /// Set where the node may run on the transport's receive thread.
@@ -715,7 +707,7 @@ impl Worker {
             (Instance::Operator(op), Some(cell)) => self.run_shared(&cell, op, ctx),
             (Instance::Operator(op), None) => (self.run_operator(op, &mut ctx), ctx),
         };
-        self.sent.fetch_add(ctx.sent, Ordering::Relaxed);
+        self.sent.fetch_add(ctx.sent(), Ordering::Relaxed);
         if let Err(e) = result {
             self.control.fail(e);
         }
@@ -729,20 +721,22 @@ impl Worker {
         i: usize,
         msg: Message,
     ) -> Result<(), NodeError> {
-        self.received[ctx.worker].fetch_add(1, Ordering::Relaxed);
+        self.received[ctx.worker()].fetch_add(1, Ordering::Relaxed);
         let (input, _) = &self.inputs[i];
         let during = || During::Message {
             input: input.clone(),
             stream: msg.header.stream.to_string(),
             seq: msg.header.seq,
         };
-        self.transport.message_begin(&ctx.node, input, &msg.header);
+        if let Some(pool) = &self.distributed {
+            pool.job_begin(&msg.header);
+        }
         if self.reorder.is_some() {
-            ctx.capture = Some(Vec::new());
+            ctx.hold_sends();
         }
         let r = self.timed(ctx, during, |ctx| op.on_message(input, &msg, ctx));
         if let Some(reorder) = &self.reorder {
-            let kept = ctx.capture.take().unwrap_or_default();
+            let kept = ctx.take_held();
             r?;
             let seq = msg.header.seq;
             self.timed(
@@ -757,7 +751,9 @@ impl Worker {
         } else {
             r?;
         }
-        self.transport.message_done(&ctx.node, input, &msg.header);
+        if let Some(pool) = &self.distributed {
+            pool.job_done(&msg.header);
+        }
         Ok(())
     }
 
@@ -831,9 +827,9 @@ impl Worker {
         f: impl FnOnce(&mut Context) -> Result<(), BoxError>,
     ) -> Result<(), NodeError> {
         let t = Instant::now();
-        let blocked0 = ctx.blocked_ns;
+        let blocked0 = ctx.blocked_ns();
         let r = catch_unwind(AssertUnwindSafe(|| f(ctx)));
-        let busy = (t.elapsed().as_nanos() as u64).saturating_sub(ctx.blocked_ns - blocked0);
+        let busy = (t.elapsed().as_nanos() as u64).saturating_sub(ctx.blocked_ns() - blocked0);
         self.busy_ns.fetch_add(busy, Ordering::Relaxed);
         let (cause, panicked) = match r {
             Ok(Ok(())) => return Ok(()),
@@ -847,9 +843,9 @@ impl Worker {
             Err(p) => (panic_text(&p), true),
         };
         Err(NodeError {
-            node: ctx.node.to_string(),
+            node: ctx.node().to_string(),
             operator: self.operator.into(),
-            worker: ctx.worker,
+            worker: ctx.worker(),
             workers: self.workers,
             during: during(),
             cause,

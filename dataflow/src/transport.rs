@@ -16,8 +16,8 @@ use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::Duration;
 
-use crate::message::Message;
-use crate::operator::SendError;
+use crate::message::{Header, Message};
+use crate::operator::{Publisher, SendError};
 use crate::queue::QueueSender;
 
 /// Names one output stream of a graph.
@@ -74,15 +74,11 @@ pub trait Transport: Send + Sync {
     /// Called once every local node has finished: a network transport makes sure what it
     /// sent has reached the other processes before this one exits.
     fn finish(&self) {}
-    /// An instance of `node` is about to handle `header`'s message from `input` (on the thread
-    /// that will call `on_message`). Distributed work pools tie outputs to their job here.
-    fn message_begin(&self, _node: &str, _input: &str, _header: &crate::message::Header) {}
-    /// That message has been handled without error.
-    fn message_done(&self, _node: &str, _input: &str, _header: &crate::message::Header) {}
-    /// Whether this transport spreads `node`'s input over several processes (a distributed
-    /// work pool): ordering its results is then the transport's job, not the local runtime's.
-    fn distributes(&self, _node: &str) -> bool {
-        false
+    /// The distributed work pool `node`'s input is spread over, if this transport spreads it
+    /// over several processes; ordering its results is then the pool's job, not the local
+    /// runtime's. Asked once per node when the run starts.
+    fn distributed_pool(&self, _node: &str) -> Option<Arc<dyn DistributedPool>> {
+        None
     }
     /// Whether this transport delivers with [`QueueSender::deliver`] from its own receive
     /// threads, so the runtime may let those run cheap consumers (see `runtime`'s docs). The
@@ -98,6 +94,17 @@ pub trait Transport: Send + Sync {
     }
 }
 
+/// The local end of a distributed work pool, as the runtime sees it: the transport leases
+/// jobs (input messages) to this process and must know which job the outputs sent from an
+/// `on_message` belong to, and when a job is done.
+pub trait DistributedPool: Send + Sync {
+    /// An instance is about to handle the job `header` (on the thread that will call
+    /// `on_message`, so the pool may tie that thread's sends to the job).
+    fn job_begin(&self, header: &Header);
+    /// That job has been handled without error.
+    fn job_done(&self, header: &Header);
+}
+
 /// An idle consumer's spin in process: a message that comes within it is taken in about a
 /// microsecond instead of a thread wake-up (tens of µs on a VM).
 pub const DEFAULT_SPIN: Duration = Duration::from_micros(50);
@@ -107,15 +114,6 @@ pub const DEFAULT_SPIN: Duration = Duration::from_micros(50);
 pub struct InputKey {
     pub node: String,
     pub input: String,
-}
-
-/// The sending end of one stream, shared by the instances of a work pool.
-pub trait Publisher: Send + Sync {
-    /// Send `msg` to every subscriber. Blocks while a `block` subscriber's queue is full,
-    /// giving up with [`SendError::Stopped`] once `stop` is set.
-    fn publish(&self, msg: &Message, stop: &AtomicBool) -> Result<(), SendError>;
-    /// The stream has ended: subscribers see end-of-stream once they have drained it.
-    fn finish(&self);
 }
 
 /// Channels inside one process. A message's body is shared by all subscribers, never copied.

@@ -15,6 +15,7 @@ use crate::write::{Compression, RecordOptions, Recorder};
 #[serde(deny_unknown_fields)]
 pub struct RecordConfig {
     /// The MCAP file to write (replaced if it exists; its folder is created).
+    #[serde(deserialize_with = "psi_dataflow::paths::resolve")]
     pub path: PathBuf,
     #[serde(default)]
     pub compression: Option<Compression>,

@@ -242,11 +242,11 @@ impl ReplayPlan {
     pub fn to_zenoh(
         &self,
         settings: &psi_dataflow::graph::ZenohSettings,
-        overrides: &psi_dataflow::ZenohOverrides,
+        overrides: &psi_zenoh::ZenohOverrides,
         wait: Duration,
         stop: &std::sync::atomic::AtomicBool,
     ) -> Result<Published, RecordError> {
-        use psi_dataflow::zenoh::streams::{StreamPublisher, split_key};
+        use psi_zenoh::streams::{StreamPublisher, split_key};
         use std::sync::atomic::Ordering;
         let (reader, origin) = self.scan()?;
         let transport =

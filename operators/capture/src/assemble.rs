@@ -8,9 +8,9 @@
 
 use std::collections::BTreeMap;
 
-use psi_dataflow::{Message, Payload};
 use psi_msgs::EpisodeInfo;
 use psi_msgs::sensor::RawImage;
+use psi_operator::{Message, Payload};
 
 use crate::synth::RgbdFrame;
 

@@ -563,7 +563,18 @@ impl EpisodeFolder {
                 .unwrap_or_default(),
             task: psi.task,
             object: psi.object,
-            mesh: psi.mesh,
+            // A relative mesh path in psi.json names a file beside the episode, wherever psi
+            // is started from.
+            mesh: psi.mesh.map(|m| {
+                let m = Path::new(&m);
+                if m.is_absolute() {
+                    m.to_path_buf()
+                } else {
+                    dir.join(m)
+                }
+                .display()
+                .to_string()
+            }),
             fps,
             frames: frames.len() as u32,
             first_stamp_ns: 0,

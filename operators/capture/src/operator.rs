@@ -18,9 +18,9 @@
 
 use std::path::PathBuf;
 
-use psi_dataflow::{BoxError, BuildInfo, Context, Instance, OperatorDef, PortSpec, Shape, Source};
 use psi_msgs::sensor::{CameraCalibration, RawImage, schemas};
 use psi_msgs::{EpisodeInfo, GroundTruth};
+use psi_operator::{BoxError, BuildInfo, Context, Instance, OperatorDef, PortSpec, Shape, Source};
 use serde::Deserialize;
 
 use crate::DepthNoise;
@@ -112,6 +112,7 @@ pub struct SyntheticConfig {
     /// Pretraining clips (pick-and-place of many object shapes) instead of `tasks`.
     pub pretraining: bool,
     /// A mesh file (OBJ, STL, PLY) that replaces the task's object.
+    #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
     pub object_mesh: Option<PathBuf>,
     /// Multiplies the mesh's coordinates (0.001 for a file in millimetres).
     pub mesh_scale: f32,
@@ -414,6 +415,7 @@ impl Ahead {
 #[serde(deny_unknown_fields)]
 pub struct FolderConfig {
     /// An episode folder, or a folder of episode folders (read in name order).
+    #[serde(deserialize_with = "psi_operator::paths::resolve")]
     pub path: PathBuf,
     /// Read at most this many episodes.
     #[serde(default)]
@@ -498,6 +500,6 @@ impl Source for FolderSource {
 }
 
 /// Register the capture operators.
-pub fn register(r: &mut psi_dataflow::Registry) {
+pub fn register(r: &mut psi_operator::Registry) {
     r.register::<Synthetic>().register::<Folder>();
 }

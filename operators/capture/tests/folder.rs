@@ -390,3 +390,25 @@ fn a_users_mesh_replaces_the_object_and_is_what_the_mask_shows() {
     );
     assert!(object_depth(&frame).1 > 20);
 }
+
+#[test]
+fn a_relative_mesh_in_psi_json_names_a_file_beside_the_episode() {
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path().join("ep");
+    write(Task::PickPlace, 4, &small(), &dir);
+    let psi_json = dir.join("psi.json");
+    let mut meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&psi_json).unwrap()).unwrap();
+    meta["mesh"] = "mesh.ply".into();
+    std::fs::write(&psi_json, serde_json::to_vec(&meta).unwrap()).unwrap();
+    let folder = EpisodeFolder::open(&dir).unwrap();
+    assert_eq!(
+        folder.info.mesh.as_deref().map(Path::new),
+        Some(dir.join("mesh.ply").as_path())
+    );
+    // An absolute one is kept.
+    meta["mesh"] = "/data/mesh.ply".into();
+    std::fs::write(&psi_json, serde_json::to_vec(&meta).unwrap()).unwrap();
+    let folder = EpisodeFolder::open(&dir).unwrap();
+    assert_eq!(folder.info.mesh.as_deref(), Some("/data/mesh.ply"));
+}

@@ -10,7 +10,7 @@
 //! * `demo.report` (sink) — per-episode error of the observed and smoothed tracks against the
 //!   ground truth, printed as a table and optionally written as JSON.
 
-use psi_dataflow::Registry;
+use psi_operator::Registry;
 
 mod report;
 mod smooth;

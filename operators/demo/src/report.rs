@@ -1,16 +1,17 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use psi_dataflow::{
+use psi_msgs::PositionTrack;
+use psi_operator::{
     BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Shape,
 };
-use psi_msgs::PositionTrack;
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReportConfig {
     /// Write the report as JSON here (its folder is created).
+    #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
     pub out: Option<PathBuf>,
     /// Print the table to standard output.
     pub print: Option<bool>,

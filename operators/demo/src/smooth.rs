@@ -1,7 +1,7 @@
-use psi_dataflow::{
+use psi_msgs::PositionTrack;
+use psi_operator::{
     BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Shape,
 };
-use psi_msgs::PositionTrack;
 use serde::Deserialize;
 
 #[derive(Clone, Debug, Deserialize)]

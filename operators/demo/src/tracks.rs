@@ -1,5 +1,5 @@
-use psi_dataflow::{BoxError, BuildInfo, Context, Instance, OperatorDef, PortSpec, Shape, Source};
 use psi_msgs::PositionTrack;
+use psi_operator::{BoxError, BuildInfo, Context, Instance, OperatorDef, PortSpec, Shape, Source};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};

@@ -112,6 +112,7 @@ impl Default for Training {
 #[serde(deny_unknown_fields)]
 pub struct ExperimentConfig {
     /// The report folder (`results.json`, `report.md`, pictures, policies).
+    #[serde(deserialize_with = "psi_operator::paths::resolve")]
     pub out: PathBuf,
     /// Held-out episodes per task (the paper's validation split: 15).
     pub holdout: usize,
@@ -145,7 +146,7 @@ pub struct ExperimentConfig {
     #[serde(default)]
     pub reference: Vec<Source>,
     /// A folder of `<task>.yaml` criteria (default: the shipped `configs/tasks`).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
     pub criteria: Option<PathBuf>,
     /// Seeds the naive baseline's grasp choice.
     #[serde(default)]

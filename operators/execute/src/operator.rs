@@ -9,13 +9,13 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use nalgebra::Point3;
-use psi_dataflow::{
-    BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, Payload, PortSpec,
-    Shape,
-};
 use psi_imitate::operator::{FirstFrame, FirstFrames, Samples};
 use psi_msgs::sensor::RawImage;
 use psi_msgs::{EpisodeInfo, ObjectTrajectory, PolicyPrediction};
+use psi_operator::{
+    BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, Payload, PortSpec,
+    Shape,
+};
 use psi_robot::Robot;
 use psi_simulate::AnchorGrid;
 use psi_simulate::operator::Mode;
@@ -73,6 +73,7 @@ pub struct RobotConfig {
     pub anchors: AnchorGrid,
     pub duration_s: f64,
     /// The dry run's command log (JSON lines).
+    #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
     pub log: Option<PathBuf>,
     pub seed: u64,
 }
@@ -475,6 +476,6 @@ impl Operator for Evaluator {
 }
 
 /// Register the Execute operators.
-pub fn register(r: &mut psi_dataflow::Registry) {
+pub fn register(r: &mut psi_operator::Registry) {
     r.register::<RobotOp>().register::<EvaluateOp>();
 }

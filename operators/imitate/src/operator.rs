@@ -12,12 +12,12 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 
-use psi_dataflow::{
+use psi_msgs::sensor::RawImage;
+use psi_msgs::{EpisodeInfo, ObjectTrajectory, PairLabels};
+use psi_operator::{
     BoxError, BuildInfo, Bytes, Context, DecodeError, Instance, Message, Operator, OperatorDef,
     Payload, PortSpec, SchemaDef, Shape,
 };
-use psi_msgs::sensor::RawImage;
-use psi_msgs::{EpisodeInfo, ObjectTrajectory, PairLabels};
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::{Dataset, TrainingSample, resize_observation, waypoints};
@@ -206,6 +206,7 @@ impl FirstFrames {
 #[serde(deny_unknown_fields, default)]
 pub struct DatasetConfig {
     /// Where to write the dataset file (safetensors); none: only stream the samples.
+    #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
     pub path: Option<PathBuf>,
     /// The stored image size (training resizes to the network's input when it differs).
     pub width: usize,
@@ -453,12 +454,14 @@ impl Operator for DatasetBuilder {
 #[serde(deny_unknown_fields, default)]
 pub struct TrainOpConfig {
     /// The checkpoint folder to write.
+    #[serde(deserialize_with = "psi_operator::paths::resolve")]
     pub out: PathBuf,
     /// `task` or `pretrain`.
     pub schedule: String,
     /// Scales every stage's epochs (1 = the paper's).
     pub epochs_scale: f64,
     /// Start from this checkpoint (a pretrained policy); none: from scratch.
+    #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
     pub init: Option<PathBuf>,
     /// Train on every trajectory, not only those Simulate kept (the "no trajectory filtering"
     /// ablation).
@@ -669,6 +672,7 @@ impl Operator for Trainer {
 #[serde(deny_unknown_fields)]
 pub struct PolicyConfig {
     /// The checkpoint folder (or its `policy.safetensors`).
+    #[serde(deserialize_with = "psi_operator::paths::resolve")]
     pub checkpoint: PathBuf,
 }
 
@@ -744,7 +748,7 @@ impl Operator for PolicyRunner {
 }
 
 /// Register the Imitate operators.
-pub fn register(r: &mut psi_dataflow::Registry) {
+pub fn register(r: &mut psi_operator::Registry) {
     r.register::<DatasetOp>()
         .register::<TrainOp>()
         .register::<PolicyOp>();
@@ -754,9 +758,9 @@ pub fn register(r: &mut psi_dataflow::Registry) {
 mod tests {
     use std::sync::Arc;
 
-    use psi_dataflow::Header;
     use psi_msgs::CameraModel;
     use psi_msgs::sensor::{schemas, timestamp};
+    use psi_operator::Header;
 
     use super::*;
 

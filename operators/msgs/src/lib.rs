@@ -2,7 +2,7 @@
 //!
 //! # Encodings
 //!
-//! Every type implements [`psi_dataflow::Payload`]: a schema name (what graph validation
+//! Every type implements [`psi_operator::Payload`]: a schema name (what graph validation
 //! compares between an output and the input it feeds), an MCAP message encoding, and a schema
 //! that a recorder writes beside the messages so any MCAP reader can decode them.
 //!
@@ -26,7 +26,7 @@ pub mod track;
 pub use episode::{CameraModel, EpisodeInfo, GroundTruth, Pose, SceneObstacle};
 pub use perceive::{FrameStatus, ObjectTrack, TrackedFrame};
 pub use policy::PolicyPrediction;
-pub use psi_dataflow::{Bytes, DecodeError, Payload, SchemaDef};
+pub use psi_operator::{Bytes, DecodeError, Payload, SchemaDef};
 pub use simulate::{ObjectTrajectory, PairLabel, PairLabels};
 pub use track::PositionTrack;
 

@@ -18,7 +18,7 @@
 use std::borrow::Cow;
 
 pub use foxglove::messages as schemas;
-use psi_dataflow::{Bytes, DecodeError, Payload, SchemaDef};
+use psi_operator::{Bytes, DecodeError, Payload, SchemaDef};
 
 /// A Foxglove schema message as a psi payload.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -81,8 +81,8 @@ pub fn synthetic_rgbd(
     count: usize,
     width: u32,
     height: u32,
-) -> (Vec<psi_dataflow::Message>, Vec<psi_dataflow::StreamInfo>) {
-    use psi_dataflow::{Header, Message, StreamInfo};
+) -> (Vec<psi_operator::Message>, Vec<psi_operator::StreamInfo>) {
+    use psi_operator::{Header, Message, StreamInfo};
     let mut seed = 0x9e37_79b9_7f4a_7c15u64;
     let mut noise = move || {
         seed ^= seed << 13;

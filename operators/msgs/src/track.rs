@@ -38,7 +38,7 @@ impl PositionTrack {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use psi_dataflow::{Bytes, Payload};
+    use psi_operator::{Bytes, Payload};
 
     #[test]
     fn round_trip_and_schema() {

@@ -15,11 +15,11 @@
 use std::path::PathBuf;
 
 use psi_capture::assemble::{Episode, EpisodeAssembler};
-use psi_dataflow::{
-    BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Shape,
-};
 use psi_msgs::sensor::RawImage;
 use psi_msgs::{EpisodeInfo, ObjectTrack, ObjectTrajectory};
+use psi_operator::{
+    BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Shape,
+};
 use serde::Deserialize;
 
 use crate::cloud::{self, Camera};
@@ -55,6 +55,7 @@ pub struct TrackConfig {
     pub model_edge_stride: usize,
     /// `perceive.model`: the object's mesh (OBJ/STL/PLY) for every episode, instead of the
     /// one the episode names or the built-in model of its object.
+    #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
     pub mesh: Option<PathBuf>,
     /// The mesh file's unit in metres (0.001 for millimetres).
     pub mesh_scale: f32,
@@ -316,6 +317,6 @@ impl Operator for TrackOp {
 }
 
 /// Register the Perceive operators.
-pub fn register(r: &mut psi_dataflow::Registry) {
+pub fn register(r: &mut psi_operator::Registry) {
     r.register::<Icp>().register::<Model>();
 }

@@ -12,11 +12,11 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use nalgebra::{Isometry3, Point3};
-use psi_dataflow::{
+use psi_msgs::{EpisodeInfo, GroundTruth, ObjectTrajectory, PairLabel, PairLabels, Pose};
+use psi_operator::{
     BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, Payload, PortSpec,
     Shape,
 };
-use psi_msgs::{EpisodeInfo, GroundTruth, ObjectTrajectory, PairLabel, PairLabels, Pose};
 use psi_robot::Robot;
 use serde::Deserialize;
 
@@ -49,6 +49,7 @@ pub struct LabelConfig {
     /// base is mounted on the table; −0.1 for a base on a 10 cm plate).
     pub table_z_m: f64,
     /// A folder of `<task>.yaml` criteria (default: the shipped `configs/tasks`).
+    #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
     pub criteria: Option<PathBuf>,
 }
 
@@ -410,6 +411,6 @@ impl Operator for OracleOp {
 }
 
 /// Register the Simulate operators.
-pub fn register(r: &mut psi_dataflow::Registry) {
+pub fn register(r: &mut psi_operator::Registry) {
     r.register::<Label>().register::<Oracle>();
 }

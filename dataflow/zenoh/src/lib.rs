@@ -51,12 +51,18 @@ pub mod bench;
 mod pool;
 pub mod streams;
 
+// The runtime's modules, under the names this crate's code uses for them.
+use psi_dataflow::{
+    bench as dataflow_bench, graph, message, operator, queue, report, runtime, transport,
+};
+
 use crate::graph::{Graph, NodeDef, ZenohMode, ZenohSettings};
 use crate::message::{Bytes, HeaderDecoder, Message};
+use crate::operator::Publisher;
 use crate::operator::SendError;
 use crate::queue::QueueSender;
-use crate::transport::{InProc, InputKey, Publisher, StreamKey, Transport, TransportError};
-use pool::{CoordinatedPublisher, Coordinator, PoolKeys, ResultPublisher};
+use crate::transport::{DistributedPool, InProc, InputKey, StreamKey, Transport, TransportError};
+use pool::{CoordinatedPublisher, Coordinator, LeasedJobs, PoolKeys, ResultPublisher};
 
 /// A received payload as the message body: zenoh's own buffer when it is one piece (no
 /// copy: the `Bytes` keeps the `ZBytes` alive), else gathered once.
@@ -278,6 +284,14 @@ impl ZenohTransport {
         let upstream = &node.inputs[0].from[0].node;
         self.machine_of(upstream) != self.machine_of(&node.id)
             && !(self.local.contains(upstream) && self.local.contains(&node.id))
+    }
+
+    /// Keep `e` as the run's transport failure (the first one wins).
+    fn fail(&self, e: TransportError) {
+        self.failure
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get_or_insert(e);
     }
 
     /// A distributed pool with workers in this process (cached: asked for every message).
@@ -651,27 +665,21 @@ impl Transport for ZenohTransport {
         }
     }
 
-    fn message_begin(&self, node: &str, _input: &str, header: &crate::message::Header) {
-        if self.leased_local(node) {
-            pool::set_current_job(header.seq);
-        }
-    }
-
-    fn message_done(&self, node: &str, _input: &str, header: &crate::message::Header) {
-        if self.leased_local(node) {
-            if let Ok((p, _)) = self.results_publisher(node) {
-                pool::send_done(&p, header.seq);
-            }
-            pool::set_current_job(u64::MAX);
-        }
-    }
-
     fn start(&self) -> Result<(), TransportError> {
         self.start_impl()
     }
 
-    fn distributes(&self, node: &str) -> bool {
-        self.leased_local(node)
+    fn distributed_pool(&self, node: &str) -> Option<Arc<dyn DistributedPool>> {
+        if !self.leased_local(node) {
+            return None;
+        }
+        match self.results_publisher(node) {
+            Ok((results, _)) => Some(Arc::new(LeasedJobs::new(results))),
+            Err(e) => {
+                self.fail(e);
+                None
+            }
+        }
     }
 
     fn take_error(&self) -> Option<TransportError> {

@@ -134,7 +134,7 @@ pub fn raw_subscriber(listen: &str, count: u64, out: &Path, channel: bool) -> Re
     }
     let mut lat = samples.lock().unwrap_or_else(|p| p.into_inner()).clone();
     lat.sort_unstable();
-    let pct = |p: f64| (!lat.is_empty()).then(|| crate::bench::percentile(&lat, p));
+    let pct = |p: f64| (!lat.is_empty()).then(|| crate::dataflow_bench::percentile(&lat, p));
     let r = Received {
         count: lat.len() as u64,
         p50_us: pct(0.5),

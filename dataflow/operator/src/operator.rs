@@ -18,7 +18,6 @@ use bytes::Bytes;
 use serde::de::DeserializeOwned;
 
 use crate::message::{Header, Message, Payload, SchemaDef, now_ns};
-use crate::transport::Publisher;
 
 /// Errors an operator returns; the runtime attaches the node and the message being handled.
 pub type BoxError = Box<dyn std::error::Error + Send + Sync + 'static>;
@@ -150,7 +149,7 @@ pub trait Source: Send {
 ///
 /// Its callbacks run one at a time, in order, but not always on the same thread: a cheap
 /// node fed over the network may handle a message on the transport's receive thread (see
-/// [`crate::runtime`]), so keep state in `self`, not in thread-locals.
+/// `psi_dataflow::runtime`), so keep state in `self`, not in thread-locals.
 pub trait Operator: Send {
     fn on_message(&mut self, input: &str, msg: &Message, ctx: &mut Context)
     -> Result<(), BoxError>;
@@ -164,6 +163,15 @@ pub trait Operator: Send {
     }
 }
 
+/// The sending end of one stream, shared by the instances of a work pool.
+pub trait Publisher: Send + Sync {
+    /// Send `msg` to every subscriber. Blocks while a `block` subscriber's queue is full,
+    /// giving up with [`SendError::Stopped`] once `stop` is set.
+    fn publish(&self, msg: &Message, stop: &AtomicBool) -> Result<(), SendError>;
+    /// The stream has ended: subscribers see end-of-stream once they have drained it.
+    fn finish(&self);
+}
+
 /// Progress of a node: items done out of a total (0 when unknown).
 #[derive(Debug, Default)]
 pub struct Progress {
@@ -171,8 +179,10 @@ pub struct Progress {
     pub total: AtomicU64,
 }
 
-/// One output of a node, as its instances see it.
-pub(crate) struct OutputPort {
+/// One output of a node, as its instances see it. Built by a runtime (see
+/// [`Context::new`]); clones share the publisher and the counters.
+#[derive(Clone)]
+pub struct OutputPort {
     pub name: &'static str,
     pub schema: Arc<str>,
     pub encoding: Arc<str>,
@@ -185,19 +195,19 @@ pub(crate) struct OutputPort {
 
 /// What an instance uses to emit and to learn about the run.
 pub struct Context {
-    pub(crate) node: Arc<str>,
-    pub(crate) worker: usize,
-    pub(crate) outputs: Vec<OutputPort>,
-    pub(crate) stop: Arc<AtomicBool>,
+    node: Arc<str>,
+    worker: usize,
+    outputs: Vec<OutputPort>,
+    stop: Arc<AtomicBool>,
     /// Sources stop producing when the run stops; operators drain what was already produced.
-    pub(crate) is_source: bool,
-    pub(crate) progress: Arc<Progress>,
-    pub(crate) sent: u64,
+    is_source: bool,
+    progress: Arc<Progress>,
+    sent: u64,
     /// Time spent blocked in `send` (a full downstream queue), not counted as busy.
-    pub(crate) blocked_ns: u64,
+    blocked_ns: u64,
     /// While set, sends are kept here (port, body) instead of published: an ordered work
     /// pool releases a job's outputs only when every earlier job's have gone.
-    pub(crate) capture: Option<Vec<(usize, Bytes)>>,
+    capture: Option<Vec<(usize, Bytes)>>,
 }
 
 /// Errors of [`Context::send`] and friends.
@@ -219,6 +229,51 @@ pub enum SendError {
 }
 
 impl Context {
+    /// A context for one instance of `node`. Runtimes call this; operators only receive one.
+    /// `is_source`: sends fail once `stop` is set (operators drain instead).
+    pub fn new(
+        node: Arc<str>,
+        worker: usize,
+        outputs: Vec<OutputPort>,
+        stop: Arc<AtomicBool>,
+        is_source: bool,
+        progress: Arc<Progress>,
+    ) -> Context {
+        Context {
+            node,
+            worker,
+            outputs,
+            stop,
+            is_source,
+            progress,
+            sent: 0,
+            blocked_ns: 0,
+            capture: None,
+        }
+    }
+
+    /// Messages sent so far through this context.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+
+    /// Nanoseconds spent blocked in sends (a full downstream queue) so far.
+    pub fn blocked_ns(&self) -> u64 {
+        self.blocked_ns
+    }
+
+    /// Keep sends back instead of publishing them, until [`Context::take_held`]: an ordered
+    /// work pool releases a job's outputs only once every earlier job's have gone.
+    pub fn hold_sends(&mut self) {
+        self.capture = Some(Vec::new());
+    }
+
+    /// The sends kept back since [`Context::hold_sends`] (output index, body); publishing
+    /// resumes.
+    pub fn take_held(&mut self) -> Vec<(usize, Bytes)> {
+        self.capture.take().unwrap_or_default()
+    }
+
     pub fn node(&self) -> &str {
         &self.node
     }
@@ -291,8 +346,9 @@ impl Context {
         self.publish_now(i, body)
     }
 
-    /// Publish on output `i` now (numbering, timestamp, statistics).
-    pub(crate) fn publish_now(&mut self, i: usize, body: Bytes) -> Result<(), SendError> {
+    /// Publish on output `i` now (numbering, timestamp, statistics), bypassing
+    /// [`Context::hold_sends`]: how a runtime releases held sends in order.
+    pub fn publish_now(&mut self, i: usize, body: Bytes) -> Result<(), SendError> {
         if self.is_source && self.stopping() {
             return Err(SendError::Stopped);
         }

@@ -30,8 +30,9 @@ use zenoh::sample::SampleKind;
 
 use super::{RemoteSink, err};
 use crate::message::{Bytes, Header, Message};
+use crate::operator::Publisher;
 use crate::operator::SendError;
-use crate::transport::{Publisher, TransportError};
+use crate::transport::{DistributedPool, TransportError};
 
 const KIND_OUTPUT: u8 = 0;
 const KIND_DONE: u8 = 1;
@@ -598,6 +599,29 @@ impl Publisher for ResultPublisher {
 
     fn finish(&self) {
         send_finished(&self.publisher, &self.finished_sent);
+    }
+}
+
+/// The worker-process end of a distributed pool, as the runtime sees it: ties the sends of
+/// the thread handling a leased job to that job, and reports the job done.
+pub(super) struct LeasedJobs {
+    results: Arc<zenoh::pubsub::Publisher<'static>>,
+}
+
+impl LeasedJobs {
+    pub fn new(results: Arc<zenoh::pubsub::Publisher<'static>>) -> LeasedJobs {
+        LeasedJobs { results }
+    }
+}
+
+impl DistributedPool for LeasedJobs {
+    fn job_begin(&self, header: &Header) {
+        set_current_job(header.seq);
+    }
+
+    fn job_done(&self, header: &Header) {
+        send_done(&self.results, header.seq);
+        set_current_job(NO_JOB);
     }
 }
 

@@ -371,7 +371,7 @@ mod tests {
     {
         use crate::graph::ZenohSettings;
         use crate::message::{Header, HeaderDecoder};
-        use crate::zenoh::{ZenohOverrides, session_config};
+        use crate::{ZenohOverrides, session_config};
         let port = std::net::TcpListener::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()
