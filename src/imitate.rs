@@ -190,7 +190,7 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
     let flag = stop.clone();
     let _ = ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst));
     // Without a terminal (a log file, CI) the bar is invisible: a line every 30 s instead.
-    let log_lines = !(a.quiet || a.json) && !std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let log_lines = !(a.quiet || a.json || std::io::IsTerminal::is_terminal(&std::io::stderr()));
     let mut last_line = std::time::Instant::now();
     // The time left, from the full-network epochs: a grasp-head-only epoch costs next to nothing.
     let full_epochs: Vec<u64> = cfg

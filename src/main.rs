@@ -761,6 +761,7 @@ fn add_recorder(
     )
 }
 
+#[allow(clippy::too_many_arguments)]
 fn replay(
     plan: psi_record::ReplayPlan,
     graph: &std::path::Path,

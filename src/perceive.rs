@@ -392,7 +392,6 @@ fn bench(sizes: &[usize], pairs: usize, json: bool) -> ExitCode {
 }
 
 #[allow(clippy::too_many_arguments)]
-#[allow(clippy::too_many_arguments)]
 fn track(
     dir: &std::path::Path,
     method: Method,

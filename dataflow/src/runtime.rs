@@ -56,7 +56,7 @@ pub const INLINE_WARMUP: u64 = 16;
 pub const INLINE_BUDGET: Duration = Duration::from_micros(50);
 
 /// Options of one run.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct RunOptions {
     /// Run only the nodes placed on this machine (`None`: every node).
     pub machine: Option<String>,
@@ -79,16 +79,6 @@ pub struct Replacement(pub Arc<BuildFn>);
 impl std::fmt::Debug for Replacement {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str("Replacement")
-    }
-}
-
-impl Default for RunOptions {
-    fn default() -> Self {
-        RunOptions {
-            machine: None,
-            spin: None,
-            replace: BTreeMap::new(),
-        }
     }
 }
 

@@ -220,7 +220,7 @@ impl HeaderTemplate {
     }
 
     /// The encoded header's length.
-    pub fn len(&self) -> usize {
+    pub fn encoded_len(&self) -> usize {
         self.wire.len()
     }
 }

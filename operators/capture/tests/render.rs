@@ -332,7 +332,7 @@ fn drawing_over_a_still_layer_gives_the_pixels_of_drawing_everything() {
         let all: Vec<Object> = still.iter().chain(&moving).copied().collect();
         let whole = r.render(&all);
         assert!(
-            over.label.iter().any(|&l| l == 2) && over.label.iter().any(|&l| l == 4),
+            over.label.contains(&2) && over.label.contains(&4),
             "both in view"
         );
         assert_eq!(over, whole, "bottle at ({x}, {y})");

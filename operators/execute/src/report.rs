@@ -532,13 +532,14 @@ fn remove_stale_pictures(dir: &Path, written: &[(String, String, String)]) {
     for e in entries.flatten() {
         let name = e.file_name();
         let Some(name) = name.to_str() else { continue };
-        if name.ends_with(".png") && !keep.contains(name) {
-            if let Err(err) = std::fs::remove_file(e.path()) {
-                tracing::warn!(
-                    "cannot remove the stale picture {}: {err}",
-                    e.path().display()
-                );
-            }
+        if name.ends_with(".png")
+            && !keep.contains(name)
+            && let Err(err) = std::fs::remove_file(e.path())
+        {
+            tracing::warn!(
+                "cannot remove the stale picture {}: {err}",
+                e.path().display()
+            );
         }
     }
 }

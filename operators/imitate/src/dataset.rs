@@ -458,7 +458,7 @@ mod tests {
                 std::array::from_fn(|c| (j * 6 + c + i) as f32 * 0.01)
             }),
             grasp: vec![1.0, 0.0, 1.0],
-            kept: i % 2 == 0,
+            kept: i.is_multiple_of(2),
         }
     }
 

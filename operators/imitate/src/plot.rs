@@ -198,7 +198,7 @@ mod tests {
                 stage: (i >= 20) as usize,
                 epoch: i,
                 trajectory: (i < 20).then(|| 1.0 / (1.0 + i as f64)),
-                grasp: (i >= 20).then(|| 0.7 - i as f64 * 0.01),
+                grasp: (i >= 20).then_some(0.7 - i as f64 * 0.01),
             })
             .collect();
         let dir = tempfile::tempdir().unwrap();

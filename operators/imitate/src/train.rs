@@ -344,7 +344,7 @@ pub struct BatchOrder(u64);
 
 impl BatchOrder {
     pub fn new(seed: u64) -> BatchOrder {
-        BatchOrder(seed ^ 0x5eed_0f_ba7c_4e5a)
+        BatchOrder(seed ^ 0x005e_ed0f_ba7c_4e5a)
     }
 
     fn next(&mut self) -> u64 {
