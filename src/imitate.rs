@@ -1,5 +1,7 @@
 //! `psi train` and `psi predict`: the Imitate step from the command line.
 
+/// The command line's edge: any library error, or a message, printed as `error: …`.
+type CliError = Box<dyn std::error::Error>;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -99,7 +101,7 @@ pub fn train_command(a: TrainArgs) -> ExitCode {
     }
 }
 
-fn run_train(a: TrainArgs) -> Result<(), String> {
+fn run_train(a: TrainArgs) -> Result<(), CliError> {
     let op = TrainOpConfig {
         out: a.out.clone(),
         schedule: a.schedule.clone(),
@@ -118,12 +120,12 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
     };
     if a.bench {
         let cfg = op.train_config(8)?.policy;
-        return bench(
+        return Ok(bench(
             &cfg,
             a.batch,
             &psi_imitate::device_named(&a.backend)?,
             a.json,
-        );
+        )?);
     }
     let path = a.dataset.as_deref().ok_or("--dataset is required")?;
     let mut ds = Dataset::load(path).map_err(|e| e.to_string())?;
@@ -131,10 +133,7 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
         let tasks = ds.tasks();
         ds.samples.retain(|s| s.task.as_deref() == Some(t.as_str()));
         if ds.samples.is_empty() {
-            return Err(format!(
-                "{}: no `{t}` samples (it has {tasks:?})",
-                path.display()
-            ));
+            return Err(format!("{}: no `{t}` samples (it has {tasks:?})", path.display()).into());
         }
     }
     let all = ds.samples.len();
@@ -156,7 +155,7 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
             "{}: no samples to train on ({all} in the file, {n_test} held out, {} kept by Simulate)",
             path.display(),
             train_part.kept().samples.len()
-        ));
+        ).into());
     }
     let cfg = op.train_config(ds.anchors)?;
     let total: u64 = cfg.schedule.stages.iter().map(|s| s.epochs as u64).sum();
@@ -231,7 +230,8 @@ fn run_train(a: TrainArgs) -> Result<(), String> {
             trained.info.epoch,
             path.display(),
             out.display()
-        ));
+        )
+        .into());
     }
     let seconds = t0.elapsed().as_secs_f64();
     psi_imitate::plot::loss_curve(&trained.info.history, &out.join("loss.png"))?;
@@ -365,7 +365,7 @@ fn predict(
     episode: &Path,
     goal: Option<&[f32]>,
     json: bool,
-) -> Result<(), String> {
+) -> Result<(), CliError> {
     let predictor = Predictor::load(checkpoint).map_err(|e| e.to_string())?;
     let folder = psi_capture::EpisodeFolder::open(episode).map_err(|e| e.to_string())?;
     let frame = folder.read_frame(0).map_err(|e| e.to_string())?;

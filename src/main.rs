@@ -128,7 +128,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// List the built-in operators, or describe one (ports, message types).
+    /// List the built-in operators, or describe one: its ports and message types, and every
+    /// `config` key with its type, default and meaning.
     Operators {
         /// An operator name, e.g. `demo.smooth`.
         name: Option<String>,
@@ -709,7 +710,7 @@ fn add_recorder(
     let Some(path) = &args.record else {
         return Ok(());
     };
-    let filter = psi_record::TopicFilter::new(&args.record_topics)?;
+    let filter = psi_record::TopicFilter::new(&args.record_topics).map_err(|e| e.to_string())?;
     let mut from = Vec::new();
     for n in &graph.nodes {
         for o in &n.outputs {
@@ -748,17 +749,19 @@ fn add_recorder(
         })
         .find(|id| graph.node(id).is_none())
         .unwrap_or_default();
-    graph.add_node(
-        registry,
-        psi_dataflow::NewNode {
-            id,
-            operator: "record.mcap".into(),
-            machine: machine.map(str::to_string),
-            config_yaml: config.to_string(),
-            inputs: vec![("in".into(), from)],
-            queue: 64,
-        },
-    )
+    graph
+        .add_node(
+            registry,
+            psi_dataflow::NewNode {
+                id,
+                operator: "record.mcap".into(),
+                machine: machine.map(str::to_string),
+                config_yaml: config.to_string(),
+                inputs: vec![("in".into(), from)],
+                queue: 64,
+            },
+        )
+        .map_err(|e| e.to_string())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1093,6 +1096,21 @@ fn operators(name: Option<&str>) -> ExitCode {
                         p.name,
                         p.schema.unwrap_or("any"),
                         p.doc
+                    );
+                }
+                let keys = op.config_keys();
+                if keys.is_empty() {
+                    println!("  config: none");
+                }
+                for k in keys {
+                    let default = match (&k.default, k.required) {
+                        (_, true) => "(required)".to_string(),
+                        (Some(d), _) => format!("= {d}"),
+                        (None, _) => String::new(),
+                    };
+                    println!(
+                        "  config {:<16} {:<24} {:<16} {}",
+                        k.name, k.ty, default, k.doc
                     );
                 }
                 ExitCode::SUCCESS

@@ -179,7 +179,7 @@ fn label(
         (None, Some(path)) => {
             let (mut poses, fps) = match psi_perceive::output::read_tum(&path) {
                 Ok(p) => p,
-                Err(e) => return fail(2, e),
+                Err(e) => return fail(2, e.to_string()),
             };
             if let Some(c) = center {
                 let [cx, cy, cz] = c[..] else {

@@ -380,3 +380,41 @@ fn logs_written_to_a_pipe_carry_no_colour_codes() {
     assert!(!e.is_empty(), "the run logs something");
     assert!(!e.contains('\x1b'), "escape codes in a piped log: {e:?}");
 }
+
+#[test]
+fn operators_describes_every_config_key_with_its_type_and_default() {
+    let o = psi(&["operators", "record.mcap"]);
+    assert!(o.status.success());
+    let out = text(&o.stdout);
+    for key in ["path", "compression", "chunk_size", "crcs", "flush_s"] {
+        assert!(
+            out.lines()
+                .any(|l| l.trim_start().starts_with(&format!("config {key} "))),
+            "no `{key}` in\n{out}"
+        );
+    }
+    assert!(out.contains("none | lz4 | zstd"), "{out}");
+    assert!(out.contains("(required)"), "`path` is required: {out}");
+    // Defaults as a user would write them (f32 settings not widened to 17 digits).
+    let o = psi(&["operators", "capture.synthetic"]);
+    let out = text(&o.stdout);
+    let hard = out
+        .lines()
+        .find(|l| l.contains("config hard_rate"))
+        .unwrap();
+    assert!(hard.contains("= 0.08 "), "{hard}");
+    assert!(
+        out.contains("list of pick-place | pour | stir | draw"),
+        "{out}"
+    );
+    // Every registered operator lists its config (or says it has none).
+    let list = text(&psi(&["operators"]).stdout);
+    for name in list.lines().filter_map(|l| l.split_whitespace().next()) {
+        let o = psi(&["operators", name]);
+        assert!(o.status.success(), "{name}");
+        assert!(
+            text(&o.stdout).contains("  config"),
+            "{name} lists no config"
+        );
+    }
+}

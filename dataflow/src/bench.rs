@@ -26,7 +26,7 @@ fn slots() -> &'static Mutex<HashMap<String, Vec<u64>>> {
     SLOTS.get_or_init(Default::default)
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SourceConfig {
     /// Body size in bytes.
@@ -98,7 +98,7 @@ impl Source for SourceImpl {
     }
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SinkConfig {
     /// Where the latency samples go (read back with [`take_samples`]).
@@ -184,7 +184,7 @@ impl Operator for SinkImpl {
     }
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct WorkConfig {
     /// Simulated cost of one job, µs.

@@ -1209,36 +1209,46 @@ fn offset_of(source: &str, line: u32, column: u32) -> usize {
     source.len()
 }
 
+/// Why a zenoh endpoint is refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct EndpointError(pub String);
+
 /// Check a zenoh endpoint `<protocol>/<address>`; multicast addresses are refused.
-pub fn check_endpoint(ep: &str) -> Result<(), String> {
-    let (proto, addr) = ep.split_once('/').ok_or("missing `<protocol>/`")?;
+pub fn check_endpoint(ep: &str) -> Result<(), EndpointError> {
+    let bad = |reason: &str| EndpointError(reason.to_string());
+    let (proto, addr) = ep
+        .split_once('/')
+        .ok_or_else(|| bad("missing `<protocol>/`"))?;
     let addr = addr.split('#').next().unwrap_or(addr);
     match proto {
         "tcp" | "udp" | "tls" | "quic" | "ws" => {
-            let (host, port) = addr.rsplit_once(':').ok_or("missing `:<port>`")?;
+            let (host, port) = addr
+                .rsplit_once(':')
+                .ok_or_else(|| bad("missing `:<port>`"))?;
             port.parse::<u16>()
-                .map_err(|_| format!("`{port}` is not a port number"))?;
+                .map_err(|_| bad(&format!("`{port}` is not a port number")))?;
             if host.is_empty() {
-                return Err("missing host".into());
+                return Err(bad("missing host"));
             }
             let host = host.trim_start_matches('[').trim_end_matches(']');
             if let Ok(ip) = host.parse::<std::net::IpAddr>()
                 && ip.is_multicast()
             {
-                return Err("multicast addresses are not allowed".into());
+                return Err(bad("multicast addresses are not allowed"));
             }
             Ok(())
         }
         "unixsock-stream" => {
             if addr.is_empty() {
-                Err("missing socket path".into())
+                Err(bad("missing socket path"))
             } else {
                 Ok(())
             }
         }
-        other => Err(format!(
+        other => Err(bad(&format!(
             "unknown protocol `{other}` (tcp, udp, tls, quic, ws, unixsock-stream)"
-        )),
+        ))),
     }
 }
 
@@ -1252,39 +1262,43 @@ impl Graph {
     /// Add a node that a tool wires in (`psi run --record` adds a recorder), validated like
     /// one written in the file: the operator exists, its config parses, each input is one of
     /// the operator's, and each upstream `(node, output)` exists with a matching type.
-    pub fn add_node(&mut self, registry: &Registry, node: NewNode) -> Result<(), String> {
+    pub fn add_node(&mut self, registry: &Registry, node: NewNode) -> Result<(), AddNodeError> {
+        let bad = |reason: String| AddNodeError {
+            node: node.id.clone(),
+            reason,
+        };
         if self.node(&node.id).is_some() {
-            return Err(format!("a node `{}` already exists", node.id));
+            return Err(bad("a node of that id already exists".into()));
         }
         let info = registry
             .get(&node.operator)
-            .ok_or_else(|| format!("unknown operator `{}`", node.operator))?;
+            .ok_or_else(|| bad(format!("unknown operator `{}`", node.operator)))?;
         let config_value =
-            Value::parse(&node.config_yaml).map_err(|e| format!("config of `{}`: {e}", node.id))?;
+            Value::parse(&node.config_yaml).map_err(|e| bad(format!("config: {e}")))?;
         // A node added in code (`psi run --record FILE`) names its paths from the current
         // directory, as the command line does: no graph-folder base here.
         let config = info.parse_config(&config_value).map_err(|e| match e {
-            ConfigError::Shape(e) => format!("config of `{}`: {e}", node.id),
-            ConfigError::Check(e) => format!("config of `{}`: {e}", node.id),
+            ConfigError::Shape(e) => bad(format!("config: {e}")),
+            ConfigError::Check(e) => bad(format!("config: {e}")),
         })?;
         let mut inputs = Vec::new();
         for (name, from) in node.inputs {
             let port = info
                 .input(&name)
-                .ok_or_else(|| format!("operator `{}` has no input `{name}`", info.name))?;
+                .ok_or_else(|| bad(format!("operator `{}` has no input `{name}`", info.name)))?;
             let mut refs = Vec::new();
             for (n, o) in from {
                 let out = self
                     .node(&n)
                     .and_then(|u| u.output(&o))
-                    .ok_or_else(|| format!("no stream `{n}/{o}` in the graph"))?;
+                    .ok_or_else(|| bad(format!("no stream `{n}/{o}` in the graph")))?;
                 if let Some(want) = port.schema
                     && want != out.schema
                 {
-                    return Err(format!(
+                    return Err(bad(format!(
                         "`{n}/{o}` carries `{}`, input `{name}` wants `{want}`",
                         out.schema
-                    ));
+                    )));
                 }
                 refs.push(StreamRef {
                     node: n,
@@ -1318,6 +1332,14 @@ impl Graph {
         });
         Ok(())
     }
+}
+
+/// Why [`Graph::add_node`] refused a node.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("node `{node}`: {reason}")]
+pub struct AddNodeError {
+    pub node: String,
+    pub reason: String,
 }
 
 /// A node for [`Graph::add_node`].

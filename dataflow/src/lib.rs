@@ -41,7 +41,7 @@ pub mod transport;
 pub use psi_operator::{message, operator, paths, registry, yaml};
 
 pub use diag::{GraphErrors, Problem};
-pub use graph::{Graph, LoadError, NewNode, NodeDef, TransportKind};
+pub use graph::{AddNodeError, EndpointError, Graph, LoadError, NewNode, NodeDef, TransportKind};
 pub use overrides::{Override, OverrideError};
 pub use psi_operator::{
     BoxError, BuildInfo, Bytes, Context, DecodeError, Header, Instance, Message, NoConfig,

@@ -59,7 +59,7 @@ impl PortSpec {
 }
 
 /// The config of an operator that takes none: only an empty (or absent) `config` is accepted.
-#[derive(Clone, Copy, Debug, Default, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, Default, serde::Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NoConfig {}
 
@@ -126,7 +126,9 @@ pub trait OperatorDef: 'static {
     const SHAPE: Shape;
     /// The node's `config:` mapping; an absent `config` deserializes from an empty mapping,
     /// so use `#[serde(default)]` for optional settings and `deny_unknown_fields` for strictness.
-    type Config: DeserializeOwned + Send + Sync + 'static;
+    /// Its JSON schema (derive `schemars::JsonSchema`; doc comments become the keys'
+    /// descriptions) is how `psi operators NAME` lists every key with its type and default.
+    type Config: DeserializeOwned + schemars::JsonSchema + Send + Sync + 'static;
     fn inputs() -> Vec<PortSpec> {
         Vec::new()
     }

@@ -54,6 +54,12 @@ pub enum RecordError {
     UnknownStream { stream: String },
     #[error("{0}")]
     Replay(String),
+    #[error("bad topic pattern `{pattern}`: {reason}")]
+    Topics { pattern: String, reason: String },
+    #[error("unknown compression `{0}` (none, lz4 or zstd)")]
+    UnknownCompression(String),
+    #[error("`{0}` is not a rate (a positive factor such as 1 or 0.5, or `max`)")]
+    BadRate(String),
 }
 
 impl RecordError {

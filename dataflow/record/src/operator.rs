@@ -11,18 +11,24 @@ use serde::Deserialize;
 use crate::write::{Compression, RecordOptions, Recorder};
 
 /// `record.mcap` config.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RecordConfig {
     /// The MCAP file to write (replaced if it exists; its folder is created).
     #[serde(deserialize_with = "psi_dataflow::paths::resolve")]
     pub path: PathBuf,
+    /// Chunk compression: `none` (unset), `lz4` or `zstd`.
     #[serde(default)]
     pub compression: Option<Compression>,
+    /// Bytes of messages per chunk before it is compressed and written (unset: 4 MiB).
     #[serde(default)]
     pub chunk_size: Option<u64>,
+    /// CRC32 of every chunk and of the data section (unset: off; they guard only against
+    /// disk corruption and cost about as much as LZ4).
     #[serde(default)]
     pub crcs: Option<bool>,
+    /// Close the current chunk at least this often, in seconds, so a writer killed mid-run
+    /// loses at most this much of a slow stream (unset: 1 s).
     #[serde(default)]
     pub flush_s: Option<f64>,
 }
@@ -55,7 +61,7 @@ impl OperatorDef for RecordMcap {
         )]
     }
     fn check(c: &RecordConfig) -> Result<(), String> {
-        c.options().check()
+        c.options().check().map_err(|e| e.to_string())
     }
     fn build(c: &RecordConfig, info: &BuildInfo) -> Result<Instance, BoxError> {
         if info.workers > 1 {

@@ -35,16 +35,14 @@ pub enum Rate {
 }
 
 impl std::str::FromStr for Rate {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Rate, String> {
+    type Err = crate::RecordError;
+    fn from_str(s: &str) -> Result<Rate, crate::RecordError> {
         if s == "max" {
             return Ok(Rate::Max);
         }
         match s.parse::<f64>() {
             Ok(r) if r > 0.0 && r.is_finite() => Ok(Rate::Times(r)),
-            _ => Err(format!(
-                "`{s}` is not a rate (a positive factor such as 1 or 0.5, or `max`)"
-            )),
+            _ => Err(crate::RecordError::BadRate(s.to_string())),
         }
     }
 }

@@ -12,16 +12,20 @@ pub struct TopicFilter {
 
 impl TopicFilter {
     /// Patterns such as `demos/*`, `*/tracks` or `psi/psi-laptop/**` (`*` stops at `/`).
-    pub fn new(patterns: &[String]) -> Result<TopicFilter, String> {
+    pub fn new(patterns: &[String]) -> Result<TopicFilter, crate::RecordError> {
+        let bad = |pattern: &str, e: globset::Error| crate::RecordError::Topics {
+            pattern: pattern.to_string(),
+            reason: e.to_string(),
+        };
         let mut b = GlobSetBuilder::new();
         for p in patterns {
             let glob = globset::GlobBuilder::new(p)
                 .literal_separator(true)
                 .build()
-                .map_err(|e| format!("bad topic pattern `{p}`: {e}"))?;
+                .map_err(|e| bad(p, e))?;
             b.add(glob);
         }
-        let set = b.build().map_err(|e| format!("bad topic patterns: {e}"))?;
+        let set = b.build().map_err(|e| bad(&patterns.join(" "), e))?;
         Ok(TopicFilter {
             patterns: patterns.to_vec(),
             set,

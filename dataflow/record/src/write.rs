@@ -12,7 +12,9 @@ use serde::{Deserialize, Serialize};
 use crate::RecordError;
 
 /// Chunk compression.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Compression {
     /// No compression (the default): 30 fps of 640×480 RGB-D costs ~2 % of a core, at 0.97×
@@ -27,13 +29,13 @@ pub enum Compression {
 }
 
 impl std::str::FromStr for Compression {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = RecordError;
+    fn from_str(s: &str) -> Result<Self, RecordError> {
         match s {
             "none" => Ok(Compression::None),
             "lz4" => Ok(Compression::Lz4),
             "zstd" => Ok(Compression::Zstd),
-            _ => Err(format!("unknown compression `{s}` (none, lz4 or zstd)")),
+            _ => Err(RecordError::UnknownCompression(s.to_string())),
         }
     }
 }
@@ -77,15 +79,16 @@ impl Default for RecordOptions {
 }
 
 impl RecordOptions {
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), RecordError> {
+        let bad = |reason: String| Err(RecordError::Options { reason });
         if self.chunk_size < 1024 {
-            return Err(format!(
+            return bad(format!(
                 "chunk_size {} is too small (at least 1024 bytes)",
                 self.chunk_size
             ));
         }
         if !(self.flush_s > 0.0 && self.flush_s.is_finite()) {
-            return Err(format!(
+            return bad(format!(
                 "flush_s must be a positive number of seconds, not {}",
                 self.flush_s
             ));
@@ -125,9 +128,7 @@ impl Recorder {
         graph: &str,
         options: &RecordOptions,
     ) -> Result<Recorder, RecordError> {
-        options
-            .check()
-            .map_err(|reason| RecordError::Options { reason })?;
+        options.check()?;
         let io = |e: std::io::Error| RecordError::Io {
             path: path.to_path_buf(),
             source: e,

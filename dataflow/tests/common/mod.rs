@@ -48,7 +48,7 @@ pub fn registry() -> Registry {
     r
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CountConfig {
     pub count: u64,
@@ -126,7 +126,7 @@ impl Source for ForeverSrc {
     }
 }
 
-#[derive(Deserialize, Default)]
+#[derive(Deserialize, Default, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PassConfig {
     /// Sleep this long per message.
@@ -170,7 +170,7 @@ impl Operator for PassOp {
     }
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CollectConfig {
     pub slot: String,
@@ -264,7 +264,7 @@ impl Operator for CollectOp {
     }
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FailConfig {
     /// Fail on the message with this sequence number.

@@ -162,7 +162,7 @@ pub fn run(
         if let Some(p) = preview
             && f == frames / 2
         {
-            crate::preview::save_rgbd(&frame, &depth, p)?;
+            crate::preview::save_rgbd(&frame, &depth, p).map_err(|e| e.to_string())?;
         }
     }
     let n = frames as f64;

@@ -387,7 +387,8 @@ impl EpisodeFolder {
             reason,
         };
         if let Some(t) = &psi.task {
-            t.parse::<Task>().map_err(|e| field("task", e))?;
+            t.parse::<Task>()
+                .map_err(|e| field("task", e.to_string()))?;
         }
         let fps = psi.fps.unwrap_or(30.0);
         if !(fps > 0.0 && fps.is_finite()) {

@@ -97,7 +97,7 @@ fn send_frame(
 }
 
 /// `capture.synthetic`'s config.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SyntheticConfig {
     /// The tasks to demonstrate, in order.
@@ -411,7 +411,7 @@ impl Ahead {
 }
 
 /// `capture.folder`'s config.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FolderConfig {
     /// An episode folder, or a folder of episode folders (read in name order).

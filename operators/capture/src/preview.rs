@@ -4,8 +4,26 @@ use std::path::Path;
 
 use crate::Frame;
 
+/// Why a preview could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+pub enum PreviewError {
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: std::path::PathBuf,
+        source: image::ImageError,
+    },
+    #[error(transparent)]
+    Folder(#[from] crate::folder::FolderError),
+    #[error("frame {frame}: its color buffer does not hold {width}×{height} pixels")]
+    Buffer {
+        frame: usize,
+        width: u32,
+        height: u32,
+    },
+}
+
 /// Write `frame`'s color next to its (noisy, millimetre) depth, near = bright, holes black.
-pub fn save_rgbd(frame: &Frame, depth_mm: &[u16], path: &Path) -> Result<(), String> {
+pub fn save_rgbd(frame: &Frame, depth_mm: &[u16], path: &Path) -> Result<(), PreviewError> {
     let (w, h) = (frame.width, frame.height);
     let mut img = image::RgbImage::new(w * 2, h);
     let valid: Vec<u16> = depth_mm.iter().copied().filter(|&d| d > 0).collect();
@@ -39,8 +57,10 @@ pub fn save_rgbd(frame: &Frame, depth_mm: &[u16], path: &Path) -> Result<(), Str
             img.put_pixel(w + x, y, image::Rgb(px));
         }
     }
-    img.save(path)
-        .map_err(|e| format!("cannot write {}: {e}", path.display()))
+    img.save(path).map_err(|source| PreviewError::Write {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// The colour of depth `d` mm in a false-colour image spanning `lo..hi` (near = bright).
@@ -66,7 +86,7 @@ pub fn contact_sheet(
     count: usize,
     axis_m: f64,
     out: &Path,
-) -> Result<(), String> {
+) -> Result<(), PreviewError> {
     use imageproc::drawing::{draw_cross_mut, draw_line_segment_mut};
     let info = &folder.info;
     let c = info.camera;
@@ -93,9 +113,14 @@ pub fn contact_sheet(
         } else {
             k * (info.frames as usize - 1) / (n - 1)
         };
-        let frame = folder.read_frame(f).map_err(|e| e.to_string())?;
-        let full = image::RgbImage::from_raw(c.width, c.height, frame.color)
-            .ok_or("color buffer of the wrong size")?;
+        let frame = folder.read_frame(f)?;
+        let full = image::RgbImage::from_raw(c.width, c.height, frame.color).ok_or(
+            PreviewError::Buffer {
+                frame: f,
+                width: c.width,
+                height: c.height,
+            },
+        )?;
         let mut thumb =
             image::imageops::resize(&full, tw, th, image::imageops::FilterType::Triangle);
         if let Some(mask) = &frame.mask {
@@ -160,7 +185,8 @@ pub fn contact_sheet(
             }
         }
     }
-    sheet
-        .save(out)
-        .map_err(|e| format!("cannot write {}: {e}", out.display()))
+    sheet.save(out).map_err(|source| PreviewError::Write {
+        path: out.to_path_buf(),
+        source,
+    })
 }

@@ -12,7 +12,7 @@ use crate::mesh::Mesh;
 use crate::render::Material;
 
 /// The four tasks of the paper.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Task {
     PickPlace,
@@ -44,13 +44,18 @@ impl Task {
     }
 }
 
+/// A task name that is none of the paper's four.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown task `{0}` (pick-place, pour, stir, draw)")]
+pub struct UnknownTask(pub String);
+
 impl std::str::FromStr for Task {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Task, String> {
+    type Err = UnknownTask;
+    fn from_str(s: &str) -> Result<Task, UnknownTask> {
         Task::ALL
             .into_iter()
             .find(|t| t.name() == s)
-            .ok_or_else(|| format!("unknown task `{s}` (pick-place, pour, stir, draw)"))
+            .ok_or_else(|| UnknownTask(s.to_string()))
     }
 }
 

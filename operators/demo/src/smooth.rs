@@ -4,7 +4,7 @@ use psi_operator::{
 };
 use serde::Deserialize;
 
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SmoothConfig {
     /// Spectral density of the white-acceleration process noise, as its square root

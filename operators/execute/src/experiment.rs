@@ -34,7 +34,7 @@ use crate::plan::{camera_to_base, object_cloud};
 use crate::select::Selection;
 
 /// Which dataset node (of the `samples` input) and tracker node (of `trajectories`) a row uses.
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Source {
     /// The `imitate.dataset` node whose samples train the policy.
@@ -43,7 +43,7 @@ pub struct Source {
     pub tracker: String,
 }
 
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scaling {
     #[serde(flatten)]
@@ -52,7 +52,7 @@ pub struct Scaling {
     pub demos: Vec<usize>,
 }
 
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Embodiment {
     /// `xarm7`, `panda`, `gen3`, `ur5e` or a robot folder; the samples' labels must be its own.
@@ -61,7 +61,7 @@ pub struct Embodiment {
     pub source: Source,
 }
 
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Pretraining {
     /// The `imitate.dataset` node of the pretraining clips (all of them train; none held out).
@@ -76,7 +76,7 @@ pub struct Pretraining {
 }
 
 /// How the policies train.
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Training {
     pub width: usize,
@@ -108,7 +108,7 @@ impl Default for Training {
 }
 
 /// `execute.evaluate`'s config: the experiments to run and where the report goes.
-#[derive(Clone, Debug, Deserialize, Serialize)]
+#[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ExperimentConfig {
     /// The report folder (`results.json`, `report.md`, pictures, policies).
@@ -465,13 +465,15 @@ impl Runner<'_> {
                     .policies
                     .get(key)
                     .ok_or_else(|| format!("policy `{key}` was not trained"))?;
-                let p = predictor.predict(
-                    &frame.color.2,
-                    &frame.mask.2,
-                    frame.color.0,
-                    frame.color.1,
-                    [goal[0] as f32, goal[1] as f32],
-                )?;
+                let p = predictor
+                    .predict(
+                        &frame.color.2,
+                        &frame.mask.2,
+                        frame.color.0,
+                        frame.color.1,
+                        [goal[0] as f32, goal[1] as f32],
+                    )
+                    .map_err(|e| e.to_string())?;
                 (p.waypoints.to_vec(), p.grasp_probabilities)
             }
             None => {

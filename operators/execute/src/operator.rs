@@ -50,7 +50,9 @@ pub struct ExecutionReport {
 psi_msgs::json_payload!(ExecutionReport, "psi.execute.ExecutionReport");
 
 /// Which backend `execute.robot` drives.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum BackendKind {
     /// The simulated arm (Simulate's executor).
@@ -61,7 +63,7 @@ pub enum BackendKind {
 }
 
 /// `execute.robot`'s config.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobotConfig {
     pub robot: String,

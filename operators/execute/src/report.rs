@@ -3,6 +3,34 @@
 //! and the pictures: the chosen grasp drawn on the input image, predicted vs demonstrated
 //! trajectories, and a failed trial's rollout drawn over the camera image.
 
+/// Why a report could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("{path}: {source}")]
+    Io {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {source}")]
+    Image {
+        path: std::path::PathBuf,
+        source: image::ImageError,
+    },
+    #[error("episode `{0}`: no image or camera transform to draw on")]
+    NoImage(String),
+    #[error(transparent)]
+    Plot(#[from] psi_imitate::ImitateError),
+    #[error("results.json: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
+    move |source| ReportError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -98,12 +126,9 @@ fn image_of(f: &FirstFrame) -> Option<RgbImage> {
 
 /// The candidates (grey) and the chosen grasp (green, or red when the trial failed) on the
 /// first frame, with u.
-pub fn grasp_picture(k: &Kept, f: &FirstFrame, path: &Path) -> Result<(), String> {
+pub fn grasp_picture(k: &Kept, f: &FirstFrame, path: &Path) -> Result<(), ReportError> {
     let (Some(mut img), Some(p)) = (image_of(f), Projector::new(f)) else {
-        return Err(format!(
-            "episode `{}`: no image or camera transform",
-            f.info.name
-        ));
+        return Err(ReportError::NoImage(f.info.name.clone()));
     };
     for c in &k.record.candidates {
         draw_gripper(&p, &mut img, &c.grasp, Rgb([170, 170, 170]), false);
@@ -140,12 +165,9 @@ pub fn rollout_picture(
     demo: &ObjectTrajectory,
     robot: Option<&Robot>,
     path: &Path,
-) -> Result<(), String> {
+) -> Result<(), ReportError> {
     let (Some(mut img), Some(p)) = (image_of(f), Projector::new(f)) else {
-        return Err(format!(
-            "episode `{}`: no image or camera transform",
-            f.info.name
-        ));
+        return Err(ReportError::NoImage(f.info.name.clone()));
     };
     let demo_pts: Vec<Point3<f64>> = demo_points(k, demo).into_iter().map(Point3::from).collect();
     for w in demo_pts.windows(2) {
@@ -206,17 +228,19 @@ fn demo_points(k: &Kept, demo: &ObjectTrajectory) -> Vec<Vector3<f64>> {
     }
 }
 
-fn save(img: RgbImage, path: &Path) -> Result<(), String> {
+fn save(img: RgbImage, path: &Path) -> Result<(), ReportError> {
     if let Some(d) = path.parent() {
-        std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
+        std::fs::create_dir_all(d).map_err(io(d))?;
     }
-    img.save(path)
-        .map_err(|e| format!("{}: {e}", path.display()))
+    img.save(path).map_err(|source| ReportError::Image {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// Predicted vs demonstrated (and executed) trajectories: a top view and the height over the
 /// motion.
-pub fn trajectory_plot(k: &Kept, demo: &ObjectTrajectory, path: &Path) -> Result<(), String> {
+pub fn trajectory_plot(k: &Kept, demo: &ObjectTrajectory, path: &Path) -> Result<(), ReportError> {
     let demo_pts = demo_points(k, demo);
     let mut lines_xy = vec![(
         "demonstration".to_string(),
@@ -305,7 +329,8 @@ pub fn trajectory_plot(k: &Kept, demo: &ObjectTrajectory, path: &Path) -> Result
             ),
         ],
         path,
-    )
+    )?;
+    Ok(())
 }
 
 fn cell(c: Option<&crate::experiment::Cell>) -> String {
@@ -457,13 +482,13 @@ pub fn write(
     frames: &std::collections::BTreeMap<String, FirstFrame>,
     demos: &std::collections::BTreeMap<String, ObjectTrajectory>,
     out: &Path,
-) -> Result<(), String> {
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
-    let json = serde_json::to_string_pretty(&outcome.results).map_err(|e| e.to_string())?;
+) -> Result<(), ReportError> {
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    let json = serde_json::to_string_pretty(&outcome.results)?;
     let tmp = out.join("results.json.tmp");
     std::fs::write(&tmp, json)
         .and_then(|_| std::fs::rename(&tmp, out.join("results.json")))
-        .map_err(|e| format!("{}: {e}", out.join("results.json").display()))?;
+        .map_err(io(&out.join("results.json")))?;
     let robot = Robot::load(&outcome.results.config.robot).ok();
     let mut pictures = Vec::new();
     for k in &outcome.examples {
@@ -515,8 +540,8 @@ pub fn write(
     }
     remove_stale_pictures(&out.join("pictures"), &pictures);
     let md = markdown(&outcome.results, &pictures);
-    std::fs::write(out.join("report.md"), md)
-        .map_err(|e| format!("{}: {e}", out.join("report.md").display()))
+    let report = out.join("report.md");
+    std::fs::write(&report, md).map_err(io(&report))
 }
 
 /// Delete the PNGs an earlier report left in `dir` that this one did not write (another

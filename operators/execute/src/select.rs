@@ -9,7 +9,9 @@ use serde::{Deserialize, Serialize};
 use crate::grasps::GraspCandidate;
 
 /// How a grasp is chosen among the candidates.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Selection {
     /// The policy's score of the nearest anchor (full PSI).

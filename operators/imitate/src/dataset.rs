@@ -45,6 +45,8 @@ pub enum DatasetError {
     },
     #[error("{path}: not a PSI dataset: {reason}")]
     Format { path: PathBuf, reason: String },
+    #[error("not a PSI dataset: {0}")]
+    Malformed(String),
     #[error("sample `{episode}`: {reason}")]
     Sample { episode: String, reason: String },
 }
@@ -250,13 +252,18 @@ impl Dataset {
             path: path.to_path_buf(),
             source,
         })?;
-        Dataset::from_bytes(&bytes).map_err(|reason| DatasetError::Format {
+        Dataset::parse(&bytes).map_err(|reason| DatasetError::Format {
             path: path.to_path_buf(),
             reason,
         })
     }
 
-    pub fn from_bytes(bytes: &[u8]) -> Result<Dataset, String> {
+    /// A dataset from the bytes of a dataset file (or a `Samples` message body).
+    pub fn from_bytes(bytes: &[u8]) -> Result<Dataset, DatasetError> {
+        Dataset::parse(bytes).map_err(DatasetError::Malformed)
+    }
+
+    fn parse(bytes: &[u8]) -> Result<Dataset, String> {
         let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| e.to_string())?;
         let info = header
             .metadata()

@@ -82,7 +82,11 @@ pub fn mean_trajectory(train: &Dataset) -> [[f32; 6]; WAYPOINTS] {
 }
 
 /// Evaluate `predictor` on `test`, beside the mean trajectory of `train`.
-pub fn held_out(predictor: &Predictor, train: &Dataset, test: &Dataset) -> Result<HeldOut, String> {
+pub fn held_out(
+    predictor: &Predictor,
+    train: &Dataset,
+    test: &Dataset,
+) -> Result<HeldOut, crate::ImitateError> {
     let baseline = mean_trajectory(train);
     let (mut pe, mut be) = (Vec::new(), Vec::new());
     let (mut right, mut pairs) = (0usize, 0usize);

@@ -1,6 +1,7 @@
 //! Inference: one observation (first frame, mask, goal point) → the predicted trajectory and
 //! grasp probabilities.
 
+use crate::ImitateError;
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
@@ -54,19 +55,19 @@ impl Predictor {
         w: u32,
         h: u32,
         goal_px: [f32; 2],
-    ) -> Result<Prediction, String> {
+    ) -> Result<Prediction, ImitateError> {
         let c = &self.info.config.policy;
         if rgb.len() != (w * h * 3) as usize || mask.len() != (w * h) as usize {
-            return Err(format!(
+            return Err(ImitateError::Observation(format!(
                 "a {w}×{h} observation needs {} color and {} mask bytes, found {} and {}",
                 w * h * 3,
                 w * h,
                 rgb.len(),
                 mask.len()
-            ));
+            )));
         }
-        let (img, m) =
-            resize_observation(rgb, mask, w, h, c.width, c.height).ok_or("image size mismatch")?;
+        let (img, m) = resize_observation(rgb, mask, w, h, c.width, c.height)
+            .ok_or_else(|| ImitateError::Observation("image size mismatch".into()))?;
         let (img, m) = observation_values(&img, &m, c.width, c.height);
         let image = Tensor::from_data(
             TensorData::new(img, [1, 3, c.height, c.width]),
@@ -81,11 +82,11 @@ impl Predictor {
         let t: Vec<f32> = t
             .into_data()
             .try_to_vec::<f32>()
-            .map_err(|e| format!("{e:?}"))?;
+            .map_err(|e| ImitateError::Tensor(format!("{e:?}")))?;
         let g: Vec<f32> = burn::tensor::activation::sigmoid(g)
             .into_data()
             .try_to_vec::<f32>()
-            .map_err(|e| format!("{e:?}"))?;
+            .map_err(|e| ImitateError::Tensor(format!("{e:?}")))?;
         Ok(Prediction {
             waypoints: std::array::from_fn(|i| std::array::from_fn(|k| t[i * 6 + k])),
             grasp_probabilities: g,

@@ -5,6 +5,7 @@ pub mod bench;
 pub mod branches;
 pub mod conv;
 pub mod dataset;
+pub mod error;
 pub mod eval;
 pub mod infer;
 pub mod net;
@@ -15,6 +16,7 @@ pub mod trainer;
 
 /// burn's device handle (which backend, which GPU).
 pub use burn::tensor::Device;
+pub use error::ImitateError;
 
 /// The default device: burn's `flex` CPU backend (all cores).
 pub fn device() -> burn::tensor::Device {
@@ -23,16 +25,14 @@ pub fn device() -> burn::tensor::Device {
 
 /// A device by name: `flex` (the CPU default), or `cuda` / `wgpu` on a GPU box, for a build
 /// with the crate's `cuda` / `wgpu` feature.
-pub fn device_named(name: &str) -> Result<burn::tensor::Device, String> {
+pub fn device_named(name: &str) -> Result<burn::tensor::Device, ImitateError> {
     match name {
         "flex" | "cpu" => Ok(device()),
         #[cfg(feature = "cuda")]
         "cuda" => Ok(burn::tensor::Device::cuda(0)),
         #[cfg(feature = "wgpu")]
         "wgpu" => Ok(burn::tensor::Device::wgpu(Default::default())),
-        "cuda" | "wgpu" => Err(format!(
-            "this psi was built without the `{name}` backend: build with `--features psi-imitate/{name}`"
-        )),
-        other => Err(format!("unknown backend `{other}` (flex, cuda, wgpu)")),
+        "cuda" | "wgpu" => Err(ImitateError::BackendNotBuilt(name.to_string())),
+        other => Err(ImitateError::UnknownBackend(other.to_string())),
     }
 }

@@ -9,6 +9,7 @@
 //! * `imitate.policy` — loads a checkpoint; for each episode's first frame and mask, predicts
 //!   the 16-waypoint trajectory and the K grasp probabilities.
 
+use crate::ImitateError;
 use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 
@@ -44,9 +45,9 @@ impl Payload for Samples {
     fn decode(body: &Bytes) -> Result<Self, DecodeError> {
         Dataset::from_bytes(body)
             .map(Samples)
-            .map_err(|reason| DecodeError::Malformed {
+            .map_err(|e| DecodeError::Malformed {
                 schema: Self::SCHEMA,
-                reason,
+                reason: e.to_string(),
             })
     }
 }
@@ -202,7 +203,7 @@ impl FirstFrames {
 }
 
 /// `imitate.dataset`'s config.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DatasetConfig {
     /// Where to write the dataset file (safetensors); none: only stream the samples.
@@ -450,7 +451,7 @@ impl Operator for DatasetBuilder {
 }
 
 /// `imitate.train`'s config.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainOpConfig {
     /// The checkpoint folder to write.
@@ -509,14 +510,19 @@ impl Default for TrainOpConfig {
 }
 
 impl TrainOpConfig {
-    pub fn train_config(&self, anchors: usize) -> Result<TrainConfig, String> {
-        let schedule = crate::train::Schedule::by_name(&self.schedule)
-            .ok_or_else(|| format!("unknown schedule `{}` (task, pretrain)", self.schedule))?;
+    pub fn train_config(&self, anchors: usize) -> Result<TrainConfig, ImitateError> {
+        let bad = ImitateError::Config;
+        let schedule = crate::train::Schedule::by_name(&self.schedule).ok_or_else(|| {
+            bad(format!(
+                "unknown schedule `{}` (task, pretrain)",
+                self.schedule
+            ))
+        })?;
         if !(self.epochs_scale > 0.0) {
-            return Err(format!(
+            return Err(bad(format!(
                 "epochs_scale must be > 0, found {}",
                 self.epochs_scale
-            ));
+            )));
         }
         let mut cfg = TrainConfig {
             schedule: schedule.scaled(self.epochs_scale),
@@ -527,7 +533,7 @@ impl TrainOpConfig {
         cfg.policy.height = self.height.unwrap_or(cfg.policy.height);
         cfg.policy.base_channels = self.channels.unwrap_or(cfg.policy.base_channels);
         if cfg.policy.base_channels == 0 {
-            return Err("channels must be > 0".into());
+            return Err(bad("channels must be > 0".into()));
         }
         cfg.policy.goal_relative_to_mask = !self.absolute_goal;
         cfg.policy.goal_skip = self.goal_skip;
@@ -535,7 +541,7 @@ impl TrainOpConfig {
         cfg.optim.seed = self.seed;
         if let Some(lr) = self.lr {
             if !(lr > 0.0) {
-                return Err(format!("lr must be > 0, found {lr}"));
+                return Err(bad(format!("lr must be > 0, found {lr}")));
             }
             cfg.optim.lr = lr;
         }
@@ -668,7 +674,7 @@ impl Operator for Trainer {
 }
 
 /// `imitate.policy`'s config.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PolicyConfig {
     /// The checkpoint folder (or its `policy.safetensors`).

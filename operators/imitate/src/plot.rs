@@ -1,5 +1,6 @@
 //! The loss-curve PNG (plotters, with an embedded font: no system fontconfig needed).
 
+use crate::ImitateError;
 use std::path::Path;
 use std::sync::Once;
 
@@ -20,12 +21,18 @@ pub fn register_font() {
 
 /// Plot L_traj and L_grasp over the run's epochs (log scale), one colour per loss, stages
 /// separated by a vertical line.
-pub fn loss_curve(history: &[EpochLoss], path: &Path) -> Result<(), String> {
+pub fn loss_curve(history: &[EpochLoss], path: &Path) -> Result<(), ImitateError> {
     register_font();
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|e| ImitateError::Plot {
+            path: dir.to_path_buf(),
+            reason: e.to_string(),
+        })?;
     }
-    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let err = |e: &dyn std::fmt::Display| ImitateError::Plot {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
     let root = BitMapBackend::new(path, (800, 450)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let n = history.len().max(1);
@@ -108,12 +115,18 @@ pub fn xy_plot(
     title: &str,
     panels: &[(String, String, String, Vec<Line>)],
     path: &Path,
-) -> Result<(), String> {
+) -> Result<(), ImitateError> {
     register_font();
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|e| ImitateError::Plot {
+            path: dir.to_path_buf(),
+            reason: e.to_string(),
+        })?;
     }
-    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let err = |e: &dyn std::fmt::Display| ImitateError::Plot {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
     let root =
         BitMapBackend::new(path, (420 * panels.len().max(1) as u32, 400)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;

@@ -29,7 +29,7 @@ use crate::output;
 use crate::track::{self, FrameData, TrackSettings};
 
 /// The trackers' config (both operators); defaults are the paper's parameters.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrackConfig {
     /// The camera's pose in the robot base frame (4×4, rows): replaces the episodes' own.

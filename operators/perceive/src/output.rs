@@ -97,14 +97,30 @@ pub fn object_track(track: &Track, info: &EpisodeInfo, method: Method) -> Object
     }
 }
 
+/// Why a track could not become a trajectory, or a TUM file could not be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OutputError {
+    #[error(
+        "episode `{0}` has no camera-to-base transform: its trajectory cannot be put in the robot's frame"
+    )]
+    NoBaseTransform(String),
+    /// A TUM file at fault: the file, the 1-based line when one is at fault, what is wrong.
+    #[error("{}{}: {reason}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Tum {
+        path: std::path::PathBuf,
+        line: Option<usize>,
+        reason: String,
+    },
+}
+
 /// The Simulate step's input: the base-frame poses, the object's size and the scene.
 pub fn object_trajectory(
     track: &ObjectTrack,
     size: (f64, f64),
     obstacles: Vec<SceneObstacle>,
-) -> Result<ObjectTrajectory, String> {
+) -> Result<ObjectTrajectory, OutputError> {
     let poses: Option<Vec<Pose>> = track.frames.iter().map(|f| f.pose_base).collect();
-    let poses = poses.ok_or_else(|| format!("episode `{}` has no camera-to-base transform: its trajectory cannot be put in the robot's frame", track.name))?;
+    let poses = poses.ok_or_else(|| OutputError::NoBaseTransform(track.name.clone()))?;
     Ok(ObjectTrajectory {
         episode: track.episode,
         name: track.name.clone(),
@@ -183,9 +199,13 @@ pub fn write_tum(track: &ObjectTrack, base: bool, out: &mut dyn Write) -> std::i
 
 /// A TUM file (`timestamp tx ty tz qx qy qz qw` per line, `#` comments) as poses and fps;
 /// errors name the file and line.
-pub fn read_tum(path: &Path) -> Result<(Vec<Pose>, f64), String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read `{}`: {e}", path.display()))?;
+pub fn read_tum(path: &Path) -> Result<(Vec<Pose>, f64), OutputError> {
+    let bad = |line: Option<usize>, reason: String| OutputError::Tum {
+        path: path.to_path_buf(),
+        line,
+        reason,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| bad(None, format!("cannot read: {e}")))?;
     let (mut stamps, mut poses) = (Vec::new(), Vec::new());
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -196,13 +216,14 @@ pub fn read_tum(path: &Path) -> Result<(Vec<Pose>, f64), String> {
             .split_whitespace()
             .map(str::parse)
             .collect::<Result<_, _>>()
-            .map_err(|e| format!("{}:{}: {e}", path.display(), n + 1))?;
+            .map_err(|e: std::num::ParseFloatError| bad(Some(n + 1), e.to_string()))?;
         let [t, x, y, z, qx, qy, qz, qw] = v[..] else {
-            return Err(format!(
-                "{}:{}: expected 8 numbers (timestamp tx ty tz qx qy qz qw), found {}",
-                path.display(),
-                n + 1,
-                v.len()
+            return Err(bad(
+                Some(n + 1),
+                format!(
+                    "expected 8 numbers (timestamp tx ty tz qx qy qz qw), found {}",
+                    v.len()
+                ),
             ));
         };
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz));
@@ -210,16 +231,13 @@ pub fn read_tum(path: &Path) -> Result<(Vec<Pose>, f64), String> {
         poses.push(pose(&Isometry3::from_parts(Translation3::new(x, y, z), q)));
     }
     if poses.len() < 2 {
-        return Err(format!(
-            "`{}`: a trajectory needs at least 2 poses",
-            path.display()
-        ));
+        return Err(bad(None, "a trajectory needs at least 2 poses".into()));
     }
     let mut dt: Vec<f64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
     dt.sort_by(f64::total_cmp);
     let step = dt[dt.len() / 2];
     if !(step > 0.0) {
-        return Err(format!("`{}`: timestamps must increase", path.display()));
+        return Err(bad(None, "timestamps must increase".into()));
     }
     Ok((poses, 1.0 / step))
 }

@@ -5,7 +5,7 @@ use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vecto
 use serde::{Deserialize, Serialize};
 
 /// The grid of anchor grasps.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct AnchorGrid {
     /// Approach directions around the vertical, evenly spaced from the base's +x (4:

@@ -25,7 +25,9 @@ use crate::pair::{Rollout, execute_recorded};
 use crate::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
 
 /// How a pair is executed.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Mode {
     /// The arm follows the controller exactly; collisions checked with parry (milliseconds).
@@ -37,7 +39,7 @@ pub enum Mode {
 }
 
 /// `simulate.label`'s config.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct LabelConfig {
     /// `xarm7`, `panda`, `gen3`, `ur5e`, or a folder with robot.urdf + robot.yaml.
@@ -284,7 +286,7 @@ fn object_size(name: &str) -> (f64, f64) {
 }
 
 /// `perceive.oracle`'s config.
-#[derive(Clone, Debug, Default, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct OracleConfig {
     /// The camera's pose in the robot base frame (4×4, rows), from the deployment's
