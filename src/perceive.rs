@@ -5,7 +5,10 @@ use std::process::ExitCode;
 use clap::Subcommand;
 use psi_capture::scene::Task;
 use psi_capture::synth::EpisodeOptions;
-use psi_perceive::eval::{self, EpisodeAccuracy, MaskSource, Method};
+mod bench;
+mod eval;
+
+use eval::{EpisodeAccuracy, MaskSource, Method};
 use psi_perceive::track::TrackSettings;
 
 /// The tracker's paper parameters that depend on the images (their defaults are the
@@ -357,10 +360,9 @@ fn bench(sizes: &[usize], pairs: usize, json: bool) -> ExitCode {
         );
     }
     for &n in sizes {
-        let rows = psi_perceive::bench::run(n, pairs.max(1), &settings);
-        let m = |f: &dyn Fn(&psi_perceive::bench::PairTiming) -> f64| {
-            median(&rows.iter().map(f).collect::<Vec<_>>())
-        };
+        let rows = bench::run(n, pairs.max(1), &settings);
+        let m =
+            |f: &dyn Fn(&bench::PairTiming) -> f64| median(&rows.iter().map(f).collect::<Vec<_>>());
         let (pts, out, prep, reg, it, ce, re) = (
             m(&|r| r.points as f64),
             m(&|r| r.outlier_ms),
@@ -422,7 +424,7 @@ fn track(
     }
     bar.finish_and_clear();
     if let Some(p) = &prompt {
-        let camera = psi_perceive::cloud::Camera::from(&folder.info.camera);
+        let camera = psi_geometry::Pinhole::from(&folder.info.camera);
         match psi_perceive::mask::from_prompt(&frames[0].depth_mm, &camera, (p[0], p[1]), 1) {
             Ok(m) => frames[0].mask = Some(m),
             Err(e) => return fail(2, format!("{}: frame 0: {e}", dir.display())),

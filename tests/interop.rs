@@ -229,21 +229,15 @@ fn python_mcap_reader_decodes_every_channel_of_psi_recordings() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     // A pipeline run recorded by `psi run --record` (JSON + JSON Schema channels)…
-    let graph = dir.path().join("g.yaml");
-    let src = std::fs::read_to_string(root.join("configs/tracks.yaml")).unwrap();
-    std::fs::write(
-        &graph,
-        src.replace(
-            "../out/laptop-report.json",
-            dir.path().join("r.json").to_str().unwrap(),
-        ),
-    )
-    .unwrap();
+    let graph = root.join("configs/tracks.yaml");
+    let report = format!("report.config.out={}", dir.path().join("r.json").display());
     let tracks = dir.path().join("tracks.mcap");
     let out = Command::new(env!("CARGO_BIN_EXE_psi"))
         .args([
             "run",
             graph.to_str().unwrap(),
+            "--set",
+            &report,
             "-q",
             "--record",
             tracks.to_str().unwrap(),

@@ -19,22 +19,17 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// The laptop graph with its report written into `dir`.
-fn laptop_graph(dir: &Path) -> PathBuf {
-    let src = std::fs::read_to_string(root().join("configs/tracks.yaml")).unwrap();
-    let report = dir.join("report.json");
-    let g = dir.join("laptop.yaml");
-    // `print: false`: stdout carries only psi's JSON.
-    let src = src.replace(
-        "config: {out: ../out/laptop-report.json}",
-        &format!("config: {{out: {}, print: false}}", report.display()),
-    );
-    assert!(
-        src.contains("print: false"),
-        "configs/tracks.yaml changed shape"
-    );
-    std::fs::write(&g, src).unwrap();
-    g
+/// `configs/tracks.yaml` with its report written into `dir` (as `--set` overrides): the
+/// graph and the overrides, five arguments to splice after `run` or `--graph`.
+fn laptop_graph(dir: &Path) -> [String; 5] {
+    [
+        root().join("configs/tracks.yaml").display().to_string(),
+        "--set".into(),
+        format!("report.config.out={}", dir.join("report.json").display()),
+        "--set".into(),
+        // stdout carries only psi's JSON.
+        "report.config.print=false".into(),
+    ]
 }
 
 fn inspect_json(file: &Path) -> serde_json::Value {
@@ -50,7 +45,11 @@ fn record_then_inspect_counts_every_stream() {
     let rec = dir.path().join("run.mcap");
     let out = psi(&[
         "run",
-        g.to_str().unwrap(),
+        &g[0],
+        &g[1],
+        &g[2],
+        &g[3],
+        &g[4],
         "-q",
         "--json",
         "--record",
@@ -92,7 +91,11 @@ fn record_topics_selects_streams() {
     let rec = dir.path().join("demos.mcap");
     let out = psi(&[
         "run",
-        g.to_str().unwrap(),
+        &g[0],
+        &g[1],
+        &g[2],
+        &g[3],
+        &g[4],
         "-q",
         "--record",
         rec.to_str().unwrap(),
@@ -112,7 +115,11 @@ fn record_topics_selects_streams() {
     assert_eq!(topics, ["psi/psi-tracks/demos/tracks"]);
     let out = psi(&[
         "run",
-        g.to_str().unwrap(),
+        &g[0],
+        &g[1],
+        &g[2],
+        &g[3],
+        &g[4],
         "-q",
         "--record",
         rec.to_str().unwrap(),
@@ -135,7 +142,11 @@ fn replay_into_the_same_graph_reproduces_the_downstream_output_byte_for_byte() {
     let report = dir.path().join("report.json");
     let out = psi(&[
         "run",
-        g.to_str().unwrap(),
+        &g[0],
+        &g[1],
+        &g[2],
+        &g[3],
+        &g[4],
         "-q",
         "--record",
         rec.to_str().unwrap(),
@@ -148,7 +159,11 @@ fn replay_into_the_same_graph_reproduces_the_downstream_output_byte_for_byte() {
         "replay",
         rec.to_str().unwrap(),
         "--graph",
-        g.to_str().unwrap(),
+        &g[0],
+        &g[1],
+        &g[2],
+        &g[3],
+        &g[4],
         "--topics",
         "demos/*",
         "--rate",
@@ -176,7 +191,11 @@ fn replay_into_the_same_graph_reproduces_the_downstream_output_byte_for_byte() {
         "replay",
         rec.to_str().unwrap(),
         "--graph",
-        g.to_str().unwrap(),
+        &g[0],
+        &g[1],
+        &g[2],
+        &g[3],
+        &g[4],
         "--topics",
         "demos/*",
         "-q",
@@ -193,7 +212,11 @@ fn replay_refuses_a_recording_that_does_not_fit_the_graph() {
     assert!(
         psi(&[
             "run",
-            g.to_str().unwrap(),
+            &g[0],
+            &g[1],
+            &g[2],
+            &g[3],
+            &g[4],
             "-q",
             "--record",
             rec.to_str().unwrap()
@@ -205,7 +228,11 @@ fn replay_refuses_a_recording_that_does_not_fit_the_graph() {
         "replay",
         rec.to_str().unwrap(),
         "--graph",
-        g.to_str().unwrap(),
+        &g[0],
+        &g[1],
+        &g[2],
+        &g[3],
+        &g[4],
         "--topics",
         "nothing/*",
     ]);
@@ -219,7 +246,11 @@ fn replay_refuses_a_recording_that_does_not_fit_the_graph() {
         "replay",
         rec.to_str().unwrap(),
         "--graph",
-        g.to_str().unwrap(),
+        &g[0],
+        &g[1],
+        &g[2],
+        &g[3],
+        &g[4],
         "--rate",
         "fast",
     ]);
@@ -349,7 +380,11 @@ fn the_sample_recording_replays_into_the_laptop_graph() {
         "replay",
         sample.to_str().unwrap(),
         "--graph",
-        g.to_str().unwrap(),
+        &g[0],
+        &g[1],
+        &g[2],
+        &g[3],
+        &g[4],
         "--rate",
         "max",
         "-q",
@@ -357,7 +392,7 @@ fn the_sample_recording_replays_into_the_laptop_graph() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let from_sample = std::fs::read(dir.path().join("report.json")).unwrap();
     // The same as a live run of the graph (same seed): the sample holds the source's bytes.
-    let out = psi(&["run", g.to_str().unwrap(), "-q"]);
+    let out = psi(&["run", &g[0], &g[1], &g[2], &g[3], &g[4], "-q"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert_eq!(
         std::fs::read(dir.path().join("report.json")).unwrap(),
@@ -395,7 +430,11 @@ fn inproc_report(dir: &Path) -> Vec<u8> {
     let d = dir.join("inproc");
     std::fs::create_dir_all(&d).unwrap();
     let g = laptop_graph(&d);
-    assert!(psi(&["run", g.to_str().unwrap(), "-q"]).status.success());
+    assert!(
+        psi(&["run", &g[0], &g[1], &g[2], &g[3], &g[4], "-q"])
+            .status
+            .success()
+    );
     std::fs::read(d.join("report.json")).unwrap()
 }
 

@@ -25,14 +25,24 @@ fn spawn(args: &[String]) -> Child {
         .expect("psi starts")
 }
 
-fn lab_graph(dir: &Path, out: &Path) -> PathBuf {
-    let g = std::fs::read_to_string(root().join("configs/lab.yaml"))
-        .unwrap()
-        .replace("../out/lab-report.json", out.to_str().unwrap())
-        .replace("peer_timeout_s: 30", "peer_timeout_s: 20");
-    let path = dir.join("lab.yaml");
-    std::fs::write(&path, g).unwrap();
-    path
+/// `configs/lab.yaml` with its report written to `out`: the graph and its `--set` overrides,
+/// to follow `run`.
+fn lab_graph(out: &Path) -> Vec<String> {
+    vec![
+        "configs/lab.yaml".into(),
+        "--set".into(),
+        format!("report.config.out={}", out.display()),
+        "--set".into(),
+        "zenoh.peer_timeout_s=20".into(),
+    ]
+}
+
+/// `run`, the graph arguments, then `rest`.
+fn run_args(graph: &[String], rest: &[&str]) -> Vec<String> {
+    let mut a = s(&["run"]);
+    a.extend(graph.iter().cloned());
+    a.extend(s(rest));
+    a
 }
 
 fn s(v: &[&str]) -> Vec<String> {
@@ -44,12 +54,11 @@ fn s(v: &[&str]) -> Vec<String> {
 fn run_lab(order: &[&str], gap: Duration) -> String {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report.json");
-    let graph = lab_graph(dir.path(), &out);
-    let g = graph.to_str().unwrap();
+    let graph = lab_graph(&out);
     let (p, q) = (free_port(), free_port());
     let (ep, eq) = (format!("tcp/127.0.0.1:{p}"), format!("tcp/127.0.0.1:{q}"));
     let args = |m: &str| -> Vec<String> {
-        let mut a = s(&["run", g, "--quiet", "--machine", m]);
+        let mut a = run_args(&graph, &["--quiet", "--machine", m]);
         match m {
             "capture-host" => a.extend(s(&["--listen", &ep])),
             "sim-worker" => a.extend(s(&["--listen", &eq, "--connect", &ep])),
@@ -72,13 +81,15 @@ fn run_lab(order: &[&str], gap: Duration) -> String {
 fn in_process_report() -> String {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report.json");
-    let g = std::fs::read_to_string(root().join("configs/tracks.yaml"))
-        .unwrap()
-        .replace("../out/laptop-report.json", out.to_str().unwrap());
-    let graph = dir.path().join("laptop.yaml");
-    std::fs::write(&graph, g).unwrap();
+    let set = format!("report.config.out={}", out.display());
     let o = finish(
-        spawn(&s(&["run", graph.to_str().unwrap(), "--quiet"])),
+        spawn(&s(&[
+            "run",
+            "configs/tracks.yaml",
+            "--set",
+            &set,
+            "--quiet",
+        ])),
         Duration::from_secs(60),
     );
     assert!(o.status.success());
@@ -109,20 +120,21 @@ fn three_machines_in_any_order_give_the_in_process_result() {
 fn a_machine_that_never_appears_is_named_after_the_timeout() {
     let _turn = common::one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
-    let graph = lab_graph(dir.path(), &dir.path().join("r.json"));
+    let graph = lab_graph(&dir.path().join("r.json"));
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let t = Instant::now();
     let o = finish(
-        spawn(&s(&[
-            "run",
-            graph.to_str().unwrap(),
-            "--machine",
-            "robot-pc",
-            "--connect",
-            &ep,
-            "--peer-timeout",
-            "1.5",
-        ])),
+        spawn(&run_args(
+            &graph,
+            &[
+                "--machine",
+                "robot-pc",
+                "--connect",
+                &ep,
+                "--peer-timeout",
+                "1.5",
+            ],
+        )),
         Duration::from_secs(30),
     );
     assert_eq!(o.status.code(), Some(1));
@@ -179,19 +191,20 @@ fn a_producer_that_dies_fails_its_consumer_with_what_it_got() {
 
 /// Start `machines` in order over a full mesh on loopback (each listens, and connects to every
 /// earlier one), with extra arguments per process.
-fn spawn_mesh(graph: &str, machines: &[&str]) -> Vec<Child> {
+fn spawn_mesh(graph: &[String], machines: &[&str]) -> Vec<Child> {
     let ports: Vec<u16> = machines.iter().map(|_| free_port()).collect();
     let mut children = Vec::new();
     for (i, m) in machines.iter().enumerate() {
-        let mut a = s(&[
-            "run",
+        let mut a = run_args(
             graph,
-            "--quiet",
-            "--machine",
-            m,
-            "--listen",
-            &format!("tcp/127.0.0.1:{}", ports[i]),
-        ]);
+            &[
+                "--quiet",
+                "--machine",
+                m,
+                "--listen",
+                &format!("tcp/127.0.0.1:{}", ports[i]),
+            ],
+        );
         for p in &ports[..i] {
             a.extend(s(&["--connect", &format!("tcp/127.0.0.1:{p}")]));
         }
@@ -207,9 +220,9 @@ fn a_pool_spread_over_two_worker_processes_gives_the_in_process_result() {
     let reference = in_process_report();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report.json");
-    let graph = lab_graph(dir.path(), &out);
+    let graph = lab_graph(&out);
     let children = spawn_mesh(
-        graph.to_str().unwrap(),
+        &graph,
         &["capture-host", "sim-worker", "sim-worker", "robot-pc"],
     );
     let mut coordinator_log = String::new();
@@ -248,7 +261,7 @@ fn a_worker_process_that_dies_loses_no_job_and_duplicates_none() {
         ),
     )
     .unwrap();
-    let mut children = spawn_mesh(graph.to_str().unwrap(), &["a", "w", "w"]);
+    let mut children = spawn_mesh(&[graph.display().to_string()], &["a", "w", "w"]);
     std::thread::sleep(Duration::from_millis(1000));
     let mut doomed = children.pop().unwrap();
     doomed.kill().unwrap(); // SIGKILL mid-run: its leased jobs must be re-issued
@@ -416,16 +429,10 @@ fn the_whole_lab_graph_in_one_process_runs_over_zenoh() {
     let reference = in_process_report();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report.json");
-    let graph = lab_graph(dir.path(), &out);
+    let graph = lab_graph(&out);
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let o = finish(
-        spawn(&s(&[
-            "run",
-            graph.to_str().unwrap(),
-            "--quiet",
-            "--listen",
-            &ep,
-        ])),
+        spawn(&run_args(&graph, &["--quiet", "--listen", &ep])),
         Duration::from_secs(60),
     );
     assert!(o.status.success(), "{}", text(&o.stderr));

@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use crate::render::look_at;
-use crate::{DepthNoise, Frame, Intrinsics, Material, Mesh, Object, Renderer};
+use crate::{DepthNoise, Frame, Material, Mesh, Object, Pinhole, Renderer};
 
 #[derive(Clone, Debug, Serialize)]
 pub struct CaptureBench {
@@ -57,7 +57,7 @@ pub fn run(
     frames: usize,
     preview: Option<&std::path::Path>,
 ) -> Result<CaptureBench, String> {
-    let renderer = Renderer::new(Intrinsics::d455(width, height));
+    let renderer = Renderer::new(Pinhole::d455(width, height));
     let world_to_cam = look_at(Point3::new(0.0, -0.6, 0.5), Point3::new(0.0, 0.1, 0.0)).inverse();
     let table = Mesh::plane(1.4, 1.0, 10);
     let bottle = Mesh::cylinder(0.035, 0.22, 48);

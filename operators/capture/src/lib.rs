@@ -6,16 +6,16 @@
 //!   intrinsics ([`render`]) and depth noise ([`noise`]).
 //! * Episode folders, BOP-style ([`folder`]): written by `psi demo generate` ([`episode`]),
 //!   read and validated for real recordings and public datasets.
-//! * The streaming sources `capture.synthetic` and `capture.folder` ([`operator`]), and the
-//!   [`assemble::EpisodeAssembler`] a consumer uses to put an episode's frames back together.
-//! * Object meshes from OBJ/STL/PLY files ([`meshio`]); previews ([`preview`]).
+//! * The streaming sources `capture.synthetic` and `capture.folder` ([`operator`]).
+//! * Previews ([`preview`]).
+//!
+//! Frames, meshes and mesh files, the built-in objects and episode assembly live in
+//! `psi-geometry`, shared with the other stages (re-exported here as [`assemble`], [`mesh`],
+//! [`meshio`]).
 
-pub mod assemble;
 pub mod bench;
 pub mod episode;
 pub mod folder;
-pub mod mesh;
-pub mod meshio;
 pub mod motion;
 pub mod noise;
 pub mod operator;
@@ -25,7 +25,8 @@ pub mod scene;
 pub mod synth;
 
 pub use folder::{EpisodeFolder, EpisodeWriter, FolderError};
-pub use mesh::Mesh;
+// Shared with the other stages; re-exported under their old paths.
 pub use noise::DepthNoise;
-pub use render::{Frame, Intrinsics, Layer, Material, Object, Rect, Renderer};
+pub use psi_geometry::{Mesh, assemble, mesh, meshio};
+pub use render::{Frame, Layer, Material, Object, Pinhole, Rect, Renderer};
 pub use synth::{EpisodeOptions, HardCase, RgbdFrame, SyntheticEpisode};

@@ -14,41 +14,9 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use crate::mesh::Mesh;
 
-/// Pinhole intrinsics, in pixels (the image's top-left pixel's centre is (0.5, 0.5)).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Intrinsics {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f32,
-    pub fy: f32,
-    pub cx: f32,
-    pub cy: f32,
-}
-
-impl Intrinsics {
-    /// Intel RealSense D455-like intrinsics (fx = fy ≈ 390 at 640×480), scaled to the size.
-    pub fn d455(width: u32, height: u32) -> Intrinsics {
-        let s = width as f32 / 640.0;
-        Intrinsics {
-            width,
-            height,
-            fx: 390.0 * s,
-            fy: 390.0 * s,
-            cx: width as f32 / 2.0,
-            cy: height as f32 / 2.0,
-        }
-    }
-
-    /// The pixel a camera-frame point projects to (x right, y down, z forward).
-    pub fn project(&self, p: &Point3<f32>) -> (f32, f32) {
-        (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy)
-    }
-
-    /// The camera-frame point at depth `z` seen through pixel coordinates (u, v).
-    pub fn unproject(&self, u: f32, v: f32, z: f32) -> Point3<f32> {
-        Point3::new((u - self.cx) / self.fx * z, (v - self.cy) / self.fy * z, z)
-    }
-}
+/// The camera model the renderer uses: the shared pinhole (its pixel convention is stated
+/// in `psi_geometry::camera`).
+pub use psi_geometry::Pinhole;
 
 /// The camera's pose in the world (robot base) frame: at `eye`, looking at `target`, image
 /// y pointing down (world z up).
@@ -116,7 +84,7 @@ impl Frame {
 /// Renders objects seen by one camera.
 #[derive(Clone, Debug)]
 pub struct Renderer {
-    pub intrinsics: Intrinsics,
+    pub intrinsics: Pinhole,
     /// Direction the light travels, in the camera frame.
     pub light: Vector3<f32>,
     pub ambient: f32,
@@ -125,7 +93,7 @@ pub struct Renderer {
 }
 
 impl Renderer {
-    pub fn new(intrinsics: Intrinsics) -> Renderer {
+    pub fn new(intrinsics: Pinhole) -> Renderer {
         Renderer {
             intrinsics,
             light: Vector3::new(0.3, 0.8, 0.6).normalize(),

@@ -100,51 +100,16 @@ fn one(name: &str, mesh: Mesh, material: Material, pose: Isometry3<f32>) -> Body
     }
 }
 
-/// A built-in object's parts (meshes placed in its frame, z up from its base) and height:
-/// what the scenes use and what model-based tracking registers to.
+/// A built-in object's parts (meshes placed in its frame, z up from its base, with their
+/// materials) and height: what the scenes render. The shapes are `psi_geometry::objects`'s,
+/// which model-based tracking registers to.
 pub fn builtin_object(name: &str) -> Option<(Vec<(Mesh, Isometry3<f32>, Material)>, f32)> {
-    Some(match name {
-        "bottle" => (
-            vec![(
-                Mesh::cylinder(0.033, 0.22, 40),
-                Isometry3::identity(),
-                solid([40, 110, 190]),
-            )],
-            0.22,
-        ),
-        "can" => (
-            vec![(
-                Mesh::cylinder(0.033, 0.122, 40),
-                Isometry3::identity(),
-                solid([190, 40, 40]),
-            )],
-            0.122,
-        ),
-        "ladle" => (
-            vec![
-                (
-                    Mesh::cylinder(0.04, 0.03, 32),
-                    Isometry3::identity(),
-                    solid([200, 200, 210]),
-                ),
-                (
-                    Mesh::cuboid(Vector3::new(0.008, 0.008, 0.13)),
-                    Isometry3::translation(0.0, 0.0, 0.15),
-                    solid([60, 60, 70]),
-                ),
-            ],
-            0.28,
-        ),
-        "marker" => (
-            vec![(
-                Mesh::cylinder(0.01, 0.13, 20),
-                Isometry3::identity(),
-                solid([30, 30, 30]),
-            )],
-            0.13,
-        ),
-        _ => return None,
-    })
+    let (parts, height) = psi_geometry::objects::builtin(name)?;
+    let parts = parts
+        .into_iter()
+        .map(|p| (p.mesh, p.pose, solid(p.rgb)))
+        .collect();
+    Some((parts, height))
 }
 
 impl Scene {

@@ -29,18 +29,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::motion::{FPS, trajectory};
 use crate::scene::{Scene, Task, camera_pose};
-use crate::{DepthNoise, Frame, Intrinsics, Layer, Material, Mesh, Object, Rect, Renderer};
+use crate::{DepthNoise, Frame, Layer, Material, Mesh, Object, Pinhole, Rect, Renderer};
 
-/// One RGB-D frame as stored and streamed: 8-bit RGB, depth in millimetres (0 = no return),
-/// and the manipulated object's visible mask (255 on the object) where there is one.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct RgbdFrame {
-    pub width: u32,
-    pub height: u32,
-    pub color: Vec<u8>,
-    pub depth_mm: Vec<u16>,
-    pub mask: Option<Vec<u8>>,
-}
+pub use psi_geometry::RgbdFrame;
 
 /// A way tracking is made to fail (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
@@ -144,7 +135,7 @@ pub struct SyntheticEpisode {
     pub poses: Vec<Isometry3<f32>>,
     pub hard: Option<HardCase>,
     hand: Vec<(Mesh, Isometry3<f32>, Material)>,
-    intrinsics: Intrinsics,
+    intrinsics: Pinhole,
     camera_to_base: Isometry3<f32>,
     noise: DepthNoise,
     blur_px: f32,
@@ -176,7 +167,7 @@ impl SyntheticEpisode {
         let poses = trajectory(&scene, seed, hard == Some(HardCase::FastMotion));
         let camera_to_base = camera_pose();
         let hand = hand_parts(&scene, &camera_to_base, hard == Some(HardCase::Occlusion));
-        let intrinsics = Intrinsics::d455(options.width, options.height);
+        let intrinsics = Pinhole::d455(options.width, options.height);
         let frame = || Frame::new(intrinsics.width, intrinsics.height);
         SyntheticEpisode {
             task,
@@ -205,7 +196,7 @@ impl SyntheticEpisode {
         episode_name(self.task, self.seed, self.pretraining)
     }
 
-    pub fn intrinsics(&self) -> Intrinsics {
+    pub fn intrinsics(&self) -> Pinhole {
         self.intrinsics
     }
 

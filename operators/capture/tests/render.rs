@@ -1,7 +1,7 @@
 //! The renderer against geometry computed independently: analytic plane depth, ray-cast masks.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use psi_capture::{DepthNoise, Intrinsics, Material, Mesh, Object, Renderer};
+use psi_capture::{DepthNoise, Material, Mesh, Object, Pinhole, Renderer};
 
 fn grey() -> Material {
     Material::Solid([200, 200, 200])
@@ -9,7 +9,7 @@ fn grey() -> Material {
 
 #[test]
 fn a_tilted_plane_has_the_analytic_depth() {
-    let k = Intrinsics::d455(640, 480);
+    let k = Pinhole::d455(640, 480);
     let r = Renderer::new(k);
     let plane = Mesh::plane(2.0, 2.0, 8);
     // Facing the camera (its +z towards the camera), tilted 30° about x and 20° about y,
@@ -75,7 +75,7 @@ fn ray_hits(dir: Vector3<f32>, a: Point3<f32>, b: Point3<f32>, c: Point3<f32>) -
 
 #[test]
 fn an_objects_mask_is_the_projection_of_its_mesh_and_occlusion_is_resolved() {
-    let k = Intrinsics::d455(200, 150);
+    let k = Pinhole::d455(200, 150);
     let r = Renderer::new(k);
     let bottle = Mesh::cylinder(0.035, 0.22, 32);
     let cube = Mesh::cuboid(Vector3::new(0.04, 0.03, 0.05));
@@ -156,7 +156,7 @@ fn an_objects_mask_is_the_projection_of_its_mesh_and_occlusion_is_resolved() {
 
 #[test]
 fn depth_noise_grows_with_depth_squared_and_is_deterministic() {
-    let k = Intrinsics::d455(320, 240);
+    let k = Pinhole::d455(320, 240);
     let r = Renderer::new(k);
     let plane = Mesh::plane(4.0, 4.0, 4);
     let facing = UnitQuaternion::from_euler_angles(std::f32::consts::PI, 0.0, 0.0);
@@ -197,7 +197,7 @@ fn depth_noise_grows_with_depth_squared_and_is_deterministic() {
 
 #[test]
 fn silhouettes_get_holes_and_flying_pixels() {
-    let k = Intrinsics::d455(320, 240);
+    let k = Pinhole::d455(320, 240);
     let r = Renderer::new(k);
     let wall = Mesh::plane(4.0, 4.0, 4);
     let cube = Mesh::cuboid(Vector3::new(0.1, 0.1, 0.1));
@@ -248,7 +248,7 @@ fn silhouettes_get_holes_and_flying_pixels() {
 
 #[test]
 fn a_checker_texture_alternates_per_cell_in_the_objects_frame() {
-    let k = Intrinsics::d455(320, 240);
+    let k = Pinhole::d455(320, 240);
     let r = Renderer::new(k);
     let plane = Mesh::plane(2.0, 2.0, 8);
     let facing = UnitQuaternion::from_euler_angles(std::f32::consts::PI, 0.0, 0.0);
@@ -282,7 +282,7 @@ fn a_checker_texture_alternates_per_cell_in_the_objects_frame() {
 
 #[test]
 fn drawing_over_a_still_layer_gives_the_pixels_of_drawing_everything() {
-    let k = Intrinsics::d455(320, 240);
+    let k = Pinhole::d455(320, 240);
     let r = Renderer::new(k);
     let table = Mesh::plane(2.0, 2.0, 8);
     let pot = Mesh::cylinder(0.1, 0.12, 32);

@@ -17,9 +17,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use nalgebra::Point3;
+use psi_geometry::FirstFrame;
 use psi_imitate::dataset::{Dataset, TrainingSample};
 use psi_imitate::infer::Predictor;
-use psi_imitate::operator::FirstFrame;
 use psi_imitate::train::Schedule;
 use psi_imitate::trainer::{Start, TrainConfig, train};
 use psi_msgs::{ObjectTrajectory, PolicyPrediction};
@@ -467,10 +467,10 @@ impl Runner<'_> {
                     .ok_or_else(|| format!("policy `{key}` was not trained"))?;
                 let p = predictor
                     .predict(
-                        &frame.color.2,
-                        &frame.mask.2,
-                        frame.color.0,
-                        frame.color.1,
+                        &frame.color.data,
+                        &frame.mask.data,
+                        frame.color.width,
+                        frame.color.height,
                         [goal[0] as f32, goal[1] as f32],
                     )
                     .map_err(|e| e.to_string())?;
@@ -556,7 +556,7 @@ impl Runner<'_> {
                 .unwrap_or((demo_u, demo.object_radius_m, demo.object_height_m));
             let prediction = self.predict(key, frame, demo, &centre, &self.labels_from.clone())?;
             let cloud = match &frame.depth {
-                Some(d) => object_cloud(info, &d.2, &frame.mask.2, d.0, d.1)?,
+                Some(d) => object_cloud(info, &d.data, &frame.mask.data, d.width, d.height)?,
                 None => Vec::new(),
             };
             let camera = camera_to_base(info)

@@ -9,7 +9,8 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use nalgebra::Point3;
-use psi_imitate::operator::{FirstFrame, FirstFrames, Samples};
+use psi_geometry::{FirstFrame, FirstFrames};
+use psi_imitate::operator::Samples;
 use psi_msgs::sensor::RawImage;
 use psi_msgs::{EpisodeInfo, ObjectTrajectory, PolicyPrediction};
 use psi_operator::{
@@ -192,7 +193,7 @@ impl RobotRunner {
             .map(|p| Point3::from(p.translation))
             .ok_or_else(|| format!("trajectory `{name}` is empty"))?;
         let cloud = match &frame.depth {
-            Some(d) => object_cloud(&frame.info, &d.2, &frame.mask.2, d.0, d.1)?,
+            Some(d) => object_cloud(&frame.info, &d.data, &frame.mask.data, d.width, d.height)?,
             None => Vec::new(),
         };
         let camera = camera_to_base(&frame.info)

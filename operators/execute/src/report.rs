@@ -37,7 +37,7 @@ use std::path::Path;
 use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_circle_mut, draw_line_segment_mut};
 use nalgebra::{Isometry3, Point3, Vector3};
-use psi_imitate::operator::FirstFrame;
+use psi_geometry::FirstFrame;
 use psi_msgs::ObjectTrajectory;
 use psi_robot::Robot;
 
@@ -57,8 +57,8 @@ impl Projector {
     fn new(f: &FirstFrame) -> Option<Projector> {
         let c = &f.info.camera;
         let (sx, sy) = (
-            f.color.0 as f64 / c.width.max(1) as f64,
-            f.color.1 as f64 / c.height.max(1) as f64,
+            f.color.width as f64 / c.width.max(1) as f64,
+            f.color.height as f64 / c.height.max(1) as f64,
         );
         Some(Projector {
             base_to_camera: camera_to_base(&f.info)?.inverse(),
@@ -121,7 +121,7 @@ fn draw_gripper(p: &Projector, img: &mut RgbImage, tcp: &Isometry3<f64>, c: Rgb<
 }
 
 fn image_of(f: &FirstFrame) -> Option<RgbImage> {
-    RgbImage::from_raw(f.color.0, f.color.1, f.color.2.clone())
+    RgbImage::from_raw(f.color.width, f.color.height, f.color.data.clone())
 }
 
 /// The candidates (grey) and the chosen grasp (green, or red when the trial failed) on the

@@ -10,7 +10,7 @@
 //!   the 16-waypoint trajectory and the K grasp probabilities.
 
 use crate::ImitateError;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 use std::path::PathBuf;
 
 use psi_msgs::sensor::RawImage;
@@ -68,139 +68,8 @@ psi_msgs::json_payload!(PolicyReady, "psi.imitate.PolicyReady");
 /// The policy's output (a shared message type: Execute reads it).
 pub use psi_msgs::PolicyPrediction;
 
-fn ns_of(img: &psi_msgs::sensor::schemas::RawImage) -> u64 {
-    img.timestamp
-        .map(|t| t.sec() as u64 * 1_000_000_000 + t.nsec() as u64)
-        .unwrap_or(0)
-}
-
-/// An image: width, height, bytes.
-pub type Image = (u32, u32, Vec<u8>);
-
-/// One episode's first frame.
-#[derive(Clone, Debug)]
-pub struct FirstFrame {
-    pub info: EpisodeInfo,
-    pub color: Image,
-    pub mask: Image,
-    /// `16UC1` millimetres, little endian; only when asked for ([`FirstFrames::with_depth`]).
-    pub depth: Option<Image>,
-}
-
-/// Frame 0's color and mask (and depth, if asked) of each episode, matched by stamp,
-/// whatever order the streams arrive in (later frames are dropped as soon as their episode is
-/// known). Inputs: `episode`, `color`, `mask`, `depth`.
-#[derive(Default)]
-pub struct FirstFrames {
-    infos: BTreeMap<u64, EpisodeInfo>,
-    color: HashMap<u64, Image>,
-    mask: HashMap<u64, Image>,
-    depth: Option<HashMap<u64, Image>>,
-}
-
-impl FirstFrames {
-    /// Also collect (and wait for) each episode's first depth frame.
-    pub fn with_depth() -> FirstFrames {
-        FirstFrames {
-            depth: Some(HashMap::new()),
-            ..FirstFrames::default()
-        }
-    }
-
-    /// Returns the episodes whose first frame became complete.
-    pub fn push(&mut self, input: &str, msg: &Message) -> Result<Vec<FirstFrame>, BoxError> {
-        match input {
-            "episode" => {
-                let info = EpisodeInfo::decode(&msg.body)?;
-                let s = info.first_stamp_ns;
-                self.infos.insert(s, info);
-                // Frames that came before their episode: keep only frame 0.
-                let infos = &self.infos;
-                let keep = |ns: &u64| {
-                    infos
-                        .range(..=*ns + 1_000_000)
-                        .next_back()
-                        .is_none_or(|(&s0, i)| {
-                            ns.abs_diff(s0) < 1_000_000 || *ns >= i.end_stamp_ns()
-                        })
-                };
-                self.color.retain(|ns, _| keep(ns));
-                self.mask.retain(|ns, _| keep(ns));
-                if let Some(d) = &mut self.depth {
-                    d.retain(|ns, _| keep(ns));
-                }
-                Ok(self.take(s).into_iter().collect())
-            }
-            "color" | "mask" | "depth" => {
-                if input == "depth" && self.depth.is_none() {
-                    return Ok(Vec::new());
-                }
-                let img = RawImage::decode(&msg.body)?.0;
-                let ns = ns_of(&img);
-                let (want, channels) = match input {
-                    "color" => ("rgb8", 3),
-                    "mask" => ("mono8", 1),
-                    _ => ("16UC1", 2),
-                };
-                if img.encoding != want
-                    || img.data.len() != (img.width * img.height) as usize * channels
-                {
-                    return Err(format!(
-                        "`{input}`: a {}×{} {} image of {} bytes (expected {want})",
-                        img.width,
-                        img.height,
-                        img.encoding,
-                        img.data.len()
-                    )
-                    .into());
-                }
-                let owner = self
-                    .infos
-                    .range(..=ns + 1_000_000)
-                    .next_back()
-                    .filter(|(_, i)| ns < i.end_stamp_ns())
-                    .map(|(&s, _)| s);
-                match owner {
-                    Some(s) if ns.abs_diff(s) >= 1_000_000 => return Ok(Vec::new()),
-                    _ => {}
-                }
-                let slot = match input {
-                    "color" => &mut self.color,
-                    "mask" => &mut self.mask,
-                    _ => self.depth.get_or_insert_with(HashMap::new),
-                };
-                slot.insert(
-                    owner.unwrap_or(ns),
-                    (img.width, img.height, img.data.to_vec()),
-                );
-                Ok(owner.and_then(|s| self.take(s)).into_iter().collect())
-            }
-            _ => Ok(Vec::new()),
-        }
-    }
-
-    fn take(&mut self, s: u64) -> Option<FirstFrame> {
-        let depth_ready = self.depth.as_ref().is_none_or(|d| d.contains_key(&s));
-        if !(self.color.contains_key(&s)
-            && self.mask.contains_key(&s)
-            && self.infos.contains_key(&s)
-            && depth_ready)
-        {
-            return None;
-        }
-        let info = self.infos.get(&s)?.clone();
-        let depth = match &mut self.depth {
-            Some(d) => Some(d.remove(&s)?),
-            None => None,
-        };
-        Some(FirstFrame {
-            info,
-            color: self.color.remove(&s)?,
-            mask: self.mask.remove(&s)?,
-            depth,
-        })
-    }
-}
+pub use psi_geometry::Image;
+pub use psi_geometry::assemble::{FirstFrame, FirstFrames};
 
 /// `imitate.dataset`'s config.
 #[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
@@ -230,8 +99,8 @@ impl Default for DatasetConfig {
 /// One training sample from its pieces.
 pub fn training_sample(
     info: &EpisodeInfo,
-    color: &(u32, u32, Vec<u8>),
-    mask: &(u32, u32, Vec<u8>),
+    color: &Image,
+    mask: &Image,
     trajectory: &ObjectTrajectory,
     labels: &PairLabels,
     width: usize,
@@ -241,14 +110,21 @@ pub fn training_sample(
     let goal = info
         .goal_point_px
         .ok_or_else(|| format!("episode `{name}` has no goal point"))?;
-    if (color.0, color.1) != (mask.0, mask.1) {
+    if (color.width, color.height) != (mask.width, mask.height) {
         return Err(format!(
             "episode `{name}`: color is {}×{}, mask {}×{}",
-            color.0, color.1, mask.0, mask.1
+            color.width, color.height, mask.width, mask.height
         ));
     }
-    let (image, m) = resize_observation(&color.2, &mask.2, color.0, color.1, width, height)
-        .ok_or_else(|| format!("episode `{name}`: image size mismatch"))?;
+    let (image, m) = resize_observation(
+        &color.data,
+        &mask.data,
+        color.width,
+        color.height,
+        width,
+        height,
+    )
+    .ok_or_else(|| format!("episode `{name}`: image size mismatch"))?;
     let trajectory_w = waypoints(&trajectory.poses)
         .ok_or_else(|| format!("episode `{name}`: an empty trajectory"))?;
     let mut grasp = vec![0.0; labels.labels.len()];
@@ -269,8 +145,8 @@ pub fn training_sample(
         image,
         mask: m,
         goal: [
-            (goal[0] / color.0 as f64) as f32,
-            (goal[1] / color.1 as f64) as f32,
+            (goal[0] / color.width as f64) as f32,
+            (goal[1] / color.height as f64) as f32,
         ],
         trajectory: trajectory_w,
         grasp,
@@ -732,10 +608,10 @@ impl Operator for PolicyRunner {
                 .goal_point_px
                 .ok_or_else(|| format!("episode `{}` has no goal point", info.name))?;
             let p = self.predictor.predict(
-                &color.2,
-                &mask.2,
-                color.0,
-                color.1,
+                &color.data,
+                &mask.data,
+                color.width,
+                color.height,
                 [goal[0] as f32, goal[1] as f32],
             )?;
             ctx.send(
@@ -758,111 +634,4 @@ pub fn register(r: &mut psi_operator::Registry) {
     r.register::<DatasetOp>()
         .register::<TrainOp>()
         .register::<PolicyOp>();
-}
-
-#[cfg(test)]
-mod tests {
-    use std::sync::Arc;
-
-    use psi_msgs::CameraModel;
-    use psi_msgs::sensor::{schemas, timestamp};
-    use psi_operator::Header;
-
-    use super::*;
-
-    fn msg<P: Payload>(p: &P) -> Message {
-        let mut body = Vec::new();
-        p.encode(&mut body);
-        Message {
-            header: Header {
-                stream: Arc::from("s"),
-                seq: 0,
-                timestamp_ns: 0,
-                schema: Arc::from(P::SCHEMA),
-                encoding: Arc::from(P::ENCODING),
-            },
-            body: body.into(),
-        }
-    }
-
-    fn info(episode: u32, first_stamp_ns: u64) -> EpisodeInfo {
-        EpisodeInfo {
-            episode,
-            name: format!("e{episode}"),
-            task: Some("pour".into()),
-            object: None,
-            mesh: None,
-            fps: 10.0,
-            frames: 5,
-            first_stamp_ns,
-            camera: CameraModel {
-                width: 2,
-                height: 1,
-                fx: 1.0,
-                fy: 1.0,
-                cx: 1.0,
-                cy: 0.5,
-            },
-            goal_point_px: Some([1.0, 0.0]),
-            camera_to_base: None,
-            mask_frames: vec![0],
-            hard_case: None,
-        }
-    }
-
-    fn image(ns: u64, encoding: &str, value: u8) -> Message {
-        let ch = if encoding == "rgb8" { 3 } else { 1 };
-        msg(&RawImage::from(schemas::RawImage {
-            timestamp: Some(timestamp(ns)),
-            width: 2,
-            height: 1,
-            encoding: encoding.into(),
-            step: 2 * ch,
-            data: vec![value; 2 * ch as usize].into(),
-            ..Default::default()
-        }))
-    }
-
-    #[test]
-    fn frame_zero_is_matched_whatever_arrives_first() {
-        let mut f = FirstFrames::default();
-        // Episode 1's frames 0 and 2 come before its info; episode 0's info before its frames.
-        assert!(
-            f.push("color", &image(1_000_000_000, "rgb8", 7))
-                .unwrap()
-                .is_empty()
-        );
-        assert!(
-            f.push("color", &image(1_200_000_000, "rgb8", 9))
-                .unwrap()
-                .is_empty()
-        );
-        assert!(f.push("episode", &msg(&info(0, 0))).unwrap().is_empty());
-        assert!(
-            f.push("color", &image(100_000_000, "rgb8", 1))
-                .unwrap()
-                .is_empty(),
-            "frame 1 is not frame 0"
-        );
-        assert!(f.push("color", &image(0, "rgb8", 2)).unwrap().is_empty());
-        let done = f.push("mask", &image(0, "mono8", 1)).unwrap();
-        assert_eq!(done.len(), 1);
-        assert_eq!((done[0].info.name.as_str(), done[0].color.2[0]), ("e0", 2));
-        assert!(
-            f.push("mask", &image(1_000_000_000, "mono8", 1))
-                .unwrap()
-                .is_empty()
-        );
-        let done = f.push("episode", &msg(&info(1, 1_000_000_000))).unwrap();
-        assert_eq!(done.len(), 1);
-        assert_eq!((done[0].info.name.as_str(), done[0].color.2[0]), ("e1", 7));
-        // Nothing of either episode is left behind.
-        assert!(f.color.is_empty() && f.mask.is_empty());
-        // A wrong image is named.
-        let e = f
-            .push("color", &image(0, "mono8", 1))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("`color`") && e.contains("expected rgb8"), "{e}");
-    }
 }

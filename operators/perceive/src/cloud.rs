@@ -6,53 +6,10 @@
 use image::GrayImage;
 use imageproc::distance_transform::Norm;
 use nalgebra::Point3;
-use psi_msgs::CameraModel;
+use psi_geometry::Pinhole;
 
 /// A 3D point, camera frame, metres.
 pub type Point = [f32; 3];
-
-/// Pinhole intrinsics for unprojection.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Camera {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f32,
-    pub fy: f32,
-    pub cx: f32,
-    pub cy: f32,
-}
-
-impl From<&CameraModel> for Camera {
-    fn from(c: &CameraModel) -> Camera {
-        Camera {
-            width: c.width,
-            height: c.height,
-            fx: c.fx as f32,
-            fy: c.fy as f32,
-            cx: c.cx as f32,
-            cy: c.cy as f32,
-        }
-    }
-}
-
-impl Camera {
-    /// The 3D point seen at pixel (u, v) at depth z (pixel centres at integer + 0.5).
-    pub fn unproject(&self, u: f32, v: f32, z: f32) -> Point {
-        [
-            (u + 0.5 - self.cx) * z / self.fx,
-            (v + 0.5 - self.cy) * z / self.fy,
-            z,
-        ]
-    }
-
-    /// The pixel coordinates (continuous) of a camera-frame point.
-    pub fn project(&self, p: &Point) -> (f32, f32) {
-        (
-            self.fx * p[0] / p[2] + self.cx - 0.5,
-            self.fy * p[1] / p[2] + self.cy - 0.5,
-        )
-    }
-}
 
 /// The mask shrunk by `radius` pixels with a square kernel (radius 1 = 3×3, 2 = 5×5): border
 /// pixels, where depth mixes object and background, are dropped.
@@ -97,12 +54,12 @@ pub fn erode(mask: &[u8], width: u32, height: u32, radius: u8) -> Vec<u8> {
 }
 
 /// The masked pixels' 3D points (pixels without depth are skipped).
-pub fn masked_points(depth_mm: &[u16], mask: &[u8], camera: &Camera) -> Vec<Point> {
+pub fn masked_points(depth_mm: &[u16], mask: &[u8], camera: &Pinhole) -> Vec<Point> {
     let w = camera.width as usize;
     let mut out = Vec::new();
     for (i, (&d, &m)) in depth_mm.iter().zip(mask).enumerate() {
         if m != 0 && d != 0 {
-            out.push(camera.unproject((i % w) as f32, (i / w) as f32, d as f32 * 1e-3));
+            out.push(camera.pixel_point((i % w) as f32, (i / w) as f32, d as f32 * 1e-3));
         }
     }
     out
@@ -112,7 +69,7 @@ pub fn masked_points(depth_mm: &[u16], mask: &[u8], camera: &Camera) -> Vec<Poin
 pub fn object_points(
     depth_mm: &[u16],
     mask: &[u8],
-    camera: &Camera,
+    camera: &Pinhole,
     erode_radius: u8,
 ) -> Vec<Point> {
     masked_points(
@@ -152,7 +109,7 @@ pub fn quantile_sorted(sorted: &[f32], q: f64) -> f32 {
 /// The object centre u (paper, appendix "3D object center calculation"): erode the mask 3×3,
 /// unproject, take the 5th–95th percentile box on each axis, return its centre. `None` when
 /// no masked pixel has depth.
-pub fn object_center(depth_mm: &[u16], mask: &[u8], camera: &Camera) -> Option<Point3<f32>> {
+pub fn object_center(depth_mm: &[u16], mask: &[u8], camera: &Pinhole) -> Option<Point3<f32>> {
     center_of(&object_points(depth_mm, mask, camera, 1))
 }
 
@@ -176,8 +133,8 @@ pub fn center_of(points: &[Point]) -> Option<Point3<f32>> {
 mod tests {
     use super::*;
 
-    fn camera() -> Camera {
-        Camera {
+    fn camera() -> Pinhole {
+        Pinhole {
             width: 64,
             height: 48,
             fx: 40.0,
@@ -218,7 +175,7 @@ mod tests {
         }
         let c = object_center(&depth, &mask, &cam).unwrap();
         // Eroded 3×3 → pixels 21..43 × 15..33: its centre pixel is (32, 24) - 0.5 + 0.5.
-        let expect = cam.unproject(31.5, 23.5, 0.8);
+        let expect = cam.pixel_point(31.5, 23.5, 0.8);
         for k in 0..3 {
             assert!((c[k] - expect[k]).abs() < 1e-5, "{c:?} vs {expect:?}");
         }
@@ -272,8 +229,8 @@ mod tests {
     #[test]
     fn project_inverts_unproject() {
         let cam = camera();
-        let p = cam.unproject(10.0, 7.0, 1.3);
-        let (u, v) = cam.project(&p);
+        let p = cam.pixel_point(10.0, 7.0, 1.3);
+        let (u, v) = cam.pixel_of(&p);
         assert!((u - 10.0).abs() < 1e-4 && (v - 7.0).abs() < 1e-4);
     }
 }

@@ -13,13 +13,16 @@
 //!   model-based one (the object's mesh).
 //! - [`output`]: `ObjectTrack` / `ObjectTrajectory` messages, TUM files, obstacles seen in the
 //!   first frame; [`operator`]: `perceive.icp` and `perceive.model`.
-//! - [`accuracy`], [`eval`], [`bench`]: errors against ground truth, the accuracy report on
-//!   synthetic episodes, the registration benchmark.
+//! - [`accuracy`]: errors against ground truth (the accuracy report on synthetic episodes and
+//!   the registration benchmark are `psi perceive eval` and `bench`, in the CLI, which renders
+//!   the episodes with capture; this crate reads episodes, it does not make them);
+//!   [`method`]: the trackers' and mask sources' names.
 //!
 //! ```no_run
-//! use psi_perceive::{cloud::Camera, track::{track, FrameData, TrackSettings}};
+//! use psi_geometry::Pinhole;
+//! use psi_perceive::track::{track, FrameData, TrackSettings};
 //! # let (depth, mask) = (vec![0u16; 640 * 480], vec![0u8; 640 * 480]);
-//! let camera = Camera { width: 640, height: 480, fx: 390.0, fy: 390.0, cx: 320.0, cy: 240.0 };
+//! let camera = Pinhole { width: 640, height: 480, fx: 390.0, fy: 390.0, cx: 320.0, cy: 240.0 };
 //! let frames = [FrameData { depth_mm: &depth, mask: Some(&mask) }];
 //! let t = track(&frames, &camera, &TrackSettings::default()).unwrap();
 //! println!("u = {}, {} frames", t.center, t.motions.len());
@@ -32,15 +35,16 @@
 //! imageproc for mask erosion (`erode(LInf, 1|2)` = the paper's 3×3 / 5×5 kernels).
 
 pub mod accuracy;
-pub mod bench;
 pub mod cloud;
-pub mod eval;
 pub mod gicp;
 pub mod knn;
 pub mod mask;
+pub mod method;
 pub mod model;
 pub mod operator;
 pub mod outlier;
 pub mod output;
 pub mod posegraph;
 pub mod track;
+
+pub use method::{MaskSource, Method, mask_centroid};

@@ -16,7 +16,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 
-use crate::cloud::Camera;
+use psi_geometry::Pinhole;
 
 /// Why no mask could be made.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -45,17 +45,17 @@ impl Plane {
     }
 }
 
-fn point_at(depth_mm: &[u16], camera: &Camera, i: usize) -> Option<[f32; 3]> {
+fn point_at(depth_mm: &[u16], camera: &Pinhole, i: usize) -> Option<[f32; 3]> {
     let d = depth_mm[i];
     let w = camera.width as usize;
-    (d != 0).then(|| camera.unproject((i % w) as f32, (i / w) as f32, d as f32 * 1e-3))
+    (d != 0).then(|| camera.pixel_point((i % w) as f32, (i / w) as f32, d as f32 * 1e-3))
 }
 
 /// The dominant plane of the depth image (the table) by RANSAC over a pixel grid, refined by
 /// least squares on its inliers; deterministic for a seed.
 pub fn table_plane(
     depth_mm: &[u16],
-    camera: &Camera,
+    camera: &Pinhole,
     inlier_m: f32,
     seed: u64,
 ) -> Result<Plane, MaskError> {
@@ -134,7 +134,7 @@ pub fn table_plane(
 /// `continuity_m` and for which `allowed(pixel, point)` holds.
 fn grow(
     depth_mm: &[u16],
-    camera: &Camera,
+    camera: &Pinhole,
     seeds: &[usize],
     continuity_m: f32,
     allowed: impl Fn(usize, &[f32; 3]) -> bool,
@@ -183,7 +183,7 @@ fn grow(
 /// 1.5 cm, depth continuous within 1 cm between neighbours).
 pub fn from_prompt(
     depth_mm: &[u16],
-    camera: &Camera,
+    camera: &Pinhole,
     pixel: (u32, u32),
     seed: u64,
 ) -> Result<Vec<u8>, MaskError> {
@@ -206,7 +206,7 @@ pub fn from_prompt(
 /// the plane (the object together with the hand holding it).
 pub fn grow_above(
     depth_mm: &[u16],
-    camera: &Camera,
+    camera: &Pinhole,
     seeds: &[usize],
     plane: &Plane,
     min_height_m: f32,
@@ -224,7 +224,7 @@ pub fn propagate(
     prev_depth_mm: &[u16],
     depth_mm: &[u16],
     step: &Isometry3<f64>,
-    camera: &Camera,
+    camera: &Pinhole,
     table: Option<&Plane>,
 ) -> Vec<u8> {
     let (w, h) = (camera.width as usize, camera.height as usize);
@@ -238,7 +238,7 @@ pub fn propagate(
             continue;
         };
         let q = step * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-        let (x, y) = camera.project(&[q.x as f32, q.y as f32, q.z as f32]);
+        let (x, y) = camera.pixel_of(&[q.x as f32, q.y as f32, q.z as f32]);
         let (x, y) = (x.round() as isize, y.round() as isize);
         if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
             continue;
@@ -276,8 +276,8 @@ mod tests {
     use super::*;
 
     /// A table plane (z rising with v: a tilted view) and a box standing on it.
-    fn scene(box_u: std::ops::Range<usize>) -> (Vec<u16>, Vec<u8>, Camera) {
-        let cam = Camera {
+    fn scene(box_u: std::ops::Range<usize>) -> (Vec<u16>, Vec<u8>, Pinhole) {
+        let cam = Pinhole {
             width: 80,
             height: 60,
             fx: 60.0,

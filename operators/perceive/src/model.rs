@@ -12,13 +12,14 @@
 //! true counterpart on the model, while most model points (the far side) have none.
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
-use psi_capture::Mesh;
+use psi_geometry::Mesh;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 
-use crate::cloud::{Camera, Point};
+use crate::cloud::Point;
 use crate::gicp::{self, GicpCloud, GicpError, GicpSettings};
 use crate::track::{self, FrameData, Track, TrackError, TrackSettings};
+use psi_geometry::Pinhole;
 
 /// An object's model: surface samples and normals in the object frame, ready to register to.
 pub struct ObjectModel {
@@ -252,7 +253,7 @@ pub fn initial_pose(
 /// chain, as a slide along a cylinder whose ends are hidden would).
 pub fn track(
     frames: &[FrameData],
-    camera: &Camera,
+    camera: &Pinhole,
     model: &ObjectModel,
     s: &TrackSettings,
 ) -> Result<Track, TrackError> {
@@ -262,10 +263,26 @@ pub fn track(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::render_episode;
     use crate::output::iso as to_iso;
-    use psi_capture::EpisodeOptions;
     use psi_capture::scene::Task;
+    use psi_capture::{EpisodeOptions, RgbdFrame, SyntheticEpisode};
+
+    /// A synthetic episode rendered in memory (capture is a dev-dependency: the fixtures).
+    fn render_episode(
+        task: Task,
+        seed: u64,
+        options: &EpisodeOptions,
+    ) -> (SyntheticEpisode, Vec<RgbdFrame>) {
+        let mut ep = SyntheticEpisode::new(task, seed, options);
+        let frames = (0..ep.frames())
+            .map(|f| {
+                let mut out = RgbdFrame::default();
+                ep.render(f, &mut out);
+                out
+            })
+            .collect();
+        (ep, frames)
+    }
 
     #[test]
     fn cylinders_are_found_symmetric_and_boxes_are_not() {
@@ -308,7 +325,7 @@ mod tests {
         };
         let (ep, frames) = render_episode(Task::PickPlace, 3, &options);
         let k = ep.intrinsics();
-        let cam = Camera {
+        let cam = Pinhole {
             width: k.width,
             height: k.height,
             fx: k.fx,

@@ -14,7 +14,7 @@
 
 use std::path::PathBuf;
 
-use psi_capture::assemble::{Episode, EpisodeAssembler};
+use psi_geometry::assemble::{Episode, EpisodeAssembler};
 use psi_msgs::sensor::RawImage;
 use psi_msgs::{EpisodeInfo, ObjectTrack, ObjectTrajectory};
 use psi_operator::{
@@ -22,11 +22,12 @@ use psi_operator::{
 };
 use serde::Deserialize;
 
-use crate::cloud::{self, Camera};
-use crate::eval::Method;
+use crate::cloud;
+use crate::method::Method;
 use crate::model::ObjectModel;
 use crate::output;
 use crate::track::{self, FrameData, TrackSettings};
+use psi_geometry::Pinhole;
 
 /// The trackers' config (both operators); defaults are the paper's parameters.
 #[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
@@ -138,14 +139,14 @@ pub fn episode_model(info: &EpisodeInfo, config: &TrackConfig) -> Result<ObjectM
         .or_else(|| info.mesh.as_ref().map(PathBuf::from));
     let parts = match named {
         Some(path) => vec![(
-            psi_capture::meshio::load(&path, config.mesh_scale)
+            psi_geometry::meshio::load(&path, config.mesh_scale)
                 .map_err(|e| format!("episode `{}`: {e}", info.name))?,
             nalgebra::Isometry3::identity(),
         )],
         None => {
             let object = info.object.as_deref().unwrap_or("");
-            let (parts, _) = psi_capture::scene::builtin_object(object).ok_or_else(|| format!("episode `{}` names no mesh and its object `{object}` has no built-in model: set the operator's `mesh`", info.name))?;
-            parts.into_iter().map(|(m, p, _)| (m, p)).collect()
+            let (parts, _) = psi_geometry::objects::builtin(object).ok_or_else(|| format!("episode `{}` names no mesh and its object `{object}` has no built-in model: set the operator's `mesh`", info.name))?;
+            parts.into_iter().map(|p| (p.mesh, p.pose)).collect()
         }
     };
     Ok(ObjectModel::from_parts(&parts, config.model_points)?)
@@ -162,7 +163,7 @@ pub fn track_episode(
     if let Some(c2b) = config.camera_to_base {
         info.camera_to_base = Some(c2b);
     }
-    let camera = Camera::from(&info.camera);
+    let camera = Pinhole::from(&info.camera);
     let frames: Vec<FrameData> = ep
         .frames
         .iter()

@@ -12,9 +12,10 @@ use std::path::Path;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use psi_msgs::{EpisodeInfo, ObjectTrack, ObjectTrajectory, Pose, SceneObstacle, TrackedFrame};
 
-use crate::cloud::{Camera, Point};
-use crate::eval::Method;
+use crate::cloud::Point;
+use crate::method::Method;
 use crate::track::Track;
+use psi_geometry::Pinhole;
 
 /// A pose message from an isometry.
 pub fn pose(p: &Isometry3<f64>) -> Pose {
@@ -254,7 +255,7 @@ const FLOATING_M: f32 = 0.03;
 pub fn scene_obstacles(
     depth_mm: &[u16],
     object_mask: &[u8],
-    camera: &Camera,
+    camera: &Pinhole,
     c2b: &Isometry3<f64>,
     goal_px: Option<[f64; 2]>,
 ) -> Vec<SceneObstacle> {
@@ -278,7 +279,7 @@ pub fn scene_obstacles(
         if depth_mm[i] == 0 || held[i] != 0 {
             continue;
         }
-        let p = camera.unproject((i % w) as f32, (i / w) as f32, depth_mm[i] as f32 * 1e-3);
+        let p = camera.pixel_point((i % w) as f32, (i / w) as f32, depth_mm[i] as f32 * 1e-3);
         if plane.height(&p) < 0.015 {
             continue;
         }
@@ -336,7 +337,7 @@ pub fn scene_obstacles(
             let pts: Vec<Point> = pixels
                 .iter()
                 .map(|&i| {
-                    camera.unproject((i % w) as f32, (i / w) as f32, depth_mm[i] as f32 * 1e-3)
+                    camera.pixel_point((i % w) as f32, (i / w) as f32, depth_mm[i] as f32 * 1e-3)
                 })
                 .collect();
             let base = to_base(&pts, c2b);
@@ -430,7 +431,7 @@ mod tests {
             ep.render(0, &mut frame);
             let info = ep.info(0, 0);
             let k = ep.intrinsics();
-            let camera = Camera {
+            let camera = Pinhole {
                 width: k.width,
                 height: k.height,
                 fx: k.fx,

@@ -15,7 +15,7 @@ use std::time::Instant;
 use nalgebra::{Isometry3, Matrix6, Point3};
 use psi_msgs::FrameStatus;
 
-use crate::cloud::{self, Camera, Point};
+use crate::cloud::{self, Point};
 use crate::gicp::{self, GicpCloud, GicpError, GicpSettings};
 use crate::mask;
 use crate::model::ObjectModel;
@@ -23,6 +23,7 @@ use crate::outlier;
 use crate::posegraph::{
     Edge, PoseGraph, PoseGraphSettings, PoseGraphSolver, SparseLevenbergMarquardt,
 };
+use psi_geometry::Pinhole;
 
 /// The tracker's parameters; the defaults are the paper's.
 #[derive(Clone, Debug, PartialEq)]
@@ -137,7 +138,7 @@ pub struct Track {
 }
 
 /// A frame's object points for tracking: eroded mask, unprojected, thinned to `max_points`.
-fn frame_points(depth_mm: &[u16], mask: &[u8], camera: &Camera, s: &TrackSettings) -> Vec<Point> {
+fn frame_points(depth_mm: &[u16], mask: &[u8], camera: &Pinhole, s: &TrackSettings) -> Vec<Point> {
     cloud::subsample(
         cloud::object_points(depth_mm, mask, camera, s.erode_radius),
         s.max_points,
@@ -145,7 +146,12 @@ fn frame_points(depth_mm: &[u16], mask: &[u8], camera: &Camera, s: &TrackSetting
 }
 
 /// A frame's cloud for tracking: eroded mask, unprojected, thinned, outliers removed.
-pub fn preprocess(depth_mm: &[u16], mask: &[u8], camera: &Camera, s: &TrackSettings) -> Vec<Point> {
+pub fn preprocess(
+    depth_mm: &[u16],
+    mask: &[u8],
+    camera: &Pinhole,
+    s: &TrackSettings,
+) -> Vec<Point> {
     let pts = frame_points(depth_mm, mask, camera, s);
     outlier::remove_statistical_outliers(&pts, s.outlier_neighbours, s.outlier_std_ratio)
 }
@@ -174,7 +180,7 @@ fn repeat(step: &Isometry3<f64>, times: usize) -> Isometry3<f64> {
 /// Track the object through `frames` (model-free).
 pub fn track(
     frames: &[FrameData],
-    camera: &Camera,
+    camera: &Pinhole,
     s: &TrackSettings,
 ) -> Result<Track, TrackError> {
     track_with(frames, camera, s, None)
@@ -185,7 +191,7 @@ pub fn track(
 /// 64 frames later.
 pub fn track_with(
     frames: &[FrameData],
-    camera: &Camera,
+    camera: &Pinhole,
     s: &TrackSettings,
     model: Option<&ObjectModel>,
 ) -> Result<Track, TrackError> {
@@ -483,12 +489,12 @@ pub fn track_with(
 mod tests {
     use super::*;
     use nalgebra::{UnitQuaternion, Vector3};
-    use psi_capture::{DepthNoise, Frame, Intrinsics, Material, Mesh, Object, Renderer};
+    use psi_capture::{DepthNoise, Frame, Material, Mesh, Object, Pinhole, Renderer};
 
     /// A box sliding 3 mm per frame along x at 0.7 m, rendered with D455-like noise; frame
     /// `teleport` shows it 5 cm off its path, frame `hidden` keeps only a sliver of its mask.
-    fn frames(n: usize, teleport: usize, hidden: usize) -> (Vec<(Vec<u16>, Vec<u8>)>, Camera) {
-        let k = Intrinsics::d455(640, 480);
+    fn frames(n: usize, teleport: usize, hidden: usize) -> (Vec<(Vec<u16>, Vec<u8>)>, Pinhole) {
+        let k = Pinhole::d455(640, 480);
         let renderer = Renderer::new(k);
         let mesh = Mesh::cuboid(Vector3::new(0.06, 0.05, 0.07));
         let tilt = UnitQuaternion::from_euler_angles(0.5, 0.6, 0.2);
@@ -527,7 +533,7 @@ mod tests {
             .collect();
         (
             out,
-            Camera {
+            Pinhole {
                 width: 640,
                 height: 480,
                 fx: k.fx,
@@ -573,7 +579,7 @@ mod tests {
 
     #[test]
     fn frame_size_mismatches_and_a_missing_first_mask_are_errors() {
-        let cam = Camera {
+        let cam = Pinhole {
             width: 4,
             height: 4,
             fx: 4.0,

@@ -5,13 +5,13 @@
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
-use psi_capture::{DepthNoise, Frame, Intrinsics, Material, Mesh, Object, Renderer};
+use psi_capture::{DepthNoise, Frame, Material, Mesh, Object, Pinhole, Renderer};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
 
-use crate::cloud::{Camera, Point};
-use crate::gicp::{self, GicpCloud, GicpSettings};
-use crate::outlier;
+use psi_perceive::cloud::Point;
+use psi_perceive::gicp::{self, GicpCloud, GicpSettings};
+use psi_perceive::outlier;
 
 /// Two views of one object and the motion between them.
 pub struct CloudPair {
@@ -43,7 +43,7 @@ fn view(
     );
     let mut depth = Vec::new();
     noise.apply(&frame.depth, k.width as usize, seed, &mut depth);
-    let cam = Camera {
+    let cam = Pinhole {
         width: k.width,
         height: k.height,
         fx: k.fx,
@@ -52,13 +52,13 @@ fn view(
         cy: k.cy,
     };
     let mask: Vec<u8> = frame.label.iter().map(|&l| (l == 1) as u8).collect();
-    crate::cloud::masked_points(&depth, &mask, &cam)
+    psi_perceive::cloud::masked_points(&depth, &mask, &cam)
 }
 
 /// A box about 0.7 m in front of a 640×480 D455 camera, turned to show three faces, sized to
 /// give about `points` points; the target view moved by 1–2 cm and 3–6°.
 pub fn cloud_pair(points: usize, seed: u64) -> CloudPair {
-    let renderer = Renderer::new(Intrinsics::d455(640, 480));
+    let renderer = Renderer::new(Pinhole::d455(640, 480));
     let noise = DepthNoise::default();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let tilt = UnitQuaternion::from_euler_angles(0.5, 0.6, 0.2);

@@ -2,8 +2,8 @@
 //! extension. Units are taken as metres; `scale` converts (0.001 for a CAD file in mm).
 //!
 //! ```no_run
-//! let mesh = psi_capture::meshio::load(std::path::Path::new("mug.obj"), 1.0)?;
-//! # Ok::<(), psi_capture::meshio::MeshError>(())
+//! let mesh = psi_geometry::meshio::load(std::path::Path::new("mug.obj"), 1.0)?;
+//! # Ok::<(), psi_geometry::meshio::MeshError>(())
 //! ```
 
 use std::path::{Path, PathBuf};

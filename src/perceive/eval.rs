@@ -1,4 +1,5 @@
-//! Accuracy of the trackers on synthetic episodes, against their ground truth.
+//! `psi perceive eval`: the trackers' accuracy on synthetic episodes, against their ground
+//! truth (capture renders the episodes; perceive tracks them).
 
 use std::time::Instant;
 
@@ -7,64 +8,10 @@ use psi_capture::scene::Task;
 use psi_capture::{EpisodeOptions, RgbdFrame, SyntheticEpisode};
 use psi_msgs::FrameStatus;
 
-use crate::accuracy::{self, TrajectoryError};
-use crate::cloud::Camera;
-use crate::track::{self, FrameData, Track, TrackSettings};
-
-/// Which tracker.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Method {
-    /// Model-free: GICP between frames and a pose graph.
-    Icp,
-    /// Model-based: the object's mesh registered to each frame.
-    Model,
-}
-
-impl Method {
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Icp => "icp",
-            Method::Model => "model",
-        }
-    }
-}
-
-/// Where the tracker's masks come from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MaskSource {
-    /// Every frame's mask from the episode (a segmentation model's, or ground truth).
-    Given,
-    /// Frame 0's mask from the episode; later ones carried along by the tracked motion.
-    First,
-    /// Frame 0's mask grown from a prompt pixel (the given mask's centroid, as a user would
-    /// click on the object); later ones carried along.
-    Prompt,
-}
-
-impl MaskSource {
-    pub fn name(self) -> &'static str {
-        match self {
-            MaskSource::Given => "given",
-            MaskSource::First => "first",
-            MaskSource::Prompt => "prompt",
-        }
-    }
-}
-
-/// The centroid pixel of a mask.
-pub fn mask_centroid(mask: &[u8], width: u32) -> Option<(u32, u32)> {
-    let (mut su, mut sv, mut n) = (0u64, 0u64, 0u64);
-    for (i, &m) in mask.iter().enumerate() {
-        if m != 0 {
-            su += i as u64 % width as u64;
-            sv += i as u64 / width as u64;
-            n += 1;
-        }
-    }
-    (n > 0).then(|| ((su / n) as u32, (sv / n) as u32))
-}
+use psi_geometry::Pinhole;
+use psi_perceive::accuracy::{self, TrajectoryError};
+use psi_perceive::track::{self, FrameData, Track, TrackSettings};
+pub use psi_perceive::{MaskSource, Method, mask_centroid};
 
 /// One episode's tracking, measured.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -133,7 +80,7 @@ pub fn measure(
     settings: &TrackSettings,
 ) -> Result<(Track, EpisodeAccuracy), String> {
     let k = ep.intrinsics();
-    let camera = Camera {
+    let camera = Pinhole {
         width: k.width,
         height: k.height,
         fx: k.fx,
@@ -150,7 +97,7 @@ pub fn measure(
                 .ok_or("frame 0 has no mask to place the prompt")?;
             let pixel = mask_centroid(given, k.width).ok_or("frame 0's mask is empty")?;
             Some(
-                crate::mask::from_prompt(&frames[0].depth_mm, &camera, pixel, ep.seed)
+                psi_perceive::mask::from_prompt(&frames[0].depth_mm, &camera, pixel, ep.seed)
                     .map_err(|e| e.to_string())?,
             )
         }
@@ -178,12 +125,13 @@ pub fn measure(
                 .iter()
                 .map(|(m, p, _)| (m.clone(), *p))
                 .collect();
-            let model = crate::model::ObjectModel::from_parts(
+            let model = psi_perceive::model::ObjectModel::from_parts(
                 &parts,
-                crate::model::ObjectModel::DEFAULT_POINTS,
+                psi_perceive::model::ObjectModel::DEFAULT_POINTS,
             )
             .map_err(|e| e.to_string())?;
-            crate::model::track(&data, &camera, &model, settings).map_err(|e| e.to_string())?
+            psi_perceive::model::track(&data, &camera, &model, settings)
+                .map_err(|e| e.to_string())?
         }
     };
     let track_s = started.elapsed().as_secs_f64();
@@ -193,7 +141,7 @@ pub fn measure(
         .iter()
         .map(|p| {
             p.as_ref()
-                .map(crate::output::iso)
+                .map(psi_perceive::output::iso)
                 .unwrap_or_else(Isometry3::identity)
         })
         .collect();
