@@ -50,19 +50,7 @@ pub fn render_episode(
     options: &EpisodeOptions,
 ) -> (SyntheticEpisode, Vec<RgbdFrame>) {
     let mut ep = SyntheticEpisode::new(task, seed, options);
-    let frames = (0..ep.frames())
-        .map(|f| {
-            let mut out = RgbdFrame {
-                width: 0,
-                height: 0,
-                color: Vec::new(),
-                depth_mm: Vec::new(),
-                mask: None,
-            };
-            ep.render(f, &mut out);
-            out
-        })
-        .collect();
+    let frames = ep.render_all();
     (ep, frames)
 }
 

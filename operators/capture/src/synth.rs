@@ -370,6 +370,17 @@ impl SyntheticEpisode {
         ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt() / steps
     }
 
+    /// Render every frame, in order (an episode in memory, for tests and evaluations).
+    pub fn render_all(&mut self) -> Vec<RgbdFrame> {
+        (0..self.frames())
+            .map(|f| {
+                let mut out = RgbdFrame::default();
+                self.render(f, &mut out);
+                out
+            })
+            .collect()
+    }
+
     /// Render frame `f` into `out` (its buffers are reused).
     pub fn render(&mut self, f: usize, out: &mut RgbdFrame) {
         let k = self.intrinsics;

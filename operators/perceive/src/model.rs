@@ -274,13 +274,7 @@ mod tests {
         options: &EpisodeOptions,
     ) -> (SyntheticEpisode, Vec<RgbdFrame>) {
         let mut ep = SyntheticEpisode::new(task, seed, options);
-        let frames = (0..ep.frames())
-            .map(|f| {
-                let mut out = RgbdFrame::default();
-                ep.render(f, &mut out);
-                out
-            })
-            .collect();
+        let frames = ep.render_all();
         (ep, frames)
     }
 
