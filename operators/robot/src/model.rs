@@ -134,11 +134,36 @@ fn shape(g: &urdf_rs::Geometry) -> Option<Shape> {
 /// The robots shipped in `robots/`.
 pub const ROBOTS: [&str; 4] = ["xarm7", "panda", "gen3", "ur5e"];
 
-/// The folder holding `robots/<name>/` (the repository's, unless `PSI_ROBOTS` says otherwise).
-pub fn robots_dir() -> PathBuf {
-    std::env::var_os("PSI_ROBOTS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots"))
+/// The shipped robots' `robot.urdf` and `robot.yaml`, built into the binary: a `psi` copied
+/// to another machine (a simulation worker, the robot PC) has its arms without the source
+/// tree.
+const SHIPPED: [(&str, &str, &str); 4] = [
+    (
+        "xarm7",
+        include_str!("../../../robots/xarm7/robot.urdf"),
+        include_str!("../../../robots/xarm7/robot.yaml"),
+    ),
+    (
+        "panda",
+        include_str!("../../../robots/panda/robot.urdf"),
+        include_str!("../../../robots/panda/robot.yaml"),
+    ),
+    (
+        "gen3",
+        include_str!("../../../robots/gen3/robot.urdf"),
+        include_str!("../../../robots/gen3/robot.yaml"),
+    ),
+    (
+        "ur5e",
+        include_str!("../../../robots/ur5e/robot.urdf"),
+        include_str!("../../../robots/ur5e/robot.yaml"),
+    ),
+];
+
+/// A folder holding `<name>/robot.urdf` and `robot.yaml` that replaces the built-in robots
+/// (`PSI_ROBOTS`), if set.
+pub fn robots_dir() -> Option<PathBuf> {
+    std::env::var_os("PSI_ROBOTS").map(PathBuf::from)
 }
 
 impl Robot {
@@ -148,8 +173,11 @@ impl Robot {
         let as_dir = Path::new(name_or_dir);
         let dir = if as_dir.join("robot.urdf").exists() {
             as_dir.to_path_buf()
-        } else if ROBOTS.contains(&name_or_dir) {
-            robots_dir().join(name_or_dir)
+        } else if let Some(dir) = robots_dir().filter(|_| ROBOTS.contains(&name_or_dir)) {
+            dir.join(name_or_dir)
+        } else if let Some((name, urdf, yaml)) = SHIPPED.iter().find(|(n, ..)| *n == name_or_dir) {
+            let dir = Path::new("robots").join(name);
+            return Robot::from_shipped_texts(urdf, yaml, &dir);
         } else {
             return Err(RobotError::Unknown {
                 name: name_or_dir.into(),
@@ -172,6 +200,17 @@ impl Robot {
             reason: e.to_string(),
         })?;
         Robot::from_urdf_str(&text, &urdf, config)
+    }
+
+    /// A shipped robot from its built-in texts (`dir`, its repository folder, names them).
+    fn from_shipped_texts(urdf: &str, yaml: &str, dir: &Path) -> Result<Robot, RobotError> {
+        let yaml_path = dir.join("robot.yaml");
+        let config: RobotConfig =
+            serde_saphyr::from_str(yaml).map_err(|e| RobotError::Invalid {
+                path: yaml_path,
+                reason: e.to_string(),
+            })?;
+        Robot::from_urdf_str(urdf, &dir.join("robot.urdf"), config)
     }
 
     /// Build from URDF text (`path` names it in errors).
@@ -404,6 +443,20 @@ impl Robot {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_shipped_robots_are_built_into_the_binary() {
+        // Not read from the source tree: a binary copied to another machine has them.
+        for name in ROBOTS {
+            let r = Robot::load(name).unwrap();
+            assert_eq!(
+                r.urdf,
+                Path::new("robots").join(name).join("robot.urdf"),
+                "{name}"
+            );
+            assert!(r.dof() >= 6, "{name}");
+        }
+    }
 
     fn config() -> RobotConfig {
         RobotConfig {

@@ -45,24 +45,50 @@ pub struct CriterionError {
     pub reason: String,
 }
 
+/// The task criteria shipped with psi, built into the binary.
+const SHIPPED: [(&str, &str); 4] = [
+    (
+        "pick-place",
+        include_str!("../../../configs/tasks/pick-place.yaml"),
+    ),
+    ("pour", include_str!("../../../configs/tasks/pour.yaml")),
+    ("stir", include_str!("../../../configs/tasks/stir.yaml")),
+    ("draw", include_str!("../../../configs/tasks/draw.yaml")),
+];
+
 impl TaskCriterion {
     /// Read `configs/tasks/<task>.yaml` style files.
     pub fn load(path: &Path) -> Result<TaskCriterion, CriterionError> {
-        let fail = |reason: String| CriterionError {
+        let text = std::fs::read_to_string(path).map_err(|e| CriterionError {
             path: path.to_path_buf(),
-            reason,
-        };
-        let text = std::fs::read_to_string(path).map_err(|e| fail(e.to_string()))?;
-        serde_saphyr::from_str(&text).map_err(|e| fail(e.to_string()))
+            reason: e.to_string(),
+        })?;
+        TaskCriterion::parse(&text, path)
     }
 
-    /// The shipped criterion of `task` (`pick-place`, `pour`, `stir`, `draw`).
+    /// A criterion from YAML text (`path` names it in errors).
+    pub fn parse(text: &str, path: &Path) -> Result<TaskCriterion, CriterionError> {
+        serde_saphyr::from_str(text).map_err(|e| CriterionError {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })
+    }
+
+    /// The shipped criterion of `task` (`pick-place`, `pour`, `stir`, `draw`): the
+    /// repository's `configs/tasks/<task>.yaml`, built into the binary, so a `psi` copied to
+    /// a simulation worker labels with the same criteria.
     pub fn shipped(task: &str) -> Result<TaskCriterion, CriterionError> {
-        TaskCriterion::load(
-            &Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../../configs/tasks")
-                .join(format!("{task}.yaml")),
-        )
+        let path = Path::new("configs/tasks").join(format!("{task}.yaml"));
+        let (_, text) = SHIPPED
+            .iter()
+            .find(|(t, _)| *t == task)
+            .ok_or_else(|| CriterionError {
+                path: path.clone(),
+                reason: format!(
+                    "no shipped criterion for task `{task}` (pick-place, pour, stir, draw)"
+                ),
+            })?;
+        TaskCriterion::parse(text, &path)
     }
 
     /// `None` on success, else why the executed trajectory fails the task.

@@ -114,6 +114,8 @@ pub struct Labeler {
     world: CollisionWorld,
     pub grid: AnchorGrid,
     criteria: BTreeMap<String, TaskCriterion>,
+    /// Where `criteria` came from (`None`: the shipped ones), for errors.
+    criteria_dir: Option<std::path::PathBuf>,
     settings: PairSettings,
 }
 
@@ -122,15 +124,21 @@ impl Labeler {
         let robot = Robot::load(&c.robot)?;
         let mut world = CollisionWorld::new(&robot, Vec::new());
         world.table_z_m = c.table_z_m;
-        let dir = c.criteria.clone().unwrap_or_else(|| {
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tasks")
-        });
+        // A folder of the user's: the criteria it holds (a task without one is refused when a
+        // trajectory of it comes). Otherwise the shipped ones, built into the binary.
         let mut criteria = BTreeMap::new();
         for task in ["pick-place", "pour", "stir", "draw"] {
-            let path = dir.join(format!("{task}.yaml"));
-            if path.exists() {
-                criteria.insert(task.to_string(), TaskCriterion::load(&path)?);
-            }
+            let criterion = match &c.criteria {
+                Some(dir) => {
+                    let path = dir.join(format!("{task}.yaml"));
+                    if !path.exists() {
+                        continue;
+                    }
+                    TaskCriterion::load(&path)?
+                }
+                None => TaskCriterion::shipped(task)?,
+            };
+            criteria.insert(task.to_string(), criterion);
         }
         Ok(Labeler {
             name: c.robot.clone(),
@@ -139,6 +147,7 @@ impl Labeler {
             world,
             grid: c.anchors.clone(),
             criteria,
+            criteria_dir: c.criteria.clone(),
             settings: PairSettings::default(),
         })
     }
@@ -172,7 +181,20 @@ impl Labeler {
             (t.object_height_m / 2.0).max(0.005),
         );
         let object = HeldObject { shape, offset };
-        let criterion = t.task.as_ref().and_then(|task| self.criteria.get(task));
+        let criterion = match &t.task {
+            Some(task) => Some(self.criteria.get(task).ok_or_else(|| match &self.criteria_dir {
+                Some(dir) => format!(
+                    "trajectory `{}` is a `{task}` demonstration, but `{}` has no criterion for it",
+                    t.name,
+                    dir.join(format!("{task}.yaml")).display()
+                ),
+                None => format!(
+                    "trajectory `{}`: no criterion for task `{task}` (pick-place, pour, stir, draw)",
+                    t.name
+                ),
+            })?),
+            None => None,
+        };
         let u = Point3::from(poses[0].translation.vector);
         let obstacles: Vec<Obstacle> = t.obstacles.iter().map(Obstacle::from_scene).collect();
         let scene_world;
