@@ -571,7 +571,9 @@ impl Runner<'_> {
                 camera,
                 object: info.object.as_deref(),
             };
-            let arm = self.robots.get_mut(robot).ok_or("robot")?;
+            let arm = self.robots.get_mut(robot).ok_or_else(|| {
+                format!("`{table}` row `{method}`: robot `{robot}` was never loaded")
+            })?;
             let record = run_trial(arm, &obs, demo, Some(&criterion), &settings)
                 .map_err(|e| e.to_string())?;
             let t = &record.trial;
