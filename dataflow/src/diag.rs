@@ -47,7 +47,7 @@ pub struct GraphErrors {
 impl GraphErrors {
     /// The override a problem's value came from, if it did not come from the file.
     fn override_of(&self, p: &Problem) -> Option<&str> {
-        let i = crate::overrides::override_index(p.loc?)?;
+        let i = override_index(p.loc?)?;
         Some(self.overrides.get(i).map(String::as_str).unwrap_or("?"))
     }
 }
@@ -131,4 +131,19 @@ fn token_len(source: &str, offset: usize) -> usize {
         .map(|(i, _)| i)
         .unwrap_or(rest.len());
     n.max(rest.chars().next().map(char::len_utf8).unwrap_or(0))
+}
+
+/// The location every value of override `index` carries: line 0 marks "not from the file";
+/// the column holds the override's number (1-based).
+pub(crate) fn override_loc(index: usize) -> Loc {
+    Loc {
+        line: 0,
+        column: index as u32 + 1,
+        offset: 0,
+    }
+}
+
+/// Which override (0-based) a location comes from, if any.
+pub(crate) fn override_index(loc: Loc) -> Option<usize> {
+    (loc.line == 0 && loc.column > 0).then(|| loc.column as usize - 1)
 }

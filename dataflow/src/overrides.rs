@@ -14,7 +14,7 @@
 //! checked exactly as if the file held it; a problem with it names the override
 //! (`--set evaluate.config.holdout=abc: invalid type …`) instead of a line of the file.
 
-use crate::diag::Problem;
+use crate::diag::{Problem, override_loc};
 use crate::yaml::{Key, Kind, Loc, Value};
 
 /// Header keys an override may set; any other first segment names a node.
@@ -80,21 +80,6 @@ impl Override {
     pub fn path(&self) -> String {
         self.path.join(".")
     }
-}
-
-/// The location every value of override `index` carries: line 0 marks "not from the file";
-/// the column holds the override's number (1-based).
-pub(crate) fn override_loc(index: usize) -> Loc {
-    Loc {
-        line: 0,
-        column: index as u32 + 1,
-        offset: 0,
-    }
-}
-
-/// Which override (0-based) a location comes from, if any.
-pub(crate) fn override_index(loc: Loc) -> Option<usize> {
-    (loc.line == 0 && loc.column > 0).then(|| loc.column as usize - 1)
 }
 
 fn relocate(v: &mut Value, loc: Loc) {
@@ -246,6 +231,7 @@ fn map_get_mut<'a>(v: &'a mut Value, key: &str) -> Option<&'a mut Value> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::diag::override_index;
 
     fn doc() -> Value {
         Value::parse(
