@@ -31,8 +31,13 @@ nodes:
       mask: capture/mask
       trajectories: track/trajectories
       labels: simulate/labels
-  - id: train
-    operator: imitate.train
-    config: {out: ../out/imitate/policy, schedule: task, epochs_scale: 0.1}
+  - id: job
+    operator: imitate.job
+    config: {key: policy, schedule: task, epochs_scale: 0.1}
     inputs:
       samples: dataset/samples
+  - id: train
+    operator: imitate.train
+    config: {out: ../out/imitate}
+    inputs:
+      jobs: job/jobs

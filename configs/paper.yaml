@@ -94,10 +94,20 @@ nodes:
     operator: imitate.dataset
     config: {width: 64, height: 48, path: ../report-paper/datasets/clips.safetensors}
     inputs: {episode: clips/episode, color: clips/color, mask: clips/mask, trajectories: clips-icp/trajectories, labels: label-clips/labels}
+  # Pretraining on the clips: one job, trained first (the task policies start from it).
+  - id: pretrain-job
+    operator: imitate.job
+    config: {key: pretrain, schedule: pretrain, epochs_scale: 1.0, width: 64, height: 48, channels: 64, seed: 0}
+    inputs: {samples: data-clips/samples}
+  - id: pretrain
+    operator: imitate.train
+    config: {out: ../report-paper/policies}
+    inputs: {jobs: pretrain-job/jobs}
+  # The paper's tables: the plan (held-out split, a training job per policy, the trials), a
+  # training pool, prediction, execution on the simulated arm, the report.
   - id: evaluate
-    operator: execute.evaluate
+    operator: eval.plan
     config:
-      out: ../report-paper
       holdout: 15
       robot: xarm7
       training: {width: 64, height: 48, channels: 64, epochs_scale: 1.0, seed: 0}
@@ -112,12 +122,32 @@ nodes:
         - {robot: gen3, samples: data-gen3, tracker: model}
         - {robot: ur5e, samples: data-ur5e, tracker: model}
       pretraining:
-        samples: data-clips
-        epochs_scale: 1.0
         compare: {samples: data-model, tracker: model}
     inputs:
-      samples: [data-oracle/samples, data-icp/samples, data-model/samples, data-panda/samples, data-gen3/samples, data-ur5e/samples, data-clips/samples]
+      samples: [data-oracle/samples, data-icp/samples, data-model/samples, data-panda/samples, data-gen3/samples, data-ur5e/samples]
       trajectories: [icp/trajectories, model/trajectories, oracle/trajectories]
+      demos: oracle/trajectories
+      episode: capture/episode
+      color: capture/color
+      mask: capture/mask
+      pretrained: pretrain/policies
+  - id: train
+    operator: imitate.train
+    config: {out: ../report-paper/policies}
+    inputs: {jobs: evaluate/jobs}
+  - id: predict
+    operator: imitate.predict
+    inputs: {policies: train/policies, requests: evaluate/requests, episode: capture/episode, color: capture/color, mask: capture/mask}
+  - id: trials
+    operator: execute.trials
+    inputs: {trials: evaluate/trials, predictions: predict/predictions, episode: capture/episode, color: capture/color, mask: capture/mask, depth: capture/depth}
+  - id: report
+    operator: eval.report
+    config: {out: ../report-paper}
+    inputs:
+      plan: evaluate/plan
+      outcomes: trials/outcomes
+      policies: [pretrain/policies, train/policies]
       demos: oracle/trajectories
       episode: capture/episode
       color: capture/color

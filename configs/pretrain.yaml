@@ -30,8 +30,13 @@ nodes:
       mask: capture/mask
       trajectories: track/trajectories
       labels: simulate/labels
-  - id: train
-    operator: imitate.train
-    config: {out: ../out/pretrain/policy, schedule: pretrain, epochs_scale: 0.1}
+  - id: job
+    operator: imitate.job
+    config: {key: policy, schedule: pretrain, epochs_scale: 0.1}
     inputs:
       samples: dataset/samples
+  - id: train
+    operator: imitate.train
+    config: {out: ../out/pretrain}
+    inputs:
+      jobs: job/jobs

@@ -3,9 +3,9 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use psi_execute::experiment::Results;
+use psi_eval::experiment::Results;
 
-/// The report folder of a graph's `execute.evaluate` node.
+/// The report folder of a graph's `eval.report` node.
 fn report_of(graph: &Path, set: &[psi_dataflow::Override]) -> Result<PathBuf, String> {
     let g = psi_dataflow::Graph::load_with(graph, &crate::registry(), set).map_err(|_| {
         format!(
@@ -17,8 +17,8 @@ fn report_of(graph: &Path, set: &[psi_dataflow::Override]) -> Result<PathBuf, St
     let node = g
         .nodes
         .iter()
-        .find(|n| n.operator == "execute.evaluate")
-        .ok_or_else(|| format!("{}: no `execute.evaluate` node to report", graph.display()))?;
+        .find(|n| n.operator == "eval.report")
+        .ok_or_else(|| format!("{}: no `eval.report` node to report", graph.display()))?;
     let out = node
         .config_value
         .get("out")

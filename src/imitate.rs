@@ -10,7 +10,7 @@ use psi_imitate::dataset::Dataset;
 use psi_imitate::eval::held_out;
 use psi_imitate::infer::Predictor;
 use psi_imitate::net::PolicyConfig;
-use psi_imitate::operator::TrainOpConfig;
+use psi_imitate::operator::JobConfig;
 use psi_imitate::trainer::{Start, train};
 
 #[derive(clap::Args)]
@@ -102,8 +102,8 @@ pub fn train_command(a: TrainArgs) -> ExitCode {
 }
 
 fn run_train(a: TrainArgs) -> Result<(), CliError> {
-    let op = TrainOpConfig {
-        out: a.out.clone(),
+    let op = JobConfig {
+        key: "policy".into(),
         schedule: a.schedule.clone(),
         epochs_scale: a.epochs_scale,
         init: a.init.clone(),
@@ -116,7 +116,6 @@ fn run_train(a: TrainArgs) -> Result<(), CliError> {
         shift_px: a.shift_px,
         lr: a.lr,
         seed: a.seed,
-        backend: a.backend.clone(),
     };
     if a.bench {
         let cfg = op.train_config(8)?.policy;

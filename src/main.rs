@@ -155,7 +155,7 @@ enum Command {
     /// Run a trained policy on an episode folder's first frame, mask and goal point: the
     /// 16-waypoint trajectory and the K anchor-grasp probabilities.
     Predict(imitate::PredictArgs),
-    /// The paper's tables in simulation: run an evaluation graph (an `execute.evaluate` node;
+    /// The paper's tables in simulation: run an evaluation graph (an `eval.report` node;
     /// default configs/laptop.yaml, the whole pipeline) and print its tables, or print the
     /// tables of a report already written (`--report report`).
     Eval {
@@ -343,6 +343,7 @@ fn registry() -> Registry {
     psi_perceive::operator::register(&mut r);
     psi_imitate::operator::register(&mut r);
     psi_execute::operator::register(&mut r);
+    psi_eval::operator::register(&mut r);
     bench::register(&mut r);
     r
 }
@@ -1084,10 +1085,11 @@ fn operators(name: Option<&str>) -> ExitCode {
                 println!("{} ({:?}): {}", op.name, op.shape, op.summary);
                 for p in &op.inputs {
                     println!(
-                        "  input  {:<12} {:<28} {}",
+                        "  input  {:<12} {:<28} {}{}",
                         p.name,
                         p.schema.unwrap_or("any"),
-                        p.doc
+                        p.doc,
+                        if p.optional { " (optional)" } else { "" }
                     );
                 }
                 for p in &op.outputs {

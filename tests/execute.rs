@@ -30,7 +30,9 @@ fn small_laptop(out: &Path, seed: u64) -> Vec<String> {
         "icp.config.min_points=60".into(),
         "model.config.min_points=60".into(),
         "clips.config.episodes=4".into(),
-        format!("evaluate.config.out={out}"),
+        format!("report.config.out={out}"),
+        format!("pretrain.config.out={out}/policies"),
+        format!("train.config.out={out}/policies"),
         "evaluate.config.holdout=2".into(),
         "evaluate.config.scaling.demos=[1, 2]".into(),
         "evaluate.config.training.width=32".into(),
@@ -38,7 +40,12 @@ fn small_laptop(out: &Path, seed: u64) -> Vec<String> {
         "evaluate.config.training.channels=8".into(),
         "evaluate.config.training.epochs_scale=0.02".into(),
         format!("evaluate.config.training.seed={seed}"),
-        "evaluate.config.pretraining.epochs_scale=0.02".into(),
+        // The pretrained network is the task policies' (width, height, channels, seed).
+        "pretrain-job.config.width=32".into(),
+        "pretrain-job.config.height=24".into(),
+        "pretrain-job.config.channels=8".into(),
+        format!("pretrain-job.config.seed={seed}"),
+        "pretrain-job.config.epochs_scale=0.02".into(),
     ];
     for data in ["icp", "model", "panda", "gen3", "ur5e", "oracle", "clips"] {
         set.push(format!(
@@ -207,7 +214,7 @@ fn execute_robot_runs_each_predicted_episode_on_the_simulated_arm_and_the_dry_ru
     let d = tempfile::tempdir().unwrap();
     // A policy to predict with: the imitate graph, tiny.
     let policy = d.path().join("policy");
-    let policy_set = format!("train.config.out={}", policy.display());
+    let policy_set = format!("train.config.out={}", policy.parent().unwrap().display());
     let imitate = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/imitate.yaml");
     let mut args = vec!["run", imitate, "-q"];
     for set in [
@@ -218,10 +225,10 @@ fn execute_robot_runs_each_predicted_episode_on_the_simulated_arm_and_the_dry_ru
         "capture.config.hard_rate=0",
         "dataset.config.path=null",
         &policy_set,
-        "train.config.epochs_scale=0.01",
-        "train.config.width=32",
-        "train.config.height=24",
-        "train.config.channels=8",
+        "job.config.epochs_scale=0.01",
+        "job.config.width=32",
+        "job.config.height=24",
+        "job.config.channels=8",
     ] {
         args.extend(["--set", set]);
     }

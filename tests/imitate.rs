@@ -21,7 +21,7 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
     let policy = d.path().join("policy");
     let (data_set, policy_set) = (
         format!("dataset.config.path={}", data.display()),
-        format!("train.config.out={}", policy.display()),
+        format!("train.config.out={}", policy.parent().unwrap().display()),
     );
     let imitate = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/imitate.yaml");
     let mut args = vec!["run", imitate, "-q"];
@@ -33,9 +33,9 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
         "capture.config.hard_rate=0",
         &data_set,
         &policy_set,
-        "train.config.epochs_scale=0.01",
-        "train.config.width=32",
-        "train.config.height=24",
+        "job.config.epochs_scale=0.01",
+        "job.config.width=32",
+        "job.config.height=24",
     ] {
         args.extend(["--set", set]);
     }

@@ -1037,7 +1037,7 @@ impl Validator {
             });
         }
         for p in declared {
-            if !entries.iter().any(|(k, _)| k.name == p.name) {
+            if !p.optional && !entries.iter().any(|(k, _)| k.name == p.name) {
                 let loc = item
                     .entry("inputs")
                     .map(|(k, _)| k.loc)

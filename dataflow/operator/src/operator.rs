@@ -33,6 +33,8 @@ pub struct PortSpec {
     /// The schema's definition (what a recorder writes beside the messages).
     pub schema_def: fn() -> SchemaDef,
     pub doc: &'static str,
+    /// An input a graph may leave unwired (the operator then never hears from it).
+    pub optional: bool,
 }
 
 impl PortSpec {
@@ -44,6 +46,7 @@ impl PortSpec {
             encoding: T::ENCODING,
             schema_def: T::schema,
             doc,
+            optional: false,
         }
     }
     /// An input accepting any message type.
@@ -54,6 +57,14 @@ impl PortSpec {
             encoding: "",
             schema_def: SchemaDef::none,
             doc,
+            optional: false,
+        }
+    }
+    /// This input may be left unwired.
+    pub fn optional(self) -> PortSpec {
+        PortSpec {
+            optional: true,
+            ..self
         }
     }
 }

@@ -25,7 +25,7 @@ use psi_simulate::operator::Mode;
 use psi_simulate::pair::execute_recorded;
 use psi_simulate::physics::{PhysicsSettings, execute_physics};
 use psi_simulate::{AnchorGrasp, HeldObject, PairSettings, Trajectory};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::plan::MotionPlan;
 
@@ -60,7 +60,7 @@ pub enum Command {
 }
 
 /// What executing a plan did.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Execution {
     /// The arm ran the whole plan.
     pub completed: bool,
@@ -69,10 +69,10 @@ pub struct Execution {
     pub reason: Option<String>,
     /// The object's executed poses (base frame) from the grasp on, where the backend knows
     /// them (the simulator does).
-    #[serde(skip)]
+    #[serde(skip, default)]
     pub executed_object: Vec<Isometry3<f64>>,
     /// The joint positions over time, where known (for pictures of the rollout).
-    #[serde(skip)]
+    #[serde(skip, default)]
     pub joints: Vec<(f64, Vec<f64>)>,
     pub commands: usize,
 }

@@ -5,7 +5,7 @@
 use nalgebra::{Isometry3, Point3};
 use psi_msgs::{ObjectTrajectory, PolicyPrediction, Pose};
 use psi_simulate::{AnchorGrid, TaskCriterion};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::backend::{BackendError, Execution, RobotBackend};
 use crate::grasps::{AnchorGridGrasps, GraspCandidate, GraspGenerator, GraspScene, for_object};
@@ -51,7 +51,7 @@ impl Default for TrialSettings {
 }
 
 /// The outcome of one trial.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Trial {
     pub name: String,
     pub task: Option<String>,

@@ -11,7 +11,8 @@
 //!    that records commands, or a real arm's driver behind the same trait).
 //!
 //! [`evaluate`] is one trial of the paper's proxy evaluation: execution in simulation, judged
-//! by the task criterion against the held-out demonstration.
+//! by the task criterion against the held-out demonstration; [`trials`] runs a stream of them
+//! (`execute.trials`, fed by `psi-eval`'s plan).
 //!
 //! ```no_run
 //! use psi_execute::backend::{RobotBackend, SimulatedRobot};
@@ -28,9 +29,8 @@
 
 pub mod backend;
 pub mod evaluate;
-pub mod experiment;
 pub mod grasps;
 pub mod operator;
 pub mod plan;
-pub mod report;
 pub mod select;
+pub mod trials;

@@ -3,14 +3,13 @@
 //! | operator | inputs | outputs |
 //! |---|---|---|
 //! | `execute.robot` | `predictions` (imitate.policy), `trajectories` (u, size and obstacles of each episode), `episode` + `color` + `mask` + `depth` (the first frame, for the grasp generator) | `executions`: what the arm did, per episode |
-//! | `execute.evaluate` | `samples` (one or more `imitate.dataset` nodes), `trajectories` (one or more trackers, for u), `demos` (ground truth), `episode` + `color` + `mask` + `depth` | none: writes the report folder |
+//! | `execute.trials` | `trials` (eval.plan), `predictions` (imitate.predict), `episode` + `color` + `mask` + `depth` (first frames) | `outcomes`: each trial's result |
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use nalgebra::Point3;
 use psi_geometry::{FirstFrame, FirstFrames};
-use psi_imitate::operator::Samples;
 use psi_msgs::sensor::RawImage;
 use psi_msgs::{EpisodeInfo, ObjectTrajectory, PolicyPrediction};
 use psi_operator::{
@@ -24,7 +23,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::backend::{DryRun, RobotBackend, SimulatedRobot};
 use crate::evaluate::{Observation, TrialSettings, run_trial};
-use crate::experiment::{Collected, ExperimentConfig, run};
 use crate::plan::{camera_to_base, object_cloud};
 use crate::select::Selection;
 
@@ -297,188 +295,8 @@ impl Operator for RobotRunner {
     }
 }
 
-/// `execute.evaluate`: the paper's tables on held-out episodes, written to a report folder.
-pub struct EvaluateOp;
-
-impl OperatorDef for EvaluateOp {
-    const NAME: &'static str = "execute.evaluate";
-    const SUMMARY: &'static str = "trains the policies of the paper's tables, runs them on held-out episodes in simulation, writes report/ (results.json, report.md, pictures)";
-    const SHAPE: Shape = Shape::Operator;
-    type Config = ExperimentConfig;
-    fn inputs() -> Vec<PortSpec> {
-        vec![
-            PortSpec::of::<Samples>(
-                "samples",
-                "training samples from one or more imitate.dataset nodes (the rows name them)",
-            ),
-            PortSpec::of::<ObjectTrajectory>(
-                "trajectories",
-                "perceived trajectories from one or more trackers (u of the held-out episodes; the rows name them)",
-            ),
-            PortSpec::of::<ObjectTrajectory>(
-                "demos",
-                "ground-truth trajectories (perceive.oracle): the held-out demonstrations the criteria compare with",
-            ),
-            PortSpec::of::<EpisodeInfo>("episode", "episode metadata"),
-            PortSpec::of::<RawImage>("color", "rgb8 frames (frame 0)"),
-            PortSpec::of::<RawImage>("mask", "object masks (frame 0)"),
-            PortSpec::of::<RawImage>("depth", "16UC1 depth (frame 0)"),
-        ]
-    }
-    fn outputs() -> Vec<PortSpec> {
-        Vec::new()
-    }
-    fn check(c: &ExperimentConfig) -> Result<(), String> {
-        if c.holdout == 0 {
-            return Err("`holdout` must be at least 1".into());
-        }
-        if c.ablation.is_empty()
-            && c.scaling.is_none()
-            && c.embodiments.is_empty()
-            && c.pretraining.is_none()
-        {
-            return Err(
-                "no experiment: give `ablation`, `scaling`, `embodiments` or `pretraining`".into(),
-            );
-        }
-        if !(c.training.epochs_scale > 0.0)
-            || c.training.width < 8
-            || c.training.height < 8
-            || c.training.channels == 0
-        {
-            return Err(format!(
-                "`training`: {}×{} input, {} channels, epochs × {} (need ≥ 8×8, > 0)",
-                c.training.width, c.training.height, c.training.channels, c.training.epochs_scale
-            ));
-        }
-        if let Some(lr) = c.training.lr.filter(|lr| !(*lr > 0.0)) {
-            return Err(format!("`training.lr` must be > 0, found {lr}"));
-        }
-        if let Some(lr) = c
-            .pretraining
-            .as_ref()
-            .and_then(|p| p.lr)
-            .filter(|lr| !(*lr > 0.0))
-        {
-            return Err(format!("`pretraining.lr` must be > 0, found {lr}"));
-        }
-        if let Some(d) = c.duration_s.filter(|d| !(*d > 0.0)) {
-            return Err(format!(
-                "`duration_s` must be > 0 (or left out: the demonstrations' median length), found {d}"
-            ));
-        }
-        for r in
-            std::iter::once(c.robot.as_str()).chain(c.embodiments.iter().map(|e| e.robot.as_str()))
-        {
-            Robot::load(r).map_err(|e| format!("robot `{r}`: {e}"))?;
-        }
-        Ok(())
-    }
-    fn build(c: &ExperimentConfig, _b: &BuildInfo) -> Result<Instance, BoxError> {
-        Ok(Instance::Operator(Box::new(Evaluator {
-            c: c.clone(),
-            frames: FirstFrames::with_depth(),
-            data: Collected::default(),
-        })))
-    }
-}
-
-struct Evaluator {
-    c: ExperimentConfig,
-    frames: FirstFrames,
-    data: Collected,
-}
-
-fn node_of(msg: &Message) -> String {
-    msg.header
-        .stream
-        .split('/')
-        .next()
-        .unwrap_or_default()
-        .to_string()
-}
-
-impl Operator for Evaluator {
-    fn on_message(
-        &mut self,
-        input: &str,
-        msg: &Message,
-        _ctx: &mut Context,
-    ) -> Result<(), BoxError> {
-        match input {
-            "samples" => {
-                let Samples(one) = Samples::decode(&msg.body)?;
-                let node = node_of(msg);
-                let ds = self.data.samples.entry(node).or_insert_with(|| {
-                    psi_imitate::dataset::Dataset::new(
-                        one.width,
-                        one.height,
-                        one.anchors,
-                        one.robot.clone(),
-                    )
-                });
-                for s in one.samples {
-                    ds.push(s)?;
-                }
-            }
-            "trajectories" => {
-                let t = ObjectTrajectory::decode(&msg.body)?;
-                if let Some(p) = t.poses.first() {
-                    self.data.centres.insert(
-                        (node_of(msg), t.name.clone()),
-                        (
-                            Point3::from(p.translation),
-                            t.object_radius_m,
-                            t.object_height_m,
-                        ),
-                    );
-                }
-            }
-            "demos" => {
-                let t = ObjectTrajectory::decode(&msg.body)?;
-                self.data.demos.insert(t.name.clone(), t);
-            }
-            _ => {
-                for f in self.frames.push(input, msg)? {
-                    self.data.frames.insert(f.info.name.clone(), f);
-                }
-            }
-        }
-        Ok(())
-    }
-
-    fn on_finish(&mut self, ctx: &mut Context) -> Result<(), BoxError> {
-        let node = ctx.node().to_string();
-        let mut say = |line: &str| tracing::info!(node = %node, "{line}");
-        let outcome = run(&self.c, &self.data, &mut say)?;
-        crate::report::write(&outcome, &self.data.frames, &self.data.demos, &self.c.out)?;
-        let r = &outcome.results;
-        for row in &r.rows {
-            let cells: Vec<String> = r
-                .tasks
-                .iter()
-                .map(|t| {
-                    row.tasks
-                        .get(t)
-                        .map(|c| format!("{t} {}/{}", c.successes, c.trials))
-                        .unwrap_or_default()
-                })
-                .collect();
-            tracing::info!(
-                "{} · {} ({}, {}): {}",
-                row.table,
-                row.method,
-                row.tracker,
-                row.robot,
-                cells.join(", ")
-            );
-        }
-        tracing::info!(report = %self.c.out.join("report.md").display(), seconds = r.seconds, "evaluation written");
-        Ok(())
-    }
-}
-
 /// Register the Execute operators.
 pub fn register(r: &mut psi_operator::Registry) {
-    r.register::<RobotOp>().register::<EvaluateOp>();
+    r.register::<RobotOp>()
+        .register::<crate::trials::TrialsOp>();
 }

@@ -5,12 +5,12 @@
 
 use nalgebra::{Isometry3, Point3};
 use psi_msgs::{EpisodeInfo, PolicyPrediction, SceneObstacle};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::grasps::GraspCandidate;
 
 /// One grasp and the object motion to perform with it.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct MotionPlan {
     pub name: String,
     pub task: Option<String>,
@@ -141,6 +141,7 @@ mod tests {
                 .map(|i| [0.0, 0.0, 0.05 * i as f32, 0.01 * i as f32, 0.0, 0.02])
                 .collect(),
             grasp_probabilities: vec![0.5; 8],
+            policy: None,
         };
         let u = Point3::new(0.5, 0.0, 0.1);
         let grasp = Isometry3::new(Vector3::new(0.45, 0.0, 0.12), Vector3::new(0.0, 1.2, 0.0));

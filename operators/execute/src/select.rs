@@ -22,7 +22,7 @@ pub enum Selection {
 }
 
 /// The chosen candidate and why.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Chosen {
     pub candidate: usize,
     /// Its nearest anchor, and that anchor's predicted success probability.

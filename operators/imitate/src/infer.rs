@@ -9,7 +9,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use crate::dataset::resize_observation;
 use crate::net::{Policy, WAYPOINTS};
 use crate::train::observation_values;
-use crate::trainer::{CheckpointInfo, TrainError, load_policy};
+use crate::trainer::{CheckpointInfo, TrainError, load_policy, load_policy_bytes};
 
 /// What the policy predicts for one observation.
 #[derive(Clone, Debug, PartialEq)]
@@ -32,6 +32,17 @@ impl Predictor {
     pub fn load(path: &Path) -> Result<Predictor, TrainError> {
         let device = crate::device();
         let (policy, info) = load_policy(path, &device)?;
+        Ok(Predictor {
+            policy,
+            info,
+            device,
+        })
+    }
+
+    /// A policy sent as a `policy.safetensors`' bytes (`name` names it in errors).
+    pub fn from_safetensors(bytes: &[u8], name: &str) -> Result<Predictor, TrainError> {
+        let device = crate::device();
+        let (policy, info) = load_policy_bytes(bytes, Path::new(name), &device)?;
         Ok(Predictor {
             policy,
             info,

@@ -8,6 +8,7 @@ pub mod dataset;
 pub mod error;
 pub mod eval;
 pub mod infer;
+pub mod job;
 pub mod net;
 pub mod operator;
 pub mod plot;

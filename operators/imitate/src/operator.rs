@@ -4,8 +4,12 @@
 //!   the trajectory (from Perceive, or the oracle) and Simulate's pair labels into a
 //!   [`TrainingSample`]; streams each as a one-sample dataset and writes the whole dataset
 //!   file at the end.
-//! * `imitate.train` — collects the samples, trains the policy (the paper's schedules),
-//!   writes the checkpoint folder, and announces it.
+//! * `imitate.job` — collects a dataset's samples into one [`TrainingJob`] (schedule,
+//!   network, starting weights).
+//! * `imitate.train` — trains one policy per job (the paper's schedules); a work pool whose
+//!   workers may be on any machine, since a job carries everything it needs. Sends each
+//!   [`TrainedPolicy`] (weights included) and writes its checkpoint folder.
+//! * `imitate.predict` — runs streamed policies on the first frames of requested episodes.
 //! * `imitate.policy` — loads a checkpoint; for each episode's first frame and mask, predicts
 //!   the 16-waypoint trajectory and the K grasp probabilities.
 
@@ -19,10 +23,13 @@ use psi_operator::{
     BoxError, BuildInfo, Bytes, Context, DecodeError, Instance, Message, Operator, OperatorDef,
     Payload, PortSpec, SchemaDef, Shape,
 };
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 
 use crate::dataset::{Dataset, TrainingSample, resize_observation, waypoints};
 use crate::infer::Predictor;
+use crate::job::{
+    PredictionRequest, StartWeights, TrainedPolicy, TrainingJob, TrainingSummary, folder_name,
+};
 use crate::trainer::{Start, TrainConfig, train};
 
 /// Training samples on a stream: a dataset file's bytes (safetensors), usually one sample.
@@ -51,19 +58,6 @@ impl Payload for Samples {
             })
     }
 }
-
-/// A trained policy, announced by `imitate.train`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-pub struct PolicyReady {
-    /// The checkpoint folder.
-    pub checkpoint: String,
-    pub samples: usize,
-    pub dataset_digest: String,
-    pub final_trajectory_loss: Option<f64>,
-    pub final_grasp_loss: Option<f64>,
-}
-
-psi_msgs::json_payload!(PolicyReady, "psi.imitate.PolicyReady");
 
 /// The policy's output (a shared message type: Execute reads it).
 pub use psi_msgs::PolicyPrediction;
@@ -326,18 +320,18 @@ impl Operator for DatasetBuilder {
     }
 }
 
-/// `imitate.train`'s config.
+/// `imitate.job`'s config: how the policy of this dataset trains.
 #[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
-pub struct TrainOpConfig {
-    /// The checkpoint folder to write.
-    #[serde(deserialize_with = "psi_operator::paths::resolve")]
-    pub out: PathBuf,
+pub struct JobConfig {
+    /// The policy's name: its checkpoint folder under `imitate.train`'s `out`.
+    pub key: String,
     /// `task` or `pretrain`.
     pub schedule: String,
     /// Scales every stage's epochs (1 = the paper's).
     pub epochs_scale: f64,
-    /// Start from this checkpoint (a pretrained policy); none: from scratch.
+    /// Start from this checkpoint (a pretrained policy; its folder or `policy.safetensors`,
+    /// read when the graph starts and sent with the job); none: from scratch.
     #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
     pub init: Option<PathBuf>,
     /// Train on every trajectory, not only those Simulate kept (the "no trajectory filtering"
@@ -360,14 +354,12 @@ pub struct TrainOpConfig {
     /// under 1 takes fewer steps and may want more).
     pub lr: Option<f64>,
     pub seed: u64,
-    /// `flex` (CPU, the default), `cuda` or `wgpu` (builds with those features).
-    pub backend: String,
 }
 
-impl Default for TrainOpConfig {
+impl Default for JobConfig {
     fn default() -> Self {
-        TrainOpConfig {
-            out: PathBuf::from("out/policy"),
+        JobConfig {
+            key: "policy".into(),
             schedule: "task".into(),
             epochs_scale: 1.0,
             init: None,
@@ -380,12 +372,11 @@ impl Default for TrainOpConfig {
             shift_px: None,
             lr: None,
             seed: 0,
-            backend: "flex".into(),
         }
     }
 }
 
-impl TrainOpConfig {
+impl JobConfig {
     pub fn train_config(&self, anchors: usize) -> Result<TrainConfig, ImitateError> {
         let bad = ImitateError::Config;
         let schedule = crate::train::Schedule::by_name(&self.schedule).ok_or_else(|| {
@@ -425,15 +416,14 @@ impl TrainOpConfig {
     }
 }
 
-/// `imitate.train`.
-pub struct TrainOp;
+/// `imitate.job`: a dataset stream → one training job.
+pub struct JobOp;
 
-impl OperatorDef for TrainOp {
-    const NAME: &'static str = "imitate.train";
-    const SUMMARY: &'static str =
-        "trains the PSI policy on the training samples (two-stage schedule), writes a checkpoint";
+impl OperatorDef for JobOp {
+    const NAME: &'static str = "imitate.job";
+    const SUMMARY: &'static str = "collects a dataset's training samples into one training job (the policy's schedule and network) for imitate.train";
     const SHAPE: Shape = Shape::Operator;
-    type Config = TrainOpConfig;
+    type Config = JobConfig;
     fn inputs() -> Vec<PortSpec> {
         vec![PortSpec::of::<Samples>(
             "samples",
@@ -441,34 +431,53 @@ impl OperatorDef for TrainOp {
         )]
     }
     fn outputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<PolicyReady>(
-            "policy",
-            "the written checkpoint, when training is done",
+        vec![PortSpec::of::<TrainingJob>(
+            "jobs",
+            "one training job, once every sample has arrived",
         )]
     }
-    fn build(c: &TrainOpConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
-        c.train_config(8)?;
-        crate::device_named(&c.backend)?;
+    fn check(c: &JobConfig) -> Result<(), String> {
+        c.train_config(8).map(|_| ()).map_err(|e| e.to_string())
+    }
+    fn build(c: &JobConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
         if b.workers > 1 {
             return Err(format!(
-                "`{}` cannot be a work pool: one trainer sees every sample",
+                "`{}` cannot be a work pool: one job holds every sample",
                 b.node
             )
             .into());
         }
-        Ok(Instance::Operator(Box::new(Trainer {
+        let init = match &c.init {
+            Some(p) => {
+                let file = if p.is_dir() {
+                    p.join("policy.safetensors")
+                } else {
+                    p.clone()
+                };
+                let bytes = std::fs::read(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+                crate::trainer::checkpoint_info_of(&bytes, &file)?;
+                Some(StartWeights {
+                    name: p.display().to_string(),
+                    safetensors: Bytes::from(bytes),
+                })
+            }
+            None => None,
+        };
+        Ok(Instance::Operator(Box::new(JobBuilder {
             config: c.clone(),
+            init,
             dataset: None,
         })))
     }
 }
 
-struct Trainer {
-    config: TrainOpConfig,
+struct JobBuilder {
+    config: JobConfig,
+    init: Option<StartWeights>,
     dataset: Option<Dataset>,
 }
 
-impl Operator for Trainer {
+impl Operator for JobBuilder {
     fn on_message(
         &mut self,
         _input: &str,
@@ -512,39 +521,274 @@ impl Operator for Trainer {
             )
             .into());
         }
-        let cfg = self.config.train_config(ds.anchors)?;
-        let start = match &self.config.init {
-            Some(p) => Start::From(p.clone()),
-            None => Start::Fresh,
+        let job = TrainingJob {
+            key: self.config.key.clone(),
+            config: self.config.train_config(ds.anchors)?,
+            dataset: ds,
+            init: self.init.take(),
         };
-        let total: usize = cfg.schedule.stages.iter().map(|s| s.epochs).sum();
-        let mut done = 0;
-        tracing::info!(
-            samples = ds.samples.len(),
-            epochs = total,
-            "training the policy"
-        );
-        let device = crate::device_named(&self.config.backend)?;
-        let trained = train(&cfg, &ds, start, Some(&self.config.out), &device, |p| {
-            done += 1;
-            if done % 100 == 0 || done == total {
-                tracing::info!(stage = p.stage, epoch = p.epoch, trajectory = ?p.loss.trajectory, grasp = ?p.loss.grasp, "epoch {done}/{total}");
+        ctx.send("jobs", &job)?;
+        Ok(())
+    }
+}
+
+/// `imitate.train`'s config.
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainOpConfig {
+    /// The folder of checkpoints: a job's goes to `<out>/<key>` (with `/` in the key made
+    /// `_`), with its loss curve. None: the weights only travel on `policies`.
+    #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
+    pub out: Option<PathBuf>,
+    /// `flex` (CPU, the default), `cuda` or `wgpu` (builds with those features).
+    pub backend: String,
+}
+
+impl Default for TrainOpConfig {
+    fn default() -> Self {
+        TrainOpConfig {
+            out: None,
+            backend: "flex".into(),
+        }
+    }
+}
+
+/// `imitate.train`: a pool of trainers, one policy per job.
+pub struct TrainOp;
+
+impl OperatorDef for TrainOp {
+    const NAME: &'static str = "imitate.train";
+    const SUMMARY: &'static str = "trains one PSI policy per training job (a work pool: workers, machines); sends the trained weights, writes the checkpoint";
+    const SHAPE: Shape = Shape::Operator;
+    type Config = TrainOpConfig;
+    fn inputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<TrainingJob>(
+            "jobs",
+            "training jobs (imitate.job, eval.plan)",
+        )]
+    }
+    fn outputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<TrainedPolicy>(
+            "policies",
+            "each job's trained policy (weights and summary)",
+        )]
+    }
+    fn build(c: &TrainOpConfig, _b: &BuildInfo) -> Result<Instance, BoxError> {
+        let device = crate::device_named(&c.backend)?;
+        Ok(Instance::Operator(Box::new(Trainer {
+            config: c.clone(),
+            device,
+        })))
+    }
+}
+
+struct Trainer {
+    config: TrainOpConfig,
+    device: crate::Device,
+}
+
+impl Operator for Trainer {
+    fn on_message(
+        &mut self,
+        _input: &str,
+        msg: &Message,
+        ctx: &mut Context,
+    ) -> Result<(), BoxError> {
+        let job = TrainingJob::decode(&msg.body)?;
+        let policy = train_job(&job, self.config.out.as_deref(), &self.device)
+            .map_err(|e| format!("policy `{}`: {e}", job.key))?;
+        ctx.send("policies", &policy)?;
+        Ok(())
+    }
+}
+
+/// Train one job (writing its checkpoint under `out`, if given).
+pub fn train_job(
+    job: &TrainingJob,
+    out: Option<&std::path::Path>,
+    device: &crate::Device,
+) -> Result<TrainedPolicy, BoxError> {
+    let cfg = &job.config;
+    let total: usize = cfg.schedule.stages.iter().map(|s| s.epochs).sum();
+    tracing::info!(
+        policy = %job.key,
+        samples = job.dataset.samples.len(),
+        epochs = total,
+        "training `{}` on {} samples",
+        job.key,
+        job.dataset.samples.len()
+    );
+    let dir = out.map(|o| o.join(folder_name(&job.key)));
+    let start = match &job.init {
+        Some(w) => Start::Weights {
+            name: w.name.clone(),
+            safetensors: w.safetensors.to_vec(),
+        },
+        None => Start::Fresh,
+    };
+    let t0 = std::time::Instant::now();
+    let mut done = 0;
+    let trained = train(cfg, &job.dataset, start, dir.as_deref(), device, |p| {
+        done += 1;
+        if done % 100 == 0 || done == total {
+            tracing::debug!(policy = %job.key, stage = p.stage, epoch = p.epoch, trajectory = ?p.loss.trajectory, grasp = ?p.loss.grasp, "epoch {done}/{total}");
+        }
+        std::ops::ControlFlow::Continue(())
+    })?;
+    let seconds = t0.elapsed().as_secs_f64();
+    if let Some(dir) = &dir {
+        crate::plot::loss_curve(&trained.info.history, &dir.join("loss.png"))?;
+    }
+    let last = |f: fn(&crate::train::EpochLoss) -> Option<f64>| {
+        trained.info.history.iter().rev().find_map(f)
+    };
+    let safetensors = crate::trainer::policy_safetensors(&trained.policy, &trained.info)?;
+    Ok(TrainedPolicy {
+        key: job.key.clone(),
+        safetensors: Bytes::from(safetensors),
+        summary: TrainingSummary {
+            checkpoint: dir.map(|d| d.display().to_string()),
+            samples: job.dataset.samples.len(),
+            dataset_digest: trained.info.dataset_digest.clone(),
+            seconds,
+            final_trajectory_loss: last(|l| l.trajectory),
+            final_grasp_loss: last(|l| l.grasp),
+        },
+    })
+}
+
+/// `imitate.predict`'s config.
+#[derive(Clone, Debug, Default, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct PredictConfig {}
+
+/// `imitate.predict`: trained policies (from a stream) on requested episodes.
+pub struct PredictOp;
+
+impl OperatorDef for PredictOp {
+    const NAME: &'static str = "imitate.predict";
+    const SUMMARY: &'static str = "runs streamed policies (imitate.train) on the first frames of requested episodes: one prediction per request";
+    const SHAPE: Shape = Shape::Operator;
+    type Config = PredictConfig;
+    fn inputs() -> Vec<PortSpec> {
+        vec![
+            PortSpec::of::<TrainedPolicy>("policies", "trained policies (imitate.train)"),
+            PortSpec::of::<PredictionRequest>("requests", "which policy to run on which episode"),
+            PortSpec::of::<EpisodeInfo>("episode", "the observations' metadata (goal point)"),
+            PortSpec::of::<RawImage>("color", "rgb8 frames (each episode's frame 0 is used)"),
+            PortSpec::of::<RawImage>("mask", "object masks (frame 0)"),
+        ]
+    }
+    fn outputs() -> Vec<PortSpec> {
+        vec![PortSpec::of::<PolicyPrediction>(
+            "predictions",
+            "one prediction per request, naming its policy",
+        )]
+    }
+    fn build(_c: &PredictConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
+        if b.workers > 1 {
+            return Err(format!(
+                "`{}` cannot be a work pool: it joins policies, requests and frames",
+                b.node
+            )
+            .into());
+        }
+        Ok(Instance::Operator(Box::new(PredictJoin {
+            frames: FirstFrames::default(),
+            observations: HashMap::new(),
+            policies: HashMap::new(),
+            waiting: Vec::new(),
+        })))
+    }
+}
+
+struct PredictJoin {
+    frames: FirstFrames,
+    observations: HashMap<String, FirstFrame>,
+    policies: HashMap<String, Predictor>,
+    /// Requests whose policy or frame has not arrived yet.
+    waiting: Vec<PredictionRequest>,
+}
+
+impl PredictJoin {
+    /// Answer every waiting request that can be answered now.
+    fn answer(&mut self, ctx: &mut Context) -> Result<(), BoxError> {
+        let mut still = Vec::new();
+        for r in std::mem::take(&mut self.waiting) {
+            let (Some(p), Some(f)) = (
+                self.policies.get(&r.policy),
+                self.observations.get(&r.episode),
+            ) else {
+                still.push(r);
+                continue;
+            };
+            let info = &f.info;
+            let goal = info
+                .goal_point_px
+                .ok_or_else(|| format!("episode `{}` has no goal point", info.name))?;
+            let out = p
+                .predict(
+                    &f.color.data,
+                    &f.mask.data,
+                    f.color.width,
+                    f.color.height,
+                    [goal[0] as f32, goal[1] as f32],
+                )
+                .map_err(|e| format!("policy `{}` on `{}`: {e}", r.policy, r.episode))?;
+            ctx.send(
+                "predictions",
+                &PolicyPrediction {
+                    episode: info.episode,
+                    name: info.name.clone(),
+                    task: info.task.clone(),
+                    waypoints: out.waypoints.to_vec(),
+                    grasp_probabilities: out.grasp_probabilities,
+                    policy: Some(r.policy.clone()),
+                },
+            )?;
+        }
+        self.waiting = still;
+        Ok(())
+    }
+}
+
+impl Operator for PredictJoin {
+    fn on_message(
+        &mut self,
+        input: &str,
+        msg: &Message,
+        ctx: &mut Context,
+    ) -> Result<(), BoxError> {
+        match input {
+            "policies" => {
+                let p = TrainedPolicy::decode(&msg.body)?;
+                let predictor = Predictor::from_safetensors(&p.safetensors, &p.key)?;
+                self.policies.insert(p.key, predictor);
             }
-            std::ops::ControlFlow::Continue(())
-        })?;
-        let last_t = trained.info.history.iter().rev().find_map(|l| l.trajectory);
-        let last_g = trained.info.history.iter().rev().find_map(|l| l.grasp);
-        crate::plot::loss_curve(&trained.info.history, &self.config.out.join("loss.png"))?;
-        ctx.send(
-            "policy",
-            &PolicyReady {
-                checkpoint: self.config.out.display().to_string(),
-                samples: ds.samples.len(),
-                dataset_digest: trained.info.dataset_digest.clone(),
-                final_trajectory_loss: last_t,
-                final_grasp_loss: last_g,
-            },
-        )?;
+            "requests" => self.waiting.push(PredictionRequest::decode(&msg.body)?),
+            _ => {
+                for f in self.frames.push(input, msg)? {
+                    self.observations.insert(f.info.name.clone(), f);
+                }
+            }
+        }
+        self.answer(ctx)
+    }
+
+    fn on_finish(&mut self, ctx: &mut Context) -> Result<(), BoxError> {
+        self.answer(ctx)?;
+        if let Some(r) = self.waiting.first() {
+            let why = if self.policies.contains_key(&r.policy) {
+                format!("no first frame of episode `{}` arrived", r.episode)
+            } else {
+                format!("policy `{}` never arrived on `policies`", r.policy)
+            };
+            return Err(format!(
+                "{} prediction request(s) unanswered, the first: {why}",
+                self.waiting.len()
+            )
+            .into());
+        }
         Ok(())
     }
 }
@@ -622,6 +866,7 @@ impl Operator for PolicyRunner {
                     task: info.task.clone(),
                     waypoints: p.waypoints.to_vec(),
                     grasp_probabilities: p.grasp_probabilities,
+                    policy: None,
                 },
             )?;
         }
@@ -632,6 +877,8 @@ impl Operator for PolicyRunner {
 /// Register the Imitate operators.
 pub fn register(r: &mut psi_operator::Registry) {
     r.register::<DatasetOp>()
+        .register::<JobOp>()
         .register::<TrainOp>()
+        .register::<PredictOp>()
         .register::<PolicyOp>();
 }

@@ -181,6 +181,62 @@ pub fn save_checkpoint(
     std::fs::write(dir.join("checkpoint.json"), json).map_err(|e| ckpt_err(dir, e))
 }
 
+/// `policy`'s weights and `info` as the bytes of a `policy.safetensors` (what
+/// [`save_checkpoint`] writes, without a file): how a trained policy crosses machines.
+pub fn policy_safetensors(policy: &Policy, info: &CheckpointInfo) -> Result<Vec<u8>, TrainError> {
+    let here = Path::new("policy.safetensors");
+    let policy = &policy.valid();
+    let meta = serde_json::to_string(&CheckpointInfo {
+        history: Vec::new(),
+        ..info.clone()
+    })
+    .map_err(|e| ckpt_err(here, e))?;
+    let mut store = SafetensorsStore::from_bytes(None).metadata("psi.checkpoint", meta);
+    policy
+        .save_into(&mut store)
+        .map_err(|e| ckpt_err(here, format!("{e:?}")))?;
+    store
+        .get_bytes()
+        .map_err(|e| ckpt_err(here, format!("{e:?}")))
+}
+
+/// The [`CheckpointInfo`] in a `policy.safetensors`' bytes (`what` names them in errors).
+pub fn checkpoint_info_of(bytes: &[u8], what: &Path) -> Result<CheckpointInfo, TrainError> {
+    let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
+        .map_err(|e| ckpt_err(what, format!("not a safetensors file: {e}")))?;
+    let meta = header
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("psi.checkpoint"))
+        .ok_or_else(|| ckpt_err(what, "no `psi.checkpoint` metadata: not a PSI policy"))?;
+    serde_json::from_str(meta)
+        .map_err(|e| ckpt_err(what, format!("`psi.checkpoint` metadata: {e}")))
+}
+
+/// Load a policy from a `policy.safetensors`' bytes (`what` names them in errors).
+pub fn load_policy_bytes(
+    bytes: &[u8],
+    what: &Path,
+    device: &Device,
+) -> Result<(Policy, CheckpointInfo), TrainError> {
+    let info = checkpoint_info_of(bytes, what)?;
+    let mut policy = Policy::seeded(&info.config.policy, 0, device);
+    let mut store = SafetensorsStore::from_bytes(Some(bytes.to_vec()));
+    let r = policy
+        .load_from(&mut store)
+        .map_err(|e| ckpt_err(what, format!("{e:?}")))?;
+    if !r.missing.is_empty() || !r.errors.is_empty() {
+        return Err(ckpt_err(
+            what,
+            format!(
+                "weights do not fit the network: missing {:?}, errors {:?}",
+                r.missing, r.errors
+            ),
+        ));
+    }
+    Ok((policy, info))
+}
+
 /// The [`CheckpointInfo`] in a `policy.safetensors` (or a checkpoint folder).
 pub fn checkpoint_info(path: &Path) -> Result<CheckpointInfo, TrainError> {
     let file = if path.is_dir() {
@@ -189,15 +245,7 @@ pub fn checkpoint_info(path: &Path) -> Result<CheckpointInfo, TrainError> {
         path.to_path_buf()
     };
     let bytes = std::fs::read(&file).map_err(|e| ckpt_err(&file, e))?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
-        .map_err(|e| ckpt_err(&file, format!("not a safetensors file: {e}")))?;
-    let meta = header
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("psi.checkpoint"))
-        .ok_or_else(|| ckpt_err(&file, "no `psi.checkpoint` metadata: not a PSI policy"))?;
-    serde_json::from_str(meta)
-        .map_err(|e| ckpt_err(&file, format!("`psi.checkpoint` metadata: {e}")))
+    checkpoint_info_of(&bytes, &file)
 }
 
 /// Load a checkpoint's policy (for inference or as the start of training).
@@ -247,6 +295,8 @@ pub enum Start {
     From(PathBuf),
     /// Continue a checkpoint's run where it stopped.
     Resume(PathBuf),
+    /// Pretrained weights from a message (a `policy.safetensors`' bytes), named.
+    Weights { name: String, safetensors: Vec<u8> },
 }
 
 /// Train on `ds` (every sample it holds: filter it first), writing checkpoints to `out`.
@@ -262,18 +312,24 @@ pub fn train(
     let ad = device.clone().autodiff();
     let digest = ds.digest();
     let (mut policy, mut info, mut optim) = match &start {
-        Start::Fresh | Start::From(_) => {
+        Start::Fresh | Start::From(_) | Start::Weights { .. } => {
             let mut init = None;
+            let differs = "its network config differs from this run's (resolution, K or widths)";
             let policy = match &start {
                 Start::From(p) => {
                     let (policy, from) = load_policy(p, &ad)?;
                     if from.config.policy != cfg.policy {
-                        return Err(ckpt_err(
-                            p,
-                            "its network config differs from this run's (resolution, K or widths)",
-                        ));
+                        return Err(ckpt_err(p, differs));
                     }
                     init = Some(p.display().to_string());
+                    policy
+                }
+                Start::Weights { name, safetensors } => {
+                    let (policy, from) = load_policy_bytes(safetensors, Path::new(name), &ad)?;
+                    if from.config.policy != cfg.policy {
+                        return Err(ckpt_err(Path::new(name), differs));
+                    }
+                    init = Some(name.clone());
                     policy
                 }
                 _ => Policy::seeded(&cfg.policy, cfg.optim.seed, &ad),

@@ -36,7 +36,8 @@ pub mod __private {
     pub use serde_json;
 }
 
-/// Implement [`Payload`] for a `Serialize + Deserialize + JsonSchema` type, as JSON.
+/// Implement [`Payload`] for a `Serialize + Deserialize + JsonSchema` type, as JSON
+/// (`json_payload!(T, "name", no_schema)` for a type without a JSON Schema).
 ///
 /// ```
 /// #[derive(serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
@@ -57,6 +58,33 @@ macro_rules! json_payload {
                     data: ::std::borrow::Cow::Owned(
                         $crate::__private::serde_json::to_vec(&schema).unwrap_or_default(),
                     ),
+                }
+            }
+            fn encode(&self, out: &mut Vec<u8>) {
+                // Serializing plain data structs to a Vec cannot fail.
+                $crate::__private::serde_json::to_writer(out, self)
+                    .expect("JSON encoding of a message type");
+            }
+            fn decode(body: &$crate::Bytes) -> Result<Self, $crate::DecodeError> {
+                $crate::__private::serde_json::from_slice(body).map_err(|e| {
+                    $crate::DecodeError::Malformed {
+                        schema: $name,
+                        reason: e.to_string(),
+                    }
+                })
+            }
+        }
+    };
+    // Types holding fields without a JSON Schema (nalgebra poses): no schema is published.
+    ($ty:ty, $name:literal, no_schema) => {
+        impl $crate::Payload for $ty {
+            const SCHEMA: &'static str = $name;
+            const ENCODING: &'static str = "json";
+            fn schema() -> $crate::SchemaDef {
+                $crate::SchemaDef {
+                    name: $name,
+                    encoding: "",
+                    data: ::std::borrow::Cow::Borrowed(b""),
                 }
             }
             fn encode(&self, out: &mut Vec<u8>) {

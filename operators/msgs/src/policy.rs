@@ -18,6 +18,9 @@ pub struct PolicyPrediction {
     pub waypoints: Vec<[f32; 6]>,
     /// K grasp-success probabilities, one per anchor grasp.
     pub grasp_probabilities: Vec<f32>,
+    /// The policy that predicted it, when several run in one graph (`imitate.predict`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy: Option<String>,
 }
 
 crate::json_payload!(PolicyPrediction, "psi.msgs.PolicyPrediction");
@@ -61,6 +64,7 @@ mod tests {
             task: None,
             waypoints: vec![[0.0, 0.2, 0.0, 0.1, 0.0, 0.05]],
             grasp_probabilities: vec![],
+            policy: None,
         };
         let poses = p.object_poses(&start);
         assert_eq!(poses.len(), 2);

@@ -1,6 +1,8 @@
 //! The paper's experiments (§4) on synthetic demonstrations: from what a graph streamed in
 //! (training samples per dataset node, trajectories per tracker, the held-out episodes' first
-//! frames and their ground truth) to the tables' rows.
+//! frames and their ground truth) to a [`Plan`] — the training jobs of every row's policies,
+//! the prediction requests, the trials — and, once the trials' outcomes are back, to the
+//! tables' rows ([`tabulate`]).
 //!
 //! Per task, the last `holdout` episodes (by episode number) are held out; every policy
 //! trains on the others. Rows (each also counts the training trajectories Simulate
@@ -14,24 +16,21 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use nalgebra::Point3;
+use psi_execute::evaluate::TrialRecord;
+use psi_execute::select::Selection;
+pub use psi_execute::trials::TrialRow;
+use psi_execute::trials::{TrialOutcome, TrialSpec};
 use psi_geometry::FirstFrame;
 use psi_imitate::dataset::{Dataset, TrainingSample};
-use psi_imitate::infer::Predictor;
+use psi_imitate::job::{PredictionRequest, StartWeights, TrainedPolicy, TrainingJob};
 use psi_imitate::train::Schedule;
-use psi_imitate::trainer::{Start, TrainConfig, train};
+use psi_imitate::trainer::TrainConfig;
 use psi_msgs::{ObjectTrajectory, PolicyPrediction};
-use psi_robot::Robot;
+use psi_simulate::AnchorGrid;
 use psi_simulate::operator::Mode;
-use psi_simulate::{AnchorGrid, TaskCriterion};
 use serde::{Deserialize, Serialize};
-
-use crate::backend::SimulatedRobot;
-use crate::evaluate::{Observation, TrialRecord, TrialSettings, run_trial};
-use crate::plan::{camera_to_base, object_cloud};
-use crate::select::Selection;
 
 /// Which dataset node (of the `samples` input) and tracker node (of `trajectories`) a row uses.
 #[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
@@ -64,15 +63,16 @@ pub struct Embodiment {
 #[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Pretraining {
-    /// The `imitate.dataset` node of the pretraining clips (all of them train; none held out).
-    pub samples: String,
-    /// Scales the pretraining schedule's epochs (800 + 200 at 1).
-    pub epochs_scale: f64,
-    /// The pretraining schedule's learning rate (unset: the paper's 1e-4).
-    #[serde(default)]
-    pub lr: Option<f64>,
+    /// The pretrained policy's name on the `pretrained` input (an `imitate.job` node's `key`,
+    /// trained by an `imitate.train` node).
+    #[serde(default = "pretrain_key")]
+    pub policy: String,
     /// The row that is trained twice, from scratch and from the pretrained checkpoint.
     pub compare: Source,
+}
+
+fn pretrain_key() -> String {
+    "pretrain".into()
 }
 
 /// How the policies train.
@@ -85,7 +85,7 @@ pub struct Training {
     pub channels: usize,
     /// Scales the task schedule's epochs (1000 + 500 at 1).
     pub epochs_scale: f64,
-    /// The task schedule's learning rate (unset: the paper's 1e-4; pretraining has its own).
+    /// The task schedule's learning rate (unset: the paper's 1e-4).
     pub lr: Option<f64>,
     pub seed: u64,
     /// A linear path from the goal features to the waypoints, fitted by least squares before
@@ -107,13 +107,10 @@ impl Default for Training {
     }
 }
 
-/// `execute.evaluate`'s config: the experiments to run and where the report goes.
+/// `eval.plan`'s config: the experiments to run.
 #[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ExperimentConfig {
-    /// The report folder (`results.json`, `report.md`, pictures, policies).
-    #[serde(deserialize_with = "psi_operator::paths::resolve")]
-    pub out: PathBuf,
     /// Held-out episodes per task (the paper's validation split: 15).
     pub holdout: usize,
     /// The robot of the ablation, scaling and pretraining rows.
@@ -145,9 +142,6 @@ pub struct ExperimentConfig {
     /// trajectories, to tell perception's share of the failures from learning's).
     #[serde(default)]
     pub reference: Vec<Source>,
-    /// A folder of `<task>.yaml` criteria (default: the shipped `configs/tasks`).
-    #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
-    pub criteria: Option<PathBuf>,
     /// Seeds the naive baseline's grasp choice.
     #[serde(default)]
     pub seed: u64,
@@ -221,26 +215,6 @@ pub struct PolicyRun {
     pub final_grasp_loss: Option<f64>,
 }
 
-/// One trial, as `results.json` lists it.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct TrialRow {
-    pub table: String,
-    pub method: String,
-    pub tracker: String,
-    pub robot: String,
-    pub episode: String,
-    pub task: String,
-    pub success: bool,
-    pub failure: Option<String>,
-    pub reason: Option<String>,
-    pub chosen_anchor: Option<usize>,
-    pub candidates: usize,
-    pub generator: String,
-    /// Held-out error of the predicted final position against the demonstration's, metres
-    /// (none without a policy).
-    pub final_position_error_m: Option<f64>,
-}
-
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Results {
     pub config: ExperimentConfig,
@@ -268,23 +242,6 @@ pub struct Outcome {
 
 const TASKS: [&str; 4] = ["pick-place", "pour", "stir", "draw"];
 
-struct Runner<'a> {
-    cfg: &'a ExperimentConfig,
-    data: &'a Collected,
-    held_out: BTreeMap<String, Vec<String>>,
-    policies: BTreeMap<String, Predictor>,
-    runs: Vec<PolicyRun>,
-    robots: BTreeMap<String, SimulatedRobot>,
-    criteria: BTreeMap<String, TaskCriterion>,
-    pretrained: Option<PathBuf>,
-    rows: Vec<Row>,
-    trials: Vec<TrialRow>,
-    examples: Vec<Kept>,
-    /// The dataset node whose held-out labels score the replayed demonstrations.
-    labels_from: String,
-    progress: &'a mut dyn FnMut(&str),
-}
-
 /// The held-out episodes of each task: the last `n` by episode number among those with a
 /// first frame and ground truth.
 pub fn held_out_split(data: &Collected, n: usize) -> BTreeMap<String, Vec<String>> {
@@ -307,7 +264,66 @@ pub fn held_out_split(data: &Collected, n: usize) -> BTreeMap<String, Vec<String
         .collect()
 }
 
-impl Runner<'_> {
+/// A row's cell as planned: which trials count in it, and its training set's size.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct PlannedCell {
+    pub trials: Vec<usize>,
+    pub discarded: usize,
+    pub training_demos: usize,
+}
+
+/// A row as planned.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct PlannedRow {
+    pub table: String,
+    pub method: String,
+    pub tracker: String,
+    pub robot: String,
+    pub tasks: BTreeMap<String, PlannedCell>,
+}
+
+/// What the evaluation will run, for the report: the rows, the trials that fail without
+/// running (a row without training data), the policies in training order.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Plan {
+    pub config: ExperimentConfig,
+    pub tasks: Vec<String>,
+    pub held_out: BTreeMap<String, Vec<String>>,
+    pub rows: Vec<PlannedRow>,
+    /// Trials that need no run (no policy), by id.
+    pub settled: BTreeMap<usize, TrialRow>,
+    /// How many trials `execute.trials` runs.
+    pub trials: usize,
+    /// Every policy, in plan order (the pretrained one first, when there is one).
+    pub policies: Vec<String>,
+}
+
+psi_msgs::json_payload!(Plan, "psi.eval.Plan", no_schema);
+
+/// Everything the plan sends.
+pub struct Planned {
+    pub jobs: Vec<TrainingJob>,
+    pub requests: Vec<PredictionRequest>,
+    pub trials: Vec<TrialSpec>,
+    pub plan: Plan,
+}
+
+struct Planner<'a> {
+    cfg: &'a ExperimentConfig,
+    data: &'a Collected,
+    pretrained: Option<&'a TrainedPolicy>,
+    held_out: BTreeMap<String, Vec<String>>,
+    jobs: Vec<TrainingJob>,
+    requests: Vec<PredictionRequest>,
+    trials: Vec<TrialSpec>,
+    settled: BTreeMap<usize, TrialRow>,
+    rows: Vec<PlannedRow>,
+    next_id: usize,
+    /// The dataset node whose held-out labels score the replayed demonstrations.
+    labels_from: String,
+}
+
+impl Planner<'_> {
     fn dataset(&self, node: &str) -> Result<&Dataset, String> {
         self.data.samples.get(node).ok_or_else(|| {
             format!(
@@ -355,10 +371,10 @@ impl Runner<'_> {
         ))
     }
 
-    fn train_config(&self, schedule: Schedule, anchors: usize) -> TrainConfig {
+    fn train_config(&self, anchors: usize) -> TrainConfig {
         let t = &self.cfg.training;
         let mut c = TrainConfig {
-            schedule,
+            schedule: Schedule::task().scaled(t.epochs_scale),
             ..TrainConfig::default()
         };
         c.policy.width = t.width;
@@ -367,141 +383,72 @@ impl Runner<'_> {
         c.policy.goal_skip = t.goal_skip;
         c.policy.anchors = anchors;
         c.optim.seed = t.seed;
-        let lr = if c.schedule.name == Schedule::task().name {
-            t.lr
-        } else {
-            self.cfg.pretraining.as_ref().and_then(|p| p.lr)
-        };
-        c.optim.lr = lr.unwrap_or(c.optim.lr);
+        c.optim.lr = t.lr.unwrap_or(c.optim.lr);
         c
     }
 
-    fn train(
-        &mut self,
-        key: &str,
-        ds: &Dataset,
-        schedule: Schedule,
-        init: Option<PathBuf>,
-    ) -> Result<(), String> {
-        if self.policies.contains_key(key) {
+    /// A training job for policy `key` (once: rows sharing a policy share its job).
+    fn job(&mut self, key: &str, ds: Dataset, pretrained: bool) -> Result<(), String> {
+        if self.jobs.iter().any(|j| j.key == key) {
             return Ok(());
         }
-        if ds.samples.is_empty() {
-            return Err(format!("policy `{key}`: no training samples"));
-        }
-        (self.progress)(&format!("training `{key}` on {} samples", ds.samples.len()));
-        let cfg = self.train_config(schedule, ds.anchors);
-        let dir = self.cfg.out.join("policies").join(key.replace('/', "_"));
-        let t0 = Instant::now();
-        let start = init.map(Start::From).unwrap_or(Start::Fresh);
-        let trained = train(&cfg, ds, start, Some(&dir), &psi_imitate::device(), |_| {
-            std::ops::ControlFlow::Continue(())
-        })
-        .map_err(|e| format!("policy `{key}`: {e}"))?;
-        let last = |f: fn(&psi_imitate::train::EpochLoss) -> Option<f64>| {
-            trained.info.history.iter().rev().find_map(f)
+        let init = match (pretrained, self.pretrained) {
+            (false, _) => None,
+            (true, Some(p)) => Some(StartWeights {
+                name: p.key.clone(),
+                safetensors: p.safetensors.clone(),
+            }),
+            (true, None) => {
+                return Err(format!(
+                    "policy `{key}` starts from the pretrained policy, and none arrived on `pretrained`"
+                ));
+            }
         };
-        let _ = psi_imitate::plot::loss_curve(&trained.info.history, &dir.join("loss.png"));
-        self.runs.push(PolicyRun {
+        let config = self.train_config(ds.anchors);
+        self.jobs.push(TrainingJob {
             key: key.into(),
-            checkpoint: dir.display().to_string(),
-            samples: ds.samples.len(),
-            seconds: t0.elapsed().as_secs_f64(),
-            final_trajectory_loss: last(|l| l.trajectory),
-            final_grasp_loss: last(|l| l.grasp),
+            config,
+            dataset: ds,
+            init,
         });
-        self.policies
-            .insert(key.into(), Predictor::new(trained.policy, trained.info));
         Ok(())
     }
 
-    fn criterion(&mut self, task: &str) -> Result<TaskCriterion, String> {
-        if let Some(c) = self.criteria.get(task) {
-            return Ok(c.clone());
-        }
-        let c = match &self.cfg.criteria {
-            Some(dir) => TaskCriterion::load(&dir.join(format!("{task}.yaml"))),
-            None => TaskCriterion::shipped(task),
-        }
-        .map_err(|e| e.to_string())?;
-        self.criteria.insert(task.into(), c.clone());
-        Ok(c)
-    }
-
-    /// Run a row's trials on every held-out episode of `task`.
-    #[allow(clippy::too_many_arguments)]
-    fn trials(
-        &mut self,
-        table: &str,
-        method: &str,
-        key: &str,
-        tracker: &str,
-        robot: &str,
-        task: &str,
-        selection: Selection,
-    ) -> Result<(usize, usize), String> {
-        self.trials_of(table, method, Some(key), tracker, robot, task, selection)
-    }
-
-    /// The prediction for a held-out episode: the policy `key`'s, or (`None`) the replayed
-    /// demonstration with the tracker's pair labels as grasp scores (the upper bound of what
-    /// a perfect policy could do).
-    fn predict(
+    /// The replayed demonstration as a prediction: its anchored waypoints, with the
+    /// tracker's pair labels as grasp scores (the upper bound of what a perfect policy could
+    /// do).
+    fn replayed(
         &self,
-        key: Option<&str>,
         frame: &FirstFrame,
         demo: &ObjectTrajectory,
         centre: &Point3<f64>,
-        labels_from: &str,
     ) -> Result<PolicyPrediction, String> {
         let info = &frame.info;
         let name = &info.name;
-        let (waypoints, grasp_probabilities) = match key {
-            Some(key) => {
-                let goal = info
-                    .goal_point_px
-                    .ok_or_else(|| format!("episode `{name}` has no goal point"))?;
-                let predictor = self
-                    .policies
-                    .get(key)
-                    .ok_or_else(|| format!("policy `{key}` was not trained"))?;
-                let p = predictor
-                    .predict(
-                        &frame.color.data,
-                        &frame.mask.data,
-                        frame.color.width,
-                        frame.color.height,
-                        [goal[0] as f32, goal[1] as f32],
-                    )
-                    .map_err(|e| e.to_string())?;
-                (p.waypoints.to_vec(), p.grasp_probabilities)
-            }
-            None => {
-                let anchored: Vec<psi_msgs::Pose> = crate::evaluate::anchored_at(demo, centre)
-                    .iter()
-                    .map(psi_msgs::Pose::from_isometry)
-                    .collect();
-                let w = psi_imitate::dataset::waypoints(&anchored)
-                    .ok_or_else(|| format!("demonstration `{name}` is empty"))?;
-                let labels = self
-                    .dataset(labels_from)?
-                    .samples
-                    .iter()
-                    .find(|s| &s.episode == name)
-                    .map(|s| s.grasp.clone())
-                    .unwrap_or_default();
-                (w.to_vec(), labels)
-            }
-        };
+        let anchored: Vec<psi_msgs::Pose> = psi_execute::evaluate::anchored_at(demo, centre)
+            .iter()
+            .map(psi_msgs::Pose::from_isometry)
+            .collect();
+        let w = psi_imitate::dataset::waypoints(&anchored)
+            .ok_or_else(|| format!("demonstration `{name}` is empty"))?;
+        let labels = self
+            .dataset(&self.labels_from)?
+            .samples
+            .iter()
+            .find(|s| &s.episode == name)
+            .map(|s| s.grasp.clone())
+            .unwrap_or_default();
         Ok(PolicyPrediction {
             episode: info.episode,
             name: name.clone(),
             task: info.task.clone(),
-            waypoints,
-            grasp_probabilities,
+            waypoints: w.to_vec(),
+            grasp_probabilities: labels,
+            policy: None,
         })
     }
 
+    /// Plan a row's trials on every held-out episode of `task`; their ids.
     #[allow(clippy::too_many_arguments)]
     fn trials_of(
         &mut self,
@@ -512,21 +459,13 @@ impl Runner<'_> {
         robot: &str,
         task: &str,
         selection: Selection,
-    ) -> Result<(usize, usize), String> {
+    ) -> Result<Vec<usize>, String> {
         let names = self.held_out.get(task).cloned().unwrap_or_default();
-        let criterion = self.criterion(task)?;
-        if !self.robots.contains_key(robot) {
-            let r = Robot::load(robot).map_err(|e| format!("robot `{robot}`: {e}"))?;
-            self.robots.insert(
-                robot.into(),
-                SimulatedRobot::new(r, self.cfg.mode, self.cfg.table_z_m),
-            );
-        }
         let task_pace = self
             .cfg
             .duration_s
             .unwrap_or_else(|| demonstrated_duration_s(&self.data.demos, task, &names));
-        let (mut ok, mut n) = (0, 0);
+        let mut ids = Vec::new();
         for name in &names {
             let (Some(frame), Some(demo)) = (self.data.frames.get(name), self.data.demos.get(name))
             else {
@@ -536,13 +475,6 @@ impl Runner<'_> {
                 (None, None) => duration_of(demo).unwrap_or(task_pace),
                 _ => task_pace,
             };
-            let settings = TrialSettings {
-                selection,
-                grid: self.cfg.anchors.clone(),
-                duration_s,
-                seed: self.cfg.seed,
-            };
-            let info = &frame.info;
             let demo_u = demo
                 .poses
                 .first()
@@ -554,71 +486,47 @@ impl Runner<'_> {
                 .get(&(tracker.to_string(), name.clone()))
                 .copied()
                 .unwrap_or((demo_u, demo.object_radius_m, demo.object_height_m));
-            let prediction = self.predict(key, frame, demo, &centre, &self.labels_from.clone())?;
-            let cloud = match &frame.depth {
-                Some(d) => object_cloud(info, &d.data, &frame.mask.data, d.width, d.height)?,
-                None => Vec::new(),
+            let prediction = match key {
+                Some(key) => {
+                    frame
+                        .info
+                        .goal_point_px
+                        .ok_or_else(|| format!("episode `{name}` has no goal point"))?;
+                    self.requests.push(PredictionRequest {
+                        policy: key.into(),
+                        episode: name.clone(),
+                    });
+                    None
+                }
+                None => Some(self.replayed(frame, demo, &centre)?),
             };
-            let camera = camera_to_base(info)
-                .map(|c| Point3::from(c.translation.vector))
-                .unwrap_or_else(|| Point3::new(0.0, 0.0, 1.0));
-            let obs = Observation {
-                prediction: &prediction,
-                centre,
-                object_radius_m: radius,
-                object_height_m: height,
-                cloud: &cloud,
-                camera,
-                object: info.object.as_deref(),
-            };
-            let arm = self.robots.get_mut(robot).ok_or_else(|| {
-                format!("`{table}` row `{method}`: robot `{robot}` was never loaded")
-            })?;
-            let record = run_trial(arm, &obs, demo, Some(&criterion), &settings)
-                .map_err(|e| e.to_string())?;
-            let t = &record.trial;
-            let end_err = match (
-                prediction
-                    .object_poses(&nalgebra::Isometry3::translation(
-                        centre.x, centre.y, centre.z,
-                    ))
-                    .last(),
-                crate::evaluate::anchored_at(demo, &centre).last(),
-            ) {
-                (Some(p), Some(d)) => (p.translation.vector - d.translation.vector).norm(),
-                _ => f64::NAN,
-            };
-            self.trials.push(TrialRow {
+            let id = self.next_id;
+            self.next_id += 1;
+            self.trials.push(TrialSpec {
+                id,
                 table: table.into(),
                 method: method.into(),
                 tracker: tracker.into(),
                 robot: robot.into(),
                 episode: name.clone(),
                 task: task.into(),
-                success: t.success,
-                failure: t.failure.clone(),
-                reason: t.reason.clone(),
-                chosen_anchor: t.chosen.as_ref().map(|c| c.anchor),
-                candidates: t.candidates,
-                generator: t.generator.clone(),
-                final_position_error_m: Some(end_err),
+                selection,
+                mode: self.cfg.mode,
+                table_z_m: self.cfg.table_z_m,
+                anchors: self.cfg.anchors.clone(),
+                seed: self.cfg.seed,
+                duration_s,
+                policy: key.map(String::from),
+                prediction,
+                centre: [centre.x, centre.y, centre.z],
+                object_radius_m: radius,
+                object_height_m: height,
+                demo: demo.clone(),
+                keep_detail: table == "ablation" && method == "full PSI",
             });
-            n += 1;
-            ok += t.success as usize;
-            if table == "ablation"
-                && method == "full PSI"
-                && !self.examples.iter().any(|k| {
-                    k.prediction.task == prediction.task && k.record.trial.success == t.success
-                })
-            {
-                self.examples.push(Kept {
-                    row: format!("{method} ({tracker})"),
-                    record,
-                    prediction,
-                });
-            }
+            ids.push(id);
         }
-        Ok((ok, n))
+        Ok(ids)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -631,10 +539,10 @@ impl Runner<'_> {
         unfiltered: bool,
         demos: Option<usize>,
         selection: Selection,
-        init: Option<PathBuf>,
+        pretrained: bool,
         tag: &str,
     ) -> Result<(), String> {
-        let mut row = Row {
+        let mut row = PlannedRow {
             table: table.into(),
             method: method.into(),
             tracker: source.tracker.clone(),
@@ -654,41 +562,55 @@ impl Runner<'_> {
                 demos.map(|d| format!("-{d}demos")).unwrap_or_default(),
                 tag
             );
-            let (successes, trials) = if ds.samples.is_empty() {
+            let training_demos = ds.samples.len();
+            let ids = if ds.samples.is_empty() {
                 // No policy without training data: every held-out trial of the row fails.
                 let names = self.held_out.get(&task).cloned().unwrap_or_default();
+                let mut ids = Vec::new();
                 for name in &names {
-                    self.trials.push(TrialRow { table: table.into(), method: method.into(), tracker: source.tracker.clone(), robot: robot.into(), episode: name.clone(), task: task.clone(), success: false, failure: Some("no-policy".into()), reason: Some(format!("no training data: Simulate discarded all {discarded} training trajectories")), chosen_anchor: None, candidates: 0, generator: String::new(), final_position_error_m: None });
+                    let id = self.next_id;
+                    self.next_id += 1;
+                    self.settled.insert(
+                        id,
+                        TrialRow {
+                            table: table.into(),
+                            method: method.into(),
+                            tracker: source.tracker.clone(),
+                            robot: robot.into(),
+                            episode: name.clone(),
+                            task: task.clone(),
+                            success: false,
+                            failure: Some("no-policy".into()),
+                            reason: Some(format!(
+                                "no training data: Simulate discarded all {discarded} training trajectories"
+                            )),
+                            chosen_anchor: None,
+                            candidates: 0,
+                            generator: String::new(),
+                            final_position_error_m: None,
+                        },
+                    );
+                    ids.push(id);
                 }
-                (0, names.len())
+                ids
             } else {
-                self.train(
-                    &key,
-                    &ds,
-                    Schedule::task().scaled(self.cfg.training.epochs_scale),
-                    init.clone(),
-                )?;
-                self.trials(
+                self.job(&key, ds, pretrained)?;
+                self.trials_of(
                     table,
                     method,
-                    &key,
+                    Some(&key),
                     &source.tracker,
                     robot,
                     &task,
                     selection,
                 )?
             };
-            (self.progress)(&format!(
-                "{table} · {method} ({}, {robot}) · {task}: {successes}/{trials}",
-                source.tracker
-            ));
             row.tasks.insert(
                 task,
-                Cell {
-                    successes,
-                    trials,
+                PlannedCell {
+                    trials: ids,
                     discarded,
-                    training_demos: ds.samples.len(),
+                    training_demos,
                 },
             );
         }
@@ -697,13 +619,13 @@ impl Runner<'_> {
     }
 }
 
-/// Run every configured experiment. `progress` gets one line per step.
-pub fn run(
+/// Plan every configured experiment from what the graph streamed in (`pretrained`: the
+/// pretrained policy, when the config has `pretraining`).
+pub fn plan(
     cfg: &ExperimentConfig,
     data: &Collected,
-    progress: &mut dyn FnMut(&str),
-) -> Result<Outcome, String> {
-    let t0 = Instant::now();
+    pretrained: Option<&TrainedPolicy>,
+) -> Result<Planned, String> {
     let held_out = held_out_split(data, cfg.holdout);
     if held_out.values().all(Vec::is_empty) {
         return Err(format!(
@@ -712,33 +634,53 @@ pub fn run(
             data.demos.len()
         ));
     }
-    let mut r = Runner {
+    if let (Some(p), Some(got)) = (&cfg.pretraining, pretrained)
+        && got.key != p.policy
+    {
+        return Err(format!(
+            "`pretraining.policy` is `{}`, the policy on `pretrained` is `{}`",
+            p.policy, got.key
+        ));
+    }
+    if let Some(p) = pretrained {
+        // Fine-tuning needs the same network: say so now, naming both ends, rather than
+        // in the middle of training.
+        let info = psi_imitate::trainer::checkpoint_info_of(&p.safetensors, Path::new(&p.key))
+            .map_err(|e| format!("the pretrained policy: {e}"))?;
+        let t = &cfg.training;
+        let n = &info.config.policy;
+        if (n.width, n.height, n.base_channels, n.goal_skip)
+            != (t.width, t.height, t.channels, t.goal_skip)
+        {
+            return Err(format!(
+                "the pretrained policy `{}` is a {}×{} network of base width {} (goal skip {}), `training` asks for {}×{}, width {} (goal skip {}): give the pretraining job the same `width`, `height`, `channels` and `goal_skip`",
+                p.key,
+                n.width,
+                n.height,
+                n.base_channels,
+                n.goal_skip,
+                t.width,
+                t.height,
+                t.channels,
+                t.goal_skip
+            ));
+        }
+    }
+    let mut r = Planner {
         cfg,
         data,
+        pretrained,
         held_out: held_out.clone(),
-        policies: BTreeMap::new(),
-        runs: Vec::new(),
-        robots: BTreeMap::new(),
-        criteria: BTreeMap::new(),
-        pretrained: None,
-        rows: Vec::new(),
+        jobs: Vec::new(),
+        requests: Vec::new(),
         trials: Vec::new(),
-        examples: Vec::new(),
+        settled: BTreeMap::new(),
+        rows: Vec::new(),
+        next_id: 0,
         labels_from: String::new(),
-        progress,
     };
-    // Pretraining first: every other row starts from it.
-    if let Some(p) = &cfg.pretraining {
-        let ds = r.dataset(&p.samples)?.kept();
-        r.train(
-            "pretrain",
-            &ds,
-            Schedule::pretrain().scaled(p.epochs_scale),
-            None,
-        )?;
-        r.pretrained = Some(cfg.out.join("policies").join("pretrain"));
-    }
-    let init = r.pretrained.clone();
+    // Every other row starts from the pretrained policy, when there is one.
+    let init = cfg.pretraining.is_some();
     let robot = cfg.robot.clone();
     // Diagnostics: the held-out demonstrations replayed (the prediction a perfect policy
     // would make), with the best-labelled and a random grasp: what execution allows.
@@ -748,7 +690,7 @@ pub fn run(
             ("replayed demonstration", Selection::Policy),
             ("replayed demonstration, naive grasp", Selection::Random),
         ] {
-            let mut row = Row {
+            let mut row = PlannedRow {
                 table: "diagnostics".into(),
                 method: method.into(),
                 tracker: s.tracker.clone(),
@@ -756,17 +698,12 @@ pub fn run(
                 tasks: BTreeMap::new(),
             };
             for task in r.held_out.keys().cloned().collect::<Vec<_>>() {
-                let (successes, trials) =
+                let ids =
                     r.trials_of("diagnostics", method, None, &s.tracker, &robot, &task, sel)?;
-                (r.progress)(&format!(
-                    "diagnostics · {method} ({}) · {task}: {successes}/{trials}",
-                    s.tracker
-                ));
                 row.tasks.insert(
                     task,
-                    Cell {
-                        successes,
-                        trials,
+                    PlannedCell {
+                        trials: ids,
                         discarded: 0,
                         training_demos: 0,
                     },
@@ -784,44 +721,20 @@ pub fn run(
             false,
             None,
             Selection::Policy,
-            init.clone(),
+            init,
             "",
         )?;
     }
     for s in &cfg.ablation {
-        r.row(
-            "ablation",
-            "no trajectory filtering",
-            s,
-            &robot,
-            true,
-            None,
-            Selection::Policy,
-            init.clone(),
-            "",
-        )?;
-        r.row(
-            "ablation",
-            "naive grasp",
-            s,
-            &robot,
-            false,
-            None,
-            Selection::Random,
-            init.clone(),
-            "",
-        )?;
-        r.row(
-            "ablation",
-            "full PSI",
-            s,
-            &robot,
-            false,
-            None,
-            Selection::Policy,
-            init.clone(),
-            "",
-        )?;
+        for (method, unfiltered, sel) in [
+            ("no trajectory filtering", true, Selection::Policy),
+            ("naive grasp", false, Selection::Random),
+            ("full PSI", false, Selection::Policy),
+        ] {
+            r.row(
+                "ablation", method, s, &robot, unfiltered, None, sel, init, "",
+            )?;
+        }
     }
     if let Some(sc) = &cfg.scaling {
         for &d in &sc.demos {
@@ -833,7 +746,7 @@ pub fn run(
                 false,
                 Some(d),
                 Selection::Policy,
-                init.clone(),
+                init,
                 "",
             )?;
         }
@@ -847,7 +760,7 @@ pub fn run(
             false,
             None,
             Selection::Policy,
-            init.clone(),
+            init,
             "",
         )?;
     }
@@ -860,7 +773,7 @@ pub fn run(
             false,
             None,
             Selection::Policy,
-            None,
+            false,
             "-scratch",
         )?;
         r.row(
@@ -871,7 +784,7 @@ pub fn run(
             false,
             None,
             Selection::Policy,
-            init.clone(),
+            true,
             "",
         )?;
     }
@@ -886,18 +799,125 @@ pub fn run(
                 .cloned(),
         )
         .collect();
-    let results = Results {
+    let policies = pretrained
+        .map(|p| p.key.clone())
+        .into_iter()
+        .chain(r.jobs.iter().map(|j| j.key.clone()))
+        .collect();
+    let plan = Plan {
         config: cfg.clone(),
         tasks,
         held_out,
         rows: r.rows,
-        trials: r.trials,
-        policies: r.runs,
-        seconds: t0.elapsed().as_secs_f64(),
+        settled: r.settled,
+        trials: r.trials.len(),
+        policies,
     };
+    Ok(Planned {
+        jobs: r.jobs,
+        requests: r.requests,
+        trials: r.trials,
+        plan,
+    })
+}
+
+/// The tables from the plan and every trial's outcome: the report's [`Outcome`].
+/// `policies` are the trained policies' summaries (in any order).
+pub fn tabulate(
+    plan: &Plan,
+    outcomes: &BTreeMap<usize, TrialOutcome>,
+    policies: &BTreeMap<String, PolicyRun>,
+    seconds: f64,
+) -> Result<Outcome, String> {
+    let missing: Vec<usize> = (0..plan.trials + plan.settled.len())
+        .filter(|id| !outcomes.contains_key(id) && !plan.settled.contains_key(id))
+        .collect();
+    if let Some(first) = missing.first() {
+        return Err(format!(
+            "{} of the plan's trials have no outcome (the first: trial {first})",
+            missing.len()
+        ));
+    }
+    let row_of = |id: &usize| -> Option<&TrialRow> {
+        plan.settled
+            .get(id)
+            .or_else(|| outcomes.get(id).map(|o| &o.row))
+    };
+    let mut rows = Vec::new();
+    let mut trials = Vec::new();
+    for pr in &plan.rows {
+        let mut tasks = BTreeMap::new();
+        for (task, c) in &pr.tasks {
+            let mut successes = 0;
+            for id in &c.trials {
+                if let Some(t) = row_of(id) {
+                    successes += t.success as usize;
+                    trials.push(t.clone());
+                }
+            }
+            tracing::info!(
+                "{} · {} ({}, {}) · {task}: {successes}/{}",
+                pr.table,
+                pr.method,
+                pr.tracker,
+                pr.robot,
+                c.trials.len()
+            );
+            tasks.insert(
+                task.clone(),
+                Cell {
+                    successes,
+                    trials: c.trials.len(),
+                    discarded: c.discarded,
+                    training_demos: c.training_demos,
+                },
+            );
+        }
+        rows.push(Row {
+            table: pr.table.clone(),
+            method: pr.method.clone(),
+            tracker: pr.tracker.clone(),
+            robot: pr.robot.clone(),
+            tasks,
+        });
+    }
+    // The first successful and the first failed trial of full PSI per task, in plan order.
+    let mut examples: Vec<Kept> = Vec::new();
+    for o in outcomes.values() {
+        let Some(d) = &o.detail else { continue };
+        if examples.iter().any(|k| {
+            k.prediction.task == d.prediction.task && k.record.trial.success == d.trial.success
+        }) {
+            continue;
+        }
+        let (record, prediction) = d.clone().into_record();
+        examples.push(Kept {
+            row: format!("{} ({})", o.row.method, o.row.tracker),
+            record,
+            prediction,
+        });
+    }
+    let policies = plan
+        .policies
+        .iter()
+        .map(|k| {
+            policies
+                .get(k)
+                .cloned()
+                .ok_or_else(|| format!("policy `{k}` of the plan was never reported trained"))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     Ok(Outcome {
-        results,
-        examples: r.examples,
+        results: Results {
+            config: plan.config.clone(),
+            tasks: plan.tasks.clone(),
+            held_out: plan.held_out.clone(),
+            rows,
+            trials,
+            policies,
+            seconds,
+        },
+        examples,
     })
 }
 

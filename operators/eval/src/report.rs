@@ -42,7 +42,7 @@ use psi_msgs::ObjectTrajectory;
 use psi_robot::Robot;
 
 use crate::experiment::{Kept, Outcome, Results};
-use crate::plan::camera_to_base;
+use psi_execute::plan::camera_to_base;
 
 /// Projects base-frame points into an episode's color image.
 struct Projector {
@@ -214,12 +214,13 @@ pub fn rollout_picture(
 /// The demonstration's path of the point u (where the plan starts), as the criteria see it.
 fn demo_points(k: &Kept, demo: &ObjectTrajectory) -> Vec<Vector3<f64>> {
     match &k.record.plan {
-        Some(plan) => {
-            crate::evaluate::anchored_at(demo, &Point3::from(plan.object[0].translation.vector))
-                .iter()
-                .map(|p| p.translation.vector)
-                .collect()
-        }
+        Some(plan) => psi_execute::evaluate::anchored_at(
+            demo,
+            &Point3::from(plan.object[0].translation.vector),
+        )
+        .iter()
+        .map(|p| p.translation.vector)
+        .collect(),
         None => demo
             .poses
             .iter()
@@ -339,7 +340,7 @@ fn cell(c: Option<&crate::experiment::Cell>) -> String {
 }
 
 /// The Markdown report.
-pub fn markdown(r: &Results, pictures: &[(String, String, String)]) -> String {
+pub fn markdown(r: &Results, out: &Path, pictures: &[(String, String, String)]) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# PSI evaluation report\n");
     let held: Vec<String> = r
@@ -436,7 +437,7 @@ pub fn markdown(r: &Results, pictures: &[(String, String, String)]) -> String {
             s,
             "| [{}]({}/loss.png) | {} | {:.1} | {} | {} |",
             p.key,
-            relative(&r.config.out, &p.checkpoint),
+            relative(out, &p.checkpoint),
             p.samples,
             p.seconds,
             f(p.final_trajectory_loss),
@@ -452,7 +453,7 @@ pub fn markdown(r: &Results, pictures: &[(String, String, String)]) -> String {
             s,
             "\n![loss curve of {}]({}/loss.png)",
             p.key,
-            relative(&r.config.out, &p.checkpoint)
+            relative(out, &p.checkpoint)
         );
     }
     let _ = writeln!(s, "\n## Pictures\n");
@@ -539,7 +540,7 @@ pub fn write(
         }
     }
     remove_stale_pictures(&out.join("pictures"), &pictures);
-    let md = markdown(&outcome.results, &pictures);
+    let md = markdown(&outcome.results, out, &pictures);
     let report = out.join("report.md");
     std::fs::write(&report, md).map_err(io(&report))
 }
