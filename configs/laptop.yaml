@@ -7,9 +7,12 @@
 #   → simulate.label (K = 8 anchor grasps per trajectory; xArm7 for both trackers, and Panda,
 #     Gen3, UR5e on the model-based trajectories)
 #   → imitate.dataset (training samples per tracker and robot)
-#   → execute.evaluate: pretrains on the clips, trains every row's policy on the 12 training
-#     episodes per task, runs it on the 8 held-out ones (candidate grasps → nearest-anchor
-#     selection → the predicted motion on the simulated arm → the task criterion).
+#   → pretrain-job → pretrain: the policy pretrained on the clips
+#   → evaluate (eval.plan): the held-out split, one training job per row's policy (trained on
+#     the 12 training episodes per task, from the pretrained policy), its trials on the 8
+#     held-out ones → train (imitate.train, a pool: `--set train.workers=N`) → predict →
+#     trials (candidate grasps → nearest-anchor selection → the predicted motion on the
+#     simulated arm → the task criterion) → report (eval.report: the tables in report/).
 #
 # Laptop scale (the paper's in configs/paper.yaml): 12 training demos per task instead of
 # 35, 8 held out instead of 15 (the paper evaluates 20 real trials). 8 % of the episodes are

@@ -265,7 +265,7 @@ fn bench_dataflow_prints_a_row_per_size() {
 
 #[test]
 fn run_names_the_machines_when_asked_for_one_that_has_no_nodes() {
-    let out = psi(&["run", "configs/lab.yaml", "--machine", "toaster"]);
+    let out = psi(&["run", "configs/tracks-lab.yaml", "--machine", "toaster"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(
         text(&out.stderr).contains("its machines: capture-host, robot-pc, sim-worker"),

@@ -78,7 +78,12 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
     let d = tempfile::tempdir().unwrap();
     let (a, b, c) = (d.path().join("a"), d.path().join("b"), d.path().join("c"));
     for (out, seed) in [(&a, 0), (&b, 0), (&c, 1)] {
-        let o = run_laptop(&small_laptop(out, seed));
+        let mut set = small_laptop(out, seed);
+        if out == &b {
+            // The second run of seed 0 trains in a pool of three: the same numbers.
+            set.extend(["--set".into(), "train.workers=3".into()]);
+        }
+        let o = run_laptop(&set);
         assert!(o.status.success(), "{}", text(&o.stderr));
     }
     let r = results(&a);
@@ -170,7 +175,8 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
     }
     assert!(a.join("datasets/model.safetensors").exists());
 
-    // The same seed repeats every number; another seed changes them.
+    // The same seed repeats every number, whatever the training pool; another seed changes
+    // them.
     assert_eq!(outcome(&r), outcome(&results(&b)));
     assert_ne!(outcome(&r).1, outcome(&results(&c)).1);
 
@@ -288,4 +294,20 @@ fn execute_robot_runs_each_predicted_episode_on_the_simulated_arm_and_the_dry_ru
         .collect();
     assert_eq!(lines.iter().filter(|l| l.get("plan").is_some()).count(), 2);
     assert!(lines.iter().any(|l| l["command"] == "move-joints"));
+}
+
+#[test]
+fn a_pretrained_network_unlike_the_task_policies_is_refused_before_they_train() {
+    let d = tempfile::tempdir().unwrap();
+    let mut set = small_laptop(d.path(), 0);
+    set.extend(["--set".into(), "pretrain-job.config.channels=4".into()]);
+    let o = run_laptop(&set);
+    assert!(!o.status.success() && o.status.code() != Some(101));
+    let e = text(&o.stderr);
+    assert!(
+        e.contains("evaluate") && e.contains("base width 4") && e.contains("width 8"),
+        "{e}"
+    );
+    // Nothing of the task policies was trained.
+    assert!(!d.path().join("policies/data-model_pour_filtered").exists());
 }

@@ -25,11 +25,11 @@ fn spawn(args: &[String]) -> Child {
         .expect("psi starts")
 }
 
-/// `configs/lab.yaml` with its report written to `out`: the graph and its `--set` overrides,
+/// `configs/tracks-lab.yaml` with its report written to `out`: the graph and its `--set` overrides,
 /// to follow `run`.
 fn lab_graph(out: &Path) -> Vec<String> {
     vec![
-        "configs/lab.yaml".into(),
+        "configs/tracks-lab.yaml".into(),
         "--set".into(),
         format!("report.config.out={}", out.display()),
         "--set".into(),
@@ -49,7 +49,7 @@ fn s(v: &[&str]) -> Vec<String> {
     v.iter().map(|x| x.to_string()).collect()
 }
 
-/// Run the three machines of configs/lab.yaml, started in `order` (`gap` apart), and return
+/// Run the three machines of configs/tracks-lab.yaml, started in `order` (`gap` apart), and return
 /// the report.
 fn run_lab(order: &[&str], gap: Duration) -> String {
     let dir = tempfile::tempdir().unwrap();

@@ -28,8 +28,7 @@ use psi_imitate::job::{PredictionRequest, StartWeights, TrainedPolicy, TrainingJ
 use psi_imitate::train::Schedule;
 use psi_imitate::trainer::TrainConfig;
 use psi_msgs::{ObjectTrajectory, PolicyPrediction};
-use psi_simulate::AnchorGrid;
-use psi_simulate::operator::Mode;
+use psi_sim::{AnchorGrid, Mode};
 use serde::{Deserialize, Serialize};
 
 /// Which dataset node (of the `samples` input) and tracker node (of `trajectories`) a row uses.

@@ -20,11 +20,11 @@ use nalgebra::Isometry3;
 use psi_msgs::Pose;
 use psi_robot::Robot;
 use psi_robot::ik::{self, StepStats};
-use psi_simulate::collision::{CollisionWorld, Obstacle, upright_cylinder};
-use psi_simulate::operator::Mode;
-use psi_simulate::pair::execute_recorded;
-use psi_simulate::physics::{PhysicsSettings, execute_physics};
-use psi_simulate::{AnchorGrasp, HeldObject, PairSettings, Trajectory};
+use psi_sim::collision::{CollisionWorld, Obstacle, upright_cylinder};
+use psi_sim::Mode;
+use psi_sim::pair::execute_recorded;
+use psi_sim::physics::{PhysicsSettings, execute_physics};
+use psi_sim::{AnchorGrasp, HeldObject, PairSettings, Trajectory};
 use serde::{Deserialize, Serialize};
 
 use crate::plan::MotionPlan;
@@ -389,7 +389,7 @@ impl RobotBackend for DryRun {
 #[cfg(test)]
 mod tests {
     use nalgebra::{Point3, Vector3};
-    use psi_simulate::AnchorGrid;
+    use psi_sim::AnchorGrid;
 
     use super::*;
     use crate::grasps::GraspCandidate;

@@ -4,7 +4,7 @@
 
 use nalgebra::{Isometry3, Point3};
 use psi_msgs::{ObjectTrajectory, PolicyPrediction, Pose};
-use psi_simulate::{AnchorGrid, TaskCriterion};
+use psi_sim::{AnchorGrid, TaskCriterion};
 use serde::{Deserialize, Serialize};
 
 use crate::backend::{BackendError, Execution, RobotBackend};

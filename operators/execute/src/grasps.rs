@@ -15,7 +15,7 @@
 //! the object), x the fingers' closing axis, as for the anchor grasps.
 
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
-use psi_simulate::AnchorGrid;
+use psi_sim::AnchorGrid;
 use serde::{Deserialize, Serialize};
 
 /// One candidate grasp.

@@ -17,8 +17,8 @@ use psi_operator::{
     Shape,
 };
 use psi_robot::Robot;
-use psi_simulate::AnchorGrid;
-use psi_simulate::operator::Mode;
+use psi_sim::AnchorGrid;
+use psi_sim::Mode;
 use serde::{Deserialize, Serialize};
 
 use crate::backend::{DryRun, RobotBackend, SimulatedRobot};

@@ -3,7 +3,7 @@
 //! of the ablation picks a candidate at random instead.
 
 use nalgebra::UnitQuaternion;
-use psi_simulate::AnchorGrasp;
+use psi_sim::AnchorGrasp;
 use serde::{Deserialize, Serialize};
 
 use crate::grasps::GraspCandidate;
@@ -98,7 +98,7 @@ pub fn choose(
 #[cfg(test)]
 mod tests {
     use nalgebra::{Point3, Vector3};
-    use psi_simulate::AnchorGrid;
+    use psi_sim::AnchorGrid;
 
     use super::*;
 

@@ -17,8 +17,8 @@ use psi_operator::{
     BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, PortSpec, Shape,
 };
 use psi_robot::Robot;
-use psi_simulate::operator::Mode;
-use psi_simulate::{AnchorGrid, TaskCriterion};
+use psi_sim::Mode;
+use psi_sim::{AnchorGrid, TaskCriterion};
 use serde::{Deserialize, Serialize};
 
 use crate::backend::{Execution, SimulatedRobot};

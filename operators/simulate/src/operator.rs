@@ -20,32 +20,11 @@ use psi_operator::{
 use psi_robot::Robot;
 use serde::Deserialize;
 
-use crate::collision::{CollisionWorld, Obstacle, upright_cylinder};
-use crate::pair::{Rollout, execute_recorded};
-use crate::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
+use psi_sim::collision::{CollisionWorld, Obstacle, upright_cylinder};
+use psi_sim::pair::{Rollout, execute_recorded};
+use psi_sim::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
 
-/// How a pair is executed.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    Eq,
-    Hash,
-    Deserialize,
-    serde::Serialize,
-    schemars::JsonSchema,
-)]
-#[serde(rename_all = "kebab-case")]
-pub enum Mode {
-    /// The arm follows the controller exactly; collisions checked with parry (milliseconds).
-    #[default]
-    Kinematic,
-    /// The arm is a rapier multibody driven by joint motors, with gravity; contacts with the
-    /// table are failures (tens of milliseconds).
-    Rapier,
-}
+pub use psi_sim::Mode;
 
 /// `simulate.label`'s config.
 #[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
@@ -230,7 +209,7 @@ impl Labeler {
                         &self.settings,
                     ),
                     Mode::Rapier => {
-                        let (l, _) = crate::physics::execute_physics(
+                        let (l, _) = psi_sim::physics::execute_physics(
                             &self.robot,
                             world,
                             &traj,
@@ -240,7 +219,7 @@ impl Labeler {
                             a,
                             criterion,
                             &self.settings,
-                            &crate::physics::PhysicsSettings::default(),
+                            &psi_sim::physics::PhysicsSettings::default(),
                         );
                         (l, Rollout::default())
                     }
