@@ -291,6 +291,59 @@ fn a_worker_process_that_dies_loses_no_job_and_duplicates_none() {
     );
 }
 
+/// The sink's view of an unordered pool `work` (`workers` per process, over `processes`
+/// worker processes when `zenoh`, else in one process): headers' seq in arrival order, how
+/// often a timestamp went back, and the source's numbers.
+fn unordered_pool(zenoh: bool, workers: usize, processes: usize) -> serde_json::Value {
+    let dir = tempfile::tempdir().unwrap();
+    let result = dir.path().join("sink.json");
+    let graph = dir.path().join("unordered.yaml");
+    let (transport, w) = if zenoh {
+        (
+            "zenoh\nzenoh: {namespace: psi/test-unordered, peer_timeout_s: 20}",
+            "w",
+        )
+    } else {
+        ("inproc", "a")
+    };
+    std::fs::write(
+        &graph,
+        format!(
+            "name: unordered\ntransport: {transport}\nnodes:\n  - {{id: src, operator: bench.source, machine: a, config: {{size: 64, count: 120, numbered: true}}}}\n  - {{id: work, operator: bench.work, machine: {w}, workers: {workers}, config: {{work_us: 50000}}, inputs: {{in: {{from: src/out, queue: 4}}}}}}\n  - {{id: sink, operator: bench.sink, machine: a, config: {{slot: s, out: {}}}, inputs: {{in: work/out}}}}\n",
+            result.display()
+        ),
+    )
+    .unwrap();
+    let g = [graph.display().to_string()];
+    let children = if zenoh {
+        let mut m = vec!["a"];
+        m.extend(std::iter::repeat_n("w", processes));
+        spawn_mesh(&g, &m)
+    } else {
+        vec![spawn(&run_args(&g, &["--quiet"]))]
+    };
+    for c in children {
+        let o = finish(c, Duration::from_secs(60));
+        assert!(o.status.success(), "{}", text(&o.stderr));
+    }
+    serde_json::from_str(&std::fs::read_to_string(result).unwrap()).unwrap()
+}
+
+#[test]
+fn an_unordered_pool_numbers_and_stamps_its_outputs_in_the_order_they_leave_it() {
+    let _turn = common::one_at_a_time();
+    for (zenoh, workers, processes) in [(false, 3, 0), (true, 2, 2)] {
+        let v = unordered_pool(zenoh, workers, processes);
+        let seqs: Vec<u64> = serde_json::from_value(v["seqs"].clone()).unwrap();
+        assert_eq!(seqs, (0..120).collect::<Vec<_>>(), "zenoh: {zenoh}");
+        assert_eq!(v["stamps_backwards"], 0, "zenoh: {zenoh}: {v}");
+        // Every job once; the pool is unordered, so in any order.
+        let mut numbers: Vec<u64> = serde_json::from_value(v["numbers"].clone()).unwrap();
+        numbers.sort_unstable();
+        assert_eq!(numbers, (0..120).collect::<Vec<_>>(), "zenoh: {zenoh}");
+    }
+}
+
 #[test]
 fn two_runs_in_different_namespaces_never_mix() {
     let _turn = common::one_at_a_time();

@@ -106,8 +106,9 @@ pub struct SinkConfig {
     /// Expected message count (preallocates the samples).
     #[serde(default)]
     pub expect: usize,
-    /// Also write what arrived to this JSON file: the count and, for numbered bodies, the
-    /// sequence numbers in arrival order (to check exactly-once delivery from outside).
+    /// Also write what arrived to this JSON file: the count, the headers' sequence numbers in
+    /// arrival order, how often a timestamp went backwards and, for numbered bodies, the
+    /// source's numbers in arrival order (to check exactly-once delivery from outside).
     #[serde(default)]
     pub out: Option<std::path::PathBuf>,
 }
@@ -130,6 +131,9 @@ impl OperatorDef for BenchSink {
             samples: Vec::with_capacity(c.expect),
             out: c.out.clone(),
             numbers: Vec::new(),
+            seqs: Vec::new(),
+            stamps_backwards: 0,
+            last_stamp_ns: 0,
             first_sent_ns: 0,
             last_received_ns: 0,
         })))
@@ -141,6 +145,11 @@ struct SinkImpl {
     samples: Vec<u64>,
     out: Option<std::path::PathBuf>,
     numbers: Vec<u64>,
+    /// The header's sequence number of each message, in arrival order.
+    seqs: Vec<u64>,
+    /// Messages whose header timestamp is earlier than the previous message's.
+    stamps_backwards: u64,
+    last_stamp_ns: u64,
     first_sent_ns: u64,
     last_received_ns: u64,
 }
@@ -154,6 +163,13 @@ impl Operator for SinkImpl {
             self.first_sent_ns = msg.header.timestamp_ns;
         }
         self.last_received_ns = now;
+        if msg.header.timestamp_ns < self.last_stamp_ns {
+            self.stamps_backwards += 1;
+        }
+        self.last_stamp_ns = msg.header.timestamp_ns;
+        if self.out.is_some() {
+            self.seqs.push(msg.header.seq);
+        }
         if self.out.is_some() && msg.body.len() >= 8 {
             self.numbers.push(u64::from_le_bytes(
                 msg.body[..8].try_into().unwrap_or([0; 8]),
@@ -168,6 +184,8 @@ impl Operator for SinkImpl {
             let json = serde_json::json!({
                 "count": self.samples.len(),
                 "numbers": self.numbers,
+                "seqs": self.seqs,
+                "stamps_backwards": self.stamps_backwards,
                 "p50_us": percentile(&sorted, 0.5),
                 "p99_us": percentile(&sorted, 0.99),
                 "first_sent_ns": self.first_sent_ns,

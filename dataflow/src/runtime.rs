@@ -371,6 +371,7 @@ pub fn start(
                 publisher,
                 seq: st.seq.clone(),
                 bytes: st.bytes.clone(),
+                turn: Default::default(),
             });
         }
         outputs.push(outs);

@@ -204,6 +204,9 @@ pub struct OutputPort {
     /// Shared by the instances of a work pool so sequence numbers have no gaps or repeats.
     pub seq: Arc<AtomicU64>,
     pub bytes: Arc<AtomicU64>,
+    /// Held from numbering a message to handing it to the publisher, so the instances of a
+    /// work pool publish in sequence order (and with timestamps that never go backwards).
+    pub turn: Arc<std::sync::Mutex<()>>,
 }
 
 /// What an instance uses to emit and to learn about the run.
@@ -366,6 +369,7 @@ impl Context {
             return Err(SendError::Stopped);
         }
         let o = &self.outputs[i];
+        let _turn = o.turn.lock().unwrap_or_else(|p| p.into_inner());
         let msg = Message {
             header: Header {
                 stream: o.stream.clone(),

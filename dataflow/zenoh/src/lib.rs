@@ -119,6 +119,9 @@ pub struct ZenohTransport {
     seen_alive: Arc<Mutex<BTreeSet<String>>>,
     /// Pools coordinated here (their upstream producer is local).
     coordinators: Mutex<Vec<Arc<Coordinator>>>,
+    /// Per distributed pool with workers here: the attempt of each job pulled (the puller
+    /// writes, the instances' results carry it).
+    pool_attempts: Mutex<std::collections::HashMap<String, pool::Attempts>>,
     /// Result publishers of the distributed pools that have workers here.
     pool_results: Mutex<
         std::collections::HashMap<
@@ -259,6 +262,7 @@ impl ZenohTransport {
             leased_here: Vec::new(),
             seen_alive: Arc::new(Mutex::new(BTreeSet::new())),
             coordinators: Mutex::new(Vec::new()),
+            pool_attempts: Mutex::new(std::collections::HashMap::new()),
             pool_results: Mutex::new(std::collections::HashMap::new()),
         };
         t.leased_here = graph
@@ -295,6 +299,16 @@ impl ZenohTransport {
     }
 
     /// A distributed pool with workers in this process (cached: asked for every message).
+    /// The attempts map of distributed pool `node`'s jobs in this process.
+    fn attempts_of(&self, node: &str) -> pool::Attempts {
+        self.pool_attempts
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .entry(node.to_string())
+            .or_default()
+            .clone()
+    }
+
     fn leased_local(&self, id: &str) -> bool {
         self.leased_here.iter().any(|n| n == id)
     }
@@ -534,6 +548,7 @@ impl Transport for ZenohTransport {
                 self.session.clone(),
                 keys,
                 self.session.zid().to_string(),
+                self.attempts_of(&consumer.node),
                 sink,
                 on_end,
                 self.peer_timeout,
@@ -674,7 +689,7 @@ impl Transport for ZenohTransport {
             return None;
         }
         match self.results_publisher(node) {
-            Ok((results, _)) => Some(Arc::new(LeasedJobs::new(results))),
+            Ok((results, _)) => Some(Arc::new(LeasedJobs::new(results, self.attempts_of(node)))),
             Err(e) => {
                 self.fail(e);
                 None
@@ -845,6 +860,8 @@ impl ZenohTransport {
         for c in coordinators {
             let mut last_alive = Instant::now();
             while !c.is_ended() {
+                // A hung worker cannot hold the run open: the shutdown has a deadline.
+                c.end_after(self.peer_timeout);
                 if c.has_workers() {
                     last_alive = Instant::now();
                 } else if last_alive.elapsed() > self.peer_timeout {

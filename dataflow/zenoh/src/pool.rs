@@ -10,13 +10,23 @@
 //! * A **worker process** pulls jobs into its pool's input queue only when the queue has room,
 //!   runs them, and reports on `<base>/_psi/results/<pool>/<zid>`: each output (tagged with
 //!   its job), then `done` for the job, and `finished` after its instances' `on_finish`.
-//! * A lease that expires, or whose worker's liveliness token (`<base>/_psi/worker/<pool>/<zid>`)
-//!   disappears, goes back to the queue. The first `done` for a job wins; later results for it
-//!   are dropped: every job's outputs are delivered exactly once however many workers die.
+//! * Only a worker process that holds a live liveliness token
+//!   (`<base>/_psi/worker/<pool>/<zid>`, a well-formed id) is leased a job; any other query on
+//!   the job key (a zenoh client's `get` on `**`) is answered "wait" and counted, and can
+//!   neither hold a job nor keep the pool from ending.
+//! * Every lease has an **attempt** number, sent with the job and echoed with its outputs and
+//!   `done`: results are accepted only for a job's current lease, so a worker whose lease was
+//!   re-issued (it expired, or its link dropped and came back) can neither lose the job's
+//!   outputs nor have them counted twice. A lease that expires, or whose worker's token
+//!   disappears, goes back to the queue. Results from unknown workers or stale leases are
+//!   dropped and counted: every job's outputs are delivered exactly once however many workers
+//!   die.
 //! * The coordinator publishes the pool's outputs itself, under the pool's keys, with one
-//!   gap-free sequence, in job order if the node says `ordered: true` (else completion order).
-//!   When the upstream has ended, every job is done and every live worker process has
-//!   finished, it ends the pool's outputs.
+//!   gap-free sequence and fresh timestamps in the order they leave the pool, in job order if
+//!   the node says `ordered: true` (else completion order). When the upstream has ended,
+//!   every job is done and every live worker process has finished, it ends the pool's
+//!   outputs; a worker that has not finished `shutdown` after the last job (a hung process)
+//!   is named and left behind.
 
 use std::cell::Cell;
 use std::collections::{BTreeMap, HashMap, VecDeque};
@@ -40,21 +50,36 @@ const KIND_FINISHED: u8 = 2;
 /// The job id of outputs sent from `on_finish` (no job).
 const NO_JOB: u64 = u64::MAX;
 
-/// Reply attachments of the job queryable besides a job's header.
+/// Reply attachments of the job queryable besides a job: `JOB` + attempt (u32 LE) + header.
 const REPLY_WAIT: &[u8] = b"WAIT";
 const REPLY_END: &[u8] = b"END";
+const REPLY_JOB: &[u8] = b"JOB";
 
 thread_local! {
-    /// The job the current thread's operator is handling (set around `on_message`).
-    static CURRENT_JOB: Cell<u64> = const { Cell::new(NO_JOB) };
+    /// The job (and its lease's attempt) the current thread's operator is handling (set
+    /// around `on_message`).
+    static CURRENT_JOB: Cell<(u64, u32)> = const { Cell::new((NO_JOB, 0)) };
 }
 
-pub(super) fn set_current_job(job: u64) {
-    CURRENT_JOB.with(|c| c.set(job));
+pub(super) fn set_current_job(job: u64, attempt: u32) {
+    CURRENT_JOB.with(|c| c.set((job, attempt)));
 }
 
-fn current_job() -> u64 {
+fn current_job() -> (u64, u32) {
     CURRENT_JOB.with(|c| c.get())
+}
+
+/// A worker id as the coordinator accepts it: zenoh's session id, in hex (1 to 64 ASCII
+/// alphanumerics). Anything else is a stray client's, never a worker's.
+pub(super) fn valid_worker_id(id: &str) -> bool {
+    (1..=64).contains(&id.len()) && id.bytes().all(|b| b.is_ascii_alphanumeric())
+}
+
+/// A result's attachment after its kind byte: the job and its lease's attempt.
+fn job_and_attempt(rest: &[u8]) -> Option<(u64, u32, &[u8])> {
+    let job = u64::from_le_bytes(rest.get(..8)?.try_into().ok()?);
+    let attempt = u32::from_le_bytes(rest.get(8..12)?.try_into().ok()?);
+    Some((job, attempt, &rest[12..]))
 }
 
 /// Keys of one pool.
@@ -77,7 +102,10 @@ impl PoolKeys {
 
 struct Job {
     msg: Message,
+    /// The worker holding the job, and until when.
     lease: Option<(String, Instant)>,
+    /// The current (or last) lease's number: 1 for the first.
+    attempt: u32,
 }
 
 #[derive(Default)]
@@ -101,6 +129,12 @@ struct State {
     /// Worker processes seen at some point, with their job counts (kept after they leave).
     history: BTreeMap<String, u64>,
     ended: bool,
+    /// Job queries from clients that are no live worker (answered "wait").
+    stray_queries: u64,
+    /// Results from unknown workers, for jobs not leased to them, or for a stale lease.
+    stray_results: u64,
+    /// When the last job was done with the upstream ended (the shutdown's start).
+    drained_at: Option<Instant>,
 }
 
 /// The coordinator of one pool, in its upstream producer's process.
@@ -242,6 +276,7 @@ impl Coordinator {
             Job {
                 msg: msg.clone(),
                 lease: None,
+                attempt: 0,
             },
         );
         st.pending.push_back(id);
@@ -278,10 +313,35 @@ impl Coordinator {
             .clone()
     }
 
+    /// End the pool if its last job was done more than `deadline` ago and only workers that
+    /// never said `finished` hold it open (hung processes): they are named in a warning.
+    pub fn end_after(&self, deadline: Duration) {
+        let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        let Some(at) = st.drained_at else { return };
+        if st.ended || at.elapsed() < deadline {
+            return;
+        }
+        let hung: Vec<String> = st
+            .workers
+            .iter()
+            .filter(|(_, w)| !w.finished)
+            .map(|(id, _)| id.clone())
+            .collect();
+        tracing::warn!(pool = %self.pool, workers = ?hung, "every job is done, but these worker processes did not finish within {:.0} s; ending the pool without them", deadline.as_secs_f64());
+        for id in hung {
+            st.workers.remove(&id);
+        }
+        self.check_end(&mut st);
+    }
+
     fn lease_next(&self, worker: &str) -> (Bytes, Vec<u8>) {
         let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
-        st.workers.entry(worker.to_string()).or_default();
-        st.history.entry(worker.to_string()).or_default();
+        // Only a live worker process gets a job: a stray `get` (no id, a malformed one, or one
+        // whose liveliness token is not there) is told to wait, and counted.
+        if !valid_worker_id(worker) || !st.workers.contains_key(worker) {
+            st.stray_queries += 1;
+            return (Bytes::new(), REPLY_WAIT.to_vec());
+        }
         // Expired leases go back to the front of the queue.
         let now = Instant::now();
         let expired: Vec<u64> = st
@@ -302,12 +362,17 @@ impl Coordinator {
                 && job.lease.is_none()
             {
                 job.lease = Some((worker.to_string(), now + self.lease));
-                let header = Message {
-                    header: job.msg.header.clone(),
-                    body: Bytes::new(),
-                }
-                .to_wire();
-                return (job.msg.body.clone(), header);
+                job.attempt += 1;
+                let mut att = REPLY_JOB.to_vec();
+                att.extend_from_slice(&job.attempt.to_le_bytes());
+                att.extend_from_slice(
+                    &Message {
+                        header: job.msg.header.clone(),
+                        body: Bytes::new(),
+                    }
+                    .to_wire(),
+                );
+                return (job.msg.body.clone(), att);
             }
         }
         if st.upstream_ended && st.jobs.is_empty() {
@@ -317,15 +382,33 @@ impl Coordinator {
         }
     }
 
+    /// Whether `worker` holds `job`'s current lease, attempt `attempt`.
+    fn holds(st: &State, job: u64, worker: &str, attempt: u32) -> bool {
+        st.jobs.get(&job).is_some_and(|j| {
+            j.attempt == attempt && j.lease.as_ref().is_some_and(|(w, _)| w == worker)
+        })
+    }
+
     fn on_result(&self, worker: &str, att: &[u8], body: Bytes) {
         let Some((&kind, rest)) = att.split_first() else {
             return;
         };
         let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        if !valid_worker_id(worker) || !st.workers.contains_key(worker) {
+            st.stray_results += 1;
+            return;
+        }
         match kind {
-            KIND_OUTPUT if rest.len() >= 8 => {
-                let job = u64::from_le_bytes(rest[..8].try_into().unwrap_or([0; 8]));
-                match Message::from_wire(Bytes::copy_from_slice(&rest[8..])) {
+            KIND_OUTPUT => {
+                let Some((job, attempt, wire)) = job_and_attempt(rest) else {
+                    st.stray_results += 1;
+                    return;
+                };
+                if job != NO_JOB && !Self::holds(&st, job, worker, attempt) {
+                    st.stray_results += 1;
+                    return;
+                }
+                match Message::from_wire(Bytes::copy_from_slice(wire)) {
                     Ok(m) => {
                         let output = m.header.stream.rsplit('/').next().unwrap_or("").to_string();
                         st.partial
@@ -344,15 +427,22 @@ impl Coordinator {
                     }
                 }
             }
-            KIND_DONE if rest.len() >= 8 => {
-                let job = u64::from_le_bytes(rest[..8].try_into().unwrap_or([0; 8]));
+            KIND_DONE => {
+                let Some((job, attempt, _)) = job_and_attempt(rest) else {
+                    st.stray_results += 1;
+                    return;
+                };
                 let outputs = st
                     .partial
                     .remove(&(job, worker.to_string()))
                     .unwrap_or_default();
-                if st.jobs.remove(&job).is_none() {
-                    return; // already done by another worker: this duplicate is dropped
+                if !Self::holds(&st, job, worker, attempt) {
+                    // Done by another worker already, or re-issued since: this one's results
+                    // are dropped, the current lease's will count.
+                    st.stray_results += 1;
+                    return;
                 }
+                st.jobs.remove(&job);
                 st.partial.retain(|(j, _), _| *j != job);
                 if let Some(w) = st.workers.get_mut(worker) {
                     w.jobs_done += 1;
@@ -373,15 +463,21 @@ impl Coordinator {
                     .remove(&(NO_JOB, worker.to_string()))
                     .unwrap_or_default();
                 self.emit(outputs);
-                st.workers.entry(worker.to_string()).or_default().finished = true;
+                if let Some(w) = st.workers.get_mut(worker) {
+                    w.finished = true;
+                }
                 self.check_end(&mut st);
             }
-            _ => {}
+            _ => st.stray_results += 1,
         }
     }
 
     fn on_member(&self, worker: &str, alive: bool) {
         let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        if !valid_worker_id(worker) {
+            st.stray_results += 1;
+            return;
+        }
         if alive {
             st.workers.entry(worker.to_string()).or_default();
             st.history.entry(worker.to_string()).or_default();
@@ -424,8 +520,11 @@ impl Coordinator {
             else {
                 continue;
             };
+            // Numbered and stamped as they leave the pool (under the state lock): gap-free and
+            // in order, with log times that never go backwards.
             let header = Header {
                 seq: seq.fetch_add(1, Ordering::Relaxed),
+                timestamp_ns: crate::message::now_ns().max(header.timestamp_ns),
                 ..header
             };
             let att = Message {
@@ -449,6 +548,7 @@ impl Coordinator {
         if st.ended || !st.upstream_ended || !st.jobs.is_empty() {
             return;
         }
+        st.drained_at.get_or_insert_with(Instant::now);
         if st.workers.values().any(|w| !w.finished) {
             return;
         }
@@ -461,9 +561,12 @@ impl Coordinator {
         let counts: Vec<String> = st
             .history
             .iter()
-            .map(|(w, n)| format!("{}…: {n}", &w[..w.len().min(8)]))
+            .map(|(w, n)| format!("{}…: {n}", w.get(..8).unwrap_or(w)))
             .collect();
         tracing::info!(pool = %self.pool, "all jobs done; jobs per worker process: {}", counts.join(", "));
+        if st.stray_queries + st.stray_results > 0 {
+            tracing::info!(pool = %self.pool, "ignored {} job queries from clients that are no live worker and {} results from unknown workers or stale leases", st.stray_queries, st.stray_results);
+        }
     }
 }
 
@@ -492,10 +595,12 @@ impl Publisher for CoordinatedPublisher {
 }
 
 /// Pull jobs for a local pool input until the coordinator says the stream has ended.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn spawn_puller(
     session: zenoh::Session,
     keys: PoolKeys,
     zid: String,
+    attempts: Attempts,
     sink: RemoteSink,
     on_end: Box<dyn FnOnce() + Send>,
     patience: Duration,
@@ -539,9 +644,12 @@ pub(super) fn spawn_puller(
                 }
                 match got {
                     Some((att, _)) if att == REPLY_END => break,
-                    Some((att, body)) if att != REPLY_WAIT => match Message::from_wire(Bytes::from(att)) {
+                    Some((att, body)) if att.starts_with(REPLY_JOB) && att.len() >= REPLY_JOB.len() + 4 => match Message::from_wire(Bytes::copy_from_slice(&att[REPLY_JOB.len() + 4..])) {
                         Ok(mut msg) => {
                             msg.body = body;
+                            let at = REPLY_JOB.len();
+                            let attempt = u32::from_le_bytes([att[at], att[at + 1], att[at + 2], att[at + 3]]);
+                            attempts.lock().unwrap_or_else(|p| p.into_inner()).insert(msg.header.seq, attempt);
                             idle = Duration::from_millis(1);
                             let guard = sink.lock().unwrap_or_else(|p| p.into_inner());
                             match guard.as_ref() {
@@ -578,8 +686,10 @@ pub(super) struct ResultPublisher {
 
 impl Publisher for ResultPublisher {
     fn publish(&self, msg: &Message, _give_up: &AtomicBool) -> Result<(), SendError> {
+        let (job, attempt) = current_job();
         let mut att = vec![KIND_OUTPUT];
-        att.extend_from_slice(&current_job().to_le_bytes());
+        att.extend_from_slice(&job.to_le_bytes());
+        att.extend_from_slice(&attempt.to_le_bytes());
         att.extend_from_slice(
             &Message {
                 header: msg.header.clone(),
@@ -606,28 +716,48 @@ impl Publisher for ResultPublisher {
 /// the thread handling a leased job to that job, and reports the job done.
 pub(super) struct LeasedJobs {
     results: Arc<zenoh::pubsub::Publisher<'static>>,
+    attempts: Attempts,
 }
 
+/// The attempt of each job a worker process pulled (its lease's number), by job id: the
+/// puller writes it, the instance running the job tags its results with it.
+pub(super) type Attempts = Arc<Mutex<HashMap<u64, u32>>>;
+
 impl LeasedJobs {
-    pub fn new(results: Arc<zenoh::pubsub::Publisher<'static>>) -> LeasedJobs {
-        LeasedJobs { results }
+    pub fn new(results: Arc<zenoh::pubsub::Publisher<'static>>, attempts: Attempts) -> LeasedJobs {
+        LeasedJobs { results, attempts }
     }
 }
 
 impl DistributedPool for LeasedJobs {
     fn job_begin(&self, header: &Header) {
-        set_current_job(header.seq);
+        let attempt = self
+            .attempts
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(&header.seq)
+            .copied()
+            .unwrap_or(0);
+        set_current_job(header.seq, attempt);
     }
 
     fn job_done(&self, header: &Header) {
-        send_done(&self.results, header.seq);
-        set_current_job(NO_JOB);
+        let (job, attempt) = current_job();
+        if job == header.seq {
+            send_done(&self.results, job, attempt);
+        }
+        self.attempts
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(&header.seq);
+        set_current_job(NO_JOB, 0);
     }
 }
 
-pub(super) fn send_done(publisher: &zenoh::pubsub::Publisher<'static>, job: u64) {
+pub(super) fn send_done(publisher: &zenoh::pubsub::Publisher<'static>, job: u64, attempt: u32) {
     let mut att = vec![KIND_DONE];
     att.extend_from_slice(&job.to_le_bytes());
+    att.extend_from_slice(&attempt.to_le_bytes());
     if let Err(e) = publisher.put(Vec::<u8>::new()).attachment(att).wait() {
         tracing::warn!("cannot report job {job} done: {e}");
     }
@@ -641,5 +771,29 @@ pub(super) fn send_finished(publisher: &zenoh::pubsub::Publisher<'static>, sent:
             .wait()
     {
         tracing::warn!("cannot report the pool finished: {e}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_a_session_id_is_a_worker_id() {
+        assert!(valid_worker_id("b97a567f35aa008b30bb8c56221242bd"));
+        for stray in ["", "é", "a/b", "a b", &"f".repeat(65), "émoji-😀-id"] {
+            assert!(!valid_worker_id(stray), "{stray:?}");
+        }
+    }
+
+    #[test]
+    fn a_result_tag_is_read_without_panicking_on_short_input() {
+        let mut tag = 7u64.to_le_bytes().to_vec();
+        tag.extend_from_slice(&3u32.to_le_bytes());
+        tag.extend_from_slice(b"rest");
+        assert_eq!(job_and_attempt(&tag), Some((7, 3, &b"rest"[..])));
+        for n in 0..12 {
+            assert_eq!(job_and_attempt(&tag[..n]), None);
+        }
     }
 }
