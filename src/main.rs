@@ -259,8 +259,9 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
-    /// The zenoh transport between two processes beside raw zenoh in the same run, and a
-    /// distributed pool's job throughput with one and two worker processes (loopback only).
+    /// The zenoh transport between two processes beside raw zenoh in the same run, a
+    /// distributed pool's job throughput with one and two worker processes, and a camera's
+    /// 640×480 RGB-D stream at 30 fps (frames/s, p50/p99 latency); loopback only.
     Transport {
         /// Message sizes in bytes.
         #[arg(long, value_delimiter = ',', default_values_t = [64usize, 65536, 1228800])]
@@ -269,6 +270,13 @@ enum BenchCommand {
         /// tens of percent).
         #[arg(long, default_value_t = 1)]
         repeat: usize,
+        /// Which cases: `sizes` (psi beside raw zenoh per size), `pool` (a distributed pool
+        /// with one and two worker processes), `camera` (640×480 RGB-D at 30 fps).
+        #[arg(long, value_delimiter = ',', default_values_t = [String::from("sizes"), String::from("pool"), String::from("camera")])]
+        cases: Vec<String>,
+        /// Frames of the camera case (30 fps: 300 frames take 10 s).
+        #[arg(long, default_value_t = 300)]
+        camera_frames: u64,
         #[arg(long)]
         json: bool,
     },
@@ -540,8 +548,18 @@ fn main() -> ExitCode {
         Command::Bench(BenchCommand::Transport {
             sizes,
             repeat,
+            cases,
+            camera_frames,
             json,
         }) => {
+            if let Some(bad) = cases
+                .iter()
+                .find(|c| !["sizes", "pool", "camera"].contains(&c.as_str()))
+            {
+                eprintln!("error: unknown case `{bad}` in --cases (sizes, pool, camera)");
+                return ExitCode::from(2);
+            }
+            let has = |c: &str| cases.iter().any(|x| x == c);
             let exe = match std::env::current_exe() {
                 Ok(e) => e,
                 Err(e) => {
@@ -550,23 +568,25 @@ fn main() -> ExitCode {
                 }
             };
             let plan = psi_zenoh::bench::TransportPlan {
-                sizes,
+                sizes: if has("sizes") { sizes } else { Vec::new() },
                 repeat,
+                pool: has("pool"),
+                camera_frames: if has("camera") { camera_frames } else { 0 },
                 ..Default::default()
             };
             eprintln!("benchmarking on 127.0.0.1 (separate processes; about a minute per repeat)…");
             match psi_zenoh::bench::run(&exe, &plan) {
-                Ok((rows, pool)) if json => {
+                Ok((rows, pool, camera)) if json => {
                     println!(
                         "{}",
                         serde_json::to_string_pretty(
-                            &serde_json::json!({"transport": rows, "pool": pool})
+                            &serde_json::json!({"transport": rows, "pool": pool, "camera": camera})
                         )
                         .unwrap_or_default()
                     );
                     ExitCode::SUCCESS
                 }
-                Ok((rows, pool)) => {
+                Ok((rows, pool, camera)) => {
                     println!(
                         "zenoh transport, two processes on loopback, beside raw zenoh (same run; medians of {repeat})",
                         repeat = plan.repeat.max(1)
@@ -577,7 +597,10 @@ fn main() -> ExitCode {
                     println!(
                         "thread from zenoh's FIFO channel); ratios are psi / raw; p50: paced (1 ms apart; 10 ms over 128 KiB),\nraw in zenoh's callback, +thread on an application thread\n"
                     );
-                    print!("{}", psi_zenoh::bench::tables(&rows, &pool));
+                    print!(
+                        "{}",
+                        psi_zenoh::bench::tables(&rows, &pool, camera.as_ref())
+                    );
                     ExitCode::SUCCESS
                 }
                 Err(e) => {
@@ -681,6 +704,9 @@ fn check(path: &std::path::Path, set: &[Override], json: bool) -> ExitCode {
                     "operator": n.operator,
                     "machine": n.machine,
                     "workers": n.workers,
+                    "pool": n.pool,
+                    "ordered": n.ordered,
+                    "config": n.config_value.deserialize::<serde_json::Value>().ok(),
                     "inputs": n.inputs.iter().map(|i| serde_json::json!({
                         "name": i.name,
                         "from": i.from.iter().map(|r| format!("{}/{}", r.node, r.output)).collect::<Vec<_>>(),

@@ -6,7 +6,7 @@ mod common;
 use std::path::Path;
 use std::process::{Command, Output};
 
-use common::text;
+use common::{small_laptop, text};
 
 fn psi(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_psi"))
@@ -16,46 +16,6 @@ fn psi(args: &[&str]) -> Output {
 }
 
 const LAPTOP: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/laptop.yaml");
-
-/// `--set` overrides that make configs/laptop.yaml a tenth of its size, writing its report to
-/// `out`, with `seed` for the demonstrations (and the policies' initial weights).
-fn small_laptop(out: &Path, seed: u64) -> Vec<String> {
-    let out = out.display();
-    let mut set = vec![
-        // 320×240 frames: a quarter of the rendering and tracking.
-        "capture.config.episodes=5".to_string(),
-        format!("capture.config.seed={seed}"),
-        "capture.config.width=320".into(),
-        "capture.config.height=240".into(),
-        "icp.config.min_points=60".into(),
-        "model.config.min_points=60".into(),
-        "clips.config.episodes=4".into(),
-        format!("report.config.out={out}"),
-        format!("pretrain.config.out={out}/policies"),
-        format!("train.config.out={out}/policies"),
-        "evaluate.config.holdout=2".into(),
-        "evaluate.config.scaling.demos=[1, 2]".into(),
-        "evaluate.config.training.width=32".into(),
-        "evaluate.config.training.height=24".into(),
-        "evaluate.config.training.channels=8".into(),
-        "evaluate.config.training.epochs_scale=0.02".into(),
-        format!("evaluate.config.training.seed={seed}"),
-        // The pretrained network is the task policies' (width, height, channels, seed).
-        "pretrain-job.config.width=32".into(),
-        "pretrain-job.config.height=24".into(),
-        "pretrain-job.config.channels=8".into(),
-        format!("pretrain-job.config.seed={seed}"),
-        "pretrain-job.config.epochs_scale=0.02".into(),
-    ];
-    for data in ["icp", "model", "panda", "gen3", "ur5e", "oracle", "clips"] {
-        set.push(format!(
-            "data-{data}.config.path={out}/datasets/{data}.safetensors"
-        ));
-    }
-    set.into_iter()
-        .flat_map(|s| ["--set".to_string(), s])
-        .collect()
-}
 
 /// `psi run configs/laptop.yaml -q` with these overrides.
 fn run_laptop(set: &[String]) -> Output {
@@ -212,6 +172,8 @@ fn an_evaluation_without_held_out_episodes_is_refused_by_name() {
         assert!(!o.status.success(), "{to}");
         let e = text(&o.stderr);
         assert!(e.contains("evaluate") && e.contains(named), "{to}: {e}");
+        // The problem points at the override that set the value, not at the file's line.
+        assert!(e.contains(&format!("--set {set}")), "{to}: {e}");
     }
 }
 

@@ -4,30 +4,12 @@
 //! Needs Python with `eclipse-zenoh` (`.ci/run` installs it in a venv and sets `PSI_PYTHON`
 //! and `PSI_REQUIRE_INTEROP=1`, so in CI the test cannot be skipped).
 
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn python() -> Option<String> {
-    let py = std::env::var("PSI_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Command::new(&py)
-        .args(["-c", "import zenoh"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if ok {
-        return Some(py);
-    }
-    assert!(
-        std::env::var_os("PSI_REQUIRE_INTEROP").is_none(),
-        "PSI_REQUIRE_INTEROP is set but `{py}` cannot import zenoh (pip install eclipse-zenoh==1.10.2)"
-    );
-    eprintln!(
-        "skipping: `{py}` has no `zenoh` module (pip install eclipse-zenoh==1.10.2, or run .ci/run)"
-    );
-    None
-}
 
 /// Runs `episodes` tracks of `frames` frames from a psi producer to the Python reader (as the
 /// graph's `viewer` node) and returns the reader's summary.
@@ -108,7 +90,9 @@ fn read_from_python(py: &str, episodes: usize, frames: usize) -> serde_json::Val
 
 #[test]
 fn python_zenoh_client_reads_a_stream_as_a_graph_node() {
-    let Some(py) = python() else { return };
+    let Some(py) = common::python_zenoh() else {
+        return;
+    };
     read_from_python(&py, 6, 40);
 }
 
@@ -116,7 +100,9 @@ fn python_zenoh_client_reads_a_stream_as_a_graph_node() {
 /// format lets a plain client take them apart, in order.
 #[test]
 fn python_zenoh_client_reads_a_burst_that_travels_in_batches() {
-    let Some(py) = python() else { return };
+    let Some(py) = common::python_zenoh() else {
+        return;
+    };
     let v = read_from_python(&py, 400, 2);
     let batches: Vec<u64> = v["batches"]
         .as_array()
@@ -136,7 +122,9 @@ fn python_zenoh_client_reads_a_burst_that_travels_in_batches() {
 
 #[test]
 fn python_zenoh_client_feeds_a_stream_into_a_running_graph() {
-    let Some(py) = python() else { return };
+    let Some(py) = common::python_zenoh() else {
+        return;
+    };
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     let report = dir.path().join("report.json");

@@ -1,4 +1,4 @@
-# expect: 7:24 invalid config for `demo.tracks`
+# expect: 7:24 invalid config for node `demos` (`demo.tracks`)
 # expect: 11:7 unknown field `gate`
 name: config
 nodes:

@@ -835,7 +835,10 @@ impl Validator {
                 self.push(
                     Problem::at(
                         loc,
-                        format!("invalid config for `{}`: {}", info.name, e.message),
+                        format!(
+                            "invalid config for node `{}` (`{}`): {}",
+                            raw.id, info.name, e.message
+                        ),
                         "in this config",
                     )
                     .help(format!("`psi operators {}` shows its config", info.name)),
@@ -843,9 +846,15 @@ impl Validator {
                 Arc::new(())
             }
             Err(ConfigError::Check(why)) => {
+                // A check of the whole config names its keys; if one of them came from a
+                // `--set` override, the problem points at the override, not the file.
+                let loc = overridden_key_named(&config_value, &why).unwrap_or(config_value.loc);
                 self.push(Problem::at(
-                    config_value.loc,
-                    format!("invalid config for `{}`: {why}", info.name),
+                    loc,
+                    format!(
+                        "invalid config for node `{}` (`{}`): {why}",
+                        raw.id, info.name
+                    ),
                     "in this config",
                 ));
                 Arc::new(())
@@ -1354,6 +1363,33 @@ pub struct NewNode {
     pub inputs: Vec<(String, Vec<(String, String)>)>,
     /// Queue capacity of every input.
     pub queue: usize,
+}
+
+/// The location of a value in `config` that came from a `--set` override and whose key (or
+/// dotted path, `training.lr`) `why` names in backticks.
+fn overridden_key_named(config: &Value, why: &str) -> Option<Loc> {
+    fn walk(v: &Value, path: &str, why: &str) -> Option<Loc> {
+        if let Kind::Map(entries) = &v.kind {
+            for (k, child) in entries {
+                let p = if path.is_empty() {
+                    k.name.clone()
+                } else {
+                    format!("{path}.{}", k.name)
+                };
+                if let Some(l) = walk(child, &p, why) {
+                    return Some(l);
+                }
+            }
+            return None;
+        }
+        let named = why.contains(&format!("`{path}`"))
+            || path
+                .rsplit('.')
+                .next()
+                .is_some_and(|last| why.contains(&format!("`{last}`")));
+        (crate::diag::override_index(v.loc).is_some() && named).then_some(v.loc)
+    }
+    walk(config, "", why)
 }
 
 #[cfg(test)]

@@ -125,7 +125,10 @@ fn operator_config_is_checked_against_its_type() {
     let ps = problems(
         "name: g\nnodes:\n  - id: src\n    operator: test.count\n    config:\n      count: -3\n      sise: 2\n",
     );
-    assert!(has(&ps, 6, "invalid config for `test.count`"), "{ps:#?}");
+    assert!(
+        has(&ps, 6, "invalid config for node `src` (`test.count`)"),
+        "{ps:#?}"
+    );
     let ps = problems("name: g\nnodes:\n  - {id: src, operator: test.count}\n");
     assert!(has(&ps, 3, "missing field `count`"), "{ps:#?}");
     let ps = problems("name: g\nnodes:\n  - {id: src, operator: test.forever, config: {x: 1}}\n");

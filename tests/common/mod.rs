@@ -2,6 +2,7 @@
 //! processes a test starts (killed by pid if they overstay).
 #![allow(dead_code)]
 
+use std::path::Path;
 use std::process::{Child, Output};
 use std::time::{Duration, Instant};
 
@@ -36,4 +37,68 @@ pub fn text(b: &[u8]) -> String {
 pub fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
     TURN.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// `--set` overrides that make configs/laptop.yaml (or configs/lab.yaml, node for node the
+/// same) a tenth of its size, writing its report to `out`, with `seed` for the demonstrations
+/// (and the policies' initial weights).
+pub fn small_laptop(out: &Path, seed: u64) -> Vec<String> {
+    let out = out.display();
+    let mut set = vec![
+        // 320×240 frames: a quarter of the rendering and tracking.
+        "capture.config.episodes=5".to_string(),
+        format!("capture.config.seed={seed}"),
+        "capture.config.width=320".into(),
+        "capture.config.height=240".into(),
+        "icp.config.min_points=60".into(),
+        "model.config.min_points=60".into(),
+        "clips.config.episodes=4".into(),
+        format!("report.config.out={out}"),
+        format!("pretrain.config.out={out}/policies"),
+        format!("train.config.out={out}/policies"),
+        "evaluate.config.holdout=2".into(),
+        "evaluate.config.scaling.demos=[1, 2]".into(),
+        "evaluate.config.training.width=32".into(),
+        "evaluate.config.training.height=24".into(),
+        "evaluate.config.training.channels=8".into(),
+        "evaluate.config.training.epochs_scale=0.02".into(),
+        format!("evaluate.config.training.seed={seed}"),
+        // The pretrained network is the task policies' (width, height, channels, seed).
+        "pretrain-job.config.width=32".into(),
+        "pretrain-job.config.height=24".into(),
+        "pretrain-job.config.channels=8".into(),
+        format!("pretrain-job.config.seed={seed}"),
+        "pretrain-job.config.epochs_scale=0.02".into(),
+    ];
+    for data in ["icp", "model", "panda", "gen3", "ur5e", "oracle", "clips"] {
+        set.push(format!(
+            "data-{data}.config.path={out}/datasets/{data}.safetensors"
+        ));
+    }
+    set.into_iter()
+        .flat_map(|s| ["--set".to_string(), s])
+        .collect()
+}
+
+/// A Python with `eclipse-zenoh`, or `None` (the test then skips, saying so). `PSI_PYTHON`
+/// names it (`python3` otherwise); with `PSI_REQUIRE_INTEROP` set, as `.ci/run` sets it, a
+/// missing module fails the test instead of skipping it.
+pub fn python_zenoh() -> Option<String> {
+    let py = std::env::var("PSI_PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = std::process::Command::new(&py)
+        .args(["-c", "import zenoh"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if ok {
+        return Some(py);
+    }
+    assert!(
+        std::env::var_os("PSI_REQUIRE_INTEROP").is_none(),
+        "PSI_REQUIRE_INTEROP is set but `{py}` cannot import zenoh (pip install eclipse-zenoh==1.10.2)"
+    );
+    eprintln!(
+        "skipping: `{py}` has no `zenoh` module (pip install eclipse-zenoh==1.10.2, or run .ci/run)"
+    );
+    None
 }

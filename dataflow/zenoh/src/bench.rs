@@ -1,6 +1,7 @@
 //! `psi bench transport`: psi's zenoh transport between two processes, side by side with raw
-//! zenoh measured in the same run, and the job throughput of a distributed pool with one and
-//! two worker processes.
+//! zenoh measured in the same run; the job throughput of a distributed pool with one and two
+//! worker processes; and a camera's stream (640×480 RGB-D frames at 30 fps) between two
+//! processes: frames/s sustained and latency percentiles.
 //!
 //! Every case runs as separate processes of the `psi` executable on 127.0.0.1 with explicit
 //! endpoints (multicast scouting off). Throughput is messages / (last receive − first send);
@@ -233,6 +234,22 @@ pub struct PoolRow {
     pub speedup: f64,
 }
 
+/// A camera's frames between two processes, paced at the camera's rate.
+#[derive(Clone, Debug, Serialize)]
+pub struct CameraRow {
+    pub width: u32,
+    pub height: u32,
+    /// Bytes per frame: `rgb8` color (3 B/pixel) and `16UC1` depth (2 B/pixel) in one message.
+    pub frame_bytes: usize,
+    pub offered_fps: f64,
+    pub frames_sent: u64,
+    pub frames_received: u64,
+    /// Frames received / (last receive − first send).
+    pub fps: f64,
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+}
+
 /// What `psi bench transport` runs.
 #[derive(Clone, Debug)]
 pub struct TransportPlan {
@@ -244,6 +261,13 @@ pub struct TransportPlan {
     pub latency_interval_us: fn(usize) -> u64,
     pub pool_jobs: u64,
     pub pool_job_us: u64,
+    /// Run the pool case.
+    pub pool: bool,
+    /// Frames of the camera case (0: skip it), at `camera_fps`, `camera_width` × `camera_height`.
+    pub camera_frames: u64,
+    pub camera_fps: f64,
+    pub camera_width: u32,
+    pub camera_height: u32,
     /// Runs of every transport case; the table gives their medians (this VM's neighbours move
     /// single runs by tens of percent).
     pub repeat: usize,
@@ -262,6 +286,11 @@ impl Default for TransportPlan {
             latency_interval_us: |size| if size <= 128 * 1024 { 1_000 } else { 10_000 },
             pool_jobs: 60,
             pool_job_us: 50_000,
+            pool: true,
+            camera_frames: 300,
+            camera_fps: 30.0,
+            camera_width: 640,
+            camera_height: 480,
             repeat: 1,
         }
     }
@@ -458,7 +487,7 @@ fn pool_case(
 pub fn run(
     exe: &Path,
     plan: &TransportPlan,
-) -> Result<(Vec<TransportRow>, Vec<PoolRow>), BoxError> {
+) -> Result<(Vec<TransportRow>, Vec<PoolRow>, Option<CameraRow>), BoxError> {
     let dir = std::env::temp_dir().join(format!("psi-bench-transport-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let mut rows = Vec::new();
@@ -502,25 +531,48 @@ pub fn run(
             latency_ratio: psi_lat / raw_lat,
         });
     }
-    let one = pool_case(exe, &dir, 1, plan)?;
-    let two = pool_case(exe, &dir, 2, plan)?;
-    let base = one.msgs_per_s();
-    let pool = vec![
-        PoolRow {
+    let mut pool = Vec::new();
+    if plan.pool {
+        let one = pool_case(exe, &dir, 1, plan)?;
+        let two = pool_case(exe, &dir, 2, plan)?;
+        let base = one.msgs_per_s();
+        pool.push(PoolRow {
             worker_processes: 1,
             jobs: one.count,
             jobs_per_s: base,
             speedup: 1.0,
-        },
-        PoolRow {
+        });
+        pool.push(PoolRow {
             worker_processes: 2,
             jobs: two.count,
             jobs_per_s: two.msgs_per_s(),
             speedup: two.msgs_per_s() / base,
-        },
-    ];
+        });
+    }
+    let camera = (plan.camera_frames > 0)
+        .then(|| camera_case(exe, &dir, plan))
+        .transpose()?;
     let _ = std::fs::remove_dir_all(&dir);
-    Ok((rows, pool))
+    Ok((rows, pool, camera))
+}
+
+/// RGB-D frames (color and depth in one message) at the camera's rate, psi to psi.
+fn camera_case(exe: &Path, dir: &Path, plan: &TransportPlan) -> Result<CameraRow, BoxError> {
+    let pixels = plan.camera_width as usize * plan.camera_height as usize;
+    let frame_bytes = pixels * (3 + 2);
+    let interval_us = (1e6 / plan.camera_fps.max(1e-3)).round() as u64;
+    let r = psi_case(exe, dir, frame_bytes, plan.camera_frames, interval_us)?;
+    Ok(CameraRow {
+        width: plan.camera_width,
+        height: plan.camera_height,
+        frame_bytes,
+        offered_fps: plan.camera_fps,
+        frames_sent: plan.camera_frames,
+        frames_received: r.count,
+        fps: r.msgs_per_s(),
+        p50_ms: r.p50_us.unwrap_or(f64::NAN) / 1e3,
+        p99_ms: r.p99_us.unwrap_or(f64::NAN) / 1e3,
+    })
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -533,19 +585,23 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// The tables `psi bench transport` prints.
-pub fn tables(rows: &[TransportRow], pool: &[PoolRow]) -> String {
-    let mut s = format!(
-        "{:>10}  {:>12}  {:>14}  {:>12}  {:>7}  {:>10}  {:>12}  {:>10}  {:>7}\n",
-        "size",
-        "raw msg/s",
-        "raw+thread/s",
-        "psi msg/s",
-        "ratio",
-        "raw p50 µs",
-        "+thread p50",
-        "psi p50 µs",
-        "ratio"
-    );
+/// The benchmark's tables, as `psi bench transport` prints them.
+pub fn tables(rows: &[TransportRow], pool: &[PoolRow], camera: Option<&CameraRow>) -> String {
+    let mut s = String::new();
+    if !rows.is_empty() {
+        s.push_str(&format!(
+            "{:>10}  {:>12}  {:>14}  {:>12}  {:>7}  {:>10}  {:>12}  {:>10}  {:>7}\n",
+            "size",
+            "raw msg/s",
+            "raw+thread/s",
+            "psi msg/s",
+            "ratio",
+            "raw p50 µs",
+            "+thread p50",
+            "psi p50 µs",
+            "ratio"
+        ));
+    }
     for r in rows {
         s.push_str(&format!(
             "{:>10}  {:>12.0}  {:>14.0}  {:>12.0}  {:>7.2}  {:>10.1}  {:>12.1}  {:>10.1}  {:>7.2}\n",
@@ -560,14 +616,30 @@ pub fn tables(rows: &[TransportRow], pool: &[PoolRow]) -> String {
             r.latency_ratio
         ));
     }
-    s.push_str(&format!(
-        "\n{:>16}  {:>6}  {:>8}  {:>8}\n",
-        "worker processes", "jobs", "jobs/s", "speedup"
-    ));
+    if !pool.is_empty() {
+        s.push_str(&format!(
+            "\n{:>16}  {:>6}  {:>8}  {:>8}\n",
+            "worker processes", "jobs", "jobs/s", "speedup"
+        ));
+    }
     for p in pool {
         s.push_str(&format!(
             "{:>16}  {:>6}  {:>8.1}  {:>7.2}×\n",
             p.worker_processes, p.jobs, p.jobs_per_s, p.speedup
+        ));
+    }
+    if let Some(c) = camera {
+        s.push_str(&format!(
+            "\ncamera: {}×{} RGB-D ({} a frame) offered at {:.0} fps: {} of {} frames, {:.2} fps, p50 {:.2} ms, p99 {:.2} ms\n",
+            c.width,
+            c.height,
+            crate::report::human_bytes(c.frame_bytes as u64),
+            c.offered_fps,
+            c.frames_received,
+            c.frames_sent,
+            c.fps,
+            c.p50_ms,
+            c.p99_ms
         ));
     }
     s

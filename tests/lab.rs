@@ -1,0 +1,247 @@
+//! `configs/lab.yaml`, the PSI pipeline placed on a lab's machines, run as a lab runs it: one
+//! `psi run --machine` process per machine on loopback (multicast scouting off, explicit
+//! endpoints), two simulation workers of which one is killed mid-run, and a stray zenoh client
+//! asking everything for everything. The labels, the datasets and the report must be those of
+//! the in-process main job (`configs/laptop.yaml`) at the same small scale.
+
+mod common;
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{free_port, small_laptop, text};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn psi(args: &[String]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_psi"));
+    c.args(args).current_dir(root()).env("NO_COLOR", "1");
+    c
+}
+
+fn s(v: &[&str]) -> Vec<String> {
+    v.iter().map(|x| x.to_string()).collect()
+}
+
+/// A process whose output is read as it comes (a pipe left full would stall it).
+struct Running {
+    child: Child,
+    stdout: std::thread::JoinHandle<Vec<u8>>,
+    stderr: std::thread::JoinHandle<Vec<u8>>,
+}
+
+fn spawn(mut c: Command) -> Running {
+    let mut child = c
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the process starts");
+    let read = |mut r: Box<dyn Read + Send>| {
+        std::thread::spawn(move || {
+            let mut b = Vec::new();
+            let _ = r.read_to_end(&mut b);
+            b
+        })
+    };
+    let stdout = read(Box::new(child.stdout.take().unwrap()));
+    let stderr = read(Box::new(child.stderr.take().unwrap()));
+    Running {
+        child,
+        stdout,
+        stderr,
+    }
+}
+
+impl Running {
+    /// Wait at most `limit` (then kill it: it is ours): success, stdout, stderr.
+    fn finish(mut self, limit: Duration) -> (bool, String, String) {
+        let t = Instant::now();
+        let mut ok = false;
+        while t.elapsed() < limit {
+            if let Some(st) = self.child.try_wait().unwrap() {
+                ok = st.success();
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        if t.elapsed() >= limit {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+        let out = text(&self.stdout.join().unwrap_or_default());
+        let err = text(&self.stderr.join().unwrap_or_default());
+        (ok, out, err)
+    }
+}
+
+/// The laptop job's small-scale overrides, for `graph`, writing to `out`.
+fn small(graph: &str, out: &Path) -> Vec<String> {
+    let mut a = s(&["run", graph]);
+    a.extend(small_laptop(out, 0));
+    a
+}
+
+/// What must be the same in two runs: every dataset byte for byte, every labelled pair, and
+/// the report's rows and trials (not its timings).
+fn outcome(out: &Path) -> (Vec<(String, Vec<u8>)>, serde_json::Value, serde_json::Value) {
+    let mut datasets: Vec<(String, Vec<u8>)> = std::fs::read_dir(out.join("datasets"))
+        .unwrap_or_else(|e| panic!("{}: {e}", out.join("datasets").display()))
+        .map(|e| e.unwrap().path())
+        .map(|p| {
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            (name, std::fs::read(&p).unwrap())
+        })
+        .collect();
+    datasets.sort();
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap();
+    (datasets, r["rows"].clone(), r["trials"].clone())
+}
+
+/// The coordinator's per-worker job counts (`pool jobs` lines), summed.
+fn jobs_counted(log: &str) -> u64 {
+    log.lines()
+        .filter(|l| l.contains("pool jobs"))
+        .filter_map(|l| l.rsplit("jobs=").next()?.trim().parse::<u64>().ok())
+        .sum()
+}
+
+#[test]
+fn the_lab_graph_on_six_processes_gives_the_laptop_result_though_a_worker_dies() {
+    let _turn = common::one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let (reference, lab) = (dir.path().join("laptop"), dir.path().join("lab"));
+
+    // The main job in one process, in-process transport.
+    let mut a = small("configs/laptop.yaml", &reference);
+    a.push("-q".into());
+    let o = psi(&a).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+
+    // The same graph as a lab runs it: capture host, GPU box and robot PC listen; the
+    // workers connect to all three. Two simulation workers, one training worker.
+    let ports = [free_port(), free_port(), free_port()];
+    let ep = |i: usize| format!("tcp/127.0.0.1:{}", ports[i]);
+    let mut graph = small("configs/lab.yaml", &lab);
+    graph.extend(s(&["-q", "--set", "zenoh.peer_timeout_s=30"]));
+    let start = |machine: &str, listen: Option<usize>, connect: &[usize]| -> Running {
+        let mut a = graph.clone();
+        a.extend(s(&["--machine", machine]));
+        if let Some(i) = listen {
+            a.extend(["--listen".to_string(), ep(i)]);
+        }
+        for &i in connect {
+            a.extend(["--connect".to_string(), ep(i)]);
+        }
+        spawn(psi(&a))
+    };
+    let capture = start("capture-host", Some(0), &[]);
+    let gpu = start("gpu-box", Some(1), &[0]);
+    let robot = start("robot-pc", Some(2), &[0, 1]);
+    let doomed = start("sim-worker", None, &[0, 1, 2]);
+    let worker = start("sim-worker", None, &[0, 1, 2]);
+    let trainer = start("train-worker", None, &[0, 1, 2]);
+
+    // A zenoh user exploring the network: `get` on `**` and on the job keys, all run long.
+    std::thread::sleep(Duration::from_secs(1));
+    let stray = common::python_zenoh().map(|py| {
+        let mut c = Command::new(py);
+        c.arg(root().join("tests/interop/zenoh_get_all.py"))
+            .args([ep(1), "60".into()]);
+        spawn(c)
+    });
+
+    // Kill one simulation worker with SIGKILL once the first dataset is written (labelling is
+    // under way and the other pools still have jobs): its leases must be re-issued.
+    let t = Instant::now();
+    while !lab.join("datasets").is_dir() && t.elapsed() < Duration::from_secs(240) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut doomed = doomed;
+    doomed.child.kill().unwrap();
+    let (_, _, doomed_log) = doomed.finish(Duration::from_secs(10));
+
+    let limit = Duration::from_secs(300);
+    let outputs: Vec<(&str, (bool, String, String))> = [
+        ("capture-host", capture),
+        ("gpu-box", gpu),
+        ("robot-pc", robot),
+        ("sim-worker", worker),
+        ("train-worker", trainer),
+    ]
+    .into_iter()
+    .map(|(m, c)| (m, c.finish(limit)))
+    .collect();
+    for (m, (ok, _, err)) in &outputs {
+        assert!(ok, "{m}: {err}\n(the killed worker said: {doomed_log})");
+    }
+    let gpu_log = outputs[1].1.2.clone();
+    assert!(
+        gpu_log.contains("a worker process left; re-issuing its jobs"),
+        "the worker was not killed mid-run:\n{gpu_log}"
+    );
+    assert!(jobs_counted(&gpu_log) > 0, "{gpu_log}");
+    for l in gpu_log.lines().filter(|l| l.contains("pool")) {
+        eprintln!("gpu-box: {l}");
+    }
+    // Every pair labelled exactly once: the datasets are the in-process run's, byte for byte,
+    // and so is every trial of the report.
+    let (want, got) = (outcome(&reference), outcome(&lab));
+    assert_eq!(
+        want.0.iter().map(|d| &d.0).collect::<Vec<_>>(),
+        got.0.iter().map(|d| &d.0).collect::<Vec<_>>()
+    );
+    for (w, g) in want.0.iter().zip(&got.0) {
+        assert!(
+            w.1 == g.1,
+            "dataset {} differs from the in-process run's",
+            w.0
+        );
+    }
+    assert_eq!(want.1, got.1, "the report's rows");
+    assert_eq!(want.2, got.2, "the report's trials");
+
+    // The stray client reached the run (it got replies) and was never handed a job.
+    if let Some(p) = stray {
+        let (ok, out, err) = p.finish(Duration::from_secs(60));
+        assert!(ok, "the stray client: {err}");
+        let v: serde_json::Value =
+            serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
+        assert!(v["queries"].as_u64().unwrap() > 10, "{v}");
+        assert_eq!(v["jobs"], 0, "a stray `get` was handed a job: {v}");
+        eprintln!("the stray client: {v}");
+        assert!(
+            gpu_log.contains("job queries from clients that are no live worker"),
+            "{gpu_log}"
+        );
+    }
+}
+
+/// `psi check --json`'s view of a graph: each node's id, operator, config and inputs.
+fn nodes(graph: &str) -> Vec<(String, String, serde_json::Value, serde_json::Value)> {
+    let o = psi(&s(&["check", graph, "--json"])).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    v["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| {
+            (
+                n["id"].as_str().unwrap().to_string(),
+                n["operator"].as_str().unwrap().to_string(),
+                n["config"].clone(),
+                n["inputs"].clone(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn the_lab_graph_is_the_laptop_graph_node_for_node() {
+    assert_eq!(nodes("configs/lab.yaml"), nodes("configs/laptop.yaml"));
+}
