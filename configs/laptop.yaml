@@ -154,7 +154,9 @@ nodes:
   - id: train
     operator: imitate.train
     config: {out: ../report/policies}
-    inputs: {jobs: evaluate/jobs}
+    # A job trains one policy for minutes: a worker process holds one job besides the one it
+    # runs (its input queue of 1), so a lab's training machines share the 42 jobs evenly.
+    inputs: {jobs: {from: evaluate/jobs, queue: 1}}
   - id: predict
     operator: imitate.predict
     inputs: {policies: train/policies, requests: evaluate/requests, episode: capture/episode, color: capture/color, mask: capture/mask}

@@ -13,6 +13,7 @@ mod demo;
 mod eval;
 mod imitate;
 mod perceive;
+mod pool_bench;
 mod robot;
 mod sim;
 

@@ -61,6 +61,29 @@ pub enum SimCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The paper-sized Simulate step (4 tasks × 50 demonstrations × K = 8 = 1,600 pairs)
+    /// through a distributed `simulate.label` pool of 1, 2, 4 worker processes (one thread
+    /// each) on 127.0.0.1: pairs/s from the first job leased to the last done, optionally with
+    /// added link latency between the workers and the coordinator.
+    PoolBench {
+        /// Demonstrations per task.
+        #[arg(long, default_value_t = 50)]
+        episodes: u64,
+        #[arg(long, default_value = "xarm7")]
+        robot: String,
+        /// Worker process counts to run.
+        #[arg(long, value_delimiter = ',', default_values_t = [1usize, 2, 4])]
+        workers: Vec<usize>,
+        /// One-way link latencies to add between the workers and the coordinator, ms (a
+        /// delaying TCP relay; 0 = direct).
+        #[arg(long, value_delimiter = ',', default_values_t = [0.0f64])]
+        latency_ms: Vec<f64>,
+        /// Runs of every case, interleaved; the table gives medians.
+        #[arg(long, default_value_t = 1)]
+        repeat: usize,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// A synthetic demonstration as the Simulate step sees it: object poses in the robot base
@@ -392,6 +415,32 @@ fn write_rollouts(
 
 pub fn run(command: SimCommand) -> ExitCode {
     match command {
+        SimCommand::PoolBench {
+            episodes,
+            robot,
+            workers,
+            latency_ms,
+            repeat,
+            json,
+        } => {
+            if workers.contains(&0) || latency_ms.iter().any(|l| !(0.0..=1000.0).contains(l)) {
+                eprintln!("error: --workers must be ≥ 1 and --latency-ms within 0..=1000");
+                return ExitCode::from(2);
+            }
+            if !latency_ms.contains(&0.0) && latency_ms.len() > 1 {
+                eprintln!("note: without a 0 in --latency-ms there is no column to compare with");
+            }
+            crate::pool_bench::run(
+                crate::pool_bench::Plan {
+                    episodes,
+                    robot,
+                    workers,
+                    latency_ms,
+                    repeat,
+                },
+                json,
+            )
+        }
         SimCommand::Label {
             robot,
             episode,

@@ -126,6 +126,14 @@ impl QueueSender {
         }
     }
 
+    /// Free places in the queue now (a pool's job puller asks for that many jobs).
+    pub fn room(&self) -> usize {
+        self.tx
+            .capacity()
+            .map(|c| c.saturating_sub(self.tx.len()))
+            .unwrap_or(usize::MAX)
+    }
+
     /// Messages this edge has dropped so far.
     pub fn drops(&self) -> u64 {
         self.drops.load(Ordering::Relaxed)

@@ -55,6 +55,9 @@ const REPLY_WAIT: &[u8] = b"WAIT";
 const REPLY_END: &[u8] = b"END";
 const REPLY_JOB: &[u8] = b"JOB";
 
+/// The most jobs one query leases.
+const MAX_JOBS_PER_QUERY: usize = 64;
+
 thread_local! {
     /// The job (and its lease's attempt) the current thread's operator is handling (set
     /// around `on_message`).
@@ -135,6 +138,10 @@ struct State {
     stray_results: u64,
     /// When the last job was done with the upstream ended (the shutdown's start).
     drained_at: Option<Instant>,
+    /// When the first job was leased (the pool's throughput is measured from here).
+    first_lease_at: Option<Instant>,
+    /// Jobs done.
+    done: u64,
 }
 
 /// The coordinator of one pool, in its upstream producer's process.
@@ -193,13 +200,22 @@ impl Coordinator {
                     .attachment()
                     .map(|a| String::from_utf8_lossy(&a.to_bytes()).into_owned())
                     .unwrap_or_default();
-                let (payload, attachment) = me.lease_next(&worker);
-                if let Err(e) = query
-                    .reply(jobs_key.clone(), payload)
-                    .attachment(attachment)
-                    .wait()
-                {
-                    tracing::warn!("cannot answer a job request: {e}");
+                // How many jobs the worker has room for (u32 LE in the query's payload; at
+                // most MAX_JOBS_PER_QUERY): one query leases that many, so a link's round trip
+                // is paid once for them all.
+                let want = query
+                    .payload()
+                    .and_then(|p| <[u8; 4]>::try_from(p.to_bytes().as_ref()).ok())
+                    .map(|b| (u32::from_le_bytes(b) as usize).clamp(1, MAX_JOBS_PER_QUERY))
+                    .unwrap_or(1);
+                for (payload, attachment) in me.lease_next(&worker, want) {
+                    if let Err(e) = query
+                        .reply(jobs_key.clone(), payload)
+                        .attachment(attachment)
+                        .wait()
+                    {
+                        tracing::warn!("cannot answer a job request: {e}");
+                    }
                 }
             })
             .wait()
@@ -334,13 +350,15 @@ impl Coordinator {
         self.check_end(&mut st);
     }
 
-    fn lease_next(&self, worker: &str) -> (Bytes, Vec<u8>) {
+    /// Lease up to `want` jobs to `worker`: one reply per job, or a single "wait" / "end".
+    fn lease_next(&self, worker: &str, want: usize) -> Vec<(Bytes, Vec<u8>)> {
         let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        let st = &mut *st;
         // Only a live worker process gets a job: a stray `get` (no id, a malformed one, or one
         // whose liveliness token is not there) is told to wait, and counted.
         if !valid_worker_id(worker) || !st.workers.contains_key(worker) {
             st.stray_queries += 1;
-            return (Bytes::new(), REPLY_WAIT.to_vec());
+            return vec![(Bytes::new(), REPLY_WAIT.to_vec())];
         }
         // Expired leases go back to the front of the queue.
         let now = Instant::now();
@@ -357,7 +375,11 @@ impl Coordinator {
             }
             st.pending.push_front(id);
         }
-        while let Some(id) = st.pending.pop_front() {
+        let mut leased = Vec::new();
+        while leased.len() < want {
+            let Some(id) = st.pending.pop_front() else {
+                break;
+            };
             if let Some(job) = st.jobs.get_mut(&id)
                 && job.lease.is_none()
             {
@@ -372,13 +394,17 @@ impl Coordinator {
                     }
                     .to_wire(),
                 );
-                return (job.msg.body.clone(), att);
+                leased.push((job.msg.body.clone(), att));
             }
         }
+        if !leased.is_empty() {
+            st.first_lease_at.get_or_insert(now);
+            return leased;
+        }
         if st.upstream_ended && st.jobs.is_empty() {
-            (Bytes::new(), REPLY_END.to_vec())
+            vec![(Bytes::new(), REPLY_END.to_vec())]
         } else {
-            (Bytes::new(), REPLY_WAIT.to_vec())
+            vec![(Bytes::new(), REPLY_WAIT.to_vec())]
         }
     }
 
@@ -443,6 +469,7 @@ impl Coordinator {
                     return;
                 }
                 st.jobs.remove(&job);
+                st.done += 1;
                 st.partial.retain(|(j, _), _| *j != job);
                 if let Some(w) = st.workers.get_mut(worker) {
                     w.jobs_done += 1;
@@ -548,7 +575,13 @@ impl Coordinator {
         if st.ended || !st.upstream_ended || !st.jobs.is_empty() {
             return;
         }
-        st.drained_at.get_or_insert_with(Instant::now);
+        if st.drained_at.is_none() {
+            st.drained_at = Some(Instant::now());
+            if let Some(t) = st.first_lease_at {
+                let s = t.elapsed().as_secs_f64();
+                tracing::info!(pool = %self.pool, jobs = st.done, seconds = s, "the last job is done: {} jobs in {s:.3} s from the first lease, {:.1} jobs/s", st.done, st.done as f64 / s.max(1e-9));
+            }
+        }
         if st.workers.values().any(|w| !w.finished) {
             return;
         }
@@ -627,34 +660,59 @@ pub(super) fn spawn_puller(
                 if sink.lock().unwrap_or_else(|p| p.into_inner()).is_none() {
                     break;
                 }
-                let replies = match session.get(keys.jobs.clone()).attachment(zid.clone()).timeout(Duration::from_secs(2)).wait() {
+                // Ask for as many jobs as the pool's queue has room for (jobs are pulled only
+                // when a worker will soon be free; a full queue waits here, not on the link).
+                let room = match sink.lock().unwrap_or_else(|p| p.into_inner()).as_ref() {
+                    Some(s) => s.room(),
+                    None => break,
+                };
+                if room == 0 {
+                    last_answer = std::time::Instant::now();
+                    std::thread::sleep(Duration::from_millis(1));
+                    continue;
+                }
+                let want = room.min(MAX_JOBS_PER_QUERY) as u32;
+                let replies = match session
+                    .get(keys.jobs.clone())
+                    .attachment(zid.clone())
+                    .payload(want.to_le_bytes().to_vec())
+                    // Every reply is a different job under the same key: zenoh's default
+                    // consolidation would keep only the last.
+                    .consolidation(zenoh::query::ConsolidationMode::None)
+                    .timeout(Duration::from_secs(2))
+                    .wait()
+                {
                     Ok(r) => r,
                     Err(_) => {
                         std::thread::sleep(Duration::from_millis(100));
                         continue;
                     }
                 };
-                let mut got = None;
+                let mut got = Vec::new();
                 while let Ok(r) = replies.recv() {
                     if let Ok(s) = r.result() {
                         last_answer = std::time::Instant::now();
                         let att = s.attachment().map(|a| a.to_bytes().into_owned()).unwrap_or_default();
-                        got = Some((att, Bytes::from(s.payload().to_bytes().into_owned())));
+                        got.push((att, Bytes::from(s.payload().to_bytes().into_owned())));
                     }
                 }
-                match got {
-                    Some((att, _)) if att == REPLY_END => break,
-                    Some((att, body)) if att.starts_with(REPLY_JOB) && att.len() >= REPLY_JOB.len() + 4 => match Message::from_wire(Bytes::copy_from_slice(&att[REPLY_JOB.len() + 4..])) {
+                if got.iter().any(|(att, _)| att == REPLY_END) {
+                    break;
+                }
+                let mut jobs = 0;
+                for (att, body) in got {
+                    if !(att.starts_with(REPLY_JOB) && att.len() >= REPLY_JOB.len() + 4) {
+                        continue;
+                    }
+                    let at = REPLY_JOB.len();
+                    match Message::from_wire(Bytes::copy_from_slice(&att[at + 4..])) {
                         Ok(mut msg) => {
                             msg.body = body;
-                            let at = REPLY_JOB.len();
                             let attempt = u32::from_le_bytes([att[at], att[at + 1], att[at + 2], att[at + 3]]);
                             attempts.lock().unwrap_or_else(|p| p.into_inner()).insert(msg.header.seq, attempt);
-                            idle = Duration::from_millis(1);
+                            jobs += 1;
                             let guard = sink.lock().unwrap_or_else(|p| p.into_inner());
                             match guard.as_ref() {
-                                // Blocks while the pool's queue is full: jobs are pulled only
-                                // when a worker will soon be free.
                                 Some(s) => {
                                     let _ = s.push(msg, &never);
                                 }
@@ -662,12 +720,14 @@ pub(super) fn spawn_puller(
                             }
                         }
                         Err(e) => tracing::warn!("ignoring a malformed job: {e}"),
-                    },
-                    _ => {
-                        // Nothing to do yet (or no coordinator answered): back off, bounded.
-                        std::thread::sleep(idle);
-                        idle = (idle * 2).min(Duration::from_millis(10));
                     }
+                }
+                if jobs > 0 {
+                    idle = Duration::from_millis(1);
+                } else {
+                    // Nothing to do yet (or no coordinator answered): back off, bounded.
+                    std::thread::sleep(idle);
+                    idle = (idle * 2).min(Duration::from_millis(10));
                 }
             }
             sink.lock().unwrap_or_else(|p| p.into_inner()).take();
