@@ -345,12 +345,21 @@ pub struct PredictArgs {
     /// The goal point in pixels (default: the episode's).
     #[arg(long, value_delimiter = ',', num_args = 2, value_names = ["U", "V"])]
     goal: Option<Vec<f32>>,
+    /// `flex` (CPU), `cuda` or `wgpu` (a build with `--features cuda` / `wgpu`).
+    #[arg(long, default_value = "flex")]
+    backend: String,
     #[arg(long)]
     json: bool,
 }
 
 pub fn predict_command(a: PredictArgs) -> ExitCode {
-    match predict(&a.checkpoint, &a.episode, a.goal.as_deref(), a.json) {
+    match predict(
+        &a.checkpoint,
+        &a.episode,
+        a.goal.as_deref(),
+        &a.backend,
+        a.json,
+    ) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
@@ -363,9 +372,11 @@ fn predict(
     checkpoint: &Path,
     episode: &Path,
     goal: Option<&[f32]>,
+    backend: &str,
     json: bool,
 ) -> Result<(), CliError> {
-    let predictor = Predictor::load(checkpoint).map_err(|e| e.to_string())?;
+    let device = psi_imitate::device_named(backend).map_err(|e| e.to_string())?;
+    let predictor = Predictor::load_on(checkpoint, device).map_err(|e| e.to_string())?;
     let folder = psi_capture::EpisodeFolder::open(episode).map_err(|e| e.to_string())?;
     let frame = folder.read_frame(0).map_err(|e| e.to_string())?;
     let info = &folder.info;

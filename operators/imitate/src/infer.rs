@@ -28,9 +28,13 @@ pub struct Predictor {
 }
 
 impl Predictor {
-    /// Load a checkpoint folder (or its `policy.safetensors`).
+    /// Load a checkpoint folder (or its `policy.safetensors`), on the CPU.
     pub fn load(path: &Path) -> Result<Predictor, TrainError> {
-        let device = crate::device();
+        Predictor::load_on(path, crate::device())
+    }
+
+    /// [`Predictor::load`] on `device` (see [`crate::device_named`]).
+    pub fn load_on(path: &Path, device: Device) -> Result<Predictor, TrainError> {
         let (policy, info) = load_policy(path, &device)?;
         Ok(Predictor {
             policy,
@@ -39,9 +43,17 @@ impl Predictor {
         })
     }
 
-    /// A policy sent as a `policy.safetensors`' bytes (`name` names it in errors).
+    /// A policy sent as a `policy.safetensors`' bytes (`name` names it in errors), on the CPU.
     pub fn from_safetensors(bytes: &[u8], name: &str) -> Result<Predictor, TrainError> {
-        let device = crate::device();
+        Predictor::from_safetensors_on(bytes, name, crate::device())
+    }
+
+    /// [`Predictor::from_safetensors`] on `device` (see [`crate::device_named`]).
+    pub fn from_safetensors_on(
+        bytes: &[u8],
+        name: &str,
+        device: Device,
+    ) -> Result<Predictor, TrainError> {
         let (policy, info) = load_policy_bytes(bytes, Path::new(name), &device)?;
         Ok(Predictor {
             policy,

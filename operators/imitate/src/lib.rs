@@ -33,7 +33,10 @@ pub fn device_named(name: &str) -> Result<burn::tensor::Device, ImitateError> {
         "cuda" => Ok(burn::tensor::Device::cuda(0)),
         #[cfg(feature = "wgpu")]
         "wgpu" => Ok(burn::tensor::Device::wgpu(Default::default())),
-        "cuda" | "wgpu" => Err(ImitateError::BackendNotBuilt(name.to_string())),
+        #[cfg(not(feature = "cuda"))]
+        "cuda" => Err(ImitateError::BackendNotBuilt(name.to_string())),
+        #[cfg(not(feature = "wgpu"))]
+        "wgpu" => Err(ImitateError::BackendNotBuilt(name.to_string())),
         other => Err(ImitateError::UnknownBackend(other.to_string())),
     }
 }

@@ -658,9 +658,20 @@ pub fn train_job(
 }
 
 /// `imitate.predict`'s config.
-#[derive(Clone, Debug, Default, Deserialize, schemars::JsonSchema)]
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
-pub struct PredictConfig {}
+pub struct PredictConfig {
+    /// `flex` (CPU, the default), `cuda` or `wgpu` (builds with those features).
+    pub backend: String,
+}
+
+impl Default for PredictConfig {
+    fn default() -> Self {
+        PredictConfig {
+            backend: "flex".into(),
+        }
+    }
+}
 
 /// `imitate.predict`: trained policies (from a stream) on requested episodes.
 pub struct PredictOp;
@@ -685,7 +696,8 @@ impl OperatorDef for PredictOp {
             "one prediction per request, naming its policy",
         )]
     }
-    fn build(_c: &PredictConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
+    fn build(c: &PredictConfig, b: &BuildInfo) -> Result<Instance, BoxError> {
+        let device = crate::device_named(&c.backend)?;
         if b.workers > 1 {
             return Err(format!(
                 "`{}` cannot be a work pool: it joins policies, requests and frames",
@@ -694,6 +706,7 @@ impl OperatorDef for PredictOp {
             .into());
         }
         Ok(Instance::Operator(Box::new(PredictJoin {
+            device,
             frames: FirstFrames::default(),
             observations: HashMap::new(),
             policies: HashMap::new(),
@@ -703,6 +716,8 @@ impl OperatorDef for PredictOp {
 }
 
 struct PredictJoin {
+    /// Where the policies run (`backend`).
+    device: burn::tensor::Device,
     frames: FirstFrames,
     observations: HashMap<String, FirstFrame>,
     policies: HashMap<String, Predictor>,
@@ -762,7 +777,8 @@ impl Operator for PredictJoin {
         match input {
             "policies" => {
                 let p = TrainedPolicy::decode(&msg.body)?;
-                let predictor = Predictor::from_safetensors(&p.safetensors, &p.key)?;
+                let predictor =
+                    Predictor::from_safetensors_on(&p.safetensors, &p.key, self.device.clone())?;
                 self.policies.insert(p.key, predictor);
             }
             "requests" => self.waiting.push(PredictionRequest::decode(&msg.body)?),
@@ -800,6 +816,13 @@ pub struct PolicyConfig {
     /// The checkpoint folder (or its `policy.safetensors`).
     #[serde(deserialize_with = "psi_operator::paths::resolve")]
     pub checkpoint: PathBuf,
+    /// `flex` (CPU, the default), `cuda` or `wgpu` (builds with those features).
+    #[serde(default = "flex")]
+    pub backend: String,
+}
+
+fn flex() -> String {
+    "flex".into()
 }
 
 /// `imitate.policy`.
@@ -824,7 +847,7 @@ impl OperatorDef for PolicyOp {
         )]
     }
     fn build(c: &PolicyConfig, _b: &BuildInfo) -> Result<Instance, BoxError> {
-        let predictor = Predictor::load(&c.checkpoint)?;
+        let predictor = Predictor::load_on(&c.checkpoint, crate::device_named(&c.backend)?)?;
         Ok(Instance::Operator(Box::new(PolicyRunner {
             predictor,
             frames: FirstFrames::default(),
