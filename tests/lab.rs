@@ -1,7 +1,7 @@
 //! `configs/lab.yaml`, the PSI pipeline placed on a lab's machines, run as a lab runs it: one
 //! `psi run --machine` process per machine on loopback (multicast scouting off, explicit
 //! endpoints), two simulation workers of which one is killed mid-run, and a stray zenoh client
-//! asking everything for everything. The labels, the datasets and the report must be those of
+//! asking everything for everything and deleting everything. The labels, the datasets and the report must be those of
 //! the in-process main job (`configs/laptop.yaml`) at the same small scale.
 
 mod common;
@@ -146,7 +146,8 @@ fn the_lab_graph_on_six_processes_gives_the_laptop_result_though_a_worker_dies()
     let worker = start("sim-worker", None, &[0, 1, 2]);
     let trainer = start("train-worker", None, &[0, 1, 2]);
 
-    // A zenoh user exploring the network: `get` on `**` and on the job keys, all run long.
+    // A zenoh user exploring the network: `get` on `**` and on the job keys, and `delete` on
+    // `**`, all run long.
     std::thread::sleep(Duration::from_secs(1));
     let stray = common::python_zenoh().map(|py| {
         let mut c = Command::new(py);
@@ -216,6 +217,11 @@ fn the_lab_graph_on_six_processes_gives_the_laptop_result_though_a_worker_dies()
         eprintln!("the stray client: {v}");
         assert!(
             gpu_log.contains("job queries from clients that are no live worker"),
+            "{gpu_log}"
+        );
+        // Its deletes reached the GPU box's inputs and ended none of them.
+        assert!(
+            gpu_log.contains("ignoring a delete that is no psi end-of-stream"),
             "{gpu_log}"
         );
     }

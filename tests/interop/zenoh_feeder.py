@@ -4,7 +4,8 @@ Usage: zenoh_feeder.py CONNECT_ENDPOINT NAMESPACE GRAPH NODE OUTPUT CONSUMER:INP
 
 Plays node NODE of the graph: announces it is alive, waits until every CONSUMER's INPUT is
 subscribed (their readiness tokens), publishes EPISODES `psi.msgs.PositionTrack` messages (JSON
-body, psi header as attachment), ends the stream with a delete, and waits until the consumer
+body, psi header as attachment), ends the stream with a delete (its attachment says what was
+sent), and waits until the consumer
 confirms the end (withdraws its token) before leaving.
 """
 import json
@@ -55,7 +56,9 @@ for e in range(episodes):
     observed = [[p[0] + 0.003 * math.sin(7 * k + e), p[1] + 0.003 * math.cos(5 * k), p[2]] for k, p in enumerate(truth)]
     body = {"episode": e, "method": "observed", "stamps_s": [k / 30.0 for k in range(n)], "positions": observed, "truth": truth}
     pub.put(json.dumps(body).encode(), attachment=header(f"{node}/{output}", e, "psi.msgs.PositionTrack", "json"))
-pub.delete()
+# End of stream: a delete whose attachment says what was sent ("PSIE", sent: u64 LE, last seq:
+# u64 LE); a plain delete would be ignored.
+pub.delete(attachment=b"PSIE" + struct.pack("<QQ", episodes, episodes - 1 if episodes else 2**64 - 1))
 
 deadline = time.time() + 30
 while any(ready(k) for k in ready_keys) and time.time() < deadline:

@@ -1,10 +1,11 @@
-"""A stray zenoh client: issues `get` on `**` (and on psi's pool keys) during a psi run.
+"""A stray zenoh client: issues `get` on `**` (and on psi's pool keys), and `delete` on `**`,
+during a psi run.
 
 Usage: zenoh_get_all.py CONNECT_ENDPOINT SECONDS
 
 Connects to one endpoint (multicast scouting off), then for SECONDS (at most 400 queries)
-asks every queryable in reach for everything, as any zenoh user exploring a network might,
-and prints a JSON summary: queries sent, replies received, and how many of those were psi
+asks every queryable in reach for everything and deletes everything, as a zenoh user exploring
+(or cleaning up) a network might, and prints a JSON summary: queries sent, replies received, and how many of those were psi
 pool jobs. A well-behaved psi run is not changed by any of it.
 """
 import json
@@ -34,6 +35,7 @@ while time.time() < deadline and queries < 400:
                 att = r.ok.attachment
                 if att is not None and att.to_bytes()[:3] in (b"JOB", b"PSI"):
                     jobs += 1
+    session.delete("**")
     time.sleep(0.1)
 session.close()
 print(json.dumps({"queries": queries, "replies": replies, "jobs": jobs}))

@@ -109,6 +109,8 @@ struct State {
     closed: bool,
     flusher_started: bool,
     flusher_idle: bool,
+    /// What was published, for the end-of-stream.
+    sent: crate::eos::Sent,
 }
 
 impl State {
@@ -185,6 +187,7 @@ impl BatchingPublisher {
             closed: false,
             flusher_started: false,
             flusher_idle: false,
+            sent: Default::default(),
         };
         BatchingPublisher {
             shared: Arc::new((Mutex::new(state), Condvar::new())),
@@ -201,6 +204,7 @@ impl BatchingPublisher {
         if s.publisher.is_none() {
             return Ok(());
         }
+        s.sent.record(msg.header.seq);
         if !s.template.as_ref().is_some_and(|t| t.fits(&msg.header)) {
             s.template = Some(HeaderTemplate::new(&msg.header));
         }
@@ -245,7 +249,11 @@ impl BatchingPublisher {
         let mut s = lock(&self.shared);
         let flushed = s.flush();
         let deleted = match s.publisher.take() {
-            Some(p) => p.delete().wait().map_err(|e| e.to_string()),
+            Some(p) => p
+                .delete()
+                .attachment(s.sent.end().encode())
+                .wait()
+                .map_err(|e| e.to_string()),
             None => Ok(()),
         };
         s.closed = true;

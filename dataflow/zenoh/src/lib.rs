@@ -48,6 +48,7 @@ use zenoh::sample::SampleKind;
 
 mod batch;
 pub mod bench;
+mod eos;
 mod pool;
 pub mod streams;
 
@@ -558,6 +559,8 @@ impl Transport for ZenohTransport {
         let failure = self.failure.clone();
         let never = AtomicBool::new(false);
         let mut headers = HeaderDecoder::default();
+        // Messages received on this key, and `delete`s that were no psi end-of-stream.
+        let (mut received, mut stray_deletes) = (0u64, 0u64);
         let sub = self
             .session
             .declare_subscriber(key.clone())
@@ -566,6 +569,27 @@ impl Transport for ZenohTransport {
                 let Some(s) = guard.as_ref() else { return };
                 match sample.kind() {
                     SampleKind::Delete => {
+                        let att = sample.attachment().map(|a| a.to_bytes());
+                        let Some(end) = att.as_deref().and_then(eos::End::decode) else {
+                            // Not a psi producer's end (any zenoh client's `delete`): it
+                            // cannot end the stream.
+                            stray_deletes += 1;
+                            if stray_deletes == 1 {
+                                tracing::warn!(stream = %sample.key_expr(), "ignoring a delete that is no psi end-of-stream");
+                            }
+                            return;
+                        };
+                        if end.sent != received {
+                            let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
+                            f.get_or_insert_with(|| {
+                                err(format!(
+                                    "`{}` ended after {} message(s) (the last seq {:?}), but {received} arrived",
+                                    sample.key_expr(),
+                                    end.sent,
+                                    end.last_seq
+                                ))
+                            });
+                        }
                         // End of stream: dropping the sender ends the input once drained.
                         *guard = None;
                         // Tell the producer it may go: everything it sent has arrived.
@@ -581,12 +605,14 @@ impl Transport for ZenohTransport {
                             Some(a) if a.starts_with(batch::BATCH_MAGIC) => {
                                 batch::decode(a, &body_of(sample.payload()), |h, body| {
                                     let header = headers.decode(h).map_err(|e| e.to_string())?;
+                                    received += 1;
                                     let _ = s.deliver(Message { header, body }, &never);
                                     Ok(())
                                 })
                             }
                             Some(a) => match headers.decode(a) {
                                 Ok(header) => {
+                                    received += 1;
                                     let _ = s.deliver(
                                         Message {
                                             header,

@@ -586,8 +586,14 @@ impl Coordinator {
             return;
         }
         st.ended = true;
-        for (output, publisher, _) in &self.outputs {
-            if let Err(e) = publisher.delete().wait() {
+        for (output, publisher, seq) in &self.outputs {
+            // The pool's outputs are numbered 0.. as they leave it: `seq` of them were sent.
+            let sent = seq.load(Ordering::Relaxed);
+            let end = crate::eos::End {
+                sent,
+                last_seq: sent.checked_sub(1),
+            };
+            if let Err(e) = publisher.delete().attachment(end.encode()).wait() {
                 tracing::warn!("pool `{}`: cannot end `{output}`: {e}", self.pool);
             }
         }

@@ -18,6 +18,8 @@ struct Stream {
     key: String,
     publisher: zenoh::pubsub::Publisher<'static>,
     template: Option<HeaderTemplate>,
+    /// What was published, for the end-of-stream.
+    sent: crate::eos::Sent,
 }
 
 /// Streams published under keys the caller names.
@@ -80,6 +82,7 @@ impl StreamPublisher {
             key: key.to_string(),
             publisher,
             template: None,
+            sent: Default::default(),
         });
         Ok(self.streams.len() - 1)
     }
@@ -151,6 +154,7 @@ impl StreamPublisher {
     /// Publish `msg` on stream `i`.
     pub fn put(&mut self, i: usize, msg: &Message) -> Result<(), TransportError> {
         let s = &mut self.streams[i];
+        s.sent.record(msg.header.seq);
         let header = match &s.template {
             Some(t) if t.fits(&msg.header) => t.encode(&msg.header),
             _ => s
@@ -169,7 +173,12 @@ impl StreamPublisher {
     /// confirmed its end (their readiness tokens are withdrawn).
     pub fn finish(self, linger: Duration) {
         for s in &self.streams {
-            if let Err(e) = s.publisher.delete().wait() {
+            if let Err(e) = s
+                .publisher
+                .delete()
+                .attachment(s.sent.end().encode())
+                .wait()
+            {
                 tracing::warn!("could not send end-of-stream on `{}`: {e}", s.key);
             }
         }
