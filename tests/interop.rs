@@ -192,23 +192,7 @@ fn python_zenoh_client_feeds_a_stream_into_a_running_graph() {
 
 /// Python with the `mcap` reader and its protobuf decoder, or a reason to skip.
 fn python_mcap() -> Option<String> {
-    let py = std::env::var("PSI_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Command::new(&py)
-        .args(["-c", "import mcap, mcap_protobuf"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if ok {
-        return Some(py);
-    }
-    assert!(
-        std::env::var_os("PSI_REQUIRE_INTEROP").is_none(),
-        "PSI_REQUIRE_INTEROP is set but `{py}` cannot import mcap, mcap_protobuf"
-    );
-    eprintln!(
-        "skipping: `{py}` lacks `mcap` / `mcap-protobuf-support` (pip install -r tests/interop/requirements.txt)"
-    );
-    None
+    common::python_with("mcap, mcap_protobuf", "-r tests/interop/requirements.txt")
 }
 
 #[test]

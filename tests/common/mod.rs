@@ -80,13 +80,14 @@ pub fn small_laptop(out: &Path, seed: u64) -> Vec<String> {
         .collect()
 }
 
-/// A Python with `eclipse-zenoh`, or `None` (the test then skips, saying so). `PSI_PYTHON`
-/// names it (`python3` otherwise); with `PSI_REQUIRE_INTEROP` set, as `.ci/run` sets it, a
-/// missing module fails the test instead of skipping it.
-pub fn python_zenoh() -> Option<String> {
+/// A Python that can `import` every module of `modules` (comma-separated), or `None` (the test
+/// then skips, saying so and what to install: `pip`). `PSI_PYTHON` names it (`python3`
+/// otherwise); with `PSI_REQUIRE_INTEROP` set, as `.ci/run` sets it, a missing module fails the
+/// test instead of skipping it.
+pub fn python_with(modules: &str, pip: &str) -> Option<String> {
     let py = std::env::var("PSI_PYTHON").unwrap_or_else(|_| "python3".into());
     let ok = std::process::Command::new(&py)
-        .args(["-c", "import zenoh"])
+        .args(["-c", &format!("import {modules}")])
         .output()
         .map(|o| o.status.success())
         .unwrap_or(false);
@@ -95,10 +96,13 @@ pub fn python_zenoh() -> Option<String> {
     }
     assert!(
         std::env::var_os("PSI_REQUIRE_INTEROP").is_none(),
-        "PSI_REQUIRE_INTEROP is set but `{py}` cannot import zenoh (pip install eclipse-zenoh==1.10.2)"
+        "PSI_REQUIRE_INTEROP is set but `{py}` cannot import {modules} (pip install {pip})"
     );
-    eprintln!(
-        "skipping: `{py}` has no `zenoh` module (pip install eclipse-zenoh==1.10.2, or run .ci/run)"
-    );
+    eprintln!("skipping: `{py}` cannot import {modules} (pip install {pip}, or run .ci/run)");
     None
+}
+
+/// A Python with `eclipse-zenoh` (see [`python_with`]).
+pub fn python_zenoh() -> Option<String> {
+    python_with("zenoh", "eclipse-zenoh==1.10.2")
 }
