@@ -1,8 +1,9 @@
 //! `configs/lab.yaml`, the PSI pipeline placed on a lab's machines, run as a lab runs it: one
 //! `psi run --machine` process per machine on loopback (multicast scouting off, explicit
 //! endpoints), two simulation workers of which one is killed mid-run, and a stray zenoh client
-//! asking everything for everything and deleting everything. The labels, the datasets and the report must be those of
-//! the in-process main job (`configs/laptop.yaml`) at the same small scale.
+//! asking everything for everything and deleting everything; and again with each process on a
+//! host of its own (network namespaces, when run as root). The labels, the datasets and the
+//! report must be those of the in-process main job (`configs/laptop.yaml`) at the same small scale.
 
 mod common;
 
@@ -110,17 +111,38 @@ fn jobs_counted(log: &str) -> u64 {
         .sum()
 }
 
+/// The main job at the small scale in one process (in-process transport), its outputs in `out`.
+fn in_process(out: &Path) {
+    let mut a = small("configs/laptop.yaml", out);
+    a.push("-q".into());
+    let o = psi(&a).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+}
+
+/// Every dataset of `lab` byte for byte that of `reference`, and the report's rows and trials.
+fn assert_same_outcome(reference: &Path, lab: &Path) {
+    let (want, got) = (outcome(reference), outcome(lab));
+    assert_eq!(
+        want.0.iter().map(|d| &d.0).collect::<Vec<_>>(),
+        got.0.iter().map(|d| &d.0).collect::<Vec<_>>()
+    );
+    for (w, g) in want.0.iter().zip(&got.0) {
+        assert!(
+            w.1 == g.1,
+            "dataset {} differs from the in-process run's",
+            w.0
+        );
+    }
+    assert_eq!(want.1, got.1, "the report's rows");
+    assert_eq!(want.2, got.2, "the report's trials");
+}
+
 #[test]
 fn the_lab_graph_on_six_processes_gives_the_laptop_result_though_a_worker_dies() {
     let _turn = common::one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let (reference, lab) = (dir.path().join("laptop"), dir.path().join("lab"));
-
-    // The main job in one process, in-process transport.
-    let mut a = small("configs/laptop.yaml", &reference);
-    a.push("-q".into());
-    let o = psi(&a).output().unwrap();
-    assert!(o.status.success(), "{}", text(&o.stderr));
+    in_process(&reference);
 
     // The same graph as a lab runs it: capture host, GPU box and robot PC listen; the
     // workers connect to all three. Two simulation workers, one training worker.
@@ -191,20 +213,7 @@ fn the_lab_graph_on_six_processes_gives_the_laptop_result_though_a_worker_dies()
     }
     // Every pair labelled exactly once: the datasets are the in-process run's, byte for byte,
     // and so is every trial of the report.
-    let (want, got) = (outcome(&reference), outcome(&lab));
-    assert_eq!(
-        want.0.iter().map(|d| &d.0).collect::<Vec<_>>(),
-        got.0.iter().map(|d| &d.0).collect::<Vec<_>>()
-    );
-    for (w, g) in want.0.iter().zip(&got.0) {
-        assert!(
-            w.1 == g.1,
-            "dataset {} differs from the in-process run's",
-            w.0
-        );
-    }
-    assert_eq!(want.1, got.1, "the report's rows");
-    assert_eq!(want.2, got.2, "the report's trials");
+    assert_same_outcome(&reference, &lab);
 
     // The stray client reached the run (it got replies) and was never handed a job.
     if let Some(p) = stray {
@@ -225,6 +234,59 @@ fn the_lab_graph_on_six_processes_gives_the_laptop_result_though_a_worker_dies()
             "{gpu_log}"
         );
     }
+}
+
+#[test]
+fn the_lab_graph_on_six_hosts_of_a_virtual_network_gives_the_laptop_result() {
+    if let Some(why) = common::netns_skip_reason() {
+        eprintln!("skipping the network-namespace run of the lab graph: {why}");
+        return;
+    }
+    let _turn = common::one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let (reference, lab) = (dir.path().join("laptop"), dir.path().join("lab"));
+    in_process(&reference);
+
+    // One host per process, each in its own network namespace on a bridge; the three fixed
+    // hosts listen on their own address, the workers connect to all three.
+    let hosts = ["cap", "gpu", "rpc", "sim1", "sim2", "trn"];
+    let net = common::Lan::new("l", &hosts).unwrap();
+    let ep = |h: &str| format!("tcp/{}:7447", net.addr(h));
+    let mut graph = small("configs/lab.yaml", &lab);
+    graph.extend(s(&["-q", "--set", "zenoh.peer_timeout_s=30"]));
+    let fixed = ["cap", "gpu", "rpc"];
+    let machines = [
+        "capture-host",
+        "gpu-box",
+        "robot-pc",
+        "sim-worker",
+        "sim-worker",
+        "train-worker",
+    ];
+    let running: Vec<(&str, Running)> = hosts
+        .iter()
+        .zip(machines)
+        .enumerate()
+        .map(|(i, (&host, machine))| {
+            let mut a = graph.clone();
+            a.extend(s(&["--machine", machine]));
+            if i < 3 {
+                a.extend(["--listen".to_string(), ep(host)]);
+            }
+            for f in &fixed[..i.min(3)] {
+                a.extend(["--connect".to_string(), ep(f)]);
+            }
+            let mut c = net.command(host, env!("CARGO_BIN_EXE_psi"));
+            c.args(&a).current_dir(root()).env("NO_COLOR", "1");
+            (machine, spawn(c))
+        })
+        .collect();
+    for (machine, r) in running {
+        let (ok, _, err) = r.finish(Duration::from_secs(300));
+        assert!(ok, "{machine}: {err}");
+    }
+    assert_same_outcome(&reference, &lab);
+    drop(net);
 }
 
 /// `psi check --json`'s view of a graph: each node's id, operator, config and inputs.

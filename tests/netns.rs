@@ -4,123 +4,18 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::Duration;
 
 use common::finish;
 
-fn sh(args: &[&str]) -> Result<(), String> {
-    let o = Command::new(args[0])
-        .args(&args[1..])
-        .output()
-        .map_err(|e| format!("{}: {e}", args[0]))?;
-    if o.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "{}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&o.stderr).trim()
-        ))
-    }
-}
-
-/// The namespaces of this test; removed on drop (which also removes their links).
-struct Net {
-    names: Vec<String>,
-}
-
-impl Drop for Net {
-    fn drop(&mut self) {
-        for n in &self.names {
-            let _ = sh(&["ip", "netns", "del", n]);
-        }
-    }
-}
-
-fn skip_reason() -> Option<String> {
-    let uid = Command::new("id")
-        .arg("-u")
-        .output()
-        .ok()
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
-    if uid.as_deref() != Some("0") {
-        return Some("not running as root".into());
-    }
-    let probe = format!("psi{}p", std::process::id() % 100000);
-    match sh(&["ip", "netns", "add", &probe]) {
-        Ok(()) => {
-            let _ = sh(&["ip", "netns", "del", &probe]);
-            None
-        }
-        Err(e) => Some(format!("`ip netns` is not usable here: {e}")),
-    }
-}
-
 #[test]
 fn cutting_a_workers_link_gets_its_leases_reissued() {
-    if let Some(why) = skip_reason() {
+    if let Some(why) = common::netns_skip_reason() {
         eprintln!("skipping the network-namespace test: {why}");
         return;
     }
-    let id = std::process::id() % 100000;
-    let ns = |h: &str| format!("psi{id}{h}");
-    let hosts = ["c", "w1", "w2"];
-    let mut net = Net { names: Vec::new() };
-    let hub = ns("hub");
-    sh(&["ip", "netns", "add", &hub]).unwrap();
-    net.names.push(hub.clone());
-    sh(&[
-        "ip", "netns", "exec", &hub, "ip", "link", "add", "br0", "type", "bridge",
-    ])
-    .unwrap();
-    sh(&[
-        "ip", "netns", "exec", &hub, "ip", "link", "set", "br0", "up",
-    ])
-    .unwrap();
-    let subnet = format!("10.{}.{}", 200 + id % 50, id % 250);
-    for (i, h) in hosts.iter().enumerate() {
-        let name = ns(h);
-        sh(&["ip", "netns", "add", &name]).unwrap();
-        net.names.push(name.clone());
-        let (host_end, hub_end) = (format!("h{id}{h}"), format!("s{id}{h}"));
-        sh(&[
-            "ip", "link", "add", &host_end, "type", "veth", "peer", "name", &hub_end,
-        ])
-        .unwrap();
-        sh(&["ip", "link", "set", &host_end, "netns", &name]).unwrap();
-        sh(&["ip", "link", "set", &hub_end, "netns", &hub]).unwrap();
-        sh(&[
-            "ip", "netns", "exec", &hub, "ip", "link", "set", &hub_end, "master", "br0",
-        ])
-        .unwrap();
-        sh(&[
-            "ip", "netns", "exec", &hub, "ip", "link", "set", &hub_end, "up",
-        ])
-        .unwrap();
-        sh(&[
-            "ip",
-            "netns",
-            "exec",
-            &name,
-            "ip",
-            "addr",
-            "add",
-            &format!("{subnet}.{}/24", i + 1),
-            "dev",
-            &host_end,
-        ])
-        .unwrap();
-        sh(&[
-            "ip", "netns", "exec", &name, "ip", "link", "set", &host_end, "up",
-        ])
-        .unwrap();
-        sh(&[
-            "ip", "netns", "exec", &name, "ip", "link", "set", "lo", "up",
-        ])
-        .unwrap();
-    }
-
+    let lan = common::Lan::new("n", &["c", "w1", "w2"]).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let result = dir.path().join("sink.json");
     let graph = dir.path().join("g.yaml");
@@ -133,13 +28,10 @@ fn cutting_a_workers_link_gets_its_leases_reissued() {
     )
     .unwrap();
     let g = graph.to_str().unwrap();
-    let ep = |i: usize| format!("tcp/{subnet}.{i}:7447");
+    let ep = |i: usize| format!("tcp/{}:7447", lan.addr(["c", "w1", "w2"][i - 1]));
     let psi = |host: &str, args: &[String]| {
-        let mut c = Command::new("ip");
-        c.args(["netns", "exec", &ns(host), env!("CARGO_BIN_EXE_psi")])
-            .args(args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
+        let mut c = lan.command(host, env!("CARGO_BIN_EXE_psi"));
+        c.args(args).stdout(Stdio::piped()).stderr(Stdio::piped());
         c.spawn().unwrap()
     };
     let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
@@ -181,18 +73,7 @@ fn cutting_a_workers_link_gets_its_leases_reissued() {
     );
     std::thread::sleep(Duration::from_millis(1200));
     // Unplug worker 2's cable at the switch, mid-run.
-    sh(&[
-        "ip",
-        "netns",
-        "exec",
-        &hub,
-        "ip",
-        "link",
-        "set",
-        &format!("s{id}w2"),
-        "down",
-    ])
-    .unwrap();
+    lan.unplug("w2").unwrap();
 
     let out = finish(coordinator, Duration::from_secs(90));
     let log = String::from_utf8_lossy(&out.stderr).into_owned();
@@ -217,5 +98,5 @@ fn cutting_a_workers_link_gets_its_leases_reissued() {
         (0..60).collect::<Vec<_>>(),
         "every job exactly once, in order\n{log}"
     );
-    drop(net);
+    drop(lan);
 }

@@ -106,3 +106,154 @@ pub fn python_with(modules: &str, pip: &str) -> Option<String> {
 pub fn python_zenoh() -> Option<String> {
     python_with("zenoh", "eclipse-zenoh==1.10.2")
 }
+
+fn sh(args: &[&str]) -> Result<(), String> {
+    let o = std::process::Command::new(args[0])
+        .args(&args[1..])
+        .output()
+        .map_err(|e| format!("{}: {e}", args[0]))?;
+    if o.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&o.stderr).trim()
+        ))
+    }
+}
+
+/// Why network namespaces cannot be made here (not root, no usable `ip netns`), if so.
+pub fn netns_skip_reason() -> Option<String> {
+    let uid = std::process::Command::new("id")
+        .arg("-u")
+        .output()
+        .ok()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    if uid.as_deref() != Some("0") {
+        return Some("not running as root".into());
+    }
+    let probe = format!("psi{}p", std::process::id() % 100000);
+    match sh(&["ip", "netns", "add", &probe]) {
+        Ok(()) => {
+            let _ = sh(&["ip", "netns", "del", &probe]);
+            None
+        }
+        Err(e) => Some(format!("`ip netns` is not usable here: {e}")),
+    }
+}
+
+/// Hosts on a virtual network: one network namespace per host, each with a veth cable to a
+/// bridge in a hub namespace, on a /24 of its own. Made by [`Lan::new`] (root and `ip netns`
+/// needed), removed on drop with their links.
+pub struct Lan {
+    id: u32,
+    tag: String,
+    hosts: Vec<String>,
+    subnet: String,
+    names: Vec<String>,
+}
+
+impl Lan {
+    /// `hosts` (short names, ≤ 4 characters), distinguished from other tests' by `tag` (one
+    /// character).
+    pub fn new(tag: &str, hosts: &[&str]) -> Result<Lan, String> {
+        let id = std::process::id() % 10000;
+        let mut lan = Lan {
+            id,
+            tag: tag.to_string(),
+            hosts: hosts.iter().map(|h| h.to_string()).collect(),
+            subnet: format!("10.{}.{}", 200 + id % 50, (id + tag.len() as u32 * 7) % 250),
+            names: Vec::new(),
+        };
+        let hub = lan.ns("hub");
+        sh(&["ip", "netns", "add", &hub])?;
+        lan.names.push(hub.clone());
+        sh(&[
+            "ip", "netns", "exec", &hub, "ip", "link", "add", "br0", "type", "bridge",
+        ])?;
+        sh(&[
+            "ip", "netns", "exec", &hub, "ip", "link", "set", "br0", "up",
+        ])?;
+        for (i, h) in hosts.iter().enumerate() {
+            let name = lan.ns(h);
+            sh(&["ip", "netns", "add", &name])?;
+            lan.names.push(name.clone());
+            let (host_end, hub_end) = (lan.host_end(h), lan.hub_end(h));
+            sh(&[
+                "ip", "link", "add", &host_end, "type", "veth", "peer", "name", &hub_end,
+            ])?;
+            sh(&["ip", "link", "set", &host_end, "netns", &name])?;
+            sh(&["ip", "link", "set", &hub_end, "netns", &hub])?;
+            sh(&[
+                "ip", "netns", "exec", &hub, "ip", "link", "set", &hub_end, "master", "br0",
+            ])?;
+            sh(&[
+                "ip", "netns", "exec", &hub, "ip", "link", "set", &hub_end, "up",
+            ])?;
+            let addr = format!("{}.{}/24", lan.subnet, i + 1);
+            sh(&[
+                "ip", "netns", "exec", &name, "ip", "addr", "add", &addr, "dev", &host_end,
+            ])?;
+            sh(&[
+                "ip", "netns", "exec", &name, "ip", "link", "set", &host_end, "up",
+            ])?;
+            sh(&[
+                "ip", "netns", "exec", &name, "ip", "link", "set", "lo", "up",
+            ])?;
+        }
+        Ok(lan)
+    }
+
+    fn ns(&self, host: &str) -> String {
+        format!("psi{}{}{host}", self.id, self.tag)
+    }
+
+    fn host_end(&self, host: &str) -> String {
+        format!("h{}{}{host}", self.id, self.tag)
+    }
+
+    fn hub_end(&self, host: &str) -> String {
+        format!("s{}{}{host}", self.id, self.tag)
+    }
+
+    /// `host`'s address.
+    pub fn addr(&self, host: &str) -> String {
+        let i = self
+            .hosts
+            .iter()
+            .position(|h| h == host)
+            .expect("a host of this LAN");
+        format!("{}.{}", self.subnet, i + 1)
+    }
+
+    /// `program` to run inside `host`'s namespace.
+    pub fn command(&self, host: &str, program: &str) -> std::process::Command {
+        let mut c = std::process::Command::new("ip");
+        c.args(["netns", "exec", &self.ns(host), program]);
+        c
+    }
+
+    /// Unplug `host`'s cable at the bridge.
+    pub fn unplug(&self, host: &str) -> Result<(), String> {
+        sh(&[
+            "ip",
+            "netns",
+            "exec",
+            &self.ns("hub"),
+            "ip",
+            "link",
+            "set",
+            &self.hub_end(host),
+            "down",
+        ])
+    }
+}
+
+impl Drop for Lan {
+    fn drop(&mut self) {
+        for n in &self.names {
+            let _ = sh(&["ip", "netns", "del", n]);
+        }
+    }
+}
