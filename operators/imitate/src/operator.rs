@@ -548,7 +548,7 @@ impl Default for TrainOpConfig {
     fn default() -> Self {
         TrainOpConfig {
             out: None,
-            backend: "flex".into(),
+            backend: default_backend(),
         }
     }
 }
@@ -668,7 +668,7 @@ pub struct PredictConfig {
 impl Default for PredictConfig {
     fn default() -> Self {
         PredictConfig {
-            backend: "flex".into(),
+            backend: default_backend(),
         }
     }
 }
@@ -817,11 +817,12 @@ pub struct PolicyConfig {
     #[serde(deserialize_with = "psi_operator::paths::resolve")]
     pub checkpoint: PathBuf,
     /// `flex` (CPU, the default), `cuda` or `wgpu` (builds with those features).
-    #[serde(default = "flex")]
+    #[serde(default = "default_backend")]
     pub backend: String,
 }
 
-fn flex() -> String {
+/// The backend every operator that trains or predicts uses unless told: burn's CPU `flex`.
+fn default_backend() -> String {
     "flex".into()
 }
 
