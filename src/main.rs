@@ -206,6 +206,12 @@ struct ZenohArgs {
     /// replacing the graph's `zenoh.config`. Multicast scouting stays off regardless.
     #[arg(long, value_name = "FILE")]
     zenoh_config: Option<PathBuf>,
+    /// Journal the finished jobs of the work pools coordinated in this process in DIR (one
+    /// MCAP file per pool, `<graph>.<pool>.journal.mcap`) and resume from it: if this process
+    /// dies, the same command started again (within the graph's peer timeout) runs only the
+    /// jobs that were not finished, and the run goes on.
+    #[arg(long, value_name = "DIR")]
+    journal: Option<PathBuf>,
 }
 
 impl ZenohArgs {
@@ -218,6 +224,9 @@ impl ZenohArgs {
                 .filter(|s| *s > 0.0)
                 .map(Duration::from_secs_f64),
             config_file: self.zenoh_config,
+            journal: self
+                .journal
+                .map(|d| psi_record::McapJournalStore::new(d).into_journal()),
         }
     }
 }

@@ -79,6 +79,36 @@ impl Running {
     }
 }
 
+/// Wait for the lab's capture host, GPU box, robot PC, sim worker and train worker (at most
+/// 300 s each): their logs (stderr), or the logs of those that failed.
+fn finish_lab(processes: [Running; 5]) -> Result<Vec<String>, String> {
+    let machines = [
+        "capture-host",
+        "gpu-box",
+        "robot-pc",
+        "sim-worker",
+        "train-worker",
+    ];
+    let done: Vec<(bool, String)> = processes
+        .into_iter()
+        .map(|p| {
+            let (ok, _, err) = p.finish(Duration::from_secs(300));
+            (ok, err)
+        })
+        .collect();
+    let failed: Vec<String> = done
+        .iter()
+        .zip(machines)
+        .filter(|((ok, _), _)| !ok)
+        .map(|((_, err), m)| format!("{m}:\n{err}"))
+        .collect();
+    if failed.is_empty() {
+        Ok(done.into_iter().map(|(_, err)| err).collect())
+    } else {
+        Err(failed.join("\n\n"))
+    }
+}
+
 /// The laptop job's small-scale overrides, for `graph`, writing to `out`.
 fn small(graph: &str, out: &Path) -> Vec<String> {
     let mut a = s(&["run", graph]);
@@ -188,21 +218,9 @@ fn the_lab_graph_on_six_processes_gives_the_laptop_result_though_a_worker_dies()
     doomed.child.kill().unwrap();
     let (_, _, doomed_log) = doomed.finish(Duration::from_secs(10));
 
-    let limit = Duration::from_secs(300);
-    let outputs: Vec<(&str, (bool, String, String))> = [
-        ("capture-host", capture),
-        ("gpu-box", gpu),
-        ("robot-pc", robot),
-        ("sim-worker", worker),
-        ("train-worker", trainer),
-    ]
-    .into_iter()
-    .map(|(m, c)| (m, c.finish(limit)))
-    .collect();
-    for (m, (ok, _, err)) in &outputs {
-        assert!(ok, "{m}: {err}\n(the killed worker said: {doomed_log})");
-    }
-    let gpu_log = outputs[1].1.2.clone();
+    let outputs = finish_lab([capture, gpu, robot, worker, trainer])
+        .unwrap_or_else(|e| panic!("{e}\n(the killed worker said: {doomed_log})"));
+    let gpu_log = outputs[1].clone();
     assert!(
         gpu_log.contains("a worker process left; re-issuing its jobs"),
         "the worker was not killed mid-run:\n{gpu_log}"
@@ -312,4 +330,219 @@ fn nodes(graph: &str) -> Vec<(String, String, serde_json::Value, serde_json::Val
 #[test]
 fn the_lab_graph_is_the_laptop_graph_node_for_node() {
     assert_eq!(nodes("configs/lab.yaml"), nodes("configs/laptop.yaml"));
+}
+
+/// The labels a recording holds, sorted (an unordered pool's outputs come in any order).
+fn recorded_labels(path: &Path) -> Vec<Vec<u8>> {
+    let mut r = psi_record::Reader::open(path).unwrap_or_else(|e| panic!("{e}"));
+    let mut out = Vec::new();
+    while let Some(m) = r.next_message().unwrap() {
+        if m.channel.stream.as_deref() == Some("simulate/labels") {
+            out.push(m.data.to_vec());
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Jobs a journal holds as finished.
+fn journaled(path: &Path) -> usize {
+    let Ok(mut r) = psi_record::Reader::open(path) else {
+        return 0;
+    };
+    let mut n = 0;
+    while let Ok(Some(m)) = r.next_message() {
+        n += usize::from(m.channel.topic == "_psi/journal/done");
+    }
+    n
+}
+
+#[test]
+fn a_coordinator_killed_and_restarted_resumes_and_no_finished_job_runs_twice() {
+    let _turn = common::one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let graph = dir.path().join("resume.yaml");
+    // Simulate split over three machines: the demonstrations and the pool's coordinator on
+    // `source`, one labelling worker, the recorder of the labels on `store`.
+    std::fs::write(
+        &graph,
+        "name: resume\ntransport: zenoh\nzenoh: {namespace: psi/test-resume, peer_timeout_s: 30}\nnodes:\n  - {id: capture, operator: capture.synthetic, machine: source, config: {tasks: [pick-place, pour, stir, draw], episodes: 30, seed: 0, width: 96, height: 72}}\n  - {id: track, operator: perceive.oracle, machine: source, inputs: {episode: capture/episode, ground_truth: capture/ground_truth}}\n  - {id: simulate, operator: simulate.label, machine: sim-worker, pool: true, config: {robot: xarm7}, inputs: {trajectories: track/trajectories}}\n  - {id: record, operator: record.mcap, machine: store, config: {path: labels.mcap}, inputs: {in: simulate/labels}}\n",
+    )
+    .unwrap();
+    let g = graph.to_str().unwrap().to_string();
+    let record = |p: &Path| format!("record.config.path={}", p.display());
+
+    // The reference: the whole graph in one process.
+    let reference = dir.path().join("reference.mcap");
+    let o = psi(&s(&["run", &g, "-q", "--set", &record(&reference)]))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let want = recorded_labels(&reference);
+    assert!(want.len() > 100, "{} labels", want.len());
+
+    // The lab: the store and the worker listen, the source connects to both (so that the
+    // restarted source only has to connect again).
+    let (p, q) = (free_port(), free_port());
+    let (ep, eq) = (format!("tcp/127.0.0.1:{p}"), format!("tcp/127.0.0.1:{q}"));
+    let labels = dir.path().join("labels.mcap");
+    let journal = dir.path().join("journal");
+    let base = s(&["run", &g, "--set", &record(&labels), "--machine"]);
+    let with = |m: &str, rest: &[&str]| {
+        let mut a = base.clone();
+        a.push(m.into());
+        a.extend(s(rest));
+        spawn(psi(&a))
+    };
+    let store = with("store", &["--listen", &ep]);
+    let worker = with("sim-worker", &["--listen", &eq, "--connect", &ep]);
+    let source_args = [
+        "--connect",
+        &ep,
+        "--connect",
+        &eq,
+        "--journal",
+        journal.to_str().unwrap(),
+    ];
+    let first = with("source", &source_args);
+    // Kill the coordinator's process (SIGKILL: nothing is flushed or ended) once it has
+    // journaled some jobs, while most are still to do.
+    let file = journal.join("resume.simulate.journal.mcap");
+    let t = Instant::now();
+    while journaled(&file) < 8 && t.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut first = first;
+    first.child.kill().unwrap();
+    let (_, _, first_log) = first.finish(Duration::from_secs(10));
+    let before = journaled(&file);
+    assert!(
+        before >= 8,
+        "the first coordinator journaled {before} jobs:\n{first_log}"
+    );
+
+    // The same command again.
+    let second = with("source", &source_args);
+    let limit = Duration::from_secs(180);
+    let (ok2, _, second_log) = second.finish(limit);
+    let (okw, _, worker_log) = worker.finish(limit);
+    let (oks, _, store_log) = store.finish(limit);
+    assert!(ok2, "the restarted source:\n{second_log}");
+    assert!(okw, "the worker:\n{worker_log}");
+    assert!(oks, "the store:\n{store_log}");
+
+    // Every pair labelled exactly once: the recorder has the reference's labels, no more.
+    let got = recorded_labels(&labels);
+    assert_eq!(got.len(), want.len(), "labels recorded");
+    assert!(got == want, "the labels differ from the in-process run's");
+    // The restarted coordinator resumed from the journal and ran only the other jobs.
+    let resumed: usize = second_log
+        .lines()
+        .find(|l| l.contains("resuming:"))
+        .and_then(|l| {
+            l.split("jobs=")
+                .nth(1)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
+        })
+        .unwrap_or_else(|| panic!("no resume line:\n{second_log}"));
+    assert!(resumed >= before, "{resumed} resumed, {before} journaled");
+    let jobs = journaled(&file);
+    assert_eq!(
+        resumed as u64 + jobs_counted(&second_log),
+        jobs as u64,
+        "jobs run after the restart:\n{second_log}"
+    );
+    eprintln!("{before} jobs journaled at the kill, {resumed} resumed, {jobs} in all");
+    for l in second_log
+        .lines()
+        .chain(store_log.lines())
+        .chain(worker_log.lines())
+    {
+        if l.contains("resum")
+            || l.contains("restart")
+            || l.contains("pool")
+            || l.contains("back")
+            || l.contains("went away")
+        {
+            eprintln!("  {l}");
+        }
+    }
+    assert!(
+        store_log.contains("its producer restarted"),
+        "the store did not see the restart:\n{store_log}"
+    );
+}
+
+/// Finished jobs in every journal of `dir`.
+fn journaled_in(dir: &Path) -> usize {
+    std::fs::read_dir(dir)
+        .map(|d| d.filter_map(|e| e.ok()).map(|e| journaled(&e.path())).sum())
+        .unwrap_or(0)
+}
+
+#[test]
+fn the_lab_graph_survives_its_gpu_box_and_capture_host_dying_and_coming_back() {
+    let _turn = common::one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let (reference, lab) = (dir.path().join("laptop"), dir.path().join("lab"));
+    in_process(&reference);
+
+    let ports = [free_port(), free_port(), free_port()];
+    let ep = |i: usize| format!("tcp/127.0.0.1:{}", ports[i]);
+    let journal = dir.path().join("journal");
+    let mut graph = small("configs/lab.yaml", &lab);
+    graph.extend(s(&["--set", "zenoh.peer_timeout_s=30"]));
+    let args = |machine: &str, listen: Option<usize>, connect: &[usize]| -> Vec<String> {
+        let mut a = graph.clone();
+        a.extend(s(&["--machine", machine]));
+        if let Some(i) = listen {
+            a.extend(["--listen".to_string(), ep(i)]);
+        }
+        for &i in connect {
+            a.extend(["--connect".to_string(), ep(i)]);
+        }
+        if machine == "gpu-box" {
+            a.extend(["--journal".to_string(), journal.display().to_string()]);
+        }
+        a
+    };
+    let start = |machine: &str, listen: Option<usize>, connect: &[usize]| {
+        spawn(psi(&args(machine, listen, connect)))
+    };
+    let mut capture = start("capture-host", Some(0), &[]);
+    let mut gpu = start("gpu-box", Some(1), &[0]);
+    let robot = start("robot-pc", Some(2), &[0, 1]);
+    let worker = start("sim-worker", None, &[0, 1, 2]);
+    let trainer = start("train-worker", None, &[0, 1, 2]);
+
+    // The GPU box (which coordinates the labelling pools) and the capture host die together
+    // once labelling is under way, and come back with the same commands.
+    let t = Instant::now();
+    while journaled_in(&journal) < 4 && t.elapsed() < Duration::from_secs(240) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let before = journaled_in(&journal);
+    gpu.child.kill().unwrap();
+    let _ = capture.child.kill(); // it may have finished already
+    let (_, _, gpu_log) = gpu.finish(Duration::from_secs(10));
+    let _ = capture.finish(Duration::from_secs(10));
+    assert!(before >= 4, "{before} jobs journaled:\n{gpu_log}");
+    let capture = start("capture-host", Some(0), &[]);
+    let gpu = start("gpu-box", Some(1), &[0]);
+
+    let outputs =
+        finish_lab([capture, gpu, robot, worker, trainer]).unwrap_or_else(|e| panic!("{e}"));
+    let gpu_log = &outputs[1];
+    assert!(gpu_log.contains("resuming:"), "{gpu_log}");
+    for l in gpu_log
+        .lines()
+        .filter(|l| l.contains("resuming") || l.contains("all jobs done"))
+    {
+        eprintln!("gpu-box: {l}");
+    }
+    // Every pair labelled once, every dataset and trial the in-process run's.
+    assert_same_outcome(&reference, &lab);
 }

@@ -575,7 +575,7 @@ fn a_distributed_pool_fed_by_a_graph_less_replay_fails_clearly_instead_of_waitin
     let out = common::finish(robot, Duration::from_secs(60));
     assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
     assert!(
-        text(&out.stderr).contains("work pool `smooth`: no coordinator answered for 3 s"),
+        text(&out.stderr).contains("work pool `smooth`: its coordinator (in the process of `demos` on machine `capture`) has not answered for 3 s"),
         "{}",
         text(&out.stderr)
     );

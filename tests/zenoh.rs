@@ -154,7 +154,7 @@ fn a_producer_that_dies_fails_its_consumer_with_what_it_got() {
     let graph = dir.path().join("g.yaml");
     std::fs::write(
         &graph,
-        "name: dies\ntransport: zenoh\nzenoh: {namespace: psi/test-dies, peer_timeout_s: 20}\nnodes:\n  - {id: src, operator: bench.source, machine: a, config: {size: 64, count: 200000, interval_us: 100}}\n  - {id: sink, operator: bench.sink, machine: b, config: {slot: s}, inputs: {in: src/out}}\n",
+        "name: dies\ntransport: zenoh\nzenoh: {namespace: psi/test-dies, peer_timeout_s: 5}\nnodes:\n  - {id: src, operator: bench.source, machine: a, config: {size: 64, count: 200000, interval_us: 100}}\n  - {id: sink, operator: bench.sink, machine: b, config: {slot: s}, inputs: {in: src/out}}\n",
     )
     .unwrap();
     let g = graph.to_str().unwrap();

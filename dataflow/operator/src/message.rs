@@ -14,8 +14,10 @@
 //!        | schema_len: u16 | schema | encoding_len: u8 | encoding | body (rest of the frame)
 //! ```
 //!
-//! `header_len` counts the bytes from `stream_len` to the end of `encoding`, so a reader can
-//! skip fields added later.
+//! `header_len` counts the bytes from `stream_len` to the end of the header, so a reader can
+//! skip fields added later. A transport may add such fields, its *header extension*, after
+//! `encoding` ([`Message::to_wire_with_extension`], [`HeaderDecoder::decode_with_extension`]):
+//! the zenoh transport puts the producer's incarnation there.
 
 use std::borrow::Cow;
 use std::fmt;
@@ -137,8 +139,22 @@ impl Message {
 
     /// Encode header and body into one frame (see the module docs for the layout).
     pub fn to_wire(&self) -> Vec<u8> {
+        self.to_wire_with_extension(&[])
+    }
+
+    /// [`Message::to_wire`] with `extension` after the header's fields (counted in
+    /// `header_len`, so readers that know nothing of it skip it).
+    pub fn to_wire_with_extension(&self, extension: &[u8]) -> Vec<u8> {
         let h = &self.header;
-        let header_len = 2 + h.stream.len() + 8 + 8 + 2 + h.schema.len() + 1 + h.encoding.len();
+        let header_len = 2
+            + h.stream.len()
+            + 8
+            + 8
+            + 2
+            + h.schema.len()
+            + 1
+            + h.encoding.len()
+            + extension.len();
         let mut out = Vec::with_capacity(8 + header_len + self.body.len());
         out.extend_from_slice(b"PSI1");
         out.extend_from_slice(&(header_len as u32).to_le_bytes());
@@ -150,13 +166,14 @@ impl Message {
         out.extend_from_slice(h.schema.as_bytes());
         out.push(h.encoding.len() as u8);
         out.extend_from_slice(h.encoding.as_bytes());
+        out.extend_from_slice(extension);
         out.extend_from_slice(&self.body);
         out
     }
 
     /// Decode a frame made by [`Message::to_wire`]; the body is a slice of `frame`, not a copy.
     pub fn from_wire(frame: Bytes) -> Result<Message, DecodeError> {
-        let (fields, body_start) = HeaderFields::parse(&frame)?;
+        let (fields, _, body_start) = HeaderFields::parse(&frame)?;
         if body_start > frame.len() {
             return Err(DecodeError::Wire("header length does not match its fields"));
         }
@@ -184,11 +201,16 @@ pub struct HeaderTemplate {
 
 impl HeaderTemplate {
     pub fn new(header: &Header) -> HeaderTemplate {
+        HeaderTemplate::with_extension(header, &[])
+    }
+
+    /// A template whose headers carry `extension` (see [`Message::to_wire_with_extension`]).
+    pub fn with_extension(header: &Header, extension: &[u8]) -> HeaderTemplate {
         let wire = Message {
             header: header.clone(),
             body: Bytes::new(),
         }
-        .to_wire();
+        .to_wire_with_extension(extension);
         HeaderTemplate {
             of: header.clone(),
             wire,
@@ -235,8 +257,8 @@ struct HeaderFields<'a> {
 }
 
 impl<'a> HeaderFields<'a> {
-    /// The fields, and where the body starts.
-    fn parse(frame: &'a [u8]) -> Result<(HeaderFields<'a>, usize), DecodeError> {
+    /// The fields, where the header's extension starts, and where the body starts.
+    fn parse(frame: &'a [u8]) -> Result<(HeaderFields<'a>, usize, usize), DecodeError> {
         let mut r = Reader { buf: frame, pos: 0 };
         if r.take(4)? != b"PSI1" {
             return Err(DecodeError::Wire("bad magic (not a psi message)"));
@@ -262,6 +284,7 @@ impl<'a> HeaderFields<'a> {
                 schema,
                 encoding,
             },
+            r.pos,
             header_start + header_len,
         ))
     }
@@ -274,11 +297,21 @@ pub struct HeaderDecoder {
     last: Option<Header>,
     /// The previous header's encoding (the body left out).
     last_wire: Vec<u8>,
+    /// Where the previous header's extension starts in `last_wire`.
+    last_extension: usize,
 }
 
 impl HeaderDecoder {
     /// Decode the header of a frame made by [`Message::to_wire`] (its body is ignored).
     pub fn decode(&mut self, frame: &[u8]) -> Result<Header, DecodeError> {
+        self.decode_with_extension(frame).map(|(h, _)| h)
+    }
+
+    /// [`HeaderDecoder::decode`], and the header's extension (empty when it has none).
+    pub fn decode_with_extension<'f>(
+        &mut self,
+        frame: &'f [u8],
+    ) -> Result<(Header, &'f [u8]), DecodeError> {
         // Fast path: the same stream, schema and encoding as the previous header, byte for
         // byte (always, on one stream) — only the sequence number and timestamp to read.
         if let Some(last) = &self.last {
@@ -290,14 +323,17 @@ impl HeaderDecoder {
             {
                 let field =
                     |i: usize| u64::from_le_bytes(frame[i..i + 8].try_into().unwrap_or([0; 8]));
-                return Ok(Header {
-                    seq: field(at),
-                    timestamp_ns: field(at + 8),
-                    ..last.clone()
-                });
+                return Ok((
+                    Header {
+                        seq: field(at),
+                        timestamp_ns: field(at + 8),
+                        ..last.clone()
+                    },
+                    &frame[self.last_extension..n],
+                ));
             }
         }
-        let (f, body_start) = HeaderFields::parse(frame)?;
+        let (f, extension, body_start) = HeaderFields::parse(frame)?;
         let reuse = |old: Option<&Arc<str>>, new: &str| match old {
             Some(o) if &**o == new => o.clone(),
             _ => Arc::<str>::from(new),
@@ -312,9 +348,10 @@ impl HeaderDecoder {
         };
         self.last = Some(header.clone());
         self.last_wire.clear();
-        self.last_wire
-            .extend_from_slice(&frame[..body_start.min(frame.len())]);
-        Ok(header)
+        let end = body_start.min(frame.len());
+        self.last_wire.extend_from_slice(&frame[..end]);
+        self.last_extension = extension.min(end);
+        Ok((header, &frame[extension.min(end)..end]))
     }
 }
 

@@ -11,6 +11,8 @@
 //! * [`replay`] puts recorded streams in place of the nodes that produced them (`psi replay
 //!   --graph`), paced at the recorded rate, a multiple of it, or as fast as possible.
 //! * [`inspect()`] summarises a recording (`psi inspect`).
+//! * [`McapJournalStore`] keeps a distributed pool's finished jobs in an MCAP file, from which
+//!   a restarted coordinator resumes (`psi run --journal DIR`).
 //!
 //! The body bytes recorded are exactly the bytes the producer encoded (the dataflow encodes
 //! once), so a replay feeds downstream operators the very messages of the original run.
@@ -21,6 +23,7 @@
 
 pub mod bench;
 pub mod inspect;
+pub mod journal;
 pub mod operator;
 pub mod read;
 pub mod replay;
@@ -30,6 +33,7 @@ pub mod write;
 use std::path::{Path, PathBuf};
 
 pub use inspect::{Inspection, inspect};
+pub use journal::McapJournalStore;
 pub use operator::{RecordMcap, register};
 pub use read::{Channel, Ending, Reader, RecordedMessage};
 pub use replay::{Rate, ReplayPlan};

@@ -22,6 +22,7 @@ use std::time::{Duration, Instant};
 
 use zenoh::Wait;
 
+use crate::incarnation::Producer;
 use crate::message::{Bytes, HeaderTemplate, Message};
 
 /// The attachment's first bytes on a sample that carries a batch.
@@ -111,6 +112,8 @@ struct State {
     flusher_idle: bool,
     /// What was published, for the end-of-stream.
     sent: crate::eos::Sent,
+    /// Who publishes: in every header's extension and in the end-of-stream.
+    producer: Producer,
 }
 
 impl State {
@@ -165,14 +168,18 @@ pub(crate) struct BatchingPublisher {
 }
 
 impl BatchingPublisher {
-    pub(crate) fn new(publisher: zenoh::pubsub::Publisher<'static>) -> BatchingPublisher {
-        BatchingPublisher::with_linger(publisher, LINGER)
+    pub(crate) fn new(
+        publisher: zenoh::pubsub::Publisher<'static>,
+        producer: Producer,
+    ) -> BatchingPublisher {
+        BatchingPublisher::with_linger(publisher, producer, LINGER)
     }
 
     /// With another linger than [`LINGER`] (tests: a loaded machine can let 100 µs pass
     /// between two publishes of one burst).
     pub(crate) fn with_linger(
         publisher: zenoh::pubsub::Publisher<'static>,
+        producer: Producer,
         linger: Duration,
     ) -> BatchingPublisher {
         let state = State {
@@ -188,6 +195,7 @@ impl BatchingPublisher {
             flusher_started: false,
             flusher_idle: false,
             sent: Default::default(),
+            producer,
         };
         BatchingPublisher {
             shared: Arc::new((Mutex::new(state), Condvar::new())),
@@ -206,7 +214,10 @@ impl BatchingPublisher {
         }
         s.sent.record(msg.header.seq);
         if !s.template.as_ref().is_some_and(|t| t.fits(&msg.header)) {
-            s.template = Some(HeaderTemplate::new(&msg.header));
+            s.template = Some(HeaderTemplate::with_extension(
+                &msg.header,
+                &s.producer.encode(),
+            ));
         }
         let Some(template) = s.template.as_ref() else {
             return Ok(());
@@ -251,7 +262,7 @@ impl BatchingPublisher {
         let deleted = match s.publisher.take() {
             Some(p) => p
                 .delete()
-                .attachment(s.sent.end().encode())
+                .attachment(s.sent.end(s.producer.incarnation).encode())
                 .wait()
                 .map_err(|e| e.to_string()),
             None => Ok(()),
@@ -445,7 +456,12 @@ mod tests {
         };
         // A linger long enough that no scheduling delay of a loaded machine splits the burst
         // below (at 100 µs one did, in CI); the flusher still sends its tail after it.
-        let batching = BatchingPublisher::with_linger(publisher, Duration::from_millis(300));
+        let producer = Producer {
+            incarnation: 1,
+            replayable: true,
+        };
+        let batching =
+            BatchingPublisher::with_linger(publisher, producer, Duration::from_millis(300));
         // Timestamps say when each was published: 1 µs apart is a burst, 10 ms apart is not.
         let msg = |seq: u64, t_us: u64, size: usize| Message {
             header: Header {

@@ -11,6 +11,9 @@
 //! * `<namespace>/<graph>/_psi/ready/<consumer>/<input>/<producer>/<output>` — liveliness
 //!   token: a consumer in some process has subscribed to that stream; withdrawn once it has
 //!   received the stream's end, which is what the producer's process waits for before exiting.
+//! * `<namespace>/<graph>/_psi/done/<consumer>/<input>/<producer>/<output>` — liveliness
+//!   token: that input has received the stream's end (a producer restarted later does not wait
+//!   for it).
 //! * `<namespace>/<graph>/_psi/alive/<node>` — liveliness token: a node's process is up.
 //!
 //! # How a split run meets
@@ -21,8 +24,17 @@
 //! graph's `peer_timeout_s`) until every remote consumer of its outputs is subscribed and
 //! every remote producer of its inputs is alive, so nothing is lost to a late starter and the
 //! processes may start in any order; a machine that never appears is an error naming its
-//! missing nodes. A producer that vanishes (its alive token goes) before ending its stream
-//! fails the run on the consumer's side.
+//! missing nodes.
+//!
+//! # Processes that die and come back
+//!
+//! Every sample carries its producer's *incarnation* (a random id per process start; the
+//! `incarnation` module): a producer restarted with the same graph sends its streams again
+//! from sequence number 0, and its consumers drop what they already have and take the rest;
+//! samples and ends of any other incarnation are ignored and counted. A producer that vanishes
+//! (its alive token goes) before ending its stream fails the run on the consumer's side if it
+//! has not come back within `peer_timeout_s`. A distributed pool's coordinator restarted with a
+//! [`Journal`] resumes where it was (the `journal` module).
 //!
 //! # Network hygiene
 //!
@@ -49,8 +61,12 @@ use zenoh::sample::SampleKind;
 mod batch;
 pub mod bench;
 mod eos;
+mod incarnation;
+pub mod journal;
 mod pool;
 pub mod streams;
+
+pub use journal::{FinishedJob, Journal, JournalStore, JournalWriter};
 
 // The runtime's modules, under the names this crate's code uses for them.
 use psi_dataflow::{
@@ -95,6 +111,9 @@ pub struct ZenohOverrides {
     pub peer_timeout: Option<Duration>,
     /// A zenoh config file (JSON5: TLS, authentication…) replacing the graph's `zenoh.config`.
     pub config_file: Option<std::path::PathBuf>,
+    /// Where the pools coordinated in this process journal their finished jobs (and resume
+    /// from, when restarted).
+    pub journal: Option<Journal>,
 }
 
 /// The zenoh transport for the nodes of one machine of a graph.
@@ -130,6 +149,12 @@ pub struct ZenohTransport {
             (Arc<zenoh::pubsub::Publisher<'static>>, Arc<AtomicBool>),
         >,
     >,
+    /// This process's incarnation: in every sample it publishes and every job it leases.
+    incarnation: u64,
+    /// Ready keys of inputs that have received their stream's end: a thread declares their
+    /// `done` tokens (not the subscriber's callback, which must not block on zenoh).
+    done_inputs: flume::Sender<String>,
+    journal: Option<Journal>,
 }
 
 pub(crate) fn err(reason: impl std::fmt::Display) -> TransportError {
@@ -265,7 +290,11 @@ impl ZenohTransport {
             coordinators: Mutex::new(Vec::new()),
             pool_attempts: Mutex::new(std::collections::HashMap::new()),
             pool_results: Mutex::new(std::collections::HashMap::new()),
+            incarnation: incarnation::new_incarnation(),
+            journal: overrides.journal.clone(),
+            done_inputs: flume::unbounded().0,
         };
+        t.done_inputs = t.spawn_done_tokens()?;
         t.leased_here = graph
             .nodes
             .iter()
@@ -277,6 +306,32 @@ impl ZenohTransport {
 
     fn base(&self) -> String {
         format!("{}/{}", self.namespace, self.graph.name)
+    }
+
+    /// The thread that declares `done` tokens for inputs whose stream has ended (kept with the
+    /// ready tokens, so they live as long as the transport).
+    fn spawn_done_tokens(&self) -> Result<flume::Sender<String>, TransportError> {
+        let (tx, rx) = flume::unbounded::<String>();
+        let session = self.session.clone();
+        let tokens = self.ready.clone();
+        std::thread::Builder::new()
+            .name("psi-done-tokens".into())
+            .spawn(move || {
+                while let Ok(ready_key) = rx.recv() {
+                    let key = ready_key.replacen("/_psi/ready/", "/_psi/done/", 1);
+                    match session.liveliness().declare_token(key.clone()).wait() {
+                        Ok(t) => {
+                            tokens
+                                .lock()
+                                .unwrap_or_else(|p| p.into_inner())
+                                .insert(key, t);
+                        }
+                        Err(e) => tracing::warn!("liveliness `{key}`: {e}"),
+                    }
+                }
+            })
+            .map_err(|e| err(format!("cannot start a thread: {e}")))?;
+        Ok(tx)
     }
 
     /// A distributed work pool: a pool node (`workers > 1` or `pool: true`) with one input
@@ -433,8 +488,9 @@ impl ZenohTransport {
             .unwrap_or_else(|| "default".into())
     }
 
-    /// Watch the alive token of a remote producer: if it goes before its streams ended, the
-    /// run fails instead of waiting forever.
+    /// Watch the alive token of a remote producer: if it goes before its streams ended and is
+    /// not back within the peer timeout (a restarted process), the run fails instead of
+    /// waiting forever.
     fn watch(&self, node: &str) -> Result<(), TransportError> {
         let key = format!("{}/_psi/alive/{node}", self.base());
         let sinks = self.remote_sinks.clone();
@@ -442,34 +498,71 @@ impl ZenohTransport {
         let node = node.to_string();
         let machine = self.machine_of(&node);
         let seen = self.seen_alive.clone();
+        let grace = self.peer_timeout;
+        // Bumped at every appearance and departure: a departure's timer fails the run only if
+        // nothing happened since.
+        let generation = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let open_inputs = move |sinks: &Arc<Mutex<Vec<(String, RemoteSink)>>>, node: &str| {
+            sinks
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .iter()
+                .filter(|(p, s)| {
+                    *p == node && s.lock().unwrap_or_else(|e| e.into_inner()).is_some()
+                })
+                .map(|(_, s)| s.clone())
+                .collect::<Vec<RemoteSink>>()
+        };
         let sub = self
             .session
             .liveliness()
             .declare_subscriber(key.clone())
             .history(true)
             .callback(move |s| {
+                let now = generation.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
                 if s.kind() == SampleKind::Put {
-                    seen.lock().unwrap_or_else(|p| p.into_inner()).insert(node.clone());
+                    let back = !seen.lock().unwrap_or_else(|p| p.into_inner()).insert(node.clone());
+                    if back {
+                        tracing::info!(%node, %machine, "the node is back");
+                    }
                     return;
                 }
-                let sinks = sinks.lock().unwrap_or_else(|p| p.into_inner());
-                let open: Vec<&RemoteSink> = sinks
-                    .iter()
-                    .filter(|(p, s)| *p == node && s.lock().unwrap_or_else(|e| e.into_inner()).is_some())
-                    .map(|(_, s)| s)
-                    .collect();
-                if open.is_empty() {
+                if open_inputs(&sinks, &node).is_empty() {
                     return; // it ended its streams first: a normal departure
                 }
-                // Record the failure before ending the inputs, so the run cannot finish in
-                // between and look successful.
-                failure
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .get_or_insert_with(|| err(format!("node `{node}` on machine `{machine}` went away before ending its streams")));
-                for sink in open {
-                    // End the input so its consumer finishes with what it got.
-                    sink.lock().unwrap_or_else(|p| p.into_inner()).take();
+                tracing::warn!(%node, %machine, "the node went away before ending its streams; waiting {:.0} s for it to come back", grace.as_secs_f64());
+                let (sinks, failure, generation, node, machine) = (
+                    sinks.clone(),
+                    failure.clone(),
+                    generation.clone(),
+                    node.clone(),
+                    machine.clone(),
+                );
+                let timer = std::thread::Builder::new().name("psi-watch".into()).spawn(move || {
+                    let t = Instant::now();
+                    while t.elapsed() < grace {
+                        if generation.load(std::sync::atomic::Ordering::SeqCst) != now {
+                            return; // back (or gone again: that departure has its own timer)
+                        }
+                        std::thread::sleep(Duration::from_millis(50));
+                    }
+                    let open = open_inputs(&sinks, &node);
+                    if open.is_empty() || generation.load(std::sync::atomic::Ordering::SeqCst) != now {
+                        return;
+                    }
+                    // Record the failure before ending the inputs, so the run cannot finish in
+                    // between and look successful.
+                    failure
+                        .lock()
+                        .unwrap_or_else(|p| p.into_inner())
+                        .get_or_insert_with(|| err(format!("node `{node}` on machine `{machine}` went away before ending its streams and did not come back within {:.0} s", grace.as_secs_f64())));
+                    for sink in open {
+                        // End the input so its consumer finishes with what it got.
+                        sink.lock().unwrap_or_else(|p| p.into_inner()).take();
+                    }
+                });
+                if let Err(e) = timer {
+                    tracing::warn!("cannot start a timer for a departed node: {e}");
                 }
             })
             .wait()
@@ -554,13 +647,21 @@ impl Transport for ZenohTransport {
                 on_end,
                 self.peer_timeout,
                 on_fail,
+                format!(
+                    "in the process of `{}` on machine `{}`",
+                    stream.node,
+                    self.machine_of(&stream.node)
+                ),
             );
         }
         let failure = self.failure.clone();
         let never = AtomicBool::new(false);
         let mut headers = HeaderDecoder::default();
-        // Messages received on this key, and `delete`s that were no psi end-of-stream.
-        let (mut received, mut stray_deletes) = (0u64, 0u64);
+        let done_inputs = self.done_inputs.clone();
+        // Whose samples this input takes (a restarted producer's, from where it was), and the
+        // `delete`s that were no end-of-stream of that producer.
+        let mut follow = incarnation::Follow::default();
+        let mut stray_deletes = 0u64;
         let sub = self
             .session
             .declare_subscriber(key.clone())
@@ -570,15 +671,17 @@ impl Transport for ZenohTransport {
                 match sample.kind() {
                     SampleKind::Delete => {
                         let att = sample.attachment().map(|a| a.to_bytes());
-                        let Some(end) = att.as_deref().and_then(eos::End::decode) else {
-                            // Not a psi producer's end (any zenoh client's `delete`): it
-                            // cannot end the stream.
+                        let end = att.as_deref().and_then(eos::End::decode);
+                        let Some(end) = end.filter(|e| follow.owns_end(e.incarnation)) else {
+                            // Not a psi producer's end (any zenoh client's `delete`), or the
+                            // end of another incarnation's stream: it cannot end this one.
                             stray_deletes += 1;
                             if stray_deletes == 1 {
-                                tracing::warn!(stream = %sample.key_expr(), "ignoring a delete that is no psi end-of-stream");
+                                tracing::warn!(stream = %sample.key_expr(), "ignoring a delete that is no psi end-of-stream of this stream's producer");
                             }
                             return;
                         };
+                        let received = follow.delivered();
                         if end.sent != received {
                             let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
                             f.get_or_insert_with(|| {
@@ -590,6 +693,9 @@ impl Transport for ZenohTransport {
                                 ))
                             });
                         }
+                        if follow.again + follow.strangers > 0 {
+                            tracing::info!(stream = %sample.key_expr(), restarts = follow.restarts, "dropped {} message(s) sent again by a restarted producer and {} of other incarnations", follow.again, follow.strangers);
+                        }
                         // End of stream: dropping the sender ends the input once drained.
                         *guard = None;
                         // Tell the producer it may go: everything it sent has arrived.
@@ -597,34 +703,52 @@ impl Transport for ZenohTransport {
                             .lock()
                             .unwrap_or_else(|p| p.into_inner())
                             .remove(&ready_key);
+                        let _ = done_inputs.send(ready_key.clone());
                     }
                     SampleKind::Put => {
                         let attachment = sample.attachment().map(|a| a.to_bytes());
+                        let key = sample.key_expr();
+                        let mut cannot_resume = false;
+                        let mut take = |h: &[u8], body: Bytes| -> Result<(), String> {
+                            let (header, ext) =
+                                headers.decode_with_extension(h).map_err(|e| e.to_string())?;
+                            let restarts = follow.restarts;
+                            match follow.admit(header.seq, incarnation::Producer::decode(ext)) {
+                                incarnation::Admit::Deliver => {
+                                    if follow.restarts > restarts {
+                                        tracing::warn!(stream = %key, "its producer restarted; taking its stream from message {}", follow.delivered());
+                                    }
+                                    let _ = s.deliver(Message { header, body }, &never);
+                                }
+                                incarnation::Admit::Again => {
+                                    if follow.restarts > restarts {
+                                        tracing::warn!(stream = %key, "its producer restarted; dropping what it sends again (have {} message(s))", follow.delivered());
+                                    }
+                                }
+                                incarnation::Admit::Stranger => {
+                                    if follow.strangers == 1 {
+                                        tracing::warn!(stream = %key, "ignoring samples of another producer incarnation (another run on the same key, or a restarted producer's old self)");
+                                    }
+                                }
+                                incarnation::Admit::NotResumable => {
+                                    cannot_resume = true;
+                                    return Err("its producer restarted, and its stream cannot be resumed (an unordered work pool whose coordinator has no journal: run it with `--journal DIR`)".into());
+                                }
+                            }
+                            Ok(())
+                        };
                         let delivered: Result<(), String> = match attachment.as_deref() {
                             None => Err("sample without a psi header attachment".to_string()),
                             Some(a) if a.starts_with(batch::BATCH_MAGIC) => {
-                                batch::decode(a, &body_of(sample.payload()), |h, body| {
-                                    let header = headers.decode(h).map_err(|e| e.to_string())?;
-                                    received += 1;
-                                    let _ = s.deliver(Message { header, body }, &never);
-                                    Ok(())
-                                })
+                                batch::decode(a, &body_of(sample.payload()), take)
                             }
-                            Some(a) => match headers.decode(a) {
-                                Ok(header) => {
-                                    received += 1;
-                                    let _ = s.deliver(
-                                        Message {
-                                            header,
-                                            body: body_of(sample.payload()),
-                                        },
-                                        &never,
-                                    );
-                                    Ok(())
-                                }
-                                Err(e) => Err(e.to_string()),
-                            },
+                            Some(a) => take(a, body_of(sample.payload())),
                         };
+                        if cannot_resume {
+                            // Nothing more of this stream can be trusted: end the input, so its
+                            // consumer finishes with what it got and the run fails.
+                            *guard = None;
+                        }
                         if let Err(why) = delivered {
                             let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
                             f.get_or_insert_with(|| {
@@ -679,6 +803,30 @@ impl Transport for ZenohTransport {
                 // Jobs held by the coordinator (queued or leased) before the upstream blocks:
                 // enough that no worker process ever waits for the upstream, bounded memory.
                 let max_outstanding = (pool.inputs[0].queue * pool.workers * 64).clamp(256, 4096);
+                let journal = match &self.journal {
+                    Some(store) => {
+                        let infos: Vec<crate::operator::StreamInfo> = pool
+                            .outputs
+                            .iter()
+                            .map(|o| crate::operator::StreamInfo {
+                                stream: format!("{}/{}", pool.id, o.name),
+                                key: format!(
+                                    "{}/{}/{}/{}",
+                                    self.namespace, self.graph.name, pool.id, o.name
+                                ),
+                                encoding: o.encoding,
+                                schema: (o.schema_def)(),
+                            })
+                            .collect();
+                        Some(
+                            store
+                                .0
+                                .open(&self.graph.name, &pool.id, &infos)
+                                .map_err(|e| err(format!("pool `{}`: {e}", pool.id)))?,
+                        )
+                    }
+                    None => None,
+                };
                 let c = Coordinator::start(
                     &self.session,
                     PoolKeys::new(&self.base(), &pool.id),
@@ -688,6 +836,8 @@ impl Transport for ZenohTransport {
                     pool.lease,
                     max_outstanding,
                     self.failure.clone(),
+                    self.incarnation,
+                    journal,
                 )?;
                 self.coordinators
                     .lock()
@@ -745,9 +895,13 @@ impl ZenohTransport {
             .congestion_control(CongestionControl::Block)
             .wait()
             .map_err(|e| err(format!("cannot publish `{key}`: {e}")))?;
+        let producer = incarnation::Producer {
+            incarnation: self.incarnation,
+            replayable: true,
+        };
         Ok(Arc::new(ZenohPublisher {
             local,
-            remote: batch::BatchingPublisher::new(publisher),
+            remote: batch::BatchingPublisher::new(publisher, producer),
             key,
         }))
     }
@@ -822,7 +976,15 @@ impl ZenohTransport {
             let ready = if need_ready.is_empty() {
                 BTreeSet::new()
             } else {
-                self.live(&format!("{base}/_psi/ready"))
+                // An input that has received its stream's end counts as there (this process
+                // is its producer restarted: the consumer has all it needs).
+                let mut r = self.live(&format!("{base}/_psi/ready"));
+                r.extend(
+                    self.live(&format!("{base}/_psi/done"))
+                        .into_iter()
+                        .map(|k| k.replacen("/_psi/done/", "/_psi/ready/", 1)),
+                );
+                r
             };
             // A producer counts once seen: it may already have sent everything and left.
             let alive: BTreeSet<String> = self
@@ -837,6 +999,15 @@ impl ZenohTransport {
             let missing_alive: Vec<&String> =
                 need_alive.iter().filter(|k| !alive.contains(*k)).collect();
             if missing_ready.is_empty() && missing_alive.is_empty() {
+                // Every consumer is there: a resumed pool's journaled outputs may go out.
+                for c in self
+                    .coordinators
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .iter()
+                {
+                    c.replay_journal();
+                }
                 return Ok(());
             }
             if Instant::now() >= deadline {

@@ -21,6 +21,12 @@
 //!   disappears, goes back to the queue. Results from unknown workers or stale leases are
 //!   dropped and counted: every job's outputs are delivered exactly once however many workers
 //!   die.
+//! * Every job carries the coordinator's **incarnation** (a random id per process start), and
+//!   results count only with it: a worker still at a job of a dead coordinator cannot have it
+//!   counted by the restarted one.
+//! * A coordinator given a **journal** appends each finished job to it before publishing its
+//!   outputs; restarted, it publishes the journaled outputs again with their sequence numbers,
+//!   skips those jobs when the upstream sends them again and leases only the rest.
 //! * The coordinator publishes the pool's outputs itself, under the pool's keys, with one
 //!   gap-free sequence and fresh timestamps in the order they leave the pool, in job order if
 //!   the node says `ordered: true` (else completion order). When the upstream has ended,
@@ -29,7 +35,7 @@
 //!   is named and left behind.
 
 use std::cell::Cell;
-use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
@@ -39,6 +45,8 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 
 use super::{RemoteSink, err};
+use crate::incarnation::Producer;
+use crate::journal::{FinishedJob, JournalWriter};
 use crate::message::{Bytes, Header, Message};
 use crate::operator::Publisher;
 use crate::operator::SendError;
@@ -50,7 +58,8 @@ const KIND_FINISHED: u8 = 2;
 /// The job id of outputs sent from `on_finish` (no job).
 const NO_JOB: u64 = u64::MAX;
 
-/// Reply attachments of the job queryable besides a job: `JOB` + attempt (u32 LE) + header.
+/// Reply attachments of the job queryable besides a job: `JOB` + attempt (u32 LE) +
+/// coordinator incarnation (u64 LE) + header.
 const REPLY_WAIT: &[u8] = b"WAIT";
 const REPLY_END: &[u8] = b"END";
 const REPLY_JOB: &[u8] = b"JOB";
@@ -58,18 +67,34 @@ const REPLY_JOB: &[u8] = b"JOB";
 /// The most jobs one query leases.
 const MAX_JOBS_PER_QUERY: usize = 64;
 
+/// A job's lease as a worker holds it: the lease's attempt and the coordinator's incarnation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(super) struct Lease {
+    pub attempt: u32,
+    pub incarnation: u64,
+}
+
 thread_local! {
-    /// The job (and its lease's attempt) the current thread's operator is handling (set
-    /// around `on_message`).
-    static CURRENT_JOB: Cell<(u64, u32)> = const { Cell::new((NO_JOB, 0)) };
+    /// The job (and its lease) the current thread's operator is handling (set around
+    /// `on_message`).
+    static CURRENT_JOB: Cell<(u64, Lease)> = const { Cell::new((NO_JOB, Lease { attempt: 0, incarnation: 0 })) };
 }
 
-pub(super) fn set_current_job(job: u64, attempt: u32) {
-    CURRENT_JOB.with(|c| c.set((job, attempt)));
+pub(super) fn set_current_job(job: u64, lease: Lease) {
+    CURRENT_JOB.with(|c| c.set((job, lease)));
 }
 
-fn current_job() -> (u64, u32) {
+fn current_job() -> (u64, Lease) {
     CURRENT_JOB.with(|c| c.get())
+}
+
+/// A result's tag after its kind byte: job, attempt, incarnation.
+fn tag(job: u64, lease: Lease) -> [u8; 20] {
+    let mut t = [0u8; 20];
+    t[..8].copy_from_slice(&job.to_le_bytes());
+    t[8..12].copy_from_slice(&lease.attempt.to_le_bytes());
+    t[12..].copy_from_slice(&lease.incarnation.to_le_bytes());
+    t
 }
 
 /// A worker id as the coordinator accepts it: zenoh's session id, in hex (1 to 64 ASCII
@@ -78,11 +103,19 @@ pub(super) fn valid_worker_id(id: &str) -> bool {
     (1..=64).contains(&id.len()) && id.bytes().all(|b| b.is_ascii_alphanumeric())
 }
 
-/// A result's attachment after its kind byte: the job and its lease's attempt.
-fn job_and_attempt(rest: &[u8]) -> Option<(u64, u32, &[u8])> {
+/// A result's attachment after its kind byte: the job and its lease, and what follows.
+fn job_and_lease(rest: &[u8]) -> Option<(u64, Lease, &[u8])> {
     let job = u64::from_le_bytes(rest.get(..8)?.try_into().ok()?);
     let attempt = u32::from_le_bytes(rest.get(8..12)?.try_into().ok()?);
-    Some((job, attempt, &rest[12..]))
+    let incarnation = u64::from_le_bytes(rest.get(12..20)?.try_into().ok()?);
+    Some((
+        job,
+        Lease {
+            attempt,
+            incarnation,
+        },
+        &rest[20..],
+    ))
 }
 
 /// Keys of one pool.
@@ -142,12 +175,19 @@ struct State {
     first_lease_at: Option<Instant>,
     /// Jobs done.
     done: u64,
+    /// Jobs a journal says were finished before this coordinator started: never leased.
+    resumed: HashSet<u64>,
+    /// Those jobs, to publish again once the consumers are there.
+    replay: Vec<FinishedJob>,
+    journal: Option<Box<dyn JournalWriter>>,
 }
 
 /// The coordinator of one pool, in its upstream producer's process.
 pub(super) struct Coordinator {
     pool: String,
     ordered: bool,
+    /// Who publishes the outputs, in their headers and ends.
+    producer: Producer,
     lease: Duration,
     max_outstanding: usize,
     state: Mutex<State>,
@@ -169,6 +209,8 @@ impl Coordinator {
         lease: Duration,
         max_outstanding: usize,
         failure: Arc<Mutex<Option<TransportError>>>,
+        incarnation: u64,
+        journal: Option<(Vec<FinishedJob>, Box<dyn JournalWriter>)>,
     ) -> Result<Arc<Coordinator>, TransportError> {
         let mut pubs = Vec::new();
         for (name, key) in outputs {
@@ -179,12 +221,27 @@ impl Coordinator {
                 .map_err(|e| err(format!("cannot publish `{key}`: {e}")))?;
             pubs.push((name, p, AtomicU64::new(0)));
         }
+        let mut state = State::default();
+        // Outputs in completion order can be sent again the same way only from a journal.
+        let replayable = ordered || journal.is_some();
+        if let Some((finished, writer)) = journal {
+            state.resumed = finished.iter().map(|j| j.job).collect();
+            if !finished.is_empty() {
+                tracing::info!(pool, jobs = finished.len(), journal = %writer.describe(), "resuming: these jobs were finished before the restart and are not run again");
+            }
+            state.replay = finished;
+            state.journal = Some(writer);
+        }
         let c = Arc::new(Coordinator {
             pool: pool.to_string(),
             ordered,
+            producer: Producer {
+                incarnation,
+                replayable,
+            },
             lease,
             max_outstanding: max_outstanding.max(1),
-            state: Mutex::new(State::default()),
+            state: Mutex::new(state),
             room: Condvar::new(),
             outputs: pubs,
             handles: Mutex::new(Vec::new()),
@@ -273,9 +330,32 @@ impl Coordinator {
         Ok(c)
     }
 
+    /// Publish the jobs a journal holds again (once, when the pool's consumers are there).
+    pub fn replay_journal(&self) {
+        let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        let replay = std::mem::take(&mut st.replay);
+        for job in replay {
+            let outputs = job
+                .outputs
+                .into_iter()
+                .map(|(o, m)| (o, m.header, m.body))
+                .collect();
+            if self.ordered {
+                st.completed.insert(job.job, outputs);
+                self.emit_in_order(&mut st);
+            } else {
+                self.emit(outputs);
+            }
+        }
+        self.check_end(&mut st);
+    }
+
     /// A new job from the upstream stream; waits while too many are outstanding.
     pub fn push(&self, msg: &Message, give_up: &AtomicBool) -> Result<(), SendError> {
         let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        if st.resumed.contains(&msg.header.seq) {
+            return Ok(()); // finished before a restart: its outputs are in the journal
+        }
         while st.jobs.len() >= self.max_outstanding {
             if give_up.load(Ordering::Relaxed) {
                 return Err(SendError::Stopped);
@@ -387,6 +467,7 @@ impl Coordinator {
                 job.attempt += 1;
                 let mut att = REPLY_JOB.to_vec();
                 att.extend_from_slice(&job.attempt.to_le_bytes());
+                att.extend_from_slice(&self.producer.incarnation.to_le_bytes());
                 att.extend_from_slice(
                     &Message {
                         header: job.msg.header.clone(),
@@ -408,11 +489,12 @@ impl Coordinator {
         }
     }
 
-    /// Whether `worker` holds `job`'s current lease, attempt `attempt`.
-    fn holds(st: &State, job: u64, worker: &str, attempt: u32) -> bool {
-        st.jobs.get(&job).is_some_and(|j| {
-            j.attempt == attempt && j.lease.as_ref().is_some_and(|(w, _)| w == worker)
-        })
+    /// Whether `worker` holds `job`'s current lease of this coordinator.
+    fn holds(&self, st: &State, job: u64, worker: &str, lease: Lease) -> bool {
+        lease.incarnation == self.producer.incarnation
+            && st.jobs.get(&job).is_some_and(|j| {
+                j.attempt == lease.attempt && j.lease.as_ref().is_some_and(|(w, _)| w == worker)
+            })
     }
 
     fn on_result(&self, worker: &str, att: &[u8], body: Bytes) {
@@ -426,11 +508,11 @@ impl Coordinator {
         }
         match kind {
             KIND_OUTPUT => {
-                let Some((job, attempt, wire)) = job_and_attempt(rest) else {
+                let Some((job, lease, wire)) = job_and_lease(rest) else {
                     st.stray_results += 1;
                     return;
                 };
-                if job != NO_JOB && !Self::holds(&st, job, worker, attempt) {
+                if job != NO_JOB && !self.holds(&st, job, worker, lease) {
                     st.stray_results += 1;
                     return;
                 }
@@ -454,7 +536,7 @@ impl Coordinator {
                 }
             }
             KIND_DONE => {
-                let Some((job, attempt, _)) = job_and_attempt(rest) else {
+                let Some((job, lease, _)) = job_and_lease(rest) else {
                     st.stray_results += 1;
                     return;
                 };
@@ -462,7 +544,7 @@ impl Coordinator {
                     .partial
                     .remove(&(job, worker.to_string()))
                     .unwrap_or_default();
-                if !Self::holds(&st, job, worker, attempt) {
+                if !self.holds(&st, job, worker, lease) {
                     // Done by another worker already, or re-issued since: this one's results
                     // are dropped, the current lease's will count.
                     st.stray_results += 1;
@@ -475,6 +557,35 @@ impl Coordinator {
                     w.jobs_done += 1;
                 }
                 *st.history.entry(worker.to_string()).or_default() += 1;
+                // Journaled before it is published: whatever a consumer has, a restarted
+                // coordinator has too.
+                if let Some(journal) = st.journal.as_mut() {
+                    let finished = FinishedJob {
+                        job,
+                        outputs: outputs
+                            .iter()
+                            .map(|(o, h, b)| {
+                                (
+                                    o.clone(),
+                                    Message {
+                                        header: h.clone(),
+                                        body: b.clone(),
+                                    },
+                                )
+                            })
+                            .collect(),
+                    };
+                    if let Err(e) = journal.append(&finished) {
+                        let mut f = self.failure.lock().unwrap_or_else(|p| p.into_inner());
+                        f.get_or_insert_with(|| {
+                            err(format!(
+                                "pool `{}`: cannot journal job {job} to {}: {e}",
+                                self.pool,
+                                journal.describe()
+                            ))
+                        });
+                    }
+                }
                 if self.ordered {
                     st.completed.insert(job, outputs);
                     self.emit_in_order(&mut st);
@@ -558,7 +669,7 @@ impl Coordinator {
                 header,
                 body: Bytes::new(),
             }
-            .to_wire();
+            .to_wire_with_extension(&self.producer.encode());
             if let Err(e) = publisher.put(body).attachment(att).wait() {
                 let mut f = self.failure.lock().unwrap_or_else(|p| p.into_inner());
                 f.get_or_insert_with(|| {
@@ -592,6 +703,7 @@ impl Coordinator {
             let end = crate::eos::End {
                 sent,
                 last_seq: sent.checked_sub(1),
+                incarnation: Some(self.producer.incarnation),
             };
             if let Err(e) = publisher.delete().attachment(end.encode()).wait() {
                 tracing::warn!("pool `{}`: cannot end `{output}`: {e}", self.pool);
@@ -644,6 +756,7 @@ pub(super) fn spawn_puller(
     on_end: Box<dyn FnOnce() + Send>,
     patience: Duration,
     on_fail: Box<dyn FnOnce(String) + Send>,
+    coordinator: String,
 ) -> Result<(), TransportError> {
     let pool = keys.jobs.rsplit('/').next().unwrap_or("").to_string();
     std::thread::Builder::new()
@@ -657,7 +770,7 @@ pub(super) fn spawn_puller(
             loop {
                 if last_answer.elapsed() > patience {
                     on_fail(format!(
-                        "work pool `{pool}`: no coordinator answered for {:.0} s (it runs in the process of the pool's upstream: is that machine started with the same graph?)",
+                        "work pool `{pool}`: its coordinator ({coordinator}) has not answered for {:.0} s (it runs in the process of the pool's upstream: is that machine started with the same graph?)",
                         patience.as_secs_f64()
                     ));
                     break;
@@ -707,15 +820,18 @@ pub(super) fn spawn_puller(
                 }
                 let mut jobs = 0;
                 for (att, body) in got {
-                    if !(att.starts_with(REPLY_JOB) && att.len() >= REPLY_JOB.len() + 4) {
+                    let at = REPLY_JOB.len();
+                    if !(att.starts_with(REPLY_JOB) && att.len() >= at + 12) {
                         continue;
                     }
-                    let at = REPLY_JOB.len();
-                    match Message::from_wire(Bytes::copy_from_slice(&att[at + 4..])) {
+                    let lease = Lease {
+                        attempt: u32::from_le_bytes([att[at], att[at + 1], att[at + 2], att[at + 3]]),
+                        incarnation: u64::from_le_bytes(att[at + 4..at + 12].try_into().unwrap_or_default()),
+                    };
+                    match Message::from_wire(Bytes::copy_from_slice(&att[at + 12..])) {
                         Ok(mut msg) => {
                             msg.body = body;
-                            let attempt = u32::from_le_bytes([att[at], att[at + 1], att[at + 2], att[at + 3]]);
-                            attempts.lock().unwrap_or_else(|p| p.into_inner()).insert(msg.header.seq, attempt);
+                            attempts.lock().unwrap_or_else(|p| p.into_inner()).insert(msg.header.seq, lease);
                             jobs += 1;
                             let guard = sink.lock().unwrap_or_else(|p| p.into_inner());
                             match guard.as_ref() {
@@ -752,10 +868,9 @@ pub(super) struct ResultPublisher {
 
 impl Publisher for ResultPublisher {
     fn publish(&self, msg: &Message, _give_up: &AtomicBool) -> Result<(), SendError> {
-        let (job, attempt) = current_job();
+        let (job, lease) = current_job();
         let mut att = vec![KIND_OUTPUT];
-        att.extend_from_slice(&job.to_le_bytes());
-        att.extend_from_slice(&attempt.to_le_bytes());
+        att.extend_from_slice(&tag(job, lease));
         att.extend_from_slice(
             &Message {
                 header: msg.header.clone(),
@@ -785,9 +900,11 @@ pub(super) struct LeasedJobs {
     attempts: Attempts,
 }
 
-/// The attempt of each job a worker process pulled (its lease's number), by job id: the
-/// puller writes it, the instance running the job tags its results with it.
-pub(super) type Attempts = Arc<Mutex<HashMap<u64, u32>>>;
+/// The lease of each job a worker process pulled, by job id: the puller writes it, the first
+/// instance to begin the job takes it and tags its results with it (a second copy of the job
+/// in the queue, from an expired lease or a dead coordinator, finds none: its results are
+/// tagged with no lease and dropped).
+pub(super) type Attempts = Arc<Mutex<HashMap<u64, Lease>>>;
 
 impl LeasedJobs {
     pub fn new(results: Arc<zenoh::pubsub::Publisher<'static>>, attempts: Attempts) -> LeasedJobs {
@@ -797,33 +914,27 @@ impl LeasedJobs {
 
 impl DistributedPool for LeasedJobs {
     fn job_begin(&self, header: &Header) {
-        let attempt = self
+        let lease = self
             .attempts
             .lock()
             .unwrap_or_else(|p| p.into_inner())
-            .get(&header.seq)
-            .copied()
-            .unwrap_or(0);
-        set_current_job(header.seq, attempt);
+            .remove(&header.seq)
+            .unwrap_or_default();
+        set_current_job(header.seq, lease);
     }
 
     fn job_done(&self, header: &Header) {
-        let (job, attempt) = current_job();
+        let (job, lease) = current_job();
         if job == header.seq {
-            send_done(&self.results, job, attempt);
+            send_done(&self.results, job, lease);
         }
-        self.attempts
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .remove(&header.seq);
-        set_current_job(NO_JOB, 0);
+        set_current_job(NO_JOB, Lease::default());
     }
 }
 
-pub(super) fn send_done(publisher: &zenoh::pubsub::Publisher<'static>, job: u64, attempt: u32) {
+pub(super) fn send_done(publisher: &zenoh::pubsub::Publisher<'static>, job: u64, lease: Lease) {
     let mut att = vec![KIND_DONE];
-    att.extend_from_slice(&job.to_le_bytes());
-    att.extend_from_slice(&attempt.to_le_bytes());
+    att.extend_from_slice(&tag(job, lease));
     if let Err(e) = publisher.put(Vec::<u8>::new()).attachment(att).wait() {
         tracing::warn!("cannot report job {job} done: {e}");
     }
@@ -854,12 +965,15 @@ mod tests {
 
     #[test]
     fn a_result_tag_is_read_without_panicking_on_short_input() {
-        let mut tag = 7u64.to_le_bytes().to_vec();
-        tag.extend_from_slice(&3u32.to_le_bytes());
-        tag.extend_from_slice(b"rest");
-        assert_eq!(job_and_attempt(&tag), Some((7, 3, &b"rest"[..])));
-        for n in 0..12 {
-            assert_eq!(job_and_attempt(&tag[..n]), None);
+        let lease = Lease {
+            attempt: 3,
+            incarnation: 99,
+        };
+        let mut t = tag(7, lease).to_vec();
+        t.extend_from_slice(b"rest");
+        assert_eq!(job_and_lease(&t), Some((7, lease, &b"rest"[..])));
+        for n in 0..20 {
+            assert_eq!(job_and_lease(&t[..n]), None);
         }
     }
 }

@@ -27,6 +27,8 @@ pub struct StreamPublisher {
     session: zenoh::Session,
     streams: Vec<Stream>,
     tokens: Vec<(String, zenoh::liveliness::LivelinessToken)>,
+    /// This publisher's incarnation (a recording replays the same way every time).
+    producer: crate::incarnation::Producer,
 }
 
 /// `(<namespace>/<graph>, node, output)` of a stream key `<namespace…>/<graph>/<node>/<output>`.
@@ -51,6 +53,10 @@ impl StreamPublisher {
             session,
             streams: Vec::new(),
             tokens: Vec::new(),
+            producer: crate::incarnation::Producer {
+                incarnation: crate::incarnation::new_incarnation(),
+                replayable: true,
+            },
         })
     }
 
@@ -153,13 +159,14 @@ impl StreamPublisher {
 
     /// Publish `msg` on stream `i`.
     pub fn put(&mut self, i: usize, msg: &Message) -> Result<(), TransportError> {
+        let extension = self.producer.encode();
         let s = &mut self.streams[i];
         s.sent.record(msg.header.seq);
         let header = match &s.template {
             Some(t) if t.fits(&msg.header) => t.encode(&msg.header),
             _ => s
                 .template
-                .insert(HeaderTemplate::new(&msg.header))
+                .insert(HeaderTemplate::with_extension(&msg.header, &extension))
                 .encode(&msg.header),
         };
         s.publisher
@@ -176,7 +183,7 @@ impl StreamPublisher {
             if let Err(e) = s
                 .publisher
                 .delete()
-                .attachment(s.sent.end().encode())
+                .attachment(s.sent.end(self.producer.incarnation).encode())
                 .wait()
             {
                 tracing::warn!("could not send end-of-stream on `{}`: {e}", s.key);
