@@ -17,20 +17,20 @@ pub enum DemoCommand {
         /// pick-place, pour, stir or draw (ignored with --pretraining).
         #[arg(long, default_value = "pick-place")]
         task: Task,
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_parser = crate::args::count_u64)]
         episodes: u64,
         /// Episodes rendered at once, one per thread (default: every core). Each episode's
         /// bytes depend only on its seed, not on this.
-        #[arg(long)]
-        jobs: Option<usize>,
+        #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024))]
+        jobs: Option<u16>,
         /// Seed of the first episode; episode i uses seed + i (same seed, same bytes).
         #[arg(long, default_value_t = 0)]
         seed: u64,
         #[arg(long)]
         out: PathBuf,
-        #[arg(long, default_value_t = 640)]
+        #[arg(long, default_value_t = 640, value_parser = crate::args::image_side)]
         width: u32,
-        #[arg(long, default_value_t = 480)]
+        #[arg(long, default_value_t = 480, value_parser = crate::args::image_side)]
         height: u32,
         /// Fraction of episodes made hard for tracking (fast motion with blur, or heavy
         /// occlusion by the hand), one seed in every 1/rate; the paper lost 3–6 of 50
@@ -48,7 +48,7 @@ pub enum DemoCommand {
         #[arg(long, value_name = "FILE")]
         object_mesh: Option<PathBuf>,
         /// Multiplies the mesh's coordinates (0.001 for a file in millimetres).
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, value_parser = crate::args::factor_f32)]
         mesh_scale: f32,
     },
     /// Draw a contact sheet of an episode folder: frames across the demonstration with the
@@ -60,8 +60,8 @@ pub enum DemoCommand {
         #[arg(long, default_value = "preview.png")]
         out: PathBuf,
         /// How many frames to show.
-        #[arg(long, default_value_t = 8)]
-        frames: usize,
+        #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(1..=1000))]
+        frames: u16,
     },
 }
 
@@ -120,6 +120,7 @@ pub fn run(command: DemoCommand) -> ExitCode {
                 ..Default::default()
             };
             let jobs = jobs
+                .map(usize::from)
                 .unwrap_or_else(|| {
                     std::thread::available_parallelism()
                         .map(|n| n.get())
@@ -132,7 +133,7 @@ pub fn run(command: DemoCommand) -> ExitCode {
             episode,
             out,
             frames,
-        } => preview(&episode, &out, frames),
+        } => preview(&episode, &out, usize::from(frames)),
     }
 }
 

@@ -26,7 +26,7 @@ pub struct TrainArgs {
     #[arg(long, default_value = "task", value_parser = ["task", "pretrain"])]
     schedule: String,
     /// Scale every stage's epochs (0.1 for a quick run).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::args::factor)]
     epochs_scale: f64,
     /// Start from this checkpoint (a pretrained policy).
     #[arg(long, conflicts_with = "resume")]
@@ -38,13 +38,13 @@ pub struct TrainArgs {
     #[arg(long)]
     unfiltered: bool,
     /// Network input size (default 64×48; the dataset's images are resized to it).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::image_side_usize)]
     width: Option<usize>,
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::image_side_usize)]
     height: Option<usize>,
     /// The ResNet18s' base width (default 64, the standard ResNet18; 16 for quick runs).
-    #[arg(long)]
-    channels: Option<usize>,
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=512))]
+    channels: Option<u16>,
     /// Embed the goal point alone, not also its offset from the first frame's object mask
     /// centroid (the default gives the network where the goal is relative to the object).
     #[arg(long)]
@@ -59,7 +59,7 @@ pub struct TrainArgs {
     shift_px: Option<usize>,
     /// AdamW's learning rate [default: 1e-4, the paper's]; quick runs (`--epochs-scale 0.1`)
     /// learn the goal better at 1e-3.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::factor)]
     lr: Option<f64>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -71,7 +71,7 @@ pub struct TrainArgs {
     #[arg(long)]
     task: Option<String>,
     /// Train on at most this many samples (after filtering and hold-out; data-scaling runs).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::count)]
     demos: Option<usize>,
     /// `flex` (CPU, default), or `cuda` / `wgpu` in a build with `--features psi-imitate/cuda`
     /// (or `wgpu`), to train on a GPU box.
@@ -81,8 +81,8 @@ pub struct TrainArgs {
     #[arg(long)]
     bench: bool,
     /// With --bench: samples per step (the paper's task sets have 35 demonstrations).
-    #[arg(long, default_value_t = 35)]
-    batch: usize,
+    #[arg(long, default_value_t = 35, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    batch: u16,
     /// Print the result as JSON.
     #[arg(long)]
     json: bool,
@@ -110,7 +110,7 @@ fn run_train(a: TrainArgs) -> Result<(), CliError> {
         unfiltered: a.unfiltered,
         width: a.width,
         height: a.height,
-        channels: a.channels,
+        channels: a.channels.map(usize::from),
         absolute_goal: a.absolute_goal,
         goal_skip: a.goal_skip,
         shift_px: a.shift_px,
@@ -121,7 +121,7 @@ fn run_train(a: TrainArgs) -> Result<(), CliError> {
         let cfg = op.train_config(8)?.policy;
         return Ok(bench(
             &cfg,
-            a.batch,
+            usize::from(a.batch),
             &psi_imitate::device_named(&a.backend)?,
             a.json,
         )?);

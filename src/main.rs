@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+mod args;
 mod demo;
 mod eval;
 mod imitate;
@@ -68,7 +69,7 @@ enum Command {
         #[command(flatten)]
         zenoh: ZenohArgs,
         /// Seconds to wait for the graph's other machines (default: the graph's `peer_timeout_s`).
-        #[arg(long, value_name = "SECONDS")]
+        #[arg(long, value_name = "SECONDS", value_parser = args::seconds)]
         peer_timeout: Option<f64>,
         /// Print the run's statistics as JSON on standard output.
         #[arg(long)]
@@ -94,7 +95,7 @@ enum Command {
         #[command(flatten)]
         zenoh: ZenohArgs,
         /// Without --graph: seconds to wait for a subscriber on every replayed stream.
-        #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
+        #[arg(long, value_name = "SECONDS", default_value_t = 30.0, value_parser = args::seconds)]
         wait: f64,
         /// `1` = as recorded, `2` = twice as fast, `max` = as fast as the graph takes them.
         #[arg(long, default_value = "1")]
@@ -103,10 +104,10 @@ enum Command {
         #[arg(long, value_name = "GLOB", num_args = 1..)]
         topics: Vec<String>,
         /// Skip messages before this many seconds from the recording's first message.
-        #[arg(long, value_name = "SECONDS")]
+        #[arg(long, value_name = "SECONDS", value_parser = args::offset_seconds)]
         start: Option<f64>,
         /// Skip messages after this many seconds from the recording's first message.
-        #[arg(long, value_name = "SECONDS")]
+        #[arg(long, value_name = "SECONDS", value_parser = args::offset_seconds)]
         end: Option<f64>,
         /// Start over at the end, until Ctrl-C.
         #[arg(long = "loop")]
@@ -305,11 +306,11 @@ enum BenchCommand {
     /// RGB-D rendering speed (render and depth noise separately, one core) on a table-top
     /// scene like the synthetic demonstrations'.
     Capture {
-        #[arg(long, default_value_t = 300)]
+        #[arg(long, default_value_t = 300, value_parser = args::count)]
         frames: usize,
-        #[arg(long, default_value_t = 640)]
+        #[arg(long, default_value_t = 640, value_parser = args::image_side)]
         width: u32,
-        #[arg(long, default_value_t = 480)]
+        #[arg(long, default_value_t = 480, value_parser = args::image_side)]
         height: u32,
         /// Also write the middle frame (color | depth) as a PNG here.
         #[arg(long, value_name = "FILE.png")]

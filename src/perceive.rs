@@ -26,13 +26,13 @@ pub struct TrackerArgs {
     #[arg(long, default_value_t = 0)]
     max_points: usize,
     /// A step moving the centre further per frame is rejected as a jump, metres.
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(long, default_value_t = 0.02, value_parser = crate::args::factor)]
     max_step_m: f64,
     /// A step turning further per frame is rejected as a jump, radians.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, value_parser = crate::args::factor)]
     max_step_rad: f64,
     /// GICP's motion prior per inlier (0: none; see `psi_perceive::gicp`).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = crate::args::non_negative)]
     motion_prior: f64,
 }
 
@@ -96,7 +96,7 @@ pub enum PerceiveCommand {
         #[arg(long, value_delimiter = ',')]
         tasks: Option<Vec<String>>,
         /// Episodes per task (seeds seed, seed+1, …).
-        #[arg(long, default_value_t = 5)]
+        #[arg(long, default_value_t = 5, value_parser = crate::args::count_u64)]
         episodes: u64,
         #[arg(long, default_value_t = 1)]
         seed: u64,
@@ -111,9 +111,9 @@ pub enum PerceiveCommand {
         #[arg(long, default_value = "given", value_parser = parse_masks)]
         masks: MaskSource,
         /// Frame size of the generated episodes (the laptop job uses 320×240).
-        #[arg(long, default_value_t = 640)]
+        #[arg(long, default_value_t = 640, value_parser = crate::args::image_side)]
         width: u32,
-        #[arg(long, default_value_t = 480)]
+        #[arg(long, default_value_t = 480, value_parser = crate::args::image_side)]
         height: u32,
         #[command(flatten)]
         tracker: TrackerArgs,
@@ -128,7 +128,7 @@ pub enum PerceiveCommand {
         #[arg(long, value_delimiter = ',', default_value = "5000,1000")]
         points: Vec<usize>,
         /// Pairs per size (the medians are reported).
-        #[arg(long, default_value_t = 20)]
+        #[arg(long, default_value_t = 20, value_parser = crate::args::count)]
         pairs: usize,
         #[arg(long)]
         json: bool,

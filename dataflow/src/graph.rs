@@ -100,6 +100,12 @@ fn default_namespace() -> String {
     "psi".into()
 }
 
+/// The longest `peer_timeout_s` and `lease_s`, seconds (a day): longer is a typo, and
+/// beyond ~10^19 s a duration does not exist.
+pub const MAX_WAIT_S: f64 = 86_400.0;
+/// The longest input queue, messages.
+pub const MAX_QUEUE: usize = 65_536;
+
 fn default_peer_timeout() -> f64 {
     30.0
 }
@@ -668,12 +674,15 @@ impl Validator {
                 }
             }
         }
-        if !(z.peer_timeout_s > 0.0) {
+        if !(z.peer_timeout_s > 0.0 && z.peer_timeout_s <= MAX_WAIT_S) {
             let loc = at.get("peer_timeout_s").map(|v| v.loc).unwrap_or(at.loc);
             self.push(Problem::at(
                 loc,
-                "`peer_timeout_s` must be positive",
-                "not positive",
+                format!(
+                    "`peer_timeout_s: {}` must be positive and at most {MAX_WAIT_S} (a day)",
+                    z.peer_timeout_s
+                ),
+                "out of range",
             ));
         }
     }
@@ -796,13 +805,15 @@ impl Validator {
         };
 
         if let Some(l) = raw.lease_s
-            && !(l > 0.0 && l.is_finite())
+            && !(l > 0.0 && l <= MAX_WAIT_S)
         {
             let loc = item.get("lease_s").map(|v| v.loc).unwrap_or(item.loc);
             self.push(Problem::at(
                 loc,
-                format!("`lease_s: {l}` must be a positive number of seconds"),
-                "not positive",
+                format!(
+                    "`lease_s: {l}` must be a positive number of seconds, at most {MAX_WAIT_S}"
+                ),
+                "out of range",
             ));
         }
         if raw.pool && info.shape == Shape::Source {
@@ -916,7 +927,9 @@ impl Validator {
             ordered: raw.ordered,
             pool: raw.pool || workers > 1,
             lease: std::time::Duration::from_secs_f64(
-                raw.lease_s.filter(|l| *l > 0.0).unwrap_or(60.0),
+                raw.lease_s
+                    .filter(|l| *l > 0.0 && *l <= MAX_WAIT_S)
+                    .unwrap_or(60.0),
             ),
             inputs,
             outputs,
@@ -980,13 +993,13 @@ impl Validator {
                     Ok(long) => {
                         let queue = match long.queue {
                             None => DEFAULT_QUEUE,
-                            Some(q) if q >= 1 => q as usize,
+                            Some(q) if (1..=MAX_QUEUE as i64).contains(&q) => q as usize,
                             Some(q) => {
                                 let loc = v.get("queue").map(|x| x.loc).unwrap_or(v.loc);
                                 self.push(Problem::at(
                                     loc,
-                                    format!("`queue: {q}` must be at least 1"),
-                                    "queue too small",
+                                    format!("`queue: {q}` must be 1 to {MAX_QUEUE}"),
+                                    "out of range",
                                 ));
                                 1
                             }

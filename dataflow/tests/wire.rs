@@ -59,7 +59,10 @@ impl Transport for WireTransport {
 
 impl Publisher for WirePublisher {
     fn publish(&self, msg: &Message, give_up: &AtomicBool) -> Result<(), SendError> {
-        let frame = msg.to_wire();
+        let frame = msg.to_wire().map_err(|e| SendError::Transport {
+            stream: msg.header.stream.to_string(),
+            reason: e.to_string(),
+        })?;
         for sink in self.sinks.read().unwrap().iter() {
             let decoded = Message::from_wire(Bytes::copy_from_slice(&frame)).map_err(|e| {
                 SendError::Transport {

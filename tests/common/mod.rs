@@ -123,8 +123,20 @@ fn sh(args: &[&str]) -> Result<(), String> {
     }
 }
 
-/// Why network namespaces cannot be made here (not root, no usable `ip netns`), if so.
+/// Why network namespaces cannot be made here (not root, no usable `ip netns`), if so. With
+/// `PSI_REQUIRE_NETNS=1` (CI, which runs as root) there is no reason to skip: the test fails
+/// with it instead.
 pub fn netns_skip_reason() -> Option<String> {
+    let why = netns_unavailable();
+    if let Some(why) = &why
+        && std::env::var_os("PSI_REQUIRE_NETNS").is_some_and(|v| v == "1")
+    {
+        panic!("PSI_REQUIRE_NETNS=1, but network namespaces cannot be used here: {why}");
+    }
+    why
+}
+
+fn netns_unavailable() -> Option<String> {
     let uid = std::process::Command::new("id")
         .arg("-u")
         .output()

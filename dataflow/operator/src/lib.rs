@@ -61,7 +61,9 @@ pub mod paths;
 pub mod registry;
 pub mod yaml;
 
-pub use message::{Bytes, DecodeError, Header, Message, Payload, RawBytes, SchemaDef, now_ns};
+pub use message::{
+    Bytes, DecodeError, EncodeError, Header, Message, Payload, RawBytes, SchemaDef, now_ns,
+};
 pub use operator::{
     BoxError, BuildInfo, Context, Instance, NoConfig, Operator, OperatorDef, OutputPort, PortSpec,
     Progress, Publisher, SendError, Shape, Source, StreamInfo,

@@ -86,6 +86,17 @@ pub enum DecodeError {
     Wire(&'static str),
 }
 
+/// A header that cannot be written in the wire format.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum EncodeError {
+    #[error("a {field} of {len} bytes does not fit the psi header (at most {max})")]
+    FieldTooLong {
+        field: &'static str,
+        len: usize,
+        max: usize,
+    },
+}
+
 /// A type that can travel on a stream.
 ///
 /// The schema name is what graph validation compares between an output and the input it
@@ -137,15 +148,27 @@ impl Message {
         T::decode(&self.body)
     }
 
-    /// Encode header and body into one frame (see the module docs for the layout).
-    pub fn to_wire(&self) -> Vec<u8> {
+    /// Encode header and body into one frame (see the module docs for the layout). A field
+    /// longer than its length can say (a stream name of 64 KiB, an encoding name of 256
+    /// bytes) is refused, never truncated.
+    pub fn to_wire(&self) -> Result<Vec<u8>, EncodeError> {
         self.to_wire_with_extension(&[])
     }
 
     /// [`Message::to_wire`] with `extension` after the header's fields (counted in
     /// `header_len`, so readers that know nothing of it skip it).
-    pub fn to_wire_with_extension(&self, extension: &[u8]) -> Vec<u8> {
+    pub fn to_wire_with_extension(&self, extension: &[u8]) -> Result<Vec<u8>, EncodeError> {
         let h = &self.header;
+        let long = |field: &'static str, len: usize, max: usize| {
+            (len > max).then_some(EncodeError::FieldTooLong { field, len, max })
+        };
+        if let Some(e) = long("stream name", h.stream.len(), u16::MAX as usize)
+            .or_else(|| long("schema name", h.schema.len(), u16::MAX as usize))
+            .or_else(|| long("encoding name", h.encoding.len(), u8::MAX as usize))
+            .or_else(|| long("header extension", extension.len(), u16::MAX as usize))
+        {
+            return Err(e);
+        }
         let header_len = 2
             + h.stream.len()
             + 8
@@ -168,7 +191,7 @@ impl Message {
         out.extend_from_slice(h.encoding.as_bytes());
         out.extend_from_slice(extension);
         out.extend_from_slice(&self.body);
-        out
+        Ok(out)
     }
 
     /// Decode a frame made by [`Message::to_wire`]; the body is a slice of `frame`, not a copy.
@@ -200,21 +223,24 @@ pub struct HeaderTemplate {
 }
 
 impl HeaderTemplate {
-    pub fn new(header: &Header) -> HeaderTemplate {
+    pub fn new(header: &Header) -> Result<HeaderTemplate, EncodeError> {
         HeaderTemplate::with_extension(header, &[])
     }
 
     /// A template whose headers carry `extension` (see [`Message::to_wire_with_extension`]).
-    pub fn with_extension(header: &Header, extension: &[u8]) -> HeaderTemplate {
+    pub fn with_extension(
+        header: &Header,
+        extension: &[u8],
+    ) -> Result<HeaderTemplate, EncodeError> {
         let wire = Message {
             header: header.clone(),
             body: Bytes::new(),
         }
-        .to_wire_with_extension(extension);
-        HeaderTemplate {
+        .to_wire_with_extension(extension)?;
+        Ok(HeaderTemplate {
             of: header.clone(),
             wire,
-        }
+        })
     }
 
     /// Whether `header` has this template's stream, schema and encoding.
@@ -422,7 +448,7 @@ mod tests {
     #[test]
     fn wire_round_trip() {
         let m = msg(b"hello");
-        let back = Message::from_wire(Bytes::from(m.to_wire())).unwrap();
+        let back = Message::from_wire(Bytes::from(m.to_wire().unwrap())).unwrap();
         assert_eq!(back, m);
         assert_eq!(
             back.decode::<RawBytes>().unwrap().0,
@@ -431,9 +457,43 @@ mod tests {
     }
 
     #[test]
+    fn a_field_too_long_for_its_length_is_refused_not_truncated() {
+        let mut m = msg(b"x");
+        m.header.stream = "s".repeat(70_000).into();
+        assert!(matches!(
+            m.to_wire(),
+            Err(EncodeError::FieldTooLong {
+                field: "stream name",
+                len: 70_000,
+                ..
+            })
+        ));
+        let mut m = msg(b"x");
+        m.header.encoding = "e".repeat(300).into();
+        assert!(m.to_wire().is_err() && HeaderTemplate::new(&m.header).is_err());
+        assert!(msg(b"x").to_wire_with_extension(&[0; 70_000]).is_err());
+    }
+
+    #[test]
+    fn an_extension_round_trips_and_is_skipped_by_plain_readers() {
+        let m = msg(b"body");
+        let wire = m.to_wire_with_extension(&[1, 2, 3]).unwrap();
+        assert_eq!(Message::from_wire(Bytes::from(wire.clone())).unwrap(), m);
+        let mut d = HeaderDecoder::default();
+        for _ in 0..2 {
+            // Slow path, then the fast path of an unchanged header.
+            let (h, ext) = d.decode_with_extension(&wire).unwrap();
+            assert_eq!((h, ext), (m.header.clone(), &[1u8, 2, 3][..]));
+        }
+        let plain = m.to_wire().unwrap();
+        let (_, ext) = d.decode_with_extension(&plain).unwrap();
+        assert!(ext.is_empty());
+    }
+
+    #[test]
     fn wire_rejects_garbage_and_truncation() {
         assert!(Message::from_wire(Bytes::from_static(b"nope")).is_err());
-        let wire = msg(b"").to_wire();
+        let wire = msg(b"").to_wire().unwrap();
         for cut in 0..wire.len() {
             assert!(
                 Message::from_wire(Bytes::copy_from_slice(&wire[..cut])).is_err(),
@@ -448,8 +508,8 @@ mod tests {
         let a = msg(b"x");
         let mut b = msg(b"y");
         b.header.seq = 43;
-        let ha = d.decode(&a.to_wire()).unwrap();
-        let hb = d.decode(&b.to_wire()).unwrap();
+        let ha = d.decode(&a.to_wire().unwrap()).unwrap();
+        let hb = d.decode(&b.to_wire().unwrap()).unwrap();
         assert_eq!(ha, a.header);
         assert_eq!(hb, b.header);
         assert!(
@@ -461,23 +521,23 @@ mod tests {
         let mut c = msg(b"z");
         c.header.timestamp_ns += 7;
         c.header.seq = u64::MAX;
-        assert_eq!(d.decode(&c.to_wire()).unwrap(), c.header);
+        assert_eq!(d.decode(&c.to_wire().unwrap()).unwrap(), c.header);
         c.header.schema = "psi.Another".into();
-        assert_eq!(d.decode(&c.to_wire()).unwrap(), c.header);
+        assert_eq!(d.decode(&c.to_wire().unwrap()).unwrap(), c.header);
         c.header.schema = "psi.Anothes".into();
-        assert_eq!(d.decode(&c.to_wire()).unwrap(), c.header);
+        assert_eq!(d.decode(&c.to_wire().unwrap()).unwrap(), c.header);
         assert!(d.decode(b"PSI1\x01").is_err());
     }
 
     #[test]
     fn header_template_encodes_like_to_wire() {
         let a = msg(b"");
-        let t = HeaderTemplate::new(&a.header);
+        let t = HeaderTemplate::new(&a.header).unwrap();
         let mut b = msg(b"");
         b.header.seq = u64::MAX - 3;
         b.header.timestamp_ns = 12345;
         assert!(t.fits(&b.header));
-        assert_eq!(t.encode(&b.header), b.to_wire());
+        assert_eq!(t.encode(&b.header), b.to_wire().unwrap());
         b.header.schema = "psi.Other".into();
         assert!(!t.fits(&b.header));
     }

@@ -18,6 +18,11 @@ use psi_dataflow::Bytes;
 use crate::RecordError;
 use crate::write::STREAM_KEY;
 
+/// The largest record (a chunk or a message) a recording may hold: 256 MiB, 170 times a
+/// 640×480 RGB-D frame and 64 times the default chunk. A longer length field is damage (or a
+/// crafted file), and reading stops there rather than allocating it.
+pub const MAX_RECORD_BYTES: usize = 256 << 20;
+
 /// A schema as recorded.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Schema {
@@ -107,7 +112,7 @@ impl Reader {
         let options = LinearReaderOptions::default()
             .with_skip_start_magic(true)
             .with_emit_chunks(true)
-            .with_record_length_limit(1 << 31);
+            .with_record_length_limit(MAX_RECORD_BYTES);
         Ok(Reader {
             path: path.to_path_buf(),
             file,
@@ -234,6 +239,12 @@ impl Reader {
             Record::Footer(_) => self.footer_seen = true,
             Record::DataEnd(_) => self.data_end_seen = true,
             Record::Chunk { header, data } => {
+                if header.uncompressed_size > MAX_RECORD_BYTES as u64 {
+                    return self.cut(format!(
+                        "a chunk that says it holds {} bytes (at most {MAX_RECORD_BYTES})",
+                        header.uncompressed_size
+                    ));
+                }
                 // Decode the whole chunk first: a damaged chunk is dropped, not half-read.
                 let mut records = Vec::new();
                 let reader = match mcap::read::ChunkReader::new(header, &data) {

@@ -208,8 +208,10 @@ impl ReplayPlan {
                     .collect(),
                 rate: self.rate,
                 origin,
-                start_ns: self.start_s.map(|s| origin + (s * 1e9) as u64),
-                end_ns: self.end_s.map(|s| origin + (s * 1e9) as u64),
+                start_ns: self
+                    .start_s
+                    .map(|s| origin.saturating_add((s * 1e9) as u64)),
+                end_ns: self.end_s.map(|s| origin.saturating_add((s * 1e9) as u64)),
                 looped: self.looped,
                 clock: clock.clone(),
             };
@@ -286,24 +288,26 @@ impl ReplayPlan {
         let stopping = || stop.load(Ordering::Relaxed);
         let window_start = self
             .start_s
-            .map(|s| origin + (s * 1e9) as u64)
+            .map(|s| origin.saturating_add((s * 1e9) as u64))
             .unwrap_or(origin);
-        let end_ns = self.end_s.map(|s| origin + (s * 1e9) as u64);
+        let end_ns = self.end_s.map(|s| origin.saturating_add((s * 1e9) as u64));
         let mut offset = Duration::ZERO;
         loop {
             let mut reader = Reader::open(&self.path)?;
             let mut last = Duration::ZERO;
+            let mut gaps = GapCap::default();
             while let Some(m) = reader.next_message()? {
                 if stopping() {
                     break;
                 }
-                let Some((i, stream, seq)) = index.get_mut(&m.channel.id) else {
-                    continue;
-                };
                 if m.log_time < window_start || end_ns.is_some_and(|e| m.log_time > e) {
                     continue;
                 }
-                let t = Duration::from_nanos(m.log_time - window_start);
+                // Over every message of the file, so that all streams keep one clock.
+                let t = gaps.offset(&self.path, window_start, m.log_time);
+                let Some((i, stream, seq)) = index.get_mut(&m.channel.id) else {
+                    continue;
+                };
                 last = last.max(t);
                 pace(&clock, self.rate, offset + t, &stopping);
                 let msg = psi_dataflow::Message {
@@ -356,6 +360,38 @@ struct ReplaySource {
     clock: Arc<OnceLock<Instant>>,
 }
 
+/// The longest pause a replay makes between two messages, recorded time: a longer gap (a
+/// recording paused for the night, or a crafted file whose stamps are centuries apart) is
+/// replayed as this long, with a warning, instead of holding the replay for that time.
+pub const MAX_GAP: Duration = Duration::from_secs(10);
+
+/// Recorded time since the window's start, less the part of gaps longer than [`MAX_GAP`].
+#[derive(Default)]
+struct GapCap {
+    prev_ns: Option<u64>,
+    skipped_ns: u64,
+}
+
+impl GapCap {
+    /// `log_time`'s offset from `window_start` (messages in file order); `path` for the warning.
+    fn offset(&mut self, path: &Path, window_start: u64, log_time: u64) -> Duration {
+        if let Some(prev) = self.prev_ns {
+            let gap = log_time.saturating_sub(prev);
+            let max = MAX_GAP.as_nanos() as u64;
+            if gap > max {
+                tracing::warn!(recording = %path.display(), "a gap of {:.0} s between two messages; replaying it as {} s", gap as f64 / 1e9, MAX_GAP.as_secs());
+                self.skipped_ns = self.skipped_ns.saturating_add(gap - max);
+            }
+        }
+        self.prev_ns = Some(self.prev_ns.map_or(log_time, |p| p.max(log_time)));
+        Duration::from_nanos(
+            log_time
+                .saturating_sub(window_start)
+                .saturating_sub(self.skipped_ns),
+        )
+    }
+}
+
 /// Sleep until recorded time `offset` (since the replay window's start) comes up at `rate`,
 /// on a clock that starts at its first use; returns early when `stopping` says so.
 fn pace(clock: &OnceLock<Instant>, rate: Rate, offset: Duration, stopping: &dyn Fn() -> bool) {
@@ -384,17 +420,19 @@ impl ReplaySource {
         let mut reader = Reader::open(path)?;
         let window_start = self.start_ns.unwrap_or(self.origin);
         let mut last = Duration::ZERO;
+        let mut gaps = GapCap::default();
         while let Some(m) = reader.next_message()? {
             if ctx.stopping() {
                 break;
             }
-            let Some(output) = self.channels.get(&m.channel.id) else {
-                continue;
-            };
             if m.log_time < window_start || self.end_ns.is_some_and(|e| m.log_time > e) {
                 continue;
             }
-            let t = Duration::from_nanos(m.log_time - window_start);
+            // Over every message of the file, so that every replayed node keeps one clock.
+            let t = gaps.offset(path, window_start, m.log_time);
+            let Some(output) = self.channels.get(&m.channel.id) else {
+                continue;
+            };
             last = last.max(t);
             self.wait_until(loop_offset + t, ctx);
             ctx.send_encoded(output, m.data)?;
@@ -414,5 +452,22 @@ impl Source for ReplaySource {
             // The next pass starts one frame interval or so after this one ended.
             offset += span + Duration::from_millis(1);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_gap_longer_than_the_cap_is_replayed_as_the_cap() {
+        let mut g = GapCap::default();
+        let p = Path::new("r.mcap");
+        let s = 1_000_000_000u64;
+        assert_eq!(g.offset(p, 0, 0), Duration::ZERO);
+        assert_eq!(g.offset(p, 0, 2 * s), Duration::from_secs(2));
+        // Centuries later: 10 s later, and the rest keeps its spacing.
+        assert_eq!(g.offset(p, 0, u64::MAX - s), Duration::from_secs(12));
+        assert_eq!(g.offset(p, 0, u64::MAX), Duration::from_secs(13));
     }
 }

@@ -214,10 +214,10 @@ impl BatchingPublisher {
         }
         s.sent.record(msg.header.seq);
         if !s.template.as_ref().is_some_and(|t| t.fits(&msg.header)) {
-            s.template = Some(HeaderTemplate::with_extension(
-                &msg.header,
-                &s.producer.encode(),
-            ));
+            s.template = Some(
+                HeaderTemplate::with_extension(&msg.header, &s.producer.encode())
+                    .map_err(|e| e.to_string())?,
+            );
         }
         let Some(template) = s.template.as_ref() else {
             return Ok(());

@@ -802,7 +802,11 @@ impl Transport for ZenohTransport {
                     .collect();
                 // Jobs held by the coordinator (queued or leased) before the upstream blocks:
                 // enough that no worker process ever waits for the upstream, bounded memory.
-                let max_outstanding = (pool.inputs[0].queue * pool.workers * 64).clamp(256, 4096);
+                let max_outstanding = pool.inputs[0]
+                    .queue
+                    .saturating_mul(pool.workers)
+                    .saturating_mul(64)
+                    .clamp(256, 4096);
                 let journal = match &self.journal {
                     Some(store) => {
                         let infos: Vec<crate::operator::StreamInfo> = pool

@@ -463,18 +463,20 @@ impl Coordinator {
             if let Some(job) = st.jobs.get_mut(&id)
                 && job.lease.is_none()
             {
+                // The upstream's publisher wrote this header already: it fits the format.
+                let Ok(header) = (Message {
+                    header: job.msg.header.clone(),
+                    body: Bytes::new(),
+                })
+                .to_wire() else {
+                    continue;
+                };
                 job.lease = Some((worker.to_string(), now + self.lease));
                 job.attempt += 1;
                 let mut att = REPLY_JOB.to_vec();
                 att.extend_from_slice(&job.attempt.to_le_bytes());
                 att.extend_from_slice(&self.producer.incarnation.to_le_bytes());
-                att.extend_from_slice(
-                    &Message {
-                        header: job.msg.header.clone(),
-                        body: Bytes::new(),
-                    }
-                    .to_wire(),
-                );
+                att.extend_from_slice(&header);
                 leased.push((job.msg.body.clone(), att));
             }
         }
@@ -670,7 +672,15 @@ impl Coordinator {
                 body: Bytes::new(),
             }
             .to_wire_with_extension(&self.producer.encode());
-            if let Err(e) = publisher.put(body).attachment(att).wait() {
+            let sent = match att {
+                Ok(att) => publisher
+                    .put(body)
+                    .attachment(att)
+                    .wait()
+                    .map_err(|e| e.to_string()),
+                Err(e) => Err(e.to_string()),
+            };
+            if let Err(e) = sent {
                 let mut f = self.failure.lock().unwrap_or_else(|p| p.into_inner());
                 f.get_or_insert_with(|| {
                     err(format!(
@@ -871,13 +881,16 @@ impl Publisher for ResultPublisher {
         let (job, lease) = current_job();
         let mut att = vec![KIND_OUTPUT];
         att.extend_from_slice(&tag(job, lease));
-        att.extend_from_slice(
-            &Message {
-                header: msg.header.clone(),
-                body: Bytes::new(),
-            }
-            .to_wire(),
-        );
+        let header = Message {
+            header: msg.header.clone(),
+            body: Bytes::new(),
+        }
+        .to_wire()
+        .map_err(|e| SendError::Transport {
+            stream: self.key.clone(),
+            reason: e.to_string(),
+        })?;
+        att.extend_from_slice(&header);
         self.publisher
             .put(msg.body.clone())
             .attachment(att)

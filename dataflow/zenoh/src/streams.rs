@@ -166,7 +166,10 @@ impl StreamPublisher {
             Some(t) if t.fits(&msg.header) => t.encode(&msg.header),
             _ => s
                 .template
-                .insert(HeaderTemplate::with_extension(&msg.header, &extension))
+                .insert(
+                    HeaderTemplate::with_extension(&msg.header, &extension)
+                        .map_err(|e| err(format!("cannot publish on `{}`: {e}", s.key)))?,
+                )
                 .encode(&msg.header),
         };
         s.publisher

@@ -70,7 +70,7 @@ pub struct Frame {
 
 impl Frame {
     pub fn new(width: u32, height: u32) -> Frame {
-        let n = (width * height) as usize;
+        let n = (u64::from(width) * u64::from(height)) as usize;
         Frame {
             width,
             height,

@@ -73,12 +73,7 @@ impl EpisodeAssembler {
         };
         if &*msg.header.schema == EpisodeInfo::SCHEMA {
             let info = EpisodeInfo::decode(&msg.body).map_err(|e| bad(e.to_string()))?;
-            if !(info.fps > 0.0) || info.frames == 0 {
-                return Err(bad(format!(
-                    "episode `{}` has {} frames at {} fps",
-                    info.name, info.frames, info.fps
-                )));
-            }
+            info.check().map_err(bad)?;
             let stamp = info.first_stamp_ns;
             self.infos.insert(stamp, info);
             return Ok(self.complete(stamp).into_iter().collect());
@@ -93,7 +88,8 @@ impl EpisodeAssembler {
             .timestamp
             .map(|t| t.sec() as u64 * 1_000_000_000 + t.nsec() as u64)
             .unwrap_or(0);
-        let n = (img.width * img.height) as usize;
+        // Sides from a peer: a product that cannot overflow (u32 × u32 fits in u64).
+        let n = (u64::from(img.width) * u64::from(img.height)) as usize;
         let pending = self.frames.entry(ns).or_default();
         match img.encoding.as_str() {
             "rgb8" if img.data.len() == n * 3 => pending.color = Some(img.data.to_vec()),
@@ -119,7 +115,7 @@ impl EpisodeAssembler {
         // The episode this frame belongs to: the last one starting at or before it.
         let owner = self
             .infos
-            .range(..=ns + 1_000_000)
+            .range(..=ns.saturating_add(1_000_000))
             .next_back()
             .map(|(s, _)| *s);
         Ok(owner.and_then(|s| self.complete(s)).into_iter().collect())
@@ -147,22 +143,22 @@ impl EpisodeAssembler {
         if self.done.contains(&info.episode) {
             return None;
         }
-        let stamps: Vec<u64> = (0..info.frames).map(|f| info.frame_stamp_ns(f)).collect();
         // Stamps went through a Foxglove timestamp (ns resolution): exact, but look up by the
-        // nearest key within a millisecond to be safe.
+        // nearest key within a millisecond to be safe. Nothing is sized from `info.frames`
+        // before the frames are there.
         let key = |s: u64| {
             self.frames
-                .range(s.saturating_sub(1_000_000)..=s + 1_000_000)
+                .range(s.saturating_sub(1_000_000)..=s.saturating_add(1_000_000))
                 .next()
                 .map(|(k, _)| *k)
         };
-        let mut keys = Vec::with_capacity(stamps.len());
-        for (f, s) in stamps.iter().enumerate() {
-            let k = key(*s)?;
+        let mut keys = Vec::new();
+        for f in 0..info.frames {
+            let k = key(info.frame_stamp_ns(f))?;
             let p = &self.frames[&k];
             if p.color.is_none()
                 || p.depth.is_none()
-                || (info.mask_frames.contains(&(f as u32)) && p.mask.is_none())
+                || (info.mask_frames.contains(&f) && p.mask.is_none())
             {
                 return None;
             }
@@ -238,13 +234,14 @@ impl FirstFrames {
         match input {
             "episode" => {
                 let info = EpisodeInfo::decode(&msg.body).map_err(|e| bad(e.to_string()))?;
+                info.check().map_err(bad)?;
                 let s = info.first_stamp_ns;
                 self.infos.insert(s, info);
                 // Frames that came before their episode: keep only frame 0.
                 let infos = &self.infos;
                 let keep = |ns: &u64| {
                     infos
-                        .range(..=*ns + 1_000_000)
+                        .range(..=ns.saturating_add(1_000_000))
                         .next_back()
                         .is_none_or(|(&s0, i)| {
                             ns.abs_diff(s0) < 1_000_000 || *ns >= i.end_stamp_ns()
@@ -271,7 +268,8 @@ impl FirstFrames {
                     _ => ("16UC1", 2),
                 };
                 if img.encoding != want
-                    || img.data.len() != (img.width * img.height) as usize * channels
+                    || img.data.len() as u64
+                        != u64::from(img.width) * u64::from(img.height) * channels as u64
                 {
                     return Err(bad(format!(
                         "`{input}`: a {}×{} {} image of {} bytes (expected {want})",
@@ -283,7 +281,7 @@ impl FirstFrames {
                 }
                 let owner = self
                     .infos
-                    .range(..=ns + 1_000_000)
+                    .range(..=ns.saturating_add(1_000_000))
                     .next_back()
                     .filter(|(_, i)| ns < i.end_stamp_ns())
                     .map(|(&s, _)| s);
@@ -444,5 +442,36 @@ mod first_frames_tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("`color`") && e.contains("expected rgb8"), "{e}");
+    }
+
+    #[test]
+    fn a_peers_numbers_are_checked_before_anything_is_sized_from_them() {
+        // An episode that claims 4 billion frames, or a camera of 2^32 pixels a side.
+        let mut huge = info(0, 0);
+        huge.frames = u32::MAX;
+        let mut wide = info(0, 0);
+        wide.camera.width = u32::MAX;
+        let mut late = info(0, u64::MAX - 5);
+        late.fps = 1e-300;
+        for bad in [huge, wide, late] {
+            let e = EpisodeAssembler::default()
+                .push(&msg(&bad))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("episode `e0`"), "{e}");
+            let e = FirstFrames::default()
+                .push("episode", &msg(&bad))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("episode `e0`"), "{e}");
+        }
+        // An image whose sides overflow a u32 product is refused, not wrapped.
+        let mut img = image(0, "rgb8", 1);
+        let mut raw = RawImage::decode(&img.body).unwrap().0;
+        raw.width = 65_536;
+        raw.height = 65_536;
+        img = msg(&RawImage::from(raw));
+        assert!(EpisodeAssembler::default().push(&img).is_err());
+        assert!(FirstFrames::default().push("color", &img).is_err());
     }
 }

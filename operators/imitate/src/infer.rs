@@ -80,11 +80,13 @@ impl Predictor {
         goal_px: [f32; 2],
     ) -> Result<Prediction, ImitateError> {
         let c = &self.info.config.policy;
-        if rgb.len() != (w * h * 3) as usize || mask.len() != (w * h) as usize {
+        // u64: the sides may come from a peer, and their u32 product can overflow.
+        let px = u64::from(w) * u64::from(h);
+        if rgb.len() as u64 != px * 3 || mask.len() as u64 != px {
             return Err(ImitateError::Observation(format!(
                 "a {w}×{h} observation needs {} color and {} mask bytes, found {} and {}",
-                w * h * 3,
-                w * h,
+                px * 3,
+                px,
                 rgb.len(),
                 mask.len()
             )));

@@ -66,6 +66,43 @@ pub struct PolicyConfig {
     pub goal_skip: bool,
 }
 
+impl PolicyConfig {
+    /// Whether the sizes are ones a policy can have (they may come from a file's metadata):
+    /// input sides 8 to 4096, 1 to 256 anchors, layer widths 1 to 8192, 1 to 512 base channels.
+    pub fn check(&self) -> Result<(), String> {
+        let within = |name: &str, v: usize, lo: usize, hi: usize| {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("`{name}: {v}` is out of range ({lo} to {hi})"))
+            }
+        };
+        within("width", self.width, 8, 4096)?;
+        within("height", self.height, 8, 4096)?;
+        within("anchors", self.anchors, 1, 256)?;
+        within("goal_dim", self.goal_dim, 1, 8192)?;
+        within("fuser_dim", self.fuser_dim, 1, 8192)?;
+        within("trajectory_dim", self.trajectory_dim, 1, 8192)?;
+        within("grasp_dim", self.grasp_dim, 1, 8192)?;
+        within("base_channels", self.base_channels, 1, 512)
+    }
+
+    /// A lower bound on the network's parameter count: the 3×3 convolutions of the two
+    /// ResNet18 trunks alone (stage `s` has 4 of them of `b·2^s` channels squared, nine
+    /// weights each, `b` = `base_channels`, less the first of stages 1–3, which takes
+    /// half as many inputs), plus the fuser's second layer (`fuser_dim²`).
+    pub fn least_parameters(&self) -> u128 {
+        let b = self.base_channels as u128;
+        let trunk: u128 = (0..4u32)
+            .map(|s| {
+                let c = b << s;
+                9 * c * c * if s == 0 { 4 } else { 3 }
+            })
+            .sum();
+        2 * trunk + (self.fuser_dim as u128).pow(2)
+    }
+}
+
 impl Default for PolicyConfig {
     fn default() -> Self {
         PolicyConfig {

@@ -209,8 +209,29 @@ pub fn checkpoint_info_of(bytes: &[u8], what: &Path) -> Result<CheckpointInfo, T
         .as_ref()
         .and_then(|m| m.get("psi.checkpoint"))
         .ok_or_else(|| ckpt_err(what, "no `psi.checkpoint` metadata: not a PSI policy"))?;
-    serde_json::from_str(meta)
-        .map_err(|e| ckpt_err(what, format!("`psi.checkpoint` metadata: {e}")))
+    let info: CheckpointInfo = serde_json::from_str(meta)
+        .map_err(|e| ckpt_err(what, format!("`psi.checkpoint` metadata: {e}")))?;
+    // The metadata sizes the network that is built before the weights are read: check it
+    // against what the file holds, so a crafted header cannot make it allocate gigabytes.
+    info.config
+        .policy
+        .check()
+        .map_err(|e| ckpt_err(what, format!("`psi.checkpoint` metadata: {e}")))?;
+    let held: u128 = header
+        .tensors()
+        .values()
+        .map(|t| t.shape.iter().map(|&d| d as u128).product::<u128>())
+        .sum();
+    let least = info.config.policy.least_parameters();
+    if least > held {
+        return Err(ckpt_err(
+            what,
+            format!(
+                "`psi.checkpoint` metadata describes a network of at least {least} parameters, but the file holds {held}"
+            ),
+        ));
+    }
+    Ok(info)
 }
 
 /// Load a policy from a `policy.safetensors`' bytes (`what` names them in errors).
@@ -522,6 +543,52 @@ mod tests {
             goal_relative_to_mask: true,
             goal_skip: false,
         }
+    }
+
+    #[test]
+    fn checkpoint_metadata_that_does_not_fit_its_weights_is_refused_before_building() {
+        use burn::module::Module;
+        let device = Device::flex();
+        for cfg in [small(), PolicyConfig::default()] {
+            let p = Policy::seeded(&cfg, 0, &device);
+            assert!(p.num_params() as u128 >= cfg.least_parameters(), "{cfg:?}");
+        }
+        let policy = Policy::seeded(&small(), 0, &device);
+        let mut info = CheckpointInfo {
+            config: TrainConfig {
+                policy: small(),
+                ..TrainConfig::default()
+            },
+            stage: 0,
+            epoch: 0,
+            dataset_digest: String::new(),
+            dataset_samples: 0,
+            init: None,
+            psi_version: String::new(),
+            batch_order: BatchOrder::new(0),
+            history: Vec::new(),
+        };
+        let here = Path::new("crafted.safetensors");
+        let bytes = policy_safetensors(&policy, &info).unwrap();
+        assert!(load_policy_bytes(&bytes, here, &device).is_ok());
+        // The same weights under metadata that claims a network 64 times wider.
+        info.config.policy.base_channels = 512;
+        let bytes = policy_safetensors(&policy, &info).unwrap();
+        let e = load_policy_bytes(&bytes, here, &device)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("crafted.safetensors") && e.contains("at least"),
+            "{e}"
+        );
+        info.config.policy.base_channels = 100_000;
+        let bytes = policy_safetensors(&policy, &info).unwrap();
+        let e = load_policy_bytes(&bytes, here, &device)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("base_channels: 100000"), "{e}");
     }
 
     /// Four distinguishable samples: a bright square at a different place in each, a

@@ -58,15 +58,57 @@ pub struct EpisodeInfo {
 
 crate::json_payload!(EpisodeInfo, "psi.msgs.EpisodeInfo");
 
+/// The most frames an episode may say it has (an hour at 30 fps).
+pub const MAX_EPISODE_FRAMES: u32 = 108_000;
+/// The largest image side a camera may say it has, in pixels.
+pub const MAX_IMAGE_SIDE: u32 = 8192;
+
 impl EpisodeInfo {
+    /// Whether the numbers are ones a camera and an episode can have: a frame rate in
+    /// (0, 1000] fps, 1 to [`MAX_EPISODE_FRAMES`] frames, image sides 1 to [`MAX_IMAGE_SIDE`],
+    /// finite intrinsics, a first stamp before the year 2500. Checked before anything is
+    /// sized from them (they may come from any peer or file).
+    pub fn check(&self) -> Result<(), String> {
+        let c = &self.camera;
+        if !(self.fps > 0.0 && self.fps <= 1000.0) {
+            return Err(format!(
+                "episode `{}`: {} fps (expected (0, 1000])",
+                self.name, self.fps
+            ));
+        }
+        if !(1..=MAX_EPISODE_FRAMES).contains(&self.frames) {
+            return Err(format!(
+                "episode `{}`: {} frames (expected 1 to {MAX_EPISODE_FRAMES})",
+                self.name, self.frames
+            ));
+        }
+        if !(1..=MAX_IMAGE_SIDE).contains(&c.width) || !(1..=MAX_IMAGE_SIDE).contains(&c.height) {
+            return Err(format!(
+                "episode `{}`: a {}×{} camera (sides 1 to {MAX_IMAGE_SIDE})",
+                self.name, c.width, c.height
+            ));
+        }
+        if ![c.fx, c.fy, c.cx, c.cy].iter().all(|v| v.is_finite()) || c.fx <= 0.0 || c.fy <= 0.0 {
+            return Err(format!("episode `{}`: camera intrinsics {c:?}", self.name));
+        }
+        if self.first_stamp_ns > 16_725_225_600_000_000_000 {
+            return Err(format!(
+                "episode `{}`: first stamp {} ns is after the year 2500",
+                self.name, self.first_stamp_ns
+            ));
+        }
+        Ok(())
+    }
+
     /// The stamp of frame `f`.
     pub fn frame_stamp_ns(&self, f: u32) -> u64 {
-        self.first_stamp_ns + (f as f64 * 1e9 / self.fps).round() as u64
+        self.first_stamp_ns
+            .saturating_add((f as f64 * 1e9 / self.fps).round() as u64)
     }
 
     /// The frame of this episode stamped `ns`, if any (stamps within half a frame match).
     pub fn frame_at(&self, ns: u64) -> Option<u32> {
-        if ns + (5e8 / self.fps) as u64 <= self.first_stamp_ns {
+        if ns.saturating_add((5e8 / self.fps) as u64) <= self.first_stamp_ns {
             return None;
         }
         let f = ((ns as f64 - self.first_stamp_ns as f64) * self.fps / 1e9).round();

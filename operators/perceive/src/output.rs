@@ -227,6 +227,18 @@ pub fn read_tum(path: &Path) -> Result<(Vec<Pose>, f64), OutputError> {
                 ),
             ));
         };
+        // `nan` and `inf` parse as numbers, and a pose made of them sends the controller that
+        // follows it round for ever: refuse them here, naming the line.
+        if !v.iter().all(|c| c.is_finite()) {
+            return Err(bad(
+                Some(n + 1),
+                format!("a value that is not a finite number: {line}"),
+            ));
+        }
+        let norm = (qx * qx + qy * qy + qz * qz + qw * qw).sqrt();
+        if !(norm > 1e-6) {
+            return Err(bad(Some(n + 1), "a zero quaternion".into()));
+        }
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz));
         stamps.push(t);
         poses.push(pose(&Isometry3::from_parts(Translation3::new(x, y, z), q)));

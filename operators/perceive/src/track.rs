@@ -196,7 +196,7 @@ pub fn track_with(
     model: Option<&ObjectModel>,
 ) -> Result<Track, TrackError> {
     let first = frames.first().ok_or(TrackError::NoFrames)?;
-    let n_px = (camera.width * camera.height) as usize;
+    let n_px = (u64::from(camera.width) * u64::from(camera.height)) as usize;
     for (f, fr) in frames.iter().enumerate() {
         if fr.depth_mm.len() != n_px || fr.mask.is_some_and(|m| m.len() != n_px) {
             return Err(TrackError::FrameSize {

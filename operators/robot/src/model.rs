@@ -230,6 +230,37 @@ impl Robot {
         if links.len() != urdf.links.len() {
             return Err(bad("two links have the same name".into()));
         }
+        // Every number the model is built from is finite: a `nan` origin or axis parses, and
+        // would turn every pose after it into NaN.
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        for j in &urdf.joints {
+            if !(finite(&j.origin.xyz[..]) && finite(&j.origin.rpy[..]) && finite(&j.axis.xyz[..]))
+            {
+                return Err(bad(format!(
+                    "joint `{}` has a non-finite origin or axis",
+                    j.name
+                )));
+            }
+        }
+        for l in &urdf.links {
+            for c in &l.collision {
+                let sizes: Vec<f64> = match &c.geometry {
+                    urdf_rs::Geometry::Box { size } => size.to_vec(),
+                    urdf_rs::Geometry::Cylinder { radius, length }
+                    | urdf_rs::Geometry::Capsule { radius, length } => vec![*radius, *length],
+                    urdf_rs::Geometry::Sphere { radius } => vec![*radius],
+                    urdf_rs::Geometry::Mesh { .. } => vec![],
+                };
+                if !(finite(&c.origin.xyz[..]) && finite(&c.origin.rpy[..]))
+                    || sizes.iter().any(|v| !(v.is_finite() && *v >= 0.0))
+                {
+                    return Err(bad(format!(
+                        "link `{}` has a collision shape with a non-finite or negative size or origin",
+                        l.name
+                    )));
+                }
+            }
+        }
         let mut parent_of: BTreeMap<&str, &urdf_rs::Joint> = BTreeMap::new();
         for j in &urdf.joints {
             for end in [&j.parent.link, &j.child.link] {
@@ -415,15 +446,32 @@ impl Robot {
                 });
             }
         }
+        // A link that hangs off nothing connected to the root (a cycle of fixed joints) has
+        // no pose.
         let frame = |name: &str| {
-            let (joint, offset) = attach[name];
-            Frame { joint, offset }
+            attach
+                .get(name)
+                .map(|&(joint, offset)| Frame { joint, offset })
+                .ok_or_else(|| {
+                    bad(format!(
+                        "link `{name}` is not connected to the root `{root}` by joints"
+                    ))
+                })
         };
+        let (flange, tcp) = (frame(&config.flange)?, frame(&config.tcp)?);
+        let opening = config.gripper_opening;
+        if !(config.home.iter().all(|q| q.is_finite()) && opening.is_finite() && opening > 0.0) {
+            return Err(RobotError::Invalid {
+                path: path.with_file_name("robot.yaml"),
+                reason: "`home` and `gripper_opening` must be finite (and the opening positive)"
+                    .into(),
+            });
+        }
         Ok(Robot {
             name: urdf.name.clone(),
             base_link: root.to_string(),
-            flange: frame(&config.flange),
-            tcp: frame(&config.tcp),
+            flange,
+            tcp,
             config,
             joints,
             links: out_links,
@@ -511,6 +559,22 @@ mod tests {
                 "the joints form a cycle",
             ),
             (GOOD.replace("<robot", "<robbot"), "not a readable URDF"),
+            (
+                GOOD.replace(r#"<axis xyz="0 0 1"/>"#, r#"<axis xyz="0 nan 1"/>"#),
+                "joint `j` has a non-finite origin or axis",
+            ),
+            (
+                GOOD.replace(r#"<origin xyz="0 0 0.1"/>"#, r#"<origin xyz="0 0 inf"/>"#),
+                "joint `t` has a non-finite origin or axis",
+            ),
+            // The flange (`b` in `config()`) hanging off a cycle of fixed joints, not the root.
+            (
+                GOOD.replace(r#"<link name="b"/>"#, r#"<link name="b"/><link name="c"/>"#)
+                    .replace(r#"<parent link="a"/><child link="b"/>"#, r#"<parent link="a"/><child link="c"/>"#)
+                    .replace("</robot>", r#"<joint name="u" type="fixed"><parent link="b"/><child link="d"/></joint><joint name="v" type="fixed"><parent link="d"/><child link="b"/></joint><link name="d"/></robot>"#)
+                    .replace(r#"<parent link="b"/><child link="tcp"/>"#, r#"<parent link="c"/><child link="tcp"/>"#),
+                "link `b` is not connected to the root `a`",
+            ),
             (
                 GOOD.replace(r#"<link name="tcp"/>"#, ""),
                 "link `tcp`, which is not defined",

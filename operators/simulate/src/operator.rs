@@ -24,6 +24,10 @@ use psi_sim::collision::{CollisionWorld, Obstacle, upright_cylinder};
 use psi_sim::pair::{Rollout, execute_recorded};
 use psi_sim::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
 
+/// The longest trajectory labelled, seconds (a demonstration is seconds long; an hour is a
+/// file that is not one).
+pub const MAX_DURATION_S: f64 = 3600.0;
+
 pub use psi_sim::Mode;
 
 /// `simulate.label`'s config.
@@ -141,6 +145,8 @@ impl Labeler {
     }
 
     /// The K labels of `t`.
+    ///
+    /// Trajectories longer than [`MAX_DURATION_S`] or with non-finite numbers are errors.
     pub fn label(&self, t: &ObjectTrajectory) -> Result<PairLabels, BoxError> {
         self.label_recorded(t).map(|(l, _)| l)
     }
@@ -150,14 +156,31 @@ impl Labeler {
         &self,
         t: &ObjectTrajectory,
     ) -> Result<(PairLabels, Vec<Rollout>), BoxError> {
-        if t.poses.is_empty() || !(t.fps > 0.0) {
+        // The numbers may come from any peer or file: a non-finite pose, or a frame rate that
+        // makes the trajectory last for ages, would keep the controller running for ever.
+        let duration_s = t.poses.len().saturating_sub(1) as f64 / t.fps;
+        if t.poses.is_empty()
+            || !(t.fps > 0.0 && t.fps <= 1000.0)
+            || !(duration_s <= MAX_DURATION_S)
+        {
             return Err(format!(
-                "trajectory `{}` has {} poses at {} fps",
+                "trajectory `{}` has {} poses at {} fps (expected (0, 1000] fps, at most {MAX_DURATION_S} s)",
                 t.name,
                 t.poses.len(),
                 t.fps
             )
             .into());
+        }
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if let Some(i) = t
+            .poses
+            .iter()
+            .position(|p| !(finite(&p.translation) && finite(&p.rotation)))
+        {
+            return Err(format!("trajectory `{}`: pose {i} is not finite", t.name).into());
+        }
+        if !(t.object_radius_m.is_finite() && t.object_height_m.is_finite()) {
+            return Err(format!("trajectory `{}`: a non-finite object size", t.name).into());
         }
         let poses: Vec<Isometry3<f64>> = t.poses.iter().map(Pose::to_isometry).collect();
         let traj = Trajectory {
