@@ -90,6 +90,30 @@ fn in_range(s: &str, lo: u32, hi: u32) -> Result<u32, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use psi_testkit::proptest::prelude::*;
+
+    #[test]
+    fn any_text_is_a_number_in_range_or_refused() {
+        let numbers = prop_oneof![
+            "\\PC{0,24}",
+            any::<f64>().prop_map(|v| v.to_string()),
+            any::<i64>().prop_map(|v| v.to_string()),
+            any::<u128>().prop_map(|v| v.to_string()),
+        ];
+        psi_testkit::check("numeric arguments", numbers, |s| {
+            let ok = |r: Result<f64, String>, lo: f64, hi: f64| match r {
+                Ok(v) if !(v.is_finite() && v >= lo && v <= hi) => Err(format!("{s} gave {v}")),
+                _ => Ok(()),
+            };
+            ok(seconds(&s), 0.0, 86_400.0)?;
+            ok(offset_seconds(&s), 0.0, f64::MAX)?;
+            ok(factor(&s), 0.0, 1e6)?;
+            ok(non_negative(&s), 0.0, 1e6)?;
+            ok(image_side(&s).map(f64::from), 8.0, 8192.0)?;
+            ok(count(&s).map(|v| v as f64), 1.0, 1e7)?;
+            Ok(())
+        });
+    }
 
     #[test]
     fn numbers_out_of_range_are_refused_with_a_reason() {

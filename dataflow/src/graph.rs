@@ -106,6 +106,15 @@ pub const MAX_WAIT_S: f64 = 86_400.0;
 /// The longest input queue, messages.
 pub const MAX_QUEUE: usize = 65_536;
 
+/// A number as a user wrote it, short: `1e300`, not 301 digits.
+fn short(v: f64) -> String {
+    if v.is_finite() && v.abs() < 1e9 {
+        v.to_string()
+    } else {
+        format!("{v:e}")
+    }
+}
+
 fn default_peer_timeout() -> f64 {
     30.0
 }
@@ -680,7 +689,7 @@ impl Validator {
                 loc,
                 format!(
                     "`peer_timeout_s: {}` must be positive and at most {MAX_WAIT_S} (a day)",
-                    z.peer_timeout_s
+                    short(z.peer_timeout_s)
                 ),
                 "out of range",
             ));

@@ -23,6 +23,49 @@ use crate::write::STREAM_KEY;
 /// crafted file), and reading stops there rather than allocating it.
 pub const MAX_RECORD_BYTES: usize = 256 << 20;
 
+/// The records of a chunk: decompressed into at most its stated size (checked against
+/// [`MAX_RECORD_BYTES`] by the caller), its CRC checked when it has one, each record's length
+/// checked against what is left.
+fn chunk_records(
+    header: &mcap::records::ChunkHeader,
+    data: &[u8],
+) -> Result<Vec<Record<'static>>, String> {
+    let size = header.uncompressed_size;
+    let mut out = Vec::new();
+    let limit = size.saturating_add(1);
+    let read = match header.compression.as_str() {
+        "" => std::io::Read::read_to_end(&mut std::io::Read::take(data, limit), &mut out),
+        "zstd" => zstd::stream::read::Decoder::new(data)
+            .and_then(|d| std::io::Read::read_to_end(&mut std::io::Read::take(d, limit), &mut out)),
+        "lz4" => lz4::Decoder::new(data)
+            .and_then(|d| std::io::Read::read_to_end(&mut std::io::Read::take(d, limit), &mut out)),
+        other => return Err(format!("unknown compression `{other}`")),
+    };
+    read.map_err(|e| format!("cannot decompress: {e}"))?;
+    if out.len() as u64 != size {
+        return Err(format!("{} bytes where it says {size}", out.len()));
+    }
+    if header.uncompressed_crc != 0 && crc32fast::hash(&out) != header.uncompressed_crc {
+        return Err("CRC mismatch".into());
+    }
+    let mut records = Vec::new();
+    let mut rest = &out[..];
+    while !rest.is_empty() {
+        let (Some(&opcode), Some(len)) = (rest.first(), rest.get(1..9)) else {
+            return Err("a record cut short".into());
+        };
+        let len = u64::from_le_bytes(len.try_into().map_err(|_| "a record cut short")?);
+        let body = usize::try_from(len)
+            .ok()
+            .and_then(|n| rest.get(9..9usize.checked_add(n)?))
+            .ok_or_else(|| format!("a record of {len} bytes in the {} left", rest.len() - 9))?;
+        let r = mcap::parse_record(opcode, body).map_err(|e| e.to_string())?;
+        records.push(r.into_owned());
+        rest = &rest[9 + body.len()..];
+    }
+    Ok(records)
+}
+
 /// A schema as recorded.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Schema {
@@ -246,17 +289,10 @@ impl Reader {
                     ));
                 }
                 // Decode the whole chunk first: a damaged chunk is dropped, not half-read.
-                let mut records = Vec::new();
-                let reader = match mcap::read::ChunkReader::new(header, &data) {
+                let records = match chunk_records(&header, &data) {
                     Ok(r) => r,
                     Err(e) => return self.cut(format!("damaged chunk ({e})")),
                 };
-                for r in reader {
-                    match r {
-                        Ok(r) => records.push(r.into_owned()),
-                        Err(e) => return self.cut(format!("damaged chunk ({e})")),
-                    }
-                }
                 let before = self.pending.len();
                 for r in records {
                     if let Err(why) = self.data_record(r) {

@@ -1223,3 +1223,91 @@ mod tests {
         );
     }
 }
+
+/// Property: what a peer sends (batches, ends of stream, header extensions) is decoded or
+/// refused, never a panic; a batch's messages are slices within its payload.
+#[cfg(test)]
+mod properties {
+    use psi_testkit::proptest::prelude::*;
+    use psi_testkit::{check, mutated};
+
+    use crate::message::{Bytes, Header, Message};
+
+    fn batch() -> (Vec<u8>, Vec<u8>) {
+        let mut payload = Vec::new();
+        for seq in 0..3u64 {
+            let h = Message {
+                header: Header {
+                    stream: "a/out".into(),
+                    seq,
+                    timestamp_ns: seq,
+                    schema: "psi.RawBytes".into(),
+                    encoding: "x-psi-raw".into(),
+                },
+                body: Bytes::new(),
+            }
+            .to_wire()
+            .unwrap();
+            payload.extend_from_slice(&(h.len() as u32).to_le_bytes());
+            payload.extend_from_slice(&h);
+            payload.extend_from_slice(&2u32.to_le_bytes());
+            payload.extend_from_slice(b"hi");
+        }
+        let mut att = super::batch::BATCH_MAGIC.to_vec();
+        att.extend_from_slice(&3u32.to_le_bytes());
+        (att, payload)
+    }
+
+    #[test]
+    fn psib_batches_mutated_never_panic_and_stay_in_their_payload() {
+        let (att, payload) = batch();
+        check(
+            "psib batch",
+            (mutated(att), mutated(payload)),
+            |(att, payload)| {
+                let payload = Bytes::from(payload);
+                let len = payload.len();
+                let mut headers = crate::message::HeaderDecoder::default();
+                let _ = super::batch::decode(&att, &payload, |h, body| {
+                    if body.len() > len || h.len() > len {
+                        return Err("a slice beyond the payload".into());
+                    }
+                    let _ = headers.decode_with_extension(h);
+                    Ok(())
+                });
+                Ok(())
+            },
+        );
+    }
+
+    #[test]
+    fn ends_of_stream_and_extensions_from_anyone_never_panic() {
+        let end = super::eos::End {
+            sent: 3,
+            last_seq: Some(2),
+            incarnation: Some(9),
+        }
+        .encode();
+        let producer = super::incarnation::Producer {
+            incarnation: 5,
+            replayable: true,
+        }
+        .encode()
+        .to_vec();
+        check(
+            "psie end and header extension",
+            (
+                mutated(end),
+                mutated(producer),
+                prop::collection::vec(any::<u8>(), 0..40),
+            ),
+            |(end, ext, noise)| {
+                let _ = super::eos::End::decode(&end);
+                let _ = super::eos::End::decode(&noise);
+                let _ = super::incarnation::Producer::decode(&ext);
+                let _ = super::incarnation::Producer::decode(&noise);
+                Ok(())
+            },
+        );
+    }
+}

@@ -252,6 +252,15 @@ pub fn read_tum(path: &Path) -> Result<(Vec<Pose>, f64), OutputError> {
     if !(step > 0.0) {
         return Err(bad(None, "timestamps must increase".into()));
     }
+    // A demonstration lasts seconds: a span of more than an hour is a file that is not one
+    // (and would have a controller follow it for that long).
+    let span = (poses.len() - 1) as f64 * step;
+    if !(span <= 3600.0) {
+        return Err(bad(
+            None,
+            format!("the poses span {span:.3e} s at their median step (at most 3600 s)"),
+        ));
+    }
     Ok((poses, 1.0 / step))
 }
 
