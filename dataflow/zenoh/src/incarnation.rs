@@ -18,6 +18,20 @@
 
 use std::hash::{BuildHasher, Hasher};
 
+/// The liveliness token by which a process announces that it produces `node`'s streams as
+/// incarnation `incarnation`: `<base>/_psi/incarnation/<node>/<incarnation, 16 hex digits>`.
+/// A consumer takes samples and ends only from announced incarnations, so a peer that merely
+/// puts on a stream key (a forged end of stream, say) is a stranger.
+pub(crate) fn token_key(base: &str, node: &str, incarnation: u64) -> String {
+    format!("{base}/_psi/incarnation/{node}/{incarnation:016x}")
+}
+
+/// The incarnation a token key announces.
+pub(crate) fn of_token_key(key: &str) -> Option<u64> {
+    let hex = key.rsplit('/').next()?;
+    (hex.len() == 16).then(|| u64::from_str_radix(hex, 16).ok())?
+}
+
 const TAG_PRODUCER: u8 = 1;
 const REPLAYABLE: u8 = 1;
 
@@ -96,11 +110,22 @@ pub(crate) struct Follow {
 }
 
 impl Follow {
-    pub(crate) fn admit(&mut self, seq: u64, from: Option<Producer>) -> Admit {
+    /// What to do with message `seq` from `from`; `announced` says whether an incarnation
+    /// was announced by a process of the producer (see [`token_key`]).
+    pub(crate) fn admit(
+        &mut self,
+        seq: u64,
+        from: Option<Producer>,
+        announced: impl Fn(u64) -> bool,
+    ) -> Admit {
         let Some(from) = from else {
             self.unmarked += 1;
             return Admit::Deliver;
         };
+        if !announced(from.incarnation) {
+            self.strangers += 1;
+            return Admit::Stranger;
+        }
         match self.following {
             None => self.following = Some(from),
             Some(f) if f.incarnation == from.incarnation => {}
@@ -125,12 +150,21 @@ impl Follow {
         Admit::Deliver
     }
 
-    /// Whether an end-of-stream from `incarnation` is this stream's (`None`: an end that
-    /// names no producer).
-    pub(crate) fn owns_end(&self, incarnation: Option<u64>) -> bool {
+    /// Whether an end-of-stream from `incarnation` is this stream's: from the incarnation it
+    /// follows, or (before any sample) from an announced one. An end that names no producer
+    /// (a foreign client playing the node) counts only while no psi process has announced
+    /// itself as the producer (`any_announced`) and no psi sample has come.
+    pub(crate) fn owns_end(
+        &self,
+        incarnation: Option<u64>,
+        announced: impl Fn(u64) -> bool,
+        any_announced: bool,
+    ) -> bool {
         match (self.following, incarnation) {
             (Some(f), Some(i)) => f.incarnation == i,
-            _ => true,
+            (None, Some(i)) => announced(i),
+            (None, None) => !any_announced,
+            (Some(_), None) => false,
         }
     }
 
@@ -177,16 +211,17 @@ mod tests {
     fn a_restarted_producer_is_followed_from_where_the_consumer_was() {
         let mut f = Follow::default();
         for seq in 0..5 {
-            assert_eq!(f.admit(seq, Some(A)), Admit::Deliver);
+            assert_eq!(f.admit(seq, Some(A), |_| true), Admit::Deliver);
         }
         // B is A restarted: its first five are dropped, the rest delivered.
         for seq in 0..5 {
-            assert_eq!(f.admit(seq, Some(B)), Admit::Again);
+            assert_eq!(f.admit(seq, Some(B), |_| true), Admit::Again);
         }
-        assert_eq!(f.admit(5, Some(B)), Admit::Deliver);
+        assert_eq!(f.admit(5, Some(B), |_| true), Admit::Deliver);
         // A late sample of the dead incarnation is a stranger's now.
-        assert_eq!(f.admit(6, Some(A)), Admit::Stranger);
-        assert!(!f.owns_end(Some(A.incarnation)) && f.owns_end(Some(B.incarnation)));
+        assert_eq!(f.admit(6, Some(A), |_| true), Admit::Stranger);
+        assert!(!f.owns_end(Some(A.incarnation), |_| true, true));
+        assert!(f.owns_end(Some(B.incarnation), |_| true, true));
         assert_eq!(
             (f.delivered(), f.restarts, f.again, f.strangers),
             (6, 1, 5, 1)
@@ -196,17 +231,34 @@ mod tests {
     #[test]
     fn a_stranger_mid_stream_is_ignored_and_an_unordered_pool_cannot_resume() {
         let mut f = Follow::default();
-        assert_eq!(f.admit(0, Some(A)), Admit::Deliver);
-        assert_eq!(f.admit(3, Some(B)), Admit::Stranger);
-        assert_eq!(f.admit(1, Some(A)), Admit::Deliver);
+        assert_eq!(f.admit(0, Some(A), |_| true), Admit::Deliver);
+        assert_eq!(f.admit(3, Some(B), |_| true), Admit::Stranger);
+        assert_eq!(f.admit(1, Some(A), |_| true), Admit::Deliver);
         let unordered = Producer {
             incarnation: 11,
             replayable: false,
         };
-        assert_eq!(f.admit(0, Some(unordered)), Admit::NotResumable);
+        assert_eq!(f.admit(0, Some(unordered), |_| true), Admit::NotResumable);
         let mut g = Follow::default();
-        assert_eq!(g.admit(0, Some(unordered)), Admit::Deliver);
-        assert_eq!(g.admit(0, Some(A)), Admit::NotResumable);
+        assert_eq!(g.admit(0, Some(unordered), |_| true), Admit::Deliver);
+        assert_eq!(g.admit(0, Some(A), |_| true), Admit::NotResumable);
+    }
+
+    #[test]
+    fn only_announced_incarnations_are_taken_and_can_end_a_stream() {
+        let known = |i: u64| i == A.incarnation;
+        let mut f = Follow::default();
+        // A forged end before any sample: from no announced producer, or naming none.
+        assert!(!f.owns_end(Some(B.incarnation), known, true));
+        assert!(!f.owns_end(None, known, true));
+        assert!(f.owns_end(Some(A.incarnation), known, true));
+        // A foreign client playing the node (nothing announced) may end it without a name.
+        assert!(f.owns_end(None, known, false));
+        assert_eq!(f.admit(0, Some(B), known), Admit::Stranger);
+        assert_eq!(f.admit(0, Some(A), known), Admit::Deliver);
+        assert!(!f.owns_end(None, known, true));
+        assert_eq!(of_token_key(&token_key("ns/g", "n", 0xabc)), Some(0xabc));
+        assert_eq!(of_token_key("ns/g/_psi/incarnation/n/xyz"), None);
     }
 
     #[test]

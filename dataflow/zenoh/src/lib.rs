@@ -662,6 +662,45 @@ impl Transport for ZenohTransport {
         // `delete`s that were no end-of-stream of that producer.
         let mut follow = incarnation::Follow::default();
         let mut stray_deletes = 0u64;
+        // What a sample on this key must say it is: anything else is no message of this
+        // stream's producer (a stray or hostile client's), ignored and counted.
+        let expected_stream = format!("{}/{}", stream.node, stream.output);
+        let expected_schema: Option<&'static str> = self
+            .graph
+            .node(&stream.node)
+            .and_then(|n| n.output(&stream.output))
+            .map(|o| o.schema)
+            .filter(|s| !s.is_empty());
+        let mut garbage = 0u64;
+        // The incarnations that processes producing this stream announced: a distributed
+        // pool's outputs come from its coordinator, in the process of the pool's upstream.
+        let producing_node = match self.graph.node(&stream.node) {
+            Some(n) if self.is_leased(n) => n.inputs[0].from[0].node.clone(),
+            _ => stream.node.clone(),
+        };
+        let known: Arc<Mutex<std::collections::HashSet<u64>>> = Arc::default();
+        {
+            let known = known.clone();
+            let key = format!("{}/_psi/incarnation/{producing_node}/*", self.base());
+            let watcher = self
+                .session
+                .liveliness()
+                .declare_subscriber(key.clone())
+                .history(true)
+                .callback(move |s| {
+                    if s.kind() == SampleKind::Put
+                        && let Some(i) = incarnation::of_token_key(s.key_expr().as_str())
+                    {
+                        known.lock().unwrap_or_else(|p| p.into_inner()).insert(i);
+                    }
+                })
+                .wait()
+                .map_err(|e| err(format!("liveliness subscriber `{key}`: {e}")))?;
+            self.watchers
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .push(watcher);
+        }
         let sub = self
             .session
             .declare_subscriber(key.clone())
@@ -672,7 +711,12 @@ impl Transport for ZenohTransport {
                     SampleKind::Delete => {
                         let att = sample.attachment().map(|a| a.to_bytes());
                         let end = att.as_deref().and_then(eos::End::decode);
-                        let Some(end) = end.filter(|e| follow.owns_end(e.incarnation)) else {
+                        let known = known.lock().unwrap_or_else(|p| p.into_inner());
+                        let owned = end.filter(|e| {
+                            follow.owns_end(e.incarnation, |i| known.contains(&i), !known.is_empty())
+                        });
+                        drop(known);
+                        let Some(end) = owned else {
                             // Not a psi producer's end (any zenoh client's `delete`), or the
                             // end of another incarnation's stream: it cannot end this one.
                             stray_deletes += 1;
@@ -712,8 +756,17 @@ impl Transport for ZenohTransport {
                         let mut take = |h: &[u8], body: Bytes| -> Result<(), String> {
                             let (header, ext) =
                                 headers.decode_with_extension(h).map_err(|e| e.to_string())?;
+                            if *header.stream != *expected_stream {
+                                return Err(format!("a message of stream `{}`", header.stream));
+                            }
+                            if expected_schema.is_some_and(|want| *header.schema != *want) {
+                                return Err(format!("a `{}` message", header.schema));
+                            }
                             let restarts = follow.restarts;
-                            match follow.admit(header.seq, incarnation::Producer::decode(ext)) {
+                            let announced = |i: u64| {
+                                known.lock().unwrap_or_else(|p| p.into_inner()).contains(&i)
+                            };
+                            match follow.admit(header.seq, incarnation::Producer::decode(ext), announced) {
                                 incarnation::Admit::Deliver => {
                                     if follow.restarts > restarts {
                                         tracing::warn!(stream = %key, "its producer restarted; taking its stream from message {}", follow.delivered());
@@ -749,11 +802,24 @@ impl Transport for ZenohTransport {
                             // consumer finishes with what it got and the run fails.
                             *guard = None;
                         }
-                        if let Err(why) = delivered {
-                            let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
-                            f.get_or_insert_with(|| {
-                                err(format!("bad sample on `{}`: {why}", sample.key_expr()))
-                            });
+                        match delivered {
+                            Err(why) if cannot_resume => {
+                                let mut f = failure.lock().unwrap_or_else(|p| p.into_inner());
+                                f.get_or_insert_with(|| {
+                                    err(format!("`{}`: {why}", sample.key_expr()))
+                                });
+                            }
+                            Err(why) => {
+                                // Not this stream's producer's (a psi producer sends only
+                                // well-formed samples): ignored, counted, the first one
+                                // named. Should one of the producer's own be lost this way,
+                                // its end-of-stream count fails the run naming the stream.
+                                garbage += 1;
+                                if garbage == 1 || garbage.is_power_of_two() {
+                                    tracing::warn!(stream = %sample.key_expr(), ignored = garbage, "ignoring a sample that is no message of this stream: {why}");
+                                }
+                            }
+                            Ok(()) => {}
                         }
                     }
                 }
@@ -948,6 +1014,7 @@ impl ZenohTransport {
                 }
             }
             self.token(format!("{base}/_psi/alive/{}", n.id))?;
+            self.token(incarnation::token_key(&base, &n.id, self.incarnation))?;
             if self.is_leased(n) {
                 self.token(format!(
                     "{}/{}",

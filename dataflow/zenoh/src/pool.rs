@@ -542,16 +542,17 @@ impl Coordinator {
                     st.stray_results += 1;
                     return;
                 };
+                if !self.holds(&st, job, worker, lease) {
+                    // Done by another worker already, re-issued since, or no lease of this
+                    // coordinator at all (a forged `done` must not take the real worker's
+                    // outputs with it): dropped; the current lease's will count.
+                    st.stray_results += 1;
+                    return;
+                }
                 let outputs = st
                     .partial
                     .remove(&(job, worker.to_string()))
                     .unwrap_or_default();
-                if !self.holds(&st, job, worker, lease) {
-                    // Done by another worker already, or re-issued since: this one's results
-                    // are dropped, the current lease's will count.
-                    st.stray_results += 1;
-                    return;
-                }
                 st.jobs.remove(&job);
                 st.done += 1;
                 st.partial.retain(|(j, _), _| *j != job);

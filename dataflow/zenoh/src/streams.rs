@@ -69,14 +69,17 @@ impl StreamPublisher {
             ))
         })?;
         let alive = format!("{base}/_psi/alive/{node}");
-        if !self.tokens.iter().any(|(k, _)| *k == alive) {
-            let t = self
-                .session
-                .liveliness()
-                .declare_token(alive.clone())
-                .wait()
-                .map_err(|e| err(format!("liveliness `{alive}`: {e}")))?;
-            self.tokens.push((alive, t));
+        let announced = crate::incarnation::token_key(base, node, self.producer.incarnation);
+        for key in [alive, announced] {
+            if !self.tokens.iter().any(|(k, _)| *k == key) {
+                let t = self
+                    .session
+                    .liveliness()
+                    .declare_token(key.clone())
+                    .wait()
+                    .map_err(|e| err(format!("liveliness `{key}`: {e}")))?;
+                self.tokens.push((key, t));
+            }
         }
         let publisher = self
             .session
