@@ -491,3 +491,40 @@ fn the_whole_lab_graph_in_one_process_runs_over_zenoh() {
     assert!(o.status.success(), "{}", text(&o.stderr));
     assert_eq!(std::fs::read_to_string(out).unwrap(), reference);
 }
+
+#[test]
+fn samples_over_the_message_limit_are_ignored_and_the_run_says_so() {
+    let _turn = common::one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let g = dir.path().join("big.yaml");
+    std::fs::write(&g, "name: big\ntransport: zenoh\nzenoh: {namespace: psi/test-limit, peer_timeout_s: 10}\nnodes:\n  - {id: src, operator: bench.source, machine: a, config: {size: 4096, count: 20}}\n  - {id: sink, operator: bench.sink, machine: b, config: {slot: s}, inputs: {in: src/out}}\n").unwrap();
+    let g = g.to_str().unwrap();
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let producer = spawn(&s(&[
+        "run",
+        g,
+        "--quiet",
+        "--machine",
+        "a",
+        "--listen",
+        &ep,
+    ]));
+    // The consumer takes messages of at most 1 KiB: every 4 KiB one is refused.
+    let consumer = Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(["run", g, "--machine", "b", "--connect", &ep])
+        .env("PSI_MAX_MESSAGE_BYTES", "1024")
+        .env("NO_COLOR", "1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let c = finish(consumer, Duration::from_secs(40));
+    let _ = finish(producer, Duration::from_secs(40));
+    let err = text(&c.stderr);
+    assert_eq!(c.status.code(), Some(1), "{err}");
+    assert!(err.contains("more than PSI_MAX_MESSAGE_BYTES"), "{err}");
+    assert!(
+        err.contains("psi/test-limit/big/src/out") && err.contains("ended after 20 message(s)"),
+        "{err}"
+    );
+}

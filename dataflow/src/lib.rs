@@ -38,7 +38,7 @@ pub mod report;
 pub mod runtime;
 pub mod transport;
 
-pub use psi_operator::{message, operator, paths, registry, yaml};
+pub use psi_operator::{limits, message, operator, paths, registry, yaml};
 
 pub use diag::{GraphErrors, Problem};
 pub use graph::{AddNodeError, EndpointError, Graph, LoadError, NewNode, NodeDef, TransportKind};

@@ -55,6 +55,7 @@
 //! archived), `bytes` shares message bodies between subscribers without copying, `strsim`
 //! ranks "did you mean" suggestions.
 
+pub mod limits;
 pub mod message;
 pub mod operator;
 pub mod paths;

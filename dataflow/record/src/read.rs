@@ -3,7 +3,9 @@
 //! The reader streams the file (memory stays at one chunk) with mcap's sans-io linear reader,
 //! which needs no summary: a file cut short (the writer was killed) yields every message of
 //! every complete chunk, and [`Reader::ending`] then says how the file ended. A chunk that is
-//! cut or damaged is dropped whole, never half-delivered.
+//! cut or damaged is dropped whole, never half-delivered. A record or chunk larger than
+//! [`psi_dataflow::limits::max_record_bytes`] (256 MiB, `PSI_MAX_RECORD_BYTES`) is damage (or a
+//! crafted file): reading stops there rather than allocating it.
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::fs::File;
@@ -18,14 +20,9 @@ use psi_dataflow::Bytes;
 use crate::RecordError;
 use crate::write::STREAM_KEY;
 
-/// The largest record (a chunk or a message) a recording may hold: 256 MiB, 170 times a
-/// 640×480 RGB-D frame and 64 times the default chunk. A longer length field is damage (or a
-/// crafted file), and reading stops there rather than allocating it.
-pub const MAX_RECORD_BYTES: usize = 256 << 20;
-
 /// The records of a chunk: decompressed into at most its stated size (checked against
-/// [`MAX_RECORD_BYTES`] by the caller), its CRC checked when it has one, each record's length
-/// checked against what is left.
+/// [`psi_dataflow::limits::max_record_bytes`] by the caller), its CRC checked when it has one,
+/// each record's length checked against what is left.
 fn chunk_records(
     header: &mcap::records::ChunkHeader,
     data: &[u8],
@@ -155,7 +152,7 @@ impl Reader {
         let options = LinearReaderOptions::default()
             .with_skip_start_magic(true)
             .with_emit_chunks(true)
-            .with_record_length_limit(MAX_RECORD_BYTES);
+            .with_record_length_limit(psi_dataflow::limits::max_record_bytes() as usize);
         Ok(Reader {
             path: path.to_path_buf(),
             file,
@@ -282,9 +279,10 @@ impl Reader {
             Record::Footer(_) => self.footer_seen = true,
             Record::DataEnd(_) => self.data_end_seen = true,
             Record::Chunk { header, data } => {
-                if header.uncompressed_size > MAX_RECORD_BYTES as u64 {
+                let max = psi_dataflow::limits::max_record_bytes();
+                if header.uncompressed_size > max {
                     return self.cut(format!(
-                        "a chunk that says it holds {} bytes (at most {MAX_RECORD_BYTES})",
+                        "a chunk that says it holds {} bytes (at most {max}, PSI_MAX_RECORD_BYTES)",
                         header.uncompressed_size
                     ));
                 }

@@ -70,7 +70,7 @@ pub use journal::{FinishedJob, Journal, JournalStore, JournalWriter};
 
 // The runtime's modules, under the names this crate's code uses for them.
 use psi_dataflow::{
-    bench as dataflow_bench, graph, message, operator, queue, report, runtime, transport,
+    bench as dataflow_bench, graph, limits, message, operator, queue, report, runtime, transport,
 };
 
 use crate::graph::{Graph, NodeDef, ZenohMode, ZenohSettings};
@@ -750,6 +750,12 @@ impl Transport for ZenohTransport {
                         let _ = done_inputs.send(ready_key.clone());
                     }
                     SampleKind::Put => {
+                        let size = sample.payload().len() as u64;
+                        if size > crate::limits::max_message_bytes() {
+                            garbage += 1;
+                            tracing::warn!(stream = %sample.key_expr(), ignored = garbage, "ignoring a sample of {size} bytes (more than PSI_MAX_MESSAGE_BYTES, {})", crate::limits::max_message_bytes());
+                            return;
+                        }
                         let attachment = sample.attachment().map(|a| a.to_bytes());
                         let key = sample.key_expr();
                         let mut cannot_resume = false;

@@ -248,6 +248,15 @@ impl Dataset {
     }
 
     pub fn load(path: &Path) -> Result<Dataset, DatasetError> {
+        let max = psi_operator::limits::max_file_bytes();
+        if let Ok(m) = std::fs::metadata(path)
+            && m.len() > max
+        {
+            return Err(DatasetError::Format {
+                path: path.to_path_buf(),
+                reason: format!("{} bytes, more than PSI_MAX_FILE_BYTES ({max})", m.len()),
+            });
+        }
         let bytes = std::fs::read(path).map_err(|source| DatasetError::Io {
             path: path.to_path_buf(),
             source,

@@ -265,6 +265,15 @@ pub fn checkpoint_info(path: &Path) -> Result<CheckpointInfo, TrainError> {
     } else {
         path.to_path_buf()
     };
+    let max = psi_operator::limits::max_file_bytes();
+    if let Ok(m) = std::fs::metadata(&file)
+        && m.len() > max
+    {
+        return Err(ckpt_err(
+            &file,
+            format!("{} bytes, more than PSI_MAX_FILE_BYTES ({max})", m.len()),
+        ));
+    }
     let bytes = std::fs::read(&file).map_err(|e| ckpt_err(&file, e))?;
     checkpoint_info_of(&bytes, &file)
 }

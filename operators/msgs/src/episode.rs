@@ -60,7 +60,8 @@ crate::json_payload!(EpisodeInfo, "psi.msgs.EpisodeInfo");
 
 /// The most frames an episode may say it has (an hour at 30 fps).
 pub const MAX_EPISODE_FRAMES: u32 = 108_000;
-/// The largest image side a camera may say it has, in pixels.
+/// The largest image side a camera may say it has, in pixels, by default
+/// (`PSI_MAX_IMAGE_SIDE` changes it: [`psi_operator::limits::max_image_side`]).
 pub const MAX_IMAGE_SIDE: u32 = 8192;
 
 impl EpisodeInfo {
@@ -82,9 +83,10 @@ impl EpisodeInfo {
                 self.name, self.frames
             ));
         }
-        if !(1..=MAX_IMAGE_SIDE).contains(&c.width) || !(1..=MAX_IMAGE_SIDE).contains(&c.height) {
+        let side = psi_operator::limits::max_image_side();
+        if !(1..=side).contains(&u64::from(c.width)) || !(1..=side).contains(&u64::from(c.height)) {
             return Err(format!(
-                "episode `{}`: a {}×{} camera (sides 1 to {MAX_IMAGE_SIDE})",
+                "episode `{}`: a {}×{} camera (sides 1 to {side}, PSI_MAX_IMAGE_SIDE)",
                 self.name, c.width, c.height
             ));
         }
