@@ -122,13 +122,15 @@ impl Follow {
             self.unmarked += 1;
             return Admit::Deliver;
         };
-        if !announced(from.incarnation) {
-            self.strangers += 1;
-            return Admit::Stranger;
-        }
+        // `announced` is asked only when the producer is new to this stream (the steady path,
+        // the followed incarnation again, takes no lock).
         match self.following {
-            None => self.following = Some(from),
             Some(f) if f.incarnation == from.incarnation => {}
+            _ if !announced(from.incarnation) => {
+                self.strangers += 1;
+                return Admit::Stranger;
+            }
+            None => self.following = Some(from),
             Some(f) if seq == 0 => {
                 // The producer started again from the beginning.
                 if !(f.replayable && from.replayable) {
