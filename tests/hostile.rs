@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use common::{free_port, text};
+use common::{free_port, recorded_labels as labels, text, usrpwd_config};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -26,18 +26,6 @@ fn spawn(args: &[String]) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .expect("psi starts")
-}
-
-fn labels(path: &Path) -> Vec<Vec<u8>> {
-    let mut r = psi_record::Reader::open(path).unwrap_or_else(|e| panic!("{e}"));
-    let mut out = Vec::new();
-    while let Some(m) = r.next_message().unwrap() {
-        if m.channel.stream.as_deref() == Some("simulate/labels") {
-            out.push(m.data.to_vec());
-        }
-    }
-    out.sort();
-    out
 }
 
 const NS: &str = "psi/test-hostile";
@@ -159,13 +147,7 @@ fn a_hostile_peer_changes_nothing_and_with_authentication_cannot_join() {
     let dict = dir.path().join("credentials.txt");
     std::fs::write(&dict, "psi-lab:lab-secret\n").unwrap();
     let conf = |name: &str, user: &str, password: &str| {
-        let p = dir.path().join(name);
-        std::fs::write(
-            &p,
-            format!(r#"{{ transport: {{ auth: {{ usrpwd: {{ user: "{user}", password: "{password}", dictionary_file: "{}" }} }} }} }}"#, dict.display()),
-        )
-        .unwrap();
-        p
+        usrpwd_config(dir.path(), name, &dict, user, password)
     };
     let lab = conf("lab.json5", "psi-lab", "lab-secret");
     let guess = conf("guess.json5", "psi-lab", "guess");

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{free_port, small_laptop, text};
+use common::{free_port, recorded_labels, small_laptop, text};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -330,19 +330,6 @@ fn nodes(graph: &str) -> Vec<(String, String, serde_json::Value, serde_json::Val
 #[test]
 fn the_lab_graph_is_the_laptop_graph_node_for_node() {
     assert_eq!(nodes("configs/lab.yaml"), nodes("configs/laptop.yaml"));
-}
-
-/// The labels a recording holds, sorted (an unordered pool's outputs come in any order).
-fn recorded_labels(path: &Path) -> Vec<Vec<u8>> {
-    let mut r = psi_record::Reader::open(path).unwrap_or_else(|e| panic!("{e}"));
-    let mut out = Vec::new();
-    while let Some(m) = r.next_message().unwrap() {
-        if m.channel.stream.as_deref() == Some("simulate/labels") {
-            out.push(m.data.to_vec());
-        }
-    }
-    out.sort();
-    out
 }
 
 /// Jobs a journal holds as finished.

@@ -84,13 +84,7 @@ fn user_password_authentication_admits_only_peers_with_credentials() {
     let dict = dir.path().join("credentials.txt");
     std::fs::write(&dict, "psi-a:alpha-secret\npsi-b:beta-secret\n").unwrap();
     let conf = |name: &str, user: &str, password: &str| {
-        let p = dir.path().join(name);
-        std::fs::write(
-            &p,
-            format!(r#"{{ transport: {{ auth: {{ usrpwd: {{ user: "{user}", password: "{password}", dictionary_file: "{}" }} }} }} }}"#, dict.display()),
-        )
-        .unwrap();
-        p
+        common::usrpwd_config(dir.path(), name, &dict, user, password)
     };
     let a = conf("a.json5", "psi-a", "alpha-secret");
     let good = conf("good.json5", "psi-b", "beta-secret");

@@ -2,7 +2,7 @@
 //! processes a test starts (killed by pid if they overstay).
 #![allow(dead_code)]
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Output};
 use std::time::{Duration, Instant};
 
@@ -268,4 +268,32 @@ impl Drop for Lan {
             let _ = sh(&["ip", "netns", "del", n]);
         }
     }
+}
+
+/// The `simulate/labels` message bodies a recording holds, sorted (an unordered pool's
+/// outputs come in any order).
+#[allow(dead_code)]
+pub fn recorded_labels(path: &Path) -> Vec<Vec<u8>> {
+    let mut r = psi_record::Reader::open(path).unwrap_or_else(|e| panic!("{e}"));
+    let mut out = Vec::new();
+    while let Some(m) = r.next_message().unwrap() {
+        if m.channel.stream.as_deref() == Some("simulate/labels") {
+            out.push(m.data.to_vec());
+        }
+    }
+    out.sort();
+    out
+}
+
+/// A zenoh config file `dir/name` with user/password authentication as `user`:`password`,
+/// checked against the dictionary `dict` (`user:password` lines).
+#[allow(dead_code)]
+pub fn usrpwd_config(dir: &Path, name: &str, dict: &Path, user: &str, password: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(
+        &p,
+        format!(r#"{{ transport: {{ auth: {{ usrpwd: {{ user: "{user}", password: "{password}", dictionary_file: "{}" }} }} }} }}"#, dict.display()),
+    )
+    .unwrap();
+    p
 }
