@@ -58,6 +58,10 @@ pub enum SimCommand {
         /// reported.
         #[arg(long, value_delimiter = ',', default_value = "kinematic,rapier", value_parser = parse_mode)]
         modes: Vec<Mode>,
+        /// Write every pair's label to this file, one JSON object a line (robot, mode, task,
+        /// seed, anchor, success, failure): to see which labels a change moves.
+        #[arg(long, value_name = "FILE.jsonl")]
+        labels: Option<std::path::PathBuf>,
         #[arg(long)]
         json: bool,
     },
@@ -466,8 +470,10 @@ pub fn run(command: SimCommand) -> ExitCode {
             robots,
             episodes,
             modes,
+            labels,
             json,
         } => {
+            let mut pair_lines = String::new();
             let modes_text: Vec<&str> = modes
                 .iter()
                 .map(|m| {
@@ -480,9 +486,9 @@ pub fn run(command: SimCommand) -> ExitCode {
                 .collect();
             let names: Vec<String> =
                 robots.unwrap_or_else(|| psi_robot::ROBOTS.iter().map(|s| s.to_string()).collect());
-            let demos: Vec<Demo> = Task::ALL
+            let demos: Vec<(u64, Demo)> = Task::ALL
                 .iter()
-                .flat_map(|&t| (0..episodes).map(move |s| synthetic_demo(t, s)))
+                .flat_map(|&t| (0..episodes).map(move |s| (s, synthetic_demo(t, s))))
                 .collect();
             let mut criteria = Vec::new();
             for t in Task::ALL {
@@ -514,7 +520,7 @@ pub fn run(command: SimCommand) -> ExitCode {
                         std::collections::BTreeMap::new();
                     let mut outcome = Vec::new();
                     let total = Instant::now();
-                    for d in &demos {
+                    for (seed, d) in &demos {
                         let traj = Trajectory {
                             poses: &d.poses,
                             fps: 30.0,
@@ -548,6 +554,16 @@ pub fn run(command: SimCommand) -> ExitCode {
                                 ),
                             };
                             times.push(t.elapsed().as_secs_f64() * 1e3);
+                            pair_lines.push_str(&serde_json::json!({
+                                "robot": name,
+                                "mode": if mode == Mode::Kinematic { "kinematic" } else { "rapier" },
+                                "task": d.task.name(),
+                                "seed": seed,
+                                "anchor": a.index,
+                                "success": label.success,
+                                "failure": label.failure.as_ref().map(|f| f.to_string()),
+                            }).to_string());
+                            pair_lines.push('\n');
                             successes += label.success as usize;
                             outcome.push(label.success);
                             if let Some(f) = &label.failure {
@@ -607,6 +623,12 @@ pub fn run(command: SimCommand) -> ExitCode {
                         agreement_with_first_mode: agreement,
                     });
                 }
+            }
+            if let Some(path) = &labels
+                && let Err(e) = std::fs::write(path, &pair_lines)
+            {
+                eprintln!("error: cannot write `{}`: {e}", path.display());
+                return ExitCode::FAILURE;
             }
             if json {
                 println!(
