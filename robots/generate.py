@@ -2,12 +2,14 @@
 """Writes robots/<name>/robot.urdf from the kinematic facts in ../shared/reference/robot-kinematics.md.
 
 Joint origins, axes and limits are the reference tables' (MuJoCo Menagerie origins, so forward
-kinematics reproduces fk_vectors.json). Collision shapes are primitives sized from the vendors'
-datasheets: a cylinder per link from its origin to the next joint (or a sphere where the two
-coincide), and the gripper as boxes (body and two fingers) up to the TCP. Run it again after
+kinematics reproduces fk_vectors.json). Collision shapes: where robots/<name>/shapes.json exists
+(derive_shapes.py, capsules fitted to the vendor meshes, with the gripper's TCP and closing axis),
+those; otherwise primitives sized from the vendors' datasheets: a cylinder per link from its
+origin to the next joint (or a sphere where the two coincide), and the gripper as boxes (body and
+two fingers closing along the TCP's y) up to the TCP. Run it again after
 changing a number here; the URDFs are committed, this script is not needed at run time.
 """
-import math, os
+import json, math, os
 
 PI = math.pi
 H = PI / 2
@@ -108,9 +110,34 @@ ROBOTS = {
     ),
 }
 
+def capsule(c, frame=(0.0, 0.0, 0.0)):
+    """Collision element for a capsule or cylinder from shapes.json (axis ends a, b; `frame` is
+    subtracted)."""
+    a = [x - o for x, o in zip(c["a"], frame)]
+    b = [x - o for x, o in zip(c["b"], frame)]
+    d = [q - p for p, q in zip(a, b)]
+    L = math.sqrt(sum(x * x for x in d))
+    mid = [(p + q) / 2 for p, q in zip(a, b)]
+    axis = [x / L for x in d] if L > 1e-9 else [0.0, 0.0, 1.0]
+    return (f'    <collision><origin xyz="{f(mid)}" rpy="{f(rpy_from_z(axis))}"/>'
+            f'<geometry><{c.get("shape", "capsule")} radius="{c["radius"]}" length="{L:.6g}"/></geometry></collision>\n')
+
+
+def vendor_shapes(name):
+    """robots/<name>/shapes.json (derive_shapes.py: capsules fitted to the vendor meshes), if any."""
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), name, "shapes.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as fh:
+        return json.load(fh)
+
+
 def urdf(name, r):
+    shapes = vendor_shapes(name)
+    source = ("collision capsules fitted to the vendor meshes (shapes.json: " + shapes["source"] + ")"
+              if shapes else "collision shapes are primitives from the vendor datasheets")
     out = [f'<?xml version="1.0"?>\n<!-- {r["title"]}. Written by robots/generate.py from ../shared/reference/robot-kinematics.md;\n'
-           f'     collision shapes are primitives from the vendor datasheets. -->\n<robot name="{name}">\n']
+           f'     {source}. -->\n<robot name="{name}">\n']
     joints = r["joints"]
     links = [r["base"]] + [j[2] for j in joints]
     # Next joint's origin in each link (the segment its collision cylinder spans).
@@ -122,7 +149,10 @@ def urdf(name, r):
         radius[j[2]] = j[10]
     for l in links:
         out.append(f'  <link name="{l}">\n')
-        out.append(segment(nxt.get(l, (0, 0, 0)), radius[l]))
+        if shapes:
+            out.extend(capsule(c) for c in shapes["links"][l])
+        else:
+            out.append(segment(nxt.get(l, (0, 0, 0)), radius[l]))
         out.append('  </link>\n')
     for (jn, parent, child, xyz, rpy, axis, lo, hi, vel, eff, _) in joints:
         kind = "continuous" if lo is None else "revolute"
@@ -132,23 +162,45 @@ def urdf(name, r):
     g = r["gripper"]
     out.append('  <link name="flange"/>\n')
     out.append(f'  <joint name="flange_joint" type="fixed"><parent link="{fl_link}"/><child link="flange"/><origin xyz="{f(fl_xyz)}" rpy="{f(fl_rpy)}"/></joint>\n')
+    if shapes:
+        # The vendor's gripper, held open, in the flange frame (shapes.json); the TCP between the pads, z along the approach, y the closing axis.
+        for part in ("gripper", "left_finger", "right_finger"):
+            body = "".join(capsule(c) for c in shapes["gripper"][part])
+            out.append(f'  <link name="{part}">\n{body}  </link>\n')
+            out.append(f'  <joint name="{part}_joint" type="fixed"><parent link="flange"/><child link="{part}"/><origin xyz="0 0 0"/></joint>\n')
+        t = shapes["tcp"]
+        yx, yy = t["closing_axis"][0], t["closing_axis"][1]
+        yaw = math.atan2(-yx, yy)
+        # The fingers are symmetric: of the two yaws that put y along the closing axis, the one
+        # within ±90° of the flange's.
+        if yaw > H + 1e-9:
+            yaw -= PI
+        elif yaw <= -H - 1e-9:
+            yaw += PI
+        xyz = t["xyz"]
+        out.append('  <link name="tcp"/>\n')
+        out.append(f'  <joint name="tcp_joint" type="fixed"><parent link="flange"/><child link="tcp"/><origin xyz="{f(xyz)}" rpy="0 0 {yaw:.15g}"/></joint>\n')
+        out.append('</robot>\n')
+        return "".join(out)
     bx, by, bz = g["body"]
     out.append(f'  <link name="gripper"><collision><origin xyz="0 0 {bz / 2:.9g}"/><geometry><box size="{bx} {by} {bz}"/></geometry></collision></link>\n')
     out.append(f'  <joint name="gripper_joint" type="fixed"><parent link="flange"/><child link="gripper"/><origin xyz="0 0 0" rpy="{f(g["rpy"])}"/></joint>\n')
-    # Fingers open along the gripper's x (left/right), reaching 1 cm past the TCP.
+    # Fingers close along the gripper's y (the TCP's closing axis), reaching 1 cm past the TCP.
     flen = g["tcp"] + 0.01 - g["finger_from"]
     for side, s in (("left", 1), ("right", -1)):
-        out.append(f'  <link name="{side}_finger"><collision><origin xyz="0 0 {flen / 2:.9g}"/><geometry><box size="0.012 0.022 {flen:.9g}"/></geometry></collision></link>\n')
+        out.append(f'  <link name="{side}_finger"><collision><origin xyz="0 0 {flen / 2:.9g}"/><geometry><box size="0.022 0.012 {flen:.9g}"/></geometry></collision></link>\n')
         out.append(f'  <joint name="{side}_finger_joint" type="fixed"><parent link="gripper"/><child link="{side}_finger"/>'
-                   f'<origin xyz="{s * (g["opening"] / 2 + 0.006):.9g} 0 {g["finger_from"]}"/></joint>\n')
+                   f'<origin xyz="0 {s * (g["opening"] / 2 + 0.006):.9g} {g["finger_from"]}"/></joint>\n')
     out.append('  <link name="tcp"/>\n')
     out.append(f'  <joint name="tcp_joint" type="fixed"><parent link="gripper"/><child link="tcp"/><origin xyz="0 0 {g["tcp"]}"/></joint>\n')
     out.append('</robot>\n')
     return "".join(out)
 
-here = os.path.dirname(os.path.abspath(__file__))
-for name, r in ROBOTS.items():
-    os.makedirs(os.path.join(here, name), exist_ok=True)
-    with open(os.path.join(here, name, "robot.urdf"), "w") as fh:
-        fh.write(urdf(name, r))
-    print(name)
+
+if __name__ == "__main__":
+    here = os.path.dirname(os.path.abspath(__file__))
+    for name, r in ROBOTS.items():
+        os.makedirs(os.path.join(here, name), exist_ok=True)
+        with open(os.path.join(here, name, "robot.urdf"), "w") as fh:
+            fh.write(urdf(name, r))
+        print(name)

@@ -49,6 +49,16 @@ pub fn non_negative(s: &str) -> Result<f64, String> {
     }
 }
 
+/// A table height in the robot base frame, metres: −1 to 1.
+pub fn table_z(s: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    if (-1.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{s} is out of range (-1 to 1 m)"))
+    }
+}
+
 /// An image side in pixels: 8 to 8192.
 pub fn image_side(s: &str) -> Result<u32, String> {
     in_range(s, 8, 8192)

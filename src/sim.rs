@@ -35,6 +35,15 @@ pub enum SimCommand {
         /// The object's collision cylinder, radius and height in metres (with --trajectory).
         #[arg(long, value_delimiter = ',', default_value = "0.033,0.22")]
         object_size: Vec<f64>,
+        /// The object's collision shape, centred on the trajectory's poses: `cylinder` (upright,
+        /// sized by --object-size or the episode), `box:X,Y,Z` (full sides, metres) or
+        /// `mesh:FILE` (the convex hull of an OBJ/STL/PLY in metres, in the object's frame).
+        #[arg(long, default_value = "cylinder")]
+        object_shape: String,
+        /// The table top's height in the robot base frame, metres (0: the base stands on the
+        /// table; −0.1 for a base on a 10 cm plate).
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = crate::args::table_z)]
+        table_z: f64,
         /// `kinematic` (default) or `rapier` (a multibody with joint motors and gravity).
         #[arg(long, default_value = "kinematic", value_parser = parse_mode)]
         physics: Mode,
@@ -64,6 +73,23 @@ pub enum SimCommand {
         labels: Option<std::path::PathBuf>,
         #[arg(long)]
         json: bool,
+    },
+    /// Write scene-matched pairs for another simulator (robots/robosuite_agreement.py): per
+    /// synthetic demonstration, one JSON line with the object trajectory in the robot base
+    /// frame, the object's size, the start posture, the table, the anchors in order, the
+    /// tolerances and the task criterion, and psi's label of every pair (no obstacles: the
+    /// scene is the object on a table at the base's height).
+    Scenes {
+        #[arg(long, default_value = "xarm7")]
+        robot: String,
+        /// Tasks, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "pick-place,pour")]
+        tasks: Vec<String>,
+        /// Demonstrations per task (seeds 0…N−1).
+        #[arg(long, default_value_t = 12, value_parser = crate::args::count_u64)]
+        episodes: u64,
+        #[arg(long, value_name = "FILE.jsonl")]
+        out: std::path::PathBuf,
     },
     /// The paper-sized Simulate step (4 tasks × 50 demonstrations × K = 8 = 1,600 pairs)
     /// through a distributed `simulate.label` pool of 1, 2, 4 worker processes (one thread
@@ -179,6 +205,8 @@ fn label(
     center: Option<Vec<f64>>,
     task: Option<String>,
     size: Vec<f64>,
+    object_shape: String,
+    table_z: f64,
     mode: Mode,
     record: Option<std::path::PathBuf>,
     json: bool,
@@ -250,14 +278,21 @@ fn label(
             "--record shows kinematic rollouts; drop --physics rapier".into(),
         );
     }
-    let labeler = match psi_simulate::operator::Labeler::new(&psi_simulate::operator::LabelConfig {
-        robot: robot.clone(),
-        mode,
-        ..Default::default()
-    }) {
-        Ok(l) => l,
-        Err(e) => return fail(2, e.to_string()),
-    };
+    let mut labeler =
+        match psi_simulate::operator::Labeler::new(&psi_simulate::operator::LabelConfig {
+            robot: robot.clone(),
+            mode,
+            table_z_m: table_z,
+            ..Default::default()
+        }) {
+            Ok(l) => l,
+            Err(e) => return fail(2, e.to_string()),
+        };
+    match object_from_arg(&object_shape) {
+        Ok(Some(object)) => labeler = labeler.with_object(object),
+        Ok(None) => {}
+        Err(e) => return fail(2, format!("--object-shape {object_shape}: {e}")),
+    }
     let started = Instant::now();
     let (labels, rollouts) = match labeler.label_recorded(&t) {
         Ok(l) => l,
@@ -305,6 +340,40 @@ fn label(
         );
     }
     ExitCode::SUCCESS
+}
+
+/// `--object-shape`: `cylinder` (`None`: the trajectory's own), `box:X,Y,Z` or `mesh:FILE`.
+fn object_from_arg(arg: &str) -> Result<Option<HeldObject>, String> {
+    let (kind, rest) = arg.split_once(':').unwrap_or((arg, ""));
+    match kind {
+        "cylinder" if rest.is_empty() => Ok(None),
+        "box" => {
+            let sides: Vec<f64> = rest
+                .split(',')
+                .map(|v| v.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|e| format!("`{rest}`: {e} (expected box:X,Y,Z in metres)"))?;
+            let [x, y, z] = sides[..] else {
+                return Err(format!("`{rest}`: expected three sides, X,Y,Z in metres"));
+            };
+            if ![x, y, z]
+                .iter()
+                .all(|v| v.is_finite() && *v > 0.0 && *v <= 2.0)
+            {
+                return Err("each side must be in (0, 2] m".into());
+            }
+            Ok(Some(HeldObject::cuboid([x, y, z])))
+        }
+        "mesh" if !rest.is_empty() => {
+            let mesh = psi_geometry::meshio::load(std::path::Path::new(rest), 1.0)
+                .map_err(|e| e.to_string())?;
+            let points: Vec<Point3<f64>> = mesh.vertices.iter().map(|p| p.cast()).collect();
+            HeldObject::convex_hull(&points)
+                .map(Some)
+                .ok_or_else(|| format!("`{rest}`: its vertices span no volume (no convex hull)"))
+        }
+        _ => Err("expected `cylinder`, `box:X,Y,Z` or `mesh:FILE`".into()),
+    }
 }
 
 /// The rollouts as an MCAP file: `sim/transforms`, `sim/scene`, `sim/labels`.
@@ -417,8 +486,107 @@ fn write_rollouts(
     rec.finish().map(drop).map_err(err)
 }
 
+/// `psi sim scenes`.
+fn scenes(robot: &str, tasks: &[String], episodes: u64, out: &std::path::Path) -> ExitCode {
+    let robot = match Robot::load(robot) {
+        Ok(r) => r,
+        Err(e) => return fail(2, e.to_string()),
+    };
+    let world = CollisionWorld::new(&robot, Vec::new());
+    let settings = PairSettings::default();
+    let grid = AnchorGrid::default();
+    let pose7 = |p: &Isometry3<f64>| {
+        let (t, q) = (p.translation.vector, p.rotation.coords);
+        [t.x, t.y, t.z, q.x, q.y, q.z, q.w]
+    };
+    let mut lines = String::new();
+    for name in tasks {
+        let Some(task) = Task::ALL.iter().copied().find(|t| t.name() == name) else {
+            return fail(
+                2,
+                format!("unknown task `{name}` (pick-place, pour, stir, draw)"),
+            );
+        };
+        let criterion = match TaskCriterion::shipped(name) {
+            Ok(c) => c,
+            Err(e) => return fail(2, e.to_string()),
+        };
+        for seed in 0..episodes {
+            let d = synthetic_demo(task, seed);
+            let traj = Trajectory {
+                poses: &d.poses,
+                fps: 30.0,
+            };
+            let anchors = grid.grasps(&Point3::from(d.poses[0].translation.vector));
+            let labels: Vec<serde_json::Value> = anchors
+                .iter()
+                .map(|a| {
+                    let (l, _) = execute(
+                        &robot,
+                        &world,
+                        &traj,
+                        &d.object,
+                        a,
+                        Some(&criterion),
+                        &settings,
+                    );
+                    serde_json::json!({
+                        "anchor": a.index,
+                        "success": l.success,
+                        "failure": l.failure.as_ref().map(|f| f.kind()),
+                        "reason": l.failure.as_ref().map(|f| f.to_string()),
+                    })
+                })
+                .collect();
+            let line = serde_json::json!({
+                "robot": robot.name,
+                "task": name,
+                "seed": seed,
+                "fps": 30.0,
+                "home": robot.home(),
+                "table_z_m": world.table_z_m,
+                "object": {"radius_m": d.radius, "height_m": d.height},
+                "poses": d.poses.iter().map(pose7).collect::<Vec<_>>(),
+                "anchors": anchors.iter().map(|a| serde_json::json!({
+                    "index": a.index,
+                    "azimuth_deg": a.azimuth_rad.to_degrees(),
+                    "elevation_deg": a.elevation_rad.to_degrees(),
+                    "grasp": pose7(&a.grasp),
+                    "pregrasp": pose7(&a.pregrasp),
+                })).collect::<Vec<_>>(),
+                "via_height_m": settings.via_height_m,
+                "tolerance": {
+                    "follow_m": settings.tolerance_m, "follow_rad": settings.tolerance_rad,
+                    "grasp_m": settings.grasp_tolerance_m, "grasp_rad": settings.grasp_tolerance_rad,
+                },
+                "criterion": criterion,
+                "psi": labels,
+            });
+            lines.push_str(&line.to_string());
+            lines.push('\n');
+        }
+    }
+    if let Err(e) = std::fs::write(out, lines) {
+        return fail(1, format!("cannot write `{}`: {e}", out.display()));
+    }
+    eprintln!(
+        "{} scenes × {} anchors on {} written to {}",
+        tasks.len() as u64 * episodes,
+        grid.len(),
+        robot.name,
+        out.display()
+    );
+    ExitCode::SUCCESS
+}
+
 pub fn run(command: SimCommand) -> ExitCode {
     match command {
+        SimCommand::Scenes {
+            robot,
+            tasks,
+            episodes,
+            out,
+        } => scenes(&robot, &tasks, episodes, &out),
         SimCommand::PoolBench {
             episodes,
             robot,
@@ -452,6 +620,8 @@ pub fn run(command: SimCommand) -> ExitCode {
             center,
             task,
             object_size,
+            object_shape,
+            table_z,
             physics,
             record,
             json,
@@ -462,6 +632,8 @@ pub fn run(command: SimCommand) -> ExitCode {
             center,
             task,
             object_size,
+            object_shape,
+            table_z,
             physics,
             record,
             json,

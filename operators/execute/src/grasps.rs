@@ -55,14 +55,15 @@ fn tcp_pose(
     pregrasp_m: f64,
 ) -> Option<(Isometry3<f64>, Isometry3<f64>)> {
     let z = approach.try_normalize(1e-9)?;
-    let x = match closing {
+    // The TCP's y is the closing axis (the vendors' TCP frames).
+    let y = match closing {
         Some(c) => (c - z * c.dot(&z)).try_normalize(1e-6)?,
         None => Vector3::z()
             .cross(&z)
             .try_normalize(1e-9)
             .unwrap_or(Vector3::y()),
     };
-    let y = z.cross(&x);
+    let x = y.cross(&z);
     let r = UnitQuaternion::from_rotation_matrix(&Rotation3::from_basis_unchecked(&[x, y, z]));
     let grasp = Isometry3::from_parts(Translation3::from(at.coords), r);
     let pregrasp = Isometry3::from_parts(Translation3::from(at.coords - z * pregrasp_m), r);
@@ -362,7 +363,7 @@ mod tests {
         let c = AntipodalGrasps::default().candidates(&scene);
         assert!(c.len() >= 8, "{} candidates", c.len());
         for g in &c {
-            let closing = g.grasp.rotation * Vector3::x();
+            let closing = g.grasp.rotation * Vector3::y();
             let approach = g.grasp.rotation * Vector3::z();
             assert!(closing.z.abs() < 0.35, "closes across the axis: {closing}");
             assert!(approach.z <= 0.2 + 1e-9);

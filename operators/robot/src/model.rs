@@ -602,6 +602,62 @@ mod tests {
         );
     }
 
+    /// robots/<name>/shapes.json: what derive_shapes.py read off the vendor's gripper.
+    fn vendor_gripper(name: &str) -> serde_json::Value {
+        let path = format!(
+            "{}/../../robots/{name}/shapes.json",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn the_fingers_close_along_the_vendors_axis_at_the_vendors_tcp() {
+        for name in ROBOTS {
+            let r = Robot::load(name).unwrap();
+            let v = vendor_gripper(name);
+            let axis = |k: usize| v["tcp"]["closing_axis"][k].as_f64().unwrap();
+            let closing = Vector3::new(axis(0), axis(1), axis(2)).normalize();
+            let q = r.home().to_vec();
+            let tcp_in_flange = r.flange_pose(&q).inverse() * r.tcp_pose(&q);
+            // The TCP's y is the closing axis (either sign: the fingers are symmetric), its z
+            // the flange's.
+            let y = tcp_in_flange.rotation * Vector3::y();
+            let z = tcp_in_flange.rotation * Vector3::z();
+            assert!(
+                y.dot(&closing).abs() > 1.0 - 1e-6,
+                "{name}: y {y} vs {closing}"
+            );
+            assert!(z.z > 1.0 - 1e-9, "{name}: approach {z}");
+            let depth = v["tcp"]["xyz"][2].as_f64().unwrap();
+            assert!(
+                (tcp_in_flange.translation.z - depth).abs() < 1e-6,
+                "{name}: TCP {} m past the flange, the pads' centre {depth}",
+                tcp_in_flange.translation.z
+            );
+            // And the fingers' shapes sit on either side of the TCP along that axis.
+            let centre = |link: &str| {
+                let l = r.links.iter().find(|l| l.name == link).unwrap();
+                let k = r.forward(&q);
+                let pose = r.link_poses(&k)[r.links.iter().position(|x| x.name == link).unwrap()];
+                let c: Vector3<f64> = l
+                    .shapes
+                    .iter()
+                    .map(|(p, _)| (pose * p).translation.vector)
+                    .sum::<Vector3<f64>>()
+                    / l.shapes.len() as f64;
+                r.tcp_pose(&q)
+                    .inverse_transform_vector(&(c - r.tcp_pose(&q).translation.vector))
+            };
+            let (left, right) = (centre("left_finger"), centre("right_finger"));
+            let across = (right - left).normalize();
+            assert!(
+                across.y.abs() > 0.95,
+                "{name}: the fingers face each other along the TCP's {across}"
+            );
+        }
+    }
+
     #[test]
     fn the_shipped_robots_have_their_tcp_beyond_the_flange_and_fingers_on_the_chain() {
         for name in ROBOTS {

@@ -34,8 +34,8 @@ pub struct AnchorGrasp {
     pub index: usize,
     pub azimuth_rad: f64,
     pub elevation_rad: f64,
-    /// TCP pose at the grasp: at u, z (approach) pointing into the object, x (the fingers'
-    /// closing axis) horizontal.
+    /// TCP pose at the grasp: at u, z (approach) pointing into the object, y (the fingers'
+    /// closing axis, as the vendors' TCP frames have it) horizontal.
     pub grasp: Isometry3<f64>,
     /// The same, backed off along the approach.
     pub pregrasp: Isometry3<f64>,
@@ -60,11 +60,11 @@ impl AnchorGrid {
                 // The gripper sits on the side `from` of the object and moves along `approach`.
                 let from = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
                 let z = -from;
-                let x = Vector3::z()
+                let y = Vector3::z()
                     .cross(&z)
                     .try_normalize(1e-9)
                     .unwrap_or(Vector3::y());
-                let y = z.cross(&x);
+                let x = y.cross(&z);
                 let rotation =
                     UnitQuaternion::from_rotation_matrix(&Rotation3::from_basis_unchecked(&[
                         x, y, z,
@@ -106,8 +106,10 @@ mod tests {
                 (approach.z + g.elevation_rad.sin()).abs() < 1e-9,
                 "descends at the elevation"
             );
-            let closing = g.grasp.rotation * Vector3::x();
+            let closing = g.grasp.rotation * Vector3::y();
             assert!(closing.z.abs() < 1e-9, "fingers close horizontally");
+            let r = g.grasp.rotation.to_rotation_matrix();
+            assert!((r.matrix().determinant() - 1.0).abs() < 1e-9, "a rotation");
         }
         let el: Vec<f64> = a
             .iter()

@@ -3,9 +3,9 @@
 //! This is the one place nalgebra meets parry's glam types. Link primitives are checked as
 //! they are (cylinders as cylinders: a capsule's end caps would reach past a flange into the
 //! object being grasped); the table is the half-space below z = 0 of
-//! the base frame (the base stands on it). Pairs of links that touch at the home posture or
-//! are within two joints of each other on the chain (their primitives overlap around the joint
-//! between them, which the real links clear by design) are never tested against each other.
+//! the base frame (the base stands on it). Every two links more than one joint apart on the
+//! chain are tested against each other; a link and its neighbour are not (their shapes overlap
+//! around the joint between them, which the real links clear by design).
 
 use nalgebra::{Isometry3, Vector3};
 use parry3d::math::{Pose, Vector};
@@ -114,6 +114,31 @@ pub struct CollisionWorld {
     pub table_z_m: f64,
     /// The half-space below the table top (built once: `check` runs per tick).
     table: SharedShape,
+    /// Each link's bounding sphere in its frame (centre, radius): the broad phase that spares
+    /// most exact tests.
+    spheres: Vec<(Vector3<f64>, f64)>,
+}
+
+/// A sphere holding every shape (each at its pose in a common frame).
+fn bounding_sphere(shapes: &[(Isometry3<f64>, SharedShape)]) -> (Vector3<f64>, f64) {
+    let balls: Vec<(Vector3<f64>, f64)> = shapes
+        .iter()
+        .map(|(p, s)| {
+            let b = s.compute_bounding_sphere(&to_pose(p));
+            let c = b.center();
+            (
+                Vector3::new(c.x as f64, c.y as f64, c.z as f64),
+                b.radius() as f64,
+            )
+        })
+        .collect();
+    let centre = balls.iter().map(|(c, _)| c).sum::<Vector3<f64>>() / balls.len().max(1) as f64;
+    let radius = balls
+        .iter()
+        .map(|(c, r)| (c - centre).norm() + r)
+        .fold(0.0, f64::max);
+    // f32 shapes: a margin that covers their rounding.
+    (centre, radius + 1e-4)
 }
 
 fn intersects(p1: &Pose, s1: &SharedShape, p2: &Pose, s2: &SharedShape) -> bool {
@@ -154,24 +179,44 @@ impl CollisionWorld {
             table_tolerance_m: 0.005,
             table_z_m: 0.0,
             table: SharedShape::new(HalfSpace::new(Vector::Z)),
+            spheres: Vec::new(),
         };
-        // Self-collision pairs: not neighbours on the chain, not touching at home.
-        let poses = world.link_shape_poses(robot, robot.home());
-        let chain = |i: usize| robot.links[world.links[i].0].joint.map_or(-1, |j| j as i64);
-        for a in 0..world.links.len() {
-            for b in a + 1..world.links.len() {
-                if (chain(a) - chain(b)).abs() <= 2 {
-                    continue;
-                }
-                let touching = poses[a]
-                    .iter()
-                    .any(|(pa, sa)| poses[b].iter().any(|(pb, sb)| intersects(pa, sa, pb, sb)));
-                if !touching {
-                    world.self_pairs.push((a, b));
-                }
-            }
-        }
+        world.spheres = world
+            .links
+            .iter()
+            .map(|(_, _, s)| bounding_sphere(s))
+            .collect();
+        // Self-collision pairs: every two links more than one joint apart on the chain (a
+        // link and its neighbour meet at the joint between them, which the real links clear
+        // by design).
+        let n = world.links.len();
+        let pairs = (0..n)
+            .flat_map(|a| (a + 1..n).map(move |b| (a, b)))
+            .filter(|&(a, b)| (world.chain(robot, a) - world.chain(robot, b)).abs() > 1)
+            .collect();
+        world.self_pairs = pairs;
         world
+    }
+
+    /// The movable joint a link rides on (-1: the base).
+    fn chain(&self, robot: &Robot, i: usize) -> i64 {
+        robot.links[self.links[i].0].joint.map_or(-1, |j| j as i64)
+    }
+
+    /// Every pair of the arm's links that overlaps at posture `q` among those tested for
+    /// self-collision (more than one joint apart): none at the home posture and the anchors'
+    /// pre-grasps on the shipped arms.
+    pub fn self_contacts(&self, robot: &Robot, q: &[f64]) -> Vec<(String, String)> {
+        let poses = self.link_shape_poses(robot, q);
+        self.self_pairs
+            .iter()
+            .filter(|&&(a, b)| {
+                poses[a]
+                    .iter()
+                    .any(|(pa, sa)| poses[b].iter().any(|(pb, sb)| intersects(pa, sa, pb, sb)))
+            })
+            .map(|&(a, b)| (self.links[a].1.clone(), self.links[b].1.clone()))
+            .collect()
     }
 
     /// The same robot in a scene with these obstacles (the self-collision pairs are kept).
@@ -204,7 +249,42 @@ impl CollisionWorld {
         q: &[f64],
         held: Option<(&SharedShape, &Isometry3<f64>)>,
     ) -> Option<Contact> {
-        let poses = self.link_shape_poses(robot, q);
+        let k = robot.forward(q);
+        let all = robot.link_poses(&k);
+        let poses: Vec<Vec<(Pose, &SharedShape)>> = self
+            .links
+            .iter()
+            .map(|(i, _, shapes)| {
+                shapes
+                    .iter()
+                    .map(|(p, s)| (to_pose(&(all[*i] * p)), s))
+                    .collect()
+            })
+            .collect();
+        // Broad phase: the links' spheres in the base frame, and the obstacles' and held
+        // object's. Only where two spheres meet are the shapes tested.
+        let spheres: Vec<(Vector3<f64>, f64)> = self
+            .links
+            .iter()
+            .zip(&self.spheres)
+            .map(|((i, _, _), (c, r))| ((all[*i] * nalgebra::Point3::from(*c)).coords, *r))
+            .collect();
+        let ball = |shape: &SharedShape, pose: &Isometry3<f64>| {
+            let b = shape.compute_bounding_sphere(&to_pose(pose));
+            let c = b.center();
+            (
+                Vector3::new(c.x as f64, c.y as f64, c.z as f64),
+                b.radius() as f64 + 1e-4,
+            )
+        };
+        let near =
+            |a: &(Vector3<f64>, f64), b: &(Vector3<f64>, f64)| (a.0 - b.0).norm() <= a.1 + b.1;
+        let obstacle_balls: Vec<(Vector3<f64>, f64)> = self
+            .obstacles
+            .iter()
+            .map(|o| ball(&o.shape, &o.pose))
+            .collect();
+        let held_ball = held.map(|(hs, hp)| ball(hs, hp));
         let table = &self.table;
         let ground = Pose::from_parts(
             Vector::new(0.0, 0.0, self.table_z_m as f32),
@@ -216,19 +296,25 @@ impl CollisionWorld {
                 with: with.into(),
             })
         };
+        let meet = |a: &[(Pose, &SharedShape)], pb: &Pose, sb: &SharedShape| {
+            a.iter().any(|(pa, sa)| intersects(pa, sa, pb, sb))
+        };
         for (li, shapes) in poses.iter().enumerate() {
             let name = &self.links[li].1;
+            let sphere = &spheres[li];
+            let above_table = sphere.0.z - sphere.1 > self.table_z_m;
             for (p, s) in shapes {
-                if !self.on_base[li] && intersects(p, s, &ground, table) {
+                if !self.on_base[li] && !above_table && intersects(p, s, &ground, table) {
                     return contact(name, "table");
                 }
-                for o in &self.obstacles {
-                    if intersects(p, s, &to_pose(&o.pose), &o.shape) {
+                for (o, ob) in self.obstacles.iter().zip(&obstacle_balls) {
+                    if near(sphere, ob) && intersects(p, s, &to_pose(&o.pose), &o.shape) {
                         return contact(name, &o.name);
                     }
                 }
                 if let Some((hs, hp)) = held
                     && !self.touch[li]
+                    && held_ball.as_ref().is_some_and(|hb| near(sphere, hb))
                     && intersects(p, s, &to_pose(hp), hs)
                 {
                     return contact(name, "held object");
@@ -236,9 +322,8 @@ impl CollisionWorld {
             }
         }
         for &(a, b) in &self.self_pairs {
-            if poses[a]
-                .iter()
-                .any(|(pa, sa)| poses[b].iter().any(|(pb, sb)| intersects(pa, sa, pb, sb)))
+            if near(&spheres[a], &spheres[b])
+                && poses[b].iter().any(|(pb, sb)| meet(&poses[a], pb, sb))
             {
                 return contact(&self.links[a].1, &self.links[b].1);
             }
@@ -256,5 +341,51 @@ impl CollisionWorld {
             }
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::anchors::AnchorGrid;
+    use nalgebra::Point3;
+    use psi_robot::ik::{self, StepStats};
+
+    #[test]
+    fn no_two_links_touch_at_home_or_at_the_anchors_pre_grasps() {
+        // An object where the demonstrations start (capture's scenes: x 0.40–0.55 m, y
+        // −0.20–0.05 m), mid-height of a bottle.
+        let u = Point3::new(0.475, -0.075, 0.08);
+        for name in psi_robot::ROBOTS {
+            let robot = Robot::load(name).unwrap();
+            let world = CollisionWorld::new(&robot, Vec::new());
+            assert!(
+                world.self_pairs.len() >= 10,
+                "{name}: {}",
+                world.self_pairs.len()
+            );
+            let home = world.self_contacts(&robot, robot.home());
+            assert!(home.is_empty(), "{name} at home: {home:?}");
+            let mut reached = 0;
+            for a in AnchorGrid::default().grasps(&u) {
+                let Ok(q) = ik::solve(&robot, &a.pregrasp, None, &mut StepStats::default()) else {
+                    continue;
+                };
+                reached += 1;
+                let c = world.self_contacts(&robot, &q);
+                if (name, a.index) == ("ur5e", 2) {
+                    // Reaching back over its own base at 10°, IK's UR5e posture folds the
+                    // forearm onto the base: a real collision, which the label must report.
+                    assert!(c.contains(&("base".into(), "forearm_link".into())), "{c:?}");
+                    continue;
+                }
+                assert!(
+                    c.is_empty(),
+                    "{name} at anchor {}'s pre-grasp: {c:?}",
+                    a.index
+                );
+            }
+            assert!(reached >= 4, "{name}: {reached} pre-grasps reached");
+        }
     }
 }

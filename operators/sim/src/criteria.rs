@@ -7,7 +7,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use serde::Deserialize;
 
 /// A task's success test and its numbers.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
 #[serde(tag = "task", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum TaskCriterion {
     /// Ends within `max_height_m` of the table, `max_distance_m` of the demonstration's final

@@ -1,6 +1,10 @@
 //! Executing one (trajectory, anchor grasp) pair on the kinematic arm, and its label.
 //!
-//! Approach: IK to the pre-grasp, then the controller moves straight in to the grasp.
+//! Approach: the controller drives the TCP from the start posture (the robot's home) through a
+//! via point above the pre-grasp to the pre-grasp, then straight in to the grasp, every step
+//! checked for collisions like the rest (the standing object is an obstacle to all but the
+//! gripper). The via point is passed within the tracking tolerance; the pre-grasp and the grasp
+//! must be met within the grasp tolerance.
 //! Grasp: the object is attached rigidly to the TCP (grasp transform G = object⁻¹ · TCP at
 //! frame 0). Follow: every 50 ms control tick the target is the demonstrated object pose at
 //! that time × G; the controller takes `substeps` steps toward it within the joint position
@@ -78,6 +82,19 @@ pub struct PairSettings {
     /// holds the arm to the demonstration's pace; execution allows some, as a real waypoint
     /// controller reaches each waypoint late rather than not at all.
     pub catch_up: f64,
+    /// The posture the approach starts from (`None`: the robot's home).
+    pub start: Option<Vec<f64>>,
+    /// The via point's height above the pre-grasp, m (the TCP comes down onto the pre-grasp
+    /// from above, clear of what stands around the object).
+    pub via_height_m: f64,
+    /// How far off the pre-grasp and the grasp pose the TCP may close the fingers: 1 cm and
+    /// 0.1 rad (the pads are 2–3 cm long along the approach, and the closing fingers centre
+    /// the object across it).
+    pub grasp_tolerance_m: f64,
+    pub grasp_tolerance_rad: f64,
+    /// Controller steps each leg of the approach may take (home → via, via → pre-grasp,
+    /// pre-grasp → grasp).
+    pub approach_steps: usize,
 }
 
 /// The trajectory's clock while the arm follows it, one control tick at a time: it advances
@@ -148,6 +165,11 @@ impl Default for PairSettings {
             tolerance_rad: 0.2,
             max_check_m: 0.02,
             catch_up: 0.0,
+            start: None,
+            via_height_m: 0.10,
+            grasp_tolerance_m: 0.01,
+            grasp_tolerance_rad: 0.1,
+            approach_steps: 120,
         }
     }
 }
@@ -157,6 +179,35 @@ impl Default for PairSettings {
 pub struct HeldObject {
     pub shape: SharedShape,
     pub offset: Isometry3<f64>,
+}
+
+impl HeldObject {
+    /// An upright cylinder centred on the object's pose.
+    pub fn cylinder(radius: f64, height: f64) -> HeldObject {
+        let (shape, offset) = crate::collision::upright_cylinder(radius, height / 2.0);
+        HeldObject { shape, offset }
+    }
+
+    /// A box of these full sides (m), centred on the object's pose.
+    pub fn cuboid(sides: [f64; 3]) -> HeldObject {
+        let h = sides.map(|v| (v / 2.0) as f32);
+        HeldObject {
+            shape: SharedShape::cuboid(h[0], h[1], h[2]),
+            offset: Isometry3::identity(),
+        }
+    }
+
+    /// The convex hull of `points` (the object's frame), or `None` where they span no volume.
+    pub fn convex_hull(points: &[Point3<f64>]) -> Option<HeldObject> {
+        let p: Vec<parry3d::math::Vector> = points
+            .iter()
+            .map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32))
+            .collect();
+        Some(HeldObject {
+            shape: SharedShape::convex_hull(&p)?,
+            offset: Isometry3::identity(),
+        })
+    }
 }
 
 /// A demonstrated object trajectory in the robot base frame, sampled at `fps`.
@@ -301,56 +352,85 @@ fn run_pair(
             at_s,
         })
     };
-    // Pre-grasp: IK from home.
-    let mut q = match ik::solve(robot, &anchor.pregrasp, None, stats) {
-        Ok(q) => q,
-        Err(u) => {
+    let mut q = s.start.clone().unwrap_or_else(|| robot.home().to_vec());
+    let mut clock = 0.0;
+    rollout.times.push(clock);
+    rollout.joints.push(q.clone());
+    rollout.object.push(start);
+    if let Some(c) = world.check(robot, &q, Some((&standing.0, &standing.1))) {
+        return collided(c, "approach", 0.0);
+    }
+    // Home → via point (passed within the tracking tolerance) → pre-grasp → grasp (met within
+    // the grasp tolerance; the controller keeps going for 1 mm / 0.01 rad while it gains).
+    let mut via = anchor.pregrasp;
+    via.translation.vector.z += s.via_height_m;
+    let legs = [
+        (
+            "approach",
+            &via,
+            (s.tolerance_m, s.tolerance_rad),
+            (s.tolerance_m, s.tolerance_rad),
+        ),
+        (
+            "pre-grasp",
+            &anchor.pregrasp,
+            (1e-3, 1e-2),
+            (s.grasp_tolerance_m, s.grasp_tolerance_rad),
+        ),
+        (
+            "grasp",
+            &anchor.grasp,
+            (1e-3, 1e-2),
+            (s.grasp_tolerance_m, s.grasp_tolerance_rad),
+        ),
+    ];
+    for (phase, target, stop, accept) in legs {
+        let mut best = f64::INFINITY;
+        let mut since_best = 0;
+        for _ in 0..s.approach_steps {
+            let (dp, dr) = pose_error(&robot.tcp_pose(&q), target);
+            if dp.norm() <= stop.0 && dr.norm() <= stop.1 {
+                break;
+            }
+            // Stalled (10 steps without gaining 0.1 mm): as close as it gets.
+            let e = dp.norm() + 0.1 * dr.norm();
+            if e < best - 1e-4 {
+                (best, since_best) = (e, 0);
+            } else {
+                since_best += 1;
+                if since_best >= 10 {
+                    break;
+                }
+            }
+            let dq = ik::step(robot, &q, target, &s.controller, stats);
+            let next: Vec<f64> = q.iter().zip(dq.iter()).map(|(a, d)| a + d).collect();
+            clock += s.controller.dt;
+            rollout.times.push(clock);
+            rollout.joints.push(next.clone());
+            rollout.object.push(start);
+            if let Some(c) = check_motion(world, robot, &q, &next, None, s.max_check_m)
+                .or_else(|| world.check(robot, &next, Some((&standing.0, &standing.1))))
+            {
+                return collided(c, phase, 0.0);
+            }
+            q = next;
+        }
+        let (dp, dr) = pose_error(&robot.tcp_pose(&q), target);
+        if dp.norm() > accept.0 || dr.norm() > accept.1 {
             return Some(Failure::Unreachable {
-                phase: "pre-grasp".into(),
+                phase: phase.into(),
                 at_s: 0.0,
-                position_m: u.position_m,
-                rotation_rad: u.rotation_rad,
-                pose_has_ik_solution: Some(false),
+                position_m: dp.norm(),
+                rotation_rad: dr.norm(),
+                pose_has_ik_solution: None,
             });
         }
-    };
-    let mut clock = 0.0;
+    }
     let keep = |rollout: &mut Rollout, q: &[f64], obj: Isometry3<f64>, t: f64| {
         rollout.times.push(t);
         rollout.joints.push(q.to_vec());
         rollout.object.push(obj);
     };
-    keep(rollout, &q, start, clock);
-    if let Some(c) = world.check(robot, &q, Some((&standing.0, &standing.1))) {
-        return collided(c, "pre-grasp", 0.0);
-    }
-    // Straight in to the grasp.
-    for _ in 0..40 {
-        let dq = ik::step(robot, &q, &anchor.grasp, &s.controller, stats);
-        let next: Vec<f64> = q.iter().zip(dq.iter()).map(|(a, d)| a + d).collect();
-        clock += s.controller.dt;
-        keep(rollout, &next, start, clock);
-        if let Some(c) = check_motion(world, robot, &q, &next, None, s.max_check_m)
-            .or_else(|| world.check(robot, &next, Some((&standing.0, &standing.1))))
-        {
-            return collided(c, "grasp", 0.0);
-        }
-        q = next;
-        let (dp, dr) = pose_error(&robot.tcp_pose(&q), &anchor.grasp);
-        if dp.norm() < 1e-3 && dr.norm() < 1e-2 {
-            break;
-        }
-    }
-    let (dp, dr) = pose_error(&robot.tcp_pose(&q), &anchor.grasp);
-    if dp.norm() > 5e-3 || dr.norm() > 0.05 {
-        return Some(Failure::Unreachable {
-            phase: "grasp".into(),
-            at_s: 0.0,
-            position_m: dp.norm(),
-            rotation_rad: dr.norm(),
-            pose_has_ik_solution: None,
-        });
-    }
     // Attach: the TCP in the object frame, fixed from now on.
     let tcp0 = robot.tcp_pose(&q);
     let g = start.inverse() * tcp0;

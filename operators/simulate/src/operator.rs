@@ -109,6 +109,9 @@ pub struct Labeler {
     /// Where `criteria` came from (`None`: the shipped ones), for errors.
     criteria_dir: Option<std::path::PathBuf>,
     settings: PairSettings,
+    /// The held object's shape for every trajectory (`None`: the upright cylinder each
+    /// trajectory's size gives).
+    object: Option<HeldObject>,
 }
 
 impl Labeler {
@@ -141,7 +144,15 @@ impl Labeler {
             criteria,
             criteria_dir: c.criteria.clone(),
             settings: PairSettings::default(),
+            object: None,
         })
+    }
+
+    /// Label every trajectory with this object shape (a box, a mesh's convex hull) in place of
+    /// the cylinder its size describes.
+    pub fn with_object(mut self, object: HeldObject) -> Labeler {
+        self.object = Some(object);
+        self
     }
 
     /// The K labels of `t`.
@@ -187,11 +198,13 @@ impl Labeler {
             poses: &poses,
             fps: t.fps,
         };
-        let (shape, offset) = upright_cylinder(
-            t.object_radius_m.max(0.005),
-            (t.object_height_m / 2.0).max(0.005),
-        );
-        let object = HeldObject { shape, offset };
+        let object = self.object.clone().unwrap_or_else(|| {
+            let (shape, offset) = upright_cylinder(
+                t.object_radius_m.max(0.005),
+                (t.object_height_m / 2.0).max(0.005),
+            );
+            HeldObject { shape, offset }
+        });
         let criterion = match &t.task {
             Some(task) => Some(self.criteria.get(task).ok_or_else(|| match &self.criteria_dir {
                 Some(dir) => format!(

@@ -1,0 +1,311 @@
+#!/usr/bin/env python3
+"""Labels psi's scene-matched pairs with robosuite and prints how often the two agree.
+
+Not part of CI: robosuite 1.5.2 needs MuJoCo 3.3.7 and takes about a second a pair.
+
+    python3 -m venv /tmp/rs && /tmp/rs/bin/pip install robosuite==1.5.2 mujoco==3.3.7
+    psi sim scenes --robot xarm7 --tasks pick-place,pour --episodes 12 --out /tmp/xarm7.jsonl
+    /tmp/rs/bin/python robots/robosuite_agreement.py /tmp/xarm7.jsonl [--pairs N]
+
+Each line of the scenes file (`psi sim scenes`) is one demonstration: the object trajectory in the
+robot base frame, the object's size, the arm's start posture, the anchors in order and psi's label
+of each pair. Here the same scene is built in robosuite: the arm on a table whose top is at the
+base's height, an upright cylinder of the object's size standing at the trajectory's first pose,
+the arm at psi's start posture. The OSC_POSE controller (absolute targets, 20 Hz) drives the gripper's `grip_site` through psi's via point (10 cm above the pre-grasp), to
+the pre-grasp, in to the grasp, closes the fingers, and then follows the demonstrated object
+poses times the grasp transform measured at the grasp. A pair succeeds when every leg of the
+approach ends within the grasp tolerance of its target, no arm link touches the table or the
+object, the object stays in the hand, and the task criterion (the same numbers as psi's, in the
+scene line) holds on the object's simulated path.
+
+Prints agreement and Cohen's kappa per task and overall, and the disagreements by the reason
+each side gives.
+"""
+import argparse, json, math, sys
+from collections import Counter
+
+import numpy as np
+import robosuite
+from robosuite.environments.manipulation.lift import Lift
+from robosuite.models.arenas import TableArena
+from robosuite.models.objects import CylinderObject
+from robosuite.models.tasks import ManipulationTask
+from robosuite.utils import transform_utils as T
+
+ROBOTS = {"xarm7": "XArm7", "panda": "Panda", "gen3": "Kinova3", "ur5e": "UR5e"}
+PADS = {"xarm7": (["left_finger_pad_1", "left_finger_pad_2"], ["right_finger_pad_1", "right_finger_pad_2"]),
+        "panda": (["finger1_pad_collision"], ["finger2_pad_collision"]),
+        "gen3": (["left_fingerpad_collision"], ["right_fingerpad_collision"]),
+        "ur5e": (["left_fingerpad_collision"], ["right_fingerpad_collision"])}
+
+
+def quat_xyzw_to_mat(q):
+    return T.quat2mat(np.asarray(q, float))
+
+
+class Scene(Lift):
+    """Lift with psi's scene: a cylinder of the demonstration's size, the table top at the base."""
+
+    def __init__(self, scene, **kw):
+        self.scene = scene
+        super().__init__(**kw)
+
+    def _load_model(self):
+        super(Lift, self)._load_model()
+        # No mount: the base stands on the table top (psi's table_z = 0), 8 cm in from its edge.
+        base_z = 0.8
+        self.robots[0].robot_model.set_base_xpos([-0.72, 0.0, base_z])
+        self.table_offset = np.array([0.0, 0.0, base_z + self.scene["table_z_m"]])
+        arena = TableArena(table_full_size=(1.6, 1.6, 0.05), table_friction=(1.0, 5e-3, 1e-4),
+                           table_offset=self.table_offset)
+        arena.set_origin([0, 0, 0])
+        o = self.scene["object"]
+        self.cube = CylinderObject(name="object", size=[o["radius_m"], o["height_m"] / 2],
+                                   rgba=[0.2, 0.6, 0.9, 1], density=300, friction=(1.5, 0.01, 0.001))
+        self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[r.robot_model for r in self.robots],
+                                      mujoco_objects=self.cube)
+
+    def _reset_internal(self):
+        super(Lift, self)._reset_internal()
+
+
+def make_env(scene):
+    ctrl = robosuite.load_composite_controller_config(controller="BASIC", robot=ROBOTS[scene["robot"]])
+    arm = ctrl["body_parts"]["right"]
+    arm.update(input_type="absolute", input_ref_frame="world")
+    return Scene(scene, robots=ROBOTS[scene["robot"]], controller_configs=ctrl, base_types=None, has_renderer=False,
+                 has_offscreen_renderer=False, use_camera_obs=False, use_object_obs=False, control_freq=20,
+                 horizon=100000, ignore_done=True, hard_reset=False, initialization_noise=None, reward_shaping=False)
+
+
+class Pair:
+    def __init__(self, env, scene):
+        self.env, self.scene = env, scene
+        self.sim = env.sim
+        self.robot = env.robots[0]
+        self.site = self.sim.model.site_name2id("gripper0_right_grip_site")
+        self.base = self.sim.model.body_name2id("robot0_base")
+        self.obj_body = self.sim.model.body_name2id(env.cube.root_body)
+        self.table_geoms = {i for i in range(self.sim.model.ngeom)
+                            if (self.sim.model.geom_id2name(i) or "").startswith("table")}
+        names = [self.sim.model.geom_id2name(i) or "" for i in range(self.sim.model.ngeom)]
+        body = lambda i: self.sim.model.body_id2name(self.sim.model.geom_bodyid[i]) or ""
+        # The links on the base (the base, and the first link turning on it) stand on the table,
+        # as psi's do.
+        on_base = ("robot0_base", "robot0_fixed_base_link", "robot0_link0", "robot0_link_base", "robot0_link1",
+                   "robot0_shoulder_link")
+        self.arm_geoms = {i for i, n in enumerate(names) if body(i).startswith("robot0_") and body(i) not in on_base}
+        self.gripper_geoms = {i for i, n in enumerate(names) if n.startswith("gripper0_")}
+        self.obj_geoms = {i for i in range(self.sim.model.ngeom) if self.sim.model.geom_bodyid[i] == self.obj_body}
+
+    def base_pose(self):
+        return self.sim.data.body_xmat[self.base].reshape(3, 3), self.sim.data.body_xpos[self.base].copy()
+
+    def to_base(self, R, p):
+        Rb, pb = self.base_pose()
+        return Rb.T @ R, Rb.T @ (p - pb)
+
+    def site_pose(self):
+        return self.to_base(self.sim.data.site_xmat[self.site].reshape(3, 3), self.sim.data.site_xpos[self.site].copy())
+
+    def object_pose(self):
+        return self.to_base(self.sim.data.body_xmat[self.obj_body].reshape(3, 3), self.sim.data.body_xpos[self.obj_body].copy())
+
+    def site_from_tcp(self):
+        """The rotation from psi's TCP frame (z approach, y closing) to robosuite's grip site."""
+        left, right = PADS[self.scene["robot"]]
+        gid = lambda n: self.sim.model.geom_name2id("gripper0_right_" + n)
+        pl = np.mean([self.sim.data.geom_xpos[gid(n)] for n in left], axis=0)
+        pr = np.mean([self.sim.data.geom_xpos[gid(n)] for n in right], axis=0)
+        Rs = self.sim.data.site_xmat[self.site].reshape(3, 3)
+        closing = Rs.T @ (pr - pl)
+        closing[2] = 0
+        closing /= np.linalg.norm(closing)
+        # Site axes in the TCP frame: z = z; the closing axis is the TCP's y.
+        y_tcp_in_site = closing
+        x_tcp_in_site = np.cross(y_tcp_in_site, [0, 0, 1])
+        R_site_tcp = np.column_stack([x_tcp_in_site, y_tcp_in_site, [0, 0, 1]])  # TCP axes in site frame
+        return R_site_tcp.T  # site axes in the TCP frame
+
+    def contact(self):
+        """The first forbidden contact: an arm link or the gripper on the table, an arm link on the object."""
+        for k in range(self.sim.data.ncon):
+            c = self.sim.data.contact[k]
+            g = {c.geom1, c.geom2}
+            robot = g & (self.arm_geoms | self.gripper_geoms)
+            if robot and g & self.table_geoms:
+                return "collision (arm on the table)"
+            if g & self.arm_geoms and g & self.obj_geoms:
+                return "collision (arm on the object)"
+        return None
+
+    def step(self, R, p, grip):
+        """One 20 Hz control step toward the grip site pose (R, p) in the base frame."""
+        Rb, pb = self.base_pose()
+        R, p = Rb @ R, Rb @ p + pb
+        aa = T.quat2axisangle(T.mat2quat(R))
+        self.env.step(np.concatenate([p, aa, [grip]]))
+
+    def error(self, R, p):
+        Rs, ps = self.site_pose()
+        dr = np.linalg.norm(T.quat2axisangle(T.mat2quat(R.T @ Rs)))
+        return np.linalg.norm(ps - p), dr
+
+    def run(self, anchor):
+        s = self.scene
+        env = self.env
+        env.reset()
+        robot = self.robot
+        home = np.asarray(s["home"], float)
+        self.sim.data.qpos[robot._ref_joint_pos_indexes] = home
+        o0 = s["poses"][0]
+        Rb, pb = self.base_pose()
+        q = T.mat2quat(Rb @ quat_xyzw_to_mat(o0[3:]))
+        env.sim.data.set_joint_qpos(env.cube.joints[0], np.concatenate([Rb @ np.asarray(o0[:3]) + pb, [q[3], q[0], q[1], q[2]]]))
+        self.sim.forward()
+        for part in robot.composite_controller.part_controllers.values():
+            part.reset_goal() if hasattr(part, "reset_goal") else None
+        M = self.site_from_tcp()
+        tol = s["tolerance"]
+        pose = lambda p7: (quat_xyzw_to_mat(p7[3:]) @ M, np.asarray(p7[:3], float))
+        Rg, pg = pose(anchor["grasp"])
+        Rp, pp = pose(anchor["pregrasp"])
+        via = (Rp, pp + np.array([0, 0, s["via_height_m"]]))
+        legs = [("approach", via, (tol["follow_m"], tol["follow_rad"])),
+                ("pre-grasp", (Rp, pp), (tol["grasp_m"], tol["grasp_rad"])),
+                ("grasp", (Rg, pg), (tol["grasp_m"], tol["grasp_rad"]))]
+        for phase, (R, p), (tm, tr) in legs:
+            stop = (tm, tr) if phase == "approach" else (0.002, 0.02)
+            for _ in range(120):
+                e = self.error(R, p)
+                if e[0] <= stop[0] and e[1] <= stop[1]:
+                    break
+                self.step(R, p, -1)
+                c = self.contact()
+                if c:
+                    return False, f"{c} during {phase}"
+            e = self.error(R, p)
+            if e[0] > tm or e[1] > tr:
+                return False, f"unreachable ({phase}): off {e[0]:.3f} m, {e[1]:.2f} rad"
+        for _ in range(15):
+            self.step(Rg, pg, 1)
+        Ro, po = self.object_pose()
+        Rs, ps = self.site_pose()
+        G_R, G_p = Ro.T @ Rs, Ro.T @ (ps - po)
+        fps = s["fps"]
+        poses = s["poses"]
+        duration = (len(poses) - 1) / fps
+        executed = [(Ro, po)]
+        ticks = int(math.ceil(duration / 0.05))
+        for k in range(1, ticks + 1):
+            t = min(k * 0.05, duration)
+            x = t * fps
+            i = min(int(x), len(poses) - 1)
+            j = min(i + 1, len(poses) - 1)
+            a = x - i
+            pa, pbb = np.asarray(poses[i][:3]), np.asarray(poses[j][:3])
+            qa, qb = np.asarray(poses[i][3:]), np.asarray(poses[j][3:])
+            qt = T.quat_slerp(qa, qb, a)
+            Rt, pt = quat_xyzw_to_mat(qt), pa + (pbb - pa) * a
+            self.step(Rt @ G_R, pt + Rt @ G_p, 1)
+            c = self.contact()
+            if c:
+                return False, f"{c} during trajectory at {t:.2f} s"
+            executed.append(self.object_pose())
+        # Dropped: the object left the fingers.
+        Ro, po = self.object_pose()
+        Rs, ps = self.site_pose()
+        if np.linalg.norm(po - (ps - Rs @ G_R.T @ G_p)) > 0.05:
+            return False, "dropped"
+        return check(s["criterion"], executed, poses)
+
+
+def check(c, executed, demo):
+    """psi's criteria (operators/sim/src/criteria.rs), on the simulated object path."""
+    up = lambda R: R[:, 2]
+    (R_end, p_end), (R0, p0) = executed[-1], executed[0]
+    demo_end = np.asarray(demo[-1][:3])
+    demo0 = np.asarray(demo[0][:3])
+    ang = lambda a, b: math.degrees(math.acos(max(-1.0, min(1.0, float(a @ b / np.linalg.norm(a) / np.linalg.norm(b))))))
+    if c["task"] == "pick-place":
+        h = p_end[2] - demo0[2]
+        d = np.linalg.norm(p_end - demo_end)
+        tilt = ang(up(R_end), np.array([0, 0, 1.0]))
+        if h > c["max_height_m"]:
+            return False, "criterion: ends too high"
+        if d > c["max_distance_m"]:
+            return False, f"criterion: ends {d:.3f} m from the demonstration's end"
+        if tilt > c["max_tilt_deg"]:
+            return False, "criterion: ends tilted"
+        return True, None
+    if c["task"] == "pour":
+        up0 = up(R0)
+        tilt, at = max(((ang(up(R), up0), R) for R, _ in executed), key=lambda x: x[0])
+        toward = (demo_end - demo0)[:2]
+        d = np.linalg.norm(p_end - demo_end)
+        if tilt < c["min_tilt_deg"]:
+            return False, f"criterion: tilts at most {tilt:.0f}°"
+        if up(at)[:2] @ toward <= 0:
+            return False, "criterion: tilts away"
+        if d > c["max_distance_m"]:
+            return False, f"criterion: ends {d:.3f} m from the demonstration's end"
+        return True, None
+    raise SystemExit(f"no criterion for task {c['task']}")
+
+
+def kappa(a, b):
+    n = len(a)
+    if n == 0:
+        return float("nan")
+    po = sum(x == y for x, y in zip(a, b)) / n
+    pa, pb = sum(a) / n, sum(b) / n
+    pe = pa * pb + (1 - pa) * (1 - pb)
+    return (po - pe) / (1 - pe) if pe < 1 else 1.0
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("scenes")
+    ap.add_argument("--pairs", type=int, default=0, help="stop after this many pairs (0: all)")
+    ap.add_argument("--out", help="write every pair's two labels here (JSON lines)")
+    args = ap.parse_args()
+    rows = []
+    with open(args.scenes) as fh:
+        scenes = [json.loads(l) for l in fh if l.strip()]
+    out = open(args.out, "w") if args.out else None
+    for scene in scenes:
+        env = make_env(scene)
+        pair = Pair(env, scene)
+        for anchor, psi in zip(scene["anchors"], scene["psi"]):
+            ok, why = pair.run(anchor)
+            row = dict(robot=scene["robot"], task=scene["task"], seed=scene["seed"], anchor=anchor["index"],
+                       robosuite=ok, robosuite_reason=why, psi=psi["success"], psi_reason=psi["reason"])
+            rows.append(row)
+            if out:
+                out.write(json.dumps(row) + "\n")
+                out.flush()
+            print(f"{scene['task']} {scene['seed']} anchor {anchor['index']}: robosuite {ok} ({why}), psi {psi['success']} ({psi['reason']})",
+                  file=sys.stderr)
+            if args.pairs and len(rows) >= args.pairs:
+                break
+        env.close()
+        if args.pairs and len(rows) >= args.pairs:
+            break
+    for task in sorted({r["task"] for r in rows}) + ["all"]:
+        sel = [r for r in rows if task in ("all", r["task"])]
+        a, b = [r["psi"] for r in sel], [r["robosuite"] for r in sel]
+        agree = sum(x == y for x, y in zip(a, b)) / len(sel)
+        print(f"{rows[0]['robot']} {task}: {len(sel)} pairs, agreement {100 * agree:.1f} %, kappa {kappa(a, b):.2f}, "
+              f"success psi {sum(a)} robosuite {sum(b)}")
+    why = Counter()
+    for r in rows:
+        if r["psi"] != r["robosuite"]:
+            side = "psi fails" if not r["psi"] else "robosuite fails"
+            reason = (r["psi_reason"] if not r["psi"] else r["robosuite_reason"]) or ""
+            why[(side, reason.split(" at ")[0].split(":")[0].split(" (off")[0])] += 1
+    for (side, reason), n in why.most_common():
+        print(f"  {n:3d}  {side}: {reason}")
+
+
+if __name__ == "__main__":
+    main()
