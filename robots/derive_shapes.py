@@ -193,69 +193,57 @@ def fit_capsule(P):
     return a, b, float(seg_dist(P, a, b).max())
 
 
-def cover(P):
-    """The least-volume capsule containing P, and its volume."""
-    cap = fit_capsule(P)
-    return (*cap, "capsule"), volume(*cap)
-
-
 def split(P):
-    """The best cut of P in two (along a principal axis), as two capsules and their volume."""
+    """The best cut of P in two (along a principal axis, or by clustering), as the two parts'
+    capsules and their total volume."""
     best = None
+
+    def consider(A, B):
+        nonlocal best
+        if len(A) < 4 or len(B) < 4:
+            return
+        ca, cb = fit_capsule(A), fit_capsule(B)
+        v = volume(*ca) + volume(*cb)
+        if best is None or v < best[0]:
+            best = (v, (A, ca), (B, cb))
+
     c = P.mean(axis=0)
     _, _, vt = np.linalg.svd(P - c)
     for ax in vt:
         s = (P - c) @ ax
         for qt in (0.25, 0.35, 0.5, 0.65, 0.75):
             cut = np.quantile(s, qt)
-            A, B = P[s <= cut], P[s > cut]
-            if len(A) < 4 or len(B) < 4:
-                continue
-            ca, cb = fit_capsule(A), fit_capsule(B)
-            v = volume(*ca) + volume(*cb)
-            if best is None or v < best[2]:
-                best = (A, B, v, ca, cb)
-    # An elbow is cut best by clustering (two k-means seeds per try, fixed for repeatability).
+            consider(P[s <= cut], P[s > cut])
+    # An elbow is cut best by clustering (k-means seeds fixed for repeatability).
     for seed in range(4):
         _, lab = kmeans2(P, 2, seed=seed, minit="++")
-        A, B = P[lab == 0], P[lab == 1]
-        if len(A) < 4 or len(B) < 4:
-            continue
-        ca, cb = fit_capsule(A), fit_capsule(B)
-        v = volume(*ca) + volume(*cb)
-        if best is None or v < best[2]:
-            best = (A, B, v, ca, cb)
+        consider(P[lab == 0], P[lab == 1])
     return best
 
 
 def fit(P, most=MAX_CAPSULES):
-    """Up to `most` capsules covering P: the bulkiest part is cut in two while
-    that saves at least `SPLIT_GAIN` of its volume."""
+    """Up to `most` capsules covering P: the bulkiest part is cut in two while that saves at
+    least `SPLIT_GAIN` of its volume."""
     if len(P) >= 8:
         P = P[ConvexHull(P).vertices]
-    parts = [(P, *cover(P))]
+    parts = [(P, fit_capsule(P))]
     while len(parts) < most:
-        k = max(range(len(parts)), key=lambda i: parts[i][2])
-        Q, shape, v = parts[k]
+        k = max(range(len(parts)), key=lambda i: volume(*parts[i][1]))
+        Q, cap = parts[k]
         cut = split(Q) if len(Q) >= 8 else None
-        if cut is None:
+        if cut is None or cut[0] > (1 - SPLIT_GAIN) * volume(*cap):
             break
-        A, B = cut[0], cut[1]
-        (sa, va), (sb, vb) = cover(A), cover(B)
-        if va + vb > (1 - SPLIT_GAIN) * v:
-            break
-        parts[k:k + 1] = [(A, sa, va), (B, sb, vb)]
-    return [shape for _, shape, _ in parts]
+        parts[k:k + 1] = [cut[1], cut[2]]
+    return [cap for _, cap in parts]
 
 
 def to_frame(R, p, P):
     return (P - p) @ R
 
 
-def capsules_json(shapes):
-    return [dict(shape=kind, a=[round(float(x), 6) for x in a], b=[round(float(x), 6) for x in b],
-                 radius=round(r + 5e-7, 6))
-            for a, b, r, kind in shapes]
+def capsules_json(caps):
+    return [dict(a=[round(float(x), 6) for x in a], b=[round(float(x), 6) for x in b], radius=round(r + 5e-7, 6))
+            for a, b, r in caps]
 
 
 def derive(name, spec):
@@ -289,9 +277,9 @@ def derive(name, spec):
     for link, body in zip(spec["links"], spec["bodies"]):
         R, p, i = body_pose(m, d, body)
         P = to_frame(R, p, body_points(m, d, i))
-        if link == spec["links"][0]:
+        if link == spec["links"][0] and body != "base":
             # The base's meshes may hang off robosuite's `base` body above the fixed link.
-            P = np.vstack([P, to_frame(R, p, body_points(m, d, body_pose(m, d, "base")[2]))]) if body != "base" else P
+            P = np.vstack([P, to_frame(R, p, body_points(m, d, body_pose(m, d, "base")[2]))])
         if not len(P) and link in spec.get("link_meshes", {}):
             # A link robosuite gives no geom: the vendor's mesh file, in the link's frame.
             P = trimesh.load(os.path.join(ASSETS, spec["link_meshes"][link])).vertices
@@ -301,7 +289,6 @@ def derive(name, spec):
     # The gripper, in the flange frame (the reference's, on the last link), where the vendor
     # mounts it.
     R7, p7, _ = body_pose(m, d, spec["bodies"][-1])
-    Rb, pb, _ = body_pose(m, d, spec["bodies"][0])
     fl_link, fl_xyz, fl_rpy = table["flange"]
     Rf, pf = R7 @ rpy(*fl_rpy), p7 + R7 @ np.asarray(fl_xyz, float)
     shift = np.zeros(3)
@@ -347,4 +334,4 @@ if __name__ == "__main__":
             fh.write("\n")
         t = shapes["tcp"]
         print(f"{name}: TCP {t['xyz']} (vendor depth {t['vendor_depth_m']}), closes along {t['closing_axis']}, "
-              f"opens {t['opening_m']} m, {sum(len(c) for c in shapes['links'].values())} link shapes")
+              f"opens {t['opening_m']} m, {sum(len(c) for c in shapes['links'].values())} link capsules")

@@ -110,17 +110,15 @@ ROBOTS = {
     ),
 }
 
-def capsule(c, frame=(0.0, 0.0, 0.0)):
-    """Collision element for a capsule or cylinder from shapes.json (axis ends a, b; `frame` is
-    subtracted)."""
-    a = [x - o for x, o in zip(c["a"], frame)]
-    b = [x - o for x, o in zip(c["b"], frame)]
+def capsule(c):
+    """Collision element for a capsule from shapes.json (axis ends a, b)."""
+    a, b = c["a"], c["b"]
     d = [q - p for p, q in zip(a, b)]
     L = math.sqrt(sum(x * x for x in d))
     mid = [(p + q) / 2 for p, q in zip(a, b)]
     axis = [x / L for x in d] if L > 1e-9 else [0.0, 0.0, 1.0]
     return (f'    <collision><origin xyz="{f(mid)}" rpy="{f(rpy_from_z(axis))}"/>'
-            f'<geometry><{c.get("shape", "capsule")} radius="{c["radius"]}" length="{L:.6g}"/></geometry></collision>\n')
+            f'<geometry><capsule radius="{c["radius"]}" length="{L:.6g}"/></geometry></collision>\n')
 
 
 def vendor_shapes(name):

@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Point3};
 use psi_capture::scene::Task;
 use psi_capture::synth::{EpisodeOptions, SyntheticEpisode};
 use psi_robot::Robot;
-use psi_simulate::collision::{CollisionWorld, upright_cylinder};
+use psi_simulate::collision::CollisionWorld;
 use psi_simulate::operator::Mode;
 use psi_simulate::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory, execute};
 
@@ -145,7 +145,6 @@ pub fn synthetic_demo(task: Task, seed: u64) -> Demo {
     let poses = e.poses.iter().map(|p| p.cast::<f64>() * centre).collect();
     let (lo, hi) = e.scene.object.parts[0].0.bounds();
     let radius = ((hi.x - lo.x).max(hi.y - lo.y) / 2.0).max(0.005) as f64;
-    let (shape, offset) = upright_cylinder(radius, h / 2.0);
     let obstacles = e
         .obstacles()
         .iter()
@@ -156,7 +155,7 @@ pub fn synthetic_demo(task: Task, seed: u64) -> Demo {
         radius,
         height: h,
         poses,
-        object: HeldObject { shape, offset },
+        object: HeldObject::cylinder(radius, h),
         obstacles,
     }
 }

@@ -636,10 +636,10 @@ mod tests {
                 tcp_in_flange.translation.z
             );
             // And the fingers' shapes sit on either side of the TCP along that axis.
+            let poses = r.link_poses(&r.forward(&q));
             let centre = |link: &str| {
-                let l = r.links.iter().find(|l| l.name == link).unwrap();
-                let k = r.forward(&q);
-                let pose = r.link_poses(&k)[r.links.iter().position(|x| x.name == link).unwrap()];
+                let i = r.links.iter().position(|l| l.name == link).unwrap();
+                let (l, pose) = (&r.links[i], poses[i]);
                 let c: Vector3<f64> = l
                     .shapes
                     .iter()

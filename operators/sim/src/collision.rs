@@ -119,26 +119,26 @@ pub struct CollisionWorld {
     spheres: Vec<(Vector3<f64>, f64)>,
 }
 
+/// The bounding sphere (centre, radius) of `shape` at `pose`, with a margin that covers the
+/// f32 shapes' rounding.
+fn ball(shape: &SharedShape, pose: &Isometry3<f64>) -> (Vector3<f64>, f64) {
+    let b = shape.compute_bounding_sphere(&to_pose(pose));
+    let c = b.center();
+    (
+        Vector3::new(c.x as f64, c.y as f64, c.z as f64),
+        b.radius() as f64 + 1e-4,
+    )
+}
+
 /// A sphere holding every shape (each at its pose in a common frame).
 fn bounding_sphere(shapes: &[(Isometry3<f64>, SharedShape)]) -> (Vector3<f64>, f64) {
-    let balls: Vec<(Vector3<f64>, f64)> = shapes
-        .iter()
-        .map(|(p, s)| {
-            let b = s.compute_bounding_sphere(&to_pose(p));
-            let c = b.center();
-            (
-                Vector3::new(c.x as f64, c.y as f64, c.z as f64),
-                b.radius() as f64,
-            )
-        })
-        .collect();
+    let balls: Vec<(Vector3<f64>, f64)> = shapes.iter().map(|(p, s)| ball(s, p)).collect();
     let centre = balls.iter().map(|(c, _)| c).sum::<Vector3<f64>>() / balls.len().max(1) as f64;
     let radius = balls
         .iter()
         .map(|(c, r)| (c - centre).norm() + r)
         .fold(0.0, f64::max);
-    // f32 shapes: a margin that covers their rounding.
-    (centre, radius + 1e-4)
+    (centre, radius)
 }
 
 fn intersects(p1: &Pose, s1: &SharedShape, p2: &Pose, s2: &SharedShape) -> bool {
@@ -269,14 +269,6 @@ impl CollisionWorld {
             .zip(&self.spheres)
             .map(|((i, _, _), (c, r))| ((all[*i] * nalgebra::Point3::from(*c)).coords, *r))
             .collect();
-        let ball = |shape: &SharedShape, pose: &Isometry3<f64>| {
-            let b = shape.compute_bounding_sphere(&to_pose(pose));
-            let c = b.center();
-            (
-                Vector3::new(c.x as f64, c.y as f64, c.z as f64),
-                b.radius() as f64 + 1e-4,
-            )
-        };
         let near =
             |a: &(Vector3<f64>, f64), b: &(Vector3<f64>, f64)| (a.0 - b.0).norm() <= a.1 + b.1;
         let obstacle_balls: Vec<(Vector3<f64>, f64)> = self

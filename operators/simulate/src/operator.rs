@@ -20,7 +20,7 @@ use psi_operator::{
 use psi_robot::Robot;
 use serde::Deserialize;
 
-use psi_sim::collision::{CollisionWorld, Obstacle, upright_cylinder};
+use psi_sim::collision::{CollisionWorld, Obstacle};
 use psi_sim::pair::{Rollout, execute_recorded};
 use psi_sim::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory};
 
@@ -199,11 +199,7 @@ impl Labeler {
             fps: t.fps,
         };
         let object = self.object.clone().unwrap_or_else(|| {
-            let (shape, offset) = upright_cylinder(
-                t.object_radius_m.max(0.005),
-                (t.object_height_m / 2.0).max(0.005),
-            );
-            HeldObject { shape, offset }
+            HeldObject::cylinder(t.object_radius_m.max(0.005), t.object_height_m.max(0.01))
         });
         let criterion = match &t.task {
             Some(task) => Some(self.criteria.get(task).ok_or_else(|| match &self.criteria_dir {
