@@ -9,14 +9,16 @@ Not part of CI: robosuite 1.5.2 needs MuJoCo 3.3.7 and takes about a second a pa
 
 Each line of the scenes file (`psi sim scenes`) is one demonstration: the object trajectory in the
 robot base frame, the object's size, the arm's start posture, the anchors in order and psi's label
-of each pair. Here the same scene is built in robosuite: the arm on a table whose top is at the
-base's height, an upright cylinder of the object's size standing at the trajectory's first pose,
-the arm at psi's start posture. The OSC_POSE controller (absolute targets, 20 Hz) drives the gripper's `grip_site` through psi's via point (10 cm above the pre-grasp), to
-the pre-grasp, in to the grasp, closes the fingers, and then follows the demonstrated object
-poses times the grasp transform measured at the grasp. A pair succeeds when every leg of the
-approach ends within the grasp tolerance of its target, no arm link touches the table or the
-object, the object stays in the hand, and the task criterion (the same numbers as psi's, in the
-scene line) holds on the object's simulated path.
+of each pair. Here the same scene is built in robosuite: the arm without its mount on a table whose
+top is at the base's height, an upright cylinder of the object's size standing at the trajectory's
+first pose, the arm at psi's start posture with its null space pulling toward it. The OSC_POSE
+controller (absolute targets, 20 Hz) drives the gripper's `grip_site` in linear moves (0.2 m/s,
+1 rad/s) to psi's via point (10 cm above the pre-grasp), the pre-grasp and the grasp, closes the
+fingers, and then follows the demonstrated object poses times the grasp transform measured after
+closing. A pair succeeds when every leg of the approach ends within psi's tolerances of its
+target, no two links touch (MuJoCo's meshes; it leaves parent and child out), no arm link touches
+the table or the object nor the gripper the table, the object stays in the hand, and the task
+criterion (the numbers in the scene line, psi's) holds on the object's simulated path.
 
 Prints agreement and Cohen's kappa per task and overall, and the disagreements by the reason
 each side gives.
@@ -46,16 +48,20 @@ def quat_xyzw_to_mat(q):
 class Scene(Lift):
     """Lift with psi's scene: a cylinder of the demonstration's size, the table top at the base."""
 
-    def __init__(self, scene, **kw):
+    TABLE_TOP = 0.8
+
+    def __init__(self, scene, base_drop=0.0, **kw):
         self.scene = scene
+        # How far below the table top to put the robot model's root so that its base body
+        # stands on the top (robosuite's arm models lift the base above their root).
+        self.base_drop = base_drop
         super().__init__(**kw)
 
     def _load_model(self):
         super(Lift, self)._load_model()
         # No mount: the base stands on the table top (psi's table_z = 0), 8 cm in from its edge.
-        base_z = 0.8
-        self.robots[0].robot_model.set_base_xpos([-0.72, 0.0, base_z])
-        self.table_offset = np.array([0.0, 0.0, base_z + self.scene["table_z_m"]])
+        self.robots[0].robot_model.set_base_xpos([-0.72, 0.0, self.TABLE_TOP - self.base_drop])
+        self.table_offset = np.array([0.0, 0.0, self.TABLE_TOP + self.scene["table_z_m"]])
         arena = TableArena(table_full_size=(1.6, 1.6, 0.05), table_friction=(1.0, 5e-3, 1e-4),
                            table_offset=self.table_offset)
         arena.set_origin([0, 0, 0])
@@ -73,9 +79,14 @@ def make_env(scene):
     ctrl = robosuite.load_composite_controller_config(controller="BASIC", robot=ROBOTS[scene["robot"]])
     arm = ctrl["body_parts"]["right"]
     arm.update(input_type="absolute", input_ref_frame="world")
-    return Scene(scene, robots=ROBOTS[scene["robot"]], controller_configs=ctrl, base_types=None, has_renderer=False,
-                 has_offscreen_renderer=False, use_camera_obs=False, use_object_obs=False, control_freq=20,
-                 horizon=100000, ignore_done=True, hard_reset=False, initialization_noise=None, reward_shaping=False)
+    kw = dict(robots=ROBOTS[scene["robot"]], controller_configs=ctrl, base_types="NullMount", has_renderer=False,
+              has_offscreen_renderer=False, use_camera_obs=False, use_object_obs=False, control_freq=20,
+              horizon=100000, ignore_done=True, hard_reset=False, initialization_noise=None, reward_shaping=False)
+    # Built twice: once to measure where the model puts its base above its root.
+    probe = Scene(scene, **kw)
+    drop = probe.sim.data.body_xpos[probe.sim.model.body_name2id("robot0_base")][2] - Scene.TABLE_TOP
+    probe.close()
+    return Scene(scene, base_drop=drop, **kw)
 
 
 class Pair:
@@ -96,6 +107,7 @@ class Pair:
                    "robot0_shoulder_link")
         self.arm_geoms = {i for i, n in enumerate(names) if body(i).startswith("robot0_") and body(i) not in on_base}
         self.gripper_geoms = {i for i, n in enumerate(names) if n.startswith("gripper0_")}
+        self.link_geoms = {i for i in range(self.sim.model.ngeom) if body(i).startswith("robot0_")}
         self.obj_geoms = {i for i in range(self.sim.model.ngeom) if self.sim.model.geom_bodyid[i] == self.obj_body}
 
     def base_pose(self):
@@ -134,9 +146,15 @@ class Pair:
             g = {c.geom1, c.geom2}
             robot = g & (self.arm_geoms | self.gripper_geoms)
             if robot and g & self.table_geoms:
-                return "collision (arm on the table)"
+                name = self.sim.model.body_id2name(self.sim.model.geom_bodyid[min(robot)])
+                return f"collision ({name.split('_', 1)[1]} on the table)"
+            if c.geom1 in self.link_geoms and c.geom2 in self.link_geoms:
+                # MuJoCo leaves out parent-child pairs itself; any other is the arm on itself.
+                b1, b2 = (self.sim.model.body_id2name(self.sim.model.geom_bodyid[x]) for x in (c.geom1, c.geom2))
+                return f"collision ({b1.split('_', 1)[1]} on {b2.split('_', 1)[1]})"
             if g & self.arm_geoms and g & self.obj_geoms:
-                return "collision (arm on the object)"
+                name = self.sim.model.body_id2name(self.sim.model.geom_bodyid[min(g & self.arm_geoms)])
+                return f"collision ({name.split('_', 1)[1]} on the object)"
         return None
 
     def step(self, R, p, grip):
@@ -163,8 +181,12 @@ class Pair:
         q = T.mat2quat(Rb @ quat_xyzw_to_mat(o0[3:]))
         env.sim.data.set_joint_qpos(env.cube.joints[0], np.concatenate([Rb @ np.asarray(o0[:3]) + pb, [q[3], q[0], q[1], q[2]]]))
         self.sim.forward()
-        for part in robot.composite_controller.part_controllers.values():
-            part.reset_goal() if hasattr(part, "reset_goal") else None
+        # The arm's null space pulls toward psi's start posture, as psi's controller does.
+        arm = robot.composite_controller.part_controllers["right"]
+        arm.update_base_pose() if hasattr(arm, "update_base_pose") else None
+        arm.update(force=True)
+        arm.update_initial_joints(home)
+        arm.reset_goal()
         M = self.site_from_tcp()
         tol = s["tolerance"]
         pose = lambda p7: (quat_xyzw_to_mat(p7[3:]) @ M, np.asarray(p7[:3], float))
@@ -176,6 +198,18 @@ class Pair:
                 ("grasp", (Rg, pg), (tol["grasp_m"], tol["grasp_rad"]))]
         for phase, (R, p), (tm, tr) in legs:
             stop = (tm, tr) if phase == "approach" else (0.002, 0.02)
+            # A linear move: the target slides from where the grip site is to the leg's end at
+            # 0.2 m/s and 1 rad/s (a jump would let OSC swing the fingers through the object).
+            R0, p0 = self.site_pose()
+            dp, dr = self.error(R, p)
+            n = max(1, int(math.ceil(max(dp / 0.01, dr / 0.05))))
+            q0, q1 = T.mat2quat(R0), T.mat2quat(R)
+            for k in range(1, n):
+                a = k / n
+                self.step(T.quat2mat(T.quat_slerp(q0, q1, a)), p0 + (p - p0) * a, -1)
+                c = self.contact()
+                if c:
+                    return False, f"{c} during {phase}"
             for _ in range(120):
                 e = self.error(R, p)
                 if e[0] <= stop[0] and e[1] <= stop[1]:
