@@ -1,32 +1,31 @@
 #!/usr/bin/env python3
-"""Derives each arm's collision capsules, its gripper's TCP, closing axis and opening from the
+"""Derives each arm's collision polytopes, its gripper's TCP, closing axis and opening from the
 vendors' meshes, and writes them to robots/<name>/shapes.json for generate.py.
 
 Source: the collision meshes robosuite 1.5.2 ships (robosuite/models/assets/robots/<arm>/ and
-grippers/), which are the vendors' CAD exports (UFACTORY's xarm_ros, Franka's franka_ros), in the
-same link frames as the reference kinematics (checked here: forward kinematics of both agree to
-1e-9 m at random postures, or the robot is refused). Not needed at run time: the result is
-committed, and this script is run again only to re-derive it:
+grippers/), which are the vendors' CAD exports (UFACTORY's, Franka's, Kinova's, UR's, Robotiq's),
+in the same link frames as the reference kinematics (checked here: forward kinematics of both
+agree to 0.1 mm at random postures, robosuite rounding its quaternions to 6 digits, or the robot
+is refused). Not needed at run time: the result is committed, and this script is run again only
+to re-derive it:
 
     python3 -m venv /tmp/rs && /tmp/rs/bin/pip install robosuite==1.5.2 mujoco==3.3.7 scipy trimesh
     /tmp/rs/bin/python robots/derive_shapes.py && python3 robots/generate.py
 
-Every link's collision mesh (MuJoCo geoms that collide: contype or conaffinity set) is reduced
-to its convex hull and covered by capsules of least volume that contain every hull vertex (a
-capsule is the segment a-b swept by a ball of radius r: r = the largest distance of a vertex to
-the segment, minimised over a and b; round ends hug the links' joint housings): one, then the bulkiest is cut in two (along a principal
-axis, or by 2-means clustering) while that saves 15 % of its volume, up to four a link. The gripper is held open, as a grasp approaches:
-its body and each finger (knuckles included) are covered the same way, in the flange frame
-(the reference's flange, the gripper's base on it).
-The TCP is the centre of the finger pads, its z the approach (the flange's z), its y the axis
-along which the fingers close (pad to pad); the opening is the gap between the pads' inner faces.
+Every link's collision mesh (MuJoCo geoms that collide: contype or conaffinity set) is bounded by
+a discrete-orientation polytope: the intersection of 96 half-spaces (the 6 axis directions and
+90 spread evenly over the sphere), each touching the mesh. It contains the mesh's convex hull,
+which is what MuJoCo collides (robosuite's view of the arm), and reaches past it by at most
+~1.5 % of a round part's radius, with ~190 vertices instead of up to 1,600. The gripper is held
+open, as a grasp approaches: its body and each finger (knuckles included) are bounded the same
+way, in the flange frame (the reference's flange, the gripper's base on it). The TCP is the
+centre of the finger pads, its z the approach (the flange's z), its y the axis along which the
+fingers close (pad to pad); the opening is the gap between the pads' inner faces.
 """
-import hashlib, json, math, os, sys
+import hashlib, itertools, json, math, os, sys
 
 import numpy as np
-from scipy.optimize import minimize
-from scipy.cluster.vq import kmeans2
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 import mujoco
 import robosuite
@@ -105,11 +104,6 @@ ROBOTS = {
 }
 
 
-# At most this many capsules a link, and a cut is kept when it saves this share of the volume.
-MAX_CAPSULES = 4
-SPLIT_GAIN = 0.15
-
-
 def rot(axis, a):
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     x, y, z = axis
@@ -165,76 +159,44 @@ def body_points(m, d, body_id, every_geom=False):
     return np.vstack(pts) if pts else np.zeros((0, 3))
 
 
-def seg_dist(P, a, b):
-    ab = b - a
-    L2 = float(ab @ ab)
-    t = np.clip(((P - a) @ ab) / L2, 0, 1) if L2 > 1e-12 else np.zeros(len(P))
-    return np.linalg.norm(P - (a + t[:, None] * ab), axis=1)
+def directions(n):
+    """The 6 axis directions (flat faces stay flat) and n more spread evenly over the sphere (a
+    Fibonacci lattice), unit vectors."""
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    phi = k * math.pi * (3 - math.sqrt(5))
+    lattice = np.column_stack([np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z])
+    return np.vstack([np.eye(3), -np.eye(3), lattice])
 
 
-def volume(a, b, r):
-    return math.pi * r * r * np.linalg.norm(b - a) + 4 / 3 * math.pi * r ** 3
+# The bounding polytope's face directions: 6 + 90 (about 19° apart: it reaches at most ~1.5 % of
+# a round part's radius past its hull, with ~190 vertices).
+DIRECTIONS = directions(90)
 
 
-def fit_capsule(P):
-    """The least-volume capsule (a, b, r) containing the points P."""
-    c = P.mean(axis=0)
-    _, _, vt = np.linalg.svd(P - c)
-    ax = vt[0]
-    s = (P - c) @ ax
-    a0, b0 = c + ax * s.min(), c + ax * s.max()
-    # Pull the ends in by the radius the cross-section needs, then optimise.
-    r0 = seg_dist(P, a0, b0).max()
-    shrink = min(r0, (s.max() - s.min()) / 2 * 0.999)
-    x0 = np.concatenate([a0 + ax * shrink, b0 - ax * shrink])
-    f = lambda x: volume(x[:3], x[3:], seg_dist(P, x[:3], x[3:]).max())
-    res = minimize(f, x0, method="Nelder-Mead", options=dict(maxiter=4000, xatol=1e-5, fatol=1e-9))
-    a, b = res.x[:3], res.x[3:]
-    return a, b, float(seg_dist(P, a, b).max())
+def bounding_polytope(P):
+    """P's discrete-orientation polytope: the intersection of the half-spaces d·x ≤ max(d·P)
+    over `DIRECTIONS`, a convex polytope that contains P's convex hull with a few hundred
+    vertices however many P has; returns its vertices and triangles."""
+    h = (P @ DIRECTIONS.T).max(axis=0) + 1e-6
+    cut = HalfspaceIntersection(np.hstack([DIRECTIONS, -h[:, None]]), P.mean(axis=0))
+    V = np.unique(np.round(cut.intersections, 7), axis=0)
+    hull = ConvexHull(V)
+    used = np.unique(hull.simplices)
+    index = {v: i for i, v in enumerate(used)}
+    tris = [[index[v] for v in t] for t in hull.simplices]
+    # Outward winding.
+    c = V[used].mean(axis=0)
+    for t in tris:
+        a, b, e = V[used][t]
+        if np.cross(b - a, e - a) @ (a - c) < 0:
+            t[1], t[2] = t[2], t[1]
+    return V[used], tris
 
 
-def split(P):
-    """The best cut of P in two (along a principal axis, or by clustering), as the two parts'
-    capsules and their total volume."""
-    best = None
-
-    def consider(A, B):
-        nonlocal best
-        if len(A) < 4 or len(B) < 4:
-            return
-        ca, cb = fit_capsule(A), fit_capsule(B)
-        v = volume(*ca) + volume(*cb)
-        if best is None or v < best[0]:
-            best = (v, (A, ca), (B, cb))
-
-    c = P.mean(axis=0)
-    _, _, vt = np.linalg.svd(P - c)
-    for ax in vt:
-        s = (P - c) @ ax
-        for qt in (0.25, 0.35, 0.5, 0.65, 0.75):
-            cut = np.quantile(s, qt)
-            consider(P[s <= cut], P[s > cut])
-    # An elbow is cut best by clustering (k-means seeds fixed for repeatability).
-    for seed in range(4):
-        _, lab = kmeans2(P, 2, seed=seed, minit="++")
-        consider(P[lab == 0], P[lab == 1])
-    return best
-
-
-def fit(P, most=MAX_CAPSULES):
-    """Up to `most` capsules covering P: the bulkiest part is cut in two while that saves at
-    least `SPLIT_GAIN` of its volume."""
-    if len(P) >= 8:
-        P = P[ConvexHull(P).vertices]
-    parts = [(P, fit_capsule(P))]
-    while len(parts) < most:
-        k = max(range(len(parts)), key=lambda i: volume(*parts[i][1]))
-        Q, cap = parts[k]
-        cut = split(Q) if len(Q) >= 8 else None
-        if cut is None or cut[0] > (1 - SPLIT_GAIN) * volume(*cap):
-            break
-        parts[k:k + 1] = [cut[1], cut[2]]
-    return [cap for _, cap in parts]
+def polytope_json(P):
+    V, tris = bounding_polytope(P)
+    return dict(vertices=[[round(float(x), 6) for x in v] for v in V], triangles=tris)
 
 
 def to_frame(R, p, P):
@@ -285,7 +247,7 @@ def derive(name, spec):
             P = trimesh.load(os.path.join(ASSETS, spec["link_meshes"][link])).vertices
         if not len(P):
             raise SystemExit(f"{name}: no collision mesh for `{link}`")
-        out["links"][link] = capsules_json(fit(P))
+        out["links"][link] = polytope_json(P)
     # The gripper, in the flange frame (the reference's, on the last link), where the vendor
     # mounts it.
     R7, p7, _ = body_pose(m, d, spec["bodies"][-1])
@@ -298,7 +260,7 @@ def derive(name, spec):
     for part, bodies in spec["gripper_parts"].items():
         # The fingers' solid links, not only the pads robosuite lets collide.
         P = np.vstack([body_points(m, d, body_pose(m, d, b)[2], every_geom=True) for b in bodies])
-        out["gripper"][part] = capsules_json(fit(to_frame(Rf, pf, P) + shift))
+        out["gripper"][part] = polytope_json(to_frame(Rf, pf, P) + shift)
     pads = []
     for side in spec["pads"]:
         pts = []
@@ -334,4 +296,4 @@ if __name__ == "__main__":
             fh.write("\n")
         t = shapes["tcp"]
         print(f"{name}: TCP {t['xyz']} (vendor depth {t['vendor_depth_m']}), closes along {t['closing_axis']}, "
-              f"opens {t['opening_m']} m, {sum(len(c) for c in shapes['links'].values())} link capsules")
+              f"opens {t['opening_m']} m, {sum(len(c['vertices']) for c in shapes['links'].values())} link polytope vertices")

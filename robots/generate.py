@@ -3,8 +3,9 @@
 
 Joint origins, axes and limits are the reference tables' (MuJoCo Menagerie origins, so forward
 kinematics reproduces fk_vectors.json). Collision shapes: where robots/<name>/shapes.json exists
-(derive_shapes.py, capsules fitted to the vendor meshes, with the gripper's TCP and closing axis),
-those; otherwise primitives sized from the vendors' datasheets: a cylinder per link from its
+(derive_shapes.py, polytopes bounding the vendor meshes, with the gripper's TCP and closing axis),
+those, written as robots/<name>/collision/<link>.obj and listed for psi-robot in
+operators/robot/src/shipped_meshes.rs; otherwise primitives sized from the vendors' datasheets: a cylinder per link from its
 origin to the next joint (or a sphere where the two coincide), and the gripper as boxes (body and
 two fingers closing along the TCP's y) up to the TCP. Run it again after
 changing a number here; the URDFs are committed, this script is not needed at run time.
@@ -110,19 +111,22 @@ ROBOTS = {
     ),
 }
 
-def capsule(c):
-    """Collision element for a capsule from shapes.json (axis ends a, b)."""
-    a, b = c["a"], c["b"]
-    d = [q - p for p, q in zip(a, b)]
-    L = math.sqrt(sum(x * x for x in d))
-    mid = [(p + q) / 2 for p, q in zip(a, b)]
-    axis = [x / L for x in d] if L > 1e-9 else [0.0, 0.0, 1.0]
-    return (f'    <collision><origin xyz="{f(mid)}" rpy="{f(rpy_from_z(axis))}"/>'
-            f'<geometry><capsule radius="{c["radius"]}" length="{L:.6g}"/></geometry></collision>\n')
+def polytope(name, part, poly):
+    """Writes robots/<name>/collision/<part>.obj (a polytope from shapes.json) and returns its
+    collision element."""
+    rel = f"collision/{part}.obj"
+    path = os.path.join(HERE, name, rel)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w") as fh:
+        fh.write(f"# {name} {part}: the 26-DOP of the vendor's collision mesh (robots/derive_shapes.py)\n")
+        fh.writelines(f"v {f(v)}\n" for v in poly["vertices"])
+        fh.writelines(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in poly["triangles"])
+    MESHES.append((name, rel))
+    return f'    <collision><geometry><mesh filename="{rel}"/></geometry></collision>\n'
 
 
 def vendor_shapes(name):
-    """robots/<name>/shapes.json (derive_shapes.py: capsules fitted to the vendor meshes), if any."""
+    """robots/<name>/shapes.json (derive_shapes.py: polytopes bounding the vendor meshes), if any."""
     path = os.path.join(os.path.dirname(os.path.abspath(__file__)), name, "shapes.json")
     if not os.path.exists(path):
         return None
@@ -132,7 +136,7 @@ def vendor_shapes(name):
 
 def urdf(name, r):
     shapes = vendor_shapes(name)
-    source = ("collision capsules fitted to the vendor meshes (shapes.json: " + shapes["source"] + ")"
+    source = ("collision polytopes bounding the vendor meshes (shapes.json: " + shapes["source"] + ")"
               if shapes else "collision shapes are primitives from the vendor datasheets")
     out = [f'<?xml version="1.0"?>\n<!-- {r["title"]}. Written by robots/generate.py from ../shared/reference/robot-kinematics.md;\n'
            f'     {source}. -->\n<robot name="{name}">\n']
@@ -148,7 +152,7 @@ def urdf(name, r):
     for l in links:
         out.append(f'  <link name="{l}">\n')
         if shapes:
-            out.extend(capsule(c) for c in shapes["links"][l])
+            out.append(polytope(name, l, shapes["links"][l]))
         else:
             out.append(segment(nxt.get(l, (0, 0, 0)), radius[l]))
         out.append('  </link>\n')
@@ -163,7 +167,7 @@ def urdf(name, r):
     if shapes:
         # The vendor's gripper, held open, in the flange frame (shapes.json); the TCP between the pads, z along the approach, y the closing axis.
         for part in ("gripper", "left_finger", "right_finger"):
-            body = "".join(capsule(c) for c in shapes["gripper"][part])
+            body = polytope(name, part, shapes["gripper"][part])
             out.append(f'  <link name="{part}">\n{body}  </link>\n')
             out.append(f'  <joint name="{part}_joint" type="fixed"><parent link="flange"/><child link="{part}"/><origin xyz="0 0 0"/></joint>\n')
         t = shapes["tcp"]
@@ -195,10 +199,22 @@ def urdf(name, r):
     return "".join(out)
 
 
+HERE = os.path.dirname(os.path.abspath(__file__))
+# (robot, path in its folder) of every collision mesh written, for the table psi-robot builds in.
+MESHES = []
+
 if __name__ == "__main__":
-    here = os.path.dirname(os.path.abspath(__file__))
     for name, r in ROBOTS.items():
-        os.makedirs(os.path.join(here, name), exist_ok=True)
-        with open(os.path.join(here, name, "robot.urdf"), "w") as fh:
+        os.makedirs(os.path.join(HERE, name), exist_ok=True)
+        with open(os.path.join(HERE, name, "robot.urdf"), "w") as fh:
             fh.write(urdf(name, r))
         print(name)
+    rs = os.path.join(HERE, "..", "operators", "robot", "src", "shipped_meshes.rs")
+    with open(rs, "w") as fh:
+        fh.write("//! Written by robots/generate.py: the shipped robots' collision meshes, built into the binary\n"
+                 "//! beside their URDFs.\n\n"
+                 "/// (robot, path in its folder as the URDF names it, the OBJ text).\n"
+                 "pub(crate) const SHIPPED_MESHES: &[(&str, &str, &str)] = &[\n")
+        for name, rel in MESHES:
+            fh.write(f'    (\n        "{name}",\n        "{rel}",\n        include_str!("../../../robots/{name}/{rel}"),\n    ),\n')
+        fh.write("];\n")

@@ -35,11 +35,6 @@ from robosuite.models.tasks import ManipulationTask
 from robosuite.utils import transform_utils as T
 
 ROBOTS = {"xarm7": "XArm7", "panda": "Panda", "gen3": "Kinova3", "ur5e": "UR5e"}
-PADS = {"xarm7": (["left_finger_pad_1", "left_finger_pad_2"], ["right_finger_pad_1", "right_finger_pad_2"]),
-        "panda": (["finger1_pad_collision"], ["finger2_pad_collision"]),
-        "gen3": (["left_fingerpad_collision"], ["right_fingerpad_collision"]),
-        "ur5e": (["left_fingerpad_collision"], ["right_fingerpad_collision"])}
-
 
 def quat_xyzw_to_mat(q):
     return T.quat2mat(np.asarray(q, float))
@@ -124,20 +119,12 @@ class Pair:
         return self.to_base(self.sim.data.body_xmat[self.obj_body].reshape(3, 3), self.sim.data.body_xpos[self.obj_body].copy())
 
     def site_from_tcp(self):
-        """The rotation from psi's TCP frame (z approach, y closing) to robosuite's grip site."""
-        left, right = PADS[self.scene["robot"]]
-        gid = lambda n: self.sim.model.geom_name2id("gripper0_right_" + n)
-        pl = np.mean([self.sim.data.geom_xpos[gid(n)] for n in left], axis=0)
-        pr = np.mean([self.sim.data.geom_xpos[gid(n)] for n in right], axis=0)
-        Rs = self.sim.data.site_xmat[self.site].reshape(3, 3)
-        closing = Rs.T @ (pr - pl)
-        closing[2] = 0
-        closing /= np.linalg.norm(closing)
-        # Site axes in the TCP frame: z = z; the closing axis is the TCP's y.
-        y_tcp_in_site = closing
-        x_tcp_in_site = np.cross(y_tcp_in_site, [0, 0, 1])
-        R_site_tcp = np.column_stack([x_tcp_in_site, y_tcp_in_site, [0, 0, 1]])  # TCP axes in site frame
-        return R_site_tcp.T  # site axes in the TCP frame
+        """The rotation from psi's TCP frame to robosuite's grip site: both read at psi's start
+        posture, where the two arms' last links coincide (the fingers are symmetric, so which way
+        round each names the closing axis is a convention; this keeps psi's)."""
+        R_tcp = quat_xyzw_to_mat(self.scene["tcp_at_home"][3:])
+        R_site, _ = self.site_pose()
+        return R_tcp.T @ R_site
 
     def contact(self):
         """The first forbidden contact: an arm link or the gripper on the table, an arm link on the object."""
@@ -181,13 +168,13 @@ class Pair:
         q = T.mat2quat(Rb @ quat_xyzw_to_mat(o0[3:]))
         env.sim.data.set_joint_qpos(env.cube.joints[0], np.concatenate([Rb @ np.asarray(o0[:3]) + pb, [q[3], q[0], q[1], q[2]]]))
         self.sim.forward()
+        M = self.site_from_tcp()
         # The arm's null space pulls toward psi's start posture, as psi's controller does.
         arm = robot.composite_controller.part_controllers["right"]
         arm.update_base_pose() if hasattr(arm, "update_base_pose") else None
         arm.update(force=True)
         arm.update_initial_joints(home)
         arm.reset_goal()
-        M = self.site_from_tcp()
         tol = s["tolerance"]
         pose = lambda p7: (quat_xyzw_to_mat(p7[3:]) @ M, np.asarray(p7[:3], float))
         Rg, pg = pose(anchor["grasp"])

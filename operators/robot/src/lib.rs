@@ -21,5 +21,6 @@
 pub mod ik;
 pub mod kinematics;
 pub mod model;
+mod shipped_meshes;
 
 pub use model::{ROBOTS, Robot, RobotConfig, RobotError, Shape};

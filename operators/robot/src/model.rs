@@ -10,7 +10,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::Deserialize;
 
 /// What is wrong with a robot description; names the file and the element.
@@ -24,8 +24,8 @@ pub enum RobotError {
     Unknown { name: String, known: String },
 }
 
-/// A collision primitive, in its link's frame at `pose`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// A collision shape, in its link's frame at `pose`.
+#[derive(Clone, Debug, PartialEq)]
 pub enum Shape {
     /// Half extents.
     Cuboid(Vector3<f64>),
@@ -39,6 +39,8 @@ pub enum Shape {
         half_length: f64,
     },
     Sphere(f64),
+    /// The convex hull of these points (a URDF `<mesh>`: the vertices of its OBJ file).
+    ConvexHull(std::sync::Arc<[Point3<f64>]>),
 }
 
 /// One movable joint of the chain.
@@ -113,8 +115,12 @@ fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
     )
 }
 
-fn shape(g: &urdf_rs::Geometry) -> Option<Shape> {
-    Some(match g {
+/// A collision element's shape; `mesh` reads a `<mesh>`'s file (as the URDF names it) to text.
+fn shape(
+    g: &urdf_rs::Geometry,
+    mesh: &dyn Fn(&str) -> Result<String, String>,
+) -> Result<Shape, String> {
+    Ok(match g {
         urdf_rs::Geometry::Box { size } => {
             Shape::Cuboid(Vector3::new(size[0], size[1], size[2]) / 2.0)
         }
@@ -127,8 +133,58 @@ fn shape(g: &urdf_rs::Geometry) -> Option<Shape> {
             half_length: length / 2.0,
         },
         urdf_rs::Geometry::Sphere { radius } => Shape::Sphere(*radius),
-        urdf_rs::Geometry::Mesh { .. } => return None,
+        urdf_rs::Geometry::Mesh { filename, scale } => {
+            let scale = scale.map_or(Vector3::repeat(1.0), |s| Vector3::new(s[0], s[1], s[2]));
+            let text = mesh(filename)?;
+            Shape::ConvexHull(
+                hull_points(&text, &scale).map_err(|e| format!("mesh `{filename}`: {e}"))?,
+            )
+        }
     })
+}
+
+/// The vertices an OBJ text's faces use, scaled: at least four, finite, within 10 m, spanning a
+/// volume.
+fn hull_points(text: &str, scale: &Vector3<f64>) -> Result<std::sync::Arc<[Point3<f64>]>, String> {
+    let options = tobj::LoadOptions {
+        single_index: true,
+        ..Default::default()
+    };
+    let (models, _) = tobj::load_obj_buf(
+        &mut std::io::BufReader::new(text.as_bytes()),
+        &options,
+        |_| Err(tobj::LoadError::OpenFileFailed),
+    )
+    .map_err(|e| format!("not a readable OBJ: {e}"))?;
+    let points: Vec<Point3<f64>> = models
+        .iter()
+        .flat_map(|m| m.mesh.positions.chunks_exact(3))
+        .map(|v| {
+            Point3::new(
+                v[0] as f64 * scale.x,
+                v[1] as f64 * scale.y,
+                v[2] as f64 * scale.z,
+            )
+        })
+        .collect();
+    if points.len() < 4 {
+        return Err(format!("{} vertices (a convex hull needs 4)", points.len()));
+    }
+    if !points
+        .iter()
+        .all(|p| p.coords.iter().all(|c| c.is_finite() && c.abs() <= 10.0))
+    {
+        return Err("a vertex is not finite or lies beyond 10 m".into());
+    }
+    let centre = points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / points.len() as f64;
+    let spread = points.iter().fold(nalgebra::Matrix3::zeros(), |m, p| {
+        let d = p.coords - centre;
+        m + d * d.transpose()
+    });
+    if spread.symmetric_eigenvalues().min() < 1e-12 {
+        return Err("its vertices span no volume (they lie in a plane)".into());
+    }
+    Ok(points.into())
 }
 
 /// The robots shipped in `robots/`.
@@ -176,8 +232,7 @@ impl Robot {
         } else if let Some(dir) = robots_dir().filter(|_| ROBOTS.contains(&name_or_dir)) {
             dir.join(name_or_dir)
         } else if let Some((name, urdf, yaml)) = SHIPPED.iter().find(|(n, ..)| *n == name_or_dir) {
-            let dir = Path::new("robots").join(name);
-            return Robot::from_shipped_texts(urdf, yaml, &dir);
+            return Robot::from_shipped_texts(name, urdf, yaml);
         } else {
             return Err(RobotError::Unknown {
                 name: name_or_dir.into(),
@@ -202,22 +257,59 @@ impl Robot {
         Robot::from_urdf_str(&text, &urdf, config)
     }
 
-    /// A shipped robot from its built-in texts (`dir`, its repository folder, names them).
-    fn from_shipped_texts(urdf: &str, yaml: &str, dir: &Path) -> Result<Robot, RobotError> {
+    /// A shipped robot from its built-in texts (named as its repository folder's files).
+    fn from_shipped_texts(name: &str, urdf: &str, yaml: &str) -> Result<Robot, RobotError> {
+        let dir = Path::new("robots").join(name);
         let yaml_path = dir.join("robot.yaml");
         let config: RobotConfig =
             serde_saphyr::from_str(yaml).map_err(|e| RobotError::Invalid {
                 path: yaml_path,
                 reason: e.to_string(),
             })?;
-        Robot::from_urdf_str(urdf, &dir.join("robot.urdf"), config)
+        let mesh = |file: &str| {
+            crate::shipped_meshes::SHIPPED_MESHES
+                .iter()
+                .find(|(robot, path, _)| *robot == name && *path == file)
+                .map(|(.., text)| text.to_string())
+                .ok_or_else(|| format!("no mesh `{file}` is built in for `{name}`"))
+        };
+        Robot::from_urdf_with(urdf, &dir.join("robot.urdf"), config, &mesh)
     }
 
-    /// Build from URDF text (`path` names it in errors).
+    /// Build from URDF text (`path` names it in errors; `<mesh>` files resolve against its
+    /// folder).
     pub fn from_urdf_str(
         text: &str,
         path: &Path,
         config: RobotConfig,
+    ) -> Result<Robot, RobotError> {
+        let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let mesh = move |file: &str| {
+            use std::io::Read;
+            let p = dir.join(file.strip_prefix("file://").unwrap_or(file));
+            let cannot = |e: std::io::Error| format!("cannot read `{}`: {e}", p.display());
+            let f = std::fs::File::open(&p).map_err(cannot)?;
+            if !f.metadata().map_err(cannot)?.is_file() {
+                return Err(format!("`{}` is not a file", p.display()));
+            }
+            // At most 64 MiB: a mesh larger than that is not a link's collision shape.
+            let mut text = String::new();
+            f.take((64 << 20) + 1)
+                .read_to_string(&mut text)
+                .map_err(cannot)?;
+            if text.len() > 64 << 20 {
+                return Err(format!("`{}` is larger than 64 MiB", p.display()));
+            }
+            Ok(text)
+        };
+        Robot::from_urdf_with(text, path, config, &mesh)
+    }
+
+    fn from_urdf_with(
+        text: &str,
+        path: &Path,
+        config: RobotConfig,
+        mesh: &dyn Fn(&str) -> Result<String, String>,
     ) -> Result<Robot, RobotError> {
         let bad = |reason: String| RobotError::Invalid {
             path: path.to_path_buf(),
@@ -408,8 +500,9 @@ impl Robot {
             let shapes = l
                 .collision
                 .iter()
-                .filter_map(|c| shape(&c.geometry).map(|s| (pose(&c.origin), s)))
-                .collect();
+                .map(|c| shape(&c.geometry, mesh).map(|s| (pose(&c.origin), s)))
+                .collect::<Result<Vec<_>, String>>()
+                .map_err(|e| bad(format!("link `{}`: {e}", l.name)))?;
             out_links.push(Link {
                 name: l.name.clone(),
                 joint,
@@ -587,6 +680,52 @@ mod tests {
                 "{e}\n(wanted `{want}`)"
             );
         }
+        // Collision meshes: missing, a directory, not an OBJ, too few or flat vertices.
+        let dir = tempfile::tempdir().unwrap();
+        let urdf_path = dir.path().join("robot.urdf");
+        std::fs::write(
+            dir.path().join("flat.obj"),
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n",
+        )
+        .unwrap();
+        std::fs::write(
+            dir.path().join("three.obj"),
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+        )
+        .unwrap();
+        std::fs::write(
+            dir.path().join("cube.obj"),
+            // A cube's corners, two faces using all eight (tobj keeps the vertices faces use).
+            (0..8)
+                .map(|i| format!("v {} {} {}\n", i & 1, (i >> 1) & 1, i >> 2))
+                .chain(["f 1 2 4 3\nf 5 6 8 7\n".to_string()])
+                .collect::<String>(),
+        )
+        .unwrap();
+        std::fs::create_dir(dir.path().join("dir.obj")).unwrap();
+        let with_mesh = |file: &str| {
+            GOOD.replace(
+                r#"<link name="b"/>"#,
+                &format!(r#"<link name="b"><collision><geometry><mesh filename="{file}"/></geometry></collision></link>"#),
+            )
+        };
+        for (file, want) in [
+            ("missing.obj", "cannot read"),
+            ("dir.obj", "not a file"),
+            ("three.obj", "3 vertices"),
+            ("flat.obj", "span no volume"),
+        ] {
+            let e = Robot::from_urdf_str(&with_mesh(file), &urdf_path, config())
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("link `b`") && e.contains(file) && e.contains(want),
+                "{e}\n(wanted `{want}`)"
+            );
+        }
+        let cube = Robot::from_urdf_str(&with_mesh("cube.obj"), &urdf_path, config()).unwrap();
+        let b = cube.links.iter().find(|l| l.name == "b").unwrap();
+        assert!(matches!(&b.shapes[0].1, Shape::ConvexHull(p) if p.len() == 8));
         // The TCP on a branch the chain does not reach.
         let split = GOOD.replace(r#"<joint name="t" type="fixed"><parent link="b"/><child link="tcp"/><origin xyz="0 0 0.1"/></joint>"#, "");
         let e = load(&split).unwrap_err().to_string();
@@ -640,10 +779,19 @@ mod tests {
             let centre = |link: &str| {
                 let i = r.links.iter().position(|l| l.name == link).unwrap();
                 let (l, pose) = (&r.links[i], poses[i]);
+                // Each shape's centre: a polytope's vertex mean, a primitive's origin.
                 let c: Vector3<f64> = l
                     .shapes
                     .iter()
-                    .map(|(p, _)| (pose * p).translation.vector)
+                    .map(|(p, s)| {
+                        let local = match s {
+                            Shape::ConvexHull(v) => {
+                                v.iter().map(|x| x.coords).sum::<Vector3<f64>>() / v.len() as f64
+                            }
+                            _ => Vector3::zeros(),
+                        };
+                        (pose * p * Point3::from(local)).coords
+                    })
                     .sum::<Vector3<f64>>()
                     / l.shapes.len() as f64;
                 r.tcp_pose(&q)

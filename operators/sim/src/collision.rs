@@ -25,7 +25,7 @@ fn to_pose(p: &Isometry3<f64>) -> Pose {
 /// A parry shape for a primitive, and its pose in the primitive's frame (parry's cylinders
 /// run along y, ours along z).
 pub fn parry_shape(s: &Shape) -> (SharedShape, Isometry3<f64>) {
-    match *s {
+    match s {
         Shape::Cuboid(h) => (
             SharedShape::new(Cuboid::new(Vector::new(h.x as f32, h.y as f32, h.z as f32))),
             Isometry3::identity(),
@@ -33,15 +33,41 @@ pub fn parry_shape(s: &Shape) -> (SharedShape, Isometry3<f64>) {
         Shape::Cylinder {
             radius,
             half_length,
-        } => upright_cylinder(radius, half_length),
+        } => upright_cylinder(*radius, *half_length),
         Shape::Capsule {
             radius,
             half_length,
         } => (
-            SharedShape::new(Capsule::new_z(half_length as f32, radius as f32)),
+            SharedShape::new(Capsule::new_z(*half_length as f32, *radius as f32)),
             Isometry3::identity(),
         ),
-        Shape::Sphere(r) => (SharedShape::new(Ball::new(r as f32)), Isometry3::identity()),
+        Shape::Sphere(r) => (
+            SharedShape::new(Ball::new(*r as f32)),
+            Isometry3::identity(),
+        ),
+        Shape::ConvexHull(points) => {
+            let p: Vec<Vector> = points
+                .iter()
+                .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
+                .collect();
+            // psi-robot checked that the points span a volume; a hull parry still cannot build
+            // becomes the ball around them.
+            match SharedShape::convex_hull(&p) {
+                Some(shape) => (shape, Isometry3::identity()),
+                None => {
+                    let n = points.len().max(1) as f64;
+                    let c = points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n;
+                    let r = points
+                        .iter()
+                        .map(|p| (p.coords - c).norm())
+                        .fold(0.0, f64::max);
+                    (
+                        SharedShape::new(Ball::new(r as f32)),
+                        Isometry3::translation(c.x, c.y, c.z),
+                    )
+                }
+            }
+        }
     }
 }
 

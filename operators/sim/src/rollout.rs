@@ -60,8 +60,8 @@ pub fn scene(
             ..Default::default()
         };
         for (pose, shape) in &link.shapes {
-            match *shape {
-                Shape::Cuboid(h) => e.cubes.push(schemas::CubePrimitive {
+            match shape {
+                &Shape::Cuboid(h) => e.cubes.push(schemas::CubePrimitive {
                     pose: Some(fx_pose(pose)),
                     size: Some(schemas::Vector3 {
                         x: 2.0 * h.x,
@@ -70,11 +70,11 @@ pub fn scene(
                     }),
                     color: tint,
                 }),
-                Shape::Cylinder {
+                &Shape::Cylinder {
                     radius,
                     half_length,
                 }
-                | Shape::Capsule {
+                | &Shape::Capsule {
                     radius,
                     half_length,
                 } => e.cylinders.push(schemas::CylinderPrimitive {
@@ -88,7 +88,7 @@ pub fn scene(
                     top_scale: 1.0,
                     color: tint,
                 }),
-                Shape::Sphere(r) => e.spheres.push(schemas::SpherePrimitive {
+                &Shape::Sphere(r) => e.spheres.push(schemas::SpherePrimitive {
                     pose: Some(fx_pose(pose)),
                     size: Some(schemas::Vector3 {
                         x: 2.0 * r,
@@ -97,6 +97,28 @@ pub fn scene(
                     }),
                     color: tint,
                 }),
+                Shape::ConvexHull(points) => {
+                    // Its hull's triangles, as parry builds them.
+                    let p: Vec<parry3d::math::Vector> = points
+                        .iter()
+                        .map(|p| parry3d::math::Vector::new(p.x as f32, p.y as f32, p.z as f32))
+                        .collect();
+                    let (vertices, triangles) = parry3d::transformation::convex_hull(&p);
+                    e.triangles.push(schemas::TriangleListPrimitive {
+                        pose: Some(fx_pose(pose)),
+                        points: vertices
+                            .iter()
+                            .map(|v| schemas::Point3 {
+                                x: v.x as f64,
+                                y: v.y as f64,
+                                z: v.z as f64,
+                            })
+                            .collect(),
+                        color: tint,
+                        colors: Vec::new(),
+                        indices: triangles.iter().flatten().copied().collect(),
+                    });
+                }
             }
         }
         entities.push(e);

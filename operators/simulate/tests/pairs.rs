@@ -81,12 +81,8 @@ fn a_stationary_trajectory_at_a_reachable_spot_succeeds_for_most_anchors() {
         let poses = vec![at(0.40, 0.0, 0.061); 45];
         let labels = run_with(&robot, &poses, &can(), Some(&pick));
         let ok = labels.iter().filter(|l| l.success).count();
-        // The Panda's link7 (a flange disc) is one capsule, whose round end reaches 2–4 cm past
-        // the disc into the hand's space: from 50° it meets the can's rim, which the real hand
-        // clears (issue 34, open). Until its shape is a disc, 3 of 8 there.
-        let least = if name == "panda" { 3 } else { 5 };
         assert!(
-            ok >= least,
+            ok >= 5,
             "{name}: {ok} of 8 anchors succeed: {:#?}",
             labels
                 .iter()
