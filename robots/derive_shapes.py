@@ -22,7 +22,7 @@ way, in the flange frame (the reference's flange, the gripper's base on it). The
 centre of the finger pads, its z the approach (the flange's z), its y the axis along which the
 fingers close (pad to pad); the opening is the gap between the pads' inner faces.
 """
-import hashlib, itertools, json, math, os, sys
+import hashlib, json, math, os, sys
 
 import numpy as np
 from scipy.spatial import ConvexHull, HalfspaceIntersection

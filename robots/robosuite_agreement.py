@@ -244,7 +244,7 @@ class Pair:
 def check(c, executed, demo):
     """psi's criteria (operators/sim/src/criteria.rs), on the simulated object path."""
     up = lambda R: R[:, 2]
-    (R_end, p_end), (R0, p0) = executed[-1], executed[0]
+    (R_end, p_end), (R0, _) = executed[-1], executed[0]
     demo_end = np.asarray(demo[-1][:3])
     demo0 = np.asarray(demo[0][:3])
     ang = lambda a, b: math.degrees(math.acos(max(-1.0, min(1.0, float(a @ b / np.linalg.norm(a) / np.linalg.norm(b))))))

@@ -76,7 +76,8 @@ pub enum SimCommand {
     },
     /// Write scene-matched pairs for another simulator (robots/robosuite_agreement.py): per
     /// synthetic demonstration, one JSON line with the object trajectory in the robot base
-    /// frame, the object's size, the start posture, the table, the anchors in order, the
+    /// frame, the object's size, the start posture (and the TCP's pose there), the table, the
+    /// anchors in order, the
     /// tolerances and the task criterion, and psi's label of every pair (no obstacles: the
     /// scene is the object on a table at the base's height).
     Scenes {
@@ -543,6 +544,7 @@ fn scenes(robot: &str, tasks: &[String], episodes: u64, out: &std::path::Path) -
                 "seed": seed,
                 "fps": 30.0,
                 "home": robot.home(),
+                "tcp_at_home": pose7(&robot.tcp_pose(robot.home())),
                 "table_z_m": world.table_z_m,
                 "object": {"radius_m": d.radius, "height_m": d.height},
                 "poses": d.poses.iter().map(pose7).collect::<Vec<_>>(),
