@@ -197,14 +197,23 @@ class Pair:
                 c = self.contact()
                 if c:
                     return False, f"{c} during {phase}"
+            # Hold the leg's end, correcting the setpoint by what is left (integral action):
+            # OSC alone settles 1–2.5 cm short where the null-space pull and gravity hold the
+            # arm back, where a real waypoint controller closes the gap.
+            Rc, pc = R, p.copy()
             for _ in range(120):
                 e = self.error(R, p)
                 if e[0] <= stop[0] and e[1] <= stop[1]:
                     break
-                self.step(R, p, -1)
+                self.step(Rc, pc, -1)
                 c = self.contact()
                 if c:
                     return False, f"{c} during {phase}"
+                Rs, ps = self.site_pose()
+                pc = pc + 0.05 * (p - ps)
+                if np.linalg.norm(pc - p) > 0.05:
+                    pc = p + (pc - p) * 0.05 / np.linalg.norm(pc - p)
+
             e = self.error(R, p)
             if e[0] > tm or e[1] > tr:
                 return False, f"unreachable ({phase}): off {e[0]:.3f} m, {e[1]:.2f} rad"
@@ -274,6 +283,13 @@ def check(c, executed, demo):
     raise SystemExit(f"no criterion for task {c['task']}")
 
 
+def scene_digest(scene, anchor):
+    """What robosuite's label of a pair depends on: the scene without psi's labels, and the anchor."""
+    import hashlib
+    what = {k: v for k, v in scene.items() if k not in ("psi", "anchors")}
+    return hashlib.sha256(json.dumps([what, anchor], sort_keys=True).encode()).hexdigest()[:16]
+
+
 def kappa(a, b):
     n = len(a)
     if n == 0:
@@ -289,18 +305,39 @@ def main():
     ap.add_argument("scenes")
     ap.add_argument("--pairs", type=int, default=0, help="stop after this many pairs (0: all)")
     ap.add_argument("--out", help="write every pair's two labels here (JSON lines)")
+    ap.add_argument("--robosuite-labels", metavar="FILE",
+                    help="take robosuite's label of each pair from an earlier --out of the same scenes "
+                         "(robosuite's labels do not depend on psi's), simulating only the pairs it lacks")
     args = ap.parse_args()
     rows = []
     with open(args.scenes) as fh:
         scenes = [json.loads(l) for l in fh if l.strip()]
+    earlier = {}
+    if args.robosuite_labels:
+        with open(args.robosuite_labels) as fh:
+            for n, l in enumerate(fh, 1):
+                if l.strip():
+                    r = json.loads(l)
+                    earlier[(r["robot"], r["task"], r["seed"], r["anchor"])] = r
     out = open(args.out, "w") if args.out else None
     for scene in scenes:
-        env = make_env(scene)
-        pair = Pair(env, scene)
+        env, pair = None, None
         for anchor, psi in zip(scene["anchors"], scene["psi"]):
-            ok, why = pair.run(anchor)
+            key = (scene["robot"], scene["task"], scene["seed"], anchor["index"])
+            digest = scene_digest(scene, anchor)
+            old = earlier.get(key)
+            if old and old.get("scene", digest) != digest:
+                raise SystemExit(f"{args.robosuite_labels}: {key} was labelled on another scene")
+            if old:
+                ok, why = old["robosuite"], old["robosuite_reason"]
+            else:
+                if env is None:
+                    env = make_env(scene)
+                    pair = Pair(env, scene)
+                ok, why = pair.run(anchor)
             row = dict(robot=scene["robot"], task=scene["task"], seed=scene["seed"], anchor=anchor["index"],
-                       robosuite=ok, robosuite_reason=why, psi=psi["success"], psi_reason=psi["reason"])
+                       scene=digest, robosuite=ok, robosuite_reason=why, psi=psi["success"],
+                       psi_reason=psi["reason"])
             rows.append(row)
             if out:
                 out.write(json.dumps(row) + "\n")
@@ -309,7 +346,8 @@ def main():
                   file=sys.stderr)
             if args.pairs and len(rows) >= args.pairs:
                 break
-        env.close()
+        if env is not None:
+            env.close()
         if args.pairs and len(rows) >= args.pairs:
             break
     for task in sorted({r["task"] for r in rows}) + ["all"]:

@@ -136,6 +136,11 @@ pub struct CollisionWorld {
     pub obstacles: Vec<Obstacle>,
     /// How deep the held object may sink into the table (it starts and ends resting on it).
     pub table_tolerance_m: f64,
+    /// How deep an arm link may graze the object, standing or held, before it counts as a
+    /// collision: 2 mm. The link polytopes reach up to ~1.5 % of a part's radius (under 1 mm on
+    /// the arms' widest links) past the vendor's hull, and a free object is nudged by a grazing
+    /// link, as in MuJoCo, rather than struck; a held one shifts in the fingers.
+    pub graze_m: f64,
     /// The table top's height in the robot base frame (0: the base stands on the table).
     pub table_z_m: f64,
     /// The half-space below the table top (built once: `check` runs per tick).
@@ -203,6 +208,7 @@ impl CollisionWorld {
             on_base,
             obstacles,
             table_tolerance_m: 0.005,
+            graze_m: 0.002,
             table_z_m: 0.0,
             table: SharedShape::new(HalfSpace::new(Vector::Z)),
             spheres: Vec::new(),
@@ -265,6 +271,54 @@ impl CollisionWorld {
                     .collect()
             })
             .collect()
+    }
+
+    /// The first link (other than those allowed to touch it) that sinks more than
+    /// [`graze_m`](Self::graze_m) into the object standing on the table (`shape` at `pose` in
+    /// the base frame) at posture `q`, with its depth.
+    pub fn standing_contact(
+        &self,
+        robot: &Robot,
+        q: &[f64],
+        shape: &SharedShape,
+        pose: &Isometry3<f64>,
+    ) -> Option<(Contact, f64)> {
+        let k = robot.forward(q);
+        let all = robot.link_poses(&k);
+        let object = ball(shape, pose);
+        let object_pose = to_pose(pose);
+        for (li, (i, name, shapes)) in self.links.iter().enumerate() {
+            let (c, r) = &self.spheres[li];
+            let centre = (all[*i] * nalgebra::Point3::from(*c)).coords;
+            if self.touch[li] || (centre - object.0).norm() > r + object.1 {
+                continue;
+            }
+            for (p, s) in shapes {
+                if let Some(depth) = self.sinks(&to_pose(&(all[*i] * p)), s, &object_pose, shape) {
+                    let with = "held object".to_string();
+                    return Some((
+                        Contact {
+                            link: name.clone(),
+                            with,
+                        },
+                        depth,
+                    ));
+                }
+            }
+        }
+        None
+    }
+
+    /// How deep a link's shape sinks into the object, where deeper than the graze allowed.
+    fn sinks(&self, p: &Pose, s: &SharedShape, op: &Pose, os: &SharedShape) -> Option<f64> {
+        let depth = match parry3d::query::contact(p, s.as_ref(), op, os.as_ref(), 0.0) {
+            Ok(Some(c)) => -c.dist as f64,
+            Ok(None) => return None,
+            // A pair parry has no contact query for: any overlap counts.
+            Err(_) if intersects(p, s, op, os) => f64::INFINITY,
+            Err(_) => return None,
+        };
+        (depth > self.graze_m).then_some(depth)
     }
 
     /// The first contact at configuration `q`, holding `held` (its shape and pose in the base
@@ -333,7 +387,7 @@ impl CollisionWorld {
                 if let Some((hs, hp)) = held
                     && !self.touch[li]
                     && held_ball.as_ref().is_some_and(|hb| near(sphere, hb))
-                    && intersects(p, s, &to_pose(hp), hs)
+                    && self.sinks(p, s, &to_pose(hp), hs).is_some()
                 {
                     return contact(name, "held object");
                 }
@@ -405,5 +459,68 @@ mod tests {
             }
             assert!(reached >= 4, "{name}: {reached} pre-grasps reached");
         }
+    }
+
+    #[test]
+    fn a_link_may_graze_the_standing_object_but_not_sink_into_it() {
+        use parry3d::query::PointQuery;
+        let robot = Robot::load("panda").unwrap();
+        let world = CollisionWorld::new(&robot, Vec::new());
+        let q = robot.home().to_vec();
+        let all = robot.link_poses(&robot.forward(&q));
+        // A link the object may not touch, and the point on its shape nearest a point 5 cm
+        // above it: a ball of radius ρ placed along that normal sinks `depth` into the link
+        // (the first link where a ball 1 mm clear of it touches nothing else).
+        let rho = 0.02;
+        let object = SharedShape::ball(rho);
+        let place = |li: usize, depth: f64| {
+            let (i, _, shapes) = &world.links[li];
+            let (p, shape) = &shapes[0];
+            let pose = to_pose(&(all[*i] * p));
+            let centre = all[*i] * Point3::from(world.spheres[li].0);
+            let above = centre + Vector3::new(0.0, 0.0, world.spheres[li].1 + 0.05);
+            let above = Vector::new(above.x as f32, above.y as f32, above.z as f32);
+            let surface = shape.project_point(&pose, above, true).point;
+            let c = surface + (above - surface).normalize() * (rho - depth as f32);
+            Isometry3::translation(c.x as f64, c.y as f64, c.z as f64)
+        };
+        let strict = CollisionWorld {
+            graze_m: 0.0,
+            ..world.clone()
+        };
+        let li = (0..world.links.len())
+            .find(|&li| {
+                !world.touch[li]
+                    && !world.on_base[li]
+                    && strict
+                        .standing_contact(&robot, &q, &object, &place(li, -0.001))
+                        .is_none()
+            })
+            .expect("a link with room above it");
+        let name = &world.links[li].1;
+        let at = |depth: f64| place(li, depth);
+        for depth in [0.0005, 0.0015] {
+            let c = world.standing_contact(&robot, &q, &object, &at(depth));
+            assert!(c.is_none(), "{name}, {depth} m deep: {c:?}");
+        }
+        let (c, depth) = world
+            .standing_contact(&robot, &q, &object, &at(0.004))
+            .expect("4 mm deep is a collision");
+        assert_eq!(
+            (c.link.as_str(), c.with.as_str()),
+            (name.as_str(), "held object")
+        );
+        // Parry's depth is the shortest way out, at most how far the ball was pushed in.
+        assert!(depth > 0.002 && depth < 0.0045, "{depth}");
+        // The held object obeys the same graze.
+        let held = |depth: f64| world.check(&robot, &q, Some((&object, &at(depth))));
+        assert!(held(0.0015).is_none());
+        assert!(held(0.004).is_some());
+        // With no graze allowed, any overlap is one.
+        assert!(
+            strict
+                .standing_contact(&robot, &q, &object, &at(0.0005))
+                .is_some()
+        );
     }
 }

@@ -357,12 +357,14 @@ fn run_pair(
     rollout.times.push(clock);
     rollout.joints.push(q.clone());
     rollout.object.push(start);
-    // The standing object's own contacts (resting on the table) are the scene's, not the arm's.
-    let arm_contact = |c: &Contact| c.link != "held object";
-    if let Some(c) = world
-        .check(robot, &q, Some((&standing.0, &standing.1)))
-        .filter(arm_contact)
-    {
+    // The arm against the standing object (whose own contacts, resting on the table, are the
+    // scene's), with the graze it may make.
+    let hits_standing = |q: &[f64]| {
+        world
+            .standing_contact(robot, q, &standing.0, &standing.1)
+            .map(|(c, _)| c)
+    };
+    if let Some(c) = world.check(robot, &q, None).or_else(|| hits_standing(&q)) {
         return collided(c, "approach", 0.0);
     }
     // Home → via point (passed within the tracking tolerance) → pre-grasp → grasp (met within
@@ -413,12 +415,8 @@ fn run_pair(
             rollout.times.push(clock);
             rollout.joints.push(next.clone());
             rollout.object.push(start);
-            if let Some(c) =
-                check_motion(world, robot, &q, &next, None, s.max_check_m).or_else(|| {
-                    world
-                        .check(robot, &next, Some((&standing.0, &standing.1)))
-                        .filter(arm_contact)
-                })
+            if let Some(c) = check_motion(world, robot, &q, &next, None, s.max_check_m)
+                .or_else(|| hits_standing(&next))
             {
                 return collided(c, phase, 0.0);
             }
