@@ -30,7 +30,7 @@ nodes:
   - id: capture
     operator: capture.synthetic
     machine: capture-host
-    config: {tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0, width: 640, height: 480}
+    config: {tasks: [pick-place, pour, stir, draw], episodes: 40, seed: 0, width: 640, height: 480}
   - id: clips
     operator: capture.synthetic
     machine: capture-host
@@ -148,7 +148,8 @@ nodes:
     operator: eval.plan
     machine: robot-pc
     config:
-      holdout: 8
+      validation: 8
+      test: 20
       robot: xarm7
       training: {width: 64, height: 48, channels: 16, epochs_scale: 0.1, lr: 0.001, seed: 0, goal_skip: true}
       ablation:

@@ -39,7 +39,7 @@ transport: inproc
 nodes:
   - id: capture
     operator: capture.synthetic
-    config: {tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 0, width: 640, height: 480}
+    config: {tasks: [pick-place, pour, stir, draw], episodes: 40, seed: 0, width: 640, height: 480}
   - id: clips
     operator: capture.synthetic
     config: {pretraining: true, episodes: 150, seed: 1000, width: 320, height: 240, first_stamp_s: 100000}
@@ -128,7 +128,8 @@ nodes:
   - id: evaluate
     operator: eval.plan
     config:
-      holdout: 8
+      validation: 8
+      test: 20
       robot: xarm7
       training: {width: 64, height: 48, channels: 16, epochs_scale: 0.1, lr: 0.001, seed: 0, goal_skip: true}
       ablation:

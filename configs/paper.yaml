@@ -19,7 +19,7 @@ transport: inproc
 nodes:
   - id: capture
     operator: capture.synthetic
-    config: {tasks: [pick-place, pour, stir, draw], episodes: 50, seed: 0}
+    config: {tasks: [pick-place, pour, stir, draw], episodes: 70, seed: 0}
   - id: clips
     operator: capture.synthetic
     config: {pretraining: true, episodes: 1580, seed: 1000, first_stamp_s: 100000}
@@ -108,7 +108,8 @@ nodes:
   - id: evaluate
     operator: eval.plan
     config:
-      holdout: 15
+      validation: 15
+      test: 20
       robot: xarm7
       training: {width: 64, height: 48, channels: 64, epochs_scale: 1.0, seed: 0}
       ablation:

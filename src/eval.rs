@@ -42,7 +42,7 @@ fn print(r: &Results, report: &Path) {
             println!("\n{table}");
             print!("  {:<44} {:<8}", "method", "robot");
             for t in &r.tasks {
-                print!(" {t:>10}");
+                print!(" {t:>16}");
             }
             println!();
         }
@@ -55,14 +55,28 @@ fn print(r: &Results, report: &Path) {
             let c = row
                 .tasks
                 .get(t)
-                .map(|c| format!("{}/{}", c.successes, c.trials))
+                .map(|c| {
+                    let differs = c.vs_full_psi.as_ref().is_some_and(|p| p.p_value < 0.05);
+                    format!(
+                        "{}{}/{} ({}/{})",
+                        if differs { "*" } else { "" },
+                        c.successes,
+                        c.trials,
+                        c.validation.successes,
+                        c.validation.trials
+                    )
+                })
                 .unwrap_or_else(|| "-".into());
-            print!(" {c:>10}");
+            print!(" {c:>16}");
         }
         println!();
     }
     println!(
-        "\n{} policies trained, {:.0} s; report: {}",
+        "\ncells: test successes/trials (validation); * differs from full PSI (same tracker) \
+         on the test episodes, exact McNemar p < 0.05"
+    );
+    println!(
+        "{} policies trained, {:.0} s; report: {}",
         r.policies.len(),
         r.seconds,
         report.join("report.md").display()

@@ -67,30 +67,100 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
         ),
         (6, 2, 3, 2, 5)
     );
+    // Per task, 2 test episodes after 1 validation episode, from disjoint seeds, none trained on.
+    let names = |v: &serde_json::Value| -> Vec<String> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|n| n.as_str().unwrap().to_string())
+            .collect()
+    };
+    for t in &tasks {
+        let (held, test) = (names(&r["held_out"][t]), names(&r["test"][t]));
+        assert_eq!((held.len(), test.len()), (3, 2), "{t}");
+        assert_eq!(
+            held[1..],
+            test[..],
+            "{t}: the test split is the last episodes"
+        );
+    }
+    let trials = r["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), rows.len() * 4 * 3);
+    // Each cell counts its trials: successes on the test split with the Wilson interval,
+    // the validation split apart, and the row paired with full PSI over the same episodes.
     for row in rows {
         for t in &tasks {
             let cell = &row["tasks"][t];
-            assert_eq!(cell["trials"], 2, "{row}");
-            assert!(cell["successes"].as_u64().unwrap() <= 2);
-        }
-    }
-    let trials = r["trials"].as_array().unwrap();
-    assert_eq!(trials.len(), rows.len() * 4 * 2);
-    // Each row's successes are its trials' successes.
-    for row in rows {
-        for t in &tasks {
-            let ok = trials
-                .iter()
-                .filter(|x| {
-                    x["table"] == row["table"]
-                        && x["method"] == row["method"]
-                        && x["tracker"] == row["tracker"]
-                        && x["robot"] == row["robot"]
-                        && x["task"] == *t
-                        && x["success"] == true
-                })
-                .count();
-            assert_eq!(row["tasks"][t]["successes"], ok as u64, "{row}");
+            let split = |test: bool| -> Vec<(String, bool)> {
+                trials
+                    .iter()
+                    .filter(|x| {
+                        x["table"] == row["table"]
+                            && x["method"] == row["method"]
+                            && x["tracker"] == row["tracker"]
+                            && x["robot"] == row["robot"]
+                            && x["task"] == *t
+                            && names(&r["test"][t]).contains(&x["episode"].as_str().unwrap().into())
+                                == test
+                    })
+                    .map(|x| (x["episode"].as_str().unwrap().into(), x["success"] == true))
+                    .collect()
+            };
+            let (test, validation) = (split(true), split(false));
+            let ok = |v: &[(String, bool)]| v.iter().filter(|(_, s)| *s).count() as u64;
+            assert_eq!((cell["trials"].as_u64(), test.len()), (Some(2), 2), "{row}");
+            assert_eq!(cell["successes"], ok(&test), "{row}");
+            assert_eq!(cell["validation"]["trials"], 1, "{row}");
+            assert_eq!(cell["validation"]["successes"], ok(&validation), "{row}");
+            let lo = cell["interval"][0].as_f64().unwrap();
+            let hi = cell["interval"][1].as_f64().unwrap();
+            let rate = ok(&test) as f64 / 2.0;
+            assert!(lo <= rate && rate <= hi && hi - lo > 0.3, "{row}");
+            let full = rows.iter().find(|f| {
+                f["table"] == "ablation"
+                    && f["method"] == "full PSI"
+                    && f["tracker"] == row["tracker"]
+            });
+            match full.filter(|f| *f != row) {
+                Some(f) => {
+                    let p = &cell["vs_full_psi"];
+                    let theirs: Vec<(String, bool)> = trials
+                        .iter()
+                        .filter(|x| {
+                            x["table"] == f["table"]
+                                && x["method"] == f["method"]
+                                && x["tracker"] == f["tracker"]
+                                && x["robot"] == f["robot"]
+                                && x["task"] == *t
+                        })
+                        .map(|x| (x["episode"].as_str().unwrap().into(), x["success"] == true))
+                        .collect();
+                    let won = test
+                        .iter()
+                        .filter(|(e, s)| *s && theirs.contains(&(e.clone(), false)))
+                        .count();
+                    let lost = test
+                        .iter()
+                        .filter(|(e, s)| !*s && theirs.contains(&(e.clone(), true)))
+                        .count();
+                    assert_eq!(
+                        (p["wins"].as_u64(), p["losses"].as_u64()),
+                        (Some(won as u64), Some(lost as u64)),
+                        "{row}"
+                    );
+                    assert_eq!(p["episodes"], 2, "{row}");
+                    let pv = p["p_value"].as_f64().unwrap();
+                    assert!(
+                        if won + lost == 0 {
+                            pv == 1.0
+                        } else {
+                            pv > 0.0 && pv <= 1.0
+                        },
+                        "{row}"
+                    );
+                }
+                None => assert!(cell["vs_full_psi"].is_null(), "{row}"),
+            }
         }
     }
     // Computed, not constant: predictions differ between episodes and policies, and a failed
@@ -163,7 +233,7 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
 fn an_evaluation_without_held_out_episodes_is_refused_by_name() {
     // No held-out episodes, a learning rate of zero, a motion of no duration.
     for (set, named) in [
-        ("evaluate.config.holdout=0", "holdout"),
+        ("evaluate.config.test=0", "test"),
         ("evaluate.config.training.lr=0", "training.lr"),
         ("evaluate.config.duration_s=-1", "duration_s"),
     ] {
@@ -174,6 +244,32 @@ fn an_evaluation_without_held_out_episodes_is_refused_by_name() {
         assert!(e.contains("evaluate") && e.contains(named), "{to}: {e}");
         // The problem points at the override that set the value, not at the file's line.
         assert!(e.contains(&format!("--set {set}")), "{to}: {e}");
+    }
+}
+
+#[test]
+fn a_row_naming_an_unknown_tracker_or_dataset_fails_before_anything_runs() {
+    // Rows read only what their tracker produced: a misspelt name is an error naming it, not
+    // a row scored with the ground truth.
+    for (set, named, input) in [
+        (
+            "evaluate.config.ablation.0.tracker=modle",
+            "modle",
+            "trajectories",
+        ),
+        (
+            "evaluate.config.scaling.samples=data-mdl",
+            "data-mdl",
+            "samples",
+        ),
+    ] {
+        let o = psi(&["run", LAPTOP, "-q", "--set", set]);
+        assert!(!o.status.success(), "{set}");
+        let e = text(&o.stderr);
+        assert!(
+            e.contains("`evaluate`") && e.contains(&format!("no node `{named}` feeds `{input}`")),
+            "{set}: {e}"
+        );
     }
 }
 

@@ -1,7 +1,7 @@
 //! Graph overrides: `--set path=value` changes one value of a graph without editing its file.
 //!
 //! ```text
-//! psi run configs/laptop.yaml --set evaluate.config.holdout=4
+//! psi run configs/laptop.yaml --set evaluate.config.test=4
 //! psi run configs/lab.yaml --set zenoh.listen=tcp/127.0.0.1:7447 --set label.workers=2
 //! ```
 //!
@@ -12,7 +12,7 @@
 //!
 //! Overrides are applied to the parsed document before validation, so an overridden value is
 //! checked exactly as if the file held it; a problem with it names the override
-//! (`--set evaluate.config.holdout=abc: invalid type …`) instead of a line of the file.
+//! (`--set evaluate.config.test=abc: invalid type …`) instead of a line of the file.
 
 use crate::diag::{Problem, override_loc};
 use crate::yaml::{Key, Kind, Loc, Value};
@@ -49,7 +49,7 @@ impl Override {
         };
         let (path, value) = text
             .split_once('=')
-            .ok_or_else(|| fail("expected `path=value`, e.g. `evaluate.config.holdout=4`"))?;
+            .ok_or_else(|| fail("expected `path=value`, e.g. `evaluate.config.test=4`"))?;
         let path: Vec<String> = path.trim().split('.').map(str::to_string).collect();
         if path.iter().any(|s| s.is_empty()) {
             return Err(fail(

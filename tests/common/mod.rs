@@ -46,7 +46,7 @@ pub fn small_laptop(out: &Path, seed: u64) -> Vec<String> {
     let out = out.display();
     let mut set = vec![
         // 320×240 frames: a quarter of the rendering and tracking.
-        "capture.config.episodes=5".to_string(),
+        "capture.config.episodes=6".to_string(),
         format!("capture.config.seed={seed}"),
         "capture.config.width=320".into(),
         "capture.config.height=240".into(),
@@ -56,7 +56,8 @@ pub fn small_laptop(out: &Path, seed: u64) -> Vec<String> {
         format!("report.config.out={out}"),
         format!("pretrain.config.out={out}/policies"),
         format!("train.config.out={out}/policies"),
-        "evaluate.config.holdout=2".into(),
+        "evaluate.config.validation=1".into(),
+        "evaluate.config.test=2".into(),
         "evaluate.config.scaling.demos=[1, 2]".into(),
         "evaluate.config.training.width=32".into(),
         "evaluate.config.training.height=24".into(),

@@ -4,8 +4,13 @@
 //! the prediction requests, the trials — and, once the trials' outcomes are back, to the
 //! tables' rows ([`tabulate`]).
 //!
-//! Per task, the last `holdout` episodes (by episode number) are held out; every policy
-//! trains on the others. Rows (each also counts the training trajectories Simulate
+//! Per task, the last `validation + test` episodes (by episode number) are held out; every
+//! policy trains on the others. The first `validation` of the held-out episodes are the
+//! *validation* split, which tuning may look at; the last `test` are the *test* split, which
+//! the tables report and nobody tunes on. The synthetic episodes' seeds are consecutive
+//! (`capture.synthetic`'s `seed` + index), so the three splits come from disjoint seed
+//! ranges. Every cell gives both splits, the test rate's 95 % Wilson interval and, on the
+//! test split, the row paired with full PSI of the same tracker ([`crate::stats`]). Rows (each also counts the training trajectories Simulate
 //! discarded):
 //! * **ablation**, per tracker: no trajectory filtering (trained on every trajectory), naive
 //!   grasp (the full policy, a random candidate grasp), full PSI;
@@ -30,6 +35,8 @@ use psi_imitate::trainer::TrainConfig;
 use psi_msgs::{ObjectTrajectory, PolicyPrediction};
 use psi_sim::{AnchorGrid, Mode};
 use serde::{Deserialize, Serialize};
+
+use crate::stats::{Paired, Rate, wilson};
 
 /// Which dataset node (of the `samples` input) and tracker node (of `trajectories`) a row uses.
 #[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
@@ -110,8 +117,12 @@ impl Default for Training {
 #[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ExperimentConfig {
-    /// Held-out episodes per task (the paper's validation split: 15).
-    pub holdout: usize,
+    /// Validation episodes per task: the first of the held-out episodes, which tuning may
+    /// look at.
+    pub validation: usize,
+    /// Test episodes per task: the last ones, after the validation split; the tables report
+    /// them and nothing is tuned on them (the paper ran 20 real trials).
+    pub test: usize,
     /// The robot of the ablation, scaling and pretraining rows.
     #[serde(default = "xarm7")]
     pub robot: String,
@@ -144,6 +155,18 @@ pub struct ExperimentConfig {
     /// Seeds the naive baseline's grasp choice.
     #[serde(default)]
     pub seed: u64,
+}
+
+impl ExperimentConfig {
+    /// Every (dataset node, tracker node) pair a row reads, in the config's order.
+    pub fn sources(&self) -> Vec<&Source> {
+        let mut all: Vec<&Source> = self.ablation.iter().collect();
+        all.extend(self.scaling.as_ref().map(|s| &s.source));
+        all.extend(self.embodiments.iter().map(|e| &e.source));
+        all.extend(self.pretraining.as_ref().map(|p| &p.compare));
+        all.extend(&self.reference);
+        all
+    }
 }
 
 fn xarm7() -> String {
@@ -187,8 +210,17 @@ pub struct Collected {
 /// training set.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Cell {
+    /// Successes on the test split.
     pub successes: usize,
+    /// Trials on the test split.
     pub trials: usize,
+    /// The test rate's 95 % Wilson interval.
+    pub interval: [f64; 2],
+    /// The validation split.
+    pub validation: Rate,
+    /// This row against full PSI with the same tracker, paired over the test episodes (none
+    /// for full PSI itself and for trackers without a full PSI row).
+    pub vs_full_psi: Option<Paired>,
     pub discarded: usize,
     pub training_demos: usize,
 }
@@ -218,7 +250,10 @@ pub struct PolicyRun {
 pub struct Results {
     pub config: ExperimentConfig,
     pub tasks: Vec<String>,
+    /// Every held-out episode per task, validation and test.
     pub held_out: BTreeMap<String, Vec<String>>,
+    /// The test split per task (the rest of `held_out` is validation).
+    pub test: BTreeMap<String, Vec<String>>,
     pub rows: Vec<Row>,
     pub trials: Vec<TrialRow>,
     pub policies: Vec<PolicyRun>,
@@ -263,6 +298,18 @@ pub fn held_out_split(data: &Collected, n: usize) -> BTreeMap<String, Vec<String
         .collect()
 }
 
+/// The test split of each task: the last `test` of its held-out episodes (which
+/// [`held_out_split`] lists by episode number).
+pub fn test_split(
+    held_out: &BTreeMap<String, Vec<String>>,
+    test: usize,
+) -> BTreeMap<String, Vec<String>> {
+    held_out
+        .iter()
+        .map(|(t, v)| (t.clone(), v[v.len().saturating_sub(test)..].to_vec()))
+        .collect()
+}
+
 /// A row's cell as planned: which trials count in it, and its training set's size.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct PlannedCell {
@@ -287,7 +334,10 @@ pub struct PlannedRow {
 pub struct Plan {
     pub config: ExperimentConfig,
     pub tasks: Vec<String>,
+    /// Every held-out episode per task, validation and test.
     pub held_out: BTreeMap<String, Vec<String>>,
+    /// The test split per task (the rest of `held_out` is validation).
+    pub test: BTreeMap<String, Vec<String>>,
     pub rows: Vec<PlannedRow>,
     /// Trials that need no run (no policy), by id.
     pub settled: BTreeMap<usize, TrialRow>,
@@ -474,17 +524,18 @@ impl Planner<'_> {
                 (None, None) => duration_of(demo).unwrap_or(task_pace),
                 _ => task_pace,
             };
-            let demo_u = demo
-                .poses
-                .first()
-                .map(|p| Point3::from(p.translation))
-                .unwrap_or_else(Point3::origin);
+            // Only what the row's tracker produced: never the ground truth in its place.
             let (centre, radius, height) = self
                 .data
                 .centres
                 .get(&(tracker.to_string(), name.clone()))
                 .copied()
-                .unwrap_or((demo_u, demo.object_radius_m, demo.object_height_m));
+                .ok_or_else(|| {
+                    format!(
+                        "tracker `{tracker}` sent no trajectory for held-out episode `{name}` \
+                         (the `{table}` row `{method}` needs its first pose)"
+                    )
+                })?;
             let prediction = match key {
                 Some(key) => {
                     frame
@@ -625,10 +676,11 @@ pub fn plan(
     data: &Collected,
     pretrained: Option<&TrainedPolicy>,
 ) -> Result<Planned, String> {
-    let held_out = held_out_split(data, cfg.holdout);
-    if held_out.values().all(Vec::is_empty) {
+    let held_out = held_out_split(data, cfg.validation + cfg.test);
+    let test = test_split(&held_out, cfg.test);
+    if test.values().all(Vec::is_empty) {
         return Err(format!(
-            "no held-out episodes: {} first frames and {} ground-truth trajectories arrived (need both per episode, and `holdout` > 0)",
+            "no test episodes: {} first frames and {} ground-truth trajectories arrived (need both per episode, and `test` > 0)",
             data.frames.len(),
             data.demos.len()
         ));
@@ -807,6 +859,7 @@ pub fn plan(
         config: cfg.clone(),
         tasks,
         held_out,
+        test,
         rows: r.rows,
         settled: r.settled,
         trials: r.trials.len(),
@@ -842,31 +895,68 @@ pub fn tabulate(
             .get(id)
             .or_else(|| outcomes.get(id).map(|o| &o.row))
     };
+    let is_test = |t: &TrialRow| {
+        plan.test
+            .get(&t.task)
+            .is_some_and(|v| v.contains(&t.episode))
+    };
+    // Each planned cell's test trials as (episode, success), for the paired tests.
+    let test_outcomes = |pr: &PlannedRow, task: &str| -> Vec<(String, bool)> {
+        pr.tasks
+            .get(task)
+            .map(|c| {
+                c.trials
+                    .iter()
+                    .filter_map(row_of)
+                    .filter(|t| is_test(t))
+                    .map(|t| (t.episode.clone(), t.success))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
     let mut rows = Vec::new();
     let mut trials = Vec::new();
     for pr in &plan.rows {
+        let full_psi = plan.rows.iter().find(|f| {
+            (f.table.as_str(), f.method.as_str()) == ("ablation", "full PSI")
+                && f.tracker == pr.tracker
+                && f.robot == plan.config.robot
+        });
         let mut tasks = BTreeMap::new();
         for (task, c) in &pr.tasks {
-            let mut successes = 0;
-            for id in &c.trials {
-                if let Some(t) = row_of(id) {
-                    successes += t.success as usize;
-                    trials.push(t.clone());
-                }
+            let (mut test, mut validation) = ((0, 0), (0, 0));
+            for t in c.trials.iter().filter_map(row_of) {
+                let tally = if is_test(t) {
+                    &mut test
+                } else {
+                    &mut validation
+                };
+                tally.0 += t.success as usize;
+                tally.1 += 1;
+                trials.push(t.clone());
             }
+            let vs_full_psi = full_psi
+                .filter(|f| !std::ptr::eq(*f, pr))
+                .map(|f| Paired::of(&test_outcomes(pr, task), &test_outcomes(f, task)));
             tracing::info!(
-                "{} · {} ({}, {}) · {task}: {successes}/{}",
+                "{} · {} ({}, {}) · {task}: test {}/{}, validation {}/{}",
                 pr.table,
                 pr.method,
                 pr.tracker,
                 pr.robot,
-                c.trials.len()
+                test.0,
+                test.1,
+                validation.0,
+                validation.1
             );
             tasks.insert(
                 task.clone(),
                 Cell {
-                    successes,
-                    trials: c.trials.len(),
+                    successes: test.0,
+                    trials: test.1,
+                    interval: wilson(test.0, test.1),
+                    validation: Rate::new(validation.0, validation.1),
+                    vs_full_psi,
                     discarded: c.discarded,
                     training_demos: c.training_demos,
                 },
@@ -911,6 +1001,7 @@ pub fn tabulate(
             config: plan.config.clone(),
             tasks: plan.tasks.clone(),
             held_out: plan.held_out.clone(),
+            test: plan.test.clone(),
             rows,
             trials,
             policies,

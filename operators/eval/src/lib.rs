@@ -21,8 +21,10 @@
 //!    its samples and starting weights), `imitate.predict` runs each trained policy on its
 //!    held-out first frames, `execute.trials` runs each prediction on the simulated arm and
 //!    judges it with the task criterion.
-//! 3. [`experiment::tabulate`] (node `eval.report`): count each row's successes and write
-//!    [`report`]'s folder: `results.json`, `report.md`, pictures.
+//! 3. [`experiment::tabulate`] (node `eval.report`): count each row's successes on the
+//!    validation and the test split, with their Wilson intervals and each row's paired test
+//!    against full PSI ([`stats`]), and write [`report`]'s folder: `results.json`,
+//!    `report.md`, pictures.
 //!
 //! The outcome is the same whatever the placement: jobs are self-contained and seeded, and
 //! the report orders every trial by its id in the plan, not by when it finished.
@@ -30,3 +32,4 @@
 pub mod experiment;
 pub mod operator;
 pub mod report;
+pub mod stats;

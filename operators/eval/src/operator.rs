@@ -69,8 +69,8 @@ impl OperatorDef for PlanOp {
         ]
     }
     fn check(c: &ExperimentConfig) -> Result<(), String> {
-        if c.holdout == 0 {
-            return Err("`holdout` must be at least 1".into());
+        if c.test == 0 {
+            return Err("`test` must be at least 1: the tables report the test split".into());
         }
         if c.ablation.is_empty()
             && c.scaling.is_none()
@@ -113,6 +113,39 @@ impl OperatorDef for PlanOp {
                 b.node
             )
             .into());
+        }
+        // Every row's tracker and dataset must feed this node: a misspelt name would
+        // otherwise plan rows with nothing to read.
+        let feeding = |input: &str| -> Vec<String> {
+            b.inputs
+                .iter()
+                .filter(|(name, _)| name == input)
+                .flat_map(|(_, streams)| streams.iter())
+                .map(|s| s.stream.split('/').next().unwrap_or_default().to_string())
+                .collect()
+        };
+        let (trackers, datasets) = (feeding("trajectories"), feeding("samples"));
+        for src in c.sources() {
+            for (name, input, nodes) in [
+                (&src.tracker, "trajectories", &trackers),
+                (&src.samples, "samples", &datasets),
+            ] {
+                if !nodes.contains(name) {
+                    return Err(format!(
+                        "no node `{name}` feeds `{input}` (it reads {})",
+                        if nodes.is_empty() {
+                            "none".to_string()
+                        } else {
+                            nodes
+                                .iter()
+                                .map(|n| format!("`{n}`"))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        }
+                    )
+                    .into());
+                }
+            }
         }
         Ok(Instance::Operator(Box::new(Planner {
             c: c.clone(),

@@ -334,9 +334,26 @@ pub fn trajectory_plot(k: &Kept, demo: &ObjectTrajectory, path: &Path) -> Result
     Ok(())
 }
 
+/// A cell: the test rate with its interval, the validation rate, and the paired test
+/// against full PSI where there is one.
 fn cell(c: Option<&crate::experiment::Cell>) -> String {
-    c.map(|c| format!("{}/{}", c.successes, c.trials))
-        .unwrap_or_else(|| "–".into())
+    let Some(c) = c else {
+        return "–".into();
+    };
+    let pct = |x: f64| (100.0 * x).round();
+    let mut s = format!(
+        "**{}/{}** {}–{} % · val {}/{}",
+        c.successes,
+        c.trials,
+        pct(c.interval[0]),
+        pct(c.interval[1]),
+        c.validation.successes,
+        c.validation.trials
+    );
+    if let Some(p) = &c.vs_full_psi {
+        let _ = write!(s, " · +{}/−{} p {:.2}", p.wins, p.losses, p.p_value);
+    }
+    s
 }
 
 /// The Markdown report.
@@ -346,7 +363,10 @@ pub fn markdown(r: &Results, out: &Path, pictures: &[(String, String, String)]) 
     let held: Vec<String> = r
         .held_out
         .iter()
-        .map(|(t, v)| format!("{t} {}", v.len()))
+        .map(|(t, v)| {
+            let test = r.test.get(t).map_or(0, Vec::len);
+            format!("{t}: {} validation, {test} test", v.len() - test)
+        })
         .collect();
     let t = &r.config.training;
     let _ = writeln!(
@@ -415,7 +435,7 @@ pub fn markdown(r: &Results, out: &Path, pictures: &[(String, String, String)]) 
     }
     let _ = writeln!(
         s,
-        "Cells: successes/trials on the held-out episodes. *discarded*: training trajectories Simulate discarded, of those available, per task in column order.\n"
+        "Cells: **successes/trials on the test split** (episodes nobody tuned on) with the 95 % Wilson interval; *val*: the validation split (which tuning looked at); *+w/−l p*: against full PSI with the same tracker over the same test episodes, the episodes only this row / only full PSI succeeded on and the exact McNemar p-value. *discarded*: training trajectories Simulate discarded, of those available, per task in column order.\n"
     );
     let mut failures: std::collections::BTreeMap<String, usize> = Default::default();
     for t in r.trials.iter().filter(|t| !t.success) {
