@@ -65,7 +65,7 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
             count("pretraining"),
             count("diagnostics")
         ),
-        (6, 2, 3, 2, 5)
+        (8, 2, 3, 2, 5)
     );
     // Per task, 2 test episodes after 1 validation episode, from disjoint seeds, none trained on.
     let names = |v: &serde_json::Value| -> Vec<String> {
@@ -162,6 +162,39 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
                 None => assert!(cell["vs_full_psi"].is_null(), "{row}"),
             }
         }
+    }
+    // Test-time simulation rehearses full PSI's candidates before each run: at least one a
+    // trial that had a candidate, never more than it had.
+    for t in trials
+        .iter()
+        .filter(|t| t["method"] == "test-time simulation")
+    {
+        let (n, c) = (
+            t["rehearsals"].as_u64().unwrap(),
+            t["candidates"].as_u64().unwrap(),
+        );
+        assert!(
+            n <= c && (c == 0 || t["failure"] == "no-policy" || n >= 1),
+            "{t}"
+        );
+    }
+    assert!(
+        trials
+            .iter()
+            .any(|t| t["method"] == "test-time simulation" && t["rehearsals"].as_u64() > Some(0))
+    );
+    // The grasp head, per ablation tracker and task, scored on the test split's labels.
+    let heads = r["grasp_head"].as_array().unwrap();
+    assert_eq!(heads.len(), 2 * 4);
+    for g in heads {
+        assert!(g["pairs"].as_u64().unwrap() <= 2 * 8, "{g}");
+        assert!(
+            g["accuracy"]
+                .as_f64()
+                .is_some_and(|a| (0.0..=1.0).contains(&a)),
+            "{g}"
+        );
+        assert!(g["top_feasible"]["trials"].as_u64() <= Some(2), "{g}");
     }
     // Computed, not constant: predictions differ between episodes and policies, and a failed
     // trial says why.

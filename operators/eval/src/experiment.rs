@@ -36,6 +36,7 @@ use psi_msgs::{ObjectTrajectory, PolicyPrediction};
 use psi_sim::{AnchorGrid, Mode};
 use serde::{Deserialize, Serialize};
 
+use crate::grasp_head::{GraspHeadScore, GraspLabels, score};
 use crate::stats::{Paired, Rate, wilson};
 
 /// Which dataset node (of the `samples` input) and tracker node (of `trajectories`) a row uses.
@@ -255,6 +256,8 @@ pub struct Results {
     /// The test split per task (the rest of `held_out` is validation).
     pub test: BTreeMap<String, Vec<String>>,
     pub rows: Vec<Row>,
+    /// Full PSI's grasp head on the test split, per tracker and task, against its baselines.
+    pub grasp_head: Vec<GraspHeadScore>,
     pub trials: Vec<TrialRow>,
     pub policies: Vec<PolicyRun>,
     pub seconds: f64,
@@ -339,6 +342,8 @@ pub struct Plan {
     /// The test split per task (the rest of `held_out` is validation).
     pub test: BTreeMap<String, Vec<String>>,
     pub rows: Vec<PlannedRow>,
+    /// The labels full PSI's grasp head is scored on, per ablation tracker and task.
+    pub grasp_labels: Vec<GraspLabels>,
     /// Trials that need no run (no policy), by id.
     pub settled: BTreeMap<usize, TrialRow>,
     /// How many trials `execute.trials` runs.
@@ -373,6 +378,47 @@ struct Planner<'a> {
 }
 
 impl Planner<'_> {
+    /// What the grasp head of `source`'s full PSI row on `task` is scored against: the
+    /// anchors' feasible rates over the kept training trajectories, and the test episodes'
+    /// labels.
+    fn grasp_labels(
+        &self,
+        source: &Source,
+        task: &str,
+        test: &[String],
+    ) -> Result<GraspLabels, String> {
+        let (train, _) = self.training_set(&source.samples, task, false, None)?;
+        let ds = self.dataset(&source.samples)?;
+        let n = train.samples.len().max(1) as f64;
+        let prior = (0..ds.anchors)
+            .map(|k| {
+                let ok = train
+                    .samples
+                    .iter()
+                    .filter(|s| s.grasp.get(k) >= Some(&0.5));
+                ok.count() as f64 / n
+            })
+            .collect();
+        let test = ds
+            .samples
+            .iter()
+            .filter(|s| test.contains(&s.episode))
+            .map(|s| {
+                (
+                    s.episode.clone(),
+                    s.grasp.iter().map(|&g| g >= 0.5).collect(),
+                )
+            })
+            .collect();
+        Ok(GraspLabels {
+            samples: source.samples.clone(),
+            tracker: source.tracker.clone(),
+            task: task.into(),
+            prior,
+            test,
+        })
+    }
+
     fn dataset(&self, node: &str) -> Result<&Dataset, String> {
         self.data.samples.get(node).ok_or_else(|| {
             format!(
@@ -638,6 +684,8 @@ impl Planner<'_> {
                             candidates: 0,
                             generator: String::new(),
                             final_position_error_m: None,
+                            rehearsals: 0,
+                            grasp_probabilities: Vec::new(),
                         },
                     );
                     ids.push(id);
@@ -781,6 +829,8 @@ pub fn plan(
             ("no trajectory filtering", true, Selection::Policy),
             ("naive grasp", false, Selection::Random),
             ("full PSI", false, Selection::Policy),
+            // Beyond the paper: full PSI's policy, its candidates rehearsed in simulation.
+            ("test-time simulation", false, Selection::Simulated),
         ] {
             r.row(
                 "ablation", method, s, &robot, unfiltered, None, sel, init, "",
@@ -850,6 +900,12 @@ pub fn plan(
                 .cloned(),
         )
         .collect();
+    let mut grasp_labels = Vec::new();
+    for s in &cfg.ablation {
+        for (task, names) in &test {
+            grasp_labels.push(r.grasp_labels(s, task, names)?);
+        }
+    }
     let policies = pretrained
         .map(|p| p.key.clone())
         .into_iter()
@@ -861,6 +917,7 @@ pub fn plan(
         held_out,
         test,
         rows: r.rows,
+        grasp_labels,
         settled: r.settled,
         trials: r.trials.len(),
         policies,
@@ -970,6 +1027,24 @@ pub fn tabulate(
             tasks,
         });
     }
+    // Full PSI's grasp head per tracker and task, on its test trials' predictions.
+    let grasp_head = plan
+        .grasp_labels
+        .iter()
+        .map(|gl| {
+            let head: BTreeMap<String, Vec<f32>> = trials
+                .iter()
+                .filter(|t| {
+                    (t.table.as_str(), t.method.as_str()) == ("ablation", "full PSI")
+                        && t.tracker == gl.tracker
+                        && t.task == gl.task
+                        && !t.grasp_probabilities.is_empty()
+                })
+                .map(|t| (t.episode.clone(), t.grasp_probabilities.clone()))
+                .collect();
+            score(gl, &head)
+        })
+        .collect();
     // The first successful and the first failed trial of full PSI per task, in plan order.
     let mut examples: Vec<Kept> = Vec::new();
     for o in outcomes.values() {
@@ -1003,6 +1078,7 @@ pub fn tabulate(
             held_out: plan.held_out.clone(),
             test: plan.test.clone(),
             rows,
+            grasp_head,
             trials,
             policies,
             seconds,

@@ -30,6 +30,7 @@
 //! the report orders every trial by its id in the plan, not by when it finished.
 
 pub mod experiment;
+pub mod grasp_head;
 pub mod operator;
 pub mod report;
 pub mod stats;

@@ -437,6 +437,46 @@ pub fn markdown(r: &Results, out: &Path, pictures: &[(String, String, String)]) 
         s,
         "Cells: **successes/trials on the test split** (episodes nobody tuned on) with the 95 % Wilson interval; *val*: the validation split (which tuning looked at); *+w/−l p*: against full PSI with the same tracker over the same test episodes, the episodes only this row / only full PSI succeeded on and the exact McNemar p-value. *discarded*: training trajectories Simulate discarded, of those available, per task in column order.\n"
     );
+    let tts: Vec<&psi_execute::trials::TrialRow> = r
+        .trials
+        .iter()
+        .filter(|t| t.method == "test-time simulation")
+        .collect();
+    if !tts.is_empty() {
+        let rehearsed: usize = tts.iter().map(|t| t.rehearsals).sum();
+        let _ = writeln!(
+            s,
+            "Test-time simulation rehearsed {:.1} candidates per trial ({rehearsed} in {} trials); each rehearsal is one Simulate pair (milliseconds: `psi sim bench`).\n",
+            rehearsed as f64 / tts.len() as f64,
+            tts.len()
+        );
+    }
+    if !r.grasp_head.is_empty() {
+        let _ = writeln!(
+            s,
+            "## Grasp head\n\nFull PSI's grasp probabilities against Simulate's labels of the test episodes (pairs: episodes × anchors), and the two baselines: chance (AUC 0.50, accuracy 50 %) and the *prior* (each anchor scored by how often it was feasible in the task's kept training trajectories). *top feasible*: episodes whose top-scored anchor is feasible.\n\n| Tracker | Task | pairs (feasible) | AUC | accuracy | prior AUC | prior accuracy | top feasible: head | prior |\n|---|---|---|---|---|---|---|---|---|"
+        );
+        let f = |v: Option<f64>| v.map(|v| format!("{v:.2}")).unwrap_or("–".into());
+        for g in &r.grasp_head {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} ({}) | {} | {:.0} % | {} | {:.0} % | {}/{} | {}/{} |",
+                g.tracker,
+                g.task,
+                g.pairs,
+                g.feasible,
+                f(g.auc),
+                100.0 * g.accuracy,
+                f(g.prior_auc),
+                100.0 * g.prior_accuracy,
+                g.top_feasible.successes,
+                g.top_feasible.trials,
+                g.prior_top_feasible.successes,
+                g.prior_top_feasible.trials
+            );
+        }
+        let _ = writeln!(s);
+    }
     let mut failures: std::collections::BTreeMap<String, usize> = Default::default();
     for t in r.trials.iter().filter(|t| !t.success) {
         *failures

@@ -124,6 +124,65 @@ fn as_anchor(plan: &MotionPlan) -> AnchorGrasp {
     }
 }
 
+/// Test-time simulation: a plan run in Simulate's own pair simulation before the robot runs
+/// it — the labels' settings (the kinematic controller at the plan's pace, no catch-up, every
+/// tick collision-checked), judged by the task criterion against the plan's own object
+/// motion. Whatever the backend (a simulated or a real arm), the rehearsal is psi-sim.
+#[derive(Clone)]
+pub struct Rehearsal {
+    robot: Robot,
+    world: CollisionWorld,
+    settings: PairSettings,
+}
+
+impl Rehearsal {
+    pub fn new(robot: Robot, table_z_m: f64) -> Rehearsal {
+        let mut world = CollisionWorld::new(&robot, Vec::new());
+        world.table_z_m = table_z_m;
+        Rehearsal {
+            robot,
+            world,
+            settings: PairSettings::default(),
+        }
+    }
+
+    /// Whether `plan` succeeds in simulation (a malformed plan does not).
+    pub fn succeeds(&self, plan: &MotionPlan, criterion: Option<&psi_sim::TaskCriterion>) -> bool {
+        if plan.object.len() < 2 || !(plan.fps > 0.0) {
+            return false;
+        }
+        let (world, held) = scene_of(&self.world, plan);
+        let traj = Trajectory {
+            poses: &plan.object,
+            fps: plan.fps,
+        };
+        let (label, _) = execute_recorded(
+            &self.robot,
+            &world,
+            &traj,
+            &held,
+            &as_anchor(plan),
+            criterion,
+            &self.settings,
+        );
+        label.success
+    }
+}
+
+/// The plan's scene in `world` (its obstacles added) and the held object's collision shape.
+fn scene_of(world: &CollisionWorld, plan: &MotionPlan) -> (CollisionWorld, HeldObject) {
+    let world = if plan.obstacles.is_empty() {
+        world.clone()
+    } else {
+        world.with_obstacles(plan.obstacles.iter().map(Obstacle::from_scene).collect())
+    };
+    let (shape, offset) = upright_cylinder(
+        plan.object_radius_m.max(0.005),
+        (plan.object_height_m / 2.0).max(0.005),
+    );
+    (world, HeldObject { shape, offset })
+}
+
 /// The simulated arm: the Simulate step's executor (kinematic controller with parry
 /// collision checks, or rapier multibody dynamics), the same that labelled the pairs.
 pub struct SimulatedRobot {
@@ -182,21 +241,11 @@ impl RobotBackend for SimulatedRobot {
         self.status = RobotStatus::Moving {
             plan: plan.name.clone(),
         };
-        let world = if plan.obstacles.is_empty() {
-            self.world.clone()
-        } else {
-            self.world
-                .with_obstacles(plan.obstacles.iter().map(Obstacle::from_scene).collect())
-        };
+        let (world, held) = scene_of(&self.world, plan);
         let traj = Trajectory {
             poses: &plan.object,
             fps: plan.fps,
         };
-        let (shape, offset) = upright_cylinder(
-            plan.object_radius_m.max(0.005),
-            (plan.object_height_m / 2.0).max(0.005),
-        );
-        let held = HeldObject { shape, offset };
         let anchor = as_anchor(plan);
         let (label, executed, joints) = match self.mode {
             Mode::Kinematic => {

@@ -7,10 +7,10 @@ use psi_msgs::{ObjectTrajectory, PolicyPrediction, Pose};
 use psi_sim::{AnchorGrid, TaskCriterion};
 use serde::{Deserialize, Serialize};
 
-use crate::backend::{BackendError, Execution, RobotBackend};
+use crate::backend::{BackendError, Execution, Rehearsal, RobotBackend};
 use crate::grasps::{AnchorGridGrasps, GraspCandidate, GraspGenerator, GraspScene, for_object};
 use crate::plan::MotionPlan;
-use crate::select::{Chosen, Selection, choose};
+use crate::select::{Chosen, Selection, choose, ranked};
 
 /// What a trial sees of the held-out episode.
 pub struct Observation<'a> {
@@ -64,6 +64,9 @@ pub struct Trial {
     /// `criterion`.
     pub failure: Option<String>,
     pub reason: Option<String>,
+    /// Candidates rehearsed in simulation before the run ([`Selection::Simulated`]).
+    #[serde(default)]
+    pub rehearsals: usize,
 }
 
 /// Everything a trial made, for reports and pictures.
@@ -107,14 +110,35 @@ pub fn anchored_at(demo: &ObjectTrajectory, centre: &Point3<f64>) -> Vec<Isometr
     poses.iter().map(|p| p * to_u).collect()
 }
 
+/// The motion plan of candidate `c` for this observation.
+fn plan_for(
+    obs: &Observation,
+    demo: &ObjectTrajectory,
+    s: &TrialSettings,
+    c: &GraspCandidate,
+) -> MotionPlan {
+    let mut plan =
+        MotionPlan::from_prediction(obs.prediction, &obs.centre, s.duration_s, c.clone());
+    plan.object_radius_m = obs.object_radius_m;
+    plan.object_height_m = obs.object_height_m;
+    plan.obstacles = demo.obstacles.clone();
+    plan
+}
+
 /// Run one trial on `backend`, judged by `criterion` against `demo` (the held-out
 /// demonstration, base frame; it also gives the scene's obstacles and the object's size).
+///
+/// With [`Selection::Simulated`] and a `rehearsal`, each candidate (best-scored first) is
+/// first simulated with the predicted motion and judged by `criterion` against that
+/// prediction — the held-out demonstration is not known at test time — and the first that
+/// succeeds runs; when none does, the best-scored one runs, as in full PSI.
 pub fn run_trial(
     backend: &mut dyn RobotBackend,
     obs: &Observation,
     demo: &ObjectTrajectory,
     criterion: Option<&TaskCriterion>,
     s: &TrialSettings,
+    rehearsal: Option<&Rehearsal>,
 ) -> Result<TrialRecord, BackendError> {
     let p = obs.prediction;
     let (generator, all) = candidates(obs, &s.grid);
@@ -122,7 +146,18 @@ pub fn run_trial(
     let cands: Vec<GraspCandidate> = all.into_iter().filter(|c| backend.reachable(c)).collect();
     let anchors = s.grid.grasps(&obs.centre);
     let seed = s.seed ^ (p.episode as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    let chosen = choose(&cands, &anchors, &p.grasp_probabilities, s.selection, seed);
+    let mut rehearsals = 0;
+    let chosen = match (s.selection, rehearsal) {
+        (Selection::Simulated, Some(sim)) => {
+            let order = ranked(&cands, &anchors, &p.grasp_probabilities);
+            let feasible = order.iter().find(|c| {
+                rehearsals += 1;
+                sim.succeeds(&plan_for(obs, demo, s, &cands[c.candidate]), criterion)
+            });
+            feasible.or(order.first()).cloned()
+        }
+        _ => choose(&cands, &anchors, &p.grasp_probabilities, s.selection, seed),
+    };
     let mut trial = Trial {
         name: p.name.clone(),
         task: p.task.clone(),
@@ -133,6 +168,7 @@ pub fn run_trial(
         success: false,
         failure: None,
         reason: None,
+        rehearsals,
     };
     let Some(c) = chosen else {
         trial.failure = Some("no-candidate".into());
@@ -143,11 +179,7 @@ pub fn run_trial(
             execution: None,
         });
     };
-    let mut plan =
-        MotionPlan::from_prediction(p, &obs.centre, s.duration_s, cands[c.candidate].clone());
-    plan.object_radius_m = obs.object_radius_m;
-    plan.object_height_m = obs.object_height_m;
-    plan.obstacles = demo.obstacles.clone();
+    let plan = plan_for(obs, demo, s, &cands[c.candidate]);
     let e = backend.execute(&plan)?;
     if !e.completed {
         trial.failure = e.failure.clone();

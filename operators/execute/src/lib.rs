@@ -22,7 +22,7 @@
 //! let mut arm = SimulatedRobot::new(robot, Default::default(), 0.0);
 //! let obs = Observation { prediction, centre: nalgebra::Point3::new(0.45, 0.0, 0.06), object_radius_m: 0.033, object_height_m: 0.22, cloud: &[], camera: nalgebra::Point3::new(0.0, 0.0, 0.8), object: Some("bottle") };
 //! let criterion = psi_sim::TaskCriterion::shipped("pick-place")?;
-//! let r = run_trial(&mut arm, &obs, demo, Some(&criterion), &TrialSettings::default())?;
+//! let r = run_trial(&mut arm, &obs, demo, Some(&criterion), &TrialSettings::default(), None)?;
 //! println!("{}: {}", r.trial.name, if r.trial.success { "success" } else { "failure" });
 //! # Ok(()) }
 //! ```

@@ -21,7 +21,7 @@ use psi_sim::AnchorGrid;
 use psi_sim::Mode;
 use serde::{Deserialize, Serialize};
 
-use crate::backend::{DryRun, RobotBackend, SimulatedRobot};
+use crate::backend::{DryRun, Rehearsal, RobotBackend, SimulatedRobot};
 use crate::evaluate::{Observation, TrialSettings, run_trial};
 use crate::plan::{camera_to_base, object_cloud};
 use crate::select::Selection;
@@ -141,6 +141,9 @@ impl OperatorDef for RobotOp {
     }
     fn build(c: &RobotConfig, _b: &BuildInfo) -> Result<Instance, BoxError> {
         let robot = Robot::load(&c.robot)?;
+        // Test-time simulation rehearses in psi-sim whatever the backend.
+        let rehearsal = (c.selection == Selection::Simulated)
+            .then(|| Rehearsal::new(robot.clone(), c.table_z_m));
         let backend: Box<dyn RobotBackend> = match c.backend {
             BackendKind::Simulated => Box::new(SimulatedRobot::new(robot, c.mode, c.table_z_m)),
             BackendKind::DryRun => Box::new(DryRun::new(robot, c.log.clone())),
@@ -148,6 +151,7 @@ impl OperatorDef for RobotOp {
         Ok(Instance::Operator(Box::new(RobotRunner {
             c: c.clone(),
             backend,
+            rehearsal,
             frames: FirstFrames::with_depth(),
             pending: BTreeMap::new(),
         })))
@@ -164,6 +168,7 @@ struct Pending {
 struct RobotRunner {
     c: RobotConfig,
     backend: Box<dyn RobotBackend>,
+    rehearsal: Option<Rehearsal>,
     frames: FirstFrames,
     pending: BTreeMap<String, Pending>,
 }
@@ -212,8 +217,16 @@ impl RobotRunner {
             duration_s: self.c.duration_s,
             seed: self.c.seed,
         };
-        // No criterion: on the robot PC nobody knows the outcome but the arm.
-        let r = run_trial(self.backend.as_mut(), &obs, &traj, None, &settings)?;
+        // No criterion: on the robot PC nobody knows the outcome but the arm (a rehearsal
+        // then checks reach, limits and collisions only).
+        let r = run_trial(
+            self.backend.as_mut(),
+            &obs,
+            &traj,
+            None,
+            &settings,
+            self.rehearsal.as_ref(),
+        )?;
         let (t, e) = (&r.trial, r.execution.as_ref());
         let report = ExecutionReport {
             episode: pred.episode,

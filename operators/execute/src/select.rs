@@ -1,6 +1,8 @@
 //! Choosing the grasp (paper §3.5): each candidate takes the score of the anchor grasp with
 //! the smallest rotation difference, and the best-scored candidate runs. The naive baseline
-//! of the ablation picks a candidate at random instead.
+//! of the ablation picks a candidate at random instead. Test-time simulation (beyond the
+//! paper, which found it too slow at 9.68 s a pair) rehearses the candidates in simulation,
+//! best-scored first, and runs the first that succeeds ([`crate::evaluate::run_trial`]).
 
 use nalgebra::UnitQuaternion;
 use psi_sim::AnchorGrasp;
@@ -19,6 +21,10 @@ pub enum Selection {
     Policy,
     /// A random candidate (the "naive grasp" ablation), seeded.
     Random,
+    /// Test-time simulation: the candidates in [`ranked`] order, each rehearsed in simulation
+    /// with the predicted motion; the first that succeeds runs, and the best-scored one when
+    /// none does.
+    Simulated,
 }
 
 /// The chosen candidate and why.
@@ -59,16 +65,28 @@ fn splitmix(seed: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Choose among `candidates` given the K anchors and the policy's K probabilities; `seed`
-/// drives [`Selection::Random`]. `None` without candidates.
-pub fn choose(
+/// Every candidate with its nearest anchor's score, best first (candidate order among equal
+/// scores).
+pub fn ranked(
     candidates: &[GraspCandidate],
     anchors: &[AnchorGrasp],
     probabilities: &[f32],
-    how: Selection,
-    seed: u64,
-) -> Option<Chosen> {
-    let scored: Vec<Chosen> = candidates
+) -> Vec<Chosen> {
+    let mut scored = scored(candidates, anchors, probabilities);
+    scored.sort_by(|a, b| {
+        b.score
+            .total_cmp(&a.score)
+            .then(a.candidate.cmp(&b.candidate))
+    });
+    scored
+}
+
+fn scored(
+    candidates: &[GraspCandidate],
+    anchors: &[AnchorGrasp],
+    probabilities: &[f32],
+) -> Vec<Chosen> {
+    candidates
         .iter()
         .enumerate()
         .filter_map(|(i, c)| {
@@ -80,9 +98,22 @@ pub fn choose(
                 rotation_difference_rad: d,
             })
         })
-        .collect();
+        .collect()
+}
+
+/// Choose among `candidates` given the K anchors and the policy's K probabilities; `seed`
+/// drives [`Selection::Random`]. `None` without candidates. [`Selection::Simulated`] chooses
+/// as [`Selection::Policy`] here: its rehearsals need the arm ([`crate::evaluate::run_trial`]).
+pub fn choose(
+    candidates: &[GraspCandidate],
+    anchors: &[AnchorGrasp],
+    probabilities: &[f32],
+    how: Selection,
+    seed: u64,
+) -> Option<Chosen> {
+    let scored = scored(candidates, anchors, probabilities);
     match how {
-        Selection::Policy => scored
+        Selection::Policy | Selection::Simulated => scored
             .into_iter()
             .reduce(|best, c| if c.score > best.score { c } else { best }),
         Selection::Random => {

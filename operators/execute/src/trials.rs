@@ -21,7 +21,7 @@ use psi_sim::Mode;
 use psi_sim::{AnchorGrid, TaskCriterion};
 use serde::{Deserialize, Serialize};
 
-use crate::backend::{Execution, SimulatedRobot};
+use crate::backend::{Execution, Rehearsal, SimulatedRobot};
 use crate::evaluate::{Observation, Trial, TrialRecord, TrialSettings, anchored_at, run_trial};
 use crate::grasps::GraspCandidate;
 use crate::plan::{MotionPlan, camera_to_base, object_cloud};
@@ -85,6 +85,13 @@ pub struct TrialRow {
     /// Held-out error of the predicted final position against the demonstration's, metres
     /// (none without a policy).
     pub final_position_error_m: Option<f64>,
+    /// Candidates simulated before the run (test-time simulation; 0 otherwise).
+    #[serde(default)]
+    pub rehearsals: usize,
+    /// The policy's K grasp probabilities for this episode (the grasp head's output; none
+    /// for a replayed demonstration).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub grasp_probabilities: Vec<f32>,
 }
 
 /// Everything a trial made, for the report's pictures.
@@ -206,6 +213,7 @@ impl OperatorDef for TrialsOp {
             predictions: HashMap::new(),
             waiting: BTreeMap::new(),
             robots: HashMap::new(),
+            rehearsals: HashMap::new(),
             criteria: HashMap::new(),
         })))
     }
@@ -228,6 +236,8 @@ struct Trials {
     waiting: BTreeMap<usize, TrialSpec>,
     /// By (robot, mode, table height's bits).
     robots: HashMap<(String, Mode, u64), SimulatedRobot>,
+    /// Test-time simulation per (robot, table height).
+    rehearsals: HashMap<(String, u64), Rehearsal>,
     criteria: HashMap<String, TaskCriterion>,
 }
 
@@ -325,11 +335,24 @@ impl Trials {
             duration_s: s.duration_s,
             seed: s.seed,
         };
+        let rehearsal = match s.selection {
+            Selection::Simulated => {
+                let key = (s.robot.clone(), s.table_z_m.to_bits());
+                if !self.rehearsals.contains_key(&key) {
+                    let r =
+                        Robot::load(&s.robot).map_err(|e| format!("robot `{}`: {e}", s.robot))?;
+                    self.rehearsals
+                        .insert(key.clone(), Rehearsal::new(r, s.table_z_m));
+                }
+                self.rehearsals.get(&key)
+            }
+            _ => None,
+        };
         let arm = self
             .robots
             .get_mut(&arm_key)
             .ok_or_else(|| format!("robot `{}` was never loaded", s.robot))?;
-        let record = run_trial(arm, &obs, &s.demo, Some(&criterion), &settings)?;
+        let record = run_trial(arm, &obs, &s.demo, Some(&criterion), &settings, rehearsal)?;
         let t = &record.trial;
         let start = Isometry3::translation(centre.x, centre.y, centre.z);
         let end_err = match (
@@ -353,6 +376,11 @@ impl Trials {
             candidates: t.candidates,
             generator: t.generator.clone(),
             final_position_error_m: Some(end_err),
+            rehearsals: t.rehearsals,
+            grasp_probabilities: match s.policy {
+                Some(_) => prediction.grasp_probabilities.clone(),
+                None => Vec::new(),
+            },
         };
         let detail = s.keep_detail.then(|| TrialDetail::of(record, prediction));
         Ok(TrialOutcome {

@@ -463,7 +463,6 @@ mod tests {
 
     #[test]
     fn a_link_may_graze_the_standing_object_but_not_sink_into_it() {
-        use parry3d::query::PointQuery;
         let robot = Robot::load("panda").unwrap();
         let world = CollisionWorld::new(&robot, Vec::new());
         let q = robot.home().to_vec();
