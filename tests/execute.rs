@@ -254,6 +254,8 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
         "loss.png",
         "-grasp.png",
         "-trajectory.png",
+        "pictures/success-ablation.png",
+        "## Grasp head",
     ] {
         assert!(md.contains(h), "report.md has no `{h}`");
     }

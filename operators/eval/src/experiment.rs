@@ -1049,9 +1049,15 @@ pub fn tabulate(
     let mut examples: Vec<Kept> = Vec::new();
     for o in outcomes.values() {
         let Some(d) = &o.detail else { continue };
-        if examples.iter().any(|k| {
+        // Per task its first success and first failure, and a picture of every failure kind.
+        let seen_task = examples.iter().any(|k| {
             k.prediction.task == d.prediction.task && k.record.trial.success == d.trial.success
-        }) {
+        });
+        let seen_kind = d.trial.success
+            || examples
+                .iter()
+                .any(|k| k.record.trial.failure == d.trial.failure);
+        if seen_task && seen_kind {
             continue;
         }
         let (record, prediction) = d.clone().into_record();

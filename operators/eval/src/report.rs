@@ -599,10 +599,77 @@ pub fn write(
             pictures.push((format!("{task}, {name}, {}: the failed rollout", k.row), r, format!("Orange: the demonstration; blue: the prediction; green: what the held object did; white: the arm at five instants.{why}")));
         }
     }
+    let charts = success_charts(&outcome.results, out)?;
+    pictures.splice(0..0, charts);
     remove_stale_pictures(&out.join("pictures"), &pictures);
     let md = markdown(&outcome.results, out, &pictures);
     let report = out.join("report.md");
     std::fs::write(&report, md).map_err(io(&report))
+}
+
+/// A bar chart per table: each row's test success rate per task with its 95 % Wilson
+/// interval.
+fn success_charts(r: &Results, out: &Path) -> Result<Vec<(String, String, String)>, ReportError> {
+    const COLOURS: [(u8, u8, u8); 8] = [
+        (160, 160, 160),
+        (255, 140, 0),
+        (40, 90, 255),
+        (20, 170, 60),
+        (200, 60, 160),
+        (120, 80, 40),
+        (0, 170, 190),
+        (230, 200, 0),
+    ];
+    let mut tables: Vec<&str> = Vec::new();
+    for row in &r.rows {
+        if !tables.contains(&row.table.as_str()) {
+            tables.push(&row.table);
+        }
+    }
+    let mut charts = Vec::new();
+    for table in tables {
+        let rows: Vec<&crate::experiment::Row> =
+            r.rows.iter().filter(|x| x.table == table).collect();
+        let series: Vec<psi_imitate::plot::Bars> = rows
+            .iter()
+            .enumerate()
+            .map(|(i, row)| {
+                let name = match row.table.as_str() {
+                    "embodiments" => row.robot.clone(),
+                    _ => format!("{} ({})", row.method, row.tracker),
+                };
+                let values = r
+                    .tasks
+                    .iter()
+                    .map(|t| {
+                        row.tasks.get(t).filter(|c| c.trials > 0).map(|c| {
+                            (
+                                c.successes as f64 / c.trials as f64,
+                                c.interval[0],
+                                c.interval[1],
+                            )
+                        })
+                    })
+                    .collect();
+                (name, COLOURS[i % COLOURS.len()], values)
+            })
+            .collect();
+        let file = format!("pictures/success-{}.png", table.replace(' ', "-"));
+        psi_imitate::plot::bar_chart(
+            &format!("{}: test success rate", capitalise(table)),
+            "success rate (test split)",
+            &r.tasks,
+            &series,
+            &out.join(&file),
+        )?;
+        charts.push((
+            format!("Success rates: {table}"),
+            file,
+            "Bars: successes / trials on the test split; whiskers: the 95 % Wilson interval."
+                .into(),
+        ));
+    }
+    Ok(charts)
 }
 
 /// Delete the PNGs an earlier report left in `dir` that this one did not write (another

@@ -200,9 +200,137 @@ pub fn xy_plot(
     root.present().map_err(|e| err(&e))
 }
 
+/// One series of a [`bar_chart`]: its name, colour, and per group a rate with its interval
+/// (`None`: no bar).
+pub type Bars = (String, (u8, u8, u8), Vec<Option<(f64, f64, f64)>>);
+
+/// Grouped bars of rates in [0, 1] (one group per x label, one bar per series) with their
+/// intervals as error bars.
+pub fn bar_chart(
+    title: &str,
+    y_label: &str,
+    groups: &[String],
+    series: &[Bars],
+    path: &Path,
+) -> Result<(), ImitateError> {
+    register_font();
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| ImitateError::Plot {
+            path: dir.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+    }
+    let err = |e: &dyn std::fmt::Display| ImitateError::Plot {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
+    let width = (160 * groups.len().max(1) as u32 + 40 * series.len() as u32).max(640);
+    let root = BitMapBackend::new(path, (width, 440)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let n = groups.len().max(1) as f64;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(10)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..n, -0.1..1.25)
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .disable_x_axis()
+        .y_desc(y_label)
+        .y_labels(6)
+        .y_label_formatter(&|y| {
+            if *y < -1e-9 || *y > 1.0 + 1e-9 {
+                String::new()
+            } else {
+                format!("{:.0} %", y * 100.0)
+            }
+        })
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(|e| err(&e))?;
+    for (g, name) in groups.iter().enumerate() {
+        chart
+            .draw_series(std::iter::once(Text::new(
+                name.clone(),
+                (g as f64 + 0.4, -0.04),
+                ("sans-serif", 14),
+            )))
+            .map_err(|e| err(&e))?;
+    }
+    let k = series.len().max(1) as f64;
+    let w = 0.8 / k;
+    for (i, (label, (r, g, b), values)) in series.iter().enumerate() {
+        let c = RGBColor(*r, *g, *b);
+        let bars: Vec<(f64, (f64, f64, f64))> = values
+            .iter()
+            .enumerate()
+            .filter_map(|(group, v)| v.map(|v| (group as f64 + 0.1 + i as f64 * w, v)))
+            .filter(|(_, (v, lo, hi))| v.is_finite() && lo.is_finite() && hi.is_finite())
+            .collect();
+        chart
+            .draw_series(bars.iter().map(|&(x, (v, _, _))| {
+                Rectangle::new([(x, 0.0), (x + 0.9 * w, v.clamp(0.0, 1.0))], c.filled())
+            }))
+            .map_err(|e| err(&e))?
+            .label(label.as_str())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], c.filled()));
+        for &(x, (_, lo, hi)) in &bars {
+            let m = x + 0.45 * w;
+            let cap = 0.2 * w;
+            let (lo, hi) = (lo.clamp(0.0, 1.0), hi.clamp(0.0, 1.0));
+            for line in [
+                vec![(m, lo), (m, hi)],
+                vec![(m - cap, lo), (m + cap, lo)],
+                vec![(m - cap, hi), (m + cap, hi)],
+            ] {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        line,
+                        BLACK.stroke_width(1),
+                    )))
+                    .map_err(|e| err(&e))?;
+            }
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 12))
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bar_chart_is_a_png_of_its_size() {
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("bars.png");
+        let groups: Vec<String> = ["pick-place", "pour"].map(String::from).to_vec();
+        let series = vec![
+            (
+                "full PSI".to_string(),
+                (40, 90, 255),
+                vec![Some((0.8, 0.58, 0.92)), Some((0.65, 0.43, 0.82))],
+            ),
+            (
+                "naive grasp".to_string(),
+                (255, 140, 0),
+                vec![None, Some((f64::NAN, 0.0, 1.0))],
+            ),
+        ];
+        bar_chart("rates", "success", &groups, &series, &path).unwrap();
+        let img = image::open(&path).unwrap();
+        assert_eq!((img.width(), img.height()), (640, 440));
+    }
 
     #[test]
     fn the_curve_is_a_png() {
