@@ -161,6 +161,17 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
                 }
                 None => assert!(cell["vs_full_psi"].is_null(), "{row}"),
             }
+            // Embodiments are also counted on the episodes the xArm7 can perform.
+            let pre = &cell["prefiltered"];
+            if row["table"] == "embodiments" {
+                let (k, n) = (
+                    pre["successes"].as_u64().unwrap(),
+                    pre["trials"].as_u64().unwrap(),
+                );
+                assert!(k <= n && n <= 2 && k <= ok(&test), "{row}");
+            } else {
+                assert!(pre.is_null(), "{row}");
+            }
         }
     }
     // Test-time simulation rehearses full PSI's candidates before each run: at least one a

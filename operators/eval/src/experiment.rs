@@ -222,6 +222,10 @@ pub struct Cell {
     /// This row against full PSI with the same tracker, paired over the test episodes (none
     /// for full PSI itself and for trackers without a full PSI row).
     pub vs_full_psi: Option<Paired>,
+    /// Embodiment rows: the test episodes whose trajectory the ablation's robot (the xArm7)
+    /// can perform, as the paper filters them before comparing embodiments.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prefiltered: Option<Rate>,
     pub discarded: usize,
     pub training_demos: usize,
 }
@@ -344,6 +348,10 @@ pub struct Plan {
     pub rows: Vec<PlannedRow>,
     /// The labels full PSI's grasp head is scored on, per ablation tracker and task.
     pub grasp_labels: Vec<GraspLabels>,
+    /// Per tracker and task, the test episodes whose trajectory Simulate keeps on the
+    /// ablation's robot (the embodiment table's filter).
+    #[serde(default)]
+    pub feasible_on_robot: BTreeMap<String, BTreeMap<String, Vec<String>>>,
     /// Trials that need no run (no policy), by id.
     pub settled: BTreeMap<usize, TrialRow>,
     /// How many trials `execute.trials` runs.
@@ -901,9 +909,21 @@ pub fn plan(
         )
         .collect();
     let mut grasp_labels = Vec::new();
+    let mut feasible_on_robot: BTreeMap<String, BTreeMap<String, Vec<String>>> = BTreeMap::new();
     for s in &cfg.ablation {
         for (task, names) in &test {
             grasp_labels.push(r.grasp_labels(s, task, names)?);
+            let kept = r
+                .dataset(&s.samples)?
+                .samples
+                .iter()
+                .filter(|x| x.kept && names.contains(&x.episode))
+                .map(|x| x.episode.clone())
+                .collect();
+            feasible_on_robot
+                .entry(s.tracker.clone())
+                .or_default()
+                .insert(task.clone(), kept);
         }
     }
     let policies = pretrained
@@ -918,6 +938,7 @@ pub fn plan(
         test,
         rows: r.rows,
         grasp_labels,
+        feasible_on_robot,
         settled: r.settled,
         trials: r.trials.len(),
         policies,
@@ -995,6 +1016,15 @@ pub fn tabulate(
             let vs_full_psi = full_psi
                 .filter(|f| !std::ptr::eq(*f, pr))
                 .map(|f| Paired::of(&test_outcomes(pr, task), &test_outcomes(f, task)));
+            let prefiltered = (pr.table == "embodiments")
+                .then(|| plan.feasible_on_robot.get(&pr.tracker)?.get(task))
+                .flatten()
+                .map(|keep| {
+                    let t = test_outcomes(pr, task);
+                    let kept: Vec<&(String, bool)> =
+                        t.iter().filter(|(e, _)| keep.contains(e)).collect();
+                    Rate::new(kept.iter().filter(|(_, s)| *s).count(), kept.len())
+                });
             tracing::info!(
                 "{} · {} ({}, {}) · {task}: test {}/{}, validation {}/{}",
                 pr.table,
@@ -1014,6 +1044,7 @@ pub fn tabulate(
                     interval: wilson(test.0, test.1),
                     validation: Rate::new(validation.0, validation.1),
                     vs_full_psi,
+                    prefiltered,
                     discarded: c.discarded,
                     training_demos: c.training_demos,
                 },
