@@ -19,9 +19,8 @@ pub fn register_font() {
     });
 }
 
-/// Plot L_traj and L_grasp over the run's epochs (log scale), one colour per loss, stages
-/// separated by a vertical line.
-pub fn loss_curve(history: &[EpochLoss], path: &Path) -> Result<(), ImitateError> {
+/// Ready to draw into `path`: the font registered, the folder there.
+fn prepare(path: &Path) -> Result<(), ImitateError> {
     register_font();
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| ImitateError::Plot {
@@ -29,10 +28,22 @@ pub fn loss_curve(history: &[EpochLoss], path: &Path) -> Result<(), ImitateError
             reason: e.to_string(),
         })?;
     }
-    let err = |e: &dyn std::fmt::Display| ImitateError::Plot {
+    Ok(())
+}
+
+/// Plotters' errors as [`ImitateError::Plot`] naming `path`.
+fn plot_error(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> ImitateError + '_ {
+    move |e| ImitateError::Plot {
         path: path.to_path_buf(),
         reason: e.to_string(),
-    };
+    }
+}
+
+/// Plot L_traj and L_grasp over the run's epochs (log scale), one colour per loss, stages
+/// separated by a vertical line.
+pub fn loss_curve(history: &[EpochLoss], path: &Path) -> Result<(), ImitateError> {
+    prepare(path)?;
+    let err = plot_error(path);
     let root = BitMapBackend::new(path, (800, 450)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let n = history.len().max(1);
@@ -116,17 +127,8 @@ pub fn xy_plot(
     panels: &[(String, String, String, Vec<Line>)],
     path: &Path,
 ) -> Result<(), ImitateError> {
-    register_font();
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| ImitateError::Plot {
-            path: dir.to_path_buf(),
-            reason: e.to_string(),
-        })?;
-    }
-    let err = |e: &dyn std::fmt::Display| ImitateError::Plot {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    };
+    prepare(path)?;
+    let err = plot_error(path);
     let root =
         BitMapBackend::new(path, (420 * panels.len().max(1) as u32, 400)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
@@ -213,19 +215,13 @@ pub fn bar_chart(
     series: &[Bars],
     path: &Path,
 ) -> Result<(), ImitateError> {
-    register_font();
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| ImitateError::Plot {
-            path: dir.to_path_buf(),
-            reason: e.to_string(),
-        })?;
-    }
-    let err = |e: &dyn std::fmt::Display| ImitateError::Plot {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    };
+    prepare(path)?;
+    let err = plot_error(path);
     let width = (160 * groups.len().max(1) as u32 + 40 * series.len() as u32).max(640);
-    let root = BitMapBackend::new(path, (width, 440)).into_drawing_area();
+    // Room above 100 % for the legend, a row per series.
+    let height = 480 + 20 * series.len() as u32;
+    let top = 1.08 + 0.05 * series.len() as f64;
+    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let n = groups.len().max(1) as f64;
     let mut chart = ChartBuilder::on(&root)
@@ -233,7 +229,7 @@ pub fn bar_chart(
         .margin(12)
         .x_label_area_size(10)
         .y_label_area_size(50)
-        .build_cartesian_2d(0.0..n, -0.1..1.25)
+        .build_cartesian_2d(0.0..n, -0.1..top)
         .map_err(|e| err(&e))?;
     chart
         .configure_mesh()
@@ -329,7 +325,7 @@ mod tests {
         ];
         bar_chart("rates", "success", &groups, &series, &path).unwrap();
         let img = image::open(&path).unwrap();
-        assert_eq!((img.width(), img.height()), (640, 440));
+        assert_eq!((img.width(), img.height()), (640, 520));
     }
 
     #[test]
