@@ -15,9 +15,11 @@
 #     simulated arm → the task criterion) → report (eval.report: the tables in report/).
 #
 # Laptop scale (the paper's in configs/paper.yaml): 12 training demos per task instead of
-# 35, 8 held out instead of 15 (the paper evaluates 20 real trials). 8 % of the episodes are
-# hard cases for tracking (capture's default): seed 6 of each task's training episodes (the
-# hand occludes the object) and seed 18 of the held-out ones (fast motion). The task episodes are
+# 35; 8 validation episodes (seeds 12–19: the settings below were tuned on them) and 20 test
+# episodes (seeds 20–39: reported, never tuned on; the paper evaluates 20 real trials). 8 % of
+# the episodes are hard cases for tracking (capture's default): seed 6 of each task's training
+# episodes (the hand occludes the object), seed 18 of the validation ones (fast motion) and
+# seed 31 of the test ones. The task episodes are
 # 640×480 like the paper's D455 video: at 320×240 the 1.6 cm ladle handle is 4–5 px wide and
 # the 2 cm marker 8–10 px, and the trackers lost them in half the stir and draw episodes. The
 # trackers erode no mask pixels (synthetic masks are exact; the paper's 5×5 erosion leaves
