@@ -196,16 +196,20 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
     );
     // The grasp head, per ablation tracker and task, scored on the test split's labels.
     let heads = r["grasp_head"].as_array().unwrap();
-    assert_eq!(heads.len(), 2 * 4);
+    assert_eq!(heads.len(), 2 * 4 * 2);
     for g in heads {
-        assert!(g["pairs"].as_u64().unwrap() <= 2 * 8, "{g}");
+        let episodes = if g["split"] == "test" { 2 } else { 1 };
+        assert!(g["pairs"].as_u64().unwrap() <= episodes * 8, "{g}");
         assert!(
             g["accuracy"]
                 .as_f64()
                 .is_some_and(|a| (0.0..=1.0).contains(&a)),
             "{g}"
         );
-        assert!(g["top_feasible"]["trials"].as_u64() <= Some(2), "{g}");
+        assert!(
+            g["top_feasible"]["trials"].as_u64() <= Some(episodes),
+            "{g}"
+        );
     }
     // Computed, not constant: predictions differ between episodes and policies, and a failed
     // trial says why.

@@ -387,8 +387,8 @@ struct Planner<'a> {
 
 impl Planner<'_> {
     /// What the grasp head of `source`'s full PSI row on `task` is scored against: the
-    /// anchors' feasible rates over the kept training trajectories, and the test episodes'
-    /// labels.
+    /// anchors' feasible rates over the kept training trajectories, and the validation and
+    /// test episodes' labels.
     fn grasp_labels(
         &self,
         source: &Source,
@@ -407,23 +407,26 @@ impl Planner<'_> {
                 ok.count() as f64 / n
             })
             .collect();
-        let test = ds
-            .samples
-            .iter()
-            .filter(|s| test.contains(&s.episode))
-            .map(|s| {
-                (
-                    s.episode.clone(),
-                    s.grasp.iter().map(|&g| g >= 0.5).collect(),
-                )
-            })
-            .collect();
+        let held = self.held_out.get(task).cloned().unwrap_or_default();
+        let labels_of = |keep: &dyn Fn(&str) -> bool| -> BTreeMap<String, Vec<bool>> {
+            ds.samples
+                .iter()
+                .filter(|s| keep(&s.episode))
+                .map(|s| {
+                    (
+                        s.episode.clone(),
+                        s.grasp.iter().map(|&g| g >= 0.5).collect(),
+                    )
+                })
+                .collect()
+        };
         Ok(GraspLabels {
             samples: source.samples.clone(),
             tracker: source.tracker.clone(),
             task: task.into(),
             prior,
-            test,
+            test: labels_of(&|e| test.iter().any(|t| t == e)),
+            validation: labels_of(&|e| held.iter().any(|h| h == e) && !test.iter().any(|t| t == e)),
         })
     }
 
@@ -1058,11 +1061,11 @@ pub fn tabulate(
             tasks,
         });
     }
-    // Full PSI's grasp head per tracker and task, on its test trials' predictions.
-    let grasp_head = plan
-        .grasp_labels
+    // Full PSI's grasp head per tracker, task and split, on its trials' predictions.
+    let grasp_head = ["test", "validation"]
         .iter()
-        .map(|gl| {
+        .flat_map(|split| plan.grasp_labels.iter().map(move |gl| (*split, gl)))
+        .map(|(split, gl)| {
             let head: BTreeMap<String, Vec<f32>> = trials
                 .iter()
                 .filter(|t| {
@@ -1073,7 +1076,7 @@ pub fn tabulate(
                 })
                 .map(|t| (t.episode.clone(), t.grasp_probabilities.clone()))
                 .collect();
-            score(gl, &head)
+            score(gl, split, &head)
         })
         .collect();
     // The first successful and the first failed trial of full PSI per task, in plan order.

@@ -5,7 +5,8 @@
 //! * **prior**: each anchor scored by how often it was feasible in the task's kept training
 //!   trajectories — what a head that ignores the image would learn at best.
 //!
-//! Per (tracker, task), on the test split: the head's and the prior's AUC (the probability
+//! Per (tracker, task) and split (validation, which tuning the head may look at, and test):
+//! the head's and the prior's AUC (the probability
 //! that a feasible pair scores above an infeasible one, ties counting ½; the Mann–Whitney
 //! statistic) and accuracy at 0.5, and how often each one's top-scored anchor is feasible —
 //! the choice it would make among the anchors themselves.
@@ -27,6 +28,9 @@ pub struct GraspLabels {
     pub prior: Vec<f64>,
     /// Each test episode's K labels.
     pub test: BTreeMap<String, Vec<bool>>,
+    /// Each validation episode's K labels.
+    #[serde(default)]
+    pub validation: BTreeMap<String, Vec<bool>>,
 }
 
 /// The grasp head of one full PSI row on one task's test split.
@@ -34,6 +38,8 @@ pub struct GraspLabels {
 pub struct GraspHeadScore {
     pub tracker: String,
     pub task: String,
+    /// `validation` or `test`.
+    pub split: String,
     /// Scored (episode, anchor) pairs, and how many of them are feasible.
     pub pairs: usize,
     pub feasible: usize,
@@ -82,11 +88,20 @@ fn top(scores: &[f64]) -> Option<usize> {
     (0..scores.len()).reduce(|best, k| if scores[k] > scores[best] { k } else { best })
 }
 
-/// Scores the head's probabilities per test episode (`head`) against `labels`.
-pub fn score(labels: &GraspLabels, head: &BTreeMap<String, Vec<f32>>) -> GraspHeadScore {
+/// Scores the head's probabilities per episode (`head`) against the labels of `split`
+/// (`validation` or `test`).
+pub fn score(
+    labels: &GraspLabels,
+    split: &str,
+    head: &BTreeMap<String, Vec<f32>>,
+) -> GraspHeadScore {
     let (mut by_head, mut by_prior) = (Vec::new(), Vec::new());
     let (mut top_ok, mut prior_ok, mut episodes) = (0, 0, 0);
-    for (episode, l) in &labels.test {
+    let episodes_of = match split {
+        "validation" => &labels.validation,
+        _ => &labels.test,
+    };
+    for (episode, l) in episodes_of {
         let Some(p) = head.get(episode) else { continue };
         let p: Vec<f64> = p.iter().map(|&x| x as f64).collect();
         episodes += 1;
@@ -101,6 +116,7 @@ pub fn score(labels: &GraspLabels, head: &BTreeMap<String, Vec<f32>>) -> GraspHe
     GraspHeadScore {
         tracker: labels.tracker.clone(),
         task: labels.task.clone(),
+        split: split.into(),
         pairs: by_head.len(),
         feasible: by_head.iter().filter(|s| s.1).count(),
         auc: auc(&by_head),
@@ -143,6 +159,9 @@ mod tests {
             ]
             .into_iter()
             .collect(),
+            validation: [("pour-12".to_string(), vec![false, false, true])]
+                .into_iter()
+                .collect(),
         };
         let head: BTreeMap<String, Vec<f32>> = [
             ("pour-20".to_string(), vec![0.1, 0.7, 0.8]),
@@ -150,7 +169,7 @@ mod tests {
         ]
         .into_iter()
         .collect();
-        let s = score(&labels, &head);
+        let s = score(&labels, "test", &head);
         assert_eq!((s.pairs, s.feasible), (6, 3));
         assert_eq!((s.auc, s.accuracy), (Some(1.0), 1.0));
         // The prior puts anchor 0 first: wrong on pour-20, right on pour-21.
@@ -160,5 +179,11 @@ mod tests {
         );
         assert_eq!(s.top_feasible.trials, 2);
         assert!(s.prior_auc.unwrap() < 1.0);
+        // The validation split is scored apart: no prediction for pour-12, nothing scored.
+        let v = score(&labels, "validation", &head);
+        assert_eq!(
+            (v.split.as_str(), v.pairs, v.top_feasible.trials),
+            ("validation", 0, 0)
+        );
     }
 }

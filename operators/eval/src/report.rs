@@ -460,7 +460,7 @@ pub fn markdown(r: &Results, out: &Path, pictures: &[(String, String, String)]) 
             "## Grasp head\n\nFull PSI's grasp probabilities against Simulate's labels of the test episodes (pairs: episodes × anchors), and the two baselines: chance (AUC 0.50, accuracy 50 %) and the *prior* (each anchor scored by how often it was feasible in the task's kept training trajectories). *top feasible*: episodes whose top-scored anchor is feasible.\n\n| Tracker | Task | pairs (feasible) | AUC | accuracy | prior AUC | prior accuracy | top feasible: head | prior |\n|---|---|---|---|---|---|---|---|---|"
         );
         let f = |v: Option<f64>| v.map(|v| format!("{v:.2}")).unwrap_or("–".into());
-        for g in &r.grasp_head {
+        for g in r.grasp_head.iter().filter(|g| g.split == "test") {
             let _ = writeln!(
                 s,
                 "| {} | {} | {} ({}) | {} | {:.0} % | {} | {:.0} % | {}/{} | {}/{} |",
