@@ -88,25 +88,26 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
     assert_eq!(trials.len(), rows.len() * 4 * 3);
     // Each cell counts its trials: successes on the test split with the Wilson interval,
     // the validation split apart, and the row paired with full PSI over the same episodes.
+    // A row's (episode, success) trials of one task.
+    let outcomes = |row: &serde_json::Value, task: &str| -> Vec<(String, bool)> {
+        trials
+            .iter()
+            .filter(|x| {
+                ["table", "method", "tracker", "robot"]
+                    .iter()
+                    .all(|k| x[*k] == row[*k])
+                    && x["task"] == task
+            })
+            .map(|x| (x["episode"].as_str().unwrap().into(), x["success"] == true))
+            .collect()
+    };
     for row in rows {
         for t in &tasks {
             let cell = &row["tasks"][t];
-            let split = |test: bool| -> Vec<(String, bool)> {
-                trials
-                    .iter()
-                    .filter(|x| {
-                        x["table"] == row["table"]
-                            && x["method"] == row["method"]
-                            && x["tracker"] == row["tracker"]
-                            && x["robot"] == row["robot"]
-                            && x["task"] == *t
-                            && names(&r["test"][t]).contains(&x["episode"].as_str().unwrap().into())
-                                == test
-                    })
-                    .map(|x| (x["episode"].as_str().unwrap().into(), x["success"] == true))
-                    .collect()
-            };
-            let (test, validation) = (split(true), split(false));
+            let test_names = names(&r["test"][t]);
+            let (test, validation): (Vec<_>, Vec<_>) = outcomes(row, t)
+                .into_iter()
+                .partition(|(e, _)| test_names.contains(e));
             let ok = |v: &[(String, bool)]| v.iter().filter(|(_, s)| *s).count() as u64;
             assert_eq!((cell["trials"].as_u64(), test.len()), (Some(2), 2), "{row}");
             assert_eq!(cell["successes"], ok(&test), "{row}");
@@ -124,17 +125,7 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
             match full.filter(|f| *f != row) {
                 Some(f) => {
                     let p = &cell["vs_full_psi"];
-                    let theirs: Vec<(String, bool)> = trials
-                        .iter()
-                        .filter(|x| {
-                            x["table"] == f["table"]
-                                && x["method"] == f["method"]
-                                && x["tracker"] == f["tracker"]
-                                && x["robot"] == f["robot"]
-                                && x["task"] == *t
-                        })
-                        .map(|x| (x["episode"].as_str().unwrap().into(), x["success"] == true))
-                        .collect();
+                    let theirs = outcomes(f, t);
                     let won = test
                         .iter()
                         .filter(|(e, s)| *s && theirs.contains(&(e.clone(), false)))
