@@ -245,6 +245,21 @@ impl Head {
         }
     }
 
+    /// The same head with its output layer set to `logits` whatever the input: zero weights,
+    /// `logits` as the bias (one per output). The hidden layers keep their weights, so the
+    /// output weights still get gradients and learn from there.
+    pub fn starting_at(mut self, logits: &[f32]) -> Head {
+        let weight = self.out.weight.val();
+        let device = weight.device();
+        let dims = weight.dims();
+        self.out.weight = burn::module::Param::from_tensor(Tensor::zeros(dims, &device));
+        let bias = TensorData::new(logits.to_vec(), [logits.len()]);
+        self.out.bias = Some(burn::module::Param::from_tensor(Tensor::from_data(
+            bias, &device,
+        )));
+        self
+    }
+
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         let x = self.relu.forward(self.l1.forward(x));
         let x = self.relu.forward(self.l2.forward(x));

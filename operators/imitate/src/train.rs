@@ -51,6 +51,15 @@ pub struct Stage {
     /// Train the grasp head only; everything else is frozen.
     #[serde(default)]
     pub grasp_head_only: bool,
+    /// Start the grasp head's output layer at the prior before the stage's first epoch: zero
+    /// weights and, for anchor k, the bias logit((f_k + 1) / (n + 2)) of its feasible count
+    /// f_k among the n training samples (Laplace's rule, finite where an anchor is always or
+    /// never feasible). The head then begins where a head that ignores the image ends — each
+    /// anchor scored by how often it worked — and its training moves it only as far as the
+    /// features tell it more; a freshly drawn output layer instead starts anywhere, and a
+    /// laptop schedule's few steps at 0.1× lr leave it near there.
+    #[serde(default)]
+    pub from_prior: bool,
 }
 
 fn one() -> f64 {
@@ -75,12 +84,14 @@ impl Schedule {
                     loss: Loss::Trajectory,
                     lr_scale: 1.0,
                     grasp_head_only: false,
+                    from_prior: false,
                 },
                 Stage {
                     epochs: 500,
                     loss: Loss::Grasp,
                     lr_scale: 0.1,
                     grasp_head_only: true,
+                    from_prior: true,
                 },
             ],
         }
@@ -96,12 +107,14 @@ impl Schedule {
                     loss: Loss::Trajectory,
                     lr_scale: 1.0,
                     grasp_head_only: false,
+                    from_prior: false,
                 },
                 Stage {
                     epochs: 200,
                     loss: Loss::Both { grasp_weight: 0.01 },
                     lr_scale: 1.0,
                     grasp_head_only: false,
+                    from_prior: false,
                 },
             ],
         }
@@ -327,6 +340,24 @@ pub fn bce_logits(logits: Tensor<2>, labels: Tensor<2>) -> Tensor<1> {
     let stable = logits.clone().clamp_min(0.0) - logits.clone() * labels
         + logits.abs().neg().exp().add_scalar(1.0).log();
     stable.mean()
+}
+
+/// Per anchor, logit((f + 1) / (n + 2)) of its f feasible labels among the n rows of
+/// `labels` `[n, K]` (see [`Stage::from_prior`]).
+pub fn prior_logits(labels: &Tensor<2>) -> Vec<f32> {
+    let [n, k] = labels.dims();
+    let values = labels
+        .clone()
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap_or_default();
+    (0..k)
+        .map(|a| {
+            let feasible: f32 = (0..n).filter_map(|i| values.get(i * k + a)).sum();
+            let p = (feasible + 1.0) / (n as f32 + 2.0);
+            (p / (1.0 - p)).ln()
+        })
+        .collect()
 }
 
 /// The losses of one epoch (the mean over its batches).

@@ -440,6 +440,12 @@ pub fn train(
         let lr = cfg.optim.lr * stage.lr_scale;
         let t0 = Instant::now();
         let mut optim_state = optim.take().unwrap_or_else(|| adamw(&cfg.optim).init());
+        if stage.from_prior && info.epoch == 0 {
+            policy.grasp = policy
+                .grasp
+                .clone()
+                .starting_at(&crate::train::prior_logits(&data.grasp));
+        }
         // A frozen encoder's outputs are constants: compute them once for the head-only stage.
         let cached = stage.grasp_head_only.then(|| {
             burn::tensor::Tensor::from_inner(frozen_features(&policy, &data, 64).detach())
@@ -665,6 +671,7 @@ mod tests {
             loss: Loss::Trajectory,
             lr_scale: 1.0,
             grasp_head_only: false,
+            from_prior: false,
         }
     }
 
@@ -674,6 +681,7 @@ mod tests {
             loss: Loss::Grasp,
             lr_scale: 1.0,
             grasp_head_only: true,
+            from_prior: false,
         }
     }
 
@@ -732,6 +740,31 @@ mod tests {
                     out.grasp_probabilities,
                     s.grasp
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn a_head_stage_from_the_prior_starts_every_input_at_each_anchors_training_rate() {
+        // tiny_set's labels: anchor k feasible on samples i with (k + i) odd. Of 3 samples,
+        // anchors 0 and 2 are feasible on 1, anchors 1 and 3 on 2.
+        let ds = tiny_set(3);
+        let mut stage = head(1);
+        stage.from_prior = true;
+        // A learning rate too small to move it: what the head starts from.
+        let t = go(
+            &config(vec![traj(1), stage], 1e-12),
+            &ds,
+            Start::Fresh,
+            None,
+        );
+        let p = crate::infer::Predictor::new(t.policy, t.info);
+        let laplace = |f: f32| (f + 1.0) / (3.0 + 2.0);
+        let want = [laplace(1.0), laplace(2.0), laplace(1.0), laplace(2.0)];
+        for s in &ds.samples {
+            let out = p.predict(&s.image, &s.mask, 32, 24, [5.0, 20.0]).unwrap();
+            for (got, want) in out.grasp_probabilities.iter().zip(want) {
+                assert!((got - want).abs() < 1e-4, "{:?}", out.grasp_probabilities);
             }
         }
     }
