@@ -65,7 +65,7 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
             count("pretraining"),
             count("diagnostics")
         ),
-        (8, 2, 3, 2, 5)
+        (8, 4, 6, 4, 5)
     );
     // Per task, 2 test episodes after 1 validation episode, from disjoint seeds, none trained on.
     let names = |v: &serde_json::Value| -> Vec<String> {
@@ -167,10 +167,12 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
     }
     // Test-time simulation rehearses full PSI's candidates before each run: at least one a
     // trial that had a candidate, never more than it had.
-    for t in trials
-        .iter()
-        .filter(|t| t["method"] == "test-time simulation")
-    {
+    let rehearsed = |t: &&serde_json::Value| {
+        t["method"]
+            .as_str()
+            .is_some_and(|m| m.ends_with("test-time simulation"))
+    };
+    for t in trials.iter().filter(rehearsed) {
         let (n, c) = (
             t["rehearsals"].as_u64().unwrap(),
             t["candidates"].as_u64().unwrap(),
@@ -185,6 +187,28 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
             .iter()
             .any(|t| t["method"] == "test-time simulation" && t["rehearsals"].as_u64() > Some(0))
     );
+    // Every table has its test-time simulation rows, and each row's cost adds up the trials
+    // it ran (a task without a policy runs none).
+    let costs = r["test_time_simulation"].as_array().unwrap();
+    assert_eq!(costs.len(), 2 + 2 + 3 + 2);
+    for c in costs {
+        let of_row: Vec<&serde_json::Value> = trials
+            .iter()
+            .filter(|t| {
+                ["table", "method", "tracker"]
+                    .iter()
+                    .all(|k| t[*k] == c[*k])
+                    && t["failure"] != "no-policy"
+            })
+            .collect();
+        assert_eq!(c["trials"].as_u64(), Some(of_row.len() as u64), "{c}");
+        let n: u64 = of_row
+            .iter()
+            .map(|t| t["rehearsals"].as_u64().unwrap())
+            .sum();
+        assert_eq!(c["rehearsals"].as_u64(), Some(n), "{c}");
+        assert!(c["seconds"].as_f64().is_some_and(|s| s >= 0.0), "{c}");
+    }
     // The grasp head, per ablation tracker and task, scored on the test split's labels.
     let heads = r["grasp_head"].as_array().unwrap();
     assert_eq!(heads.len(), 2 * 4 * 2);

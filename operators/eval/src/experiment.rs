@@ -98,6 +98,11 @@ pub struct Training {
     /// A linear path from the goal features to the waypoints, fitted by least squares before
     /// training (`psi_imitate::net::PolicyConfig::goal_skip`; not the paper's network).
     pub goal_skip: bool,
+    /// The grasp-head stage's epochs, replacing the task schedule's 500 × `epochs_scale`: the
+    /// head trains alone on cached features, so its epochs cost little.
+    pub grasp_epochs: Option<usize>,
+    /// The grasp-head stage's learning rate as a multiple of `lr` (unset: the paper's 0.1).
+    pub grasp_lr_scale: Option<f64>,
 }
 
 impl Default for Training {
@@ -110,6 +115,8 @@ impl Default for Training {
             lr: None,
             seed: 0,
             goal_skip: false,
+            grasp_epochs: None,
+            grasp_lr_scale: None,
         }
     }
 }
@@ -262,6 +269,9 @@ pub struct Results {
     pub rows: Vec<Row>,
     /// Full PSI's grasp head on the test split, per tracker and task, against its baselines.
     pub grasp_head: Vec<GraspHeadScore>,
+    /// Per test-time simulation row, what its rehearsals cost.
+    #[serde(default)]
+    pub test_time_simulation: Vec<RehearsalCost>,
     pub trials: Vec<TrialRow>,
     pub policies: Vec<PolicyRun>,
     pub seconds: f64,
@@ -282,6 +292,23 @@ pub struct Outcome {
 }
 
 const TASKS: [&str; 4] = ["pick-place", "pour", "stir", "draw"];
+
+/// The method of the ablation's test-time simulation row, and how the other tables' rows
+/// with it end.
+pub const TTS: &str = "test-time simulation";
+const TTS_SUFFIX: &str = ", test-time simulation";
+
+/// What test-time simulation cost in one row: its trials, the candidates they rehearsed and
+/// the seconds that took.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RehearsalCost {
+    pub table: String,
+    pub method: String,
+    pub tracker: String,
+    pub trials: usize,
+    pub rehearsals: usize,
+    pub seconds: f64,
+}
 
 /// The held-out episodes of each task: the last `n` by episode number among those with a
 /// first frame and ground truth.
@@ -479,8 +506,13 @@ impl Planner<'_> {
 
     fn train_config(&self, anchors: usize) -> TrainConfig {
         let t = &self.cfg.training;
+        let mut schedule = Schedule::task().scaled(t.epochs_scale);
+        if let Some(head) = schedule.stages.iter_mut().find(|s| s.grasp_head_only) {
+            head.epochs = t.grasp_epochs.unwrap_or(head.epochs).max(1);
+            head.lr_scale = t.grasp_lr_scale.unwrap_or(head.lr_scale);
+        }
         let mut c = TrainConfig {
-            schedule: Schedule::task().scaled(t.epochs_scale),
+            schedule,
             ..TrainConfig::default()
         };
         c.policy.width = t.width;
@@ -841,64 +873,73 @@ pub fn plan(
             ("naive grasp", false, Selection::Random),
             ("full PSI", false, Selection::Policy),
             // Beyond the paper: full PSI's policy, its candidates rehearsed in simulation.
-            ("test-time simulation", false, Selection::Simulated),
+            (TTS, false, Selection::Simulated),
         ] {
             r.row(
                 "ablation", method, s, &robot, unfiltered, None, sel, init, "",
             )?;
         }
     }
+    // Every table's rows twice: by the grasp head, and with test-time simulation (the same
+    // policy, its candidates rehearsed), the row's name then ending in TTS.
+    let both = [(Selection::Policy, ""), (Selection::Simulated, TTS_SUFFIX)];
     if let Some(sc) = &cfg.scaling {
         for &d in &sc.demos {
+            for (sel, suffix) in both {
+                r.row(
+                    "data scaling",
+                    &format!("{d} demos{suffix}"),
+                    &sc.source,
+                    &robot,
+                    false,
+                    Some(d),
+                    sel,
+                    init,
+                    "",
+                )?;
+            }
+        }
+    }
+    for e in &cfg.embodiments {
+        for (sel, suffix) in both {
             r.row(
-                "data scaling",
-                &format!("{d} demos"),
-                &sc.source,
-                &robot,
+                "embodiments",
+                &format!("{}{suffix}", e.robot),
+                &e.source,
+                &e.robot,
                 false,
-                Some(d),
-                Selection::Policy,
+                None,
+                sel,
                 init,
                 "",
             )?;
         }
     }
-    for e in &cfg.embodiments {
-        r.row(
-            "embodiments",
-            &e.robot,
-            &e.source,
-            &e.robot,
-            false,
-            None,
-            Selection::Policy,
-            init,
-            "",
-        )?;
-    }
     if let Some(p) = &cfg.pretraining {
-        r.row(
-            "pretraining",
-            "from scratch",
-            &p.compare,
-            &robot,
-            false,
-            None,
-            Selection::Policy,
-            false,
-            "-scratch",
-        )?;
-        r.row(
-            "pretraining",
-            "PSI pretraining",
-            &p.compare,
-            &robot,
-            false,
-            None,
-            Selection::Policy,
-            true,
-            "",
-        )?;
+        for (sel, suffix) in both {
+            r.row(
+                "pretraining",
+                &format!("from scratch{suffix}"),
+                &p.compare,
+                &robot,
+                false,
+                None,
+                sel,
+                false,
+                "-scratch",
+            )?;
+            r.row(
+                "pretraining",
+                &format!("PSI pretraining{suffix}"),
+                &p.compare,
+                &robot,
+                false,
+                None,
+                sel,
+                true,
+                "",
+            )?;
+        }
     }
     let tasks = TASKS
         .iter()
@@ -1061,6 +1102,23 @@ pub fn tabulate(
             tasks,
         });
     }
+    let test_time_simulation = plan
+        .rows
+        .iter()
+        .filter(|pr| pr.method == TTS || pr.method.ends_with(TTS_SUFFIX))
+        .map(|pr| {
+            let ids: Vec<usize> = pr.tasks.values().flat_map(|c| c.trials.clone()).collect();
+            let ran: Vec<&TrialOutcome> = ids.iter().filter_map(|i| outcomes.get(i)).collect();
+            RehearsalCost {
+                table: pr.table.clone(),
+                method: pr.method.clone(),
+                tracker: pr.tracker.clone(),
+                trials: ran.len(),
+                rehearsals: ran.iter().map(|o| o.row.rehearsals).sum(),
+                seconds: ran.iter().map(|o| o.rehearsal_s).sum(),
+            }
+        })
+        .collect();
     // Full PSI's grasp head per tracker, task and split, on its trials' predictions.
     let grasp_head = ["test", "validation"]
         .iter()
@@ -1119,6 +1177,7 @@ pub fn tabulate(
             test: plan.test.clone(),
             rows,
             grasp_head,
+            test_time_simulation,
             trials,
             policies,
             seconds,

@@ -374,7 +374,7 @@ pub fn markdown(r: &Results, out: &Path, pictures: &[(String, String, String)]) 
     let t = &r.config.training;
     let _ = writeln!(
         s,
-        "Simulation proxy evaluation on held-out synthetic episodes ({}), robot `{}` unless the row says otherwise, `{:?}` execution. Policies: {}×{} input, ResNet18 base width {}, task schedule × {} ({} + {} epochs) at lr {}, seed {}. {} policies trained; {:.0} s in all.\n",
+        "Simulation proxy evaluation on held-out synthetic episodes ({}), robot `{}` unless the row says otherwise, `{:?}` execution. Policies: {}×{} input, ResNet18 base width {}, task schedule × {} ({} epochs, then {} of the grasp head at {}× lr) at lr {}, seed {}. {} policies trained; {:.0} s in all.\n",
         held.join(", "),
         r.config.robot,
         r.config.mode,
@@ -383,7 +383,9 @@ pub fn markdown(r: &Results, out: &Path, pictures: &[(String, String, String)]) 
         t.channels,
         t.epochs_scale,
         (1000.0 * t.epochs_scale).round(),
-        (500.0 * t.epochs_scale).round(),
+        t.grasp_epochs
+            .map_or((500.0 * t.epochs_scale).round(), |e| e as f64),
+        t.grasp_lr_scale.unwrap_or(0.1),
         t.lr.unwrap_or(1e-4),
         t.seed,
         r.policies.len(),
@@ -440,19 +442,25 @@ pub fn markdown(r: &Results, out: &Path, pictures: &[(String, String, String)]) 
         s,
         "Cells: **successes/trials on the test split** (episodes nobody tuned on) with the 95 % Wilson interval; *val*: the validation split (which tuning looked at); *+w/−l p*: against full PSI with the same tracker over the same test episodes, the episodes only this row / only full PSI succeeded on and the exact McNemar p-value; *prefiltered* (embodiments): on the test episodes whose trajectory Simulate keeps on the ablation's robot, as the paper filters them before comparing embodiments. *discarded*: training trajectories Simulate discarded, of those available, per task in column order.\n"
     );
-    let tts: Vec<&psi_execute::trials::TrialRow> = r
-        .trials
-        .iter()
-        .filter(|t| t.method == "test-time simulation")
-        .collect();
-    if !tts.is_empty() {
-        let rehearsed: usize = tts.iter().map(|t| t.rehearsals).sum();
+    if !r.test_time_simulation.is_empty() {
         let _ = writeln!(
             s,
-            "Test-time simulation rehearsed {:.1} candidates per trial ({rehearsed} in {} trials); each rehearsal is one Simulate pair (milliseconds: `psi sim bench`).\n",
-            rehearsed as f64 / tts.len() as f64,
-            tts.len()
+            "Test-time simulation: each candidate, best-scored first, rehearsed in psi-sim with the predicted motion until one succeeds; its cost per trial:\n\n| Table | Method | Tracker | trials | rehearsals per trial | ms per trial |\n|---|---|---|---|---|---|"
         );
+        for c in &r.test_time_simulation {
+            let per = |v: f64| v / c.trials.max(1) as f64;
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {:.1} | {:.1} |",
+                c.table,
+                c.method,
+                c.tracker,
+                c.trials,
+                per(c.rehearsals as f64),
+                per(1000.0 * c.seconds)
+            );
+        }
+        let _ = writeln!(s);
     }
     if !r.grasp_head.is_empty() {
         let _ = writeln!(

@@ -67,6 +67,9 @@ pub struct Trial {
     /// Candidates rehearsed in simulation before the run ([`Selection::Simulated`]).
     #[serde(default)]
     pub rehearsals: usize,
+    /// Wall-clock seconds the rehearsals took (their cost; not part of the result).
+    #[serde(default)]
+    pub rehearsal_s: f64,
 }
 
 /// Everything a trial made, for reports and pictures.
@@ -147,6 +150,7 @@ pub fn run_trial(
     let anchors = s.grid.grasps(&obs.centre);
     let seed = s.seed ^ (p.episode as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
     let mut rehearsals = 0;
+    let rehearsing = std::time::Instant::now();
     let chosen = match (s.selection, rehearsal) {
         (Selection::Simulated, Some(sim)) => {
             let order = ranked(&cands, &anchors, &p.grasp_probabilities);
@@ -157,6 +161,10 @@ pub fn run_trial(
             feasible.or(order.first()).cloned()
         }
         _ => choose(&cands, &anchors, &p.grasp_probabilities, s.selection, seed),
+    };
+    let rehearsal_s = match rehearsals {
+        0 => 0.0,
+        _ => rehearsing.elapsed().as_secs_f64(),
     };
     let mut trial = Trial {
         name: p.name.clone(),
@@ -169,6 +177,7 @@ pub fn run_trial(
         failure: None,
         reason: None,
         rehearsals,
+        rehearsal_s,
     };
     let Some(c) = chosen else {
         trial.failure = Some("no-candidate".into());

@@ -149,6 +149,10 @@ pub struct TrialOutcome {
     pub id: usize,
     pub row: TrialRow,
     pub detail: Option<TrialDetail>,
+    /// Seconds its test-time simulation took (a cost, kept out of the row: the row is the
+    /// result, the same in every run).
+    #[serde(default)]
+    pub rehearsal_s: f64,
 }
 
 psi_msgs::json_payload!(TrialOutcome, "psi.execute.TrialOutcome", no_schema);
@@ -382,11 +386,13 @@ impl Trials {
                 None => Vec::new(),
             },
         };
+        let rehearsal_s = t.rehearsal_s;
         let detail = s.keep_detail.then(|| TrialDetail::of(record, prediction));
         Ok(TrialOutcome {
             id: s.id,
             row,
             detail,
+            rehearsal_s,
         })
     }
 }
