@@ -152,6 +152,33 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
                 }
                 None => assert!(cell["vs_full_psi"].is_null(), "{row}"),
             }
+            // A test-time simulation row is paired with its policy selecting by the head.
+            let method = row["method"].as_str().unwrap();
+            let base = match method.strip_suffix(", test-time simulation") {
+                Some(b) => Some(b),
+                None => (method == "test-time simulation").then_some("full PSI"),
+            };
+            match base {
+                Some(base) => {
+                    let b = rows
+                        .iter()
+                        .find(|b| {
+                            b["table"] == row["table"]
+                                && b["method"] == base
+                                && b["tracker"] == row["tracker"]
+                        })
+                        .unwrap_or_else(|| panic!("no `{base}` row beside {row}"));
+                    let theirs = outcomes(b, t);
+                    let won = test
+                        .iter()
+                        .filter(|(e, s)| *s && theirs.contains(&(e.clone(), false)))
+                        .count();
+                    let p = &cell["vs_grasp_head"];
+                    assert_eq!(p["wins"].as_u64(), Some(won as u64), "{row}");
+                    assert_eq!(p["episodes"], 2, "{row}");
+                }
+                None => assert!(cell["vs_grasp_head"].is_null(), "{row}"),
+            }
             // Embodiments are also counted on the episodes the xArm7 can perform.
             let pre = &cell["prefiltered"];
             if row["table"] == "embodiments" {

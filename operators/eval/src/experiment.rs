@@ -229,6 +229,10 @@ pub struct Cell {
     /// This row against full PSI with the same tracker, paired over the test episodes (none
     /// for full PSI itself and for trackers without a full PSI row).
     pub vs_full_psi: Option<Paired>,
+    /// Test-time simulation rows: against the same row's policy selecting by its grasp head
+    /// alone (full PSI for the ablation's), paired over the test episodes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vs_grasp_head: Option<Paired>,
     /// Embodiment rows: the test episodes whose trajectory the ablation's robot (the xArm7)
     /// can perform, as the paper filters them before comparing embodiments.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -1044,6 +1048,19 @@ pub fn tabulate(
                 && f.tracker == pr.tracker
                 && f.robot == plan.config.robot
         });
+        // A test-time simulation row's counterpart: the same policy by its grasp head.
+        let base = match pr.method.strip_suffix(TTS_SUFFIX) {
+            Some(base) => Some(base),
+            None => (pr.method == TTS).then_some("full PSI"),
+        };
+        let by_grasp_head = base.and_then(|base| {
+            plan.rows.iter().find(|b| {
+                b.table == pr.table
+                    && b.method == base
+                    && b.tracker == pr.tracker
+                    && b.robot == pr.robot
+            })
+        });
         let mut tasks = BTreeMap::new();
         for (task, c) in &pr.tasks {
             let (mut test, mut validation) = ((0, 0), (0, 0));
@@ -1060,6 +1077,8 @@ pub fn tabulate(
             let vs_full_psi = full_psi
                 .filter(|f| !std::ptr::eq(*f, pr))
                 .map(|f| Paired::of(&test_outcomes(pr, task), &test_outcomes(f, task)));
+            let vs_grasp_head = by_grasp_head
+                .map(|b| Paired::of(&test_outcomes(pr, task), &test_outcomes(b, task)));
             let prefiltered = (pr.table == "embodiments")
                 .then(|| plan.feasible_on_robot.get(&pr.tracker)?.get(task))
                 .flatten()
@@ -1088,6 +1107,7 @@ pub fn tabulate(
                     interval: wilson(test.0, test.1),
                     validation: Rate::new(validation.0, validation.1),
                     vs_full_psi,
+                    vs_grasp_head,
                     prefiltered,
                     discarded: c.discarded,
                     training_demos: c.training_demos,

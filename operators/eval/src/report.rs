@@ -353,6 +353,13 @@ fn cell(c: Option<&crate::experiment::Cell>) -> String {
     if let Some(p) = &c.vs_full_psi {
         let _ = write!(s, " · +{}/−{} p {:.2}", p.wins, p.losses, p.p_value);
     }
+    if let Some(p) = &c.vs_grasp_head {
+        let _ = write!(
+            s,
+            " · by the head +{}/−{} p {:.2}",
+            p.wins, p.losses, p.p_value
+        );
+    }
     if let Some(f) = &c.prefiltered {
         let _ = write!(s, " · prefiltered {}/{}", f.successes, f.trials);
     }
@@ -440,7 +447,7 @@ pub fn markdown(r: &Results, out: &Path, pictures: &[(String, String, String)]) 
     }
     let _ = writeln!(
         s,
-        "Cells: **successes/trials on the test split** (episodes nobody tuned on) with the 95 % Wilson interval; *val*: the validation split (which tuning looked at); *+w/−l p*: against full PSI with the same tracker over the same test episodes, the episodes only this row / only full PSI succeeded on and the exact McNemar p-value; *prefiltered* (embodiments): on the test episodes whose trajectory Simulate keeps on the ablation's robot, as the paper filters them before comparing embodiments. *discarded*: training trajectories Simulate discarded, of those available, per task in column order.\n"
+        "Cells: **successes/trials on the test split** (episodes nobody tuned on) with the 95 % Wilson interval; *val*: the validation split (which tuning looked at); *+w/−l p*: against full PSI with the same tracker over the same test episodes, the episodes only this row / only full PSI succeeded on and the exact McNemar p-value; *by the head* (test-time simulation rows): the same against the row's own policy selecting by its grasp head; *prefiltered* (embodiments): on the test episodes whose trajectory Simulate keeps on the ablation's robot, as the paper filters them before comparing embodiments. *discarded*: training trajectories Simulate discarded, of those available, per task in column order.\n"
     );
     if !r.test_time_simulation.is_empty() {
         let _ = writeln!(
