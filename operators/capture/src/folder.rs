@@ -203,6 +203,7 @@ impl EpisodeWriter {
         for (key, value) in [
             ("mesh", i.mesh.as_ref().map(|m| json!(m))),
             ("hard_case", i.hard_case.as_ref().map(|h| json!(h))),
+            ("variant", i.variant.as_ref().map(|v| json!(v))),
             ("seed", seed.map(|s| json!(s))),
             ("obstacles", obstacles),
         ] {
@@ -259,6 +260,7 @@ struct PsiJson {
     goal_point_px: Option<Vec<f64>>,
     camera_to_base: Option<Vec<Vec<f64>>>,
     hard_case: Option<String>,
+    variant: Option<String>,
     frames: Option<u64>,
     /// The scene's other objects as boxes in the robot base frame (ground truth).
     obstacles: Option<Vec<psi_msgs::SceneObstacle>>,
@@ -591,6 +593,7 @@ impl EpisodeFolder {
             camera_to_base,
             mask_frames,
             hard_case: psi.hard_case,
+            variant: psi.variant,
         };
         Ok(EpisodeFolder {
             dir: dir.to_path_buf(),

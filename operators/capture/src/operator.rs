@@ -116,6 +116,16 @@ pub struct SyntheticConfig {
     pub object_mesh: Option<PathBuf>,
     /// Multiplies the mesh's coordinates (0.001 for a file in millimetres).
     pub mesh_scale: f32,
+    /// `held-out`: each task's held-out object (a square bottle, a cup, a spatula, a pen)
+    /// in place of the one the policies train on (bottle, can, ladle, marker).
+    pub objects: ObjectSet,
+    /// Where the camera is, in the robot base frame (default: on the robot's side, eye
+    /// (0.12, −0.38, 0.50) m looking at (0.50, 0.05, 0.04) m).
+    pub camera: Option<CameraPlacement>,
+    /// A label for episodes unlike the training ones (`objects`, `camera`): it ends each
+    /// episode's name (`pour-000020-objects`) and is its `variant`, so the episodes can
+    /// stream beside the training episodes of the same seeds.
+    pub variant: Option<String>,
     pub noise: DepthNoise,
     /// The stamp of the first episode's first frame, seconds.
     pub first_stamp_s: f64,
@@ -137,10 +147,62 @@ impl Default for SyntheticConfig {
             pretraining: false,
             object_mesh: None,
             mesh_scale: 1.0,
+            objects: ObjectSet::Training,
+            camera: None,
+            variant: None,
             noise: DepthNoise::default(),
             first_stamp_s: 0.0,
             threads: 0,
         }
+    }
+}
+
+/// Which objects the task episodes show.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObjectSet {
+    /// The paper's: bottle, can, ladle, marker.
+    #[default]
+    Training,
+    /// Another shape and size per task, which no training episode shows.
+    HeldOut,
+}
+
+/// A camera placement: its centre and the point it looks at, metres, robot base frame (the
+/// image's x stays parallel to the table).
+#[derive(Clone, Debug, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CameraPlacement {
+    pub eye: [f32; 3],
+    pub target: [f32; 3],
+}
+
+impl CameraPlacement {
+    /// Checked: finite, the eye above the table and apart from the target, not looking
+    /// straight down (the image's x axis is taken from the view direction × z).
+    pub fn pose(&self) -> Result<nalgebra::Isometry3<f32>, String> {
+        let (eye, target) = (
+            nalgebra::Point3::from(self.eye),
+            nalgebra::Point3::from(self.target),
+        );
+        if !self.eye.iter().chain(&self.target).all(|v| v.is_finite()) {
+            return Err("`camera`: eye and target must be finite".into());
+        }
+        if eye.z <= 0.0 {
+            return Err(format!(
+                "`camera`: the eye must be above the table (z > 0), not at z = {}",
+                eye.z
+            ));
+        }
+        let view = target - eye;
+        if view.norm() < 0.05 || view.normalize().z.abs() > 0.99 {
+            return Err(
+                "`camera`: the target must be at least 5 cm from the eye, and not straight \
+                 below or above it"
+                    .into(),
+            );
+        }
+        Ok(crate::render::look_at(eye, target))
     }
 }
 
@@ -178,6 +240,19 @@ impl OperatorDef for Synthetic {
         if let Some(p) = &c.object_mesh {
             crate::meshio::load(p, c.mesh_scale).map_err(|e| e.to_string())?;
         }
+        if let Some(cam) = &c.camera {
+            cam.pose()?;
+        }
+        if let Some(v) = &c.variant
+            && (v.is_empty()
+                || !v
+                    .chars()
+                    .all(|ch| ch.is_ascii_lowercase() || ch.is_ascii_digit() || ch == '-'))
+        {
+            return Err(format!(
+                "`variant`: `{v}` must be lower-case letters, digits and `-` (it ends episode names)"
+            ));
+        }
         Ok(())
     }
     fn build(c: &SyntheticConfig, _: &BuildInfo) -> Result<Instance, BoxError> {
@@ -195,6 +270,9 @@ impl OperatorDef for Synthetic {
             hard_rate: c.hard_rate,
             pretraining: c.pretraining,
             object_mesh,
+            held_out_object: c.objects == ObjectSet::HeldOut,
+            camera_to_base: c.camera.as_ref().map(CameraPlacement::pose).transpose()?,
+            variant: c.variant.clone(),
             ..Default::default()
         };
         Ok(Instance::Source(Box::new(SyntheticSource {
@@ -502,4 +580,49 @@ impl Source for FolderSource {
 /// Register the capture operators.
 pub fn register(r: &mut psi_operator::Registry) {
     r.register::<Synthetic>().register::<Folder>();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(yaml: &str) -> Result<SyntheticConfig, String> {
+        let v = psi_operator::yaml::Value::parse(yaml).map_err(|e| e.to_string())?;
+        v.deserialize().map_err(|e| e.to_string())
+    }
+
+    fn config(yaml: &str) -> SyntheticConfig {
+        parse(yaml).unwrap()
+    }
+
+    #[test]
+    fn a_variant_config_is_checked_before_anything_renders() {
+        let ok = config(
+            "{tasks: [pour], objects: held-out, variant: novel-2, \
+             camera: {eye: [0.2, -0.45, 0.6], target: [0.5, 0.05, 0.04]}}",
+        );
+        assert_eq!(ok.objects, ObjectSet::HeldOut);
+        assert!(Synthetic::check(&ok).is_ok());
+        for (yaml, says) in [
+            ("{variant: Novel}", "`variant`: `Novel`"),
+            ("{variant: ''}", "`variant`"),
+            (
+                "{camera: {eye: [0.2, -0.4, -0.1], target: [0.5, 0.0, 0.0]}}",
+                "above the table",
+            ),
+            (
+                "{camera: {eye: [0.5, 0.0, 0.6], target: [0.5, 0.0, 0.0]}}",
+                "straight",
+            ),
+            (
+                "{camera: {eye: [0.5, 0.0, 0.6], target: [0.5, 0.01, 0.6]}}",
+                "5 cm",
+            ),
+        ] {
+            let e = Synthetic::check(&config(yaml)).unwrap_err();
+            assert!(e.contains(says), "{yaml}: {e}");
+        }
+        let e = parse("{objects: novel}").unwrap_err();
+        assert!(e.contains("held-out"), "{e}");
+    }
 }

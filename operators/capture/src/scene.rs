@@ -42,6 +42,17 @@ impl Task {
             Task::Draw => "marker",
         }
     }
+
+    /// The task's held-out object: another shape and size, which no training episode shows
+    /// (a square bottle, a wider and shorter cup, a flat spatula, a thinner and longer pen).
+    pub fn held_out_object(self) -> &'static str {
+        match self {
+            Task::PickPlace => "square-bottle",
+            Task::Pour => "cup",
+            Task::Stir => "spatula",
+            Task::Draw => "pen",
+        }
+    }
 }
 
 /// A task name that is none of the paper's four.
@@ -229,6 +240,16 @@ impl Scene {
             distractors,
             object_height: height,
         }
+    }
+
+    /// Replace the manipulated object by the built-in `name`, keeping where it starts.
+    pub fn with_builtin_object(mut self, name: &str) -> Scene {
+        if let Some((parts, height)) = builtin_object(name) {
+            self.object.name = name.into();
+            self.object.parts = parts;
+            self.object_height = height;
+        }
+        self
     }
 
     /// Replace the manipulated object by `mesh` (recentred so it stands on its base, centred

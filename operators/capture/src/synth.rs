@@ -74,6 +74,14 @@ pub struct EpisodeOptions {
     /// Pretraining clips: pick-and-place of objects of many shapes and sizes.
     pub pretraining: bool,
     pub object_mesh: Option<ObjectMesh>,
+    /// Show each task's held-out object ([`Task::held_out_object`]) instead of its own.
+    pub held_out_object: bool,
+    /// The camera's pose in the robot base frame (default: [`camera_pose`]).
+    pub camera_to_base: Option<Isometry3<f32>>,
+    /// A label for episodes made otherwise than the training ones (another object, another
+    /// camera): it ends the episode's name (`pour-000020-objects`) and is its
+    /// `EpisodeInfo::variant`, so they stream beside the training episodes of the same seeds.
+    pub variant: Option<String>,
 }
 
 impl Default for EpisodeOptions {
@@ -87,6 +95,9 @@ impl Default for EpisodeOptions {
             blur_px: 6.0,
             pretraining: false,
             object_mesh: None,
+            held_out_object: false,
+            camera_to_base: None,
+            variant: None,
         }
     }
 }
@@ -141,6 +152,7 @@ pub struct SyntheticEpisode {
     blur_px: f32,
     mesh_path: Option<String>,
     pretraining: bool,
+    variant: Option<String>,
     renderer: Renderer,
     /// The table, target and distractors, drawn at the first frame (they do not move).
     still: Option<Layer>,
@@ -155,6 +167,9 @@ impl SyntheticEpisode {
             Scene::sample(task, seed)
         };
         let task = scene.task;
+        if options.held_out_object && !options.pretraining {
+            scene = scene.with_builtin_object(task.held_out_object());
+        }
         if let Some(m) = &options.object_mesh {
             let name = std::path::Path::new(&m.path)
                 .file_stem()
@@ -165,7 +180,7 @@ impl SyntheticEpisode {
         }
         let hard = options.force_hard.or(hard_case_of(seed, options.hard_rate));
         let poses = trajectory(&scene, seed, hard == Some(HardCase::FastMotion));
-        let camera_to_base = camera_pose();
+        let camera_to_base = options.camera_to_base.unwrap_or_else(camera_pose);
         let hand = hand_parts(&scene, &camera_to_base, hard == Some(HardCase::Occlusion));
         let intrinsics = Pinhole::d455(options.width, options.height);
         let frame = || Frame::new(intrinsics.width, intrinsics.height);
@@ -182,6 +197,7 @@ impl SyntheticEpisode {
             blur_px: options.blur_px,
             mesh_path: options.object_mesh.as_ref().map(|m| m.path.clone()),
             pretraining: options.pretraining,
+            variant: options.variant.clone(),
             renderer: Renderer::new(intrinsics),
             still: None,
             scratch: [frame(), frame(), frame()],
@@ -193,7 +209,11 @@ impl SyntheticEpisode {
     }
 
     pub fn name(&self) -> String {
-        episode_name(self.task, self.seed, self.pretraining)
+        let name = episode_name(self.task, self.seed, self.pretraining);
+        match &self.variant {
+            Some(v) => format!("{name}-{v}"),
+            None => name,
+        }
     }
 
     pub fn intrinsics(&self) -> Pinhole {
@@ -250,6 +270,7 @@ impl SyntheticEpisode {
             })),
             mask_frames: (0..self.frames() as u32).collect(),
             hard_case: self.hard.map(|h| h.name().to_string()),
+            variant: self.variant.clone(),
         }
     }
 
@@ -525,6 +546,64 @@ mod tests {
         let cases: Vec<HardCase> = (0..100).filter_map(|s| hard_case_of(s, 0.1)).collect();
         assert_eq!(cases.len(), 10);
         assert!(cases.windows(2).all(|w| w[0] != w[1]), "{cases:?}");
+    }
+
+    /// The object's mask pixels in frame 0, and the goal point.
+    fn first_view(ep: &mut super::SyntheticEpisode) -> (usize, [f32; 2]) {
+        let mut frame = psi_geometry::RgbdFrame::default();
+        ep.render(0, &mut frame);
+        let mask = frame.mask.unwrap_or_default();
+        (mask.iter().filter(|&&m| m > 0).count(), ep.goal_point_px())
+    }
+
+    #[test]
+    fn a_variant_shows_the_held_out_object_from_another_camera_under_its_own_name() {
+        use crate::scene::Task;
+        let moved = crate::render::look_at(
+            nalgebra::Point3::new(0.2, -0.45, 0.6),
+            nalgebra::Point3::new(0.5, 0.05, 0.04),
+        );
+        for task in Task::ALL {
+            let plain = super::EpisodeOptions {
+                width: 160,
+                height: 120,
+                hard_rate: 0.0,
+                ..Default::default()
+            };
+            let variant = super::EpisodeOptions {
+                held_out_object: true,
+                camera_to_base: Some(moved),
+                variant: Some("novel".into()),
+                ..plain.clone()
+            };
+            let mut a = super::SyntheticEpisode::new(task, 20, &plain);
+            let mut b = super::SyntheticEpisode::new(task, 20, &variant);
+            let (ia, ib) = (a.info(0, 0), b.info(0, 0));
+            assert_eq!(ib.name, format!("{}-novel", ia.name));
+            assert_eq!((ia.variant, ib.variant.as_deref()), (None, Some("novel")));
+            // Another object, which model-based tracking knows by name.
+            assert_eq!(ib.object.as_deref(), Some(task.held_out_object()));
+            assert_ne!(ia.object, ib.object);
+            assert!(psi_geometry::objects::builtin(task.held_out_object()).is_some());
+            // Seen from the moved camera, which the episode says it is at.
+            let c2b = ib.camera_to_base.unwrap();
+            let want = moved.to_homogeneous();
+            for (i, row) in c2b.iter().enumerate() {
+                for (j, v) in row.iter().enumerate() {
+                    assert!((v - f64::from(want[(i, j)])).abs() < 1e-6, "{task:?}");
+                }
+            }
+            // Both views show the object, and their goal points lie in the image and differ.
+            let ((na, ga), (nb, gb)) = (first_view(&mut a), first_view(&mut b));
+            assert!(na > 10 && nb > 10, "{task:?}: {na}, {nb} mask pixels");
+            for g in [ga, gb] {
+                assert!((0.0..160.0).contains(&g[0]) && (0.0..120.0).contains(&g[1]));
+            }
+            assert!(
+                (ga[0] - gb[0]).abs() + (ga[1] - gb[1]).abs() > 2.0,
+                "{task:?}"
+            );
+        }
     }
 
     #[test]

@@ -379,6 +379,7 @@ mod first_frames_tests {
             camera_to_base: None,
             mask_frames: vec![0],
             hard_case: None,
+            variant: None,
         }
     }
 

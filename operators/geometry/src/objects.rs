@@ -64,6 +64,47 @@ pub fn builtin(name: &str) -> Option<(Vec<Part>, f32)> {
             )],
             0.13,
         ),
+        // The held-out objects (capture's `objects: held-out`): one per task, of another shape
+        // and size than the object the policies train on, for the generalisation rows.
+        "square-bottle" => (
+            vec![Part::new(
+                Mesh::cuboid(Vector3::new(0.028, 0.028, 0.09)),
+                Isometry3::translation(0.0, 0.0, 0.09),
+                [60, 150, 90],
+            )],
+            0.18,
+        ),
+        "cup" => (
+            vec![Part::new(
+                Mesh::cylinder(0.04, 0.095, 40),
+                Isometry3::identity(),
+                [230, 150, 40],
+            )],
+            0.095,
+        ),
+        "spatula" => (
+            vec![
+                Part::new(
+                    Mesh::cuboid(Vector3::new(0.035, 0.012, 0.02)),
+                    Isometry3::translation(0.0, 0.0, 0.02),
+                    [210, 190, 150],
+                ),
+                Part::new(
+                    Mesh::cuboid(Vector3::new(0.009, 0.009, 0.12)),
+                    Isometry3::translation(0.0, 0.0, 0.16),
+                    [120, 70, 40],
+                ),
+            ],
+            0.28,
+        ),
+        "pen" => (
+            vec![Part::new(
+                Mesh::cylinder(0.008, 0.15, 20),
+                Isometry3::identity(),
+                [20, 40, 160],
+            )],
+            0.15,
+        ),
         _ => return None,
     })
 }

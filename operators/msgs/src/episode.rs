@@ -54,6 +54,11 @@ pub struct EpisodeInfo {
     /// Which hard case the generator made of this episode (`fast-motion`, `occlusion`).
     #[serde(default)]
     pub hard_case: Option<String>,
+    /// What makes the episode unlike the training ones, when something does (capture's
+    /// `variant`: another object, another camera); the evaluation keeps such episodes out of
+    /// training and its splits and runs its generalisation rows on them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variant: Option<String>,
 }
 
 crate::json_payload!(EpisodeInfo, "psi.msgs.EpisodeInfo");
@@ -220,6 +225,7 @@ mod tests {
             camera_to_base: None,
             mask_frames: vec![0],
             hard_case: None,
+            variant: None,
         };
         for f in [0, 1, 29, 89] {
             assert_eq!(info.frame_at(info.frame_stamp_ns(f)), Some(f));
