@@ -35,6 +35,16 @@ nodes:
     operator: capture.synthetic
     machine: capture-host
     config: {pretraining: true, episodes: 150, seed: 1000, width: 320, height: 240, first_stamp_s: 100000}
+  # The generalisation rows' episodes: the test split's seeds (20–39) with each task's
+  # held-out object, and again from a moved camera (8 cm further back and 8 cm higher).
+  - id: capture-objects
+    operator: capture.synthetic
+    machine: capture-host
+    config: {tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 20, width: 640, height: 480, objects: held-out, variant: objects, first_stamp_s: 200000}
+  - id: capture-camera
+    operator: capture.synthetic
+    machine: capture-host
+    config: {tasks: [pick-place, pour, stir, draw], episodes: 20, seed: 20, width: 640, height: 480, camera: {eye: [0.16, -0.45, 0.58], target: [0.5, 0.05, 0.04]}, variant: camera, first_stamp_s: 300000}
   - id: oracle
     operator: perceive.oracle
     machine: gpu-box
@@ -54,6 +64,24 @@ nodes:
     machine: gpu-box
     config: {min_points: 60, erode_radius: 0}
     inputs: {episode: clips/episode, color: clips/color, depth: clips/depth, mask: clips/mask}
+  - id: oracle-objects
+    operator: perceive.oracle
+    machine: gpu-box
+    inputs: {episode: capture-objects/episode, ground_truth: capture-objects/ground_truth}
+  - id: model-objects
+    operator: perceive.model
+    machine: gpu-box
+    config: {min_points: 150, erode_radius: 0, max_points: 1500}
+    inputs: {episode: capture-objects/episode, color: capture-objects/color, depth: capture-objects/depth, mask: capture-objects/mask}
+  - id: oracle-camera
+    operator: perceive.oracle
+    machine: gpu-box
+    inputs: {episode: capture-camera/episode, ground_truth: capture-camera/ground_truth}
+  - id: model-camera
+    operator: perceive.model
+    machine: gpu-box
+    config: {min_points: 150, erode_radius: 0, max_points: 1500}
+    inputs: {episode: capture-camera/episode, color: capture-camera/color, depth: capture-camera/depth, mask: capture-camera/mask}
   - id: label-icp
     operator: simulate.label
     machine: sim-worker
@@ -164,13 +192,17 @@ nodes:
         - {robot: ur5e, samples: data-ur5e, tracker: model}
       pretraining:
         compare: {samples: data-model, tracker: model}
+      # Full PSI's policy on episodes unlike any it trained on (test seeds).
+      generalisation:
+        - {method: held-out objects, variant: objects, samples: data-model, tracker: model-objects}
+        - {method: moved camera, variant: camera, samples: data-model, tracker: model-camera}
     inputs:
       samples: [data-oracle/samples, data-icp/samples, data-model/samples, data-panda/samples, data-gen3/samples, data-ur5e/samples]
-      trajectories: [icp/trajectories, model/trajectories, oracle/trajectories]
-      demos: oracle/trajectories
-      episode: capture/episode
-      color: capture/color
-      mask: capture/mask
+      trajectories: [icp/trajectories, model/trajectories, oracle/trajectories, model-objects/trajectories, model-camera/trajectories]
+      demos: [oracle/trajectories, oracle-objects/trajectories, oracle-camera/trajectories]
+      episode: [capture/episode, capture-objects/episode, capture-camera/episode]
+      color: [capture/color, capture-objects/color, capture-camera/color]
+      mask: [capture/mask, capture-objects/mask, capture-camera/mask]
       pretrained: pretrain/policies
   - id: train
     operator: imitate.train
@@ -183,11 +215,11 @@ nodes:
   - id: predict
     operator: imitate.predict
     machine: robot-pc
-    inputs: {policies: train/policies, requests: evaluate/requests, episode: capture/episode, color: capture/color, mask: capture/mask}
+    inputs: {policies: train/policies, requests: evaluate/requests, episode: [capture/episode, capture-objects/episode, capture-camera/episode], color: [capture/color, capture-objects/color, capture-camera/color], mask: [capture/mask, capture-objects/mask, capture-camera/mask]}
   - id: trials
     operator: execute.trials
     machine: robot-pc
-    inputs: {trials: evaluate/trials, predictions: predict/predictions, episode: capture/episode, color: capture/color, mask: capture/mask, depth: capture/depth}
+    inputs: {trials: evaluate/trials, predictions: predict/predictions, episode: [capture/episode, capture-objects/episode, capture-camera/episode], color: [capture/color, capture-objects/color, capture-camera/color], mask: [capture/mask, capture-objects/mask, capture-camera/mask], depth: [capture/depth, capture-objects/depth, capture-camera/depth]}
   - id: report
     operator: eval.report
     machine: robot-pc
@@ -196,8 +228,8 @@ nodes:
       plan: evaluate/plan
       outcomes: trials/outcomes
       policies: [pretrain/policies, train/policies]
-      demos: oracle/trajectories
-      episode: capture/episode
-      color: capture/color
-      mask: capture/mask
-      depth: capture/depth
+      demos: [oracle/trajectories, oracle-objects/trajectories, oracle-camera/trajectories]
+      episode: [capture/episode, capture-objects/episode, capture-camera/episode]
+      color: [capture/color, capture-objects/color, capture-camera/color]
+      mask: [capture/mask, capture-objects/mask, capture-camera/mask]
+      depth: [capture/depth, capture-objects/depth, capture-camera/depth]

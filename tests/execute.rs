@@ -67,6 +67,7 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
         ),
         (8, 4, 6, 4, 5)
     );
+    assert_eq!(count("generalisation"), 2);
     // Per task, 2 test episodes after 1 validation episode, from disjoint seeds, none trained on.
     let names = |v: &serde_json::Value| -> Vec<String> {
         v.as_array()
@@ -85,7 +86,8 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
         );
     }
     let trials = r["trials"].as_array().unwrap();
-    assert_eq!(trials.len(), rows.len() * 4 * 3);
+    // 3 held-out episodes a task, but a generalisation row runs on its variant's 2.
+    assert_eq!(trials.len(), (rows.len() - 2) * 4 * 3 + 2 * 4 * 2);
     // Each cell counts its trials: successes on the test split with the Wilson interval,
     // the validation split apart, and the row paired with full PSI over the same episodes.
     // A row's (episode, success) trials of one task.
@@ -101,7 +103,32 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
             .map(|x| (x["episode"].as_str().unwrap().into(), x["success"] == true))
             .collect()
     };
-    for row in rows {
+    // The generalisation rows: full PSI's policy on the variants' episodes (the test seeds
+    // with another object or camera), all of them test episodes, paired by seed.
+    for (method, variant) in [("held-out objects", "objects"), ("moved camera", "camera")] {
+        let row = rows
+            .iter()
+            .find(|x| x["table"] == "generalisation" && x["method"] == method)
+            .unwrap();
+        for t in &tasks {
+            let episodes = names(&r["variants"][variant][t]);
+            let test = names(&r["test"][t]);
+            let want: Vec<String> = test.iter().map(|e| format!("{e}-{variant}")).collect();
+            assert_eq!(episodes, want, "{method} {t}");
+            let ran = outcomes(row, t);
+            assert_eq!(ran.len(), 2, "{method} {t}");
+            assert!(ran.iter().all(|(e, _)| episodes.contains(e)), "{ran:?}");
+            let cell = &row["tasks"][t];
+            let won = ran.iter().filter(|(_, s)| *s).count() as u64;
+            assert_eq!(
+                (cell["successes"].as_u64(), cell["trials"].as_u64()),
+                (Some(won), Some(2))
+            );
+            assert_eq!(cell["validation"]["trials"], 0, "{method} {t}");
+            assert_eq!(cell["vs_full_psi"]["episodes"], 2, "{method} {t}");
+        }
+    }
+    for row in rows.iter().filter(|x| x["table"] != "generalisation") {
         for t in &tasks {
             let cell = &row["tasks"][t];
             let test_names = names(&r["test"][t]);

@@ -52,6 +52,9 @@ pub fn small_laptop(out: &Path, seed: u64) -> Vec<String> {
         "capture.config.height=240".into(),
         "icp.config.min_points=60".into(),
         "model.config.min_points=60".into(),
+        // The variants' episodes: the 2 test seeds (4 and 5 after 6 episodes), small.
+        "model-objects.config.min_points=60".into(),
+        "model-camera.config.min_points=60".into(),
         "clips.config.episodes=4".into(),
         format!("report.config.out={out}"),
         format!("pretrain.config.out={out}/policies"),
@@ -71,6 +74,14 @@ pub fn small_laptop(out: &Path, seed: u64) -> Vec<String> {
         format!("pretrain-job.config.seed={seed}"),
         "pretrain-job.config.epochs_scale=0.02".into(),
     ];
+    for variant in ["capture-objects", "capture-camera"] {
+        set.extend([
+            format!("{variant}.config.episodes=2"),
+            format!("{variant}.config.seed={}", seed + 4),
+            format!("{variant}.config.width=320"),
+            format!("{variant}.config.height=240"),
+        ]);
+    }
     for data in ["icp", "model", "panda", "gen3", "ur5e", "oracle", "clips"] {
         set.push(format!(
             "data-{data}.config.path={out}/datasets/{data}.safetensors"

@@ -49,6 +49,19 @@ pub struct Source {
     pub tracker: String,
 }
 
+/// One generalisation row: `source`'s full PSI policy on the episodes whose
+/// `EpisodeInfo::variant` is `variant`, their first pose from `source.tracker`.
+#[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Generalisation {
+    /// The row's name in the table (`held-out objects`).
+    pub method: String,
+    /// The capture variant (`capture.synthetic`'s `variant`).
+    pub variant: String,
+    #[serde(flatten)]
+    pub source: Source,
+}
+
 #[derive(Clone, Debug, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scaling {
@@ -160,6 +173,10 @@ pub struct ExperimentConfig {
     /// trajectories, to tell perception's share of the failures from learning's).
     #[serde(default)]
     pub reference: Vec<Source>,
+    /// Generalisation rows: a full PSI policy run on the episodes of a capture variant
+    /// (held-out objects, a moved camera), which nothing trains or tunes on.
+    #[serde(default)]
+    pub generalisation: Vec<Generalisation>,
     /// Seeds the naive baseline's grasp choice.
     #[serde(default)]
     pub seed: u64,
@@ -173,6 +190,7 @@ impl ExperimentConfig {
         all.extend(self.embodiments.iter().map(|e| &e.source));
         all.extend(self.pretraining.as_ref().map(|p| &p.compare));
         all.extend(&self.reference);
+        all.extend(self.generalisation.iter().map(|g| &g.source));
         all
     }
 }
@@ -273,6 +291,9 @@ pub struct Results {
     pub rows: Vec<Row>,
     /// Full PSI's grasp head on the test split, per tracker and task, against its baselines.
     pub grasp_head: Vec<GraspHeadScore>,
+    /// Per capture variant (generalisation rows), its episodes per task.
+    #[serde(default)]
+    pub variants: BTreeMap<String, BTreeMap<String, Vec<String>>>,
     /// Per test-time simulation row, what its rehearsals cost.
     #[serde(default)]
     pub test_time_simulation: Vec<RehearsalCost>,
@@ -319,6 +340,9 @@ pub struct RehearsalCost {
 pub fn held_out_split(data: &Collected, n: usize) -> BTreeMap<String, Vec<String>> {
     let mut by_task: BTreeMap<String, Vec<(u32, String)>> = BTreeMap::new();
     for (name, f) in &data.frames {
+        if f.info.variant.is_some() {
+            continue;
+        }
         if let (Some(task), true) = (&f.info.task, data.demos.contains_key(name)) {
             by_task
                 .entry(task.clone())
@@ -332,6 +356,30 @@ pub fn held_out_split(data: &Collected, n: usize) -> BTreeMap<String, Vec<String
             v.sort();
             let keep = v.len().saturating_sub(n);
             (t, v.split_off(keep).into_iter().map(|(_, n)| n).collect())
+        })
+        .collect()
+}
+
+/// The episodes of capture variant `variant` per task (those with a first frame and ground
+/// truth), by episode number.
+pub fn variant_episodes(data: &Collected, variant: &str) -> BTreeMap<String, Vec<String>> {
+    let mut by_task: BTreeMap<String, Vec<(u32, String)>> = BTreeMap::new();
+    for (name, f) in &data.frames {
+        if let (Some(task), Some(v), true) =
+            (&f.info.task, &f.info.variant, data.demos.contains_key(name))
+            && v == variant
+        {
+            by_task
+                .entry(task.clone())
+                .or_default()
+                .push((f.info.episode, name.clone()));
+        }
+    }
+    by_task
+        .into_iter()
+        .map(|(t, mut v)| {
+            v.sort();
+            (t, v.into_iter().map(|(_, n)| n).collect())
         })
         .collect()
 }
@@ -383,6 +431,9 @@ pub struct Plan {
     /// ablation's robot (the embodiment table's filter).
     #[serde(default)]
     pub feasible_on_robot: BTreeMap<String, BTreeMap<String, Vec<String>>>,
+    /// Per capture variant (generalisation rows), its episodes per task: test episodes all.
+    #[serde(default)]
+    pub variants: BTreeMap<String, BTreeMap<String, Vec<String>>>,
     /// Trials that need no run (no policy), by id.
     pub settled: BTreeMap<usize, TrialRow>,
     /// How many trials `execute.trials` runs.
@@ -414,9 +465,29 @@ struct Planner<'a> {
     next_id: usize,
     /// The dataset node whose held-out labels score the replayed demonstrations.
     labels_from: String,
+    /// Where the rows being planned run, per task, when not on the held-out episodes (a
+    /// generalisation row's variant episodes).
+    runs_on: Option<BTreeMap<String, Vec<String>>>,
 }
 
 impl Planner<'_> {
+    fn is_variant(&self, episode: &str) -> bool {
+        self.data
+            .frames
+            .get(episode)
+            .is_some_and(|f| f.info.variant.is_some())
+    }
+
+    /// The episodes a row's trials run on for `task`.
+    fn trial_episodes(&self, task: &str) -> Vec<String> {
+        self.runs_on
+            .as_ref()
+            .unwrap_or(&self.held_out)
+            .get(task)
+            .cloned()
+            .unwrap_or_default()
+    }
+
     /// What the grasp head of `source`'s full PSI row on `task` is scored against: the
     /// anchors' feasible rates over the kept training trajectories, and the validation and
     /// test episodes' labels.
@@ -484,7 +555,11 @@ impl Planner<'_> {
         let mut all: Vec<&TrainingSample> = ds
             .samples
             .iter()
-            .filter(|s| s.task.as_deref() == Some(task) && !held.contains(&s.episode))
+            .filter(|s| {
+                s.task.as_deref() == Some(task)
+                    && !held.contains(&s.episode)
+                    && !self.is_variant(&s.episode)
+            })
             .collect();
         all.sort_by(|a, b| a.episode.cmp(&b.episode));
         let discarded = all.iter().filter(|s| !s.kept).count();
@@ -602,11 +677,20 @@ impl Planner<'_> {
         task: &str,
         selection: Selection,
     ) -> Result<Vec<usize>, String> {
-        let names = self.held_out.get(task).cloned().unwrap_or_default();
+        let names = self.trial_episodes(task);
+        // The pace of the training demonstrations: neither the held-out nor a variant's.
+        let mut unseen = self.held_out.get(task).cloned().unwrap_or_default();
+        unseen.extend(
+            self.data
+                .frames
+                .keys()
+                .filter(|e| self.is_variant(e))
+                .cloned(),
+        );
         let task_pace = self
             .cfg
             .duration_s
-            .unwrap_or_else(|| demonstrated_duration_s(&self.data.demos, task, &names));
+            .unwrap_or_else(|| demonstrated_duration_s(&self.data.demos, task, &unseen));
         let mut ids = Vec::new();
         for name in &names {
             let (Some(frame), Some(demo)) = (self.data.frames.get(name), self.data.demos.get(name))
@@ -708,7 +792,7 @@ impl Planner<'_> {
             let training_demos = ds.samples.len();
             let ids = if ds.samples.is_empty() {
                 // No policy without training data: every held-out trial of the row fails.
-                let names = self.held_out.get(&task).cloned().unwrap_or_default();
+                let names = self.trial_episodes(&task);
                 let mut ids = Vec::new();
                 for name in &names {
                     let id = self.next_id;
@@ -824,6 +908,7 @@ pub fn plan(
         rows: Vec::new(),
         next_id: 0,
         labels_from: String::new(),
+        runs_on: None,
     };
     // Every other row starts from the pretrained policy, when there is one.
     let init = cfg.pretraining.is_some();
@@ -883,6 +968,31 @@ pub fn plan(
                 "ablation", method, s, &robot, unfiltered, None, sel, init, "",
             )?;
         }
+    }
+    // Generalisation: full PSI's policy (the same job) on each variant's episodes.
+    let mut variants = BTreeMap::new();
+    for g in &cfg.generalisation {
+        let episodes = variant_episodes(data, &g.variant);
+        if episodes.values().all(Vec::is_empty) {
+            return Err(format!(
+                "generalisation row `{}`: no episode of variant `{}` arrived (a capture with `variant: {}` must feed `episode` and `demos`)",
+                g.method, g.variant, g.variant
+            ));
+        }
+        r.runs_on = Some(episodes.clone());
+        r.row(
+            "generalisation",
+            &g.method,
+            &g.source,
+            &robot,
+            false,
+            None,
+            Selection::Policy,
+            init,
+            "",
+        )?;
+        r.runs_on = None;
+        variants.insert(g.variant.clone(), episodes);
     }
     // Every table's rows twice: by the grasp head, and with test-time simulation (the same
     // policy, its candidates rehearsed), the row's name then ending in TTS.
@@ -987,6 +1097,7 @@ pub fn plan(
         rows: r.rows,
         grasp_labels,
         feasible_on_robot,
+        variants,
         settled: r.settled,
         trials: r.trials.len(),
         policies,
@@ -1021,12 +1132,24 @@ pub fn tabulate(
             .get(id)
             .or_else(|| outcomes.get(id).map(|o| &o.row))
     };
+    // A variant's episodes are test episodes: nothing trains or tunes on them.
+    let variant_of = |t: &TrialRow| {
+        plan.variants.iter().find_map(|(v, by_task)| {
+            by_task
+                .get(&t.task)
+                .is_some_and(|e| e.contains(&t.episode))
+                .then_some(v.as_str())
+        })
+    };
     let is_test = |t: &TrialRow| {
         plan.test
             .get(&t.task)
             .is_some_and(|v| v.contains(&t.episode))
+            || variant_of(t).is_some()
     };
-    // Each planned cell's test trials as (episode, success), for the paired tests.
+    // Each planned cell's test trials as (episode, success), for the paired tests; a
+    // variant's episode pairs with the training-like episode of its seed (its name without
+    // the `-<variant>` ending: the same scene and motion).
     let test_outcomes = |pr: &PlannedRow, task: &str| -> Vec<(String, bool)> {
         pr.tasks
             .get(task)
@@ -1035,7 +1158,12 @@ pub fn tabulate(
                     .iter()
                     .filter_map(row_of)
                     .filter(|t| is_test(t))
-                    .map(|t| (t.episode.clone(), t.success))
+                    .map(|t| {
+                        let seed_of = variant_of(t)
+                            .and_then(|v| t.episode.strip_suffix(&format!("-{v}")))
+                            .unwrap_or(&t.episode);
+                        (seed_of.to_string(), t.success)
+                    })
                     .collect()
             })
             .unwrap_or_default()
@@ -1043,9 +1171,26 @@ pub fn tabulate(
     let mut rows = Vec::new();
     let mut trials = Vec::new();
     for pr in &plan.rows {
+        // A generalisation row is paired with full PSI of the same policy (the ablation
+        // source with its dataset), on the training-like episodes of the same seeds.
+        let tracker = match pr.table.as_str() {
+            "generalisation" => plan
+                .config
+                .generalisation
+                .iter()
+                .find(|g| g.method == pr.method)
+                .and_then(|g| {
+                    plan.config
+                        .ablation
+                        .iter()
+                        .find(|a| a.samples == g.source.samples)
+                })
+                .map_or(pr.tracker.as_str(), |a| a.tracker.as_str()),
+            _ => pr.tracker.as_str(),
+        };
         let full_psi = plan.rows.iter().find(|f| {
             (f.table.as_str(), f.method.as_str()) == ("ablation", "full PSI")
-                && f.tracker == pr.tracker
+                && f.tracker == tracker
                 && f.robot == plan.config.robot
         });
         // A test-time simulation row's counterpart: the same policy by its grasp head.
@@ -1195,6 +1340,7 @@ pub fn tabulate(
             tasks: plan.tasks.clone(),
             held_out: plan.held_out.clone(),
             test: plan.test.clone(),
+            variants: plan.variants.clone(),
             rows,
             grasp_head,
             test_time_simulation,
