@@ -1,9 +1,10 @@
 # The main job (configs/laptop.yaml, node for node) placed on a lab's machines, streams over
 # zenoh. Multicast scouting is always off: peers meet through the endpoints on the command line.
 #
-#   capture-host   capture, clips: the demonstrations (synthetic here; capture.folder for
-#                  episode folders, or `psi replay` of a recording)
-#   gpu-box        oracle, icp, model, clips-icp: tracking
+#   capture-host   capture, clips, capture-objects, capture-camera: the demonstrations
+#                  (synthetic here; capture.folder for episode folders, or `psi replay` of a
+#                  recording)
+#   gpu-box        oracle*, icp, model*, clips-icp: tracking
 #   sim-worker     label-*: Simulate as distributed pools; start any number of these
 #                  processes, on any machines, whenever you like (they join and leave mid-run)
 #   train-worker   train: the task policies, one job per policy; any number of these too (the

@@ -13,6 +13,9 @@
 #     held-out ones → train (imitate.train, a pool: `--set train.workers=N`) → predict →
 #     trials (candidate grasps → nearest-anchor selection → the predicted motion on the
 #     simulated arm → the task criterion) → report (eval.report: the tables in report/).
+# capture-objects, capture-camera (the test seeds again, with each task's held-out object /
+#   from a moved camera) → model-objects, model-camera, oracle-* → the generalisation rows:
+#   full PSI's policy on episodes unlike any it trained on.
 #
 # Laptop scale (the paper's in configs/paper.yaml): 12 training demos per task instead of
 # 35; 8 validation episodes (seeds 12–19: the settings below were tuned on them) and 20 test
