@@ -381,6 +381,11 @@ fn a_row_naming_an_unknown_tracker_or_dataset_fails_before_anything_runs() {
             "data-mdl",
             "samples",
         ),
+        (
+            "evaluate.config.generalisation.1.tracker=model-camra",
+            "model-camra",
+            "trajectories",
+        ),
     ] {
         let o = psi(&["run", LAPTOP, "-q", "--set", set]);
         assert!(!o.status.success(), "{set}");
@@ -390,6 +395,23 @@ fn a_row_naming_an_unknown_tracker_or_dataset_fails_before_anything_runs() {
             "{set}: {e}"
         );
     }
+}
+
+#[test]
+fn a_generalisation_row_whose_variant_never_arrives_is_an_error_naming_it() {
+    let d = tempfile::tempdir().unwrap();
+    let mut set = small_laptop(d.path(), 0);
+    set.extend([
+        "--set".to_string(),
+        "evaluate.config.generalisation.0.variant=objekts".into(),
+    ]);
+    let o = run_laptop(&set);
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(
+        e.contains("`held-out objects`") && e.contains("no episode of variant `objekts` arrived"),
+        "{e}"
+    );
 }
 
 #[test]
