@@ -336,26 +336,13 @@ pub struct RehearsalCost {
 }
 
 /// The held-out episodes of each task: the last `n` by episode number among those with a
-/// first frame and ground truth.
+/// first frame and ground truth and no variant (a variant's episodes are held out whole).
 pub fn held_out_split(data: &Collected, n: usize) -> BTreeMap<String, Vec<String>> {
-    let mut by_task: BTreeMap<String, Vec<(u32, String)>> = BTreeMap::new();
-    for (name, f) in &data.frames {
-        if f.info.variant.is_some() {
-            continue;
-        }
-        if let (Some(task), true) = (&f.info.task, data.demos.contains_key(name)) {
-            by_task
-                .entry(task.clone())
-                .or_default()
-                .push((f.info.episode, name.clone()));
-        }
-    }
-    by_task
+    episodes_by_task(data, None)
         .into_iter()
         .map(|(t, mut v)| {
-            v.sort();
             let keep = v.len().saturating_sub(n);
-            (t, v.split_off(keep).into_iter().map(|(_, n)| n).collect())
+            (t, v.split_off(keep))
         })
         .collect()
 }
@@ -363,11 +350,16 @@ pub fn held_out_split(data: &Collected, n: usize) -> BTreeMap<String, Vec<String
 /// The episodes of capture variant `variant` per task (those with a first frame and ground
 /// truth), by episode number.
 pub fn variant_episodes(data: &Collected, variant: &str) -> BTreeMap<String, Vec<String>> {
+    episodes_by_task(data, Some(variant))
+}
+
+/// Per task, by episode number, the episodes with a first frame and ground truth whose
+/// variant is `variant` (`None`: the training-like ones).
+fn episodes_by_task(data: &Collected, variant: Option<&str>) -> BTreeMap<String, Vec<String>> {
     let mut by_task: BTreeMap<String, Vec<(u32, String)>> = BTreeMap::new();
     for (name, f) in &data.frames {
-        if let (Some(task), Some(v), true) =
-            (&f.info.task, &f.info.variant, data.demos.contains_key(name))
-            && v == variant
+        if let (Some(task), true) = (&f.info.task, data.demos.contains_key(name))
+            && f.info.variant.as_deref() == variant
         {
             by_task
                 .entry(task.clone())
@@ -1374,6 +1366,70 @@ mod tests {
             obstacles: Vec::new(),
         };
         (name.into(), t)
+    }
+
+    /// A first frame of episode `n` of pour, of `variant` if any.
+    fn frame(n: u32, variant: Option<&str>) -> (String, FirstFrame) {
+        let name = match variant {
+            Some(v) => format!("pour-{n}-{v}"),
+            None => format!("pour-{n}"),
+        };
+        let info = psi_msgs::EpisodeInfo {
+            episode: n,
+            name: name.clone(),
+            task: Some("pour".into()),
+            object: None,
+            mesh: None,
+            fps: 30.0,
+            frames: 1,
+            first_stamp_ns: 0,
+            camera: psi_msgs::CameraModel {
+                width: 4,
+                height: 3,
+                fx: 4.0,
+                fy: 4.0,
+                cx: 2.0,
+                cy: 1.5,
+            },
+            goal_point_px: None,
+            camera_to_base: None,
+            mask_frames: vec![0],
+            hard_case: None,
+            variant: variant.map(String::from),
+        };
+        let image = psi_geometry::Image::default();
+        let f = FirstFrame {
+            info,
+            color: image.clone(),
+            mask: image,
+            depth: None,
+        };
+        (name, f)
+    }
+
+    #[test]
+    fn a_variants_episodes_stay_out_of_the_splits_and_are_listed_apart() {
+        let mut data = Collected::default();
+        for (n, v) in [
+            (0, None),
+            (1, None),
+            (2, None),
+            (1, Some("objects")),
+            (2, Some("objects")),
+        ] {
+            let (name, f) = frame(n, v);
+            data.demos
+                .insert(name.clone(), demo(&name, "pour", 30, 30.0).1);
+            data.frames.insert(name, f);
+        }
+        // Without ground truth an episode is in neither.
+        data.frames
+            .insert(frame(3, Some("objects")).0, frame(3, Some("objects")).1);
+        let held = held_out_split(&data, 2);
+        assert_eq!(held["pour"], ["pour-1", "pour-2"]);
+        let v = variant_episodes(&data, "objects");
+        assert_eq!(v["pour"], ["pour-1-objects", "pour-2-objects"]);
+        assert!(variant_episodes(&data, "camera").is_empty());
     }
 
     #[test]
