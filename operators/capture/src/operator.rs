@@ -28,7 +28,8 @@ use crate::folder::EpisodeFolder;
 use crate::scene::Task;
 use crate::synth::{EpisodeOptions, ObjectMesh, RgbdFrame, SyntheticEpisode};
 
-fn outputs() -> Vec<PortSpec> {
+/// The outputs every capture source has (the table above).
+pub fn outputs() -> Vec<PortSpec> {
     vec![
         PortSpec::of::<EpisodeInfo>(
             "episode",
@@ -76,7 +77,7 @@ pub fn calibration(info: &EpisodeInfo, f: u32) -> CameraCalibration {
 }
 
 /// Send frame `f` of the episode on `color`, `depth`, `mask` and `calibration`.
-fn send_frame(
+pub fn send_frame(
     ctx: &mut Context,
     info: &EpisodeInfo,
     f: u32,

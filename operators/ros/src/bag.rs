@@ -1,0 +1,487 @@
+//! Bag files, read front to back: rosbag2 with MCAP storage (a `.mcap` file, or the bag's
+//! folder with its `metadata.yaml`) and ROS 1 bags (`.bag`, what RealSense Viewer and
+//! `rs-record` write).
+//!
+//! The format is told by the file's first bytes, not its name. A file cut short (its writer
+//! was killed) yields every message before the damage and says so in [`Ending`]; a file that is
+//! no bag is an error naming it.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::{Path, PathBuf};
+
+use mcap::records::Record;
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+
+use crate::msg::types;
+use crate::wire::Wire;
+
+const ROS1_MAGIC: &[u8] = b"#ROSBAG V2.0\n";
+
+/// What can go wrong reading a bag; every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum BagError {
+    #[error("`{path}`: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("`{path}` is not a bag: it is neither MCAP (rosbag2) nor a ROS 1 bag (`#ROSBAG V2.0`)")]
+    NotABag { path: PathBuf },
+    #[error("`{path}`: {reason}")]
+    Unsupported { path: PathBuf, reason: String },
+    #[error("`{path}`: {reason}")]
+    Damaged { path: PathBuf, reason: String },
+    /// A consumer's error about one message, located by the reader.
+    #[error("`{path}`, topic `{topic}`: {reason}")]
+    Message {
+        path: PathBuf,
+        topic: String,
+        reason: String,
+    },
+}
+
+/// Which kind of bag.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// rosbag2, MCAP storage, CDR messages.
+    Rosbag2Mcap,
+    /// ROS 1 bag format 2.0 (RealSense `.bag` files are these).
+    Ros1,
+}
+
+impl Format {
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Rosbag2Mcap => "rosbag2 (MCAP)",
+            Format::Ros1 => "ROS 1 bag",
+        }
+    }
+}
+
+/// One message as stored.
+#[derive(Clone, Copy, Debug)]
+pub struct Message<'a> {
+    pub topic: &'a str,
+    /// The type's ROS 2 name (`sensor_msgs/msg/Image`), whichever ROS wrote it.
+    pub type_name: &'a str,
+    /// How the payload is serialized; `None` for an encoding psi does not read (a rosbag2
+    /// channel in JSON or protobuf).
+    pub wire: Option<Wire>,
+    /// When the recorder received it (not the header's stamp).
+    pub log_time_ns: u64,
+    pub data: &'a [u8],
+}
+
+/// What a reader's callback wants next.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Flow {
+    Continue,
+    /// Stop reading (the read then ends [`Ending::Stopped`]).
+    Stop,
+}
+
+/// How reading ended.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Ending {
+    Complete,
+    /// The callback asked to stop.
+    Stopped,
+    /// The file stops early or is damaged from some point on; every message before that point
+    /// was read.
+    CutShort(String),
+}
+
+/// A bag, ready to be read (as often as needed: each [`Bag::read`] starts at the beginning).
+#[derive(Clone, Debug)]
+pub struct Bag {
+    path: PathBuf,
+    files: Vec<PathBuf>,
+    format: Format,
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> BagError + '_ {
+    move |source| BagError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match r.read(&mut buf[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
+}
+
+fn sniff(path: &Path) -> Result<Format, BagError> {
+    let mut f = std::fs::File::open(path).map_err(io(path))?;
+    let mut head = [0u8; 13];
+    let n = read_full(&mut f, &mut head).map_err(io(path))?;
+    if n >= 8 && head[..8] == *mcap::MAGIC {
+        Ok(Format::Rosbag2Mcap)
+    } else if n == 13 && head == ROS1_MAGIC {
+        Ok(Format::Ros1)
+    } else if n >= 16 && head.starts_with(b"SQLite format") {
+        Err(BagError::Unsupported {
+            path: path.to_path_buf(),
+            reason: "a rosbag2 in SQLite storage; psi reads MCAP storage \
+                     (`ros2 bag convert` or record with `-s mcap`)"
+                .into(),
+        })
+    } else {
+        Err(BagError::NotABag {
+            path: path.to_path_buf(),
+        })
+    }
+}
+
+impl Bag {
+    /// Open a bag file, or a rosbag2 folder (its `.mcap` files are read in name order).
+    pub fn open(path: &Path) -> Result<Bag, BagError> {
+        let meta = std::fs::metadata(path).map_err(io(path))?;
+        if meta.is_dir() {
+            let mut files = Vec::new();
+            let mut sqlite = false;
+            for entry in std::fs::read_dir(path).map_err(io(path))? {
+                let p = entry.map_err(io(path))?.path();
+                match p.extension().and_then(|e| e.to_str()) {
+                    Some("mcap") => files.push(p),
+                    Some("db3") => sqlite = true,
+                    _ => {}
+                }
+            }
+            files.sort();
+            if files.is_empty() {
+                let reason = if sqlite {
+                    "a rosbag2 in SQLite storage (`.db3`); psi reads MCAP storage \
+                     (`ros2 bag convert` or record with `-s mcap`)"
+                } else {
+                    "a folder without `.mcap` files: not a rosbag2"
+                };
+                return Err(BagError::Unsupported {
+                    path: path.to_path_buf(),
+                    reason: reason.into(),
+                });
+            }
+            for f in &files {
+                if sniff(f)? != Format::Rosbag2Mcap {
+                    return Err(BagError::NotABag { path: f.clone() });
+                }
+            }
+            return Ok(Bag {
+                path: path.to_path_buf(),
+                files,
+                format: Format::Rosbag2Mcap,
+            });
+        }
+        let format = sniff(path)?;
+        Ok(Bag {
+            path: path.to_path_buf(),
+            files: vec![path.to_path_buf()],
+            format,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn format(&self) -> Format {
+        self.format
+    }
+
+    /// Every message in file order, to `f`; an error `f` returns stops the reading and is
+    /// returned.
+    pub fn read(
+        &self,
+        f: &mut dyn FnMut(Message<'_>) -> Result<Flow, BagError>,
+    ) -> Result<Ending, BagError> {
+        match self.format {
+            Format::Rosbag2Mcap => {
+                for file in &self.files {
+                    match read_mcap(file, f)? {
+                        Ending::CutShort(why) => {
+                            return Ok(Ending::CutShort(format!("`{}`: {why}", file.display())));
+                        }
+                        Ending::Stopped => return Ok(Ending::Stopped),
+                        Ending::Complete => {}
+                    }
+                }
+                Ok(Ending::Complete)
+            }
+            Format::Ros1 => read_ros1(&self.path, f),
+        }
+    }
+}
+
+struct McapChannel {
+    topic: String,
+    type_name: String,
+    wire: Option<Wire>,
+}
+
+fn read_mcap(
+    path: &Path,
+    f: &mut dyn FnMut(Message<'_>) -> Result<Flow, BagError>,
+) -> Result<Ending, BagError> {
+    let mut file = std::fs::File::open(path).map_err(io(path))?;
+    let options = LinearReaderOptions::default()
+        .with_record_length_limit(psi_operator::limits::max_record_bytes() as usize);
+    let mut linear = LinearReader::new_with_options(options);
+    let mut schemas: HashMap<u16, String> = HashMap::new();
+    let mut channels: HashMap<u16, McapChannel> = HashMap::new();
+    let (mut eof, mut footer) = (false, false);
+    let damaged = |reason: String| BagError::Damaged {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let mut records = 0u64;
+    while let Some(event) = linear.next_event() {
+        match event {
+            Err(e) => {
+                if records == 0 {
+                    return Err(damaged(format!("not a readable MCAP file ({e})")));
+                }
+                let why = if eof {
+                    "the file ends in the middle of a record".to_string()
+                } else {
+                    format!("damaged from here on ({e})")
+                };
+                return Ok(Ending::CutShort(why));
+            }
+            Ok(LinearReadEvent::ReadRequest(need)) => {
+                if eof {
+                    return Ok(Ending::CutShort(
+                        "the file ends in the middle of a record".into(),
+                    ));
+                }
+                let buf = linear.insert(need.max(256 * 1024));
+                let n = read_full(&mut file, buf).map_err(io(path))?;
+                linear.notify_read(n);
+                eof |= n == 0;
+            }
+            Ok(LinearReadEvent::Record { data, opcode }) => {
+                records += 1;
+                let record = match mcap::parse_record(opcode, data) {
+                    Ok(r) => r,
+                    Err(e) => return Ok(Ending::CutShort(format!("damaged record ({e})"))),
+                };
+                match record {
+                    Record::Schema { header, .. } => {
+                        schemas.insert(header.id, header.name);
+                    }
+                    Record::Channel(c) => {
+                        let type_name = schemas
+                            .get(&c.schema_id)
+                            .map(|s| types::normalize(s))
+                            .unwrap_or_default();
+                        let wire = (c.message_encoding == "cdr").then_some(Wire::Cdr);
+                        channels.insert(
+                            c.id,
+                            McapChannel {
+                                topic: c.topic,
+                                type_name,
+                                wire,
+                            },
+                        );
+                    }
+                    Record::Message { header, data } => {
+                        let Some(c) = channels.get(&header.channel_id) else {
+                            return Ok(Ending::CutShort(format!(
+                                "a message on channel {} before that channel's record",
+                                header.channel_id
+                            )));
+                        };
+                        let flow = f(Message {
+                            topic: &c.topic,
+                            type_name: &c.type_name,
+                            wire: c.wire,
+                            log_time_ns: header.log_time,
+                            data: &data,
+                        })?;
+                        if flow == Flow::Stop {
+                            return Ok(Ending::Stopped);
+                        }
+                    }
+                    Record::Footer(_) => footer = true,
+                    _ => {}
+                }
+            }
+        }
+    }
+    Ok(if footer {
+        Ending::Complete
+    } else {
+        Ending::CutShort("the file ends before its footer".into())
+    })
+}
+
+/// The bag header's `index_pos` (where the chunk section ends), checked against the file's
+/// length: a bag whose writer was killed has none that fits.
+fn ros1_index_pos(path: &Path) -> Result<u64, BagError> {
+    let mut f = std::fs::File::open(path).map_err(io(path))?;
+    let len = f.metadata().map_err(io(path))?.len();
+    let mut head = vec![0u8; 4096];
+    let n = read_full(&mut f, &mut head).map_err(io(path))?;
+    head.truncate(n);
+    let damaged = |reason: &str| BagError::Damaged {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    };
+    let u32_at = |b: &[u8], at: usize| -> Option<usize> {
+        Some(u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?) as usize)
+    };
+    let start = ROS1_MAGIC.len();
+    let header_len = u32_at(&head, start).ok_or_else(|| damaged("the bag header is cut short"))?;
+    let header = head
+        .get(start + 4..start + 4 + header_len)
+        .ok_or_else(|| damaged("the bag header is cut short"))?;
+    let mut at = 0;
+    while let Some(field_len) = u32_at(header, at) {
+        let field = header
+            .get(at + 4..at + 4 + field_len)
+            .ok_or_else(|| damaged("a damaged bag header"))?;
+        if let Some(value) = field.strip_prefix(b"index_pos=") {
+            let pos = u64::from_le_bytes(
+                value
+                    .try_into()
+                    .map_err(|_| damaged("a damaged bag header"))?,
+            );
+            if pos == 0 || pos > len {
+                return Err(damaged(
+                    "not a complete ROS 1 bag: its index is missing (was the recording cut \
+                     short? `rosbag reindex` repairs such a bag)",
+                ));
+            }
+            return Ok(pos);
+        }
+        at += 4 + field_len;
+    }
+    Err(damaged("the bag header has no `index_pos`"))
+}
+
+fn read_ros1(
+    path: &Path,
+    f: &mut dyn FnMut(Message<'_>) -> Result<Flow, BagError>,
+) -> Result<Ending, BagError> {
+    use rosbag::{ChunkRecord, MessageRecord, RosBag};
+    let damaged = |reason: String| BagError::Damaged {
+        path: path.to_path_buf(),
+        reason,
+    };
+    ros1_index_pos(path)?;
+    // The rosbag crate indexes its memory map with offsets from the file's records; the header
+    // is checked above, and a panic on a record further in is a damaged file, not a crash.
+    let run = catch_unwind(AssertUnwindSafe(|| -> Result<Ending, BagError> {
+        let bag = RosBag::new(path).map_err(|e| match e.kind() {
+            std::io::ErrorKind::InvalidData => damaged(format!("not a readable ROS 1 bag ({e})")),
+            _ => BagError::Io {
+                path: path.to_path_buf(),
+                source: e,
+            },
+        })?;
+        let mut connections: HashMap<u32, (String, String)> = HashMap::new();
+        for record in bag.chunk_records() {
+            let chunk = match record {
+                Ok(ChunkRecord::Chunk(c)) => c,
+                Ok(ChunkRecord::IndexData(_)) => continue,
+                Err(e) => return Ok(Ending::CutShort(format!("damaged from here on ({e})"))),
+            };
+            for m in chunk.messages() {
+                match m {
+                    Ok(MessageRecord::Connection(c)) => {
+                        connections.insert(c.id, (c.topic.to_string(), types::normalize(c.tp)));
+                    }
+                    Ok(MessageRecord::MessageData(d)) => {
+                        let Some((topic, type_name)) = connections.get(&d.conn_id) else {
+                            return Ok(Ending::CutShort(format!(
+                                "a message on connection {} before that connection's record",
+                                d.conn_id
+                            )));
+                        };
+                        let flow = f(Message {
+                            topic,
+                            type_name,
+                            wire: Some(Wire::Ros1),
+                            log_time_ns: d.time,
+                            data: d.data,
+                        })?;
+                        if flow == Flow::Stop {
+                            return Ok(Ending::Stopped);
+                        }
+                    }
+                    Err(e) => {
+                        return Ok(Ending::CutShort(format!("a damaged chunk ({e})")));
+                    }
+                }
+            }
+        }
+        Ok(Ending::Complete)
+    }));
+    match run {
+        Ok(r) => r,
+        Err(_) => Err(damaged(
+            "a damaged ROS 1 bag: a record points outside the file".into(),
+        )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_file_that_is_no_bag_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("frames.bag");
+        std::fs::write(&p, b"P6\n640 480\n255\n").unwrap();
+        let e = Bag::open(&p).unwrap_err();
+        assert!(matches!(e, BagError::NotABag { .. }), "{e}");
+        assert!(e.to_string().contains("frames.bag"), "{e}");
+        let e = Bag::open(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("without `.mcap`"), "{e}");
+        std::fs::write(dir.path().join("x_0.db3"), b"SQLite format 3\0").unwrap();
+        let e = Bag::open(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("SQLite"), "{e}");
+    }
+
+    #[test]
+    fn a_ros_1_bag_cut_before_its_index_is_an_error_not_a_panic() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("cut.bag");
+        // A bag header record whose index_pos is far past the end (a writer that never
+        // finished leaves it unset or stale).
+        let mut header = Vec::new();
+        for (name, value) in [
+            ("op", vec![3u8]),
+            ("index_pos", 1_000_000u64.to_le_bytes().to_vec()),
+            ("conn_count", 0u32.to_le_bytes().to_vec()),
+            ("chunk_count", 0u32.to_le_bytes().to_vec()),
+        ] {
+            let field = [name.as_bytes(), b"=", &value].concat();
+            header.extend_from_slice(&(field.len() as u32).to_le_bytes());
+            header.extend_from_slice(&field);
+        }
+        let mut bytes = ROS1_MAGIC.to_vec();
+        bytes.extend_from_slice(&(header.len() as u32).to_le_bytes());
+        bytes.extend_from_slice(&header);
+        bytes.extend_from_slice(&4u32.to_le_bytes());
+        bytes.extend_from_slice(b"    ");
+        std::fs::write(&p, &bytes).unwrap();
+        let bag = Bag::open(&p).unwrap();
+        assert_eq!(bag.format(), Format::Ros1);
+        let e = bag
+            .read(&mut |_| Ok(Flow::Continue))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cut.bag") && e.contains("reindex"), "{e}");
+    }
+}

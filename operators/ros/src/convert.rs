@@ -1,0 +1,250 @@
+//! Pixels: ROS image encodings to psi's packed RGB8 and millimetre depth, and depth from
+//! another camera registered into the color camera.
+
+use nalgebra::{Isometry3, Point3};
+
+use crate::msg::{CompressedImage, Image};
+
+/// A color image as packed RGB8.
+pub fn color_rgb8<H>(img: &Image<H>) -> Result<Vec<u8>, String> {
+    let (w, h) = (img.width as usize, img.height as usize);
+    let bpp = match img.encoding.as_str() {
+        "rgb8" | "bgr8" => 3,
+        "rgba8" | "bgra8" => 4,
+        "mono8" | "8UC1" => 1,
+        other => {
+            return Err(format!(
+                "color encoding `{other}` (psi reads rgb8, bgr8, rgba8, bgra8, mono8)"
+            ));
+        }
+    };
+    let rows = rows(img, bpp)?;
+    let mut out = Vec::with_capacity(w * h * 3);
+    for row in rows {
+        for px in row[..w * bpp].chunks_exact(bpp) {
+            match img.encoding.as_str() {
+                "rgb8" | "rgba8" => out.extend_from_slice(&px[..3]),
+                "bgr8" | "bgra8" => out.extend_from_slice(&[px[2], px[1], px[0]]),
+                _ => out.extend_from_slice(&[px[0]; 3]),
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The image's rows, checked against its step and size.
+fn rows<H>(img: &Image<H>, bpp: usize) -> Result<std::slice::Chunks<'_, u8>, String> {
+    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+    if w == 0 || h == 0 {
+        return Err(format!("a {w}×{h} image"));
+    }
+    if step < w * bpp {
+        return Err(format!(
+            "step {step} is less than a row of {w} px × {bpp} bytes"
+        ));
+    }
+    if img.data.len() < step * h {
+        return Err(format!(
+            "{} bytes of data for {h} rows of {step}",
+            img.data.len()
+        ));
+    }
+    Ok(img.data[..step * h].chunks(step))
+}
+
+/// A depth image in millimetres (0 = no return). `unit_mm` scales 16-bit images.
+pub fn depth_mm<H>(img: &Image<H>, unit_mm: f64) -> Result<Vec<u16>, String> {
+    let w = img.width as usize;
+    let mut out = Vec::with_capacity(w * img.height as usize);
+    let to_mm = |mm: f64| -> u16 {
+        if mm.is_finite() && mm > 0.0 {
+            mm.round().min(u16::MAX as f64) as u16
+        } else {
+            0
+        }
+    };
+    match img.encoding.as_str() {
+        "16UC1" | "mono16" => {
+            for row in rows(img, 2)? {
+                for px in row[..w * 2].chunks_exact(2) {
+                    let v = if img.is_bigendian != 0 {
+                        u16::from_be_bytes([px[0], px[1]])
+                    } else {
+                        u16::from_le_bytes([px[0], px[1]])
+                    };
+                    out.push(if unit_mm == 1.0 {
+                        v
+                    } else {
+                        to_mm(v as f64 * unit_mm)
+                    });
+                }
+            }
+        }
+        "32FC1" => {
+            for row in rows(img, 4)? {
+                for px in row[..w * 4].chunks_exact(4) {
+                    let b = [px[0], px[1], px[2], px[3]];
+                    let m = if img.is_bigendian != 0 {
+                        f32::from_be_bytes(b)
+                    } else {
+                        f32::from_le_bytes(b)
+                    };
+                    out.push(to_mm(m as f64 * 1000.0));
+                }
+            }
+        }
+        other => {
+            return Err(format!(
+                "depth encoding `{other}` (psi reads 16UC1, mono16 and 32FC1)"
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// A compressed color image (JPEG or PNG) as packed RGB8, with its size.
+pub fn compressed_rgb8<H>(img: &CompressedImage<H>) -> Result<(u32, u32, Vec<u8>), String> {
+    let decoded = image::load_from_memory(&img.data)
+        .map_err(|e| format!("cannot decode its `{}` image: {e}", img.format))?;
+    let rgb = decoded.to_rgb8();
+    Ok((rgb.width(), rgb.height(), rgb.into_raw()))
+}
+
+/// A compressed depth image (image_transport's `compressedDepth` PNG, or a plain 16-bit
+/// PNG) in millimetres × `unit_mm`, with its size.
+pub fn compressed_depth_mm<H>(
+    img: &CompressedImage<H>,
+    unit_mm: f64,
+) -> Result<(u32, u32, Vec<u16>), String> {
+    let data = if img.format.contains("compressedDepth") {
+        // compressed_depth_image_transport's ConfigHeader: format (i32) and two f32
+        // quantization parameters, then the PNG.
+        if !img.format.starts_with("16UC1") && !img.format.starts_with("mono16") {
+            return Err(format!(
+                "compressedDepth `{}`: psi reads 16-bit depth (16UC1) only",
+                img.format
+            ));
+        }
+        img.data
+            .get(12..)
+            .ok_or("a compressedDepth message shorter than its header")?
+    } else {
+        &img.data[..]
+    };
+    let decoded = image::load_from_memory_with_format(data, image::ImageFormat::Png)
+        .map_err(|e| format!("cannot decode its `{}` depth image: {e}", img.format))?;
+    let image::DynamicImage::ImageLuma16(l) = decoded else {
+        return Err(format!(
+            "its `{}` depth image is not 16-bit grey",
+            img.format
+        ));
+    };
+    let (w, h) = (l.width(), l.height());
+    let v: Vec<u16> = l
+        .into_raw()
+        .into_iter()
+        .map(|d| {
+            if unit_mm == 1.0 {
+                d
+            } else {
+                (d as f64 * unit_mm).round().min(u16::MAX as f64) as u16
+            }
+        })
+        .collect();
+    Ok((w, h, v))
+}
+
+/// Depth from another camera, registered into the color camera: each depth pixel unprojected
+/// with `dk` (OpenCV convention), moved by `color_from_depth`, projected with `ck`; where two
+/// land on one color pixel the nearer wins; color pixels no depth pixel reaches are 0.
+pub fn register_depth(
+    depth_mm: &[u16],
+    (dw, dh): (u32, u32),
+    dk: &[f64; 9],
+    (cw, ch): (u32, u32),
+    ck: &[f64; 9],
+    color_from_depth: &Isometry3<f64>,
+) -> Vec<u16> {
+    let mut out = vec![0u16; cw as usize * ch as usize];
+    let (dfx, dfy, dcx, dcy) = (dk[0], dk[4], dk[2], dk[5]);
+    let (cfx, cfy, ccx, ccy) = (ck[0], ck[4], ck[2], ck[5]);
+    for v in 0..dh as usize {
+        for u in 0..dw as usize {
+            let z = depth_mm[v * dw as usize + u];
+            if z == 0 {
+                continue;
+            }
+            let zm = z as f64 / 1000.0;
+            let p = Point3::new((u as f64 - dcx) / dfx * zm, (v as f64 - dcy) / dfy * zm, zm);
+            let q = color_from_depth * p;
+            if !(q.z > 0.0) {
+                continue;
+            }
+            let (x, y) = (
+                (cfx * q.x / q.z + ccx).round(),
+                (cfy * q.y / q.z + ccy).round(),
+            );
+            if x < 0.0 || y < 0.0 || x >= cw as f64 || y >= ch as f64 {
+                continue;
+            }
+            let mm = (q.z * 1000.0).round().min(u16::MAX as f64) as u16;
+            let slot = &mut out[y as usize * cw as usize + x as usize];
+            if mm > 0 && (*slot == 0 || mm < *slot) {
+                *slot = mm;
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::Header2;
+
+    #[test]
+    fn registration_moves_a_plane_seen_by_a_shifted_depth_camera_into_the_color_view() {
+        // A wall 1 m away; the depth camera sits 5 cm left of the color camera, same axes.
+        let k = [100.0, 0.0, 40.0, 0.0, 100.0, 30.0, 0.0, 0.0, 1.0];
+        let depth = vec![1000u16; 80 * 60];
+        let color_from_depth = Isometry3::translation(-0.05, 0.0, 0.0);
+        let out = register_depth(&depth, (80, 60), &k, (80, 60), &k, &color_from_depth);
+        // A point at depth pixel u lands at u − fx·0.05/1 = u − 5: the 5 right-most columns
+        // of the color image see nothing the depth camera saw.
+        for v in 0..60 {
+            for u in 0..80 {
+                let want = if u < 75 { 1000 } else { 0 };
+                assert_eq!(out[v * 80 + u], want, "({u}, {v})");
+            }
+        }
+    }
+
+    #[test]
+    fn depth_encodings_become_millimetres_and_bad_images_are_refused() {
+        let img = |encoding: &str, step: u32, data: Vec<u8>| Image::<Header2> {
+            width: 2,
+            height: 1,
+            encoding: encoding.into(),
+            step,
+            data,
+            ..Default::default()
+        };
+        let mm = [1234u16, 0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        assert_eq!(depth_mm(&img("16UC1", 4, mm), 1.0).unwrap(), vec![1234, 0]);
+        let raw = [1000u16, 7].iter().flat_map(|v| v.to_le_bytes()).collect();
+        assert_eq!(depth_mm(&img("mono16", 4, raw), 0.1).unwrap(), vec![100, 1]);
+        let m: Vec<u8> = [1.5f32, f32::NAN]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        assert_eq!(depth_mm(&img("32FC1", 8, m), 1.0).unwrap(), vec![1500, 0]);
+        let e = depth_mm(&img("yuv422", 4, vec![0; 4]), 1.0).unwrap_err();
+        assert!(e.contains("yuv422"), "{e}");
+        let e = depth_mm(&img("16UC1", 4, vec![0; 3]), 1.0).unwrap_err();
+        assert!(e.contains("3 bytes"), "{e}");
+        let bgr = img("bgr8", 6, vec![1, 2, 3, 4, 5, 6]);
+        assert_eq!(color_rgb8(&bgr).unwrap(), vec![3, 2, 1, 6, 5, 4]);
+        let e = color_rgb8(&img("bayer_rggb8", 2, vec![0; 2])).unwrap_err();
+        assert!(e.contains("bayer_rggb8"), "{e}");
+    }
+}

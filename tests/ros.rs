@@ -1,0 +1,298 @@
+//! Recordings in through the `psi` binary: a rosbag2 (MCAP) and a RealSense-style ROS 1 bag,
+//! written by the Python `rosbags` library from an episode psi rendered, imported again with
+//! `psi demo import` and streamed by `capture.rosbag` — and bad bags refused, naming the file
+//! and the topic.
+//!
+//! Needs Python with `rosbags`, `numpy` and `pillow` (`.ci/run` installs them; with
+//! `PSI_REQUIRE_INTEROP=1` the tests cannot be skipped).
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use common::text;
+use psi_capture::EpisodeFolder;
+
+fn psi(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_psi"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// A rendered episode and the bags `rosbag_writer.py` made of it (`kinds`).
+fn bags(dir: &Path, kinds: &[&str]) -> Option<(PathBuf, Vec<PathBuf>)> {
+    let py = common::python_with("rosbags, numpy, PIL", "rosbags numpy pillow")?;
+    let eps = dir.join("eps");
+    let o = psi(&[
+        "demo",
+        "generate",
+        "--task",
+        "pour",
+        "--seed",
+        "3",
+        "--out",
+        eps.to_str().unwrap(),
+        "--width",
+        "160",
+        "--height",
+        "120",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let episode = eps.join("pour-000003");
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/rosbag_writer.py");
+    let mut out = Vec::new();
+    for kind in kinds {
+        let bag = dir.join(match *kind {
+            "realsense" => "realsense.bag".to_string(),
+            k => format!("bag-{k}"),
+        });
+        let o = Command::new(&py)
+            .arg(&script)
+            .args([episode.as_os_str(), bag.as_os_str()])
+            .arg(kind)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{kind}: {}", text(&o.stderr));
+        out.push(bag);
+    }
+    Some((episode, out))
+}
+
+fn import(bag: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "demo",
+        "import",
+        bag.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    psi(&args)
+}
+
+/// Every frame of `b` is `a`'s, pixel for pixel; intrinsics equal.
+fn same_frames(a: &EpisodeFolder, b: &EpisodeFolder) {
+    assert_eq!(b.info.frames, a.info.frames);
+    assert_eq!(b.info.camera, a.info.camera);
+    assert!((b.info.fps - a.info.fps).abs() < 1e-9, "{}", b.info.fps);
+    for f in [0, a.info.frames as usize / 2, a.info.frames as usize - 1] {
+        let (x, y) = (a.read_frame(f).unwrap(), b.read_frame(f).unwrap());
+        assert!(x.color == y.color, "frame {f}: color differs");
+        assert!(x.depth_mm == y.depth_mm, "frame {f}: depth differs");
+    }
+}
+
+#[test]
+fn a_rosbag2_and_a_realsense_bag_import_as_the_episode_they_were_made_from() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some((episode, bags)) = bags(dir.path(), &["ros2", "realsense"]) else {
+        return;
+    };
+    let original = EpisodeFolder::open(&episode).unwrap();
+    let out = dir.path().join("imported");
+
+    // rosbag2: rgb8 + aligned 16UC1, the camera's pose from /tf_static (two edges).
+    let o = import(
+        &bags[0],
+        &out,
+        &[
+            "--base-frame",
+            "base_link",
+            "--task",
+            "pour",
+            "--name",
+            "ros2",
+        ],
+    );
+    let log = text(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    assert!(log.contains("134 pairs within 15 ms"), "{log}");
+    assert!(
+        log.contains("0 color and 1 depth frames unmatched"),
+        "{log}"
+    );
+    let ros2 = EpisodeFolder::open(&out.join("ros2")).unwrap();
+    same_frames(&original, &ros2);
+    assert_eq!(ros2.info.task.as_deref(), Some("pour"));
+    let (a, b) = (
+        original.info.camera_to_base.unwrap(),
+        ros2.info.camera_to_base.unwrap(),
+    );
+    for r in 0..4 {
+        for c in 0..4 {
+            // The original is f32; the tf quaternion went through f64.
+            assert!((a[r][c] - b[r][c]).abs() < 1e-6, "{a:?} vs {b:?}");
+        }
+    }
+
+    // The same color as PNG CompressedImage messages.
+    let o = import(
+        &bags[0],
+        &out,
+        &[
+            "--color-topic",
+            "/camera/camera/color/image_raw/compressed",
+            "--camera-info-topic",
+            "/camera/camera/color/camera_info",
+            "--name",
+            "compressed",
+        ],
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    same_frames(
+        &original,
+        &EpisodeFolder::open(&out.join("compressed")).unwrap(),
+    );
+
+    // RealSense bag (ROS 1, lz4 chunks): default topics found under /device_0/sensor_*/,
+    // depth in 0.1 mm units from the bag's `Depth Units`, registered through both streams' tf.
+    let o = import(&bags[1], &out, &["--name", "realsense"]);
+    let log = text(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    assert!(
+        log.contains("ROS 1 bag") && log.contains("registered"),
+        "{log}"
+    );
+    same_frames(
+        &original,
+        &EpisodeFolder::open(&out.join("realsense")).unwrap(),
+    );
+
+    // Cut into two episodes by time.
+    let o = import(
+        &bags[1],
+        &out,
+        &["--episode", "0:1", "--episode", "2:3", "--name", "cut"],
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let first = EpisodeFolder::open(&out.join("cut-00")).unwrap();
+    let second = EpisodeFolder::open(&out.join("cut-01")).unwrap();
+    assert_eq!((first.info.frames, second.info.frames), (30, 30));
+    assert!(second.read_frame(0).unwrap().color == original.read_frame(60).unwrap().color);
+}
+
+#[test]
+fn capture_rosbag_streams_a_bags_episode_into_a_graph() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some((_, bags)) = bags(dir.path(), &["realsense"]) else {
+        return;
+    };
+    let graph = dir.path().join("g.yaml");
+    std::fs::write(
+        &graph,
+        "name: bag-in\ntransport: inproc\nnodes:\n  - id: camera\n    operator: capture.rosbag\n    \
+         config: {path: realsense.bag, task: pour, goal_point_px: [80, 60]}\n",
+    )
+    .unwrap();
+    let rec = dir.path().join("rec.mcap");
+    let o = psi(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--quiet",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let stats = text(&o.stderr);
+    for (stream, n) in [
+        ("camera/episode", 1),
+        ("camera/color", 134),
+        ("camera/depth", 134),
+        ("camera/calibration", 134),
+    ] {
+        let line = stats
+            .lines()
+            .find(|l| l.starts_with(stream) && l.split_whitespace().next() == Some(stream))
+            .unwrap_or_else(|| panic!("no {stream} in {stats}"));
+        let count: u64 = line.split_whitespace().nth(2).unwrap().parse().unwrap();
+        assert_eq!(count, n, "{line}");
+    }
+    assert!(bags[0].exists());
+}
+
+#[test]
+fn bad_bags_are_errors_naming_the_file_and_the_topic() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some((_, bags)) = bags(dir.path(), &["badenc", "ros2"]) else {
+        return;
+    };
+    let out = dir.path().join("out");
+    let refused = |bag: &Path, extra: &[&str], says: &[&str]| {
+        let o = import(bag, &out, extra);
+        let e = text(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert!(!e.contains("panicked"), "{e}");
+        for s in says {
+            assert!(e.contains(s), "`{s}` not in: {e}");
+        }
+    };
+    // An encoding psi does not read: found before anything is written.
+    refused(
+        &bags[0],
+        &[],
+        &["bag-badenc", "/camera/camera/color/image_raw", "yuv422"],
+    );
+    assert!(
+        !out.exists(),
+        "nothing is written for a bag that fails its survey"
+    );
+    refused(
+        &bags[1],
+        &["--depth-topic", "/camera/depth/image_rect_raw"],
+        &[
+            "bag-ros2",
+            "no depth topic `/camera/depth/image_rect_raw`",
+            "aligned_depth_to_color",
+        ],
+    );
+    refused(
+        &bags[1],
+        &["--color-topic", "/tf_static"],
+        &["`/tf_static` is `tf2_msgs/msg/TFMessage`"],
+    );
+    refused(
+        &bags[1],
+        &["--base-frame", "world"],
+        &["no tf chain from `world`", "base_link"],
+    );
+    // Not a bag at all, and a ROS 1 bag cut short before its index.
+    let not = dir.path().join("notes.bag");
+    std::fs::write(&not, "color frames\n").unwrap();
+    refused(&not, &[], &["notes.bag", "not a bag"]);
+    let cut = dir.path().join("cut.bag");
+    let o = Command::new(common::python_with("rosbags", "rosbags").unwrap())
+        .args([
+            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("tests/interop/rosbag_writer.py")
+                .as_os_str(),
+            dir.path().join("eps/pour-000003").as_os_str(),
+            dir.path().join("whole.bag").as_os_str(),
+        ])
+        .arg("realsense")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let whole = std::fs::read(dir.path().join("whole.bag")).unwrap();
+    std::fs::write(&cut, &whole[..whole.len() / 3]).unwrap();
+    refused(
+        &cut,
+        &[],
+        &["cut.bag", "index is missing", "rosbag reindex"],
+    );
+    // An MCAP cut short keeps what came before the cut, and says so.
+    let bytes = std::fs::read(bags[1].join("bag-ros2.mcap")).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 4]).unwrap();
+    let o = import(&cut, &out, &["--name", "cut"]);
+    let e = text(&o.stderr);
+    assert!(o.status.success(), "{e}");
+    assert!(e.contains("cut short"), "{e}");
+    let kept = EpisodeFolder::open(&out.join("cut")).unwrap();
+    assert!(
+        (10..134).contains(&kept.info.frames),
+        "{}",
+        kept.info.frames
+    );
+}
