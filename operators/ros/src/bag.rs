@@ -324,48 +324,108 @@ fn read_mcap(
     })
 }
 
-/// The bag header's `index_pos` (where the chunk section ends), checked against the file's
-/// length: a bag whose writer was killed has none that fits.
-fn ros1_index_pos(path: &Path) -> Result<u64, BagError> {
+/// A ROS 1 record header's fields, `name=value` each behind its `u32` length.
+fn ros1_fields(header: &[u8]) -> Option<Vec<(&[u8], &[u8])>> {
+    let mut out = Vec::new();
+    let mut rest = header;
+    while !rest.is_empty() {
+        let len = u32::from_le_bytes(rest.get(..4)?.try_into().ok()?) as usize;
+        let field = rest.get(4..4usize.checked_add(len)?)?;
+        let eq = field.iter().position(|&b| b == b'=')?;
+        out.push((&field[..eq], &field[eq + 1..]));
+        rest = &rest[4 + len..];
+    }
+    Some(out)
+}
+
+/// Walk a ROS 1 bag's records before the rosbag crate maps it: the bag header's `index_pos`
+/// must fit the file (a killed writer leaves none that does), every record of the chunk
+/// section must fit before it, and no chunk may say it holds more than
+/// `PSI_MAX_RECORD_BYTES` (the crate sizes its decompression buffer from that).
+fn ros1_check(path: &Path) -> Result<(), BagError> {
+    use std::io::{Seek, SeekFrom};
     let mut f = std::fs::File::open(path).map_err(io(path))?;
     let len = f.metadata().map_err(io(path))?.len();
-    let mut head = vec![0u8; 4096];
-    let n = read_full(&mut f, &mut head).map_err(io(path))?;
-    head.truncate(n);
-    let damaged = |reason: &str| BagError::Damaged {
+    let damaged = |reason: String| BagError::Damaged {
         path: path.to_path_buf(),
-        reason: reason.to_string(),
+        reason,
     };
-    let u32_at = |b: &[u8], at: usize| -> Option<usize> {
-        Some(u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?) as usize)
-    };
-    let start = ROS1_MAGIC.len();
-    let header_len = u32_at(&head, start).ok_or_else(|| damaged("the bag header is cut short"))?;
-    let header = head
-        .get(start + 4..start + 4 + header_len)
-        .ok_or_else(|| damaged("the bag header is cut short"))?;
-    let mut at = 0;
-    while let Some(field_len) = u32_at(header, at) {
-        let field = header
-            .get(at + 4..at + 4 + field_len)
-            .ok_or_else(|| damaged("a damaged bag header"))?;
-        if let Some(value) = field.strip_prefix(b"index_pos=") {
-            let pos = u64::from_le_bytes(
-                value
-                    .try_into()
-                    .map_err(|_| damaged("a damaged bag header"))?,
-            );
-            if pos == 0 || pos > len {
-                return Err(damaged(
-                    "not a complete ROS 1 bag: its index is missing (was the recording cut \
-                     short? `rosbag reindex` repairs such a bag)",
-                ));
-            }
-            return Ok(pos);
+    let max = psi_operator::limits::max_record_bytes();
+    // One record's header fields, and where the record ends.
+    let record_at = |f: &mut std::fs::File, at: u64| -> Result<(Vec<u8>, u64), BagError> {
+        f.seek(SeekFrom::Start(at)).map_err(io(path))?;
+        let mut n = [0u8; 4];
+        if read_full(f, &mut n).map_err(io(path))? < 4 {
+            return Err(damaged(format!("a record at byte {at} is cut short")));
         }
-        at += 4 + field_len;
+        let header_len = u32::from_le_bytes(n) as u64;
+        if header_len > max.min(len) {
+            return Err(damaged(format!(
+                "a record at byte {at} with a {header_len}-byte header"
+            )));
+        }
+        let mut header = vec![0u8; header_len as usize];
+        if read_full(f, &mut header).map_err(io(path))? < header.len() || {
+            read_full(f, &mut n).map_err(io(path))? < 4
+        } {
+            return Err(damaged(format!("a record at byte {at} is cut short")));
+        }
+        let data_len = u32::from_le_bytes(n) as u64;
+        let end = at + 8 + header_len + data_len;
+        if end > len {
+            return Err(damaged(format!(
+                "a record at byte {at} runs past the end of the file"
+            )));
+        }
+        Ok((header, end))
+    };
+    let (header, mut at) = record_at(&mut f, ROS1_MAGIC.len() as u64)?;
+    let fields = ros1_fields(&header).ok_or_else(|| damaged("a damaged bag header".into()))?;
+    let index_pos = fields
+        .iter()
+        .find(|(k, _)| *k == b"index_pos")
+        .and_then(|(_, v)| Some(u64::from_le_bytes((*v).try_into().ok()?)))
+        .ok_or_else(|| damaged("the bag header has no `index_pos`".into()))?;
+    if index_pos == 0 || index_pos > len || index_pos < at {
+        return Err(damaged(
+            "not a complete ROS 1 bag: its index is missing (was the recording cut short? \
+             `rosbag reindex` repairs such a bag)"
+                .into(),
+        ));
     }
-    Err(damaged("the bag header has no `index_pos`"))
+    while at < index_pos {
+        let (header, end) = record_at(&mut f, at)?;
+        let fields = ros1_fields(&header)
+            .ok_or_else(|| damaged(format!("a damaged record header at byte {at}")))?;
+        let field = |name: &[u8]| fields.iter().find(|(k, _)| *k == name).map(|(_, v)| *v);
+        if field(b"op") == Some(&[5]) {
+            let size = field(b"size")
+                .and_then(|v| Some(u32::from_le_bytes(v.try_into().ok()?) as u64))
+                .ok_or_else(|| damaged(format!("a chunk at byte {at} without its size")))?;
+            if size > max {
+                return Err(damaged(format!(
+                    "a chunk at byte {at} says it holds {size} bytes (at most {max}, \
+                     PSI_MAX_RECORD_BYTES)"
+                )));
+            }
+            match field(b"compression") {
+                Some(b"none") | Some(b"lz4") | Some(b"bz2") => {}
+                other => {
+                    return Err(damaged(format!(
+                        "a chunk at byte {at} compressed with `{}` (none, lz4 or bz2)",
+                        String::from_utf8_lossy(other.unwrap_or_default())
+                    )));
+                }
+            }
+        }
+        at = end;
+    }
+    if at != index_pos {
+        return Err(damaged(format!(
+            "the chunk section ends at byte {at}, not at the index (byte {index_pos})"
+        )));
+    }
+    Ok(())
 }
 
 fn read_ros1(
@@ -377,9 +437,9 @@ fn read_ros1(
         path: path.to_path_buf(),
         reason,
     };
-    ros1_index_pos(path)?;
-    // The rosbag crate indexes its memory map with offsets from the file's records; the header
-    // is checked above, and a panic on a record further in is a damaged file, not a crash.
+    ros1_check(path)?;
+    // The rosbag crate indexes its memory map with offsets from the file's records, checked
+    // above; a panic on anything further in is a damaged file, not a crash.
     let run = catch_unwind(AssertUnwindSafe(|| -> Result<Ending, BagError> {
         let bag = RosBag::new(path).map_err(|e| match e.kind() {
             std::io::ErrorKind::InvalidData => damaged(format!("not a readable ROS 1 bag ({e})")),

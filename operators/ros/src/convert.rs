@@ -18,7 +18,7 @@ pub fn color_rgb8<H>(img: &Image<H>) -> Result<Vec<u8>, String> {
             ));
         }
     };
-    let rows = rows(img, bpp)?;
+    let rows = rows(img, bpp)?; // checked against the data before anything is sized by it
     let mut out = Vec::with_capacity(w * h * 3);
     for row in rows {
         for px in row[..w * bpp].chunks_exact(bpp) {
@@ -55,6 +55,17 @@ fn rows<H>(img: &Image<H>, bpp: usize) -> Result<std::slice::Chunks<'_, u8>, Str
 /// A depth image in millimetres (0 = no return). `unit_mm` scales 16-bit images.
 pub fn depth_mm<H>(img: &Image<H>, unit_mm: f64) -> Result<Vec<u16>, String> {
     let w = img.width as usize;
+    let bpp = match img.encoding.as_str() {
+        "16UC1" | "mono16" => 2,
+        "32FC1" => 4,
+        other => {
+            return Err(format!(
+                "depth encoding `{other}` (psi reads 16UC1, mono16 and 32FC1)"
+            ));
+        }
+    };
+    // Sized only once the data is known to back the stated size.
+    let rows = rows(img, bpp)?;
     let mut out = Vec::with_capacity(w * img.height as usize);
     let to_mm = |mm: f64| -> u16 {
         if mm.is_finite() && mm > 0.0 {
@@ -65,7 +76,7 @@ pub fn depth_mm<H>(img: &Image<H>, unit_mm: f64) -> Result<Vec<u16>, String> {
     };
     match img.encoding.as_str() {
         "16UC1" | "mono16" => {
-            for row in rows(img, 2)? {
+            for row in rows {
                 for px in row[..w * 2].chunks_exact(2) {
                     let v = if img.is_bigendian != 0 {
                         u16::from_be_bytes([px[0], px[1]])
@@ -80,8 +91,8 @@ pub fn depth_mm<H>(img: &Image<H>, unit_mm: f64) -> Result<Vec<u16>, String> {
                 }
             }
         }
-        "32FC1" => {
-            for row in rows(img, 4)? {
+        _ => {
+            for row in rows {
                 for px in row[..w * 4].chunks_exact(4) {
                     let b = [px[0], px[1], px[2], px[3]];
                     let m = if img.is_bigendian != 0 {
@@ -92,11 +103,6 @@ pub fn depth_mm<H>(img: &Image<H>, unit_mm: f64) -> Result<Vec<u16>, String> {
                     out.push(to_mm(m as f64 * 1000.0));
                 }
             }
-        }
-        other => {
-            return Err(format!(
-                "depth encoding `{other}` (psi reads 16UC1, mono16 and 32FC1)"
-            ));
         }
     }
     Ok(out)
