@@ -423,14 +423,8 @@ fn track(
         bar.inc(1);
     }
     bar.finish_and_clear();
-    if let Some(p) = &prompt {
-        let camera = psi_geometry::Pinhole::from(&folder.info.camera);
-        match psi_perceive::mask::from_prompt(&frames[0].depth_mm, &camera, (p[0], p[1]), 1) {
-            Ok(m) => frames[0].mask = Some(m),
-            Err(e) => return fail(2, format!("{}: frame 0: {e}", dir.display())),
-        }
-    }
-    if prompt.is_some() || propagate {
+    // With a prompt the tracker grows frame 0's mask and carries it (`prompt_px`).
+    if propagate {
         for f in frames.iter_mut().skip(1) {
             f.mask = None;
         }
@@ -447,6 +441,7 @@ fn track(
         max_step_translation_m: tracker.max_step_m,
         max_step_rotation_rad: tracker.max_step_rad,
         motion_prior: tracker.motion_prior,
+        prompt_px: prompt.as_ref().map(|p| [p[0], p[1]]),
         ..Default::default()
     };
     let started = std::time::Instant::now();

@@ -21,8 +21,17 @@ fn psi(args: &[&str]) -> Output {
         .unwrap()
 }
 
-/// A rendered episode and the bags `rosbag_writer.py` made of it (`kinds`).
+/// A rendered 160×120 episode and the bags `rosbag_writer.py` made of it (`kinds`).
 fn bags(dir: &Path, kinds: &[&str]) -> Option<(PathBuf, Vec<PathBuf>)> {
+    bags_of_size(dir, kinds, 160, 120)
+}
+
+fn bags_of_size(
+    dir: &Path,
+    kinds: &[&str],
+    width: u32,
+    height: u32,
+) -> Option<(PathBuf, Vec<PathBuf>)> {
     let py = common::python_with("rosbags, numpy, PIL", "rosbags numpy pillow")?;
     let eps = dir.join("eps");
     let o = psi(&[
@@ -35,9 +44,9 @@ fn bags(dir: &Path, kinds: &[&str]) -> Option<(PathBuf, Vec<PathBuf>)> {
         "--out",
         eps.to_str().unwrap(),
         "--width",
-        "160",
+        &width.to_string(),
         "--height",
-        "120",
+        &height.to_string(),
     ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let episode = eps.join("pour-000003");
@@ -174,16 +183,31 @@ fn a_rosbag2_and_a_realsense_bag_import_as_the_episode_they_were_made_from() {
 }
 
 #[test]
-fn capture_rosbag_streams_a_bags_episode_into_a_graph() {
+fn a_bag_is_tracked_in_a_graph_from_a_prompt_pixel() {
     let dir = tempfile::tempdir().unwrap();
-    let Some((_, bags)) = bags(dir.path(), &["realsense"]) else {
+    // 320×240: at 160×120 the bottle is too few points to track.
+    let Some((episode, _)) = bags_of_size(dir.path(), &["ros2"], 320, 240) else {
         return;
     };
+    let original = EpisodeFolder::open(&episode).unwrap();
+    // A pixel on the object: the centre of its first mask (the bag itself has no masks).
+    let first = original.read_frame(0).unwrap();
+    let mask = first.mask.unwrap();
+    let w = original.info.camera.width as usize;
+    let on: Vec<usize> = (0..mask.len()).filter(|&i| mask[i] > 0).collect();
+    let (u, v) = (
+        on.iter().map(|i| i % w).sum::<usize>() / on.len(),
+        on.iter().map(|i| i / w).sum::<usize>() / on.len(),
+    );
     let graph = dir.path().join("g.yaml");
     std::fs::write(
         &graph,
-        "name: bag-in\ntransport: inproc\nnodes:\n  - id: camera\n    operator: capture.rosbag\n    \
-         config: {path: realsense.bag, task: pour, goal_point_px: [80, 60]}\n",
+        format!(
+            "name: bag-in\ntransport: inproc\nnodes:\n  - id: camera\n    operator: capture.rosbag\n    \
+             config: {{path: bag-ros2, task: pour, base_frame: base_link, goal_point_px: [160, 120]}}\n  \
+             - id: track\n    operator: perceive.icp\n    config: {{prompt_px: [{u}, {v}]}}\n    \
+             inputs: {{episode: camera/episode, color: camera/color, depth: camera/depth, mask: camera/mask}}\n"
+        ),
     )
     .unwrap();
     let rec = dir.path().join("rec.mcap");
@@ -194,22 +218,58 @@ fn capture_rosbag_streams_a_bags_episode_into_a_graph() {
         "--record",
         rec.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
     let stats = text(&o.stderr);
+    assert!(o.status.success(), "{stats}");
     for (stream, n) in [
         ("camera/episode", 1),
         ("camera/color", 134),
         ("camera/depth", 134),
-        ("camera/calibration", 134),
+        ("camera/mask", 0),
+        ("track/trajectories", 1),
     ] {
         let line = stats
             .lines()
-            .find(|l| l.starts_with(stream) && l.split_whitespace().next() == Some(stream))
+            .find(|l| l.split_whitespace().next() == Some(stream))
             .unwrap_or_else(|| panic!("no {stream} in {stats}"));
         let count: u64 = line.split_whitespace().nth(2).unwrap().parse().unwrap();
         assert_eq!(count, n, "{line}");
     }
-    assert!(bags[0].exists());
+    // The same prompt on the episode folder the bag was made from, through the CLI: the
+    // bag's path (intrinsics, depth, stamps) must give the very same track.
+    let o = psi(&[
+        "perceive",
+        "track",
+        episode.to_str().unwrap(),
+        "--prompt",
+        &u.to_string(),
+        &v.to_string(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let folder: psi_msgs::ObjectTrack = serde_json::from_slice(&o.stdout).unwrap();
+    let mut reader = psi_record::Reader::open(&rec).unwrap();
+    let mut graph_track = None;
+    while let Some(m) = reader.next_message().unwrap() {
+        if m.channel.topic.ends_with("track/tracks") {
+            graph_track = Some(serde_json::from_slice::<psi_msgs::ObjectTrack>(&m.data).unwrap());
+        }
+    }
+    let bag = graph_track.expect("a track in the recording");
+    assert_eq!(bag.frames.len(), 134);
+    for (a, b) in folder.frames.iter().zip(&bag.frames) {
+        assert_eq!(a.status, b.status, "frame {}", a.frame);
+        let (a, b) = (a.pose_base.unwrap(), b.pose_base.unwrap());
+        // A micrometre: the camera's pose came through the tf quaternion, the folder's is f32.
+        for k in 0..3 {
+            assert!(
+                (a.translation[k] - b.translation[k]).abs() < 1e-6,
+                "{a:?} {b:?}"
+            );
+        }
+    }
+    // And the object is seen to rise, as it does (the bottle is lifted 15 cm to pour).
+    let z = |f: usize| bag.frames[f].pose_base.unwrap().translation[2];
+    assert!(z(60) > z(0) + 0.05, "z {} → {}", z(0), z(60));
 }
 
 #[test]

@@ -101,9 +101,8 @@ pub fn training_sample(
     height: usize,
 ) -> Result<TrainingSample, String> {
     let name = &info.name;
-    let goal = info
-        .goal_point_px
-        .ok_or_else(|| format!("episode `{name}` has no goal point"))?;
+    // Pick-and-place without a given goal: the tracked final centre (the paper's definition).
+    let goal = info.goal_or_final_centre(trajectory.poses.last().map(|p| p.translation))?;
     if (color.width, color.height) != (mask.width, mask.height) {
         return Err(format!(
             "episode `{name}`: color is {}×{}, mask {}×{}",

@@ -127,6 +127,41 @@ impl EpisodeInfo {
         self.frame_stamp_ns(self.frames)
     }
 
+    /// Where a point of the robot base frame appears in this episode's image, in continuous
+    /// pixel coordinates (u = fx·x/z + cx); `None` without a camera-to-base transform or for a
+    /// point behind the camera.
+    pub fn project_base_point(&self, p: [f64; 3]) -> Option<[f64; 2]> {
+        let q = self.camera_to_base_isometry()?.inverse() * nalgebra::Point3::from(p);
+        let c = &self.camera;
+        (q.z > 1e-6).then(|| [c.fx * q.x / q.z + c.cx, c.fy * q.y / q.z + c.cy])
+    }
+
+    /// The goal point: the episode's own, or for pick-and-place, the paper's definition — the
+    /// object's final centre (`final_centre`, base frame, e.g. the tracked trajectory's last
+    /// pose) seen in the first image.
+    pub fn goal_or_final_centre(&self, final_centre: Option<[f64; 3]>) -> Result<[f64; 2], String> {
+        if let Some(g) = self.goal_point_px {
+            return Ok(g);
+        }
+        let task = self.task.as_deref().unwrap_or("unknown");
+        if task != "pick-place" {
+            return Err(format!(
+                "episode `{}` ({task}) has no goal point: give one (`goal_point_px`); only \
+                 pick-and-place takes the object's final centre",
+                self.name
+            ));
+        }
+        final_centre
+            .and_then(|p| self.project_base_point(p))
+            .ok_or_else(|| {
+                format!(
+                    "episode `{}` has no goal point, and no tracked final centre with a \
+                     camera-to-base transform to take it from",
+                    self.name
+                )
+            })
+    }
+
     /// The camera's pose in the robot base frame, if the episode has one (the rotation
     /// re-orthonormalised).
     pub fn camera_to_base_isometry(&self) -> Option<nalgebra::Isometry3<f64>> {
@@ -232,5 +267,53 @@ mod tests {
         }
         assert_eq!(info.frame_at(info.end_stamp_ns()), None);
         assert_eq!(info.frame_at(4_000_000_000), None);
+    }
+
+    #[test]
+    fn a_pick_and_place_goal_is_the_final_centre_seen_in_the_first_image() {
+        // A camera 1 m above the base origin looking straight down (x right, y back).
+        let mut info = EpisodeInfo {
+            episode: 0,
+            name: "bag".into(),
+            task: Some("pick-place".into()),
+            object: None,
+            mesh: None,
+            fps: 30.0,
+            frames: 10,
+            first_stamp_ns: 0,
+            camera: CameraModel {
+                width: 640,
+                height: 480,
+                fx: 400.0,
+                fy: 400.0,
+                cx: 320.5,
+                cy: 240.5,
+            },
+            goal_point_px: None,
+            camera_to_base: Some([
+                [1.0, 0.0, 0.0, 0.0],
+                [0.0, -1.0, 0.0, 0.0],
+                [0.0, 0.0, -1.0, 1.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ]),
+            mask_frames: vec![],
+            hard_case: None,
+            variant: None,
+        };
+        // 0.1 m along base x, 0.2 m along base y, on the table: 1 m from the camera.
+        let g = info.goal_or_final_centre(Some([0.1, 0.2, 0.0])).unwrap();
+        assert!(
+            (g[0] - 360.5).abs() < 1e-9 && (g[1] - 160.5).abs() < 1e-9,
+            "{g:?}"
+        );
+        assert!(info.goal_or_final_centre(None).is_err());
+        info.goal_point_px = Some([1.0, 2.0]);
+        assert_eq!(info.goal_or_final_centre(None), Ok([1.0, 2.0]));
+        info.goal_point_px = None;
+        info.task = Some("pour".into());
+        let e = info
+            .goal_or_final_centre(Some([0.1, 0.2, 0.0]))
+            .unwrap_err();
+        assert!(e.contains("pour") && e.contains("goal_point_px"), "{e}");
     }
 }

@@ -64,6 +64,13 @@ pub struct TrackConfig {
     pub model_points: usize,
     /// GICP's motion prior per inlier (0: none; see [`crate::gicp`]).
     pub motion_prior: f64,
+    /// Frame 0's object mask grown from this pixel `[u, v]` of the first image, for every
+    /// episode (a recording comes without masks): the depth-continuous region more than
+    /// 1.5 cm above the table plane under it. The episode's own masks are then ignored and
+    /// later frames' masks are carried by the tracked motion.
+    pub prompt_px: Option<[u32; 2]>,
+    /// The same per episode, by name (over `prompt_px`).
+    pub prompts: std::collections::BTreeMap<String, [u32; 2]>,
 }
 
 impl Default for TrackConfig {
@@ -84,6 +91,8 @@ impl Default for TrackConfig {
             mesh_scale: 1.0,
             model_points: ObjectModel::DEFAULT_POINTS,
             motion_prior: t.gicp.motion_prior,
+            prompt_px: None,
+            prompts: Default::default(),
         }
     }
 }
@@ -164,12 +173,25 @@ pub fn track_episode(
         info.camera_to_base = Some(c2b);
     }
     let camera = Pinhole::from(&info.camera);
+    let prompt = config.prompts.get(&info.name).or(config.prompt_px.as_ref());
+    let prompted = match (prompt, ep.frames.first()) {
+        (Some(&[u, v]), Some(first)) => Some(
+            crate::mask::from_prompt(&first.depth_mm, &camera, (u, v), 1)
+                .map_err(|e| format!("episode `{}`: frame 0: {e}", info.name))?,
+        ),
+        _ => None,
+    };
     let frames: Vec<FrameData> = ep
         .frames
         .iter()
-        .map(|f| FrameData {
+        .enumerate()
+        .map(|(i, f)| FrameData {
             depth_mm: &f.depth_mm,
-            mask: f.mask.as_deref(),
+            mask: match (&prompted, i) {
+                (Some(m), 0) => Some(m.as_slice()),
+                (Some(_), _) => None,
+                (None, _) => f.mask.as_deref(),
+            },
         })
         .collect();
     let settings = config.settings();
@@ -188,7 +210,7 @@ pub fn track_episode(
         return Ok((msg, None));
     };
     let first = &ep.frames[0];
-    let mask = first.mask.as_deref().unwrap_or(&[]);
+    let mask = frames[0].mask.unwrap_or(&[]);
     let size = output::object_size(&output::to_base(
         &cloud::object_points(&first.depth_mm, mask, &camera, 1),
         &c2b,
