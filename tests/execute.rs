@@ -443,7 +443,7 @@ fn execute_robot_runs_each_predicted_episode_on_the_simulated_arm_and_the_dry_ru
     let (rec, log) = (d.path().join("exec.mcap"), d.path().join("commands.jsonl"));
     let frames = "{episode: capture/episode, color: capture/color, mask: capture/mask, depth: capture/depth}";
     let graph = format!(
-        "name: execute\ntransport: inproc\nnodes:\n  - id: capture\n    operator: capture.synthetic\n    config: {{tasks: [pick-place], episodes: 2, seed: 40, width: 160, height: 120}}\n  - id: track\n    operator: perceive.oracle\n    inputs: {{episode: capture/episode, ground_truth: capture/ground_truth}}\n  - id: policy\n    operator: imitate.policy\n    config: {{checkpoint: {}}}\n    inputs: {{episode: capture/episode, color: capture/color, mask: capture/mask}}\n  - id: arm\n    operator: execute.robot\n    config: {{robot: xarm7}}\n    inputs: {{predictions: policy/predictions, trajectories: track/trajectories, {f}}}\n  - id: dry\n    operator: execute.robot\n    config: {{robot: xarm7, backend: dry-run, log: {}}}\n    inputs: {{predictions: policy/predictions, trajectories: track/trajectories, {f}}}\n  - id: record\n    operator: record.mcap\n    config: {{path: {}}}\n    inputs: {{in: [arm/executions, dry/executions]}}\n",
+        "name: execute\ntransport: inproc\nnodes:\n  - id: capture\n    operator: capture.synthetic\n    config: {{tasks: [pick-place], episodes: 2, seed: 40, width: 160, height: 120}}\n  - id: track\n    operator: perceive.oracle\n    inputs: {{episode: capture/episode, ground_truth: capture/ground_truth}}\n  - id: policy\n    operator: imitate.policy\n    config: {{checkpoint: {}}}\n    inputs: {{episode: capture/episode, color: capture/color, mask: capture/mask}}\n  - id: arm\n    operator: execute.robot\n    config: {{robot: xarm7}}\n    inputs: {{predictions: policy/predictions, trajectories: track/trajectories, {f}}}\n  - id: dry\n    operator: execute.robot\n    config: {{robot: xarm7, backend: dry-run, log: {}}}\n    inputs: {{predictions: policy/predictions, trajectories: track/trajectories, {f}}}\n  - id: record\n    operator: record.mcap\n    config: {{path: {}}}\n    inputs: {{in: [arm/executions, dry/executions, dry/commands]}}\n",
         policy.display(),
         log.display(),
         rec.display(),
@@ -455,8 +455,39 @@ fn execute_robot_runs_each_predicted_episode_on_the_simulated_arm_and_the_dry_ru
     assert!(o.status.success(), "{}", text(&o.stderr));
     let mut r = psi_record::Reader::open(&rec).unwrap();
     let mut seen = Vec::new();
+    let mut commanded = Vec::new();
+    let robot = psi_robot::Robot::load("xarm7").unwrap();
     while let Some(m) = r.next_message().unwrap() {
+        if m.channel.topic.ends_with("dry/commands") {
+            // The joint trajectory a real arm would get: from home, timed, within the limits.
+            let t: psi_msgs::JointTrajectory = serde_json::from_slice(&m.data).unwrap();
+            assert!(!t.armed);
+            assert_eq!(t.joint_names.len(), robot.joints.len());
+            assert_eq!(t.points[0].positions, robot.config.home);
+            assert_eq!(t.points[0].time_from_start_s, 0.0);
+            assert!(t.gripper.iter().any(|g| g.close));
+            assert!(t.time_scale >= 1.0);
+            for w in t.points.windows(2) {
+                let dt = w[1].time_from_start_s - w[0].time_from_start_s;
+                assert!(dt > 0.0);
+                for (j, joint) in robot.joints.iter().enumerate() {
+                    let q = w[1].positions[j];
+                    assert!(q >= joint.lower && q <= joint.upper);
+                    let v = (q - w[0].positions[j]).abs() / dt;
+                    assert!(
+                        v <= 0.5 * joint.velocity * (1.0 + 1e-6),
+                        "{} at {v}",
+                        joint.name
+                    );
+                }
+            }
+            commanded.push(t.name.clone());
+            continue;
+        }
         let e: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        if e["backend"] == "dry-run" && e["not_commanded"].is_null() {
+            commanded.push(format!("report {}", e["name"].as_str().unwrap()));
+        }
         // Bottles: the anchor grid's 8 candidates, those the arm reaches kept.
         assert_eq!(e["generator"], "anchor-grid", "{e}");
         assert!(e["candidates"].as_u64().unwrap() <= 8);
@@ -484,6 +515,15 @@ fn execute_robot_runs_each_predicted_episode_on_the_simulated_arm_and_the_dry_ru
             ("simulated".into(), "pick-place-000040".into()),
             ("simulated".into(), "pick-place-000041".into())
         ] as [(String, String); 4]
+    );
+    // Every episode the dry run reports as commanded has its trajectory on `commands`.
+    commanded.sort();
+    let (reports, trajectories): (Vec<_>, Vec<_>) =
+        commanded.iter().partition(|c| c.starts_with("report "));
+    assert!(!trajectories.is_empty());
+    assert_eq!(
+        reports.iter().map(|r| &r[7..]).collect::<Vec<_>>(),
+        trajectories.iter().map(|t| t.as_str()).collect::<Vec<_>>()
     );
     // The dry run's log: a plan line per episode, then its commands.
     let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log)

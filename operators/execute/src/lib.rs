@@ -32,5 +32,6 @@ pub mod evaluate;
 pub mod grasps;
 pub mod operator;
 pub mod plan;
+pub mod safety;
 pub mod select;
 pub mod trials;

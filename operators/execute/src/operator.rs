@@ -11,7 +11,10 @@ use std::path::PathBuf;
 use nalgebra::Point3;
 use psi_geometry::{FirstFrame, FirstFrames};
 use psi_msgs::sensor::RawImage;
-use psi_msgs::{EpisodeInfo, ObjectTrajectory, PolicyPrediction};
+use psi_msgs::{
+    EpisodeInfo, GripperCommand, JointTrajectory, JointTrajectoryPoint, ObjectTrajectory,
+    PolicyPrediction,
+};
 use psi_operator::{
     BoxError, BuildInfo, Context, Instance, Message, Operator, OperatorDef, Payload, PortSpec,
     Shape,
@@ -21,9 +24,10 @@ use psi_sim::AnchorGrid;
 use psi_sim::Mode;
 use serde::{Deserialize, Serialize};
 
-use crate::backend::{DryRun, Rehearsal, RobotBackend, SimulatedRobot};
+use crate::backend::{Command, DryRun, Rehearsal, RobotBackend, SimulatedRobot, joint_commands};
 use crate::evaluate::{Observation, TrialSettings, run_trial};
 use crate::plan::{camera_to_base, object_cloud};
+use crate::safety::{self, SafetyConfig};
 use crate::select::Selection;
 
 /// What `execute.robot` did for one episode.
@@ -44,6 +48,10 @@ pub struct ExecutionReport {
     pub commands: usize,
     /// The executed object poses (base frame), where the backend knows them.
     pub executed: Vec<psi_msgs::Pose>,
+    /// Why no joint trajectory went out on `commands` (a limit the safety check refused, or
+    /// a pose IK could not reach); `None` when one did.
+    #[serde(default)]
+    pub not_commanded: Option<String>,
 }
 
 psi_msgs::json_payload!(ExecutionReport, "psi.execute.ExecutionReport");
@@ -77,6 +85,13 @@ pub struct RobotConfig {
     #[serde(default, deserialize_with = "psi_operator::paths::resolve_opt")]
     pub log: Option<PathBuf>,
     pub seed: u64,
+    /// Whether the joint trajectories on `commands` may move a real arm: a driver given an
+    /// unarmed one only logs it (a dry run).
+    pub armed: bool,
+    /// The limits every commanded trajectory is checked against ([`crate::safety`]).
+    pub safety: SafetyConfig,
+    /// Seconds from the arm's home posture to the pre-grasp, before the safety check slows it.
+    pub approach_s: f64,
 }
 
 impl Default for RobotConfig {
@@ -91,6 +106,9 @@ impl Default for RobotConfig {
             duration_s: 4.0,
             log: None,
             seed: 0,
+            armed: false,
+            safety: SafetyConfig::default(),
+            approach_s: 3.0,
         }
     }
 }
@@ -123,12 +141,24 @@ impl OperatorDef for RobotOp {
         ]
     }
     fn outputs() -> Vec<PortSpec> {
-        vec![PortSpec::of::<ExecutionReport>(
-            "executions",
-            "what the arm did, per episode",
-        )]
+        vec![
+            PortSpec::of::<ExecutionReport>("executions", "what the arm did, per episode"),
+            PortSpec::of::<JointTrajectory>(
+                "commands",
+                "per episode, what a real arm is commanded: from home to the pre-grasp, the \
+                 grasp and the motion as joint positions over time (IK of the planned targets), \
+                 within the arm's limits; the gripper's events; `armed`",
+            ),
+        ]
     }
     fn check(c: &RobotConfig) -> Result<(), String> {
+        c.safety.validate()?;
+        if !(c.approach_s > 0.0 && c.approach_s.is_finite()) {
+            return Err(format!(
+                "`approach_s` must be positive, not {}",
+                c.approach_s
+            ));
+        }
         if !(c.duration_s > 0.0) {
             return Err(format!(
                 "`duration_s` must be positive, not {}",
@@ -145,10 +175,13 @@ impl OperatorDef for RobotOp {
         let rehearsal = (c.selection == Selection::Simulated)
             .then(|| Rehearsal::new(robot.clone(), c.table_z_m));
         let backend: Box<dyn RobotBackend> = match c.backend {
-            BackendKind::Simulated => Box::new(SimulatedRobot::new(robot, c.mode, c.table_z_m)),
-            BackendKind::DryRun => Box::new(DryRun::new(robot, c.log.clone())),
+            BackendKind::Simulated => {
+                Box::new(SimulatedRobot::new(robot.clone(), c.mode, c.table_z_m))
+            }
+            BackendKind::DryRun => Box::new(DryRun::new(robot.clone(), c.log.clone())),
         };
         Ok(Instance::Operator(Box::new(RobotRunner {
+            robot,
             c: c.clone(),
             backend,
             rehearsal,
@@ -166,6 +199,7 @@ struct Pending {
 }
 
 struct RobotRunner {
+    robot: Robot,
     c: RobotConfig,
     backend: Box<dyn RobotBackend>,
     rehearsal: Option<Rehearsal>,
@@ -227,6 +261,10 @@ impl RobotRunner {
             &settings,
             self.rehearsal.as_ref(),
         )?;
+        let commanded = match &r.plan {
+            Some(plan) => commanded_trajectory(&self.robot, plan, pred.episode, &self.c),
+            None => Err("no grasp was chosen".to_string()),
+        };
         let (t, e) = (&r.trial, r.execution.as_ref());
         let report = ExecutionReport {
             episode: pred.episode,
@@ -249,10 +287,61 @@ impl RobotRunner {
                         .collect()
                 })
                 .unwrap_or_default(),
+            not_commanded: commanded.as_ref().err().cloned(),
         };
+        if let Ok(traj) = &commanded {
+            ctx.send("commands", traj)?;
+        }
         ctx.send("executions", &report)?;
         Ok(())
     }
+}
+
+/// The joint trajectory a real arm gets for `plan`: the home posture at 0 s, the plan's IK
+/// waypoints ([`joint_commands`]) from `approach_s` on, checked and if need be slowed by
+/// [`safety::check`]. An error says why there is none.
+pub fn commanded_trajectory(
+    robot: &Robot,
+    plan: &crate::plan::MotionPlan,
+    episode: u32,
+    c: &RobotConfig,
+) -> Result<JointTrajectory, String> {
+    let (commands, failure) = joint_commands(robot, plan, 0.05);
+    if let Some(f) = failure {
+        return Err(f);
+    }
+    let mut points = vec![JointTrajectoryPoint {
+        positions: robot.config.home.clone(),
+        velocities: Vec::new(),
+        time_from_start_s: 0.0,
+    }];
+    let mut gripper = Vec::new();
+    for cmd in commands {
+        match cmd {
+            Command::MoveJoints { t_s, joints } => points.push(JointTrajectoryPoint {
+                positions: joints,
+                velocities: Vec::new(),
+                time_from_start_s: c.approach_s + t_s,
+            }),
+            Command::Gripper { t_s, close } => gripper.push(GripperCommand {
+                time_from_start_s: c.approach_s + t_s,
+                close,
+            }),
+            Command::MoveCartesian { .. } => {}
+        }
+    }
+    let mut traj = JointTrajectory {
+        episode,
+        name: plan.name.clone(),
+        robot: robot.name.clone(),
+        joint_names: robot.joints.iter().map(|j| j.name.clone()).collect(),
+        points,
+        gripper,
+        time_scale: 1.0,
+        armed: c.armed,
+    };
+    safety::check(robot, &mut traj, &c.safety).map_err(|e| format!("safety: {e}"))?;
+    Ok(traj)
 }
 
 impl Operator for RobotRunner {

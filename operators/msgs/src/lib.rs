@@ -16,6 +16,7 @@
 //!
 //! Define a JSON message with [`json_payload!`].
 
+pub mod command;
 pub mod episode;
 pub mod perceive;
 pub mod policy;
@@ -23,6 +24,7 @@ pub mod sensor;
 pub mod simulate;
 pub mod track;
 
+pub use command::{GripperCommand, JointTrajectory, JointTrajectoryPoint};
 pub use episode::{CameraModel, EpisodeInfo, GroundTruth, Pose, SceneObstacle};
 pub use perceive::{FrameStatus, ObjectTrack, TrackedFrame};
 pub use policy::PolicyPrediction;

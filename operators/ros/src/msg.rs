@@ -223,6 +223,98 @@ pub struct Float32 {
     pub data: f32,
 }
 
+/// `builtin_interfaces/msg/Duration`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Duration {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Duration {
+    /// From seconds (rounded to the nanosecond; negative durations are clamped to 0).
+    pub fn from_secs(s: f64) -> Duration {
+        let ns = (s.max(0.0) * 1e9).round() as i64;
+        Duration {
+            sec: (ns / 1_000_000_000) as i32,
+            nanosec: (ns % 1_000_000_000) as u32,
+        }
+    }
+    pub fn secs(self) -> f64 {
+        self.sec as f64 + self.nanosec as f64 * 1e-9
+    }
+}
+
+/// `trajectory_msgs/msg/JointTrajectoryPoint`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointTrajectoryPoint {
+    pub positions: Vec<f64>,
+    pub velocities: Vec<f64>,
+    pub accelerations: Vec<f64>,
+    pub effort: Vec<f64>,
+    pub time_from_start: Duration,
+}
+
+/// `trajectory_msgs/msg/JointTrajectory`: what a ros2_control `JointTrajectoryController`
+/// takes on `~/joint_trajectory` (a zero stamp: start now).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointTrajectory<H> {
+    pub header: H,
+    pub joint_names: Vec<String>,
+    pub points: Vec<JointTrajectoryPoint>,
+}
+
+/// `sensor_msgs/msg/JointState`: the arm's measured joints (the driver's feedback).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointState<H> {
+    pub header: H,
+    pub name: Vec<String>,
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub effort: Vec<f64>,
+}
+
+impl JointTrajectory<Header2> {
+    /// psi's commanded trajectory as the ROS message (stamp 0: the controller starts it on
+    /// arrival; the gripper's events travel separately).
+    pub fn from_psi(t: &psi_msgs::JointTrajectory) -> JointTrajectory<Header2> {
+        JointTrajectory {
+            header: Header2::default(),
+            joint_names: t.joint_names.clone(),
+            points: t
+                .points
+                .iter()
+                .map(|p| JointTrajectoryPoint {
+                    positions: p.positions.clone(),
+                    velocities: p.velocities.clone(),
+                    accelerations: Vec::new(),
+                    effort: Vec::new(),
+                    time_from_start: Duration::from_secs(p.time_from_start_s),
+                })
+                .collect(),
+        }
+    }
+}
+
+impl<H> JointState<H> {
+    /// The positions in `joints`' order; an error names a joint the message lacks.
+    pub fn positions_of(&self, joints: &[String]) -> Result<Vec<f64>, String> {
+        joints
+            .iter()
+            .map(|j| {
+                let i = self
+                    .name
+                    .iter()
+                    .position(|n| n == j)
+                    .ok_or_else(|| format!("the joint state has no joint `{j}`"))?;
+                self.position
+                    .get(i)
+                    .copied()
+                    .ok_or_else(|| format!("the joint state has no position for `{j}`"))
+            })
+            .collect()
+    }
+}
+
 /// The message types this crate understands, by their ROS 2 name (`pkg/msg/Type`).
 pub mod types {
     pub const IMAGE: &str = "sensor_msgs/msg/Image";
@@ -231,6 +323,8 @@ pub mod types {
     pub const TF_MESSAGE: &str = "tf2_msgs/msg/TFMessage";
     pub const TRANSFORM: &str = "geometry_msgs/msg/Transform";
     pub const FLOAT32: &str = "std_msgs/msg/Float32";
+    pub const JOINT_TRAJECTORY: &str = "trajectory_msgs/msg/JointTrajectory";
+    pub const JOINT_STATE: &str = "sensor_msgs/msg/JointState";
 
     /// A type's ROS 2 name from either spelling: ROS 1's `sensor_msgs/Image` (and its
     /// `tf/tfMessage`) become `sensor_msgs/msg/Image` (`tf2_msgs/msg/TFMessage`).
