@@ -341,6 +341,25 @@ fn bad_bags_are_errors_naming_the_file_and_the_topic() {
         &[],
         &["cut.bag", "index is missing", "rosbag reindex"],
     );
+    // In a graph: a misspelt task and a missing bag fail the check, naming the node's key.
+    let graph = dir.path().join("bad.yaml");
+    for (config, says) in [
+        ("{path: bag-ros2, task: pouring}", "`pouring`"),
+        ("{path: missing.mcap}", "missing.mcap"),
+    ] {
+        std::fs::write(
+            &graph,
+            format!(
+                "name: bad\ntransport: inproc\nnodes:\n  - id: camera\n    operator: \
+                 capture.rosbag\n    config: {config}\n"
+            ),
+        )
+        .unwrap();
+        let o = psi(&["check", graph.to_str().unwrap()]);
+        let e = text(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert!(e.contains(says) && e.contains("camera"), "{e}");
+    }
     // An MCAP cut short keeps what came before the cut, and says so.
     let bytes = std::fs::read(bags[1].join("bag-ros2.mcap")).unwrap();
     let cut = dir.path().join("cut.mcap");
