@@ -261,9 +261,17 @@ impl RobotRunner {
             &settings,
             self.rehearsal.as_ref(),
         )?;
-        let commanded = match &r.plan {
-            Some(plan) => commanded_trajectory(&self.robot, plan, pred.episode, &self.c),
-            None => Err("no grasp was chosen".to_string()),
+        // Only what the backend ran through is commanded (a collision or a limit in the
+        // simulated run sends nothing).
+        let ran = r.execution.as_ref().is_some_and(|e| e.completed);
+        let commanded = match (&r.plan, ran) {
+            (Some(plan), true) => commanded_trajectory(&self.robot, plan, pred.episode, &self.c),
+            (Some(_), false) => Err(format!(
+                "the {} run failed: {}",
+                self.backend.name(),
+                r.trial.reason.as_deref().unwrap_or("no reason given")
+            )),
+            (None, _) => Err("no grasp was chosen".to_string()),
         };
         let (t, e) = (&r.trial, r.execution.as_ref());
         let report = ExecutionReport {

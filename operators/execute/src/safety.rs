@@ -197,6 +197,9 @@ pub fn check(
                 // A hair over the ratio, so the slowed trajectory is within the limit after
                 // rounding.
                 let k = ratio * (1.0 + 1e-9);
+                if !k.is_finite() {
+                    return Err(e);
+                }
                 for p in &mut traj.points {
                     p.time_from_start_s *= k;
                 }
@@ -252,7 +255,11 @@ pub fn check_start(
     for (j, (&m, &p)) in measured.iter().zip(&first.positions).enumerate() {
         if !((m - p).abs() <= tolerance_rad) {
             return Err(SafetyError::Start {
-                joint: traj.joint_names[j].clone(),
+                joint: traj
+                    .joint_names
+                    .get(j)
+                    .cloned()
+                    .unwrap_or_else(|| format!("#{j}")),
                 measured: m,
                 planned: p,
                 tolerance: tolerance_rad,
@@ -297,7 +304,7 @@ impl Monitor {
         let Some(first) = p.first() else {
             return Vec::new();
         };
-        if t_s <= first.time_from_start_s {
+        if !(t_s > first.time_from_start_s) {
             return first.positions.clone();
         }
         let i = p.partition_point(|q| q.time_from_start_s < t_s);
@@ -329,7 +336,7 @@ impl Monitor {
             if !(e <= self.config.tracking_tolerance_rad) {
                 return Verdict::Stop(format!(
                     "joint `{}` is {e:.3} rad from the trajectory at {:.2} s (tolerance {})",
-                    self.traj.joint_names[j],
+                    self.traj.joint_names.get(j).map_or("?", String::as_str),
                     now_s - self.start_s,
                     self.config.tracking_tolerance_rad
                 ));
@@ -341,7 +348,7 @@ impl Monitor {
     /// The clock at `now_s`: stale feedback is a stop.
     pub fn tick(&self, now_s: f64) -> Verdict {
         let age = now_s - self.last_feedback_s;
-        if age > self.config.stale_feedback_s {
+        if !(age <= self.config.stale_feedback_s) {
             return Verdict::Stop(format!(
                 "no joint state for {:.0} ms (at most {:.0} ms)",
                 age * 1e3,

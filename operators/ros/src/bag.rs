@@ -123,11 +123,11 @@ fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
 
 fn sniff(path: &Path) -> Result<Format, BagError> {
     let mut f = std::fs::File::open(path).map_err(io(path))?;
-    let mut head = [0u8; 13];
+    let mut head = [0u8; 16];
     let n = read_full(&mut f, &mut head).map_err(io(path))?;
     if n >= 8 && head[..8] == *mcap::MAGIC {
         Ok(Format::Rosbag2Mcap)
-    } else if n == 13 && head == ROS1_MAGIC {
+    } else if n >= 13 && head[..13] == *ROS1_MAGIC {
         Ok(Format::Ros1)
     } else if n >= 16 && head.starts_with(b"SQLite format") {
         Err(BagError::Unsupported {
@@ -158,7 +158,18 @@ impl Bag {
                     _ => {}
                 }
             }
-            files.sort();
+            // rosbag2 numbers its splits `<name>_0.mcap`, `_1`, … `_10`: in number order.
+            files.sort_by_key(|f| {
+                let stem = f.file_stem().map(|s| s.to_string_lossy().into_owned());
+                let stem = stem.unwrap_or_default();
+                let (base, n) = match stem.rsplit_once('_') {
+                    Some((b, n)) if n.parse::<u64>().is_ok() => {
+                        (b.to_string(), n.parse::<u64>().unwrap_or(0))
+                    }
+                    _ => (stem.clone(), 0),
+                };
+                (base, n, stem)
+            });
             if files.is_empty() {
                 let reason = if sqlite {
                     "a rosbag2 in SQLite storage (`.db3`); psi reads MCAP storage \
@@ -183,6 +194,9 @@ impl Bag {
             });
         }
         let format = sniff(path)?;
+        if format == Format::Ros1 {
+            ros1_check(path)?;
+        }
         Ok(Bag {
             path: path.to_path_buf(),
             files: vec![path.to_path_buf()],
@@ -409,7 +423,41 @@ fn ros1_check(path: &Path) -> Result<(), BagError> {
                 )));
             }
             match field(b"compression") {
-                Some(b"none") | Some(b"lz4") | Some(b"bz2") => {}
+                Some(b"none") | Some(b"bz2") => {}
+                Some(b"lz4") => {
+                    // The crate inflates LZ4 chunks without a bound: inflate each here, at most
+                    // one byte past its stated size, first.
+                    let data_start = at + 8 + header.len() as u64;
+                    let data_len = end - data_start;
+                    if data_len > max {
+                        return Err(damaged(format!(
+                            "a chunk at byte {at} of {data_len} compressed bytes (at most {max})"
+                        )));
+                    }
+                    f.seek(SeekFrom::Start(data_start)).map_err(io(path))?;
+                    let mut data = vec![0u8; data_len as usize];
+                    if read_full(&mut f, &mut data).map_err(io(path))? < data.len() {
+                        return Err(damaged(format!("a chunk at byte {at} is cut short")));
+                    }
+                    let inflated = lz4::Decoder::new(&data[..]).and_then(|d| {
+                        std::io::copy(&mut std::io::Read::take(d, size + 1), &mut std::io::sink())
+                    });
+                    match inflated {
+                        Ok(n) if n == size => {}
+                        Ok(n) => {
+                            return Err(damaged(format!(
+                                "an LZ4 chunk at byte {at} inflates to {}{n} bytes, not the {size} \
+                                 it states",
+                                if n > size { "more than " } else { "" }
+                            )));
+                        }
+                        Err(e) => {
+                            return Err(damaged(format!(
+                                "an LZ4 chunk at byte {at} does not inflate: {e}"
+                            )));
+                        }
+                    }
+                }
                 other => {
                     return Err(damaged(format!(
                         "a chunk at byte {at} compressed with `{}` (none, lz4 or bz2)",
@@ -437,9 +485,10 @@ fn read_ros1(
         path: path.to_path_buf(),
         reason,
     };
-    ros1_check(path)?;
     // The rosbag crate indexes its memory map with offsets from the file's records, checked
-    // above; a panic on anything further in is a damaged file, not a crash.
+    // when the bag was opened ([`ros1_check`]); a panic on anything further in is a damaged
+    // file, not a crash.
+    let mut consumer_panic = None;
     let run = catch_unwind(AssertUnwindSafe(|| -> Result<Ending, BagError> {
         let bag = RosBag::new(path).map_err(|e| match e.kind() {
             std::io::ErrorKind::InvalidData => damaged(format!("not a readable ROS 1 bag ({e})")),
@@ -467,15 +516,25 @@ fn read_ros1(
                                 d.conn_id
                             )));
                         };
-                        let flow = f(Message {
+                        let message = Message {
                             topic,
                             type_name,
                             wire: Some(Wire::Ros1),
                             log_time_ns: d.time,
                             data: d.data,
-                        })?;
-                        if flow == Flow::Stop {
-                            return Ok(Ending::Stopped);
+                        };
+                        // The consumer's own panic is its, not the bag's: carried out of the
+                        // catch below and raised again.
+                        match catch_unwind(AssertUnwindSafe(|| f(message))) {
+                            Ok(flow) => {
+                                if flow? == Flow::Stop {
+                                    return Ok(Ending::Stopped);
+                                }
+                            }
+                            Err(p) => {
+                                consumer_panic = Some(p);
+                                return Ok(Ending::Stopped);
+                            }
                         }
                     }
                     Err(e) => {
@@ -486,6 +545,9 @@ fn read_ros1(
         }
         Ok(Ending::Complete)
     }));
+    if let Some(p) = consumer_panic {
+        std::panic::resume_unwind(p);
+    }
     match run {
         Ok(r) => r,
         Err(_) => Err(damaged(
@@ -536,12 +598,8 @@ mod tests {
         bytes.extend_from_slice(&4u32.to_le_bytes());
         bytes.extend_from_slice(b"    ");
         std::fs::write(&p, &bytes).unwrap();
-        let bag = Bag::open(&p).unwrap();
-        assert_eq!(bag.format(), Format::Ros1);
-        let e = bag
-            .read(&mut |_| Ok(Flow::Continue))
-            .unwrap_err()
-            .to_string();
+        // Found when the bag is opened, before any reading.
+        let e = Bag::open(&p).unwrap_err().to_string();
         assert!(e.contains("cut.bag") && e.contains("reindex"), "{e}");
     }
 }

@@ -160,9 +160,13 @@ pub fn compressed_depth_mm<H>(
     Ok((w, h, v))
 }
 
-/// Depth from another camera, registered into the color camera: each depth pixel unprojected
-/// with `dk` (OpenCV convention), moved by `color_from_depth`, projected with `ck`; where two
-/// land on one color pixel the nearer wins; color pixels no depth pixel reaches are 0.
+/// Depth from another camera, registered into the color camera. Each depth pixel's footprint
+/// — its corners (u ± ½, v ± ½) at its depth, OpenCV convention — is moved by
+/// `color_from_depth` and projected with `ck`; the color pixels whose centres it covers take
+/// its depth (the nearest surface where footprints overlap), as librealsense's `align` does, so
+/// a depth camera of lower resolution leaves no holes. A footprint smaller than a color pixel
+/// lands on the pixel under its centre. Color pixels no depth pixel reaches are 0; intrinsics
+/// with a zero or non-finite focal length register nothing.
 pub fn register_depth(
     depth_mm: &[u16],
     (dw, dh): (u32, u32),
@@ -174,6 +178,31 @@ pub fn register_depth(
     let mut out = vec![0u16; cw as usize * ch as usize];
     let (dfx, dfy, dcx, dcy) = (dk[0], dk[4], dk[2], dk[5]);
     let (cfx, cfy, ccx, ccy) = (ck[0], ck[4], ck[2], ck[5]);
+    if ![dfx, dfy, cfx, cfy]
+        .iter()
+        .all(|f| f.is_finite() && *f != 0.0)
+        || ![dcx, dcy, ccx, ccy].iter().all(|c| c.is_finite())
+        || depth_mm.len() < dw as usize * dh as usize
+    {
+        return out;
+    }
+    // The color pixel (continuous coordinates) a depth pixel coordinate lands on, and depth.
+    let project = |u: f64, v: f64, zm: f64| -> Option<(f64, f64, f64)> {
+        let q = color_from_depth * Point3::new((u - dcx) / dfx * zm, (v - dcy) / dfy * zm, zm);
+        (q.z > 0.0).then(|| (cfx * q.x / q.z + ccx, cfy * q.y / q.z + ccy, q.z))
+    };
+    // The integer pixel centres within [a, b) along an axis of `n` pixels (or the one under
+    // the centre when there is none).
+    let span = |a: f64, b: f64, n: u32| -> Option<(usize, usize)> {
+        let (lo, hi) = (a.min(b), a.max(b));
+        let (mut first, mut last) = (lo.ceil(), hi.ceil() - 1.0);
+        if last < first {
+            first = ((lo + hi) / 2.0).round();
+            last = first;
+        }
+        let (first, last) = (first.max(0.0), last.min(n as f64 - 1.0));
+        (first.is_finite() && last >= first).then_some((first as usize, last as usize))
+    };
     for v in 0..dh as usize {
         for u in 0..dw as usize {
             let z = depth_mm[v * dw as usize + u];
@@ -181,22 +210,26 @@ pub fn register_depth(
                 continue;
             }
             let zm = z as f64 / 1000.0;
-            let p = Point3::new((u as f64 - dcx) / dfx * zm, (v as f64 - dcy) / dfy * zm, zm);
-            let q = color_from_depth * p;
-            if !(q.z > 0.0) {
+            let (Some((x0, y0, _)), Some((x1, y1, _)), Some((_, _, zc))) = (
+                project(u as f64 - 0.5, v as f64 - 0.5, zm),
+                project(u as f64 + 0.5, v as f64 + 0.5, zm),
+                project(u as f64, v as f64, zm),
+            ) else {
+                continue;
+            };
+            let (Some((xa, xb)), Some((ya, yb))) = (span(x0, x1, cw), span(y0, y1, ch)) else {
+                continue;
+            };
+            let mm = (zc * 1000.0).round().min(u16::MAX as f64) as u16;
+            if mm == 0 {
                 continue;
             }
-            let (x, y) = (
-                (cfx * q.x / q.z + ccx).round(),
-                (cfy * q.y / q.z + ccy).round(),
-            );
-            if x < 0.0 || y < 0.0 || x >= cw as f64 || y >= ch as f64 {
-                continue;
-            }
-            let mm = (q.z * 1000.0).round().min(u16::MAX as f64) as u16;
-            let slot = &mut out[y as usize * cw as usize + x as usize];
-            if mm > 0 && (*slot == 0 || mm < *slot) {
-                *slot = mm;
+            for y in ya..=yb {
+                for slot in &mut out[y * cw as usize + xa..=y * cw as usize + xb] {
+                    if *slot == 0 || mm < *slot {
+                        *slot = mm;
+                    }
+                }
             }
         }
     }
@@ -207,6 +240,32 @@ pub fn register_depth(
 mod tests {
     use super::*;
     use crate::msg::Header2;
+
+    #[test]
+    fn a_coarser_depth_camera_registers_without_holes() {
+        // Depth at half the color camera's resolution, same view: every color pixel is filled.
+        let dk = [50.0, 0.0, 19.5, 0.0, 50.0, 14.5, 0.0, 0.0, 1.0];
+        let ck = [100.0, 0.0, 39.5, 0.0, 100.0, 29.5, 0.0, 0.0, 1.0];
+        let depth = vec![800u16; 40 * 30];
+        let out = register_depth(&depth, (40, 30), &dk, (80, 60), &ck, &Isometry3::identity());
+        assert!(
+            out.iter().all(|&d| d == 800),
+            "{} holes",
+            out.iter().filter(|&&d| d == 0).count()
+        );
+        // A focal length of 0 registers nothing (and does not panic).
+        let mut bad = dk;
+        bad[0] = 0.0;
+        let out = register_depth(
+            &depth,
+            (40, 30),
+            &bad,
+            (80, 60),
+            &ck,
+            &Isometry3::identity(),
+        );
+        assert!(out.iter().all(|&d| d == 0));
+    }
 
     #[test]
     fn registration_moves_a_plane_seen_by_a_shifted_depth_camera_into_the_color_view() {

@@ -227,7 +227,7 @@ fn decode<T: DeserializeOwned>(bag: &Bag, m: &Message<'_>) -> Result<T, BagError
 /// The header stamp, or the receive time where the header has none.
 fn stamp_of<H: Header>(h: &H, m: &Message<'_>) -> i64 {
     match h.stamp_ns() {
-        0 => m.log_time_ns as i64,
+        0 => i64::try_from(m.log_time_ns).unwrap_or(i64::MAX),
         s => s,
     }
 }
@@ -295,6 +295,7 @@ struct Seen {
     /// RealSense stream prefix → reference-from-stream.
     realsense_tf: HashMap<String, Isometry3<f64>>,
     realsense_depth_unit_m: Option<f32>,
+    bad_tf: u64,
 }
 
 /// The RealSense bag's stream prefix of a topic (`/device_0/sensor_1/Color_0/image/data` →
@@ -490,7 +491,11 @@ fn survey<H: Header + DeserializeOwned>(
                 seen.depth_info = Some(Intrinsics::of(&decode::<CameraInfo<H>>(&bag, &m)?));
             }
         } else if m.type_name == types::TF_MESSAGE {
-            let tf: TfMessage<H> = decode(&bag, &m)?;
+            // A tf message psi cannot read is skipped (and counted): tf may not be needed.
+            let Ok(tf) = decode::<TfMessage<H>>(&bag, &m) else {
+                seen.bad_tf += 1;
+                return Ok(Flow::Continue);
+            };
             for edge in tf.transforms {
                 if let Some(iso) = edge.transform.isometry() {
                     seen.tf
@@ -507,7 +512,9 @@ fn survey<H: Header + DeserializeOwned>(
                 }
             }
         } else if m.type_name == types::FLOAT32
-            && m.topic.ends_with("/option/Depth Units/value")
+            // `Depth Units` in older bags, `Depth_Units` since librealsense 2.50.
+            && (m.topic.ends_with("/option/Depth Units/value")
+                || m.topic.ends_with("/option/Depth_Units/value"))
             && depth
                 .realsense
                 .as_ref()
@@ -550,6 +557,17 @@ fn probe<H: Header + DeserializeOwned>(s: &Survey) -> Result<(), ImportError> {
         })
     })?;
     Ok(())
+}
+
+/// Color-from-depth from a RealSense bag's per-stream extrinsics: librealsense writes each
+/// stream's `tf/<reference>` as the transform from the reference stream into that stream
+/// (`ros_writer::write_extrinsics`, `try_fetch_extrinsics(reference, stream)`), so
+/// color-from-depth = color-from-reference · (depth-from-reference)⁻¹.
+pub fn realsense_color_from_depth(
+    depth_from_ref: &Isometry3<f64>,
+    color_from_ref: &Isometry3<f64>,
+) -> Isometry3<f64> {
+    color_from_ref * depth_from_ref.inverse()
 }
 
 /// Parent-from-child of `child` in `parent`'s frame, through the tf tree (edges both ways).
@@ -599,18 +617,20 @@ pub fn pair(color: &[i64], depth: &[i64], tol: i64) -> (Vec<(i64, i64)>, usize, 
         let i = depth.partition_point(|&d| d < c);
         let mut best: Option<usize> = None;
         // The nearest unused on each side.
+        // (The walks stop past the tolerance, so pairing stays linear in the frames.)
+        let tol = tol.unsigned_abs();
         let mut lo = i;
-        while lo > 0 && used[lo - 1] {
+        while lo > 0 && used[lo - 1] && c.abs_diff(depth[lo - 1]) <= tol {
             lo -= 1;
         }
         let mut hi = i;
-        while hi < depth.len() && used[hi] {
+        while hi < depth.len() && used[hi] && depth[hi].abs_diff(c) <= tol {
             hi += 1;
         }
         for j in [lo.checked_sub(1), Some(hi)].into_iter().flatten() {
-            if j < depth.len() && (depth[j] - c).abs() <= tol {
+            if j < depth.len() && !used[j] && depth[j].abs_diff(c) <= tol {
                 best = match best {
-                    Some(b) if (depth[b] - c).abs() <= (depth[j] - c).abs() => Some(b),
+                    Some(b) if depth[b].abs_diff(c) <= depth[j].abs_diff(c) => Some(b),
                     _ => Some(j),
                 };
             }
@@ -647,6 +667,12 @@ fn finish_survey(
     if let Ending::CutShort(why) = &ending {
         warnings.push(format!(
             "the bag is cut short ({why}); what came before was read"
+        ));
+    }
+    if seen.bad_tf > 0 {
+        warnings.push(format!(
+            "{} tf messages could not be read and were skipped",
+            seen.bad_tf
         ));
     }
     let color_info = seen.color_info.clone().ok_or_else(|| {
@@ -688,8 +714,7 @@ fn finish_survey(
                 && di.height == color_info.height;
             let realsense = match (&depth.realsense, &color.realsense) {
                 (Some(d), Some(c)) => match (seen.realsense_tf.get(d), seen.realsense_tf.get(c)) {
-                    // Each stream's tf maps it into the reference stream.
-                    (Some(ref_d), Some(ref_c)) => Some(ref_c.inverse() * ref_d),
+                    (Some(ref_d), Some(ref_c)) => Some(realsense_color_from_depth(ref_d, ref_c)),
                     _ => None,
                 },
                 _ => None,
@@ -870,6 +895,26 @@ fn cut(
             hard_case: None,
             variant: None,
         };
+        info.check().map_err(|e| bad(path, e))?;
+        if let Some((other, r)) =
+            out.iter()
+                .find(|(o, r): &&(EpisodeInfo, std::ops::Range<usize>)| {
+                    o.name == info.name || (r.start < range.end && range.start < r.end)
+                })
+        {
+            let why = if other.name == info.name {
+                "has the same name as another"
+            } else {
+                "overlaps another"
+            };
+            return Err(bad(
+                path,
+                format!(
+                    "episode `{}` {why} (`{}`, frames {}..{}): cuts must be disjoint and named apart",
+                    info.name, other.name, r.start, r.end
+                ),
+            ));
+        }
         out.push((info, range));
     }
     Ok(out)
@@ -947,9 +992,9 @@ struct Slot {
     depth: Option<Vec<u16>>,
 }
 
-/// How far color and depth of one frame may sit apart in the file before the import gives up
-/// (frames held in memory).
-const MAX_PENDING: usize = 512;
+/// How much decoded image data may wait for its other half (color or depth) before the import
+/// gives up: a bag whose color and depth sit far apart in file order.
+const MAX_PENDING_BYTES: usize = 1 << 30;
 
 fn frames<H: Header + DeserializeOwned>(
     s: &Survey,
@@ -969,6 +1014,8 @@ fn frames<H: Header + DeserializeOwned>(
     let by_depth: HashMap<i64, usize> = wanted.iter().map(|&i| (s.pairs[i].1, i)).collect();
     let (cw, ch) = (s.color_info.width, s.color_info.height);
     let mut pending: BTreeMap<usize, Slot> = BTreeMap::new();
+    let frame_bytes = (cw as usize * ch as usize * 5).max(1);
+    let max_pending = (MAX_PENDING_BYTES / frame_bytes).max(8);
     let mut next = 0usize; // index into `wanted`
     let mut error: Option<ImportError> = None;
     let bag = &s.bag;
@@ -992,16 +1039,6 @@ fn frames<H: Header + DeserializeOwned>(
             slot.color = Some(color_of::<H>(s, &m, stamp)?);
         } else {
             slot.depth = Some(depth_of::<H>(s, &m, stamp)?);
-        }
-        if pending.len() > MAX_PENDING {
-            return Err(located(
-                bag,
-                &m,
-                format!(
-                    "more than {MAX_PENDING} frames wait for their color or depth half: the \
-                     bag is not in time order"
-                ),
-            ));
         }
         // Hand out every complete frame that is next in stamp order.
         while let Some(&i) = wanted.get(next) {
@@ -1028,6 +1065,16 @@ fn frames<H: Header + DeserializeOwned>(
                 return Ok(Flow::Stop);
             }
             next += 1;
+        }
+        if pending.len() > max_pending {
+            return Err(located(
+                bag,
+                &m,
+                format!(
+                    "more than {max_pending} frames wait for their color or depth half: the \
+                     bag is not in time order"
+                ),
+            ));
         }
         Ok(Flow::Continue)
     });
@@ -1116,6 +1163,64 @@ mod tests {
         // A depth frame pairs once: two colors 1 ms either side of it.
         let (pairs, uc, _) = pair(&[9 * ms, 11 * ms], &[10 * ms], 5 * ms);
         assert_eq!((pairs.len(), uc), (1, 1));
+    }
+
+    #[test]
+    fn a_realsense_color_stream_right_of_depth_sees_points_further_left() {
+        // librealsense writes each stream's tf as stream-from-reference; depth is the
+        // reference. A color camera 15 mm along +x of depth sees a point 15 mm further to -x.
+        let depth_from_ref = Isometry3::identity();
+        let color_from_ref = Isometry3::translation(-0.015, 0.0, 0.0);
+        let t = realsense_color_from_depth(&depth_from_ref, &color_from_ref);
+        let p = t * nalgebra::Point3::new(0.1, 0.0, 0.6);
+        assert!((p.x - 0.085).abs() < 1e-12, "{p}");
+    }
+
+    #[test]
+    fn cuts_must_be_disjoint_and_named_apart() {
+        let config = |episodes: serde_json::Value| -> ImportConfig {
+            serde_json::from_value(serde_json::json!({"path": "x.mcap", "episodes": episodes}))
+                .unwrap()
+        };
+        let ms = 1_000_000i64;
+        let pairs: Vec<(i64, i64)> = (0..90).map(|f| (f * 33 * ms, f * 33 * ms)).collect();
+        let k = Intrinsics {
+            width: 64,
+            height: 48,
+            k: [50.0, 0.0, 32.0, 0.0, 50.0, 24.0, 0.0, 0.0, 1.0],
+            d: vec![],
+            frame_id: "c".into(),
+        };
+        let path = Path::new("x.mcap");
+        let ok = cut(
+            path,
+            &config(serde_json::json!([{"start_s": 0, "end_s": 1}, {"start_s": 1, "end_s": 2}])),
+            &pairs,
+            &k,
+            None,
+        )
+        .unwrap();
+        assert_eq!(ok.len(), 2);
+        assert_eq!((ok[0].1.clone(), ok[1].1.clone()), (0..31, 31..61));
+        for (episodes, says) in [
+            (
+                serde_json::json!([{"start_s": 0, "end_s": 1}, {"start_s": 0.5, "end_s": 2}]),
+                "overlaps",
+            ),
+            (
+                serde_json::json!([{"name": "a", "start_s": 0, "end_s": 1}, {"name": "a", "start_s": 1, "end_s": 2}]),
+                "same name",
+            ),
+            (
+                serde_json::json!([{"start_s": 5, "end_s": 6}]),
+                "no paired frame",
+            ),
+        ] {
+            let e = cut(path, &config(episodes), &pairs, &k, None)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(says), "{e}");
+        }
     }
 
     #[test]

@@ -275,7 +275,10 @@ pub struct JointState<H> {
 
 impl JointTrajectory<Header2> {
     /// psi's commanded trajectory as the ROS message (stamp 0: the controller starts it on
-    /// arrival; the gripper's events travel separately).
+    /// arrival; the gripper's events travel separately). Positions and times only: a
+    /// `JointTrajectoryController` then interpolates linearly, so the speeds the safety check
+    /// bounded per segment are the speeds the arm moves at (with velocities it would fit cubic
+    /// splines, whose peaks reach 1.5–2× a segment's mean speed).
     pub fn from_psi(t: &psi_msgs::JointTrajectory) -> JointTrajectory<Header2> {
         JointTrajectory {
             header: Header2::default(),
@@ -285,7 +288,7 @@ impl JointTrajectory<Header2> {
                 .iter()
                 .map(|p| JointTrajectoryPoint {
                     positions: p.positions.clone(),
-                    velocities: p.velocities.clone(),
+                    velocities: Vec::new(),
                     accelerations: Vec::new(),
                     effort: Vec::new(),
                     time_from_start: Duration::from_secs(p.time_from_start_s),
