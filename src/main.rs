@@ -359,6 +359,7 @@ fn registry() -> Registry {
     psi_record::register(&mut r);
     psi_capture::operator::register(&mut r);
     psi_ros::register(&mut r);
+    psi_ros2::register(&mut r);
     psi_simulate::operator::register(&mut r);
     psi_perceive::operator::register(&mut r);
     psi_imitate::operator::register(&mut r);

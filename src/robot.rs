@@ -1,5 +1,6 @@
 //! `psi robot …`: the shipped robot models, forward and inverse kinematics.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Subcommand;
@@ -36,6 +37,33 @@ pub enum RobotCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Send joint trajectories (`psi.msgs.JointTrajectory` JSON, one per line or one file, as
+    /// `execute.robot` streams them on `commands`) to a ROS 2 arm through rmw_zenoh: its
+    /// `JointTrajectoryController` gets each, its joint states are watched; stale feedback
+    /// (100 ms) or a joint 0.1 rad off stops it. Unarmed trajectories are only logged unless
+    /// `--armed`. Exit 0 if every trajectory completed (or was logged), 1 otherwise.
+    Send {
+        /// The trajectories file.
+        trajectories: PathBuf,
+        /// The ROS 2 side's zenoh router (`rmw_zenohd`) or peer.
+        #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+        connect: Vec<String>,
+        #[arg(long, default_value_t = 0)]
+        domain_id: u32,
+        #[arg(long, default_value = "/joint_trajectory_controller/joint_trajectory")]
+        topic: String,
+        #[arg(long, default_value = "/joint_states")]
+        joint_states: String,
+        /// Speak Humble's rmw_zenoh (no type hashes) instead of Jazzy's.
+        #[arg(long)]
+        humble: bool,
+        /// Move the arm even with trajectories that are not armed.
+        #[arg(long)]
+        armed: bool,
+        /// Give up on a trajectory when no joint state arrives within this, seconds.
+        #[arg(long, default_value_t = 2.0, value_parser = crate::args::seconds)]
+        feedback_timeout: f64,
+    },
 }
 
 fn load(name: &str) -> Result<Robot, ExitCode> {
@@ -67,8 +95,117 @@ fn pose_text(p: &Isometry3<f64>) -> String {
     )
 }
 
+#[allow(clippy::too_many_arguments)]
+fn send(
+    file: &std::path::Path,
+    connect: Vec<String>,
+    domain_id: u32,
+    topic: String,
+    joint_states: String,
+    humble: bool,
+    armed: bool,
+    feedback_timeout: f64,
+) -> ExitCode {
+    let text = match std::fs::read_to_string(file) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: cannot read `{}`: {e}", file.display());
+            return ExitCode::from(2);
+        }
+    };
+    // One JSON document, or one per line.
+    let mut trajectories: Vec<psi_msgs::JointTrajectory> = Vec::new();
+    let whole = serde_json::from_str::<psi_msgs::JointTrajectory>(&text);
+    match whole {
+        Ok(t) => trajectories.push(t),
+        Err(_) => {
+            for (i, line) in text
+                .lines()
+                .enumerate()
+                .filter(|(_, l)| !l.trim().is_empty())
+            {
+                match serde_json::from_str(line) {
+                    Ok(t) => trajectories.push(t),
+                    Err(e) => {
+                        eprintln!(
+                            "error: {}:{}:{}: not a psi.msgs.JointTrajectory: {e}",
+                            file.display(),
+                            i + 1,
+                            e.column()
+                        );
+                        return ExitCode::from(2);
+                    }
+                }
+            }
+        }
+    }
+    let mut config = psi_ros2::ArmConfig {
+        trajectory_topic: topic,
+        joint_states_topic: joint_states,
+        feedback_timeout_s: feedback_timeout,
+        ..Default::default()
+    };
+    config.node.connect = connect;
+    config.node.domain_id = domain_id;
+    if humble {
+        config.node.distro = psi_ros2::names::Distro::Humble;
+    }
+    let arm = match psi_ros2::Arm::connect(&config) {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let mut all_ok = true;
+    for mut t in trajectories {
+        t.armed |= armed;
+        match arm.run(&t, &|| false) {
+            Ok(outcome) => {
+                let ok = matches!(
+                    outcome,
+                    psi_ros2::Outcome::Completed { .. } | psi_ros2::Outcome::Logged
+                );
+                all_ok &= ok;
+                println!(
+                    "{}",
+                    serde_json::json!({"name": t.name, "episode": t.episode, "result": outcome})
+                );
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    if all_ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
 pub fn run(command: RobotCommand) -> ExitCode {
     match command {
+        RobotCommand::Send {
+            trajectories,
+            connect,
+            domain_id,
+            topic,
+            joint_states,
+            humble,
+            armed,
+            feedback_timeout,
+        } => send(
+            &trajectories,
+            connect,
+            domain_id,
+            topic,
+            joint_states,
+            humble,
+            armed,
+            feedback_timeout,
+        ),
         RobotCommand::List { json } => {
             let mut rows = Vec::new();
             for name in psi_robot::ROBOTS {

@@ -375,3 +375,143 @@ fn bad_bags_are_errors_naming_the_file_and_the_topic() {
         kept.info.frames
     );
 }
+
+/// A trajectory for the xArm7: from `start` (its home), joint 1 turned `delta` rad over a second.
+fn xarm7_trajectory(armed: bool, delta: f64) -> (psi_msgs::JointTrajectory, Vec<f64>) {
+    let robot = psi_robot::Robot::load("xarm7").unwrap();
+    let home = robot.config.home.clone();
+    let mut end = home.clone();
+    end[0] += delta;
+    let point = |t: f64, q: &Vec<f64>| psi_msgs::JointTrajectoryPoint {
+        positions: q.clone(),
+        velocities: vec![0.0; q.len()],
+        time_from_start_s: t,
+    };
+    let t = psi_msgs::JointTrajectory {
+        episode: 0,
+        name: "pick-place-000040".into(),
+        robot: "xarm7".into(),
+        joint_names: robot.joints.iter().map(|j| j.name.clone()).collect(),
+        points: vec![point(0.0, &home), point(0.5, &home), point(1.5, &end)],
+        gripper: vec![],
+        time_scale: 1.0,
+        armed,
+    };
+    (t, home)
+}
+
+/// Runs the fake arm (Python) and `psi robot send` against it; their outputs.
+fn drive(
+    py: &str,
+    mode: &str,
+    seconds: f64,
+    trajectory: &psi_msgs::JointTrajectory,
+    home: &[f64],
+) -> (Output, serde_json::Value) {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("trajectory.json");
+    std::fs::write(&file, serde_json::to_string(trajectory).unwrap()).unwrap();
+    let ep = format!("tcp/127.0.0.1:{}", common::free_port());
+    let joints: Vec<String> = trajectory
+        .joint_names
+        .iter()
+        .zip(home)
+        .map(|(n, q)| format!("{n}={q}"))
+        .collect();
+    let arm = Command::new(py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/ros2_fake_arm.py"))
+        .args([&ep, mode, &seconds.to_string(), &joints.join(",")])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let psi = psi(&[
+        "robot",
+        "send",
+        file.to_str().unwrap(),
+        "--connect",
+        &ep,
+        "--feedback-timeout",
+        "5",
+    ]);
+    let arm = common::finish(arm, std::time::Duration::from_secs_f64(seconds + 30.0));
+    assert!(arm.status.success(), "the fake arm failed");
+    let summary = serde_json::from_slice(&arm.stdout).unwrap();
+    (psi, summary)
+}
+
+#[test]
+fn a_ros_2_arm_on_rmw_zenoh_follows_an_armed_trajectory_and_is_stopped_when_it_goes_quiet() {
+    let Some(py) = common::python_with(
+        "zenoh, rosbags, numpy, xxhash",
+        "eclipse-zenoh rosbags numpy xxhash",
+    ) else {
+        return;
+    };
+    // Armed: sent, followed, completed.
+    let (t, home) = xarm7_trajectory(true, 0.2);
+    let (o, arm) = drive(&py, "follow", 6.0, &t, &home);
+    let out = text(&o.stdout);
+    assert!(o.status.success(), "{out}\n{}", text(&o.stderr));
+    assert!(out.contains("\"outcome\":\"completed\""), "{out}");
+    let got = arm["received"].as_array().unwrap();
+    assert_eq!(got.len(), 1, "{arm}");
+    assert_eq!(got[0]["points"], 3);
+    assert_eq!(
+        got[0]["velocities"], 0,
+        "positions only: the controller interpolates linearly"
+    );
+    assert_eq!(got[0]["joint_names"].as_array().unwrap().len(), 7);
+    assert_eq!(got[0]["attachment_bytes"], 33);
+    let a = &arm["attachments"][0];
+    assert_eq!(a["sequence"], 1);
+    assert_eq!(a["timestamp_recent"], true);
+    assert_eq!(a["gid_matches_token"], true, "{arm}");
+    let final_q = arm["final_position"][0].as_f64().unwrap();
+    assert!((final_q - (home[0] + 0.2)).abs() < 1e-6, "{final_q}");
+    // The node, its publisher and its subscription, as `ros2 node list` / `topic list` see them.
+    let tokens: Vec<&str> = arm["tokens"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_str().unwrap())
+        .collect();
+    assert!(
+        tokens.iter().any(|t| t.ends_with("/0/0/NN/%/%/psi_arm")),
+        "{tokens:?}"
+    );
+    assert!(
+        tokens.iter().any(|t| t.contains(
+            "/MS/%/%/psi_arm/%joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_a13e"
+        )),
+        "{tokens:?}"
+    );
+
+    // The arm stops reporting its joints 0.3 s in: psi stops it (an empty trajectory).
+    let (t, home) = xarm7_trajectory(true, 0.2);
+    let (o, arm) = drive(&py, "freeze", 4.0, &t, &home);
+    let out = text(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(
+        out.contains("\"outcome\":\"stopped\"") && out.contains("no joint state"),
+        "{out}"
+    );
+    let got = arm["received"].as_array().unwrap();
+    assert_eq!(got.len(), 2, "the trajectory, then the stop: {arm}");
+    assert_eq!(got[1]["points"], 0);
+
+    // Not armed: logged, nothing sent.
+    let (t, home) = xarm7_trajectory(false, 0.2);
+    let (o, arm) = drive(&py, "follow", 2.0, &t, &home);
+    assert!(o.status.success() && text(&o.stdout).contains("logged"));
+    assert_eq!(arm["received"].as_array().unwrap().len(), 0, "{arm}");
+
+    // Not where the trajectory starts: refused before anything is sent.
+    let (t, mut home) = xarm7_trajectory(true, 0.2);
+    home[2] += 0.3;
+    let (o, arm) = drive(&py, "follow", 3.0, &t, &home);
+    let out = text(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(out.contains("refused") && out.contains("joint3"), "{out}");
+    assert_eq!(arm["received"].as_array().unwrap().len(), 0, "{arm}");
+}
