@@ -6,10 +6,8 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use common::text;
+use common::{assemble, text};
 use psi_capture::EpisodeFolder;
-use psi_capture::assemble::{Episode, EpisodeAssembler};
-use psi_dataflow::{Header, Message};
 
 fn psi(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_psi"))
@@ -56,37 +54,6 @@ fn stream_to_mcap(dir: &Path, source: &str) -> PathBuf {
     let o = psi(&["run", graph.to_str().unwrap(), "-q"]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     rec
-}
-
-/// Every episode in the recording, assembled; and the ground-truth messages.
-fn assemble(rec: &Path) -> (Vec<Episode>, Vec<psi_msgs::GroundTruth>) {
-    let mut reader = psi_record::Reader::open(rec).unwrap();
-    let mut assembler = EpisodeAssembler::new();
-    let (mut episodes, mut truth) = (Vec::new(), Vec::new());
-    while let Some(m) = reader.next_message().unwrap() {
-        let c = &m.channel;
-        let msg = Message {
-            header: Header {
-                stream: c.stream.clone().unwrap_or_default().into(),
-                seq: m.sequence as u64,
-                timestamp_ns: m.log_time,
-                schema: c.schema_name().into(),
-                encoding: c.message_encoding.clone().into(),
-            },
-            body: m.data.clone(),
-        };
-        if c.schema_name() == "psi.msgs.GroundTruth" {
-            truth.push(<psi_msgs::GroundTruth as psi_msgs::Payload>::decode(&m.data).unwrap());
-        }
-        episodes.extend(assembler.push(&msg).unwrap());
-    }
-    assert!(
-        assembler.incomplete().is_empty(),
-        "{:?}",
-        assembler.incomplete()
-    );
-    episodes.sort_by_key(|e| e.info.episode);
-    (episodes, truth)
 }
 
 #[test]

@@ -515,3 +515,78 @@ fn a_ros_2_arm_on_rmw_zenoh_follows_an_armed_trajectory_and_is_stopped_when_it_g
     assert!(out.contains("refused") && out.contains("joint3"), "{out}");
     assert_eq!(arm["received"].as_array().unwrap().len(), 0, "{arm}");
 }
+
+#[test]
+fn a_live_ros_2_camera_becomes_an_episode_frame_for_frame() {
+    let Some(py) = common::python_with(
+        "zenoh, rosbags, numpy, xxhash, PIL",
+        "eclipse-zenoh rosbags numpy xxhash pillow",
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let eps = dir.path().join("eps");
+    let o = psi(&[
+        "demo",
+        "generate",
+        "--task",
+        "pour",
+        "--seed",
+        "3",
+        "--out",
+        eps.to_str().unwrap(),
+        "--width",
+        "160",
+        "--height",
+        "120",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let episode = eps.join("pour-000003");
+    let original = EpisodeFolder::open(&episode).unwrap();
+    let ep = format!("tcp/127.0.0.1:{}", common::free_port());
+    let camera = Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/ros2_fake_camera.py"))
+        .args([ep.as_str(), episode.to_str().unwrap(), "6"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let rec = dir.path().join("live.mcap");
+    let graph = dir.path().join("live.yaml");
+    std::fs::write(
+        &graph,
+        format!(
+            "name: live\ntransport: inproc\nnodes:\n  - id: camera\n    operator: ros2.camera\n    \
+             config: {{node: {{connect: [\"{ep}\"]}}, duration_s: 1.0, task: pour}}\n  - id: rec\n    \
+             operator: record.mcap\n    config: {{path: {}}}\n    inputs: {{in: [camera/episode, camera/color, camera/depth, camera/calibration]}}\n",
+            rec.display()
+        ),
+    )
+    .unwrap();
+    let o = psi(&["run", graph.to_str().unwrap(), "-q"]);
+    let camera = common::finish(camera, std::time::Duration::from_secs(40));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(camera.status.success());
+    let (episodes, _) = common::assemble(&rec);
+    assert_eq!(episodes.len(), 1);
+    let live = &episodes[0];
+    // A second at 30 Hz, the intrinsics psi wrote (K + ½ px), every frame one of the episode's
+    // in order.
+    assert!(
+        (29..=31).contains(&live.info.frames),
+        "{} frames",
+        live.info.frames
+    );
+    assert!((live.info.fps - 30.0).abs() < 1.0, "{}", live.info.fps);
+    assert_eq!(live.info.camera, original.info.camera);
+    let n = original.info.frames as usize;
+    let originals: Vec<_> = (0..n).map(|f| original.read_frame(f).unwrap()).collect();
+    let first = originals
+        .iter()
+        .position(|o| o.color == live.frames[0].color)
+        .expect("the first live frame is one of the episode's");
+    for (i, f) in live.frames.iter().enumerate() {
+        let o = &originals[(first + i) % n];
+        assert!(f.color == o.color && f.depth_mm == o.depth_mm, "frame {i}");
+    }
+}

@@ -309,3 +309,41 @@ pub fn usrpwd_config(dir: &Path, name: &str, dict: &Path, user: &str, password: 
     .unwrap();
     p
 }
+
+/// Every episode in the recording, assembled; and the ground-truth messages.
+pub fn assemble(
+    rec: &Path,
+) -> (
+    Vec<psi_capture::assemble::Episode>,
+    Vec<psi_msgs::GroundTruth>,
+) {
+    use psi_capture::assemble::EpisodeAssembler;
+    use psi_dataflow::{Header, Message};
+    let mut reader = psi_record::Reader::open(rec).unwrap();
+    let mut assembler = EpisodeAssembler::new();
+    let (mut episodes, mut truth) = (Vec::new(), Vec::new());
+    while let Some(m) = reader.next_message().unwrap() {
+        let c = &m.channel;
+        let msg = Message {
+            header: Header {
+                stream: c.stream.clone().unwrap_or_default().into(),
+                seq: m.sequence as u64,
+                timestamp_ns: m.log_time,
+                schema: c.schema_name().into(),
+                encoding: c.message_encoding.clone().into(),
+            },
+            body: m.data.clone(),
+        };
+        if c.schema_name() == "psi.msgs.GroundTruth" {
+            truth.push(<psi_msgs::GroundTruth as psi_msgs::Payload>::decode(&m.data).unwrap());
+        }
+        episodes.extend(assembler.push(&msg).unwrap());
+    }
+    assert!(
+        assembler.incomplete().is_empty(),
+        "{:?}",
+        assembler.incomplete()
+    );
+    episodes.sort_by_key(|e| e.info.episode);
+    (episodes, truth)
+}

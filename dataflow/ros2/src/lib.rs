@@ -9,6 +9,8 @@
 //! * [`arm`] and [`operator`]: the arm driver (`ros2.arm`, `psi robot send`): commanded joint
 //!   trajectories to a ros2_control `JointTrajectoryController`, joint states back, stopping on
 //!   stale feedback or tracking error.
+//! * [`camera`]: `ros2.camera`, episodes from a live camera's color, aligned depth and camera
+//!   info topics.
 //!
 //! It sits beside `psi-zenoh` on the transport side: the operator crates stay zenoh-free, and
 //! the messages themselves (CDR, the ROS types) are `psi-ros`'s. Why `xxhash-rust`: rmw_zenoh's
@@ -16,6 +18,7 @@
 
 pub mod arm;
 pub mod attachment;
+pub mod camera;
 pub mod names;
 pub mod node;
 pub mod operator;

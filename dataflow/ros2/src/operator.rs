@@ -97,7 +97,7 @@ impl Operator for ArmRunner {
     }
 }
 
-/// Register `ros2.arm`.
+/// Register `ros2.arm` and `ros2.camera`.
 pub fn register(r: &mut psi_operator::Registry) {
-    r.register::<ArmOp>();
+    r.register::<ArmOp>().register::<crate::camera::CameraOp>();
 }
