@@ -63,6 +63,9 @@ pub enum RobotCommand {
         /// Give up on a trajectory when no joint state arrives within this, seconds.
         #[arg(long, default_value_t = 2.0, value_parser = crate::args::seconds)]
         feedback_timeout: f64,
+        /// Stop the arm when its joint states are older than this, seconds.
+        #[arg(long, default_value_t = 0.1, value_parser = crate::args::seconds)]
+        stale_feedback: f64,
     },
 }
 
@@ -105,6 +108,7 @@ fn send(
     humble: bool,
     armed: bool,
     feedback_timeout: f64,
+    stale_feedback: f64,
 ) -> ExitCode {
     let text = match std::fs::read_to_string(file) {
         Ok(t) => t,
@@ -145,6 +149,7 @@ fn send(
         feedback_timeout_s: feedback_timeout,
         ..Default::default()
     };
+    config.safety.stale_feedback_s = stale_feedback;
     config.node.connect = connect;
     config.node.domain_id = domain_id;
     if humble {
@@ -196,6 +201,7 @@ pub fn run(command: RobotCommand) -> ExitCode {
             humble,
             armed,
             feedback_timeout,
+            stale_feedback,
         } => send(
             &trajectories,
             connect,
@@ -205,6 +211,7 @@ pub fn run(command: RobotCommand) -> ExitCode {
             humble,
             armed,
             feedback_timeout,
+            stale_feedback,
         ),
         RobotCommand::List { json } => {
             let mut rows = Vec::new();

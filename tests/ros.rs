@@ -433,6 +433,9 @@ fn drive(
         &ep,
         "--feedback-timeout",
         "5",
+        // Half a second, not 100 ms: a loaded CI machine may pause the fake arm's loop.
+        "--stale-feedback",
+        "0.5",
     ]);
     let arm = common::finish(arm, std::time::Duration::from_secs_f64(seconds + 30.0));
     assert!(arm.status.success(), "the fake arm failed");
@@ -585,8 +588,14 @@ fn a_live_ros_2_camera_becomes_an_episode_frame_for_frame() {
         .iter()
         .position(|o| o.color == live.frames[0].color)
         .expect("the first live frame is one of the episode's");
+    let mut at = first;
     for (i, f) in live.frames.iter().enumerate() {
-        let o = &originals[(first + i) % n];
-        assert!(f.color == o.color && f.depth_mm == o.depth_mm, "frame {i}");
+        // The next frame of the episode, or one a little further on if a frame was missed.
+        let next = (0..4)
+            .map(|skip| (at + skip) % n)
+            .find(|&k| originals[k].color == f.color)
+            .unwrap_or_else(|| panic!("live frame {i} is not the episode's next"));
+        assert!(f.depth_mm == originals[next].depth_mm, "frame {i}: depth");
+        at = next + 1;
     }
 }

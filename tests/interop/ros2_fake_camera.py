@@ -56,7 +56,8 @@ class Pub:
         token = f"@ros2_lv/0/{zid}/0/{eid}/MP/%/%camera/camera/{topic.replace('/', '%')}/{dds}/{HASH[ty]}/::,10:,:,:,,"
         self.token = session.liveliness().declare_token(token)
         self.gid = xxhash.xxh3_128(token.encode()).intdigest().to_bytes(16, "little")
-        self.pub = session.declare_publisher(self.key)
+        # Blocking, not dropping, when the link is busy: every frame arrives.
+        self.pub = session.declare_publisher(self.key, congestion_control=zenoh.CongestionControl.BLOCK)
         self.ty, self.seq = ty, 1
 
     def put(self, msg):
