@@ -247,3 +247,73 @@ fn demo_preview_draws_a_contact_sheet_and_generate_rejects_a_bad_mesh() {
         text(&o.stderr)
     );
 }
+
+/// A 7 × 5 × 14 cm carton, standing on its base, faces wound outwards.
+const CARTON_OBJ: &str = "v -0.035 -0.025 0\nv 0.035 -0.025 0\nv 0.035 0.025 0\nv -0.035 0.025 0\n\
+v -0.035 -0.025 0.14\nv 0.035 -0.025 0.14\nv 0.035 0.025 0.14\nv -0.035 0.025 0.14\n\
+f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 4 8 7\nf 4 7 3\nf 1 5 8\nf 1 8 4\n\
+f 2 3 7\nf 2 7 6\n";
+
+#[test]
+fn masks_lie_inside_the_silhouette_an_independent_projection_of_cam_k_casts() {
+    // numpy projects the mesh with the folder's own cam_K and ground-truth poses, pixel
+    // centres at integers (OpenCV, BOP): no mask pixel may fall outside the convex hull.
+    let Some(py) = common::python_with("numpy, PIL", "numpy pillow") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("carton.obj");
+    std::fs::write(&mesh, CARTON_OBJ).unwrap();
+    let out = dir.path().join("eps");
+    let o = psi(&[
+        "demo",
+        "generate",
+        "--task",
+        "pick-place",
+        "--seed",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+        "--object-mesh",
+        mesh.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let episode = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.join("scene_gt.json").exists())
+        .expect("an episode folder");
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/bop_silhouette.py");
+    let o = Command::new(&py)
+        .arg(&script)
+        .arg(&episode)
+        .arg(&mesh)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let frames = report["frames"].as_array().unwrap();
+    let count = |f: &serde_json::Value, k: &str| f[k].as_u64().unwrap();
+    let seen: Vec<_> = frames.iter().filter(|f| count(f, "mask") > 200).collect();
+    assert!(
+        seen.len() * 2 > frames.len(),
+        "{} of {} frames show the carton",
+        seen.len(),
+        frames.len()
+    );
+    let outside: u64 = seen.iter().map(|f| count(f, "outside")).max().unwrap();
+    assert!(
+        outside == 0,
+        "a mask pixel outside the silhouette: {frames:?}"
+    );
+    // The check can fail: half a pixel off, the same masks spill over the silhouette's edge.
+    let spill = seen
+        .iter()
+        .filter(|f| count(f, "outside_half") >= 10)
+        .count();
+    assert!(
+        spill * 10 >= seen.len() * 9,
+        "{spill} of {} frames: {frames:?}",
+        seen.len()
+    );
+}

@@ -15,8 +15,8 @@ KIND:
   badenc     like ros2, but the color is `yuv422`.
 
 Stamps: frame f at 1.7e9 s + f / fps; depth 3 ms after its color; one stray depth frame 10 s
-after the end (unmatched). camera_info K is the OpenCV convention (pixel centres at
-integers): psi's cam_K minus 0.5 on cx, cy.
+after the end (unmatched). camera_info K is psi's cam_K (both put pixel centres at
+integers, as OpenCV does).
 """
 
 import io
@@ -73,7 +73,7 @@ def main():
         def header(ns, frame):
             return T["std_msgs/msg/Header"](stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)
 
-    k = [cam_k[0], 0.0, cam_k[2] - 0.5, 0.0, cam_k[4], cam_k[5] - 0.5, 0.0, 0.0, 1.0]
+    k = [cam_k[0], 0.0, cam_k[2], 0.0, cam_k[4], cam_k[5], 0.0, 0.0, 1.0]
     p = [k[0], 0.0, k[2], 0.0, 0.0, k[4], k[5], 0.0, 0.0, 0.0, 1.0, 0.0]
 
     def info(ns, frame):

@@ -16,6 +16,10 @@
 //! when present. Masks are optional per frame (perception needs the first frame's, or a
 //! prompt). [`EpisodeFolder::open`] validates the whole folder up front and names the file and
 //! the field at fault; frames are decoded lazily with [`EpisodeFolder::read_frame`].
+//!
+//! Pixel centres are at integers, as in BOP and OpenCV (`psi.json`: `"pixel_centres":
+//! "integer"`); psi folders written before that field existed put them at integer + ½ and are
+//! read ½ px lower, so they keep their geometry.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -196,6 +200,7 @@ impl EpisodeWriter {
             "goal_point_px": i.goal_point_px,
             "camera_to_base": i.camera_to_base,
             "generator": concat!("psi-capture ", env!("CARGO_PKG_VERSION")),
+            "pixel_centres": "integer",
         });
         let obstacles = truth
             .filter(|t| !t.obstacles.is_empty())
@@ -267,6 +272,11 @@ struct PsiJson {
     /// Which entry of `scene_gt.json`'s per-frame lists, and which `mask_visib` instance, is
     /// the manipulated object (default 0).
     object_instance: Option<u32>,
+    /// `integer` (BOP's and OpenCV's convention). psi folders written before 2026-12-23
+    /// have a `generator` and no such field: their cam_K and goal point put pixel centres at
+    /// integer + ½, and are read ½ px lower.
+    pixel_centres: Option<String>,
+    generator: Option<String>,
 }
 
 /// An episode folder, validated; frames are read on demand.
@@ -399,8 +409,28 @@ impl EpisodeFolder {
                 format!("must be a positive number, not {fps}"),
             ));
         }
+        // Older psi folders' pixel centres are at integer + ½ (`PsiJson::pixel_centres`).
+        let legacy = match psi.pixel_centres.as_deref() {
+            Some("integer") => 0.0,
+            None if psi
+                .generator
+                .as_deref()
+                .is_some_and(|g| g.starts_with("psi")) =>
+            {
+                0.5
+            }
+            None => 0.0,
+            Some(other) => {
+                return Err(field(
+                    "pixel_centres",
+                    format!("`{other}` is not a pixel convention psi knows (`integer`)"),
+                ));
+            }
+        };
         let goal = match &psi.goal_point_px {
-            Some(g) if g.len() == 2 && g.iter().all(|v| v.is_finite()) => Some([g[0], g[1]]),
+            Some(g) if g.len() == 2 && g.iter().all(|v| v.is_finite()) => {
+                Some([g[0] - legacy, g[1] - legacy])
+            }
             Some(g) => {
                 return Err(field(
                     "goal_point_px",
@@ -586,8 +616,8 @@ impl EpisodeFolder {
                 height,
                 fx: k[0],
                 fy: k[4],
-                cx: k[2],
-                cy: k[5],
+                cx: k[2] - legacy,
+                cy: k[5] - legacy,
             },
             goal_point_px: goal,
             camera_to_base,

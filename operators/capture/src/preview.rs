@@ -99,13 +99,11 @@ pub fn contact_sheet(
         th * 2 * rows as u32,
         image::Rgb([255, 255, 255]),
     );
+    // The thumbnails are half size.
+    let half = c.scaled(tw, th);
     let project = |p: [f64; 3]| -> Option<(f32, f32)> {
-        (p[2] > 0.01).then(|| {
-            (
-                ((c.fx * p[0] / p[2] + c.cx) / 2.0) as f32,
-                ((c.fy * p[1] / p[2] + c.cy) / 2.0) as f32,
-            )
-        })
+        let [u, v] = half.project(p).filter(|_| p[2] > 0.01)?;
+        Some((u as f32, v as f32))
     };
     for k in 0..n {
         let f = if n == 1 {
@@ -170,8 +168,8 @@ pub fn contact_sheet(
             draw_cross_mut(
                 &mut thumb,
                 image::Rgb([255, 0, 255]),
-                (g[0] / 2.0) as i32,
-                (g[1] / 2.0) as i32,
+                ((g[0] + 0.5) / 2.0 - 0.5).round() as i32,
+                ((g[1] + 0.5) / 2.0 - 0.5).round() as i32,
             );
         }
         let valid = frame.depth_mm.iter().copied().filter(|&d| d > 0);

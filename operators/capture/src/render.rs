@@ -201,7 +201,7 @@ impl Renderer {
             (f32::NEG_INFINITY, f32::NEG_INFINITY),
         );
         for p in cam.iter().flatten().filter(|p| p.z >= self.near) {
-            let (u, v) = k.project(p);
+            let (u, v) = k.raster(p);
             lo = (lo.0.min(u), lo.1.min(v));
             hi = (hi.0.max(u), hi.1.max(v));
         }
@@ -239,7 +239,7 @@ impl Renderer {
                 }
                 let n = n.normalize();
                 let shade = self.ambient + (1.0 - self.ambient) * (-n.dot(&self.light)).max(0.0);
-                let (s0, s1, s2) = (k.project(&p0), k.project(&p1), k.project(&p2));
+                let (s0, s1, s2) = (k.raster(&p0), k.raster(&p1), k.raster(&p2));
                 let area = edge(s0, s1, s2);
                 if area.abs() < 1e-9 {
                     continue;
@@ -268,7 +268,7 @@ impl Renderer {
                     Material::Checker { a, b, cell_m } => (None, (lit(a), lit(b), 1.0 / cell_m)),
                 };
                 for y in min_y..max_y {
-                    let py = y as f32 + 0.5;
+                    let py = y as f32 + 0.5; // raster coordinates: the pixel's centre
                     let row = y * w;
                     let p = (min_x as f32 + 0.5, py);
                     let b0s = edge(s1, s2, p) * inv_area;

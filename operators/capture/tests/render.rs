@@ -33,11 +33,7 @@ fn a_tilted_plane_has_the_analytic_depth() {
             if f.label[i] == 0 {
                 continue;
             }
-            let ray = Vector3::new(
-                (u as f32 + 0.5 - k.cx) / k.fx,
-                (v as f32 + 0.5 - k.cy) / k.fy,
-                1.0,
-            );
+            let ray = Vector3::new((u as f32 - k.cx) / k.fx, (v as f32 - k.cy) / k.fy, 1.0);
             let z = d / n.dot(&ray);
             assert!(
                 (f.depth[i] - z).abs() < 2e-5 * z,
@@ -121,11 +117,7 @@ fn an_objects_mask_is_the_projection_of_its_mesh_and_occlusion_is_resolved() {
     let (mut differ, mut bottle_px, mut cube_px) = (0, 0, 0);
     for v in 0..150u32 {
         for u in 0..200u32 {
-            let dir = Vector3::new(
-                (u as f32 + 0.5 - k.cx) / k.fx,
-                (v as f32 + 0.5 - k.cy) / k.fy,
-                1.0,
-            );
+            let dir = Vector3::new((u as f32 - k.cx) / k.fx, (v as f32 - k.cy) / k.fy, 1.0);
             let mut best = (f32::INFINITY, 0u16);
             for (label, ts) in &scene {
                 for t in ts {

@@ -38,7 +38,7 @@ use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_circle_mut, draw_line_segment_mut};
 use nalgebra::{Isometry3, Point3, Vector3};
 use psi_geometry::FirstFrame;
-use psi_msgs::ObjectTrajectory;
+use psi_msgs::{CameraModel, ObjectTrajectory};
 use psi_robot::Robot;
 
 use crate::experiment::{Kept, Outcome, Results};
@@ -47,36 +47,24 @@ use psi_execute::plan::camera_to_base;
 /// Projects base-frame points into an episode's color image.
 struct Projector {
     base_to_camera: Isometry3<f64>,
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
+    camera: CameraModel,
 }
 
 impl Projector {
     fn new(f: &FirstFrame) -> Option<Projector> {
-        let c = &f.info.camera;
-        let (sx, sy) = (
-            f.color.width as f64 / c.width.max(1) as f64,
-            f.color.height as f64 / c.height.max(1) as f64,
-        );
         Some(Projector {
             base_to_camera: camera_to_base(&f.info)?.inverse(),
-            fx: c.fx * sx,
-            fy: c.fy * sy,
-            cx: c.cx * sx,
-            cy: c.cy * sy,
+            camera: f.info.camera.scaled(f.color.width, f.color.height),
         })
     }
 
     fn pixel(&self, p: &Point3<f64>) -> Option<(f32, f32)> {
         let q = self.base_to_camera * p;
-        (q.z > 0.05).then(|| {
-            (
-                (self.fx * q.x / q.z + self.cx - 0.5) as f32,
-                (self.fy * q.y / q.z + self.cy - 0.5) as f32,
-            )
-        })
+        let [u, v] = self
+            .camera
+            .project([q.x, q.y, q.z])
+            .filter(|_| q.z > 0.05)?;
+        Some((u as f32, v as f32))
     }
 
     fn line(&self, img: &mut RgbImage, a: &Point3<f64>, b: &Point3<f64>, c: Rgb<u8>) {

@@ -4,7 +4,7 @@
 //! generators look at.
 
 use nalgebra::{Isometry3, Point3};
-use psi_msgs::{EpisodeInfo, PolicyPrediction, SceneObstacle};
+use psi_msgs::{CameraModel, EpisodeInfo, PolicyPrediction, SceneObstacle};
 use serde::{Deserialize, Serialize};
 
 use crate::grasps::GraspCandidate;
@@ -92,17 +92,7 @@ pub fn object_cloud(
     let c2b = camera_to_base(info)
         .ok_or_else(|| format!("episode `{}` has no camera-to-base transform", info.name))?;
     // The intrinsics are for the camera's own resolution; scale them to this image's.
-    // Pixel centres sit at integer + 0.5 (perceive's convention).
-    let (sx, sy) = (
-        w as f64 / info.camera.width.max(1) as f64,
-        h as f64 / info.camera.height.max(1) as f64,
-    );
-    let (fx, fy, cx, cy) = (
-        info.camera.fx * sx,
-        info.camera.fy * sy,
-        info.camera.cx * sx,
-        info.camera.cy * sy,
-    );
+    let CameraModel { fx, fy, cx, cy, .. } = info.camera.scaled(width, height);
     let mut out = Vec::new();
     for v in 0..h {
         for u in 0..w {
@@ -114,11 +104,7 @@ pub fn object_cloud(
             if z <= 0.0 {
                 continue;
             }
-            let p = Point3::new(
-                (u as f64 + 0.5 - cx) / fx * z,
-                (v as f64 + 0.5 - cy) / fy * z,
-                z,
-            );
+            let p = Point3::new((u as f64 - cx) / fx * z, (v as f64 - cy) / fy * z, z);
             out.push(c2b * p);
         }
     }

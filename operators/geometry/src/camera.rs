@@ -4,15 +4,15 @@
 //! `psi_msgs::CameraModel` is the same camera on the wire and on disk (f64, BOP's `cam_K`).
 //! Converting one into the other is exact for every camera psi makes (f32 → f64 widens).
 //!
-//! Pixels: pixel `(i, j)` covers `[i, i+1) × [j, j+1)` in continuous image coordinates, so its
-//! centre is at `(i + 0.5, j + 0.5)`. [`Pinhole::project`] and [`Pinhole::unproject`] work in
-//! continuous coordinates (what a rasterizer samples); [`Pinhole::pixel_point`] and
-//! [`Pinhole::pixel_of`] work in pixel indices (what a depth image is indexed by):
+//! Pixels: the world's convention (OpenCV, BOP, ROS `CameraInfo`, librealsense). Pixel
+//! `(i, j)` is centred on the integer coordinates `(i, j)` and covers `[i − ½, i + ½)`, so the
+//! principal point of a centred 640×480 camera is `(319.5, 239.5)`, and intrinsics read from a
+//! real camera are used as they are:
 //!
 //! ```text
-//! project(x, y, z)        = (fx·x/z + cx,        fy·y/z + cy)
-//! pixel_of(x, y, z)       = (fx·x/z + cx − ½,    fy·y/z + cy − ½)
-//! pixel_point(i, j, z)    = ((i + ½ − cx)·z/fx,  (j + ½ − cy)·z/fy, z)
+//! project(x, y, z)        = (fx·x/z + cx,  fy·y/z + cy)              pixel coordinates
+//! pixel_point(i, j, z)    = ((i − cx)·z/fx,  (j − cy)·z/fy,  z)       its inverse at depth z
+//! raster(x, y, z)         = project(x, y, z) + (½, ½)                 a rasteriser's: pixel i spans [i, i+1)
 //! ```
 
 use nalgebra::Point3;
@@ -38,37 +38,31 @@ impl Pinhole {
             height,
             fx: 390.0 * s,
             fy: 390.0 * s,
-            cx: width as f32 / 2.0,
-            cy: height as f32 / 2.0,
+            // The image's centre: pixel centres are integers, so (W − 1)/2.
+            cx: (width as f32 - 1.0) / 2.0,
+            cy: (height as f32 - 1.0) / 2.0,
         }
     }
 
-    /// The continuous image coordinates a camera-frame point projects to (x right, y down,
-    /// z forward).
+    /// The pixel coordinates a camera-frame point projects to (x right, y down, z forward);
+    /// `(3.0, 4.0)` is the centre of pixel (3, 4).
     pub fn project(&self, p: &Point3<f32>) -> (f32, f32) {
         (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy)
     }
 
-    /// The camera-frame point at depth `z` seen through continuous image coordinates (u, v).
-    pub fn unproject(&self, u: f32, v: f32, z: f32) -> Point3<f32> {
-        Point3::new((u - self.cx) / self.fx * z, (v - self.cy) / self.fy * z, z)
-    }
-
-    /// The camera-frame point at depth `z` seen at the centre of pixel (u, v) (indices).
+    /// The camera-frame point at depth `z` seen at pixel coordinates (u, v): the inverse of
+    /// [`Pinhole::project`].
     pub fn pixel_point(&self, u: f32, v: f32, z: f32) -> [f32; 3] {
-        [
-            (u + 0.5 - self.cx) * z / self.fx,
-            (v + 0.5 - self.cy) * z / self.fy,
-            z,
-        ]
+        [(u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z]
     }
 
-    /// The pixel-index coordinates (continuous: 3.0 is pixel 3's centre) of a camera-frame
-    /// point.
-    pub fn pixel_of(&self, p: &[f32; 3]) -> (f32, f32) {
+    /// [`Pinhole::project`] shifted by half a pixel, so that pixel `i` spans `[i, i+1)` and
+    /// its centre is `i + ½`: the coordinates a scan-line rasteriser walks (a pixel's first
+    /// column is `floor`, its last `ceil`).
+    pub fn raster(&self, p: &Point3<f32>) -> (f32, f32) {
         (
-            self.fx * p[0] / p[2] + self.cx - 0.5,
-            self.fy * p[1] / p[2] + self.cy - 0.5,
+            self.fx * p.x / p.z + (self.cx + 0.5),
+            self.fy * p.y / p.z + (self.cy + 0.5),
         )
     }
 
@@ -103,18 +97,31 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_two_coordinate_conventions_are_half_a_pixel_apart_and_invert() {
+    fn projection_and_pixel_points_invert_with_integer_centres() {
         let k = Pinhole::d455(640, 480);
+        assert_eq!((k.cx, k.cy), (319.5, 239.5));
         let p = k.pixel_point(10.0, 7.0, 1.3);
-        let (u, v) = k.pixel_of(&p);
+        let (u, v) = k.project(&Point3::new(p[0], p[1], p[2]));
         assert!((u - 10.0).abs() < 1e-3 && (v - 7.0).abs() < 1e-3, "{u} {v}");
-        let (cu, cv) = k.project(&Point3::new(p[0], p[1], p[2]));
+        let (ru, rv) = k.raster(&Point3::new(p[0], p[1], p[2]));
         assert!(
-            (cu - 10.5).abs() < 1e-3 && (cv - 7.5).abs() < 1e-3,
-            "{cu} {cv}"
+            (ru - 10.5).abs() < 1e-3 && (rv - 7.5).abs() < 1e-3,
+            "{ru} {rv}"
         );
-        let q = k.unproject(cu, cv, 1.3);
-        assert!((q.x - p[0]).abs() < 1e-6 && (q.y - p[1]).abs() < 1e-6);
+        // The optical axis hits the image's centre, between pixels 319 and 320.
+        assert_eq!(k.project(&Point3::new(0.0, 0.0, 1.0)), (319.5, 239.5));
+    }
+
+    #[test]
+    fn scaling_keeps_pixel_edges() {
+        let k = Pinhole::d455(640, 480);
+        let s = Pinhole::from(&k.to_model().scaled(64, 48));
+        // The image's centre stays the image's centre; pixel 0 of the small image covers
+        // pixels 0..10 of the large one, centred on 4.5.
+        assert!((s.cx - 31.5).abs() < 1e-5 && (s.cy - 23.5).abs() < 1e-5);
+        let p = k.pixel_point(4.5, 4.5, 1.0);
+        let (u, v) = s.project(&Point3::new(p[0], p[1], p[2]));
+        assert!(u.abs() < 1e-5 && v.abs() < 1e-5, "{u} {v}");
     }
 
     #[test]

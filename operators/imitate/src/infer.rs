@@ -100,7 +100,10 @@ impl Predictor {
         );
         let mask = Tensor::from_data(TensorData::new(m, [1, 1, c.height, c.width]), &self.device);
         let goal = Tensor::from_data(
-            TensorData::new(vec![goal_px[0] / w as f32, goal_px[1] / h as f32], [1, 2]),
+            TensorData::new(
+                crate::net::image_fraction([goal_px[0] as f64, goal_px[1] as f64], w, h).to_vec(),
+                [1, 2],
+            ),
             &self.device,
         );
         let (t, g) = self.policy.forward(image, mask, goal);

@@ -323,6 +323,16 @@ impl Encoder {
     }
 }
 
+/// A point in pixel coordinates (pixel `i`'s centre at `i`, the world's convention) as
+/// the network sees it, in image-size units: `((u + ½)/w, (v + ½)/h)`, so pixel `i`'s centre
+/// is at `(i + ½)/w` as in [`mask_centroid`] and the image spans [0, 1].
+pub fn image_fraction(px: [f64; 2], w: u32, h: u32) -> [f32; 2] {
+    [
+        ((px[0] + 0.5) / w.max(1) as f64) as f32,
+        ((px[1] + 0.5) / h.max(1) as f64) as f32,
+    ]
+}
+
 /// The centroid of each mask of `[B,1,H,W]` in image-size units (pixel centres at
 /// `(i + 0.5) / size`, as the goal point), `[B, 2]`; an empty mask gives (0, 0).
 pub fn mask_centroid(mask: &Tensor<4>) -> Tensor<2> {

@@ -137,10 +137,7 @@ pub fn training_sample(
         source: trajectory.source.clone(),
         image,
         mask: m,
-        goal: [
-            (goal[0] / color.width as f64) as f32,
-            (goal[1] / color.height as f64) as f32,
-        ],
+        goal: crate::net::image_fraction(goal, color.width, color.height),
         trajectory: trajectory_w,
         grasp,
         kept: labels.kept,

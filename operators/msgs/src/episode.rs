@@ -14,7 +14,9 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-/// Pinhole intrinsics of the camera, in pixels (BOP's `cam_K`: fx, fy, cx, cy).
+/// Pinhole intrinsics of the camera, in pixels (BOP's `cam_K`: fx, fy, cx, cy), in the
+/// world's pixel convention (OpenCV, BOP, ROS `CameraInfo`): pixel `(i, j)` is centred on
+/// `(i, j)`, so a centred 640×480 camera has `cx = 319.5`, `cy = 239.5`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct CameraModel {
     pub width: u32,
@@ -23,6 +25,36 @@ pub struct CameraModel {
     pub fy: f64,
     pub cx: f64,
     pub cy: f64,
+}
+
+impl CameraModel {
+    /// The same camera for its image resized to `width`×`height`. Pixel edges scale with the
+    /// image, centres do not: `f' = f·s`, `c' = (c + ½)·s − ½`.
+    pub fn scaled(&self, width: u32, height: u32) -> CameraModel {
+        let (sx, sy) = (
+            width as f64 / self.width.max(1) as f64,
+            height as f64 / self.height.max(1) as f64,
+        );
+        CameraModel {
+            width,
+            height,
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: (self.cx + 0.5) * sx - 0.5,
+            cy: (self.cy + 0.5) * sy - 0.5,
+        }
+    }
+
+    /// The pixel coordinates of a camera-frame point (`u = fx·x/z + cx`); `None` behind the
+    /// camera.
+    pub fn project(&self, q: [f64; 3]) -> Option<[f64; 2]> {
+        (q[2] > 1e-6).then(|| {
+            [
+                self.fx * q[0] / q[2] + self.cx,
+                self.fy * q[1] / q[2] + self.cy,
+            ]
+        })
+    }
 }
 
 /// One demonstration: its task, camera and goal, as the capture stage knows them.
@@ -127,13 +159,12 @@ impl EpisodeInfo {
         self.frame_stamp_ns(self.frames)
     }
 
-    /// Where a point of the robot base frame appears in this episode's image, in continuous
-    /// pixel coordinates (u = fx·x/z + cx); `None` without a camera-to-base transform or for a
-    /// point behind the camera.
+    /// Where a point of the robot base frame appears in this episode's image, in pixel
+    /// coordinates ([`CameraModel::project`]); `None` without a camera-to-base transform or
+    /// for a point behind the camera.
     pub fn project_base_point(&self, p: [f64; 3]) -> Option<[f64; 2]> {
         let q = self.camera_to_base_isometry()?.inverse() * nalgebra::Point3::from(p);
-        let c = &self.camera;
-        (q.z > 1e-6).then(|| [c.fx * q.x / q.z + c.cx, c.fy * q.y / q.z + c.cy])
+        self.camera.project([q.x, q.y, q.z])
     }
 
     /// The goal point: the episode's own, or for pick-and-place, the paper's definition — the

@@ -139,8 +139,8 @@ mod tests {
             height: 48,
             fx: 40.0,
             fy: 40.0,
-            cx: 32.0,
-            cy: 24.0,
+            cx: 31.5,
+            cy: 23.5,
         }
     }
 
@@ -174,7 +174,7 @@ mod tests {
             }
         }
         let c = object_center(&depth, &mask, &cam).unwrap();
-        // Eroded 3×3 → pixels 21..43 × 15..33: its centre pixel is (32, 24) - 0.5 + 0.5.
+        // Eroded 3×3 → pixels 21..43 × 15..33, centred on pixel coordinates (31.5, 23.5).
         let expect = cam.pixel_point(31.5, 23.5, 0.8);
         for k in 0..3 {
             assert!((c[k] - expect[k]).abs() < 1e-5, "{c:?} vs {expect:?}");
@@ -230,7 +230,7 @@ mod tests {
     fn project_inverts_unproject() {
         let cam = camera();
         let p = cam.pixel_point(10.0, 7.0, 1.3);
-        let (u, v) = cam.pixel_of(&p);
+        let (u, v) = cam.project(&Point3::new(p[0], p[1], p[2]));
         assert!((u - 10.0).abs() < 1e-4 && (v - 7.0).abs() < 1e-4);
     }
 }

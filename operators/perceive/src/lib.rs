@@ -22,7 +22,7 @@
 //! use psi_geometry::Pinhole;
 //! use psi_perceive::track::{track, FrameData, TrackSettings};
 //! # let (depth, mask) = (vec![0u16; 640 * 480], vec![0u8; 640 * 480]);
-//! let camera = Pinhole { width: 640, height: 480, fx: 390.0, fy: 390.0, cx: 320.0, cy: 240.0 };
+//! let camera = Pinhole { width: 640, height: 480, fx: 390.0, fy: 390.0, cx: 319.5, cy: 239.5 };
 //! let frames = [FrameData { depth_mm: &depth, mask: Some(&mask) }];
 //! let t = track(&frames, &camera, &TrackSettings::default()).unwrap();
 //! println!("u = {}, {} frames", t.center, t.motions.len());

@@ -238,7 +238,7 @@ pub fn propagate(
             continue;
         };
         let q = step * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-        let (x, y) = camera.pixel_of(&[q.x as f32, q.y as f32, q.z as f32]);
+        let (x, y) = camera.project(&Point3::new(q.x as f32, q.y as f32, q.z as f32));
         let (x, y) = (x.round() as isize, y.round() as isize);
         if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
             continue;

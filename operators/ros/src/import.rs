@@ -20,10 +20,9 @@
 //!   pixel is unprojected with the depth intrinsics, moved by the depth-to-color extrinsics
 //!   (the RealSense bag's `tf` of each stream, or the tf tree) and projected with the color
 //!   intrinsics, the nearest surface kept.
-//! * **Intrinsics** come from the color camera info's `K`, whose pixel centres sit at integers
-//!   (OpenCV, ROS); psi's renderer and unprojection put pixel centres at integer + ½, so the
-//!   principal point is stored ½ px further (`cx + 0.5`, `cy + 0.5`). Distortion is not
-//!   removed (a warning says when the coefficients are not zero).
+//! * **Intrinsics** come from the color camera info's `K` as they are: ROS, OpenCV and psi
+//!   all put pixel centres at integers. Distortion is not removed (a warning says when the
+//!   coefficients are not zero).
 //! * **Camera-to-base** comes from the config (`camera_to_base`, a 4×4 matrix) or from the tf
 //!   tree (`base_frame`: the chain of `/tf` and `/tf_static` transforms from it to the color
 //!   camera's frame, each edge's first value).
@@ -499,7 +498,10 @@ fn survey<H: Header + DeserializeOwned>(
             for edge in tf.transforms {
                 if let Some(iso) = edge.transform.isometry() {
                     seen.tf
-                        .entry((edge.header.frame_id().to_string(), edge.child_frame_id))
+                        .entry((
+                            frame_name(edge.header.frame_id()).to_string(),
+                            frame_name(&edge.child_frame_id).to_string(),
+                        ))
                         .or_insert(iso);
                 }
             }
@@ -570,12 +572,20 @@ pub fn realsense_color_from_depth(
     color_from_ref * depth_from_ref.inverse()
 }
 
-/// Parent-from-child of `child` in `parent`'s frame, through the tf tree (edges both ways).
+/// A tf frame's name as tf2 knows it: ROS 1 names may start with `/` (`/camera_link`), tf2's
+/// never do.
+fn frame_name(name: &str) -> &str {
+    name.trim_start_matches('/')
+}
+
+/// Parent-from-child of `child` in `parent`'s frame, through the tf tree (edges both ways;
+/// names compared as tf2 does, without a leading `/`).
 pub fn lookup(
     tf: &HashMap<(String, String), Isometry3<f64>>,
     parent: &str,
     child: &str,
 ) -> Option<Isometry3<f64>> {
+    let (parent, child) = (frame_name(parent), frame_name(child));
     // Breadth-first from the parent; each frame reached with parent-from-frame.
     let mut reached: HashMap<&str, Isometry3<f64>> = HashMap::new();
     reached.insert(parent, Isometry3::identity());
@@ -885,9 +895,8 @@ fn cut(
                 height: k.height,
                 fx: k.k[0],
                 fy: k.k[4],
-                // psi's pixel centres are at integer + ½ (module docs).
-                cx: k.k[2] + 0.5,
-                cy: k.k[5] + 0.5,
+                cx: k.k[2],
+                cy: k.k[5],
             },
             goal_point_px: config.goal_point_px,
             camera_to_base,
@@ -1234,5 +1243,7 @@ mod tests {
         assert!((b_c.translation.vector - nalgebra::Vector3::new(1.0, -2.0, 0.0)).norm() < 1e-12);
         assert!(lookup(&tf, "base", "elsewhere").is_none());
         assert_eq!(lookup(&tf, "base", "base"), Some(Isometry3::identity()));
+        // ROS 1's leading `/` names the same frame (the tree is stored without it).
+        assert_eq!(lookup(&tf, "/base", "camera"), Some(b_c));
     }
 }
