@@ -26,13 +26,8 @@ fn bags(dir: &Path, kinds: &[&str]) -> Option<(PathBuf, Vec<PathBuf>)> {
     bags_of_size(dir, kinds, 160, 120)
 }
 
-fn bags_of_size(
-    dir: &Path,
-    kinds: &[&str],
-    width: u32,
-    height: u32,
-) -> Option<(PathBuf, Vec<PathBuf>)> {
-    let py = common::python_with("rosbags, numpy, PIL", "rosbags numpy pillow")?;
+/// `psi demo generate`'s pour episode of seed 3 at `width`×`height`, under `dir/eps/`.
+fn rendered(dir: &Path, width: u32, height: u32) -> PathBuf {
     let eps = dir.join("eps");
     let o = psi(&[
         "demo",
@@ -49,7 +44,17 @@ fn bags_of_size(
         &height.to_string(),
     ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
-    let episode = eps.join("pour-000003");
+    eps.join("pour-000003")
+}
+
+fn bags_of_size(
+    dir: &Path,
+    kinds: &[&str],
+    width: u32,
+    height: u32,
+) -> Option<(PathBuf, Vec<PathBuf>)> {
+    let py = common::python_with("rosbags, numpy, PIL", "rosbags numpy pillow")?;
+    let episode = rendered(dir, width, height);
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/rosbag_writer.py");
     let mut out = Vec::new();
     for kind in kinds {
@@ -528,23 +533,7 @@ fn a_live_ros_2_camera_becomes_an_episode_frame_for_frame() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let eps = dir.path().join("eps");
-    let o = psi(&[
-        "demo",
-        "generate",
-        "--task",
-        "pour",
-        "--seed",
-        "3",
-        "--out",
-        eps.to_str().unwrap(),
-        "--width",
-        "160",
-        "--height",
-        "120",
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let episode = eps.join("pour-000003");
+    let episode = rendered(dir.path(), 160, 120);
     let original = EpisodeFolder::open(&episode).unwrap();
     let ep = format!("tcp/127.0.0.1:{}", common::free_port());
     let camera = Command::new(&py)
@@ -573,7 +562,7 @@ fn a_live_ros_2_camera_becomes_an_episode_frame_for_frame() {
     let (episodes, _) = common::assemble(&rec);
     assert_eq!(episodes.len(), 1);
     let live = &episodes[0];
-    // A second at 30 Hz, the intrinsics psi wrote (K + ½ px), every frame one of the episode's
+    // A second at 30 Hz, the intrinsics psi wrote (K as it is), every frame one of the episode's
     // in order.
     assert!(
         (29..=31).contains(&live.info.frames),
@@ -598,4 +587,113 @@ fn a_live_ros_2_camera_becomes_an_episode_frame_for_frame() {
         assert!(f.depth_mm == originals[next].depth_mm, "frame {i}: depth");
         at = next + 1;
     }
+}
+
+/// A graph of `ros2.camera` (with `camera` config entries appended) tracked by `perceive.icp`,
+/// recorded to `rec`. At 160×120 the bottle covers ~200 pixels, under the default floor of
+/// 500 object points a frame.
+fn live_graph(dir: &Path, ep: &str, camera: &str, rec: &Path) -> PathBuf {
+    let graph = dir.join("segmented.yaml");
+    std::fs::write(
+        &graph,
+        format!(
+            "name: segmented\ntransport: inproc\nnodes:\n  - id: camera\n    operator: ros2.camera\n    \
+             config: {{node: {{connect: [\"{ep}\"]}}, duration_s: 1.0, task: pour, {camera}}}\n  - id: track\n    \
+             operator: perceive.icp\n    config: {{min_points: 60}}\n    inputs: {{episode: camera/episode, color: camera/color, depth: camera/depth, mask: camera/mask}}\n  - id: rec\n    \
+             operator: record.mcap\n    config: {{path: {}}}\n    inputs: {{in: [camera/episode, camera/color, camera/depth, camera/mask, camera/calibration, track/tracks]}}\n",
+            rec.display()
+        ),
+    )
+    .unwrap();
+    graph
+}
+
+fn fake_camera(
+    py: &str,
+    ep: &str,
+    episode: &Path,
+    seconds: &str,
+    mask_topic: &[&str],
+) -> std::process::Child {
+    Command::new(py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/ros2_fake_camera.py"))
+        .args([ep, episode.to_str().unwrap(), seconds])
+        .args(mask_topic)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::inherit())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn an_external_segmenters_masks_start_the_tracker_on_a_live_camera() {
+    let Some(py) = common::python_with(
+        "zenoh, rosbags, numpy, xxhash, PIL",
+        "eclipse-zenoh rosbags numpy xxhash pillow",
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let episode = rendered(dir.path(), 160, 120);
+    let original = EpisodeFolder::open(&episode).unwrap();
+    let topic = "/psi/object_mask";
+    let ep = format!("tcp/127.0.0.1:{}", common::free_port());
+    let camera = fake_camera(&py, &ep, &episode, "6", &[topic]);
+    let rec = dir.path().join("live.mcap");
+    let graph = live_graph(dir.path(), &ep, &format!("mask_topic: \"{topic}\""), &rec);
+    let o = psi(&["run", graph.to_str().unwrap(), "-q"]);
+    let camera = common::finish(camera, std::time::Duration::from_secs(40));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(camera.status.success());
+    let (episodes, _) = common::assemble(&rec);
+    let live = &episodes[0];
+    // Every frame came with the segmenter's mask (three frames late, matched by stamp), and
+    // each is the mask of the very frame it was sent with.
+    assert_eq!(live.info.mask_frames.len() as u32, live.info.frames);
+    let originals: Vec<_> = (0..original.info.frames as usize)
+        .map(|f| original.read_frame(f).unwrap())
+        .collect();
+    let nonzero = |m: &[u8]| m.iter().map(|&v| v != 0).collect::<Vec<_>>();
+    for (i, f) in live.frames.iter().enumerate() {
+        let o = originals
+            .iter()
+            .find(|o| o.color == f.color)
+            .unwrap_or_else(|| panic!("live frame {i} is not one of the episode's"));
+        let (got, want) = (f.mask.as_deref().unwrap(), o.mask.as_deref().unwrap());
+        assert_eq!(nonzero(got), nonzero(want), "frame {i}: mask");
+    }
+    // The tracker started from frame 0's mask and followed the object through the episode.
+    let mut reader = psi_record::Reader::open(&rec).unwrap();
+    let mut track = None;
+    while let Some(m) = reader.next_message().unwrap() {
+        if m.channel.topic.ends_with("track/tracks") {
+            track = Some(serde_json::from_slice::<psi_msgs::ObjectTrack>(&m.data).unwrap());
+        }
+    }
+    let track = track.expect("a track in the recording");
+    assert_eq!(track.frames.len() as u32, live.info.frames);
+    let tracked = track.count(psi_msgs::FrameStatus::Tracked);
+    assert!(
+        tracked * 10 >= track.frames.len() * 8,
+        "{tracked} of {} frames tracked: {:?}",
+        track.frames.len(),
+        track.frames.iter().map(|f| f.status).collect::<Vec<_>>()
+    );
+
+    // A segmenter that never answers: an error naming the topic, after `mask_wait_s`.
+    let ep = format!("tcp/127.0.0.1:{}", common::free_port());
+    let camera = fake_camera(&py, &ep, &episode, "4", &[]);
+    let rec = dir.path().join("silent.mcap");
+    let graph = live_graph(
+        dir.path(),
+        &ep,
+        &format!("mask_topic: \"{topic}\", mask_wait_s: 0.5"),
+        &rec,
+    );
+    let o = psi(&["run", graph.to_str().unwrap(), "-q"]);
+    let _ = common::finish(camera, std::time::Duration::from_secs(40));
+    let e = text(&o.stderr);
+    assert!(!o.status.success(), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(e.contains(topic) && e.contains("frame 0"), "{e}");
 }

@@ -6,7 +6,19 @@
 //! depth frames are collected, paired by stamp as a bag's are (`psi_ros::import::pair`), and
 //! streamed once complete (an episode's frame count comes before its frames). Depth must be
 //! registered to color already (the wrapper's `aligned_depth_to_color`); intrinsics come from
-//! the color camera info (+½ px: psi's pixel centres), the camera's pose from the config.
+//! the color camera info as they are, the camera's pose from the config.
+//!
+//! # Masks from an external segmenter
+//!
+//! With `mask_topic` set, the object's masks come from another process on the zenoh network
+//! — a Grounding-SAM or Cutie node on the GPU box, in any language: it subscribes to the
+//! color topic and publishes, per frame it segments, a `sensor_msgs/msg/Image` (`mono8` or
+//! `8UC1`, the color's size, non-zero = the object) **with that color frame's header stamp**
+//! on `mask_topic`, through rmw_zenoh (key
+//! `<domain_id>/<mask_topic>/sensor_msgs::msg::dds_::Image_/RIHS01_<hash>`, CDR with the
+//! encapsulation header; docs/ros.md). After an episode's last frame the source waits, up to
+//! `mask_wait_s`, for the segmenter to catch up (a mask at or past that frame); frame 0's mask
+//! is required — the trackers start from it — and later frames' masks go out where they came.
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -33,6 +45,12 @@ pub struct CameraConfig {
     pub depth_topic: String,
     /// The color camera's `sensor_msgs/CameraInfo`.
     pub camera_info_topic: String,
+    /// `sensor_msgs/Image` object masks from an external segmenter, stamped like the color
+    /// frames they segment (module docs); none: the graph prompts the tracker instead.
+    pub mask_topic: Option<String>,
+    /// How long to wait after an episode's last frame for the segmenter to catch up, seconds
+    /// (frame 0's mask must have come by then).
+    pub mask_wait_s: f64,
     /// Episodes to capture, one after another.
     pub episodes: u32,
     /// Each episode's length, seconds (at most 300: frames are held until it ends).
@@ -61,6 +79,8 @@ impl Default for CameraConfig {
             color_topic: psi_ros::import::ROS2_COLOR.into(),
             depth_topic: psi_ros::import::ROS2_DEPTH.into(),
             camera_info_topic: psi_ros::import::ROS2_CAMERA_INFO.into(),
+            mask_topic: None,
+            mask_wait_s: 5.0,
             episodes: 1,
             duration_s: 10.0,
             timeout_s: 10.0,
@@ -97,6 +117,7 @@ impl OperatorDef for CameraOp {
             ("timeout_s", c.timeout_s, 3600.0),
             ("pair_tolerance_ms", c.pair_tolerance_ms, 1000.0),
             ("depth_unit_mm", c.depth_unit_mm, 1000.0),
+            ("mask_wait_s", c.mask_wait_s, 3600.0),
         ] {
             if !(v > 0.0 && v <= max) {
                 return Err(format!("`{name}` must be in (0, {max}], not {v}"));
@@ -113,6 +134,7 @@ impl OperatorDef for CameraOp {
 struct Collected {
     color: Vec<(i64, Image<Header2>)>,
     depth: Vec<(i64, Image<Header2>)>,
+    mask: Vec<(i64, Image<Header2>)>,
     info: Option<CameraInfo<Header2>>,
     bad: u64,
     last_arrival: Option<Instant>,
@@ -122,31 +144,104 @@ struct CameraSource {
     c: CameraConfig,
 }
 
+#[derive(Clone, Copy)]
+enum Stream {
+    Color,
+    Depth,
+    Mask,
+}
+
+impl CameraSource {
+    /// Each paired frame's mask (`None` where the segmenter sent none), matched to its color
+    /// frame by stamp. Waits, up to `mask_wait_s`, until the segmenter has caught up (a mask
+    /// at or past the episode's last frame); only frame 0's mask, which the trackers start
+    /// from, is required.
+    fn masks(
+        &self,
+        ctx: &Context,
+        got: &Mutex<Collected>,
+        topic: &str,
+        e: u32,
+        pairs: &[(i64, i64)],
+        info: &CameraInfo<Header2>,
+    ) -> Result<Vec<Option<Vec<u8>>>, BoxError> {
+        let (first, last) = (pairs[0].0, pairs[pairs.len() - 1].0);
+        let waited = Instant::now();
+        loop {
+            let g = got.lock().unwrap_or_else(|p| p.into_inner());
+            let has_first = g.mask.iter().any(|(s, _)| *s == first);
+            if ctx.stopping() || (has_first && g.mask.iter().any(|(s, _)| *s >= last)) {
+                break;
+            }
+            drop(g);
+            if waited.elapsed().as_secs_f64() > self.c.mask_wait_s {
+                if has_first {
+                    break;
+                }
+                return Err(format!(
+                    "episode {e}: no mask on `{topic}` stamped {first} ns (frame 0's color stamp) \
+                     within {} s: the segmenter must publish each mask with the header of the \
+                     color frame it segments",
+                    self.c.mask_wait_s
+                )
+                .into());
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let taken = {
+            let mut g = got.lock().unwrap_or_else(|p| p.into_inner());
+            let (mine, rest) = std::mem::take(&mut g.mask)
+                .into_iter()
+                .partition::<Vec<_>, _>(|(s, _)| *s <= last);
+            g.mask = rest;
+            mine
+        };
+        pairs
+            .iter()
+            .enumerate()
+            .map(|(f, (cst, _))| {
+                let Some((_, m)) = taken.iter().rev().find(|(s, _)| s == cst) else {
+                    return Ok(None);
+                };
+                psi_ros::convert::mask_u8(m, info.width, info.height)
+                    .map(Some)
+                    .map_err(|why| format!("`{topic}` frame {f}: {why}").into())
+            })
+            .collect()
+    }
+}
+
 impl Source for CameraSource {
     fn run(&mut self, ctx: &mut Context) -> Result<(), BoxError> {
         let c = &self.c;
         let node = Ros2Node::open(&c.node)?;
         let got: Arc<Mutex<Collected>> = Arc::new(Mutex::new(Collected::default()));
-        let image = |is_color: bool| {
+        let image = |stream: Stream| {
             let g = got.clone();
             move |r: crate::node::Received| {
                 let mut g = g.lock().unwrap_or_else(|p| p.into_inner());
                 match Wire::Cdr.decode::<Image<Header2>>(&r.payload) {
                     Ok(img) => {
                         let stamp = img.header.stamp_ns();
-                        g.last_arrival = Some(Instant::now());
-                        if is_color {
-                            g.color.push((stamp, img));
-                        } else {
-                            g.depth.push((stamp, img));
+                        match stream {
+                            Stream::Color => {
+                                g.last_arrival = Some(Instant::now());
+                                g.color.push((stamp, img));
+                            }
+                            Stream::Depth => g.depth.push((stamp, img)),
+                            Stream::Mask => g.mask.push((stamp, img)),
                         }
                     }
                     Err(_) => g.bad += 1,
                 }
             }
         };
-        let _color = node.subscribe(&c.color_topic, &names::IMAGE, 10, image(true))?;
-        let _depth = node.subscribe(&c.depth_topic, &names::IMAGE, 10, image(false))?;
+        let _color = node.subscribe(&c.color_topic, &names::IMAGE, 10, image(Stream::Color))?;
+        let _depth = node.subscribe(&c.depth_topic, &names::IMAGE, 10, image(Stream::Depth))?;
+        let _mask = match &c.mask_topic {
+            Some(t) => Some(node.subscribe(t, &names::IMAGE, 10, image(Stream::Mask))?),
+            None => None,
+        };
         let g = got.clone();
         let _info = node.subscribe(&c.camera_info_topic, &names::CAMERA_INFO, 10, move |r| {
             if let Ok(i) = Wire::Cdr.decode::<CameraInfo<Header2>>(&r.payload) {
@@ -248,6 +343,10 @@ impl Source for CameraSource {
                 d.get(d.len() / 2).copied().filter(|d| *d > 0)
             };
             let fps = median.map_or(30.0, |d| (1e12 / d as f64).round() / 1000.0);
+            let masks = match &c.mask_topic {
+                Some(topic) => self.masks(ctx, &got, topic, e, &pairs, &info)?,
+                None => Vec::new(),
+            };
             let k = info.k;
             let ep = EpisodeInfo {
                 episode: e,
@@ -263,12 +362,16 @@ impl Source for CameraSource {
                     height: info.height,
                     fx: k[0],
                     fy: k[4],
-                    cx: k[2] + 0.5,
-                    cy: k[5] + 0.5,
+                    cx: k[2],
+                    cy: k[5],
                 },
                 goal_point_px: c.goal_point_px,
                 camera_to_base: c.camera_to_base,
-                mask_frames: Vec::new(),
+                mask_frames: masks
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(f, m)| m.as_ref().map(|_| f as u32))
+                    .collect(),
                 hard_case: None,
                 variant: None,
             };
@@ -301,7 +404,7 @@ impl Source for CameraSource {
                     height: info.height,
                     color: rgb,
                     depth_mm: mm,
-                    mask: None,
+                    mask: masks.get(f).cloned().flatten(),
                 };
                 send_frame(ctx, &ep, f as u32, &frame)?;
             }

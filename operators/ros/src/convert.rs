@@ -32,6 +32,27 @@ pub fn color_rgb8<H>(img: &Image<H>) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
+/// An object mask (`mono8`/`8UC1`, non-zero = the object) as one byte per pixel (0 or 1),
+/// checked to be `width`×`height` (the color image it segments).
+pub fn mask_u8<H>(img: &Image<H>, width: u32, height: u32) -> Result<Vec<u8>, String> {
+    if !matches!(img.encoding.as_str(), "mono8" | "8UC1") {
+        return Err(format!(
+            "mask encoding `{}` (psi reads mono8, 8UC1)",
+            img.encoding
+        ));
+    }
+    if (img.width, img.height) != (width, height) {
+        return Err(format!(
+            "a {}×{} mask for {width}×{height} color",
+            img.width, img.height
+        ));
+    }
+    let w = width as usize;
+    Ok(rows(img, 1)?
+        .flat_map(|row| row[..w].iter().map(|&v| (v != 0) as u8))
+        .collect())
+}
+
 /// The image's rows, checked against its step and size.
 fn rows<H>(img: &Image<H>, bpp: usize) -> Result<std::slice::Chunks<'_, u8>, String> {
     let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
@@ -311,5 +332,30 @@ mod tests {
         assert_eq!(color_rgb8(&bgr).unwrap(), vec![3, 2, 1, 6, 5, 4]);
         let e = color_rgb8(&img("bayer_rggb8", 2, vec![0; 2])).unwrap_err();
         assert!(e.contains("bayer_rggb8"), "{e}");
+    }
+
+    #[test]
+    fn masks_become_zero_or_one_and_the_wrong_size_or_encoding_is_refused() {
+        // Rows padded to a step of 4 bytes: the padding is not part of the mask.
+        let img = |encoding: &str, width: u32| Image::<Header2> {
+            width,
+            height: 2,
+            encoding: encoding.into(),
+            step: 4,
+            data: vec![0, 255, 7, 9, 1, 0, 0, 9],
+            ..Default::default()
+        };
+        assert_eq!(
+            mask_u8(&img("mono8", 3), 3, 2).unwrap(),
+            vec![0, 1, 1, 1, 0, 0]
+        );
+        assert_eq!(
+            mask_u8(&img("8UC1", 3), 3, 2).unwrap(),
+            vec![0, 1, 1, 1, 0, 0]
+        );
+        let e = mask_u8(&img("rgb8", 3), 3, 2).unwrap_err();
+        assert!(e.contains("rgb8"), "{e}");
+        let e = mask_u8(&img("mono8", 3), 4, 2).unwrap_err();
+        assert!(e.contains("3×2 mask for 4×2"), "{e}");
     }
 }
