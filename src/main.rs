@@ -13,6 +13,7 @@ mod args;
 mod demo;
 mod eval;
 mod imitate;
+mod import_bench;
 mod perceive;
 mod pool_bench;
 mod robot;
@@ -303,6 +304,21 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// How fast a bag becomes episodes: reading and decoding alone, and the whole
+    /// `psi demo import` with its PNG writes (frames per wall second and per CPU second).
+    /// The Python `rosbags` reader's yardstick is `tests/interop/rosbags_read_bench.py`.
+    Import {
+        /// A rosbag2 (MCAP) file or folder, or a RealSense / ROS 1 bag (default topics).
+        bag: PathBuf,
+        /// Runs of each phase; medians are printed.
+        #[arg(long, default_value_t = 5, value_parser = args::count)]
+        repeat: usize,
+        /// Where the timed import writes (default: the system's temporary folder).
+        #[arg(long)]
+        dir: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// RGB-D rendering speed (render and depth noise separately, one core) on a table-top
     /// scene like the synthetic demonstrations'.
     Capture {
@@ -512,6 +528,12 @@ fn main() -> ExitCode {
         Command::Perceive(command) => perceive::run(command),
         Command::Train(args) => imitate::train_command(args),
         Command::Predict(args) => imitate::predict_command(args),
+        Command::Bench(BenchCommand::Import {
+            bag,
+            repeat,
+            dir,
+            json,
+        }) => import_bench::run(&bag, repeat, dir, json),
         Command::Bench(BenchCommand::Record { frames, dir, json }) => {
             bench_record(frames, dir, json)
         }

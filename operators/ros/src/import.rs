@@ -223,6 +223,14 @@ fn decode<T: DeserializeOwned>(bag: &Bag, m: &Message<'_>) -> Result<T, BagError
     wire.decode(m.data).map_err(|e| located(bag, m, e))
 }
 
+/// [`decode`] for `sensor_msgs/Image`, its pixels copied in one piece.
+fn decode_image<H: DeserializeOwned>(bag: &Bag, m: &Message<'_>) -> Result<Image<H>, BagError> {
+    let Some(wire) = m.wire else {
+        return decode(bag, m);
+    };
+    wire.decode_image(m.data).map_err(|e| located(bag, m, e))
+}
+
 /// The header stamp, or the receive time where the header has none.
 fn stamp_of<H: Header>(h: &H, m: &Message<'_>) -> i64 {
     match h.stamp_ns() {
@@ -941,7 +949,7 @@ fn color_of<H: Header + DeserializeOwned>(
     let (w, h, rgb) = if s.color.compressed {
         compressed_rgb8(&decode::<CompressedImage<H>>(bag, m)?).map_err(at)?
     } else {
-        let img: Image<H> = decode(bag, m)?;
+        let img: Image<H> = decode_image(bag, m)?;
         let rgb = color_rgb8(&img).map_err(at)?;
         (img.width, img.height, rgb)
     };
@@ -965,7 +973,7 @@ fn depth_of<H: Header + DeserializeOwned>(
     let (w, h, mm) = if s.depth.compressed {
         compressed_depth_mm(&decode::<CompressedImage<H>>(bag, m)?, s.depth_unit_mm).map_err(at)?
     } else {
-        let img: Image<H> = decode(bag, m)?;
+        let img: Image<H> = decode_image(bag, m)?;
         let mm = depth_mm(&img, s.depth_unit_mm).map_err(at)?;
         (img.width, img.height, mm)
     };

@@ -93,6 +93,18 @@ pub struct Image<H> {
     pub data: Vec<u8>,
 }
 
+/// `sensor_msgs/msg/Image` up to its pixels: what [`crate::wire::Wire::decode_image`] has the
+/// serde format decode before it copies the pixel bytes in one piece.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ImageMeta<H> {
+    pub header: H,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub is_bigendian: u8,
+    pub step: u32,
+}
+
 /// `sensor_msgs/msg/CompressedImage`: `format` is `jpeg`, `png`, or image_transport's longer
 /// forms (`rgb8; jpeg compressed bgr8`, `16UC1; compressedDepth png`).
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

@@ -7,8 +7,10 @@
 //! * **ROS 1**: the fields in order, little endian, unaligned; sequences and strings carry a
 //!   `u32` length.
 
-use serde::Serialize;
 use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::msg::{Image, ImageMeta};
 
 /// Which serialization a payload is in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,6 +48,47 @@ impl Wire {
                 let len = u32::try_from(data.len()).map_err(|_| "a message over 4 GiB")?;
                 let mut de = serde_rosmsg::de::Deserializer::new(std::io::Cursor::new(data), len);
                 T::deserialize(&mut de).map_err(|e| format!("bad ROS 1 message: {e}"))
+            }
+        }
+    }
+}
+
+impl Wire {
+    /// Decode a `sensor_msgs/Image`. In ROS 1's serialization the pixels are a `uint8[]`
+    /// that `serde_rosmsg` reads a byte at a time (a quarter of a RealSense bag's import);
+    /// here the crate decodes the fields before them ([`ImageMeta`]) and the pixels, a
+    /// little-endian `u32` count and that many bytes, are copied in one piece.
+    pub fn decode_image<H: DeserializeOwned>(self, data: &[u8]) -> Result<Image<H>, String> {
+        match self {
+            Wire::Cdr => self.decode(data),
+            Wire::Ros1 => {
+                let len = u32::try_from(data.len()).map_err(|_| "a message over 4 GiB")?;
+                let mut cursor = std::io::Cursor::new(data);
+                let meta: ImageMeta<H> = {
+                    let mut de = serde_rosmsg::de::Deserializer::new(&mut cursor, len);
+                    ImageMeta::deserialize(&mut de)
+                        .map_err(|e| format!("bad ROS 1 message: {e}"))?
+                };
+                let rest = &data[(cursor.position() as usize).min(data.len())..];
+                let Some((count, pixels)) = rest.split_first_chunk::<4>() else {
+                    return Err("bad ROS 1 message: it ends before the image's data".into());
+                };
+                let n = u32::from_le_bytes(*count) as usize;
+                let Some(pixels) = pixels.get(..n) else {
+                    return Err(format!(
+                        "bad ROS 1 message: {n} bytes of image data announced, {} there",
+                        pixels.len()
+                    ));
+                };
+                Ok(Image {
+                    header: meta.header,
+                    height: meta.height,
+                    width: meta.width,
+                    encoding: meta.encoding,
+                    is_bigendian: meta.is_bigendian,
+                    step: meta.step,
+                    data: pixels.to_vec(),
+                })
             }
         }
     }
@@ -110,6 +153,37 @@ mod tests {
         assert_eq!(head.header, h);
         h.frame_id.clear();
         assert!(Wire::Cdr.decode::<Image<Header2>>(&bytes[..30]).is_err());
+    }
+
+    #[test]
+    fn images_decode_in_one_piece_as_the_serde_format_decodes_them() {
+        let h = Header1 {
+            seq: 3,
+            stamp: crate::msg::Time1 { secs: 7, nsecs: 9 },
+            frame_id: "cam".into(),
+        };
+        let bytes = encode_ros1(&image(h.clone())).unwrap();
+        let fast = Wire::Ros1.decode_image::<Header1>(&bytes).unwrap();
+        assert_eq!(fast, Wire::Ros1.decode::<Image<Header1>>(&bytes).unwrap());
+        assert_eq!(fast, image(h));
+        // Cut inside the pixels, or before their count: errors, not panics.
+        let e = Wire::Ros1
+            .decode_image::<Header1>(&bytes[..bytes.len() - 1])
+            .unwrap_err();
+        assert!(
+            e.contains("18 bytes of image data announced, 17 there"),
+            "{e}"
+        );
+        assert!(
+            Wire::Ros1
+                .decode_image::<Header1>(&bytes[..bytes.len() - 20])
+                .is_err()
+        );
+        let cdr = encode_cdr(&image(Header2::default())).unwrap();
+        assert_eq!(
+            Wire::Cdr.decode_image::<Header2>(&cdr).unwrap(),
+            image(Header2::default())
+        );
     }
 
     #[test]
