@@ -653,14 +653,14 @@ fn an_external_segmenters_masks_start_the_tracker_on_a_live_camera() {
     let originals: Vec<_> = (0..original.info.frames as usize)
         .map(|f| original.read_frame(f).unwrap())
         .collect();
-    let nonzero = |m: &[u8]| m.iter().map(|&v| v != 0).collect::<Vec<_>>();
     for (i, f) in live.frames.iter().enumerate() {
         let o = originals
             .iter()
             .find(|o| o.color == f.color)
             .unwrap_or_else(|| panic!("live frame {i} is not one of the episode's"));
         let (got, want) = (f.mask.as_deref().unwrap(), o.mask.as_deref().unwrap());
-        assert_eq!(nonzero(got), nonzero(want), "frame {i}: mask");
+        // 255 on the object, as every psi source sends masks.
+        assert_eq!(got, want, "frame {i}: mask");
     }
     // The tracker started from frame 0's mask and followed the object through the episode.
     let mut reader = psi_record::Reader::open(&rec).unwrap();

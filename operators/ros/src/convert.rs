@@ -51,8 +51,9 @@ pub fn color_rgb8<H>(img: &Image<H>) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
-/// An object mask (`mono8`/`8UC1`, non-zero = the object) as one byte per pixel (0 or 1),
-/// checked to be `width`×`height` (the color image it segments).
+/// An object mask (`mono8`/`8UC1`, non-zero = the object) as psi's masks are, one byte per
+/// pixel, 255 on the object and 0 elsewhere; checked to be `width`×`height` (the color image
+/// it segments).
 pub fn mask_u8<H>(img: &Image<H>, width: u32, height: u32) -> Result<Vec<u8>, String> {
     if !matches!(img.encoding.as_str(), "mono8" | "8UC1") {
         return Err(format!(
@@ -68,7 +69,7 @@ pub fn mask_u8<H>(img: &Image<H>, width: u32, height: u32) -> Result<Vec<u8>, St
     }
     let w = width as usize;
     Ok(rows(img, 1)?
-        .flat_map(|row| row[..w].iter().map(|&v| (v != 0) as u8))
+        .flat_map(|row| row[..w].iter().map(|&v| if v != 0 { 255 } else { 0 }))
         .collect())
 }
 
@@ -421,7 +422,7 @@ mod tests {
     }
 
     #[test]
-    fn masks_become_zero_or_one_and_the_wrong_size_or_encoding_is_refused() {
+    fn masks_become_0_or_255_and_the_wrong_size_or_encoding_is_refused() {
         // Rows padded to a step of 4 bytes: the padding is not part of the mask.
         let img = |encoding: &str, width: u32| Image::<Header2> {
             width,
@@ -433,11 +434,11 @@ mod tests {
         };
         assert_eq!(
             mask_u8(&img("mono8", 3), 3, 2).unwrap(),
-            vec![0, 1, 1, 1, 0, 0]
+            vec![0, 255, 255, 255, 0, 0]
         );
         assert_eq!(
             mask_u8(&img("8UC1", 3), 3, 2).unwrap(),
-            vec![0, 1, 1, 1, 0, 0]
+            vec![0, 255, 255, 255, 0, 0]
         );
         let e = mask_u8(&img("rgb8", 3), 3, 2).unwrap_err();
         assert!(e.contains("rgb8"), "{e}");

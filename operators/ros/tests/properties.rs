@@ -97,9 +97,14 @@ fn messages() -> Vec<(String, &'static str, u64, Vec<u8>, Vec<u8>)> {
     out
 }
 
-fn rosbag2() -> Vec<u8> {
+/// The frames as a rosbag2 MCAP with chunks compressed so (`None`: plain chunks, rosbag2's
+/// default, read in place).
+fn rosbag2(compression: Option<mcap::Compression>) -> Vec<u8> {
     let mut buf = std::io::Cursor::new(Vec::new());
-    let mut w = mcap::Writer::new(&mut buf).unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .compression(compression)
+        .create(&mut buf)
+        .unwrap();
     let mut channels = std::collections::HashMap::new();
     for (i, (topic, ty, ns, cdr, _)) in messages().into_iter().enumerate() {
         let topic = match topic.as_str() {
@@ -257,7 +262,13 @@ fn survey_and_read(path: &Path) -> Result<(), String> {
     };
     let mut frames = 0u32;
     match survey.frames(&mut |f| {
-        assert_eq!(f.rgbd.color.len(), (W * H * 3) as usize);
+        // A damaged compressed chunk can stay self-consistent (an LZ back-reference copies one
+        // changed byte into the camera info and every image alike): every frame must be the
+        // size its camera info says, not necessarily the size the bag was written at.
+        let (w, h) = (survey.color_info.width, survey.color_info.height);
+        assert_eq!((f.rgbd.width, f.rgbd.height), (w, h));
+        assert_eq!(f.rgbd.color.len(), (w * h * 3) as usize);
+        assert_eq!(f.rgbd.depth_mm.len(), (w * h) as usize);
         frames += 1;
         Ok(())
     }) {
@@ -275,7 +286,12 @@ fn survey_and_read(path: &Path) -> Result<(), String> {
 #[test]
 fn the_valid_bags_import_whole() {
     let dir = tempfile::tempdir().unwrap();
-    for (name, bytes) in [("ok.mcap", rosbag2()), ("ok.bag", ros1_bag())] {
+    for (name, bytes) in [
+        ("ok.mcap", rosbag2(None)),
+        ("ok-zstd.mcap", rosbag2(Some(mcap::Compression::Zstd))),
+        ("ok-lz4.mcap", rosbag2(Some(mcap::Compression::Lz4))),
+        ("ok.bag", ros1_bag()),
+    ] {
         let path = dir.path().join(name);
         std::fs::write(&path, bytes).unwrap();
         let config: ImportConfig =
@@ -290,7 +306,12 @@ fn the_valid_bags_import_whole() {
 #[test]
 fn damaged_bags_import_or_name_the_file() {
     let dir = tempfile::tempdir().unwrap();
-    for (name, valid) in [("damaged.mcap", rosbag2()), ("damaged.bag", ros1_bag())] {
+    for (name, valid) in [
+        ("damaged.mcap", rosbag2(None)),
+        ("damaged-zstd.mcap", rosbag2(Some(mcap::Compression::Zstd))),
+        ("damaged-lz4.mcap", rosbag2(Some(mcap::Compression::Lz4))),
+        ("damaged.bag", ros1_bag()),
+    ] {
         let path = dir.path().join(name);
         check(name, mutated(valid), |bytes| {
             std::fs::write(&path, &bytes).map_err(|e| e.to_string())?;
