@@ -47,7 +47,9 @@ fn readme_commands() -> Vec<Vec<String>> {
 fn quick(words: &[String]) -> bool {
     let w = |i: usize| words.get(i).map(String::as_str).unwrap_or("");
     match w(0) {
-        "check" | "graph" | "operators" | "inspect" | "robot" => true,
+        "check" | "graph" | "operators" | "inspect" => true,
+        // `robot send` drives a real arm over the network: its flags are checked, not run.
+        "robot" => w(1) != "send",
         "run" | "replay" => w(1) == "configs/tracks.yaml" || w(3) == "configs/tracks.yaml",
         _ => false,
     }

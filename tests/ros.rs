@@ -524,25 +524,25 @@ fn a_ros_2_arm_on_rmw_zenoh_follows_an_armed_trajectory_and_is_stopped_when_it_g
     assert_eq!(arm["received"].as_array().unwrap().len(), 0, "{arm}");
 }
 
-#[test]
-fn a_live_ros_2_camera_becomes_an_episode_frame_for_frame() {
-    let Some(py) = common::python_with(
+/// The Python the fake ROS 2 camera needs (rmw_zenoh's keys with the zenoh client, CDR with
+/// `rosbags`), or `None` where it is missing and the tests may skip.
+fn camera_python() -> Option<String> {
+    common::python_with(
         "zenoh, rosbags, numpy, xxhash, PIL",
         "eclipse-zenoh rosbags numpy xxhash pillow",
-    ) else {
+    )
+}
+
+#[test]
+fn a_live_ros_2_camera_becomes_an_episode_frame_for_frame() {
+    let Some(py) = camera_python() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
     let episode = rendered(dir.path(), 160, 120);
     let original = EpisodeFolder::open(&episode).unwrap();
     let ep = format!("tcp/127.0.0.1:{}", common::free_port());
-    let camera = Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop/ros2_fake_camera.py"))
-        .args([ep.as_str(), episode.to_str().unwrap(), "6"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::inherit())
-        .spawn()
-        .unwrap();
+    let camera = fake_camera(&py, &ep, &episode, "6", &[]);
     let rec = dir.path().join("live.mcap");
     let graph = dir.path().join("live.yaml");
     std::fs::write(
@@ -627,10 +627,7 @@ fn fake_camera(
 
 #[test]
 fn an_external_segmenters_masks_start_the_tracker_on_a_live_camera() {
-    let Some(py) = common::python_with(
-        "zenoh, rosbags, numpy, xxhash, PIL",
-        "eclipse-zenoh rosbags numpy xxhash pillow",
-    ) else {
+    let Some(py) = camera_python() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();

@@ -24,6 +24,11 @@ def vertices(path):
     return np.array(vs, dtype=np.float64)
 
 
+def cross(o, a, b):
+    """The z of (a − o) × (b − o): positive when o → a → b turns counter-clockwise."""
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
 def hull(points):
     """Andrew's monotone chain: the convex hull, counter-clockwise."""
     pts = sorted(map(tuple, points))
@@ -31,7 +36,7 @@ def hull(points):
     def half(seq):
         out = []
         for p in seq:
-            while len(out) >= 2 and np.cross(np.subtract(out[-1], out[-2]), np.subtract(p, out[-2])) <= 0:
+            while len(out) >= 2 and cross(out[-2], out[-1], p) <= 0:
                 out.pop()
             out.append(p)
         return out[:-1]
