@@ -77,16 +77,25 @@ pub fn run(plan: Plan, json: bool) -> ExitCode {
                 "speedup",
                 "vs no latency"
             );
+            // A ratio against a case that was not run (no one-process run, no zero-latency
+            // run) is NaN: shown as a dash.
+            let ratio = |x: f64| {
+                if x.is_finite() {
+                    format!("{x:.2}×")
+                } else {
+                    "—".to_string()
+                }
+            };
             for c in &cases {
                 println!(
-                    "{:>7.0} ms  {:>16}  {:>6}  {:>9.3}  {:>8.0}  {:>7.2}×  {:>12.2}×",
+                    "{:>7.0} ms  {:>16}  {:>6}  {:>9.3}  {:>8.0}  {:>9}  {:>13}",
                     c.latency_ms,
                     c.worker_processes,
                     c.pairs,
                     median(&c.seconds),
                     c.pairs_per_s,
-                    c.speedup,
-                    c.vs_no_latency
+                    ratio(c.speedup),
+                    ratio(c.vs_no_latency)
                 );
             }
             ExitCode::SUCCESS

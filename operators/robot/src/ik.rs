@@ -20,7 +20,7 @@ use clarabel::solver::{
 };
 use nalgebra::{DMatrix, DVector, Isometry3};
 
-use crate::kinematics::pose_error;
+use crate::kinematics::{Kinematics, pose_error};
 use crate::model::Robot;
 
 /// The controller's settings.
@@ -96,8 +96,21 @@ pub fn step(
     s: &ControllerSettings,
     stats: &mut StepStats,
 ) -> DVector<f64> {
+    step_at(robot, &robot.forward(q), q, target, s, stats)
+}
+
+/// [`step`] from `q` whose joint frames `k` the caller already has.
+pub fn step_at(
+    robot: &Robot,
+    k: &Kinematics,
+    q: &[f64],
+    target: &Isometry3<f64>,
+    s: &ControllerSettings,
+    stats: &mut StepStats,
+) -> DVector<f64> {
     let n = robot.dof();
-    let (tcp, jac) = robot.tcp_jacobian(q);
+    let tcp = robot.frame_pose(k, &robot.tcp);
+    let jac = robot.jacobian_at(k, &nalgebra::Point3::from(tcp.translation.vector));
     let (mut dp, mut dr) = pose_error(&tcp, target);
     if dp.norm() > s.max_step_m {
         dp *= s.max_step_m / dp.norm();
@@ -113,10 +126,6 @@ pub fn step(
     let mut jw = jac.clone();
     for r in 3..6 {
         jw.row_mut(r).scale_mut(w);
-    }
-    let mut h: DMatrix<f64> = jw.transpose() * &jac;
-    for i in 0..n {
-        h[(i, i)] += s.damping + s.posture_weight;
     }
     let mut g: DVector<f64> = jac.transpose() * &v;
     let (mut lo, mut hi) = (DVector::zeros(n), DVector::zeros(n));
@@ -137,19 +146,22 @@ pub fn step(
         |dq: &DVector<f64>| DVector::from_iterator(n, (0..n).map(|i| dq[i].clamp(lo[i], hi[i])));
     // Damped least squares for the task, the posture pull projected into its null space
     // (N = I − J⁺J), so the pull never costs tracking accuracy.
-    let mut ht: DMatrix<f64> = jw.transpose() * &jac;
+    let jwt = jw.transpose();
+    // JᵀWJ + λI by hand: at 6×7, a general matrix product's set-up costs more than its sums.
+    let mut ht = DMatrix::from_fn(n, n, |a, b| (0..6).map(|r| jw[(r, a)] * jac[(r, b)]).sum());
     for i in 0..n {
         ht[(i, i)] += s.damping;
     }
-    let dls = match ht.cholesky() {
+    // N·pull = pull − J⁺(J·pull) with J⁺ = (JᵀWJ + λI)⁻¹JᵀW: one solve for the vector
+    // JᵀW(J·pull) rather than forming J⁺ column by column.
+    let dls = match ht.clone().cholesky() {
         Some(c) => {
             let task = c.solve(&(jac.transpose() * &v));
-            let pinv = c.solve(&jw.transpose());
             let pull = DVector::from_iterator(
                 n,
                 (0..n).map(|i| s.posture_gain * (robot.home()[i] - q[i])),
             );
-            let null = &pull - &pinv * (&jac * &pull);
+            let null = &pull - c.solve(&(&jwt * (&jac * &pull)));
             task + null
         }
         None => DVector::zeros(n),
@@ -178,6 +190,11 @@ pub fn step(
             .fold(1.0, f64::min)
             .max(0.0);
         return dls * scale;
+    }
+    // The QP's Hessian: the task's, with the posture pull as a cost of its own.
+    let mut h = ht;
+    for i in 0..n {
+        h[(i, i)] += s.posture_weight;
     }
     // A position limit binds: the box QP by active set (clamp the worst violator to its
     // bound, re-solve the rest; a few 7×7 solves), and clarabel only if that does not settle.

@@ -7,10 +7,19 @@
 //! chain are tested against each other; a link and its neighbour are not (their shapes overlap
 //! around the joint between them, which the real links clear by design).
 
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, Vector3};
 use parry3d::math::{Pose, Vector};
-use parry3d::shape::{Ball, Capsule, Cuboid, Cylinder, HalfSpace, SharedShape};
+use parry3d::query::details::{
+    intersection_test_halfspace_support_map, intersection_test_support_map_support_map_with_params,
+};
+use parry3d::query::gjk::VoronoiSimplex;
+use parry3d::shape::{Ball, Capsule, Cuboid, Cylinder, HalfSpace, SharedShape, SupportMap};
+use psi_robot::kinematics::Kinematics;
 use psi_robot::{Robot, Shape};
+
+use crate::hull::HullPoints;
 
 fn to_pose(p: &Isometry3<f64>) -> Pose {
     let t = p.translation.vector;
@@ -148,6 +157,70 @@ pub struct CollisionWorld {
     /// Each link's bounding sphere in its frame (centre, radius): the broad phase that spares
     /// most exact tests.
     spheres: Vec<(Vector3<f64>, f64)>,
+    /// Each link shape that is a convex hull (the vendor link meshes), laid out for the
+    /// link meshes), beside `links`' shapes.
+    hulls: Vec<Vec<Option<Arc<HullPoints>>>>,
+    /// Where each self pair's separating axes start in a [`SeparatingAxes`] (one slot per
+    /// shape pair), and how many slots the self pairs take.
+    pair_slots: Vec<usize>,
+    self_slots: usize,
+    /// Each link's first shape among all link shapes, and their count.
+    shape_base: Vec<usize>,
+    shape_count: usize,
+}
+
+/// The separating axis GJK last found for each pair of shapes a rollout tests, to start the
+/// next test from: the arm moves millimetres between checks, so yesterday's axis still
+/// separates and the test ends after one support query per shape. Only where GJK starts
+/// changes, not what it answers (a pair is disjoint exactly when some axis separates it).
+#[derive(Clone, Debug, Default)]
+pub struct SeparatingAxes {
+    axes: Vec<Vector>,
+}
+
+impl SeparatingAxes {
+    fn slot(&mut self, i: usize, len: usize) -> &mut Vector {
+        if self.axes.len() != len {
+            self.axes = vec![Vector::ZERO; len];
+        }
+        &mut self.axes[i]
+    }
+}
+
+/// How far apart along a separating axis two shapes must be for the axis to count: 1 µm,
+/// above the f32 rounding of the support dot products at arm scale.
+const GAP_M: f32 = 1e-6;
+
+/// GJK between a hull and any support-mapped shape, started from (and updating) `axis`.
+fn hull_meets(
+    p1: &Pose,
+    h1: &HullPoints,
+    p2: &Pose,
+    s2: &dyn SupportMap,
+    axis: &mut Vector,
+) -> bool {
+    let pos12 = p1.inv_mul(p2);
+    if *axis != Vector::ZERO {
+        // Last time's axis still separates (every point of shape 1 below every point of
+        // shape 2 along it): disjoint, for two support queries. This is a proof where GJK's
+        // own answer is not: within ~2 mm of a box, parry's GJK can call a hull intersecting
+        // that its distance query puts 1.6 mm away.
+        let top1 = h1.local_support_point(*axis).dot(*axis);
+        let bottom2 = s2.support_point(&pos12, -*axis).dot(*axis);
+        if top1 + GAP_M * axis.length() < bottom2 {
+            return false;
+        }
+    }
+    let init = (*axis != Vector::ZERO).then_some(*axis);
+    let (hit, dir) = intersection_test_support_map_support_map_with_params(
+        &pos12,
+        h1,
+        s2,
+        &mut VoronoiSimplex::new(),
+        init,
+    );
+    *axis = dir;
+    hit
 }
 
 /// The bounding sphere (centre, radius) of `shape` at `pose`, with a margin that covers the
@@ -212,7 +285,29 @@ impl CollisionWorld {
             table_z_m: 0.0,
             table: SharedShape::new(HalfSpace::new(Vector::Z)),
             spheres: Vec::new(),
+            hulls: Vec::new(),
+            pair_slots: Vec::new(),
+            self_slots: 0,
+            shape_base: Vec::new(),
+            shape_count: 0,
         };
+        world.hulls = world
+            .links
+            .iter()
+            .map(|(_, _, shapes)| {
+                shapes
+                    .iter()
+                    .map(|(_, s)| {
+                        s.as_convex_polyhedron()
+                            .map(|p| Arc::new(HullPoints::new(p)))
+                    })
+                    .collect()
+            })
+            .collect();
+        for (_, _, shapes) in &world.links {
+            world.shape_base.push(world.shape_count);
+            world.shape_count += shapes.len();
+        }
         world.spheres = world
             .links
             .iter()
@@ -227,6 +322,10 @@ impl CollisionWorld {
             .filter(|&(a, b)| (world.chain(robot, a) - world.chain(robot, b)).abs() > 1)
             .collect();
         world.self_pairs = pairs;
+        for &(a, b) in &world.self_pairs {
+            world.pair_slots.push(world.self_slots);
+            world.self_slots += world.links[a].2.len() * world.links[b].2.len();
+        }
         world
     }
 
@@ -283,8 +382,28 @@ impl CollisionWorld {
         shape: &SharedShape,
         pose: &Isometry3<f64>,
     ) -> Option<(Contact, f64)> {
-        let k = robot.forward(q);
-        let all = robot.link_poses(&k);
+        self.standing_contact_kinematics(robot, &robot.forward(q), shape, pose)
+    }
+
+    /// [`standing_contact`](Self::standing_contact) at the posture whose joint frames are `k`.
+    pub fn standing_contact_kinematics(
+        &self,
+        robot: &Robot,
+        k: &Kinematics,
+        shape: &SharedShape,
+        pose: &Isometry3<f64>,
+    ) -> Option<(Contact, f64)> {
+        self.standing_contact_links(&robot.link_poses(k), shape, pose)
+    }
+
+    /// [`standing_contact`](Self::standing_contact) with the robot's link poses at the
+    /// posture.
+    pub fn standing_contact_links(
+        &self,
+        all: &[Isometry3<f64>],
+        shape: &SharedShape,
+        pose: &Isometry3<f64>,
+    ) -> Option<(Contact, f64)> {
         let object = ball(shape, pose);
         let object_pose = to_pose(pose);
         for (li, (i, name, shapes)) in self.links.iter().enumerate() {
@@ -329,15 +448,50 @@ impl CollisionWorld {
         q: &[f64],
         held: Option<(&SharedShape, &Isometry3<f64>)>,
     ) -> Option<Contact> {
-        let k = robot.forward(q);
-        let all = robot.link_poses(&k);
-        let poses: Vec<Vec<(Pose, &SharedShape)>> = self
+        self.check_from(robot, q, held, &mut SeparatingAxes::default())
+    }
+
+    /// [`check`](Self::check), starting each exact test from the axis that separated the same
+    /// two shapes last time (`axes`: one per rollout, passed to every check along it).
+    pub fn check_from(
+        &self,
+        robot: &Robot,
+        q: &[f64],
+        held: Option<(&SharedShape, &Isometry3<f64>)>,
+        axes: &mut SeparatingAxes,
+    ) -> Option<Contact> {
+        self.check_kinematics(robot, &robot.forward(q), held, axes)
+    }
+
+    /// [`check_from`](Self::check_from) at the posture whose joint frames are `k`.
+    pub fn check_kinematics(
+        &self,
+        robot: &Robot,
+        k: &Kinematics,
+        held: Option<(&SharedShape, &Isometry3<f64>)>,
+        axes: &mut SeparatingAxes,
+    ) -> Option<Contact> {
+        self.check_links(&robot.link_poses(k), held, axes)
+    }
+
+    /// [`check_from`](Self::check_from) with the robot's link poses (`Robot::link_poses`) at
+    /// the posture.
+    pub fn check_links(
+        &self,
+        all: &[Isometry3<f64>],
+        held: Option<(&SharedShape, &Isometry3<f64>)>,
+        axes: &mut SeparatingAxes,
+    ) -> Option<Contact> {
+        type Placed<'a> = (Pose, &'a SharedShape, Option<&'a HullPoints>);
+        let poses: Vec<Vec<Placed>> = self
             .links
             .iter()
-            .map(|(i, _, shapes)| {
+            .zip(&self.hulls)
+            .map(|((i, _, shapes), hulls)| {
                 shapes
                     .iter()
-                    .map(|(p, s)| (to_pose(&(all[*i] * p)), s))
+                    .zip(hulls)
+                    .map(|((p, s), h)| (to_pose(&(all[*i] * p)), s, h.as_deref()))
                     .collect()
             })
             .collect();
@@ -362,25 +516,49 @@ impl CollisionWorld {
             Vector::new(0.0, 0.0, self.table_z_m as f32),
             parry3d::math::Rotation::IDENTITY,
         );
+        let half_space = HalfSpace::new(Vector::Z);
         let contact = |link: &str, with: &str| {
             Some(Contact {
                 link: link.into(),
                 with: with.into(),
             })
         };
-        let meet = |a: &[(Pose, &SharedShape)], pb: &Pose, sb: &SharedShape| {
-            a.iter().any(|(pa, sa)| intersects(pa, sa, pb, sb))
-        };
+        let slots = self.self_slots + self.shape_count * self.obstacles.len();
         for (li, shapes) in poses.iter().enumerate() {
             let name = &self.links[li].1;
             let sphere = &spheres[li];
             let above_table = sphere.0.z - sphere.1 > self.table_z_m;
-            for (p, s) in shapes {
-                if !self.on_base[li] && !above_table && intersects(p, s, &ground, table) {
-                    return contact(name, "table");
+            for (si, (p, s, h)) in shapes.iter().enumerate() {
+                if !self.on_base[li] && !above_table {
+                    // parry's own test (support point of the link along −z below the top),
+                    // with the hull laid out for the scan where the link has one.
+                    let hit = match h {
+                        Some(h) => intersection_test_halfspace_support_map(
+                            &ground.inv_mul(p),
+                            &half_space,
+                            *h,
+                        ),
+                        None => intersects(p, s, &ground, table),
+                    };
+                    if hit {
+                        return contact(name, "table");
+                    }
                 }
-                for (o, ob) in self.obstacles.iter().zip(&obstacle_balls) {
-                    if near(sphere, ob) && intersects(p, s, &to_pose(&o.pose), &o.shape) {
+                for (oi, (o, ob)) in self.obstacles.iter().zip(&obstacle_balls).enumerate() {
+                    if !near(sphere, ob) {
+                        continue;
+                    }
+                    let op = to_pose(&o.pose);
+                    let hit = match (h, o.shape.as_support_map()) {
+                        (Some(h), Some(os)) => {
+                            let slot = self.self_slots
+                                + (self.shape_base[li] + si) * self.obstacles.len()
+                                + oi;
+                            hull_meets(p, h, &op, os, axes.slot(slot, slots))
+                        }
+                        _ => intersects(p, s, &op, &o.shape),
+                    };
+                    if hit {
                         return contact(name, &o.name);
                     }
                 }
@@ -393,11 +571,24 @@ impl CollisionWorld {
                 }
             }
         }
-        for &(a, b) in &self.self_pairs {
-            if near(&spheres[a], &spheres[b])
-                && poses[b].iter().any(|(pb, sb)| meet(&poses[a], pb, sb))
-            {
-                return contact(&self.links[a].1, &self.links[b].1);
+        for (pi, &(a, b)) in self.self_pairs.iter().enumerate() {
+            if !near(&spheres[a], &spheres[b]) {
+                continue;
+            }
+            let nb = poses[b].len();
+            for (ia, (pa, sa, ha)) in poses[a].iter().enumerate() {
+                for (ib, (pb, sb, hb)) in poses[b].iter().enumerate() {
+                    let hit = match (ha, hb) {
+                        (Some(ha), Some(hb)) => {
+                            let slot = self.pair_slots[pi] + ia * nb + ib;
+                            hull_meets(pa, ha, pb, *hb, axes.slot(slot, slots))
+                        }
+                        _ => intersects(pa, sa, pb, sb),
+                    };
+                    if hit {
+                        return contact(&self.links[a].1, &self.links[b].1);
+                    }
+                }
             }
         }
         if let Some((hs, hp)) = held {
@@ -422,6 +613,35 @@ mod tests {
     use crate::anchors::AnchorGrid;
     use nalgebra::Point3;
     use psi_robot::ik::{self, StepStats};
+
+    impl CollisionWorld {
+        /// parry's distance between link `a` and link or obstacle `b` at `q`.
+        fn distance(&self, robot: &Robot, q: &[f64], a: &str, b: &str) -> f32 {
+            let poses = self.link_shape_poses(robot, q);
+            let shapes = |n: &str| -> Vec<(Pose, SharedShape)> {
+                match self.links.iter().position(|l| l.1 == n) {
+                    Some(li) => poses[li].clone(),
+                    None => self
+                        .obstacles
+                        .iter()
+                        .filter(|o| o.name == n)
+                        .map(|o| (to_pose(&o.pose), o.shape.clone()))
+                        .collect(),
+                }
+            };
+            let (sa, sb) = (shapes(a), shapes(b));
+            assert!(!sa.is_empty() && !sb.is_empty(), "{a} {b}");
+            sa.iter()
+                .flat_map(|(pa, a)| {
+                    sb.iter().map(move |(pb, b)| {
+                        parry3d::query::distance(pa, a.as_ref(), pb, b.as_ref())
+                            .unwrap()
+                            .distance
+                    })
+                })
+                .fold(f32::INFINITY, f32::min)
+        }
+    }
 
     #[test]
     fn no_two_links_touch_at_home_or_at_the_anchors_pre_grasps() {
@@ -459,6 +679,65 @@ mod tests {
             }
             assert!(reached >= 4, "{name}: {reached} pre-grasps reached");
         }
+    }
+
+    /// Warm-started checks along a motion answer as cold ones do: from home to each
+    /// anchor's pre-grasp, past a box in the arm's way, and into the UR5e's folded posture
+    /// whose forearm meets its base.
+    #[test]
+    fn checks_started_from_last_times_axes_answer_as_cold_checks() {
+        let u = Point3::new(0.475, -0.075, 0.08);
+        let (mut contacts, mut false_positives) = (0, 0);
+        for name in psi_robot::ROBOTS {
+            let robot = Robot::load(name).unwrap();
+            let box_in_the_way = Obstacle {
+                name: "box".into(),
+                pose: Isometry3::translation(0.35, -0.1, 0.25),
+                shape: SharedShape::cuboid(0.05, 0.05, 0.05),
+                held_may_touch: false,
+            };
+            let world = CollisionWorld::new(&robot, vec![box_in_the_way]);
+            for a in AnchorGrid::default().grasps(&u) {
+                let Ok(goal) = ik::solve(&robot, &a.pregrasp, None, &mut StepStats::default())
+                else {
+                    continue;
+                };
+                let mut axes = SeparatingAxes::default();
+                for k in 0..=60 {
+                    let s = k as f64 / 60.0;
+                    let q: Vec<f64> = robot
+                        .home()
+                        .iter()
+                        .zip(&goal)
+                        .map(|(h, g)| h + (g - h) * s)
+                        .collect();
+                    let cold = world.check(&robot, &q, None);
+                    let warm = world.check_from(&robot, &q, None, &mut axes);
+                    assert_eq!(
+                        warm.is_some(),
+                        cold.is_some(),
+                        "{name}, anchor {}, step {k}",
+                        a.index
+                    );
+                    if warm != cold {
+                        // Where the two name different links, the cold answer is GJK's false
+                        // positive: parry's distance query puts that pair apart, and the warm
+                        // answer's pair in contact.
+                        let gap = |c: &Contact| world.distance(&robot, &q, &c.link, &c.with);
+                        let (w, c) = (warm.as_ref().unwrap(), cold.as_ref().unwrap());
+                        assert!(gap(c) > 0.0 && gap(w) == 0.0, "{name} {k}: {w:?} {c:?}");
+                        false_positives += 1;
+                    }
+                    contacts += usize::from(cold.is_some());
+                }
+            }
+        }
+        // The motions do meet things (the box, the UR5e's base), so both answers were tested.
+        assert!(contacts > 0);
+        assert!(
+            false_positives < contacts,
+            "{false_positives} of {contacts}"
+        );
     }
 
     #[test]

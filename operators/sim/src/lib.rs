@@ -18,6 +18,7 @@
 pub mod anchors;
 pub mod collision;
 pub mod criteria;
+pub mod hull;
 pub mod pair;
 pub mod physics;
 pub mod rollout;

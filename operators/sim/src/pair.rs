@@ -16,11 +16,11 @@ use nalgebra::{Isometry3, Point3};
 use parry3d::shape::SharedShape;
 use psi_robot::Robot;
 use psi_robot::ik::{self, ControllerSettings, StepStats};
-use psi_robot::kinematics::pose_error;
+use psi_robot::kinematics::{Kinematics, pose_error};
 use serde::Serialize;
 
 use crate::anchors::AnchorGrasp;
-use crate::collision::{CollisionWorld, Contact};
+use crate::collision::{CollisionWorld, Contact, SeparatingAxes};
 use crate::criteria::TaskCriterion;
 
 /// Why a pair failed (the first failure).
@@ -231,37 +231,68 @@ impl Trajectory<'_> {
     }
 }
 
-fn link_travel(robot: &Robot, a: &[f64], b: &[f64]) -> f64 {
-    let (pa, pb) = (
-        robot.link_poses(&robot.forward(a)),
-        robot.link_poses(&robot.forward(b)),
-    );
-    pa.iter()
-        .zip(&pb)
+/// A posture with what the checks read off it: its joint frames and its links' poses.
+#[derive(Clone)]
+struct Posture {
+    q: Vec<f64>,
+    kin: Kinematics,
+    links: Vec<Isometry3<f64>>,
+}
+
+impl Posture {
+    fn new(robot: &Robot, q: Vec<f64>) -> Posture {
+        let kin = robot.forward(&q);
+        let links = robot.link_poses(&kin);
+        Posture { q, kin, links }
+    }
+
+    fn tcp(&self, robot: &Robot) -> Isometry3<f64> {
+        robot.frame_pose(&self.kin, &robot.tcp)
+    }
+}
+
+fn link_travel(a: &[Isometry3<f64>], b: &[Isometry3<f64>]) -> f64 {
+    a.iter()
+        .zip(b)
         .map(|(x, y)| (x.translation.vector - y.translation.vector).norm())
         .fold(0.0, f64::max)
 }
 
 /// Check the motion from `from` to `to` densely enough (at most `max_check_m` of link travel
-/// between checks).
+/// between checks); the last check is at `to`.
 fn check_motion(
     world: &CollisionWorld,
     robot: &Robot,
-    from: &[f64],
-    to: &[f64],
+    from: &Posture,
+    to: &Posture,
     held: Option<(&HeldObject, &Isometry3<f64>)>,
     max_check_m: f64,
+    axes: &mut SeparatingAxes,
 ) -> Option<Contact> {
-    let n = (link_travel(robot, from, to) / max_check_m).ceil().max(1.0) as usize;
+    let n = (link_travel(&from.links, &to.links) / max_check_m)
+        .ceil()
+        .max(1.0) as usize;
     for k in 1..=n {
-        let s = k as f64 / n as f64;
-        let q: Vec<f64> = from.iter().zip(to).map(|(a, b)| a + (b - a) * s).collect();
-        let held_pose = held.map(|(h, g_inv)| robot.tcp_pose(&q) * *g_inv * h.offset);
-        if let Some(c) = world.check(
-            robot,
-            &q,
+        let between;
+        let at = if k == n {
+            to
+        } else {
+            let s = k as f64 / n as f64;
+            let q = from
+                .q
+                .iter()
+                .zip(&to.q)
+                .map(|(a, b)| a + (b - a) * s)
+                .collect();
+            between = Posture::new(robot, q);
+            &between
+        };
+        let held_pose = held.map(|(h, g_inv)| at.tcp(robot) * *g_inv * h.offset);
+        if let Some(c) = world.check_links(
+            &at.links,
             held.zip(held_pose.as_ref())
                 .map(|((h, _), p)| (&h.shape, p)),
+            axes,
         ) {
             return Some(c);
         }
@@ -359,12 +390,19 @@ fn run_pair(
     rollout.object.push(start);
     // The arm against the standing object (whose own contacts, resting on the table, are the
     // scene's), with the graze it may make.
-    let hits_standing = |q: &[f64]| {
+    let hits_standing = |p: &Posture| {
         world
-            .standing_contact(robot, q, &standing.0, &standing.1)
+            .standing_contact_links(&p.links, &standing.0, &standing.1)
             .map(|(c, _)| c)
     };
-    if let Some(c) = world.check(robot, &q, None).or_else(|| hits_standing(&q)) {
+    let mut axes = SeparatingAxes::default();
+    // The joint frames and link poses at `q`, computed once per posture and shared by the
+    // controller, the collision checks and the TCP.
+    let mut at = Posture::new(robot, q.clone());
+    if let Some(c) = world
+        .check_links(&at.links, None, &mut axes)
+        .or_else(|| hits_standing(&at))
+    {
         return collided(c, "approach", 0.0);
     }
     // Home → via point (passed within the tracking tolerance) → pre-grasp → grasp (met within
@@ -395,7 +433,7 @@ fn run_pair(
         let mut best = f64::INFINITY;
         let mut since_best = 0;
         for _ in 0..s.approach_steps {
-            let (dp, dr) = pose_error(&robot.tcp_pose(&q), target);
+            let (dp, dr) = pose_error(&at.tcp(robot), target);
             if dp.norm() <= stop.0 && dr.norm() <= stop.1 {
                 break;
             }
@@ -409,20 +447,21 @@ fn run_pair(
                     break;
                 }
             }
-            let dq = ik::step(robot, &q, target, &s.controller, stats);
+            let dq = ik::step_at(robot, &at.kin, &q, target, &s.controller, stats);
             let next: Vec<f64> = q.iter().zip(dq.iter()).map(|(a, d)| a + d).collect();
+            let after = Posture::new(robot, next.clone());
             clock += s.controller.dt;
             rollout.times.push(clock);
             rollout.joints.push(next.clone());
             rollout.object.push(start);
-            if let Some(c) = check_motion(world, robot, &q, &next, None, s.max_check_m)
-                .or_else(|| hits_standing(&next))
+            if let Some(c) = check_motion(world, robot, &at, &after, None, s.max_check_m, &mut axes)
+                .or_else(|| hits_standing(&after))
             {
                 return collided(c, phase, 0.0);
             }
-            q = next;
+            (q, at) = (next, after);
         }
-        let (dp, dr) = pose_error(&robot.tcp_pose(&q), target);
+        let (dp, dr) = pose_error(&at.tcp(robot), target);
         if dp.norm() > accept.0 || dr.norm() > accept.1 {
             return Some(Failure::Unreachable {
                 phase: phase.into(),
@@ -439,7 +478,7 @@ fn run_pair(
         rollout.object.push(obj);
     };
     // Attach: the TCP in the object frame, fixed from now on.
-    let tcp0 = robot.tcp_pose(&q);
+    let tcp0 = at.tcp(robot);
     let g = start.inverse() * tcp0;
     let g_inv = g.inverse();
     rollout.executed.push(tcp0 * g_inv);
@@ -448,22 +487,31 @@ fn run_pair(
     let mut follow = FollowClock::new(traj.duration_s(), tick, s.catch_up);
     while let Some(t) = follow.next() {
         let target = traj.at(t) * g;
-        let before = q.clone();
+        let before = at.clone();
+        let mut kin = at.kin.clone();
         for _ in 0..s.substeps {
-            let dq = ik::step(robot, &q, &target, &s.controller, stats);
+            let dq = ik::step_at(robot, &kin, &q, &target, &s.controller, stats);
             for (qi, d) in q.iter_mut().zip(dq.iter()) {
                 *qi += d;
             }
+            kin = robot.forward(&q);
         }
-        let tcp = robot.tcp_pose(&q);
+        let links = robot.link_poses(&kin);
+        at = Posture {
+            q: q.clone(),
+            kin,
+            links,
+        };
+        let tcp = at.tcp(robot);
         keep(rollout, &q, tcp * g_inv, grasped_at + follow.elapsed_s);
         if let Some(c) = check_motion(
             world,
             robot,
             &before,
-            &q,
+            &at,
             Some((object, &g_inv)),
             s.max_check_m,
+            &mut axes,
         ) {
             return collided(c, "trajectory", t);
         }

@@ -10,6 +10,6 @@
 
 pub use psi_sim::{
     AnchorGrasp, AnchorGrid, Failure, HeldObject, PairLabel, PairSettings, TaskCriterion,
-    Trajectory, anchors, collision, criteria, execute, pair, physics, rollout,
+    Trajectory, anchors, collision, criteria, execute, hull, pair, physics, rollout,
 };
 pub mod operator;
