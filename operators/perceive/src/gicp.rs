@@ -16,8 +16,9 @@
 //! `psi perceive eval --episodes 3 --min-points 100` (640×480): draw's median centre error
 //! 18.6 → 8.1 mm and rejected frames 33 % → 0 %, pick-place and pour unchanged or better.
 //!
-//! Neighbour search is kiddo's immutable k-d tree (f32 coordinates: depth is only good to
-//! ~1 mm, and f32 halves the tree's memory traffic); sums are accumulated in f64.
+//! Neighbours for the covariances come from [`crate::knn`]'s uniform grid, correspondences
+//! from kiddo's immutable k-d tree (f32 coordinates: depth is only good to ~1 mm, and f32
+//! halves the memory traffic); sums are accumulated in f64.
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, SymmetricEigen, Vector3, Vector6};
@@ -80,10 +81,19 @@ impl Default for GicpSettings {
     }
 }
 
-/// A cloud ready for GICP: points, their k-d tree and their flattened covariances.
+/// The k-d tree of a cloud's points, for nearest-point queries.
+fn tree(points: &[Point]) -> Result<ImmutableKdTree<f32, 3>, GicpError> {
+    ImmutableKdTree::<f32, 3>::new_from_slice(points)
+        .map_err(|_| GicpError::TooFewPoints(points.len()))
+}
+
+/// A cloud ready for GICP: points, their k-d tree and their plane covariances (as normals).
 pub struct GicpCloud {
     pub points: Vec<Point>,
-    covariances: Vec<Matrix3<f64>>,
+    /// Each point's surface normal (unit): its covariance is the plane `I − (1 − ε)nnᵀ`.
+    normals: Vec<Vector3<f64>>,
+    /// ε of those covariances (`GicpSettings::covariance_epsilon`).
+    epsilon: f64,
     tree: ImmutableKdTree<f32, 3>,
     /// Each point's k nearest neighbours (k = `graph_k`), flattened: the k-NN graph that
     /// correspondence updates walk (see [`GicpCloud::descend`]).
@@ -97,30 +107,24 @@ impl GicpCloud {
         if points.len() < MIN_POINTS {
             return Err(GicpError::TooFewPoints(points.len()));
         }
-        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points)
-            .map_err(|_| GicpError::TooFewPoints(points.len()))?;
         let k = settings.neighbours.clamp(3, points.len());
-        let mut knn = Knn::new(&tree, &points, k);
+        let mut knn = Knn::new(&points, k);
         let mut graph = Vec::with_capacity(points.len() * k);
-        let covariances = points
+        let normals = points
             .iter()
             .map(|p| {
                 let nn = knn.query(p);
                 let start = graph.len();
                 graph.extend(nn.iter().map(|n| n.1));
                 graph.extend(std::iter::repeat_n(nn[0].1, k - nn.len()));
-                plane_covariance(
-                    &points,
-                    p,
-                    &graph[start..start + nn.len()],
-                    settings.covariance_epsilon,
-                )
+                plane_normal(&points, p, &graph[start..start + nn.len()])
             })
             .collect();
         Ok(GicpCloud {
+            tree: tree(&points)?,
             points,
-            covariances,
-            tree,
+            normals,
+            epsilon: settings.covariance_epsilon,
             graph,
             graph_k: k,
         })
@@ -144,10 +148,8 @@ impl GicpCloud {
         if raw.len() < MIN_POINTS.max(min_points) {
             return Err(GicpError::TooFewPoints(raw.len()));
         }
-        let raw_tree = ImmutableKdTree::<f32, 3>::new_from_slice(raw)
-            .map_err(|_| GicpError::TooFewPoints(raw.len()))?;
         let ks = outlier_neighbours.clamp(1, raw.len());
-        let mut knn = Knn::new(&raw_tree, raw, ks);
+        let mut knn = Knn::new(raw, ks);
         let mut lists: Vec<u32> = Vec::with_capacity(raw.len() * ks);
         let mut lens = Vec::with_capacity(raw.len());
         let means: Vec<f64> = raw
@@ -173,13 +175,11 @@ impl GicpCloud {
         if points.len() < MIN_POINTS.max(min_points) {
             return Err(GicpError::TooFewPoints(points.len()));
         }
-        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points)
-            .map_err(|_| GicpError::TooFewPoints(points.len()))?;
         let k = settings.neighbours.clamp(3, points.len());
-        let mut fallback = Knn::new(&tree, &points, k);
+        let mut fallback = Knn::new(&points, k);
         let mut graph = Vec::with_capacity(points.len() * k);
         let mut offset = 0;
-        let mut covariances = Vec::with_capacity(points.len());
+        let mut normals = Vec::with_capacity(points.len());
         for (i, &n) in lens.iter().enumerate() {
             let list = &lists[offset..offset + n];
             offset += n;
@@ -199,17 +199,13 @@ impl GicpCloud {
             }
             let found = graph.len() - start;
             graph.extend(std::iter::repeat_n(graph[start], k - found));
-            covariances.push(plane_covariance(
-                &points,
-                &raw[i],
-                &graph[start..start + found],
-                settings.covariance_epsilon,
-            ));
+            normals.push(plane_normal(&points, &raw[i], &graph[start..start + found]));
         }
         Ok(GicpCloud {
+            tree: tree(&points)?,
             points,
-            covariances,
-            tree,
+            normals,
+            epsilon: settings.covariance_epsilon,
             graph,
             graph_k: k,
         })
@@ -225,17 +221,12 @@ impl GicpCloud {
         if points.len() < MIN_POINTS {
             return Err(GicpError::TooFewPoints(points.len()));
         }
-        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&points)
-            .map_err(|_| GicpError::TooFewPoints(points.len()))?;
-        let covariances = normals
+        let unit = normals
             .iter()
-            .map(|n| {
-                let n = Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64).normalize();
-                Matrix3::identity() - (1.0 - settings.covariance_epsilon) * n * n.transpose()
-            })
+            .map(|n| Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64).normalize())
             .collect();
         let k = settings.neighbours.clamp(3, points.len());
-        let mut knn = Knn::new(&tree, &points, k);
+        let mut knn = Knn::new(&points, k);
         let mut graph = Vec::with_capacity(points.len() * k);
         for p in &points {
             let nn = knn.query(p);
@@ -243,9 +234,10 @@ impl GicpCloud {
             graph.extend(std::iter::repeat_n(nn[0].1, k - nn.len()));
         }
         Ok(GicpCloud {
+            tree: tree(&points)?,
             points,
-            covariances,
-            tree,
+            normals: unit,
+            epsilon: settings.covariance_epsilon,
             graph,
             graph_k: k,
         })
@@ -259,7 +251,9 @@ impl GicpCloud {
         self.points.is_empty()
     }
 
-    /// The nearest point to `q` and its squared distance (exact, by the k-d tree).
+    /// The nearest point to `q` and its squared distance (exact, by the k-d tree: a query
+    /// centimetres off the surface, as a coarse stage's first iteration makes, is where a
+    /// tree beats the grid).
     pub fn nearest(&self, q: &Point) -> (usize, f32) {
         let n = self
             .tree
@@ -297,10 +291,11 @@ impl GicpCloud {
     }
 }
 
-/// A point's flattened covariance from its neighbours (indices into `points`): moments about
-/// the point itself (f32 is plenty at this scale: neighbours lie within millimetres of it),
-/// the normal in closed form, eigenvalues replaced by (1, 1, ε).
-fn plane_covariance(points: &[Point], p: &Point, neighbours: &[u32], eps: f64) -> Matrix3<f64> {
+/// A point's surface normal from its neighbours (indices into `points`): the smallest
+/// eigenvector of their covariance, in closed form, from moments about the point itself (f32 is
+/// plenty at this scale: neighbours lie within millimetres of it). GICP's covariance is then
+/// the plane `I − (1 − ε)nnᵀ` (eigenvalues replaced by 1, 1, ε).
+fn plane_normal(points: &[Point], p: &Point, neighbours: &[u32]) -> Vector3<f64> {
     let (mut s1, mut s2) = ([0.0f32; 3], [0.0f32; 6]);
     for &j in neighbours {
         let q = &points[j as usize];
@@ -326,8 +321,35 @@ fn plane_covariance(points: &[Point], p: &Point, neighbours: &[u32], eps: f64) -
         s2[5] / n - m[2] * m[2],
     ];
     let normal = smallest_eigenvector(&c);
-    let nv = Vector3::new(normal[0] as f64, normal[1] as f64, normal[2] as f64);
-    Matrix3::identity() - (1.0 - eps) * nv * nv.transpose()
+    Vector3::new(normal[0] as f64, normal[1] as f64, normal[2] as f64)
+}
+
+/// The information `(C_t + R C_s Rᵀ)⁻¹` of a correspondence between two plane covariances
+/// `C = I − a nnᵀ` (a = 1 − ε), given the target normal `u` and the rotated source normal `v`
+/// (unit). With `B = [u v]` the sum is `2I − B diag(a_t, a_s) Bᵀ`, and Woodbury's identity
+/// gives `½I + ¼ B K⁻¹ Bᵀ` with `K = diag(1/a_t, 1/a_s) − ½BᵀB` (2×2, `BᵀB = [[1, c], [c, 1]]`,
+/// `c = u·v`): ~40 flops where the 3×3 sum and inverse took ~150. `None` where `C` is singular
+/// (ε = 0 and parallel normals).
+fn plane_pair_information(
+    u: &Vector3<f64>,
+    eps_t: f64,
+    v: &Vector3<f64>,
+    eps_s: f64,
+) -> Option<Matrix3<f64>> {
+    let c = u.dot(v);
+    let (k11, k22) = (1.0 / (1.0 - eps_t) - 0.5, 1.0 / (1.0 - eps_s) - 0.5);
+    let det = k11 * k22 - 0.25 * c * c;
+    if !(det > 1e-12) || !det.is_finite() {
+        return None;
+    }
+    let f = 0.25 / det;
+    let uv = u * v.transpose();
+    Some(
+        Matrix3::from_diagonal_element(0.5)
+            + (u * u.transpose()) * (f * k22)
+            + (v * v.transpose()) * (f * k11)
+            + (uv + uv.transpose()) * (f * 0.5 * c),
+    )
 }
 
 /// The unit eigenvector of the smallest eigenvalue of a symmetric 3×3 matrix given as
@@ -513,8 +535,14 @@ fn register_stage(
             }
             let tp = &target.points[j];
             let e = Vector3::new(tp[0] as f64 - q.x, tp[1] as f64 - q.y, tp[2] as f64 - q.z);
-            let c = target.covariances[j] + r * source.covariances[i] * r.transpose();
-            let Some(m) = c.try_inverse() else { continue };
+            let Some(m) = plane_pair_information(
+                &target.normals[j],
+                target.epsilon,
+                &(r * source.normals[i]),
+                source.epsilon,
+            ) else {
+                continue;
+            };
             let s = skew(&q.coords);
             let stm = s.transpose() * m;
             // J = [ [q]×, −I ]: JᵀMJ = [[SᵀMS, −SᵀM], [−MS, M]], JᵀMe = [SᵀMe, −Me].
@@ -754,6 +782,33 @@ mod tests {
     }
 
     #[test]
+    fn the_closed_form_information_is_the_inverse_of_the_summed_planes() {
+        let plane =
+            |n: &Vector3<f64>, eps: f64| Matrix3::identity() - (1.0 - eps) * n * n.transpose();
+        let mut checked = 0;
+        for i in 0..200 {
+            let t = i as f64 * 0.37;
+            let u = Vector3::new(t.sin(), (1.3 * t).cos(), 0.4).normalize();
+            // Angles from parallel to opposite, including exactly parallel.
+            let v = if i % 50 == 0 {
+                u
+            } else {
+                Vector3::new((0.7 * t).cos(), 0.2, (2.1 * t).sin()).normalize()
+            };
+            for (et, es) in [(1e-3, 1e-3), (1e-2, 1e-3), (0.3, 0.05)] {
+                let want = (plane(&u, et) + plane(&v, es)).try_inverse().unwrap();
+                let got = plane_pair_information(&u, et, &v, es).unwrap();
+                assert!((got - want).norm() <= 1e-9 * want.norm(), "{got} vs {want}");
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 600);
+        // ε = 0 and parallel normals: the sum is singular.
+        let n = Vector3::z();
+        assert!(plane_pair_information(&n, 0.0, &n, 0.0).is_none());
+    }
+
+    #[test]
     fn filtering_and_preparing_in_one_pass_equals_doing_them_in_turn() {
         let s = GicpSettings::default();
         let mut raw = noisy_object(5, 3000);
@@ -762,7 +817,7 @@ mod tests {
         let two = GicpCloud::new(kept, &s).unwrap();
         let one = GicpCloud::new_filtered(&raw, 30, 2.0, 500, &s).unwrap();
         assert_eq!(one.points, two.points);
-        for (a, b) in one.covariances.iter().zip(&two.covariances) {
+        for (a, b) in one.normals.iter().zip(&two.normals) {
             assert!((a - b).norm() < 1e-4, "{a} vs {b}");
         }
         assert_eq!(

@@ -28,8 +28,10 @@
 //! println!("u = {}, {} frames", t.center, t.motions.len());
 //! ```
 //!
-//! Crates: kiddo for neighbour search (DESIGN §7: the fastest maintained k-d tree measured
-//! here; its immutable tree suits clouds built once and queried thousands of times); factrs
+//! Crates: kiddo for nearest-point queries (DESIGN §7: the fastest maintained k-d tree
+//! measured here; its immutable tree suits clouds built once and queried thousands of times;
+//! the k-nearest sets for covariances use a uniform grid of psi's own, [`knn`], faster on the
+//! dense, even clouds of a depth camera); factrs
 //! for the pose graph (measured here against tiny-solver and a dense LM: same optimum, 33 ms
 //! vs 130 ms vs 500 ms on a 150-node graph; tiny-solver has no information matrices);
 //! imageproc for mask erosion (`erode(LInf, 1|2)` = the paper's 3×3 / 5×5 kernels).

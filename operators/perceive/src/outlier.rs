@@ -5,8 +5,6 @@
 //! the Bessel-corrected standard deviation s of those means. A point is kept when its mean
 //! distance is > 0 and < m + `std_ratio`·s.
 
-use kiddo::ImmutableKdTree;
-
 use crate::cloud::Point;
 use crate::knn::Knn;
 
@@ -15,10 +13,7 @@ pub fn statistical_inliers(points: &[Point], neighbours: usize, std_ratio: f64) 
     if points.len() < 2 || neighbours == 0 {
         return (0..points.len()).collect();
     }
-    let Ok(tree) = ImmutableKdTree::<f32, 3>::new_from_slice(points) else {
-        return (0..points.len()).collect();
-    };
-    let mut knn = Knn::new(&tree, points, neighbours.min(points.len()));
+    let mut knn = Knn::new(points, neighbours.min(points.len()));
     let means: Vec<f64> = points
         .iter()
         .map(|p| {
