@@ -573,18 +573,25 @@ fn a_live_ros_2_camera_becomes_an_episode_frame_for_frame() {
     assert_eq!(live.info.camera, original.info.camera);
     let n = original.info.frames as usize;
     let originals: Vec<_> = (0..n).map(|f| original.read_frame(f).unwrap()).collect();
+    // A frame is the episode's when its color and its depth both are: the episode's first
+    // frames, before the hand moves, render the same color, and only the depth noise tells
+    // them apart (a color paired with another frame's depth matches nothing).
+    let same = |o: &psi_capture::RgbdFrame, f: &psi_capture::RgbdFrame| {
+        o.color == f.color && o.depth_mm == f.depth_mm
+    };
     let first = originals
         .iter()
-        .position(|o| o.color == live.frames[0].color)
-        .expect("the first live frame is one of the episode's");
+        .position(|o| same(o, &live.frames[0]))
+        .expect("the first live frame (color and depth) is one of the episode's");
     let mut at = first;
     for (i, f) in live.frames.iter().enumerate() {
         // The next frame of the episode, or one a little further on if a frame was missed.
         let next = (0..4)
             .map(|skip| (at + skip) % n)
-            .find(|&k| originals[k].color == f.color)
-            .unwrap_or_else(|| panic!("live frame {i} is not the episode's next"));
-        assert!(f.depth_mm == originals[next].depth_mm, "frame {i}: depth");
+            .find(|&k| same(&originals[k], f))
+            .unwrap_or_else(|| {
+                panic!("live frame {i} (color and depth) is not the episode's next")
+            });
         at = next + 1;
     }
 }
