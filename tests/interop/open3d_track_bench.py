@@ -25,6 +25,7 @@ import argparse
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -180,9 +181,11 @@ def main():
     parser.add_argument("--json", type=Path, help="write every episode's figures here")
     args = parser.parse_args()
     rows = []
+    scratch = tempfile.TemporaryDirectory(prefix="psi-open3d-bench-")
     for folder in args.episodes:
         frames, _, _, truth = load_episode(folder)
-        psi_s, psi_centres = psi_track(args.psi, folder, Path(f"/tmp/psi-bench-{folder.name}.tum"))
+        tum = Path(scratch.name) / f"{folder.name}.tum"
+        psi_s, psi_centres = psi_track(args.psi, folder, tum)
         u0 = psi_centres[min(psi_centres)]
         started = time.perf_counter()
         cpu = time.process_time()

@@ -328,8 +328,8 @@ fn plane_normal(points: &[Point], p: &Point, neighbours: &[u32]) -> Vector3<f64>
 /// `C = I − a nnᵀ` (a = 1 − ε), given the target normal `u` and the rotated source normal `v`
 /// (unit). With `B = [u v]` the sum is `2I − B diag(a_t, a_s) Bᵀ`, and Woodbury's identity
 /// gives `½I + ¼ B K⁻¹ Bᵀ` with `K = diag(1/a_t, 1/a_s) − ½BᵀB` (2×2, `BᵀB = [[1, c], [c, 1]]`,
-/// `c = u·v`): ~40 flops where the 3×3 sum and inverse took ~150. `None` where `C` is singular
-/// (ε = 0 and parallel normals).
+/// `c = u·v`): a few outer products instead of rotating a covariance, summing and inverting
+/// a 3×3. `None` where the sum is singular (ε = 0 and parallel normals).
 fn plane_pair_information(
     u: &Vector3<f64>,
     eps_t: f64,

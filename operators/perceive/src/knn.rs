@@ -8,12 +8,12 @@
 //! order, so each query's radius is the previous point's k-th distance, grown by a margin —
 //! density varies too much over a slanted surface for one radius to suit all points.
 //!
-//! Why a grid: a k-d tree's radius query walks ~12 levels of branches to reach the few cells
-//! a 5 mm ball touches; a grid whose cells are about one radius wide finds them by
-//! arithmetic. Points are stored cell by cell, and cells in x order, so the cells a query
-//! covers along x are one contiguous run: 9 slices of memory per query (3 × 3 in y and z),
-//! ~75 candidates tested for ~26 inside. About 3× faster than kiddo's unsorted radius query
-//! here, itself twice as fast as its sorted k-NN query.
+//! Why a grid: a k-d tree's radius query descends through branches to reach the few leaves a
+//! 5 mm ball touches; a grid whose cells are about one radius wide finds them by arithmetic.
+//! Points are stored cell by cell, and cells in x order, so the cells a query covers along x
+//! are one contiguous run: 9 slices of memory per query (3 × 3 in y and z). Against kiddo's
+//! unsorted radius query, statistical outlier removal of a 4,905-point cloud (k = 30) takes
+//! 4.9 ms instead of 7.1 ms (`psi perceive bench`).
 
 use std::num::NonZero;
 
@@ -228,6 +228,24 @@ mod tests {
 
     use super::*;
 
+    /// The grid's k nearest of each query (as sorted distances) are kiddo's sorted k-NN.
+    fn assert_exact(pts: &[Point], queries: &[Point], k: usize) {
+        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(pts).unwrap();
+        let mut knn = Knn::new(pts, k);
+        for p in queries {
+            let mut got: Vec<f32> = knn.query(p).iter().map(|n| n.0).collect();
+            got.sort_by(f32::total_cmp);
+            let want: Vec<f32> = tree
+                .query(p)
+                .nearest_n::<SquaredEuclidean<f32>>(NonZero::new(k).unwrap())
+                .execute()
+                .iter()
+                .map(|n| n.distance)
+                .collect();
+            assert_eq!(got, want, "{p:?}");
+        }
+    }
+
     #[test]
     fn the_radius_shortcut_finds_exactly_the_k_nearest() {
         // An uneven cloud: a dense patch and sparse strays.
@@ -235,20 +253,7 @@ mod tests {
             .map(|i| [(i % 30) as f32 * 0.002, (i / 30) as f32 * 0.002, 0.0])
             .collect();
         pts.extend((0..40).map(|i| [0.2 + i as f32 * 0.03, 0.1, (i % 3) as f32 * 0.01]));
-        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&pts).unwrap();
-        let mut knn = Knn::new(&pts, 20);
-        for p in &pts {
-            let mut got: Vec<f32> = knn.query(p).iter().map(|n| n.0).collect();
-            got.sort_by(f32::total_cmp);
-            let want: Vec<f32> = tree
-                .query(p)
-                .nearest_n::<SquaredEuclidean<f32>>(NonZero::new(20).unwrap())
-                .execute()
-                .iter()
-                .map(|n| n.distance)
-                .collect();
-            assert_eq!(got, want);
-        }
+        assert_exact(&pts, &pts, 20);
     }
 
     /// Duplicates, a stray kilometres off (the grid widens its cells) and queries from points
@@ -260,21 +265,9 @@ mod tests {
             .collect();
         pts.extend(std::iter::repeat_n([0.03, 0.03, 0.01], 30));
         pts.push([2000.0, -1500.0, 30.0]);
-        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&pts).unwrap();
-        let mut knn = Knn::new(&pts, 12);
-        let outside = [[0.5, 0.5, 0.5], [-3.0, 0.0, 0.0], [0.01, 0.01, -0.2]];
-        for p in pts.iter().chain(&outside) {
-            let mut got: Vec<f32> = knn.query(p).iter().map(|n| n.0).collect();
-            got.sort_by(f32::total_cmp);
-            let want: Vec<f32> = tree
-                .query(p)
-                .nearest_n::<SquaredEuclidean<f32>>(NonZero::new(12).unwrap())
-                .execute()
-                .iter()
-                .map(|n| n.distance)
-                .collect();
-            assert_eq!(got, want, "{p:?}");
-        }
+        let mut queries = pts.clone();
+        queries.extend([[0.5, 0.5, 0.5], [-3.0, 0.0, 0.0], [0.01, 0.01, -0.2]]);
+        assert_exact(&pts, &queries, 12);
         // An empty cloud answers with no neighbours.
         assert!(Knn::new(&[], 3).query(&[0.0; 3]).is_empty());
     }

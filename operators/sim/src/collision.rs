@@ -16,7 +16,6 @@ use parry3d::query::details::{
 };
 use parry3d::query::gjk::VoronoiSimplex;
 use parry3d::shape::{Ball, Capsule, Cuboid, Cylinder, HalfSpace, SharedShape, SupportMap};
-use psi_robot::kinematics::Kinematics;
 use psi_robot::{Robot, Shape};
 
 use crate::hull::HullPoints;
@@ -382,18 +381,7 @@ impl CollisionWorld {
         shape: &SharedShape,
         pose: &Isometry3<f64>,
     ) -> Option<(Contact, f64)> {
-        self.standing_contact_kinematics(robot, &robot.forward(q), shape, pose)
-    }
-
-    /// [`standing_contact`](Self::standing_contact) at the posture whose joint frames are `k`.
-    pub fn standing_contact_kinematics(
-        &self,
-        robot: &Robot,
-        k: &Kinematics,
-        shape: &SharedShape,
-        pose: &Isometry3<f64>,
-    ) -> Option<(Contact, f64)> {
-        self.standing_contact_links(&robot.link_poses(k), shape, pose)
+        self.standing_contact_links(&robot.link_poses(&robot.forward(q)), shape, pose)
     }
 
     /// [`standing_contact`](Self::standing_contact) with the robot's link poses at the
@@ -460,18 +448,7 @@ impl CollisionWorld {
         held: Option<(&SharedShape, &Isometry3<f64>)>,
         axes: &mut SeparatingAxes,
     ) -> Option<Contact> {
-        self.check_kinematics(robot, &robot.forward(q), held, axes)
-    }
-
-    /// [`check_from`](Self::check_from) at the posture whose joint frames are `k`.
-    pub fn check_kinematics(
-        &self,
-        robot: &Robot,
-        k: &Kinematics,
-        held: Option<(&SharedShape, &Isometry3<f64>)>,
-        axes: &mut SeparatingAxes,
-    ) -> Option<Contact> {
-        self.check_links(&robot.link_poses(k), held, axes)
+        self.check_links(&robot.link_poses(&robot.forward(q)), held, axes)
     }
 
     /// [`check_from`](Self::check_from) with the robot's link poses (`Robot::link_poses`) at

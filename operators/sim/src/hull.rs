@@ -6,7 +6,7 @@
 //! (structure of arrays) so the scan is a vector loop: first the maximum of `v·d` over eight
 //! lanes at a time, then the first vertex that attains it. The dot product is summed in
 //! glam's order, `(x·dx + y·dy) + z·dz`, and ties go to the lowest index as in parry's scan,
-//! so the answer is parry's vertex, bit for bit, in 2–3× less time.
+//! so the answer is parry's vertex, bit for bit.
 //!
 //! (A greedy walk over the hull's edges would touch ~15 vertices instead of 188, but parry's
 //! f32 hulls are convex only to rounding and a walk stalls on their near-flat patches.)
@@ -24,13 +24,14 @@ pub struct HullPoints {
     xs: Vec<f32>,
     ys: Vec<f32>,
     zs: Vec<f32>,
-    points: Vec<Vector>,
+    /// Vertices before the padding.
+    len: usize,
 }
 
 impl HullPoints {
     /// The vertices of parry's polyhedron.
     pub fn new(poly: &ConvexPolyhedron) -> HullPoints {
-        let points = poly.points().to_vec();
+        let points = poly.points();
         let first = points.first().copied().unwrap_or(Vector::ZERO);
         let padded = points.len().div_ceil(LANES).max(1) * LANES;
         let at = |i: usize| points.get(i).copied().unwrap_or(first);
@@ -38,7 +39,7 @@ impl HullPoints {
             xs: (0..padded).map(|i| at(i).x).collect(),
             ys: (0..padded).map(|i| at(i).y).collect(),
             zs: (0..padded).map(|i| at(i).z).collect(),
-            points,
+            len: points.len(),
         }
     }
 
@@ -76,7 +77,7 @@ impl HullPoints {
             .filter(|&l| top[l] == best)
             .map(|l| first[l] as usize)
             .min()
-            .filter(|&i| i < self.points.len())
+            .filter(|&i| i < self.len)
             .unwrap_or(0)
     }
 }
@@ -84,10 +85,11 @@ impl HullPoints {
 impl SupportMap for HullPoints {
     #[inline]
     fn local_support_point(&self, dir: Vector) -> Vector {
-        self.points
-            .get(self.support_index(dir))
-            .copied()
-            .unwrap_or(Vector::ZERO)
+        if self.len == 0 {
+            return Vector::ZERO;
+        }
+        let i = self.support_index(dir);
+        Vector::new(self.xs[i], self.ys[i], self.zs[i])
     }
 }
 

@@ -232,7 +232,6 @@ impl Trajectory<'_> {
 }
 
 /// A posture with what the checks read off it: its joint frames and its links' poses.
-#[derive(Clone)]
 struct Posture {
     q: Vec<f64>,
     kin: Kinematics,
@@ -383,10 +382,15 @@ fn run_pair(
             at_s,
         })
     };
-    let mut q = s.start.clone().unwrap_or_else(|| robot.home().to_vec());
+    // The posture with its joint frames and link poses, computed once per posture and shared
+    // by the controller, the collision checks and the TCP.
+    let mut at = Posture::new(
+        robot,
+        s.start.clone().unwrap_or_else(|| robot.home().to_vec()),
+    );
     let mut clock = 0.0;
     rollout.times.push(clock);
-    rollout.joints.push(q.clone());
+    rollout.joints.push(at.q.clone());
     rollout.object.push(start);
     // The arm against the standing object (whose own contacts, resting on the table, are the
     // scene's), with the graze it may make.
@@ -396,9 +400,6 @@ fn run_pair(
             .map(|(c, _)| c)
     };
     let mut axes = SeparatingAxes::default();
-    // The joint frames and link poses at `q`, computed once per posture and shared by the
-    // controller, the collision checks and the TCP.
-    let mut at = Posture::new(robot, q.clone());
     if let Some(c) = world
         .check_links(&at.links, None, &mut axes)
         .or_else(|| hits_standing(&at))
@@ -447,19 +448,19 @@ fn run_pair(
                     break;
                 }
             }
-            let dq = ik::step_at(robot, &at.kin, &q, target, &s.controller, stats);
-            let next: Vec<f64> = q.iter().zip(dq.iter()).map(|(a, d)| a + d).collect();
-            let after = Posture::new(robot, next.clone());
+            let dq = ik::step_at(robot, &at.kin, &at.q, target, &s.controller, stats);
+            let next = at.q.iter().zip(dq.iter()).map(|(a, d)| a + d).collect();
+            let after = Posture::new(robot, next);
             clock += s.controller.dt;
             rollout.times.push(clock);
-            rollout.joints.push(next.clone());
+            rollout.joints.push(after.q.clone());
             rollout.object.push(start);
             if let Some(c) = check_motion(world, robot, &at, &after, None, s.max_check_m, &mut axes)
                 .or_else(|| hits_standing(&after))
             {
                 return collided(c, phase, 0.0);
             }
-            (q, at) = (next, after);
+            at = after;
         }
         let (dp, dr) = pose_error(&at.tcp(robot), target);
         if dp.norm() > accept.0 || dr.norm() > accept.1 {
@@ -487,8 +488,8 @@ fn run_pair(
     let mut follow = FollowClock::new(traj.duration_s(), tick, s.catch_up);
     while let Some(t) = follow.next() {
         let target = traj.at(t) * g;
-        let before = at.clone();
-        let mut kin = at.kin.clone();
+        let before = at;
+        let (mut q, mut kin) = (before.q.clone(), before.kin.clone());
         for _ in 0..s.substeps {
             let dq = ik::step_at(robot, &kin, &q, &target, &s.controller, stats);
             for (qi, d) in q.iter_mut().zip(dq.iter()) {
@@ -496,14 +497,13 @@ fn run_pair(
             }
             kin = robot.forward(&q);
         }
-        let links = robot.link_poses(&kin);
         at = Posture {
-            q: q.clone(),
+            links: robot.link_poses(&kin),
+            q,
             kin,
-            links,
         };
         let tcp = at.tcp(robot);
-        keep(rollout, &q, tcp * g_inv, grasped_at + follow.elapsed_s);
+        keep(rollout, &at.q, tcp * g_inv, grasped_at + follow.elapsed_s);
         if let Some(c) = check_motion(
             world,
             robot,
@@ -522,7 +522,7 @@ fn run_pair(
         } else if !follow.behind() {
             return Some(target_lost(
                 robot,
-                &q,
+                &at.q,
                 &target,
                 t,
                 (dp.norm(), dr.norm()),
