@@ -10,6 +10,7 @@ use psi_capture::synth::{EpisodeOptions, SyntheticEpisode};
 use psi_robot::Robot;
 use psi_simulate::collision::CollisionWorld;
 use psi_simulate::operator::Mode;
+use psi_simulate::pair::execute_recorded;
 use psi_simulate::{AnchorGrid, HeldObject, PairSettings, TaskCriterion, Trajectory, execute};
 
 #[derive(Subcommand)]
@@ -77,9 +78,9 @@ pub enum SimCommand {
     /// Write scene-matched pairs for another simulator (robots/robosuite_agreement.py): per
     /// synthetic demonstration, one JSON line with the object trajectory in the robot base
     /// frame, the object's size, the start posture (and the TCP's pose there), the table, the
-    /// anchors in order, the
-    /// tolerances and the task criterion, and psi's label of every pair (no obstacles: the
-    /// scene is the object on a table at the base's height).
+    /// anchors in order (each with the posture psi's arm ended each approach leg in), the
+    /// tolerances, the catch-up allowance and the task criterion, and psi's label of every pair
+    /// (no obstacles: the scene is the object on a table at the base's height).
     Scenes {
         #[arg(long, default_value = "xarm7")]
         robot: String,
@@ -518,10 +519,11 @@ fn scenes(robot: &str, tasks: &[String], episodes: u64, out: &std::path::Path) -
                 fps: 30.0,
             };
             let anchors = grid.grasps(&Point3::from(d.poses[0].translation.vector));
+            let mut postures = Vec::new();
             let labels: Vec<serde_json::Value> = anchors
                 .iter()
                 .map(|a| {
-                    let (l, _) = execute(
+                    let (l, rollout) = execute_recorded(
                         &robot,
                         &world,
                         &traj,
@@ -530,6 +532,7 @@ fn scenes(robot: &str, tasks: &[String], episodes: u64, out: &std::path::Path) -
                         Some(&criterion),
                         &settings,
                     );
+                    postures.push(rollout.leg_postures);
                     serde_json::json!({
                         "anchor": a.index,
                         "success": l.success,
@@ -548,14 +551,16 @@ fn scenes(robot: &str, tasks: &[String], episodes: u64, out: &std::path::Path) -
                 "table_z_m": world.table_z_m,
                 "object": {"radius_m": d.radius, "height_m": d.height},
                 "poses": d.poses.iter().map(pose7).collect::<Vec<_>>(),
-                "anchors": anchors.iter().map(|a| serde_json::json!({
+                "anchors": anchors.iter().zip(&postures).map(|(a, legs)| serde_json::json!({
                     "index": a.index,
+                    "leg_postures": legs,
                     "azimuth_deg": a.azimuth_rad.to_degrees(),
                     "elevation_deg": a.elevation_rad.to_degrees(),
                     "grasp": pose7(&a.grasp),
                     "pregrasp": pose7(&a.pregrasp),
                 })).collect::<Vec<_>>(),
                 "via_height_m": settings.via_height_m,
+                "catch_up": settings.catch_up,
                 "tolerance": {
                     "follow_m": settings.tolerance_m, "follow_rad": settings.tolerance_rad,
                     "grasp_m": settings.grasp_tolerance_m, "grasp_rad": settings.grasp_tolerance_rad,

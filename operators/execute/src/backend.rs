@@ -197,11 +197,11 @@ impl SimulatedRobot {
     pub fn new(robot: Robot, mode: Mode, table_z_m: f64) -> SimulatedRobot {
         let mut world = CollisionWorld::new(&robot, Vec::new());
         world.table_z_m = table_z_m;
-        // A waypoint controller that falls behind a predicted motion finishes it late, up to
-        // half its duration again, rather than giving up: the policy predicts the motion's
-        // shape, not its timing (Simulate labels at the demonstration's own pace, catch-up 0).
+        // Simulate's settings (a waypoint controller that falls behind finishes late, up to
+        // half the motion's duration again), and a lost target's report says whether any
+        // posture reaches it.
         let settings = PairSettings {
-            catch_up: 0.5,
+            explain_unreachable: true,
             ..PairSettings::default()
         };
         SimulatedRobot {

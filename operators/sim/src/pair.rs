@@ -8,9 +8,11 @@
 //! Grasp: the object is attached rigidly to the TCP (grasp transform G = object⁻¹ · TCP at
 //! frame 0). Follow: every 50 ms control tick the target is the demonstrated object pose at
 //! that time × G; the controller takes `substeps` steps toward it within the joint position
-//! and velocity limits. Each tick is checked for collisions (arm, held object, table,
-//! obstacles), subdivided so no link moves more than `max_check_m` between two checks.
-//! The first failure ends the pair; success needs the task criterion too.
+//! and velocity limits. A TCP further than the tracking tolerance from its target holds the
+//! target where it is until the arm is back within it (up to `catch_up` × the duration in
+//! all: an arm slower than the human finishes late). Each tick is checked for collisions
+//! (arm, held object, table, obstacles), subdivided so no link moves more than `max_check_m`
+//! between two checks. The first failure ends the pair; success needs the task criterion too.
 
 use nalgebra::{Isometry3, Point3};
 use parry3d::shape::SharedShape;
@@ -36,8 +38,8 @@ pub enum Failure {
         /// Whether a full IK solve (`ik::solve`: from the arm's posture, then nine more seeds)
         /// reaches the target pose the follower gave up on: `true` = the controller settled
         /// short of a reachable pose, `false` = no posture it finds reaches it (out of the
-        /// arm's workspace with this grasp, as far as IK can tell). Only asked when the motion
-        /// may catch up (execution), not in labelling.
+        /// arm's workspace with this grasp, as far as IK can tell). Asked only where
+        /// [`PairSettings::explain_unreachable`] says so (execution), not in labelling.
         #[serde(skip_serializing_if = "Option::is_none")]
         pose_has_ik_solution: Option<bool>,
     },
@@ -78,10 +80,18 @@ pub struct PairSettings {
     /// Largest link motion between two collision checks.
     pub max_check_m: f64,
     /// Extra time, as a fraction of the trajectory's duration, the arm may take in all when it
-    /// falls behind: its target then waits for it instead of failing the pair. 0 (labelling)
-    /// holds the arm to the demonstration's pace; execution allows some, as a real waypoint
-    /// controller reaches each waypoint late rather than not at all.
+    /// falls behind: its target then waits for it instead of failing the pair. 0.5 for
+    /// labelling and execution alike: a real waypoint controller (and psi's own, on a real arm
+    /// or in the evaluation) reaches each waypoint late rather than not at all, so a label
+    /// that held the arm to the human's pace would fail a pour the arm then performs, slower
+    /// than the human turned the can (joint speeds are the vendor's limits). 0 holds the arm to
+    /// the demonstration's pace.
     pub catch_up: f64,
+    /// Whether a lost trajectory target asks IK if any posture of the arm reaches that pose
+    /// (`Failure::Unreachable::pose_has_ik_solution`): for execution's reports, where it tells
+    /// a controller that settled short from a pose out of reach; labelling needs only that the
+    /// pair failed, and the ten-seed solve would cost more than the pair.
+    pub explain_unreachable: bool,
     /// The posture the approach starts from (`None`: the robot's home).
     pub start: Option<Vec<f64>>,
     /// The via point's height above the pre-grasp, m (the TCP comes down onto the pre-grasp
@@ -164,7 +174,8 @@ impl Default for PairSettings {
             tolerance_m: 0.02,
             tolerance_rad: 0.2,
             max_check_m: 0.02,
-            catch_up: 0.0,
+            catch_up: 0.5,
+            explain_unreachable: false,
             start: None,
             via_height_m: 0.10,
             grasp_tolerance_m: 0.01,
@@ -324,6 +335,10 @@ pub struct Rollout {
     pub object: Vec<Isometry3<f64>>,
     /// The executed object trajectory from the grasp on (what the criterion judged).
     pub executed: Vec<Isometry3<f64>>,
+    /// The posture at the end of each approach leg the arm completed (via point, pre-grasp,
+    /// grasp): which of a redundant arm's postures the controller chose, for another
+    /// simulator to be pulled toward (`psi sim scenes`).
+    pub leg_postures: Vec<Vec<f64>>,
 }
 
 /// [`execute`], keeping the whole motion.
@@ -472,6 +487,7 @@ fn run_pair(
                 pose_has_ik_solution: None,
             });
         }
+        rollout.leg_postures.push(at.q.clone());
     }
     let keep = |rollout: &mut Rollout, q: &[f64], obj: Isometry3<f64>, t: f64| {
         rollout.times.push(t);
@@ -536,8 +552,8 @@ fn run_pair(
 }
 
 /// Why a follower at posture `q`, `off` (m, rad) from `target`, lost it at `t` s for good: a
-/// joint at its limit, or the pose unreached — and, when the motion may catch up (execution),
-/// whether IK reaches that pose at all (kinematic and rapier followers alike).
+/// joint at its limit, or the pose unreached — and, where the settings ask (execution), whether
+/// IK reaches that pose at all (kinematic and rapier followers alike).
 pub(crate) fn target_lost(
     robot: &Robot,
     q: &[f64],
@@ -563,7 +579,8 @@ pub(crate) fn target_lost(
         position_m: off.0,
         rotation_rad: off.1,
         // Its own stats: the label reports the follower's steps only.
-        pose_has_ik_solution: (s.catch_up > 0.0)
+        pose_has_ik_solution: s
+            .explain_unreachable
             .then(|| ik::solve(robot, target, Some(q), &mut StepStats::default()).is_ok()),
     }
 }

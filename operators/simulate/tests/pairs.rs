@@ -188,7 +188,10 @@ fn an_arm_that_falls_behind_finishes_late_when_allowed_to_catch_up() {
     };
     let u = Point3::from(poses[0].translation.vector);
     let grasps = AnchorGrid::default().grasps(&u);
-    let strict = PairSettings::default();
+    let strict = PairSettings {
+        catch_up: 0.0,
+        ..PairSettings::default()
+    };
     let patient = PairSettings {
         catch_up: 4.0,
         ..PairSettings::default()
@@ -244,7 +247,7 @@ fn a_target_out_of_the_arms_reach_is_told_from_one_the_controller_settled_short_
     };
     let u = Point3::from(poses[0].translation.vector);
     let patient = PairSettings {
-        catch_up: 0.5,
+        explain_unreachable: true,
         ..PairSettings::default()
     };
     let mut asked = 0;
@@ -264,7 +267,7 @@ fn a_target_out_of_the_arms_reach_is_told_from_one_the_controller_settled_short_
             ..
         }) = &strict.failure
         {
-            // Labelling (no catch-up) does not ask.
+            // Labelling does not ask.
             assert!(
                 phase != "trajectory" || pose_has_ik_solution.is_none(),
                 "{strict:?}"
@@ -292,5 +295,55 @@ fn a_target_out_of_the_arms_reach_is_told_from_one_the_controller_settled_short_
     assert!(
         asked > 0,
         "some anchor should lose the target on the way out"
+    );
+}
+
+#[test]
+fn labels_let_an_arm_slower_than_the_human_finish_late_and_keep_its_leg_postures() {
+    // A 40 cm carry in 0.8 s: past the xArm7's joint speeds at the human's pace, within half
+    // the duration again of it.
+    let robot = Robot::load("xarm7").unwrap();
+    let world = CollisionWorld::new(&robot, Vec::new());
+    let mut poses = carry(
+        Vector3::new(0.40, -0.2, 0.15),
+        Vector3::new(0.40, 0.2, 0.15),
+        0.8,
+    );
+    poses.extend(vec![*poses.last().unwrap(); 3]);
+    let traj = Trajectory {
+        poses: &poses,
+        fps: 30.0,
+    };
+    let u = Point3::from(poses[0].translation.vector);
+    let at_pace = PairSettings {
+        catch_up: 0.0,
+        ..PairSettings::default()
+    };
+    let (mut late_only, mut both) = (0, 0);
+    for a in &AnchorGrid::default().grasps(&u) {
+        let (paced, _) = execute(&robot, &world, &traj, &can(), a, None, &at_pace);
+        let (label, rollout) = psi_simulate::pair::execute_recorded(
+            &robot,
+            &world,
+            &traj,
+            &can(),
+            a,
+            None,
+            &PairSettings::default(),
+        );
+        late_only += (label.success && !paced.success) as usize;
+        both += (label.success && paced.success) as usize;
+        assert!(!paced.success || label.success, "anchor {}", a.index);
+        if label.success {
+            // Via point, pre-grasp, grasp: the last is where the fingers closed.
+            assert_eq!(rollout.leg_postures.len(), 3, "anchor {}", a.index);
+            let tcp = robot.tcp_pose(&rollout.leg_postures[2]);
+            let (dp, dr) = psi_robot::kinematics::pose_error(&tcp, &a.grasp);
+            assert!(dp.norm() <= 0.01 && dr.norm() <= 0.1, "anchor {}", a.index);
+        }
+    }
+    assert!(
+        late_only > 0,
+        "the default settings should let some anchor finish late ({both} succeed at pace too)"
     );
 }
