@@ -8,17 +8,25 @@ Not part of CI: robosuite 1.5.2 needs MuJoCo 3.3.7 and takes about a second a pa
     /tmp/rs/bin/python robots/robosuite_agreement.py /tmp/xarm7.jsonl [--pairs N]
 
 Each line of the scenes file (`psi sim scenes`) is one demonstration: the object trajectory in the
-robot base frame, the object's size, the arm's start posture, the anchors in order and psi's label
-of each pair. Here the same scene is built in robosuite: the arm without its mount on a table whose
-top is at the base's height, an upright cylinder of the object's size standing at the trajectory's
-first pose, the arm at psi's start posture with its null space pulling toward it. The OSC_POSE
-controller (absolute targets, 20 Hz) drives the gripper's `grip_site` in linear moves (0.2 m/s,
-1 rad/s) to psi's via point (10 cm above the pre-grasp), the pre-grasp and the grasp, closes the
-fingers, and then follows the demonstrated object poses times the grasp transform measured after
-closing. A pair succeeds when every leg of the approach ends within psi's tolerances of its
-target, no two links touch (MuJoCo's meshes; it leaves parent and child out), no arm link touches
-the table or the object nor the gripper the table, the object stays in the hand, and the task
-criterion (the numbers in the scene line, psi's) holds on the object's simulated path.
+robot base frame, the object's size, the arm's start posture, the anchors in order (each with the
+posture psi's arm ended each approach leg in), the tolerances and psi's label of each pair. Here
+the same scene is built in robosuite: the arm without its mount on a table whose top is at the
+base's height, an upright cylinder of the object's size standing at the trajectory's first pose,
+the arm at psi's start posture. The OSC_POSE controller (absolute targets, 20 Hz) drives the
+gripper's `grip_site` in linear moves (0.2 m/s and 1 rad/s; straight in to the grasp at 0.05 m/s)
+to psi's via point (10 cm above the pre-grasp), the pre-grasp and the grasp, each leg's end held
+with integral action on position and orientation, the null space pulling toward the posture psi
+ended that leg in. The fingers close, the object is welded to the hand (the paper's Simulate step
+attaches it rigidly), and the grip site follows the demonstrated object poses times the grasp
+transform measured then; an arm still behind at the end has up to `catch_up` × the duration
+(psi's allowance) to come within the following tolerance of the last target.
+
+A pair succeeds when every leg of the approach ends within psi's tolerances of its target, the
+open gripper does not knock the standing object over (tilted past 30°), no two links touch
+(MuJoCo's meshes; it leaves parent and child out), no arm link touches the table or the object
+nor the gripper the table, and the task criterion (the numbers in the scene line, psi's) holds on
+the object's simulated path. Each row of `--out` also keeps the carry's worst tracking error and
+each joint's top speed.
 
 Prints agreement and Cohen's kappa per task and overall, and the disagreements by the reason
 each side gives.
@@ -38,6 +46,12 @@ ROBOTS = {"xarm7": "XArm7", "panda": "Panda", "gen3": "Kinova3", "ur5e": "UR5e"}
 
 def quat_xyzw_to_mat(q):
     return T.quat2mat(np.asarray(q, float))
+
+
+def rotvec(R):
+    """The rotation vector of R, angle in [0, π] (the quaternion taken with w ≥ 0)."""
+    q = T.mat2quat(R)
+    return T.quat2axisangle(-q if q[3] < 0 else q)
 
 
 class Scene(Lift):
@@ -65,6 +79,13 @@ class Scene(Lift):
                                    rgba=[0.2, 0.6, 0.9, 1], density=300, friction=(1.5, 0.01, 0.001))
         self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[r.robot_model for r in self.robots],
                                       mujoco_objects=self.cube)
+        # The paper's Simulate step attaches the object rigidly to the gripper once it reaches
+        # the grasp ("abstracting away the simulation of grasp stability"), as psi does: a weld,
+        # switched on when the fingers have closed.
+        import xml.etree.ElementTree as ET
+        self.model.equality.append(ET.Element("weld", attrib={
+            "name": "attach", "body1": self.robots[0].gripper["right"].root_body,
+            "body2": self.cube.root_body, "active": "false"}))
 
     def _reset_internal(self):
         super(Lift, self)._reset_internal()
@@ -119,12 +140,16 @@ class Pair:
         return self.to_base(self.sim.data.body_xmat[self.obj_body].reshape(3, 3), self.sim.data.body_xpos[self.obj_body].copy())
 
     def site_from_tcp(self):
-        """The rotation from psi's TCP frame to robosuite's grip site: both read at psi's start
-        posture, where the two arms' last links coincide (the fingers are symmetric, so which way
-        round each names the closing axis is a convention; this keeps psi's)."""
+        """robosuite's grip site in psi's TCP frame (rotation, offset): both read at psi's start
+        posture, where the two arms' flanges coincide. The fingers are symmetric, so which way
+        round each names the closing axis is a convention (this keeps psi's); the offset puts
+        robosuite's gripper where psi's stands at every target (robosuite's grip site is not
+        the pads' centre: 2.2 cm short of it on the xArm gripper, 3.6 mm past it on the Franka
+        Hand)."""
         R_tcp = quat_xyzw_to_mat(self.scene["tcp_at_home"][3:])
-        R_site, _ = self.site_pose()
-        return R_tcp.T @ R_site
+        p_tcp = np.asarray(self.scene["tcp_at_home"][:3], float)
+        R_site, p_site = self.site_pose()
+        return R_tcp.T @ R_site, R_tcp.T @ (p_site - p_tcp)
 
     def contact(self):
         """The first forbidden contact: an arm link or the gripper on the table, an arm link on the object."""
@@ -139,7 +164,9 @@ class Pair:
                 # MuJoCo leaves out parent-child pairs itself; any other is the arm on itself.
                 b1, b2 = (self.sim.model.body_id2name(self.sim.model.geom_bodyid[x]) for x in (c.geom1, c.geom2))
                 return f"collision ({b1.split('_', 1)[1]} on {b2.split('_', 1)[1]})"
-            if g & self.arm_geoms and g & self.obj_geoms:
+            # An arm link may graze the object by psi's allowance (`graze_m`, parry's depth
+            # there, MuJoCo's contact distance here) before it counts.
+            if g & self.arm_geoms and g & self.obj_geoms and -c.dist > self.scene.get("graze_m", 0.0):
                 name = self.sim.model.body_id2name(self.sim.model.geom_bodyid[min(g & self.arm_geoms)])
                 return f"collision ({name.split('_', 1)[1]} on the object)"
         return None
@@ -153,13 +180,45 @@ class Pair:
 
     def error(self, R, p):
         Rs, ps = self.site_pose()
-        dr = np.linalg.norm(T.quat2axisangle(T.mat2quat(R.T @ Rs)))
+        dr = np.linalg.norm(rotvec(R.T @ Rs))
         return np.linalg.norm(ps - p), dr
 
+    def attach(self, on=True):
+        """Weld the object to the gripper where it is now (`on`), or release it."""
+        import mujoco
+        m, d = self.sim.model._model, self.sim.data._data
+        e = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "attach")
+        b1, b2 = m.eq_obj1id[e], m.eq_obj2id[e]
+        R1, p1 = d.xmat[b1].reshape(3, 3), d.xpos[b1]
+        R2, p2 = d.xmat[b2].reshape(3, 3), d.xpos[b2]
+        # relpose: body2 in body1's frame (position, then quaternion w x y z); anchor at body2.
+        q = T.mat2quat(R1.T @ R2)
+        m.eq_data[e, :3] = 0.0
+        m.eq_data[e, 3:6] = R1.T @ (p2 - p1)
+        m.eq_data[e, 6:10] = [q[3], q[0], q[1], q[2]]
+        d.eq_active[e] = int(on)
+
+    def toppled(self):
+        """The open gripper knocking the standing object over before it closes (tilted past 30°;
+        a push that leaves it upright the closing fingers take back, as on a real arm)."""
+        Ro, _ = self.object_pose()
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(Ro[2, 2])))))
+        return f"object toppled ({tilt:.0f}°)" if tilt > 30 else None
+
+    def track(self, R, p):
+        """How far the carry falls behind its target and how fast the joints turn (its worst so far)."""
+        dp, dr = self.error(R, p)
+        c = self.carry
+        c["max_off_m"], c["max_off_rad"] = max(c["max_off_m"], float(dp)), max(c["max_off_rad"], float(dr))
+        qd = np.abs(self.sim.data.qvel[self.robot._ref_joint_vel_indexes])
+        c["max_joint_speed"] = [max(a, float(b)) for a, b in zip(c["max_joint_speed"], qd)]
+
     def run(self, anchor):
+        self.carry = None
         s = self.scene
         env = self.env
         env.reset()
+        self.attach(on=False)
         robot = self.robot
         home = np.asarray(s["home"], float)
         self.sim.data.qpos[robot._ref_joint_pos_indexes] = home
@@ -168,7 +227,7 @@ class Pair:
         q = T.mat2quat(Rb @ quat_xyzw_to_mat(o0[3:]))
         env.sim.data.set_joint_qpos(env.cube.joints[0], np.concatenate([Rb @ np.asarray(o0[:3]) + pb, [q[3], q[0], q[1], q[2]]]))
         self.sim.forward()
-        M = self.site_from_tcp()
+        M, d = self.site_from_tcp()
         # The arm's null space pulls toward psi's start posture, as psi's controller does.
         arm = robot.composite_controller.part_controllers["right"]
         arm.update_base_pose() if hasattr(arm, "update_base_pose") else None
@@ -176,49 +235,71 @@ class Pair:
         arm.update_initial_joints(home)
         arm.reset_goal()
         tol = s["tolerance"]
-        pose = lambda p7: (quat_xyzw_to_mat(p7[3:]) @ M, np.asarray(p7[:3], float))
+        pose = lambda p7: (quat_xyzw_to_mat(p7[3:]) @ M,
+                           np.asarray(p7[:3], float) + quat_xyzw_to_mat(p7[3:]) @ d)
         Rg, pg = pose(anchor["grasp"])
         Rp, pp = pose(anchor["pregrasp"])
         via = (Rp, pp + np.array([0, 0, s["via_height_m"]]))
         legs = [("approach", via, (tol["follow_m"], tol["follow_rad"])),
                 ("pre-grasp", (Rp, pp), (tol["grasp_m"], tol["grasp_rad"])),
                 ("grasp", (Rg, pg), (tol["grasp_m"], tol["grasp_rad"]))]
-        for phase, (R, p), (tm, tr) in legs:
+        postures = anchor.get("leg_postures", [])
+        for leg, (phase, (R, p), (tm, tr)) in enumerate(legs):
             stop = (tm, tr) if phase == "approach" else (0.002, 0.02)
+            # The null space pulls toward the posture psi's controller ended this leg in (where
+            # it got there): the two arms then take the same one of the redundant arm's
+            # postures and differ in dynamics, shapes and contacts, not in the elbow each
+            # controller prefers (robosuite's OSC otherwise drove the Panda's joint 5 to its
+            # limit short of grasps psi's arm reaches).
+            arm.update_initial_joints(np.asarray(postures[leg], float) if leg < len(postures) else home)
             # A linear move: the target slides from where the grip site is to the leg's end at
-            # 0.2 m/s and 1 rad/s (a jump would let OSC swing the fingers through the object).
+            # 0.2 m/s and 1 rad/s (a jump would let OSC swing the fingers through the object);
+            # straight in to the grasp at 0.05 m/s, where OSC's lag at 0.2 m/s (2–3 cm, 0.1 rad)
+            # swept the open fingers into the object a position-controlled arm passes clear of.
+            v = 0.0025 if phase == "grasp" else 0.01
             R0, p0 = self.site_pose()
             dp, dr = self.error(R, p)
-            n = max(1, int(math.ceil(max(dp / 0.01, dr / 0.05))))
+            n = max(1, int(math.ceil(max(dp / v, dr / (5 * v)))))
             q0, q1 = T.mat2quat(R0), T.mat2quat(R)
             for k in range(1, n):
                 a = k / n
                 self.step(T.quat2mat(T.quat_slerp(q0, q1, a)), p0 + (p - p0) * a, -1)
-                c = self.contact()
+                c = self.contact() or self.toppled()
                 if c:
                     return False, f"{c} during {phase}"
-            # Hold the leg's end, correcting the setpoint by what is left (integral action):
-            # OSC alone settles 1–2.5 cm short where the null-space pull and gravity hold the
-            # arm back, where a real waypoint controller closes the gap.
-            Rc, pc = R, p.copy()
-            for _ in range(120):
+            # Hold the leg's end, correcting the setpoint by what is left (integral action on
+            # position and orientation): OSC alone settles 1–2.5 cm and ~0.1 rad short where the
+            # null-space pull and gravity hold the arm back, where a real waypoint controller
+            # closes the gap.
+            Rc, pc = R.copy(), p.copy()
+            for _ in range(200):
                 e = self.error(R, p)
                 if e[0] <= stop[0] and e[1] <= stop[1]:
                     break
                 self.step(Rc, pc, -1)
-                c = self.contact()
+                c = self.contact() or self.toppled()
                 if c:
                     return False, f"{c} during {phase}"
                 Rs, ps = self.site_pose()
                 pc = pc + 0.05 * (p - ps)
                 if np.linalg.norm(pc - p) > 0.05:
                     pc = p + (pc - p) * 0.05 / np.linalg.norm(pc - p)
+                # The orientation left, in the base frame, added to the setpoint a little at a
+                # time and held within 0.2 rad of the target.
+                w = rotvec(R @ Rs.T)
+                Rc = T.quat2mat(T.axisangle2quat(0.05 * w)) @ Rc
+                wc = rotvec(Rc @ R.T)
+                if np.linalg.norm(wc) > 0.2:
+                    Rc = T.quat2mat(T.axisangle2quat(wc * 0.2 / np.linalg.norm(wc))) @ R
 
             e = self.error(R, p)
             if e[0] > tm or e[1] > tr:
                 return False, f"unreachable ({phase}): off {e[0]:.3f} m, {e[1]:.2f} rad"
+        # The carry pulls toward the start posture again, as psi's controller does.
+        arm.update_initial_joints(home)
         for _ in range(15):
             self.step(Rg, pg, 1)
+        self.attach()
         Ro, po = self.object_pose()
         Rs, ps = self.site_pose()
         G_R, G_p = Ro.T @ Rs, Ro.T @ (ps - po)
@@ -226,6 +307,7 @@ class Pair:
         poses = s["poses"]
         duration = (len(poses) - 1) / fps
         executed = [(Ro, po)]
+        self.carry = dict(max_off_m=0.0, max_off_rad=0.0, max_joint_speed=[0.0] * len(robot._ref_joint_vel_indexes))
         ticks = int(math.ceil(duration / 0.05))
         for k in range(1, ticks + 1):
             t = min(k * 0.05, duration)
@@ -238,9 +320,25 @@ class Pair:
             qt = T.quat_slerp(qa, qb, a)
             Rt, pt = quat_xyzw_to_mat(qt), pa + (pbb - pa) * a
             self.step(Rt @ G_R, pt + Rt @ G_p, 1)
+            self.track(Rt @ G_R, pt + Rt @ G_p)
             c = self.contact()
             if c:
                 return False, f"{c} during trajectory at {t:.2f} s"
+            executed.append(self.object_pose())
+        # An arm still behind at the end finishes late, as psi's may (its target waits, up to
+        # `catch_up` × the duration in all): the last target held until the grip site is
+        # within the following tolerance. OSC lags its moving target by 0.5–1 rad in a fast
+        # pour and settles a centimetre or two short without integral action, so the
+        # tolerance is not applied along the way, only the time.
+        Re, pe = Rt @ G_R, pt + Rt @ G_p
+        for _ in range(int(math.ceil(s.get("catch_up", 0.5) * duration / 0.05))):
+            e = self.error(Re, pe)
+            if e[0] <= tol["follow_m"] and e[1] <= tol["follow_rad"]:
+                break
+            self.step(Re, pe, 1)
+            c = self.contact()
+            if c:
+                return False, f"{c} at the trajectory's end"
             executed.append(self.object_pose())
         # Dropped: the object left the fingers.
         Ro, po = self.object_pose()
@@ -335,7 +433,8 @@ def main():
                     env = make_env(scene)
                     pair = Pair(env, scene)
                 ok, why = pair.run(anchor)
-            row = dict(robot=scene["robot"], task=scene["task"], seed=scene["seed"], anchor=anchor["index"],
+            carry = old.get("carry") if old else pair.carry
+            row = dict(carry=carry, robot=scene["robot"], task=scene["task"], seed=scene["seed"], anchor=anchor["index"],
                        scene=digest, robosuite=ok, robosuite_reason=why, psi=psi["success"],
                        psi_reason=psi["reason"])
             rows.append(row)

@@ -79,7 +79,7 @@ pub enum SimCommand {
     /// synthetic demonstration, one JSON line with the object trajectory in the robot base
     /// frame, the object's size, the start posture (and the TCP's pose there), the table, the
     /// anchors in order (each with the posture psi's arm ended each approach leg in), the
-    /// tolerances, the catch-up allowance and the task criterion, and psi's label of every pair
+    /// tolerances, the catch-up and graze allowances and the task criterion, and psi's label of every pair
     /// (no obstacles: the scene is the object on a table at the base's height).
     Scenes {
         #[arg(long, default_value = "xarm7")]
@@ -549,6 +549,7 @@ fn scenes(robot: &str, tasks: &[String], episodes: u64, out: &std::path::Path) -
                 "home": robot.home(),
                 "tcp_at_home": pose7(&robot.tcp_pose(robot.home())),
                 "table_z_m": world.table_z_m,
+                "graze_m": world.graze_m,
                 "object": {"radius_m": d.radius, "height_m": d.height},
                 "poses": d.poses.iter().map(pose7).collect::<Vec<_>>(),
                 "anchors": anchors.iter().zip(&postures).map(|(a, legs)| serde_json::json!({
