@@ -23,8 +23,8 @@ transform measured then; an arm still behind at the end has up to `catch_up` × 
 
 A pair succeeds when every leg of the approach ends within psi's tolerances of its target, the
 open gripper does not knock the standing object over (tilted past 30°), no two links touch
-(MuJoCo's meshes; it leaves parent and child out), no arm link touches the table or the object
-nor the gripper the table, and the task criterion (the numbers in the scene line, psi's) holds on
+(MuJoCo's meshes; it leaves parent and child out), no arm link touches the table or sinks into
+the object deeper than psi's graze (`graze_m`) nor the gripper the table, and the task criterion (the numbers in the scene line, psi's) holds on
 the object's simulated path. Each row of `--out` also keeps the carry's worst tracking error and
 each joint's top speed.
 

@@ -79,8 +79,8 @@ pub enum SimCommand {
     /// synthetic demonstration, one JSON line with the object trajectory in the robot base
     /// frame, the object's size, the start posture (and the TCP's pose there), the table, the
     /// anchors in order (each with the posture psi's arm ended each approach leg in), the
-    /// tolerances, the catch-up and graze allowances and the task criterion, and psi's label of every pair
-    /// (no obstacles: the scene is the object on a table at the base's height).
+    /// tolerances, the catch-up and graze allowances, the task criterion and psi's label of
+    /// every pair (no obstacles: the scene is the object on a table at the base's height).
     Scenes {
         #[arg(long, default_value = "xarm7")]
         robot: String,

@@ -125,9 +125,10 @@ fn as_anchor(plan: &MotionPlan) -> AnchorGrasp {
 }
 
 /// Test-time simulation: a plan run in Simulate's own pair simulation before the robot runs
-/// it — the labels' settings (the kinematic controller at the plan's pace, no catch-up, every
-/// tick collision-checked), judged by the task criterion against the plan's own object
-/// motion. Whatever the backend (a simulated or a real arm), the rehearsal is psi-sim.
+/// it — the labels' settings (the kinematic controller at the plan's pace, finishing late
+/// where it falls behind, every tick collision-checked), judged by the task criterion against
+/// the plan's own object motion. Whatever the backend (a simulated or a real arm), the
+/// rehearsal is psi-sim.
 #[derive(Clone)]
 pub struct Rehearsal {
     robot: Robot,
