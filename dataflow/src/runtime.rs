@@ -926,14 +926,53 @@ impl Worker {
                 Err(flume::RecvTimeoutError::Timeout) => Event::Idle,
             };
         }
-        let mut sel = flume::Selector::new();
-        for &i in open {
-            sel = sel.recv(&self.inputs[i].1, move |r| match r {
-                Ok(m) => Event::Message(i, m),
-                Err(_) => Event::Ended(i),
-            });
+        match wait_any(open.iter().map(|&i| (i, &self.inputs[i].1)), IDLE_POLL) {
+            Some((i, Some(m))) => Event::Message(i, m),
+            Some((i, None)) => Event::Ended(i),
+            None => Event::Idle,
         }
-        sel.wait_timeout(IDLE_POLL).unwrap_or(Event::Idle)
+    }
+}
+
+/// Wait up to `timeout` for any of `inputs` (index, receiver): `Some((i, Some(m)))` a message
+/// of input `i`, `Some((i, None))` input `i` has ended (disconnected and empty), `None`
+/// nothing yet.
+///
+/// flume's `Selector` may report a receiver disconnected while messages are still queued in
+/// it: its poll looks for a message, finds none, and then reads the disconnect flag without
+/// the channel's lock, so a sender that pushes its last messages and drops in between is
+/// taken for an ended input and those messages would be lost (it happened to a tracker's last
+/// 7 frames under load). An end the selector reports is checked with the channel's own
+/// `try_recv`, which decides under the lock.
+fn wait_any<'a, T>(
+    inputs: impl Iterator<Item = (usize, &'a flume::Receiver<T>)>,
+    timeout: Duration,
+) -> Option<(usize, Option<T>)>
+where
+    T: 'a,
+{
+    let inputs: Vec<_> = inputs.collect();
+    let mut sel = flume::Selector::new();
+    for &(i, rx) in &inputs {
+        sel = sel.recv(rx, move |r| (i, r.ok()));
+    }
+    match sel.wait_timeout(timeout) {
+        Ok((i, Some(m))) => Some((i, Some(m))),
+        Ok((i, None)) => {
+            let rx = inputs.iter().find(|(j, _)| *j == i).map(|(_, rx)| *rx)?;
+            confirm_end(i, rx)
+        }
+        Err(_) => None,
+    }
+}
+
+/// Input `i`, reported ended: its next message if one is queued after all, `None` for the
+/// message if it has truly ended, `None` altogether if it is open and empty.
+fn confirm_end<T>(i: usize, rx: &flume::Receiver<T>) -> Option<(usize, Option<T>)> {
+    match rx.try_recv() {
+        Ok(m) => Some((i, Some(m))),
+        Err(flume::TryRecvError::Disconnected) => Some((i, None)),
+        Err(flume::TryRecvError::Empty) => None,
     }
 }
 
@@ -1056,6 +1095,55 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_input_reported_ended_with_messages_still_queued_gives_them_first() {
+        let (tx, rx) = flume::bounded::<u32>(4);
+        tx.send(7).unwrap();
+        tx.send(8).unwrap();
+        drop(tx);
+        assert_eq!(confirm_end(3, &rx), Some((3, Some(7))));
+        assert_eq!(confirm_end(3, &rx), Some((3, Some(8))));
+        assert_eq!(confirm_end(3, &rx), Some((3, None)));
+        // Open and empty: not ended, nothing to give.
+        let (_tx, rx) = flume::bounded::<u32>(4);
+        assert_eq!(confirm_end(0, &rx), None);
+    }
+
+    #[test]
+    fn waiting_on_several_inputs_never_takes_an_input_for_ended_before_its_last_message() {
+        // Producers that send a burst and drop at once, racing the consumer's look at their
+        // channels: every message must come out before the input is reported ended.
+        for round in 0..300 {
+            let (tx0, rx0) = flume::bounded::<u32>(8);
+            let (tx1, rx1) = flume::bounded::<u32>(8);
+            let burst = 1 + round % 7;
+            let producer = std::thread::spawn(move || {
+                for k in 0..burst {
+                    tx0.send(k).unwrap();
+                    if k % 2 == 0 {
+                        std::thread::yield_now();
+                    }
+                }
+                drop(tx0);
+                tx1.send(0).unwrap();
+            });
+            let (mut got, mut open) = (0, vec![0usize, 1]);
+            let rxs = [&rx0, &rx1];
+            while !open.is_empty() {
+                match wait_any(open.iter().map(|&i| (i, rxs[i])), Duration::from_millis(50)) {
+                    Some((0, Some(_))) => got += 1,
+                    Some((_, Some(_))) | None => {}
+                    Some((i, None)) => open.retain(|&j| j != i),
+                }
+            }
+            producer.join().unwrap();
+            assert_eq!(
+                got, burst,
+                "round {round}: input 0 ended before all its messages"
+            );
+        }
+    }
 
     /// A transport that lets its receive threads run consumers.
     struct Receiving(crate::transport::InProc);

@@ -71,6 +71,17 @@ fn carry(a: Vector3<f64>, b: Vector3<f64>, s: f64) -> Vec<Isometry3<f64>> {
         .collect()
 }
 
+/// A 40 cm carry across the xArm7's front in `s` seconds, held at its end for 0.1 s.
+fn sideways_carry(s: f64) -> Vec<Isometry3<f64>> {
+    let mut poses = carry(
+        Vector3::new(0.40, -0.2, 0.15),
+        Vector3::new(0.40, 0.2, 0.15),
+        s,
+    );
+    poses.extend(vec![*poses.last().unwrap(); 3]);
+    poses
+}
+
 #[test]
 fn a_stationary_trajectory_at_a_reachable_spot_succeeds_for_most_anchors() {
     let pick = TaskCriterion::shipped("pick-place").unwrap();
@@ -176,12 +187,7 @@ fn an_arm_that_falls_behind_finishes_late_when_allowed_to_catch_up() {
     // A 40 cm carry in 0.4 s: faster than the xArm7's joints can follow.
     let robot = Robot::load("xarm7").unwrap();
     let world = CollisionWorld::new(&robot, Vec::new());
-    let mut poses = carry(
-        Vector3::new(0.40, -0.2, 0.15),
-        Vector3::new(0.40, 0.2, 0.15),
-        0.4,
-    );
-    poses.extend(vec![*poses.last().unwrap(); 3]);
+    let poses = sideways_carry(0.4);
     let traj = Trajectory {
         poses: &poses,
         fps: 30.0,
@@ -304,12 +310,7 @@ fn labels_let_an_arm_slower_than_the_human_finish_late_and_keep_its_leg_postures
     // the duration again of it.
     let robot = Robot::load("xarm7").unwrap();
     let world = CollisionWorld::new(&robot, Vec::new());
-    let mut poses = carry(
-        Vector3::new(0.40, -0.2, 0.15),
-        Vector3::new(0.40, 0.2, 0.15),
-        0.8,
-    );
-    poses.extend(vec![*poses.last().unwrap(); 3]);
+    let poses = sideways_carry(0.8);
     let traj = Trajectory {
         poses: &poses,
         fps: 30.0,
