@@ -228,7 +228,7 @@ class Pair:
         env.sim.data.set_joint_qpos(env.cube.joints[0], np.concatenate([Rb @ np.asarray(o0[:3]) + pb, [q[3], q[0], q[1], q[2]]]))
         self.sim.forward()
         M, d = self.site_from_tcp()
-        # The arm's null space pulls toward psi's start posture, as psi's controller does.
+        # The controller starts from psi's start posture; each leg below sets its own null-space target.
         arm = robot.composite_controller.part_controllers["right"]
         arm.update_base_pose() if hasattr(arm, "update_base_pose") else None
         arm.update(force=True)
@@ -340,7 +340,7 @@ class Pair:
             if c:
                 return False, f"{c} at the trajectory's end"
             executed.append(self.object_pose())
-        # Dropped: the object left the fingers.
+        # Dropped: the object left the fingers (the weld holds it; this guards against a weld that did not take).
         Ro, po = self.object_pose()
         Rs, ps = self.site_pose()
         if np.linalg.norm(po - (ps - Rs @ G_R.T @ G_p)) > 0.05:
