@@ -21,12 +21,19 @@ attaches it rigidly), and the grip site follows the demonstrated object poses ti
 transform measured then; an arm still behind at the end has up to `catch_up` × the duration
 (psi's allowance) to come within the following tolerance of the last target.
 
-A pair succeeds when every leg of the approach ends within psi's tolerances of its target, the
-open gripper does not knock the standing object over (tilted past 30°), no two links touch
-(MuJoCo's meshes; it leaves parent and child out), no arm link touches the table or sinks into
-the object deeper than psi's graze (`graze_m`) nor the gripper the table, and the task criterion (the numbers in the scene line, psi's) holds on
-the object's simulated path. Each row of `--out` also keeps the carry's worst tracking error and
-each joint's top speed.
+The gripper (palm and fingers) passes through the standing object, as psi's does (its
+`touch_links`) and as the paper's Simulate abstracts the grasp ("the object becomes rigidly
+attached to the end-effector when the grasp pose is reached"): a grasp from the side through
+the object's axis sinks the Franka Hand's palm ~5 mm into a 3.3 cm-radius can, and from 50°
+above the palm meets the rim of a 22 cm one 5 cm before the grasp, which a rigid palm pushes
+over. `--gripper-pushes` makes the gripper a rigid body to the object instead (then the open
+gripper must not knock it over, tilted past 30°).
+
+A pair succeeds when every leg of the approach ends within psi's tolerances of its target, no
+two links touch (MuJoCo's meshes; it leaves parent and child out), no arm link touches the table
+or sinks into the object deeper than psi's graze (`graze_m`) nor the gripper the table, and the
+task criterion (the numbers in the scene line, psi's) holds on the object's simulated path. Each
+row of `--out` also keeps the carry's worst tracking error and each joint's top speed.
 
 Prints agreement and Cohen's kappa per task and overall, and the disagreements by the reason
 each side gives.
@@ -59,8 +66,9 @@ class Scene(Lift):
 
     TABLE_TOP = 0.8
 
-    def __init__(self, scene, base_drop=0.0, **kw):
+    def __init__(self, scene, base_drop=0.0, gripper_pushes=False, **kw):
         self.scene = scene
+        self.gripper_pushes = gripper_pushes
         # How far below the table top to put the robot model's root so that its base body
         # stands on the top (robosuite's arm models lift the base above their root).
         self.base_drop = base_drop
@@ -86,12 +94,16 @@ class Scene(Lift):
         self.model.equality.append(ET.Element("weld", attrib={
             "name": "attach", "body1": self.robots[0].gripper["right"].root_body,
             "body2": self.cube.root_body, "active": "false"}))
+        if not self.gripper_pushes:
+            for b in self.robots[0].gripper["right"].worldbody.iter("body"):
+                self.model.contact.append(ET.Element("exclude", attrib={
+                    "body1": b.get("name"), "body2": self.cube.root_body}))
 
     def _reset_internal(self):
         super(Lift, self)._reset_internal()
 
 
-def make_env(scene):
+def make_env(scene, gripper_pushes=False):
     ctrl = robosuite.load_composite_controller_config(controller="BASIC", robot=ROBOTS[scene["robot"]])
     arm = ctrl["body_parts"]["right"]
     arm.update(input_type="absolute", input_ref_frame="world")
@@ -99,10 +111,10 @@ def make_env(scene):
               has_offscreen_renderer=False, use_camera_obs=False, use_object_obs=False, control_freq=20,
               horizon=100000, ignore_done=True, hard_reset=False, initialization_noise=None, reward_shaping=False)
     # Built twice: once to measure where the model puts its base above its root.
-    probe = Scene(scene, **kw)
+    probe = Scene(scene, gripper_pushes=gripper_pushes, **kw)
     drop = probe.sim.data.body_xpos[probe.sim.model.body_name2id("robot0_base")][2] - Scene.TABLE_TOP
     probe.close()
-    return Scene(scene, base_drop=drop, **kw)
+    return Scene(scene, base_drop=drop, gripper_pushes=gripper_pushes, **kw)
 
 
 class Pair:
@@ -381,11 +393,13 @@ def check(c, executed, demo):
     raise SystemExit(f"no criterion for task {c['task']}")
 
 
-def scene_digest(scene, anchor):
-    """What robosuite's label of a pair depends on: the scene without psi's labels, and the anchor."""
+def scene_digest(scene, anchor, gripper_pushes):
+    """What robosuite's label of a pair depends on: the scene without psi's labels, the anchor,
+    and whether the gripper pushes the object."""
     import hashlib
     what = {k: v for k, v in scene.items() if k not in ("psi", "anchors")}
-    return hashlib.sha256(json.dumps([what, anchor], sort_keys=True).encode()).hexdigest()[:16]
+    key = [what, anchor] if gripper_pushes else [what, anchor, "gripper passes the object"]
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def kappa(a, b):
@@ -406,6 +420,9 @@ def main():
     ap.add_argument("--robosuite-labels", metavar="FILE",
                     help="take robosuite's label of each pair from an earlier --out of the same scenes "
                          "(robosuite's labels do not depend on psi's), simulating only the pairs it lacks")
+    ap.add_argument("--gripper-pushes", action="store_true",
+                    help="let the open gripper (palm and fingers) push the standing object, as a rigid body "
+                         "would, instead of passing it as psi's and the paper's grasp abstraction does")
     args = ap.parse_args()
     rows = []
     with open(args.scenes) as fh:
@@ -422,7 +439,7 @@ def main():
         env, pair = None, None
         for anchor, psi in zip(scene["anchors"], scene["psi"]):
             key = (scene["robot"], scene["task"], scene["seed"], anchor["index"])
-            digest = scene_digest(scene, anchor)
+            digest = scene_digest(scene, anchor, args.gripper_pushes)
             old = earlier.get(key)
             if old and old.get("scene", digest) != digest:
                 raise SystemExit(f"{args.robosuite_labels}: {key} was labelled on another scene")
@@ -430,7 +447,7 @@ def main():
                 ok, why = old["robosuite"], old["robosuite_reason"]
             else:
                 if env is None:
-                    env = make_env(scene)
+                    env = make_env(scene, gripper_pushes=args.gripper_pushes)
                     pair = Pair(env, scene)
                 ok, why = pair.run(anchor)
             carry = old.get("carry") if old else pair.carry
