@@ -370,16 +370,9 @@ fn list_topics(bag: &Path) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let mut topics: std::collections::BTreeMap<String, (String, u64)> = Default::default();
-    let ending = bag.read(&mut |m| {
-        topics
-            .entry(m.topic.to_string())
-            .or_insert_with(|| (m.type_name.to_string(), 0))
-            .1 += 1;
-        Ok(psi_ros::bag::Flow::Continue)
-    });
+    let ending = bag.topics();
     match ending {
-        Ok(end) => {
+        Ok((topics, end)) => {
             println!("{} ({})", bag.path().display(), bag.format().name());
             for (topic, (ty, n)) in &topics {
                 println!("  {n:>7}  {topic}  {ty}");

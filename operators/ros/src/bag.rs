@@ -5,15 +5,22 @@
 //! The format is told by the file's first bytes, not its name. A file cut short (its writer
 //! was killed) yields every message before the damage and says so in [`Ending`]; a file that is
 //! no bag is an error naming it.
+//!
+//! [`Bag::read_selected`] reads only the topics (or the first bytes of the messages) a reader
+//! asks for: an MCAP bag with a trustworthy index of uncompressed chunks (`mcap_index`) by
+//! reading those bytes where they lie, any other by reading it front to back.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::io::Read;
+use std::os::unix::fs::FileExt;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use mcap::records::Record;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
+use crate::mcap_index::{Channel, McapIndex, channel};
 use crate::msg::types;
 use crate::wire::Wire;
 
@@ -93,12 +100,27 @@ pub enum Ending {
     CutShort(String),
 }
 
+/// What a selective read ([`Bag::read_selected`]) wants of a topic's messages.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Want {
+    Skip,
+    /// The first bytes of each message, at most this many (a header, its stamp).
+    Prefix(usize),
+    Whole,
+}
+
+/// A bag's topics: name → (type, messages).
+pub type Topics = BTreeMap<String, (String, u64)>;
+
 /// A bag, ready to be read (as often as needed: each [`Bag::read`] starts at the beginning).
 #[derive(Clone, Debug)]
 pub struct Bag {
     path: PathBuf,
     files: Vec<PathBuf>,
     format: Format,
+    /// Where every message of each file lies, for an MCAP bag whose files all carry a complete
+    /// index of uncompressed chunks ([`crate::mcap_index`]); `None`: read front to back.
+    indexes: Option<Arc<Vec<McapIndex>>>,
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> BagError + '_ {
@@ -108,7 +130,7 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> BagError + '_ {
     }
 }
 
-fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+pub(crate) fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     let mut n = 0;
     while n < buf.len() {
         match r.read(&mut buf[n..]) {
@@ -187,21 +209,118 @@ impl Bag {
                     return Err(BagError::NotABag { path: f.clone() });
                 }
             }
+            let indexes = mcap_indexes(&files);
             return Ok(Bag {
                 path: path.to_path_buf(),
                 files,
                 format: Format::Rosbag2Mcap,
+                indexes,
             });
         }
         let format = sniff(path)?;
         if format == Format::Ros1 {
             ros1_check(path)?;
         }
+        let files = vec![path.to_path_buf()];
+        let indexes = (format == Format::Rosbag2Mcap)
+            .then(|| mcap_indexes(&files))
+            .flatten();
         Ok(Bag {
             path: path.to_path_buf(),
-            files: vec![path.to_path_buf()],
+            files,
             format,
+            indexes,
         })
+    }
+
+    /// Whether reads may go by the files' indexes (see [`Bag::read_selected`]).
+    pub fn indexed(&self) -> bool {
+        self.indexes.is_some()
+    }
+
+    /// Every topic with its type and message count: from the index where there is one, else by
+    /// reading the bag (how that read ended is returned beside them).
+    pub fn topics(&self) -> Result<(Topics, Ending), BagError> {
+        let mut topics = Topics::new();
+        let mut count = |topic: &str, type_name: &str| {
+            topics
+                .entry(topic.to_string())
+                .or_insert_with(|| (type_name.to_string(), 0))
+                .1 += 1;
+        };
+        if let Some(indexes) = &self.indexes {
+            for index in indexes.iter() {
+                for m in &index.messages {
+                    let c = &index.channels[&m.channel];
+                    count(&c.topic, &c.type_name);
+                }
+            }
+            return Ok((topics, Ending::Complete));
+        }
+        let ending = self.read(&mut |m| {
+            count(m.topic, m.type_name);
+            Ok(Flow::Continue)
+        })?;
+        Ok((topics, ending))
+    }
+
+    /// The messages `want` asks for (by topic and type), in file order, each whole or its first
+    /// bytes, to `f`. An indexed MCAP bag reads only those bytes (a survey of a 200 MB bag's
+    /// image stamps reads a few kilobytes); any other is read front to back and filtered.
+    pub fn read_selected(
+        &self,
+        want: &dyn Fn(&str, &str) -> Want,
+        f: &mut dyn FnMut(Message<'_>) -> Result<Flow, BagError>,
+    ) -> Result<Ending, BagError> {
+        let Some(indexes) = &self.indexes else {
+            return self.read(&mut |m| match want(m.topic, m.type_name) {
+                Want::Skip => Ok(Flow::Continue),
+                Want::Whole => f(m),
+                Want::Prefix(n) => f(Message {
+                    data: &m.data[..n.min(m.data.len())],
+                    ..m
+                }),
+            });
+        };
+        let mut buf = Vec::new();
+        for (file, index) in self.files.iter().zip(indexes.iter()) {
+            let handle = std::fs::File::open(file).map_err(io(file))?;
+            let wants: HashMap<u16, Want> = index
+                .channels
+                .iter()
+                .map(|(&id, c)| (id, want(&c.topic, &c.type_name)))
+                .collect();
+            for m in &index.messages {
+                let n = match wants[&m.channel] {
+                    Want::Skip => continue,
+                    Want::Whole => m.data_len,
+                    Want::Prefix(n) => m.data_len.min(n as u64),
+                };
+                let n = usize::try_from(n).map_err(|_| BagError::Damaged {
+                    path: file.clone(),
+                    reason: format!("a message of {n} bytes"),
+                })?;
+                if buf.len() < n {
+                    buf.resize(n, 0);
+                }
+                // A file changed since it was indexed: its bytes are no longer where they were.
+                handle
+                    .read_exact_at(&mut buf[..n], m.data_offset)
+                    .map_err(io(file))?;
+                let c = &index.channels[&m.channel];
+                let flow = f(Message {
+                    topic: &c.topic,
+                    type_name: &c.type_name,
+                    wire: c.wire,
+                    log_time_ns: m.log_time_ns,
+                    data: &buf[..n],
+                })?;
+                if flow == Flow::Stop {
+                    return Ok(Ending::Stopped);
+                }
+            }
+        }
+        Ok(Ending::Complete)
     }
 
     pub fn path(&self) -> &Path {
@@ -236,10 +355,14 @@ impl Bag {
     }
 }
 
-struct McapChannel {
-    topic: String,
-    type_name: String,
-    wire: Option<Wire>,
+/// Every file's index, or `None` if one of them has none.
+fn mcap_indexes(files: &[PathBuf]) -> Option<Arc<Vec<McapIndex>>> {
+    let limit = psi_operator::limits::max_record_bytes() as usize;
+    let indexes: Option<Vec<McapIndex>> = files
+        .iter()
+        .map(|f| crate::mcap_index::build(f, limit))
+        .collect();
+    indexes.map(Arc::new)
 }
 
 fn read_mcap(
@@ -251,7 +374,7 @@ fn read_mcap(
         .with_record_length_limit(psi_operator::limits::max_record_bytes() as usize);
     let mut linear = LinearReader::new_with_options(options);
     let mut schemas: HashMap<u16, String> = HashMap::new();
-    let mut channels: HashMap<u16, McapChannel> = HashMap::new();
+    let mut channels: HashMap<u16, Channel> = HashMap::new();
     let (mut eof, mut footer) = (false, false);
     let damaged = |reason: String| BagError::Damaged {
         path: path.to_path_buf(),
@@ -293,19 +416,8 @@ fn read_mcap(
                         schemas.insert(header.id, header.name);
                     }
                     Record::Channel(c) => {
-                        let type_name = schemas
-                            .get(&c.schema_id)
-                            .map(|s| types::normalize(s))
-                            .unwrap_or_default();
-                        let wire = (c.message_encoding == "cdr").then_some(Wire::Cdr);
-                        channels.insert(
-                            c.id,
-                            McapChannel {
-                                topic: c.topic,
-                                type_name,
-                                wire,
-                            },
-                        );
+                        let schema = schemas.get(&c.schema_id).map(String::as_str);
+                        channels.insert(c.id, channel(&c.topic, schema, &c.message_encoding));
                     }
                     Record::Message { header, data } => {
                         let Some(c) = channels.get(&header.channel_id) else {
@@ -573,6 +685,111 @@ mod tests {
         std::fs::write(dir.path().join("x_0.db3"), b"SQLite format 3\0").unwrap();
         let e = Bag::open(dir.path()).unwrap_err().to_string();
         assert!(e.contains("SQLite"), "{e}");
+    }
+
+    /// A small MCAP: three topics, the messages spread over several chunks compressed so.
+    fn mcap_file(path: &Path, compression: Option<mcap::Compression>) {
+        let mut w = mcap::WriteOptions::new()
+            .compression(compression)
+            .chunk_size(Some(64))
+            .create(std::io::BufWriter::new(
+                std::fs::File::create(path).unwrap(),
+            ))
+            .unwrap();
+        let mut ids = Vec::new();
+        for (topic, ty) in [
+            ("/a", "std_msgs/msg/String"),
+            ("/b", "sensor_msgs/msg/Image"),
+            ("/c", "x/msg/Y"),
+        ] {
+            let schema = w.add_schema(ty, "ros2msg", b"").unwrap();
+            ids.push(
+                w.add_channel(schema, topic, "cdr", &Default::default())
+                    .unwrap(),
+            );
+        }
+        for i in 0..12u32 {
+            let channel_id = ids[i as usize % 3];
+            let data: Vec<u8> = (0..(10 + i as u8 * 3)).map(|b| b ^ i as u8).collect();
+            let header = mcap::records::MessageHeader {
+                channel_id,
+                sequence: i,
+                log_time: 1_000 + u64::from(i),
+                publish_time: 0,
+            };
+            w.write_to_known_channel(&header, &data).unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    /// What a read hands over: (topic, type, log time, data).
+    fn selected(bag: &Bag) -> (Vec<(String, String, u64, Vec<u8>)>, Ending) {
+        let want = |topic: &str, _: &str| match topic {
+            "/a" => Want::Whole,
+            "/b" => Want::Prefix(5),
+            _ => Want::Skip,
+        };
+        let mut seen = Vec::new();
+        let ending = bag
+            .read_selected(&want, &mut |m| {
+                seen.push((
+                    m.topic.into(),
+                    m.type_name.into(),
+                    m.log_time_ns,
+                    m.data.to_vec(),
+                ));
+                Ok(Flow::Continue)
+            })
+            .unwrap();
+        (seen, ending)
+    }
+
+    #[test]
+    fn an_indexed_read_hands_over_what_the_front_to_back_read_does() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("plain.mcap");
+        mcap_file(&p, None);
+        let bag = Bag::open(&p).unwrap();
+        assert!(bag.indexed());
+        let linear = Bag {
+            indexes: None,
+            ..bag.clone()
+        };
+        let (by_index, ending) = selected(&bag);
+        assert_eq!((by_index.len(), ending), (8, Ending::Complete));
+        assert_eq!(selected(&linear), (by_index.clone(), Ending::Complete));
+        assert!(by_index.iter().all(|m| m.0 != "/b" || m.3.len() == 5));
+        assert_eq!(bag.topics().unwrap(), linear.topics().unwrap());
+        assert_eq!(
+            bag.topics().unwrap().0["/b"],
+            ("sensor_msgs/msg/Image".into(), 4)
+        );
+
+        // Compressed chunks are read front to back, to the same messages.
+        let z = dir.path().join("zstd.mcap");
+        mcap_file(&z, Some(mcap::Compression::Zstd));
+        let zbag = Bag::open(&z).unwrap();
+        assert!(!zbag.indexed());
+        assert_eq!(selected(&zbag), (by_index, Ending::Complete));
+    }
+
+    #[test]
+    fn a_file_its_index_does_not_describe_is_read_front_to_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("plain.mcap");
+        mcap_file(&p, None);
+        let bytes = std::fs::read(&p).unwrap();
+        let first = Bag::open(&p).unwrap().indexes.unwrap()[0].messages[0];
+        // The first message's record names another channel than its index says.
+        let mut moved = bytes.clone();
+        moved[first.data_offset as usize - 31 + 9] ^= 0x02;
+        std::fs::write(&p, &moved).unwrap();
+        assert!(!Bag::open(&p).unwrap().indexed());
+        // Cut short: no summary, so no index; the reader says where the file ends.
+        std::fs::write(&p, &bytes[..bytes.len() * 2 / 3]).unwrap();
+        let cut = Bag::open(&p).unwrap();
+        assert!(!cut.indexed());
+        assert!(matches!(selected(&cut).1, Ending::CutShort(_)));
     }
 
     #[test]

@@ -35,7 +35,7 @@ use psi_msgs::{CameraModel, EpisodeInfo};
 use serde::Deserialize;
 use serde::de::DeserializeOwned;
 
-use crate::bag::{Bag, BagError, Ending, Flow, Format, Message};
+use crate::bag::{Bag, BagError, Ending, Flow, Format, Message, Want};
 use crate::convert::{color_rgb8, compressed_depth_mm, compressed_rgb8, depth_mm, register_depth};
 use crate::msg::{
     CameraInfo, CompressedImage, Float32, Header, Header1, Header2, HeaderOnly, Image, TfMessage,
@@ -278,6 +278,15 @@ impl Survey {
         &self.depth.name
     }
 
+    /// The color and depth images, whole.
+    fn images(&self, topic: &str) -> Want {
+        if topic == self.color.name || topic == self.depth.name {
+            Want::Whole
+        } else {
+            Want::Skip
+        }
+    }
+
     /// The paired frames in stamp order, decoded, to `f`.
     pub fn frames(
         &self,
@@ -325,16 +334,12 @@ fn find_suffix(topics: &BTreeMap<String, (String, u64)>, suffix: &str) -> Option
 }
 
 fn list_topics(bag: &Bag) -> Result<BTreeMap<String, (String, u64)>, ImportError> {
-    let mut topics: BTreeMap<String, (String, u64)> = BTreeMap::new();
-    bag.read(&mut |m| {
-        let e = topics
-            .entry(m.topic.to_string())
-            .or_insert_with(|| (m.type_name.to_string(), 0));
-        e.1 += 1;
-        Ok(Flow::Continue)
-    })?;
-    Ok(topics)
+    Ok(bag.topics()?.0)
 }
+
+/// What the survey reads of a message: an image's first bytes (its header's stamp), the
+/// messages that carry intrinsics and extrinsics whole, nothing else.
+const HEADER_BYTES: usize = 4096;
 
 fn describe(topics: &BTreeMap<String, (String, u64)>) -> String {
     if topics.is_empty() {
@@ -480,7 +485,19 @@ fn survey<H: Header + DeserializeOwned>(
         topics,
         ..Seen::default()
     };
-    let ending = bag.read(&mut |m| {
+    let want = |topic: &str, type_name: &str| {
+        if topic == color.name || topic == depth.name {
+            Want::Prefix(HEADER_BYTES)
+        } else if topic == color_info_topic
+            || Some(topic) == depth_info_topic.as_deref()
+            || [types::TF_MESSAGE, types::TRANSFORM, types::FLOAT32].contains(&type_name)
+        {
+            Want::Whole
+        } else {
+            Want::Skip
+        }
+    };
+    let ending = bag.read_selected(&want, &mut |m| {
         if m.topic == color.name || m.topic == depth.name {
             let h: HeaderOnly<H> = decode(&bag, &m)?;
             let s = stamp_of(&h.header, &m);
@@ -546,7 +563,7 @@ fn survey<H: Header + DeserializeOwned>(
 fn probe<H: Header + DeserializeOwned>(s: &Survey) -> Result<(), ImportError> {
     let (color, depth) = s.pairs[s.episodes[0].1.start];
     let (mut color_done, mut depth_done) = (false, false);
-    s.bag.read(&mut |m| {
+    s.bag.read_selected(&|topic, _| s.images(topic), &mut |m| {
         let is_color = m.topic == s.color.name;
         if !is_color && m.topic != s.depth.name {
             return Ok(Flow::Continue);
@@ -1036,7 +1053,7 @@ fn frames<H: Header + DeserializeOwned>(
     let mut next = 0usize; // index into `wanted`
     let mut error: Option<ImportError> = None;
     let bag = &s.bag;
-    let result = bag.read(&mut |m| {
+    let result = bag.read_selected(&|topic, _| s.images(topic), &mut |m| {
         let is_color = m.topic == s.color.name;
         if !is_color && m.topic != s.depth.name {
             return Ok(Flow::Continue);

@@ -4,7 +4,8 @@
 //! rosbag2, or RealSense Viewer / `rs-record` into a `.bag` — brings them to psi here:
 //!
 //! * [`bag`]: bag files front to back — rosbag2 with MCAP storage and ROS 1 bags (bz2/lz4
-//!   chunks), the format told by the first bytes, a file cut short read up to the damage.
+//!   chunks), the format told by the first bytes, a file cut short read up to the damage —
+//!   or, for an MCAP file with a complete index, only the messages a reader asks for.
 //! * [`msg`] and [`wire`]: the ROS messages psi reads (`sensor_msgs` Image, CompressedImage,
 //!   CameraInfo; `tf2_msgs/TFMessage`; RealSense's extrinsics and depth unit), in both wire
 //!   formats: CDR (ROS 2) and ROS 1's.
@@ -35,6 +36,7 @@
 pub mod bag;
 pub mod convert;
 pub mod import;
+mod mcap_index;
 pub mod msg;
 pub mod operator;
 pub mod wire;
