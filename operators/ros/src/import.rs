@@ -337,8 +337,9 @@ fn list_topics(bag: &Bag) -> Result<BTreeMap<String, (String, u64)>, ImportError
     Ok(bag.topics()?.0)
 }
 
-/// What the survey reads of a message: an image's first bytes (its header's stamp), the
-/// messages that carry intrinsics and extrinsics whole, nothing else.
+/// How much of each image message the survey reads: its header (stamp and frame id) comes
+/// first. The survey reads the camera info, tf and RealSense option messages whole and no
+/// others.
 const HEADER_BYTES: usize = 4096;
 
 fn describe(topics: &BTreeMap<String, (String, u64)>) -> String {
