@@ -11,9 +11,11 @@
 //! Why a grid: a k-d tree's radius query descends through branches to reach the few leaves a
 //! 5 mm ball touches; a grid whose cells are about one radius wide finds them by arithmetic.
 //! Points are stored cell by cell, and cells in x order, so the cells a query covers along x
-//! are one contiguous run: 9 slices of memory per query (3 × 3 in y and z). Against kiddo's
-//! unsorted radius query, statistical outlier removal of a 4,905-point cloud (k = 30) takes
-//! 4.9 ms instead of 7.1 ms (`psi perceive bench`).
+//! are one contiguous run: 9 slices of memory per query (3 × 3 in y and z), each scanned
+//! without a branch per candidate (every candidate is written, the count moves on for those
+//! inside the radius). Against kiddo's unsorted radius query, statistical outlier removal of a
+//! 4,905-point cloud (k = 30) takes a little over half the time (`psi perceive bench`; figures
+//! in docs/benchmarks.md).
 
 use std::num::NonZero;
 
@@ -104,8 +106,10 @@ impl Grid {
             + f32::MIN_POSITIVE
     }
 
-    /// Calls `f(squared distance, index)` for every point within `r2` (squared) of `p`.
-    fn visit(&self, p: &Point, r2: f32, mut f: impl FnMut(f32, u32)) {
+    /// Writes (squared distance, index) of every point within `r2` (squared) of `p` to
+    /// `out[*len..]`, advancing `*len` (`out` grows as needed and never shrinks, so its
+    /// entries are not cleared for every query).
+    fn gather(&self, p: &Point, r2: f32, out: &mut Vec<(f32, u32)>, len: &mut usize) {
         let r = r2.sqrt();
         let span = |a: usize| {
             let lo = ((p[a] - r - self.origin[a]) * self.inv_h).floor();
@@ -123,15 +127,23 @@ impl Grid {
         for z in z0..=z1 {
             for y in y0..=y1 {
                 let row = (z * self.dims[1] + y) * self.dims[0];
-                let run = self.start[row + x0] as usize..self.start[row + x1 + 1] as usize;
-                for &(q, i) in &self.binned[run] {
+                let run =
+                    &self.binned[self.start[row + x0] as usize..self.start[row + x1 + 1] as usize];
+                // Every candidate is written and the length moves on only for those inside:
+                // a third of them are, in no pattern a branch predictor could learn.
+                if out.len() < *len + run.len() {
+                    out.resize(*len + run.len(), (0.0, 0));
+                }
+                let dst = &mut out[*len..*len + run.len()];
+                let mut n = 0;
+                for &(q, i) in run {
                     let d = (q[0] - p[0]) * (q[0] - p[0])
                         + (q[1] - p[1]) * (q[1] - p[1])
                         + (q[2] - p[2]) * (q[2] - p[2]);
-                    if d <= r2 {
-                        f(d, i);
-                    }
+                    dst[n] = (d, i);
+                    n += usize::from(d <= r2);
                 }
+                *len += n;
             }
         }
     }
@@ -198,27 +210,25 @@ impl Knn {
             (1.0 / self.grid.inv_h).powi(2)
         };
         let mut all2 = None;
-        loop {
-            self.scratch.clear();
-            let scratch = &mut self.scratch;
-            self.grid.visit(p, r2, |d, i| scratch.push((d, i)));
+        let found = loop {
+            let mut found = 0;
+            self.grid.gather(p, r2, &mut self.scratch, &mut found);
             let far2 = *all2.get_or_insert_with(|| self.grid.far2(p));
-            if self.scratch.len() >= k || r2 >= far2 {
-                break;
+            if found >= k || r2 >= far2 {
+                break found;
             }
             r2 = (r2 * 4.0).min(far2);
-        }
-        let kth = if self.scratch.len() > k {
+        };
+        let near = &mut self.scratch[..found];
+        let (kth, found) = if found > k {
             // Squared distances are ≥ 0, where an f32's bits order as its value does.
-            self.scratch
-                .select_nth_unstable_by_key(k - 1, |a| a.0.to_bits());
-            self.scratch.truncate(k);
-            self.scratch[k - 1].0
+            near.select_nth_unstable_by_key(k - 1, |a| a.0.to_bits());
+            (near[k - 1].0, k)
         } else {
-            self.scratch.iter().fold(0.0, |m, n| n.0.max(m))
+            (near.iter().fold(0.0, |m, n| n.0.max(m)), found)
         };
         self.radius2 = kth * MARGIN;
-        &self.scratch
+        &self.scratch[..found]
     }
 }
 
