@@ -75,6 +75,11 @@ fn print(r: &Results, report: &Path) {
         "\ncells: test successes/trials (validation); * differs from full PSI (same tracker) \
          on the test episodes, exact McNemar p < 0.05"
     );
+    let targets = psi_eval::report::against_targets(&r.rows, &r.tasks);
+    // The Markdown section without its heading and preamble: its list, as plain lines.
+    for line in targets.lines().filter(|l| l.trim_start().starts_with("- ")) {
+        println!("{}", line.replace("**", ""));
+    }
     println!(
         "{} policies trained, {:.0} s; report: {}",
         r.policies.len(),

@@ -340,6 +340,8 @@ fn the_laptop_pipeline_writes_a_report_whose_numbers_are_computed_and_repeat_wit
         "-trajectory.png",
         "pictures/success-ablation.png",
         "## Grasp head",
+        "## Against the targets",
+        "- **Full PSI (model)** against the paper's rates",
     ] {
         assert!(md.contains(h), "report.md has no `{h}`");
     }

@@ -354,6 +354,128 @@ fn cell(c: Option<&crate::experiment::Cell>) -> String {
     s
 }
 
+/// The paper's real-robot success rates of full PSI per task (its Table 1, xArm7, 20 trials
+/// each): what the evaluation issue asks full PSI (model-based) to reach in simulation.
+const PAPER_RATES: [(&str, f64); 4] = [
+    ("pick-place", 0.80),
+    ("pour", 0.65),
+    ("stir", 1.00),
+    ("draw", 0.60),
+];
+
+/// The paired test's level for "significantly".
+const SIGNIFICANT: f64 = 0.05;
+
+fn listed(tasks: &[&str]) -> String {
+    if tasks.is_empty() {
+        "none".into()
+    } else {
+        tasks.join(", ")
+    }
+}
+
+/// What the ablation table says of full PSI against the paper's rates, the two ablations it
+/// should beat and test-time simulation, per tracker, counted from the rows (numerically, and
+/// by the exact McNemar test where it says the two differ): the report says where a target is
+/// missed rather than leaving the reader to find it in the table.
+pub fn against_targets(rows: &[crate::experiment::Row], tasks: &[String]) -> String {
+    let mut s = String::new();
+    let ablation = |method: &str, tracker: &str| {
+        rows.iter()
+            .find(|r| r.table == "ablation" && r.method == method && r.tracker == tracker)
+    };
+    let mut trackers: Vec<&str> = Vec::new();
+    for r in rows
+        .iter()
+        .filter(|r| r.table == "ablation" && r.method == "full PSI")
+    {
+        if !trackers.contains(&r.tracker.as_str()) {
+            trackers.push(&r.tracker);
+        }
+    }
+    for tracker in trackers {
+        let Some(full) = ablation("full PSI", tracker) else {
+            continue;
+        };
+        let rate = |c: &crate::experiment::Cell| c.successes as f64 / c.trials.max(1) as f64;
+        let (mut at, mut below) = (Vec::new(), Vec::new());
+        for (task, paper) in PAPER_RATES {
+            if let Some(c) = full.tasks.get(task) {
+                if rate(c) >= paper {
+                    at.push(task);
+                } else {
+                    below.push(format!(
+                        "{task} ({:.0} % against {:.0} %)",
+                        100.0 * rate(c),
+                        100.0 * paper
+                    ));
+                }
+            }
+        }
+        let _ = writeln!(
+            s,
+            "- **Full PSI ({tracker})** against the paper's rates (80 / 65 / 100 / 60 %): at or above on {}; below on {}.",
+            listed(&at),
+            if below.is_empty() {
+                "none".into()
+            } else {
+                below.join(", ")
+            }
+        );
+        for (method, full_should_lead) in [
+            ("naive grasp", true),
+            ("no trajectory filtering", true),
+            ("test-time simulation", false),
+        ] {
+            let Some(other) = ablation(method, tracker) else {
+                continue;
+            };
+            let (mut ahead, mut significant) = (Vec::new(), Vec::new());
+            for task in tasks {
+                let (Some(f), Some(o)) = (full.tasks.get(task), other.tasks.get(task)) else {
+                    continue;
+                };
+                // Ahead: the row that should lead has more successes over the same episodes.
+                let (lead, trail) = if full_should_lead { (f, o) } else { (o, f) };
+                if lead.successes > trail.successes {
+                    ahead.push(task.as_str());
+                    if o.vs_full_psi
+                        .as_ref()
+                        .is_some_and(|p| p.p_value < SIGNIFICANT)
+                    {
+                        significant.push(task.as_str());
+                    }
+                }
+            }
+            let what = if full_should_lead {
+                format!("full PSI ahead of {method}")
+            } else {
+                format!("{method} ahead of full PSI")
+            };
+            let _ = writeln!(
+                s,
+                "  - {what} on {} of {} tasks ({}); by the paired test on {}.",
+                ahead.len(),
+                tasks.len(),
+                listed(&ahead),
+                listed(&significant)
+            );
+        }
+    }
+    if !s.is_empty() {
+        s.insert_str(
+            0,
+            "## Against the targets
+
+The evaluation issue asks full PSI (model-based) to reach the paper's rates and to lead naive grasp and no filtering on at least 3 of 4 tasks, and test-time simulation to lead full PSI on at least 2; counted here from the test split.
+
+",
+        );
+        s.push('\n');
+    }
+    s
+}
+
 /// The Markdown report.
 pub fn markdown(r: &Results, out: &Path, pictures: &[(String, String, String)]) -> String {
     let mut s = String::new();
@@ -437,6 +559,7 @@ pub fn markdown(r: &Results, out: &Path, pictures: &[(String, String, String)]) 
         s,
         "Cells: **successes/trials on the test split** (episodes nobody tuned on) with the 95 % Wilson interval; *val*: the validation split (which tuning looked at); *+w/−l p*: against full PSI with the same tracker over the same test episodes, the episodes only this row / only full PSI succeeded on and the exact McNemar p-value; *by the head* (test-time simulation rows): the same against the row's own policy selecting by its grasp head; *prefiltered* (embodiments): on the test episodes whose trajectory Simulate keeps on the ablation's robot, as the paper filters them before comparing embodiments. *discarded*: training trajectories Simulate discarded, of those available, per task in column order.\n"
     );
+    s.push_str(&against_targets(&r.rows, &r.tasks));
     if !r.test_time_simulation.is_empty() {
         let _ = writeln!(
             s,
@@ -706,6 +829,76 @@ fn remove_stale_pictures(dir: &Path, written: &[(String, String, String)]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::experiment::{Cell, Row};
+    use crate::stats::{Paired, Rate};
+
+    fn row(method: &str, successes: [usize; 4], p: Option<[f64; 4]>) -> Row {
+        let tasks = ["pick-place", "pour", "stir", "draw"];
+        Row {
+            table: "ablation".into(),
+            method: method.into(),
+            tracker: "model".into(),
+            robot: "xarm7".into(),
+            tasks: tasks
+                .iter()
+                .enumerate()
+                .map(|(i, t)| {
+                    let cell = Cell {
+                        successes: successes[i],
+                        trials: 20,
+                        interval: [0.0, 1.0],
+                        validation: Rate::new(8, 8),
+                        vs_full_psi: p.map(|p| Paired {
+                            wins: 0,
+                            losses: 0,
+                            episodes: 20,
+                            p_value: p[i],
+                        }),
+                        vs_grasp_head: None,
+                        prefiltered: None,
+                        discarded: 0,
+                        training_demos: 12,
+                    };
+                    (t.to_string(), cell)
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn the_report_says_which_targets_the_test_split_misses() {
+        let tasks: Vec<String> = ["pick-place", "pour", "stir", "draw"]
+            .map(String::from)
+            .into();
+        let rows = [
+            row("full PSI", [19, 16, 16, 19], None),
+            row(
+                "naive grasp",
+                [20, 10, 11, 8],
+                Some([1.0, 0.07, 0.06, 0.001]),
+            ),
+            row(
+                "no trajectory filtering",
+                [19, 15, 16, 10],
+                Some([1.0, 1.0, 1.0, 0.004]),
+            ),
+            row(
+                "test-time simulation",
+                [20, 19, 16, 20],
+                Some([1.0, 0.25, 1.0, 1.0]),
+            ),
+        ];
+        let s = against_targets(&rows, &tasks);
+        assert!(
+            s.contains("at or above on pick-place, pour, draw; below on stir (80 % against 100 %)"),
+            "{s}"
+        );
+        assert!(s.contains("full PSI ahead of naive grasp on 3 of 4 tasks (pour, stir, draw); by the paired test on draw."), "{s}");
+        assert!(s.contains("full PSI ahead of no trajectory filtering on 2 of 4 tasks (pour, draw); by the paired test on draw."), "{s}");
+        assert!(s.contains("test-time simulation ahead of full PSI on 3 of 4 tasks (pick-place, pour, draw); by the paired test on none."), "{s}");
+        // No full PSI row, nothing to say.
+        assert!(against_targets(&rows[1..], &tasks).is_empty());
+    }
 
     #[test]
     fn an_earlier_reports_pictures_are_removed_and_this_ones_kept() {
