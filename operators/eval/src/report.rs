@@ -354,8 +354,9 @@ fn cell(c: Option<&crate::experiment::Cell>) -> String {
     s
 }
 
-/// The paper's real-robot success rates of full PSI per task (its Table 1, xArm7, 20 trials
-/// each): what the evaluation issue asks full PSI (model-based) to reach in simulation.
+/// The paper's real-robot success rates of full PSI per task (its ablation table, "Ours (FP)":
+/// 16, 13, 20 and 12 of 20 trials on the xArm7): what the evaluation issue asks full PSI
+/// (model-based) to reach in simulation.
 const PAPER_RATES: [(&str, f64); 4] = [
     ("pick-place", 0.80),
     ("pour", 0.65),
