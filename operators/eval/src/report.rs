@@ -426,7 +426,7 @@ pub fn against_targets(rows: &[crate::experiment::Row], tasks: &[String]) -> Str
         for (method, full_should_lead) in [
             ("naive grasp", true),
             ("no trajectory filtering", true),
-            ("test-time simulation", false),
+            (crate::experiment::TTS, false),
         ] {
             let Some(other) = ablation(method, tracker) else {
                 continue;

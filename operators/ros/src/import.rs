@@ -333,10 +333,6 @@ fn find_suffix(topics: &BTreeMap<String, (String, u64)>, suffix: &str) -> Option
     found.next().is_none().then(|| first.clone())
 }
 
-fn list_topics(bag: &Bag) -> Result<BTreeMap<String, (String, u64)>, ImportError> {
-    Ok(bag.topics()?.0)
-}
-
 /// How much of each image message the survey reads: its header (stamp and frame id) comes
 /// first. The survey reads the camera info, tf and RealSense option messages whole and no
 /// others.
@@ -441,7 +437,7 @@ fn survey<H: Header + DeserializeOwned>(
     bag: Bag,
     config: &ImportConfig,
 ) -> Result<Survey, ImportError> {
-    let topics = list_topics(&bag)?;
+    let topics = bag.topics()?.0;
     let t = &config.topics;
     let color = resolve_stream(
         &bag,
