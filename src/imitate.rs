@@ -237,7 +237,7 @@ fn run_train(a: TrainArgs) -> Result<(), CliError> {
     let last = |f: fn(&psi_imitate::train::EpochLoss) -> Option<f64>| {
         trained.info.history.iter().rev().find_map(f)
     };
-    let predictor = Predictor::new(trained.policy, trained.info.clone());
+    let predictor = Predictor::new(trained.policy, trained.info.clone())?;
     let report = if test.samples.is_empty() {
         None
     } else {
@@ -325,8 +325,8 @@ fn bench(
         b.head_epoch_ms
     );
     println!(
-        "  inference, one observation               {:>9.1} ms",
-        b.inference_ms
+        "  inference, one observation, one core     {:>9.1} ms   (through burn: {:.1} ms)",
+        b.inference_ms, b.inference_burn_ms
     );
     println!(
         "  task schedule (1000 + 500 epochs, {} demos): {:.0} s estimated",

@@ -4,7 +4,9 @@
 //! * a full-network step (forward + backward + AdamW) on a batch, on every core (the two
 //!   ResNets side by side, `crate::branches`) → `train_samples_per_s`;
 //! * the frozen stage: the encoder's features of `demos` samples once, then grasp-head epochs;
-//! * one observation through the whole network in inference mode, on one core → `inference_ms`;
+//! * one observation through the whole network in inference mode, on one core, as
+//!   [`crate::infer::Predictor`] runs it: compiled for the CPU ([`crate::cpu`]) on the CPU
+//!   backend → `inference_ms`; through burn's operations → `inference_burn_ms`;
 //!
 //! and from them the time of the paper's task schedule on `demos` demonstrations.
 
@@ -14,6 +16,7 @@ use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor};
 use serde::Serialize;
 
+use crate::cpu::CpuPolicy;
 use crate::net::{Policy, PolicyConfig, WAYPOINTS};
 use crate::train::{
     Loss, OptimConfig, Schedule, Tensors, adamw, epoch_full, epoch_head, frozen_features,
@@ -32,8 +35,10 @@ pub struct TrainBench {
     pub frozen_features_ms: f64,
     /// One grasp-head epoch on cached features.
     pub head_epoch_ms: f64,
-    /// One observation, inference mode, on one thread (median of 10).
+    /// One observation, inference mode, on one thread, as the predictor runs it (median of 10).
     pub inference_ms: f64,
+    /// The same through burn's operations (what the predictor runs on a GPU backend).
+    pub inference_burn_ms: f64,
     /// The task schedule (1000 + 500 epochs) on `batch` demonstrations, estimated from the above.
     pub task_schedule_s: f64,
 }
@@ -104,23 +109,42 @@ pub fn run(cfg: &PolicyConfig, batch: usize, steps: usize, device: &Device) -> T
     // The goal is per observation on one core: the inference runs on a pool of one thread.
     let infer = policy.valid();
     let one = random(1, cfg, device);
-    let observe = || {
-        let _ = infer
-            .forward(one.image.clone(), one.mask.clone(), one.goal.clone())
-            .0
-            .into_data();
-        let mut inf = Vec::new();
-        for _ in 0..10 {
-            let t = Instant::now();
-            let (tr, g) = infer.forward(one.image.clone(), one.mask.clone(), one.goal.clone());
-            let _ = (tr.into_data(), g.into_data());
-            inf.push(t.elapsed().as_secs_f64());
-        }
-        median(inf)
+    let median_of_10 = |f: &(dyn Fn() + Sync)| {
+        f();
+        median(
+            (0..10)
+                .map(|_| {
+                    let t = Instant::now();
+                    f();
+                    t.elapsed().as_secs_f64()
+                })
+                .collect(),
+        )
     };
-    let inference_s = match rayon::ThreadPoolBuilder::new().num_threads(1).build() {
-        Ok(pool) => pool.install(observe),
-        Err(_) => observe(),
+    let through_burn = || {
+        let (tr, g) = infer.forward(one.image.clone(), one.mask.clone(), one.goal.clone());
+        let _ = (tr.into_data(), g.into_data());
+    };
+    let compiled = (*device == crate::device())
+        .then(|| CpuPolicy::compile(&infer, cfg.width, cfg.height).ok())
+        .flatten();
+    let values = |t: &Tensor<4>| t.to_data().try_to_vec::<f32>().unwrap_or_default();
+    let (image, mask) = (values(&one.image), values(&one.mask));
+    let through_compiled = || {
+        if let Some(c) = &compiled {
+            let _ = std::hint::black_box(c.forward(&image, &mask, [0.4, 0.6]));
+        }
+    };
+    let one_core =
+        |f: &(dyn Fn() + Sync)| match rayon::ThreadPoolBuilder::new().num_threads(1).build() {
+            Ok(pool) => pool.install(|| median_of_10(f)),
+            Err(_) => median_of_10(f),
+        };
+    let inference_burn_s = one_core(&through_burn);
+    let inference_s = if compiled.is_some() {
+        one_core(&through_compiled)
+    } else {
+        inference_burn_s
     };
     let task = Schedule::task();
     let task_s =
@@ -135,6 +159,7 @@ pub fn run(cfg: &PolicyConfig, batch: usize, steps: usize, device: &Device) -> T
         frozen_features_ms: frozen_s * 1e3,
         head_epoch_ms: head_s * 1e3,
         inference_ms: inference_s * 1e3,
+        inference_burn_ms: inference_burn_s * 1e3,
         task_schedule_s: task_s,
     }
 }

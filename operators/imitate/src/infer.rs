@@ -1,11 +1,15 @@
 //! Inference: one observation (first frame, mask, goal point) → the predicted trajectory and
 //! grasp probabilities.
+//!
+//! On the CPU a [`Predictor`] runs the policy compiled by [`crate::cpu`] (batch norms folded,
+//! no tensor library between the products, one core); on a GPU backend, burn's forward.
 
 use crate::ImitateError;
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor, TensorData};
 
+use crate::cpu::CpuPolicy;
 use crate::dataset::resize_observation;
 use crate::net::{Policy, WAYPOINTS};
 use crate::train::observation_values;
@@ -25,6 +29,8 @@ pub struct Predictor {
     pub policy: Policy,
     pub info: CheckpointInfo,
     device: Device,
+    /// The policy compiled for the CPU, when `device` is the CPU.
+    compiled: Option<CpuPolicy>,
 }
 
 impl Predictor {
@@ -36,10 +42,9 @@ impl Predictor {
     /// [`Predictor::load`] on `device` (see [`crate::device_named`]).
     pub fn load_on(path: &Path, device: Device) -> Result<Predictor, TrainError> {
         let (policy, info) = load_policy(path, &device)?;
-        Ok(Predictor {
-            policy,
-            info,
-            device,
+        Predictor::on(policy, info, device).map_err(|e| TrainError::Checkpoint {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
         })
     }
 
@@ -55,19 +60,28 @@ impl Predictor {
         device: Device,
     ) -> Result<Predictor, TrainError> {
         let (policy, info) = load_policy_bytes(bytes, Path::new(name), &device)?;
+        Predictor::on(policy, info, device).map_err(|e| TrainError::Checkpoint {
+            path: Path::new(name).to_path_buf(),
+            reason: e.to_string(),
+        })
+    }
+
+    /// A policy trained in this process, on the CPU.
+    pub fn new(policy: Policy, info: CheckpointInfo) -> Result<Predictor, ImitateError> {
+        Predictor::on(policy, info, crate::device())
+    }
+
+    fn on(policy: Policy, info: CheckpointInfo, device: Device) -> Result<Predictor, ImitateError> {
+        let c = &info.config.policy;
+        let compiled = (device == crate::device())
+            .then(|| CpuPolicy::compile(&policy, c.width, c.height))
+            .transpose()?;
         Ok(Predictor {
             policy,
             info,
             device,
+            compiled,
         })
-    }
-
-    pub fn new(policy: Policy, info: CheckpointInfo) -> Predictor {
-        Predictor {
-            policy,
-            info,
-            device: crate::device(),
-        }
     }
 
     /// `rgb` (`w × h × 3`), `mask` (`w × h`, non-zero = object), goal in pixels of that image.
@@ -94,18 +108,20 @@ impl Predictor {
         let (img, m) = resize_observation(rgb, mask, w, h, c.width, c.height)
             .ok_or_else(|| ImitateError::Observation("image size mismatch".into()))?;
         let (img, m) = observation_values(&img, &m, c.width, c.height);
+        let goal = crate::net::image_fraction([goal_px[0] as f64, goal_px[1] as f64], w, h);
+        if let Some(compiled) = &self.compiled {
+            let (t, g) = compiled.forward(&img, &m, goal)?;
+            return Ok(Prediction {
+                waypoints: std::array::from_fn(|i| std::array::from_fn(|k| t[i * 6 + k])),
+                grasp_probabilities: g.iter().map(|&l| 1.0 / (1.0 + (-l).exp())).collect(),
+            });
+        }
         let image = Tensor::from_data(
             TensorData::new(img, [1, 3, c.height, c.width]),
             &self.device,
         );
         let mask = Tensor::from_data(TensorData::new(m, [1, 1, c.height, c.width]), &self.device);
-        let goal = Tensor::from_data(
-            TensorData::new(
-                crate::net::image_fraction([goal_px[0] as f64, goal_px[1] as f64], w, h).to_vec(),
-                [1, 2],
-            ),
-            &self.device,
-        );
+        let goal = Tensor::from_data(TensorData::new(goal.to_vec(), [1, 2]), &self.device);
         let (t, g) = self.policy.forward(image, mask, goal);
         let t: Vec<f32> = t
             .into_data()

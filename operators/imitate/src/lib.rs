@@ -4,6 +4,7 @@ pub mod adamw;
 pub mod bench;
 pub mod branches;
 pub mod conv;
+pub mod cpu;
 pub mod dataset;
 pub mod error;
 pub mod eval;

@@ -124,12 +124,12 @@ impl Default for PolicyConfig {
 /// convolution where the shape changes).
 #[derive(Module, Debug)]
 pub struct BasicBlock {
-    conv1: Conv2d,
-    bn1: BatchNorm,
-    conv2: Conv2d,
-    bn2: BatchNorm,
-    downsample: Option<(Conv2d, BatchNorm)>,
-    relu: Relu,
+    pub(crate) conv1: Conv2d,
+    pub(crate) bn1: BatchNorm,
+    pub(crate) conv2: Conv2d,
+    pub(crate) bn2: BatchNorm,
+    pub(crate) downsample: Option<(Conv2d, BatchNorm)>,
+    pub(crate) relu: Relu,
 }
 
 fn conv(cin: usize, cout: usize, k: usize, stride: usize, pad: usize, device: &Device) -> Conv2d {
@@ -176,12 +176,12 @@ impl BasicBlock {
 /// (64, 128, 256, 512 channels), global average pooling.
 #[derive(Module, Debug)]
 pub struct ResNet18 {
-    stem: Conv2d,
-    stem_bn: BatchNorm,
-    pool: MaxPool2d,
-    blocks: Vec<BasicBlock>,
-    avg: AdaptiveAvgPool2d,
-    relu: Relu,
+    pub(crate) stem: Conv2d,
+    pub(crate) stem_bn: BatchNorm,
+    pub(crate) pool: MaxPool2d,
+    pub(crate) blocks: Vec<BasicBlock>,
+    pub(crate) avg: AdaptiveAvgPool2d,
+    pub(crate) relu: Relu,
 }
 
 impl ResNet18 {
@@ -229,10 +229,10 @@ impl ResNet18 {
 /// Two linear layers with ReLU, then a linear output (a decoder head).
 #[derive(Module, Debug)]
 pub struct Head {
-    l1: Linear,
-    l2: Linear,
-    out: Linear,
-    relu: Relu,
+    pub(crate) l1: Linear,
+    pub(crate) l2: Linear,
+    pub(crate) out: Linear,
+    pub(crate) relu: Relu,
 }
 
 impl Head {
@@ -270,13 +270,13 @@ impl Head {
 /// Everything before the heads: image and mask features, the goal embedding, the fuser.
 #[derive(Module, Debug)]
 pub struct Encoder {
-    rgb: ResNet18,
-    mask: ResNet18,
-    goal: Linear,
-    goal_relative_to_mask: bool,
-    fuse1: Linear,
-    fuse2: Linear,
-    relu: Relu,
+    pub(crate) rgb: ResNet18,
+    pub(crate) mask: ResNet18,
+    pub(crate) goal: Linear,
+    pub(crate) goal_relative_to_mask: bool,
+    pub(crate) fuse1: Linear,
+    pub(crate) fuse2: Linear,
+    pub(crate) relu: Relu,
 }
 
 impl Encoder {

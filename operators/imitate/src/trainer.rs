@@ -726,7 +726,7 @@ mod tests {
         let g1 = t.info.history.last().unwrap().grasp.unwrap();
         assert!(g1 < 0.1 && g1 < g0 / 4.0, "L_grasp {g0} → {g1}");
         // And the network says so on its own inputs.
-        let p = crate::infer::Predictor::new(t.policy, t.info);
+        let p = crate::infer::Predictor::new(t.policy, t.info).unwrap();
         for s in &ds.samples {
             let goal = [s.goal[0] * 32.0, s.goal[1] * 24.0];
             let out = p.predict(&s.image, &s.mask, 32, 24, goal).unwrap();
@@ -758,7 +758,7 @@ mod tests {
             Start::Fresh,
             None,
         );
-        let p = crate::infer::Predictor::new(t.policy, t.info);
+        let p = crate::infer::Predictor::new(t.policy, t.info).unwrap();
         let laplace = |f: f32| (f + 1.0) / (3.0 + 2.0);
         let want = [laplace(1.0), laplace(2.0), laplace(1.0), laplace(2.0)];
         for s in &ds.samples {
@@ -781,6 +781,7 @@ mod tests {
         );
         let s = &ds.samples[1];
         let before = crate::infer::Predictor::new(t.policy, t.info.clone())
+            .unwrap()
             .predict(&s.image, &s.mask, 32, 24, [10.0, 12.0])
             .unwrap();
         let loaded = crate::infer::Predictor::load(dir.path()).unwrap();
