@@ -26,11 +26,15 @@ pub struct Prediction {
 
 /// A loaded policy, ready to predict.
 pub struct Predictor {
-    pub policy: Policy,
     pub info: CheckpointInfo,
-    device: Device,
-    /// The policy compiled for the CPU, when `device` is the CPU.
-    compiled: Option<CpuPolicy>,
+    model: Model,
+}
+
+/// What a prediction runs: the compiled policy on the CPU (burn's copy of the weights is
+/// dropped: a policy is 88 MB of them), burn's network on a GPU backend.
+enum Model {
+    Cpu(Box<CpuPolicy>),
+    Burn { policy: Box<Policy>, device: Device },
 }
 
 impl Predictor {
@@ -71,17 +75,29 @@ impl Predictor {
         Predictor::on(policy, info, crate::device())
     }
 
+    /// A predictor that runs burn's network on the CPU, as on a GPU backend (for tests).
+    #[cfg(test)]
+    pub(crate) fn through_burn(policy: Policy, info: CheckpointInfo) -> Predictor {
+        Predictor {
+            info,
+            model: Model::Burn {
+                policy: Box::new(policy),
+                device: crate::device(),
+            },
+        }
+    }
+
     fn on(policy: Policy, info: CheckpointInfo, device: Device) -> Result<Predictor, ImitateError> {
         let c = &info.config.policy;
-        let compiled = (device == crate::device())
-            .then(|| CpuPolicy::compile(&policy, c.width, c.height))
-            .transpose()?;
-        Ok(Predictor {
-            policy,
-            info,
-            device,
-            compiled,
-        })
+        let model = if device == crate::device() {
+            Model::Cpu(Box::new(CpuPolicy::compile(&policy, c.width, c.height)?))
+        } else {
+            Model::Burn {
+                policy: Box::new(policy),
+                device,
+            }
+        };
+        Ok(Predictor { info, model })
     }
 
     /// `rgb` (`w × h × 3`), `mask` (`w × h`, non-zero = object), goal in pixels of that image.
@@ -109,20 +125,20 @@ impl Predictor {
             .ok_or_else(|| ImitateError::Observation("image size mismatch".into()))?;
         let (img, m) = observation_values(&img, &m, c.width, c.height);
         let goal = crate::net::image_fraction([goal_px[0] as f64, goal_px[1] as f64], w, h);
-        if let Some(compiled) = &self.compiled {
-            let (t, g) = compiled.forward(&img, &m, goal)?;
-            return Ok(Prediction {
-                waypoints: std::array::from_fn(|i| std::array::from_fn(|k| t[i * 6 + k])),
-                grasp_probabilities: g.iter().map(|&l| 1.0 / (1.0 + (-l).exp())).collect(),
-            });
-        }
-        let image = Tensor::from_data(
-            TensorData::new(img, [1, 3, c.height, c.width]),
-            &self.device,
-        );
-        let mask = Tensor::from_data(TensorData::new(m, [1, 1, c.height, c.width]), &self.device);
-        let goal = Tensor::from_data(TensorData::new(goal.to_vec(), [1, 2]), &self.device);
-        let (t, g) = self.policy.forward(image, mask, goal);
+        let (policy, device) = match &self.model {
+            Model::Cpu(compiled) => {
+                let (t, g) = compiled.forward(&img, &m, goal)?;
+                return Ok(Prediction {
+                    waypoints: std::array::from_fn(|i| std::array::from_fn(|k| t[i * 6 + k])),
+                    grasp_probabilities: g.iter().map(|&l| 1.0 / (1.0 + (-l).exp())).collect(),
+                });
+            }
+            Model::Burn { policy, device } => (policy, device),
+        };
+        let image = Tensor::from_data(TensorData::new(img, [1, 3, c.height, c.width]), device);
+        let mask = Tensor::from_data(TensorData::new(m, [1, 1, c.height, c.width]), device);
+        let goal = Tensor::from_data(TensorData::new(goal.to_vec(), [1, 2]), device);
+        let (t, g) = policy.forward(image, mask, goal);
         let t: Vec<f32> = t
             .into_data()
             .try_to_vec::<f32>()

@@ -780,10 +780,28 @@ mod tests {
             Some(dir.path()),
         );
         let s = &ds.samples[1];
-        let before = crate::infer::Predictor::new(t.policy, t.info.clone())
+        let before = crate::infer::Predictor::new(t.policy.clone(), t.info.clone())
             .unwrap()
             .predict(&s.image, &s.mask, 32, 24, [10.0, 12.0])
             .unwrap();
+        // burn's network, what a GPU backend runs, predicts the same to float rounding.
+        let burns = crate::infer::Predictor::through_burn(t.policy, t.info.clone())
+            .predict(&s.image, &s.mask, 32, 24, [10.0, 12.0])
+            .unwrap();
+        let pairs = (burns.waypoints.iter().flatten())
+            .zip(before.waypoints.iter().flatten())
+            .chain(
+                burns
+                    .grasp_probabilities
+                    .iter()
+                    .zip(&before.grasp_probabilities),
+            );
+        for (b, c) in pairs {
+            assert!(
+                (b - c).abs() <= 1e-5 * b.abs().max(1.0),
+                "burn's {b}, compiled {c}"
+            );
+        }
         let loaded = crate::infer::Predictor::load(dir.path()).unwrap();
         assert_eq!(
             loaded
