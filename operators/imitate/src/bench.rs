@@ -125,14 +125,19 @@ pub fn run(cfg: &PolicyConfig, batch: usize, steps: usize, device: &Device) -> T
         let (tr, g) = infer.forward(one.image.clone(), one.mask.clone(), one.goal.clone());
         let _ = (tr.into_data(), g.into_data());
     };
+    // The compiled pass and the same observation's values, where the predictor would run it.
+    let values = |t: &Tensor<4>| t.to_data().try_to_vec::<f32>().ok();
     let compiled = (*device == crate::device())
-        .then(|| CpuPolicy::compile(&infer, cfg.width, cfg.height).ok())
+        .then(|| {
+            let c = CpuPolicy::compile(&infer, cfg.width, cfg.height).ok()?;
+            let (image, mask) = (values(&one.image)?, values(&one.mask)?);
+            c.forward(&image, &mask, [0.4, 0.6]).ok()?;
+            Some((c, image, mask))
+        })
         .flatten();
-    let values = |t: &Tensor<4>| t.to_data().try_to_vec::<f32>().unwrap_or_default();
-    let (image, mask) = (values(&one.image), values(&one.mask));
     let through_compiled = || {
-        if let Some(c) = &compiled {
-            let _ = std::hint::black_box(c.forward(&image, &mask, [0.4, 0.6]));
+        if let Some((c, image, mask)) = &compiled {
+            let _ = std::hint::black_box(c.forward(image, mask, [0.4, 0.6]));
         }
     };
     let one_core =

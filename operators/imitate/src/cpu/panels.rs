@@ -67,7 +67,7 @@ pub fn multiply_add(
     );
     #[cfg(target_arch = "x86_64")]
     // SAFETY: the CPU has AVX2 and FMA (checked above), and the sizes checked above are
-    // the ones `kernel` indexes within.
+    // the ones `avx2::multiply_add` and its blocks index within.
     unsafe {
         avx2::multiply_add(panels, c_out, depth, columns, n, out)
     }
