@@ -76,14 +76,14 @@ impl Conv {
             PaddingConfig2d::Valid => 0,
             PaddingConfig2d::Explicit(t, l, b, r) if t == l && l == b && b == r => t,
             _ => {
-                return Err(ImitateError::Tensor(format!(
-                    "{what}: padding other than the same on all sides"
+                return Err(ImitateError::Config(format!(
+                    "cannot compile {what}: padding other than the same on all sides"
                 )));
             }
         };
         if k != k2 || stride != stride2 || conv.dilation != [1, 1] || conv.groups != 1 {
-            return Err(ImitateError::Tensor(format!(
-                "{what}: a convolution other than square, undilated and ungrouped"
+            return Err(ImitateError::Config(format!(
+                "cannot compile {what}: a convolution other than square, undilated and ungrouped"
             )));
         }
         let mut weight = values(conv.weight.val(), what)?;
@@ -343,10 +343,16 @@ impl Trunk {
         let pp = match r.pool.padding {
             PaddingConfig2d::Valid => 0,
             PaddingConfig2d::Explicit(t, l, b, rr) if t == l && l == b && b == rr => t,
-            _ => return Err(ImitateError::Tensor(format!("{what}: max-pool padding"))),
+            _ => {
+                return Err(ImitateError::Config(format!(
+                    "cannot compile {what}: max-pool padding other than the same on all sides"
+                )));
+            }
         };
         if pk != pk2 || ps != ps2 || r.pool.dilation != [1, 1] || r.pool.ceil_mode {
-            return Err(ImitateError::Tensor(format!("{what}: max-pool geometry")));
+            return Err(ImitateError::Config(format!(
+                "cannot compile {what}: a max-pool other than square, undilated, floor-rounded"
+            )));
         }
         let stem = Conv::fold(&r.stem, &r.stem_bn, (h, w), what)?;
         let (h1, w1) = stem.out_size(h, w);
