@@ -34,16 +34,21 @@ use burn::tensor::{Tensor, s};
 /// products are too narrow below this; see the module docs for the measurements).
 pub const MAX_PIXELS_PER_IMAGE: usize = 32;
 
+/// The padding of a layer that pads all four sides alike (`Valid`: 0); `None` otherwise.
+pub(crate) fn uniform_padding(padding: &PaddingConfig2d) -> Option<usize> {
+    match *padding {
+        PaddingConfig2d::Valid => Some(0),
+        PaddingConfig2d::Explicit(t, l, b, r) if t == l && l == b && b == r => Some(t),
+        _ => None,
+    }
+}
+
 /// What the batched path needs of a layer: a square kernel and stride, the same padding on
 /// all four sides, no dilation, groups or bias. `None`: use the layer's own forward.
 fn batched_geometry(conv: &Conv2d, x: &Tensor<4>) -> Option<(usize, usize, usize)> {
     let [k, k2] = conv.kernel_size;
     let [stride, stride2] = conv.stride;
-    let pad = match conv.padding {
-        PaddingConfig2d::Valid => 0,
-        PaddingConfig2d::Explicit(t, l, b, r) if t == l && l == b && b == r => t,
-        _ => return None,
-    };
+    let pad = uniform_padding(&conv.padding)?;
     if !crate::adamw::cpu_f32(x)
         || k != k2
         || stride != stride2

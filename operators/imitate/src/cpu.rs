@@ -25,10 +25,11 @@
 //! run time for the CPU), used here directly on buffers that live for one call.
 
 use burn::nn::conv::Conv2d;
-use burn::nn::{BatchNorm, Linear, PaddingConfig2d};
+use burn::nn::{BatchNorm, Linear};
 use burn::tensor::Tensor;
 
 use crate::ImitateError;
+use crate::conv::uniform_padding;
 use crate::net::{BasicBlock, Head, Policy, ResNet18, WAYPOINTS};
 
 mod panels;
@@ -72,15 +73,11 @@ impl Conv {
     ) -> Result<Conv, ImitateError> {
         let [c_out, c_in, k, k2] = conv.weight.dims();
         let [stride, stride2] = conv.stride;
-        let pad = match conv.padding {
-            PaddingConfig2d::Valid => 0,
-            PaddingConfig2d::Explicit(t, l, b, r) if t == l && l == b && b == r => t,
-            _ => {
-                return Err(ImitateError::Config(format!(
-                    "cannot compile {what}: padding other than the same on all sides"
-                )));
-            }
-        };
+        let pad = uniform_padding(&conv.padding).ok_or_else(|| {
+            ImitateError::Config(format!(
+                "cannot compile {what}: padding other than the same on all sides"
+            ))
+        })?;
         if k != k2 || stride != stride2 || conv.dilation != [1, 1] || conv.groups != 1 {
             return Err(ImitateError::Config(format!(
                 "cannot compile {what}: a convolution other than square, undilated and ungrouped"
@@ -340,15 +337,11 @@ impl Trunk {
     fn fold(r: &ResNet18, (h, w): (usize, usize), what: &str) -> Result<Trunk, ImitateError> {
         let [pk, pk2] = r.pool.kernel_size;
         let [ps, ps2] = r.pool.stride;
-        let pp = match r.pool.padding {
-            PaddingConfig2d::Valid => 0,
-            PaddingConfig2d::Explicit(t, l, b, rr) if t == l && l == b && b == rr => t,
-            _ => {
-                return Err(ImitateError::Config(format!(
-                    "cannot compile {what}: max-pool padding other than the same on all sides"
-                )));
-            }
-        };
+        let pp = uniform_padding(&r.pool.padding).ok_or_else(|| {
+            ImitateError::Config(format!(
+                "cannot compile {what}: max-pool padding other than the same on all sides"
+            ))
+        })?;
         if pk != pk2 || ps != ps2 || r.pool.dilation != [1, 1] || r.pool.ceil_mode {
             return Err(ImitateError::Config(format!(
                 "cannot compile {what}: a max-pool other than square, undilated, floor-rounded"
