@@ -66,9 +66,28 @@ fn batched_geometry(conv: &Conv2d, x: &Tensor<4>) -> Option<(usize, usize, usize
     (k == 1 || pixels <= MAX_PIXELS_PER_IMAGE).then_some((k, stride, pad))
 }
 
+/// Whether a layer is a 3×3, stride-1, padding-1 convolution without bias, dilation or groups
+/// on CPU f32 tensors: what [`crate::taps`] computes. With `PSI_DIRECT_CONV` set (to
+/// compare), none is.
+fn taps_geometry(conv: &Conv2d, x: &Tensor<4>) -> bool {
+    static DIRECT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    !*DIRECT.get_or_init(|| std::env::var_os("PSI_DIRECT_CONV").is_some())
+        && crate::adamw::cpu_f32(x)
+        && crate::adamw::cpu_f32(&conv.weight.val())
+        && conv.kernel_size == [3, 3]
+        && conv.stride == [1, 1]
+        && uniform_padding(&conv.padding) == Some(1)
+        && conv.dilation == [1, 1]
+        && conv.groups == 1
+        && conv.bias.is_none()
+}
+
 /// `conv.forward(x)` (`[B, C_in, H, W]` → `[B, C_out, H_out, W_out]`), as one matrix
 /// product over the batch where the layer's images have few output pixels.
 pub fn forward(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    if taps_geometry(conv, &x) {
+        return crate::taps::conv3x3(x, conv.weight.val());
+    }
     match batched_geometry(conv, &x) {
         Some((k, stride, pad)) => batched(x, conv.weight.val(), k, stride, pad),
         None => conv.forward(x),

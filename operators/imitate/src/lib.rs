@@ -13,6 +13,7 @@ pub mod job;
 pub mod net;
 pub mod operator;
 pub mod plot;
+pub mod taps;
 pub mod train;
 pub mod trainer;
 
