@@ -1,29 +1,30 @@
-//! ResNet18's 3×3, stride-1 convolutions on the CPU as nine products, one per kernel tap,
-//! none of them with the padding's zeros; forward and backward, for training.
+//! ResNet18's convolutions past the stem, on the CPU, as one product per kernel tap, none of
+//! them with the padding's zeros; forward and backward, for training.
 //!
 //! At the policy's 64×48 input, ResNet18's later stages run on maps of 4×3 and 2×2 pixels,
 //! where most of an im2col convolution's multiply-adds are with the zero padding: on a 2×2 map
 //! a 3×3 filter overlaps the image in 16 of its 36 tap–pixel pairs (stage 4: 56 % of the
-//! products are with zeros, stage 3: 33 %, stages 1–2: 10–19 %). Here tap `τ` (offset `δ_τ`)
-//! contributes only over the rectangle `R_τ` of output pixels whose input under it lies in the
-//! map, over the whole batch at once:
+//! products are with zeros, stage 3: 33 %, stages 1–2: 10–19 %). Here tap `τ` contributes only
+//! over the rectangle `R_τ` of output pixels whose input under it, `stride·p + τ − padding`,
+//! lies in the map (`X[:, R_τ ⊕ τ]`), over the whole batch at once:
 //!
 //! ```text
-//! Y[:, R_τ]        += W_τ  · X[:, R_τ + δ_τ]        W_τ = W[:, :, τ]  (C_out × C_in)
-//! dX[:, R_τ + δ_τ] += W_τᵀ · dY[:, R_τ]
-//! dW[:, :, τ]       = dY[:, R_τ] · X[:, R_τ + δ_τ]ᵀ
+//! Y[:, R_τ]      += W_τ  · X[:, R_τ ⊕ τ]        W_τ = W[:, :, τ]  (C_out × C_in)
+//! dX[:, R_τ ⊕ τ] += W_τᵀ · dY[:, R_τ]
+//! dW[:, :, τ]     = dY[:, R_τ] · X[:, R_τ ⊕ τ]ᵀ
 //! ```
 //!
 //! each a matrix product (`gemm`'s, the kernels burn-flex calls) between the weights read in
-//! place and the shifted rectangle gathered once (`C × B·|R_τ|`). The multiply-adds are the
-//! convolution's own minus those with zeros, and the sums are the same ones taken in another
-//! order, so values and gradients agree with burn's convolution to float rounding (the tests:
-//! within `1e-5` of the largest value).
+//! place and the tap's rectangle gathered once (`C × B·|R_τ|`). The multiply-adds are the
+//! convolution's own less those with zeros, the same sums taken in another order, so values
+//! and gradients agree with burn's convolution to float rounding (the tests: within `1e-5` of
+//! the largest value). A tap's product is only `C_in` deep, so the stems (3 and 1 input
+//! channels) keep flex's im2col (`conv::MIN_TAP_DEPTH`).
 //!
-//! [`conv3x3`] is a burn backend extension ([`TapOps`]) for the `flex` CPU backend and its
+//! [`conv2d`] is a burn backend extension ([`TapOps`]) for the `flex` CPU backend and its
 //! autodiff wrapper, so it takes part in burn's graph like any of its operations, with this
-//! backward pass; `conv::forward` routes every 3×3 stride-1 convolution on CPU f32 tensors
-//! here (GPU backends keep their own kernels).
+//! backward pass; `conv::forward` routes the layers here (GPU backends keep their own
+//! kernels).
 //!
 //! Tried and dropped: Winograd's F(2×2, 3×3) (2.25× fewer multiply-adds than a direct
 //! convolution on every map) for the stages 1–2 maps, with its own backward pass. It halved
@@ -31,6 +32,7 @@
 //! size of the map each, cost more than that saved at these channel counts: a training step
 //! took 545–635 ms against 506–544 ms with tap products on every map.
 
+use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
@@ -44,31 +46,43 @@ use burn::backend::{
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::{DType, Shape, Tensor, TensorData};
 
-/// A 3×3 convolution, stride 1, padding 1, no bias, with its own backward pass.
+/// A convolution without bias, dilation or groups, with a square kernel, stride and padding,
+/// and its own backward pass.
 #[backend_extension(Flex, Autodiff)]
 pub trait TapOps: Backend {
-    /// `x` `[B, C_in, H, W]` convolved with `weight` `[C_out, C_in, 3, 3]`: `[B, C_out, H, W]`.
-    fn conv3x3(x: FloatTensor<Self>, weight: FloatTensor<Self>) -> FloatTensor<Self>;
-    /// The gradients of `conv3x3(x, weight)` with respect to `x` and `weight`, given the
-    /// output's gradient `grad`.
-    fn conv3x3_backward(
+    /// `x` `[B, C_in, H, W]` convolved with `weight` `[C_out, C_in, k, k]`, `stride`,
+    /// `padding` on all four sides: `[B, C_out, H_out, W_out]`.
+    fn tap_conv(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+    ) -> FloatTensor<Self>;
+    /// The gradients of `tap_conv(x, weight, stride, padding)` with respect to `x` and
+    /// `weight`, given the output's gradient `grad`.
+    fn tap_conv_backward(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         grad: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
     ) -> (FloatTensor<Self>, FloatTensor<Self>);
 }
 
-/// `x` `[B, C_in, H, W]` convolved with `weight` `[C_out, C_in, 3, 3]`, stride 1, padding 1.
-/// The tensors must be f32 on the CPU backend (see `conv::forward`).
-pub fn conv3x3(x: Tensor<4>, weight: Tensor<4>) -> Tensor<4> {
-    Tensor::from_dispatch(<Dispatch as TapOps>::conv3x3(
+/// `x` `[B, C_in, H, W]` convolved with `weight` `[C_out, C_in, k, k]` (square `stride`, the
+/// same `padding` on all sides) as tap products. The tensors must be f32 on the CPU backend
+/// (see `conv::forward`).
+pub fn conv2d(x: Tensor<4>, weight: Tensor<4>, stride: usize, padding: usize) -> Tensor<4> {
+    Tensor::from_dispatch(<Dispatch as TapOps>::tap_conv(
         x.into_dispatch(),
         weight.into_dispatch(),
+        stride,
+        padding,
     ))
 }
 
-fn options() -> ConvOptions<2> {
-    ConvOptions::new([1, 1], [1, 1], [1, 1], 1)
+fn options(stride: usize, padding: usize) -> ConvOptions<2> {
+    ConvOptions::new([stride; 2], [padding; 2], [1, 1], 1)
 }
 
 /// A contiguous 4-D f32 flex tensor (a copy only where `t` was a strided view) and its sizes;
@@ -96,55 +110,60 @@ fn tensor(values: Vec<f32>, dims: [usize; 4]) -> FlexTensor {
 }
 
 impl TapOps for Flex {
-    fn conv3x3(x: FlexTensor, weight: FlexTensor) -> FlexTensor {
+    fn tap_conv(x: FlexTensor, weight: FlexTensor, stride: usize, padding: usize) -> FlexTensor {
         let taps = || {
-            let (xc, [b, c, h, w]) = floats(&x)?;
-            let (wc, [k, c2, kh, kw]) = floats(&weight)?;
-            if c != c2 || [kh, kw] != [3, 3] {
-                return None;
-            }
-            let y = Geometry { b, c, k, h, w }.forward(slice(&xc)?, slice(&wc)?);
-            Some(tensor(y, [b, k, h, w]))
+            let (xc, xd) = floats(&x)?;
+            let (wc, wd) = floats(&weight)?;
+            let geometry = Geometry::new(xd, wd, stride, padding)?;
+            let y = geometry.forward(slice(&xc)?, slice(&wc)?);
+            Some(tensor(y, geometry.output()))
         };
         // Another dtype or shape: burn's own convolution (which reports what is wrong).
-        taps().unwrap_or_else(|| Flex::conv2d(x.clone(), weight.clone(), None, options()))
+        taps().unwrap_or_else(|| {
+            Flex::conv2d(x.clone(), weight.clone(), None, options(stride, padding))
+        })
     }
 
-    fn conv3x3_backward(
+    fn tap_conv_backward(
         x: FlexTensor,
         weight: FlexTensor,
         grad: FlexTensor,
+        stride: usize,
+        padding: usize,
     ) -> (FlexTensor, FlexTensor) {
         let taps = || {
-            let (xc, [b, c, h, w]) = floats(&x)?;
-            let (wc, [k, c2, kh, kw]) = floats(&weight)?;
-            let (gc, dims) = floats(&grad)?;
-            if c != c2 || [kh, kw] != [3, 3] || dims != [b, k, h, w] {
+            let (xc, xd) = floats(&x)?;
+            let (wc, wd) = floats(&weight)?;
+            let (gc, gd) = floats(&grad)?;
+            let geometry = Geometry::new(xd, wd, stride, padding)?;
+            if gd != geometry.output() {
                 return None;
             }
-            let geometry = Geometry { b, c, k, h, w };
             let (dx, dw) = geometry.backward(slice(&xc)?, slice(&wc)?, slice(&gc)?);
-            Some((tensor(dx, [b, c, h, w]), tensor(dw, [k, c, 3, 3])))
+            Some((tensor(dx, xd), tensor(dw, wd)))
         };
         taps().unwrap_or_else(|| {
+            let o = options(stride, padding);
             (
-                Flex::conv2d_x_backward(x.clone(), weight.clone(), grad.clone(), options()),
-                Flex::conv2d_weight_backward(x.clone(), weight.clone(), grad.clone(), options()),
+                Flex::conv2d_x_backward(x.clone(), weight.clone(), grad.clone(), o.clone()),
+                Flex::conv2d_weight_backward(x.clone(), weight.clone(), grad.clone(), o),
             )
         })
     }
 }
 
 impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
-    fn conv3x3(x: FloatTensor<Self>, weight: FloatTensor<Self>) -> FloatTensor<Self> {
+    fn tap_conv(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+    ) -> FloatTensor<Self> {
         #[derive(Debug)]
-        struct Conv3x3;
+        struct TapConv;
 
-        impl<B: Backend + TapOps> Backward<B, 2> for Conv3x3 {
-            type State = (
-                burn::backend::autodiff::NodeId,
-                burn::backend::autodiff::NodeId,
-            );
+        impl<B: Backend + TapOps> Backward<B, 2> for TapConv {
+            type State = (NodeId, NodeId, usize, usize);
 
             fn backward(
                 self,
@@ -154,11 +173,11 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
             ) {
                 let [node_x, node_weight] = ops.parents;
                 let grad = grads.consume::<B>(&ops.node);
-                let (x_state, weight_state) = ops.state;
+                let (x_state, weight_state, stride, padding) = ops.state;
                 let x = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(x_state);
                 let weight =
                     checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(weight_state);
-                let (dx, dw) = B::conv3x3_backward(x, weight, grad);
+                let (dx, dw) = B::tap_conv_backward(x, weight, grad, stride, padding);
                 if let Some(node) = node_x {
                     grads.register::<B>(node.id, dx);
                 }
@@ -168,7 +187,7 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
             }
         }
 
-        match Conv3x3
+        match TapConv
             .prepare::<C>([x.node(), weight.node()])
             .compute_bound()
             .stateful()
@@ -176,25 +195,32 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
             OpsKind::Tracked(mut prep) => {
                 let x_state = prep.checkpoint(&x);
                 let weight_state = prep.checkpoint(&weight);
-                let out = B::conv3x3(x.into_primitive(), weight.into_primitive());
-                prep.finish((x_state, weight_state), out)
+                let out = B::tap_conv(x.into_primitive(), weight.into_primitive(), stride, padding);
+                prep.finish((x_state, weight_state, stride, padding), out)
             }
-            OpsKind::UnTracked(prep) => {
-                prep.finish(B::conv3x3(x.into_primitive(), weight.into_primitive()))
-            }
+            OpsKind::UnTracked(prep) => prep.finish(B::tap_conv(
+                x.into_primitive(),
+                weight.into_primitive(),
+                stride,
+                padding,
+            )),
         }
     }
 
     /// Not differentiated again: the gradients of a training step are constants.
-    fn conv3x3_backward(
+    fn tap_conv_backward(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         grad: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        let (dx, dw) = B::conv3x3_backward(
+        let (dx, dw) = B::tap_conv_backward(
             x.into_primitive(),
             weight.into_primitive(),
             grad.into_primitive(),
+            stride,
+            padding,
         );
         (
             <Self as AutodiffBackend>::from_inner(dx),
@@ -203,7 +229,8 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
     }
 }
 
-/// One convolution's sizes: batch, input and output channels, map height and width.
+/// One convolution's sizes: batch, input and output channels, the input map, the square
+/// kernel, stride and padding, and the output map.
 #[derive(Clone, Copy, Debug)]
 struct Geometry {
     b: usize,
@@ -211,71 +238,166 @@ struct Geometry {
     k: usize,
     h: usize,
     w: usize,
+    kernel: usize,
+    stride: usize,
+    pad: usize,
+    h_out: usize,
+    w_out: usize,
 }
 
-/// One kernel tap's share of a convolution: the output pixels whose input under the tap lies
-/// inside the map (a rectangle), and the shift to that input.
-#[derive(Clone, Copy, Debug)]
-struct Tap {
-    /// The tap's index in a `3×3` filter (`3·i + j`).
-    index: usize,
-    /// Output rows `y0..y1` and columns `x0..x1` read input `(y + dy, x + dx)`.
-    y0: usize,
-    y1: usize,
-    x0: usize,
-    x1: usize,
-    dy: isize,
-    dx: isize,
-}
+impl Geometry {
+    /// From the input's and the weights' dimensions; `None` where they do not make a
+    /// convolution (channel counts differ, a kernel not square or larger than the padded map).
+    fn new(
+        [b, c, h, w]: [usize; 4],
+        [k, c2, kh, kw]: [usize; 4],
+        stride: usize,
+        pad: usize,
+    ) -> Option<Geometry> {
+        if c != c2 || kh != kw || kh == 0 || stride == 0 {
+            return None;
+        }
+        let out = |n: usize| Some((n + 2 * pad).checked_sub(kh)? / stride + 1);
+        Some(Geometry {
+            b,
+            c,
+            k,
+            h,
+            w,
+            kernel: kh,
+            stride,
+            pad,
+            h_out: out(h)?,
+            w_out: out(w)?,
+        })
+    }
 
-impl Tap {
-    fn all(h: usize, w: usize) -> impl Iterator<Item = Tap> {
-        (0..9).filter_map(move |index| {
-            let (dy, dx) = ((index / 3) as isize - 1, (index % 3) as isize - 1);
-            let range = |d: isize, n: usize| {
-                let lo = (-d).max(0) as usize;
-                let hi = (n as isize - d).min(n as isize).max(0) as usize;
+    fn input(&self) -> [usize; 4] {
+        [self.b, self.c, self.h, self.w]
+    }
+
+    fn output(&self) -> [usize; 4] {
+        [self.b, self.k, self.h_out, self.w_out]
+    }
+
+    /// The kernel's taps with at least one output pixel whose input lies in the map.
+    fn taps(&self) -> impl Iterator<Item = Tap> + '_ {
+        let kk = self.kernel * self.kernel;
+        (0..kk).filter_map(move |index| {
+            let (i, j) = (index / self.kernel, index % self.kernel);
+            // Output `y` reads input `stride·y + i − pad`: the `y` for which that is in `0..n`.
+            let range = |i: usize, n: usize, n_out: usize| {
+                let lo = self.pad.saturating_sub(i).div_ceil(self.stride);
+                let hi = if n + self.pad > i {
+                    ((n + self.pad - i - 1) / self.stride + 1).min(n_out)
+                } else {
+                    0
+                };
                 (lo, hi.max(lo))
             };
-            let ((y0, y1), (x0, x1)) = (range(dy, h), range(dx, w));
+            let ((y0, y1), (x0, x1)) = (range(i, self.h, self.h_out), range(j, self.w, self.w_out));
             (y1 > y0 && x1 > x0).then_some(Tap {
                 index,
                 y0,
                 y1,
                 x0,
                 x1,
-                dy,
-                dx,
+                // Input row of output row `y0`, column of `x0`.
+                row: self.stride * y0 + i - self.pad,
+                col: self.stride * x0 + j - self.pad,
             })
         })
     }
+}
 
+/// One kernel tap's share of a convolution: the output pixels whose input under the tap lies
+/// inside the map (a rectangle), and where that input starts.
+#[derive(Clone, Copy, Debug)]
+struct Tap {
+    /// The tap's index in the `k×k` filter (`k·i + j`).
+    index: usize,
+    /// Output rows `y0..y1` and columns `x0..x1`.
+    y0: usize,
+    y1: usize,
+    x0: usize,
+    x1: usize,
+    /// The input row and column under the tap at output pixel `(y0, x0)`; the rest follow
+    /// `stride` apart.
+    row: usize,
+    col: usize,
+}
+
+/// Where a tap's rectangle lies in a map: `[B, channels, h, w]`, its first pixel at `(row,
+/// col)`, pixels `stride` apart.
+#[derive(Clone, Copy)]
+struct Place {
+    b: usize,
+    channels: usize,
+    h: usize,
+    w: usize,
+    row: usize,
+    col: usize,
+    stride: usize,
+}
+
+impl Tap {
     fn pixels(&self) -> usize {
         (self.y1 - self.y0) * (self.x1 - self.x0)
     }
 
-    /// `[channels][B·pixels]`: each channel's values over the tap's output rectangle, read
-    /// `shift`ed (by the tap's offset, for the input; unshifted, for an output's gradient).
-    fn gather(
-        &self,
-        x: &[f32],
-        (b, channels, h, w): (usize, usize, usize, usize),
-        shift: bool,
-    ) -> Vec<f32> {
-        let n = b * self.pixels();
-        let (sy, sx) = if shift { (self.dy, self.dx) } else { (0, 0) };
+    /// The tap's input in the convolution's input map.
+    fn in_input(&self, g: &Geometry) -> Place {
+        Place {
+            b: g.b,
+            channels: g.c,
+            h: g.h,
+            w: g.w,
+            row: self.row,
+            col: self.col,
+            stride: g.stride,
+        }
+    }
+
+    /// The tap's output pixels in the output map.
+    fn in_output(&self, g: &Geometry) -> Place {
+        Place {
+            b: g.b,
+            channels: g.k,
+            h: g.h_out,
+            w: g.w_out,
+            row: self.y0,
+            col: self.x0,
+            stride: 1,
+        }
+    }
+
+    /// `[channels][B·pixels]`: each channel's values over the tap's rectangle at `place`.
+    fn gather(&self, x: &[f32], place: Place) -> Vec<f32> {
+        let Place {
+            b,
+            channels,
+            h,
+            w,
+            row,
+            col,
+            stride,
+        } = place;
+        let (rows, len) = (self.y1 - self.y0, self.x1 - self.x0);
+        let n = b * rows * len;
         let mut out = vec![0.0f32; channels * n];
         for (ci, out) in out.chunks_mut(n).enumerate() {
-            let mut o = 0;
             for bi in 0..b {
                 let plane = &x[(bi * channels + ci) * h * w..][..h * w];
-                for y in self.y0..self.y1 {
-                    let yy = (y as isize + sy) as usize;
-                    let row = &plane[yy * w..][..w];
-                    let from = (self.x0 as isize + sx) as usize;
-                    let len = self.x1 - self.x0;
-                    out[o..o + len].copy_from_slice(&row[from..from + len]);
-                    o += len;
+                for r in 0..rows {
+                    let from = &plane[(row + stride * r) * w + col..];
+                    let to = &mut out[(bi * rows + r) * len..][..len];
+                    if stride == 1 {
+                        to.copy_from_slice(&from[..len]);
+                    } else {
+                        for (o, v) in to.iter_mut().zip(from.iter().step_by(stride)) {
+                            *o = *v;
+                        }
+                    }
                 }
             }
         }
@@ -283,31 +405,29 @@ impl Tap {
     }
 
     /// Adds `values` (`[channels][B·pixels]`, as [`Tap::gather`] lays them out) into `x` over
-    /// the tap's rectangle, `shift`ed as in [`Tap::gather`].
-    fn scatter_add(
-        &self,
-        values: &[f32],
-        x: &mut [f32],
-        (b, channels, h, w): (usize, usize, usize, usize),
-        shift: bool,
-    ) {
-        let n = b * self.pixels();
-        let (sy, sx) = if shift { (self.dy, self.dx) } else { (0, 0) };
+    /// the tap's rectangle at `place`.
+    fn scatter_add(&self, values: &[f32], x: &mut [f32], place: Place) {
+        let Place {
+            b,
+            channels,
+            h,
+            w,
+            row,
+            col,
+            stride,
+        } = place;
+        let (rows, len) = (self.y1 - self.y0, self.x1 - self.x0);
+        let n = b * rows * len;
         for (ci, values) in values.chunks(n).enumerate().take(channels) {
-            let mut o = 0;
             for bi in 0..b {
                 let plane = &mut x[(bi * channels + ci) * h * w..][..h * w];
-                for y in self.y0..self.y1 {
-                    let yy = (y as isize + sy) as usize;
-                    let from = (self.x0 as isize + sx) as usize;
-                    let len = self.x1 - self.x0;
-                    for (out, v) in plane[yy * w + from..][..len]
+                for r in 0..rows {
+                    let to = plane[(row + stride * r) * w + col..]
                         .iter_mut()
-                        .zip(&values[o..o + len])
-                    {
-                        *out += *v;
+                        .step_by(stride);
+                    for (o, v) in to.zip(&values[(bi * rows + r) * len..][..len]) {
+                        *o += *v;
                     }
-                    o += len;
                 }
             }
         }
@@ -315,48 +435,49 @@ impl Tap {
 }
 
 impl Geometry {
-    /// The convolution as nine products, one per kernel tap, each over only the pixels whose
+    /// The convolution as one product per kernel tap, each over only the output pixels whose
     /// input under that tap is inside the map (no product with the padding's zeros):
     /// `Y[:, R_τ] += W_τ · X[:, R_τ + δ_τ]`.
     fn forward(&self, x: &[f32], weight: &[f32]) -> Vec<f32> {
-        let Geometry { b, c, k, h, w } = *self;
-        let mut y = vec![0.0f32; b * k * h * w];
-        for tap in Tap::all(h, w) {
-            let n = b * tap.pixels();
-            let columns = tap.gather(x, (b, c, h, w), true);
+        let (c, k, kk) = (self.c, self.k, self.kernel * self.kernel);
+        let mut y = vec![0.0f32; self.output().iter().product()];
+        for tap in self.taps() {
+            let n = self.b * tap.pixels();
+            let columns = tap.gather(x, tap.in_input(self));
             let mut out = vec![0.0f32; k * n];
             product(
                 (k, n, c),
                 &mut out,
-                View::new(weight, tap.index, 9 * c, 9),
+                View::new(weight, tap.index, kk * c, kk),
                 View::new(&columns, 0, n, 1),
             );
-            tap.scatter_add(&out, &mut y, (b, k, h, w), false);
+            tap.scatter_add(&out, &mut y, tap.in_output(self));
         }
         y
     }
 
     /// The gradients of [`Geometry::forward`]: per tap, `dX[:, R_τ + δ_τ] += W_τᵀ ·
-    /// dY[:, R_τ]` and `dW_τ = dY[:, R_τ] · X[:, R_τ + δ_τ]ᵀ`.
+    /// dY[:, R_τ]` and `dW_τ = dY[:, R_τ] · X[:, R_τ + δ_τ]ᵀ` (zero for a tap that never
+    /// meets the map).
     fn backward(&self, x: &[f32], weight: &[f32], dy: &[f32]) -> (Vec<f32>, Vec<f32>) {
-        let Geometry { b, c, k, h, w } = *self;
-        let mut dx = vec![0.0f32; b * c * h * w];
-        let mut dw = vec![0.0f32; k * c * 9];
-        for tap in Tap::all(h, w) {
-            let n = b * tap.pixels();
-            let columns = tap.gather(x, (b, c, h, w), true);
-            let grad = tap.gather(dy, (b, k, h, w), false);
+        let (c, k, kk) = (self.c, self.k, self.kernel * self.kernel);
+        let mut dx = vec![0.0f32; self.input().iter().product()];
+        let mut dw = vec![0.0f32; k * c * kk];
+        for tap in self.taps() {
+            let n = self.b * tap.pixels();
+            let columns = tap.gather(x, tap.in_input(self));
+            let grad = tap.gather(dy, tap.in_output(self));
             let mut back = vec![0.0f32; c * n];
             product(
                 (c, n, k),
                 &mut back,
-                View::new(weight, tap.index, 9, 9 * c),
+                View::new(weight, tap.index, kk, kk * c),
                 View::new(&grad, 0, n, 1),
             );
-            tap.scatter_add(&back, &mut dx, (b, c, h, w), true);
+            tap.scatter_add(&back, &mut dx, tap.in_input(self));
             product_into(
                 (k, c, n),
-                (&mut dw, tap.index, 9 * c, 9),
+                (&mut dw, tap.index, kk * c, kk),
                 View::new(&grad, 0, n, 1),
                 View::new(&columns, 0, 1, n),
             );
@@ -468,23 +589,33 @@ mod tests {
     #[test]
     fn the_tap_products_are_the_convolution() {
         let device = crate::device().autodiff();
-        for (cin, cout, h, w, batch) in [
-            (8, 6, 2, 2, 3),
-            (5, 7, 3, 4, 2),
-            (4, 3, 5, 6, 2),
-            (6, 5, 12, 16, 2),
-            (3, 2, 7, 5, 1),
-            (2, 3, 1, 1, 2),
-            (3, 4, 1, 5, 2),
+        for (cin, cout, kernel, stride, pad, h, w, batch) in [
+            (8, 6, 3, 1, 1, 2, 2, 3),
+            (5, 7, 3, 1, 1, 3, 4, 2),
+            (4, 3, 3, 1, 1, 5, 6, 2),
+            (6, 5, 3, 1, 1, 12, 16, 2),
+            (3, 2, 3, 1, 1, 7, 5, 1),
+            (2, 3, 3, 1, 1, 1, 1, 2),
+            (3, 4, 3, 1, 1, 1, 5, 2),
+            // ResNet18's strided layers: 3×3 stride 2 and 1×1 stride 2, even and odd maps.
+            (5, 7, 3, 2, 1, 3, 4, 2),
+            (4, 6, 3, 2, 1, 8, 6, 2),
+            (4, 5, 3, 2, 1, 7, 5, 1),
+            (6, 4, 1, 2, 0, 3, 4, 2),
+            (6, 4, 1, 2, 0, 5, 7, 2),
+            // The stem's 7×7 stride 2, and a kernel past the map's edge on every side.
+            (3, 4, 7, 2, 3, 12, 16, 2),
+            (2, 3, 5, 1, 2, 2, 3, 2),
         ] {
-            let conv = Conv2dConfig::new([cin, cout], [3, 3])
-                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+            let conv = Conv2dConfig::new([cin, cout], [kernel, kernel])
+                .with_stride([stride, stride])
+                .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
                 .with_bias(false)
                 .init(&device);
             let x =
                 Tensor::<4>::random([batch, cin, h, w], Distribution::Normal(0.0, 1.0), &device)
                     .require_grad();
-            let ours = conv3x3(x.clone(), conv.weight.val());
+            let ours = conv2d(x.clone(), conv.weight.val(), stride, pad);
             let burns = conv.forward(x.clone());
             assert_eq!(ours.dims(), burns.dims());
             let probe = Tensor::<4>::random(burns.dims(), Distribution::Normal(0.0, 1.0), &device);
@@ -495,7 +626,7 @@ mod tests {
                 let diff = (a - b).abs().max().into_scalar::<f32>();
                 assert!(
                     diff <= 1e-5 * scale.max(1.0),
-                    "{what}: {diff} (scale {scale}) for {cin}→{cout} {h}×{w}"
+                    "{what}: {diff} (scale {scale}) for {cin}→{cout} k{kernel} s{stride} p{pad} {h}×{w}"
                 );
             };
             close(ours, burns.clone(), "output");
@@ -525,28 +656,24 @@ mod tests {
             let tensor = |v: Vec<f32>, dims: [usize; 4]| {
                 Tensor::<4>::from_data(TensorData::new(v, dims), &device)
             };
-            let geometry = Geometry {
-                b: batch,
-                c: cin,
-                k: cout,
-                h,
-                w,
-            };
+            let geometry =
+                Geometry::new([batch, cin, h, w], [cout, cin, kernel, kernel], stride, pad)
+                    .expect("a convolution");
             let (xs, ws) = (values(x.clone().inner()), values(conv.weight.val().inner()));
             let dy = values(probe.inner());
             let (y, (dx, dw)) = (geometry.forward(&xs, &ws), geometry.backward(&xs, &ws, &dy));
             close(
-                tensor(y, [batch, cout, h, w]),
+                tensor(y, geometry.output()),
                 burns.clone(),
                 "kernels: output",
             );
             close(
-                tensor(dx, [batch, cin, h, w]),
+                tensor(dx, geometry.input()),
                 x.grad(&g_burns).expect("x's gradient"),
                 "kernels: input gradient",
             );
             close(
-                tensor(dw, [cout, cin, 3, 3]),
+                tensor(dw, [cout, cin, kernel, kernel]),
                 conv.weight
                     .val()
                     .grad(&g_burns)
@@ -565,7 +692,7 @@ mod tests {
             .with_bias(false)
             .init(&device);
         let x = Tensor::<4>::random([2, 4, 3, 4], Distribution::Normal(0.0, 1.0), &device);
-        let diff = (conv3x3(x.clone(), conv.weight.val()) - conv.forward(x))
+        let diff = (conv2d(x.clone(), conv.weight.val(), 1, 1) - conv.forward(x))
             .abs()
             .max()
             .into_scalar::<f32>();
