@@ -86,10 +86,9 @@ fn options(stride: usize, padding: usize) -> ConvOptions<2> {
 }
 
 /// A contiguous 4-D f32 flex tensor (a copy only where `t` was a strided view) and its sizes;
-/// `None` for another dtype or rank.
+/// `None` for another dtype (also `Flex32`, so that an output keeps its input's dtype) or rank.
 fn floats(t: &FlexTensor) -> Option<(FlexTensor, [usize; 4])> {
-    // flex's own f32 is `Flex32`: the same bytes.
-    if !matches!(t.dtype(), DType::F32 | DType::Flex32) {
+    if t.dtype() != DType::F32 {
         return None;
     }
     let dims: [usize; 4] = t.shape().as_slice().try_into().ok()?;
@@ -371,8 +370,9 @@ impl Tap {
         }
     }
 
-    /// `[channels][B·pixels]`: each channel's values over the tap's rectangle at `place`.
-    fn gather(&self, x: &[f32], place: Place) -> Vec<f32> {
+    /// `[channels][B·pixels]`: each channel's values over the tap's rectangle at `place`, into
+    /// the start of `out` (a buffer reused from tap to tap; every value is written).
+    fn gather<'a>(&self, x: &[f32], place: Place, out: &'a mut [f32]) -> &'a [f32] {
         let Place {
             b,
             channels,
@@ -384,7 +384,7 @@ impl Tap {
         } = place;
         let (rows, len) = (self.y1 - self.y0, self.x1 - self.x0);
         let n = b * rows * len;
-        let mut out = vec![0.0f32; channels * n];
+        let out = &mut out[..channels * n];
         for (ci, out) in out.chunks_mut(n).enumerate() {
             for bi in 0..b {
                 let plane = &x[(bi * channels + ci) * h * w..][..h * w];
@@ -422,11 +422,17 @@ impl Tap {
             for bi in 0..b {
                 let plane = &mut x[(bi * channels + ci) * h * w..][..h * w];
                 for r in 0..rows {
-                    let to = plane[(row + stride * r) * w + col..]
-                        .iter_mut()
-                        .step_by(stride);
-                    for (o, v) in to.zip(&values[(bi * rows + r) * len..][..len]) {
-                        *o += *v;
+                    let from = &values[(bi * rows + r) * len..][..len];
+                    let start = (row + stride * r) * w + col;
+                    if stride == 1 {
+                        // A plain slice, so that the sum vectorises.
+                        for (o, v) in plane[start..start + len].iter_mut().zip(from) {
+                            *o += *v;
+                        }
+                    } else {
+                        for (o, v) in plane[start..].iter_mut().step_by(stride).zip(from) {
+                            *o += *v;
+                        }
                     }
                 }
             }
@@ -435,54 +441,126 @@ impl Tap {
 }
 
 impl Geometry {
+    /// The most output pixels any tap covers, over the batch (the scratch buffers' width).
+    fn widest(&self) -> usize {
+        self.taps().map(|t| self.b * t.pixels()).max().unwrap_or(0)
+    }
+
+    /// The weights as the products read them: for wide products, tap by tap, `[k·k][K][C]`,
+    /// each tap's `W_τ` contiguous, so that gemm packs it row by row rather than `k·k` floats
+    /// apart; for narrow ones (an observation at a time) the copy would cost more than the
+    /// products, and they read `[K, C, k, k]` where it lies.
+    fn weights<'a>(&self, weight: &'a [f32]) -> Weights<'a> {
+        let (c, k, kk) = (self.c, self.k, self.kernel * self.kernel);
+        if self.widest() < MIN_COPY_COLUMNS {
+            return Weights {
+                data: std::borrow::Cow::Borrowed(weight),
+                by_tap: false,
+                k,
+                c,
+                kk,
+            };
+        }
+        // In blocks of filters that stay in L1, so that both the reads and the k·k rows of
+        // writes are sequential.
+        const BLOCK: usize = 256;
+        let mut out = vec![0.0f32; kk * k * c];
+        for (b, filters) in weight[..k * c * kk].chunks(BLOCK * kk).enumerate() {
+            let n = filters.len() / kk;
+            for tau in 0..kk {
+                let row = &mut out[tau * k * c + b * BLOCK..][..n];
+                for (o, filter) in row.iter_mut().zip(filters.chunks_exact(kk)) {
+                    *o = filter[tau];
+                }
+            }
+        }
+        Weights {
+            data: std::borrow::Cow::Owned(out),
+            by_tap: true,
+            k,
+            c,
+            kk,
+        }
+    }
+
     /// The convolution as one product per kernel tap, each over only the output pixels whose
     /// input under that tap is inside the map (no product with the padding's zeros):
-    /// `Y[:, R_τ] += W_τ · X[:, R_τ + δ_τ]`.
+    /// `Y[:, R_τ] += W_τ · X[:, R_τ ⊕ τ]`.
     fn forward(&self, x: &[f32], weight: &[f32]) -> Vec<f32> {
-        let (c, k, kk) = (self.c, self.k, self.kernel * self.kernel);
+        let (c, k) = (self.c, self.k);
+        let weight = self.weights(weight);
+        let widest = self.widest();
         let mut y = vec![0.0f32; self.output().iter().product()];
+        let (mut columns, mut out) = (vec![0.0f32; c * widest], vec![0.0f32; k * widest]);
         for tap in self.taps() {
             let n = self.b * tap.pixels();
-            let columns = tap.gather(x, tap.in_input(self));
-            let mut out = vec![0.0f32; k * n];
+            let columns = tap.gather(x, tap.in_input(self), &mut columns);
             product(
                 (k, n, c),
                 &mut out,
-                View::new(weight, tap.index, kk * c, kk),
-                View::new(&columns, 0, n, 1),
+                weight.of(tap.index),
+                View::new(columns, 0, n, 1),
             );
-            tap.scatter_add(&out, &mut y, tap.in_output(self));
+            tap.scatter_add(&out[..k * n], &mut y, tap.in_output(self));
         }
         y
     }
 
-    /// The gradients of [`Geometry::forward`]: per tap, `dX[:, R_τ + δ_τ] += W_τᵀ ·
-    /// dY[:, R_τ]` and `dW_τ = dY[:, R_τ] · X[:, R_τ + δ_τ]ᵀ` (zero for a tap that never
-    /// meets the map).
+    /// The gradients of [`Geometry::forward`]: per tap, `dX[:, R_τ ⊕ τ] += W_τᵀ · dY[:, R_τ]`
+    /// and `dW_τ = dY[:, R_τ] · X[:, R_τ ⊕ τ]ᵀ` (zero for a tap that never meets the map).
     fn backward(&self, x: &[f32], weight: &[f32], dy: &[f32]) -> (Vec<f32>, Vec<f32>) {
         let (c, k, kk) = (self.c, self.k, self.kernel * self.kernel);
+        let weight = self.weights(weight);
+        let widest = self.widest();
         let mut dx = vec![0.0f32; self.input().iter().product()];
         let mut dw = vec![0.0f32; k * c * kk];
+        let mut columns = vec![0.0f32; c * widest];
+        let mut grad = vec![0.0f32; k * widest];
+        let mut back = vec![0.0f32; c * widest];
         for tap in self.taps() {
             let n = self.b * tap.pixels();
-            let columns = tap.gather(x, tap.in_input(self));
-            let grad = tap.gather(dy, tap.in_output(self));
-            let mut back = vec![0.0f32; c * n];
+            let columns = tap.gather(x, tap.in_input(self), &mut columns);
+            let grad = tap.gather(dy, tap.in_output(self), &mut grad);
             product(
                 (c, n, k),
                 &mut back,
-                View::new(weight, tap.index, kk, kk * c),
-                View::new(&grad, 0, n, 1),
+                weight.of(tap.index).transposed(),
+                View::new(grad, 0, n, 1),
             );
-            tap.scatter_add(&back, &mut dx, tap.in_input(self));
+            tap.scatter_add(&back[..c * n], &mut dx, tap.in_input(self));
             product_into(
                 (k, c, n),
                 (&mut dw, tap.index, kk * c, kk),
-                View::new(&grad, 0, n, 1),
-                View::new(&columns, 0, 1, n),
+                View::new(grad, 0, n, 1),
+                View::new(columns, 0, 1, n),
             );
         }
         (dx, dw)
+    }
+}
+
+/// Output pixels over the batch from which a layer's weights are copied tap by tap
+/// ([`Geometry::weights`]).
+const MIN_COPY_COLUMNS: usize = 16;
+
+/// A layer's weights, where they lie (`[K, C, k, k]`) or tap by tap (`[k·k][K][C]`).
+struct Weights<'a> {
+    data: std::borrow::Cow<'a, [f32]>,
+    by_tap: bool,
+    k: usize,
+    c: usize,
+    kk: usize,
+}
+
+impl Weights<'_> {
+    /// Tap `τ`'s `W_τ` (`K × C`).
+    fn of(&self, tau: usize) -> View<'_> {
+        let (k, c, kk) = (self.k, self.c, self.kk);
+        if self.by_tap {
+            View::new(&self.data, tau * k * c, c, 1)
+        } else {
+            View::new(&self.data, tau, kk * c, kk)
+        }
     }
 }
 
@@ -502,6 +580,15 @@ impl<'a> View<'a> {
             offset,
             row,
             col,
+        }
+    }
+
+    /// The transpose (the same elements, rows and columns swapped).
+    fn transposed(self) -> View<'a> {
+        View {
+            row: self.col,
+            col: self.row,
+            ..self
         }
     }
 
