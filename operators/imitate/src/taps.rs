@@ -14,12 +14,13 @@
 //! dW[:, :, τ]     = dY[:, R_τ] · X[:, R_τ ⊕ τ]ᵀ
 //! ```
 //!
-//! each a matrix product (`gemm`'s, the kernels burn-flex calls) between the weights read in
-//! place and the tap's rectangle gathered once (`C × B·|R_τ|`). The multiply-adds are the
-//! convolution's own less those with zeros, the same sums taken in another order, so values
-//! and gradients agree with burn's convolution to float rounding (the tests: within `1e-5` of
-//! the largest value). A tap's product is only `C_in` deep, so the stems (3 and 1 input
-//! channels) keep flex's im2col (`conv::MIN_TAP_DEPTH`).
+//! each a matrix product (`gemm`'s, the kernels burn-flex calls) between the tap's weights and
+//! its rectangle gathered once (`C × B·|R_τ|`, into a buffer reused from tap to tap); wide
+//! products read the weights from a tap-by-tap copy, narrow ones where they lie. The
+//! multiply-adds are the convolution's own less those with zeros, the same sums taken in
+//! another order, so values and gradients agree with burn's convolution to float rounding (the
+//! tests: within `1e-5` of the largest value). A tap's product is only `C_in` deep, so the
+//! stems (3 and 1 input channels) keep flex's im2col (`conv::MIN_TAP_DEPTH`).
 //!
 //! [`conv2d`] is a burn backend extension ([`TapOps`]) for the `flex` CPU backend and its
 //! autodiff wrapper, so it takes part in burn's graph like any of its operations, with this
