@@ -371,9 +371,11 @@ impl Tap {
         }
     }
 
-    /// `[channels][B·pixels]`: each channel's values over the tap's rectangle at `place`, into
-    /// the start of `out` (a buffer reused from tap to tap; every value is written).
-    fn gather<'a>(&self, x: &[f32], place: Place, out: &'a mut [f32]) -> &'a [f32] {
+    /// Each row of the tap's rectangle at `place`, over every channel and image, in the
+    /// `[channels][B·pixels]` order of the gathered buffer: (where the row starts in the map,
+    /// where in the buffer). The row's `len` pixels lie `stride` apart in the map, contiguous
+    /// in the buffer.
+    fn rows(&self, place: Place) -> impl Iterator<Item = (usize, usize)> {
         let Place {
             b,
             channels,
@@ -383,22 +385,30 @@ impl Tap {
             col,
             stride,
         } = place;
-        let (rows, len) = (self.y1 - self.y0, self.x1 - self.x0);
-        let n = b * rows * len;
-        let out = &mut out[..channels * n];
-        for (ci, out) in out.chunks_mut(n).enumerate() {
-            for bi in 0..b {
-                let plane = &x[(bi * channels + ci) * h * w..][..h * w];
-                for r in 0..rows {
-                    let from = &plane[(row + stride * r) * w + col..];
-                    let to = &mut out[(bi * rows + r) * len..][..len];
-                    if stride == 1 {
-                        to.copy_from_slice(&from[..len]);
-                    } else {
-                        for (o, v) in to.iter_mut().zip(from.iter().step_by(stride)) {
-                            *o = *v;
-                        }
-                    }
+        let rows = self.y1 - self.y0;
+        let len = self.x1 - self.x0;
+        (0..channels).flat_map(move |ci| {
+            (0..b).flat_map(move |bi| {
+                let plane = (bi * channels + ci) * h * w + row * w + col;
+                let at = (ci * b + bi) * rows * len;
+                (0..rows).map(move |r| (plane + stride * r * w, at + r * len))
+            })
+        })
+    }
+
+    /// `[channels][B·pixels]`: each channel's values over the tap's rectangle at `place`, into
+    /// the start of `out` (a buffer reused from tap to tap; every value is written).
+    fn gather<'a>(&self, x: &[f32], place: Place, out: &'a mut [f32]) -> &'a [f32] {
+        let len = self.x1 - self.x0;
+        let n = place.channels * place.b * self.pixels();
+        let out = &mut out[..n];
+        for (map, at) in self.rows(place) {
+            let to = &mut out[at..at + len];
+            if place.stride == 1 {
+                to.copy_from_slice(&x[map..map + len]);
+            } else {
+                for (o, v) in to.iter_mut().zip(x[map..].iter().step_by(place.stride)) {
+                    *o = *v;
                 }
             }
         }
@@ -408,33 +418,17 @@ impl Tap {
     /// Adds `values` (`[channels][B·pixels]`, as [`Tap::gather`] lays them out) into `x` over
     /// the tap's rectangle at `place`.
     fn scatter_add(&self, values: &[f32], x: &mut [f32], place: Place) {
-        let Place {
-            b,
-            channels,
-            h,
-            w,
-            row,
-            col,
-            stride,
-        } = place;
-        let (rows, len) = (self.y1 - self.y0, self.x1 - self.x0);
-        let n = b * rows * len;
-        for (ci, values) in values.chunks(n).enumerate().take(channels) {
-            for bi in 0..b {
-                let plane = &mut x[(bi * channels + ci) * h * w..][..h * w];
-                for r in 0..rows {
-                    let from = &values[(bi * rows + r) * len..][..len];
-                    let start = (row + stride * r) * w + col;
-                    if stride == 1 {
-                        // A plain slice, so that the sum vectorises.
-                        for (o, v) in plane[start..start + len].iter_mut().zip(from) {
-                            *o += *v;
-                        }
-                    } else {
-                        for (o, v) in plane[start..].iter_mut().step_by(stride).zip(from) {
-                            *o += *v;
-                        }
-                    }
+        let len = self.x1 - self.x0;
+        for (map, at) in self.rows(place) {
+            let from = &values[at..at + len];
+            if place.stride == 1 {
+                // A plain slice, so that the sum vectorises.
+                for (o, v) in x[map..map + len].iter_mut().zip(from) {
+                    *o += *v;
+                }
+            } else {
+                for (o, v) in x[map..].iter_mut().step_by(place.stride).zip(from) {
+                    *o += *v;
                 }
             }
         }
