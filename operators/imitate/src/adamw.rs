@@ -46,8 +46,8 @@ impl FusedAdamW {
     }
 }
 
-/// f32 on the CPU backend (flex's own f32 is `Flex32`): what the fused pass reads (and
-/// `conv`'s batched product is for).
+/// f32 on the CPU backend (flex's own f32 is `Flex32`): what the fused pass reads (and `conv`
+/// routes to the tap products, which take `F32` itself and leave `Flex32` to burn).
 pub(crate) fn cpu_f32<const D: usize>(t: &Tensor<D>) -> bool {
     t.device().inner() == Device::flex() && matches!(t.dtype(), DType::F32 | DType::Flex32)
 }

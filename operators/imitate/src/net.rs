@@ -159,7 +159,7 @@ impl BasicBlock {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        // `conv::forward`: the later stages' few output pixels as one product per batch.
+        // `conv::forward`: on the CPU, tap products without the padding's zeros (`taps`).
         let shortcut = match &self.downsample {
             Some((c, bn)) => bn.forward(conv::forward(c, x.clone())),
             None => x.clone(),
