@@ -14,13 +14,18 @@
 //! dW[:, :, τ]     = dY[:, R_τ] · X[:, R_τ ⊕ τ]ᵀ
 //! ```
 //!
-//! each a matrix product (`gemm`'s, the kernels burn-flex calls) between the tap's weights and
-//! its rectangle gathered once (`C × B·|R_τ|`, into a buffer reused from tap to tap); wide
-//! products read the weights from a tap-by-tap copy, narrow ones where they lie. The
-//! multiply-adds are the convolution's own less those with zeros, the same sums taken in
-//! another order, so values and gradients agree with burn's convolution to float rounding (the
-//! tests: within `1e-5` of the largest value). A tap's product is only `C_in` deep, so the
-//! stems (3 and 1 input channels) keep flex's im2col (`conv::MIN_TAP_DEPTH`).
+//! each a matrix product (`gemm`'s, the kernels burn-flex calls). The products run on the maps
+//! laid out pixel-major with the batch innermost, `[C][H][W][B]` (one transpose in and out
+//! per convolution): a row of a tap's rectangle is then `len·B` contiguous values of every
+//! channel, so a stride-1 tap reads its input and accumulates its output in place, row by row
+//! (all rows at once where they are whole rows of the map), with nothing gathered or
+//! scattered; a strided tap gathers its input in runs of `B` values. Wide products read the
+//! weights from a tap-by-tap copy, narrow ones where they lie; the temporaries come from a
+//! per-thread scratch that later convolutions reuse. The multiply-adds are the convolution's
+//! own less those with zeros, the same sums taken in another order, so values and gradients
+//! agree with burn's convolution to float rounding (the tests: within `1e-5` of the largest
+//! value). A tap's product is only `C_in` deep, so the stems (3 and 1 input channels) keep
+//! flex's im2col (`conv::MIN_TAP_DEPTH`).
 //!
 //! [`conv2d`] is a burn backend extension ([`TapOps`]) for the `flex` CPU backend and its
 //! autodiff wrapper, so it takes part in burn's graph like any of its operations, with this
@@ -327,112 +332,161 @@ struct Tap {
     col: usize,
 }
 
-/// Where a tap's rectangle lies in a map: `[B, channels, h, w]`, its first pixel at `(row,
-/// col)`, pixels `stride` apart.
-#[derive(Clone, Copy)]
-struct Place {
-    b: usize,
-    channels: usize,
-    h: usize,
-    w: usize,
-    row: usize,
-    col: usize,
-    stride: usize,
-}
-
 impl Tap {
     fn pixels(&self) -> usize {
         (self.y1 - self.y0) * (self.x1 - self.x0)
     }
 
-    /// The tap's input in the convolution's input map.
-    fn in_input(&self, g: &Geometry) -> Place {
-        Place {
-            b: g.b,
-            channels: g.c,
-            h: g.h,
-            w: g.w,
-            row: self.row,
-            col: self.col,
-            stride: g.stride,
-        }
+    /// The tap's output rows as bands, each one matrix of `rows·len·B` contiguous columns in
+    /// the pixel-major maps ([`pixel_major`]): `(first row of the rectangle, rows)`. All rows
+    /// at once where they are whole rows of the output map and, read `direct`ly from the
+    /// input map (stride 1), of the input map too; otherwise row by row.
+    fn bands(&self, g: &Geometry, direct: bool) -> impl Iterator<Item = (usize, usize)> {
+        let (rows, len) = (self.y1 - self.y0, self.x1 - self.x0);
+        let whole = len == g.w_out && (!direct || len == g.w);
+        let step = if whole { rows } else { 1 };
+        (0..rows)
+            .step_by(step.max(1))
+            .map(move |r| (r, step.min(rows - r)))
     }
 
-    /// The tap's output pixels in the output map.
-    fn in_output(&self, g: &Geometry) -> Place {
-        Place {
-            b: g.b,
-            channels: g.k,
-            h: g.h_out,
-            w: g.w_out,
-            row: self.y0,
-            col: self.x0,
-            stride: 1,
-        }
+    /// Where output row `r` of the rectangle starts in the pixel-major output map.
+    fn output_at(&self, g: &Geometry, r: usize) -> usize {
+        ((self.y0 + r) * g.w_out + self.x0) * g.b
     }
 
-    /// Each row of the tap's rectangle at `place`, over every channel and image, in the
-    /// `[channels][B·pixels]` order of the gathered buffer: (where the row starts in the map,
-    /// where in the buffer). The row's `len` pixels lie `stride` apart in the map, contiguous
-    /// in the buffer.
-    fn rows(&self, place: Place) -> impl Iterator<Item = (usize, usize)> {
-        let Place {
-            b,
-            channels,
-            h,
-            w,
-            row,
-            col,
-            stride,
-        } = place;
-        let rows = self.y1 - self.y0;
-        let len = self.x1 - self.x0;
-        (0..channels).flat_map(move |ci| {
-            (0..b).flat_map(move |bi| {
-                let plane = (bi * channels + ci) * h * w + row * w + col;
-                let at = (ci * b + bi) * rows * len;
-                (0..rows).map(move |r| (plane + stride * r * w, at + r * len))
+    /// Where the input under output row `r` of the rectangle starts in the pixel-major input
+    /// map (its pixels `stride` apart).
+    fn input_at(&self, g: &Geometry, r: usize) -> usize {
+        ((self.row + g.stride * r) * g.w + self.col) * g.b
+    }
+
+    /// Each input pixel under the rectangle, over every channel, as (where its `B` values start
+    /// in the pixel-major input map, where in a `[C][rows·len·B]` buffer).
+    fn runs(&self, g: &Geometry) -> impl Iterator<Item = (usize, usize)> {
+        let (rows, len) = (self.y1 - self.y0, self.x1 - self.x0);
+        let (b, plane, n) = (g.b, g.h * g.w * g.b, rows * len * g.b);
+        (0..g.c).flat_map(move |ci| {
+            (0..rows).flat_map(move |r| {
+                let from = ci * plane + self.input_at(g, r);
+                (0..len).map(move |x| (from + g.stride * x * b, ci * n + (r * len + x) * b))
             })
         })
     }
 
-    /// `[channels][B·pixels]`: each channel's values over the tap's rectangle at `place`, into
-    /// the start of `out` (a buffer reused from tap to tap; every value is written).
-    fn gather<'a>(&self, x: &[f32], place: Place, out: &'a mut [f32]) -> &'a [f32] {
-        let len = self.x1 - self.x0;
-        let n = place.channels * place.b * self.pixels();
-        let out = &mut out[..n];
-        for (map, at) in self.rows(place) {
-            let to = &mut out[at..at + len];
-            if place.stride == 1 {
-                to.copy_from_slice(&x[map..map + len]);
-            } else {
-                for (o, v) in to.iter_mut().zip(x[map..].iter().step_by(place.stride)) {
-                    *o = *v;
-                }
-            }
+    /// `[C][rows·len·B]`: the strided input under the rectangle, from the pixel-major input
+    /// map into the start of `out` (a buffer reused from tap to tap; every value is written).
+    fn gather<'a>(&self, xt: &[f32], g: &Geometry, out: &'a mut [f32]) -> &'a [f32] {
+        let out = &mut out[..g.c * g.b * self.pixels()];
+        for (from, to) in self.runs(g) {
+            out[to..to + g.b].copy_from_slice(&xt[from..from + g.b]);
         }
         out
     }
 
-    /// Adds `values` (`[channels][B·pixels]`, as [`Tap::gather`] lays them out) into `x` over
-    /// the tap's rectangle at `place`.
-    fn scatter_add(&self, values: &[f32], x: &mut [f32], place: Place) {
-        let len = self.x1 - self.x0;
-        for (map, at) in self.rows(place) {
-            let from = &values[at..at + len];
-            if place.stride == 1 {
-                // A plain slice, so that the sum vectorises.
-                for (o, v) in x[map..map + len].iter_mut().zip(from) {
-                    *o += *v;
-                }
-            } else {
-                for (o, v) in x[map..].iter_mut().step_by(place.stride).zip(from) {
-                    *o += *v;
-                }
+    /// Adds `values` (`[C][rows·len·B]`, as [`Tap::gather`] lays them out) into the
+    /// pixel-major input map `xt` under the rectangle.
+    fn scatter_add(&self, values: &[f32], xt: &mut [f32], g: &Geometry) {
+        for (to, from) in self.runs(g) {
+            for (o, v) in xt[to..to + g.b].iter_mut().zip(&values[from..from + g.b]) {
+                *o += *v;
             }
         }
     }
+}
+
+/// A zeroed buffer from this thread's scratch: the pixel-major maps and products of one
+/// convolution are temporaries, and taking them from memory an earlier convolution already
+/// touched spares a fresh allocation's page faults, the kernel's page clearing among them.
+/// Each branch of a training step runs on its own thread (`crate::branches`), so each keeps
+/// its own few buffers; dropping one gives it back.
+struct Scratch(Vec<f32>);
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Vec<Vec<f32>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Buffers a thread keeps for later convolutions (one backward pass holds six at once).
+const SCRATCH_BUFFERS: usize = 8;
+
+impl Scratch {
+    fn zeroed(len: usize) -> Scratch {
+        let mut v = SCRATCH
+            .with(|pool| {
+                let mut pool = pool.borrow_mut();
+                // The smallest that fits, else the largest (grown below).
+                let fits = (0..pool.len())
+                    .filter(|&i| pool[i].capacity() >= len)
+                    .min_by_key(|&i| pool[i].capacity());
+                let pick = fits.or_else(|| (0..pool.len()).max_by_key(|&i| pool[i].capacity()));
+                pick.map(|i| pool.swap_remove(i))
+            })
+            .unwrap_or_default();
+        v.clear();
+        v.resize(len, 0.0);
+        Scratch(v)
+    }
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = Vec<f32>;
+    fn deref(&self) -> &Vec<f32> {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Scratch {
+    fn deref_mut(&mut self) -> &mut Vec<f32> {
+        &mut self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let v = std::mem::take(&mut self.0);
+        // `try_with`: a thread being torn down keeps nothing.
+        let _ = SCRATCH.try_with(|pool| {
+            let mut pool = pool.borrow_mut();
+            if pool.len() < SCRATCH_BUFFERS {
+                pool.push(v);
+            }
+        });
+    }
+}
+
+/// `[B, C, H, W]` → pixel-major `[C][H][W][B]`, the batch innermost: a row of a tap's
+/// rectangle is then `len·B` contiguous values of each channel, and a stride-1 tap's input
+/// and output over the whole batch are matrices read in place (channel rows `H·W·B` apart),
+/// with nothing gathered or scattered.
+fn pixel_major(x: &[f32], [b, c, h, w]: [usize; 4]) -> Scratch {
+    let p = h * w;
+    let mut out = Scratch::zeroed(b * c * p);
+    for (ci, block) in out.chunks_exact_mut(p * b).enumerate() {
+        for bi in 0..b {
+            let plane = &x[(bi * c + ci) * p..][..p];
+            for (run, v) in block.chunks_exact_mut(b).zip(plane) {
+                run[bi] = *v;
+            }
+        }
+    }
+    out
+}
+
+/// Pixel-major `[C][H][W][B]` → `[B, C, H, W]` (the inverse of [`pixel_major`]). Written
+/// plane by plane: the planes of one image lie `C·H·W` floats apart, often a multiple of 4 KiB,
+/// so writing across them would send every store to one L1 set.
+fn batch_major(xt: &[f32], [b, c, h, w]: [usize; 4]) -> Vec<f32> {
+    let p = h * w;
+    let mut out = vec![0.0f32; b * c * p];
+    for (ci, block) in xt.chunks_exact(p * b).enumerate() {
+        for bi in 0..b {
+            let plane = &mut out[(bi * c + ci) * p..][..p];
+            for (o, run) in plane.iter_mut().zip(block.chunks_exact(b)) {
+                *o = run[bi];
+            }
+        }
+    }
+    out
 }
 
 impl Geometry {
@@ -449,8 +503,7 @@ impl Geometry {
         let (c, k, kk) = (self.c, self.k, self.kernel * self.kernel);
         if self.widest() < MIN_COPY_COLUMNS {
             return Weights {
-                data: std::borrow::Cow::Borrowed(weight),
-                by_tap: false,
+                data: Layout::AsStored(weight),
                 k,
                 c,
                 kk,
@@ -459,7 +512,7 @@ impl Geometry {
         // In blocks of filters that stay in L1, so that both the reads and the k·k rows of
         // writes are sequential.
         const BLOCK: usize = 256;
-        let mut out = vec![0.0f32; kk * k * c];
+        let mut out = Scratch::zeroed(kk * k * c);
         for (b, filters) in weight[..k * c * kk].chunks(BLOCK * kk).enumerate() {
             let n = filters.len() / kk;
             for tau in 0..kk {
@@ -470,8 +523,7 @@ impl Geometry {
             }
         }
         Weights {
-            data: std::borrow::Cow::Owned(out),
-            by_tap: true,
+            data: Layout::ByTap(out),
             k,
             c,
             kk,
@@ -480,57 +532,105 @@ impl Geometry {
 
     /// The convolution as one product per kernel tap, each over only the output pixels whose
     /// input under that tap is inside the map (no product with the padding's zeros):
-    /// `Y[:, R_τ] += W_τ · X[:, R_τ ⊕ τ]`.
+    /// `Y[:, R_τ] += W_τ · X[:, R_τ ⊕ τ]`, on pixel-major maps, accumulated in place.
     fn forward(&self, x: &[f32], weight: &[f32]) -> Vec<f32> {
-        let (c, k) = (self.c, self.k);
+        let (b, c, k) = (self.b, self.c, self.k);
         let weight = self.weights(weight);
-        let widest = self.widest();
-        let mut y = vec![0.0f32; self.output().iter().product()];
-        let (mut columns, mut out) = (vec![0.0f32; c * widest], vec![0.0f32; k * widest]);
+        let direct = self.stride == 1;
+        let xt = pixel_major(x, self.input());
+        let (in_plane, out_plane) = (self.h * self.w * b, self.h_out * self.w_out * b);
+        let mut yt = Scratch::zeroed(k * out_plane);
+        let mut columns = Scratch::zeroed(if direct { 0 } else { c * self.widest() });
         for tap in self.taps() {
-            let n = self.b * tap.pixels();
-            let columns = tap.gather(x, tap.in_input(self), &mut columns);
-            product(
-                (k, n, c),
-                &mut out,
-                weight.of(tap.index),
-                View::new(columns, 0, n, 1),
-            );
-            tap.scatter_add(&out[..k * n], &mut y, tap.in_output(self));
+            let len = tap.x1 - tap.x0;
+            let gathered;
+            let input = if direct {
+                View::new(&xt, 0, in_plane, 1)
+            } else {
+                gathered = tap.gather(&xt, self, &mut columns);
+                View::new(gathered, 0, b * tap.pixels(), 1)
+            };
+            for (r, rows) in tap.bands(self, direct) {
+                let at = if direct {
+                    tap.input_at(self, r)
+                } else {
+                    r * len * b
+                };
+                product_into(
+                    (k, rows * len * b, c),
+                    (&mut yt, tap.output_at(self, r), out_plane, 1),
+                    true,
+                    weight.of(tap.index),
+                    input.at(at),
+                );
+            }
         }
-        y
+        batch_major(&yt, self.output())
     }
 
     /// The gradients of [`Geometry::forward`]: per tap, `dX[:, R_τ ⊕ τ] += W_τᵀ · dY[:, R_τ]`
-    /// and `dW_τ = dY[:, R_τ] · X[:, R_τ ⊕ τ]ᵀ` (zero for a tap that never meets the map).
+    /// and `dW_τ += dY[:, R_τ] · X[:, R_τ ⊕ τ]ᵀ` (zero for a tap that never meets the map).
     fn backward(&self, x: &[f32], weight: &[f32], dy: &[f32]) -> (Vec<f32>, Vec<f32>) {
-        let (c, k, kk) = (self.c, self.k, self.kernel * self.kernel);
+        let (b, c, k, kk) = (self.b, self.c, self.k, self.kernel * self.kernel);
         let weight = self.weights(weight);
-        let widest = self.widest();
-        let mut dx = vec![0.0f32; self.input().iter().product()];
-        let mut dw = vec![0.0f32; k * c * kk];
-        let mut columns = vec![0.0f32; c * widest];
-        let mut grad = vec![0.0f32; k * widest];
-        let mut back = vec![0.0f32; c * widest];
+        let direct = self.stride == 1;
+        let xt = pixel_major(x, self.input());
+        let dyt = pixel_major(dy, self.output());
+        let (in_plane, out_plane) = (self.h * self.w * b, self.h_out * self.w_out * b);
+        let mut dxt = Scratch::zeroed(c * in_plane);
+        // Tap by tap, `[k·k][K][C]`, so that the bands' products accumulate into a contiguous
+        // `dW_τ` (its `[K, C, k, k]` place is `k·k` floats apart: every store a cache line).
+        let mut dw_taps = Scratch::zeroed(kk * k * c);
+        let scratch = if direct { 0 } else { c * self.widest() };
+        let (mut columns, mut back) = (Scratch::zeroed(scratch), Scratch::zeroed(scratch));
         for tap in self.taps() {
-            let n = self.b * tap.pixels();
-            let columns = tap.gather(x, tap.in_input(self), &mut columns);
-            let grad = tap.gather(dy, tap.in_output(self), &mut grad);
-            product(
-                (c, n, k),
-                &mut back,
-                weight.of(tap.index).transposed(),
-                View::new(grad, 0, n, 1),
-            );
-            tap.scatter_add(&back[..c * n], &mut dx, tap.in_input(self));
-            product_into(
-                (k, c, n),
-                (&mut dw, tap.index, kk * c, kk),
-                View::new(grad, 0, n, 1),
-                View::new(columns, 0, 1, n),
-            );
+            let (len, n) = (tap.x1 - tap.x0, b * tap.pixels());
+            let gathered;
+            let input = if direct {
+                View::new(&xt, 0, in_plane, 1)
+            } else {
+                gathered = tap.gather(&xt, self, &mut columns);
+                View::new(gathered, 0, n, 1)
+            };
+            for (r, rows) in tap.bands(self, direct) {
+                let band = rows * len * b;
+                let grad = View::new(&dyt, tap.output_at(self, r), out_plane, 1);
+                let at = if direct {
+                    tap.input_at(self, r)
+                } else {
+                    r * len * b
+                };
+                let into = if direct {
+                    (&mut dxt[..], at, in_plane, 1)
+                } else {
+                    (&mut back[..], at, n, 1)
+                };
+                product_into(
+                    (c, band, k),
+                    into,
+                    direct,
+                    weight.of(tap.index).transposed(),
+                    grad,
+                );
+                product_into(
+                    (k, c, band),
+                    (&mut dw_taps, tap.index * k * c, c, 1),
+                    true,
+                    grad,
+                    input.at(at).transposed(),
+                );
+            }
+            if !direct {
+                tap.scatter_add(&back, &mut dxt, self);
+            }
         }
-        (dx, dw)
+        let mut dw = vec![0.0f32; k * c * kk];
+        for (filter, at) in dw.chunks_exact_mut(kk).zip(0..) {
+            for (tau, v) in filter.iter_mut().enumerate() {
+                *v = dw_taps[tau * k * c + at];
+            }
+        }
+        (batch_major(&dxt, self.input()), dw)
     }
 }
 
@@ -540,8 +640,7 @@ const MIN_COPY_COLUMNS: usize = 16;
 
 /// A layer's weights, where they lie (`[K, C, k, k]`) or tap by tap (`[k·k][K][C]`).
 struct Weights<'a> {
-    data: std::borrow::Cow<'a, [f32]>,
-    by_tap: bool,
+    data: Layout<'a>,
     k: usize,
     c: usize,
     kk: usize,
@@ -551,12 +650,19 @@ impl Weights<'_> {
     /// Tap `τ`'s `W_τ` (`K × C`).
     fn of(&self, tau: usize) -> View<'_> {
         let (k, c, kk) = (self.k, self.c, self.kk);
-        if self.by_tap {
-            View::new(&self.data, tau * k * c, c, 1)
-        } else {
-            View::new(&self.data, tau, kk * c, kk)
+        match &self.data {
+            Layout::ByTap(copy) => View::new(copy, tau * k * c, c, 1),
+            Layout::AsStored(weight) => View::new(weight, tau, kk * c, kk),
         }
     }
+}
+
+/// Where [`Weights`] reads from.
+enum Layout<'a> {
+    /// The layer's `[K, C, k, k]`.
+    AsStored(&'a [f32]),
+    /// A copy, `[k·k][K][C]`.
+    ByTap(Scratch),
 }
 
 /// A matrix read from a buffer: element `(i, j)` at `offset + i·row + j·col`.
@@ -578,6 +684,14 @@ impl<'a> View<'a> {
         }
     }
 
+    /// The matrix starting `offset` further into the buffer, with the same strides.
+    fn at(self, offset: usize) -> View<'a> {
+        View {
+            offset: self.offset + offset,
+            ..self
+        }
+    }
+
     /// The transpose (the same elements, rows and columns swapped).
     fn transposed(self) -> View<'a> {
         View {
@@ -595,18 +709,13 @@ impl<'a> View<'a> {
     }
 }
 
-/// `dst` (`m × n`, row-major) `= lhs (m × d) · rhs (d × n)`.
-fn product(shape: (usize, usize, usize), dst: &mut [f32], lhs: View, rhs: View) {
-    let n = shape.1;
-    product_into(shape, (dst, 0, n, 1), lhs, rhs);
-}
-
-/// `dst = lhs · rhs` into a strided `dst` (`(buffer, offset, row stride, column stride)`), on
-/// all of the current rayon pool's threads (a training step runs each ResNet on its own pool,
-/// `crate::branches`).
+/// `dst = lhs · rhs`, or `dst += lhs · rhs` where `accumulate`, into a strided `dst`
+/// (`(buffer, offset, row stride, column stride)`), on all of the current rayon pool's threads
+/// (a training step runs each ResNet on its own pool, `crate::branches`).
 fn product_into(
     (m, n, d): (usize, usize, usize),
     (dst, offset, row, col): (&mut [f32], usize, usize, usize),
+    accumulate: bool,
     lhs: View,
     rhs: View,
 ) {
@@ -625,6 +734,9 @@ fn product_into(
         return;
     }
     if d == 0 {
+        if accumulate {
+            return;
+        }
         for i in 0..m {
             for j in 0..n {
                 dst[offset + i * row + j * col] = 0.0;
@@ -642,14 +754,14 @@ fn product_into(
             dst.as_mut_ptr().add(offset),
             col as isize,
             row as isize,
-            false,
+            accumulate,
             lhs.data.as_ptr().add(lhs.offset),
             lhs.col as isize,
             lhs.row as isize,
             rhs.data.as_ptr().add(rhs.offset),
             rhs.col as isize,
             rhs.row as isize,
-            0.0,
+            if accumulate { 1.0 } else { 0.0 },
             1.0,
             false,
             false,
