@@ -11,6 +11,7 @@ pub mod eval;
 pub mod infer;
 pub mod job;
 pub mod net;
+pub mod norm;
 pub mod operator;
 pub mod plot;
 pub mod taps;

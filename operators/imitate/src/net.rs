@@ -23,7 +23,7 @@
 //! (exactly what running the frozen network every epoch would compute, at a fraction of the
 //! cost: see `train`).
 
-use crate::conv;
+use crate::{conv, norm};
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig, MaxPool2d, MaxPool2dConfig};
@@ -159,15 +159,16 @@ impl BasicBlock {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        // `conv::forward`: on the CPU, tap products without the padding's zeros (`taps`).
+        // `conv::forward`: on the CPU, tap products without the padding's zeros (`taps`);
+        // `norm::batch_norm`: training's batch norm in two passes.
         let shortcut = match &self.downsample {
-            Some((c, bn)) => bn.forward(conv::forward(c, x.clone())),
+            Some((c, bn)) => norm::batch_norm(bn, conv::forward(c, x.clone())),
             None => x.clone(),
         };
         let y = self
             .relu
-            .forward(self.bn1.forward(conv::forward(&self.conv1, x)));
-        let y = self.bn2.forward(conv::forward(&self.conv2, y));
+            .forward(norm::batch_norm(&self.bn1, conv::forward(&self.conv1, x)));
+        let y = norm::batch_norm(&self.bn2, conv::forward(&self.conv2, y));
         self.relu.forward(y + shortcut)
     }
 }
@@ -217,7 +218,7 @@ impl ResNet18 {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
         let mut x = self.pool.forward(
             self.relu
-                .forward(self.stem_bn.forward(self.stem.forward(x))),
+                .forward(norm::batch_norm(&self.stem_bn, self.stem.forward(x))),
         );
         for b in &self.blocks {
             x = b.forward(x);

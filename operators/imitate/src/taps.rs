@@ -410,7 +410,15 @@ thread_local! {
 const SCRATCH_BUFFERS: usize = 8;
 
 impl Scratch {
+    /// `len` zeros.
     fn zeroed(len: usize) -> Scratch {
+        let mut v = Scratch::reused(len);
+        v.fill(0.0);
+        v
+    }
+
+    /// `len` floats of no particular value, for a buffer that is written before it is read.
+    fn reused(len: usize) -> Scratch {
         let mut v = SCRATCH
             .with(|pool| {
                 let mut pool = pool.borrow_mut();
@@ -422,7 +430,7 @@ impl Scratch {
                 pick.map(|i| pool.swap_remove(i))
             })
             .unwrap_or_default();
-        v.clear();
+        v.truncate(len);
         v.resize(len, 0.0);
         Scratch(v)
     }
@@ -460,7 +468,7 @@ impl Drop for Scratch {
 /// with nothing gathered or scattered.
 fn pixel_major(x: &[f32], [b, c, h, w]: [usize; 4]) -> Scratch {
     let p = h * w;
-    let mut out = Scratch::zeroed(b * c * p);
+    let mut out = Scratch::reused(b * c * p);
     for (ci, block) in out.chunks_exact_mut(p * b).enumerate() {
         for bi in 0..b {
             let plane = &x[(bi * c + ci) * p..][..p];
@@ -490,6 +498,19 @@ fn batch_major(xt: &[f32], [b, c, h, w]: [usize; 4]) -> Vec<f32> {
 }
 
 impl Geometry {
+    /// The taps, one for which `covers` holds first if there is one (and whether there is).
+    fn taps_first(&self, covers: impl Fn(&Tap) -> bool) -> (Vec<Tap>, bool) {
+        let mut taps: Vec<Tap> = self.taps().collect();
+        match taps.iter().position(covers) {
+            Some(i) => {
+                let first = taps.remove(i);
+                taps.insert(0, first);
+                (taps, true)
+            }
+            None => (taps, false),
+        }
+    }
+
     /// The most output pixels any tap covers, over the batch (the scratch buffers' width).
     fn widest(&self) -> usize {
         self.taps().map(|t| self.b * t.pixels()).max().unwrap_or(0)
@@ -512,7 +533,7 @@ impl Geometry {
         // In blocks of filters that stay in L1, so that both the reads and the k·k rows of
         // writes are sequential.
         const BLOCK: usize = 256;
-        let mut out = Scratch::zeroed(kk * k * c);
+        let mut out = Scratch::reused(kk * k * c);
         for (b, filters) in weight[..k * c * kk].chunks(BLOCK * kk).enumerate() {
             let n = filters.len() / kk;
             for tau in 0..kk {
@@ -539,9 +560,16 @@ impl Geometry {
         let direct = self.stride == 1;
         let xt = pixel_major(x, self.input());
         let (in_plane, out_plane) = (self.h * self.w * b, self.h_out * self.w_out * b);
-        let mut yt = Scratch::zeroed(k * out_plane);
-        let mut columns = Scratch::zeroed(if direct { 0 } else { c * self.widest() });
-        for tap in self.taps() {
+        // The first tap writes every output pixel where one covers them all (the centre of a
+        // padded kernel), so nothing is zeroed first.
+        let (taps, first_covers) = self.taps_first(|t| t.pixels() == self.h_out * self.w_out);
+        let mut yt = if first_covers {
+            Scratch::reused(k * out_plane)
+        } else {
+            Scratch::zeroed(k * out_plane)
+        };
+        let mut columns = Scratch::reused(if direct { 0 } else { c * self.widest() });
+        for (i, tap) in taps.iter().enumerate() {
             let len = tap.x1 - tap.x0;
             let gathered;
             let input = if direct {
@@ -559,7 +587,7 @@ impl Geometry {
                 product_into(
                     (k, rows * len * b, c),
                     (&mut yt, tap.output_at(self, r), out_plane, 1),
-                    true,
+                    i > 0 || !first_covers,
                     weight.of(tap.index),
                     input.at(at),
                 );
@@ -577,13 +605,26 @@ impl Geometry {
         let xt = pixel_major(x, self.input());
         let dyt = pixel_major(dy, self.output());
         let (in_plane, out_plane) = (self.h * self.w * b, self.h_out * self.w_out * b);
-        let mut dxt = Scratch::zeroed(c * in_plane);
+        // As in `forward`: read in place (stride 1), a tap over the whole input map writes all
+        // of `dX`.
+        let (taps, first_covers) = self
+            .taps_first(|t| direct && t.row == 0 && t.col == 0 && t.pixels() == self.h * self.w);
+        let mut dxt = if first_covers {
+            Scratch::reused(c * in_plane)
+        } else {
+            Scratch::zeroed(c * in_plane)
+        };
         // Tap by tap, `[k·k][K][C]`, so that the bands' products accumulate into a contiguous
-        // `dW_τ` (its `[K, C, k, k]` place is `k·k` floats apart: every store a cache line).
-        let mut dw_taps = Scratch::zeroed(kk * k * c);
+        // `dW_τ` (its `[K, C, k, k]` place is `k·k` floats apart: every store a cache line);
+        // each tap's first band writes it, and taps that never meet the map stay zero.
+        let mut dw_taps = if taps.len() == kk {
+            Scratch::reused(kk * k * c)
+        } else {
+            Scratch::zeroed(kk * k * c)
+        };
         let scratch = if direct { 0 } else { c * self.widest() };
-        let (mut columns, mut back) = (Scratch::zeroed(scratch), Scratch::zeroed(scratch));
-        for tap in self.taps() {
+        let (mut columns, mut back) = (Scratch::reused(scratch), Scratch::reused(scratch));
+        for (i, tap) in taps.iter().enumerate() {
             let (len, n) = (tap.x1 - tap.x0, b * tap.pixels());
             let gathered;
             let input = if direct {
@@ -608,14 +649,14 @@ impl Geometry {
                 product_into(
                     (c, band, k),
                     into,
-                    direct,
+                    direct && (i > 0 || !first_covers),
                     weight.of(tap.index).transposed(),
                     grad,
                 );
                 product_into(
                     (k, c, band),
                     (&mut dw_taps, tap.index * k * c, c, 1),
-                    true,
+                    r > 0,
                     grad,
                     input.at(at).transposed(),
                 );
