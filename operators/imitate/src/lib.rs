@@ -14,6 +14,7 @@ pub mod net;
 pub mod norm;
 pub mod operator;
 pub mod plot;
+pub mod pool;
 pub mod taps;
 pub mod train;
 pub mod trainer;

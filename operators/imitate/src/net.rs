@@ -23,7 +23,7 @@
 //! (exactly what running the frozen network every epoch would compute, at a fraction of the
 //! cost: see `train`).
 
-use crate::{conv, norm};
+use crate::{conv, norm, pool};
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig, MaxPool2d, MaxPool2dConfig};
@@ -216,7 +216,8 @@ impl ResNet18 {
 
     /// `[B, C, H, W]` → `[B, 8 × base]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
-        let mut x = self.pool.forward(
+        let mut x = pool::max_pool(
+            &self.pool,
             self.relu
                 .forward(norm::batch_norm(&self.stem_bn, self.stem.forward(x))),
         );
