@@ -1,10 +1,11 @@
 //! Which implementation computes each of the policy's convolutions.
 //!
-//! On the CPU backend a convolution with at least [`MIN_TAP_DEPTH`] input channels (every one
-//! of ResNet18's but the stem) runs as tap products, [`crate::taps`]: one product per kernel
-//! tap over the whole batch, none with the padding's zeros, with its own backward pass. The
-//! stems keep flex's im2col convolution (their products are `C_in·k·k` deep, a tap's only
-//! `C_in`), and the GPU backends their own kernels.
+//! On the CPU backend every one of ResNet18's convolutions runs in [`crate::taps`], with its
+//! own backward pass: with at least [`MIN_TAP_DEPTH`] input channels (every layer past the
+//! stem) as tap products, one per kernel tap over the whole batch, none with the padding's
+//! zeros; the stems (3 and 1 channels, whose tap products would be that shallow) as one product
+//! over their im2col columns, and without the input gradient their images do not need. The
+//! GPU backends keep their own kernels.
 //!
 //! History: before the tap products, the layers with few output pixels per image (≤ 32: stages
 //! 3 and 4 at 64×48) ran as one batched im2col product (`W · columnsᵀ`, the k·k shifted views
@@ -27,12 +28,12 @@ pub(crate) fn uniform_padding(padding: &PaddingConfig2d) -> Option<usize> {
 
 /// Input channels from which a convolution runs as tap products ([`crate::taps`]): each
 /// tap's product is `C_in` deep, too shallow for a matrix kernel below this (the stems, on 3
-/// and 1 channels, keep flex's im2col, whose products are `C_in·k·k` deep).
+/// and 1 channels, take one product over im2col columns, `C_in·k·k` deep).
 pub const MIN_TAP_DEPTH: usize = 16;
 
 /// The stride and padding of a layer that [`crate::taps`] computes: square kernel and stride,
-/// the same padding on all sides, no bias, dilation or groups, at least [`MIN_TAP_DEPTH`]
-/// input channels, CPU f32 tensors. With `PSI_DIRECT_CONV` set (to compare), none.
+/// the same padding on all sides, no bias, dilation or groups, CPU f32 tensors. With
+/// `PSI_DIRECT_CONV` set (to compare), none.
 fn taps_geometry(conv: &Conv2d, x: &Tensor<4>) -> Option<(usize, usize)> {
     static DIRECT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     if *DIRECT.get_or_init(|| std::env::var_os("PSI_DIRECT_CONV").is_some()) {
@@ -47,13 +48,12 @@ fn taps_geometry(conv: &Conv2d, x: &Tensor<4>) -> Option<(usize, usize)> {
         && stride == stride2
         && conv.dilation == [1, 1]
         && conv.groups == 1
-        && conv.bias.is_none()
-        && x.dims()[1] >= MIN_TAP_DEPTH)
-        .then_some((stride, pad))
+        && conv.bias.is_none())
+    .then_some((stride, pad))
 }
 
-/// `conv.forward(x)` (`[B, C_in, H, W]` → `[B, C_out, H_out, W_out]`), as tap products
-/// where [`crate::taps`] computes the layer.
+/// `conv.forward(x)` (`[B, C_in, H, W]` → `[B, C_out, H_out, W_out]`), in [`crate::taps`]
+/// where it computes the layer.
 pub fn forward(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     match taps_geometry(conv, &x) {
         Some((stride, pad)) => crate::taps::conv2d(x, conv.weight.val(), stride, pad),
@@ -74,28 +74,25 @@ mod tests {
             .init(&crate::device())
     }
 
-    /// ResNet18's layers past the stem take the tap products; the stems, a layer with a bias
-    /// and uneven padding keep burn's convolution.
+    /// ResNet18's layers, stems included, run in `taps`; a layer with a bias and uneven
+    /// padding keep burn's convolution.
     #[test]
-    fn the_layers_past_the_stem_run_as_tap_products() {
+    fn resnets_layers_run_in_taps() {
         let x = |c: usize| Tensor::<4>::zeros([1, c, 12, 16], &crate::device());
-        for (c_in, k, stride, pad) in [(64, 3, 1, 1), (64, 3, 2, 1), (64, 1, 2, 0), (16, 3, 1, 1)] {
+        for (c_in, k, stride, pad) in [
+            (64, 3, 1, 1),
+            (64, 3, 2, 1),
+            (64, 1, 2, 0),
+            (16, 3, 1, 1),
+            (3, 7, 2, 3),
+            (1, 7, 2, 3),
+        ] {
             assert_eq!(
                 taps_geometry(&layer(c_in, k, stride, pad), &x(c_in)),
                 Some((stride, pad)),
                 "{c_in} channels, {k}×{k} stride {stride}"
             );
         }
-        assert_eq!(
-            taps_geometry(&layer(3, 7, 2, 3), &x(3)),
-            None,
-            "the RGB stem"
-        );
-        assert_eq!(
-            taps_geometry(&layer(1, 7, 2, 3), &x(1)),
-            None,
-            "the mask stem"
-        );
         let biased = Conv2dConfig::new([32, 8], [3, 3])
             .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
             .init(&crate::device());

@@ -218,8 +218,10 @@ impl ResNet18 {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
         let mut x = pool::max_pool(
             &self.pool,
-            self.relu
-                .forward(norm::batch_norm(&self.stem_bn, self.stem.forward(x))),
+            self.relu.forward(norm::batch_norm(
+                &self.stem_bn,
+                conv::forward(&self.stem, x),
+            )),
         );
         for b in &self.blocks {
             x = b.forward(x);

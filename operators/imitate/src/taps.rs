@@ -73,6 +73,15 @@ pub trait TapOps: Backend {
         stride: usize,
         padding: usize,
     ) -> (FloatTensor<Self>, FloatTensor<Self>);
+    /// The gradient of `tap_conv(x, weight, stride, padding)` with respect to `weight` alone
+    /// (for a layer whose input needs none: the stems).
+    fn tap_conv_weight_backward(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+    ) -> FloatTensor<Self>;
 }
 
 /// `x` `[B, C_in, H, W]` convolved with `weight` `[C_out, C_in, k, k]` (square `stride`, the
@@ -144,8 +153,8 @@ impl TapOps for Flex {
             if gd != geometry.output() {
                 return None;
             }
-            let (dx, dw) = geometry.backward(slice(&xc)?, slice(&wc)?, slice(&gc)?);
-            Some((tensor(dx, xd), tensor(dw, wd)))
+            let (dx, dw) = geometry.backward(slice(&xc)?, slice(&wc)?, slice(&gc)?, true);
+            Some((tensor(dx?, xd), tensor(dw, wd)))
         };
         taps().unwrap_or_else(|| {
             let o = options(stride, padding);
@@ -153,6 +162,30 @@ impl TapOps for Flex {
                 Flex::conv2d_x_backward(x.clone(), weight.clone(), grad.clone(), o.clone()),
                 Flex::conv2d_weight_backward(x.clone(), weight.clone(), grad.clone(), o),
             )
+        })
+    }
+
+    fn tap_conv_weight_backward(
+        x: FlexTensor,
+        weight: FlexTensor,
+        grad: FlexTensor,
+        stride: usize,
+        padding: usize,
+    ) -> FlexTensor {
+        let taps = || {
+            let (xc, xd) = floats(&x)?;
+            let (wc, wd) = floats(&weight)?;
+            let (gc, gd) = floats(&grad)?;
+            let geometry = Geometry::new(xd, wd, stride, padding)?;
+            if gd != geometry.output() {
+                return None;
+            }
+            let (_, dw) = geometry.backward(slice(&xc)?, slice(&wc)?, slice(&gc)?, false);
+            Some(tensor(dw, wd))
+        };
+        taps().unwrap_or_else(|| {
+            let o = options(stride, padding);
+            Flex::conv2d_weight_backward(x.clone(), weight.clone(), grad.clone(), o)
         })
     }
 }
@@ -182,12 +215,19 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
                 let x = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(x_state);
                 let weight =
                     checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(weight_state);
-                let (dx, dw) = B::tap_conv_backward(x, weight, grad, stride, padding);
-                if let Some(node) = node_x {
-                    grads.register::<B>(node.id, dx);
-                }
-                if let Some(node) = node_weight {
-                    grads.register::<B>(node.id, dw);
+                match (node_x, node_weight) {
+                    (Some(nx), nw) => {
+                        let (dx, dw) = B::tap_conv_backward(x, weight, grad, stride, padding);
+                        grads.register::<B>(nx.id, dx);
+                        if let Some(nw) = nw {
+                            grads.register::<B>(nw.id, dw);
+                        }
+                    }
+                    (None, Some(nw)) => {
+                        let dw = B::tap_conv_weight_backward(x, weight, grad, stride, padding);
+                        grads.register::<B>(nw.id, dw);
+                    }
+                    (None, None) => {}
                 }
             }
         }
@@ -232,6 +272,22 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
             <Self as AutodiffBackend>::from_inner(dw),
         )
     }
+
+    fn tap_conv_weight_backward(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+    ) -> FloatTensor<Self> {
+        <Self as AutodiffBackend>::from_inner(B::tap_conv_weight_backward(
+            x.into_primitive(),
+            weight.into_primitive(),
+            grad.into_primitive(),
+            stride,
+            padding,
+        ))
+    }
 }
 
 /// One convolution's sizes: batch, input and output channels, the input map, the square
@@ -248,6 +304,9 @@ struct Geometry {
     pad: usize,
     h_out: usize,
     w_out: usize,
+    /// Lowered to one product over the im2col columns ([`Geometry::columns`]) rather than one
+    /// per tap: inputs of fewer than [`crate::conv::MIN_TAP_DEPTH`] channels (the stems).
+    lowered: bool,
 }
 
 impl Geometry {
@@ -274,6 +333,7 @@ impl Geometry {
             pad,
             h_out: out(h)?,
             w_out: out(w)?,
+            lowered: c < crate::conv::MIN_TAP_DEPTH,
         })
     }
 
@@ -555,6 +615,9 @@ impl Geometry {
     /// input under that tap is inside the map (no product with the padding's zeros):
     /// `Y[:, R_τ] += W_τ · X[:, R_τ ⊕ τ]`, on pixel-major maps, accumulated in place.
     fn forward(&self, x: &[f32], weight: &[f32]) -> Vec<f32> {
+        if self.lowered {
+            return self.forward_lowered(x, weight);
+        }
         let (b, c, k) = (self.b, self.c, self.k);
         let weight = self.weights(weight);
         let direct = self.stride == 1;
@@ -598,7 +661,17 @@ impl Geometry {
 
     /// The gradients of [`Geometry::forward`]: per tap, `dX[:, R_τ ⊕ τ] += W_τᵀ · dY[:, R_τ]`
     /// and `dW_τ += dY[:, R_τ] · X[:, R_τ ⊕ τ]ᵀ` (zero for a tap that never meets the map).
-    fn backward(&self, x: &[f32], weight: &[f32], dy: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    /// `dX` only `with_input`.
+    fn backward(
+        &self,
+        x: &[f32],
+        weight: &[f32],
+        dy: &[f32],
+        with_input: bool,
+    ) -> (Option<Vec<f32>>, Vec<f32>) {
+        if self.lowered {
+            return self.backward_lowered(x, weight, dy, with_input);
+        }
         let (b, c, k, kk) = (self.b, self.c, self.k, self.kernel * self.kernel);
         let weight = self.weights(weight);
         let direct = self.stride == 1;
@@ -641,18 +714,20 @@ impl Geometry {
                 } else {
                     r * len * b
                 };
-                let into = if direct {
-                    (&mut dxt[..], at, in_plane, 1)
-                } else {
-                    (&mut back[..], at, n, 1)
-                };
-                product_into(
-                    (c, band, k),
-                    into,
-                    direct && (i > 0 || !first_covers),
-                    weight.of(tap.index).transposed(),
-                    grad,
-                );
+                if with_input {
+                    let into = if direct {
+                        (&mut dxt[..], at, in_plane, 1)
+                    } else {
+                        (&mut back[..], at, n, 1)
+                    };
+                    product_into(
+                        (c, band, k),
+                        into,
+                        direct && (i > 0 || !first_covers),
+                        weight.of(tap.index).transposed(),
+                        grad,
+                    );
+                }
                 product_into(
                     (k, c, band),
                     (&mut dw_taps, tap.index * k * c, c, 1),
@@ -661,7 +736,7 @@ impl Geometry {
                     input.at(at).transposed(),
                 );
             }
-            if !direct {
+            if with_input && !direct {
                 tap.scatter_add(&back, &mut dxt, self);
             }
         }
@@ -671,7 +746,103 @@ impl Geometry {
                 *v = dw_taps[tau * k * c + at];
             }
         }
-        (batch_major(&dxt, self.input()), dw)
+        (with_input.then(|| batch_major(&dxt, self.input())), dw)
+    }
+
+    /// `[C·k·k][H_out·W_out·B]`: the input under every tap at every output pixel (zero in the
+    /// padding), the columns pixel-major, from the pixel-major input.
+    fn columns(&self, xt: &[f32]) -> Scratch {
+        let kk = self.kernel * self.kernel;
+        let n = self.h_out * self.w_out * self.b;
+        let mut cols = Scratch::zeroed(self.c * kk * n);
+        for tap in self.taps() {
+            for (from, to) in self.lowered_runs(&tap) {
+                cols[to..to + self.b].copy_from_slice(&xt[from..from + self.b]);
+            }
+        }
+        cols
+    }
+
+    /// Each input pixel under `tap`, over every channel, as (where its `B` values start in the
+    /// pixel-major input map, where in [`Geometry::columns`]).
+    fn lowered_runs<'a>(&'a self, tap: &'a Tap) -> impl Iterator<Item = (usize, usize)> + 'a {
+        let (kk, n) = (self.kernel * self.kernel, self.h_out * self.w_out * self.b);
+        let len = tap.x1 - tap.x0;
+        (0..self.c).flat_map(move |ci| {
+            (0..tap.y1 - tap.y0).flat_map(move |r| {
+                let from = ci * self.h * self.w * self.b + tap.input_at(self, r);
+                let to = (ci * kk + tap.index) * n + tap.output_at(self, r);
+                (0..len).map(move |x| (from + self.stride * x * self.b, to + x * self.b))
+            })
+        })
+    }
+
+    /// The convolution lowered to one product, `Y = W · columns` (`W` as stored,
+    /// `[K][C·k·k]`): a tap's product would be only `C_in` deep.
+    fn forward_lowered(&self, x: &[f32], weight: &[f32]) -> Vec<f32> {
+        let (depth, n) = (
+            self.c * self.kernel * self.kernel,
+            self.h_out * self.w_out * self.b,
+        );
+        let cols = self.columns(&pixel_major(x, self.input()));
+        let mut yt = Scratch::reused(self.k * n);
+        product_into(
+            (self.k, n, depth),
+            (&mut yt, 0, n, 1),
+            false,
+            View::new(weight, 0, depth, 1),
+            View::new(&cols, 0, n, 1),
+        );
+        batch_major(&yt, self.output())
+    }
+
+    /// The gradients of [`Geometry::forward_lowered`]: `dW = dY · columnsᵀ`, and (`with_input`)
+    /// `dX` from `Wᵀ · dY` added back under each tap.
+    fn backward_lowered(
+        &self,
+        x: &[f32],
+        weight: &[f32],
+        dy: &[f32],
+        with_input: bool,
+    ) -> (Option<Vec<f32>>, Vec<f32>) {
+        let (depth, n) = (
+            self.c * self.kernel * self.kernel,
+            self.h_out * self.w_out * self.b,
+        );
+        let cols = self.columns(&pixel_major(x, self.input()));
+        let dyt = pixel_major(dy, self.output());
+        let mut dw = vec![0.0f32; self.k * depth];
+        product_into(
+            (self.k, depth, n),
+            (&mut dw, 0, depth, 1),
+            false,
+            View::new(&dyt, 0, n, 1),
+            View::new(&cols, 0, n, 1).transposed(),
+        );
+        drop(cols);
+        let dx = with_input.then(|| {
+            let mut back = Scratch::reused(depth * n);
+            product_into(
+                (depth, n, self.k),
+                (&mut back, 0, n, 1),
+                false,
+                View::new(weight, 0, depth, 1).transposed(),
+                View::new(&dyt, 0, n, 1),
+            );
+            let mut dxt = Scratch::zeroed(self.c * self.h * self.w * self.b);
+            for tap in self.taps() {
+                for (to, from) in self.lowered_runs(&tap) {
+                    for (o, v) in dxt[to..to + self.b]
+                        .iter_mut()
+                        .zip(&back[from..from + self.b])
+                    {
+                        *o += *v;
+                    }
+                }
+            }
+            batch_major(&dxt, self.input())
+        });
+        (dx, dw)
     }
 }
 
@@ -832,6 +1003,9 @@ mod tests {
             (3, 2, 3, 1, 1, 7, 5, 1),
             (2, 3, 3, 1, 1, 1, 1, 2),
             (3, 4, 3, 1, 1, 1, 5, 2),
+            // Deep enough that burn's graph takes the taps rather than the columns.
+            (16, 5, 3, 1, 1, 4, 3, 2),
+            (16, 4, 3, 2, 1, 5, 6, 2),
             // ResNet18's strided layers: 3×3 stride 2 and 1×1 stride 2, even and odd maps.
             (5, 7, 3, 2, 1, 3, 4, 2),
             (4, 6, 3, 2, 1, 8, 6, 2),
@@ -895,25 +1069,54 @@ mod tests {
                 Geometry::new([batch, cin, h, w], [cout, cin, kernel, kernel], stride, pad)
                     .expect("a convolution");
             let (xs, ws) = (values(x.clone().inner()), values(conv.weight.val().inner()));
-            let dy = values(probe.inner());
-            let (y, (dx, dw)) = (geometry.forward(&xs, &ws), geometry.backward(&xs, &ws, &dy));
+            let dy = values(probe.clone().inner());
+            // Both lowerings, whichever this layer's channels choose.
+            for lowered in [false, true] {
+                let geometry = Geometry {
+                    lowered,
+                    ..geometry
+                };
+                let how = if lowered { "columns" } else { "taps" };
+                let y = geometry.forward(&xs, &ws);
+                let (dx, dw) = geometry.backward(&xs, &ws, &dy, true);
+                let (no_dx, dw_alone) = geometry.backward(&xs, &ws, &dy, false);
+                assert!(no_dx.is_none(), "{how}: no input gradient asked for");
+                assert_eq!(dw, dw_alone, "{how}: the weight gradient alone");
+                close(
+                    tensor(y, geometry.output()),
+                    burns.clone(),
+                    &format!("{how}: output"),
+                );
+                close(
+                    tensor(dx.expect("dX"), geometry.input()),
+                    x.grad(&g_burns).expect("x's gradient"),
+                    &format!("{how}: input gradient"),
+                );
+                close(
+                    tensor(dw, [cout, cin, kernel, kernel]),
+                    conv.weight
+                        .val()
+                        .grad(&g_burns)
+                        .expect("the weights' gradient"),
+                    &format!("{how}: weight gradient"),
+                );
+            }
+            // An input that needs no gradient (a stem's image): the weights' alone.
+            let fixed = Tensor::<4>::from_data(x.to_data(), &device);
+            let g_fixed = (conv2d(fixed.clone(), conv.weight.val(), stride, pad) * probe.clone())
+                .sum()
+                .backward();
+            assert!(fixed.grad(&g_fixed).is_none());
             close(
-                tensor(y, geometry.output()),
-                burns.clone(),
-                "kernels: output",
-            );
-            close(
-                tensor(dx, geometry.input()),
-                x.grad(&g_burns).expect("x's gradient"),
-                "kernels: input gradient",
-            );
-            close(
-                tensor(dw, [cout, cin, kernel, kernel]),
+                conv.weight
+                    .val()
+                    .grad(&g_fixed)
+                    .expect("the weights' gradient"),
                 conv.weight
                     .val()
                     .grad(&g_burns)
                     .expect("the weights' gradient"),
-                "kernels: weight gradient",
+                "weight gradient of a fixed input",
             );
         }
     }
