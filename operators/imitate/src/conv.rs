@@ -16,6 +16,7 @@
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
 use burn::tensor::Tensor;
+use std::ops::Not;
 
 /// The padding of a layer that pads all four sides alike (`Valid`: 0); `None` otherwise.
 pub(crate) fn uniform_padding(padding: &PaddingConfig2d) -> Option<usize> {
@@ -35,8 +36,7 @@ pub const MIN_TAP_DEPTH: usize = 16;
 /// the same padding on all sides, no bias, dilation or groups, CPU f32 tensors. With
 /// `PSI_DIRECT_CONV` set (to compare), none.
 fn taps_geometry(conv: &Conv2d, x: &Tensor<4>) -> Option<(usize, usize)> {
-    static DIRECT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    if *DIRECT.get_or_init(|| std::env::var_os("PSI_DIRECT_CONV").is_some()) {
+    if direct() {
         return None;
     }
     let [k, k2] = conv.kernel_size;
@@ -58,6 +58,26 @@ pub fn forward(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     match taps_geometry(conv, &x) {
         Some((stride, pad)) => crate::taps::conv2d(x, conv.weight.val(), stride, pad),
         None => conv.forward(x),
+    }
+}
+
+/// Whether ResNet18's maps past its stem run pixel-major, `[C, H, W, B]` (`net`): on the CPU
+/// backend in f32, where every convolution runs in [`crate::taps`], which then reads and
+/// writes them without transposing. Not with `PSI_DIRECT_CONV`.
+pub fn pixel_major(x: &Tensor<4>) -> bool {
+    x.dtype() == burn::tensor::DType::F32 && direct().not() && crate::adamw::cpu_f32(x)
+}
+
+fn direct() -> bool {
+    static DIRECT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *DIRECT.get_or_init(|| std::env::var_os("PSI_DIRECT_CONV").is_some())
+}
+
+/// [`forward`] on a pixel-major map: `[C_in, H, W, B]` → `[C_out, H_out, W_out, B]`.
+pub fn forward_pixel_major(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    match taps_geometry(conv, &x) {
+        Some((stride, pad)) => crate::taps::conv2d_pixel_major(x, conv.weight.val(), stride, pad),
+        None => conv.forward(x.permute([3, 0, 1, 2])).permute([1, 2, 3, 0]),
     }
 }
 

@@ -171,6 +171,20 @@ impl BasicBlock {
         let y = norm::batch_norm(&self.bn2, conv::forward(&self.conv2, y));
         self.relu.forward(y + shortcut)
     }
+
+    /// [`BasicBlock::forward`] on pixel-major maps, `[C, H, W, B]` (see [`ResNet18::forward`]).
+    fn forward_pixel_major(&self, x: Tensor<4>) -> Tensor<4> {
+        let norm = norm::batch_norm_pixel_major;
+        let shortcut = match &self.downsample {
+            Some((c, bn)) => norm(bn, conv::forward_pixel_major(c, x.clone())),
+            None => x.clone(),
+        };
+        let y = self
+            .relu
+            .forward(norm(&self.bn1, conv::forward_pixel_major(&self.conv1, x)));
+        let y = norm(&self.bn2, conv::forward_pixel_major(&self.conv2, y));
+        self.relu.forward(y + shortcut)
+    }
 }
 
 /// ResNet18: a 7×7 stride-2 stem, a 3×3 max-pool, four stages of two basic blocks
@@ -215,14 +229,36 @@ impl ResNet18 {
     }
 
     /// `[B, C, H, W]` → `[B, 8 × base]`.
+    ///
+    /// On the CPU the stages run on pixel-major maps, `[C, H, W, B]`, the layout the tap
+    /// products compute in (`taps`): one transpose after the pool instead of two around every
+    /// convolution. The values are the same either way, to float rounding.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
-        let mut x = pool::max_pool(
+        let pixel_major = conv::pixel_major(&x);
+        self.forward_laid_out(x, pixel_major)
+    }
+
+    fn forward_laid_out(&self, x: Tensor<4>, pixel_major: bool) -> Tensor<2> {
+        let x = pool::max_pool(
             &self.pool,
             self.relu.forward(norm::batch_norm(
                 &self.stem_bn,
                 conv::forward(&self.stem, x),
             )),
         );
+        if pixel_major {
+            let mut x = x.permute([1, 2, 3, 0]);
+            for b in &self.blocks {
+                x = b.forward_pixel_major(x);
+            }
+            let [c, h, w, b] = x.dims();
+            return x
+                .reshape([c, h * w, b])
+                .mean_dim(1)
+                .reshape([c, b])
+                .swap_dims(0, 1);
+        }
+        let mut x = x;
         for b in &self.blocks {
             x = b.forward(x);
         }
@@ -449,6 +485,43 @@ mod tests {
         );
         assert_eq!(t.dims(), [3, WAYPOINTS * 6]);
         assert_eq!(g.dims(), [3, 8]);
+    }
+
+    /// The CPU's pixel-major stages compute what the batch-major ones do: features, the
+    /// input's gradient and a layer's weights' gradient, within float rounding.
+    #[test]
+    fn pixel_major_stages_are_the_batch_major_ones() {
+        use burn::tensor::Distribution;
+        let device = crate::device().autodiff();
+        let net = ResNet18::new(3, 16, &device);
+        let x = Tensor::<4>::random([3, 3, 24, 32], Distribution::Normal(0.0, 1.0), &device)
+            .require_grad();
+        assert!(
+            conv::pixel_major(&x),
+            "the CPU takes the pixel-major stages"
+        );
+        let probe = Tensor::<2>::random([3, 128], Distribution::Normal(0.0, 1.0), &device);
+        let run = |pixel_major: bool| {
+            let f = net.forward_laid_out(x.clone(), pixel_major);
+            let grads = (f.clone() * probe.clone()).sum().backward();
+            let dx = x.grad(&grads).expect("x's gradient");
+            let dw = net.blocks[3]
+                .conv1
+                .weight
+                .val()
+                .grad(&grads)
+                .expect("a weight gradient");
+            (f, dx, dw)
+        };
+        let ((f, dx, dw), (f0, dx0, dw0)) = (run(true), run(false));
+        let close = |a: Tensor<1>, b: Tensor<1>, what: &str| {
+            let scale = b.clone().abs().max().into_scalar::<f32>().max(1e-3);
+            let diff = (a - b).abs().max().into_scalar::<f32>();
+            assert!(diff <= 1e-4 * scale, "{what}: {diff} (scale {scale})");
+        };
+        close(f.flatten(0, 1), f0.flatten(0, 1), "features");
+        close(dx.flatten(0, 3), dx0.flatten(0, 3), "input gradient");
+        close(dw.flatten(0, 3), dw0.flatten(0, 3), "weight gradient");
     }
 
     #[test]

@@ -90,6 +90,12 @@ pub fn batch_norm(bn: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
     Tensor::from_dispatch(y)
 }
 
+/// [`batch_norm`] on a pixel-major map, `[C, H, W, B]` (each channel's values contiguous).
+pub fn batch_norm_pixel_major(bn: &BatchNorm, x: Tensor<4>) -> Tensor<4> {
+    let [c, h, w, b] = x.dims();
+    batch_norm(bn, x.reshape([1, c, h * w * b, 1])).reshape([c, h, w, b])
+}
+
 /// Whether [`batch_norm`] takes the fused pass: training (an autodiff device and a layer not
 /// frozen, as burn decides), f32 on the CPU backend.
 fn fuses(bn: &BatchNorm, x: &Tensor<4>) -> bool {

@@ -57,12 +57,14 @@ use burn::tensor::{DType, Shape, Tensor, TensorData};
 #[backend_extension(Flex, Autodiff)]
 pub trait TapOps: Backend {
     /// `x` `[B, C_in, H, W]` convolved with `weight` `[C_out, C_in, k, k]`, `stride`,
-    /// `padding` on all four sides: `[B, C_out, H_out, W_out]`.
+    /// `padding` on all four sides: `[B, C_out, H_out, W_out]`; with `pixel_major`, `x` is
+    /// `[C_in, H, W, B]` and the output `[C_out, H_out, W_out, B]`.
     fn tap_conv(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         stride: usize,
         padding: usize,
+        pixel_major: bool,
     ) -> FloatTensor<Self>;
     /// The gradients of `tap_conv(x, weight, stride, padding)` with respect to `x` and
     /// `weight`, given the output's gradient `grad`.
@@ -72,6 +74,7 @@ pub trait TapOps: Backend {
         grad: FloatTensor<Self>,
         stride: usize,
         padding: usize,
+        pixel_major: bool,
     ) -> (FloatTensor<Self>, FloatTensor<Self>);
     /// The gradient of `tap_conv(x, weight, stride, padding)` with respect to `weight` alone
     /// (for a layer whose input needs none: the stems).
@@ -81,6 +84,7 @@ pub trait TapOps: Backend {
         grad: FloatTensor<Self>,
         stride: usize,
         padding: usize,
+        pixel_major: bool,
     ) -> FloatTensor<Self>;
 }
 
@@ -93,7 +97,69 @@ pub fn conv2d(x: Tensor<4>, weight: Tensor<4>, stride: usize, padding: usize) ->
         weight.into_dispatch(),
         stride,
         padding,
+        false,
     ))
+}
+
+/// [`conv2d`] on pixel-major maps: `x` `[C_in, H, W, B]` → `[C_out, H_out, W_out, B]` (no
+/// transpose in or out; see `net`, which keeps ResNet18's maps so past the stem).
+pub fn conv2d_pixel_major(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    stride: usize,
+    padding: usize,
+) -> Tensor<4> {
+    Tensor::from_dispatch(<Dispatch as TapOps>::tap_conv(
+        x.into_dispatch(),
+        weight.into_dispatch(),
+        stride,
+        padding,
+        true,
+    ))
+}
+
+/// `[C, H, W, B]` ↔ `[B, C, H, W]` sizes.
+fn batch_first([c, h, w, b]: [usize; 4]) -> [usize; 4] {
+    [b, c, h, w]
+}
+
+fn batch_last([b, c, h, w]: [usize; 4]) -> [usize; 4] {
+    [c, h, w, b]
+}
+
+/// The geometry of a layer on `x` of sizes `xd` (pixel-major or not).
+fn geometry(
+    xd: [usize; 4],
+    wd: [usize; 4],
+    stride: usize,
+    padding: usize,
+    pixel_major: bool,
+) -> Option<Geometry> {
+    let xd = if pixel_major { batch_first(xd) } else { xd };
+    let mut g = Geometry::new(xd, wd, stride, padding)?;
+    g.pixel_major_io = pixel_major;
+    Some(g)
+}
+
+/// Sizes of a map as the caller lays it out.
+fn as_laid_out(dims: [usize; 4], pixel_major: bool) -> [usize; 4] {
+    if pixel_major { batch_last(dims) } else { dims }
+}
+
+/// `f` (burn's convolution: the fallback for another dtype) on a map that may be
+/// pixel-major, its result laid out as the map.
+fn burns(
+    x: &FlexTensor,
+    pixel_major: bool,
+    f: impl FnOnce(FlexTensor) -> FlexTensor,
+) -> FlexTensor {
+    use burn::backend::ops::FloatTensorOps;
+    let y = f(batch_first_tensor(x, pixel_major));
+    if pixel_major {
+        Flex::float_permute(y, &[1, 2, 3, 0])
+    } else {
+        y
+    }
 }
 
 fn options(stride: usize, padding: usize) -> ConvOptions<2> {
@@ -124,17 +190,25 @@ fn tensor(values: Vec<f32>, dims: [usize; 4]) -> FlexTensor {
 }
 
 impl TapOps for Flex {
-    fn tap_conv(x: FlexTensor, weight: FlexTensor, stride: usize, padding: usize) -> FlexTensor {
+    fn tap_conv(
+        x: FlexTensor,
+        weight: FlexTensor,
+        stride: usize,
+        padding: usize,
+        pixel_major: bool,
+    ) -> FlexTensor {
         let taps = || {
             let (xc, xd) = floats(&x)?;
             let (wc, wd) = floats(&weight)?;
-            let geometry = Geometry::new(xd, wd, stride, padding)?;
-            let y = geometry.forward(slice(&xc)?, slice(&wc)?);
-            Some(tensor(y, geometry.output()))
+            let g = geometry(xd, wd, stride, padding, pixel_major)?;
+            let y = g.forward(slice(&xc)?, slice(&wc)?);
+            Some(tensor(y, as_laid_out(g.output(), pixel_major)))
         };
         // Another dtype or shape: burn's own convolution (which reports what is wrong).
         taps().unwrap_or_else(|| {
-            Flex::conv2d(x.clone(), weight.clone(), None, options(stride, padding))
+            burns(&x, pixel_major, |x| {
+                Flex::conv2d(x, weight.clone(), None, options(stride, padding))
+            })
         })
     }
 
@@ -144,24 +218,27 @@ impl TapOps for Flex {
         grad: FlexTensor,
         stride: usize,
         padding: usize,
+        pixel_major: bool,
     ) -> (FlexTensor, FlexTensor) {
         let taps = || {
             let (xc, xd) = floats(&x)?;
             let (wc, wd) = floats(&weight)?;
             let (gc, gd) = floats(&grad)?;
-            let geometry = Geometry::new(xd, wd, stride, padding)?;
-            if gd != geometry.output() {
+            let g = geometry(xd, wd, stride, padding, pixel_major)?;
+            if gd != as_laid_out(g.output(), pixel_major) {
                 return None;
             }
-            let (dx, dw) = geometry.backward(slice(&xc)?, slice(&wc)?, slice(&gc)?, true);
+            let (dx, dw) = g.backward(slice(&xc)?, slice(&wc)?, slice(&gc)?, true);
             Some((tensor(dx?, xd), tensor(dw, wd)))
         };
         taps().unwrap_or_else(|| {
             let o = options(stride, padding);
-            (
-                Flex::conv2d_x_backward(x.clone(), weight.clone(), grad.clone(), o.clone()),
-                Flex::conv2d_weight_backward(x.clone(), weight.clone(), grad.clone(), o),
-            )
+            let grad = batch_first_tensor(&grad, pixel_major);
+            let dx = burns(&x, pixel_major, |x| {
+                Flex::conv2d_x_backward(x, weight.clone(), grad.clone(), o.clone())
+            });
+            let x = batch_first_tensor(&x, pixel_major);
+            (dx, Flex::conv2d_weight_backward(x, weight.clone(), grad, o))
         })
     }
 
@@ -171,22 +248,38 @@ impl TapOps for Flex {
         grad: FlexTensor,
         stride: usize,
         padding: usize,
+        pixel_major: bool,
     ) -> FlexTensor {
         let taps = || {
             let (xc, xd) = floats(&x)?;
             let (wc, wd) = floats(&weight)?;
             let (gc, gd) = floats(&grad)?;
-            let geometry = Geometry::new(xd, wd, stride, padding)?;
-            if gd != geometry.output() {
+            let g = geometry(xd, wd, stride, padding, pixel_major)?;
+            if gd != as_laid_out(g.output(), pixel_major) {
                 return None;
             }
-            let (_, dw) = geometry.backward(slice(&xc)?, slice(&wc)?, slice(&gc)?, false);
+            let (_, dw) = g.backward(slice(&xc)?, slice(&wc)?, slice(&gc)?, false);
             Some(tensor(dw, wd))
         };
         taps().unwrap_or_else(|| {
             let o = options(stride, padding);
-            Flex::conv2d_weight_backward(x.clone(), weight.clone(), grad.clone(), o)
+            Flex::conv2d_weight_backward(
+                batch_first_tensor(&x, pixel_major),
+                weight.clone(),
+                batch_first_tensor(&grad, pixel_major),
+                o,
+            )
         })
+    }
+}
+
+/// A map as `[B, C, H, W]` (permuted from pixel-major where it is).
+fn batch_first_tensor(t: &FlexTensor, pixel_major: bool) -> FlexTensor {
+    use burn::backend::ops::FloatTensorOps;
+    if pixel_major {
+        Flex::float_permute(t.clone(), &[3, 0, 1, 2])
+    } else {
+        t.clone()
     }
 }
 
@@ -196,12 +289,13 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
         weight: FloatTensor<Self>,
         stride: usize,
         padding: usize,
+        pixel_major: bool,
     ) -> FloatTensor<Self> {
         #[derive(Debug)]
         struct TapConv;
 
         impl<B: Backend + TapOps> Backward<B, 2> for TapConv {
-            type State = (NodeId, NodeId, usize, usize);
+            type State = (NodeId, NodeId, usize, usize, bool);
 
             fn backward(
                 self,
@@ -211,20 +305,20 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
             ) {
                 let [node_x, node_weight] = ops.parents;
                 let grad = grads.consume::<B>(&ops.node);
-                let (x_state, weight_state, stride, padding) = ops.state;
+                let (x_state, weight_state, stride, padding, pm) = ops.state;
                 let x = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(x_state);
                 let weight =
                     checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(weight_state);
                 match (node_x, node_weight) {
                     (Some(nx), nw) => {
-                        let (dx, dw) = B::tap_conv_backward(x, weight, grad, stride, padding);
+                        let (dx, dw) = B::tap_conv_backward(x, weight, grad, stride, padding, pm);
                         grads.register::<B>(nx.id, dx);
                         if let Some(nw) = nw {
                             grads.register::<B>(nw.id, dw);
                         }
                     }
                     (None, Some(nw)) => {
-                        let dw = B::tap_conv_weight_backward(x, weight, grad, stride, padding);
+                        let dw = B::tap_conv_weight_backward(x, weight, grad, stride, padding, pm);
                         grads.register::<B>(nw.id, dw);
                     }
                     (None, None) => {}
@@ -240,14 +334,16 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
             OpsKind::Tracked(mut prep) => {
                 let x_state = prep.checkpoint(&x);
                 let weight_state = prep.checkpoint(&weight);
-                let out = B::tap_conv(x.into_primitive(), weight.into_primitive(), stride, padding);
-                prep.finish((x_state, weight_state, stride, padding), out)
+                let (x, weight) = (x.into_primitive(), weight.into_primitive());
+                let out = B::tap_conv(x, weight, stride, padding, pixel_major);
+                prep.finish((x_state, weight_state, stride, padding, pixel_major), out)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::tap_conv(
                 x.into_primitive(),
                 weight.into_primitive(),
                 stride,
                 padding,
+                pixel_major,
             )),
         }
     }
@@ -259,6 +355,7 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
         grad: FloatTensor<Self>,
         stride: usize,
         padding: usize,
+        pixel_major: bool,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
         let (dx, dw) = B::tap_conv_backward(
             x.into_primitive(),
@@ -266,6 +363,7 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
             grad.into_primitive(),
             stride,
             padding,
+            pixel_major,
         );
         (
             <Self as AutodiffBackend>::from_inner(dx),
@@ -279,6 +377,7 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
         grad: FloatTensor<Self>,
         stride: usize,
         padding: usize,
+        pixel_major: bool,
     ) -> FloatTensor<Self> {
         <Self as AutodiffBackend>::from_inner(B::tap_conv_weight_backward(
             x.into_primitive(),
@@ -286,6 +385,7 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
             grad.into_primitive(),
             stride,
             padding,
+            pixel_major,
         ))
     }
 }
@@ -307,6 +407,25 @@ struct Geometry {
     /// Lowered to one product over the im2col columns ([`Geometry::columns`]) rather than one
     /// per tap: inputs of fewer than [`crate::conv::MIN_TAP_DEPTH`] channels (the stems).
     lowered: bool,
+    /// The input, output and their gradients are pixel-major, `[C][H][W][B]` (a network that
+    /// keeps its maps so, `net`), not `[B, C, H, W]`.
+    pixel_major_io: bool,
+}
+
+/// A pixel-major map: a caller's, or a transposed copy.
+enum Map<'a> {
+    AsGiven(&'a [f32]),
+    Transposed(Scratch),
+}
+
+impl std::ops::Deref for Map<'_> {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        match self {
+            Map::AsGiven(v) => v,
+            Map::Transposed(t) => t,
+        }
+    }
 }
 
 impl Geometry {
@@ -334,6 +453,7 @@ impl Geometry {
             h_out: out(h)?,
             w_out: out(w)?,
             lowered: c < crate::conv::MIN_TAP_DEPTH,
+            pixel_major_io: false,
         })
     }
 
@@ -496,6 +616,13 @@ impl Scratch {
     }
 }
 
+impl Scratch {
+    /// The buffer itself, out of the scratch (it becomes a tensor's).
+    fn into_vec(mut self) -> Vec<f32> {
+        std::mem::take(&mut self.0)
+    }
+}
+
 impl std::ops::Deref for Scratch {
     type Target = Vec<f32>;
     fn deref(&self) -> &Vec<f32> {
@@ -512,6 +639,9 @@ impl std::ops::DerefMut for Scratch {
 impl Drop for Scratch {
     fn drop(&mut self) {
         let v = std::mem::take(&mut self.0);
+        if v.capacity() == 0 {
+            return;
+        }
         // `try_with`: a thread being torn down keeps nothing.
         let _ = SCRATCH.try_with(|pool| {
             let mut pool = pool.borrow_mut();
@@ -621,7 +751,7 @@ impl Geometry {
         let (b, c, k) = (self.b, self.c, self.k);
         let weight = self.weights(weight);
         let direct = self.stride == 1;
-        let xt = pixel_major(x, self.input());
+        let xt = self.map_in(x, self.input());
         let (in_plane, out_plane) = (self.h * self.w * b, self.h_out * self.w_out * b);
         // The first tap writes every output pixel where one covers them all (the centre of a
         // padded kernel), so nothing is zeroed first.
@@ -656,7 +786,7 @@ impl Geometry {
                 );
             }
         }
-        batch_major(&yt, self.output())
+        self.map_out(yt, self.output())
     }
 
     /// The gradients of [`Geometry::forward`]: per tap, `dX[:, R_τ ⊕ τ] += W_τᵀ · dY[:, R_τ]`
@@ -675,8 +805,8 @@ impl Geometry {
         let (b, c, k, kk) = (self.b, self.c, self.k, self.kernel * self.kernel);
         let weight = self.weights(weight);
         let direct = self.stride == 1;
-        let xt = pixel_major(x, self.input());
-        let dyt = pixel_major(dy, self.output());
+        let xt = self.map_in(x, self.input());
+        let dyt = self.map_in(dy, self.output());
         let (in_plane, out_plane) = (self.h * self.w * b, self.h_out * self.w_out * b);
         // As in `forward`: read in place (stride 1), a tap over the whole input map writes all
         // of `dX`.
@@ -746,7 +876,26 @@ impl Geometry {
                 *v = dw_taps[tau * k * c + at];
             }
         }
-        (with_input.then(|| batch_major(&dxt, self.input())), dw)
+        (with_input.then(|| self.map_out(dxt, self.input())), dw)
+    }
+
+    /// A map of this convolution as the products read it, pixel-major: transposed from
+    /// `[B, C, H, W]`, or where it lies when the layer's input and output are pixel-major.
+    fn map_in<'a>(&self, v: &'a [f32], dims: [usize; 4]) -> Map<'a> {
+        if self.pixel_major_io {
+            Map::AsGiven(v)
+        } else {
+            Map::Transposed(pixel_major(v, dims))
+        }
+    }
+
+    /// A pixel-major map handed back: transposed to `[B, C, H, W]`, or as it is.
+    fn map_out(&self, t: Scratch, dims: [usize; 4]) -> Vec<f32> {
+        if self.pixel_major_io {
+            t.into_vec()
+        } else {
+            batch_major(&t, dims)
+        }
     }
 
     /// `[C·k·k][H_out·W_out·B]`: the input under every tap at every output pixel (zero in the
@@ -784,7 +933,7 @@ impl Geometry {
             self.c * self.kernel * self.kernel,
             self.h_out * self.w_out * self.b,
         );
-        let cols = self.columns(&pixel_major(x, self.input()));
+        let cols = self.columns(&self.map_in(x, self.input()));
         let mut yt = Scratch::reused(self.k * n);
         product_into(
             (self.k, n, depth),
@@ -793,7 +942,7 @@ impl Geometry {
             View::new(weight, 0, depth, 1),
             View::new(&cols, 0, n, 1),
         );
-        batch_major(&yt, self.output())
+        self.map_out(yt, self.output())
     }
 
     /// The gradients of [`Geometry::forward_lowered`]: `dW = dY · columnsᵀ`, and (`with_input`)
@@ -809,8 +958,8 @@ impl Geometry {
             self.c * self.kernel * self.kernel,
             self.h_out * self.w_out * self.b,
         );
-        let cols = self.columns(&pixel_major(x, self.input()));
-        let dyt = pixel_major(dy, self.output());
+        let cols = self.columns(&self.map_in(x, self.input()));
+        let dyt = self.map_in(dy, self.output());
         let mut dw = vec![0.0f32; self.k * depth];
         product_into(
             (self.k, depth, n),
@@ -840,7 +989,7 @@ impl Geometry {
                     }
                 }
             }
-            batch_major(&dxt, self.input())
+            self.map_out(dxt, self.input())
         });
         (dx, dw)
     }
