@@ -66,8 +66,19 @@ pub trait TapOps: Backend {
         padding: usize,
         pixel_major: bool,
     ) -> FloatTensor<Self>;
+    /// [`TapOps::tap_conv`] for training: also the weights as its products read them, a
+    /// `[k·k, C_out, C_in]` tap-by-tap copy or `weight` itself, for the backward pass to read
+    /// again rather than copy again.
+    fn tap_conv_training(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+        pixel_major: bool,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>);
     /// The gradients of `tap_conv(x, weight, stride, padding)` with respect to `x` and
-    /// `weight`, given the output's gradient `grad`.
+    /// `weight`, given the output's gradient `grad`; `weight` may be the tap-by-tap copy
+    /// [`TapOps::tap_conv_training`] kept (the gradient is `[C_out, C_in, k, k]` either way).
     fn tap_conv_backward(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
@@ -178,6 +189,21 @@ fn floats(t: &FlexTensor) -> Option<(FlexTensor, [usize; 4])> {
     Some((t, dims))
 }
 
+/// A layer's weights as a backward pass gets them: `[K, C, k, k]`, or the `[k·k, K, C]` copy
+/// [`TapOps::tap_conv_training`] kept, with the `[K, C, k, k]` sizes either way.
+fn weights_of(t: &FlexTensor) -> Option<(FlexTensor, [usize; 4])> {
+    if let Ok([kk, k, c]) = <[usize; 3]>::try_from(t.shape().as_slice()) {
+        if t.dtype() != DType::F32 {
+            return None;
+        }
+        let kernel = (1..=kk).find(|n| n * n == kk)?;
+        let t = t.to_contiguous();
+        slice(&t)?;
+        return Some((t, [k, c, kernel, kernel]));
+    }
+    floats(t)
+}
+
 /// The values of a contiguous f32 tensor.
 fn slice(t: &FlexTensor) -> Option<&[f32]> {
     let all: &[f32] = bytemuck::try_cast_slice(t.bytes()).ok()?;
@@ -201,7 +227,7 @@ impl TapOps for Flex {
             let (xc, xd) = floats(&x)?;
             let (wc, wd) = floats(&weight)?;
             let g = geometry(xd, wd, stride, padding, pixel_major)?;
-            let y = g.forward(slice(&xc)?, slice(&wc)?);
+            let y = g.forward(slice(&xc)?, slice(&wc)?)?;
             Some(tensor(y, as_laid_out(g.output(), pixel_major)))
         };
         // Another dtype or shape: burn's own convolution (which reports what is wrong).
@@ -209,6 +235,37 @@ impl TapOps for Flex {
             burns(&x, pixel_major, |x| {
                 Flex::conv2d(x, weight.clone(), None, options(stride, padding))
             })
+        })
+    }
+
+    fn tap_conv_training(
+        x: FlexTensor,
+        weight: FlexTensor,
+        stride: usize,
+        padding: usize,
+        pixel_major: bool,
+    ) -> (FlexTensor, FlexTensor) {
+        let taps = || {
+            let (xc, xd) = floats(&x)?;
+            let (wc, wd) = floats(&weight)?;
+            let g = geometry(xd, wd, stride, padding, pixel_major)?;
+            let weights = g.weights(slice(&wc)?);
+            let y = g.forward_with(slice(&xc)?, &weights)?;
+            let kept = match weights.data {
+                Layout::ByTap(copy) => {
+                    let kk = g.kernel * g.kernel;
+                    FlexTensor::from_data(TensorData::new(
+                        copy.into_vec(),
+                        Shape::from(vec![kk, g.k, g.c]),
+                    ))
+                }
+                _ => weight.clone(),
+            };
+            Some((tensor(y, as_laid_out(g.output(), pixel_major)), kept))
+        };
+        taps().unwrap_or_else(|| {
+            let y = Self::tap_conv(x.clone(), weight.clone(), stride, padding, pixel_major);
+            (y, weight.clone())
         })
     }
 
@@ -222,13 +279,14 @@ impl TapOps for Flex {
     ) -> (FlexTensor, FlexTensor) {
         let taps = || {
             let (xc, xd) = floats(&x)?;
-            let (wc, wd) = floats(&weight)?;
+            let (wc, wd) = weights_of(&weight)?;
             let (gc, gd) = floats(&grad)?;
             let g = geometry(xd, wd, stride, padding, pixel_major)?;
             if gd != as_laid_out(g.output(), pixel_major) {
                 return None;
             }
-            let (dx, dw) = g.backward(slice(&xc)?, slice(&wc)?, slice(&gc)?, true);
+            let weights = g.read(&weight, slice(&wc)?)?;
+            let (dx, dw) = g.backward_with(slice(&xc)?, &weights, slice(&gc)?, true)?;
             Some((tensor(dx?, xd), tensor(dw, wd)))
         };
         taps().unwrap_or_else(|| {
@@ -252,13 +310,14 @@ impl TapOps for Flex {
     ) -> FlexTensor {
         let taps = || {
             let (xc, xd) = floats(&x)?;
-            let (wc, wd) = floats(&weight)?;
+            let (wc, wd) = weights_of(&weight)?;
             let (gc, gd) = floats(&grad)?;
             let g = geometry(xd, wd, stride, padding, pixel_major)?;
             if gd != as_laid_out(g.output(), pixel_major) {
                 return None;
             }
-            let (_, dw) = g.backward(slice(&xc)?, slice(&wc)?, slice(&gc)?, false);
+            let weights = g.read(&weight, slice(&wc)?)?;
+            let (_, dw) = g.backward_with(slice(&xc)?, &weights, slice(&gc)?, false)?;
             Some(tensor(dw, wd))
         };
         taps().unwrap_or_else(|| {
@@ -295,7 +354,9 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
         struct TapConv;
 
         impl<B: Backend + TapOps> Backward<B, 2> for TapConv {
-            type State = (NodeId, NodeId, usize, usize, bool);
+            // The input checkpointed; the weights as the forward pass read them (a tap-by-tap
+            // copy it made, or the weights themselves).
+            type State = (NodeId, B::FloatTensorPrimitive, usize, usize, bool);
 
             fn backward(
                 self,
@@ -305,10 +366,8 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
             ) {
                 let [node_x, node_weight] = ops.parents;
                 let grad = grads.consume::<B>(&ops.node);
-                let (x_state, weight_state, stride, padding, pm) = ops.state;
+                let (x_state, weight, stride, padding, pm) = ops.state;
                 let x = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(x_state);
-                let weight =
-                    checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(weight_state);
                 match (node_x, node_weight) {
                     (Some(nx), nw) => {
                         let (dx, dw) = B::tap_conv_backward(x, weight, grad, stride, padding, pm);
@@ -333,10 +392,9 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
         {
             OpsKind::Tracked(mut prep) => {
                 let x_state = prep.checkpoint(&x);
-                let weight_state = prep.checkpoint(&weight);
                 let (x, weight) = (x.into_primitive(), weight.into_primitive());
-                let out = B::tap_conv(x, weight, stride, padding, pixel_major);
-                prep.finish((x_state, weight_state, stride, padding, pixel_major), out)
+                let (out, kept) = B::tap_conv_training(x, weight, stride, padding, pixel_major);
+                prep.finish((x_state, kept, stride, padding, pixel_major), out)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::tap_conv(
                 x.into_primitive(),
@@ -346,6 +404,27 @@ impl<B: Backend + TapOps, C: CheckpointStrategy> TapOps for Autodiff<B, C> {
                 pixel_major,
             )),
         }
+    }
+
+    /// Not differentiated: what a tracked [`TapOps::tap_conv`] calls inside.
+    fn tap_conv_training(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+        pixel_major: bool,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        let (y, kept) = B::tap_conv_training(
+            x.into_primitive(),
+            weight.into_primitive(),
+            stride,
+            padding,
+            pixel_major,
+        );
+        (
+            <Self as AutodiffBackend>::from_inner(y),
+            <Self as AutodiffBackend>::from_inner(kept),
+        )
     }
 
     /// Not differentiated again: the gradients of a training step are constants.
@@ -706,13 +785,23 @@ impl Geometry {
         self.taps().map(|t| self.b * t.pixels()).max().unwrap_or(0)
     }
 
+    /// The weights a backward pass got (`weight`, its values `values`): the copy a training
+    /// forward pass kept (rank 3), or the layer's own, laid out as [`Geometry::weights`] does.
+    fn read<'a>(&self, weight: &FlexTensor, values: &'a [f32]) -> Option<Weights<'a>> {
+        if weight.shape().num_dims() == 3 {
+            Weights::given(values, self)
+        } else {
+            Some(self.weights(values))
+        }
+    }
+
     /// The weights as the products read them: for wide products, tap by tap, `[k·k][K][C]`,
     /// each tap's `W_τ` contiguous, so that gemm packs it row by row rather than `k·k` floats
     /// apart; for narrow ones (an observation at a time) the copy would cost more than the
     /// products, and they read `[K, C, k, k]` where it lies.
     fn weights<'a>(&self, weight: &'a [f32]) -> Weights<'a> {
         let (c, k, kk) = (self.c, self.k, self.kernel * self.kernel);
-        if self.widest() < MIN_COPY_COLUMNS {
+        if self.lowered || self.widest() < MIN_COPY_COLUMNS {
             return Weights {
                 data: Layout::AsStored(weight),
                 k,
@@ -744,12 +833,17 @@ impl Geometry {
     /// The convolution as one product per kernel tap, each over only the output pixels whose
     /// input under that tap is inside the map (no product with the padding's zeros):
     /// `Y[:, R_τ] += W_τ · X[:, R_τ ⊕ τ]`, on pixel-major maps, accumulated in place.
-    fn forward(&self, x: &[f32], weight: &[f32]) -> Vec<f32> {
+    fn forward(&self, x: &[f32], weight: &[f32]) -> Option<Vec<f32>> {
+        self.forward_with(x, &self.weights(weight))
+    }
+
+    /// [`Geometry::forward`] with the weights as [`Geometry::weights`] lays them out (or as a
+    /// training step kept them).
+    fn forward_with(&self, x: &[f32], weight: &Weights) -> Option<Vec<f32>> {
         if self.lowered {
-            return self.forward_lowered(x, weight);
+            return Some(self.forward_lowered(x, weight.as_stored()?));
         }
         let (b, c, k) = (self.b, self.c, self.k);
-        let weight = self.weights(weight);
         let direct = self.stride == 1;
         let xt = self.map_in(x, self.input());
         let (in_plane, out_plane) = (self.h * self.w * b, self.h_out * self.w_out * b);
@@ -786,24 +880,35 @@ impl Geometry {
                 );
             }
         }
-        self.map_out(yt, self.output())
+        Some(self.map_out(yt, self.output()))
     }
 
     /// The gradients of [`Geometry::forward`]: per tap, `dX[:, R_τ ⊕ τ] += W_τᵀ · dY[:, R_τ]`
     /// and `dW_τ += dY[:, R_τ] · X[:, R_τ ⊕ τ]ᵀ` (zero for a tap that never meets the map).
     /// `dX` only `with_input`.
+    #[cfg(test)]
     fn backward(
         &self,
         x: &[f32],
         weight: &[f32],
         dy: &[f32],
         with_input: bool,
-    ) -> (Option<Vec<f32>>, Vec<f32>) {
+    ) -> Option<(Option<Vec<f32>>, Vec<f32>)> {
+        self.backward_with(x, &self.weights(weight), dy, with_input)
+    }
+
+    /// [`Geometry::backward`] with the weights laid out as in [`Geometry::forward_with`].
+    fn backward_with(
+        &self,
+        x: &[f32],
+        weight: &Weights,
+        dy: &[f32],
+        with_input: bool,
+    ) -> Option<(Option<Vec<f32>>, Vec<f32>)> {
         if self.lowered {
-            return self.backward_lowered(x, weight, dy, with_input);
+            return Some(self.backward_lowered(x, weight.as_stored()?, dy, with_input));
         }
         let (b, c, k, kk) = (self.b, self.c, self.k, self.kernel * self.kernel);
-        let weight = self.weights(weight);
         let direct = self.stride == 1;
         let xt = self.map_in(x, self.input());
         let dyt = self.map_in(dy, self.output());
@@ -876,7 +981,7 @@ impl Geometry {
                 *v = dw_taps[tau * k * c + at];
             }
         }
-        (with_input.then(|| self.map_out(dxt, self.input())), dw)
+        Some((with_input.then(|| self.map_out(dxt, self.input())), dw))
     }
 
     /// A map of this convolution as the products read it, pixel-major: transposed from
@@ -1007,12 +1112,33 @@ struct Weights<'a> {
     kk: usize,
 }
 
-impl Weights<'_> {
+impl<'a> Weights<'a> {
+    /// A tap-by-tap copy made earlier (`[k·k][K][C]`, as [`Geometry::weights`] makes them);
+    /// `None` if it is not that size.
+    fn given(copy: &'a [f32], g: &Geometry) -> Option<Weights<'a>> {
+        let (k, c, kk) = (g.k, g.c, g.kernel * g.kernel);
+        (copy.len() == kk * k * c).then_some(Weights {
+            data: Layout::Given(copy),
+            k,
+            c,
+            kk,
+        })
+    }
+
+    /// `[K, C, k, k]`, where the weights are read as stored.
+    fn as_stored(&self) -> Option<&[f32]> {
+        match &self.data {
+            Layout::AsStored(weight) => Some(weight),
+            _ => None,
+        }
+    }
+
     /// Tap `τ`'s `W_τ` (`K × C`).
     fn of(&self, tau: usize) -> View<'_> {
         let (k, c, kk) = (self.k, self.c, self.kk);
         match &self.data {
             Layout::ByTap(copy) => View::new(copy, tau * k * c, c, 1),
+            Layout::Given(copy) => View::new(copy, tau * k * c, c, 1),
             Layout::AsStored(weight) => View::new(weight, tau, kk * c, kk),
         }
     }
@@ -1024,6 +1150,8 @@ enum Layout<'a> {
     AsStored(&'a [f32]),
     /// A copy, `[k·k][K][C]`.
     ByTap(Scratch),
+    /// The same, made by an earlier pass.
+    Given(&'a [f32]),
 }
 
 /// A matrix read from a buffer: element `(i, j)` at `offset + i·row + j·col`.
@@ -1226,9 +1354,9 @@ mod tests {
                     ..geometry
                 };
                 let how = if lowered { "columns" } else { "taps" };
-                let y = geometry.forward(&xs, &ws);
-                let (dx, dw) = geometry.backward(&xs, &ws, &dy, true);
-                let (no_dx, dw_alone) = geometry.backward(&xs, &ws, &dy, false);
+                let y = geometry.forward(&xs, &ws).expect("the output");
+                let (dx, dw) = geometry.backward(&xs, &ws, &dy, true).expect("gradients");
+                let (no_dx, dw_alone) = geometry.backward(&xs, &ws, &dy, false).expect("dW");
                 assert!(no_dx.is_none(), "{how}: no input gradient asked for");
                 assert_eq!(dw, dw_alone, "{how}: the weight gradient alone");
                 close(
