@@ -1,5 +1,5 @@
-//! ResNet18's convolutions past the stem, on the CPU, as one product per kernel tap, none of
-//! them with the padding's zeros; forward and backward, for training.
+//! ResNet18's convolutions on the CPU: past the stem as one product per kernel tap, none of
+//! them with the padding's zeros, the stems as one im2col product; forward and backward.
 //!
 //! At the policy's 64×48 input, ResNet18's later stages run on maps of 4×3 and 2×2 pixels,
 //! where most of an im2col convolution's multiply-adds are with the zero padding: on a 2×2 map
@@ -14,18 +14,24 @@
 //! dW[:, :, τ]     = dY[:, R_τ] · X[:, R_τ ⊕ τ]ᵀ
 //! ```
 //!
-//! each a matrix product (`gemm`'s, the kernels burn-flex calls). The products run on the maps
-//! laid out pixel-major with the batch innermost, `[C][H][W][B]` (one transpose in and out
-//! per convolution): a row of a tap's rectangle is then `len·B` contiguous values of every
-//! channel, so a stride-1 tap reads its input and accumulates its output in place, row by row
-//! (all rows at once where they are whole rows of the map), with nothing gathered or
-//! scattered; a strided tap gathers its input in runs of `B` values. Wide products read the
-//! weights from a tap-by-tap copy, narrow ones where they lie; the temporaries come from a
-//! per-thread scratch that later convolutions reuse. The multiply-adds are the convolution's
-//! own less those with zeros, the same sums taken in another order, so values and gradients
-//! agree with burn's convolution to float rounding (the tests: within `1e-5` of the largest
-//! value). A tap's product is only `C_in` deep, so the stems (3 and 1 input channels) keep
-//! flex's im2col (`conv::MIN_TAP_DEPTH`).
+//! each a matrix product (`gemm`'s, the kernels burn-flex calls). The products run on maps
+//! laid out pixel-major with the batch innermost, `[C][H][W][B]`: a row of a tap's rectangle
+//! is then `len·B` contiguous values of every channel, so a stride-1 tap reads its input and
+//! accumulates its output in place, row by row (all rows at once where they are whole rows of
+//! the map), with nothing gathered or scattered; a strided tap gathers its input in runs of `B`
+//! values. A layer takes and gives `[B, C, H, W]` (one transpose each way) or, with
+//! `pixel_major`, the pixel-major maps themselves ([`conv2d_pixel_major`]: `net` keeps
+//! ResNet18's stages so on the CPU). Wide products read the weights from a tap-by-tap copy,
+//! which a training forward pass hands to its backward pass ([`TapOps::tap_conv_training`]);
+//! narrow ones read them where they lie; the temporaries come from a per-thread scratch that
+//! later convolutions reuse. The multiply-adds are the convolution's own less those with
+//! zeros, the same sums taken in another order, so values and gradients agree with burn's
+//! convolution to float rounding (the tests: within `1e-5` of the largest value).
+//!
+//! A tap's product is only `C_in` deep, so a layer of fewer than `conv::MIN_TAP_DEPTH` input
+//! channels (the stems, on 3 and 1) is lowered instead to one product over its im2col columns,
+//! `Y = W · columns`, `dW = dY · columnsᵀ`, and skips the input gradient where its input needs
+//! none ([`TapOps::tap_conv_weight_backward`]: an image).
 //!
 //! [`conv2d`] is a burn backend extension ([`TapOps`]) for the `flex` CPU backend and its
 //! autodiff wrapper, so it takes part in burn's graph like any of its operations, with this
