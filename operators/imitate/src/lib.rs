@@ -8,6 +8,7 @@ pub mod cpu;
 pub mod dataset;
 pub mod error;
 pub mod eval;
+mod flex;
 pub mod infer;
 pub mod job;
 pub mod net;

@@ -22,6 +22,7 @@
 //! [`NormOps`] is a burn backend extension for the `flex` CPU backend and its autodiff wrapper
 //! (the wrapper is burn's own `batch_norm_train`'s, calling these kernels).
 
+use crate::flex::{contiguous, tensor, values};
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -30,11 +31,9 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::ops::ModuleOps;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{
-    Autodiff, AutodiffBackend, Backend, Dispatch, Flex, TensorMetadata, backend_extension,
-};
+use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
 use burn::nn::BatchNorm;
-use burn::tensor::{DType, Shape, Tensor, TensorData};
+use burn::tensor::Tensor;
 
 /// Batch normalisation with the batch's statistics, and its gradients.
 #[backend_extension(Flex, Autodiff)]
@@ -104,29 +103,6 @@ fn fuses(bn: &BatchNorm, x: &Tensor<4>) -> bool {
         && crate::adamw::cpu_f32(x)
         && crate::adamw::cpu_f32(&bn.gamma.val())
         && x.dims()[1] == bn.gamma.dims()[0]
-}
-
-/// A contiguous f32 flex tensor (a copy only where `t` was a strided view) and its shape;
-/// `None` for another dtype.
-fn floats(t: &FlexTensor) -> Option<(FlexTensor, Vec<usize>)> {
-    if t.dtype() != DType::F32 {
-        return None;
-    }
-    let t = t.to_contiguous();
-    slice(&t)?;
-    let dims = t.shape().as_slice().to_vec();
-    Some((t, dims))
-}
-
-/// The values of a contiguous f32 tensor.
-fn slice(t: &FlexTensor) -> Option<&[f32]> {
-    let all: &[f32] = bytemuck::try_cast_slice(t.bytes()).ok()?;
-    let (start, end) = t.layout().contiguous_offsets()?;
-    all.get(start..end)
-}
-
-fn tensor(values: Vec<f32>, dims: &[usize]) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, Shape::from(dims.to_vec())))
 }
 
 /// A batch's layout per channel: `b` images of `c` channels of `p` values each.
@@ -276,9 +252,9 @@ impl NormOps for Flex {
         epsilon: f64,
     ) -> (FlexTensor, FlexTensor, FlexTensor) {
         let fused = || {
-            let (xc, dims) = floats(&x)?;
-            let ((gc, _), (bc, _)) = (floats(&gamma)?, floats(&beta)?);
-            let (xs, gs, bs) = (slice(&xc)?, slice(&gc)?, slice(&bc)?);
+            let (xc, dims) = contiguous(&x)?;
+            let ((gc, _), (bc, _)) = (contiguous(&gamma)?, contiguous(&beta)?);
+            let (xs, gs, bs) = (values(&xc)?, values(&gc)?, values(&bc)?);
             let at = Planes::new(&dims)?;
             if gs.len() != at.c || bs.len() != at.c {
                 return None;
@@ -306,11 +282,15 @@ impl NormOps for Flex {
         grad: FlexTensor,
     ) -> (FlexTensor, FlexTensor, FlexTensor) {
         let fused = || {
-            let (xc, dims) = floats(&x)?;
-            let ((gc, _), (mc, _), (vc, _)) = (floats(&gamma)?, floats(&mean)?, floats(&variance)?);
-            let (dc, grad_dims) = floats(&grad)?;
-            let (xs, gs, ms, vs) = (slice(&xc)?, slice(&gc)?, slice(&mc)?, slice(&vc)?);
-            let dy = slice(&dc)?;
+            let (xc, dims) = contiguous(&x)?;
+            let ((gc, _), (mc, _), (vc, _)) = (
+                contiguous(&gamma)?,
+                contiguous(&mean)?,
+                contiguous(&variance)?,
+            );
+            let (dc, grad_dims) = contiguous(&grad)?;
+            let (xs, gs, ms, vs) = (values(&xc)?, values(&gc)?, values(&mc)?, values(&vc)?);
+            let dy = values(&dc)?;
             let at = Planes::new(&dims)?;
             if grad_dims != dims || [gs.len(), ms.len(), vs.len()] != [at.c; 3] {
                 return None;

@@ -12,6 +12,7 @@
 //! uniformly padded pools on the CPU backend (every other case, and the GPU backends, keep
 //! burn's). [`PoolOps`] is a burn backend extension for `flex` and its autodiff wrapper.
 
+use crate::flex::{contiguous4, tensor, values};
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -20,11 +21,9 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::ops::ModuleOps;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{
-    Autodiff, AutodiffBackend, Backend, Dispatch, Flex, TensorMetadata, backend_extension,
-};
+use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
 use burn::nn::pool::MaxPool2d;
-use burn::tensor::{DType, IntDType, Shape, Tensor, TensorData};
+use burn::tensor::{IntDType, Tensor};
 
 /// A square max-pool without dilation, the same padding on all sides.
 #[backend_extension(Flex, Autodiff)]
@@ -74,11 +73,7 @@ fn window(pool: &MaxPool2d, x: &Tensor<4>) -> Option<Window> {
         && pad < k
         && pool.dilation == [1, 1]
         && !pool.ceil_mode)
-        .then_some(Window {
-            kernel: k,
-            stride: s,
-            pad,
-        })
+        .then_some(Window::new(k, s, pad))
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -89,6 +84,14 @@ struct Window {
 }
 
 impl Window {
+    fn new(kernel: usize, stride: usize, pad: usize) -> Window {
+        Window {
+            kernel,
+            stride,
+            pad,
+        }
+    }
+
     /// The output side for an input side `n`; `None` where the window does not fit.
     fn out(&self, n: usize) -> Option<usize> {
         Some((n + 2 * self.pad).checked_sub(self.kernel)? / self.stride + 1)
@@ -133,27 +136,6 @@ impl Window {
     }
 }
 
-/// A contiguous 4-D f32 flex tensor and its sizes; `None` for another dtype or rank.
-fn floats(t: &FlexTensor) -> Option<(FlexTensor, [usize; 4])> {
-    if t.dtype() != DType::F32 {
-        return None;
-    }
-    let dims: [usize; 4] = t.shape().as_slice().try_into().ok()?;
-    let t = t.to_contiguous();
-    slice(&t)?;
-    Some((t, dims))
-}
-
-fn slice(t: &FlexTensor) -> Option<&[f32]> {
-    let all: &[f32] = bytemuck::try_cast_slice(t.bytes()).ok()?;
-    let (start, end) = t.layout().contiguous_offsets()?;
-    all.get(start..end)
-}
-
-fn tensor(values: Vec<f32>, dims: [usize; 4]) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, Shape::from(dims.to_vec())))
-}
-
 fn forward(x: &[f32], [b, c, h, w]: [usize; 4], win: Window) -> Option<(Vec<f32>, [usize; 4])> {
     let (ho, wo) = (win.out(h)?, win.out(w)?);
     let mut y = vec![f32::NEG_INFINITY; b * c * ho * wo];
@@ -181,15 +163,11 @@ fn backward(x: &[f32], dy: &[f32], [b, c, h, w]: [usize; 4], win: Window) -> Opt
 
 impl PoolOps for Flex {
     fn pool_max(x: FlexTensor, kernel: usize, stride: usize, padding: usize) -> FlexTensor {
-        let win = Window {
-            kernel,
-            stride,
-            pad: padding,
-        };
+        let win = Window::new(kernel, stride, padding);
         let ours = || {
-            let (xc, dims) = floats(&x)?;
-            let (y, out) = forward(slice(&xc)?, dims, win)?;
-            Some(tensor(y, out))
+            let (xc, dims) = contiguous4(&x)?;
+            let (y, out) = forward(values(&xc)?, dims, win)?;
+            Some(tensor(y, &out))
         };
         ours().unwrap_or_else(|| {
             Flex::max_pool2d(
@@ -210,16 +188,12 @@ impl PoolOps for Flex {
         stride: usize,
         padding: usize,
     ) -> FlexTensor {
-        let win = Window {
-            kernel,
-            stride,
-            pad: padding,
-        };
+        let win = Window::new(kernel, stride, padding);
         let ours = || {
-            let (xc, dims) = floats(&x)?;
-            let (gc, _) = floats(&grad)?;
-            let dx = backward(slice(&xc)?, slice(&gc)?, dims, win)?;
-            Some(tensor(dx, dims))
+            let (xc, dims) = contiguous4(&x)?;
+            let (gc, _) = contiguous4(&grad)?;
+            let dx = backward(values(&xc)?, values(&gc)?, dims, win)?;
+            Some(tensor(dx, &dims))
         };
         ours().unwrap_or_else(|| {
             let (k, s, p) = ([kernel; 2], [stride; 2], [padding; 2]);

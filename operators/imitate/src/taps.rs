@@ -44,6 +44,7 @@
 //! size of the map each, cost more than that saved at these channel counts: a training step
 //! took 545–635 ms against 506–544 ms with tap products on every map.
 
+use crate::flex::{contiguous4, tensor, values};
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -183,18 +184,6 @@ fn options(stride: usize, padding: usize) -> ConvOptions<2> {
     ConvOptions::new([stride; 2], [padding; 2], [1, 1], 1)
 }
 
-/// A contiguous 4-D f32 flex tensor (a copy only where `t` was a strided view) and its sizes;
-/// `None` for another dtype (also `Flex32`, so that an output keeps its input's dtype) or rank.
-fn floats(t: &FlexTensor) -> Option<(FlexTensor, [usize; 4])> {
-    if t.dtype() != DType::F32 {
-        return None;
-    }
-    let dims: [usize; 4] = t.shape().as_slice().try_into().ok()?;
-    let t = t.to_contiguous();
-    slice(&t)?;
-    Some((t, dims))
-}
-
 /// A layer's weights as a backward pass gets them: `[K, C, k, k]`, or the `[k·k, K, C]` copy
 /// [`TapOps::tap_conv_training`] kept, with the `[K, C, k, k]` sizes either way.
 fn weights_of(t: &FlexTensor) -> Option<(FlexTensor, [usize; 4])> {
@@ -204,21 +193,10 @@ fn weights_of(t: &FlexTensor) -> Option<(FlexTensor, [usize; 4])> {
         }
         let kernel = (1..=kk).find(|n| n * n == kk)?;
         let t = t.to_contiguous();
-        slice(&t)?;
+        values(&t)?;
         return Some((t, [k, c, kernel, kernel]));
     }
-    floats(t)
-}
-
-/// The values of a contiguous f32 tensor.
-fn slice(t: &FlexTensor) -> Option<&[f32]> {
-    let all: &[f32] = bytemuck::try_cast_slice(t.bytes()).ok()?;
-    let (start, end) = t.layout().contiguous_offsets()?;
-    all.get(start..end)
-}
-
-fn tensor(values: Vec<f32>, dims: [usize; 4]) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, Shape::from(dims.to_vec())))
+    contiguous4(t)
 }
 
 impl TapOps for Flex {
@@ -230,11 +208,11 @@ impl TapOps for Flex {
         pixel_major: bool,
     ) -> FlexTensor {
         let taps = || {
-            let (xc, xd) = floats(&x)?;
-            let (wc, wd) = floats(&weight)?;
+            let (xc, xd) = contiguous4(&x)?;
+            let (wc, wd) = contiguous4(&weight)?;
             let g = geometry(xd, wd, stride, padding, pixel_major)?;
-            let y = g.forward(slice(&xc)?, slice(&wc)?)?;
-            Some(tensor(y, as_laid_out(g.output(), pixel_major)))
+            let y = g.forward(values(&xc)?, values(&wc)?)?;
+            Some(tensor(y, &as_laid_out(g.output(), pixel_major)))
         };
         // Another dtype or shape: burn's own convolution (which reports what is wrong).
         taps().unwrap_or_else(|| {
@@ -252,11 +230,11 @@ impl TapOps for Flex {
         pixel_major: bool,
     ) -> (FlexTensor, FlexTensor) {
         let taps = || {
-            let (xc, xd) = floats(&x)?;
-            let (wc, wd) = floats(&weight)?;
+            let (xc, xd) = contiguous4(&x)?;
+            let (wc, wd) = contiguous4(&weight)?;
             let g = geometry(xd, wd, stride, padding, pixel_major)?;
-            let weights = g.weights(slice(&wc)?);
-            let y = g.forward_with(slice(&xc)?, &weights)?;
+            let weights = g.weights(values(&wc)?);
+            let y = g.forward_with(values(&xc)?, &weights)?;
             let kept = match weights.data {
                 Layout::ByTap(copy) => {
                     let kk = g.kernel * g.kernel;
@@ -267,7 +245,7 @@ impl TapOps for Flex {
                 }
                 _ => weight.clone(),
             };
-            Some((tensor(y, as_laid_out(g.output(), pixel_major)), kept))
+            Some((tensor(y, &as_laid_out(g.output(), pixel_major)), kept))
         };
         taps().unwrap_or_else(|| {
             let y = Self::tap_conv(x.clone(), weight.clone(), stride, padding, pixel_major);
@@ -284,16 +262,16 @@ impl TapOps for Flex {
         pixel_major: bool,
     ) -> (FlexTensor, FlexTensor) {
         let taps = || {
-            let (xc, xd) = floats(&x)?;
+            let (xc, xd) = contiguous4(&x)?;
             let (wc, wd) = weights_of(&weight)?;
-            let (gc, gd) = floats(&grad)?;
+            let (gc, gd) = contiguous4(&grad)?;
             let g = geometry(xd, wd, stride, padding, pixel_major)?;
             if gd != as_laid_out(g.output(), pixel_major) {
                 return None;
             }
-            let weights = g.read(&weight, slice(&wc)?)?;
-            let (dx, dw) = g.backward_with(slice(&xc)?, &weights, slice(&gc)?, true)?;
-            Some((tensor(dx?, xd), tensor(dw, wd)))
+            let weights = g.read(&weight, values(&wc)?)?;
+            let (dx, dw) = g.backward_with(values(&xc)?, &weights, values(&gc)?, true)?;
+            Some((tensor(dx?, &xd), tensor(dw, &wd)))
         };
         taps().unwrap_or_else(|| {
             let o = options(stride, padding);
@@ -315,16 +293,16 @@ impl TapOps for Flex {
         pixel_major: bool,
     ) -> FlexTensor {
         let taps = || {
-            let (xc, xd) = floats(&x)?;
+            let (xc, xd) = contiguous4(&x)?;
             let (wc, wd) = weights_of(&weight)?;
-            let (gc, gd) = floats(&grad)?;
+            let (gc, gd) = contiguous4(&grad)?;
             let g = geometry(xd, wd, stride, padding, pixel_major)?;
             if gd != as_laid_out(g.output(), pixel_major) {
                 return None;
             }
-            let weights = g.read(&weight, slice(&wc)?)?;
-            let (_, dw) = g.backward_with(slice(&xc)?, &weights, slice(&gc)?, false)?;
-            Some(tensor(dw, wd))
+            let weights = g.read(&weight, values(&wc)?)?;
+            let (_, dw) = g.backward_with(values(&xc)?, &weights, values(&gc)?, false)?;
+            Some(tensor(dw, &wd))
         };
         taps().unwrap_or_else(|| {
             let o = options(stride, padding);
