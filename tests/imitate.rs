@@ -53,30 +53,37 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
     assert_eq!(ckpt["stage"], 2);
 
     // The dataset file trains again without the pipeline, reports held-out error, and the
-    // same seed gives the same run.
-    let run_train = |out: &str| {
-        let o = psi(&[
-            "train",
-            "--dataset",
-            data.to_str().unwrap(),
-            "--out",
-            d.path().join(out).to_str().unwrap(),
-            "--epochs-scale",
-            "0.01",
-            "--width",
-            "32",
-            "--height",
-            "24",
-            "--holdout",
-            "1",
-            "--unfiltered",
-            "--json",
-        ]);
+    // same seed gives the same run, on all cores or on one thread.
+    let run_train = |out: &str, threads: Option<&str>| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_psi"));
+        if let Some(n) = threads {
+            cmd.env("RAYON_NUM_THREADS", n);
+        }
+        let o = cmd
+            .args([
+                "train",
+                "--dataset",
+                data.to_str().unwrap(),
+                "--out",
+                d.path().join(out).to_str().unwrap(),
+                "--epochs-scale",
+                "0.01",
+                "--width",
+                "32",
+                "--height",
+                "24",
+                "--holdout",
+                "1",
+                "--unfiltered",
+                "--json",
+            ])
+            .output()
+            .unwrap();
         assert!(o.status.success(), "{}", text(&o.stderr));
         serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
     };
-    let a = run_train("a");
-    let b = run_train("b");
+    let a = run_train("a", None);
+    let b = run_train("b", Some("1"));
     assert_eq!(a["samples"], 3);
     let h = &a["held_out"];
     assert_eq!(h["samples"], 1);

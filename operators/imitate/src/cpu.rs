@@ -22,7 +22,8 @@
 //! float rounding (the tests: within `1e-4` of the largest output).
 //!
 //! `gemm` is the crate burn-flex's own products call (same version, same kernels, chosen at
-//! run time for the CPU), used here directly on buffers that live for one call.
+//! run time for the CPU), used here through [`crate::product`] on buffers that live for one
+//! call, so that its sums are the same on every CPU.
 
 use burn::nn::conv::Conv2d;
 use burn::nn::{BatchNorm, Linear};
@@ -31,6 +32,7 @@ use burn::tensor::Tensor;
 use crate::ImitateError;
 use crate::conv::uniform_padding;
 use crate::net::{BasicBlock, Head, Policy, ResNet18, WAYPOINTS};
+use crate::product::View;
 
 mod panels;
 
@@ -191,32 +193,14 @@ impl Conv {
             };
             // The product's right side is `depth × n` with rows `pixels` (direct) or `n` apart.
             let rhs_rs = if direct { pixels } else { n };
-            // SAFETY: `weight` is `c_out × depth` row-major, `rhs` holds `depth` rows of `n`
-            // values `rhs_rs` apart, `out[.., y0·w_out..]` holds `c_out` rows of `n` values
-            // `pixels` apart: every pointer the product forms lies inside its slice.
-            unsafe {
-                gemm::gemm(
-                    self.c_out,
-                    n,
-                    depth,
-                    out.as_mut_ptr().add(y0 * w_out),
-                    1,
-                    pixels as isize,
-                    true,
-                    self.weight.as_ptr(),
-                    1,
-                    depth as isize,
-                    rhs.as_ptr(),
-                    1,
-                    rhs_rs as isize,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                );
-            }
+            crate::product::product_into(
+                (self.c_out, n, depth),
+                (&mut out, y0 * w_out, pixels, 1),
+                true,
+                View::new(&self.weight, 0, depth, 1),
+                View::new(rhs, 0, rhs_rs, 1),
+                1,
+            );
             y0 = y1;
         }
         if relu {

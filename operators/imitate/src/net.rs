@@ -23,7 +23,7 @@
 //! (exactly what running the frozen network every epoch would compute, at a fraction of the
 //! cost: see `train`).
 
-use crate::{conv, norm, pool};
+use crate::{conv, linear, norm, pool};
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig, MaxPool2d, MaxPool2dConfig};
@@ -301,9 +301,9 @@ impl Head {
     }
 
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        let x = self.relu.forward(self.l1.forward(x));
-        let x = self.relu.forward(self.l2.forward(x));
-        self.out.forward(x)
+        let x = self.relu.forward(linear::forward(&self.l1, x));
+        let x = self.relu.forward(linear::forward(&self.l2, x));
+        linear::forward(&self.out, x)
     }
 }
 
@@ -342,10 +342,12 @@ impl Encoder {
     /// Everything after the two ResNets: the goal embedding of `goal_features` (see
     /// [`Encoder::goal_features`]), the concatenation, the fuser → `[B, fuser_dim]`.
     pub fn fuse(&self, f_rgb: Tensor<2>, f_mask: Tensor<2>, goal_features: Tensor<2>) -> Tensor<2> {
-        let g = self.relu.forward(self.goal.forward(goal_features));
+        let g = self
+            .relu
+            .forward(linear::forward(&self.goal, goal_features));
         let x = Tensor::cat(vec![f_rgb, f_mask, g], 1);
-        let x = self.relu.forward(self.fuse1.forward(x));
-        self.relu.forward(self.fuse2.forward(x))
+        let x = self.relu.forward(linear::forward(&self.fuse1, x));
+        self.relu.forward(linear::forward(&self.fuse2, x))
     }
 }
 
@@ -444,7 +446,7 @@ impl Policy {
     ) -> Tensor<2> {
         let t = self.trajectory.forward(features);
         match &self.goal_skip {
-            Some(skip) => t + skip.forward(self.encoder.goal_features(mask, goal)),
+            Some(skip) => t + linear::forward(skip, self.encoder.goal_features(mask, goal)),
             None => t,
         }
     }

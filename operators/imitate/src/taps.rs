@@ -14,7 +14,8 @@
 //! dW[:, :, τ]     = dY[:, R_τ] · X[:, R_τ ⊕ τ]ᵀ
 //! ```
 //!
-//! each a matrix product (`gemm`'s, the kernels burn-flex calls). The products run on maps
+//! each a matrix product ([`crate::product`]'s: gemm's kernels, with sums taken in the same
+//! order on every CPU). The products run on maps
 //! laid out pixel-major with the batch innermost, `[C][H][W][B]`: a row of a tap's rectangle
 //! is then `len·B` contiguous values of every channel, so a stride-1 tap reads its input and
 //! accumulates its output in place, row by row (all rows at once where they are whole rows of
@@ -45,6 +46,7 @@
 //! took 545–635 ms against 506–544 ms with tap products on every map.
 
 use crate::flex::{contiguous4, tensor, values};
+use crate::product::View;
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -1138,110 +1140,23 @@ enum Layout<'a> {
     Given(&'a [f32]),
 }
 
-/// A matrix read from a buffer: element `(i, j)` at `offset + i·row + j·col`.
-#[derive(Clone, Copy)]
-struct View<'a> {
-    data: &'a [f32],
-    offset: usize,
-    row: usize,
-    col: usize,
-}
-
-impl<'a> View<'a> {
-    fn new(data: &'a [f32], offset: usize, row: usize, col: usize) -> View<'a> {
-        View {
-            data,
-            offset,
-            row,
-            col,
-        }
-    }
-
-    /// The matrix starting `offset` further into the buffer, with the same strides.
-    fn at(self, offset: usize) -> View<'a> {
-        View {
-            offset: self.offset + offset,
-            ..self
-        }
-    }
-
-    /// The transpose (the same elements, rows and columns swapped).
-    fn transposed(self) -> View<'a> {
-        View {
-            row: self.col,
-            col: self.row,
-            ..self
-        }
-    }
-
-    /// Whether a `rows × cols` matrix lies inside the buffer.
-    fn fits(&self, rows: usize, cols: usize) -> bool {
-        rows == 0
-            || cols == 0
-            || self.offset + (rows - 1) * self.row + (cols - 1) * self.col < self.data.len()
-    }
-}
-
-/// `dst = lhs · rhs`, or `dst += lhs · rhs` where `accumulate`, into a strided `dst`
-/// (`(buffer, offset, row stride, column stride)`), on all of the current rayon pool's threads
-/// (a training step runs each ResNet on its own pool, `crate::branches`).
+/// [`crate::product::product_into`] on all of the current rayon pool's threads (a training
+/// step runs each ResNet on its own pool, `crate::branches`).
 fn product_into(
-    (m, n, d): (usize, usize, usize),
-    (dst, offset, row, col): (&mut [f32], usize, usize, usize),
+    shape: (usize, usize, usize),
+    dst: (&mut [f32], usize, usize, usize),
     accumulate: bool,
     lhs: View,
     rhs: View,
 ) {
-    let threads = rayon::current_num_threads();
-    let parallelism = if threads > 1 {
-        gemm::Parallelism::Rayon(threads)
-    } else {
-        gemm::Parallelism::None
-    };
-    let out = View::new(dst, offset, row, col);
-    assert!(
-        out.fits(m, n) && lhs.fits(m, d) && rhs.fits(d, n),
-        "a convolution product's operands lie outside their buffers"
+    crate::product::product_into(
+        shape,
+        dst,
+        accumulate,
+        lhs,
+        rhs,
+        rayon::current_num_threads(),
     );
-    if m == 0 || n == 0 {
-        return;
-    }
-    if d == 0 {
-        if accumulate {
-            return;
-        }
-        for i in 0..m {
-            for j in 0..n {
-                dst[offset + i * row + j * col] = 0.0;
-            }
-        }
-        return;
-    }
-    // SAFETY: every element of the three matrices lies inside its slice (checked above), and
-    // `dst` is borrowed mutably, so it aliases neither operand.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            d,
-            dst.as_mut_ptr().add(offset),
-            col as isize,
-            row as isize,
-            accumulate,
-            lhs.data.as_ptr().add(lhs.offset),
-            lhs.col as isize,
-            lhs.row as isize,
-            rhs.data.as_ptr().add(rhs.offset),
-            rhs.col as isize,
-            rhs.row as isize,
-            if accumulate { 1.0 } else { 0.0 },
-            1.0,
-            false,
-            false,
-            false,
-            parallelism,
-        );
-    }
 }
 
 #[cfg(test)]

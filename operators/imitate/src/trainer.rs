@@ -891,6 +891,30 @@ mod tests {
         assert!(weights(&go(&other, &ds, Start::Fresh, None).policy) != a);
     }
 
+    /// What a short run trains is fixed by the dataset, the configuration and the seed alone:
+    /// the same bits with gemm's AVX2 or AVX-512 kernels, any cache and any number of threads
+    /// (`crate::product`), so this digest holds on every x86-64 CPU with FMA. A change to
+    /// training's arithmetic changes it, and with it the main job's trial outcomes: make such a
+    /// change on purpose, and say so in the CHANGELOG.
+    #[test]
+    fn the_weights_are_the_same_on_every_cpu() {
+        let ds = tiny_set(4);
+        let mut cfg = config(vec![traj(3), head(3)], 1e-3);
+        cfg.policy.goal_skip = true;
+        let w = weights(&go(&cfg, &ds, Start::Fresh, None).policy);
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for (name, bytes) in &w {
+            for b in name.bytes().chain(bytes.iter().copied()) {
+                h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+        assert_eq!(
+            format!("{h:016x}"),
+            "a9c7976ba67c3190",
+            "the trained weights' digest"
+        );
+    }
+
     #[test]
     fn an_interrupted_run_resumes_to_the_same_weights() {
         let ds = tiny_set(4);
