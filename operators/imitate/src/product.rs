@@ -14,8 +14,8 @@
 //!
 //! [`product_into`] keeps every product on the microkernel path: it splits the depth itself
 //! into blocks of at most [`MAX_BLOCK`] terms, `⌈d / ⌈d / 512⌉⌉` each (gemm's own split where
-//! its `kc` is 512), and pads a product with few outputs with zeros to at least 17 × 17 (a
-//! depth of 1 or 2 it sums itself). Each output is then
+//! its `kc` is 512), and pads a product with few outputs, one row or one column with zeros to
+//! more than 256 outputs (a depth of 1 or 2 it sums itself). Each output is then
 //!
 //! ```text
 //! y = (…((y₀ + s₁) + s₂) + …) + s_n      s_b = fma(a_k, b_k, … fma(a_j, b_j, 0))  over block b
@@ -162,9 +162,10 @@ pub(crate) fn product_into(
     }
 }
 
-/// [`product_into`] of a product with few outputs, one row or one column: the operands copied
-/// into matrices at least 17 × 17 with zero rows and columns, so that gemm takes its matrix
-/// kernels; the zeros only make outputs that are dropped.
+/// [`product_into`] of a product with few outputs, one row or one column: the right operand
+/// (and a single left row) copied with zero columns (rows) added, at least 2 × 2 and more than
+/// 256 outputs, so that gemm takes its matrix kernels; the zeros only make outputs that are
+/// dropped. A copy keeps its operand's orientation, so it reads and writes in order.
 fn padded(
     (m, n, d): (usize, usize, usize),
     (dst, offset, row, col): (&mut [f32], usize, usize, usize),
@@ -172,20 +173,17 @@ fn padded(
     lhs: View,
     rhs: View,
 ) {
-    let side = (FEW_OUTPUTS as f64).sqrt() as usize + 1;
-    let (mp, np) = (m.max(side), n.max(side));
-    let mut a = vec![0.0f32; mp * d];
-    for i in 0..m {
-        for k in 0..d {
-            a[i * d + k] = lhs.get(i, k);
-        }
-    }
-    let mut b = vec![0.0f32; d * np];
-    for k in 0..d {
-        for j in 0..n {
-            b[k * np + j] = rhs.get(k, j);
-        }
-    }
+    let mp = m.max(2);
+    let np = n.max(2).max((FEW_OUTPUTS + 1).div_ceil(mp));
+    let lhs_copy;
+    let lhs = if mp > m {
+        lhs_copy = padded_copy(lhs, (m, d), (mp, d));
+        lhs_copy.view()
+    } else {
+        lhs
+    };
+    let rhs_copy = padded_copy(rhs, (d, n), (d, np));
+    let rhs = rhs_copy.view();
     let mut y = vec![0.0f32; mp * np];
     if accumulate {
         for i in 0..m {
@@ -194,18 +192,54 @@ fn padded(
             }
         }
     }
-    product_into(
-        (mp, np, d),
-        (&mut y, 0, np, 1),
-        accumulate,
-        View::new(&a, 0, d, 1),
-        View::new(&b, 0, np, 1),
-        1,
-    );
+    product_into((mp, np, d), (&mut y, 0, np, 1), accumulate, lhs, rhs, 1);
     for i in 0..m {
         for j in 0..n {
             dst[offset + i * row + j * col] = y[i * np + j];
         }
+    }
+}
+
+/// A matrix copied into a larger one of zeros, column-major if it was (`row == 1`), else
+/// row-major.
+struct Copy {
+    values: Vec<f32>,
+    column_major: bool,
+    rows: usize,
+    cols: usize,
+}
+
+impl Copy {
+    fn view(&self) -> View<'_> {
+        if self.column_major {
+            View::new(&self.values, 0, 1, self.rows)
+        } else {
+            View::new(&self.values, 0, self.cols, 1)
+        }
+    }
+}
+
+fn padded_copy(v: View, (r, c): (usize, usize), (rows, cols): (usize, usize)) -> Copy {
+    let column_major = v.row == 1 && v.col != 1;
+    let mut values = vec![0.0f32; rows * cols];
+    if column_major {
+        for j in 0..c {
+            for i in 0..r {
+                values[j * rows + i] = v.get(i, j);
+            }
+        }
+    } else {
+        for i in 0..r {
+            for j in 0..c {
+                values[i * cols + j] = v.get(i, j);
+            }
+        }
+    }
+    Copy {
+        values,
+        column_major,
+        rows,
+        cols,
     }
 }
 
