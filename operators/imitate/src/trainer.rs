@@ -152,19 +152,13 @@ pub fn save_checkpoint(
     std::fs::create_dir_all(dir.join("resume")).map_err(|e| ckpt_err(dir, e))?;
     // burn's batch-norm running statistics reach the module's value lazily (one update
     // behind); `valid` brings them up to date, so what is saved is what was trained.
-    let policy = &policy.valid();
-    let meta = serde_json::to_string(&CheckpointInfo {
-        history: Vec::new(),
-        ..info.clone()
-    })
-    .map_err(|e| ckpt_err(dir, e))?;
     let weights = dir.join("policy.safetensors");
-    let mut store = SafetensorsStore::from_file(&weights)
-        .overwrite(true)
-        .metadata("psi.checkpoint", meta);
-    policy
-        .save_into(&mut store)
-        .map_err(|e| ckpt_err(&weights, format!("{e:?}")))?;
+    let bytes = policy_safetensors(policy, info)?;
+    // Written beside and renamed over, so an interrupted save leaves the last whole file.
+    let partial = dir.join("policy.safetensors.partial");
+    std::fs::write(&partial, bytes).map_err(|e| ckpt_err(&partial, e))?;
+    std::fs::rename(&partial, &weights).map_err(|e| ckpt_err(&weights, e))?;
+    let policy = &policy.valid();
     let state = dir.join("resume/policy.bpk");
     let mut store = BurnpackStore::from_file(&state).overwrite(true);
     policy
@@ -195,9 +189,50 @@ pub fn policy_safetensors(policy: &Policy, info: &CheckpointInfo) -> Result<Vec<
     policy
         .save_into(&mut store)
         .map_err(|e| ckpt_err(here, format!("{e:?}")))?;
-    store
+    let bytes = store
         .get_bytes()
-        .map_err(|e| ckpt_err(here, format!("{e:?}")))
+        .map_err(|e| ckpt_err(here, format!("{e:?}")))?;
+    Ok(with_sorted_header(bytes))
+}
+
+/// The safetensors file `bytes` with its JSON header's keys in sorted order: burn writes the
+/// metadata from a hash map, whose order changes from process to process, so that the same
+/// weights would give files that differ in their bytes. The sorted header has the same entries,
+/// so the same length (padded with spaces as before); a header that does not parse is kept.
+fn with_sorted_header(bytes: Vec<u8>) -> Vec<u8> {
+    fn sorted(v: serde_json::Value) -> serde_json::Value {
+        match v {
+            serde_json::Value::Object(map) => {
+                let by_key: std::collections::BTreeMap<_, _> = map.into_iter().collect();
+                serde_json::Value::Object(by_key.into_iter().map(|(k, v)| (k, sorted(v))).collect())
+            }
+            other => other,
+        }
+    }
+    let Some(len) = bytes
+        .get(..8)
+        .and_then(|b| <[u8; 8]>::try_from(b).ok())
+        .map(u64::from_le_bytes)
+        .and_then(|n| usize::try_from(n).ok())
+    else {
+        return bytes;
+    };
+    let Some(header) = bytes.get(8..8 + len) else {
+        return bytes;
+    };
+    let Ok(value) = serde_json::from_slice::<serde_json::Value>(header) else {
+        return bytes;
+    };
+    let Ok(mut new_header) = serde_json::to_vec(&sorted(value)) else {
+        return bytes;
+    };
+    if new_header.len() > len {
+        return bytes;
+    }
+    new_header.resize(len, b' ');
+    let mut out = bytes;
+    out[8..8 + len].copy_from_slice(&new_header);
+    out
 }
 
 /// The [`CheckpointInfo`] in a `policy.safetensors`' bytes (`what` names them in errors).
@@ -876,6 +911,33 @@ mod tests {
             before.keys().any(|k| k.starts_with("goal_skip")),
             policy.goal_skip
         );
+    }
+
+    /// A checkpoint's bytes are a function of its weights and metadata: the same policy saved
+    /// twice gives the same file (burn orders its metadata by a hash map's seed).
+    #[test]
+    fn the_same_policy_gives_the_same_file() {
+        let policy = Policy::seeded(&small(), 0, &crate::device());
+        let info = CheckpointInfo {
+            config: TrainConfig {
+                policy: small(),
+                ..TrainConfig::default()
+            },
+            stage: 0,
+            epoch: 0,
+            dataset_digest: String::new(),
+            dataset_samples: 0,
+            init: None,
+            psi_version: String::new(),
+            batch_order: BatchOrder::new(0),
+            history: Vec::new(),
+        };
+        let first = policy_safetensors(&policy, &info).unwrap();
+        for _ in 0..8 {
+            assert!(policy_safetensors(&policy, &info).unwrap() == first);
+        }
+        let here = Path::new("sorted.safetensors");
+        assert!(load_policy_bytes(&first, here, &crate::device()).is_ok());
     }
 
     #[test]
