@@ -377,17 +377,22 @@ pub fn image_fraction(px: [f64; 2], w: u32, h: u32) -> [f32; 2] {
 
 /// The centroid of each mask of `[B,1,H,W]` in image-size units (pixel centres at
 /// `(i + 0.5) / size`, as the goal point), `[B, 2]`; an empty mask gives (0, 0).
+///
+/// The sums weigh pixel `i` by the odd integer `2i + 1` and scale by `1 / (2·size)` after: for a
+/// 0/1 mask every sum is then an integer below 2²⁴ (at the policy's input sizes), exact in f32
+/// in whatever order a backend takes it. burn-flex's sums along the last axis split over as
+/// many SIMD lanes as the CPU has, so weights `(i + 0.5) / size` gave centroids that differed in
+/// their last bits between CPUs.
 pub fn mask_centroid(mask: &Tensor<4>) -> Tensor<2> {
     let [b, _, h, w] = mask.dims();
     let device = mask.device();
-    let xs: Vec<f32> = (0..w).map(|x| (x as f32 + 0.5) / w as f32).collect();
-    let ys: Vec<f32> = (0..h).map(|y| (y as f32 + 0.5) / h as f32).collect();
-    let xs = Tensor::<4>::from_data(TensorData::new(xs, [1, 1, 1, w]), &device);
-    let ys = Tensor::<4>::from_data(TensorData::new(ys, [1, 1, h, 1]), &device);
+    let odd = |n: usize| (0..n).map(|i| (2 * i + 1) as f32).collect::<Vec<f32>>();
+    let xs = Tensor::<4>::from_data(TensorData::new(odd(w), [1, 1, 1, w]), &device);
+    let ys = Tensor::<4>::from_data(TensorData::new(odd(h), [1, 1, h, 1]), &device);
     let total = |t: Tensor<4>| t.sum_dim(3).sum_dim(2).reshape([b, 1]);
     let area = total(mask.clone()).add_scalar(1e-6);
-    let cx = total(mask.clone() * xs) / area.clone();
-    let cy = total(mask.clone() * ys) / area;
+    let cx = total(mask.clone() * xs).div_scalar((2 * w) as f32) / area.clone();
+    let cy = total(mask.clone() * ys).div_scalar((2 * h) as f32) / area;
     Tensor::cat(vec![cx, cy], 1)
 }
 

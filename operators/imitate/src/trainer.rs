@@ -972,7 +972,7 @@ mod tests {
         }
         assert_eq!(
             format!("{h:016x}"),
-            "a9c7976ba67c3190",
+            "d277e86c9a13cacc",
             "the trained weights' digest"
         );
     }
