@@ -202,14 +202,14 @@ fn padded(
 
 /// A matrix copied into a larger one of zeros, column-major if it was (`row == 1`), else
 /// row-major.
-struct Copy {
+struct PaddedCopy {
     values: Vec<f32>,
     column_major: bool,
     rows: usize,
     cols: usize,
 }
 
-impl Copy {
+impl PaddedCopy {
     fn view(&self) -> View<'_> {
         if self.column_major {
             View::new(&self.values, 0, 1, self.rows)
@@ -219,7 +219,7 @@ impl Copy {
     }
 }
 
-fn padded_copy(v: View, (r, c): (usize, usize), (rows, cols): (usize, usize)) -> Copy {
+fn padded_copy(v: View, (r, c): (usize, usize), (rows, cols): (usize, usize)) -> PaddedCopy {
     let column_major = v.row == 1 && v.col != 1;
     let mut values = vec![0.0f32; rows * cols];
     if column_major {
@@ -235,7 +235,7 @@ fn padded_copy(v: View, (r, c): (usize, usize), (rows, cols): (usize, usize)) ->
             }
         }
     }
-    Copy {
+    PaddedCopy {
         values,
         column_major,
         rows,

@@ -152,13 +152,13 @@ pub fn save_checkpoint(
     std::fs::create_dir_all(dir.join("resume")).map_err(|e| ckpt_err(dir, e))?;
     // burn's batch-norm running statistics reach the module's value lazily (one update
     // behind); `valid` brings them up to date, so what is saved is what was trained.
+    let policy = &policy.valid();
     let weights = dir.join("policy.safetensors");
-    let bytes = policy_safetensors(policy, info)?;
+    let bytes = valid_policy_safetensors(policy, info)?;
     // Written beside and renamed over, so an interrupted save leaves the last whole file.
     let partial = dir.join("policy.safetensors.partial");
     std::fs::write(&partial, bytes).map_err(|e| ckpt_err(&partial, e))?;
     std::fs::rename(&partial, &weights).map_err(|e| ckpt_err(&weights, e))?;
-    let policy = &policy.valid();
     let state = dir.join("resume/policy.bpk");
     let mut store = BurnpackStore::from_file(&state).overwrite(true);
     policy
@@ -178,8 +178,12 @@ pub fn save_checkpoint(
 /// `policy`'s weights and `info` as the bytes of a `policy.safetensors` (what
 /// [`save_checkpoint`] writes, without a file): how a trained policy crosses machines.
 pub fn policy_safetensors(policy: &Policy, info: &CheckpointInfo) -> Result<Vec<u8>, TrainError> {
+    valid_policy_safetensors(&policy.valid(), info)
+}
+
+/// [`policy_safetensors`] of a policy already brought up to date by `valid`.
+fn valid_policy_safetensors(policy: &Policy, info: &CheckpointInfo) -> Result<Vec<u8>, TrainError> {
     let here = Path::new("policy.safetensors");
-    let policy = &policy.valid();
     let meta = serde_json::to_string(&CheckpointInfo {
         history: Vec::new(),
         ..info.clone()
@@ -595,16 +599,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn checkpoint_metadata_that_does_not_fit_its_weights_is_refused_before_building() {
-        use burn::module::Module;
-        let device = Device::flex();
-        for cfg in [small(), PolicyConfig::default()] {
-            let p = Policy::seeded(&cfg, 0, &device);
-            assert!(p.num_params() as u128 >= cfg.least_parameters(), "{cfg:?}");
-        }
-        let policy = Policy::seeded(&small(), 0, &device);
-        let mut info = CheckpointInfo {
+    /// The metadata of [`small`] before any training.
+    fn untrained_small() -> CheckpointInfo {
+        CheckpointInfo {
             config: TrainConfig {
                 policy: small(),
                 ..TrainConfig::default()
@@ -617,7 +614,19 @@ mod tests {
             psi_version: String::new(),
             batch_order: BatchOrder::new(0),
             history: Vec::new(),
-        };
+        }
+    }
+
+    #[test]
+    fn checkpoint_metadata_that_does_not_fit_its_weights_is_refused_before_building() {
+        use burn::module::Module;
+        let device = Device::flex();
+        for cfg in [small(), PolicyConfig::default()] {
+            let p = Policy::seeded(&cfg, 0, &device);
+            assert!(p.num_params() as u128 >= cfg.least_parameters(), "{cfg:?}");
+        }
+        let policy = Policy::seeded(&small(), 0, &device);
+        let mut info = untrained_small();
         let here = Path::new("crafted.safetensors");
         let bytes = policy_safetensors(&policy, &info).unwrap();
         assert!(load_policy_bytes(&bytes, here, &device).is_ok());
@@ -918,20 +927,7 @@ mod tests {
     #[test]
     fn the_same_policy_gives_the_same_file() {
         let policy = Policy::seeded(&small(), 0, &crate::device());
-        let info = CheckpointInfo {
-            config: TrainConfig {
-                policy: small(),
-                ..TrainConfig::default()
-            },
-            stage: 0,
-            epoch: 0,
-            dataset_digest: String::new(),
-            dataset_samples: 0,
-            init: None,
-            psi_version: String::new(),
-            batch_order: BatchOrder::new(0),
-            history: Vec::new(),
-        };
+        let info = untrained_small();
         let first = policy_safetensors(&policy, &info).unwrap();
         for _ in 0..8 {
             assert!(policy_safetensors(&policy, &info).unwrap() == first);
