@@ -3,6 +3,7 @@
 
 mod common;
 
+use std::path::Path;
 use std::process::{Command, Output};
 
 use common::text;
@@ -94,6 +95,35 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
     assert!(p.is_finite() && p > 0.0 && m.is_finite() && m > 0.0, "{h}");
     assert_eq!(a["final_trajectory_loss"], b["final_trajectory_loss"]);
     assert_eq!(a["held_out"], b["held_out"]);
+    let weights = |out: &str| std::fs::read(d.path().join(out).join("policy.safetensors")).unwrap();
+    assert!(
+        weights("a") == weights("b"),
+        "one thread trained other weights"
+    );
+
+    // And on another CPU (gemm's AVX2 kernels with another cache, burn-flex's 8-lane SIMD):
+    // the same file, byte for byte, since psi_imitate::product fixes the order of every sum.
+    // At 64×48 and base width 16, where the build before it trained other weights there.
+    match common::on_other_cpu(Path::new(env!("CARGO_BIN_EXE_psi"))) {
+        Ok(emulated) => {
+            let train = |mut cmd: Command, out: &str| {
+                let o = cmd
+                    .args(["train", "--dataset", data.to_str().unwrap(), "--out"])
+                    .arg(d.path().join(out))
+                    .args(["--epochs-scale", "0.01", "--channels", "16", "-q"])
+                    .output()
+                    .unwrap();
+                assert!(o.status.success(), "{out}: {}", text(&o.stderr));
+                weights(out)
+            };
+            let here = train(Command::new(env!("CARGO_BIN_EXE_psi")), "here");
+            assert!(
+                here == train(emulated, "other-cpu"),
+                "the emulated CPU trained other weights"
+            );
+        }
+        Err(why) => eprintln!("skipped the other CPU: {why}"),
+    }
 
     // Prediction on an episode folder at the capture's full resolution.
     let eps = d.path().join("eps");
@@ -116,8 +146,24 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
         "--json",
     ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let mut v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["waypoints"].as_array().unwrap().len(), 16);
+    // The same prediction on the other CPU (all but its time).
+    if let Ok(mut emulated) = common::on_other_cpu(Path::new(env!("CARGO_BIN_EXE_psi"))) {
+        let o = emulated
+            .args(["predict", "--checkpoint"])
+            .arg(&policy)
+            .arg(eps.join("pick-place-000040"))
+            .arg("--json")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let mut w: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        for p in [&mut v, &mut w] {
+            p.as_object_mut().unwrap().remove("inference_ms");
+        }
+        assert_eq!(v, w, "the emulated CPU predicted otherwise");
+    }
     let probs = v["grasp_probabilities"].as_array().unwrap();
     assert_eq!(probs.len(), 8);
     assert!(

@@ -347,3 +347,32 @@ pub fn assemble(
     episodes.sort_by_key(|e| e.info.episode);
     (episodes, truth)
 }
+
+/// A command that runs `program` as on another x86-64 CPU (`tests/common/other_cpu.sh`: an
+/// emulated AMD EPYC without AVX-512, with another L1d), or why it cannot here (not an x86-64
+/// Linux host, not root, no `qemu-x86_64` or `unshare`). With `PSI_REQUIRE_OTHER_CPU=1` (CI,
+/// which installs qemu-user and runs as root) there is no reason to skip: the test fails
+/// instead.
+pub fn on_other_cpu(program: &Path) -> Result<std::process::Command, String> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/common/other_cpu.sh");
+    let probe = || -> Result<(), String> {
+        if !cfg!(all(target_arch = "x86_64", target_os = "linux")) {
+            return Err("not an x86-64 Linux host".into());
+        }
+        // The emulated CPU runs a program that only exits, under the same script.
+        sh(&["sh", script.to_str().unwrap(), "/bin/true"])
+    };
+    match probe() {
+        Ok(()) => {
+            let mut cmd = std::process::Command::new("sh");
+            cmd.arg(&script).arg(program);
+            Ok(cmd)
+        }
+        Err(why) => {
+            if std::env::var_os("PSI_REQUIRE_OTHER_CPU").is_some_and(|v| v == "1") {
+                panic!("PSI_REQUIRE_OTHER_CPU=1, but no other CPU can be emulated here: {why}");
+            }
+            Err(why)
+        }
+    }
+}

@@ -24,8 +24,10 @@
 //! with `y₀` the output as it was (or `y = s₁ + …` without `accumulate`): the same bits on
 //! AVX2 and AVX-512, with any cache, on any number of threads (gemm's threads share out the
 //! outputs, never a sum). The tests compute it one output at a time and hold
-//! [`product_into`] to it bit for bit. CPUs without FMA run gemm's scalar kernels, whose
-//! products round twice, so they train other weights.
+//! [`product_into`] to it bit for bit, and the workspace's `tests/imitate.rs` trains a policy
+//! again on an emulated CPU without AVX-512 (qemu-user, another L1d) and compares the files.
+//! CPUs without FMA run gemm's scalar kernels, whose products round twice, so they train other
+//! weights.
 
 /// The deepest sum gemm takes in one block on every CPU (its `kc` is never below this).
 pub const MAX_BLOCK: usize = 512;
