@@ -106,21 +106,25 @@ fn the_imitate_graph_writes_a_dataset_and_a_policy_that_train_and_predict_use() 
     // At 64×48 and base width 16, where the build before it trained other weights there.
     match common::on_other_cpu(Path::new(env!("CARGO_BIN_EXE_psi"))) {
         Ok(emulated) => {
+            // The weights, and what the run reports but its times and folder (its losses).
             let train = |mut cmd: Command, out: &str| {
                 let o = cmd
                     .args(["train", "--dataset", data.to_str().unwrap(), "--out"])
                     .arg(d.path().join(out))
-                    .args(["--epochs-scale", "0.01", "--channels", "16", "-q"])
+                    .args(["--epochs-scale", "0.01", "--channels", "16", "--json"])
                     .output()
                     .unwrap();
                 assert!(o.status.success(), "{out}: {}", text(&o.stderr));
-                weights(out)
+                let mut report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+                for key in ["checkpoint", "seconds", "stage_seconds"] {
+                    report.as_object_mut().unwrap().remove(key);
+                }
+                (weights(out), report)
             };
-            let here = train(Command::new(env!("CARGO_BIN_EXE_psi")), "here");
-            assert!(
-                here == train(emulated, "other-cpu"),
-                "the emulated CPU trained other weights"
-            );
+            let (here, reported) = train(Command::new(env!("CARGO_BIN_EXE_psi")), "here");
+            let (there, reported_there) = train(emulated, "other-cpu");
+            assert!(here == there, "the emulated CPU trained other weights");
+            assert_eq!(reported, reported_there);
         }
         Err(why) => eprintln!("skipped the other CPU: {why}"),
     }

@@ -332,14 +332,35 @@ fn ids(idx: &[usize], device: &Device) -> Tensor<1, burn::tensor::Int> {
 
 /// Mean squared error.
 pub fn mse(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
-    (pred - target).powi_scalar(2).mean()
+    squared_errors(pred, target).mean()
+}
+
+/// The terms of [`mse`], `(pred − target)²` element by element.
+pub fn squared_errors(pred: Tensor<2>, target: Tensor<2>) -> Tensor<2> {
+    (pred - target).powi_scalar(2)
 }
 
 /// Binary cross-entropy of logits, in the stable form max(x,0) − x·y + log(1 + e^−|x|).
 pub fn bce_logits(logits: Tensor<2>, labels: Tensor<2>) -> Tensor<1> {
-    let stable = logits.clone().clamp_min(0.0) - logits.clone() * labels
-        + logits.abs().neg().exp().add_scalar(1.0).log();
-    stable.mean()
+    bce_terms(logits, labels).mean()
+}
+
+/// The terms of [`bce_logits`], element by element.
+pub fn bce_terms(logits: Tensor<2>, labels: Tensor<2>) -> Tensor<2> {
+    logits.clone().clamp_min(0.0) - logits.clone() * labels
+        + logits.abs().neg().exp().add_scalar(1.0).log()
+}
+
+/// A loss's value as training reports it: the mean of its terms, summed in f64 in index order
+/// on the host. burn-flex's `mean` splits its sum over the CPU's SIMD lanes (8 with AVX2, 16 with
+/// AVX-512), so the same terms gave losses that differ in their last bits from one CPU to
+/// another; the gradients never depended on it (`∂ mean / ∂ xᵢ = 1/n`).
+pub fn reported_mean(terms: Tensor<2>) -> f64 {
+    let v = terms.into_data().try_to_vec::<f32>().unwrap_or_default();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len() as f64
 }
 
 /// Per anchor, logit((f + 1) / (n + 2)) of its f feasible labels among the n rows of
@@ -408,14 +429,6 @@ impl BatchOrder {
     }
 }
 
-fn scalar(t: Tensor<1>) -> f64 {
-    t.into_data()
-        .try_to_vec::<f32>()
-        .ok()
-        .and_then(|v| v.first().copied())
-        .unwrap_or(f32::NAN) as f64
-}
-
 /// Set the policy's goal skip (if it has one) to the least-squares line from the goal
 /// features to the waypoints of `data` (ridge 1e-4 on the slopes), so that training starts
 /// from that line and the network learns what it misses. A zero-initialised skip moves about
@@ -482,8 +495,8 @@ pub(crate) fn epoch_full(
         let w = batch.len as f64;
         let (grads, t, g) = step_gradients(&policy, batch, loss);
         policy = optim.step(lr, policy, grads);
-        lt += t.map(|t| scalar(t.inner()) * w).unwrap_or(0.0);
-        lg += g.map(|g| scalar(g.inner()) * w).unwrap_or(0.0);
+        lt += t.map(|t| t * w).unwrap_or(0.0);
+        lg += g.map(|g| g * w).unwrap_or(0.0);
         count += w;
     }
     let has_t = !matches!(loss, Loss::Grasp);
@@ -499,33 +512,51 @@ pub(crate) fn epoch_full(
     )
 }
 
-/// The losses of one batch, their total, from the encoder's features `f`.
+/// One of a batch's losses: its mean, a part of the total the backward pass starts from, and
+/// its value as reported ([`reported_mean`] of the same terms).
+struct Part {
+    mean: Tensor<1>,
+    reported: f64,
+}
+
+impl Part {
+    fn of(terms: Tensor<2>) -> Part {
+        let reported = reported_mean(terms.clone().inner());
+        Part {
+            mean: terms.mean(),
+            reported,
+        }
+    }
+}
+
+/// The total loss of one batch from the encoder's features `f`, and its parts, L_traj and
+/// L_grasp.
 fn losses(
     policy: &Policy,
     f: Tensor<2>,
     batch: &Tensors,
     loss: Loss,
-) -> (Tensor<1>, Option<Tensor<1>>, Option<Tensor<1>>) {
+) -> (Tensor<1>, Option<Part>, Option<Part>) {
+    let trajectory = |f: Tensor<2>| {
+        Part::of(squared_errors(
+            policy.trajectory_of(f, &batch.mask, batch.goal.clone()),
+            batch.trajectory.clone(),
+        ))
+    };
+    let grasp = |f: Tensor<2>| Part::of(bce_terms(policy.grasp.forward(f), batch.grasp.clone()));
     match loss {
         Loss::Trajectory => {
-            let t = mse(
-                policy.trajectory_of(f, &batch.mask, batch.goal.clone()),
-                batch.trajectory.clone(),
-            );
-            (t.clone(), Some(t), None)
+            let t = trajectory(f);
+            (t.mean.clone(), Some(t), None)
         }
         Loss::Grasp => {
-            let g = bce_logits(policy.grasp.forward(f), batch.grasp.clone());
-            (g.clone(), None, Some(g))
+            let g = grasp(f);
+            (g.mean.clone(), None, Some(g))
         }
         Loss::Both { grasp_weight } => {
-            let t = mse(
-                policy.trajectory_of(f.clone(), &batch.mask, batch.goal.clone()),
-                batch.trajectory.clone(),
-            );
-            let g = bce_logits(policy.grasp.forward(f), batch.grasp.clone());
+            let (t, g) = (trajectory(f.clone()), grasp(f));
             (
-                t.clone() + g.clone().mul_scalar(grasp_weight),
+                t.mean.clone() + g.mean.clone().mul_scalar(grasp_weight),
                 Some(t),
                 Some(g),
             )
@@ -533,17 +564,18 @@ fn losses(
     }
 }
 
-/// Every parameter's gradient of one batch's loss (with L_traj and L_grasp), the two ResNets'
-/// forward and backward passes run side by side ([`branches`]). Their features enter the rest
-/// of the network as fresh leaves; the rest's backward gives the loss's gradient `g` with
-/// respect to each; each ResNet's backward is then that of ⟨features, g⟩, whose gradient with
-/// respect to the features is `g`: the chain rule split at the concatenation, the gradients
-/// of one backward through the whole network (`the_split_backward_gives_the_whole_networks_gradients`).
+/// Every parameter's gradient of one batch's loss (with the terms of L_traj and L_grasp), the
+/// two ResNets' forward and backward passes run side by side ([`branches`]). Their features
+/// enter the rest of the network as fresh leaves; the rest's backward gives the loss's
+/// gradient `g` with respect to each; each ResNet's backward is then that of ⟨features, g⟩,
+/// whose gradient with respect to the features is `g`: the chain rule split at the
+/// concatenation, the gradients of one backward through the whole network
+/// (`the_split_backward_gives_the_whole_networks_gradients`).
 pub(crate) fn step_gradients(
     policy: &Policy,
     batch: Tensors,
     loss: Loss,
-) -> (GradientsParams, Option<Tensor<1>>, Option<Tensor<1>>) {
+) -> (GradientsParams, Option<f64>, Option<f64>) {
     let enc = &policy.encoder;
     let goal_features = enc.goal_features(&batch.mask, batch.goal.clone());
     let (image, mask) = (batch.image.clone(), batch.mask.clone());
@@ -555,6 +587,7 @@ pub(crate) fn step_gradients(
     let f = enc.fuse(leaf_rgb.clone(), leaf_mask.clone(), goal_features);
     let (total, t, g) = losses(policy, f, &batch, loss);
     let mut grads = total.backward();
+    let (t, g) = (t.map(|p| p.reported), g.map(|p| p.reported));
     let (g_rgb, g_mask) = (
         leaf_rgb.grad_remove(&mut grads),
         leaf_mask.grad_remove(&mut grads),
@@ -637,10 +670,10 @@ pub(crate) fn epoch_head(
                 labels.clone().select(0, ids),
             )
         };
-        let g = bce_logits(head.forward(f), y);
-        let grads = GradientsParams::from_grads(g.backward(), &head);
+        let g = Part::of(bce_terms(head.forward(f), y));
+        let grads = GradientsParams::from_grads(g.mean.backward(), &head);
         head = optim.step(lr, head, grads);
-        lg += scalar(g.inner()) * b.len() as f64;
+        lg += g.reported * b.len() as f64;
         count += b.len() as f64;
     }
     (head, lg / count)
@@ -655,6 +688,26 @@ pub fn adamw(cfg: &OptimConfig) -> crate::adamw::FusedAdamW {
 mod tests {
     use super::*;
     use crate::dataset::{Dataset, TrainingSample};
+
+    /// The reported loss is the f64 mean of the terms in index order, whatever the SIMD width,
+    /// and agrees with burn's f32 `mean` (the one the gradients come from) to its rounding.
+    #[test]
+    fn a_reported_loss_is_the_f64_mean_of_its_terms_in_order() {
+        let device = crate::device();
+        let terms: Vec<f32> = (0..1344)
+            .map(|i| (i as f32 * 0.37).sin().powi(2) / 3.0)
+            .collect();
+        let in_order = terms.iter().map(|&x| f64::from(x)).sum::<f64>() / terms.len() as f64;
+        let t = Tensor::<2>::from_data(TensorData::new(terms, [12, 112]), &device);
+        assert_eq!(reported_mean(t.clone()), in_order);
+        let burns = f64::from(t.mean().into_data().try_to_vec::<f32>().unwrap()[0]);
+        assert!(
+            (burns - in_order).abs() <= 1e-6 * in_order,
+            "{burns} vs {in_order}"
+        );
+        let none = Tensor::<2>::from_data(TensorData::new(Vec::<f32>::new(), [0, 112]), &device);
+        assert!(reported_mean(none).is_nan());
+    }
 
     #[test]
     fn a_shift_moves_image_mask_and_goal_together() {
@@ -860,10 +913,7 @@ mod tests {
         let (total, t1, g1) = losses(&policy, f, &data, loss);
         let whole = GradientsParams::from_grads(total.backward(), &policy);
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * (1.0 + b.abs());
-        assert!(
-            close(scalar(t.unwrap().inner()), scalar(t1.unwrap().inner()))
-                && close(scalar(g.unwrap().inner()), scalar(g1.unwrap().inner()))
-        );
+        assert!(close(t.unwrap(), t1.unwrap().reported) && close(g.unwrap(), g1.unwrap().reported));
         let (a, b) = (flat(&policy, &split), flat(&policy, &whole));
         assert_eq!(a.len(), b.len());
         // Every trainable parameter has a gradient both ways, the same (to rounding).
