@@ -47,20 +47,15 @@ fn an_episode_renders_tracks_and_labels_the_same_on_another_cpu() {
     let d = tempfile::tempdir().unwrap();
     let (here, there) = (d.path().join("here"), d.path().join("there"));
     let capture = |out: &Path| {
-        let out = out.to_str().unwrap().to_string();
-        [
-            "demo", "generate", "--task", "stir", "--seed", "2", "--width", "160", "--height",
-            "120", "--out",
-        ]
-        .into_iter()
-        .map(String::from)
-        .chain([out])
-        .collect::<Vec<_>>()
+        let mut cmd = psi();
+        cmd.args(["demo", "generate", "--task", "stir", "--seed", "2"])
+            .args(["--width", "160", "--height", "120", "--out"])
+            .arg(out);
+        cmd
     };
-    let args = capture(&here);
-    ok("capture here", psi().args(&args).output().unwrap());
+    ok("capture here", capture(&here).output().unwrap());
     let args = capture(&there);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let args: Vec<&str> = args.get_args().map(|a| a.to_str().unwrap()).collect();
     let o = match other(&args) {
         Ok(o) => o,
         Err(why) => {

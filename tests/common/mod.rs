@@ -355,14 +355,15 @@ pub fn assemble(
 /// instead.
 pub fn on_other_cpu(program: &Path) -> Result<std::process::Command, String> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/common/other_cpu.sh");
-    let probe = || -> Result<(), String> {
+    // Probed once per test process: the emulated CPU runs a program that only exits.
+    static PROBE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    let probe = PROBE.get_or_init(|| {
         if !cfg!(all(target_arch = "x86_64", target_os = "linux")) {
             return Err("not an x86-64 Linux host".into());
         }
-        // The emulated CPU runs a program that only exits, under the same script.
         sh(&["sh", script.to_str().unwrap(), "/bin/true"])
-    };
-    match probe() {
+    });
+    match probe.clone() {
         Ok(()) => {
             let mut cmd = std::process::Command::new("sh");
             cmd.arg(&script).arg(program);

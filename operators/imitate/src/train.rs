@@ -330,22 +330,13 @@ fn ids(idx: &[usize], device: &Device) -> Tensor<1, burn::tensor::Int> {
     )
 }
 
-/// Mean squared error.
-pub fn mse(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
-    squared_errors(pred, target).mean()
-}
-
-/// The terms of [`mse`], `(pred − target)²` element by element.
+/// The terms of the mean squared error L_traj, `(pred − target)²` element by element.
 pub fn squared_errors(pred: Tensor<2>, target: Tensor<2>) -> Tensor<2> {
     (pred - target).powi_scalar(2)
 }
 
-/// Binary cross-entropy of logits, in the stable form max(x,0) − x·y + log(1 + e^−|x|).
-pub fn bce_logits(logits: Tensor<2>, labels: Tensor<2>) -> Tensor<1> {
-    bce_terms(logits, labels).mean()
-}
-
-/// The terms of [`bce_logits`], element by element.
+/// The terms of the binary cross-entropy of logits L_grasp, element by element, in the stable
+/// form max(x,0) − x·y + log(1 + e^−|x|).
 pub fn bce_terms(logits: Tensor<2>, labels: Tensor<2>) -> Tensor<2> {
     logits.clone().clamp_min(0.0) - logits.clone() * labels
         + logits.abs().neg().exp().add_scalar(1.0).log()
@@ -512,53 +503,44 @@ pub(crate) fn epoch_full(
     )
 }
 
-/// One of a batch's losses: its mean, a part of the total the backward pass starts from, and
-/// its value as reported ([`reported_mean`] of the same terms).
-struct Part {
-    mean: Tensor<1>,
-    reported: f64,
+/// A loss's mean, which the backward pass starts from, and its value as reported
+/// ([`reported_mean`] of the same terms).
+fn mean_and_reported(terms: Tensor<2>) -> (Tensor<1>, f64) {
+    let reported = reported_mean(terms.clone().inner());
+    (terms.mean(), reported)
 }
 
-impl Part {
-    fn of(terms: Tensor<2>) -> Part {
-        let reported = reported_mean(terms.clone().inner());
-        Part {
-            mean: terms.mean(),
-            reported,
-        }
-    }
-}
-
-/// The total loss of one batch from the encoder's features `f`, and its parts, L_traj and
-/// L_grasp.
+/// The total loss of one batch from the encoder's features `f`, with L_traj and L_grasp as
+/// reported.
 fn losses(
     policy: &Policy,
     f: Tensor<2>,
     batch: &Tensors,
     loss: Loss,
-) -> (Tensor<1>, Option<Part>, Option<Part>) {
+) -> (Tensor<1>, Option<f64>, Option<f64>) {
     let trajectory = |f: Tensor<2>| {
-        Part::of(squared_errors(
+        mean_and_reported(squared_errors(
             policy.trajectory_of(f, &batch.mask, batch.goal.clone()),
             batch.trajectory.clone(),
         ))
     };
-    let grasp = |f: Tensor<2>| Part::of(bce_terms(policy.grasp.forward(f), batch.grasp.clone()));
+    let grasp =
+        |f: Tensor<2>| mean_and_reported(bce_terms(policy.grasp.forward(f), batch.grasp.clone()));
     match loss {
         Loss::Trajectory => {
-            let t = trajectory(f);
-            (t.mean.clone(), Some(t), None)
+            let (t, reported) = trajectory(f);
+            (t, Some(reported), None)
         }
         Loss::Grasp => {
-            let g = grasp(f);
-            (g.mean.clone(), None, Some(g))
+            let (g, reported) = grasp(f);
+            (g, None, Some(reported))
         }
         Loss::Both { grasp_weight } => {
-            let (t, g) = (trajectory(f.clone()), grasp(f));
+            let ((t, t_reported), (g, g_reported)) = (trajectory(f.clone()), grasp(f));
             (
-                t.mean.clone() + g.mean.clone().mul_scalar(grasp_weight),
-                Some(t),
-                Some(g),
+                t + g.mul_scalar(grasp_weight),
+                Some(t_reported),
+                Some(g_reported),
             )
         }
     }
@@ -587,7 +569,6 @@ pub(crate) fn step_gradients(
     let f = enc.fuse(leaf_rgb.clone(), leaf_mask.clone(), goal_features);
     let (total, t, g) = losses(policy, f, &batch, loss);
     let mut grads = total.backward();
-    let (t, g) = (t.map(|p| p.reported), g.map(|p| p.reported));
     let (g_rgb, g_mask) = (
         leaf_rgb.grad_remove(&mut grads),
         leaf_mask.grad_remove(&mut grads),
@@ -670,10 +651,10 @@ pub(crate) fn epoch_head(
                 labels.clone().select(0, ids),
             )
         };
-        let g = Part::of(bce_terms(head.forward(f), y));
-        let grads = GradientsParams::from_grads(g.mean.backward(), &head);
+        let (g, reported) = mean_and_reported(bce_terms(head.forward(f), y));
+        let grads = GradientsParams::from_grads(g.backward(), &head);
         head = optim.step(lr, head, grads);
-        lg += g.reported * b.len() as f64;
+        lg += reported * b.len() as f64;
         count += b.len() as f64;
     }
     (head, lg / count)
@@ -913,7 +894,7 @@ mod tests {
         let (total, t1, g1) = losses(&policy, f, &data, loss);
         let whole = GradientsParams::from_grads(total.backward(), &policy);
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * (1.0 + b.abs());
-        assert!(close(t.unwrap(), t1.unwrap().reported) && close(g.unwrap(), g1.unwrap().reported));
+        assert!(close(t.unwrap(), t1.unwrap()) && close(g.unwrap(), g1.unwrap()));
         let (a, b) = (flat(&policy, &split), flat(&policy, &whole));
         assert_eq!(a.len(), b.len());
         // Every trainable parameter has a gradient both ways, the same (to rounding).
