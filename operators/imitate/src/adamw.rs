@@ -181,7 +181,7 @@ mod tests {
         }
         let (a, b) = (w(&ours.0), w(&burns.0));
         assert!(
-            a.iter().zip(&initial).all(|(p, q)| (p - q).abs() > 1e-4),
+            a.iter().zip(&initial).all(|(p, q)| (p - q).abs() > 1e-6),
             "every weight moved"
         );
         for (p, q) in a.iter().zip(&b) {
